@@ -1,0 +1,67 @@
+"""The ``anatoface`` command line.
+
+Each command group lives in its own module of this package and registers itself
+on :data:`app`. Every command turns user mistakes (:class:`~anatoface.errors.AnatofaceError`)
+into one line on stderr and exit code 2; no traceback for those.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import sys
+from typing import Callable, TypeVar
+
+import typer
+from rich.console import Console
+
+from ..errors import AnatofaceError
+
+app = typer.Typer(
+    name="anatoface",
+    help="Animatable, anatomy-based head models (skin, skull, muscles) from 3D face scans.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console(stderr=True)
+F = TypeVar("F", bound=Callable)
+
+#: modules that add commands to :data:`app` (imported in order; missing ones are skipped)
+COMMAND_MODULES = ("prototype", "reconstruct", "animate", "view")
+
+
+def user_errors(fn: F) -> F:
+    """Decorator: report :class:`AnatofaceError`/``OSError`` as one line and exit 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except AnatofaceError as exc:
+            console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+        except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+            console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _register() -> None:
+    for name in COMMAND_MODULES:
+        try:
+            importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__name__}.{name}":
+                raise
+
+
+def main() -> None:
+    """Entry point of the ``anatoface`` script."""
+    _register()
+    app(prog_name="anatoface")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""Exception types of anatoface.
+
+User mistakes (bad files, bad arrays, too few landmarks) raise :class:`InputError`,
+a :class:`ValueError`; numerical failures raise :class:`AnatofaceError` with a code,
+after MeshMonk's error codes, so batch runs can record the code per scan and carry on.
+The CLI turns any :class:`AnatofaceError` into one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+ErrorCode = Literal[
+    "INVALID_INPUT",
+    "DEGENERATE_INPUT",
+    "INSUFFICIENT_DATA",
+    "NON_CONVERGENCE",
+    "ASSET_UNAVAILABLE",
+    "UNSUPPORTED_FORMAT",
+]
+
+
+class AnatofaceError(Exception):
+    """Base class of every error anatoface raises on purpose.
+
+    Parameters
+    ----------
+    message : str
+        One line saying what went wrong and what to do.
+    code : str
+        Machine-readable code, one of ``INVALID_INPUT``, ``DEGENERATE_INPUT``,
+        ``INSUFFICIENT_DATA``, ``NON_CONVERGENCE``, ``ASSET_UNAVAILABLE``,
+        ``UNSUPPORTED_FORMAT``.
+    """
+
+    code: str = "INVALID_INPUT"
+
+    def __init__(self, message: str, code: ErrorCode | None = None) -> None:
+        super().__init__(message)
+        if code is not None:
+            self.code = code
+
+
+class InputError(AnatofaceError, ValueError):
+    """The caller passed something unusable (file, array, option)."""
+
+    code = "INVALID_INPUT"
+
+
+class AssetError(AnatofaceError, RuntimeError):
+    """A base asset could not be found, fetched or verified."""
+
+    code = "ASSET_UNAVAILABLE"
+
+
+class FitError(AnatofaceError, RuntimeError):
+    """A numerical procedure failed (degenerate data, divergence)."""
+
+    code = "NON_CONVERGENCE"

@@ -1,0 +1,25 @@
+"""Pure geometry on ``(V, 3) float64`` vertex and ``(F, 3) int64`` face arrays.
+
+Topology (edges, adjacency, boundaries, hop distances), differential quantities
+(normals, areas) and queries (closest points, barycentric location). No file I/O.
+"""
+
+from .closest import MeshClosestPoint, barycentric, closest_points, points_from_barycentric, point_triangle_closest
+from .geometry import face_areas, face_normals, lumped_areas, vertex_normals, flipped_faces
+from .topology import (
+    adjacency,
+    boundary_edges,
+    boundary_loops,
+    boundary_vertices,
+    edge_lengths,
+    edges,
+    hop_distance,
+    check_mesh,
+)
+
+__all__ = [
+    "MeshClosestPoint", "adjacency", "barycentric", "boundary_edges", "boundary_loops", "boundary_vertices",
+    "check_mesh", "closest_points", "edge_lengths", "edges", "face_areas", "face_normals",
+    "flipped_faces", "hop_distance", "lumped_areas", "point_triangle_closest",
+    "points_from_barycentric", "vertex_normals",
+]

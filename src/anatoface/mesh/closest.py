@@ -1,0 +1,207 @@
+"""Closest points on triangle meshes and barycentric location."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def point_triangle_closest(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """Closest point on triangles to points, vectorised (Ericson, *Real-Time Collision Detection*, 5.1.5).
+
+    Parameters
+    ----------
+    p, a, b, c : ndarray, (N, 3)
+        Query points and triangle corners, row by row.
+
+    Returns
+    -------
+    closest : ndarray, (N, 3)
+    bary : ndarray, (N, 3)
+        Barycentric coordinates of ``closest`` with respect to (a, b, c).
+
+    Examples
+    --------
+    >>> a, b, c = np.eye(3)[None, 0] * 0, np.eye(3)[None, 0], np.eye(3)[None, 1]
+    >>> q, w = point_triangle_closest(np.array([[0.25, 0.25, 1.0]]), a, b, c)
+    >>> q.round(6).tolist(), w.round(6).tolist()
+    ([[0.25, 0.25, 0.0]], [[0.5, 0.25, 0.25]])
+    """
+    ab = b - a
+    ac = c - a
+    ap = p - a
+    d1 = np.einsum("ij,ij->i", ab, ap)
+    d2 = np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3 = np.einsum("ij,ij->i", ab, bp)
+    d4 = np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5 = np.einsum("ij,ij->i", ab, cp)
+    d6 = np.einsum("ij,ij->i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    n = len(p)
+    w = np.zeros((n, 3))
+    done = np.zeros(n, dtype=bool)
+    eps = 1e-300
+
+    def _set(mask: np.ndarray, wa, wb, wc) -> None:
+        m = mask & ~done
+        w[m, 0] = wa[m] if np.ndim(wa) else wa
+        w[m, 1] = wb[m] if np.ndim(wb) else wb
+        w[m, 2] = wc[m] if np.ndim(wc) else wc
+        done[m] = True
+
+    zero = np.zeros(n)
+    one = np.ones(n)
+    _set((d1 <= 0) & (d2 <= 0), one, zero, zero)
+    _set((d3 >= 0) & (d4 <= d3), zero, one, zero)
+    t = d1 / np.where(np.abs(d1 - d3) > eps, d1 - d3, eps)
+    _set((vc <= 0) & (d1 >= 0) & (d3 <= 0), 1 - t, t, zero)
+    _set((d6 >= 0) & (d5 <= d6), zero, zero, one)
+    t = d2 / np.where(np.abs(d2 - d6) > eps, d2 - d6, eps)
+    _set((vb <= 0) & (d2 >= 0) & (d6 <= 0), 1 - t, zero, t)
+    den = (d4 - d3) + (d5 - d6)
+    t = (d4 - d3) / np.where(np.abs(den) > eps, den, eps)
+    _set((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), zero, 1 - t, t)
+    den = va + vb + vc
+    den = np.where(np.abs(den) > eps, den, eps)
+    v = vb / den
+    ww = vc / den
+    _set(np.ones(n, dtype=bool), 1 - v - ww, v, ww)
+    q = w[:, [0]] * a + w[:, [1]] * b + w[:, [2]] * c
+    return q, w
+
+
+class MeshClosestPoint:
+    """Reusable closest-point query structure for one triangle mesh.
+
+    Builds a :class:`scipy.spatial.cKDTree` over triangle centroids once; each
+    query tests the ``k`` nearest triangles exactly and widens the search for the
+    few points where a farther triangle could still be closer, so results are exact.
+
+    Parameters
+    ----------
+    vertices : ndarray, (V, 3) float64
+    faces : ndarray, (F, 3) int64
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+        self.vertices = np.asarray(vertices, dtype=np.float64)
+        self.faces = np.asarray(faces, dtype=np.int64)
+        tri = self.vertices[self.faces]
+        self.centroids = tri.mean(axis=1)
+        self.radius = float(np.linalg.norm(tri - self.centroids[:, None], axis=2).max()) if len(tri) else 0.0
+        self.tree = cKDTree(self.centroids)
+
+    def query(self, points: np.ndarray, *, k: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Closest surface points.
+
+        Parameters
+        ----------
+        points : ndarray, (N, 3)
+        k : int
+            Initial number of candidate triangles per point.
+
+        Returns
+        -------
+        closest : (N, 3) float64
+        distance : (N,) float64
+        face : (N,) int64
+        bary : (N, 3) float64
+        """
+        p = np.asarray(points, dtype=np.float64)
+        n = len(p)
+        nf = len(self.faces)
+        best_q = np.zeros((n, 3))
+        best_d = np.full(n, np.inf)
+        best_f = np.zeros(n, dtype=np.int64)
+        best_w = np.zeros((n, 3))
+        todo = np.arange(n)
+        kk = min(k, nf)
+        while len(todo):
+            dk, ik = self.tree.query(p[todo], k=kk, workers=-1)
+            if kk == 1:
+                dk, ik = dk[:, None], ik[:, None]
+            m = len(todo)
+            pp = np.repeat(p[todo], kk, axis=0)
+            ff = ik.ravel()
+            tri = self.faces[ff]
+            q, w = point_triangle_closest(pp, self.vertices[tri[:, 0]], self.vertices[tri[:, 1]],
+                                          self.vertices[tri[:, 2]])
+            d = np.linalg.norm(q - pp, axis=1).reshape(m, kk)
+            j = np.argmin(d, axis=1)
+            rows = np.arange(m)
+            flat = rows * kk + j
+            dj = d[rows, j]
+            better = dj < best_d[todo]
+            upd = todo[better]
+            best_d[upd] = dj[better]
+            best_q[upd] = q[flat[better]]
+            best_f[upd] = ff[flat[better]]
+            best_w[upd] = w[flat[better]]
+            if kk >= nf:
+                break
+            # triangles beyond the k-th centroid are at least dk[:, -1] - radius away
+            unsure = best_d[todo] > dk[:, -1] - self.radius
+            todo = todo[unsure]
+            kk = min(kk * 4, nf)
+        return best_q, best_d, best_f, best_w
+
+
+def closest_points(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Closest points on a triangle mesh for many query points (exact).
+
+    Parameters
+    ----------
+    vertices : ndarray, (V, 3)
+    faces : ndarray, (F, 3)
+    points : ndarray, (N, 3)
+
+    Returns
+    -------
+    closest : (N, 3) float64
+    distance : (N,) float64
+    face : (N,) int64
+        Index of the triangle holding ``closest``.
+    bary : (N, 3) float64
+        Barycentric coordinates of ``closest`` in that triangle.
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> q, d, f, w = closest_points(v, np.array([[0, 1, 2]]), np.array([[0.2, 0.2, 2.0]]))
+    >>> float(d[0]), int(f[0])
+    (2.0, 0)
+    """
+    return MeshClosestPoint(vertices, faces).query(points)
+
+
+def barycentric(points: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates of the projections of points onto triangle planes, (N, 3).
+
+    Coordinates may be negative for points outside the triangle.
+    """
+    v0 = b - a
+    v1 = c - a
+    v2 = points - a
+    d00 = np.einsum("ij,ij->i", v0, v0)
+    d01 = np.einsum("ij,ij->i", v0, v1)
+    d11 = np.einsum("ij,ij->i", v1, v1)
+    d20 = np.einsum("ij,ij->i", v2, v0)
+    d21 = np.einsum("ij,ij->i", v2, v1)
+    den = d00 * d11 - d01 * d01
+    den = np.where(np.abs(den) > 1e-300, den, 1e-300)
+    v = (d11 * d20 - d01 * d21) / den
+    w = (d00 * d21 - d01 * d20) / den
+    return np.stack([1 - v - w, v, w], axis=1)
+
+
+def points_from_barycentric(vertices: np.ndarray, faces: np.ndarray, face_index: np.ndarray,
+                            bary: np.ndarray) -> np.ndarray:
+    """Points given as (triangle, barycentric) on a mesh, shape (N, 3)."""
+    tri = faces[np.asarray(face_index, dtype=np.int64)]
+    return np.einsum("nk,nkj->nj", bary, vertices[tri])

@@ -1,0 +1,73 @@
+"""The layered prototype head: skin, skull, muscles and 23 landmarks.
+
+>>> from anatoface.prototype import load_prototype  # doctest: +SKIP
+>>> proto = load_prototype()                          # doctest: +SKIP
+>>> proto.skin.vertices.shape                         # doctest: +SKIP
+(11248, 3)
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from .landmarks import LANDMARK_NAMES, MIRROR, landmark_indices
+from .skin import CoarseLevel, Skin, load_coarse, load_skin
+
+
+@dataclass(frozen=True, eq=False)
+class Prototype:
+    """The prototype head. Skull and muscles are loaded on first access.
+
+    Attributes
+    ----------
+    skin : Skin
+    landmarks : dict of str to int
+        Skin vertex index per landmark name.
+    """
+
+    skin: Skin
+    landmarks: dict[str, int]
+
+    @functools.cached_property
+    def coarse(self) -> CoarseLevel:
+        """Coarse skin level with its mapping to the full skin."""
+        return load_coarse()
+
+    @functools.cached_property
+    def skull(self):
+        """The placed skull (:class:`anatoface.prototype.skull.Skull`)."""
+        from .skull import load_skull
+
+        return load_skull()
+
+    @functools.cached_property
+    def muscles(self):
+        """The prototype muscle set (:class:`anatoface.muscles.MuscleSet`)."""
+        from ..muscles import load_prototype_muscles
+
+        return load_prototype_muscles()
+
+    def landmark_positions(self, names: list[str] | tuple[str, ...] | None = None) -> np.ndarray:
+        """Skin positions of landmarks, (K, 3) mm, in the order of ``names`` (default all)."""
+        names = LANDMARK_NAMES if names is None else names
+        return self.skin.vertices[[self.landmarks[n] for n in names]]
+
+
+@functools.lru_cache(maxsize=2)
+def _cached(key: str | None) -> Prototype:
+    return Prototype(load_skin(), landmark_indices())
+
+
+def load_prototype() -> Prototype:
+    """The prototype head (cached per asset location)."""
+    from .. import assets
+
+    m = assets.mirror_dir()
+    return _cached(None if m is None else str(m))
+
+
+__all__ = ["LANDMARK_NAMES", "MIRROR", "CoarseLevel", "Prototype", "Skin", "landmark_indices",
+           "load_coarse", "load_prototype", "load_skin"]

@@ -1,0 +1,209 @@
+"""The prototype skin: the ICT-FaceKit face and head/neck region, in millimetres.
+
+The skin is ICT vertices 0–11247 (face 0–9408, head and neck 9409–11247), with every
+quad of that region split into two triangles. Eye and mouth openings stay open
+(they are boundaries of the skin). Vertex ``i`` of the skin is ICT vertex
+``ict_index[i]`` (the identity here, kept explicit so that results can always be
+compared with ICT-based ground truth).
+
+A coarse level (about 3k vertices, by quadric decimation with fixed borders) with
+a barycentric mapping to the full level serves coarse-to-fine fitting.
+
+References
+----------
+Li, T. et al. (2020). Learning formation of physically-based face attributes. CVPR.
+(ICT-FaceKit, https://github.com/ICT-VGL/ICT-FaceKit, MIT licence.)
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import assets
+from ..io.obj import read_obj
+from ..mesh import adjacency, boundary_vertices, closest_points, edges, lumped_areas
+
+#: number of ICT vertices in the skin (face + head and neck)
+N_SKIN = 11248
+#: last ICT vertex index of the face region (inclusive)
+FACE_LAST = 9408
+CM_TO_MM = 10.0
+
+
+@dataclass(frozen=True, eq=False)
+class Skin:
+    """A skin surface with fixed topology.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    uv : (V, 2) float64 or None
+        Texture coordinates per vertex (NaN where none).
+    ict_index : (V,) int64
+        ICT-FaceKit vertex id of each vertex.
+    face_region : (V,) bool
+        True for the face region (ICT 0–9408), False for head and neck.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    uv: np.ndarray | None
+    ict_index: np.ndarray
+    face_region: np.ndarray
+
+    @functools.cached_property
+    def edges(self) -> np.ndarray:
+        """Unique edges, (E, 2) int64."""
+        return edges(self.faces)
+
+    @functools.cached_property
+    def adjacency(self):
+        """Vertex adjacency, (V, V) CSR."""
+        return adjacency(self.faces, len(self.vertices))
+
+    @functools.cached_property
+    def boundary(self) -> np.ndarray:
+        """Boundary-vertex mask, (V,) bool (eye and mouth openings, neck cut)."""
+        return boundary_vertices(self.faces, len(self.vertices))
+
+    @functools.cached_property
+    def areas(self) -> np.ndarray:
+        """Lumped vertex areas, (V,) mm²."""
+        return lumped_areas(self.vertices, self.faces)
+
+    def with_vertices(self, vertices: np.ndarray) -> "Skin":
+        """The same skin (topology, UVs, ids) with new vertex positions."""
+        v = np.asarray(vertices, dtype=np.float64)
+        if v.shape != self.vertices.shape:
+            raise ValueError(f"vertices should have shape {self.vertices.shape}, shape is {v.shape}")
+        return Skin(v, self.faces, self.uv, self.ict_index, self.face_region)
+
+
+@dataclass(frozen=True, eq=False)
+class CoarseLevel:
+    """A coarse version of the skin and its mapping to the full level.
+
+    Attributes
+    ----------
+    vertices : (Vc, 3) float64, mm
+    faces : (Fc, 3) int64
+    fine_face : (V,) int64
+        For each full-level vertex, the coarse triangle it is attached to.
+    fine_bary : (V, 3) float64
+        Barycentric coordinates in that triangle.
+    fine_offset : (V, 3) float64, mm
+        Offset of the full vertex from its barycentric point (rest geometry);
+        it is carried along with the coarse triangle's frame when upsampling.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    fine_face: np.ndarray
+    fine_bary: np.ndarray
+    fine_offset: np.ndarray
+
+    def upsample(self, coarse_vertices: np.ndarray) -> np.ndarray:
+        """Full-level vertex positions from deformed coarse vertices.
+
+        Parameters
+        ----------
+        coarse_vertices : (Vc, 3) float64, mm
+
+        Returns
+        -------
+        (V, 3) float64, mm
+            Barycentric interpolation plus the rest offset rotated by each coarse
+            triangle's rotation (approximated by its normal frame).
+        """
+        from ..mesh.frames import triangle_frames
+
+        tri = self.faces[self.fine_face]
+        p = np.einsum("nk,nkj->nj", self.fine_bary, coarse_vertices[tri])
+        r0 = triangle_frames(self.vertices, self.faces)[self.fine_face]
+        r1 = triangle_frames(coarse_vertices, self.faces)[self.fine_face]
+        local = np.einsum("nji,nj->ni", r0, self.fine_offset)
+        return p + np.einsum("nij,nj->ni", r1, local)
+
+
+def _skin_from_ict() -> Skin:
+    obj = read_obj(assets.fetch("ict/generic_neutral_mesh.obj"))
+    keep = (obj.faces < N_SKIN).all(axis=1)
+    faces = obj.faces[keep]
+    v = obj.vertices[:N_SKIN] * CM_TO_MM
+    sub = ObjUV(obj, keep)
+    ict = np.arange(N_SKIN, dtype=np.int64)
+    return Skin(v, faces, sub, ict, ict <= FACE_LAST)
+
+
+def ObjUV(obj, keep: np.ndarray) -> np.ndarray | None:  # noqa: N802 - small helper
+    if len(obj.uv) == 0:
+        return None
+    uv = np.full((N_SKIN, 2), np.nan)
+    fv = obj.faces[keep].ravel()
+    ft = obj.face_uv[keep].ravel()
+    ok = ft >= 0
+    uv[fv[ok][::-1]] = obj.uv[ft[ok][::-1]]
+    return uv
+
+
+@functools.lru_cache(maxsize=2)
+def _cached_skin(mirror: str | None) -> Skin:
+    return _skin_from_ict()
+
+
+def load_skin() -> Skin:
+    """The prototype skin (cached per asset location).
+
+    Returns
+    -------
+    Skin
+        11,248 vertices, about 22k triangles, mm, ICT frame (y up, z forward,
+        +x the subject's left).
+    """
+    m = assets.mirror_dir()
+    return _cached_skin(None if m is None else str(m))
+
+
+def build_coarse(skin: Skin, *, target_faces: int = 6000) -> CoarseLevel:
+    """Decimate the skin to a coarse level and map every full vertex onto it.
+
+    Parameters
+    ----------
+    skin : Skin
+    target_faces : int
+        Approximate number of coarse triangles (about half as many vertices).
+
+    Returns
+    -------
+    CoarseLevel
+    """
+    import pyfqmr
+
+    s = pyfqmr.Simplify()
+    s.setMesh(skin.vertices, skin.faces.astype(np.int32))
+    s.simplify_mesh(target_count=target_faces, aggressiveness=7, preserve_border=True, verbose=False)
+    cv, cf, _ = s.getMesh()
+    cv = np.asarray(cv, dtype=np.float64)
+    cf = np.asarray(cf, dtype=np.int64)
+    used = np.unique(cf)
+    remap = -np.ones(len(cv), dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    cv = cv[used]
+    cf = remap[cf]
+    q, _, face, bary = closest_points(cv, cf, skin.vertices)
+    return CoarseLevel(cv, cf, face, bary, skin.vertices - q)
+
+
+@functools.lru_cache(maxsize=2)
+def _cached_coarse(mirror: str | None) -> CoarseLevel:
+    return build_coarse(load_skin())
+
+
+def load_coarse() -> CoarseLevel:
+    """The coarse prototype level (cached)."""
+    m = assets.mirror_dir()
+    return _cached_coarse(None if m is None else str(m))
