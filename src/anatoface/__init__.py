@@ -17,7 +17,7 @@ from .errors import AnatofaceError, AssetError, FitError, InputError  # noqa: E4
 def __getattr__(name: str):
     # lazy public API, so `import anatoface` stays fast
     if name in ("reconstruct", "Reconstruction"):
-        from . import reconstruct as _r
+        from . import pipeline as _r
 
         return getattr(_r, name)
     if name == "load_prototype":

@@ -1,0 +1,61 @@
+import numpy as np
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from anatoface.mesh import (barycentric, closest_points, face_areas, lumped_areas,
+                            point_triangle_closest, points_from_barycentric, vertex_normals)
+
+
+def brute_force(p, a, b, c, n=121):
+    g = np.linspace(0, 1, n)
+    u, w = np.meshgrid(g, g)
+    m = u + w <= 1
+    pts = a + u[m, None] * (b - a) + w[m, None] * (c - a)
+    return np.linalg.norm(pts - p, axis=1).min()
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.float64, (4, 3), elements=st.floats(-10, 10)))
+def test_point_triangle_matches_brute_force(x):
+    p, a, b, c = x
+    if np.linalg.norm(np.cross(b - a, c - a)) < 1e-2:
+        return
+    q, w = point_triangle_closest(p[None], a[None], b[None], c[None])
+    d = np.linalg.norm(q[0] - p)
+    # the sampled brute force is an upper bound, within grid resolution
+    assert d <= brute_force(p, a, b, c) + 1e-9
+    assert d >= brute_force(p, a, b, c) - 0.3
+    assert (w >= -1e-12).all() and np.isclose(w.sum(), 1)
+
+
+def test_closest_points_on_sphere_exact(rng):
+    s = trimesh.creation.icosphere(3)
+    p = rng.normal(size=(500, 3)) * 2
+    q, d, f, w = closest_points(s.vertices, s.faces, p)
+    # compare with an exhaustive search over all triangles
+    tri = s.vertices[s.faces]
+    best = np.full(len(p), np.inf)
+    for k in range(0, len(tri), 64):
+        chunk = tri[k:k + 64]
+        pp = np.repeat(p, len(chunk), axis=0)
+        qq, _ = point_triangle_closest(pp, *[np.tile(chunk[:, i], (len(p), 1)) for i in range(3)])
+        best = np.minimum(best, np.linalg.norm(qq - pp, axis=1).reshape(len(p), -1).min(1))
+    assert np.allclose(d, best, atol=1e-9)
+    assert np.allclose(points_from_barycentric(s.vertices, s.faces, f, w), q)
+
+
+def test_barycentric_roundtrip(rng):
+    a, b, c = rng.normal(size=(3, 50, 3))
+    w = rng.dirichlet([1, 1, 1], size=50)
+    p = w[:, [0]] * a + w[:, [1]] * b + w[:, [2]] * c
+    assert np.allclose(barycentric(p, a, b, c), w)
+
+
+def test_normals_and_areas_of_sphere():
+    s = trimesh.creation.icosphere(4)
+    n = vertex_normals(s.vertices, s.faces)
+    assert np.allclose(n, s.vertices / np.linalg.norm(s.vertices, axis=1, keepdims=True), atol=1e-2)
+    assert np.isclose(lumped_areas(s.vertices, s.faces).sum(), face_areas(s.vertices, s.faces).sum())
+    assert abs(face_areas(s.vertices, s.faces).sum() - 4 * np.pi) < 0.05
