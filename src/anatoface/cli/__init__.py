@@ -28,7 +28,7 @@ console = Console(stderr=True)
 F = TypeVar("F", bound=Callable)
 
 #: modules that add commands to :data:`app` (imported in order; missing ones are skipped)
-COMMAND_MODULES = ("prototype", "reconstruct", "animate", "view")
+COMMAND_MODULES = ("prototype", "reconstruct", "animate", "view", "apps")
 
 
 def user_errors(fn: F) -> F:

@@ -1,0 +1,42 @@
+"""File formats of anatoface: scans, landmarks, meshes (OBJ, PLY, GLB) and their writers.
+
+Only this subpackage and the CLI touch the disk. Every writer is atomic (a temporary
+file in the target folder, then :func:`os.replace`); every reader raises
+:class:`anatoface.errors.InputError` with one clear line on a bad file, and keeps the
+file's vertex order.
+
+Readers
+    :func:`read_scan` (OBJ, PLY, STL, OFF, GLB, XYZ, PTS, CSV → :class:`Scan`, mm),
+    :func:`read_landmarks` (JSON, CSV, MeshLab ``.pp``, menpo ``.ljson``),
+    :func:`load_landmarks_for_fit`, :func:`read_obj`, :func:`read_glb`.
+Checks and conversions
+    :func:`validate_landmarks`, :func:`ibug68_to_prototype`, :func:`estimate_normals`.
+Writers
+    :func:`write_mesh` (dispatch on extension), :func:`write_ply`, :func:`write_obj`,
+    :func:`write_glb` (morph targets and weight animations), :func:`write_landmarks_json`,
+    :func:`write_landmarks_csv`.
+"""
+
+from ._warn import ScanWarning, UnitsWarning
+from .gltf import GlbData, read_glb, write_glb
+from .landmarks import (
+    IBUG68_NAMES,
+    IBUG68_TO_PROTOTYPE,
+    ibug68_to_prototype,
+    load_landmarks_for_fit,
+    read_landmarks,
+    validate_landmarks,
+    write_landmarks_csv,
+    write_landmarks_json,
+)
+from .obj import ObjData, read_obj
+from .scans import UNIT_SCALE, Scan, Units, estimate_normals, read_scan
+from .writers import write_mesh, write_obj, write_ply
+
+__all__ = [
+    "IBUG68_NAMES", "IBUG68_TO_PROTOTYPE", "UNIT_SCALE", "GlbData", "ObjData", "Scan",
+    "ScanWarning", "Units", "UnitsWarning", "estimate_normals", "ibug68_to_prototype",
+    "load_landmarks_for_fit", "read_glb", "read_landmarks", "read_obj", "read_scan",
+    "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_json",
+    "write_mesh", "write_obj", "write_ply",
+]

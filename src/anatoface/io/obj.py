@@ -40,6 +40,8 @@ class ObjData:
         Index of the source polygon of each triangle.
     materials : list of str
     mtllib : str or None
+    face_normal : (F, 3) int64 or None
+        ``vn`` index per triangle corner, -1 where absent (``None`` when the file has no ``vn``).
     """
 
     vertices: np.ndarray
@@ -52,6 +54,7 @@ class ObjData:
     face_polygon: np.ndarray
     materials: list[str] = field(default_factory=list)
     mtllib: str | None = None
+    face_normal: np.ndarray | None = None
 
     def per_vertex_uv(self) -> np.ndarray | None:
         """One UV per vertex (first corner wins at seams); ``None`` without UVs, (V, 2)."""
@@ -90,6 +93,7 @@ def read_obj(path: str | Path) -> ObjData:
     norms: list[list[float]] = []
     tri_v: list[tuple[int, int, int]] = []
     tri_t: list[tuple[int, int, int]] = []
+    tri_n: list[tuple[int, int, int]] = []
     tri_m: list[int] = []
     tri_p: list[int] = []
     materials: list[str] = []
@@ -99,7 +103,7 @@ def read_obj(path: str | Path) -> ObjData:
     npoly = 0
     try:
         with open(path, encoding="utf-8", errors="replace") as fh:
-            for lineno, line in enumerate(fh, 1):
+            for lineno, line in enumerate(fh, 1):  # noqa: B007  (used in the error message)
                 if not line or line[0] == "#":
                     continue
                 parts = line.split()
@@ -107,6 +111,8 @@ def read_obj(path: str | Path) -> ObjData:
                     continue
                 tag = parts[0]
                 if tag == "v":
+                    if len(parts) < 4:
+                        raise ValueError("a vertex needs three coordinates")
                     verts.append([float(x) for x in parts[1:7]])
                 elif tag == "vt":
                     uvs.append([float(x) for x in parts[1:3]])
@@ -115,6 +121,7 @@ def read_obj(path: str | Path) -> ObjData:
                 elif tag == "f":
                     vi = []
                     ti = []
+                    ni = []
                     for tok in parts[1:]:
                         s = tok.split("/")
                         a = int(s[0])
@@ -124,9 +131,15 @@ def read_obj(path: str | Path) -> ObjData:
                             ti.append(b - 1 if b > 0 else len(uvs) + b)
                         else:
                             ti.append(-1)
+                        if len(s) > 2 and s[2]:
+                            c = int(s[2])
+                            ni.append(c - 1 if c > 0 else len(norms) + c)
+                        else:
+                            ni.append(-1)
                     for k in range(1, len(vi) - 1):
                         tri_v.append((vi[0], vi[k], vi[k + 1]))
                         tri_t.append((ti[0], ti[k], ti[k + 1]))
+                        tri_n.append((ni[0], ni[k], ni[k + 1]))
                         tri_m.append(current)
                         tri_p.append(npoly)
                     npoly += 1
@@ -165,4 +178,5 @@ def read_obj(path: str | Path) -> ObjData:
         face_material=np.asarray(tri_m, dtype=np.int64),
         face_polygon=np.asarray(tri_p, dtype=np.int64),
         materials=materials, mtllib=mtllib,
+        face_normal=np.asarray(tri_n, dtype=np.int64).reshape(-1, 3) if norms else None,
     )

@@ -47,6 +47,8 @@ class Skin:
         ICT-FaceKit vertex id of each vertex.
     face_region : (V,) bool
         True for the face region (ICT 0–9408), False for head and neck.
+    corner_uv : (F, 3, 2) float64 or None
+        Texture coordinates per triangle corner (exact across UV seams).
     """
 
     vertices: np.ndarray
@@ -54,6 +56,7 @@ class Skin:
     uv: np.ndarray | None
     ict_index: np.ndarray
     face_region: np.ndarray
+    corner_uv: np.ndarray | None = None
 
     @functools.cached_property
     def edges(self) -> np.ndarray:
@@ -80,7 +83,7 @@ class Skin:
         v = np.asarray(vertices, dtype=np.float64)
         if v.shape != self.vertices.shape:
             raise ValueError(f"vertices should have shape {self.vertices.shape}, shape is {v.shape}")
-        return Skin(v, self.faces, self.uv, self.ict_index, self.face_region)
+        return Skin(v, self.faces, self.uv, self.ict_index, self.face_region, self.corner_uv)
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,7 +139,10 @@ def _skin_from_ict() -> Skin:
     v = obj.vertices[:N_SKIN] * CM_TO_MM
     sub = ObjUV(obj, keep)
     ict = np.arange(N_SKIN, dtype=np.int64)
-    return Skin(v, faces, sub, ict, ict <= FACE_LAST)
+    corner = None
+    if len(obj.uv) and (obj.face_uv[keep] >= 0).all():
+        corner = obj.uv[obj.face_uv[keep]]
+    return Skin(v, faces, sub, ict, ict <= FACE_LAST, corner)
 
 
 def ObjUV(obj, keep: np.ndarray) -> np.ndarray | None:  # noqa: N802 - small helper

@@ -1,0 +1,397 @@
+"""Skin-fitting benchmark: anatoface vs MeshMonk vs trimesh on virtual scans with ground truth.
+
+Cases: random ICT identities (some with an expression), each scanned by the virtual
+range scanner (:mod:`anatoface.synth.scanner`, 640×480, VIVID-900-like wide lens at
+600 mm, noise 0.1–0.3 mm along the ray, grazing dropout 70–80°, 4 random holes) from
+one view (front) and from three views (front, ±45° yaw, concatenated). Landmarks: the
+true positions of the 23 prototype landmarks plus Gaussian noise (default σ = 1 mm per
+coordinate). Every method gets the same template (the prototype skin, 11,248 vertices)
+and the same landmarks, and returns the template's vertices in the scan frame.
+
+Metrics per case and method
+---------------------------
+correspondence error
+    ``|fitted_i - true_i|`` over the *observed* face-region vertices: face-region
+    prototype vertices (ICT 0–9408) whose true position lies within ``--observed-mm``
+    (default 1.5 mm) of a scan point that the scanner took from the skin.
+    Mean / median / 95th percentile, mm.
+scan-to-model distance
+    Distance from skin scan points (a fixed random subset of ≤ 100k) to the fitted
+    surface, over the overlap: points whose nearest fitted vertex is within 10 mm and
+    whose closest fitted point is not on the fitted mesh's boundary. Median, mm.
+wall time
+    Of the fitting call only, in a fresh subprocess per (case, method), with the
+    template, the scan and the method's modules loaded beforehand.
+peak memory
+    ``ru_maxrss`` of that subprocess after the fit, and its growth during the fit
+    (includes C++ allocations, which tracemalloc would miss).
+
+Usage::
+
+    ANATOFACE_DATA=../shared/data python benchmarks/bench_fit.py            # 8 cases
+    python benchmarks/bench_fit.py --quick --methods rigid,anatoface         # 2 cases
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+ALL_METHODS = ("rigid", "anatoface", "meshmonk", "trimesh")
+#: expression per subject (cycled): neutral, smile, neutral, open jaw with raised brows
+EXPRESSIONS = (
+    {},
+    {"mouthSmile_L": 0.6, "mouthSmile_R": 0.6, "cheekSquint_L": 0.3, "cheekSquint_R": 0.3},
+    {},
+    {"jawOpen": 0.35, "browInnerUp_L": 0.5, "browInnerUp_R": 0.5},
+)
+SCAN = dict(resolution=(640, 480), fov_deg=31.0, distance_mm=600.0, noise_mm=(0.1, 0.3),
+            grazing_dropout_deg=(70.0, 80.0), holes=4, hole_radius_mm=(3.0, 10.0))
+
+
+# --------------------------------------------------------------------------- cases
+
+def make_case(k: int, *, seed: int, landmark_noise_mm: float) -> dict:
+    """Case ``k``: subject ``k // 2`` (with its expression), 1 view if ``k`` is even, else 3."""
+    from anatoface.prototype import LANDMARK_NAMES, load_prototype
+    from anatoface.synth import ict_subject, scan_mesh
+
+    proto = load_prototype()
+    subj_i, views = k // 2, (1 if k % 2 == 0 else 3)
+    expr = EXPRESSIONS[subj_i % len(EXPRESSIONS)]
+    subject = ict_subject(np.random.default_rng([seed, subj_i]), expression=expr)
+    rng = np.random.default_rng([seed, subj_i, views])
+    t0 = time.perf_counter()
+    scan = scan_mesh(subject.vertices, subject.faces, views=views, rng=rng, **SCAN)
+    scan_s = time.perf_counter() - t0
+    names = list(LANDMARK_NAMES)
+    lm_index = np.array([proto.landmarks[n] for n in names])
+    lm_true = subject.skin_vertices[lm_index]
+    lm = lm_true + landmark_noise_mm * rng.standard_normal(lm_true.shape)
+    return dict(
+        name=f"s{subj_i}{'+expr' if expr else ''}-{views}v", subject=subj_i, views=views,
+        expression=expr, points=scan.points, normals=scan.normals, faces=scan.faces,
+        skin_point=subject.skin_faces[scan.source_face], lm=lm, lm_index=lm_index, lm_names=names,
+        skin_true=subject.skin_vertices.copy(), scan_seconds=scan_s)
+
+
+def _save_case(case: dict, path: Path) -> None:
+    np.savez(path, points=case["points"], normals=case["normals"], faces=case["faces"],
+             lm=case["lm"], lm_index=case["lm_index"], lm_names=np.array(case["lm_names"]))
+
+
+# --------------------------------------------------------------------------- worker
+
+def _rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+
+
+def _worker(method: str, case_path: str, out_path: str, options_json: str) -> None:
+    import gc
+
+    import peers
+    from anatoface.prototype import load_prototype
+
+    options = json.loads(options_json)
+    d = np.load(case_path)
+    scan = {"points": d["points"].astype(np.float64), "normals": d["normals"].astype(np.float64),
+            "faces": d["faces"].astype(np.int64)}
+    proto = load_prototype()
+    skin = proto.skin
+    template, faces = skin.vertices, skin.faces
+    _ = skin.edges, skin.adjacency, skin.boundary  # template preprocessing is not timed
+    if method == "anatoface":
+        _ = proto.coarse
+        try:
+            import anatoface.pipeline  # noqa: F401
+        except ImportError:
+            pass
+    elif method == "meshmonk":
+        import meshmonk  # noqa: F401
+    elif method == "trimesh":
+        import trimesh.registration  # noqa: F401
+    kw = dict(options)
+    if method == "anatoface":
+        kw["landmark_names"] = [str(n) for n in d["lm_names"]]
+    gc.collect()
+    rss0 = _rss_mb()
+    t0 = time.perf_counter()
+    fitted, info = peers.METHODS[method](scan, template, faces, d["lm_index"], d["lm"].astype(np.float64), **kw)
+    seconds = time.perf_counter() - t0
+    rss1 = _rss_mb()
+    np.savez(out_path, fitted=np.asarray(fitted, dtype=np.float64), seconds=seconds, rss0=rss0, rss1=rss1,
+             info=json.dumps(info, default=str))
+
+
+def run_method(method: str, case_path: Path, options: dict, timeout_s: float) -> dict:
+    out = case_path.with_name(f"{case_path.stem}-{method}.npz")
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--_worker", method, str(case_path), str(out),
+           json.dumps(options)]
+    try:
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=os.environ.copy())
+    except subprocess.TimeoutExpired:
+        return {"error": f"timeout after {timeout_s:.0f} s"}
+    if p.returncode != 0 or not out.exists():
+        tail = (p.stderr or p.stdout).strip().splitlines()[-1:] or ["no output"]
+        return {"error": f"exit {p.returncode}: {tail[0][:200]}"}
+    r = np.load(out)
+    return {"fitted": r["fitted"], "seconds": float(r["seconds"]), "rss_mb": float(r["rss1"]),
+            "rss_growth_mb": float(r["rss1"] - r["rss0"]), "info": json.loads(str(r["info"]))}
+
+
+# --------------------------------------------------------------------------- metrics
+
+def _boundary_edge_flags(faces: np.ndarray) -> np.ndarray:
+    """(F, 3) bool: edge opposite corner k of face f is a boundary edge."""
+    e = np.stack([faces[:, [1, 2]], faces[:, [2, 0]], faces[:, [0, 1]]], axis=1)  # (F, 3, 2)
+    key = np.sort(e, axis=2).reshape(-1, 2)
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return (cnt[inv.ravel()] == 1).reshape(-1, 3)
+
+
+def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.ndarray) -> dict:
+    """Correspondence and scan-to-model metrics of one fit (see the module docstring)."""
+    from anatoface.mesh import MeshClosestPoint
+    from anatoface.prototype import load_prototype
+
+    skin = load_prototype().skin
+    true = case["skin_true"]
+    face = skin.face_region
+    pts = case["points"][case["skin_point"]]
+    tree = cKDTree(pts)
+    d_obs, _ = tree.query(true, distance_upper_bound=observed_mm, workers=-1)
+    observed = face & np.isfinite(d_obs)
+    err = np.linalg.norm(fitted - true, axis=1)
+    e = err[observed]
+    out = {"observed": int(observed.sum()), "mean": float(e.mean()), "median": float(np.median(e)),
+           "p95": float(np.percentile(e, 95)), "max": float(e.max()),
+           "mean_all_face": float(err[face].mean())}
+    # error per landmark neighbourhood (face-region vertices grouped by nearest landmark)
+    out["by_group"] = {int(g): float(err[observed & (groups == g)].mean())
+                       for g in np.unique(groups[observed])}
+    # scan-to-model over the overlap
+    rng = np.random.default_rng(0)
+    sub = pts if len(pts) <= 100_000 else pts[rng.choice(len(pts), 100_000, replace=False)]
+    dv, _ = cKDTree(fitted).query(sub, distance_upper_bound=10.0, workers=-1)
+    near = sub[np.isfinite(dv)]
+    _, dist, fi, bary = MeshClosestPoint(fitted, skin.faces).query(near)
+    on_b = (_boundary_edge_flags(skin.faces)[fi] & (bary < 1e-6)).any(axis=1)
+    dd = dist[~on_b]
+    out.update(s2m_median=float(np.median(dd)), s2m_rms=float(np.sqrt(np.mean(dd ** 2))),
+               s2m_p95=float(np.percentile(dd, 95)), overlap=float(len(dd) / len(sub)))
+    if not np.isfinite(fitted).all():
+        out["nan"] = True
+    return out
+
+
+def landmark_groups() -> tuple[np.ndarray, list[str]]:
+    """Nearest prototype landmark (index into LANDMARK_NAMES) of each skin vertex, rest frame."""
+    from anatoface.prototype import LANDMARK_NAMES, load_prototype
+
+    proto = load_prototype()
+    pos = proto.landmark_positions(LANDMARK_NAMES)
+    _, g = cKDTree(pos).query(proto.skin.vertices)
+    return g, list(LANDMARK_NAMES)
+
+
+# --------------------------------------------------------------------------- report
+
+def _fmt(x, nd=2):
+    return "—" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{nd}f}"
+
+
+def summarise(rows: list[dict], methods: list[str]) -> dict:
+    s = {}
+    for m in methods:
+        ok = [r for r in rows if r["method"] == m and "error" not in r]
+        if not ok:
+            continue
+        s[m] = {k: float(np.mean([r[k] for r in ok])) for k in
+                ("mean", "median", "p95", "s2m_median", "seconds", "rss_mb", "rss_growth_mb", "mean_all_face")}
+        s[m]["n"] = len(ok)
+        s[m]["seconds_max"] = float(np.max([r["seconds"] for r in ok]))
+    return s
+
+
+def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_names, meta) -> str:
+    L = []
+    L.append("# Skin-fitting benchmark (virtual range scans with ground truth)\n")
+    L.append(f"Command: `{meta['command']}`  ")
+    L.append(f"Machine: {meta['machine']}; {meta['date']}. Other jobs shared the machine, so timings are noisy "
+             "(± 20 % or more).  ")
+    L.append(f"Scanner: {SCAN['resolution'][0]}×{SCAN['resolution'][1]} px, fov {SCAN['fov_deg']}°, "
+             f"{SCAN['distance_mm']:.0f} mm, noise {SCAN['noise_mm']} mm along the ray, grazing dropout "
+             f"{SCAN['grazing_dropout_deg']}°, {SCAN['holes']} holes of r {SCAN['hole_radius_mm']} mm; "
+             f"views: 1 = front, 3 = front and ±45° yaw (concatenated).  ")
+    L.append(f"Landmarks: 23 true positions + N(0, {args.landmark_noise} mm) per coordinate. Observed vertex: "
+             f"face-region vertex within {args.observed_mm} mm of a skin scan point. Correspondence errors in "
+             "mm over the observed face vertices; s2m = median scan-to-model distance over the overlap (mm); "
+             "time = wall time of the fit call (s); mem = subprocess peak RSS (MB) / growth during the fit.\n")
+    L.append("## Cases\n")
+    L.append("| case | expression | scan points | triangles | observed face vertices | scan time (s) |")
+    L.append("|---|---|---:|---:|---:|---:|")
+    for c in cases:
+        obs = next((r["observed"] for r in rows if r["case"] == c["name"] and "observed" in r), None)
+        expr = ", ".join(f"{k} {v}" for k, v in c["expression"].items()) or "neutral"
+        L.append(f"| {c['name']} | {expr} | {len(c['points']):,} | {len(c['faces']):,} | "
+                 f"{obs if obs is not None else '—'} | {c['scan_seconds']:.1f} |")
+    L.append("\n## Per case\n")
+    L.append("| case | method | mean | median | p95 | max | mean (all face) | s2m | time (s) | mem (MB) |")
+    L.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        if "error" in r:
+            L.append(f"| {r['case']} | {r['method']} | failed: {r['error']} | | | | | | | |")
+            continue
+        L.append(f"| {r['case']} | {r['method']} | {_fmt(r['mean'])} | {_fmt(r['median'])} | {_fmt(r['p95'])} | "
+                 f"{_fmt(r['max'], 1)} | {_fmt(r['mean_all_face'])} | {_fmt(r['s2m_median'], 3)} | "
+                 f"{_fmt(r['seconds'], 1)} | {r['rss_mb']:.0f} / {r['rss_growth_mb']:.0f} |")
+    s = summarise(rows, methods)
+    L.append("\n## Summary (mean over cases)\n")
+    L.append("| method | cases | mean | median | p95 | s2m | time (s) | max time (s) | mem (MB) |")
+    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for m, v in s.items():
+        L.append(f"| {m} | {v['n']} | {_fmt(v['mean'])} | {_fmt(v['median'])} | {_fmt(v['p95'])} | "
+                 f"{_fmt(v['s2m_median'], 3)} | {_fmt(v['seconds'], 1)} | {_fmt(v['seconds_max'], 1)} | "
+                 f"{v['rss_mb']:.0f} / {v['rss_growth_mb']:.0f} |")
+    if "anatoface" in s:
+        a = s["anatoface"]
+        L.append("\n## Ratios (anatoface vs peer; error ratio < 1 and speed-up > 1 favour anatoface)\n")
+        L.append("| peer | mean-error ratio | p95 ratio | speed-up (peer time / anatoface time) |")
+        L.append("|---|---:|---:|---:|")
+        for m in ("rigid", "meshmonk", "trimesh"):
+            if m in s:
+                L.append(f"| {m} | {a['mean'] / s[m]['mean']:.2f} | {a['p95'] / s[m]['p95']:.2f} | "
+                         f"{s[m]['seconds'] / a['seconds']:.1f}× |")
+        L.append("\n## Targets (issue 3)\n")
+        L.append("| target | measured (anatoface, worst case / mean) | met |")
+        L.append("|---|---|---|")
+        ar = [r for r in rows if r["method"] == "anatoface" and "error" not in r]
+        worst = lambda k: max(r[k] for r in ar)  # noqa: E731
+        L.append(f"| mean correspondence error ≤ 1.0 mm | {worst('mean'):.2f} / {a['mean']:.2f} | "
+                 f"{'yes' if worst('mean') <= 1.0 else 'no'} |")
+        L.append(f"| p95 ≤ 2.5 mm | {worst('p95'):.2f} / {a['p95']:.2f} | {'yes' if worst('p95') <= 2.5 else 'no'} |")
+        L.append(f"| median scan-to-model ≤ 0.2 mm | {worst('s2m_median'):.3f} / {a['s2m_median']:.3f} | "
+                 f"{'yes' if worst('s2m_median') <= 0.2 else 'no'} |")
+        L.append(f"| ≤ 3 s per scan (2 cores) | {worst('seconds'):.1f} / {a['seconds']:.1f} | "
+                 f"{'yes' if worst('seconds') <= 3.0 else 'no'} |")
+        for m in ("meshmonk", "trimesh"):
+            if m in s:
+                L.append(f"| more accurate than {m} | mean {a['mean']:.2f} vs {s[m]['mean']:.2f} | "
+                         f"{'yes' if a['mean'] < s[m]['mean'] else 'no'} |")
+        if "meshmonk" in s:
+            sp = s["meshmonk"]["seconds"] / a["seconds"]
+            L.append(f"| ≥ 5× faster than MeshMonk pyramid | {sp:.1f}× | {'yes' if sp >= 5 else 'no'} |")
+    L.append("\n## Where the error is (mean error per landmark neighbourhood, mm, mean over cases)\n")
+    L.append("Face-region vertices grouped by their nearest prototype landmark (rest frame); worst 8 per method.\n")
+    L.append("| method | worst neighbourhoods |")
+    L.append("|---|---|")
+    for m in s:
+        acc: dict[int, list[float]] = {}
+        for r in rows:
+            if r["method"] == m and "error" not in r:
+                for g, v in r["by_group"].items():
+                    acc.setdefault(int(g), []).append(v)
+        worst8 = sorted(((np.mean(v), g) for g, v in acc.items()), reverse=True)[:8]
+        L.append(f"| {m} | " + ", ".join(f"{group_names[g]} {v:.2f}" for v, g in worst8) + " |")
+    if meta.get("notes"):
+        L.append("\n## Notes\n")
+        L.extend(meta["notes"])
+    return "\n".join(L) + "\n"
+
+
+# --------------------------------------------------------------------------- main
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "--_worker":
+        _worker(*argv[1:5])
+        return 0
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--cases", type=int, default=8, help="number of cases (subject k//2, 1 view if k even else 3)")
+    ap.add_argument("--quick", action="store_true", help="2 cases (one 1-view, one 3-view)")
+    ap.add_argument("--methods", default=",".join(ALL_METHODS), help=f"comma list of {ALL_METHODS}")
+    ap.add_argument("--seed", type=int, default=2005)
+    ap.add_argument("--landmark-noise", type=float, default=1.0, help="landmark noise σ per coordinate, mm")
+    ap.add_argument("--observed-mm", type=float, default=1.5)
+    ap.add_argument("--timeout", type=float, default=1200.0, help="seconds per (case, method)")
+    ap.add_argument("--options", default="{}",
+                    help='JSON {method: {kwarg: value}} passed to the methods, e.g. \'{"meshmonk": {"num_iterations": 60}}\'')
+    ap.add_argument("--out", default=str(HERE / "results_fit.md"), help="markdown results ('-' for none)")
+    ap.add_argument("--json", default=None, help="also write the raw rows as JSON to this path")
+    ap.add_argument("--note", action="append", default=[], help="free-text note line for the results file")
+    args = ap.parse_args(argv)
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    bad = sorted(set(methods) - set(ALL_METHODS))
+    if bad:
+        ap.error(f"unknown methods {bad}; choose from {ALL_METHODS}")
+    n_cases = 2 if args.quick else args.cases
+    options = json.loads(args.options)
+    os.environ.setdefault("ANATOFACE_DATA", str(HERE.parent.parent / "shared" / "data"))
+
+    groups, group_names = landmark_groups()
+    cases, rows = [], []
+    with tempfile.TemporaryDirectory(prefix="bench_fit_") as tmp:
+        for k in range(n_cases):
+            case = make_case(k, seed=args.seed, landmark_noise_mm=args.landmark_noise)
+            cases.append(case)
+            path = Path(tmp) / f"case{k}.npz"
+            _save_case(case, path)
+            print(f"{case['name']}: {len(case['points']):,} points, {len(case['faces']):,} triangles "
+                  f"(scan {case['scan_seconds']:.1f} s)", flush=True)
+            for m in methods:
+                r = run_method(m, path, options.get(m, {}), args.timeout)
+                row = {"case": case["name"], "method": m}
+                if "error" in r:
+                    row["error"] = r["error"]
+                    print(f"  {m:10s} FAILED {r['error']}", flush=True)
+                else:
+                    row.update(evaluate(case, r["fitted"], observed_mm=args.observed_mm, groups=groups))
+                    row.update(seconds=r["seconds"], rss_mb=r["rss_mb"], rss_growth_mb=r["rss_growth_mb"],
+                               info=r["info"])
+                    print(f"  {m:10s} mean {row['mean']:.2f}  median {row['median']:.2f}  p95 {row['p95']:.2f}  "
+                          f"s2m {row['s2m_median']:.3f}  {row['seconds']:.1f} s  {row['rss_mb']:.0f} MB", flush=True)
+                rows.append(row)
+    s = summarise(rows, methods)
+    print("\nsummary (mean over cases)")
+    for m, v in s.items():
+        print(f"  {m:10s} mean {v['mean']:.2f}  median {v['median']:.2f}  p95 {v['p95']:.2f}  "
+              f"s2m {v['s2m_median']:.3f}  {v['seconds']:.1f} s")
+    if "anatoface" in s:
+        for m in ("meshmonk", "trimesh", "rigid"):
+            if m in s:
+                print(f"  anatoface/{m}: error ratio {s['anatoface']['mean'] / s[m]['mean']:.2f}, "
+                      f"speed-up {s[m]['seconds'] / s['anatoface']['seconds']:.1f}x")
+    if args.out != "-":
+        meta = {"command": "ANATOFACE_DATA=../shared/data python benchmarks/bench_fit.py " + " ".join(argv),
+                "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
+                           f"Python {platform.python_version()}, numpy {np.__version__}",
+                "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                "notes": [f"- {n}" for n in args.note]}
+        text = render(cases, rows, methods, args, group_names, meta)
+        out = Path(args.out)
+        tmp_out = out.with_suffix(out.suffix + ".tmp")
+        tmp_out.write_text(text)
+        os.replace(tmp_out, out)
+        print(f"wrote {out}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

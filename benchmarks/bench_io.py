@@ -1,0 +1,79 @@
+"""Timings of the I/O layer: scan readers, PCA normals, mesh writers.
+
+Run: ``ANATOFACE_DATA=../shared/data python benchmarks/bench_io.py`` (prints a markdown table).
+Best of ``--repeat`` runs; fixed seed. Not a test: nothing is asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+
+def best(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    from anatoface.io import (
+        estimate_normals,
+        read_landmarks,
+        read_scan,
+        write_glb,
+        write_obj,
+        write_ply,
+    )
+
+    data = Path(os.environ.get("ANATOFACE_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+    rows: list[tuple[str, str, float]] = []
+    for key in ("scans/james/james.obj", "scans/demoface/DemoFace_10K.obj", "scans/nefertiti/nefertiti-lowres.obj"):
+        s = read_scan(data / key)
+        rows.append((f"read_scan {Path(key).name}", f"{len(s.vertices)} V", best(lambda k=key: read_scan(data / k), args.repeat)))
+    rows.append(("read_landmarks james.ljson", "68 pts",
+                 best(lambda: read_landmarks(data / "scans/james/james.ljson"), args.repeat)))
+    rng = np.random.default_rng(0)
+    for n in (100_000, 1_000_000):
+        # a noisy half-sphere "face" of radius 100 mm
+        d = rng.normal(size=(n, 3))
+        d[:, 2] = np.abs(d[:, 2])
+        p = 100 * d / np.linalg.norm(d, axis=1, keepdims=True) + rng.normal(scale=0.2, size=(n, 3))
+        rows.append(("estimate_normals k=16", f"{n} pts", best(lambda p=p: estimate_normals(p), 1)))
+    s = read_scan(data / "scans/nefertiti/nefertiti-lowres.obj")
+    morphs = {f"t{i}": rng.normal(size=s.vertices.shape) for i in range(10)}
+    anim = {"times": np.linspace(0, 2, 60), "weights": rng.random((60, 10))}
+    with tempfile.TemporaryDirectory() as tmp:
+        t = Path(tmp)
+        for name, fn in [
+            ("write_ply binary", lambda: write_ply(t / "a.ply", s.vertices, s.faces)),
+            ("write_ply ascii", lambda: write_ply(t / "b.ply", s.vertices, s.faces, binary=False)),
+            ("write_obj", lambda: write_obj(t / "c.obj", s.vertices, s.faces)),
+            ("write_glb", lambda: write_glb(t / "d.glb", s.vertices, s.faces)),
+            ("write_glb 10 targets + 60-key anim", lambda: write_glb(t / "e.glb", s.vertices, s.faces,
+                                                                    morph_targets=morphs, animation=anim)),
+            ("read_scan binary PLY", lambda: read_scan(t / "a.ply")),
+        ]:
+            rows.append((name, f"{len(s.vertices)} V", best(fn, args.repeat)))
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}\n")
+    print("| operation | size | best time (s) |\n|---|---|---|")
+    for name, size, sec in rows:
+        print(f"| {name} | {size} | {sec:.3f} |")
+
+
+if __name__ == "__main__":
+    main()

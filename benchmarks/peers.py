@@ -1,0 +1,180 @@
+"""Fitting methods compared by ``bench_fit.py``, behind one signature.
+
+Every method maps the same template (the prototype skin, in its own frame) and the
+same scan landmarks to fitted template vertices in the scan frame::
+
+    fit(scan: dict, template: (V, 3), faces: (F, 3), lm_index: (K,), lm_scan: (K, 3),
+        **options) -> (fitted (V, 3) float64 mm, info dict)
+
+``scan`` holds ``points`` (N, 3) mm, ``normals`` (N, 3), ``faces`` (M, 3).
+
+Methods
+-------
+rigid     similarity from the landmarks only (Umeyama 1991), the baseline.
+anatoface ``anatoface.reconstruct`` (MSD skin fit, this project).
+meshmonk  MeshMonk ``pyramid_register`` (White et al. 2019), on the landmark-aligned template.
+trimesh   ``trimesh.registration.nricp_amberg`` (Amberg et al. 2007), with the landmarks
+          as ``source_landmarks`` / ``target_positions``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+def umeyama(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Similarity ``(s, R, t)`` with ``target ≈ s R source + t`` (Umeyama 1991)."""
+    try:
+        from anatoface.align import umeyama as _u
+
+        tr = _u(source, target, scale=True)
+        return tr.scale, tr.rotation, tr.translation
+    except ImportError:  # pragma: no cover - anatoface.align not there yet
+        ma, mb = source.mean(0), target.mean(0)
+        a, b = source - ma, target - mb
+        u, sv, vt = np.linalg.svd(b.T @ a / len(a))
+        d = np.ones(3)
+        if np.linalg.det(u) * np.linalg.det(vt) < 0:
+            d[2] = -1
+        r = u @ np.diag(d) @ vt
+        s = (sv * d).sum() / (a * a).sum(1).mean()
+        return s, r, mb - s * r @ ma
+
+
+def _aligned(template, lm_index, lm_scan):
+    s, r, t = umeyama(template[lm_index], lm_scan)
+    return s * template @ r.T + t
+
+
+def fit_rigid(scan, template, faces, lm_index, lm_scan, **_):
+    """Landmark similarity alignment only."""
+    return _aligned(template, lm_index, lm_scan), {}
+
+
+def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=None, **options):
+    """``anatoface.reconstruct`` on the scan (points, normals, faces) and named landmarks."""
+    import anatoface
+
+    reconstruct = getattr(anatoface, "reconstruct", None)
+    if reconstruct is None:
+        from anatoface.pipeline import reconstruct
+    landmarks = dict(zip(landmark_names, np.asarray(lm_scan, dtype=np.float64)))
+    scan_obj = _anatoface_scan(scan)
+    kw = {}
+    if options:
+        from anatoface.skin import FitParams
+
+        kw["params"] = FitParams(**options)
+    rec = reconstruct(scan_obj, landmarks, **kw)
+    v = _fitted_vertices(rec)
+    info = {}
+    for name in ("report", "stages"):
+        if hasattr(rec, name):
+            info[name] = _jsonable(getattr(rec, name))
+    return v, info
+
+
+def _anatoface_scan(scan):
+    """The scan in the form ``anatoface.reconstruct`` takes (a Scan object when there is one)."""
+    try:
+        from anatoface.pipeline import Scan  # type: ignore[attr-defined]
+    except ImportError:
+        Scan = None
+    if Scan is not None:
+        params = inspect.signature(Scan).parameters
+        kw = {k: scan[k] for k in ("points", "faces", "normals") if k in params}
+        if "vertices" in params:
+            kw["vertices"] = scan["points"]
+        return Scan(**kw)
+    return scan
+
+
+def _fitted_vertices(rec) -> np.ndarray:
+    for name in ("skin_vertices", "vertices", "fitted"):
+        if hasattr(rec, name):
+            return np.asarray(getattr(rec, name), dtype=np.float64)
+    if hasattr(rec, "skin"):
+        return np.asarray(rec.skin.vertices, dtype=np.float64)
+    if hasattr(rec, "bundle"):
+        return np.asarray(rec.bundle.skin_vertices, dtype=np.float64)
+    raise AttributeError(f"cannot find fitted vertices on {type(rec).__name__}")
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist() if x.size <= 64 else f"array{x.shape}"
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, (str, int, float, bool)) or x is None:
+        return x
+    if hasattr(x, "__dataclass_fields__"):
+        return {k: _jsonable(getattr(x, k)) for k in x.__dataclass_fields__}
+    return repr(x)
+
+
+def _template_normals(v, f):
+    from anatoface.mesh import vertex_normals
+
+    return vertex_normals(v, f)
+
+
+def fit_meshmonk(scan, template, faces, lm_index, lm_scan, **options):
+    """MeshMonk pyramid registration of the landmark-aligned template onto the scan.
+
+    ``options`` are ``pyramid_register`` keyword arguments (MeshMonk defaults otherwise:
+    90 iterations over 3 pyramid layers, ``transform_sigma`` 3, inlier kappa 12, symmetric
+    correspondences with 3 neighbours).
+    """
+    import meshmonk
+
+    meshmonk.set_log_level("error")
+    start = _aligned(template, lm_index, lm_scan)
+    ff = np.empty((len(start), 6), dtype=np.float32)
+    ff[:, :3] = start
+    ff[:, 3:] = _template_normals(start, faces)
+    tf = np.empty((len(scan["points"]), 6), dtype=np.float32)
+    tf[:, :3] = scan["points"]
+    tf[:, 3:] = scan["normals"]
+    res = meshmonk.pyramid_register(
+        floating_features=ff, target_features=tf,
+        floating_faces=np.asarray(faces, dtype=np.int32),
+        target_faces=np.asarray(scan["faces"], dtype=np.int32),
+        floating_flags=np.ones(len(start), dtype=np.float32),
+        target_flags=np.ones(len(tf), dtype=np.float32),
+        **options)
+    return np.asarray(res.aligned_vertices, dtype=np.float64), {
+        "per_layer_iterations": list(res.per_layer_iterations)}
+
+
+def fit_trimesh(scan, template, faces, lm_index, lm_scan, **options):
+    """``trimesh.registration.nricp_amberg`` of the landmark-aligned template onto the scan mesh.
+
+    ``options`` are ``nricp_amberg`` keyword arguments (trimesh defaults otherwise: four
+    steps of decreasing stiffness and landmark weight, ≤ 10 iterations each, closest points
+    on the target faces, ``distance_threshold`` 0.1 in the normalised frame).
+    """
+    import trimesh
+    from trimesh.registration import nricp_amberg
+
+    start = _aligned(template, lm_index, lm_scan)
+    src = trimesh.Trimesh(start, faces, process=False)
+    tgt = trimesh.Trimesh(scan["points"], scan["faces"], process=False)
+    out = nricp_amberg(src, tgt, source_landmarks=np.asarray(lm_index), target_positions=lm_scan, **options)
+    return np.asarray(out, dtype=np.float64), {}
+
+
+METHODS = {
+    "rigid": fit_rigid,
+    "anatoface": fit_anatoface,
+    "meshmonk": fit_meshmonk,
+    "trimesh": fit_trimesh,
+}

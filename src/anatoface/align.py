@@ -1,0 +1,304 @@
+"""Initial alignment: landmark similarity (Umeyama) and robust rigid ICP.
+
+The prototype is brought into the scan's frame before the skin fit: a similarity
+transform (rotation, translation, uniform scale) from corresponding landmarks,
+optionally refined by a robust (trimmed + Huber-weighted) point-to-plane rigid ICP
+against the scan.
+
+References
+----------
+Umeyama, S. (1991). Least-squares estimation of transformation parameters between
+two point patterns. IEEE TPAMI 13(4), 376–380. https://doi.org/10.1109/34.88573
+
+Rusinkiewicz, S. & Levoy, M. (2001). Efficient variants of the ICP algorithm. 3DIM.
+https://doi.org/10.1109/IM.2001.924423
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import FitError, InputError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Similarity:
+    """A similarity transform ``x' = s R x + t``.
+
+    Attributes
+    ----------
+    scale : float
+        Uniform scale ``s`` (> 0).
+    rotation : (3, 3) float64
+        Proper rotation ``R`` (det +1).
+    translation : (3,) float64, mm
+        Translation ``t``.
+
+    Examples
+    --------
+    >>> T = Similarity(2.0, np.eye(3), np.array([1.0, 0, 0]))
+    >>> T.apply(np.array([[1.0, 1, 1]])).tolist()
+    [[3.0, 2.0, 2.0]]
+    >>> np.allclose(T.inverse().apply(T.apply(np.ones((1, 3)))), 1)
+    True
+    """
+
+    scale: float = 1.0
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    translation: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        r = np.asarray(self.rotation, dtype=np.float64)
+        t = np.asarray(self.translation, dtype=np.float64)
+        if r.shape != (3, 3):
+            raise InputError(f"rotation should have shape (3, 3), shape is {r.shape}")
+        if t.shape != (3,):
+            raise InputError(f"translation should have shape (3,), shape is {t.shape}")
+        if not (np.isfinite(self.scale) and self.scale > 0):
+            raise InputError(f"scale must be a positive finite number, got {self.scale}")
+        object.__setattr__(self, "rotation", r)
+        object.__setattr__(self, "translation", t)
+        object.__setattr__(self, "scale", float(self.scale))
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """Homogeneous (4, 4) matrix."""
+        m = np.eye(4)
+        m[:3, :3] = self.scale * self.rotation
+        m[:3, 3] = self.translation
+        return m
+
+    @classmethod
+    def from_matrix(cls, matrix: np.ndarray) -> "Similarity":
+        """Decompose a homogeneous similarity matrix (4, 4)."""
+        m = np.asarray(matrix, dtype=np.float64)
+        if m.shape != (4, 4):
+            raise InputError(f"matrix should have shape (4, 4), shape is {m.shape}")
+        a = m[:3, :3]
+        s = float(np.cbrt(np.linalg.det(a)))
+        if not s > 0:
+            raise InputError("matrix is not an orientation-preserving similarity")
+        return cls(s, a / s, m[:3, 3].copy())
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Transform points (N, 3) mm."""
+        return self.scale * np.asarray(points, dtype=np.float64) @ self.rotation.T + self.translation
+
+    def apply_vectors(self, vectors: np.ndarray) -> np.ndarray:
+        """Rotate direction vectors (N, 3) (no scale, no translation)."""
+        return np.asarray(vectors, dtype=np.float64) @ self.rotation.T
+
+    def inverse(self) -> "Similarity":
+        """The inverse transform."""
+        rt = self.rotation.T
+        return Similarity(1.0 / self.scale, rt, -(rt @ self.translation) / self.scale)
+
+    def compose(self, first: "Similarity") -> "Similarity":
+        """``self ∘ first``: apply ``first``, then ``self``."""
+        return Similarity(self.scale * first.scale, self.rotation @ first.rotation,
+                          self.scale * self.rotation @ first.translation + self.translation)
+
+
+def umeyama(source: np.ndarray, target: np.ndarray, *, scale: bool = True,
+            weights: np.ndarray | None = None) -> Similarity:
+    """Least-squares similarity (or rigid) transform mapping ``source`` onto ``target``.
+
+    Parameters
+    ----------
+    source, target : (N, 3) float64, mm
+        Corresponding points, N ≥ 3, not all collinear.
+    scale : bool
+        Estimate a uniform scale (similarity); otherwise rigid.
+    weights : (N,) float64, optional
+        Non-negative weights per correspondence.
+
+    Returns
+    -------
+    Similarity
+        ``T`` minimising ``Σ w_i |T(source_i) - target_i|²``.
+
+    Raises
+    ------
+    InputError
+        Shapes differ, fewer than 3 points, or non-finite values.
+    FitError
+        ``DEGENERATE_INPUT`` when the points are (nearly) collinear.
+
+    References
+    ----------
+    Umeyama (1991), https://doi.org/10.1109/34.88573
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> a = rng.normal(size=(5, 3))
+    >>> T = umeyama(a, 2 * a + 1)
+    >>> round(T.scale, 6), np.allclose(T.translation, 1)
+    (2.0, True)
+    """
+    a = np.asarray(source, dtype=np.float64)
+    b = np.asarray(target, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3 or a.shape != b.shape:
+        raise InputError(f"source and target should both have shape (N, 3), shapes are {a.shape} and {b.shape}")
+    if len(a) < 3:
+        raise InputError(f"need at least 3 corresponding points for an alignment, got {len(a)}")
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise InputError("alignment points contain NaN or infinite values")
+    w = np.ones(len(a)) if weights is None else np.asarray(weights, dtype=np.float64)
+    if w.shape != (len(a),) or (w < 0).any() or w.sum() <= 0:
+        raise InputError("weights should be (N,) non-negative with a positive sum")
+    w = w / w.sum()
+    ma = w @ a
+    mb = w @ b
+    da = a - ma
+    db = b - mb
+    var_a = float(w @ (da * da).sum(axis=1))
+    cov = (db * w[:, None]).T @ da
+    u, sv, vt = np.linalg.svd(cov)
+    extent = np.sqrt(max(var_a, 0.0))
+    if extent == 0 or sv[1] < 1e-9 * max(sv[0], 1e-300) or np.linalg.svd(da * np.sqrt(w)[:, None],
+                                                                      compute_uv=False)[1] < 1e-6 * extent:
+        raise FitError("alignment points are collinear or coincident; use landmarks spread over the face",
+                       code="DEGENERATE_INPUT")
+    d = np.ones(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        d[2] = -1.0
+    r = u @ np.diag(d) @ vt
+    s = float((sv * d).sum() / var_a) if scale else 1.0
+    if not s > 0:
+        raise FitError("alignment failed: the landmarks are mirrored relative to the prototype",
+                       code="DEGENERATE_INPUT")
+    t = mb - s * r @ ma
+    return Similarity(s, r, t)
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    """Outcome of :func:`rigid_icp`.
+
+    Attributes
+    ----------
+    transform : Similarity
+        Refined transform (source frame → target frame).
+    iterations : int
+    rms_mm : float
+        RMS distance of the inlier correspondences at the end (mm).
+    inlier_fraction : float
+    converged : bool
+    """
+
+    transform: Similarity
+    iterations: int
+    rms_mm: float
+    inlier_fraction: float
+    converged: bool
+
+
+def rigid_icp(source: np.ndarray, target: np.ndarray, *, init: Similarity | None = None,
+              target_normals: np.ndarray | None = None, tree: cKDTree | None = None,
+              iterations: int = 30, trim: float = 0.8, huber_mm: float = 2.0,
+              max_distance_mm: float = 20.0, scale: bool = False, tol_mm: float = 1e-3,
+              anchors: tuple[np.ndarray, np.ndarray, float] | None = None) -> IcpResult:
+    """Robust rigid (or similarity) ICP of ``source`` points onto a target point set.
+
+    Each iteration matches every transformed source point to its nearest target
+    point, drops the worst ``1 - trim`` share and those farther than
+    ``max_distance_mm``, weights the rest with Huber weights on the (point-to-plane,
+    when normals are given) residual and re-solves the transform with
+    :func:`umeyama` on the projected targets.
+
+    Parameters
+    ----------
+    source : (N, 3) float64, mm
+        Points to move (e.g. prototype skin vertices of the face region).
+    target : (M, 3) float64, mm
+        Scan points.
+    init : Similarity, optional
+        Start transform (default identity).
+    target_normals : (M, 3) float64, optional
+        Unit scan normals, for point-to-plane targets.
+    tree : cKDTree, optional
+        Prebuilt tree over ``target`` (reused across calls).
+    iterations : int
+        Iteration cap.
+    trim : float
+        Share of correspondences kept (0 < trim ≤ 1).
+    huber_mm : float
+        Huber threshold on the residual (mm).
+    max_distance_mm : float
+        Correspondences farther than this are ignored (mm).
+    scale : bool
+        Also refine the uniform scale.
+    tol_mm : float
+        Stop when the transform moves the points by less than this (RMS, mm).
+    anchors : (src (K, 3), dst (K, 3), weight), optional
+        Landmark pairs kept in the solve with a total weight share ``weight``
+        (0–1), so ICP cannot drift away from the landmarks.
+
+    Returns
+    -------
+    IcpResult
+
+    Raises
+    ------
+    FitError
+        ``INSUFFICIENT_DATA`` when fewer than 10 correspondences survive.
+    """
+    src = np.asarray(source, dtype=np.float64)
+    tgt = np.asarray(target, dtype=np.float64)
+    if not 0 < trim <= 1:
+        raise InputError(f"trim must lie in (0, 1], got {trim}")
+    T = init if init is not None else Similarity()
+    tree = tree if tree is not None else cKDTree(tgt)
+    rms = np.inf
+    frac = 0.0
+    converged = False
+    it = 0
+    for it in range(1, iterations + 1):
+        x = T.apply(src)
+        d, j = tree.query(x, workers=-1, distance_upper_bound=max_distance_mm)
+        ok = np.isfinite(d)
+        if ok.sum() < 10:
+            raise FitError(f"rigid ICP found only {int(ok.sum())} scan points within {max_distance_mm} mm of "
+                           "the prototype; check the landmarks and units", code="INSUFFICIENT_DATA")
+        xi = x[ok]
+        p = tgt[j[ok]]
+        if target_normals is not None:
+            n = target_normals[j[ok]]
+            r = np.einsum("ij,ij->i", xi - p, n)
+            q = xi - r[:, None] * n
+            res = np.abs(r)
+        else:
+            q = p
+            res = d[ok]
+        keep = res <= np.quantile(res, trim)
+        w = np.where(res > huber_mm, huber_mm / np.maximum(res, 1e-12), 1.0) * keep
+        srcs = src[ok]
+        if anchors is not None:
+            a_src, a_dst, a_w = anchors
+            share = a_w / max(1e-12, 1.0 - a_w)
+            w = np.concatenate([w, np.full(len(a_src), share * w.sum() / len(a_src))])
+            srcs = np.concatenate([srcs, a_src])
+            q = np.concatenate([q, a_dst])
+        # solve for the update in the current frame, then compose
+        cur = T.apply(srcs)
+        dT = umeyama(cur, q, scale=scale, weights=w)
+        newT = dT.compose(T)
+        step = float(np.sqrt(np.mean(np.sum((newT.apply(src[ok]) - xi) ** 2, axis=1))))
+        T = newT
+        rms = float(np.sqrt(np.average(res[keep] ** 2)))
+        frac = float(keep.sum() / len(src))
+        if step < tol_mm:
+            converged = True
+            break
+    log.debug("rigid ICP: %d iterations, rms %.3f mm, inliers %.2f", it, rms, frac)
+    return IcpResult(T, it, rms, frac, converged)
+
+
+__all__ = ["IcpResult", "Similarity", "rigid_icp", "umeyama"]

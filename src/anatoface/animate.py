@@ -1,0 +1,876 @@
+"""Muscle-driven expression animation: activations, the FACS table, presets, poses, sequences.
+
+An expression is an equilibrium of forces on the skin: the Waters muscle fields
+(:mod:`anatoface.muscles.waters`) pull the skin vertices they act on, and the skin's
+mass-spring system resists — edge springs with the rest lengths of the skin, tissue
+springs tying every skin vertex to its anchor on the skull below it (stiffer where the
+tissue is thin, softer across it than along it so the skin can slide a little), and a
+bending term. No vertex is ever moved directly. An optional jaw control rotates the
+skull anchors of the lower face (the mandible's skin) about the condyle axis, and the
+skin follows through the same springs.
+
+The pose solve is quasi-static: the stiffness at rest, approximated isotropically per
+coordinate, is factorised once (:class:`Animator`), and a few preconditioned
+Newton iterations (conjugate gradients preconditioned by that factor) resolve the nonlinear edge springs
+and the anisotropic tissue springs. A sequence is a ramp of activations solved frame
+by frame, each frame warm-started from the previous one.
+
+Controls are per muscle, in anatomical terms, so the same activations give the same
+expression on every face the muscle layer was adapted to. Besides every muscle of the
+:class:`~anatoface.muscles.MuscleSet` there are parts (``<sheet>:medial`` and
+``<sheet>:lateral`` fibres of a sheet muscle; ``<sphincter>:inner`` and
+``<sphincter>:outer`` rings of a sphincter, e.g. the palpebral and orbital parts of
+orbicularis oculi) and ``jaw`` (0 closed … 1 fully open).
+
+References
+----------
+Waters, K. (1987). A muscle model for animating three-dimensional facial expression.
+SIGGRAPH Computer Graphics 21(4), 17–24. https://doi.org/10.1145/37402.37405
+
+Lee, Y., Terzopoulos, D. & Waters, K. (1995). Realistic modeling for facial animation.
+SIGGRAPH '95, 55–62. https://doi.org/10.1145/218380.218407 (skin–muscle–skull springs)
+
+Ekman, P. & Friesen, W. V. (1978). *Facial Action Coding System*. Consulting
+Psychologists Press. (action units; prototypical emotion combinations after
+Ekman, Friesen & Hager 2002, *FACS Investigator's Guide*.)
+
+Zhang, Y., Sim, T. & Tan, C. L. / Zhang, Y., Sim, T. & Sung, E. (2005). Anatomy-based
+human face reconstruction using multi-layer deformation. WSCG 2005.
+
+Examples
+--------
+>>> from anatoface.animate import activations_from_aus
+>>> sorted(activations_from_aus({"AU12": 1.0}))
+['zygomaticus_major_L', 'zygomaticus_major_R']
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import time
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+from scipy.spatial import cKDTree
+
+from .errors import FitError, InputError
+from .mesh import adjacency, edges, lumped_areas, vertex_normals
+from .muscles.types import MuscleSet, SheetMuscle, SphincterMuscle
+from .muscles.waters import MuscleField, muscle_field
+
+log = logging.getLogger(__name__)
+
+JAW = "jaw"
+PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+@dataclass(frozen=True)
+class AnimParams:
+    """Physical and numerical parameters of the expression solver.
+
+    Units: mm, mN (so stiffnesses in mN/mm, stresses in mN/mm²).
+
+    Attributes
+    ----------
+    edge_stiffness : float
+        Spring constant of every skin edge (mN/mm). A 2-D spring network's modulus
+        does not depend on its resolution, so one constant serves the whole skin.
+    pretension : float
+        Linear isotropic spring on the relative displacement of the two ends of every
+        edge (mN/mm): the in-vivo pre-tension of skin, which gives the membrane its
+        transverse stiffness at rest (a slack spring network has none) and makes
+        the equilibrium well-posed.
+    tissue_stiffness : float
+        Tissue spring per unit skin area and inverse tissue depth (mN/mm² per mm⁻¹):
+        a vertex of lumped area ``A`` over tissue of depth ``d`` is held to its skull
+        anchor with ``k = tissue_stiffness * A / d`` along the anchor direction.
+    tissue_shear : float
+        Ratio of the tangential (sliding) to the normal tissue stiffness, in (0, 1].
+    bending_stiffness : float
+        Weight of the bending term (mN·mm), resisting changes of the discrete
+        Laplacian of the skin.
+    linear_force_mN, sheet_force_mN, sphincter_force_mN : float
+        Peak contractile force of a muscle of each kind at activation 1 (mN). It is
+        spread over the muscle's field in proportion to weight × vertex area, so a
+        muscle pulls as hard on a large face as on a small one.
+    force_area_min_mm2 : float
+        The force is spread over at least this much weighted area (mm²), so a muscle
+        with a tiny field (mentalis) does not concentrate its whole force on a few
+        vertices.
+    depth_min_mm, depth_max_mm : float
+        Tissue depths are clamped to this range before they set stiffness (the neck
+        and the back of the head have no bone close below).
+    clearance_mm : float
+        Skin may come no closer to its skull anchor than this (or its rest depth,
+        if smaller).
+    jaw_max_deg : float
+        Jaw rotation at ``jaw = 1`` (degrees of mouth opening).
+    max_iterations : int
+        Newton iterations per pose (or per frame of a sequence).
+    tol_mm : float
+        Convergence: largest vertex update below this.
+    cg_rtol, cg_max_iterations : float, int
+        Relative residual and iteration cap of the preconditioned conjugate-gradient
+        solve inside each Newton iteration.
+    precond_edge : float
+        Scale of the edge term in the isotropic preconditioner (edge springs resist
+        along their direction only, about half of an isotropic spring on average).
+    """
+
+    edge_stiffness: float = 1.0
+    pretension: float = 0.5
+    tissue_stiffness: float = 0.05
+    tissue_shear: float = 0.3
+    bending_stiffness: float = 5.0
+    linear_force_mN: float = 150.0
+    sheet_force_mN: float = 160.0
+    sphincter_force_mN: float = 250.0
+    force_area_min_mm2: float = 400.0
+    depth_min_mm: float = 2.0
+    depth_max_mm: float = 20.0
+    clearance_mm: float = 1.0
+    jaw_max_deg: float = 25.0
+    max_iterations: int = 8
+    tol_mm: float = 0.01
+    cg_rtol: float = 0.02
+    cg_max_iterations: int = 40
+    precond_edge: float = 0.5
+
+    def __post_init__(self) -> None:
+        for k in ("edge_stiffness", "pretension", "tissue_stiffness", "linear_force_mN", "sheet_force_mN",
+                  "sphincter_force_mN", "force_area_min_mm2", "depth_min_mm", "depth_max_mm", "tol_mm"):
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v > 0):
+                raise InputError(f"AnimParams.{k} should be a positive number, got {v!r}")
+        if not 0 < self.tissue_shear <= 1:
+            raise InputError(f"AnimParams.tissue_shear should be in (0, 1], got {self.tissue_shear!r}")
+        if not self.bending_stiffness >= 0:
+            raise InputError(f"AnimParams.bending_stiffness should be >= 0, got {self.bending_stiffness!r}")
+        if self.depth_min_mm >= self.depth_max_mm:
+            raise InputError("AnimParams.depth_min_mm should be below depth_max_mm")
+        if not 0 <= self.clearance_mm:
+            raise InputError("AnimParams.clearance_mm should be >= 0")
+        if not 0 < self.jaw_max_deg <= 45:
+            raise InputError(f"AnimParams.jaw_max_deg should be in (0, 45], got {self.jaw_max_deg!r}")
+        if self.max_iterations < 1 or self.cg_max_iterations < 1:
+            raise InputError("AnimParams.max_iterations and cg_max_iterations should be >= 1")
+        if not (0 < self.cg_rtol < 1 and 0 < self.precond_edge <= 1):
+            raise InputError("AnimParams.cg_rtol should be in (0, 1) and precond_edge in (0, 1]")
+
+
+@dataclass(frozen=True, eq=False)
+class PoseResult:
+    """One solved pose.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64, mm
+    iterations : int
+    converged : bool
+    update_mm : float
+        Largest vertex update of the last iteration.
+    """
+
+    vertices: np.ndarray
+    iterations: int
+    converged: bool
+    update_mm: float
+
+
+# --------------------------------------------------------------------------- FACS table
+
+
+@functools.lru_cache(maxsize=1)
+def facs_table() -> dict:
+    """The FACS action-unit table (``prototype/data/facs.toml``), parsed.
+
+    Returns
+    -------
+    dict
+        ``{"au": {"AU12": {"name": ..., "muscles": {name: activation}}, ...},
+        "presets": {"happiness": {"AU6": 1.0, ...}, ...}}``
+    """
+    raw = resources.files("anatoface.prototype").joinpath("data/facs.toml").read_text()
+    return tomllib.loads(raw)
+
+
+def au_names() -> list[str]:
+    """Action units in the table, e.g. ``['AU1', 'AU2', ...]``."""
+    return list(facs_table()["au"])
+
+
+def _check_level(what: str, name: str, value: float) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} {name}: activation should be a number in [0, 1], got {value!r}") from None
+    if not (np.isfinite(v) and 0.0 <= v <= 1.0):
+        raise InputError(f"{what} {name}: activation should be in [0, 1], got {value!r}")
+    return v
+
+
+def activations_from_aus(aus: Mapping[str, float]) -> dict[str, float]:
+    """Muscle activations for FACS action-unit intensities.
+
+    Each AU contributes its table activations scaled by its intensity; contributions
+    to the same muscle add and are clipped at 1.
+
+    Parameters
+    ----------
+    aus : mapping of str to float
+        AU name (``"AU12"``, case-insensitive, ``"12"`` also accepted) to intensity in [0, 1].
+
+    Returns
+    -------
+    dict of str to float
+        Control name (muscle, muscle part or ``"jaw"``) to activation in [0, 1].
+
+    Raises
+    ------
+    InputError
+        Unknown AU or intensity outside [0, 1].
+
+    Examples
+    --------
+    >>> activations_from_aus({"AU26": 0.5})
+    {'jaw': 0.25}
+    """
+    table = facs_table()["au"]
+    out: dict[str, float] = {}
+    for key, level in aus.items():
+        k = str(key).strip().upper()
+        if not k.startswith("AU"):
+            k = "AU" + k
+        if k not in table:
+            raise InputError(f"unknown action unit {key!r} (known: {', '.join(table)})")
+        lv = _check_level("action unit", k, level)
+        for m, a in table[k]["muscles"].items():
+            out[m] = min(1.0, out.get(m, 0.0) + lv * float(a))
+    return out
+
+
+def resolve_controls(activations: Mapping[str, float], controls: Sequence[str]) -> dict[str, float]:
+    """Map table control names onto the controls one model has.
+
+    A name the model has is kept. Otherwise: a sided name (``mentalis_R``) falls back
+    to the side-less muscle (``mentalis``), a side-less name to both sides, a part
+    (``frontalis_R:medial``) to the whole muscle; what still does not exist is dropped
+    (logged). Activations landing on the same control take the maximum.
+
+    Parameters
+    ----------
+    activations : mapping of str to float
+    controls : sequence of str
+        The model's controls (:attr:`Animator.controls`).
+
+    Returns
+    -------
+    dict of str to float
+
+    Examples
+    --------
+    >>> resolve_controls({"mentalis_R": 0.5, "frontalis_L:medial": 1.0}, ["mentalis", "frontalis_L"])
+    {'mentalis': 0.5, 'frontalis_L': 1.0}
+    """
+    have = set(controls)
+    out: dict[str, float] = {}
+
+    def put(k: str, v: float) -> None:
+        out[k] = max(out.get(k, 0.0), v)
+
+    for name, v in activations.items():
+        cands = [name]
+        base, _, part = name.partition(":")
+        if part:
+            cands.append(base)
+        for c in list(cands):
+            b = c.partition(":")[0]
+            if b.endswith(("_R", "_L")):
+                cands.append(b[:-2] + (":" + part if part and c != base else ""))
+                cands.append(b[:-2])
+        done = False
+        for c in cands:
+            if c in have:
+                put(c, v)
+                done = True
+                break
+        if not done:
+            sides = [f"{name}_R", f"{name}_L"] if not part else [f"{base}_R:{part}", f"{base}_L:{part}"]
+            hit = [s for s in sides if s in have]
+            if not hit and part:
+                hit = [s for s in (f"{base}_R", f"{base}_L") if s in have]
+            for s in hit:
+                put(s, v)
+            if not hit:
+                log.info("control %r is not in this model; ignored", name)
+    return out
+
+
+def preset_aus(name: str) -> dict[str, float]:
+    """The AU intensities of a preset expression.
+
+    Parameters
+    ----------
+    name : {'neutral', 'happiness', 'sadness', 'surprise', 'anger', 'disgust', 'fear'}
+
+    Returns
+    -------
+    dict of str to float
+    """
+    presets = facs_table()["presets"]
+    key = str(name).strip().lower()
+    if key not in presets:
+        raise InputError(f"unknown expression {name!r} (known: {', '.join(presets)})")
+    return {k: float(v) for k, v in presets[key].items()}
+
+
+def preset(name: str) -> dict[str, float]:
+    """Muscle activations of a preset expression (Ekman's prototypical AU combinations).
+
+    Parameters
+    ----------
+    name : {'neutral', 'happiness', 'sadness', 'surprise', 'anger', 'disgust', 'fear'}
+
+    Returns
+    -------
+    dict of str to float
+        Control name to activation.
+
+    Examples
+    --------
+    >>> preset("neutral")
+    {}
+    """
+    return activations_from_aus(preset_aus(name))
+
+
+# --------------------------------------------------------------------------- the solver
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    t = np.clip(x, 0.0, 1.0)
+    return t * t * (3 - 2 * t)
+
+
+def _partner(name: str) -> str | None:
+    if name.endswith("_R"):
+        return name[:-2] + "_L"
+    if name.endswith("_L"):
+        return name[:-2] + "_R"
+    return None
+
+
+def _rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotation matrices about unit ``axis`` by ``angle`` (N,) rad → (N, 3, 3)."""
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    s = np.sin(angle)[:, None, None]
+    c = np.cos(angle)[:, None, None]
+    return np.eye(3) + s * k + (1 - c) * (k @ k)
+
+
+class Animator:
+    """Factorised quasi-static solver for muscle-driven expressions on one head.
+
+    Built once per head (it computes the muscle fields, the tissue anchors on the
+    skull and factorises the rest stiffness), then :meth:`pose` and :meth:`sequence`
+    are cheap.
+
+    Parameters
+    ----------
+    skin_vertices : (V, 3) float64, mm
+        Rest (neutral) skin.
+    faces : (F, 3) int64
+    muscles : MuscleSet
+        Muscles adapted to this skin (insertions as skin anchors on ``faces``).
+    skull_vertices : (S, 3) float64, mm
+    skull_faces : (G, 3) int64
+    params : AnimParams
+    landmarks : dict of str to int, optional
+        Skin vertex index of landmarks (cheilion_R/L, gonion_R/L, zygion_R/L,
+        gnathion, nasion) used to place the jaw hinge and the mandible's skin.
+        Default: the prototype's indices when the skin has the prototype's vertex
+        count; without them the ``jaw`` control is not available.
+
+    Attributes
+    ----------
+    controls : list of str
+        Names accepted by :meth:`pose` (muscles, muscle parts, ``jaw``); an array
+        activation follows this order.
+
+    Examples
+    --------
+    >>> anim = Animator(skin_v, faces, muscles, skull_v, skull_f)  # doctest: +SKIP
+    >>> smile = anim.pose({"zygomaticus_major_R": 0.8, "zygomaticus_major_L": 0.8})  # doctest: +SKIP
+    """
+
+    def __init__(self, skin_vertices: np.ndarray, faces: np.ndarray, muscles: MuscleSet,
+                 skull_vertices: np.ndarray, skull_faces: np.ndarray, *,
+                 params: AnimParams = AnimParams(), landmarks: Mapping[str, int] | None = None) -> None:
+        t0 = time.perf_counter()
+        x0 = np.asarray(skin_vertices, dtype=np.float64)
+        f = np.asarray(faces, dtype=np.int64)
+        if x0.ndim != 2 or x0.shape[1] != 3 or len(x0) < 3:
+            raise InputError(f"skin_vertices should have shape (V, 3), shape is {x0.shape}")
+        if f.ndim != 2 or f.shape[1] != 3 or (len(f) and (f.min() < 0 or f.max() >= len(x0))):
+            raise InputError("faces should be (F, 3) indices into skin_vertices")
+        if not np.isfinite(x0).all():
+            raise InputError("skin_vertices contain NaN or infinite values")
+        sv = np.asarray(skull_vertices, dtype=np.float64)
+        sf = np.asarray(skull_faces, dtype=np.int64)
+        if sv.ndim != 2 or sv.shape[1] != 3 or len(sv) < 3 or sf.ndim != 2 or sf.shape[1] != 3:
+            raise InputError("skull_vertices/skull_faces should be (S, 3) points and (G, 3) triangles")
+        if not isinstance(muscles, MuscleSet):
+            raise InputError(f"muscles should be a MuscleSet, got {type(muscles).__name__}")
+        self.params = params
+        self.rest = x0
+        self.faces = f
+        self.muscles = muscles
+        self.skull_vertices = sv
+        self.skull_faces = sf
+        n = len(x0)
+        self.n_vertices = n
+        self.areas = np.maximum(lumped_areas(x0, f), 1e-9)
+        self.edges = edges(f)
+        d = x0[self.edges[:, 1]] - x0[self.edges[:, 0]]
+        self.rest_lengths = np.linalg.norm(d, axis=1)
+        if (self.rest_lengths < 1e-9).any():
+            raise InputError("the skin has zero-length edges")
+
+        # tissue springs: anchor = closest skull point below each skin vertex
+        from .mesh import MeshClosestPoint
+
+        q, dist, _, _ = MeshClosestPoint(sv, sf).query(x0)
+        self.anchors = q
+        nrm = vertex_normals(x0, f)
+        dirn = x0 - q
+        ln = np.linalg.norm(dirn, axis=1, keepdims=True)
+        self.anchor_dir = np.where(ln > 1e-6, dirn / np.maximum(ln, 1e-12), nrm)
+        self.depth = dist
+        dc = np.clip(dist, params.depth_min_mm, params.depth_max_mm)
+        self.k_normal = params.tissue_stiffness * self.areas / dc
+        self.k_shear = params.tissue_shear * self.k_normal
+
+        # bending: uniform Laplacian, scaled so the term is resolution-independent
+        adj = adjacency(f, n).astype(np.float64)
+        deg = np.asarray(adj.sum(axis=1)).ravel()
+        deg[deg == 0] = 1
+        lap = sp.identity(n, format="csr") - sp.diags(1.0 / deg) @ adj
+        mean_len = np.bincount(self.edges.ravel(), weights=np.repeat(self.rest_lengths, 2),
+                               minlength=n) / np.maximum(np.bincount(self.edges.ravel(), minlength=n), 1)
+        wb = params.bending_stiffness * self.areas / np.maximum(mean_len, 1e-6) ** 4
+        self._bend = (lap.T @ sp.diags(wb) @ lap).tocsr()
+
+        # isotropic rest stiffness (upper bound of the true tangent): preconditioner
+        e0, e1 = self.edges[:, 0], self.edges[:, 1]
+        ke = np.full(len(self.edges), params.edge_stiffness)
+        lg = sp.coo_matrix((np.r_[ke, ke, -ke, -ke], (np.r_[e0, e1, e0, e1], np.r_[e0, e1, e1, e0])),
+                           shape=(n, n)).tocsr()
+        self._pre = (params.pretension / params.edge_stiffness) * lg
+        k_iso = ((params.precond_edge + params.pretension / params.edge_stiffness) * lg + self._bend
+                 + sp.diags(self.k_normal * (1 + 2 * params.tissue_shear) / 3)).tocsc()
+        try:
+            self._solve = sla.splu(k_iso, permc_spec="COLAMD").solve
+        except RuntimeError as exc:  # singular factor
+            raise FitError(f"skin stiffness could not be factorised ({exc})", "DEGENERATE_INPUT") from None
+        self._ke = ke
+        ne = len(self.edges)
+        rows = np.r_[np.arange(ne), np.arange(ne)]
+        self._inc = sp.csr_matrix((np.r_[-np.ones(ne), np.ones(ne)], (rows, np.r_[e0, e1])), shape=(ne, n))
+        self._inc_t = self._inc.T.tocsr()
+
+        # muscle fields and controls
+        self.fields: list[MuscleField] = []
+        self.stress: list[float] = []
+        self.controls: list[str] = []
+        force_of = {"linear": params.linear_force_mN, "sheet": params.sheet_force_mN,
+                    "sphincter": params.sphincter_force_mN}
+        for m in muscles:
+            fld = muscle_field(m, x0, f)
+            total = float((fld.weight * self.areas[fld.index]).sum())
+            if total <= 0:
+                log.warning("muscle %s acts on no skin vertex", m.name)
+            stress = force_of[m.kind] / max(total, params.force_area_min_mm2)   # mN/mm²
+            self._add_control(m.name, fld, stress)
+            for part, w in self._parts(m, fld, x0).items():
+                self._add_control(f"{m.name}:{part}", MuscleField(
+                    fld.name, fld.kind, fld.index, fld.weight * w, fld.pull), stress)
+        self._jaw = self._jaw_setup(landmarks)
+        if self._jaw is not None:
+            self.controls.append(JAW)
+        self._index = {c: i for i, c in enumerate(self.controls)}
+        self.setup_seconds = time.perf_counter() - t0
+        log.debug("Animator: %d vertices, %d controls, set up in %.2f s", n, len(self.controls),
+                  self.setup_seconds)
+
+    # ---------------------------------------------------------------- construction helpers
+
+    def _add_control(self, name: str, fld: MuscleField, stress: float) -> None:
+        if name in self.controls:
+            raise InputError(f"duplicate muscle name {name!r}")
+        self.controls.append(name)
+        self.fields.append(fld)
+        self.stress.append(stress)
+
+    def _parts(self, m, fld: MuscleField, x0: np.ndarray) -> dict[str, np.ndarray]:
+        """Part weights of a muscle: medial/lateral fibres, inner/outer rings."""
+        if isinstance(m, SheetMuscle) and len(m.fibres) >= 2:
+            a = np.array([fb.attachment for fb in m.fibres])
+            partner = _partner(m.name)
+            if partner is not None and partner in self.muscles.names:
+                other = self.muscles[partner]
+                oa = (np.array([fb.attachment for fb in other.fibres]) if isinstance(other, SheetMuscle)
+                      else other.fibre.attachment[None] if hasattr(other, "fibre") else other.centre[None])
+                ref = 0.5 * (a.mean(axis=0) + oa.mean(axis=0))
+            else:
+                ref = self.rest.mean(axis=0)
+            # across-sheet coordinate of each vertex: projection on the direction from
+            # the sheet's centre away from the reference (midline), normalised to [0, 1]
+            ca = a.mean(axis=0)
+            out = ca - ref
+            t = np.array([fb.insertion.position(x0, self.faces) for fb in m.fibres]).mean(0) - ca
+            t /= max(np.linalg.norm(t), 1e-12)
+            out = out - (out @ t) * t
+            if np.linalg.norm(out) < 1e-9:
+                return {}
+            out /= np.linalg.norm(out)
+            pa = a @ out
+            pv = x0[fld.index] @ out
+            s = np.clip((pv - pa.min()) / max(pa.max() - pa.min(), 1e-9), 0.0, 1.0)
+            lat = np.sin(s * np.pi / 2) ** 2
+            return {"medial": 1.0 - lat, "lateral": lat}
+        if isinstance(m, SphincterMuscle):
+            rel = x0[fld.index] - m.centre
+            nrm = m.normal
+            au = m.axis_u - (m.axis_u @ nrm) * nrm
+            au /= np.linalg.norm(au)
+            av = np.cross(nrm, au)
+            rho = np.sqrt((rel @ au / m.semi_u_mm) ** 2 + (rel @ av / m.semi_v_mm) ** 2)
+            inner = 1.0 - _smoothstep((rho - 0.35) / 0.3)
+            return {"inner": inner, "outer": 1.0 - inner}
+        return {}
+
+    def _jaw_setup(self, landmarks: Mapping[str, int] | None) -> dict | None:
+        """Hinge axis and per-vertex jaw weight of the mandible's skin, from landmarks."""
+        if landmarks is None:
+            from .prototype import load_prototype
+
+            try:
+                proto = load_prototype()
+            except Exception:  # noqa: BLE001 - assets unavailable: no jaw
+                return None
+            if len(proto.skin.vertices) != self.n_vertices:
+                return None
+            landmarks = proto.landmarks
+        need = ("cheilion_R", "cheilion_L", "gonion_R", "gonion_L", "zygion_R", "zygion_L",
+                "gnathion", "nasion")
+        if any(k not in landmarks for k in need):
+            return None
+        p = {k: self.rest[int(landmarks[k])] for k in need}
+        lr = p["gonion_L"] - p["gonion_R"]
+        lr /= np.linalg.norm(lr)
+        up = p["nasion"] - p["gnathion"]
+        up = up - (up @ lr) * lr
+        up /= np.linalg.norm(up)
+        fwd = np.cross(lr, up)                        # +z on the prototype (x right-to-left, y up)
+        gon = 0.5 * (p["gonion_R"] + p["gonion_L"])
+        zyg = 0.5 * (p["zygion_R"] + p["zygion_L"])
+        # condyle axis: about 60 % of the way from gonion up to the zygion level, a bit
+        # behind the gonion (the temporomandibular joint sits in front of the ear)
+        hinge = gon + 0.6 * ((zyg - gon) @ up) * up - 0.15 * ((zyg - gon) @ up) * fwd
+        mouth = 0.5 * (p["cheilion_R"] + p["cheilion_L"])
+        rel = self.rest - mouth
+        h = rel @ up
+        # the mandible's skin: below the mouth line ...
+        w = _smoothstep((2.0 - h) / 8.0)
+        # ... and above the lower border of the mandible (gnathion–gonion line), fading
+        # into the neck over 20 mm
+        gn = p["gnathion"]
+        border_dir = gon - gn
+        border_dir = border_dir - (border_dir @ lr) * lr
+        border_dir /= np.linalg.norm(border_dir)
+        border_n = np.cross(lr, border_dir)
+        if border_n @ up < 0:
+            border_n = -border_n
+        below = (self.rest - gn) @ border_n
+        w = w * _smoothstep((below + 20.0) / 20.0)
+        # ... and in front of the ramus
+        back = (self.rest - gon) @ fwd
+        w = w * _smoothstep((back + 5.0) / 15.0)
+        return {"axis": lr, "hinge": hinge, "weight": w}
+
+    # ---------------------------------------------------------------- public API
+
+    def activation_vector(self, activations: Mapping[str, float] | np.ndarray | Sequence[float]
+                          ) -> np.ndarray:
+        """Activation per control, (C,) float64 in [0, 1].
+
+        Parameters
+        ----------
+        activations : mapping of str to float, or (C,) array in :attr:`controls` order
+
+        Raises
+        ------
+        InputError
+            Unknown control name, wrong length, or a value outside [0, 1].
+        """
+        c = len(self.controls)
+        if isinstance(activations, Mapping):
+            a = np.zeros(c)
+            for k, v in activations.items():
+                if k not in self._index:
+                    raise InputError(f"unknown muscle {k!r} for this model (known: {', '.join(self.controls)})")
+                a[self._index[k]] = _check_level("muscle", k, v)
+            return a
+        a = np.asarray(activations, dtype=np.float64)
+        if a.shape != (c,):
+            raise InputError(f"activations should have shape ({c},), shape is {a.shape}")
+        if not (np.isfinite(a).all() and (a >= 0).all() and (a <= 1).all()):
+            raise InputError("activations should be in [0, 1]")
+        return a
+
+    def pose(self, activations: Mapping[str, float] | np.ndarray) -> np.ndarray:
+        """Skin at equilibrium under the given activations.
+
+        Parameters
+        ----------
+        activations : mapping of str to float, or (C,) array
+            See :attr:`controls`; absent controls are 0.
+
+        Returns
+        -------
+        (V, 3) float64, mm
+        """
+        return self.solve(activations).vertices
+
+    def solve(self, activations: Mapping[str, float] | np.ndarray, *,
+              start: np.ndarray | None = None) -> PoseResult:
+        """Like :meth:`pose`, with convergence information and an optional warm start."""
+        a = self.activation_vector(activations)
+        x = self.rest.copy() if start is None else np.array(start, dtype=np.float64)
+        target = self._anchor_targets(a)
+        if not a.any():
+            return PoseResult(self.rest.copy(), 0, True, 0.0)
+        return self._equilibrium(a, target, x)
+
+    def sequence(self, activations: Mapping[str, float] | np.ndarray, frames: int, *,
+                 start: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:
+        """An animation from ``start`` (default neutral) to ``activations``.
+
+        The activations follow a smooth ramp (smoothstep in time); every frame is a
+        quasi-static equilibrium warm-started from the previous frame.
+
+        Parameters
+        ----------
+        activations : mapping or (C,) array
+            Final activations.
+        frames : int
+            Number of frames T >= 2 (the first is ``start``, the last the full pose).
+        start : mapping or (C,) array, optional
+
+        Returns
+        -------
+        (T, V, 3) float64, mm
+        """
+        if not isinstance(frames, (int, np.integer)) or frames < 2:
+            raise InputError(f"frames should be an integer >= 2, got {frames!r}")
+        a1 = self.activation_vector(activations)
+        a0 = np.zeros_like(a1) if start is None else self.activation_vector(start)
+        ramp = _smoothstep(np.linspace(0.0, 1.0, frames))
+        out = np.empty((frames, self.n_vertices, 3))
+        x = self.rest.copy() if not a0.any() else self.solve(a0).vertices
+        for i, r in enumerate(ramp):
+            a = a0 + r * (a1 - a0)
+            if not a.any():
+                x = self.rest.copy()
+            else:
+                x = self._equilibrium(a, self._anchor_targets(a), x).vertices
+            out[i] = x
+        return out
+
+    def displacement(self, activations: Mapping[str, float] | np.ndarray) -> np.ndarray:
+        """``pose(activations) - rest``, (V, 3) mm."""
+        return self.pose(activations) - self.rest
+
+    # ---------------------------------------------------------------- internals
+
+    def _anchor_targets(self, a: np.ndarray) -> np.ndarray:
+        """Skull anchor displacement per vertex (the jaw rotation), (V, 3) mm."""
+        t = np.zeros_like(self.rest)
+        if self._jaw is None or JAW not in self._index:
+            return t
+        aj = a[self._index[JAW]]
+        if aj <= 0:
+            return t
+        jw = self._jaw
+        idx = np.flatnonzero(jw["weight"] > 1e-4)
+        ang = np.deg2rad(self.params.jaw_max_deg) * aj * jw["weight"][idx]
+        # opening: the chin goes down and back, i.e. a rotation about +x (left) by +angle
+        r = _rotation(jw["axis"], ang)
+        rel = self.anchors[idx] - jw["hinge"]
+        t[idx] = np.einsum("nij,nj->ni", r, rel) - rel
+        return t
+
+    def _internal(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Spring forces at positions x (edge, tissue, bending), (V, 3) mN."""
+        d = self._inc @ x                                      # (E, 3) = x[e1] - x[e0]
+        ln = np.linalg.norm(d, axis=1)
+        fe = (self._ke * (ln - self.rest_lengths) / np.maximum(ln, 1e-12))[:, None] * d
+        out = -(self._inc_t @ fe)                              # +fe on e0, -fe on e1
+        u = x - self.rest - target
+        out -= self._tissue(u)
+        out -= (self._bend + self._pre) @ (x - self.rest)
+        return out
+
+    def _tissue(self, u: np.ndarray) -> np.ndarray:
+        """Anisotropic tissue spring force magnitude K_t u, (V, 3)."""
+        un = np.einsum("ij,ij->i", u, self.anchor_dir)
+        return (self.k_shear[:, None] * u
+                + ((self.k_normal - self.k_shear) * un)[:, None] * self.anchor_dir)
+
+    def _hessian_op(self, x: np.ndarray):
+        """Gauss–Newton stiffness at x as a function (V, 3) -> (V, 3)."""
+        d = self._inc @ x
+        ln = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
+        e = d / ln[:, None]
+        c = np.maximum(0.0, 1.0 - self.rest_lengths / ln) * self._ke
+        kp = self._ke - c
+
+        def op(v: np.ndarray) -> np.ndarray:
+            dv = self._inc @ v
+            y = c[:, None] * dv + (kp * np.einsum("ij,ij->i", dv, e))[:, None] * e
+            return self._inc_t @ y + self._tissue(v) + self._bend @ v + self._pre @ v
+
+        return op
+
+    def _pcg(self, op, b: np.ndarray, rtol: float, maxiter: int) -> tuple[np.ndarray, int]:
+        """Preconditioned conjugate gradients on (V, 3) arrays (3 coupled right-hand sides)."""
+        x = np.zeros_like(b)
+        r = b.copy()
+        z = self._solve(r)
+        pdir = z.copy()
+        rz = float(np.vdot(r, z))
+        b0 = np.sqrt(float(np.vdot(b, b)))
+        if b0 == 0:
+            return x, 0
+        for k in range(1, maxiter + 1):
+            q = op(pdir)
+            alpha = rz / float(np.vdot(pdir, q))
+            x += alpha * pdir
+            r -= alpha * q
+            if np.sqrt(float(np.vdot(r, r))) < rtol * b0:
+                return x, k
+            z = self._solve(r)
+            rz_new = float(np.vdot(r, z))
+            pdir = z + (rz_new / rz) * pdir
+            rz = rz_new
+        return x, maxiter
+
+    def _muscle_terms(self, a: np.ndarray):
+        """Concatenated (index, magnitude, pull) of the active muscle controls."""
+        am = a[: len(self.fields)]
+        sel = [i for i in np.flatnonzero(am > 0) if len(self.fields[i].index)]
+        if not sel:
+            return None
+        idx = np.concatenate([self.fields[i].index for i in sel])
+        mag = np.concatenate([am[i] * self.stress[i] * self.fields[i].weight * self.areas[self.fields[i].index]
+                              for i in sel])
+        pull = np.concatenate([self.fields[i].pull for i in sel])
+        return idx, mag, pull
+
+    def _muscle_force(self, terms, x: np.ndarray) -> np.ndarray:
+        out = np.zeros_like(x)
+        if terms is None:
+            return out
+        idx, mag, pull = terms
+        d = pull - x[idx]
+        ln = np.linalg.norm(d, axis=1)
+        w = np.where(ln > 1e-9, mag / np.maximum(ln, 1e-12), 0.0)
+        for k in range(3):
+            out[:, k] = np.bincount(idx, weights=w * d[:, k], minlength=self.n_vertices)
+        return out
+
+    def _energy(self, terms, x: np.ndarray, target: np.ndarray) -> float:
+        """Total potential energy (mN·mm) whose negative gradient is the force."""
+        d = self._inc @ x
+        ln = np.linalg.norm(d, axis=1)
+        e = 0.5 * float((self._ke * (ln - self.rest_lengths) ** 2).sum())
+        u = x - self.rest
+        ut = u - target
+        e += 0.5 * float(np.vdot(ut, self._tissue(ut)))
+        e += 0.5 * float(np.vdot(u, (self._bend + self._pre) @ u))
+        if terms is not None:
+            idx, mag, pull = terms
+            e += float((mag * np.linalg.norm(pull - x[idx], axis=1)).sum())
+        return e
+
+    def _equilibrium(self, a: np.ndarray, target: np.ndarray, x: np.ndarray) -> PoseResult:
+        p = self.params
+        terms = self._muscle_terms(a)
+        upd = np.inf
+        it = 0
+        e_cur = self._energy(terms, x, target)
+        for it in range(1, p.max_iterations + 1):
+            r = self._muscle_force(terms, x) + self._internal(x, target)
+            step, _ = self._pcg(self._hessian_op(x), r, p.cg_rtol, p.cg_max_iterations)
+            if not np.isfinite(step).all():
+                raise FitError("expression solve diverged", "NON_CONVERGENCE")
+            # backtracking on the energy (the skin may buckle under compression)
+            t = 1.0
+            for _ in range(6):
+                e_new = self._energy(terms, x + t * step, target)
+                if e_new <= e_cur + 1e-4 * t * float(np.vdot(-r, step)):
+                    break
+                t *= 0.5
+            e_cur = e_new
+            xn = self._clear_skull(x + t * step, target)
+            # measured after the contact projection: vertices held at the skull stay put
+            upd = float(np.sqrt(((xn - x) ** 2).sum(axis=1)).max())
+            x = xn
+            if upd < p.tol_mm:
+                break
+        conv = upd < p.tol_mm
+        if not conv:
+            log.info("expression solve stopped after %d iterations (update %.3g mm)", it, upd)
+        return PoseResult(x, it, conv, upd)
+
+    def _clear_skull(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Push vertices that came too close to (or into) their skull anchor back out."""
+        anc = self.anchors + target
+        h = np.einsum("ij,ij->i", x - anc, self.anchor_dir)
+        lim = np.minimum(self.depth, self.params.clearance_mm)
+        bad = h < lim
+        if bad.any():
+            x = x.copy()
+            x[bad] += (lim[bad] - h[bad])[:, None] * self.anchor_dir[bad]
+        return x
+
+
+def mirror_partners(vertices: np.ndarray) -> np.ndarray:
+    """Index of each vertex's mirror partner under ``x → -x`` (nearest neighbour).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+        A skin symmetric about the plane x = 0 (the prototype).
+
+    Returns
+    -------
+    (V,) int64
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    m = v * np.array([-1.0, 1.0, 1.0])
+    _, idx = cKDTree(v).query(m, workers=-1)
+    return idx.astype(np.int64)
+
+
+__all__ = ["JAW", "PRESETS", "AnimParams", "Animator", "PoseResult", "activations_from_aus",
+           "au_names", "facs_table", "mirror_partners", "preset", "preset_aus", "resolve_controls"]

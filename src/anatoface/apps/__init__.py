@@ -1,0 +1,12 @@
+"""Applications of the consistent parameterisation.
+
+Every reconstructed head shares the prototype's topology, so vertex ``i`` means the same
+anatomical point on every face. That makes these one-liners on arrays:
+
+- :mod:`~anatoface.apps.stats`: generalised Procrustes analysis and a PCA shape model,
+  asymmetry maps;
+- :mod:`~anatoface.apps.morph`: morphing between faces (skin, skull and muscle layers);
+- :mod:`~anatoface.apps.texture`: texture transfer from a scan into the prototype's UV atlas;
+- :mod:`~anatoface.apps.database`: face-recognition databases with inter-subject (identity)
+  and intra-subject (expression, pose) variation.
+"""

@@ -1,0 +1,112 @@
+"""Morphing between faces in correspondence (all layers)."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from ..errors import InputError
+from .stats import similarity_to
+
+
+def morph(a: np.ndarray, b: np.ndarray, t: float | np.ndarray, *, align: bool = True) -> np.ndarray:
+    """Blend two corresponding shapes.
+
+    Parameters
+    ----------
+    a, b : (V, 3) float64, mm
+        Same vertex order (e.g. two reconstructions).
+    t : float or (T,) array
+        0 gives ``a``, 1 gives ``b``; values outside [0, 1] extrapolate (caricature).
+    align : bool
+        Rigidly align ``b`` onto ``a`` first so the morph does not swing the head.
+
+    Returns
+    -------
+    (V, 3) or (T, V, 3) float64
+
+    Examples
+    --------
+    >>> a = np.zeros((4, 3)); b = np.ones((4, 3))
+    >>> morph(a, b, 0.25, align=False)[0].tolist()
+    [0.25, 0.25, 0.25]
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 2 or a.shape[1] != 3:
+        raise InputError(f"`a` and `b` must be (V, 3) arrays of one shape, got {a.shape} and {b.shape}")
+    if align:
+        _, r, tr = similarity_to(b, a, scale=False)
+        b = b @ r.T + tr
+    tt = np.asarray(t, dtype=np.float64)
+    if tt.ndim == 0:
+        return (1 - tt) * a + tt * b
+    return (1 - tt)[:, None, None] * a[None] + tt[:, None, None] * b[None]
+
+
+def _lerp_tree(x, y, t):
+    if isinstance(x, dict):
+        return {k: _lerp_tree(x[k], y[k], t) if k in y else copy.deepcopy(x[k]) for k in x}
+    if isinstance(x, list) and x and isinstance(x[0], (int, float)) and not isinstance(x[0], bool):
+        xa = np.asarray(x, float)
+        ya = np.asarray(y, float)
+        return ((1 - t) * xa + t * ya).tolist()
+    if isinstance(x, list):
+        return [_lerp_tree(a, b, t) for a, b in zip(x, y)]
+    if isinstance(x, float) and isinstance(y, (int, float)):
+        return (1 - t) * x + t * y
+    return copy.deepcopy(x)
+
+
+def morph_bundles(a, b, t: float):
+    """Morph two model bundles: skin, skull and muscle layer.
+
+    Muscle geometry (attachments, ellipse centres and half-axes, fall-offs) is
+    interpolated; skin anchors (triangle indices) are shared by construction. The
+    skull is interpolated when both bundles hold it with the same vertex count.
+
+    Parameters
+    ----------
+    a, b : anatoface.model.ModelBundle
+    t : float
+
+    Returns
+    -------
+    ModelBundle
+    """
+    if a.skin_vertices.shape != b.skin_vertices.shape:
+        raise InputError("bundles have different skin topologies; both must come from the same prototype")
+    _, r, tr = similarity_to(b.skin_vertices, a.skin_vertices, scale=False)
+    skin = (1 - t) * a.skin_vertices + t * (b.skin_vertices @ r.T + tr)
+    skull = None
+    if a.skull_vertices is not None and b.skull_vertices is not None and a.skull_vertices.shape == b.skull_vertices.shape:
+        skull = (1 - t) * a.skull_vertices + t * (b.skull_vertices @ r.T + tr)
+    muscles = None
+    if a.muscles and b.muscles:
+        mb = _transform_muscles(b.muscles, r, tr)
+        muscles = _lerp_tree(a.muscles, mb, t)
+    return a.replace(skin_vertices=skin, skull_vertices=skull, muscles=muscles,
+                     status=np.minimum(a.status, b.status),
+                     meta={**a.meta, "morph": {"t": float(t), "a": a.meta.get("scan_path"),
+                                                "b": b.meta.get("scan_path")}})
+
+
+_POINT_KEYS = {"attachment", "centre", "polyline", "insertion_xyz"}
+_VECTOR_KEYS = {"tissue_depth", "axis_u", "axis_v"}
+
+
+def _transform_muscles(d, r, t):
+    if isinstance(d, dict):
+        out = {}
+        for k, v in d.items():
+            if k in _POINT_KEYS:
+                out[k] = (np.asarray(v, float) @ r.T + t).tolist()
+            elif k in _VECTOR_KEYS:
+                out[k] = (np.asarray(v, float) @ r.T).tolist()
+            else:
+                out[k] = _transform_muscles(v, r, t)
+        return out
+    if isinstance(d, list):
+        return [_transform_muscles(v, r, t) for v in d]
+    return d

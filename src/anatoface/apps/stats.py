@@ -1,0 +1,239 @@
+"""Statistical shape analysis of faces in dense correspondence.
+
+References
+----------
+Gower, J. C. (1975). Generalized Procrustes analysis. Psychometrika 40, 33–51.
+https://doi.org/10.1007/BF02291478
+Cootes, T. F. et al. (1995). Active shape models. CVIU 61(1), 38–59.
+https://doi.org/10.1006/cviu.1995.1004
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import InputError
+
+
+def _check_shapes(shapes) -> np.ndarray:
+    s = np.asarray(shapes, dtype=np.float64)
+    if s.ndim != 3 or s.shape[2] != 3:
+        raise InputError(f"`shapes` should have shape (N, V, 3), shape is {s.shape}")
+    if s.shape[0] < 2:
+        raise InputError("`shapes` needs at least two faces")
+    if not np.isfinite(s).all():
+        raise InputError("`shapes` contains NaN or infinite values")
+    return s
+
+
+def similarity_to(source: np.ndarray, target: np.ndarray, *, scale: bool = True,
+                  weights: np.ndarray | None = None) -> tuple[float, np.ndarray, np.ndarray]:
+    """Least-squares similarity (Umeyama 1991) mapping ``source`` onto ``target``.
+
+    Parameters
+    ----------
+    source, target : (V, 3) float64
+    scale : bool
+        Estimate a uniform scale (else 1).
+    weights : (V,) float64, optional
+
+    Returns
+    -------
+    s : float
+    R : (3, 3) float64
+        Proper rotation.
+    t : (3,) float64
+        ``target ≈ s * source @ R.T + t``.
+
+    References
+    ----------
+    Umeyama, S. (1991). Least-squares estimation of transformation parameters between two
+    point patterns. IEEE TPAMI 13(4), 376–380. https://doi.org/10.1109/34.88573
+    """
+    w = np.ones(len(source)) if weights is None else np.asarray(weights, float)
+    w = w / w.sum()
+    mu_s = w @ source
+    mu_t = w @ target
+    a = source - mu_s
+    b = target - mu_t
+    cov = (b * w[:, None]).T @ a
+    u, d, vt = np.linalg.svd(cov)
+    sgn = np.ones(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        sgn[2] = -1
+    r = (u * sgn) @ vt
+    var = (w * (a**2).sum(1)).sum()
+    s = float((d * sgn).sum() / var) if scale else 1.0
+    t = mu_t - s * r @ mu_s
+    return s, r, t
+
+
+def procrustes_align(shapes, *, scale: bool = True, iterations: int = 20, tol: float = 1e-8
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Generalised Procrustes analysis of corresponding shapes.
+
+    Parameters
+    ----------
+    shapes : (N, V, 3) float64, mm
+    scale : bool
+        Remove size as well as position and orientation.
+    iterations : int
+    tol : float
+        Stop when the mean changes by less than this (RMS, mm).
+
+    Returns
+    -------
+    aligned : (N, V, 3) float64
+    mean : (V, 3) float64
+        The consensus, scaled to the mean centroid size of the input.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> base = rng.normal(size=(10, 3))
+    >>> c, s = np.cos(0.3), np.sin(0.3)
+    >>> rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    >>> aligned, mean = procrustes_align(np.stack([base, 2 * base @ rot.T + 5]))
+    >>> bool(np.allclose(aligned[0], aligned[1]))
+    True
+    """
+    s = _check_shapes(shapes)
+    size = np.sqrt(((s - s.mean(1, keepdims=True)) ** 2).sum((1, 2))).mean()
+    mean = s[0] - s[0].mean(0)
+    aligned = s.copy()
+    for _ in range(iterations):
+        for i in range(len(s)):
+            sc, r, t = similarity_to(s[i], mean, scale=scale)
+            aligned[i] = sc * s[i] @ r.T + t
+        new = aligned.mean(0)
+        new -= new.mean(0)
+        if scale:
+            new *= size / np.sqrt((new**2).sum())
+        change = np.sqrt(((new - mean) ** 2).sum(1).mean())
+        mean = new
+        if change < tol:
+            break
+    return aligned, mean
+
+
+@dataclass(frozen=True, eq=False)
+class ShapeModel:
+    """A linear (PCA) shape model of faces in correspondence.
+
+    Attributes
+    ----------
+    mean : (V, 3) float64, mm
+    modes : (K, V, 3) float64
+        Orthonormal principal directions (as stacked vectors).
+    stdev : (K,) float64, mm
+        Standard deviation of the training shapes along each mode.
+    explained : (K,) float64
+        Fraction of total variance per mode.
+    faces : (F, 3) int64 or None
+    scale : bool
+        Whether size was removed before the analysis.
+    """
+
+    mean: np.ndarray
+    modes: np.ndarray
+    stdev: np.ndarray
+    explained: np.ndarray
+    faces: np.ndarray | None = None
+    scale: bool = True
+
+    def project(self, vertices: np.ndarray, *, align: bool = True) -> np.ndarray:
+        """Mode coefficients (in standard deviations) of a shape, (K,)."""
+        v = np.asarray(vertices, dtype=np.float64)
+        if v.shape != self.mean.shape:
+            raise InputError(f"`vertices` should have shape {self.mean.shape}, shape is {v.shape}")
+        if align:
+            sc, r, t = similarity_to(v, self.mean, scale=self.scale)
+            v = sc * v @ r.T + t
+        d = (v - self.mean).ravel()
+        return (self.modes.reshape(len(self.modes), -1) @ d) / np.maximum(self.stdev, 1e-12)
+
+    def reconstruct(self, coefficients: np.ndarray) -> np.ndarray:
+        """Shape from coefficients in standard deviations, (V, 3) mm."""
+        c = np.asarray(coefficients, dtype=np.float64)
+        k = len(c)
+        if k > len(self.modes):
+            raise InputError(f"model has {len(self.modes)} modes, got {k} coefficients")
+        return self.mean + np.tensordot(c * self.stdev[:k], self.modes[:k], axes=1)
+
+    def sample(self, n: int, *, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Random plausible faces, (n, V, 3) mm, coefficients ~ N(0, 1)."""
+        rng = np.random.default_rng() if rng is None else rng
+        return np.stack([self.reconstruct(rng.standard_normal(len(self.modes))) for _ in range(n)])
+
+
+def fit_shape_model(shapes, *, faces: np.ndarray | None = None, variance: float = 0.98,
+                    n_modes: int | None = None, scale: bool = True) -> ShapeModel:
+    """Procrustes-align faces in correspondence and fit a PCA shape model.
+
+    Parameters
+    ----------
+    shapes : (N, V, 3) float64, mm
+        Reconstructed skins (prototype vertex order).
+    faces : (F, 3) int64, optional
+    variance : float
+        Keep the fewest modes explaining this fraction of variance (ignored with ``n_modes``).
+    n_modes : int, optional
+    scale : bool
+        Remove size before the analysis.
+
+    Returns
+    -------
+    ShapeModel
+    """
+    aligned, mean = procrustes_align(shapes, scale=scale)
+    x = (aligned - mean).reshape(len(aligned), -1)
+    _, sv, vt = np.linalg.svd(x, full_matrices=False)
+    var = sv**2 / max(len(aligned) - 1, 1)
+    total = var.sum()
+    expl = var / total if total > 0 else np.zeros_like(var)
+    if n_modes is None:
+        n_modes = int(np.searchsorted(np.cumsum(expl), variance) + 1)
+    n_modes = max(1, min(n_modes, len(sv)))
+    return ShapeModel(mean, vt[:n_modes].reshape(n_modes, -1, 3), np.sqrt(var[:n_modes]),
+                      expl[:n_modes], faces, scale)
+
+
+def mirror_correspondence(vertices: np.ndarray, *, axis: int = 0) -> np.ndarray:
+    """Index of each vertex's mirror partner across the plane ``x = 0`` (nearest neighbour).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+        A symmetric template (the prototype skin).
+
+    Returns
+    -------
+    (V,) int64
+    """
+    m = np.array(vertices, dtype=np.float64)
+    m[:, axis] *= -1
+    return cKDTree(vertices).query(m, workers=-1)[1].astype(np.int64)
+
+
+def asymmetry(vertices: np.ndarray, mirror: np.ndarray, *, axis: int = 0) -> np.ndarray:
+    """Per-vertex asymmetry (mm): distance between a vertex and its mirrored partner,
+    after aligning the mirrored face onto the original (so pose does not count).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    mirror : (V,) int64
+        From :func:`mirror_correspondence` on the prototype.
+
+    Returns
+    -------
+    (V,) float64
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    m = v[mirror].copy()
+    m[:, axis] *= -1
+    s, r, t = similarity_to(m, v, scale=False)
+    return np.linalg.norm(v - (m @ r.T + t), axis=1)

@@ -1,0 +1,217 @@
+"""Batch reconstruction of many scans on a distributed engine (Dask).
+
+Each scan becomes one task: read scan and landmarks, reconstruct, write its output
+folder (atomically). Failures are recorded per scan with the error's code
+(``INVALID_INPUT``, ``NON_CONVERGENCE``, ...) and the batch carries on. With no
+scheduler address the work runs on a local Dask cluster of single-threaded worker
+processes; pass ``scheduler="tcp://host:8786"`` to use an existing cluster spanning
+several machines (every worker needs anatoface installed and the scans readable at
+the same paths); ``scheduler="processes"`` uses the standard library instead of Dask.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import AnatofaceError, InputError
+
+log = logging.getLogger(__name__)
+
+LANDMARK_SUFFIXES = (".ljson", ".json", ".csv", ".pp")
+SCAN_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".xyz", ".pts", ".csv")
+
+
+@dataclass(frozen=True)
+class BatchJob:
+    """One scan to reconstruct.
+
+    Attributes
+    ----------
+    scan : str
+        Scan file path.
+    landmarks : str or None
+        Landmark file path.
+    output : str
+        Output folder for this scan.
+    units : str or None
+        Scan units ({'mm', 'cm', 'm'}) or None for millimetres with a unit check.
+    """
+
+    scan: str
+    landmarks: str | None
+    output: str
+    units: str | None = None
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Outcome of one :class:`BatchJob`.
+
+    Attributes
+    ----------
+    scan : str
+    ok : bool
+    code : str or None
+        Error code when it failed (``AnatofaceError.code``, or ``INTERNAL`` for a bug).
+    message : str or None
+    seconds : float
+    report : dict
+        The reconstruction report (distances, coverage) when it succeeded.
+    """
+
+    scan: str
+    ok: bool
+    code: str | None
+    message: str | None
+    seconds: float
+    report: dict = field(default_factory=dict)
+
+
+def find_landmarks(scan: Path) -> Path | None:
+    """The landmark file beside a scan with the same stem (``.ljson``, ``.json``, ``.csv``, ``.pp``)."""
+    for suf in LANDMARK_SUFFIXES:
+        for cand in (scan.with_suffix(suf), scan.with_name(scan.stem + "_landmarks" + suf),
+                     scan.with_name(scan.stem + "Landmarks" + suf)):
+            if cand.is_file() and cand != scan:
+                return cand
+    return None
+
+
+def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None = None) -> list[BatchJob]:
+    """One job per scan file (folders are searched for scan files), outputs under ``output/<stem>``.
+
+    Raises
+    ------
+    InputError
+        No scans found, or two scans with the same stem.
+    """
+    files: list[Path] = []
+    for s in scans:
+        p = Path(s)
+        if p.is_dir():
+            files += sorted(q for q in p.iterdir() if q.suffix.lower() in SCAN_SUFFIXES
+                            and q.suffix.lower() != ".csv")
+        elif p.is_file():
+            files.append(p)
+        else:
+            raise InputError(f"no such scan file or folder: {p}")
+    if not files:
+        raise InputError("no scan files found")
+    stems = [f.stem for f in files]
+    dup = {s for s in stems if stems.count(s) > 1}
+    if dup:
+        raise InputError(f"several scans share the name(s) {sorted(dup)}; outputs would collide")
+    out = Path(output)
+    return [BatchJob(str(f.resolve()), None if (lm := find_landmarks(f)) is None else str(lm.resolve()),
+                     str((out / f.stem).resolve()), units) for f in files]
+
+
+def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
+    """Reconstruct one scan into its output folder; never raises for a bad scan."""
+    t0 = time.perf_counter()
+    try:
+        from .outputs import reconstruct_file
+
+        rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config)
+        return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report)
+    except AnatofaceError as exc:
+        return BatchResult(job.scan, False, exc.code, str(exc), time.perf_counter() - t0)
+    except Exception as exc:  # a bug, recorded with its traceback so the batch goes on
+        log.error("internal error on %s:\n%s", job.scan, traceback.format_exc())
+        return BatchResult(job.scan, False, "INTERNAL", f"{type(exc).__name__}: {exc}",
+                           time.perf_counter() - t0)
+
+
+def run_batch(jobs: Sequence[BatchJob], *, scheduler: str | None = None, workers: int = 2,
+              config: dict | None = None, on_result: Callable[[BatchResult], None] | None = None
+              ) -> list[BatchResult]:
+    """Run jobs in parallel and return their results in job order.
+
+    Parameters
+    ----------
+    jobs : sequence of BatchJob
+    scheduler : str, optional
+        ``None``: a local Dask cluster with ``workers`` single-threaded processes;
+        a Dask scheduler address (``tcp://...``) for an existing cluster;
+        ``"processes"``: :class:`concurrent.futures.ProcessPoolExecutor` (no Dask);
+        ``"serial"``: in this process (debugging).
+    workers : int
+        Local worker processes.
+    config : dict, optional
+        Fit parameters (``FitParams`` fields) for every job.
+    on_result : callable, optional
+        Called as each job finishes (progress reporting).
+
+    Returns
+    -------
+    list of BatchResult
+    """
+    if workers < 1:
+        raise InputError("`workers` must be at least 1")
+    results: dict[int, BatchResult] = {}
+
+    def done(i: int, r: BatchResult) -> None:
+        results[i] = r
+        if on_result is not None:
+            on_result(r)
+
+    if scheduler == "serial":
+        for i, j in enumerate(jobs):
+            done(i, run_job(j, config))
+    elif scheduler == "processes":
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            futs = {ex.submit(run_job, j, config): i for i, j in enumerate(jobs)}
+            for f in as_completed(futs):
+                done(futs[f], f.result())
+    else:
+        try:
+            from dask.distributed import Client, LocalCluster, as_completed
+        except ImportError as exc:
+            raise InputError("Dask is not installed: pip install 'anatoface[batch]', or use "
+                             "--scheduler processes") from exc
+        cluster = None
+        if scheduler is None:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            client = Client(cluster)
+        else:
+            client = Client(scheduler)
+        try:
+            futs = client.map(run_job, list(jobs), config=config, pure=False)
+            index = {f.key: i for i, f in enumerate(futs)}
+            for f in as_completed(futs):
+                done(index[f.key], f.result())
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    return [results[i] for i in range(len(jobs))]
+
+
+def summary(results: Sequence[BatchResult]) -> dict[str, Any]:
+    """Counts, failures by code and per-scan rows (written as ``batch.json``)."""
+    codes: dict[str, int] = {}
+    for r in results:
+        if not r.ok:
+            codes[r.code or "?"] = codes.get(r.code or "?", 0) + 1
+    return {"scans": len(results), "ok": sum(r.ok for r in results), "failed_by_code": codes,
+            "results": [r.__dict__ for r in results]}
+
+
+def write_summary(results: Sequence[BatchResult], path: str | Path) -> Path:
+    """Write :func:`summary` as JSON (atomically)."""
+    from .fsutil import atomic_path
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(summary(results), indent=2, default=float))
+    return path

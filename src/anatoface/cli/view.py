@@ -1,0 +1,50 @@
+"""``anatoface view MODEL_DIR``: write (and optionally open) the self-contained HTML viewer page."""
+
+from __future__ import annotations
+
+import webbrowser
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from . import app, console, user_errors
+
+
+@app.command("view")
+@user_errors
+def view(
+    model_dir: Annotated[Path, typer.Argument(help="Folder written by `anatoface reconstruct` (with model.npz), "
+                                                   "or the model .npz file.")],
+    output: Annotated[Path | None, typer.Option("--output", "-o",
+                                                help="HTML file to write [default: MODEL_DIR/view.html].")] = None,
+    scan: Annotated[Path | None, typer.Option("--scan", help="Scan to overlay [default: the scan path stored "
+                                                             "in the model].")] = None,
+    open_browser: Annotated[bool, typer.Option("--open", help="Open the page in the default web browser.")] = False,
+    screenshot: Annotated[Path | None, typer.Option("--screenshot", help="Also save a PNG of the page rendered by "
+                                                    "headless chromium (needs playwright and chromium).")] = None,
+) -> None:
+    """Write a self-contained HTML page (works offline) to inspect a reconstruction.
+
+    Shows the textured scan and the fitted skin overlaid, distance colours in mm,
+    landmarks with residuals, interpolated regions, skull and muscle layers, the
+    fit report and expression sliders when the model has morph targets.
+    """
+    from ..errors import InputError
+    from ..viewer import load_scan, write_page
+
+    if not model_dir.exists():
+        raise InputError(f"model folder not found: {model_dir}")
+    scan_mesh = load_scan(scan) if scan is not None else None
+    out = write_page(model_dir, output, scan=scan_mesh)
+    size = out.stat().st_size / 1e6
+    console.print(f"wrote {out} ({size:.1f} MB)", highlight=False)
+    if screenshot is not None:
+        from ..viewer.browser import screenshot_page
+
+        errors = screenshot_page(out, screenshot)
+        console.print(f"wrote {screenshot}", highlight=False)
+        for e in errors:
+            console.print(f"[yellow]page console error:[/] {e}", highlight=False)
+    if open_browser:
+        webbrowser.open(out.resolve().as_uri())

@@ -1,0 +1,506 @@
+"""Read, check and write 3D landmarks.
+
+Formats
+-------
+* JSON ``{"name": [x, y, z]}``, or ``{"name": {"xyz": [x, y, z], ...}}`` as written by
+  ``anatoface prototype export`` (optionally wrapped as ``{"landmarks": {...}}``).
+* CSV ``name,x,y,z`` rows, with an optional header line. Headerless ``x,y,z`` rows
+  without names (MeshMonk's ``TemplateLandmarks.csv``) are named ``point_00``,
+  ``point_01``, ... in file order, or by the ``names`` argument; ``point_NN`` names
+  are not prototype landmarks, so :func:`validate_landmarks` rejects them until
+  they are renamed.
+* MeshLab picked points ``.pp`` (XML ``<point x= y= z= name= active=/>``; points with
+  ``active="0"`` are skipped).
+* menpo ``.ljson`` (points under ``landmarks.points``, or under
+  ``groups.<group>.landmarks.points`` in older files; ``null`` points become NaN).
+  68 points are the iBUG-300W mark-up and are named ``ibug_00`` .. ``ibug_67`` in
+  the standard iBUG order: when the file's labels group the points differently
+  (older menpo files list chin, leye, reye, leyebrow, nose, reyebrow, mouth), the
+  label masks are used to put them into iBUG order. Other counts are ``point_NN``.
+
+:func:`load_landmarks_for_fit` reads any of these and returns prototype-named
+landmarks (converting iBUG-68 with :func:`ibug68_to_prototype`), validated.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from ..errors import InputError
+from ._atomic import atomic_write_text
+from ._warn import ScanWarning, UnitsWarning, warn
+from .scans import Units, check_units
+
+log = logging.getLogger(__name__)
+
+LANDMARK_SUFFIXES = (".json", ".csv", ".pp", ".ljson")
+
+#: iBUG-68 index of each prototype landmark whose definition agrees (0-based;
+#: iBUG 36-41 is the subject's right eye, the jaw 0..16 runs from the subject's right to left)
+IBUG68_TO_PROTOTYPE: dict[str, int] = {
+    "exocanthion_R": 36, "exocanthion_L": 45,
+    "endocanthion_R": 39, "endocanthion_L": 42,
+    "pronasale": 30, "subnasale": 33,
+    "cheilion_R": 48, "cheilion_L": 54,
+    "labiale_superius": 51, "labiale_inferius": 57,
+    "nasion": 27, "gnathion": 8,
+}
+
+IBUG68_NAMES: tuple[str, ...] = tuple(f"ibug_{i:02d}" for i in range(68))
+
+
+def _point_names(n: int) -> list[str]:
+    width = max(2, len(str(n - 1)))
+    return [f"point_{i:0{width}d}" for i in range(n)]
+
+
+def _xyz(value, where: str) -> np.ndarray:
+    """A (3,) float64 from a list/tuple of three numbers (None -> NaN)."""
+    if isinstance(value, Mapping):
+        if "xyz" in value:
+            value = value["xyz"]
+        elif all(k in value for k in ("x", "y", "z")):
+            value = [value["x"], value["y"], value["z"]]
+        else:
+            raise InputError(f"{where}: expected [x, y, z] or {{'xyz': [x, y, z]}}")
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise InputError(f"{where}: expected three coordinates, got {value!r:.60}")
+    out = []
+    for c in value:
+        if c is None:
+            out.append(math.nan)
+        elif isinstance(c, bool) or not isinstance(c, (int, float, str)):
+            raise InputError(f"{where}: coordinate {c!r:.30} is not a number")
+        else:
+            try:
+                out.append(float(c))
+            except ValueError:
+                raise InputError(f"{where}: coordinate {c!r:.30} is not a number") from None
+    return np.asarray(out, dtype=np.float64)
+
+
+#: iBUG-68 groups: first standard index, size, and the label names menpo files use for them
+#: (menpo's "left" is the image's left, i.e. the subject's right)
+_IBUG_GROUPS: tuple[tuple[int, int, tuple[str, ...]], ...] = (
+    (0, 17, ("jaw", "chin")),
+    (17, 5, ("left_eyebrow", "leyebrow")),
+    (22, 5, ("right_eyebrow", "reyebrow")),
+    (27, 9, ("nose",)),
+    (36, 6, ("left_eye", "leye")),
+    (42, 6, ("right_eye", "reye")),
+    (48, 20, ("mouth",)),
+)
+
+
+def _ibug_order(labels, path: Path) -> np.ndarray | None:
+    """Index into the file's 68 points for each standard iBUG index, from the ljson labels.
+
+    Older menpo files (e.g. menpo3d's ``james.ljson``) store the 68 points grouped as
+    chin, leye, reye, leyebrow, nose, reyebrow, mouth, not in iBUG order; the label
+    masks say which file points form which group. ``None`` when the labels are
+    absent or not the iBUG groups (the file order is then taken as iBUG order).
+    """
+    if not isinstance(labels, list) or not labels:
+        return None
+    masks: dict[str, list] = {}
+    for lab in labels:
+        if isinstance(lab, Mapping) and isinstance(lab.get("label"), str) and isinstance(lab.get("mask"), list):
+            masks[lab["label"].lower()] = lab["mask"]
+    order = np.full(68, -1, dtype=np.int64)
+    for first, size, aliases in _IBUG_GROUPS:
+        mask = next((masks[a] for a in aliases if a in masks), None)
+        if mask is None or len(mask) != size or not all(isinstance(i, int) and 0 <= i < 68 for i in mask):
+            log.info("%s: ljson labels are not the iBUG-68 groups; taking the file order as iBUG order", path)
+            return None
+        order[first:first + size] = mask
+    if len(set(order.tolist())) != 68:
+        return None
+    return order
+
+
+def _ljson_points(doc: Mapping, path: Path) -> np.ndarray:
+    pts = labels = None
+    lm = doc.get("landmarks")
+    if isinstance(lm, Mapping) and "points" in lm:
+        pts, labels = lm["points"], doc.get("labels")
+    elif isinstance(doc.get("groups"), Mapping):
+        for g in doc["groups"].values():
+            if isinstance(g, Mapping) and isinstance(g.get("landmarks"), Mapping) \
+                    and "points" in g["landmarks"]:
+                pts, labels = g["landmarks"]["points"], g.get("labels")
+                break
+    if not isinstance(pts, list):
+        raise InputError(f"{path}: no landmarks.points in this menpo .ljson file")
+    rows = [np.full(3, np.nan) if p is None or (isinstance(p, list) and p and all(c is None for c in p))
+            else _xyz(p, f"{path}: point {i}") for i, p in enumerate(pts)]
+    if not rows:
+        raise InputError(f"{path}: the .ljson file has no points")
+    out = np.vstack(rows)
+    if len(out) == 68:
+        order = _ibug_order(labels, path)
+        if order is not None:
+            out = out[order]
+    return out
+
+
+def _read_json(path: Path, text: str, ljson: bool) -> dict[str, np.ndarray]:
+    try:
+        doc = json.loads(text)
+    except ValueError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(doc, Mapping):
+        raise InputError(f"{path}: expected a JSON object of name -> [x, y, z]")
+    if ljson or "groups" in doc or (isinstance(doc.get("landmarks"), Mapping) and "points" in doc["landmarks"]):
+        pts = _ljson_points(doc, path)
+        names = IBUG68_NAMES if len(pts) == 68 else _point_names(len(pts))
+        return dict(zip(names, pts, strict=True))
+    if isinstance(doc.get("landmarks"), Mapping) and all(
+            isinstance(v, (Mapping, list)) for v in doc["landmarks"].values()):
+        doc = doc["landmarks"]
+    return {str(k): _xyz(v, f"{path}: landmark {k!r}") for k, v in doc.items()}
+
+
+def _numeric(cells: Sequence[str]) -> bool:
+    try:
+        [float(c) for c in cells]
+    except ValueError:
+        return False
+    return True
+
+
+def _row_kind(r: list[str]) -> str:
+    if len(r) == 3 and _numeric(r):
+        return "xyz"
+    if len(r) >= 4 and _numeric(r[1:4]):
+        return "named"
+    if len(r) >= 3 and not any(_numeric([c]) for c in r):
+        return "header"
+    return "bad"
+
+
+def _read_csv(path: Path, text: str, names: Sequence[str] | None) -> dict[str, np.ndarray]:
+    sample = text[:4096]
+    delim = ";" if sample.count(";") > sample.count(",") else ","
+    try:
+        rows = [[c.strip() for c in r] for r in csv.reader(io.StringIO(text), delimiter=delim)]
+    except csv.Error as exc:
+        raise InputError(f"{path}: not a valid CSV file ({exc})") from None
+    rows = [r for r in rows if any(r) and not r[0].startswith("#")]
+    if rows and _row_kind(rows[0]) == "header":
+        rows = rows[1:]
+    if not rows:
+        raise InputError(f"{path}: no landmark rows")
+    kind = _row_kind(rows[0])
+    if kind not in ("xyz", "named"):
+        raise InputError(f"{path}: row 1 should be name,x,y,z or x,y,z, got {delim.join(rows[0])!r:.60}")
+    out: dict[str, np.ndarray] = {}
+    for i, r in enumerate(rows):
+        if _row_kind(r) != kind:
+            want = "name,x,y,z" if kind == "named" else "x,y,z"
+            raise InputError(f"{path}: row {i + 1} should be {want} like the first, got {delim.join(r)!r:.60}")
+        if kind == "named":
+            if r[0] in out:
+                raise InputError(f"{path}: landmark {r[0]!r} appears twice")
+            out[r[0]] = _xyz(r[1:4], f"{path}: landmark {r[0]!r}")
+        else:
+            out[str(i)] = _xyz(r, f"{path}: row {i + 1}")
+    if kind == "named":
+        if names is not None:
+            raise InputError(f"`names` is only for files without names; {path} names its landmarks")
+        return out
+    pts = list(out.values())
+    if names is not None:
+        keys = [str(n) for n in names]
+        if len(keys) != len(pts):
+            raise InputError(f"`names` has {len(keys)} names but {path} has {len(pts)} points")
+        if len(set(keys)) != len(keys):
+            raise InputError("`names` has duplicates")
+    else:
+        keys = _point_names(len(pts))
+    return dict(zip(keys, pts, strict=True))
+
+
+def _read_pp(path: Path, text: str) -> dict[str, np.ndarray]:
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise InputError(f"{path}: not a valid MeshLab .pp XML file ({exc})") from None
+    out: dict[str, np.ndarray] = {}
+    pts = root.iter("point")
+    for i, p in enumerate(pts):
+        if p.get("active", "1").strip() == "0":
+            continue
+        name = p.get("name") or f"point_{i:02d}"
+        if name in out:
+            raise InputError(f"{path}: landmark {name!r} appears twice")
+        out[name] = _xyz([p.get("x"), p.get("y"), p.get("z")], f"{path}: point {name!r}")
+    return out
+
+
+def read_landmarks(path: str | Path, *, units: Units | None = None,
+                   names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """Read named 3D landmarks.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.json``, ``.csv``, ``.pp`` (MeshLab) or ``.ljson`` (menpo).
+    units : {'mm', 'cm', 'm'} or None
+        Units of the file; positions are returned in mm. ``None``: mm.
+    names : sequence of str, optional
+        Names for the rows of a CSV file without names (default ``point_00``, ...).
+
+    Returns
+    -------
+    dict of str to (3,) float64
+        Position per name, mm, in file order. Missing points (NaN) are kept: use
+        :func:`validate_landmarks` to drop them and check the names.
+
+    Raises
+    ------
+    InputError
+        Missing file, unknown extension, malformed content, duplicate names, no points.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "lm.csv")
+    >>> _ = open(p, "w").write("name,x,y,z\\npronasale,0,0,13.1\\n")
+    >>> read_landmarks(p, units="cm")["pronasale"].tolist()
+    [0.0, 0.0, 131.0]
+    """
+    path = Path(path)
+    scale = check_units(units)
+    suffix = path.suffix.lower()
+    if suffix not in LANDMARK_SUFFIXES:
+        raise InputError(f"{path}: unknown landmark format {suffix or '(no extension)'!r}; "
+                         f"expected one of {', '.join(LANDMARK_SUFFIXES)}")
+    if not path.is_file():
+        raise InputError(f"no such file: {path}")
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text file (binary content)") from None
+    if not text.strip():
+        raise InputError(f"{path}: empty landmark file")
+    if names is not None and suffix != ".csv":
+        raise InputError("`names` is only used for CSV files without names")
+    if suffix in (".json", ".ljson"):
+        lms = _read_json(path, text, ljson=suffix == ".ljson")
+    elif suffix == ".csv":
+        lms = _read_csv(path, text, names)
+    else:
+        lms = _read_pp(path, text)
+    if not lms:
+        raise InputError(f"{path}: no landmarks in file")
+    out = {k: v * scale for k, v in lms.items()}
+    pts = np.vstack(list(out.values()))
+    ok = np.isfinite(pts).all(axis=1)
+    if ok.sum() >= 2:
+        span = float(np.linalg.norm(pts[ok].max(0) - pts[ok].min(0)))
+        if units is None and (0 < span < 15.0 or span > 1500.0):
+            warn(f"{path}: landmarks span {span:.4g} mm when read as mm, implausible for a face; "
+                 "pass units='mm', 'cm' or 'm' to say which unit the file uses", UnitsWarning)
+    log.info("read %d landmarks from %s", len(out), path)
+    return out
+
+
+def validate_landmarks(lms: Mapping[str, object], *,
+                       allowed: Sequence[str] | Literal["prototype"] | None = "prototype",
+                       min_count: int = 3) -> dict[str, np.ndarray]:
+    """Check landmark names and drop missing points.
+
+    Parameters
+    ----------
+    lms : dict of str to (3,) float
+        Landmark positions, mm.
+    allowed : sequence of str, 'prototype' or None
+        Accepted names: ``'prototype'`` (default) is
+        :data:`anatoface.prototype.landmarks.LANDMARK_NAMES`, the 23 prototype
+        landmarks; ``None`` accepts any name.
+    min_count : int
+        Fewest usable (finite) landmarks.
+
+    Returns
+    -------
+    dict of str to (3,) float64
+        The finite landmarks, in input order.
+
+    Raises
+    ------
+    InputError
+        Unknown names (listing them and the allowed ones), malformed positions,
+        or fewer than ``min_count`` usable landmarks.
+
+    Examples
+    --------
+    >>> lm = {"pronasale": [0, 0, 131], "nasion": [0, 30, 110], "gnathion": [0, -80, 95],
+    ...       "glabella": [np.nan, 0, 0]}
+    >>> sorted(validate_landmarks(lm))  # doctest: +SKIP
+    ['gnathion', 'nasion', 'pronasale']
+    """
+    if not isinstance(min_count, (int, np.integer)) or min_count < 0:
+        raise InputError(f"`min_count` should be a non-negative integer, got {min_count!r}")
+    if not isinstance(lms, Mapping):
+        raise InputError(f"landmarks should be a dict of name -> (3,) position, got {type(lms).__name__}")
+    if isinstance(allowed, str) and allowed == "prototype":
+        from ..prototype.landmarks import LANDMARK_NAMES
+
+        allowed = LANDMARK_NAMES
+    elif isinstance(allowed, str):
+        raise InputError(f"`allowed` should be a sequence of names, 'prototype' or None, got {allowed!r}")
+    if allowed is not None:
+        allowed_set = set(allowed)
+        unknown = [str(k) for k in lms if k not in allowed_set]
+        if unknown:
+            raise InputError(f"unknown landmark names {unknown}; allowed: {', '.join(allowed)}")
+    out: dict[str, np.ndarray] = {}
+    dropped = []
+    for k, v in lms.items():
+        try:
+            p = np.asarray(v, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError(f"landmark {k!r} is not a numeric (3,) position") from None
+        if p.shape != (3,):
+            raise InputError(f"landmark {k!r} should have shape (3,), shape is {p.shape}")
+        if np.isfinite(p).all():
+            out[str(k)] = p
+        else:
+            dropped.append(str(k))
+    if dropped:
+        warn(f"dropped {len(dropped)} landmark(s) with NaN/inf positions: {', '.join(dropped)}",
+             ScanWarning)
+    if len(out) < min_count:
+        raise InputError(f"{len(out)} usable landmarks ({', '.join(out) or 'none'}); need at least {min_count}")
+    return out
+
+
+def ibug68_to_prototype(points: Mapping[str, object] | np.ndarray) -> dict[str, np.ndarray]:
+    """Map iBUG-300W 68-point landmarks to the prototype landmarks whose definitions agree.
+
+    Parameters
+    ----------
+    points : (68, 3) float, or dict with keys ``ibug_00`` .. ``ibug_67``
+        iBUG-68 positions, mm (points 0-16 the jaw from the subject's right to left,
+        36-41 the subject's right eye).
+
+    Returns
+    -------
+    dict of str to (3,) float64
+        ``exocanthion_R/L``, ``endocanthion_R/L``, ``pronasale``, ``subnasale``,
+        ``cheilion_R/L``, ``labiale_superius/inferius``, ``nasion``, ``gnathion``
+        (those with a NaN source point are left out).
+
+    Raises
+    ------
+    InputError
+        Not 68 points, or a dict without the needed ``ibug_NN`` keys.
+
+    References
+    ----------
+    Sagonas et al., "300 Faces in-the-Wild Challenge", ICCV Workshops 2013,
+    doi:10.1109/ICCVW.2013.59.
+    """
+    if isinstance(points, Mapping):
+        missing = [f"ibug_{i:02d}" for i in IBUG68_TO_PROTOTYPE.values() if f"ibug_{i:02d}" not in points]
+        if missing:
+            raise InputError(f"iBUG-68 landmarks lack {missing}")
+        get = {i: np.asarray(points[f"ibug_{i:02d}"], dtype=np.float64) for i in IBUG68_TO_PROTOTYPE.values()}
+    else:
+        arr = np.asarray(points, dtype=np.float64)
+        if arr.shape != (68, 3):
+            raise InputError(f"iBUG-68 points should have shape (68, 3), shape is {arr.shape}")
+        get = {i: arr[i] for i in IBUG68_TO_PROTOTYPE.values()}
+    out = {}
+    for name, i in IBUG68_TO_PROTOTYPE.items():
+        p = get[i]
+        if p.shape != (3,):
+            raise InputError(f"ibug_{i:02d} should have shape (3,), shape is {p.shape}")
+        if np.isfinite(p).all():
+            out[name] = p.copy()
+    return out
+
+
+def load_landmarks_for_fit(path: str | Path, *, units: Units | None = None,
+                           names: Sequence[str] | None = None,
+                           min_count: int = 3) -> dict[str, np.ndarray]:
+    """Read landmarks and return validated prototype-named positions (mm).
+
+    iBUG-68 sets (menpo ``.ljson`` or ``ibug_NN`` keys) are converted with
+    :func:`ibug68_to_prototype`; everything else must use prototype names.
+
+    Parameters
+    ----------
+    path : str or Path
+    units : {'mm', 'cm', 'm'} or None
+    names : sequence of str, optional
+        Names for a CSV file without names.
+    min_count : int
+
+    Returns
+    -------
+    dict of str to (3,) float64
+
+    Raises
+    ------
+    InputError
+        As :func:`read_landmarks` and :func:`validate_landmarks`.
+    """
+    lms = read_landmarks(path, units=units, names=names)
+    if set(lms) == set(IBUG68_NAMES):
+        log.info("%s: iBUG-68 landmarks, converted to %d prototype landmarks", path, len(IBUG68_TO_PROTOTYPE))
+        lms = ibug68_to_prototype(lms)
+    return validate_landmarks(lms, min_count=min_count)
+
+
+def write_landmarks_json(path: str | Path, landmarks: Mapping[str, object]) -> Path:
+    """Write ``{"name": [x, y, z]}`` JSON (mm), atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+    landmarks : dict of str to (3,) float
+        NaN coordinates are written as ``null`` (read back as NaN).
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    if not isinstance(landmarks, Mapping):
+        raise InputError(f"`landmarks` should be a dict of name -> (3,) position, got {type(landmarks).__name__}")
+    doc = {}
+    for k, v in landmarks.items():
+        p = np.asarray(v, dtype=np.float64)
+        if p.shape != (3,):
+            raise InputError(f"landmark {k!r} should have shape (3,), shape is {p.shape}")
+        doc[str(k)] = [float(c) if np.isfinite(c) else None for c in p]
+    atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+    return path
+
+
+def write_landmarks_csv(path: str | Path, landmarks: Mapping[str, object]) -> Path:
+    """Write ``name,x,y,z`` CSV with a header (mm, full float precision), atomically."""
+    path = Path(path)
+    if not isinstance(landmarks, Mapping):
+        raise InputError(f"`landmarks` should be a dict of name -> (3,) position, got {type(landmarks).__name__}")
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["name", "x", "y", "z"])
+    for k, v in landmarks.items():
+        p = np.asarray(v, dtype=np.float64)
+        if p.shape != (3,):
+            raise InputError(f"landmark {k!r} should have shape (3,), shape is {p.shape}")
+        w.writerow([str(k)] + [repr(float(c)) for c in p])
+    atomic_write_text(path, buf.getvalue())
+    return path

@@ -1,0 +1,191 @@
+"""Ray casting on triangle meshes (vectorised Möller–Trumbore).
+
+:func:`ray_triangle_intersect` tests rays against triangles pairwise;
+:class:`MeshRayCaster` finds the first hit of many rays on one mesh, testing each
+ray only against the triangles whose centroids lie near it (a
+:class:`scipy.spatial.cKDTree` over centroids, queried at points sampled along the
+ray), which is exact for rays of bounded length.
+
+References
+----------
+Möller, T. & Trumbore, B. (1997). Fast, minimum storage ray-triangle intersection.
+Journal of Graphics Tools 2(1), 21–28. https://doi.org/10.1080/10867651.1997.10487468
+
+Examples
+--------
+>>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+>>> hit, t, face, bary = MeshRayCaster(v, np.array([[0, 1, 2]])).cast(
+...     np.array([[0.25, 0.25, 1.0]]), np.array([[0.0, 0.0, -1.0]]))
+>>> bool(hit[0]), float(t[0]), bary.round(3).tolist()
+(True, 1.0, [[0.5, 0.25, 0.25]])
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import InputError
+
+#: (ray, candidate triangle) pairs tested per chunk
+_CHUNK_PAIRS = 2_000_000
+
+
+def ray_triangle_intersect(origins: np.ndarray, directions: np.ndarray, a: np.ndarray, b: np.ndarray,
+                           c: np.ndarray, *, eps: float = 1e-12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Intersect rays with triangles row by row (Möller–Trumbore 1997).
+
+    Parameters
+    ----------
+    origins, directions : (N, 3) float64
+        Ray origins and directions (any length; ``t`` is in units of the direction's length).
+    a, b, c : (N, 3) float64
+        Triangle corners, one triangle per ray.
+    eps : float
+        Rays closer than this to parallel with the triangle plane (relative
+        determinant) count as missing it.
+
+    Returns
+    -------
+    hit : (N,) bool
+        The line meets the triangle (closed triangle: edges count) at any ``t``.
+    t : (N,) float64
+        Ray parameter of the intersection, ``origin + t * direction`` (NaN without hit).
+    bary : (N, 3) float64
+        Barycentric coordinates of the intersection with respect to (a, b, c).
+
+    Examples
+    --------
+    >>> o = np.array([[0.2, 0.2, -1.0]]); d = np.array([[0.0, 0.0, 2.0]])
+    >>> a, b, c = np.zeros((1, 3)), np.array([[1.0, 0, 0]]), np.array([[0.0, 1, 0]])
+    >>> hit, t, w = ray_triangle_intersect(o, d, a, b, c)
+    >>> bool(hit[0]), float(t[0])
+    (True, 0.5)
+    """
+    e1 = b - a
+    e2 = c - a
+    pvec = np.cross(directions, e2)
+    det = np.einsum("ij,ij->i", e1, pvec)
+    scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1) * np.linalg.norm(directions, axis=1)
+    ok = np.abs(det) > eps * np.maximum(scale, 1e-300)
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    tvec = origins - a
+    u = np.einsum("ij,ij->i", tvec, pvec) * inv
+    qvec = np.cross(tvec, e1)
+    v = np.einsum("ij,ij->i", directions, qvec) * inv
+    t = np.einsum("ij,ij->i", e2, qvec) * inv
+    tol = 1e-12
+    hit = ok & (u >= -tol) & (v >= -tol) & (u + v <= 1 + tol)
+    t = np.where(hit, t, np.nan)
+    bary = np.stack([1 - u - v, u, v], axis=1)
+    return hit, t, bary
+
+
+class MeshRayCaster:
+    """First-hit ray queries on one triangle mesh.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+
+    Notes
+    -----
+    A triangle hit at ray point ``p`` has its centroid within ``radius`` (the largest
+    centroid-to-corner distance of the mesh) of ``p``, so querying centroids within
+    ``radius + step / 2`` of points sampled every ``step`` along the ray finds every
+    triangle the ray segment can hit.
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+        self.vertices = np.asarray(vertices, dtype=np.float64)
+        self.faces = np.asarray(faces, dtype=np.int64)
+        if self.vertices.ndim != 2 or self.vertices.shape[1] != 3:
+            raise InputError(f"`vertices` should have shape (V, 3), shape is {self.vertices.shape}")
+        if self.faces.ndim != 2 or self.faces.shape[1] != 3 or len(self.faces) == 0:
+            raise InputError(f"`faces` should have shape (F, 3) with F > 0, shape is {self.faces.shape}")
+        tri = self.vertices[self.faces]
+        self.centroids = tri.mean(axis=1)
+        self.radius = float(np.linalg.norm(tri - self.centroids[:, None], axis=2).max())
+        self.tree = cKDTree(self.centroids)
+        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        self.diagonal = float(np.linalg.norm(hi - lo))
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray, *, max_distance: float | None = None,
+             t_min: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """First intersection of each ray with the mesh.
+
+        Parameters
+        ----------
+        origins : (N, 3) float64, mm
+        directions : (N, 3) float64
+            Ray directions (normalised internally).
+        max_distance : float, optional, mm
+            Only hits with ``t_min <= t <= max_distance`` count (default: the length of
+            the mesh's bounding-box diagonal plus the farthest origin's distance to it).
+        t_min : float, mm
+            Smallest accepted distance (e.g. a small positive value to leave the
+            surface a ray starts on).
+
+        Returns
+        -------
+        hit : (N,) bool
+        t : (N,) float64, mm
+            Distance along the unit direction (NaN without hit).
+        face : (N,) int64
+            Hit triangle (-1 without hit).
+        bary : (N, 3) float64
+            Barycentric coordinates of the hit in that triangle (NaN without hit).
+        """
+        o = np.asarray(origins, dtype=np.float64)
+        d = np.asarray(directions, dtype=np.float64)
+        if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
+            raise InputError(f"`origins` and `directions` should both have shape (N, 3), shapes are "
+                             f"{o.shape}, {d.shape}")
+        nrm = np.linalg.norm(d, axis=1)
+        if not (np.isfinite(o).all() and np.isfinite(d).all()) or (nrm <= 0).any():
+            raise InputError("`origins`/`directions` must be finite and directions non-zero")
+        d = d / nrm[:, None]
+        n = len(o)
+        if max_distance is None:
+            centre = 0.5 * (self.vertices.min(axis=0) + self.vertices.max(axis=0))
+            max_distance = self.diagonal + float(np.linalg.norm(o - centre, axis=1).max(initial=0.0))
+        if not max_distance > t_min:
+            raise InputError(f"`max_distance` ({max_distance}) should exceed `t_min` ({t_min})")
+        step = max(self.radius, (max_distance - t_min) / 512.0)
+        ns = int(np.ceil((max_distance - t_min) / step)) + 1
+        s = t_min + np.linspace(0.0, max_distance - t_min, ns)
+        best_t = np.full(n, np.inf)
+        best_f = np.full(n, -1, dtype=np.int64)
+        best_w = np.full((n, 3), np.nan)
+        rays_per_chunk = max(1, _CHUNK_PAIRS // (ns * 8))
+        for lo in range(0, n, rays_per_chunk):
+            idx = np.arange(lo, min(n, lo + rays_per_chunk))
+            pts = (o[idx, None, :] + s[None, :, None] * d[idx, None, :]).reshape(-1, 3)
+            near = self.tree.query_ball_point(pts, self.radius + 0.5 * step, workers=-1)
+            lens = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
+            if lens.sum() == 0:
+                continue
+            ray_of_pt = np.repeat(idx, ns)
+            rr = np.repeat(ray_of_pt, lens)
+            ff = np.concatenate([np.asarray(x, dtype=np.int64) for x in near if len(x)])
+            pair = np.unique(rr * len(self.faces) + ff)
+            rr, ff = pair // len(self.faces), pair % len(self.faces)
+            tri = self.faces[ff]
+            hit, t, w = ray_triangle_intersect(o[rr], d[rr], self.vertices[tri[:, 0]],
+                                               self.vertices[tri[:, 1]], self.vertices[tri[:, 2]])
+            good = hit & (t >= t_min) & (t <= max_distance)
+            if not good.any():
+                continue
+            rr, ff, t, w = rr[good], ff[good], t[good], w[good]
+            order = np.lexsort((t, rr))
+            rr, ff, t, w = rr[order], ff[order], t[order], w[order]
+            first = np.ones(len(rr), dtype=bool)
+            first[1:] = rr[1:] != rr[:-1]
+            r1 = rr[first]
+            best_t[r1] = t[first]
+            best_f[r1] = ff[first]
+            best_w[r1] = np.clip(w[first], 0.0, 1.0) / np.clip(w[first], 0.0, 1.0).sum(axis=1, keepdims=True)
+        hit = best_f >= 0
+        best_t[~hit] = np.nan
+        return hit, best_t, best_f, best_w

@@ -1,0 +1,273 @@
+"""Smooth space warps driven by point pairs (radial basis functions plus an affine part).
+
+A warp maps every point of space, not only mesh vertices, so it can carry a layer
+that has no correspondence of its own (the skull, muscle attachments) along with a
+layer that has one (the fitted skin):
+
+.. math::
+
+    f(p) = p + \\sum_k w_k \\, \\varphi(\\lVert p - c_k \\rVert / s) + A^T [p, 1]
+
+with centres :math:`c_k` (the source points), weights :math:`w_k \\in R^3`, an
+affine part :math:`A` (4, 3) and a length scale :math:`s`. With the affine part the
+weights satisfy the side conditions :math:`\\sum_k w_k = 0`,
+:math:`\\sum_k w_k c_k^T = 0`, so affine maps are reproduced exactly and the warp
+far from the centres tends to the best affine fit.
+
+Kernels (3D):
+
+- ``'biharmonic'``: :math:`\\varphi(r) = r`, the fundamental solution of the
+  biharmonic operator in 3D; the interpolant minimises the 3D thin-plate bending
+  energy (Duchon 1977). The default, and what anatomy layers use.
+- ``'thin_plate'``: :math:`\\varphi(r) = r^2 \\log r`, the 2D thin-plate spline
+  kernel (Bookstein 1989) applied in 3D; smoother, grows faster away from the data.
+- ``'gaussian'``: :math:`\\varphi(r) = \\exp(-(r/\\sigma)^2)` with width
+  :math:`\\sigma` (``width``, mm); local influence.
+
+References
+----------
+Bookstein, F. L. (1989). Principal warps: thin-plate splines and the decomposition
+of deformations. IEEE TPAMI 11(6), 567–585. https://doi.org/10.1109/34.24792
+Duchon, J. (1977). Splines minimizing rotation-invariant semi-norms in Sobolev spaces.
+Lecture Notes in Mathematics 571, 85–100. https://doi.org/10.1007/BFb0086566
+Wendland, H. (2005). *Scattered Data Approximation*. Cambridge University Press.
+
+Examples
+--------
+>>> src = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]])
+>>> w = fit_warp(src, src * 2.0 + 1.0)
+>>> np.allclose(w(np.array([[0.5, 0.25, 3.0]])), [[2.0, 1.5, 7.0]])
+True
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.linalg
+from scipy.spatial import cKDTree
+
+from ..errors import FitError, InputError
+
+Kernel = Literal["thin_plate", "biharmonic", "gaussian"]
+KERNELS: tuple[str, ...] = ("thin_plate", "biharmonic", "gaussian")
+
+#: kernel-matrix entries evaluated per chunk when warping many points (~32 MB of float64)
+_CHUNK_ENTRIES = 4_000_000
+
+
+def _phi(kernel: str, r: np.ndarray, width: float) -> np.ndarray:
+    """Kernel value of normalised distances ``r`` (any shape)."""
+    if kernel == "biharmonic":
+        return r
+    if kernel == "thin_plate":
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out = r * r * np.log(r)
+        return np.where(r > 0, out, 0.0)
+    return np.exp(-(r / width) ** 2)
+
+
+def _as_points(a, name: str) -> np.ndarray:
+    p = np.asarray(a, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InputError(f"`{name}` should have shape (N, 3), shape is {p.shape}")
+    if not np.isfinite(p).all():
+        raise InputError(f"`{name}` contains NaN or infinite values")
+    return p
+
+
+@dataclass(frozen=True, eq=False)
+class Warp:
+    """A smooth map of 3D space, fitted by :func:`fit_warp`.
+
+    Attributes
+    ----------
+    centres : (K, 3) float64, mm
+        Kernel centres (the source points).
+    weights : (K, 3) float64, mm
+        Kernel weights.
+    affine : (4, 3) float64
+        Affine part of the displacement: ``[p, 1] @ affine`` (zero when fitted with
+        ``affine=False``). The full map is ``p + kernel part + [p, 1] @ affine``.
+    kernel : {'biharmonic', 'thin_plate', 'gaussian'}
+    scale : float, mm
+        Length scale: kernels are evaluated on ``r / scale``.
+    width : float
+        Gaussian width in units of ``scale`` (unused by the other kernels).
+    regularization : float
+        The smoothing the warp was fitted with (0 = exact interpolation).
+    """
+
+    centres: np.ndarray
+    weights: np.ndarray
+    affine: np.ndarray
+    kernel: str = "biharmonic"
+    scale: float = 1.0
+    width: float = 1.0
+    regularization: float = 0.0
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.centres, dtype=np.float64)
+        w = np.asarray(self.weights, dtype=np.float64)
+        a = np.asarray(self.affine, dtype=np.float64)
+        if c.ndim != 2 or c.shape[1] != 3 or w.shape != c.shape:
+            raise InputError(f"`centres` and `weights` should both have shape (K, 3), shapes are {c.shape}, {w.shape}")
+        if a.shape != (4, 3):
+            raise InputError(f"`affine` should have shape (4, 3), shape is {a.shape}")
+        if self.kernel not in KERNELS:
+            raise InputError(f"`kernel` should be one of {KERNELS}, got {self.kernel!r}")
+        if not (self.scale > 0 and self.width > 0):
+            raise InputError(f"`scale` and `width` should be > 0, got {self.scale}, {self.width}")
+        object.__setattr__(self, "centres", c)
+        object.__setattr__(self, "weights", w)
+        object.__setattr__(self, "affine", a)
+
+    def displacement(self, points: np.ndarray) -> np.ndarray:
+        """Displacement ``f(p) - p`` at points.
+
+        Parameters
+        ----------
+        points : (N, 3) float64, mm
+
+        Returns
+        -------
+        (N, 3) float64, mm
+        """
+        p = _as_points(points, "points")
+        out = p @ self.affine[:3] + self.affine[3]
+        k = len(self.centres)
+        if k == 0 or not np.any(self.weights):
+            return out
+        step = max(1, _CHUNK_ENTRIES // k)
+        for s in range(0, len(p), step):
+            q = p[s:s + step]
+            d2 = (np.einsum("ij,ij->i", q, q)[:, None] + np.einsum("ij,ij->i", self.centres, self.centres)[None]
+                  - 2.0 * q @ self.centres.T)
+            r = np.sqrt(np.maximum(d2, 0.0)) / self.scale
+            out[s:s + step] += _phi(self.kernel, r, self.width) @ self.weights
+        return out
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """Warped positions, (N, 3) float64 mm, of points (N, 3) mm (evaluated in chunks)."""
+        p = _as_points(points, "points")
+        return p + self.displacement(p)
+
+
+def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharmonic",
+             regularization: float = 0.0, affine: bool = True, width: float | None = None) -> Warp:
+    """Fit a smooth space warp that takes ``source`` points to ``target`` points.
+
+    Parameters
+    ----------
+    source, target : (K, 3) float64, mm
+        Point pairs. Source points must be distinct when ``regularization == 0``.
+    kernel : {'biharmonic', 'thin_plate', 'gaussian'}
+        Radial basis (see the module docstring). ``'biharmonic'`` (:math:`r`) is the
+        3D minimum-bending-energy interpolant.
+    regularization : float, >= 0
+        Smoothing: added to the diagonal of the kernel matrix (kernel evaluated on
+        distances divided by the RMS spread of the source points). 0 interpolates
+        exactly; larger values trade fidelity at the points for smoothness.
+    affine : bool
+        Include an affine part (needs at least 4 non-coplanar source points). With it,
+        affine maps are reproduced exactly.
+    width : float, optional, mm
+        Gaussian width; default three times the median nearest-neighbour spacing of
+        the source points. Ignored by the other kernels.
+
+    Returns
+    -------
+    Warp
+
+    Raises
+    ------
+    InputError
+        Bad shapes, NaN, unknown kernel, negative regularization, duplicate source
+        points (without regularization), or too few / coplanar points for ``affine``.
+    FitError
+        ``DEGENERATE_INPUT`` when the linear system is singular.
+
+    Notes
+    -----
+    Solves the symmetric system ``[[Φ + λI, P], [Pᵀ, 0]] [W; A] = [T − S; 0]`` with
+    ``P = [S, 1]`` (Wendland 2005, ch. 8) by a dense LU factorisation: cost
+    O(K³) time and O(K²) memory, so K up to a few thousand points.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> src = rng.normal(size=(20, 3))
+    >>> tgt = src + 0.1 * rng.normal(size=(20, 3))
+    >>> w = fit_warp(src, tgt)
+    >>> bool(np.allclose(w(src), tgt))
+    True
+    """
+    s = _as_points(source, "source")
+    t = _as_points(target, "target")
+    if s.shape != t.shape:
+        raise InputError(f"`source` and `target` should have the same shape, shapes are {s.shape}, {t.shape}")
+    if kernel not in KERNELS:
+        raise InputError(f"`kernel` should be one of {KERNELS}, got {kernel!r}")
+    if not (np.isfinite(regularization) and regularization >= 0):
+        raise InputError(f"`regularization` should be a finite number >= 0, got {regularization}")
+    k = len(s)
+    if k == 0:
+        raise InputError("`source` should hold at least one point, it is empty")
+    if affine:
+        if k < 4 or np.linalg.matrix_rank(s - s.mean(axis=0), tol=1e-9 * (np.abs(s).max() + 1.0)) < 3:
+            raise InputError(f"`affine=True` needs at least 4 non-coplanar source points, got {k} "
+                             "(pass affine=False or add points)")
+    centre = s.mean(axis=0)
+    scale = float(np.sqrt(((s - centre) ** 2).sum(axis=1).mean())) or 1.0
+    tree = cKDTree(s)
+    if k > 1:
+        nn = tree.query(s, k=2)[0][:, 1]
+        if regularization == 0 and nn.min() <= 1e-12 * scale:
+            raise InputError("`source` holds duplicate points; remove them or pass regularization > 0")
+        spacing = float(np.median(nn))
+    else:
+        spacing = scale
+    if kernel == "gaussian":
+        if width is None:
+            width_n = 3.0 * spacing / scale
+        else:
+            if not (np.isfinite(width) and width > 0):
+                raise InputError(f"`width` should be a finite number > 0 mm, got {width}")
+            width_n = float(width) / scale
+    else:
+        width_n = 1.0
+    # fit in centred, normalised coordinates for conditioning, then map back
+    sn = (s - centre) / scale
+    d = t - s
+    r = np.sqrt(np.maximum(((sn[:, None, :] - sn[None, :, :]) ** 2).sum(axis=2), 0.0))
+    phi = _phi(kernel, r, width_n)
+    phi[np.diag_indices(k)] += regularization
+    if affine:
+        p = np.hstack([sn, np.ones((k, 1))])
+        m = np.zeros((k + 4, k + 4))
+        m[:k, :k] = phi
+        m[:k, k:] = p
+        m[k:, :k] = p.T
+        rhs = np.vstack([d, np.zeros((4, 3))])
+    else:
+        m, rhs = phi, d
+    try:
+        sol = scipy.linalg.solve(m, rhs, assume_a="sym", check_finite=False)
+    except (np.linalg.LinAlgError, scipy.linalg.LinAlgError) as exc:
+        raise FitError(f"warp system is singular ({kernel}, {k} points): {exc}", code="DEGENERATE_INPUT") from exc
+    if not np.isfinite(sol).all():
+        raise FitError(f"warp system is singular ({kernel}, {k} points)", code="DEGENERATE_INPUT")
+    w = sol[:k]
+    a_out = np.zeros((4, 3))
+    if affine:
+        # displacement affine part in normalised coords: sn @ L + b, sn = (p - centre)/scale
+        lin, b = sol[k:k + 3], sol[k + 3]
+        a_out[:3] = lin / scale
+        a_out[3] = b - centre @ lin / scale
+    return Warp(centres=s.copy(), weights=w, affine=a_out, kernel=kernel, scale=scale, width=width_n,
+                regularization=float(regularization))
+
+
+__all__ = ["KERNELS", "Kernel", "Warp", "fit_warp"]

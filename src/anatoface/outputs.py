@@ -1,0 +1,118 @@
+"""The output folder of one reconstruction (shared by ``reconstruct``, ``demo`` and ``batch``).
+
+A model folder holds ``skin.ply`` (fitted skin, prototype vertex order), ``model.npz``
+(the :class:`~anatoface.model.ModelBundle` with every layer), ``report.json`` (fit
+figures), ``preview.png`` (front and side, error-coloured) and, when the muscle layer
+is present, ``anatomy.png`` (skin, adapted skull and muscles, landmarks). The folder
+is assembled in a temporary sibling and renamed into place, so an existing folder is
+never half-overwritten.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
+                    meta: dict | None = None, pictures: bool = True) -> Path:
+    """Write a reconstruction's files into ``output`` (atomically, as a whole).
+
+    Parameters
+    ----------
+    rec : anatoface.pipeline.Reconstruction
+    output : str or Path
+        Folder to create or replace.
+    scan : Scan, optional
+        The scan, for the preview's distance colours.
+    meta : dict, optional
+        Extra provenance stored in the bundle (``scan_path``, ``landmarks_path``...).
+    pictures : bool
+        Write ``preview.png`` / ``anatomy.png``.
+
+    Returns
+    -------
+    Path
+        The output folder.
+    """
+    from .fsutil import atomic_dir
+    from .io.writers import write_ply
+
+    bundle = rec.to_bundle(meta=meta)
+    output = Path(output)
+    with atomic_dir(output) as tmp:
+        write_ply(tmp / "skin.ply", bundle.skin_vertices, bundle.skin_faces)
+        bundle.save(tmp / "model.npz")
+        (tmp / "report.json").write_text(json.dumps(bundle.report, indent=2, default=_json))
+        if pictures:
+            from .viewer import render_preview
+
+            render_preview(bundle, tmp / "preview.png", scan=scan)
+            if bundle.muscles:
+                from .viewer.anatomy_figure import render_anatomy
+
+                lms = None
+                if bundle.landmarks_model is not None:
+                    lms = dict(zip(bundle.landmark_names, np.asarray(bundle.landmarks_model)))
+                render_anatomy(tmp / "anatomy.png", bundle.skin_vertices, bundle.skin_faces,
+                               skull_vertices=bundle.skull_vertices, skull_faces=bundle.skull_faces,
+                               muscles=bundle.muscles, landmarks=lms,
+                               title="reconstruction: skin, adapted skull and muscles")
+    return output
+
+
+def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, output: str | Path, *,
+                     units: str | None = None, config: dict | None = None, params: Any | None = None,
+                     progress: Any | None = None, pictures: bool = True):
+    """Read a scan (and landmarks), reconstruct it and write its model folder.
+
+    Parameters
+    ----------
+    scan_path : path
+    landmarks_path : path or None
+        Landmarks (JSON, CSV, MeshLab .pp, menpo .ljson with iBUG-68 points).
+    output : path
+        Model folder.
+    units : {'mm', 'cm', 'm'}, optional
+    config : dict, optional
+        FitParams fields (ignored when ``params`` is given).
+    params : FitParams, optional
+    progress : callable, optional
+        Passed to :func:`anatoface.pipeline.reconstruct`.
+    pictures : bool
+
+    Returns
+    -------
+    Reconstruction
+    """
+    from .io import read_scan
+    from .io.landmarks import load_landmarks_for_fit
+    from .pipeline import reconstruct
+    from .skin.fit import FitParams
+
+    scan = read_scan(scan_path, units=units)
+    lms = None if landmarks_path is None else load_landmarks_for_fit(landmarks_path, units=units)
+    if params is None:
+        params = FitParams.from_dict(config) if config else FitParams()
+    rec = reconstruct(scan, lms, params=params, progress=progress)
+    meta = {"scan_path": str(Path(scan_path).resolve()),
+            "landmarks_path": None if landmarks_path is None else str(Path(landmarks_path).resolve()),
+            "units": units}
+    write_model_dir(rec, output, scan=scan, meta=meta, pictures=pictures)
+    return rec
+
+
+def _json(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(type(o).__name__)

@@ -1,0 +1,416 @@
+"""The reconstruction pipeline: scan + landmarks → fitted prototype skin (and later layers).
+
+``reconstruct`` aligns the prototype to the scan (landmark similarity, robust rigid
+ICP), fits the skin mass-spring-damper system coarse-to-fine and measures the result.
+
+References
+----------
+Zhang, Y., Sim, T. & Sung, E. (2005). Anatomy-based human face reconstruction
+using multi-layer deformation. WSCG 2005.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from .align import Similarity, rigid_icp, umeyama
+from .errors import FitError, InputError
+from .mesh import check_mesh
+from .skin.correspond import ScanIndex, model_to_scan
+from .skin.fit import FitParams, Level, Progress, fit_skin
+from .skin.forces import build_features
+from .skin.model import SkinModel
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class Reconstruction:
+    """Result of :func:`reconstruct`.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64, mm
+        Fitted skin in the scan frame, prototype vertex order.
+    faces : (F, 3) int64
+        Prototype skin triangles.
+    status : (V,) int8
+        1 data-attached, 0 interpolated (followed the elastic skin only).
+    transform : (4, 4) float64
+        Similarity prototype → scan frame.
+    prototype_vertices : (V, 3) float64, mm
+        The aligned prototype skin (before fitting).
+    landmark_names : tuple of str
+        Landmarks used, in order.
+    landmarks_scan : (K, 3) float64, mm
+        Scan landmarks.
+    landmarks_model : (K, 3) float64, mm
+        Fitted skin's landmark vertices.
+    stages : dict
+        Per stage: ``{"iterations": int, "seconds": float, ...}``.
+    report : dict
+        ``scan_to_model_mm`` (median, rms, p95, n over the overlap), ``landmark_residuals_mm``
+        (per name), ``coverage`` (share of skin vertices with data, overall and face region),
+        ``converged``, ``seconds``.
+    params : FitParams
+    layers : dict
+        Extra layers added by later pipeline steps (skull, muscles).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    status: np.ndarray
+    transform: np.ndarray
+    prototype_vertices: np.ndarray
+    landmark_names: tuple[str, ...]
+    landmarks_scan: np.ndarray
+    landmarks_model: np.ndarray
+    stages: dict
+    report: dict
+    params: FitParams
+    layers: dict = field(default_factory=dict)
+
+    def to_bundle(self, *, meta: Mapping[str, Any] | None = None):
+        """The result as a :class:`anatoface.model.ModelBundle`."""
+        from . import __version__
+        from .model import ModelBundle
+        from .prototype import load_prototype
+
+        skin = load_prototype().skin
+        m = {"anatoface_version": __version__, "params": self.params.to_dict()}
+        if meta:
+            m.update(meta)
+        kw: dict[str, Any] = {}
+        if "skull_vertices" in self.layers:
+            kw["skull_vertices"] = self.layers["skull_vertices"]
+            kw["skull_faces"] = self.layers.get("skull_faces")
+        if "muscles" in self.layers:
+            kw["muscles"] = self.layers["muscles"]
+        return ModelBundle(
+            skin_vertices=self.vertices, skin_faces=self.faces, ict_index=skin.ict_index,
+            status=self.status.astype(np.int8), transform=self.transform,
+            prototype_vertices=self.prototype_vertices, skin_uv=skin.uv,
+            landmark_names=list(self.landmark_names), landmarks_scan=self.landmarks_scan,
+            landmarks_model=self.landmarks_model, report=self.report, meta=m, **kw)
+
+
+def _scan_arrays(scan: Any) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """(vertices, faces or None, normals or None) from a Scan object, a (V, F) pair or an (N, 3) array."""
+    if hasattr(scan, "vertices"):
+        v = getattr(scan, "vertices")
+        f = getattr(scan, "faces", None)
+        n = getattr(scan, "normals", None)
+    elif isinstance(scan, (tuple, list)) and len(scan) == 2 and not np.isscalar(scan[0]) \
+            and np.ndim(scan[0]) == 2:
+        v, f = scan
+        n = None
+    else:
+        v, f, n = scan, None, None
+    try:
+        v, f = check_mesh(v, f, name="scan")
+    except InputError as exc:
+        if "has no vertices" in str(exc):
+            raise InputError("scan is empty (no points)") from None
+        raise
+    if f is not None and len(f) == 0:
+        f = None
+    if n is not None:
+        n = np.asarray(n, dtype=np.float64)
+        if n.shape != v.shape or not np.isfinite(n).all():
+            n = None
+    return v, f, n
+
+
+def _landmarks(landmarks: Mapping[str, Any] | None, known: Mapping[str, int]
+               ) -> tuple[tuple[str, ...], np.ndarray]:
+    if landmarks is None:
+        return (), np.zeros((0, 3))
+    if not isinstance(landmarks, Mapping):
+        raise InputError("landmarks should be a dict of name -> (3,) position in mm")
+    names, pts = [], []
+    for name, p in landmarks.items():
+        if name not in known:
+            raise InputError(f"unknown landmark {name!r}; expected names like {', '.join(list(known)[:4])}, ...")
+        a = np.asarray(p, dtype=np.float64).reshape(-1)
+        if a.shape != (3,):
+            raise InputError(f"landmark {name!r} should be 3 coordinates, got shape {np.shape(p)}")
+        if not np.isfinite(a).all():
+            continue  # a landmark that is not present in the scan
+        names.append(name)
+        pts.append(a)
+    if len(names) < 3:
+        raise InputError(f"need at least 3 landmarks with finite positions to align the prototype, got {len(names)}")
+    return tuple(names), np.asarray(pts)
+
+
+def _face_sample(skin, rng: np.random.Generator, n: int = 3000) -> np.ndarray:
+    idx = np.flatnonzero(skin.face_region & ~skin.boundary)
+    return idx if len(idx) <= n else np.sort(rng.choice(idx, size=n, replace=False))
+
+
+def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, params: FitParams,
+           rng: np.random.Generator) -> tuple[Similarity, dict]:
+    skin = proto.skin
+    info: dict[str, Any] = {}
+    if names:
+        src = proto.landmark_positions(list(names))
+        T = umeyama(src, pts, scale=True)
+        info["landmark_rms_mm"] = float(np.sqrt(np.mean(np.sum((T.apply(src) - pts) ** 2, axis=1))))
+        if not 0.4 < T.scale < 2.5:
+            raise InputError(f"the landmarks imply a scale of {T.scale:.3g} between the prototype (mm) and the "
+                             "scan; the scan or landmarks are probably in other units (use --units)")
+        d, _ = scan.tree.query(pts, workers=-1)
+        far = d > params.max_landmark_distance_mm
+        if far.any():
+            bad = ", ".join(f"{n} ({dd:.0f} mm)" for n, dd, f in zip(names, d, far) if f)
+            raise InputError(f"landmarks far off the scan: {bad}; check the landmark file and units")
+    else:
+        T = Similarity()
+        info["landmark_rms_mm"] = None
+    if params.icp or not names:
+        idx = _face_sample(skin, rng)
+        anchors = None
+        if names and params.icp_landmark_weight > 0:
+            anchors = (proto.landmark_positions(list(names)), pts, params.icp_landmark_weight)
+        maxd = params.max_distance_mm if names else 4 * params.max_distance_mm
+        try:
+            res = rigid_icp(skin.vertices[idx], scan.points, init=T, target_normals=scan.normals,
+                            tree=scan.tree, iterations=params.icp_iterations, trim=params.icp_trim,
+                            huber_mm=params.huber_mm, max_distance_mm=maxd, scale=not names,
+                            anchors=anchors)
+        except FitError as exc:
+            if not names:
+                raise InputError("without landmarks the scan must already be roughly aligned with the "
+                                 f"prototype (mm, y up, facing +z): {exc}") from None
+            raise
+        if not names and res.inlier_fraction < 0.3:
+            raise InputError("without landmarks the scan must already be roughly aligned with the prototype "
+                             "(mm, y up, facing +z); rigid ICP found too little overlap")
+        info.update(icp_iterations=res.iterations, icp_rms_mm=res.rms_mm, icp_inliers=res.inlier_fraction)
+        T = res.transform
+    return T, info
+
+
+def _anchor_full(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    f = np.repeat(idx[:, None], 3, axis=1)
+    b = np.zeros((len(idx), 3))
+    b[:, 0] = 1.0
+    return f, b
+
+
+def _try_adapt_layers(proto, fitted: np.ndarray) -> dict:
+    try:
+        mod = importlib.import_module("anatoface.muscles.adapt")
+    except ModuleNotFoundError:
+        return {}
+    fn = getattr(mod, "adapt_model", None)
+    if fn is None:
+        return {}
+    out = fn(proto, fitted)
+    return dict(out) if isinstance(out, Mapping) else {"adapted": out}
+
+
+def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitParams | None = None,
+                progress: Progress | None = None, adapt_layers: bool = True,
+                rng: np.random.Generator | int | None = 0) -> Reconstruction:
+    """Fit the prototype skin to a range scan.
+
+    Parameters
+    ----------
+    scan : Scan, (vertices, faces) pair, or (N, 3) array
+        The scan in mm: an :class:`anatoface.io.scans.Scan` (anything with ``vertices``,
+        ``faces`` and optionally ``normals``), a ``(vertices (N, 3), faces (F, 3) or None)``
+        pair, or a bare point cloud.
+    landmarks : dict of str to (3,) array_like, mm, or None
+        Scan positions of prototype landmarks (any subset of ≥ 3 of the 23 names;
+        entries with NaN are skipped). ``None``: the scan must already be roughly
+        aligned with the prototype (mm, y up, facing +z); rigid ICP with scale aligns it.
+    params : FitParams, optional
+    progress : callable, optional
+        ``progress(stage, iteration, cap, info)``; stage ``'align'`` and the fit stages.
+    adapt_layers : bool
+        Adapt the muscle and skull layers to the fitted skin when
+        :mod:`anatoface.muscles.adapt` is available.
+    rng : Generator or int, optional
+        Seed for subsampling.
+
+    Returns
+    -------
+    Reconstruction
+
+    Raises
+    ------
+    InputError
+        Empty scan, NaN points, fewer than 3 landmarks, unknown landmark names,
+        landmarks far off the scan, scale implying other units.
+    FitError
+        Degenerate landmarks (``DEGENERATE_INPUT``), no data found (``INSUFFICIENT_DATA``),
+        divergence (``NON_CONVERGENCE``).
+
+    Examples
+    --------
+    >>> from anatoface.prototype import load_prototype          # doctest: +SKIP
+    >>> p = load_prototype()                                    # doctest: +SKIP
+    >>> lm = dict(zip(p.landmarks, p.landmark_positions()))     # doctest: +SKIP
+    >>> r = reconstruct((p.skin.vertices, p.skin.faces), lm)    # doctest: +SKIP
+    >>> float(abs(r.vertices - p.skin.vertices).max()) < 0.1    # doctest: +SKIP
+    True
+    """
+    from .prototype import load_prototype
+
+    params = params if params is not None else FitParams()
+    if not isinstance(params, FitParams):
+        raise InputError(f"params should be a FitParams, got {type(params).__name__}")
+    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    t_all = time.perf_counter()
+    stages: dict[str, dict] = {}
+
+    t0 = time.perf_counter()
+    proto = load_prototype()
+    skin = proto.skin
+    names, pts = _landmarks(landmarks, proto.landmarks)
+    v, f, n = _scan_arrays(scan)
+    index = ScanIndex.build(v, f, n, rng=rng)
+    stages["index"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
+
+    t0 = time.perf_counter()
+    if progress is not None:
+        progress("align", 0, 1, {})
+    T, ainfo = _align(proto, index, names, pts, params, rng)
+    stages["align"] = {"iterations": int(ainfo.get("icp_iterations", 0)), "seconds": time.perf_counter() - t0}
+    if progress is not None:
+        progress("align", 1, 1, {})
+
+    t0 = time.perf_counter()
+    rest_full = T.apply(skin.vertices)
+    full_model = SkinModel.from_mesh(rest_full, skin.faces, density=params.density)
+    a_ref = float(full_model.masses.mean())
+    lm_idx = np.array([proto.landmarks[nm] for nm in names], dtype=np.int64)
+    full_feat = None
+    if names:
+        af, ab = _anchor_full(lm_idx)
+        full_feat = build_features(full_model, af, ab, pts, names, q_ref=params.q_ref, adjacency=skin.adjacency)
+    levels = []
+    upsample: Callable | None = None
+    if params.levels in ("coarse+full", "coarse"):
+        coarse = proto.coarse
+        cm = SkinModel.from_mesh(T.apply(coarse.vertices), coarse.faces, density=params.density)
+        cfeat = None
+        if names:
+            ratio = full_model.mean_edge_length / cm.mean_edge_length
+            qc = int(max(0, round(params.q_ref * ratio)))
+            cfeat = build_features(cm, coarse.faces[coarse.fine_face[lm_idx]], coarse.fine_bary[lm_idx], pts,
+                                   names, q_ref=qc)
+        levels.append(Level("coarse", cm, cfeat, cm.masses / a_ref))
+        Tinv = T.inverse()
+
+        def upsample(xc: np.ndarray) -> np.ndarray:
+            return T.apply(coarse.upsample(Tinv.apply(xc)))
+        x0 = cm.rest
+    if params.levels in ("coarse+full", "full"):
+        levels.append(Level("full", full_model, full_feat, full_model.masses / a_ref))
+        if params.levels == "full":
+            x0 = full_model.rest
+    stages["setup"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
+
+    res = fit_skin(levels, index, x0, params=params, upsample=upsample, progress=progress, rng=rng)
+    for s in res.stages:
+        stages[s.name] = {"iterations": s.iterations, "steps": s.steps, "seconds": s.seconds,
+                          "converged": s.converged, "residual_mm": s.residual_mm}
+    x = res.vertices
+
+    t0 = time.perf_counter()
+    nrm = full_model.normals(x)
+    corr = model_to_scan(index, x, nrm, max_distance_mm=params.max_distance_mm, max_angle_deg=params.max_angle_deg,
+                         huber_mm=params.huber_mm, point_to_plane=params.point_to_plane,
+                         reject_boundary=params.reject_boundary)
+    status = (corr.weight > 0).astype(np.int8)
+    report = _report(index, x, skin, status, names, pts, lm_idx, params, rng)
+    report["alignment"] = {"scale": T.scale, **ainfo}
+    report["converged"] = bool(res.converged)
+    stages["report"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
+
+    layers: dict = {}
+    if adapt_layers:
+        t0 = time.perf_counter()
+        layers = _try_adapt_layers(proto, x)
+        if layers:
+            stages["layers"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
+    report["stages"] = stages
+    report["seconds"] = time.perf_counter() - t_all
+    return Reconstruction(x, skin.faces, status, T.matrix, rest_full, names, pts,
+                          x[lm_idx] if len(lm_idx) else np.zeros((0, 3)), stages, report, params, layers)
+
+
+def _surface_distance(x: np.ndarray, faces: np.ndarray, q: np.ndarray, max_distance: float
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Distance of points ``q`` to the mesh (x, faces) over the faces around the nearest vertex.
+
+    Exact for points whose closest surface point lies in the one-ring of their nearest
+    vertex (all but a few on a smooth, fine mesh); ``inf`` beyond ``max_distance``.
+    """
+    from scipy.spatial import cKDTree
+
+    from .mesh import point_triangle_closest
+
+    nf = len(faces)
+    vf_v = faces.ravel()
+    vf_f = np.repeat(np.arange(nf), 3)
+    order = np.argsort(vf_v, kind="stable")
+    vf_v, vf_f = vf_v[order], vf_f[order]
+    start = np.searchsorted(vf_v, np.arange(len(x) + 1))
+    deg = np.diff(start)
+    kmax = int(deg.max())
+    dn, j = cKDTree(x).query(q, workers=-1, distance_upper_bound=max_distance)
+    ok = np.isfinite(dn)
+    d = np.full(len(q), np.inf)
+    face = np.zeros(len(q), dtype=np.int64)
+    if not ok.any():
+        return d, face
+    jj = j[ok]
+    cols = np.minimum(np.arange(kmax)[None, :], np.maximum(deg[jj, None] - 1, 0))
+    cand = vf_f[start[jj, None] + cols]  # (M, kmax), padded by repeating the last face
+    pp = np.repeat(q[ok], kmax, axis=0)
+    tri = faces[cand.ravel()]
+    c, _ = point_triangle_closest(pp, x[tri[:, 0]], x[tri[:, 1]], x[tri[:, 2]])
+    dd = np.linalg.norm(c - pp, axis=1).reshape(-1, kmax)
+    k = np.argmin(dd, axis=1)
+    r = np.arange(len(jj))
+    d[ok] = dd[r, k]
+    face[ok] = cand[r, k]
+    return d, face
+
+
+def _report(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, names, pts, lm_idx,
+            params: FitParams, rng: np.random.Generator) -> dict:
+    m = len(index.points)
+    pick = rng.choice(m, size=min(m, max(params.scan_samples, 20000)), replace=False)
+    q = index.points[pick]
+    d, face = _surface_distance(x, skin.faces, q, params.max_distance_mm)
+    onb = skin.boundary[skin.faces[face]].any(axis=1)
+    overlap = (d < params.max_distance_mm) & ~onb
+    if index.boundary is not None:
+        overlap &= ~index.boundary[pick]
+    dd = d[overlap]
+    s2m = {"median": float(np.median(dd)) if len(dd) else None,
+           "rms": float(np.sqrt(np.mean(dd ** 2))) if len(dd) else None,
+           "p95": float(np.percentile(dd, 95)) if len(dd) else None,
+           "n": int(len(dd)), "overlap_fraction": float(overlap.mean())}
+    lres = {nm: float(np.linalg.norm(x[i] - p)) for nm, i, p in zip(names, lm_idx, pts)}
+    return {
+        "scan_to_model_mm": s2m,
+        "landmark_residuals_mm": lres,
+        "landmark_residual_mean_mm": float(np.mean(list(lres.values()))) if lres else None,
+        "coverage": {"skin": float(status.mean()), "face": float(status[skin.face_region].mean())},
+        "n_scan_points": int(m),
+    }
+
+
+__all__ = ["FitParams", "Reconstruction", "reconstruct"]

@@ -1,0 +1,274 @@
+"""Scan index and correspondence search with rejection.
+
+The scan (a triangle mesh or a bare point cloud) is indexed once: a
+:class:`scipy.spatial.cKDTree` over its points, unit normals (from the faces, or
+estimated by local PCA on demand for point clouds) and, for meshes, the mask of
+hole-rim/border vertices. :func:`model_to_scan` pairs every skin vertex with its
+closest scan point and rejects pairs on a scan boundary, too far away or with
+normals too far apart; :func:`scan_to_model` does the reverse direction (scan
+points pulling their closest skin vertex) for a bidirectional data term.
+
+References
+----------
+Turk, G. & Levoy, M. (1994). Zippered polygon meshes from range images. SIGGRAPH.
+(rejection of matches on mesh boundaries) https://doi.org/10.1145/192161.192241
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import InputError
+from ..mesh import check_mesh
+
+
+def fast_boundary_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Boundary-vertex mask of a large triangle mesh (edges used by one face), (V,) bool.
+
+    Same result as :func:`anatoface.mesh.boundary_vertices`, with 1-D integer keys
+    so that million-face scans take a fraction of a second.
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    key = np.minimum(a, b) * n_vertices + np.maximum(a, b)
+    key.sort()
+    if len(key) == 0:
+        return np.zeros(n_vertices, dtype=bool)
+    start = np.r_[True, key[1:] != key[:-1]]
+    idx = np.flatnonzero(start)
+    counts = np.diff(np.r_[idx, len(key)])
+    single = key[idx[counts == 1]]
+    mask = np.zeros(n_vertices, dtype=bool)
+    mask[single // n_vertices] = True
+    mask[single % n_vertices] = True
+    return mask
+
+
+def fast_vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals via ``bincount`` (large meshes), (V, 3)."""
+    v = vertices
+    f = faces
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    out = np.empty_like(v)
+    idx = f.ravel()
+    for c in range(3):
+        out[:, c] = np.bincount(idx, weights=np.repeat(n[:, c], 3), minlength=len(v))
+    ln = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.divide(out, ln, out=np.zeros_like(out), where=ln > 0)
+
+
+@dataclass(frozen=True, eq=False)
+class ScanIndex:
+    """A scan prepared for repeated closest-point queries.
+
+    Attributes
+    ----------
+    points : (N, 3) float64, mm
+        Scan points (mesh vertices that some face uses, or the cloud).
+    normals : (N, 3) float64 or None
+        Unit normals (None for point clouds: estimated on demand).
+    boundary : (N,) bool or None
+        Hole-rim/border vertices (None for point clouds).
+    tree : cKDTree
+    spacing : float, mm
+        Median nearest-neighbour spacing of the points.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray | None
+    boundary: np.ndarray | None
+    tree: cKDTree
+    spacing: float
+
+    @property
+    def is_mesh(self) -> bool:
+        return self.boundary is not None
+
+    @classmethod
+    def build(cls, vertices: np.ndarray, faces: np.ndarray | None = None,
+              normals: np.ndarray | None = None, *, rng: np.random.Generator | None = None) -> "ScanIndex":
+        """Index a scan.
+
+        Parameters
+        ----------
+        vertices : (N, 3) float64, mm
+        faces : (F, 3) int64, optional
+            Triangles; ``None`` or empty for a point cloud.
+        normals : (N, 3) float64, optional
+            Per-vertex normals; computed from the faces when omitted.
+
+        Raises
+        ------
+        InputError
+            Empty scan, non-finite points, bad faces, fewer than 100 points.
+        """
+        v, f = check_mesh(vertices, faces, name="scan")
+        if f is not None and len(f) == 0:
+            f = None
+        nrm = None
+        if normals is not None:
+            nrm = np.asarray(normals, dtype=np.float64)
+            if nrm.shape != v.shape:
+                raise InputError(f"scan: normals should have shape {v.shape}, shape is {nrm.shape}")
+            ln = np.linalg.norm(nrm, axis=1, keepdims=True)
+            nrm = np.divide(nrm, ln, out=np.zeros_like(nrm), where=ln > 0)
+        bnd = None
+        if f is not None:
+            used = np.zeros(len(v), dtype=bool)
+            used[f.ravel()] = True
+            if nrm is None:
+                nrm = fast_vertex_normals(v, f)
+            bnd = fast_boundary_vertices(f, len(v))
+            if not used.all():
+                keep = np.flatnonzero(used)
+                v, nrm, bnd = v[keep], nrm[keep], bnd[keep]
+        if len(v) < 100:
+            raise InputError(f"scan: has only {len(v)} points; a face scan needs thousands")
+        tree = cKDTree(v)
+        rng = rng if rng is not None else np.random.default_rng(0)
+        probe = v[rng.choice(len(v), size=min(len(v), 2000), replace=False)]
+        dd, _ = tree.query(probe, k=2, workers=-1)
+        spacing = float(np.median(dd[:, 1]))
+        return cls(v, nrm, bnd, tree, max(spacing, 1e-9))
+
+    def normals_at(self, index: np.ndarray, *, k: int = 10) -> np.ndarray:
+        """Unit normals at scan points ``index`` (M,); local PCA for point clouds (unoriented)."""
+        if self.normals is not None:
+            return self.normals[index]
+        k = min(k, len(self.points))
+        _, nb = self.tree.query(self.points[index], k=k, workers=-1)
+        q = self.points[nb]
+        q = q - q.mean(axis=1, keepdims=True)
+        cov = np.einsum("mki,mkj->mij", q, q)
+        _, vec = np.linalg.eigh(cov)
+        return vec[:, :, 0]
+
+
+@dataclass(frozen=True, eq=False)
+class Correspondences:
+    """Data targets for the skin vertices.
+
+    Attributes
+    ----------
+    target : (V, 3) float64, mm
+        Where the data force pulls each vertex.
+    weight : (V,) float64
+        Robust weight in [0, 1] (0: rejected, no data force).
+    distance : (V,) float64, mm
+        Distance to the closest scan point (inf where none within range).
+    """
+
+    target: np.ndarray
+    weight: np.ndarray
+    distance: np.ndarray
+
+
+def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_distance_mm: float,
+                  max_angle_deg: float, huber_mm: float, point_to_plane: bool = True,
+                  reject_boundary: bool = True, eligible: np.ndarray | None = None) -> Correspondences:
+    """Closest scan point for every skin vertex, with rejection and robust weights.
+
+    Parameters
+    ----------
+    scan : ScanIndex
+    x : (V, 3) float64, mm
+        Current skin positions.
+    normals : (V, 3) float64
+        Current unit skin normals.
+    max_distance_mm : float
+        Pairs farther apart are rejected.
+    max_angle_deg : float
+        Pairs whose normals differ by more are rejected (unoriented for clouds).
+    huber_mm : float
+        Residuals above this get weight ``huber_mm / r`` (Huber).
+    point_to_plane : bool
+        Target the projection of ``x`` onto the scan's tangent plane at the closest
+        point (lets the skin slide along the surface) instead of the point itself.
+    reject_boundary : bool
+        Reject pairs whose closest scan point is on a hole rim or border (meshes).
+    eligible : (V,) bool, optional
+        Vertices allowed to receive data at all (others get weight 0).
+
+    Returns
+    -------
+    Correspondences
+    """
+    d, j = scan.tree.query(x, workers=-1, distance_upper_bound=max_distance_mm)
+    ok = np.isfinite(d)
+    if eligible is not None:
+        ok &= eligible
+    jj = np.where(ok, j, 0)
+    p = scan.points[jj]
+    n = scan.normals_at(jj[ok])
+    nn = np.zeros_like(x)
+    nn[ok] = n
+    cos = np.einsum("ij,ij->i", nn, normals)
+    if scan.normals is None:
+        cos = np.abs(cos)
+    ok &= cos >= np.cos(np.radians(max_angle_deg))
+    if reject_boundary and scan.boundary is not None:
+        ok &= ~scan.boundary[jj]
+    if point_to_plane:
+        r = np.einsum("ij,ij->i", x - p, nn)
+        target = x - r[:, None] * nn
+        res = np.abs(r)
+    else:
+        target = p
+        res = d
+    w = np.where(res > huber_mm, huber_mm / np.maximum(res, 1e-12), 1.0)
+    w = np.where(ok, w, 0.0)
+    target = np.where(ok[:, None], target, x)
+    return Correspondences(target, w, np.where(np.isfinite(d), d, np.inf))
+
+
+def scan_to_model(scan_points: np.ndarray, scan_normals: np.ndarray | None, x: np.ndarray,
+                  normals: np.ndarray, *, max_distance_mm: float, max_angle_deg: float,
+                  skip: np.ndarray | None = None) -> Correspondences:
+    """Scan points pull their closest skin vertex (the reverse data direction).
+
+    Each vertex's target is the mean of the scan points that chose it; its weight
+    the number of such points divided by the mean count over chosen vertices
+    (capped at 1), zero where none chose it.
+
+    Parameters
+    ----------
+    scan_points : (M, 3) float64, mm
+        A subsample of the scan.
+    scan_normals : (M, 3) float64 or None
+    x, normals : (V, 3) float64
+        Current skin positions and unit normals.
+    max_distance_mm, max_angle_deg : float
+        Rejection thresholds.
+    skip : (V,) bool, optional
+        Skin vertices that may not be chosen (mesh boundary: scan points beyond
+        the skin's border must not drag it).
+    """
+    tree = cKDTree(x)
+    d, i = tree.query(scan_points, workers=-1, distance_upper_bound=max_distance_mm)
+    ok = np.isfinite(d)
+    ii = np.where(ok, i, 0)
+    if scan_normals is not None:
+        cos = np.einsum("ij,ij->i", scan_normals, normals[ii])
+        ok &= cos >= np.cos(np.radians(max_angle_deg))
+    if skip is not None:
+        ok &= ~skip[ii]
+    nv = len(x)
+    cnt = np.bincount(ii[ok], minlength=nv).astype(np.float64)
+    tgt = np.empty_like(x)
+    for c in range(3):
+        tgt[:, c] = np.bincount(ii[ok], weights=scan_points[ok, c], minlength=nv)
+    has = cnt > 0
+    tgt[has] /= cnt[has, None]
+    tgt[~has] = x[~has]
+    w = np.zeros(nv)
+    if has.any():
+        w[has] = np.minimum(cnt[has] / cnt[has].mean(), 1.0)
+    return Correspondences(tgt, w, np.where(has, np.linalg.norm(tgt - x, axis=1), np.inf))
+
+
+__all__ = ["Correspondences", "ScanIndex", "fast_boundary_vertices", "fast_vertex_normals",
+           "model_to_scan", "scan_to_model"]

@@ -1,0 +1,438 @@
+"""The skin-fitting schedule and its parameters.
+
+:func:`fit_skin` deforms the (aligned) prototype skin onto a scan: coarse level
+first, upsampled to the full level, each level through a stiffness schedule
+(stiff → relaxed). At each outer iteration the data correspondences (closest scan
+point, rejected on scan boundaries, beyond a distance or with normals too far
+apart, Huber-weighted) and the feature targets are recomputed, then the integrator
+(implicit quasi-static or explicit Verlet–leapfrog) advances the mass-spring-damper
+system. A stage ends when the RMS vertex motion per iteration falls below
+``tol_mm`` (and, explicitly, the kinetic energy below ``kinetic_tol``), or at the
+iteration cap.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Literal
+
+import numpy as np
+
+from ..errors import FitError, InputError
+from .correspond import Correspondences, ScanIndex, model_to_scan, scan_to_model
+from .forces import Features
+from .integrate import Loads, implicit, max_frequency, verlet
+from .model import SkinModel
+
+log = logging.getLogger(__name__)
+
+#: progress callback: (stage name, iteration, iteration cap, info dict)
+Progress = Callable[[str, int, int, dict], None]
+
+
+@dataclass(frozen=True)
+class FitParams:
+    """Every parameter of the reconstruction (alignment and skin fit).
+
+    Units: mm, kg, s; forces in mN, stiffnesses in mN/mm. Defaults work on
+    millimetre face scans. Load from TOML with :meth:`from_toml`.
+
+    Attributes
+    ----------
+    integrator : {'implicit', 'verlet'}
+        Quasi-static projective-dynamics solver (default, faster) or the paper's
+        explicit Verlet–leapfrog integrator.
+    levels : {'coarse+full', 'full', 'coarse'}
+        Coarse-to-fine (coarse prototype level, upsampled, then full level), full
+        level only, or coarse level only (upsampled; fast previews and tests).
+    alpha : float, mN
+        Data-force strength α (paper Eq. 2).
+    h_norm : float, mm
+        Data-force normalising length H; the data spring stiffness is α/H per
+        vertex of average area (scaled by vertex area, so levels agree).
+    beta : float, mN
+        Feature-force strength β (paper Eq. 3).
+    l_norm : float, mm
+        Feature-force normalising length L (stiffness β/L).
+    q_ref : int, edge hops
+        Q_ref on the full level: vertices within this many hops of a landmark's
+        vertex are dragged with it (linear falloff to 0 at ``q_ref + 1``).
+    fine_feature_scale : float
+        Multiplier of β on the full level (landmarks are noisy; the data decide).
+    spring_stiffness : float, mN/mm
+        Edge-spring stiffness k_s (rest lengths = prototype edge lengths).
+    shape_stiffness : float, mN/mm
+        Stiffness of the displacement membrane (resists sliding and folding).
+    bending_stiffness : float, mN/mm
+        Stiffness of the displacement bending term ``|L(x − X)|²`` (carries smooth
+        stretches and tilts into regions where data only fix the normal direction).
+    coarse_schedule, fine_schedule : tuple of float
+        Stiffness multipliers of the elastic terms, one stage each, stiff → relaxed.
+    density : float, kg/mm²
+        Areal skin density; lumped vertex masses are density × vertex area.
+    damping_ratio : float
+        Explicit integrator: damping ``c = 2 ζ ω_d`` with ω_d the data-spring frequency.
+    dt_safety : float
+        Explicit time step as a fraction of the stability limit 2/ω_max (0 < . < 1).
+    verlet_steps : int
+        Explicit steps between correspondence updates.
+    implicit_dt : float, s
+        Proximal time step h of the implicit solver (inertia term M/h²).
+    implicit_sweeps : int
+        Local/global sweeps per implicit step.
+    max_distance_mm : float, mm
+        Data pairs farther apart are rejected.
+    max_angle_deg : float, degrees
+        Data pairs whose normals differ by more are rejected.
+    huber_mm : float, mm
+        Robust (Huber) threshold of the data residual.
+    point_to_plane : bool
+        Data force towards the scan's tangent plane (sliding allowed) instead of the point.
+    reject_boundary : bool
+        Reject data pairs on scan hole rims/borders (mesh scans only).
+    bidirectional : float
+        Weight (relative to α) of the scan→model data term; 0 disables it.
+    scan_samples : int
+        Scan points used for the scan→model term and for the report.
+    icp : bool
+        Refine the landmark similarity by robust rigid ICP.
+    icp_iterations : int
+    icp_trim : float
+        Share of ICP pairs kept (0 < . ≤ 1).
+    icp_landmark_weight : float
+        Share (0–1) of the ICP solve given to the landmark pairs.
+    tol_mm : float, mm
+        Stage convergence: RMS vertex motion per iteration.
+    kinetic_tol : float, mN·mm
+        Explicit stage convergence: kinetic energy.
+    max_iterations : int
+        Iteration cap per stage (a safety net; stages normally converge).
+    max_landmark_distance_mm : float, mm
+        After alignment, a scan landmark farther than this from the scan is an input error.
+    """
+
+    integrator: Literal["implicit", "verlet"] = "implicit"
+    levels: Literal["coarse+full", "full", "coarse"] = "coarse+full"
+    alpha: float = 1.0
+    h_norm: float = 1.0
+    beta: float = 2.0
+    l_norm: float = 1.0
+    q_ref: int = 2
+    fine_feature_scale: float = 0.5
+    spring_stiffness: float = 0.5
+    shape_stiffness: float = 1.0
+    bending_stiffness: float = 0.0
+    coarse_schedule: tuple[float, ...] = (8.0, 2.0, 0.5)
+    fine_schedule: tuple[float, ...] = (0.5, 0.15)
+    density: float = 1e-6
+    damping_ratio: float = 1.0
+    dt_safety: float = 0.9
+    verlet_steps: int = 60
+    implicit_dt: float = 0.01
+    implicit_sweeps: int = 2
+    max_distance_mm: float = 10.0
+    max_angle_deg: float = 60.0
+    huber_mm: float = 1.0
+    point_to_plane: bool = True
+    reject_boundary: bool = True
+    bidirectional: float = 0.0
+    scan_samples: int = 20000
+    icp: bool = True
+    icp_iterations: int = 20
+    icp_trim: float = 0.8
+    icp_landmark_weight: float = 0.3
+    tol_mm: float = 0.01
+    kinetic_tol: float = 1e-4
+    max_iterations: int = 40
+    max_landmark_distance_mm: float = 20.0
+
+    def __post_init__(self) -> None:
+        if self.integrator not in ("implicit", "verlet"):
+            raise InputError(f"integrator must be 'implicit' or 'verlet', got {self.integrator!r}")
+        if self.levels not in ("coarse+full", "full", "coarse"):
+            raise InputError(f"levels must be 'coarse+full', 'full' or 'coarse', got {self.levels!r}")
+        for name in ("alpha", "h_norm", "l_norm", "density", "implicit_dt", "max_distance_mm",
+                     "huber_mm", "tol_mm", "max_landmark_distance_mm"):
+            val = getattr(self, name)
+            if not (isinstance(val, (int, float)) and np.isfinite(val) and val > 0):
+                raise InputError(f"{name} must be a positive number, got {val!r}")
+        for name in ("beta", "fine_feature_scale", "spring_stiffness", "shape_stiffness", "bending_stiffness", "damping_ratio",
+                     "bidirectional", "kinetic_tol"):
+            val = getattr(self, name)
+            if not (isinstance(val, (int, float)) and np.isfinite(val) and val >= 0):
+                raise InputError(f"{name} must be a non-negative number, got {val!r}")
+        if self.spring_stiffness + self.shape_stiffness + self.bending_stiffness <= 0:
+            raise InputError("spring_stiffness, shape_stiffness and bending_stiffness cannot all be 0")
+        for name in ("q_ref", "verlet_steps", "implicit_sweeps", "scan_samples", "icp_iterations",
+                     "max_iterations"):
+            val = getattr(self, name)
+            if not isinstance(val, (int, np.integer)) or isinstance(val, bool) or val < (0 if name == "q_ref" else 1):
+                raise InputError(f"{name} must be a {'non-negative' if name == 'q_ref' else 'positive'} "
+                                 f"integer, got {val!r}")
+        for name in ("coarse_schedule", "fine_schedule"):
+            val = tuple(float(s) for s in getattr(self, name))
+            if len(val) == 0 or any(not (np.isfinite(s) and s > 0) for s in val):
+                raise InputError(f"{name} must be a non-empty list of positive multipliers, got {val!r}")
+            object.__setattr__(self, name, val)
+        if not 0 < self.dt_safety < 1:
+            raise InputError(f"dt_safety must lie in (0, 1), got {self.dt_safety}")
+        if not 0 < self.max_angle_deg <= 180:
+            raise InputError(f"max_angle_deg must lie in (0, 180], got {self.max_angle_deg}")
+        if not 0 < self.icp_trim <= 1:
+            raise InputError(f"icp_trim must lie in (0, 1], got {self.icp_trim}")
+        if not 0 <= self.icp_landmark_weight < 1:
+            raise InputError(f"icp_landmark_weight must lie in [0, 1), got {self.icp_landmark_weight}")
+
+    def replace(self, **changes) -> "FitParams":
+        """A copy with some parameters changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "FitParams":
+        """Parameters from a mapping; unknown keys are an :class:`InputError`."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise InputError(f"unknown fit parameter(s): {', '.join(unknown)}")
+        hints = typing.get_type_hints(cls)
+        kw = {}
+        for k, v in values.items():
+            if isinstance(v, list):
+                v = tuple(v)
+            if hints[k] is float and isinstance(v, int) and not isinstance(v, bool):
+                v = float(v)
+            kw[k] = v
+        return cls(**kw)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "FitParams":
+        """Read parameters from a TOML file (top-level keys or a ``[fit]`` table).
+
+        Examples
+        --------
+        A file ``fit.toml`` with::
+
+            integrator = "verlet"
+            coarse_schedule = [16, 4, 1]
+        """
+        p = Path(path)
+        if not p.is_file():
+            raise InputError(f"config file {p} does not exist")
+        try:
+            with open(p, "rb") as fh:
+                data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"{p}: not valid TOML ({exc})") from None
+        if "fit" in data and isinstance(data["fit"], dict):
+            data = data["fit"]
+        return cls.from_dict(data)
+
+    def to_dict(self) -> dict:
+        """Plain dict (JSON/TOML-friendly)."""
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
+
+
+@dataclass(frozen=True)
+class StageReport:
+    """One stage of the schedule.
+
+    Attributes
+    ----------
+    name : str
+        e.g. ``'coarse-1'``, ``'full-2'``.
+    iterations : int
+        Outer iterations (correspondence updates).
+    steps : int
+        Integrator steps (explicit) or solves (implicit).
+    seconds : float
+    converged : bool
+    residual_mm : float
+        RMS data residual of the attached vertices at the end.
+    """
+
+    name: str
+    iterations: int
+    steps: int
+    seconds: float
+    converged: bool
+    residual_mm: float
+
+
+@dataclass(frozen=True, eq=False)
+class FitResult:
+    """Outcome of :func:`fit_skin`.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64, mm
+        Fitted full-level skin (scan frame).
+    status : (V,) int8
+        1 data-attached, 0 interpolated (elastic skin only).
+    stages : tuple of StageReport
+    converged : bool
+        Every stage converged before its cap.
+    residual_mm : float
+        RMS data residual at the end.
+    """
+
+    vertices: np.ndarray
+    status: np.ndarray
+    stages: tuple[StageReport, ...] = field(default_factory=tuple)
+    converged: bool = True
+    residual_mm: float = float("nan")
+
+    @property
+    def iterations(self) -> int:
+        return sum(s.iterations for s in self.stages)
+
+
+@dataclass(frozen=True, eq=False)
+class Level:
+    """One resolution level to fit: model, features and the area weights of its vertices."""
+
+    name: str
+    model: SkinModel
+    features: Features | None
+    area_weight: np.ndarray
+
+
+def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, mult: float, feat_scale: float,
+           samples: np.ndarray | None, sample_normals: np.ndarray | None
+           ) -> tuple[Loads, Correspondences]:
+    model = level.model
+    nrm = model.normals(x)
+    corr = model_to_scan(scan, x, nrm, max_distance_mm=params.max_distance_mm,
+                         max_angle_deg=params.max_angle_deg, huber_mm=params.huber_mm,
+                         point_to_plane=params.point_to_plane, reject_boundary=params.reject_boundary)
+    kd = params.alpha / params.h_norm * level.area_weight * corr.weight
+    num = kd[:, None] * corr.target
+    kz = kd.copy()
+    if params.bidirectional > 0 and samples is not None:
+        c2 = scan_to_model(samples, sample_normals, x, nrm, max_distance_mm=params.max_distance_mm,
+                           max_angle_deg=params.max_angle_deg, skip=model.boundary)
+        kb = params.bidirectional * params.alpha / params.h_norm * level.area_weight * c2.weight
+        num += kb[:, None] * c2.target
+        kz += kb
+    if level.features is not None and params.beta > 0 and feat_scale > 0:
+        tf, kf = level.features.targets(x, params.beta / params.l_norm * feat_scale)
+        num += kf[:, None] * tf
+        kz += kf
+    has = kz > 0
+    target = x.copy()
+    target[has] = num[has] / kz[has, None]
+    return Loads(params.spring_stiffness * mult, params.shape_stiffness * mult, params.bending_stiffness * mult,
+                 kz, target), corr
+
+
+def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, schedule: tuple[float, ...],
+               feat_scale: float, samples, sample_normals, progress: Progress | None
+               ) -> tuple[np.ndarray, Correspondences, list[StageReport]]:
+    model = level.model
+    v = np.zeros_like(x)
+    reports = []
+    corr = None
+    for si, mult in enumerate(schedule):
+        name = f"{level.name}-{si + 1}"
+        t0 = time.perf_counter()
+        converged = False
+        steps = 0
+        it = 0
+        res = float("nan")
+        for it in range(1, params.max_iterations + 1):
+            loads, corr = _loads(level, scan, x, params, mult, feat_scale, samples, sample_normals)
+            att = corr.weight > 0
+            if att.sum() < 10:
+                raise FitError(f"only {int(att.sum())} skin vertices found scan data within "
+                               f"{params.max_distance_mm} mm; check landmarks and units",
+                               code="INSUFFICIENT_DATA")
+            if params.integrator == "implicit":
+                mu = model.masses / params.implicit_dt ** 2
+                x_new, info = implicit(model, x, loads, proximal=mu, sweeps=params.implicit_sweeps)
+                kinetic_ok = True
+            else:
+                kd_ref = float(np.median(loads.k_zero[att]))
+                omega_d = np.sqrt(kd_ref / float(np.median(model.masses)))
+                damping = 2.0 * params.damping_ratio * omega_d
+                x_new, v, info = verlet(model, x, v, loads, steps=params.verlet_steps, damping=damping,
+                                        safety=params.dt_safety, tol_mm=0.1 * params.tol_mm)
+                kinetic_ok = info.kinetic < params.kinetic_tol
+            steps += info.steps
+            d = x_new - x
+            move = float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d))))
+            x = x_new
+            r = loads.target - x
+            res = float(np.sqrt(np.mean(np.einsum("ij,ij->i", r[att], r[att]))))
+            if progress is not None:
+                progress(name, it, params.max_iterations, {"move_mm": move, "residual_mm": res})
+            if move < params.tol_mm and kinetic_ok:
+                converged = True
+                break
+        rep = StageReport(name, it, steps, time.perf_counter() - t0, converged, res)
+        log.info("stage %s: %d iterations, %d steps, %.2f s, residual %.3f mm%s", name, it, steps,
+                 rep.seconds, res, "" if converged else " (cap)")
+        reports.append(rep)
+    assert corr is not None
+    return x, corr, reports
+
+
+def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: FitParams,
+             upsample: Callable[[np.ndarray], np.ndarray] | None = None,
+             progress: Progress | None = None, rng: np.random.Generator | None = None) -> FitResult:
+    """Fit the skin level(s) to the scan.
+
+    Parameters
+    ----------
+    levels : list of Level
+        ``[coarse, full]``, ``[full]`` or ``[coarse]``; the last one is the output level
+        unless ``upsample`` maps a coarse-only result to the full level.
+    scan : ScanIndex
+    x0 : (V0, 3) float64, mm
+        Start positions of the first level (the aligned prototype).
+    params : FitParams
+    upsample : callable, optional
+        Maps coarse-level positions to full-level positions (scan frame); required
+        when the first level is coarse.
+    progress : callable, optional
+        ``progress(stage, iteration, cap, info)`` after every outer iteration.
+    rng : numpy Generator, optional
+        For the scan subsample of the scan→model term.
+
+    Returns
+    -------
+    FitResult
+    """
+    rng = rng if rng is not None else np.random.default_rng(0)
+    samples = sample_normals = None
+    if params.bidirectional > 0:
+        pick = rng.choice(len(scan.points), size=min(params.scan_samples, len(scan.points)), replace=False)
+        samples = scan.points[pick]
+        sample_normals = scan.normals[pick] if scan.normals is not None else None
+    x = np.asarray(x0, dtype=np.float64)
+    reports: list[StageReport] = []
+    corr = None
+    for li, level in enumerate(levels):
+        is_coarse = level.name == "coarse"
+        schedule = params.coarse_schedule if is_coarse else params.fine_schedule
+        feat = 1.0 if is_coarse else params.fine_feature_scale
+        if li > 0 and upsample is not None and len(x) != level.model.n_vertices:
+            x = upsample(x)
+        x, corr, rep = _run_level(level, scan, x, params, schedule, feat, samples, sample_normals, progress)
+        reports.extend(rep)
+    status_level = corr.weight > 0
+    if upsample is not None and levels[-1].name == "coarse":
+        x = upsample(x)
+        status = None
+    else:
+        status = status_level.astype(np.int8)
+    res = reports[-1].residual_mm
+    return FitResult(x, status if status is not None else np.zeros(len(x), dtype=np.int8),
+                     tuple(reports), all(r.converged for r in reports), res)
+
+
+__all__ = ["FitParams", "FitResult", "Level", "Progress", "StageReport", "fit_skin"]

@@ -1,0 +1,21 @@
+"""Looking at results: the interactive HTML page and the ``preview.png`` renderer.
+
+- :func:`write_page` / :func:`build_page`: self-contained three.js page of a model
+  (scan overlay, distance colours, landmarks, skull, muscles, morph-target sliders).
+- :func:`render_preview`: front and side views as a PNG (matplotlib, no OpenGL).
+- :func:`muscle_lines`: the muscle layer as drawable line segments.
+"""
+
+from .html import build_page, page_data, write_page
+from .preview import render_preview
+from .scene import (
+           MorphTargets,
+           ScanMesh,
+           load_morph_targets,
+           load_scan,
+           muscle_lines,
+           skin_distance,
+)
+
+__all__ = ["MorphTargets", "ScanMesh", "build_page", "load_morph_targets", "load_scan", "muscle_lines",
+           "page_data", "render_preview", "skin_distance", "write_page"]

@@ -1,0 +1,419 @@
+"""Self-contained HTML page for one reconstruction (three.js, inlined, works offline).
+
+The page shows the textured scan and the fitted skin overlaid (toggles, opacity),
+the skin coloured by scan-to-model distance with a colour bar in mm, the scan and
+model landmarks with residual lines, the skull and the muscle layers (linear, sheet,
+sphincter), the interpolated (hole) regions, the ``report`` figures and, when the
+model has morph targets, sliders that blend them.
+
+Mesh data travels as base64 typed arrays (Float32 positions, Uint16/Uint32 indices)
+inside one JSON block; three.js r187 and OrbitControls (MIT) are inlined from
+``static/three.iife.min.js`` (built by ``tools/fetch_threejs.sh``).
+
+For tests and scripting the page defines ``window.__anatoface`` with ``ready``,
+``layers()``, ``toggle(name, on)``, ``setOpacity(name, value)``, ``setMorph(name, w)``,
+``view(name)``, ``render()`` and ``errors``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html as _html
+import io
+import json
+import logging
+import math
+import os
+import tempfile
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from .scene import (
+    MUSCLE_KINDS,
+    ScanMesh,
+    bundle_scan,
+    distance_range,
+    load_morph_targets,
+    muscle_lines,
+    skin_distance,
+    view_frame,
+)
+
+log = logging.getLogger(__name__)
+
+#: scans with more vertices than this are shown as a random point subset
+MAX_SCAN_POINTS = 300_000
+#: longest side of the embedded scan texture, pixels
+MAX_TEXTURE_PX = 2048
+#: colour map of the distance colouring (matplotlib name)
+COLORMAP = "viridis"
+
+
+def _b64(a: np.ndarray) -> str:
+    return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
+
+
+def _f32(a: np.ndarray) -> str:
+    return _b64(np.asarray(a, dtype="<f4"))
+
+
+def _indices(faces: np.ndarray, n_vertices: int) -> dict[str, str]:
+    f = np.asarray(faces, dtype=np.int64).reshape(-1)
+    if n_vertices <= 65535:
+        return {"indices": _b64(f.astype("<u2")), "index_type": "u16"}
+    return {"indices": _b64(f.astype("<u4")), "index_type": "u32"}
+
+
+def colormap_lut(name: str = COLORMAP, n: int = 256) -> np.ndarray:
+    """RGB look-up table of a matplotlib colour map, (n, 3) uint8."""
+    from matplotlib import colormaps
+
+    return (np.asarray(colormaps[name](np.linspace(0, 1, n)))[:, :3] * 255 + 0.5).astype(np.uint8)
+
+
+def _texture_pixels(tex: Path | np.ndarray) -> np.ndarray | None:
+    """RGB pixels (H, W, 3) uint8 of a texture file or array; None if unreadable."""
+    if isinstance(tex, np.ndarray):
+        a = np.asarray(tex)
+        if a.ndim == 3 and a.shape[2] >= 3:
+            a = a[:, :, :3]
+            return a if a.dtype == np.uint8 else (np.clip(a, 0, 1) * 255 + 0.5).astype(np.uint8)
+        return None
+    from PIL import Image
+
+    try:
+        with Image.open(tex) as im:
+            return np.asarray(im.convert("RGB"))
+    except (OSError, ValueError) as exc:
+        log.warning("cannot read the texture %s: %s", tex, exc)
+        return None
+
+
+def _texture_data_uri(tex: Path | np.ndarray) -> str | None:
+    from PIL import Image
+
+    px = _texture_pixels(tex)
+    if px is None:
+        return None
+    im = Image.fromarray(px)
+    scale = MAX_TEXTURE_PX / max(im.size)
+    if scale < 1:
+        im = im.resize((max(1, round(im.width * scale)), max(1, round(im.height * scale))),
+                       Image.Resampling.LANCZOS)
+    buf = io.BytesIO()
+    im.save(buf, format="JPEG", quality=85, optimize=True)
+    return "data:image/jpeg;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _sample_texture(tex: Path | np.ndarray, uv: np.ndarray) -> np.ndarray | None:
+    img = _texture_pixels(tex)
+    if img is None:
+        return None
+    h, w = img.shape[:2]
+    x = np.clip((uv[:, 0] % 1.0) * (w - 1), 0, w - 1).round().astype(int)
+    y = np.clip((1.0 - uv[:, 1] % 1.0) * (h - 1), 0, h - 1).round().astype(int)
+    return img[y, x].astype(np.float64) / 255.0
+
+
+def _seam_colours(v: np.ndarray, faces: np.ndarray, uv: np.ndarray, seam: np.ndarray,
+                  tex: Path | np.ndarray) -> np.ndarray | None:
+    """Per-corner colours of the seam triangles, (3 S, 3) in [0, 1].
+
+    Each corner takes the texture colour its position has in the regular (non-seam)
+    triangles, averaged over the split copies of that position; corners whose position
+    occurs only in seam triangles are sampled at their own texture coordinate.
+    """
+    col = _sample_texture(tex, uv)
+    if col is None:
+        return None
+    corners = faces[seam].reshape(-1)
+    ok = np.zeros(len(v), dtype=bool)
+    ok[faces[~seam].reshape(-1)] = True
+    _, pos_id = np.unique(v, axis=0, return_inverse=True)
+    pos_id = pos_id.reshape(-1)
+    n = int(pos_id.max()) + 1
+    sums = np.zeros((n, 3))
+    cnt = np.zeros(n)
+    np.add.at(sums, pos_id[ok], col[ok])
+    np.add.at(cnt, pos_id[ok], 1.0)
+    g = pos_id[corners]
+    return np.where((cnt[g] > 0)[:, None], sums[g] / np.maximum(cnt[g], 1)[:, None], col[corners])
+
+
+def _scan_payload(scan: ScanMesh, rng: np.random.Generator) -> dict[str, Any]:
+    v = scan.vertices
+    tex: Path | np.ndarray | None = scan.texture if (scan.texture is not None and scan.texture.is_file()) \
+        else scan.texture_image
+    if len(v) > MAX_SCAN_POINTS or len(scan.faces) == 0:
+        keep = np.sort(rng.choice(len(v), MAX_SCAN_POINTS, replace=False)) if len(v) > MAX_SCAN_POINTS \
+            else np.arange(len(v))
+        colors = None
+        if scan.colors is not None:
+            colors = scan.colors[keep]
+        elif scan.uv is not None and tex is not None:
+            colors = _sample_texture(tex, scan.uv[keep])
+        out: dict[str, Any] = {"points": True, "positions": _f32(v[keep]), "n": int(len(keep))}
+        if colors is not None:
+            out["colors"] = _b64((np.clip(colors, 0, 1) * 255 + 0.5).astype(np.uint8))
+        return out
+    faces = scan.faces
+    out = {"points": False, "positions": _f32(v), "n": int(len(v))}
+    if scan.uv is not None and tex is not None:
+        uri = _texture_data_uri(tex)
+        if uri is not None:
+            out["uv"] = _f32(scan.uv)
+            out["texture"] = uri
+            seam = texture_seam_faces(v, faces, scan.uv)
+            if seam.any():
+                # corners of these triangles lie in different texture islands: colour them per corner
+                corners = faces[seam].reshape(-1)
+                rgb = _seam_colours(v, faces, scan.uv, seam, tex)
+                if rgb is not None:
+                    out["seam"] = {"positions": _f32(v[corners]), "n": int(len(corners)),
+                                   "colors": _b64((np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8))}
+                    faces = faces[~seam]
+    out.update(_indices(faces, len(v)))
+    if "texture" not in out and scan.colors is not None:
+        out["colors"] = _b64((np.clip(scan.colors, 0, 1) * 255 + 0.5).astype(np.uint8))
+    return out
+
+
+def texture_seam_faces(vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray, *, factor: float = 20.0
+                       ) -> np.ndarray:
+    """Triangles whose texture triangle spans texture islands (UV far larger than the 3-D size).
+
+    Parameters
+    ----------
+    vertices : (N, 3) float64, mm
+    faces : (F, 3) int64
+    uv : (N, 2) float64
+    factor : float
+        A triangle is a seam triangle when its UV/3-D perimeter ratio exceeds ``factor`` times the median.
+
+    Returns
+    -------
+    (F,) bool
+    """
+    if len(faces) == 0:
+        return np.zeros(0, dtype=bool)
+
+    def perimeter(p: np.ndarray) -> np.ndarray:
+        t = p[faces]
+        return sum(np.linalg.norm(t[:, i] - t[:, (i + 1) % 3], axis=1) for i in range(3))
+
+    p3 = perimeter(vertices)
+    ratio = perimeter(uv) / np.maximum(p3, 1e-12)
+    med = np.median(ratio[p3 > 0]) if np.any(p3 > 0) else 0.0
+    return (ratio > factor * med) & (p3 > 0) if med > 0 else np.zeros(len(faces), dtype=bool)
+
+
+def _fmt(x: Any) -> str:
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, int):
+        return f"{x:,}"
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            return str(x)
+        if x != 0 and (abs(x) >= 1e5 or abs(x) < 1e-3):
+            return f"{x:.3g}"
+        return f"{x:.3f}".rstrip("0").rstrip(".") if abs(x) < 100 else f"{x:.1f}"
+    if isinstance(x, (list, tuple)):
+        if len(x) > 6 or any(isinstance(e, (list, dict)) for e in x):
+            return f"[{len(x)} values]"
+        return ", ".join(_fmt(e) for e in x)
+    return str(x)
+
+
+def report_rows(report: dict | None, prefix: str = "") -> list[list[str]]:
+    """Flatten a nested report into ``[key, formatted value]`` rows (nested keys joined by '.')."""
+    rows: list[list[str]] = []
+    for k, v in (report or {}).items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            if len(rows) < 400:
+                rows.extend(report_rows(v, key + "."))
+        else:
+            rows.append([key, _fmt(v)])
+    return rows
+
+
+def _landmarks_payload(bundle: Any) -> dict[str, Any] | None:
+    names = list(bundle.landmark_names or [])
+    a = bundle.landmarks_scan
+    b = bundle.landmarks_model
+    if a is None and b is None:
+        return None
+    out: dict[str, Any] = {"names": names}
+    for key, arr in (("scan", a), ("model", b)):
+        if arr is not None:
+            arr = np.asarray(arr, dtype=np.float64).reshape(-1, 3)
+            out[key] = np.round(arr, 3).tolist()
+    if a is not None and b is not None and len(a) == len(b):
+        res = np.linalg.norm(np.asarray(a, float) - np.asarray(b, float), axis=1)
+        out["residual_mm"] = np.round(res, 3).tolist()
+    if len(names) != max(len(out.get("scan", [])), len(out.get("model", []))):
+        out["names"] = [f"L{i}" for i in range(max(len(out.get("scan", [])), len(out.get("model", []))))]
+    return out
+
+
+def page_data(bundle: Any, *, scan: ScanMesh | None = None, model_dir: str | Path | None = None,
+              title: str | None = None, seed: int = 0) -> dict[str, Any]:
+    """Everything the page draws, as a JSON-serialisable dict (meshes as base64 typed arrays).
+
+    Parameters
+    ----------
+    bundle : ModelBundle
+    scan : ScanMesh, optional
+        The scan to overlay; when None it is read from ``bundle.meta['scan_path']`` if it exists.
+    model_dir : path, optional
+        Folder of the bundle (for relative scan paths and ``expressions.npz``).
+    title : str, optional
+    seed : int
+        Seed of the point subsampling of very large scans.
+    """
+    from .scene import as_scan_mesh
+
+    skin_v = np.asarray(bundle.skin_vertices, dtype=np.float64)
+    skin_f = np.asarray(bundle.skin_faces, dtype=np.int64)
+    if skin_v.ndim != 2 or skin_v.shape[1] != 3 or len(skin_v) == 0:
+        raise InputError(f"skin_vertices should have shape (V, 3), shape is {skin_v.shape}")
+    status = np.asarray(bundle.status).reshape(-1)
+    if len(status) != len(skin_v):
+        status = np.ones(len(skin_v), dtype=np.int8)
+    if scan is None:
+        scan = bundle_scan(bundle, model_dir=model_dir)
+    elif not isinstance(scan, ScanMesh):
+        scan = as_scan_mesh(scan)
+    dist = skin_distance(bundle, scan)
+    vmax = distance_range(dist, status)
+    centre, fwd, up = view_frame(bundle)
+    radius = float(np.linalg.norm(skin_v - centre, axis=1).max())
+    rng = np.random.default_rng(seed)
+
+    skin: dict[str, Any] = {"positions": _f32(skin_v), "n": int(len(skin_v)),
+                            **_indices(skin_f, len(skin_v)),
+                            "status": _b64((status > 0).astype(np.uint8))}
+    if dist is not None:
+        skin["distance"] = _f32(dist)
+        att = dist[status > 0] if np.any(status > 0) else dist
+        skin["distance_stats"] = {"median": float(np.median(att)), "p95": float(np.percentile(att, 95)),
+                                  "max": float(att.max())}
+    morph = load_morph_targets(bundle, model_dir)
+    if morph is not None:
+        skin["morph"] = [{"name": n, "group": g, "delta": _f32(d)}
+                         for n, g, d in zip(morph.names, morph.groups, morph.deltas, strict=True)]
+
+    data: dict[str, Any] = {
+        "title": title or str((bundle.meta or {}).get("name") or "anatoface model"),
+        "frame": {"centre": centre.tolist(), "forward": fwd.tolist(), "up": up.tolist(), "radius": radius},
+        "skin": skin,
+        "scan": _scan_payload(scan, rng) if scan is not None else None,
+        "landmarks": _landmarks_payload(bundle),
+        "skull": None,
+        "muscles": {},
+        "colormap": {"name": COLORMAP, "lut": _b64(colormap_lut()), "max_mm": vmax},
+        "report": report_rows(bundle.report),
+        "meta": report_rows({k: v for k, v in (bundle.meta or {}).items() if not isinstance(v, dict)}),
+    }
+    if bundle.skull_vertices is not None and bundle.skull_faces is not None and len(bundle.skull_faces):
+        sv = np.asarray(bundle.skull_vertices, dtype=np.float64)
+        data["skull"] = {"positions": _f32(sv), "n": int(len(sv)), **_indices(bundle.skull_faces, len(sv))}
+    for kind, m in muscle_lines(bundle.muscles, skin_v, skin_f).items():
+        data["muscles"][kind] = {"positions": _f32(m["segments"].reshape(-1, 3)),
+                                 "owner": m["owner"].tolist(), "names": m["names"]}
+    data["muscle_kinds"] = [k for k in MUSCLE_KINDS if k in data["muscles"]]
+    return data
+
+
+def _static(name: str) -> str:
+    return resources.files("anatoface.viewer").joinpath("static", name).read_text(encoding="utf-8")
+
+
+def _script_safe(js: str) -> str:
+    return js.replace("</script", "<\\/script").replace("</SCRIPT", "<\\/SCRIPT")
+
+
+def build_page(bundle: Any, *, scan: ScanMesh | None = None, model_dir: str | Path | None = None,
+               title: str | None = None) -> str:
+    """The viewer page for a bundle, as one HTML string (no external resources).
+
+    Parameters
+    ----------
+    bundle : ModelBundle
+    scan : ScanMesh or Scan, optional
+        Scan to overlay (default: read from ``bundle.meta['scan_path']`` when that file exists).
+    model_dir : path, optional
+        The bundle's folder (relative scan paths, ``expressions.npz``).
+    title : str, optional
+
+    Returns
+    -------
+    str
+    """
+    data = page_data(bundle, scan=scan, model_dir=model_dir, title=title)
+    payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    return (
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+        "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
+        f"<title>{_html.escape(data['title'])} · anatoface</title>\n"
+        f"<style>\n{_static('viewer.css')}\n</style>\n</head>\n<body>\n"
+        "<div id=\"app\"><div id=\"view\"><canvas id=\"canvas\"></canvas>"
+        "<div id=\"colorbar\"></div><div id=\"hint\">drag: rotate · right-drag: pan · wheel: zoom</div></div>"
+        "<aside id=\"panel\"></aside></div>\n"
+        f"<script type=\"application/json\" id=\"anatoface-data\">{payload}</script>\n"
+        f"<script>\n{_script_safe(_static('three.iife.min.js'))}\n</script>\n"
+        f"<script>\n{_script_safe(_static('viewer.js'))}\n</script>\n"
+        "</body>\n</html>\n"
+    )
+
+
+def write_page(model_dir: str | Path, out: str | Path | None = None, *, scan: ScanMesh | None = None,
+               title: str | None = None) -> Path:
+    """Write the viewer page of the model in ``model_dir`` (atomically).
+
+    Parameters
+    ----------
+    model_dir : path
+        Folder with ``model.npz`` (or the ``.npz`` file itself).
+    out : path, optional
+        Output HTML file (default ``model_dir/view.html``).
+    scan : ScanMesh or Scan, optional
+    title : str, optional
+        Defaults to ``meta['name']``, else the folder name.
+
+    Returns
+    -------
+    Path
+        The written page.
+
+    Raises
+    ------
+    InputError
+        No readable model bundle at ``model_dir``.
+    """
+    from ..model import ModelBundle
+
+    model_dir = Path(model_dir)
+    if not model_dir.exists():
+        raise InputError(f"model folder not found: {model_dir}")
+    bundle = ModelBundle.load(model_dir)
+    folder = model_dir if model_dir.is_dir() else model_dir.parent
+    out = Path(out) if out is not None else folder / "view.html"
+    title = title or str((bundle.meta or {}).get("name") or folder.resolve().name)
+    text = build_page(bundle, scan=scan, model_dir=folder, title=title)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".html", dir=out.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    log.info("wrote %s (%.1f MB)", out, out.stat().st_size / 1e6)
+    return out

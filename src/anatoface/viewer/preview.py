@@ -1,0 +1,216 @@
+"""``preview.png``: front and side views of a fitted skin, shaded and coloured by error.
+
+Rendered with matplotlib (Agg, no display, no OpenGL): triangles are projected
+orthographically, back faces culled, the rest painted far-to-near (painter's
+algorithm, per-triangle depth) as one :class:`~matplotlib.collections.PolyCollection`
+with Lambert shading. For a closed-ish head surface seen from outside this gives the
+same picture as a z-buffer at preview resolution, and it runs wherever matplotlib
+does (CI included); OpenGL renderers (pyrender, pyvista/VTK) need a GL context
+(EGL/OSMesa or a display) that headless machines often lack.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from .scene import ScanMesh, as_scan_mesh, bundle_scan, distance_range, skin_distance, view_frame
+
+log = logging.getLogger(__name__)
+
+HOLE_RGB = np.array([0.85, 0.56, 0.78])  # #d88fc8
+PLAIN_RGB = np.array([0.85, 0.72, 0.63])
+
+
+def _basis(view: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Rows: screen x, screen y, towards the camera."""
+    d = view / np.linalg.norm(view)
+    u = up - d * (up @ d)
+    u /= np.linalg.norm(u)
+    x = np.cross(u, d)
+    return np.stack([x, u, d])
+
+
+def shaded_polygons(vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray, basis: np.ndarray, *,
+                    light: tuple[float, float, float] = (-0.35, 0.45, 1.0), ambient: float = 0.28
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Project, cull, depth-sort and shade triangles for a 2-D painter's-algorithm render.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    face_rgb : (F, 3) float64 in [0, 1]
+        Base colour per triangle.
+    basis : (3, 3) float64
+        Rows: screen x, screen y and the direction towards the camera (orthonormal).
+    light : 3 floats
+        Light direction in camera coordinates (towards the light).
+    ambient : float
+        Ambient share of the shading.
+
+    Returns
+    -------
+    polygons : (G, 3, 2) float64
+        Screen triangles, far to near (front-facing ones only).
+    rgb : (G, 3) float64
+        Shaded colours.
+
+    Examples
+    --------
+    >>> v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]); f = np.array([[0, 1, 2], [0, 2, 1]])
+    >>> p, c = shaded_polygons(v, f, np.ones((2, 3)), np.eye(3))
+    >>> p.shape, bool(c.max() <= 1)
+    ((1, 3, 2), True)
+    """
+    cam = vertices @ basis.T
+    tri = cam[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(n, axis=1)
+    keep = (n[:, 2] > 0) & (norm > 0)
+    n = n[keep] / norm[keep, None]
+    tri = tri[keep]
+    rgb = np.asarray(face_rgb, dtype=np.float64)[keep]
+    order = np.argsort(tri[:, :, 2].mean(axis=1), kind="stable")
+    lv = np.asarray(light, dtype=np.float64)
+    lv /= np.linalg.norm(lv)
+    lam = np.clip(n[order] @ lv, 0.0, 1.0)
+    shade = ambient + (1 - ambient) * lam
+    spec = 0.12 * np.clip(n[order] @ (lv + [0, 0, 1]) / np.linalg.norm(lv + [0, 0, 1]), 0, 1) ** 24
+    out = np.clip(rgb[order] * shade[:, None] + spec[:, None], 0, 1)
+    return tri[order][:, :, :2], out
+
+
+def _face_colours(bundle: Any, dist: np.ndarray | None, vmax: float, cmap_name: str) -> np.ndarray:
+    from matplotlib import colormaps
+
+    faces = np.asarray(bundle.skin_faces, dtype=np.int64)
+    status = np.asarray(bundle.status).reshape(-1)
+    if dist is not None:
+        rgb = np.asarray(colormaps[cmap_name](np.clip(dist[faces].mean(axis=1) / vmax, 0, 1)))[:, :3]
+    else:
+        rgb = np.tile(PLAIN_RGB, (len(faces), 1))
+    if len(status) == len(bundle.skin_vertices):
+        hole = (status[faces] == 0).all(axis=1)
+        rgb[hole] = HOLE_RGB
+    return rgb
+
+
+def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, model_dir: str | Path | None = None,
+                   size_px: tuple[int, int] = (1400, 760), title: str | None = None,
+                   cmap: str = "viridis") -> Path:
+    """Write a PNG with the fitted skin from the front and the side, error-coloured.
+
+    Parameters
+    ----------
+    bundle : ModelBundle
+    path : str or Path
+        Output ``.png`` (written atomically).
+    scan : Scan or ScanMesh, optional
+        Scan for the distance colouring when the bundle carries no ``skin_distance``
+        (default: the file named by ``bundle.meta['scan_path']``, if it exists).
+    model_dir : path, optional
+        Folder for relative scan paths.
+    size_px : (width, height)
+    title : str, optional
+    cmap : str
+        matplotlib colour map of the distance scale.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    InputError
+        Malformed bundle (skin arrays of the wrong shape).
+    """
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.collections import LineCollection, PolyCollection
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
+
+    from ..mesh import vertex_normals
+
+    v = np.asarray(bundle.skin_vertices, dtype=np.float64)
+    f = np.asarray(bundle.skin_faces, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+        raise InputError(f"skin should be (V, 3) vertices and (F, 3) faces, got {v.shape} and {f.shape}")
+    if scan is not None and not isinstance(scan, ScanMesh):
+        scan = as_scan_mesh(scan)
+    if scan is None and "skin_distance" not in (bundle.extra or {}):
+        scan = bundle_scan(bundle, model_dir=model_dir)
+    dist = skin_distance(bundle, scan)
+    status = np.asarray(bundle.status).reshape(-1)
+    vmax = distance_range(dist, status)
+    rgb = _face_colours(bundle, dist, vmax, cmap)
+    centre, fwd, up = view_frame(bundle)
+    side = -np.cross(up, fwd)  # towards the subject's right (-x): a profile view
+    vn = vertex_normals(v, f)
+
+    w, h = size_px
+    dpi = 100
+    fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi, facecolor="#1b1d22")
+    grid = fig.add_gridspec(1, 3, width_ratios=[1, 1, 0.05], left=0.02, right=0.94, top=0.9, bottom=0.04,
+                            wspace=0.05)
+    lm_s = None if bundle.landmarks_scan is None else np.asarray(bundle.landmarks_scan, dtype=np.float64)
+    lm_m = None if bundle.landmarks_model is None else np.asarray(bundle.landmarks_model, dtype=np.float64)
+    for k, (name, d) in enumerate((("front", fwd), ("side", side))):
+        ax = fig.add_subplot(grid[0, k])
+        ax.set_facecolor("#1b1d22")
+        basis = _basis(d, up)
+        polys, col = shaded_polygons(v - centre, f, rgb, basis)
+        ax.add_collection(PolyCollection(polys, facecolors=col, edgecolors=col, linewidths=0.3,
+                                         antialiaseds=False, rasterized=True))
+        xy = (v - centre) @ basis[:2].T
+        lo, hi = xy.min(0), xy.max(0)
+        pad = 0.03 * (hi - lo).max()
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        ax.set_aspect("equal")
+        ax.set_axis_off()
+        ax.set_title(name, color="#c8ccd4", fontsize=11)
+        if lm_m is not None and len(lm_m):
+            # landmarks whose nearest skin vertex faces the camera
+            near = np.argmin(((lm_m[:, None, :] - v[None, :, :]) ** 2).sum(-1), axis=1) if len(v) * len(lm_m) < 5e6 \
+                else np.zeros(len(lm_m), dtype=int)
+            vis = vn[near] @ d > 0.1
+            pm = (lm_m - centre) @ basis[:2].T
+            if lm_s is not None and len(lm_s) == len(lm_m):
+                ps = (lm_s - centre) @ basis[:2].T
+                ax.add_collection(LineCollection(np.stack([ps[vis], pm[vis]], axis=1), colors="#fff36b",
+                                                 linewidths=0.8, zorder=2))
+                ax.scatter(ps[vis, 0], ps[vis, 1], s=14, c="#ff8c00", edgecolors="k", linewidths=0.4, zorder=3)
+            ax.scatter(pm[vis, 0], pm[vis, 1], s=10, c="#00e5ff", edgecolors="k", linewidths=0.4, zorder=4)
+    cax = fig.add_subplot(grid[0, 2])
+    if dist is not None:
+        cb = fig.colorbar(ScalarMappable(Normalize(0, vmax), cmap), cax=cax, extend="max")
+        cb.set_label("skin-to-scan distance (mm)", color="#c8ccd4")
+        cb.ax.tick_params(colors="#c8ccd4")
+    else:
+        cax.set_axis_off()
+    head = title or str((bundle.meta or {}).get("name") or "anatoface model")
+    if dist is not None:
+        att = dist[status > 0] if len(status) == len(dist) and np.any(status > 0) else dist
+        head += f" · median {np.median(att):.2f} mm · 95% {np.percentile(att, 95):.2f} mm"
+    if np.any(status == 0):
+        head += f" · {int(np.sum(status == 0)):,} interpolated vertices (shaded pink)"
+    fig.suptitle(head, color="#e6e8ec", fontsize=12)
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, format="png", dpi=dpi, facecolor=fig.get_facecolor())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path

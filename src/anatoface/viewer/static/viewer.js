@@ -1,0 +1,495 @@
+/* anatoface viewer: draws the data block of the page with three.js (global THREE).
+ * Layers: scan, skin (distance colours, holes), landmarks, residuals, skull, muscles.
+ * window.__anatoface is the scripting/testing interface (see anatoface.viewer.html). */
+(function () {
+  'use strict';
+  const errors = [];
+  const api = {
+    ready: false, errors,
+    layers: () => Object.keys(layers),
+    state: () => Object.fromEntries(Object.entries(layers).map(([k, l]) => [k, l.on])),
+  };
+  window.__anatoface = api;
+  window.addEventListener('error', (e) => errors.push(String(e.message || e)));
+
+  const data = JSON.parse(document.getElementById('anatoface-data').textContent);
+
+  // ------------------------------------------------------------------ decoding
+  function bytes(s) {
+    const bin = atob(s);
+    const out = new Uint8Array(bin.length);
+    for (let i = 0; i < bin.length; i++) out[i] = bin.charCodeAt(i);
+    return out;
+  }
+  const f32 = (s) => new Float32Array(bytes(s).buffer);
+  const idx = (m) => (m.index_type === 'u32' ? new Uint32Array(bytes(m.indices).buffer)
+    : new Uint16Array(bytes(m.indices).buffer));
+  const srgbToLinear = (c) => (c <= 0.04045 ? c / 12.92 : Math.pow((c + 0.055) / 1.055, 2.4));
+  const hexLinear = (h) => { const c = new THREE.Color(h); return [c.r, c.g, c.b]; };  // Color() linearises
+
+  function meshGeometry(m) {
+    const g = new THREE.BufferGeometry();
+    g.setAttribute('position', new THREE.BufferAttribute(f32(m.positions), 3));
+    if (m.indices) g.setIndex(new THREE.BufferAttribute(idx(m), 1));
+    return g;
+  }
+
+  // ------------------------------------------------------------------ scene
+  const canvas = document.getElementById('canvas');
+  const view = document.getElementById('view');
+  const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+  renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+  renderer.setClearColor(0x1b1d22, 1);
+  const scene = new THREE.Scene();
+  const F = data.frame;
+  const centre = new THREE.Vector3(...F.centre);
+  const fwd = new THREE.Vector3(...F.forward).normalize();
+  const up = new THREE.Vector3(...F.up).normalize();
+  const right = new THREE.Vector3().crossVectors(up, fwd).normalize();  // subject's left (+x)
+  const R = F.radius || 100;
+  const camera = new THREE.PerspectiveCamera(30, 1, R / 50, R * 40);
+  camera.up.copy(up);
+  scene.add(camera);
+  scene.add(new THREE.HemisphereLight(0xffffff, 0x404048, 1.1));
+  const key = new THREE.DirectionalLight(0xffffff, 1.6);
+  key.position.set(0.4, 0.6, 1.0);
+  camera.add(key);  // light follows the camera
+  camera.add(key.target);
+  key.target.position.set(0, 0, -1);
+  const controls = new THREE.OrbitControls(camera, canvas);
+  controls.target.copy(centre);
+  controls.enableDamping = false;
+
+  let pending = false;
+  function render() { pending = false; renderer.render(scene, camera); }
+  function requestRender() { if (!pending) { pending = true; requestAnimationFrame(render); } }
+  controls.addEventListener('change', requestRender);
+
+  function resize() {
+    const w = Math.max(1, view.clientWidth), h = Math.max(1, view.clientHeight);
+    renderer.setSize(w, h, false);
+    camera.aspect = w / h;
+    camera.updateProjectionMatrix();
+    render();
+  }
+
+  const views = {
+    front: () => fwd.clone(),
+    right: () => right.clone().negate(),   // subject's right side (-x)
+    left: () => right.clone(),
+    three_quarter: () => fwd.clone().add(right.clone().multiplyScalar(-0.8)).normalize(),
+  };
+  function setView(name) {
+    const dir = (views[name] || views.front)();
+    const dist = (sideBySide ? 1.6 : 1.15) * R / Math.tan((camera.fov * Math.PI) / 360);
+    const tgt = centre.clone();
+    if (sideBySide) tgt.add(right.clone().multiplyScalar(offsetAmount() / 2));
+    controls.target.copy(tgt);
+    camera.position.copy(tgt).add(dir.multiplyScalar(dist));
+    camera.up.copy(up);
+    camera.lookAt(tgt);
+    controls.update();
+    render();
+  }
+
+  // ------------------------------------------------------------------ layers
+  const layers = {};
+  function addLayer(name, label, objects, on, group) {
+    layers[name] = { name, label, objects, on, group };
+    objects.forEach((o) => { o.visible = on; });
+  }
+  function toggle(name, on) {
+    const l = layers[name];
+    if (!l) throw new Error('no layer ' + name + ' (have ' + Object.keys(layers).join(', ') + ')');
+    l.on = on === undefined ? !l.on : !!on;
+    l.objects.forEach((o) => { o.visible = l.on; });
+    if (l.onchange) l.onchange(l.on);
+    const box = document.getElementById('layer-' + name);
+    if (box) box.checked = l.on;
+    render();
+    return l.on;
+  }
+  api.toggle = toggle;
+
+  // skin ---------------------------------------------------------------
+  const S = data.skin;
+  const skinGeom = meshGeometry(S);
+  skinGeom.computeVertexNormals();
+  const nSkin = S.n;
+  const status = bytes(S.status);
+  const dist = S.distance ? f32(S.distance) : null;
+  const lutBytes = bytes(data.colormap.lut);
+  const lut = new Float32Array(lutBytes.length);
+  for (let i = 0; i < lutBytes.length; i++) lut[i] = srgbToLinear(lutBytes[i] / 255);
+  const nLut = lutBytes.length / 3;
+  const skinColors = new Float32Array(nSkin * 3);
+  skinGeom.setAttribute('color', new THREE.BufferAttribute(skinColors, 3));
+  const plain = hexLinear('#d9b8a0');
+  const holeColor = hexLinear('#d88fc8');
+  let vmax = data.colormap.max_mm;
+  function colourSkin() {
+    const useDist = dist && layers.error_colours && layers.error_colours.on;
+    const holes = layers.holes && layers.holes.on;
+    for (let i = 0; i < nSkin; i++) {
+      let c = plain;
+      if (holes && status[i] === 0) c = holeColor;
+      else if (useDist) {
+        const t = Math.min(1, Math.max(0, dist[i] / vmax));
+        const j = Math.round(t * (nLut - 1)) * 3;
+        skinColors[3 * i] = lut[j]; skinColors[3 * i + 1] = lut[j + 1]; skinColors[3 * i + 2] = lut[j + 2];
+        continue;
+      }
+      skinColors[3 * i] = c[0]; skinColors[3 * i + 1] = c[1]; skinColors[3 * i + 2] = c[2];
+    }
+    skinGeom.attributes.color.needsUpdate = true;
+    drawColorbar();
+  }
+  const skinMat = new THREE.MeshStandardMaterial({
+    vertexColors: true, roughness: 0.75, metalness: 0.0, side: THREE.DoubleSide,
+    transparent: false, opacity: 1.0,
+  });
+  const skin = new THREE.Mesh(skinGeom, skinMat);
+  skin.renderOrder = 1;
+  const morphs = S.morph || [];
+  if (morphs.length) {
+    skinGeom.morphAttributes.position = morphs.map((m) => new THREE.BufferAttribute(f32(m.delta), 3));
+    skinGeom.morphTargetsRelative = true;
+    skin.updateMorphTargets();
+  }
+  scene.add(skin);
+  addLayer('skin', 'Fitted skin', [skin], true, 'Layers');
+
+  // scan ---------------------------------------------------------------
+  const scanGroup = new THREE.Group();
+  scene.add(scanGroup);
+  let scanMat = null;
+  let seamMat = null;
+  let texturePending = false;
+  const D = data.scan;
+  if (D) {
+    let obj;
+    if (D.points) {
+      const g = meshGeometry(D);
+      const mat = new THREE.PointsMaterial({ size: Math.max(0.3, R / 250), sizeAttenuation: true, transparent: true,
+        opacity: 0.7, color: D.colors ? 0xffffff : 0xbfc7d5, vertexColors: !!D.colors });
+      if (D.colors) g.setAttribute('color', new THREE.BufferAttribute(Uint8ToFloat(bytes(D.colors)), 3));
+      obj = new THREE.Points(g, mat);
+      scanMat = mat;
+    } else {
+      const g = meshGeometry(D);
+      g.computeVertexNormals();
+      const mat = new THREE.MeshStandardMaterial({ color: 0xbfc7d5, roughness: 0.85, metalness: 0,
+        side: THREE.DoubleSide, transparent: true, opacity: 0.55, depthWrite: false,
+        polygonOffset: true, polygonOffsetFactor: -1, polygonOffsetUnits: -1 });
+      if (D.uv) g.setAttribute('uv', new THREE.BufferAttribute(f32(D.uv), 2));
+      if (D.texture) {
+        texturePending = true;
+        new THREE.TextureLoader().load(D.texture, (tex) => {
+          tex.colorSpace = THREE.SRGBColorSpace;
+          // scan textures are atlases (often photos side by side): mip levels would bleed the
+          // background between islands into the seams, so sample the full-resolution image only
+          tex.generateMipmaps = false;
+          tex.minFilter = THREE.LinearFilter;
+          mat.map = tex; mat.color.set(0xffffff); mat.needsUpdate = true;
+          texturePending = false; finish();
+        }, undefined, () => { errors.push('scan texture failed to load'); texturePending = false; finish(); });
+      } else if (D.colors) {
+        g.setAttribute('color', new THREE.BufferAttribute(Uint8ToFloat(bytes(D.colors)), 3));
+        mat.vertexColors = true; mat.color.set(0xffffff);
+      }
+      obj = new THREE.Mesh(g, mat);
+      obj.renderOrder = 2;
+      scanMat = mat;
+      if (D.seam) {  // triangles across texture islands, coloured per corner
+        const sg = meshGeometry(D.seam);
+        sg.computeVertexNormals();
+        sg.setAttribute('color', new THREE.BufferAttribute(Uint8ToFloat(bytes(D.seam.colors)), 3));
+        seamMat = mat.clone();
+        seamMat.vertexColors = true;
+        seamMat.color.set(0xffffff);
+        const sm = new THREE.Mesh(sg, seamMat);
+        sm.renderOrder = 2;
+        obj.add(sm);
+      }
+    }
+    scanGroup.add(obj);
+    addLayer('scan', 'Scan', [obj], true, 'Layers');
+  }
+  function Uint8ToFloat(u8) {
+    const out = new Float32Array(u8.length);
+    for (let i = 0; i < u8.length; i++) out[i] = srgbToLinear(u8[i] / 255);
+    return out;
+  }
+
+  addLayer('error_colours', 'Distance colours', [], !!dist, 'Layers');
+  layers.error_colours.onchange = colourSkin;
+  addLayer('holes', 'Interpolated / holes', [], true, 'Layers');
+  layers.holes.onchange = colourSkin;
+
+  // skull --------------------------------------------------------------
+  let skullMat = null;
+  if (data.skull) {
+    const g = meshGeometry(data.skull);
+    g.computeVertexNormals();
+    skullMat = new THREE.MeshStandardMaterial({ color: 0xeee3c8, roughness: 0.9, metalness: 0,
+      transparent: true, opacity: 1.0 });
+    const m = new THREE.Mesh(g, skullMat);
+    scene.add(m);
+    addLayer('skull', 'Skull', [m], false, 'Anatomy');
+  }
+
+  // muscles ------------------------------------------------------------
+  const muscleStyle = {
+    linear: { label: 'Linear muscles', color: '#ff3b3b', radius: 0.009 },
+    sheet: { label: 'Sheet muscles', color: '#9b7bff', radius: 0.005 },
+    sphincter: { label: 'Sphincter muscles', color: '#5df05d', radius: 0.007 },
+  };
+  // each segment is a thin cylinder (WebGL lines are one pixel wide); x-ray: drawn over the skin
+  function tubes(pos, radius, color) {
+    const n = pos.length / 6;
+    const geo = new THREE.CylinderGeometry(1, 1, 1, 8, 1, true);
+    const mat = new THREE.MeshStandardMaterial({ color, roughness: 0.5, depthTest: false, transparent: true,
+      opacity: 0.9 });
+    const inst = new THREE.InstancedMesh(geo, mat, n);
+    const a = new THREE.Vector3(), b = new THREE.Vector3(), d = new THREE.Vector3();
+    const yAxis = new THREE.Vector3(0, 1, 0), q = new THREE.Quaternion(), s = new THREE.Vector3();
+    const m4 = new THREE.Matrix4();
+    for (let i = 0; i < n; i++) {
+      a.fromArray(pos, 6 * i); b.fromArray(pos, 6 * i + 3);
+      d.subVectors(b, a);
+      const len = d.length();
+      q.setFromUnitVectors(yAxis, len > 0 ? d.multiplyScalar(1 / len) : yAxis);
+      s.set(radius, Math.max(len, 1e-6), radius);
+      m4.compose(a.clone().add(b).multiplyScalar(0.5), q, s);
+      inst.setMatrixAt(i, m4);
+    }
+    inst.instanceMatrix.needsUpdate = true;
+    inst.computeBoundingSphere();
+    inst.renderOrder = 10;
+    return inst;
+  }
+  for (const kind of data.muscle_kinds || []) {
+    const M = data.muscles[kind];
+    const st = muscleStyle[kind];
+    const obj = tubes(f32(M.positions), R * st.radius, st.color);
+    scene.add(obj);
+    addLayer('muscles_' + kind, st.label + ' (' + M.names.length + ')', [obj], false, 'Anatomy');
+    layers['muscles_' + kind].color = st.color;
+  }
+
+  // landmarks ----------------------------------------------------------
+  const L = data.landmarks;
+  let residualGeom = null;
+  function spheres(points, color, parent) {
+    const r = R * 0.012;
+    const geo = new THREE.SphereGeometry(r, 16, 12);
+    const mat = new THREE.MeshStandardMaterial({ color, roughness: 0.4, depthTest: false, transparent: true,
+      opacity: 0.95 });
+    const inst = new THREE.InstancedMesh(geo, mat, points.length);
+    const m4 = new THREE.Matrix4();
+    points.forEach((p, i) => { m4.makeTranslation(p[0], p[1], p[2]); inst.setMatrixAt(i, m4); });
+    inst.instanceMatrix.needsUpdate = true;
+    inst.renderOrder = 11;
+    parent.add(inst);
+    return inst;
+  }
+  if (L) {
+    if (L.scan) {
+      addLayer('landmarks_scan', 'Scan landmarks', [spheres(L.scan, 0xff8c00, scanGroup)], true, 'Landmarks');
+      layers.landmarks_scan.color = '#ff8c00';
+    }
+    if (L.model) {
+      addLayer('landmarks_model', 'Model landmarks', [spheres(L.model, 0x00e5ff, scene)], true, 'Landmarks');
+      layers.landmarks_model.color = '#00e5ff';
+    }
+    if (L.scan && L.model && L.scan.length === L.model.length) {
+      residualGeom = new THREE.BufferGeometry();
+      residualGeom.setAttribute('position', new THREE.BufferAttribute(new Float32Array(L.scan.length * 6), 3));
+      const lines = new THREE.LineSegments(residualGeom,
+        new THREE.LineBasicMaterial({ color: 0xfff36b, depthTest: false, transparent: true }));
+      lines.renderOrder = 12;
+      scene.add(lines);
+      addLayer('residuals', 'Residual lines', [lines], true, 'Landmarks');
+      layers.residuals.color = '#fff36b';
+    }
+  }
+  function updateResiduals() {
+    if (!residualGeom) return;
+    const a = residualGeom.attributes.position.array;
+    const off = sideBySide ? right.clone().multiplyScalar(offsetAmount()) : new THREE.Vector3();
+    L.scan.forEach((p, i) => {
+      const q = L.model[i];
+      a.set([p[0] + off.x, p[1] + off.y, p[2] + off.z, q[0], q[1], q[2]], 6 * i);
+    });
+    residualGeom.attributes.position.needsUpdate = true;
+    residualGeom.computeBoundingSphere();
+  }
+
+  // side by side -------------------------------------------------------
+  let sideBySide = false;
+  function offsetAmount() {
+    const pos = skinGeom.attributes.position.array;
+    let lo = Infinity, hi = -Infinity;
+    for (let i = 0; i < pos.length; i += 3) {
+      const d = pos[i] * right.x + pos[i + 1] * right.y + pos[i + 2] * right.z;
+      if (d < lo) lo = d; if (d > hi) hi = d;
+    }
+    return 1.1 * (hi - lo);
+  }
+  if (D) {
+    addLayer('side_by_side', 'Scan beside the model', [], false, 'Layout');
+    layers.side_by_side.onchange = (on) => {
+      sideBySide = on;
+      scanGroup.position.copy(on ? right.clone().multiplyScalar(offsetAmount()) : new THREE.Vector3());
+      updateResiduals();
+      setView('front');
+    };
+  }
+  const wire = new THREE.Mesh(skinGeom, new THREE.MeshBasicMaterial({ color: 0x111111, wireframe: true,
+    transparent: true, opacity: 0.25 }));
+  scene.add(wire);
+  addLayer('wireframe', 'Skin wireframe', [wire], false, 'Layout');
+
+  // ------------------------------------------------------------------ panel
+  const panel = document.getElementById('panel');
+  function el(tag, attrs, ...kids) {
+    const e = document.createElement(tag);
+    for (const [k, v] of Object.entries(attrs || {})) {
+      if (k === 'style') e.style.cssText = v; else if (k.startsWith('on')) e.addEventListener(k.slice(2), v);
+      else e.setAttribute(k, v);
+    }
+    kids.forEach((k) => e.append(k));
+    return e;
+  }
+  function section(title, open = true) {
+    const d = el('details', open ? { open: '' } : {}, el('summary', {}, title));
+    panel.append(d);
+    return d;
+  }
+  function slider(parent, label, min, max, step, value, oninput, id) {
+    const out = el('span', { class: 'val' }, String(value));
+    const inp = el('input', { type: 'range', min, max, step, value, id: id || '' });
+    inp.addEventListener('input', () => { out.textContent = inp.value; oninput(parseFloat(inp.value)); });
+    parent.append(el('label', { class: 'slider' }, el('span', { class: 'lab' }, label), inp, out));
+    return inp;
+  }
+  function table(rows, cls) {
+    const t = el('table', { class: cls || '' });
+    rows.forEach((r) => t.append(el('tr', {}, el('th', {}, r[0]), el('td', {}, r[1]))));
+    return t;
+  }
+
+  panel.append(el('h1', {}, data.title));
+  if (S.distance_stats) {
+    const st = S.distance_stats;
+    panel.append(el('p', { class: 'summary' },
+      `skin-to-scan distance (data-attached vertices): median ${st.median.toFixed(2)} mm, ` +
+      `95th percentile ${st.p95.toFixed(2)} mm, max ${st.max.toFixed(2)} mm`));
+  }
+  const groups = {};
+  for (const l of Object.values(layers)) {
+    if (!groups[l.group]) groups[l.group] = section(l.group);
+    const box = el('input', { type: 'checkbox', id: 'layer-' + l.name });
+    box.checked = l.on;
+    box.addEventListener('change', () => toggle(l.name, box.checked));
+    const sw = l.color ? el('span', { class: 'swatch', style: 'background:' + l.color }) : '';
+    groups[l.group].append(el('label', { class: 'layer' }, box, sw, l.label));
+  }
+  const look = section('Display');
+  const opac = {};
+  function setOpacity(name, v) {
+    const mats = { scan: [scanMat, seamMat], skin: [skinMat], skull: [skullMat] }[name];
+    if (!mats || !mats[0]) throw new Error('no opacity for ' + name);
+    for (const mat of mats) {
+      if (!mat) continue;
+      mat.opacity = v;
+      mat.transparent = v < 1;
+      mat.depthWrite = v >= 1;
+      mat.needsUpdate = true;
+    }
+    if (opac[name]) { opac[name].value = v; opac[name].nextSibling.textContent = String(v); }
+    render();
+  }
+  api.setOpacity = setOpacity;
+  if (scanMat) opac.scan = slider(look, 'Scan opacity', 0, 1, 0.05, scanMat.opacity, (v) => setOpacity('scan', v));
+  opac.skin = slider(look, 'Skin opacity', 0, 1, 0.05, 1, (v) => setOpacity('skin', v));
+  if (skullMat) opac.skull = slider(look, 'Skull opacity', 0, 1, 0.05, 1, (v) => setOpacity('skull', v));
+  if (dist) {
+    slider(look, 'Colour scale max (mm)', Math.max(0.1, vmax / 10), vmax * 4, vmax / 20, vmax,
+      (v) => { vmax = v; colourSkin(); render(); }, 'vmax');
+  }
+  const vb = el('div', { class: 'buttons' });
+  [['front', 'Front'], ['right', 'Right side'], ['left', 'Left side'], ['three_quarter', '¾']].forEach(([k, t]) =>
+    vb.append(el('button', { onclick: () => setView(k) }, t)));
+  look.append(vb);
+
+  const weights = new Float32Array(morphs.length);
+  function setMorph(name, w) {
+    const i = morphs.findIndex((m) => m.name === name);
+    if (i < 0) throw new Error('no morph target ' + name);
+    weights[i] = w;
+    skin.morphTargetInfluences[i] = w;
+    const s = document.getElementById('morph-' + i);
+    if (s) { s.value = w; s.nextSibling.textContent = String(w); }
+    render();
+  }
+  api.setMorph = setMorph;
+  api.morphs = () => morphs.map((m) => m.name);
+  for (const [grp, title] of [['expression', 'Expressions'], ['muscle', 'Muscles']]) {
+    const items = morphs.map((m, i) => [m, i]).filter(([m]) => m.group === grp);
+    if (!items.length) continue;
+    const sec = section(title + ' (' + items.length + ')', grp === 'expression');
+    items.forEach(([m, i]) => slider(sec, m.name, 0, 1, 0.01, 0, (v) => setMorph(m.name, v), 'morph-' + i));
+    sec.append(el('div', { class: 'buttons' }, el('button', { onclick: () => {
+      items.forEach(([m]) => setMorph(m.name, 0));
+    } }, 'Reset')));
+  }
+
+  if (L && L.residual_mm) {
+    const sec = section('Landmark residuals (mm)', false);
+    sec.append(table(L.names.map((n, i) => [n, L.residual_mm[i].toFixed(2)]), 'numbers'));
+  }
+  if (data.report && data.report.length) section('Report').append(table(data.report, 'numbers'));
+  if (data.meta && data.meta.length) section('Provenance', false).append(table(data.meta));
+
+  // ------------------------------------------------------------------ colour bar
+  function drawColorbar() {
+    const cb = document.getElementById('colorbar');
+    const useDist = dist && layers.error_colours && layers.error_colours.on;
+    cb.innerHTML = '';
+    if (useDist) {
+      const stops = [];
+      for (let i = 0; i < nLut; i += 15) {
+        stops.push(`rgb(${lutBytes[3 * i]},${lutBytes[3 * i + 1]},${lutBytes[3 * i + 2]}) ${(100 * i / (nLut - 1)).toFixed(1)}%`);
+      }
+      const j = 3 * (nLut - 1);
+      stops.push(`rgb(${lutBytes[j]},${lutBytes[j + 1]},${lutBytes[j + 2]}) 100%`);
+      const fmt = (x) => (vmax < 2 ? x.toFixed(2) : x.toFixed(1));
+      cb.append(el("div", { class: "cb-title" }, "distance to the scan"),
+        el('div', { class: 'cb-bar', style: `background:linear-gradient(to right, ${stops.join(',')})` }),
+        el('div', { class: 'cb-ticks' }, el('span', {}, '0'), el('span', {}, fmt(vmax / 2)),
+          el('span', {}, '≥ ' + fmt(vmax) + ' mm')));
+    }
+    if (layers.holes && layers.holes.on && status.some((s) => s === 0)) {
+      cb.append(el('div', { class: 'cb-hole' }, el('span', { class: 'swatch', style: 'background:#d88fc8' }),
+        'interpolated (no scan data)'));
+    }
+    cb.style.display = cb.childNodes.length ? '' : 'none';
+  }
+
+  // ------------------------------------------------------------------ start
+  colourSkin();
+  updateResiduals();
+  api.view = setView;
+  api.render = render;
+  api.camera = camera;
+  new ResizeObserver(resize).observe(view);
+  resize();
+  setView('front');
+  function finish() {
+    if (texturePending) return;
+    render();
+    requestAnimationFrame(() => { render(); api.ready = true; document.body.dataset.ready = '1'; });
+  }
+  finish();
+})();

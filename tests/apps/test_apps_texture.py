@@ -1,0 +1,45 @@
+import numpy as np
+
+from anatoface.apps.texture import locate_uv, transfer_texture
+
+
+def plane(n=20, size=100.0):
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    v = np.stack([i.ravel() * size / (n - 1), j.ravel() * size / (n - 1), np.zeros(n * n)], 1)
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    f = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    uv = v[:, :2] / size
+    return v, f, uv[f]
+
+
+def test_locate_uv_finds_containing_triangle(rng):
+    v, f, cuv = plane(8)
+    q = rng.uniform(0.01, 0.99, size=(500, 2))
+    face, bary = locate_uv(cuv, q)
+    assert (face >= 0).all()
+    back = np.einsum("nk,nkj->nj", bary, cuv[face])
+    assert np.allclose(back, q)
+
+
+def test_transfer_reproduces_scan_texture():
+    v, f, cuv = plane(15)
+    # a scan of the same plane, 0.5 mm above, finer, with a stripe texture
+    sv, sf, scuv = plane(31)
+    sv = sv + [0, 0, 0.5]
+    img = np.zeros((64, 64, 3), np.uint8)
+    img[:, :32] = [255, 0, 0]
+    img[:, 32:] = [0, 0, 255]
+    res = transfer_texture(v, f, cuv, sv, sf, scuv, img, height=64)
+    assert res.mask.mean() > 0.95
+    left = res.image[:, 5:25].reshape(-1, 3).mean(0)
+    right = res.image[:, 40:60].reshape(-1, 3).mean(0)
+    assert left[0] > 200 and left[2] < 50 and right[2] > 200 and right[0] < 50
+
+
+def test_far_scan_gives_no_colour():
+    v, f, cuv = plane(10)
+    sv, sf, scuv = plane(10)
+    img = np.full((8, 8, 3), 200, np.uint8)
+    res = transfer_texture(v, f, cuv, sv + [0, 0, 50.0], sf, scuv, img, height=32, fill=False)
+    assert not res.mask.any()

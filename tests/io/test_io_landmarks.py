@@ -1,0 +1,264 @@
+"""read_landmarks / validate_landmarks / ibug68_to_prototype / writers: formats, errors, properties."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from anatoface.errors import InputError
+from anatoface.io import (
+    IBUG68_TO_PROTOTYPE,
+    ScanWarning,
+    UnitsWarning,
+    ibug68_to_prototype,
+    load_landmarks_for_fit,
+    read_landmarks,
+    validate_landmarks,
+    write_landmarks_csv,
+    write_landmarks_json,
+)
+from anatoface.prototype.landmarks import LANDMARK_NAMES
+
+HYP = settings(max_examples=50, deadline=None,
+               suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+
+
+@pytest.fixture()
+def proto_lms(rng):
+    names = ["pronasale", "nasion", "exocanthion_R", "exocanthion_L", "gnathion"]
+    return {n: rng.normal(scale=50, size=3) for n in names}
+
+
+def test_json_plain_and_export_forms(tmp_path, proto_lms):
+    p = tmp_path / "a.json"
+    p.write_text(json.dumps({k: v.tolist() for k, v in proto_lms.items()}))
+    got = read_landmarks(p)
+    assert list(got) == list(proto_lms)
+    for k in proto_lms:
+        np.testing.assert_array_equal(got[k], proto_lms[k])
+    q = tmp_path / "export.json"  # as written by `anatoface prototype export`
+    q.write_text(json.dumps({k: {"vertex": i, "xyz": v.tolist()} for i, (k, v) in enumerate(proto_lms.items())}))
+    got = read_landmarks(q, units="cm")
+    np.testing.assert_allclose(got["nasion"], proto_lms["nasion"] * 10)
+
+
+def test_csv_named_with_and_without_header(tmp_path, proto_lms):
+    body = "".join(f"{k},{float(v[0])!r},{float(v[1])!r},{float(v[2])!r}\n" for k, v in proto_lms.items())
+    for text in (body, "name,x,y,z\n" + body, "# comment\n" + body.replace(",", ";")):
+        p = tmp_path / "l.csv"
+        p.write_text(text)
+        got = read_landmarks(p)
+        assert list(got) == list(proto_lms)
+        np.testing.assert_array_equal(got["gnathion"], proto_lms["gnathion"])
+
+
+def test_csv_without_names_gets_point_names_or_given_names(tmp_path):
+    p = tmp_path / "pts.csv"
+    p.write_text("10,20,30\n40,50,60\n70,80,90\n")
+    got = read_landmarks(p)
+    assert list(got) == ["point_00", "point_01", "point_02"]
+    np.testing.assert_array_equal(got["point_02"], [70, 80, 90])
+    with pytest.raises(InputError, match="unknown landmark names .*point_00"):
+        validate_landmarks(got)
+    named = read_landmarks(p, names=["nasion", "pronasale", "gnathion"])
+    assert list(validate_landmarks(named)) == ["nasion", "pronasale", "gnathion"]
+    with pytest.raises(InputError, match="3 points"):
+        read_landmarks(p, names=["nasion"])
+
+
+def test_meshlab_pp_skips_inactive(tmp_path):
+    p = tmp_path / "picked.pp"
+    p.write_text("""<!DOCTYPE PickedPoints>
+<PickedPoints>
+ <DocumentData><DataFileName name="scan.ply"/></DocumentData>
+ <point x="1.5" y="2" z="3" active="1" name="pronasale"/>
+ <point x="4" y="5" z="6" active="0" name="nasion"/>
+ <point x="70" y="80" z="92.5" name="gnathion"/>
+</PickedPoints>
+""")
+    got = read_landmarks(p)
+    assert list(got) == ["pronasale", "gnathion"]
+    np.testing.assert_array_equal(got["gnathion"], [70, 80, 92.5])
+
+
+def test_ljson_v2_names_ibug_and_nulls(tmp_path, rng):
+    pts = rng.normal(scale=40, size=(68, 3))
+    rows = pts.tolist()
+    rows[30] = [None, None, None]
+    p = tmp_path / "f.ljson"
+    p.write_text(json.dumps({"version": 2, "labels": [], "landmarks": {"points": rows, "connectivity": []}}))
+    got = read_landmarks(p)
+    assert list(got) == [f"ibug_{i:02d}" for i in range(68)]
+    assert np.isnan(got["ibug_30"]).all()
+    np.testing.assert_array_equal(got["ibug_45"], pts[45])
+    with pytest.warns(ScanWarning, match="NaN"):
+        fit = validate_landmarks(got, allowed=None)
+    assert "ibug_30" not in fit
+    proto = load_landmarks_for_fit(p)
+    assert "pronasale" not in proto and len(proto) == len(IBUG68_TO_PROTOTYPE) - 1
+    np.testing.assert_array_equal(proto["exocanthion_R"], pts[36])
+
+
+def test_ljson_labels_reorder_grouped_files(tmp_path, rng):
+    """Older menpo files group the 68 points as chin, leye, reye, leyebrow, nose, reyebrow, mouth."""
+    std = rng.normal(scale=40, size=(68, 3))
+    groups = [("chin", range(0, 17)), ("leye", range(36, 42)), ("reye", range(42, 48)),
+              ("leyebrow", range(17, 22)), ("nose", range(27, 36)), ("reyebrow", range(22, 27)),
+              ("mouth", range(48, 68))]
+    file_pts, labels = [], []
+    for label, idx in groups:
+        labels.append({"label": label, "mask": list(range(len(file_pts), len(file_pts) + len(idx)))})
+        file_pts += [std[i].tolist() for i in idx]
+    p = tmp_path / "old.ljson"
+    p.write_text(json.dumps({"version": 1, "groups": {"LJSON": {
+        "labels": labels, "landmarks": {"points": file_pts, "connectivity": []}}}}))
+    got = read_landmarks(p)
+    np.testing.assert_array_equal(np.vstack(list(got.values())), std)
+    # without labels the file order is taken as iBUG order
+    p.write_text(json.dumps({"landmarks": {"points": file_pts}}))
+    np.testing.assert_array_equal(read_landmarks(p)["ibug_17"], file_pts[17])
+
+
+def test_ibug68_mapping_matches_definitions(rng):
+    pts = rng.normal(size=(68, 3))
+    got = ibug68_to_prototype(pts)
+    expected = {"exocanthion_R": 36, "exocanthion_L": 45, "endocanthion_R": 39, "endocanthion_L": 42,
+                "pronasale": 30, "subnasale": 33, "cheilion_R": 48, "cheilion_L": 54,
+                "labiale_superius": 51, "labiale_inferius": 57, "nasion": 27, "gnathion": 8}
+    assert set(got) == set(expected) and set(got) <= set(LANDMARK_NAMES)
+    for k, i in expected.items():
+        np.testing.assert_array_equal(got[k], pts[i])
+    as_dict = ibug68_to_prototype({f"ibug_{i:02d}": p for i, p in enumerate(pts)})
+    np.testing.assert_array_equal(as_dict["gnathion"], pts[8])
+    with pytest.raises(InputError, match="68"):
+        ibug68_to_prototype(pts[:60])
+    with pytest.raises(InputError, match="lack"):
+        ibug68_to_prototype({"ibug_00": pts[0]})
+
+
+def test_validate_drops_nan_and_counts(proto_lms):
+    lm = dict(proto_lms)
+    lm["glabella"] = np.array([np.nan, 0, 0])
+    with pytest.warns(ScanWarning, match="glabella"):
+        out = validate_landmarks(lm)
+    assert "glabella" not in out and len(out) == 5
+    few = {"pronasale": [0, 0, 1], "nasion": [0, 1, 0], "glabella": [np.nan] * 3}
+    with pytest.warns(ScanWarning), pytest.raises(InputError, match="2 usable landmarks"):
+        validate_landmarks(few)
+    with pytest.raises(InputError, match=r"unknown landmark names \['nose'\]; allowed: glabella"):
+        validate_landmarks({"nose": [0, 0, 0], **proto_lms})
+    with pytest.raises(InputError, match="shape"):
+        validate_landmarks({"nasion": [0, 0]})
+
+
+def test_invalid_input(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        read_landmarks(tmp_path / "none.json")
+    (tmp_path / "l.txt").write_text("a,1,2,3")
+    with pytest.raises(InputError, match="unknown landmark format"):
+        read_landmarks(tmp_path / "l.txt")
+    (tmp_path / "e.json").write_text("  ")
+    with pytest.raises(InputError, match="empty"):
+        read_landmarks(tmp_path / "e.json")
+    (tmp_path / "b.json").write_text("{not json")
+    with pytest.raises(InputError, match="not valid JSON"):
+        read_landmarks(tmp_path / "b.json")
+    (tmp_path / "c.json").write_text('{"nasion": [1, 2]}')
+    with pytest.raises(InputError, match="three coordinates"):
+        read_landmarks(tmp_path / "c.json")
+    (tmp_path / "d.csv").write_text("nasion,1,2,3\nnasion,4,5,6\n")
+    with pytest.raises(InputError, match="twice"):
+        read_landmarks(tmp_path / "d.csv")
+    (tmp_path / "m.csv").write_text("nasion,1,2,3\n4,5,6\n")
+    with pytest.raises(InputError, match="row 2"):
+        read_landmarks(tmp_path / "m.csv")
+    (tmp_path / "x.pp").write_text("<PickedPoints><point x='a' y='1' z='2' name='n'/></PickedPoints>")
+    with pytest.raises(InputError, match="not a number"):
+        read_landmarks(tmp_path / "x.pp")
+    (tmp_path / "y.pp").write_text("<PickedPoints><point")
+    with pytest.raises(InputError, match="XML"):
+        read_landmarks(tmp_path / "y.pp")
+    (tmp_path / "z.ljson").write_text('{"landmarks": {}}')
+    with pytest.raises(InputError, match="points"):
+        read_landmarks(tmp_path / "z.ljson")
+    (tmp_path / "two.csv").write_text("nasion,1,2,3\npronasale,1,20,40\n")
+    with pytest.raises(InputError, match="need at least 3"):
+        load_landmarks_for_fit(tmp_path / "two.csv")
+    with pytest.raises(InputError, match="units"):
+        read_landmarks(tmp_path / "two.csv", units="ft")
+
+
+def test_unit_warning_for_tiny_span(tmp_path):
+    p = write_landmarks_json(tmp_path / "cm.json", {"nasion": [0, 3.0, 11.0], "pronasale": [0, 0, 13.1],
+                                                    "gnathion": [0, -8.0, 9.5]})
+    with pytest.warns(UnitsWarning, match="implausible"):
+        read_landmarks(p)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = read_landmarks(p, units="cm")
+    np.testing.assert_allclose(got["pronasale"], [0, 0, 131.0])
+
+
+def test_writers_atomic_and_round_trip(tmp_path, proto_lms):
+    lm = dict(proto_lms)
+    lm["glabella"] = np.array([np.nan, 1.0, 2.0])
+    for writer, name in ((write_landmarks_json, "o.json"), (write_landmarks_csv, "o.csv")):
+        p = writer(tmp_path / name, lm)
+        got = read_landmarks(p)
+        assert list(got) == list(lm)
+        np.testing.assert_array_equal(got["glabella"], lm["glabella"])
+        for k in proto_lms:
+            np.testing.assert_array_equal(got[k], lm[k])
+    with pytest.raises(InputError, match="shape"):
+        write_landmarks_json(tmp_path / "bad.json", {"nasion": [1, 2]})
+    with pytest.raises(InputError, match="does not exist"):
+        write_landmarks_json(tmp_path / "no" / "dir.json", proto_lms)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o.csv", "o.json"]
+
+
+# ---------------------------------------------------------------- property tests
+
+names_st = st.text(alphabet="abcdefghijklmnopqrstuvwxyz_RL0123456789", min_size=1, max_size=12).filter(
+    lambda s: not s[0].isdigit())
+coord = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+lms_st = st.dictionaries(names_st, st.tuples(coord, coord, coord), min_size=1, max_size=25)
+
+
+@HYP
+@given(lms=lms_st, fmt=st.sampled_from(["json", "csv", "pp"]))
+def test_landmark_round_trip_property(tmp_path_factory, lms, fmt):
+    p = tmp_path_factory.mktemp("lm") / f"l.{fmt}"
+    if fmt == "json":
+        write_landmarks_json(p, lms)
+    elif fmt == "csv":
+        write_landmarks_csv(p, lms)
+    else:
+        pts = "".join(f'<point name="{k}" x="{v[0]!r}" y="{v[1]!r}" z="{v[2]!r}"/>' for k, v in lms.items())
+        p.write_text(f"<PickedPoints>{pts}</PickedPoints>")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        got = read_landmarks(p)
+    assert list(got) == list(lms)
+    for k, v in lms.items():
+        np.testing.assert_array_equal(got[k], v)
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.one_of(st.binary(max_size=300),
+                      st.text(alphabet='{}[]":,0123456789.- abcnul<>/=\'\nxyzpoint', max_size=200).map(str.encode)),
+       suffix=st.sampled_from([".json", ".csv", ".pp", ".ljson"]))
+def test_junk_raises_input_error_only(tmp_path_factory, data, suffix):
+    p = tmp_path_factory.mktemp("junk") / f"j{suffix}"
+    p.write_bytes(data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            got = read_landmarks(p)
+        except InputError:
+            return
+    assert all(np.asarray(v).shape == (3,) for v in got.values())

@@ -1,0 +1,193 @@
+"""The viewer page in a real headless browser (Debian's chromium driven by Playwright).
+
+Loads the generated page from disk (file://), checks the WebGL canvas shows a head,
+that toggles, sliders and views change the picture, and that nothing is logged as an
+error. Screenshots go to ``$ANATOFACE_ARTIFACTS/viewer`` when that is set, else to
+pytest's temporary folder.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+from viewer_testdata import JAMES, make_model_dir
+
+from anatoface.viewer.browser import BENIGN_CONSOLE, CHROMIUM_ARGS, find_chromium
+
+CHROMIUM = find_chromium() or Path("/usr/bin/chromium")
+
+try:
+    from playwright.sync_api import sync_playwright
+except ImportError:  # pragma: no cover - depends on the machine
+    sync_playwright = None
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(sync_playwright is None, reason="playwright is not installed (pip install playwright)"),
+    pytest.mark.skipif(not CHROMIUM.is_file(), reason=f"no chromium at {CHROMIUM} (apt-get install chromium)"),
+    pytest.mark.skipif(not JAMES.is_file(), reason="james scan not in ANATOFACE_DATA"),
+]
+
+@pytest.fixture(scope="module")
+def artifacts(tmp_path_factory) -> Path:
+    base = os.environ.get("ANATOFACE_ARTIFACTS")
+    d = Path(base) / "viewer" if base else tmp_path_factory.mktemp("viewer-shots")
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+@pytest.fixture(scope="module")
+def page_file(tmp_path_factory) -> Path:
+    from anatoface.viewer import write_page
+
+    d = make_model_dir(tmp_path_factory.mktemp("model") / "james", skull=True)
+    return write_page(d)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=list(CHROMIUM_ARGS))
+        yield b
+        b.close()
+
+
+class Page:
+    """A loaded viewer page with its console log."""
+
+    def __init__(self, browser, path: Path, shots: Path):
+        self.page = browser.new_page(viewport={"width": 1200, "height": 760})
+        self.messages: list[tuple[str, str]] = []
+        self.page.on("console", lambda m: self.messages.append((m.type, m.text)))
+        self.page.on("pageerror", lambda e: self.messages.append(("pageerror", str(e))))
+        self.page.goto(path.resolve().as_uri())
+        self.page.wait_for_function("window.__anatoface && window.__anatoface.ready === true", timeout=60_000)
+        self.shots = shots
+
+    def js(self, expr: str):
+        return self.page.evaluate(expr)
+
+    def canvas(self, name: str | None = None) -> np.ndarray:
+        png = self.page.locator("#canvas").screenshot()
+        if name:
+            (self.shots / f"{name}.png").write_bytes(png)
+        return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(np.int16)
+
+    def errors(self) -> list[str]:
+        bad = [f"{t}: {m}" for t, m in self.messages
+               if t in ("error", "pageerror") and not any(b in m for b in BENIGN_CONSOLE)]
+        return bad + [f"page: {e}" for e in self.js("window.__anatoface.errors")]
+
+
+def _changed(a: np.ndarray, b: np.ndarray) -> float:
+    """Number of pixels that differ noticeably."""
+    return float((np.abs(a - b).sum(axis=2) > 24).sum())
+
+
+@pytest.fixture(scope="module")
+def viewer(browser, page_file, artifacts):
+    p = Page(browser, page_file, artifacts)
+    yield p
+    p.page.close()
+
+
+def test_canvas_shows_the_head_without_errors(viewer):
+    img = viewer.canvas("01_default")
+    bg = img[2, 2]
+    fg = np.abs(img - bg).sum(axis=2) > 30
+    assert 0.05 < fg.mean() < 0.9, f"foreground fraction {fg.mean():.3f}"
+    assert img[fg].std(axis=0).mean() > 10, "the head is drawn in a single flat colour"
+    layers = viewer.js("window.__anatoface.layers()")
+    for name in ("skin", "scan", "landmarks_scan", "landmarks_model", "residuals", "skull",
+                 "muscles_linear", "muscles_sheet", "muscles_sphincter", "holes", "error_colours"):
+        assert name in layers
+    assert viewer.errors() == []
+
+
+@pytest.mark.parametrize("layer", ["scan", "skin", "landmarks_model", "error_colours", "holes", "skull",
+                                   "muscles_linear", "muscles_sheet", "muscles_sphincter"])
+def test_toggling_a_layer_changes_the_image(viewer, layer):
+    before = viewer.canvas()
+    was = viewer.js(f"window.__anatoface.state()['{layer}']")
+    viewer.js(f"window.__anatoface.toggle('{layer}', {str(not was).lower()})")
+    after = viewer.canvas(f"02_toggle_{layer}")
+    viewer.js(f"window.__anatoface.toggle('{layer}', {str(was).lower()})")
+    back = viewer.canvas()
+    assert _changed(before, after) > 100, f"toggling {layer} did not change the picture"
+    assert _changed(before, back) < 20, f"toggling {layer} back did not restore the picture"
+    assert viewer.errors() == []
+
+
+def test_opacity_morph_slider_and_views(viewer):
+    base = viewer.canvas()
+    viewer.js("window.__anatoface.setOpacity('scan', 1.0)")
+    assert _changed(base, viewer.canvas("03_scan_opaque")) > 5000
+    viewer.js("window.__anatoface.setOpacity('scan', 0.55)")
+    assert "jaw_open" in viewer.js("window.__anatoface.morphs()")
+    viewer.js("window.__anatoface.toggle('scan', false)")
+    closed = viewer.canvas()
+    viewer.js("window.__anatoface.setMorph('jaw_open', 1.0)")
+    opened = viewer.canvas("04_jaw_open")
+    viewer.js("window.__anatoface.setMorph('jaw_open', 0.0)")
+    assert _changed(closed, opened) > 1000
+    viewer.js("window.__anatoface.view('right')")
+    side = viewer.canvas("05_side")
+    assert _changed(closed, side) > 20000
+    viewer.js("window.__anatoface.toggle('side_by_side', true)")
+    viewer.canvas("06_side_by_side")
+    viewer.js("window.__anatoface.toggle('side_by_side', false)")
+    viewer.js("window.__anatoface.toggle('scan', true)")
+    viewer.js("window.__anatoface.view('front')")
+    assert _changed(base, viewer.canvas()) < 20
+    assert viewer.errors() == []
+
+
+def test_panel_shows_report_and_controls(viewer):
+    text = viewer.page.locator("#panel").inner_text()
+    assert "landmark_rms_mm" in text and "1.5" in text
+    assert "Expressions" in text and "jaw_open" in text
+    cb = viewer.page.locator("#colorbar").inner_text()
+    assert "mm" in cb and "interpolated" in cb
+    # clicking a checkbox works like toggle()
+    was = viewer.js("window.__anatoface.state().skull")
+    viewer.page.locator("#layer-skull").click()
+    assert viewer.js("window.__anatoface.state().skull") is (not was)
+    viewer.page.locator("#layer-skull").click()
+    assert viewer.js("window.__anatoface.state().skull") is was
+    assert viewer.errors() == []
+
+
+def test_page_without_scan_or_extras(browser, tmp_path, artifacts):
+    from anatoface.viewer import write_page
+
+    d = make_model_dir(tmp_path / "bare", with_scan=False, muscles=False, morphs=False)
+    p = Page(browser, write_page(d), artifacts)
+    try:
+        img = p.canvas("07_bare")
+        assert (np.abs(img - img[2, 2]).sum(axis=2) > 30).mean() > 0.05
+        assert "scan" not in p.js("window.__anatoface.layers()")
+        assert p.errors() == []
+    finally:
+        p.page.close()
+
+
+def test_cli_view_writes_page_and_screenshot(page_file, artifacts):
+    """``anatoface view --screenshot`` end to end (own process: one Playwright per process)."""
+    import subprocess
+    import sys
+
+    out = artifacts / "00_page.png"
+    html = page_file.parent / "cli_view.html"
+    r = subprocess.run([sys.executable, "-c", "from anatoface.cli import main; main()", "view",
+                        str(page_file.parent), "-o", str(html), "--screenshot", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert html.is_file() and "page console error" not in r.stderr
+    img = np.asarray(Image.open(out).convert("RGB"))
+    assert img.shape[2] == 3 and img.shape[0] > 500
+    assert (np.abs(img[:, : img.shape[1] // 2].astype(int) - img[2, 2]).sum(axis=2) > 30).mean() > 0.05

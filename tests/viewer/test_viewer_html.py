@@ -1,0 +1,256 @@
+"""The HTML page builder and the scene data it draws (no browser; see test_viewer_browser.py)."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+
+import numpy as np
+import pytest
+from viewer_testdata import JAMES, fake_muscles, grid_mesh, small_bundle
+
+from anatoface.errors import InputError
+from anatoface.viewer import (
+    ScanMesh,
+    build_page,
+    load_morph_targets,
+    muscle_lines,
+    page_data,
+    skin_distance,
+    write_page,
+)
+from anatoface.viewer.html import report_rows
+from anatoface.viewer.scene import distance_range, split_seams
+
+
+def _payload(page: str) -> dict:
+    m = re.search(r'<script type="application/json" id="anatoface-data">(.*?)</script>', page, re.S)
+    assert m is not None
+    return json.loads(m.group(1))
+
+
+def _decode(s: str, dtype) -> np.ndarray:
+    return np.frombuffer(base64.b64decode(s), dtype=dtype)
+
+
+def test_skin_distance_to_a_parallel_sheet_is_the_gap():
+    scan_v, scan_f = grid_mesh(20, size=140.0, z=0.0)
+    b = small_bundle(lift_mm=2.5)
+    d = skin_distance(b, ScanMesh(scan_v, scan_f))
+    np.testing.assert_allclose(d, 2.5, atol=1e-9)
+
+
+def test_surface_distance_matches_exact_closest_points():
+    import trimesh
+
+    from anatoface.mesh import MeshClosestPoint
+    from anatoface.viewer.scene import surface_distance
+
+    rng = np.random.default_rng(3)
+    m = trimesh.creation.icosphere(subdivisions=3, radius=50.0)
+    v, f = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
+    p = rng.normal(size=(500, 3))
+    p = p / np.linalg.norm(p, axis=1, keepdims=True) * rng.uniform(40, 60, (500, 1))
+    _, exact, _, _ = MeshClosestPoint(v, f).query(p)
+    d = surface_distance(v, f, p)
+    np.testing.assert_allclose(d, exact, atol=1e-9)
+    # point cloud: nearest point
+    np.testing.assert_allclose(surface_distance(v, np.zeros((0, 3)), v[:5] + [0, 0, 1e-3]), 1e-3, atol=1e-9)
+
+
+def test_skin_distance_prefers_stored_values_and_handles_point_clouds():
+    b = small_bundle(lift_mm=1.0)
+    stored = np.linspace(0, 3, len(b.skin_vertices))
+    np.testing.assert_allclose(skin_distance(b.replace(extra={"skin_distance": -stored}), None), stored)
+    assert skin_distance(b, None) is None
+    scan_v, _ = grid_mesh(12, z=0.0)
+    d = skin_distance(b, ScanMesh(scan_v, np.zeros((0, 3), np.int64)))
+    np.testing.assert_allclose(d, 1.0, atol=1e-9)
+
+
+def test_distance_range_is_a_nice_upper_percentile():
+    d = np.linspace(0, 3.3, 1000)
+    assert distance_range(d) == 5.0
+    assert distance_range(d * 0.1) == 0.5
+    status = np.r_[np.ones(500), np.zeros(500)]
+    assert distance_range(d, status) == 2.0  # only the data-attached half counts
+    assert distance_range(None) == 5.0
+
+
+def test_split_seams_gives_each_corner_its_uv():
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]])
+    f = np.array([[0, 1, 2], [1, 3, 2]])
+    uv = np.array([[0, 0], [1, 0], [0, 1], [0.5, 0.5], [1, 1]])
+    fu = np.array([[0, 1, 2], [3, 4, 2]])  # vertex 1 has two UVs
+    w, g, t, _ = split_seams(v, f, uv, fu)
+    assert len(w) == 5
+    np.testing.assert_array_equal(w[g], v[f])
+    np.testing.assert_array_equal(t[g], uv[fu])
+
+
+def test_muscle_lines_draws_each_kind():
+    b = small_bundle()
+    lm = {"cheilion_R": 40, "cheilion_L": 43, "zygion_R": 60, "zygion_L": 63, "glabella": 100,
+          "nasion": 88, "labiale_superius": 65}
+    m = fake_muscles(b.skin_vertices, b.skin_faces, lm)
+    out = muscle_lines(m, b.skin_vertices, b.skin_faces)
+    assert set(out) == {"linear", "sheet", "sphincter"}
+    lin = out["linear"]
+    assert lin["segments"].shape == (2, 2, 3) and lin["names"] == ["zygomaticus_major_R", "zygomaticus_major_L"]
+    # linear fibres end at the skin insertion vertex
+    np.testing.assert_allclose(lin["segments"][0, 1], b.skin_vertices[40])
+    assert out["sheet"]["segments"].shape == (5, 2, 3)
+    sph = out["sphincter"]["segments"]
+    # a closed polyline: each segment starts where the previous one ended
+    np.testing.assert_allclose(sph[1:, 0], sph[:-1, 1])
+    np.testing.assert_allclose(sph[0, 0], sph[-1, 1])
+
+
+def test_muscle_lines_skips_malformed_entries():
+    v, f = grid_mesh(4)
+    m = {"muscles": [{"kind": "linear", "name": "bad", "fibre": {"attachment": [0, 0]}},
+                     {"kind": "weird", "name": "w"}, "not a dict",
+                     {"kind": "linear", "name": "far", "fibre": {"attachment": [0, 0, -5],
+                                                                "insertion": {"face": 999, "bary": [1, 0, 0]}}},
+                     {"kind": "sphincter", "name": "s", "centre": [0, 0, 0], "axis_u": [1, 0, 0],
+                      "axis_v": [0, 1, 0], "semi_u_mm": 3, "semi_v_mm": 2}]}
+    out = muscle_lines(m, v, f)
+    assert list(out) == ["sphincter"]
+    r = np.linalg.norm(out["sphincter"]["segments"][:, 0, :2] / [3, 2], axis=1)
+    np.testing.assert_allclose(r, 1.0)
+    assert muscle_lines(None, v, f) == {}
+
+
+def test_morph_targets_from_extra_and_from_expressions_npz(tmp_path):
+    b = small_bundle()
+    n = len(b.skin_vertices)
+    d = np.zeros((2, n, 3), np.float32)
+    d[0, :, 2] = 1.0
+    b1 = b.replace(extra={"morph_names": np.array(["smile", "zygomaticus_major_R"]), "morph_targets": d},
+                   muscles={"muscles": [{"kind": "linear", "name": "zygomaticus_major_R"}]})
+    mt = load_morph_targets(b1)
+    assert mt.names == ["smile", "zygomaticus_major_R"] and mt.groups == ["expression", "muscle"]
+    np.testing.assert_allclose(mt.deltas, d)
+    # absolute positions in expressions.npz become displacements
+    np.savez(tmp_path / "expressions.npz", names=np.array(["up"]), positions=(b.skin_vertices + [0, 3, 0])[None])
+    mt = load_morph_targets(b, tmp_path)
+    np.testing.assert_allclose(mt.deltas[0], np.tile([0, 3, 0], (n, 1)), atol=1e-5)
+    # wrong shapes are ignored, not fatal
+    np.savez(tmp_path / "expressions.npz", names=np.array(["x"]), targets=np.zeros((1, 5, 3)))
+    assert load_morph_targets(b, tmp_path) is None
+    assert load_morph_targets(b) is None
+
+
+def test_page_is_self_contained_and_carries_the_layers():
+    b = small_bundle(lift_mm=2.0)
+    lm = {"cheilion_R": 40, "cheilion_L": 43, "zygion_R": 60, "zygion_L": 63, "glabella": 100,
+          "nasion": 88, "labiale_superius": 65}
+    b = b.replace(muscles=fake_muscles(b.skin_vertices, b.skin_faces, lm),
+                  skull_vertices=b.skin_vertices - [0, 0, 10], skull_faces=b.skin_faces)
+    scan_v, scan_f = grid_mesh(20, size=140.0, z=0.0)
+    page = build_page(b, scan=ScanMesh(scan_v, scan_f))
+    # offline: no external scripts, styles or fetches
+    assert not re.search(r"<script[^>]+src=", page)
+    assert "<link" not in page and "cdn." not in page.lower()
+    assert "window.__anatoface" in page
+    data = _payload(page)
+    pos = _decode(data["skin"]["positions"], "<f4").reshape(-1, 3)
+    np.testing.assert_allclose(pos, b.skin_vertices, atol=1e-4)
+    idx = _decode(data["skin"]["indices"], "<u2").reshape(-1, 3)
+    np.testing.assert_array_equal(idx, b.skin_faces)
+    np.testing.assert_allclose(_decode(data["skin"]["distance"], "<f4"), 2.0, atol=1e-5)
+    assert data["colormap"]["max_mm"] == 2.0
+    np.testing.assert_array_equal(_decode(data["skin"]["status"], "u1"), (b.status > 0).astype(np.uint8))
+    assert data["scan"] is not None and data["scan"]["points"] is False
+    assert data["skull"] is not None
+    assert data["muscle_kinds"] == ["linear", "sheet", "sphincter"]
+    assert data["landmarks"]["residual_mm"] == [2.0, 2.0, 2.0]
+    assert ["iterations", "7"] in data["report"]
+    assert ["scan_to_model_mm.median", "2"] in data["report"]
+
+
+def test_page_without_scan_or_optional_layers():
+    b = small_bundle(landmarks_scan=None)
+    data = page_data(b)
+    assert data["scan"] is None and data["skull"] is None and data["muscles"] == {}
+    assert "distance" not in data["skin"]
+    assert "residual_mm" not in data["landmarks"]
+
+
+def test_large_point_scans_are_subsampled(monkeypatch):
+    import anatoface.viewer.html as h
+
+    monkeypatch.setattr(h, "MAX_SCAN_POINTS", 50)
+    b = small_bundle()
+    pts = np.random.default_rng(0).normal(size=(400, 3)) * 30
+    data = page_data(b, scan=ScanMesh(pts, np.array([[0, 1, 2]]), colors=np.full((400, 3), 0.5)))
+    assert data["scan"]["points"] is True and data["scan"]["n"] == 50
+    assert len(_decode(data["scan"]["colors"], "u1")) == 150
+
+
+def test_report_rows_flatten_and_format():
+    rows = report_rows({"a": {"b": 1.23456, "c": [1, 2]}, "ok": True, "n": 12345, "tiny": 1e-6,
+                        "big": list(range(50))})
+    assert rows == [["a.b", "1.235"], ["a.c", "1, 2"], ["ok", "yes"], ["n", "12,345"], ["tiny", "1e-06"],
+                    ["big", "[50 values]"]]
+
+
+@pytest.mark.skipif(not JAMES.is_file(), reason="james scan not in ANATOFACE_DATA")
+def test_textured_scan_is_embedded(tmp_path):
+    from viewer_testdata import make_model_dir
+
+    d = make_model_dir(tmp_path / "m", muscles=False, morphs=False)
+    out = write_page(d)
+    assert out == d / "view.html"
+    data = _payload(out.read_text())
+    assert data["scan"]["texture"].startswith("data:image/jpeg;base64,")
+    uv = _decode(data["scan"]["uv"], "<f4").reshape(-1, 2)
+    assert len(uv) == data["scan"]["n"] and 0 <= uv.min() and uv.max() <= 1
+    assert out.stat().st_size < 4e6  # shareable: well under a few MB
+    assert not list(tmp_path.glob("m/.tmp-*"))
+
+
+def test_invalid_input(tmp_path):
+    with pytest.raises(InputError, match="model folder not found"):
+        write_page(tmp_path / "nope")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="no model bundle"):
+        write_page(tmp_path / "empty")
+    b = small_bundle()
+    with pytest.raises(InputError, match="skin_vertices"):
+        page_data(b.replace(skin_vertices=np.zeros((0, 3))))
+    with pytest.raises(InputError, match="scan vertices"):
+        ScanMesh(np.zeros((4, 2)), np.zeros((0, 3)))
+
+
+def test_scan_objects_with_corner_uvs_and_embedded_pixels():
+    from anatoface.io import Scan
+    from anatoface.viewer.scene import as_scan_mesh
+
+    v = np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0], [10, 10, 0]])
+    f = np.array([[0, 1, 2], [1, 3, 2]])
+    cu = np.array([[[0, 0], [0.4, 0], [0, 0.4]], [[0.6, 0.6], [1, 1], [0.6, 1]]])  # vertices 1, 2 on a seam
+    img = np.zeros((8, 8, 3), np.uint8)
+    img[:, 4:] = 255
+    m = as_scan_mesh(Scan(v, f, corner_uv=cu, texture_image=img))
+    assert len(m.vertices) == 6
+    np.testing.assert_allclose(m.uv[m.faces], cu)
+    np.testing.assert_allclose(m.vertices[m.faces], v[f])
+    data = page_data(small_bundle(), scan=m)
+    assert data["scan"]["texture"].startswith("data:image/jpeg;base64,")
+    # both triangles are compact in UV space: no seam triangles
+    assert "seam" not in data["scan"]
+
+
+def test_texture_seam_faces_finds_triangles_across_islands():
+    from anatoface.viewer.html import texture_seam_faces
+
+    v, f = grid_mesh(10, size=90.0)
+    uv = (v[:, :2] + 45) / 90 * 0.04  # one compact island
+    uv[v[:, 0] > 30] += [0.5, 0]      # columns right of x = 30 moved to a second island
+    seam = texture_seam_faces(v, f, uv)
+    t = v[f][:, :, 0]
+    across = (t.min(axis=1) <= 30) & (t.max(axis=1) > 30)
+    np.testing.assert_array_equal(seam, across)
+    assert seam.sum() == 18
