@@ -23,8 +23,9 @@ wall time
     Of the fitting call only, in a fresh subprocess per (case, method), with the
     template, the scan and the method's modules loaded beforehand.
 peak memory
-    ``ru_maxrss`` of that subprocess after the fit, and its growth during the fit
-    (includes C++ allocations, which tracemalloc would miss).
+    Peak RSS of that subprocess during the fit (``VmHWM`` after resetting it through
+    ``/proc/self/clear_refs`` just before the call), and its growth over the RSS at the
+    start of the call (includes C++ allocations, which tracemalloc would miss).
 
 Usage::
 
@@ -50,7 +51,7 @@ from scipy.spatial import cKDTree
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-ALL_METHODS = ("rigid", "anatoface", "meshmonk", "trimesh")
+ALL_METHODS = ("rigid", "anatoface", "meshmonk", "meshmonk_tuned", "trimesh")
 #: expression per subject (cycled): neutral, smile, neutral, open jaw with raised brows
 EXPRESSIONS = (
     {},
@@ -95,16 +96,50 @@ def _save_case(case: dict, path: Path) -> None:
 
 # --------------------------------------------------------------------------- worker
 
+def _status_mb(field: str) -> float | None:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(field + ":"):
+                return float(line.split()[1]) / 1024.0  # kB
+    except OSError:
+        pass
+    return None
+
+
+def _reset_peak() -> bool:
+    """Reset the kernel's peak-RSS mark (Linux ≥ 4.0: write 5 to /proc/self/clear_refs)."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
 def _rss_mb() -> float:
+    """Current RSS (MB) — or the lifetime peak where /proc is unavailable."""
+    cur = _status_mb("VmRSS")
+    if cur is not None:
+        return cur
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+
+
+def _peak_mb() -> float:
+    """Peak RSS (MB) since the last :func:`_reset_peak` (VmHWM), else the lifetime peak."""
+    hwm = _status_mb("VmHWM")
+    if hwm is not None:
+        return hwm
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _worker(method: str, case_path: str, out_path: str, options_json: str) -> None:
     import gc
 
     import peers
+
     from anatoface.prototype import load_prototype
 
     options = json.loads(options_json)
@@ -121,7 +156,7 @@ def _worker(method: str, case_path: str, out_path: str, options_json: str) -> No
             import anatoface.pipeline  # noqa: F401
         except ImportError:
             pass
-    elif method == "meshmonk":
+    elif method.startswith("meshmonk"):
         import meshmonk  # noqa: F401
     elif method == "trimesh":
         import trimesh.registration  # noqa: F401
@@ -129,12 +164,15 @@ def _worker(method: str, case_path: str, out_path: str, options_json: str) -> No
     if method == "anatoface":
         kw["landmark_names"] = [str(n) for n in d["lm_names"]]
     gc.collect()
+    _reset_peak()
     rss0 = _rss_mb()
+    c0 = time.process_time()
     t0 = time.perf_counter()
     fitted, info = peers.METHODS[method](scan, template, faces, d["lm_index"], d["lm"].astype(np.float64), **kw)
     seconds = time.perf_counter() - t0
-    rss1 = _rss_mb()
-    np.savez(out_path, fitted=np.asarray(fitted, dtype=np.float64), seconds=seconds, rss0=rss0, rss1=rss1,
+    cpu = time.process_time() - c0
+    rss1 = _peak_mb()
+    np.savez(out_path, fitted=np.asarray(fitted, dtype=np.float64), seconds=seconds, cpu=cpu, rss0=rss0, rss1=rss1,
              info=json.dumps(info, default=str))
 
 
@@ -150,7 +188,7 @@ def run_method(method: str, case_path: Path, options: dict, timeout_s: float) ->
         tail = (p.stderr or p.stdout).strip().splitlines()[-1:] or ["no output"]
         return {"error": f"exit {p.returncode}: {tail[0][:200]}"}
     r = np.load(out)
-    return {"fitted": r["fitted"], "seconds": float(r["seconds"]), "rss_mb": float(r["rss1"]),
+    return {"fitted": r["fitted"], "seconds": float(r["seconds"]), "cpu": float(r["cpu"]), "rss_mb": float(r["rss1"]),
             "rss_growth_mb": float(r["rss1"] - r["rss0"]), "info": json.loads(str(r["info"]))}
 
 
@@ -164,9 +202,41 @@ def _boundary_edge_flags(faces: np.ndarray) -> np.ndarray:
     return (cnt[inv.ravel()] == 1).reshape(-1, 3)
 
 
+def _closest_on_mesh(v: np.ndarray, f: np.ndarray, p: np.ndarray, *, k: int = 6, chunk: int = 20_000):
+    """Closest points on the triangles around the ``k`` nearest vertices (distance, face, bary).
+
+    Local candidate sets keep memory bounded even when a fit produced huge triangles;
+    near the surface (the overlap, within 10 mm) this equals the exact closest point.
+    """
+    import scipy.sparse as sp
+
+    from anatoface.mesh import point_triangle_closest
+
+    nf = len(f)
+    inc = sp.csr_matrix((np.ones(3 * nf), (f.ravel(), np.repeat(np.arange(nf), 3))), shape=(len(v), nf))
+    tree = cKDTree(v)
+    dist, face, bary = np.empty(len(p)), np.empty(len(p), dtype=np.int64), np.empty((len(p), 3))
+    for s in range(0, len(p), chunk):
+        q = p[s:s + chunk]
+        _, vi = tree.query(q, k=k, workers=-1)
+        rows = inc[vi.ravel()]  # (m*k, F) incidence rows
+        r_idx = np.repeat(np.arange(len(q)), k)[np.repeat(np.arange(len(vi.ravel())), np.diff(rows.indptr))]
+        cand = rows.indices
+        pair = np.unique(r_idx * nf + cand)
+        pi, fi = pair // nf, pair % nf
+        tri = f[fi]
+        cq, w = point_triangle_closest(q[pi], v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]])
+        d = np.linalg.norm(cq - q[pi], axis=1)
+        order = np.lexsort((d, pi))
+        first = order[np.unique(pi[order], return_index=True)[1]]
+        dist[s:s + chunk] = d[first]
+        face[s:s + chunk] = fi[first]
+        bary[s:s + chunk] = w[first]
+    return dist, face, bary
+
+
 def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.ndarray) -> dict:
     """Correspondence and scan-to-model metrics of one fit (see the module docstring)."""
-    from anatoface.mesh import MeshClosestPoint
     from anatoface.prototype import load_prototype
 
     skin = load_prototype().skin
@@ -189,7 +259,7 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
     sub = pts if len(pts) <= 100_000 else pts[rng.choice(len(pts), 100_000, replace=False)]
     dv, _ = cKDTree(fitted).query(sub, distance_upper_bound=10.0, workers=-1)
     near = sub[np.isfinite(dv)]
-    _, dist, fi, bary = MeshClosestPoint(fitted, skin.faces).query(near)
+    dist, fi, bary = _closest_on_mesh(fitted, skin.faces, near)
     on_b = (_boundary_edge_flags(skin.faces)[fi] & (bary < 1e-6)).any(axis=1)
     dd = dist[~on_b]
     out.update(s2m_median=float(np.median(dd)), s2m_rms=float(np.sqrt(np.mean(dd ** 2))),
@@ -222,7 +292,7 @@ def summarise(rows: list[dict], methods: list[str]) -> dict:
         if not ok:
             continue
         s[m] = {k: float(np.mean([r[k] for r in ok])) for k in
-                ("mean", "median", "p95", "s2m_median", "seconds", "rss_mb", "rss_growth_mb", "mean_all_face")}
+                ("mean", "median", "p95", "s2m_median", "seconds", "cpu", "rss_mb", "rss_growth_mb", "mean_all_face")}
         s[m]["n"] = len(ok)
         s[m]["seconds_max"] = float(np.max([r["seconds"] for r in ok]))
     return s
@@ -232,8 +302,15 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
     L = []
     L.append("# Skin-fitting benchmark (virtual range scans with ground truth)\n")
     L.append(f"Command: `{meta['command']}`  ")
-    L.append(f"Machine: {meta['machine']}; {meta['date']}. Other jobs shared the machine, so timings are noisy "
-             "(± 20 % or more).  ")
+    L.append(f"Machine: {meta['machine']}; {meta['date']}. Other jobs shared the machine (1-min load average "
+             f"{meta['load'][0]:.1f} at the start, {meta['load'][1]:.1f} at the end, on 2 cores), so wall times are "
+             "inflated and noisy; CPU times are the steadier comparison.  ")
+    if meta.get("limits"):
+        L.append("Slow peers ran on the first cases only: " +
+                 ", ".join(f"{m} on {n}" for m, n in meta["limits"].items()) + ".  ")
+    opts = json.loads(args.options)
+    if opts:
+        L.append(f"Method options: `{json.dumps(opts)}` (otherwise each method's defaults).  ")
     L.append(f"Scanner: {SCAN['resolution'][0]}×{SCAN['resolution'][1]} px, fov {SCAN['fov_deg']}°, "
              f"{SCAN['distance_mm']:.0f} mm, noise {SCAN['noise_mm']} mm along the ray, grazing dropout "
              f"{SCAN['grazing_dropout_deg']}°, {SCAN['holes']} holes of r {SCAN['hole_radius_mm']} mm; "
@@ -241,7 +318,7 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
     L.append(f"Landmarks: 23 true positions + N(0, {args.landmark_noise} mm) per coordinate. Observed vertex: "
              f"face-region vertex within {args.observed_mm} mm of a skin scan point. Correspondence errors in "
              "mm over the observed face vertices; s2m = median scan-to-model distance over the overlap (mm); "
-             "time = wall time of the fit call (s); mem = subprocess peak RSS (MB) / growth during the fit.\n")
+             "time = wall time of the fit call (s); CPU = its process CPU time, all threads (s); mem = subprocess peak RSS during the fit (MB) / its growth over the RSS before the fit.\n")
     L.append("## Cases\n")
     L.append("| case | expression | scan points | triangles | observed face vertices | scan time (s) |")
     L.append("|---|---|---:|---:|---:|---:|")
@@ -251,32 +328,32 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
         L.append(f"| {c['name']} | {expr} | {len(c['points']):,} | {len(c['faces']):,} | "
                  f"{obs if obs is not None else '—'} | {c['scan_seconds']:.1f} |")
     L.append("\n## Per case\n")
-    L.append("| case | method | mean | median | p95 | max | mean (all face) | s2m | time (s) | mem (MB) |")
-    L.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    L.append("| case | method | mean | median | p95 | max | mean (all face) | s2m | time (s) | CPU (s) | mem (MB) |")
+    L.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         if "error" in r:
-            L.append(f"| {r['case']} | {r['method']} | failed: {r['error']} | | | | | | | |")
+            L.append(f"| {r['case']} | {r['method']} | failed: {r['error']} | | | | | | | | |")
             continue
         L.append(f"| {r['case']} | {r['method']} | {_fmt(r['mean'])} | {_fmt(r['median'])} | {_fmt(r['p95'])} | "
                  f"{_fmt(r['max'], 1)} | {_fmt(r['mean_all_face'])} | {_fmt(r['s2m_median'], 3)} | "
-                 f"{_fmt(r['seconds'], 1)} | {r['rss_mb']:.0f} / {r['rss_growth_mb']:.0f} |")
+                 f"{_fmt(r['seconds'], 1)} | {_fmt(r['cpu'], 1)} | {r['rss_mb']:.0f} / {r['rss_growth_mb']:.0f} |")
     s = summarise(rows, methods)
     L.append("\n## Summary (mean over cases)\n")
-    L.append("| method | cases | mean | median | p95 | s2m | time (s) | max time (s) | mem (MB) |")
-    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    L.append("| method | cases | mean | median | p95 | s2m | time (s) | max time (s) | CPU (s) | mem (MB) |")
+    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for m, v in s.items():
         L.append(f"| {m} | {v['n']} | {_fmt(v['mean'])} | {_fmt(v['median'])} | {_fmt(v['p95'])} | "
                  f"{_fmt(v['s2m_median'], 3)} | {_fmt(v['seconds'], 1)} | {_fmt(v['seconds_max'], 1)} | "
-                 f"{v['rss_mb']:.0f} / {v['rss_growth_mb']:.0f} |")
+                 f"{_fmt(v['cpu'], 1)} | {v['rss_mb']:.0f} / {v['rss_growth_mb']:.0f} |")
     if "anatoface" in s:
         a = s["anatoface"]
         L.append("\n## Ratios (anatoface vs peer; error ratio < 1 and speed-up > 1 favour anatoface)\n")
-        L.append("| peer | mean-error ratio | p95 ratio | speed-up (peer time / anatoface time) |")
-        L.append("|---|---:|---:|---:|")
-        for m in ("rigid", "meshmonk", "trimesh"):
+        L.append("| peer | mean-error ratio | p95 ratio | speed-up, wall (peer / anatoface) | speed-up, CPU |")
+        L.append("|---|---:|---:|---:|---:|")
+        for m in ("rigid", "meshmonk", "meshmonk_tuned", "trimesh"):
             if m in s:
                 L.append(f"| {m} | {a['mean'] / s[m]['mean']:.2f} | {a['p95'] / s[m]['p95']:.2f} | "
-                         f"{s[m]['seconds'] / a['seconds']:.1f}× |")
+                         f"{s[m]['seconds'] / a['seconds']:.1f}× | {s[m]['cpu'] / a['cpu']:.1f}× |")
         L.append("\n## Targets (issue 3)\n")
         L.append("| target | measured (anatoface, worst case / mean) | met |")
         L.append("|---|---|---|")
@@ -289,13 +366,29 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
                  f"{'yes' if worst('s2m_median') <= 0.2 else 'no'} |")
         L.append(f"| ≤ 3 s per scan (2 cores) | {worst('seconds'):.1f} / {a['seconds']:.1f} | "
                  f"{'yes' if worst('seconds') <= 3.0 else 'no'} |")
-        for m in ("meshmonk", "trimesh"):
+        for m in ("meshmonk", "meshmonk_tuned", "trimesh"):
             if m in s:
                 L.append(f"| more accurate than {m} | mean {a['mean']:.2f} vs {s[m]['mean']:.2f} | "
                          f"{'yes' if a['mean'] < s[m]['mean'] else 'no'} |")
-        if "meshmonk" in s:
-            sp = s["meshmonk"]["seconds"] / a["seconds"]
-            L.append(f"| ≥ 5× faster than MeshMonk pyramid | {sp:.1f}× | {'yes' if sp >= 5 else 'no'} |")
+        for m in ("meshmonk", "meshmonk_tuned"):
+            if m in s:
+                sp, sc = s[m]["seconds"] / a["seconds"], s[m]["cpu"] / a["cpu"]
+                L.append(f"| ≥ 5× faster than MeshMonk pyramid ({m}) | wall {sp:.1f}×, CPU {sc:.1f}× | "
+                         f"{'yes' if min(sp, sc) >= 5 else 'no'} |")
+    stage_rows = [r["info"].get("stages") for r in rows
+                  if r["method"] == "anatoface" and "error" not in r and isinstance(r.get("info"), dict)]
+    stage_rows = [st for st in stage_rows if isinstance(st, dict)]
+    if stage_rows:
+        names = list(stage_rows[0])
+        L.append("\n## anatoface time per stage (wall s, mean over cases; iterations)\n")
+        L.append("| " + " | ".join(names) + " |")
+        L.append("|" + "---:|" * len(names))
+        cells = []
+        for nm in names:
+            sec = [st[nm].get("seconds", np.nan) for st in stage_rows if isinstance(st.get(nm), dict)]
+            it = [st[nm].get("iterations", 0) for st in stage_rows if isinstance(st.get(nm), dict)]
+            cells.append(f"{np.mean(sec):.2f} ({np.mean(it):.0f})" if sec else "—")
+        L.append("| " + " | ".join(cells) + " |")
     L.append("\n## Where the error is (mean error per landmark neighbourhood, mm, mean over cases)\n")
     L.append("Face-region vertices grouped by their nearest prototype landmark (rest frame); worst 8 per method.\n")
     L.append("| method | worst neighbourhoods |")
@@ -332,15 +425,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--options", default="{}",
                     help='JSON {method: {kwarg: value}} passed to the methods, e.g. \'{"meshmonk": {"num_iterations": 60}}\'')
     ap.add_argument("--out", default=str(HERE / "results_fit.md"), help="markdown results ('-' for none)")
+    ap.add_argument("--limit", action="append", default=[], metavar="METHOD=N",
+                    help="run METHOD on the first N cases only (slow peers), e.g. --limit trimesh=2")
+    ap.add_argument("--merge", action="append", default=[], metavar="JSON",
+                    help="add the rows of an earlier run (its --json file; same --cases/--seed) to the report")
     ap.add_argument("--json", default=None, help="also write the raw rows as JSON to this path")
     ap.add_argument("--note", action="append", default=[], help="free-text note line for the results file")
     args = ap.parse_args(argv)
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    methods = [m.strip() for m in args.methods.split(",") if m.strip() and m.strip() != "none"]
     bad = sorted(set(methods) - set(ALL_METHODS))
     if bad:
         ap.error(f"unknown methods {bad}; choose from {ALL_METHODS}")
     n_cases = 2 if args.quick else args.cases
     options = json.loads(args.options)
+    limits = {}
+    for item in args.limit:
+        m, _, n = item.partition("=")
+        if m not in ALL_METHODS or not n.isdigit():
+            ap.error(f"--limit wants METHOD=N with METHOD in {ALL_METHODS}, got {item!r}")
+        limits[m] = int(n)
+    load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     os.environ.setdefault("ANATOFACE_DATA", str(HERE.parent.parent / "shared" / "data"))
 
     groups, group_names = landmark_groups()
@@ -354,6 +458,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{case['name']}: {len(case['points']):,} points, {len(case['faces']):,} triangles "
                   f"(scan {case['scan_seconds']:.1f} s)", flush=True)
             for m in methods:
+                if k >= limits.get(m, n_cases):
+                    continue
                 r = run_method(m, path, options.get(m, {}), args.timeout)
                 row = {"case": case["name"], "method": m}
                 if "error" in r:
@@ -361,18 +467,29 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"  {m:10s} FAILED {r['error']}", flush=True)
                 else:
                     row.update(evaluate(case, r["fitted"], observed_mm=args.observed_mm, groups=groups))
-                    row.update(seconds=r["seconds"], rss_mb=r["rss_mb"], rss_growth_mb=r["rss_growth_mb"],
+                    row.update(seconds=r["seconds"], cpu=r["cpu"], rss_mb=r["rss_mb"], rss_growth_mb=r["rss_growth_mb"],
                                info=r["info"])
                     print(f"  {m:10s} mean {row['mean']:.2f}  median {row['median']:.2f}  p95 {row['p95']:.2f}  "
                           f"s2m {row['s2m_median']:.3f}  {row['seconds']:.1f} s  {row['rss_mb']:.0f} MB", flush=True)
                 rows.append(row)
+    for path in args.merge:
+        have = {(r["case"], r["method"]) for r in rows}
+        names = {c["name"] for c in cases}
+        for r in json.loads(Path(path).read_text()):
+            if r["case"] in names and (r["case"], r["method"]) not in have:
+                rows.append(r)
+                if r["method"] not in methods:
+                    methods.append(r["method"])
+    order = {c["name"]: i for i, c in enumerate(cases)}
+    methods = [m for m in ALL_METHODS if m in methods]
+    rows.sort(key=lambda r: (order[r["case"]], methods.index(r["method"])))
     s = summarise(rows, methods)
     print("\nsummary (mean over cases)")
     for m, v in s.items():
         print(f"  {m:10s} mean {v['mean']:.2f}  median {v['median']:.2f}  p95 {v['p95']:.2f}  "
               f"s2m {v['s2m_median']:.3f}  {v['seconds']:.1f} s")
     if "anatoface" in s:
-        for m in ("meshmonk", "trimesh", "rigid"):
+        for m in ("meshmonk", "meshmonk_tuned", "trimesh", "rigid"):
             if m in s:
                 print(f"  anatoface/{m}: error ratio {s['anatoface']['mean'] / s[m]['mean']:.2f}, "
                       f"speed-up {s[m]['seconds'] / s['anatoface']['seconds']:.1f}x")
@@ -381,6 +498,8 @@ def main(argv: list[str] | None = None) -> int:
                 "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
                            f"Python {platform.python_version()}, numpy {np.__version__}",
                 "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                "load": (load_start, os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")),
+                "limits": limits,
                 "notes": [f"- {n}" for n in args.note]}
         text = render(cases, rows, methods, args, group_names, meta)
         out = Path(args.out)

@@ -13,13 +13,14 @@ Methods
 rigid     similarity from the landmarks only (Umeyama 1991), the baseline.
 anatoface ``anatoface.reconstruct`` (MSD skin fit, this project).
 meshmonk  MeshMonk ``pyramid_register`` (White et al. 2019), on the landmark-aligned template.
+meshmonk_tuned  the same with MeshMonk's usual flags (scan boundary and template head/neck
+          vertices flagged 0), MeshMonk defaults otherwise.
 trimesh   ``trimesh.registration.nricp_amberg`` (Amberg et al. 2007), with the landmarks
           as ``source_landmarks`` / ``target_positions``.
 """
 
 from __future__ import annotations
 
-import inspect
 import logging
 
 import numpy as np
@@ -57,20 +58,24 @@ def fit_rigid(scan, template, faces, lm_index, lm_scan, **_):
 
 
 def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=None, **options):
-    """``anatoface.reconstruct`` on the scan (points, normals, faces) and named landmarks."""
+    """``anatoface.reconstruct`` on the scan (points, normals, faces) and named landmarks.
+
+    Skin layer only (``adapt_layers=False``: the muscle and skull adaptation that follows
+    is not part of this comparison). ``options`` are :class:`anatoface.skin.FitParams` fields.
+    """
     import anatoface
 
     reconstruct = getattr(anatoface, "reconstruct", None)
     if reconstruct is None:
         from anatoface.pipeline import reconstruct
-    landmarks = dict(zip(landmark_names, np.asarray(lm_scan, dtype=np.float64)))
+    landmarks = dict(zip(landmark_names, np.asarray(lm_scan, dtype=np.float64), strict=True))
     scan_obj = _anatoface_scan(scan)
     kw = {}
     if options:
         from anatoface.skin import FitParams
 
         kw["params"] = FitParams(**options)
-    rec = reconstruct(scan_obj, landmarks, **kw)
+    rec = reconstruct(scan_obj, landmarks, adapt_layers=False, **kw)
     v = _fitted_vertices(rec)
     info = {}
     for name in ("report", "stages"):
@@ -80,18 +85,10 @@ def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=No
 
 
 def _anatoface_scan(scan):
-    """The scan in the form ``anatoface.reconstruct`` takes (a Scan object when there is one)."""
-    try:
-        from anatoface.pipeline import Scan  # type: ignore[attr-defined]
-    except ImportError:
-        Scan = None
-    if Scan is not None:
-        params = inspect.signature(Scan).parameters
-        kw = {k: scan[k] for k in ("points", "faces", "normals") if k in params}
-        if "vertices" in params:
-            kw["vertices"] = scan["points"]
-        return Scan(**kw)
-    return scan
+    """The scan as ``anatoface.reconstruct`` takes it: an object with vertices, faces, normals."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(vertices=scan["points"], faces=scan["faces"], normals=scan["normals"])
 
 
 def _fitted_vertices(rec) -> np.ndarray:
@@ -127,17 +124,30 @@ def _template_normals(v, f):
     return vertex_normals(v, f)
 
 
-def fit_meshmonk(scan, template, faces, lm_index, lm_scan, **options):
+def fit_meshmonk(scan, template, faces, lm_index, lm_scan, *, flag_scan_boundary=False,
+                 flag_template_face_only=False, **options):
     """MeshMonk pyramid registration of the landmark-aligned template onto the scan.
 
     ``options`` are ``pyramid_register`` keyword arguments (MeshMonk defaults otherwise:
     90 iterations over 3 pyramid layers, ``transform_sigma`` 3, inlier kappa 12, symmetric
-    correspondences with 3 neighbours).
+    correspondences with 3 neighbours). Tuning switches (MeshMonk's usual practice):
+    ``flag_scan_boundary`` gives the scan's boundary vertices flag 0 (they attract nothing),
+    ``flag_template_face_only`` gives the template's head and neck vertices flag 0.
     """
     import meshmonk
 
     meshmonk.set_log_level("error")
     start = _aligned(template, lm_index, lm_scan)
+    fflags = np.ones(len(start), dtype=np.float32)
+    tflags = np.ones(len(scan["points"]), dtype=np.float32)
+    if flag_scan_boundary:
+        from anatoface.mesh import boundary_vertices
+
+        tflags[boundary_vertices(scan["faces"], len(tflags))] = 0
+    if flag_template_face_only:
+        from anatoface.prototype import load_prototype
+
+        fflags[~load_prototype().skin.face_region] = 0
     ff = np.empty((len(start), 6), dtype=np.float32)
     ff[:, :3] = start
     ff[:, 3:] = _template_normals(start, faces)
@@ -148,8 +158,7 @@ def fit_meshmonk(scan, template, faces, lm_index, lm_scan, **options):
         floating_features=ff, target_features=tf,
         floating_faces=np.asarray(faces, dtype=np.int32),
         target_faces=np.asarray(scan["faces"], dtype=np.int32),
-        floating_flags=np.ones(len(start), dtype=np.float32),
-        target_flags=np.ones(len(tf), dtype=np.float32),
+        floating_flags=fflags, target_flags=tflags,
         **options)
     return np.asarray(res.aligned_vertices, dtype=np.float64), {
         "per_layer_iterations": list(res.per_layer_iterations)}
@@ -172,9 +181,16 @@ def fit_trimesh(scan, template, faces, lm_index, lm_scan, **options):
     return np.asarray(out, dtype=np.float64), {}
 
 
+def fit_meshmonk_tuned(scan, template, faces, lm_index, lm_scan, **options):
+    """MeshMonk pyramid with the usual flags: scan boundary and template head/neck flagged 0."""
+    return fit_meshmonk(scan, template, faces, lm_index, lm_scan, flag_scan_boundary=True,
+                        flag_template_face_only=True, **options)
+
+
 METHODS = {
     "rigid": fit_rigid,
     "anatoface": fit_anatoface,
     "meshmonk": fit_meshmonk,
+    "meshmonk_tuned": fit_meshmonk_tuned,
     "trimesh": fit_trimesh,
 }

@@ -13,10 +13,13 @@ Rules (skull asset units: y up, z forward, x to the subject's left, like the pro
   lowest midline point; zygion = most lateral point of the zygomatic arch; gonion =
   point of the mandibular angle farthest down-and-back.
 - skin points of Rhine & Campbell's table: a prototype landmark where one matches the
-  definition; otherwise the skin vertex closest to a skull feature found by a rule
-  below on the similarity-placed skull (the inward skin normal there passes through
-  the feature), or a skin rule (mid-philtrum, lateral orbit). Bilateral points are
-  authored on the subject's right and mirrored (x → −x) onto the symmetric skin.
+  definition; otherwise the skin vertex whose inward normal line passes closest to a
+  skull feature found by a rule below (the probe's needle hits the feature), with the
+  skull placed by the similarity plus a first warp on the craniometric pairs only; or
+  a skin rule (mid-philtrum, lateral orbit). Bilateral points are authored on the
+  subject's right and mirrored (x → −x) onto the symmetric skin.
+- ``measure`` per point: ``ray`` (along the inward skin normal) unless the normal line
+  misses the bone or runs through the mouth (see ``MEASURE``), then ``closest``.
 
 The result was checked on pictures (front and side, skin translucent).
 """
@@ -33,8 +36,8 @@ os.environ.setdefault("ANATOFACE_DATA", str(Path(__file__).resolve().parents[2] 
 from anatoface import assets  # noqa: E402
 from anatoface.io.obj import read_obj  # noqa: E402
 from anatoface.mesh import boundary_vertices, vertex_normals  # noqa: E402
-from anatoface.prototype import load_prototype  # noqa: E402
 from anatoface.mesh.warp import fit_warp  # noqa: E402
+from anatoface.prototype import load_prototype  # noqa: E402
 from anatoface.prototype.skull import similarity_umeyama  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "src" / "anatoface" / "prototype" / "data"
@@ -150,7 +153,8 @@ P["gonion"] = ("gonion_R", "gonion_L")
 # line slips past the thin nasal bones, runs through the mouth to the back of the teeth, or
 # passes the maxilla under the zygomatic arch (supra-M2) or behind the ramus
 MEASURE = {"end_of_nasals": "closest", "mid_philtrum": "closest", "upper_lip_margin": "closest",
-           "lower_lip_margin": "closest", "beneath_chin": "closest", "supra_m2": "closest",
+           "lower_lip_margin": "closest",
+           "beneath_chin": "closest", "supra_m2": "closest",
            "occlusal_line": "closest", "sub_m2": "closest", "supraglenoid": "closest",
            "inferior_malar": "closest", "supraorbital": "closest", "gonion": "closest"}
 

@@ -75,7 +75,7 @@ class Similarity:
         return m
 
     @classmethod
-    def from_matrix(cls, matrix: np.ndarray) -> "Similarity":
+    def from_matrix(cls, matrix: np.ndarray) -> Similarity:
         """Decompose a homogeneous similarity matrix (4, 4)."""
         m = np.asarray(matrix, dtype=np.float64)
         if m.shape != (4, 4):
@@ -94,12 +94,12 @@ class Similarity:
         """Rotate direction vectors (N, 3) (no scale, no translation)."""
         return np.asarray(vectors, dtype=np.float64) @ self.rotation.T
 
-    def inverse(self) -> "Similarity":
+    def inverse(self) -> Similarity:
         """The inverse transform."""
         rt = self.rotation.T
         return Similarity(1.0 / self.scale, rt, -(rt @ self.translation) / self.scale)
 
-    def compose(self, first: "Similarity") -> "Similarity":
+    def compose(self, first: Similarity) -> Similarity:
         """``self ∘ first``: apply ``first``, then ``self``."""
         return Similarity(self.scale * first.scale, self.rotation @ first.rotation,
                           self.scale * self.rotation @ first.translation + self.translation)
@@ -200,6 +200,34 @@ class IcpResult:
     converged: bool
 
 
+def _point_to_plane_step(x: np.ndarray, p: np.ndarray, n: np.ndarray, w: np.ndarray,
+                         anchors: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> Similarity:
+    """Linearised point-to-plane rigid update (small-angle rotation + translation)."""
+    a = np.c_[np.cross(x, n), n]
+    b = np.einsum("ij,ij->i", p - x, n)
+    ww = w
+    if anchors is not None:
+        ax, ap, aw = anchors
+        eye = np.eye(3)
+        rows = [np.c_[np.cross(ax, np.broadcast_to(e, ax.shape)), np.broadcast_to(e, ax.shape)] for e in eye]
+        a = np.vstack([a] + rows)
+        b = np.concatenate([b] + [(ap - ax) @ e for e in eye])
+        ww = np.concatenate([w] + [aw] * 3)
+    h = (a * ww[:, None]).T @ a
+    g = (a * ww[:, None]).T @ b
+    h += 1e-9 * np.trace(h) * np.eye(6)
+    sol = np.linalg.solve(h, g)
+    om, t = sol[:3], sol[3:]
+    ang = float(np.linalg.norm(om))
+    if ang > 0:
+        k = om / ang
+        kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        r = np.eye(3) + np.sin(ang) * kx + (1 - np.cos(ang)) * kx @ kx
+    else:
+        r = np.eye(3)
+    return Similarity(1.0, r, t)
+
+
 def rigid_icp(source: np.ndarray, target: np.ndarray, *, init: Similarity | None = None,
               target_normals: np.ndarray | None = None, tree: cKDTree | None = None,
               iterations: int = 30, trim: float = 0.8, huber_mm: float = 2.0,
@@ -260,7 +288,7 @@ def rigid_icp(source: np.ndarray, target: np.ndarray, *, init: Similarity | None
     frac = 0.0
     converged = False
     it = 0
-    for it in range(1, iterations + 1):
+    for it in range(1, iterations + 1):  # noqa: B007 - it is reported after the loop
         x = T.apply(src)
         d, j = tree.query(x, workers=-1, distance_upper_bound=max_distance_mm)
         ok = np.isfinite(d)
@@ -288,7 +316,11 @@ def rigid_icp(source: np.ndarray, target: np.ndarray, *, init: Similarity | None
             q = np.concatenate([q, a_dst])
         # solve for the update in the current frame, then compose
         cur = T.apply(srcs)
-        dT = umeyama(cur, q, scale=scale, weights=w)
+        if target_normals is not None and not scale:
+            dT = _point_to_plane_step(xi, p, n, w[:len(xi)], anchors=None if anchors is None else
+                                      (T.apply(anchors[0]), anchors[1], w[len(xi):]))
+        else:
+            dT = umeyama(cur, q, scale=scale, weights=w)
         newT = dT.compose(T)
         step = float(np.sqrt(np.mean(np.sum((newT.apply(src[ok]) - xi) ** 2, axis=1))))
         T = newT

@@ -12,8 +12,9 @@ skin follows through the same springs.
 The pose solve is quasi-static: the stiffness at rest, approximated isotropically per
 coordinate, is factorised once (:class:`Animator`), and a few preconditioned
 Newton iterations (conjugate gradients preconditioned by that factor) resolve the nonlinear edge springs
-and the anisotropic tissue springs. A sequence is a ramp of activations solved frame
-by frame, each frame warm-started from the previous one.
+and the anisotropic tissue springs. A sequence is a ramp of activations: equilibria
+at a few activation levels (warm-started one from the next), frames in between
+interpolated in the activation level.
 
 Controls are per muscle, in anatomical terms, so the same activations give the same
 expression on every face the muscle layer was adapted to. Besides every muscle of the
@@ -121,6 +122,14 @@ class AnimParams:
     cg_rtol, cg_max_iterations : float, int
         Relative residual and iteration cap of the preconditioned conjugate-gradient
         solve inside each Newton iteration.
+    sequence_keyframes : int
+        Equilibria solved per sequence (evenly spaced in activation, including neutral
+        and the final pose; frames between are interpolated); 0 solves every frame.
+    muscle_jacobian : bool
+        Include the lateral stiffness of the muscle pull in the Newton matrix.
+    contact_newton : bool
+        Hold skull-contact vertices along their anchor direction inside the Newton
+        solve (otherwise contact is only a projection after each step).
     precond_edge : float
         Scale of the edge term in the isotropic preconditioner (edge springs resist
         along their direction only, about half of an isotropic spring on average).
@@ -140,10 +149,13 @@ class AnimParams:
     clearance_mm: float = 1.0
     jaw_max_deg: float = 25.0
     max_iterations: int = 8
-    tol_mm: float = 0.01
+    tol_mm: float = 0.05
     cg_rtol: float = 0.02
     cg_max_iterations: int = 40
     precond_edge: float = 0.5
+    sequence_keyframes: int = 5
+    muscle_jacobian: bool = True
+    contact_newton: bool = False
 
     def __post_init__(self) -> None:
         for k in ("edge_stiffness", "pretension", "tissue_stiffness", "linear_force_mN", "sheet_force_mN",
@@ -161,6 +173,8 @@ class AnimParams:
             raise InputError("AnimParams.clearance_mm should be >= 0")
         if not 0 < self.jaw_max_deg <= 45:
             raise InputError(f"AnimParams.jaw_max_deg should be in (0, 45], got {self.jaw_max_deg!r}")
+        if self.sequence_keyframes != 0 and self.sequence_keyframes < 2:
+            raise InputError("AnimParams.sequence_keyframes should be 0 or >= 2")
         if self.max_iterations < 1 or self.cg_max_iterations < 1:
             raise InputError("AnimParams.max_iterations and cg_max_iterations should be >= 1")
         if not (0 < self.cg_rtol < 1 and 0 < self.precond_edge <= 1):
@@ -439,16 +453,14 @@ class Animator:
         n = len(x0)
         self.n_vertices = n
         self.areas = np.maximum(lumped_areas(x0, f), 1e-9)
-        self.edges = edges(f)
+        self.edges = _spring_pairs(x0, f)
         d = x0[self.edges[:, 1]] - x0[self.edges[:, 0]]
         self.rest_lengths = np.linalg.norm(d, axis=1)
         if (self.rest_lengths < 1e-9).any():
             raise InputError("the skin has zero-length edges")
 
         # tissue springs: anchor = closest skull point below each skin vertex
-        from .mesh import MeshClosestPoint
-
-        q, dist, _, _ = MeshClosestPoint(sv, sf).query(x0)
+        q, dist = _closest_on_mesh(sv, sf, x0)
         self.anchors = q
         nrm = vertex_normals(x0, f)
         dirn = x0 - q
@@ -665,8 +677,11 @@ class Animator:
                  start: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:
         """An animation from ``start`` (default neutral) to ``activations``.
 
-        The activations follow a smooth ramp (smoothstep in time); every frame is a
-        quasi-static equilibrium warm-started from the previous frame.
+        The activations follow a smooth ramp (smoothstep in time). Quasi-static
+        equilibria are solved at ``params.sequence_keyframes`` evenly spaced activation
+        levels (each warm-started from the previous one) and the frames in between are
+        interpolated linearly in the activation level; with ``sequence_keyframes=0``
+        every frame is solved.
 
         Parameters
         ----------
@@ -685,16 +700,23 @@ class Animator:
         a1 = self.activation_vector(activations)
         a0 = np.zeros_like(a1) if start is None else self.activation_vector(start)
         ramp = _smoothstep(np.linspace(0.0, 1.0, frames))
-        out = np.empty((frames, self.n_vertices, 3))
+        k = self.params.sequence_keyframes
+        levels = ramp if (k == 0 or k >= frames) else np.linspace(0.0, 1.0, k)
+        keys = np.empty((len(levels), self.n_vertices, 3))
         x = self.rest.copy() if not a0.any() else self.solve(a0).vertices
-        for i, r in enumerate(ramp):
+        for i, r in enumerate(levels):
             a = a0 + r * (a1 - a0)
             if not a.any():
                 x = self.rest.copy()
             else:
                 x = self._equilibrium(a, self._anchor_targets(a), x).vertices
-            out[i] = x
-        return out
+            keys[i] = x
+        if levels is ramp:
+            return keys
+        # frames between keyframe equilibria: piecewise-linear in the activation level
+        j = np.clip(np.searchsorted(levels, ramp, side="right") - 1, 0, len(levels) - 2)
+        w = ((ramp - levels[j]) / (levels[j + 1] - levels[j]))[:, None, None]
+        return (1 - w) * keys[j] + w * keys[j + 1]
 
     def displacement(self, activations: Mapping[str, float] | np.ndarray) -> np.ndarray:
         """``pose(activations) - rest``, (V, 3) mm."""
@@ -736,18 +758,42 @@ class Animator:
         return (self.k_shear[:, None] * u
                 + ((self.k_normal - self.k_shear) * un)[:, None] * self.anchor_dir)
 
-    def _hessian_op(self, x: np.ndarray):
-        """Gauss–Newton stiffness at x as a function (V, 3) -> (V, 3)."""
+    def _hessian_op(self, x: np.ndarray, terms=None, contact: np.ndarray | None = None):
+        """Gauss–Newton stiffness at x as a function (V, 3) -> (V, 3).
+
+        Edge springs (compressive transverse terms dropped), tissue, bending and
+        pre-tension, the muscle pull's lateral stiffness ``m/r (I - u uᵀ)``, and a
+        stiff normal constraint on vertices in contact with the skull.
+        """
         d = self._inc @ x
         ln = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
         e = d / ln[:, None]
         c = np.maximum(0.0, 1.0 - self.rest_lengths / ln) * self._ke
         kp = self._ke - c
+        mus = None
+        if terms is not None:
+            idx, mag, pull = terms
+            dm = pull - x[idx]
+            rm = np.maximum(np.linalg.norm(dm, axis=1), 1e-6)
+            mus = (idx, mag / rm, dm / rm[:, None])
+        ci = np.flatnonzero(contact) if contact is not None else np.zeros(0, dtype=np.int64)
+        cn = self.anchor_dir[ci]
+        ck = 10.0 * self.k_normal[ci]
+        n = self.n_vertices
 
         def op(v: np.ndarray) -> np.ndarray:
             dv = self._inc @ v
             y = c[:, None] * dv + (kp * np.einsum("ij,ij->i", dv, e))[:, None] * e
-            return self._inc_t @ y + self._tissue(v) + self._bend @ v + self._pre @ v
+            out = self._inc_t @ y + self._tissue(v) + (self._bend + self._pre) @ v
+            if mus is not None:
+                idx, km, u = mus
+                vv = v[idx]
+                w = km[:, None] * (vv - np.einsum("ij,ij->i", vv, u)[:, None] * u)
+                for k in range(3):
+                    out[:, k] += np.bincount(idx, weights=w[:, k], minlength=n)
+            if len(ci):
+                out[ci] += (ck * np.einsum("ij,ij->i", v[ci], cn))[:, None] * cn
+            return out
 
         return op
 
@@ -817,12 +863,22 @@ class Animator:
         terms = self._muscle_terms(a)
         upd = np.inf
         it = 0
+        contact = self._contact(x, target)
         e_cur = self._energy(terms, x, target)
         for it in range(1, p.max_iterations + 1):
             r = self._muscle_force(terms, x) + self._internal(x, target)
-            step, _ = self._pcg(self._hessian_op(x), r, p.cg_rtol, p.cg_max_iterations)
+            # vertices resting on the skull: drop the inward part of their force and
+            # hold them along the anchor direction in the Newton system
+            if p.contact_newton:
+                nc = self.anchor_dir[contact]
+                rn = np.einsum("ij,ij->i", r[contact], nc)
+                r[contact] -= np.minimum(rn, 0.0)[:, None] * nc
+            op = self._hessian_op(x, terms if p.muscle_jacobian else None,
+                                  contact if p.contact_newton else None)
+            step, n_cg = self._pcg(op, r, p.cg_rtol, p.cg_max_iterations)
             if not np.isfinite(step).all():
                 raise FitError("expression solve diverged", "NON_CONVERGENCE")
+            full = float(np.sqrt((step ** 2).sum(axis=1)).max())
             # backtracking on the energy (the skin may buckle under compression)
             t = 1.0
             for _ in range(6):
@@ -830,17 +886,24 @@ class Animator:
                 if e_new <= e_cur + 1e-4 * t * float(np.vdot(-r, step)):
                     break
                 t *= 0.5
-            e_cur = e_new
             xn = self._clear_skull(x + t * step, target)
-            # measured after the contact projection: vertices held at the skull stay put
+            e_cur = self._energy(terms, xn, target)
             upd = float(np.sqrt(((xn - x) ** 2).sum(axis=1)).max())
+            log.debug("Newton %d: %d CG iterations, step %.2f, update %.4f mm (full step %.4f mm)",
+                      it, n_cg, t, upd, full)
             x = xn
+            contact = self._contact(x, target)
             if upd < p.tol_mm:
                 break
         conv = upd < p.tol_mm
         if not conv:
             log.info("expression solve stopped after %d iterations (update %.3g mm)", it, upd)
         return PoseResult(x, it, conv, upd)
+
+    def _contact(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Vertices held at their skull clearance, (V,) bool."""
+        h = np.einsum("ij,ij->i", x - self.anchors - target, self.anchor_dir)
+        return h <= np.minimum(self.depth, self.params.clearance_mm) + 1e-6
 
     def _clear_skull(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Push vertices that came too close to (or into) their skull anchor back out."""
@@ -852,6 +915,70 @@ class Animator:
             x = x.copy()
             x[bad] += (lim[bad] - h[bad])[:, None] * self.anchor_dir[bad]
         return x
+
+
+def _spring_pairs(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Skin springs: every edge, plus the second diagonal of every quad-like triangle pair.
+
+    Two triangles form a quad when their shared edge is the longest edge of both (the
+    diagonal that split the quad). Adding the other diagonal makes the spring network
+    independent of which diagonal the triangulation chose, so a mirror-symmetric quad
+    mesh gives a mirror-symmetric spring network (and symmetric expressions).
+
+    Returns
+    -------
+    (E, 2) int64
+    """
+    e = edges(faces)
+    tri_e = np.sort(np.stack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1), axis=2)  # (F,3,2)
+    opp = faces[:, [2, 0, 1]]                                   # vertex opposite each edge
+    ln = np.linalg.norm(vertices[tri_e[..., 0]] - vertices[tri_e[..., 1]], axis=2)
+    longest = ln >= ln.max(axis=1, keepdims=True) - 1e-12
+    key = tri_e[..., 0].astype(np.int64) * len(vertices) + tri_e[..., 1]
+    k = key.ravel()
+    o = opp.ravel()
+    lg = longest.ravel()
+    order = np.argsort(k, kind="stable")
+    ks = k[order]
+    same = np.flatnonzero(ks[1:] == ks[:-1])
+    i1, i2 = order[same], order[same + 1]
+    quad = lg[i1] & lg[i2]
+    extra = np.sort(np.c_[o[i1[quad]], o[i2[quad]]], axis=1)
+    allp = np.unique(np.r_[e, extra], axis=0)
+    return allp[allp[:, 0] != allp[:, 1]].astype(np.int64)
+
+
+def _closest_on_mesh(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, k: int = 8
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points on a mesh among the triangles around the k nearest mesh vertices.
+
+    Exact unless the closest triangle touches none of the k nearest vertices (large
+    sliver triangles); fast for any query distance, unlike a global-radius search.
+    """
+    from .mesh.closest import point_triangle_closest
+
+    nv = len(vertices)
+    _, near = cKDTree(vertices).query(points, k=min(k, nv), workers=-1)
+    near = np.atleast_2d(near).reshape(len(points), -1)
+    # vertex -> incident faces (CSR)
+    vf = sp.csr_matrix((np.ones(faces.size), (faces.ravel(), np.repeat(np.arange(len(faces)), 3))),
+                       shape=(nv, len(faces)))
+    sel = sp.csr_matrix((np.ones(near.size), (np.repeat(np.arange(len(points)), near.shape[1]), near.ravel())),
+                        shape=(len(points), nv)) @ vf
+    sel = sel.tocoo()
+    pi, fi = sel.row, sel.col
+    tri = faces[fi]
+    qq, _ = point_triangle_closest(points[pi], vertices[tri[:, 0]], vertices[tri[:, 1]], vertices[tri[:, 2]])
+    d = np.linalg.norm(qq - points[pi], axis=1)
+    order = np.lexsort((d, pi))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = pi[order][1:] != pi[order][:-1]
+    best = order[first]
+    q = np.empty_like(points)
+    dist = np.full(len(points), np.inf)
+    q[pi[best]] = qq[best]
+    dist[pi[best]] = d[best]
+    return q, dist
 
 
 def mirror_partners(vertices: np.ndarray) -> np.ndarray:

@@ -42,12 +42,15 @@ class BatchJob:
         Output folder for this scan.
     units : str or None
         Scan units ({'mm', 'cm', 'm'}) or None for millimetres with a unit check.
+    pictures : bool
+        Write ``preview.png``/``anatomy.png`` into each model folder.
     """
 
     scan: str
     landmarks: str | None
     output: str
     units: str | None = None
+    pictures: bool = True
 
 
 @dataclass(frozen=True)
@@ -84,7 +87,8 @@ def find_landmarks(scan: Path) -> Path | None:
     return None
 
 
-def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None = None) -> list[BatchJob]:
+def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None = None,
+         pictures: bool = True) -> list[BatchJob]:
     """One job per scan file (folders are searched for scan files), outputs under ``output/<stem>``.
 
     Raises
@@ -110,7 +114,7 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
         raise InputError(f"several scans share the name(s) {sorted(dup)}; outputs would collide")
     out = Path(output)
     return [BatchJob(str(f.resolve()), None if (lm := find_landmarks(f)) is None else str(lm.resolve()),
-                     str((out / f.stem).resolve()), units) for f in files]
+                     str((out / f.stem).resolve()), units, pictures) for f in files]
 
 
 def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
@@ -119,7 +123,8 @@ def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
     try:
         from .outputs import reconstruct_file
 
-        rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config)
+        rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
+                               pictures=job.pictures)
         return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report)
     except AnatofaceError as exc:
         return BatchResult(job.scan, False, exc.code, str(exc), time.perf_counter() - t0)

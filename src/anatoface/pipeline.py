@@ -11,16 +11,16 @@ using multi-layer deformation. WSCG 2005.
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 import logging
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
-from .align import Similarity, rigid_icp, umeyama
+from .align import IcpResult, Similarity, rigid_icp, umeyama
 from .errors import FitError, InputError
 from .mesh import check_mesh
 from .skin.correspond import ScanIndex, model_to_scan
@@ -104,7 +104,7 @@ class Reconstruction:
 def _scan_arrays(scan: Any) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """(vertices, faces or None, normals or None) from a Scan object, a (V, F) pair or an (N, 3) array."""
     if hasattr(scan, "vertices"):
-        v = getattr(scan, "vertices")
+        v = scan.vertices
         f = getattr(scan, "faces", None)
         n = getattr(scan, "normals", None)
     elif isinstance(scan, (tuple, list)) and len(scan) == 2 and not np.isscalar(scan[0]) \
@@ -169,7 +169,7 @@ def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, para
         d, _ = scan.tree.query(pts, workers=-1)
         far = d > params.max_landmark_distance_mm
         if far.any():
-            bad = ", ".join(f"{n} ({dd:.0f} mm)" for n, dd, f in zip(names, d, far) if f)
+            bad = ", ".join(f"{n} ({dd:.0f} mm)" for n, dd, f in zip(names, d, far, strict=True) if f)
             raise InputError(f"landmarks far off the scan: {bad}; check the landmark file and units")
     else:
         T = Similarity()
@@ -183,8 +183,14 @@ def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, para
         try:
             res = rigid_icp(skin.vertices[idx], scan.points, init=T, target_normals=scan.normals,
                             tree=scan.tree, iterations=params.icp_iterations, trim=params.icp_trim,
-                            huber_mm=params.huber_mm, max_distance_mm=maxd, scale=not names,
+                            huber_mm=params.huber_mm, max_distance_mm=maxd, scale=False,
                             anchors=anchors)
+            if not names:  # no landmarks to fix the scale: refine it once the pose is right
+                res2 = rigid_icp(skin.vertices[idx], scan.points, init=res.transform, target_normals=scan.normals,
+                                 tree=scan.tree, iterations=params.icp_iterations, trim=params.icp_trim,
+                                 huber_mm=params.huber_mm, max_distance_mm=params.max_distance_mm, scale=True)
+                res = IcpResult(res2.transform, res.iterations + res2.iterations, res2.rms_mm,
+                                res2.inlier_fraction, res2.converged)
         except FitError as exc:
             if not names:
                 raise InputError("without landmarks the scan must already be roughly aligned with the "
@@ -403,7 +409,7 @@ def _report(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, names, pt
            "rms": float(np.sqrt(np.mean(dd ** 2))) if len(dd) else None,
            "p95": float(np.percentile(dd, 95)) if len(dd) else None,
            "n": int(len(dd)), "overlap_fraction": float(overlap.mean())}
-    lres = {nm: float(np.linalg.norm(x[i] - p)) for nm, i, p in zip(names, lm_idx, pts)}
+    lres = {nm: float(np.linalg.norm(x[i] - p)) for nm, i, p in zip(names, lm_idx, pts, strict=True)}
     return {
         "scan_to_model_mm": s2m,
         "landmark_residuals_mm": lres,

@@ -105,6 +105,15 @@ def test_animation_round_trip(tmp_path, sphere):
     assert doc["animations"][0]["channels"][0]["target"] == {"node": 0, "path": "weights"}
 
 
+def test_scale_to_metres(tmp_path, sphere):
+    v, f = sphere
+    g = read_glb(write_glb(tmp_path / "m.glb", v, f, scale=0.001, morph_targets={"a": np.ones_like(v)}))
+    np.testing.assert_allclose(g.vertices, v / 1000, atol=1e-7)
+    np.testing.assert_allclose(g.morph_targets["a"], 0.001, rtol=1e-6)
+    with pytest.raises(InputError, match="scale"):
+        write_glb(tmp_path / "m.glb", v, f, scale=0)
+
+
 def test_point_primitive_and_jpeg_texture_kept(tmp_path, sphere, data_dir):
     v, _ = sphere
     out = write_glb(tmp_path / "pts.glb", v, None)

@@ -135,10 +135,20 @@ def test_ibug68_mapping_matches_definitions(rng):
         np.testing.assert_array_equal(got[k], pts[i])
     as_dict = ibug68_to_prototype({f"ibug_{i:02d}": p for i, p in enumerate(pts)})
     np.testing.assert_array_equal(as_dict["gnathion"], pts[8])
+    partial = ibug68_to_prototype({"ibug_30": pts[30], "ibug_08": pts[8], "ibug_00": pts[0]})
+    assert sorted(partial) == ["gnathion", "pronasale"]
     with pytest.raises(InputError, match="68"):
         ibug68_to_prototype(pts[:60])
-    with pytest.raises(InputError, match="lack"):
+    with pytest.raises(InputError, match="lack all"):
         ibug68_to_prototype({"ibug_00": pts[0]})
+
+
+def test_fit_loader_converts_ibug_named_json(tmp_path, rng):
+    pts = rng.normal(scale=40, size=(68, 3))
+    p = write_landmarks_json(tmp_path / "ibug.json", {f"ibug_{i:02d}": pts[i] for i in (8, 27, 30, 33)})
+    got = load_landmarks_for_fit(p)
+    assert list(got) == ["pronasale", "subnasale", "nasion", "gnathion"]
+    np.testing.assert_array_equal(got["subnasale"], pts[33])
 
 
 def test_validate_drops_nan_and_counts(proto_lms):

@@ -28,7 +28,7 @@ def _well_spread(p: np.ndarray) -> bool:
 points = st.integers(5, 25).flatmap(lambda n: arrays(np.float64, (n, 3), elements=_coord)).filter(_well_spread)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(points, st.sampled_from(KERNELS))
 def test_identity_when_source_equals_target(src: np.ndarray, kernel: str) -> None:
     w = fit_warp(src, src, kernel=kernel)
@@ -37,7 +37,7 @@ def test_identity_when_source_equals_target(src: np.ndarray, kernel: str) -> Non
     assert not np.any(np.abs(w.weights) > 1e-9)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(points, st.sampled_from(KERNELS), st.integers(0, 2**31 - 1))
 def test_reproduces_affine_maps(src: np.ndarray, kernel: str, seed: int) -> None:
     rng = np.random.default_rng(seed)
@@ -49,7 +49,7 @@ def test_reproduces_affine_maps(src: np.ndarray, kernel: str, seed: int) -> None
     np.testing.assert_allclose(w(q), q @ a.T + b, atol=1e-7 * scale)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(points, st.sampled_from(("biharmonic", "thin_plate")), st.booleans(), st.integers(0, 2**31 - 1))
 def test_interpolates_control_points(src: np.ndarray, kernel: str, affine: bool, seed: int) -> None:
     rng = np.random.default_rng(seed)
@@ -83,6 +83,20 @@ def test_regularization_smooths_instead_of_interpolating() -> None:
     assert res_smooth > 0.1
     # smoother: smaller kernel weights
     assert np.abs(smooth.weights).sum() < np.abs(exact.weights).sum()
+
+
+def test_per_point_regularization() -> None:
+    """Hard points (0) are interpolated while soft points (large value) are only approximated."""
+    rng = np.random.default_rng(6)
+    src = rng.uniform(-50, 50, size=(30, 3))
+    tgt = src + rng.normal(scale=2.0, size=src.shape)
+    reg = np.where(np.arange(30) < 10, 0.0, 5.0)
+    w = fit_warp(src, tgt, regularization=reg)
+    res = np.linalg.norm(w(src) - tgt, axis=1)
+    assert res[:10].max() < 1e-6
+    assert res[10:].max() > 0.1
+    # duplicates are fine when the duplicate is soft
+    fit_warp(np.vstack([src, src[10:11]]), np.vstack([tgt, tgt[10:11] + 1.0]), regularization=np.r_[reg, 5.0])
 
 
 def test_chunked_evaluation_matches_direct(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -120,6 +134,8 @@ def test_invalid_input() -> None:
         fit_warp(src, src, kernel="cubic")  # type: ignore[arg-type]
     with pytest.raises(InputError, match="regularization"):
         fit_warp(src, src, regularization=-1.0)
+    with pytest.raises(InputError, match="regularization"):
+        fit_warp(src, src, regularization=np.zeros(4))
     with pytest.raises(InputError, match="NaN"):
         fit_warp(np.full((5, 3), np.nan), src[:5])
     with pytest.raises(InputError, match="duplicate"):

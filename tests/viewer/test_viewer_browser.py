@@ -162,6 +162,15 @@ def test_panel_shows_report_and_controls(viewer):
     assert viewer.errors() == []
 
 
+def test_state_in_the_url_fragment(viewer):
+    viewer.js("window.__anatoface.apply('#skull=1&opacity.skin=0.4&muscles_sheet=on')")
+    st = viewer.js("window.__anatoface.state()")
+    assert st["skull"] and st["muscles_sheet"]
+    viewer.canvas("08_state")
+    viewer.js("window.__anatoface.apply('skull=0&opacity.skin=1&muscles_sheet=0')")
+    assert viewer.errors() == []
+
+
 def test_page_without_scan_or_extras(browser, tmp_path, artifacts):
     from anatoface.viewer import write_page
 
@@ -177,14 +186,15 @@ def test_page_without_scan_or_extras(browser, tmp_path, artifacts):
 
 
 def test_cli_view_writes_page_and_screenshot(page_file, artifacts):
-    """``anatoface view --screenshot`` end to end (own process: one Playwright per process)."""
+    """``anatoface view --screenshot --state`` end to end (own process: one Playwright per process)."""
     import subprocess
     import sys
 
     out = artifacts / "00_page.png"
     html = page_file.parent / "cli_view.html"
     r = subprocess.run([sys.executable, "-c", "from anatoface.cli import main; main()", "view",
-                        str(page_file.parent), "-o", str(html), "--screenshot", str(out)],
+                        str(page_file.parent), "-o", str(html), "--screenshot", str(out),
+                        "--state", "side_by_side=1&opacity.scan=1&view=three_quarter&muscles_linear=1"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert html.is_file() and "page console error" not in r.stderr

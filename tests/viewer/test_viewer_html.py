@@ -71,7 +71,7 @@ def test_skin_distance_prefers_stored_values_and_handles_point_clouds():
 
 def test_distance_range_is_a_nice_upper_percentile():
     d = np.linspace(0, 3.3, 1000)
-    assert distance_range(d) == 5.0
+    assert distance_range(d) == 4.0  # 95th percentile 3.1 mm
     assert distance_range(d * 0.1) == 0.5
     status = np.r_[np.ones(500), np.zeros(500)]
     assert distance_range(d, status) == 2.0  # only the data-attached half counts
@@ -168,6 +168,22 @@ def test_page_is_self_contained_and_carries_the_layers():
     assert data["landmarks"]["residual_mm"] == [2.0, 2.0, 2.0]
     assert ["iterations", "7"] in data["report"]
     assert ["scan_to_model_mm.median", "2"] in data["report"]
+
+
+def test_unknown_distances_are_left_uncoloured(tmp_path):
+    from anatoface.viewer import render_preview
+
+    b = small_bundle()
+    d = np.full(len(b.skin_vertices), np.nan)
+    d[::2] = 1.0
+    b = b.replace(extra={"skin_distance": d})
+    data = page_data(b)
+    sent = _decode(data["skin"]["distance"], "<f4")
+    np.testing.assert_array_equal(sent[1::2], -1.0)
+    np.testing.assert_array_equal(sent[::2], 1.0)
+    assert data["skin"]["distance_stats"]["median"] == 1.0
+    render_preview(b.replace(extra={"skin_distance": np.full(len(d), np.nan)}), tmp_path / "p.png")
+    assert (tmp_path / "p.png").is_file()
 
 
 def test_page_without_scan_or_optional_layers():

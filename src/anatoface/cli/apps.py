@@ -23,6 +23,7 @@ def batch(
     workers: int = typer.Option(2, help="Local worker processes (ignored with a cluster address)."),
     units: str = typer.Option(None, help="Scan units mm|cm|m (default mm with a unit check)."),
     config: Path = typer.Option(None, help="TOML file of fit parameters (FitParams fields)."),
+    pictures: bool = typer.Option(True, "--pictures/--no-pictures", help="Write preview.png/anatomy.png per scan."),
 ) -> None:
     """Reconstruct many scans in parallel, on this machine or an existing Dask cluster.
 
@@ -32,7 +33,7 @@ def batch(
     from ..batch import plan, run_batch, write_summary
     from ..skin.fit import FitParams
 
-    jobs = plan(scans, output, units=units)
+    jobs = plan(scans, output, units=units, pictures=pictures)
     cfg = FitParams.from_toml(config).to_dict() if config else None
     output.mkdir(parents=True, exist_ok=True)
     with Progress(TextColumn("[bold]batch"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
@@ -140,3 +141,35 @@ def stats(
            "explained": [round(float(e), 4) for e in model.explained],
            "median_asymmetry_mm": dict(zip([str(m) for m in models], [round(x, 3) for x in asym]))}
     typer.echo(json.dumps(out, indent=2))
+
+
+@app.command("database")
+@user_errors
+def database(
+    models: list[Path] = typer.Argument(..., help="Model folders of the subjects (reconstructions with muscles)."),
+    output: Path = typer.Option(..., "-o", "--output", help="Database folder (replaced as a whole)."),
+    expressions: str = typer.Option(",".join(("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")),
+                                    help="Comma-separated expression presets."),
+    intensities: str = typer.Option("0.5,1.0", help="Comma-separated expression intensities in (0, 1]."),
+    poses: int = typer.Option(0, help="Random head poses per expression (besides the frontal one)."),
+    seed: int = typer.Option(0, help="Random seed for the poses."),
+) -> None:
+    """Build a face-recognition database: each subject in every expression, intensity and pose, labelled."""
+    from ..apps.database import DatabaseParams, build_database
+    from ..errors import InputError
+    from ..model import ModelBundle
+
+    try:
+        lv = tuple(float(x) for x in intensities.split(",") if x.strip())
+    except ValueError:
+        raise InputError(f"--intensities must be numbers, got {intensities!r}") from None
+    params = DatabaseParams(tuple(e.strip() for e in expressions.split(",") if e.strip()), lv, poses)
+    subjects = []
+    for m in models:
+        b = ModelBundle.load(m)
+        name = Path(m).name if Path(m).is_dir() else Path(m).stem
+        subjects.append((name, b))
+    with console.status("building database") as st:
+        build_database(subjects, output, params=params, rng=np.random.default_rng(seed),
+                       progress=lambda n: st.update(f"built {n}"))
+    console.print(f"wrote {output}/ (labels.csv, database.json, one folder per subject)")

@@ -17,12 +17,14 @@ def view(
     model_dir: Annotated[Path, typer.Argument(help="Folder written by `anatoface reconstruct` (with model.npz), "
                                                    "or the model .npz file.")],
     output: Annotated[Path | None, typer.Option("--output", "-o",
-                                                help="HTML file to write [default: MODEL_DIR/view.html].")] = None,
-    scan: Annotated[Path | None, typer.Option("--scan", help="Scan to overlay [default: the scan path stored "
-                                                             "in the model].")] = None,
+                                                help="HTML file to write (default: MODEL_DIR/view.html).")] = None,
+    scan: Annotated[Path | None, typer.Option("--scan", help="Scan to overlay (default: the scan path stored "
+                                                             "in the model).")] = None,
     open_browser: Annotated[bool, typer.Option("--open", help="Open the page in the default web browser.")] = False,
     screenshot: Annotated[Path | None, typer.Option("--screenshot", help="Also save a PNG of the page rendered by "
                                                     "headless chromium (needs playwright and chromium).")] = None,
+    state: Annotated[str, typer.Option("--state", help="Initial page settings, also used for the screenshot, "
+                                       "e.g. 'side_by_side=1&opacity.scan=1&view=left&muscles_linear=1'.")] = "",
 ) -> None:
     """Write a self-contained HTML page (works offline) to inspect a reconstruction.
 
@@ -42,9 +44,9 @@ def view(
     if screenshot is not None:
         from ..viewer.browser import screenshot_page
 
-        errors = screenshot_page(out, screenshot)
+        errors = screenshot_page(out, screenshot, state=state)
         console.print(f"wrote {screenshot}", highlight=False)
         for e in errors:
             console.print(f"[yellow]page console error:[/] {e}", highlight=False)
     if open_browser:
-        webbrowser.open(out.resolve().as_uri())
+        webbrowser.open(out.resolve().as_uri() + ("#" + state.lstrip("#") if state else ""))

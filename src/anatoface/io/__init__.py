@@ -22,6 +22,7 @@ from .gltf import GlbData, read_glb, write_glb
 from .landmarks import (
     IBUG68_NAMES,
     IBUG68_TO_PROTOTYPE,
+    LANDMARK_SUFFIXES,
     ibug68_to_prototype,
     load_landmarks_for_fit,
     read_landmarks,
@@ -30,11 +31,12 @@ from .landmarks import (
     write_landmarks_json,
 )
 from .obj import ObjData, read_obj
-from .scans import UNIT_SCALE, Scan, Units, estimate_normals, read_scan
-from .writers import write_mesh, write_obj, write_ply
+from .scans import SCAN_SUFFIXES, UNIT_SCALE, Scan, Units, estimate_normals, read_scan
+from .writers import MESH_WRITE_SUFFIXES, write_mesh, write_obj, write_ply
 
 __all__ = [
-    "IBUG68_NAMES", "IBUG68_TO_PROTOTYPE", "UNIT_SCALE", "GlbData", "ObjData", "Scan",
+    "IBUG68_NAMES", "IBUG68_TO_PROTOTYPE", "LANDMARK_SUFFIXES", "MESH_WRITE_SUFFIXES",
+    "SCAN_SUFFIXES", "UNIT_SCALE", "GlbData", "ObjData", "Scan",
     "ScanWarning", "Units", "UnitsWarning", "estimate_normals", "ibug68_to_prototype",
     "load_landmarks_for_fit", "read_glb", "read_landmarks", "read_obj", "read_scan",
     "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_json",

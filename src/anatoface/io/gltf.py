@@ -140,6 +140,7 @@ def write_glb(
     morph_targets: Mapping[str, Any] | None = None,
     animation: Mapping[str, Any] | Sequence[Mapping[str, Any]] | None = None,
     name: str = "anatoface",
+    scale: float = 1.0,
 ) -> Path:
     """Write one mesh as binary glTF 2.0, atomically.
 
@@ -166,6 +167,10 @@ def write_glb(
         or {target name: (T,)}, "name": str, "interpolation": 'LINEAR'|'STEP'}``.
     name : str
         Mesh and node name.
+    scale : float
+        Factor applied to positions and morph displacements on write; the default
+        keeps millimetres, ``0.001`` stores metres (glTF's nominal unit, which
+        some viewers assume). Recorded in ``asset.extras.anatoface_scale``.
 
     Returns
     -------
@@ -190,7 +195,9 @@ def write_glb(
     ((3, 3), ['up'], (2, 1))
     """
     path = Path(path)
-    v = as_points("vertices", vertices)
+    if not isinstance(scale, (int, float)) or not np.isfinite(scale) or scale <= 0:
+        raise InputError(f"`scale` should be a positive number, got {scale!r}")
+    v = as_points("vertices", vertices) * float(scale)
     n = len(v)
     f = None if faces is None else as_faces("faces", faces, n)
     if f is not None and len(f) == 0:
@@ -202,7 +209,7 @@ def write_glb(
         arr = as_points(f"morph_targets[{key!r}]", d)
         if arr.shape != (n, 3):
             raise InputError(f"`morph_targets[{key!r}]` should have shape ({n}, 3), shape is {arr.shape}")
-        targets[str(key)] = arr
+        targets[str(key)] = arr * float(scale)
     names = list(targets)
     anims = [] if animation is None else _animations(animation, names)
     if texture is not None and uv is None:
@@ -234,7 +241,8 @@ def write_glb(
         prim["targets"] = [{"POSITION": b.accessor(d, "VEC3", bounds=True)} for d in targets.values()]
 
     doc: dict[str, Any] = {
-        "asset": {"version": "2.0", "generator": "anatoface"},
+        "asset": {"version": "2.0", "generator": "anatoface",
+                  "extras": {"anatoface_scale": float(scale), "anatoface_units": "mm"}},
         "scene": 0,
         "scenes": [{"nodes": [0]}],
         "nodes": [{"mesh": 0, "name": name}],

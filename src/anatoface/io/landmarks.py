@@ -392,19 +392,19 @@ def ibug68_to_prototype(points: Mapping[str, object] | np.ndarray) -> dict[str, 
     ----------
     points : (68, 3) float, or dict with keys ``ibug_00`` .. ``ibug_67``
         iBUG-68 positions, mm (points 0-16 the jaw from the subject's right to left,
-        36-41 the subject's right eye).
+        36-41 the subject's right eye). A dict may hold a subset of the points.
 
     Returns
     -------
     dict of str to (3,) float64
         ``exocanthion_R/L``, ``endocanthion_R/L``, ``pronasale``, ``subnasale``,
         ``cheilion_R/L``, ``labiale_superius/inferius``, ``nasion``, ``gnathion``
-        (those with a NaN source point are left out).
+        (those whose source point is NaN or absent are left out).
 
     Raises
     ------
     InputError
-        Not 68 points, or a dict without the needed ``ibug_NN`` keys.
+        Not 68 points, or a dict with none of the mapped ``ibug_NN`` keys.
 
     References
     ----------
@@ -412,10 +412,11 @@ def ibug68_to_prototype(points: Mapping[str, object] | np.ndarray) -> dict[str, 
     doi:10.1109/ICCVW.2013.59.
     """
     if isinstance(points, Mapping):
-        missing = [f"ibug_{i:02d}" for i in IBUG68_TO_PROTOTYPE.values() if f"ibug_{i:02d}" not in points]
-        if missing:
-            raise InputError(f"iBUG-68 landmarks lack {missing}")
-        get = {i: np.asarray(points[f"ibug_{i:02d}"], dtype=np.float64) for i in IBUG68_TO_PROTOTYPE.values()}
+        present = [i for i in IBUG68_TO_PROTOTYPE.values() if f"ibug_{i:02d}" in points]
+        if not present:
+            need = sorted(f"ibug_{i:02d}" for i in IBUG68_TO_PROTOTYPE.values())
+            raise InputError(f"iBUG-68 landmarks lack all of the mapped points {need}")
+        get = {i: np.asarray(points[f"ibug_{i:02d}"], dtype=np.float64) for i in present}
     else:
         arr = np.asarray(points, dtype=np.float64)
         if arr.shape != (68, 3):
@@ -423,6 +424,8 @@ def ibug68_to_prototype(points: Mapping[str, object] | np.ndarray) -> dict[str, 
         get = {i: arr[i] for i in IBUG68_TO_PROTOTYPE.values()}
     out = {}
     for name, i in IBUG68_TO_PROTOTYPE.items():
+        if i not in get:
+            continue
         p = get[i]
         if p.shape != (3,):
             raise InputError(f"ibug_{i:02d} should have shape (3,), shape is {p.shape}")
@@ -436,7 +439,7 @@ def load_landmarks_for_fit(path: str | Path, *, units: Units | None = None,
                            min_count: int = 3) -> dict[str, np.ndarray]:
     """Read landmarks and return validated prototype-named positions (mm).
 
-    iBUG-68 sets (menpo ``.ljson`` or ``ibug_NN`` keys) are converted with
+    iBUG-68 sets (menpo ``.ljson``, or files whose names are all ``ibug_NN``) are converted with
     :func:`ibug68_to_prototype`; everything else must use prototype names.
 
     Parameters
@@ -457,7 +460,7 @@ def load_landmarks_for_fit(path: str | Path, *, units: Units | None = None,
         As :func:`read_landmarks` and :func:`validate_landmarks`.
     """
     lms = read_landmarks(path, units=units, names=names)
-    if set(lms) == set(IBUG68_NAMES):
+    if lms and set(lms) <= set(IBUG68_NAMES):
         log.info("%s: iBUG-68 landmarks, converted to %d prototype landmarks", path, len(IBUG68_TO_PROTOTYPE))
         lms = ibug68_to_prototype(lms)
     return validate_landmarks(lms, min_count=min_count)

@@ -295,6 +295,22 @@ class Scan:
                "texture": texture}
         return _finish(raw, units=units, path=None, warn_units=units is None)
 
+    def __repr__(self) -> str:
+        parts = [f"{len(self.vertices)} vertices",
+                 "point cloud" if self.faces is None else f"{len(self.faces)} faces",
+                 f"normals from {self.normals_source}"]
+        if self.colors is not None:
+            parts.append("colours")
+        if self.uv is not None:
+            parts.append("uv")
+        if self.texture is not None:
+            parts.append(f"texture={self.texture.name}")
+        elif self.texture_image is not None:
+            parts.append("embedded texture")
+        if self.path is not None:
+            parts.append(f"path={str(self.path)!r}")
+        return f"Scan({', '.join(parts)})"
+
     # -- conveniences ---------------------------------------------------------------
     @property
     def is_point_cloud(self) -> bool:
@@ -570,9 +586,9 @@ def _read_text_cloud(path: Path) -> dict:
         if ncol < 3:
             raise InputError(f"{path}: point rows need at least 3 columns (x y z), found {ncol}")
         cols.update(x=0, y=1, z=2)
-        rest = data[:, 3:]
         if ncol in (6, 9):
             c36 = data[:, 3:6]
+            # integer values above 1 in columns 4-6 are colours (0-255), otherwise normals
             looks_rgb = np.isfinite(c36).all() and np.all(c36 == np.round(c36)) and np.nanmax(c36) > 1
             if ncol == 6 and looks_rgb:
                 cols.update(r=3, g=4, b=5)
@@ -584,7 +600,6 @@ def _read_text_cloud(path: Path) -> dict:
             cols.update(r=4, g=5, b=6)
         elif ncol != 3 and ncol != 4:
             log.info("%s: %d columns; using the first three as x y z", path, ncol)
-        del rest
     out: dict = {"vertices": data[:, [cols["x"], cols["y"], cols["z"]]], "faces": None}
     if all(c in cols for c in ("nx", "ny", "nz")):
         out["normals"] = data[:, [cols["nx"], cols["ny"], cols["nz"]]]
@@ -682,8 +697,12 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
     path : str or Path
         ``.obj``, ``.ply``, ``.stl``, ``.off``, ``.glb`` (meshes; PLY may also be a
         point cloud) or ``.xyz``, ``.pts``, ``.csv`` (point clouds: rows
-        ``x y z [nx ny nz]``, comma- or space-separated, optional header naming
-        the columns ``x,y,z,nx,ny,nz,r,g,b``; a PTS point-count line is skipped).
+        ``x y z [nx ny nz]``, comma-, semicolon- or space-separated, ``#`` comments;
+        an optional header names the columns ``x,y,z,nx,ny,nz,r,g,b`` (or
+        ``red,green,blue``). Without a header: 3 columns xyz, 4 xyz + intensity
+        (ignored), 6 xyz + normals (xyz + RGB when columns 4-6 are integers above 1),
+        7 Leica PTS xyz + intensity + RGB, 9 xyz + normals + RGB; a PTS point-count
+        line is skipped. The GLB morph targets and animations are not part of a scan.
     units : {'mm', 'cm', 'm'} or None
         Units of the file. ``None``: millimetres, with a :class:`UnitsWarning`
         when the scan's size suggests another unit.

@@ -92,11 +92,32 @@ class MeshClosestPoint:
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
         tri = self.vertices[self.faces]
-        self.centroids = tri.mean(axis=1)
-        self.radius = float(np.linalg.norm(tri - self.centroids[:, None], axis=2).max()) if len(tri) else 0.0
+        cen = tri.mean(axis=1)
+        rad = np.linalg.norm(tri - cen[:, None], axis=2).max(axis=1) if len(tri) else np.zeros(0)
+        # Large triangles are represented by the centroids of a regular subdivision, so
+        # that one big triangle (common in scans) does not loosen the search bound for all.
+        r0 = float(np.percentile(rad, 90)) if len(rad) else 0.0
+        nsub = np.maximum(1, np.ceil(rad / max(r0, 1e-12))).astype(np.int64) if len(rad) else rad
+        pts = [cen[nsub == 1]]
+        owner = [np.flatnonzero(nsub == 1)]
+        for n in np.unique(nsub[nsub > 1]) if len(rad) else []:
+            ids = np.flatnonzero(nsub == n)
+            i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+            up = (i + j) <= n - 1
+            dn = (i + j) <= n - 2
+            bu = np.stack([(i[up] + 1 / 3) / n, (j[up] + 1 / 3) / n], 1)
+            bd = np.stack([(i[dn] + 2 / 3) / n, (j[dn] + 2 / 3) / n], 1)
+            b = np.concatenate([bu, bd])
+            w = np.stack([1 - b[:, 0] - b[:, 1], b[:, 0], b[:, 1]], 1)
+            pts.append(np.einsum("sk,tkj->tsj", w, tri[ids]).reshape(-1, 3))
+            owner.append(np.repeat(ids, len(w)))
+        self.centroids = np.concatenate(pts) if pts else np.zeros((0, 3))
+        self.owner = np.concatenate(owner) if owner else np.zeros(0, dtype=np.int64)
+        self.radius = float((rad / np.maximum(nsub, 1)).max()) if len(rad) else 0.0
         self.tree = cKDTree(self.centroids)
 
-    def query(self, points: np.ndarray, *, k: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def query(self, points: np.ndarray, *, k: int = 8, max_distance: float = np.inf
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Closest surface points.
 
         Parameters
@@ -104,6 +125,9 @@ class MeshClosestPoint:
         points : ndarray, (N, 3)
         k : int
             Initial number of candidate triangles per point.
+        max_distance : float
+            Results are exact up to this distance (mm); beyond it the search stops
+            early and the returned point is a close, not necessarily the closest, one.
 
         Returns
         -------
@@ -114,7 +138,7 @@ class MeshClosestPoint:
         """
         p = np.asarray(points, dtype=np.float64)
         n = len(p)
-        nf = len(self.faces)
+        nf = len(self.centroids)
         best_q = np.zeros((n, 3))
         best_d = np.full(n, np.inf)
         best_f = np.zeros(n, dtype=np.int64)
@@ -127,7 +151,7 @@ class MeshClosestPoint:
                 dk, ik = dk[:, None], ik[:, None]
             m = len(todo)
             pp = np.repeat(p[todo], kk, axis=0)
-            ff = ik.ravel()
+            ff = self.owner[ik.ravel()]
             tri = self.faces[ff]
             q, w = point_triangle_closest(pp, self.vertices[tri[:, 0]], self.vertices[tri[:, 1]],
                                           self.vertices[tri[:, 2]])
@@ -145,7 +169,8 @@ class MeshClosestPoint:
             if kk >= nf:
                 break
             # triangles beyond the k-th centroid are at least dk[:, -1] - radius away
-            unsure = best_d[todo] > dk[:, -1] - self.radius
+            bound = dk[:, -1] - self.radius
+            unsure = (best_d[todo] > bound) & (bound < max_distance)
             todo = todo[unsure]
             kk = min(kk * 4, nf)
         return best_q, best_d, best_f, best_w

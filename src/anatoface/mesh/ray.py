@@ -23,6 +23,7 @@ Examples
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
@@ -106,7 +107,8 @@ class MeshRayCaster:
             raise InputError(f"`faces` should have shape (F, 3) with F > 0, shape is {self.faces.shape}")
         tri = self.vertices[self.faces]
         self.centroids = tri.mean(axis=1)
-        self.radius = float(np.linalg.norm(tri - self.centroids[:, None], axis=2).max())
+        self.face_radius = np.linalg.norm(tri - self.centroids[:, None], axis=2).max(axis=1)
+        self.radius = float(self.face_radius.max())
         self.tree = cKDTree(self.centroids)
         lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         self.diagonal = float(np.linalg.norm(hi - lo))
@@ -167,10 +169,22 @@ class MeshRayCaster:
             if lens.sum() == 0:
                 continue
             ray_of_pt = np.repeat(idx, ns)
-            rr = np.repeat(ray_of_pt, lens)
+            pt_of_pair = np.repeat(np.arange(len(pts)), lens)
+            rr = ray_of_pt[pt_of_pair]
             ff = np.concatenate([np.asarray(x, dtype=np.int64) for x in near if len(x)])
-            pair = np.unique(rr * len(self.faces) + ff)
-            rr, ff = pair // len(self.faces), pair % len(self.faces)
+            # keep triangles whose own radius reaches the sample's stretch of ray
+            close = (np.linalg.norm(self.centroids[ff] - pts[pt_of_pair], axis=1)
+                     <= self.face_radius[ff] + 0.5 * step)
+            rr, ff = rr[close], ff[close]
+            if len(rr) == 0:
+                continue
+            # drop duplicate (ray, triangle) pairs from overlapping sample balls
+            dedup = sp.csr_matrix((np.ones(len(rr), dtype=np.int8), (rr - lo, ff)),
+                                  shape=(len(idx), len(self.faces)))
+            dedup.sum_duplicates()
+            r_loc, ff = dedup.nonzero()
+            rr = r_loc.astype(np.int64) + lo
+            ff = ff.astype(np.int64)
             tri = self.faces[ff]
             hit, t, w = ray_triangle_intersect(o[rr], d[rr], self.vertices[tri[:, 0]],
                                                self.vertices[tri[:, 1]], self.vertices[tri[:, 2]])

@@ -97,7 +97,7 @@ class Warp:
     width : float
         Gaussian width in units of ``scale`` (unused by the other kernels).
     regularization : float
-        The smoothing the warp was fitted with (0 = exact interpolation).
+        The (largest) smoothing the warp was fitted with (0 = exact interpolation).
     """
 
     centres: np.ndarray
@@ -156,7 +156,7 @@ class Warp:
 
 
 def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharmonic",
-             regularization: float = 0.0, affine: bool = True, width: float | None = None) -> Warp:
+             regularization: float | np.ndarray = 0.0, affine: bool = True, width: float | None = None) -> Warp:
     """Fit a smooth space warp that takes ``source`` points to ``target`` points.
 
     Parameters
@@ -166,10 +166,11 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
     kernel : {'biharmonic', 'thin_plate', 'gaussian'}
         Radial basis (see the module docstring). ``'biharmonic'`` (:math:`r`) is the
         3D minimum-bending-energy interpolant.
-    regularization : float, >= 0
+    regularization : float or (K,) float, >= 0
         Smoothing: added to the diagonal of the kernel matrix (kernel evaluated on
         distances divided by the RMS spread of the source points). 0 interpolates
-        exactly; larger values trade fidelity at the points for smoothness.
+        exactly; larger values trade fidelity at the points for smoothness. An array
+        gives each point its own value (hard and soft constraints in one warp).
     affine : bool
         Include an affine part (needs at least 4 non-coplanar source points). With it,
         affine maps are reproduced exactly.
@@ -210,9 +211,12 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
         raise InputError(f"`source` and `target` should have the same shape, shapes are {s.shape}, {t.shape}")
     if kernel not in KERNELS:
         raise InputError(f"`kernel` should be one of {KERNELS}, got {kernel!r}")
-    if not (np.isfinite(regularization) and regularization >= 0):
-        raise InputError(f"`regularization` should be a finite number >= 0, got {regularization}")
     k = len(s)
+    reg = np.asarray(regularization, dtype=np.float64)
+    if reg.ndim > 1 or (reg.ndim == 1 and reg.shape != (k,)):
+        raise InputError(f"`regularization` should be a number or shape ({k},), shape is {reg.shape}")
+    if not (np.isfinite(reg).all() and (reg >= 0).all()):
+        raise InputError(f"`regularization` should be finite and >= 0, got {regularization}")
     if k == 0:
         raise InputError("`source` should hold at least one point, it is empty")
     if affine:
@@ -224,7 +228,8 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
     tree = cKDTree(s)
     if k > 1:
         nn = tree.query(s, k=2)[0][:, 1]
-        if regularization == 0 and nn.min() <= 1e-12 * scale:
+        dup = nn <= 1e-12 * scale
+        if dup.any() and (np.broadcast_to(reg, (k,))[dup] == 0).any():
             raise InputError("`source` holds duplicate points; remove them or pass regularization > 0")
         spacing = float(np.median(nn))
     else:
@@ -243,7 +248,7 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
     d = t - s
     r = np.sqrt(np.maximum(((sn[:, None, :] - sn[None, :, :]) ** 2).sum(axis=2), 0.0))
     phi = _phi(kernel, r, width_n)
-    phi[np.diag_indices(k)] += regularization
+    phi[np.diag_indices(k)] += reg
     if affine:
         p = np.hstack([sn, np.ones((k, 1))])
         m = np.zeros((k + 4, k + 4))
@@ -267,7 +272,7 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
         a_out[:3] = lin / scale
         a_out[3] = b - centre @ lin / scale
     return Warp(centres=s.copy(), weights=w, affine=a_out, kernel=kernel, scale=scale, width=width_n,
-                regularization=float(regularization))
+                regularization=float(reg.max()))
 
 
 __all__ = ["KERNELS", "Kernel", "Warp", "fit_warp"]

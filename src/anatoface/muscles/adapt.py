@@ -61,7 +61,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..errors import FitError, InputError
-from ..mesh import MeshClosestPoint, adjacency, boundary_vertices, vertex_normals
+from ..mesh import adjacency, boundary_vertices, vertex_normals
 from ..mesh.ray import MeshRayCaster
 from .types import Fibre, LinearMuscle, MuscleSet, SheetMuscle, SkinAnchor, SphincterMuscle
 
@@ -510,28 +510,113 @@ def _vertex_faces(faces: np.ndarray, nv: int) -> np.ndarray:
     return out
 
 
-def _skin_signed(points: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(signed distance to the skin, negative inside; closest point; outward normal; near-opening mask)."""
-    q, d, fi, w = MeshClosestPoint(skin_vertices, faces).query(points)
+def _near_skin(points: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Exact closest skin points of the points that may be within ``clearance`` of the skin or outside it.
+
+    Candidates are found cheaply from the nearest skin *vertex* (distance within
+    ``clearance`` plus twice the largest radius of the triangles around it, or on
+    the outer side of its normal); only those get an exact closest-point search,
+    restricted to triangles that can hold a point closer than that nearest vertex.
+    A general closest-point query would search much of the head for every point far
+    from the skin.
+
+    Returns
+    -------
+    idx : (M,) int64
+        Candidate points.
+    signed : (M,) float64, mm
+        Signed distance, negative inside the skin (by the interpolated vertex normal).
+    closest, normal : (M, 3) float64
+    near_opening : (M,) bool
+        The closest point lies within 4 mm of a skin boundary (eye, mouth, neck),
+        where the normal side test is not reliable.
+    """
+    from ..mesh.closest import point_triangle_closest
+
+    tri = skin_vertices[faces]
+    cen = tri.mean(axis=1)
+    rad = np.linalg.norm(tri - cen[:, None], axis=2).max(axis=1)
+    vrad = np.zeros(len(skin_vertices))
+    np.maximum.at(vrad, faces.ravel(), np.repeat(rad, 3))
     vn = vertex_normals(skin_vertices, faces)
+    d_nn, i_nn = cKDTree(skin_vertices).query(points, workers=-1)
+    outer = np.einsum("ij,ij->i", points - skin_vertices[i_nn], vn[i_nn]) > 0
+    cand = np.where(outer | (d_nn <= clearance + 2.0 * vrad[i_nn]))[0]
+    empty = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool))
+    if len(cand) == 0:
+        return empty
+    p = points[cand]
+    reach = d_nn[cand] + 1e-9
+    near = cKDTree(cen).query_ball_point(p, reach + float(rad.max()), workers=-1)
+    lens = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
+    pi = np.repeat(np.arange(len(p)), lens)
+    fi = np.concatenate([np.asarray(x, dtype=np.int64) for x in near if len(x)])
+    keep = np.linalg.norm(cen[fi] - p[pi], axis=1) <= reach[pi] + rad[fi]
+    pi, fi = pi[keep], fi[keep]
+    q, w = point_triangle_closest(p[pi], tri[fi, 0], tri[fi, 1], tri[fi, 2])
+    d = np.linalg.norm(q - p[pi], axis=1)
+    order = np.lexsort((d, pi))
+    pi, fi, q, w, d = pi[order], fi[order], q[order], w[order], d[order]
+    first = np.ones(len(pi), dtype=bool)
+    first[1:] = pi[1:] != pi[:-1]
+    pi, fi, q, w, d = pi[first], fi[first], q[first], w[first], d[first]
     n = np.einsum("nk,nkj->nj", w, vn[faces[fi]])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    sd = np.where(np.einsum("nj,nj->n", points - q, n) >= 0, d, -d)
+    sd = np.where(np.einsum("nj,nj->n", p[pi] - q, n) >= 0, d, -d)
     bnd = boundary_vertices(faces, len(skin_vertices))
-    near = np.zeros(len(points), dtype=bool)
-    if bnd.any():
-        near = cKDTree(skin_vertices[bnd]).query(q, workers=-1)[0] < 4.0
-    return sd, q, n, near
+    near_open = np.zeros(len(pi), dtype=bool)
+    if bnd.any() and len(pi):
+        near_open = cKDTree(skin_vertices[bnd]).query(q, workers=-1)[0] < 4.0
+    return cand[pi], sd, q, n, near_open
 
 
-def _push_inside(skull: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float) -> np.ndarray:
-    sd, q, n, near = _skin_signed(skull, skin_vertices, faces)
-    bad = (~near) & (sd > -clearance)
-    if bad.any():
-        log.info("adapted skull: %d vertices closer than %.1f mm to the skin pushed inward", bad.sum(), clearance)
+def skull_outside_skin(skull_vertices: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, *,
+                       clearance_mm: float = 0.0) -> np.ndarray:
+    """Mask of skull vertices closer than ``clearance_mm`` to the skin or outside it.
+
+    Parameters
+    ----------
+    skull_vertices : (S, 3) float64, mm
+    skin_vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    clearance_mm : float
+        0 flags only vertices outside the skin.
+
+    Returns
+    -------
+    (S,) bool
+        Skull vertices whose closest skin point is next to an opening (eyes, mouth,
+        neck) are not judged (False).
+    """
+    k = _points(skull_vertices, "skull_vertices")
+    s = _points(skin_vertices, "skin_vertices")
+    f = _faces(faces, len(s))
+    idx, sd, _, _, near = _near_skin(k, s, f, max(clearance_mm, 0.0))
+    out = np.zeros(len(k), dtype=bool)
+    out[idx[(~near) & (sd > -clearance_mm)]] = True
+    return out
+
+
+def _push_inside(skull: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float,
+                 *, rounds: int = 8) -> np.ndarray:
+    """Move skull vertices closer than ``clearance`` to the skin (or outside it) inward.
+
+    Each round puts the violators at ``clearance`` below their closest skin point;
+    a few rounds settle vertices in narrow places (nostrils) where one push brings a
+    vertex near another part of the skin.
+    """
+    total = 0
+    for _ in range(rounds):
+        idx, sd, q, n, near = _near_skin(skull, skin_vertices, faces, clearance)
+        bad = (~near) & (sd > -clearance)
+        if not bad.any():
+            break
+        total += int(bad.sum())
         skull = skull.copy()
-        skull[bad] = q[bad] - clearance * n[bad]
+        skull[idx[bad]] = q[bad] - 1.05 * clearance * n[bad]
+    if total:
+        log.info("adapted skull: %d pushes of vertices closer than %.1f mm to the skin", total, clearance)
     return skull
 
 
@@ -540,10 +625,15 @@ def tissue_depth_stats(skin_vertices: np.ndarray, faces: np.ndarray, skull_verti
                        max_depth_mm: float = 40.0) -> dict[str, float]:
     """Soft-tissue depth statistics of a skin over a skull.
 
-    The depth of a skin vertex is its distance to the closest skull point, signed
-    negative where the skin vertex lies inside the skull (judged by the skull's
-    outward normal there); skin vertices farther than ``max_depth_mm`` from the
-    skull (neck, nose tip, ears) are not counted.
+    With ``skull_faces``, the depth of a skin vertex is measured along its inward
+    normal to the first skull hit (as the needle probes of tissue-depth studies
+    do, and as the prototype skull's depth table is measured); a hit on the skull's
+    inner side (the ray leaves the skull: the skin vertex is inside the bone)
+    is not a depth: such vertices are counted in ``inside_hits`` instead (on the
+    prototype they are the nostril linings, whose inward rays meet inner surfaces
+    of the skull mesh's nasal cavity). Without faces, the distance to the
+    nearest skull vertex is used. Vertices without a hit within ``max_depth_mm``
+    (neck, ears, the nose tip) are not counted.
 
     Parameters
     ----------
@@ -551,7 +641,6 @@ def tissue_depth_stats(skin_vertices: np.ndarray, faces: np.ndarray, skull_verti
     faces : (F, 3) int64
     skull_vertices : (S, 3) float64, mm
     skull_faces : (G, 3) int64, optional
-        With faces, distances are to the skull surface; without, to skull vertices.
     mask : (V,) bool, optional
         Skin vertices to consider (default all).
     max_depth_mm : float
@@ -559,36 +648,39 @@ def tissue_depth_stats(skin_vertices: np.ndarray, faces: np.ndarray, skull_verti
     Returns
     -------
     dict
-        ``min`` and ``median`` (mm), ``n`` (vertices counted), ``pierced`` (skin
-        vertices inside the skull).
+        ``min``, ``p05`` (5th percentile) and ``median`` depth (mm), ``n`` (vertices counted),
+        ``inside_hits`` (vertices whose first hit leaves the skull).
     """
     sv = _points(skin_vertices, "skin_vertices")
-    _faces(faces, len(sv))
+    f = _faces(faces, len(sv))
     kv = _points(skull_vertices, "skull_vertices")
     sel = np.ones(len(sv), dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
     if sel.shape != (len(sv),):
         raise InputError(f"`mask` should have shape ({len(sv)},), shape is {sel.shape}")
-    p = sv[sel]
+    if not max_depth_mm > 0:
+        raise InputError(f"`max_depth_mm` should be > 0, got {max_depth_mm!r}")
+    idx = np.where(sel)[0]
     if skull_faces is None:
-        d, i = cKDTree(kv).query(p, workers=-1)
-        signed = d
+        d, _ = cKDTree(kv).query(sv[idx], workers=-1)
+        signed = d[d <= max_depth_mm]
     else:
         kf = _faces(skull_faces, len(kv), "skull_faces")
-        q, d, fi, w = MeshClosestPoint(kv, kf).query(p)
-        kn = vertex_normals(kv, kf)
-        n = np.einsum("nk,nkj->nj", w, kn[kf[fi]])
-        # the skull's orientation is not trusted: orient normals outward by the signed volume
+        inward = -vertex_normals(sv, f)[idx]
+        hit, t, fh, _ = MeshRayCaster(kv, kf).cast(sv[idx], inward, max_distance=max_depth_mm)
         tri = kv[kf]
+        fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0
         if vol < 0:
-            n = -n
-        signed = np.where(np.einsum("nj,nj->n", p - q, n) >= 0, d, -d)
-    counted = signed <= max_depth_mm
-    s = signed[counted]
-    if len(s) == 0:
+            fn = -fn
+        leaving = np.einsum("ij,ij->i", fn[fh[hit]], inward[hit]) > 0
+        signed = t[hit][~leaving]
+        n_leaving = int(leaving.sum())
+    if skull_faces is None:
+        n_leaving = 0
+    if len(signed) == 0:
         raise FitError("no skin vertex lies within max_depth_mm of the skull", code="INSUFFICIENT_DATA")
-    return {"min": float(s.min()), "median": float(np.median(s)), "n": int(len(s)),
-            "pierced": int((s < 0).sum())}
+    return {"min": float(signed.min()), "p05": float(np.percentile(signed, 5)), "median": float(np.median(signed)),
+            "n": int(len(signed)), "inside_hits": n_leaving}
 
 
 # ----------------------------------------------------------------------------- one call
@@ -621,6 +713,11 @@ class AdaptedLayers:
             raise InputError(f"`skull_faces` should have shape (G, 3), shape is {f.shape}")
         object.__setattr__(self, "skull_vertices", v)
         object.__setattr__(self, "skull_faces", f)
+
+    def as_dict(self) -> dict:
+        """Model-bundle fields: ``skull_vertices``, ``skull_faces``, ``muscles`` (JSON-able), ``depth_stats``."""
+        return {"skull_vertices": self.skull_vertices, "skull_faces": self.skull_faces,
+                "muscles": self.muscles.to_dict(), "depth_stats": dict(self.depth_stats)}
 
 
 def adapt_model(prototype, fitted_skin_vertices: np.ndarray, *, params: AdaptParams | None = None
@@ -658,4 +755,4 @@ def adapt_model(prototype, fitted_skin_vertices: np.ndarray, *, params: AdaptPar
 
 
 __all__ = ["AdaptParams", "AdaptedLayers", "adapt_model", "adapt_muscles", "adapt_skull", "local_similarities",
-           "skull_control_points", "sphincter_ring_vertices", "tissue_depth_stats"]
+           "skull_control_points", "skull_outside_skin", "sphincter_ring_vertices", "tissue_depth_stats"]

@@ -336,7 +336,7 @@ def build_muscles(skin_vertices: np.ndarray, skin_faces: np.ndarray, landmarks: 
     att_specs: list[dict] = []
     ins_specs: list[dict] = []
     owner: list[int] = []
-    for j, (kind, side, d) in enumerate(entries):
+    for j, (kind, _side, d) in enumerate(entries):
         if kind == "linear":
             att_specs.append(d["attachment"])
             ins_specs.append(d["insertion"])

@@ -10,16 +10,28 @@ orientation as the prototype) is placed in two steps:
    tissue depth.
 2. **Warp** (:func:`anatoface.mesh.warp.fit_warp`, biharmonic): the skull is warped
    so that the depth measured at every tissue-depth point of ``data/tissue_depth.toml``
-   (Rhine & Campbell 1980) equals its target; anchors far from the face keep the
-   cranium's shape; extra control points push any skull vertex that comes closer
-   than :data:`CLEARANCE_MM` to the skin back inward. This is iterated a few times
-   because the ray hits move on the skull as it deforms.
+   (Rhine & Campbell 1980) equals its target; anchors on the cranial vault, far
+   from every table point, hold it ``[vault] scalp_mm`` (6 mm, an assumption; the
+   table has no vault point) under the scalp; extra control points push any skull
+   vertex that comes closer than :data:`CLEARANCE_MM` to the skin back inward.
+   This is iterated (up to 12 times) because the measured skull points move on the
+   skull as it deforms; the warp is always fitted from the similarity placement.
 
-Depth is measured **along the inward skin normal** at the skin point (the first
-hit of the ray on the skull), as with the needle probes of the cadaver studies;
-where a ray misses (none does on the prototype) the closest skull point is used.
-Points over the mouth (lip margins, occlusal line) measure to the teeth and
-alveolar bone of the skull mesh; the mouth itself is an opening of the skin.
+Depth is measured per point as the table says (``measure`` in the TOML): ``'ray'``
+along the inward skin normal to the first skull hit, like the needle probes of the
+cadaver studies (forehead, nasion, orbits, zygoma, chin); ``'closest'`` to the
+closest skull point where the normal line slips past a thin bony feature (end of
+the nasals), runs through the mouth opening to the back of the teeth (philtrum and
+lip margins) or passes the maxilla under the zygomatic arch (supra-M2 and the other
+lateral points). Points over the mouth measure to the teeth and alveolar bone of
+the skull mesh; the mouth itself is an opening of the skin.
+
+The skull never pierces the skin: the skin's openings are capped (fans around each
+boundary loop's centroid) so "inside" is defined everywhere, every skull vertex is
+inside, and every vertex whose closest skin point is not next to an opening is at
+least :data:`CLEARANCE_MM` under the skin.
+
+The built skull is cached on disk (see :func:`load_skull`).
 
 References
 ----------
@@ -64,6 +76,11 @@ _PUSH_SPACING_MM = 6.0
 _ANCHOR_MIN_MM = 35.0
 _ANCHOR_SPACING_MM = 22.0
 _ITERATIONS = 12
+#: warp regularisation (kernel-matrix diagonal) of depth constraints, vault anchors and
+#: clearance pushes; all near-exact (softer anchors or pushes were tried: more folds)
+_REG_DEPTH, _REG_ANCHOR, _REG_PUSH = 1e-6, 1e-6, 1e-6
+#: vault anchors closer than this to a clearance push are dropped (mm)
+_ANCHOR_PUSH_MM = 12.0
 #: clearance pushes within this distance of a tissue-depth skin point go to 3/4 of its depth (mm)
 _PUSH_NEAR_MM = 20.0
 #: skull points nearer than this to a skin vertex get an exact closest-skin-point query (mm)
@@ -119,7 +136,8 @@ class Skull:
         Similarity from the skull asset's units to prototype millimetres (before the
         warp): ``[x_mm, 1] = transform @ [x_asset, 1]``.
     warp : Warp
-        The smooth warp applied after ``transform``.
+        The smooth warp applied after ``transform`` (for ``'full'``, a few local
+        clearance corrections follow it, see :func:`_push_inside`).
     resolution : {'low', 'full'}
     """
 
@@ -307,12 +325,20 @@ def ray_first_hit(origins: np.ndarray, directions: np.ndarray, vertices: np.ndar
 
 
 def _fps(points: np.ndarray, spacing: float) -> np.ndarray:
-    """Indices of a subset of points at least about ``spacing`` apart (greedy voxel thinning)."""
-    if len(points) == 0:
+    """Indices of a farthest-point sample of ``points``: every point is within ``spacing``
+    of a sample, and samples are at least ``spacing`` apart (mm)."""
+    n = len(points)
+    if n == 0:
         return np.zeros(0, dtype=np.int64)
-    key = np.floor(points / spacing).astype(np.int64)
-    _, first = np.unique(key, axis=0, return_index=True)
-    return np.sort(first)
+    chosen = [0]
+    dist = np.linalg.norm(points - points[0], axis=1)
+    while True:  # one pass per sample (tens to a few hundred), each vectorised over the points
+        j = int(np.argmax(dist))
+        if dist[j] < spacing:
+            break
+        chosen.append(j)
+        dist = np.minimum(dist, np.linalg.norm(points - points[j], axis=1))
+    return np.sort(np.array(chosen, dtype=np.int64))
 
 
 class _SkinSide:
@@ -351,12 +377,20 @@ class _SkinSide:
         table = np.full((nv, int(counts.max())), -1, dtype=np.int64)
         table[rows[order], slot] = (np.arange(len(rows)) // 3)[order]
         self.vertex_faces = table
-        bnd = boundary_vertices(skin_f, nv)
+        bnd = np.flatnonzero(boundary_vertices(skin_f, nv))
         self.bnd_tree = cKDTree(skin_v[bnd])
+        # the two cap triangles at each rim vertex (cap faces are (next, this, centre) per rim vertex)
+        rim = np.full((nv, 2), -1, dtype=np.int64)
+        for col in (0, 1):
+            vv = self.cap_f[:, col]
+            rim[vv, col] = np.arange(len(self.cap_f))
+        rim[rim[:, 0] < 0, 0] = rim[rim[:, 0] < 0, 1]
+        rim[rim[:, 1] < 0, 1] = rim[rim[:, 1] < 0, 0]
+        self.rim_faces = np.maximum(rim[bnd], 0)
+        self.cap_tree = cKDTree(self.v[self.cap_f].mean(axis=1) if len(self.cap_f) else np.zeros((1, 3)))
 
     def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(closest point, distance, face, bary) on the capped skin; faces index :attr:`f`."""
-        from ..mesh import point_triangle_closest
 
         p = np.asarray(points, dtype=np.float64)
         d0, n0 = self.tree.query(p, workers=-1)
@@ -369,8 +403,15 @@ class _SkinSide:
             q[near], dist[near], face[near], bary[near] = self._among(p[near], self._candidates(p[near]))
         near_cap = self.bnd_tree.query(p, workers=-1)[0] < 2 * _EXACT_MM
         if near_cap.any() and len(self.cap_f):
-            cand = np.broadcast_to(self.n_skin_faces + np.arange(len(self.cap_f)), (near_cap.sum(), len(self.cap_f)))
-            qc, dc, fc, bc = self._among(p[near_cap], cand)
+            # cap triangles next to the nearest rim vertices, and those with the nearest centroids
+            pc = p[near_cap]
+            kb = min(8, self.bnd_tree.n)
+            _, nb = self.bnd_tree.query(pc, k=kb, workers=-1)
+            by_rim = self.rim_faces[nb.reshape(len(pc), -1)].reshape(len(pc), -1)
+            kc = min(8, self.cap_tree.n)
+            _, nc = self.cap_tree.query(pc, k=kc, workers=-1)
+            cand = self.n_skin_faces + np.hstack([by_rim, nc.reshape(len(pc), -1)])
+            qc, dc, fc, bc = self._among(pc, cand)
             better = dc < dist[near_cap]
             idx = np.flatnonzero(near_cap)[better]
             q[idx], dist[idx], face[idx], bary[idx] = qc[better], dc[better], fc[better], bc[better]
@@ -498,6 +539,7 @@ def _place(skull_units: np.ndarray, skull_faces: np.ndarray, skin_v: np.ndarray,
     warp = Warp(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((4, 3)))  # identity until the first fit
     v = v0
     min_clear = -np.inf
+    history: list[float] = []
     for it in range(iterations):
         depth, u, face, bary = _measure(skin_pts, inward, use_ray, v, skull_faces, target=target)
         err = np.abs(depth - target)
@@ -510,8 +552,9 @@ def _place(skull_units: np.ndarray, skull_faces: np.ndarray, skin_v: np.ndarray,
                   "min clearance %.2f mm", it, err.max(), by_name[int(np.argmax(err))], bad.sum(), min_clear)
         if debug is not None:
             debug.append({"depth": depth.copy(), "hit0": hit0.copy(), "bad": np.flatnonzero(bad), "v": v.copy()})
-        if err.max() < 0.05 and not bad.any():
+        if not bad.any() and (err.max() < 0.05 or (len(history) >= 2 and history[-2] - err.max() < 0.02)):
             break
+        history.append(float(err.max()) if not bad.any() else np.inf)
         # depth constraints: add the new closest points (replacing any within 2 mm of the same owner)
         # move the measured skull point along the measuring direction by the depth error (for
         # a ray point whose ray is not trusted, the closest skull point onto the normal line)
@@ -560,12 +603,56 @@ def _place(skull_units: np.ndarray, skull_faces: np.ndarray, skin_v: np.ndarray,
         a_ok = tree_dep.query(anchor_src)[0] > 5.0
         p_ok = tree_dep.query(push_src)[0] > 3.0 if len(push_src) else np.zeros(0, dtype=bool)
         if len(push_src):
-            a_ok &= cKDTree(push_src).query(anchor_src)[0] > 5.0
+            a_ok &= cKDTree(push_src).query(anchor_src)[0] > _ANCHOR_PUSH_MM
         src = np.vstack([dep_src, anchor_src[a_ok], push_src[p_ok]])
         dst = np.vstack([dep_dst, anchor_dst[a_ok], push_dst[p_ok]])
-        warp = fit_warp(src, dst, kernel="biharmonic", regularization=1e-6)
+        reg = np.concatenate([np.full(len(dep_src), _REG_DEPTH), np.full(int(a_ok.sum()), _REG_ANCHOR),
+                              np.full(int(p_ok.sum()), _REG_PUSH)])
+        warp = fit_warp(src, dst, kernel="biharmonic", regularization=reg)
         v = warp(v0)
     return transform, warp, v, min_clear
+
+
+def _push_inside(v: np.ndarray, side: _SkinSide, clearance: float, *, iterations: int = 8
+                 ) -> tuple[np.ndarray, float]:
+    """Local correction warps that push the few vertices closer than ``clearance`` inward.
+
+    Used for the full-resolution skull, whose finer detail (nasal cavity, teeth) can
+    stand out of the low-resolution surface the placement was fitted on. Each
+    correction is a biharmonic warp pinned to the identity 8–20 mm from the violators
+    and applied only within 20 mm of them.
+
+    Returns
+    -------
+    (vertices, min clearance mm)
+    """
+    centre = v.mean(axis=0)
+    min_clear = -np.inf
+    for _ in range(iterations):
+        sd, n_out, near = side.signed(v)
+        bad = (~near & (sd > -clearance)) | (sd > 0)
+        min_clear = float(-sd[~near].max())
+        if not bad.any():
+            break
+        idx = np.flatnonzero(bad)
+        keep = idx[_fps(v[idx], 3.0)]
+        to_c = centre - v[keep]
+        to_c /= np.linalg.norm(to_c, axis=1, keepdims=True)
+        dirn = -n_out[keep] + to_c
+        dirn /= np.linalg.norm(dirn, axis=1, keepdims=True)
+        need = sd[keep] + 1.3 * clearance
+        step = np.minimum(need / np.maximum(np.einsum("ij,ij->i", dirn, -n_out[keep]), 0.3), 4.0)
+        # the correction acts within 20 mm of the violators and is pinned to the identity on
+        # a shell 8-20 mm away; everything beyond is left as it is
+        dv = cKDTree(v[idx]).query(v)[0]
+        shell = np.flatnonzero((dv > 8.0) & (dv < 20.0))
+        fixed = shell[_fps(v[shell], 6.0)]
+        src = np.vstack([v[keep], v[fixed]])
+        dst = np.vstack([v[keep] + step[:, None] * dirn, v[fixed]])
+        local = dv < 20.0
+        v = v.copy()
+        v[local] = fit_warp(src, dst, kernel="biharmonic", regularization=1e-6)(v[local])
+    return v, min_clear
 
 
 def _build(resolution: str) -> Skull:
@@ -586,8 +673,7 @@ def _build(resolution: str) -> Skull:
         full = read_obj(assets.fetch(_ASSET["full"]))
         f = full.faces
         v = warp(full.vertices @ transform[:3, :3].T + transform[:3, 3])
-        sd, _, near = _SkinSide(skin.vertices, skin.faces).signed(v)
-        min_clear = float(-sd[~near].max())
+        v, min_clear = _push_inside(v, _SkinSide(skin.vertices, skin.faces), CLEARANCE_MM)
     vn = vertex_normals(skin.vertices, skin.faces)
     idx = np.array([p.skin_vertex for p in points])
     use_ray = np.array([p.measure == "ray" for p in points])
@@ -596,7 +682,7 @@ def _build(resolution: str) -> Skull:
     closest = MeshClosestPoint(v, f).query(skin.vertices[idx])[1]
     hits = np.einsum("nk,nkj->nj", bary, v[f[face]])
     rows = tuple(DepthRow(p.name, p.target_mm, float(d), p.skin_vertex, h, p.measure, float(r), float(c))
-                 for p, d, h, r, c in zip(points, depth, hits, ray, closest))
+                 for p, d, h, r, c in zip(points, depth, hits, ray, closest, strict=True))
     if not np.isfinite(min_clear):
         raise FitError("skull placement failed: no skull vertex could be tested against the skin",
                        code="DEGENERATE_INPUT")
@@ -612,7 +698,9 @@ def _cache_key(resolution: str) -> str:
     for part in ("skull.py", "data/tissue_depth.toml", "data/skull_landmarks.json", "data/landmarks.json",
                  "skin.py"):
         h.update(here.joinpath(part).read_bytes())
-    h.update(resources.files("anatoface.mesh").joinpath("warp.py").read_bytes())
+    for part in ("warp.py", "closest.py", "geometry.py", "topology.py"):
+        h.update(resources.files("anatoface.mesh").joinpath(part).read_bytes())
+    h.update(resources.files("anatoface.io").joinpath("obj.py").read_bytes())
     for key in ("ict/generic_neutral_mesh.obj", _ASSET[resolution]):
         h.update(str(assets.ASSETS[key].sha256).encode())
     return h.hexdigest()[:24]
@@ -654,7 +742,7 @@ def _load(path) -> Skull:
     with np.load(path, allow_pickle=False) as z:
         rows = tuple(DepthRow(str(n), float(tg), float(a), int(vi), np.array(pt), str(m), float(r), float(c))
                      for n, tg, a, vi, pt, m, r, c in zip(z["d_name"], z["d_target"], z["d_achieved"], z["d_vertex"],
-                                                          z["d_point"], z["d_measure"], z["d_ray"], z["d_closest"]))
+                                                          z["d_point"], z["d_measure"], z["d_ray"], z["d_closest"], strict=True))
         sc, wd, rg = z["w_params"].tolist()
         warp = Warp(z["w_centres"], z["w_weights"], z["w_affine"], str(z["w_kernel"]), sc, wd, rg)
         return Skull(z["vertices"], z["faces"], rows, float(z["min_depth_mm"]), z["transform"], warp,

@@ -13,8 +13,8 @@ Zhang, Y., Sim, T. & Sung, E. (2005). Anatomy-based human face reconstruction
 using multi-layer deformation. WSCG 2005, section 3.
 """
 
+from .correspond import ScanIndex
 from .fit import FitParams, FitResult, StageReport, fit_skin
 from .model import SkinModel
-from .correspond import ScanIndex
 
 __all__ = ["FitParams", "FitResult", "ScanIndex", "SkinModel", "StageReport", "fit_skin"]

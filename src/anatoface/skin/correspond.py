@@ -76,6 +76,9 @@ class ScanIndex:
     tree : cKDTree
     spacing : float, mm
         Median nearest-neighbour spacing of the points.
+    oriented : bool
+        Normals are consistently oriented (mesh scans); otherwise normal tests are
+        sign-blind.
     """
 
     points: np.ndarray
@@ -83,6 +86,7 @@ class ScanIndex:
     boundary: np.ndarray | None
     tree: cKDTree
     spacing: float
+    oriented: bool = True
 
     @property
     def is_mesh(self) -> bool:
@@ -90,7 +94,7 @@ class ScanIndex:
 
     @classmethod
     def build(cls, vertices: np.ndarray, faces: np.ndarray | None = None,
-              normals: np.ndarray | None = None, *, rng: np.random.Generator | None = None) -> "ScanIndex":
+              normals: np.ndarray | None = None, *, rng: np.random.Generator | None = None) -> ScanIndex:
         """Index a scan.
 
         Parameters
@@ -133,7 +137,7 @@ class ScanIndex:
         probe = v[rng.choice(len(v), size=min(len(v), 2000), replace=False)]
         dd, _ = tree.query(probe, k=2, workers=-1)
         spacing = float(np.median(dd[:, 1]))
-        return cls(v, nrm, bnd, tree, max(spacing, 1e-9))
+        return cls(v, nrm, bnd, tree, max(spacing, 1e-9), oriented=f is not None)
 
     def normals_at(self, index: np.ndarray, *, k: int = 10) -> np.ndarray:
         """Unit normals at scan points ``index`` (M,); local PCA for point clouds (unoriented)."""
@@ -207,7 +211,7 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_di
     nn = np.zeros_like(x)
     nn[ok] = n
     cos = np.einsum("ij,ij->i", nn, normals)
-    if scan.normals is None:
+    if not scan.oriented:
         cos = np.abs(cos)
     ok &= cos >= np.cos(np.radians(max_angle_deg))
     if reject_boundary and scan.boundary is not None:

@@ -18,16 +18,17 @@ import logging
 import time
 import tomllib
 import typing
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Literal
+from typing import Literal
 
 import numpy as np
 
 from ..errors import FitError, InputError
 from .correspond import Correspondences, ScanIndex, model_to_scan, scan_to_model
 from .forces import Features
-from .integrate import Loads, implicit, max_frequency, verlet
+from .integrate import ImplicitSolver, Loads, implicit, verlet
 from .model import SkinModel
 
 log = logging.getLogger(__name__)
@@ -108,7 +109,10 @@ class FitParams:
     icp_landmark_weight : float
         Share (0–1) of the ICP solve given to the landmark pairs.
     tol_mm : float, mm
-        Stage convergence: RMS vertex motion per iteration.
+        Stage convergence: RMS vertex motion per iteration below this, or below
+        ``5 tol_mm`` while the data residual changes by less than ``residual_rtol``.
+    residual_rtol : float
+        Relative change of the RMS data residual per iteration counted as settled.
     kinetic_tol : float, mN·mm
         Explicit stage convergence: kinetic energy.
     max_iterations : int
@@ -148,6 +152,7 @@ class FitParams:
     icp_trim: float = 0.8
     icp_landmark_weight: float = 0.3
     tol_mm: float = 0.01
+    residual_rtol: float = 0.005
     kinetic_tol: float = 1e-4
     max_iterations: int = 40
     max_landmark_distance_mm: float = 20.0
@@ -162,7 +167,7 @@ class FitParams:
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and np.isfinite(val) and val > 0):
                 raise InputError(f"{name} must be a positive number, got {val!r}")
-        for name in ("beta", "fine_feature_scale", "spring_stiffness", "shape_stiffness", "bending_stiffness", "damping_ratio",
+        for name in ("beta", "fine_feature_scale", "spring_stiffness", "shape_stiffness", "bending_stiffness", "damping_ratio", "residual_rtol",
                      "bidirectional", "kinetic_tol"):
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and np.isfinite(val) and val >= 0):
@@ -189,12 +194,12 @@ class FitParams:
         if not 0 <= self.icp_landmark_weight < 1:
             raise InputError(f"icp_landmark_weight must lie in [0, 1), got {self.icp_landmark_weight}")
 
-    def replace(self, **changes) -> "FitParams":
+    def replace(self, **changes) -> FitParams:
         """A copy with some parameters changed (validated)."""
         return dataclasses.replace(self, **changes)
 
     @classmethod
-    def from_dict(cls, values: dict) -> "FitParams":
+    def from_dict(cls, values: dict) -> FitParams:
         """Parameters from a mapping; unknown keys are an :class:`InputError`."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - names)
@@ -211,7 +216,7 @@ class FitParams:
         return cls(**kw)
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "FitParams":
+    def from_toml(cls, path: str | Path) -> FitParams:
         """Read parameters from a TOML file (top-level keys or a ``[fit]`` table).
 
         Examples
@@ -344,6 +349,8 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
         steps = 0
         it = 0
         res = float("nan")
+        res_prev = float("inf")
+        solver = ImplicitSolver(model)
         for it in range(1, params.max_iterations + 1):
             loads, corr = _loads(level, scan, x, params, mult, feat_scale, samples, sample_normals)
             att = corr.weight > 0
@@ -353,7 +360,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
                                code="INSUFFICIENT_DATA")
             if params.integrator == "implicit":
                 mu = model.masses / params.implicit_dt ** 2
-                x_new, info = implicit(model, x, loads, proximal=mu, sweeps=params.implicit_sweeps)
+                x_new, info = implicit(model, x, loads, proximal=mu, sweeps=params.implicit_sweeps, solver=solver)
                 kinetic_ok = True
             else:
                 kd_ref = float(np.median(loads.k_zero[att]))
@@ -370,7 +377,9 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
             res = float(np.sqrt(np.mean(np.einsum("ij,ij->i", r[att], r[att]))))
             if progress is not None:
                 progress(name, it, params.max_iterations, {"move_mm": move, "residual_mm": res})
-            if move < params.tol_mm and kinetic_ok:
+            settled = abs(res_prev - res) < params.residual_rtol * max(res, 1e-3) and move < 5 * params.tol_mm
+            res_prev = res
+            if (move < params.tol_mm or settled) and kinetic_ok and it > 1:
                 converged = True
                 break
         rep = StageReport(name, it, steps, time.perf_counter() - t0, converged, res)
@@ -412,7 +421,7 @@ def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: Fi
     if params.bidirectional > 0:
         pick = rng.choice(len(scan.points), size=min(params.scan_samples, len(scan.points)), replace=False)
         samples = scan.points[pick]
-        sample_normals = scan.normals[pick] if scan.normals is not None else None
+        sample_normals = scan.normals[pick] if scan.normals is not None and scan.oriented else None
     x = np.asarray(x0, dtype=np.float64)
     reports: list[StageReport] = []
     corr = None

@@ -29,7 +29,13 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from ..errors import FitError
-from .forces import bending_forces, shape_forces, spring_directions, spring_forces, zero_length_forces
+from .forces import (
+    bending_forces,
+    shape_forces,
+    spring_directions,
+    spring_forces,
+    zero_length_forces,
+)
 from .model import SkinModel
 
 log = logging.getLogger(__name__)
@@ -187,12 +193,62 @@ def verlet(model: SkinModel, x: np.ndarray, v: np.ndarray, loads: Loads, *, step
     return x, v, StepInfo(n, dt, move, kin, restarts)
 
 
+class ImplicitSolver:
+    """Factorisation cache for :func:`implicit` within one stage.
+
+    The system ``A = (k_s + k_m) L + k_b LᵀL + diag(k_z + μ)`` changes between
+    correspondence updates only in its diagonal (data weights). The LU factors of
+    the first matrix are kept and later systems are solved by conjugate gradients
+    preconditioned with them (a few iterations); the matrix is refactorised when
+    the stiffnesses change or CG needs too many iterations.
+    """
+
+    def __init__(self, model: SkinModel, *, max_cg: int = 8, rtol: float = 1e-6) -> None:
+        self.model = model
+        self.max_cg = max_cg
+        self.rtol = rtol
+        self.key: tuple | None = None
+        self.lu = None
+        self.factorisations = 0
+
+    def matrix(self, loads: Loads, diag: np.ndarray) -> sp.csc_matrix:
+        kk = loads.k_spring + loads.k_shape
+        a = kk * self.model.laplacian + sp.diags(diag)
+        if loads.k_bend > 0:
+            a = a + loads.k_bend * self.model.bilaplacian
+        return a.tocsc()
+
+    def _factor(self, a: sp.csc_matrix, key: tuple) -> None:
+        try:
+            self.lu = sla.splu(a, permc_spec="COLAMD")
+        except RuntimeError as exc:  # singular matrix
+            raise FitError(f"implicit step: singular system ({exc})", code="DEGENERATE_INPUT") from None
+        self.key = key
+        self.factorisations += 1
+
+    def solve(self, loads: Loads, diag: np.ndarray, rhs: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        key = (loads.k_spring, loads.k_shape, loads.k_bend)
+        a = self.matrix(loads, diag)
+        if self.lu is None or self.key != key:
+            self._factor(a, key)
+            return self.lu.solve(rhs)
+        prec = sla.LinearOperator(a.shape, matvec=self.lu.solve, dtype=np.float64)
+        out = np.empty_like(rhs)
+        for c in range(rhs.shape[1]):
+            y, info = sla.cg(a, rhs[:, c], x0=x0[:, c], rtol=self.rtol, maxiter=self.max_cg, M=prec)
+            if info != 0:  # the data weights moved too far from the factorised ones
+                self._factor(a, key)
+                return self.lu.solve(rhs)
+            out[:, c] = y
+        return out
+
+
 def implicit(model: SkinModel, x: np.ndarray, loads: Loads, *, proximal: np.ndarray | float,
-             sweeps: int = 3) -> tuple[np.ndarray, StepInfo]:
+             sweeps: int = 3, solver: ImplicitSolver | None = None) -> tuple[np.ndarray, StepInfo]:
     """One quasi-static (proximal backward-Euler) step by projective dynamics.
 
     Minimises ``½ k_s Σ_e (|B x|_e − L_e)² + ½ k_m |B(x − X)|² + ½ k_b |L(x − X)|² + ½ Σ k_z |x − t|²
-    + ½ Σ μ |x − x₀|²`` with ``sweeps`` local/global alternations on one LU factorisation.
+    + ½ Σ μ |x − x₀|²`` with ``sweeps`` local/global alternations on one factorisation.
 
     Parameters
     ----------
@@ -205,6 +261,8 @@ def implicit(model: SkinModel, x: np.ndarray, loads: Loads, *, proximal: np.ndar
         values take smaller, safer steps.
     sweeps : int
         Local/global iterations.
+    solver : ImplicitSolver, optional
+        Factorisation cache reused across calls (one per stage and level).
 
     Returns
     -------
@@ -212,15 +270,8 @@ def implicit(model: SkinModel, x: np.ndarray, loads: Loads, *, proximal: np.ndar
     info : StepInfo
     """
     mu = np.broadcast_to(np.asarray(proximal, dtype=np.float64), (model.n_vertices,))
-    kk = loads.k_spring + loads.k_shape
-    a = kk * model.laplacian + sp.diags(loads.k_zero + mu + 1e-12)
-    if loads.k_bend > 0:
-        a = a + loads.k_bend * model.bilaplacian
-    a = a.tocsc()
-    try:
-        lu = sla.splu(a, permc_spec="COLAMD")
-    except RuntimeError as exc:  # singular matrix
-        raise FitError(f"implicit step: singular system ({exc})", code="DEGENERATE_INPUT") from None
+    solver = solver if solver is not None else ImplicitSolver(model)
+    diag = loads.k_zero + mu + 1e-12
     base = loads.k_zero[:, None] * loads.target + mu[:, None] * x
     if loads.k_shape > 0:
         base = base + loads.k_shape * model.rest_laplacian
@@ -230,7 +281,7 @@ def implicit(model: SkinModel, x: np.ndarray, loads: Loads, *, proximal: np.ndar
     y = x
     for _ in range(max(1, sweeps)):
         rhs = base + loads.k_spring * (bt @ spring_directions(model, y)) if loads.k_spring > 0 else base
-        y = lu.solve(rhs)
+        y = solver.solve(loads, diag, rhs, y)
     if not np.isfinite(y).all():
         raise FitError("implicit step produced NaN", code="NON_CONVERGENCE")
     d = y - x
@@ -238,4 +289,4 @@ def implicit(model: SkinModel, x: np.ndarray, loads: Loads, *, proximal: np.ndar
     return y, StepInfo(sweeps, 0.0, move, 0.0)
 
 
-__all__ = ["Loads", "StepInfo", "implicit", "max_frequency", "stable_time_step", "total_forces", "verlet"]
+__all__ = ["ImplicitSolver", "Loads", "StepInfo", "implicit", "max_frequency", "stable_time_step", "total_forces", "verlet"]

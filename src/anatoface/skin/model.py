@@ -54,7 +54,7 @@ class SkinModel:
     boundary: np.ndarray
 
     @classmethod
-    def from_mesh(cls, vertices: np.ndarray, faces: np.ndarray, *, density: float = 1e-6) -> "SkinModel":
+    def from_mesh(cls, vertices: np.ndarray, faces: np.ndarray, *, density: float = 1e-6) -> SkinModel:
         """Build the model from a rest mesh.
 
         Parameters

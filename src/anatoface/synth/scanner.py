@@ -453,8 +453,9 @@ def scan_mesh(vertices: np.ndarray, faces: np.ndarray, *,
                     continue
                 tree = cKDTree(pv["true"])
                 drop = np.zeros(len(pv["true"]), dtype=bool)
-                for cc, rr in zip(centres, radii):
-                    drop[tree.query_ball_point(cc, rr)] = True
+                hit = tree.query_ball_point(centres, radii)
+                idx = np.concatenate([np.asarray(h, dtype=np.int64) for h in hit])
+                drop[idx] = True
                 for key in ("pix", "face", "bary", "d", "t", "true", "pts"):
                     pv[key] = pv[key][~drop]
 

@@ -35,7 +35,7 @@ def find_chromium() -> Path | None:
 
 
 def screenshot_page(html: str | Path, png: str | Path, *, size: tuple[int, int] = (1400, 860),
-                    actions: Sequence[str] = (), timeout_s: float = 120.0) -> list[str]:
+                    state: str = "", actions: Sequence[str] = (), timeout_s: float = 120.0) -> list[str]:
     """Load a viewer page from disk in headless chromium and save a PNG of the whole window.
 
     Parameters
@@ -46,6 +46,10 @@ def screenshot_page(html: str | Path, png: str | Path, *, size: tuple[int, int] 
         Output image.
     size : (width, height)
         Window size, CSS pixels.
+    state : str
+        Page settings as in the URL fragment, e.g. ``"side_by_side=1&opacity.scan=1&view=left"``
+        (layer names as in ``__anatoface.layers()``, ``opacity.<scan|skin|skull>``,
+        ``morph.<name>``, ``view=<front|left|right|three_quarter>``).
     actions : sequence of str
         JavaScript run after the page is ready, e.g. ``"__anatoface.toggle('scan', false)"``.
     timeout_s : float
@@ -79,7 +83,7 @@ def screenshot_page(html: str | Path, png: str | Path, *, size: tuple[int, int] 
             page = b.new_page(viewport={"width": int(size[0]), "height": int(size[1])})
             page.on("console", lambda m: msgs.append(m.text) if m.type == "error" else None)
             page.on("pageerror", lambda e: msgs.append(str(e)))
-            page.goto(html.resolve().as_uri())
+            page.goto(html.resolve().as_uri() + ("#" + state.lstrip("#") if state else ""))
             try:
                 page.wait_for_function("window.__anatoface && window.__anatoface.ready === true",
                                        timeout=timeout_s * 1000)

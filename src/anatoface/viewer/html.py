@@ -299,10 +299,12 @@ def page_data(bundle: Any, *, scan: ScanMesh | None = None, model_dir: str | Pat
                             **_indices(skin_f, len(skin_v)),
                             "status": _b64((status > 0).astype(np.uint8))}
     if dist is not None:
-        skin["distance"] = _f32(dist)
-        att = dist[status > 0] if np.any(status > 0) else dist
-        skin["distance_stats"] = {"median": float(np.median(att)), "p95": float(np.percentile(att, 95)),
-                                  "max": float(att.max())}
+        finite = np.isfinite(dist)
+        skin["distance"] = _f32(np.where(finite, dist, -1.0))  # -1: unknown, drawn uncoloured
+        att = dist[finite & (status > 0)] if np.any(finite & (status > 0)) else dist[finite]
+        if len(att):
+            skin["distance_stats"] = {"median": float(np.median(att)), "p95": float(np.percentile(att, 95)),
+                                      "max": float(att.max())}
     morph = load_morph_targets(bundle, model_dir)
     if morph is not None:
         skin["morph"] = [{"name": n, "group": g, "delta": _f32(d)}
@@ -404,7 +406,8 @@ def write_page(model_dir: str | Path, out: str | Path | None = None, *, scan: Sc
     bundle = ModelBundle.load(model_dir)
     folder = model_dir if model_dir.is_dir() else model_dir.parent
     out = Path(out) if out is not None else folder / "view.html"
-    title = title or str((bundle.meta or {}).get("name") or folder.resolve().name)
+    meta = bundle.meta or {}
+    title = title or str(meta.get("name") or folder.resolve().name)
     text = build_page(bundle, scan=scan, model_dir=folder, title=title)
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".html", dir=out.parent)

@@ -93,7 +93,9 @@ def _face_colours(bundle: Any, dist: np.ndarray | None, vmax: float, cmap_name: 
     faces = np.asarray(bundle.skin_faces, dtype=np.int64)
     status = np.asarray(bundle.status).reshape(-1)
     if dist is not None:
-        rgb = np.asarray(colormaps[cmap_name](np.clip(dist[faces].mean(axis=1) / vmax, 0, 1)))[:, :3]
+        fd = dist[faces].mean(axis=1)
+        rgb = np.asarray(colormaps[cmap_name](np.clip(np.nan_to_num(fd) / vmax, 0, 1)))[:, :3]
+        rgb[~np.isfinite(fd)] = PLAIN_RGB
     else:
         rgb = np.tile(PLAIN_RGB, (len(faces), 1))
     if len(status) == len(bundle.skin_vertices):
@@ -198,7 +200,9 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
     head = title or str((bundle.meta or {}).get("name") or "anatoface model")
     if dist is not None:
         att = dist[status > 0] if len(status) == len(dist) and np.any(status > 0) else dist
-        head += f" · median {np.median(att):.2f} mm · 95% {np.percentile(att, 95):.2f} mm"
+        att = att[np.isfinite(att)]
+        if len(att):
+            head += f" · median {np.median(att):.2f} mm · 95% {np.percentile(att, 95):.2f} mm"
     if np.any(status == 0):
         head += f" · {int(np.sum(status == 0)):,} interpolated vertices (shaded pink)"
     fig.suptitle(head, color="#e6e8ec", fontsize=12)

@@ -144,7 +144,7 @@ def split_seams(vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray, face_uv
     >>> v = np.zeros((3, 3)); f = np.array([[0, 1, 2], [0, 2, 1]])
     >>> uv = np.arange(8.0).reshape(4, 2); fu = np.array([[0, 1, 2], [3, 2, 1]])
     >>> w, g, t, _ = split_seams(v, f, uv, fu)
-    >>> len(w), g.max()
+    >>> len(w), int(g.max())
     (4, 3)
     """
     face_uv = np.where(face_uv < 0, 0, face_uv)
@@ -200,7 +200,7 @@ def bundle_scan(bundle: Any, *, model_dir: str | Path | None = None) -> ScanMesh
 def skin_distance(bundle: Any, scan: ScanMesh | None) -> np.ndarray | None:
     """Distance of every skin vertex to the scan surface, (V,) float64 mm.
 
-    Uses ``bundle.extra['skin_distance']`` when present, else measures it on ``scan``
+    Uses ``bundle.extra['skin_distance']`` when present (NaN where unknown), else measures it on ``scan``
     (:func:`surface_distance`). None without either.
     """
     v = np.asarray(bundle.skin_vertices, dtype=np.float64)
@@ -286,17 +286,18 @@ def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
 def distance_range(dist: np.ndarray | None, status: np.ndarray | None = None) -> float:
     """Upper end of the distance colour scale, mm: the 95th percentile over data-attached vertices.
 
-    Rounded up to a 'nice' number (1, 2, 2.5, 5 × 10^k), at least 0.5 mm.
+    Rounded up to a 'nice' number (1, 1.5, 2, 2.5, 3, 4, 5, 6, 8 × 10^k), at least 0.5 mm.
     """
     if dist is None or len(dist) == 0:
         return 5.0
-    d = dist
+    d = np.asarray(dist, dtype=np.float64)
     if status is not None and len(status) == len(dist) and np.any(np.asarray(status) > 0):
-        d = dist[np.asarray(status) > 0]
-    p = float(np.nanpercentile(d, 95)) if len(d) else 5.0
+        d = d[np.asarray(status) > 0]
+    d = d[np.isfinite(d)]
+    p = float(np.percentile(d, 95)) if len(d) else 5.0
     p = max(p, 0.5)
     k = 10.0 ** np.floor(np.log10(p))
-    for m in (1.0, 2.0, 2.5, 5.0, 10.0):
+    for m in (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0):
         if p <= m * k + 1e-12:
             return float(m * k)
     return float(10 * k)  # pragma: no cover

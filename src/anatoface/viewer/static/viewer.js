@@ -81,7 +81,7 @@
   };
   function setView(name) {
     const dir = (views[name] || views.front)();
-    const dist = (sideBySide ? 1.6 : 1.15) * R / Math.tan((camera.fov * Math.PI) / 360);
+    const dist = (sideBySide ? 1.4 : 1.15) * R / Math.tan((camera.fov * Math.PI) / 360);
     const tgt = centre.clone();
     if (sideBySide) tgt.add(right.clone().multiplyScalar(offsetAmount() / 2));
     controls.target.copy(tgt);
@@ -133,7 +133,7 @@
     for (let i = 0; i < nSkin; i++) {
       let c = plain;
       if (holes && status[i] === 0) c = holeColor;
-      else if (useDist) {
+      else if (useDist && dist[i] >= 0) {
         const t = Math.min(1, Math.max(0, dist[i] / vmax));
         const j = Math.round(t * (nLut - 1)) * 3;
         skinColors[3 * i] = lut[j]; skinColors[3 * i + 1] = lut[j + 1]; skinColors[3 * i + 2] = lut[j + 2];
@@ -221,10 +221,14 @@
     return out;
   }
 
-  addLayer('error_colours', 'Distance colours', [], !!dist, 'Layers');
-  layers.error_colours.onchange = colourSkin;
-  addLayer('holes', 'Interpolated / holes', [], true, 'Layers');
-  layers.holes.onchange = colourSkin;
+  if (dist) {
+    addLayer('error_colours', 'Distance colours', [], true, 'Layers');
+    layers.error_colours.onchange = colourSkin;
+  }
+  if (status.some((x) => x === 0)) {
+    addLayer('holes', 'Interpolated / holes', [], true, 'Layers');
+    layers.holes.onchange = colourSkin;
+  }
 
   // skull --------------------------------------------------------------
   let skullMat = null;
@@ -366,10 +370,11 @@
     panel.append(d);
     return d;
   }
+  const num = (x) => String(+(+x).toPrecision(3));
   function slider(parent, label, min, max, step, value, oninput, id) {
-    const out = el('span', { class: 'val' }, String(value));
+    const out = el('span', { class: 'val' }, num(value));
     const inp = el('input', { type: 'range', min, max, step, value, id: id || '' });
-    inp.addEventListener('input', () => { out.textContent = inp.value; oninput(parseFloat(inp.value)); });
+    inp.addEventListener('input', () => { out.textContent = num(inp.value); oninput(parseFloat(inp.value)); });
     parent.append(el('label', { class: 'slider' }, el('span', { class: 'lab' }, label), inp, out));
     return inp;
   }
@@ -407,7 +412,7 @@
       mat.depthWrite = v >= 1;
       mat.needsUpdate = true;
     }
-    if (opac[name]) { opac[name].value = v; opac[name].nextSibling.textContent = String(v); }
+    if (opac[name]) { opac[name].value = v; opac[name].nextSibling.textContent = num(v); }
     render();
   }
   api.setOpacity = setOpacity;
@@ -430,7 +435,7 @@
     weights[i] = w;
     skin.morphTargetInfluences[i] = w;
     const s = document.getElementById('morph-' + i);
-    if (s) { s.value = w; s.nextSibling.textContent = String(w); }
+    if (s) { s.value = w; s.nextSibling.textContent = num(w); }
     render();
   }
   api.setMorph = setMorph;
@@ -486,8 +491,23 @@
   new ResizeObserver(resize).observe(view);
   resize();
   setView('front');
+  // initial state from the URL fragment, e.g. #side_by_side=1&opacity.scan=1&view=left&morph.smile=0.5
+  function applyHash(hash) {
+    for (const part of (hash || '').replace(/^#/, '').split('&')) {
+      if (!part) continue;
+      const [k, raw] = part.split('=').map(decodeURIComponent);
+      const v = raw === undefined ? '1' : raw;
+      if (k === 'view') setView(v);
+      else if (k.startsWith('opacity.')) setOpacity(k.slice(8), parseFloat(v));
+      else if (k.startsWith('morph.')) setMorph(k.slice(6), parseFloat(v));
+      else if (k in layers) toggle(k, v === '1' || v === 'true' || v === 'on');
+      else console.warn('anatoface: unknown setting ' + k);
+    }
+  }
+  api.apply = applyHash;
   function finish() {
     if (texturePending) return;
+    try { applyHash(window.location.hash); } catch (e) { console.warn('anatoface: ' + e.message); }
     render();
     requestAnimationFrame(() => { render(); api.ready = true; document.body.dataset.ready = '1'; });
   }

@@ -1,0 +1,183 @@
+"""``anatoface animate``: pose a model with muscle activations and export the expression.
+
+Writes ``OUT/<name>.glb`` (the neutral skin with the expression as a morph target and
+an animation of its weight from neutral to the pose), ``OUT/<name>.obj`` and
+``OUT/<name>.ply`` (the final pose), and appends the displacement to
+``expressions.npz`` in the model folder (``OUT`` for the prototype) so the viewer can
+offer a slider per expression.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from ..errors import InputError
+from . import app, console, user_errors
+
+_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+def parse_levels(text: str, what: str) -> dict[str, float]:
+    """Parse ``"A=0.8,B=0.5"`` into ``{"A": 0.8, "B": 0.5}``.
+
+    Raises
+    ------
+    InputError
+        Empty items, a missing ``=``, or a value that is not a number.
+    """
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            continue
+        key, sep, val = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"--{what} expects NAME=LEVEL pairs separated by commas, got {item!r}")
+        try:
+            out[key.strip()] = float(val)
+        except ValueError:
+            raise InputError(f"--{what} {key.strip()}: level {val!r} is not a number") from None
+    if not out:
+        raise InputError(f"--{what} is empty")
+    return out
+
+
+def _load_head(model: str):
+    """(skin_v, skin_f, uv, skull_v, skull_f, muscles, model_dir or None)."""
+    from ..muscles import MuscleSet
+
+    if model.strip().lower() == "prototype":
+        from ..prototype import load_prototype
+
+        proto = load_prototype()
+        sk = proto.skull
+        return (proto.skin.vertices, proto.skin.faces, proto.skin.uv, sk.vertices, sk.faces,
+                proto.muscles, None)
+    from ..model import ModelBundle
+
+    path = Path(model)
+    if not path.exists():
+        raise InputError(f"no model at {path} (give a model folder, a model.npz or 'prototype')")
+    b = ModelBundle.load(path)
+    if b.skull_vertices is None or b.skull_faces is None:
+        raise InputError(f"{path} has no skull layer; reconstruct it with the muscle/skull adaptation")
+    if not b.muscles:
+        raise InputError(f"{path} has no muscle layer; reconstruct it with the muscle/skull adaptation")
+    try:
+        muscles = MuscleSet.from_dict(b.muscles)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: the muscle layer is unreadable ({exc})") from None
+    folder = path if path.is_dir() else path.parent
+    return b.skin_vertices, b.skin_faces, b.skin_uv, b.skull_vertices, b.skull_faces, muscles, folder
+
+
+def append_expression(path: Path, name: str, displacement: np.ndarray) -> Path:
+    """Add (or replace) one named displacement in an ``expressions.npz``, atomically.
+
+    The file holds ``names`` (n,) str and ``displacements`` (n, V, 3) float32 mm.
+    """
+    names: list[str] = []
+    disp: list[np.ndarray] = []
+    if path.is_file():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                names = [str(s) for s in z["names"]]
+                disp = list(z["displacements"])
+        except Exception as exc:  # noqa: BLE001 - a broken file is a user problem
+            raise InputError(f"{path} is not a readable expressions file ({exc})") from None
+        if disp and disp[0].shape != displacement.shape:
+            raise InputError(f"{path} holds expressions for another skin ({disp[0].shape} vs {displacement.shape})")
+    if name in names:
+        disp[names.index(name)] = displacement
+    else:
+        names.append(name)
+        disp.append(displacement)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=path.parent)
+    os.close(fd)
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, names=np.array(names), displacements=np.asarray(disp, dtype=np.float32))
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+@app.command("animate")
+@user_errors
+def animate(
+    model: str = typer.Argument(..., help="Model folder, model.npz, or 'prototype'."),
+    out: Path = typer.Option(..., "-o", "--out", help="Output folder (created)."),
+    expression: str | None = typer.Option(None, "--expression", "-e",
+                                          help="Preset: neutral, happiness, sadness, surprise, anger, disgust, fear."),
+    au: str | None = typer.Option(None, "--au", help="Action units, e.g. AU12=0.8,AU6=0.5."),
+    muscle: str | None = typer.Option(None, "--muscle", help="Muscle activations, e.g. zygomaticus_major_R=0.7."),
+    frames: int = typer.Option(30, "--frames", help="Frames of the animation from neutral (>= 2)."),
+    fps: float = typer.Option(30.0, "--fps", help="Frames per second of the animation."),
+    name: str | None = typer.Option(None, "--name", help="Output name (default: the expression or 'expression')."),
+) -> None:
+    """Pose MODEL with muscle activations (preset, FACS AUs or muscles) and export it."""
+    from ..animate import Animator, activations_from_aus, preset, resolve_controls
+    from ..io import write_glb
+    from ..io.writers import write_mesh
+
+    if expression is None and au is None and muscle is None:
+        raise InputError("give --expression, --au or --muscle")
+    if frames < 2:
+        raise InputError(f"--frames should be at least 2, got {frames}")
+    if not (np.isfinite(fps) and fps > 0):
+        raise InputError(f"--fps should be positive, got {fps}")
+    label = name or expression or "expression"
+    if not _NAME.match(label):
+        raise InputError(f"--name may use letters, digits, '_', '-', '.', got {label!r}")
+    # parse everything before the expensive set-up, so bad input fails fast
+    table_acts: dict[str, float] = {}
+    if expression is not None:
+        table_acts.update(preset(expression))
+    if au is not None:
+        for k, v in activations_from_aus(parse_levels(au, "au")).items():
+            table_acts[k] = min(1.0, table_acts.get(k, 0.0) + v)
+    direct = parse_levels(muscle, "muscle") if muscle is not None else {}
+    for k, v in direct.items():
+        if not (np.isfinite(v) and 0.0 <= v <= 1.0):
+            raise InputError(f"muscle {k}: activation should be in [0, 1], got {v}")
+
+    skin_v, skin_f, uv, skull_v, skull_f, muscles, folder = _load_head(model)
+    t0 = time.perf_counter()
+    anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f)
+    acts = resolve_controls(table_acts, anim.controls)
+    for k, v in direct.items():
+        if k not in anim.controls:
+            raise InputError(f"unknown muscle {k!r} for this model (known: {', '.join(anim.controls)})")
+        acts[k] = v
+    t1 = time.perf_counter()
+    seq = anim.sequence(acts, frames)
+    t2 = time.perf_counter()
+    rest = anim.rest
+    final = seq[-1]
+    disp = final - rest
+    dd = float((disp * disp).sum())
+    weights = (np.einsum("tvk,vk->t", seq - rest, disp) / dd) if dd > 0 else np.zeros(frames)
+    times = np.arange(frames) / fps
+
+    out.mkdir(parents=True, exist_ok=True)
+    glb = write_glb(out / f"{label}.glb", rest, skin_f, uv=uv, morph_targets={label: disp},
+                    animation={"times": times, "weights": weights[:, None], "name": f"neutral-to-{label}"},
+                    name=label)
+    obj = write_mesh(out / f"{label}.obj", final, skin_f, uv=uv)
+    ply = write_mesh(out / f"{label}.ply", final, skin_f)
+    store = append_expression((folder or out) / "expressions.npz", label, disp.astype(np.float32))
+    moved = np.linalg.norm(disp, axis=1)
+    console.print(f"{label}: {len(acts)} controls active, max displacement {moved.max():.1f} mm, "
+                  f"set-up {t1 - t0:.1f} s, {frames} frames {t2 - t1:.1f} s", highlight=False)
+    for p in (glb, obj, ply, store):
+        console.print(f"  wrote {p}", highlight=False)

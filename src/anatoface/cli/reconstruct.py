@@ -1,0 +1,259 @@
+"""``anatoface reconstruct`` and ``anatoface demo``: fit the prototype to a scan, write the outputs.
+
+Outputs go into a temporary sibling folder that is renamed onto OUTDIR at the end,
+so an existing OUTDIR is replaced whole or left untouched, never half-overwritten.
+Every fit option is derived from :class:`anatoface.skin.FitParams` (names, types,
+defaults and help); a ``--config`` TOML file sets them too, options on the command
+line win.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import json
+import os
+import re
+import shutil
+import tempfile
+import typing
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from ..errors import InputError
+from ..skin.fit import FitParams
+from . import app, console, user_errors
+
+DEFAULT_DEMO_DIR = Path("anatoface-demo")
+
+
+def _field_help() -> dict[str, str]:
+    """Help text per FitParams field, from its numpydoc Attributes section."""
+    doc = inspect.getdoc(FitParams) or ""
+    out: dict[str, str] = {}
+    cur: list[str] | None = None
+    names: list[str] = []
+    for line in doc.splitlines():
+        m = re.match(r"^(\w+(?:, \w+)*) : (.*)$", line)
+        if m:
+            names = [n.strip() for n in m.group(1).split(",")]
+            unit = m.group(2)
+            cur = [f"[{unit}]"]
+            for n in names:
+                out[n] = ""
+            continue
+        if cur is not None and line.startswith("    "):
+            cur.append(line.strip())
+            for n in names:
+                out[n] = " ".join(cur)
+    return out
+
+
+_HINTS = typing.get_type_hints(FitParams)
+_HELP = _field_help()
+
+
+def _option_type(hint: Any) -> type:
+    if hint in (float, int, bool, str):
+        return hint
+    return str  # Literal choices and tuples are given as text
+
+
+def _parse_value(name: str, text: Any) -> Any:
+    hint = _HINTS[name]
+    if typing.get_origin(hint) is tuple:
+        try:
+            return tuple(float(t) for t in str(text).replace(";", ",").split(",") if t.strip())
+        except ValueError:
+            raise InputError(f"--{name.replace('_', '-')}: expected comma-separated numbers, got {text!r}") from None
+    return text
+
+
+def fit_params_from_options(config: Path | None, options: dict[str, Any]) -> FitParams:
+    """FitParams from an optional TOML file and command-line overrides (``None`` = not given)."""
+    base = FitParams.from_toml(config) if config is not None else FitParams()
+    given = {k: _parse_value(k, v) for k, v in options.items() if v is not None}
+    return base.replace(**given) if given else base
+
+
+def _fit_option_parameters() -> list[inspect.Parameter]:
+    params = []
+    defaults = FitParams()
+    for f in dataclasses.fields(FitParams):
+        hint = _HINTS[f.name]
+        typ = _option_type(hint)
+        default = getattr(defaults, f.name)
+        shown = ",".join(f"{v:g}" for v in default) if isinstance(default, tuple) else default
+        flag = "--" + f.name.replace("_", "-")
+        decls = [f"{flag}/--no-{f.name.replace('_', '-')}"] if typ is bool else [flag]
+        choices = typing.get_args(hint) if typing.get_origin(hint) is typing.Literal else ()
+        help_text = _HELP.get(f.name, "")
+        if choices:
+            help_text = f"{{{', '.join(choices)}}} " + help_text
+        opt = typer.Option(None, *decls, help=f"{help_text} (default: {shown})", show_default=False,
+                           rich_help_panel="Fit parameters")
+        params.append(inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=opt,
+                                        annotation=Optional[typ]))
+    return params
+
+
+def _with_fit_options(fn):
+    """Add one option per FitParams field to a command; they arrive as ``fit_options``."""
+    sig = inspect.signature(fn)
+    hints = typing.get_type_hints(fn)  # resolve the postponed (string) annotations for typer
+    base = [p.replace(annotation=hints.get(p.name, p.annotation)) for p in sig.parameters.values()
+            if p.name != "fit_options"]
+    names = [f.name for f in dataclasses.fields(FitParams)]
+
+    def wrapper(**kwargs):
+        fit_opts = {n: kwargs.pop(n) for n in names if n in kwargs}
+        return fn(**kwargs, fit_options=fit_opts)
+
+    wrapper.__name__ = fn.__name__
+    wrapper.__doc__ = fn.__doc__
+    wrapper.__signature__ = sig.replace(parameters=base + _fit_option_parameters())  # type: ignore[attr-defined]
+    return wrapper
+
+
+class _StageProgress:
+    """A rich progress bar per fitting stage (passed to :func:`anatoface.reconstruct`)."""
+
+    def __init__(self, progress: Progress) -> None:
+        self.progress = progress
+        self.tasks: dict[str, int] = {}
+
+    def __call__(self, stage: str, iteration: int, cap: int, info: dict) -> None:
+        if stage not in self.tasks:
+            for tid in self.tasks.values():  # the previous stage is done
+                t = self.progress.tasks[tid]
+                self.progress.update(tid, completed=t.total)
+            self.tasks[stage] = self.progress.add_task(stage, total=cap, info="")
+        extra = f"residual {info['residual_mm']:.3f} mm" if "residual_mm" in info else ""
+        self.progress.update(self.tasks[stage], completed=iteration, info=extra)
+
+    def finish(self) -> None:
+        for tid in self.tasks.values():
+            self.progress.update(tid, completed=self.progress.tasks[tid].total)
+
+
+def write_outputs(outdir: Path, recon, *, meta: dict) -> Path:
+    """Write skin.ply, model.npz and report.json into ``outdir`` atomically (whole folder)."""
+    from ..io import write_ply
+
+    outdir = Path(outdir)
+    if outdir.exists() and not outdir.is_dir():
+        raise InputError(f"output path {outdir} exists and is not a folder")
+    parent = outdir.resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.tmp-", dir=parent))
+    try:
+        write_ply(tmp / "skin.ply", recon.vertices, recon.faces)
+        bundle = recon.to_bundle(meta=meta)
+        bundle.save(tmp / "model.npz")
+        report = dict(recon.report)
+        report["meta"] = meta
+        (tmp / "report.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
+        final = parent / outdir.name
+        if final.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.old-", dir=parent))
+            os.replace(final, old / outdir.name)
+            os.replace(tmp, final)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, final)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return outdir
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"cannot write {type(obj).__name__} to JSON")
+
+
+def _run(scan, landmarks: dict | None, params: FitParams, outdir: Path, meta: dict, quiet: bool = False):
+    from ..pipeline import reconstruct
+
+    with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console,
+                  disable=quiet, transient=False) as prog:
+        cb = _StageProgress(prog)
+        recon = reconstruct(scan, landmarks, params=params, progress=cb)
+        cb.finish()
+    write_outputs(outdir, recon, meta=meta)
+    r = recon.report
+    s2m = r["scan_to_model_mm"]
+    med = "n/a" if s2m["median"] is None else f"{s2m['median']:.3f}"
+    console.print(f"[green]done[/] in {r['seconds']:.1f} s: scan-to-model median {med} mm, "
+                  f"coverage {r['coverage']['face']:.0%} of the face; wrote {outdir}/ "
+                  "(skin.ply, model.npz, report.json)", highlight=False)
+    return recon
+
+
+@app.command("reconstruct")
+@user_errors
+@_with_fit_options
+def reconstruct_cmd(
+    scan: Path = typer.Argument(..., help="Scan file (.obj .ply .stl .off .glb meshes, .xyz .pts .csv clouds)."),
+    landmarks: Path | None = typer.Option(None, "--landmarks", "-l",
+                                             help="Landmark file (JSON/CSV/.pp with prototype names, or iBUG-68 .ljson)."),
+    output: Path | None = typer.Option(None, "--output", "-o",
+                                          help="Output folder (default: <scan name>-model next to the current folder)."),
+    units: str | None = typer.Option(None, "--units", help="Units of the scan and landmark files {mm, cm, m} "
+                                                              "(default mm, with a warning when the size disagrees)."),
+    config: Path | None = typer.Option(None, "--config", help="TOML file of fit parameters (see FitParams)."),
+    no_landmarks: bool = typer.Option(False, "--no-landmarks",
+                                      help="Fit without landmarks: the scan must already be roughly aligned with "
+                                           "the prototype (mm, y up, facing +z); rigid ICP with scale aligns it."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    fit_options: dict | None = None,
+) -> None:
+    """Fit the prototype skin to SCAN and write skin.ply, model.npz and report.json into OUTDIR."""
+    from ..io import load_landmarks_for_fit, read_scan
+
+    if units is not None and units not in ("mm", "cm", "m"):
+        raise InputError(f"--units must be mm, cm or m, got {units!r}")
+    if landmarks is None and not no_landmarks:
+        raise InputError("no --landmarks given: pass a landmark file (>= 3 prototype or iBUG-68 points), "
+                         "or --no-landmarks if the scan is already aligned with the prototype")
+    if landmarks is not None and no_landmarks:
+        raise InputError("--landmarks and --no-landmarks exclude each other")
+    params = fit_params_from_options(config, fit_options or {})
+    s = read_scan(scan, units=units)
+    lms = load_landmarks_for_fit(landmarks, units=units) if landmarks is not None else None
+    outdir = output if output is not None else Path(f"{scan.stem}-model")
+    meta = {"scan": str(scan), "landmarks": None if landmarks is None else str(landmarks), "units": units or "mm"}
+    _run(s, lms, params, outdir, meta, quiet=quiet)
+
+
+@app.command("demo")
+@user_errors
+def demo_cmd(
+    output: Path = typer.Option(DEFAULT_DEMO_DIR, "--output", "-o", help="Output folder."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+) -> None:
+    """Reconstruct the sample scan 'james' (menpo3d, BSD-3) with its iBUG-68 landmarks."""
+    from ..assets import fetch
+    from ..io import load_landmarks_for_fit, read_scan
+
+    scan_path = fetch("scans/james/james.obj")
+    lm_path = fetch("scans/james/james.ljson")
+    s = read_scan(scan_path, units="mm")
+    lms = load_landmarks_for_fit(lm_path, units="mm")
+    console.print(f"demo: james.obj ({len(s.vertices)} points), {len(lms)} landmarks mapped from iBUG-68",
+                  highlight=False)
+    meta = {"scan": str(scan_path), "landmarks": str(lm_path), "units": "mm", "demo": True}
+    _run(s, lms, FitParams(), output, meta, quiet=quiet)
+
+
+__all__ = ["demo_cmd", "fit_params_from_options", "reconstruct_cmd", "write_outputs"]

@@ -1,0 +1,102 @@
+"""``anatoface animate`` on a small model bundle (a flat sheet with one muscle pair)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "animate"))
+from animate_testdata import grid_sheet  # noqa: E402
+
+from anatoface.cli import _register, app  # noqa: E402
+from anatoface.mesh import MeshClosestPoint  # noqa: E402
+from anatoface.model import ModelBundle  # noqa: E402
+from anatoface.muscles.types import Fibre, LinearMuscle, MuscleSet, SkinAnchor  # noqa: E402
+
+_register()
+runner = CliRunner()
+
+
+def _anchor(v, f, p):
+    _, _, face, bary = MeshClosestPoint(v, f).query(np.asarray(p, dtype=float)[None])
+    return SkinAnchor(int(face[0]), bary[0])
+
+
+@pytest.fixture()
+def model_dir(tmp_path):
+    v, f = grid_sheet(25, 2.0)
+    muscles = []
+    for side, sgn in (("R", -1.0), ("L", 1.0)):
+        att = np.array([sgn * 20.0, 12.0, -6.0])
+        fib = Fibre(att, _anchor(v, f, [sgn * 4.0, 0.0, 0.0]), _anchor(v, f, att * [1, 1, 0]),
+                    np.array([0, 0, 6.0]))
+        muscles.append(LinearMuscle(f"zygomaticus_major_{side}", side, fib, 40.0, 1.0, 30.0))
+    ms = MuscleSet(tuple(muscles))
+    b = ModelBundle(skin_vertices=v, skin_faces=f, ict_index=np.arange(len(v)), status=np.ones(len(v), np.int8),
+                    skull_vertices=v + [0, 0, -6.0], skull_faces=f, muscles=ms.to_dict())
+    d = tmp_path / "model"
+    b.save(d / "model.npz")
+    return d
+
+
+def test_animate_au_writes_glb_obj_ply_and_expressions(model_dir, tmp_path):
+    from anatoface.io import read_glb
+
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["animate", str(model_dir), "--au", "AU12=0.8", "--frames", "4", "-o", str(out),
+                            "--name", "smile"])
+    assert r.exit_code == 0, r.output
+    g = read_glb(out / "smile.glb")
+    v = np.asarray(g.vertices)
+    assert v.shape == (625, 3)
+    assert g.target_names == ["smile"]
+    assert np.allclose(g.morph_targets["smile"], np.asarray(g.morph_targets["smile"]))
+    anim = g.animations[0]
+    w = np.asarray(anim["weights"]).ravel()
+    assert len(w) == 4 and w[0] == pytest.approx(0.0, abs=1e-6) and w[-1] == pytest.approx(1.0, abs=1e-3)
+    assert (out / "smile.obj").is_file() and (out / "smile.ply").is_file()
+    with np.load(model_dir / "expressions.npz") as z:
+        assert list(z["names"]) == ["smile"]
+        d = z["displacements"]
+    assert d.shape == (1, 625, 3)
+    assert np.linalg.norm(d[0], axis=1).max() > 0.1
+    # a second expression is appended, the same name replaced
+    r = runner.invoke(app, ["animate", str(model_dir / "model.npz"), "--muscle", "zygomaticus_major_R=0.5",
+                            "--frames", "2", "-o", str(out), "--name", "half"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["animate", str(model_dir), "--expression", "happiness", "--frames", "2",
+                            "-o", str(out), "--name", "smile"])
+    assert r.exit_code == 0, r.output
+    with np.load(model_dir / "expressions.npz") as z:
+        assert list(z["names"]) == ["smile", "half"]
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--au", "AU99=0.5"], "unknown action unit"),
+    (["--au", "AU12=1.5"], "[0, 1]"),
+    (["--au", "AU12"], "NAME=LEVEL"),
+    (["--muscle", "nope_R=0.5"], "unknown muscle"),
+    (["--muscle", "zygomaticus_major_R=-1"], "[0, 1]"),
+    (["--expression", "smug"], "unknown expression"),
+    ([], "give --expression"),
+    (["--au", "AU12=0.5", "--frames", "1"], "--frames"),
+])
+def test_invalid_input(model_dir, tmp_path, args, msg):
+    r = runner.invoke(app, ["animate", str(model_dir), "-o", str(tmp_path / "o"), *args])
+    assert r.exit_code == 2
+    assert msg in r.output
+    assert len(r.output.strip().splitlines()) == 1
+
+
+def test_missing_model(tmp_path):
+    r = runner.invoke(app, ["animate", str(tmp_path / "none"), "--expression", "happiness", "-o", str(tmp_path)])
+    assert r.exit_code == 2 and "no model" in r.output
+    b = ModelBundle(skin_vertices=np.zeros((3, 3)), skin_faces=np.array([[0, 1, 2]]), ict_index=np.arange(3),
+                    status=np.ones(3, np.int8))
+    b.save(tmp_path / "m" / "model.npz")
+    r = runner.invoke(app, ["animate", str(tmp_path / "m"), "--expression", "happiness", "-o", str(tmp_path)])
+    assert r.exit_code == 2 and "no skull layer" in r.output

@@ -1,0 +1,108 @@
+"""Tests of the ``anatoface reconstruct`` and ``anatoface demo`` commands."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import anatoface.cli.reconstruct  # noqa: F401  (registers the commands)
+from anatoface.cli import app
+from anatoface.model import ModelBundle
+
+runner = CliRunner()
+QUICK = ["--levels", "coarse", "--max-iterations", "3", "-q"]
+
+
+@pytest.fixture(scope="module")
+def files(prototype, tmp_path_factory):
+    from anatoface.io import write_landmarks_json, write_ply
+
+    d = tmp_path_factory.mktemp("scan")
+    skin = prototype.skin
+    v = skin.vertices + [1.0, 2.0, -1.0]
+    write_ply(d / "face.ply", v, skin.faces)
+    write_landmarks_json(d / "face.json", {n: v[i] for n, i in prototype.landmarks.items()})
+    write_landmarks_json(d / "two.json", {n: v[i] for n, i in list(prototype.landmarks.items())[:2]})
+    return d
+
+
+def test_reconstruct_writes_outputs(files, tmp_path, prototype):
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "--landmarks", str(files / "face.json"),
+                              "-o", str(out), *QUICK])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in out.iterdir()) == ["model.npz", "report.json", "skin.ply"]
+    report = json.loads((out / "report.json").read_text())
+    assert report["scan_to_model_mm"]["median"] < 0.05
+    assert "coarse-1" in report["stages"]
+    b = ModelBundle.load(out)
+    assert b.skin_vertices.shape == prototype.skin.vertices.shape
+    assert np.abs(b.skin_vertices - (prototype.skin.vertices + [1.0, 2.0, -1.0])).max() < 0.1
+    assert b.meta["params"]["levels"] == "coarse"
+    # rerun onto the same folder: replaced whole, no temporary folders left behind
+    (out / "stale.txt").write_text("old")
+    res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "-l", str(files / "face.json"),
+                              "-o", str(out), *QUICK, "--integrator", "verlet"])
+    assert res.exit_code == 0, res.output
+    assert not (out / "stale.txt").exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+    assert ModelBundle.load(out).meta["params"]["integrator"] == "verlet"
+
+
+def test_config_file_and_overrides(files, tmp_path):
+    cfg = tmp_path / "fit.toml"
+    cfg.write_text('[fit]\nlevels = "coarse"\nmax_iterations = 2\ncoarse_schedule = [4, 1]\n')
+    out = tmp_path / "o"
+    res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "-l", str(files / "face.json"), "-o", str(out),
+                              "--config", str(cfg), "--coarse-schedule", "2", "-q"])
+    assert res.exit_code == 0, res.output
+    params = ModelBundle.load(out).meta["params"]
+    assert params["coarse_schedule"] == [2.0] and params["max_iterations"] == 2
+
+
+@pytest.mark.parametrize("args, message", [
+    (["{scan}"], "landmarks"),
+    (["{scan}", "-l", "{dir}/two.json"], "landmarks"),
+    (["{dir}/missing.ply", "-l", "{dir}/face.json"], ""),
+    (["{scan}", "-l", "{dir}/face.json", "--units", "inch"], "units"),
+    (["{scan}", "-l", "{dir}/face.json", "--units", "m"], "units"),
+    (["{scan}", "-l", "{dir}/face.json", "--alpha", "-1"], "alpha"),
+    (["{scan}", "-l", "{dir}/face.json", "--config", "{dir}/none.toml"], "config"),
+])
+def test_bad_input_exits_2_with_one_line(files, tmp_path, args, message):
+    args = [a.format(scan=files / "face.ply", dir=files) for a in args]
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["reconstruct", *args, "-o", str(out), *QUICK])
+    assert res.exit_code == 2, res.output
+    text = res.output.strip()
+    assert len(text.splitlines()) <= 3  # one (possibly wrapped) line
+    assert message in text.lower()
+    assert not out.exists()
+
+
+def test_empty_scan_file(tmp_path):
+    (tmp_path / "empty.xyz").write_text("")
+    (tmp_path / "lm.json").write_text(json.dumps({"nasion": [0, 0, 0], "pronasale": [0, 0, 1], "gnathion": [1, 0, 0]}))
+    res = runner.invoke(app, ["reconstruct", str(tmp_path / "empty.xyz"), "-l", str(tmp_path / "lm.json"), *QUICK])
+    assert res.exit_code == 2
+    assert "error" in res.output.lower()
+
+
+def test_help_lists_fit_options():
+    res = runner.invoke(app, ["reconstruct", "--help"], env={"COLUMNS": "200"})
+    assert res.exit_code == 0
+    for opt in ("--integrator", "--alpha", "--q-ref", "--coarse-schedule", "--no-landmarks", "--config"):
+        assert opt in res.output
+
+
+@pytest.mark.slow
+def test_demo(tmp_path):
+    out = tmp_path / "demo"
+    res = runner.invoke(app, ["demo", "-o", str(out), "-q"])
+    assert res.exit_code == 0, res.output
+    report = json.loads((out / "report.json").read_text())
+    assert report["scan_to_model_mm"]["median"] < 1.0
+    assert report["coverage"]["face"] > 0.5

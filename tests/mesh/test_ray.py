@@ -1,0 +1,86 @@
+"""Ray casting (Möller–Trumbore) against brute force and analytic cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from anatoface.errors import InputError
+from anatoface.mesh.ray import MeshRayCaster, ray_triangle_intersect
+
+
+def _sphere(r=10.0, sub=3):
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=sub, radius=r)
+    return np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces, dtype=np.int64)
+
+
+def test_single_triangle_hit_and_miss():
+    a, b, c = np.zeros((2, 3)), np.tile([1.0, 0, 0], (2, 1)), np.tile([0.0, 1, 0], (2, 1))
+    o = np.array([[0.25, 0.25, 2.0], [0.9, 0.9, 2.0]])
+    d = np.tile([0.0, 0.0, -1.0], (2, 1))
+    hit, t, w = ray_triangle_intersect(o, d, a, b, c)
+    assert hit.tolist() == [True, False]
+    assert t[0] == pytest.approx(2.0)
+    assert np.allclose(w[0], [0.5, 0.25, 0.25])
+    # parallel ray misses
+    hit, _, _ = ray_triangle_intersect(o[:1], np.array([[1.0, 0, 0]]), a[:1], b[:1], c[:1])
+    assert not hit[0]
+
+
+def test_sphere_from_centre_hits_at_radius(rng):
+    v, f = _sphere(10.0, 4)
+    d = rng.normal(size=(200, 3))
+    hit, t, face, bary = MeshRayCaster(v, f).cast(np.zeros((200, 3)), d)
+    assert hit.all()
+    assert np.all((t > 9.8) & (t <= 10.0 + 1e-9))        # inscribed facets
+    p = np.einsum("nk,nkj->nj", bary, v[f[face]])
+    assert np.allclose(p, t[:, None] * d / np.linalg.norm(d, axis=1, keepdims=True), atol=1e-9)
+
+
+def test_max_distance_and_t_min():
+    v, f = _sphere(10.0)
+    rc = MeshRayCaster(v, f)
+    o = np.array([[0.0, 0.0, -30.0]])
+    d = np.array([[0.0, 0.0, 1.0]])
+    hit, t, _, _ = rc.cast(o, d, max_distance=15.0)
+    assert not hit[0] and np.isnan(t[0])
+    hit, t, _, _ = rc.cast(o, d)
+    assert hit[0] and t[0] == pytest.approx(20.0, abs=0.2)
+    hit, t, _, _ = rc.cast(o, d, t_min=25.0)                 # skip the near side: far side
+    assert hit[0] and t[0] == pytest.approx(40.0, abs=0.2)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_matches_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    v, f = _sphere(10.0, 2)
+    v = v + rng.normal(scale=0.5, size=v.shape)
+    o = rng.uniform(-15, 15, size=(30, 3))
+    d = rng.normal(size=(30, 3))
+    hit, t, face, _ = MeshRayCaster(v, f).cast(o, d, max_distance=40.0)
+    dn = d / np.linalg.norm(d, axis=1, keepdims=True)
+    n, m = len(o), len(f)
+    hh, tt, _ = ray_triangle_intersect(np.repeat(o, m, 0), np.repeat(dn, m, 0), np.tile(v[f[:, 0]], (n, 1)),
+                                       np.tile(v[f[:, 1]], (n, 1)), np.tile(v[f[:, 2]], (n, 1)))
+    tt = np.where(hh & (tt >= 0) & (tt <= 40.0), tt, np.inf).reshape(n, m)
+    best = tt.min(axis=1)
+    assert np.array_equal(hit, np.isfinite(best))
+    assert np.allclose(t[hit], best[hit], atol=1e-9)
+
+
+def test_invalid_input():
+    v, f = _sphere()
+    with pytest.raises(InputError, match="shape"):
+        MeshRayCaster(v[:, :2], f)
+    rc = MeshRayCaster(v, f)
+    with pytest.raises(InputError, match="shape"):
+        rc.cast(np.zeros((2, 3)), np.zeros((3, 3)))
+    with pytest.raises(InputError, match="non-zero"):
+        rc.cast(np.zeros((1, 3)), np.zeros((1, 3)))
+    with pytest.raises(InputError, match="max_distance"):
+        rc.cast(np.zeros((1, 3)), np.ones((1, 3)), max_distance=1.0, t_min=2.0)

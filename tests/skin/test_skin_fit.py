@@ -1,0 +1,135 @@
+"""Tests of anatoface.skin.fit (FitParams, the schedule) and anatoface.skin.correspond."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_skin_model import grid  # noqa: E402
+
+from anatoface.errors import InputError
+from anatoface.mesh import boundary_vertices
+from anatoface.skin.correspond import (
+    ScanIndex,
+    fast_boundary_vertices,
+    model_to_scan,
+    scan_to_model,
+)
+from anatoface.skin.fit import FitParams, Level, fit_skin
+from anatoface.skin.model import SkinModel
+
+
+def test_params_defaults_valid_and_roundtrip(tmp_path):
+    p = FitParams()
+    assert p.integrator in ("implicit", "verlet")
+    cfg = tmp_path / "fit.toml"
+    cfg.write_text('integrator = "verlet"\nalpha = 2\ncoarse_schedule = [4, 1]\nicp = false\n')
+    q = FitParams.from_toml(cfg)
+    assert (q.integrator, q.alpha, q.coarse_schedule, q.icp) == ("verlet", 2.0, (4.0, 1.0), False)
+    assert FitParams.from_dict(q.to_dict()) == q
+    cfg.write_text('[fit]\nq_ref = 5\n')
+    assert FitParams.from_toml(cfg).q_ref == 5
+
+
+@pytest.mark.parametrize("changes", [
+    {"integrator": "rk4"}, {"levels": "fine"}, {"alpha": 0.0}, {"alpha": float("nan")}, {"beta": -1.0},
+    {"q_ref": -1}, {"q_ref": 1.5}, {"coarse_schedule": ()}, {"fine_schedule": (1.0, -2.0)},
+    {"dt_safety": 1.0}, {"max_angle_deg": 0.0}, {"icp_trim": 0.0}, {"max_iterations": 0},
+    {"spring_stiffness": 0.0, "shape_stiffness": 0.0, "bending_stiffness": 0.0},
+])
+def test_invalid_params(changes):
+    with pytest.raises(InputError):
+        FitParams(**changes)
+
+
+def test_invalid_toml(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("alpha = = 1")
+    with pytest.raises(InputError, match="TOML"):
+        FitParams.from_toml(bad)
+    bad.write_text("alhpa = 1")
+    with pytest.raises(InputError, match="alhpa"):
+        FitParams.from_toml(bad)
+    with pytest.raises(InputError, match="does not exist"):
+        FitParams.from_toml(tmp_path / "nope.toml")
+
+
+def test_fast_boundary_matches_reference():
+    v, f = grid(7)
+    f = f[np.arange(len(f)) % 5 != 0]  # punch holes
+    assert np.array_equal(fast_boundary_vertices(f, len(v)), boundary_vertices(f, len(v)))
+
+
+def _sheet_scan(n=30, h=1.0, hole=True):
+    v, f = grid(n, h)
+    v = v - v.mean(axis=0)
+    if hole:
+        c = v[f].mean(axis=1)
+        f = f[np.linalg.norm(c[:, :2], axis=1) > 4.0]
+    return v, f
+
+
+def test_correspondence_rejection():
+    v, f = _sheet_scan()
+    scan = ScanIndex.build(v, f)
+    x = np.array([[0.0, 0, 1.0],     # above the hole: closest point on its rim -> rejected
+                  [8.0, 8.0, 0.5],   # ordinary -> accepted, target on the plane
+                  [8.0, -8.0, 30.0],  # too far -> rejected
+                  [-8.0, 8.0, 0.3]])  # normal flipped -> rejected
+    nx = np.array([[0, 0, 1.0], [0, 0, 1.0], [0, 0, 1.0], [0, 0, -1.0]])
+    c = model_to_scan(scan, x, nx, max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0)
+    assert c.weight.tolist() == [0.0, 1.0, 0.0, 0.0]
+    assert np.allclose(c.target[1], [8.0, 8.0, 0.0])
+    # point clouds: no boundary, unoriented normals (the flipped one is accepted)
+    cloud = ScanIndex.build(v[np.unique(f)])
+    c2 = model_to_scan(cloud, x, nx, max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0)
+    assert c2.weight[1] == 1.0 and c2.weight[3] == 1.0 and c2.weight[2] == 0.0
+    assert np.allclose(c2.target[1], [8.0, 8.0, 0.0], atol=1e-6)
+
+
+def test_huber_weights():
+    v, f = _sheet_scan(hole=False)
+    scan = ScanIndex.build(v, f)
+    x = np.array([[1.0, 1.0, 0.5], [1.0, 1.0, 4.0]])
+    c = model_to_scan(scan, x, np.tile([0, 0, 1.0], (2, 1)), max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0)
+    assert c.weight.tolist() == pytest.approx([1.0, 0.25])
+
+
+def test_scan_to_model_pulls_vertices():
+    v, f = _sheet_scan(hole=False)
+    x = v[::7] + [0, 0, 0.5]
+    nx = np.tile([0, 0, 1.0], (len(x), 1))
+    c = scan_to_model(v, np.tile([0, 0, 1.0], (len(v), 1)), x, nx, max_distance_mm=5.0, max_angle_deg=60.0)
+    has = c.weight > 0
+    assert has.mean() > 0.9
+    assert np.allclose(c.target[has, 2], 0.0)
+
+
+def test_invalid_scan():
+    with pytest.raises(InputError):
+        ScanIndex.build(np.zeros((0, 3)))
+    with pytest.raises(InputError, match="only"):
+        ScanIndex.build(np.random.default_rng(0).normal(size=(20, 3)))
+    with pytest.raises(InputError, match="NaN"):
+        ScanIndex.build(np.full((200, 3), np.nan))
+
+
+@pytest.mark.parametrize("integrator", ["implicit", "verlet"])
+def test_fit_flat_sheet_onto_bump(integrator):
+    """A flat skin sheet is pulled onto a bumped scan; both integrators agree with the data."""
+    sv, sf = grid(41, 0.5)
+    sv = sv - sv.mean(axis=0)
+    sv[:, 2] = 1.5 * np.exp(-(sv[:, 0] ** 2 + sv[:, 1] ** 2) / 20.0)
+    scan = ScanIndex.build(sv, sf)
+    mv, mf = grid(13, 1.5)
+    mv = mv - mv.mean(axis=0)
+    m = SkinModel.from_mesh(mv, mf)
+    lvl = Level("full", m, None, m.masses / m.masses.mean())
+    p = FitParams(integrator=integrator, levels="full", fine_schedule=(1.0, 0.2), max_iterations=60, verlet_steps=200,
+                  huber_mm=5.0)
+    r = fit_skin([lvl], scan, mv, params=p)
+    inner = np.linalg.norm(mv[:, :2], axis=1) < 6
+    want = 1.5 * np.exp(-(r.vertices[:, 0] ** 2 + r.vertices[:, 1] ** 2) / 20.0)
+    dev = np.abs(r.vertices[inner, 2] - want[inner])
+    assert dev.max() < 0.25 and dev.mean() < 0.08
+    assert r.status[inner].all()
+    assert len(r.stages) == 2

@@ -1,0 +1,111 @@
+"""Tests of anatoface.align: Umeyama similarity and robust rigid ICP."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from anatoface.align import Similarity, rigid_icp, umeyama
+from anatoface.errors import FitError, InputError
+
+
+def _random_similarity(rng, scale=True):
+    r = Rotation.random(random_state=rng.integers(1 << 31)).as_matrix()
+    s = float(rng.uniform(0.5, 2.0)) if scale else 1.0
+    return Similarity(s, r, rng.normal(scale=50, size=3))
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(3, 30))
+def test_umeyama_recovers_similarity(seed, n):
+    rng = np.random.default_rng(seed)
+    a = rng.normal(scale=40, size=(n, 3))
+    T = _random_similarity(rng)
+    est = umeyama(a, T.apply(a))
+    assert est.scale == pytest.approx(T.scale, rel=1e-8)
+    assert np.allclose(est.rotation, T.rotation, atol=1e-8)
+    assert np.allclose(est.translation, T.translation, atol=1e-6)
+
+
+def test_umeyama_rigid_and_weights():
+    rng = np.random.default_rng(1)
+    a = rng.normal(scale=30, size=(10, 3))
+    T = _random_similarity(rng, scale=False)
+    b = T.apply(a)
+    b[0] += 100.0  # an outlier, weighted out
+    w = np.ones(10)
+    w[0] = 0.0
+    est = umeyama(a, b, scale=False, weights=w)
+    assert est.scale == 1.0
+    assert np.allclose(est.apply(a[1:]), b[1:], atol=1e-8)
+    assert np.linalg.det(est.rotation) == pytest.approx(1.0)
+
+
+def test_similarity_algebra():
+    rng = np.random.default_rng(2)
+    T, U = _random_similarity(rng), _random_similarity(rng)
+    p = rng.normal(size=(5, 3))
+    assert np.allclose(T.inverse().apply(T.apply(p)), p)
+    assert np.allclose(T.compose(U).apply(p), T.apply(U.apply(p)))
+    M = Similarity.from_matrix(T.matrix)
+    assert np.allclose(M.matrix, T.matrix)
+    assert np.allclose((T.matrix @ np.c_[p, np.ones(5)].T).T[:, :3], T.apply(p))
+
+
+def test_invalid_input():
+    a = np.random.default_rng(0).normal(size=(5, 3))
+    with pytest.raises(InputError, match="at least 3"):
+        umeyama(a[:2], a[:2])
+    with pytest.raises(InputError, match="shape"):
+        umeyama(a, a[:4])
+    bad = a.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        umeyama(bad, a)
+    line = np.outer(np.arange(5.0), [1.0, 2.0, 3.0])
+    with pytest.raises(FitError) as exc:
+        umeyama(line, line + 1)
+    assert exc.value.code == "DEGENERATE_INPUT"
+    with pytest.raises(InputError):
+        Similarity(-1.0)
+    with pytest.raises(InputError):
+        rigid_icp(a, a, trim=0.0)
+
+
+def _sheet(n=60, amp=8.0, normals=False):
+    u, v = np.meshgrid(np.linspace(-50, 50, n), np.linspace(-50, 50, n))
+    z = amp * np.sin(u / 15.0) * np.cos(v / 20.0)
+    p = np.c_[u.ravel(), v.ravel(), z.ravel()]
+    if not normals:
+        return p
+    dzu = (amp / 15.0 * np.cos(u / 15.0) * np.cos(v / 20.0)).ravel()
+    dzv = (-amp / 20.0 * np.sin(u / 15.0) * np.sin(v / 20.0)).ravel()
+    n_ = np.c_[-dzu, -dzv, np.ones_like(dzu)]
+    return p, n_ / np.linalg.norm(n_, axis=1, keepdims=True)
+
+
+def test_rigid_icp_recovers_small_motion_with_outliers():
+    rng = np.random.default_rng(3)
+    target, normals = _sheet(normals=True)
+    outliers = rng.uniform(-60, 60, size=(300, 3)) + [0, 0, 40]
+    target_all = np.vstack([target, outliers])
+    out_n = rng.normal(size=(300, 3))
+    normals_all = np.vstack([normals, out_n / np.linalg.norm(out_n, axis=1, keepdims=True)])
+    src = target[rng.choice(len(target), 800, replace=False)]
+    T = Similarity(1.0, Rotation.from_euler("xyz", [3, -2, 4], degrees=True).as_matrix(), np.array([2.0, -1.5, 1.0]))
+    moved = T.inverse().apply(src)  # source displaced away from the target
+    res = rigid_icp(moved, target_all, target_normals=normals_all, iterations=60, trim=0.9, huber_mm=1.0,
+                    max_distance_mm=15.0)
+    err = np.linalg.norm(res.transform.apply(moved) - src, axis=1)
+    assert err.mean() < 0.3
+    assert res.rms_mm < 1.0
+
+
+def test_rigid_icp_needs_overlap():
+    src = _sheet(10)
+    with pytest.raises(FitError) as exc:
+        rigid_icp(src, src + 1000.0, max_distance_mm=5.0)
+    assert exc.value.code == "INSUFFICIENT_DATA"

@@ -1,0 +1,69 @@
+"""Batch reconstruction: planning, per-scan error codes, local Dask cluster."""
+
+import json
+
+import numpy as np
+import pytest
+
+from anatoface.batch import BatchJob, find_landmarks, plan, run_batch, summary
+from anatoface.errors import InputError
+from anatoface.io import write_landmarks_json, write_ply
+
+
+@pytest.fixture(scope="module")
+def scan_folder(tmp_path_factory, prototype):
+    """Two small scans (the prototype, shifted and slightly scaled) with landmarks, and one broken scan."""
+    d = tmp_path_factory.mktemp("scans")
+    s = prototype.skin
+    for k, (scale, shift) in enumerate([(1.0, [0, 0, 0]), (1.04, [3.0, -2.0, 1.0])]):
+        v = s.vertices * scale + shift
+        write_ply(d / f"face{k}.ply", v, s.faces)
+        write_landmarks_json(d / f"face{k}.json", {n: v[i] for n, i in prototype.landmarks.items()})
+    (d / "broken.ply").write_text("ply\nformat ascii 1.0\nelement vertex 0\nend_header\n")
+    return d
+
+
+def test_plan_pairs_landmarks_by_stem(scan_folder, tmp_path):
+    jobs = plan([scan_folder], tmp_path / "out")
+    names = [j.scan.rsplit("/", 1)[-1] for j in jobs]
+    assert names == ["broken.ply", "face0.ply", "face1.ply"]
+    assert jobs[1].landmarks.endswith("face0.json") and jobs[0].landmarks is None
+    assert find_landmarks(scan_folder / "face1.ply").name == "face1.json"
+
+
+def test_plan_invalid(tmp_path):
+    with pytest.raises(InputError, match="no such"):
+        plan([tmp_path / "missing.obj"], tmp_path)
+    with pytest.raises(InputError, match="no scan"):
+        plan([tmp_path], tmp_path / "o")
+
+
+def test_serial_batch_records_error_codes(scan_folder, tmp_path):
+    jobs = [j for j in plan([scan_folder], tmp_path / "out", pictures=False) if "face1" in j.scan or "broken" in j.scan]
+    res = run_batch(jobs, scheduler="serial")
+    by = {r.scan.rsplit("/", 1)[-1]: r for r in res}
+    assert not by["broken.ply"].ok and by["broken.ply"].code == "INVALID_INPUT"
+    assert by["face1.ply"].ok, by["face1.ply"].message
+    out = tmp_path / "out" / "face1"
+    assert (out / "model.npz").is_file() and (out / "skin.ply").is_file()
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["scan_to_model_mm"]["median"] < 0.5
+    s = summary(res)
+    assert s["ok"] == 1 and s["failed_by_code"] == {"INVALID_INPUT": 1}
+
+
+def test_dask_local_cluster(scan_folder, tmp_path):
+    pytest.importorskip("dask.distributed")
+    jobs = [j for j in plan([scan_folder], tmp_path / "out", pictures=False) if "face0" in j.scan]
+    res = run_batch(jobs, workers=1, config={})
+    assert res[0].ok, res[0].message
+    from anatoface.model import ModelBundle
+
+    b = ModelBundle.load(tmp_path / "out" / "face0")
+    assert b.skin_vertices.shape == (11248, 3)
+    assert np.isfinite(b.skin_vertices).all()
+
+
+def test_run_batch_invalid():
+    with pytest.raises(InputError):
+        run_batch([BatchJob("a", None, "b")], workers=0)

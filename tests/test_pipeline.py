@@ -1,0 +1,182 @@
+"""Tests of anatoface.pipeline.reconstruct: the skin fit end to end."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from anatoface.errors import AnatofaceError, InputError
+from anatoface.mesh import adjacency, flipped_faces
+from anatoface.pipeline import Reconstruction, reconstruct
+from anatoface.skin.fit import FitParams
+
+FAST = FitParams(max_iterations=12)
+
+
+def _subject(prototype, n_modes=10, seed=0):
+    """A known face: ICT neutral + Σ w_i mode_i with w_i ~ N(0, 1) (mm)."""
+    from anatoface.assets import fetch
+
+    with np.load(fetch("ict/ict_identity_modes.npz")) as z:
+        deltas = z["deltas"][:n_modes, : len(prototype.skin.vertices)].astype(np.float64) * 10.0
+    w = np.random.default_rng(seed).normal(size=n_modes)
+    return prototype.skin.vertices + np.einsum("m,mvc->vc", w, deltas)
+
+
+def _face_faces(prototype):
+    return prototype.skin.faces[prototype.skin.face_region[prototype.skin.faces].all(axis=1)]
+
+
+def _landmarks(prototype, verts, noise=0.0, seed=1, names=None):
+    rng = np.random.default_rng(seed)
+    names = names if names is not None else list(prototype.landmarks)
+    return {n: verts[prototype.landmarks[n]] + rng.normal(scale=noise, size=3) for n in names}
+
+
+@pytest.fixture(scope="module")
+def subject(prototype):
+    return _subject(prototype)
+
+
+def test_prototype_fits_itself(prototype):
+    skin = prototype.skin
+    r = reconstruct((skin.vertices, skin.faces), _landmarks(prototype, skin.vertices), params=FAST,
+                    adapt_layers=False)
+    assert isinstance(r, Reconstruction)
+    assert r.vertices.shape == skin.vertices.shape
+    assert np.abs(r.vertices - skin.vertices).max() < 0.1
+    assert np.allclose(r.transform, np.eye(4), atol=1e-6)
+    assert r.status[skin.face_region].mean() > 0.95
+    assert r.report["scan_to_model_mm"]["median"] < 0.01
+    assert set(r.report["landmark_residuals_mm"]) == set(prototype.landmarks)
+    assert all(s["seconds"] >= 0 for s in r.stages.values())
+
+
+def test_known_subject_converges(prototype, subject):
+    """Coarse-to-fine fit of a known ICT identity: bounded correspondence error, far below rigid."""
+    faces = _face_faces(prototype)
+    r = reconstruct((subject, faces), _landmarks(prototype, subject, noise=0.5), params=FAST, adapt_layers=False)
+    face = prototype.skin.face_region & (r.status == 1)
+    err = np.linalg.norm(r.vertices - subject, axis=1)[face]
+    err0 = np.linalg.norm(r.prototype_vertices - subject, axis=1)[face]
+    assert err.mean() < 0.6 * err0.mean()
+    assert err.mean() < 1.5
+    assert r.report["scan_to_model_mm"]["median"] < 0.2
+    assert r.report["coverage"]["face"] > 0.8
+
+
+def test_transformed_scan_gives_transformed_fit(prototype, subject):
+    """The fit is equivariant: a rotated and shifted scan gives the same fit, transformed."""
+    from scipy.spatial.transform import Rotation
+
+    from anatoface.align import Similarity
+
+    faces = _face_faces(prototype)
+    p = FitParams(levels="coarse", max_iterations=8)
+    lm = _landmarks(prototype, subject)
+    a = reconstruct((subject, faces), lm, params=p, adapt_layers=False)
+    T = Similarity(1.0, Rotation.from_euler("xyz", [10, 25, -5], degrees=True).as_matrix(), np.array([5., -30, 400]))
+    b = reconstruct((T.apply(subject), faces), {k: T.apply(v[None])[0] for k, v in lm.items()}, params=p,
+                    adapt_layers=False)
+    assert np.abs(b.vertices - T.apply(a.vertices)).max() < 0.05
+
+
+def _cut_holes(prototype, verts, faces, centres, radius):
+    c = verts[[prototype.landmarks[n] for n in centres]]
+    cent = verts[faces].mean(axis=1)
+    d = np.min(np.linalg.norm(cent[:, None] - c[None], axis=2), axis=1)
+    return faces[d > radius]
+
+
+def test_holes_stay_smooth(prototype, subject):
+    """Vertices over holes follow the elastic skin: no data, no spikes, no fold-overs."""
+    skin = prototype.skin
+    faces = _cut_holes(prototype, subject, _face_faces(prototype), ["zygion_R", "orbitale_L"], 14.0)
+    lm = _landmarks(prototype, subject, names=[n for n in prototype.landmarks if n not in ("zygion_R", "orbitale_L")])
+    r = reconstruct((subject, faces), lm, params=FAST, adapt_layers=False)
+    for name in ("zygion_R", "orbitale_L"):
+        near = np.linalg.norm(subject - subject[prototype.landmarks[name]], axis=1) < 8.0
+        assert r.status[near].mean() < 0.2  # interpolated, not attached
+    assert not flipped_faces(r.prototype_vertices, r.vertices, skin.faces).any()
+    # no spikes: every vertex's displacement stays close to its neighbours' mean
+    u = r.vertices - r.prototype_vertices
+    a = adjacency(skin.faces, len(u))
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    dev = np.linalg.norm(u - (a @ u) / deg[:, None], axis=1)
+    assert dev[skin.face_region].max() < 1.5
+    # the filled holes land near the true surface
+    hole = r.status == 0
+    region = hole & skin.face_region & np.isin(np.arange(len(u)), np.unique(_face_faces(prototype)))
+    err = np.linalg.norm(r.vertices - subject, axis=1)
+    assert np.median(err[region & (np.linalg.norm(subject - subject[prototype.landmarks["zygion_R"]], axis=1) < 8)]) < 3.0
+
+
+def test_point_cloud_input(prototype, subject):
+    import trimesh
+
+    faces = _face_faces(prototype)
+    mesh = trimesh.Trimesh(subject, faces, process=False)
+    pts, _ = trimesh.sample.sample_surface(mesh, 40000, seed=3)
+    r = reconstruct(np.asarray(pts), _landmarks(prototype, subject, noise=0.5),
+                    params=FitParams(levels="coarse", max_iterations=10), adapt_layers=False)
+    face = prototype.skin.face_region & (r.status == 1)
+    err = np.linalg.norm(r.vertices - subject, axis=1)[face]
+    err0 = np.linalg.norm(r.prototype_vertices - subject, axis=1)[face]
+    assert err.mean() < 0.8 * err0.mean()
+    assert r.report["scan_to_model_mm"]["median"] < 0.5
+
+
+def test_no_landmarks_needs_rough_alignment(prototype):
+    skin = prototype.skin
+    shifted = skin.vertices + [2.0, -3.0, 1.5]
+    r = reconstruct((shifted, skin.faces), None, params=FitParams(levels="coarse", max_iterations=5),
+                    adapt_layers=False)
+    assert np.abs(r.transform[:3, 3] - [2.0, -3.0, 1.5]).max() < 0.5
+    far = skin.vertices + [0.0, 0.0, 500.0]
+    with pytest.raises(InputError, match="aligned"):
+        reconstruct((far, skin.faces), None, params=FitParams(levels="coarse", max_iterations=3), adapt_layers=False)
+
+
+def test_bundle_roundtrip(prototype, tmp_path):
+    from anatoface.model import ModelBundle
+
+    skin = prototype.skin
+    r = reconstruct((skin.vertices, skin.faces), _landmarks(prototype, skin.vertices),
+                    params=FitParams(levels="coarse", max_iterations=3), adapt_layers=False)
+    b = r.to_bundle(meta={"scan": "x"})
+    b.save(tmp_path / "model.npz")
+    c = ModelBundle.load(tmp_path)
+    assert np.array_equal(c.skin_vertices, r.vertices)
+    assert np.array_equal(c.status, r.status)
+    assert np.allclose(c.transform, r.transform)
+    assert c.landmark_names == list(r.landmark_names)
+    assert c.report["coverage"] == r.report["coverage"]
+    assert c.meta["scan"] == "x" and c.meta["params"]["integrator"] == r.params.integrator
+
+
+def test_invalid_input(prototype):
+    skin = prototype.skin
+    lm = _landmarks(prototype, skin.vertices)
+    p = FitParams(levels="coarse", max_iterations=2)
+    with pytest.raises(InputError, match="empty"):
+        reconstruct(np.zeros((0, 3)), lm, params=p)
+    bad = skin.vertices.copy()
+    bad[5] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        reconstruct((bad, skin.faces), lm, params=p)
+    with pytest.raises(InputError, match="at least 3"):
+        reconstruct((skin.vertices, skin.faces), dict(list(lm.items())[:2]), params=p)
+    with pytest.raises(InputError, match="unknown landmark"):
+        reconstruct((skin.vertices, skin.faces), {**lm, "tragion": [0, 0, 0]}, params=p)
+    far = {k: v + [0, 0, 300.0] if k == "pronasale" else v for k, v in lm.items()}
+    far = {k: v * 1.0 for k, v in far.items()}
+    with pytest.raises(AnatofaceError):
+        reconstruct((skin.vertices, skin.faces), far, params=p)
+    off = {k: v + [0, 0, 200.0] for k, v in lm.items()}  # all landmarks off the scan
+    with pytest.raises(InputError, match="far off the scan"):
+        reconstruct((skin.vertices, skin.faces), off, params=p)
+    # scan in metres, landmarks in millimetres
+    with pytest.raises(InputError, match="units"):
+        reconstruct((skin.vertices / 1000.0, skin.faces), {k: v / 1000.0 for k, v in lm.items()}, params=p)
+    with pytest.raises(InputError, match="FitParams"):
+        reconstruct((skin.vertices, skin.faces), lm, params={"alpha": 1})
