@@ -51,7 +51,7 @@ from scipy.spatial import cKDTree
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-ALL_METHODS = ("rigid", "anatoface", "meshmonk", "meshmonk_tuned", "trimesh")
+ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "meshmonk", "meshmonk_tuned", "trimesh")
 #: expression per subject (cycled): neutral, smile, neutral, open jaw with raised brows
 EXPRESSIONS = (
     {},
@@ -150,7 +150,7 @@ def _worker(method: str, case_path: str, out_path: str, options_json: str) -> No
     skin = proto.skin
     template, faces = skin.vertices, skin.faces
     _ = skin.edges, skin.adjacency, skin.boundary  # template preprocessing is not timed
-    if method == "anatoface":
+    if method.startswith("anatoface"):
         _ = proto.coarse
         try:
             import anatoface.pipeline  # noqa: F401
@@ -161,7 +161,7 @@ def _worker(method: str, case_path: str, out_path: str, options_json: str) -> No
     elif method == "trimesh":
         import trimesh.registration  # noqa: F401
     kw = dict(options)
-    if method == "anatoface":
+    if method.startswith("anatoface"):
         kw["landmark_names"] = [str(n) for n in d["lm_names"]]
     gc.collect()
     _reset_peak()
@@ -298,13 +298,24 @@ def summarise(rows: list[dict], methods: list[str]) -> dict:
     return s
 
 
+def _common_cases(rows: list[dict], m1: str, m2: str) -> list[str]:
+    ok = lambda m: {r["case"] for r in rows if r["method"] == m and "error" not in r}  # noqa: E731
+    return sorted(ok(m1) & ok(m2))
+
+
+def _means(rows: list[dict], m: str, cases: list[str]) -> dict:
+    rr = [r for r in rows if r["method"] == m and r["case"] in cases]
+    return {k: float(np.mean([r[k] for r in rr])) for k in ("mean", "p95", "seconds", "cpu")}
+
+
 def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_names, meta) -> str:
     L = []
     L.append("# Skin-fitting benchmark (virtual range scans with ground truth)\n")
     L.append(f"Command: `{meta['command']}`  ")
-    L.append(f"Machine: {meta['machine']}; {meta['date']}. Other jobs shared the machine (1-min load average "
-             f"{meta['load'][0]:.1f} at the start, {meta['load'][1]:.1f} at the end, on 2 cores), so wall times are "
-             "inflated and noisy; CPU times are the steadier comparison.  ")
+    load = (f"1-min load average {meta['load'][0]:.1f} at the start, {meta['load'][1]:.1f} at the end, on 2 cores"
+            if meta.get("load") else "load averages in the notes")
+    L.append(f"Machine: {meta['machine']}; {meta['date']}. Other jobs shared the machine ({load}), so wall times "
+             "are inflated and noisy; CPU times are the steadier comparison.  ")
     if meta.get("limits"):
         L.append("Slow peers ran on the first cases only: " +
                  ", ".join(f"{m} on {n}" for m, n in meta["limits"].items()) + ".  ")
@@ -345,38 +356,56 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
         L.append(f"| {m} | {v['n']} | {_fmt(v['mean'])} | {_fmt(v['median'])} | {_fmt(v['p95'])} | "
                  f"{_fmt(v['s2m_median'], 3)} | {_fmt(v['seconds'], 1)} | {_fmt(v['seconds_max'], 1)} | "
                  f"{_fmt(v['cpu'], 1)} | {v['rss_mb']:.0f} / {v['rss_growth_mb']:.0f} |")
-    if "anatoface" in s:
-        a = s["anatoface"]
-        L.append("\n## Ratios (anatoface vs peer; error ratio < 1 and speed-up > 1 favour anatoface)\n")
-        L.append("| peer | mean-error ratio | p95 ratio | speed-up, wall (peer / anatoface) | speed-up, CPU |")
-        L.append("|---|---:|---:|---:|---:|")
-        for m in ("rigid", "meshmonk", "meshmonk_tuned", "trimesh"):
-            if m in s:
-                L.append(f"| {m} | {a['mean'] / s[m]['mean']:.2f} | {a['p95'] / s[m]['p95']:.2f} | "
-                         f"{s[m]['seconds'] / a['seconds']:.1f}× | {s[m]['cpu'] / a['cpu']:.1f}× |")
-        L.append("\n## Targets (issue 3)\n")
-        L.append("| target | measured (anatoface, worst case / mean) | met |")
+    peers_ = ("rigid", "meshmonk", "meshmonk_tuned", "trimesh")
+    for prim in ("anatoface", "anatoface_visible"):
+        if prim not in s:
+            continue
+        L.append(f"\n## Ratios ({prim} vs peer, on the cases both completed; error ratio < 1 and "
+                 "speed-up > 1 favour anatoface)\n")
+        L.append("| peer | cases | mean-error ratio | p95 ratio | speed-up, wall (peer / anatoface) | "
+                 "speed-up, CPU |")
+        L.append("|---|---:|---:|---:|---:|---:|")
+        common = {}
+        for m in peers_:
+            if m not in s:
+                continue
+            cs = _common_cases(rows, prim, m)
+            if not cs:
+                continue
+            a_, p_ = _means(rows, prim, cs), _means(rows, m, cs)
+            common[m] = (a_, p_)
+            speed = ("— | —" if m == "rigid" else
+                     f"{p_['seconds'] / a_['seconds']:.1f}× | {p_['cpu'] / a_['cpu']:.1f}×")
+            L.append(f"| {m} | {len(cs)} | {a_['mean'] / p_['mean']:.2f} | {a_['p95'] / p_['p95']:.2f} | {speed} |")
+        a = s[prim]
+        L.append(f"\n## Targets (issue 3), {prim}\n")
+        L.append("| target | measured (worst case / mean over cases) | met |")
         L.append("|---|---|---|")
-        ar = [r for r in rows if r["method"] == "anatoface" and "error" not in r]
-        worst = lambda k: max(r[k] for r in ar)  # noqa: E731
+        ar = [r for r in rows if r["method"] == prim and "error" not in r]
+        failed = [r["case"] for r in rows if r["method"] == prim and "error" in r]
+        worst = lambda k, ar=ar: max(r[k] for r in ar)  # noqa: E731
+        if failed:
+            L.append(f"| completes every case | failed on {', '.join(failed)} | no |")
         L.append(f"| mean correspondence error ≤ 1.0 mm | {worst('mean'):.2f} / {a['mean']:.2f} | "
                  f"{'yes' if worst('mean') <= 1.0 else 'no'} |")
         L.append(f"| p95 ≤ 2.5 mm | {worst('p95'):.2f} / {a['p95']:.2f} | {'yes' if worst('p95') <= 2.5 else 'no'} |")
         L.append(f"| median scan-to-model ≤ 0.2 mm | {worst('s2m_median'):.3f} / {a['s2m_median']:.3f} | "
                  f"{'yes' if worst('s2m_median') <= 0.2 else 'no'} |")
-        L.append(f"| ≤ 3 s per scan (2 cores) | {worst('seconds'):.1f} / {a['seconds']:.1f} | "
-                 f"{'yes' if worst('seconds') <= 3.0 else 'no'} |")
-        for m in ("meshmonk", "meshmonk_tuned", "trimesh"):
-            if m in s:
-                L.append(f"| more accurate than {m} | mean {a['mean']:.2f} vs {s[m]['mean']:.2f} | "
-                         f"{'yes' if a['mean'] < s[m]['mean'] else 'no'} |")
+        L.append(f"| ≤ 3 s per scan (2 cores) | wall {worst('seconds'):.1f} / {a['seconds']:.1f}; "
+                 f"CPU {worst('cpu'):.1f} / {a['cpu']:.1f} | {'yes' if worst('seconds') <= 3.0 else 'no'} |")
+        for m, (a_, p_) in common.items():
+            if m == "rigid":
+                continue
+            L.append(f"| more accurate than {m} (common cases) | mean {a_['mean']:.2f} vs {p_['mean']:.2f}, "
+                     f"p95 {a_['p95']:.2f} vs {p_['p95']:.2f} | {'yes' if a_['mean'] < p_['mean'] else 'no'} |")
         for m in ("meshmonk", "meshmonk_tuned"):
-            if m in s:
-                sp, sc = s[m]["seconds"] / a["seconds"], s[m]["cpu"] / a["cpu"]
+            if m in common:
+                a_, p_ = common[m]
+                sp, sc = p_["seconds"] / a_["seconds"], p_["cpu"] / a_["cpu"]
                 L.append(f"| ≥ 5× faster than MeshMonk pyramid ({m}) | wall {sp:.1f}×, CPU {sc:.1f}× | "
                          f"{'yes' if min(sp, sc) >= 5 else 'no'} |")
     stage_rows = [r["info"].get("stages") for r in rows
-                  if r["method"] == "anatoface" and "error" not in r and isinstance(r.get("info"), dict)]
+                  if r["method"].startswith("anatoface") and "error" not in r and isinstance(r.get("info"), dict)]
     stage_rows = [st for st in stage_rows if isinstance(st, dict)]
     if stage_rows:
         names = list(stage_rows[0])
@@ -498,7 +527,8 @@ def main(argv: list[str] | None = None) -> int:
                 "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
                            f"Python {platform.python_version()}, numpy {np.__version__}",
                 "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-                "load": (load_start, os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")),
+                "load": None if args.merge else
+                (load_start, os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")),
                 "limits": limits,
                 "notes": [f"- {n}" for n in args.note]}
         text = render(cases, rows, methods, args, group_names, meta)

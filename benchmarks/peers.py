@@ -12,6 +12,7 @@ Methods
 -------
 rigid     similarity from the landmarks only (Umeyama 1991), the baseline.
 anatoface ``anatoface.reconstruct`` (MSD skin fit, this project).
+anatoface_visible  the same, given only the landmarks within 5 mm of a scan point.
 meshmonk  MeshMonk ``pyramid_register`` (White et al. 2019), on the landmark-aligned template.
 meshmonk_tuned  the same with MeshMonk's usual flags (scan boundary and template head/neck
           vertices flagged 0), MeshMonk defaults otherwise.
@@ -57,11 +58,14 @@ def fit_rigid(scan, template, faces, lm_index, lm_scan, **_):
     return _aligned(template, lm_index, lm_scan), {}
 
 
-def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=None, **options):
+def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=None, visible_only_mm=None,
+                  **options):
     """``anatoface.reconstruct`` on the scan (points, normals, faces) and named landmarks.
 
     Skin layer only (``adapt_layers=False``: the muscle and skull adaptation that follows
     is not part of this comparison). ``options`` are :class:`anatoface.skin.FitParams` fields.
+    ``visible_only_mm``: pass only the landmarks within this distance of a scan point (the
+    ones an annotator could place on this scan); the others are left out.
     """
     import anatoface
 
@@ -69,6 +73,13 @@ def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=No
     if reconstruct is None:
         from anatoface.pipeline import reconstruct
     landmarks = dict(zip(landmark_names, np.asarray(lm_scan, dtype=np.float64), strict=True))
+    info = {}
+    if visible_only_mm is not None:
+        from scipy.spatial import cKDTree
+
+        d, _ = cKDTree(scan["points"]).query(np.asarray(lm_scan), workers=-1)
+        landmarks = {n: p for (n, p), dd in zip(landmarks.items(), d, strict=True) if dd <= visible_only_mm}
+        info["landmarks_left_out"] = [n for n, dd in zip(landmark_names, d, strict=True) if dd > visible_only_mm]
     scan_obj = _anatoface_scan(scan)
     kw = {}
     if options:
@@ -77,7 +88,6 @@ def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=No
         kw["params"] = FitParams(**options)
     rec = reconstruct(scan_obj, landmarks, adapt_layers=False, **kw)
     v = _fitted_vertices(rec)
-    info = {}
     for name in ("report", "stages"):
         if hasattr(rec, name):
             info[name] = _jsonable(getattr(rec, name))
@@ -181,6 +191,11 @@ def fit_trimesh(scan, template, faces, lm_index, lm_scan, **options):
     return np.asarray(out, dtype=np.float64), {}
 
 
+def fit_anatoface_visible(scan, template, faces, lm_index, lm_scan, **options):
+    """anatoface given only the landmarks within 5 mm of a scan point."""
+    return fit_anatoface(scan, template, faces, lm_index, lm_scan, visible_only_mm=5.0, **options)
+
+
 def fit_meshmonk_tuned(scan, template, faces, lm_index, lm_scan, **options):
     """MeshMonk pyramid with the usual flags: scan boundary and template head/neck flagged 0."""
     return fit_meshmonk(scan, template, faces, lm_index, lm_scan, flag_scan_boundary=True,
@@ -190,6 +205,7 @@ def fit_meshmonk_tuned(scan, template, faces, lm_index, lm_scan, **options):
 METHODS = {
     "rigid": fit_rigid,
     "anatoface": fit_anatoface,
+    "anatoface_visible": fit_anatoface_visible,
     "meshmonk": fit_meshmonk,
     "meshmonk_tuned": fit_meshmonk_tuned,
     "trimesh": fit_trimesh,

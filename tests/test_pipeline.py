@@ -180,3 +180,28 @@ def test_invalid_input(prototype):
         reconstruct((skin.vertices / 1000.0, skin.faces), {k: v / 1000.0 for k, v in lm.items()}, params=p)
     with pytest.raises(InputError, match="FitParams"):
         reconstruct((skin.vertices, skin.faces), lm, params={"alpha": 1})
+
+
+def test_outliers_are_rejected(prototype, subject):
+    """Spikes, a background wall and a 'shoulder' blob do not pull the skin off the face."""
+    import trimesh
+
+    rng = np.random.default_rng(7)
+    faces = _face_faces(prototype)
+    mesh = trimesh.Trimesh(subject, faces, process=False)
+    pts, fi = trimesh.sample.sample_surface(mesh, 40000, seed=5)
+    pts = np.asarray(pts)
+    clean_pts = pts.copy()
+    spikes = rng.choice(len(pts), 800, replace=False)  # 2 % spikes of 3–15 mm along the normal
+    pts[spikes] += mesh.face_normals[fi[spikes]] * rng.uniform(3, 15, size=(800, 1))
+    wall = np.c_[rng.uniform(-150, 150, (8000, 2)), np.full(8000, -120.0)]  # background behind the head
+    blob = rng.normal(scale=25, size=(4000, 3)) + [0, -230, 20]  # shoulders below the chin
+    cloud = np.vstack([pts, wall, blob])
+    p = FitParams(levels="coarse", max_iterations=10)
+    clean = reconstruct(clean_pts, _landmarks(prototype, subject), params=p, adapt_layers=False)
+    noisy = reconstruct(cloud, _landmarks(prototype, subject), params=p, adapt_layers=False)
+    face = prototype.skin.face_region & (clean.status == 1)
+    e_clean = np.linalg.norm(clean.vertices - subject, axis=1)[face]
+    e_noisy = np.linalg.norm(noisy.vertices - subject, axis=1)[face]
+    assert e_noisy.mean() < e_clean.mean() + 0.3
+    assert np.percentile(e_noisy, 99) < np.percentile(e_clean, 99) + 1.5

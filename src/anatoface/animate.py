@@ -61,7 +61,7 @@ import scipy.sparse.linalg as sla
 from scipy.spatial import cKDTree
 
 from .errors import FitError, InputError
-from .mesh import adjacency, edges, lumped_areas, vertex_normals
+from .mesh import adjacency, edges, face_normals, lumped_areas, vertex_normals
 from .muscles.types import MuscleSet, SheetMuscle, SphincterMuscle
 from .muscles.waters import MuscleField, muscle_field
 
@@ -122,9 +122,18 @@ class AnimParams:
     cg_rtol, cg_max_iterations : float, int
         Relative residual and iteration cap of the preconditioned conjugate-gradient
         solve inside each Newton iteration.
+    surface_clearance : bool
+        After the solve, push moved vertices out of the whole skull surface (not just
+        their own anchor's half-space). Off by default: on the authored skull the
+        closest-face normal is unreliable in concave regions and the pass moved
+        vertices that were not in contact (experimental).
     sequence_keyframes : int
         Equilibria solved per sequence (evenly spaced in activation, including neutral
         and the final pose; frames between are interpolated); 0 solves every frame.
+    precond_bending : bool
+        Include the bending term in the factorised preconditioner. Its 2-ring stencil
+        doubles the factor's fill and the cost of a solve, but without it the
+        conjugate gradients need about three times as many iterations (measured).
     muscle_jacobian : bool
         Include the lateral stiffness of the muscle pull in the Newton matrix.
     contact_newton : bool
@@ -149,11 +158,13 @@ class AnimParams:
     clearance_mm: float = 1.0
     jaw_max_deg: float = 25.0
     max_iterations: int = 8
-    tol_mm: float = 0.05
+    tol_mm: float = 0.1
     cg_rtol: float = 0.02
     cg_max_iterations: int = 40
     precond_edge: float = 0.5
-    sequence_keyframes: int = 5
+    sequence_keyframes: int = 3
+    surface_clearance: bool = False
+    precond_bending: bool = True
     muscle_jacobian: bool = True
     contact_newton: bool = False
 
@@ -461,6 +472,11 @@ class Animator:
 
         # tissue springs: anchor = closest skull point below each skin vertex
         q, dist = _closest_on_mesh(sv, sf, x0)
+        fn = face_normals(sv, sf)
+        fc = sv[sf].mean(axis=1)
+        if np.einsum("ij,ij->i", fc - fc.mean(axis=0), fn).mean() < 0:   # inward-oriented skull
+            fn = -fn
+        self._skull_normals = fn
         self.anchors = q
         nrm = vertex_normals(x0, f)
         dirn = x0 - q
@@ -487,7 +503,8 @@ class Animator:
         lg = sp.coo_matrix((np.r_[ke, ke, -ke, -ke], (np.r_[e0, e1, e0, e1], np.r_[e0, e1, e1, e0])),
                            shape=(n, n)).tocsr()
         self._pre = (params.pretension / params.edge_stiffness) * lg
-        k_iso = ((params.precond_edge + params.pretension / params.edge_stiffness) * lg + self._bend
+        k_iso = ((params.precond_edge + params.pretension / params.edge_stiffness) * lg
+                 + (self._bend if params.precond_bending else 0 * lg)
                  + sp.diags(self.k_normal * (1 + 2 * params.tissue_shear) / 3)).tocsc()
         try:
             self._solve = sla.splu(k_iso, permc_spec="COLAMD").solve
@@ -895,10 +912,37 @@ class Animator:
             contact = self._contact(x, target)
             if upd < p.tol_mm:
                 break
+        if p.surface_clearance:
+            x = self._clear_skull_surface(x, target)
         conv = upd < p.tol_mm
         if not conv:
             log.info("expression solve stopped after %d iterations (update %.3g mm)", it, upd)
         return PoseResult(x, it, conv, upd)
+
+    def _clear_skull_surface(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Keep moved skin at least the clearance outside the (closed-jaw) skull surface.
+
+        The per-vertex anchor constraint stops a vertex crossing its own anchor; a
+        vertex that slides far can still reach another part of the skull (the nasal
+        aperture, the orbit rim). Vertices that moved and whose anchor did not (the
+        skull mesh is not posed with the jaw) are pushed out along the outward skull
+        normal at their closest skull point.
+        """
+        c = self.params.clearance_mm
+        moved = np.linalg.norm(x - self.rest, axis=1) > 0.2
+        moved &= np.linalg.norm(target, axis=1) < 1e-9
+        moved &= self.depth >= c
+        idx = np.flatnonzero(moved)
+        if len(idx) == 0 or c <= 0:
+            return x
+        q, _, face = _closest_on_mesh(self.skull_vertices, self.skull_faces, x[idx], return_face=True)
+        nq = self._skull_normals[face]
+        h = np.einsum("ij,ij->i", x[idx] - q, nq)
+        bad = h < c
+        if bad.any():
+            x = x.copy()
+            x[idx[bad]] += (c - h[bad])[:, None] * nq[bad]
+        return x
 
     def _contact(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Vertices held at their skull clearance, (V,) bool."""
@@ -948,8 +992,8 @@ def _spring_pairs(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return allp[allp[:, 0] != allp[:, 1]].astype(np.int64)
 
 
-def _closest_on_mesh(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, k: int = 8
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def _closest_on_mesh(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, k: int = 8,
+                     return_face: bool = False):
     """Closest points on a mesh among the triangles around the k nearest mesh vertices.
 
     Exact unless the closest triangle touches none of the k nearest vertices (large
@@ -978,6 +1022,10 @@ def _closest_on_mesh(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     dist = np.full(len(points), np.inf)
     q[pi[best]] = qq[best]
     dist[pi[best]] = d[best]
+    if return_face:
+        face = np.zeros(len(points), dtype=np.int64)
+        face[pi[best]] = fi[best]
+        return q, dist, face
     return q, dist
 
 

@@ -3,7 +3,8 @@
 A model folder holds ``skin.ply`` (fitted skin, prototype vertex order), ``model.npz``
 (the :class:`~anatoface.model.ModelBundle` with every layer), ``report.json`` (fit
 figures), ``preview.png`` (front and side, error-coloured) and, when the muscle layer
-is present, ``anatomy.png`` (skin, adapted skull and muscles, landmarks). The folder
+is present, ``anatomy.png`` (skin, adapted skull and muscles, landmarks), and
+``view.html``, the self-contained interactive viewer page. The folder
 is assembled in a temporary sibling and renamed into place, so an existing folder is
 never half-overwritten.
 """
@@ -49,11 +50,15 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
     with atomic_dir(output) as tmp:
         write_ply(tmp / "skin.ply", bundle.skin_vertices, bundle.skin_faces)
         bundle.save(tmp / "model.npz")
-        (tmp / "report.json").write_text(json.dumps(bundle.report, indent=2, default=_json))
+        report = dict(bundle.report)
+        if meta:
+            report["meta"] = meta
+        (tmp / "report.json").write_text(json.dumps(report, indent=2, default=_json) + "\n")
         if pictures:
-            from .viewer import render_preview
+            from .viewer import render_preview, write_page
 
             render_preview(bundle, tmp / "preview.png", scan=scan)
+            write_page(tmp, tmp / "view.html", scan=scan)
             if bundle.muscles:
                 from .viewer.anatomy_figure import render_anatomy
 
@@ -101,7 +106,7 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
     rec = reconstruct(scan, lms, params=params, progress=progress)
-    meta = {"scan_path": str(Path(scan_path).resolve()),
+    meta = {"scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
             "landmarks_path": None if landmarks_path is None else str(Path(landmarks_path).resolve()),
             "units": units}
     write_model_dir(rec, output, scan=scan, meta=meta, pictures=pictures)

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from .align import IcpResult, Similarity, rigid_icp, umeyama
-from .errors import FitError, InputError
+from .errors import AnatofaceError, FitError, InputError
 from .mesh import check_mesh
 from .skin.correspond import ScanIndex, model_to_scan
 from .skin.fit import FitParams, Level, Progress, fit_skin
@@ -93,6 +93,7 @@ class Reconstruction:
             kw["skull_faces"] = self.layers.get("skull_faces")
         if "muscles" in self.layers:
             kw["muscles"] = self.layers["muscles"]
+            m["muscles_frame"] = "scan"
         return ModelBundle(
             skin_vertices=self.vertices, skin_faces=self.faces, ict_index=skin.ict_index,
             status=self.status.astype(np.int8), transform=self.transform,
@@ -211,7 +212,13 @@ def _anchor_full(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return f, b
 
 
-def _try_adapt_layers(proto, fitted: np.ndarray) -> dict:
+def _try_adapt_layers(proto, fitted: np.ndarray, T: Similarity) -> dict:
+    """Adapt muscles and skull when :mod:`anatoface.muscles.adapt` is available.
+
+    The adaptation works in the prototype frame: the fitted skin is mapped back with
+    ``T⁻¹``; the adapted skull and muscle layer are returned in the scan frame, like the
+    skin (``MuscleSet.transformed`` applies the similarity to points, directions and lengths).
+    """
     try:
         mod = importlib.import_module("anatoface.muscles.adapt")
     except ModuleNotFoundError:
@@ -219,8 +226,20 @@ def _try_adapt_layers(proto, fitted: np.ndarray) -> dict:
     fn = getattr(mod, "adapt_model", None)
     if fn is None:
         return {}
-    out = fn(proto, fitted)
-    return dict(out) if isinstance(out, Mapping) else {"adapted": out}
+    try:
+        out = fn(proto, T.inverse().apply(fitted))
+    except AnatofaceError as exc:
+        log.warning("layer adaptation skipped: %s", exc)
+        return {}
+    layers = dict(out.as_dict()) if hasattr(out, "as_dict") else dict(out)
+    if layers.get("skull_vertices") is not None:
+        layers["skull_vertices"] = T.apply(layers["skull_vertices"])
+    if layers.get("muscles") is not None:
+        from .muscles import MuscleSet
+
+        # every layer of the bundle lives in the scan frame, like the fitted skin
+        layers["muscles"] = MuscleSet.from_dict(layers["muscles"]).transformed(T.matrix).to_dict()
+    return layers
 
 
 def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitParams | None = None,
@@ -346,9 +365,11 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     layers: dict = {}
     if adapt_layers:
         t0 = time.perf_counter()
-        layers = _try_adapt_layers(proto, x)
+        layers = _try_adapt_layers(proto, x, T)
         if layers:
             stages["layers"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
+            if "depth_stats" in layers:
+                report["tissue_depth"] = layers["depth_stats"]
     report["stages"] = stages
     report["seconds"] = time.perf_counter() - t_all
     return Reconstruction(x, skin.faces, status, T.matrix, rest_full, names, pts,

@@ -10,8 +10,16 @@ symmetry test measures the solver and not the authoring.
 from __future__ import annotations
 
 import numpy as np
+
 from anatoface.mesh import MeshClosestPoint, vertex_normals
-from anatoface.muscles.types import Fibre, LinearMuscle, MuscleSet, SheetMuscle, SkinAnchor, SphincterMuscle
+from anatoface.muscles.types import (
+    Fibre,
+    LinearMuscle,
+    MuscleSet,
+    SheetMuscle,
+    SkinAnchor,
+    SphincterMuscle,
+)
 
 MIRROR_X = np.array([-1.0, 1.0, 1.0])
 
@@ -68,7 +76,7 @@ def make_test_muscles(skin_v, skin_f, skull_v, skull_f, lm: dict[str, int]) -> M
     out = []
     for side in ("R", "L"):
         # author on the right side (x < 0), mirror for the left
-        def at(q):
+        def at(q, side=side):
             return np.asarray(q) * (MIRROR_X if side == "L" else 1.0)
         zyg = fibre(skin_v, skin_f, skull_v, skull_f, at(p["cheilion_R"] + [-3.0, 2.0, 0.0]),
                     at(0.5 * (p["zygion_R"] + p["exocanthion_R"]) + [0.0, -12.0, 10.0]), cp, cps)
@@ -79,7 +87,7 @@ def make_test_muscles(skin_v, skin_f, skull_v, skull_f, lm: dict[str, int]) -> M
         fibres = []
         front = np.flatnonzero(skin_v[:, 2] > 60.0)
 
-        def front_point(x, y):
+        def front_point(x, y, front=front):
             j = front[np.argmin((skin_v[front, 0] - x) ** 2 + (skin_v[front, 1] - y) ** 2)]
             return skin_v[j]
 

@@ -8,8 +8,8 @@ from animate_testdata import grid_sheet
 
 from anatoface.animate import (
     PRESETS,
-    AnimParams,
     Animator,
+    AnimParams,
     activations_from_aus,
     au_names,
     facs_table,

@@ -66,3 +66,22 @@ def test_expression_matches_ict_shape(proto_animator, ict_shapes, prototype, aus
         res.append((abs(rms - t_rms), cos))
     _, cos = min(res)
     assert cos >= 0.6, res
+
+
+def test_real_skull_not_penetrated(proto_animator, prototype):
+    from anatoface.animate import _closest_on_mesh, preset
+    from anatoface.mesh import face_areas, flipped_faces
+
+    a = proto_animator
+    sk = prototype.skull
+    _, d0 = _closest_on_mesh(sk.vertices, sk.faces, a.rest)
+    real = face_areas(a.rest, a.faces) > 0.01
+    # presets without the jaw (the skull mesh here is the closed-jaw skull); disgust is
+    # left out: its nose-wing pull slides skin onto the nasal aperture (known gap)
+    for name in ("happiness", "sadness", "anger"):
+        act = resolve_controls(preset(name), a.controls)
+        x = a.pose(act)
+        _, d = _closest_on_mesh(sk.vertices, sk.faces, x)
+        deep = d0 >= 2.0
+        assert (d[deep] >= 0.5).all(), (name, np.sort(d[deep])[:5])
+        assert flipped_faces(a.rest, x, a.faces)[real].sum() <= 5, name

@@ -13,7 +13,7 @@ from anatoface.cli import app
 from anatoface.model import ModelBundle
 
 runner = CliRunner()
-QUICK = ["--levels", "coarse", "--max-iterations", "3", "-q"]
+QUICK = ["--levels", "coarse", "--max-iterations", "3", "-q", "--no-layers"]
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +57,7 @@ def test_config_file_and_overrides(files, tmp_path):
     cfg.write_text('[fit]\nlevels = "coarse"\nmax_iterations = 2\ncoarse_schedule = [4, 1]\n')
     out = tmp_path / "o"
     res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "-l", str(files / "face.json"), "-o", str(out),
-                              "--config", str(cfg), "--coarse-schedule", "2", "-q"])
+                              "--config", str(cfg), "--coarse-schedule", "2", "-q", "--no-layers"])
     assert res.exit_code == 0, res.output
     params = ModelBundle.load(out).meta["params"]
     assert params["coarse_schedule"] == [2.0] and params["max_iterations"] == 2
@@ -106,3 +106,5 @@ def test_demo(tmp_path):
     report = json.loads((out / "report.json").read_text())
     assert report["scan_to_model_mm"]["median"] < 1.0
     assert report["coverage"]["face"] > 0.5
+    b = ModelBundle.load(out)
+    assert b.skull_vertices is not None and b.muscles  # the layers were adapted

@@ -88,3 +88,13 @@ def test_implicit_decreases_energy():
     e0 = total_forces(m, x0, loads)[1]
     x, _ = implicit(m, x0, loads, proximal=m.masses / 0.01 ** 2, sweeps=2)
     assert total_forces(m, x, loads)[1] < e0
+
+
+def test_implicit_superlu_fallback_agrees(monkeypatch):
+    import anatoface.skin.integrate as integ
+
+    m, v, x0, loads = _stretched()
+    a, _ = implicit(m, x0, loads, proximal=1e-3, sweeps=2)
+    monkeypatch.setattr(integ, "_qdldl", None)
+    b, _ = implicit(m, x0, loads, proximal=1e-3, sweeps=2)
+    assert np.allclose(a, b, atol=1e-9)

@@ -116,7 +116,7 @@ def append_expression(path: Path, name: str, displacement: np.ndarray) -> Path:
 @user_errors
 def animate(
     model: str = typer.Argument(..., help="Model folder, model.npz, or 'prototype'."),
-    out: Path = typer.Option(..., "-o", "--out", help="Output folder (created)."),
+    out: Path = typer.Option(..., "-o", "--out", help="Output folder (created)."),  # noqa: B008
     expression: str | None = typer.Option(None, "--expression", "-e",
                                           help="Preset: neutral, happiness, sadness, surprise, anger, disgust, fear."),
     au: str | None = typer.Option(None, "--au", help="Action units, e.g. AU12=0.8,AU6=0.5."),

@@ -41,8 +41,9 @@ def _field_help() -> dict[str, str]:
         m = re.match(r"^(\w+(?:, \w+)*) : (.*)$", line)
         if m:
             names = [n.strip() for n in m.group(1).split(",")]
-            unit = m.group(2)
-            cur = [f"[{unit}]"]
+            kind = m.group(2)
+            unit = kind.split(",", 1)[1].strip() if "," in kind and not kind.startswith("{") else ""
+            cur = [f"({unit})"] if unit else []
             for n in names:
                 out[n] = ""
             continue
@@ -140,35 +141,17 @@ class _StageProgress:
             self.progress.update(tid, completed=self.progress.tasks[tid].total)
 
 
-def write_outputs(outdir: Path, recon, *, meta: dict) -> Path:
-    """Write skin.ply, model.npz and report.json into ``outdir`` atomically (whole folder)."""
-    from ..io import write_ply
+from contextlib import nullcontext as _nullcontext  # noqa: E402
+
+
+def write_outputs(outdir: Path, recon, *, meta: dict, scan=None, pictures: bool = True) -> Path:
+    """Write the model folder (see :func:`anatoface.outputs.write_model_dir`) atomically, as a whole."""
+    from ..outputs import write_model_dir
 
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
         raise InputError(f"output path {outdir} exists and is not a folder")
-    parent = outdir.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.tmp-", dir=parent))
-    try:
-        write_ply(tmp / "skin.ply", recon.vertices, recon.faces)
-        bundle = recon.to_bundle(meta=meta)
-        bundle.save(tmp / "model.npz")
-        report = dict(recon.report)
-        report["meta"] = meta
-        (tmp / "report.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
-        final = parent / outdir.name
-        if final.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.old-", dir=parent))
-            os.replace(final, old / outdir.name)
-            os.replace(tmp, final)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, final)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-    return outdir
+    return write_model_dir(recon, outdir, scan=scan, meta=meta, pictures=pictures)
 
 
 def _json_default(obj: Any) -> Any:
@@ -181,22 +164,25 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"cannot write {type(obj).__name__} to JSON")
 
 
-def _run(scan, landmarks: dict | None, params: FitParams, outdir: Path, meta: dict, quiet: bool = False):
+def _run(scan, landmarks: dict | None, params: FitParams, outdir: Path, meta: dict, quiet: bool = False,
+         layers: bool = True, pictures: bool = True):
     from ..pipeline import reconstruct
 
     with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console,
                   disable=quiet, transient=False) as prog:
         cb = _StageProgress(prog)
-        recon = reconstruct(scan, landmarks, params=params, progress=cb)
+        recon = reconstruct(scan, landmarks, params=params, progress=cb, adapt_layers=layers)
         cb.finish()
-    write_outputs(outdir, recon, meta=meta)
+    with console.status("writing model folder", spinner="dots") if not quiet else _nullcontext():
+        write_outputs(outdir, recon, meta=meta, scan=scan, pictures=pictures)
     r = recon.report
     s2m = r["scan_to_model_mm"]
     med = "n/a" if s2m["median"] is None else f"{s2m['median']:.3f}"
     console.print(f"[green]done[/] in {r['seconds']:.1f} s: scan-to-model median {med} mm, "
                   f"coverage {r['coverage']['face']:.0%} of the face; wrote {outdir}/ "
-                  "(skin.ply, model.npz, report.json)", highlight=False)
+                  "(skin.ply, model.npz, report.json" + (", preview.png, view.html)" if pictures else ")"),
+                  highlight=False)
     return recon
 
 
@@ -216,9 +202,19 @@ def reconstruct_cmd(
                                       help="Fit without landmarks: the scan must already be roughly aligned with "
                                            "the prototype (mm, y up, facing +z); rigid ICP with scale aligns it."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    layers: bool = typer.Option(True, "--layers/--no-layers", help="Adapt the muscle and skull layers to the fit."),
+    pictures: bool = typer.Option(True, "--pictures/--no-pictures",
+                                  help="Also write preview.png, anatomy.png and the offline viewer page view.html."),
     fit_options: dict | None = None,
 ) -> None:
-    """Fit the prototype skin to SCAN and write skin.ply, model.npz and report.json into OUTDIR."""
+    """Fit the prototype skin to SCAN and write the model folder OUTDIR.
+
+    OUTDIR gets skin.ply (fitted skin, prototype vertex order), model.npz (every layer:
+    skin, per-vertex status, transform, adapted skull and muscles), report.json (scan-to-model
+    distances, landmark residuals, coverage, time per stage) and, unless --no-pictures,
+    preview.png, anatomy.png and view.html. An existing OUTDIR is replaced only once the new
+    one is complete.
+    """
     from ..io import load_landmarks_for_fit, read_scan
 
     if units is not None and units not in ("mm", "cm", "m"):
@@ -232,8 +228,9 @@ def reconstruct_cmd(
     s = read_scan(scan, units=units)
     lms = load_landmarks_for_fit(landmarks, units=units) if landmarks is not None else None
     outdir = output if output is not None else Path(f"{scan.stem}-model")
-    meta = {"scan": str(scan), "landmarks": None if landmarks is None else str(landmarks), "units": units or "mm"}
-    _run(s, lms, params, outdir, meta, quiet=quiet)
+    meta = {"scan": str(scan), "scan_path": str(scan.resolve()),
+            "landmarks": None if landmarks is None else str(landmarks), "units": units or "mm"}
+    _run(s, lms, params, outdir, meta, quiet=quiet, layers=layers, pictures=pictures)
 
 
 @app.command("demo")
@@ -252,7 +249,8 @@ def demo_cmd(
     lms = load_landmarks_for_fit(lm_path, units="mm")
     console.print(f"demo: james.obj ({len(s.vertices)} points), {len(lms)} landmarks mapped from iBUG-68",
                   highlight=False)
-    meta = {"scan": str(scan_path), "landmarks": str(lm_path), "units": "mm", "demo": True}
+    meta = {"scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()), "landmarks": str(lm_path),
+            "units": "mm", "demo": True, "name": "james (menpo3d sample scan)"}
     _run(s, lms, FitParams(), output, meta, quiet=quiet)
 
 

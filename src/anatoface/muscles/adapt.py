@@ -455,7 +455,8 @@ def adapt_skull(proto_skull_vertices: np.ndarray, proto_skin_vertices: np.ndarra
     -------
     (S, 3) float64, mm
         Adapted skull vertices; no vertex closer than ``params.clearance_mm`` to the
-        fitted skin (outside the skin openings).
+        fitted skin (outside the skin openings), or than it was on the prototype
+        where the prototype has less clearance.
 
     Raises
     ------
@@ -497,7 +498,12 @@ def adapt_skull(proto_skull_vertices: np.ndarray, proto_skin_vertices: np.ndarra
 
     warp = fit_warp(src[keep], dst[keep], kernel="biharmonic", regularization=params.regularization, affine=True)
     k1 = warp(k0)
-    return _push_inside(k1, s1, f, params.clearance_mm)
+    # never demand more clearance than the prototype itself has at a vertex (so the
+    # prototype adapted to itself is returned unchanged)
+    clear = np.full(len(k0), params.clearance_mm)
+    idx0, sd0, _, _, _ = _near_skin(k0, s0, f, params.clearance_mm)
+    clear[idx0] = np.clip(-sd0, 0.0, params.clearance_mm)
+    return _push_inside(k1, s1, f, clear)
 
 
 def _vertex_faces(faces: np.ndarray, nv: int) -> np.ndarray:
@@ -598,25 +604,29 @@ def skull_outside_skin(skull_vertices: np.ndarray, skin_vertices: np.ndarray, fa
     return out
 
 
-def _push_inside(skull: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float,
+def _push_inside(skull: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float | np.ndarray,
                  *, rounds: int = 8) -> np.ndarray:
     """Move skull vertices closer than ``clearance`` to the skin (or outside it) inward.
 
-    Each round puts the violators at ``clearance`` below their closest skin point;
-    a few rounds settle vertices in narrow places (nostrils) where one push brings a
-    vertex near another part of the skin.
+    ``clearance`` is one value (mm) or one per skull vertex. Each round puts the
+    violators at their clearance below their closest skin point; a few rounds settle
+    vertices in narrow places (nostrils) where one push brings a vertex near another
+    part of the skin.
     """
+    c_all = np.broadcast_to(np.asarray(clearance, dtype=np.float64), (len(skull),))
+    cmax = float(c_all.max(initial=0.0))
     total = 0
     for _ in range(rounds):
-        idx, sd, q, n, near = _near_skin(skull, skin_vertices, faces, clearance)
-        bad = (~near) & (sd > -clearance)
+        idx, sd, q, n, near = _near_skin(skull, skin_vertices, faces, cmax)
+        c = c_all[idx]
+        bad = (~near) & (sd > -c)
         if not bad.any():
             break
         total += int(bad.sum())
         skull = skull.copy()
-        skull[idx[bad]] = q[bad] - 1.05 * clearance * n[bad]
+        skull[idx[bad]] = q[bad] - (c[bad] + 0.05 * cmax)[:, None] * n[bad]
     if total:
-        log.info("adapted skull: %d pushes of vertices closer than %.1f mm to the skin", total, clearance)
+        log.info("adapted skull: %d pushes of vertices closer than %.1f mm to the skin", total, cmax)
     return skull
 
 

@@ -9,7 +9,9 @@ the bone. :func:`build_muscles` turns them into geometry on a skin and a skull:
   skin location on the skull (the closest skull point where it misses), so it lies
   on the skull surface;
 - **skin counterpart**: the first hit on the skin of the ray from the attachment
-  along the (interpolated, outward) skull-surface normal, with the closest skin
+  along the outward skull-surface normal (area-weighted mean face normal within
+  :data:`SKULL_NORMAL_RADIUS_MM` of the attachment, so that the ray follows the
+  bone's shape rather than one facet of the coarse skull mesh), with the closest skin
   point as fallback where that ray misses or runs much farther than the closest
   skin point (grazing rays, openings); the **tissue-depth vector** goes from the
   attachment to the counterpart;
@@ -53,7 +55,7 @@ MAX_ATTACH_RAY_MM = 45.0
 MAX_COUNTERPART_RAY_MM = 60.0
 #: radius over which the skull-surface normal at an attachment is averaged (mm): the skull
 #: mesh is coarse and bumpy, and the counterpart ray should follow the bone's shape, not a facet
-SKULL_NORMAL_RADIUS_MM = 6.0
+SKULL_NORMAL_RADIUS_MM = 9.0
 #: a counterpart ray hit farther than this factor times the closest-skin distance (+ 5 mm) is rejected
 _GRAZING_FACTOR = 2.0
 

@@ -274,3 +274,33 @@ class MuscleSet:
     @classmethod
     def from_dict(cls, d: dict) -> "MuscleSet":
         return cls(tuple(muscle_from_dict(m) for m in d["muscles"]))
+
+    def transformed(self, matrix: np.ndarray) -> "MuscleSet":
+        """The muscle set under a similarity ``x -> s R x + t`` given as a (4, 4) matrix.
+
+        Points (attachments, epicentres) are mapped, directions rotated, lengths
+        (tissue-depth vectors, half-axes, fall-off distances) scaled by ``s``; skin
+        anchors are unchanged (they are barycentric).
+        """
+        m = np.asarray(matrix, dtype=np.float64)
+        a = m[:3, :3]
+        t = m[:3, 3]
+        s = float(np.cbrt(abs(np.linalg.det(a))))
+        r = a / s
+
+        def fib(f: Fibre) -> Fibre:
+            return Fibre(a @ f.attachment + t, f.insertion, f.attachment_skin, a @ f.tissue_depth)
+
+        out: list[Muscle] = []
+        for mu in self.muscles:
+            if isinstance(mu, LinearMuscle):
+                out.append(LinearMuscle(mu.name, mu.side, fib(mu.fibre), mu.zone_angle_deg,
+                                        mu.falloff_start_mm * s, mu.falloff_end_mm * s))
+            elif isinstance(mu, SheetMuscle):
+                out.append(SheetMuscle(mu.name, mu.side, tuple(fib(f) for f in mu.fibres),
+                                       mu.band_width_mm * s, mu.falloff_start_mm * s, mu.falloff_end_mm * s))
+            else:
+                out.append(SphincterMuscle(mu.name, mu.side, a @ mu.centre + t, r @ mu.axis_u, r @ mu.axis_v,
+                                           mu.semi_u_mm * s, mu.semi_v_mm * s, mu.ref_u, mu.ref_v,
+                                           mu.falloff, mu.depth_mm * s))
+        return MuscleSet(tuple(out))

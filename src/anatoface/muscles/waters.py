@@ -20,6 +20,11 @@ Fall-off conventions (as in Waters 1987, with distances from the attachment ``v1
 ``R = cos((1 - D/R_s)·π/2)`` for ``D < R_s`` (zero over the bony attachment, full at
 ``R_s``), ``R = cos((D - R_s)/(R_f - R_s)·π/2)`` for ``R_s ≤ D ≤ R_f``, zero beyond;
 angular ``A = cos(μ/Ω·π/2)`` for the angle ``μ ≤ Ω`` between ``x - v1`` and the fibre.
+As in Waters' own implementation (Parke & Waters' geoface ``muscle.c``, where a vertex
+moves by its vector from the attachment times the fall-offs, and ``R_s`` is usually
+tiny) the weight is also multiplied by the distance from the attachment, normalised by
+the fibre length and capped at 1, so the pull vanishes over the bone and is strongest
+toward the insertion.
 
 References
 ----------
@@ -293,7 +298,7 @@ def muscle_forces(fields: list[MuscleField], activations: np.ndarray, stress: np
            [0., 0., 0.]])
     """
     out = np.zeros_like(x)
-    for fld, a, s in zip(fields, activations, stress):
+    for fld, a, s in zip(fields, activations, stress, strict=True):
         if a <= 0 or len(fld.index) == 0:
             continue
         d = fld.pull - x[fld.index]

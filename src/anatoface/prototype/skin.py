@@ -204,12 +204,52 @@ def build_coarse(skin: Skin, *, target_faces: int = 6000) -> CoarseLevel:
     return CoarseLevel(cv, cf, face, bary, skin.vertices - q)
 
 
+def _coarse_cache_path(skin: Skin):
+    import hashlib
+
+    import pooch
+
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(skin.vertices).tobytes())
+    h.update(np.ascontiguousarray(skin.faces).tobytes())
+    h.update(_BUILD_VERSION.encode())
+    try:
+        import pyfqmr
+
+        h.update(str(getattr(pyfqmr, "__version__", "?")).encode())
+    except ImportError:  # pragma: no cover
+        pass
+    return pooch.os_cache("anatoface") / "prototype" / f"coarse-{h.hexdigest()[:16]}.npz"
+
+
+#: bump when build_coarse changes, to invalidate disk caches
+_BUILD_VERSION = "coarse-1"
+
+
 @functools.lru_cache(maxsize=2)
 def _cached_coarse(mirror: str | None) -> CoarseLevel:
-    return build_coarse(load_skin())
+    skin = load_skin()
+    path = _coarse_cache_path(skin)
+    if path.is_file():
+        try:
+            with np.load(path) as z:
+                return CoarseLevel(z["vertices"], z["faces"], z["fine_face"], z["fine_bary"], z["fine_offset"])
+        except (OSError, KeyError, ValueError):
+            pass
+    coarse = build_coarse(skin)
+    try:
+        from ..fsutil import atomic_path
+
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, vertices=coarse.vertices, faces=coarse.faces, fine_face=coarse.fine_face,
+                         fine_bary=coarse.fine_bary, fine_offset=coarse.fine_offset)
+    except OSError:  # read-only cache: rebuild next time
+        pass
+    return coarse
 
 
 def load_coarse() -> CoarseLevel:
-    """The coarse prototype level (cached)."""
+    """The coarse prototype level (cached in memory and on disk in the user cache)."""
     m = assets.mirror_dir()
     return _cached_coarse(None if m is None else str(m))

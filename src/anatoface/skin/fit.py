@@ -128,12 +128,12 @@ class FitParams:
     beta: float = 2.0
     l_norm: float = 1.0
     q_ref: int = 2
-    fine_feature_scale: float = 0.5
+    fine_feature_scale: float = 0.1
     spring_stiffness: float = 0.5
     shape_stiffness: float = 1.0
     bending_stiffness: float = 0.0
     coarse_schedule: tuple[float, ...] = (8.0, 2.0, 0.5)
-    fine_schedule: tuple[float, ...] = (0.5, 0.15)
+    fine_schedule: tuple[float, ...] = (0.5, 0.15, 0.05)
     density: float = 1e-6
     damping_ratio: float = 1.0
     dt_safety: float = 0.9
@@ -154,7 +154,7 @@ class FitParams:
     tol_mm: float = 0.01
     residual_rtol: float = 0.005
     kinetic_tol: float = 1e-4
-    max_iterations: int = 40
+    max_iterations: int = 20
     max_landmark_distance_mm: float = 20.0
 
     def __post_init__(self) -> None:
@@ -321,7 +321,9 @@ def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, mult
     if params.bidirectional > 0 and samples is not None:
         c2 = scan_to_model(samples, sample_normals, x, nrm, max_distance_mm=params.max_distance_mm,
                            max_angle_deg=params.max_angle_deg, skip=model.boundary)
-        kb = params.bidirectional * params.alpha / params.h_norm * level.area_weight * c2.weight
+        # only vertices that also found data themselves: elsewhere (beyond scan borders, over holes)
+        # scan points at the edge would pull the free skin sideways
+        kb = params.bidirectional * params.alpha / params.h_norm * level.area_weight * c2.weight * (corr.weight > 0)
         num += kb[:, None] * c2.target
         kz += kb
     if level.features is not None and params.beta > 0 and feat_scale > 0:
@@ -419,7 +421,10 @@ def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: Fi
     rng = rng if rng is not None else np.random.default_rng(0)
     samples = sample_normals = None
     if params.bidirectional > 0:
-        pick = rng.choice(len(scan.points), size=min(params.scan_samples, len(scan.points)), replace=False)
+        pool = np.arange(len(scan.points))
+        if params.reject_boundary and scan.boundary is not None:
+            pool = pool[~scan.boundary]  # rim points would drag the skin into the hole's edge
+        pick = rng.choice(pool, size=min(params.scan_samples, len(pool)), replace=False)
         samples = scan.points[pick]
         sample_normals = scan.normals[pick] if scan.normals is not None and scan.oriented else None
     x = np.asarray(x0, dtype=np.float64)
