@@ -138,8 +138,8 @@ def write_md(path: Path, rows: list[dict], times: dict, setup: float, params: An
         "# Animation: plausibility and speed",
         "",
         "Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_animation.py --write`",
-        f"Machine: {platform.machine()}, 2 cores, shared with other jobs (timings are noisy, "
-        "load average 5-10 while measured).",
+        f"Machine: {platform.machine()}, 2 cores; load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} "
+        "when measured (1, 5, 15 min).",
         "",
         "## Muscle-driven expressions vs ICT-FaceKit expression shapes (prototype, face region)",
         "",
@@ -163,8 +163,9 @@ def write_md(path: Path, rows: list[dict], times: dict, setup: float, params: An
     lines += ["", "## Speed (full 11,248-vertex skin)", "",
               f"Load average while measured: {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on 2 cores; "
               f"one preconditioner solve (3 right-hand sides) took {solve_ms:.0f} ms at that time "
-              "(about 10-15 ms on an idle machine), so the seconds below are several times what an "
-              "unloaded machine gives.", "",
+              "(about 10-15 ms on an idle machine)"
+              + (", so the seconds below are several times what an unloaded machine gives." if load[0] > 2.5
+                 else "; the machine was otherwise idle."), "",
               f"Set-up (fields, tissue anchors, factorisation): {setup:.2f} s.", "",
               "| solve | seconds | Newton iterations | converged | max displacement mm |", "|---|---|---|---|---|"]
     for k, v in times.items():

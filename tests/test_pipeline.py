@@ -205,3 +205,18 @@ def test_outliers_are_rejected(prototype, subject):
     e_noisy = np.linalg.norm(noisy.vertices - subject, axis=1)[face]
     assert e_noisy.mean() < e_clean.mean() + 0.3
     assert np.percentile(e_noisy, 99) < np.percentile(e_clean, 99) + 1.5
+
+
+def test_landmark_on_unscanned_region_is_kept(prototype):
+    """A minority of landmarks over regions the scanner missed is kept, with a note in the report."""
+    from anatoface.pipeline import reconstruct
+    from anatoface.skin.fit import FitParams
+
+    skin = prototype.skin
+    keep = skin.vertices[:, 0] < 45  # the scan misses the subject's far left side
+    faces = skin.faces[keep[skin.faces].all(axis=1)]
+    lm = {k: skin.vertices[i] for k, i in prototype.landmarks.items()}
+    rec = reconstruct((skin.vertices, faces), lm, params=FitParams(levels="coarse", max_iterations=5),
+                      adapt_layers=False)
+    off = rec.report["alignment"].get("landmarks_off_scan", {})
+    assert "zygion_L" in off and "zygion_R" not in off

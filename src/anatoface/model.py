@@ -79,7 +79,7 @@ class ModelBundle:
     meta: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
-    def replace(self, **changes: Any) -> "ModelBundle":
+    def replace(self, **changes: Any) -> ModelBundle:
         """A copy with some fields changed."""
         return replace(self, **changes)
 
@@ -103,7 +103,7 @@ class ModelBundle:
             if val is not None:
                 out[name] = np.asarray(val)
         for name in _JSON:
-            out[name] = np.array(json.dumps(getattr(self, name), default=_json_default))
+            out[name] = np.array(json.dumps(getattr(self, name), default=json_default))
         for k, v in self.extra.items():
             out[k] = np.asarray(v)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -119,7 +119,7 @@ class ModelBundle:
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> "ModelBundle":
+    def load(cls, path: str | Path) -> ModelBundle:
         """Read a bundle written by :meth:`save`.
 
         Raises
@@ -166,7 +166,8 @@ class ModelBundle:
             return cls(**kw)
 
 
-def _json_default(obj: Any) -> Any:
+def json_default(obj: Any) -> Any:
+    """``json.dumps`` hook for numpy arrays and scalars and paths (used for bundles and reports)."""
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, np.generic):

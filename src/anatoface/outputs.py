@@ -44,6 +44,7 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
     """
     from .fsutil import atomic_dir
     from .io.writers import write_ply
+    from .model import json_default
 
     bundle = rec.to_bundle(meta=meta)
     output = Path(output)
@@ -53,7 +54,7 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
         report = dict(bundle.report)
         if meta:
             report["meta"] = meta
-        (tmp / "report.json").write_text(json.dumps(report, indent=2, default=_json) + "\n")
+        (tmp / "report.json").write_text(json.dumps(report, indent=2, default=json_default) + "\n")
         if pictures:
             from .viewer import render_preview, write_page
 
@@ -64,7 +65,7 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
 
                 lms = None
                 if bundle.landmarks_model is not None:
-                    lms = dict(zip(bundle.landmark_names, np.asarray(bundle.landmarks_model)))
+                    lms = dict(zip(bundle.landmark_names, np.asarray(bundle.landmarks_model), strict=False))
                 render_anatomy(tmp / "anatomy.png", bundle.skin_vertices, bundle.skin_faces,
                                skull_vertices=bundle.skull_vertices, skull_faces=bundle.skull_faces,
                                muscles=bundle.muscles, landmarks=lms,
@@ -111,13 +112,3 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
             "units": units}
     write_model_dir(rec, output, scan=scan, meta=meta, pictures=pictures)
     return rec
-
-
-def _json(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(type(o).__name__)

@@ -171,7 +171,14 @@ def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, para
         far = d > params.max_landmark_distance_mm
         if far.any():
             bad = ", ".join(f"{n} ({dd:.0f} mm)" for n, dd, f in zip(names, d, far, strict=True) if f)
-            raise InputError(f"landmarks far off the scan: {bad}; check the landmark file and units")
+            # A few landmarks on parts the scanner missed (a zygion at a grazing angle) are still
+            # valid skin positions and keep their feature force; most of them off the scan means
+            # the file belongs to another scan, frame or unit.
+            if (far.sum() * 2 > len(names) or (~far).sum() < 3
+                    or (d > 5 * params.max_landmark_distance_mm).any()):
+                raise InputError(f"landmarks far off the scan: {bad}; check the landmark file and units")
+            log.warning("landmarks away from the scan data (kept; the scan may miss that region): %s", bad)
+            info["landmarks_off_scan"] = {n: float(dd) for n, dd, f in zip(names, d, far, strict=True) if f}
     else:
         T = Similarity()
         info["landmark_rms_mm"] = None
@@ -274,7 +281,8 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     ------
     InputError
         Empty scan, NaN points, fewer than 3 landmarks, unknown landmark names,
-        landmarks far off the scan, scale implying other units.
+        landmarks far off the scan (most of them, or all but two; a minority off the scan is
+        kept with a warning in ``report['alignment']``), scale implying other units.
     FitError
         Degenerate landmarks (``DEGENERATE_INPUT``), no data found (``INSUFFICIENT_DATA``),
         divergence (``NON_CONVERGENCE``).

@@ -2,8 +2,13 @@ import numpy as np
 import pytest
 
 from anatoface.apps.morph import morph
-from anatoface.apps.stats import (asymmetry, fit_shape_model, mirror_correspondence, procrustes_align,
-                                  similarity_to)
+from anatoface.apps.stats import (
+    asymmetry,
+    fit_shape_model,
+    mirror_correspondence,
+    procrustes_align,
+    similarity_to,
+)
 from anatoface.errors import InputError
 
 

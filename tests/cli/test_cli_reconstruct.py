@@ -31,11 +31,15 @@ def files(prototype, tmp_path_factory):
 
 def test_reconstruct_writes_outputs(files, tmp_path, prototype):
     out = tmp_path / "out"
+    with_layers = [a for a in QUICK if a != "--no-layers"]
     res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "--landmarks", str(files / "face.json"),
-                              "-o", str(out), *QUICK])
+                              "-o", str(out), *with_layers])
     assert res.exit_code == 0, res.output
-    assert sorted(p.name for p in out.iterdir()) == ["model.npz", "report.json", "skin.ply"]
+    assert sorted(p.name for p in out.iterdir()) == ["anatomy.png", "model.npz", "preview.png", "report.json",
+                                                     "skin.ply", "view.html"]
     report = json.loads((out / "report.json").read_text())
+    b = ModelBundle.load(out)
+    assert b.muscles is not None and b.skull_vertices is not None  # the layers followed the skin
     assert report["scan_to_model_mm"]["median"] < 0.05
     assert "coarse-1" in report["stages"]
     b = ModelBundle.load(out)

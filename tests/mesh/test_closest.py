@@ -4,8 +4,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from anatoface.mesh import (barycentric, closest_points, face_areas, lumped_areas,
-                            point_triangle_closest, points_from_barycentric, vertex_normals)
+from anatoface.mesh import (
+    barycentric,
+    closest_points,
+    face_areas,
+    lumped_areas,
+    point_triangle_closest,
+    points_from_barycentric,
+    vertex_normals,
+)
 
 
 def brute_force(p, a, b, c, n=121):

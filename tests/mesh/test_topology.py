@@ -4,8 +4,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from anatoface.errors import InputError
-from anatoface.mesh import (adjacency, boundary_loops, boundary_vertices, check_mesh, edge_lengths,
-                            edges, hop_distance)
+from anatoface.mesh import (
+    adjacency,
+    boundary_loops,
+    boundary_vertices,
+    check_mesh,
+    edge_lengths,
+    edges,
+    hop_distance,
+)
 
 
 def grid(n=5):

@@ -53,7 +53,7 @@ def _lerp_tree(x, y, t):
         ya = np.asarray(y, float)
         return ((1 - t) * xa + t * ya).tolist()
     if isinstance(x, list):
-        return [_lerp_tree(a, b, t) for a, b in zip(x, y)]
+        return [_lerp_tree(a, b, t) for a, b in zip(x, y, strict=False)]
     if isinstance(x, float) and isinstance(y, (int, float)):
         return (1 - t) * x + t * y
     return copy.deepcopy(x)

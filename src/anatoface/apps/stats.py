@@ -53,22 +53,10 @@ def similarity_to(source: np.ndarray, target: np.ndarray, *, scale: bool = True,
     Umeyama, S. (1991). Least-squares estimation of transformation parameters between two
     point patterns. IEEE TPAMI 13(4), 376–380. https://doi.org/10.1109/34.88573
     """
-    w = np.ones(len(source)) if weights is None else np.asarray(weights, float)
-    w = w / w.sum()
-    mu_s = w @ source
-    mu_t = w @ target
-    a = source - mu_s
-    b = target - mu_t
-    cov = (b * w[:, None]).T @ a
-    u, d, vt = np.linalg.svd(cov)
-    sgn = np.ones(3)
-    if np.linalg.det(u) * np.linalg.det(vt) < 0:
-        sgn[2] = -1
-    r = (u * sgn) @ vt
-    var = (w * (a**2).sum(1)).sum()
-    s = float((d * sgn).sum() / var) if scale else 1.0
-    t = mu_t - s * r @ mu_s
-    return s, r, t
+    from ..align import umeyama
+
+    t = umeyama(np.asarray(source, float), np.asarray(target, float), scale=scale, weights=weights)
+    return float(t.scale), t.rotation, t.translation
 
 
 def procrustes_align(shapes, *, scale: bool = True, iterations: int = 20, tol: float = 1e-8

@@ -139,7 +139,7 @@ def stats(
                                 explained=model.explained, faces=model.faces)
     out = {"faces": len(shapes), "modes": len(model.modes),
            "explained": [round(float(e), 4) for e in model.explained],
-           "median_asymmetry_mm": dict(zip([str(m) for m in models], [round(x, 3) for x in asym]))}
+           "median_asymmetry_mm": dict(zip([str(m) for m in models], [round(x, 3) for x in asym], strict=True))}
     typer.echo(json.dumps(out, indent=2))
 
 

@@ -11,16 +11,11 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-import json
-import os
 import re
-import shutil
-import tempfile
 import typing
 from pathlib import Path
 from typing import Any, Optional
 
-import numpy as np
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -98,7 +93,7 @@ def _fit_option_parameters() -> list[inspect.Parameter]:
         opt = typer.Option(None, *decls, help=f"{help_text} (default: {shown})", show_default=False,
                            rich_help_panel="Fit parameters")
         params.append(inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=opt,
-                                        annotation=Optional[typ]))
+                                        annotation=Optional[typ]))  # noqa: UP045 - built at run time for typer
     return params
 
 
@@ -152,16 +147,6 @@ def write_outputs(outdir: Path, recon, *, meta: dict, scan=None, pictures: bool 
     if outdir.exists() and not outdir.is_dir():
         raise InputError(f"output path {outdir} exists and is not a folder")
     return write_model_dir(recon, outdir, scan=scan, meta=meta, pictures=pictures)
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"cannot write {type(obj).__name__} to JSON")
 
 
 def _run(scan, landmarks: dict | None, params: FitParams, outdir: Path, meta: dict, quiet: bool = False,

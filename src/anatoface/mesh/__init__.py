@@ -4,17 +4,23 @@ Topology (edges, adjacency, boundaries, hop distances), differential quantities
 (normals, areas) and queries (closest points, barycentric location). No file I/O.
 """
 
-from .closest import MeshClosestPoint, barycentric, closest_points, points_from_barycentric, point_triangle_closest
-from .geometry import face_areas, face_normals, lumped_areas, vertex_normals, flipped_faces
+from .closest import (
+    MeshClosestPoint,
+    barycentric,
+    closest_points,
+    point_triangle_closest,
+    points_from_barycentric,
+)
+from .geometry import face_areas, face_normals, flipped_faces, lumped_areas, vertex_normals
 from .topology import (
     adjacency,
     boundary_edges,
     boundary_loops,
     boundary_vertices,
+    check_mesh,
     edge_lengths,
     edges,
     hop_distance,
-    check_mesh,
 )
 
 __all__ = [

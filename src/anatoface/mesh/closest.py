@@ -144,35 +144,55 @@ class MeshClosestPoint:
         best_f = np.zeros(n, dtype=np.int64)
         best_w = np.zeros((n, 3))
         todo = np.arange(n)
-        kk = min(k, nf)
-        while len(todo):
-            dk, ik = self.tree.query(p[todo], k=kk, workers=-1)
-            if kk == 1:
-                dk, ik = dk[:, None], ik[:, None]
-            m = len(todo)
-            pp = np.repeat(p[todo], kk, axis=0)
-            ff = self.owner[ik.ravel()]
+        def test(rows_pt: np.ndarray, cand: np.ndarray) -> None:
+            # exact distances from points p[rows_pt] to sample owners cand (flat pairs)
+            ff = self.owner[cand]
             tri = self.faces[ff]
+            pp = p[rows_pt]
             q, w = point_triangle_closest(pp, self.vertices[tri[:, 0]], self.vertices[tri[:, 1]],
                                           self.vertices[tri[:, 2]])
-            d = np.linalg.norm(q - pp, axis=1).reshape(m, kk)
-            j = np.argmin(d, axis=1)
-            rows = np.arange(m)
-            flat = rows * kk + j
-            dj = d[rows, j]
-            better = dj < best_d[todo]
-            upd = todo[better]
-            best_d[upd] = dj[better]
-            best_q[upd] = q[flat[better]]
-            best_f[upd] = ff[flat[better]]
-            best_w[upd] = w[flat[better]]
-            if kk >= nf:
-                break
-            # triangles beyond the k-th centroid are at least dk[:, -1] - radius away
-            bound = dk[:, -1] - self.radius
-            unsure = (best_d[todo] > bound) & (bound < max_distance)
-            todo = todo[unsure]
-            kk = min(kk * 4, nf)
+            d = np.linalg.norm(q - pp, axis=1)
+            order = np.lexsort((d, rows_pt))
+            first = np.ones(len(order), dtype=bool)
+            first[1:] = rows_pt[order[1:]] != rows_pt[order[:-1]]
+            sel = order[first]
+            r = rows_pt[sel]
+            better = d[sel] < best_d[r]
+            r, sel = r[better], sel[better]
+            best_d[r] = d[sel]
+            best_q[r] = q[sel]
+            best_f[r] = ff[sel]
+            best_w[r] = w[sel]
+
+        budget = 2_000_000  # point-triangle pairs per batch (memory bound)
+        kk = min(k, nf)
+        unsure_all = []
+        step = max(1, budget // kk)
+        for c0 in range(0, n, step):
+            idx = todo[c0:c0 + step]
+            dk, ik = self.tree.query(p[idx], k=kk, workers=-1)
+            dk = dk.reshape(len(idx), kk)
+            ik = ik.reshape(len(idx), kk)
+            test(np.repeat(idx, kk), ik.ravel())
+            if kk < nf:
+                # samples beyond the k-th are at least dk[:, -1] - radius away
+                bound = dk[:, -1] - self.radius
+                unsure_all.append(idx[(best_d[idx] > bound) & (bound < max_distance)])
+        todo = np.concatenate(unsure_all) if unsure_all else np.zeros(0, dtype=np.int64)
+        # the rest: every sample within best distance + radius (exact, chunked)
+        c0 = 0
+        while c0 < len(todo):
+            idx = todo[c0:c0 + 256]
+            c0 += len(idx)
+            radius = np.minimum(best_d[idx], max_distance) + self.radius
+            lists = self.tree.query_ball_point(p[idx], radius, workers=-1)
+            lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(idx))
+            if lens.sum() == 0:
+                continue
+            cand = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists if len(x)])
+            rows_pt = np.repeat(idx, lens)
+            for s0 in range(0, len(cand), budget):
+                test(rows_pt[s0:s0 + budget], cand[s0:s0 + budget])
         return best_q, best_d, best_f, best_w
 
 

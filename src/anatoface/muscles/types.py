@@ -54,7 +54,7 @@ class SkinAnchor:
         return {"face": int(self.face), "bary": self.bary.tolist()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "SkinAnchor":
+    def from_dict(cls, d: dict) -> SkinAnchor:
         return cls(int(d["face"]), np.asarray(d["bary"], dtype=np.float64))
 
 
@@ -90,7 +90,7 @@ class Fibre:
                 "tissue_depth": self.tissue_depth.tolist()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Fibre":
+    def from_dict(cls, d: dict) -> Fibre:
         return cls(np.asarray(d["attachment"]), SkinAnchor.from_dict(d["insertion"]),
                    SkinAnchor.from_dict(d["attachment_skin"]), np.asarray(d["tissue_depth"]))
 
@@ -272,10 +272,10 @@ class MuscleSet:
                 "muscles": [m.to_dict() for m in self.muscles]}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "MuscleSet":
+    def from_dict(cls, d: dict) -> MuscleSet:
         return cls(tuple(muscle_from_dict(m) for m in d["muscles"]))
 
-    def transformed(self, matrix: np.ndarray) -> "MuscleSet":
+    def transformed(self, matrix: np.ndarray) -> MuscleSet:
         """The muscle set under a similarity ``x -> s R x + t`` given as a (4, 4) matrix.
 
         Points (attachments, epicentres) are mapped, directions rotated, lengths

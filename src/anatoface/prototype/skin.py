@@ -78,7 +78,7 @@ class Skin:
         """Lumped vertex areas, (V,) mm²."""
         return lumped_areas(self.vertices, self.faces)
 
-    def with_vertices(self, vertices: np.ndarray) -> "Skin":
+    def with_vertices(self, vertices: np.ndarray) -> Skin:
         """The same skin (topology, UVs, ids) with new vertex positions."""
         v = np.asarray(vertices, dtype=np.float64)
         if v.shape != self.vertices.shape:

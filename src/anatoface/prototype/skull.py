@@ -252,20 +252,9 @@ def similarity_umeyama(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     ----------
     Umeyama (1991), https://doi.org/10.1109/34.88573
     """
-    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
-    a, b = src - mu_s, dst - mu_d
-    cov = b.T @ a / len(src)
-    u, d, vt = np.linalg.svd(cov)
-    s = np.eye(3)
-    if np.linalg.det(u) * np.linalg.det(vt) < 0:
-        s[2, 2] = -1
-    r = u @ s @ vt
-    var = (a ** 2).sum() / len(src)
-    c = float(np.trace(np.diag(d) @ s) / var)
-    t = np.eye(4)
-    t[:3, :3] = c * r
-    t[:3, 3] = mu_d - c * r @ mu_s
-    return t
+    from ..align import umeyama
+
+    return umeyama(np.asarray(src, dtype=np.float64), np.asarray(dst, dtype=np.float64), scale=True).matrix
 
 
 def ray_first_hit(origins: np.ndarray, directions: np.ndarray, vertices: np.ndarray, faces: np.ndarray,

@@ -114,8 +114,8 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
     lines = muscle_polylines(resolve_insertions(muscles, skin_vertices, skin_faces)) if muscles else []
     centre = skin_vertices.mean(axis=0)
     fig, axes = plt.subplots(1, 2, figsize=(12, 7.2))
-    for ax, (vname, rot) in zip(axes, _VIEWS.items()):
-        def proj(p):
+    for ax, (vname, rot) in zip(axes, _VIEWS.items(), strict=True):
+        def proj(p, rot=rot):
             return (np.asarray(p) - centre) @ rot.T
         if skull_vertices is not None and skull_faces is not None:
             polys, rgba = _shaded_polys(skull_vertices - centre, skull_faces, rot, (0.93, 0.89, 0.80), 1.0)
@@ -133,7 +133,7 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
             ax.scatter(pts[:, 0], pts[:, 1], s=14, c="#1f77b4", zorder=5, edgecolors="white",
                        linewidths=0.5)
             if vname == "front":
-                for name, p in zip(landmarks, pts):
+                for name, p in zip(landmarks, pts, strict=True):
                     ax.annotate(name, p[:2], fontsize=5.5, color="#0b3d66", xytext=(3, 2),
                                 textcoords="offset points")
         pv = proj(skin_vertices)

@@ -1,0 +1,51 @@
+"""Assemble benchmarks/README.md from the per-area result files (results_*.md).
+
+Each benchmark script writes its own ``results_<area>.md`` (tables, machine, command);
+this keeps README.md a faithful concatenation of them: ``python benchmarks/make_readme.py``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ORDER = [
+    ("results_fit_idle.md", "Skin fitting vs peers, idle machine (issue 3)"),
+    ("results_fit.md", "Skin fitting vs peers, full run (issue 3)"),
+    ("results_skin.md", "Skin fitting self-check and integrators (issue 3)"),
+    ("results_animation.md", "Animation: plausibility vs ICT expressions, symmetry, speed (issue 4)"),
+    ("results_muscles.md", "Muscle layer and adaptation (issues 2 and 4)"),
+    ("results_skull.md", "Skull placement and warp (issue 2)"),
+    ("results_viewer.md", "Viewer and previews (issue 5)"),
+    ("results_io.md", "File I/O (issue 2)"),
+]
+
+HEAD = """# Benchmarks
+
+Every table below is produced by a script in this folder; the command, the machine and the
+conditions are given with each table. Machine: the 2-core / 24 GB x86_64 development box
+(the same kind CI runs on), Python 3.11. Several runs shared the machine with other jobs: those
+say so, and their wall times are upper bounds (CPU seconds are the steadier figure).
+Regenerate this file with `python benchmarks/make_readme.py` after re-running a benchmark.
+
+Contents:
+"""
+
+
+def main() -> None:
+    parts = [HEAD]
+    present = [(f, t) for f, t in ORDER if (HERE / f).is_file()]
+    for f, t in present:
+        anchor = t.lower().replace(" ", "-")
+        parts.append(f"- [{t}](#{''.join(c for c in anchor if c.isalnum() or c == '-')}) (`{f}`)\n")
+    for f, t in present:
+        body = (HERE / f).read_text().strip().splitlines()
+        if body and body[0].startswith("# "):
+            body = body[1:]
+        body = [("#" + line) if line.startswith("#") else line for line in body]
+        parts.append(f"\n## {t}\n" + "\n".join(body) + "\n")
+    (HERE / "README.md").write_text("".join(parts))
+
+
+if __name__ == "__main__":
+    main()
