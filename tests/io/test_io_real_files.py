@@ -32,7 +32,7 @@ def test_james_obj_texture_via_mtl(james, data_dir):
     assert s.vertices.shape == (6393, 3) and s.faces.shape == (12228, 3)
     first = [float(x) for x in next(ln for ln in open(s.path) if ln.startswith("v ")).split()[1:4]]
     np.testing.assert_array_equal(s.vertices[0], first)
-    assert s.texture == data_dir / "scans" / "james" / "james.jpg"
+    assert s.texture.resolve() == (data_dir / "scans" / "james" / "james.jpg").resolve()
     assert s.uv.shape == (6393, 2) and s.corner_uv.shape == (12228, 3, 2)
     assert np.isfinite(s.corner_uv).all() and (s.corner_uv >= 0).all() and (s.corner_uv <= 1).all()
     assert 150 < s.diagonal < 500  # a face, in mm

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from hypothesis.extra.numpy import arrays
 
 from anatoface.errors import InputError
 from anatoface.mesh.warp import KERNELS, Warp, fit_warp
@@ -25,7 +24,13 @@ def _well_spread(p: np.ndarray) -> bool:
     return d.min() > 1e-2 * sv[0]
 
 
-points = st.integers(5, 25).flatmap(lambda n: arrays(np.float64, (n, 3), elements=_coord)).filter(_well_spread)
+# random point sets from hypothesis-chosen sizes, seeds and anisotropic scales; raw hypothesis
+# arrays are mostly degenerate (coplanar, duplicate points) and would be filtered out wholesale
+points = st.builds(
+    lambda n, seed, sx, sy, sz: np.random.default_rng(seed).uniform(-1, 1, size=(n, 3)) * [sx, sy, sz],
+    st.integers(5, 25), st.integers(0, 2**32 - 1),
+    st.floats(10, 150), st.floats(10, 150), st.floats(10, 150),
+).filter(_well_spread)
 
 
 @settings(max_examples=30, deadline=None)
