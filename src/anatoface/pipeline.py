@@ -365,6 +365,8 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
                          huber_mm=params.huber_mm, point_to_plane=params.point_to_plane,
                          reject_boundary=params.reject_boundary)
     status = (corr.weight > 0).astype(np.int8)
+    if params.fill_unobserved and status.any() and not status.all():
+        x = biharmonic_fill(x, rest_full, skin.adjacency, fixed=(status > 0) | np.isin(np.arange(len(x)), lm_idx))
     report = _report(index, x, skin, status, names, pts, lm_idx, params, rng)
     report["alignment"] = {"scale": T.scale, **ainfo}
     report["converged"] = bool(res.converged)
@@ -382,6 +384,48 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     report["seconds"] = time.perf_counter() - t_all
     return Reconstruction(x, skin.faces, status, T.matrix, rest_full, names, pts,
                           x[lm_idx] if len(lm_idx) else np.zeros((0, 3)), stages, report, params, layers)
+
+
+def biharmonic_fill(x: np.ndarray, rest: np.ndarray, adjacency, *, fixed: np.ndarray) -> np.ndarray:
+    """Replace the displacement of the free vertices by the smoothest extension of the fixed ones.
+
+    Minimises ``|L d|²`` over the free vertices, ``d = x − rest``, ``L`` the uniform graph
+    Laplacian, with ``d`` fixed where ``fixed`` (a sparse biharmonic solve, three right-hand sides).
+
+    Parameters
+    ----------
+    x, rest : (V, 3) float64, mm
+        Fitted and rest (aligned prototype) positions.
+    adjacency : sparse (V, V)
+        Vertex adjacency.
+    fixed : (V,) bool
+        Vertices whose fitted position is kept.
+
+    Returns
+    -------
+    (V, 3) float64
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    n = len(x)
+    a = sp.csr_matrix(adjacency, dtype=np.float64)
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    lap = sp.identity(n, format="csr") - sp.diags(1.0 / np.maximum(deg, 1)) @ a
+    q = (lap.T @ lap).tocsr()
+    free = ~np.asarray(fixed, dtype=bool)
+    if not free.any():
+        return x
+    d = x - rest
+    qff = q[free][:, free].tocsc()
+    rhs = -(q[free][:, ~free] @ d[~free])
+    try:
+        df = splu(qff + sp.identity(qff.shape[0], format="csc") * 1e-10).solve(rhs)
+    except RuntimeError:  # singular (a free component without fixed vertices): keep the fit
+        return x
+    out = x.copy()
+    out[free] = rest[free] + df
+    return out
 
 
 def _surface_distance(x: np.ndarray, faces: np.ndarray, q: np.ndarray, max_distance: float

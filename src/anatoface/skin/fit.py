@@ -118,7 +118,12 @@ class FitParams:
     max_iterations : int
         Iteration cap per stage (a safety net; stages normally converge).
     max_landmark_distance_mm : float, mm
-        After alignment, a scan landmark farther than this from the scan is an input error.
+        After alignment, scan landmarks farther than this from the scan are reported; most of
+        them (or any beyond 5× this) that far is an input error.
+    fill_unobserved : bool
+        After the fit, re-solve the vertices without scan data (holes, missing regions) as the
+        smoothest (biharmonic) extension of the displacement of the data-attached vertices and
+        landmark vertices, so unobserved regions join the fitted surface without a ridge.
     """
 
     integrator: Literal["implicit", "verlet"] = "implicit"
@@ -156,6 +161,7 @@ class FitParams:
     kinetic_tol: float = 1e-4
     max_iterations: int = 20
     max_landmark_distance_mm: float = 20.0
+    fill_unobserved: bool = True
 
     def __post_init__(self) -> None:
         if self.integrator not in ("implicit", "verlet"):
