@@ -220,3 +220,26 @@ def test_landmark_on_unscanned_region_is_kept(prototype):
                       adapt_layers=False)
     off = rec.report["alignment"].get("landmarks_off_scan", {})
     assert "zygion_L" in off and "zygion_R" not in off
+
+
+def test_biharmonic_fill_extends_displacement_smoothly(prototype):
+    """Free vertices take the smoothest extension of the fixed vertices' displacement."""
+    from anatoface.pipeline import biharmonic_fill
+
+    skin = prototype.skin
+    rest = skin.vertices
+    fixed = rest[:, 2] > 60  # the face is fixed, the back of the head is free
+    # a constant displacement of the fixed part extends exactly (L of a constant is 0)
+    x = rest.copy()
+    x[fixed] += [1.0, -2.0, 0.5]
+    y = biharmonic_fill(x, rest, skin.adjacency, fixed=fixed)
+    assert np.allclose(y[fixed], x[fixed])
+    assert np.allclose(y - rest, [1.0, -2.0, 0.5], atol=1e-3)
+    # fixed vertices never move; free ones no longer jump at the border of the fixed region
+    x = rest.copy()
+    x[fixed] += np.array([0, 0, 3.0])
+    y = biharmonic_fill(x, rest, skin.adjacency, fixed=fixed)
+    e = skin.edges
+    jump_before = np.abs((x - rest)[e[:, 0]] - (x - rest)[e[:, 1]]).max()
+    jump_after = np.abs((y - rest)[e[:, 0]] - (y - rest)[e[:, 1]]).max()
+    assert jump_before == pytest.approx(3.0) and jump_after < 0.5
