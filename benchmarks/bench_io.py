@@ -10,20 +10,11 @@ import argparse
 import os
 import platform
 import tempfile
-import time
 import warnings
 from pathlib import Path
 
 import numpy as np
-
-
-def best(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+from _timing import best
 
 
 def main() -> None:

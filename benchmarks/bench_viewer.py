@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+from _timing import best as best_of
 
 
 def _model_dir() -> Path:
@@ -23,13 +23,6 @@ def _model_dir() -> Path:
     return make_model_dir(Path(tempfile.mkdtemp()) / "james", skull=True)
 
 
-def best_of(fn, n: int = 3) -> float:
-    times = []
-    for _ in range(n):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def main() -> None:
