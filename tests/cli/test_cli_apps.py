@@ -46,3 +46,25 @@ def test_app_commands_bad_input(tmp_path):
         r = runner.invoke(app, args)
         assert r.exit_code == 2, (args, r.output)
         assert "error" in r.output and "Traceback" not in r.output
+
+
+def test_database_inter_and_intra_subject(model_dir, tmp_path):
+    import csv
+
+    out = tmp_path / "db"
+    r = runner.invoke(app, ["database", str(model_dir), str(model_dir), "-o", str(out), "--expressions",
+                            "neutral,happiness", "--intensities", "1.0", "--poses", "1"])
+    assert r.exit_code == 0, r.output
+    rows = list(csv.DictReader(open(out / "labels.csv")))
+    # 2 subjects (the same folder twice gets a second name) x (neutral + happiness) x 2 poses
+    assert {row["expression"] for row in rows} == {"neutral", "happiness"}
+    assert {row["subject"] for row in rows} == {"face", "face_2"} and len(rows) == 8
+    assert all((out / row["file"]).is_file() for row in rows)
+    from anatoface.io import read_scan
+
+    neutral = read_scan(out / rows[0]["file"]).vertices
+    happy = [row for row in rows if row["expression"] == "happiness" and float(row["yaw_deg"]) == 0.0][0]
+    smile = read_scan(out / happy["file"]).vertices
+    assert np.linalg.norm(smile - neutral, axis=1).max() > 2.0  # the muscles moved the face
+    r = runner.invoke(app, ["database", str(model_dir), "-o", str(tmp_path / "x"), "--intensities", "2"])
+    assert r.exit_code == 2 and "intensities" in r.output

@@ -141,6 +141,9 @@ def build_database(subjects: Sequence[tuple[str, object]], output: str | Path, *
     rng = np.random.default_rng(0) if rng is None else rng
     if not subjects:
         raise InputError("no subjects given")
+    names = [n for n, _ in subjects]
+    if len(set(names)) != len(names):
+        raise InputError(f"subject names must be unique, got {names}")
     rows = []
     with atomic_dir(output) as tmp:
         for name, b in subjects:

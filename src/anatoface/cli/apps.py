@@ -168,6 +168,10 @@ def database(
     for m in models:
         b = ModelBundle.load(m)
         name = Path(m).name if Path(m).is_dir() else Path(m).stem
+        taken = {n for n, _ in subjects}
+        base, k = name, 2
+        while name in taken:  # the same folder twice, or two folders of one name
+            name, k = f"{base}_{k}", k + 1
         subjects.append((name, b))
     with console.status("building database") as st:
         build_database(subjects, output, params=params, rng=np.random.default_rng(seed),
