@@ -68,3 +68,13 @@ def test_database_inter_and_intra_subject(model_dir, tmp_path):
     assert np.linalg.norm(smile - neutral, axis=1).max() > 2.0  # the muscles moved the face
     r = runner.invoke(app, ["database", str(model_dir), "-o", str(tmp_path / "x"), "--intensities", "2"])
     assert r.exit_code == 2 and "intensities" in r.output
+
+
+def test_batch_command(textured_scan, tmp_path):
+    scan, _, _ = textured_scan
+    out = tmp_path / "batch"
+    r = runner.invoke(app, ["batch", str(scan), "-o", str(out), "--scheduler", "serial", "--no-pictures"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "batch.json").read_text())
+    assert summary["ok"] == 1 and summary["results"][0]["report"]["scan_to_model_mm"]["median"] < 0.5
+    assert (out / "face" / "model.npz").is_file()
