@@ -9,8 +9,6 @@ newer versions are kept in ``extra`` and written back unchanged.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -106,16 +104,10 @@ class ModelBundle:
             out[name] = np.array(json.dumps(getattr(self, name), default=json_default))
         for k, v in self.extra.items():
             out[k] = np.asarray(v)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=path.parent)
-        os.close(fd)
-        try:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **out)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        from .fsutil import atomic_path
+
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **out)
         return path
 
     @classmethod

@@ -9,9 +9,7 @@ offer a slider per expression.
 
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 import time
 from pathlib import Path
 
@@ -19,6 +17,7 @@ import numpy as np
 import typer
 
 from ..errors import InputError
+from ..fsutil import atomic_path
 from . import app, console, user_errors
 
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
@@ -99,16 +98,8 @@ def append_expression(path: Path, name: str, displacement: np.ndarray) -> Path:
     else:
         names.append(name)
         disp.append(displacement)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=path.parent)
-    os.close(fd)
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, names=np.array(names), displacements=np.asarray(disp, dtype=np.float32))
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, names=np.array(names), displacements=np.asarray(disp, dtype=np.float32))
     return path
 
 

@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..fsutil import atomic_write_bytes
 from ._arrays import as_colors, as_faces, as_points
-from ._atomic import atomic_write_bytes
 from ._image import texture_bytes
 
 log = logging.getLogger(__name__)

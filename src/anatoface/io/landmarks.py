@@ -37,7 +37,7 @@ from typing import Literal
 import numpy as np
 
 from ..errors import InputError
-from ._atomic import atomic_write_text
+from ..fsutil import atomic_write_text
 from ._warn import ScanWarning, UnitsWarning, warn
 from .scans import Units, check_units
 

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..fsutil import atomic_open, atomic_write_bytes, atomic_write_text
 from ._arrays import as_colors, as_faces, as_points
-from ._atomic import atomic_open, atomic_write_bytes, atomic_write_text
 from ._image import encode_png, texture_bytes
 from .gltf import write_glb
 

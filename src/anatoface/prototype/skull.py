@@ -702,8 +702,6 @@ def _cache_path(resolution: str):
 
 
 def _save(skull: Skull, path) -> None:
-    import os
-    import tempfile
 
     t = skull.depth_table
     arrays = dict(
@@ -716,15 +714,10 @@ def _save(skull: Skull, path) -> None:
         d_point=np.array([r.skull_point for r in t]).reshape(-1, 3), d_measure=np.array([r.measure for r in t]),
         d_ray=np.array([r.ray_mm for r in t]), d_closest=np.array([r.closest_mm for r in t]),
     )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    from ..fsutil import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
 
 
 def _load(path) -> Skull:

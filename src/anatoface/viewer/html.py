@@ -23,8 +23,6 @@ import io
 import json
 import logging
 import math
-import os
-import tempfile
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -32,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..fsutil import atomic_write_text
 from .scene import (
     MUSCLE_KINDS,
     ScanMesh,
@@ -410,13 +409,6 @@ def write_page(model_dir: str | Path, out: str | Path | None = None, *, scan: Sc
     title = title or str(meta.get("name") or folder.resolve().name)
     text = build_page(bundle, scan=scan, model_dir=folder, title=title)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".html", dir=out.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write_text(out, text)
     log.info("wrote %s (%.1f MB)", out, out.stat().st_size / 1e6)
     return out

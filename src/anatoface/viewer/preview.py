@@ -12,14 +12,13 @@ does (CI included); OpenGL renderers (pyrender, pyvista/VTK) need a GL context
 from __future__ import annotations
 
 import logging
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..errors import InputError
+from ..fsutil import atomic_path
 from .scene import ScanMesh, as_scan_mesh, bundle_scan, distance_range, skin_distance, view_frame
 
 log = logging.getLogger(__name__)
@@ -208,13 +207,6 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
     fig.suptitle(head, color="#e6e8ec", fontsize=12)
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi, facecolor=fig.get_facecolor())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
