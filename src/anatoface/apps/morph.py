@@ -84,29 +84,13 @@ def morph_bundles(a, b, t: float):
         skull = (1 - t) * a.skull_vertices + t * (b.skull_vertices @ r.T + tr)
     muscles = None
     if a.muscles and b.muscles:
-        mb = _transform_muscles(b.muscles, r, tr)
+        from ..muscles import MuscleSet
+
+        rigid = np.eye(4)
+        rigid[:3, :3], rigid[:3, 3] = r, tr
+        mb = MuscleSet.from_dict(b.muscles).transformed(rigid).to_dict()
         muscles = _lerp_tree(a.muscles, mb, t)
     return a.replace(skin_vertices=skin, skull_vertices=skull, muscles=muscles,
                      status=np.minimum(a.status, b.status),
                      meta={**a.meta, "morph": {"t": float(t), "a": a.meta.get("scan_path"),
                                                 "b": b.meta.get("scan_path")}})
-
-
-_POINT_KEYS = {"attachment", "centre", "polyline", "insertion_xyz"}
-_VECTOR_KEYS = {"tissue_depth", "axis_u", "axis_v"}
-
-
-def _transform_muscles(d, r, t):
-    if isinstance(d, dict):
-        out = {}
-        for k, v in d.items():
-            if k in _POINT_KEYS:
-                out[k] = (np.asarray(v, float) @ r.T + t).tolist()
-            elif k in _VECTOR_KEYS:
-                out[k] = (np.asarray(v, float) @ r.T).tolist()
-            else:
-                out[k] = _transform_muscles(v, r, t)
-        return out
-    if isinstance(d, list):
-        return [_transform_muscles(v, r, t) for v in d]
-    return d

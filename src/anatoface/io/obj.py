@@ -56,13 +56,20 @@ class ObjData:
     mtllib: str | None = None
     face_normal: np.ndarray | None = None
 
-    def per_vertex_uv(self) -> np.ndarray | None:
-        """One UV per vertex (first corner wins at seams); ``None`` without UVs, (V, 2)."""
+    def per_vertex_uv(self, faces: np.ndarray | None = None) -> np.ndarray | None:
+        """One UV per vertex (first corner wins at seams); ``None`` without UVs, (V, 2).
+
+        Parameters
+        ----------
+        faces : (F,) bool, optional
+            Use only these triangles' corners (vertices of no selected triangle get NaN).
+        """
         if len(self.uv) == 0:
             return None
         uv = np.full((len(self.vertices), 2), np.nan)
-        fv = self.faces.ravel()
-        ft = self.face_uv.ravel()
+        sel = slice(None) if faces is None else np.asarray(faces, dtype=bool)
+        fv = self.faces[sel].ravel()
+        ft = self.face_uv[sel].ravel()
         ok = ft >= 0
         # reversed so that the first occurrence is written last and wins
         uv[fv[ok][::-1]] = self.uv[ft[ok][::-1]]

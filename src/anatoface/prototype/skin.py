@@ -137,23 +137,13 @@ def _skin_from_ict() -> Skin:
     keep = (obj.faces < N_SKIN).all(axis=1)
     faces = obj.faces[keep]
     v = obj.vertices[:N_SKIN] * CM_TO_MM
-    sub = ObjUV(obj, keep)
+    uv = obj.per_vertex_uv(keep)
+    sub = None if uv is None else uv[:N_SKIN]
     ict = np.arange(N_SKIN, dtype=np.int64)
     corner = None
     if len(obj.uv) and (obj.face_uv[keep] >= 0).all():
         corner = obj.uv[obj.face_uv[keep]]
     return Skin(v, faces, sub, ict, ict <= FACE_LAST, corner)
-
-
-def ObjUV(obj, keep: np.ndarray) -> np.ndarray | None:  # noqa: N802 - small helper
-    if len(obj.uv) == 0:
-        return None
-    uv = np.full((N_SKIN, 2), np.nan)
-    fv = obj.faces[keep].ravel()
-    ft = obj.face_uv[keep].ravel()
-    ok = ft >= 0
-    uv[fv[ok][::-1]] = obj.uv[ft[ok][::-1]]
-    return uv
 
 
 @functools.lru_cache(maxsize=2)
