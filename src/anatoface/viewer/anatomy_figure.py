@@ -39,47 +39,6 @@ def _shaded_polys(vertices, faces, rot, base_rgb, alpha, light=(0.3, 0.4, 1.0)):
     return polys, rgba
 
 
-def muscle_polylines(muscles: dict | None) -> list[tuple[str, np.ndarray]]:
-    """Muscle layer as (kind, (n, 3) polyline) pairs from ``MuscleSet.to_dict()`` form.
-
-    Linear and sheet fibres run from the skull attachment to the skin insertion
-    (insertion positions must be present as ``insertion_xyz`` or are resolved by the
-    caller); sphincters are closed ellipses.
-    """
-    out: list[tuple[str, np.ndarray]] = []
-    if not muscles:
-        return out
-    for m in muscles.get("muscles", []):
-        kind = m.get("kind")
-        if kind == "linear":
-            fibres = [m["fibre"]]
-        elif kind == "sheet":
-            fibres = m["fibres"]
-        elif kind == "sphincter":
-            pts = np.asarray(m["polyline"], float)
-            out.append((kind, np.vstack([pts, pts[:1]])))
-            continue
-        else:
-            continue
-        for fb in fibres:
-            if "insertion_xyz" in fb:
-                out.append((kind, np.asarray([fb["attachment"], fb["insertion_xyz"]], float)))
-    return out
-
-
-def resolve_insertions(muscles: dict, skin_vertices: np.ndarray, skin_faces: np.ndarray) -> dict:
-    """Copy of a muscle dict with ``insertion_xyz`` added to every fibre (positions on the skin)."""
-    import copy
-
-    m2 = copy.deepcopy(muscles)
-    for m in m2.get("muscles", []):
-        fibres = [m["fibre"]] if m.get("kind") == "linear" else m.get("fibres", [])
-        for fb in fibres:
-            ins = fb["insertion"]
-            fb["insertion_xyz"] = (np.asarray(ins["bary"]) @ skin_vertices[skin_faces[ins["face"]]]).tolist()
-    return m2
-
-
 def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.ndarray, *,
                    skull_vertices: np.ndarray | None = None, skull_faces: np.ndarray | None = None,
                    muscles: dict | None = None, landmarks: dict[str, np.ndarray] | None = None,
@@ -110,8 +69,9 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
     from matplotlib.collections import LineCollection, PolyCollection
 
     from ..fsutil import atomic_path
+    from .scene import muscle_lines
 
-    lines = muscle_polylines(resolve_insertions(muscles, skin_vertices, skin_faces)) if muscles else []
+    lines = muscle_lines(muscles, skin_vertices, skin_faces)
     centre = skin_vertices.mean(axis=0)
     fig, axes = plt.subplots(1, 2, figsize=(12, 7.2))
     for ax, (vname, rot) in zip(axes, _VIEWS.items(), strict=True):
@@ -121,7 +81,7 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
             polys, rgba = _shaded_polys(skull_vertices - centre, skull_faces, rot, (0.93, 0.89, 0.80), 1.0)
             ax.add_collection(PolyCollection(polys, facecolors=rgba, edgecolors="none"))
         for kind in ("sheet", "linear", "sphincter"):
-            segs = [proj(pl)[:, :2] for k, pl in lines if k == kind]
+            segs = [proj(seg)[:, :2] for seg in lines[kind]["segments"]] if kind in lines else []
             if segs:
                 ax.add_collection(LineCollection(segs, colors=_KIND_COLOURS[kind], linewidths=2.2,
                                                  label=kind))
