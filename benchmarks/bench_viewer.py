@@ -36,9 +36,10 @@ def main() -> None:
     scan = bundle_scan(b, model_dir=d) or load_scan(b.meta["scan_path"])
     dist = surface_distance(scan.vertices, scan.faces, b.skin_vertices)
     bd = b.replace(extra={**b.extra, "skin_distance": dist})
+    b = b.replace(extra={k: v for k, v in b.extra.items() if k != "skin_distance"})  # the "measured" rows
     out = Path(tempfile.mkdtemp())
     rows = [
-        ("skin-to-scan distance, surface_distance (k=6)",
+        ("skin-to-scan distance, surface_distance (exact to 20 mm)",
          best_of(lambda: surface_distance(scan.vertices, scan.faces, b.skin_vertices))),
         ("skin-to-scan distance, exact MeshClosestPoint",
          best_of(lambda: MeshClosestPoint(scan.vertices, scan.faces).query(b.skin_vertices), 1)),
@@ -52,8 +53,10 @@ def main() -> None:
     print("| step | seconds (best of 3) |\n|---|---|")
     for name, t in rows:
         print(f"| {name} | {t:.2f} |")
-    print(f"\npage size: {len(page.encode()) / 1e6:.2f} MB; max |distance error| of surface_distance vs exact: "
-          f"{np.abs(dist - MeshClosestPoint(scan.vertices, scan.faces).query(b.skin_vertices)[1]).max():.2e} mm")
+    exact = MeshClosestPoint(scan.vertices, scan.faces).query(b.skin_vertices)[1]
+    near = exact <= 20.0
+    print(f"\npage size: {len(page.encode()) / 1e6:.2f} MB; max |distance error| of surface_distance vs exact "
+          f"where within 20 mm ({near.sum():,} vertices): {np.abs(dist - exact)[near].max():.2e} mm")
 
 
 if __name__ == "__main__":

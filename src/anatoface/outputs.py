@@ -47,6 +47,12 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
     from .model import json_default
 
     bundle = rec.to_bundle(meta=meta)
+    if pictures and scan is not None:
+        # measured once, stored in the bundle, reused by preview.png, view.html and later views
+        from .viewer.scene import as_scan_mesh, skin_distance
+
+        dist = skin_distance(bundle, as_scan_mesh(scan))
+        bundle = bundle.replace(extra={**bundle.extra, "skin_distance": dist})
     output = Path(output)
     with atomic_dir(output) as tmp:
         write_ply(tmp / "skin.ply", bundle.skin_vertices, bundle.skin_faces)

@@ -215,24 +215,20 @@ def skin_distance(bundle: Any, scan: ScanMesh | None) -> np.ndarray | None:
     return surface_distance(scan.vertices, scan.faces, v)
 
 
-def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, k: int = 6) -> np.ndarray:
+def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *,
+                     max_distance: float = 20.0) -> np.ndarray:
     """Distance from points to a triangle mesh, for colouring (mm).
 
-    The candidates of each point are the triangles around its ``k`` nearest mesh
-    vertices, tested exactly (Ericson's point-triangle test). That is the true surface
-    distance unless the closest triangle touches none of those vertices (long slivers
-    bridging holes); it never under-estimates the distance. Much cheaper than the exact
-    :class:`anatoface.mesh.MeshClosestPoint` on scans with a few huge triangles, where
-    the exact search must widen for every point. Point clouds (no faces) give the
-    distance to the nearest point.
+    Exact up to ``max_distance`` (:class:`anatoface.mesh.MeshClosestPoint`); beyond it the
+    value is the distance to a near triangle, never less than ``max_distance`` — colours
+    saturate long before. Point clouds (no faces) give the distance to the nearest point.
 
     Parameters
     ----------
     vertices : (N, 3) float64, mm
     faces : (F, 3) int64, may be empty
     points : (P, 3) float64, mm
-    k : int
-        Nearest vertices whose triangles are tested.
+    max_distance : float, mm
 
     Returns
     -------
@@ -246,41 +242,16 @@ def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     """
     from scipy.spatial import cKDTree
 
-    from ..mesh import point_triangle_closest
+    from ..mesh import MeshClosestPoint
 
     vertices = np.asarray(vertices, dtype=np.float64)
     points = np.asarray(points, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    kk = max(1, min(int(k), len(vertices)))
-    dv, iv = cKDTree(vertices).query(points, k=kk, workers=-1)
-    dv = dv.reshape(len(points), -1)
-    iv = iv.reshape(len(points), -1)
-    best = dv[:, 0].copy()
-    if len(faces) == 0 or len(points) == 0:
-        return best
-    # faces around each vertex (CSR)
-    nv = len(vertices)
-    corner_v = faces.ravel()
-    order = np.argsort(corner_v, kind="stable")
-    face_of = (order // 3).astype(np.int64)
-    ptr = np.searchsorted(corner_v[order], np.arange(nv + 1))
-    pv = iv.ravel()
-    counts = ptr[pv + 1] - ptr[pv]
-    total = int(counts.sum())
-    if total == 0:
-        return best
-    point_of = np.repeat(np.repeat(np.arange(len(points)), kk), counts)
-    offs = np.repeat(ptr[pv] - np.cumsum(counts) + counts, counts) + np.arange(total)
-    cand = face_of[offs]
-    # the same triangle reached from several nearby vertices is tested once
-    key = np.unique(point_of * len(faces) + cand)
-    point_of, cand = key // len(faces), key % len(faces)
-    tri = faces[cand]
-    q, _ = point_triangle_closest(points[point_of], vertices[tri[:, 0]], vertices[tri[:, 1]],
-                                  vertices[tri[:, 2]])
-    d = np.linalg.norm(q - points[point_of], axis=1)
-    np.minimum.at(best, point_of, d)
-    return best
+    if len(points) == 0:
+        return np.zeros(0)
+    if len(faces) == 0:
+        return cKDTree(vertices).query(points, workers=-1)[0]
+    return MeshClosestPoint(vertices, faces).query(points, max_distance=max_distance)[1]
 
 
 def distance_range(dist: np.ndarray | None, status: np.ndarray | None = None) -> float:
