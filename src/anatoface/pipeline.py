@@ -11,7 +11,6 @@ using multi-layer deformation. WSCG 2005.
 
 from __future__ import annotations
 
-import importlib
 import logging
 import time
 from collections.abc import Callable, Mapping
@@ -219,31 +218,25 @@ def _anchor_full(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return f, b
 
 
-def _try_adapt_layers(proto, fitted: np.ndarray, T: Similarity) -> dict:
-    """Adapt muscles and skull when :mod:`anatoface.muscles.adapt` is available.
+def _adapt_layers(proto, fitted: np.ndarray, T: Similarity) -> dict:
+    """Adapt the muscle and skull layers to the fitted skin (:func:`anatoface.muscles.adapt.adapt_model`).
 
     The adaptation works in the prototype frame: the fitted skin is mapped back with
     ``T⁻¹``; the adapted skull and muscle layer are returned in the scan frame, like the
     skin (``MuscleSet.transformed`` applies the similarity to points, directions and lengths).
     """
+    from .muscles import MuscleSet
+    from .muscles.adapt import adapt_model
+
     try:
-        mod = importlib.import_module("anatoface.muscles.adapt")
-    except ModuleNotFoundError:
-        return {}
-    fn = getattr(mod, "adapt_model", None)
-    if fn is None:
-        return {}
-    try:
-        out = fn(proto, T.inverse().apply(fitted))
+        out = adapt_model(proto, T.inverse().apply(fitted))
     except AnatofaceError as exc:
         log.warning("layer adaptation skipped: %s", exc)
         return {}
-    layers = dict(out.as_dict()) if hasattr(out, "as_dict") else dict(out)
+    layers = out.as_dict()
     if layers.get("skull_vertices") is not None:
         layers["skull_vertices"] = T.apply(layers["skull_vertices"])
     if layers.get("muscles") is not None:
-        from .muscles import MuscleSet
-
         # every layer of the bundle lives in the scan frame, like the fitted skin
         layers["muscles"] = MuscleSet.from_dict(layers["muscles"]).transformed(T.matrix).to_dict()
     return layers
@@ -268,8 +261,8 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     progress : callable, optional
         ``progress(stage, iteration, cap, info)``; stage ``'align'`` and the fit stages.
     adapt_layers : bool
-        Adapt the muscle and skull layers to the fitted skin when
-        :mod:`anatoface.muscles.adapt` is available.
+        Adapt the muscle and skull layers to the fitted skin (skipped with a warning when
+        the adaptation fails on a degenerate fit).
     rng : Generator or int, optional
         Seed for subsampling.
 
@@ -375,7 +368,7 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     layers: dict = {}
     if adapt_layers:
         t0 = time.perf_counter()
-        layers = _try_adapt_layers(proto, x, T)
+        layers = _adapt_layers(proto, x, T)
         if layers:
             stages["layers"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
             if "depth_stats" in layers:
