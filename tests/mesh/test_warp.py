@@ -158,3 +158,21 @@ def test_invalid_input() -> None:
         w(np.zeros((4, 2)))
     with pytest.raises(InputError, match="affine"):
         Warp(centres=src, weights=src, affine=np.zeros((3, 3)))
+
+
+@pytest.mark.parametrize("kernel", ["biharmonic", "thin_plate", "gaussian"])
+def test_smoothing_moves_monotonically_towards_the_affine_fit(kernel):
+    """More regularisation: larger residual at the points, never a blow-up, and in the limit
+    the affine least-squares fit (the sign of the diagonal term matters for ``r``)."""
+    rng = np.random.default_rng(3)
+    src = rng.normal(size=(23, 3)) * 50.0
+    tgt = src + rng.normal(size=(23, 3)) * 2.0
+    res = []
+    for lam in (0.0, 0.01, 0.1, 1.0, 10.0, 1e4):
+        w = fit_warp(src, tgt, kernel=kernel, regularization=lam)
+        res.append(float(np.linalg.norm(w(src) - tgt, axis=1).mean()))
+    assert res[0] < 1e-6
+    assert all(b >= a - 1e-9 for a, b in zip(res, res[1:])), res
+    a, *_ = np.linalg.lstsq(np.hstack([src, np.ones((23, 1))]), tgt, rcond=None)
+    affine_res = float(np.linalg.norm(np.hstack([src, np.ones((23, 1))]) @ a - tgt, axis=1).mean())
+    assert res[-1] == pytest.approx(affine_res, rel=0.02)

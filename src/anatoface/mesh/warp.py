@@ -167,7 +167,8 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
         Radial basis (see the module docstring). ``'biharmonic'`` (:math:`r`) is the
         3D minimum-bending-energy interpolant.
     regularization : float or (K,) float, >= 0
-        Smoothing: added to the diagonal of the kernel matrix (kernel evaluated on
+        Smoothing λ: put on the diagonal of the kernel matrix (``Φ − λI`` for the
+        conditionally negative definite ``'biharmonic'`` kernel, ``Φ + λI`` otherwise; kernel evaluated on
         distances divided by the RMS spread of the source points). 0 interpolates
         exactly; larger values trade fidelity at the points for smoothness. An array
         gives each point its own value (hard and soft constraints in one warp).
@@ -248,7 +249,11 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
     d = t - s
     r = np.sqrt(np.maximum(((sn[:, None, :] - sn[None, :, :]) ** 2).sum(axis=2), 0.0))
     phi = _phi(kernel, r, width_n)
-    phi[np.diag_indices(k)] += reg
+    # Smoothing adds λ to the kernel's definite side: r² log r is conditionally positive
+    # definite (order 2), so Φ + λI; r is conditionally *negative* definite (−r is CPD of
+    # order 1; Wendland 2005, Thm 8.16), so Φ − λI. The wrong sign drives the system
+    # through singularity as λ grows instead of towards the affine least-squares fit.
+    phi[np.diag_indices(k)] += -reg if kernel == "biharmonic" else reg
     if affine:
         p = np.hstack([sn, np.ones((k, 1))])
         m = np.zeros((k + 4, k + 4))
