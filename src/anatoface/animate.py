@@ -68,6 +68,8 @@ from .muscles.waters import MuscleField, muscle_field
 log = logging.getLogger(__name__)
 
 JAW = "jaw"
+#: a skin counts as mirror-symmetric when every vertex has a mirror partner this close (mm)
+MIRROR_TOL_MM = 0.1
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -139,6 +141,16 @@ class AnimParams:
     contact_newton : bool
         Hold skull-contact vertices along their anchor direction inside the Newton
         solve (otherwise contact is only a projection after each step).
+    mirror_anchors : bool
+        On a mirror-symmetric skin (every vertex within :data:`MIRROR_TOL_MM` of the
+        mirror image x → −x of another, as on the prototype), make the tissue anchors
+        mirror-consistent: each vertex and its partner get the mean (mirrored) anchor
+        direction and the smaller of their two depths. The closest point on a coarse,
+        faceted and slightly asymmetric skull slides by a millimetre or more between
+        mirror partners (median 1.2 mm on the prototype), which made symmetric
+        activations up to 1.6 mm asymmetric. With the smaller depth the anchor stays
+        outside the skull (it lies within the empty ball of radius the closest-skull
+        distance around the vertex). Skins that are not symmetric are not changed.
     precond_edge : float
         Scale of the edge term in the isotropic preconditioner (edge springs resist
         along their direction only, about half of an isotropic spring on average).
@@ -167,6 +179,7 @@ class AnimParams:
     precond_bending: bool = True
     muscle_jacobian: bool = True
     contact_newton: bool = False
+    mirror_anchors: bool = True
 
     def __post_init__(self) -> None:
         for k in ("edge_stiffness", "pretension", "tissue_stiffness", "linear_force_mN", "sheet_force_mN",
@@ -430,6 +443,9 @@ class Animator:
     controls : list of str
         Names accepted by :meth:`pose` (muscles, muscle parts, ``jaw``); an array
         activation follows this order.
+    mirror : (V,) int64 or None
+        Mirror partner of each skin vertex when the skin is mirror-symmetric and the
+        tissue anchors were made mirror-consistent (``AnimParams.mirror_anchors``).
 
     Examples
     --------
@@ -483,7 +499,10 @@ class Animator:
         ln = np.linalg.norm(dirn, axis=1, keepdims=True)
         self.anchor_dir = np.where(ln > 1e-6, dirn / np.maximum(ln, 1e-12), nrm)
         self.depth = dist
-        dc = np.clip(dist, params.depth_min_mm, params.depth_max_mm)
+        self.mirror = _symmetric_partners(x0) if params.mirror_anchors else None
+        if self.mirror is not None:
+            self._mirror_anchors(self.mirror)
+        dc = np.clip(self.depth, params.depth_min_mm, params.depth_max_mm)
         self.k_normal = params.tissue_stiffness * self.areas / dc
         self.k_shear = params.tissue_shear * self.k_normal
 
@@ -541,6 +560,18 @@ class Animator:
                   self.setup_seconds)
 
     # ---------------------------------------------------------------- construction helpers
+
+    def _mirror_anchors(self, mir: np.ndarray) -> None:
+        """Mirror-consistent tissue anchors (see ``AnimParams.mirror_anchors``)."""
+        flip = np.array([-1.0, 1.0, 1.0])
+        dirn = self.anchor_dir + self.anchor_dir[mir] * flip
+        ln = np.linalg.norm(dirn, axis=1, keepdims=True)
+        # opposite directions (never on a real head): keep the vertex's own
+        dirn = np.where(ln > 1e-6, dirn / np.maximum(ln, 1e-12), self.anchor_dir)
+        depth = np.minimum(self.depth, self.depth[mir])
+        self.anchor_dir = dirn
+        self.depth = depth
+        self.anchors = self.rest - depth[:, None] * dirn
 
     def _add_control(self, name: str, fld: MuscleField, stress: float) -> None:
         if name in self.controls:
@@ -1027,6 +1058,15 @@ def _closest_on_mesh(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
         face[pi[best]] = fi[best]
         return q, dist, face
     return q, dist
+
+
+def _symmetric_partners(vertices: np.ndarray) -> np.ndarray | None:
+    """Mirror partners if the skin is mirror-symmetric about x = 0 (else None)."""
+    p = mirror_partners(vertices)
+    err = np.linalg.norm(vertices[p] * np.array([-1.0, 1.0, 1.0]) - vertices, axis=1)
+    if err.max() > MIRROR_TOL_MM or not (p[p] == np.arange(len(p))).all():
+        return None
+    return p
 
 
 def mirror_partners(vertices: np.ndarray) -> np.ndarray:

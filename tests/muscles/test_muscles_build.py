@@ -169,9 +169,16 @@ def test_left_right_mirror(muscles, skin):
             for a, b in ((r.ref_u, left.ref_u), (r.ref_v, left.ref_v)):
                 assert np.linalg.norm(a.position(v, f) * MIRROR - b.position(v, f)) < 3.0, r.name
             continue
+        # left linear and sheet muscles are the right ones mirrored: insertions and skin
+        # counterparts up to the skin's asymmetry (0.05 mm per vertex, 0.25 mm as closest points), attachments up to the skull's
+        # (the closest skull point to the mirrored attachment; the skull asset is a real skull)
+        assert r.falloff_start_mm == left.falloff_start_mm and r.falloff_end_mm == left.falloff_end_mm
         for a, b in zip(_fibres(r), _fibres(left), strict=True):
-            assert np.linalg.norm(a.attachment * MIRROR - b.attachment) < 3.0, r.name
-            assert np.linalg.norm(a.insertion.position(v, f) * MIRROR - b.insertion.position(v, f)) < 3.0, r.name
+            assert np.linalg.norm(a.attachment * MIRROR - b.attachment) < 2.0, r.name
+            assert np.linalg.norm(a.insertion.position(v, f) * MIRROR - b.insertion.position(v, f)) < 0.25, r.name
+            cp_r = a.attachment_skin.position(v, f)
+            cp_l = b.attachment_skin.position(v, f)
+            assert np.linalg.norm(cp_r * MIRROR - cp_l) < 0.25, r.name
 
 
 def test_midline_muscles_on_midline(muscles, skin):

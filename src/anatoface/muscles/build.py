@@ -20,7 +20,10 @@ the bone. :func:`build_muscles` turns them into geometry on a skin and a skull:
   as their closest skin points.
 
 Bilateral muscles are authored for the subject's right side (``_R``, −x) and
-mirrored (x → −x, landmark ``X_R`` → ``X_L``) for the left.
+mirrored (x → −x, landmark ``X_R`` → ``X_L``) for the left; the left linear and sheet
+muscles are then rebuilt from the right ones' geometry mirrored (see
+:func:`_mirror_left`), so both sides act alike even where the skull mesh is not
+exactly symmetric.
 
 References
 ----------
@@ -374,7 +377,51 @@ def build_muscles(skin_vertices: np.ndarray, skin_faces: np.ndarray, landmarks: 
                                            f0 * length, f1 * length))
         else:
             muscles.append(_sphincter(name, side, d, skin, landmarks))
-    return MuscleSet(tuple(muscles))
+    return MuscleSet(tuple(_mirror_left(muscles, entries, skin, skull)))
+
+
+def _mirror_left(muscles: list, entries: list[tuple[str, str, dict]], skin: _Surface, skull: _Surface) -> list:
+    """Rebuild the ``_L`` linear and sheet muscles of bilateral definitions as mirrors of ``_R``.
+
+    Built from mirrored specifications, the left muscles would differ from the right
+    ones wherever the skull (a real, slightly asymmetric skull) or the skin normals
+    (which depend on the triangulation's diagonals) differ between the sides: up to
+    2 mm in attachment and 2.7 mm in tissue depth on the prototype. Here every left
+    fibre is the right fibre mirrored (x -> -x): attachment = the skull point closest
+    to the mirrored right attachment (on the skull, off the exact mirror image only by
+    the skull's own asymmetry there), insertion and skin counterpart = the skin points
+    closest to the mirrored right ones, tissue depth = counterpart - attachment; the
+    fall-off distances (mm), zone angle and band width are the right muscle's.
+    """
+    by_name = {m.name: i for i, m in enumerate(muscles)}
+    todo = [(by_name[d["name"]], by_name[d["name"][:-2] + "_R"]) for kind, side, d in entries
+            if side == "L" and kind in ("linear", "sheet") and d.get("bilateral", False)]
+    if not todo:
+        return muscles
+    mirror = np.array([-1.0, 1.0, 1.0])
+    right = [list(muscles[r].fibres) if muscles[r].kind == "sheet" else [muscles[r].fibre] for _, r in todo]
+    flat = [fb for fs in right for fb in fs]
+    att = np.array([fb.attachment for fb in flat]) * mirror
+    ins = np.array([fb.insertion.position(skin.vertices, skin.faces) for fb in flat]) * mirror
+    cp = np.array([fb.attachment + fb.tissue_depth for fb in flat]) * mirror
+    att_q = skull.closest.query(att)[0]
+    _, _, i_face, i_bary = skin.closest.query(ins)
+    c_q, _, c_face, c_bary = skin.closest.query(cp)
+    out = list(muscles)
+    k = 0
+    for (li, ri), fs in zip(todo, right, strict=True):
+        n = len(fs)
+        sl = slice(k, k + n)
+        k += n
+        fibres = _fibre_objects(att_q[sl], i_face[sl], i_bary[sl], c_face[sl], c_bary[sl], c_q[sl] - att_q[sl])
+        r, left = muscles[ri], muscles[li]
+        if r.kind == "linear":
+            out[li] = LinearMuscle(left.name, left.side, fibres[0], r.zone_angle_deg, r.falloff_start_mm,
+                                   r.falloff_end_mm)
+        else:
+            out[li] = SheetMuscle(left.name, left.side, tuple(fibres), r.band_width_mm, r.falloff_start_mm,
+                                  r.falloff_end_mm)
+    return out
 
 
 def _sphincter(name: str, side: str, d: dict, skin: _Surface, landmarks: dict[str, int]) -> SphincterMuscle:
