@@ -109,3 +109,21 @@ def test_rigid_icp_needs_overlap():
     with pytest.raises(FitError) as exc:
         rigid_icp(src, src + 1000.0, max_distance_mm=5.0)
     assert exc.value.code == "INSUFFICIENT_DATA"
+
+
+def test_landmark_warp_interpolates_and_declines_small_sets():
+    from anatoface.align import landmark_warp
+
+    rng = np.random.default_rng(5)
+    src = rng.normal(size=(23, 3)) * 40.0
+    tgt = src + rng.normal(size=(23, 3)) * 3.0
+    exact = landmark_warp(src, tgt, smoothing=0.0)
+    assert np.allclose(exact(src), tgt, atol=1e-6)
+    smooth = landmark_warp(src, tgt, smoothing=0.1)
+    r_exact = np.linalg.norm(exact(src) - tgt, axis=1).mean()
+    r_smooth = np.linalg.norm(smooth(src) - tgt, axis=1).mean()
+    assert r_exact < r_smooth < 3.0 * np.sqrt(3)
+    assert landmark_warp(src[:4], tgt[:4]) is None  # too few for a warp with an affine part
+    flat = src.copy()
+    flat[:, 2] = 0.0
+    assert landmark_warp(flat, tgt) is None  # coplanar

@@ -243,3 +243,36 @@ def test_biharmonic_fill_extends_displacement_smoothly(prototype):
     jump_before = np.abs((x - rest)[e[:, 0]] - (x - rest)[e[:, 1]]).max()
     jump_after = np.abs((y - rest)[e[:, 0]] - (y - rest)[e[:, 1]]).max()
     assert jump_before == pytest.approx(3.0) and jump_after < 0.5
+
+
+def test_landmark_warp_sets_the_tangential_layout(prototype, subject):
+    """With the landmark warp the fit lands closer to the known subject than without, and
+    the report says how far the warp moved the prototype."""
+    from anatoface.assets import fetch
+
+    with np.load(fetch("ict/ict_expression_shapes.npz")) as z:
+        names = [str(n) for n in z["names"]]
+        smile = sum(z["deltas"][names.index(k), : len(subject)].astype(np.float64) for k in
+                    ("mouthSmile_L", "mouthSmile_R")) * 10.0
+    smiling = subject + smile  # mouth corners ~1 cm from the neutral prototype's
+    faces = _face_faces(prototype)
+    lm = _landmarks(prototype, smiling, noise=0.5)
+    errs = {}
+    for warp in (True, False):
+        r = reconstruct((smiling, faces), lm, params=FAST.replace(landmark_warp=warp), adapt_layers=False)
+        face = prototype.skin.face_region & (r.status == 1)
+        errs[warp] = float(np.linalg.norm(r.vertices - smiling, axis=1)[face].mean())
+        assert ("landmark_warp_max_mm" in r.report["alignment"]) is warp
+    assert errs[True] < 0.95 * errs[False], errs
+
+
+def test_noisy_scan_stage_stops_at_the_noise_floor(prototype, subject):
+    """Scan noise keeps the closest points changing; stages still end before the cap."""
+    faces = _face_faces(prototype)
+    rng = np.random.default_rng(4)
+    noisy = subject + rng.normal(scale=0.3, size=subject.shape)
+    params = FitParams(max_iterations=40)
+    r = reconstruct((noisy, faces), _landmarks(prototype, subject, noise=0.5), params=params, adapt_layers=False)
+    full = [s for name, s in r.stages.items() if name.startswith("full-")]
+    assert full and all(s["iterations"] < params.max_iterations for s in full)
+    assert sum(s["converged"] for s in full) == len(full)

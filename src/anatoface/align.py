@@ -333,4 +333,50 @@ def rigid_icp(source: np.ndarray, target: np.ndarray, *, init: Similarity | None
     return IcpResult(T, it, rms, frac, converged)
 
 
-__all__ = ["IcpResult", "Similarity", "rigid_icp", "umeyama"]
+def landmark_warp(source: np.ndarray, target: np.ndarray, *, smoothing: float = 0.1):
+    """Smooth space warp taking (aligned) prototype landmarks to the scan landmarks.
+
+    The similarity alignment leaves the landmarks several millimetres apart wherever
+    the subject's proportions differ from the prototype's (a wider mouth, a smile, a
+    longer chin). A biharmonic radial-basis warp with an affine part
+    (:func:`anatoface.mesh.warp.fit_warp`) spreads those offsets smoothly over the
+    whole head, so the skin starts the fit with its tangential layout (where the mouth
+    corners, the eyes and the jaw angle sit) already set by the landmarks; the data
+    forces then mostly act along the normal, where they are informative.
+
+    Parameters
+    ----------
+    source, target : (K, 3) float64, mm
+        Aligned prototype landmarks and the scan's, in the scan frame.
+    smoothing : float, >= 0
+        Regularisation λ of the warp (0 interpolates the landmarks exactly; about 0.1
+        tolerates landmark noise of a millimetre or two on a face-sized set).
+
+    Returns
+    -------
+    Warp or None
+        ``None`` when the landmarks cannot support a warp (fewer than 5, or coplanar):
+        the fit then starts from the similarity alone.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> src = rng.normal(size=(8, 3)) * 50
+    >>> w = landmark_warp(src, src + [1.0, 0, 0], smoothing=0.0)
+    >>> bool(np.allclose(w(np.zeros((1, 3))), [[1.0, 0, 0]]))
+    True
+    """
+    from .mesh.warp import fit_warp
+
+    src = np.asarray(source, dtype=np.float64)
+    tgt = np.asarray(target, dtype=np.float64)
+    if len(src) < 5:
+        return None
+    try:
+        return fit_warp(src, tgt, kernel="biharmonic", regularization=float(smoothing))
+    except (InputError, FitError) as exc:  # coplanar or degenerate landmark sets
+        log.info("no landmark warp: %s", exc)
+        return None
+
+
+__all__ = ["IcpResult", "Similarity", "landmark_warp", "rigid_icp", "umeyama"]

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .align import IcpResult, Similarity, rigid_icp, umeyama
+from .align import IcpResult, Similarity, landmark_warp, rigid_icp, umeyama
 from .errors import AnatofaceError, FitError, InputError
 from .mesh import check_mesh
 from .skin.correspond import ScanIndex, model_to_scan
@@ -45,7 +45,7 @@ class Reconstruction:
     transform : (4, 4) float64
         Similarity prototype → scan frame.
     prototype_vertices : (V, 3) float64, mm
-        The aligned prototype skin (before fitting).
+        The similarity-aligned prototype skin (before the landmark warp and the fit).
     landmark_names : tuple of str
         Landmarks used, in order.
     landmarks_scan : (K, 3) float64, mm
@@ -316,6 +316,14 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
 
     t0 = time.perf_counter()
     rest_full = T.apply(skin.vertices)
+    aligned = rest_full
+    warp = None
+    if params.landmark_warp and names:
+        warp = landmark_warp(T.apply(proto.landmark_positions(list(names))), pts,
+                             smoothing=params.landmark_warp_smoothing)
+        if warp is not None:
+            rest_full = warp(rest_full)
+            ainfo["landmark_warp_max_mm"] = float(np.linalg.norm(rest_full - aligned, axis=1).max())
     full_model = SkinModel.from_mesh(rest_full, skin.faces, density=params.density)
     a_ref = float(full_model.masses.mean())
     lm_idx = np.array([proto.landmarks[nm] for nm in names], dtype=np.int64)
@@ -327,7 +335,10 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     upsample: Callable | None = None
     if params.levels in ("coarse+full", "coarse"):
         coarse = proto.coarse
-        cm = SkinModel.from_mesh(T.apply(coarse.vertices), coarse.faces, density=params.density)
+        cv = T.apply(coarse.vertices)
+        if warp is not None:
+            cv = warp(cv)
+        cm = SkinModel.from_mesh(cv, coarse.faces, density=params.density)
         cfeat = None
         if names:
             ratio = full_model.mean_edge_length / cm.mean_edge_length
@@ -375,7 +386,7 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
                 report["tissue_depth"] = layers["depth_stats"]
     report["stages"] = stages
     report["seconds"] = time.perf_counter() - t_all
-    return Reconstruction(x, skin.faces, status, T.matrix, rest_full, names, pts,
+    return Reconstruction(x, skin.faces, status, T.matrix, aligned, names, pts,
                           x[lm_idx] if len(lm_idx) else np.zeros((0, 3)), stages, report, params, layers)
 
 

@@ -103,6 +103,14 @@ class FitParams:
         Scan points used for the scan→model term and for the report.
     icp : bool
         Refine the landmark similarity by robust rigid ICP.
+    landmark_warp : bool
+        After the similarity (and ICP), warp the prototype skin smoothly so that its landmarks
+        meet the scan's (:func:`anatoface.align.landmark_warp`; needs ≥ 5 landmarks). The warped
+        skin is the rest shape of the mass-spring system, so the elastic forces keep the
+        tangential layout the landmarks set instead of pulling back towards the prototype's
+        proportions.
+    landmark_warp_smoothing : float
+        Regularisation λ of that warp (0 = exact; larger tolerates noisier landmarks).
     icp_iterations : int
     icp_trim : float
         Share of ICP pairs kept (0 < . ≤ 1).
@@ -113,6 +121,11 @@ class FitParams:
         ``5 tol_mm`` while the data residual changes by less than ``residual_rtol``.
     residual_rtol : float
         Relative change of the RMS data residual per iteration counted as settled.
+    stall_iterations : int
+        Stage convergence at the noise floor: this many iterations in a row without the RMS
+        data residual improving on its best by ``residual_rtol`` (while the RMS motion is below
+        ``5 tol_mm``). Noisy scans keep the closest points changing, so the motion alone never
+        falls below ``tol_mm`` there.
     kinetic_tol : float, mN·mm
         Explicit stage convergence: kinetic energy.
     max_iterations : int
@@ -153,11 +166,14 @@ class FitParams:
     bidirectional: float = 0.0
     scan_samples: int = 20000
     icp: bool = True
+    landmark_warp: bool = True
+    landmark_warp_smoothing: float = 0.1
     icp_iterations: int = 20
     icp_trim: float = 0.8
     icp_landmark_weight: float = 0.3
     tol_mm: float = 0.01
     residual_rtol: float = 0.005
+    stall_iterations: int = 3
     kinetic_tol: float = 1e-4
     max_iterations: int = 20
     max_landmark_distance_mm: float = 20.0
@@ -174,14 +190,14 @@ class FitParams:
             if not (isinstance(val, (int, float)) and np.isfinite(val) and val > 0):
                 raise InputError(f"{name} must be a positive number, got {val!r}")
         for name in ("beta", "fine_feature_scale", "spring_stiffness", "shape_stiffness", "bending_stiffness", "damping_ratio", "residual_rtol",
-                     "bidirectional", "kinetic_tol"):
+                     "bidirectional", "kinetic_tol", "landmark_warp_smoothing"):
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and np.isfinite(val) and val >= 0):
                 raise InputError(f"{name} must be a non-negative number, got {val!r}")
         if self.spring_stiffness + self.shape_stiffness + self.bending_stiffness <= 0:
             raise InputError("spring_stiffness, shape_stiffness and bending_stiffness cannot all be 0")
         for name in ("q_ref", "verlet_steps", "implicit_sweeps", "scan_samples", "icp_iterations",
-                     "max_iterations"):
+                     "max_iterations", "stall_iterations"):
             val = getattr(self, name)
             if not isinstance(val, (int, np.integer)) or isinstance(val, bool) or val < (0 if name == "q_ref" else 1):
                 raise InputError(f"{name} must be a {'non-negative' if name == 'q_ref' else 'positive'} "
@@ -358,6 +374,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
         it = 0
         res = float("nan")
         res_prev = float("inf")
+        res_best, stalled = float("inf"), 0
         solver = ImplicitSolver(model)
         for it in range(1, params.max_iterations + 1):
             loads, corr = _loads(level, scan, x, params, mult, feat_scale, samples, sample_normals)
@@ -387,6 +404,13 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
                 progress(name, it, params.max_iterations, {"move_mm": move, "residual_mm": res})
             settled = abs(res_prev - res) < params.residual_rtol * max(res, 1e-3) and move < 5 * params.tol_mm
             res_prev = res
+            # at the noise floor the closest points keep changing, so the residual jitters
+            # instead of settling: count iterations that did not improve on the best one
+            if res < res_best * (1.0 - params.residual_rtol):
+                res_best, stalled = res, 0
+            else:
+                stalled += 1
+            settled = settled or (stalled >= params.stall_iterations and move < 5 * params.tol_mm)
             if (move < params.tol_mm or settled) and kinetic_ok and it > 1:
                 converged = True
                 break
