@@ -156,7 +156,7 @@ class FitParams:
     damping_ratio: float = 1.0
     dt_safety: float = 0.9
     verlet_steps: int = 60
-    implicit_dt: float = 0.01
+    implicit_dt: float = 0.03
     implicit_sweeps: int = 2
     max_distance_mm: float = 10.0
     max_angle_deg: float = 60.0
