@@ -5,7 +5,10 @@ An expression is an equilibrium of forces on the skin: the Waters muscle fields
 mass-spring system resists — edge springs with the rest lengths of the skin, tissue
 springs tying every skin vertex to its anchor on the skull below it (stiffer where the
 tissue is thin, softer across it than along it so the skin can slide a little), and a
-bending term. No vertex is ever moved directly. An optional jaw control rotates the
+bending term; the skull pushes back through a stiff one-sided contact spring and a
+penalty on strongly compressed or inverted triangles keeps the skin from folding. No
+vertex is ever moved directly (except that the contact penalty's sub-millimetre
+residual penetration is projected out after the solve). An optional jaw control rotates the
 skull anchors of the lower face (the mandible's skin) about the condyle axis, and the
 skin follows through the same springs.
 
@@ -151,6 +154,28 @@ class AnimParams:
         activations up to 1.6 mm asymmetric. With the smaller depth the anchor stays
         outside the skull (it lies within the empty ball of radius the closest-skull
         distance around the vertex). Skins that are not symmetric are not changed.
+    contact_stiffness : float
+        Skull contact inside the energy: a vertex closer to its anchor than the
+        clearance is pushed out by a one-sided spring of ``contact_stiffness × k_normal``
+        (quadratic penalty, part of the energy the Newton solve minimises). 0 falls
+        back to projecting vertices out of the skull after every step, which crumpled
+        the skin where muscles pull toward bone under thin tissue (upper lip, nose
+        wings: 114 flipped triangles under AU9 on the prototype). The small residual
+        penetration of the penalty (below 0.3 mm at the default) is projected out
+        after the solve, so the skin never passes through its anchor.
+    contact_ramp, contact_ramp_steps : float, int
+        The contact spring starts at ``contact_ramp ** -contact_ramp_steps`` of its
+        stiffness and grows by ``contact_ramp`` per Newton iteration (continuation: the
+        first steps from rest, where no vertex is in contact yet, overshoot less);
+        convergence is only declared at full stiffness.
+    area_stiffness : float
+        Resistance to strong area compression and inversion of skin triangles (mN/mm):
+        a triangle of rest area ``A`` whose signed area ratio ``s`` (area of the posed
+        triangle projected on its rest normal, over ``A``; negative when inverted)
+        falls below ``area_min`` adds ``area_stiffness × A × (area_min − s)²`` to the
+        energy. 0 disables it.
+    area_min : float
+        Signed area ratio below which the area term acts, in (0, 1).
     precond_edge : float
         Scale of the edge term in the isotropic preconditioner (edge springs resist
         along their direction only, about half of an isotropic spring on average).
@@ -180,6 +205,13 @@ class AnimParams:
     muscle_jacobian: bool = True
     contact_newton: bool = False
     mirror_anchors: bool = True
+    glide_depth_mm: float = 0.0
+    contact_stiffness: float = 1000.0
+    contact_ramp: float = 4.0
+    contact_ramp_steps: int = 2
+    area_stiffness: float = 30.0
+    area_min: float = 0.3
+    glide_band_mm: float = 3.0
 
     def __post_init__(self) -> None:
         for k in ("edge_stiffness", "pretension", "tissue_stiffness", "linear_force_mN", "sheet_force_mN",
@@ -201,6 +233,10 @@ class AnimParams:
             raise InputError("AnimParams.sequence_keyframes should be 0 or >= 2")
         if self.max_iterations < 1 or self.cg_max_iterations < 1:
             raise InputError("AnimParams.max_iterations and cg_max_iterations should be >= 1")
+        if not (self.contact_stiffness >= 0 and self.area_stiffness >= 0 and 0 < self.area_min < 1):
+            raise InputError("AnimParams.contact_stiffness and area_stiffness should be >= 0, area_min in (0, 1)")
+        if not (self.contact_ramp >= 1 and self.contact_ramp_steps >= 0):
+            raise InputError("AnimParams.contact_ramp should be >= 1 and contact_ramp_steps >= 0")
         if not (0 < self.cg_rtol < 1 and 0 < self.precond_edge <= 1):
             raise InputError("AnimParams.cg_rtol should be in (0, 1) and precond_edge in (0, 1]")
 
@@ -505,6 +541,11 @@ class Animator:
         dc = np.clip(self.depth, params.depth_min_mm, params.depth_max_mm)
         self.k_normal = params.tissue_stiffness * self.areas / dc
         self.k_shear = params.tissue_shear * self.k_normal
+        self._kc = params.contact_stiffness * self.k_normal
+        self._kc_scale = 1.0
+        fa = np.cross(x0[f[:, 1]] - x0[f[:, 0]], x0[f[:, 2]] - x0[f[:, 0]])
+        self._fa0 = 0.5 * np.linalg.norm(fa, axis=1)
+        self._fn0 = fa / np.maximum(2 * self._fa0, 1e-12)[:, None]
 
         # bending: uniform Laplacian, scaled so the term is resolution-independent
         adj = adjacency(f, n).astype(np.float64)
@@ -526,9 +567,12 @@ class Animator:
                  + (self._bend if params.precond_bending else 0 * lg)
                  + sp.diags(self.k_normal * (1 + 2 * params.tissue_shear) / 3)).tocsc()
         try:
-            self._solve = sla.splu(k_iso, permc_spec="COLAMD").solve
+            lu = sla.splu(k_iso, permc_spec="COLAMD")
+            # SuperLU returns Fortran-ordered arrays, which make every later (V, 3) operation slow
+            self._solve = lambda r: np.ascontiguousarray(lu.solve(np.asfortranarray(r)))
         except RuntimeError as exc:  # singular factor
             raise FitError(f"skin stiffness could not be factorised ({exc})", "DEGENERATE_INPUT") from None
+        self._bend_pre = (self._bend + self._pre).tocsr()
         self._ke = ke
         ne = len(self.edges)
         rows = np.r_[np.arange(ne), np.arange(ne)]
@@ -797,8 +841,45 @@ class Animator:
         out = -(self._inc_t @ fe)                              # +fe on e0, -fe on e1
         u = x - self.rest - target
         out -= self._tissue(u)
-        out -= (self._bend + self._pre) @ (x - self.rest)
+        out -= self._bend_pre @ (x - self.rest)
+        if self.params.contact_stiffness > 0:
+            i, gap, n = self._penetration(x, target)
+            out[i] += (self._kc_scale * self._kc[i] * gap)[:, None] * n
+        if self.params.area_stiffness > 0:
+            fi, short, g = self._compression(x)
+            w = 2 * self.params.area_stiffness * self._fa0[fi] * short
+            for c in range(3):
+                for k in range(3):
+                    out[:, k] += np.bincount(self.faces[fi, c], weights=w * g[:, c, k], minlength=self.n_vertices)
         return out
+
+    def _compression(self, x: np.ndarray):
+        """Triangles whose signed area (in their rest normal) fell below ``area_min`` of the rest area.
+
+        Returns
+        -------
+        index : (K,) int64
+        short : (K,) float64
+            ``area_min - s`` with ``s`` the signed area ratio (negative: inverted).
+        grad : (K, 3, 3) float64, 1/mm
+            ``∂s/∂x`` of the three corners.
+        """
+        f = self.faces
+        a, b, c = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
+        s = 0.5 * np.einsum("ij,ij->i", np.cross(b - a, c - a), self._fn0) / np.maximum(self._fa0, 1e-12)
+        fi = np.flatnonzero(s < self.params.area_min)
+        n0 = self._fn0[fi]
+        a, b, c = a[fi], b[fi], c[fi]
+        k = (0.5 / np.maximum(self._fa0[fi], 1e-12))[:, None]
+        g = np.stack([k * np.cross(n0, c - b), k * np.cross(n0, a - c), k * np.cross(n0, b - a)], axis=1)
+        return fi, self.params.area_min - s[fi], g
+
+    def _penetration(self, x: np.ndarray, target: np.ndarray):
+        """Vertices closer to their skull anchor than the clearance: (index, depth below it mm, anchor dir)."""
+        h = np.einsum("ij,ij->i", x - self.anchors - target, self.anchor_dir)
+        gap = np.minimum(self.depth, self.params.clearance_mm) - h
+        i = np.flatnonzero(gap > 0)
+        return i, gap[i], self.anchor_dir[i]
 
     def _tissue(self, u: np.ndarray) -> np.ndarray:
         """Anisotropic tissue spring force magnitude K_t u, (V, 3)."""
@@ -806,7 +887,8 @@ class Animator:
         return (self.k_shear[:, None] * u
                 + ((self.k_normal - self.k_shear) * un)[:, None] * self.anchor_dir)
 
-    def _hessian_op(self, x: np.ndarray, terms=None, contact: np.ndarray | None = None):
+    def _hessian_op(self, x: np.ndarray, terms=None, contact: np.ndarray | None = None,
+                    target: np.ndarray | None = None):
         """Gauss–Newton stiffness at x as a function (V, 3) -> (V, 3).
 
         Edge springs (compressive transverse terms dropped), tissue, bending and
@@ -827,12 +909,23 @@ class Animator:
         ci = np.flatnonzero(contact) if contact is not None else np.zeros(0, dtype=np.int64)
         cn = self.anchor_dir[ci]
         ck = 10.0 * self.k_normal[ci]
+        if self.params.contact_stiffness > 0 and target is not None:
+            pi_, _, pn = self._penetration(x, target)
+            pk = self._kc_scale * self._kc[pi_]
+        else:
+            pi_ = np.zeros(0, dtype=np.int64)
+        if self.params.area_stiffness > 0:
+            af, _, ag = self._compression(x)
+            aw = 2 * self.params.area_stiffness * self._fa0[af]
+            avf = self.faces[af]
+        else:
+            af = np.zeros(0, dtype=np.int64)
         n = self.n_vertices
 
         def op(v: np.ndarray) -> np.ndarray:
             dv = self._inc @ v
             y = c[:, None] * dv + (kp * np.einsum("ij,ij->i", dv, e))[:, None] * e
-            out = self._inc_t @ y + self._tissue(v) + (self._bend + self._pre) @ v
+            out = self._inc_t @ y + self._tissue(v) + self._bend_pre @ v
             if mus is not None:
                 idx, km, u = mus
                 vv = v[idx]
@@ -841,6 +934,13 @@ class Animator:
                     out[:, k] += np.bincount(idx, weights=w[:, k], minlength=n)
             if len(ci):
                 out[ci] += (ck * np.einsum("ij,ij->i", v[ci], cn))[:, None] * cn
+            if len(pi_):
+                out[pi_] += (pk * np.einsum("ij,ij->i", v[pi_], pn))[:, None] * pn
+            if len(af):
+                gv = aw * np.einsum("ncj,ncj->n", ag, v[avf])
+                for j in range(3):
+                    for k in range(3):
+                        out[:, k] += np.bincount(avf[:, j], weights=gv * ag[:, j, k], minlength=n)
             return out
 
         return op
@@ -851,19 +951,19 @@ class Animator:
         r = b.copy()
         z = self._solve(r)
         pdir = z.copy()
-        rz = float(np.vdot(r, z))
-        b0 = np.sqrt(float(np.vdot(b, b)))
+        rz = _dot(r, z)
+        b0 = np.sqrt(_dot(b, b))
         if b0 == 0:
             return x, 0
         for k in range(1, maxiter + 1):
             q = op(pdir)
-            alpha = rz / float(np.vdot(pdir, q))
+            alpha = rz / _dot(pdir, q)
             x += alpha * pdir
             r -= alpha * q
-            if np.sqrt(float(np.vdot(r, r))) < rtol * b0:
+            if np.sqrt(_dot(r, r)) < rtol * b0:
                 return x, k
             z = self._solve(r)
-            rz_new = float(np.vdot(r, z))
+            rz_new = _dot(r, z)
             pdir = z + (rz_new / rz) * pdir
             rz = rz_new
         return x, maxiter
@@ -899,8 +999,14 @@ class Animator:
         e = 0.5 * float((self._ke * (ln - self.rest_lengths) ** 2).sum())
         u = x - self.rest
         ut = u - target
-        e += 0.5 * float(np.vdot(ut, self._tissue(ut)))
-        e += 0.5 * float(np.vdot(u, (self._bend + self._pre) @ u))
+        e += 0.5 * _dot(ut, self._tissue(ut))
+        e += 0.5 * _dot(u, self._bend_pre @ u)
+        if self.params.contact_stiffness > 0:
+            i, gap, _ = self._penetration(x, target)
+            e += 0.5 * float((self._kc_scale * self._kc[i] * gap ** 2).sum())
+        if self.params.area_stiffness > 0:
+            fi, short, _ = self._compression(x)
+            e += self.params.area_stiffness * float((self._fa0[fi] * short ** 2).sum())
         if terms is not None:
             idx, mag, pull = terms
             e += float((mag * np.linalg.norm(pull - x[idx], axis=1)).sum())
@@ -912,8 +1018,9 @@ class Animator:
         upd = np.inf
         it = 0
         contact = self._contact(x, target)
-        e_cur = self._energy(terms, x, target)
         for it in range(1, p.max_iterations + 1):
+            self._kc_scale = min(1.0, p.contact_ramp ** (it - 1) / p.contact_ramp ** p.contact_ramp_steps)
+            e_cur = self._energy(terms, x, target)
             r = self._muscle_force(terms, x) + self._internal(x, target)
             # vertices resting on the skull: drop the inward part of their force and
             # hold them along the anchor direction in the Newton system
@@ -922,7 +1029,7 @@ class Animator:
                 rn = np.einsum("ij,ij->i", r[contact], nc)
                 r[contact] -= np.minimum(rn, 0.0)[:, None] * nc
             op = self._hessian_op(x, terms if p.muscle_jacobian else None,
-                                  contact if p.contact_newton else None)
+                                  contact if p.contact_newton else None, target)
             step, n_cg = self._pcg(op, r, p.cg_rtol, p.cg_max_iterations)
             if not np.isfinite(step).all():
                 raise FitError("expression solve diverged", "NON_CONVERGENCE")
@@ -931,18 +1038,21 @@ class Animator:
             t = 1.0
             for _ in range(6):
                 e_new = self._energy(terms, x + t * step, target)
-                if e_new <= e_cur + 1e-4 * t * float(np.vdot(-r, step)):
+                if e_new <= e_cur + 1e-4 * t * _dot(-r, step):
                     break
                 t *= 0.5
-            xn = self._clear_skull(x + t * step, target)
-            e_cur = self._energy(terms, xn, target)
+            xn = x + t * step if p.contact_stiffness > 0 else self._clear_skull(x + t * step, target)
             upd = float(np.sqrt(((xn - x) ** 2).sum(axis=1)).max())
             log.debug("Newton %d: %d CG iterations, step %.2f, update %.4f mm (full step %.4f mm)",
                       it, n_cg, t, upd, full)
             x = xn
             contact = self._contact(x, target)
-            if upd < p.tol_mm:
+            if upd < p.tol_mm and self._kc_scale == 1.0:
                 break
+        self._kc_scale = 1.0
+        if p.contact_stiffness > 0:
+            # the penalty leaves a small residual penetration: remove it
+            x = self._clear_skull(x, target)
         if p.surface_clearance:
             x = self._clear_skull_surface(x, target)
         conv = upd < p.tol_mm
@@ -990,6 +1100,15 @@ class Animator:
             x = x.copy()
             x[bad] += (lim[bad] - h[bad])[:, None] * self.anchor_dir[bad]
         return x
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """Inner product of two equal-shape arrays without BLAS.
+
+    ``np.vdot`` goes to the threaded BLAS, whose thread hand-off costs milliseconds per
+    call on a busy 2-core machine (measured: 3 ms instead of 20 µs for (11248, 3)).
+    """
+    return float(np.einsum("ij,ij->", a, b))
 
 
 def _spring_pairs(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

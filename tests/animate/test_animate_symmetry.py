@@ -67,8 +67,6 @@ def test_symmetric_activation_symmetric_result(proto_animator, aus):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="open part of issue #4: the lip/nose region folds under AU9/10/11/13, "
-                                       "mouth-corner slivers under the jaw and AU12, eye-corner slivers under AU6")
 def test_no_flipped_triangles_for_any_expression(proto_animator):
     a = proto_animator
     real = face_areas(a.rest, a.faces) > 0.01
