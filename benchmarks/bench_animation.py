@@ -162,10 +162,9 @@ def write_md(path: Path, rows: list[dict], times: dict, setup: float, params: An
         lines.append(f"| {k} | {a:.3f} | {m:.1f} |")
     lines += ["", "## Speed (full 11,248-vertex skin)", "",
               f"Load average while measured: {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on 2 cores; "
-              f"one preconditioner solve (3 right-hand sides) took {solve_ms:.0f} ms at that time "
-              "(about 10-15 ms on an idle machine)"
-              + (", so the seconds below are several times what an unloaded machine gives." if load[0] > 2.5
-                 else "; the machine was otherwise idle."), "",
+              f"one preconditioner solve (3 right-hand sides) took {solve_ms:.0f} ms at that time"
+              + (" (the machine was shared: a load average near or above the core count slows every "
+                 "solve)." if load[0] > 1.0 else "."), "",
               f"Set-up (fields, tissue anchors, factorisation): {setup:.2f} s.", "",
               "| solve | seconds | Newton iterations | converged | max displacement mm |", "|---|---|---|---|---|"]
     for k, v in times.items():
