@@ -357,7 +357,8 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
             x0 = full_model.rest
     stages["setup"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
 
-    res = fit_skin(levels, index, x0, params=params, upsample=upsample, progress=progress, rng=rng)
+    fit_index = index.thinned(params.scan_thinning_mm)
+    res = fit_skin(levels, fit_index, x0, params=params, upsample=upsample, progress=progress, rng=rng)
     for s in res.stages:
         stages[s.name] = {"iterations": s.iterations, "steps": s.steps, "seconds": s.seconds,
                           "converged": s.converged, "residual_mm": s.residual_mm}

@@ -86,6 +86,28 @@ def test_correspondence_rejection():
     assert np.allclose(c2.target[1], [8.0, 8.0, 0.0], atol=1e-6)
 
 
+def test_thinned_view_keeps_rims_and_rejection():
+    """One point per voxel plus every rim point; rejection answers as on the full scan."""
+    v, f = _sheet_scan(n=60, h=0.25)
+    scan = ScanIndex.build(v, f)
+    thin = scan.thinned(0.8)
+    assert len(thin.points) < len(scan.points) / 3
+    rim = scan.points[scan.boundary]
+    assert np.isin(rim.view([("", rim.dtype)] * 3), thin.points.view([("", rim.dtype)] * 3)).all()
+    assert thin.boundary.sum() == scan.boundary.sum() and thin.normals.shape == thin.points.shape
+    # voxels hold one interior point each: no two interior points share a voxel
+    inner = thin.points[~thin.boundary]
+    g = np.floor((inner - scan.points.min(axis=0)) / 0.8).astype(np.int64)
+    assert len(np.unique(g, axis=0)) == len(inner)
+    x = np.array([[0.0, 0, 1.0], [5.0, 5.0, 0.5]])
+    nx = np.tile([0, 0, 1.0], (2, 1))
+    for s in (scan, thin):
+        c = model_to_scan(s, x, nx, max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0)
+        assert c.weight.tolist() == [0.0, 1.0]
+        assert np.allclose(c.target[1], [5.0, 5.0, 0.0])
+    assert scan.thinned(0.0) is scan and scan.thinned(0.1) is scan  # finer than the scan: unchanged
+
+
 def test_huber_weights():
     v, f = _sheet_scan(hole=False)
     scan = ScanIndex.build(v, f)

@@ -132,12 +132,50 @@ class ScanIndex:
                 v, nrm, bnd = v[keep], nrm[keep], bnd[keep]
         if len(v) < 100:
             raise InputError(f"scan: has only {len(v)} points; a face scan needs thousands")
-        tree = cKDTree(v)
+        tree = cKDTree(v, balanced_tree=False, compact_nodes=False)  # builds 2x faster, queries as fast
         rng = rng if rng is not None else np.random.default_rng(0)
         probe = v[rng.choice(len(v), size=min(len(v), 2000), replace=False)]
         dd, _ = tree.query(probe, k=2, workers=-1)
         spacing = float(np.median(dd[:, 1]))
         return cls(v, nrm, bnd, tree, max(spacing, 1e-9), oriented=f is not None)
+
+    def thinned(self, spacing_mm: float) -> ScanIndex:
+        """A sparser view of the scan for the fitting iterations: one point per voxel.
+
+        Keeps the first point of every ``spacing_mm`` voxel and every hole-rim/border point
+        (so rim rejection is unchanged), with their normals. Point-to-plane data forces
+        hardly notice the difference while the skin's edges are several times longer than
+        the spacing, and each closest-point query gets cheaper. Returns ``self`` when
+        thinning would not remove at least a third of the points.
+
+        Parameters
+        ----------
+        spacing_mm : float, mm
+            Voxel edge; 0 or less returns ``self``.
+
+        Returns
+        -------
+        ScanIndex
+        """
+        if not spacing_mm > 0 or spacing_mm <= self.spacing:
+            return self
+        p = self.points
+        g = np.floor((p - p.min(axis=0)) / spacing_mm).astype(np.int64)
+        dims = g.max(axis=0) + 1
+        key = (g[:, 0] * dims[1] + g[:, 1]) * dims[2] + g[:, 2]
+        _, first = np.unique(key, return_index=True)
+        keep = np.zeros(len(p), dtype=bool)
+        keep[first] = True
+        if self.boundary is not None:
+            keep |= self.boundary
+        if keep.sum() * 3 > 2 * len(p):
+            return self
+        idx = np.flatnonzero(keep)
+        pts = p[idx]
+        return ScanIndex(pts, None if self.normals is None else self.normals[idx],
+                         None if self.boundary is None else self.boundary[idx],
+                         cKDTree(pts, balanced_tree=False, compact_nodes=False),
+                         max(self.spacing, float(spacing_mm)), oriented=self.oriented)
 
     def normals_at(self, index: np.ndarray, *, k: int = 10) -> np.ndarray:
         """Unit normals at scan points ``index`` (M,); local PCA for point clouds (unoriented)."""

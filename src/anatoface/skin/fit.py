@@ -99,6 +99,10 @@ class FitParams:
         Reject data pairs on scan hole rims/borders (mesh scans only).
     bidirectional : float
         Weight (relative to α) of the scan→model data term; 0 disables it.
+    scan_thinning_mm : float, mm
+        The fitting iterations query a voxel-thinned view of the scan (one point per voxel of
+        this size, every hole-rim point kept; :meth:`ScanIndex.thinned`); the final
+        correspondences and the report use every point. 0 disables.
     scan_samples : int
         Scan points used for the scan→model term and for the report.
     icp : bool
@@ -164,6 +168,7 @@ class FitParams:
     point_to_plane: bool = True
     reject_boundary: bool = True
     bidirectional: float = 0.0
+    scan_thinning_mm: float = 0.8
     scan_samples: int = 20000
     icp: bool = True
     landmark_warp: bool = True
@@ -190,7 +195,7 @@ class FitParams:
             if not (isinstance(val, (int, float)) and np.isfinite(val) and val > 0):
                 raise InputError(f"{name} must be a positive number, got {val!r}")
         for name in ("beta", "fine_feature_scale", "spring_stiffness", "shape_stiffness", "bending_stiffness", "damping_ratio", "residual_rtol",
-                     "bidirectional", "kinetic_tol", "landmark_warp_smoothing"):
+                     "bidirectional", "kinetic_tol", "landmark_warp_smoothing", "scan_thinning_mm"):
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and np.isfinite(val) and val >= 0):
                 raise InputError(f"{name} must be a non-negative number, got {val!r}")
