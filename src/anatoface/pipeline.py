@@ -304,12 +304,13 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     names, pts = _landmarks(landmarks, proto.landmarks)
     v, f, n = _scan_arrays(scan)
     index = ScanIndex.build(v, f, n, rng=rng)
+    fit_index = index.thinned(params.scan_thinning_mm)  # for alignment and the fit iterations
     stages["index"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
 
     t0 = time.perf_counter()
     if progress is not None:
         progress("align", 0, 1, {})
-    T, ainfo = _align(proto, index, names, pts, params, rng)
+    T, ainfo = _align(proto, fit_index, names, pts, params, rng)
     stages["align"] = {"iterations": int(ainfo.get("icp_iterations", 0)), "seconds": time.perf_counter() - t0}
     if progress is not None:
         progress("align", 1, 1, {})
@@ -357,7 +358,6 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
             x0 = full_model.rest
     stages["setup"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
 
-    fit_index = index.thinned(params.scan_thinning_mm)
     res = fit_skin(levels, fit_index, x0, params=params, upsample=upsample, progress=progress, rng=rng)
     for s in res.stages:
         stages[s.name] = {"iterations": s.iterations, "steps": s.steps, "seconds": s.seconds,

@@ -98,3 +98,20 @@ def test_implicit_superlu_fallback_agrees(monkeypatch):
     monkeypatch.setattr(integ, "_qdldl", None)
     b, _ = implicit(m, x0, loads, proximal=1e-3, sweeps=2)
     assert np.allclose(a, b, atol=1e-9)
+
+
+@pytest.mark.parametrize("k_bend", [0.0, 0.7])
+def test_upper_assembly_matches_the_full_matrix(k_bend):
+    """The refilled upper-triangular pattern equals triu of the assembled system."""
+    import scipy.sparse as sp
+
+    from anatoface.skin.integrate import ImplicitSolver, Loads
+
+    v, f = grid(6)
+    m = SkinModel.from_mesh(v + np.random.default_rng(0).normal(scale=0.05, size=v.shape), f)
+    loads = Loads(0.5, 1.2, k_bend, np.linspace(0, 1, len(v)), v)
+    s = ImplicitSolver(m)
+    diag = np.linspace(1, 2, len(v))
+    full = s.matrix(loads, diag)
+    up = s.upper(loads, diag)
+    assert abs(sp.triu(full) - up).max() < 1e-12

@@ -78,10 +78,14 @@ def edges(faces: np.ndarray) -> np.ndarray:
     >>> edges(np.array([[0, 1, 2], [2, 1, 3]])).tolist()
     [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]]
     """
-    f = np.asarray(faces, dtype=np.int64)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(f) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     e.sort(axis=1)
-    return np.unique(e, axis=0)
+    n = int(f.max()) + 1
+    key = np.unique(e[:, 0] * n + e[:, 1])  # 1-D keys: far faster than unique(axis=0)
+    return np.column_stack([key // n, key % n])
 
 
 def edge_lengths(vertices: np.ndarray, edge_index: np.ndarray) -> np.ndarray:
@@ -100,11 +104,14 @@ def adjacency(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
 
 def boundary_edges(faces: np.ndarray) -> np.ndarray:
     """Edges used by exactly one face, oriented as in that face; shape (B, 2) int64."""
-    f = np.asarray(faces, dtype=np.int64)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(f) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
     directed = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    key = np.sort(directed, axis=1)
-    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    return directed[counts[inv.ravel()] == 1]
+    n = int(f.max()) + 1
+    key = np.minimum(directed[:, 0], directed[:, 1]) * n + np.maximum(directed[:, 0], directed[:, 1])
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    return directed[counts[inv] == 1]
 
 
 def boundary_vertices(faces: np.ndarray, n_vertices: int | None = None) -> np.ndarray:

@@ -100,7 +100,7 @@ class FitParams:
     bidirectional : float
         Weight (relative to α) of the scan→model data term; 0 disables it.
     scan_thinning_mm : float, mm
-        The fitting iterations query a voxel-thinned view of the scan (one point per voxel of
+        The alignment and the fitting iterations query a voxel-thinned view of the scan (one point per voxel of
         this size, every hole-rim point kept; :meth:`ScanIndex.thinned`); the final
         correspondences and the report use every point. 0 disables.
     scan_samples : int

@@ -215,7 +215,7 @@ class ImplicitSolver:
         self._diag: np.ndarray | None = None
         self._key: tuple | None = None
         self._qd = None
-        self._qd_key: tuple | None = None
+        self._qd_bend: bool | None = None
         self._lu = None
         self.factorisations = 0
 
@@ -226,22 +226,32 @@ class ImplicitSolver:
             a = a + loads.k_bend * self.model.bilaplacian
         return a.tocsc()
 
-    def _factor(self, a: sp.csc_matrix, bend: bool) -> None:
+    def upper(self, loads: Loads, diag: np.ndarray) -> sp.csc_matrix:
+        """Upper triangle of :meth:`matrix`, assembled on the model's fixed pattern."""
+        indices, indptr, lap, bilap, dpos = self.model.upper_system(loads.k_bend > 0)
+        data = (loads.k_spring + loads.k_shape) * lap
+        if loads.k_bend > 0:
+            data = data + loads.k_bend * bilap
+        data[dpos] += diag
+        n = self.model.n_vertices
+        return sp.csc_matrix((data, indices, indptr), shape=(n, n))
+
+    def _factor(self, loads: Loads, diag: np.ndarray) -> None:
         self.factorisations += 1
         if _qdldl is not None:
-            key = (bend, a.nnz)
             try:
-                if self._qd is not None and self._qd_key == key:
-                    self._qd.update(a)
+                a = self.upper(loads, diag)
+                if self._qd is not None and self._qd_bend == (loads.k_bend > 0):
+                    self._qd.update(a, upper=True)  # same pattern: numeric refactorisation only
                 else:
-                    self._qd = _qdldl.Solver(a)
-                    self._qd_key = key
+                    self._qd = _qdldl.Solver(a, upper=True)
+                    self._qd_bend = loads.k_bend > 0
                 return
             except Exception as exc:  # pragma: no cover - fall back to SuperLU
                 log.debug("qdldl failed (%s); using SuperLU", exc)
                 self._qd = None
         try:
-            self._lu = sla.splu(a, permc_spec="COLAMD")
+            self._lu = sla.splu(self.matrix(loads, diag), permc_spec="COLAMD")
         except RuntimeError as exc:  # singular matrix
             raise FitError(f"implicit step: singular system ({exc})", code="DEGENERATE_INPUT") from None
 
@@ -254,7 +264,7 @@ class ImplicitSolver:
         """Solve ``A y = rhs`` (V, 3), refactorising only when the system changed."""
         key = (loads.k_spring, loads.k_shape, loads.k_bend)
         if not (self._key == key and diag is self._diag):
-            self._factor(self.matrix(loads, diag), loads.k_bend > 0)
+            self._factor(loads, diag)
             self._key, self._diag = key, diag
         return self._solve(rhs)
 

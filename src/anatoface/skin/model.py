@@ -96,6 +96,48 @@ class SkinModel:
         """``LᵀL`` (V, V): the bending (thin-plate-like) operator on displacements."""
         return (self.laplacian.T @ self.laplacian).tocsr()
 
+    def upper_system(self, bending: bool = False
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Upper-triangular CSC pattern of ``a L + diag(d)`` (or ``a L + b LᵀL + diag(d)``).
+
+        The implicit solver refills it every outer iteration instead of building, adding
+        and triangulating sparse matrices (cached per model).
+
+        Parameters
+        ----------
+        bending : bool
+            Include the pattern of ``LᵀL`` (2-ring; denser factors).
+
+        Returns
+        -------
+        indices, indptr : int64 arrays
+            CSC structure of the upper triangle, diagonal included.
+        lap, bilap : (nnz,) float64
+            Values of ``L`` and ``LᵀL`` on that pattern (``bilap`` all 0 without bending).
+        diag : (V,) int64
+            Positions of the diagonal entries in the data array.
+        """
+        cache = self.__dict__.setdefault("_upper_cache", {})
+        if bending in cache:
+            return cache[bending]
+        n = self.n_vertices
+        lap = sp.triu(self.laplacian, format="coo")
+        parts = [lap.col.astype(np.int64) * n + lap.row, np.arange(n, dtype=np.int64) * (n + 1)]
+        if bending:
+            bil = sp.triu(self.bilaplacian, format="coo")
+            parts.append(bil.col.astype(np.int64) * n + bil.row)
+        keys = np.unique(np.concatenate(parts))
+        row, col = keys % n, keys // n
+        indptr = np.searchsorted(col, np.arange(n + 1)).astype(np.int64)
+        lv = np.zeros(len(keys))
+        lv[np.searchsorted(keys, lap.col.astype(np.int64) * n + lap.row)] = lap.data
+        bv = np.zeros(len(keys))
+        if bending:
+            bv[np.searchsorted(keys, bil.col.astype(np.int64) * n + bil.row)] = bil.data
+        diag = np.searchsorted(keys, np.arange(n, dtype=np.int64) * (n + 1))
+        cache[bending] = (row.astype(np.int64), indptr, lv, bv, diag)
+        return cache[bending]
+
     @functools.cached_property
     def rest_laplacian(self) -> np.ndarray:
         """``L X`` of the rest geometry, (V, 3) mm."""
