@@ -35,9 +35,10 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     [0.0, 0.0, 1.0]
     """
     n = _cross(vertices, faces)
-    out = np.zeros_like(vertices, dtype=np.float64)
-    for k in range(3):
-        np.add.at(out, faces[:, k], n)
+    out = np.empty(np.shape(vertices), dtype=np.float64)
+    idx = np.asarray(faces).ravel()
+    for c in range(3):  # bincount: several times faster than np.add.at
+        out[:, c] = np.bincount(idx, weights=np.repeat(n[:, c], 3), minlength=len(out))
     ln = np.linalg.norm(out, axis=1, keepdims=True)
     return np.divide(out, ln, out=np.zeros_like(out), where=ln > 0)
 
