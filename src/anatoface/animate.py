@@ -14,8 +14,9 @@ skin follows through the same springs.
 
 The pose solve is quasi-static: the stiffness at rest, approximated isotropically per
 coordinate, is factorised once (:class:`Animator`), and a few preconditioned
-Newton iterations (conjugate gradients preconditioned by that factor) resolve the nonlinear edge springs
-and the anisotropic tissue springs. A sequence is a ramp of activations: equilibria
+Newton iterations (conjugate gradients preconditioned by that factor, corrected by an
+exact sparse solve on the few hundred vertices where the stiff contact and area terms
+act) resolve the nonlinear edge springs, the anisotropic tissue springs and the contact. A sequence is a ramp of activations: equilibria
 at a few activation levels (warm-started one from the next), frames in between
 interpolated in the activation level.
 
@@ -64,7 +65,7 @@ import scipy.sparse.linalg as sla
 from scipy.spatial import cKDTree
 
 from .errors import FitError, InputError
-from .mesh import adjacency, edges, face_normals, lumped_areas, vertex_normals
+from .mesh import adjacency, edges, lumped_areas, vertex_normals
 from .muscles.types import MuscleSet, SheetMuscle, SphincterMuscle
 from .muscles.waters import MuscleField, muscle_field
 
@@ -127,11 +128,6 @@ class AnimParams:
     cg_rtol, cg_max_iterations : float, int
         Relative residual and iteration cap of the preconditioned conjugate-gradient
         solve inside each Newton iteration.
-    surface_clearance : bool
-        After the solve, push moved vertices out of the whole skull surface (not just
-        their own anchor's half-space). Off by default: on the authored skull the
-        closest-face normal is unreliable in concave regions and the pass moved
-        vertices that were not in contact (experimental).
     sequence_keyframes : int
         Equilibria solved per sequence (evenly spaced in activation, including neutral
         and the final pose; frames between are interpolated); 0 solves every frame.
@@ -141,9 +137,6 @@ class AnimParams:
         conjugate gradients need about three times as many iterations (measured).
     muscle_jacobian : bool
         Include the lateral stiffness of the muscle pull in the Newton matrix.
-    contact_newton : bool
-        Hold skull-contact vertices along their anchor direction inside the Newton
-        solve (otherwise contact is only a projection after each step).
     mirror_anchors : bool
         On a mirror-symmetric skin (every vertex within :data:`MIRROR_TOL_MM` of the
         mirror image x → −x of another, as on the prototype), make the tissue anchors
@@ -167,7 +160,9 @@ class AnimParams:
         The contact spring starts at ``contact_ramp ** -contact_ramp_steps`` of its
         stiffness and grows by ``contact_ramp`` per Newton iteration (continuation: the
         first steps from rest, where no vertex is in contact yet, overshoot less);
-        convergence is only declared at full stiffness.
+        convergence is only declared at full stiffness. One step suffices with the
+        local preconditioner correction (``precond_local``); two cost a Newton
+        iteration more on most presets.
     area_stiffness : float
         Resistance to strong area compression and inversion of skin triangles (mN/mm):
         a triangle of rest area ``A`` whose signed area ratio ``s`` (area of the posed
@@ -179,6 +174,14 @@ class AnimParams:
     precond_edge : float
         Scale of the edge term in the isotropic preconditioner (edge springs resist
         along their direction only, about half of an isotropic spring on average).
+    precond_local : bool
+        Correct the factorised preconditioner exactly on the vertices where the stiff
+        terms act (skull contact, compressed triangles): a symmetric two-level
+        preconditioner with a dense solve of the Newton matrix restricted to those
+        vertices before and after the factorised solve. The contact and area springs
+        are anisotropic and change with every iterate, so they cannot go into the
+        isotropic factor; without the correction the conjugate gradients need about
+        three times as many iterations once contact sets in (measured on the presets).
     """
 
     edge_stiffness: float = 1.0
@@ -200,18 +203,15 @@ class AnimParams:
     cg_max_iterations: int = 40
     precond_edge: float = 0.5
     sequence_keyframes: int = 3
-    surface_clearance: bool = False
     precond_bending: bool = True
     muscle_jacobian: bool = True
-    contact_newton: bool = False
     mirror_anchors: bool = True
-    glide_depth_mm: float = 0.0
     contact_stiffness: float = 1000.0
     contact_ramp: float = 4.0
-    contact_ramp_steps: int = 2
+    contact_ramp_steps: int = 1
     area_stiffness: float = 30.0
     area_min: float = 0.3
-    glide_band_mm: float = 3.0
+    precond_local: bool = True
 
     def __post_init__(self) -> None:
         for k in ("edge_stiffness", "pretension", "tissue_stiffness", "linear_force_mN", "sheet_force_mN",
@@ -524,11 +524,6 @@ class Animator:
 
         # tissue springs: anchor = closest skull point below each skin vertex
         q, dist = _closest_on_mesh(sv, sf, x0)
-        fn = face_normals(sv, sf)
-        fc = sv[sf].mean(axis=1)
-        if np.einsum("ij,ij->i", fc - fc.mean(axis=0), fn).mean() < 0:   # inward-oriented skull
-            fn = -fn
-        self._skull_normals = fn
         self.anchors = q
         nrm = vertex_normals(x0, f)
         dirn = x0 - q
@@ -542,7 +537,6 @@ class Animator:
         self.k_normal = params.tissue_stiffness * self.areas / dc
         self.k_shear = params.tissue_shear * self.k_normal
         self._kc = params.contact_stiffness * self.k_normal
-        self._kc_scale = 1.0
         fa = np.cross(x0[f[:, 1]] - x0[f[:, 0]], x0[f[:, 2]] - x0[f[:, 0]])
         self._fa0 = 0.5 * np.linalg.norm(fa, axis=1)
         self._fn0 = fa / np.maximum(2 * self._fa0, 1e-12)[:, None]
@@ -833,8 +827,11 @@ class Animator:
         t[idx] = np.einsum("nij,nj->ni", r, rel) - rel
         return t
 
-    def _internal(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Spring forces at positions x (edge, tissue, bending), (V, 3) mN."""
+    def _internal(self, x: np.ndarray, target: np.ndarray, kc_scale: float = 1.0) -> np.ndarray:
+        """Spring forces at positions x (edge, tissue, bending, contact, area), (V, 3) mN.
+
+        ``kc_scale`` scales the contact stiffness (the continuation of ``contact_ramp``).
+        """
         d = self._inc @ x                                      # (E, 3) = x[e1] - x[e0]
         ln = np.linalg.norm(d, axis=1)
         fe = (self._ke * (ln - self.rest_lengths) / np.maximum(ln, 1e-12))[:, None] * d
@@ -844,13 +841,11 @@ class Animator:
         out -= self._bend_pre @ (x - self.rest)
         if self.params.contact_stiffness > 0:
             i, gap, n = self._penetration(x, target)
-            out[i] += (self._kc_scale * self._kc[i] * gap)[:, None] * n
+            out[i] += (kc_scale * self._kc[i] * gap)[:, None] * n
         if self.params.area_stiffness > 0:
             fi, short, g = self._compression(x)
             w = 2 * self.params.area_stiffness * self._fa0[fi] * short
-            for c in range(3):
-                for k in range(3):
-                    out[:, k] += np.bincount(self.faces[fi, c], weights=w * g[:, c, k], minlength=self.n_vertices)
+            np.add.at(out, self.faces[fi], w[:, None, None] * g)
         return out
 
     def _compression(self, x: np.ndarray):
@@ -887,69 +882,157 @@ class Animator:
         return (self.k_shear[:, None] * u
                 + ((self.k_normal - self.k_shear) * un)[:, None] * self.anchor_dir)
 
-    def _hessian_op(self, x: np.ndarray, terms=None, contact: np.ndarray | None = None,
-                    target: np.ndarray | None = None):
-        """Gauss–Newton stiffness at x as a function (V, 3) -> (V, 3).
+    def _newton_system(self, x: np.ndarray, terms, target: np.ndarray, kc_scale: float = 1.0):
+        """Gauss–Newton stiffness at x and its preconditioner, as functions (V, 3) -> (V, 3).
 
-        Edge springs (compressive transverse terms dropped), tissue, bending and
-        pre-tension, the muscle pull's lateral stiffness ``m/r (I - u uᵀ)``, and a
-        stiff normal constraint on vertices in contact with the skull.
+        The stiffness: edge springs (compressive transverse terms dropped), tissue,
+        bending and pre-tension, the muscle pull's lateral stiffness
+        ``m/r (I - u uᵀ)``, the skull-contact springs and the area penalty.
+
+        The preconditioner is the factorised isotropic rest stiffness ``P``, corrected
+        (``AnimParams.precond_local``) on the set ``S`` of vertices where the stiff
+        contact and area terms act: with ``C = R_S H_SS⁻¹ R_Sᵀ`` the exact solve on
+        ``S``, the symmetric two-level preconditioner
+        ``M⁻¹ = C + (I - C H) P⁻¹ (I - H C)`` (``I - M⁻¹H = (I - CH)(I - P⁻¹H)(I - CH)``),
+        symmetric positive definite because ``I - CH`` is an H-orthogonal projector.
+        It needs the columns ``H[:, S]`` only, assembled here.
+
+        Returns
+        -------
+        op, precond : callable
         """
         d = self._inc @ x
         ln = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
         e = d / ln[:, None]
         c = np.maximum(0.0, 1.0 - self.rest_lengths / ln) * self._ke
         kp = self._ke - c
-        mus = None
+        n = self.n_vertices
+        # per-vertex 3x3 blocks: tissue, muscle pull, contact
+        blk_i: list[np.ndarray] = []
+        blk: list[np.ndarray] = []
         if terms is not None:
             idx, mag, pull = terms
             dm = pull - x[idx]
             rm = np.maximum(np.linalg.norm(dm, axis=1), 1e-6)
-            mus = (idx, mag / rm, dm / rm[:, None])
-        ci = np.flatnonzero(contact) if contact is not None else np.zeros(0, dtype=np.int64)
-        cn = self.anchor_dir[ci]
-        ck = 10.0 * self.k_normal[ci]
-        if self.params.contact_stiffness > 0 and target is not None:
+            u = dm / rm[:, None]
+            blk_i.append(idx)
+            blk.append((mag / rm)[:, None, None] * (np.eye(3) - u[:, :, None] * u[:, None, :]))
+        if self.params.contact_stiffness > 0:
             pi_, _, pn = self._penetration(x, target)
-            pk = self._kc_scale * self._kc[pi_]
+            blk_i.append(pi_)
+            blk.append((kc_scale * self._kc[pi_])[:, None, None] * (pn[:, :, None] * pn[:, None, :]))
         else:
             pi_ = np.zeros(0, dtype=np.int64)
+        if blk_i:
+            bi = np.concatenate(blk_i)
+            bv = np.concatenate(blk)
+            ub, inv = np.unique(bi, return_inverse=True)
+            bsum = np.zeros((len(ub), 3, 3))
+            np.add.at(bsum, inv, bv)
+        else:
+            ub, bsum = np.zeros(0, dtype=np.int64), np.zeros((0, 3, 3))
         if self.params.area_stiffness > 0:
             af, _, ag = self._compression(x)
             aw = 2 * self.params.area_stiffness * self._fa0[af]
             avf = self.faces[af]
         else:
             af = np.zeros(0, dtype=np.int64)
-        n = self.n_vertices
 
         def op(v: np.ndarray) -> np.ndarray:
             dv = self._inc @ v
             y = c[:, None] * dv + (kp * np.einsum("ij,ij->i", dv, e))[:, None] * e
             out = self._inc_t @ y + self._tissue(v) + self._bend_pre @ v
-            if mus is not None:
-                idx, km, u = mus
-                vv = v[idx]
-                w = km[:, None] * (vv - np.einsum("ij,ij->i", vv, u)[:, None] * u)
-                for k in range(3):
-                    out[:, k] += np.bincount(idx, weights=w[:, k], minlength=n)
-            if len(ci):
-                out[ci] += (ck * np.einsum("ij,ij->i", v[ci], cn))[:, None] * cn
-            if len(pi_):
-                out[pi_] += (pk * np.einsum("ij,ij->i", v[pi_], pn))[:, None] * pn
+            if len(ub):
+                out[ub] += np.einsum("nij,nj->ni", bsum, v[ub])
             if len(af):
                 gv = aw * np.einsum("ncj,ncj->n", ag, v[avf])
-                for j in range(3):
-                    for k in range(3):
-                        out[:, k] += np.bincount(avf[:, j], weights=gv * ag[:, j, k], minlength=n)
+                np.add.at(out, avf, gv[:, None, None] * ag)
             return out
 
-        return op
+        sv = np.unique(np.r_[pi_, avf.ravel()]) if len(af) else pi_
+        log.debug("local preconditioner on %d vertices (%d in contact, %d compressed triangles)",
+                  len(sv), len(pi_), len(af))
+        if not self.params.precond_local or len(sv) == 0:
+            return op, self._solve
+        hs = self._hessian_columns(sv, c, kp, e, ub, bsum, avf if len(af) else None,
+                                   aw if len(af) else None, ag if len(af) else None)
+        dof = (3 * sv[:, None] + np.arange(3)).ravel()
+        try:
+            # sparse: S holds up to a few thousand vertices early in a solve
+            lu = sla.splu(hs[dof].tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                          options={"SymmetricMode": True})
+        except RuntimeError:
+            return op, self._solve
+        hst = hs.T.tocsr()
 
-    def _pcg(self, op, b: np.ndarray, rtol: float, maxiter: int) -> tuple[np.ndarray, int]:
-        """Preconditioned conjugate gradients on (V, 3) arrays (3 coupled right-hand sides)."""
+        def precond(r: np.ndarray) -> np.ndarray:
+            rf = r.ravel()
+            z1 = lu.solve(rf[dof])
+            r1 = rf - hs @ z1
+            z = self._solve(r1.reshape(n, 3))
+            zf = z.ravel()
+            zf[dof] += z1
+            zf[dof] += lu.solve(rf[dof] - hst @ zf)
+            return z
+
+        return op, precond
+
+    def _hessian_columns(self, sv: np.ndarray, c, kp, e, ub, bsum, avf, aw, ag) -> sp.csr_matrix:
+        """Columns ``H[:, S]`` of the Gauss–Newton stiffness, (3V, 3|S|) sparse, interleaved x, y, z.
+
+        Same terms as the operator of :meth:`_newton_system`, assembled only for the
+        degrees of freedom of the vertices ``sv``.
+        """
+        n = self.n_vertices
+        loc = np.full(n, -1, dtype=np.int64)
+        loc[sv] = np.arange(len(sv))
+        rows, cols, vals = [], [], []
+        eye = np.eye(3)
+
+        def put(rv: np.ndarray, cl: np.ndarray, b: np.ndarray) -> None:
+            # 3x3 blocks b[k] at vertex row rv[k], local column cl[k]
+            rows.append(np.broadcast_to((3 * rv)[:, None, None] + np.arange(3)[None, :, None], b.shape).ravel())
+            cols.append(np.broadcast_to((3 * cl)[:, None, None] + np.arange(3)[None, None, :], b.shape).ravel())
+            vals.append(b.ravel())
+
+        e0, e1 = self.edges[:, 0], self.edges[:, 1]
+        for a_, b_ in ((e0, e1), (e1, e0)):
+            k = np.flatnonzero(loc[a_] >= 0)
+            if len(k):
+                bl = c[k, None, None] * eye + kp[k, None, None] * (e[k, :, None] * e[k, None, :])
+                put(a_[k], loc[a_[k]], bl)
+                put(b_[k], loc[a_[k]], -bl)
+        # tissue
+        dn = self.anchor_dir[sv]
+        put(sv, np.arange(len(sv)), self.k_shear[sv, None, None] * eye
+            + (self.k_normal - self.k_shear)[sv, None, None] * (dn[:, :, None] * dn[:, None, :]))
+        # bending and pre-tension (scalar, the same on every coordinate)
+        bc = self._bend_pre[:, sv].tocoo()
+        for k in range(3):
+            rows.append(3 * bc.row + k)
+            cols.append(3 * bc.col + k)
+            vals.append(bc.data)
+        # muscle pull and contact blocks
+        k = np.flatnonzero(loc[ub] >= 0)
+        if len(k):
+            put(ub[k], loc[ub[k]], bsum[k])
+        # area penalty: rank-one 9x9 per face, every corner in S
+        if avf is not None:
+            for ia in range(3):
+                for ib in range(3):
+                    put(avf[:, ia], loc[avf[:, ib]], aw[:, None, None] * (ag[:, ia, :, None] * ag[:, ib, None, :]))
+        return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(3 * n, 3 * len(sv)))
+
+    def _pcg(self, op, b: np.ndarray, rtol: float, maxiter: int, precond=None) -> tuple[np.ndarray, int]:
+        """Preconditioned conjugate gradients on (V, 3) arrays (3 coupled right-hand sides).
+
+        ``precond`` (default: the factorised rest stiffness) maps a residual to a step.
+        """
+        solve = self._solve if precond is None else precond
         x = np.zeros_like(b)
         r = b.copy()
-        z = self._solve(r)
+        z = solve(r)
         pdir = z.copy()
         rz = _dot(r, z)
         b0 = np.sqrt(_dot(b, b))
@@ -962,7 +1045,7 @@ class Animator:
             r -= alpha * q
             if np.sqrt(_dot(r, r)) < rtol * b0:
                 return x, k
-            z = self._solve(r)
+            z = solve(r)
             rz_new = _dot(r, z)
             pdir = z + (rz_new / rz) * pdir
             rz = rz_new
@@ -992,7 +1075,7 @@ class Animator:
             out[:, k] = np.bincount(idx, weights=w * d[:, k], minlength=self.n_vertices)
         return out
 
-    def _energy(self, terms, x: np.ndarray, target: np.ndarray) -> float:
+    def _energy(self, terms, x: np.ndarray, target: np.ndarray, kc_scale: float = 1.0) -> float:
         """Total potential energy (mN·mm) whose negative gradient is the force."""
         d = self._inc @ x
         ln = np.linalg.norm(d, axis=1)
@@ -1003,7 +1086,7 @@ class Animator:
         e += 0.5 * _dot(u, self._bend_pre @ u)
         if self.params.contact_stiffness > 0:
             i, gap, _ = self._penetration(x, target)
-            e += 0.5 * float((self._kc_scale * self._kc[i] * gap ** 2).sum())
+            e += 0.5 * float((kc_scale * self._kc[i] * gap ** 2).sum())
         if self.params.area_stiffness > 0:
             fi, short, _ = self._compression(x)
             e += self.params.area_stiffness * float((self._fa0[fi] * short ** 2).sum())
@@ -1012,32 +1095,31 @@ class Animator:
             e += float((mag * np.linalg.norm(pull - x[idx], axis=1)).sum())
         return e
 
+    def _contact_scale(self, iteration: int) -> float:
+        """Contact stiffness factor of Newton iteration ``iteration`` (1-based): the continuation."""
+        p = self.params
+        return min(1.0, p.contact_ramp ** (iteration - 1 - p.contact_ramp_steps))
+
     def _equilibrium(self, a: np.ndarray, target: np.ndarray, x: np.ndarray) -> PoseResult:
         p = self.params
         terms = self._muscle_terms(a)
+        jac_terms = terms if p.muscle_jacobian else None
         upd = np.inf
         it = 0
-        contact = self._contact(x, target)
+        kc = 1.0
         for it in range(1, p.max_iterations + 1):
-            self._kc_scale = min(1.0, p.contact_ramp ** (it - 1) / p.contact_ramp ** p.contact_ramp_steps)
-            e_cur = self._energy(terms, x, target)
-            r = self._muscle_force(terms, x) + self._internal(x, target)
-            # vertices resting on the skull: drop the inward part of their force and
-            # hold them along the anchor direction in the Newton system
-            if p.contact_newton:
-                nc = self.anchor_dir[contact]
-                rn = np.einsum("ij,ij->i", r[contact], nc)
-                r[contact] -= np.minimum(rn, 0.0)[:, None] * nc
-            op = self._hessian_op(x, terms if p.muscle_jacobian else None,
-                                  contact if p.contact_newton else None, target)
-            step, n_cg = self._pcg(op, r, p.cg_rtol, p.cg_max_iterations)
+            kc = self._contact_scale(it)
+            e_cur = self._energy(terms, x, target, kc)
+            r = self._muscle_force(terms, x) + self._internal(x, target, kc)
+            op, precond = self._newton_system(x, jac_terms, target, kc)
+            step, n_cg = self._pcg(op, r, p.cg_rtol, p.cg_max_iterations, precond)
             if not np.isfinite(step).all():
                 raise FitError("expression solve diverged", "NON_CONVERGENCE")
             full = float(np.sqrt((step ** 2).sum(axis=1)).max())
             # backtracking on the energy (the skin may buckle under compression)
             t = 1.0
             for _ in range(6):
-                e_new = self._energy(terms, x + t * step, target)
+                e_new = self._energy(terms, x + t * step, target, kc)
                 if e_new <= e_cur + 1e-4 * t * _dot(-r, step):
                     break
                 t *= 0.5
@@ -1046,49 +1128,15 @@ class Animator:
             log.debug("Newton %d: %d CG iterations, step %.2f, update %.4f mm (full step %.4f mm)",
                       it, n_cg, t, upd, full)
             x = xn
-            contact = self._contact(x, target)
-            if upd < p.tol_mm and self._kc_scale == 1.0:
+            if upd < p.tol_mm and kc == 1.0:
                 break
-        self._kc_scale = 1.0
-        if p.contact_stiffness > 0:
-            # the penalty leaves a small residual penetration: remove it
-            x = self._clear_skull(x, target)
-        if p.surface_clearance:
-            x = self._clear_skull_surface(x, target)
-        conv = upd < p.tol_mm
+        # the contact penalty leaves a small residual penetration: remove it (with
+        # contact_stiffness = 0 every step was already projected)
+        x = self._clear_skull(x, target)
+        conv = upd < p.tol_mm and kc == 1.0
         if not conv:
             log.info("expression solve stopped after %d iterations (update %.3g mm)", it, upd)
         return PoseResult(x, it, conv, upd)
-
-    def _clear_skull_surface(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Keep moved skin at least the clearance outside the (closed-jaw) skull surface.
-
-        The per-vertex anchor constraint stops a vertex crossing its own anchor; a
-        vertex that slides far can still reach another part of the skull (the nasal
-        aperture, the orbit rim). Vertices that moved and whose anchor did not (the
-        skull mesh is not posed with the jaw) are pushed out along the outward skull
-        normal at their closest skull point.
-        """
-        c = self.params.clearance_mm
-        moved = np.linalg.norm(x - self.rest, axis=1) > 0.2
-        moved &= np.linalg.norm(target, axis=1) < 1e-9
-        moved &= self.depth >= c
-        idx = np.flatnonzero(moved)
-        if len(idx) == 0 or c <= 0:
-            return x
-        q, _, face = _closest_on_mesh(self.skull_vertices, self.skull_faces, x[idx], return_face=True)
-        nq = self._skull_normals[face]
-        h = np.einsum("ij,ij->i", x[idx] - q, nq)
-        bad = h < c
-        if bad.any():
-            x = x.copy()
-            x[idx[bad]] += (c - h[bad])[:, None] * nq[bad]
-        return x
-
-    def _contact(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Vertices held at their skull clearance, (V,) bool."""
-        h = np.einsum("ij,ij->i", x - self.anchors - target, self.anchor_dir)
-        return h <= np.minimum(self.depth, self.params.clearance_mm) + 1e-6
 
     def _clear_skull(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Push vertices that came too close to (or into) their skull anchor back out."""
@@ -1142,8 +1190,7 @@ def _spring_pairs(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return allp[allp[:, 0] != allp[:, 1]].astype(np.int64)
 
 
-def _closest_on_mesh(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, k: int = 8,
-                     return_face: bool = False):
+def _closest_on_mesh(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, k: int = 8):
     """Closest points on a mesh among the triangles around the k nearest mesh vertices.
 
     Exact unless the closest triangle touches none of the k nearest vertices (large
@@ -1172,10 +1219,6 @@ def _closest_on_mesh(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     dist = np.full(len(points), np.inf)
     q[pi[best]] = qq[best]
     dist[pi[best]] = d[best]
-    if return_face:
-        face = np.zeros(len(points), dtype=np.int64)
-        face[pi[best]] = fi[best]
-        return q, dist, face
     return q, dist
 
 
