@@ -87,7 +87,8 @@ def measure(anim: Animator, face: np.ndarray, mir: np.ndarray, real: np.ndarray)
     return rows
 
 
-def timings(anim: Animator, repeats: int = 2) -> dict:
+def timings(anim: Animator, repeats: int = 3) -> dict:
+    """Best of ``repeats`` wall times per preset pose and for a 30-frame sequence (the machine is shared)."""
     out = {}
     for name in PRESETS[1:]:
         act = resolve_controls(preset(name), anim.controls)
@@ -99,9 +100,12 @@ def timings(anim: Animator, repeats: int = 2) -> dict:
         out[name] = (best, r.iterations, r.converged, float(np.linalg.norm(r.vertices - anim.rest, axis=1).max()))
         print(f"pose {name:10s} {best:.2f} s  ({r.iterations} Newton iterations, converged {r.converged})")
     act = resolve_controls(preset("happiness"), anim.controls)
-    t = time.perf_counter()
-    anim.sequence(act, 30)
-    out["sequence30"] = time.perf_counter() - t
+    best = np.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        anim.sequence(act, 30)
+        best = min(best, time.perf_counter() - t)
+    out["sequence30"] = best
     print(f"30-frame sequence (happiness): {out['sequence30']:.2f} s")
     return out
 
@@ -165,7 +169,7 @@ def write_md(path: Path, rows: list[dict], times: dict, setup: float, params: An
               f"one preconditioner solve (3 right-hand sides) took {solve_ms:.0f} ms at that time"
               + (" (the machine was shared: a load average near or above the core count slows every "
                  "solve)." if load[0] > 1.0 else "."), "",
-              f"Set-up (fields, tissue anchors, factorisation): {setup:.2f} s.", "",
+              f"Set-up (fields, tissue anchors, factorisation): {setup:.2f} s. Each time is the best of 3 runs.", "",
               "| solve | seconds | Newton iterations | converged | max displacement mm |", "|---|---|---|---|---|"]
     for k, v in times.items():
         if k == "sequence30":
