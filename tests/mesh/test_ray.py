@@ -58,11 +58,16 @@ def test_max_distance_and_t_min():
 @given(seed=st.integers(0, 2**31 - 1))
 def test_matches_brute_force(seed):
     rng = np.random.default_rng(seed)
-    v, f = _sphere(10.0, 2)
-    v = v + rng.normal(scale=0.5, size=v.shape)
+    v, f = _sphere(10.0, 3)
+    v = v + rng.normal(scale=0.3, size=v.shape)
+    # a few stretched triangles (as a warp leaves at a skull's rim): tested against every ray
+    far = rng.choice(len(v), size=3, replace=False)
+    v[far] *= rng.uniform(1.5, 2.5, size=(3, 1))
+    rc = MeshRayCaster(v, f)
+    assert 0 < len(rc.large) <= 0.02 * len(f) + 64
     o = rng.uniform(-15, 15, size=(30, 3))
     d = rng.normal(size=(30, 3))
-    hit, t, face, _ = MeshRayCaster(v, f).cast(o, d, max_distance=40.0)
+    hit, t, face, _ = rc.cast(o, d, max_distance=40.0)
     dn = d / np.linalg.norm(d, axis=1, keepdims=True)
     n, m = len(o), len(f)
     hh, tt, _ = ray_triangle_intersect(np.repeat(o, m, 0), np.repeat(dn, m, 0), np.tile(v[f[:, 0]], (n, 1)),

@@ -92,6 +92,10 @@ class MeshRayCaster:
 
     Notes
     -----
+    Triangles much larger than the rest (radius above twice the median and above the
+    99th percentile; at most 2 % of them) are tested against every ray, so that they
+    do not widen the query balls of all the others.
+
     A triangle hit at ray point ``p`` has its centroid within ``radius`` (the largest
     centroid-to-corner distance of the mesh) of ``p``, so querying centroids within
     ``radius + step / 2`` of points sampled every ``step`` along the ray finds every
@@ -108,8 +112,16 @@ class MeshRayCaster:
         tri = self.vertices[self.faces]
         self.centroids = tri.mean(axis=1)
         self.face_radius = np.linalg.norm(tri - self.centroids[:, None], axis=2).max(axis=1)
-        self.radius = float(self.face_radius.max())
-        self.tree = cKDTree(self.centroids)
+        # A few stretched triangles (a warped skull's rim) must not inflate every query
+        # ball: triangles above a cut radius are tested against every ray instead.
+        med = float(np.median(self.face_radius))
+        cut = max(2.0 * med, float(np.percentile(self.face_radius, 99)))
+        self.large = np.flatnonzero(self.face_radius > cut)
+        if len(self.large) > 0.02 * len(self.faces) + 64:  # not "a few": keep one class
+            self.large = np.zeros(0, dtype=np.int64)
+        self.small = np.setdiff1d(np.arange(len(self.faces)), self.large)
+        self.radius = float(self.face_radius[self.small].max())
+        self.tree = cKDTree(self.centroids[self.small])
         lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         self.diagonal = float(np.linalg.norm(hi - lo))
 
@@ -166,16 +178,20 @@ class MeshRayCaster:
             pts = (o[idx, None, :] + s[None, :, None] * d[idx, None, :]).reshape(-1, 3)
             near = self.tree.query_ball_point(pts, self.radius + 0.5 * step, workers=-1)
             lens = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
-            if lens.sum() == 0:
+            if lens.sum() == 0 and len(self.large) == 0:
                 continue
             ray_of_pt = np.repeat(idx, ns)
             pt_of_pair = np.repeat(np.arange(len(pts)), lens)
             rr = ray_of_pt[pt_of_pair]
-            ff = np.concatenate([np.asarray(x, dtype=np.int64) for x in near if len(x)])
+            ff = self.small[np.concatenate([np.asarray(x, dtype=np.int64) for x in near if len(x)]
+                                           or [np.zeros(0, dtype=np.int64)])]
             # keep triangles whose own radius reaches the sample's stretch of ray
             close = (np.linalg.norm(self.centroids[ff] - pts[pt_of_pair], axis=1)
                      <= self.face_radius[ff] + 0.5 * step)
             rr, ff = rr[close], ff[close]
+            if len(self.large):
+                rr = np.concatenate([rr, np.repeat(idx, len(self.large))])
+                ff = np.concatenate([ff, np.tile(self.large, len(idx))])
             if len(rr) == 0:
                 continue
             # drop duplicate (ray, triangle) pairs from overlapping sample balls

@@ -516,16 +516,15 @@ def _vertex_faces(faces: np.ndarray, nv: int) -> np.ndarray:
     return out
 
 
-def _near_skin(points: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _near_skin(points: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float,
+               search=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Exact closest skin points of the points that may be within ``clearance`` of the skin or outside it.
 
     Candidates are found cheaply from the nearest skin *vertex* (distance within
     ``clearance`` plus twice the largest radius of the triangles around it, or on
-    the outer side of its normal); only those get an exact closest-point search,
-    restricted to triangles that can hold a point closer than that nearest vertex.
-    A general closest-point query would search much of the head for every point far
-    from the skin.
+    the outer side of its normal); only those get an exact closest-point search
+    (:class:`anatoface.mesh.closest.MeshClosestPoint`; pass one built on the same skin
+    as ``search`` to reuse it across calls).
 
     Returns
     -------
@@ -538,7 +537,7 @@ def _near_skin(points: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray,
         The closest point lies within 4 mm of a skin boundary (eye, mouth, neck),
         where the normal side test is not reliable.
     """
-    from ..mesh.closest import point_triangle_closest
+    from ..mesh.closest import MeshClosestPoint
 
     tri = skin_vertices[faces]
     cen = tri.mean(axis=1)
@@ -553,20 +552,11 @@ def _near_skin(points: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray,
     if len(cand) == 0:
         return empty
     p = points[cand]
-    reach = d_nn[cand] + 1e-9
-    near = cKDTree(cen).query_ball_point(p, reach + float(rad.max()), workers=-1)
-    lens = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
-    pi = np.repeat(np.arange(len(p)), lens)
-    fi = np.concatenate([np.asarray(x, dtype=np.int64) for x in near if len(x)])
-    keep = np.linalg.norm(cen[fi] - p[pi], axis=1) <= reach[pi] + rad[fi]
-    pi, fi = pi[keep], fi[keep]
-    q, w = point_triangle_closest(p[pi], tri[fi, 0], tri[fi, 1], tri[fi, 2])
-    d = np.linalg.norm(q - p[pi], axis=1)
-    order = np.lexsort((d, pi))
-    pi, fi, q, w, d = pi[order], fi[order], q[order], w[order], d[order]
-    first = np.ones(len(pi), dtype=bool)
-    first[1:] = pi[1:] != pi[:-1]
-    pi, fi, q, w, d = pi[first], fi[first], q[first], w[first], d[first]
+    # exact closest points; MeshClosestPoint subdivides the few stretched triangles of a fit
+    # so they do not widen every point's search
+    search = search if search is not None else MeshClosestPoint(skin_vertices, faces)
+    q, d, fi, w = search.query(p)
+    pi = np.arange(len(p))
     n = np.einsum("nk,nkj->nj", w, vn[faces[fi]])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
     sd = np.where(np.einsum("nj,nj->n", p[pi] - q, n) >= 0, d, -d)
@@ -616,8 +606,13 @@ def _push_inside(skull: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray
     c_all = np.broadcast_to(np.asarray(clearance, dtype=np.float64), (len(skull),))
     cmax = float(c_all.max(initial=0.0))
     total = 0
+    from ..mesh.closest import MeshClosestPoint
+
+    search = MeshClosestPoint(skin_vertices, faces)
+    active = np.arange(len(skull))  # the skin is fixed: only moved vertices can change status
     for _ in range(rounds):
-        idx, sd, q, n, near = _near_skin(skull, skin_vertices, faces, cmax)
+        sub, sd, q, n, near = _near_skin(skull[active], skin_vertices, faces, cmax, search)
+        idx = active[sub]
         c = c_all[idx]
         bad = (~near) & (sd > -c)
         if not bad.any():
@@ -625,6 +620,7 @@ def _push_inside(skull: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray
         total += int(bad.sum())
         skull = skull.copy()
         skull[idx[bad]] = q[bad] - (c[bad] + 0.05 * cmax)[:, None] * n[bad]
+        active = idx[bad]
     if total:
         log.info("adapted skull: %d pushes of vertices closer than %.1f mm to the skin", total, cmax)
     return skull
