@@ -127,3 +127,20 @@ def test_landmark_warp_interpolates_and_declines_small_sets():
     flat = src.copy()
     flat[:, 2] = 0.0
     assert landmark_warp(flat, tgt) is None  # coplanar
+
+
+def test_landmark_warp_fades_away_from_the_landmarks():
+    """A central landmark set moves its own neighbourhood, not points far outside it."""
+    from anatoface.align import landmark_warp
+
+    rng = np.random.default_rng(6)
+    src = rng.normal(size=(12, 3)) * 15.0
+    tgt = src * np.array([1.3, 1.0, 1.0])  # a lateral stretch: its affine part extrapolates
+    far = np.array([[120.0, 0.0, 0.0]])
+    w = landmark_warp(src, tgt, smoothing=0.0, falloff_mm=30.0)
+    wide = landmark_warp(src, tgt, smoothing=0.0, falloff_mm=np.inf)
+    assert np.linalg.norm(wide.displacement(far)) > 20.0
+    assert np.linalg.norm(w.displacement(far)) < 1e-3
+    assert np.allclose(w(src), tgt, atol=1e-6)  # at the landmarks the fall-off weight is 1
+    with pytest.raises(InputError):
+        landmark_warp(src, tgt, falloff_mm=0.0)

@@ -333,16 +333,55 @@ def rigid_icp(source: np.ndarray, target: np.ndarray, *, init: Similarity | None
     return IcpResult(T, it, rms, frac, converged)
 
 
-def landmark_warp(source: np.ndarray, target: np.ndarray, *, smoothing: float = 0.1):
+@dataclass(frozen=True, eq=False)
+class LandmarkWarp:
+    """A landmark-driven space warp that fades out away from the landmarks.
+
+    ``x + exp(-(d(x) / falloff)²) · u(x)``, with ``u`` the displacement of a biharmonic
+    warp with an affine part and ``d(x)`` the distance to the nearest landmark. Near the
+    landmarks it is the warp; far from all of them (the back of the head, or the ears
+    when the lateral landmarks are missing, where the affine part fitted to a central
+    landmark set would extrapolate by centimetres) it fades to the similarity.
+
+    Attributes
+    ----------
+    warp : anatoface.mesh.warp.Warp
+    landmarks : (K, 3) float64, mm
+        The warp's source landmarks.
+    falloff_mm : float, mm
+        Gaussian fall-off length (``inf``: no fall-off).
+    """
+
+    warp: object
+    landmarks: np.ndarray
+    falloff_mm: float
+
+    def displacement(self, points: np.ndarray) -> np.ndarray:
+        """Displacement (N, 3) mm of ``points`` (N, 3) mm."""
+        p = np.asarray(points, dtype=np.float64)
+        u = self.warp.displacement(p)
+        if np.isfinite(self.falloff_mm):
+            d, _ = cKDTree(self.landmarks).query(p, workers=-1)
+            u = u * np.exp(-(d / self.falloff_mm) ** 2)[:, None]
+        return u
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        return np.asarray(points, dtype=np.float64) + self.displacement(points)
+
+
+def landmark_warp(source: np.ndarray, target: np.ndarray, *, smoothing: float = 0.1,
+                  falloff_mm: float = 60.0) -> LandmarkWarp | None:
     """Smooth space warp taking (aligned) prototype landmarks to the scan landmarks.
 
     The similarity alignment leaves the landmarks several millimetres apart wherever
     the subject's proportions differ from the prototype's (a wider mouth, a smile, a
     longer chin). A biharmonic radial-basis warp with an affine part
     (:func:`anatoface.mesh.warp.fit_warp`) spreads those offsets smoothly over the
-    whole head, so the skin starts the fit with its tangential layout (where the mouth
+    face, so the skin starts the fit with its tangential layout (where the mouth
     corners, the eyes and the jaw angle sit) already set by the landmarks; the data
-    forces then mostly act along the normal, where they are informative.
+    forces then mostly act along the normal, where they are informative. The warp
+    fades out with the distance to the landmarks (:class:`LandmarkWarp`), so a
+    landmark set that covers only the middle of the face does not extrapolate.
 
     Parameters
     ----------
@@ -351,10 +390,13 @@ def landmark_warp(source: np.ndarray, target: np.ndarray, *, smoothing: float = 
     smoothing : float, >= 0
         Regularisation λ of the warp (0 interpolates the landmarks exactly; about 0.1
         tolerates landmark noise of a millimetre or two on a face-sized set).
+    falloff_mm : float, mm
+        Gaussian fall-off of the displacement with the distance to the nearest
+        landmark (``inf`` disables it).
 
     Returns
     -------
-    Warp or None
+    LandmarkWarp or None
         ``None`` when the landmarks cannot support a warp (fewer than 5, or coplanar):
         the fit then starts from the similarity alone.
 
@@ -362,7 +404,7 @@ def landmark_warp(source: np.ndarray, target: np.ndarray, *, smoothing: float = 
     --------
     >>> rng = np.random.default_rng(0)
     >>> src = rng.normal(size=(8, 3)) * 50
-    >>> w = landmark_warp(src, src + [1.0, 0, 0], smoothing=0.0)
+    >>> w = landmark_warp(src, src + [1.0, 0, 0], smoothing=0.0, falloff_mm=np.inf)
     >>> bool(np.allclose(w(np.zeros((1, 3))), [[1.0, 0, 0]]))
     True
     """
@@ -372,11 +414,14 @@ def landmark_warp(source: np.ndarray, target: np.ndarray, *, smoothing: float = 
     tgt = np.asarray(target, dtype=np.float64)
     if len(src) < 5:
         return None
+    if not falloff_mm > 0:
+        raise InputError(f"`falloff_mm` should be > 0 mm, got {falloff_mm!r}")
     try:
-        return fit_warp(src, tgt, kernel="biharmonic", regularization=float(smoothing))
+        w = fit_warp(src, tgt, kernel="biharmonic", regularization=float(smoothing))
     except (InputError, FitError) as exc:  # coplanar or degenerate landmark sets
         log.info("no landmark warp: %s", exc)
         return None
+    return LandmarkWarp(w, src, float(falloff_mm))
 
 
-__all__ = ["IcpResult", "Similarity", "landmark_warp", "rigid_icp", "umeyama"]
+__all__ = ["IcpResult", "LandmarkWarp", "Similarity", "landmark_warp", "rigid_icp", "umeyama"]

@@ -321,7 +321,8 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     warp = None
     if params.landmark_warp and names:
         warp = landmark_warp(T.apply(proto.landmark_positions(list(names))), pts,
-                             smoothing=params.landmark_warp_smoothing)
+                             smoothing=params.landmark_warp_smoothing,
+                             falloff_mm=params.landmark_warp_falloff_mm)
         if warp is not None:
             rest_full = warp(rest_full)
             ainfo["landmark_warp_max_mm"] = float(np.linalg.norm(rest_full - aligned, axis=1).max())

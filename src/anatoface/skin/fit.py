@@ -115,6 +115,10 @@ class FitParams:
         proportions.
     landmark_warp_smoothing : float
         Regularisation λ of that warp (0 = exact; larger tolerates noisier landmarks).
+    landmark_warp_falloff_mm : float, mm
+        The warp's displacement fades with the distance to the nearest landmark (Gaussian of
+        this length), so a landmark set covering only the middle of the face (lateral points
+        not visible on the scan) does not extrapolate its affine part over the ears and jaw.
     icp_iterations : int
     icp_trim : float
         Share of ICP pairs kept (0 < . ≤ 1).
@@ -173,6 +177,7 @@ class FitParams:
     icp: bool = True
     landmark_warp: bool = True
     landmark_warp_smoothing: float = 0.1
+    landmark_warp_falloff_mm: float = 60.0
     icp_iterations: int = 20
     icp_trim: float = 0.8
     icp_landmark_weight: float = 0.3
@@ -189,7 +194,7 @@ class FitParams:
             raise InputError(f"integrator must be 'implicit' or 'verlet', got {self.integrator!r}")
         if self.levels not in ("coarse+full", "full", "coarse"):
             raise InputError(f"levels must be 'coarse+full', 'full' or 'coarse', got {self.levels!r}")
-        for name in ("alpha", "h_norm", "l_norm", "density", "implicit_dt", "max_distance_mm",
+        for name in ("alpha", "h_norm", "l_norm", "density", "implicit_dt", "max_distance_mm", "landmark_warp_falloff_mm",
                      "huber_mm", "tol_mm", "max_landmark_distance_mm"):
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and np.isfinite(val) and val > 0):
