@@ -453,7 +453,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=1200.0, help="seconds per (case, method)")
     ap.add_argument("--options", default="{}",
                     help='JSON {method: {kwarg: value}} passed to the methods, e.g. \'{"meshmonk": {"num_iterations": 60}}\'')
-    ap.add_argument("--out", default=str(HERE / "results_fit.md"), help="markdown results ('-' for none)")
+    ap.add_argument("--out", default=str(HERE / "results_fit_idle.md"), help="markdown results ('-' for none)")
     ap.add_argument("--limit", action="append", default=[], metavar="METHOD=N",
                     help="run METHOD on the first N cases only (slow peers), e.g. --limit trimesh=2")
     ap.add_argument("--merge", action="append", default=[], metavar="JSON",

@@ -172,7 +172,7 @@ def test_smoothing_moves_monotonically_towards_the_affine_fit(kernel):
         w = fit_warp(src, tgt, kernel=kernel, regularization=lam)
         res.append(float(np.linalg.norm(w(src) - tgt, axis=1).mean()))
     assert res[0] < 1e-6
-    assert all(b >= a - 1e-9 for a, b in zip(res, res[1:])), res
+    assert all(b >= a - 1e-9 for a, b in zip(res[:-1], res[1:], strict=True)), res
     a, *_ = np.linalg.lstsq(np.hstack([src, np.ones((23, 1))]), tgt, rcond=None)
     affine_res = float(np.linalg.norm(np.hstack([src, np.ones((23, 1))]) @ a - tgt, axis=1).mean())
     assert res[-1] == pytest.approx(affine_res, rel=0.02)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from anatoface.errors import InputError
@@ -139,6 +139,10 @@ def test_orbit_pose_looks_at_target():
 @given(st.lists(st.floats(-60, 60), min_size=6, max_size=6), st.floats(-40, 40))
 def test_cast_rays_hits_lie_on_the_triangle(xy, z):
     tri = np.array([[xy[0], xy[1], z], [xy[2], xy[3], z + 5.0], [xy[4], xy[5], z - 5.0]])
+    # a triangle seen (nearly) edge-on has ill-conditioned barycentric coordinates; the
+    # scanner's grazing-angle dropout removes those, so the property is for proper triangles
+    e1, e2 = tri[1, :2] - tri[0, :2], tri[2, :2] - tri[0, :2]
+    assume(abs(e1[0] * e2[1] - e1[1] * e2[0]) > 1.0)
     f = np.array([[0, 1, 2]])
     ri = cast_rays(tri, f, look_at([0, 0, 500.0], [0, 0, 0]), resolution=(48, 36), fov_deg=20)
     hit = ri.face >= 0
