@@ -166,7 +166,7 @@ def _run(scan, landmarks: dict | None, params: FitParams, outdir: Path, meta: di
     med = "n/a" if s2m["median"] is None else f"{s2m['median']:.3f}"
     console.print(f"[green]done[/] in {r['seconds']:.1f} s: scan-to-model median {med} mm, "
                   f"coverage {r['coverage']['face']:.0%} of the face; wrote {outdir}/ "
-                  "(skin.ply, model.npz, report.json" + (", preview.png, view.html)" if pictures else ")"),
+                  f"({', '.join(sorted(p.name for p in Path(outdir).iterdir()))})",
                   highlight=False)
     return recon
 
