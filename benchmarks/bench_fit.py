@@ -312,10 +312,11 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
     L = []
     L.append("# Skin-fitting benchmark (virtual range scans with ground truth)\n")
     L.append(f"Command: `{meta['command']}`  ")
-    load = (f"1-min load average {meta['load'][0]:.1f} at the start, {meta['load'][1]:.1f} at the end, on 2 cores"
-            if meta.get("load") else "load averages in the notes")
-    L.append(f"Machine: {meta['machine']}; {meta['date']}. Other jobs shared the machine ({load}), so wall times "
-             "are inflated and noisy; CPU times are the steadier comparison.  ")
+    load = (f"1-min load average {meta['load'][0]:.1f} at the start and {meta['load'][1]:.1f} at the end, on "
+            "2 cores, the benchmark's own processes included"
+            if meta.get("load") else "merged runs: their conditions are in the notes")
+    L.append(f"Machine: {meta['machine']}; {meta['date']}; {load}. Wall times are noisy when other jobs share "
+             "the machine; CPU times are the steadier comparison.  ")
     if meta.get("limits"):
         L.append("Slow peers ran on the first cases only: " +
                  ", ".join(f"{m} on {n}" for m, n in meta["limits"].items()) + ".  ")
