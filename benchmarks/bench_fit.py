@@ -14,7 +14,8 @@ correspondence error
     ``|fitted_i - true_i|`` over the *observed* face-region vertices: face-region
     prototype vertices (ICT 0–9408) whose true position lies within ``--observed-mm``
     (default 1.5 mm) of a scan point that the scanner took from the skin.
-    Mean / median / 95th percentile, mm.
+    Mean / median / 95th percentile, mm; also the mean of its component along the true
+    surface normal and of the part along the surface (tangential sliding), printed per run.
 scan-to-model distance
     Distance from skin scan points (a fixed random subset of ≤ 100k) to the fitted
     surface, over the overlap: points whose nearest fitted vertex is within 10 mm and
@@ -251,6 +252,13 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
     out = {"observed": int(observed.sum()), "mean": float(e.mean()), "median": float(np.median(e)),
            "p95": float(np.percentile(e, 95)), "max": float(e.max()),
            "mean_all_face": float(err[face].mean())}
+    # split into the part along the true surface normal and the part sliding along the surface
+    from anatoface.mesh import vertex_normals
+
+    nrm = vertex_normals(true, skin.faces)[observed]
+    along = np.abs(np.einsum("ij,ij->i", fitted[observed] - true[observed], nrm))
+    out["normal_mean"] = float(along.mean())
+    out["tangential_mean"] = float(np.sqrt(np.maximum(e ** 2 - along ** 2, 0.0)).mean())
     # error per landmark neighbourhood (face-region vertices grouped by nearest landmark)
     out["by_group"] = {int(g): float(err[observed & (groups == g)].mean())
                        for g in np.unique(groups[observed])}
@@ -499,7 +507,8 @@ def main(argv: list[str] | None = None) -> int:
                     row.update(evaluate(case, r["fitted"], observed_mm=args.observed_mm, groups=groups))
                     row.update(seconds=r["seconds"], cpu=r["cpu"], rss_mb=r["rss_mb"], rss_growth_mb=r["rss_growth_mb"],
                                info=r["info"])
-                    print(f"  {m:10s} mean {row['mean']:.2f}  median {row['median']:.2f}  p95 {row['p95']:.2f}  "
+                    print(f"  {m:10s} mean {row['mean']:.2f} (normal {row['normal_mean']:.2f}, tangential "
+                          f"{row['tangential_mean']:.2f})  median {row['median']:.2f}  p95 {row['p95']:.2f}  "
                           f"s2m {row['s2m_median']:.3f}  {row['seconds']:.1f} s  {row['rss_mb']:.0f} MB", flush=True)
                 rows.append(row)
     for path in args.merge:

@@ -177,7 +177,7 @@ class AnimParams:
     precond_local : bool
         Correct the factorised preconditioner exactly on the vertices where the stiff
         terms act (skull contact, compressed triangles): a symmetric two-level
-        preconditioner with a dense solve of the Newton matrix restricted to those
+        preconditioner with a sparse LU solve of the Newton matrix restricted to those
         vertices before and after the factorised solve. The contact and area springs
         are anisotropic and change with every iterate, so they cannot go into the
         isotropic factor; without the correction the conjugate gradients need about
