@@ -38,6 +38,13 @@ def test_stats_and_morph(model_dir, tmp_path):
     assert glb.is_file() and glb.with_suffix(".ply").is_file()
 
 
+def test_stats_with_one_model_is_a_user_error(model_dir, tmp_path):
+    r = runner.invoke(app, ["stats", str(model_dir), "-o", str(tmp_path / "s.npz")])
+    assert r.exit_code == 2, r.output
+    assert "two or more model folders" in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "s.npz").exists()
+
+
 def test_app_commands_bad_input(tmp_path):
     for args in (["texture", str(tmp_path / "nope"), "-o", str(tmp_path / "t.png")],
                  ["stats", str(tmp_path / "a"), str(tmp_path / "b"), "-o", str(tmp_path / "s.npz")],

@@ -124,10 +124,13 @@ def stats(
 ) -> None:
     """Procrustes-align reconstructions and fit a PCA shape model; print variance and asymmetry."""
     from ..apps.stats import asymmetry, fit_shape_model, mirror_correspondence
+    from ..errors import InputError
     from ..fsutil import atomic_path
     from ..model import ModelBundle
     from ..prototype import load_skin
 
+    if len(models) < 2:
+        raise InputError(f"stats needs two or more model folders to compare, got {len(models)}")
     bundles = [ModelBundle.load(m) for m in models]
     shapes = np.stack([bb.skin_vertices for bb in bundles])
     model = fit_shape_model(shapes, faces=bundles[0].skin_faces, variance=variance, scale=not keep_size)
