@@ -81,16 +81,21 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
 
 def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, output: str | Path, *,
                      units: str | None = None, config: dict | None = None, params: Any | None = None,
-                     progress: Any | None = None, pictures: bool = True):
+                     progress: Any | None = None, pictures: bool = True, layers: bool = True,
+                     meta: dict | None = None, on_written: Any | None = None):
     """Read a scan (and landmarks), reconstruct it and write its model folder.
+
+    The one path from files to a model folder: ``anatoface reconstruct``, ``anatoface demo``
+    and ``anatoface batch`` all go through it.
 
     Parameters
     ----------
     scan_path : path
     landmarks_path : path or None
-        Landmarks (JSON, CSV, MeshLab .pp, menpo .ljson with iBUG-68 points).
+        Landmarks (JSON, CSV, MeshLab .pp, menpo .ljson with iBUG-68 points); ``None`` fits
+        without landmarks (the scan must already be roughly aligned with the prototype).
     output : path
-        Model folder.
+        Model folder (created or replaced whole).
     units : {'mm', 'cm', 'm'}, optional
     config : dict, optional
         FitParams fields (ignored when ``params`` is given).
@@ -98,23 +103,44 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     progress : callable, optional
         Passed to :func:`anatoface.pipeline.reconstruct`.
     pictures : bool
+        Also write preview.png, anatomy.png and view.html.
+    layers : bool
+        Adapt the muscle and skull layers.
+    meta : dict, optional
+        Extra provenance for the bundle and report.json (added to the scan and landmark paths).
+    on_written : callable, optional
+        Called as ``on_written(stage)`` with ``'fitted'`` before the folder is written (a
+        progress display can switch to a "writing" message).
 
     Returns
     -------
     Reconstruction
+
+    Raises
+    ------
+    InputError
+        Unreadable inputs, bad parameters, an output path that is a file.
     """
+    from .errors import InputError
     from .io import read_scan
     from .io.landmarks import load_landmarks_for_fit
     from .pipeline import reconstruct
     from .skin.fit import FitParams
 
+    output = Path(output)
+    if output.exists() and not output.is_dir():
+        raise InputError(f"output path {output} exists and is not a folder")
     scan = read_scan(scan_path, units=units)
     lms = None if landmarks_path is None else load_landmarks_for_fit(landmarks_path, units=units)
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
-    rec = reconstruct(scan, lms, params=params, progress=progress)
-    meta = {"scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
+    rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers)
+    info = {"scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
+            "landmarks": None if landmarks_path is None else str(landmarks_path),
             "landmarks_path": None if landmarks_path is None else str(Path(landmarks_path).resolve()),
-            "units": units}
-    write_model_dir(rec, output, scan=scan, meta=meta, pictures=pictures)
+            "units": units or "mm"}
+    info.update(meta or {})
+    if on_written is not None:
+        on_written("fitted")
+    write_model_dir(rec, output, scan=scan, meta=info, pictures=pictures)
     return rec

@@ -259,7 +259,7 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
         aligned with the prototype (mm, y up, facing +z); rigid ICP with scale aligns it.
     params : FitParams, optional
     progress : callable, optional
-        ``progress(stage, iteration, cap, info)``; stage ``'align'`` and the fit stages.
+        ``progress(stage, iteration, cap, info)``; stage ``'align'``, the fit stages and ``'layers'``.
     adapt_layers : bool
         Adapt the muscle and skull layers to the fitted skin (skipped with a warning when
         the adaptation fails on a degenerate fit).
@@ -347,7 +347,8 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
             qc = int(max(0, round(params.q_ref * ratio)))
             cfeat = build_features(cm, coarse.faces[coarse.fine_face[lm_idx]], coarse.fine_bary[lm_idx], pts,
                                    names, q_ref=qc)
-        levels.append(Level("coarse", cm, cfeat, cm.masses / a_ref))
+        levels.append(Level("coarse", cm, cfeat, cm.masses / a_ref,
+                            tol_scale=cm.mean_edge_length / full_model.mean_edge_length))
         Tinv = T.inverse()
 
         def upsample(xc: np.ndarray) -> np.ndarray:
@@ -381,7 +382,11 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     layers: dict = {}
     if adapt_layers:
         t0 = time.perf_counter()
+        if progress is not None:
+            progress("layers", 0, 1, {})
         layers = _adapt_layers(proto, x, T)
+        if progress is not None:
+            progress("layers", 1, 1, {})
         if layers:
             stages["layers"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
             if "depth_stats" in layers:

@@ -136,31 +136,27 @@ class _StageProgress:
             self.progress.update(tid, completed=self.progress.tasks[tid].total)
 
 
-from contextlib import nullcontext as _nullcontext  # noqa: E402
-
-
-def write_outputs(outdir: Path, recon, *, meta: dict, scan=None, pictures: bool = True) -> Path:
-    """Write the model folder (see :func:`anatoface.outputs.write_model_dir`) atomically, as a whole."""
-    from ..outputs import write_model_dir
-
-    outdir = Path(outdir)
-    if outdir.exists() and not outdir.is_dir():
-        raise InputError(f"output path {outdir} exists and is not a folder")
-    return write_model_dir(recon, outdir, scan=scan, meta=meta, pictures=pictures)
-
-
-def _run(scan, landmarks: dict | None, params: FitParams, outdir: Path, meta: dict, quiet: bool = False,
-         layers: bool = True, pictures: bool = True):
-    from ..pipeline import reconstruct
+def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir: Path, meta: dict | None = None,
+         quiet: bool = False, layers: bool = True, pictures: bool = True):
+    """Reconstruct a scan file into ``outdir`` with a progress bar per stage (:func:`anatoface.outputs.reconstruct_file`)."""
+    from ..outputs import reconstruct_file
 
     with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console,
                   disable=quiet, transient=False) as prog:
         cb = _StageProgress(prog)
-        recon = reconstruct(scan, landmarks, params=params, progress=cb, adapt_layers=layers)
-        cb.finish()
-    with console.status("writing model folder", spinner="dots") if not quiet else _nullcontext():
-        write_outputs(outdir, recon, meta=meta, scan=scan, pictures=pictures)
+        writing: list[int] = []
+
+        def fitted(_stage: str) -> None:
+            cb.finish()
+            what = "model folder, pictures, viewer page" if pictures else "model folder"
+            writing.append(prog.add_task("writing", total=1, info=what))
+
+        recon = reconstruct_file(scan_path, landmarks_path, outdir, units=meta.get("units") if meta else None,
+                                 params=params, progress=cb, pictures=pictures, layers=layers, meta=meta,
+                                 on_written=fitted)
+        for tid in writing:
+            prog.update(tid, completed=1)
     r = recon.report
     s2m = r["scan_to_model_mm"]
     med = "n/a" if s2m["median"] is None else f"{s2m['median']:.3f}"
@@ -200,8 +196,6 @@ def reconstruct_cmd(
     preview.png, anatomy.png and view.html. An existing OUTDIR is replaced only once the new
     one is complete.
     """
-    from ..io import load_landmarks_for_fit, read_scan
-
     if units is not None and units not in ("mm", "cm", "m"):
         raise InputError(f"--units must be mm, cm or m, got {units!r}")
     if landmarks is None and not no_landmarks:
@@ -210,12 +204,9 @@ def reconstruct_cmd(
     if landmarks is not None and no_landmarks:
         raise InputError("--landmarks and --no-landmarks exclude each other")
     params = fit_params_from_options(config, fit_options or {})
-    s = read_scan(scan, units=units)
-    lms = load_landmarks_for_fit(landmarks, units=units) if landmarks is not None else None
     outdir = output if output is not None else Path(f"{scan.stem}-model")
-    meta = {"scan": str(scan), "scan_path": str(scan.resolve()),
-            "landmarks": None if landmarks is None else str(landmarks), "units": units or "mm"}
-    _run(s, lms, params, outdir, meta, quiet=quiet, layers=layers, pictures=pictures)
+    _run(scan, landmarks, params, outdir, {"units": units} if units else None, quiet=quiet, layers=layers,
+         pictures=pictures)
 
 
 @app.command("demo")
@@ -226,17 +217,13 @@ def demo_cmd(
 ) -> None:
     """Reconstruct the sample scan 'james' (menpo3d, BSD-3) with its iBUG-68 landmarks."""
     from ..assets import fetch
-    from ..io import load_landmarks_for_fit, read_scan
 
     scan_path = fetch("scans/james/james.obj")
     lm_path = fetch("scans/james/james.ljson")
-    s = read_scan(scan_path, units="mm")
-    lms = load_landmarks_for_fit(lm_path, units="mm")
-    console.print(f"demo: james.obj ({len(s.vertices)} points), {len(lms)} landmarks mapped from iBUG-68",
+    console.print("demo: james.obj (menpo3d sample scan) with its iBUG-68 landmarks mapped to prototype names",
                   highlight=False)
-    meta = {"scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()), "landmarks": str(lm_path),
-            "units": "mm", "demo": True, "name": "james (menpo3d sample scan)"}
-    _run(s, lms, FitParams(), output, meta, quiet=quiet)
+    meta = {"units": "mm", "demo": True, "name": "james (menpo3d sample scan)"}
+    _run(scan_path, lm_path, FitParams(), output, meta, quiet=quiet)
 
 
-__all__ = ["demo_cmd", "fit_params_from_options", "reconstruct_cmd", "write_outputs"]
+__all__ = ["demo_cmd", "fit_params_from_options", "reconstruct_cmd"]
