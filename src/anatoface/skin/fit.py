@@ -86,7 +86,9 @@ class FitParams:
     implicit_dt : float, s
         Proximal time step h of the implicit solver (inertia term M/h²).
     implicit_sweeps : int
-        Local/global sweeps per implicit step.
+        Local/global sweeps per implicit step. One suffices: the next step starts from
+        this step's result with updated correspondences anyway, and the benchmark's error
+        is the same as with 2 (1.50 mm) at less work per iteration.
     max_distance_mm : float, mm
         Data pairs farther apart are rejected.
     max_angle_deg : float, degrees
@@ -165,7 +167,7 @@ class FitParams:
     dt_safety: float = 0.9
     verlet_steps: int = 60
     implicit_dt: float = 0.03
-    implicit_sweeps: int = 2
+    implicit_sweeps: int = 1
     max_distance_mm: float = 10.0
     max_angle_deg: float = 60.0
     huber_mm: float = 1.0
@@ -331,12 +333,27 @@ class FitResult:
 
 @dataclass(frozen=True, eq=False)
 class Level:
-    """One resolution level to fit: model, features and the area weights of its vertices."""
+    """One resolution level to fit: model, features and the area weights of its vertices.
+
+    Attributes
+    ----------
+    name : str
+        ``'coarse'`` or ``'full'``.
+    model : SkinModel
+    features : Features or None
+    area_weight : (V,) float64
+        Vertex areas relative to the full level's mean vertex area.
+    tol_scale : float
+        The motion tolerances (``tol_mm``) scale with the level's edge length: the closest
+        points of a coarser mesh jitter by proportionally more at the noise floor, so its
+        stages would otherwise run to the iteration cap without gaining accuracy.
+    """
 
     name: str
     model: SkinModel
     features: Features | None
     area_weight: np.ndarray
+    tol_scale: float = 1.0
 
 
 def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, mult: float, feat_scale: float,
@@ -376,6 +393,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
     v = np.zeros_like(x)
     reports = []
     corr = None
+    tol = params.tol_mm * level.tol_scale
     for si, mult in enumerate(schedule):
         name = f"{level.name}-{si + 1}"
         t0 = time.perf_counter()
@@ -402,7 +420,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
                 omega_d = np.sqrt(kd_ref / float(np.median(model.masses)))
                 damping = 2.0 * params.damping_ratio * omega_d
                 x_new, v, info = verlet(model, x, v, loads, steps=params.verlet_steps, damping=damping,
-                                        safety=params.dt_safety, tol_mm=0.1 * params.tol_mm)
+                                        safety=params.dt_safety, tol_mm=0.1 * tol)
                 kinetic_ok = info.kinetic < params.kinetic_tol
             steps += info.steps
             d = x_new - x
@@ -412,7 +430,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
             res = float(np.sqrt(np.mean(np.einsum("ij,ij->i", r[att], r[att]))))
             if progress is not None:
                 progress(name, it, params.max_iterations, {"move_mm": move, "residual_mm": res})
-            settled = abs(res_prev - res) < params.residual_rtol * max(res, 1e-3) and move < 5 * params.tol_mm
+            settled = abs(res_prev - res) < params.residual_rtol * max(res, 1e-3) and move < 5 * tol
             res_prev = res
             # at the noise floor the closest points keep changing, so the residual jitters
             # instead of settling: count iterations that did not improve on the best one
@@ -420,8 +438,8 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
                 res_best, stalled = res, 0
             else:
                 stalled += 1
-            settled = settled or (stalled >= params.stall_iterations and move < 5 * params.tol_mm)
-            if (move < params.tol_mm or settled) and kinetic_ok and it > 1:
+            settled = settled or (stalled >= params.stall_iterations and move < 5 * tol)
+            if (move < tol or settled) and kinetic_ok and it > 1:
                 converged = True
                 break
         rep = StageReport(name, it, steps, time.perf_counter() - t0, converged, res)
