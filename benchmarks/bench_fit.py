@@ -23,10 +23,17 @@ scan-to-model distance
 wall time
     Of the fitting call only, in a fresh subprocess per (case, method), with the
     template, the scan and the method's modules loaded beforehand.
+error by landmark distance
+    Mean correspondence error of the observed vertices binned by the distance from their
+    prototype position to the nearest landmark (0–10, 10–20, 20–30, 30–50, ≥ 50 mm):
+    where the landmarks fix the tangential layout and where only the surface shape does.
 peak memory
     Peak RSS of that subprocess during the fit (``VmHWM`` after resetting it through
     ``/proc/self/clear_refs`` just before the call), and its growth over the RSS at the
     start of the call (includes C++ allocations, which tracemalloc would miss).
+
+Method ``anatoface_exact_lm`` is the anatoface fit given the true landmark positions (no
+noise): not a peer, a measure of what the landmark noise costs.
 
 Usage::
 
@@ -52,7 +59,11 @@ from scipy.spatial import cKDTree
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "meshmonk", "meshmonk_tuned", "trimesh")
+ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "anatoface_exact_lm", "meshmonk", "meshmonk_tuned", "trimesh")
+#: methods given the true landmark positions instead of the noisy ones (a diagnostic, not a peer)
+EXACT_LANDMARKS = ("anatoface_exact_lm",)
+#: bands of the distance from a vertex to its nearest landmark (prototype rest frame, mm)
+LANDMARK_BANDS = (0.0, 10.0, 20.0, 30.0, 50.0, np.inf)
 #: expression per subject (cycled): neutral, smile, neutral, open jaw with raised brows
 EXPRESSIONS = (
     {},
@@ -92,7 +103,8 @@ def make_case(k: int, *, seed: int, landmark_noise_mm: float) -> dict:
 
 def _save_case(case: dict, path: Path) -> None:
     np.savez(path, points=case["points"], normals=case["normals"], faces=case["faces"],
-             lm=case["lm"], lm_index=case["lm_index"], lm_names=np.array(case["lm_names"]))
+             lm=case["lm"], lm_true=case["skin_true"][case["lm_index"]], lm_index=case["lm_index"],
+             lm_names=np.array(case["lm_names"]))
 
 
 # --------------------------------------------------------------------------- worker
@@ -169,7 +181,8 @@ def _worker(method: str, case_path: str, out_path: str, options_json: str) -> No
     rss0 = _rss_mb()
     c0 = time.process_time()
     t0 = time.perf_counter()
-    fitted, info = peers.METHODS[method](scan, template, faces, d["lm_index"], d["lm"].astype(np.float64), **kw)
+    lm = d["lm_true" if method in EXACT_LANDMARKS else "lm"].astype(np.float64)
+    fitted, info = peers.METHODS[method](scan, template, faces, d["lm_index"], lm, **kw)
     seconds = time.perf_counter() - t0
     cpu = time.process_time() - c0
     rss1 = _peak_mb()
@@ -236,7 +249,8 @@ def _closest_on_mesh(v: np.ndarray, f: np.ndarray, p: np.ndarray, *, k: int = 6,
     return dist, face, bary
 
 
-def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.ndarray) -> dict:
+def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.ndarray,
+             landmark_distance: np.ndarray | None = None) -> dict:
     """Correspondence and scan-to-model metrics of one fit (see the module docstring)."""
     from anatoface.prototype import load_prototype
 
@@ -262,6 +276,12 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
     # error per landmark neighbourhood (face-region vertices grouped by nearest landmark)
     out["by_group"] = {int(g): float(err[observed & (groups == g)].mean())
                        for g in np.unique(groups[observed])}
+    if landmark_distance is not None:
+        # error against the distance to the nearest landmark: the fit's tangential layout is
+        # fixed by the landmarks near them and only by the surface's shape farther away
+        band = np.digitize(landmark_distance, LANDMARK_BANDS[1:-1])
+        out["by_band"] = {int(b): [float(err[observed & (band == b)].mean()), int((observed & (band == b)).sum())]
+                          for b in np.unique(band[observed])}
     # scan-to-model over the overlap
     rng = np.random.default_rng(0)
     sub = pts if len(pts) <= 100_000 else pts[rng.choice(len(pts), 100_000, replace=False)]
@@ -277,14 +297,14 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
     return out
 
 
-def landmark_groups() -> tuple[np.ndarray, list[str]]:
-    """Nearest prototype landmark (index into LANDMARK_NAMES) of each skin vertex, rest frame."""
+def landmark_groups() -> tuple[np.ndarray, list[str], np.ndarray]:
+    """Nearest prototype landmark (index into LANDMARK_NAMES) of each skin vertex and its distance (mm), rest frame."""
     from anatoface.prototype import LANDMARK_NAMES, load_prototype
 
     proto = load_prototype()
     pos = proto.landmark_positions(LANDMARK_NAMES)
-    _, g = cKDTree(pos).query(proto.skin.vertices)
-    return g, list(LANDMARK_NAMES)
+    dist, g = cKDTree(pos).query(proto.skin.vertices)
+    return g, list(LANDMARK_NAMES), dist
 
 
 # --------------------------------------------------------------------------- report
@@ -301,6 +321,9 @@ def summarise(rows: list[dict], methods: list[str]) -> dict:
             continue
         s[m] = {k: float(np.mean([r[k] for r in ok])) for k in
                 ("mean", "median", "p95", "s2m_median", "seconds", "cpu", "rss_mb", "rss_growth_mb", "mean_all_face")}
+        for k in ("normal_mean", "tangential_mean"):
+            vals = [r[k] for r in ok if k in r]
+            s[m][k] = float(np.mean(vals)) if len(vals) == len(ok) else float("nan")
         s[m]["n"] = len(ok)
         s[m]["seconds_max"] = float(np.max([r["seconds"] for r in ok]))
     return s
@@ -359,10 +382,14 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
                  f"{_fmt(r['seconds'], 1)} | {_fmt(r['cpu'], 1)} | {r['rss_mb']:.0f} / {r['rss_growth_mb']:.0f} |")
     s = summarise(rows, methods)
     L.append("\n## Summary (mean over cases)\n")
-    L.append("| method | cases | mean | median | p95 | s2m | time (s) | max time (s) | CPU (s) | mem (MB) |")
-    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    L.append("normal / tangential: mean of the error's component along the true surface normal / of its part "
+             "along the surface (sliding).\n")
+    L.append("| method | cases | mean | median | p95 | normal / tangential | s2m | time (s) | max time (s) | CPU (s) | "
+             "mem (MB) |")
+    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for m, v in s.items():
         L.append(f"| {m} | {v['n']} | {_fmt(v['mean'])} | {_fmt(v['median'])} | {_fmt(v['p95'])} | "
+                 f"{_fmt(v['normal_mean'])} / {_fmt(v['tangential_mean'])} | "
                  f"{_fmt(v['s2m_median'], 3)} | {_fmt(v['seconds'], 1)} | {_fmt(v['seconds_max'], 1)} | "
                  f"{_fmt(v['cpu'], 1)} | {v['rss_mb']:.0f} / {v['rss_growth_mb']:.0f} |")
     peers_ = ("rigid", "meshmonk", "meshmonk_tuned", "trimesh")
@@ -439,6 +466,25 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
                     acc.setdefault(int(g), []).append(v)
         worst8 = sorted(((np.mean(v), g) for g, v in acc.items()), reverse=True)[:8]
         L.append(f"| {m} | " + ", ".join(f"{group_names[g]} {v:.2f}" for v, g in worst8) + " |")
+    band_rows = [(m, [r["by_band"] for r in rows if r["method"] == m and "by_band" in r]) for m in s]
+    band_rows = [(m, bb) for m, bb in band_rows if bb]
+    if band_rows:
+        edges = LANDMARK_BANDS
+        heads = [f"{edges[b]:.0f}–{edges[b + 1]:.0f} mm" if np.isfinite(edges[b + 1]) else f"≥ {edges[b]:.0f} mm"
+                 for b in range(len(edges) - 1)]
+        L.append("\n## Error by distance to the nearest landmark (mean error, mm, mean over cases)\n")
+        L.append("Observed face vertices binned by the distance from their prototype (rest) position to the nearest "
+                 "of the 23 landmarks; the share of the observed vertices in each band is in brackets.\n")
+        L.append("| method | " + " | ".join(heads) + " |")
+        L.append("|---|" + "---:|" * len(heads))
+        for m, bb in band_rows:
+            cells = []
+            for b in range(len(heads)):
+                e = [v[str(b)][0] if str(b) in v else v[b][0] for v in bb if str(b) in v or b in v]
+                n = [v[str(b)][1] if str(b) in v else v[b][1] for v in bb if str(b) in v or b in v]
+                tot = [sum(x[1] for x in v.values()) for v in bb]
+                cells.append(f"{np.mean(e):.2f} ({100 * np.sum(n) / np.sum(tot):.0f} %)" if e else "—")
+            L.append(f"| {m} | " + " | ".join(cells) + " |")
     if meta.get("notes"):
         L.append("\n## Notes\n")
         L.extend(meta["notes"])
@@ -485,7 +531,7 @@ def main(argv: list[str] | None = None) -> int:
     load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     os.environ.setdefault("ANATOFACE_DATA", str(HERE.parent.parent / "shared" / "data"))
 
-    groups, group_names = landmark_groups()
+    groups, group_names, lm_dist = landmark_groups()
     cases, rows = [], []
     with tempfile.TemporaryDirectory(prefix="bench_fit_") as tmp:
         for k in range(n_cases):
@@ -504,7 +550,8 @@ def main(argv: list[str] | None = None) -> int:
                     row["error"] = r["error"]
                     print(f"  {m:10s} FAILED {r['error']}", flush=True)
                 else:
-                    row.update(evaluate(case, r["fitted"], observed_mm=args.observed_mm, groups=groups))
+                    row.update(evaluate(case, r["fitted"], observed_mm=args.observed_mm, groups=groups,
+                                        landmark_distance=lm_dist))
                     row.update(seconds=r["seconds"], cpu=r["cpu"], rss_mb=r["rss_mb"], rss_growth_mb=r["rss_growth_mb"],
                                info=r["info"])
                     print(f"  {m:10s} mean {row['mean']:.2f} (normal {row['normal_mean']:.2f}, tangential "

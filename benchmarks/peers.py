@@ -13,6 +13,8 @@ Methods
 rigid     similarity from the landmarks only (Umeyama 1991), the baseline.
 anatoface ``anatoface.reconstruct`` (MSD skin fit, this project).
 anatoface_visible  the same, given only the landmarks within 5 mm of a scan point.
+anatoface_exact_lm the same fit given the *true* landmark positions (``bench_fit.py``'s worker
+          passes them): a diagnostic of how much of the error the landmark noise causes.
 meshmonk  MeshMonk ``pyramid_register`` (White et al. 2019), on the landmark-aligned template.
 meshmonk_tuned  the same with MeshMonk's usual flags (scan boundary and template head/neck
           vertices flagged 0), MeshMonk defaults otherwise.
@@ -206,6 +208,7 @@ METHODS = {
     "rigid": fit_rigid,
     "anatoface": fit_anatoface,
     "anatoface_visible": fit_anatoface_visible,
+    "anatoface_exact_lm": fit_anatoface,  # the worker passes the true landmark positions
     "meshmonk": fit_meshmonk,
     "meshmonk_tuned": fit_meshmonk_tuned,
     "trimesh": fit_trimesh,
