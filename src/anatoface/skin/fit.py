@@ -394,6 +394,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
     reports = []
     corr = None
     tol = params.tol_mm * level.tol_scale
+    solver = ImplicitSolver(model)  # one symbolic factorisation per level: the stages share the pattern
     for si, mult in enumerate(schedule):
         name = f"{level.name}-{si + 1}"
         t0 = time.perf_counter()
@@ -403,7 +404,6 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
         res = float("nan")
         res_prev = float("inf")
         res_best, stalled = float("inf"), 0
-        solver = ImplicitSolver(model)
         for it in range(1, params.max_iterations + 1):
             loads, corr = _loads(level, scan, x, params, mult, feat_scale, samples, sample_normals)
             att = corr.weight > 0
