@@ -276,3 +276,27 @@ def test_noisy_scan_stage_stops_at_the_noise_floor(prototype, subject):
     full = [s for name, s in r.stages.items() if name.startswith("full-")]
     assert full and all(s["iterations"] < params.max_iterations for s in full)
     assert sum(s["converged"] for s in full) == len(full)
+
+
+def test_reconstruct_file_writes_one_folder_and_refuses_a_file(textured_scan, tmp_path):
+    import json
+
+    from anatoface.model import ModelBundle
+    from anatoface.outputs import reconstruct_file
+
+    scan, lms, _ = textured_scan
+    target = tmp_path / "taken"
+    target.write_text("not a folder")
+    with pytest.raises(InputError, match="not a folder"):
+        reconstruct_file(scan, lms, target, pictures=False)
+    assert target.read_text() == "not a folder"
+    out = tmp_path / "model"
+    seen = []
+    rec = reconstruct_file(scan, lms, out, pictures=False, layers=False, meta={"subject": "s1"},
+                           on_written=seen.append)
+    assert seen == ["fitted"]
+    assert sorted(p.name for p in out.iterdir()) == ["model.npz", "report.json", "skin.ply"]
+    meta = json.loads((out / "report.json").read_text())["meta"]
+    assert meta["subject"] == "s1" and meta["landmarks"] == str(lms) and meta["units"] == "mm"
+    b = ModelBundle.load(out)
+    assert not b.muscles and np.allclose(b.skin_vertices, rec.vertices)

@@ -155,3 +155,19 @@ def test_fit_flat_sheet_onto_bump(integrator):
     assert dev.max() < 0.25 and dev.mean() < 0.08
     assert r.status[inner].all()
     assert len(r.stages) == 2
+
+
+def test_level_tol_scale_scales_the_motion_tolerance():
+    """A level's ``tol_scale`` multiplies ``tol_mm``: a huge scale stops each stage at its second iteration."""
+    sv, sf = grid(41, 0.5)
+    sv = sv - sv.mean(axis=0)
+    sv[:, 2] = 1.5 * np.exp(-(sv[:, 0] ** 2 + sv[:, 1] ** 2) / 20.0)
+    scan = ScanIndex.build(sv, sf)
+    mv, mf = grid(13, 1.5)
+    mv = mv - mv.mean(axis=0)
+    m = SkinModel.from_mesh(mv, mf)
+    p = FitParams(levels="full", fine_schedule=(1.0,), max_iterations=60, huber_mm=5.0)
+    plain = fit_skin([Level("full", m, None, m.masses / m.masses.mean())], scan, mv, params=p)
+    loose = fit_skin([Level("full", m, None, m.masses / m.masses.mean(), tol_scale=1e4)], scan, mv, params=p)
+    assert plain.stages[0].iterations > 2
+    assert loose.stages[0].iterations == 2 and loose.converged
