@@ -135,16 +135,20 @@ def test_invalid_scan():
         ScanIndex.build(np.full((200, 3), np.nan))
 
 
-@pytest.mark.parametrize("integrator", ["implicit", "verlet"])
-def test_fit_flat_sheet_onto_bump(integrator):
-    """A flat skin sheet is pulled onto a bumped scan; both integrators agree with the data."""
+def _bump_and_sheet() -> tuple[ScanIndex, np.ndarray, SkinModel]:
+    """A bumped scan sheet and a flat, coarser skin sheet above it."""
     sv, sf = grid(41, 0.5)
     sv = sv - sv.mean(axis=0)
     sv[:, 2] = 1.5 * np.exp(-(sv[:, 0] ** 2 + sv[:, 1] ** 2) / 20.0)
-    scan = ScanIndex.build(sv, sf)
     mv, mf = grid(13, 1.5)
     mv = mv - mv.mean(axis=0)
-    m = SkinModel.from_mesh(mv, mf)
+    return ScanIndex.build(sv, sf), mv, SkinModel.from_mesh(mv, mf)
+
+
+@pytest.mark.parametrize("integrator", ["implicit", "verlet"])
+def test_fit_flat_sheet_onto_bump(integrator):
+    """A flat skin sheet is pulled onto a bumped scan; both integrators agree with the data."""
+    scan, mv, m = _bump_and_sheet()
     lvl = Level("full", m, None, m.masses / m.masses.mean())
     p = FitParams(integrator=integrator, levels="full", fine_schedule=(1.0, 0.2), max_iterations=60, verlet_steps=200,
                   huber_mm=5.0)
@@ -159,13 +163,7 @@ def test_fit_flat_sheet_onto_bump(integrator):
 
 def test_level_tol_scale_scales_the_motion_tolerance():
     """A level's ``tol_scale`` multiplies ``tol_mm``: a huge scale stops each stage at its second iteration."""
-    sv, sf = grid(41, 0.5)
-    sv = sv - sv.mean(axis=0)
-    sv[:, 2] = 1.5 * np.exp(-(sv[:, 0] ** 2 + sv[:, 1] ** 2) / 20.0)
-    scan = ScanIndex.build(sv, sf)
-    mv, mf = grid(13, 1.5)
-    mv = mv - mv.mean(axis=0)
-    m = SkinModel.from_mesh(mv, mf)
+    scan, mv, m = _bump_and_sheet()
     p = FitParams(levels="full", fine_schedule=(1.0,), max_iterations=60, huber_mm=5.0)
     plain = fit_skin([Level("full", m, None, m.masses / m.masses.mean())], scan, mv, params=p)
     loose = fit_skin([Level("full", m, None, m.masses / m.masses.mean(), tol_scale=1e4)], scan, mv, params=p)
