@@ -124,16 +124,16 @@ class _StageProgress:
 
     def __call__(self, stage: str, iteration: int, cap: int, info: dict) -> None:
         if stage not in self.tasks:
-            for tid in self.tasks.values():  # the previous stage is done
-                t = self.progress.tasks[tid]
-                self.progress.update(tid, completed=t.total)
+            self.finish()  # the previous stage is done
             self.tasks[stage] = self.progress.add_task(stage, total=cap, info="")
         extra = f"residual {info['residual_mm']:.3f} mm" if "residual_mm" in info else ""
         self.progress.update(self.tasks[stage], completed=iteration, info=extra)
 
     def finish(self) -> None:
+        """Close every stage at the iterations it took (a stage that converged early shows e.g. 7/7, not 20/20)."""
         for tid in self.tasks.values():
-            self.progress.update(tid, completed=self.progress.tasks[tid].total)
+            done = max(int(self.progress.tasks[tid].completed), 1)
+            self.progress.update(tid, total=done, completed=done)
 
 
 def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir: Path, meta: dict | None = None,
