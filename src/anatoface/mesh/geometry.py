@@ -6,8 +6,17 @@ import numpy as np
 
 
 def _cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    a = vertices[faces[:, 0]]
-    return np.cross(vertices[faces[:, 1]] - a, vertices[faces[:, 2]] - a)
+    """Unnormalised face normals ``(b - a) × (c - a)``, (F, 3); written out (np.cross is ~2x slower here)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    a = v[f[:, 0]]
+    e1 = v[f[:, 1]] - a
+    e2 = v[f[:, 2]] - a
+    n = np.empty_like(e1)
+    n[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
+    n[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
+    n[:, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    return n
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
