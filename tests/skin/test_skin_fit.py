@@ -7,10 +7,9 @@ import pytest
 from test_skin_model import grid  # noqa: E402
 
 from anatoface.errors import InputError
-from anatoface.mesh import boundary_vertices
+from anatoface.mesh import boundary_edges, boundary_vertices
 from anatoface.skin.correspond import (
     ScanIndex,
-    fast_boundary_vertices,
     model_to_scan,
     scan_to_model,
 )
@@ -56,7 +55,9 @@ def test_invalid_toml(tmp_path):
 def test_fast_boundary_matches_reference():
     v, f = grid(7)
     f = f[np.arange(len(f)) % 5 != 0]  # punch holes
-    assert np.array_equal(fast_boundary_vertices(f, len(v)), boundary_vertices(f, len(v)))
+    reference = np.zeros(len(v), dtype=bool)
+    reference[boundary_edges(f).ravel()] = True  # endpoints of the edges used by one face
+    assert np.array_equal(boundary_vertices(f, len(v)), reference)
 
 
 def _sheet_scan(n=30, h=1.0, hole=True):

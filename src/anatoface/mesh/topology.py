@@ -115,11 +115,24 @@ def boundary_edges(faces: np.ndarray) -> np.ndarray:
 
 
 def boundary_vertices(faces: np.ndarray, n_vertices: int | None = None) -> np.ndarray:
-    """Boolean mask (V,) of vertices on a boundary (hole rim or outer border)."""
-    f = np.asarray(faces, dtype=np.int64)
-    n = int(f.max()) + 1 if n_vertices is None else n_vertices
+    """Boolean mask (V,) of vertices on a boundary (hole rim or outer border).
+
+    The endpoints of :func:`boundary_edges`, found with one sort of 1-D edge keys
+    (no orientation needed), so that million-face scans take a fraction of a second.
+    """
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    n = (int(f.max()) + 1 if len(f) else 0) if n_vertices is None else n_vertices
     mask = np.zeros(n, dtype=bool)
-    mask[boundary_edges(f).ravel()] = True
+    if len(f) == 0:
+        return mask
+    a = f.ravel()
+    b = f[:, [1, 2, 0]].ravel()
+    key = np.minimum(a, b) * n + np.maximum(a, b)
+    key.sort()
+    start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    single = key[start[np.diff(np.r_[start, len(key)]) == 1]]
+    mask[single // n] = True
+    mask[single % n] = True
     return mask
 
 

@@ -22,43 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
-from ..mesh import check_mesh
-
-
-def fast_boundary_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:
-    """Boundary-vertex mask of a large triangle mesh (edges used by one face), (V,) bool.
-
-    Same result as :func:`anatoface.mesh.boundary_vertices`, with 1-D integer keys
-    so that million-face scans take a fraction of a second.
-    """
-    f = np.asarray(faces, dtype=np.int64)
-    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
-    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
-    key = np.minimum(a, b) * n_vertices + np.maximum(a, b)
-    key.sort()
-    if len(key) == 0:
-        return np.zeros(n_vertices, dtype=bool)
-    start = np.r_[True, key[1:] != key[:-1]]
-    idx = np.flatnonzero(start)
-    counts = np.diff(np.r_[idx, len(key)])
-    single = key[idx[counts == 1]]
-    mask = np.zeros(n_vertices, dtype=bool)
-    mask[single // n_vertices] = True
-    mask[single % n_vertices] = True
-    return mask
-
-
-def fast_vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals via ``bincount`` (large meshes), (V, 3)."""
-    v = vertices
-    f = faces
-    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    out = np.empty_like(v)
-    idx = f.ravel()
-    for c in range(3):
-        out[:, c] = np.bincount(idx, weights=np.repeat(n[:, c], 3), minlength=len(v))
-    ln = np.linalg.norm(out, axis=1, keepdims=True)
-    return np.divide(out, ln, out=np.zeros_like(out), where=ln > 0)
+from ..mesh import boundary_vertices, check_mesh, vertex_normals
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,8 +89,8 @@ class ScanIndex:
             used = np.zeros(len(v), dtype=bool)
             used[f.ravel()] = True
             if nrm is None:
-                nrm = fast_vertex_normals(v, f)
-            bnd = fast_boundary_vertices(f, len(v))
+                nrm = vertex_normals(v, f)
+            bnd = boundary_vertices(f, len(v))
             if not used.all():
                 keep = np.flatnonzero(used)
                 v, nrm, bnd = v[keep], nrm[keep], bnd[keep]
@@ -312,5 +276,4 @@ def scan_to_model(scan_points: np.ndarray, scan_normals: np.ndarray | None, x: n
     return Correspondences(tgt, w, np.where(has, np.linalg.norm(tgt - x, axis=1), np.inf))
 
 
-__all__ = ["Correspondences", "ScanIndex", "fast_boundary_vertices", "fast_vertex_normals",
-           "model_to_scan", "scan_to_model"]
+__all__ = ["Correspondences", "ScanIndex", "model_to_scan", "scan_to_model"]
