@@ -478,12 +478,13 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
         L.append("| method | " + " | ".join(heads) + " |")
         L.append("|---|" + "---:|" * len(heads))
         for m, bb in band_rows:
+            bb = [{int(k): val for k, val in v.items()} for v in bb]  # merged JSON rows have string keys
+            total = sum(n for v in bb for _, n in v.values())
             cells = []
             for b in range(len(heads)):
-                e = [v[str(b)][0] if str(b) in v else v[b][0] for v in bb if str(b) in v or b in v]
-                n = [v[str(b)][1] if str(b) in v else v[b][1] for v in bb if str(b) in v or b in v]
-                tot = [sum(x[1] for x in v.values()) for v in bb]
-                cells.append(f"{np.mean(e):.2f} ({100 * np.sum(n) / np.sum(tot):.0f} %)" if e else "—")
+                e = [v[b][0] for v in bb if b in v]
+                n = sum(v[b][1] for v in bb if b in v)
+                cells.append(f"{np.mean(e):.2f} ({100 * n / total:.0f} %)" if e else "—")
             L.append(f"| {m} | " + " | ".join(cells) + " |")
     if meta.get("notes"):
         L.append("\n## Notes\n")

@@ -136,8 +136,8 @@ class _StageProgress:
             self.progress.update(tid, total=done, completed=done)
 
 
-def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir: Path, meta: dict | None = None,
-         quiet: bool = False, layers: bool = True, pictures: bool = True):
+def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir: Path, *, units: str | None = None,
+         meta: dict | None = None, quiet: bool = False, layers: bool = True, pictures: bool = True):
     """Reconstruct a scan file into ``outdir`` with a progress bar per stage (:func:`anatoface.outputs.reconstruct_file`)."""
     from ..outputs import reconstruct_file
 
@@ -152,9 +152,8 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
             what = "model folder, pictures, viewer page" if pictures else "model folder"
             writing.append(prog.add_task("writing", total=1, info=what))
 
-        recon = reconstruct_file(scan_path, landmarks_path, outdir, units=meta.get("units") if meta else None,
-                                 params=params, progress=cb, pictures=pictures, layers=layers, meta=meta,
-                                 on_written=fitted)
+        recon = reconstruct_file(scan_path, landmarks_path, outdir, units=units, params=params, progress=cb,
+                                 pictures=pictures, layers=layers, meta=meta, on_written=fitted)
         for tid in writing:
             prog.update(tid, completed=1)
     r = recon.report
@@ -205,8 +204,7 @@ def reconstruct_cmd(
         raise InputError("--landmarks and --no-landmarks exclude each other")
     params = fit_params_from_options(config, fit_options or {})
     outdir = output if output is not None else Path(f"{scan.stem}-model")
-    _run(scan, landmarks, params, outdir, {"units": units} if units else None, quiet=quiet, layers=layers,
-         pictures=pictures)
+    _run(scan, landmarks, params, outdir, units=units, quiet=quiet, layers=layers, pictures=pictures)
 
 
 @app.command("demo")
@@ -222,8 +220,8 @@ def demo_cmd(
     lm_path = fetch("scans/james/james.ljson")
     console.print("demo: james.obj (menpo3d sample scan) with its iBUG-68 landmarks mapped to prototype names",
                   highlight=False)
-    meta = {"units": "mm", "demo": True, "name": "james (menpo3d sample scan)"}
-    _run(scan_path, lm_path, FitParams(), output, meta, quiet=quiet)
+    _run(scan_path, lm_path, FitParams(), output, units="mm", meta={"demo": True, "name": "james (menpo3d sample scan)"},
+         quiet=quiet)
 
 
 __all__ = ["demo_cmd", "fit_params_from_options", "reconstruct_cmd"]
