@@ -87,8 +87,7 @@ class FitParams:
         Proximal time step h of the implicit solver (inertia term M/h²).
     implicit_sweeps : int
         Local/global sweeps per implicit step. One suffices: the next step starts from
-        this step's result with updated correspondences anyway, and the benchmark's error
-        is the same as with 2 (1.50 mm) at less work per iteration.
+        this step's result with updated correspondences anyway.
     max_distance_mm : float, mm
         Data pairs farther apart are rejected.
     max_angle_deg : float, degrees
