@@ -53,6 +53,33 @@ def test_closest_points_on_sphere_exact(rng):
     assert np.allclose(points_from_barycentric(s.vertices, s.faces, f, w), q)
 
 
+def _exhaustive(v, f, p):
+    tri = v[f]
+    pp = np.repeat(p, len(tri), axis=0)
+    qq, _ = point_triangle_closest(pp, *[np.tile(tri[:, i], (len(p), 1)) for i in range(3)])
+    return np.linalg.norm(qq - pp, axis=1).reshape(len(p), -1).min(1)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(3.0, 60.0), st.floats(0.0, 5.0))
+def test_mesh_closest_point_exact_with_mixed_triangle_sizes(seed, big, max_distance):
+    """A fine grid plus a few huge triangles (the subdivided path) against exhaustive search."""
+    rng = np.random.default_rng(seed)
+    g = trimesh.creation.box().subdivide().subdivide()  # many small triangles
+    v = np.concatenate([g.vertices, big * rng.normal(size=(9, 3))])
+    n = len(g.vertices)
+    f = np.concatenate([g.faces, n + np.arange(9).reshape(3, 3)])
+    p = rng.normal(size=(60, 3)) * rng.choice([0.3, 2.0, big], size=(60, 1))
+    from anatoface.mesh import MeshClosestPoint
+
+    q, d, face, w = MeshClosestPoint(v, f).query(p, k=4, max_distance=max_distance or np.inf)
+    best = _exhaustive(v, f, p)
+    exact = best <= (max_distance or np.inf)
+    assert np.allclose(d[exact], best[exact], atol=1e-9)
+    assert (d >= best - 1e-9).all()  # beyond max_distance: a surface point, maybe not the closest
+    assert np.allclose(points_from_barycentric(v, f, face, w), q)
+
+
 def test_barycentric_roundtrip(rng):
     a, b, c = rng.normal(size=(3, 50, 3))
     w = rng.dirichlet([1, 1, 1], size=50)

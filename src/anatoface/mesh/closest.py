@@ -94,13 +94,19 @@ class MeshClosestPoint:
         tri = self.vertices[self.faces]
         cen = tri.mean(axis=1)
         rad = np.linalg.norm(tri - cen[:, None], axis=2).max(axis=1) if len(tri) else np.zeros(0)
-        # Large triangles are represented by the centroids of a regular subdivision, so
-        # that one big triangle (common in scans) does not loosen the search bound for all.
-        r0 = float(np.percentile(rad, 90)) if len(rad) else 0.0
-        nsub = np.maximum(1, np.ceil(rad / max(r0, 1e-12))).astype(np.int64) if len(rad) else rad
+        # Triangles over 1.5x the median size are represented by the centroids of a regular
+        # subdivision, so that the big ones (scan hole fills, a head's coarse back) do not
+        # loosen the search bound (the largest sample radius) for every query; the split
+        # size grows from the median only where that would multiply the sample count.
+        nsub = np.ones(len(rad), dtype=np.int64)
+        for pct in (50, 75, 90, 100) if len(rad) else ():
+            r0 = 1.5 * float(np.percentile(rad, pct))
+            nsub = np.maximum(1, np.ceil(rad / max(r0, 1e-12))).astype(np.int64)
+            if (nsub ** 2).sum() <= 4 * len(rad):
+                break
         pts = [cen[nsub == 1]]
         owner = [np.flatnonzero(nsub == 1)]
-        for n in np.unique(nsub[nsub > 1]) if len(rad) else []:
+        for n in np.unique(nsub[nsub > 1]):
             ids = np.flatnonzero(nsub == n)
             i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
             up = (i + j) <= n - 1
@@ -173,7 +179,19 @@ class MeshClosestPoint:
             dk, ik = self.tree.query(p[idx], k=kk, workers=-1)
             dk = dk.reshape(len(idx), kk)
             ik = ik.reshape(len(idx), kk)
-            test(np.repeat(idx, kk), ik.ravel())
+            # fixed-width candidate blocks: the best of each row by argmin (no sort)
+            ff = self.owner[ik]
+            tri = self.faces[ff.ravel()]
+            pp = np.repeat(p[idx], kk, axis=0)
+            q, w = point_triangle_closest(pp, self.vertices[tri[:, 0]], self.vertices[tri[:, 1]],
+                                          self.vertices[tri[:, 2]])
+            d = np.linalg.norm(q - pp, axis=1).reshape(len(idx), kk)
+            j = np.argmin(d, axis=1)
+            sel = np.arange(len(idx)) * kk + j
+            best_d[idx] = d[np.arange(len(idx)), j]
+            best_q[idx] = q[sel]
+            best_f[idx] = ff.ravel()[sel]
+            best_w[idx] = w[sel]
             if kk < nf:
                 # samples beyond the k-th are at least dk[:, -1] - radius away
                 bound = dk[:, -1] - self.radius
