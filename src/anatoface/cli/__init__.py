@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import functools
 import importlib
+import inspect
 import sys
 from collections.abc import Callable
 from typing import TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from ..errors import AnatofaceError
 
@@ -40,13 +42,37 @@ def user_errors(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except AnatofaceError as exc:
-            console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
         except (FileNotFoundError, FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
-            console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
 
     return wrapper  # type: ignore[return-value]
+
+
+def reflow(doc: str) -> str:
+    """A docstring as help text: the lines of each paragraph joined, so the terminal wraps them.
+
+    Typer's rich help keeps a docstring's line breaks and then wraps the lines again at the
+    terminal width, which leaves ragged half-lines; paragraphs that are lists or indented
+    blocks keep their lines.
+    """
+    out = []
+    for para in inspect.cleandoc(doc).split("\n\n"):
+        lines = para.splitlines()
+        keep = any(ln.lstrip().startswith(("- ", "* ")) or ln.startswith(" ") for ln in lines)
+        out.append(para if keep else " ".join(ln.strip() for ln in lines))
+    return "\n\n".join(out)
+
+
+def _reflow_help(t: typer.Typer) -> None:
+    for cmd in t.registered_commands:
+        if cmd.help is None and cmd.callback is not None and cmd.callback.__doc__:
+            cmd.help = reflow(cmd.callback.__doc__)
+    for group in t.registered_groups:
+        if group.typer_instance is not None:
+            _reflow_help(group.typer_instance)
 
 
 def _register() -> None:
@@ -56,6 +82,7 @@ def _register() -> None:
         except ModuleNotFoundError as exc:
             if exc.name != f"{__name__}.{name}":
                 raise
+    _reflow_help(app)
 
 
 def main() -> None:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import typer
+from rich.markup import escape
 
 from ..errors import InputError
 from ..fsutil import atomic_path
@@ -171,4 +172,4 @@ def animate(
     console.print(f"{label}: {len(acts)} controls active, max displacement {moved.max():.1f} mm, "
                   f"set-up {t1 - t0:.1f} s, {frames} frames {t2 - t1:.1f} s", highlight=False)
     for p in (glb, obj, ply, store):
-        console.print(f"  wrote {p}", highlight=False)
+        console.print(f"  wrote {escape(str(p))}", highlight=False)

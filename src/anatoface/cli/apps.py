@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from . import app, console, user_errors
@@ -43,12 +44,12 @@ def batch(
         def tick(r):
             prog.advance(task)
             if not r.ok:
-                console.print(f"[yellow]{Path(r.scan).name}: {r.code}: {r.message}")
+                console.print(f"[yellow]{escape(f'{Path(r.scan).name}: {r.code}: {r.message}')}")
 
         results = run_batch(jobs, scheduler=scheduler, workers=workers, config=cfg, on_result=tick)
     write_summary(results, output / "batch.json")
     n_ok = sum(r.ok for r in results)
-    console.print(f"{n_ok}/{len(results)} scans reconstructed; summary in {output / 'batch.json'}")
+    console.print(f"{n_ok}/{len(results)} scans reconstructed; summary in {escape(str(output / 'batch.json'))}")
     if n_ok < len(results):
         raise typer.Exit(1)
 
@@ -86,7 +87,7 @@ def texture(
                                img, height=height, max_distance_mm=max_distance)
     with atomic_path(output) as tmp:
         Image.fromarray(res.image).save(tmp, format="PNG")
-    console.print(f"wrote {output} ({res.image.shape[1]}x{res.image.shape[0]}, "
+    console.print(f"wrote {escape(str(output))} ({res.image.shape[1]}x{res.image.shape[0]}, "
                   f"{100 * res.mask.mean():.0f}% of texels from the scan)")
 
 
@@ -111,7 +112,7 @@ def morph_cmd(
     write_glb(output, A.skin_vertices, A.skin_faces, morph_targets={"morph": end - A.skin_vertices},
               animation={"times": times, "weights": np.linspace(0, 1, frames)[:, None]})
     write_mesh(output.with_suffix(".ply"), mid.skin_vertices, mid.skin_faces)
-    console.print(f"wrote {output} and {output.with_suffix('.ply')} (t={t})")
+    console.print(f"wrote {escape(str(output))} and {escape(str(output.with_suffix('.ply')))} (t={t})")
 
 
 @app.command("stats")
@@ -179,4 +180,4 @@ def database(
     with console.status("building database") as st:
         build_database(subjects, output, params=params, rng=np.random.default_rng(seed),
                        progress=lambda n: st.update(f"built {n}"))
-    console.print(f"wrote {output}/ (labels.csv, database.json, one folder per subject)")
+    console.print(f"wrote {escape(str(output))}/ (labels.csv, database.json, one folder per subject)")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from . import app, console, user_errors
@@ -108,5 +109,5 @@ def export(
                        skull_faces=skull.faces, muscles=muscles.to_dict(),
                        landmarks={n: skin.vertices[i] for n, i in proto.landmarks.items()},
                        title="anatoface prototype: skin, skull, muscles, landmarks", dpi=dpi)
-    console.print(f"wrote prototype to {output}/ (skin.ply, skull.ply, muscles.json, landmarks.json, "
+    console.print(f"wrote prototype to {escape(str(output))}/ (skin.ply, skull.ply, muscles.json, landmarks.json, "
                   "ict_index.npy, tissue_depth.json, prototype.png)")

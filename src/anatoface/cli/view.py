@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
 from . import app, console, user_errors
 
@@ -40,13 +41,13 @@ def view(
     scan_mesh = load_scan(scan) if scan is not None else None
     out = write_page(model_dir, output, scan=scan_mesh)
     size = out.stat().st_size / 1e6
-    console.print(f"wrote {out} ({size:.1f} MB)", highlight=False)
+    console.print(f"wrote {escape(str(out))} ({size:.1f} MB)", highlight=False)
     if screenshot is not None:
         from ..viewer.browser import screenshot_page
 
         errors = screenshot_page(out, screenshot, state=state)
-        console.print(f"wrote {screenshot}", highlight=False)
+        console.print(f"wrote {escape(str(screenshot))}", highlight=False)
         for e in errors:
-            console.print(f"[yellow]page console error:[/] {e}", highlight=False)
+            console.print(f"[yellow]page console error:[/] {escape(str(e))}", highlight=False)
     if open_browser:
         webbrowser.open(out.resolve().as_uri() + ("#" + state.lstrip("#") if state else ""))

@@ -1,0 +1,53 @@
+"""Help text and error lines of the ``anatoface`` command line."""
+
+import pytest
+from typer.testing import CliRunner
+
+from anatoface.cli import _register, app, reflow, user_errors
+from anatoface.errors import InputError
+
+_register()
+runner = CliRunner()
+
+
+def test_reflow_joins_paragraph_lines_and_keeps_lists():
+    doc = """First line.
+
+    A paragraph written
+    over three
+    lines.
+
+    - item one
+    - item two
+    """
+    assert reflow(doc) == "First line.\n\nA paragraph written over three lines.\n\n- item one\n- item two"
+
+
+@pytest.mark.parametrize("command", [[], ["reconstruct"], ["prototype", "export"], ["batch"], ["view"]])
+def test_help_paragraphs_are_wrapped_once(command):
+    r = runner.invoke(app, [*command, "--help"], terminal_width=80)
+    assert r.exit_code == 0, r.output
+    lines = r.output.splitlines()
+    assert max(len(ln) for ln in lines) <= 80
+    # a paragraph re-wrapped on top of its docstring line breaks leaves a line of a word
+    # or two followed by text: every text line before the first panel is either the last
+    # of its paragraph or longer than half the width
+    head = lines[:next(i for i, ln in enumerate(lines) if ln.startswith("╭"))]
+    body = [ln.strip() for ln in head]
+    for i, ln in enumerate(body[:-1]):
+        if ln and body[i + 1] and not ln.startswith("Usage"):
+            assert len(ln) > 40, f"ragged help line {ln!r} in {command}"
+
+
+def test_error_messages_are_printed_literally(capsys):
+    @user_errors
+    def fail():
+        raise InputError("landmarks [nasion] not found in file [/tmp/x].json")
+
+    import typer
+
+    with pytest.raises(typer.Exit) as e:
+        fail()
+    assert e.value.exit_code == 2
+    err = capsys.readouterr().err
+    assert "landmarks [nasion] not found in file [/tmp/x].json" in err.replace("\n", "")
