@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -82,7 +83,8 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
 def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, output: str | Path, *,
                      units: str | None = None, config: dict | None = None, params: Any | None = None,
                      progress: Any | None = None, pictures: bool = True, layers: bool = True,
-                     meta: dict | None = None, on_written: Any | None = None):
+                     meta: dict | None = None, on_written: Any | None = None,
+                     landmark_names: Sequence[str] | None = None):
     """Read a scan (and landmarks), reconstruct it and write its model folder.
 
     The one path from files to a model folder: ``anatoface reconstruct``, ``anatoface demo``
@@ -111,6 +113,9 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     on_written : callable, optional
         Called as ``on_written(stage)`` with ``'fitted'`` before the folder is written (a
         progress display can switch to a "writing" message).
+    landmark_names : sequence of str, optional
+        Prototype names for the rows of a landmark CSV file that does not name them (in file
+        order; MeshMonk's five-point files, for instance).
 
     Returns
     -------
@@ -131,11 +136,11 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     if output.exists() and not output.is_dir():
         raise InputError(f"output path {output} exists and is not a folder")
     scan = read_scan(scan_path, units=units)
-    lms = None if landmarks_path is None else load_landmarks_for_fit(landmarks_path, units=units)
+    lms = None if landmarks_path is None else load_landmarks_for_fit(landmarks_path, units=units, names=landmark_names)
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
     rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers)
-    info = {"scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
+    info = {"name": Path(scan_path).stem, "scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
             "landmarks": None if landmarks_path is None else str(landmarks_path),
             "landmarks_path": None if landmarks_path is None else str(Path(landmarks_path).resolve()),
             "units": units or "mm"}

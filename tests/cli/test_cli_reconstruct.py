@@ -26,7 +26,13 @@ def files(prototype, tmp_path_factory):
     write_ply(d / "face.ply", v, skin.faces)
     write_landmarks_json(d / "face.json", {n: v[i] for n, i in prototype.landmarks.items()})
     write_landmarks_json(d / "two.json", {n: v[i] for n, i in list(prototype.landmarks.items())[:2]})
+    # MeshMonk-style file: x,y,z rows without names
+    rows = [v[prototype.landmarks[n]] for n in FIVE]
+    (d / "five.csv").write_text("".join(f"{x:.4f},{y:.4f},{z:.4f}\n" for x, y, z in rows))
     return d
+
+
+FIVE = ["endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L"]
 
 
 def test_reconstruct_writes_outputs(files, tmp_path, prototype):
@@ -75,6 +81,10 @@ def test_config_file_and_overrides(files, tmp_path):
     (["{scan}", "-l", "{dir}/face.json", "--units", "m"], "units"),
     (["{scan}", "-l", "{dir}/face.json", "--alpha", "-1"], "alpha"),
     (["{scan}", "-l", "{dir}/face.json", "--config", "{dir}/none.toml"], "config"),
+    (["{scan}", "-l", "{dir}/five.csv"], "does not name its 5 points"),
+    (["{scan}", "-l", "{dir}/five.csv", "--landmark-names", "pronasale,nasion"], "2 names but"),
+    (["{scan}", "-l", "{dir}/five.csv", "--landmark-names", "a,b,c,d,e"], "unknown landmark names"),
+    (["{scan}", "--no-landmarks", "--landmark-names", "pronasale"], "landmark-names"),
 ])
 def test_bad_input_exits_2_with_one_line(files, tmp_path, args, message):
     args = [a.format(scan=files / "face.ply", dir=files) for a in args]
@@ -85,6 +95,16 @@ def test_bad_input_exits_2_with_one_line(files, tmp_path, args, message):
     assert len(text.splitlines()) <= 3  # one (possibly wrapped) line
     assert message in text.lower()
     assert not out.exists()
+
+
+def test_landmark_names_for_a_csv_without_names(files, tmp_path):
+    out = tmp_path / "o"
+    res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "-l", str(files / "five.csv"),
+                              "--landmark-names", ",".join(FIVE), "-o", str(out), *QUICK])
+    assert res.exit_code == 0, res.output
+    b = ModelBundle.load(out)
+    assert list(b.landmark_names) == FIVE
+    assert b.meta["name"] == "face"  # the scan's name titles the pictures and the viewer page
 
 
 def test_empty_scan_file(tmp_path):

@@ -137,7 +137,8 @@ class _StageProgress:
 
 
 def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir: Path, *, units: str | None = None,
-         meta: dict | None = None, quiet: bool = False, layers: bool = True, pictures: bool = True):
+         meta: dict | None = None, quiet: bool = False, layers: bool = True, pictures: bool = True,
+         landmark_names: list[str] | None = None):
     """Reconstruct a scan file into ``outdir`` with a progress bar per stage (:func:`anatoface.outputs.reconstruct_file`)."""
     from ..outputs import reconstruct_file
 
@@ -153,7 +154,8 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
             writing.append(prog.add_task("writing", total=1, info=what))
 
         recon = reconstruct_file(scan_path, landmarks_path, outdir, units=units, params=params, progress=cb,
-                                 pictures=pictures, layers=layers, meta=meta, on_written=fitted)
+                                 pictures=pictures, layers=layers, meta=meta, on_written=fitted,
+                                 landmark_names=landmark_names)
         for tid in writing:
             prog.update(tid, completed=1)
     r = recon.report
@@ -177,6 +179,10 @@ def reconstruct_cmd(
                                           help="Output folder (default: <scan name>-model next to the current folder)."),
     units: str | None = typer.Option(None, "--units", help="Units of the scan and landmark files {mm, cm, m} "
                                                               "(default mm, with a warning when the size disagrees)."),
+    landmark_names: str | None = typer.Option(
+        None, "--landmark-names",
+        help="Comma-separated prototype names for the rows of a landmark CSV without names, in file order "
+             "(e.g. MeshMonk's five points: endocanthion_R,endocanthion_L,pronasale,cheilion_R,cheilion_L)."),
     config: Path | None = typer.Option(None, "--config", help="TOML file of fit parameters (see FitParams)."),
     no_landmarks: bool = typer.Option(False, "--no-landmarks",
                                       help="Fit without landmarks: the scan must already be roughly aligned with "
@@ -204,7 +210,13 @@ def reconstruct_cmd(
         raise InputError("--landmarks and --no-landmarks exclude each other")
     params = fit_params_from_options(config, fit_options or {})
     outdir = output if output is not None else Path(f"{scan.stem}-model")
-    _run(scan, landmarks, params, outdir, units=units, quiet=quiet, layers=layers, pictures=pictures)
+    names = None
+    if landmark_names is not None:
+        if landmarks is None:
+            raise InputError("--landmark-names names the rows of a --landmarks file; no --landmarks given")
+        names = [n.strip() for n in landmark_names.split(",") if n.strip()]
+    _run(scan, landmarks, params, outdir, units=units, quiet=quiet, layers=layers, pictures=pictures,
+         landmark_names=names)
 
 
 @app.command("demo")

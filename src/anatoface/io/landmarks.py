@@ -29,6 +29,7 @@ import io
 import json
 import logging
 import math
+import re
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -57,6 +58,10 @@ IBUG68_TO_PROTOTYPE: dict[str, int] = {
 }
 
 IBUG68_NAMES: tuple[str, ...] = tuple(f"ibug_{i:02d}" for i in range(68))
+
+
+#: the names :func:`read_landmarks` gives the rows of a file without names
+_UNNAMED = re.compile(r"point_\d+")
 
 
 def _point_names(n: int) -> list[str]:
@@ -362,6 +367,10 @@ def validate_landmarks(lms: Mapping[str, object], *,
     if allowed is not None:
         allowed_set = set(allowed)
         unknown = [str(k) for k in lms if k not in allowed_set]
+        if unknown and all(_UNNAMED.fullmatch(k) for k in unknown) and len(unknown) == len(lms):
+            raise InputError(f"the landmark file does not name its {len(unknown)} points: put a name before "
+                             "each row (name,x,y,z) or pass the names in file order (CLI --landmark-names "
+                             f"a,b,..; API names=[...]) from: {', '.join(allowed)}")
         if unknown:
             raise InputError(f"unknown landmark names {unknown}; allowed: {', '.join(allowed)}")
     out: dict[str, np.ndarray] = {}
