@@ -67,3 +67,21 @@ def test_dask_local_cluster(scan_folder, tmp_path):
 def test_run_batch_invalid():
     with pytest.raises(InputError):
         run_batch([BatchJob("a", None, "b")], workers=0)
+
+
+def test_landmark_names_for_unnamed_csv_files(prototype, tmp_path):
+    names = ["endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L"]
+    s = prototype.skin
+    v = s.vertices + [2.0, 0.0, -1.0]
+    write_ply(tmp_path / "mm.ply", v, s.faces)
+    np.savetxt(tmp_path / "mm.csv", v[[prototype.landmarks[n] for n in names]], delimiter=",", fmt="%.4f")
+    cfg = {"levels": "coarse", "max_iterations": 3}
+    unnamed = run_batch(plan([tmp_path / "mm.ply"], tmp_path / "a", pictures=False), scheduler="serial", config=cfg)
+    assert not unnamed[0].ok and unnamed[0].code == "INVALID_INPUT" and "does not name" in unnamed[0].message
+    jobs = plan([tmp_path / "mm.ply"], tmp_path / "b", pictures=False, landmark_names=names)
+    assert jobs[0].landmark_names == tuple(names)
+    named = run_batch(jobs, scheduler="serial", config=cfg)
+    assert named[0].ok, named[0].message
+    from anatoface.model import ModelBundle
+
+    assert list(ModelBundle.load(tmp_path / "b" / "mm").landmark_names) == names

@@ -44,6 +44,8 @@ class BatchJob:
         Scan units ({'mm', 'cm', 'm'}) or None for millimetres with a unit check.
     pictures : bool
         Write ``preview.png``/``anatomy.png`` into each model folder.
+    landmark_names : tuple of str or None
+        Prototype names for the rows of landmark CSV files without names, in file order.
     """
 
     scan: str
@@ -51,6 +53,7 @@ class BatchJob:
     output: str
     units: str | None = None
     pictures: bool = True
+    landmark_names: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -88,8 +91,10 @@ def find_landmarks(scan: Path) -> Path | None:
 
 
 def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None = None,
-         pictures: bool = True) -> list[BatchJob]:
+         pictures: bool = True, landmark_names: Sequence[str] | None = None) -> list[BatchJob]:
     """One job per scan file (folders are searched for scan files), outputs under ``output/<stem>``.
+
+    ``landmark_names`` names the rows of landmark CSV files without names (see :class:`BatchJob`).
 
     Raises
     ------
@@ -114,7 +119,8 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
         raise InputError(f"several scans share the name(s) {sorted(dup)}; outputs would collide")
     out = Path(output)
     return [BatchJob(str(f.resolve()), None if (lm := find_landmarks(f)) is None else str(lm.resolve()),
-                     str((out / f.stem).resolve()), units, pictures) for f in files]
+                     str((out / f.stem).resolve()), units, pictures,
+                     None if landmark_names is None else tuple(landmark_names)) for f in files]
 
 
 def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
@@ -124,7 +130,7 @@ def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
         from .outputs import reconstruct_file
 
         rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
-                               pictures=job.pictures)
+                               pictures=job.pictures, landmark_names=job.landmark_names)
         return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report)
     except AnatofaceError as exc:
         return BatchResult(job.scan, False, exc.code, str(exc), time.perf_counter() - t0)

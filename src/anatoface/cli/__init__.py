@@ -18,7 +18,7 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
-from ..errors import AnatofaceError
+from ..errors import AnatofaceError, InputError
 
 app = typer.Typer(
     name="anatoface",
@@ -49,6 +49,16 @@ def user_errors(fn: F) -> F:
             raise typer.Exit(2) from None
 
     return wrapper  # type: ignore[return-value]
+
+
+def name_list(text: str | None, option: str) -> list[str] | None:
+    """A comma-separated command-line list of names (``None`` stays ``None``)."""
+    if text is None:
+        return None
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise InputError(f"{option} needs comma-separated names, got {text!r}")
+    return names
 
 
 def reflow(doc: str) -> str:

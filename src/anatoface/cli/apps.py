@@ -10,7 +10,7 @@ import typer
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from . import app, console, user_errors
+from . import app, console, name_list, user_errors
 
 
 @app.command("batch")
@@ -25,6 +25,9 @@ def batch(
     units: str = typer.Option(None, help="Scan units mm|cm|m (default mm with a unit check)."),
     config: Path = typer.Option(None, help="TOML file of fit parameters (FitParams fields)."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures", help="Write preview.png/anatomy.png per scan."),
+    landmark_names: str = typer.Option(None, "--landmark-names",
+                                       help="Comma-separated prototype names for the rows of landmark CSV files "
+                                            "without names, in file order."),
 ) -> None:
     """Reconstruct many scans in parallel, on this machine or an existing Dask cluster.
 
@@ -34,7 +37,8 @@ def batch(
     from ..batch import plan, run_batch, write_summary
     from ..skin.fit import FitParams
 
-    jobs = plan(scans, output, units=units, pictures=pictures)
+    jobs = plan(scans, output, units=units, pictures=pictures,
+                landmark_names=name_list(landmark_names, "--landmark-names"))
     cfg = FitParams.from_toml(config).to_dict() if config else None
     output.mkdir(parents=True, exist_ok=True)
     with Progress(TextColumn("[bold]batch"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

@@ -21,7 +21,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..errors import InputError
 from ..skin.fit import FitParams
-from . import app, console, user_errors
+from . import app, console, name_list, user_errors
 
 DEFAULT_DEMO_DIR = Path("anatoface-demo")
 
@@ -214,7 +214,7 @@ def reconstruct_cmd(
     if landmark_names is not None:
         if landmarks is None:
             raise InputError("--landmark-names names the rows of a --landmarks file; no --landmarks given")
-        names = [n.strip() for n in landmark_names.split(",") if n.strip()]
+        names = name_list(landmark_names, "--landmark-names")
     _run(scan, landmarks, params, outdir, units=units, quiet=quiet, layers=layers, pictures=pictures,
          landmark_names=names)
 
