@@ -63,7 +63,7 @@ def test_csv_without_names_gets_point_names_or_given_names(tmp_path):
     got = read_landmarks(p)
     assert list(got) == ["point_00", "point_01", "point_02"]
     np.testing.assert_array_equal(got["point_02"], [70, 80, 90])
-    with pytest.raises(InputError, match="unknown landmark names .*point_00"):
+    with pytest.raises(InputError, match="does not name its 3 points"):
         validate_landmarks(got)
     named = read_landmarks(p, names=["nasion", "pronasale", "gnathion"])
     assert list(validate_landmarks(named)) == ["nasion", "pronasale", "gnathion"]

@@ -85,11 +85,28 @@ def test_meshmonk_template_landmarks_are_unnamed(data_dir):
     lms = read_landmarks(p)
     assert list(lms) == [f"point_{i:02d}" for i in range(5)]
     np.testing.assert_allclose(lms["point_02"], [1.9291, 18.14, 53.572])
-    with pytest.raises(InputError, match="unknown landmark names"):
+    with pytest.raises(InputError, match="does not name its 5 points"):
         validate_landmarks(lms)
     # naming the rows makes them usable (MeshMonk's order: two eye corners, nose tip, mouth corners)
-    named = read_landmarks(p, names=["endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L"])
+    named = read_landmarks(p, names=MESHMONK_FIVE)
     assert len(validate_landmarks(named)) == 5
+
+
+MESHMONK_FIVE = ["endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L"]
+
+
+@pytest.mark.parametrize("path", ["meshmonk/TemplateLandmarks.csv", "scans/demoface/DemoFaceLandmarks.csv"])
+def test_meshmonk_five_points_are_the_inner_eye_corners_nose_tip_and_mouth_corners(data_dir, prototype, path):
+    """The names README gives MeshMonk's files fit the prototype's landmarks by a similarity within ~2 mm."""
+    from anatoface.align import umeyama
+    from anatoface.io.landmarks import load_landmarks_for_fit
+
+    lms = load_landmarks_for_fit(data_dir / path, names=MESHMONK_FIVE)
+    src = prototype.landmark_positions(MESHMONK_FIVE)
+    dst = np.array([lms[n] for n in MESHMONK_FIVE])
+    t = umeyama(src, dst, scale=True)
+    res = np.linalg.norm(t.apply(src) - dst, axis=1)
+    assert res.max() < 3.0, res  # outer eye corners instead of inner ones leave 14-18 mm
 
 
 def test_real_scan_round_trips_through_writers(james, tmp_path):
