@@ -13,6 +13,7 @@ ORDER = [
     ("results_fit_idle.md", "Skin fitting vs peers, idle machine (issue 3)"),
     ("results_fit_variants.md", "Skin-fit variants (issue 3)"),
     ("results_skin.md", "Skin fitting self-check and integrators (issue 3)"),
+    ("results_simpop.md", "Inter-subject correspondence on MeshMonk's simulated faces (issue 3)"),
     ("results_animation.md", "Animation: plausibility vs ICT expressions, symmetry, speed (issue 4)"),
     ("results_muscles.md", "Muscle layer and adaptation (issues 2 and 4)"),
     ("results_skull.md", "Skull placement and warp (issue 2)"),

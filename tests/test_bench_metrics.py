@@ -1,0 +1,31 @@
+"""The transfer-error metric of ``benchmarks/bench_simpop.py`` on meshes with a known answer."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from bench_simpop import transfer_errors  # noqa: E402
+
+
+def _case(v):
+    return {"truth": v, "points": v.copy()}
+
+
+def test_transfer_error_is_zero_for_exact_fits_and_the_offset_for_a_shifted_one():
+    g = trimesh.creation.icosphere(3)
+    tv, tf = np.asarray(g.vertices) * 50.0, np.asarray(g.faces)  # the "template" the fits share
+    a = tv * [1.0, 1.1, 0.9]           # two subjects whose vertex t is the same point ...
+    b = tv * [0.95, 1.0, 1.2] + 3.0
+    ref, other = _case(a), _case(b)
+    # ... fitted exactly (the fits are the subjects in the template's order)
+    e = transfer_errors(ref, other, a, b, tf)
+    assert len(e) == len(a) and np.abs(e).max() < 1e-9
+    # a fit of b that is off by 0.5 mm everywhere gives 0.5 mm everywhere
+    e = transfer_errors(ref, other, a, b + [0.5, 0.0, 0.0], tf)
+    assert np.allclose(e, 0.5)
+    # vertices that only one scan observed are left out
+    other_partial = {"truth": b, "points": b[b[:, 2] > b[:, 2].mean()]}
+    assert 0 < len(transfer_errors(ref, other_partial, a, b, tf)) < len(a)
