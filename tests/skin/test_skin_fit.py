@@ -109,6 +109,25 @@ def test_thinned_view_keeps_rims_and_rejection():
     assert scan.thinned(0.0) is scan and scan.thinned(0.1) is scan  # finer than the scan: unchanged
 
 
+def test_thinned_cloud_carries_its_normals():
+    """A point cloud's thinned view has PCA normals once (unoriented), the same as on demand."""
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(-30, 30, size=(40_000, 2))
+    pts = np.c_[xy, 0.05 * rng.standard_normal(len(xy)) + 0.002 * xy[:, 0] ** 2]  # a gently curved sheet
+    cloud = ScanIndex.build(pts)
+    assert cloud.normals is None and not cloud.oriented
+    thin = cloud.thinned(0.8)
+    assert thin is not cloud and thin.normals is not None and not thin.oriented
+    expect = np.c_[-0.004 * thin.points[:, 0], np.zeros(len(thin.points)), np.ones(len(thin.points))]
+    expect /= np.linalg.norm(expect, axis=1, keepdims=True)
+    cos = np.abs(np.einsum("ij,ij->i", thin.normals, expect))
+    assert np.median(cos) > 0.995
+    # the cached normals are what an on-demand estimate on the view gives
+    bare = ScanIndex(thin.points, None, None, thin.tree, thin.spacing, oriented=False)
+    idx = np.arange(0, len(thin.points), 97)
+    assert np.allclose(np.abs(np.einsum("ij,ij->i", bare.normals_at(idx), thin.normals_at(idx))), 1.0)
+
+
 def test_huber_weights():
     v, f = _sheet_scan(hole=False)
     scan = ScanIndex.build(v, f)

@@ -16,6 +16,7 @@ Turk, G. & Levoy, M. (1994). Zippered polygon meshes from range images. SIGGRAPH
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,7 +111,9 @@ class ScanIndex:
         (so rim rejection is unchanged), with their normals. Point-to-plane data forces
         hardly notice the difference while the skin's edges are several times longer than
         the spacing, and each closest-point query gets cheaper. Returns ``self`` when
-        thinning would not remove at least a third of the points.
+        thinning would not remove at least a third of the points. For a point cloud the
+        view carries normals estimated once (local PCA over the full cloud, unoriented), so
+        the iterations do not estimate them again at every query.
 
         Parameters
         ----------
@@ -136,22 +139,29 @@ class ScanIndex:
             return self
         idx = np.flatnonzero(keep)
         pts = p[idx]
-        return ScanIndex(pts, None if self.normals is None else self.normals[idx],
+        view = ScanIndex(pts, None if self.normals is None else self.normals[idx],
                          None if self.boundary is None else self.boundary[idx],
                          cKDTree(pts, balanced_tree=False, compact_nodes=False),
                          max(self.spacing, float(spacing_mm)), oriented=self.oriented)
+        if view.normals is None:  # a cloud: PCA over the view's own (voxel-spaced) neighbours
+            view = dataclasses.replace(view, normals=view.normals_at(np.arange(len(pts))))
+        return view
 
     def normals_at(self, index: np.ndarray, *, k: int = 10) -> np.ndarray:
         """Unit normals at scan points ``index`` (M,); local PCA for point clouds (unoriented)."""
         if self.normals is not None:
             return self.normals[index]
         k = min(k, len(self.points))
-        _, nb = self.tree.query(self.points[index], k=k, workers=-1)
-        q = self.points[nb]
-        q = q - q.mean(axis=1, keepdims=True)
-        cov = np.einsum("mki,mkj->mij", q, q)
-        _, vec = np.linalg.eigh(cov)
-        return vec[:, :, 0]
+        index = np.asarray(index)
+        out = np.empty((len(index), 3))
+        for s in range(0, len(index), 200_000):  # bounded memory for whole clouds
+            _, nb = self.tree.query(self.points[index[s:s + 200_000]], k=k, workers=-1)
+            q = self.points[nb]
+            q = q - q.mean(axis=1, keepdims=True)
+            cov = np.einsum("mki,mkj->mij", q, q)
+            _, vec = np.linalg.eigh(cov)
+            out[s:s + 200_000] = vec[:, :, 0]
+        return out
 
 
 @dataclass(frozen=True, eq=False)
