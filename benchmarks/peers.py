@@ -15,6 +15,8 @@ anatoface ``anatoface.reconstruct`` (MSD skin fit, this project).
 anatoface_visible  the same, given only the landmarks within 5 mm of a scan point.
 anatoface_exact_lm the same fit given the *true* landmark positions (``bench_fit.py``'s worker
           passes them): a diagnostic of how much of the error the landmark noise causes.
+anatoface_cloud the same fit given the scan's points only (no triangles, no normals): the point-cloud
+          path (PCA normals, no hole-rim rejection).
 meshmonk  MeshMonk ``pyramid_register`` (White et al. 2019), on the landmark-aligned template.
 meshmonk_tuned  the same with MeshMonk's usual flags (scan boundary and template head/neck
           vertices flagged 0), MeshMonk defaults otherwise.
@@ -198,6 +200,12 @@ def fit_anatoface_visible(scan, template, faces, lm_index, lm_scan, **options):
     return fit_anatoface(scan, template, faces, lm_index, lm_scan, visible_only_mm=5.0, **options)
 
 
+def fit_anatoface_cloud(scan, template, faces, lm_index, lm_scan, **options):
+    """anatoface given the scan as a bare point cloud: no triangles, no normals (estimated, unoriented)."""
+    cloud = {"points": scan["points"], "normals": None, "faces": None}
+    return fit_anatoface(cloud, template, faces, lm_index, lm_scan, **options)
+
+
 def fit_meshmonk_tuned(scan, template, faces, lm_index, lm_scan, **options):
     """MeshMonk pyramid with the usual flags: scan boundary and template head/neck flagged 0."""
     return fit_meshmonk(scan, template, faces, lm_index, lm_scan, flag_scan_boundary=True,
@@ -209,6 +217,7 @@ METHODS = {
     "anatoface": fit_anatoface,
     "anatoface_visible": fit_anatoface_visible,
     "anatoface_exact_lm": fit_anatoface,  # the worker passes the true landmark positions
+    "anatoface_cloud": fit_anatoface_cloud,
     "meshmonk": fit_meshmonk,
     "meshmonk_tuned": fit_meshmonk_tuned,
     "trimesh": fit_trimesh,
