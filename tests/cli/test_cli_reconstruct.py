@@ -86,6 +86,7 @@ def test_config_file_and_overrides(files, tmp_path):
     (["{scan}", "-l", "{dir}/five.csv", "--landmark-names", "a,b,c,d,e"], "unknown landmark names"),
     (["{scan}", "--no-landmarks", "--landmark-names", "pronasale"], "landmark-names"),
 ])
+@pytest.mark.filterwarnings("ignore::anatoface.io.UnitsWarning")  # '--units m' on a mm scan: warned, then refused
 def test_bad_input_exits_2_with_one_line(files, tmp_path, args, message):
     args = [a.format(scan=files / "face.ply", dir=files) for a in args]
     out = tmp_path / "out"
