@@ -85,3 +85,24 @@ def test_batch_command(textured_scan, tmp_path):
     summary = json.loads((out / "batch.json").read_text())
     assert summary["ok"] == 1 and summary["results"][0]["report"]["scan_to_model_mm"]["median"] < 0.5
     assert (out / "face" / "model.npz").is_file()
+
+
+def test_batch_landmark_names_option(prototype, tmp_path):
+    from anatoface.io import write_ply
+
+    names = ["endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L"]
+    v = prototype.skin.vertices + [1.0, -2.0, 0.5]
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    write_ply(scans / "mm.ply", v, prototype.skin.faces)
+    np.savetxt(scans / "mm.csv", v[[prototype.landmarks[n] for n in names]], delimiter=",", fmt="%.4f")
+    cfg = tmp_path / "fit.toml"
+    cfg.write_text('[fit]\nlevels = "coarse"\nmax_iterations = 3\n')
+    common = [str(scans), "--scheduler", "serial", "--no-pictures", "--config", str(cfg)]
+    r = runner.invoke(app, ["batch", *common, "-o", str(tmp_path / "a")])
+    assert r.exit_code == 1 and "does not name its 5 points" in r.output  # recorded, the batch goes on
+    r = runner.invoke(app, ["batch", *common, "-o", str(tmp_path / "b"), "--landmark-names", ",".join(names)])
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "b" / "batch.json").read_text())["ok"] == 1
+    r = runner.invoke(app, ["batch", *common, "-o", str(tmp_path / "c"), "--landmark-names", " , "])
+    assert r.exit_code == 2 and "needs comma-separated names" in r.output
