@@ -60,11 +60,14 @@ def test_matches_brute_force(seed):
     rng = np.random.default_rng(seed)
     v, f = _sphere(10.0, 3)
     v = v + rng.normal(scale=0.3, size=v.shape)
-    # a few stretched triangles (as a warp leaves at a skull's rim): tested against every ray
+    # a few stretched triangles (as a warp leaves at a skull's rim): split into several samples
     far = rng.choice(len(v), size=3, replace=False)
     v[far] *= rng.uniform(1.5, 2.5, size=(3, 1))
     rc = MeshRayCaster(v, f)
-    assert 0 < len(rc.large) <= 0.02 * len(f) + 64
+    tri = v[f]
+    face_radius = np.linalg.norm(tri - tri.mean(axis=1, keepdims=True), axis=2).max(axis=1)
+    assert len(rc.samples) > len(f) and rc.radius < face_radius.max()  # the query balls did not widen
+    assert np.array_equal(np.unique(rc.owner), np.arange(len(f)))  # every triangle is in the tree
     o = rng.uniform(-15, 15, size=(30, 3))
     d = rng.normal(size=(30, 3))
     hit, t, face, _ = rc.cast(o, d, max_distance=40.0)

@@ -75,6 +75,63 @@ def point_triangle_closest(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.nd
     return q, w
 
 
+def triangle_samples(vertices: np.ndarray, faces: np.ndarray, *, split: float = 1.5
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points standing for the triangles of a mesh in a search tree, big triangles split.
+
+    Each triangle is represented by its centroid; triangles over ``split`` times the
+    median size are represented by the centroids of a regular n×n subdivision instead, so
+    that the few big ones (scan hole fills, a head's coarse back, a warped skull's rim)
+    do not loosen the search bound (the largest sample radius) of every query. The split
+    size grows from the median only where splitting would more than quadruple the
+    number of samples.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    split : float
+        Triangles with a centroid-to-corner radius above ``split`` × the median are split.
+
+    Returns
+    -------
+    points : (S, 3) float64
+        Sample points (sub-triangle centroids).
+    owner : (S,) int64
+        Triangle of each sample.
+    radius : (S,) float64
+        Distance from each sample to the farthest corner of its (sub-)triangle: every point
+        of the triangle lies within ``radius`` of one of its samples.
+    """
+    tri = vertices[faces]
+    if len(tri) == 0:
+        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0)
+    cen = tri.mean(axis=1)
+    rad = np.linalg.norm(tri - cen[:, None], axis=2).max(axis=1)
+    nsub = np.ones(len(rad), dtype=np.int64)
+    for pct in (50, 75, 90, 100):
+        r0 = split * float(np.percentile(rad, pct))
+        nsub = np.maximum(1, np.ceil(rad / max(r0, 1e-12))).astype(np.int64)
+        if (nsub ** 2).sum() <= 4 * len(rad):
+            break
+    pts = [cen[nsub == 1]]
+    owner = [np.flatnonzero(nsub == 1)]
+    for n in np.unique(nsub[nsub > 1]):
+        ids = np.flatnonzero(nsub == n)
+        i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        up = (i + j) <= n - 1
+        dn = (i + j) <= n - 2
+        bu = np.stack([(i[up] + 1 / 3) / n, (j[up] + 1 / 3) / n], 1)
+        bd = np.stack([(i[dn] + 2 / 3) / n, (j[dn] + 2 / 3) / n], 1)
+        b = np.concatenate([bu, bd])
+        w = np.stack([1 - b[:, 0] - b[:, 1], b[:, 0], b[:, 1]], 1)
+        pts.append(np.einsum("sk,tkj->tsj", w, tri[ids]).reshape(-1, 3))
+        owner.append(np.repeat(ids, len(w)))
+    owner_all = np.concatenate(owner)
+    # sub-triangles are similar to their triangle, scaled by 1/n (up and down ones alike)
+    return np.concatenate(pts), owner_all, (rad / nsub)[owner_all]
+
+
 class MeshClosestPoint:
     """Reusable closest-point query structure for one triangle mesh.
 
@@ -91,35 +148,8 @@ class MeshClosestPoint:
     def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
-        tri = self.vertices[self.faces]
-        cen = tri.mean(axis=1)
-        rad = np.linalg.norm(tri - cen[:, None], axis=2).max(axis=1) if len(tri) else np.zeros(0)
-        # Triangles over 1.5x the median size are represented by the centroids of a regular
-        # subdivision, so that the big ones (scan hole fills, a head's coarse back) do not
-        # loosen the search bound (the largest sample radius) for every query; the split
-        # size grows from the median only where that would multiply the sample count.
-        nsub = np.ones(len(rad), dtype=np.int64)
-        for pct in (50, 75, 90, 100) if len(rad) else ():
-            r0 = 1.5 * float(np.percentile(rad, pct))
-            nsub = np.maximum(1, np.ceil(rad / max(r0, 1e-12))).astype(np.int64)
-            if (nsub ** 2).sum() <= 4 * len(rad):
-                break
-        pts = [cen[nsub == 1]]
-        owner = [np.flatnonzero(nsub == 1)]
-        for n in np.unique(nsub[nsub > 1]):
-            ids = np.flatnonzero(nsub == n)
-            i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-            up = (i + j) <= n - 1
-            dn = (i + j) <= n - 2
-            bu = np.stack([(i[up] + 1 / 3) / n, (j[up] + 1 / 3) / n], 1)
-            bd = np.stack([(i[dn] + 2 / 3) / n, (j[dn] + 2 / 3) / n], 1)
-            b = np.concatenate([bu, bd])
-            w = np.stack([1 - b[:, 0] - b[:, 1], b[:, 0], b[:, 1]], 1)
-            pts.append(np.einsum("sk,tkj->tsj", w, tri[ids]).reshape(-1, 3))
-            owner.append(np.repeat(ids, len(w)))
-        self.centroids = np.concatenate(pts) if pts else np.zeros((0, 3))
-        self.owner = np.concatenate(owner) if owner else np.zeros(0, dtype=np.int64)
-        self.radius = float((rad / np.maximum(nsub, 1)).max()) if len(rad) else 0.0
+        self.centroids, self.owner, self.sample_radius = triangle_samples(self.vertices, self.faces)
+        self.radius = float(self.sample_radius.max()) if len(self.sample_radius) else 0.0
         self.tree = cKDTree(self.centroids)
 
     def query(self, points: np.ndarray, *, k: int = 8, max_distance: float = np.inf

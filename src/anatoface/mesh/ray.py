@@ -2,7 +2,7 @@
 
 :func:`ray_triangle_intersect` tests rays against triangles pairwise;
 :class:`MeshRayCaster` finds the first hit of many rays on one mesh, testing each
-ray only against the triangles whose centroids lie near it (a
+ray only against the triangles whose centroids (of sub-triangles, for big ones) lie near it (a
 :class:`scipy.spatial.cKDTree` over centroids, queried at points sampled along the
 ray), which is exact for rays of bounded length.
 
@@ -27,6 +27,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
+from .closest import triangle_samples
 
 #: (ray, candidate triangle) pairs tested per chunk
 _CHUNK_PAIRS = 2_000_000
@@ -92,14 +93,12 @@ class MeshRayCaster:
 
     Notes
     -----
-    Triangles much larger than the rest (radius above twice the median and above the
-    99th percentile; at most 2 % of them) are tested against every ray, so that they
-    do not widen the query balls of all the others.
-
-    A triangle hit at ray point ``p`` has its centroid within ``radius`` (the largest
-    centroid-to-corner distance of the mesh) of ``p``, so querying centroids within
-    ``radius + step / 2`` of points sampled every ``step`` along the ray finds every
-    triangle the ray segment can hit.
+    Each triangle stands in the tree as its centroid, or as the centroids of a regular
+    subdivision when it is over 1.5× the median size (:func:`anatoface.mesh.closest.triangle_samples`),
+    so that a few big triangles (a warped skull's rim) do not widen every query ball.
+    A triangle hit at ray point ``p`` has a sample within ``radius`` (the largest
+    sample-to-corner distance) of ``p``, so querying samples within ``radius + step / 2``
+    of points taken every ``step`` along the ray finds every triangle the ray segment can hit.
     """
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
@@ -109,19 +108,9 @@ class MeshRayCaster:
             raise InputError(f"`vertices` should have shape (V, 3), shape is {self.vertices.shape}")
         if self.faces.ndim != 2 or self.faces.shape[1] != 3 or len(self.faces) == 0:
             raise InputError(f"`faces` should have shape (F, 3) with F > 0, shape is {self.faces.shape}")
-        tri = self.vertices[self.faces]
-        self.centroids = tri.mean(axis=1)
-        self.face_radius = np.linalg.norm(tri - self.centroids[:, None], axis=2).max(axis=1)
-        # A few stretched triangles (a warped skull's rim) must not inflate every query
-        # ball: triangles above a cut radius are tested against every ray instead.
-        med = float(np.median(self.face_radius))
-        cut = max(2.0 * med, float(np.percentile(self.face_radius, 99)))
-        self.large = np.flatnonzero(self.face_radius > cut)
-        if len(self.large) > 0.02 * len(self.faces) + 64:  # not "a few": keep one class
-            self.large = np.zeros(0, dtype=np.int64)
-        self.small = np.setdiff1d(np.arange(len(self.faces)), self.large)
-        self.radius = float(self.face_radius[self.small].max())
-        self.tree = cKDTree(self.centroids[self.small])
+        self.samples, self.owner, self.sample_radius = triangle_samples(self.vertices, self.faces)
+        self.radius = float(self.sample_radius.max())
+        self.tree = cKDTree(self.samples)
         lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         self.diagonal = float(np.linalg.norm(hi - lo))
 
@@ -178,20 +167,16 @@ class MeshRayCaster:
             pts = (o[idx, None, :] + s[None, :, None] * d[idx, None, :]).reshape(-1, 3)
             near = self.tree.query_ball_point(pts, self.radius + 0.5 * step, workers=-1)
             lens = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
-            if lens.sum() == 0 and len(self.large) == 0:
+            if lens.sum() == 0:
                 continue
             ray_of_pt = np.repeat(idx, ns)
             pt_of_pair = np.repeat(np.arange(len(pts)), lens)
             rr = ray_of_pt[pt_of_pair]
-            ff = self.small[np.concatenate([np.asarray(x, dtype=np.int64) for x in near if len(x)]
-                                           or [np.zeros(0, dtype=np.int64)])]
-            # keep triangles whose own radius reaches the sample's stretch of ray
-            close = (np.linalg.norm(self.centroids[ff] - pts[pt_of_pair], axis=1)
-                     <= self.face_radius[ff] + 0.5 * step)
-            rr, ff = rr[close], ff[close]
-            if len(self.large):
-                rr = np.concatenate([rr, np.repeat(idx, len(self.large))])
-                ff = np.concatenate([ff, np.tile(self.large, len(idx))])
+            smp = np.concatenate([np.asarray(x, dtype=np.int64) for x in near if len(x)])
+            # keep samples whose own (sub-)triangle reaches the stretch of ray around the point
+            close = (np.linalg.norm(self.samples[smp] - pts[pt_of_pair], axis=1)
+                     <= self.sample_radius[smp] + 0.5 * step)
+            rr, ff = rr[close], self.owner[smp[close]]
             if len(rr) == 0:
                 continue
             # drop duplicate (ray, triangle) pairs from overlapping sample balls
