@@ -151,6 +151,9 @@ class MeshClosestPoint:
         self.centroids, self.owner, self.sample_radius = triangle_samples(self.vertices, self.faces)
         self.radius = float(self.sample_radius.max()) if len(self.sample_radius) else 0.0
         self.tree = cKDTree(self.centroids)
+        # one sample per triangle, to test each candidate triangle once (``test`` takes samples)
+        self._first_sample = np.zeros(len(self.faces), dtype=np.int64)
+        self._first_sample[self.owner[::-1]] = np.arange(len(self.owner))[::-1]
 
     def query(self, points: np.ndarray, *, k: int = 8, max_distance: float = np.inf
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -239,6 +242,13 @@ class MeshClosestPoint:
                 continue
             cand = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists if len(x)])
             rows_pt = np.repeat(idx, lens)
+            # a triangle is no closer than its sample's distance less the sample's radius:
+            # drop the samples that cannot beat the best so far, then repeated triangles
+            lower = np.linalg.norm(self.centroids[cand] - p[rows_pt], axis=1) - self.sample_radius[cand]
+            keep = lower <= np.minimum(best_d[rows_pt], max_distance)
+            nf = len(self.faces)
+            key = np.unique(rows_pt[keep] * nf + self.owner[cand[keep]])
+            rows_pt, cand = key // nf, self._first_sample[key % nf]
             for s0 in range(0, len(cand), budget):
                 test(rows_pt[s0:s0 + budget], cand[s0:s0 + budget])
         return best_q, best_d, best_f, best_w
