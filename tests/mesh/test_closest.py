@@ -93,3 +93,19 @@ def test_normals_and_areas_of_sphere():
     assert np.allclose(n, s.vertices / np.linalg.norm(s.vertices, axis=1, keepdims=True), atol=1e-2)
     assert np.isclose(lumped_areas(s.vertices, s.faces).sum(), face_areas(s.vertices, s.faces).sum())
     assert abs(face_areas(s.vertices, s.faces).sum() - 4 * np.pi) < 0.05
+
+
+def test_mesh_closest_point_with_mostly_degenerate_triangles():
+    """Zero-area triangles (duplicate vertices of a messy scan) leave the search exact and small."""
+    from anatoface.mesh import MeshClosestPoint
+
+    g = trimesh.creation.box()
+    v = np.asarray(g.vertices, dtype=np.float64)
+    f = np.asarray(g.faces, dtype=np.int64)
+    degen = np.repeat(np.arange(len(v))[:, None], 3, axis=1)  # (i, i, i): a point each
+    faces = np.concatenate([f, np.tile(degen, (5, 1))])
+    m = MeshClosestPoint(v, faces)
+    assert len(m.centroids) <= 4 * len(faces)
+    p = np.array([[0.0, 0.0, 2.0], [0.1, 0.2, 0.3]])
+    _, d, _, _ = m.query(p)
+    assert np.allclose(d, _exhaustive(v, faces, p))

@@ -111,8 +111,11 @@ def triangle_samples(vertices: np.ndarray, faces: np.ndarray, *, split: float = 
     nsub = np.ones(len(rad), dtype=np.int64)
     for pct in (50, 75, 90, 100):
         r0 = split * float(np.percentile(rad, pct))
-        nsub = np.maximum(1, np.ceil(rad / max(r0, 1e-12))).astype(np.int64)
-        if (nsub ** 2).sum() <= 4 * len(rad):
+        if not r0 > 0:  # most triangles degenerate at this percentile: try a larger one
+            continue
+        n = np.maximum(1.0, np.ceil(rad / r0))
+        if (n * n).sum() <= 4 * len(rad):  # in floats: no integer overflow for huge ratios
+            nsub = n.astype(np.int64)
             break
     pts = [cen[nsub == 1]]
     owner = [np.flatnonzero(nsub == 1)]
