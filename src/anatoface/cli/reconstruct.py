@@ -181,8 +181,8 @@ def reconstruct_cmd(
                                                               "(default mm, with a warning when the size disagrees)."),
     landmark_names: str | None = typer.Option(
         None, "--landmark-names",
-        help="Comma-separated prototype names for the rows of a landmark CSV without names, in file order "
-             "(e.g. MeshMonk's five points: endocanthion_R,endocanthion_L,pronasale,cheilion_R,cheilion_L)."),
+        help="Comma-separated prototype names for the rows of a landmark CSV without names, in file order; "
+             "MeshMonk's five points are endocanthion_R, endocanthion_L, pronasale, cheilion_R, cheilion_L."),
     config: Path | None = typer.Option(None, "--config", help="TOML file of fit parameters (see FitParams)."),
     no_landmarks: bool = typer.Option(False, "--no-landmarks",
                                       help="Fit without landmarks: the scan must already be roughly aligned with "
