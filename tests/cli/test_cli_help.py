@@ -29,6 +29,10 @@ def test_help_paragraphs_are_wrapped_once(command):
     assert r.exit_code == 0, r.output
     lines = r.output.splitlines()
     assert max(len(ln) for ln in lines) <= 80
+    # at 100 columns nothing is cut off (at 80 rich shortens the longest fit-parameter names)
+    wide = runner.invoke(app, [*command, "--help"], env={"COLUMNS": "100"})
+    assert "…" not in wide.output, [ln for ln in wide.output.splitlines() if "…" in ln]
+    assert "``" not in wide.output and ":meth:" not in wide.output and ":func:" not in wide.output  # no reST
     # a paragraph re-wrapped on top of its docstring line breaks leaves a line of a word
     # or two followed by text: every text line before the first panel is either the last
     # of its paragraph or longer than half the width

@@ -45,8 +45,14 @@ def _field_help() -> dict[str, str]:
         if cur is not None and line.startswith("    "):
             cur.append(line.strip())
             for n in names:
-                out[n] = " ".join(cur)
+                out[n] = _plain(" ".join(cur))
     return out
+
+
+def _plain(text: str) -> str:
+    """Docstring reST as terminal text: ``code`` becomes code, :role:`anatoface.x.name` becomes x.name."""
+    text = re.sub(r":\w+:`~?(?:anatoface\.)?([\w.]+)`", r"\1", text)
+    return re.sub(r"``(.+?)``", r"\1", text)
 
 
 _HINTS = typing.get_type_hints(FitParams)
