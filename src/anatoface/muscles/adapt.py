@@ -516,15 +516,41 @@ def _vertex_faces(faces: np.ndarray, nv: int) -> np.ndarray:
     return out
 
 
+class _SkinIndex:
+    """What :func:`_near_skin` needs of one skin, built once and shared by its calls.
+
+    Vertex normals, the largest radius of the triangles around each vertex, a tree of the
+    vertices, one of the boundary (eye, mouth, neck) vertices and the exact
+    :class:`anatoface.mesh.closest.MeshClosestPoint` search.
+    """
+
+    def __init__(self, skin_vertices: np.ndarray, faces: np.ndarray) -> None:
+        from ..mesh.closest import MeshClosestPoint
+
+        tri = skin_vertices[faces]
+        rad = np.linalg.norm(tri - tri.mean(axis=1)[:, None], axis=2).max(axis=1)
+        self.vertices = skin_vertices
+        self.faces = faces
+        self.vrad = np.zeros(len(skin_vertices))
+        np.maximum.at(self.vrad, faces.ravel(), np.repeat(rad, 3))
+        self.vn = vertex_normals(skin_vertices, faces)
+        self.tree = cKDTree(skin_vertices)
+        bnd = boundary_vertices(faces, len(skin_vertices))
+        self.boundary_tree = cKDTree(skin_vertices[bnd]) if bnd.any() else None
+        # exact closest points; MeshClosestPoint subdivides the few stretched triangles of a
+        # fit so they do not widen every point's search
+        self.search = MeshClosestPoint(skin_vertices, faces)
+
+
 def _near_skin(points: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float,
-               search=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+               index: _SkinIndex | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Exact closest skin points of the points that may be within ``clearance`` of the skin or outside it.
 
     Candidates are found cheaply from the nearest skin *vertex* (distance within
     ``clearance`` plus twice the largest radius of the triangles around it, or on
     the outer side of its normal); only those get an exact closest-point search
-    (:class:`anatoface.mesh.closest.MeshClosestPoint`; pass one built on the same skin
-    as ``search`` to reuse it across calls).
+    (:class:`anatoface.mesh.closest.MeshClosestPoint`). Pass an ``index`` built on the same
+    skin to reuse it across calls.
 
     Returns
     -------
@@ -537,34 +563,22 @@ def _near_skin(points: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray,
         The closest point lies within 4 mm of a skin boundary (eye, mouth, neck),
         where the normal side test is not reliable.
     """
-    from ..mesh.closest import MeshClosestPoint
-
-    tri = skin_vertices[faces]
-    cen = tri.mean(axis=1)
-    rad = np.linalg.norm(tri - cen[:, None], axis=2).max(axis=1)
-    vrad = np.zeros(len(skin_vertices))
-    np.maximum.at(vrad, faces.ravel(), np.repeat(rad, 3))
-    vn = vertex_normals(skin_vertices, faces)
-    d_nn, i_nn = cKDTree(skin_vertices).query(points, workers=-1)
-    outer = np.einsum("ij,ij->i", points - skin_vertices[i_nn], vn[i_nn]) > 0
-    cand = np.where(outer | (d_nn <= clearance + 2.0 * vrad[i_nn]))[0]
+    ix = index if index is not None else _SkinIndex(skin_vertices, faces)
+    d_nn, i_nn = ix.tree.query(points, workers=-1)
+    outer = np.einsum("ij,ij->i", points - skin_vertices[i_nn], ix.vn[i_nn]) > 0
+    cand = np.where(outer | (d_nn <= clearance + 2.0 * ix.vrad[i_nn]))[0]
     empty = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool))
     if len(cand) == 0:
         return empty
     p = points[cand]
-    # exact closest points; MeshClosestPoint subdivides the few stretched triangles of a fit
-    # so they do not widen every point's search
-    search = search if search is not None else MeshClosestPoint(skin_vertices, faces)
-    q, d, fi, w = search.query(p)
-    pi = np.arange(len(p))
-    n = np.einsum("nk,nkj->nj", w, vn[faces[fi]])
+    q, d, fi, w = ix.search.query(p)
+    n = np.einsum("nk,nkj->nj", w, ix.vn[faces[fi]])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    sd = np.where(np.einsum("nj,nj->n", p[pi] - q, n) >= 0, d, -d)
-    bnd = boundary_vertices(faces, len(skin_vertices))
-    near_open = np.zeros(len(pi), dtype=bool)
-    if bnd.any() and len(pi):
-        near_open = cKDTree(skin_vertices[bnd]).query(q, workers=-1)[0] < 4.0
-    return cand[pi], sd, q, n, near_open
+    sd = np.where(np.einsum("nj,nj->n", p - q, n) >= 0, d, -d)
+    near_open = np.zeros(len(p), dtype=bool)
+    if ix.boundary_tree is not None:
+        near_open = ix.boundary_tree.query(q, workers=-1)[0] < 4.0
+    return cand, sd, q, n, near_open
 
 
 def skull_outside_skin(skull_vertices: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, *,
@@ -606,12 +620,10 @@ def _push_inside(skull: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray
     c_all = np.broadcast_to(np.asarray(clearance, dtype=np.float64), (len(skull),))
     cmax = float(c_all.max(initial=0.0))
     total = 0
-    from ..mesh.closest import MeshClosestPoint
-
-    search = MeshClosestPoint(skin_vertices, faces)
+    index = _SkinIndex(skin_vertices, faces)
     active = np.arange(len(skull))  # the skin is fixed: only moved vertices can change status
     for _ in range(rounds):
-        sub, sd, q, n, near = _near_skin(skull[active], skin_vertices, faces, cmax, search)
+        sub, sd, q, n, near = _near_skin(skull[active], skin_vertices, faces, cmax, index)
         idx = active[sub]
         c = c_all[idx]
         bad = (~near) & (sd > -c)
