@@ -99,9 +99,11 @@ def make_case(i: int, v: np.ndarray, tri: np.ndarray, lm_true: np.ndarray, *, vi
     rng = np.random.default_rng([seed, i, views])
     scan = scan_mesh(v, tri, views=views, rng=rng, **SCAN)
     proto = load_prototype()
-    return dict(name=f"SIMPOP_{i + 1:02d}-{views}v", points=scan.points, normals=scan.normals, faces=scan.faces,
+    case = dict(name=f"SIMPOP_{i + 1:02d}-{views}v", points=scan.points, normals=scan.normals, faces=scan.faces,
                 lm=lm_true + noise_mm * rng.standard_normal(lm_true.shape), lm_true=lm_true,
                 lm_index=np.array([proto.landmarks[n] for n in FIVE]), lm_names=np.array(FIVE), truth=v)
+    case["observed"] = observed(case)
+    return case
 
 
 def _save(case: dict, path: Path) -> None:
@@ -110,22 +112,27 @@ def _save(case: dict, path: Path) -> None:
 
 
 def observed(case: dict, mm: float = 1.5) -> np.ndarray:
-    """(T,) bool: SIMPOP vertices whose true position lies within ``mm`` of a scan point."""
+    """(T,) bool: SIMPOP vertices whose true position lies within ``mm`` of a scan point (``case['observed']``
+    when :func:`make_case` stored it)."""
+    if "observed" in case:
+        return case["observed"]
     d, _ = cKDTree(case["points"]).query(case["truth"], distance_upper_bound=mm, workers=-1)
     return np.isfinite(d)
 
 
 def transfer_errors(ref: dict, other: dict, fit_ref: np.ndarray, fit_other: np.ndarray,
-                    faces: np.ndarray) -> np.ndarray:
+                    faces: np.ndarray, *, search=None) -> np.ndarray:
     """Errors (mm) of carrying the reference's SIMPOP vertices to ``other`` through the two fits.
 
     Every vertex both scans observed is located at its closest point on the reference fit
-    (however far: a fit that misses the surface pays for it in the error).
+    (however far: a fit that misses the surface pays for it in the error). ``search``: a
+    :class:`anatoface.mesh.MeshClosestPoint` of the reference fit, shared by its pairs.
     """
     from anatoface.mesh import MeshClosestPoint
 
     keep = observed(ref) & observed(other)
-    _, _, fi, bary = MeshClosestPoint(fit_ref, faces).query(ref["truth"][keep])
+    search = search if search is not None else MeshClosestPoint(fit_ref, faces)
+    _, _, fi, bary = search.query(ref["truth"][keep])
     pred = np.einsum("kj,kji->ki", bary, fit_other[faces[fi]])
     return np.linalg.norm(pred - other["truth"][keep], axis=1)
 
@@ -163,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
             cases.append(case)
             path = Path(tmp) / f"face{i}.npz"
             _save(case, path)
-            line = [f"{case['name']}: {len(case['points']):,} points, {int(observed(case).sum()):,} observed vertices"]
+            line = [f"{case['name']}: {len(case['points']):,} points, {int(case['observed'].sum()):,} observed vertices"]
             for m in methods:
                 r = run_method(m, path, {}, args.timeout)
                 if "error" in r:
@@ -172,10 +179,13 @@ def main(argv: list[str] | None = None) -> int:
                 times[m].append(r["seconds"])
                 line.append(f"{m} {r['seconds']:.1f} s")
             print("  ".join(line), flush=True)
+    from anatoface.mesh import MeshClosestPoint
+
     rows = []
     for m in methods:
+        ref_search = MeshClosestPoint(fits[m][0], faces)
         for j in range(1, len(cases)):
-            e = transfer_errors(cases[0], cases[j], fits[m][0], fits[m][j], faces)
+            e = transfer_errors(cases[0], cases[j], fits[m][0], fits[m][j], faces, search=ref_search)
             rows.append({"method": m, "pair": f"{cases[0]['name']} → {cases[j]['name']}", "n": int(len(e)),
                          "mean": float(e.mean()), "median": float(np.median(e)), "p95": float(np.percentile(e, 95))})
     summary = {}

@@ -106,7 +106,7 @@ def test_meshmonk_five_points_are_the_inner_eye_corners_nose_tip_and_mouth_corne
     dst = np.array([lms[n] for n in MESHMONK_FIVE])
     t = umeyama(src, dst, scale=True)
     res = np.linalg.norm(t.apply(src) - dst, axis=1)
-    assert res.max() < 3.0, res  # outer eye corners instead of inner ones leave 14-18 mm
+    assert res.max() < 3.0, res  # naming them the outer eye corners leaves far larger residuals
 
 
 def test_real_scan_round_trips_through_writers(james, tmp_path):

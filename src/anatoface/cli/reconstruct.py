@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..errors import InputError
@@ -168,7 +169,7 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
     s2m = r["scan_to_model_mm"]
     med = "n/a" if s2m["median"] is None else f"{s2m['median']:.3f}"
     console.print(f"[green]done[/] in {r['seconds']:.1f} s: scan-to-model median {med} mm, "
-                  f"coverage {r['coverage']['face']:.0%} of the face; wrote {outdir}/ "
+                  f"coverage {r['coverage']['face']:.0%} of the face; wrote {escape(str(outdir))}/ "
                   f"({', '.join(sorted(p.name for p in Path(outdir).iterdir()))})",
                   highlight=False)
     return recon

@@ -221,7 +221,8 @@ def _read_csv(path: Path, text: str, names: Sequence[str] | None) -> dict[str, n
             out[str(i)] = _xyz(r, f"{path}: row {i + 1}")
     if kind == "named":
         if names is not None:
-            raise InputError(f"`names` is only for files without names; {path} names its landmarks")
+            raise InputError(f"landmark names were given (--landmark-names, API names=) but {path} names its "
+                              "landmarks already")
         return out
     pts = list(out.values())
     if names is not None:
@@ -299,7 +300,8 @@ def read_landmarks(path: str | Path, *, units: Units | None = None,
     if not text.strip():
         raise InputError(f"{path}: empty landmark file")
     if names is not None and suffix != ".csv":
-        raise InputError("`names` is only used for CSV files without names")
+        raise InputError(f"landmark names (--landmark-names, API names=) are only for CSV files without "
+                         f"names; {path} is a {suffix} file")
     if suffix in (".json", ".ljson"):
         lms = _read_json(path, text, ljson=suffix == ".ljson")
     elif suffix == ".csv":

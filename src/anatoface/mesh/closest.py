@@ -154,9 +154,8 @@ class MeshClosestPoint:
         self.centroids, self.owner, self.sample_radius = triangle_samples(self.vertices, self.faces)
         self.radius = float(self.sample_radius.max()) if len(self.sample_radius) else 0.0
         self.tree = cKDTree(self.centroids)
-        # one sample per triangle, to test each candidate triangle once (``test`` takes samples)
-        self._first_sample = np.zeros(len(self.faces), dtype=np.int64)
-        self._first_sample[self.owner[::-1]] = np.arange(len(self.owner))[::-1]
+        # one sample per triangle (its first), to test each candidate triangle once (``test`` takes samples)
+        self._first_sample = np.unique(self.owner, return_index=True)[1]
 
     def query(self, points: np.ndarray, *, k: int = 8, max_distance: float = np.inf
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

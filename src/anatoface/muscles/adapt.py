@@ -529,8 +529,6 @@ class _SkinIndex:
 
         tri = skin_vertices[faces]
         rad = np.linalg.norm(tri - tri.mean(axis=1)[:, None], axis=2).max(axis=1)
-        self.vertices = skin_vertices
-        self.faces = faces
         self.vrad = np.zeros(len(skin_vertices))
         np.maximum.at(self.vrad, faces.ravel(), np.repeat(rad, 3))
         self.vn = vertex_normals(skin_vertices, faces)

@@ -112,7 +112,7 @@ class ScanIndex:
         hardly notice the difference while the skin's edges are several times longer than
         the spacing, and each closest-point query gets cheaper. Returns ``self`` when
         thinning would not remove at least a third of the points. For a point cloud the
-        view carries normals estimated once (local PCA over the full cloud, unoriented), so
+        view carries normals estimated once (local PCA over its own points, unoriented), so
         the iterations do not estimate them again at every query.
 
         Parameters
