@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import AnatofaceError, InputError
+from .fsutil import check_output_dir
 
 log = logging.getLogger(__name__)
 
@@ -99,7 +100,8 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
     Raises
     ------
     InputError
-        No scans found, or two scans with the same stem.
+        No scans found, two scans with the same stem, or a scan's output folder that may not be
+        replaced (it holds the scan, or other files: :func:`anatoface.fsutil.check_output_dir`).
     """
     files: list[Path] = []
     for s in scans:
@@ -118,9 +120,12 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
     if dup:
         raise InputError(f"several scans share the name(s) {sorted(dup)}; outputs would collide")
     out = Path(output)
-    return [BatchJob(str(f.resolve()), None if (lm := find_landmarks(f)) is None else str(lm.resolve()),
+    jobs = [BatchJob(str(f.resolve()), None if (lm := find_landmarks(f)) is None else str(lm.resolve()),
                      str((out / f.stem).resolve()), units, pictures,
                      None if landmark_names is None else tuple(landmark_names)) for f in files]
+    for job in jobs:  # before any work: a per-scan folder replaces what is there as a whole
+        check_output_dir(job.output, kind="model", inputs=[p for p in (job.scan, job.landmarks) if p])
+    return jobs
 
 
 def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:

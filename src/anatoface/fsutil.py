@@ -11,7 +11,7 @@ import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import IO
 
@@ -24,6 +24,10 @@ def _umask_mode(base: int = 0o666) -> int:
     return base & ~mask
 
 
+def _strerror(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
@@ -33,14 +37,22 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     The parent folder is created when missing.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=path.suffix, dir=path.parent)
+    if path.is_dir():
+        raise InputError(f"cannot write {path}: it is a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=path.suffix, dir=path.parent)
+    except OSError as exc:
+        raise InputError(f"cannot write {path}: {_strerror(exc)}") from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
-        os.chmod(tmp_path, _umask_mode())
-        os.replace(tmp_path, path)
+        try:
+            os.chmod(tmp_path, _umask_mode())
+            os.replace(tmp_path, path)
+        except OSError as exc:
+            raise InputError(f"cannot write {path}: {_strerror(exc)}") from None
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
@@ -66,6 +78,8 @@ def atomic_open(path: str | Path, mode: str = "wb", **kwargs) -> Iterator[IO]:
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(f"cannot write {path}: folder {folder} does not exist")
+    if path.is_dir():
+        raise InputError(f"cannot write {path}: it is a folder")
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
     except OSError as exc:
@@ -95,37 +109,122 @@ def atomic_write_text(path: str | Path, text: str) -> None:
         fh.write(text)
 
 
+#: what an existing folder must hold to be recognised as an earlier output of each kind (and so be
+#: replaceable by a new one); any other non-empty folder is refused instead of being deleted
+OUTPUT_KINDS: dict[str, tuple[str, ...]] = {
+    "model": ("model.npz",),
+    "database": ("database.json", "labels.csv"),
+    "prototype": ("skin.ply", "skull.ply", "muscles.json", "landmarks.json"),
+}
+
+
+def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()) -> Path:
+    """Refuse an output folder that a new output of ``kind`` must not replace.
+
+    A folder is replaced as a whole, so an existing one may only be an earlier output of the
+    same kind (it holds the files :data:`OUTPUT_KINDS` lists) or empty. Called before the work
+    starts (so a mistake costs no time) and again by :func:`atomic_dir`.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output folder.
+    kind : {'model', 'database', 'prototype'}
+    inputs : iterable of paths
+        The command's input files or folders; the output folder may not hold any of them.
+
+    Returns
+    -------
+    Path
+        ``path``, resolved.
+
+    Raises
+    ------
+    InputError
+        ``path`` is a file, the current folder or one above it, holds an input, or is a
+        non-empty folder that is not an earlier output of this kind.
+    """
+    if kind not in OUTPUT_KINDS:
+        raise ValueError(f"unknown output kind {kind!r}")
+    given = str(path)
+    if not given.strip():
+        raise InputError("the output folder name is empty")
+    out = Path(path).resolve()
+    if out.exists() and not out.is_dir():
+        raise InputError(f"output path {given} exists and is not a folder")
+    cwd = Path.cwd().resolve()
+    if out == cwd or out in cwd.parents:
+        raise InputError(f"output folder {given} is the current folder or holds it; it would be replaced "
+                         "as a whole: name a new folder")
+    for item in inputs:
+        src = Path(item).resolve()
+        if src == out or out in src.parents:
+            raise InputError(f"output folder {given} holds the input {item}; it would be replaced as a whole: "
+                             "name another folder")
+    if out.is_dir():
+        try:
+            entries = {e.name for e in out.iterdir()}
+        except OSError as exc:
+            raise InputError(f"cannot use output folder {given}: {_strerror(exc)}") from None
+        if entries and not set(OUTPUT_KINDS[kind]) <= entries:
+            shown = ", ".join(sorted(entries)[:3]) + (", ..." if len(entries) > 3 else "")
+            raise InputError(f"output folder {given} exists and is not an anatoface {kind} folder "
+                             f"(it holds {shown}); it would be replaced as a whole: name a new or empty "
+                             "folder, or remove it first")
+    return out
+
+
 @contextlib.contextmanager
-def atomic_dir(path: str | Path, *, overwrite: bool = True) -> Iterator[Path]:
+def atomic_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()) -> Iterator[Path]:
     """Yield a temporary sibling folder; on success it replaces ``path`` as a whole.
 
     An existing ``path`` is only removed once the new folder is complete (it is
-    first renamed aside, then deleted), so a failure leaves the old output intact.
+    first renamed aside, then deleted), so a failure leaves the old output intact. Only an
+    earlier output of the same kind, or an empty folder, is ever replaced
+    (:func:`check_output_dir`).
 
     Parameters
     ----------
     path : str or Path
         Final output folder.
-    overwrite : bool
-        If False and ``path`` exists, raise :class:`FileExistsError`.
+    kind : {'model', 'database', 'prototype'}
+        What the folder will hold (see :data:`OUTPUT_KINDS`).
+    inputs : iterable of paths
+        Input files or folders of the command; ``path`` may not hold them.
+
+    Raises
+    ------
+    InputError
+        See :func:`check_output_dir`; also when the folder cannot be created or renamed
+        (read-only or full file system, a mount point).
     """
-    path = Path(path).resolve()
-    if path.exists() and not path.is_dir():
-        raise FileExistsError(f"{path} exists and is not a folder")
-    if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists (use --overwrite)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}-", dir=path.parent))
+    given = path
+    path = check_output_dir(path, kind=kind, inputs=inputs)
     try:
-        yield tmp
-        os.chmod(tmp, _umask_mode(0o777))
-        old = None
-        if path.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{path.name}-old-", dir=path.parent))
-            os.replace(path, old / "x")
-        os.replace(tmp, path)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}-", dir=path.parent))
+    except OSError as exc:
+        raise InputError(f"cannot write output folder {given}: {_strerror(exc)}") from None
+    old = None
+    try:
+        try:
+            yield tmp
+        except OSError as exc:
+            if isinstance(exc, (FileNotFoundError, IsADirectoryError, NotADirectoryError)):
+                raise
+            raise InputError(f"cannot write output folder {given}: {_strerror(exc)}") from None
+        try:
+            os.chmod(tmp, _umask_mode(0o777))
+            if path.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{path.name}-old-", dir=path.parent))
+                os.replace(path, old / "x")
+            os.replace(tmp, path)
+        except OSError as exc:
+            if old is not None and (old / "x").exists() and not path.exists():
+                os.replace(old / "x", path)  # put the earlier output back
+            raise InputError(f"cannot replace output folder {given}: {_strerror(exc)}") from None
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)

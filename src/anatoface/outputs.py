@@ -23,7 +23,8 @@ log = logging.getLogger(__name__)
 
 
 def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
-                    meta: dict | None = None, pictures: bool = True) -> Path:
+                    meta: dict | None = None, pictures: bool = True,
+                    inputs: Sequence[str | Path] = ()) -> Path:
     """Write a reconstruction's files into ``output`` (atomically, as a whole).
 
     Parameters
@@ -37,6 +38,8 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
         Extra provenance stored in the bundle (``scan_path``, ``landmarks_path``...).
     pictures : bool
         Write ``preview.png`` / ``anatomy.png``.
+    inputs : sequence of paths
+        Input files; ``output`` may not hold them (:func:`anatoface.fsutil.check_output_dir`).
 
     Returns
     -------
@@ -55,7 +58,7 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
         dist = skin_distance(bundle, as_scan_mesh(scan))
         bundle = bundle.replace(extra={**bundle.extra, "skin_distance": dist})
     output = Path(output)
-    with atomic_dir(output) as tmp:
+    with atomic_dir(output, kind="model", inputs=inputs) as tmp:
         write_ply(tmp / "skin.ply", bundle.skin_vertices, bundle.skin_faces)
         bundle.save(tmp / "model.npz")
         report = dict(bundle.report)
@@ -124,17 +127,18 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     Raises
     ------
     InputError
-        Unreadable inputs, bad parameters, an output path that is a file.
+        Unreadable inputs, bad parameters, an output path that is a file, a folder holding an
+        input or the current folder, or a non-empty folder that is not an earlier model folder.
     """
-    from .errors import InputError
+    from .fsutil import check_output_dir
     from .io import read_scan
     from .io.landmarks import load_landmarks_for_fit
     from .pipeline import reconstruct
     from .skin.fit import FitParams
 
     output = Path(output)
-    if output.exists() and not output.is_dir():
-        raise InputError(f"output path {output} exists and is not a folder")
+    inputs = [scan_path] if landmarks_path is None else [scan_path, landmarks_path]
+    check_output_dir(output, kind="model", inputs=inputs)  # before the work, not after it
     scan = read_scan(scan_path, units=units)
     lms = None if landmarks_path is None else load_landmarks_for_fit(landmarks_path, units=units, names=landmark_names)
     if params is None:
@@ -147,5 +151,5 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     info.update(meta or {})
     if on_written is not None:
         on_written("fitted")
-    write_model_dir(rec, output, scan=scan, meta=info, pictures=pictures)
+    write_model_dir(rec, output, scan=scan, meta=info, pictures=pictures, inputs=inputs)
     return rec

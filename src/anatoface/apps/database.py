@@ -113,7 +113,7 @@ def subject_samples(name: str, animator, params: DatabaseParams, *, rng: np.rand
 
 def build_database(subjects: Sequence[tuple[str, object]], output: str | Path, *,
                    params: DatabaseParams = DatabaseParams(), rng: np.random.Generator | None = None,
-                   progress=None) -> Path:
+                   progress=None, inputs: Sequence[str | Path] = ()) -> Path:
     """Write a labelled database of faces with inter- and intra-subject variation.
 
     Parameters
@@ -128,10 +128,18 @@ def build_database(subjects: Sequence[tuple[str, object]], output: str | Path, *
     rng : numpy.random.Generator, optional
     progress : callable, optional
         Called with the subject name after each subject.
+    inputs : sequence of paths
+        The subjects' model files or folders; ``output`` may not hold them.
 
     Returns
     -------
     Path
+
+    Raises
+    ------
+    InputError
+        No or duplicate subjects, a subject without layers, or an output folder that may not be
+        replaced (:func:`anatoface.fsutil.check_output_dir`).
     """
     from ..animate import Animator
     from ..fsutil import atomic_dir
@@ -145,7 +153,7 @@ def build_database(subjects: Sequence[tuple[str, object]], output: str | Path, *
     if len(set(names)) != len(names):
         raise InputError(f"subject names must be unique, got {names}")
     rows = []
-    with atomic_dir(output) as tmp:
+    with atomic_dir(output, kind="database", inputs=inputs) as tmp:
         for name, b in subjects:
             if b.muscles is None or b.skull_vertices is None:
                 raise InputError(f"subject {name!r} has no muscle/skull layer; reconstruct it with layers")

@@ -97,7 +97,7 @@ def export(
 
     proto = load_prototype()
     skin, skull, muscles = proto.skin, proto.skull, proto.muscles
-    with console.status("exporting prototype"), atomic_dir(output) as tmp:
+    with console.status("exporting prototype"), atomic_dir(output, kind="prototype") as tmp:
         write_ply(tmp / "skin.ply", skin.vertices, skin.faces)
         write_ply(tmp / "skull.ply", skull.vertices, skull.faces)
         (tmp / "muscles.json").write_text(json.dumps(muscles.to_dict(), indent=1))
