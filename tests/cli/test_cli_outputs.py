@@ -94,3 +94,16 @@ def test_os_errors_are_one_line_without_temporary_names(tmp_path):
     exc = OSError(errno.EROFS, os.strerror(errno.EROFS), str(tmp_path / ".out-abc123"))
     assert _os_error_text(exc) == f"{tmp_path}: {os.strerror(errno.EROFS)}"
     assert _os_error_text(OSError("plain")) == "plain"
+
+
+def test_library_warnings_print_once_on_one_line():
+    import subprocess
+    import sys
+
+    code = ("from anatoface.cli import _setup_output; _setup_output()\n"
+            "from anatoface.io._warn import warn, UnitsWarning\n"
+            "import logging; warn('scan spans 2 mm', UnitsWarning); logging.getLogger('anatoface.x').warning('w2')\n"
+            "logging.getLogger('anatoface.x').info('not shown')\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.splitlines() == ["warning: scan spans 2 mm", "warning: w2"]

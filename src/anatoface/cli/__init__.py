@@ -7,11 +7,16 @@ into one line on stderr and exit code 2; no traceback for those.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib
 import inspect
+import logging
+import signal
 import sys
+import warnings
 from collections.abc import Callable
+from pathlib import Path
 from typing import TypeVar
 
 import typer
@@ -37,6 +42,7 @@ COMMAND_MODULES = ("prototype", "reconstruct", "animate", "view", "apps")
 def user_errors(fn: F) -> F:
     """Decorator: report :class:`AnatofaceError`/``OSError`` as one line and exit 2."""
 
+
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
@@ -44,11 +50,60 @@ def user_errors(fn: F) -> F:
         except AnatofaceError as exc:
             console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
-        except (FileNotFoundError, FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
-            console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
+        except OSError as exc:  # missing, unreadable or unwritable paths; a full or read-only disk
+            console.print(f"[bold red]error:[/] {escape(_os_error_text(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
 
     return wrapper  # type: ignore[return-value]
+
+
+def _os_error_text(exc: OSError) -> str:
+    """One line for an ``OSError``: what failed and on which path, without temporary names."""
+    what = exc.strerror or type(exc).__name__
+    name = exc.filename
+    if name is not None and Path(str(name)).name.startswith("."):
+        # a temporary sibling of the real output (``.name-XXXX``): name the folder instead
+        name = Path(str(name)).parent
+    if name is None:
+        return str(exc)
+    return f"{name}: {what}"
+
+
+class _ConsoleLog(logging.Handler):
+    """Warnings of the library, one line each on stderr (``warning: ...``)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            msg = record.getMessage()
+        except Exception:  # pragma: no cover - a malformed log call must not break the command
+            msg = str(record.msg)
+        console.print(f"[yellow]warning:[/] {escape(msg)}", highlight=False, soft_wrap=True)
+
+
+def _setup_output() -> None:
+    """Library warnings once, as one line: the logger prints them, the Python warnings are muted.
+
+    The I/O layer both logs a warning and raises it with :mod:`warnings` (for API users);
+    on the command line that printed every warning twice, the second time with a source line.
+    SIGTERM unwinds like Ctrl-C, so temporary outputs are removed.
+    """
+    from ..io._warn import ScanWarning, UnitsWarning
+
+    logger = logging.getLogger("anatoface")
+    if not any(isinstance(h, _ConsoleLog) for h in logger.handlers):
+        handler = _ConsoleLog(level=logging.WARNING)
+        logger.addHandler(handler)
+        logger.propagate = False
+    if logger.level == logging.NOTSET:
+        logger.setLevel(logging.WARNING)
+    for cat in (ScanWarning, UnitsWarning):
+        warnings.filterwarnings("ignore", category=cat)
+    with contextlib.suppress(ValueError):  # not in the main thread (embedded use)
+        signal.signal(signal.SIGTERM, _terminate)
+
+
+def _terminate(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def name_list(text: str | None, option: str) -> list[str] | None:
@@ -98,6 +153,7 @@ def _register() -> None:
 def main() -> None:
     """Entry point of the ``anatoface`` script."""
     _register()
+    _setup_output()
     app(prog_name="anatoface")
 
 
