@@ -175,9 +175,12 @@ def test_invalid_input(prototype):
     off = {k: v + [0, 0, 200.0] for k, v in lm.items()}  # all landmarks off the scan
     with pytest.raises(InputError, match="far off the scan"):
         reconstruct((skin.vertices, skin.faces), off, params=p)
-    # scan in metres, landmarks in millimetres
+    # scan and landmarks in metres
     with pytest.raises(InputError, match="units"):
         reconstruct((skin.vertices / 1000.0, skin.faces), {k: v / 1000.0 for k, v in lm.items()}, params=p)
+    # scan in millimetres, landmarks in centimetres: --units (both files) is not the fix
+    with pytest.raises(InputError, match="other units than the scan"):
+        reconstruct((skin.vertices, skin.faces), {k: v / 10.0 for k, v in lm.items()}, params=p)
     with pytest.raises(InputError, match="FitParams"):
         reconstruct((skin.vertices, skin.faces), lm, params={"alpha": 1})
 

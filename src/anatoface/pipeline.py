@@ -155,6 +155,43 @@ def _face_sample(skin, rng: np.random.Generator, n: int = 3000) -> np.ndarray:
     return idx if len(idx) <= n else np.sort(rng.choice(idx, size=n, replace=False))
 
 
+#: landmark RMS (mm) after the similarity above which the landmark names are questioned
+SUSPECT_LANDMARK_RMS_MM = 8.0
+
+
+def _swap_side(name: str) -> str:
+    if name.endswith("_R"):
+        return name[:-2] + "_L"
+    if name.endswith("_L"):
+        return name[:-2] + "_R"
+    return name
+
+
+def _check_sides(proto, names: tuple[str, ...], pts: np.ndarray, rms: float) -> None:
+    """Refuse landmarks whose ``_R``/``_L`` names are swapped; warn on a poor landmark fit.
+
+    A rotation cannot map a face onto its mirror image, so swapped sides leave a landmark RMS of
+    centimetres after the similarity, and the same points with the sides swapped back fit well.
+
+    Raises
+    ------
+    InputError
+        The landmarks fit the prototype far better with ``_R`` and ``_L`` exchanged.
+    """
+    if rms <= SUSPECT_LANDMARK_RMS_MM:
+        return
+    swapped = [_swap_side(n) for n in names]
+    if swapped != list(names):
+        src = proto.landmark_positions(swapped)
+        T = umeyama(src, pts, scale=True)
+        rms_sw = float(np.sqrt(np.mean(np.sum((T.apply(src) - pts) ** 2, axis=1))))
+        if rms_sw < 0.5 * rms:
+            raise InputError(f"the landmarks fit the prototype with _R and _L swapped (RMS {rms:.0f} mm as named, "
+                             f"{rms_sw:.0f} mm swapped): _R/_L are the subject's own right/left; fix the names")
+    log.warning("the landmarks fit the prototype poorly (RMS %.0f mm after scaling): check that the names "
+                "match the points", rms)
+
+
 def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, params: FitParams,
            rng: np.random.Generator) -> tuple[Similarity, dict]:
     skin = proto.skin
@@ -163,10 +200,16 @@ def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, para
         src = proto.landmark_positions(list(names))
         T = umeyama(src, pts, scale=True)
         info["landmark_rms_mm"] = float(np.sqrt(np.mean(np.sum((T.apply(src) - pts) ** 2, axis=1))))
-        if not 0.4 < T.scale < 2.5:
-            raise InputError(f"the landmarks imply a scale of {T.scale:.3g} between the prototype (mm) and the "
-                             "scan; the scan or landmarks are probably in other units (use --units)")
+        _check_sides(proto, names, pts, info["landmark_rms_mm"])
         d, _ = scan.tree.query(pts, workers=-1)
+        if not 0.4 < T.scale < 2.5:
+            if np.median(d) > params.max_landmark_distance_mm:
+                # --units scales both files, so it cannot fix landmarks in other units than the scan
+                raise InputError(f"the landmarks imply a scale of {T.scale:.3g} between the prototype (mm) and "
+                                 "the scan and lie off the scan: the landmark file is probably in other units than "
+                                 "the scan (--units applies to both files); convert one of them")
+            raise InputError(f"the landmarks imply a scale of {T.scale:.3g} between the prototype (mm) and the "
+                             "scan; the scan and landmarks are probably in other units (use --units)")
         far = d > params.max_landmark_distance_mm
         if far.any():
             bad = ", ".join(f"{n} ({dd:.0f} mm)" for n, dd, f in zip(names, d, far, strict=True) if f)
