@@ -17,6 +17,7 @@ Turk, G. & Levoy, M. (1994). Zippered polygon meshes from range images. SIGGRAPH
 from __future__ import annotations
 
 import dataclasses
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,11 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..mesh import boundary_vertices, check_mesh, vertex_normals
+
+log = logging.getLogger(__name__)
+
+#: above this share of rim/border vertices a mesh is treated as fragmented: no hole-rim rejection
+MAX_BORDER_SHARE = 0.3
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,8 +101,13 @@ class ScanIndex:
             if not used.all():
                 keep = np.flatnonzero(used)
                 v, nrm, bnd = v[keep], nrm[keep], bnd[keep]
+            if len(bnd) and bnd.mean() > MAX_BORDER_SHARE:
+                # a shredded mesh (e.g. scattered dropped samples): its rims say nothing about holes
+                log.warning("scan: %.0f%% of the mesh's vertices lie on a hole rim or border (a fragmented "
+                            "mesh); hole-rim rejection is off for it", 100 * bnd.mean())
+                bnd = np.zeros(len(v), dtype=bool)
         if len(v) < 100:
-            raise InputError(f"scan: has only {len(v)} points; a face scan needs thousands")
+            raise InputError(f"the scan has only {len(v)} usable points; a face scan needs thousands")
         tree = cKDTree(v, balanced_tree=False, compact_nodes=False)  # builds 2x faster, queries as fast
         rng = rng if rng is not None else np.random.default_rng(0)
         probe = v[rng.choice(len(v), size=min(len(v), 2000), replace=False)]
