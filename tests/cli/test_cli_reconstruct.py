@@ -82,7 +82,7 @@ def test_config_file_and_overrides(files, tmp_path):
     (["{scan}", "-l", "{dir}/face.json", "--alpha", "-1"], "alpha"),
     (["{scan}", "-l", "{dir}/face.json", "--config", "{dir}/none.toml"], "config"),
     (["{scan}", "-l", "{dir}/five.csv"], "does not name its 5 points"),
-    (["{scan}", "-l", "{dir}/five.csv", "--landmark-names", "pronasale,nasion"], "2 names but"),
+    (["{scan}", "-l", "{dir}/five.csv", "--landmark-names", "pronasale,nasion"], "2 landmark names given"),
     (["{scan}", "-l", "{dir}/five.csv", "--landmark-names", "a,b,c,d,e"], "unknown landmark names"),
     (["{scan}", "--no-landmarks", "--landmark-names", "pronasale"], "landmark-names"),
 ])

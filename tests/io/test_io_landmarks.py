@@ -122,6 +122,12 @@ def test_ljson_labels_reorder_grouped_files(tmp_path, rng):
     # without labels the file order is taken as iBUG order
     p.write_text(json.dumps({"landmarks": {"points": file_pts}}))
     np.testing.assert_array_equal(read_landmarks(p)["ibug_17"], file_pts[17])
+    # iBUG group labels whose masks do not add up: the file order, with a warning
+    broken = [dict(lab, mask=lab["mask"][:-1]) if lab["label"] == "nose" else lab for lab in labels]
+    p.write_text(json.dumps({"version": 1, "groups": {"LJSON": {
+        "labels": broken, "landmarks": {"points": file_pts, "connectivity": []}}}}))
+    with pytest.warns(ScanWarning, match="incomplete or out of range"):
+        assert np.array_equal(read_landmarks(p)["ibug_17"], file_pts[17])
 
 
 def test_ibug68_mapping_matches_definitions(rng):

@@ -122,13 +122,20 @@ def _ibug_order(labels, path: Path) -> np.ndarray | None:
         if isinstance(lab, Mapping) and isinstance(lab.get("label"), str) and isinstance(lab.get("mask"), list):
             masks[lab["label"].lower()] = lab["mask"]
     order = np.full(68, -1, dtype=np.int64)
+    known = sum(any(a in masks for a in aliases) for _, _, aliases in _IBUG_GROUPS)
     for first, size, aliases in _IBUG_GROUPS:
         mask = next((masks[a] for a in aliases if a in masks), None)
         if mask is None or len(mask) != size or not all(isinstance(i, int) and 0 <= i < 68 for i in mask):
-            log.info("%s: ljson labels are not the iBUG-68 groups; taking the file order as iBUG order", path)
+            if known:  # it names the iBUG groups but they do not add up: the mapping is a guess
+                warn(f"{path}: the ljson labels name iBUG-68 groups but their masks are incomplete or out of "
+                      "range; the file order is taken as iBUG order (check the fit's landmark residuals)")
+            else:
+                log.info("%s: ljson labels are not the iBUG-68 groups; taking the file order as iBUG order", path)
             return None
         order[first:first + size] = mask
     if len(set(order.tolist())) != 68:
+        warn(f"{path}: the ljson label masks repeat points; the file order is taken as iBUG order "
+              "(check the fit's landmark residuals)")
         return None
     return order
 
@@ -228,9 +235,10 @@ def _read_csv(path: Path, text: str, names: Sequence[str] | None) -> dict[str, n
     if names is not None:
         keys = [str(n) for n in names]
         if len(keys) != len(pts):
-            raise InputError(f"`names` has {len(keys)} names but {path} has {len(pts)} points")
+            raise InputError(f"{len(keys)} landmark names given (--landmark-names, API names=) but {path} has "
+                             f"{len(pts)} points")
         if len(set(keys)) != len(keys):
-            raise InputError("`names` has duplicates")
+            raise InputError(f"the landmark names given (--landmark-names, API names=) repeat a name: {keys}")
     else:
         keys = _point_names(len(pts))
     return dict(zip(keys, pts, strict=True))

@@ -74,7 +74,7 @@ def _unit_hint(raw_diag: float, units: str | None, what: str) -> None:
         return
     guess = [u for u, s in UNIT_SCALE.items() if 100.0 <= raw_diag * s <= 1000.0]
     assumed = units or "mm"
-    hint = f"; it looks like {guess[0]}: pass units={guess[0]!r}" if guess and guess[0] != assumed else ""
+    hint = f"; it looks like {guess[0]}: pass --units {guess[0]} (API units={guess[0]!r})" if guess and guess[0] != assumed else ""
     _warn(f"{what} spans {diag:.4g} mm (bounding-box diagonal) when read as {assumed}, "
           f"which is implausible for a face or head scan{hint}", UnitsWarning)
 
