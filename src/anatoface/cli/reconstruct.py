@@ -21,7 +21,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..errors import InputError
-from ..skin.fit import FitParams
+from ..skin.fit import FitParams, param_label
 from . import app, console, name_list, user_errors
 
 DEFAULT_DEMO_DIR = Path("anatoface-demo")
@@ -60,24 +60,75 @@ _HINTS = typing.get_type_hints(FitParams)
 _HELP = _field_help()
 
 
+#: metavar shown in --help for the numeric options, which typer receives as text (parsed by _parse_value)
+_NUMBER_METAVAR = {float: "<float>", int: "<int>"}
+
+
 def _option_type(hint: Any) -> type:
-    if hint in (float, int, bool, str):
-        return hint
-    return str  # Literal choices and tuples are given as text
+    """The type typer parses a fit option as: bool flags as bool, everything else as text.
+
+    Numbers are taken as text too and converted by :func:`_parse_value`, so that a bad
+    number is one error line naming the option (not click's usage box).
+    """
+    return bool if hint is bool else str
+
+
+def _parse_number(name: str, text: Any) -> Any:
+    """Command-line text of a numeric option as an int or float; FitParams checks the rest.
+
+    Raises
+    ------
+    InputError
+        ``text`` is not a number.
+    """
+    if not isinstance(text, str):
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        what = "an integer" if _HINTS[name] is int else "a number"
+        raise InputError(f"{param_label(name)} must be {what}, got {text!r}") from None
+
+
+def _parse_schedule(name: str, text: Any) -> Any:
+    """Comma- (or semicolon-) separated command-line text as a tuple of floats.
+
+    Raises
+    ------
+    InputError
+        An item is not a number.
+    """
+    if not isinstance(text, str):
+        return text
+    try:
+        return tuple(float(t) for t in text.replace(";", ",").split(",") if t.strip())
+    except ValueError:
+        raise InputError(f"{param_label(name)} must be comma-separated numbers, got {text!r}") from None
 
 
 def _parse_value(name: str, text: Any) -> Any:
+    """A fit option's command-line value converted for :class:`FitParams` (which validates it)."""
     hint = _HINTS[name]
+    if hint in (float, int):
+        return _parse_number(name, text)
     if typing.get_origin(hint) is tuple:
-        try:
-            return tuple(float(t) for t in str(text).replace(";", ",").split(",") if t.strip())
-        except ValueError:
-            raise InputError(f"--{name.replace('_', '-')}: expected comma-separated numbers, got {text!r}") from None
+        return _parse_schedule(name, text)
     return text
 
 
 def fit_params_from_options(config: Path | None, options: dict[str, Any]) -> FitParams:
-    """FitParams from an optional TOML file and command-line overrides (``None`` = not given)."""
+    """FitParams from an optional TOML file and command-line overrides (``None`` = not given).
+
+    Raises
+    ------
+    InputError
+        The config file is unusable, or a value (file or option) has the wrong type or range;
+        one line naming the parameter as TOML key and option.
+    """
     base = FitParams.from_toml(config) if config is not None else FitParams()
     given = {k: _parse_value(k, v) for k, v in options.items() if v is not None}
     return base.replace(**given) if given else base
@@ -98,7 +149,7 @@ def _fit_option_parameters() -> list[inspect.Parameter]:
         if choices:
             help_text = f"{{{', '.join(choices)}}} " + help_text
         opt = typer.Option(None, *decls, help=f"{help_text} (default: {shown})", show_default=False,
-                           rich_help_panel="Fit parameters")
+                           metavar=_NUMBER_METAVAR.get(hint), rich_help_panel="Fit parameters")
         params.append(inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=opt,
                                         annotation=Optional[typ]))  # noqa: UP045 - built at run time for typer
     return params

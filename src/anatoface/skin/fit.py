@@ -14,14 +14,17 @@ iteration cap.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
+import math
+import numbers
 import time
 import tomllib
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -191,41 +194,10 @@ class FitParams:
     fill_unobserved: bool = True
 
     def __post_init__(self) -> None:
-        if self.integrator not in ("implicit", "verlet"):
-            raise InputError(f"integrator must be 'implicit' or 'verlet', got {self.integrator!r}")
-        if self.levels not in ("coarse+full", "full", "coarse"):
-            raise InputError(f"levels must be 'coarse+full', 'full' or 'coarse', got {self.levels!r}")
-        for name in ("alpha", "h_norm", "l_norm", "density", "implicit_dt", "max_distance_mm", "landmark_warp_falloff_mm",
-                     "huber_mm", "tol_mm", "max_landmark_distance_mm"):
-            val = getattr(self, name)
-            if not (isinstance(val, (int, float)) and np.isfinite(val) and val > 0):
-                raise InputError(f"{name} must be a positive number, got {val!r}")
-        for name in ("beta", "fine_feature_scale", "spring_stiffness", "shape_stiffness", "bending_stiffness", "damping_ratio", "residual_rtol",
-                     "bidirectional", "kinetic_tol", "landmark_warp_smoothing", "scan_thinning_mm"):
-            val = getattr(self, name)
-            if not (isinstance(val, (int, float)) and np.isfinite(val) and val >= 0):
-                raise InputError(f"{name} must be a non-negative number, got {val!r}")
-        if self.spring_stiffness + self.shape_stiffness + self.bending_stiffness <= 0:
-            raise InputError("spring_stiffness, shape_stiffness and bending_stiffness cannot all be 0")
-        for name in ("q_ref", "verlet_steps", "implicit_sweeps", "scan_samples", "icp_iterations",
-                     "max_iterations", "stall_iterations"):
-            val = getattr(self, name)
-            if not isinstance(val, (int, np.integer)) or isinstance(val, bool) or val < (0 if name == "q_ref" else 1):
-                raise InputError(f"{name} must be a {'non-negative' if name == 'q_ref' else 'positive'} "
-                                 f"integer, got {val!r}")
-        for name in ("coarse_schedule", "fine_schedule"):
-            val = tuple(float(s) for s in getattr(self, name))
-            if len(val) == 0 or any(not (np.isfinite(s) and s > 0) for s in val):
-                raise InputError(f"{name} must be a non-empty list of positive multipliers, got {val!r}")
-            object.__setattr__(self, name, val)
-        if not 0 < self.dt_safety < 1:
-            raise InputError(f"dt_safety must lie in (0, 1), got {self.dt_safety}")
-        if not 0 < self.max_angle_deg <= 180:
-            raise InputError(f"max_angle_deg must lie in (0, 180], got {self.max_angle_deg}")
-        if not 0 < self.icp_trim <= 1:
-            raise InputError(f"icp_trim must lie in (0, 1], got {self.icp_trim}")
-        if not 0 <= self.icp_landmark_weight < 1:
-            raise InputError(f"icp_landmark_weight must lie in [0, 1), got {self.icp_landmark_weight}")
+        hints = _field_hints()
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, _coerce(f.name, hints[f.name], getattr(self, f.name)))
+        _check_ranges(self)
 
     def replace(self, **changes) -> FitParams:
         """A copy with some parameters changed (validated)."""
@@ -233,24 +205,22 @@ class FitParams:
 
     @classmethod
     def from_dict(cls, values: dict) -> FitParams:
-        """Parameters from a mapping; unknown keys are an :class:`InputError`."""
+        """Parameters from a mapping; unknown keys or ill-typed values are an :class:`InputError`."""
         names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - names)
+        unknown = sorted(set(values) - names, key=str)
         if unknown:
-            raise InputError(f"unknown fit parameter(s): {', '.join(unknown)}")
-        hints = typing.get_type_hints(cls)
-        kw = {}
-        for k, v in values.items():
-            if isinstance(v, list):
-                v = tuple(v)
-            if hints[k] is float and isinstance(v, int) and not isinstance(v, bool):
-                v = float(v)
-            kw[k] = v
-        return cls(**kw)
+            raise InputError(f"unknown fit parameter(s): {', '.join(map(str, unknown))}")
+        return cls(**values)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> FitParams:
         """Read parameters from a TOML file (top-level keys or a ``[fit]`` table).
+
+        Raises
+        ------
+        InputError
+            The file is missing, a folder, unreadable, not UTF-8 text or not valid TOML;
+            a key is not a fit parameter or a value has the wrong type or range.
 
         Examples
         --------
@@ -259,14 +229,7 @@ class FitParams:
             integrator = "verlet"
             coarse_schedule = [16, 4, 1]
         """
-        p = Path(path)
-        if not p.is_file():
-            raise InputError(f"config file {p} does not exist")
-        try:
-            with open(p, "rb") as fh:
-                data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"{p}: not valid TOML ({exc})") from None
+        data = _read_toml(Path(path))
         if "fit" in data and isinstance(data["fit"], dict):
             data = data["fit"]
         return cls.from_dict(data)
@@ -274,6 +237,168 @@ class FitParams:
     def to_dict(self) -> dict:
         """Plain dict (JSON/TOML-friendly)."""
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
+
+
+# --- validation of FitParams (pure helpers) -------------------------------------------------
+
+_SHOW_MAX = 60
+
+
+def param_label(name: str) -> str:
+    """How an error message names a fit parameter: its TOML key and its command-line option.
+
+    Examples
+    --------
+    >>> param_label("h_norm")
+    'fit parameter h_norm (--h-norm)'
+    """
+    return f"fit parameter {name} (--{name.replace('_', '-')})"
+
+
+def _show(value: Any) -> str:
+    """A value as a short one-line ``repr`` for a message."""
+    text = repr(value)
+    return text if len(text) <= _SHOW_MAX else text[:_SHOW_MAX - 3] + "..."
+
+
+def _is_bool(value: Any) -> bool:
+    return isinstance(value, (bool, np.bool_))
+
+
+def _as_float(name: str, value: Any, what: str = "a number") -> float:
+    """``value`` as a finite float (ints accepted; bools, strings, NaN and inf are not)."""
+    if _is_bool(value) or not isinstance(value, numbers.Real):
+        raise InputError(f"{param_label(name)} must be {what}, got {_show(value)}")
+    try:
+        out = float(value)
+    except (OverflowError, ValueError):
+        out = float("inf")
+    if not math.isfinite(out):
+        raise InputError(f"{param_label(name)} must be a finite number, got {_show(value)}")
+    return out
+
+
+def _as_int(name: str, value: Any) -> int:
+    """``value`` as an int (a float without fraction accepted; bools are not)."""
+    if isinstance(value, numbers.Integral) and not _is_bool(value):
+        return int(value)
+    if (isinstance(value, numbers.Real) and not _is_bool(value) and math.isfinite(float(value))
+            and float(value).is_integer()):
+        return int(value)
+    raise InputError(f"{param_label(name)} must be an integer, got {_show(value)}")
+
+
+def _as_bool(name: str, value: Any) -> bool:
+    if _is_bool(value):
+        return bool(value)
+    raise InputError(f"{param_label(name)} must be true or false, got {_show(value)}")
+
+
+def _as_choice(name: str, choices: tuple, value: Any) -> Any:
+    if any(type(value) is type(c) and value == c for c in choices):
+        return value
+    raise InputError(f"{param_label(name)} must be one of {', '.join(map(repr, choices))}, got {_show(value)}")
+
+
+def _as_float_tuple(name: str, value: Any) -> tuple[float, ...]:
+    """A non-empty list, tuple or 1-D array of finite numbers as a tuple of floats."""
+    what = "a non-empty list of numbers"
+    if isinstance(value, np.ndarray) and value.ndim == 1:
+        value = value.tolist()
+    if not isinstance(value, (list, tuple)) or len(value) == 0:
+        raise InputError(f"{param_label(name)} must be {what}, got {_show(value)}")
+    for v in value:
+        if _is_bool(v) or not isinstance(v, numbers.Real):
+            raise InputError(f"{param_label(name)} must be {what}, got {_show(value)}")
+    return tuple(_as_float(name, v, what) for v in value)
+
+
+def _coerce(name: str, hint: Any, value: Any) -> Any:
+    """``value`` checked against the field annotation ``hint`` and normalised.
+
+    Floats accept ints (stored as float), ints accept integral floats (stored as int),
+    bools only bools, ``Literal`` its choices and ``tuple[float, ...]`` a non-empty
+    sequence of numbers (stored as a tuple of floats).
+
+    Raises
+    ------
+    InputError
+        One line naming the parameter and the offending value.
+    """
+    origin = typing.get_origin(hint)
+    if hint is bool:
+        return _as_bool(name, value)
+    if hint is float:
+        return _as_float(name, value)
+    if hint is int:
+        return _as_int(name, value)
+    if origin is Literal:
+        return _as_choice(name, typing.get_args(hint), value)
+    if origin is tuple and typing.get_args(hint) == (float, ...):
+        return _as_float_tuple(name, value)
+    if isinstance(hint, type) and not isinstance(value, hint):
+        raise InputError(f"{param_label(name)} must be of type {hint.__name__}, got {_show(value)}")
+    return value
+
+
+def _check_ranges(p: FitParams) -> None:
+    """Range checks of type-checked parameters; an :class:`InputError` on the first violation."""
+    for name in ("alpha", "h_norm", "l_norm", "density", "implicit_dt", "max_distance_mm", "landmark_warp_falloff_mm",
+                 "huber_mm", "tol_mm", "max_landmark_distance_mm"):
+        if not getattr(p, name) > 0:
+            raise InputError(f"{param_label(name)} must be positive, got {getattr(p, name)!r}")
+    for name in ("beta", "fine_feature_scale", "spring_stiffness", "shape_stiffness", "bending_stiffness",
+                 "damping_ratio", "residual_rtol", "bidirectional", "kinetic_tol", "landmark_warp_smoothing",
+                 "scan_thinning_mm"):
+        if not getattr(p, name) >= 0:
+            raise InputError(f"{param_label(name)} must be non-negative, got {getattr(p, name)!r}")
+    if p.spring_stiffness + p.shape_stiffness + p.bending_stiffness <= 0:
+        raise InputError("fit parameters spring_stiffness, shape_stiffness and bending_stiffness "
+                         "(--spring-stiffness, --shape-stiffness, --bending-stiffness) cannot all be 0")
+    if not p.q_ref >= 0:
+        raise InputError(f"{param_label('q_ref')} must be a non-negative integer, got {p.q_ref!r}")
+    for name in ("verlet_steps", "implicit_sweeps", "scan_samples", "icp_iterations", "max_iterations",
+                 "stall_iterations"):
+        if not getattr(p, name) >= 1:
+            raise InputError(f"{param_label(name)} must be a positive integer, got {getattr(p, name)!r}")
+    for name in ("coarse_schedule", "fine_schedule"):
+        val = getattr(p, name)
+        if any(not s > 0 for s in val):
+            raise InputError(f"{param_label(name)} must be a list of positive multipliers, got {_show(list(val))}")
+    for name, lo, hi, lo_in, hi_in in (("dt_safety", 0, 1, False, False), ("max_angle_deg", 0, 180, False, True),
+                                       ("icp_trim", 0, 1, False, True), ("icp_landmark_weight", 0, 1, True, False)):
+        val = getattr(p, name)
+        if not ((lo <= val if lo_in else lo < val) and (val <= hi if hi_in else val < hi)):
+            interval = f"{'[' if lo_in else '('}{lo}, {hi}{']' if hi_in else ')'}"
+            raise InputError(f"{param_label(name)} must lie in {interval}, got {val!r}")
+
+
+@functools.cache
+def _field_hints() -> dict[str, Any]:
+    """The resolved annotations of :class:`FitParams` (computed once)."""
+    return typing.get_type_hints(FitParams)
+
+
+def _read_toml(p: Path) -> dict:
+    """The table of a TOML file; every way the file can be unusable is an :class:`InputError`."""
+    if p.is_dir():
+        raise InputError(f"config {p} is a folder, not a TOML file")
+    if not p.exists():
+        raise InputError(f"config file {p} does not exist")
+    if not p.is_file():
+        raise InputError(f"config {p} is not a regular file")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"config {p} cannot be read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(f"config {p} is not UTF-8 text") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{p}: not valid TOML ({exc})") from None
 
 
 @dataclass(frozen=True)
@@ -506,4 +631,4 @@ def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: Fi
                      tuple(reports), all(r.converged for r in reports), res)
 
 
-__all__ = ["FitParams", "FitResult", "Level", "Progress", "StageReport", "fit_skin"]
+__all__ = ["FitParams", "FitResult", "Level", "Progress", "StageReport", "fit_skin", "param_label"]
