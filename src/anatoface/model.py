@@ -9,6 +9,7 @@ newer versions are kept in ``extra`` and written back unchanged.
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -112,50 +113,278 @@ class ModelBundle:
 
     @classmethod
     def load(cls, path: str | Path) -> ModelBundle:
-        """Read a bundle written by :meth:`save`.
+        """Read and check a bundle written by :meth:`save`.
+
+        Every read is guarded and every layer checked, so a damaged or foreign file
+        gives one :class:`~anatoface.errors.InputError` line naming the file and the
+        problem instead of a failure deep inside a command.
+
+        Parameters
+        ----------
+        path : str or Path
+            A model folder written by ``anatoface reconstruct`` (holding ``model.npz``)
+            or the ``.npz`` file itself.
+
+        Returns
+        -------
+        ModelBundle
+            With ``skin_vertices``, ``prototype_vertices``, ``skull_vertices`` and the
+            landmark arrays as float64 (mm), faces as int64.
 
         Raises
         ------
         InputError
-            Missing file, not an npz, or not an anatoface bundle.
+            Missing file; not an anatoface model (another kind of file, an npz
+            without the bundle marker); a damaged archive (bad CRC, truncated
+            member, invalid JSON); a newer bundle version; or inconsistent layers:
+            vertices not (V, 3) finite numbers, faces not (F, 3) integers in
+            ``[0, V)``, per-vertex arrays (``ict_index``, ``status``, ``skin_uv``,
+            ``prototype_vertices``) not of length V, skull faces outside the skull,
+            landmark arrays not (K, 3), or a muscle layer that cannot be read or
+            whose skin anchors lie outside the skin.
         """
-        path = Path(path)
+        src = _bundle_file(Path(path))
+        raw = _read_members(src)
+        kw = _decode(raw, src, {f.name for f in fields(cls)})
+        _validate(kw, src)
+        return cls(**kw)
+
+
+# --------------------------------------------------------------------------- loading and checks
+
+_HINT = "pass a model folder written by `anatoface reconstruct` (with model.npz) or its model.npz"
+_REQUIRED = ("skin_vertices", "skin_faces", "ict_index", "status")
+
+
+def _why(exc: BaseException) -> str:
+    """An exception as a short single line (for messages that embed it)."""
+    if isinstance(exc, KeyError) and exc.args:
+        return f"missing key {exc.args[0]!r}"
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= 160 else text[:157] + "..."
+
+
+def _bundle_file(path: Path) -> Path:
+    """The ``model.npz`` that ``path`` (a model folder or the file) names; checks it is a zip archive."""
+    npz = path / "model.npz" if path.is_dir() else path
+    if not npz.is_file():
         if path.is_dir():
-            path = path / "model.npz"
-        if not path.is_file():
-            raise InputError(f"no model bundle at {path}")
-        try:
-            z = np.load(path, allow_pickle=False)
-        except Exception as exc:
-            raise InputError(f"{path} is not a readable .npz file ({exc})") from None
-        with z:
-            if "format" not in z.files or str(z["format"]) != BUNDLE_FORMAT:
-                raise InputError(f"{path} is not an anatoface model bundle")
-            if int(z["version"]) > BUNDLE_VERSION:
-                raise InputError(f"{path} was written by a newer anatoface (bundle version {int(z['version'])})")
-            kw: dict[str, Any] = {}
-            known = {f.name for f in fields(cls)}
-            extra = {}
-            for k in z.files:
-                if k in ("format", "version"):
-                    continue
-                if k in _JSON:
-                    kw[k] = json.loads(str(z[k]))
-                elif k in known:
-                    kw[k] = z[k]
-                else:
-                    extra[k] = z[k]
-            for req in ("skin_vertices", "skin_faces", "ict_index", "status"):
-                if req not in kw:
-                    raise InputError(f"{path} lacks the {req!r} layer")
-            kw["extra"] = extra
-            if kw.get("landmark_names") is None:
-                kw["landmark_names"] = []
-            if kw.get("report") is None:
-                kw["report"] = {}
-            if kw.get("meta") is None:
-                kw["meta"] = {}
-            return cls(**kw)
+            raise InputError(f"no model bundle in {path} (no model.npz): {_HINT}")
+        raise InputError(f"no model bundle at {path}: {_HINT}")
+    try:
+        is_zip = zipfile.is_zipfile(npz)
+    except OSError as exc:
+        raise InputError(f"cannot read {npz}: {exc.strerror or _why(exc)}") from None
+    if not is_zip:
+        if npz.suffix.lower() == ".npz":
+            raise InputError(f"{npz} is not a readable .npz archive (truncated or damaged?); "
+                             "write it again with `anatoface reconstruct`")
+        raise InputError(f"{npz} is not an anatoface model: {_HINT}")
+    return npz
+
+
+def _read_members(npz: Path) -> dict[str, np.ndarray]:
+    """Every member of the archive, read eagerly (so CRC and decompression errors surface here)."""
+    try:
+        z = np.load(npz, allow_pickle=False)
+    except Exception as exc:  # noqa: BLE001 - any failure to open is a bad file
+        raise InputError(f"{npz} is not a readable .npz archive ({_why(exc)}): {_HINT}") from None
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise InputError(f"{npz} is not an anatoface model: {_HINT}")
+    out: dict[str, np.ndarray] = {}
+    with z:
+        if "format" not in z.files:
+            raise InputError(f"{npz} is not an anatoface model (no bundle marker): {_HINT}")
+        for k in z.files:
+            try:
+                out[k] = z[k]
+            except Exception as exc:  # noqa: BLE001 - bad CRC, truncated or object member
+                raise InputError(f"{npz} is damaged: cannot read its {k!r} layer ({_why(exc)}); "
+                                 "reconstruct the model again") from None
+    return out
+
+
+def _decode(raw: dict[str, np.ndarray], npz: Path, known: set[str]) -> dict[str, Any]:
+    """Check the marker and version, decode the JSON members, split off unknown keys into ``extra``."""
+    fmt = raw["format"]
+    if fmt.shape != () or fmt.dtype.kind != "U" or str(fmt) != BUNDLE_FORMAT:
+        raise InputError(f"{npz} is not an anatoface model (bundle marker {_short(fmt)}): {_HINT}")
+    ver = raw.get("version")
+    if ver is None or ver.shape != () or ver.dtype.kind not in "iu":
+        raise InputError(f"{npz} is damaged: its bundle version is missing or not an integer")
+    if int(ver) > BUNDLE_VERSION:
+        raise InputError(f"{npz} was written by a newer anatoface (bundle version {int(ver)}, "
+                         f"this one reads up to {BUNDLE_VERSION}); upgrade anatoface")
+    kw: dict[str, Any] = {}
+    extra: dict[str, np.ndarray] = {}
+    for k, a in raw.items():
+        if k in ("format", "version"):
+            continue
+        if k in _JSON:
+            kw[k] = _json_member(k, a, npz)
+        elif k in known and k != "extra":
+            kw[k] = a
+        else:
+            extra[k] = a
+    for req in _REQUIRED:
+        if req not in kw:
+            raise InputError(f"{npz} lacks the {req!r} layer; reconstruct the model again")
+    names = kw.get("landmark_names")
+    if names is None:
+        names = []
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise InputError(f"{npz} is damaged: 'landmark_names' should be a list of strings")
+    kw["landmark_names"] = names
+    for k in ("report", "meta"):
+        v = kw.get(k)
+        if v is None:
+            v = {}
+        if not isinstance(v, dict):
+            raise InputError(f"{npz} is damaged: {k!r} should be a JSON object, got {type(v).__name__}")
+        kw[k] = v
+    m = kw.get("muscles")
+    if m is not None and not isinstance(m, dict):
+        raise InputError(f"{npz} is damaged: the muscle layer should be a JSON object, got {type(m).__name__}")
+    kw["muscles"] = m or None  # {} is no muscle layer
+    kw["extra"] = extra
+    return kw
+
+
+def _short(a: np.ndarray) -> str:
+    text = repr(a.item()) if a.shape == () else f"of shape {a.shape}"
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _json_member(k: str, a: np.ndarray, npz: Path) -> Any:
+    if a.shape != () or a.dtype.kind != "U":
+        raise InputError(f"{npz} is damaged: its {k!r} layer should be a JSON string, "
+                         f"got a {a.dtype} array of shape {a.shape}")
+    try:
+        return json.loads(str(a))
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{npz} is damaged: its {k!r} layer is not valid JSON ({exc.msg} at line "
+                         f"{exc.lineno} column {exc.colno}); reconstruct the model again") from None
+    except (ValueError, RecursionError) as exc:
+        raise InputError(f"{npz} is damaged: its {k!r} layer is not valid JSON ({_why(exc)})") from None
+
+
+def _points(kw: dict[str, Any], k: str, npz: Path, dim: int = 3, rows: int | None = None,
+            what: str = "") -> np.ndarray | None:
+    """``kw[k]`` as finite float64 (N, dim) (N == rows when given), or None when absent."""
+    a = kw.get(k)
+    if a is None:
+        return None
+    want = f"({'V' if rows is not None else 'N'}, {dim})"
+    if a.dtype.kind not in "fiu" or a.ndim != 2 or a.shape[1] != dim:
+        raise InputError(f"{npz}: {k} should be a {want} array of numbers, got a {a.dtype} array of shape {a.shape}")
+    if rows is not None and len(a) != rows:
+        raise InputError(f"{npz}: {k} has {len(a)} rows but skin_vertices has {rows}{what}; "
+                         "the model is damaged")
+    a = a.astype(np.float64, copy=False)
+    bad = int(np.count_nonzero(~np.isfinite(a)))
+    if bad:
+        raise InputError(f"{npz}: {k} holds {bad} non-finite value{'s' if bad > 1 else ''} (NaN or inf); "
+                         "the model is damaged")
+    kw[k] = a
+    return a
+
+
+def _faces(kw: dict[str, Any], k: str, n_vertices: int, of: str, npz: Path) -> np.ndarray | None:
+    """``kw[k]`` as int64 (F, 3) with indices in ``[0, n_vertices)``, or None when absent."""
+    f = kw.get(k)
+    if f is None:
+        return None
+    if f.dtype.kind not in "iu" or f.ndim != 2 or f.shape[1] != 3:
+        raise InputError(f"{npz}: {k} should be an (F, 3) array of integer vertex indices, "
+                         f"got a {f.dtype} array of shape {f.shape}")
+    if len(f) == 0:
+        raise InputError(f"{npz}: {k} has no triangles; the model is damaged")
+    lo, hi = int(f.min()), int(f.max())
+    if lo < 0 or hi >= n_vertices:
+        bad = lo if lo < 0 else hi
+        raise InputError(f"{npz}: {k} refers to vertex {bad} but the {of} has {n_vertices} vertices "
+                         f"(valid 0..{n_vertices - 1}); the model is damaged")
+    f = f.astype(np.int64, copy=False)
+    kw[k] = f
+    return f
+
+
+def _per_vertex(kw: dict[str, Any], k: str, n_vertices: int, npz: Path, kinds: str) -> None:
+    a = kw.get(k)
+    if a is None:
+        return
+    if a.dtype.kind not in kinds or a.ndim != 1:
+        raise InputError(f"{npz}: {k} should be a (V,) integer array, got a {a.dtype} array of shape {a.shape}")
+    if len(a) != n_vertices:
+        raise InputError(f"{npz}: {k} has {len(a)} entries but skin_vertices has {n_vertices} rows; "
+                         "the model is damaged")
+
+
+def _validate(kw: dict[str, Any], npz: Path) -> None:
+    """Check shapes, dtypes, finiteness and cross-references of the layers (in place: converts dtypes)."""
+    v = _points(kw, "skin_vertices", npz)
+    assert v is not None
+    n = len(v)
+    if n == 0:
+        raise InputError(f"{npz}: the skin has no vertices; the model is damaged")
+    # per-vertex layers first: a truncated skin shows up as a count mismatch, the clearest message
+    _per_vertex(kw, "ict_index", n, npz, "iu")
+    _per_vertex(kw, "status", n, npz, "iub")
+    _points(kw, "prototype_vertices", npz, rows=n, what=" (prototype and fitted skin must match)")
+    _points(kw, "skin_uv", npz, dim=2, rows=n)
+    faces = _faces(kw, "skin_faces", n, "skin", npz)
+    assert faces is not None
+    t = kw.get("transform")
+    if t is not None:
+        if t.dtype.kind not in "fiu" or t.shape != (4, 4) or not np.isfinite(t).all():
+            raise InputError(f"{npz}: transform should be a finite (4, 4) matrix, got a {t.dtype} array "
+                             f"of shape {t.shape}; the model is damaged")
+        kw["transform"] = t.astype(np.float64, copy=False)
+    k_names = len(kw["landmark_names"])
+    sizes = {}
+    for k in ("landmarks_scan", "landmarks_model"):
+        a = _points(kw, k, npz)
+        if a is not None:
+            sizes[k] = len(a)
+    if len(set(sizes.values())) > 1:
+        raise InputError(f"{npz}: landmarks_scan and landmarks_model have {sizes['landmarks_scan']} and "
+                         f"{sizes['landmarks_model']} rows; the model is damaged")
+    if k_names and sizes and k_names != next(iter(sizes.values())):
+        raise InputError(f"{npz}: {k_names} landmark names for {next(iter(sizes.values()))} landmark "
+                         "positions; the model is damaged")
+    sv = _points(kw, "skull_vertices", npz)
+    if kw.get("skull_faces") is not None:
+        if sv is None:
+            raise InputError(f"{npz}: skull_faces without skull_vertices; the model is damaged")
+        _faces(kw, "skull_faces", len(sv), "skull", npz)
+    if kw.get("muscles") is not None:
+        _check_muscles(kw["muscles"], len(faces), npz)
+
+
+def _check_muscles(d: dict, n_faces: int, npz: Path) -> None:
+    """Parse the muscle layer as :meth:`MuscleSet.from_dict` does; check anchors and geometry."""
+    from .muscles import LinearMuscle, MuscleSet, SheetMuscle
+
+    try:
+        ms = MuscleSet.from_dict(d)
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        raise InputError(f"{npz}: the muscle layer is unreadable ({_why(exc)}); the model is damaged") from None
+    for mu in ms:
+        if isinstance(mu, (LinearMuscle, SheetMuscle)):
+            fibres = (mu.fibre,) if isinstance(mu, LinearMuscle) else mu.fibres
+            anchors = [a for f in fibres for a in (f.insertion, f.attachment_skin)]
+            points = [p for f in fibres for p in (f.attachment, f.tissue_depth)]
+        else:  # sphincter
+            anchors = [mu.ref_u, mu.ref_v]
+            points = [mu.centre, mu.axis_u, mu.axis_v, np.array([mu.semi_u_mm, mu.semi_v_mm])]
+        for a in anchors:
+            if not 0 <= a.face < n_faces:
+                raise InputError(f"{npz}: muscle {mu.name!r} is anchored to skin triangle {a.face} but the "
+                                 f"skin has {n_faces} triangles; the model is damaged")
+            points.append(a.bary)
+        if not all(np.isfinite(p).all() for p in points):
+            raise InputError(f"{npz}: muscle {mu.name!r} has non-finite geometry (NaN or inf); "
+                             "the model is damaged")
 
 
 def json_default(obj: Any) -> Any:
