@@ -11,7 +11,7 @@ import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO
 
@@ -228,3 +228,77 @@ def atomic_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()
             shutil.rmtree(tmp, ignore_errors=True)
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def atomic_files(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
+    """Temporary paths for several outputs, renamed onto them together when the block succeeds.
+
+    Each temporary file lies beside its target (same folder, hidden name, same suffix, so
+    writers that go by the extension still work) and is created before the block runs, so
+    an unwritable folder fails before any work. Missing folders are created, and removed
+    again when the block fails; on failure every temporary file is removed and the targets
+    are left as they were.
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        The final outputs (distinct files).
+
+    Yields
+    ------
+    list of Path
+        One temporary path per target, in order.
+
+    Raises
+    ------
+    InputError
+        A target is a folder, is given twice, or its folder cannot be created or written.
+    """
+    targets = [Path(p) for p in paths]
+    seen: set[Path] = set()
+    for p in targets:
+        if p.is_dir():
+            raise InputError(f"cannot write {p}: it is a folder")
+        key = p.resolve()
+        if key in seen:
+            raise InputError(f"{p} would be written twice by one command")
+        seen.add(key)
+    created: list[Path] = []
+    tmps: list[Path] = []
+    done = False
+    try:
+        for p in targets:
+            try:
+                missing = [d for d in (p.parent, *p.parent.parents) if not d.exists()]
+                for d in reversed(missing):
+                    with contextlib.suppress(FileExistsError):
+                        d.mkdir()
+                        created.append(d)
+                fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}-", suffix=p.suffix, dir=p.parent)
+            except OSError as exc:
+                raise InputError(f"cannot write {p}: {_strerror(exc)}") from None
+            os.close(fd)
+            tmps.append(Path(tmp))
+        yield list(tmps)
+        mode = _umask_mode()
+        # chmod all first; then the renames, within each target's folder, which do not fail in
+        # practice once the files are complete
+        for step in ("chmod", "rename"):
+            for tmp, target in zip(tmps, targets, strict=True):
+                try:
+                    if step == "chmod":
+                        os.chmod(tmp, mode)
+                    else:
+                        os.replace(tmp, target)
+                except OSError as exc:
+                    raise InputError(f"cannot write {target}: {_strerror(exc)}") from None
+        done = True
+    finally:
+        for tmp in tmps:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+        if not done:
+            for d in reversed(created):
+                with contextlib.suppress(OSError):
+                    d.rmdir()

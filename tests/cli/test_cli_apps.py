@@ -7,6 +7,7 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from anatoface.cli import _register, app
+from anatoface.model import ModelBundle
 
 _register()
 runner = CliRunner()
@@ -28,7 +29,9 @@ def test_texture_transfer_reproduces_scan_texture(model_dir, tmp_path, prototype
 
 def test_stats_and_morph(model_dir, tmp_path):
     out = tmp_path / "shape.npz"
-    r = runner.invoke(app, ["stats", str(model_dir), str(model_dir), "-o", str(out)])
+    b = ModelBundle.load(model_dir)  # a second, wider face (the same model twice is refused)
+    b.replace(skin_vertices=b.skin_vertices * [1.05, 1.0, 0.97]).save(tmp_path / "wide" / "model.npz")
+    r = runner.invoke(app, ["stats", str(model_dir), str(tmp_path / "wide"), "-o", str(out)])
     assert r.exit_code == 0, r.output
     info = json.loads(r.stdout)
     assert info["faces"] == 2 and np.load(out)["mean"].shape == (11248, 3)

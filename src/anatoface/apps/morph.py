@@ -10,6 +10,18 @@ from ..errors import InputError
 from .stats import similarity_to
 
 
+def _check_t(t) -> np.ndarray:
+    try:
+        tt = np.asarray(t, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"`t` should be a number or a 1-D array of numbers, got {t!r}") from None
+    if tt.ndim > 1:
+        raise InputError(f"`t` should be a number or a 1-D array, shape is {tt.shape}")
+    if not np.isfinite(tt).all():
+        raise InputError("`t` should be finite (0 gives `a`, 1 gives `b`), got NaN or infinity")
+    return tt
+
+
 def morph(a: np.ndarray, b: np.ndarray, t: float | np.ndarray, *, align: bool = True) -> np.ndarray:
     """Blend two corresponding shapes.
 
@@ -26,6 +38,11 @@ def morph(a: np.ndarray, b: np.ndarray, t: float | np.ndarray, *, align: bool = 
     -------
     (V, 3) or (T, V, 3) float64
 
+    Raises
+    ------
+    InputError
+        Shapes that differ, or a ``t`` that is not finite.
+
     Examples
     --------
     >>> a = np.zeros((4, 3)); b = np.ones((4, 3))
@@ -39,7 +56,7 @@ def morph(a: np.ndarray, b: np.ndarray, t: float | np.ndarray, *, align: bool = 
     if align:
         _, r, tr = similarity_to(b, a, scale=False)
         b = b @ r.T + tr
-    tt = np.asarray(t, dtype=np.float64)
+    tt = _check_t(t)
     if tt.ndim == 0:
         return (1 - tt) * a + tt * b
     return (1 - tt)[:, None, None] * a[None] + tt[:, None, None] * b[None]
@@ -70,11 +87,21 @@ def morph_bundles(a, b, t: float):
     ----------
     a, b : anatoface.model.ModelBundle
     t : float
+        0 gives ``a``, 1 gives ``b``; finite.
 
     Returns
     -------
     ModelBundle
+
+    Raises
+    ------
+    InputError
+        Different skin topologies, or a ``t`` that is not a finite number.
     """
+    tt = _check_t(t)
+    if tt.ndim != 0:
+        raise InputError(f"`t` should be one number, shape is {tt.shape}")
+    t = float(tt)
     if a.skin_vertices.shape != b.skin_vertices.shape:
         raise InputError("bundles have different skin topologies; both must come from the same prototype")
     _, r, tr = similarity_to(b.skin_vertices, a.skin_vertices, scale=False)

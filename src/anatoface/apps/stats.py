@@ -29,6 +29,33 @@ def _check_shapes(shapes) -> np.ndarray:
     return s
 
 
+def check_variance(variance: float, *, name: str = "`variance`") -> float:
+    """Check a fraction of variance to keep: a finite number in (0, 1].
+
+    Parameters
+    ----------
+    variance : float
+    name : str
+        How the message names the value (``"--variance"`` on the command line).
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    InputError
+        Not a number, not finite, or outside (0, 1].
+    """
+    try:
+        v = float(variance)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} should be a fraction in (0, 1], got {variance!r}") from None
+    if not (np.isfinite(v) and 0 < v <= 1):
+        raise InputError(f"{name} should be a fraction in (0, 1] (e.g. 0.98), got {variance!r}")
+    return v
+
+
 def similarity_to(source: np.ndarray, target: np.ndarray, *, scale: bool = True,
                   weights: np.ndarray | None = None) -> tuple[float, np.ndarray, np.ndarray]:
     """Least-squares similarity (Umeyama 1991) mapping ``source`` onto ``target``.
@@ -107,6 +134,10 @@ def procrustes_align(shapes, *, scale: bool = True, iterations: int = 20, tol: f
     return aligned, mean
 
 
+#: RMS deviation from the mean (mm) below which aligned faces count as one shape
+_SAME_SHAPE_MM = 1e-6
+
+
 @dataclass(frozen=True, eq=False)
 class ShapeModel:
     """A linear (PCA) shape model of faces in correspondence.
@@ -167,7 +198,8 @@ def fit_shape_model(shapes, *, faces: np.ndarray | None = None, variance: float 
         Reconstructed skins (prototype vertex order).
     faces : (F, 3) int64, optional
     variance : float
-        Keep the fewest modes explaining this fraction of variance (ignored with ``n_modes``).
+        Keep the fewest modes explaining this fraction of variance, in (0, 1] (ignored with
+        ``n_modes``).
     n_modes : int, optional
     scale : bool
         Remove size before the analysis.
@@ -175,9 +207,22 @@ def fit_shape_model(shapes, *, faces: np.ndarray | None = None, variance: float 
     Returns
     -------
     ShapeModel
+
+    Raises
+    ------
+    InputError
+        ``variance`` outside (0, 1], ``n_modes`` below 1, bad ``shapes``, or faces that are all
+        the same shape once aligned (no variation to model).
     """
+    variance = check_variance(variance)
+    if n_modes is not None and (isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer))
+                                or n_modes < 1):
+        raise InputError(f"`n_modes` should be a positive integer, got {n_modes!r}")
     aligned, mean = procrustes_align(shapes, scale=scale)
     x = (aligned - mean).reshape(len(aligned), -1)
+    if not np.sqrt((x**2).mean()) > _SAME_SHAPE_MM:
+        raise InputError(f"the {len(aligned)} faces have the same shape once aligned; a shape model needs "
+                         "at least two different faces")
     _, sv, vt = np.linalg.svd(x, full_matrices=False)
     var = sv**2 / max(len(aligned) - 1, 1)
     total = var.sum()

@@ -16,6 +16,43 @@ from scipy.spatial import cKDTree
 from ..errors import InputError
 from ..mesh import MeshClosestPoint, barycentric
 
+#: allowed atlas heights in texels (the width follows the UV layout, twice the height for ICT);
+#: time and memory grow with the texel count, about 1.5 min per million texels on one core
+MIN_HEIGHT, MAX_HEIGHT = 16, 8192
+
+#: texels resampled at a time (bounds the working memory, whatever the atlas size)
+_CHUNK = 1 << 16
+
+
+def check_texture_options(height: int, max_distance_mm: float, *, names: tuple[str, str] = (
+        "`height`", "`max_distance_mm`")) -> None:
+    """Refuse an atlas height or distance threshold that cannot give a useful texture.
+
+    Parameters
+    ----------
+    height : int
+        Atlas height in texels, :data:`MIN_HEIGHT` to :data:`MAX_HEIGHT`.
+    max_distance_mm : float
+        Positive, finite distance threshold (mm).
+    names : (str, str)
+        How to name the two values in the message (``("--height", "--max-distance")`` on the
+        command line).
+
+    Raises
+    ------
+    InputError
+        A value out of range.
+    """
+    if isinstance(height, bool) or not isinstance(height, (int, np.integer)) or not (
+            MIN_HEIGHT <= height <= MAX_HEIGHT):
+        raise InputError(f"{names[0]} should be an integer from {MIN_HEIGHT} to {MAX_HEIGHT} texels, got {height!r}")
+    try:
+        d = float(max_distance_mm)
+    except (TypeError, ValueError):
+        raise InputError(f"{names[1]} should be a positive number of mm, got {max_distance_mm!r}") from None
+    if not (np.isfinite(d) and d > 0):
+        raise InputError(f"{names[1]} should be a positive, finite number of mm, got {max_distance_mm!r}")
+
 
 @dataclass(frozen=True, eq=False)
 class TextureTransfer:
@@ -46,7 +83,8 @@ def _sample_bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return out
 
 
-def locate_uv(corner_uv: np.ndarray, uv: np.ndarray, *, k: int = 12) -> tuple[np.ndarray, np.ndarray]:
+def locate_uv(corner_uv: np.ndarray, uv: np.ndarray, *, k: int = 12,
+              tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Find the triangle holding each UV point.
 
     Parameters
@@ -57,6 +95,9 @@ def locate_uv(corner_uv: np.ndarray, uv: np.ndarray, *, k: int = 12) -> tuple[np
         Query points in UV space.
     k : int
         Candidate triangles per query (nearest UV centroids).
+    tree : scipy.spatial.cKDTree, optional
+        KD-tree of the triangles' UV centroids (``corner_uv.mean(axis=1)``), to reuse it over
+        several calls; built when not given.
 
     Returns
     -------
@@ -66,7 +107,9 @@ def locate_uv(corner_uv: np.ndarray, uv: np.ndarray, *, k: int = 12) -> tuple[np
     """
     cen = corner_uv.mean(axis=1)
     k = min(k, len(cen))
-    _, cand = cKDTree(cen).query(uv, k=k, workers=-1)
+    if tree is None:
+        tree = cKDTree(cen)
+    _, cand = tree.query(uv, k=k, workers=-1)
     cand = cand.reshape(len(uv), k)
     a = np.zeros((len(uv) * k, 3))
     b = np.zeros_like(a)
@@ -109,39 +152,57 @@ def transfer_texture(fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: 
     scan_image : (h, w, 3) uint8
         Scan texture.
     height : int
-        Atlas height in texels (width follows the UV extent).
+        Atlas height in texels (width follows the UV extent), :data:`MIN_HEIGHT` to
+        :data:`MAX_HEIGHT`.
     max_distance_mm : float
-        Texels whose skin point is farther than this from the scan get no colour.
+        Texels whose skin point is farther than this from the scan get no colour (mm,
+        positive and finite).
     fill : bool
         Fill uncovered texels from the nearest covered one (so seams and holes do not show black).
 
     Returns
     -------
     TextureTransfer
+
+    Raises
+    ------
+    InputError
+        ``height`` or ``max_distance_mm`` out of range (:func:`check_texture_options`), or a
+        scan without faces or an RGB texture.
     """
+    check_texture_options(height, max_distance_mm)
     if scan_faces is None or len(scan_faces) == 0:
         raise InputError("texture transfer needs a scan mesh with faces and UVs")
     if scan_image.ndim != 3:
         raise InputError("scan texture must be an RGB image")
+    height = int(height)
     u_max = float(np.ceil(corner_uv[..., 0].max() - 1e-9))
     width = int(round(height * u_max))
-    ys, xs = np.mgrid[0:height, 0:width]
-    uv = np.stack([(xs.ravel() + 0.5) / width * u_max, 1.0 - (ys.ravel() + 0.5) / height], axis=1)
-    face, bary = locate_uv(corner_uv, uv)
-    hit = face >= 0
-    p3 = np.einsum("nk,nkj->nj", bary[hit], fitted_vertices[faces[face[hit]]])
-    _, dist, sf, sb = MeshClosestPoint(scan_vertices, scan_faces).query(p3)
-    suv = np.einsum("nk,nkj->nj", sb, scan_corner_uv[sf])
-    col = _sample_bilinear(scan_image[..., :3], suv)
-    ok = dist <= max_distance_mm
-    img = np.zeros((height * width, 3))
-    mask = np.zeros(height * width, dtype=bool)
-    idx = np.flatnonzero(hit)[ok]
-    img[idx] = col[ok]
-    mask[idx] = True
+    n = height * width
+    uv_tree = cKDTree(corner_uv.mean(axis=1))
+    closest = MeshClosestPoint(scan_vertices, scan_faces)
+    # texels in chunks, so the working memory stays small whatever the atlas size
+    img = np.zeros((n, 3), dtype=np.uint8)
+    mask = np.zeros(n, dtype=bool)
+    for start in range(0, n, _CHUNK):
+        texel = np.arange(start, min(n, start + _CHUNK))
+        ys, xs = np.divmod(texel, width)
+        uv = np.stack([(xs + 0.5) / width * u_max, 1.0 - (ys + 0.5) / height], axis=1)
+        face, bary = locate_uv(corner_uv, uv, tree=uv_tree)
+        hit = face >= 0
+        if not hit.any():
+            continue
+        p3 = np.einsum("nk,nkj->nj", bary[hit], fitted_vertices[faces[face[hit]]])
+        _, dist, sf, sb = closest.query(p3)
+        suv = np.einsum("nk,nkj->nj", sb, scan_corner_uv[sf])
+        col = _sample_bilinear(scan_image[..., :3], suv)
+        ok = dist <= max_distance_mm
+        idx = texel[hit][ok]
+        img[idx] = np.clip(col[ok], 0, 255).astype(np.uint8)
+        mask[idx] = True
     img = img.reshape(height, width, 3)
     mask = mask.reshape(height, width)
     if fill and mask.any():
-        _, (iy, ix) = ndimage.distance_transform_edt(~mask, return_indices=True)
+        iy, ix = ndimage.distance_transform_edt(~mask, return_distances=False, return_indices=True)
         img = img[iy, ix]
-    return TextureTransfer(np.clip(img, 0, 255).astype(np.uint8), mask, u_max)
+    return TextureTransfer(img, mask, u_max)

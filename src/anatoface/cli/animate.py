@@ -5,12 +5,18 @@ an animation of its weight from neutral to the pose), ``OUT/<name>.obj`` and
 ``OUT/<name>.ply`` (the final pose), and appends the displacement to
 ``expressions.npz`` in the model folder (``OUT`` for the prototype) so the viewer can
 offer a slider per expression.
+
+Options and the existing ``expressions.npz`` are checked before any work: an unreadable
+one, or one holding another skin's expressions, is an error (it may hold earlier work, so
+it is never replaced silently). The four files are written to temporary paths and renamed
+together at the end, so a failure leaves none of them (and no new ``OUT`` folder).
 """
 
 from __future__ import annotations
 
 import re
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +27,9 @@ from ..errors import InputError
 from ..fsutil import atomic_path
 from . import app, console, user_errors
 
-_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+_NAME = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}$")
+#: most animation frames (the sequence holds frames x vertices x 3 doubles)
+MAX_FRAMES = 10_000
 
 
 def parse_levels(text: str, what: str) -> dict[str, float]:
@@ -78,29 +86,81 @@ def _load_head(model: str):
     return b.skin_vertices, b.skin_faces, b.skin_uv, b.skull_vertices, b.skull_faces, muscles, folder
 
 
-def append_expression(path: Path, name: str, displacement: np.ndarray) -> Path:
-    """Add (or replace) one named displacement in an ``expressions.npz``, atomically.
+def read_expressions(path: Path, shape: tuple[int, ...]) -> tuple[list[str], list[np.ndarray]]:
+    """The expressions already stored in an ``expressions.npz`` (none when the file is missing).
 
-    The file holds ``names`` (n,) str and ``displacements`` (n, V, 3) float32 mm.
+    Parameters
+    ----------
+    path : Path
+        The file (``names`` (n,) str, ``displacements`` (n, V, 3) float32 mm).
+    shape : tuple of int
+        ``(V, 3)`` of the skin the new expression belongs to.
+
+    Returns
+    -------
+    names : list of str
+    displacements : list of (V, 3) ndarray
+
+    Raises
+    ------
+    InputError
+        The file is unreadable, not an expressions file, or holds another skin's expressions.
     """
-    names: list[str] = []
-    disp: list[np.ndarray] = []
-    if path.is_file():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                names = [str(s) for s in z["names"]]
-                disp = list(z["displacements"])
-        except Exception as exc:  # noqa: BLE001 - a broken file is a user problem
-            raise InputError(f"{path} is not a readable expressions file ({exc})") from None
-        if disp and disp[0].shape != displacement.shape:
-            raise InputError(f"{path} holds expressions for another skin ({disp[0].shape} vs {displacement.shape})")
+    if not path.exists():
+        return [], []
+    hint = "move it aside (or delete it) and run again"
+    if not path.is_file():
+        raise InputError(f"{path} is not a file; {hint}")
+    if not zipfile.is_zipfile(path):
+        raise InputError(f"{path} is not an .npz expressions file; {hint}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            names = [str(s) for s in z["names"]]
+            disp = np.asarray(z["displacements"])
+    except Exception as exc:  # noqa: BLE001 - a broken file is a user problem
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise InputError(f"{path} is not a readable expressions file ({reason}); {hint}") from None
+    if disp.ndim != 3 or len(disp) != len(names) or disp.shape[2:] != (3,):
+        raise InputError(f"{path} is not a valid expressions file ({len(names)} names, displacements "
+                         f"{disp.shape}); {hint}")
+    if len(disp) and disp.shape[1:] != tuple(shape):
+        raise InputError(f"{path} holds expressions of another skin ({disp.shape[1]} vertices, this model has "
+                         f"{shape[0]}); {hint}")
+    return names, list(disp)
+
+
+def expressions_with(names: list[str], disp: list[np.ndarray], name: str, displacement: np.ndarray
+                     ) -> tuple[list[str], list[np.ndarray]]:
+    """``names``/``disp`` with ``name`` added at the end, or replaced where it already is."""
+    names, disp = list(names), list(disp)
     if name in names:
         disp[names.index(name)] = displacement
     else:
         names.append(name)
         disp.append(displacement)
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+    return names, disp
+
+
+def save_expressions(path: Path, names: list[str], disp: list[np.ndarray]) -> Path:
+    """Write an ``expressions.npz`` to ``path`` (not atomic: give it a temporary path)."""
+    with open(path, "wb") as fh:
         np.savez_compressed(fh, names=np.array(names), displacements=np.asarray(disp, dtype=np.float32))
+    return path
+
+
+def append_expression(path: Path, name: str, displacement: np.ndarray) -> Path:
+    """Add (or replace) one named displacement in an ``expressions.npz``, atomically.
+
+    The file holds ``names`` (n,) str and ``displacements`` (n, V, 3) float32 mm.
+
+    Raises
+    ------
+    InputError
+        See :func:`read_expressions`.
+    """
+    names, disp = expressions_with(*read_expressions(path, displacement.shape), name, displacement)
+    with atomic_path(path) as tmp:
+        save_expressions(tmp, names, disp)
     return path
 
 
@@ -113,9 +173,10 @@ def animate(
                                           help="Preset: neutral, happiness, sadness, surprise, anger, disgust, fear."),
     au: str | None = typer.Option(None, "--au", help="Action units, e.g. AU12=0.8,AU6=0.5."),
     muscle: str | None = typer.Option(None, "--muscle", help="Muscle activations, e.g. zygomaticus_major_R=0.7."),
-    frames: int = typer.Option(30, "--frames", help="Frames of the animation from neutral (>= 2)."),
+    frames: int = typer.Option(30, "--frames", help=f"Frames of the animation from neutral (2 to {MAX_FRAMES})."),
     fps: float = typer.Option(30.0, "--fps", help="Frames per second of the animation."),
-    name: str | None = typer.Option(None, "--name", help="Output name (default: the expression or 'expression')."),
+    name: str | None = typer.Option(None, "--name", help="Output file stem (default: the expression or "
+                                    "'expression'): letters, digits, '_', '-', '.', not starting with '.'."),
 ) -> None:
     """Pose MODEL with muscle activations (preset, FACS AUs or muscles) and export it."""
     from ..animate import Animator, activations_from_aus, preset, resolve_controls
@@ -124,17 +185,18 @@ def animate(
 
     if expression is None and au is None and muscle is None:
         raise InputError("give --expression, --au or --muscle")
-    if frames < 2:
-        raise InputError(f"--frames should be at least 2, got {frames}")
+    if not (2 <= frames <= MAX_FRAMES):
+        raise InputError(f"--frames should be from 2 to {MAX_FRAMES}, got {frames}")
     if not (np.isfinite(fps) and fps > 0):
         raise InputError(f"--fps should be positive, got {fps}")
-    label = name or expression or "expression"
-    if not _NAME.match(label):
-        raise InputError(f"--name may use letters, digits, '_', '-', '.', got {label!r}")
     # parse everything before the expensive set-up, so bad input fails fast
     table_acts: dict[str, float] = {}
     if expression is not None:
         table_acts.update(preset(expression))
+    label = name if name is not None else (expression or "expression")
+    if not _NAME.match(label):
+        raise InputError(f"--name should be a plain file name stem (letters, digits, '_', '-', '.', not "
+                         f"starting with '.', at most 100 characters), got {label!r}")
     if au is not None:
         for k, v in activations_from_aus(parse_levels(au, "au")).items():
             table_acts[k] = min(1.0, table_acts.get(k, 0.0) + v)
@@ -142,8 +204,17 @@ def animate(
     for k, v in direct.items():
         if not (np.isfinite(v) and 0.0 <= v <= 1.0):
             raise InputError(f"muscle {k}: activation should be in [0, 1], got {v}")
+    if out.exists() and not out.is_dir():
+        raise InputError(f"output path {out} exists and is not a folder")
+    targets = [out / f"{label}{ext}" for ext in (".glb", ".obj", ".ply")]
+    for p in targets:
+        if p.is_dir():
+            raise InputError(f"cannot write {p}: it is a folder")
 
     skin_v, skin_f, uv, skull_v, skull_f, muscles, folder = _load_head(model)
+    # the expressions file is checked (and read) before any work, and written with the other outputs
+    store = (folder or out) / "expressions.npz"
+    stored = read_expressions(store, np.shape(skin_v))
     t0 = time.perf_counter()
     anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f)
     acts = resolve_controls(table_acts, anim.controls)
@@ -160,16 +231,19 @@ def animate(
     dd = float((disp * disp).sum())
     weights = (np.einsum("tvk,vk->t", seq - rest, disp) / dd) if dd > 0 else np.zeros(frames)
     times = np.arange(frames) / fps
+    names, displacements = expressions_with(*stored, label, disp.astype(np.float32))
 
-    out.mkdir(parents=True, exist_ok=True)
-    glb = write_glb(out / f"{label}.glb", rest, skin_f, uv=uv, morph_targets={label: disp},
-                    animation={"times": times, "weights": weights[:, None], "name": f"neutral-to-{label}"},
-                    name=label)
-    obj = write_mesh(out / f"{label}.obj", final, skin_f, uv=uv)
-    ply = write_mesh(out / f"{label}.ply", final, skin_f)
-    store = append_expression((folder or out) / "expressions.npz", label, disp.astype(np.float32))
+    from ..fsutil import atomic_files
+
+    with atomic_files([*targets, store]) as (t_glb, t_obj, t_ply, t_store):
+        write_glb(t_glb, rest, skin_f, uv=uv, morph_targets={label: disp},
+                  animation={"times": times, "weights": weights[:, None], "name": f"neutral-to-{label}"},
+                  name=label)
+        write_mesh(t_obj, final, skin_f, uv=uv)
+        write_mesh(t_ply, final, skin_f)
+        save_expressions(t_store, names, displacements)
     moved = np.linalg.norm(disp, axis=1)
     console.print(f"{label}: {len(acts)} controls active, max displacement {moved.max():.1f} mm, "
                   f"set-up {t1 - t0:.1f} s, {frames} frames {t2 - t1:.1f} s", highlight=False)
-    for p in (glb, obj, ply, store):
+    for p in (*targets, store):
         console.print(f"  wrote {escape(str(p))}", highlight=False)

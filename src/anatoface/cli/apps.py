@@ -1,16 +1,99 @@
-"""Application commands: ``batch``, ``texture``, ``morph``, ``stats``."""
+"""Application commands: ``batch``, ``texture``, ``morph``, ``stats``, ``database``.
+
+Every option is checked before anything is loaded or written; the outputs of a command
+are written to temporary files beside their targets and renamed onto them together at
+the end (:func:`anatoface.fsutil.atomic_files`), so a failure leaves none of them behind.
+"""
 
 from __future__ import annotations
 
 import json
+import socket
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import numpy as np
 import typer
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from ..errors import InputError
+from ..fsutil import atomic_files
 from . import app, console, name_list, user_errors
+
+#: image formats ``texture`` writes, by extension (Pillow format names)
+TEXTURE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF",
+                   ".webp": "WEBP", ".bmp": "BMP"}
+#: most animation frames of ``morph`` (and ``animate``): memory grows with frames x vertices
+MAX_FRAMES = 10_000
+#: ``morph --t`` range: 0 = A, 1 = B, beyond extrapolates (caricature)
+T_RANGE = (-1.0, 2.0)
+#: most ``batch --workers`` and ``database --poses``
+MAX_WORKERS = 1024
+MAX_POSES = 1000
+#: Dask address schemes ``batch --scheduler`` accepts, and those probed with a TCP connection first
+DASK_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+_PROBED = ("tcp", "tls", "ws", "wss")
+#: seconds to wait for the scheduler's port to answer
+CONNECT_TIMEOUT_S = 5.0
+
+
+def _reason(exc: OSError) -> str:
+    return " ".join(str(exc.strerror or exc or type(exc).__name__).split())
+
+
+def check_range(value: float, option: str, lo: float, hi: float, *, unit: str = "") -> None:
+    """Refuse a number outside ``[lo, hi]`` (or not finite) with a one-line :class:`InputError`."""
+    if not (np.isfinite(value) and lo <= value <= hi):
+        raise InputError(f"{option} should be from {lo:g} to {hi:g}{unit}, got {value:g}")
+
+
+def check_scheduler(scheduler: str | None) -> tuple[str, str, int] | None:
+    """Check a ``batch --scheduler`` value; return ``(scheme, host, port)`` for an address.
+
+    ``None``, ``'processes'`` and ``'serial'`` give ``None``; anything else must be a Dask
+    address ``[scheme://]host:port`` with a scheme of :data:`DASK_SCHEMES` (``tcp`` when
+    omitted).
+
+    Raises
+    ------
+    InputError
+        Not one of those forms, or the port is not 1 to 65535.
+    """
+    if scheduler is None or scheduler in ("processes", "serial"):
+        return None
+    text = scheduler.strip()
+    form = "give 'processes', 'serial' or a Dask scheduler address like tcp://host:8786"
+    scheme = text.split("://", 1)[0].lower() if "://" in text else "tcp"
+    if scheme not in DASK_SCHEMES:
+        raise InputError(f"--scheduler {scheduler!r}: unknown address scheme {scheme!r}; {form}")
+    try:
+        parts = urlsplit(text if "://" in text else f"tcp://{text}")
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host, port = None, None
+    if not host or port is None or port < 1 or (parts.path not in ("", "/")) or parts.query:
+        raise InputError(f"--scheduler {scheduler!r} is not a host:port address; {form}")
+    return scheme, host, port
+
+
+def probe_scheduler(scheduler: str, scheme: str, host: str, port: int, *,
+                    timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Open (and close) a TCP connection to a scheduler's port, so an unreachable one fails at once.
+
+    Raises
+    ------
+    InputError
+        ``cannot reach the Dask scheduler at ADDRESS: <reason>``.
+    """
+    if scheme not in _PROBED:
+        return
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        reason = f"no answer within {timeout_s:g} s" if isinstance(exc, TimeoutError) else _reason(exc)
+        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {reason}") from None
 
 
 @app.command("batch")
@@ -21,7 +104,8 @@ def batch(
     output: Path = typer.Option(Path("anatoface-batch"), "-o", "--output", help="Folder with one model folder per scan."),
     scheduler: str = typer.Option(None, help="Dask scheduler address (tcp://host:8786) of a cluster; default: a "
                                   "local Dask cluster; 'processes' for no Dask; 'serial' for debugging."),
-    workers: int = typer.Option(2, help="Local worker processes (ignored with a cluster address)."),
+    workers: int = typer.Option(2, help=f"Local worker processes, 1 to {MAX_WORKERS} (ignored with a cluster "
+                                "address)."),
     units: str = typer.Option(None, help="Scan units mm|cm|m (default mm with a unit check)."),
     config: Path = typer.Option(None, help="TOML file of fit parameters (FitParams fields)."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures", help="Write preview.png/anatomy.png per scan."),
@@ -34,13 +118,28 @@ def batch(
     Failures are recorded per scan with their error code in OUTPUT/batch.json and the batch
     carries on; the exit code is 0 when every scan succeeded, 1 when some failed.
     """
+    import importlib.util
+
     from ..batch import plan, run_batch, write_summary
+    from ..io import UNIT_SCALE
     from ..skin.fit import FitParams
 
+    # every option before any work, and before the output folder exists
+    if units is not None and units not in UNIT_SCALE:
+        raise InputError(f"--units must be one of {', '.join(UNIT_SCALE)}, got {units!r}")
+    address = check_scheduler(scheduler)
+    if not (1 <= workers <= MAX_WORKERS):
+        raise InputError(f"--workers should be from 1 to {MAX_WORKERS}, got {workers}")
+    if scheduler not in ("processes", "serial") and importlib.util.find_spec("distributed") is None:
+        raise InputError("Dask is not installed: pip install 'anatoface[batch]', or use --scheduler processes")
+    if output.exists() and not output.is_dir():
+        raise InputError(f"output path {output} exists and is not a folder")
     jobs = plan(scans, output, units=units, pictures=pictures,
                 landmark_names=name_list(landmark_names, "--landmark-names"))
     cfg = FitParams.from_toml(config).to_dict() if config else None
-    output.mkdir(parents=True, exist_ok=True)
+    if address is not None:
+        probe_scheduler(scheduler, *address)
+    # no output folder yet: each scan's folder (and batch.json) creates it once there is something to write
     with Progress(TextColumn("[bold]batch"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=console) as prog:
         task = prog.add_task("batch", total=len(jobs))
@@ -50,7 +149,12 @@ def batch(
             if not r.ok:
                 console.print(f"[yellow]{escape(f'{Path(r.scan).name}: {r.code}: {r.message}')}")
 
-        results = run_batch(jobs, scheduler=scheduler, workers=workers, config=cfg, on_result=tick)
+        try:
+            results = run_batch(jobs, scheduler=scheduler, workers=workers, config=cfg, on_result=tick)
+        except OSError as exc:  # TimeoutError included: the scheduler answered the probe, not the client
+            if address is None:
+                raise
+            raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {_reason(exc)}") from None
     write_summary(results, output / "batch.json")
     n_ok = sum(r.ok for r in results)
     console.print(f"{n_ok}/{len(results)} scans reconstructed; summary in {escape(str(output / 'batch.json'))}")
@@ -62,21 +166,31 @@ def batch(
 @user_errors
 def texture(
     model: Path = typer.Argument(..., help="Model folder (or model.npz) of a reconstruction of a textured scan."),
-    output: Path = typer.Option(..., "-o", "--output", help="Output PNG in the prototype's UV atlas."),
+    output: Path = typer.Option(..., "-o", "--output", help="Output image in the prototype's UV atlas; the "
+                                "format follows the extension: .png, .jpg/.jpeg, .tif/.tiff, .webp or .bmp."),
     scan: Path = typer.Option(None, help="Textured scan (default: the scan recorded in the model)."),
-    height: int = typer.Option(1024, help="Atlas height in texels (width follows the UV layout)."),
-    max_distance: float = typer.Option(3.0, help="Texels farther than this from the scan (mm) get no scan colour."),
+    height: int = typer.Option(1024, help="Atlas height in texels, 16 to 8192 (width follows the UV layout; "
+                               "time and memory grow with its square)."),
+    max_distance: float = typer.Option(3.0, help="Texels farther than this from the scan (mm, > 0) get no scan "
+                                       "colour."),
 ) -> None:
     """Transfer a scan's texture into the prototype's UV atlas (usable on every reconstruction)."""
-    from PIL import Image
+    from PIL import Image, features
 
-    from ..apps.texture import transfer_texture
-    from ..errors import InputError
-    from ..fsutil import atomic_path
+    from ..apps.texture import check_texture_options, transfer_texture
     from ..io import read_scan
     from ..model import ModelBundle
     from ..prototype import load_skin
 
+    check_texture_options(height, max_distance, names=("--height", "--max-distance"))
+    fmt = TEXTURE_FORMATS.get(output.suffix.lower())
+    if fmt is None:
+        raise InputError(f"--output {output}: unknown image format {output.suffix or '(no extension)'!r}; "
+                         f"use one of {', '.join(TEXTURE_FORMATS)}")
+    if fmt == "WEBP" and not features.check("webp"):
+        raise InputError("this Pillow cannot write WebP; use .png")
+    if output.is_dir():
+        raise InputError(f"--output {output} is a folder; give an image file name")
     b = ModelBundle.load(model)
     scan_path = scan or b.meta.get("scan_path")
     if not scan_path:
@@ -89,8 +203,8 @@ def texture(
     with console.status("transferring texture"):
         res = transfer_texture(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.faces, s.corner_uv,
                                img, height=height, max_distance_mm=max_distance)
-    with atomic_path(output) as tmp:
-        Image.fromarray(res.image).save(tmp, format="PNG")
+    with atomic_files([output]) as (tmp,):
+        Image.fromarray(res.image).save(tmp, format=fmt, **({"quality": 95} if fmt in ("JPEG", "WEBP") else {}))
     console.print(f"wrote {escape(str(output))} ({res.image.shape[1]}x{res.image.shape[0]}, "
                   f"{100 * res.mask.mean():.0f}% of texels from the scan)")
 
@@ -100,48 +214,83 @@ def texture(
 def morph_cmd(
     a: Path = typer.Argument(..., help="First model folder."),
     b: Path = typer.Argument(..., help="Second model folder."),
-    output: Path = typer.Option(..., "-o", "--output", help="Output .glb with the morph as an animated morph target."),
-    t: float = typer.Option(0.5, help="Blend written as OUTPUT's .ply/.obj companion (0 = A, 1 = B)."),
-    frames: int = typer.Option(30, help="Animation frames from A to B."),
+    output: Path = typer.Option(..., "-o", "--output", help="Output file: .glb is the morph from A to B as an "
+                                "animated morph target, plus the skin at --t as a .ply beside it; .ply or "
+                                ".obj is only the skin at --t."),
+    t: float = typer.Option(0.5, help="Blend of the .ply/.obj skin (0 = A, 1 = B; -1 to 2, values outside "
+                            "[0, 1] exaggerate the difference)."),
+    frames: int = typer.Option(30, help=f"Animation frames from A to B in the .glb (2 to {MAX_FRAMES})."),
 ) -> None:
     """Morph between two reconstructions (skin, skull and muscles stay in correspondence)."""
     from ..apps.morph import morph, morph_bundles
     from ..io import write_glb, write_mesh
     from ..model import ModelBundle
 
+    suffix = output.suffix.lower()
+    if suffix not in (".glb", ".ply", ".obj"):
+        raise InputError(f"--output {output}: unknown format {output.suffix or '(no extension)'!r}; use .glb "
+                         "(animated morph and a .ply at --t), .ply or .obj (the skin at --t)")
+    check_range(t, "--t", *T_RANGE)
+    if not (2 <= frames <= MAX_FRAMES):
+        raise InputError(f"--frames should be from 2 to {MAX_FRAMES}, got {frames}")
+    targets = [output, output.with_suffix(".ply")] if suffix == ".glb" else [output]
+    for p in targets:
+        if p.is_dir():
+            raise InputError(f"cannot write {p}: it is a folder")
     A, B = ModelBundle.load(a), ModelBundle.load(b)
     mid = morph_bundles(A, B, t)
-    end = morph(A.skin_vertices, B.skin_vertices, 1.0)
-    times = np.linspace(0, 2.0, frames)
-    write_glb(output, A.skin_vertices, A.skin_faces, morph_targets={"morph": end - A.skin_vertices},
-              animation={"times": times, "weights": np.linspace(0, 1, frames)[:, None]})
-    write_mesh(output.with_suffix(".ply"), mid.skin_vertices, mid.skin_faces)
-    console.print(f"wrote {escape(str(output))} and {escape(str(output.with_suffix('.ply')))} (t={t})")
+    with atomic_files(targets) as tmps:
+        if suffix == ".glb":
+            end = morph(A.skin_vertices, B.skin_vertices, 1.0)
+            times = np.linspace(0, 2.0, frames)
+            write_glb(tmps[0], A.skin_vertices, A.skin_faces, morph_targets={"morph": end - A.skin_vertices},
+                      animation={"times": times, "weights": np.linspace(0, 1, frames)[:, None]})
+            write_mesh(tmps[1], mid.skin_vertices, mid.skin_faces)
+        else:
+            write_mesh(tmps[0], mid.skin_vertices, mid.skin_faces, uv=mid.skin_uv if suffix == ".obj" else None)
+    console.print(f"wrote {' and '.join(escape(str(p)) for p in targets)} (t={t:g})")
+
+
+def _model_file(path: Path) -> Path:
+    """The bundle file a model argument names (a folder means its ``model.npz``), resolved."""
+    p = Path(path)
+    return (p / "model.npz").resolve() if p.is_dir() else p.resolve()
 
 
 @app.command("stats")
 @user_errors
 def stats(
-    models: list[Path] = typer.Argument(..., help="Two or more model folders."),
+    models: list[Path] = typer.Argument(..., help="Two or more different model folders."),
     output: Path = typer.Option(..., "-o", "--output", help="Output .npz shape model (mean, modes, stdev)."),
-    variance: float = typer.Option(0.98, help="Keep the fewest modes explaining this variance."),
+    variance: float = typer.Option(0.98, help="Keep the fewest modes explaining this fraction of the variance, "
+                                   "in (0, 1]."),
     keep_size: bool = typer.Option(False, help="Keep size in the analysis (default: removed by Procrustes)."),
 ) -> None:
     """Procrustes-align reconstructions and fit a PCA shape model; print variance and asymmetry."""
-    from ..apps.stats import asymmetry, fit_shape_model, mirror_correspondence
-    from ..errors import InputError
-    from ..fsutil import atomic_path
+    from ..apps.stats import asymmetry, check_variance, fit_shape_model, mirror_correspondence
     from ..model import ModelBundle
     from ..prototype import load_skin
 
+    check_variance(variance, name="--variance")
+    if output.suffix.lower() != ".npz":
+        raise InputError(f"--output {output}: the shape model is written as .npz, got "
+                         f"{output.suffix or '(no extension)'!r}")
+    if output.is_dir():
+        raise InputError(f"cannot write {output}: it is a folder")
     if len(models) < 2:
         raise InputError(f"stats needs two or more model folders to compare, got {len(models)}")
+    seen: dict[Path, Path] = {}
+    for m in models:
+        key = _model_file(m)
+        if key in seen:
+            raise InputError(f"{m} is the same model as {seen[key]}; stats needs two or more different models")
+        seen[key] = m
     bundles = [ModelBundle.load(m) for m in models]
     shapes = np.stack([bb.skin_vertices for bb in bundles])
     model = fit_shape_model(shapes, faces=bundles[0].skin_faces, variance=variance, scale=not keep_size)
     mirror = mirror_correspondence(load_skin().vertices)
     asym = [float(np.median(asymmetry(s, mirror))) for s in shapes]
-    with atomic_path(output) as tmp:
+    with atomic_files([output]) as (tmp,):
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, mean=model.mean, modes=model.modes, stdev=model.stdev,
                                 explained=model.explained, faces=model.faces)
@@ -149,6 +298,29 @@ def stats(
            "explained": [round(float(e), 4) for e in model.explained],
            "median_asymmetry_mm": dict(zip([str(m) for m in models], [round(x, 3) for x in asym], strict=True))}
     typer.echo(json.dumps(out, indent=2))
+
+
+def parse_intensities(text: str) -> tuple[float, ...]:
+    """``"0.5,1.0"`` as ``(0.5, 1.0)``; every value must lie in (0, 1].
+
+    Raises
+    ------
+    InputError
+        No value, a value that is not a number, or one outside (0, 1].
+    """
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise InputError(f"--intensities needs comma-separated numbers in (0, 1], got {text!r}")
+    out = []
+    for x in items:
+        try:
+            v = float(x)
+        except ValueError:
+            raise InputError(f"--intensities must be numbers in (0, 1], got {x!r}") from None
+        if not (np.isfinite(v) and 0 < v <= 1):
+            raise InputError(f"--intensities must lie in (0, 1], got {x}")
+        out.append(v)
+    return tuple(out)
 
 
 @app.command("database")
@@ -159,19 +331,23 @@ def database(
     expressions: str = typer.Option(",".join(("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")),
                                     help="Comma-separated expression presets."),
     intensities: str = typer.Option("0.5,1.0", help="Comma-separated expression intensities in (0, 1]."),
-    poses: int = typer.Option(0, help="Random head poses per expression (besides the frontal one)."),
-    seed: int = typer.Option(0, help="Random seed for the poses."),
+    poses: int = typer.Option(0, help=f"Random head poses per expression (besides the frontal one), 0 to {MAX_POSES}."),
+    seed: int = typer.Option(0, help="Random seed for the poses (>= 0)."),
 ) -> None:
     """Build a face-recognition database: each subject in every expression, intensity and pose, labelled."""
+    from ..animate import preset
     from ..apps.database import DatabaseParams, build_database
-    from ..errors import InputError
     from ..model import ModelBundle
 
-    try:
-        lv = tuple(float(x) for x in intensities.split(",") if x.strip())
-    except ValueError:
-        raise InputError(f"--intensities must be numbers, got {intensities!r}") from None
-    params = DatabaseParams(tuple(e.strip() for e in expressions.split(",") if e.strip()), lv, poses)
+    lv = parse_intensities(intensities)
+    exprs = tuple(name_list(expressions, "--expressions") or ())
+    for e in exprs:
+        preset(e)  # an unknown name fails here, before any model is loaded
+    if not (0 <= poses <= MAX_POSES):
+        raise InputError(f"--poses should be from 0 to {MAX_POSES}, got {poses}")
+    if seed < 0:
+        raise InputError(f"--seed should be a non-negative integer, got {seed}")
+    params = DatabaseParams(exprs, lv, poses)
     subjects = []
     for m in models:
         b = ModelBundle.load(m)
@@ -183,5 +359,5 @@ def database(
         subjects.append((name, b))
     with console.status("building database") as st:
         build_database(subjects, output, params=params, rng=np.random.default_rng(seed),
-                       progress=lambda n: st.update(f"built {n}"))
+                       progress=lambda n: st.update(f"built {n}"), inputs=models)
     console.print(f"wrote {escape(str(output))}/ (labels.csv, database.json, one folder per subject)")

@@ -16,6 +16,9 @@ prototype_app = typer.Typer(help="Inspect and export the layered prototype head 
                             no_args_is_help=True)
 app.add_typer(prototype_app, name="prototype")
 
+#: ``prototype export --dpi`` range (1200 dpi is a 14400 x 8640 picture)
+MIN_DPI, MAX_DPI = 30, 1200
+
 
 def _depth_rows(skull) -> list[dict]:
     from ..prototype.skull import depth_report
@@ -82,7 +85,8 @@ def info(as_json: bool = typer.Option(False, "--json", help="Print machine-reada
 @user_errors
 def export(
     output: Path = typer.Option(..., "-o", "--output", help="Folder to write (replaced as a whole when it exists)."),
-    dpi: int = typer.Option(110, help="Resolution of prototype.png."),
+    dpi: int = typer.Option(110, help=f"Resolution of prototype.png, {MIN_DPI} to {MAX_DPI} dots per inch (the "
+                            "figure is 12 x 7.2 inches)."),
 ) -> None:
     """Write the prototype's layers to a folder.
 
@@ -90,11 +94,14 @@ def export(
     landmarks.json ({"name": {"vertex": i, "xyz": [...]}}), ict_index.npy, tissue_depth.json
     and prototype.png (front and side picture of skin, skull, muscles and landmarks).
     """
+    from ..errors import InputError
     from ..fsutil import atomic_dir
     from ..io.writers import write_ply
     from ..prototype import load_prototype
     from ..viewer.anatomy_figure import render_anatomy
 
+    if not (MIN_DPI <= dpi <= MAX_DPI):
+        raise InputError(f"--dpi should be from {MIN_DPI} to {MAX_DPI}, got {dpi}")
     proto = load_prototype()
     skin, skull, muscles = proto.skin, proto.skull, proto.muscles
     with console.status("exporting prototype"), atomic_dir(output, kind="prototype") as tmp:

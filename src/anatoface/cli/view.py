@@ -11,6 +11,9 @@ from rich.markup import escape
 
 from . import app, console, user_errors
 
+#: image types of ``--screenshot`` (what headless chromium can write)
+SCREENSHOT_SUFFIXES = (".png", ".jpg", ".jpeg")
+
 
 @app.command("view")
 @user_errors
@@ -22,8 +25,9 @@ def view(
     scan: Annotated[Path | None, typer.Option("--scan", help="Scan to overlay (default: the scan path stored "
                                                              "in the model).")] = None,
     open_browser: Annotated[bool, typer.Option("--open", help="Open the page in the default web browser.")] = False,
-    screenshot: Annotated[Path | None, typer.Option("--screenshot", help="Also save a PNG of the page rendered by "
-                                                    "headless chromium (needs playwright and chromium).")] = None,
+    screenshot: Annotated[Path | None, typer.Option("--screenshot", help="Also save a picture (.png, .jpg or .jpeg) "
+                                                    "of the page rendered by headless chromium (needs "
+                                                    "playwright and chromium).")] = None,
     state: Annotated[str, typer.Option("--state", help="Initial page settings, also used for the screenshot, "
                                        "e.g. 'side_by_side=1&opacity.scan=1&view=left&muscles_linear=1'.")] = "",
 ) -> None:
@@ -38,14 +42,32 @@ def view(
 
     if not model_dir.exists():
         raise InputError(f"model folder not found: {model_dir}")
+    folder = model_dir if model_dir.is_dir() else model_dir.parent
+    page = output if output is not None else folder / "view.html"
+    if page.is_dir():
+        raise InputError(f"cannot write {page}: it is a folder; give an .html file name")
+    if screenshot is not None:
+        if screenshot.is_dir():
+            raise InputError(f"--screenshot {screenshot} is a folder; give a .png or .jpg file name")
+        if screenshot.suffix.lower() not in SCREENSHOT_SUFFIXES:
+            raise InputError(f"--screenshot {screenshot}: unsupported image type "
+                             f"{screenshot.suffix or '(no extension)'!r}; use .png, .jpg or .jpeg")
     scan_mesh = load_scan(scan) if scan is not None else None
-    out = write_page(model_dir, output, scan=scan_mesh)
+    errors: list[str] = []
+    if screenshot is None:
+        out = write_page(model_dir, page, scan=scan_mesh)
+    else:
+        from ..fsutil import atomic_files
+        from ..viewer.browser import screenshot_page
+
+        # the page and its picture are renamed into place together: a failed render leaves neither
+        with atomic_files([page, screenshot]) as (tmp_page, tmp_shot):
+            write_page(model_dir, tmp_page, scan=scan_mesh)
+            errors = screenshot_page(tmp_page, tmp_shot, state=state)
+        out = page
     size = out.stat().st_size / 1e6
     console.print(f"wrote {escape(str(out))} ({size:.1f} MB)", highlight=False)
     if screenshot is not None:
-        from ..viewer.browser import screenshot_page
-
-        errors = screenshot_page(out, screenshot, state=state)
         console.print(f"wrote {escape(str(screenshot))}", highlight=False)
         for e in errors:
             console.print(f"[yellow]page console error:[/] {escape(str(e))}", highlight=False)
