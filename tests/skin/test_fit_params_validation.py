@@ -139,15 +139,7 @@ def test_toml_file_problems(tmp_path):
     folder.mkdir()
     with pytest.raises(InputError, match=r"^config .*cfg is a folder, not a TOML file$"):
         FitParams.from_toml(folder)
-    with pytest.raises(InputError, match="does not exist"):
-        FitParams.from_toml(tmp_path / "nope.toml")
-    bad = tmp_path / "bad.toml"
-    bad.write_text("alpha = = 1")
-    with pytest.raises(InputError, match="not valid TOML"):
-        FitParams.from_toml(bad)
-    bad.write_text("alhpa = 1")
-    with pytest.raises(InputError, match="unknown fit parameter.*alhpa"):
-        FitParams.from_toml(bad)
+    # missing files, invalid TOML and unknown keys: tests/skin/test_skin_fit.py::test_invalid_toml
 
 
 # --- command line ---------------------------------------------------------------------------
