@@ -193,7 +193,8 @@ def transfer_texture(fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: 
         if not hit.any():
             continue
         p3 = np.einsum("nk,nkj->nj", bary[hit], fitted_vertices[faces[face[hit]]])
-        _, dist, sf, sb = closest.query(p3)
+        # exact up to max_distance_mm; farther texels are dropped anyway, so the search stops early
+        _, dist, sf, sb = closest.query(p3, max_distance=max_distance_mm)
         suv = np.einsum("nk,nkj->nj", sb, scan_corner_uv[sf])
         col = _sample_bilinear(scan_image[..., :3], suv)
         ok = dist <= max_distance_mm

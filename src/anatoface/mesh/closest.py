@@ -232,10 +232,40 @@ class MeshClosestPoint:
                 bound = dk[:, -1] - self.radius
                 unsure_all.append(idx[(best_d[idx] > bound) & (bound < max_distance)])
         todo = np.concatenate(unsure_all) if unsure_all else np.zeros(0, dtype=np.int64)
-        # the rest: every sample within best distance + radius (exact, chunked)
+        nf = len(self.faces)
+
+        def test_samples(rows_pt: np.ndarray, cand: np.ndarray) -> None:
+            # a triangle is no closer than its sample's distance less the sample's radius:
+            # drop the samples that cannot beat the best so far, then repeated triangles
+            lower = np.linalg.norm(self.centroids[cand] - p[rows_pt], axis=1) - self.sample_radius[cand]
+            keep = lower <= np.minimum(best_d[rows_pt], max_distance)
+            key = np.unique(rows_pt[keep] * nf + self.owner[cand[keep]])
+            rows_pt, cand = key // nf, self._first_sample[key % nf]
+            for s0 in range(0, len(cand), budget):
+                test(rows_pt[s0:s0 + budget], cand[s0:s0 + budget])
+
+        # the rest: every sample within best distance + radius. First the nearest ``wide``
+        # samples within that radius as fixed-width arrays (coarse meshes leave most points
+        # here, and ball queries return Python lists); the few points with more samples in
+        # range than that go through the ball query (exact, chunked).
+        wide = min(32, len(self.centroids))
+        # points far off the mesh (search radius several sample radii) have many samples in range
+        far = np.minimum(best_d[todo], max_distance) > 2.0 * self.radius
+        full = [todo[far]]
+        todo = todo[~far]
+        for c0 in range(0, len(todo), max(1, budget // wide)):
+            idx = todo[c0:c0 + max(1, budget // wide)]
+            radius = np.minimum(best_d[idx], max_distance) + self.radius
+            dw, iw = self.tree.query(p[idx], k=wide, distance_upper_bound=float(radius.max()), workers=-1)
+            dw, iw = dw.reshape(len(idx), wide), iw.reshape(len(idx), wide)
+            ok = dw <= radius[:, None]
+            if wide < len(self.centroids):
+                full.append(idx[ok[:, -1]])  # saturated: more samples in range than ``wide``
+            test_samples(np.repeat(idx, ok.sum(axis=1)), iw[ok])
+        todo = np.concatenate(full) if full else np.zeros(0, dtype=np.int64)
         c0 = 0
         while c0 < len(todo):
-            idx = todo[c0:c0 + 256]
+            idx = todo[c0:c0 + 1024]
             c0 += len(idx)
             radius = np.minimum(best_d[idx], max_distance) + self.radius
             lists = self.tree.query_ball_point(p[idx], radius, workers=-1)
@@ -243,16 +273,7 @@ class MeshClosestPoint:
             if lens.sum() == 0:
                 continue
             cand = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists if len(x)])
-            rows_pt = np.repeat(idx, lens)
-            # a triangle is no closer than its sample's distance less the sample's radius:
-            # drop the samples that cannot beat the best so far, then repeated triangles
-            lower = np.linalg.norm(self.centroids[cand] - p[rows_pt], axis=1) - self.sample_radius[cand]
-            keep = lower <= np.minimum(best_d[rows_pt], max_distance)
-            nf = len(self.faces)
-            key = np.unique(rows_pt[keep] * nf + self.owner[cand[keep]])
-            rows_pt, cand = key // nf, self._first_sample[key % nf]
-            for s0 in range(0, len(cand), budget):
-                test(rows_pt[s0:s0 + budget], cand[s0:s0 + budget])
+            test_samples(np.repeat(idx, lens), cand)
         return best_q, best_d, best_f, best_w
 
 
