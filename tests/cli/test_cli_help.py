@@ -23,20 +23,23 @@ def test_reflow_joins_paragraph_lines_and_keeps_lists():
     assert reflow(doc) == "First line.\n\nA paragraph written over three lines.\n\n- item one\n- item two"
 
 
-@pytest.mark.parametrize("command", [[], ["reconstruct"], ["prototype", "export"], ["batch"], ["view"]])
+@pytest.mark.parametrize("command", [[], ["reconstruct"], ["prototype", "export"], ["batch"], ["view"], ["database"],
+                                     ["animate"], ["texture"], ["morph"], ["stats"]])
 def test_help_paragraphs_are_wrapped_once(command):
     r = runner.invoke(app, [*command, "--help"], terminal_width=80)
     assert r.exit_code == 0, r.output
     lines = r.output.splitlines()
     assert max(len(ln) for ln in lines) <= 80
-    # at 100 columns nothing is cut off (at 80 rich shortens the longest fit-parameter names)
+    # nothing is cut off: at 80 columns reconstruct's help is plain (rich would shorten the
+    # longest fit-parameter names), at 100 it is rich
+    assert "…" not in r.output, [ln for ln in lines if "…" in ln]
     wide = runner.invoke(app, [*command, "--help"], env={"COLUMNS": "100"})
     assert "…" not in wide.output, [ln for ln in wide.output.splitlines() if "…" in ln]
     assert "``" not in wide.output and ":meth:" not in wide.output and ":func:" not in wide.output  # no reST
     # a paragraph re-wrapped on top of its docstring line breaks leaves a line of a word
     # or two followed by text: every text line before the first panel is either the last
     # of its paragraph or longer than half the width
-    head = lines[:next(i for i, ln in enumerate(lines) if ln.startswith("╭"))]
+    head = lines[:next((i for i, ln in enumerate(lines) if ln.startswith(("╭", "Arguments:", "Options:"))))]
     body = [ln.strip() for ln in head]
     for i, ln in enumerate(body[:-1]):
         if ln and body[i + 1] and not ln.startswith("Usage"):
@@ -55,3 +58,11 @@ def test_error_messages_are_printed_literally(capsys):
     assert e.value.exit_code == 2
     err = capsys.readouterr().err
     assert "landmarks [nasion] not found in file [/tmp/x].json" in err.replace("\n", "")
+
+
+def test_reconstruct_help_is_rich_when_wide_and_plain_when_narrow():
+    wide = runner.invoke(app, ["reconstruct", "--help"], env={"COLUMNS": "120"})
+    narrow = runner.invoke(app, ["reconstruct", "--help"], terminal_width=80)
+    assert "╭─ Fit parameters" in wide.output
+    assert "╭" not in narrow.output and "--landmark-warp-smoothing" in narrow.output
+    assert "--landmark-warp-falloff-mm" in narrow.output and "--max-landmark-distance-mm" in narrow.output

@@ -30,6 +30,8 @@ MAX_FRAMES = 10_000
 T_RANGE = (-1.0, 2.0)
 #: most ``batch --workers`` and ``database --poses``
 MAX_WORKERS = 1024
+#: expressions of ``database`` by default (the six basic emotions and neutral)
+DATABASE_EXPRESSIONS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 MAX_POSES = 1000
 #: Dask address schemes ``batch --scheduler`` accepts, and those probed with a TCP connection first
 DASK_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
@@ -328,8 +330,9 @@ def parse_intensities(text: str) -> tuple[float, ...]:
 def database(
     models: list[Path] = typer.Argument(..., help="Model folders of the subjects (reconstructions with muscles)."),
     output: Path = typer.Option(..., "-o", "--output", help="Database folder (replaced as a whole)."),
-    expressions: str = typer.Option(",".join(("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")),
-                                    help="Comma-separated expression presets."),
+    expressions: str = typer.Option(",".join(DATABASE_EXPRESSIONS), show_default=False,
+                                    help="Comma-separated expression presets (default: "
+                                         f"{', '.join(DATABASE_EXPRESSIONS)})."),
     intensities: str = typer.Option("0.5,1.0", help="Comma-separated expression intensities in (0, 1]."),
     poses: int = typer.Option(0, help=f"Random head poses per expression (besides the frontal one), 0 to {MAX_POSES}."),
     seed: int = typer.Option(0, help="Random seed for the poses (>= 0)."),

@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import os
 import re
+import shutil
 import typing
 from pathlib import Path
 from typing import Any, Optional
 
 import typer
+import typer.core
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -226,7 +229,23 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
     return recon
 
 
-@app.command("reconstruct")
+#: terminal columns below which ``reconstruct --help`` is printed plain: rich's option table
+#: would shorten the longest fit-parameter names (``--landmark-warp-smoothing``) with "…"
+WIDE_HELP_COLUMNS = 100
+
+
+class _FitHelpCommand(typer.core.TyperCommand):
+    """Rich help on a wide terminal; click's plain layout (nothing cut off) on a narrow one or a pipe."""
+
+    def format_help(self, ctx, formatter) -> None:
+        width = ctx.terminal_width or int(os.environ.get("TERMINAL_WIDTH") or 0) or \
+            shutil.get_terminal_size((80, 24)).columns
+        if width < WIDE_HELP_COLUMNS:
+            return super(typer.core.TyperCommand, self).format_help(ctx, formatter)
+        return super().format_help(ctx, formatter)
+
+
+@app.command("reconstruct", cls=_FitHelpCommand)
 @user_errors
 @_with_fit_options
 def reconstruct_cmd(
@@ -257,7 +276,7 @@ def reconstruct_cmd(
     skin, per-vertex status, transform, adapted skull and muscles), report.json (scan-to-model
     distances, landmark residuals, coverage, time per stage) and, unless --no-pictures,
     preview.png, anatomy.png and view.html. An existing OUTDIR is replaced only once the new
-    one is complete.
+    one is complete, and only if it is empty or an earlier model folder.
     """
     if units is not None and units not in ("mm", "cm", "m"):
         raise InputError(f"--units must be mm, cm or m, got {units!r}")

@@ -29,7 +29,8 @@ def view(
                                                     "of the page rendered by headless chromium (needs "
                                                     "playwright and chromium).")] = None,
     state: Annotated[str, typer.Option("--state", help="Initial page settings, also used for the screenshot, "
-                                       "e.g. 'side_by_side=1&opacity.scan=1&view=left&muscles_linear=1'.")] = "",
+                                       "as key=value pairs joined by &, e.g. 'view=left&side_by_side=1' or "
+                                       "'opacity.scan=1&muscles_linear=1'.")] = "",
 ) -> None:
     """Write a self-contained HTML page (works offline) to inspect a reconstruction.
 
