@@ -4,21 +4,30 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
 import pytest
 
 from anatoface.errors import InputError
 from anatoface.fsutil import atomic_dir, atomic_path, check_output_dir
 
 
-def _write_model(folder):
+def _bundle(path, tag):
+    np.savez(path, format=np.array("anatoface-model"), tag=np.array(tag))
+
+
+def _tag(folder):
+    return str(np.load(folder / "model.npz")["tag"])
+
+
+def _write_model(folder, tag="new"):
     with atomic_dir(folder, kind="model") as tmp:
-        (tmp / "model.npz").write_bytes(b"new")
+        _bundle(tmp / "model.npz", tag)
         (tmp / "report.json").write_text("{}")
 
 
 def test_new_and_empty_folders_are_written(tmp_path):
     _write_model(tmp_path / "a")
-    assert (tmp_path / "a" / "model.npz").read_bytes() == b"new"
+    assert _tag(tmp_path / "a") == "new"
     (tmp_path / "empty").mkdir()
     _write_model(tmp_path / "empty")
     assert sorted(p.name for p in (tmp_path / "empty").iterdir()) == ["model.npz", "report.json"]
@@ -28,12 +37,52 @@ def test_new_and_empty_folders_are_written(tmp_path):
 def test_an_earlier_output_of_the_same_kind_is_replaced_whole(tmp_path):
     out = tmp_path / "m"
     out.mkdir()
-    (out / "model.npz").write_bytes(b"old")
-    (out / "stale.png").write_bytes(b"x")
+    _bundle(out / "model.npz", "old")
+    (out / "preview.png").write_bytes(b"x")  # written by the earlier run, not by this one
     _write_model(out)
-    assert (out / "model.npz").read_bytes() == b"new"
-    assert not (out / "stale.png").exists()
+    assert _tag(out) == "new"
+    assert not (out / "preview.png").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_a_model_folder_with_files_anatoface_did_not_write_is_refused(tmp_path):
+    out = tmp_path / "m"
+    _write_model(out, "old")
+    (out / "notes.txt").write_text("mine")
+    (out / "data").mkdir()
+    with pytest.raises(InputError, match="did not write"):
+        check_output_dir(out, kind="model")
+    (out / "notes.txt").unlink()
+    with pytest.raises(InputError, match="data"):
+        check_output_dir(out, kind="model")
+
+
+def test_a_folder_with_a_foreign_model_npz_is_refused(tmp_path):
+    out = tmp_path / "ml"
+    out.mkdir()
+    np.savez(out / "model.npz", w=np.zeros(3))  # someone else's weights
+    with pytest.raises(InputError, match="not an anatoface model folder"):
+        check_output_dir(out, kind="model")
+
+
+def test_a_database_folder_may_hold_its_subject_folders(tmp_path):
+    import json
+
+    out = tmp_path / "db"
+    (out / "alice").mkdir(parents=True)
+    (out / "labels.csv").write_text("file\n")
+    (out / "database.json").write_text(json.dumps({"subjects": ["alice"]}))
+    check_output_dir(out, kind="database")
+    (out / "bob").mkdir()
+    with pytest.raises(InputError, match="bob"):
+        check_output_dir(out, kind="database")
+
+
+def test_a_symlink_loop_is_an_input_error(tmp_path):
+    loop = tmp_path / "loop"
+    loop.symlink_to(loop)
+    with pytest.raises(InputError, match="cannot use the path"):
+        check_output_dir(loop, kind="model")
 
 
 @pytest.mark.parametrize("kind", ["model", "database", "prototype"])
@@ -91,7 +140,7 @@ def test_failure_inside_leaves_the_old_output(tmp_path):
         with atomic_dir(out, kind="model") as tmp:
             (tmp / "model.npz").write_bytes(b"half")
             raise RuntimeError("boom")
-    assert (out / "model.npz").read_bytes() == b"new"
+    assert _tag(out) == "new"
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
@@ -124,3 +173,27 @@ def test_atomic_path_refuses_a_folder(tmp_path):
     with pytest.raises(InputError, match="is a folder"):
         with atomic_path(tmp_path):
             pass
+
+
+def test_an_output_file_may_not_be_an_input(tmp_path):
+    from anatoface.fsutil import atomic_files
+
+    src = tmp_path / "scan.jpg"
+    src.write_bytes(b"texture")
+    with pytest.raises(InputError, match="it is an input"):
+        with atomic_files([tmp_path / "x.png", src], inputs=[src]):
+            pass
+    assert src.read_bytes() == b"texture" and sorted(p.name for p in tmp_path.iterdir()) == ["scan.jpg"]
+
+
+def test_remove_temporaries_clears_what_is_being_written(tmp_path):
+    from anatoface.fsutil import _ACTIVE, atomic_files, remove_temporaries
+
+    with atomic_dir(tmp_path / "m", kind="model") as tmp, atomic_files([tmp_path / "a.png"]) as (ta,):
+        (tmp / "model.npz").write_bytes(b"half")
+        assert tmp in _ACTIVE and ta in _ACTIVE
+        remove_temporaries()  # what the SIGTERM handler does before it exits
+        assert not tmp.exists() and not ta.exists() and not _ACTIVE
+        tmp.mkdir()  # let the context managers finish normally in this test
+        _bundle(tmp / "model.npz", "x")
+        ta.write_bytes(b"png")

@@ -46,6 +46,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         raise InputError(f"cannot write {path}: {_strerror(exc)}") from None
     os.close(fd)
     tmp_path = Path(tmp)
+    _ACTIVE.add(tmp_path)
     try:
         yield tmp_path
         try:
@@ -54,6 +55,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         except OSError as exc:
             raise InputError(f"cannot write {path}: {_strerror(exc)}") from None
     finally:
+        _ACTIVE.discard(tmp_path)
         if tmp_path.exists():
             tmp_path.unlink()
 
@@ -84,6 +86,7 @@ def atomic_open(path: str | Path, mode: str = "wb", **kwargs) -> Iterator[IO]:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
     except OSError as exc:
         raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
+    _ACTIVE.add(Path(tmp))
     try:
         with os.fdopen(fd, mode, **kwargs) as fh:
             yield fh
@@ -95,6 +98,8 @@ def atomic_open(path: str | Path, mode: str = "wb", **kwargs) -> Iterator[IO]:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+    finally:
+        _ACTIVE.discard(Path(tmp))
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -116,6 +121,64 @@ OUTPUT_KINDS: dict[str, tuple[str, ...]] = {
     "database": ("database.json", "labels.csv"),
     "prototype": ("skin.ply", "skull.ply", "muscles.json", "landmarks.json"),
 }
+#: every entry anatoface itself puts in a folder of each kind (``animate`` adds expressions.npz to
+#: a model folder); a folder with anything else is refused, so no user file is ever deleted
+OUTPUT_ENTRIES: dict[str, frozenset[str]] = {
+    "model": frozenset({"model.npz", "skin.ply", "report.json", "preview.png", "anatomy.png", "view.html",
+                        "expressions.npz"}),
+    "database": frozenset({"database.json", "labels.csv"}),  # plus one folder per subject it names
+    "prototype": frozenset({"skin.ply", "skull.ply", "muscles.json", "landmarks.json", "ict_index.npy",
+                            "tissue_depth.json", "prototype.png"}),
+}
+
+#: temporary files and folders being written now (removed by :func:`remove_temporaries`)
+_ACTIVE: set[Path] = set()
+
+
+def remove_temporaries() -> None:
+    """Remove the temporary outputs still being written (for a signal handler that exits at once)."""
+    for tmp in list(_ACTIVE):
+        with contextlib.suppress(OSError):
+            if tmp.is_dir():
+                shutil.rmtree(tmp, ignore_errors=True)
+            else:
+                tmp.unlink()
+        _ACTIVE.discard(tmp)
+
+
+def resolve(path: str | Path) -> Path:
+    """``Path(path).resolve()``, with a symlink loop or an unreadable path as an :class:`InputError`."""
+    try:
+        return Path(path).resolve()
+    except (RuntimeError, OSError) as exc:  # RuntimeError: "Symlink loop from ..."
+        raise InputError(f"cannot use the path {path}: {exc}") from None
+
+
+def _foreign_entries(folder: Path, kind: str) -> list[str]:
+    """Names in ``folder`` that an output of ``kind`` does not write there."""
+    allowed = set(OUTPUT_ENTRIES[kind])
+    if kind == "database":
+        import json
+
+        try:
+            subjects = json.loads((folder / "database.json").read_text()).get("subjects", [])
+            allowed |= {str(x) for x in subjects if isinstance(x, str)}
+        except (OSError, ValueError, AttributeError):
+            pass
+    return sorted(e.name for e in folder.iterdir()
+                  if e.name not in allowed or (e.is_dir() != (kind == "database" and e.name not in
+                                                              OUTPUT_ENTRIES[kind])))
+
+
+def _is_bundle(path: Path) -> bool:
+    """Whether ``path`` is an anatoface model bundle (an npz with the bundle's marker member)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            return "format.npy" in z.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
 
 
 def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()) -> Path:
@@ -141,15 +204,16 @@ def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path
     Raises
     ------
     InputError
-        ``path`` is a file, the current folder or one above it, holds an input, or is a
-        non-empty folder that is not an earlier output of this kind.
+        ``path`` is a file, the current folder or one above it, holds an input, is a
+        non-empty folder that is not an earlier output of this kind, or holds files or
+        folders besides those such an output has (:data:`OUTPUT_ENTRIES`).
     """
     if kind not in OUTPUT_KINDS:
         raise ValueError(f"unknown output kind {kind!r}")
     given = str(path)
     if not given.strip():
         raise InputError("the output folder name is empty")
-    out = Path(path).resolve()
+    out = resolve(path)
     if out.exists() and not out.is_dir():
         raise InputError(f"output path {given} exists and is not a folder")
     cwd = Path.cwd().resolve()
@@ -157,7 +221,7 @@ def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path
         raise InputError(f"output folder {given} is the current folder or holds it; it would be replaced "
                          "as a whole: name a new folder")
     for item in inputs:
-        src = Path(item).resolve()
+        src = resolve(item)
         if src == out or out in src.parents:
             raise InputError(f"output folder {given} holds the input {item}; it would be replaced as a whole: "
                              "name another folder")
@@ -166,11 +230,18 @@ def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path
             entries = {e.name for e in out.iterdir()}
         except OSError as exc:
             raise InputError(f"cannot use output folder {given}: {_strerror(exc)}") from None
-        if entries and not set(OUTPUT_KINDS[kind]) <= entries:
+        if not entries:
+            return out
+        if not set(OUTPUT_KINDS[kind]) <= entries or (kind == "model" and not _is_bundle(out / "model.npz")):
             shown = ", ".join(sorted(entries)[:3]) + (", ..." if len(entries) > 3 else "")
             raise InputError(f"output folder {given} exists and is not an anatoface {kind} folder "
                              f"(it holds {shown}); it would be replaced as a whole: name a new or empty "
                              "folder, or remove it first")
+        foreign = _foreign_entries(out, kind)
+        if foreign:
+            shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+            raise InputError(f"output folder {given} also holds {shown}, which anatoface did not write; the "
+                             "folder would be replaced as a whole: move them out or name another folder")
     return out
 
 
@@ -206,6 +277,7 @@ def atomic_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()
     except OSError as exc:
         raise InputError(f"cannot write output folder {given}: {_strerror(exc)}") from None
     old = None
+    _ACTIVE.add(tmp)
     try:
         try:
             yield tmp
@@ -224,6 +296,7 @@ def atomic_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()
                 os.replace(old / "x", path)  # put the earlier output back
             raise InputError(f"cannot replace output folder {given}: {_strerror(exc)}") from None
     finally:
+        _ACTIVE.discard(tmp)
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
         if old is not None:
@@ -231,7 +304,7 @@ def atomic_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()
 
 
 @contextlib.contextmanager
-def atomic_files(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
+def atomic_files(paths: Sequence[str | Path], *, inputs: Iterable[str | Path] = ()) -> Iterator[list[Path]]:
     """Temporary paths for several outputs, renamed onto them together when the block succeeds.
 
     Each temporary file lies beside its target (same folder, hidden name, same suffix, so
@@ -244,6 +317,8 @@ def atomic_files(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
     ----------
     paths : sequence of str or Path
         The final outputs (distinct files).
+    inputs : iterable of paths
+        Input files of the command; no output may be one of them.
 
     Yields
     ------
@@ -257,12 +332,15 @@ def atomic_files(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
     """
     targets = [Path(p) for p in paths]
     seen: set[Path] = set()
+    sources = {resolve(i) for i in inputs}
     for p in targets:
         if p.is_dir():
             raise InputError(f"cannot write {p}: it is a folder")
-        key = p.resolve()
+        key = resolve(p)
         if key in seen:
             raise InputError(f"{p} would be written twice by one command")
+        if key in sources:
+            raise InputError(f"cannot write {p}: it is an input of this command; name another output")
         seen.add(key)
     created: list[Path] = []
     tmps: list[Path] = []
@@ -280,6 +358,7 @@ def atomic_files(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
                 raise InputError(f"cannot write {p}: {_strerror(exc)}") from None
             os.close(fd)
             tmps.append(Path(tmp))
+            _ACTIVE.add(Path(tmp))
         yield list(tmps)
         mode = _umask_mode()
         # chmod all first; then the renames, within each target's folder, which do not fail in
@@ -296,6 +375,7 @@ def atomic_files(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
         done = True
     finally:
         for tmp in tmps:
+            _ACTIVE.discard(tmp)
             with contextlib.suppress(OSError):
                 tmp.unlink()
         if not done:

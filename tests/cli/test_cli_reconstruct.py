@@ -52,12 +52,18 @@ def test_reconstruct_writes_outputs(files, tmp_path, prototype):
     assert b.skin_vertices.shape == prototype.skin.vertices.shape
     assert np.abs(b.skin_vertices - (prototype.skin.vertices + [1.0, 2.0, -1.0])).max() < 0.1
     assert b.meta["params"]["levels"] == "coarse"
-    # rerun onto the same folder: replaced whole, no temporary folders left behind
-    (out / "stale.txt").write_text("old")
-    res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "-l", str(files / "face.json"),
-                              "-o", str(out), *QUICK, "--integrator", "verlet"])
+    # rerun onto the same folder: replaced whole (the stale expressions of the old skin too), no
+    # temporary folders left behind; a file anatoface did not write stops it instead
+    args = ["reconstruct", str(files / "face.ply"), "-l", str(files / "face.json"), "-o", str(out), *QUICK,
+            "--integrator", "verlet"]
+    (out / "notes.txt").write_text("mine")
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2 and "notes.txt" in res.output and (out / "notes.txt").is_file()
+    (out / "notes.txt").unlink()
+    (out / "expressions.npz").write_bytes(b"old")
+    res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
-    assert not (out / "stale.txt").exists()
+    assert not (out / "expressions.npz").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
     assert ModelBundle.load(out).meta["params"]["integrator"] == "verlet"
 
