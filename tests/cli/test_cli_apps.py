@@ -62,11 +62,16 @@ def test_database_inter_and_intra_subject(model_dir, tmp_path):
     import csv
 
     out = tmp_path / "db"
-    r = runner.invoke(app, ["database", str(model_dir), str(model_dir), "-o", str(out), "--expressions",
+    other = tmp_path / "other" / "face"  # a second subject of the same folder name
+    b = ModelBundle.load(model_dir)
+    b.replace(skin_vertices=b.skin_vertices * [1.05, 1.0, 0.97]).save(other / "model.npz")
+    r = runner.invoke(app, ["database", str(model_dir), str(model_dir), "-o", str(out)])
+    assert r.exit_code == 2 and "same model" in r.output  # one subject twice is refused
+    r = runner.invoke(app, ["database", str(model_dir), str(other), "-o", str(out), "--expressions",
                             "neutral,happiness", "--intensities", "1.0", "--poses", "1"])
     assert r.exit_code == 0, r.output
     rows = list(csv.DictReader(open(out / "labels.csv")))
-    # 2 subjects (the same folder twice gets a second name) x (neutral + happiness) x 2 poses
+    # 2 subjects (two folders of one name: the second gets a suffix) x (neutral + happiness) x 2 poses
     assert {row["expression"] for row in rows} == {"neutral", "happiness"}
     assert {row["subject"] for row in rows} == {"face", "face_2"} and len(rows) == 8
     assert all((out / row["file"]).is_file() for row in rows)

@@ -107,3 +107,33 @@ def test_library_warnings_print_once_on_one_line():
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stderr.splitlines() == ["warning: scan spans 2 mm", "warning: w2"]
+
+
+def test_sigterm_removes_temporary_outputs(tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import os, signal, time\n"
+            "from pathlib import Path\n"
+            "from anatoface.cli import _setup_output; _setup_output()\n"
+            "from anatoface.fsutil import atomic_dir\n"
+            f"with atomic_dir(Path({str(tmp_path / 'out')!r}), kind='model') as tmp:\n"
+            "    (tmp / 'model.npz').write_bytes(b'half')\n"
+            "    os.kill(os.getpid(), signal.SIGTERM)\n"
+            "    time.sleep(30)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 143, res.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["animate", "prototype", "-e", "happiness", "--fps", "1e-300", "-o", "{tmp}/a"], "--fps"),
+    (["database", "{tmp}/m", "-o", "{tmp}/db", "--intensities", "0.001,0.002"], "differ by at least 0.01"),
+    (["database", "{tmp}/m", "-o", "{tmp}/db", "--expressions", "happiness,happiness"], "twice"),
+])
+def test_more_option_checks(tmp_path, args, needle):
+    import anatoface.cli.animate  # noqa: F401
+
+    res = runner.invoke(app, [a.format(tmp=tmp_path) for a in args])
+    assert needle in _one_line_error(res)
+    assert list(tmp_path.iterdir()) == []

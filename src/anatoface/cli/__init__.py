@@ -12,6 +12,7 @@ import functools
 import importlib
 import inspect
 import logging
+import os
 import signal
 import sys
 import warnings
@@ -85,7 +86,7 @@ def _setup_output() -> None:
 
     The I/O layer both logs a warning and raises it with :mod:`warnings` (for API users);
     on the command line that printed every warning twice, the second time with a source line.
-    SIGTERM unwinds like Ctrl-C, so temporary outputs are removed.
+    On SIGTERM the temporary outputs are removed before the process exits.
     """
     from ..io._warn import ScanWarning, UnitsWarning
 
@@ -103,7 +104,15 @@ def _setup_output() -> None:
 
 
 def _terminate(signum, frame) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
+    """SIGTERM: remove the temporary outputs and exit at once (128 + signal number).
+
+    Raising an exception from the handler instead could unwind through native code that
+    a worker thread is running (KD-tree queries, sparse solves) and crash at shutdown.
+    """
+    from ..fsutil import remove_temporaries
+
+    remove_temporaries()
+    os._exit(128 + signum)
 
 
 def name_list(text: str | None, option: str) -> list[str] | None:

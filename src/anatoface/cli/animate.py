@@ -187,8 +187,8 @@ def animate(
         raise InputError("give --expression, --au or --muscle")
     if not (2 <= frames <= MAX_FRAMES):
         raise InputError(f"--frames should be from 2 to {MAX_FRAMES}, got {frames}")
-    if not (np.isfinite(fps) and fps > 0):
-        raise InputError(f"--fps should be positive, got {fps}")
+    if not (np.isfinite(fps) and 0.1 <= fps <= 1000):
+        raise InputError(f"--fps should be from 0.1 to 1000 frames per second, got {fps:g}")
     # parse everything before the expensive set-up, so bad input fails fast
     table_acts: dict[str, float] = {}
     if expression is not None:
@@ -234,8 +234,11 @@ def animate(
     names, displacements = expressions_with(*stored, label, disp.astype(np.float32))
 
     from ..fsutil import atomic_files
+    from .apps import input_files
 
-    with atomic_files([*targets, store]) as (t_glb, t_obj, t_ply, t_store):
+    # -o may be the model folder itself: its own files (skin.ply, model.npz, ...) stay untouched
+    sources = [] if folder is None else [p for p in input_files(folder) if p.name != store.name]
+    with atomic_files([*targets, store], inputs=sources) as (t_glb, t_obj, t_ply, t_store):
         write_glb(t_glb, rest, skin_f, uv=uv, morph_targets={label: disp},
                   animation={"times": times, "weights": weights[:, None], "name": f"neutral-to-{label}"},
                   name=label)

@@ -18,7 +18,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..errors import InputError
-from ..fsutil import atomic_files
+from ..fsutil import atomic_files, resolve
 from . import app, console, name_list, user_errors
 
 #: image formats ``texture`` writes, by extension (Pillow format names)
@@ -42,6 +42,21 @@ CONNECT_TIMEOUT_S = 5.0
 
 def _reason(exc: OSError) -> str:
     return " ".join(str(exc.strerror or exc or type(exc).__name__).split())
+
+
+def input_files(*paths: str | Path) -> list[Path]:
+    """The files a command reads from its model arguments: a folder's files, or the file itself.
+
+    Outputs may not be any of them (:func:`anatoface.fsutil.atomic_files`), so ``-o`` pointing
+    into a model folder cannot overwrite its model.npz, skin.ply or pictures.
+    """
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out += [q for q in p.iterdir() if q.is_file()]
+        elif p.exists():
+            out.append(p)
+    return out
 
 
 def check_range(value: float, option: str, lo: float, hi: float, *, unit: str = "") -> None:
@@ -205,7 +220,8 @@ def texture(
     with console.status("transferring texture"):
         res = transfer_texture(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.faces, s.corner_uv,
                                img, height=height, max_distance_mm=max_distance)
-    with atomic_files([output]) as (tmp,):
+    sources = [*input_files(model), Path(scan_path)] + ([Path(s.texture)] if s.texture is not None else [])
+    with atomic_files([output], inputs=sources) as (tmp,):
         Image.fromarray(res.image).save(tmp, format=fmt, **({"quality": 95} if fmt in ("JPEG", "WEBP") else {}))
     console.print(f"wrote {escape(str(output))} ({res.image.shape[1]}x{res.image.shape[0]}, "
                   f"{100 * res.mask.mean():.0f}% of texels from the scan)")
@@ -241,7 +257,7 @@ def morph_cmd(
             raise InputError(f"cannot write {p}: it is a folder")
     A, B = ModelBundle.load(a), ModelBundle.load(b)
     mid = morph_bundles(A, B, t)
-    with atomic_files(targets) as tmps:
+    with atomic_files(targets, inputs=input_files(a, b)) as tmps:
         if suffix == ".glb":
             end = morph(A.skin_vertices, B.skin_vertices, 1.0)
             times = np.linspace(0, 2.0, frames)
@@ -292,7 +308,7 @@ def stats(
     model = fit_shape_model(shapes, faces=bundles[0].skin_faces, variance=variance, scale=not keep_size)
     mirror = mirror_correspondence(load_skin().vertices)
     asym = [float(np.median(asymmetry(s, mirror))) for s in shapes]
-    with atomic_files([output]) as (tmp,):
+    with atomic_files([output], inputs=input_files(*models)) as (tmp,):
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, mean=model.mean, modes=model.modes, stdev=model.stdev,
                                 explained=model.explained, faces=model.faces)
@@ -321,6 +337,9 @@ def parse_intensities(text: str) -> tuple[float, ...]:
             raise InputError(f"--intensities must be numbers in (0, 1], got {x!r}") from None
         if not (np.isfinite(v) and 0 < v <= 1):
             raise InputError(f"--intensities must lie in (0, 1], got {x}")
+        if any(round(v, 2) == round(w, 2) for w in out):
+            # the sample files are named with two decimals: they would overwrite each other
+            raise InputError(f"--intensities must differ by at least 0.01, got {text!r}")
         out.append(v)
     return tuple(out)
 
@@ -346,6 +365,14 @@ def database(
     exprs = tuple(name_list(expressions, "--expressions") or ())
     for e in exprs:
         preset(e)  # an unknown name fails here, before any model is loaded
+    if len(set(exprs)) != len(exprs):
+        raise InputError(f"--expressions names an expression twice: {expressions!r}")
+    seen: dict[Path, Path] = {}
+    for m in models:  # the same model twice would be two "subjects" with identical faces
+        key = resolve(m if not Path(m).is_dir() else Path(m) / "model.npz")
+        if key in seen:
+            raise InputError(f"{m} is the same model as {seen[key]}; give each subject once")
+        seen[key] = m
     if not (0 <= poses <= MAX_POSES):
         raise InputError(f"--poses should be from 0 to {MAX_POSES}, got {poses}")
     if seed < 0:

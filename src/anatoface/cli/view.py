@@ -47,6 +47,10 @@ def view(
     page = output if output is not None else folder / "view.html"
     if page.is_dir():
         raise InputError(f"cannot write {page}: it is a folder; give an .html file name")
+    if page.suffix.lower() not in (".html", ".htm"):
+        raise InputError(f"--output {page}: the page is HTML; give a file name ending in .html")
+    if scan is not None and page.resolve() == Path(scan).resolve():
+        raise InputError(f"cannot write {page}: it is the --scan input")
     if screenshot is not None:
         if screenshot.is_dir():
             raise InputError(f"--screenshot {screenshot} is a folder; give a .png or .jpg file name")
@@ -62,7 +66,8 @@ def view(
         from ..viewer.browser import screenshot_page
 
         # the page and its picture are renamed into place together: a failed render leaves neither
-        with atomic_files([page, screenshot]) as (tmp_page, tmp_shot):
+        sources = [p for p in (folder / "model.npz", scan) if p is not None]
+        with atomic_files([page, screenshot], inputs=sources) as (tmp_page, tmp_shot):
             write_page(model_dir, tmp_page, scan=scan_mesh)
             errors = screenshot_page(tmp_page, tmp_shot, state=state)
         out = page
