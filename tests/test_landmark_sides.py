@@ -46,7 +46,9 @@ def test_correct_sides_pass_and_a_poor_fit_only_warns(prototype, caplog):
     pts = np.array([v[prototype.landmarks[n]] for n in names])
     _check_sides(prototype, names, pts, rms=2.0)  # a good fit: nothing to say
     rng = np.random.default_rng(0)
-    noisy = pts + rng.normal(0, 12.0, pts.shape)  # scrambled, but not mirrored
+    noisy = pts + rng.normal(0, 6.0, pts.shape)  # poor, but not mirrored
     with caplog.at_level(logging.WARNING, logger="anatoface"):
-        _check_sides(prototype, names, noisy, rms=20.0)
+        _check_sides(prototype, names, noisy, rms=10.0)
     assert "poorly" in caplog.text
+    with pytest.raises(InputError, match="do not match"):
+        _check_sides(prototype, names, pts + rng.normal(0, 20.0, pts.shape), rms=30.0)

@@ -390,3 +390,20 @@ def test_cli_view_of_a_scan_file_subprocess(tmp_path):
     assert len(lines) == 1, r.stderr
     assert "is not an anatoface model" in lines[0] and "pickle" not in lines[0]
     assert not out.exists()
+
+
+def test_member_that_is_not_npy_data(good, tmp_path):
+    import zipfile
+
+    d = tmp_path / "raw"
+    d.mkdir()
+    out = d / "model.npz"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(out, "w") as dst:
+        for name in src.namelist():
+            dst.writestr(name, b"not an npy member" if name == "meta.npy" else src.read(name))
+    _raises(out, "'meta' layer is not array data")
+
+
+def test_huge_coordinates(good, tmp_path):
+    v = _members(good)["skin_vertices"] * 1e300
+    _raises(_edit(good, tmp_path, skin_vertices=v), "beyond")

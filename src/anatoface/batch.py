@@ -15,13 +15,14 @@ import json
 import logging
 import time
 import traceback
+import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .errors import AnatofaceError, InputError
-from .fsutil import check_output_dir
+from .fsutil import check_output_dir, resolve
 
 log = logging.getLogger(__name__)
 
@@ -120,8 +121,8 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
     if dup:
         raise InputError(f"several scans share the name(s) {sorted(dup)}; outputs would collide")
     out = Path(output)
-    jobs = [BatchJob(str(f.resolve()), None if (lm := find_landmarks(f)) is None else str(lm.resolve()),
-                     str((out / f.stem).resolve()), units, pictures,
+    jobs = [BatchJob(str(resolve(f)), None if (lm := find_landmarks(f)) is None else str(resolve(lm)),
+                     str(resolve(out / f.stem)), units, pictures,
                      None if landmark_names is None else tuple(landmark_names)) for f in files]
     for job in jobs:  # before any work: a per-scan folder replaces what is there as a whole
         check_output_dir(job.output, kind="model", inputs=[p for p in (job.scan, job.landmarks) if p])
@@ -132,10 +133,16 @@ def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
     """Reconstruct one scan into its output folder; never raises for a bad scan."""
     t0 = time.perf_counter()
     try:
+        from .io._warn import ScanWarning, UnitsWarning
         from .outputs import reconstruct_file
 
-        rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
-                               pictures=job.pictures, landmark_names=job.landmark_names)
+        with warnings.catch_warnings():
+            # the I/O layer logs these warnings too; on a Dask worker the Python warning would
+            # print them a second time, with a source line
+            warnings.simplefilter("ignore", ScanWarning)
+            warnings.simplefilter("ignore", UnitsWarning)
+            rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
+                                   pictures=job.pictures, landmark_names=job.landmark_names)
         return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report)
     except AnatofaceError as exc:
         return BatchResult(job.scan, False, exc.code, str(exc), time.perf_counter() - t0)

@@ -152,6 +152,8 @@ class ModelBundle:
 
 # --------------------------------------------------------------------------- loading and checks
 
+#: largest coordinate (mm) a model layer may hold (a head is a few hundred mm across)
+MAX_COORDINATE_MM = 1e6
 _HINT = "pass a model folder written by `anatoface reconstruct` (with model.npz) or its model.npz"
 _REQUIRED = ("skin_vertices", "skin_faces", "ict_index", "status")
 
@@ -201,6 +203,11 @@ def _read_members(npz: Path) -> dict[str, np.ndarray]:
             except Exception as exc:  # noqa: BLE001 - bad CRC, truncated or object member
                 raise InputError(f"{npz} is damaged: cannot read its {k!r} layer ({_why(exc)}); "
                                  "reconstruct the model again") from None
+            if not isinstance(out[k], np.ndarray):  # a member that is not .npy data comes back as bytes
+                raise InputError(f"{npz} is damaged: its {k!r} layer is not array data; "
+                                 "reconstruct the model again")
+        if len(set(z.zip.namelist())) != len(z.zip.namelist()):
+            raise InputError(f"{npz} is damaged: it holds a layer twice; reconstruct the model again")
     return out
 
 
@@ -285,6 +292,8 @@ def _points(kw: dict[str, Any], k: str, npz: Path, dim: int = 3, rows: int | Non
     if bad:
         raise InputError(f"{npz}: {k} holds {bad} non-finite value{'s' if bad > 1 else ''} (NaN or inf); "
                          "the model is damaged")
+    if dim == 3 and a.size and float(np.abs(a).max()) > MAX_COORDINATE_MM:
+        raise InputError(f"{npz}: {k} has coordinates beyond {MAX_COORDINATE_MM:g} mm; the model is damaged")
     kw[k] = a
     return a
 

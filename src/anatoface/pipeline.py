@@ -155,8 +155,11 @@ def _face_sample(skin, rng: np.random.Generator, n: int = 3000) -> np.ndarray:
     return idx if len(idx) <= n else np.sort(rng.choice(idx, size=n, replace=False))
 
 
-#: landmark RMS (mm) after the similarity above which the landmark names are questioned
+#: landmark RMS (mm) after the similarity above which the landmark names are questioned (a warning),
+#: and above which they are refused: correct landmarks on real faces, expressions included, fit the
+#: prototype's to a few mm (3.0-4.5 mm on the fit benchmark's noisy landmarks, 2.0 mm on DemoFace, 4.0 mm on james)
 SUSPECT_LANDMARK_RMS_MM = 8.0
+BAD_LANDMARK_RMS_MM = 15.0
 
 
 def _swap_side(name: str) -> str:
@@ -176,7 +179,8 @@ def _check_sides(proto, names: tuple[str, ...], pts: np.ndarray, rms: float) -> 
     Raises
     ------
     InputError
-        The landmarks fit the prototype far better with ``_R`` and ``_L`` exchanged.
+        The landmarks fit the prototype far better with ``_R`` and ``_L`` exchanged, or not at
+        all (RMS above :data:`BAD_LANDMARK_RMS_MM`).
     """
     if rms <= SUSPECT_LANDMARK_RMS_MM:
         return
@@ -185,9 +189,12 @@ def _check_sides(proto, names: tuple[str, ...], pts: np.ndarray, rms: float) -> 
         src = proto.landmark_positions(swapped)
         T = umeyama(src, pts, scale=True)
         rms_sw = float(np.sqrt(np.mean(np.sum((T.apply(src) - pts) ** 2, axis=1))))
-        if rms_sw < 0.5 * rms:
+        if rms_sw < 0.5 * rms and rms_sw <= SUSPECT_LANDMARK_RMS_MM:
             raise InputError(f"the landmarks fit the prototype with _R and _L swapped (RMS {rms:.0f} mm as named, "
                              f"{rms_sw:.0f} mm swapped): _R/_L are the subject's own right/left; fix the names")
+    if rms > BAD_LANDMARK_RMS_MM:
+        raise InputError(f"the landmarks do not match the prototype's (RMS {rms:.0f} mm after the best "
+                         "similarity): check that each name labels the right point")
     log.warning("the landmarks fit the prototype poorly (RMS %.0f mm after scaling): check that the names "
                 "match the points", rms)
 

@@ -278,3 +278,14 @@ def test_junk_raises_input_error_only(tmp_path_factory, data, suffix):
         except InputError:
             return
     assert all(np.asarray(v).shape == (3,) for v in got.values())
+
+
+def test_absurd_landmark_files_are_input_errors(tmp_path):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(InputError, match="nested too deeply"):
+        read_landmarks(deep)
+    huge = tmp_path / "huge.json"
+    huge.write_text(json.dumps({"pronasale": [1e308, 0, 0]}))
+    with pytest.raises(InputError, match="beyond"):
+        read_landmarks(huge)

@@ -69,6 +69,10 @@ def _point_names(n: int) -> list[str]:
     return [f"point_{i:0{width}d}" for i in range(n)]
 
 
+#: largest landmark coordinate accepted (1 km in mm; inf and overflowing values are refused)
+MAX_COORDINATE = 1e6
+
+
 def _xyz(value, where: str) -> np.ndarray:
     """A (3,) float64 from a list/tuple of three numbers (None -> NaN)."""
     if isinstance(value, Mapping):
@@ -91,6 +95,9 @@ def _xyz(value, where: str) -> np.ndarray:
                 out.append(float(c))
             except ValueError:
                 raise InputError(f"{where}: coordinate {c!r:.30} is not a number") from None
+            if abs(out[-1]) > MAX_COORDINATE:
+                raise InputError(f"{where}: coordinate {c!r:.30} is beyond {MAX_COORDINATE:g} (in any unit "
+                                 "far outside a face)")
     return np.asarray(out, dtype=np.float64)
 
 
@@ -170,6 +177,8 @@ def _read_json(path: Path, text: str, ljson: bool) -> dict[str, np.ndarray]:
         doc = json.loads(text)
     except ValueError as exc:
         raise InputError(f"{path}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise InputError(f"{path}: not a landmark file (JSON nested too deeply)") from None
     if not isinstance(doc, Mapping):
         raise InputError(f"{path}: expected a JSON object of name -> [x, y, z]")
     if ljson or "groups" in doc or (isinstance(doc.get("landmarks"), Mapping) and "points" in doc["landmarks"]):
