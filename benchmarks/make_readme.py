@@ -19,6 +19,7 @@ ORDER = [
     ("results_skull.md", "Skull placement and warp (issue 2)"),
     ("results_viewer.md", "Viewer and previews (issue 5)"),
     ("results_io.md", "File I/O (issue 2)"),
+    ("results_closest.md", "Exact closest points on a mesh vs trimesh"),
 ]
 
 HEAD = """# Benchmarks

@@ -1,0 +1,127 @@
+"""Exact closest points on a triangle mesh: anatoface's MeshClosestPoint vs trimesh.
+
+MeshClosestPoint is what the layer adaptation, the error colours of the previews and viewer,
+and the texture transfer use. The meshes: the sample scan *james* (6.4k vertices, coarse
+triangles of a few mm, so most queries need the second, exact pass), MeshMonk's DemoFace
+(10k vertices, many holes) and the prototype skin (11k vertices, fine). The queries:
+
+* ``near``: points 1 mm (s.d.) around random vertices, like skin vertices near a scan or
+  the atlas points of a texture transfer;
+* ``box``: uniform in the bounding box, with ``max_distance`` 3 mm (the texture
+  transfer's default), exact only up to that distance.
+
+Every row checks the distances against an exhaustive search on 2,000 of the queries (max
+error in the table) and times trimesh's ``proximity.closest_point`` on the same queries
+(its rtree-based search; needs the ``rtree`` package, in the ``bench`` extra).
+
+Run: ``ANATOFACE_DATA=../shared/data python benchmarks/bench_closest.py [--out FILE.md]``.
+Best of ``--repeat`` runs for anatoface, one run for trimesh (it is slow). Not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import os
+import platform
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+from _timing import best
+
+
+def _exhaustive(v: np.ndarray, f: np.ndarray, p: np.ndarray) -> np.ndarray:
+    from anatoface.mesh import point_triangle_closest
+
+    out = np.full(len(p), np.inf)
+    tri = v[f]
+    for s in range(0, len(p), 50):
+        q = p[s:s + 50]
+        pp = np.repeat(q, len(tri), axis=0)
+        c, _ = point_triangle_closest(pp, *[np.tile(tri[:, i], (len(q), 1)) for i in range(3)])
+        out[s:s + 50] = np.linalg.norm(c - pp, axis=1).reshape(len(q), -1).min(1)
+    return out
+
+
+def _queries(v: np.ndarray, rng: np.random.Generator, n: int) -> dict[str, tuple[np.ndarray, float]]:
+    near = v[rng.integers(0, len(v), n)] + rng.normal(0.0, 1.0, (n, 3))
+    box = rng.uniform(v.min(0), v.max(0), (n, 3))
+    return {"near": (near, np.inf), "box": (box, 3.0)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--queries", type=int, default=100_000)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-trimesh", action="store_true")
+    ap.add_argument("--out", default=None, help="write the markdown here (default: print)")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    from anatoface.io import read_scan
+    from anatoface.mesh import MeshClosestPoint
+    from anatoface.prototype import load_prototype
+
+    data = Path(os.environ.get("ANATOFACE_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+    skin = load_prototype().skin
+    meshes = {"james": read_scan(data / "scans/james/james.obj"),
+              "DemoFace_10K": read_scan(data / "scans/demoface/DemoFace_10K.obj")}
+    rng = np.random.default_rng(0)
+    rows = []
+    cases: list[tuple[str, np.ndarray, np.ndarray, str, np.ndarray, float]] = []
+    for name, s in meshes.items():
+        for q, (pts, md) in _queries(s.vertices, rng, args.queries).items():
+            cases.append((name, s.vertices, s.faces, q, pts, md))
+    for q, (pts, md) in _queries(skin.vertices, rng, args.queries).items():
+        cases.append(("prototype skin", skin.vertices, skin.faces, q, pts, md))
+    for name, v, f, q, pts, md in cases:
+        t_build = best(lambda v=v, f=f: MeshClosestPoint(v, f), 1)
+        m = MeshClosestPoint(v, f)
+        t = best(lambda m=m, pts=pts, md=md: m.query(pts, max_distance=md), args.repeat)
+        _, d, _, _ = m.query(pts, max_distance=md)
+        sub = rng.choice(len(pts), size=min(2000, len(pts)), replace=False)
+        ref = _exhaustive(v, f, pts[sub])
+        exact = ref <= md
+        err = float(np.abs(d[sub][exact] - ref[exact]).max()) if exact.any() else 0.0
+        t_tm = None
+        if not args.no_trimesh:
+            import trimesh
+
+            tm = trimesh.Trimesh(v, f, process=False)
+            try:
+                t_tm = best(lambda tm=tm, pts=pts: trimesh.proximity.closest_point(tm, pts), 1)
+            except MemoryError as exc:  # trimesh refuses queries with too many candidate triangles
+                t_tm = f"failed ({type(exc).__name__}: too many candidate triangles)"
+        rows.append((name, len(v), len(f), q, md, t_build, t, err, t_tm))
+        print(f"{name} {q}: {t:.2f} s, trimesh {t_tm}", file=sys.stderr, flush=True)
+
+    now = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    out = ["# Exact closest points on a mesh (MeshClosestPoint vs trimesh)", "",
+           "Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_closest.py"
+           + (f" --queries {args.queries}" if args.queries != 100_000 else "") + "`  ",
+           f"Machine: {os.cpu_count()} cores, {platform.machine()}, Python {platform.python_version()}, "
+           f"numpy {np.__version__}; {now}. {args.queries:,} queries per row; anatoface best of {args.repeat}, "
+           "trimesh one run.", "",
+           "`near`: 1 mm (s.d.) around random vertices; `box`: uniform in the bounding box, exact up to 3 mm "
+           "(`max_distance`). Max error: largest distance difference to an exhaustive search over 2,000 of the "
+           "queries (those within `max_distance`). trimesh has no distance bound: on `box` it searches "
+           "exactly up to any distance, so those rows compare different work.", "",
+           "| mesh | vertices | triangles | queries | build (s) | query (s) | µs / point | max error (mm) "
+           "| trimesh (s) | speed-up |",
+           "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
+    for name, nv, nf, q, md, tb, t, err, ttm in rows:
+        label = q if not np.isfinite(md) else f"{q} (≤ {md:g} mm)"
+        tm = "—" if ttm is None else (ttm if isinstance(ttm, str) else f"{ttm:.2f}")
+        sp = "—" if ttm is None or isinstance(ttm, str) else f"{ttm / t:.1f}×"
+        out.append(f"| {name} | {nv:,} | {nf:,} | {label} | {tb:.2f} | {t:.2f} | {1e6 * t / args.queries:.1f} "
+                   f"| {err:.1e} | {tm} | {sp} |")
+    text = "\n".join(out) + "\n"
+    if args.out:
+        Path(args.out).write_text(text)
+    else:
+        print(text)
+
+
+if __name__ == "__main__":
+    main()
