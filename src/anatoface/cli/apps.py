@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import socket
+import tempfile
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -156,7 +157,13 @@ def batch(
     cfg = FitParams.from_toml(config).to_dict() if config else None
     if address is not None:
         probe_scheduler(scheduler, *address)
-    # no output folder yet: each scan's folder (and batch.json) creates it once there is something to write
+    # every check passed: the output folder now (a read-only or full disk shows before any work)
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=output, prefix=".anatoface-probe-")
+        probe.close()
+    except OSError as exc:
+        raise InputError(f"cannot write the output folder {output}: {_reason(exc)}") from None
     with Progress(TextColumn("[bold]batch"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=console) as prog:
         task = prog.add_task("batch", total=len(jobs))
@@ -217,11 +224,12 @@ def texture(
         raise InputError(f"{scan_path} has no texture (needs UVs and an image)")
     img = s.texture_image if s.texture_image is not None else np.asarray(Image.open(s.texture).convert("RGB"))
     skin = load_skin()
-    with console.status("transferring texture"):
-        res = transfer_texture(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.faces, s.corner_uv,
-                               img, height=height, max_distance_mm=max_distance)
     sources = [*input_files(model), Path(scan_path)] + ([Path(s.texture)] if s.texture is not None else [])
+    # the temporary output exists before the work: an unwritable destination fails at once
     with atomic_files([output], inputs=sources) as (tmp,):
+        with console.status("transferring texture"):
+            res = transfer_texture(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.faces,
+                                   s.corner_uv, img, height=height, max_distance_mm=max_distance)
         Image.fromarray(res.image).save(tmp, format=fmt, **({"quality": 95} if fmt in ("JPEG", "WEBP") else {}))
     console.print(f"wrote {escape(str(output))} ({res.image.shape[1]}x{res.image.shape[0]}, "
                   f"{100 * res.mask.mean():.0f}% of texels from the scan)")
