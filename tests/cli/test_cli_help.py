@@ -66,3 +66,33 @@ def test_reconstruct_help_is_rich_when_wide_and_plain_when_narrow():
     assert "╭─ Fit parameters" in wide.output
     assert "╭" not in narrow.output and "--landmark-warp-smoothing" in narrow.output
     assert "--landmark-warp-falloff-mm" in narrow.output and "--max-landmark-distance-mm" in narrow.output
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["reconstruct", "--foo"], "No such option: --foo (see anatoface reconstruct --help)"),
+    (["reconstruct"], "Missing argument"),
+    (["texture", "m", "-o", "t.png", "--height", "abc"], "'--height'"),
+    (["nosuch"], "No such command"),
+])
+def test_usage_errors_are_one_line(args, needle):
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "anatoface", *args], capture_output=True, text=True,
+                         timeout=120, env={**__import__("os").environ, "COLUMNS": "200"})
+    assert res.returncode == 2, res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], res.stderr
+    assert res.stdout == ""
+
+
+def test_help_and_success_exit_0():
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "anatoface", "reconstruct", "--help"], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0 and "Usage" in res.stdout
+    res = subprocess.run([sys.executable, "-m", "anatoface", "prototype", "info", "--json"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout.lstrip().startswith("{")

@@ -159,11 +159,41 @@ def _register() -> None:
     _reflow_help(app)
 
 
-def main() -> None:
-    """Entry point of the ``anatoface`` script."""
+def _usage_error_class() -> type[Exception]:
+    """Click's ``UsageError`` (typer vendors click in recent versions, so find it through typer)."""
+    return next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the ``anatoface`` script: runs the command and exits with its status.
+
+    Usage mistakes (an unknown option, a missing argument, a value of the wrong type) are
+    one ``error:`` line with a pointer to ``--help`` and exit code 2, like every other user
+    mistake, instead of click's boxed usage message.
+    """
+    sys.exit(_run(argv))
+
+
+def _run(argv: list[str] | None) -> int:
     _register()
     _setup_output()
-    app(prog_name="anatoface")
+    usage_error = _usage_error_class()
+    command = typer.main.get_command(app)
+    try:
+        rv = command.main(args=sys.argv[1:] if argv is None else argv, prog_name="anatoface",
+                          standalone_mode=False)
+    except usage_error as exc:
+        if not exc.format_message().strip():  # a group called without a command: its help was printed
+            return 2
+        ctx = getattr(exc, "ctx", None)
+        where = f"{ctx.command_path} --help" if ctx is not None else "anatoface --help"
+        console.print(f"[bold red]error:[/] {escape(exc.format_message())} (see {escape(where)})",
+                      highlight=False, soft_wrap=True)
+        return 2
+    except typer.Abort:
+        console.print("aborted", highlight=False)
+        return 130
+    return rv if isinstance(rv, int) else 0
 
 
 if __name__ == "__main__":  # pragma: no cover
