@@ -232,3 +232,18 @@ def test_cli_batch_bad_config(tmp_path):
     cfg.write_text("icp = 0\n")
     res = _cli(["batch", str(scan), "--config", str(cfg), "-o", str(tmp_path / "out"), "--scheduler", "serial"])
     _assert_one_line_error(res, "icp (--icp) must be true or false, got 0")
+
+
+def test_fit_table_with_stray_keys_is_refused(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("alpha = 5\n[fit]\nbeta = 1\n")
+    with pytest.raises(InputError, match=r"besides its \[fit\] table it has alpha"):
+        FitParams.from_toml(cfg)
+    cfg.write_text("[fit]\nbeta = 1\n[fitt]\nalpha = 2\n")
+    with pytest.raises(InputError, match="fitt"):
+        FitParams.from_toml(cfg)
+    cfg.write_text("fit = 3\n")
+    with pytest.raises(InputError, match="should be a table"):
+        FitParams.from_toml(cfg)
+    cfg.write_text("[fit]\nbeta = 1\n")
+    assert FitParams.from_toml(cfg).beta == 1.0

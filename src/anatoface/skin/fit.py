@@ -231,7 +231,13 @@ class FitParams:
         """
         data = _read_toml(Path(path))
         if "fit" in data and isinstance(data["fit"], dict):
+            others = sorted(k for k in data if k != "fit")
+            if others:  # they would be ignored silently: a typo'd table, or keys meant for [fit]
+                raise InputError(f"config {path}: besides its [fit] table it has {', '.join(others)}; put every "
+                                 "fit parameter in [fit] (or use no table at all)")
             data = data["fit"]
+        elif "fit" in data:
+            raise InputError(f"config {path}: 'fit' should be a table of fit parameters ([fit]), got {data['fit']!r:.40}")
         return cls.from_dict(data)
 
     def to_dict(self) -> dict:
