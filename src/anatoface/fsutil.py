@@ -34,30 +34,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
     On an exception the temporary file is removed and ``path`` is untouched.
     The temporary name keeps the suffix so format-sniffing writers still work.
-    The parent folder is created when missing.
+    The parent folder is created when missing. (:func:`atomic_files` for one target.)
     """
-    path = Path(path)
-    if path.is_dir():
-        raise InputError(f"cannot write {path}: it is a folder")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=path.suffix, dir=path.parent)
-    except OSError as exc:
-        raise InputError(f"cannot write {path}: {_strerror(exc)}") from None
-    os.close(fd)
-    tmp_path = Path(tmp)
-    _ACTIVE.add(tmp_path)
-    try:
-        yield tmp_path
-        try:
-            os.chmod(tmp_path, _umask_mode())
-            os.replace(tmp_path, path)
-        except OSError as exc:
-            raise InputError(f"cannot write {path}: {_strerror(exc)}") from None
-    finally:
-        _ACTIVE.discard(tmp_path)
-        if tmp_path.exists():
-            tmp_path.unlink()
+    with atomic_files([path]) as (tmp,):
+        yield tmp
 
 
 @contextlib.contextmanager
@@ -85,7 +65,7 @@ def atomic_open(path: str | Path, mode: str = "wb", **kwargs) -> Iterator[IO]:
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
     except OSError as exc:
-        raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
+        raise InputError(f"cannot write {path}: {_strerror(exc)}") from None
     _ACTIVE.add(Path(tmp))
     try:
         with os.fdopen(fd, mode, **kwargs) as fh:
@@ -156,29 +136,14 @@ def resolve(path: str | Path) -> Path:
 
 def _foreign_entries(folder: Path, kind: str) -> list[str]:
     """Names in ``folder`` that an output of ``kind`` does not write there."""
-    allowed = set(OUTPUT_ENTRIES[kind])
-    if kind == "database":
+    files, dirs = OUTPUT_ENTRIES[kind], set()
+    if kind == "database":  # one folder per subject that its database.json names
         import json
 
-        try:
-            subjects = json.loads((folder / "database.json").read_text()).get("subjects", [])
-            allowed |= {str(x) for x in subjects if isinstance(x, str)}
-        except (OSError, ValueError, AttributeError):
-            pass
-    return sorted(e.name for e in folder.iterdir()
-                  if e.name not in allowed or (e.is_dir() != (kind == "database" and e.name not in
-                                                              OUTPUT_ENTRIES[kind])))
-
-
-def _is_bundle(path: Path) -> bool:
-    """Whether ``path`` is an anatoface model bundle (an npz with the bundle's marker member)."""
-    import zipfile
-
-    try:
-        with zipfile.ZipFile(path) as z:
-            return "format.npy" in z.namelist()
-    except (OSError, zipfile.BadZipFile):
-        return False
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            dirs = {x for x in json.loads((folder / "database.json").read_text()).get("subjects", [])
+                    if isinstance(x, str)}
+    return sorted(e.name for e in folder.iterdir() if e.name not in (dirs if e.is_dir() else files))
 
 
 def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()) -> Path:
@@ -208,6 +173,8 @@ def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path
         non-empty folder that is not an earlier output of this kind, or holds files or
         folders besides those such an output has (:data:`OUTPUT_ENTRIES`).
     """
+    from .model import is_bundle  # the bundle format is model.py's business
+
     if kind not in OUTPUT_KINDS:
         raise ValueError(f"unknown output kind {kind!r}")
     given = str(path)
@@ -232,7 +199,7 @@ def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path
             raise InputError(f"cannot use output folder {given}: {_strerror(exc)}") from None
         if not entries:
             return out
-        if not set(OUTPUT_KINDS[kind]) <= entries or (kind == "model" and not _is_bundle(out / "model.npz")):
+        if not set(OUTPUT_KINDS[kind]) <= entries or (kind == "model" and not is_bundle(out / "model.npz")):
             shown = ", ".join(sorted(entries)[:3]) + (", ..." if len(entries) > 3 else "")
             raise InputError(f"output folder {given} exists and is not an anatoface {kind} folder "
                              f"(it holds {shown}); it would be replaced as a whole: name a new or empty "

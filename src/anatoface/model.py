@@ -185,6 +185,15 @@ def _bundle_file(path: Path) -> Path:
     return npz
 
 
+def is_bundle(path: str | Path) -> bool:
+    """Whether ``path`` is a file holding an anatoface model bundle (its format marker), without loading it."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            return "format.npy" in z.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
 def _read_members(npz: Path) -> dict[str, np.ndarray]:
     """Every member of the archive, read eagerly (so CRC and decompression errors surface here)."""
     try:
