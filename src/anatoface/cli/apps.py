@@ -31,9 +31,9 @@ MAX_FRAMES = 10_000
 T_RANGE = (-1.0, 2.0)
 #: most ``batch --workers`` and ``database --poses``
 MAX_WORKERS = 1024
+MAX_POSES = 1000
 #: expressions of ``database`` by default (the six basic emotions and neutral)
 DATABASE_EXPRESSIONS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
-MAX_POSES = 1000
 #: Dask address schemes ``batch --scheduler`` accepts, and those probed with a TCP connection first
 DASK_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
 _PROBED = ("tcp", "tls", "ws", "wss")
@@ -260,12 +260,9 @@ def morph_cmd(
     if not (2 <= frames <= MAX_FRAMES):
         raise InputError(f"--frames should be from 2 to {MAX_FRAMES}, got {frames}")
     targets = [output, output.with_suffix(".ply")] if suffix == ".glb" else [output]
-    for p in targets:
-        if p.is_dir():
-            raise InputError(f"cannot write {p}: it is a folder")
-    A, B = ModelBundle.load(a), ModelBundle.load(b)
-    mid = morph_bundles(A, B, t)
-    with atomic_files(targets, inputs=input_files(a, b)) as tmps:
+    with atomic_files(targets, inputs=input_files(a, b)) as tmps:  # checked (and reserved) before the work
+        A, B = ModelBundle.load(a), ModelBundle.load(b)
+        mid = morph_bundles(A, B, t)
         if suffix == ".glb":
             end = morph(A.skin_vertices, B.skin_vertices, 1.0)
             times = np.linspace(0, 2.0, frames)
@@ -277,10 +274,14 @@ def morph_cmd(
     console.print(f"wrote {' and '.join(escape(str(p)) for p in targets)} (t={t:g})")
 
 
-def _model_file(path: Path) -> Path:
-    """The bundle file a model argument names (a folder means its ``model.npz``), resolved."""
-    p = Path(path)
-    return (p / "model.npz").resolve() if p.is_dir() else p.resolve()
+def refuse_repeated_models(models: list[Path], why: str) -> None:
+    """Refuse a model given twice (a folder and its own ``model.npz`` count as the same)."""
+    seen: dict[Path, Path] = {}
+    for m in models:
+        key = resolve(Path(m) / "model.npz" if Path(m).is_dir() else m)
+        if key in seen:
+            raise InputError(f"{m} is the same model as {seen[key]}; {why}")
+        seen[key] = m
 
 
 @app.command("stats")
@@ -301,22 +302,15 @@ def stats(
     if output.suffix.lower() != ".npz":
         raise InputError(f"--output {output}: the shape model is written as .npz, got "
                          f"{output.suffix or '(no extension)'!r}")
-    if output.is_dir():
-        raise InputError(f"cannot write {output}: it is a folder")
     if len(models) < 2:
         raise InputError(f"stats needs two or more model folders to compare, got {len(models)}")
-    seen: dict[Path, Path] = {}
-    for m in models:
-        key = _model_file(m)
-        if key in seen:
-            raise InputError(f"{m} is the same model as {seen[key]}; stats needs two or more different models")
-        seen[key] = m
-    bundles = [ModelBundle.load(m) for m in models]
-    shapes = np.stack([bb.skin_vertices for bb in bundles])
-    model = fit_shape_model(shapes, faces=bundles[0].skin_faces, variance=variance, scale=not keep_size)
-    mirror = mirror_correspondence(load_skin().vertices)
-    asym = [float(np.median(asymmetry(s, mirror))) for s in shapes]
-    with atomic_files([output], inputs=input_files(*models)) as (tmp,):
+    refuse_repeated_models(models, "stats needs two or more different models")
+    with atomic_files([output], inputs=input_files(*models)) as (tmp,):  # checked before the work
+        bundles = [ModelBundle.load(m) for m in models]
+        shapes = np.stack([bb.skin_vertices for bb in bundles])
+        model = fit_shape_model(shapes, faces=bundles[0].skin_faces, variance=variance, scale=not keep_size)
+        mirror = mirror_correspondence(load_skin().vertices)
+        asym = [float(np.median(asymmetry(s, mirror))) for s in shapes]
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, mean=model.mean, modes=model.modes, stdev=model.stdev,
                                 explained=model.explained, faces=model.faces)
@@ -375,12 +369,8 @@ def database(
         preset(e)  # an unknown name fails here, before any model is loaded
     if len(set(exprs)) != len(exprs):
         raise InputError(f"--expressions names an expression twice: {expressions!r}")
-    seen: dict[Path, Path] = {}
-    for m in models:  # the same model twice would be two "subjects" with identical faces
-        key = resolve(m if not Path(m).is_dir() else Path(m) / "model.npz")
-        if key in seen:
-            raise InputError(f"{m} is the same model as {seen[key]}; give each subject once")
-        seen[key] = m
+    # the same model twice would be two "subjects" with identical faces
+    refuse_repeated_models(models, "give each subject once")
     if not (0 <= poses <= MAX_POSES):
         raise InputError(f"--poses should be from 0 to {MAX_POSES}, got {poses}")
     if seed < 0:
