@@ -24,7 +24,6 @@ import typer
 from rich.markup import escape
 
 from ..errors import InputError
-from ..fsutil import atomic_path
 from . import app, console, user_errors
 
 _NAME = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}$")
@@ -145,22 +144,6 @@ def save_expressions(path: Path, names: list[str], disp: list[np.ndarray]) -> Pa
     """Write an ``expressions.npz`` to ``path`` (not atomic: give it a temporary path)."""
     with open(path, "wb") as fh:
         np.savez_compressed(fh, names=np.array(names), displacements=np.asarray(disp, dtype=np.float32))
-    return path
-
-
-def append_expression(path: Path, name: str, displacement: np.ndarray) -> Path:
-    """Add (or replace) one named displacement in an ``expressions.npz``, atomically.
-
-    The file holds ``names`` (n,) str and ``displacements`` (n, V, 3) float32 mm.
-
-    Raises
-    ------
-    InputError
-        See :func:`read_expressions`.
-    """
-    names, disp = expressions_with(*read_expressions(path, displacement.shape), name, displacement)
-    with atomic_path(path) as tmp:
-        save_expressions(tmp, names, disp)
     return path
 
 

@@ -49,8 +49,6 @@ def view(
         raise InputError(f"cannot write {page}: it is a folder; give an .html file name")
     if page.suffix.lower() not in (".html", ".htm"):
         raise InputError(f"--output {page}: the page is HTML; give a file name ending in .html")
-    if scan is not None and page.resolve() == Path(scan).resolve():
-        raise InputError(f"cannot write {page}: it is the --scan input")
     if screenshot is not None:
         if screenshot.is_dir():
             raise InputError(f"--screenshot {screenshot} is a folder; give a .png or .jpg file name")
