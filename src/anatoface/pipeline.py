@@ -162,6 +162,13 @@ SUSPECT_LANDMARK_RMS_MM = 8.0
 BAD_LANDMARK_RMS_MM = 15.0
 
 
+def _landmark_similarity(proto, names, pts: np.ndarray) -> tuple[Similarity, float]:
+    """Similarity from the prototype's landmarks ``names`` to ``pts`` (Umeyama) and its RMS residual (mm)."""
+    src = proto.landmark_positions(list(names))
+    T = umeyama(src, pts, scale=True)
+    return T, float(np.sqrt(np.mean(np.sum((T.apply(src) - pts) ** 2, axis=1))))
+
+
 def _swap_side(name: str) -> str:
     if name.endswith("_R"):
         return name[:-2] + "_L"
@@ -184,11 +191,9 @@ def _check_sides(proto, names: tuple[str, ...], pts: np.ndarray, rms: float) -> 
     """
     if rms <= SUSPECT_LANDMARK_RMS_MM:
         return
-    swapped = [_swap_side(n) for n in names]
-    if swapped != list(names):
-        src = proto.landmark_positions(swapped)
-        T = umeyama(src, pts, scale=True)
-        rms_sw = float(np.sqrt(np.mean(np.sum((T.apply(src) - pts) ** 2, axis=1))))
+    swapped = tuple(_swap_side(n) for n in names)
+    if swapped != tuple(names):
+        _, rms_sw = _landmark_similarity(proto, swapped, pts)
         if rms_sw < 0.5 * rms and rms_sw <= SUSPECT_LANDMARK_RMS_MM:
             raise InputError(f"the landmarks fit the prototype with _R and _L swapped (RMS {rms:.0f} mm as named, "
                              f"{rms_sw:.0f} mm swapped): _R/_L are the subject's own right/left; fix the names")
@@ -204,10 +209,7 @@ def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, para
     skin = proto.skin
     info: dict[str, Any] = {}
     if names:
-        src = proto.landmark_positions(list(names))
-        T = umeyama(src, pts, scale=True)
-        info["landmark_rms_mm"] = float(np.sqrt(np.mean(np.sum((T.apply(src) - pts) ** 2, axis=1))))
-        _check_sides(proto, names, pts, info["landmark_rms_mm"])
+        T, info["landmark_rms_mm"] = _landmark_similarity(proto, names, pts)
         d, _ = scan.tree.query(pts, workers=-1)
         if not 0.4 < T.scale < 2.5:
             if np.median(d) > params.max_landmark_distance_mm:
@@ -217,6 +219,7 @@ def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, para
                                  "the scan (--units applies to both files); convert one of them")
             raise InputError(f"the landmarks imply a scale of {T.scale:.3g} between the prototype (mm) and the "
                              "scan; the scan and landmarks are probably in other units (use --units)")
+        _check_sides(proto, names, pts, info["landmark_rms_mm"])  # once the units are right
         far = d > params.max_landmark_distance_mm
         if far.any():
             bad = ", ".join(f"{n} ({dd:.0f} mm)" for n, dd, f in zip(names, d, far, strict=True) if f)
