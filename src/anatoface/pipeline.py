@@ -157,7 +157,8 @@ def _face_sample(skin, rng: np.random.Generator, n: int = 3000) -> np.ndarray:
 
 #: landmark RMS (mm) after the similarity above which the landmark names are questioned (a warning),
 #: and above which they are refused: correct landmarks on real faces, expressions included, fit the
-#: prototype's to a few mm (3.0-4.5 mm on the fit benchmark's noisy landmarks, 2.0 mm on DemoFace, 4.0 mm on james)
+#: prototype's to a few mm (report.json's landmark_rms_mm: 2.0 mm for DemoFace with MeshMonk's five points,
+#: 4.0 mm for `anatoface demo`)
 SUSPECT_LANDMARK_RMS_MM = 8.0
 BAD_LANDMARK_RMS_MM = 15.0
 
