@@ -232,15 +232,15 @@ class MeshClosestPoint:
                 bound = dk[:, -1] - self.radius
                 unsure_all.append(idx[(best_d[idx] > bound) & (bound < max_distance)])
         todo = np.concatenate(unsure_all) if unsure_all else np.zeros(0, dtype=np.int64)
-        nf = len(self.faces)
+        n_tri = len(self.faces)
 
         def test_samples(rows_pt: np.ndarray, cand: np.ndarray) -> None:
             # a triangle is no closer than its sample's distance less the sample's radius:
             # drop the samples that cannot beat the best so far, then repeated triangles
             lower = np.linalg.norm(self.centroids[cand] - p[rows_pt], axis=1) - self.sample_radius[cand]
             keep = lower <= np.minimum(best_d[rows_pt], max_distance)
-            key = np.unique(rows_pt[keep] * nf + self.owner[cand[keep]])
-            rows_pt, cand = key // nf, self._first_sample[key % nf]
+            key = np.unique(rows_pt[keep] * n_tri + self.owner[cand[keep]])
+            rows_pt, cand = key // n_tri, self._first_sample[key % n_tri]
             for s0 in range(0, len(cand), budget):
                 test(rows_pt[s0:s0 + budget], cand[s0:s0 + budget])
 
@@ -253,8 +253,9 @@ class MeshClosestPoint:
         far = np.minimum(best_d[todo], max_distance) > 2.0 * self.radius
         full = [todo[far]]
         todo = todo[~far]
-        for c0 in range(0, len(todo), max(1, budget // wide)):
-            idx = todo[c0:c0 + max(1, budget // wide)]
+        step = max(1, budget // wide)
+        for c0 in range(0, len(todo), step):
+            idx = todo[c0:c0 + step]
             radius = np.minimum(best_d[idx], max_distance) + self.radius
             dw, iw = self.tree.query(p[idx], k=wide, distance_upper_bound=float(radius.max()), workers=-1)
             dw, iw = dw.reshape(len(idx), wide), iw.reshape(len(idx), wide)
@@ -262,7 +263,7 @@ class MeshClosestPoint:
             if wide < len(self.centroids):
                 full.append(idx[ok[:, -1]])  # saturated: more samples in range than ``wide``
             test_samples(np.repeat(idx, ok.sum(axis=1)), iw[ok])
-        todo = np.concatenate(full) if full else np.zeros(0, dtype=np.int64)
+        todo = np.concatenate(full)
         c0 = 0
         while c0 < len(todo):
             idx = todo[c0:c0 + 1024]
