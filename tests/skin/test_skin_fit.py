@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_skin_model import grid  # noqa: E402
 
-from anatoface.errors import InputError
+from anatoface.errors import FitError, InputError
 from anatoface.mesh import boundary_edges, boundary_vertices
 from anatoface.skin.correspond import (
     ScanIndex,
@@ -179,6 +179,30 @@ def test_fit_flat_sheet_onto_bump(integrator):
     assert dev.max() < 0.25 and dev.mean() < 0.08
     assert r.status[inner].all()
     assert len(r.stages) == 2
+
+
+def test_overflowing_parameters_are_a_clear_fit_error():
+    """Parameters that overflow the solve stop the fit with an error naming them, not garbage or a data error."""
+    scan, mv, m = _bump_and_sheet()
+    p = FitParams(levels="full", fine_schedule=(1.0,), huber_mm=5.0, implicit_dt=1e-300)
+    with pytest.raises(FitError) as info:
+        fit_skin([Level("full", m, None, m.masses / m.masses.mean())], scan, mv, params=p)
+    assert info.value.code == "NON_CONVERGENCE"
+    assert "diverged in stage full-1 (implicit step produced NaN)" in str(info.value)
+    assert "implicit_dt=1e-300 (default 0.03)" in str(info.value)
+
+
+def test_a_step_beyond_the_scan_is_divergence(monkeypatch):
+    """A step that throws the skin farther than the scan's size (a solve that lost its precision) is an error."""
+    import anatoface.skin.fit as fit
+    from anatoface.skin.integrate import StepInfo
+
+    scan, mv, m = _bump_and_sheet()
+    monkeypatch.setattr(fit, "implicit", lambda model, x, *a, **k: (x + 1e4, StepInfo(1, 0.0, 0.0, 0.0)))
+    p = FitParams(levels="full", fine_schedule=(1.0,), huber_mm=5.0, spring_stiffness=1e200)
+    with pytest.raises(FitError, match=r"moved 1\.73e\+04 mm \(RMS\) in one iteration, more than the scan's size") as info:
+        fit_skin([Level("full", m, None, m.masses / m.masses.mean())], scan, mv, params=p)
+    assert "spring_stiffness=1e+200 (default 0.5)" in str(info.value)
 
 
 def test_level_tol_scale_scales_the_motion_tolerance():

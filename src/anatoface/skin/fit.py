@@ -516,6 +516,23 @@ def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, mult
                  kz, target), corr
 
 
+def diverged_message(params: FitParams, stage: str, what: str) -> str:
+    """The error text of a fit that diverged: what happened, and the parameters set away from their defaults.
+
+    Examples
+    --------
+    >>> diverged_message(FitParams(spring_stiffness=1e200), "coarse-1", "NaN positions")
+    'the fit diverged in stage coarse-1 (NaN positions); the parameters set away from their defaults make the solve numerically unstable: spring_stiffness=1e+200 (default 0.5); try values nearer the defaults'
+    """
+    changed = [f"{f.name}={getattr(params, f.name)!r} (default {f.default!r})" for f in dataclasses.fields(params)
+               if getattr(params, f.name) != f.default]
+    if not changed:
+        return f"the fit diverged in stage {stage} ({what}) with the default parameters; please report this scan"
+    return (f"the fit diverged in stage {stage} ({what}); the parameters set away from their defaults make the "
+            f"solve numerically unstable: {', '.join(changed[:6])}{' …' if len(changed) > 6 else ''}; "
+            "try values nearer the defaults")
+
+
 def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, schedule: tuple[float, ...],
                feat_scale: float, samples, sample_normals, progress: Progress | None
                ) -> tuple[np.ndarray, Correspondences, list[StageReport]]:
@@ -525,6 +542,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
     corr = None
     tol = params.tol_mm * level.tol_scale
     solver = ImplicitSolver(model)  # one symbolic factorisation per level: the stages share the pattern
+    extent = float(np.linalg.norm(np.ptp(scan.points, axis=0)))
     for si, mult in enumerate(schedule):
         name = f"{level.name}-{si + 1}"
         t0 = time.perf_counter()
@@ -541,20 +559,32 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
                 raise FitError(f"only {int(att.sum())} skin vertices found scan data within "
                                f"{params.max_distance_mm} mm; check landmarks and units",
                                code="INSUFFICIENT_DATA")
-            if params.integrator == "implicit":
-                mu = model.masses / params.implicit_dt ** 2
-                x_new, info = implicit(model, x, loads, proximal=mu, sweeps=params.implicit_sweeps, solver=solver)
-                kinetic_ok = True
-            else:
-                kd_ref = float(np.median(loads.k_zero[att]))
-                omega_d = np.sqrt(kd_ref / float(np.median(model.masses)))
-                damping = 2.0 * params.damping_ratio * omega_d
-                x_new, v, info = verlet(model, x, v, loads, steps=params.verlet_steps, damping=damping,
-                                        safety=params.dt_safety, tol_mm=0.1 * tol)
-                kinetic_ok = info.kinetic < params.kinetic_tol
+            try:
+                # overflowing parameters give non-finite positions, which are caught below
+                with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                    if params.integrator == "implicit":
+                        mu = model.masses / params.implicit_dt ** 2
+                        x_new, info = implicit(model, x, loads, proximal=mu, sweeps=params.implicit_sweeps,
+                                               solver=solver)
+                        kinetic_ok = True
+                    else:
+                        kd_ref = float(np.median(loads.k_zero[att]))
+                        omega_d = np.sqrt(kd_ref / float(np.median(model.masses)))
+                        damping = 2.0 * params.damping_ratio * omega_d
+                        x_new, v, info = verlet(model, x, v, loads, steps=params.verlet_steps, damping=damping,
+                                                safety=params.dt_safety, tol_mm=0.1 * tol)
+                        kinetic_ok = info.kinetic < params.kinetic_tol
+            except FitError as exc:
+                if exc.code != "NON_CONVERGENCE":
+                    raise
+                raise FitError(diverged_message(params, name, str(exc)), code="NON_CONVERGENCE") from None
             steps += info.steps
             d = x_new - x
             move = float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d))))
+            if not move <= extent:  # also NaN: the solve lost all precision (overflowing stiffnesses)
+                raise FitError(diverged_message(params, name, f"the skin moved {move:.3g} mm (RMS) in one "
+                                                f"iteration, more than the scan's size ({extent:.0f} mm)"),
+                               code="NON_CONVERGENCE")
             x = x_new
             r = loads.target - x
             res = float(np.sqrt(np.mean(np.einsum("ij,ij->i", r[att], r[att]))))
