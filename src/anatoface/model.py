@@ -405,6 +405,53 @@ def _check_muscles(d: dict, n_faces: int, npz: Path) -> None:
                              "the model is damaged")
 
 
+def check_topology(bundles: list[tuple[str, ModelBundle]], faces: np.ndarray, n_vertices: int, *, reference: str,
+                   why: str) -> None:
+    """Refuse models whose skin is not in the given topology.
+
+    Parameters
+    ----------
+    bundles : list of (str, ModelBundle)
+        Each model with the name a message gives it (its path).
+    faces : (F, 3) int64
+        The topology they must share (the prototype's skin triangles, or the first model's).
+    n_vertices : int
+        The vertex count that goes with ``faces``.
+    reference : str
+        What ``faces`` belong to, for the message (``"the prototype"``).
+    why : str
+        What needs the shared topology, for the message.
+
+    Raises
+    ------
+    InputError
+        A model whose skin triangles differ from ``faces`` (count or vertex indices).
+
+    Examples
+    --------
+    >>> f = np.array([[0, 1, 2]])
+    >>> b = ModelBundle(np.zeros((3, 3)), f, np.arange(3), np.ones(3, np.int8))
+    >>> check_topology([("a", b)], f, 3, reference="the prototype", why="texture transfer")
+    >>> check_topology([("a", b)], f[:, ::-1], 3, reference="the prototype", why="texture transfer")
+    Traceback (most recent call last):
+    ...
+    anatoface.errors.InputError: a: its skin has the vertex and triangle counts of the prototype (3 and 1) but other triangles: texture transfer needs models of one prototype (reconstruct them with the same anatoface version)
+    """
+    faces = np.asarray(faces)
+    n_ref = int(n_vertices)
+    for name, b in bundles:
+        if b.skin_faces.shape == faces.shape and len(b.skin_vertices) == n_ref and np.array_equal(b.skin_faces, faces):
+            continue
+        if len(b.skin_vertices) == n_ref and len(b.skin_faces) == len(faces):
+            what = (f"its skin has the vertex and triangle counts of {reference} ({n_ref:,} and {len(faces):,}) "
+                    "but other triangles")
+        else:
+            what = (f"its skin ({len(b.skin_vertices):,} vertices, {len(b.skin_faces):,} triangles) is not in the "
+                    f"topology of {reference} ({n_ref:,} vertices, {len(faces):,} triangles)")
+        raise InputError(f"{name}: {what}: {why} needs models of one prototype (reconstruct them with the same "
+                         "anatoface version)")
+
+
 def json_default(obj: Any) -> Any:
     """``json.dumps`` hook for numpy arrays and scalars and paths (used for bundles and reports)."""
     if isinstance(obj, np.ndarray):

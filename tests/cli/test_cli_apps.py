@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
@@ -39,6 +40,56 @@ def test_stats_and_morph(model_dir, tmp_path):
     r = runner.invoke(app, ["morph", str(model_dir), str(model_dir), "-o", str(glb), "--frames", "5"])
     assert r.exit_code == 0, r.output
     assert glb.is_file() and glb.with_suffix(".ply").is_file()
+
+
+def _other_topology(model_dir, folder):
+    """The reconstruction cut to its first 9,000 vertices (a model of another prototype), and one with
+    the prototype's counts but its triangles in another order."""
+    b = ModelBundle.load(model_dir)
+    n = 9000
+    keep = (b.skin_faces < n).all(axis=1)
+    small = b.replace(skin_vertices=b.skin_vertices[:n], skin_faces=b.skin_faces[keep], ict_index=b.ict_index[:n],
+                      status=b.status[:n], prototype_vertices=None, skin_uv=None, muscles=None,
+                      skull_vertices=None, skull_faces=None, report={})
+    small.save(folder / "small" / "model.npz")
+    b.replace(skin_faces=b.skin_faces[::-1].copy()).save(folder / "shuffled" / "model.npz")
+    return folder / "small", folder / "shuffled"
+
+
+def test_models_of_another_topology_are_refused(model_dir, tmp_path):
+    """texture, stats and morph refuse a model that is not in the prototype's (or the other model's) topology."""
+    small, shuffled = _other_topology(model_dir, tmp_path)
+    for args, words in (
+        (["texture", str(small), "-o", str(tmp_path / "t.png")], "9,000 vertices, 17,585 triangles"),
+        (["texture", str(shuffled), "-o", str(tmp_path / "t.png")], "but other triangles"),
+        (["stats", str(model_dir), str(small), "-o", str(tmp_path / "s.npz")], "stats needs"),
+        (["stats", str(model_dir), str(shuffled), "-o", str(tmp_path / "s.npz")], "but other triangles"),
+        (["morph", str(model_dir), str(small), "-o", str(tmp_path / "m.ply")], "morph needs"),
+        (["morph", str(model_dir), str(shuffled), "-o", str(tmp_path / "m.ply")], "but other triangles"),
+    ):
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2, (args, r.output)
+        assert words in r.output and "Traceback" not in r.output, (args, r.output)
+        assert not any((tmp_path / n).exists() for n in ("t.png", "s.npz", "m.ply"))
+
+
+def test_morph_refuses_different_muscle_sets(model_dir):
+    """Bundles whose muscle lists differ are not paired muscle by muscle (they used to be cut to the shorter)."""
+    from anatoface.apps.morph import morph_bundles
+    from anatoface.errors import InputError
+
+    b = ModelBundle.load(model_dir)
+    fewer = b.replace(muscles={**b.muscles, "muscles": b.muscles["muscles"][:-1]})
+    n = len(b.muscles["muscles"])
+    with pytest.raises(InputError, match=rf"muscles\.muscles has {n} and {n - 1} entries"):
+        morph_bundles(b, fewer, 0.5)
+    renamed = [dict(m) for m in b.muscles["muscles"]]
+    renamed[0]["name"] = "other_R"
+    with pytest.raises(InputError, match=r"muscles\.muscles\[0\]\.name is"):
+        morph_bundles(b, b.replace(muscles={**b.muscles, "muscles": renamed}), 0.5)
+    mid = morph_bundles(b, b, 0.5).muscles["muscles"]
+    assert [m["name"] for m in mid] == [m["name"] for m in b.muscles["muscles"]]
+    assert np.allclose(mid[0]["fibre"]["attachment"], b.muscles["muscles"][0]["fibre"]["attachment"])
 
 
 def test_stats_with_one_model_is_a_user_error(model_dir, tmp_path):

@@ -62,6 +62,28 @@ def morph(a: np.ndarray, b: np.ndarray, t: float | np.ndarray, *, align: bool = 
     return (1 - tt)[:, None, None] * a[None] + tt[:, None, None] * b[None]
 
 
+def _mismatch(x, y, path: str) -> str | None:
+    """Where two muscle layers (JSON trees) differ in structure: keys, list lengths, names; None if nowhere.
+
+    Numbers may differ (they are what the morph blends); everything else must match.
+    """
+    if isinstance(x, dict) and isinstance(y, dict):
+        if set(x) != set(y):
+            return f"{path} has the fields {sorted(x)} and {sorted(y)}"
+        return next((m for k in x if (m := _mismatch(x[k], y[k], f"{path}.{k}")) is not None), None)
+    if isinstance(x, list) and isinstance(y, list):
+        if len(x) != len(y):
+            return f"{path} has {len(x)} and {len(y)} entries"
+        return next((m for i, (a, b) in enumerate(zip(x, y, strict=True))
+                     if (m := _mismatch(a, b, f"{path}[{i}]")) is not None), None)
+    numbers = (int, float)
+    if isinstance(x, numbers) and isinstance(y, numbers) and not isinstance(x, bool) and not isinstance(y, bool):
+        return None
+    if x != y:
+        return f"{path} is {x!r:.40} and {y!r:.40}"
+    return None
+
+
 def _lerp_tree(x, y, t):
     if isinstance(x, dict):
         return {k: _lerp_tree(x[k], y[k], t) if k in y else copy.deepcopy(x[k]) for k in x}
@@ -70,7 +92,7 @@ def _lerp_tree(x, y, t):
         ya = np.asarray(y, float)
         return ((1 - t) * xa + t * ya).tolist()
     if isinstance(x, list):
-        return [_lerp_tree(a, b, t) for a, b in zip(x, y, strict=False)]
+        return [_lerp_tree(a, b, t) for a, b in zip(x, y, strict=True)]
     if isinstance(x, float) and isinstance(y, (int, float)):
         return (1 - t) * x + t * y
     return copy.deepcopy(x)
@@ -96,13 +118,14 @@ def morph_bundles(a, b, t: float):
     Raises
     ------
     InputError
-        Different skin topologies, or a ``t`` that is not a finite number.
+        Different skin topologies, different muscle sets (names, kinds, fibre counts), or a ``t``
+        that is not a finite number.
     """
     tt = _check_t(t)
     if tt.ndim != 0:
         raise InputError(f"`t` should be one number, shape is {tt.shape}")
     t = float(tt)
-    if a.skin_vertices.shape != b.skin_vertices.shape:
+    if a.skin_vertices.shape != b.skin_vertices.shape or not np.array_equal(a.skin_faces, b.skin_faces):
         raise InputError("bundles have different skin topologies; both must come from the same prototype")
     _, r, tr = similarity_to(b.skin_vertices, a.skin_vertices, scale=False)
     skin = (1 - t) * a.skin_vertices + t * (b.skin_vertices @ r.T + tr)
@@ -116,6 +139,10 @@ def morph_bundles(a, b, t: float):
         rigid = np.eye(4)
         rigid[:3, :3], rigid[:3, 3] = r, tr
         mb = MuscleSet.from_dict(b.muscles).transformed(rigid).to_dict()
+        where = _mismatch(a.muscles, mb, "muscles")
+        if where is not None:  # a blend of different muscle sets would pair the wrong muscles
+            raise InputError(f"the two models' muscle layers differ ({where}); morph needs models "
+                             "reconstructed with the same muscle set")
         muscles = _lerp_tree(a.muscles, mb, t)
     return a.replace(skin_vertices=skin, skull_vertices=skull, muscles=muscles,
                      status=np.minimum(a.status, b.status),

@@ -168,10 +168,16 @@ def transfer_texture(fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: 
     Raises
     ------
     InputError
-        ``height`` or ``max_distance_mm`` out of range (:func:`check_texture_options`), or a
-        scan without faces or an RGB texture.
+        ``height`` or ``max_distance_mm`` out of range (:func:`check_texture_options`), skin
+        triangles and ``corner_uv`` that do not match, or a scan without faces or an RGB texture.
     """
     check_texture_options(height, max_distance_mm)
+    faces = np.asarray(faces)
+    if np.shape(corner_uv) != (len(faces), 3, 2):
+        raise InputError(f"`corner_uv` should be (F, 3, 2) for the {len(faces):,} skin triangles, shape is "
+                         f"{np.shape(corner_uv)}; the fitted skin must be in the prototype's topology")
+    if faces.size and not (0 <= faces.min() and faces.max() < len(fitted_vertices)):
+        raise InputError(f"`faces` index vertices outside the {len(fitted_vertices):,} fitted vertices")
     if scan_faces is None or len(scan_faces) == 0:
         raise InputError("texture transfer needs a scan mesh with faces and UVs")
     if scan_image.ndim != 3:

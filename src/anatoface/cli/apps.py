@@ -203,7 +203,7 @@ def texture(
 
     from ..apps.texture import check_texture_options, transfer_texture
     from ..io import read_scan
-    from ..model import ModelBundle
+    from ..model import ModelBundle, check_topology
     from ..prototype import load_skin
 
     check_texture_options(height, max_distance, names=("--height", "--max-distance"))
@@ -222,8 +222,10 @@ def texture(
     s = read_scan(scan_path, units=b.meta.get("units"))
     if s.corner_uv is None or (s.texture is None and s.texture_image is None):
         raise InputError(f"{scan_path} has no texture (needs UVs and an image)")
-    img = s.texture_image if s.texture_image is not None else np.asarray(Image.open(s.texture).convert("RGB"))
     skin = load_skin()
+    check_topology([(str(model), b)], skin.faces, len(skin.vertices), reference="the prototype",
+                   why="texture transfer into the prototype's UV atlas")
+    img = s.texture_image if s.texture_image is not None else np.asarray(Image.open(s.texture).convert("RGB"))
     sources = [*input_files(model), Path(scan_path)] + ([Path(s.texture)] if s.texture is not None else [])
     # the temporary output exists before the work: an unwritable destination fails at once
     with atomic_files([output], inputs=sources) as (tmp,):
@@ -250,7 +252,7 @@ def morph_cmd(
     """Morph between two reconstructions (skin, skull and muscles stay in correspondence)."""
     from ..apps.morph import morph, morph_bundles
     from ..io import write_glb, write_mesh
-    from ..model import ModelBundle
+    from ..model import ModelBundle, check_topology
 
     suffix = output.suffix.lower()
     if suffix not in (".glb", ".ply", ".obj"):
@@ -262,6 +264,7 @@ def morph_cmd(
     targets = [output, output.with_suffix(".ply")] if suffix == ".glb" else [output]
     with atomic_files(targets, inputs=input_files(a, b)) as tmps:  # checked (and reserved) before the work
         A, B = ModelBundle.load(a), ModelBundle.load(b)
+        check_topology([(str(b), B)], A.skin_faces, len(A.skin_vertices), reference=str(a), why="morph")
         mid = morph_bundles(A, B, t)
         if suffix == ".glb":
             end = morph(A.skin_vertices, B.skin_vertices, 1.0)
@@ -295,7 +298,7 @@ def stats(
 ) -> None:
     """Procrustes-align reconstructions and fit a PCA shape model; print variance and asymmetry."""
     from ..apps.stats import asymmetry, check_variance, fit_shape_model, mirror_correspondence
-    from ..model import ModelBundle
+    from ..model import ModelBundle, check_topology
     from ..prototype import load_skin
 
     check_variance(variance, name="--variance")
@@ -307,9 +310,12 @@ def stats(
     refuse_repeated_models(models, "stats needs two or more different models")
     with atomic_files([output], inputs=input_files(*models)) as (tmp,):  # checked before the work
         bundles = [ModelBundle.load(m) for m in models]
+        proto = load_skin()  # its mirror map serves every model: all must be in its topology
+        check_topology([(str(m), bb) for m, bb in zip(models, bundles, strict=True)], proto.faces,
+                       len(proto.vertices), reference="the prototype", why="stats")
         shapes = np.stack([bb.skin_vertices for bb in bundles])
         model = fit_shape_model(shapes, faces=bundles[0].skin_faces, variance=variance, scale=not keep_size)
-        mirror = mirror_correspondence(load_skin().vertices)
+        mirror = mirror_correspondence(proto.vertices)
         asym = [float(np.median(asymmetry(s, mirror))) for s in shapes]
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, mean=model.mean, modes=model.modes, stdev=model.stdev,
