@@ -23,6 +23,7 @@ from typing import Any
 
 from .errors import AnatofaceError, InputError
 from .fsutil import check_output_dir, resolve
+from .io.landmarks import names_its_points
 
 log = logging.getLogger(__name__)
 
@@ -96,12 +97,15 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
          pictures: bool = True, landmark_names: Sequence[str] | None = None) -> list[BatchJob]:
     """One job per scan file (folders are searched for scan files), outputs under ``output/<stem>``.
 
-    ``landmark_names`` names the rows of landmark CSV files without names (see :class:`BatchJob`).
+    ``landmark_names`` names the rows of landmark CSV files without names (see :class:`BatchJob`);
+    landmark files that name their points (JSON, ``.ljson``, ``.pp``, CSV with a name column) keep
+    their names, so one folder can mix both.
 
     Raises
     ------
     InputError
-        No scans found, two scans with the same stem, or a scan's output folder that may not be
+        No scans found, two scans with the same stem, ``landmark_names`` while no landmark file is
+        a CSV of ``x,y,z`` rows, or a scan's output folder that may not be
         replaced (it holds the scan, or other files: :func:`anatoface.fsutil.check_output_dir`).
     """
     files: list[Path] = []
@@ -121,9 +125,17 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
     if dup:
         raise InputError(f"several scans share the name(s) {sorted(dup)}; outputs would collide")
     out = Path(output)
-    jobs = [BatchJob(str(resolve(f)), None if (lm := find_landmarks(f)) is None else str(resolve(lm)),
-                     str(resolve(out / f.stem)), units, pictures,
-                     None if landmark_names is None else tuple(landmark_names)) for f in files]
+    names = None if landmark_names is None else tuple(landmark_names)
+    jobs = []
+    for f in files:
+        lm = find_landmarks(f)
+        # the names are for the CSV files of bare x,y,z rows; files that name their points keep their names
+        own = None if lm is None or names_its_points(lm) else names
+        jobs.append(BatchJob(str(resolve(f)), None if lm is None else str(resolve(lm)), str(resolve(out / f.stem)),
+                             units, pictures, own))
+    if names is not None and all(j.landmark_names is None for j in jobs):
+        raise InputError("--landmark-names (names=) is for landmark CSV files of x,y,z rows, and no scan here has "
+                         "one (their landmark files name their points, or there are none)")
     for job in jobs:  # before any work: a per-scan folder replaces what is there as a whole
         check_output_dir(job.output, kind="model", inputs=[p for p in (job.scan, job.landmarks) if p])
     return jobs

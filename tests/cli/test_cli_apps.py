@@ -165,3 +165,16 @@ def test_batch_landmark_names_option(prototype, tmp_path):
     assert json.loads((tmp_path / "b" / "batch.json").read_text())["ok"] == 1
     r = runner.invoke(app, ["batch", *common, "-o", str(tmp_path / "c"), "--landmark-names", " , "])
     assert r.exit_code == 2 and "needs comma-separated names" in r.output
+    # a mixed folder: the names serve the bare CSV; a scan whose landmark file names its points keeps them
+    from anatoface.io import write_landmarks_json
+
+    write_ply(scans / "named.ply", v, prototype.skin.faces)
+    write_landmarks_json(scans / "named.json", {n: v[prototype.landmarks[n]] for n in names[::-1]})
+    r = runner.invoke(app, ["batch", *common, "-o", str(tmp_path / "d"), "--landmark-names", ",".join(names)])
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "d" / "batch.json").read_text())["ok"] == 2
+    (scans / "mm.csv").unlink()
+    (scans / "mm.ply").unlink()
+    r = runner.invoke(app, ["batch", *common, "-o", str(tmp_path / "e"), "--landmark-names", ",".join(names)])
+    assert r.exit_code == 2 and "no scan here has one" in r.output
+    assert not (tmp_path / "e").exists()

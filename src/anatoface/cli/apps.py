@@ -129,7 +129,8 @@ def batch(
     pictures: bool = typer.Option(True, "--pictures/--no-pictures", help="Write preview.png/anatomy.png per scan."),
     landmark_names: str = typer.Option(None, "--landmark-names",
                                        help="Comma-separated prototype names for the rows of landmark CSV files "
-                                            "without names, in file order."),
+                                            "of x,y,z rows, in file order; landmark files that name their points "
+                                            "keep their names."),
 ) -> None:
     """Reconstruct many scans in parallel, on this machine or an existing Dask cluster.
 

@@ -209,7 +209,8 @@ def _row_kind(r: list[str]) -> str:
     return "bad"
 
 
-def _read_csv(path: Path, text: str, names: Sequence[str] | None) -> dict[str, np.ndarray]:
+def _csv_rows(path: Path, text: str) -> tuple[list[list[str]], str]:
+    """The data rows of a landmark CSV (no blank, comment or header rows) and its delimiter."""
     sample = text[:4096]
     delim = ";" if sample.count(";") > sample.count(",") else ","
     try:
@@ -219,6 +220,35 @@ def _read_csv(path: Path, text: str, names: Sequence[str] | None) -> dict[str, n
     rows = [r for r in rows if any(r) and not r[0].startswith("#")]
     if rows and _row_kind(rows[0]) == "header":
         rows = rows[1:]
+    return rows, delim
+
+
+def names_its_points(path: str | Path) -> bool:
+    """Whether a landmark file names its points; False only for a CSV file of ``x,y,z`` rows.
+
+    A file that cannot be read counts as naming its points only when it is not a CSV file
+    (reading it reports the problem).
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "lm.csv")
+    >>> _ = open(p, "w").write("x,y,z\\n0,0,13.1\\n1,2,3\\n")
+    >>> names_its_points(p)
+    False
+    """
+    path = Path(path)
+    if path.suffix.lower() != ".csv":
+        return True
+    try:
+        rows, _ = _csv_rows(path, path.read_bytes().decode("utf-8-sig"))
+    except (OSError, UnicodeDecodeError, InputError):
+        return False
+    return bool(rows) and _row_kind(rows[0]) == "named"
+
+
+def _read_csv(path: Path, text: str, names: Sequence[str] | None) -> dict[str, np.ndarray]:
+    rows, delim = _csv_rows(path, text)
     if not rows:
         raise InputError(f"{path}: no landmark rows")
     kind = _row_kind(rows[0])
