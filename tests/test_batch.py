@@ -85,3 +85,46 @@ def test_landmark_names_for_unnamed_csv_files(prototype, tmp_path):
     from anatoface.model import ModelBundle
 
     assert list(ModelBundle.load(tmp_path / "b" / "mm").landmark_names) == names
+
+
+def test_summary_never_overwrites_a_foreign_batch_json(scan_folder, tmp_path):
+    """A user's own batch.json in the output folder is refused before any work; earlier summaries are not."""
+    from anatoface.batch import check_summary_path, write_summary
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "batch.json").write_text('{"my": "notes"}')
+    with pytest.raises(InputError, match="not a batch summary anatoface wrote"):
+        plan([scan_folder], out)
+    (out / "batch.json").write_text("not json at all")
+    with pytest.raises(InputError, match="not a batch summary"):
+        check_summary_path(out / "batch.json")
+    (out / "batch.json").unlink()
+    (out / "batch.json").mkdir()
+    with pytest.raises(InputError, match="not a batch summary"):
+        check_summary_path(out / "batch.json")
+    (out / "batch.json").rmdir()
+    write_summary([], out / "batch.json")
+    assert json.loads((out / "batch.json").read_text())["format"] == "anatoface-batch"
+    assert check_summary_path(out / "batch.json") == out / "batch.json"
+    legacy = {"scans": 0, "ok": 0, "failed_by_code": {}, "results": []}  # before the format name
+    (out / "batch.json").write_text(json.dumps(legacy))
+    assert len(plan([scan_folder], out)) == 3
+
+
+def test_failed_rerun_says_the_earlier_model_is_kept(prototype, tmp_path):
+    """A scan that fails on a rerun leaves its earlier model folder alone, and its result says so."""
+    s = prototype.skin
+    write_ply(tmp_path / "face.ply", s.vertices, s.faces)
+    write_landmarks_json(tmp_path / "face.json", {n: s.vertices[i] for n, i in prototype.landmarks.items()})
+    cfg = {"levels": "coarse", "max_iterations": 3}
+    first = run_batch(plan([tmp_path / "face.ply"], tmp_path / "out", pictures=False), scheduler="serial",
+                      config=cfg)
+    assert first[0].ok and not first[0].earlier_output_kept
+    before = (tmp_path / "out" / "face" / "model.npz").read_bytes()
+    (tmp_path / "face.json").write_text('{"pronasale": [0, 0, 0]}')  # too few landmarks now
+    again = run_batch(plan([tmp_path / "face.ply"], tmp_path / "out", pictures=False), scheduler="serial",
+                      config=cfg)
+    assert not again[0].ok and again[0].earlier_output_kept
+    assert (tmp_path / "out" / "face" / "model.npz").read_bytes() == before
+    assert summary(again)["results"][0]["earlier_output_kept"] is True

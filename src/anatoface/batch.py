@@ -28,6 +28,10 @@ from .io.landmarks import names_its_points
 log = logging.getLogger(__name__)
 
 LANDMARK_SUFFIXES = (".ljson", ".json", ".csv", ".pp")
+#: ``batch.json`` marks itself with this name and version
+SUMMARY_FORMAT = "anatoface-batch"
+SUMMARY_VERSION = 1
+
 SCAN_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".xyz", ".pts", ".csv")
 
 
@@ -73,6 +77,9 @@ class BatchResult:
     seconds : float
     report : dict
         The reconstruction report (distances, coverage) when it succeeded.
+    earlier_output_kept : bool
+        It failed, and the scan's output folder still holds the model of an earlier run (a failed
+        reconstruction never replaces it); that model is not from this batch.
     """
 
     scan: str
@@ -81,6 +88,7 @@ class BatchResult:
     message: str | None
     seconds: float
     report: dict = field(default_factory=dict)
+    earlier_output_kept: bool = False
 
 
 def find_landmarks(scan: Path) -> Path | None:
@@ -105,7 +113,8 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
     ------
     InputError
         No scans found, two scans with the same stem, ``landmark_names`` while no landmark file is
-        a CSV of ``x,y,z`` rows, or a scan's output folder that may not be
+        a CSV of ``x,y,z`` rows, a ``batch.json`` in ``output`` that is not an earlier summary
+        (:func:`check_summary_path`), or a scan's output folder that may not be
         replaced (it holds the scan, or other files: :func:`anatoface.fsutil.check_output_dir`).
     """
     files: list[Path] = []
@@ -125,6 +134,7 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
     if dup:
         raise InputError(f"several scans share the name(s) {sorted(dup)}; outputs would collide")
     out = Path(output)
+    check_summary_path(out / "batch.json")
     names = None if landmark_names is None else tuple(landmark_names)
     jobs = []
     for f in files:
@@ -157,11 +167,19 @@ def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
                                    pictures=job.pictures, landmark_names=job.landmark_names)
         return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report)
     except AnatofaceError as exc:
-        return BatchResult(job.scan, False, exc.code, str(exc), time.perf_counter() - t0)
+        return BatchResult(job.scan, False, exc.code, str(exc), time.perf_counter() - t0,
+                           earlier_output_kept=_has_model(job.output))
     except Exception as exc:  # a bug, recorded with its traceback so the batch goes on
         log.error("internal error on %s:\n%s", job.scan, traceback.format_exc())
         return BatchResult(job.scan, False, "INTERNAL", f"{type(exc).__name__}: {exc}",
-                           time.perf_counter() - t0)
+                           time.perf_counter() - t0, earlier_output_kept=_has_model(job.output))
+
+
+def _has_model(folder: str) -> bool:
+    try:
+        return (Path(folder) / "model.npz").is_file()
+    except OSError:
+        return False
 
 
 def run_batch(jobs: Sequence[BatchJob], *, scheduler: str | None = None, workers: int = 2,
@@ -238,8 +256,30 @@ def summary(results: Sequence[BatchResult]) -> dict[str, Any]:
     for r in results:
         if not r.ok:
             codes[r.code or "?"] = codes.get(r.code or "?", 0) + 1
-    return {"scans": len(results), "ok": sum(r.ok for r in results), "failed_by_code": codes,
-            "results": [r.__dict__ for r in results]}
+    return {"format": SUMMARY_FORMAT, "version": SUMMARY_VERSION, "scans": len(results),
+            "ok": sum(r.ok for r in results), "failed_by_code": codes, "results": [r.__dict__ for r in results]}
+
+
+def check_summary_path(path: str | Path) -> Path:
+    """Refuse to write the batch summary over a file that is not an earlier one.
+
+    Raises
+    ------
+    InputError
+        ``path`` exists and is a folder, unreadable, or not a ``batch.json`` that anatoface wrote.
+    """
+    path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        return path
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+    except (OSError, UnicodeDecodeError, ValueError):
+        doc = None
+    legacy = {"scans", "ok", "failed_by_code", "results"}  # written before the summary had a format name
+    if isinstance(doc, dict) and (doc.get("format") == SUMMARY_FORMAT or set(doc) == legacy):
+        return path
+    raise InputError(f"{path} exists and is not a batch summary anatoface wrote; the batch would overwrite it "
+                     "(move it, or choose another -o)")
 
 
 def write_summary(results: Sequence[BatchResult], path: str | Path) -> Path:

@@ -172,7 +172,9 @@ def batch(
         def tick(r):
             prog.advance(task)
             if not r.ok:
-                console.print(f"[yellow]{escape(f'{Path(r.scan).name}: {r.code}: {r.message}')}")
+                kept = (" (its model folder holds an earlier run's model, left as it was)"
+                        if r.earlier_output_kept else "")
+                console.print(f"[yellow]{escape(f'{Path(r.scan).name}: {r.code}: {r.message}{kept}')}")
 
         try:
             results = run_batch(jobs, scheduler=scheduler, workers=workers, config=cfg, on_result=tick)
