@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -197,3 +198,38 @@ def test_remove_temporaries_clears_what_is_being_written(tmp_path):
         tmp.mkdir()  # let the context managers finish normally in this test
         _bundle(tmp / "model.npz", "x")
         ta.write_bytes(b"png")
+
+
+@pytest.mark.parametrize("earlier", [True, False])
+def test_a_failed_final_rename_undoes_the_earlier_ones(tmp_path, monkeypatch, earlier):
+    """Several outputs land together or not at all, even when the second rename fails."""
+    import os as _os
+
+    from anatoface.fsutil import _ACTIVE, atomic_files
+
+    a, b = tmp_path / "a.glb", tmp_path / "a.ply"
+    if earlier:
+        a.write_bytes(b"old glb")
+        b.write_bytes(b"old ply")
+    real = _os.replace
+
+    def replace(src, dst):
+        if Path(dst) == b:
+            raise OSError(28, "No space left on device")
+        return real(src, dst)
+
+    monkeypatch.setattr("anatoface.fsutil.os.replace", replace)
+    with pytest.raises(InputError, match="cannot write .*a.ply: No space left on device"):
+        with atomic_files([a, b]) as (ta, tb):
+            ta.write_bytes(b"new glb")
+            tb.write_bytes(b"new ply")
+    if earlier:
+        assert a.read_bytes() == b"old glb" and b.read_bytes() == b"old ply"
+    assert sorted(p.name for p in tmp_path.iterdir()) == (["a.glb", "a.ply"] if earlier else [])
+    assert not _ACTIVE
+    monkeypatch.setattr("anatoface.fsutil.os.replace", real)
+    with atomic_files([a, b]) as (ta, tb):  # and normally both land, with no backup left behind
+        ta.write_bytes(b"new glb")
+        tb.write_bytes(b"new ply")
+    assert a.read_bytes() == b"new glb" and b.read_bytes() == b"new ply"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.glb", "a.ply"]

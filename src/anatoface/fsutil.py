@@ -270,6 +270,37 @@ def atomic_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()
             shutil.rmtree(old, ignore_errors=True)
 
 
+def _replace_together(tmps: list[Path], targets: list[Path], keep: dict[Path, Path]) -> None:
+    """Rename each temporary file onto its target; if one rename fails, undo those done before.
+
+    An existing target is first hard-linked to a hidden name beside it (recorded in ``keep``), so a
+    rollback can put its earlier content back; where the file system has no hard links that
+    target's rollback removes the new file instead. The renames stay within each target's folder.
+    """
+    for target in targets:
+        if target.is_file():
+            backup = target.with_name(f".{target.name}-{os.getpid()}-{id(keep):x}.old")
+            with contextlib.suppress(OSError):
+                os.link(target, backup)
+                keep[target] = backup
+                _ACTIVE.add(backup)
+    done: list[Path] = []
+    for tmp, target in zip(tmps, targets, strict=True):
+        try:
+            os.replace(tmp, target)
+        except OSError as exc:
+            for d in reversed(done):
+                with contextlib.suppress(OSError):
+                    if d in keep:
+                        backup = keep.pop(d)
+                        _ACTIVE.discard(backup)
+                        os.replace(backup, d)
+                    else:
+                        d.unlink()
+            raise InputError(f"cannot write {target}: {_strerror(exc)}") from None
+        done.append(target)
+
+
 @contextlib.contextmanager
 def atomic_files(paths: Sequence[str | Path], *, inputs: Iterable[str | Path] = ()) -> Iterator[list[Path]]:
     """Temporary paths for several outputs, renamed onto them together when the block succeeds.
@@ -278,7 +309,8 @@ def atomic_files(paths: Sequence[str | Path], *, inputs: Iterable[str | Path] = 
     writers that go by the extension still work) and is created before the block runs, so
     an unwritable folder fails before any work. Missing folders are created, and removed
     again when the block fails; on failure every temporary file is removed and the targets
-    are left as they were.
+    are left as they were, also when one of the final renames fails after others succeeded
+    (those are undone).
 
     Parameters
     ----------
@@ -311,6 +343,7 @@ def atomic_files(paths: Sequence[str | Path], *, inputs: Iterable[str | Path] = 
         seen.add(key)
     created: list[Path] = []
     tmps: list[Path] = []
+    keep: dict[Path, Path] = {}  # target -> hard link of its earlier content, for the rollback
     done = False
     try:
         for p in targets:
@@ -328,20 +361,15 @@ def atomic_files(paths: Sequence[str | Path], *, inputs: Iterable[str | Path] = 
             _ACTIVE.add(Path(tmp))
         yield list(tmps)
         mode = _umask_mode()
-        # chmod all first; then the renames, within each target's folder, which do not fail in
-        # practice once the files are complete
-        for step in ("chmod", "rename"):
-            for tmp, target in zip(tmps, targets, strict=True):
-                try:
-                    if step == "chmod":
-                        os.chmod(tmp, mode)
-                    else:
-                        os.replace(tmp, target)
-                except OSError as exc:
-                    raise InputError(f"cannot write {target}: {_strerror(exc)}") from None
+        for tmp, target in zip(tmps, targets, strict=True):  # all first: a failure here changes nothing
+            try:
+                os.chmod(tmp, mode)
+            except OSError as exc:
+                raise InputError(f"cannot write {target}: {_strerror(exc)}") from None
+        _replace_together(tmps, targets, keep)
         done = True
     finally:
-        for tmp in tmps:
+        for tmp in [*tmps, *keep.values()]:
             _ACTIVE.discard(tmp)
             with contextlib.suppress(OSError):
                 tmp.unlink()
