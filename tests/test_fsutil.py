@@ -233,3 +233,21 @@ def test_a_failed_final_rename_undoes_the_earlier_ones(tmp_path, monkeypatch, ea
         tb.write_bytes(b"new ply")
     assert a.read_bytes() == b"new glb" and b.read_bytes() == b"new ply"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.glb", "a.ply"]
+
+
+def test_a_full_disk_inside_the_block_names_the_output(tmp_path):
+    """A write into the temporary file that fails (ENOSPC, no file name) is reported for the real output."""
+    from anatoface.fsutil import atomic_files
+
+    a, b = tmp_path / "m.glb", tmp_path / "m.ply"
+    with pytest.raises(InputError, match=r"cannot write .*m\.glb and .*m\.ply: No space left on device"):
+        with atomic_files([a, b]):
+            raise OSError(28, "No space left on device")  # what fh.write raises: no file name
+    with pytest.raises(InputError, match=r"cannot write .*m\.ply: No space left on device") as info:
+        with atomic_files([a, b]) as (_, tb):
+            raise OSError(28, "No space left on device", str(tb))
+    assert "m.glb" not in str(info.value)
+    with pytest.raises(PermissionError):  # an input that cannot be read keeps its own error
+        with atomic_files([a]):
+            raise PermissionError(13, "Permission denied", str(tmp_path / "scan.obj"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

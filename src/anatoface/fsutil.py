@@ -359,7 +359,14 @@ def atomic_files(paths: Sequence[str | Path], *, inputs: Iterable[str | Path] = 
             os.close(fd)
             tmps.append(Path(tmp))
             _ACTIVE.add(Path(tmp))
-        yield list(tmps)
+        try:
+            yield list(tmps)
+        except OSError as exc:  # a write into a temporary file (a full disk): name the real output
+            name = None if exc.filename is None else Path(exc.filename)
+            if name is not None and name not in tmps:
+                raise  # another file (an input) failed: its own message names it
+            what = " and ".join(str(t) for t, tmp in zip(targets, tmps, strict=True) if name in (None, tmp))
+            raise InputError(f"cannot write {what}: {_strerror(exc)}") from None
         mode = _umask_mode()
         for tmp, target in zip(tmps, targets, strict=True):  # all first: a failure here changes nothing
             try:
