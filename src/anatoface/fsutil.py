@@ -24,8 +24,17 @@ def _umask_mode(base: int = 0o666) -> int:
     return base & ~mask
 
 
-def _strerror(exc: OSError) -> str:
-    return exc.strerror or str(exc)
+def os_reason(exc: OSError) -> str:
+    """Why an ``OSError`` happened, on one line (``strerror``, else the message; no file name).
+
+    Examples
+    --------
+    >>> os_reason(OSError(28, "No space left on device", "/x/model.npz"))
+    'No space left on device'
+    >>> os_reason(ConnectionRefusedError("Connect call failed\\n  ('10.0.0.1', 8786)"))
+    "Connect call failed ('10.0.0.1', 8786)"
+    """
+    return " ".join(str(exc.strerror or exc or type(exc).__name__).split())
 
 
 @contextlib.contextmanager
@@ -65,7 +74,7 @@ def atomic_open(path: str | Path, mode: str = "wb", **kwargs) -> Iterator[IO]:
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
     except OSError as exc:
-        raise InputError(f"cannot write {path}: {_strerror(exc)}") from None
+        raise InputError(f"cannot write {path}: {os_reason(exc)}") from None
     _ACTIVE.add(Path(tmp))
     try:
         with os.fdopen(fd, mode, **kwargs) as fh:
@@ -196,7 +205,7 @@ def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path
         try:
             entries = {e.name for e in out.iterdir()}
         except OSError as exc:
-            raise InputError(f"cannot use output folder {given}: {_strerror(exc)}") from None
+            raise InputError(f"cannot use output folder {given}: {os_reason(exc)}") from None
         if not entries:
             return out
         if not set(OUTPUT_KINDS[kind]) <= entries or (kind == "model" and not is_bundle(out / "model.npz")):
@@ -242,7 +251,7 @@ def atomic_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}-", dir=path.parent))
     except OSError as exc:
-        raise InputError(f"cannot write output folder {given}: {_strerror(exc)}") from None
+        raise InputError(f"cannot write output folder {given}: {os_reason(exc)}") from None
     old = None
     _ACTIVE.add(tmp)
     try:
@@ -251,7 +260,7 @@ def atomic_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()
         except OSError as exc:
             if isinstance(exc, (FileNotFoundError, IsADirectoryError, NotADirectoryError)):
                 raise
-            raise InputError(f"cannot write output folder {given}: {_strerror(exc)}") from None
+            raise InputError(f"cannot write output folder {given}: {os_reason(exc)}") from None
         try:
             os.chmod(tmp, _umask_mode(0o777))
             if path.exists():
@@ -261,7 +270,7 @@ def atomic_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()
         except OSError as exc:
             if old is not None and (old / "x").exists() and not path.exists():
                 os.replace(old / "x", path)  # put the earlier output back
-            raise InputError(f"cannot replace output folder {given}: {_strerror(exc)}") from None
+            raise InputError(f"cannot replace output folder {given}: {os_reason(exc)}") from None
     finally:
         _ACTIVE.discard(tmp)
         if tmp.exists():
@@ -297,7 +306,7 @@ def _replace_together(tmps: list[Path], targets: list[Path], keep: dict[Path, Pa
                         os.replace(backup, d)
                     else:
                         d.unlink()
-            raise InputError(f"cannot write {target}: {_strerror(exc)}") from None
+            raise InputError(f"cannot write {target}: {os_reason(exc)}") from None
         done.append(target)
 
 
@@ -355,7 +364,7 @@ def atomic_files(paths: Sequence[str | Path], *, inputs: Iterable[str | Path] = 
                         created.append(d)
                 fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}-", suffix=p.suffix, dir=p.parent)
             except OSError as exc:
-                raise InputError(f"cannot write {p}: {_strerror(exc)}") from None
+                raise InputError(f"cannot write {p}: {os_reason(exc)}") from None
             os.close(fd)
             tmps.append(Path(tmp))
             _ACTIVE.add(Path(tmp))
@@ -366,13 +375,13 @@ def atomic_files(paths: Sequence[str | Path], *, inputs: Iterable[str | Path] = 
             if name is not None and name not in tmps:
                 raise  # another file (an input) failed: its own message names it
             what = " and ".join(str(t) for t, tmp in zip(targets, tmps, strict=True) if name in (None, tmp))
-            raise InputError(f"cannot write {what}: {_strerror(exc)}") from None
+            raise InputError(f"cannot write {what}: {os_reason(exc)}") from None
         mode = _umask_mode()
         for tmp, target in zip(tmps, targets, strict=True):  # all first: a failure here changes nothing
             try:
                 os.chmod(tmp, mode)
             except OSError as exc:
-                raise InputError(f"cannot write {target}: {_strerror(exc)}") from None
+                raise InputError(f"cannot write {target}: {os_reason(exc)}") from None
         _replace_together(tmps, targets, keep)
         done = True
     finally:

@@ -115,6 +115,15 @@ def _terminate(signum, frame) -> None:
     os._exit(128 + signum)
 
 
+def units_option(units: str | None) -> str | None:
+    """The ``--units`` value checked (``None``: millimetres, with the reader's plausibility check)."""
+    from ..io import UNIT_SCALE
+
+    if units is not None and units not in UNIT_SCALE:
+        raise InputError(f"--units must be one of {', '.join(UNIT_SCALE)}, got {units!r}")
+    return units
+
+
 def name_list(text: str | None, option: str) -> list[str] | None:
     """A comma-separated command-line list of names (``None`` stays ``None``)."""
     if text is None:

@@ -19,8 +19,8 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..errors import InputError
-from ..fsutil import atomic_files, resolve
-from . import app, console, name_list, user_errors
+from ..fsutil import atomic_files, os_reason, resolve
+from . import app, console, name_list, units_option, user_errors
 
 #: image formats ``texture`` writes, by extension (Pillow format names)
 TEXTURE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF",
@@ -39,10 +39,6 @@ DASK_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
 _PROBED = ("tcp", "tls", "ws", "wss")
 #: seconds to wait for the scheduler's port to answer
 CONNECT_TIMEOUT_S = 5.0
-
-
-def _reason(exc: OSError) -> str:
-    return " ".join(str(exc.strerror or exc or type(exc).__name__).split())
 
 
 def input_files(*paths: str | Path) -> list[Path]:
@@ -110,7 +106,7 @@ def probe_scheduler(scheduler: str, scheme: str, host: str, port: int, *,
         with socket.create_connection((host, port), timeout=timeout_s):
             pass
     except OSError as exc:
-        reason = f"no answer within {timeout_s:g} s" if isinstance(exc, TimeoutError) else _reason(exc)
+        reason = f"no answer within {timeout_s:g} s" if isinstance(exc, TimeoutError) else os_reason(exc)
         raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {reason}") from None
 
 
@@ -140,12 +136,10 @@ def batch(
     import importlib.util
 
     from ..batch import plan, run_batch, write_summary
-    from ..io import UNIT_SCALE
     from ..skin.fit import FitParams
 
     # every option before any work, and before the output folder exists
-    if units is not None and units not in UNIT_SCALE:
-        raise InputError(f"--units must be one of {', '.join(UNIT_SCALE)}, got {units!r}")
+    units_option(units)
     address = check_scheduler(scheduler)
     if not (1 <= workers <= MAX_WORKERS):
         raise InputError(f"--workers should be from 1 to {MAX_WORKERS}, got {workers}")
@@ -164,7 +158,7 @@ def batch(
         probe = tempfile.NamedTemporaryFile(dir=output, prefix=".anatoface-probe-")
         probe.close()
     except OSError as exc:
-        raise InputError(f"cannot write the output folder {output}: {_reason(exc)}") from None
+        raise InputError(f"cannot write the output folder {output}: {os_reason(exc)}") from None
     with Progress(TextColumn("[bold]batch"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=console) as prog:
         task = prog.add_task("batch", total=len(jobs))
@@ -181,7 +175,7 @@ def batch(
         except OSError as exc:  # TimeoutError included: the scheduler answered the probe, not the client
             if address is None:
                 raise
-            raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {_reason(exc)}") from None
+            raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {os_reason(exc)}") from None
     write_summary(results, output / "batch.json")
     n_ok = sum(r.ok for r in results)
     console.print(f"{n_ok}/{len(results)} scans reconstructed; summary in {escape(str(output / 'batch.json'))}")

@@ -25,7 +25,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..errors import InputError
 from ..skin.fit import FitParams, param_label
-from . import app, console, name_list, user_errors
+from . import app, console, name_list, units_option, user_errors
 
 DEFAULT_DEMO_DIR = Path("anatoface-demo")
 
@@ -278,8 +278,7 @@ def reconstruct_cmd(
     preview.png, anatomy.png and view.html. An existing OUTDIR is replaced only once the new
     one is complete, and only if it is empty or an earlier model folder.
     """
-    if units is not None and units not in ("mm", "cm", "m"):
-        raise InputError(f"--units must be mm, cm or m, got {units!r}")
+    units_option(units)
     if landmarks is None and not no_landmarks:
         raise InputError("no --landmarks given: pass a landmark file (>= 3 prototype or iBUG-68 points), "
                          "or --no-landmarks if the scan is already aligned with the prototype")
