@@ -781,6 +781,50 @@ class Animator:
         -------
         (T, V, 3) float64, mm
         """
+        ramp, levels, keys = self._keyframes(activations, frames, start)
+        if levels is ramp:
+            return keys
+        # frames between keyframe equilibria: piecewise-linear in the activation level
+        j = np.clip(np.searchsorted(levels, ramp, side="right") - 1, 0, len(levels) - 2)
+        w = ((ramp - levels[j]) / (levels[j + 1] - levels[j]))[:, None, None]
+        return (1 - w) * keys[j] + w * keys[j + 1]
+
+    def sequence_weights(self, activations: Mapping[str, float] | np.ndarray, frames: int
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """The animation of :meth:`sequence` from neutral as one morph target and its weight per frame.
+
+        Each frame's weight is the least-squares projection of its displacement onto the final
+        pose's. Only the keyframe equilibria are held in memory (``params.sequence_keyframes``
+        of them; every frame when that is 0), not the frames.
+
+        Parameters
+        ----------
+        activations : mapping or (C,) array
+            Final activations.
+        frames : int
+            Number of frames T >= 2.
+
+        Returns
+        -------
+        final : (V, 3) float64, mm
+            The full pose (the morph target is ``final - rest``).
+        weights : (T,) float64
+            0 at the first frame, 1 at the last.
+        """
+        ramp, levels, keys = self._keyframes(activations, frames, None)
+        disp = keys[-1] - self.rest
+        dd = float(np.einsum("ij,ij->", disp, disp))
+        if dd == 0:
+            return keys[-1], np.zeros(len(ramp))
+        key_w = np.einsum("tvk,vk->t", keys - self.rest, disp) / dd
+        # frames between keyframes are linear in the level, so their projections are too
+        return keys[-1], key_w if levels is ramp else np.interp(ramp, levels, key_w)
+
+    def _keyframes(self, activations, frames: int, start) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ramp (T,), levels (K,), keys (K, V, 3)): the activation ramp, the solved levels, their poses.
+
+        ``levels is ramp`` when every frame is solved.
+        """
         if not isinstance(frames, (int, np.integer)) or frames < 2:
             raise InputError(f"frames should be an integer >= 2, got {frames!r}")
         a1 = self.activation_vector(activations)
@@ -797,12 +841,7 @@ class Animator:
             else:
                 x = self._equilibrium(a, self._anchor_targets(a), x).vertices
             keys[i] = x
-        if levels is ramp:
-            return keys
-        # frames between keyframe equilibria: piecewise-linear in the activation level
-        j = np.clip(np.searchsorted(levels, ramp, side="right") - 1, 0, len(levels) - 2)
-        w = ((ramp - levels[j]) / (levels[j + 1] - levels[j]))[:, None, None]
-        return (1 - w) * keys[j] + w * keys[j + 1]
+        return ramp, levels, keys
 
     def displacement(self, activations: Mapping[str, float] | np.ndarray) -> np.ndarray:
         """``pose(activations) - rest``, (V, 3) mm."""

@@ -78,6 +78,22 @@ def test_sequence_ramps_from_neutral(sheet_animator):
     assert np.all(np.diff(amp) >= -1e-6)
 
 
+@pytest.mark.parametrize("keyframes", [3, 0])
+def test_sequence_weights_are_the_projection_of_the_frames(sheet_animator, keyframes):
+    """The morph-target weights equal each frame's projection onto the final displacement."""
+    s = sheet_animator
+    a = Animator(s.rest, s.faces, s.muscles, s.skull_vertices, s.skull_faces, landmarks={},
+                 params=AnimParams(sequence_keyframes=keyframes))
+    seq = a.sequence({"puller_R": 0.5}, 9)
+    final, w = a.sequence_weights({"puller_R": 0.5}, 9)
+    d = seq[-1] - a.rest
+    want = np.einsum("tvk,vk->t", seq - a.rest, d) / (d * d).sum()
+    assert np.allclose(final, seq[-1]) and np.allclose(w, want, atol=1e-9)
+    assert w[0] == pytest.approx(0.0) and w[-1] == pytest.approx(1.0)
+    _, none = a.sequence_weights({}, 4)
+    assert np.array_equal(none, np.zeros(4))
+
+
 def test_skin_stays_outside_skull(sheet_animator):
     a = sheet_animator
     x = a.pose({"puller_R": 1.0})

@@ -27,7 +27,7 @@ from ..errors import InputError
 from . import app, console, user_errors
 
 _NAME = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}$")
-#: most animation frames (the sequence holds frames x vertices x 3 doubles)
+#: most animation frames (the glTF holds one morph weight per frame; the poses solved are the keyframes)
 MAX_FRAMES = 10_000
 
 
@@ -206,13 +206,10 @@ def animate(
             raise InputError(f"unknown muscle {k!r} for this model (known: {', '.join(anim.controls)})")
         acts[k] = v
     t1 = time.perf_counter()
-    seq = anim.sequence(acts, frames)
+    final, weights = anim.sequence_weights(acts, frames)  # the keyframes only, not frames x vertices
     t2 = time.perf_counter()
     rest = anim.rest
-    final = seq[-1]
     disp = final - rest
-    dd = float((disp * disp).sum())
-    weights = (np.einsum("tvk,vk->t", seq - rest, disp) / dd) if dd > 0 else np.zeros(frames)
     times = np.arange(frames) / fps
     names, displacements = expressions_with(*stored, label, disp.astype(np.float32))
 
