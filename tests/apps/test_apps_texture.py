@@ -1,6 +1,8 @@
 import numpy as np
 
-from anatoface.apps.texture import locate_uv, transfer_texture
+import pytest
+
+from anatoface.apps.texture import locate_uv, rasterize_uv, transfer_texture
 
 
 def plane(n=20, size=100.0):
@@ -20,6 +22,24 @@ def test_locate_uv_finds_containing_triangle(rng):
     assert (face >= 0).all()
     back = np.einsum("nk,nkj->nj", bary, cuv[face])
     assert np.allclose(back, q)
+
+
+@pytest.mark.parametrize("budget", [1 << 22, 37])
+def test_rasterize_uv_agrees_with_locate_uv(prototype, budget):
+    """Every texel centre inside a prototype UV triangle is found once, in a triangle that holds it."""
+    cuv = prototype.skin.corner_uv
+    u_max = float(np.ceil(cuv[..., 0].max() - 1e-9))
+    h = 64
+    w = int(round(h * u_max))
+    texel, face, bary = rasterize_uv(cuv, w, h, u_max, budget=budget)
+    assert np.all(np.diff(texel) > 0)
+    ys, xs = np.divmod(np.arange(w * h), w)
+    uv = np.stack([(xs + 0.5) / w * u_max, 1.0 - (ys + 0.5) / h], axis=1)
+    want, _ = locate_uv(cuv, uv, k=64)
+    assert np.array_equal(texel, np.flatnonzero(want >= 0))
+    back = np.einsum("nk,nkj->nj", bary, cuv[face])
+    assert np.allclose(back, uv[texel], atol=1e-9)
+    assert (bary >= -1e-9).all()
 
 
 def test_transfer_reproduces_scan_texture():

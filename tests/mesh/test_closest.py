@@ -80,6 +80,34 @@ def test_mesh_closest_point_exact_with_mixed_triangle_sizes(seed, big, max_dista
     assert np.allclose(points_from_barycentric(v, f, face, w), q)
 
 
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(3.0, 60.0), st.floats(0.0, 5.0), st.floats(0.01, 3.0))
+def test_query_clustered_is_exact(seed, big, max_distance, spread):
+    """Clustered queries give the exhaustive answer up to max_distance, like query()."""
+    rng = np.random.default_rng(seed)
+    g = trimesh.creation.box().subdivide().subdivide()
+    v = np.concatenate([g.vertices, big * rng.normal(size=(9, 3))])
+    n = len(g.vertices)
+    f = np.concatenate([g.faces, n + np.arange(9).reshape(3, 3)])
+    centres = rng.normal(size=(12, 3)) * rng.choice([0.3, 2.0, big], size=(12, 1))
+    label = rng.integers(0, 12, 80)
+    p = centres[label] + spread * rng.normal(size=(80, 3))
+    from anatoface.mesh import MeshClosestPoint
+
+    m = MeshClosestPoint(v, f)
+    limit = max_distance or np.inf
+    q, d, face, w = m.query_clustered(p, label * 7 - 3, max_distance=limit)  # any integer labels
+    best = _exhaustive(v, f, p)
+    exact = best <= limit
+    assert np.allclose(d[exact], best[exact], atol=1e-9)
+    assert (d >= best - 1e-9).all()
+    found = face >= 0
+    assert found[exact].all() and np.isinf(d[~found]).all()
+    assert np.allclose(points_from_barycentric(v, f, face[found], w[found]), q[found])
+    _, d1, _, _ = m.query(p, max_distance=limit)
+    assert np.allclose(d1[exact], d[exact], atol=1e-9)
+
+
 def test_barycentric_roundtrip(rng):
     a, b, c = rng.normal(size=(3, 50, 3))
     w = rng.dirichlet([1, 1, 1], size=50)

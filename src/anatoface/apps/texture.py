@@ -128,6 +128,79 @@ def locate_uv(corner_uv: np.ndarray, uv: np.ndarray, *, k: int = 12,
     return face.astype(np.int64), bary
 
 
+def rasterize_uv(corner_uv: np.ndarray, width: int, height: int, u_max: float = 1.0, *,
+                 budget: int = 1 << 20) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The triangle under each texel centre of a ``height`` x ``width`` atlas.
+
+    Texel ``(y, x)`` (row 0 at the top, v = 1) has its centre at
+    ``u = (x + 0.5) / width * u_max``, ``v = 1 - (y + 0.5) / height``. Every triangle is
+    scanned over the texels of its bounding box, so the work is about twice the covered area.
+
+    Parameters
+    ----------
+    corner_uv : (F, 3, 2) float64
+        Per-corner texture coordinates.
+    width, height : int
+        Atlas size in texels.
+    u_max : float
+        The u range the width spans (UDIM-style atlases run past 1).
+    budget : int
+        Texel-triangle pairs per batch (memory bound).
+
+    Returns
+    -------
+    texel : (M,) int64
+        Flat texel indices (``y * width + x``) inside a triangle, each once, ascending.
+    face : (M,) int64
+        The triangle holding each (the lowest index where several share an edge).
+    bary : (M, 3) float64
+
+    Examples
+    --------
+    >>> cuv = np.array([[[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]])
+    >>> texel, face, bary = rasterize_uv(cuv, 4, 4)
+    >>> len(texel), bool(np.allclose(bary.sum(axis=1), 1))
+    (10, True)
+    """
+    cuv = np.asarray(corner_uv, dtype=np.float64)
+    px = np.empty(cuv.shape)
+    px[..., 0] = cuv[..., 0] * (width / u_max) - 0.5
+    px[..., 1] = (1.0 - cuv[..., 1]) * height - 0.5
+    lo = np.ceil(px.min(axis=1) - 1e-9).astype(np.int64)
+    hi = np.floor(px.max(axis=1) + 1e-9).astype(np.int64)
+    lo = np.maximum(lo, 0)
+    hi = np.minimum(hi, [width - 1, height - 1])
+    nx = np.maximum(hi[:, 0] - lo[:, 0] + 1, 0)
+    ny = np.maximum(hi[:, 1] - lo[:, 1] + 1, 0)
+    count = nx * ny
+    ends = np.cumsum(count)
+    texels, faces, barys = [], [], []
+    f0 = 0
+    while f0 < len(cuv):  # batches of whole triangles of about ``budget`` pairs
+        base = ends[f0 - 1] if f0 else 0
+        f1 = max(f0 + 1, int(np.searchsorted(ends, base + budget, side="right")))
+        f = np.repeat(np.arange(f0, f1), count[f0:f1])
+        if len(f):
+            k = np.arange(len(f)) + base - np.repeat(ends[f0:f1] - count[f0:f1], count[f0:f1])
+            x = lo[f, 0] + k % nx[f]
+            y = lo[f, 1] + k // nx[f]
+            a, b, c = (np.pad(px[f, i], ((0, 0), (0, 1))) for i in range(3))
+            w = barycentric(np.stack([x, y, np.zeros(len(x))], axis=1).astype(np.float64), a, b, c)
+            inside = (w >= -1e-9).all(axis=1)
+            texels.append((y * width + x)[inside])
+            faces.append(f[inside])
+            barys.append(w[inside])
+        f0 = f1
+    if not texels:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3))
+    texel, face, bary = np.concatenate(texels), np.concatenate(faces), np.concatenate(barys)
+    order = np.lexsort((face, texel))
+    texel, face, bary = texel[order], face[order], bary[order]
+    first = np.ones(len(texel), dtype=bool)
+    first[1:] = texel[1:] != texel[:-1]
+    return texel[first], face[first], bary[first]
+
+
 def transfer_texture(fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray,
                      scan_vertices: np.ndarray, scan_faces: np.ndarray, scan_corner_uv: np.ndarray,
                      scan_image: np.ndarray, *, height: int = 1024, max_distance_mm: float = 3.0,
@@ -186,26 +259,22 @@ def transfer_texture(fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: 
     u_max = float(np.ceil(corner_uv[..., 0].max() - 1e-9))
     width = int(round(height * u_max))
     n = height * width
-    uv_tree = cKDTree(corner_uv.mean(axis=1))
+    all_texels, all_faces, all_bary = rasterize_uv(corner_uv, width, height, u_max)
     closest = MeshClosestPoint(scan_vertices, scan_faces)
-    # texels in chunks, so the working memory stays small whatever the atlas size
+    p3 = np.einsum("nk,nkj->nj", all_bary, fitted_vertices[faces[all_faces]])
+    # the texels of one skin triangle lie close together: one candidate search per triangle; exact up
+    # to max_distance_mm (farther texels are dropped anyway, so the search stops early)
+    _, all_dist, all_sf, all_sb = closest.query_clustered(p3, all_faces, max_distance=max_distance_mm)
     img = np.zeros((n, 3), dtype=np.uint8)
     mask = np.zeros(n, dtype=bool)
-    for start in range(0, n, _CHUNK):
-        texel = np.arange(start, min(n, start + _CHUNK))
-        ys, xs = np.divmod(texel, width)
-        uv = np.stack([(xs + 0.5) / width * u_max, 1.0 - (ys + 0.5) / height], axis=1)
-        face, bary = locate_uv(corner_uv, uv, tree=uv_tree)
-        hit = face >= 0
-        if not hit.any():
-            continue
-        p3 = np.einsum("nk,nkj->nj", bary[hit], fitted_vertices[faces[face[hit]]])
-        # exact up to max_distance_mm; farther texels are dropped anyway, so the search stops early
-        _, dist, sf, sb = closest.query(p3, max_distance=max_distance_mm)
+    for start in range(0, len(all_texels), _CHUNK):  # the colours in chunks (bounded working memory)
+        texel = all_texels[start:start + _CHUNK]
+        dist, sf, sb = all_dist[start:start + _CHUNK], all_sf[start:start + _CHUNK], all_sb[start:start + _CHUNK]
+        sf = np.maximum(sf, 0)  # out of reach (face -1): dropped below by the distance
         suv = np.einsum("nk,nkj->nj", sb, scan_corner_uv[sf])
         col = _sample_bilinear(scan_image[..., :3], suv)
         ok = dist <= max_distance_mm
-        idx = texel[hit][ok]
+        idx = texel[ok]
         img[idx] = np.clip(col[ok], 0, 255).astype(np.uint8)
         mask[idx] = True
     img = img.reshape(height, width, 3)

@@ -207,25 +207,40 @@ class MeshClosestPoint:
 
         budget = 2_000_000  # point-triangle pairs per batch (memory bound)
         kk = min(k, nf)
+        reach = max_distance + self.radius
         unsure_all = []
         step = max(1, budget // kk)
         for c0 in range(0, n, step):
             idx = todo[c0:c0 + step]
-            dk, ik = self.tree.query(p[idx], k=kk, workers=-1)
+            # samples beyond max_distance + radius stand for triangles beyond max_distance: a bounded
+            # search skips them (points far off the mesh would otherwise visit much of the tree)
+            dk, ik = self.tree.query(p[idx], k=kk, distance_upper_bound=reach, workers=-1)
             dk = dk.reshape(len(idx), kk)
             ik = ik.reshape(len(idx), kk)
-            # fixed-width candidate blocks: the best of each row by argmin (no sort)
+            none = ~np.isfinite(dk[:, 0])
+            if none.any():  # nothing in reach: any close triangle will do, from an approximate search
+                d1, i1 = self.tree.query(p[idx[none]], k=1, eps=1.0, workers=-1)
+                dk[none, 0], ik[none, 0] = d1, i1
+            found = np.isfinite(dk)
+            ik = np.where(found, ik, 0)
+            # a sample lies on its triangle, so the nearest sample's distance bounds the answer from
+            # above; a candidate whose sample is farther than that plus its radius cannot be closer
             ff = self.owner[ik]
-            tri = self.faces[ff.ravel()]
-            pp = np.repeat(p[idx], kk, axis=0)
+            live = found & (dk - self.sample_radius[ik] <= dk[:, :1])
+            rows, cols = np.nonzero(live)
+            tri = self.faces[ff[rows, cols]]
+            pp = p[idx[rows]]
             q, w = point_triangle_closest(pp, self.vertices[tri[:, 0]], self.vertices[tri[:, 1]],
                                           self.vertices[tri[:, 2]])
-            d = np.linalg.norm(q - pp, axis=1).reshape(len(idx), kk)
+            d = np.full((len(idx), kk), np.inf)
+            d[rows, cols] = np.linalg.norm(q - pp, axis=1)
             j = np.argmin(d, axis=1)
-            sel = np.arange(len(idx)) * kk + j
+            pair = np.full((len(idx), kk), -1, dtype=np.int64)
+            pair[rows, cols] = np.arange(len(rows))
+            sel = pair[np.arange(len(idx)), j]
             best_d[idx] = d[np.arange(len(idx)), j]
             best_q[idx] = q[sel]
-            best_f[idx] = ff.ravel()[sel]
+            best_f[idx] = ff[np.arange(len(idx)), j]
             best_w[idx] = w[sel]
             if kk < nf:
                 # samples beyond the k-th are at least dk[:, -1] - radius away
@@ -276,6 +291,133 @@ class MeshClosestPoint:
             cand = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists if len(x)])
             test_samples(np.repeat(idx, lens), cand)
         return best_q, best_d, best_f, best_w
+
+
+    def query_clustered(self, points: np.ndarray, cluster: np.ndarray, *, max_distance: float = np.inf,
+                        budget: int = 1 << 20) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Closest surface points for points that come in small, tight clusters (exact).
+
+        One candidate search per cluster instead of per point: every triangle that can be closest
+        to some point of a cluster has a sample within ``d₀ + 2ρ + r`` of the cluster's centre
+        (``d₀`` the centre's distance to its nearest sample, ``ρ`` the cluster's radius, ``r`` the
+        sample radius). Each point then tests exactly only the candidates whose sample, less its
+        radius, is no farther than the point's nearest candidate sample. Fast when clusters are
+        small compared with the triangles (the texels of one skin triangle in a texture transfer).
+
+        Parameters
+        ----------
+        points : (N, 3) float64
+        cluster : (N,) int64
+            Cluster label of each point (any integers; points of one cluster should lie close together).
+        max_distance : float
+            As in :meth:`query`: exact up to this distance; farther points get a close surface
+            point, or (when their whole cluster is out of reach) distance ``inf``, face -1.
+        budget : int
+            Point-candidate pairs per batch (memory bound).
+
+        Returns
+        -------
+        closest : (N, 3) float64
+        distance : (N,) float64
+        face : (N,) int64
+        bary : (N, 3) float64
+
+        Examples
+        --------
+        >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+        >>> m = MeshClosestPoint(v, np.array([[0, 1, 2]]))
+        >>> _, d, f, _ = m.query_clustered(np.array([[0.2, 0.2, 2.0], [0.3, 0.2, 2.0]]), np.array([7, 7]))
+        >>> d.tolist(), f.tolist()
+        ([2.0, 2.0], [0, 0])
+        """
+        p = np.asarray(points, dtype=np.float64)
+        n = len(p)
+        best_q = np.zeros((n, 3))
+        best_d = np.full(n, np.inf)
+        best_f = np.full(n, -1, dtype=np.int64)
+        best_w = np.zeros((n, 3))
+        if n == 0 or len(self.centroids) == 0:
+            return best_q, best_d, best_f, best_w
+        labels, group = np.unique(np.asarray(cluster), return_inverse=True)
+        order = np.argsort(group, kind="stable")
+        counts = np.bincount(group, minlength=len(labels))
+        starts = np.concatenate([[0], np.cumsum(counts)])
+        centre = np.zeros((len(labels), 3))
+        np.add.at(centre, group, p)
+        centre /= counts[:, None]
+        rho = np.zeros(len(labels))
+        np.maximum.at(rho, group, np.linalg.norm(p - centre[group], axis=1))
+        d0, _ = self.tree.query(centre, k=1, workers=-1)
+        # what a point of the cluster can be from the mesh (at most), capped where exactness ends
+        reach = np.minimum(d0 + rho, max_distance) + rho
+        balls = self.tree.query_ball_point(centre, reach + self.radius, workers=-1)
+        sizes = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(balls))
+        g_of = np.repeat(np.arange(len(labels)), sizes)
+        cand = np.fromiter((i for b in balls for i in b), dtype=np.int64, count=int(sizes.sum()))
+        keep = np.linalg.norm(self.centroids[cand] - centre[g_of], axis=1) - self.sample_radius[cand] <= reach[g_of]
+        # candidate triangles per cluster, each once (its samples stand for parts of it)
+        nf = len(self.faces)
+        key = np.unique(g_of[keep] * nf + self.owner[cand[keep]])
+        g_of, cand_tri = key // nf, key % nf
+        tri_all = self.vertices[self.faces]
+        t_centre = tri_all.mean(axis=1)
+        t_radius = np.linalg.norm(tri_all - t_centre[:, None], axis=2).max(axis=1)
+        m_g = np.bincount(g_of, minlength=len(labels))
+        c_start = np.concatenate([[0], np.cumsum(m_g)])
+        cum = np.cumsum(counts * m_g)  # point-candidate pairs up to each cluster
+        g0 = 0
+        while g0 < len(labels):
+            base = cum[g0 - 1] if g0 else 0
+            g1 = max(g0 + 1, int(np.searchsorted(cum, base + budget, side="right")))
+            gs = np.arange(g0, g1)
+            g0 = g1
+            gs = gs[m_g[gs] > 0]
+            if len(gs) == 0:
+                continue
+            # pairs (point, candidate triangle): each point with each candidate of its cluster
+            per_pt_g = np.repeat(gs, counts[gs])
+            pts = order[np.concatenate([np.arange(starts[g], starts[g + 1]) for g in gs])]
+            reps = m_g[per_pt_g]
+            seg = np.cumsum(reps) - reps
+            row = np.repeat(pts, reps)
+            k = np.arange(len(row)) - np.repeat(seg, reps)
+            tid = cand_tri[np.repeat(c_start[per_pt_g], reps) + k]
+            dist = np.linalg.norm(t_centre[tid] - p[row], axis=1)
+            # the triangle of each point's nearest centroid, exactly: its distance bounds the answer
+            # from above, and only triangles whose bounding sphere comes that close can beat it
+            near = _run_argmin(dist, seg, reps)
+            tri = self.faces[tid[near]]
+            q0, w0 = point_triangle_closest(p[pts], self.vertices[tri[:, 0]], self.vertices[tri[:, 1]],
+                                            self.vertices[tri[:, 2]])
+            d0p = np.linalg.norm(q0 - p[pts], axis=1)
+            live = dist - t_radius[tid] <= np.repeat(d0p, reps)
+            live[near] = False
+            row, tid = np.concatenate([pts, row[live]]), np.concatenate([tid[near], tid[live]])
+            tri = self.faces[tid[len(pts):]]
+            q, w = point_triangle_closest(p[row[len(pts):]], self.vertices[tri[:, 0]], self.vertices[tri[:, 1]],
+                                          self.vertices[tri[:, 2]])
+            q, w = np.concatenate([q0, q]), np.concatenate([w0, w])
+            d = np.concatenate([d0p, np.linalg.norm(q[len(pts):] - p[row[len(pts):]], axis=1)])
+            o = np.argsort(row, kind="stable")  # runs per point again
+            row, tid, q, w, d = row[o], tid[o], q[o], w[o], d[o]
+            # rows come in contiguous runs (one per point): the best of each run
+            head = np.flatnonzero(np.concatenate([[True], row[1:] != row[:-1]]))
+            run_min = np.minimum.reduceat(d, head)
+            is_min = d == np.repeat(run_min, np.diff(np.concatenate([head, [len(d)]])))
+            sel = np.flatnonzero(is_min)
+            sel = sel[np.concatenate([[True], row[sel[1:]] != row[sel[:-1]]])]
+            r = row[sel]
+            best_d[r], best_q[r], best_f[r], best_w[r] = d[sel], q[sel], tid[sel], w[sel]
+        return best_q, best_d, best_f, best_w
+
+
+def _run_argmin(values: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Index of the smallest value in each run ``values[starts[i]:starts[i] + lengths[i]]`` (the first of ties)."""
+    run_min = np.minimum.reduceat(values, starts)
+    hit = np.flatnonzero(values == np.repeat(run_min, lengths))
+    run = np.searchsorted(starts, hit, side="right") - 1
+    first = np.concatenate([[True], run[1:] != run[:-1]])
+    return hit[first]
 
 
 def closest_points(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
