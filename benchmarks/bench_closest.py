@@ -45,10 +45,18 @@ def _exhaustive(v: np.ndarray, f: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
-def _queries(v: np.ndarray, rng: np.random.Generator, n: int) -> dict[str, tuple[np.ndarray, float]]:
-    near = v[rng.integers(0, len(v), n)] + rng.normal(0.0, 1.0, (n, 3))
+def _queries(v: np.ndarray, rng: np.random.Generator, n: int
+             ) -> dict[str, tuple[np.ndarray, float, np.ndarray | None]]:
+    origin = rng.integers(0, len(v), n)
+    near = v[origin] + rng.normal(0.0, 1.0, (n, 3))
     box = rng.uniform(v.min(0), v.max(0), (n, 3))
-    return {"near": (near, np.inf), "box": (box, 3.0)}
+    # the same near points through query_clustered, in clusters of 64 around random vertices
+    # (like the texels of one skin triangle in a texture transfer)
+    centre = rng.integers(0, len(v), n // 64 + 1)
+    label = np.repeat(np.arange(len(centre)), 64)[:n]
+    clustered = v[centre[label]] + rng.normal(0.0, 1.0, (n, 3))
+    return {"near": (near, np.inf, None), "box": (box, 3.0, None), "near, 64-point clusters": (clustered, np.inf, None),
+            "near, 64-point clusters, query_clustered": (clustered, np.inf, label)}
 
 
 def main() -> None:
@@ -69,23 +77,29 @@ def main() -> None:
               "DemoFace_10K": read_scan(data / "scans/demoface/DemoFace_10K.obj")}
     rng = np.random.default_rng(0)
     rows = []
-    cases: list[tuple[str, np.ndarray, np.ndarray, str, np.ndarray, float]] = []
+    cases: list[tuple[str, np.ndarray, np.ndarray, str, np.ndarray, float, np.ndarray | None]] = []
     for name, s in meshes.items():
-        for q, (pts, md) in _queries(s.vertices, rng, args.queries).items():
-            cases.append((name, s.vertices, s.faces, q, pts, md))
-    for q, (pts, md) in _queries(skin.vertices, rng, args.queries).items():
-        cases.append(("prototype skin", skin.vertices, skin.faces, q, pts, md))
-    for name, v, f, q, pts, md in cases:
+        for q, (pts, md, label) in _queries(s.vertices, rng, args.queries).items():
+            cases.append((name, s.vertices, s.faces, q, pts, md, label))
+    for q, (pts, md, label) in _queries(skin.vertices, rng, args.queries).items():
+        cases.append(("prototype skin", skin.vertices, skin.faces, q, pts, md, label))
+    for name, v, f, q, pts, md, label in cases:
         t_build = best(lambda v=v, f=f: MeshClosestPoint(v, f), 1)
         m = MeshClosestPoint(v, f)
-        t = best(lambda m=m, pts=pts, md=md: m.query(pts, max_distance=md), args.repeat)
-        _, d, _, _ = m.query(pts, max_distance=md)
+        if label is None:
+            def run(m=m, pts=pts, md=md):
+                return m.query(pts, max_distance=md)
+        else:
+            def run(m=m, pts=pts, md=md, label=label):
+                return m.query_clustered(pts, label, max_distance=md)
+        t = best(run, args.repeat)
+        _, d, _, _ = run()
         sub = rng.choice(len(pts), size=min(2000, len(pts)), replace=False)
         ref = _exhaustive(v, f, pts[sub])
         exact = ref <= md
         err = float(np.abs(d[sub][exact] - ref[exact]).max()) if exact.any() else 0.0
         t_tm = None
-        if not args.no_trimesh:
+        if not args.no_trimesh and label is None:  # trimesh's time for the clustered points is the row above
             import trimesh
 
             tm = trimesh.Trimesh(v, f, process=False)
@@ -96,7 +110,7 @@ def main() -> None:
         rows.append((name, len(v), len(f), q, md, t_build, t, err, t_tm))
         print(f"{name} {q}: {t:.2f} s, trimesh {t_tm}", file=sys.stderr, flush=True)
 
-    now = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    now = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     out = ["# Exact closest points on a mesh (MeshClosestPoint vs trimesh)", "",
            "Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_closest.py"
            + (f" --queries {args.queries}" if args.queries != 100_000 else "") + "`  ",
@@ -104,8 +118,10 @@ def main() -> None:
            f"numpy {np.__version__}; {now}. {args.queries:,} queries per row; anatoface best of {args.repeat}, "
            "trimesh one run.", "",
            "`near`: 1 mm (s.d.) around random vertices; `box`: uniform in the bounding box, exact up to 3 mm "
-           "(`max_distance`). Max error: largest distance difference to an exhaustive search over 2,000 of the "
-           "queries (those within `max_distance`). trimesh has no distance bound: on `box` it searches "
+           "(`max_distance`); `near, 64-point clusters`: 1 mm around random vertices, 64 points per vertex, "
+           "through `query` and through `query_clustered` (one candidate search per cluster, as the texture "
+           "transfer uses for the texels of each skin triangle). Max error: largest distance difference to an "
+           "exhaustive search over 2,000 of the queries (those within `max_distance`). trimesh has no distance bound: on `box` it searches "
            "exactly up to any distance, so those rows compare different work.", "",
            "| mesh | vertices | triangles | queries | build (s) | query (s) | µs / point | max error (mm) "
            "| trimesh (s) | speed-up |",
