@@ -32,19 +32,6 @@ import numpy as np
 from _timing import best
 
 
-def _exhaustive(v: np.ndarray, f: np.ndarray, p: np.ndarray) -> np.ndarray:
-    from anatoface.mesh import point_triangle_closest
-
-    out = np.full(len(p), np.inf)
-    tri = v[f]
-    for s in range(0, len(p), 50):
-        q = p[s:s + 50]
-        pp = np.repeat(q, len(tri), axis=0)
-        c, _ = point_triangle_closest(pp, *[np.tile(tri[:, i], (len(q), 1)) for i in range(3)])
-        out[s:s + 50] = np.linalg.norm(c - pp, axis=1).reshape(len(q), -1).min(1)
-    return out
-
-
 def _queries(v: np.ndarray, rng: np.random.Generator, n: int
              ) -> dict[str, tuple[np.ndarray, float, np.ndarray | None]]:
     origin = rng.integers(0, len(v), n)
@@ -68,7 +55,7 @@ def main() -> None:
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     from anatoface.io import read_scan
-    from anatoface.mesh import MeshClosestPoint
+    from anatoface.mesh import MeshClosestPoint, exhaustive_distances
     from anatoface.prototype import load_prototype
 
     data = Path(os.environ.get("ANATOFACE_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
@@ -95,7 +82,7 @@ def main() -> None:
         t = best(run, args.repeat)
         _, d, _, _ = run()
         sub = rng.choice(len(pts), size=min(2000, len(pts)), replace=False)
-        ref = _exhaustive(v, f, pts[sub])
+        ref = exhaustive_distances(v, f, pts[sub])
         exact = ref <= md
         err = float(np.abs(d[sub][exact] - ref[exact]).max()) if exact.any() else 0.0
         t_tm = None

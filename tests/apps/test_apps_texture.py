@@ -1,5 +1,4 @@
 import numpy as np
-
 import pytest
 
 from anatoface.apps.texture import locate_uv, rasterize_uv, transfer_texture

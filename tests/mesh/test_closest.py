@@ -7,6 +7,7 @@ from hypothesis.extra.numpy import arrays
 from anatoface.mesh import (
     barycentric,
     closest_points,
+    exhaustive_distances,
     face_areas,
     lumped_areas,
     point_triangle_closest,
@@ -41,23 +42,8 @@ def test_closest_points_on_sphere_exact(rng):
     s = trimesh.creation.icosphere(3)
     p = rng.normal(size=(500, 3)) * 2
     q, d, f, w = closest_points(s.vertices, s.faces, p)
-    # compare with an exhaustive search over all triangles
-    tri = s.vertices[s.faces]
-    best = np.full(len(p), np.inf)
-    for k in range(0, len(tri), 64):
-        chunk = tri[k:k + 64]
-        pp = np.repeat(p, len(chunk), axis=0)
-        qq, _ = point_triangle_closest(pp, *[np.tile(chunk[:, i], (len(p), 1)) for i in range(3)])
-        best = np.minimum(best, np.linalg.norm(qq - pp, axis=1).reshape(len(p), -1).min(1))
-    assert np.allclose(d, best, atol=1e-9)
+    assert np.allclose(d, exhaustive_distances(s.vertices, s.faces, p), atol=1e-9)
     assert np.allclose(points_from_barycentric(s.vertices, s.faces, f, w), q)
-
-
-def _exhaustive(v, f, p):
-    tri = v[f]
-    pp = np.repeat(p, len(tri), axis=0)
-    qq, _ = point_triangle_closest(pp, *[np.tile(tri[:, i], (len(p), 1)) for i in range(3)])
-    return np.linalg.norm(qq - pp, axis=1).reshape(len(p), -1).min(1)
 
 
 @settings(max_examples=25, deadline=None)
@@ -73,7 +59,7 @@ def test_mesh_closest_point_exact_with_mixed_triangle_sizes(seed, big, max_dista
     from anatoface.mesh import MeshClosestPoint
 
     q, d, face, w = MeshClosestPoint(v, f).query(p, k=4, max_distance=max_distance or np.inf)
-    best = _exhaustive(v, f, p)
+    best = exhaustive_distances(v, f, p)
     exact = best <= (max_distance or np.inf)
     assert np.allclose(d[exact], best[exact], atol=1e-9)
     assert (d >= best - 1e-9).all()  # beyond max_distance: a surface point, maybe not the closest
@@ -97,7 +83,7 @@ def test_query_clustered_is_exact(seed, big, max_distance, spread):
     m = MeshClosestPoint(v, f)
     limit = max_distance or np.inf
     q, d, face, w = m.query_clustered(p, label * 7 - 3, max_distance=limit)  # any integer labels
-    best = _exhaustive(v, f, p)
+    best = exhaustive_distances(v, f, p)
     exact = best <= limit
     assert np.allclose(d[exact], best[exact], atol=1e-9)
     assert (d >= best - 1e-9).all()
@@ -136,4 +122,4 @@ def test_mesh_closest_point_with_mostly_degenerate_triangles():
     assert len(m.centroids) <= 4 * len(faces)
     p = np.array([[0.0, 0.0, 2.0], [0.1, 0.2, 0.3]])
     _, d, _, _ = m.query(p)
-    assert np.allclose(d, _exhaustive(v, faces, p))
+    assert np.allclose(d, exhaustive_distances(v, faces, p))

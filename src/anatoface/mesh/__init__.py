@@ -8,6 +8,7 @@ from .closest import (
     MeshClosestPoint,
     barycentric,
     closest_points,
+    exhaustive_distances,
     point_triangle_closest,
     points_from_barycentric,
 )
@@ -25,7 +26,7 @@ from .topology import (
 
 __all__ = [
     "MeshClosestPoint", "adjacency", "barycentric", "boundary_edges", "boundary_loops", "boundary_vertices",
-    "check_mesh", "closest_points", "edge_lengths", "edges", "face_areas", "face_normals",
+    "check_mesh", "closest_points", "edge_lengths", "exhaustive_distances", "edges", "face_areas", "face_normals",
     "flipped_faces", "hop_distance", "lumped_areas", "point_triangle_closest",
     "points_from_barycentric", "vertex_normals",
 ]

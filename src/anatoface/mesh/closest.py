@@ -449,6 +449,42 @@ def closest_points(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     return MeshClosestPoint(vertices, faces).query(points)
 
 
+def exhaustive_distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *,
+                         budget: int = 1 << 21) -> np.ndarray:
+    """Distance from each point to a mesh by testing every triangle: the reference for tests and benchmarks.
+
+    O(N·F) work; use :class:`MeshClosestPoint` for real queries.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    points : (N, 3) float64
+    budget : int
+        Point-triangle pairs per batch (memory bound).
+
+    Returns
+    -------
+    (N,) float64
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> exhaustive_distances(v, np.array([[0, 1, 2]]), np.array([[0.2, 0.2, 2.0], [2.0, 0.0, 0.0]])).tolist()
+    [2.0, 1.0]
+    """
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
+    p = np.asarray(points, dtype=np.float64)
+    out = np.full(len(p), np.inf)
+    step = max(1, budget // max(1, len(tri)))
+    for s in range(0, len(p), step):
+        q = p[s:s + step]
+        pp = np.repeat(q, len(tri), axis=0)
+        c, _ = point_triangle_closest(pp, *[np.tile(tri[:, i], (len(q), 1)) for i in range(3)])
+        out[s:s + step] = np.linalg.norm(c - pp, axis=1).reshape(len(q), -1).min(axis=1)
+    return out
+
+
 def barycentric(points: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Barycentric coordinates of the projections of points onto triangle planes, (N, 3).
 
