@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -123,3 +124,17 @@ def test_mesh_closest_point_with_mostly_degenerate_triangles():
     p = np.array([[0.0, 0.0, 2.0], [0.1, 0.2, 0.3]])
     _, d, _, _ = m.query(p)
     assert np.allclose(d, exhaustive_distances(v, faces, p))
+
+
+def test_queries_refuse_non_finite_points():
+    from anatoface.mesh import MeshClosestPoint
+
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    m = MeshClosestPoint(v, np.array([[0, 1, 2]]))
+    for bad in (np.array([[0.2, 0.2, np.nan]]), np.array([[np.inf, 0, 0]])):
+        with pytest.raises(ValueError, match="must be finite"):
+            m.query(bad)
+        with pytest.raises(ValueError, match="must be finite"):
+            m.query_clustered(bad, np.zeros(1, dtype=np.int64))
+    with pytest.raises(ValueError, match=r"\(N, 3\) array"):
+        m.query(np.zeros(3))

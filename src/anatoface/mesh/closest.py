@@ -176,8 +176,13 @@ class MeshClosestPoint:
         distance : (N,) float64
         face : (N,) int64
         bary : (N, 3) float64
+
+        Raises
+        ------
+        ValueError
+            ``points`` not an (N, 3) array of finite numbers.
         """
-        p = np.asarray(points, dtype=np.float64)
+        p = _finite_points(points)
         n = len(p)
         nf = len(self.centroids)
         best_q = np.zeros((n, 3))
@@ -322,6 +327,11 @@ class MeshClosestPoint:
         face : (N,) int64
         bary : (N, 3) float64
 
+        Raises
+        ------
+        ValueError
+            ``points`` not an (N, 3) array of finite numbers.
+
         Examples
         --------
         >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
@@ -330,7 +340,7 @@ class MeshClosestPoint:
         >>> d.tolist(), f.tolist()
         ([2.0, 2.0], [0, 0])
         """
-        p = np.asarray(points, dtype=np.float64)
+        p = _finite_points(points)
         n = len(p)
         best_q = np.zeros((n, 3))
         best_d = np.full(n, np.inf)
@@ -409,6 +419,15 @@ class MeshClosestPoint:
             r = row[sel]
             best_d[r], best_q[r], best_f[r], best_w[r] = d[sel], q[sel], tid[sel], w[sel]
         return best_q, best_d, best_f, best_w
+
+
+def _finite_points(points: np.ndarray) -> np.ndarray:
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"query points should be an (N, 3) array, shape is {p.shape}")
+    if not np.isfinite(p).all():
+        raise ValueError("query points must be finite (NaN or infinite coordinates given)")
+    return p
 
 
 def _run_argmin(values: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
