@@ -20,6 +20,7 @@ ORDER = [
     ("results_viewer.md", "Viewer and previews (issue 5)"),
     ("results_io.md", "File I/O (issue 2)"),
     ("results_closest.md", "Exact closest points on a mesh vs trimesh"),
+    ("results_texture.md", "Texture transfer by atlas size"),
 ]
 
 HEAD = """# Benchmarks

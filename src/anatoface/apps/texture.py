@@ -79,8 +79,8 @@ def _sample_bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
     x = np.clip(uv[:, 0] % 1.0 * (w - 1), 0, w - 1)
     y = np.clip((1.0 - uv[:, 1] % 1.0) * (h - 1), 0, h - 1)
     out = np.empty((len(uv), img.shape[2]))
-    for c in range(img.shape[2]):
-        out[:, c] = ndimage.map_coordinates(img[..., c].astype(np.float64), [y, x], order=1, mode="nearest")
+    for c in range(img.shape[2]):  # interpolated in double precision without converting the image
+        ndimage.map_coordinates(img[..., c], [y, x], output=out[:, c], order=1, mode="nearest")
     return out
 
 
