@@ -303,3 +303,35 @@ def test_reconstruct_file_writes_one_folder_and_refuses_a_file(textured_scan, tm
     assert meta["subject"] == "s1" and meta["landmarks"] == str(lms) and meta["units"] == "mm"
     b = ModelBundle.load(out)
     assert not b.muscles and np.allclose(b.skin_vertices, rec.vertices)
+
+
+def test_snap_landmarks_moves_noisy_landmarks_onto_the_scan(prototype, subject):
+    """Landmarks off the surface are moved onto its tangent plane; far ones and a limit of 0 leave them."""
+    from anatoface.pipeline import snap_landmarks
+    from anatoface.skin.correspond import ScanIndex
+
+    faces = _face_faces(prototype)
+    index = ScanIndex.build(subject, faces)
+    names = ["pronasale", "nasion", "pogonion", "exocanthion_R"]
+    ids = [prototype.landmarks[n] for n in names]
+    on = subject[ids]
+    normal = index.normals[np.searchsorted(np.unique(faces), ids)]
+    pts = on + np.array([1.5, -1.0, 2.0, 12.0])[:, None] * normal  # the last one beyond the limit
+    out, moved = snap_landmarks(index, pts, 3.0)
+    assert np.linalg.norm(out[:3] - on[:3], axis=1).max() < 0.15
+    assert np.allclose(moved[:3], [1.5, 1.0, 2.0], atol=0.15) and moved[3] == 0
+    assert np.array_equal(out[3], pts[3])
+    same, none = snap_landmarks(index, pts, 0.0)
+    assert np.array_equal(same, pts) and not none.any()
+
+
+def test_reconstruct_reports_the_landmark_snap(prototype, subject):
+    faces = _face_faces(prototype)
+    lm = _landmarks(prototype, subject, noise=1.0)
+    r = reconstruct((subject, faces), lm, params=FitParams(levels="coarse", max_iterations=3), adapt_layers=False)
+    snapped = r.report["alignment"]["landmarks_snapped_mm"]
+    assert set(snapped) == set(lm) and 0 < max(snapped.values()) <= 3.0
+    r0 = reconstruct((subject, faces), lm, params=FitParams(levels="coarse", max_iterations=3, snap_landmarks_mm=0),
+                     adapt_layers=False)
+    assert not any(r0.report["alignment"]["landmarks_snapped_mm"].values())
+    assert np.allclose(r0.landmarks_scan, np.array([lm[n] for n in r0.landmark_names]))

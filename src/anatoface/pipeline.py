@@ -49,6 +49,8 @@ class Reconstruction:
     landmark_names : tuple of str
         Landmarks used, in order.
     landmarks_scan : (K, 3) float64, mm
+        The scan landmarks the fit used: as given, or moved onto the scan surface where they lay
+        within ``FitParams.snap_landmarks_mm`` of it (``report["alignment"]["landmarks_snapped_mm"]``).
         Scan landmarks.
     landmarks_model : (K, 3) float64, mm
         Fitted skin's landmark vertices.
@@ -205,6 +207,51 @@ def _check_sides(proto, names: tuple[str, ...], pts: np.ndarray, rms: float) -> 
                 "match the points", rms)
 
 
+def snap_landmarks(scan: ScanIndex, points: np.ndarray, limit_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Landmarks near the scan moved onto its surface: the tangent plane at the nearest scan point.
+
+    Landmarks picked on a scan lie on it already (they hardly move); noisy ones (a detector, another
+    scan's annotation) lose the part of their error along the surface normal, which would otherwise
+    pull the skin off the scan near them.
+
+    Parameters
+    ----------
+    scan : ScanIndex
+    points : (K, 3) float64, mm
+    limit_mm : float, mm
+        Landmarks farther than this from the nearest scan point stay where they are (over a hole
+        or a region the scanner missed, the nearest surface is not theirs). 0 moves none.
+
+    Returns
+    -------
+    points : (K, 3) float64, mm
+    moved : (K,) float64, mm
+        How far each landmark moved (0 for those left alone).
+
+    Examples
+    --------
+    >>> g = np.stack(np.meshgrid(np.arange(20.0), np.arange(20.0)), -1).reshape(-1, 2)
+    >>> plane = ScanIndex.build(np.c_[g, np.zeros(len(g))])  # a point cloud in z = 0
+    >>> p, moved = snap_landmarks(plane, np.array([[5.2, 6.1, 0.8], [5.0, 5.0, 9.0]]), 3.0)
+    >>> np.round(p, 6).tolist(), np.round(moved, 6).tolist()
+    ([[5.2, 6.1, 0.0], [5.0, 5.0, 9.0]], [0.8, 0.0])
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    moved = np.zeros(len(pts))
+    if len(pts) == 0 or not limit_mm > 0:
+        return pts.copy(), moved
+    d, i = scan.tree.query(pts, workers=-1)
+    near = d <= limit_mm
+    if not near.any():
+        return pts.copy(), moved
+    n = scan.normals_at(i[near])
+    off = np.einsum("ij,ij->i", pts[near] - scan.points[i[near]], n)
+    out = pts.copy()
+    out[near] = pts[near] - off[:, None] * n
+    moved[near] = np.abs(off)
+    return out, moved
+
+
 def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, params: FitParams,
            rng: np.random.Generator) -> tuple[Similarity, dict]:
     skin = proto.skin
@@ -359,12 +406,15 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     v, f, n = _scan_arrays(scan)
     index = ScanIndex.build(v, f, n, rng=rng)
     fit_index = index.thinned(params.scan_thinning_mm)  # for alignment and the fit iterations
+    pts, snapped = snap_landmarks(index, pts, params.snap_landmarks_mm)
     stages["index"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
 
     t0 = time.perf_counter()
     if progress is not None:
         progress("align", 0, 1, {})
     T, ainfo = _align(proto, fit_index, names, pts, params, rng)
+    if names:
+        ainfo["landmarks_snapped_mm"] = {nm: float(m) for nm, m in zip(names, snapped, strict=True)}
     stages["align"] = {"iterations": int(ainfo.get("icp_iterations", 0)), "seconds": time.perf_counter() - t0}
     if progress is not None:
         progress("align", 1, 1, {})
@@ -557,4 +607,4 @@ def _report(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, names, pt
     }
 
 
-__all__ = ["FitParams", "Reconstruction", "reconstruct"]
+__all__ = ["FitParams", "Reconstruction", "reconstruct", "snap_landmarks"]

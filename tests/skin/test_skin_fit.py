@@ -32,7 +32,7 @@ def test_params_defaults_valid_and_roundtrip(tmp_path):
 @pytest.mark.parametrize("changes", [
     {"integrator": "rk4"}, {"levels": "fine"}, {"alpha": 0.0}, {"alpha": float("nan")}, {"beta": -1.0},
     {"q_ref": -1}, {"q_ref": 1.5}, {"coarse_schedule": ()}, {"fine_schedule": (1.0, -2.0)},
-    {"dt_safety": 1.0}, {"max_angle_deg": 0.0}, {"icp_trim": 0.0}, {"max_iterations": 0},
+    {"dt_safety": 1.0}, {"max_angle_deg": 0.0}, {"icp_trim": 0.0}, {"max_iterations": 0}, {"snap_landmarks_mm": -1.0},
     {"spring_stiffness": 0.0, "shape_stiffness": 0.0, "bending_stiffness": 0.0},
 ])
 def test_invalid_params(changes):

@@ -109,6 +109,11 @@ class FitParams:
         correspondences and the report use every point. 0 disables.
     scan_samples : int
         Scan points used for the scan→model term and for the report.
+    snap_landmarks_mm : float, mm
+        Scan landmarks within this distance of the scan are first moved onto its surface (the
+        tangent plane at the nearest scan point, :func:`anatoface.pipeline.snap_landmarks`):
+        landmarks picked on the scan hardly move, noisy ones lose the error along the normal that
+        would pull the skin off the scan. Farther ones (over holes) stay. 0 disables.
     icp : bool
         Refine the landmark similarity by robust rigid ICP.
     landmark_warp : bool
@@ -178,6 +183,7 @@ class FitParams:
     bidirectional: float = 0.0
     scan_thinning_mm: float = 0.8
     scan_samples: int = 20000
+    snap_landmarks_mm: float = 3.0
     icp: bool = True
     landmark_warp: bool = True
     landmark_warp_smoothing: float = 0.1
@@ -355,7 +361,7 @@ def _check_ranges(p: FitParams) -> None:
             raise InputError(f"{param_label(name)} must be positive, got {getattr(p, name)!r}")
     for name in ("beta", "fine_feature_scale", "spring_stiffness", "shape_stiffness", "bending_stiffness",
                  "damping_ratio", "residual_rtol", "bidirectional", "kinetic_tol", "landmark_warp_smoothing",
-                 "scan_thinning_mm"):
+                 "scan_thinning_mm", "snap_landmarks_mm"):
         if not getattr(p, name) >= 0:
             raise InputError(f"{param_label(name)} must be non-negative, got {getattr(p, name)!r}")
     if p.spring_stiffness + p.shape_stiffness + p.bending_stiffness <= 0:
