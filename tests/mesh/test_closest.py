@@ -138,3 +138,5 @@ def test_queries_refuse_non_finite_points():
             m.query_clustered(bad, np.zeros(1, dtype=np.int64))
     with pytest.raises(ValueError, match=r"\(N, 3\) array"):
         m.query(np.zeros(3))
+    with pytest.raises(ValueError, match="one label per point"):
+        m.query_clustered(np.zeros((2, 3)), np.zeros(3, dtype=np.int64))

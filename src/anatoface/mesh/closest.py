@@ -330,7 +330,7 @@ class MeshClosestPoint:
         Raises
         ------
         ValueError
-            ``points`` not an (N, 3) array of finite numbers.
+            ``points`` not an (N, 3) array of finite numbers, or ``cluster`` not of shape (N,).
 
         Examples
         --------
@@ -348,7 +348,10 @@ class MeshClosestPoint:
         best_w = np.zeros((n, 3))
         if n == 0 or len(self.centroids) == 0:
             return best_q, best_d, best_f, best_w
-        labels, group = np.unique(np.asarray(cluster), return_inverse=True)
+        cluster = np.asarray(cluster)
+        if cluster.shape != (n,):
+            raise ValueError(f"cluster should have one label per point, shape ({n},), got {cluster.shape}")
+        labels, group = np.unique(cluster, return_inverse=True)
         order = np.argsort(group, kind="stable")
         counts = np.bincount(group, minlength=len(labels))
         starts = np.concatenate([[0], np.cumsum(counts)])
@@ -379,14 +382,15 @@ class MeshClosestPoint:
         while g0 < len(labels):
             base = cum[g0 - 1] if g0 else 0
             g1 = max(g0 + 1, int(np.searchsorted(cum, base + budget, side="right")))
-            gs = np.arange(g0, g1)
+            # the points of clusters g0..g1-1, less those of clusters with no candidate (out of reach)
+            pts = order[starts[g0]:starts[g1]]
             g0 = g1
-            gs = gs[m_g[gs] > 0]
-            if len(gs) == 0:
+            per_pt_g = group[pts]
+            inside = m_g[per_pt_g] > 0
+            pts, per_pt_g = pts[inside], per_pt_g[inside]
+            if len(pts) == 0:
                 continue
             # pairs (point, candidate triangle): each point with each candidate of its cluster
-            per_pt_g = np.repeat(gs, counts[gs])
-            pts = order[np.concatenate([np.arange(starts[g], starts[g + 1]) for g in gs])]
             reps = m_g[per_pt_g]
             seg = np.cumsum(reps) - reps
             row = np.repeat(pts, reps)
