@@ -1,9 +1,10 @@
-"""Small timing helper shared by the benchmark scripts."""
+"""Small helpers shared by the benchmark scripts: timing and writing the results."""
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 
 def best(fn: Callable[[], object], repeat: int = 3) -> float:
@@ -14,3 +15,12 @@ def best(fn: Callable[[], object], repeat: int = 3) -> float:
         fn()
         times.append(time.perf_counter() - t)
     return min(times)
+
+
+def emit(lines: Sequence[str], out: str | None) -> None:
+    """Write the markdown ``lines`` to the file ``out``, or print them when ``out`` is None."""
+    text = "\n".join(lines) + "\n"
+    if out:
+        Path(out).write_text(text)
+    else:
+        print(text)

@@ -29,7 +29,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from _timing import best
+from _timing import best, emit
 
 
 def _queries(v: np.ndarray, rng: np.random.Generator, n: int
@@ -119,11 +119,7 @@ def main() -> None:
         sp = "—" if ttm is None or isinstance(ttm, str) else f"{ttm / t:.1f}×"
         out.append(f"| {name} | {nv:,} | {nf:,} | {label} | {tb:.2f} | {t:.2f} | {1e6 * t / args.queries:.1f} "
                    f"| {err:.1e} | {tm} | {sp} |")
-    text = "\n".join(out) + "\n"
-    if args.out:
-        Path(args.out).write_text(text)
-    else:
-        print(text)
+    emit(out, args.out)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from _timing import best
+from _timing import best, emit
 
 
 def main() -> None:
@@ -101,11 +101,7 @@ def main() -> None:
     out += ["", f"One call at 2048x1024, {total:.2f} s: rasterising the UV triangles "
             f"{spent['rasterize_uv']:.2f} s, closest scan points {spent['query_clustered']:.2f} s, the rest "
             f"(barycentric positions, colour lookup, hole filling) {other:.2f} s."]
-    text = "\n".join(out) + "\n"
-    if args.out:
-        Path(args.out).write_text(text)
-    else:
-        print(text)
+    emit(out, args.out)
 
 
 if __name__ == "__main__":
