@@ -95,6 +95,27 @@ def test_query_clustered_is_exact(seed, big, max_distance, spread):
     assert np.allclose(d1[exact], d[exact], atol=1e-9)
 
 
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 3.0))
+def test_query_near_the_surface_is_exact(seed, max_distance):
+    """Enough points near the surface take query()'s voxel-clustered path; far ones the per-point one."""
+    rng = np.random.default_rng(seed)
+    g = trimesh.creation.icosphere(3)
+    v = g.vertices * 40.0
+    near = v[rng.integers(0, len(v), 700)] + rng.normal(0.0, 1.0, (700, 3))
+    far = rng.normal(size=(50, 3)) * 80.0
+    p = np.concatenate([near, far])
+    from anatoface.mesh import MeshClosestPoint
+
+    limit = max_distance or np.inf
+    q, d, face, w = MeshClosestPoint(v, g.faces).query(p, max_distance=limit)
+    best = exhaustive_distances(v, g.faces, p)
+    exact = best <= limit
+    assert np.allclose(d[exact], best[exact], atol=1e-9)
+    assert (d >= best - 1e-9).all() and (face >= 0).all() and np.isfinite(d).all()
+    assert np.allclose(points_from_barycentric(v, g.faces, face, w), q)
+
+
 def test_barycentric_roundtrip(rng):
     a, b, c = rng.normal(size=(3, 50, 3))
     w = rng.dirichlet([1, 1, 1], size=50)

@@ -156,6 +156,8 @@ class MeshClosestPoint:
         self.tree = cKDTree(self.centroids)
         # one sample per triangle (its first), to test each candidate triangle once (``test`` takes samples)
         self._first_sample = np.unique(self.owner, return_index=True)[1]
+        # voxel size for grouping near-surface queries (:meth:`query`)
+        self._voxel = max(float(np.median(self.sample_radius)), 1e-9) if len(self.sample_radius) else 1.0
 
     def query(self, points: np.ndarray, *, k: int = 8, max_distance: float = np.inf
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -181,8 +183,43 @@ class MeshClosestPoint:
         ------
         ValueError
             ``points`` not an (N, 3) array of finite numbers.
+
+        Notes
+        -----
+        Points within twice the largest sample radius of a sample (near the surface) are grouped
+        by voxels of the median sample radius and answered by :meth:`query_clustered`, which
+        needs one candidate search per voxel instead of per point; the others go through a
+        per-point search (the ``k`` nearest samples, then a wider exact search where those
+        cannot certify the answer). Both are exact up to ``max_distance``.
         """
         p = _finite_points(points)
+        if len(p) < _CLUSTER_MIN_POINTS or len(self.centroids) == 0:
+            return self._query_points(p, k=k, max_distance=max_distance)
+        d0, _ = self.tree.query(p, k=1, distance_upper_bound=2.0 * self.radius, workers=-1)
+        near = np.flatnonzero(np.isfinite(d0))
+        if len(near) < _CLUSTER_MIN_POINTS:
+            return self._query_points(p, k=k, max_distance=max_distance)
+        key = np.floor(p[near] / self._voxel).astype(np.int64)
+        key -= key.min(axis=0)
+        ext = key.max(axis=0) + 1
+        if float(np.prod(ext.astype(np.float64))) < 2.0 ** 62:  # one label per voxel, no collisions
+            label = (key[:, 0] * ext[1] + key[:, 1]) * ext[2] + key[:, 2]
+        else:  # a huge mesh for its triangle size: label the occupied voxels instead
+            label = np.unique(key, axis=0, return_inverse=True)[1].ravel()
+        q, d, face, w = self.query_clustered(p[near], label, max_distance=max_distance)
+        out = (np.zeros((len(p), 3)), np.full(len(p), np.inf), np.zeros(len(p), dtype=np.int64), np.zeros((len(p), 3)))
+        for o, a in zip(out, (q, d, face, w), strict=True):
+            o[near] = a
+        rest = np.ones(len(p), dtype=bool)
+        rest[near[face >= 0]] = False  # out of reach of their whole voxel: the per-point search
+        if rest.any():
+            for o, a in zip(out, self._query_points(p[rest], k=k, max_distance=max_distance), strict=True):
+                o[rest] = a
+        return out
+
+    def _query_points(self, p: np.ndarray, *, k: int, max_distance: float
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`query` point by point (finite (N, 3) ``p``)."""
         n = len(p)
         nf = len(self.centroids)
         best_q = np.zeros((n, 3))
@@ -423,6 +460,10 @@ class MeshClosestPoint:
             r = row[sel]
             best_d[r], best_q[r], best_f[r], best_w[r] = d[sel], q[sel], tid[sel], w[sel]
         return best_q, best_d, best_f, best_w
+
+
+#: below this many (near-surface) points :meth:`MeshClosestPoint.query` searches point by point
+_CLUSTER_MIN_POINTS = 256
 
 
 def _finite_points(points: np.ndarray) -> np.ndarray:
