@@ -2,7 +2,7 @@
 
 MeshClosestPoint is what the layer adaptation, the error colours of the previews and viewer,
 and the texture transfer use. The meshes: the sample scan *james* (6.4k vertices, coarse
-triangles of a few mm, so most queries need the second, exact pass), MeshMonk's DemoFace
+triangles of a few mm), MeshMonk's DemoFace
 (10k vertices, many holes) and the prototype skin (11k vertices, fine). The queries:
 
 * ``near``: points 1 mm (s.d.) around random vertices, like skin vertices near a scan or
