@@ -158,6 +158,10 @@ class MeshClosestPoint:
         self._first_sample = np.unique(self.owner, return_index=True)[1]
         # voxel size for grouping near-surface queries (:meth:`query`)
         self._voxel = max(float(np.median(self.sample_radius)), 1e-9) if len(self.sample_radius) else 1.0
+        # each triangle's centroid and bounding radius, the per-point bounds of :meth:`query_clustered`
+        tri = self.vertices[self.faces]
+        self._tri_centre = tri.mean(axis=1)
+        self._tri_radius = np.linalg.norm(tri - self._tri_centre[:, None], axis=2).max(axis=1)
 
     def query(self, points: np.ndarray, *, k: int = 8, max_distance: float = np.inf
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -334,7 +338,6 @@ class MeshClosestPoint:
             test_samples(np.repeat(idx, lens), cand)
         return best_q, best_d, best_f, best_w
 
-
     def query_clustered(self, points: np.ndarray, cluster: np.ndarray, *, max_distance: float = np.inf,
                         budget: int = 1 << 20) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Closest surface points for points that come in small, tight clusters (exact).
@@ -403,15 +406,13 @@ class MeshClosestPoint:
         balls = self.tree.query_ball_point(centre, reach + self.radius, workers=-1)
         sizes = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(balls))
         g_of = np.repeat(np.arange(len(labels)), sizes)
-        cand = np.fromiter((i for b in balls for i in b), dtype=np.int64, count=int(sizes.sum()))
+        cand = np.concatenate([np.asarray(b, dtype=np.int64) for b in balls]) if len(balls) else np.zeros(0, np.int64)
         keep = np.linalg.norm(self.centroids[cand] - centre[g_of], axis=1) - self.sample_radius[cand] <= reach[g_of]
         # candidate triangles per cluster, each once (its samples stand for parts of it)
         nf = len(self.faces)
         key = np.unique(g_of[keep] * nf + self.owner[cand[keep]])
         g_of, cand_tri = key // nf, key % nf
-        tri_all = self.vertices[self.faces]
-        t_centre = tri_all.mean(axis=1)
-        t_radius = np.linalg.norm(tri_all - t_centre[:, None], axis=2).max(axis=1)
+        t_centre, t_radius = self._tri_centre, self._tri_radius
         m_g = np.bincount(g_of, minlength=len(labels))
         c_start = np.concatenate([[0], np.cumsum(m_g)])
         cum = np.cumsum(counts * m_g)  # point-candidate pairs up to each cluster
@@ -453,10 +454,7 @@ class MeshClosestPoint:
             row, tid, q, w, d = row[o], tid[o], q[o], w[o], d[o]
             # rows come in contiguous runs (one per point): the best of each run
             head = np.flatnonzero(np.concatenate([[True], row[1:] != row[:-1]]))
-            run_min = np.minimum.reduceat(d, head)
-            is_min = d == np.repeat(run_min, np.diff(np.concatenate([head, [len(d)]])))
-            sel = np.flatnonzero(is_min)
-            sel = sel[np.concatenate([[True], row[sel[1:]] != row[sel[:-1]]])]
+            sel = _run_argmin(d, head, np.diff(np.concatenate([head, [len(d)]])))
             r = row[sel]
             best_d[r], best_q[r], best_f[r], best_w[r] = d[sel], q[sel], tid[sel], w[sel]
         return best_q, best_d, best_f, best_w
