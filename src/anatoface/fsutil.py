@@ -284,9 +284,11 @@ def _replace_together(tmps: list[Path], targets: list[Path], keep: dict[Path, Pa
 
     An existing target is first hard-linked to a hidden name beside it (recorded in ``keep``), so a
     rollback can put its earlier content back; where the file system has no hard links that
-    target's rollback removes the new file instead. The renames stay within each target's folder.
+    target's rollback removes the new file instead. The last target needs no backup (no rename
+    follows it that could fail), so a single output costs no extra link. The renames stay within
+    each target's folder.
     """
-    for target in targets:
+    for target in targets[:-1]:
         if target.is_file():
             backup = target.with_name(f".{target.name}-{os.getpid()}-{id(keep):x}.old")
             with contextlib.suppress(OSError):
