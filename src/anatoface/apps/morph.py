@@ -7,6 +7,7 @@ import copy
 import numpy as np
 
 from ..errors import InputError
+from ..model import check_topology
 from .stats import similarity_to
 
 
@@ -85,8 +86,8 @@ def _mismatch(x, y, path: str) -> str | None:
 
 
 def _lerp_tree(x, y, t):
-    if isinstance(x, dict):
-        return {k: _lerp_tree(x[k], y[k], t) if k in y else copy.deepcopy(x[k]) for k in x}
+    if isinstance(x, dict):  # same keys: checked by _mismatch
+        return {k: _lerp_tree(x[k], y[k], t) for k in x}
     if isinstance(x, list) and x and isinstance(x[0], (int, float)) and not isinstance(x[0], bool):
         xa = np.asarray(x, float)
         ya = np.asarray(y, float)
@@ -98,7 +99,7 @@ def _lerp_tree(x, y, t):
     return copy.deepcopy(x)
 
 
-def morph_bundles(a, b, t: float):
+def morph_bundles(a, b, t: float, *, names: tuple[str, str] = ("a", "b")):
     """Morph two model bundles: skin, skull and muscle layer.
 
     Muscle geometry (attachments, ellipse centres and half-axes, fall-offs) is
@@ -110,6 +111,8 @@ def morph_bundles(a, b, t: float):
     a, b : anatoface.model.ModelBundle
     t : float
         0 gives ``a``, 1 gives ``b``; finite.
+    names : (str, str)
+        What error messages call ``a`` and ``b`` (their paths on the command line).
 
     Returns
     -------
@@ -125,8 +128,7 @@ def morph_bundles(a, b, t: float):
     if tt.ndim != 0:
         raise InputError(f"`t` should be one number, shape is {tt.shape}")
     t = float(tt)
-    if a.skin_vertices.shape != b.skin_vertices.shape or not np.array_equal(a.skin_faces, b.skin_faces):
-        raise InputError("bundles have different skin topologies; both must come from the same prototype")
+    check_topology([(names[1], b)], a.skin_faces, len(a.skin_vertices), reference=names[0], why="morph")
     _, r, tr = similarity_to(b.skin_vertices, a.skin_vertices, scale=False)
     skin = (1 - t) * a.skin_vertices + t * (b.skin_vertices @ r.T + tr)
     skull = None

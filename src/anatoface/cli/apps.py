@@ -249,7 +249,7 @@ def morph_cmd(
     """Morph between two reconstructions (skin, skull and muscles stay in correspondence)."""
     from ..apps.morph import morph, morph_bundles
     from ..io import write_glb, write_mesh
-    from ..model import ModelBundle, check_topology
+    from ..model import ModelBundle
 
     suffix = output.suffix.lower()
     if suffix not in (".glb", ".ply", ".obj"):
@@ -261,8 +261,7 @@ def morph_cmd(
     targets = [output, output.with_suffix(".ply")] if suffix == ".glb" else [output]
     with atomic_files(targets, inputs=input_files(a, b)) as tmps:  # checked (and reserved) before the work
         A, B = ModelBundle.load(a), ModelBundle.load(b)
-        check_topology([(str(b), B)], A.skin_faces, len(A.skin_vertices), reference=str(a), why="morph")
-        mid = morph_bundles(A, B, t)
+        mid = morph_bundles(A, B, t, names=(str(a), str(b)))
         if suffix == ".glb":
             end = morph(A.skin_vertices, B.skin_vertices, 1.0)
             times = np.linspace(0, 2.0, frames)
