@@ -51,7 +51,6 @@ class Reconstruction:
     landmarks_scan : (K, 3) float64, mm
         The scan landmarks the fit used: as given, or moved onto the scan surface where they lay
         within ``FitParams.snap_landmarks_mm`` of it (``report["alignment"]["landmarks_snapped_mm"]``).
-        Scan landmarks.
     landmarks_model : (K, 3) float64, mm
         Fitted skin's landmark vertices.
     stages : dict

@@ -17,8 +17,7 @@ from ..errors import InputError
 from ..mesh import MeshClosestPoint, barycentric
 
 #: allowed atlas heights in texels (the width follows the UV layout, twice the height for ICT);
-#: time and memory grow with the texel count (`anatoface texture demo -o tex.png`, 2048x1024 texels: 37 s
-#: and 414 MB peak on the 2-core development machine)
+#: time and memory grow with the texel count (benchmarks/bench_texture.py, results_texture.md)
 MIN_HEIGHT, MAX_HEIGHT = 16, 8192
 
 #: texels resampled at a time (bounds the working memory, whatever the atlas size)
