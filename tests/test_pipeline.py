@@ -281,6 +281,23 @@ def test_noisy_scan_stage_stops_at_the_noise_floor(prototype, subject):
     assert sum(s["converged"] for s in full) == len(full)
 
 
+def test_converged_follows_the_last_stage_and_a_capped_one_warns(prototype, subject, caplog):
+    """``converged`` speaks of the final stage; stages at the cap are listed; a capped final stage warns."""
+    import logging
+
+    faces = _face_faces(prototype)
+    lm = _landmarks(prototype, subject, noise=0.5)
+    ok = reconstruct((subject, faces), lm, params=FAST, adapt_layers=False)
+    capped = [name for name, s in ok.stages.items() if "converged" in s and not s["converged"]]
+    assert ok.report["stages_at_cap"] == capped
+    assert ok.report["converged"] is ok.stages["full-3"]["converged"]
+    with caplog.at_level(logging.WARNING, logger="anatoface"):
+        short = reconstruct((subject, faces), lm, params=FitParams(max_iterations=1), adapt_layers=False)
+    assert short.report["converged"] is False
+    assert short.report["stages_at_cap"] == [n for n in short.stages if n.startswith(("coarse-", "full-"))]
+    assert any("stopped at its iteration cap (1)" in r.getMessage() for r in caplog.records)
+
+
 def test_reconstruct_file_writes_one_folder_and_refuses_a_file(textured_scan, tmp_path):
     import json
 

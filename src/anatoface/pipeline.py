@@ -58,7 +58,8 @@ class Reconstruction:
     report : dict
         ``scan_to_model_mm`` (median, rms, p95, n over the overlap), ``landmark_residuals_mm``
         (per name), ``coverage`` (share of skin vertices with data, overall and face region),
-        ``converged``, ``seconds``.
+        ``converged`` (the final fit stage converged before its iteration cap), ``stages_at_cap``
+        (the stages that stopped at it: the stiff early ones may, harmlessly), ``seconds``.
     params : FitParams
     layers : dict
         Extra layers added by later pipeline steps (skull, muscles).
@@ -480,6 +481,11 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     report = _report(index, x, skin, status, names, pts, lm_idx, params, rng)
     report["alignment"] = {"scale": T.scale, **ainfo}
     report["converged"] = bool(res.converged)
+    if not res.converged:
+        log.warning("the last fit stage (%s) stopped at its iteration cap (%d) before converging; the skin may "
+                    "lie short of the scan: a larger max_iterations (--max-iterations) lets it settle",
+                    res.stages[-1].name, params.max_iterations)
+    report["stages_at_cap"] = list(res.capped_stages)
     stages["report"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
 
     layers: dict = {}

@@ -451,7 +451,9 @@ class FitResult:
         1 data-attached, 0 interpolated (elastic skin only).
     stages : tuple of StageReport
     converged : bool
-        Every stage converged before its cap.
+        The final stage (the one that sets the output) converged before its cap. The stiff
+        early stages of the schedule only carry the skin towards the scan, so one of them
+        stopping at its cap is no failure; :attr:`capped_stages` names them.
     residual_mm : float
         RMS data residual at the end.
     """
@@ -465,6 +467,11 @@ class FitResult:
     @property
     def iterations(self) -> int:
         return sum(s.iterations for s in self.stages)
+
+    @property
+    def capped_stages(self) -> tuple[str, ...]:
+        """Names of the stages that stopped at the iteration cap instead of converging."""
+        return tuple(s.name for s in self.stages if not s.converged)
 
 
 @dataclass(frozen=True, eq=False)
@@ -670,7 +677,7 @@ def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: Fi
         status = status_level.astype(np.int8)
     res = reports[-1].residual_mm
     return FitResult(x, status if status is not None else np.zeros(len(x), dtype=np.int8),
-                     tuple(reports), all(r.converged for r in reports), res)
+                     tuple(reports), reports[-1].converged, res)
 
 
 __all__ = ["FitParams", "FitResult", "Level", "Progress", "StageReport", "fit_skin", "param_label"]
