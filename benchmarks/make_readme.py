@@ -21,6 +21,7 @@ ORDER = [
     ("results_io.md", "File I/O (issue 2)"),
     ("results_closest.md", "Exact closest points on a mesh vs trimesh"),
     ("results_texture.md", "Texture transfer by atlas size"),
+    ("results_anthropometry.md", "Anthropometric measurements from reconstructions"),
 ]
 
 HEAD = """# Benchmarks

@@ -178,3 +178,37 @@ def test_batch_landmark_names_option(prototype, tmp_path):
     r = runner.invoke(app, ["batch", *common, "-o", str(tmp_path / "e"), "--landmark-names", ",".join(names)])
     assert r.exit_code == 2 and "no scan here has one" in r.output
     assert not (tmp_path / "e").exists()
+
+
+def test_measure_prints_and_writes_the_table(model_dir, tmp_path, prototype):
+    import csv
+
+    from anatoface.apps.anthropometry import labels
+
+    b = ModelBundle.load(model_dir)
+    big = tmp_path / "big"
+    unseen = b.status.copy()
+    unseen[prototype.landmarks["zygion_R"]] = 0  # no scan data at one landmark
+    b.replace(skin_vertices=b.skin_vertices * 1.1, status=unseen).save(big / "model.npz")
+    out = tmp_path / "m.csv"
+    r = runner.invoke(app, ["measure", str(model_dir), str(big), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "intercanthal width (en–en), mm" in r.output and "no scan data at zygion_R" in r.output
+    rows = list(csv.DictReader(out.open(encoding="utf-8")))
+    assert [row["model"] for row in rows] == [str(model_dir), str(big)]
+    assert list(rows[0])[1:-1] == list(labels())
+    assert float(rows[1]["en_en"]) == pytest.approx(1.1 * float(rows[0]["en_en"]), rel=1e-3)
+    assert float(rows[1]["nasal_index"]) == pytest.approx(float(rows[0]["nasal_index"]), rel=1e-3)
+    assert "zygion_R" in rows[1]["unobserved_landmarks"].split(";")
+
+
+def test_measure_bad_input(model_dir, tmp_path):
+    small, _ = _other_topology(model_dir, tmp_path)
+    for args, words in ((["measure", str(tmp_path / "nope")], "error"),
+                        (["measure", str(model_dir), "-o", str(tmp_path / "m.txt")], "written as .csv"),
+                        (["measure", str(model_dir), str(model_dir)], "measure each model once"),
+                        (["measure", str(small), "-o", str(tmp_path / "m.csv")], "measure needs")):
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2, (args, r.output)
+        assert words in r.output and "Traceback" not in r.output, (args, r.output)
+    assert not (tmp_path / "m.csv").exists()

@@ -8,5 +8,7 @@ anatomical point on every face. That makes these one-liners on arrays:
 - :mod:`~anatoface.apps.morph`: morphing between faces (skin, skull and muscle layers);
 - :mod:`~anatoface.apps.texture`: texture transfer from a scan into the prototype's UV atlas;
 - :mod:`~anatoface.apps.database`: face-recognition databases with inter-subject (identity)
-  and intra-subject (expression, pose) variation.
+  and intra-subject (expression, pose) variation;
+- :mod:`~anatoface.apps.anthropometry`: Farkas' craniofacial distances and indices, read off
+  every model at the same landmark vertices.
 """

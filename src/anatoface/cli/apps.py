@@ -1,4 +1,4 @@
-"""Application commands: ``batch``, ``texture``, ``morph``, ``stats``, ``database``.
+"""Application commands: ``batch``, ``texture``, ``morph``, ``stats``, ``measure``, ``database``.
 
 Every option is checked before anything is loaded or written; the outputs of a command
 are written to temporary files beside their targets and renamed onto them together at
@@ -320,6 +320,70 @@ def stats(
            "explained": [round(float(e), 4) for e in model.explained],
            "median_asymmetry_mm": dict(zip([str(m) for m in models], [round(x, 3) for x in asym], strict=True))}
     typer.echo(json.dumps(out, indent=2))
+
+
+@app.command("measure")
+@user_errors
+def measure_cmd(
+    models: list[Path] = typer.Argument(..., help="One or more model folders (or their model.npz)."),
+    output: Path | None = typer.Option(None, "-o", "--output",
+                                       help="Also write the table as CSV: a row per model, a column per "
+                                            "measurement (mm, indices in %), then the unobserved landmarks."),
+) -> None:
+    """Anthropometric measurements of reconstructions: Farkas' distances (mm) and indices (%).
+
+    Every model is measured at the prototype's 23 landmark vertices, so models are measured
+    alike, landmarks that were not placed on the scan included. Paired measurements (eye
+    fissure, mandible body) are given per side. A value marked * depends on a landmark whose
+    skin vertex found no scan data (it followed the elastic skin: an estimate, not a
+    measurement). Prints a table; -o also writes a CSV.
+    """
+    from rich.table import Table
+
+    from ..apps.anthropometry import depends_on, labels, measure, model_landmarks
+    from ..model import ModelBundle, check_topology
+    from ..prototype import load_prototype
+
+    if output is not None and output.suffix.lower() != ".csv":
+        raise InputError(f"--output {output}: the measurements are written as .csv, got "
+                         f"{output.suffix or '(no extension)'!r}")
+    refuse_repeated_models(models, "measure each model once")
+    targets = [output] if output is not None else []
+    with atomic_files(targets, inputs=input_files(*models)) as tmps:  # checked before the work
+        bundles = [ModelBundle.load(m) for m in models]
+        proto = load_prototype()
+        check_topology([(str(m), bb) for m, bb in zip(models, bundles, strict=True)], proto.skin.faces,
+                       len(proto.skin.vertices), reference="the prototype", why="measure")
+        rows = [measure(model_landmarks(bb.skin_vertices, proto.landmarks)) for bb in bundles]
+        unseen = [{n for n, i in proto.landmarks.items() if bb.status[i] == 0} for bb in bundles]
+        names = labels()
+        if tmps:
+            lines = [",".join(["model", *names, "unobserved_landmarks"])]
+            lines += [",".join([_csv_field(str(m)), *(f"{r[k]:.3f}" for k in names),
+                                ";".join(n for n in proto.landmarks if n in u)])
+                      for m, r, u in zip(models, rows, unseen, strict=True)]
+            Path(tmps[0]).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    table = Table(title="anthropometric measurements (Farkas 1994)")
+    table.add_column("measurement", no_wrap=True)
+    for m in models:
+        table.add_column(escape(m.name if m.name not in ("", "model.npz") else str(m)), justify="right")
+    for k, label in names.items():
+        table.add_row(label, *(f"{r[k]:.1f}{'*' if u.intersection(depends_on(k)) else ' '}"
+                               for r, u in zip(rows, unseen, strict=True)))
+    console.print(table)
+    for m, u in zip(models, unseen, strict=True):
+        if u:
+            console.print(f"* {escape(str(m))}: no scan data at {', '.join(n for n in proto.landmarks if n in u)}",
+                          highlight=False, soft_wrap=True)
+    if output is not None:
+        console.print(f"wrote {escape(str(output))}", highlight=False, soft_wrap=True)
+
+
+def _csv_field(text: str) -> str:
+    """``text`` as one CSV field (quoted when it holds a comma, a quote or a line break)."""
+    if any(c in text for c in ',"\n\r'):
+        return '"' + text.replace('"', '""') + '"'
+    return text
 
 
 def parse_intensities(text: str) -> tuple[float, ...]:
