@@ -144,3 +144,36 @@ def test_landmark_warp_fades_away_from_the_landmarks():
     assert np.allclose(w(src), tgt, atol=1e-6)  # at the landmarks the fall-off weight is 1
     with pytest.raises(InputError):
         landmark_warp(src, tgt, falloff_mm=0.0)
+
+
+def test_axis_rotations_are_the_cube_group():
+    from anatoface.align import axis_rotations
+
+    r = axis_rotations()
+    assert r.shape == (24, 3, 3) and np.allclose(r[0], np.eye(3))
+    assert np.allclose(np.einsum("bij,bkj->bik", r, r), np.eye(3)) and np.allclose(np.linalg.det(r), 1.0)
+    assert len({tuple(np.round(m).astype(int).ravel()) for m in r}) == 24
+
+
+@pytest.mark.parametrize("k", [0, 5, 13, 22])
+def test_search_pose_finds_the_prototype_in_any_frame(prototype, k):
+    """The face samples find the whole skin turned by a cube rotation and 20° more, moved, 8 % larger."""
+    from scipy.spatial.transform import Rotation
+
+    from anatoface.align import axis_rotations, pose_score, search_pose
+    from anatoface.mesh import vertex_normals
+
+    skin = prototype.skin
+    nrm = vertex_normals(skin.vertices, skin.faces)
+    rng = np.random.default_rng(k)
+    idx = rng.choice(np.flatnonzero(skin.face_region & ~skin.boundary), 400, replace=False)
+    axis = rng.normal(size=3)
+    rot = Rotation.from_rotvec(np.radians(20.0) * axis / np.linalg.norm(axis)).as_matrix() @ axis_rotations()[k]
+    tgt = 1.08 * skin.vertices @ rot.T + rng.uniform(-500, 500, 3)
+    res = search_pose(skin.vertices[idx], nrm[idx], tgt, nrm @ rot.T)
+    angle = np.degrees(np.arccos(np.clip((np.trace(res.transform.rotation.T @ rot) - 1) / 2, -1, 1)))
+    assert angle < 3.0 and abs(res.transform.scale - 1.08) < 0.02
+    assert res.score > 0.9 and res.runner_up < res.score and res.ranked[0][0] == res.score
+    from scipy.spatial import cKDTree
+
+    assert pose_score(res.transform, skin.vertices[idx], nrm[idx], cKDTree(tgt), nrm @ rot.T) == pytest.approx(res.score)

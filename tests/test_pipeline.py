@@ -126,15 +126,47 @@ def test_point_cloud_input(prototype, subject):
     assert r.report["scan_to_model_mm"]["median"] < 0.5
 
 
-def test_no_landmarks_needs_rough_alignment(prototype):
+def test_no_landmarks_finds_the_pose_of_a_scan_in_a_scanner_frame(prototype, subject):
+    """Without landmarks the pose search finds a face written z up, facing -y, half a metre away."""
+    from anatoface.align import axis_rotations
+
     skin = prototype.skin
+    faces = _face_faces(prototype)
+    rot = axis_rotations()[9]
+    assert not np.allclose(rot, np.eye(3))
+    shift = np.array([120.0, -340.0, 610.0])
+    scan = subject @ rot.T + shift
+    r = reconstruct((scan, faces), None, params=FAST, adapt_layers=False)
+    assert "pose_search" in r.report["alignment"]
+    assert np.allclose(r.transform[:3, :3] / np.cbrt(np.linalg.det(r.transform[:3, :3])), rot, atol=0.1)
+    face = skin.face_region & (r.status == 1)
+    err = np.linalg.norm(r.vertices - scan, axis=1)[face]
+    assert face.mean() > 0.5 and err.mean() < 2.5
+    # a scan already in the prototype's frame keeps that pose
     shifted = skin.vertices + [2.0, -3.0, 1.5]
     r = reconstruct((shifted, skin.faces), None, params=FitParams(levels="coarse", max_iterations=5),
                     adapt_layers=False)
     assert np.abs(r.transform[:3, 3] - [2.0, -3.0, 1.5]).max() < 0.5
+
+
+def test_no_landmarks_without_pose_search_needs_rough_alignment(prototype):
+    skin = prototype.skin
     far = skin.vertices + [0.0, 0.0, 500.0]
-    with pytest.raises(InputError, match="aligned"):
-        reconstruct((far, skin.faces), None, params=FitParams(levels="coarse", max_iterations=3), adapt_layers=False)
+    with pytest.raises(InputError, match="roughly aligned"):
+        reconstruct((far, skin.faces), None, params=FitParams(levels="coarse", max_iterations=3, pose_search=False),
+                    adapt_layers=False)
+
+
+def test_no_landmarks_on_something_else_warns(prototype, caplog):
+    """A flat plate is no face: the best pose fits little of the prototype's face, and the user is told."""
+    import logging
+
+    g = np.stack(np.meshgrid(np.arange(-100.0, 100.0, 2.0), np.arange(-100.0, 100.0, 2.0)), -1).reshape(-1, 2)
+    plate = np.c_[g, np.zeros(len(g))]
+    with caplog.at_level(logging.WARNING, logger="anatoface"):
+        r = reconstruct(plate, None, params=FitParams(levels="coarse", max_iterations=3), adapt_layers=False)
+    assert r.report["alignment"]["pose_search"]["score"] < 0.35
+    assert any("is it a face scan" in m.getMessage() for m in caplog.records)
 
 
 def test_bundle_roundtrip(prototype, tmp_path):

@@ -333,6 +333,241 @@ def rigid_icp(source: np.ndarray, target: np.ndarray, *, init: Similarity | None
     return IcpResult(T, it, rms, frac, converged)
 
 
+def axis_rotations() -> np.ndarray:
+    """The 24 rotations that map the coordinate axes onto each other (the cube's rotation group).
+
+    Returns
+    -------
+    (24, 3, 3) float64
+        Proper rotations (determinant +1), the identity first.
+
+    Examples
+    --------
+    >>> r = axis_rotations()
+    >>> r.shape, bool(np.allclose(r[0], np.eye(3))), bool(np.allclose(np.linalg.det(r), 1))
+    ((24, 3, 3), True, True)
+    """
+    import itertools
+
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            m = np.zeros((3, 3))
+            m[np.arange(3), perm] = signs
+            if np.linalg.det(m) > 0:
+                out.append(m)
+    return np.array(out)
+
+
+@dataclass(frozen=True, eq=False)
+class PoseSearch:
+    """Outcome of :func:`search_pose`.
+
+    Attributes
+    ----------
+    transform : Similarity
+        The best start pose (rigid), source frame → target frame.
+    score : float
+        Its share of source points within ``inlier_mm`` of the target with normals within 60°.
+    runner_up : float
+        The best score among starts of another orientation (more than 30° away); near
+        ``score`` the choice was ambiguous.
+    candidates : int
+        Start poses tried.
+    ranked : tuple of (float, Similarity)
+        The refined starts with their scores, best first (``ranked[0]`` is ``(score, transform)``),
+        for a caller that settles several of them with its own ICP.
+    """
+
+    transform: Similarity
+    score: float
+    runner_up: float
+    candidates: int
+    ranked: tuple[tuple[float, Similarity], ...] = ()
+
+
+def _rodrigues(om: np.ndarray) -> np.ndarray:
+    """Rotation matrices (B, 3, 3) of rotation vectors ``om`` (B, 3)."""
+    ang = np.linalg.norm(om, axis=1)
+    k = om / np.maximum(ang, 1e-300)[:, None]
+    kx = np.zeros((len(om), 3, 3))
+    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    kx -= kx.transpose(0, 2, 1)
+    s, c = np.sin(ang)[:, None, None], (1.0 - np.cos(ang))[:, None, None]
+    return np.eye(3) + s * kx + c * kx @ kx
+
+
+def _batched_icp(src: np.ndarray, tgt: np.ndarray, tgt_n: np.ndarray, tree: cKDTree, rot: np.ndarray,
+                 trans: np.ndarray, scale: np.ndarray, *, iterations: int, max_distance: float, trim: float,
+                 huber: float, eps: float = 0.0, fit_scale: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Trimmed point-to-plane ICP of ``src`` (N, 3) from B start poses ``x = s R src + t`` at once.
+
+    One tree query per iteration serves every start. The update is linearised about the target's
+    centroid (rotation, translation and, with ``fit_scale``, a uniform scale kept within [0.5, 2]).
+    ``eps`` > 0 accepts approximate nearest neighbours (within ``1 + eps`` times the nearest
+    distance), which makes the queries of far-off starts much cheaper.
+    """
+    b, n = len(rot), len(src)
+    ct = tgt.mean(axis=0)
+    k = 7 if fit_scale else 6
+    for _ in range(iterations):
+        x = scale[:, None, None] * np.einsum("bij,nj->bni", rot, src) + trans[:, None, :]
+        d, j = tree.query(x.reshape(-1, 3), workers=-1, distance_upper_bound=max_distance, eps=eps)
+        d, j = d.reshape(b, n), j.reshape(b, n)
+        ok = np.isfinite(d)
+        jj = np.where(ok, j, 0)
+        p, nn = tgt[jj], tgt_n[jj]
+        r = np.einsum("bni,bni->bn", x - p, nn)
+        res = np.where(ok, np.abs(r), np.inf)
+        m = ok.sum(axis=1)  # the trim quantile of each start's matched residuals (none matched: keep none)
+        cut = np.take_along_axis(np.sort(res, axis=1), np.maximum((trim * (m - 1)).astype(np.int64), 0)[:, None],
+                                 axis=1)[:, 0]
+        keep = ok & (res <= np.where(m > 0, cut, -1.0)[:, None])
+        w = np.where(keep, np.where(res > huber, huber / np.maximum(np.where(ok, res, 1.0), 1e-12), 1.0), 0.0)
+        xc = x - ct
+        cols = [np.cross(xc, nn), nn] + ([np.einsum("bni,bni->bn", xc, nn)[:, :, None]] if fit_scale else [])
+        a = np.concatenate(cols, axis=2)  # (B, N, k)
+        h = np.einsum("bn,bni,bnj->bij", w, a, a)
+        g = np.einsum("bn,bni,bn->bi", w, a, -r)
+        h += (1e-9 * np.trace(h, axis1=1, axis2=2) + 1e-12)[:, None, None] * np.eye(k)
+        sol = np.linalg.solve(h, g[:, :, None])[:, :, 0]
+        dr = _rodrigues(sol[:, :3])
+        grow = 1.0 + (sol[:, 6] if fit_scale else 0.0)
+        grow = np.clip(grow * scale, 0.5, 2.0) / scale
+        rot = dr @ rot
+        trans = ct + grow[:, None] * np.einsum("bij,bj->bi", dr, trans - ct) + sol[:, 3:6]
+        scale = scale * grow
+    return rot, trans, scale
+
+
+def _pose_scores(rot: np.ndarray, trans: np.ndarray, src: np.ndarray, src_n: np.ndarray, tree: cKDTree,
+                 tgt_n: np.ndarray | None, inlier_mm: float, oriented: bool,
+                 scale: np.ndarray | float = 1.0) -> np.ndarray:
+    """Per pose: share of source points within ``inlier_mm`` of the target with normals within 60°."""
+    b, n = len(rot), len(src)
+    x = np.reshape(scale, (-1, 1, 1)) * np.einsum("bij,nj->bni", rot, src) + trans[:, None, :]
+    d, j = tree.query(x.reshape(-1, 3), workers=-1, distance_upper_bound=inlier_mm)
+    ok = np.isfinite(d).reshape(b, n)
+    if tgt_n is not None:
+        nr = np.einsum("bij,nj->bni", rot, src_n)
+        cos = np.einsum("bni,bni->bn", nr, tgt_n[np.where(ok.ravel(), j, 0)].reshape(b, n, 3))
+        ok &= (cos if oriented else np.abs(cos)) > 0.5
+    return ok.mean(axis=1)
+
+
+def search_pose(source: np.ndarray, source_normals: np.ndarray, target: np.ndarray, target_normals: np.ndarray, *,
+                tree: cKDTree | None = None, oriented: bool = True, extra_starts: tuple[Similarity, ...] = (),
+                iterations: int = 8, refine: int = 12, inlier_mm: float = 4.0) -> PoseSearch:
+    """Rigid pose of a face template on a scan in an unknown pose: multi-start robust ICP.
+
+    Scanners write faces in their own frames (z up, facing −y, half a metre from the origin).
+    Every one of the 24 axis-aligned orientations (:func:`axis_rotations`) is tried from ten
+    placements each: along the orientation's facing direction the source centroid on the target's,
+    or the frontmost points together (the nose tip; a bust has its centroid far behind the face);
+    along its up direction the centroids together or an eighth or a quarter of the target's extent
+    apart (a head-and-shoulders scan has its centroid below the face, a bust with a headdress above). A short trimmed point-to-plane ICP with a wide
+    matching distance moves all starts at once into their basins; each is scored by the share of
+    source points within ``inlier_mm`` of the target with normals within 60° of the target's (a
+    face upside down or looking into the head fits far worse), and the best ``refine`` starts get
+    more, tighter iterations before the best one is chosen.
+
+    Parameters
+    ----------
+    source : (N, 3) float64, mm
+        Template points (a few hundred of the prototype's face region suffice).
+    source_normals : (N, 3) float64
+        Their outward unit normals.
+    target : (M, 3) float64, mm
+        Scan points.
+    target_normals : (M, 3) float64
+        Unit scan normals.
+    tree : cKDTree, optional
+        Prebuilt tree over ``target``.
+    oriented : bool
+        The target normals point outwards (mesh scans); otherwise the normal test is sign-blind.
+    extra_starts : tuple of Similarity
+        Further start poses (e.g. the identity, for a scan already in the template's frame).
+    iterations : int
+        ICP iterations from every start (the refined ones get four times as many).
+    refine : int
+        Best starts refined.
+    inlier_mm : float, mm
+        Distance under which a source point counts as on the scan.
+
+    Returns
+    -------
+    PoseSearch
+
+    Examples
+    --------
+    A template found on a copy of itself turned to face −y, z up, and moved half a metre:
+
+    >>> from anatoface.mesh import vertex_normals
+    >>> import trimesh
+    >>> m = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
+    >>> v = np.asarray(m.vertices) * [60.0, 80.0, 40.0]; f = np.asarray(m.faces)
+    >>> v[v[:, 2] > 30, 2] += 15.0  # a "nose" and a "crown": no rotation maps the shape onto itself
+    >>> v[v[:, 1] > 70, 1] += 10.0
+    >>> n = vertex_normals(v, f)
+    >>> r = axis_rotations()[7]
+    >>> res = search_pose(v, n, v @ r.T + [0, 500, 200], n @ r.T)
+    >>> bool(np.allclose(res.transform.rotation, r, atol=0.05)), res.score > 0.9
+    (True, True)
+    """
+    src = np.asarray(source, dtype=np.float64)
+    src_n = np.asarray(source_normals, dtype=np.float64)
+    tgt = np.asarray(target, dtype=np.float64)
+    tgt_n = np.asarray(target_normals, dtype=np.float64)
+    tree = tree if tree is not None else cKDTree(tgt)
+    cs, ct = src.mean(axis=0), tgt.mean(axis=0)
+    extent = float(np.linalg.norm(np.ptp(tgt, axis=0)))
+    wide = max(0.25 * extent, 4.0 * inlier_mm)
+    up, fwd = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])  # the template's up and facing directions
+    rots, trans = [e.rotation for e in extra_starts], [e.translation for e in extra_starts]
+    for r in axis_rotations():
+        u, f = r @ up, r @ fwd
+        du = 0.25 * float(np.ptp(tgt @ u))
+        # along the facing direction: the centroids together, or the frontmost points (the nose tip on a
+        # face scan, whatever else the scan holds behind it)
+        front = float((tgt @ f).max() - (src @ r.T @ f).max() - (ct - r @ cs) @ f)
+        for a in (0.0, 0.5, -0.5, 1.0, -1.0):
+            for b in (0.0, front):
+                rots.append(r)
+                trans.append(ct + a * du * u + b * f - r @ cs)
+    rot, tr = np.array(rots, dtype=np.float64), np.array(trans, dtype=np.float64)
+    sc = np.array([e.scale for e in extra_starts] + [1.0] * (len(rot) - len(extra_starts)))
+    rot, tr, sc = _batched_icp(src, tgt, tgt_n, tree, rot, tr, sc, iterations=iterations, max_distance=wide,
+                               trim=0.5, huber=2.0 * inlier_mm, eps=1.0)
+    score = _pose_scores(rot, tr, src, src_n, tree, tgt_n, inlier_mm, oriented, sc)
+    if not score.max() > 0:
+        raise FitError("no start pose of the template finds the scan", code="INSUFFICIENT_DATA")
+    top = np.argsort(-score, kind="stable")[:refine]
+    # the subject's size differs from the template's: the finalists settle with a scale
+    r2, t2, s2_ = _batched_icp(src, tgt, tgt_n, tree, rot[top], tr[top], sc[top], iterations=4 * iterations,
+                               max_distance=4.0 * inlier_mm, trim=0.7, huber=inlier_mm, fit_scale=True)
+    s2 = _pose_scores(r2, t2, src, src_n, tree, tgt_n, inlier_mm, oriented, s2_)
+    order = np.argsort(-s2, kind="stable")
+    ranked = tuple((float(s2[i]), Similarity(float(s2_[i]), r2[i], t2[i])) for i in order)
+    best_score, best = ranked[0]
+    all_rot = np.concatenate([rot, r2])
+    cos = (np.einsum("bij,ij->b", all_rot, best.rotation) - 1.0) / 2.0
+    far = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))) > 30.0
+    others = np.concatenate([score, s2])[far]
+    return PoseSearch(best, best_score, float(others.max(initial=0.0)), len(rot), ranked)
+
+
+def pose_score(transform: Similarity, source: np.ndarray, source_normals: np.ndarray, tree: cKDTree,
+               target_normals: np.ndarray | None, *, inlier_mm: float = 4.0, oriented: bool = True) -> float:
+    """Share of ``source`` points that ``transform`` puts within ``inlier_mm`` of the target, normals within 60°.
+
+    The score :func:`search_pose` ranks its starts by; ``tree`` is built over the target points.
+    """
+    return float(_pose_scores(transform.rotation[None], transform.translation[None], np.asarray(source, float),
+                              np.asarray(source_normals, float), tree, target_normals, inlier_mm, oriented,
+                              scale=transform.scale)[0])
+
+
 @dataclass(frozen=True, eq=False)
 class LandmarkWarp:
     """A landmark-driven space warp that fades out away from the landmarks.
@@ -424,4 +659,5 @@ def landmark_warp(source: np.ndarray, target: np.ndarray, *, smoothing: float = 
     return LandmarkWarp(w, src, float(falloff_mm))
 
 
-__all__ = ["IcpResult", "LandmarkWarp", "Similarity", "landmark_warp", "rigid_icp", "umeyama"]
+__all__ = ["IcpResult", "LandmarkWarp", "PoseSearch", "Similarity", "axis_rotations", "landmark_warp",
+           "pose_score", "rigid_icp", "search_pose", "umeyama"]

@@ -98,7 +98,7 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     scan_path : path
     landmarks_path : path or None
         Landmarks (JSON, CSV, MeshLab .pp, menpo .ljson with iBUG-68 points); ``None`` fits
-        without landmarks (the scan must already be roughly aligned with the prototype).
+        without landmarks (the pose is then searched: ``FitParams.pose_search``).
     output : path
         Model folder (created or replaced whole).
     units : {'mm', 'cm', 'm'}, optional

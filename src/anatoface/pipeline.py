@@ -11,6 +11,7 @@ using multi-layer deformation. WSCG 2005.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable, Mapping
@@ -282,14 +283,22 @@ def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, para
     else:
         T = Similarity()
         info["landmark_rms_mm"] = None
+    starts = [T]
+    pose = None
+    if not names and params.pose_search:
+        pose = _PoseSearch.run(skin, scan, rng)
+        starts = [t for _, t in pose.result.ranked[:POSE_FINALISTS]]
+        info["pose_search"] = {"score": pose.result.score, "runner_up": pose.result.runner_up,
+                               "candidates": pose.result.candidates}
     if params.icp or not names:
         idx = _face_sample(skin, rng)
         anchors = None
         if names and params.icp_landmark_weight > 0:
             anchors = (proto.landmark_positions(list(names)), pts, params.icp_landmark_weight)
         maxd = params.max_distance_mm if names else 4 * params.max_distance_mm
-        try:
-            res = rigid_icp(skin.vertices[idx], scan.points, init=T, target_normals=scan.normals,
+
+        def settle(T0: Similarity) -> IcpResult:
+            res = rigid_icp(skin.vertices[idx], scan.points, init=T0, target_normals=scan.normals,
                             tree=scan.tree, iterations=params.icp_iterations, trim=params.icp_trim,
                             huber_mm=params.huber_mm, max_distance_mm=maxd, scale=False,
                             anchors=anchors)
@@ -299,17 +308,96 @@ def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, para
                                  huber_mm=params.huber_mm, max_distance_mm=params.max_distance_mm, scale=True)
                 res = IcpResult(res2.transform, res.iterations + res2.iterations, res2.rms_mm,
                                 res2.inlier_fraction, res2.converged)
-        except FitError as exc:
+            return res
+
+        settled, failure = [], None
+        for T0 in starts:
+            try:
+                settled.append(settle(T0))
+            except FitError as exc:
+                failure = exc
+        if not settled:
             if not names:
-                raise InputError("without landmarks the scan must already be roughly aligned with the "
-                                 f"prototype (mm, y up, facing +z): {exc}") from None
-            raise
+                raise InputError(f"{_NO_LANDMARKS_HINT[params.pose_search]}: {failure}") from None
+            raise failure
+        res = settled[0]
+        if pose is not None:  # the finalists of the pose search, each settled by this ICP: the best fit wins
+            scores = [pose.score(r.transform) for r in settled]
+            res = settled[int(np.argmax(scores))]
+            info["pose_search"]["score"] = float(max(scores))
+            pose.warn_if_ambiguous(float(max(scores)))
         if not names and res.inlier_fraction < 0.3:
-            raise InputError("without landmarks the scan must already be roughly aligned with the prototype "
-                             "(mm, y up, facing +z); rigid ICP found too little overlap")
+            raise InputError(f"{_NO_LANDMARKS_HINT[params.pose_search]}; rigid ICP found too little overlap")
         info.update(icp_iterations=res.iterations, icp_rms_mm=res.rms_mm, icp_inliers=res.inlier_fraction)
         T = res.transform
     return T, info
+
+
+#: what a landmark-free alignment needs, by whether the pose search ran
+_NO_LANDMARKS_HINT = {
+    True: "without landmarks no pose of the prototype fits the scan (is it a face scan, in mm or with --units?); "
+          "give landmarks",
+    False: "without landmarks (and with pose_search off) the scan must already be roughly aligned with the "
+           "prototype (mm, y up, facing +z)",
+}
+#: a pose search whose runner-up (another orientation) scores this close to the best is reported as ambiguous
+AMBIGUOUS_POSE = 0.9
+#: pose score (share of the prototype's face samples on the scan, :func:`anatoface.align.pose_score`) below
+#: which the pose is reported as doubtful: face scans score 0.4–0.65 (a face mask 0.44, james 0.52, the
+#: Nefertiti bust 0.63), a flat plate 0.31 and a sphere 0.22
+POOR_POSE = 0.35
+#: voxel size (mm) of the scan view the pose search queries, and its template sample size
+POSE_SEARCH_VOXEL_MM = 3.0
+POSE_SEARCH_SAMPLES = 400
+
+
+#: pose-search finalists settled by the alignment ICP (the best-fitting one is kept)
+POSE_FINALISTS = 3
+
+
+@dataclass(frozen=True, eq=False)
+class _PoseSearch:
+    """A pose search of the prototype on a scan without landmarks, and how to score a pose on it."""
+
+    result: Any
+    samples: np.ndarray
+    normals: np.ndarray
+    view: ScanIndex
+
+    @classmethod
+    def run(cls, skin, scan: ScanIndex, rng: np.random.Generator) -> _PoseSearch:
+        """Search the pose (:func:`anatoface.align.search_pose`) on a coarse view of ``scan``."""
+        from .align import search_pose
+        from .mesh import vertex_normals
+
+        idx = _face_sample(skin, rng, n=POSE_SEARCH_SAMPLES)
+        view = scan.thinned(POSE_SEARCH_VOXEL_MM)
+        if view.normals is None:
+            view = dataclasses.replace(view, normals=view.normals_at(np.arange(len(view.points))))
+        src, src_n = skin.vertices[idx], vertex_normals(skin.vertices, skin.faces)[idx]
+        try:
+            res = search_pose(src, src_n, view.points, view.normals, tree=view.tree, oriented=view.oriented,
+                              extra_starts=(Similarity(),))
+        except FitError as exc:
+            raise InputError(f"{_NO_LANDMARKS_HINT[True]}: {exc}") from None
+        return cls(res, src, src_n, view)
+
+    def score(self, T: Similarity) -> float:
+        """:func:`anatoface.align.pose_score` of ``T`` on the search's view of the scan."""
+        from .align import pose_score
+
+        return pose_score(T, self.samples, self.normals, self.view.tree, self.view.normals,
+                          oriented=self.view.oriented)
+
+    def warn_if_ambiguous(self, score: float) -> None:
+        """Warn when the chosen pose fits too little of the face, or another orientation nearly as well."""
+        if score < POOR_POSE:
+            log.warning("without landmarks the best pose found fits only %.0f%% of the prototype's face to the scan "
+                        "(is it a face scan, in mm?); check preview.png, or give landmarks", 100 * score)
+        elif self.result.runner_up > AMBIGUOUS_POSE * score:
+            log.warning("without landmarks the scan's pose is ambiguous (the chosen orientation fits %.0f%% of "
+                        "the face, another %.0f%%); check preview.png, or give landmarks", 100 * score,
+                        100 * self.result.runner_up)
 
 
 def _anchor_full(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -356,8 +444,9 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
         pair, or a bare point cloud.
     landmarks : dict of str to (3,) array_like, mm, or None
         Scan positions of prototype landmarks (any subset of ≥ 3 of the 23 names;
-        entries with NaN are skipped). ``None``: the scan must already be roughly
-        aligned with the prototype (mm, y up, facing +z); rigid ICP with scale aligns it.
+        entries with NaN are skipped). ``None``: the pose is searched (``FitParams.pose_search``:
+        every axis-aligned orientation, multi-start ICP; the report's ``alignment.pose_search``
+        scores it), then rigid ICP with scale aligns the prototype; the scan must be in mm.
     params : FitParams, optional
     progress : callable, optional
         ``progress(stage, iteration, cap, info)``; stage ``'align'``, the fit stages and ``'layers'``.

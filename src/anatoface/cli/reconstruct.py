@@ -262,8 +262,10 @@ def reconstruct_cmd(
              "MeshMonk's five points are endocanthion_R, endocanthion_L, pronasale, cheilion_R, cheilion_L."),
     config: Path | None = typer.Option(None, "--config", help="TOML file of fit parameters (see FitParams)."),
     no_landmarks: bool = typer.Option(False, "--no-landmarks",
-                                      help="Fit without landmarks: the scan must already be roughly aligned with "
-                                           "the prototype (mm, y up, facing +z); rigid ICP with scale aligns it."),
+                                      help="Fit without landmarks: the scan's pose is searched (any axis-aligned "
+                                           "orientation and offset; --no-pose-search: the scan must be in the "
+                                           "prototype's frame, y up, facing +z), then rigid ICP with scale aligns "
+                                           "it. Check preview.png."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     layers: bool = typer.Option(True, "--layers/--no-layers", help="Adapt the muscle and skull layers to the fit."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures",

@@ -116,6 +116,11 @@ class FitParams:
         would pull the skin off the scan. Farther ones (over holes) stay. 0 disables.
     icp : bool
         Refine the landmark similarity by robust rigid ICP.
+    pose_search : bool
+        Without landmarks: find the scan's pose first (:func:`anatoface.align.search_pose`: 24
+        orientations × 10 placements and the scan's own frame, multi-start ICP), so scans in any
+        scanner frame (z up, facing −y, offset) work. Off: the scan must already be roughly in the
+        prototype's frame (mm, y up, facing +z).
     landmark_warp : bool
         After the similarity (and ICP), warp the prototype skin smoothly so that its landmarks
         meet the scan's (:func:`anatoface.align.landmark_warp`; needs ≥ 5 landmarks). The warped
@@ -185,6 +190,7 @@ class FitParams:
     scan_samples: int = 20000
     snap_landmarks_mm: float = 3.0
     icp: bool = True
+    pose_search: bool = True
     landmark_warp: bool = True
     landmark_warp_smoothing: float = 0.1
     landmark_warp_falloff_mm: float = 60.0
