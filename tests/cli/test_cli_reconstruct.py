@@ -139,3 +139,24 @@ def test_demo(tmp_path):
     assert report["coverage"]["face"] > 0.5
     b = ModelBundle.load(out)
     assert b.skull_vertices is not None and b.muscles  # the layers were adapted
+
+
+def test_no_landmarks_scan_in_a_scanner_frame(prototype, tmp_path):
+    """A scan written z up, facing -y and far from the origin reconstructs without landmarks (pose search);
+    with --no-pose-search it is refused with the hint."""
+    from anatoface.align import axis_rotations
+    from anatoface.io import write_ply
+
+    skin = prototype.skin
+    rot = axis_rotations()[9]
+    write_ply(tmp_path / "turned.ply", skin.vertices @ rot.T + [120.0, -340.0, 610.0], skin.faces)
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["reconstruct", str(tmp_path / "turned.ply"), "--no-landmarks", "-o", str(out), *QUICK])
+    assert res.exit_code == 0, res.output
+    report = json.loads((out / "report.json").read_text())
+    assert report["alignment"]["pose_search"]["score"] > 0.5
+    assert report["scan_to_model_mm"]["median"] < 0.5
+    res = runner.invoke(app, ["reconstruct", str(tmp_path / "turned.ply"), "--no-landmarks", "--no-pose-search",
+                              "-o", str(tmp_path / "off"), *QUICK])
+    assert res.exit_code == 2 and "roughly aligned" in res.output, res.output
+    assert not (tmp_path / "off").exists()
