@@ -12,6 +12,7 @@ HERE = Path(__file__).resolve().parent
 ORDER = [
     ("results_fit_idle.md", "Skin fitting vs peers, idle machine (issue 3)"),
     ("results_fit_variants.md", "Skin-fit variants (issue 3)"),
+    ("results_fit_no_landmarks.md", "Skin fitting without landmarks (pose search)"),
     ("results_skin.md", "Skin fitting self-check and integrators (issue 3)"),
     ("results_simpop.md", "Inter-subject correspondence on MeshMonk's simulated faces (issue 3)"),
     ("results_animation.md", "Animation: plausibility vs ICT expressions, symmetry, speed (issue 4)"),

@@ -206,6 +206,45 @@ def fit_anatoface_cloud(scan, template, faces, lm_index, lm_scan, **options):
     return fit_anatoface(cloud, template, faces, lm_index, lm_scan, **options)
 
 
+#: the scanner frame ``anatoface_no_landmarks_turned`` writes the scans in: z up, facing −y, half a metre
+#: from the origin (prototype y → z, prototype z → −y)
+SCANNER_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+SCANNER_OFFSET = np.array([120.0, -340.0, 610.0])
+
+
+def fit_anatoface_no_landmarks(scan, template, faces, lm_index, lm_scan, *, turned=False, landmark_names=None,
+                               **options):
+    """anatoface given no landmarks at all: the pose search and ICP align the prototype.
+
+    ``lm_index``, ``lm_scan`` and ``landmark_names`` are ignored. ``turned``: the scan is first
+    written in a scanner's frame (:data:`SCANNER_ROTATION`, :data:`SCANNER_OFFSET`) and the fit
+    mapped back, so the pose search has to find the pose.
+    """
+    from anatoface.pipeline import reconstruct
+
+    pts = np.asarray(scan["points"], dtype=np.float64)
+    nrm = None if scan.get("normals") is None else np.asarray(scan["normals"], dtype=np.float64)
+    if turned:
+        pts = pts @ SCANNER_ROTATION.T + SCANNER_OFFSET
+        nrm = None if nrm is None else nrm @ SCANNER_ROTATION.T
+    kw = {}
+    if options:
+        from anatoface.skin import FitParams
+
+        kw["params"] = FitParams(**options)
+    rec = reconstruct(_anatoface_scan({"points": pts, "normals": nrm, "faces": scan["faces"]}), None,
+                      adapt_layers=False, **kw)
+    v = _fitted_vertices(rec)
+    if turned:
+        v = (v - SCANNER_OFFSET) @ SCANNER_ROTATION
+    return v, {"report": _jsonable(rec.report)}
+
+
+def fit_anatoface_no_landmarks_turned(scan, template, faces, lm_index, lm_scan, **options):
+    """anatoface without landmarks on the scan written in a scanner's frame (z up, facing −y, offset)."""
+    return fit_anatoface_no_landmarks(scan, template, faces, lm_index, lm_scan, turned=True, **options)
+
+
 def fit_meshmonk_tuned(scan, template, faces, lm_index, lm_scan, **options):
     """MeshMonk pyramid with the usual flags: scan boundary and template head/neck flagged 0."""
     return fit_meshmonk(scan, template, faces, lm_index, lm_scan, flag_scan_boundary=True,
@@ -218,6 +257,8 @@ METHODS = {
     "anatoface_visible": fit_anatoface_visible,
     "anatoface_exact_lm": fit_anatoface,  # the worker passes the true landmark positions
     "anatoface_cloud": fit_anatoface_cloud,
+    "anatoface_no_landmarks": fit_anatoface_no_landmarks,
+    "anatoface_no_landmarks_turned": fit_anatoface_no_landmarks_turned,
     "meshmonk": fit_meshmonk,
     "meshmonk_tuned": fit_meshmonk_tuned,
     "trimesh": fit_trimesh,
