@@ -138,6 +138,12 @@ def test_no_landmarks_finds_the_pose_of_a_scan_in_a_scanner_frame(prototype, sub
     scan = subject @ rot.T + shift
     r = reconstruct((scan, faces), None, params=FAST, adapt_layers=False)
     assert "pose_search" in r.report["alignment"]
+    # the second fit, from the first one's landmark vertices, is reported as such: no landmarks were given
+    assert r.report["alignment"]["landmarks"].startswith("none given") and "first_fit" in r.report["alignment"]
+    assert any(k.startswith("first-full") for k in r.stages) and "full-3" in r.stages
+    assert r.landmark_names == () and r.report["landmark_residuals_mm"] == {}
+    once = reconstruct((scan, faces), None, params=FAST.replace(landmark_free_refit=False), adapt_layers=False)
+    assert "first_fit" not in once.report["alignment"] and not any(k.startswith("first-") for k in once.stages)
     assert np.allclose(r.transform[:3, :3] / np.cbrt(np.linalg.det(r.transform[:3, :3])), rot, atol=0.1)
     face = skin.face_region & (r.status == 1)
     err = np.linalg.norm(r.vertices - scan, axis=1)[face]

@@ -446,7 +446,8 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
         Scan positions of prototype landmarks (any subset of ≥ 3 of the 23 names;
         entries with NaN are skipped). ``None``: the pose is searched (``FitParams.pose_search``:
         every axis-aligned orientation, multi-start ICP; the report's ``alignment.pose_search``
-        scores it), then rigid ICP with scale aligns the prototype; the scan must be in mm.
+        scores it), rigid ICP with scale aligns the prototype, and a second fit starts from the
+        first one's landmark vertices (``FitParams.landmark_free_refit``); the scan must be in mm.
     params : FitParams, optional
     progress : callable, optional
         ``progress(stage, iteration, cap, info)``; stage ``'align'``, the fit stages and ``'layers'``.
@@ -479,12 +480,68 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     >>> float(abs(r.vertices - p.skin.vertices).max()) < 0.1    # doctest: +SKIP
     True
     """
-    from .prototype import load_prototype
-
     params = params if params is not None else FitParams()
     if not isinstance(params, FitParams):
         raise InputError(f"params should be a FitParams, got {type(params).__name__}")
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    if landmarks is None and params.landmark_free_refit:
+        return _refit_from_first_fit(scan, params, progress, adapt_layers, rng)
+    return _reconstruct(scan, landmarks, params, progress, adapt_layers, rng)
+
+
+def _refit_from_first_fit(scan: Any, params: FitParams, progress: Progress | None, adapt_layers: bool,
+                          rng: np.random.Generator) -> Reconstruction:
+    """A fit without landmarks, then a second one from the first one's landmark vertices.
+
+    The second fit warps its rest shape to those estimated landmarks, as a fit with landmarks
+    does, so the elastic forces keep the layout the first fit found instead of pulling it back
+    to the prototype's proportions; it puts no landmark forces on the full level
+    (``fine_feature_scale`` 0), so the data alone decide there. The report keeps the first
+    fit's alignment and stages (``first-…``) and lists no landmark residuals (there were no
+    landmarks to miss).
+    """
+    from .prototype import load_prototype
+
+    t_all = time.perf_counter()
+
+    def first_progress(stage: str, it: int, cap: int, info: dict) -> None:
+        if progress is not None:
+            progress(f"first-{stage}", it, cap, info)
+
+    first = _reconstruct(scan, None, params, first_progress, False, rng)
+    pose = first.report["alignment"].get("pose_search")
+    if pose is not None and pose["score"] < POOR_POSE:  # warned already: no face to refine
+        return _reconstruct(scan, None, params.replace(landmark_free_refit=False), progress, adapt_layers, rng) \
+            if adapt_layers else first
+    proto = load_prototype()
+    estimated = {n: first.vertices[i] for n, i in proto.landmarks.items()}
+    try:
+        second = _reconstruct(scan, estimated, params.replace(fine_feature_scale=0.0), progress, adapt_layers, rng)
+    except AnatofaceError as exc:
+        log.warning("the second fit, from the landmarks the first fit estimated, failed (%s); keeping the first", exc)
+        return _reconstruct(scan, None, params.replace(landmark_free_refit=False), progress, adapt_layers, rng) \
+            if adapt_layers else first
+    report = dict(second.report)
+    align = {k: v for k, v in second.report["alignment"].items()
+             if k not in ("landmark_rms_mm", "landmarks_snapped_mm", "landmarks_off_scan")}
+    report["alignment"] = {**align, "landmarks": "none given: estimated by a first fit without landmarks",
+                           "first_fit": first.report["alignment"]}
+    if pose is not None:
+        report["alignment"]["pose_search"] = pose
+    report["landmark_residuals_mm"] = {}
+    report["landmark_residual_mean_mm"] = None
+    stages = {**{f"first-{k}": v for k, v in first.stages.items()}, **second.stages}
+    report["stages"] = stages
+    report["seconds"] = time.perf_counter() - t_all
+    return dataclasses.replace(second, landmark_names=(), landmarks_scan=np.zeros((0, 3)),
+                               landmarks_model=np.zeros((0, 3)), stages=stages, report=report)
+
+
+def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitParams, progress: Progress | None,
+                 adapt_layers: bool, rng: np.random.Generator) -> Reconstruction:
+    """:func:`reconstruct` in one fit (with the given landmarks, or none)."""
+    from .prototype import load_prototype
+
     t_all = time.perf_counter()
     stages: dict[str, dict] = {}
 

@@ -264,8 +264,9 @@ def reconstruct_cmd(
     no_landmarks: bool = typer.Option(False, "--no-landmarks",
                                       help="Fit without landmarks: the scan's pose is searched (any axis-aligned "
                                            "orientation and offset; --no-pose-search: the scan must be in the "
-                                           "prototype's frame, y up, facing +z), then rigid ICP with scale aligns "
-                                           "it. Check preview.png."),
+                                           "prototype's frame, y up, facing +z), rigid ICP with scale aligns it, "
+                                           "and a second fit starts from the first one's landmark vertices "
+                                           "(--no-landmark-free-refit: one fit). Check preview.png."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     layers: bool = typer.Option(True, "--layers/--no-layers", help="Adapt the muscle and skull layers to the fit."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures",

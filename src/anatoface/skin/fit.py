@@ -121,6 +121,10 @@ class FitParams:
         orientations × 10 placements and the scan's own frame, multi-start ICP), so scans in any
         scanner frame (z up, facing −y, offset) work. Off: the scan must already be roughly in the
         prototype's frame (mm, y up, facing +z).
+    landmark_free_refit : bool
+        Without landmarks: after the first fit, fit again from its landmark vertices as if they
+        had been given (the rest shape warped to them, no landmark forces on the full level), so
+        the elastic forces keep the layout the first fit found (``benchmarks/results_fit_no_landmarks.md``).
     landmark_warp : bool
         After the similarity (and ICP), warp the prototype skin smoothly so that its landmarks
         meet the scan's (:func:`anatoface.align.landmark_warp`; needs ≥ 5 landmarks). The warped
@@ -191,6 +195,7 @@ class FitParams:
     snap_landmarks_mm: float = 3.0
     icp: bool = True
     pose_search: bool = True
+    landmark_free_refit: bool = True
     landmark_warp: bool = True
     landmark_warp_smoothing: float = 0.1
     landmark_warp_falloff_mm: float = 60.0
