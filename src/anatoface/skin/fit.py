@@ -124,7 +124,8 @@ class FitParams:
     landmark_free_refit : bool
         Without landmarks: after the first fit, fit again from its landmark vertices as if they
         had been given (the rest shape warped to them, no landmark forces on the full level), so
-        the elastic forces keep the layout the first fit found (``benchmarks/results_fit_no_landmarks.md``).
+        the elastic forces keep the layout the first fit found (about 0.15 mm more accurate on the
+        landmark-free fit benchmark, for one more fit's time).
     landmark_warp : bool
         After the similarity (and ICP), warp the prototype skin smoothly so that its landmarks
         meet the scan's (:func:`anatoface.align.landmark_warp`; needs ≥ 5 landmarks). The warped
