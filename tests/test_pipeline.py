@@ -170,9 +170,12 @@ def test_no_landmarks_on_something_else_warns(prototype, caplog):
     g = np.stack(np.meshgrid(np.arange(-100.0, 100.0, 2.0), np.arange(-100.0, 100.0, 2.0)), -1).reshape(-1, 2)
     plate = np.c_[g, np.zeros(len(g))]
     with caplog.at_level(logging.WARNING, logger="anatoface"):
-        r = reconstruct(plate, None, params=FitParams(levels="coarse", max_iterations=3), adapt_layers=False)
+        r = reconstruct(plate, None, params=FitParams(levels="coarse", max_iterations=3))
     assert r.report["alignment"]["pose_search"]["score"] < 0.35
     assert any("is it a face scan" in m.getMessage() for m in caplog.records)
+    # no second fit from landmarks estimated on something that is no face: the first fit is kept, layers added
+    assert "first_fit" not in r.report["alignment"] and not any(k.startswith("first-") for k in r.stages)
+    assert r.report["seconds"] >= sum(v["seconds"] for v in r.stages.values()) * 0.9
 
 
 def test_bundle_roundtrip(prototype, tmp_path):

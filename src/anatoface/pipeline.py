@@ -400,6 +400,21 @@ class _PoseSearch:
                         100 * self.result.runner_up)
 
 
+def _layer_step(proto, x: np.ndarray, T: Similarity, progress: Progress | None, stages: dict, report: dict) -> dict:
+    """Adapt the layers to the fitted skin ``x``; records the stage and the tissue depths in ``stages``/``report``."""
+    t0 = time.perf_counter()
+    if progress is not None:
+        progress("layers", 0, 1, {})
+    layers = _adapt_layers(proto, x, T)
+    if progress is not None:
+        progress("layers", 1, 1, {})
+    if layers:
+        stages["layers"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
+        if "depth_stats" in layers:
+            report["tissue_depth"] = layers["depth_stats"]
+    return layers
+
+
 def _anchor_full(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     f = np.repeat(idx[:, None], 3, axis=1)
     b = np.zeros((len(idx), 3))
@@ -509,18 +524,27 @@ def _refit_from_first_fit(scan: Any, params: FitParams, progress: Progress | Non
             progress(f"first-{stage}", it, cap, info)
 
     first = _reconstruct(scan, None, params, first_progress, False, rng)
+    proto = load_prototype()
+
+    def keep_first() -> Reconstruction:
+        stages, report = dict(first.stages), dict(first.report)
+        layers = {}
+        if adapt_layers:
+            layers = _layer_step(proto, first.vertices, Similarity.from_matrix(first.transform), progress, stages,
+                                 report)
+        report["stages"] = stages
+        report["seconds"] = time.perf_counter() - t_all
+        return dataclasses.replace(first, stages=stages, report=report, layers=layers)
+
     pose = first.report["alignment"].get("pose_search")
     if pose is not None and pose["score"] < POOR_POSE:  # warned already: no face to refine
-        return _reconstruct(scan, None, params.replace(landmark_free_refit=False), progress, adapt_layers, rng) \
-            if adapt_layers else first
-    proto = load_prototype()
+        return keep_first()
     estimated = {n: first.vertices[i] for n, i in proto.landmarks.items()}
     try:
         second = _reconstruct(scan, estimated, params.replace(fine_feature_scale=0.0), progress, adapt_layers, rng)
     except AnatofaceError as exc:
         log.warning("the second fit, from the landmarks the first fit estimated, failed (%s); keeping the first", exc)
-        return _reconstruct(scan, None, params.replace(landmark_free_refit=False), progress, adapt_layers, rng) \
-            if adapt_layers else first
+        return keep_first()
     report = dict(second.report)
     align = {k: v for k, v in second.report["alignment"].items()
              if k not in ("landmark_rms_mm", "landmarks_snapped_mm", "landmarks_off_scan")}
@@ -634,18 +658,7 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     report["stages_at_cap"] = list(res.capped_stages)
     stages["report"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
 
-    layers: dict = {}
-    if adapt_layers:
-        t0 = time.perf_counter()
-        if progress is not None:
-            progress("layers", 0, 1, {})
-        layers = _adapt_layers(proto, x, T)
-        if progress is not None:
-            progress("layers", 1, 1, {})
-        if layers:
-            stages["layers"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
-            if "depth_stats" in layers:
-                report["tissue_depth"] = layers["depth_stats"]
+    layers = _layer_step(proto, x, T, progress, stages, report) if adapt_layers else {}
     report["stages"] = stages
     report["seconds"] = time.perf_counter() - t_all
     return Reconstruction(x, skin.faces, status, T.matrix, aligned, names, pts,
