@@ -343,8 +343,8 @@ _NO_LANDMARKS_HINT = {
 #: a pose search whose runner-up (another orientation) scores this close to the best is reported as ambiguous
 AMBIGUOUS_POSE = 0.9
 #: pose score (share of the prototype's face samples on the scan, :func:`anatoface.align.pose_score`) below
-#: which the pose is reported as doubtful: face scans score 0.4–0.65 (a face mask 0.44, james 0.52, the
-#: Nefertiti bust 0.63), a flat plate 0.31 and a sphere 0.22
+#: which the pose is reported as doubtful: the face scans tried score above it, a flat plate below
+#: (tests/test_pipeline.py: test_no_landmarks_on_something_else_warns; the CLI test asks > 0.5 of a face)
 POOR_POSE = 0.35
 #: voxel size (mm) of the scan view the pose search queries, and its template sample size
 POSE_SEARCH_VOXEL_MM = 3.0
