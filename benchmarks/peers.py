@@ -84,18 +84,22 @@ def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=No
         d, _ = cKDTree(scan["points"]).query(np.asarray(lm_scan), workers=-1)
         landmarks = {n: p for (n, p), dd in zip(landmarks.items(), d, strict=True) if dd <= visible_only_mm}
         info["landmarks_left_out"] = [n for n, dd in zip(landmark_names, d, strict=True) if dd > visible_only_mm]
-    scan_obj = _anatoface_scan(scan)
+    v, out = _reconstruct_skin(scan, landmarks, options, reconstruct)
+    return v, {**info, **out}
+
+
+def _reconstruct_skin(scan, landmarks, options, reconstruct=None):
+    """``reconstruct`` (skin layer only) with ``options`` as FitParams; fitted vertices and the report/stages."""
+    if reconstruct is None:
+        from anatoface.pipeline import reconstruct
     kw = {}
     if options:
         from anatoface.skin import FitParams
 
         kw["params"] = FitParams(**options)
-    rec = reconstruct(scan_obj, landmarks, adapt_layers=False, **kw)
-    v = _fitted_vertices(rec)
-    for name in ("report", "stages"):
-        if hasattr(rec, name):
-            info[name] = _jsonable(getattr(rec, name))
-    return v, info
+    rec = reconstruct(_anatoface_scan(scan), landmarks, adapt_layers=False, **kw)
+    info = {name: _jsonable(getattr(rec, name)) for name in ("report", "stages") if hasattr(rec, name)}
+    return _fitted_vertices(rec), info
 
 
 def _anatoface_scan(scan):
@@ -220,24 +224,15 @@ def fit_anatoface_no_landmarks(scan, template, faces, lm_index, lm_scan, *, turn
     written in a scanner's frame (:data:`SCANNER_ROTATION`, :data:`SCANNER_OFFSET`) and the fit
     mapped back, so the pose search has to find the pose.
     """
-    from anatoface.pipeline import reconstruct
-
     pts = np.asarray(scan["points"], dtype=np.float64)
     nrm = None if scan.get("normals") is None else np.asarray(scan["normals"], dtype=np.float64)
     if turned:
         pts = pts @ SCANNER_ROTATION.T + SCANNER_OFFSET
         nrm = None if nrm is None else nrm @ SCANNER_ROTATION.T
-    kw = {}
-    if options:
-        from anatoface.skin import FitParams
-
-        kw["params"] = FitParams(**options)
-    rec = reconstruct(_anatoface_scan({"points": pts, "normals": nrm, "faces": scan["faces"]}), None,
-                      adapt_layers=False, **kw)
-    v = _fitted_vertices(rec)
+    v, info = _reconstruct_skin({"points": pts, "normals": nrm, "faces": scan["faces"]}, None, options)
     if turned:
         v = (v - SCANNER_OFFSET) @ SCANNER_ROTATION
-    return v, {"report": _jsonable(rec.report)}
+    return v, info
 
 
 def fit_anatoface_no_landmarks_turned(scan, template, faces, lm_index, lm_scan, **options):

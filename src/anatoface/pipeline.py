@@ -325,7 +325,7 @@ def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, para
             scores = [pose.score(r.transform) for r in settled]
             res = settled[int(np.argmax(scores))]
             info["pose_search"]["score"] = float(max(scores))
-            pose.warn_if_ambiguous(float(max(scores)))
+            pose.warn_if_doubtful(float(max(scores)))
         if not names and res.inlier_fraction < 0.3:
             raise InputError(f"{_NO_LANDMARKS_HINT[params.pose_search]}; rigid ICP found too little overlap")
         info.update(icp_iterations=res.iterations, icp_rms_mm=res.rms_mm, icp_inliers=res.inlier_fraction)
@@ -389,7 +389,7 @@ class _PoseSearch:
         return pose_score(T, self.samples, self.normals, self.view.tree, self.view.normals,
                           oriented=self.view.oriented)
 
-    def warn_if_ambiguous(self, score: float) -> None:
+    def warn_if_doubtful(self, score: float) -> None:
         """Warn when the chosen pose fits too little of the face, or another orientation nearly as well."""
         if score < POOR_POSE:
             log.warning("without landmarks the best pose found fits only %.0f%% of the prototype's face to the scan "
@@ -523,7 +523,11 @@ def _refit_from_first_fit(scan: Any, params: FitParams, progress: Progress | Non
         if progress is not None:
             progress(f"first-{stage}", it, cap, info)
 
-    first = _reconstruct(scan, None, params, first_progress, False, rng)
+    t0 = time.perf_counter()
+    indexes = _scan_indexes(scan, params, rng)  # both fits query the same scan
+    index_s = time.perf_counter() - t0
+    first = _reconstruct(scan, None, params, first_progress, False, rng, indexes)
+    first.stages["index"]["seconds"] += index_s
     proto = load_prototype()
 
     def keep_first() -> Reconstruction:
@@ -541,7 +545,8 @@ def _refit_from_first_fit(scan: Any, params: FitParams, progress: Progress | Non
         return keep_first()
     estimated = {n: first.vertices[i] for n, i in proto.landmarks.items()}
     try:
-        second = _reconstruct(scan, estimated, params.replace(fine_feature_scale=0.0), progress, adapt_layers, rng)
+        second = _reconstruct(scan, estimated, params.replace(fine_feature_scale=0.0), progress, adapt_layers, rng,
+                              indexes)
     except AnatofaceError as exc:
         log.warning("the second fit, from the landmarks the first fit estimated, failed (%s); keeping the first", exc)
         return keep_first()
@@ -561,9 +566,17 @@ def _refit_from_first_fit(scan: Any, params: FitParams, progress: Progress | Non
                                landmarks_model=np.zeros((0, 3)), stages=stages, report=report)
 
 
+def _scan_indexes(scan: Any, params: FitParams, rng: np.random.Generator) -> tuple[ScanIndex, ScanIndex]:
+    """The scan indexed with every point (final correspondences, report) and thinned (alignment, fit iterations)."""
+    v, f, n = _scan_arrays(scan)
+    index = ScanIndex.build(v, f, n, rng=rng)
+    return index, index.thinned(params.scan_thinning_mm)
+
+
 def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitParams, progress: Progress | None,
-                 adapt_layers: bool, rng: np.random.Generator) -> Reconstruction:
-    """:func:`reconstruct` in one fit (with the given landmarks, or none)."""
+                 adapt_layers: bool, rng: np.random.Generator,
+                 indexes: tuple[ScanIndex, ScanIndex] | None = None) -> Reconstruction:
+    """:func:`reconstruct` in one fit (with the given landmarks, or none); ``indexes`` from :func:`_scan_indexes`."""
     from .prototype import load_prototype
 
     t_all = time.perf_counter()
@@ -573,9 +586,7 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     proto = load_prototype()
     skin = proto.skin
     names, pts = _landmarks(landmarks, proto.landmarks)
-    v, f, n = _scan_arrays(scan)
-    index = ScanIndex.build(v, f, n, rng=rng)
-    fit_index = index.thinned(params.scan_thinning_mm)  # for alignment and the fit iterations
+    index, fit_index = indexes if indexes is not None else _scan_indexes(scan, params, rng)
     pts, snapped = snap_landmarks(index, pts, params.snap_landmarks_mm)
     stages["index"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
 

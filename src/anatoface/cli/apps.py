@@ -358,11 +358,13 @@ def measure_cmd(
         unseen = [{n for n, i in proto.landmarks.items() if bb.status[i] == 0} for bb in bundles]
         names = labels()
         if tmps:
-            lines = [",".join(["model", *names, "unobserved_landmarks"])]
-            lines += [",".join([_csv_field(str(m)), *(f"{r[k]:.3f}" for k in names),
-                                ";".join(n for n in proto.landmarks if n in u)])
-                      for m, r, u in zip(models, rows, unseen, strict=True)]
-            Path(tmps[0]).write_text("\n".join(lines) + "\n", encoding="utf-8")
+            import csv
+
+            with open(tmps[0], "w", newline="", encoding="utf-8") as fh:
+                w = csv.writer(fh, lineterminator="\n")
+                w.writerow(["model", *names, "unobserved_landmarks"])
+                w.writerows([str(m), *(f"{r[k]:.3f}" for k in names), ";".join(n for n in proto.landmarks if n in u)]
+                            for m, r, u in zip(models, rows, unseen, strict=True))
     table = Table(title="anthropometric measurements (Farkas 1994)")
     table.add_column("measurement", no_wrap=True)
     for m in models:
@@ -377,13 +379,6 @@ def measure_cmd(
                           highlight=False, soft_wrap=True)
     if output is not None:
         console.print(f"wrote {escape(str(output))}", highlight=False, soft_wrap=True)
-
-
-def _csv_field(text: str) -> str:
-    """``text`` as one CSV field (quoted when it holds a comma, a quote or a line break)."""
-    if any(c in text for c in ',"\n\r'):
-        return '"' + text.replace('"', '""') + '"'
-    return text
 
 
 def parse_intensities(text: str) -> tuple[float, ...]:
