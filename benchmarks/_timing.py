@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import datetime
+import os
+import platform
+import subprocess
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -24,3 +28,46 @@ def emit(lines: Sequence[str], out: str | None) -> None:
         Path(out).write_text(text)
     else:
         print(text)
+
+
+def _load() -> float:
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+
+
+def _commit() -> str:
+    """Short hash of the checkout's HEAD, with ``+`` when the tracked files differ from it."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "src", "benchmarks"], cwd=root).returncode
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+" if dirty else "")
+
+
+class Header:
+    """The machine line of a results file: started when the benchmark starts, closed at its end.
+
+    It names the machine, the date, the commit measured and the 1-min load average at the
+    start and the end (a load near or above the core count means the timings are upper bounds).
+    """
+
+    def __init__(self) -> None:
+        import numpy
+
+        self.start_load = _load()
+        self.date = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+        self.commit = _commit()
+        self.machine = (f"{os.cpu_count()} cores, {platform.machine()}, Python {platform.python_version()}, "
+                        f"numpy {numpy.__version__}")
+
+    def line(self) -> str:
+        """``Machine: ...`` line for the results file (call at the end of the run)."""
+        end = _load()
+        cores = os.cpu_count() or 1
+        shared = (" The machine was shared: timings are upper bounds."
+                  if max(self.start_load, end) >= 0.9 * cores else "")
+        return (f"Machine: {self.machine}; {self.date}; commit {self.commit}; 1-min load average "
+                f"{self.start_load:.1f} at the start and {end:.1f} at the end, on {cores} cores, the "
+                f"benchmark itself included.{shared}")

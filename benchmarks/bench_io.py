@@ -1,6 +1,7 @@
 """Timings of the I/O layer: scan readers, PCA normals, mesh writers.
 
-Run: ``ANATOFACE_DATA=../shared/data python benchmarks/bench_io.py`` (prints a markdown table).
+Run: ``ANATOFACE_DATA=../shared/data python benchmarks/bench_io.py [--out benchmarks/results_io.md]``
+(prints the results file, or writes it).
 Best of ``--repeat`` runs; fixed seed. Not a test: nothing is asserted.
 """
 
@@ -8,19 +9,21 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
-from _timing import best
+from _timing import Header, best, emit
+from scipy.spatial import cKDTree
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--out", help="write the results file here instead of printing it")
     args = ap.parse_args()
+    header = Header()
     warnings.simplefilter("ignore")
     from anatoface.io import (
         estimate_normals,
@@ -35,7 +38,7 @@ def main() -> None:
     rows: list[tuple[str, str, float]] = []
     for key in ("scans/james/james.obj", "scans/demoface/DemoFace_10K.obj", "scans/nefertiti/nefertiti-lowres.obj"):
         s = read_scan(data / key)
-        rows.append((f"read_scan {Path(key).name}", f"{len(s.vertices)} V", best(lambda k=key: read_scan(data / k), args.repeat)))
+        rows.append((f"read_scan {Path(key).name}", f"{len(s.vertices):,} V", best(lambda k=key: read_scan(data / k), args.repeat)))
     rows.append(("read_landmarks james.ljson", "68 pts",
                  best(lambda: read_landmarks(data / "scans/james/james.ljson"), args.repeat)))
     rng = np.random.default_rng(0)
@@ -44,7 +47,9 @@ def main() -> None:
         d = rng.normal(size=(n, 3))
         d[:, 2] = np.abs(d[:, 2])
         p = 100 * d / np.linalg.norm(d, axis=1, keepdims=True) + rng.normal(scale=0.2, size=(n, 3))
-        rows.append(("estimate_normals k=16", f"{n} pts", best(lambda p=p: estimate_normals(p), 1)))
+        rows.append(("estimate_normals k=16 (half-sphere cloud)", f"{n:,} pts", best(lambda p=p: estimate_normals(p), 1)))
+        rows.append(("  of which: cKDTree build + k=16 query (workers=-1)", f"{n:,} pts",
+                     best(lambda p=p: cKDTree(p).query(p, k=16, workers=-1), 1)))
     s = read_scan(data / "scans/nefertiti/nefertiti-lowres.obj")
     morphs = {f"t{i}": rng.normal(size=s.vertices.shape) for i in range(10)}
     anim = {"times": np.linspace(0, 2, 60), "weights": rng.random((60, 10))}
@@ -59,12 +64,24 @@ def main() -> None:
                                                                     morph_targets=morphs, animation=anim)),
             ("read_scan binary PLY", lambda: read_scan(t / "a.ply")),
         ]:
-            rows.append((name, f"{len(s.vertices)} V", best(fn, args.repeat)))
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}\n")
-    print("| operation | size | best time (s) |\n|---|---|---|")
-    for name, size, sec in rows:
-        print(f"| {name} | {size} | {sec:.3f} |")
-
+            rows.append((name, f"{len(s.vertices):,} V", best(fn, args.repeat)))
+    lines = [
+        "# I/O layer timings (`benchmarks/bench_io.py`)",
+        "",
+        "Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_io.py --out benchmarks/results_io.md`"
+        f" (best of {args.repeat}; the point-cloud rows one run each).  ",
+        header.line(),
+        "",
+        "| operation | size | best time (s) |",
+        "|---|---|---:|",
+        *(f"| {name} | {size} | {sec:.3f} |" for name, size, sec in rows),
+        "",
+        "`read_scan` of an OBJ includes its MTL and the UV corners; `write_obj` writes `%.17g` (exact round trip);",
+        "the binary PLY read back is the file of the `write_ply binary` row. The `of which` rows time the",
+        "neighbour search that `estimate_normals` makes, on its own, so the rest is the covariances and the",
+        "batched 3×3 `eigh`.",
+    ]
+    emit(lines, args.out)
 
 if __name__ == "__main__":
     main()

@@ -30,6 +30,7 @@ def _depth_rows(skull) -> list[dict]:
 @user_errors
 def info(as_json: bool = typer.Option(False, "--json", help="Print machine-readable JSON instead of tables.")) -> None:
     """Print vertex/face counts, the 23 landmarks, muscles by type and the skull's tissue-depth table."""
+    from ..mesh import boundary_loops
     from ..prototype import load_prototype
 
     proto = load_prototype()
@@ -41,7 +42,7 @@ def info(as_json: bool = typer.Option(False, "--json", help="Print machine-reada
     if as_json:
         out = {
             "skin": {"vertices": len(skin.vertices), "faces": len(skin.faces),
-                     "boundary_loops": int(len(__import__("anatoface.mesh", fromlist=["x"]).boundary_loops(skin.faces)))},
+                     "boundary_loops": len(boundary_loops(skin.faces))},
             "coarse": {"vertices": len(proto.coarse.vertices), "faces": len(proto.coarse.faces)},
             "skull": {"vertices": len(skull.vertices), "faces": len(skull.faces)},
             "landmarks": {n: {"vertex": i, "xyz": skin.vertices[i].round(3).tolist()} for n, i in proto.landmarks.items()},
