@@ -1,18 +1,24 @@
 """Viewer timings: HTML page build, preview.png render, skin-to-scan distance.
 
-Usage: ANATOFACE_DATA=../shared/data python benchmarks/bench_viewer.py [MODEL_DIR]
+Usage: ANATOFACE_DATA=../shared/data python benchmarks/bench_viewer.py [MODEL_DIR] [--out FILE]
 
 MODEL_DIR defaults to a prototype-based model of the james scan written to a temp
 folder (the prototype skin, 11,248 vertices / 22,288 triangles, aligned by landmarks).
+When playwright and a chromium are installed (the ``test`` extra and ``.ci/run``), it also
+times headless chromium: its launch, and loading the written page until the viewer
+reports ready (software WebGL, no GPU).
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
+from _timing import Header, emit
 from _timing import best as best_of
 
 
@@ -25,13 +31,46 @@ def _model_dir() -> Path:
 
 
 
+def _browser_rows(page_path: Path, repeat: int = 3) -> tuple[list[tuple[str, float]], str]:
+    """Headless chromium: launch, then page load until ``__anatoface.ready`` (best of ``repeat``)."""
+    try:
+        from playwright.sync_api import sync_playwright
+
+        from anatoface.viewer.browser import CHROMIUM_ARGS, find_chromium
+    except ImportError as exc:
+        return [], f"browser rows skipped: {exc}"
+    exe = find_chromium()
+    if exe is None:
+        return [], "browser rows skipped: no chromium found"
+    with sync_playwright() as p:
+        t = time.perf_counter()
+        browser = p.chromium.launch(executable_path=str(exe), args=list(CHROMIUM_ARGS))
+        launch = time.perf_counter() - t
+        loads = []
+        for _ in range(repeat):
+            page = browser.new_page(viewport={"width": 1200, "height": 760})
+            t = time.perf_counter()
+            page.goto(page_path.resolve().as_uri())
+            page.wait_for_function("window.__anatoface && window.__anatoface.ready === true", timeout=120_000)
+            loads.append(time.perf_counter() - t)
+            page.close()
+        browser.close()
+    return [("headless chromium launch (one run)", launch),
+            (f"page load until the viewer is ready (best of {repeat})", min(loads))], f"chromium: {exe}"
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("model_dir", nargs="?", type=Path)
+    ap.add_argument("--out", help="write the results file here instead of printing it")
+    args = ap.parse_args()
+    header = Header()
     from anatoface.mesh import MeshClosestPoint
     from anatoface.model import ModelBundle
     from anatoface.viewer import build_page, load_scan, render_preview
     from anatoface.viewer.scene import bundle_scan, surface_distance
 
-    d = Path(sys.argv[1]) if len(sys.argv) > 1 else _model_dir()
+    d = args.model_dir or _model_dir()
     b = ModelBundle.load(d)
     scan = bundle_scan(b, model_dir=d) or load_scan(b.meta["scan_path"])
     dist = surface_distance(scan.vertices, scan.faces, b.skin_vertices)
@@ -48,16 +87,36 @@ def main() -> None:
         ("build_page (scan read, texture re-encoded)", best_of(lambda: build_page(b, model_dir=d))),
     ]
     page = build_page(b, model_dir=d)
-    print(f"model: {len(b.skin_vertices):,} skin vertices, {len(b.skin_faces):,} triangles; "
-          f"scan {len(scan.vertices):,} vertices, {len(scan.faces):,} triangles")
-    print("| step | seconds (best of 3) |\n|---|---|")
-    for name, t in rows:
-        print(f"| {name} | {t:.2f} |")
+    page_path = out / "page.html"
+    page_path.write_text(page, encoding="utf-8")
+    browser, browser_note = _browser_rows(page_path)
     exact = MeshClosestPoint(scan.vertices, scan.faces).query(b.skin_vertices)[1]
     near = exact <= 20.0
-    print(f"\npage size: {len(page.encode()) / 1e6:.2f} MB; max |distance error| of surface_distance vs exact "
-          f"where within 20 mm ({near.sum():,} vertices): {np.abs(dist - exact)[near].max():.2e} mm")
-
+    model = (f"`{d}` (for the demo reconstruction of james: `anatoface demo -o {d} -q` first)" if args.model_dir
+             else "a prototype-based model of james (the default)")
+    lines = [
+        "# Viewer timings (issue 5)",
+        "",
+        f"Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_viewer.py {' '.join(sys.argv[1:])}`  ",
+        header.line(),
+        "",
+        f"Model: {model}; {len(b.skin_vertices):,} skin vertices / {len(b.skin_faces):,} triangles; the scan has "
+        f"{len(scan.vertices):,} vertices / {len(scan.faces):,} triangles.",
+        "",
+        "| step | seconds (best of 3) |",
+        "|---|---:|",
+        *(f"| {name} | {t:.2f} |" for name, t in rows),
+        *(f"| {name} | {t:.2f} |" for name, t in browser),
+        "",
+        f"Page size: {len(page.encode()) / 1e6:.2f} MB (three.js bundle, scan texture as JPEG, base64 meshes).",
+        "`surface_distance` is `MeshClosestPoint` bounded at 20 mm: its largest difference to the unbounded exact",
+        f"distance on the {near.sum():,} skin vertices within 20 mm of the scan is {np.abs(dist - exact)[near].max():.1e} mm.",
+        "`anatoface reconstruct` measures the distance once and stores it in the bundle (`extra['skin_distance']`),",
+        "so preview and page reuse it.",
+        "",
+        f"{browser_note}." if not browser else f"Browser rows: {browser_note}, software WebGL (SwiftShader), no GPU.",
+    ]
+    emit(lines, args.out)
 
 if __name__ == "__main__":
     main()
