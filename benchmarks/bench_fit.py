@@ -60,7 +60,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "anatoface_exact_lm", "anatoface_cloud",
-               "anatoface_no_landmarks", "anatoface_no_landmarks_turned", "meshmonk", "meshmonk_tuned", "trimesh")
+               "anatoface_no_landmarks", "anatoface_no_landmarks_turned", "anatoface_no_landmarks_cloud_turned",
+               "meshmonk", "meshmonk_tuned", "trimesh")
 #: methods given the true landmark positions instead of the noisy ones (a diagnostic, not a peer)
 EXACT_LANDMARKS = ("anatoface_exact_lm",)
 #: bands of the distance from a vertex to its nearest landmark (prototype rest frame, mm)

@@ -216,20 +216,22 @@ SCANNER_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]
 SCANNER_OFFSET = np.array([120.0, -340.0, 610.0])
 
 
-def fit_anatoface_no_landmarks(scan, template, faces, lm_index, lm_scan, *, turned=False, landmark_names=None,
-                               **options):
+def fit_anatoface_no_landmarks(scan, template, faces, lm_index, lm_scan, *, turned=False, cloud=False,
+                               landmark_names=None, **options):
     """anatoface given no landmarks at all: the pose search and ICP align the prototype.
 
     ``lm_index``, ``lm_scan`` and ``landmark_names`` are ignored. ``turned``: the scan is first
     written in a scanner's frame (:data:`SCANNER_ROTATION`, :data:`SCANNER_OFFSET`) and the fit
-    mapped back, so the pose search has to find the pose.
+    mapped back, so the pose search has to find the pose. ``cloud``: the scan is given as a bare
+    point cloud (no triangles, no normals; anatoface estimates unoriented ones).
     """
     pts = np.asarray(scan["points"], dtype=np.float64)
-    nrm = None if scan.get("normals") is None else np.asarray(scan["normals"], dtype=np.float64)
+    nrm = None if scan.get("normals") is None or cloud else np.asarray(scan["normals"], dtype=np.float64)
     if turned:
         pts = pts @ SCANNER_ROTATION.T + SCANNER_OFFSET
         nrm = None if nrm is None else nrm @ SCANNER_ROTATION.T
-    v, info = _reconstruct_skin({"points": pts, "normals": nrm, "faces": scan["faces"]}, None, options)
+    tri = None if cloud else scan["faces"]
+    v, info = _reconstruct_skin({"points": pts, "normals": nrm, "faces": tri}, None, options)
     if turned:
         v = (v - SCANNER_OFFSET) @ SCANNER_ROTATION
     return v, info
@@ -238,6 +240,11 @@ def fit_anatoface_no_landmarks(scan, template, faces, lm_index, lm_scan, *, turn
 def fit_anatoface_no_landmarks_turned(scan, template, faces, lm_index, lm_scan, **options):
     """anatoface without landmarks on the scan written in a scanner's frame (z up, facing −y, offset)."""
     return fit_anatoface_no_landmarks(scan, template, faces, lm_index, lm_scan, turned=True, **options)
+
+
+def fit_anatoface_no_landmarks_cloud_turned(scan, template, faces, lm_index, lm_scan, **options):
+    """anatoface without landmarks on a bare point cloud (no triangles, no normals) in a scanner's frame."""
+    return fit_anatoface_no_landmarks(scan, template, faces, lm_index, lm_scan, turned=True, cloud=True, **options)
 
 
 def fit_meshmonk_tuned(scan, template, faces, lm_index, lm_scan, **options):
@@ -254,6 +261,7 @@ METHODS = {
     "anatoface_cloud": fit_anatoface_cloud,
     "anatoface_no_landmarks": fit_anatoface_no_landmarks,
     "anatoface_no_landmarks_turned": fit_anatoface_no_landmarks_turned,
+    "anatoface_no_landmarks_cloud_turned": fit_anatoface_no_landmarks_cloud_turned,
     "meshmonk": fit_meshmonk,
     "meshmonk_tuned": fit_meshmonk_tuned,
     "trimesh": fit_trimesh,
