@@ -178,6 +178,24 @@ def test_no_landmarks_on_something_else_warns(prototype, caplog):
     assert r.report["seconds"] >= sum(v["seconds"] for v in r.stages.values()) * 0.9
 
 
+@pytest.mark.parametrize("shape", ["sphere", "hemisphere"])
+def test_no_landmarks_on_a_head_sized_ball_warns(prototype, caplog, shape):
+    """A ball of a head's size (r 80-90 mm) fits the prototype's face poorly in every pose: the user is told."""
+    import logging
+
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=5, radius=90.0 if shape == "sphere" else 80.0)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces)
+    if shape == "hemisphere":
+        f = f[(v[f][:, :, 2] > 0).all(axis=1)]
+    with caplog.at_level(logging.WARNING, logger="anatoface"):
+        r = reconstruct((v + [0.0, 0.0, 40.0], f), None, params=FitParams(levels="coarse", max_iterations=3),
+                        adapt_layers=False)
+    assert r.report["alignment"]["pose_search"]["score"] < 0.35
+    assert any("is it a face scan" in m.getMessage() for m in caplog.records)
+
+
 def test_bundle_roundtrip(prototype, tmp_path):
     from anatoface.model import ModelBundle
 
