@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 
 os.environ.setdefault("ANATOFACE_DATA", str(Path(__file__).resolve().parents[2] / "shared" / "data"))
+
+from _timing import Header  # noqa: E402
 
 from anatoface import assets  # noqa: E402
 from anatoface.mesh import MeshClosestPoint, vertex_normals  # noqa: E402
@@ -55,6 +56,7 @@ def main() -> None:
     ap.add_argument("--write", action="store_true")
     ap.add_argument("--subjects", type=int, default=5)
     args = ap.parse_args()
+    header = Header()
 
     proto = load_prototype()
     skin, skull = proto.skin, proto.skull
@@ -107,8 +109,8 @@ def main() -> None:
     lines = [
         "# Muscle layer and its adaptation (anatoface.muscles)",
         "",
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared with other jobs: "
-        "timings are noisy). Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_muscles.py --write`",
+        "Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_muscles.py --write`  ",
+        header.line(),
         "",
         "## Timings (best of 3, 2 for adapt_model)",
         "",
