@@ -281,8 +281,11 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
     if landmark_distance is not None:
         # error against the distance to the nearest landmark: the fit's tangential layout is
         # fixed by the landmarks near them and only by the surface's shape farther away
+        # [mean error, vertex count, count among the case's largest 5 % of errors (above its p95)]
         band = np.digitize(landmark_distance, LANDMARK_BANDS[1:-1])
-        out["by_band"] = {int(b): [float(err[observed & (band == b)].mean()), int((observed & (band == b)).sum())]
+        worst = observed & (err > out["p95"])
+        out["by_band"] = {int(b): [float(err[observed & (band == b)].mean()), int((observed & (band == b)).sum()),
+                                   int((worst & (band == b)).sum())]
                           for b in np.unique(band[observed])}
     # scan-to-model over the overlap
     rng = np.random.default_rng(0)
@@ -481,13 +484,27 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
         L.append("|---|" + "---:|" * len(heads))
         for m, bb in band_rows:
             bb = [{int(k): val for k, val in v.items()} for v in bb]  # merged JSON rows have string keys
-            total = sum(n for v in bb for _, n in v.values())
+            total = sum(val[1] for v in bb for val in v.values())
             cells = []
             for b in range(len(heads)):
                 e = [v[b][0] for v in bb if b in v]
                 n = sum(v[b][1] for v in bb if b in v)
                 cells.append(f"{np.mean(e):.2f} ({100 * n / total:.0f} %)" if e else "—")
             L.append(f"| {m} | " + " | ".join(cells) + " |")
+        worst_rows = []
+        for m, bb in band_rows:
+            bb = [{int(k): val for k, val in v.items()} for v in bb]
+            if not bb or any(len(val) < 3 for v in bb for val in v.values()):
+                continue  # rows merged from runs before this column existed
+            total = sum(val[2] for v in bb for val in v.values())
+            worst_rows.append(f"| {m} | " + " | ".join(
+                f"{100 * sum(v[b][2] for v in bb if b in v) / max(total, 1):.0f} %" for b in range(len(heads))) + " |")
+        if worst_rows:
+            L.append("\nWhere the largest errors lie: of each case's observed vertices with an error above that "
+                     "case's 95th percentile, the share in each band (all cases together).\n")
+            L.append("| method | " + " | ".join(heads) + " |")
+            L.append("|---|" + "---:|" * len(heads))
+            L.extend(worst_rows)
     if meta.get("notes"):
         L.append("\n## Notes\n")
         L.extend(meta["notes"])
