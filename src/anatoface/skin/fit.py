@@ -156,8 +156,7 @@ class FitParams:
     kinetic_tol : float, mN·mm
         Explicit stage convergence: kinetic energy.
     max_iterations : int
-        Iteration cap per stage (a safety net; stages normally converge); the final stage
-        gets ``final_stage_factor`` times as many.
+        Iteration cap per stage (a safety net; stages normally converge).
     final_stage_factor : float, >= 1
         The final stage (the one that sets the output) may run this many times
         ``max_iterations``: on sparse scans (points a few millimetres apart) the residual
