@@ -354,19 +354,7 @@ def test_converged_follows_the_last_stage_and_a_capped_one_warns(prototype, subj
         short = reconstruct((subject, faces), lm, params=FitParams(max_iterations=1), adapt_layers=False)
     assert short.report["converged"] is False
     assert short.report["stages_at_cap"] == [n for n in short.stages if n.startswith(("coarse-", "full-"))]
-    assert any("stopped at its iteration cap (2)" in r.getMessage() for r in caplog.records)  # the final stage gets 2x
-
-
-def test_the_final_stage_has_its_own_cap(prototype, subject):
-    """Only the stage that sets the output may run past ``max_iterations`` (× ``final_stage_factor``)."""
-    faces = _face_faces(prototype)
-    lm = _landmarks(prototype, subject, noise=0.5)
-    r = reconstruct((subject, faces), lm, params=FitParams(max_iterations=1, final_stage_factor=4.0),
-                    adapt_layers=False)
-    fit = [name for name in r.stages if name.startswith(("coarse-", "full-"))]
-    assert fit[-1] == "full-3"
-    assert all(r.stages[n]["iterations"] == 1 for n in fit[:-1])
-    assert 1 < r.stages["full-3"]["iterations"] <= 4
+    assert any("stopped at its iteration cap (1)" in r.getMessage() for r in caplog.records)
 
 
 def test_reconstruct_file_writes_one_folder_and_refuses_a_file(textured_scan, tmp_path):

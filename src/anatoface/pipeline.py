@@ -24,7 +24,7 @@ from .align import IcpResult, Similarity, landmark_warp, rigid_icp, umeyama
 from .errors import AnatofaceError, FitError, InputError
 from .mesh import check_mesh
 from .skin.correspond import ScanIndex, model_to_scan
-from .skin.fit import FitParams, Level, Progress, final_stage_cap, fit_skin
+from .skin.fit import FitParams, Level, Progress, fit_skin
 from .skin.forces import build_features
 from .skin.model import SkinModel
 
@@ -664,8 +664,8 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     report["converged"] = bool(res.converged)
     if not res.converged:
         log.warning("the last fit stage (%s) stopped at its iteration cap (%d) before converging; the skin may "
-                    "lie short of the scan: a larger max_iterations (--max-iterations, or --final-stage-factor "
-                    "for this stage alone) lets it settle", res.stages[-1].name, final_stage_cap(params))
+                    "lie short of the scan: a larger max_iterations (--max-iterations) lets it settle",
+                    res.stages[-1].name, params.max_iterations)
     report["stages_at_cap"] = list(res.capped_stages)
     stages["report"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
 

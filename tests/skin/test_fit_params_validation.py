@@ -62,7 +62,6 @@ def test_wrong_types_name_field_and_value(changes, words):
     ({"beta": -1}, ["beta (--beta) must be non-negative"]),
     ({"q_ref": -1}, ["q_ref (--q-ref) must be a non-negative integer, got -1"]),
     ({"max_iterations": 0}, ["max_iterations (--max-iterations) must be a positive integer"]),
-    ({"final_stage_factor": 0.5}, ["final_stage_factor (--final-stage-factor) must be >= 1, got 0.5"]),
     ({"fine_schedule": (1.0, -2.0)}, ["fine_schedule (--fine-schedule)", "positive multipliers"]),
     ({"dt_safety": 1.0}, ["dt_safety (--dt-safety) must lie in (0, 1), got 1.0"]),
     ({"max_angle_deg": 181}, ["max_angle_deg (--max-angle-deg) must lie in (0, 180]"]),

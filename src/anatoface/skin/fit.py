@@ -157,11 +157,6 @@ class FitParams:
         Explicit stage convergence: kinetic energy.
     max_iterations : int
         Iteration cap per stage (a safety net; stages normally converge).
-    final_stage_factor : float, >= 1
-        The final stage (the one that sets the output) may run this many times
-        ``max_iterations``: on sparse scans (points a few millimetres apart) the residual
-        keeps improving slowly for longer before it settles, while the stiff early stages
-        are meant to stop at their cap.
     max_landmark_distance_mm : float, mm
         After alignment, scan landmarks farther than this from the scan are reported; most of
         them (or any beyond 5× this) that far is an input error.
@@ -213,7 +208,6 @@ class FitParams:
     stall_iterations: int = 3
     kinetic_tol: float = 1e-4
     max_iterations: int = 20
-    final_stage_factor: float = 2.0
     max_landmark_distance_mm: float = 20.0
     fill_unobserved: bool = True
 
@@ -391,8 +385,6 @@ def _check_ranges(p: FitParams) -> None:
                  "stall_iterations"):
         if not getattr(p, name) >= 1:
             raise InputError(f"{param_label(name)} must be a positive integer, got {getattr(p, name)!r}")
-    if not p.final_stage_factor >= 1:
-        raise InputError(f"{param_label('final_stage_factor')} must be >= 1, got {p.final_stage_factor!r}")
     for name in ("coarse_schedule", "fine_schedule"):
         val = getattr(p, name)
         if any(not s > 0 for s in val):
@@ -567,7 +559,7 @@ def diverged_message(params: FitParams, stage: str, what: str) -> str:
 
 
 def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, schedule: tuple[float, ...],
-               feat_scale: float, samples, sample_normals, progress: Progress | None, final_cap: int | None = None
+               feat_scale: float, samples, sample_normals, progress: Progress | None
                ) -> tuple[np.ndarray, Correspondences, list[StageReport]]:
     model = level.model
     v = np.zeros_like(x)
@@ -585,8 +577,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
         res = float("nan")
         res_prev = float("inf")
         res_best, stalled = float("inf"), 0
-        cap = final_cap if final_cap is not None and si == len(schedule) - 1 else params.max_iterations
-        for it in range(1, cap + 1):
+        for it in range(1, params.max_iterations + 1):
             loads, corr = _loads(level, scan, x, params, mult, feat_scale, samples, sample_normals)
             att = corr.weight > 0
             if att.sum() < 10:
@@ -623,7 +614,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
             r = loads.target - x
             res = float(np.sqrt(np.mean(np.einsum("ij,ij->i", r[att], r[att]))))
             if progress is not None:
-                progress(name, it, cap, {"move_mm": move, "residual_mm": res})
+                progress(name, it, params.max_iterations, {"move_mm": move, "residual_mm": res})
             settled = abs(res_prev - res) < params.residual_rtol * max(res, 1e-3) and move < 5 * tol
             res_prev = res
             # at the noise floor the closest points keep changing, so the residual jitters
@@ -642,11 +633,6 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
         reports.append(rep)
     assert corr is not None
     return x, corr, reports
-
-
-def final_stage_cap(params: FitParams) -> int:
-    """Iteration cap of the final stage: ``max_iterations × final_stage_factor`` (rounded up)."""
-    return int(np.ceil(params.max_iterations * params.final_stage_factor - 1e-9))
 
 
 def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: FitParams,
@@ -693,9 +679,7 @@ def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: Fi
         feat = 1.0 if is_coarse else params.fine_feature_scale
         if li > 0 and upsample is not None and len(x) != level.model.n_vertices:
             x = upsample(x)
-        final_cap = final_stage_cap(params) if li == len(levels) - 1 else None
-        x, corr, rep = _run_level(level, scan, x, params, schedule, feat, samples, sample_normals, progress,
-                                  final_cap)
+        x, corr, rep = _run_level(level, scan, x, params, schedule, feat, samples, sample_normals, progress)
         reports.extend(rep)
     status_level = corr.weight > 0
     if upsample is not None and levels[-1].name == "coarse":
@@ -708,4 +692,4 @@ def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: Fi
                      tuple(reports), reports[-1].converged, res)
 
 
-__all__ = ["FitParams", "FitResult", "Level", "Progress", "StageReport", "final_stage_cap", "fit_skin", "param_label"]
+__all__ = ["FitParams", "FitResult", "Level", "Progress", "StageReport", "fit_skin", "param_label"]
