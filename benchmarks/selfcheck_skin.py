@@ -11,7 +11,9 @@ The full benchmark with peers is ``benchmarks/bench_fit.py``.
 Usage::
 
     ANATOFACE_DATA=../shared/data python benchmarks/selfcheck_skin.py [--views 1] [--seeds 1,2,3]
-        [--params '{"integrator": "verlet"}']
+        [--params '{"integrator": "verlet"}'] [--markdown]
+
+``--markdown`` also prints the rows of ``benchmarks/results_skin.md``'s table (and the machine line).
 """
 
 from __future__ import annotations
@@ -29,7 +31,11 @@ def main() -> None:
     ap.add_argument("--views", type=int, default=1)
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--params", default="{}", help="JSON dict of FitParams overrides")
+    ap.add_argument("--markdown", action="store_true", help="also print the rows of results_skin.md's table")
     args = ap.parse_args()
+    from _timing import Header
+
+    header = Header()
 
     from anatoface.pipeline import reconstruct
     from anatoface.prototype import load_prototype
@@ -55,7 +61,7 @@ def main() -> None:
         err = np.linalg.norm(r.vertices - truth, axis=1)[obs]
         err0 = np.linalg.norm(r.prototype_vertices - truth, axis=1)[obs]
         s2m = r.report["scan_to_model_mm"]["median"]
-        rows.append((err0.mean(), err.mean(), np.median(err), np.percentile(err, 95), s2m, wall, cpu))
+        rows.append((err0.mean(), err.mean(), np.median(err), np.percentile(err, 95), s2m, wall, cpu, len(sc.points)))
         stages = " ".join(f"{k}:{v['iterations']}it/{v['seconds']:.2f}s" for k, v in r.stages.items())
         print(f"seed {seed}: {len(sc.points)} points, {obs.sum()} observed | rigid {err0.mean():.2f} | "
               f"mean {err.mean():.3f} median {np.median(err):.3f} p95 {np.percentile(err, 95):.3f} mm | "
@@ -63,6 +69,14 @@ def main() -> None:
     a = np.array(rows).mean(axis=0)
     print(f"mean over cases: rigid {a[0]:.2f} | mean {a[1]:.3f} median {a[2]:.3f} p95 {a[3]:.3f} | "
           f"s2m {a[4]:.3f} | {a[5]:.2f} s wall, {a[6]:.2f} s cpu | params {args.params}")
+    if args.markdown:
+        print(f"\n{header.line()}\n")
+        for seed, r in zip(args.seeds.split(","), rows, strict=True):
+            print(f"| {args.views} | {seed} | {r[7]:,} | {r[0]:.2f} | {r[1]:.2f} | {r[2]:.2f} | {r[3]:.2f} | {r[4]:.3f} "
+                  f"| {r[5]:.1f} | {r[6]:.1f} |")
+        if len(rows) > 1:
+            print(f"| {args.views} | **mean** | | {a[0]:.2f} | **{a[1]:.2f}** | **{a[2]:.2f}** | **{a[3]:.2f}** | "
+                  f"**{a[4]:.3f}** | **{a[5]:.1f}** | {a[6]:.1f} |")
 
 
 if __name__ == "__main__":
