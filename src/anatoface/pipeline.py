@@ -663,9 +663,12 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     report["alignment"] = {"scale": T.scale, **ainfo}
     report["converged"] = bool(res.converged)
     if not res.converged:
-        log.warning("the last fit stage (%s) stopped at its iteration cap (%d) before converging; the skin may "
-                    "lie short of the scan: a larger max_iterations (--max-iterations) lets it settle",
-                    res.stages[-1].name, params.max_iterations)
+        # on noisy or sparse scans this is mostly the noise floor: the residual jitters and more
+        # iterations slide the skin along the scan rather than bring it closer (selfcheck_skin seed 3)
+        log.warning("the last fit stage (%s) stopped at its iteration cap (%d) before converging (residual %.3f "
+                    "mm); on a noisy or sparse scan that is often its noise floor. If preview.png shows the skin "
+                    "short of the scan, a larger max_iterations (--max-iterations) lets it settle",
+                    res.stages[-1].name, params.max_iterations, res.stages[-1].residual_mm)
     report["stages_at_cap"] = list(res.capped_stages)
     stages["report"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
 
