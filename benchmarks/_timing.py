@@ -30,7 +30,8 @@ def emit(lines: Sequence[str], out: str | None) -> None:
         print(text)
 
 
-def _load() -> float:
+def load_average() -> float:
+    """The 1-min load average (NaN where the platform has none)."""
     return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 
 
@@ -56,7 +57,7 @@ class Header:
     def __init__(self) -> None:
         import numpy
 
-        self.start_load = _load()
+        self.start_load = load_average()
         self.date = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
         self.commit = _commit()
         self.machine = (f"{os.cpu_count()} cores, {platform.machine()}, Python {platform.python_version()}, "
@@ -64,7 +65,7 @@ class Header:
 
     def line(self) -> str:
         """``Machine: ...`` line for the results file (call at the end of the run)."""
-        end = _load()
+        end = load_average()
         cores = os.cpu_count() or 1
         shared = (" The machine was shared: timings are upper bounds."
                   if max(self.start_load, end) >= 0.9 * cores else "")

@@ -58,6 +58,7 @@ from scipy.spatial import cKDTree
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+from _timing import load_average  # noqa: E402
 
 ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "anatoface_exact_lm", "anatoface_cloud",
                "anatoface_no_landmarks", "anatoface_no_landmarks_turned", "anatoface_no_landmarks_cloud_turned",
@@ -471,7 +472,9 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
                     acc.setdefault(int(g), []).append(v)
         worst8 = sorted(((np.mean(v), g) for g, v in acc.items()), reverse=True)[:8]
         L.append(f"| {m} | " + ", ".join(f"{group_names[g]} {v:.2f}" for v, g in worst8) + " |")
-    band_rows = [(m, [r["by_band"] for r in rows if r["method"] == m and "by_band" in r]) for m in s]
+    # merged JSON rows have string keys
+    band_rows = [(m, [{int(k): val for k, val in r["by_band"].items()} for r in rows
+                      if r["method"] == m and "by_band" in r]) for m in s]
     band_rows = [(m, bb) for m, bb in band_rows if bb]
     if band_rows:
         edges = LANDMARK_BANDS
@@ -483,7 +486,6 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
         L.append("| method | " + " | ".join(heads) + " |")
         L.append("|---|" + "---:|" * len(heads))
         for m, bb in band_rows:
-            bb = [{int(k): val for k, val in v.items()} for v in bb]  # merged JSON rows have string keys
             total = sum(val[1] for v in bb for val in v.values())
             cells = []
             for b in range(len(heads)):
@@ -493,8 +495,7 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
             L.append(f"| {m} | " + " | ".join(cells) + " |")
         worst_rows = []
         for m, bb in band_rows:
-            bb = [{int(k): val for k, val in v.items()} for v in bb]
-            if not bb or any(len(val) < 3 for v in bb for val in v.values()):
+            if any(len(val) < 3 for v in bb for val in v.values()):
                 continue  # rows merged from runs before this column existed
             total = sum(val[2] for v in bb for val in v.values())
             worst_rows.append(f"| {m} | " + " | ".join(
@@ -548,7 +549,7 @@ def main(argv: list[str] | None = None) -> int:
         if m not in ALL_METHODS or not n.isdigit():
             ap.error(f"--limit wants METHOD=N with METHOD in {ALL_METHODS}, got {item!r}")
         limits[m] = int(n)
-    load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    load_start = load_average()
     os.environ.setdefault("ANATOFACE_DATA", str(HERE.parent.parent / "shared" / "data"))
 
     groups, group_names, lm_dist = landmark_groups()
@@ -605,7 +606,7 @@ def main(argv: list[str] | None = None) -> int:
                            f"Python {platform.python_version()}, numpy {np.__version__}",
                 "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                 "load": None if args.merge else
-                (load_start, os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")),
+                (load_start, load_average()),
                 "limits": limits,
                 "notes": [f"- {n}" for n in args.note]}
         text = render(cases, rows, methods, args, group_names, meta)

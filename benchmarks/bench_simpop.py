@@ -49,6 +49,7 @@ from scipy.spatial import cKDTree
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+from _timing import load_average  # noqa: E402
 
 METHODS = ("rigid", "anatoface", "meshmonk", "meshmonk_tuned")
 #: MeshMonk's TemplateLandmarks.csv rows, in file order (see README: landmarks)
@@ -161,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     from anatoface.prototype import load_prototype
 
     faces = load_prototype().skin.faces
-    load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    load_start = load_average()
     verts, tri, lms = load_faces(args.faces)
     cases, fits, times = [], {m: [] for m in methods}, {m: [] for m in methods}
     with tempfile.TemporaryDirectory(prefix="bench_simpop_") as tmp:
@@ -202,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
                 "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
                            f"Python {platform.python_version()}, numpy {np.__version__}",
                 "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-                "load": (load_start, os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan"))}
+                "load": (load_start, load_average())}
         out = Path(args.out)
         tmp_out = out.with_suffix(out.suffix + ".tmp")
         tmp_out.write_text(render(cases, rows, summary, methods, args, meta))

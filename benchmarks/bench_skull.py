@@ -31,10 +31,10 @@ def main() -> None:
     rows = []
     for res in ("low", "full"):
         sk._cached.cache_clear()
-        n = len(sk.load_skull(resolution=res, cache=False).vertices)
-        sk._cached.cache_clear()
-        rows.append((f"load_skull(resolution='{res}', cache=False) (build)", f"{n:,} V", best(
-            lambda r=res: sk.load_skull(resolution=r, cache=False), 1)))
+        built = []
+        t = best(lambda r=res, b=built: b.append(sk.load_skull(resolution=r, cache=False)), 1)
+        n = len(built[0].vertices)
+        rows.append((f"load_skull(resolution='{res}', cache=False) (build)", f"{n:,} V", t))
         sk.load_skull(resolution=res)  # make sure the disk cache exists
 
         def from_disk(r=res):
@@ -57,7 +57,7 @@ def main() -> None:
         "# Skull placement and RBF warp timings (`benchmarks/bench_skull.py`)",
         "",
         "Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_skull.py --out benchmarks/results_skull.md`"
-        f" (best of {args.repeat}; each build is one run, the first one measured after a warm-up build).  ",
+        f" (best of {args.repeat}; each build is one run).  ",
         header.line(),
         "",
         "| operation | size | best time (s) |",

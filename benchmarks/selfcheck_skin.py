@@ -23,6 +23,7 @@ import json
 import time
 
 import numpy as np
+from _timing import Header
 from scipy.spatial import cKDTree
 
 
@@ -33,8 +34,6 @@ def main() -> None:
     ap.add_argument("--params", default="{}", help="JSON dict of FitParams overrides")
     ap.add_argument("--markdown", action="store_true", help="also print the rows of results_skin.md's table")
     args = ap.parse_args()
-    from _timing import Header
-
     header = Header()
 
     from anatoface.pipeline import reconstruct
