@@ -91,6 +91,8 @@ def test_config_file_and_overrides(files, tmp_path):
     (["{scan}", "-l", "{dir}/five.csv", "--landmark-names", "pronasale,nasion"], "2 landmark names given"),
     (["{scan}", "-l", "{dir}/five.csv", "--landmark-names", "a,b,c,d,e"], "unknown landmark names"),
     (["{scan}", "--no-landmarks", "--landmark-names", "pronasale"], "landmark-names"),
+    (["{scan}", "-l", "{dir}/face.json", "--integrator", "verlet", "--spring-stiffness", "1e200"],
+     "(verlet) integrator the stiffnesses (spring_stiffness=1e+200"),
 ])
 @pytest.mark.filterwarnings("ignore::anatoface.io.UnitsWarning")  # '--units m' on a mm scan: warned, then refused
 def test_bad_input_exits_2_with_one_line(files, tmp_path, args, message):

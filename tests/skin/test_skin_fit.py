@@ -192,6 +192,22 @@ def test_overflowing_parameters_are_a_clear_fit_error():
     assert "implicit_dt=1e-300 (default 0.03)" in str(info.value)
 
 
+def test_verlet_with_a_time_step_too_small_to_reach_the_scan_is_an_input_error():
+    """Stiffnesses that shrink the stable Verlet step below what the stage budget can carry onto the scan
+    are refused, naming them, instead of returning the start shape as a converged fit."""
+    scan, mv, m = _bump_and_sheet()
+    p = FitParams(integrator="verlet", levels="full", fine_schedule=(1.0,), huber_mm=5.0, spring_stiffness=1e200)
+    with pytest.raises(InputError, match=r"explicit \(Verlet\) integrator the stiffnesses \(spring_stiffness=1e\+200, fine_schedule=\(1\.0,\)\) "
+                                         r"make stage full-1 need about .* time steps per relaxation time of the data "
+                                         r"springs, more than its cap of 1200") as info:
+        fit_skin([Level("full", m, None, m.masses / m.masses.mean())], scan, mv, params=p)
+    assert "implicit integrator" in str(info.value)
+    # the same stiffness ratio with a step budget large enough is fitted
+    p = FitParams(integrator="verlet", levels="full", fine_schedule=(1.0,), huber_mm=5.0, spring_stiffness=50.0,
+                  max_iterations=60, verlet_steps=200)
+    assert fit_skin([Level("full", m, None, m.masses / m.masses.mean())], scan, mv, params=p).stages
+
+
 def test_a_step_beyond_the_scan_is_divergence(monkeypatch):
     """A step that throws the skin farther than the scan's size (a solve that lost its precision) is an error."""
     import anatoface.skin.fit as fit

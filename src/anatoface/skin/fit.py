@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import FitError, InputError
 from .correspond import Correspondences, ScanIndex, model_to_scan, scan_to_model
 from .forces import Features
-from .integrate import ImplicitSolver, Loads, implicit, verlet
+from .integrate import ImplicitSolver, Loads, implicit, max_frequency, verlet
 from .model import SkinModel
 
 log = logging.getLogger(__name__)
@@ -85,7 +85,9 @@ class FitParams:
     dt_safety : float
         Explicit time step as a fraction of the stability limit 2/ω_max (0 < . < 1).
     verlet_steps : int
-        Explicit steps between correspondence updates.
+        Explicit steps between correspondence updates. A stage may take
+        ``verlet_steps × max_iterations`` steps; stiffnesses whose stable step is too small
+        for the data springs to relax within that budget are refused (``InputError``).
     implicit_dt : float, s
         Proximal time step h of the implicit solver (inertia term M/h²).
     implicit_sweeps : int
@@ -541,6 +543,47 @@ def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, mult
                  kz, target), corr
 
 
+def _check_verlet_reach(params: FitParams, stage: str, ratio: float) -> None:
+    """Refuse an explicit stage whose time step is too small for the skin to reach the scan.
+
+    The stable Verlet step is ``2·dt_safety / ω_max`` and the (critically damped) data
+    springs pull the skin onto the scan over ``1 / ω_d``, so ``ratio = ω_max / ω_d`` sets
+    the steps per relaxation time. When one relaxation time needs more steps than the stage
+    may take (``verlet_steps × max_iterations``), the skin stops far short of the scan while
+    its per-step motion looks converged: a start-shaped fit reported as a success. (With the
+    defaults a stage needs 11–52 steps per relaxation time of its 1,200.)
+
+    Parameters
+    ----------
+    params : FitParams
+    stage : str
+        Stage name, for the message.
+    ratio : float
+        ``ω_max / ω_d`` of the stage (stiffest mode over the data springs' frequency).
+
+    Raises
+    ------
+    InputError
+        When the stage cannot reach the scan within its step budget.
+    """
+    budget = params.verlet_steps * params.max_iterations
+    need = ratio / (2.0 * params.dt_safety)
+    if need <= budget:
+        return
+    changed = [f"{f.name}={getattr(params, f.name)!r}" for f in dataclasses.fields(params)
+               if f.name in _STIFFNESS_FIELDS and getattr(params, f.name) != f.default]
+    why = f" ({', '.join(changed)})" if changed else ""
+    raise InputError(
+        f"with the explicit (Verlet) integrator the stiffnesses{why} make stage {stage} need about {need:.3g} "
+        f"time steps per relaxation time of the data springs, more than its cap of {budget} "
+        "(verlet_steps × max_iterations), so the skin would stop short of the scan; use stiffnesses nearer "
+        "the defaults, or the implicit integrator")
+
+
+_STIFFNESS_FIELDS = ("alpha", "h_norm", "beta", "l_norm", "spring_stiffness", "shape_stiffness", "bending_stiffness",
+                     "coarse_schedule", "fine_schedule", "density", "dt_safety")
+
+
 def diverged_message(params: FitParams, stage: str, what: str) -> str:
     """The error text of a fit that diverged: what happened, and the parameters set away from their defaults.
 
@@ -595,6 +638,8 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
                     else:
                         kd_ref = float(np.median(loads.k_zero[att]))
                         omega_d = np.sqrt(kd_ref / float(np.median(model.masses)))
+                        if it == 1:
+                            _check_verlet_reach(params, name, max_frequency(model, loads) / omega_d)
                         damping = 2.0 * params.damping_ratio * omega_d
                         x_new, v, info = verlet(model, x, v, loads, steps=params.verlet_steps, damping=damping,
                                                 safety=params.dt_safety, tol_mm=0.1 * tol)
