@@ -27,14 +27,15 @@ cd "$work"
 npm init -y >/dev/null
 npm install --no-audit --no-fund --silent "three@$THREE_VERSION" "esbuild@$ESBUILD_VERSION"
 
-# Names used by src/anatoface/viewer/static/viewer.js (keep in sync; a missing
+# Names used by src/anatoface/viewer/static/viewer.js and picker.js (keep in sync; a missing
 # name shows up as a console error in tests/viewer/test_viewer_browser.py).
 cat > entry.js <<'EOF'
 export {
   WebGLRenderer, Scene, PerspectiveCamera, OrthographicCamera, Group, Mesh, LineSegments, Points,
   BufferGeometry, BufferAttribute, Float32BufferAttribute, Uint32BufferAttribute,
   MeshStandardMaterial, MeshLambertMaterial, MeshBasicMaterial, LineBasicMaterial, PointsMaterial,
-  SphereGeometry, CylinderGeometry, InstancedMesh, Quaternion, Matrix4, Vector3, Box3, Sphere, Color, Texture, TextureLoader,
+  SphereGeometry, CylinderGeometry, InstancedMesh, Quaternion, Matrix4, Vector2, Vector3, Box3, Sphere, Color, Texture, TextureLoader,
+  Raycaster,
   AmbientLight, HemisphereLight, DirectionalLight, DoubleSide, FrontSide, SRGBColorSpace,
   NoColorSpace, LinearSRGBColorSpace, LinearFilter,
 } from 'three';

@@ -9,6 +9,7 @@ pytest's temporary folder.
 from __future__ import annotations
 
 import io
+import json
 import os
 from pathlib import Path
 
@@ -60,13 +61,14 @@ def browser():
 class Page:
     """A loaded viewer page with its console log."""
 
-    def __init__(self, browser, path: Path, shots: Path):
+    def __init__(self, browser, path: Path, shots: Path, api: str = "__anatoface"):
+        self.api = api
         self.page = browser.new_page(viewport={"width": 1200, "height": 760})
         self.messages: list[tuple[str, str]] = []
         self.page.on("console", lambda m: self.messages.append((m.type, m.text)))
         self.page.on("pageerror", lambda e: self.messages.append(("pageerror", str(e))))
         self.page.goto(path.resolve().as_uri())
-        self.page.wait_for_function("window.__anatoface && window.__anatoface.ready === true", timeout=60_000)
+        self.page.wait_for_function(f"window.{api} && window.{api}.ready === true", timeout=60_000)
         self.shots = shots
 
     def js(self, expr: str):
@@ -81,7 +83,7 @@ class Page:
     def errors(self) -> list[str]:
         bad = [f"{t}: {m}" for t, m in self.messages
                if t in ("error", "pageerror") and not any(b in m for b in BENIGN_CONSOLE)]
-        return bad + [f"page: {e}" for e in self.js("window.__anatoface.errors")]
+        return bad + [f"page: {e}" for e in self.js(f"window.{self.api}.errors")]
 
 
 def _changed(a: np.ndarray, b: np.ndarray) -> float:
@@ -201,3 +203,46 @@ def test_cli_view_writes_page_and_screenshot(page_file, artifacts):
     img = np.asarray(Image.open(out).convert("RGB"))
     assert img.shape[2] == 3 and img.shape[0] > 500
     assert (np.abs(img[:, : img.shape[1] // 2].astype(int) - img[2, 2]).sum(axis=2) > 30).mean() > 0.05
+
+
+def test_landmark_picker_places_on_the_surface_and_exports_in_file_units(browser, tmp_path, artifacts):
+    """Clicking on the scan places the selected landmark on its surface and selects the next open one;
+    the exported JSON is in the scan file's units and reads back as fit landmarks."""
+    from scipy.spatial import cKDTree
+
+    from anatoface.io import read_scan
+    from anatoface.io.landmarks import load_landmarks_for_fit
+    from anatoface.viewer.picker import build_picker_page
+    from anatoface.viewer.scene import as_scan_mesh
+
+    scan = as_scan_mesh(read_scan(JAMES))
+    start = {"exocanthion_R": scan.vertices[100], "gnathion": scan.vertices[200]}
+    page = tmp_path / "pick.html"
+    page.write_text(build_picker_page(scan, start=start, guesses={"nasion": scan.vertices[300]},
+                                      file_scale=10.0, title="james"))
+    p = Page(browser, page, artifacts, api="__anatoface_picker")
+    try:
+        pick = "window.__anatoface_picker"
+        assert p.js(f"{pick}.selected()") == "glabella"          # the first one not placed
+        assert p.js(f"{pick}.select('pronasale')") == "pronasale"
+        hit = np.array(p.js(f"{pick}.pickAt(0.5, 0.45)"))
+        assert hit.shape == (3,)
+        assert cKDTree(scan.vertices).query(hit)[0] < 3.0        # on the surface (james' edges are ~2 mm)
+        assert p.js(f"{pick}.selected()") == "subnasale"
+        assert p.js(f"{pick}.pickAt(0.01, 0.01)") is None        # background: nothing placed
+        assert p.page.locator("#counter").inner_text() == "3 of 23 placed, 1 guessed"
+        p.page.locator("#canvas").screenshot(path=str(artifacts / "picker.png"))
+        exported = json.loads(p.js(f"{pick}.json()"))
+        assert set(exported) == {"exocanthion_R", "gnathion", "nasion", "pronasale"}
+        assert np.allclose(exported["pronasale"], hit / 10.0, atol=1e-5)   # cm, the file's units
+        (tmp_path / "lm.json").write_text(json.dumps(exported))
+        back = load_landmarks_for_fit(tmp_path / "lm.json", units="cm")
+        assert np.allclose(back["gnathion"], scan.vertices[200], atol=1e-4)
+        p.js(f"{pick}.remove('nasion')")
+        assert "nasion" not in json.loads(p.js(f"{pick}.json()"))
+        with p.page.expect_download() as d:
+            p.page.click("#download")
+        assert d.value.suggested_filename == "landmarks.json"
+        assert p.errors() == []
+    finally:
+        p.page.close()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import webbrowser
 from pathlib import Path
 from typing import Annotated
@@ -10,6 +11,8 @@ import typer
 from rich.markup import escape
 
 from . import app, console, user_errors
+
+_nothing = contextlib.nullcontext
 
 #: image types of ``--screenshot`` (what headless chromium can write)
 SCREENSHOT_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -77,3 +80,50 @@ def view(
             console.print(f"[yellow]page console error:[/] {escape(str(e))}", highlight=False)
     if open_browser:
         webbrowser.open(out.resolve().as_uri() + ("#" + state.lstrip("#") if state else ""))
+
+
+@app.command("landmarks")
+@user_errors
+def landmarks(
+    scan: Annotated[Path, typer.Argument(help="The scan to place landmarks on (OBJ, PLY, STL, OFF, GLB, or a "
+                                              "point cloud).")],
+    output: Annotated[Path | None, typer.Option("--output", "-o", help="HTML file to write (default: "
+                                                "SCAN's name + '.landmarks.html' beside it).")] = None,
+    start: Annotated[Path | None, typer.Option("--start", "-l", help="Landmark file to start from and "
+                                               "correct (JSON, CSV, .pp, .ljson).")] = None,
+    guess: Annotated[bool, typer.Option("--guess", help="Fill the landmarks not given with first guesses "
+                                        "from a landmark-free fit (pose search + skin fit, a few "
+                                        "seconds).")] = False,
+    units: Annotated[str | None, typer.Option("--units", help="Units of the scan and landmark files {mm, cm, "
+                                              "m}; the page exports landmarks in them (default mm).")] = None,
+    open_browser: Annotated[bool, typer.Option("--open", help="Open the page in the default web browser.")] = False,
+) -> None:
+    """Write a page (works offline) to place the 23 prototype landmarks on a scan by clicking.
+
+    The page lists the landmarks with their definitions; select one, click its place on
+    the scan, and the next one is selected. 'download landmarks.json' saves them in the
+    scan file's units for `anatoface reconstruct SCAN -l landmarks.json`. With --guess,
+    a landmark-free fit places first guesses (orange) to confirm or move.
+    """
+    from ..errors import InputError
+    from ..viewer import write_picker_page
+    from . import units_option
+
+    units_option(units)
+    if not scan.is_file():
+        raise InputError(f"scan not found: {scan}")
+    page = output if output is not None else scan.with_name(scan.name + ".landmarks.html")
+    if page.is_dir():
+        raise InputError(f"cannot write {page}: it is a folder; give an .html file name")
+    if page.suffix.lower() not in (".html", ".htm"):
+        raise InputError(f"--output {page}: the page is HTML; give a file name ending in .html")
+    if page.resolve() in {scan.resolve(), *( [start.resolve()] if start is not None else [])}:
+        raise InputError(f"--output {page} is one of the inputs")
+    with console.status("fitting the prototype without landmarks for first guesses…") if guess else _nothing():
+        out, n_start, n_guess = write_picker_page(scan, page, units=units, start=start, guess=guess)
+    size = out.stat().st_size / 1e6
+    extra = ", ".join(s for s in (f"{n_start} from {start.name}" if start is not None else "",
+                                  f"{n_guess} guessed" if guess else "") if s)
+    console.print(f"wrote {escape(str(out))} ({size:.1f} MB{'; ' + extra if extra else ''})", highlight=False)
+    if open_browser:
+        webbrowser.open(out.resolve().as_uri())

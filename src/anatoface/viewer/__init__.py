@@ -4,9 +4,11 @@
   (scan overlay, distance colours, landmarks, skull, muscles, morph-target sliders).
 - :func:`render_preview`: front and side views as a PNG (matplotlib, no OpenGL).
 - :func:`muscle_lines`: the muscle layer as drawable line segments.
+- :func:`write_picker_page`: a page to place the 23 landmarks on a scan by clicking.
 """
 
 from .html import build_page, page_data, write_page
+from .picker import build_picker_page, guess_landmarks, write_picker_page
 from .preview import render_preview
 from .scene import (
            MorphTargets,
@@ -17,5 +19,6 @@ from .scene import (
            skin_distance,
 )
 
-__all__ = ["MorphTargets", "ScanMesh", "build_page", "load_morph_targets", "load_scan", "muscle_lines",
-           "page_data", "render_preview", "skin_distance", "write_page"]
+__all__ = ["MorphTargets", "ScanMesh", "build_page", "build_picker_page", "guess_landmarks", "load_morph_targets",
+           "load_scan", "muscle_lines", "page_data", "render_preview", "skin_distance", "write_page",
+           "write_picker_page"]

@@ -1,0 +1,288 @@
+/* anatoface landmark picker: place the prototype's landmarks on a scan by clicking (three.js, global THREE).
+ * window.__anatoface_picker is the scripting/testing interface (see anatoface.viewer.picker). */
+(function () {
+  'use strict';
+  const errors = [];
+  const api = { ready: false, errors };
+  window.__anatoface_picker = api;
+  window.addEventListener('error', (e) => errors.push(String(e.message || e)));
+
+  const data = JSON.parse(document.getElementById('anatoface-data').textContent);
+  const names = data.names;
+  const defs = data.definitions;
+  const scale = data.file_scale || 1;
+  // positions in mm (page frame); status per name: 'placed' (by the user or the start file), 'guess'
+  const pos = {};
+  const state = {};
+  for (const [k, p] of Object.entries(data.guesses || {})) { pos[k] = p.slice(); state[k] = 'guess'; }
+  for (const [k, p] of Object.entries(data.placed || {})) { pos[k] = p.slice(); state[k] = 'placed'; }
+
+  // ------------------------------------------------------------------ decoding
+  function bytes(s) {
+    const bin = atob(s);
+    const out = new Uint8Array(bin.length);
+    for (let i = 0; i < bin.length; i++) out[i] = bin.charCodeAt(i);
+    return out;
+  }
+  const f32 = (s) => new Float32Array(bytes(s).buffer);
+  const idx = (m) => (m.index_type === 'u32' ? new Uint32Array(bytes(m.indices).buffer)
+    : new Uint16Array(bytes(m.indices).buffer));
+  const srgbToLinear = (c) => (c <= 0.04045 ? c / 12.92 : Math.pow((c + 0.055) / 1.055, 2.4));
+  function rgb(u8) {
+    const out = new Float32Array(u8.length);
+    for (let i = 0; i < u8.length; i++) out[i] = srgbToLinear(u8[i] / 255);
+    return out;
+  }
+  function geometry(m) {
+    const g = new THREE.BufferGeometry();
+    g.setAttribute('position', new THREE.BufferAttribute(f32(m.positions), 3));
+    if (m.indices) g.setIndex(new THREE.BufferAttribute(idx(m), 1));
+    return g;
+  }
+
+  // ------------------------------------------------------------------ scene
+  const canvas = document.getElementById('canvas');
+  const view = document.getElementById('view');
+  const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+  renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+  renderer.setClearColor(0x1b1d22, 1);
+  const scene = new THREE.Scene();
+  const F = data.frame;
+  const centre = new THREE.Vector3(...F.centre);
+  const fwd = new THREE.Vector3(...F.forward).normalize();
+  const up = new THREE.Vector3(...F.up).normalize();
+  const right = new THREE.Vector3().crossVectors(up, fwd).normalize();  // subject's left
+  const R = F.radius || 100;
+  const camera = new THREE.PerspectiveCamera(30, 1, R / 50, R * 40);
+  camera.up.copy(up);
+  scene.add(camera);
+  scene.add(new THREE.HemisphereLight(0xffffff, 0x404048, 1.1));
+  const key = new THREE.DirectionalLight(0xffffff, 1.6);
+  key.position.set(0.4, 0.6, 1.0);
+  camera.add(key);
+  camera.add(key.target);
+  key.target.position.set(0, 0, -1);
+  const controls = new THREE.OrbitControls(camera, canvas);
+  controls.target.copy(centre);
+  controls.enableDamping = false;
+  let pending = false;
+  function render() { pending = false; renderer.render(scene, camera); }
+  function requestRender() { if (!pending) { pending = true; requestAnimationFrame(render); } }
+  controls.addEventListener('change', requestRender);
+  function resize() {
+    const w = Math.max(1, view.clientWidth), h = Math.max(1, view.clientHeight);
+    renderer.setSize(w, h, false);
+    camera.aspect = w / h;
+    camera.updateProjectionMatrix();
+    render();
+  }
+  const views = {
+    front: () => fwd.clone(),
+    right: () => right.clone().negate(),
+    left: () => right.clone(),
+    below: () => fwd.clone().add(up.clone().multiplyScalar(-0.9)).normalize(),
+  };
+  function setView(name) {
+    const dir = (views[name] || views.front)();
+    const dist = 1.15 * R / Math.tan((camera.fov * Math.PI) / 360);
+    controls.target.copy(centre);
+    camera.position.copy(centre).add(dir.multiplyScalar(dist));
+    camera.up.copy(up);
+    camera.lookAt(centre);
+    controls.update();
+    render();
+  }
+  api.view = setView;
+
+  // scan ---------------------------------------------------------------
+  const D = data.scan;
+  let scanObj;
+  let texturePending = false;
+  const raycaster = new THREE.Raycaster();
+  if (D.points) {
+    const g = geometry(D);
+    const mat = new THREE.PointsMaterial({ size: Math.max(0.3, R / 250), sizeAttenuation: true,
+      color: D.colors ? 0xffffff : 0xbfc7d5, vertexColors: !!D.colors });
+    if (D.colors) g.setAttribute('color', new THREE.BufferAttribute(rgb(bytes(D.colors)), 3));
+    scanObj = new THREE.Points(g, mat);
+    raycaster.params.Points.threshold = Math.max(0.5, R / 200);
+  } else {
+    const g = geometry(D);
+    g.computeVertexNormals();
+    const mat = new THREE.MeshStandardMaterial({ color: 0xbfc7d5, roughness: 0.85, metalness: 0,
+      side: THREE.DoubleSide });
+    if (D.uv) g.setAttribute('uv', new THREE.BufferAttribute(f32(D.uv), 2));
+    if (D.texture) {
+      texturePending = true;
+      new THREE.TextureLoader().load(D.texture, (tex) => {
+        tex.colorSpace = THREE.SRGBColorSpace;
+        tex.generateMipmaps = false;
+        tex.minFilter = THREE.LinearFilter;
+        mat.map = tex; mat.color.set(0xffffff); mat.needsUpdate = true;
+        texturePending = false; finish();
+      }, undefined, () => { errors.push('scan texture failed to load'); texturePending = false; finish(); });
+    } else if (D.colors) {
+      g.setAttribute('color', new THREE.BufferAttribute(rgb(bytes(D.colors)), 3));
+      mat.vertexColors = true; mat.color.set(0xffffff);
+    }
+    scanObj = new THREE.Mesh(g, mat);
+    if (D.seam) {
+      const sg = geometry(D.seam);
+      sg.computeVertexNormals();
+      sg.setAttribute('color', new THREE.BufferAttribute(rgb(bytes(D.seam.colors)), 3));
+      const sm = mat.clone();
+      sm.vertexColors = true; sm.color.set(0xffffff);
+      scanObj.add(new THREE.Mesh(sg, sm));
+    }
+  }
+  scene.add(scanObj);
+
+  // markers ------------------------------------------------------------
+  const COLORS = { placed: 0x2ee86b, guess: 0xffa31a, selected: 0x00e5ff };
+  const markerGeo = new THREE.SphereGeometry(R * 0.012, 16, 12);
+  const markers = {};
+  function marker(name) {
+    if (!markers[name]) {
+      const m = new THREE.Mesh(markerGeo, new THREE.MeshBasicMaterial({ depthTest: false, transparent: true,
+        opacity: 0.9 }));
+      m.renderOrder = 10;
+      scene.add(m);
+      markers[name] = m;
+    }
+    return markers[name];
+  }
+  let selected = null;
+  function refresh() {
+    for (const n of names) {
+      const has = pos[n] !== undefined;
+      if (has) {
+        const m = marker(n);
+        m.position.set(...pos[n]);
+        m.material.color.setHex(n === selected ? COLORS.selected : COLORS[state[n]]);
+        m.scale.setScalar(n === selected ? 1.5 : 1);
+        m.visible = true;
+      } else if (markers[n]) markers[n].visible = false;
+      const row = document.getElementById('lm-' + n);
+      if (row) {
+        row.className = (n === selected ? 'sel ' : '') + (has ? state[n] : 'missing');
+        row.querySelector('.st').textContent = has ? (state[n] === 'guess' ? 'guess' : 'placed') : '—';
+      }
+    }
+    const done = names.filter((n) => state[n] === 'placed').length;
+    const guessed = names.filter((n) => state[n] === 'guess').length;
+    counter.textContent = `${done} of ${names.length} placed` + (guessed ? `, ${guessed} guessed` : '');
+    defBox.textContent = selected ? `${selected}: ${defs[selected] || ''}` : 'all landmarks are placed';
+    render();
+  }
+
+  // ------------------------------------------------------------------ panel
+  const panel = document.getElementById('panel');
+  function el(tag, attrs, ...kids) {
+    const e = document.createElement(tag);
+    for (const [k, v] of Object.entries(attrs || {})) {
+      if (k === 'style') e.style.cssText = v; else if (k.startsWith('on')) e.addEventListener(k.slice(2), v);
+      else e.setAttribute(k, v);
+    }
+    kids.forEach((k) => e.append(k));
+    return e;
+  }
+  panel.append(el('h1', {}, 'Landmarks: ' + data.title));
+  panel.append(el('p', { class: 'summary' }, 'Select a landmark, then click its place on the scan; the next ' +
+    'one is selected. Orange markers are guesses: click to confirm or move them. _R / _L are the subject\'s ' +
+    'right / left. Delete removes the selected one.'));
+  const counter = el('p', { class: 'summary', id: 'counter' });
+  const defBox = el('p', { class: 'definition', id: 'definition' });
+  panel.append(counter, defBox);
+  const list = el('table', { class: 'landmarks' });
+  for (const n of names) {
+    const tr = el('tr', { id: 'lm-' + n, onclick: () => select(n) }, el('th', {}, n), el('td', { class: 'st' }, ''));
+    tr.style.cursor = 'pointer';
+    list.append(tr);
+  }
+  panel.append(list);
+  const buttons = el('div', { class: 'buttons' });
+  for (const v of Object.keys(views)) buttons.append(el('button', { onclick: () => setView(v) }, v));
+  buttons.append(el('button', { onclick: () => confirmGuesses() }, 'accept guesses'));
+  buttons.append(el('button', { onclick: () => download(), id: 'download' }, 'download landmarks.json'));
+  panel.append(buttons);
+  const style = document.createElement('style');
+  style.textContent = 'table.landmarks tr.sel th{color:#00e5ff;font-weight:600}' +
+    'table.landmarks tr.placed td{color:#2ee86b}table.landmarks tr.guess td{color:#ffa31a}' +
+    'table.landmarks tr.missing td{color:#8a909b}.definition{min-height:2.6em;color:#e6e8ec}';
+  document.head.append(style);
+
+  function nextOpen(after) {
+    const start = Math.max(0, names.indexOf(after) + 1);
+    for (let k = 0; k < names.length; k++) {
+      const n = names[(start + k) % names.length];
+      if (state[n] !== 'placed') return n;
+    }
+    return null;
+  }
+  function select(name) {
+    if (name !== null && !names.includes(name)) throw new Error('unknown landmark ' + name);
+    selected = name;
+    refresh();
+    return selected;
+  }
+  function place(name, p) {
+    pos[name] = [p.x, p.y, p.z];
+    state[name] = 'placed';
+    select(nextOpen(name));
+  }
+  function remove(name) {
+    delete pos[name]; delete state[name];
+    refresh();
+  }
+  function confirmGuesses() {
+    for (const n of names) if (state[n] === 'guess') state[n] = 'placed';
+    select(nextOpen(selected));
+  }
+  // scan-file units, rounded to 1 µm
+  function exported() {
+    const out = {};
+    for (const n of names) {
+      if (pos[n] !== undefined) out[n] = pos[n].map((c) => Math.round((c / scale) * 1e6) / 1e6);
+    }
+    return out;
+  }
+  const json = () => JSON.stringify(exported(), null, 1) + '\n';
+  function download() {
+    const a = el('a', { href: URL.createObjectURL(new Blob([json()], { type: 'application/json' })),
+      download: 'landmarks.json' });
+    document.body.append(a); a.click(); a.remove();
+  }
+
+  // picking --------------------------------------------------------------
+  function pickAt(x, y) {  // canvas coordinates in [0, 1], origin top left
+    raycaster.setFromCamera(new THREE.Vector2(2 * x - 1, 1 - 2 * y), camera);
+    const hit = raycaster.intersectObject(scanObj, true)[0];
+    if (!hit || selected === null) return null;
+    place(selected, hit.point);
+    return [hit.point.x, hit.point.y, hit.point.z];
+  }
+  let down = null;
+  canvas.addEventListener('pointerdown', (e) => { down = [e.clientX, e.clientY, e.button]; });
+  canvas.addEventListener('pointerup', (e) => {
+    if (!down || down[2] !== 0 || Math.hypot(e.clientX - down[0], e.clientY - down[1]) > 4) { down = null; return; }
+    down = null;
+    const r = canvas.getBoundingClientRect();
+    pickAt((e.clientX - r.left) / r.width, (e.clientY - r.top) / r.height);
+  });
+  window.addEventListener('keydown', (e) => {
+    if ((e.key === 'Delete' || e.key === 'Backspace') && selected) remove(selected);
+  });
+
+  Object.assign(api, { select, pickAt, remove, landmarks: exported, json, render, confirmGuesses,
+    selected: () => selected });
+  window.addEventListener('resize', resize);
+  resize();
+  setView('front');
+  select(nextOpen(null));
+  function finish() {
+    if (texturePending) return;
+    render();
+    requestAnimationFrame(() => { render(); api.ready = true; document.body.dataset.ready = '1'; });
+  }
+  finish();
+})();
