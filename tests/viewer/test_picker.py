@@ -67,6 +67,14 @@ def test_start_landmarks_win_over_guesses_and_bad_names_are_refused():
         picker_data(_plate(), guesses={"nasion": [0, 0]})
 
 
+def test_reference_inset_carries_the_prototype_and_its_landmarks(prototype):
+    d = picker_data(_plate())
+    ref = d["reference"]
+    assert ref["n"] == len(prototype.coarse.vertices) and set(ref["landmarks"]) == set(LANDMARK_NAMES)
+    assert np.allclose(ref["landmarks"]["pronasale"], prototype.skin.vertices[prototype.landmarks["pronasale"]])
+    assert picker_data(_plate(), reference=False)["reference"] is None
+
+
 def test_page_is_self_contained():
     page = build_picker_page(_plate(), start={"pronasale": [0, 0, 5]}, title="plate </script> x")
     assert "window.__anatoface_picker" in page and "OrbitControls" in page

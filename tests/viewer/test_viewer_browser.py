@@ -232,6 +232,8 @@ def test_landmark_picker_places_on_the_surface_and_exports_in_file_units(browser
         assert p.js(f"{pick}.pickAt(0.01, 0.01)") is None        # background: nothing placed
         assert p.page.locator("#counter").inner_text() == "3 of 23 placed, 1 guessed"
         p.page.locator("#canvas").screenshot(path=str(artifacts / "picker.png"))
+        inset = np.asarray(Image.open(io.BytesIO(p.page.locator("#reference").screenshot())).convert("RGB")).astype(int)
+        assert (np.abs(inset - inset[2, 2]).sum(axis=2) > 30).mean() > 0.1   # the prototype is drawn
         exported = json.loads(p.js(f"{pick}.json()"))
         assert set(exported) == {"exocanthion_R", "gnathion", "nasion", "pronasale"}
         assert np.allclose(exported["pronasale"], hit / 10.0, atol=1e-5)   # cm, the file's units

@@ -27,7 +27,7 @@ import numpy as np
 from ..errors import InputError
 from ..fsutil import atomic_write_text
 from ..prototype.landmarks import LANDMARK_NAMES
-from .html import _scan_payload, _script_safe, _static
+from .html import _f32, _indices, _scan_payload, _script_safe, _static
 from .scene import ScanMesh
 
 log = logging.getLogger(__name__)
@@ -96,8 +96,29 @@ def _checked_landmarks(landmarks: dict[str, Any] | None) -> dict[str, list[float
     return out
 
 
+def reference_payload() -> dict[str, Any]:
+    """The prototype's coarse skin and its 23 landmarks, for the page's "where is it" inset.
+
+    Returns
+    -------
+    dict
+        ``positions`` / ``indices`` (base64 typed arrays of the coarse level, mm, prototype
+        frame: y up, facing +z), ``n``, ``landmarks`` (name → [x, y, z], mm).
+    """
+    from ..prototype import load_prototype
+
+    proto = load_prototype()
+    coarse = proto.coarse
+    lm = proto.landmark_positions(list(LANDMARK_NAMES))
+    out: dict[str, Any] = {"positions": _f32(coarse.vertices), "n": int(len(coarse.vertices))}
+    out.update(_indices(coarse.faces, len(coarse.vertices)))
+    out["landmarks"] = {name: p.tolist() for name, p in zip(LANDMARK_NAMES, lm, strict=True)}
+    return out
+
+
 def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses: dict[str, Any] | None = None,
-                rotation: np.ndarray | None = None, file_scale: float = 1.0, title: str = "scan") -> dict[str, Any]:
+                rotation: np.ndarray | None = None, file_scale: float = 1.0, title: str = "scan",
+                reference: bool = True) -> dict[str, Any]:
     """The data block of the picking page.
 
     Parameters
@@ -113,6 +134,9 @@ def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses:
     file_scale : float
         Millimetres per unit of the scan file; the page exports landmarks divided by it.
     title : str
+    reference : bool
+        Include the prototype inset that shows where the selected landmark is
+        (:func:`reference_payload`).
 
     Returns
     -------
@@ -129,6 +153,7 @@ def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses:
         "placed": start_mm,
         "guesses": guess_mm,
         "file_scale": float(file_scale),
+        "reference": reference_payload() if reference else None,
     }
 
 
@@ -244,5 +269,6 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     return out, len(first), len([k for k in guesses if k not in first])
 
 
-__all__ = ["LANDMARK_DEFINITIONS", "build_picker_page", "guess_landmarks", "picker_data", "scan_frame",
+__all__ = ["LANDMARK_DEFINITIONS", "build_picker_page", "guess_landmarks", "picker_data", "reference_payload",
+           "scan_frame",
            "write_picker_page"]

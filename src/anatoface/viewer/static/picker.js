@@ -172,6 +172,7 @@
     const guessed = names.filter((n) => state[n] === 'guess').length;
     counter.textContent = `${done} of ${names.length} placed` + (guessed ? `, ${guessed} guessed` : '');
     defBox.textContent = selected ? `${selected}: ${defs[selected] || ''}` : 'all landmarks are placed';
+    showReference(selected);
     render();
   }
 
@@ -193,6 +194,14 @@
   const counter = el('p', { class: 'summary', id: 'counter' });
   const defBox = el('p', { class: 'definition', id: 'definition' });
   panel.append(counter, defBox);
+  const refCanvas = el('canvas', { id: 'reference', width: 280, height: 210,
+    style: 'width:100%;max-width:280px;height:auto;border-radius:3px;background:#111317' });
+  if (data.reference) panel.append(refCanvas);
+  const buttons = el('div', { class: 'buttons' });
+  for (const v of Object.keys(views)) buttons.append(el('button', { onclick: () => setView(v) }, v));
+  buttons.append(el('button', { onclick: () => confirmGuesses() }, 'accept guesses'));
+  buttons.append(el('button', { onclick: () => download(), id: 'download' }, 'download landmarks.json'));
+  panel.append(buttons);
   const list = el('table', { class: 'landmarks' });
   for (const n of names) {
     const tr = el('tr', { id: 'lm-' + n, onclick: () => select(n) }, el('th', {}, n), el('td', { class: 'st' }, ''));
@@ -200,16 +209,52 @@
     list.append(tr);
   }
   panel.append(list);
-  const buttons = el('div', { class: 'buttons' });
-  for (const v of Object.keys(views)) buttons.append(el('button', { onclick: () => setView(v) }, v));
-  buttons.append(el('button', { onclick: () => confirmGuesses() }, 'accept guesses'));
-  buttons.append(el('button', { onclick: () => download(), id: 'download' }, 'download landmarks.json'));
-  panel.append(buttons);
   const style = document.createElement('style');
   style.textContent = 'table.landmarks tr.sel th{color:#00e5ff;font-weight:600}' +
     'table.landmarks tr.placed td{color:#2ee86b}table.landmarks tr.guess td{color:#ffa31a}' +
     'table.landmarks tr.missing td{color:#8a909b}.definition{min-height:2.6em;color:#e6e8ec}';
   document.head.append(style);
+
+  // where-is-it inset: the prototype with the selected landmark, seen from that landmark's side
+  let showReference = () => {};
+  if (data.reference) {
+    const Q = data.reference;
+    const rr = new THREE.WebGLRenderer({ canvas: refCanvas, antialias: true, preserveDrawingBuffer: true });
+    rr.setClearColor(0x111317, 1);
+    const rs = new THREE.Scene();
+    const rc = new THREE.PerspectiveCamera(26, 280 / 210, 10, 5000);
+    rs.add(rc);
+    rs.add(new THREE.HemisphereLight(0xffffff, 0x404048, 1.2));
+    const rl = new THREE.DirectionalLight(0xffffff, 1.4);
+    rl.position.set(0.3, 0.5, 1.0);
+    rc.add(rl); rc.add(rl.target); rl.target.position.set(0, 0, -1);
+    const rg = geometry(Q);
+    rg.computeVertexNormals();
+    rs.add(new THREE.Mesh(rg, new THREE.MeshStandardMaterial({ color: 0xd9b8a0, roughness: 0.8, metalness: 0 })));
+    const rm = new THREE.Mesh(new THREE.SphereGeometry(3.2, 16, 12),
+      new THREE.MeshBasicMaterial({ color: COLORS.selected, depthTest: false, transparent: true }));
+    rm.renderOrder = 10;
+    rs.add(rm);
+    showReference = (name) => {
+      const p = name && Q.landmarks[name];
+      rm.visible = !!p;
+      const look = new THREE.Vector3(0, -20, 20);
+      let dir = new THREE.Vector3(0, 0, 1);
+      if (p) {
+        const side = /_R$/.test(name) ? -1 : (/_L$/.test(name) ? 1 : 0);
+        const far = /^(zygion|gonion|exocanthion)/.test(name);
+        if (side) dir = new THREE.Vector3(side * (far ? 0.75 : 0.42), 0, far ? 0.66 : 0.91);
+        else if (name === 'gnathion' || name === 'sublabiale') dir = new THREE.Vector3(0.45, -0.35, 0.82);
+        else if (name !== 'labiale_superius' && name !== 'labiale_inferius') dir = new THREE.Vector3(0.5, 0, 0.87);
+        rm.position.set(...p);
+        look.set(p[0] * 0.6, p[1] * 0.7 - 8, p[2] * 0.6);
+      }
+      rc.position.copy(look).add(dir.normalize().multiplyScalar(p ? 400 : 560));
+      rc.up.set(0, 1, 0);
+      rc.lookAt(look);
+      rr.render(rs, rc);
+    };
+  }
 
   function nextOpen(after) {
     const start = Math.max(0, names.indexOf(after) + 1);
