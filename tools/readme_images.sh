@@ -16,5 +16,7 @@ cp "$tmp/demo/anatomy.png" "$out/anatomy.png"
 anatoface animate "$tmp/demo" --expression happiness --frames 10 -o "$tmp/anim"
 anatoface view "$tmp/demo" -o "$tmp/demo/view.html" --screenshot "$out/viewer.png" \
   --state "side_by_side=1&opacity.scan=1&muscles_linear=1&muscles_sheet=1&muscles_sphincter=1"
+anatoface landmarks "${ANATOFACE_DATA:-$HOME/.cache/anatoface}/scans/james/james.obj" -o "$tmp/pick.html" --guess \
+  --select gonion_R --screenshot "$out/landmarks.png"
 rm -rf "$tmp"
-echo "wrote $out/{prototype,preview,anatomy,viewer}.png"
+echo "wrote $out/{prototype,preview,anatomy,viewer,landmarks}.png"

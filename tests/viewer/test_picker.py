@@ -106,6 +106,8 @@ def test_cli_writes_the_page_from_a_start_file(tmp_path):
     (["{dir}/plate.ply", "--units", "inch"], "units"),
     (["{dir}/plate.ply", "--start", "{dir}/none.json"], "none.json"),
     (["{dir}/plate.ply", "--start", "{dir}/bad.json"], "unknown landmark"),
+    (["{dir}/plate.ply", "--select", "nose"], "not a landmark name"),
+    (["{dir}/plate.ply", "--screenshot", "{dir}/shot.gif"], "unsupported image type"),
 ])
 def test_cli_bad_input_exits_2_with_one_line(tmp_path, args, message):
     s = _plate()

@@ -248,3 +248,23 @@ def test_landmark_picker_places_on_the_surface_and_exports_in_file_units(browser
         assert p.errors() == []
     finally:
         p.page.close()
+
+
+def test_cli_landmarks_writes_page_and_screenshot(tmp_path, artifacts):
+    """``anatoface landmarks --start --select --screenshot`` end to end (own process, like the view command)."""
+    import subprocess
+    import sys
+
+    from anatoface.io import write_landmarks_json
+
+    write_landmarks_json(tmp_path / "start.json", {"pronasale": [0.0, 0.0, 0.0]})
+    html, shot = tmp_path / "pick.html", artifacts / "landmarks_cli.png"
+    r = subprocess.run([sys.executable, "-c", "from anatoface.cli import main; main()", "landmarks", str(JAMES),
+                        "-o", str(html), "--start", str(tmp_path / "start.json"), "--select", "gonion_R",
+                        "--screenshot", str(shot)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    out = " ".join((r.stdout + r.stderr).split())
+    assert "1 from start.json" in out and "page console error" not in out
+    assert '"select":"gonion_R"' in html.read_text()
+    img = np.asarray(Image.open(shot).convert("RGB"))
+    assert img.shape[0] > 500 and (np.abs(img[:, : img.shape[1] // 2].astype(int) - img[2, 2]).sum(axis=2) > 30).mean() > 0.05

@@ -97,6 +97,11 @@ def landmarks(
     units: Annotated[str | None, typer.Option("--units", help="Units of the scan and landmark files {mm, cm, "
                                               "m}; the page exports landmarks in them (default mm).")] = None,
     open_browser: Annotated[bool, typer.Option("--open", help="Open the page in the default web browser.")] = False,
+    screenshot: Annotated[Path | None, typer.Option("--screenshot", help="Also save a picture (.png, .jpg or .jpeg) "
+                                                    "of the page rendered by headless chromium (needs "
+                                                    "playwright and chromium).")] = None,
+    select: Annotated[str | None, typer.Option("--select", help="Landmark selected when the page opens "
+                                               "(default: the first one not placed).")] = None,
 ) -> None:
     """Write a page (works offline) to place the 23 prototype landmarks on a scan by clicking.
 
@@ -119,11 +124,38 @@ def landmarks(
         raise InputError(f"--output {page}: the page is HTML; give a file name ending in .html")
     if page.resolve() in {scan.resolve(), *( [start.resolve()] if start is not None else [])}:
         raise InputError(f"--output {page} is one of the inputs")
+    from ..prototype.landmarks import LANDMARK_NAMES
+
+    if select is not None and select not in LANDMARK_NAMES:
+        raise InputError(f"--select {select!r} is not a landmark name; the prototype's are {', '.join(LANDMARK_NAMES)}")
+    if screenshot is not None:
+        if screenshot.is_dir():
+            raise InputError(f"--screenshot {screenshot} is a folder; give a .png or .jpg file name")
+        if screenshot.suffix.lower() not in SCREENSHOT_SUFFIXES:
+            raise InputError(f"--screenshot {screenshot}: unsupported image type "
+                             f"{screenshot.suffix or '(no extension)'!r}; use .png, .jpg or .jpeg")
+    errors: list[str] = []
     with console.status("fitting the prototype without landmarks for first guesses…") if guess else _nothing():
-        out, n_start, n_guess = write_picker_page(scan, page, units=units, start=start, guess=guess)
+        if screenshot is None:
+            out, n_start, n_guess = write_picker_page(scan, page, units=units, start=start, guess=guess,
+                                                      select=select)
+        else:
+            from ..fsutil import atomic_files
+            from ..viewer.browser import screenshot_page
+
+            sources = [p for p in (scan, start) if p is not None]
+            with atomic_files([page, screenshot], inputs=sources) as (tmp_page, tmp_shot):
+                _, n_start, n_guess = write_picker_page(scan, tmp_page, units=units, start=start, guess=guess,
+                                                        select=select)
+                errors = screenshot_page(tmp_page, tmp_shot, api="__anatoface_picker")
+            out = page
     size = out.stat().st_size / 1e6
     extra = ", ".join(s for s in (f"{n_start} from {start.name}" if start is not None else "",
                                   f"{n_guess} guessed" if guess else "") if s)
     console.print(f"wrote {escape(str(out))} ({size:.1f} MB{'; ' + extra if extra else ''})", highlight=False)
+    if screenshot is not None:
+        console.print(f"wrote {escape(str(screenshot))}", highlight=False)
+        for e in errors:
+            console.print(f"[yellow]page console error:[/] {escape(str(e))}", highlight=False)
     if open_browser:
         webbrowser.open(out.resolve().as_uri())

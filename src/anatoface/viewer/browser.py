@@ -35,7 +35,8 @@ def find_chromium() -> Path | None:
 
 
 def screenshot_page(html: str | Path, png: str | Path, *, size: tuple[int, int] = (1400, 860),
-                    state: str = "", actions: Sequence[str] = (), timeout_s: float = 120.0) -> list[str]:
+                    state: str = "", actions: Sequence[str] = (), timeout_s: float = 120.0,
+                    api: str = "__anatoface") -> list[str]:
     """Load a viewer page from disk in headless chromium and save a PNG of the whole window.
 
     Parameters
@@ -54,6 +55,9 @@ def screenshot_page(html: str | Path, png: str | Path, *, size: tuple[int, int] 
         JavaScript run after the page is ready, e.g. ``"__anatoface.toggle('scan', false)"``.
     timeout_s : float
         Longest wait for the page to become ready.
+    api : str
+        The page's scripting object: ``"__anatoface"`` (viewer) or ``"__anatoface_picker"``
+        (landmark picker, :mod:`anatoface.viewer.picker`).
 
     Returns
     -------
@@ -85,15 +89,14 @@ def screenshot_page(html: str | Path, png: str | Path, *, size: tuple[int, int] 
             page.on("pageerror", lambda e: msgs.append(str(e)))
             page.goto(html.resolve().as_uri() + ("#" + state.lstrip("#") if state else ""))
             try:
-                page.wait_for_function("window.__anatoface && window.__anatoface.ready === true",
-                                       timeout=timeout_s * 1000)
+                page.wait_for_function(f"window.{api} && window.{api}.ready === true", timeout=timeout_s * 1000)
             except PlaywrightError:
                 raise InputError(f"the page {html} did not finish loading: {'; '.join(msgs) or 'timeout'}") from None
             for a in actions:
                 page.evaluate(a)
             Path(png).parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(png))
-            msgs.extend(page.evaluate("window.__anatoface.errors"))
+            msgs.extend(page.evaluate(f"window.{api}.errors"))
         finally:
             b.close()
     return [m for m in msgs if not any(x in m for x in BENIGN_CONSOLE)]

@@ -118,7 +118,7 @@ def reference_payload() -> dict[str, Any]:
 
 def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses: dict[str, Any] | None = None,
                 rotation: np.ndarray | None = None, file_scale: float = 1.0, title: str = "scan",
-                reference: bool = True) -> dict[str, Any]:
+                reference: bool = True, select: str | None = None) -> dict[str, Any]:
     """The data block of the picking page.
 
     Parameters
@@ -137,11 +137,15 @@ def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses:
     reference : bool
         Include the prototype inset that shows where the selected landmark is
         (:func:`reference_payload`).
+    select : str, optional
+        Landmark selected when the page opens (default: the first one not placed).
 
     Returns
     -------
     dict
     """
+    if select is not None and select not in LANDMARK_NAMES:
+        raise InputError(f"unknown landmark name {select!r}; the prototype's are {', '.join(LANDMARK_NAMES)}")
     start_mm = _checked_landmarks(start)
     guess_mm = {k: v for k, v in _checked_landmarks(guesses).items() if k not in start_mm}
     return {
@@ -154,6 +158,7 @@ def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses:
         "guesses": guess_mm,
         "file_scale": float(file_scale),
         "reference": reference_payload() if reference else None,
+        "select": select,
     }
 
 
@@ -220,7 +225,8 @@ def guess_landmarks(scan: Any) -> tuple[dict[str, np.ndarray], np.ndarray]:
 
 
 def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | None = None,
-                      start: str | Path | None = None, guess: bool = False) -> tuple[Path, int, int]:
+                      start: str | Path | None = None, guess: bool = False,
+                      select: str | None = None) -> tuple[Path, int, int]:
     """Write the landmark picking page for a scan file (atomically).
 
     Parameters
@@ -236,6 +242,8 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
         prototype names or iBUG-68).
     guess : bool
         Fill the landmarks ``start`` lacks with the guesses of :func:`guess_landmarks`.
+    select : str, optional
+        Landmark selected when the page opens.
 
     Returns
     -------
@@ -263,7 +271,7 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     if guess and len(first) < len(LANDMARK_NAMES):
         guesses, rotation = guess_landmarks(scan)
     text = build_picker_page(mesh, start=first, guesses=guesses, rotation=rotation, file_scale=scale,
-                             title=scan_path.name)
+                             title=scan_path.name, select=select)
     atomic_write_text(out, text)
     log.info("wrote %s (%.1f MB)", out, out.stat().st_size / 1e6)
     return out, len(first), len([k for k in guesses if k not in first])

@@ -323,7 +323,7 @@
   window.addEventListener('resize', resize);
   resize();
   setView('front');
-  select(nextOpen(null));
+  select(data.select || nextOpen(null));
   function finish() {
     if (texturePending) return;
     render();
