@@ -16,7 +16,8 @@ cp "$tmp/demo/anatomy.png" "$out/anatomy.png"
 anatoface animate "$tmp/demo" --expression happiness --frames 10 -o "$tmp/anim"
 anatoface view "$tmp/demo" -o "$tmp/demo/view.html" --screenshot "$out/viewer.png" \
   --state "side_by_side=1&opacity.scan=1&muscles_linear=1&muscles_sheet=1&muscles_sphincter=1"
-anatoface landmarks "${ANATOFACE_DATA:-$HOME/.cache/anatoface}/scans/james/james.obj" -o "$tmp/pick.html" --guess \
+james=$(python -c "from anatoface.assets import fetch; print(fetch('scans/james/james.obj'))")
+anatoface landmarks "$james" -o "$tmp/pick.html" --guess \
   --select gonion_R --screenshot "$out/landmarks.png"
 rm -rf "$tmp"
 echo "wrote $out/{prototype,preview,anatomy,viewer,landmarks}.png"
