@@ -288,6 +288,10 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
         out["by_band"] = {int(b): [float(err[observed & (band == b)].mean()), int((observed & (band == b)).sum()),
                                    int((worst & (band == b)).sum())]
                           for b in np.unique(band[observed])}
+    # the fitted landmark vertices against their true positions: with landmarks, how far the fit
+    # carries the landmark noise; without, how good the fit's landmark vertices are as guesses
+    lm_err = np.linalg.norm(fitted[case["lm_index"]] - true[case["lm_index"]], axis=1)
+    out["landmark_errors"] = {str(n): float(v) for n, v in zip(case["lm_names"], lm_err, strict=True)}
     # scan-to-model over the overlap
     rng = np.random.default_rng(0)
     sub = pts if len(pts) <= 100_000 else pts[rng.choice(len(pts), 100_000, replace=False)]
@@ -506,6 +510,24 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
             L.append("| method | " + " | ".join(heads) + " |")
             L.append("|---|" + "---:|" * len(heads))
             L.extend(worst_rows)
+    lm_rows = [(m, [r["landmark_errors"] for r in rows if r["method"] == m and "landmark_errors" in r]) for m in s]
+    lm_rows = [(m, ll) for m, ll in lm_rows if ll]
+    if lm_rows:
+        names = list(lm_rows[0][1][0])
+        noisy = [float(np.linalg.norm(c["lm"] - c["skin_true"][c["lm_index"]], axis=1).mean()) for c in cases]
+        L.append("\n## Landmark vertices (distance of the fitted landmark vertex to its true position, mm, mean "
+                 "over cases)\n")
+        L.append(f"With landmarks this is how much of their noise the fit keeps (the noisy landmarks themselves lie "
+                 f"{np.mean(noisy):.2f} mm from the truth on average); without, how well the fit finds them, e.g. as "
+                 "the first guesses of `anatoface landmarks --guess`.\n")
+        L.append("| method | mean | median | max | worst 5 |")
+        L.append("|---|---:|---:|---:|---|")
+        for m, ll in lm_rows:
+            per = {n: float(np.mean([d[n] for d in ll if n in d])) for n in names}
+            allv = [v for d in ll for v in d.values()]
+            worst5 = sorted(per.items(), key=lambda t: -t[1])[:5]
+            L.append(f"| {m} | {np.mean(allv):.2f} | {np.median(allv):.2f} | {np.max(allv):.1f} | "
+                     + ", ".join(f"{n} {v:.1f}" for n, v in worst5) + " |")
     if meta.get("notes"):
         L.append("\n## Notes\n")
         L.extend(meta["notes"])
