@@ -27,7 +27,7 @@ cd "$work"
 npm init -y >/dev/null
 npm install --no-audit --no-fund --silent "three@$THREE_VERSION" "esbuild@$ESBUILD_VERSION"
 
-# Names used by src/anatoface/viewer/static/viewer.js and picker.js (keep in sync; a missing
+# Names used by src/anatoface/viewer/static/{common,viewer,picker}.js (keep in sync; a missing
 # name shows up as a console error in tests/viewer/test_viewer_browser.py).
 cat > entry.js <<'EOF'
 export {

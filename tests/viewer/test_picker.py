@@ -78,7 +78,7 @@ def test_reference_inset_carries_the_prototype_and_its_landmarks(prototype):
 def test_page_is_self_contained():
     page = build_picker_page(_plate(), start={"pronasale": [0, 0, 5]}, title="plate </script> x")
     assert "window.__anatoface_picker" in page and "OrbitControls" in page
-    assert page.count("</script>") == 3                     # data, three.js, picker.js: nothing closes early
+    assert page.count("</script>") == 4             # data, three.js, common.js, picker.js: nothing closes early
     assert 'src="http' not in page and "href=\"http" not in page
     d = _data_block(page)
     assert d["title"] == "plate </script> x" and d["scan"]["n"] == 21 * 25

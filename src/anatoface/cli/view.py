@@ -18,6 +18,22 @@ _nothing = contextlib.nullcontext
 SCREENSHOT_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 
+def _check_outputs(page: Path, screenshot: Path | None) -> None:
+    """Refuse an output page that is a folder or not .html, and a screenshot of a type chromium cannot write."""
+    from ..errors import InputError
+
+    if page.is_dir():
+        raise InputError(f"cannot write {page}: it is a folder; give an .html file name")
+    if page.suffix.lower() not in (".html", ".htm"):
+        raise InputError(f"--output {page}: the page is HTML; give a file name ending in .html")
+    if screenshot is not None:
+        if screenshot.is_dir():
+            raise InputError(f"--screenshot {screenshot} is a folder; give a .png or .jpg file name")
+        if screenshot.suffix.lower() not in SCREENSHOT_SUFFIXES:
+            raise InputError(f"--screenshot {screenshot}: unsupported image type "
+                             f"{screenshot.suffix or '(no extension)'!r}; use .png, .jpg or .jpeg")
+
+
 @app.command("view")
 @user_errors
 def view(
@@ -48,16 +64,7 @@ def view(
         raise InputError(f"model folder not found: {model_dir}")
     folder = model_dir if model_dir.is_dir() else model_dir.parent
     page = output if output is not None else folder / "view.html"
-    if page.is_dir():
-        raise InputError(f"cannot write {page}: it is a folder; give an .html file name")
-    if page.suffix.lower() not in (".html", ".htm"):
-        raise InputError(f"--output {page}: the page is HTML; give a file name ending in .html")
-    if screenshot is not None:
-        if screenshot.is_dir():
-            raise InputError(f"--screenshot {screenshot} is a folder; give a .png or .jpg file name")
-        if screenshot.suffix.lower() not in SCREENSHOT_SUFFIXES:
-            raise InputError(f"--screenshot {screenshot}: unsupported image type "
-                             f"{screenshot.suffix or '(no extension)'!r}; use .png, .jpg or .jpeg")
+    _check_outputs(page, screenshot)
     scan_mesh = load_scan(scan) if scan is not None else None
     errors: list[str] = []
     if screenshot is None:
@@ -118,22 +125,13 @@ def landmarks(
     if not scan.is_file():
         raise InputError(f"scan not found: {scan}")
     page = output if output is not None else scan.with_name(scan.name + ".landmarks.html")
-    if page.is_dir():
-        raise InputError(f"cannot write {page}: it is a folder; give an .html file name")
-    if page.suffix.lower() not in (".html", ".htm"):
-        raise InputError(f"--output {page}: the page is HTML; give a file name ending in .html")
-    if page.resolve() in {scan.resolve(), *( [start.resolve()] if start is not None else [])}:
+    _check_outputs(page, screenshot)
+    if page.resolve() in {scan.resolve(), *([start.resolve()] if start is not None else [])}:
         raise InputError(f"--output {page} is one of the inputs")
     from ..prototype.landmarks import LANDMARK_NAMES
 
     if select is not None and select not in LANDMARK_NAMES:
         raise InputError(f"--select {select!r} is not a landmark name; the prototype's are {', '.join(LANDMARK_NAMES)}")
-    if screenshot is not None:
-        if screenshot.is_dir():
-            raise InputError(f"--screenshot {screenshot} is a folder; give a .png or .jpg file name")
-        if screenshot.suffix.lower() not in SCREENSHOT_SUFFIXES:
-            raise InputError(f"--screenshot {screenshot}: unsupported image type "
-                             f"{screenshot.suffix or '(no extension)'!r}; use .png, .jpg or .jpeg")
     errors: list[str] = []
     with console.status("fitting the prototype without landmarks for first guesses…") if guess else _nothing():
         if screenshot is None:

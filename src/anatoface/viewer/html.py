@@ -8,7 +8,8 @@ model has morph targets, sliders that blend them.
 
 Mesh data travels as base64 typed arrays (Float32 positions, Uint16/Uint32 indices)
 inside one JSON block; three.js r187 and OrbitControls (MIT) are inlined from
-``static/three.iife.min.js`` (built by ``tools/fetch_threejs.sh``).
+``static/three.iife.min.js`` (built by ``tools/fetch_threejs.sh``); ``static/common.js`` holds what the
+viewer and the landmark picker (:mod:`anatoface.viewer.picker`) share.
 
 For tests and scripting the page defines ``window.__anatoface`` with ``ready``,
 ``layers()``, ``toggle(name, on)``, ``setOpacity(name, value)``, ``setMorph(name, w)``,
@@ -357,18 +358,43 @@ def build_page(bundle: Any, *, scan: ScanMesh | None = None, model_dir: str | Pa
     str
     """
     data = page_data(bundle, scan=scan, model_dir=model_dir, title=title)
+    return html_page(data, title=data["title"], script="viewer.js", overlay='<div id="colorbar"></div>',
+                     hint="drag: rotate · right-drag: pan · wheel: zoom")
+
+
+def html_page(data: dict[str, Any], *, title: str, script: str, hint: str, overlay: str = "") -> str:
+    """One self-contained page: the 3-D view and side panel, ``data`` as JSON, three.js and ``script`` inlined.
+
+    Parameters
+    ----------
+    data : dict
+        The page's data block (``<script id="anatoface-data">``), JSON-serialisable, no NaN.
+    title : str
+        Window title (escaped here).
+    script : str
+        File name in ``static/`` of the page's own script (``viewer.js``, ``picker.js``).
+    hint : str
+        The usage line at the view's lower right.
+    overlay : str, optional
+        Extra HTML inside the view (e.g. the colour bar).
+
+    Returns
+    -------
+    str
+    """
     payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
     return (
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
         "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
-        f"<title>{_html.escape(data['title'])} · anatoface</title>\n"
+        f"<title>{_html.escape(title)} · anatoface</title>\n"
         f"<style>\n{_static('viewer.css')}\n</style>\n</head>\n<body>\n"
-        "<div id=\"app\"><div id=\"view\"><canvas id=\"canvas\"></canvas>"
-        "<div id=\"colorbar\"></div><div id=\"hint\">drag: rotate · right-drag: pan · wheel: zoom</div></div>"
+        f"<div id=\"app\"><div id=\"view\"><canvas id=\"canvas\"></canvas>{overlay}"
+        f"<div id=\"hint\">{_html.escape(hint)}</div></div>"
         "<aside id=\"panel\"></aside></div>\n"
         f"<script type=\"application/json\" id=\"anatoface-data\">{payload}</script>\n"
         f"<script>\n{_script_safe(_static('three.iife.min.js'))}\n</script>\n"
-        f"<script>\n{_script_safe(_static('viewer.js'))}\n</script>\n"
+        f"<script>\n{_script_safe(_static('common.js'))}\n</script>\n"
+        f"<script>\n{_script_safe(_static(script))}\n</script>\n"
         "</body>\n</html>\n"
     )
 

@@ -16,8 +16,6 @@ placed point or null), ``remove(name)``, ``landmarks()`` (scan-file units), ``js
 
 from __future__ import annotations
 
-import html as _html
-import json
 import logging
 from pathlib import Path
 from typing import Any
@@ -27,7 +25,7 @@ import numpy as np
 from ..errors import InputError
 from ..fsutil import atomic_write_text
 from ..prototype.landmarks import LANDMARK_NAMES
-from .html import _f32, _indices, _scan_payload, _script_safe, _static
+from .html import _f32, _indices, _scan_payload, html_page
 from .scene import ScanMesh
 
 log = logging.getLogger(__name__)
@@ -177,20 +175,8 @@ def build_picker_page(scan: ScanMesh, **kwargs: Any) -> str:
     str
     """
     data = picker_data(scan, **kwargs)
-    payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
-    return (
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
-        "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
-        f"<title>landmarks: {_html.escape(data['title'])} · anatoface</title>\n"
-        f"<style>\n{_static('viewer.css')}\n</style>\n</head>\n<body>\n"
-        "<div id=\"app\"><div id=\"view\"><canvas id=\"canvas\"></canvas>"
-        "<div id=\"hint\">click: place the selected landmark · drag: rotate · right-drag: pan · wheel: zoom</div>"
-        "</div><aside id=\"panel\"></aside></div>\n"
-        f"<script type=\"application/json\" id=\"anatoface-data\">{payload}</script>\n"
-        f"<script>\n{_script_safe(_static('three.iife.min.js'))}\n</script>\n"
-        f"<script>\n{_script_safe(_static('picker.js'))}\n</script>\n"
-        "</body>\n</html>\n"
-    )
+    return html_page(data, title=f"landmarks: {data['title']}", script="picker.js",
+                     hint="click: place the selected landmark · drag: rotate · right-drag: pan · wheel: zoom")
 
 
 def guess_landmarks(scan: Any) -> tuple[dict[str, np.ndarray], np.ndarray]:

@@ -17,65 +17,14 @@
   for (const [k, p] of Object.entries(data.guesses || {})) { pos[k] = p.slice(); state[k] = 'guess'; }
   for (const [k, p] of Object.entries(data.placed || {})) { pos[k] = p.slice(); state[k] = 'placed'; }
 
-  // ------------------------------------------------------------------ decoding
-  function bytes(s) {
-    const bin = atob(s);
-    const out = new Uint8Array(bin.length);
-    for (let i = 0; i < bin.length; i++) out[i] = bin.charCodeAt(i);
-    return out;
-  }
-  const f32 = (s) => new Float32Array(bytes(s).buffer);
-  const idx = (m) => (m.index_type === 'u32' ? new Uint32Array(bytes(m.indices).buffer)
-    : new Uint16Array(bytes(m.indices).buffer));
-  const srgbToLinear = (c) => (c <= 0.04045 ? c / 12.92 : Math.pow((c + 0.055) / 1.055, 2.4));
-  function rgb(u8) {
-    const out = new Float32Array(u8.length);
-    for (let i = 0; i < u8.length; i++) out[i] = srgbToLinear(u8[i] / 255);
-    return out;
-  }
-  function geometry(m) {
-    const g = new THREE.BufferGeometry();
-    g.setAttribute('position', new THREE.BufferAttribute(f32(m.positions), 3));
-    if (m.indices) g.setIndex(new THREE.BufferAttribute(idx(m), 1));
-    return g;
-  }
+  const C = window.AnatofaceCommon;
+  const { geometry, el } = C;
 
   // ------------------------------------------------------------------ scene
-  const canvas = document.getElementById('canvas');
-  const view = document.getElementById('view');
-  const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
-  renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
-  renderer.setClearColor(0x1b1d22, 1);
-  const scene = new THREE.Scene();
-  const F = data.frame;
-  const centre = new THREE.Vector3(...F.centre);
-  const fwd = new THREE.Vector3(...F.forward).normalize();
-  const up = new THREE.Vector3(...F.up).normalize();
-  const right = new THREE.Vector3().crossVectors(up, fwd).normalize();  // subject's left
-  const R = F.radius || 100;
-  const camera = new THREE.PerspectiveCamera(30, 1, R / 50, R * 40);
-  camera.up.copy(up);
-  scene.add(camera);
-  scene.add(new THREE.HemisphereLight(0xffffff, 0x404048, 1.1));
-  const key = new THREE.DirectionalLight(0xffffff, 1.6);
-  key.position.set(0.4, 0.6, 1.0);
-  camera.add(key);
-  camera.add(key.target);
-  key.target.position.set(0, 0, -1);
-  const controls = new THREE.OrbitControls(camera, canvas);
-  controls.target.copy(centre);
-  controls.enableDamping = false;
-  let pending = false;
-  function render() { pending = false; renderer.render(scene, camera); }
-  function requestRender() { if (!pending) { pending = true; requestAnimationFrame(render); } }
-  controls.addEventListener('change', requestRender);
-  function resize() {
-    const w = Math.max(1, view.clientWidth), h = Math.max(1, view.clientHeight);
-    renderer.setSize(w, h, false);
-    camera.aspect = w / h;
-    camera.updateProjectionMatrix();
-    render();
-  }
+  const S0 = C.stage(data.frame);
+  const { canvas, scene, camera, centre, fwd, up, right, R } = S0;
+  const render = S0.render;
+  const resize = S0.resize;
   const views = {
     front: () => fwd.clone(),
     right: () => right.clone().negate(),
@@ -83,58 +32,17 @@
     below: () => fwd.clone().add(up.clone().multiplyScalar(-0.9)).normalize(),
   };
   function setView(name) {
-    const dir = (views[name] || views.front)();
-    const dist = 1.15 * R / Math.tan((camera.fov * Math.PI) / 360);
-    controls.target.copy(centre);
-    camera.position.copy(centre).add(dir.multiplyScalar(dist));
-    camera.up.copy(up);
-    camera.lookAt(centre);
-    controls.update();
-    render();
+    S0.place(centre, (views[name] || views.front)(), 1.15 * R / Math.tan((camera.fov * Math.PI) / 360));
   }
   api.view = setView;
 
   // scan ---------------------------------------------------------------
-  const D = data.scan;
-  let scanObj;
   let texturePending = false;
   const raycaster = new THREE.Raycaster();
-  if (D.points) {
-    const g = geometry(D);
-    const mat = new THREE.PointsMaterial({ size: Math.max(0.3, R / 250), sizeAttenuation: true,
-      color: D.colors ? 0xffffff : 0xbfc7d5, vertexColors: !!D.colors });
-    if (D.colors) g.setAttribute('color', new THREE.BufferAttribute(rgb(bytes(D.colors)), 3));
-    scanObj = new THREE.Points(g, mat);
-    raycaster.params.Points.threshold = Math.max(0.5, R / 200);
-  } else {
-    const g = geometry(D);
-    g.computeVertexNormals();
-    const mat = new THREE.MeshStandardMaterial({ color: 0xbfc7d5, roughness: 0.85, metalness: 0,
-      side: THREE.DoubleSide });
-    if (D.uv) g.setAttribute('uv', new THREE.BufferAttribute(f32(D.uv), 2));
-    if (D.texture) {
-      texturePending = true;
-      new THREE.TextureLoader().load(D.texture, (tex) => {
-        tex.colorSpace = THREE.SRGBColorSpace;
-        tex.generateMipmaps = false;
-        tex.minFilter = THREE.LinearFilter;
-        mat.map = tex; mat.color.set(0xffffff); mat.needsUpdate = true;
-        texturePending = false; finish();
-      }, undefined, () => { errors.push('scan texture failed to load'); texturePending = false; finish(); });
-    } else if (D.colors) {
-      g.setAttribute('color', new THREE.BufferAttribute(rgb(bytes(D.colors)), 3));
-      mat.vertexColors = true; mat.color.set(0xffffff);
-    }
-    scanObj = new THREE.Mesh(g, mat);
-    if (D.seam) {
-      const sg = geometry(D.seam);
-      sg.computeVertexNormals();
-      sg.setAttribute('color', new THREE.BufferAttribute(rgb(bytes(D.seam.colors)), 3));
-      const sm = mat.clone();
-      sm.vertexColors = true; sm.color.set(0xffffff);
-      scanObj.add(new THREE.Mesh(sg, sm));
-    }
-  }
+  const sc = C.scanObject(data.scan, R, { errors, onSettled: () => { texturePending = false; finish(); } });
+  const scanObj = sc.obj;
+  texturePending = sc.pending;
+  if (data.scan.points) raycaster.params.Points.threshold = Math.max(0.5, R / 200);
   scene.add(scanObj);
 
   // markers ------------------------------------------------------------
@@ -178,15 +86,6 @@
 
   // ------------------------------------------------------------------ panel
   const panel = document.getElementById('panel');
-  function el(tag, attrs, ...kids) {
-    const e = document.createElement(tag);
-    for (const [k, v] of Object.entries(attrs || {})) {
-      if (k === 'style') e.style.cssText = v; else if (k.startsWith('on')) e.addEventListener(k.slice(2), v);
-      else e.setAttribute(k, v);
-    }
-    kids.forEach((k) => e.append(k));
-    return e;
-  }
   panel.append(el('h1', {}, 'Landmarks: ' + data.title));
   panel.append(el('p', { class: 'summary' }, 'Select a landmark, then click its place on the scan; the next ' +
     'one is selected. Orange markers are guesses: click to confirm or move them. _R / _L are the subject\'s ' +

@@ -14,64 +14,18 @@
 
   const data = JSON.parse(document.getElementById('anatoface-data').textContent);
 
-  // ------------------------------------------------------------------ decoding
-  function bytes(s) {
-    const bin = atob(s);
-    const out = new Uint8Array(bin.length);
-    for (let i = 0; i < bin.length; i++) out[i] = bin.charCodeAt(i);
-    return out;
-  }
-  const f32 = (s) => new Float32Array(bytes(s).buffer);
-  const idx = (m) => (m.index_type === 'u32' ? new Uint32Array(bytes(m.indices).buffer)
-    : new Uint16Array(bytes(m.indices).buffer));
-  const srgbToLinear = (c) => (c <= 0.04045 ? c / 12.92 : Math.pow((c + 0.055) / 1.055, 2.4));
+  const C = window.AnatofaceCommon;
+  const { bytes, f32, srgbToLinear, el } = C;
+  const meshGeometry = C.geometry;
+  const Uint8ToFloat = C.linearColours;
   const hexLinear = (h) => { const c = new THREE.Color(h); return [c.r, c.g, c.b]; };  // Color() linearises
 
-  function meshGeometry(m) {
-    const g = new THREE.BufferGeometry();
-    g.setAttribute('position', new THREE.BufferAttribute(f32(m.positions), 3));
-    if (m.indices) g.setIndex(new THREE.BufferAttribute(idx(m), 1));
-    return g;
-  }
-
   // ------------------------------------------------------------------ scene
-  const canvas = document.getElementById('canvas');
-  const view = document.getElementById('view');
-  const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
-  renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
-  renderer.setClearColor(0x1b1d22, 1);
-  const scene = new THREE.Scene();
-  const F = data.frame;
-  const centre = new THREE.Vector3(...F.centre);
-  const fwd = new THREE.Vector3(...F.forward).normalize();
-  const up = new THREE.Vector3(...F.up).normalize();
-  const right = new THREE.Vector3().crossVectors(up, fwd).normalize();  // subject's left (+x)
-  const R = F.radius || 100;
-  const camera = new THREE.PerspectiveCamera(30, 1, R / 50, R * 40);
-  camera.up.copy(up);
-  scene.add(camera);
-  scene.add(new THREE.HemisphereLight(0xffffff, 0x404048, 1.1));
-  const key = new THREE.DirectionalLight(0xffffff, 1.6);
-  key.position.set(0.4, 0.6, 1.0);
-  camera.add(key);  // light follows the camera
-  camera.add(key.target);
-  key.target.position.set(0, 0, -1);
-  const controls = new THREE.OrbitControls(camera, canvas);
-  controls.target.copy(centre);
-  controls.enableDamping = false;
-
-  let pending = false;
-  function render() { pending = false; renderer.render(scene, camera); }
-  function requestRender() { if (!pending) { pending = true; requestAnimationFrame(render); } }
-  controls.addEventListener('change', requestRender);
-
-  function resize() {
-    const w = Math.max(1, view.clientWidth), h = Math.max(1, view.clientHeight);
-    renderer.setSize(w, h, false);
-    camera.aspect = w / h;
-    camera.updateProjectionMatrix();
-    render();
-  }
+  const S0 = C.stage(data.frame);
+  const { canvas, view, renderer, scene, camera, controls, centre, fwd, up, right, R } = S0;
+  const render = S0.render;
+  const requestRender = S0.requestRender;
+  const resize = S0.resize;
 
   const views = {
     front: () => fwd.clone(),
@@ -167,58 +121,20 @@
   let texturePending = false;
   const D = data.scan;
   if (D) {
-    let obj;
-    if (D.points) {
-      const g = meshGeometry(D);
-      const mat = new THREE.PointsMaterial({ size: Math.max(0.3, R / 250), sizeAttenuation: true, transparent: true,
-        opacity: 0.7, color: D.colors ? 0xffffff : 0xbfc7d5, vertexColors: !!D.colors });
-      if (D.colors) g.setAttribute('color', new THREE.BufferAttribute(Uint8ToFloat(bytes(D.colors)), 3));
-      obj = new THREE.Points(g, mat);
-      scanMat = mat;
-    } else {
-      const g = meshGeometry(D);
-      g.computeVertexNormals();
-      const mat = new THREE.MeshStandardMaterial({ color: 0xbfc7d5, roughness: 0.85, metalness: 0,
-        side: THREE.DoubleSide, transparent: true, opacity: 0.55, depthWrite: false,
-        polygonOffset: true, polygonOffsetFactor: -1, polygonOffsetUnits: -1 });
-      if (D.uv) g.setAttribute('uv', new THREE.BufferAttribute(f32(D.uv), 2));
-      if (D.texture) {
-        texturePending = true;
-        new THREE.TextureLoader().load(D.texture, (tex) => {
-          tex.colorSpace = THREE.SRGBColorSpace;
-          // scan textures are atlases (often photos side by side): mip levels would bleed the
-          // background between islands into the seams, so sample the full-resolution image only
-          tex.generateMipmaps = false;
-          tex.minFilter = THREE.LinearFilter;
-          mat.map = tex; mat.color.set(0xffffff); mat.needsUpdate = true;
-          texturePending = false; finish();
-        }, undefined, () => { errors.push('scan texture failed to load'); texturePending = false; finish(); });
-      } else if (D.colors) {
-        g.setAttribute('color', new THREE.BufferAttribute(Uint8ToFloat(bytes(D.colors)), 3));
-        mat.vertexColors = true; mat.color.set(0xffffff);
-      }
-      obj = new THREE.Mesh(g, mat);
-      obj.renderOrder = 2;
-      scanMat = mat;
-      if (D.seam) {  // triangles across texture islands, coloured per corner
-        const sg = meshGeometry(D.seam);
-        sg.computeVertexNormals();
-        sg.setAttribute('color', new THREE.BufferAttribute(Uint8ToFloat(bytes(D.seam.colors)), 3));
-        seamMat = mat.clone();
-        seamMat.vertexColors = true;
-        seamMat.color.set(0xffffff);
-        const sm = new THREE.Mesh(sg, seamMat);
-        sm.renderOrder = 2;
-        obj.add(sm);
-      }
-    }
+    const sc = C.scanObject(D, R, {
+      points: { transparent: true, opacity: 0.7 },
+      material: { transparent: true, opacity: 0.55, depthWrite: false, polygonOffset: true, polygonOffsetFactor: -1,
+        polygonOffsetUnits: -1 },
+      renderOrder: D.points ? undefined : 2,
+      errors,
+      onSettled: () => { texturePending = false; finish(); },
+    });
+    const obj = sc.obj;
+    scanMat = sc.material;
+    seamMat = sc.seamMaterial;
+    texturePending = sc.pending;
     scanGroup.add(obj);
     addLayer('scan', 'Scan', [obj], true, 'Layers');
-  }
-  function Uint8ToFloat(u8) {
-    const out = new Float32Array(u8.length);
-    for (let i = 0; i < u8.length; i++) out[i] = srgbToLinear(u8[i] / 255);
-    return out;
   }
 
   if (dist) {
@@ -356,15 +272,6 @@
 
   // ------------------------------------------------------------------ panel
   const panel = document.getElementById('panel');
-  function el(tag, attrs, ...kids) {
-    const e = document.createElement(tag);
-    for (const [k, v] of Object.entries(attrs || {})) {
-      if (k === 'style') e.style.cssText = v; else if (k.startsWith('on')) e.addEventListener(k.slice(2), v);
-      else e.setAttribute(k, v);
-    }
-    kids.forEach((k) => e.append(k));
-    return e;
-  }
   function section(title, open = true) {
     const d = el('details', open ? { open: '' } : {}, el('summary', {}, title));
     panel.append(d);
