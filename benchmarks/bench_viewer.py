@@ -1,4 +1,4 @@
-"""Viewer timings: HTML page build, preview.png render, skin-to-scan distance.
+"""Viewer timings: HTML page build, preview.png render, skin-to-scan distance, the landmark picking page.
 
 Usage: ANATOFACE_DATA=../shared/data python benchmarks/bench_viewer.py [MODEL_DIR] [--out FILE]
 
@@ -31,8 +31,9 @@ def _model_dir() -> Path:
 
 
 
-def _browser_rows(page_path: Path, repeat: int = 3) -> tuple[list[tuple[str, float]], str]:
-    """Headless chromium: launch, then page load until ``__anatoface.ready`` (best of ``repeat``)."""
+def _browser_rows(page_path: Path, picker_path: Path, repeat: int = 3) -> tuple[list[tuple[str, float]], str]:
+    """Headless chromium: launch, then page load until the page reports ready (best of ``repeat``), for the
+    viewer page and the landmark picker; and one landmark pick (ray cast on the scan) in the picker."""
     try:
         from playwright.sync_api import sync_playwright
 
@@ -46,17 +47,26 @@ def _browser_rows(page_path: Path, repeat: int = 3) -> tuple[list[tuple[str, flo
         t = time.perf_counter()
         browser = p.chromium.launch(executable_path=str(exe), args=list(CHROMIUM_ARGS))
         launch = time.perf_counter() - t
-        loads = []
-        for _ in range(repeat):
-            page = browser.new_page(viewport={"width": 1200, "height": 760})
-            t = time.perf_counter()
-            page.goto(page_path.resolve().as_uri())
-            page.wait_for_function("window.__anatoface && window.__anatoface.ready === true", timeout=120_000)
-            loads.append(time.perf_counter() - t)
-            page.close()
+        loads: dict[str, list[float]] = {"__anatoface": [], "__anatoface_picker": []}
+        picks = []
+        for path, api in ((page_path, "__anatoface"), (picker_path, "__anatoface_picker")):
+            for _ in range(repeat):
+                page = browser.new_page(viewport={"width": 1200, "height": 760})
+                t = time.perf_counter()
+                page.goto(path.resolve().as_uri())
+                page.wait_for_function(f"window.{api} && window.{api}.ready === true", timeout=120_000)
+                loads[api].append(time.perf_counter() - t)
+                if api == "__anatoface_picker":
+                    picks.append(page.evaluate("(() => { const t = performance.now(); "
+                                               "window.__anatoface_picker.pickAt(0.5, 0.45); "
+                                               "return (performance.now() - t) / 1000; })()"))
+                page.close()
         browser.close()
     return [("headless chromium launch (one run)", launch),
-            (f"page load until the viewer is ready (best of {repeat})", min(loads))], f"chromium: {exe}"
+            (f"page load until the viewer is ready (best of {repeat})", min(loads["__anatoface"])),
+            (f"landmark page load until ready (best of {repeat})", min(loads["__anatoface_picker"])),
+            (f"one landmark pick: ray cast on the scan mesh, marker, panel (best of {repeat})", min(picks))], \
+        f"chromium: {exe}"
 
 
 def main() -> None:
@@ -67,7 +77,7 @@ def main() -> None:
     header = Header()
     from anatoface.mesh import MeshClosestPoint
     from anatoface.model import ModelBundle
-    from anatoface.viewer import build_page, load_scan, render_preview
+    from anatoface.viewer import build_page, build_picker_page, load_scan, render_preview
     from anatoface.viewer.scene import bundle_scan, surface_distance
 
     d = args.model_dir or _model_dir()
@@ -85,11 +95,14 @@ def main() -> None:
         ("render_preview (distances given)", best_of(lambda: render_preview(bd, out / "p.png"))),
         ("render_preview (distances measured)", best_of(lambda: render_preview(b, out / "p.png", scan=scan))),
         ("build_page (scan read, texture re-encoded)", best_of(lambda: build_page(b, model_dir=d))),
+        ("build_picker_page (landmark page of the scan)", best_of(lambda: build_picker_page(scan))),
     ]
     page = build_page(b, model_dir=d)
     page_path = out / "page.html"
     page_path.write_text(page, encoding="utf-8")
-    browser, browser_note = _browser_rows(page_path)
+    picker_path = out / "picker.html"
+    picker_path.write_text(build_picker_page(scan), encoding="utf-8")
+    browser, browser_note = _browser_rows(page_path, picker_path)
     exact = MeshClosestPoint(scan.vertices, scan.faces).query(b.skin_vertices)[1]
     near = exact <= 20.0
     model = (f"`{d}` (for the demo reconstruction of james: `anatoface demo -o {d} -q` first)" if args.model_dir
@@ -108,7 +121,8 @@ def main() -> None:
         *(f"| {name} | {t:.2f} |" for name, t in rows),
         *(f"| {name} | {t:.2f} |" for name, t in browser),
         "",
-        f"Page size: {len(page.encode()) / 1e6:.2f} MB (three.js bundle, scan texture as JPEG, base64 meshes).",
+        f"Page size: {len(page.encode()) / 1e6:.2f} MB (three.js bundle, scan texture as JPEG, base64 meshes); "
+        f"landmark page {picker_path.stat().st_size / 1e6:.2f} MB.",
         "`surface_distance` is `MeshClosestPoint` bounded at 20 mm: its largest difference to the unbounded exact",
         f"distance on the {near.sum():,} skin vertices within 20 mm of the scan is {np.abs(dist - exact)[near].max():.1e} mm.",
         "`anatoface reconstruct` measures the distance once and stores it in the bundle (`extra['skin_distance']`),",
