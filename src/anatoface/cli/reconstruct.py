@@ -313,6 +313,10 @@ def demo_cmd(
                   highlight=False)
     _run(scan_path, lm_path, FitParams(), output, units="mm", meta={"demo": True, "name": "james (menpo3d sample scan)"},
          quiet=quiet)
+    if not quiet:
+        console.print(f"next: open {escape(str(output / 'view.html'))} in a browser to inspect it; for a scan of your own, "
+                      "`anatoface landmarks SCAN --guess --open` to place its landmarks, then "
+                      "`anatoface reconstruct SCAN -l landmarks.json`", highlight=False)
 
 
 __all__ = ["demo_cmd", "fit_params_from_options", "reconstruct_cmd"]
