@@ -14,6 +14,12 @@ from . import app, console, user_errors
 
 _nothing = contextlib.nullcontext
 
+#: the options the viewer page and the landmark page share
+OpenOption = Annotated[bool, typer.Option("--open", help="Open the page in the default web browser.")]
+ScreenshotOption = Annotated[Path | None, typer.Option("--screenshot", help="Also save a picture (.png, .jpg or "
+                                                       ".jpeg) of the page rendered by headless chromium (needs "
+                                                       "playwright and chromium).")]
+
 #: image types of ``--screenshot`` (what headless chromium can write)
 SCREENSHOT_SUFFIXES = (".png", ".jpg", ".jpeg")
 
@@ -34,6 +40,19 @@ def _check_outputs(page: Path, screenshot: Path | None) -> None:
                              f"{screenshot.suffix or '(no extension)'!r}; use .png, .jpg or .jpeg")
 
 
+def _report(page: Path, extra: str, screenshot: Path | None, errors: list[str], open_browser: bool,
+            fragment: str) -> None:
+    """Say what was written (page size, ``extra``), the page's console errors, and open the page if asked."""
+    size = page.stat().st_size / 1e6
+    console.print(f"wrote {escape(str(page))} ({size:.1f} MB{'; ' + extra if extra else ''})", highlight=False)
+    if screenshot is not None:
+        console.print(f"wrote {escape(str(screenshot))}", highlight=False)
+        for e in errors:
+            console.print(f"[yellow]page console error:[/] {escape(str(e))}", highlight=False)
+    if open_browser:
+        webbrowser.open(page.resolve().as_uri() + fragment)
+
+
 @app.command("view")
 @user_errors
 def view(
@@ -43,10 +62,8 @@ def view(
                                                 help="HTML file to write (default: MODEL_DIR/view.html).")] = None,
     scan: Annotated[Path | None, typer.Option("--scan", help="Scan to overlay (default: the scan path stored "
                                                              "in the model).")] = None,
-    open_browser: Annotated[bool, typer.Option("--open", help="Open the page in the default web browser.")] = False,
-    screenshot: Annotated[Path | None, typer.Option("--screenshot", help="Also save a picture (.png, .jpg or .jpeg) "
-                                                    "of the page rendered by headless chromium (needs "
-                                                    "playwright and chromium).")] = None,
+    open_browser: OpenOption = False,
+    screenshot: ScreenshotOption = None,
     state: Annotated[str, typer.Option("--state", help="Initial page settings, also used for the screenshot, "
                                        "as key=value pairs joined by &, e.g. 'view=left&side_by_side=1' or "
                                        "'opacity.scan=1&muscles_linear=1'.")] = "",
@@ -79,14 +96,7 @@ def view(
             write_page(model_dir, tmp_page, scan=scan_mesh)
             errors = screenshot_page(tmp_page, tmp_shot, state=state)
         out = page
-    size = out.stat().st_size / 1e6
-    console.print(f"wrote {escape(str(out))} ({size:.1f} MB)", highlight=False)
-    if screenshot is not None:
-        console.print(f"wrote {escape(str(screenshot))}", highlight=False)
-        for e in errors:
-            console.print(f"[yellow]page console error:[/] {escape(str(e))}", highlight=False)
-    if open_browser:
-        webbrowser.open(out.resolve().as_uri() + ("#" + state.lstrip("#") if state else ""))
+    _report(out, "", screenshot, errors, open_browser, "#" + state.lstrip("#") if state else "")
 
 
 @app.command("landmarks")
@@ -103,10 +113,8 @@ def landmarks(
                                         "seconds).")] = False,
     units: Annotated[str | None, typer.Option("--units", help="Units of the scan and landmark files {mm, cm, "
                                               "m}; the page exports landmarks in them (default mm).")] = None,
-    open_browser: Annotated[bool, typer.Option("--open", help="Open the page in the default web browser.")] = False,
-    screenshot: Annotated[Path | None, typer.Option("--screenshot", help="Also save a picture (.png, .jpg or .jpeg) "
-                                                    "of the page rendered by headless chromium (needs "
-                                                    "playwright and chromium).")] = None,
+    open_browser: OpenOption = False,
+    screenshot: ScreenshotOption = None,
     select: Annotated[str | None, typer.Option("--select", help="Landmark selected when the page opens "
                                                "(default: the first one not placed).")] = None,
 ) -> None:
@@ -147,13 +155,6 @@ def landmarks(
                                                         select=select)
                 errors = screenshot_page(tmp_page, tmp_shot, api="__anatoface_picker")
             out = page
-    size = out.stat().st_size / 1e6
     extra = ", ".join(s for s in (f"{n_start} from {start.name}" if start is not None else "",
                                   f"{n_guess} guessed" if guess else "") if s)
-    console.print(f"wrote {escape(str(out))} ({size:.1f} MB{'; ' + extra if extra else ''})", highlight=False)
-    if screenshot is not None:
-        console.print(f"wrote {escape(str(screenshot))}", highlight=False)
-        for e in errors:
-            console.print(f"[yellow]page console error:[/] {escape(str(e))}", highlight=False)
-    if open_browser:
-        webbrowser.open(out.resolve().as_uri())
+    _report(out, extra, screenshot, errors, open_browser, "")
