@@ -134,3 +134,18 @@ def test_guesses_on_james_lie_near_its_annotated_landmarks():
     err = np.array([np.linalg.norm(guesses[k] - ref[k]) for k in ref])
     assert np.median(err) < 4.0 and (err < 8.0).mean() >= 0.75, err.round(1)
     assert np.allclose(rot @ rot.T, np.eye(3), atol=1e-9) and np.linalg.det(rot) > 0
+
+
+def test_large_meshes_stay_meshes_on_the_picking_page(monkeypatch):
+    """The viewer shows scans beyond MAX_SCAN_POINTS as a point subset; the picking page keeps meshes up to
+    MAX_MESH_VERTICES so that their features are shaded and can be clicked."""
+    import anatoface.viewer.html as html_mod
+    import anatoface.viewer.picker as picker_mod
+
+    monkeypatch.setattr(html_mod, "MAX_SCAN_POINTS", 100)      # the plate has 525 vertices
+    d = picker_data(_plate(), reference=False)["scan"]
+    assert d["points"] is False and d["n"] == 525 and "indices" in d
+    assert html_mod._scan_payload(_plate(), np.random.default_rng(0))["points"] is True
+    monkeypatch.setattr(picker_mod, "MAX_MESH_VERTICES", 500)
+    d = picker_data(_plate(), reference=False)["scan"]
+    assert d["points"] is True and d["n"] == 100

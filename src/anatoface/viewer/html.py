@@ -144,11 +144,17 @@ def _seam_colours(v: np.ndarray, faces: np.ndarray, uv: np.ndarray, seam: np.nda
     return np.where((cnt[g] > 0)[:, None], sums[g] / np.maximum(cnt[g], 1)[:, None], col[corners])
 
 
-def _scan_payload(scan: ScanMesh, rng: np.random.Generator) -> dict[str, Any]:
+def _scan_payload(scan: ScanMesh, rng: np.random.Generator, max_mesh_vertices: int | None = None
+                  ) -> dict[str, Any]:
+    """The scan block of a page: a mesh (textured or coloured), or a point subset of at most
+    :data:`MAX_SCAN_POINTS` for point clouds and meshes of more than ``max_mesh_vertices`` vertices
+    (default :data:`MAX_SCAN_POINTS`)."""
     v = scan.vertices
+    if max_mesh_vertices is None:
+        max_mesh_vertices = MAX_SCAN_POINTS
     tex: Path | np.ndarray | None = scan.texture if (scan.texture is not None and scan.texture.is_file()) \
         else scan.texture_image
-    if len(v) > MAX_SCAN_POINTS or len(scan.faces) == 0:
+    if len(v) > max_mesh_vertices or len(scan.faces) == 0:
         keep = np.sort(rng.choice(len(v), MAX_SCAN_POINTS, replace=False)) if len(v) > MAX_SCAN_POINTS \
             else np.arange(len(v))
         colors = None

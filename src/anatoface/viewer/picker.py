@@ -30,6 +30,10 @@ from .scene import ScanMesh
 
 log = logging.getLogger(__name__)
 
+#: scan meshes up to this many vertices are shown as meshes (shaded, so that features can be seen and
+#: clicked); larger ones as a point subset like the viewer's
+MAX_MESH_VERTICES = 2_000_000
+
 #: one-line anthropometric definitions (after Farkas 1994) of the prototype landmarks, as shown on the page;
 #: ``_R``/``_L`` are the subject's right/left
 LANDMARK_DEFINITIONS: dict[str, str] = {
@@ -148,7 +152,7 @@ def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses:
     guess_mm = {k: v for k, v in _checked_landmarks(guesses).items() if k not in start_mm}
     return {
         "title": title,
-        "scan": _scan_payload(scan, np.random.default_rng(0)),
+        "scan": _scan_payload(scan, np.random.default_rng(0), max_mesh_vertices=MAX_MESH_VERTICES),
         "frame": scan_frame(scan.vertices, rotation),
         "names": list(LANDMARK_NAMES),
         "definitions": LANDMARK_DEFINITIONS,
