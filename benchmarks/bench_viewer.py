@@ -31,9 +31,9 @@ def _model_dir() -> Path:
 
 
 
-def _browser_rows(page_path: Path, picker_path: Path, repeat: int = 3) -> tuple[list[tuple[str, float]], str]:
-    """Headless chromium: launch, then page load until the page reports ready (best of ``repeat``), for the
-    viewer page and the landmark picker; and one landmark pick (ray cast on the scan) in the picker."""
+def _browser_rows(pages: list[tuple[str, Path, str]], repeat: int = 3) -> tuple[list[tuple[str, float]], str]:
+    """Headless chromium: its launch, then for each ``(label, page, api)`` the page load until
+    ``window[api].ready`` (best of ``repeat``) and, on landmark pages, one pick (ray cast on the scan)."""
     try:
         from playwright.sync_api import sync_playwright
 
@@ -43,30 +43,40 @@ def _browser_rows(page_path: Path, picker_path: Path, repeat: int = 3) -> tuple[
     exe = find_chromium()
     if exe is None:
         return [], "browser rows skipped: no chromium found"
+    rows = []
     with sync_playwright() as p:
         t = time.perf_counter()
         browser = p.chromium.launch(executable_path=str(exe), args=list(CHROMIUM_ARGS))
-        launch = time.perf_counter() - t
-        loads: dict[str, list[float]] = {"__anatoface": [], "__anatoface_picker": []}
-        picks = []
-        for path, api in ((page_path, "__anatoface"), (picker_path, "__anatoface_picker")):
+        rows.append(("headless chromium launch (one run)", time.perf_counter() - t))
+        for label, path, api in pages:
+            loads, picks = [], []
             for _ in range(repeat):
                 page = browser.new_page(viewport={"width": 1200, "height": 760})
                 t = time.perf_counter()
                 page.goto(path.resolve().as_uri())
-                page.wait_for_function(f"window.{api} && window.{api}.ready === true", timeout=120_000)
-                loads[api].append(time.perf_counter() - t)
+                page.wait_for_function(f"window.{api} && window.{api}.ready === true", timeout=300_000)
+                loads.append(time.perf_counter() - t)
                 if api == "__anatoface_picker":
                     picks.append(page.evaluate("(() => { const t = performance.now(); "
                                                "window.__anatoface_picker.pickAt(0.5, 0.45); "
                                                "return (performance.now() - t) / 1000; })()"))
                 page.close()
+            rows.append((f"{label}: page load until ready (best of {repeat})", min(loads)))
+            if picks:
+                rows.append((f"{label}: one landmark pick, ray cast on the scan mesh (best of {repeat})", min(picks)))
         browser.close()
-    return [("headless chromium launch (one run)", launch),
-            (f"page load until the viewer is ready (best of {repeat})", min(loads["__anatoface"])),
-            (f"landmark page load until ready (best of {repeat})", min(loads["__anatoface_picker"])),
-            (f"one landmark pick: ray cast on the scan mesh, marker, panel (best of {repeat})", min(picks))], \
-        f"chromium: {exe}"
+    return rows, f"chromium: {exe}"
+
+
+def _large_scan():
+    """A 3-view virtual range scan of the fit benchmark (case 5: ~480k vertices, ~950k triangles)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_fit import make_case
+
+    from anatoface.viewer.scene import ScanMesh
+
+    c = make_case(5, seed=2005, landmark_noise_mm=1.0)
+    return ScanMesh(c["points"], c["faces"])
 
 
 def main() -> None:
@@ -102,7 +112,16 @@ def main() -> None:
     page_path.write_text(page, encoding="utf-8")
     picker_path = out / "picker.html"
     picker_path.write_text(build_picker_page(scan), encoding="utf-8")
-    browser, browser_note = _browser_rows(page_path, picker_path)
+    big = _large_scan()
+    t = time.perf_counter()
+    big_page = build_picker_page(big)
+    rows.append((f"build_picker_page of a 3-view virtual scan ({len(big.vertices):,} vertices, "
+                 f"{len(big.faces):,} triangles; one run)", time.perf_counter() - t))
+    big_path = out / "picker_big.html"
+    big_path.write_text(big_page, encoding="utf-8")
+    browser, browser_note = _browser_rows([("viewer page", page_path, "__anatoface"),
+                                           ("landmark page of the scan", picker_path, "__anatoface_picker"),
+                                           ("landmark page of the 3-view scan", big_path, "__anatoface_picker")])
     exact = MeshClosestPoint(scan.vertices, scan.faces).query(b.skin_vertices)[1]
     near = exact <= 20.0
     model = (f"`{d}` (for the demo reconstruction of james: `anatoface demo -o {d} -q` first)" if args.model_dir
@@ -122,7 +141,7 @@ def main() -> None:
         *(f"| {name} | {t:.2f} |" for name, t in browser),
         "",
         f"Page size: {len(page.encode()) / 1e6:.2f} MB (three.js bundle, scan texture as JPEG, base64 meshes); "
-        f"landmark page {picker_path.stat().st_size / 1e6:.2f} MB.",
+        f"landmark page {picker_path.stat().st_size / 1e6:.2f} MB, of the 3-view scan {big_path.stat().st_size / 1e6:.1f} MB.",
         "`surface_distance` is `MeshClosestPoint` bounded at 20 mm: its largest difference to the unbounded exact",
         f"distance on the {near.sum():,} skin vertices within 20 mm of the scan is {np.abs(dist - exact)[near].max():.1e} mm.",
         "`anatoface reconstruct` measures the distance once and stores it in the bundle (`extra['skin_distance']`),",
