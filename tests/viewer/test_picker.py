@@ -151,20 +151,26 @@ def test_large_meshes_stay_meshes_on_the_picking_page(monkeypatch):
     assert d["points"] is True and d["n"] == 100
 
 
-def test_point_clouds_get_baked_shading(tmp_path):
-    """Points are drawn unlit, so the page bakes a Lambert shade into their colours: brightest facing the
-    light, the same for flipped (unoriented PCA) normals, and the CLI applies it to a bare .xyz cloud."""
-    from anatoface.viewer.picker import point_shading
+def test_point_clouds_get_baked_shading(tmp_path, monkeypatch):
+    """Points are drawn unlit, so the pages bake a Lambert shade into their colours: brightest facing the
+    light, the same for flipped (unoriented PCA) normals; the CLI applies it to a bare .xyz cloud, and a mesh
+    shown as points is shaded from its triangles' normals."""
+    from anatoface.viewer.html import point_shading
 
     n = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    c = point_shading(n)
+    light = np.array([0.0, 0.45, 1.0])
+    c = point_shading(n, light)
     assert c.shape == (4, 3) and (c >= 0).all() and (c <= 1).all()
     assert np.allclose(c[0], c[1]) and c[0, 0] > c[3, 0] > c[2, 0]
-    r = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])            # prototype +z (front) -> scan -y
-    assert point_shading(np.array([[0.0, -1.0, 0.0]]), r)[0, 0] == pytest.approx(c[0, 0])
+    assert point_shading(n, 10 * light)[0, 0] == pytest.approx(c[0, 0])    # the light's length does not matter
     g = np.stack(np.meshgrid(np.arange(30.0), np.arange(30.0)), -1).reshape(-1, 2) * 2.0
     np.savetxt(tmp_path / "cloud.xyz", np.c_[g, np.sin(g[:, 0] / 9.0) * 4], fmt="%.4f")
     r = runner.invoke(app, ["landmarks", str(tmp_path / "cloud.xyz"), "-o", str(tmp_path / "c.html")])
     assert r.exit_code == 0, r.output
     d = _data_block((tmp_path / "c.html").read_text())["scan"]
     assert d["points"] is True and "colors" in d and d["n"] == 900
+    import anatoface.viewer.html as html_mod
+
+    monkeypatch.setattr(html_mod, "MAX_SCAN_POINTS", 100)
+    d = html_mod._scan_payload(_plate(), np.random.default_rng(0))
+    assert d["points"] is True and d["n"] == 100 and "colors" in d

@@ -144,11 +144,43 @@ def _seam_colours(v: np.ndarray, faces: np.ndarray, uv: np.ndarray, seam: np.nda
     return np.where((cnt[g] > 0)[:, None], sums[g] / np.maximum(cnt[g], 1)[:, None], col[corners])
 
 
-def _scan_payload(scan: ScanMesh, rng: np.random.Generator, max_mesh_vertices: int | None = None
-                  ) -> dict[str, Any]:
+def point_shading(normals: np.ndarray, light: np.ndarray) -> np.ndarray:
+    """Grey Lambert shading of points, baked into colours (three.js draws points unlit).
+
+    Parameters
+    ----------
+    normals : (N, 3) float64
+        Unit normals; their orientation is ignored (PCA normals of a cloud may point either way).
+    light : (3,) float64
+        Direction towards the light.
+
+    Returns
+    -------
+    (N, 3) float64 in [0, 1]
+    """
+    lt = np.asarray(light, dtype=np.float64)
+    lt = lt / (np.linalg.norm(lt) or 1.0)
+    n = np.nan_to_num(np.asarray(normals, dtype=np.float64))
+    shade = 0.22 + 0.78 * np.abs(n @ lt)
+    return np.clip(shade[:, None] * np.array([0.80, 0.82, 0.88]), 0.0, 1.0)
+
+
+def _point_normals(scan: ScanMesh, keep: np.ndarray) -> np.ndarray:
+    """Normals of the shown points: from the triangles of a mesh, else PCA over the shown points."""
+    from ..io.scans import estimate_normals
+    from ..mesh import vertex_normals
+
+    if len(scan.faces):
+        return vertex_normals(scan.vertices, scan.faces)[keep]
+    return estimate_normals(scan.vertices[keep])
+
+
+def _scan_payload(scan: ScanMesh, rng: np.random.Generator, max_mesh_vertices: int | None = None,
+                  light: np.ndarray | None = None) -> dict[str, Any]:
     """The scan block of a page: a mesh (textured or coloured), or a point subset of at most
     :data:`MAX_SCAN_POINTS` for point clouds and meshes of more than ``max_mesh_vertices`` vertices
-    (default :data:`MAX_SCAN_POINTS`)."""
+    (default :data:`MAX_SCAN_POINTS`). Points without colours get :func:`point_shading` from ``light``
+    (default: from the front, +z, a little above)."""
     v = scan.vertices
     if max_mesh_vertices is None:
         max_mesh_vertices = MAX_SCAN_POINTS
@@ -162,6 +194,9 @@ def _scan_payload(scan: ScanMesh, rng: np.random.Generator, max_mesh_vertices: i
             colors = scan.colors[keep]
         elif scan.uv is not None and tex is not None:
             colors = _sample_texture(tex, scan.uv[keep])
+        if colors is None and len(keep) >= 3:
+            colors = point_shading(_point_normals(scan, keep),
+                                   np.array([0.0, 0.45, 1.0]) if light is None else light)
         out: dict[str, Any] = {"points": True, "positions": _f32(v[keep]), "n": int(len(keep))}
         if colors is not None:
             out["colors"] = _b64((np.clip(colors, 0, 1) * 255 + 0.5).astype(np.uint8))
@@ -320,7 +355,7 @@ def page_data(bundle: Any, *, scan: ScanMesh | None = None, model_dir: str | Pat
         "title": title or str((bundle.meta or {}).get("name") or "anatoface model"),
         "frame": {"centre": centre.tolist(), "forward": fwd.tolist(), "up": up.tolist(), "radius": radius},
         "skin": skin,
-        "scan": _scan_payload(scan, rng) if scan is not None else None,
+        "scan": _scan_payload(scan, rng, light=fwd + 0.45 * up) if scan is not None else None,
         "landmarks": _landmarks_payload(bundle),
         "skull": None,
         "muscles": {},

@@ -16,7 +16,6 @@ placed point or null), ``remove(name)``, ``landmarks()`` (scan-file units), ``js
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from pathlib import Path
 from typing import Any
@@ -86,29 +85,6 @@ def scan_frame(vertices: np.ndarray, rotation: np.ndarray | None = None) -> dict
             "up": (r @ [0.0, 1.0, 0.0]).tolist(), "radius": max(float(np.linalg.norm(hi - lo)) / 2, 1e-6)}
 
 
-def point_shading(normals: np.ndarray, rotation: np.ndarray | None = None) -> np.ndarray:
-    """Grey Lambert shading of a point cloud, baked into colours (points are drawn unlit).
-
-    Parameters
-    ----------
-    normals : (N, 3) float64
-        Unit normals (orientation ignored: PCA normals of a cloud may point either way).
-    rotation : (3, 3) float64, optional
-        Prototype-to-scan rotation: the light comes from the front, a little above
-        (prototype frame: +z front, +y up).
-
-    Returns
-    -------
-    (N, 3) float64 in [0, 1]
-    """
-    r = np.eye(3) if rotation is None else np.asarray(rotation, dtype=np.float64)
-    light = r @ np.array([0.0, 0.45, 1.0])
-    light /= np.linalg.norm(light)
-    n = np.nan_to_num(np.asarray(normals, dtype=np.float64))
-    shade = 0.22 + 0.78 * np.abs(n @ light)
-    return np.clip(shade[:, None] * np.array([0.80, 0.82, 0.88]), 0.0, 1.0)
-
-
 def _checked_landmarks(landmarks: dict[str, Any] | None) -> dict[str, list[float]]:
     out: dict[str, list[float]] = {}
     for name, p in (landmarks or {}).items():
@@ -176,7 +152,8 @@ def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses:
     guess_mm = {k: v for k, v in _checked_landmarks(guesses).items() if k not in start_mm}
     return {
         "title": title,
-        "scan": _scan_payload(scan, np.random.default_rng(0), max_mesh_vertices=MAX_MESH_VERTICES),
+        "scan": _scan_payload(scan, np.random.default_rng(0), max_mesh_vertices=MAX_MESH_VERTICES,
+                              light=(np.eye(3) if rotation is None else np.asarray(rotation)) @ [0.0, 0.45, 1.0]),
         "frame": scan_frame(scan.vertices, rotation),
         "names": list(LANDMARK_NAMES),
         "definitions": LANDMARK_DEFINITIONS,
@@ -284,8 +261,6 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     rotation = None
     if guess and len(first) < len(LANDMARK_NAMES):
         guesses, rotation = guess_landmarks(scan)
-    if len(mesh.faces) == 0 and mesh.colors is None and getattr(scan, "normals", None) is not None:
-        mesh = dataclasses.replace(mesh, colors=point_shading(scan.normals, rotation))
     text = build_picker_page(mesh, start=first, guesses=guesses, rotation=rotation, file_scale=scale,
                              title=scan_path.name, select=select)
     atomic_write_text(out, text)
@@ -293,7 +268,6 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     return out, len(first), len([k for k in guesses if k not in first])
 
 
-__all__ = ["LANDMARK_DEFINITIONS", "build_picker_page", "guess_landmarks", "picker_data", "point_shading",
-           "reference_payload",
+__all__ = ["LANDMARK_DEFINITIONS", "build_picker_page", "guess_landmarks", "picker_data", "reference_payload",
            "scan_frame",
            "write_picker_page"]
