@@ -1,4 +1,4 @@
-"""``anatoface view MODEL_DIR``: write (and optionally open) the self-contained HTML viewer page."""
+"""``anatoface view MODEL_DIR`` and ``anatoface landmarks SCAN``: write (and optionally open) the self-contained HTML pages."""
 
 from __future__ import annotations
 
@@ -12,7 +12,20 @@ from rich.markup import escape
 
 from . import app, console, user_errors
 
-_nothing = contextlib.nullcontext
+
+@contextlib.contextmanager
+def _fit_progress(disable: bool):
+    """A progress bar per fitting stage (as ``reconstruct`` shows), yielding the callback."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .reconstruct import _StageProgress
+
+    with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console, disable=disable,
+                  transient=False) as prog:
+        cb = _StageProgress(prog)
+        yield cb
+        cb.finish()
 
 #: the options the viewer page and the landmark page share
 OpenOption = Annotated[bool, typer.Option("--open", help="Open the page in the default web browser.")]
@@ -141,18 +154,19 @@ def landmarks(
     if select is not None and select not in LANDMARK_NAMES:
         raise InputError(f"--select {select!r} is not a landmark name; the prototype's are {', '.join(LANDMARK_NAMES)}")
     errors: list[str] = []
-    with console.status("fitting the prototype without landmarks for first guesses…") if guess else _nothing():
+    if guess:
+        console.print("first guesses: fitting the prototype without landmarks", highlight=False)
+    with _fit_progress(disable=not guess) as cb:
+        kw = {"units": units, "start": start, "guess": guess, "select": select, "progress": cb}
         if screenshot is None:
-            out, n_start, n_guess = write_picker_page(scan, page, units=units, start=start, guess=guess,
-                                                      select=select)
+            out, n_start, n_guess = write_picker_page(scan, page, **kw)
         else:
             from ..fsutil import atomic_files
             from ..viewer.browser import screenshot_page
 
             sources = [p for p in (scan, start) if p is not None]
             with atomic_files([page, screenshot], inputs=sources) as (tmp_page, tmp_shot):
-                _, n_start, n_guess = write_picker_page(scan, tmp_page, units=units, start=start, guess=guess,
-                                                        select=select)
+                _, n_start, n_guess = write_picker_page(scan, tmp_page, **kw)
                 errors = screenshot_page(tmp_page, tmp_shot, api="__anatoface_picker")
             out = page
     extra = ", ".join(s for s in (f"{n_start} from {start.name}" if start is not None else "",

@@ -184,13 +184,15 @@ def build_picker_page(scan: ScanMesh, **kwargs: Any) -> str:
                      hint="click: place the selected landmark · drag: rotate · right-drag: pan · wheel: zoom")
 
 
-def guess_landmarks(scan: Any) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def guess_landmarks(scan: Any, *, progress: Any = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """First guesses of the 23 landmarks from a landmark-free fit of the prototype.
 
     Parameters
     ----------
     scan : Scan
         In mm, in any pose (the fit searches it).
+    progress : callable, optional
+        ``progress(stage, iteration, cap, info)``, as for :func:`anatoface.reconstruct`.
 
     Returns
     -------
@@ -207,7 +209,7 @@ def guess_landmarks(scan: Any) -> tuple[dict[str, np.ndarray], np.ndarray]:
     from ..pipeline import reconstruct
     from ..prototype import load_prototype
 
-    rec = reconstruct(scan, None, adapt_layers=False)
+    rec = reconstruct(scan, None, adapt_layers=False, progress=progress)
     proto = load_prototype()
     lm = {name: np.asarray(rec.vertices[i], dtype=np.float64) for name, i in proto.landmarks.items()}
     a = np.asarray(rec.transform, dtype=np.float64)[:3, :3]
@@ -217,7 +219,7 @@ def guess_landmarks(scan: Any) -> tuple[dict[str, np.ndarray], np.ndarray]:
 
 def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | None = None,
                       start: str | Path | None = None, guess: bool = False,
-                      select: str | None = None) -> tuple[Path, int, int]:
+                      select: str | None = None, progress: Any = None) -> tuple[Path, int, int]:
     """Write the landmark picking page for a scan file (atomically).
 
     Parameters
@@ -235,6 +237,8 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
         Fill the landmarks ``start`` lacks with the guesses of :func:`guess_landmarks`.
     select : str, optional
         Landmark selected when the page opens.
+    progress : callable, optional
+        Progress of the landmark-free fit (see :func:`guess_landmarks`).
 
     Returns
     -------
@@ -260,7 +264,7 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     guesses: dict[str, np.ndarray] = {}
     rotation = None
     if guess and len(first) < len(LANDMARK_NAMES):
-        guesses, rotation = guess_landmarks(scan)
+        guesses, rotation = guess_landmarks(scan, progress=progress)
     text = build_picker_page(mesh, start=first, guesses=guesses, rotation=rotation, file_scale=scale,
                              title=scan_path.name, select=select)
     atomic_write_text(out, text)
