@@ -97,6 +97,12 @@ def test_cli_writes_the_page_from_a_start_file(tmp_path):
     assert d["file_scale"] == 10.0                              # the page exports in the file's cm
     assert d["placed"]["pronasale"] == pytest.approx([0.0, 0.0, 5.0])   # shown in mm
     assert d["guesses"] == {}
+    # a CSV of bare x,y,z rows, named in file order
+    (tmp_path / "bare.csv").write_text("0,0,0.5\n0,-5,0.4\n")
+    r = runner.invoke(app, ["landmarks", str(tmp_path / "plate.ply"), "--start", str(tmp_path / "bare.csv"),
+                            "--landmark-names", "pronasale,gnathion", "--units", "cm", "-o", str(tmp_path / "b.html")])
+    assert r.exit_code == 0, r.output
+    assert _data_block((tmp_path / "b.html").read_text())["placed"]["gnathion"] == pytest.approx([0.0, -50.0, 4.0])
 
 
 @pytest.mark.parametrize("args, message", [
@@ -107,12 +113,15 @@ def test_cli_writes_the_page_from_a_start_file(tmp_path):
     (["{dir}/plate.ply", "--start", "{dir}/none.json"], "none.json"),
     (["{dir}/plate.ply", "--start", "{dir}/bad.json"], "unknown landmark"),
     (["{dir}/plate.ply", "--select", "nose"], "not a landmark name"),
+    (["{dir}/plate.ply", "--landmark-names", "pronasale"], "no --start given"),
+    (["{dir}/plate.ply", "--start", "{dir}/bare.csv"], "does not name its"),
     (["{dir}/plate.ply", "--screenshot", "{dir}/shot.gif"], "unsupported image type"),
 ])
 def test_cli_bad_input_exits_2_with_one_line(tmp_path, args, message):
     s = _plate()
     write_ply(tmp_path / "plate.ply", s.vertices, s.faces)
     (tmp_path / "bad.json").write_text('{"nose": [0, 0, 0]}')
+    (tmp_path / "bare.csv").write_text("0,0,5\n0,-50,4\n")
     r = runner.invoke(app, ["landmarks", *[a.format(dir=tmp_path) for a in args]])
     assert r.exit_code == 2, r.output
     text = r.output.strip()

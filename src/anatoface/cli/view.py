@@ -121,6 +121,9 @@ def landmarks(
                                                 "SCAN's name + '.landmarks.html' beside it).")] = None,
     start: Annotated[Path | None, typer.Option("--start", "-l", help="Landmark file to start from and "
                                                "correct (JSON, CSV, .pp, .ljson).")] = None,
+    landmark_names: Annotated[str | None, typer.Option("--landmark-names", help="Comma-separated prototype names "
+                                                       "for the rows of a --start CSV without names, in file "
+                                                       "order.")] = None,
     guess: Annotated[bool, typer.Option("--guess", help="Fill the landmarks not given with first guesses "
                                         "from a landmark-free fit (pose search + skin fit, a few "
                                         "seconds).")] = False,
@@ -150,6 +153,13 @@ def landmarks(
     if page.resolve() in {scan.resolve(), *([start.resolve()] if start is not None else [])}:
         raise InputError(f"--output {page} is one of the inputs")
     from ..prototype.landmarks import LANDMARK_NAMES
+    from . import name_list
+
+    names = None
+    if landmark_names is not None:
+        if start is None:
+            raise InputError("--landmark-names names the rows of a --start file; no --start given")
+        names = name_list(landmark_names, "--landmark-names")
 
     if select is not None and select not in LANDMARK_NAMES:
         raise InputError(f"--select {select!r} is not a landmark name; the prototype's are {', '.join(LANDMARK_NAMES)}")
@@ -157,7 +167,8 @@ def landmarks(
     if guess:
         console.print("first guesses: fitting the prototype without landmarks", highlight=False)
     with _fit_progress(disable=not guess) as cb:
-        kw = {"units": units, "start": start, "guess": guess, "select": select, "progress": cb}
+        kw = {"units": units, "start": start, "landmark_names": names, "guess": guess, "select": select,
+              "progress": cb}
         if screenshot is None:
             out, n_start, n_guess = write_picker_page(scan, page, **kw)
         else:

@@ -218,8 +218,9 @@ def guess_landmarks(scan: Any, *, progress: Any = None) -> tuple[dict[str, np.nd
 
 
 def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | None = None,
-                      start: str | Path | None = None, guess: bool = False,
-                      select: str | None = None, progress: Any = None) -> tuple[Path, int, int]:
+                      start: str | Path | None = None, landmark_names: list[str] | None = None,
+                      guess: bool = False, select: str | None = None, progress: Any = None
+                      ) -> tuple[Path, int, int]:
     """Write the landmark picking page for a scan file (atomically).
 
     Parameters
@@ -233,6 +234,8 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     start : path, optional
         A landmark file to start from (any format :func:`anatoface.io.read_landmarks` reads,
         prototype names or iBUG-68).
+    landmark_names : list of str, optional
+        Names of the rows of a ``start`` CSV without names, in file order.
     guess : bool
         Fill the landmarks ``start`` lacks with the guesses of :func:`guess_landmarks`.
     select : str, optional
@@ -260,7 +263,7 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     scale = check_units(units)
     scan = read_scan(scan_path, units=units)
     mesh = as_scan_mesh(scan)
-    first = load_landmarks_for_fit(start, units=units, min_count=0) if start is not None else {}
+    first = load_landmarks_for_fit(start, units=units, names=landmark_names, min_count=0) if start is not None else {}
     guesses: dict[str, np.ndarray] = {}
     rotation = None
     if guess and len(first) < len(LANDMARK_NAMES):
