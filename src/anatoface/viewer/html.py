@@ -166,10 +166,13 @@ def point_shading(normals: np.ndarray, light: np.ndarray) -> np.ndarray:
 
 
 def _point_normals(scan: ScanMesh, keep: np.ndarray) -> np.ndarray:
-    """Normals of the shown points: from the triangles of a mesh, else PCA over the shown points."""
+    """Normals of the shown points: as read with the scan, else from the triangles of a mesh, else PCA
+    over the shown points."""
     from ..io.scans import estimate_normals
     from ..mesh import vertex_normals
 
+    if scan.normals is not None:
+        return scan.normals[keep]
     if len(scan.faces):
         return vertex_normals(scan.vertices, scan.faces)[keep]
     return estimate_normals(scan.vertices[keep])

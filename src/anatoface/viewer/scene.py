@@ -8,6 +8,7 @@ as line segments, morph targets, the viewing frame. Reading files is left to
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +43,9 @@ class ScanMesh:
         Where the scan was read from.
     texture_image : (H, W, 3) uint8 or None
         Texture pixels when there is no file (e.g. embedded in a GLB).
+    normals : (N, 3) float64 or None
+        Per-vertex unit normals as read (file normals, or those the reader estimated); used to
+        shade scans drawn as points.
     """
 
     vertices: np.ndarray
@@ -51,6 +55,7 @@ class ScanMesh:
     texture: Path | None = None
     path: Path | None = None
     texture_image: np.ndarray | None = None
+    normals: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         v = np.asarray(self.vertices, dtype=np.float64)
@@ -59,7 +64,7 @@ class ScanMesh:
         f = np.asarray(self.faces, dtype=np.int64).reshape(-1, 3)
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "faces", f)
-        for name in ("uv", "colors"):
+        for name in ("uv", "colors", "normals"):
             a = getattr(self, name)
             if a is not None:
                 a = np.asarray(a, dtype=np.float64)
@@ -114,7 +119,8 @@ def as_scan_mesh(scan: Any) -> ScanMesh:
             uv = None
     if uv is not None:
         uv = np.nan_to_num(np.asarray(uv, dtype=np.float64))
-    return ScanMesh(v, f, uv, colors, tex, getattr(scan, "path", None), img)
+    normals = getattr(scan, "normals", None)  # dropped below when seam splitting changed the vertices
+    return ScanMesh(v, f, uv, colors, tex, getattr(scan, "path", None), img, normals)
 
 
 def _uv_consistent(faces: np.ndarray, face_uv: np.ndarray) -> bool:
@@ -171,7 +177,7 @@ def load_scan(path: str | Path) -> ScanMesh:
         raise InputError(f"scan not found: {path}")
     mesh = as_scan_mesh(read_scan(path))
     if mesh.path is None:
-        mesh = ScanMesh(mesh.vertices, mesh.faces, mesh.uv, mesh.colors, mesh.texture, path, mesh.texture_image)
+        mesh = dataclasses.replace(mesh, path=path)
     return mesh
 
 
