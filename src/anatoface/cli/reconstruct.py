@@ -197,15 +197,20 @@ class _StageProgress:
             self.progress.update(tid, total=done, completed=done)
 
 
+def progress_bar(*, disable: bool = False) -> Progress:
+    """The progress display of the fitting commands: one bar per stage, its iterations and residual."""
+    return Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                    TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console, disable=disable,
+                    transient=False)
+
+
 def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir: Path, *, units: str | None = None,
          meta: dict | None = None, quiet: bool = False, layers: bool = True, pictures: bool = True,
          landmark_names: list[str] | None = None):
     """Reconstruct a scan file into ``outdir`` with a progress bar per stage (:func:`anatoface.outputs.reconstruct_file`)."""
     from ..outputs import reconstruct_file
 
-    with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                  TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console,
-                  disable=quiet, transient=False) as prog:
+    with progress_bar(disable=quiet) as prog:
         cb = _StageProgress(prog)
         writing: list[int] = []
 

@@ -16,16 +16,13 @@ from . import app, console, user_errors
 @contextlib.contextmanager
 def _fit_progress(disable: bool):
     """A progress bar per fitting stage (as ``reconstruct`` shows), yielding the callback."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from .reconstruct import _StageProgress, progress_bar
 
-    from .reconstruct import _StageProgress
-
-    with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                  TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console, disable=disable,
-                  transient=False) as prog:
+    with progress_bar(disable=disable) as prog:
         cb = _StageProgress(prog)
         yield cb
         cb.finish()
+
 
 #: the options the viewer page and the landmark page share
 OpenOption = Annotated[bool, typer.Option("--open", help="Open the page in the default web browser.")]
@@ -142,8 +139,9 @@ def landmarks(
     a landmark-free fit places first guesses (orange) to confirm or move.
     """
     from ..errors import InputError
+    from ..prototype.landmarks import LANDMARK_NAMES
     from ..viewer import write_picker_page
-    from . import units_option
+    from . import name_list, units_option
 
     units_option(units)
     if not scan.is_file():
@@ -152,15 +150,11 @@ def landmarks(
     _check_outputs(page, screenshot)
     if page.resolve() in {scan.resolve(), *([start.resolve()] if start is not None else [])}:
         raise InputError(f"--output {page} is one of the inputs")
-    from ..prototype.landmarks import LANDMARK_NAMES
-    from . import name_list
-
     names = None
     if landmark_names is not None:
         if start is None:
             raise InputError("--landmark-names names the rows of a --start file; no --start given")
         names = name_list(landmark_names, "--landmark-names")
-
     if select is not None and select not in LANDMARK_NAMES:
         raise InputError(f"--select {select!r} is not a landmark name; the prototype's are {', '.join(LANDMARK_NAMES)}")
     errors: list[str] = []
