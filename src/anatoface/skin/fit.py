@@ -570,8 +570,7 @@ def _check_verlet_reach(params: FitParams, stage: str, ratio: float) -> None:
     need = ratio / (2.0 * params.dt_safety)
     if need <= budget:
         return
-    changed = [f"{f.name}={getattr(params, f.name)!r}" for f in dataclasses.fields(params)
-               if f.name in _STIFFNESS_FIELDS and getattr(params, f.name) != f.default]
+    changed = [f"{f.name}={getattr(params, f.name)!r}" for f in _changed_fields(params, _STIFFNESS_FIELDS)]
     why = f" ({', '.join(changed)})" if changed else ""
     raise InputError(
         f"with the explicit (Verlet) integrator the stiffnesses{why} make stage {stage} need about {need:.3g} "
@@ -584,6 +583,12 @@ _STIFFNESS_FIELDS = ("alpha", "h_norm", "beta", "l_norm", "spring_stiffness", "s
                      "coarse_schedule", "fine_schedule", "density", "dt_safety")
 
 
+def _changed_fields(params: FitParams, names: tuple[str, ...] | None = None) -> list[dataclasses.Field]:
+    """The fields (of ``names``, default all) whose value in ``params`` differs from their default."""
+    return [f for f in dataclasses.fields(params)
+            if (names is None or f.name in names) and getattr(params, f.name) != f.default]
+
+
 def diverged_message(params: FitParams, stage: str, what: str) -> str:
     """The error text of a fit that diverged: what happened, and the parameters set away from their defaults.
 
@@ -592,8 +597,7 @@ def diverged_message(params: FitParams, stage: str, what: str) -> str:
     >>> diverged_message(FitParams(spring_stiffness=1e200), "coarse-1", "NaN positions")
     'the fit diverged in stage coarse-1 (NaN positions); the parameters set away from their defaults make the solve numerically unstable: spring_stiffness=1e+200 (default 0.5); try values nearer the defaults'
     """
-    changed = [f"{f.name}={getattr(params, f.name)!r} (default {f.default!r})" for f in dataclasses.fields(params)
-               if getattr(params, f.name) != f.default]
+    changed = [f"{f.name}={getattr(params, f.name)!r} (default {f.default!r})" for f in _changed_fields(params)]
     if not changed:
         return f"the fit diverged in stage {stage} ({what}) with the default parameters; please report this scan"
     return (f"the fit diverged in stage {stage} ({what}); the parameters set away from their defaults make the "
