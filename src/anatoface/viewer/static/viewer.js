@@ -17,12 +17,11 @@
   const C = window.AnatofaceCommon;
   const { bytes, f32, srgbToLinear, el } = C;
   const meshGeometry = C.geometry;
-  const Uint8ToFloat = C.linearColours;
   const hexLinear = (h) => { const c = new THREE.Color(h); return [c.r, c.g, c.b]; };  // Color() linearises
 
   // ------------------------------------------------------------------ scene
   const S0 = C.stage(data.frame);
-  const { canvas, view, renderer, scene, camera, controls, centre, fwd, up, right, R } = S0;
+  const { view, scene, camera, controls, centre, fwd, up, right, R } = S0;
   const render = S0.render;
   const requestRender = S0.requestRender;
   const resize = S0.resize;
