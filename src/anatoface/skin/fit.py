@@ -550,8 +550,8 @@ def _check_verlet_reach(params: FitParams, stage: str, ratio: float) -> None:
     springs pull the skin onto the scan over ``1 / ω_d``, so ``ratio = ω_max / ω_d`` sets
     the steps per relaxation time. When one relaxation time needs more steps than the stage
     may take (``verlet_steps × max_iterations``), the skin stops far short of the scan while
-    its per-step motion looks converged: a start-shaped fit reported as a success. (With the
-    defaults a stage needs 11–52 steps per relaxation time of its 1,200.)
+    its per-step motion looks converged: a start-shaped fit reported as a success. The defaults
+    stay inside the budget: the Verlet rows of ``benchmarks/selfcheck_skin.py`` fit with them.
 
     Parameters
     ----------
