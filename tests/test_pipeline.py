@@ -411,3 +411,24 @@ def test_reconstruct_reports_the_landmark_snap(prototype, subject):
                      adapt_layers=False)
     assert not any(r0.report["alignment"]["landmarks_snapped_mm"].values())
     assert np.allclose(r0.landmarks_scan, np.array([lm[n] for n in r0.landmark_names]))
+
+
+def test_report_scan_to_model_distance_is_exact_where_the_nearest_vertex_misses_the_closest_face():
+    # a big triangle and a small one 5 mm above it: scan points 1.5 mm below the big one lie
+    # nearest to a vertex of the small one, whose one ring alone would say 6.5 mm
+    from types import SimpleNamespace
+
+    from anatoface.pipeline import _report
+    from anatoface.skin.correspond import ScanIndex
+
+    x = np.array([[0, 0, 0], [100, 0, 0], [0, 100, 0], [30, 30, 5], [31, 30, 5], [30, 31, 5]], dtype=float)
+    faces = np.array([[0, 1, 2], [3, 4, 5]])
+    skin = SimpleNamespace(faces=faces, boundary=np.zeros(6, dtype=bool), face_region=np.ones(6, dtype=bool))
+    rng = np.random.default_rng(0)
+    pts = np.array([30.0, 30.0, -1.5]) + rng.uniform(-0.2, 0.2, size=(200, 3)) * [1, 1, 0]
+    index = ScanIndex.build(pts, None, np.tile([0.0, 0.0, 1.0], (200, 1)))
+    rep = _report(index, x, skin, np.ones(6, dtype=np.int8), (), np.zeros((0, 3)), np.zeros(0, dtype=np.int64),
+                  FitParams(), rng)
+    s2m = rep["scan_to_model_mm"]
+    assert s2m["n"] == 200
+    assert s2m["median"] == pytest.approx(1.5) and s2m["p95"] == pytest.approx(1.5)

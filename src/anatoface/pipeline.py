@@ -22,7 +22,7 @@ import numpy as np
 
 from .align import IcpResult, Similarity, landmark_warp, rigid_icp, umeyama
 from .errors import AnatofaceError, FitError, InputError
-from .mesh import check_mesh
+from .mesh import MeshClosestPoint, check_mesh
 from .skin.correspond import ScanIndex, model_to_scan
 from .skin.fit import FitParams, Level, Progress, fit_skin
 from .skin.forces import build_features
@@ -721,51 +721,13 @@ def biharmonic_fill(x: np.ndarray, rest: np.ndarray, adjacency, *, fixed: np.nda
     return out
 
 
-def _surface_distance(x: np.ndarray, faces: np.ndarray, q: np.ndarray, max_distance: float
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Distance of points ``q`` to the mesh (x, faces) over the faces around the nearest vertex.
-
-    Exact for points whose closest surface point lies in the one-ring of their nearest
-    vertex (all but a few on a smooth, fine mesh); ``inf`` beyond ``max_distance``.
-    """
-    from scipy.spatial import cKDTree
-
-    from .mesh import point_triangle_closest
-
-    nf = len(faces)
-    vf_v = faces.ravel()
-    vf_f = np.repeat(np.arange(nf), 3)
-    order = np.argsort(vf_v, kind="stable")
-    vf_v, vf_f = vf_v[order], vf_f[order]
-    start = np.searchsorted(vf_v, np.arange(len(x) + 1))
-    deg = np.diff(start)
-    kmax = int(deg.max())
-    dn, j = cKDTree(x).query(q, workers=-1, distance_upper_bound=max_distance)
-    ok = np.isfinite(dn)
-    d = np.full(len(q), np.inf)
-    face = np.zeros(len(q), dtype=np.int64)
-    if not ok.any():
-        return d, face
-    jj = j[ok]
-    cols = np.minimum(np.arange(kmax)[None, :], np.maximum(deg[jj, None] - 1, 0))
-    cand = vf_f[start[jj, None] + cols]  # (M, kmax), padded by repeating the last face
-    pp = np.repeat(q[ok], kmax, axis=0)
-    tri = faces[cand.ravel()]
-    c, _ = point_triangle_closest(pp, x[tri[:, 0]], x[tri[:, 1]], x[tri[:, 2]])
-    dd = np.linalg.norm(c - pp, axis=1).reshape(-1, kmax)
-    k = np.argmin(dd, axis=1)
-    r = np.arange(len(jj))
-    d[ok] = dd[r, k]
-    face[ok] = cand[r, k]
-    return d, face
-
-
 def _report(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, names, pts, lm_idx,
             params: FitParams, rng: np.random.Generator) -> dict:
     m = len(index.points)
     pick = rng.choice(m, size=min(m, max(params.scan_samples, 20000)), replace=False)
     q = index.points[pick]
-    d, face = _surface_distance(x, skin.faces, q, params.max_distance_mm)
+    # exact closest points: the one ring of the nearest vertex can miss the closest face
+    _, d, face, _ = MeshClosestPoint(x, skin.faces).query(q, max_distance=params.max_distance_mm)
     onb = skin.boundary[skin.faces[face]].any(axis=1)
     overlap = (d < params.max_distance_mm) & ~onb
     if index.boundary is not None:
