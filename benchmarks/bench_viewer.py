@@ -97,21 +97,29 @@ def main() -> None:
     bd = b.replace(extra={**b.extra, "skin_distance": dist})
     b = b.replace(extra={k: v for k, v in b.extra.items() if k != "skin_distance"})  # the "measured" rows
     out = Path(tempfile.mkdtemp())
+    kept: dict[str, object] = {}
+
+    def keep(name, fn):
+        """``fn`` for timing that also keeps its (last) result, so what is timed is what gets written."""
+        def run():
+            kept[name] = fn()
+        return run
+
     rows = [
         ("skin-to-scan distance, surface_distance (exact to 20 mm)",
          best_of(lambda: surface_distance(scan.vertices, scan.faces, b.skin_vertices))),
         ("skin-to-scan distance, exact MeshClosestPoint",
-         best_of(lambda: MeshClosestPoint(scan.vertices, scan.faces).query(b.skin_vertices), 1)),
+         best_of(keep("exact", lambda: MeshClosestPoint(scan.vertices, scan.faces).query(b.skin_vertices)[1]), 1)),
         ("render_preview (distances given)", best_of(lambda: render_preview(bd, out / "p.png"))),
         ("render_preview (distances measured)", best_of(lambda: render_preview(b, out / "p.png", scan=scan))),
-        ("build_page (scan read, texture re-encoded)", best_of(lambda: build_page(b, model_dir=d))),
-        ("build_picker_page (landmark page of the scan)", best_of(lambda: build_picker_page(scan))),
+        ("build_page (scan read, texture re-encoded)", best_of(keep("page", lambda: build_page(b, model_dir=d)))),
+        ("build_picker_page (landmark page of the scan)", best_of(keep("picker", lambda: build_picker_page(scan)))),
     ]
-    page = build_page(b, model_dir=d)
+    page = kept["page"]
     page_path = out / "page.html"
     page_path.write_text(page, encoding="utf-8")
     picker_path = out / "picker.html"
-    picker_path.write_text(build_picker_page(scan), encoding="utf-8")
+    picker_path.write_text(kept["picker"], encoding="utf-8")
     big = _large_scan()
     t = time.perf_counter()
     big_page = build_picker_page(big)
@@ -122,7 +130,7 @@ def main() -> None:
     browser, browser_note = _browser_rows([("viewer page", page_path, "__anatoface"),
                                            ("landmark page of the scan", picker_path, "__anatoface_picker"),
                                            ("landmark page of the 3-view scan", big_path, "__anatoface_picker")])
-    exact = MeshClosestPoint(scan.vertices, scan.faces).query(b.skin_vertices)[1]
+    exact = kept["exact"]
     near = exact <= 20.0
     model = (f"`{d}` (for the demo reconstruction of james: `anatoface demo -o {d} -q` first)" if args.model_dir
              else "a prototype-based model of james (the default)")
