@@ -12,6 +12,7 @@ from anatoface.mesh import (
     edge_lengths,
     edges,
     hop_distance,
+    weld_seams,
 )
 
 
@@ -80,3 +81,45 @@ def test_adjacency_symmetric_degree(n, seed):
     a = adjacency(f, len(v))
     assert (a != a.T).nnz == 0
     assert a.sum() == 2 * len(edges(f))
+
+
+def _split_along(v, f, cut_faces):
+    """Give the faces in ``cut_faces`` their own copies of the vertices they share with the rest (a seam)."""
+    side = np.zeros(len(f), dtype=bool)
+    side[cut_faces] = True
+    shared = np.intersect1d(f[side].ravel(), f[~side].ravel())
+    copy = np.full(len(v), -1)
+    copy[shared] = len(v) + np.arange(len(shared))
+    f2 = f.copy()
+    sub = f2[side]
+    sub[np.isin(sub, shared)] = copy[sub[np.isin(sub, shared)]]
+    f2[side] = sub
+    return np.vstack([v, v[shared]]), f2, shared
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(3, 8), st.integers(0, 10_000), st.booleans())
+def test_weld_seams_gives_the_boundary_of_the_unsplit_mesh(n, seed, hole):
+    rng = np.random.default_rng(seed)
+    v, f = grid(n)
+    if hole and n >= 5:
+        f = f[~np.isin(f, [(n // 2) * n + n // 2]).any(axis=1)]
+    cut = rng.choice(len(f), size=rng.integers(1, len(f)), replace=False)
+    v2, f2, shared = _split_along(v, f, cut)
+    rep, bnd = weld_seams(v2, f2)
+    truth = boundary_vertices(f, len(v))
+    np.testing.assert_array_equal(bnd[: len(v)], truth)
+    np.testing.assert_array_equal(bnd[len(v):], truth[shared])
+    np.testing.assert_array_equal(rep[len(v):], shared)  # each copy merged into the original
+    np.testing.assert_array_equal(np.sort(np.unique(rep[f2])), np.unique(f))
+
+
+def test_weld_seams_leaves_distinct_or_interior_vertices():
+    v, f = grid(4)
+    rep, bnd = weld_seams(v, f)
+    np.testing.assert_array_equal(rep, np.arange(len(v)))
+    np.testing.assert_array_equal(bnd, boundary_vertices(f, len(v)))
+    # a second, separate sheet on top: its rim vertices coincide in x, y but not in z
+    v2 = np.vstack([v, v + [0, 0, 1.0]])
+    rep2, _ = weld_seams(v2, np.vstack([f, f + len(v)]))
+    np.testing.assert_array_equal(rep2, np.arange(len(v2)))

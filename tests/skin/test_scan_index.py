@@ -34,3 +34,26 @@ def test_a_shredded_mesh_keeps_its_points_without_rim_rejection(caplog):
     assert "fragmented" in caplog.text
     assert idx.is_mesh and not idx.boundary.any()
     assert len(idx.points) > 0.5 * len(pts)
+
+
+def test_a_texture_seam_is_no_hole_rim_and_keeps_the_normals_whole():
+    # the right half of the grid gets its own copies of the middle column's vertices, as a mesh
+    # written with one vertex per texture corner has along a UV seam
+    pts, faces = _grid()
+    n = 40
+    pts[:, 2] = 0.01 * (pts[:, 0] - 20) ** 2  # a trough along the seam: one-sided seam normals would tilt
+    mid = np.flatnonzero(pts[:, 0] == 20)
+    right = (pts[faces, 0] > 20).any(axis=1)
+    copy = np.full(len(pts), -1)
+    copy[mid] = len(pts) + np.arange(len(mid))
+    split = faces.copy()
+    sub = split[right]
+    on = np.isin(sub, mid)
+    sub[on] = copy[sub[on]]
+    split[right] = sub
+    pts2 = np.vstack([pts, pts[mid]])
+    idx = ScanIndex.build(pts2, split)
+    assert idx.boundary.sum() == 4 * (n - 1) + 2  # the border, the seam's two border vertices counted twice
+    assert not idx.boundary[mid[1:-1]].any() and not idx.boundary[len(pts) + 1:-1].any()
+    seam = np.r_[mid[1:-1], len(pts) + np.arange(1, len(mid) - 1)]  # off the border
+    np.testing.assert_allclose(idx.normals[seam], np.tile([0.0, 0.0, 1.0], (len(seam), 1)), atol=1e-9)

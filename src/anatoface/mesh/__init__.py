@@ -22,11 +22,12 @@ from .topology import (
     edge_lengths,
     edges,
     hop_distance,
+    weld_seams,
 )
 
 __all__ = [
     "MeshClosestPoint", "adjacency", "barycentric", "boundary_edges", "boundary_loops", "boundary_vertices",
     "check_mesh", "closest_points", "edge_lengths", "exhaustive_distances", "edges", "face_areas", "face_normals",
     "flipped_faces", "hop_distance", "lumped_areas", "point_triangle_closest",
-    "points_from_barycentric", "vertex_normals",
+    "points_from_barycentric", "vertex_normals", "weld_seams",
 ]

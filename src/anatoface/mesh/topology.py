@@ -136,6 +136,52 @@ def boundary_vertices(faces: np.ndarray, n_vertices: int | None = None) -> np.nd
     return mask
 
 
+def weld_seams(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Merge the coincident copies of seam vertices; the boundary of the merged mesh.
+
+    Meshes split along texture seams (glTF always; PLY, OFF or OBJ files written with one
+    vertex per texture corner) hold two copies of every seam vertex, one per side, so
+    :func:`boundary_vertices` sees each seam as a hole rim. Boundary vertices at exactly the
+    same position are merged into the first of them (interior vertices are never merged),
+    and the boundary is found again on the merged faces.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+
+    Returns
+    -------
+    representative : (V,) int64
+        The vertex each vertex is merged into (itself for all but the later seam copies);
+        ``representative[faces]`` are the merged faces.
+    boundary : (V,) bool
+        Boundary mask of the merged mesh, given to every copy of a vertex.
+
+    Examples
+    --------
+    Two triangles of a square, written with the diagonal's vertices twice (a seam):
+
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [1, 1, 0], [0, 0, 0], [1, 1, 0], [0, 1, 0]])
+    >>> f = np.array([[0, 1, 2], [3, 4, 5]])
+    >>> int(boundary_vertices(f, 6).sum()), weld_seams(v, f)[0].tolist()
+    (6, [0, 1, 2, 0, 2, 5])
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    n = len(v)
+    rep = np.arange(n, dtype=np.int64)
+    bnd = boundary_vertices(f, n)
+    bi = np.flatnonzero(bnd)
+    if len(bi) < 2:
+        return rep, bnd
+    _, first, inv = np.unique(v[bi], axis=0, return_index=True, return_inverse=True)
+    if len(first) == len(bi):  # no two rim vertices coincide: nothing to merge
+        return rep, bnd
+    rep[bi] = bi[first[inv.ravel()]]
+    return rep, boundary_vertices(rep[f], n)[rep]
+
+
 def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     """Boundary loops as ordered vertex index arrays, longest first.
 

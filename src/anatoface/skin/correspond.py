@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
-from ..mesh import boundary_vertices, check_mesh, vertex_normals
+from ..mesh import check_mesh, vertex_normals, weld_seams
 
 log = logging.getLogger(__name__)
 
@@ -95,9 +95,10 @@ class ScanIndex:
         if f is not None:
             used = np.zeros(len(v), dtype=bool)
             used[f.ravel()] = True
+            # texture seams split a mesh into coincident vertex copies: merged, they are no hole rims
+            rep, bnd = weld_seams(v, f)
             if nrm is None:
-                nrm = vertex_normals(v, f)
-            bnd = boundary_vertices(f, len(v))
+                nrm = vertex_normals(v, rep[f])[rep]
             if not used.all():
                 keep = np.flatnonzero(used)
                 v, nrm, bnd = v[keep], nrm[keep], bnd[keep]
