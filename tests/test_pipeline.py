@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
 
@@ -432,3 +434,34 @@ def test_report_scan_to_model_distance_is_exact_where_the_nearest_vertex_misses_
     s2m = rep["scan_to_model_mm"]
     assert s2m["n"] == 200
     assert s2m["median"] == pytest.approx(1.5) and s2m["p95"] == pytest.approx(1.5)
+
+
+@pytest.mark.parametrize("with_landmarks", [True, False])
+def test_a_scan_wound_the_other_way_round_is_turned_outwards(prototype, subject, caplog, with_landmarks):
+    """Reversed triangles (normals into the head) are detected after the alignment and turned."""
+    faces = _face_faces(prototype)
+    lm = _landmarks(prototype, subject, noise=0.5) if with_landmarks else None
+    params = FAST if with_landmarks else FAST.replace(landmark_free_refit=False)
+    good = reconstruct((subject, faces), lm, params=params, adapt_layers=False)
+    with caplog.at_level(logging.WARNING, logger="anatoface"):
+        r = reconstruct((subject, faces[:, ::-1]), lm, params=params, adapt_layers=False)
+    assert "wound the other way round" in caplog.text
+    assert r.report["alignment"]["scan_normals_turned"] is True
+    assert "scan_normals_turned" not in good.report["alignment"]
+    assert r.report["coverage"]["face"] == pytest.approx(good.report["coverage"]["face"], abs=0.02)
+    face = prototype.skin.face_region & (r.status == 1)
+    err = np.linalg.norm(r.vertices - subject, axis=1)[face].mean()
+    err_good = np.linalg.norm(good.vertices - subject, axis=1)[prototype.skin.face_region & (good.status == 1)].mean()
+    assert err < err_good + 0.1
+
+
+def test_a_scan_wound_both_ways_gets_normals_from_its_points(prototype, subject, caplog):
+    faces = _face_faces(prototype).copy()
+    flip = np.random.default_rng(0).random(len(faces)) < 0.3
+    faces[flip] = faces[flip][:, ::-1]
+    with caplog.at_level(logging.WARNING, logger="anatoface"):
+        r = reconstruct((subject, faces), _landmarks(prototype, subject, noise=0.5), params=FAST, adapt_layers=False)
+    assert "wound inconsistently" in caplog.text
+    face = prototype.skin.face_region & (r.status == 1)
+    assert face.sum() > 0.8 * prototype.skin.face_region.sum()
+    assert np.linalg.norm(r.vertices - subject, axis=1)[face].mean() < 1.5

@@ -158,6 +158,32 @@ def _face_sample(skin, rng: np.random.Generator, n: int = 3000) -> np.ndarray:
     return idx if len(idx) <= n else np.sort(rng.choice(idx, size=n, replace=False))
 
 
+def _normals_point_inward(skin, T: Similarity, scan: ScanIndex, *, n: int = 2000, within_mm: float = 5.0) -> bool:
+    """Whether most of the scan's normals near the aligned prototype face point opposite to its (outward) normals.
+
+    Compares the normals at the closest scan points of an evenly spaced sample of the prototype's face
+    vertices (placed by ``T``, within ``within_mm``); only pairs that clearly agree or clearly disagree
+    (more than 60° from perpendicular) count.
+    """
+    from .mesh import vertex_normals
+
+    idx = np.flatnonzero(skin.face_region & ~skin.boundary)
+    idx = idx[:: max(1, len(idx) // n)]
+    x = T.apply(skin.vertices[idx])
+    nm = vertex_normals(skin.vertices, skin.faces)[idx] @ T.rotation.T
+    d, j = scan.tree.query(x, workers=-1, distance_upper_bound=within_mm)
+    ok = np.isfinite(d)
+    if ok.sum() < 50 or scan.normals is None:
+        return False
+    cos = np.einsum("ij,ij->i", nm[ok], scan.normals[j[ok]])
+    return int((cos < -0.5).sum()) > int((cos > 0.5).sum())
+
+
+def _turned(scan: ScanIndex) -> ScanIndex:
+    """``scan`` with its normals reversed."""
+    return scan if scan.normals is None else dataclasses.replace(scan, normals=-scan.normals)
+
+
 #: landmark RMS (mm) after the similarity above which the landmark names are questioned (a warning),
 #: and above which they are refused: correct landmarks on real faces, expressions included, fit the
 #: prototype's to a few mm (report.json's landmark_rms_mm: 2.0 mm for DemoFace with MeshMonk's five points,
@@ -378,6 +404,12 @@ class _PoseSearch:
         try:
             res = search_pose(src, src_n, view.points, view.normals, tree=view.tree, oriented=view.oriented,
                               extra_starts=(Similarity(),))
+            if res.score < POOR_POSE and view.oriented:  # a mesh wound the other way round: normals inwards
+                turned = _turned(view)
+                res2 = search_pose(src, src_n, turned.points, turned.normals, tree=turned.tree, oriented=True,
+                                   extra_starts=(Similarity(),))
+                if res2.score > res.score:
+                    res, view = res2, turned
         except FitError as exc:
             raise InputError(f"{_NO_LANDMARKS_HINT[True]}: {exc}") from None
         return cls(res, src, src_n, view)
@@ -594,6 +626,11 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     if progress is not None:
         progress("align", 0, 1, {})
     T, ainfo = _align(proto, fit_index, names, pts, params, rng)
+    if fit_index.oriented and _normals_point_inward(skin, T, fit_index):
+        log.warning("the scan's normals point into the head (its triangles are wound the other way round); "
+                    "they were turned outwards for the fit")
+        index, fit_index = _turned(index), _turned(fit_index)
+        ainfo["scan_normals_turned"] = True
     if names:
         ainfo["landmarks_snapped_mm"] = {nm: float(m) for nm, m in zip(names, snapped, strict=True)}
     stages["align"] = {"iterations": int(ainfo.get("icp_iterations", 0)), "seconds": time.perf_counter() - t0}

@@ -5,8 +5,16 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from anatoface.skin.correspond import MAX_BORDER_SHARE, ScanIndex
+from anatoface.mesh import vertex_normals
+from anatoface.skin.correspond import (
+    MAX_BORDER_SHARE,
+    MAX_OPPOSED_NORMALS,
+    ScanIndex,
+    opposed_normal_share,
+)
 
 
 def _grid(n: int = 40):
@@ -57,3 +65,30 @@ def test_a_texture_seam_is_no_hole_rim_and_keeps_the_normals_whole():
     assert not idx.boundary[mid[1:-1]].any() and not idx.boundary[len(pts) + 1:-1].any()
     seam = np.r_[mid[1:-1], len(pts) + np.arange(1, len(mid) - 1)]  # off the border
     np.testing.assert_allclose(idx.normals[seam], np.tile([0.0, 0.0, 1.0], (len(seam), 1)), atol=1e-9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.0, 3.0), st.booleans())
+def test_opposed_normal_share_is_zero_on_a_consistently_wound_mesh(seed, bump, reverse):
+    pts, faces = _grid(20)
+    rng = np.random.default_rng(seed)
+    pts[:, 2] = bump * np.sin(pts[:, 0] / 3.0 + rng.uniform(0, 6)) * np.cos(pts[:, 1] / 4.0)
+    faces = faces[:, ::-1] if reverse else faces  # wound the other way round: still consistent
+    assert opposed_normal_share(faces, vertex_normals(pts, faces)) < 0.01
+
+
+def test_a_mesh_wound_both_ways_is_indexed_like_a_cloud(caplog):
+    pts, faces = _grid()
+    pts[:, 2] = 0.02 * (pts[:, 0] - 20) ** 2
+    flip = np.random.default_rng(1).random(len(faces)) < 0.3
+    faces[flip] = faces[flip][:, ::-1]
+    assert opposed_normal_share(faces, vertex_normals(pts, faces)) > MAX_OPPOSED_NORMALS
+    with caplog.at_level(logging.WARNING, logger="anatoface"):
+        idx = ScanIndex.build(pts, faces)
+    assert "wound inconsistently" in caplog.text
+    assert idx.normals is None and not idx.oriented
+    assert idx.boundary.sum() == 4 * 39  # the rims still come from the triangles
+    n = idx.normals_at(np.arange(len(pts)))
+    true = np.c_[-0.04 * (pts[:, 0] - 20), np.zeros(len(pts)), np.ones(len(pts))]
+    true /= np.linalg.norm(true, axis=1, keepdims=True)
+    assert np.median(np.abs(np.einsum("ij,ij->i", n, true))) > 0.99  # the surface's, up to sign

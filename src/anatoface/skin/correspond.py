@@ -30,6 +30,36 @@ log = logging.getLogger(__name__)
 
 #: above this share of rim/border vertices a mesh is treated as fragmented: no hole-rim rejection
 MAX_BORDER_SHARE = 0.3
+#: above this share of triangle edges whose two vertex normals point opposite ways, a mesh's normals
+#: are taken as inconsistently oriented (triangles wound both ways) and estimated from the points
+#: instead; consistently wound scans stay far below it (spikes and artefacts included)
+MAX_OPPOSED_NORMALS = 0.05
+
+
+def opposed_normal_share(faces: np.ndarray, normals: np.ndarray, *, sample: int = 200_000) -> float:
+    """Share of triangle edges whose two vertex normals point opposite ways (negative dot product).
+
+    Near 0 for a consistently oriented mesh; triangles wound both ways make their vertex normals
+    partly cancel and flip from vertex to vertex. Estimated on an evenly spaced subset of at most
+    ``sample`` triangles (every edge of a triangle counts, shared edges twice).
+
+    Parameters
+    ----------
+    faces : (F, 3) int64
+    normals : (V, 3) float64
+
+    Returns
+    -------
+    float in [0, 1]
+    """
+    f = np.asarray(faces)
+    if len(f) == 0:
+        return 0.0
+    f = f[:: max(1, len(f) // sample)]
+    a, b, c = normals[f[:, 0]], normals[f[:, 1]], normals[f[:, 2]]
+    opposed = ((np.einsum("ij,ij->i", a, b) < 0).sum() + (np.einsum("ij,ij->i", b, c) < 0).sum()
+               + (np.einsum("ij,ij->i", c, a) < 0).sum())
+    return float(opposed) / (3 * len(f))
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,6 +115,7 @@ class ScanIndex:
         if f is not None and len(f) == 0:
             f = None
         nrm = None
+        oriented = f is not None
         if normals is not None:
             nrm = np.asarray(normals, dtype=np.float64)
             if nrm.shape != v.shape:
@@ -99,9 +130,16 @@ class ScanIndex:
             rep, bnd = weld_seams(v, f)
             if nrm is None:
                 nrm = vertex_normals(v, rep[f])[rep]
+            opposed = opposed_normal_share(f, nrm)
+            if opposed > MAX_OPPOSED_NORMALS:
+                log.warning("scan: the normals at %.0f%% of the mesh's edges point opposite ways (triangles wound "
+                            "inconsistently); its normals are estimated from the points instead (local PCA, "
+                            "sign-blind, as for a point cloud)", 100 * opposed)
+                nrm, oriented = None, False
             if not used.all():
                 keep = np.flatnonzero(used)
-                v, nrm, bnd = v[keep], nrm[keep], bnd[keep]
+                v, bnd = v[keep], bnd[keep]
+                nrm = None if nrm is None else nrm[keep]
             if len(bnd) and bnd.mean() > MAX_BORDER_SHARE:
                 # a shredded mesh (e.g. scattered dropped samples): its rims say nothing about holes
                 log.warning("scan: %.0f%% of the mesh's vertices lie on a hole rim or border (a fragmented "
@@ -114,7 +152,7 @@ class ScanIndex:
         probe = v[rng.choice(len(v), size=min(len(v), 2000), replace=False)]
         dd, _ = tree.query(probe, k=2, workers=-1)
         spacing = float(np.median(dd[:, 1]))
-        return cls(v, nrm, bnd, tree, max(spacing, 1e-9), oriented=f is not None)
+        return cls(v, nrm, bnd, tree, max(spacing, 1e-9), oriented=oriented)
 
     def thinned(self, spacing_mm: float) -> ScanIndex:
         """A sparser view of the scan for the fitting iterations: one point per voxel.
