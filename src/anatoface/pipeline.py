@@ -226,7 +226,9 @@ def _check_sides(proto, names: tuple[str, ...], pts: np.ndarray, rms: float) -> 
         _, rms_sw = _landmark_similarity(proto, swapped, pts)
         if rms_sw < 0.5 * rms and rms_sw <= SUSPECT_LANDMARK_RMS_MM:
             raise InputError(f"the landmarks fit the prototype with _R and _L swapped (RMS {rms:.0f} mm as named, "
-                             f"{rms_sw:.0f} mm swapped): _R/_L are the subject's own right/left; fix the names")
+                             f"{rms_sw:.0f} mm swapped): _R/_L are the subject's own right/left; fix the names, or, if "
+                             "the scan itself is mirrored (one axis reversed, as a left-handed export writes it), "
+                             "mirror the scan and its landmarks back")
     if rms > BAD_LANDMARK_RMS_MM:
         raise InputError(f"the landmarks do not match the prototype's (RMS {rms:.0f} mm after the best "
                          "similarity): check that each name labels the right point")
