@@ -1,4 +1,5 @@
-"""Texture transfer: time and memory of ``anatoface.apps.texture.transfer_texture`` by atlas size.
+"""Texture transfer: time and memory of ``anatoface.apps.texture.transfer_texture`` by atlas size,
+and of ``transfer_vertex_colors`` (the same scan coloured per vertex) at the default size.
 
 The case is the demo: the sample scan *james* (textured, 68 iBUG landmarks) reconstructed with
 the default parameters (skin only; the layers do not matter here), then its texture resampled
@@ -84,6 +85,25 @@ def main() -> None:
     finally:
         tx.rasterize_uv, mc.MeshClosestPoint.query_clustered = raster, clustered
 
+    # the same scan carrying its colour per vertex instead (the texture sampled at each vertex's UV):
+    # a coloured mesh, and the bare coloured points
+    vuv = np.zeros((len(scan.vertices), 2))
+    vuv[scan.faces.ravel()] = scan.corner_uv.reshape(-1, 2)
+    vcol = np.clip(tx._sample_bilinear(image, vuv), 0, 255).astype(np.uint8)
+    colour_rows = []
+    for label, sf in (("coloured mesh (barycentric colour at the closest surface point)", scan.faces),
+                      ("coloured point cloud (inverse-distance mean of the 4 nearest points)", None)):
+        def run_c(sf=sf):
+            return tx.transfer_vertex_colors(rec.vertices, skin.faces, skin.corner_uv, scan.vertices, vcol, sf,
+                                             height=1024)
+        t = best(run_c, args.repeat)
+        tracemalloc.start()
+        res = run_c()
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        colour_rows.append((label, t, peak / 2**20, float(res.mask.mean())))
+        print(f"{label}: {t:.2f} s", flush=True)
+
     now = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     out = ["# Texture transfer by atlas size", "",
            "Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_texture.py`  ",
@@ -100,7 +120,11 @@ def main() -> None:
     other = total - spent["rasterize_uv"] - spent["query_clustered"]
     out += ["", f"One call at 2048x1024, {total:.2f} s: rasterising the UV triangles "
             f"{spent['rasterize_uv']:.2f} s, closest scan points {spent['query_clustered']:.2f} s, the rest "
-            f"(barycentric positions, colour lookup, hole filling) {other:.2f} s."]
+            f"(barycentric positions, colour lookup, hole filling) {other:.2f} s.", "",
+            "From vertex colours instead (`transfer_vertex_colors`, the same scan with the texture sampled at "
+            "each vertex's UV, atlas 2048x1024, best of the same calls):", "",
+            "| scan | time (s) | peak memory (MiB) | texels with scan colour |", "|---|---:|---:|---:|",
+            *(f"| {label} | {t:.2f} | {mib:.0f} | {100 * share:.0f} % |" for label, t, mib, share in colour_rows)]
     emit(out, args.out)
 
 

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from anatoface.apps.texture import locate_uv, rasterize_uv, transfer_texture
+from anatoface.apps.texture import locate_uv, rasterize_uv, transfer_texture, transfer_vertex_colors
+from anatoface.errors import InputError
 
 
 def plane(n=20, size=100.0):
@@ -62,3 +63,40 @@ def test_far_scan_gives_no_colour():
     img = np.full((8, 8, 3), 200, np.uint8)
     res = transfer_texture(v, f, cuv, sv + [0, 0, 50.0], sf, scuv, img, height=32, fill=False)
     assert not res.mask.any()
+
+
+def _colour(p):
+    """A smooth colour field over the 100 mm plane, 0–255."""
+    return np.stack([2.55 * p[:, 0], 2.55 * p[:, 1], 255 - 1.2 * (p[:, 0] + p[:, 1])], axis=1)
+
+
+@pytest.mark.parametrize("as_cloud", [False, True])
+def test_vertex_colours_are_resampled_into_the_atlas(as_cloud):
+    v, f, cuv = plane(15)
+    sv, sf, _ = plane(61)  # a finer coloured scan of the same plane, 0.3 mm above
+    sv = sv + [0, 0, 0.3]
+    col = _colour(sv).astype(np.uint8)
+    res = transfer_vertex_colors(v, f, cuv, sv, col, None if as_cloud else sf, height=64, k=1 if as_cloud else 4)
+    assert res.mask.mean() > 0.95
+    # each covered texel has the colour of its point on the plane (texel centre u, v -> x, y = 100 u, 100 v)
+    ys, xs = np.nonzero(res.mask)
+    p = np.stack([(xs + 0.5) / 64 * 100, (1 - (ys + 0.5) / 64) * 100, np.zeros(len(xs))], axis=1)
+    err = np.abs(res.image[ys, xs].astype(float) - _colour(p))
+    # a cloud gives its nearest point's colour (spacing 1.7 mm, about 4.3 colour levels per mm)
+    assert np.median(err) < (4.0 if as_cloud else 1.0) and err.max() < (12 if as_cloud else 3)
+
+
+def test_vertex_colours_in_0_1_floats_and_bad_colours():
+    v, f, cuv = plane(8)
+    sv, sf, _ = plane(20)
+    a = transfer_vertex_colors(v, f, cuv, sv, _colour(sv) / 255.0, sf, height=32)
+    b = transfer_vertex_colors(v, f, cuv, sv, np.rint(_colour(sv)).astype(np.uint8), sf, height=32)
+    assert np.abs(a.image.astype(int) - b.image.astype(int)).max() <= 1
+    with pytest.raises(InputError, match="scan_colors"):
+        transfer_vertex_colors(v, f, cuv, sv, np.zeros((3, 3)), sf, height=32)
+    with pytest.raises(InputError, match="NaN"):
+        transfer_vertex_colors(v, f, cuv, sv, np.full((len(sv), 3), np.nan), sf, height=32)
+    with pytest.raises(InputError, match="`k`"):
+        transfer_vertex_colors(v, f, cuv, sv, _colour(sv) / 255.0, None, height=32, k=0)
+    far = transfer_vertex_colors(v, f, cuv, sv + [0, 0, 10.0], _colour(sv) / 255.0, None, height=32)
+    assert not far.mask.any()

@@ -28,6 +28,39 @@ def test_texture_transfer_reproduces_scan_texture(model_dir, tmp_path, prototype
     assert np.corrcoef(u[cols], red[:, cols].mean(0))[0, 1] > 0.95
 
 
+@pytest.mark.parametrize("as_cloud", [False, True])
+def test_texture_from_vertex_colours(model_dir, textured_scan, tmp_path, prototype, as_cloud):
+    """A scan with colours per vertex (a coloured mesh, or a coloured point cloud) gives the same atlas."""
+    from anatoface.io import write_ply
+
+    v = prototype.skin.vertices * 1.03 + np.array([2.0, -1.0, 3.0])  # textured_scan's geometry
+    # each vertex coloured by its prototype UV, as the textured scan's ramp colours it (red = u / 2)
+    uv = np.zeros((len(v), 2))
+    uv[prototype.skin.faces.ravel()] = prototype.skin.corner_uv.reshape(-1, 2)
+    colours = np.stack([uv[:, 0] / 2.0, 1.0 - uv[:, 1], np.full(len(v), 0.5)], axis=1)
+    scan = tmp_path / "coloured.ply"
+    write_ply(scan, v, None if as_cloud else prototype.skin.faces, colors=colours)
+    out = tmp_path / "tex.png"
+    r = runner.invoke(app, ["texture", str(model_dir), "--scan", str(scan), "-o", str(out), "--height", "128"])
+    assert r.exit_code == 0, r.output
+    assert "vertex colours" in r.output
+    img = np.asarray(Image.open(out))
+    u = (np.arange(256) + 0.5) / 256
+    covered = img.sum(axis=2) > 0
+    cols = np.where(covered.any(0))[0]
+    assert np.corrcoef(u[cols], img[..., 0].astype(float)[:, cols].mean(0))[0, 1] > 0.95
+
+
+def test_texture_refuses_a_scan_without_texture_or_colours(model_dir, textured_scan, tmp_path, prototype):
+    from anatoface.io import write_ply
+
+    scan = tmp_path / "plain.ply"
+    write_ply(scan, prototype.skin.vertices, prototype.skin.faces)
+    r = runner.invoke(app, ["texture", str(model_dir), "--scan", str(scan), "-o", str(tmp_path / "t.png")])
+    assert r.exit_code == 2 and "no vertex colours" in r.output
+    assert not (tmp_path / "t.png").exists()
+
+
 def test_stats_and_morph(model_dir, tmp_path):
     out = tmp_path / "shape.npz"
     b = ModelBundle.load(model_dir)  # a second, wider face (the same model twice is refused)

@@ -7,6 +7,7 @@ a population, or edited once for all.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -243,42 +244,139 @@ def transfer_texture(fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: 
         ``height`` or ``max_distance_mm`` out of range (:func:`check_texture_options`), skin
         triangles and ``corner_uv`` that do not match, or a scan without faces or an RGB texture.
     """
-    check_texture_options(height, max_distance_mm)
-    faces = np.asarray(faces)
-    if np.shape(corner_uv) != (len(faces), 3, 2):
-        raise InputError(f"`corner_uv` should be (F, 3, 2) for the {len(faces):,} skin triangles, shape is "
-                         f"{np.shape(corner_uv)}; the fitted skin must be in the prototype's topology")
-    if faces.size and not (0 <= faces.min() and faces.max() < len(fitted_vertices)):
-        raise InputError(f"`faces` index vertices outside the {len(fitted_vertices):,} fitted vertices")
     if scan_faces is None or len(scan_faces) == 0:
         raise InputError("texture transfer needs a scan mesh with faces and UVs")
     if scan_image.ndim != 3:
         raise InputError("scan texture must be an RGB image")
-    height = int(height)
-    u_max = float(np.ceil(corner_uv[..., 0].max() - 1e-9))
-    width = int(round(height * u_max))
-    n = height * width
-    all_texels, all_faces, all_bary = rasterize_uv(corner_uv, width, height, u_max)
+    atlas = _Atlas.of(fitted_vertices, faces, corner_uv, height, max_distance_mm)
     closest = MeshClosestPoint(scan_vertices, scan_faces)
-    p3 = np.einsum("nk,nkj->nj", all_bary, fitted_vertices[faces[all_faces]])
     # the texels of one skin triangle lie close together: one candidate search per triangle; exact up
     # to max_distance_mm (farther texels are dropped anyway, so the search stops early)
-    _, all_dist, all_sf, all_sb = closest.query_clustered(p3, all_faces, max_distance=max_distance_mm)
-    img = np.zeros((n, 3), dtype=np.uint8)
-    mask = np.zeros(n, dtype=bool)
-    for start in range(0, len(all_texels), _CHUNK):  # the colours in chunks (bounded working memory)
-        texel = all_texels[start:start + _CHUNK]
-        dist, sf, sb = all_dist[start:start + _CHUNK], all_sf[start:start + _CHUNK], all_sb[start:start + _CHUNK]
-        sf = np.maximum(sf, 0)  # out of reach (face -1): dropped below by the distance
-        suv = np.einsum("nk,nkj->nj", sb, scan_corner_uv[sf])
-        col = _sample_bilinear(scan_image[..., :3], suv)
-        ok = dist <= max_distance_mm
-        idx = texel[ok]
-        img[idx] = np.clip(col[ok], 0, 255).astype(np.uint8)
-        mask[idx] = True
-    img = img.reshape(height, width, 3)
-    mask = mask.reshape(height, width)
-    if fill and mask.any():
-        iy, ix = ndimage.distance_transform_edt(~mask, return_distances=False, return_indices=True)
-        img = img[iy, ix]
-    return TextureTransfer(img, mask, u_max)
+    _, all_dist, all_sf, all_sb = closest.query_clustered(atlas.points, atlas.faces, max_distance=max_distance_mm)
+
+    def colours(sl: slice) -> tuple[np.ndarray, np.ndarray]:
+        sf = np.maximum(all_sf[sl], 0)  # out of reach (face -1): dropped by the distance
+        suv = np.einsum("nk,nkj->nj", all_sb[sl], scan_corner_uv[sf])
+        return _sample_bilinear(scan_image[..., :3], suv), all_dist[sl] <= max_distance_mm
+
+    return atlas.paint(colours, fill=fill)
+
+
+def transfer_vertex_colors(fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray,
+                           scan_vertices: np.ndarray, scan_colors: np.ndarray, scan_faces: np.ndarray | None = None,
+                           *, height: int = 1024, max_distance_mm: float = 3.0, k: int = 4,
+                           fill: bool = True) -> TextureTransfer:
+    """Resample a scan's per-vertex colours into the prototype's UV atlas through a reconstruction.
+
+    For scans that carry colour per point instead of a texture image (structured-light and
+    photogrammetry exports, coloured point clouds). For every texel of the prototype atlas: its
+    3D point on the fitted skin, then on a mesh the closest surface point and the colours of that
+    triangle's corners interpolated there; on a point cloud the inverse-distance weighted colour
+    of the ``k`` nearest scan points within ``max_distance_mm``.
+
+    Parameters
+    ----------
+    fitted_vertices : (V, 3) float64, mm
+        Reconstructed skin (scan frame).
+    faces : (F, 3) int64
+        Prototype skin triangles.
+    corner_uv : (F, 3, 2) float64
+        Prototype per-corner UVs.
+    scan_vertices : (N, 3) float64, mm
+    scan_colors : (N, 3) float64 in [0, 1], or uint8
+        Colour of each scan point.
+    scan_faces : (G, 3) int64, optional
+        Scan triangles; ``None`` or empty for a point cloud.
+    height, max_distance_mm, fill
+        As in :func:`transfer_texture`.
+    k : int
+        Point clouds: neighbours averaged per texel (1 = the nearest point's colour).
+
+    Returns
+    -------
+    TextureTransfer
+
+    Raises
+    ------
+    InputError
+        Colours that do not match the scan points, or options out of range.
+    """
+    sv = np.asarray(scan_vertices, dtype=np.float64)
+    col = np.asarray(scan_colors)
+    if col.shape != (len(sv), 3):
+        raise InputError(f"`scan_colors` should be ({len(sv)}, 3), shape is {col.shape}")
+    col = col.astype(np.float64) if col.dtype == np.uint8 else np.asarray(col, dtype=np.float64) * 255.0
+    if not np.isfinite(col).all():
+        raise InputError("`scan_colors` contains NaN or infinite values")
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= 64:
+        raise InputError(f"`k` should be an integer from 1 to 64, got {k!r}")
+    atlas = _Atlas.of(fitted_vertices, faces, corner_uv, height, max_distance_mm)
+    if scan_faces is not None and len(scan_faces):
+        sf_all = np.asarray(scan_faces, dtype=np.int64)
+        _, all_dist, all_sf, all_sb = MeshClosestPoint(sv, sf_all).query_clustered(
+            atlas.points, atlas.faces, max_distance=max_distance_mm)
+
+        def colours(sl: slice) -> tuple[np.ndarray, np.ndarray]:
+            sf = np.maximum(all_sf[sl], 0)
+            return np.einsum("nk,nkj->nj", all_sb[sl], col[sf_all[sf]]), all_dist[sl] <= max_distance_mm
+    else:
+        tree = cKDTree(sv)
+        kk = int(min(k, len(sv)))
+
+        def colours(sl: slice) -> tuple[np.ndarray, np.ndarray]:
+            d, j = tree.query(atlas.points[sl], k=kk, distance_upper_bound=max_distance_mm, workers=-1)
+            d, j = d.reshape(len(d), kk), j.reshape(len(j), kk)
+            ok = np.isfinite(d)
+            w = np.where(ok, 1.0 / np.maximum(d, 1e-3), 0.0)
+            wsum = w.sum(axis=1)
+            c = np.einsum("nk,nkj->nj", w, col[np.where(ok, j, 0)]) / np.maximum(wsum, 1e-300)[:, None]
+            return c, ok[:, 0]
+
+    return atlas.paint(colours, fill=fill)
+
+
+@dataclass(frozen=True, eq=False)
+class _Atlas:
+    """The prototype atlas's texels inside a skin triangle and their points on the fitted skin."""
+
+    height: int
+    width: int
+    u_max: float
+    texels: np.ndarray   # (M,) flat texel index
+    faces: np.ndarray    # (M,) skin triangle
+    points: np.ndarray   # (M, 3) mm, on the fitted skin
+
+    @classmethod
+    def of(cls, fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray, height: int,
+           max_distance_mm: float) -> _Atlas:
+        check_texture_options(height, max_distance_mm)
+        faces = np.asarray(faces)
+        if np.shape(corner_uv) != (len(faces), 3, 2):
+            raise InputError(f"`corner_uv` should be (F, 3, 2) for the {len(faces):,} skin triangles, shape is "
+                             f"{np.shape(corner_uv)}; the fitted skin must be in the prototype's topology")
+        if faces.size and not (0 <= faces.min() and faces.max() < len(fitted_vertices)):
+            raise InputError(f"`faces` index vertices outside the {len(fitted_vertices):,} fitted vertices")
+        height = int(height)
+        u_max = float(np.ceil(corner_uv[..., 0].max() - 1e-9))
+        width = int(round(height * u_max))
+        texels, tri, bary = rasterize_uv(corner_uv, width, height, u_max)
+        points = np.einsum("nk,nkj->nj", bary, np.asarray(fitted_vertices, dtype=np.float64)[faces[tri]])
+        return cls(height, width, u_max, texels, tri, points)
+
+    def paint(self, colours: Callable[[slice], tuple[np.ndarray, np.ndarray]], *, fill: bool) -> TextureTransfer:
+        """The atlas image from ``colours(texel slice) -> (colour 0–255 (m, 3), has-colour (m,))``."""
+        n = self.height * self.width
+        img = np.zeros((n, 3), dtype=np.uint8)
+        mask = np.zeros(n, dtype=bool)
+        for start in range(0, len(self.texels), _CHUNK):  # in chunks (bounded working memory)
+            sl = slice(start, start + _CHUNK)
+            col, ok = colours(sl)
+            idx = self.texels[sl][ok]
+            img[idx] = np.clip(np.rint(col[ok]), 0, 255).astype(np.uint8)
+            mask[idx] = True
+        img = img.reshape(self.height, self.width, 3)
+        mask = mask.reshape(self.height, self.width)
+        if fill and mask.any():
+            iy, ix = ndimage.distance_transform_edt(~mask, return_distances=False, return_indices=True)
+            img = img[iy, ix]
+        return TextureTransfer(img, mask, self.u_max)

@@ -186,19 +186,25 @@ def batch(
 @app.command("texture")
 @user_errors
 def texture(
-    model: Path = typer.Argument(..., help="Model folder (or model.npz) of a reconstruction of a textured scan."),
+    model: Path = typer.Argument(..., help="Model folder (or model.npz) of a reconstruction of a scan with a "
+                                 "texture (UVs and an image) or with vertex colours (meshes and point clouds)."),
     output: Path = typer.Option(..., "-o", "--output", help="Output image in the prototype's UV atlas; the "
                                 "format follows the extension: .png, .jpg/.jpeg, .tif/.tiff, .webp or .bmp."),
-    scan: Path = typer.Option(None, help="Textured scan (default: the scan recorded in the model)."),
+    scan: Path = typer.Option(None, help="Textured or coloured scan (default: the scan recorded in the model)."),
     height: int = typer.Option(1024, help="Atlas height in texels, 16 to 8192 (width follows the UV layout; "
                                "time and memory grow with its square)."),
     max_distance: float = typer.Option(3.0, help="Texels farther than this from the scan (mm, > 0) get no scan "
                                        "colour."),
 ) -> None:
-    """Transfer a scan's texture into the prototype's UV atlas (usable on every reconstruction)."""
+    """Transfer a scan's texture into the prototype's UV atlas (usable on every reconstruction).
+
+    The colour comes from the scan's texture image through its UVs, or, for scans that carry colour
+    per vertex (coloured meshes and point clouds), from the colours of the scan points nearest each
+    texel's point on the fitted skin.
+    """
     from PIL import Image, features
 
-    from ..apps.texture import check_texture_options, transfer_texture
+    from ..apps.texture import check_texture_options, transfer_texture, transfer_vertex_colors
     from ..io import read_scan
     from ..model import ModelBundle, check_topology
     from ..prototype import load_skin
@@ -217,21 +223,28 @@ def texture(
     if not scan_path:
         raise InputError("the model does not record its scan; pass --scan")
     s = read_scan(scan_path, units=b.meta.get("units"))
-    if s.corner_uv is None or (s.texture is None and s.texture_image is None):
-        raise InputError(f"{scan_path} has no texture (needs UVs and an image)")
+    textured = s.corner_uv is not None and (s.texture is not None or s.texture_image is not None)
+    if not textured and s.colors is None:
+        raise InputError(f"{scan_path} has no texture (needs UVs and an image) and no vertex colours")
     skin = load_skin()
     check_topology([(str(model), b)], skin.faces, len(skin.vertices), reference="the prototype",
                    why="texture transfer into the prototype's UV atlas")
-    img = s.texture_image if s.texture_image is not None else np.asarray(Image.open(s.texture).convert("RGB"))
-    sources = [*input_files(model), Path(scan_path)] + ([Path(s.texture)] if s.texture is not None else [])
+    sources = [*input_files(model), Path(scan_path)] + ([Path(s.texture)] if textured and s.texture else [])
     # the temporary output exists before the work: an unwritable destination fails at once
     with atomic_files([output], inputs=sources) as (tmp,):
         with console.status("transferring texture"):
-            res = transfer_texture(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.faces,
-                                   s.corner_uv, img, height=height, max_distance_mm=max_distance)
+            if textured:
+                img = (s.texture_image if s.texture_image is not None
+                       else np.asarray(Image.open(s.texture).convert("RGB")))
+                res = transfer_texture(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.faces,
+                                       s.corner_uv, img, height=height, max_distance_mm=max_distance)
+            else:
+                res = transfer_vertex_colors(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.colors,
+                                             s.faces, height=height, max_distance_mm=max_distance)
         Image.fromarray(res.image).save(tmp, format=fmt, **({"quality": 95} if fmt in ("JPEG", "WEBP") else {}))
+    source = "the scan's texture" if textured else "the scan's vertex colours"
     console.print(f"wrote {escape(str(output))} ({res.image.shape[1]}x{res.image.shape[0]}, "
-                  f"{100 * res.mask.mean():.0f}% of texels from the scan)")
+                  f"{100 * res.mask.mean():.0f}% of texels from {source})")
 
 
 @app.command("morph")
