@@ -276,12 +276,9 @@ def transfer_vertex_colors(fitted_vertices: np.ndarray, faces: np.ndarray, corne
 
     Parameters
     ----------
-    fitted_vertices : (V, 3) float64, mm
-        Reconstructed skin (scan frame).
-    faces : (F, 3) int64
-        Prototype skin triangles.
-    corner_uv : (F, 3, 2) float64
-        Prototype per-corner UVs.
+    fitted_vertices, faces, corner_uv
+        The reconstructed skin (mm, scan frame), the prototype's triangles and per-corner UVs, as in
+        :func:`transfer_texture`.
     scan_vertices : (N, 3) float64, mm
     scan_colors : (N, 3) float64 in [0, 1], or uint8
         Colour of each scan point.
