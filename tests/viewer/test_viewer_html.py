@@ -55,8 +55,32 @@ def test_surface_distance_matches_exact_closest_points():
     _, exact, _, _ = MeshClosestPoint(v, f).query(p)
     d = surface_distance(v, f, p)
     np.testing.assert_allclose(d, exact, atol=1e-9)
-    # point cloud: nearest point
-    np.testing.assert_allclose(surface_distance(v, np.zeros((0, 3)), v[:5] + [0, 0, 1e-3]), 1e-3, atol=1e-9)
+    # point cloud: on its points, zero
+    np.testing.assert_allclose(surface_distance(v, np.zeros((0, 3)), v[:5]), 0.0, atol=1e-6)
+
+
+def test_cloud_distance_is_to_the_sampled_surface_not_the_nearest_point():
+    from anatoface.viewer.scene import surface_distance
+
+    rng = np.random.default_rng(4)
+    # a sphere of radius 50 mm sampled about every 2.3 mm (Fibonacci points)
+    n = 6000
+    i = np.arange(n) + 0.5
+    phi, theta = np.arccos(1 - 2 * i / n), np.pi * (1 + 5 ** 0.5) * i
+    cloud = 50.0 * np.c_[np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)]
+    u = rng.normal(size=(400, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    off = rng.uniform(-3.0, 3.0, 400)
+    p = u * (50.0 + off)[:, None]
+    d = surface_distance(cloud, np.zeros((0, 3)), p)
+    assert np.abs(d - np.abs(off)).max() < 0.1  # the patch planes' sagitta on the curved surface
+    nearest = np.min(np.linalg.norm(p[:, None] - cloud[None], axis=2), axis=1)
+    assert np.abs(nearest - np.abs(off)).mean() > 2 * np.abs(d - np.abs(off)).mean()
+    # beside a flat patch: its distance to the patch's edge, roughly
+    g = np.stack(np.meshgrid(np.arange(0, 40, 2.0), np.arange(0, 40, 2.0)), -1).reshape(-1, 2)
+    plate = np.c_[g, np.zeros(len(g))]
+    d = surface_distance(plate, np.zeros((0, 3)), np.array([[48.0, 20.0, 0.0], [20.0, 20.0, 4.0]]))
+    assert abs(d[0] - 10.0) < 2.0 and abs(d[1] - 4.0) < 1e-9
 
 
 def test_skin_distance_prefers_stored_values_and_handles_point_clouds():

@@ -227,7 +227,8 @@ def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
 
     Exact up to ``max_distance`` (:class:`anatoface.mesh.MeshClosestPoint`); beyond it the
     value is the distance to a near triangle, never less than ``max_distance`` — colours
-    saturate long before. Point clouds (no faces) give the distance to the nearest point.
+    saturate long before. Point clouds (no faces) give the distance to the surface the cloud
+    samples (:func:`cloud_distance`), not to the nearest point, which would add the point spacing.
 
     Parameters
     ----------
@@ -256,8 +257,65 @@ def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     if len(points) == 0:
         return np.zeros(0)
     if len(faces) == 0:
-        return cKDTree(vertices).query(points, workers=-1)[0]
+        return cloud_distance(vertices, points, tree=cKDTree(vertices))
     return MeshClosestPoint(vertices, faces).query(points, max_distance=max_distance)[1]
+
+
+def cloud_distance(cloud: np.ndarray, points: np.ndarray, *, k: int = 8, tree: Any = None) -> np.ndarray:
+    """Distance from points to the surface a point cloud samples (mm).
+
+    Each query point's ``k`` nearest cloud points stand for a patch of the surface: their best-fit
+    plane (PCA), bounded by the patch's radius around its centroid. The distance is to that disc
+    (the height above the plane for points over the patch, plus the overshoot beyond its rim, in
+    the point's direction, for points beside it), capped by the distance to the nearest point. On
+    a densely sampled smooth surface this is the point-to-surface distance; the nearest point's
+    distance alone would add up to half the point spacing between the points.
+
+    Parameters
+    ----------
+    cloud : (N, 3) float64, mm
+    points : (P, 3) float64, mm
+    k : int
+        Cloud points per patch (fewer when the cloud is smaller; one gives the nearest-point distance).
+    tree : scipy.spatial.cKDTree, optional
+        KD-tree of ``cloud``, to reuse.
+
+    Returns
+    -------
+    (P,) float64, mm
+
+    Examples
+    --------
+    A plane sampled every 2 mm, and a point 1 mm above it, between samples:
+
+    >>> g = np.stack(np.meshgrid(np.arange(0, 20, 2.0), np.arange(0, 20, 2.0)), -1).reshape(-1, 2)
+    >>> cloud = np.c_[g, np.zeros(len(g))]
+    >>> round(float(cloud_distance(cloud, np.array([[9.0, 9.0, 1.0]]))[0]), 6)
+    1.0
+    """
+    from scipy.spatial import cKDTree
+
+    cloud = np.asarray(cloud, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64)
+    tree = tree if tree is not None else cKDTree(cloud)
+    k = int(min(k, len(cloud)))
+    d, j = tree.query(points, k=k, workers=-1)
+    if k < 3:
+        return d if k == 1 else d[:, 0]
+    nb = cloud[j]                                   # (P, k, 3)
+    c = nb.mean(axis=1)
+    q = nb - c[:, None]
+    _, vec = np.linalg.eigh(np.einsum("pki,pkj->pij", q, q))
+    n = vec[:, :, 0]                                # smallest-variance direction: the patch normal
+    r = points - c
+    h = np.einsum("ij,ij->i", r, n)
+    tv = r - h[:, None] * n                         # in-plane offset from the patch's centroid
+    t = np.linalg.norm(tv, axis=1)
+    # how far the patch reaches towards the point: its rim in that direction
+    rim = np.einsum("pkj,pj->pk", q, tv / np.maximum(t, 1e-12)[:, None]).max(axis=1)
+    # a curved surface bends away from the plane of a sparse patch: the nearest point's distance,
+    # an upper bound of the distance to a surface through the points, caps the estimate
+    return np.minimum(np.sqrt(h * h + np.maximum(t - rim, 0.0) ** 2), d[:, 0])
 
 
 def distance_range(dist: np.ndarray | None, status: np.ndarray | None = None) -> float:
