@@ -441,11 +441,11 @@ def test_a_scan_wound_the_other_way_round_is_turned_outwards(prototype, subject,
     """Reversed triangles (normals into the head) are detected after the alignment and turned."""
     faces = _face_faces(prototype)
     lm = _landmarks(prototype, subject, noise=0.5) if with_landmarks else None
-    params = FAST if with_landmarks else FAST.replace(landmark_free_refit=False)
+    params = FAST
     good = reconstruct((subject, faces), lm, params=params, adapt_layers=False)
     with caplog.at_level(logging.WARNING, logger="anatoface"):
         r = reconstruct((subject, faces[:, ::-1]), lm, params=params, adapt_layers=False)
-    assert "wound the other way round" in caplog.text
+    assert caplog.text.count("wound the other way round") == 1  # once, also with the landmark-free refit
     assert r.report["alignment"]["scan_normals_turned"] is True
     assert "scan_normals_turned" not in good.report["alignment"]
     assert r.report["coverage"]["face"] == pytest.approx(good.report["coverage"]["face"], abs=0.02)

@@ -578,6 +578,9 @@ def _refit_from_first_fit(scan: Any, params: FitParams, progress: Progress | Non
     if pose is not None and pose["score"] < POOR_POSE:  # warned already: no face to refine
         return keep_first()
     estimated = {n: first.vertices[i] for n, i in proto.landmarks.items()}
+    turned = bool(first.report["alignment"].get("scan_normals_turned"))
+    if turned:  # found (and warned about) by the first fit: the second starts from outward normals
+        indexes = (_turned(indexes[0]), _turned(indexes[1]))
     try:
         second = _reconstruct(scan, estimated, params.replace(fine_feature_scale=0.0), progress, adapt_layers, rng,
                               indexes)
@@ -589,6 +592,8 @@ def _refit_from_first_fit(scan: Any, params: FitParams, progress: Progress | Non
              if k not in ("landmark_rms_mm", "landmarks_snapped_mm", "landmarks_off_scan")}
     report["alignment"] = {**align, "landmarks": "none given: estimated by a first fit without landmarks",
                            "first_fit": first.report["alignment"]}
+    if turned:
+        report["alignment"]["scan_normals_turned"] = True
     if pose is not None:
         report["alignment"]["pose_search"] = pose
     report["landmark_residuals_mm"] = {}
