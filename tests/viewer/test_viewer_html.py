@@ -294,3 +294,25 @@ def test_texture_seam_faces_finds_triangles_across_islands():
     across = (t.min(axis=1) <= 30) & (t.max(axis=1) > 30)
     np.testing.assert_array_equal(seam, across)
     assert seam.sum() == 18
+
+
+def test_local_mesh_distance_agrees_with_exact_closest_points_and_never_undercuts_them(monkeypatch):
+    from anatoface.mesh import MeshClosestPoint
+    from anatoface.viewer import scene
+
+    rng = np.random.default_rng(5)
+    n = 80  # a bumpy 80 x 80 vertex sheet, 1 mm spacing, with jittered vertices
+    i, j = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float), indexing="ij")
+    v = np.c_[i.ravel(), j.ravel(), 3 * np.sin(i.ravel() / 7) * np.cos(j.ravel() / 9)]
+    v[:, :2] += rng.uniform(-0.3, 0.3, (len(v), 2))
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    f = np.r_[np.c_[a, b, c], np.c_[a, c, d]]
+    p = np.c_[rng.uniform(-5, n + 5, (600, 2)), rng.uniform(-6, 6, 600)]
+    exact = MeshClosestPoint(v, f).query(p)[1]
+    local = scene.local_mesh_distance(v, f, p)
+    assert (local >= exact - 1e-9).all()
+    assert np.mean(np.abs(local - exact) < 1e-9) > 0.98 and np.abs(local - exact).max() < 0.5
+    # surface_distance takes this path for a scan of many triangles and few queries
+    monkeypatch.setattr(scene, "LOCAL_SEARCH_FACES", 1000)
+    np.testing.assert_allclose(scene.surface_distance(v, f, p[:100]), local[:100])
