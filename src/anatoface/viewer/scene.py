@@ -294,9 +294,12 @@ def local_mesh_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndar
 
     Examples
     --------
-    >>> v = np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0]]); f = np.array([[0, 1, 2]])
-    >>> local_mesh_distance(v, f, np.array([[2.0, 2, 3]])).round(6).tolist()
-    [3.0]
+    Two triangles of a square; one point above it, one beside its edge:
+
+    >>> sq = np.array([[0.0, 0, 0], [4, 0, 0], [4, 4, 0], [0, 4, 0]])
+    >>> d = local_mesh_distance(sq, np.array([[0, 1, 2], [0, 2, 3]]), np.array([[1.0, 3, 2], [7.0, 2, 0]]))
+    >>> d.round(6).tolist()
+    [2.0, 3.0]
     """
     import scipy.sparse as sp
     from scipy.spatial import cKDTree
