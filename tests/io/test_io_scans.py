@@ -338,3 +338,25 @@ def test_junk_raises_input_error_only(tmp_path_factory, data, suffix):
             return
     # junk that happens to parse must still give a valid scan
     assert s.vertices.shape[1] == 3 and np.isfinite(s.vertices).all() and len(s.vertices) >= 3
+
+
+def test_computed_normals_span_a_texture_seam(tmp_path):
+    """A mesh written with two copies of each seam vertex gets one normal per seam vertex, from both sides."""
+    n = 30
+    i, j = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float), indexing="ij")
+    v = np.c_[i.ravel(), j.ravel(), 0.02 * (i.ravel() - 15) ** 2]  # a trough along the seam x = 15
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    f = np.r_[np.c_[a, b, c], np.c_[a, c, d]]
+    mid = np.flatnonzero(v[:, 0] == 15)
+    right = (v[f, 0] > 15).any(axis=1)
+    copy = np.full(len(v), -1)
+    copy[mid] = len(v) + np.arange(len(mid))
+    sub = f[right]
+    on = np.isin(sub, mid)
+    sub[on] = copy[sub[on]]
+    f[right] = sub
+    write_ply(tmp_path / "seam.ply", 3.0 * np.vstack([v, v[mid]]), f)  # 3 mm spacing: face-sized
+    s = read_scan(tmp_path / "seam.ply")
+    seam = np.r_[mid[1:-1], len(v) + np.arange(1, len(mid) - 1)]  # off the border
+    np.testing.assert_allclose(s.normals[seam], np.tile([0.0, 0.0, 1.0], (len(seam), 1)), atol=1e-9)

@@ -21,7 +21,8 @@ Decisions
   is accepted.)
 * **Normals.** File normals are used when present for every vertex (OBJ ``vn``
   through the face corners, PLY ``nx ny nz``, XYZ/CSV columns); otherwise meshes get
-  area-weighted vertex normals from their faces, and point clouds (and mesh
+  area-weighted vertex normals from their faces (the copies of a texture-seam vertex
+  share one, :func:`anatoface.mesh.weld_seams`), and point clouds (and mesh
   vertices that no face uses) get PCA normals over the k nearest neighbours,
   oriented away from the centroid of the cloud (see :func:`estimate_normals`).
 """
@@ -248,9 +249,9 @@ class Scan:
     def _compute_normals(v: np.ndarray, f: np.ndarray | None) -> tuple[np.ndarray, str]:
         if f is None:
             return estimate_normals(v), "pca"
-        from ..mesh import vertex_normals
+        from ..mesh import vertex_normals, weld_seams
 
-        nr = vertex_normals(v, f)
+        nr = vertex_normals(v, f, merge=weld_seams(v, f)[0])  # seam copies share one normal
         bad = np.linalg.norm(nr, axis=1) == 0
         if bad.any():
             # isolated or fully degenerate vertices: PCA over their neighbourhood

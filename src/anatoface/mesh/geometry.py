@@ -31,11 +31,14 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
 
 
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray, *, merge: np.ndarray | None = None) -> np.ndarray:
     """Area-weighted unit vertex normals, shape (V, 3).
 
     Each face's unnormalised normal (twice its area times the unit normal) is
     accumulated onto its three vertices; isolated vertices get a zero normal.
+    ``merge`` (the representative of each vertex, e.g. from
+    :func:`~anatoface.mesh.weld_seams`) accumulates the copies of a vertex together, so
+    the two sides of a texture seam share one normal.
 
     Examples
     --------
@@ -45,9 +48,11 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """
     n = _cross(vertices, faces)
     out = np.empty(np.shape(vertices), dtype=np.float64)
-    idx = np.asarray(faces).ravel()
+    idx = np.asarray(faces).ravel() if merge is None else np.asarray(merge)[np.asarray(faces).ravel()]
     for c in range(3):  # bincount: several times faster than np.add.at
         out[:, c] = np.bincount(idx, weights=np.repeat(n[:, c], 3), minlength=len(out))
+    if merge is not None:
+        out = out[merge]
     ln = np.linalg.norm(out, axis=1, keepdims=True)
     return np.divide(out, ln, out=np.zeros_like(out), where=ln > 0)
 

@@ -129,7 +129,7 @@ class ScanIndex:
             # texture seams split a mesh into coincident vertex copies: merged, they are no hole rims
             rep, bnd = weld_seams(v, f)
             if nrm is None:
-                nrm = vertex_normals(v, rep[f])[rep]
+                nrm = vertex_normals(v, f, merge=rep)
             opposed = opposed_normal_share(f, nrm)
             if opposed > MAX_OPPOSED_NORMALS:
                 log.warning("scan: the normals at %.0f%% of the mesh's edges point opposite ways (triangles wound "
