@@ -219,39 +219,6 @@ def _boundary_edge_flags(faces: np.ndarray) -> np.ndarray:
     return (cnt[inv.ravel()] == 1).reshape(-1, 3)
 
 
-def _closest_on_mesh(v: np.ndarray, f: np.ndarray, p: np.ndarray, *, k: int = 6, chunk: int = 20_000):
-    """Closest points on the triangles around the ``k`` nearest vertices (distance, face, bary).
-
-    Local candidate sets keep memory bounded even when a fit produced huge triangles;
-    near the surface (the overlap, within 10 mm) this equals the exact closest point.
-    """
-    import scipy.sparse as sp
-
-    from anatoface.mesh import point_triangle_closest
-
-    nf = len(f)
-    inc = sp.csr_matrix((np.ones(3 * nf), (f.ravel(), np.repeat(np.arange(nf), 3))), shape=(len(v), nf))
-    tree = cKDTree(v)
-    dist, face, bary = np.empty(len(p)), np.empty(len(p), dtype=np.int64), np.empty((len(p), 3))
-    for s in range(0, len(p), chunk):
-        q = p[s:s + chunk]
-        _, vi = tree.query(q, k=k, workers=-1)
-        rows = inc[vi.ravel()]  # (m*k, F) incidence rows
-        r_idx = np.repeat(np.arange(len(q)), k)[np.repeat(np.arange(len(vi.ravel())), np.diff(rows.indptr))]
-        cand = rows.indices
-        pair = np.unique(r_idx * nf + cand)
-        pi, fi = pair // nf, pair % nf
-        tri = f[fi]
-        cq, w = point_triangle_closest(q[pi], v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]])
-        d = np.linalg.norm(cq - q[pi], axis=1)
-        order = np.lexsort((d, pi))
-        first = order[np.unique(pi[order], return_index=True)[1]]
-        dist[s:s + chunk] = d[first]
-        face[s:s + chunk] = fi[first]
-        bary[s:s + chunk] = w[first]
-    return dist, face, bary
-
-
 def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.ndarray,
              landmark_distance: np.ndarray | None = None) -> dict:
     """Correspondence and scan-to-model metrics of one fit (see the module docstring)."""
@@ -270,7 +237,7 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
            "p95": float(np.percentile(e, 95)), "max": float(e.max()),
            "mean_all_face": float(err[face].mean())}
     # split into the part along the true surface normal and the part sliding along the surface
-    from anatoface.mesh import vertex_normals
+    from anatoface.mesh import local_closest_points, vertex_normals
 
     nrm = vertex_normals(true, skin.faces)[observed]
     along = np.abs(np.einsum("ij,ij->i", fitted[observed] - true[observed], nrm))
@@ -297,7 +264,9 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
     sub = pts if len(pts) <= 100_000 else pts[rng.choice(len(pts), 100_000, replace=False)]
     dv, _ = cKDTree(fitted).query(sub, distance_upper_bound=10.0, workers=-1)
     near = sub[np.isfinite(dv)]
-    dist, fi, bary = _closest_on_mesh(fitted, skin.faces, near)
+    # the triangles around the 6 nearest vertices: local candidate sets keep memory bounded even when a
+    # fit produced huge triangles; near the surface (the overlap, within 10 mm) this is the exact closest point
+    dist, fi, bary = local_closest_points(fitted, skin.faces, near, k=6)
     on_b = (_boundary_edge_flags(skin.faces)[fi] & (bary < 1e-6)).any(axis=1)
     dd = dist[~on_b]
     out.update(s2m_median=float(np.median(dd)), s2m_rms=float(np.sqrt(np.mean(dd ** 2))),

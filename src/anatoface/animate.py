@@ -65,7 +65,14 @@ import scipy.sparse.linalg as sla
 from scipy.spatial import cKDTree
 
 from .errors import FitError, InputError
-from .mesh import adjacency, edges, lumped_areas, vertex_normals
+from .mesh import (
+    adjacency,
+    edges,
+    local_closest_points,
+    lumped_areas,
+    points_from_barycentric,
+    vertex_normals,
+)
 from .muscles.types import MuscleSet, SheetMuscle, SphincterMuscle
 from .muscles.waters import MuscleField, muscle_field
 
@@ -1230,35 +1237,13 @@ def _spring_pairs(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 def _closest_on_mesh(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, k: int = 8):
-    """Closest points on a mesh among the triangles around the k nearest mesh vertices.
+    """Closest points and distances among the triangles around the k nearest mesh vertices.
 
-    Exact unless the closest triangle touches none of the k nearest vertices (large
-    sliver triangles); fast for any query distance, unlike a global-radius search.
+    :func:`anatoface.mesh.local_closest_points`: exact unless the closest triangle touches none of the
+    k nearest vertices (large sliver triangles); fast for any query distance, unlike a global-radius search.
     """
-    from .mesh.closest import point_triangle_closest
-
-    nv = len(vertices)
-    _, near = cKDTree(vertices).query(points, k=min(k, nv), workers=-1)
-    near = np.atleast_2d(near).reshape(len(points), -1)
-    # vertex -> incident faces (CSR)
-    vf = sp.csr_matrix((np.ones(faces.size), (faces.ravel(), np.repeat(np.arange(len(faces)), 3))),
-                       shape=(nv, len(faces)))
-    sel = sp.csr_matrix((np.ones(near.size), (np.repeat(np.arange(len(points)), near.shape[1]), near.ravel())),
-                        shape=(len(points), nv)) @ vf
-    sel = sel.tocoo()
-    pi, fi = sel.row, sel.col
-    tri = faces[fi]
-    qq, _ = point_triangle_closest(points[pi], vertices[tri[:, 0]], vertices[tri[:, 1]], vertices[tri[:, 2]])
-    d = np.linalg.norm(qq - points[pi], axis=1)
-    order = np.lexsort((d, pi))
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = pi[order][1:] != pi[order][:-1]
-    best = order[first]
-    q = np.empty_like(points)
-    dist = np.full(len(points), np.inf)
-    q[pi[best]] = qq[best]
-    dist[pi[best]] = d[best]
-    return q, dist
+    d, f, w = local_closest_points(vertices, faces, points, k=k)
+    return points_from_barycentric(vertices, faces, f, w), d
 
 
 def _symmetric_partners(vertices: np.ndarray) -> np.ndarray | None:

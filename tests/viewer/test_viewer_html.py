@@ -296,8 +296,8 @@ def test_texture_seam_faces_finds_triangles_across_islands():
     assert seam.sum() == 18
 
 
-def test_local_mesh_distance_agrees_with_exact_closest_points_and_never_undercuts_them(monkeypatch):
-    from anatoface.mesh import MeshClosestPoint
+def test_local_closest_points_agree_with_exact_closest_points_and_never_undercut_them(monkeypatch):
+    from anatoface.mesh import MeshClosestPoint, local_closest_points, points_from_barycentric
     from anatoface.viewer import scene
 
     rng = np.random.default_rng(5)
@@ -310,9 +310,11 @@ def test_local_mesh_distance_agrees_with_exact_closest_points_and_never_undercut
     f = np.r_[np.c_[a, b, c], np.c_[a, c, d]]
     p = np.c_[rng.uniform(-5, n + 5, (600, 2)), rng.uniform(-6, 6, 600)]
     exact = MeshClosestPoint(v, f).query(p)[1]
-    local = scene.local_mesh_distance(v, f, p)
+    local, face, bary = local_closest_points(v, f, p)
     assert (local >= exact - 1e-9).all()
     assert np.mean(np.abs(local - exact) < 1e-9) > 0.98 and np.abs(local - exact).max() < 0.5
+    np.testing.assert_allclose(np.linalg.norm(points_from_barycentric(v, f, face, bary) - p, axis=1), local,
+                               atol=1e-9)  # the face and barycentric coordinates give that point
     # surface_distance takes this path for a scan of many triangles and few queries
     monkeypatch.setattr(scene, "LOCAL_SEARCH_FACES", 1000)
     np.testing.assert_allclose(scene.surface_distance(v, f, p[:100]), local[:100])

@@ -9,6 +9,7 @@ from .closest import (
     barycentric,
     closest_points,
     exhaustive_distances,
+    local_closest_points,
     point_triangle_closest,
     points_from_barycentric,
 )
@@ -28,6 +29,6 @@ from .topology import (
 __all__ = [
     "MeshClosestPoint", "adjacency", "barycentric", "boundary_edges", "boundary_loops", "boundary_vertices",
     "check_mesh", "closest_points", "edge_lengths", "exhaustive_distances", "edges", "face_areas", "face_normals",
-    "flipped_faces", "hop_distance", "lumped_areas", "point_triangle_closest",
+    "flipped_faces", "hop_distance", "local_closest_points", "lumped_areas", "point_triangle_closest",
     "points_from_barycentric", "vertex_normals", "weld_seams",
 ]

@@ -511,6 +511,71 @@ def closest_points(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     return MeshClosestPoint(vertices, faces).query(points)
 
 
+def local_closest_points(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, k: int = 16,
+                         chunk: int = 20_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest points over the triangles around each point's ``k`` nearest vertices.
+
+    The closest surface point lies on a triangle around one of the nearest vertices except where
+    long triangles pass closer than the vertices (then the distance is too large, never too small),
+    so near a finely meshed surface this is the exact closest point. It needs no index of the
+    triangles (:class:`MeshClosestPoint` builds one), only a KD-tree of the vertices, and its
+    candidate sets stay local even for huge triangles: it suits few queries on a large mesh.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    points : (N, 3) float64
+    k : int
+        Nearest vertices whose triangles are tested.
+    chunk : int
+        Points per batch (bounded memory).
+
+    Returns
+    -------
+    distance : (N,) float64
+    face : (N,) int64
+    bary : (N, 3) float64
+        Barycentric coordinates of the closest point in ``face``.
+
+    Examples
+    --------
+    Two triangles of a square; one point above it, one beside its edge:
+
+    >>> sq = np.array([[0.0, 0, 0], [4, 0, 0], [4, 4, 0], [0, 4, 0]])
+    >>> d, f, w = local_closest_points(sq, np.array([[0, 1, 2], [0, 2, 3]]), np.array([[1.0, 3, 2], [7.0, 2, 0]]))
+    >>> d.round(6).tolist()
+    [2.0, 3.0]
+    """
+    import scipy.sparse as sp
+
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    p = np.asarray(points, dtype=np.float64)
+    k = int(min(k, len(v)))
+    nf = len(f)
+    inc = sp.csr_matrix((np.ones(3 * nf), (f.ravel(), np.repeat(np.arange(nf), 3))), shape=(len(v), nf))
+    tree = cKDTree(v)
+    dist, face, bary = np.empty(len(p)), np.empty(len(p), dtype=np.int64), np.empty((len(p), 3))
+    for s in range(0, len(p), chunk):
+        q = p[s:s + chunk]
+        _, vi = tree.query(q, k=k, workers=-1)
+        vi = vi.reshape(len(q), k)
+        rows = inc[vi.ravel()]  # (m*k, F) incidence rows
+        r_idx = np.repeat(np.arange(len(q)), k)[np.repeat(np.arange(vi.size), np.diff(rows.indptr))]
+        pair = np.unique(r_idx * nf + rows.indices)
+        pi, fi = pair // nf, pair % nf
+        tri = f[fi]
+        cq, w = point_triangle_closest(q[pi], v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]])
+        d = np.linalg.norm(cq - q[pi], axis=1)
+        order = np.lexsort((d, pi))
+        first = order[np.unique(pi[order], return_index=True)[1]]
+        dist[s:s + chunk] = d[first]
+        face[s:s + chunk] = fi[first]
+        bary[s:s + chunk] = w[first]
+    return dist, face, bary
+
+
 def exhaustive_distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *,
                          budget: int = 1 << 21) -> np.ndarray:
     """Distance from each point to a mesh by testing every triangle: the reference for tests and benchmarks.

@@ -229,7 +229,7 @@ def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     value is the distance to a near triangle, never less than ``max_distance`` — colours
     saturate long before. Scans of more than :data:`LOCAL_SEARCH_FACES` triangles (and far fewer
     query points) are measured over the triangles around the nearest vertices instead
-    (:func:`local_mesh_distance`). Point clouds (no faces) give the distance to the surface the
+    (:func:`anatoface.mesh.local_closest_points`). Point clouds (no faces) give the distance to the surface the
     cloud samples (:func:`cloud_distance`), not to the nearest point, which would add the point spacing.
 
     Parameters
@@ -251,7 +251,7 @@ def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     """
     from scipy.spatial import cKDTree
 
-    from ..mesh import MeshClosestPoint
+    from ..mesh import MeshClosestPoint, local_closest_points
 
     vertices = np.asarray(vertices, dtype=np.float64)
     points = np.asarray(points, dtype=np.float64)
@@ -261,71 +261,14 @@ def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     if len(faces) == 0:
         return cloud_distance(vertices, points, tree=cKDTree(vertices))
     if len(faces) > LOCAL_SEARCH_FACES and len(points) * 20 < len(faces):
-        return local_mesh_distance(vertices, faces, points)
+        return local_closest_points(vertices, faces, points)[0]
     return MeshClosestPoint(vertices, faces).query(points, max_distance=max_distance)[1]
 
 
 #: scans with more triangles than this (and 20 times as many as there are query points) are measured by
-#: :func:`local_mesh_distance`: indexing every triangle (:class:`~anatoface.mesh.MeshClosestPoint`) costs
+#: :func:`~anatoface.mesh.local_closest_points`: indexing every triangle (:class:`~anatoface.mesh.MeshClosestPoint`) costs
 #: far more there than the skin's few thousand queries
 LOCAL_SEARCH_FACES = 500_000
-
-
-def local_mesh_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *, k: int = 16
-                        ) -> np.ndarray:
-    """Distance from points to a triangle mesh over the triangles around their ``k`` nearest vertices (mm).
-
-    The closest surface point lies on a triangle around one of the nearest vertices except where
-    long triangles pass closer than the vertices (then the value is too large, never too small).
-    Needs no index of the triangles, only a KD-tree of the vertices, so it suits few queries on a
-    large scan.
-
-    Parameters
-    ----------
-    vertices : (N, 3) float64, mm
-    faces : (F, 3) int64
-    points : (P, 3) float64, mm
-    k : int
-        Nearest vertices whose triangles are tested.
-
-    Returns
-    -------
-    (P,) float64, mm
-
-    Examples
-    --------
-    Two triangles of a square; one point above it, one beside its edge:
-
-    >>> sq = np.array([[0.0, 0, 0], [4, 0, 0], [4, 4, 0], [0, 4, 0]])
-    >>> d = local_mesh_distance(sq, np.array([[0, 1, 2], [0, 2, 3]]), np.array([[1.0, 3, 2], [7.0, 2, 0]]))
-    >>> d.round(6).tolist()
-    [2.0, 3.0]
-    """
-    import scipy.sparse as sp
-    from scipy.spatial import cKDTree
-
-    from ..mesh import point_triangle_closest
-
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    p = np.asarray(points, dtype=np.float64)
-    k = int(min(k, len(v)))
-    _, nb = cKDTree(v).query(p, k=k, workers=-1)
-    nb = nb.reshape(len(p), k)
-    # vertex -> incident triangles (CSR rows)
-    inc = sp.csr_matrix((np.ones(f.size, dtype=np.int8), (f.ravel(), np.repeat(np.arange(len(f)), 3))),
-                        shape=(len(v), len(f)))
-    out = np.full(len(p), np.inf)
-    step = max(1, 200_000 // k)
-    for s0 in range(0, len(p), step):  # bounded memory
-        rows = nb[s0:s0 + step]
-        sub = inc[rows.ravel()]
-        owner = np.repeat(np.repeat(np.arange(len(rows)), k), np.diff(sub.indptr)) + s0
-        pair = np.unique(owner * len(f) + sub.indices)
-        q, tri = pair // len(f), f[pair % len(f)]
-        c, _ = point_triangle_closest(p[q], v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]])
-        np.minimum.at(out, q, np.linalg.norm(c - p[q], axis=1))
-    return out
 
 
 def cloud_distance(cloud: np.ndarray, points: np.ndarray, *, k: int = 8, tree: Any = None) -> np.ndarray:
