@@ -167,13 +167,15 @@ def _normals_point_inward(skin, T: Similarity, scan: ScanIndex, *, n: int = 2000
     """
     from .mesh import vertex_normals
 
+    if scan.normals is None:
+        return False
     idx = np.flatnonzero(skin.face_region & ~skin.boundary)
     idx = idx[:: max(1, len(idx) // n)]
     x = T.apply(skin.vertices[idx])
     nm = vertex_normals(skin.vertices, skin.faces)[idx] @ T.rotation.T
     d, j = scan.tree.query(x, workers=-1, distance_upper_bound=within_mm)
     ok = np.isfinite(d)
-    if ok.sum() < 50 or scan.normals is None:
+    if ok.sum() < 50:
         return False
     cos = np.einsum("ij,ij->i", nm[ok], scan.normals[j[ok]])
     return int((cos < -0.5).sum()) > int((cos > 0.5).sum())
