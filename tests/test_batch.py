@@ -128,3 +128,38 @@ def test_failed_rerun_says_the_earlier_model_is_kept(prototype, tmp_path):
     assert not again[0].ok and again[0].earlier_output_kept
     assert (tmp_path / "out" / "face" / "model.npz").read_bytes() == before
     assert summary(again)["results"][0]["earlier_output_kept"] is True
+
+
+@pytest.mark.parametrize("scheduler", ["serial", "processes"])
+def test_warnings_are_kept_with_their_scan(prototype, tmp_path, scheduler):
+    """A fit warning (here: a landmark off the scan) reaches the result of its scan, from a worker process too."""
+    s = prototype.skin
+    write_ply(tmp_path / "face.ply", s.vertices, s.faces)
+    lms = {n: s.vertices[i].copy() for n, i in prototype.landmarks.items()}
+    lms["pronasale"] = lms["pronasale"] + [0.0, 0.0, 30.0]  # 30 mm in front of the nose tip
+    write_landmarks_json(tmp_path / "face.json", lms)
+    write_ply(tmp_path / "quiet.ply", s.vertices, s.faces)
+    write_landmarks_json(tmp_path / "quiet.json", {n: s.vertices[i] for n, i in prototype.landmarks.items()})
+    cfg = {"levels": "coarse", "max_iterations": 3}
+    res = run_batch(plan([tmp_path], tmp_path / "out", pictures=False), scheduler=scheduler, workers=1, config=cfg)
+    by = {r.scan.rsplit("/", 1)[-1]: r for r in res}
+    assert by["face.ply"].ok and by["quiet.ply"].ok
+    assert any("landmarks away from the scan" in w and "pronasale" in w for w in by["face.ply"].warnings)
+    assert not any("landmarks away" in w for w in by["quiet.ply"].warnings)
+    row = next(r for r in summary(res)["results"] if r["scan"].endswith("face.ply"))
+    assert any("pronasale" in w for w in json.loads(json.dumps(row))["warnings"])
+
+
+def test_job_warnings_still_reach_other_handlers(prototype, tmp_path, caplog):
+    """Collecting a job's warnings does not hide them from the caller's own logging."""
+    import logging
+
+    s = prototype.skin
+    write_ply(tmp_path / "face.ply", s.vertices, s.faces)
+    lms = {n: s.vertices[i].copy() for n, i in prototype.landmarks.items()}
+    lms["pronasale"] = lms["pronasale"] + [0.0, 0.0, 30.0]
+    write_landmarks_json(tmp_path / "face.json", lms)
+    with caplog.at_level(logging.WARNING, logger="anatoface"):
+        res = run_batch(plan([tmp_path / "face.ply"], tmp_path / "out", pictures=False), scheduler="serial",
+                        config={"levels": "coarse", "max_iterations": 3})
+    assert res[0].warnings and any("landmarks away" in m for m in caplog.messages)

@@ -11,8 +11,10 @@ the same paths); ``scheduler="processes"`` uses the standard library instead of 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import threading
 import time
 import traceback
 import warnings
@@ -80,6 +82,9 @@ class BatchResult:
     earlier_output_kept : bool
         It failed, and the scan's output folder still holds the model of an earlier run (a failed
         reconstruction never replaces it); that model is not from this batch.
+    warnings : tuple of str
+        The library's warnings while this scan was processed (a turned scan, landmarks off the
+        scan, a stage at its iteration cap, ...), in the order they came.
     """
 
     scan: str
@@ -89,6 +94,46 @@ class BatchResult:
     seconds: float
     report: dict = field(default_factory=dict)
     earlier_output_kept: bool = False
+    warnings: tuple[str, ...] = ()
+
+
+_job_local = threading.local()
+
+
+class _JobLog(logging.Handler):
+    """Collects the ``anatoface`` warnings of the batch job running in the current thread."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        sink = getattr(_job_local, "sink", None)
+        if sink is not None and record.levelno < logging.ERROR:  # errors fail the job: its message
+            try:
+                sink.append(record.getMessage())
+            except Exception:  # pragma: no cover - a malformed log call must not fail the job
+                sink.append(str(record.msg))
+
+
+def in_batch_job() -> bool:
+    """Whether the current thread is running a batch job (its warnings go to its :class:`BatchResult`)."""
+    return getattr(_job_local, "sink", None) is not None
+
+
+@contextlib.contextmanager
+def _collect_warnings():
+    """The ``anatoface`` warnings logged in this thread inside the block, as a list.
+
+    Every job's warnings then reach the caller with the scan they belong to, from worker
+    processes too, where they would otherwise print on the worker's stderr without it.
+    """
+    logger = logging.getLogger("anatoface")
+    if not any(isinstance(h, _JobLog) for h in logger.handlers):
+        logger.addHandler(_JobLog(level=logging.WARNING))
+    sink: list[str] = []
+    outer = getattr(_job_local, "sink", None)
+    _job_local.sink = sink
+    try:
+        yield sink
+    finally:
+        _job_local.sink = outer
 
 
 def find_landmarks(scan: Path) -> Path | None:
@@ -152,27 +197,34 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
 
 
 def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
-    """Reconstruct one scan into its output folder; never raises for a bad scan."""
-    t0 = time.perf_counter()
-    try:
-        from .io._warn import ScanWarning, UnitsWarning
-        from .outputs import reconstruct_file
+    """Reconstruct one scan into its output folder; never raises for a bad scan.
 
-        with warnings.catch_warnings():
-            # the I/O layer logs these warnings too; on a Dask worker the Python warning would
-            # print them a second time, with a source line
-            warnings.simplefilter("ignore", ScanWarning)
-            warnings.simplefilter("ignore", UnitsWarning)
-            rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
-                                   pictures=job.pictures, landmark_names=job.landmark_names)
-        return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report)
-    except AnatofaceError as exc:
-        return BatchResult(job.scan, False, exc.code, str(exc), time.perf_counter() - t0,
-                           earlier_output_kept=_has_model(job.output))
-    except Exception as exc:  # a bug, recorded with its traceback so the batch goes on
-        log.error("internal error on %s:\n%s", job.scan, traceback.format_exc())
-        return BatchResult(job.scan, False, "INTERNAL", f"{type(exc).__name__}: {exc}",
-                           time.perf_counter() - t0, earlier_output_kept=_has_model(job.output))
+    The library's warnings on the way are collected into :attr:`BatchResult.warnings`
+    (they are still passed to the ``anatoface`` logger's other handlers).
+    """
+    t0 = time.perf_counter()
+    with _collect_warnings() as said:
+        try:
+            from .io._warn import ScanWarning, UnitsWarning
+            from .outputs import reconstruct_file
+
+            with warnings.catch_warnings():
+                # the I/O layer logs these warnings too; on a Dask worker the Python warning would
+                # print them a second time, with a source line
+                warnings.simplefilter("ignore", ScanWarning)
+                warnings.simplefilter("ignore", UnitsWarning)
+                rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
+                                       pictures=job.pictures, landmark_names=job.landmark_names)
+            return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report,
+                               warnings=tuple(said))
+        except AnatofaceError as exc:
+            return BatchResult(job.scan, False, exc.code, str(exc), time.perf_counter() - t0,
+                               earlier_output_kept=_has_model(job.output), warnings=tuple(said))
+        except Exception as exc:  # a bug, recorded with its traceback so the batch goes on
+            log.error("internal error on %s:\n%s", job.scan, traceback.format_exc())
+            return BatchResult(job.scan, False, "INTERNAL", f"{type(exc).__name__}: {exc}",
+                               time.perf_counter() - t0, earlier_output_kept=_has_model(job.output),
+                               warnings=tuple(said))
 
 
 def _has_model(folder: str) -> bool:

@@ -179,6 +179,29 @@ def test_batch_command(textured_scan, tmp_path):
     assert (out / "face" / "model.npz").is_file()
 
 
+def test_batch_names_the_scan_of_each_warning(prototype, tmp_path):
+    """A warning of one scan's fit is printed once, after that scan's name."""
+    from anatoface.io import write_landmarks_json, write_ply
+
+    s = prototype.skin
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    write_ply(scans / "nose.ply", s.vertices, s.faces)
+    lms = {n: s.vertices[i].copy() for n, i in prototype.landmarks.items()}
+    lms["pronasale"] = lms["pronasale"] + [0.0, 0.0, 30.0]
+    write_landmarks_json(scans / "nose.json", lms)
+    cfg = tmp_path / "fit.toml"
+    cfg.write_text('[fit]\nlevels = "coarse"\nmax_iterations = 3\n')
+    r = runner.invoke(app, ["batch", str(scans), "-o", str(tmp_path / "out"), "--scheduler", "serial",
+                            "--no-pictures", "--config", str(cfg)])
+    assert r.exit_code == 0, r.output
+    text = " ".join(r.output.split())
+    assert "warning: nose.ply: landmarks away from the scan data" in text
+    assert text.count("landmarks away from the scan data") == 1
+    row = json.loads((tmp_path / "out" / "batch.json").read_text())["results"][0]
+    assert any("pronasale" in w for w in row["warnings"])
+
+
 def test_batch_landmark_names_option(prototype, tmp_path):
     from anatoface.io import write_ply
 

@@ -74,6 +74,10 @@ class _ConsoleLog(logging.Handler):
     """Warnings of the library, one line each on stderr (``warning: ...``)."""
 
     def emit(self, record: logging.LogRecord) -> None:
+        from ..batch import in_batch_job
+
+        if in_batch_job() and record.levelno < logging.ERROR:
+            return  # `anatoface batch` prints it with its scan's name
         try:
             msg = record.getMessage()
         except Exception:  # pragma: no cover - a malformed log call must not break the command

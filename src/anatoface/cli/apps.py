@@ -131,7 +131,9 @@ def batch(
     """Reconstruct many scans in parallel, on this machine or an existing Dask cluster.
 
     Failures are recorded per scan with their error code in OUTPUT/batch.json and the batch
-    carries on; the exit code is 0 when every scan succeeded, 1 when some failed.
+    carries on; the exit code is 0 when every scan succeeded, 1 when some failed. Each
+    scan's warnings (a turned scan, landmarks off the scan, ...) are printed after its file
+    name and kept in its row of batch.json.
     """
     import importlib.util
 
@@ -165,6 +167,9 @@ def batch(
 
         def tick(r):
             prog.advance(task)
+            for w in r.warnings:
+                console.print(f"[yellow]warning:[/] {escape(f'{Path(r.scan).name}: {w}')}", highlight=False,
+                              soft_wrap=True)
             if not r.ok:
                 kept = (" (its model folder holds an earlier run's model, left as it was)"
                         if r.earlier_output_kept else "")
