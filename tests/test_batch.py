@@ -163,3 +163,18 @@ def test_job_warnings_still_reach_other_handlers(prototype, tmp_path, caplog):
         res = run_batch(plan([tmp_path / "face.ply"], tmp_path / "out", pictures=False), scheduler="serial",
                         config={"levels": "coarse", "max_iterations": 3})
     assert res[0].warnings and any("landmarks away" in m for m in caplog.messages)
+
+
+def test_slicer_markups_beside_a_scan_are_found_and_named(prototype, tmp_path):
+    """``face.mrk.json`` (or ``.fcsv``) beside ``face.ply`` is its landmark file; generic labels take the names."""
+    s = prototype.skin
+    names = ["endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L"]
+    write_ply(tmp_path / "face.ply", s.vertices, s.faces)
+    cps = [{"label": f"F-{k + 1}", "position": s.vertices[prototype.landmarks[n]].tolist()}
+           for k, n in enumerate(names)]
+    (tmp_path / "face.mrk.json").write_text(json.dumps({"markups": [{"type": "Fiducial", "controlPoints": cps}]}))
+    jobs = plan([tmp_path], tmp_path / "out", pictures=False, landmark_names=names)
+    assert jobs[0].landmarks.endswith("face.mrk.json") and jobs[0].landmark_names == tuple(names)
+    res = run_batch(jobs, scheduler="serial", config={"levels": "coarse", "max_iterations": 3})
+    assert res[0].ok, res[0].message
+    assert res[0].report["landmark_residual_mean_mm"] < 1.0

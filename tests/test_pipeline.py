@@ -465,3 +465,23 @@ def test_a_scan_wound_both_ways_gets_normals_from_its_points(prototype, subject,
     face = prototype.skin.face_region & (r.status == 1)
     assert face.sum() > 0.8 * prototype.skin.face_region.sum()
     assert np.linalg.norm(r.vertices - subject, axis=1)[face].mean() < 1.5
+
+
+def test_slicer_markups_meet_a_slicer_scan_in_its_coordinates(prototype, tmp_path):
+    """A scan saved by 3D Slicer in RAS (SPACE=RAS) with LPS markups: the landmarks are turned into RAS."""
+    import json
+
+    from anatoface.io import write_ply
+    from anatoface.outputs import reconstruct_file
+
+    s = prototype.skin
+    ply = write_ply(tmp_path / "face.ply", s.vertices, s.faces)
+    ply.write_bytes(ply.read_bytes().replace(b"\nelement vertex", b"\ncomment SPACE=RAS\nelement vertex", 1))
+    lps = {n: (s.vertices[i] * [-1, -1, 1]).tolist() for n, i in prototype.landmarks.items()}
+    mrk = tmp_path / "face.mrk.json"
+    mrk.write_text(json.dumps({"markups": [{"type": "Fiducial", "coordinateSystem": "LPS", "controlPoints": [
+        {"label": n, "position": p} for n, p in lps.items()]}]}))
+    rec = reconstruct_file(ply, mrk, tmp_path / "out", pictures=False, layers=False,
+                           config={"levels": "coarse", "max_iterations": 3})
+    assert rec.report["landmark_residual_mean_mm"] < 1.0
+    assert rec.report["scan_to_model_mm"]["median"] < 0.5

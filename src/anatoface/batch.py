@@ -29,7 +29,7 @@ from .io.landmarks import names_its_points
 
 log = logging.getLogger(__name__)
 
-LANDMARK_SUFFIXES = (".ljson", ".json", ".csv", ".pp")
+LANDMARK_SUFFIXES = (".ljson", ".mrk.json", ".json", ".csv", ".pp", ".fcsv")
 #: ``batch.json`` marks itself with this name and version
 SUMMARY_FORMAT = "anatoface-batch"
 SUMMARY_VERSION = 1
@@ -137,7 +137,8 @@ def _collect_warnings():
 
 
 def find_landmarks(scan: Path) -> Path | None:
-    """The landmark file beside a scan with the same stem (``.ljson``, ``.json``, ``.csv``, ``.pp``)."""
+    """The landmark file beside a scan with the same stem (``.ljson``, ``.mrk.json``, ``.json``, ``.csv``,
+    ``.pp``, ``.fcsv``)."""
     for suf in LANDMARK_SUFFIXES:
         for cand in (scan.with_suffix(suf), scan.with_name(scan.stem + "_landmarks" + suf),
                      scan.with_name(scan.stem + "Landmarks" + suf)):
@@ -189,8 +190,9 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
         jobs.append(BatchJob(str(resolve(f)), None if lm is None else str(resolve(lm)), str(resolve(out / f.stem)),
                              units, pictures, own))
     if names is not None and all(j.landmark_names is None for j in jobs):
-        raise InputError("--landmark-names (names=) is for landmark CSV files of x,y,z rows, and no scan here has "
-                         "one (their landmark files name their points, or there are none)")
+        raise InputError("--landmark-names (names=) is for landmark CSV files of x,y,z rows and 3D Slicer files "
+                         "of generic labels, and no scan here has one (their landmark files name their points, "
+                         "or there are none)")
     for job in jobs:  # before any work: a per-scan folder replaces what is there as a whole
         check_output_dir(job.output, kind="model", inputs=[p for p in (job.scan, job.landmarks) if p])
     return jobs

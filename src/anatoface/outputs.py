@@ -140,7 +140,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     inputs = [scan_path] if landmarks_path is None else [scan_path, landmarks_path]
     check_output_dir(output, kind="model", inputs=inputs)  # before the work, not after it
     scan = read_scan(scan_path, units=units)
-    lms = None if landmarks_path is None else load_landmarks_for_fit(landmarks_path, units=units, names=landmark_names)
+    lms = None if landmarks_path is None else load_landmarks_for_fit(
+        landmarks_path, units=units, names=landmark_names, space=scan.space)
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
     rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers)

@@ -267,7 +267,7 @@ def test_landmark_round_trip_property(tmp_path_factory, lms, fmt):
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.one_of(st.binary(max_size=300),
                       st.text(alphabet='{}[]":,0123456789.- abcnul<>/=\'\nxyzpoint', max_size=200).map(str.encode)),
-       suffix=st.sampled_from([".json", ".csv", ".pp", ".ljson"]))
+       suffix=st.sampled_from([".json", ".csv", ".pp", ".ljson", ".fcsv"]))
 def test_junk_raises_input_error_only(tmp_path_factory, data, suffix):
     p = tmp_path_factory.mktemp("junk") / f"j{suffix}"
     p.write_bytes(data)
@@ -289,3 +289,97 @@ def test_absurd_landmark_files_are_input_errors(tmp_path):
     huge.write_text(json.dumps({"pronasale": [1e308, 0, 0]}))
     with pytest.raises(InputError, match="beyond"):
         read_landmarks(huge)
+
+
+# ---------------------------------------------------------------- 3D Slicer markups
+
+def _mrk_json(points, space="LPS", status=None):
+    cps = []
+    for i, (label, pos) in enumerate(points.items()):
+        cp = {"id": str(i + 1), "label": label, "position": [float(c) for c in pos]}
+        if status and label in status:
+            cp["positionStatus"] = status[label]
+        cps.append(cp)
+    return json.dumps({"@schema": "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/"
+                                  "Markups/Resources/Schema/markups-schema-v1.0.3.json#",
+                       "markups": [{"type": "Fiducial", "coordinateSystem": space, "controlPoints": cps}]})
+
+
+def _fcsv(points, version="4.11", space="LPS"):
+    head = [f"# Markups fiducial file version = {version}", f"# CoordinateSystem = {space}",
+            "# columns = id,x,y,z,ow,ox,oy,oz,vis,sel,lock,label,desc,associatedNodeID"]
+    rows = [f"vtkMRMLMarkupsFiducialNode_{i},{float(p[0])!r},{float(p[1])!r},{float(p[2])!r},0,0,0,1,1,1,0,{k},,"
+            for i, (k, p) in enumerate(points.items())]
+    return "\n".join(head + rows) + "\n"
+
+
+def test_slicer_mrk_json_in_the_scans_coordinates(tmp_path, proto_lms):
+    """LPS markups are kept for an LPS (or undeclared) scan and turned for a RAS one; labels can be renamed."""
+    p = tmp_path / "face.mrk.json"
+    p.write_text(_mrk_json(proto_lms, status={"gnathion": "missing"}))
+    got = read_landmarks(p)
+    assert list(got) == list(proto_lms)
+    np.testing.assert_array_equal(got["pronasale"], proto_lms["pronasale"])
+    assert np.isnan(got["gnathion"]).all()  # a point not placed yet
+    np.testing.assert_array_equal(read_landmarks(p, space="LPS")["nasion"], proto_lms["nasion"])
+    ras = read_landmarks(p, space="RAS")["nasion"]
+    np.testing.assert_array_equal(ras, proto_lms["nasion"] * [-1, -1, 1])
+    generic = {f"F-{i + 1}": v for i, v in enumerate(proto_lms.values())}
+    p.write_text(_mrk_json(generic, space="RAS"))
+    named = read_landmarks(p, names=list(proto_lms), space="RAS")
+    assert list(named) == list(proto_lms)
+    np.testing.assert_array_equal(named["exocanthion_R"], proto_lms["exocanthion_R"])
+    with pytest.raises(InputError, match="does not name its 5 points.*label each point"):
+        load_landmarks_for_fit(p)
+    with pytest.raises(InputError, match="2 landmark names given .* 5 control points"):
+        read_landmarks(p, names=["pronasale", "nasion"])
+    with pytest.raises(InputError, match="space"):
+        read_landmarks(p, space="XYZ")
+
+
+def test_slicer_fcsv_versions_and_coordinate_systems(tmp_path, proto_lms):
+    """Legacy .fcsv: the label column names the points; Slicer < 4.11 saved meshes in RAS, later in LPS."""
+    p = tmp_path / "face.fcsv"
+    p.write_text(_fcsv(proto_lms, version="4.10", space="0"))  # RAS markups of a RAS-era Slicer
+    got = read_landmarks(p)
+    assert list(got) == list(proto_lms)
+    np.testing.assert_array_equal(got["pronasale"], proto_lms["pronasale"])
+    p.write_text(_fcsv(proto_lms, version="4.11", space="RAS"))  # RAS markups beside an LPS mesh
+    np.testing.assert_array_equal(read_landmarks(p)["pronasale"], proto_lms["pronasale"] * [-1, -1, 1])
+    np.testing.assert_array_equal(read_landmarks(p, space="RAS")["pronasale"], proto_lms["pronasale"])
+    p.write_text(_fcsv(proto_lms, version="5.6", space="LPS"))
+    np.testing.assert_array_equal(load_landmarks_for_fit(p)["nasion"], proto_lms["nasion"])
+    p.write_text(_fcsv(proto_lms, space="ABC"))
+    with pytest.raises(InputError, match="unknown coordinate system"):
+        read_landmarks(p)
+
+
+def test_slicer_files_with_generic_labels_do_not_name_their_points(tmp_path, proto_lms):
+    from anatoface.io.landmarks import names_its_points
+
+    generic = {f"F-{i + 1}": v for i, v in enumerate(proto_lms.values())}
+    (tmp_path / "a.fcsv").write_text(_fcsv(generic))
+    (tmp_path / "b.mrk.json").write_text(_mrk_json(generic))
+    (tmp_path / "c.mrk.json").write_text(_mrk_json(proto_lms))
+    assert not names_its_points(tmp_path / "a.fcsv") and not names_its_points(tmp_path / "b.mrk.json")
+    assert names_its_points(tmp_path / "c.mrk.json")
+    with pytest.raises(InputError, match="only for CSV files without names and for 3D Slicer"):
+        write_landmarks_json(tmp_path / "d.json", proto_lms)
+        read_landmarks(tmp_path / "d.json", names=list(proto_lms))
+
+
+def test_slicer_markups_without_point_list_or_with_mixed_systems(tmp_path):
+    p = tmp_path / "line.mrk.json"
+    p.write_text(json.dumps({"markups": [{"type": "Line", "controlPoints": []}]}))
+    with pytest.raises(InputError, match="without a point list .*Line"):
+        read_landmarks(p)
+    p.write_text(json.dumps({"markups": [
+        {"type": "Fiducial", "coordinateSystem": "LPS", "controlPoints": [{"label": "nasion", "position": [0, 0, 1]}]},
+        {"type": "Fiducial", "coordinateSystem": "RAS", "controlPoints": [{"label": "pronasale", "position": [0, 0, 2]}]},
+    ]}))
+    with pytest.raises(InputError, match="several or unknown coordinate systems"):
+        read_landmarks(p)
+    p.write_text(json.dumps({"markups": [{"type": "Fiducial", "controlPoints": [
+        {"label": "nasion", "position": [0, 0, 1]}, {"label": "nasion", "position": [0, 0, 2]}]}]}))
+    with pytest.raises(InputError, match="appears twice"):
+        read_landmarks(p)

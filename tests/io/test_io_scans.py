@@ -360,3 +360,39 @@ def test_computed_normals_span_a_texture_seam(tmp_path):
     s = read_scan(tmp_path / "seam.ply")
     seam = np.r_[mid[1:-1], len(v) + np.arange(1, len(mid) - 1)]  # off the border
     np.testing.assert_allclose(s.normals[seam], np.tile([0.0, 0.0, 1.0], (len(seam), 1)), atol=1e-9)
+
+
+def test_declared_coordinate_system_of_slicer_meshes(tmp_path):
+    """3D Slicer's SPACE= header tag is read from OBJ comments, PLY comments and STL headers."""
+    import struct
+
+    from anatoface.io import read_scan, write_ply
+    from anatoface.io.scans import declared_space
+
+    v = np.array([[0.0, 0, 0], [60, 0, 0], [0, 60, 0], [0, 0, 60]])
+    f = np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]])
+    obj = tmp_path / "m.obj"
+    (tmp_path / "m.mtl").write_text("newmtl m\n")
+    obj.write_text("# 3D Slicer output. SPACE=RAS\nmtllib m.mtl\n" + "".join(f"v {a} {b} {c}\n" for a, b, c in v)
+                   + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in f))
+    assert declared_space(obj) == "RAS" and read_scan(obj).space == "RAS"
+    late = tmp_path / "late.obj"  # a tag after the data is not a header
+    late.write_text("".join(f"v {a} {b} {c}\n" for a, b, c in v) + "# SPACE=RAS\n")
+    assert declared_space(late) is None
+    for binary in (True, False):
+        ply = write_ply(tmp_path / f"m{int(binary)}.ply", v, f, binary=binary)
+        raw = ply.read_bytes()
+        ply.write_bytes(raw.replace(b"\nelement vertex", b"\ncomment SPACE=LPS\nelement vertex", 1))
+        assert read_scan(ply).space == "LPS"
+    stl = tmp_path / "m.stl"
+    tri = v[f].astype(np.float32)
+    body = b"".join(struct.pack("<12fH", *np.cross(t[1] - t[0], t[2] - t[0]).astype(np.float32), *t.ravel(), 0)
+                    for t in tri)
+    stl.write_bytes(b"3D Slicer output. SPACE=LPS".ljust(80, b" ") + struct.pack("<I", len(tri)) + body)
+    assert read_scan(stl).space == "LPS"
+    ascii_stl = tmp_path / "a.stl"
+    ascii_stl.write_text("solid 3D Slicer output. SPACE=RAS\n" + "".join(
+        "facet normal 0 0 1\nouter loop\n" + "".join(f"vertex {a} {b} {c}\n" for a, b, c in t)
+        + "endloop\nendfacet\n" for t in v[f]) + "endsolid\n")
+    assert declared_space(ascii_stl) == "RAS"
+    assert read_scan(write_ply(tmp_path / "plain.ply", v, f)).space is None

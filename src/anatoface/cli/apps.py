@@ -114,7 +114,7 @@ def probe_scheduler(scheduler: str, scheme: str, host: str, port: int, *,
 @user_errors
 def batch(
     scans: list[Path] = typer.Argument(..., help="Scan files or folders of scans. Landmarks are found beside "
-                                       "each scan by stem (.ljson, .json, .csv, .pp)."),
+                                       "each scan by stem (.ljson, .mrk.json, .json, .csv, .pp, .fcsv)."),
     output: Path = typer.Option(Path("anatoface-batch"), "-o", "--output", help="Folder with one model folder per scan."),
     scheduler: str = typer.Option(None, help="Dask scheduler address (tcp://host:8786) of a cluster; default: a "
                                   "local Dask cluster; 'processes' for no Dask; 'serial' for debugging."),
@@ -125,8 +125,9 @@ def batch(
     pictures: bool = typer.Option(True, "--pictures/--no-pictures", help="Write preview.png/anatomy.png per scan."),
     landmark_names: str = typer.Option(None, "--landmark-names",
                                        help="Comma-separated prototype names for the rows of landmark CSV files "
-                                            "of x,y,z rows, in file order; landmark files that name their points "
-                                            "keep their names."),
+                                            "of x,y,z rows (and 3D Slicer files of generic labels such as F-1), "
+                                            "in file order; landmark files that name their points keep their "
+                                            "names."),
 ) -> None:
     """Reconstruct many scans in parallel, on this machine or an existing Dask cluster.
 

@@ -256,15 +256,16 @@ class _FitHelpCommand(typer.core.TyperCommand):
 def reconstruct_cmd(
     scan: Path = typer.Argument(..., help="Scan file (.obj .ply .stl .off .glb meshes, .xyz .pts .csv clouds)."),
     landmarks: Path | None = typer.Option(None, "--landmarks", "-l",
-                                             help="Landmark file (JSON/CSV/.pp with prototype names, or iBUG-68 .ljson)."),
+                                             help="Landmark file (JSON/CSV/.pp with prototype names, iBUG-68 "
+                                                  ".ljson, or 3D Slicer .mrk.json/.fcsv)."),
     output: Path | None = typer.Option(None, "--output", "-o",
                                           help="Output folder (default: <scan name>-model next to the current folder)."),
     units: str | None = typer.Option(None, "--units", help="Units of the scan and landmark files {mm, cm, m} "
                                                               "(default mm, with a warning when the size disagrees)."),
     landmark_names: str | None = typer.Option(
         None, "--landmark-names",
-        help="Comma-separated prototype names for the rows of a landmark CSV without names, in file order; "
-             "MeshMonk's five points are endocanthion_R, endocanthion_L, pronasale, cheilion_R, cheilion_L."),
+        help="Comma-separated prototype names for the rows of a landmark CSV without names, or for the "
+             "points of a 3D Slicer file (replacing labels such as F-1), in file order; MeshMonk's five points are endocanthion_R, endocanthion_L, pronasale, cheilion_R, cheilion_L."),
     config: Path | None = typer.Option(None, "--config", help="TOML file of fit parameters (see FitParams)."),
     no_landmarks: bool = typer.Option(False, "--no-landmarks",
                                       help="Fit without landmarks: the scan's pose is searched (any axis-aligned "

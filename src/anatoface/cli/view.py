@@ -117,10 +117,10 @@ def landmarks(
     output: Annotated[Path | None, typer.Option("--output", "-o", help="HTML file to write (default: "
                                                 "SCAN's name + '.landmarks.html' beside it).")] = None,
     start: Annotated[Path | None, typer.Option("--start", "-l", help="Landmark file to start from and "
-                                               "correct (JSON, CSV, .pp, .ljson).")] = None,
+                                               "correct (JSON, CSV, .pp, .ljson, Slicer .mrk.json/.fcsv).")] = None,
     landmark_names: Annotated[str | None, typer.Option("--landmark-names", help="Comma-separated prototype names "
-                                                       "for the rows of a --start CSV without names, in file "
-                                                       "order.")] = None,
+                                                       "for the rows of a --start CSV without names (or the "
+                                                       "points of a 3D Slicer file), in file order.")] = None,
     guess: Annotated[bool, typer.Option("--guess", help="Fill the landmarks not given with first guesses "
                                         "from a landmark-free fit (pose search + skin fit, a few "
                                         "seconds).")] = False,

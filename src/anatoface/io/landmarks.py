@@ -18,6 +18,14 @@ Formats
   (older menpo files list chin, leye, reye, leyebrow, nose, reyebrow, mouth), the
   label masks are used to put them into iBUG order. Other counts are ``point_NN``.
 
+* 3D Slicer markups: ``.mrk.json`` point lists (``markups[].controlPoints[]``, each with
+  a ``label`` and a ``position``; points whose ``positionStatus`` is ``missing`` or
+  ``undefined`` become NaN) and legacy ``.fcsv`` files. Slicer stores positions in LPS
+  or RAS (the file says which); they are brought into the scan's coordinates: those it
+  declares (``SPACE=`` in a Slicer mesh header, :attr:`anatoface.io.Scan.space`), else
+  those Slicer saved its meshes in when it wrote the markups (LPS since 4.11, RAS
+  before). Generic labels (``F-1``, ``F-2``, ...) can be replaced by ``names``.
+
 :func:`load_landmarks_for_fit` reads any of these and returns prototype-named
 landmarks (converting iBUG-68 with :func:`ibug68_to_prototype`), validated.
 """
@@ -32,6 +40,7 @@ import math
 import re
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -44,7 +53,7 @@ from .scans import Units, check_units
 
 log = logging.getLogger(__name__)
 
-LANDMARK_SUFFIXES = (".json", ".csv", ".pp", ".ljson")
+LANDMARK_SUFFIXES = (".json", ".csv", ".pp", ".ljson", ".fcsv")
 
 #: iBUG-68 index of each prototype landmark whose definition agrees (0-based;
 #: iBUG 36-41 is the subject's right eye, the jaw 0..16 runs from the subject's right to left)
@@ -60,8 +69,9 @@ IBUG68_TO_PROTOTYPE: dict[str, int] = {
 IBUG68_NAMES: tuple[str, ...] = tuple(f"ibug_{i:02d}" for i in range(68))
 
 
-#: the names :func:`read_landmarks` gives the rows of a file without names
-_UNNAMED = re.compile(r"point_\d+")
+#: the names :func:`read_landmarks` gives the rows of a file without names, and 3D Slicer's
+#: generic control-point labels (list name, dash, number: ``F-1``); no prototype name has a dash
+_UNNAMED = re.compile(r"point_\d+|[A-Za-z][A-Za-z0-9_]*-\d+")
 
 
 def _point_names(n: int) -> list[str]:
@@ -172,7 +182,107 @@ def _ljson_points(doc: Mapping, path: Path) -> np.ndarray:
     return out
 
 
-def _read_json(path: Path, text: str, ljson: bool) -> dict[str, np.ndarray]:
+#: coordinate systems of 3D Slicer files, by the names and numbers the files use
+_SLICER_SPACES = {"LPS": "LPS", "RAS": "RAS", "0": "RAS", "1": "LPS"}
+
+
+@dataclass(frozen=True)
+class _Markups:
+    """Control points of a 3D Slicer markups file, as stored."""
+
+    points: dict[str, np.ndarray]
+    space: str          # 'LPS' or 'RAS': the file's coordinate system
+    mesh_space: str     # the system Slicer saved meshes in when it wrote the file
+
+
+def _is_slicer_json(doc: Mapping) -> bool:
+    schema = doc.get("@schema")
+    return (isinstance(schema, str) and "markups-schema" in schema) or isinstance(doc.get("markups"), list)
+
+
+def _slicer_json(doc: Mapping, path: Path) -> _Markups:
+    """The control points of the point lists in a Slicer ``.mrk.json`` document."""
+    lists = [m for m in doc.get("markups") or [] if isinstance(m, Mapping)]
+    fiducials = [m for m in lists if str(m.get("type", "Fiducial")) == "Fiducial"]
+    if not fiducials:
+        kinds = sorted({str(m.get("type")) for m in lists}) or ["none"]
+        raise InputError(f"{path}: a 3D Slicer markups file without a point list (markups of type "
+                         f"{', '.join(kinds)}); save the landmarks as a point list")
+    spaces = {_SLICER_SPACES.get(str(m.get("coordinateSystem", "LPS")).upper()) for m in fiducials}
+    if None in spaces or len(spaces) > 1:
+        raise InputError(f"{path}: point lists in several or unknown coordinate systems "
+                         f"({', '.join(sorted(str(m.get('coordinateSystem')) for m in fiducials))}); "
+                         "expected LPS or RAS")
+    out: dict[str, np.ndarray] = {}
+    for m in fiducials:
+        cps = m.get("controlPoints") or []
+        if not isinstance(cps, list):
+            raise InputError(f"{path}: controlPoints should be a list")
+        for i, cp in enumerate(cps):
+            if not isinstance(cp, Mapping):
+                raise InputError(f"{path}: control point {i + 1} is not an object")
+            label = str(cp.get("label") or f"point_{len(out):02d}")
+            if label in out:
+                raise InputError(f"{path}: landmark {label!r} appears twice")
+            status = str(cp.get("positionStatus", "defined")).lower()
+            if status in ("missing", "undefined") or cp.get("position") is None:
+                out[label] = np.full(3, np.nan)
+            else:
+                out[label] = _xyz(cp["position"], f"{path}: control point {label!r}")
+    return _Markups(out, spaces.pop(), "LPS")  # .mrk.json came with Slicer 4.11, which saves meshes in LPS
+
+
+def _read_fcsv(path: Path, text: str) -> _Markups:
+    """A legacy 3D Slicer ``.fcsv`` point list (``# columns = id,x,y,z,...,label,...``)."""
+    space, version = "RAS", None
+    columns = ["id", "x", "y", "z", "ow", "ox", "oy", "oz", "vis", "sel", "lock", "label", "desc",
+               "associatedNodeID"]
+    data = []
+    for ln in text.splitlines():
+        t = ln.strip()
+        if not t:
+            continue
+        if t.startswith("#"):
+            key, _, value = t.lstrip("#").partition("=")
+            key, value = key.strip().lower(), value.strip()
+            if key == "coordinatesystem":
+                if value.upper() not in _SLICER_SPACES:
+                    raise InputError(f"{path}: unknown coordinate system {value!r}; expected LPS or RAS")
+                space = _SLICER_SPACES[value.upper()]
+            elif key == "columns":
+                columns = [c.strip() for c in value.split(",")]
+            elif key.startswith("markups fiducial file version"):
+                version = value
+            continue
+        data.append(t)
+    try:
+        rows = list(csv.reader(data))
+    except csv.Error as exc:
+        raise InputError(f"{path}: not a valid .fcsv file ({exc})") from None
+    try:
+        ix, iy, iz = (columns.index(c) for c in ("x", "y", "z"))
+    except ValueError:
+        raise InputError(f"{path}: the columns line names no x, y and z columns") from None
+    il = columns.index("label") if "label" in columns else None
+    out: dict[str, np.ndarray] = {}
+    for i, r in enumerate(rows):
+        if len(r) <= max(ix, iy, iz):
+            raise InputError(f"{path}: point row {i + 1} has {len(r)} fields; expected {len(columns)}")
+        label = (r[il].strip() if il is not None and il < len(r) else "") or f"point_{i:02d}"
+        if label in out:
+            raise InputError(f"{path}: landmark {label!r} appears twice")
+        out[label] = _xyz([r[ix], r[iy], r[iz]], f"{path}: point {label!r}")
+    # Slicer before 4.11 saved meshes in RAS (its internal frame), later ones in LPS
+    mesh_space = "LPS" if version is None or _version_at_least(version, (4, 11)) else "RAS"
+    return _Markups(out, space, mesh_space)
+
+
+def _version_at_least(text: str, want: tuple[int, ...]) -> bool:
+    nums = [int(n) for n in re.findall(r"\d+", text)[:len(want)]]
+    return bool(nums) and tuple(nums) >= want
+
+
+def _read_json(path: Path, text: str, ljson: bool) -> dict[str, np.ndarray] | _Markups:
     try:
         doc = json.loads(text)
     except ValueError as exc:
@@ -181,6 +291,8 @@ def _read_json(path: Path, text: str, ljson: bool) -> dict[str, np.ndarray]:
         raise InputError(f"{path}: not a landmark file (JSON nested too deeply)") from None
     if not isinstance(doc, Mapping):
         raise InputError(f"{path}: expected a JSON object of name -> [x, y, z]")
+    if not ljson and _is_slicer_json(doc):
+        return _slicer_json(doc, path)
     if ljson or "groups" in doc or (isinstance(doc.get("landmarks"), Mapping) and "points" in doc["landmarks"]):
         pts = _ljson_points(doc, path)
         names = IBUG68_NAMES if len(pts) == 68 else _point_names(len(pts))
@@ -238,7 +350,15 @@ def names_its_points(path: str | Path) -> bool:
     False
     """
     path = Path(path)
-    if path.suffix.lower() != ".csv":
+    suffix = path.suffix.lower()
+    if suffix in (".fcsv", ".json"):  # 3D Slicer markups with generic labels (F-1, F-2, ...) do not
+        try:
+            text = path.read_bytes().decode("utf-8-sig")
+            got = _read_fcsv(path, text) if suffix == ".fcsv" else _read_json(path, text, ljson=False)
+        except (OSError, UnicodeDecodeError, InputError, RecursionError):
+            return True
+        return not (isinstance(got, _Markups) and got.points and all(_UNNAMED.fullmatch(k) for k in got.points))
+    if suffix != ".csv":
         return True
     try:
         rows, _ = _csv_rows(path, path.read_bytes().decode("utf-8-sig"))
@@ -301,17 +421,24 @@ def _read_pp(path: Path, text: str) -> dict[str, np.ndarray]:
 
 
 def read_landmarks(path: str | Path, *, units: Units | None = None,
-                   names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+                   names: Sequence[str] | None = None, space: str | None = None) -> dict[str, np.ndarray]:
     """Read named 3D landmarks.
 
     Parameters
     ----------
     path : str or Path
-        ``.json``, ``.csv``, ``.pp`` (MeshLab) or ``.ljson`` (menpo).
+        ``.json``, ``.csv``, ``.pp`` (MeshLab), ``.ljson`` (menpo), or 3D Slicer markups
+        (``.mrk.json``, ``.fcsv``).
     units : {'mm', 'cm', 'm'} or None
         Units of the file; positions are returned in mm. ``None``: mm.
     names : sequence of str, optional
-        Names for the rows of a CSV file without names (default ``point_00``, ...).
+        Names for the rows of a CSV file without names (default ``point_00``, ...), or
+        for the control points of a 3D Slicer file (replacing its labels), in file order.
+    space : {'LPS', 'RAS'} or None
+        Coordinate system of the scan the landmarks belong to (:attr:`Scan.space`). 3D
+        Slicer markups in the other system are converted (x and y negated); ``None``: the
+        system Slicer saved meshes in when it wrote the file (LPS since 4.11, RAS before).
+        Other formats carry no coordinate system and are returned as stored.
 
     Returns
     -------
@@ -346,15 +473,23 @@ def read_landmarks(path: str | Path, *, units: Units | None = None,
         raise InputError(f"{path}: not a text file (binary content)") from None
     if not text.strip():
         raise InputError(f"{path}: empty landmark file")
-    if names is not None and suffix != ".csv":
-        raise InputError(f"landmark names (--landmark-names, API names=) are only for CSV files without "
-                         f"names; {path} is a {suffix} file")
+    if space is not None and space not in ("LPS", "RAS"):
+        raise InputError(f"`space` should be 'LPS', 'RAS' or None, got {space!r}")
     if suffix in (".json", ".ljson"):
-        lms = _read_json(path, text, ljson=suffix == ".ljson")
+        got = _read_json(path, text, ljson=suffix == ".ljson")
     elif suffix == ".csv":
-        lms = _read_csv(path, text, names)
+        got = _read_csv(path, text, names)
+    elif suffix == ".fcsv":
+        got = _read_fcsv(path, text)
     else:
-        lms = _read_pp(path, text)
+        got = _read_pp(path, text)
+    if isinstance(got, _Markups):
+        lms = _slicer_points(got, path, names, space)
+    elif names is not None and suffix != ".csv":
+        raise InputError(f"landmark names (--landmark-names, API names=) are only for CSV files without "
+                         f"names and for 3D Slicer markups; {path} is a {suffix} file")
+    else:
+        lms = got
     if not lms:
         raise InputError(f"{path}: no landmarks in file")
     out = {k: v * scale for k, v in lms.items()}
@@ -367,6 +502,25 @@ def read_landmarks(path: str | Path, *, units: Units | None = None,
                  "pass units='mm', 'cm' or 'm' to say which unit the file uses", UnitsWarning)
     log.info("read %d landmarks from %s", len(out), path)
     return out
+
+
+def _slicer_points(m: _Markups, path: Path, names: Sequence[str] | None,
+                   space: str | None) -> dict[str, np.ndarray]:
+    """The points of a Slicer file in the scan's coordinate system, renamed by ``names``."""
+    target = space or m.mesh_space
+    flip = np.array([-1.0, -1.0, 1.0]) if m.space != target else np.ones(3)
+    if m.space != target:
+        log.info("%s: 3D Slicer markups in %s, converted to the scan's %s", path, m.space, target)
+    pts = [v * flip for v in m.points.values()]
+    if names is None:
+        return dict(zip(m.points, pts, strict=True))
+    keys = [str(n) for n in names]
+    if len(keys) != len(pts):
+        raise InputError(f"{len(keys)} landmark names given (--landmark-names, API names=) but {path} has "
+                         f"{len(pts)} control points")
+    if len(set(keys)) != len(keys):
+        raise InputError(f"the landmark names given (--landmark-names, API names=) repeat a name: {keys}")
+    return dict(zip(keys, pts, strict=True))
 
 
 def validate_landmarks(lms: Mapping[str, object], *,
@@ -418,8 +572,8 @@ def validate_landmarks(lms: Mapping[str, object], *,
         unknown = [str(k) for k in lms if k not in allowed_set]
         if unknown and all(_UNNAMED.fullmatch(k) for k in unknown) and len(unknown) == len(lms):
             raise InputError(f"the landmark file does not name its {len(unknown)} points: put a name before "
-                             "each row (name,x,y,z) or pass the names in file order (CLI --landmark-names "
-                             f"a,b,..; API names=[...]) from: {', '.join(allowed)}")
+                             "each row (name,x,y,z) or label each point (3D Slicer), or pass the names in file "
+                             f"order (CLI --landmark-names a,b,..; API names=[...]) from: {', '.join(allowed)}")
         if unknown:
             raise InputError(f"unknown landmark names {unknown}; allowed: {', '.join(allowed)}")
     out: dict[str, np.ndarray] = {}
@@ -494,7 +648,7 @@ def ibug68_to_prototype(points: Mapping[str, object] | np.ndarray) -> dict[str, 
 
 def load_landmarks_for_fit(path: str | Path, *, units: Units | None = None,
                            names: Sequence[str] | None = None,
-                           min_count: int = 3) -> dict[str, np.ndarray]:
+                           min_count: int = 3, space: str | None = None) -> dict[str, np.ndarray]:
     """Read landmarks and return validated prototype-named positions (mm).
 
     iBUG-68 sets (menpo ``.ljson``, or files whose names are all ``ibug_NN``) are converted with
@@ -505,8 +659,10 @@ def load_landmarks_for_fit(path: str | Path, *, units: Units | None = None,
     path : str or Path
     units : {'mm', 'cm', 'm'} or None
     names : sequence of str, optional
-        Names for a CSV file without names.
+        Names for a CSV file without names, or for a 3D Slicer file's control points.
     min_count : int
+    space : {'LPS', 'RAS'} or None
+        The scan's coordinate system, for 3D Slicer markups (:func:`read_landmarks`).
 
     Returns
     -------
@@ -517,7 +673,7 @@ def load_landmarks_for_fit(path: str | Path, *, units: Units | None = None,
     InputError
         As :func:`read_landmarks` and :func:`validate_landmarks`.
     """
-    lms = read_landmarks(path, units=units, names=names)
+    lms = read_landmarks(path, units=units, names=names, space=space)
     if lms and set(lms) <= set(IBUG68_NAMES):
         log.info("%s: iBUG-68 landmarks, converted to %d prototype landmarks", path, len(IBUG68_TO_PROTOTYPE))
         lms = ibug68_to_prototype(lms)

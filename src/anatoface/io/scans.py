@@ -30,6 +30,7 @@ Decisions
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -178,6 +179,11 @@ class Scan:
     source_index : (N,) int64 or None
         File vertex index of each vertex when points were dropped or merged, else ``None``.
     normals_source : {'file', 'faces', 'pca', 'given'}
+    space : {'LPS', 'RAS'} or None
+        Anatomical coordinate system the file declares (3D Slicer writes ``SPACE=LPS`` or
+        ``SPACE=RAS`` into the header of the OBJ, PLY and STL files it saves); ``None`` when
+        it declares none. :func:`anatoface.io.read_landmarks` uses it to bring 3D Slicer
+        markups into the scan's coordinates.
     """
 
     vertices: np.ndarray
@@ -191,6 +197,7 @@ class Scan:
     path: Path | None = None
     source_index: np.ndarray | None = None
     normals_source: str = "given"
+    space: str | None = None
 
     def __post_init__(self) -> None:
         v = np.asarray(self.vertices, dtype=np.float64)
@@ -683,11 +690,67 @@ def _finish(raw: dict, *, units: Units | None, path: Path | None, warn_units: bo
         vertices=v, faces=faces, normals=normals, colors=colors,
         uv=None if uv is None else np.asarray(uv, dtype=np.float64),
         corner_uv=corner_uv, texture=raw.get("texture"), texture_image=raw.get("texture_image"),
-        path=path, source_index=source_index,
+        path=path, source_index=source_index, space=raw.get("space"),
     )
     if normals is not None:
         object.__setattr__(scan, "normals_source", "file" if path is not None else "given")
     return scan
+
+
+#: 3D Slicer's coordinate-system tag in mesh file headers ("3D Slicer output. SPACE=LPS")
+_SPACE_TAG = re.compile(rb"\bSPACE=(RAS|LPS)\b")
+
+
+def declared_space(path: str | Path) -> str | None:
+    """The coordinate system (``'LPS'`` or ``'RAS'``) a mesh file's header declares, if any.
+
+    3D Slicer (since 4.11) writes ``SPACE=LPS`` (its default) or ``SPACE=RAS`` into the
+    comment header of the OBJ, PLY and STL files it saves: OBJ ``#`` lines before the first
+    vertex, PLY ``comment`` lines, the STL header (the 80-byte binary header or the ``solid``
+    line).
+
+    Parameters
+    ----------
+    path : str or Path
+        OBJ, PLY or STL file.
+
+    Returns
+    -------
+    {'LPS', 'RAS'} or None
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "m.obj")
+    >>> _ = open(p, "w").write("# 3D Slicer output. SPACE=LPS\\nv 0 0 0\\n")
+    >>> declared_space(p)
+    'LPS'
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(65536)
+    except OSError:
+        return None
+    suffix = path.suffix.lower()
+    if suffix == ".stl":
+        lines = [head[:80]] if not head.lstrip().lower().startswith(b"solid") else head.splitlines()[:1]
+    elif suffix == ".ply":
+        end = head.find(b"end_header")
+        lines = [ln for ln in head[:end if end >= 0 else len(head)].splitlines()
+                 if ln.strip().startswith((b"comment", b"obj_info"))]
+    else:  # OBJ: the comment block before the data
+        lines = []
+        for ln in head.splitlines():
+            t = ln.strip()
+            if t and not t.startswith(b"#") and not t.startswith((b"mtllib",)):
+                break
+            lines.append(t)
+    for ln in lines:
+        m = _SPACE_TAG.search(ln)
+        if m:
+            return m.group(1).decode()
+    return None
 
 
 def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
@@ -742,6 +805,8 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
         raw = _read_text_cloud(path)
     else:
         raw = _read_trimesh(path, suffix)
+    if suffix in (".obj", ".ply", ".stl"):
+        raw["space"] = declared_space(path)
     scan = _finish(raw, units=units, path=path, warn_units=units is None)
     log.info("read %s: %d vertices, %s faces, normals from %s", path, len(scan.vertices),
              "no" if scan.faces is None else len(scan.faces), scan.normals_source)

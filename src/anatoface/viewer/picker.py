@@ -263,7 +263,8 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     scale = check_units(units)
     scan = read_scan(scan_path, units=units)
     mesh = as_scan_mesh(scan)
-    first = load_landmarks_for_fit(start, units=units, names=landmark_names, min_count=0) if start is not None else {}
+    first = load_landmarks_for_fit(start, units=units, names=landmark_names, min_count=0,
+                                   space=scan.space) if start is not None else {}
     guesses: dict[str, np.ndarray] = {}
     rotation = None
     if guess and len(first) < len(LANDMARK_NAMES):
