@@ -467,7 +467,8 @@ def test_a_scan_wound_both_ways_gets_normals_from_its_points(prototype, subject,
     assert np.linalg.norm(r.vertices - subject, axis=1)[face].mean() < 1.5
 
 
-def test_slicer_markups_meet_a_slicer_scan_in_its_coordinates(prototype, tmp_path):
+@pytest.mark.parametrize("fmt", ["ply", "vtk"])
+def test_slicer_markups_meet_a_slicer_scan_in_its_coordinates(prototype, tmp_path, fmt):
     """A scan saved by 3D Slicer in RAS (SPACE=RAS) with LPS markups: the landmarks are turned into RAS."""
     import json
 
@@ -475,8 +476,15 @@ def test_slicer_markups_meet_a_slicer_scan_in_its_coordinates(prototype, tmp_pat
     from anatoface.outputs import reconstruct_file
 
     s = prototype.skin
-    ply = write_ply(tmp_path / "face.ply", s.vertices, s.faces)
-    ply.write_bytes(ply.read_bytes().replace(b"\nelement vertex", b"\ncomment SPACE=RAS\nelement vertex", 1))
+    if fmt == "ply":
+        ply = write_ply(tmp_path / "face.ply", s.vertices, s.faces)
+        ply.write_bytes(ply.read_bytes().replace(b"\nelement vertex", b"\ncomment SPACE=RAS\nelement vertex", 1))
+    else:  # binary legacy VTK polydata, as Slicer saves models by default
+        ply = tmp_path / "face.vtk"
+        cells = np.column_stack([np.full(len(s.faces), 3), s.faces]).astype(">i4")
+        ply.write_bytes(b"# vtk DataFile Version 4.2\n3D Slicer output. SPACE=RAS\nBINARY\nDATASET POLYDATA\n"
+                        + f"POINTS {len(s.vertices)} float\n".encode() + s.vertices.astype(">f4").tobytes()
+                        + f"\nPOLYGONS {len(s.faces)} {cells.size}\n".encode() + cells.tobytes() + b"\n")
     lps = {n: (s.vertices[i] * [-1, -1, 1]).tolist() for n, i in prototype.landmarks.items()}
     mrk = tmp_path / "face.mrk.json"
     mrk.write_text(json.dumps({"markups": [{"type": "Fiducial", "coordinateSystem": "LPS", "controlPoints": [

@@ -26,6 +26,7 @@ from typing import Any
 from .errors import AnatofaceError, InputError
 from .fsutil import check_output_dir, resolve
 from .io.landmarks import names_its_points
+from .io.scans import SCAN_SUFFIXES
 
 log = logging.getLogger(__name__)
 
@@ -34,7 +35,6 @@ LANDMARK_SUFFIXES = (".ljson", ".mrk.json", ".json", ".csv", ".pp", ".fcsv")
 SUMMARY_FORMAT = "anatoface-batch"
 SUMMARY_VERSION = 1
 
-SCAN_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".xyz", ".pts", ".csv")
 
 
 @dataclass(frozen=True)

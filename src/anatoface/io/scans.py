@@ -1,7 +1,8 @@
-"""Read 3D face scans: meshes (OBJ, PLY, STL, OFF, GLB) and point clouds (PLY, XYZ, PTS, CSV).
+"""Read 3D face scans: meshes (OBJ, PLY, STL, OFF, GLB, VTK) and point clouds (PLY, XYZ, PTS, CSV).
 
 Every reader returns a :class:`Scan` in millimetres with unit normals, keeping the
-file's vertex order (OBJ is read by :func:`anatoface.io.obj.read_obj`; the others by
+file's vertex order (OBJ is read by :func:`anatoface.io.obj.read_obj`, legacy VTK
+polydata by :func:`anatoface.io.vtk.read_vtk`; the others by
 ``trimesh.load(..., process=False)``, which does not merge or reorder vertices —
 except STL, a triangle soup whose exactly coincident corners are merged in order of
 first appearance).
@@ -53,7 +54,7 @@ UNIT_SCALE: dict[str, float] = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 #: plausible bounding-box diagonal of a face/head/bust scan, mm
 PLAUSIBLE_DIAGONAL_MM: tuple[float, float] = (50.0, 1500.0)
 
-MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb")
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".vtk")
 CLOUD_SUFFIXES = (".xyz", ".pts", ".csv")
 SCAN_SUFFIXES = MESH_SUFFIXES + CLOUD_SUFFIXES
 
@@ -705,14 +706,14 @@ def declared_space(path: str | Path) -> str | None:
     """The coordinate system (``'LPS'`` or ``'RAS'``) a mesh file's header declares, if any.
 
     3D Slicer (since 4.11) writes ``SPACE=LPS`` (its default) or ``SPACE=RAS`` into the
-    comment header of the OBJ, PLY and STL files it saves: OBJ ``#`` lines before the first
-    vertex, PLY ``comment`` lines, the STL header (the 80-byte binary header or the ``solid``
-    line).
+    header of the VTK, OBJ, PLY and STL files it saves: the VTK title line, OBJ ``#`` lines
+    before the first vertex, PLY ``comment`` lines, the STL header (the 80-byte binary header
+    or the ``solid`` line).
 
     Parameters
     ----------
     path : str or Path
-        OBJ, PLY or STL file.
+        VTK, OBJ, PLY or STL file.
 
     Returns
     -------
@@ -733,7 +734,9 @@ def declared_space(path: str | Path) -> str | None:
     except OSError:
         return None
     suffix = path.suffix.lower()
-    if suffix == ".stl":
+    if suffix == ".vtk":  # the title line
+        lines = head.split(b"\n", 2)[1:2]
+    elif suffix == ".stl":
         lines = [head[:80]] if not head.lstrip().lower().startswith(b"solid") else head.splitlines()[:1]
     elif suffix == ".ply":
         end = head.find(b"end_header")
@@ -759,7 +762,7 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
     Parameters
     ----------
     path : str or Path
-        ``.obj``, ``.ply``, ``.stl``, ``.off``, ``.glb`` (meshes; PLY may also be a
+        ``.obj``, ``.ply``, ``.stl``, ``.off``, ``.glb``, ``.vtk`` (meshes; PLY may also be a
         point cloud) or ``.xyz``, ``.pts``, ``.csv`` (point clouds: rows
         ``x y z [nx ny nz]``, comma-, semicolon- or space-separated, ``#`` comments;
         an optional header names the columns ``x,y,z,nx,ny,nz,r,g,b`` (or
@@ -801,11 +804,15 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
         raise InputError(f"empty scan: {path} is an empty file")
     if suffix == ".obj":
         raw = _read_obj_scan(path)
+    elif suffix == ".vtk":
+        from .vtk import read_vtk
+
+        raw = read_vtk(path)
     elif suffix in CLOUD_SUFFIXES:
         raw = _read_text_cloud(path)
     else:
         raw = _read_trimesh(path, suffix)
-    if suffix in (".obj", ".ply", ".stl"):
+    if suffix in (".obj", ".ply", ".stl", ".vtk"):
         raw["space"] = declared_space(path)
     scan = _finish(raw, units=units, path=path, warn_units=units is None)
     log.info("read %s: %d vertices, %s faces, normals from %s", path, len(scan.vertices),
