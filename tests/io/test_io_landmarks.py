@@ -21,6 +21,7 @@ from anatoface.io import (
     validate_landmarks,
     write_landmarks_csv,
     write_landmarks_json,
+    write_landmarks_slicer,
 )
 from anatoface.prototype.landmarks import LANDMARK_NAMES
 
@@ -383,3 +384,22 @@ def test_slicer_markups_without_point_list_or_with_mixed_systems(tmp_path):
         {"label": "nasion", "position": [0, 0, 1]}, {"label": "nasion", "position": [0, 0, 2]}]}]}))
     with pytest.raises(InputError, match="appears twice"):
         read_landmarks(p)
+
+
+def test_slicer_writer_round_trip(tmp_path, proto_lms):
+    """write_landmarks_slicer writes the scan's coordinates with its system; NaN points as not placed."""
+    lms = dict(proto_lms, gnathion=np.full(3, np.nan))
+    for space in (None, "LPS", "RAS"):
+        p = write_landmarks_slicer(tmp_path / f"{space}.mrk.json", lms, space=space)
+        doc = json.loads(p.read_text())
+        assert doc["markups"][0]["coordinateSystem"] == (space or "LPS")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            back = read_landmarks(p, space=space)
+        assert list(back) == list(lms) and np.isnan(back["gnathion"]).all()
+        np.testing.assert_array_equal(back["nasion"], lms["nasion"])
+    other = read_landmarks(tmp_path / "RAS.mrk.json", space="LPS")
+    np.testing.assert_array_equal(other["nasion"], lms["nasion"] * [-1, -1, 1])
+    with pytest.raises(InputError, match="space"):
+        write_landmarks_slicer(tmp_path / "x.mrk.json", lms, space="ras")
+    assert not (tmp_path / "x.mrk.json").exists()

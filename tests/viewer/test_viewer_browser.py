@@ -240,11 +240,23 @@ def test_landmark_picker_places_on_the_surface_and_exports_in_file_units(browser
         (tmp_path / "lm.json").write_text(json.dumps(exported))
         back = load_landmarks_for_fit(tmp_path / "lm.json", units="cm")
         assert np.allclose(back["gnathion"], scan.vertices[200], atol=1e-4)
+        # the 3D Slicer export: the same points, in the scan file's coordinate system (james declares none: LPS)
+        (tmp_path / "lm.mrk.json").write_text(p.js(f"{pick}.slicer()"))
+        doc = json.loads((tmp_path / "lm.mrk.json").read_text())
+        assert doc["markups"][0]["coordinateSystem"] == "LPS"
+        from anatoface.io import read_landmarks
+
+        slicer = read_landmarks(tmp_path / "lm.mrk.json")
+        assert set(slicer) == set(exported)
+        assert all(np.allclose(slicer[k], exported[k]) for k in exported)
         p.js(f"{pick}.remove('nasion')")
         assert "nasion" not in json.loads(p.js(f"{pick}.json()"))
         with p.page.expect_download() as d:
             p.page.click("#download")
         assert d.value.suggested_filename == "landmarks.json"
+        with p.page.expect_download() as d:
+            p.page.click("#download-slicer")
+        assert d.value.suggested_filename == "landmarks.mrk.json"
         assert p.errors() == []
     finally:
         p.page.close()

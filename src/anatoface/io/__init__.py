@@ -15,7 +15,7 @@ Checks and conversions
 Writers
     :func:`write_mesh` (dispatch on extension), :func:`write_ply`, :func:`write_obj`,
     :func:`write_glb` (morph targets and weight animations), :func:`write_landmarks_json`,
-    :func:`write_landmarks_csv`.
+    :func:`write_landmarks_csv`, :func:`write_landmarks_slicer` (3D Slicer ``.mrk.json``).
 """
 
 from ._warn import ScanWarning, UnitsWarning
@@ -30,6 +30,7 @@ from .landmarks import (
     validate_landmarks,
     write_landmarks_csv,
     write_landmarks_json,
+    write_landmarks_slicer,
 )
 from .obj import ObjData, read_obj
 from .scans import (
@@ -49,6 +50,6 @@ __all__ = [
     "SCAN_SUFFIXES", "UNIT_SCALE", "GlbData", "ObjData", "Scan",
     "ScanWarning", "Units", "UnitsWarning", "declared_space", "estimate_normals", "ibug68_to_prototype",
     "load_landmarks_for_fit", "read_glb", "read_landmarks", "read_obj", "read_scan", "read_vtk",
-    "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_json",
+    "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_json", "write_landmarks_slicer",
     "write_mesh", "write_obj", "write_ply",
 ]

@@ -721,3 +721,55 @@ def write_landmarks_csv(path: str | Path, landmarks: Mapping[str, object]) -> Pa
         w.writerow([str(k)] + [repr(float(c)) for c in p])
     atomic_write_text(path, buf.getvalue())
     return path
+
+
+#: the markups JSON schema 3D Slicer's point lists follow
+SLICER_MARKUPS_SCHEMA = ("https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/"
+                         "Resources/Schema/markups-schema-v1.0.3.json#")
+
+
+def write_landmarks_slicer(path: str | Path, landmarks: Mapping[str, object], *, space: str | None = None) -> Path:
+    """Write a 3D Slicer point list (``.mrk.json``), atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+    landmarks : dict of str to (3,) float
+        Positions in the scan's coordinates (as the rest of anatoface uses them); NaN
+        points are written as not placed (``positionStatus: "missing"``).
+    space : {'LPS', 'RAS'} or None
+        The scan's coordinate system (:attr:`anatoface.io.Scan.space`), written as the
+        file's ``coordinateSystem`` so that Slicer shows the points on the scan. ``None``:
+        LPS, the system Slicer takes a mesh file without a ``SPACE=`` tag to be in.
+
+    Returns
+    -------
+    Path
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "face.mrk.json")
+    >>> _ = write_landmarks_slicer(p, {"pronasale": [1.0, 2.0, 3.0]}, space="RAS")
+    >>> read_landmarks(p, space="RAS")["pronasale"].tolist()
+    [1.0, 2.0, 3.0]
+    """
+    path = Path(path)
+    if space is not None and space not in ("LPS", "RAS"):
+        raise InputError(f"`space` should be 'LPS', 'RAS' or None, got {space!r}")
+    if not isinstance(landmarks, Mapping):
+        raise InputError(f"`landmarks` should be a dict of name -> (3,) position, got {type(landmarks).__name__}")
+    points = []
+    for i, (k, v) in enumerate(landmarks.items()):
+        p = np.asarray(v, dtype=np.float64)
+        if p.shape != (3,):
+            raise InputError(f"landmark {k!r} should have shape (3,), shape is {p.shape}")
+        placed = bool(np.isfinite(p).all())
+        points.append({"id": str(i + 1), "label": str(k),
+                       "position": [float(c) for c in p] if placed else [0.0, 0.0, 0.0],
+                       "positionStatus": "defined" if placed else "missing"})
+    doc = {"@schema": SLICER_MARKUPS_SCHEMA,
+           "markups": [{"type": "Fiducial", "coordinateSystem": space or "LPS", "coordinateUnits": "mm",
+                        "controlPoints": points}]}
+    atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+    return path

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fsutil import atomic_write_text
+from ..io.landmarks import SLICER_MARKUPS_SCHEMA
 from ..prototype.landmarks import LANDMARK_NAMES
 from .html import _f32, _indices, _scan_payload, html_page
 from .scene import ScanMesh
@@ -120,7 +121,7 @@ def reference_payload() -> dict[str, Any]:
 
 def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses: dict[str, Any] | None = None,
                 rotation: np.ndarray | None = None, file_scale: float = 1.0, title: str = "scan",
-                reference: bool = True, select: str | None = None) -> dict[str, Any]:
+                reference: bool = True, select: str | None = None, space: str | None = None) -> dict[str, Any]:
     """The data block of the picking page.
 
     Parameters
@@ -141,11 +142,16 @@ def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses:
         (:func:`reference_payload`).
     select : str, optional
         Landmark selected when the page opens (default: the first one not placed).
+    space : {'LPS', 'RAS'} or None
+        The scan file's coordinate system (:attr:`anatoface.io.Scan.space`), written into
+        the page's 3D Slicer export (``None``: LPS, as Slicer reads an untagged mesh).
 
     Returns
     -------
     dict
     """
+    if space is not None and space not in ("LPS", "RAS"):
+        raise InputError(f"`space` should be 'LPS', 'RAS' or None, got {space!r}")
     if select is not None and select not in LANDMARK_NAMES:
         raise InputError(f"unknown landmark name {select!r}; the prototype's are {', '.join(LANDMARK_NAMES)}")
     start_mm = _checked_landmarks(start)
@@ -160,6 +166,8 @@ def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses:
         "placed": start_mm,
         "guesses": guess_mm,
         "file_scale": float(file_scale),
+        "space": space or "LPS",
+        "slicer_schema": SLICER_MARKUPS_SCHEMA,
         "reference": reference_payload() if reference else None,
         "select": select,
     }
@@ -270,7 +278,7 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     if guess and len(first) < len(LANDMARK_NAMES):
         guesses, rotation = guess_landmarks(scan, progress=progress)
     text = build_picker_page(mesh, start=first, guesses=guesses, rotation=rotation, file_scale=scale,
-                             title=scan_path.name, select=select)
+                             title=scan_path.name, select=select, space=scan.space)
     atomic_write_text(out, text)
     log.info("wrote %s (%.1f MB)", out, out.stat().st_size / 1e6)
     return out, len(first), len([k for k in guesses if k not in first])

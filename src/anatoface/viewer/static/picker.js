@@ -100,6 +100,9 @@
   for (const v of Object.keys(views)) buttons.append(el('button', { onclick: () => setView(v) }, v));
   buttons.append(el('button', { onclick: () => confirmGuesses() }, 'accept guesses'));
   buttons.append(el('button', { onclick: () => download(), id: 'download' }, 'download landmarks.json'));
+  buttons.append(el('button', { onclick: () => downloadSlicer(), id: 'download-slicer',
+    title: '3D Slicer point list, in the scan file\'s coordinates (' + (data.space || 'LPS') + ')' },
+    'download for 3D Slicer (.mrk.json)'));
   panel.append(buttons);
   const list = el('table', { class: 'landmarks' });
   for (const n of names) {
@@ -191,11 +194,20 @@
     return out;
   }
   const json = () => JSON.stringify(exported(), null, 1) + '\n';
-  function download() {
-    const a = el('a', { href: URL.createObjectURL(new Blob([json()], { type: 'application/json' })),
-      download: 'landmarks.json' });
+  // a 3D Slicer point list: the positions as in the scan file, in the coordinate system it declares
+  function slicer() {
+    const out = exported();
+    const points = Object.keys(out).map((n, i) => ({ id: String(i + 1), label: n, position: out[n],
+      positionStatus: 'defined' }));
+    return JSON.stringify({ '@schema': data.slicer_schema, markups: [{ type: 'Fiducial',
+      coordinateSystem: data.space || 'LPS', coordinateUnits: 'mm', controlPoints: points }] }, null, 1) + '\n';
+  }
+  function save(text, name) {
+    const a = el('a', { href: URL.createObjectURL(new Blob([text], { type: 'application/json' })), download: name });
     document.body.append(a); a.click(); a.remove();
   }
+  const download = () => save(json(), 'landmarks.json');
+  const downloadSlicer = () => save(slicer(), 'landmarks.mrk.json');
 
   // picking --------------------------------------------------------------
   function pickAt(x, y) {  // canvas coordinates in [0, 1], origin top left
@@ -217,7 +229,7 @@
     if ((e.key === 'Delete' || e.key === 'Backspace') && selected) remove(selected);
   });
 
-  Object.assign(api, { select, pickAt, remove, landmarks: exported, json, render, confirmGuesses,
+  Object.assign(api, { select, pickAt, remove, landmarks: exported, json, slicer, render, confirmGuesses,
     selected: () => selected });
   window.addEventListener('resize', resize);
   resize();
