@@ -32,6 +32,7 @@ def main() -> None:
         write_glb,
         write_obj,
         write_ply,
+        write_vtk,
     )
 
     data = Path(os.environ.get("ANATOFACE_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
@@ -63,6 +64,10 @@ def main() -> None:
             ("write_glb 10 targets + 60-key anim", lambda: write_glb(t / "e.glb", s.vertices, s.faces,
                                                                     morph_targets=morphs, animation=anim)),
             ("read_scan binary PLY", lambda: read_scan(t / "a.ply")),
+            ("write_vtk binary", lambda: write_vtk(t / "f.vtk", s.vertices, s.faces)),
+            ("write_vtk ascii", lambda: write_vtk(t / "g.vtk", s.vertices, s.faces, binary=False)),
+            ("read_scan binary VTK", lambda: read_scan(t / "f.vtk")),
+            ("read_scan ascii VTK", lambda: read_scan(t / "g.vtk")),
         ]:
             rows.append((name, f"{len(s.vertices):,} V", best(fn, args.repeat)))
     lines = [
@@ -77,7 +82,8 @@ def main() -> None:
         *(f"| {name} | {size} | {sec:.3f} |" for name, size, sec in rows),
         "",
         "`read_scan` of an OBJ includes its MTL and the UV corners; `write_obj` writes `%.17g` (exact round trip);",
-        "the binary PLY read back is the file of the `write_ply binary` row. The `of which` rows time the",
+        "the binary PLY and the VTK files read back are those of the `write_ply binary` and `write_vtk` rows",
+        "(normals from the faces, as neither has any). The `of which` rows time the",
         "neighbour search that `estimate_normals` makes, on its own, so the rest is the covariances and the",
         "batched 3×3 `eigh`.",
     ]

@@ -73,6 +73,12 @@ def test_stats_and_morph(model_dir, tmp_path):
     r = runner.invoke(app, ["morph", str(model_dir), str(model_dir), "-o", str(glb), "--frames", "5"])
     assert r.exit_code == 0, r.output
     assert glb.is_file() and glb.with_suffix(".ply").is_file()
+    vtk = tmp_path / "m.vtk"  # for 3D Slicer
+    r = runner.invoke(app, ["morph", str(model_dir), str(model_dir), "-o", str(vtk)])
+    assert r.exit_code == 0, r.output
+    from anatoface.io import read_scan
+
+    assert np.allclose(read_scan(vtk).vertices, ModelBundle.load(model_dir).skin_vertices)
 
 
 def _other_topology(model_dir, folder):

@@ -12,7 +12,16 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from anatoface.errors import InputError
-from anatoface.io import read_glb, read_obj, write_mesh, write_obj, write_ply
+from anatoface.io import (
+    read_glb,
+    read_obj,
+    read_scan,
+    read_vtk,
+    write_mesh,
+    write_obj,
+    write_ply,
+    write_vtk,
+)
 
 
 @pytest.fixture()
@@ -91,9 +100,10 @@ def test_obj_texture_copied_or_encoded(tmp_path, grid, rng, data_dir):
 
 def test_write_mesh_dispatch(tmp_path, grid):
     v, f = grid
-    for suffix in (".ply", ".obj", ".glb"):
+    for suffix in (".ply", ".obj", ".glb", ".vtk"):
         p = write_mesh(tmp_path / f"m{suffix}", v, f)
         assert p.is_file()
+    np.testing.assert_array_equal(read_vtk(tmp_path / "m.vtk")["vertices"], v)
     np.testing.assert_allclose(read_glb(tmp_path / "m.glb").vertices, v, atol=1e-4)
     np.testing.assert_array_equal(read_obj(tmp_path / "m.obj").vertices, v)
     with pytest.raises(InputError, match="unknown mesh format"):
@@ -135,15 +145,36 @@ def test_invalid_input_and_atomicity(tmp_path, grid, monkeypatch):
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(v=arrays(np.float64, st.tuples(st.integers(3, 30), st.just(3)),
                 elements=st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)),
-       seed=st.integers(0, 2**31), fmt=st.sampled_from(["ply-bin", "ply-ascii", "obj"]))
+       seed=st.integers(0, 2**31), fmt=st.sampled_from(["ply-bin", "ply-ascii", "obj", "vtk-bin", "vtk-ascii"]))
 def test_mesh_round_trip_property(tmp_path_factory, v, seed, fmt):
     f = np.random.default_rng(seed).integers(0, len(v), size=(len(v), 3))
     d = tmp_path_factory.mktemp("rt")
     if fmt == "obj":
         o = read_obj(write_obj(d / "m.obj", v, f))
         got_v, got_f = o.vertices, o.faces
+    elif fmt.startswith("vtk"):
+        r = read_vtk(write_vtk(d / "m.vtk", v, f, binary=fmt == "vtk-bin"))
+        got_v, got_f = r["vertices"], r["faces"]
     else:
         m = trimesh.load(write_ply(d / "m.ply", v, f, binary=fmt == "ply-bin"), process=False)
         got_v, got_f = m.vertices, m.faces
     np.testing.assert_array_equal(got_v, v)
     np.testing.assert_array_equal(got_f, f)
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_vtk_round_trip_normals_colours_and_space(tmp_path, grid, rng, binary):
+    v, f = grid
+    n = rng.normal(size=v.shape)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    c = rng.integers(0, 256, size=(len(v), 3)).astype(np.uint8)
+    s = read_scan(write_vtk(tmp_path / "m.vtk", v, f, normals=n, colors=c, binary=binary, space="LPS"))
+    np.testing.assert_array_equal(s.vertices, v)
+    np.testing.assert_array_equal(s.faces, f)
+    np.testing.assert_allclose(s.normals, n, atol=1e-12)
+    np.testing.assert_allclose(s.colors * 255, c, atol=1e-6)
+    assert s.space == "LPS" and s.normals_source == "file"
+    cloud = read_vtk(write_vtk(tmp_path / "c.vtk", v, binary=binary))
+    assert cloud["faces"] is None and read_scan(tmp_path / "c.vtk").space is None
+    with pytest.raises(InputError, match="space"):
+        write_vtk(tmp_path / "x.vtk", v, f, space="lps")

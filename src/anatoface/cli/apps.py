@@ -259,9 +259,9 @@ def morph_cmd(
     a: Path = typer.Argument(..., help="First model folder."),
     b: Path = typer.Argument(..., help="Second model folder."),
     output: Path = typer.Option(..., "-o", "--output", help="Output file: .glb is the morph from A to B as an "
-                                "animated morph target, plus the skin at --t as a .ply beside it; .ply or "
-                                ".obj is only the skin at --t."),
-    t: float = typer.Option(0.5, help="Blend of the .ply/.obj skin (0 = A, 1 = B; -1 to 2, values outside "
+                                "animated morph target, plus the skin at --t as a .ply beside it; .ply, .obj "
+                                "or .vtk is only the skin at --t."),
+    t: float = typer.Option(0.5, help="Blend of the .ply/.obj/.vtk skin (0 = A, 1 = B; -1 to 2, values outside "
                             "[0, 1] exaggerate the difference)."),
     frames: int = typer.Option(30, help=f"Animation frames from A to B in the .glb (2 to {MAX_FRAMES})."),
 ) -> None:
@@ -271,9 +271,9 @@ def morph_cmd(
     from ..model import ModelBundle
 
     suffix = output.suffix.lower()
-    if suffix not in (".glb", ".ply", ".obj"):
+    if suffix not in (".glb", ".ply", ".obj", ".vtk"):
         raise InputError(f"--output {output}: unknown format {output.suffix or '(no extension)'!r}; use .glb "
-                         "(animated morph and a .ply at --t), .ply or .obj (the skin at --t)")
+                         "(animated morph and a .ply at --t), .ply, .obj or .vtk (the skin at --t)")
     check_range(t, "--t", *T_RANGE)
     if not (2 <= frames <= MAX_FRAMES):
         raise InputError(f"--frames should be from 2 to {MAX_FRAMES}, got {frames}")

@@ -13,7 +13,7 @@ Readers
 Checks and conversions
     :func:`validate_landmarks`, :func:`ibug68_to_prototype`, :func:`estimate_normals`.
 Writers
-    :func:`write_mesh` (dispatch on extension), :func:`write_ply`, :func:`write_obj`,
+    :func:`write_mesh` (dispatch on extension), :func:`write_ply`, :func:`write_obj`, :func:`write_vtk`,
     :func:`write_glb` (morph targets and weight animations), :func:`write_landmarks_json`,
     :func:`write_landmarks_csv`, :func:`write_landmarks_slicer` (3D Slicer ``.mrk.json``).
 """
@@ -43,7 +43,7 @@ from .scans import (
     read_scan,
 )
 from .vtk import read_vtk
-from .writers import MESH_WRITE_SUFFIXES, write_mesh, write_obj, write_ply
+from .writers import MESH_WRITE_SUFFIXES, write_mesh, write_obj, write_ply, write_vtk
 
 __all__ = [
     "IBUG68_NAMES", "IBUG68_TO_PROTOTYPE", "LANDMARK_SUFFIXES", "MESH_WRITE_SUFFIXES",
@@ -51,5 +51,5 @@ __all__ = [
     "ScanWarning", "Units", "UnitsWarning", "declared_space", "estimate_normals", "ibug68_to_prototype",
     "load_landmarks_for_fit", "read_glb", "read_landmarks", "read_obj", "read_scan", "read_vtk",
     "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_json", "write_landmarks_slicer",
-    "write_mesh", "write_obj", "write_ply",
+    "write_mesh", "write_obj", "write_ply", "write_vtk",
 ]

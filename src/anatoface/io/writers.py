@@ -1,4 +1,4 @@
-"""Mesh writers: PLY (binary or ASCII), OBJ (+ MTL + texture), and a dispatcher.
+"""Mesh writers: PLY (binary or ASCII), OBJ (+ MTL + texture), legacy VTK, and a dispatcher.
 
 Vertex order is written exactly as given (no merging, no reordering), so a mesh in
 the prototype's topology stays in dense correspondence. Coordinates are written at
@@ -24,7 +24,7 @@ from .gltf import write_glb
 
 log = logging.getLogger(__name__)
 
-MESH_WRITE_SUFFIXES = (".obj", ".ply", ".glb")
+MESH_WRITE_SUFFIXES = (".obj", ".ply", ".glb", ".vtk")
 
 
 def _check_common(vertices, faces, normals, colors):
@@ -225,10 +225,75 @@ def write_obj(path: str | Path, vertices, faces, *, uv=None, texture=None, norma
     return path
 
 
+def write_vtk(path: str | Path, vertices, faces=None, *, normals=None, colors=None, binary: bool = True,
+              space: str | None = None) -> Path:
+    """Write a mesh or point cloud as legacy VTK polydata (version 4.2, as 3D Slicer writes models).
+
+    Parameters
+    ----------
+    path : str or Path
+    vertices : (V, 3) float
+        mm; written as ``double`` (exact round trip).
+    faces : (F, 3) int, optional
+        Triangles (``POLYGONS``); without them the points are written alone.
+    normals : (V, 3) float, optional
+        Point ``NORMALS``.
+    colors : (V, 3) float in [0, 1] or uint8, optional
+        Point ``COLOR_SCALARS`` (8 bits per channel in binary files).
+    binary : bool
+        Big-endian binary (default) or ASCII.
+    space : {'LPS', 'RAS'} or None
+        Written as 3D Slicer's ``SPACE=`` tag in the title line, so that Slicer places the
+        mesh in that anatomical coordinate system (``None``: no tag; Slicer then assumes LPS).
+
+    Returns
+    -------
+    Path
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> from anatoface.io import read_scan
+    >>> p = os.path.join(tempfile.mkdtemp(), "tri.vtk")
+    >>> _ = write_vtk(p, [[0., 0, 0], [50, 0, 0], [0, 50, 0]], [[0, 1, 2]], space="RAS")
+    >>> s = read_scan(p)
+    >>> s.faces.tolist(), s.space
+    ([[0, 1, 2]], 'RAS')
+    """
+    if space is not None and space not in ("LPS", "RAS"):
+        raise InputError(f"`space` should be 'LPS', 'RAS' or None, got {space!r}")
+    v, f, nr, c = _check_common(vertices, faces, normals, colors)
+
+    def block(a: np.ndarray, dtype: str) -> bytes:
+        if binary:
+            return np.ascontiguousarray(a, dtype=dtype).tobytes() + b"\n"
+        fmt = "%.17g" if np.dtype(dtype).kind == "f" else "%d"
+        buf = io.StringIO()
+        np.savetxt(buf, np.asarray(a).reshape(len(a), -1), fmt=fmt)
+        return buf.getvalue().encode()
+
+    title = "anatoface" + (f" SPACE={space}" if space else "")
+    parts = [f"# vtk DataFile Version 4.2\n{title}\n{'BINARY' if binary else 'ASCII'}\nDATASET POLYDATA\n"
+             f"POINTS {len(v)} double\n".encode(), block(v, ">f8")]
+    if f is not None:
+        cells = np.column_stack([np.full(len(f), 3, dtype=np.int64), f])
+        parts += [f"POLYGONS {len(f)} {cells.size}\n".encode(), block(cells, ">i4")]
+    if nr is not None or c is not None:
+        parts.append(f"POINT_DATA {len(v)}\n".encode())
+    if nr is not None:
+        parts += [b"NORMALS Normals double\n", block(nr, ">f8")]
+    if c is not None:
+        parts.append(b"COLOR_SCALARS Colors 3\n")
+        parts.append(block(np.clip(np.rint(c * 255), 0, 255), ">u1") if binary else block(c, ">f8"))
+    with atomic_open(path, "wb") as fh:
+        fh.write(b"".join(parts))
+    return Path(path)
+
+
 def write_mesh(path: str | Path, vertices, faces=None, *, normals=None, uv=None, texture=None,
                colors=None, corner_uv=None, morph_targets=None, animation=None,
                binary: bool = True) -> Path:
-    """Write a mesh, choosing the format from the extension (``.obj``, ``.ply``, ``.glb``).
+    """Write a mesh, choosing the format from the extension (``.obj``, ``.ply``, ``.glb``, ``.vtk``).
 
     Parameters
     ----------
@@ -241,7 +306,7 @@ def write_mesh(path: str | Path, vertices, faces=None, *, normals=None, uv=None,
     morph_targets, animation
         GLB only (see :func:`anatoface.io.write_glb`).
     binary : bool
-        PLY only.
+        PLY and VTK only.
 
     Returns
     -------
@@ -260,6 +325,7 @@ def write_mesh(path: str | Path, vertices, faces=None, *, normals=None, uv=None,
                              "animation": animation}.items() if val is not None}
     supported = {
         ".ply": {"normals", "colors"},
+        ".vtk": {"normals", "colors"},
         ".obj": {"normals", "uv", "texture", "colors", "corner_uv"},
         ".glb": {"normals", "uv", "texture", "colors", "morph_targets", "animation"},
     }
@@ -272,6 +338,8 @@ def write_mesh(path: str | Path, vertices, faces=None, *, normals=None, uv=None,
                          f"use {'.glb' if 'morph_targets' in extra or 'animation' in extra else '.obj'}")
     if suffix == ".ply":
         return write_ply(path, vertices, faces, colors=colors, normals=normals, binary=binary)
+    if suffix == ".vtk":
+        return write_vtk(path, vertices, faces, colors=colors, normals=normals, binary=binary)
     if suffix == ".obj":
         return write_obj(path, vertices, faces, uv=uv, texture=texture, normals=normals,
                          colors=colors, corner_uv=corner_uv)
