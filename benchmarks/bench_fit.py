@@ -76,12 +76,22 @@ EXPRESSIONS = (
 )
 SCAN = dict(resolution=(640, 480), fov_deg=31.0, distance_mm=600.0, noise_mm=(0.1, 0.3),
             grazing_dropout_deg=(70.0, 80.0), holes=4, hole_radius_mm=(3.0, 10.0))
+#: ``--scanner ideal``: a diagnostic, not a scanner: five views (yaw 0, ±45°, ±90°) without noise,
+#: dropout or holes, so the scan covers the whole face and neck exactly and only the tangential layout
+#: (where along the surface each vertex goes) is left to the method
+IDEAL_SCAN = dict(resolution=(640, 480), fov_deg=31.0, distance_mm=600.0, noise_mm=0.0,
+                  grazing_dropout_deg=None, holes=0, hole_radius_mm=(3.0, 10.0))
+IDEAL_YAWS = (-90.0, -45.0, 0.0, 45.0, 90.0)
 
 
 # --------------------------------------------------------------------------- cases
 
-def make_case(k: int, *, seed: int, landmark_noise_mm: float) -> dict:
-    """Case ``k``: subject ``k // 2`` (with its expression), 1 view if ``k`` is even, else 3."""
+def make_case(k: int, *, seed: int, landmark_noise_mm: float, scanner: str = "vivid") -> dict:
+    """Case ``k``: subject ``k // 2`` (with its expression), 1 view if ``k`` is even, else 3.
+
+    ``scanner="ideal"``: the same subjects and landmarks, scanned by :data:`IDEAL_SCAN` from
+    :data:`IDEAL_YAWS` (even and odd ``k`` then differ only in the scan's sampling).
+    """
     from anatoface.prototype import LANDMARK_NAMES, load_prototype
     from anatoface.synth import ict_subject, scan_mesh
 
@@ -91,14 +101,19 @@ def make_case(k: int, *, seed: int, landmark_noise_mm: float) -> dict:
     subject = ict_subject(np.random.default_rng([seed, subj_i]), expression=expr)
     rng = np.random.default_rng([seed, subj_i, views])
     t0 = time.perf_counter()
-    scan = scan_mesh(subject.vertices, subject.faces, views=views, rng=rng, **SCAN)
+    if scanner == "ideal":
+        scan = scan_mesh(subject.vertices, subject.faces, views=[y + 9.0 * (k % 2) for y in IDEAL_YAWS], rng=rng,
+                         **IDEAL_SCAN)
+    else:
+        scan = scan_mesh(subject.vertices, subject.faces, views=views, rng=rng, **SCAN)
     scan_s = time.perf_counter() - t0
     names = list(LANDMARK_NAMES)
     lm_index = np.array([proto.landmarks[n] for n in names])
     lm_true = subject.skin_vertices[lm_index]
     lm = lm_true + landmark_noise_mm * rng.standard_normal(lm_true.shape)
     return dict(
-        name=f"s{subj_i}{'+expr' if expr else ''}-{views}v", subject=subj_i, views=views,
+        name=f"s{subj_i}{'+expr' if expr else ''}-{'ideal' + 'ab'[k % 2] if scanner == 'ideal' else f'{views}v'}",
+        subject=subj_i, views=views,
         expression=expr, points=scan.points, normals=scan.normals, faces=scan.faces,
         skin_point=subject.skin_faces[scan.source_face], lm=lm, lm_index=lm_index, lm_names=names,
         skin_true=subject.skin_vertices.copy(), scan_seconds=scan_s)
@@ -333,10 +348,16 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
     opts = json.loads(args.options)
     if opts:
         L.append(f"Method options: `{json.dumps(opts)}` (otherwise each method's defaults).  ")
-    L.append(f"Scanner: {SCAN['resolution'][0]}×{SCAN['resolution'][1]} px, fov {SCAN['fov_deg']}°, "
-             f"{SCAN['distance_mm']:.0f} mm, noise {SCAN['noise_mm']} mm along the ray, grazing dropout "
-             f"{SCAN['grazing_dropout_deg']}°, {SCAN['holes']} holes of r {SCAN['hole_radius_mm']} mm; "
-             f"views: 1 = front, 3 = front and ±45° yaw (concatenated).  ")
+    if getattr(args, "scanner", "vivid") == "ideal":
+        L.append(f"Scanner: **ideal** (a diagnostic): {IDEAL_SCAN['resolution'][0]}×{IDEAL_SCAN['resolution'][1]} px, "
+                 f"fov {IDEAL_SCAN['fov_deg']}°, {IDEAL_SCAN['distance_mm']:.0f} mm, no noise, no grazing dropout, "
+                 f"no holes; five views at yaw {', '.join(f'{y:g}' for y in IDEAL_YAWS)}° (case a) or 9° further "
+                 "(case b), concatenated: the whole face and neck, exactly.  ")
+    else:
+        L.append(f"Scanner: {SCAN['resolution'][0]}×{SCAN['resolution'][1]} px, fov {SCAN['fov_deg']}°, "
+                 f"{SCAN['distance_mm']:.0f} mm, noise {SCAN['noise_mm']} mm along the ray, grazing dropout "
+                 f"{SCAN['grazing_dropout_deg']}°, {SCAN['holes']} holes of r {SCAN['hole_radius_mm']} mm; "
+                 f"views: 1 = front, 3 = front and ±45° yaw (concatenated).  ")
     L.append(f"Landmarks: 23 true positions + N(0, {args.landmark_noise} mm) per coordinate. Observed vertex: "
              f"face-region vertex within {args.observed_mm} mm of a skin scan point. Correspondence errors in "
              "mm over the observed face vertices; s2m = median scan-to-model distance over the overlap (mm); "
@@ -393,6 +414,8 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
                      f"{p_['seconds'] / a_['seconds']:.1f}× | {p_['cpu'] / a_['cpu']:.1f}×")
             L.append(f"| {m} | {len(cs)} | {a_['mean'] / p_['mean']:.2f} | {a_['p95'] / p_['p95']:.2f} | {speed} |")
         a = s[prim]
+        if getattr(args, "scanner", "vivid") == "ideal":
+            continue  # a diagnostic: the issue's targets are for the scanner's scans
         L.append(f"\n## Targets (issue 3), {prim}\n")
         L.append("| target | measured (worst case / mean over cases) | met |")
         L.append("|---|---|---|")
@@ -516,11 +539,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--methods", default=",".join(ALL_METHODS), help=f"comma list of {ALL_METHODS}")
     ap.add_argument("--seed", type=int, default=2005)
     ap.add_argument("--landmark-noise", type=float, default=1.0, help="landmark noise σ per coordinate, mm")
+    ap.add_argument("--scanner", choices=("vivid", "ideal"), default="vivid",
+                    help="vivid: the VIVID-900-like virtual scanner (default); ideal: a diagnostic, five noise-free "
+                         "views without holes or dropout (only the tangential layout is left to the methods)")
     ap.add_argument("--observed-mm", type=float, default=1.5)
     ap.add_argument("--timeout", type=float, default=1200.0, help="seconds per (case, method)")
     ap.add_argument("--options", default="{}",
                     help='JSON {method: {kwarg: value}} passed to the methods, e.g. \'{"meshmonk": {"num_iterations": 60}}\'')
-    ap.add_argument("--out", default=str(HERE / "results_fit_idle.md"), help="markdown results ('-' for none)")
+    ap.add_argument("--out", default=None, help="markdown results ('-' for none; default results_fit_idle.md, or "
+                                                "results_fit_ideal.md with --scanner ideal)")
     ap.add_argument("--limit", action="append", default=[], metavar="METHOD=N",
                     help="run METHOD on the first N cases only (slow peers), e.g. --limit trimesh=2")
     ap.add_argument("--merge", action="append", default=[], metavar="JSON",
@@ -532,6 +559,8 @@ def main(argv: list[str] | None = None) -> int:
     bad = sorted(set(methods) - set(ALL_METHODS))
     if bad:
         ap.error(f"unknown methods {bad}; choose from {ALL_METHODS}")
+    if args.out is None:
+        args.out = str(HERE / ("results_fit_ideal.md" if args.scanner == "ideal" else "results_fit_idle.md"))
     n_cases = 2 if args.quick else args.cases
     options = json.loads(args.options)
     limits = {}
@@ -547,7 +576,7 @@ def main(argv: list[str] | None = None) -> int:
     cases, rows = [], []
     with tempfile.TemporaryDirectory(prefix="bench_fit_") as tmp:
         for k in range(n_cases):
-            case = make_case(k, seed=args.seed, landmark_noise_mm=args.landmark_noise)
+            case = make_case(k, seed=args.seed, landmark_noise_mm=args.landmark_noise, scanner=args.scanner)
             cases.append(case)
             path = Path(tmp) / f"case{k}.npz"
             _save_case(case, path)
