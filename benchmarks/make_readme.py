@@ -11,6 +11,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ORDER = [
     ("results_fit_idle.md", "Skin fitting vs peers, idle machine (issue 3)"),
+    ("results_fit_ideal.md", "Skin fitting on ideal scans: what the tangential layout costs (issue 3)"),
     ("results_fit_variants.md", "Skin-fit variants (issue 3)"),
     ("results_fit_no_landmarks.md", "Skin fitting without landmarks (pose search)"),
     ("results_skin.md", "Skin fitting self-check and integrators (issue 3)"),
