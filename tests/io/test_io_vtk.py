@@ -144,3 +144,16 @@ def test_large_ascii_blocks_on_one_line_match_binary(tmp_path):
     assert a["faces"].tolist() == b["faces"].tolist() == f.tolist()
     np.testing.assert_allclose(a["vertices"], b["vertices"], rtol=1e-6)
     np.testing.assert_allclose(a["normals"], b["normals"], rtol=1e-6)
+
+
+def test_binary_bit_arrays_are_packed(tmp_path):
+    """A binary ``bit`` attribute takes ceil(n / 8) bytes; the normals after it are still found."""
+    v = np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0]], dtype=">f4")
+    n = np.tile(np.array([0.0, 0, 1], dtype=">f4"), (3, 1))
+    raw = (b"# vtk DataFile Version 4.2\nbits\nBINARY\nDATASET POLYDATA\nPOINTS 3 float\n" + v.tobytes()
+           + b"\nPOLYGONS 1 4\n" + np.array([3, 0, 1, 2], ">i4").tobytes() + b"\nPOINT_DATA 3\n"
+           + b"SCALARS mask bit 1\nLOOKUP_TABLE default\n" + bytes([0b10100000]) + b"\n"
+           + b"NORMALS Normals float\n" + n.tobytes() + b"\n")
+    (tmp_path / "b.vtk").write_bytes(raw)
+    d = read_vtk(tmp_path / "b.vtk")
+    np.testing.assert_allclose(d["normals"], n)

@@ -63,6 +63,15 @@ class _Cursor:
             raise self.fail(f"unknown data type {vtk_type!r}")
         if count < 0:
             raise self.fail("negative count")
+        if self.binary and vtk_type.lower() == "bit":  # packed, 8 values a byte
+            size = -(-count // 8)
+            if self.pos + size > len(self.data):
+                raise self.fail("the file ends inside a data block")
+            bits = np.unpackbits(np.frombuffer(self.data, dtype=np.uint8, count=size, offset=self.pos))[:count]
+            self.pos += size
+            if self.data[self.pos:self.pos + 1] == b"\n":
+                self.pos += 1
+            return bits.astype(np.int64)
         if self.binary:
             size = count * np.dtype(dtype).itemsize
             if self.pos + size > len(self.data):
