@@ -49,7 +49,7 @@ import numpy as np
 from ..errors import InputError
 from ..fsutil import atomic_write_text
 from ._warn import ScanWarning, UnitsWarning, warn
-from .scans import Units, check_units
+from .scans import Units, check_space, check_units
 
 log = logging.getLogger(__name__)
 
@@ -391,15 +391,7 @@ def _read_csv(path: Path, text: str, names: Sequence[str] | None) -> dict[str, n
                               "landmarks already")
         return out
     pts = list(out.values())
-    if names is not None:
-        keys = [str(n) for n in names]
-        if len(keys) != len(pts):
-            raise InputError(f"{len(keys)} landmark names given (--landmark-names, API names=) but {path} has "
-                             f"{len(pts)} points")
-        if len(set(keys)) != len(keys):
-            raise InputError(f"the landmark names given (--landmark-names, API names=) repeat a name: {keys}")
-    else:
-        keys = _point_names(len(pts))
+    keys = _point_names(len(pts)) if names is None else _given_names(names, len(pts), path, "points")
     return dict(zip(keys, pts, strict=True))
 
 
@@ -473,8 +465,7 @@ def read_landmarks(path: str | Path, *, units: Units | None = None,
         raise InputError(f"{path}: not a text file (binary content)") from None
     if not text.strip():
         raise InputError(f"{path}: empty landmark file")
-    if space is not None and space not in ("LPS", "RAS"):
-        raise InputError(f"`space` should be 'LPS', 'RAS' or None, got {space!r}")
+    check_space(space)
     if suffix in (".json", ".ljson"):
         got = _read_json(path, text, ljson=suffix == ".ljson")
     elif suffix == ".csv":
@@ -512,15 +503,19 @@ def _slicer_points(m: _Markups, path: Path, names: Sequence[str] | None,
     if m.space != target:
         log.info("%s: 3D Slicer markups in %s, converted to the scan's %s", path, m.space, target)
     pts = [v * flip for v in m.points.values()]
-    if names is None:
-        return dict(zip(m.points, pts, strict=True))
+    keys = list(m.points) if names is None else _given_names(names, len(pts), path, "control points")
+    return dict(zip(keys, pts, strict=True))
+
+
+def _given_names(names: Sequence[str], count: int, path: Path, what: str) -> list[str]:
+    """The names the caller gave for a file's ``count`` unnamed points, checked."""
     keys = [str(n) for n in names]
-    if len(keys) != len(pts):
+    if len(keys) != count:
         raise InputError(f"{len(keys)} landmark names given (--landmark-names, API names=) but {path} has "
-                         f"{len(pts)} control points")
+                         f"{count} {what}")
     if len(set(keys)) != len(keys):
         raise InputError(f"the landmark names given (--landmark-names, API names=) repeat a name: {keys}")
-    return dict(zip(keys, pts, strict=True))
+    return keys
 
 
 def validate_landmarks(lms: Mapping[str, object], *,
@@ -755,8 +750,7 @@ def write_landmarks_slicer(path: str | Path, landmarks: Mapping[str, object], *,
     [1.0, 2.0, 3.0]
     """
     path = Path(path)
-    if space is not None and space not in ("LPS", "RAS"):
-        raise InputError(f"`space` should be 'LPS', 'RAS' or None, got {space!r}")
+    check_space(space)
     if not isinstance(landmarks, Mapping):
         raise InputError(f"`landmarks` should be a dict of name -> (3,) position, got {type(landmarks).__name__}")
     points = []

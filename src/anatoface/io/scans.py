@@ -702,6 +702,13 @@ def _finish(raw: dict, *, units: Units | None, path: Path | None, warn_units: bo
 _SPACE_TAG = re.compile(rb"\bSPACE=(RAS|LPS)\b")
 
 
+def check_space(space: str | None) -> str | None:
+    """``space`` if it is ``'LPS'``, ``'RAS'`` or ``None`` (an anatomical coordinate system), else InputError."""
+    if space is not None and space not in ("LPS", "RAS"):
+        raise InputError(f"`space` should be 'LPS', 'RAS' or None, got {space!r}")
+    return space
+
+
 def declared_space(path: str | Path) -> str | None:
     """The coordinate system (``'LPS'`` or ``'RAS'``) a mesh file's header declares, if any.
 

@@ -21,6 +21,7 @@ from ..fsutil import atomic_open, atomic_write_bytes, atomic_write_text
 from ._arrays import as_colors, as_faces, as_points
 from ._image import encode_png, texture_bytes
 from .gltf import write_glb
+from .scans import check_space
 
 log = logging.getLogger(__name__)
 
@@ -260,8 +261,7 @@ def write_vtk(path: str | Path, vertices, faces=None, *, normals=None, colors=No
     >>> s.faces.tolist(), s.space
     ([[0, 1, 2]], 'RAS')
     """
-    if space is not None and space not in ("LPS", "RAS"):
-        raise InputError(f"`space` should be 'LPS', 'RAS' or None, got {space!r}")
+    check_space(space)
     v, f, nr, c = _check_common(vertices, faces, normals, colors)
 
     def block(a: np.ndarray, dtype: str) -> bytes:

@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import InputError
 from ..fsutil import atomic_write_text
 from ..io.landmarks import SLICER_MARKUPS_SCHEMA
+from ..io.scans import check_space
 from ..prototype.landmarks import LANDMARK_NAMES
 from .html import _f32, _indices, _scan_payload, html_page
 from .scene import ScanMesh
@@ -150,8 +151,7 @@ def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses:
     -------
     dict
     """
-    if space is not None and space not in ("LPS", "RAS"):
-        raise InputError(f"`space` should be 'LPS', 'RAS' or None, got {space!r}")
+    check_space(space)
     if select is not None and select not in LANDMARK_NAMES:
         raise InputError(f"unknown landmark name {select!r}; the prototype's are {', '.join(LANDMARK_NAMES)}")
     start_mm = _checked_landmarks(start)
