@@ -58,7 +58,7 @@ from scipy.spatial import cKDTree
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _timing import load_average  # noqa: E402
+from _timing import _commit, load_average  # noqa: E402
 
 ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "anatoface_exact_lm", "anatoface_cloud",
                "anatoface_no_landmarks", "anatoface_no_landmarks_turned", "anatoface_no_landmarks_cloud_turned",
@@ -340,7 +340,8 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
     load = (f"1-min load average {meta['load'][0]:.1f} at the start and {meta['load'][1]:.1f} at the end, on "
             "2 cores, the benchmark's own processes included"
             if meta.get("load") else "merged runs: their conditions are in the notes")
-    L.append(f"Machine: {meta['machine']}; {meta['date']}; {load}. Wall times are noisy when other jobs share "
+    commit = f"; commit {meta['commit']}" if meta.get("commit") else ""
+    L.append(f"Machine: {meta['machine']}; {meta['date']}{commit}; {load}. Wall times are noisy when other jobs share "
              "the machine; CPU times are the steadier comparison.  ")
     if meta.get("limits"):
         L.append("Slow peers ran on the first cases only: " +
@@ -570,6 +571,7 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"--limit wants METHOD=N with METHOD in {ALL_METHODS}, got {item!r}")
         limits[m] = int(n)
     load_start = load_average()
+    commit = _commit()  # at the start: the code the workers run
     os.environ.setdefault("ANATOFACE_DATA", str(HERE.parent.parent / "shared" / "data"))
 
     groups, group_names, lm_dist = landmark_groups()
@@ -625,6 +627,7 @@ def main(argv: list[str] | None = None) -> int:
                 "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
                            f"Python {platform.python_version()}, numpy {np.__version__}",
                 "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                "commit": commit,
                 "load": None if args.merge else
                 (load_start, load_average()),
                 "limits": limits,
