@@ -493,3 +493,6 @@ def test_slicer_markups_meet_a_slicer_scan_in_its_coordinates(prototype, tmp_pat
                            config={"levels": "coarse", "max_iterations": 3})
     assert rec.report["landmark_residual_mean_mm"] < 1.0
     assert rec.report["scan_to_model_mm"]["median"] < 0.5
+    from anatoface.io import read_scan
+
+    assert read_scan(tmp_path / "out" / "skin.ply").space == "RAS"  # Slicer places the skin on the scan

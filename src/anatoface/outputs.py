@@ -59,7 +59,9 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
         bundle = bundle.replace(extra={**bundle.extra, "skin_distance": dist})
     output = Path(output)
     with atomic_dir(output, kind="model", inputs=inputs) as tmp:
-        write_ply(tmp / "skin.ply", bundle.skin_vertices, bundle.skin_faces)
+        # in the scan's coordinates, so its declared system too (3D Slicer places the skin on the scan)
+        write_ply(tmp / "skin.ply", bundle.skin_vertices, bundle.skin_faces,
+                  space=None if scan is None else scan.space)
         bundle.save(tmp / "model.npz")
         report = dict(bundle.report)
         if meta:

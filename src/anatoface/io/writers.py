@@ -44,7 +44,7 @@ def _check_common(vertices, faces, normals, colors):
 
 
 def write_ply(path: str | Path, vertices, faces=None, *, colors=None, normals=None,
-              binary: bool = True) -> Path:
+              binary: bool = True, space: str | None = None) -> Path:
     """Write a mesh or point cloud as PLY, keeping vertex order exactly.
 
     Parameters
@@ -60,6 +60,9 @@ def write_ply(path: str | Path, vertices, faces=None, *, colors=None, normals=No
         Written as ``double nx ny nz``.
     binary : bool
         ``binary_little_endian`` (default) or ``ascii``.
+    space : {'LPS', 'RAS'} or None
+        Written as 3D Slicer's ``comment SPACE=...`` header line (the anatomical coordinate
+        system of the coordinates, as the scan declared it); ``None``: no such line.
 
     Returns
     -------
@@ -74,6 +77,7 @@ def write_ply(path: str | Path, vertices, faces=None, *, colors=None, normals=No
     b'ply'
     """
     path = Path(path)
+    check_space(space)
     v, f, nr, c = _check_common(vertices, faces, normals, colors)
     if f is not None and v.shape[0] > np.iinfo(np.int32).max:
         raise InputError("`vertices`: too many vertices for 32-bit PLY indices")
@@ -87,7 +91,8 @@ def write_ply(path: str | Path, vertices, faces=None, *, colors=None, normals=No
         cols.append(np.clip(np.round(c * 255.0), 0, 255))
     ply_type = {"<f8": "double", "u1": "uchar"}
     header = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0",
-              "comment written by anatoface", f"element vertex {len(v)}"]
+              "comment written by anatoface", *([f"comment SPACE={space}"] if space else []),
+              f"element vertex {len(v)}"]
     header += [f"property {ply_type[t]} {name}" for name, t in fields]
     if f is not None:
         header += [f"element face {len(f)}", "property list uchar int vertex_indices"]
