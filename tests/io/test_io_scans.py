@@ -254,9 +254,9 @@ def test_plausible_mm_scan_does_not_warn(tmp_path, head):
 def test_invalid_input(tmp_path, head):
     with pytest.raises(InputError, match="no such file"):
         read_scan(tmp_path / "missing.ply")
-    (tmp_path / "scan.vtp").write_text("x")
+    (tmp_path / "scan.3mf").write_text("x")
     with pytest.raises(InputError, match="unknown scan format"):
-        read_scan(tmp_path / "scan.vtp")
+        read_scan(tmp_path / "scan.3mf")
     (tmp_path / "scan.vtk").write_text("x")
     with pytest.raises(InputError, match="not a legacy VTK file"):
         read_scan(tmp_path / "scan.vtk")

@@ -157,3 +157,126 @@ def test_binary_bit_arrays_are_packed(tmp_path):
     (tmp_path / "b.vtk").write_bytes(raw)
     d = read_vtk(tmp_path / "b.vtk")
     np.testing.assert_allclose(d["normals"], n)
+
+
+# ---------------------------------------------------------------- VTK XML (.vtp, .vtu)
+
+def _vtp_appended(path, v, polys, *, normals=None, compress=True, header="UInt64", order="<", space="LPS"):
+    """A .vtp with raw appended data as VTK writes it (zlib blocks or uncompressed, a SPACE field string)."""
+    import zlib
+
+    hdt = np.dtype(order + ("u8" if header == "UInt64" else "u4"))
+    blobs, offsets = [], []
+
+    def add(a, dtype):
+        raw = np.ascontiguousarray(a, dtype=order + dtype).tobytes()
+        if compress:
+            bs = 37  # small blocks, so several per array
+            blocks = [raw[i:i + bs] for i in range(0, len(raw), bs)] or [b""]
+            comp = [zlib.compress(b) for b in blocks]
+            last = len(blocks[-1]) if len(blocks[-1]) != bs else 0
+            head = np.array([len(blocks), bs, last, *map(len, comp)], dtype=hdt).tobytes()
+            blob = head + b"".join(comp)
+        else:
+            blob = np.array([len(raw)], dtype=hdt).tobytes() + raw
+        offsets.append(sum(map(len, blobs)))
+        blobs.append(blob)
+        return offsets[-1]
+
+    conn = np.concatenate([np.asarray(c) for c in polys]) if polys else np.zeros(0, np.int64)
+    offs = np.cumsum([len(c) for c in polys]) if polys else np.zeros(0, np.int64)
+    o_pts = add(v, "f4")
+    o_conn, o_offs = add(conn, "i8"), add(offs, "i8")
+    o_n = add(normals, "f4") if normals is not None else None
+    comp_attr = ' compressor="vtkZLibDataCompressor"' if compress else ""
+    bo = "BigEndian" if order == ">" else "LittleEndian"
+    space_codes = " ".join(str(b) for b in space.encode()) + " 0"
+    pd = (f'<PointData Normals="Normals"><DataArray type="Float32" Name="Normals" NumberOfComponents="3" '
+          f'format="appended" offset="{o_n}"/></PointData>' if o_n is not None else "")
+    xml = (f'<?xml version="1.0"?>\n<VTKFile type="PolyData" version="1.0" byte_order="{bo}" header_type="{header}"'
+           f'{comp_attr}>\n<PolyData><FieldData><DataArray type="String" Name="SPACE" NumberOfTuples="1" '
+           f'format="ascii">{space_codes}</DataArray></FieldData>'
+           f'<Piece NumberOfPoints="{len(v)}" NumberOfPolys="{len(polys)}">{pd}'
+           f'<Points><DataArray type="Float32" Name="Points" NumberOfComponents="3" format="appended" '
+           f'offset="{o_pts}"/></Points><Polys>'
+           f'<DataArray type="Int64" Name="connectivity" format="appended" offset="{o_conn}"/>'
+           f'<DataArray type="Int64" Name="offsets" format="appended" offset="{o_offs}"/></Polys></Piece></PolyData>\n'
+           '<AppendedData encoding="raw">\n_')
+    path.write_bytes(xml.encode() + b"".join(blobs) + b"\n</AppendedData>\n</VTKFile>\n")
+    return path
+
+
+@pytest.mark.parametrize("compress", [True, False])
+@pytest.mark.parametrize("header,order", [("UInt64", "<"), ("UInt32", "<"), ("UInt64", ">")])
+def test_vtp_appended_raw_as_vtk_writes_it(tmp_path, compress, header, order):
+    v = np.array([[0.0, 0, 0], [50, 0, 0], [50, 50, 0], [0, 50, 0], [25, 80, 10]])
+    n = np.tile([0.0, 0.0, 1.0], (5, 1))
+    p = _vtp_appended(tmp_path / "m.vtp", v, [[0, 1, 2, 3], [3, 2, 4]], normals=n, compress=compress,
+                      header=header, order=order)
+    s = read_scan(p)
+    np.testing.assert_allclose(s.vertices, v)
+    assert s.faces.tolist() == [[0, 1, 2], [0, 2, 3], [3, 2, 4]]
+    np.testing.assert_allclose(s.normals, n)
+    assert s.space == "LPS" and s.normals_source == "file"
+
+
+def test_vtk_xml_bad_files_are_input_errors(tmp_path):
+    from anatoface.io.vtkxml import read_vtk_xml
+
+    v = np.array([[0.0, 0, 0], [50, 0, 0], [50, 50, 0]])
+    good = _vtp_appended(tmp_path / "g.vtp", v, [[0, 1, 2]]).read_bytes()
+    (tmp_path / "cut.vtp").write_bytes(good[:good.index(b"_") + 30])
+    with pytest.raises(InputError, match="shorter than its header|not a readable"):
+        read_vtk_xml(tmp_path / "cut.vtp")
+    (tmp_path / "img.vti").write_text('<VTKFile type="ImageData"><ImageData/></VTKFile>')
+    with pytest.raises(InputError, match="ImageData dataset"):
+        read_vtk_xml(tmp_path / "img.vti")
+    (tmp_path / "lz4.vtp").write_bytes(good.replace(b"vtkZLibDataCompressor", b"vtkLZ4DataCompressor"))
+    with pytest.raises(InputError, match="vtkLZ4DataCompressor"):
+        read_vtk_xml(tmp_path / "lz4.vtp")
+    (tmp_path / "x.vtp").write_text("<not xml")
+    with pytest.raises(InputError, match="not a readable VTK XML"):
+        read_scan(tmp_path / "x.vtp")
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.binary(max_size=200), cut=st.integers(0, 2000))
+def test_vtk_xml_junk_raises_input_error_only(tmp_path_factory, data, cut):
+    from anatoface.io.vtkxml import read_vtk_xml
+
+    d = tmp_path_factory.mktemp("junkxml")
+    good = _vtp_appended(d / "g.vtp", np.eye(3) * 50, [[0, 1, 2]]).read_bytes()
+    p = d / "j.vtp"
+    p.write_bytes(good[:cut] + data + good[cut:])
+    try:
+        got = read_vtk_xml(p)
+    except InputError:
+        return
+    assert got["vertices"].ndim == 2 and got["vertices"].shape[1] == 3
+
+
+@HYP
+@given(seed=st.integers(0, 2**31 - 1), n_tri=st.integers(1, 30), n_quad=st.integers(0, 20),
+       binary=st.booleans(), compression=st.sampled_from(["zlib", "lzma", None]),
+       header_type=st.sampled_from(["UInt32", "UInt64"]))
+def test_meshio_vtu_files_read_back(tmp_path_factory, seed, n_tri, n_quad, binary, compression, header_type):
+    """.vtu files written by meshio (inline base64, compressed or not, or ASCII) read back exactly."""
+    from meshio import vtu
+
+    rng = np.random.default_rng(seed)
+    v = rng.normal(scale=50, size=(40, 3))
+    cells = [("triangle", rng.integers(0, 40, size=(n_tri, 3)))]
+    if n_quad:
+        cells.append(("quad", rng.integers(0, 40, size=(n_quad, 4))))
+    nrm = rng.normal(size=(40, 3))
+    p = tmp_path_factory.mktemp("vtu") / "g.vtu"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        vtu.write(str(p), meshio.Mesh(v, cells, point_data={"Normals": nrm}), binary=binary,
+                  compression=compression if binary else None, header_type=header_type)
+    s = read_scan(p)
+    np.testing.assert_allclose(s.vertices, v)
+    want = cells[0][1].tolist() + [t for name, c in cells[1:] for q in c.tolist()
+                                   for t in ([q[0], q[1], q[2]], [q[0], q[2], q[3]])]
+    assert s.faces.tolist() == want
+    np.testing.assert_allclose(s.normals, nrm / np.linalg.norm(nrm, axis=1, keepdims=True))  # unit, as read_scan gives

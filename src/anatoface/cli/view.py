@@ -112,7 +112,7 @@ def view(
 @app.command("landmarks")
 @user_errors
 def landmarks(
-    scan: Annotated[Path, typer.Argument(help="The scan to place landmarks on (OBJ, PLY, STL, OFF, GLB, VTK, or a "
+    scan: Annotated[Path, typer.Argument(help="The scan to place landmarks on (OBJ, PLY, STL, OFF, GLB, VTK/VTP, or a "
                                               "point cloud).")],
     output: Annotated[Path | None, typer.Option("--output", "-o", help="HTML file to write (default: "
                                                 "SCAN's name + '.landmarks.html' beside it).")] = None,

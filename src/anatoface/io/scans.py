@@ -1,8 +1,8 @@
-"""Read 3D face scans: meshes (OBJ, PLY, STL, OFF, GLB, VTK) and point clouds (PLY, XYZ, PTS, CSV).
+"""Read 3D face scans: meshes (OBJ, PLY, STL, OFF, GLB, VTK, VTP) and point clouds (PLY, XYZ, PTS, CSV).
 
 Every reader returns a :class:`Scan` in millimetres with unit normals, keeping the
 file's vertex order (OBJ is read by :func:`anatoface.io.obj.read_obj`, legacy VTK
-polydata by :func:`anatoface.io.vtk.read_vtk`; the others by
+by :func:`anatoface.io.vtk.read_vtk`, VTK XML by :func:`anatoface.io.vtkxml.read_vtk_xml`; the others by
 ``trimesh.load(..., process=False)``, which does not merge or reorder vertices —
 except STL, a triangle soup whose exactly coincident corners are merged in order of
 first appearance).
@@ -54,7 +54,7 @@ UNIT_SCALE: dict[str, float] = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 #: plausible bounding-box diagonal of a face/head/bust scan, mm
 PLAUSIBLE_DIAGONAL_MM: tuple[float, float] = (50.0, 1500.0)
 
-MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".vtk")
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".vtk", ".vtp", ".vtu")
 CLOUD_SUFFIXES = (".xyz", ".pts", ".csv")
 SCAN_SUFFIXES = MESH_SUFFIXES + CLOUD_SUFFIXES
 
@@ -182,8 +182,8 @@ class Scan:
     normals_source : {'file', 'faces', 'pca', 'given'}
     space : {'LPS', 'RAS'} or None
         Anatomical coordinate system the file declares (3D Slicer writes ``SPACE=LPS`` or
-        ``SPACE=RAS`` into the header of the OBJ, PLY and STL files it saves); ``None`` when
-        it declares none. :func:`anatoface.io.read_landmarks` uses it to bring 3D Slicer
+        ``SPACE=RAS`` into the header of the VTK, OBJ, PLY and STL files it saves, and a
+        ``SPACE`` field into VTP files); ``None`` when it declares none. :func:`anatoface.io.read_landmarks` uses it to bring 3D Slicer
         markups into the scan's coordinates.
     """
 
@@ -769,7 +769,7 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
     Parameters
     ----------
     path : str or Path
-        ``.obj``, ``.ply``, ``.stl``, ``.off``, ``.glb``, ``.vtk`` (meshes; PLY may also be a
+        ``.obj``, ``.ply``, ``.stl``, ``.off``, ``.glb``, ``.vtk``, ``.vtp``, ``.vtu`` (meshes; PLY may also be a
         point cloud) or ``.xyz``, ``.pts``, ``.csv`` (point clouds: rows
         ``x y z [nx ny nz]``, comma-, semicolon- or space-separated, ``#`` comments;
         an optional header names the columns ``x,y,z,nx,ny,nz,r,g,b`` (or
@@ -815,6 +815,10 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
         from .vtk import read_vtk
 
         raw = read_vtk(path)
+    elif suffix in (".vtp", ".vtu"):
+        from .vtkxml import read_vtk_xml
+
+        raw = read_vtk_xml(path)
     elif suffix in CLOUD_SUFFIXES:
         raw = _read_text_cloud(path)
     else:
