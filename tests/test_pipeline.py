@@ -467,7 +467,7 @@ def test_a_scan_wound_both_ways_gets_normals_from_its_points(prototype, subject,
     assert np.linalg.norm(r.vertices - subject, axis=1)[face].mean() < 1.5
 
 
-@pytest.mark.parametrize("fmt", ["ply", "vtk"])
+@pytest.mark.parametrize("fmt", ["ply", "vtk", "vtp"])
 def test_slicer_markups_meet_a_slicer_scan_in_its_coordinates(prototype, tmp_path, fmt):
     """A scan saved by 3D Slicer in RAS (SPACE=RAS) with LPS markups: the landmarks are turned into RAS."""
     import json
@@ -479,6 +479,17 @@ def test_slicer_markups_meet_a_slicer_scan_in_its_coordinates(prototype, tmp_pat
     if fmt == "ply":
         ply = write_ply(tmp_path / "face.ply", s.vertices, s.faces)
         ply.write_bytes(ply.read_bytes().replace(b"\nelement vertex", b"\ncomment SPACE=RAS\nelement vertex", 1))
+    elif fmt == "vtp":  # VTK XML with Slicer's SPACE field (ASCII arrays, for brevity)
+        ply = tmp_path / "face.vtp"
+        space = " ".join(str(b) for b in b"RAS") + " 0"
+        ply.write_text(
+            '<VTKFile type="PolyData" version="1.0"><PolyData><FieldData><DataArray type="String" Name="SPACE" '
+            f'format="ascii">{space}</DataArray></FieldData><Piece NumberOfPoints="{len(s.vertices)}" '
+            f'NumberOfPolys="{len(s.faces)}"><Points><DataArray type="Float64" NumberOfComponents="3">'
+            + " ".join(map(repr, s.vertices.ravel().tolist())) + '</DataArray></Points><Polys>'
+            '<DataArray type="Int64" Name="connectivity">' + " ".join(map(str, s.faces.ravel().tolist()))
+            + '</DataArray><DataArray type="Int64" Name="offsets">'
+            + " ".join(map(str, range(3, 3 * len(s.faces) + 1, 3))) + "</DataArray></Polys></Piece></PolyData></VTKFile>")
     else:  # binary legacy VTK polydata, as Slicer saves models by default
         ply = tmp_path / "face.vtk"
         cells = np.column_stack([np.full(len(s.faces), 3), s.faces]).astype(">i4")
