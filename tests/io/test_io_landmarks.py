@@ -364,6 +364,12 @@ def test_slicer_files_with_generic_labels_do_not_name_their_points(tmp_path, pro
     (tmp_path / "c.mrk.json").write_text(_mrk_json(proto_lms))
     assert not names_its_points(tmp_path / "a.fcsv") and not names_its_points(tmp_path / "b.mrk.json")
     assert names_its_points(tmp_path / "c.mrk.json")
+    numbered = {str(i + 1): v for i, v in enumerate(proto_lms.values())}  # a numbered landmark template
+    (tmp_path / "e.mrk.json").write_text(_mrk_json(numbered))
+    assert not names_its_points(tmp_path / "e.mrk.json")
+    with pytest.raises(InputError, match="does not name its 5 points"):
+        load_landmarks_for_fit(tmp_path / "e.mrk.json")
+    assert list(load_landmarks_for_fit(tmp_path / "e.mrk.json", names=list(proto_lms))) == list(proto_lms)
     with pytest.raises(InputError, match="only for CSV files without names and for 3D Slicer"):
         write_landmarks_json(tmp_path / "d.json", proto_lms)
         read_landmarks(tmp_path / "d.json", names=list(proto_lms))

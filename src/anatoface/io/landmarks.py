@@ -69,9 +69,10 @@ IBUG68_TO_PROTOTYPE: dict[str, int] = {
 IBUG68_NAMES: tuple[str, ...] = tuple(f"ibug_{i:02d}" for i in range(68))
 
 
-#: the names :func:`read_landmarks` gives the rows of a file without names, and 3D Slicer's
-#: generic control-point labels (list name, dash, number: ``F-1``); no prototype name has a dash
-_UNNAMED = re.compile(r"point_\d+|[A-Za-z][A-Za-z0-9_]*-\d+")
+#: the names :func:`read_landmarks` gives the rows of a file without names (``point_00``), and the
+#: generic labels of 3D Slicer (list name, dash or underscore, number: ``F-1``, ``F_1``) and of
+#: numbered landmark templates (``1``, ``2``, ...); no prototype name ends in a number
+_UNNAMED = re.compile(r"(?!ibug_)[A-Za-z][A-Za-z0-9]*[-_]\d+|\d+")
 
 
 def _point_names(n: int) -> list[str]:
