@@ -87,6 +87,8 @@ class _Cursor:
             except ValueError:
                 raise self.fail("a value that is not a number") from None
         kind = np.dtype(dtype).kind
+        if kind in "iu" and not self.binary and not (np.isfinite(out).all() and (out == np.round(out)).all()):
+            raise self.fail(f"a {vtk_type} block with values that are not integers")
         return out.astype(np.int64) if kind in "iu" else out.astype(np.float64)
 
     def _tokens(self, count: int) -> np.ndarray:

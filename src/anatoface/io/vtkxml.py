@@ -73,6 +73,8 @@ class _Decoder:
             out = np.frombuffer(self._appended(int(el.get("offset", "0"))), dtype=dtype)
         else:
             raise self.fail(f"DataArray format {fmt!r}")
+        if dtype.kind in "iu" and fmt == "ascii" and not (np.isfinite(out).all() and (out == np.round(out)).all()):
+            raise self.fail(f"an {el.get('type')} DataArray with values that are not integers")
         out = out.astype(np.int64) if dtype.kind in "iu" else out.astype(np.float64)
         if ncomp > 1:
             if out.size % ncomp:
@@ -201,6 +203,17 @@ def read_vtk_xml(path: str | Path) -> dict:
         raise InputError(f"{path}: a VTK {kind or '?'} dataset; only surface meshes (PolyData, or an "
                          "UnstructuredGrid of triangles and polygons) are read")
     dec = _Decoder(root, appended, b64, path)
+    try:
+        return _read_pieces(dec, root, kind)
+    except InputError:
+        raise
+    except (ValueError, IndexError, OverflowError, TypeError):  # numbers and shapes that do not add up
+        raise dec.fail("inconsistent values (counts, offsets or array sizes)") from None
+
+
+def _read_pieces(dec: _Decoder, root: ET.Element, kind: str) -> dict:
+    """Points, triangles and point attributes of every Piece, concatenated."""
+    path = dec.path
     pieces = root.findall(f"./{kind}/Piece")
     if not pieces:
         raise dec.fail(f"no {kind} Piece")
@@ -215,29 +228,15 @@ def read_vtk_xml(path: str | Path) -> dict:
         if v.shape[1] != 3:
             raise dec.fail("Points without 3 components")
         tris = []
-
-        def cells(el: ET.Element | None) -> tuple[np.ndarray, np.ndarray] | None:
-            if el is None:
-                return None
-            arrs = {a.get("Name"): a for a in el.findall("DataArray")}
-            if "connectivity" not in arrs or "offsets" not in arrs:
-                return None
-            conn, offs = dec.array(arrs["connectivity"]).ravel(), dec.array(arrs["offsets"]).ravel()
-            counts = np.diff(np.concatenate([[0], offs]))
-            if len(offs) and (offs[-1] != len(conn) or (counts < 0).any()):
-                raise dec.fail("inconsistent cell offsets")
-            types = dec.array(arrs["types"]).ravel() if "types" in arrs else None
-            return (counts, conn) if types is None else (counts, conn, types)
-
         if kind == "PolyData":
             for name, strips in (("Polys", False), ("Strips", True)):
-                got = cells(piece.find(name))
+                got = _cells(dec, piece.find(name))
                 if got is not None:
                     tris.append(_polys_to_triangles(got[0], got[1], strips=strips))
         else:
-            got = cells(piece.find("Cells"))
+            got = _cells(dec, piece.find("Cells"))
             if got is not None:
-                if len(got) != 3 or len(got[2]) != len(got[0]):
+                if got[2] is None or len(got[2]) != len(got[0]):
                     raise dec.fail("Cells without types")
                 tris += _grid(dec, *got)
         f = np.concatenate(tris) if tris else np.zeros((0, 3), np.int64)
@@ -262,6 +261,21 @@ def read_vtk_xml(path: str | Path) -> dict:
     if space is not None:
         out["space"] = space
     return out
+
+
+def _cells(dec: _Decoder, el: ET.Element | None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None] | None:
+    """Per-cell vertex counts, connectivity and (grids) cell types of a Polys/Strips/Cells element."""
+    if el is None:
+        return None
+    arrs = {a.get("Name"): a for a in el.findall("DataArray")}
+    if "connectivity" not in arrs or "offsets" not in arrs:
+        return None
+    conn, offs = dec.array(arrs["connectivity"]).ravel(), dec.array(arrs["offsets"]).ravel()
+    counts = np.diff(np.concatenate([[0], offs])).astype(np.int64)
+    if len(offs) and (offs[-1] != len(conn) or (counts < 0).any()):
+        raise dec.fail("inconsistent cell offsets")
+    types = dec.array(arrs["types"]).ravel() if "types" in arrs else None
+    return counts, conn, types
 
 
 def _grid(dec: _Decoder, counts: np.ndarray, conn: np.ndarray, types: np.ndarray) -> list[np.ndarray]:
