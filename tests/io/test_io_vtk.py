@@ -280,3 +280,20 @@ def test_meshio_vtu_files_read_back(tmp_path_factory, seed, n_tri, n_quad, binar
                                    for t in ([q[0], q[1], q[2]], [q[0], q[2], q[3]])]
     assert s.faces.tolist() == want
     np.testing.assert_allclose(s.normals, nrm / np.linalg.norm(nrm, axis=1, keepdims=True))  # unit, as read_scan gives
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(binary=st.booleans(), at=st.integers(0, 4000), cut=st.integers(0, 12), data=st.binary(max_size=12))
+def test_damaged_legacy_files_raise_input_error_only(tmp_path_factory, binary, at, cut, data):
+    """A valid legacy file with bytes cut out and others put in: read, or an InputError, never a traceback."""
+    d = tmp_path_factory.mktemp("dmg")
+    v = np.random.default_rng(0).normal(scale=40, size=(30, 3))
+    good = _polydata(d / "g.vtk", v, [[i, (i + 1) % 30, (i + 2) % 30] for i in range(30)], binary=binary,
+                     normals=v).read_bytes()
+    at = at % len(good)
+    (d / "d.vtk").write_bytes(good[:at] + data + good[at + cut:])
+    try:
+        got = read_vtk(d / "d.vtk")
+    except InputError:
+        return
+    assert got["vertices"].shape[1] == 3
