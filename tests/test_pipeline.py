@@ -507,3 +507,10 @@ def test_slicer_markups_meet_a_slicer_scan_in_its_coordinates(prototype, tmp_pat
     from anatoface.io import read_scan
 
     assert read_scan(tmp_path / "out" / "skin.ply").space == "RAS"  # Slicer places the skin on the scan
+    if fmt == "vtk":  # the exported layers carry it too
+        from anatoface.outputs import export_layers
+
+        export_layers(tmp_path / "out", tmp_path / "layers", fmt="vtk")
+        assert read_scan(tmp_path / "layers" / "skin.vtk").space == "RAS"
+        assert json.loads((tmp_path / "layers" / "landmarks.mrk.json").read_text())["markups"][0][
+            "coordinateSystem"] == "RAS"

@@ -109,6 +109,7 @@ OUTPUT_KINDS: dict[str, tuple[str, ...]] = {
     "model": ("model.npz",),
     "database": ("database.json", "labels.csv"),
     "prototype": ("skin.ply", "skull.ply", "muscles.json", "landmarks.json"),
+    "layers": ("landmarks.json",),
 }
 #: every entry anatoface itself puts in a folder of each kind (``animate`` adds expressions.npz to
 #: a model folder); a folder with anything else is refused, so no user file is ever deleted
@@ -116,8 +117,10 @@ OUTPUT_ENTRIES: dict[str, frozenset[str]] = {
     "model": frozenset({"model.npz", "skin.ply", "report.json", "preview.png", "anatomy.png", "view.html",
                         "expressions.npz"}),
     "database": frozenset({"database.json", "labels.csv"}),  # plus one folder per subject it names
-    "prototype": frozenset({"skin.ply", "skull.ply", "muscles.json", "landmarks.json", "ict_index.npy",
-                            "tissue_depth.json", "prototype.png"}),
+    "prototype": frozenset({"skin.ply", "skull.ply", "muscles.json", "landmarks.json", "landmarks.mrk.json",
+                            "ict_index.npy", "tissue_depth.json", "prototype.png"}),
+    "layers": frozenset({f"{layer}{ext}" for layer in ("skin", "skull") for ext in (".ply", ".obj", ".vtk")}
+                        | {"muscles.json", "landmarks.json", "landmarks.mrk.json"}),
 }
 
 #: temporary files and folders being written now (removed by :func:`remove_temporaries`)
@@ -166,7 +169,7 @@ def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path
     ----------
     path : str or Path
         Output folder.
-    kind : {'model', 'database', 'prototype'}
+    kind : {'model', 'database', 'prototype', 'layers'}
     inputs : iterable of paths
         The command's input files or folders; the output folder may not hold any of them.
 
@@ -234,7 +237,7 @@ def atomic_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()
     ----------
     path : str or Path
         Final output folder.
-    kind : {'model', 'database', 'prototype'}
+    kind : {'model', 'database', 'prototype', 'layers'}
         What the folder will hold (see :data:`OUTPUT_KINDS`).
     inputs : iterable of paths
         Input files or folders of the command; ``path`` may not hold them.

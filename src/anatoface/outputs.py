@@ -6,7 +6,8 @@ figures), ``preview.png`` (front and side, error-coloured) and, when the muscle 
 is present, ``anatomy.png`` (skin, adapted skull and muscles, landmarks), and
 ``view.html``, the self-contained interactive viewer page. The folder
 is assembled in a temporary sibling and renamed into place, so an existing folder is
-never half-overwritten.
+never half-overwritten. :func:`export_layers` writes a model's layers as files other
+tools read (meshes, muscles JSON, landmarks JSON and a 3D Slicer point list).
 """
 
 from __future__ import annotations
@@ -150,9 +151,131 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     info = {"name": Path(scan_path).stem, "scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
             "landmarks": None if landmarks_path is None else str(landmarks_path),
             "landmarks_path": None if landmarks_path is None else str(Path(landmarks_path).resolve()),
-            "units": units or "mm"}
+            "units": units or "mm", "scan_space": scan.space}
     info.update(meta or {})
     if on_written is not None:
         on_written("fitted")
     write_model_dir(rec, output, scan=scan, meta=info, pictures=pictures, inputs=inputs)
     return rec
+
+
+#: mesh formats of :func:`export_layers`
+LAYER_FORMATS = ("ply", "obj", "vtk")
+
+
+def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: np.ndarray,
+                 skull_vertices: np.ndarray | None = None, skull_faces: np.ndarray | None = None,
+                 muscles: dict | None = None, landmarks: dict[str, int] | None = None,
+                 corner_uv: np.ndarray | None = None, fmt: str = "ply", space: str | None = None) -> list[str]:
+    """Write a head's layers into an existing folder, each a file other tools read.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Existing folder (a temporary one of :func:`anatoface.fsutil.atomic_dir`).
+    skin_vertices : (V, 3) float64, mm
+    skin_faces : (F, 3) int64
+    skull_vertices, skull_faces : arrays, optional
+        The skull mesh (mm).
+    muscles : dict, optional
+        Muscle layer in JSON form (:meth:`anatoface.muscles.MuscleSet.to_dict`).
+    landmarks : dict of str to int, optional
+        Landmark name -> skin vertex index; written with their positions on this skin.
+    corner_uv : (F, 3, 2) float64, optional
+        Per-corner UVs of the skin (OBJ only).
+    fmt : {'ply', 'obj', 'vtk'}
+        Mesh format of ``skin`` and ``skull``.
+    space : {'LPS', 'RAS'} or None
+        Anatomical coordinate system of the coordinates, written into the mesh headers and
+        ``landmarks.mrk.json`` (3D Slicer then places them on the scan).
+
+    Returns
+    -------
+    list of str
+        The names of the files written.
+    """
+    from .io.landmarks import write_landmarks_slicer
+    from .io.writers import write_obj, write_ply, write_vtk
+
+    if fmt not in LAYER_FORMATS:
+        from .errors import InputError
+
+        raise InputError(f"unknown mesh format {fmt!r}; choose one of {', '.join(LAYER_FORMATS)}")
+    folder = Path(folder)
+
+    def mesh(name: str, v: np.ndarray, f: np.ndarray, uv: np.ndarray | None = None) -> str:
+        path = folder / f"{name}.{fmt}"
+        if fmt == "ply":
+            write_ply(path, v, f, space=space)
+        elif fmt == "vtk":
+            write_vtk(path, v, f, space=space)
+        else:
+            write_obj(path, v, f, corner_uv=uv, space=space)
+        return path.name
+
+    written = [mesh("skin", skin_vertices, skin_faces, corner_uv)]
+    if skull_vertices is not None and skull_faces is not None:
+        written.append(mesh("skull", skull_vertices, skull_faces))
+    if muscles:
+        (folder / "muscles.json").write_text(json.dumps(muscles, indent=1))
+        written.append("muscles.json")
+    if landmarks:
+        pos = {n: np.asarray(skin_vertices[i], dtype=np.float64) for n, i in landmarks.items()}
+        doc = {n: {"vertex": int(i), "xyz": pos[n].tolist()} for n, i in landmarks.items()}
+        (folder / "landmarks.json").write_text(json.dumps(doc, indent=2) + "\n")
+        write_landmarks_slicer(folder / "landmarks.mrk.json", pos, space=space)
+        written += ["landmarks.json", "landmarks.mrk.json"]
+    return written
+
+
+def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply") -> list[str]:
+    """Export a reconstruction's layers (skin, skull, muscles, landmarks) to a folder.
+
+    The meshes and landmarks are in the scan's frame (mm) and carry the coordinate system the
+    scan declared (3D Slicer's ``SPACE=``), so they overlay the scan in other tools. The
+    landmarks are the 23 prototype landmark vertices of the fitted skin.
+
+    Parameters
+    ----------
+    model : str or Path
+        Model folder or its ``model.npz``.
+    output : str or Path
+        Folder to write (replaced as a whole when it is an earlier export; refused when it holds
+        other files).
+    fmt : {'ply', 'obj', 'vtk'}
+        Mesh format.
+
+    Returns
+    -------
+    list of str
+        The names of the files written.
+
+    Raises
+    ------
+    InputError
+        Not a model, an unknown format, or an output folder that may not be replaced.
+    """
+    from .errors import InputError
+    from .fsutil import atomic_dir
+    from .io.scans import declared_space
+    from .model import ModelBundle
+    from .prototype import load_prototype
+
+    if fmt not in LAYER_FORMATS:
+        raise InputError(f"unknown mesh format {fmt!r}; choose one of {', '.join(LAYER_FORMATS)}")
+    model = Path(model)
+    source = model / "model.npz" if model.is_dir() else model
+    b = ModelBundle.load(model)
+    proto = load_prototype()
+    if b.skin_vertices.shape != proto.skin.vertices.shape or not np.array_equal(b.skin_faces, proto.skin.faces):
+        raise InputError(f"{model} is not in the prototype's topology ({len(b.skin_vertices):,} vertices); "
+                         "only reconstructions can be exported")
+    space = b.meta.get("scan_space")
+    scan_path = b.meta.get("scan_path")
+    if space is None and scan_path and Path(scan_path).is_file():  # models written before scan_space was kept
+        space = declared_space(scan_path)
+    with atomic_dir(output, kind="layers", inputs=[source]) as tmp:
+        return write_layers(tmp, skin_vertices=b.skin_vertices, skin_faces=b.skin_faces,
+                            skull_vertices=b.skull_vertices, skull_faces=b.skull_faces, muscles=b.muscles,
+                            landmarks=dict(proto.landmarks), corner_uv=proto.skin.corner_uv, fmt=fmt,
+                            space=space)

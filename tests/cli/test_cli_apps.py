@@ -274,3 +274,39 @@ def test_measure_bad_input(model_dir, tmp_path):
         assert r.exit_code == 2, (args, r.output)
         assert words in r.output and "Traceback" not in r.output, (args, r.output)
     assert not (tmp_path / "m.csv").exists()
+
+
+@pytest.mark.parametrize("fmt", ["ply", "obj", "vtk"])
+def test_export_writes_every_layer_for_other_tools(model_dir, tmp_path, prototype, fmt):
+    """``anatoface export`` writes skin, skull, muscles and landmarks that read back as the model's."""
+    from anatoface.io import load_landmarks_for_fit, read_landmarks, read_scan
+
+    out = tmp_path / "layers"
+    r = runner.invoke(app, ["export", str(model_dir), "-o", str(out), "--format", fmt])
+    assert r.exit_code == 0, r.output
+    b = ModelBundle.load(model_dir)
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [f"skin.{fmt}", f"skull.{fmt}", "muscles.json", "landmarks.json", "landmarks.mrk.json"])
+    skin = read_scan(out / f"skin.{fmt}")
+    np.testing.assert_allclose(skin.vertices, b.skin_vertices, atol=1e-9)
+    np.testing.assert_array_equal(skin.faces, b.skin_faces)
+    np.testing.assert_allclose(read_scan(out / f"skull.{fmt}").vertices, b.skull_vertices, atol=1e-9)
+    assert json.loads((out / "muscles.json").read_text()) == json.loads(json.dumps(b.muscles))
+    lms = load_landmarks_for_fit(out / "landmarks.json")
+    assert len(lms) == 23
+    assert all(np.allclose(lms[n], b.skin_vertices[i]) for n, i in prototype.landmarks.items())
+    slicer = read_landmarks(out / "landmarks.mrk.json", space=skin.space)
+    assert all(np.allclose(slicer[n], lms[n]) for n in lms)
+    # again into the same folder: an earlier export is replaced; a folder of other files is not
+    assert runner.invoke(app, ["export", str(model_dir), "-o", str(out), "--format", fmt]).exit_code == 0
+    (out / "notes.txt").write_text("mine")
+    r = runner.invoke(app, ["export", str(model_dir), "-o", str(out)])
+    assert r.exit_code == 2 and "notes.txt" in r.output
+
+
+def test_export_bad_options(model_dir, tmp_path):
+    r = runner.invoke(app, ["export", str(model_dir), "-o", str(tmp_path / "x"), "--format", "stl"])
+    assert r.exit_code == 2 and "--format should be one of ply, obj, vtk" in r.output
+    r = runner.invoke(app, ["export", str(tmp_path / "missing"), "-o", str(tmp_path / "y")])
+    assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()

@@ -38,7 +38,7 @@ def test_export_writes_every_layer(tmp_path, prototype):
     r = runner.invoke(app, ["prototype", "export", "-o", str(out), "--dpi", "40"])
     assert r.exit_code == 0, r.output
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["ict_index.npy", "landmarks.json", "muscles.json", "prototype.png", "skin.ply", "skull.ply",
+    assert names == ["ict_index.npy", "landmarks.json", "landmarks.mrk.json", "muscles.json", "prototype.png", "skin.ply", "skull.ply",
                      "tissue_depth.json"]
     skin = read_scan(out / "skin.ply")
     assert np.allclose(skin.vertices, prototype.skin.vertices) and np.array_equal(skin.faces, prototype.skin.faces)

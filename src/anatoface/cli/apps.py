@@ -1,4 +1,4 @@
-"""Application commands: ``batch``, ``texture``, ``morph``, ``stats``, ``measure``, ``database``.
+"""Application commands: ``batch``, ``texture``, ``morph``, ``export``, ``stats``, ``measure``, ``database``.
 
 Every option is checked before anything is loaded or written; the outputs of a command
 are written to temporary files beside their targets and renamed onto them together at
@@ -290,6 +290,31 @@ def morph_cmd(
         else:
             write_mesh(tmps[0], mid.skin_vertices, mid.skin_faces, uv=mid.skin_uv if suffix == ".obj" else None)
     console.print(f"wrote {' and '.join(escape(str(p)) for p in targets)} (t={t:g})")
+
+
+@app.command("export")
+@user_errors
+def export_cmd(
+    model: Path = typer.Argument(..., help="Model folder (or model.npz) of a reconstruction."),
+    output: Path = typer.Option(..., "-o", "--output", help="Folder to write (replaced as a whole when it is an "
+                                "earlier export; a folder holding other files is refused)."),
+    fmt: str = typer.Option("ply", "--format", help="Mesh format of skin and skull: ply, obj (with the "
+                            "prototype's UVs) or vtk."),
+) -> None:
+    """Export a reconstruction's layers for other tools (3D Slicer, MeshLab, Blender, R/Morpho).
+
+    Files: skin and skull meshes (the scan's frame, mm, the coordinate system the scan declared),
+    muscles.json (the adapted muscle layer), landmarks.json (the 23 landmark vertices of the
+    fitted skin: {"name": {"vertex": i, "xyz": [...]}}) and landmarks.mrk.json (the same as a
+    3D Slicer point list).
+    """
+    from ..outputs import LAYER_FORMATS, export_layers
+
+    fmt = fmt.lower().lstrip(".")
+    if fmt not in LAYER_FORMATS:
+        raise InputError(f"--format should be one of {', '.join(LAYER_FORMATS)}, got {fmt!r}")
+    written = export_layers(model, output, fmt=fmt)
+    console.print(f"wrote {escape(str(output))}/ ({', '.join(written)})")
 
 
 def refuse_repeated_models(models: list[Path], why: str) -> None:

@@ -92,12 +92,13 @@ def export(
     """Write the prototype's layers to a folder.
 
     Files: skin.ply (prototype skin, its vertex order), skull.ply, muscles.json,
-    landmarks.json ({"name": {"vertex": i, "xyz": [...]}}), ict_index.npy, tissue_depth.json
-    and prototype.png (front and side picture of skin, skull, muscles and landmarks).
+    landmarks.json ({"name": {"vertex": i, "xyz": [...]}}) and landmarks.mrk.json (a 3D Slicer
+    point list), ict_index.npy, tissue_depth.json and prototype.png (front and side picture
+    of skin, skull, muscles and landmarks).
     """
     from ..errors import InputError
     from ..fsutil import atomic_dir
-    from ..io.writers import write_ply
+    from ..outputs import write_layers
     from ..prototype import load_prototype
     from ..viewer.anatomy_figure import render_anatomy
 
@@ -106,11 +107,8 @@ def export(
     proto = load_prototype()
     skin, skull, muscles = proto.skin, proto.skull, proto.muscles
     with console.status("exporting prototype"), atomic_dir(output, kind="prototype") as tmp:
-        write_ply(tmp / "skin.ply", skin.vertices, skin.faces)
-        write_ply(tmp / "skull.ply", skull.vertices, skull.faces)
-        (tmp / "muscles.json").write_text(json.dumps(muscles.to_dict(), indent=1))
-        lms = {n: {"vertex": int(i), "xyz": skin.vertices[i].tolist()} for n, i in proto.landmarks.items()}
-        (tmp / "landmarks.json").write_text(json.dumps(lms, indent=2))
+        write_layers(tmp, skin_vertices=skin.vertices, skin_faces=skin.faces, skull_vertices=skull.vertices,
+                     skull_faces=skull.faces, muscles=muscles.to_dict(), landmarks=dict(proto.landmarks))
         np.save(tmp / "ict_index.npy", skin.ict_index)
         (tmp / "tissue_depth.json").write_text(json.dumps(_depth_rows(skull), indent=2, default=float))
         render_anatomy(tmp / "prototype.png", skin.vertices, skin.faces, skull_vertices=skull.vertices,
@@ -118,4 +116,4 @@ def export(
                        landmarks={n: skin.vertices[i] for n, i in proto.landmarks.items()},
                        title="anatoface prototype: skin, skull, muscles, landmarks", dpi=dpi)
     console.print(f"wrote prototype to {escape(str(output))}/ (skin.ply, skull.ply, muscles.json, landmarks.json, "
-                  "ict_index.npy, tissue_depth.json, prototype.png)")
+                  "landmarks.mrk.json, ict_index.npy, tissue_depth.json, prototype.png)")

@@ -125,7 +125,7 @@ def write_ply(path: str | Path, vertices, faces=None, *, colors=None, normals=No
 
 
 def write_obj(path: str | Path, vertices, faces, *, uv=None, texture=None, normals=None,
-              colors=None, corner_uv=None) -> Path:
+              colors=None, corner_uv=None, space: str | None = None) -> Path:
     """Write a mesh as Wavefront OBJ, with an MTL file and the texture beside it.
 
     Parameters
@@ -148,12 +148,16 @@ def write_obj(path: str | Path, vertices, faces, *, uv=None, texture=None, norma
         Written as ``v x y z r g b``.
     corner_uv : (F, 3, 2) float, optional
         Per-corner texture coordinates (keeps UV seams); overrides ``uv`` for the faces.
+    space : {'LPS', 'RAS'} or None
+        Written as 3D Slicer's ``# SPACE=...`` header comment (the anatomical coordinate
+        system of the coordinates); ``None``: no such line.
 
     Returns
     -------
     Path
     """
     path = Path(path)
+    check_space(space)
     v, f, nr, c = _check_common(vertices, faces, normals, colors)
     n = len(v)
     vt = None
@@ -199,6 +203,8 @@ def write_obj(path: str | Path, vertices, faces, *, uv=None, texture=None, norma
 
     buf = io.StringIO()
     buf.write("# written by anatoface\n")
+    if space:
+        buf.write(f"# SPACE={space}\n")  # 3D Slicer's coordinate-system tag
     if mtl_name:
         buf.write(f"mtllib {mtl_name}\n")
     if c is not None:
