@@ -163,6 +163,10 @@ def test_job_warnings_still_reach_other_handlers(prototype, tmp_path, caplog):
         res = run_batch(plan([tmp_path / "face.ply"], tmp_path / "out", pictures=False), scheduler="serial",
                         config={"levels": "coarse", "max_iterations": 3})
     assert res[0].warnings and any("landmarks away" in m for m in caplog.messages)
+    # the collecting handler is gone after the batch: the logger is as the caller left it
+    from anatoface.batch import _JobLog
+
+    assert not any(isinstance(h, _JobLog) for h in logging.getLogger("anatoface").handlers)
 
 
 def test_slicer_markups_beside_a_scan_are_found_and_named(prototype, tmp_path):

@@ -98,6 +98,9 @@ class BatchResult:
 
 
 _job_local = threading.local()
+#: the handler that collects job warnings, installed on the ``anatoface`` logger while any job runs
+_job_log_lock = threading.Lock()
+_job_log_users = 0
 
 
 class _JobLog(logging.Handler):
@@ -122,11 +125,17 @@ def _collect_warnings():
     """The ``anatoface`` warnings logged in this thread inside the block, as a list.
 
     Every job's warnings then reach the caller with the scan they belong to, from worker
-    processes too, where they would otherwise print on the worker's stderr without it.
+    processes too, where they would otherwise print on the worker's stderr without it. The
+    collecting handler is on the ``anatoface`` logger only while a job runs (so Python's
+    last-resort printing of unhandled warnings is back afterwards); handlers the caller
+    configured see every warning as before.
     """
+    global _job_log_users
     logger = logging.getLogger("anatoface")
-    if not any(isinstance(h, _JobLog) for h in logger.handlers):
-        logger.addHandler(_JobLog(level=logging.WARNING))
+    with _job_log_lock:
+        if _job_log_users == 0:
+            logger.addHandler(_JobLog(level=logging.WARNING))
+        _job_log_users += 1
     sink: list[str] = []
     outer = getattr(_job_local, "sink", None)
     _job_local.sink = sink
@@ -134,6 +143,11 @@ def _collect_warnings():
         yield sink
     finally:
         _job_local.sink = outer
+        with _job_log_lock:
+            _job_log_users -= 1
+            if _job_log_users == 0:
+                for h in [h for h in logger.handlers if isinstance(h, _JobLog)]:
+                    logger.removeHandler(h)
 
 
 def find_landmarks(scan: Path) -> Path | None:
