@@ -297,3 +297,21 @@ def test_damaged_legacy_files_raise_input_error_only(tmp_path_factory, binary, a
     except InputError:
         return
     assert got["vertices"].shape[1] == 3
+
+
+@pytest.mark.filterwarnings("error")
+def test_ascii_indices_out_of_any_integer_range_are_refused_quietly(tmp_path):
+    """Cell indices like 1e300 in an ASCII file: an InputError, and no overflow warning on the way."""
+    from anatoface.io.vtkxml import read_vtk_xml
+
+    (tmp_path / "a.vtk").write_text("# vtk DataFile Version 4.2\nt\nASCII\nDATASET POLYDATA\nPOINTS 3 float\n"
+                                    "0 0 0 1 0 0 0 1 0\nPOLYGONS 1 4\n3 0 1 1e300\n")
+    with pytest.raises(InputError, match="not integers"):
+        read_vtk(tmp_path / "a.vtk")
+    (tmp_path / "a.vtp").write_text(
+        '<VTKFile type="PolyData"><PolyData><Piece NumberOfPoints="3" NumberOfPolys="1"><Points>'
+        '<DataArray type="Float32" NumberOfComponents="3">0 0 0 1 0 0 0 1 0</DataArray></Points><Polys>'
+        '<DataArray type="Int64" Name="connectivity">0 1 -1e300</DataArray>'
+        '<DataArray type="Int64" Name="offsets">3</DataArray></Polys></Piece></PolyData></VTKFile>')
+    with pytest.raises(InputError, match="not integers"):
+        read_vtk_xml(tmp_path / "a.vtp")

@@ -87,8 +87,9 @@ class _Cursor:
             except ValueError:
                 raise self.fail("a value that is not a number") from None
         kind = np.dtype(dtype).kind
-        if kind in "iu" and not self.binary and not (np.isfinite(out).all() and (out == np.round(out)).all()):
-            raise self.fail(f"a {vtk_type} block with values that are not integers")
+        if kind in "iu" and not self.binary and not (np.isfinite(out).all() and (out == np.round(out)).all()
+                                                      and (np.abs(out) < 2.0**62).all()):
+            raise self.fail(f"values that are not integers in a block of type {vtk_type}")
         return out.astype(np.int64) if kind in "iu" else out.astype(np.float64)
 
     def _tokens(self, count: int) -> np.ndarray:

@@ -73,8 +73,9 @@ class _Decoder:
             out = np.frombuffer(self._appended(int(el.get("offset", "0"))), dtype=dtype)
         else:
             raise self.fail(f"DataArray format {fmt!r}")
-        if dtype.kind in "iu" and fmt == "ascii" and not (np.isfinite(out).all() and (out == np.round(out)).all()):
-            raise self.fail(f"an {el.get('type')} DataArray with values that are not integers")
+        if dtype.kind in "iu" and fmt == "ascii" and not (np.isfinite(out).all() and (out == np.round(out)).all()
+                                                           and (np.abs(out) < 2.0**62).all()):
+            raise self.fail(f"values that are not integers in a DataArray of type {el.get('type')}")
         out = out.astype(np.int64) if dtype.kind in "iu" else out.astype(np.float64)
         if ncomp > 1:
             if out.size % ncomp:
