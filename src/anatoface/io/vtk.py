@@ -347,7 +347,9 @@ def read_vtk(path: str | Path) -> dict:
     if verts is None or len(verts) == 0:
         raise InputError(f"empty scan: {path} has no points")
     if grid_cells is not None:
-        tris += _grid_triangles(cur, *grid_cells, grid_types)
+        if grid_types is None or len(grid_types) != len(grid_cells[0]):
+            raise cur.fail("CELLS without a CELL_TYPES section of the same length")
+        tris += cell_triangles(*grid_cells, grid_types, path)
     faces = np.concatenate(tris) if tris else np.zeros((0, 3), np.int64)
     if len(faces) and (faces.min() < 0 or faces.max() >= len(verts)):
         raise InputError(f"{path}: cells index points that are not in the file ({len(verts)} points)")
@@ -359,30 +361,24 @@ def read_vtk(path: str | Path) -> dict:
     return out
 
 
+def cell_triangles(counts: np.ndarray, conn: np.ndarray, types: np.ndarray, path: Path) -> list[np.ndarray]:
+    """Triangles of an unstructured grid's surface cells, by VTK cell type (legacy and XML grids).
 
-def _grid_triangles(cur: _Cursor, counts: np.ndarray, conn: np.ndarray,
-                    types: np.ndarray | None) -> list[np.ndarray]:
-    """Triangles of an unstructured grid's surface cells (by their CELL_TYPES)."""
-    if types is None or len(types) != len(counts):
-        raise cur.fail("CELLS without a CELL_TYPES section of the same length")
+    Triangles, polygons and quads become fans, strips and pixels triangles; vertex and line
+    cells are skipped; volume cells are an :class:`InputError` (``path`` names the file).
+    """
     known = np.isin(types, (*_FAN_TYPES, _STRIP, _PIXEL, *_SKIPPED_TYPES))
     if not known.all():
         bad = sorted(set(types[~known].tolist()))
-        raise InputError(f"{cur.path}: a VTK grid of volume cells (cell types {bad[:5]}); only surface meshes are "
+        raise InputError(f"{path}: a VTK grid of volume cells (cell types {bad[:5]}); only surface meshes are "
                          "read: extract the surface first")
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]) if len(counts) else np.zeros(0, np.int64)
     out = []
-
-    def subset(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return counts[mask], conn[np.repeat(mask, counts)]
-
-    fan = np.isin(types, _FAN_TYPES)
-    if fan.any():
-        out.append(_polys_to_triangles(*subset(fan), strips=False))
-    if (types == _STRIP).any():
-        out.append(_polys_to_triangles(*subset(types == _STRIP), strips=True))
+    for mask, strips in ((np.isin(types, _FAN_TYPES), False), (types == _STRIP, True)):
+        if mask.any():
+            out.append(_polys_to_triangles(counts[mask], conn[np.repeat(mask, counts)], strips=strips))
     pix = (types == _PIXEL) & (counts == 4)
     if pix.any():
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         q = conn[starts[pix][:, None] + np.arange(4)][:, [0, 1, 3, 2]]
         out.append(_polys_to_triangles(np.full(len(q), 4), q.ravel(), strips=False))
     return out

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .vtk import _FAN_TYPES, _PIXEL, _SKIPPED_TYPES, _STRIP, _polys_to_triangles
+from .vtk import _polys_to_triangles, cell_triangles
 
 _TYPES = {"Int8": "i1", "UInt8": "u1", "Int16": "i2", "UInt16": "u2", "Int32": "i4", "UInt32": "u4",
           "Int64": "i8", "UInt64": "u8", "Float32": "f4", "Float64": "f8"}
@@ -239,7 +239,7 @@ def _read_pieces(dec: _Decoder, root: ET.Element, kind: str) -> dict:
             if got is not None:
                 if got[2] is None or len(got[2]) != len(got[0]):
                     raise dec.fail("Cells without types")
-                tris += _grid(dec, *got)
+                tris += cell_triangles(*got, path)
         f = np.concatenate(tris) if tris else np.zeros((0, 3), np.int64)
         if len(f) and (f.min() < 0 or f.max() >= len(v)):
             raise InputError(f"{path}: cells index points that are not in the file ({len(v)} points)")
@@ -277,24 +277,6 @@ def _cells(dec: _Decoder, el: ET.Element | None) -> tuple[np.ndarray, np.ndarray
         raise dec.fail("inconsistent cell offsets")
     types = dec.array(arrs["types"]).ravel() if "types" in arrs else None
     return counts, conn, types
-
-
-def _grid(dec: _Decoder, counts: np.ndarray, conn: np.ndarray, types: np.ndarray) -> list[np.ndarray]:
-    known = np.isin(types, (*_FAN_TYPES, _STRIP, _PIXEL, *_SKIPPED_TYPES))
-    if not known.all():
-        raise InputError(f"{dec.path}: a VTK grid of volume cells (cell types "
-                         f"{sorted(set(types[~known].tolist()))[:5]}); only surface meshes are read: extract the "
-                         "surface first")
-    out = []
-    for mask, strips in ((np.isin(types, _FAN_TYPES), False), (types == _STRIP, True)):
-        if mask.any():
-            out.append(_polys_to_triangles(counts[mask], conn[np.repeat(mask, counts)], strips=strips))
-    pix = (types == _PIXEL) & (counts == 4)
-    if pix.any():
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        q = conn[starts[pix][:, None] + np.arange(4)][:, [0, 1, 3, 2]]
-        out.append(_polys_to_triangles(np.full(len(q), 4), q.ravel(), strips=False))
-    return out
 
 
 def _point_attributes(dec: _Decoder, pd: ET.Element | None, n: int) -> tuple[np.ndarray | None, np.ndarray | None]:
