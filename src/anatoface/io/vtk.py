@@ -64,22 +64,9 @@ class _Cursor:
         if count < 0:
             raise self.fail("negative count")
         if self.binary and vtk_type.lower() == "bit":  # packed, 8 values a byte
-            size = -(-count // 8)
-            if self.pos + size > len(self.data):
-                raise self.fail("the file ends inside a data block")
-            bits = np.unpackbits(np.frombuffer(self.data, dtype=np.uint8, count=size, offset=self.pos))[:count]
-            self.pos += size
-            if self.data[self.pos:self.pos + 1] == b"\n":
-                self.pos += 1
-            return bits.astype(np.int64)
+            return np.unpackbits(self._take(-(-count // 8), np.uint8))[:count].astype(np.int64)
         if self.binary:
-            size = count * np.dtype(dtype).itemsize
-            if self.pos + size > len(self.data):
-                raise self.fail("the file ends inside a data block")
-            out = np.frombuffer(self.data, dtype=dtype, count=count, offset=self.pos)
-            self.pos += size
-            if self.data[self.pos:self.pos + 1] == b"\n":
-                self.pos += 1
+            out = self._take(count, dtype)
         else:
             out = self._tokens(count)
             try:
@@ -91,6 +78,17 @@ class _Cursor:
                                                       and (np.abs(out) < 2.0**62).all()):
             raise self.fail(f"values that are not integers in a block of type {vtk_type}")
         return out.astype(np.int64) if kind in "iu" else out.astype(np.float64)
+
+    def _take(self, count: int, dtype) -> np.ndarray:
+        """The next ``count`` raw binary values of ``dtype`` (and the line end after them)."""
+        size = count * np.dtype(dtype).itemsize
+        if self.pos + size > len(self.data):
+            raise self.fail("the file ends inside a data block")
+        out = np.frombuffer(self.data, dtype=dtype, count=count, offset=self.pos)
+        self.pos += size
+        if self.data[self.pos:self.pos + 1] == b"\n":
+            self.pos += 1
+        return out
 
     def _tokens(self, count: int) -> np.ndarray:
         """The next ``count`` whitespace-separated ASCII tokens (as a bytes array)."""
