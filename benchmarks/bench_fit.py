@@ -349,7 +349,7 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
     opts = json.loads(args.options)
     if opts:
         L.append(f"Method options: `{json.dumps(opts)}` (otherwise each method's defaults).  ")
-    if getattr(args, "scanner", "vivid") == "ideal":
+    if args.scanner == "ideal":
         L.append(f"Scanner: **ideal** (a diagnostic): {IDEAL_SCAN['resolution'][0]}×{IDEAL_SCAN['resolution'][1]} px, "
                  f"fov {IDEAL_SCAN['fov_deg']}°, {IDEAL_SCAN['distance_mm']:.0f} mm, no noise, no grazing dropout, "
                  f"no holes; five views at yaw {', '.join(f'{y:g}' for y in IDEAL_YAWS)}° (case a) or 9° further "
@@ -415,7 +415,7 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
                      f"{p_['seconds'] / a_['seconds']:.1f}× | {p_['cpu'] / a_['cpu']:.1f}×")
             L.append(f"| {m} | {len(cs)} | {a_['mean'] / p_['mean']:.2f} | {a_['p95'] / p_['p95']:.2f} | {speed} |")
         a = s[prim]
-        if getattr(args, "scanner", "vivid") == "ideal":
+        if args.scanner == "ideal":
             continue  # a diagnostic: the issue's targets are for the scanner's scans
         L.append(f"\n## Targets (issue 3), {prim}\n")
         L.append("| target | measured (worst case / mean over cases) | met |")

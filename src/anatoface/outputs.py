@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from .errors import InputError
+
 log = logging.getLogger(__name__)
 
 
@@ -198,8 +200,6 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
     from .io.writers import write_obj, write_ply, write_vtk
 
     if fmt not in LAYER_FORMATS:
-        from .errors import InputError
-
         raise InputError(f"unknown mesh format {fmt!r}; choose one of {', '.join(LAYER_FORMATS)}")
     folder = Path(folder)
 
@@ -255,14 +255,11 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply") ->
     InputError
         Not a model, an unknown format, or an output folder that may not be replaced.
     """
-    from .errors import InputError
     from .fsutil import atomic_dir
     from .io.scans import declared_space
     from .model import ModelBundle
     from .prototype import load_prototype
 
-    if fmt not in LAYER_FORMATS:
-        raise InputError(f"unknown mesh format {fmt!r}; choose one of {', '.join(LAYER_FORMATS)}")
     model = Path(model)
     source = model / "model.npz" if model.is_dir() else model
     b = ModelBundle.load(model)
