@@ -823,7 +823,7 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
         raw = _read_text_cloud(path)
     else:
         raw = _read_trimesh(path, suffix)
-    if suffix in (".obj", ".ply", ".stl", ".vtk"):
+    if suffix in (".obj", ".ply", ".stl"):  # the VTK readers take it from the file they parse
         raw["space"] = declared_space(path)
     scan = _finish(raw, units=units, path=path, warn_units=units is None)
     log.info("read %s: %d vertices, %s faces, normals from %s", path, len(scan.vertices),

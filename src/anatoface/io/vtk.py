@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .scans import _SPACE_TAG
 
 #: legacy VTK data type names -> big-endian numpy dtypes
 _TYPES = {
@@ -267,7 +268,8 @@ def read_vtk(path: str | Path) -> dict:
     dict
         ``vertices`` (N, 3) float64; ``faces`` (F, 3) int64 or None (no polygons: a point
         cloud); ``normals`` (N, 3) float64 when the file has point normals; ``colors``
-        (N, 3) float64 in [0, 1] when it has point colours.
+        (N, 3) float64 in [0, 1] when it has point colours; ``space`` ('LPS', 'RAS') when
+        the title line declares one (3D Slicer's ``SPACE=``).
 
     Raises
     ------
@@ -286,13 +288,14 @@ def read_vtk(path: str | Path) -> dict:
     """
     path = Path(path)
     data = path.read_bytes()
-    lines = data.split(b"\n", 4)
+    lines = data[:4096].split(b"\n", 3)  # version, title, encoding (the body is not copied)
     if len(lines) < 4 or not lines[0].lower().startswith(b"# vtk datafile"):
         raise InputError(f"{path}: not a legacy VTK file (no '# vtk DataFile' header)")
     encoding = lines[2].strip().upper()
     if encoding not in (b"ASCII", b"BINARY"):
         raise InputError(f"{path}: not a readable VTK file (encoding {encoding.decode('latin-1')!r})")
     pos = sum(len(ln) + 1 for ln in lines[:3])
+    tag = _SPACE_TAG.search(lines[1])  # 3D Slicer's "3D Slicer output. SPACE=LPS" title
     cur = _Cursor(data, pos, encoding == b"BINARY", path)
     dataset = cur.line()
     if not dataset or dataset[0].upper() != "DATASET":
@@ -356,6 +359,8 @@ def read_vtk(path: str | Path) -> dict:
             del out[k]
     out["vertices"] = verts
     out["faces"] = faces if len(faces) else None
+    if tag:
+        out["space"] = tag.group(1).decode()
     return out
 
 
