@@ -38,6 +38,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..mesh import check_mesh, vertex_normals
+from ..mesh.grid import grid_triangles
 
 #: candidate (triangle, pixel) pairs processed per chunk of the rasteriser
 _CHUNK = 1_500_000
@@ -302,18 +303,8 @@ def _grid_faces(index: np.ndarray, depth: np.ndarray, pixel_angle: float, max_ed
     ``index`` (H, W) is the point index per pixel (-1 where invalid), ``depth`` (N,) the
     range of each point (mm), ``pixel_angle`` the angular size of a pixel (rad).
     """
-    a, b = index[:-1, :-1], index[:-1, 1:]
-    c, d = index[1:, :-1], index[1:, 1:]
-    tris = np.concatenate([np.stack([a, c, b], -1).reshape(-1, 3), np.stack([b, c, d], -1).reshape(-1, 3)])
-    tris = tris[(tris >= 0).all(axis=1)]
-    if len(tris) == 0:
-        return np.zeros((0, 3), dtype=np.int64)
-    p = points[tris]
-    longest = np.max(np.stack([np.linalg.norm(p[:, 0] - p[:, 1], axis=1),
-                               np.linalg.norm(p[:, 1] - p[:, 2], axis=1),
-                               np.linalg.norm(p[:, 2] - p[:, 0], axis=1)]), axis=0)
-    footprint = depth[tris].mean(axis=1) * pixel_angle
-    return tris[longest < max_edge_px * footprint].astype(np.int64)
+    return grid_triangles(index, points, max_edge=max_edge_px * pixel_angle * np.asarray(depth, dtype=np.float64),
+                          three_corner_quads=False)
 
 
 def scan_mesh(vertices: np.ndarray, faces: np.ndarray, *,
