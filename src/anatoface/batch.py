@@ -26,7 +26,7 @@ from typing import Any
 from .errors import AnatofaceError, InputError
 from .fsutil import check_output_dir, resolve
 from .io.landmarks import names_its_points
-from .io.scans import SCAN_SUFFIXES
+from .io.scans import SCAN_SUFFIXES, scan_stem, scan_suffix
 
 log = logging.getLogger(__name__)
 
@@ -153,9 +153,10 @@ def _collect_warnings():
 def find_landmarks(scan: Path) -> Path | None:
     """The landmark file beside a scan with the same stem (``.ljson``, ``.mrk.json``, ``.json``, ``.csv``,
     ``.pp``, ``.fcsv``)."""
+    stem = scan_stem(scan)
     for suf in LANDMARK_SUFFIXES:
-        for cand in (scan.with_suffix(suf), scan.with_name(scan.stem + "_landmarks" + suf),
-                     scan.with_name(scan.stem + "Landmarks" + suf)):
+        for cand in (scan.with_name(stem + suf), scan.with_name(stem + "_landmarks" + suf),
+                     scan.with_name(stem + "Landmarks" + suf)):
             if cand.is_file() and cand != scan:
                 return cand
     return None
@@ -181,15 +182,15 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
     for s in scans:
         p = Path(s)
         if p.is_dir():
-            files += sorted(q for q in p.iterdir() if q.suffix.lower() in SCAN_SUFFIXES
-                            and q.suffix.lower() != ".csv")
+            files += sorted(q for q in p.iterdir() if scan_suffix(q) in SCAN_SUFFIXES
+                            and scan_suffix(q) != ".csv")
         elif p.is_file():
             files.append(p)
         else:
             raise InputError(f"no such scan file or folder: {p}")
     if not files:
         raise InputError("no scan files found")
-    stems = [f.stem for f in files]
+    stems = [scan_stem(f) for f in files]
     dup = {s for s in stems if stems.count(s) > 1}
     if dup:
         raise InputError(f"several scans share the name(s) {sorted(dup)}; outputs would collide")
@@ -201,7 +202,7 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
         lm = find_landmarks(f)
         # the names are for the CSV files of bare x,y,z rows; files that name their points keep their names
         own = None if lm is None or names_its_points(lm) else names
-        jobs.append(BatchJob(str(resolve(f)), None if lm is None else str(resolve(lm)), str(resolve(out / f.stem)),
+        jobs.append(BatchJob(str(resolve(f)), None if lm is None else str(resolve(lm)), str(resolve(out / scan_stem(f))),
                              units, pictures, own))
     if names is not None and all(j.landmark_names is None for j in jobs):
         raise InputError("--landmark-names (names=) is for landmark CSV files of x,y,z rows and 3D Slicer files "

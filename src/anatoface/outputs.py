@@ -150,7 +150,9 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
     rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers)
-    info = {"name": Path(scan_path).stem, "scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
+    from .io.scans import scan_stem
+
+    info = {"name": scan_stem(scan_path), "scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
             "landmarks": None if landmarks_path is None else str(landmarks_path),
             "landmarks_path": None if landmarks_path is None else str(Path(landmarks_path).resolve()),
             "units": units or "mm", "scan_space": scan.space}

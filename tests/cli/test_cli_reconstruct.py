@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-import anatoface.cli.reconstruct  # noqa: F401  (registers the commands)
+import anatoface.cli.apps  # noqa: F401  (registers the commands)
+import anatoface.cli.reconstruct  # noqa: F401
 from anatoface.cli import app
 from anatoface.model import ModelBundle
 
@@ -162,3 +163,55 @@ def test_no_landmarks_scan_in_a_scanner_frame(prototype, tmp_path):
                               "-o", str(tmp_path / "off"), *QUICK])
     assert res.exit_code == 2 and "roughly aligned" in res.output, res.output
     assert not (tmp_path / "off").exists()
+
+
+def _frgc_scan(prototype, d):
+    """The prototype seen by a VIVID-like range camera, written as FRGC writes it: ``.abs.gz`` and a ``.ppm``
+    in the scanner's frame (sensor at the origin looking down -z), with landmarks in that frame."""
+    import gzip
+
+    from PIL import Image
+
+    from anatoface.io import write_landmarks_json
+    from anatoface.synth import cast_rays, orbit_pose
+
+    v, f = prototype.skin.vertices, prototype.skin.faces
+    cam = orbit_pose(0.0, target=0.5 * (v.min(axis=0) + v.max(axis=0)), distance_mm=1100.0)
+    w, h = 320, 240
+    ri = cast_rays(v, f, cam, resolution=(w, h), fov_deg=22)
+    hit = ri.face >= 0
+    to_cam = lambda p: (p - cam.position) @ cam.rotation.T  # noqa: E731
+    xyz = np.where(hit[..., None], to_cam(cam.position + np.where(hit, ri.depth, 0)[..., None] * ri.directions),
+                   -999999.0)
+    rows = [f"{h} rows", f"{w} columns", "pixels (flag X Y Z):", " ".join(map(str, hit.astype(int).ravel()))]
+    rows += [" ".join(f"{x:.6f}" for x in xyz[..., k].ravel()) for k in range(3)]
+    (d / "04200d74.abs.gz").write_bytes(gzip.compress(("\n".join(rows) + "\n").encode()))
+    ramp = np.zeros((h, w, 3), np.uint8)
+    ramp[..., 0] = np.arange(w)[None] * 255 // w
+    Image.fromarray(ramp).save(d / "04200d74.ppm")
+    write_landmarks_json(d / "04200d74.json", {n: to_cam(v[i]) for n, i in prototype.landmarks.items()})
+    return d / "04200d74.abs.gz", d / "04200d74.json"
+
+
+def test_an_frgc_range_image_is_reconstructed_with_its_texture(prototype, tmp_path):
+    from anatoface.io import read_scan
+
+    scan, lms = _frgc_scan(prototype, tmp_path)
+    s = read_scan(scan)
+    assert s.texture.name == "04200d74.ppm" and s.corner_uv is not None
+    res = runner.invoke(app, ["reconstruct", str(scan), "-l", str(lms), "-o", str(tmp_path / "m"), *QUICK])
+    assert res.exit_code == 0, res.output
+    report = json.loads((tmp_path / "m" / "report.json").read_text())
+    assert report["scan_to_model_mm"]["median"] < 0.1 and report["meta"]["name"] == "04200d74"
+    res = runner.invoke(app, ["texture", str(tmp_path / "m"), "-o", str(tmp_path / "tex.png"), "--height", "64"])
+    assert res.exit_code == 0, res.output
+    assert "of texels from the scan's texture" in res.output
+
+
+def test_batch_finds_frgc_scans_and_their_landmarks(prototype, tmp_path):
+    from anatoface.batch import plan
+
+    scan, lms = _frgc_scan(prototype, tmp_path)
+    (job,) = plan([tmp_path], tmp_path / "out")
+    assert job.scan.endswith("04200d74.abs.gz") and job.landmarks.endswith("04200d74.json")
+    assert job.output.endswith("04200d74")

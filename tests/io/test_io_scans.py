@@ -399,3 +399,16 @@ def test_declared_coordinate_system_of_slicer_meshes(tmp_path):
         + "endloop\nendfacet\n" for t in v[f]) + "endsolid\n")
     assert declared_space(ascii_stl) == "RAS"
     assert read_scan(write_ply(tmp_path / "plain.ply", v, f)).space is None
+
+
+def test_isolated_mesh_vertices_agree_with_the_faces_around_them():
+    """A return in no triangle (a range image's lone pixel) faces the way the surface around it faces."""
+    jj, ii = np.meshgrid(np.arange(12.0), np.arange(12.0))
+    v = np.column_stack([jj.ravel() * 10, ii.ravel() * 10, np.zeros(144)])
+    idx = np.arange(144).reshape(12, 12)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    f = np.concatenate([np.stack([a, c, b], 1), np.stack([b, c, d], 1)])  # normals towards -z
+    lone = [[55.0, 55.0, 0.3], [3.0, 104.0, -0.2]]
+    s = Scan.from_arrays(np.vstack([v, lone]), f)
+    assert np.allclose(s.normals[:144], [0, 0, -1])
+    assert np.allclose(s.normals[144:], [0, 0, -1], atol=0.05)

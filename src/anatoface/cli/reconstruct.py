@@ -254,7 +254,7 @@ class _FitHelpCommand(typer.core.TyperCommand):
 @user_errors
 @_with_fit_options
 def reconstruct_cmd(
-    scan: Path = typer.Argument(..., help="Scan file (.obj .ply .stl .off .glb .vtk .vtp meshes, .xyz .pts .csv clouds)."),
+    scan: Path = typer.Argument(..., help="Scan file (.obj .ply .stl .off .glb .vtk .vtp meshes; FRGC .abs/.abs.gz and Bosphorus .bnt range images; .xyz .pts .csv clouds)."),
     landmarks: Path | None = typer.Option(None, "--landmarks", "-l",
                                              help="Landmark file (JSON/CSV/.pp with prototype names, iBUG-68 "
                                                   ".ljson, or 3D Slicer .mrk.json/.fcsv)."),
@@ -294,7 +294,9 @@ def reconstruct_cmd(
     if landmarks is not None and no_landmarks:
         raise InputError("--landmarks and --no-landmarks exclude each other")
     params = fit_params_from_options(config, fit_options or {})
-    outdir = output if output is not None else Path(f"{scan.stem}-model")
+    from ..io.scans import scan_stem
+
+    outdir = output if output is not None else Path(f"{scan_stem(scan)}-model")
     names = None
     if landmark_names is not None:
         if landmarks is None:

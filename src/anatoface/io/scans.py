@@ -1,4 +1,4 @@
-"""Read 3D face scans: meshes (OBJ, PLY, STL, OFF, GLB, VTK, VTP) and point clouds (PLY, XYZ, PTS, CSV).
+"""Read 3D face scans: meshes (OBJ, PLY, STL, OFF, GLB, VTK, VTP), range images (FRGC .abs, Bosphorus .bnt) and point clouds (PLY, XYZ, PTS, CSV).
 
 Every reader returns a :class:`Scan` in millimetres with unit normals, keeping the
 file's vertex order (OBJ is read by :func:`anatoface.io.obj.read_obj`, legacy VTK
@@ -17,15 +17,17 @@ Decisions
 * **Non-finite coordinates.** Points with NaN/inf coordinates are dropped with a
   :class:`ScanWarning`, together with the faces that use them; the remaining
   vertices keep their relative order and :attr:`Scan.source_index` maps them back
-  to the file. Fewer than 3 finite points is an :class:`InputError`. (Range
+  to the file. Fewer than 3 finite points is an :class:`InputError`, and so is a finite coordinate
+  beyond :data:`MAX_COORDINATE` (a damaged file, or a no-data value the format does not declare). (Range
   scanners commonly mark missing samples with NaN, so even a majority of NaN points
   is accepted.)
 * **Normals.** File normals are used when present for every vertex (OBJ ``vn``
   through the face corners, PLY ``nx ny nz``, XYZ/CSV columns); otherwise meshes get
   area-weighted vertex normals from their faces (the copies of a texture-seam vertex
-  share one, :func:`anatoface.mesh.weld_seams`), and point clouds (and mesh
-  vertices that no face uses) get PCA normals over the k nearest neighbours,
-  oriented away from the centroid of the cloud (see :func:`estimate_normals`).
+  share one, :func:`anatoface.mesh.weld_seams`), and point clouds get PCA normals over
+  the k nearest neighbours, oriented away from the centroid of the cloud (see
+  :func:`estimate_normals`); mesh vertices that no face uses (the isolated returns of a
+  range image) get PCA normals turned to agree with the face normals around them.
 """
 
 from __future__ import annotations
@@ -53,10 +55,46 @@ Units = Literal["mm", "cm", "m"]
 UNIT_SCALE: dict[str, float] = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 #: plausible bounding-box diagonal of a face/head/bust scan, mm
 PLAUSIBLE_DIAGONAL_MM: tuple[float, float] = (50.0, 1500.0)
+#: largest coordinate magnitude accepted in a file (1e12: a million km in mm), beyond which distances overflow
+MAX_COORDINATE = 1e12
 
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".vtk", ".vtp", ".vtu")
+#: range images of the face-recognition databases (FRGC, Bosphorus), triangulated on reading
+RANGE_SUFFIXES = (".abs", ".bnt")
 CLOUD_SUFFIXES = (".xyz", ".pts", ".csv")
-SCAN_SUFFIXES = MESH_SUFFIXES + CLOUD_SUFFIXES
+SCAN_SUFFIXES = MESH_SUFFIXES + RANGE_SUFFIXES + CLOUD_SUFFIXES
+#: gzip-compressed forms, read as the format they hold (FRGC distributes ``.abs.gz``)
+_GZ_FORMATS = {".abs.gz": ".abs"}
+
+
+def scan_suffix(path: str | Path) -> str:
+    """The scan format of a file name: its lower-case extension, ``.abs`` for ``.abs.gz``.
+
+    Examples
+    --------
+    >>> scan_suffix("02463d452.abs.gz"), scan_suffix("Face.OBJ")
+    ('.abs', '.obj')
+    """
+    name = Path(path).name.lower()
+    for gz, fmt in _GZ_FORMATS.items():
+        if name.endswith(gz):
+            return fmt
+    return Path(name).suffix
+
+
+def scan_stem(path: str | Path) -> str:
+    """A scan file's name without its format extension (``02463d452`` for ``02463d452.abs.gz``).
+
+    Examples
+    --------
+    >>> scan_stem("/data/02463d452.abs.gz"), scan_stem("face.ply")
+    ('02463d452', 'face')
+    """
+    p = Path(path)
+    for gz in _GZ_FORMATS:
+        if p.name.lower().endswith(gz):
+            return p.name[: -len(gz)]
+    return p.stem
 
 
 def check_units(units: Units | None) -> float:
@@ -116,18 +154,7 @@ def estimate_normals(points, *, k: int = 16,
         raise InputError(f"`points` should have shape (N >= 3, 3), shape is {p.shape}")
     if not isinstance(k, (int, np.integer)) or k < 3:
         raise InputError(f"`k` should be an integer >= 3, got {k!r}")
-    kk = int(min(k, len(p)))
-    tree = cKDTree(p)
-    normals = np.empty_like(p)
-    step = 200_000
-    for s in range(0, len(p), step):
-        q = p[s:s + step]
-        _, idx = tree.query(q, k=kk, workers=-1)
-        nb = p[idx]
-        nb = nb - nb.mean(axis=1, keepdims=True)
-        cov = np.matmul(nb.transpose(0, 2, 1), nb)
-        _, vec = np.linalg.eigh(cov)
-        normals[s:s + step] = vec[:, :, 0]
+    normals = _pca_normals(p, cKDTree(p), p, k)
     if isinstance(orient, str):
         if orient == "centroid":
             ref = p - p.mean(axis=0)
@@ -143,6 +170,21 @@ def estimate_normals(points, *, k: int = 16,
     flip = np.einsum("ij,ij->i", normals, ref) < 0
     normals[flip] *= -1.0
     return normals / np.linalg.norm(normals, axis=1, keepdims=True)
+
+
+def _pca_normals(p: np.ndarray, tree: cKDTree, q: np.ndarray, k: int) -> np.ndarray:
+    """Unsigned PCA normals at the points ``q`` from their ``k`` nearest points of ``p`` (indexed by ``tree``)."""
+    kk = int(min(k, len(p)))
+    normals = np.empty((len(q), 3))
+    step = 200_000
+    for s in range(0, len(q), step):
+        _, idx = tree.query(q[s:s + step], k=kk, workers=-1)
+        nb = p[idx]
+        nb = nb - nb.mean(axis=1, keepdims=True)
+        cov = np.matmul(nb.transpose(0, 2, 1), nb)
+        _, vec = np.linalg.eigh(cov)
+        normals[s:s + step] = vec[:, :, 0]
+    return normals
 
 
 def _unit_rows(n: np.ndarray) -> np.ndarray:
@@ -261,10 +303,20 @@ class Scan:
 
         nr = vertex_normals(v, f, merge=weld_seams(v, f)[0])  # seam copies share one normal
         bad = np.linalg.norm(nr, axis=1) == 0
+        if bad.all():
+            return estimate_normals(v), "faces"
         if bad.any():
-            # isolated or fully degenerate vertices: PCA over their neighbourhood
-            pca = estimate_normals(v)
-            nr[bad] = pca[bad]
+            # isolated or fully degenerate vertices: PCA over their neighbourhood, turned to agree with
+            # the face normals of the vertices around them (away from the centroid where none has one)
+            tree = cKDTree(v)
+            q = v[bad]
+            pca = _pca_normals(v, tree, q, 16)
+            _, idx = tree.query(q, k=min(16, len(v)), workers=-1)
+            ref = nr[idx].sum(axis=1)
+            lone = np.linalg.norm(ref, axis=1) < 1e-9
+            ref[lone] = q[lone] - v.mean(axis=0)
+            pca[np.einsum("ij,ij->i", pca, ref) < 0] *= -1.0
+            nr[bad] = _unit_rows(pca)
         return nr, "faces"
 
     @classmethod
@@ -622,6 +674,14 @@ def _read_text_cloud(path: Path) -> dict:
 # --------------------------------------------------------------------------------------
 
 
+def check_coordinates(v: np.ndarray, what: str) -> None:
+    """InputError when a finite coordinate of ``v`` exceeds :data:`MAX_COORDINATE` in magnitude."""
+    big = float(np.abs(v).max(initial=0.0, where=np.isfinite(v)))
+    if big > MAX_COORDINATE:
+        raise InputError(f"{what}: a coordinate of {big:.3g}, which no face scan in mm, cm or m has "
+                         "(a damaged file, or a no-data value the format does not declare)")
+
+
 def _finish(raw: dict, *, units: Units | None, path: Path | None, warn_units: bool) -> Scan:
     """Drop non-finite points, scale to mm, check size, build the Scan."""
     what = str(path) if path is not None else "scan"
@@ -681,6 +741,7 @@ def _finish(raw: dict, *, units: Units | None, path: Path | None, warn_units: bo
         source_index = base[good]
     if len(v) < 3:
         raise InputError(f"empty scan: {what} has {len(v)} points (need at least 3)")
+    check_coordinates(v, what)
     raw_diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
     if warn_units or path is not None:
         _unit_hint(raw_diag, units, what)
@@ -770,7 +831,8 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
     ----------
     path : str or Path
         ``.obj``, ``.ply``, ``.stl``, ``.off``, ``.glb``, ``.vtk``, ``.vtp``, ``.vtu`` (meshes; PLY may also be a
-        point cloud) or ``.xyz``, ``.pts``, ``.csv`` (point clouds: rows
+        point cloud), ``.abs`` (or ``.abs.gz``) and ``.bnt`` (FRGC and Bosphorus range images, triangulated
+        with their colour image as texture: :mod:`anatoface.io.rangeimage`) or ``.xyz``, ``.pts``, ``.csv`` (point clouds: rows
         ``x y z [nx ny nz]``, comma-, semicolon- or space-separated, ``#`` comments;
         an optional header names the columns ``x,y,z,nx,ny,nz,r,g,b`` (or
         ``red,green,blue``). Without a header: 3 columns xyz, 4 xyz + intensity
@@ -801,7 +863,7 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
     """
     path = Path(path)
     check_units(units)
-    suffix = path.suffix.lower()
+    suffix = scan_suffix(path)
     if suffix not in SCAN_SUFFIXES:
         raise InputError(f"{path}: unknown scan format {suffix or '(no extension)'!r}; "
                          f"expected one of {', '.join(SCAN_SUFFIXES)}")
@@ -819,6 +881,10 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
         from .vtkxml import read_vtk_xml
 
         raw = read_vtk_xml(path)
+    elif suffix in RANGE_SUFFIXES:
+        from .rangeimage import read_abs, read_bnt
+
+        raw = (read_abs if suffix == ".abs" else read_bnt)(path)
     elif suffix in CLOUD_SUFFIXES:
         raw = _read_text_cloud(path)
     else:
