@@ -8,7 +8,9 @@ Best of ``--repeat`` runs; fixed seed. Not a test: nothing is asserted.
 from __future__ import annotations
 
 import argparse
+import gzip
 import os
+import struct
 import tempfile
 import warnings
 from pathlib import Path
@@ -16,6 +18,47 @@ from pathlib import Path
 import numpy as np
 from _timing import Header, best, emit
 from scipy.spatial import cKDTree
+
+
+def _write_vrml(path: Path, v: np.ndarray, f: np.ndarray) -> None:
+    """One IndexedFaceSet, as scanner software writes it (comma-separated points, -1-ended triangles)."""
+    with open(path, "w") as fh:
+        fh.write("#VRML V2.0 utf8\nShape { geometry IndexedFaceSet {\n coord Coordinate { point [\n")
+        np.savetxt(fh, v, fmt="%.4f", newline=",\n")
+        fh.write("] }\n coordIndex [\n")
+        np.savetxt(fh, np.column_stack([f, -np.ones(len(f), np.int64)]), fmt="%d", delimiter=", ", newline=",\n")
+        fh.write("] } }\n")
+
+
+def _range_image():
+    """A 640 x 480 range image of an ICT subject in the camera's frame: (H, W, 3) points and the hit mask."""
+    from anatoface.synth import cast_rays, ict_subject, orbit_pose
+
+    subj = ict_subject(0)
+    v, f = subj.vertices, subj.faces
+    cam = orbit_pose(0.0, target=0.5 * (v.min(axis=0) + v.max(axis=0)), distance_mm=1000.0)
+    ri = cast_rays(v, f, cam, resolution=(640, 480), fov_deg=25.0)
+    hit = ri.face >= 0
+    world = cam.position + np.where(hit, ri.depth, 0.0)[..., None] * ri.directions
+    return (world - cam.position) @ cam.rotation.T, hit
+
+
+def _write_abs(path: Path, xyz: np.ndarray, hit: np.ndarray) -> None:
+    """FRGC's ASCII layout: the grid size, then the flags and the X, Y and Z of every pixel (-999999: none)."""
+    h, w = hit.shape
+    rows = [f"{h} rows", f"{w} columns", "pixels (flag X Y Z):", " ".join(map(str, hit.astype(int).ravel()))]
+    rows += [" ".join(f"{x:.6f}" for x in np.where(hit, xyz[..., k], -999999.0).ravel()) for k in range(3)]
+    data = ("\n".join(rows) + "\n").encode()
+    path.write_bytes(gzip.compress(data) if path.suffix == ".gz" else data)
+
+
+def _write_bnt(path: Path, xyz: np.ndarray, hit: np.ndarray, zmin: float = -1e9) -> None:
+    """Bosphorus's binary layout: header, then the X, Y, Z, u, v blocks (little-endian doubles)."""
+    h, w = hit.shape
+    jj, ii = np.meshgrid(np.arange(w), np.arange(h))
+    blocks = [np.where(hit, xyz[..., k], zmin) for k in range(3)] + [(jj + 0.5) / w, (ii + 0.5) / h]
+    head = struct.pack("<HHdH", h, w, zmin, 0) + struct.pack("<I", 5 * h * w)
+    path.write_bytes(head + np.concatenate([b.ravel() for b in blocks]).astype("<f8").tobytes())
 
 
 def main() -> None:
@@ -70,6 +113,25 @@ def main() -> None:
             ("read_scan ascii VTK", lambda: read_scan(t / "g.vtk")),
         ]:
             rows.append((name, f"{len(s.vertices):,} V", best(fn, args.repeat)))
+        _write_vrml(t / "n.wrl", s.vertices, s.faces)
+        rows.append(("read_scan VRML97 .wrl", f"{len(s.vertices):,} V", best(lambda: read_scan(t / "n.wrl"), args.repeat)))
+        from anatoface.synth import ict_subject, scan_mesh
+
+        subj = ict_subject(1)
+        big = scan_mesh(subj.vertices, subj.faces, views=3, rng=1)
+        _write_vrml(t / "big.wrl", big.points, big.faces)
+        size_mb = (t / "big.wrl").stat().st_size / 1e6
+        rows.append((f"read_scan VRML97 .wrl, a 3-view virtual scan ({size_mb:.0f} MB)",
+                     f"{len(big.points):,} V, {len(big.faces):,} F", best(lambda: read_scan(t / "big.wrl"), args.repeat)))
+        xyz, hit = _range_image()
+        _write_abs(t / "r.abs", xyz, hit)
+        _write_abs(t / "r.abs.gz", xyz, hit)
+        _write_bnt(t / "r.bnt", xyz, hit)
+        n_px = f"640 x 480 px, {int(hit.sum()):,} V"
+        for name, fn in [("read_scan FRGC .abs", lambda: read_scan(t / "r.abs")),
+                         ("read_scan FRGC .abs.gz", lambda: read_scan(t / "r.abs.gz")),
+                         ("read_scan Bosphorus .bnt", lambda: read_scan(t / "r.bnt"))]:
+            rows.append((name, n_px, best(fn, args.repeat)))
     lines = [
         "# I/O layer timings (`benchmarks/bench_io.py`)",
         "",
@@ -86,6 +148,10 @@ def main() -> None:
         "(normals from the faces, as neither has any). The `of which` rows time the",
         "neighbour search that `estimate_normals` makes, on its own, so the rest is the covariances and the",
         "batched 3×3 `eigh`.",
+        "The VRML, FRGC and Bosphorus files are written by this script in the layouts those formats use (the",
+        "nefertiti mesh; a 3-view virtual scan of an ICT subject; a 640 × 480 range image of an ICT subject at",
+        "1 m, in the camera's frame); their `read_scan` includes the triangulation of the range images and the",
+        "normals from the faces.",
     ]
     emit(lines, args.out)
 

@@ -215,3 +215,33 @@ def test_batch_finds_frgc_scans_and_their_landmarks(prototype, tmp_path):
     (job,) = plan([tmp_path], tmp_path / "out")
     assert job.scan.endswith("04200d74.abs.gz") and job.landmarks.endswith("04200d74.json")
     assert job.output.endswith("04200d74")
+
+
+def test_a_textured_vrml_scan_is_reconstructed(prototype, tmp_path):
+    """A BU-3DFE-style VRML97 file (one textured IndexedFaceSet under a Transform) goes through the pipeline."""
+    from PIL import Image
+
+    from anatoface.io import write_landmarks_json
+
+    skin = prototype.skin
+    cuv = skin.corner_uv.reshape(-1, 2) / [2.0, 1.0]  # the atlas spans u in [0, 2]
+    pts = ", ".join(f"{x:.5f} {y:.5f} {z:.5f}" for x, y, z in skin.vertices / 1000.0)  # in metres, as VRML says
+    idx = ", ".join(f"{a} {b} {c} -1" for a, b, c in skin.faces)
+    tc = ", ".join(f"{u:.6f} {v:.6f}" for u, v in cuv)
+    tci = ", ".join(f"{3 * k} {3 * k + 1} {3 * k + 2} -1" for k in range(len(skin.faces)))
+    (tmp_path / "F0001_NE00WH_F3D.wrl").write_text(f"""#VRML V2.0 utf8
+Transform {{ scale 1000 1000 1000 children [ Shape {{
+  appearance Appearance {{ texture ImageTexture {{ url "F0001_NE00WH_F3D.bmp" }} }}
+  geometry IndexedFaceSet {{ coord Coordinate {{ point [ {pts} ] }} coordIndex [ {idx} ]
+    texCoord TextureCoordinate {{ point [ {tc} ] }} texCoordIndex [ {tci} ] }} }} ] }}
+""")
+    Image.fromarray(np.full((32, 32, 3), 200, np.uint8)).save(tmp_path / "F0001_NE00WH_F3D.bmp")
+    write_landmarks_json(tmp_path / "F0001_NE00WH_F3D.json",
+                         {n: skin.vertices[i] for n, i in prototype.landmarks.items()})
+    res = runner.invoke(app, ["reconstruct", str(tmp_path / "F0001_NE00WH_F3D.wrl"), "-l",
+                              str(tmp_path / "F0001_NE00WH_F3D.json"), "-o", str(tmp_path / "m"), *QUICK])
+    assert res.exit_code == 0, res.output
+    report = json.loads((tmp_path / "m" / "report.json").read_text())
+    assert report["scan_to_model_mm"]["median"] < 0.05
+    res = runner.invoke(app, ["texture", str(tmp_path / "m"), "-o", str(tmp_path / "tex.png"), "--height", "64"])
+    assert res.exit_code == 0 and "from the scan's texture" in res.output, res.output

@@ -1,4 +1,4 @@
-"""Read 3D face scans: meshes (OBJ, PLY, STL, OFF, GLB, VTK, VTP), range images (FRGC .abs, Bosphorus .bnt) and point clouds (PLY, XYZ, PTS, CSV).
+"""Read 3D face scans: meshes (OBJ, PLY, STL, OFF, GLB, VTK, VTP, VRML), range images (FRGC .abs, Bosphorus .bnt) and point clouds (PLY, XYZ, PTS, CSV).
 
 Every reader returns a :class:`Scan` in millimetres with unit normals, keeping the
 file's vertex order (OBJ is read by :func:`anatoface.io.obj.read_obj`, legacy VTK
@@ -58,22 +58,22 @@ PLAUSIBLE_DIAGONAL_MM: tuple[float, float] = (50.0, 1500.0)
 #: largest coordinate magnitude accepted in a file (1e12: a million km in mm), beyond which distances overflow
 MAX_COORDINATE = 1e12
 
-MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".vtk", ".vtp", ".vtu")
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".vtk", ".vtp", ".vtu", ".wrl", ".wrz")
 #: range images of the face-recognition databases (FRGC, Bosphorus), triangulated on reading
 RANGE_SUFFIXES = (".abs", ".bnt")
 CLOUD_SUFFIXES = (".xyz", ".pts", ".csv")
 SCAN_SUFFIXES = MESH_SUFFIXES + RANGE_SUFFIXES + CLOUD_SUFFIXES
 #: gzip-compressed forms, read as the format they hold (FRGC distributes ``.abs.gz``)
-_GZ_FORMATS = {".abs.gz": ".abs"}
+_GZ_FORMATS = {".abs.gz": ".abs", ".wrl.gz": ".wrl"}
 
 
 def scan_suffix(path: str | Path) -> str:
-    """The scan format of a file name: its lower-case extension, ``.abs`` for ``.abs.gz``.
+    """The scan format of a file name: its lower-case extension (``.abs`` for ``.abs.gz``, ``.wrl`` for ``.wrl.gz``).
 
     Examples
     --------
-    >>> scan_suffix("02463d452.abs.gz"), scan_suffix("Face.OBJ")
-    ('.abs', '.obj')
+    >>> scan_suffix("02463d452.abs.gz"), scan_suffix("F0001_NE00WH_F3D.wrl.gz"), scan_suffix("Face.OBJ")
+    ('.abs', '.wrl', '.obj')
     """
     name = Path(path).name.lower()
     for gz, fmt in _GZ_FORMATS.items():
@@ -830,8 +830,9 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
     Parameters
     ----------
     path : str or Path
-        ``.obj``, ``.ply``, ``.stl``, ``.off``, ``.glb``, ``.vtk``, ``.vtp``, ``.vtu`` (meshes; PLY may also be a
-        point cloud), ``.abs`` (or ``.abs.gz``) and ``.bnt`` (FRGC and Bosphorus range images, triangulated
+        ``.obj``, ``.ply``, ``.stl``, ``.off``, ``.glb``, ``.vtk``, ``.vtp``, ``.vtu``, ``.wrl`` (VRML97, also
+        gzip-compressed as ``.wrl.gz`` or ``.wrz``: :mod:`anatoface.io.vrml`) (meshes; PLY and VRML may also be
+        point clouds), ``.abs`` (or ``.abs.gz``) and ``.bnt`` (FRGC and Bosphorus range images, triangulated
         with their colour image as texture: :mod:`anatoface.io.rangeimage`) or ``.xyz``, ``.pts``, ``.csv`` (point clouds: rows
         ``x y z [nx ny nz]``, comma-, semicolon- or space-separated, ``#`` comments;
         an optional header names the columns ``x,y,z,nx,ny,nz,r,g,b`` (or
@@ -881,6 +882,10 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
         from .vtkxml import read_vtk_xml
 
         raw = read_vtk_xml(path)
+    elif suffix in (".wrl", ".wrz"):
+        from .vrml import read_vrml
+
+        raw = read_vrml(path)
     elif suffix in RANGE_SUFFIXES:
         from .rangeimage import read_abs, read_bnt
 
