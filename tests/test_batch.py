@@ -182,3 +182,37 @@ def test_slicer_markups_beside_a_scan_are_found_and_named(prototype, tmp_path):
     res = run_batch(jobs, scheduler="serial", config={"levels": "coarse", "max_iterations": 3})
     assert res[0].ok, res[0].message
     assert res[0].report["landmark_residual_mean_mm"] < 1.0
+
+
+def test_a_bosphorus_folder_runs_with_its_landmarks(prototype, tmp_path):
+    """bsNNN_*.bnt range images with their .png and .lm3 beside them: found, paired and reconstructed."""
+    import struct
+
+    from PIL import Image
+
+    from anatoface.io import BOSPHORUS_TO_PROTOTYPE
+    from anatoface.synth import cast_rays, orbit_pose
+
+    v, f = prototype.skin.vertices, prototype.skin.faces
+    cam = orbit_pose(0.0, target=0.5 * (v.min(axis=0) + v.max(axis=0)), distance_mm=900.0)
+    h, w = 200, 160
+    ri = cast_rays(v, f, cam, resolution=(w, h), fov_deg=22)
+    hit = ri.face >= 0
+    xyz = cam.position + np.where(hit, ri.depth, 0)[..., None] * ri.directions  # the head's own frame
+    jj, ii = np.meshgrid(np.arange(w), np.arange(h))
+    zmin = -1e9
+    blocks = [np.where(hit, xyz[..., k], zmin) for k in range(3)] + [(jj + 0.5) / w, (ii + 0.5) / h]
+    name = b"bs001_N_N_0.png"
+    head = struct.pack("<HHdH", h, w, zmin, len(name)) + name + struct.pack("<I", 5 * h * w)
+    (tmp_path / "bs001_N_N_0.bnt").write_bytes(head + np.concatenate([b.ravel() for b in blocks]).tobytes())
+    Image.fromarray(np.full((h, w, 3), 128, np.uint8)).save(tmp_path / "bs001_N_N_0.png")
+    rows = ["# 3D landmark coordinates", "", f"{len(BOSPHORUS_TO_PROTOTYPE)} landmarks:"]
+    for label, name in BOSPHORUS_TO_PROTOTYPE.items():
+        rows += [label, " ".join(f"{c:.3f}" for c in v[prototype.landmarks[name]])]
+    (tmp_path / "bs001_N_N_0.lm3").write_text("\n".join(rows) + "\n")
+    (job,) = plan([tmp_path], tmp_path / "out", pictures=False)
+    assert job.landmarks.endswith("bs001_N_N_0.lm3")
+    (res,) = run_batch([job], scheduler="serial", config={"levels": "coarse", "max_iterations": 3})
+    assert res.ok, res.message
+    rep = json.loads((tmp_path / "out" / "bs001_N_N_0" / "report.json").read_text())
+    assert rep["scan_to_model_mm"]["median"] < 0.1 and len(rep["landmark_residuals_mm"]) == 12

@@ -30,7 +30,7 @@ from .io.scans import SCAN_SUFFIXES, scan_stem, scan_suffix
 
 log = logging.getLogger(__name__)
 
-LANDMARK_SUFFIXES = (".ljson", ".mrk.json", ".json", ".csv", ".pp", ".fcsv")
+LANDMARK_SUFFIXES = (".ljson", ".mrk.json", ".json", ".csv", ".pp", ".fcsv", ".lm3")
 #: ``batch.json`` marks itself with this name and version
 SUMMARY_FORMAT = "anatoface-batch"
 SUMMARY_VERSION = 1
@@ -152,7 +152,7 @@ def _collect_warnings():
 
 def find_landmarks(scan: Path) -> Path | None:
     """The landmark file beside a scan with the same stem (``.ljson``, ``.mrk.json``, ``.json``, ``.csv``,
-    ``.pp``, ``.fcsv``)."""
+    ``.pp``, ``.fcsv``, Bosphorus ``.lm3``)."""
     stem = scan_stem(scan)
     for suf in LANDMARK_SUFFIXES:
         for cand in (scan.with_name(stem + suf), scan.with_name(stem + "_landmarks" + suf),

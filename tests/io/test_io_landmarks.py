@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from anatoface.errors import InputError
 from anatoface.io import (
+    BOSPHORUS_TO_PROTOTYPE,
     IBUG68_TO_PROTOTYPE,
     ScanWarning,
     UnitsWarning,
@@ -409,3 +410,61 @@ def test_slicer_writer_round_trip(tmp_path, proto_lms):
     with pytest.raises(InputError, match="space"):
         write_landmarks_slicer(tmp_path / "x.mrk.json", lms, space="ras")
     assert not (tmp_path / "x.mrk.json").exists()
+
+
+def _lm3(path, points, info=True):
+    """A Bosphorus .lm3 file: header, information block, count, then label and x y z lines (CRLF)."""
+    rows = ["# 3D landmark coordinates"] + (["*", "Landmarking software: manual", ""] if info else [""])
+    rows.append(f"{len(points)} landmarks:")
+    for label, (x, y, z) in points.items():
+        rows += [label, f"{x:.4f} {y:.4f} {z:.4f}"]
+    path.write_bytes(("\r\n".join(rows) + "\r\n").encode())
+    return path
+
+
+_BOS_OF = {v: k for k, v in BOSPHORUS_TO_PROTOTYPE.items()}
+
+
+@pytest.mark.parametrize("mirror_labels", [False, True])
+def test_bosphorus_lm3_maps_to_prototype_names_and_settles_the_sides(prototype, tmp_path, mirror_labels):
+    """Whichever side the labels' "left" names, the points come back under the subject's own sides."""
+    from anatoface.io import load_landmarks_for_fit, read_landmarks
+
+    v = prototype.skin.vertices
+    pts = {}
+    for name, i in prototype.landmarks.items():
+        if name in _BOS_OF:
+            label = _BOS_OF[name]
+            if mirror_labels:
+                label = label.replace("left", "@").replace("right", "left").replace("@", "right")
+                label = label.replace("Left", "@").replace("Right", "Left").replace("@", "Right")
+            pts[label] = v[i]
+    pts["Outer left eyebrow"] = v[prototype.landmarks["glabella"]] + [30.0, 0, 0]  # not mapped
+    pts["Left ear lobe"] = [np.nan, np.nan, np.nan]
+    p = _lm3(tmp_path / "bs000_N_N_0.lm3", pts, info=not mirror_labels)
+    raw = read_landmarks(p)
+    assert list(raw)[0] in pts and len(raw) == len(pts)
+    got = load_landmarks_for_fit(p)
+    assert set(got) == set(_BOS_OF)
+    for name in got:
+        np.testing.assert_allclose(got[name], v[prototype.landmarks[name]], atol=1e-3)
+
+
+def test_bosphorus_lm3_bad_files(tmp_path):
+    from anatoface.io import bosphorus_to_prototype, load_landmarks_for_fit
+
+    p = tmp_path / "a.lm3"
+    p.write_text("# 3D landmark coordinates\n\n3 landmarks:\nNose tip\n0 0 0\n")
+    with pytest.raises(InputError, match="says 3 landmarks but holds 1"):
+        read_landmarks(p)
+    p.write_text("# nothing here\n")
+    with pytest.raises(InputError, match="no 'N landmarks:' line"):
+        read_landmarks(p)
+    p.write_text("#\n\n1 landmarks:\nNose tip\n0 zero 0\n")
+    with pytest.raises(InputError, match="not a number"):
+        read_landmarks(p)
+    p.write_text("#\n\n2 landmarks:\nOuter left eyebrow\n0 0 0\nOuter right eyebrow\n50 0 0\n")
+    with pytest.raises(InputError, match="lack all of the mapped points"):
+        load_landmarks_for_fit(p)
+    with pytest.raises(InputError, match="lack all"):
+        bosphorus_to_prototype({"Left ear lobe": [0, 0, 0]})

@@ -114,7 +114,7 @@ def probe_scheduler(scheduler: str, scheme: str, host: str, port: int, *,
 @user_errors
 def batch(
     scans: list[Path] = typer.Argument(..., help="Scan files or folders of scans. Landmarks are found beside "
-                                       "each scan by stem (.ljson, .mrk.json, .json, .csv, .pp, .fcsv)."),
+                                       "each scan by stem (.ljson, .mrk.json, .json, .csv, .pp, .fcsv, .lm3)."),
     output: Path = typer.Option(Path("anatoface-batch"), "-o", "--output", help="Folder with one model folder per scan."),
     scheduler: str = typer.Option(None, help="Dask scheduler address (tcp://host:8786) of a cluster; default: a "
                                   "local Dask cluster; 'processes' for no Dask; 'serial' for debugging."),

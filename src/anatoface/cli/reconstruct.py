@@ -257,7 +257,7 @@ def reconstruct_cmd(
     scan: Path = typer.Argument(..., help="Scan file (.obj .ply .stl .off .glb .vtk .vtp .wrl meshes; FRGC .abs/.abs.gz and Bosphorus .bnt range images; .xyz .pts .csv clouds)."),
     landmarks: Path | None = typer.Option(None, "--landmarks", "-l",
                                              help="Landmark file (JSON/CSV/.pp with prototype names, iBUG-68 "
-                                                  ".ljson, or 3D Slicer .mrk.json/.fcsv)."),
+                                                  ".ljson, Bosphorus .lm3, or 3D Slicer .mrk.json/.fcsv)."),
     output: Path | None = typer.Option(None, "--output", "-o",
                                           help="Output folder (default: <scan name>-model next to the current folder)."),
     units: str | None = typer.Option(None, "--units", help="Units of the scan and landmark files {mm, cm, m} "

@@ -117,7 +117,7 @@ def landmarks(
     output: Annotated[Path | None, typer.Option("--output", "-o", help="HTML file to write (default: "
                                                 "SCAN's name + '.landmarks.html' beside it).")] = None,
     start: Annotated[Path | None, typer.Option("--start", "-l", help="Landmark file to start from and "
-                                               "correct (JSON, CSV, .pp, .ljson, Slicer .mrk.json/.fcsv).")] = None,
+                                               "correct (JSON, CSV, .pp, .ljson, .lm3, Slicer .mrk.json/.fcsv).")] = None,
     landmark_names: Annotated[str | None, typer.Option("--landmark-names", help="Comma-separated prototype names "
                                                        "for the rows of a --start CSV without names (or the "
                                                        "points of a 3D Slicer file), in file order.")] = None,

@@ -13,7 +13,8 @@ Readers
     :func:`read_glb`, :func:`read_vtk`, :func:`read_vtk_xml`, :func:`read_vrml`, :func:`read_abs`, :func:`read_bnt`,
     :func:`declared_space`.
 Checks and conversions
-    :func:`validate_landmarks`, :func:`ibug68_to_prototype`, :func:`estimate_normals`.
+    :func:`validate_landmarks`, :func:`ibug68_to_prototype`, :func:`bosphorus_to_prototype`,
+    :func:`estimate_normals`.
 Writers
     :func:`write_mesh` (dispatch on extension), :func:`write_ply`, :func:`write_obj`, :func:`write_vtk`,
     :func:`write_glb` (morph targets and weight animations), :func:`write_landmarks_json`,
@@ -23,9 +24,12 @@ Writers
 from ._warn import ScanWarning, UnitsWarning
 from .gltf import GlbData, read_glb, write_glb
 from .landmarks import (
+    BOSPHORUS_LABELS,
+    BOSPHORUS_TO_PROTOTYPE,
     IBUG68_NAMES,
     IBUG68_TO_PROTOTYPE,
     LANDMARK_SUFFIXES,
+    bosphorus_to_prototype,
     ibug68_to_prototype,
     load_landmarks_for_fit,
     read_landmarks,
@@ -51,9 +55,9 @@ from .vtkxml import read_vtk_xml
 from .writers import MESH_WRITE_SUFFIXES, write_mesh, write_obj, write_ply, write_vtk
 
 __all__ = [
-    "IBUG68_NAMES", "IBUG68_TO_PROTOTYPE", "LANDMARK_SUFFIXES", "MESH_WRITE_SUFFIXES",
+    "BOSPHORUS_LABELS", "BOSPHORUS_TO_PROTOTYPE", "IBUG68_NAMES", "IBUG68_TO_PROTOTYPE", "LANDMARK_SUFFIXES", "MESH_WRITE_SUFFIXES",
     "SCAN_SUFFIXES", "UNIT_SCALE", "GlbData", "ObjData", "Scan",
-    "ScanWarning", "Units", "UnitsWarning", "declared_space", "estimate_normals", "ibug68_to_prototype",
+    "ScanWarning", "Units", "UnitsWarning", "bosphorus_to_prototype", "declared_space", "estimate_normals", "ibug68_to_prototype",
     "load_landmarks_for_fit", "read_abs", "read_bnt", "read_glb", "read_landmarks", "read_obj", "read_scan", "read_vrml", "read_vtk", "read_vtk_xml",
     "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_json", "write_landmarks_slicer",
     "write_mesh", "write_obj", "write_ply", "write_vtk",

@@ -18,6 +18,10 @@ Formats
   (older menpo files list chin, leye, reye, leyebrow, nose, reyebrow, mouth), the
   label masks are used to put them into iBUG order. Other counts are ``point_NN``.
 
+* Bosphorus ``.lm3`` (a header line, an optional ``*``-started information block, ``N
+  landmarks:``, then a label line and an ``x y z`` line per point), under the database's own
+  labels (``Outer left eye corner``, ``Nose tip``, ...); :func:`bosphorus_to_prototype` maps
+  them.
 * 3D Slicer markups: ``.mrk.json`` point lists (``markups[].controlPoints[]``, each with
   a ``label`` and a ``position``; points whose ``positionStatus`` is ``missing`` or
   ``undefined`` become NaN) and legacy ``.fcsv`` files. Slicer stores positions in LPS
@@ -27,7 +31,8 @@ Formats
   before). Generic labels (``F-1``, ``F-2``, ...) can be replaced by ``names``.
 
 :func:`load_landmarks_for_fit` reads any of these and returns prototype-named
-landmarks (converting iBUG-68 with :func:`ibug68_to_prototype`), validated.
+landmarks (converting iBUG-68 with :func:`ibug68_to_prototype` and Bosphorus labels with
+:func:`bosphorus_to_prototype`), validated.
 """
 
 from __future__ import annotations
@@ -53,7 +58,7 @@ from .scans import Units, check_space, check_units
 
 log = logging.getLogger(__name__)
 
-LANDMARK_SUFFIXES = (".json", ".csv", ".pp", ".ljson", ".fcsv")
+LANDMARK_SUFFIXES = (".json", ".csv", ".pp", ".ljson", ".fcsv", ".lm3")
 
 #: iBUG-68 index of each prototype landmark whose definition agrees (0-based;
 #: iBUG 36-41 is the subject's right eye, the jaw 0..16 runs from the subject's right to left)
@@ -67,6 +72,27 @@ IBUG68_TO_PROTOTYPE: dict[str, int] = {
 }
 
 IBUG68_NAMES: tuple[str, ...] = tuple(f"ibug_{i:02d}" for i in range(68))
+
+#: prototype name of each Bosphorus landmark label whose definition agrees (the labels' "left" and
+#: "right" are settled from the points' geometry by :func:`bosphorus_to_prototype`); the eyebrows, the
+#: nose saddle, the inner lip points and the ear lobes have no prototype counterpart
+BOSPHORUS_TO_PROTOTYPE: dict[str, str] = {
+    "Outer left eye corner": "exocanthion_L", "Inner left eye corner": "endocanthion_L",
+    "Inner right eye corner": "endocanthion_R", "Outer right eye corner": "exocanthion_R",
+    "Left nose peak": "alare_L", "Right nose peak": "alare_R", "Nose tip": "pronasale",
+    "Left mouth corner": "cheilion_L", "Right mouth corner": "cheilion_R",
+    "Upper lip outer middle": "labiale_superius", "Lower lip outer middle": "labiale_inferius",
+    "Chin middle": "pogonion",
+}
+#: every label of the Bosphorus mark-up (Savran et al. 2008), mapped or not
+BOSPHORUS_LABELS: tuple[str, ...] = (
+    "Outer left eyebrow", "Middle left eyebrow", "Inner left eyebrow", "Inner right eyebrow",
+    "Middle right eyebrow", "Outer right eyebrow", "Outer left eye corner", "Inner left eye corner",
+    "Inner right eye corner", "Outer right eye corner", "Nose saddle left", "Nose saddle right",
+    "Left nose peak", "Nose tip", "Right nose peak", "Left mouth corner", "Upper lip outer middle",
+    "Right mouth corner", "Upper lip inner middle", "Lower lip inner middle", "Lower lip outer middle",
+    "Chin middle", "Left ear lobe", "Right ear lobe",
+)
 
 
 #: the names :func:`read_landmarks` gives the rows of a file without names (``point_00``), and the
@@ -413,6 +439,32 @@ def _read_pp(path: Path, text: str) -> dict[str, np.ndarray]:
     return out
 
 
+def _read_lm3(path: Path, text: str) -> dict[str, np.ndarray]:
+    """Bosphorus ``.lm3``: header, optional ``*`` information block, ``N landmarks:``, label / x y z pairs."""
+    lines = [ln.strip() for ln in text.splitlines()]
+    start = None
+    for i, ln in enumerate(lines[1:], start=1):
+        if ln == "*":  # an information block, up to the next empty line
+            j = next((k for k in range(i + 1, len(lines)) if not lines[k]), len(lines))
+            lines[i:j] = [""] * (j - i)
+            continue
+        m = re.fullmatch(r"(\d+)\s+landmarks?\s*:?", ln, re.IGNORECASE)
+        if m:
+            start, count = i + 1, int(m.group(1))
+            break
+    if start is None:
+        raise InputError(f"{path}: not a Bosphorus .lm3 file (no 'N landmarks:' line)")
+    body = [ln for ln in lines[start:] if ln]
+    if len(body) < 2 * count:
+        raise InputError(f"{path}: says {count} landmarks but holds {len(body) // 2}")
+    out: dict[str, np.ndarray] = {}
+    for label, xyz in zip(body[0:2 * count:2], body[1:2 * count:2], strict=True):
+        if label in out:
+            raise InputError(f"{path}: landmark {label!r} appears twice")
+        out[label] = _xyz(xyz.split(), f"{path}: point {label!r}")
+    return out
+
+
 def read_landmarks(path: str | Path, *, units: Units | None = None,
                    names: Sequence[str] | None = None, space: str | None = None) -> dict[str, np.ndarray]:
     """Read named 3D landmarks.
@@ -420,8 +472,8 @@ def read_landmarks(path: str | Path, *, units: Units | None = None,
     Parameters
     ----------
     path : str or Path
-        ``.json``, ``.csv``, ``.pp`` (MeshLab), ``.ljson`` (menpo), or 3D Slicer markups
-        (``.mrk.json``, ``.fcsv``).
+        ``.json``, ``.csv``, ``.pp`` (MeshLab), ``.ljson`` (menpo), ``.lm3`` (Bosphorus), or 3D
+        Slicer markups (``.mrk.json``, ``.fcsv``).
     units : {'mm', 'cm', 'm'} or None
         Units of the file; positions are returned in mm. ``None``: mm.
     names : sequence of str, optional
@@ -473,6 +525,8 @@ def read_landmarks(path: str | Path, *, units: Units | None = None,
         got = _read_csv(path, text, names)
     elif suffix == ".fcsv":
         got = _read_fcsv(path, text)
+    elif suffix == ".lm3":
+        got = _read_lm3(path, text)
     else:
         got = _read_pp(path, text)
     if isinstance(got, _Markups):
@@ -642,13 +696,62 @@ def ibug68_to_prototype(points: Mapping[str, object] | np.ndarray) -> dict[str, 
     return out
 
 
+def bosphorus_to_prototype(points: Mapping[str, object]) -> dict[str, np.ndarray]:
+    """Map Bosphorus landmarks (``.lm3`` labels) to the prototype landmarks whose definitions agree.
+
+    The Bosphorus labels say "left" and "right" without saying whose, so the sides are settled
+    from the points: the subject's left is the side for which (left − right) × up points out of
+    the face (towards the nose tip), as it does in any right-handed frame. A set without a
+    left/right pair of eye or mouth corners, or without the nose tip, keeps the labels' sides.
+
+    Parameters
+    ----------
+    points : dict of str to (3,) float
+        Positions by Bosphorus label (:data:`BOSPHORUS_LABELS`), mm.
+
+    Returns
+    -------
+    dict of str to (3,) float64
+        The mapped points (:data:`BOSPHORUS_TO_PROTOTYPE`) by prototype name; NaN points are left out.
+
+    Raises
+    ------
+    InputError
+        None of the mapped labels is present.
+
+    References
+    ----------
+    Savran, A. et al. (2008). Bosphorus Database for 3D Face Analysis. BIOID 2008, LNCS 5372,
+    47–56. doi:10.1007/978-3-540-89991-4_6
+    """
+    get = {k: np.asarray(v, dtype=np.float64) for k, v in points.items()
+           if k in BOSPHORUS_TO_PROTOTYPE and np.isfinite(np.asarray(v, dtype=np.float64)).all()}
+    if not get:
+        raise InputError(f"Bosphorus landmarks lack all of the mapped points {sorted(BOSPHORUS_TO_PROTOTYPE)}")
+    out = {BOSPHORUS_TO_PROTOTYPE[k]: v.copy() for k, v in get.items()}
+    pairs = [(f"{a}_L", f"{a}_R") for a in ("exocanthion", "endocanthion", "cheilion", "alare")]
+    have = [(lft, rgt) for lft, rgt in pairs if lft in out and rgt in out]
+    eyes = [n for n in ("exocanthion_L", "exocanthion_R", "endocanthion_L", "endocanthion_R") if n in out]
+    mouth = [n for n in ("cheilion_L", "cheilion_R", "labiale_superius", "labiale_inferius") if n in out]
+    if have and eyes and mouth and "pronasale" in out:
+        across = np.mean([out[lft] - out[rgt] for lft, rgt in have], axis=0)
+        up = np.mean([out[n] for n in eyes], axis=0) - np.mean([out[n] for n in mouth], axis=0)
+        centre = np.mean([out[n] for n in eyes + mouth], axis=0)
+        if float(np.dot(np.cross(across, up), out["pronasale"] - centre)) < 0:
+            log.info("Bosphorus landmarks: the labels' left is the subject's right here; sides swapped")
+            out = {(n[:-2] + ("_R" if n.endswith("_L") else "_L")) if n.endswith(("_L", "_R")) else n: v
+                   for n, v in out.items()}
+    return out
+
+
 def load_landmarks_for_fit(path: str | Path, *, units: Units | None = None,
                            names: Sequence[str] | None = None,
                            min_count: int = 3, space: str | None = None) -> dict[str, np.ndarray]:
     """Read landmarks and return validated prototype-named positions (mm).
 
     iBUG-68 sets (menpo ``.ljson``, or files whose names are all ``ibug_NN``) are converted with
-    :func:`ibug68_to_prototype`; everything else must use prototype names.
+    :func:`ibug68_to_prototype`, Bosphorus sets (``.lm3``, or names that are all Bosphorus labels) with
+    :func:`bosphorus_to_prototype`; everything else must use prototype names.
 
     Parameters
     ----------
@@ -673,6 +776,9 @@ def load_landmarks_for_fit(path: str | Path, *, units: Units | None = None,
     if lms and set(lms) <= set(IBUG68_NAMES):
         log.info("%s: iBUG-68 landmarks, converted to %d prototype landmarks", path, len(IBUG68_TO_PROTOTYPE))
         lms = ibug68_to_prototype(lms)
+    elif lms and set(lms) <= set(BOSPHORUS_LABELS):
+        lms = bosphorus_to_prototype(lms)
+        log.info("%s: Bosphorus landmarks, %d of them prototype landmarks", path, len(lms))
     return validate_landmarks(lms, min_count=min_count)
 
 
