@@ -8,6 +8,7 @@ per-corner UV indices and the material of each face.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -95,6 +96,119 @@ def read_obj(path: str | Path) -> ObjData:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"no such file: {path}")
+    fast = _read_regular(path)
+    return fast if fast is not None else _read_lines(path)
+
+
+def _numbers(text: str, dtype) -> np.ndarray | None:
+    """The whitespace-separated numbers of ``text``, or ``None`` if one is not a number."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy warns (and stops) at the first token that is not a number
+        try:
+            return np.fromstring(text, sep=" ", dtype=dtype)
+        except (ValueError, DeprecationWarning):
+            return None
+
+
+def _uniform_rows(lines: list[str], widths: tuple[int, ...], tag: int) -> np.ndarray | None:
+    """The numbers after the tag (``tag`` characters) of lines that all hold one count of them (in ``widths``)."""
+    if not lines:
+        return None
+    n = {len(ln.split()) - 1 for ln in lines}
+    if len(n) != 1 or (w := n.pop()) not in widths:
+        return None
+    flat = _numbers(" ".join(ln[tag:] for ln in lines), np.float64)
+    if flat is None or len(flat) != w * len(lines):
+        return None
+    return flat.reshape(len(lines), w)
+
+
+def _read_regular(path: Path) -> ObjData | None:
+    """The vectorised reader of the files scanners and modellers write; ``None`` for anything irregular.
+
+    It takes files whose ``v``/``vt``/``vn`` lines each have one token count, whose face corners all
+    have one form (``a``, ``a/b``, ``a//c`` or ``a/b/c``) with positive indices, and without indented or
+    continued lines; the line-by-line reader takes the rest (and reports errors with their line).
+    """
+    text = path.read_bytes().decode("utf-8", errors="replace")
+    if "\\\n" in text or "\n " in text or "\t" in text or text[:1] == " ":
+        return None
+    lines = text.splitlines()
+    vl = [ln for ln in lines if ln[:2] == "v "]
+    v6 = _uniform_rows(vl, (3, 6), 2)
+    if v6 is None:
+        return None
+    tl = [ln for ln in lines if ln[:3] == "vt "]
+    nl = [ln for ln in lines if ln[:3] == "vn "]
+    uv = _uniform_rows(tl, (2, 3), 3) if tl else np.zeros((0, 3))
+    nr = _uniform_rows(nl, (3,), 3) if nl else np.zeros((0, 3))
+    if uv is None or nr is None:
+        return None
+    uv = uv[:, :2]
+    f_at = [i for i, ln in enumerate(lines) if ln[:2] == "f "]
+    m_at = [i for i, ln in enumerate(lines) if ln[:7] == "usemtl "]
+    fl = [lines[i] for i in f_at]
+    counts = np.fromiter((len(ln.split()) - 1 for ln in fl), dtype=np.int64, count=len(fl))
+    corners = " ".join(ln[2:] for ln in fl)
+    if "-" in corners or (len(counts) and counts.min() < 3):
+        return None
+    first = corners.split(maxsplit=1)[0] if corners.strip() else ""
+    form = (first.count("/"), "//" in first)
+    n_idx = {(0, False): 1, (1, False): 2, (2, True): 2, (2, False): 3}.get(form)
+    if fl and n_idx is None:
+        return None
+    if fl:
+        flat = _numbers(corners.replace("//", " ").replace("/", " "), np.int64)
+        if flat is None or len(flat) != n_idx * int(counts.sum()):
+            return None
+        idx = flat.reshape(-1, n_idx) - 1
+        if idx.min() < 0:
+            return None
+        cols = {(0, False): (0, None, None), (1, False): (0, 1, None), (2, True): (0, None, 1),
+                (2, False): (0, 1, 2)}
+        iv, it, inn = cols[form]
+    else:
+        idx, iv, it, inn = np.zeros((0, 1), np.int64), 0, None, None
+    from .vtk import _polys_to_triangles
+
+    tri = _polys_to_triangles(counts, np.arange(len(idx)), strips=False)  # corner ordinals per triangle
+    poly = np.repeat(np.arange(len(counts)), np.maximum(counts - 2, 0))
+    faces = idx[tri, iv] if len(tri) else np.zeros((0, 3), np.int64)
+    face_uv = idx[tri, it] if it is not None and len(tri) else np.full((len(tri), 3), -1, np.int64)
+    face_n = idx[tri, inn] if inn is not None and len(tri) else np.full((len(tri), 3), -1, np.int64)
+    if len(faces) and (faces.max() >= len(v6)):
+        return None  # the line reader names the problem
+    if (face_uv.max(initial=-1) >= len(uv)) or (face_n.max(initial=-1) >= len(nr)):
+        return None
+    # the material of each polygon: the last usemtl line before it
+    materials: list[str] = []
+    mat_of_line = np.full(len(m_at), -1, np.int64)
+    for k, i in enumerate(m_at):
+        parts = lines[i].split()
+        if len(parts) > 1:
+            if parts[1] not in materials:
+                materials.append(parts[1])
+            mat_of_line[k] = materials.index(parts[1])
+        elif k:
+            mat_of_line[k] = mat_of_line[k - 1]
+    which = np.searchsorted(np.asarray(m_at, np.int64), np.asarray(f_at, np.int64)) - 1
+    poly_mat = np.where(which >= 0, mat_of_line[np.maximum(which, 0)] if len(m_at) else -1, -1)
+    mtllib = next((" ".join(ln.split()[1:]) for ln in lines if ln[:7] == "mtllib " and len(ln.split()) > 1), None)
+    if v6.shape[1] == 6:
+        v, col = v6[:, :3], v6[:, 3:6]
+        if col.max() > 1.0:
+            col = col / 255.0
+    else:
+        v, col = v6, None
+    return ObjData(vertices=np.ascontiguousarray(v), colors=None if col is None else np.ascontiguousarray(col),
+                   uv=np.ascontiguousarray(uv), normals=nr.reshape(-1, 3), faces=faces.astype(np.int64),
+                   face_uv=face_uv.astype(np.int64), face_material=poly_mat[poly].astype(np.int64),
+                   face_polygon=poly.astype(np.int64), materials=materials, mtllib=mtllib,
+                   face_normal=face_n.astype(np.int64) if len(nr) else None)
+
+
+def _read_lines(path: Path) -> ObjData:
+    """The line-by-line reader: every form OBJ allows (negative indices, mixed corners, continued lines)."""
     verts: list[list[float]] = []
     uvs: list[list[float]] = []
     norms: list[list[float]] = []
