@@ -54,11 +54,13 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
     from .model import json_default
 
     bundle = rec.to_bundle(meta=meta)
+    shown = None  # the scan as the pictures draw it, built once for all of them
     if pictures and scan is not None:
         # measured once, stored in the bundle, reused by preview.png, view.html and later views
         from .viewer.scene import as_scan_mesh, skin_distance
 
-        dist = skin_distance(bundle, as_scan_mesh(scan))
+        shown = as_scan_mesh(scan)
+        dist = skin_distance(bundle, shown)
         bundle = bundle.replace(extra={**bundle.extra, "skin_distance": dist})
     output = Path(output)
     with atomic_dir(output, kind="model", inputs=inputs) as tmp:
@@ -73,8 +75,8 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
         if pictures:
             from .viewer import render_preview, write_page
 
-            render_preview(bundle, tmp / "preview.png", scan=scan)
-            write_page(tmp, tmp / "view.html", scan=scan)
+            render_preview(bundle, tmp / "preview.png", scan=shown)
+            write_page(tmp, tmp / "view.html", scan=shown)
             if bundle.muscles:
                 from .viewer.anatomy_figure import render_anatomy
 

@@ -318,3 +318,25 @@ def test_local_closest_points_agree_with_exact_closest_points_and_never_undercut
     # surface_distance takes this path for a scan of many triangles and few queries
     monkeypatch.setattr(scene, "LOCAL_SEARCH_FACES", 1000)
     np.testing.assert_allclose(scene.surface_distance(v, f, p[:100]), local[:100])
+
+
+def test_a_seamless_texture_keeps_the_scans_vertices_and_normals():
+    """Corner UVs that agree with the per-vertex UVs (a range image's texture) are not split; vertices that no
+    face uses are left out, as a split leaves them out, and the normals follow."""
+    from anatoface.io import Scan
+    from anatoface.viewer.scene import as_scan_mesh
+
+    v = np.array([[0.0, 0, 0], [100, 0, 0], [0, 100, 0], [100, 100, 0], [50, 50, 30]])
+    f = np.array([[0, 1, 2], [1, 3, 2]])
+    uv = v[:, :2] / 100.0
+    s = Scan(v, f, uv=uv, corner_uv=uv[f], colors=np.tile([1.0, 0.5, 0.0], (5, 1)))
+    m = as_scan_mesh(s)
+    np.testing.assert_array_equal(m.vertices, v[:4])
+    np.testing.assert_array_equal(m.faces, f)
+    np.testing.assert_array_equal(m.uv, uv[:4])
+    assert m.normals is not None and np.allclose(m.normals, [0, 0, 1])
+    # a seam (vertex 1 with two UVs) is split as before
+    cuv = uv[f].copy()
+    cuv[1, 0] = [0.9, 0.1]
+    m = as_scan_mesh(Scan(v, f, uv=uv, corner_uv=cuv))
+    assert len(m.vertices) == 5 and m.normals is None

@@ -101,6 +101,7 @@ def as_scan_mesh(scan: Any) -> ScanMesh:
             break
     img = getattr(scan, "texture_image", None)
     img = np.asarray(img) if img is not None else None
+    normals = getattr(scan, "normals", None)  # dropped when seam splitting changes the vertices
     if corner_uv is not None and len(f) and np.shape(corner_uv) == (len(f), 3, 2):
         cu = np.asarray(corner_uv, dtype=np.float64).reshape(-1, 2)
         bad = ~np.isfinite(cu).all(axis=1)
@@ -109,17 +110,31 @@ def as_scan_mesh(scan: Any) -> ScanMesh:
                 else np.zeros_like(cu)
             cu[bad] = fallback[bad]
         cu = np.nan_to_num(cu)
-        table, idx = np.unique(cu, axis=0, return_inverse=True)
-        v, f, uv, colors = split_seams(v, f, table, idx.reshape(-1, 3), colors)
+        per_vertex = None if uv is None or len(uv) != len(v) else np.nan_to_num(np.asarray(uv, dtype=np.float64))
+        if per_vertex is not None and np.array_equal(per_vertex[f.reshape(-1)], cu):
+            # no seams (a range image's texture): the vertices the faces use, in their order, as a split gives
+            used = np.unique(f)
+            keep = np.zeros(len(v), dtype=np.int64)
+            keep[used] = np.arange(len(used))
+            v, f, uv = v[used], keep[f], per_vertex[used]
+            colors = None if colors is None else np.asarray(colors)[used]
+            if normals is not None and len(normals) == len(keep):
+                normals = np.asarray(normals)[used]
+        else:
+            # one complex number per (u, v) pair: a 1-D unique, far faster than unique(axis=0) on rows
+            table, idx = np.unique(np.ascontiguousarray(cu).view(np.complex128).ravel(), return_inverse=True)
+            table = np.column_stack([table.real, table.imag])
+            v, f, uv, colors = split_seams(v, f, table, idx.reshape(-1, 3), colors)
+            normals = None
     elif uv is not None:
         uv = np.asarray(uv, dtype=np.float64)
         if face_uv is not None and len(uv) and len(f) and (len(uv) != len(v) or not _uv_consistent(f, face_uv)):
             v, f, uv, colors = split_seams(v, f, uv, np.asarray(face_uv), colors)
+            normals = None
         elif len(uv) != len(v):
             uv = None
     if uv is not None:
         uv = np.nan_to_num(np.asarray(uv, dtype=np.float64))
-    normals = getattr(scan, "normals", None)  # dropped below when seam splitting changed the vertices
     return ScanMesh(v, f, uv, colors, tex, getattr(scan, "path", None), img, normals)
 
 
@@ -154,11 +169,13 @@ def split_seams(vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray, face_uv
     (4, 3)
     """
     face_uv = np.where(face_uv < 0, 0, face_uv)
-    pairs = np.stack([faces.ravel(), face_uv.ravel()], axis=1)
-    uniq, inv = np.unique(pairs, axis=0, return_inverse=True)
-    new_v = vertices[uniq[:, 0]]
-    new_uv = uv[uniq[:, 1]]
-    new_c = None if colors is None else np.asarray(colors)[uniq[:, 0]]
+    # one int64 key per (vertex, uv) pair, ordered as the pairs would be: vertex first, then uv
+    key = faces.ravel().astype(np.int64) * max(len(uv), 1) + face_uv.ravel().astype(np.int64)
+    uniq, inv = np.unique(key, return_inverse=True)
+    vi, ti = np.divmod(uniq, max(len(uv), 1))
+    new_v = vertices[vi]
+    new_uv = uv[ti]
+    new_c = None if colors is None else np.asarray(colors)[vi]
     return new_v, inv.reshape(-1, 3).astype(np.int64), new_uv, new_c
 
 
