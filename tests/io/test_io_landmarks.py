@@ -450,21 +450,23 @@ def test_bosphorus_lm3_maps_to_prototype_names_and_settles_the_sides(prototype, 
         np.testing.assert_allclose(got[name], v[prototype.landmarks[name]], atol=1e-3)
 
 
-def test_bosphorus_lm3_bad_files(tmp_path):
-    from anatoface.io import bosphorus_to_prototype, load_landmarks_for_fit
+@pytest.mark.parametrize("text, match", [
+    ("# 3D landmark coordinates\n\n3 landmarks:\nNose tip\n0 0 0\n", "says 3 landmarks but holds 1"),
+    ("# nothing here\n", "no 'N landmarks:' line"),
+    ("#\n\n1 landmarks:\nNose tip\n0 zero 0\n", "not a number"),
+    ("#\n\n2 landmarks:\nOuter left eyebrow\n0 0 0\nOuter right eyebrow\n50 0 0\n", "lack all of the mapped"),
+])
+def test_bosphorus_lm3_bad_files(tmp_path, text, match):
+    from anatoface.io import load_landmarks_for_fit
 
     p = tmp_path / "a.lm3"
-    p.write_text("# 3D landmark coordinates\n\n3 landmarks:\nNose tip\n0 0 0\n")
-    with pytest.raises(InputError, match="says 3 landmarks but holds 1"):
-        read_landmarks(p)
-    p.write_text("# nothing here\n")
-    with pytest.raises(InputError, match="no 'N landmarks:' line"):
-        read_landmarks(p)
-    p.write_text("#\n\n1 landmarks:\nNose tip\n0 zero 0\n")
-    with pytest.raises(InputError, match="not a number"):
-        read_landmarks(p)
-    p.write_text("#\n\n2 landmarks:\nOuter left eyebrow\n0 0 0\nOuter right eyebrow\n50 0 0\n")
-    with pytest.raises(InputError, match="lack all of the mapped points"):
+    p.write_text(text)
+    with pytest.raises(InputError, match=match):
         load_landmarks_for_fit(p)
+
+
+def test_bosphorus_without_a_mapped_point():
+    from anatoface.io import bosphorus_to_prototype
+
     with pytest.raises(InputError, match="lack all"):
         bosphorus_to_prototype({"Left ear lobe": [0, 0, 0]})

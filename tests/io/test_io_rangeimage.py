@@ -7,6 +7,7 @@ import struct
 
 import numpy as np
 import pytest
+from damage import damage
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from PIL import Image
@@ -156,13 +157,7 @@ def test_damaged_range_images_give_an_input_error_or_a_scan(tmp_path, data):
     kind = data.draw(st.sampled_from(["abs", "bnt"]))
     p = (write_abs(tmp_path / "d.abs", xyz, valid) if kind == "abs"
          else write_bnt(tmp_path / "d.bnt", xyz, valid, np.zeros((4, 5, 2))))
-    raw = bytearray(p.read_bytes())
-    cut = data.draw(st.integers(0, len(raw)))
-    raw = raw[:cut] if data.draw(st.booleans()) else raw
-    for _ in range(data.draw(st.integers(0, 4))):
-        if raw:
-            raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
-    p.write_bytes(bytes(raw))
+    p.write_bytes(damage(data, p.read_bytes()))
     try:
         s = read_scan(p, units="mm")
     except InputError:

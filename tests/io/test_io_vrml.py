@@ -6,6 +6,7 @@ import gzip
 
 import numpy as np
 import pytest
+from damage import damage
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from PIL import Image
@@ -161,13 +162,7 @@ def test_bad_files_give_one_clear_error(tmp_path, body, header, match):
 def test_damaged_vrml_gives_an_input_error_or_a_scan(tmp_path, data):
     body = f"DEF T Transform {{ translation 1 2 3 children [ {QUAD} ] }}\nTransform {{ children USE T }}"
     p = _wrl(tmp_path / "d.wrl", body)
-    raw = bytearray(p.read_bytes())
-    if data.draw(st.booleans()):
-        raw = raw[:data.draw(st.integers(0, len(raw)))]
-    for _ in range(data.draw(st.integers(0, 4))):
-        if raw:
-            raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.sampled_from(b"{}[]#\",-0123 .eEx\n"))
-    p.write_bytes(bytes(raw))
+    p.write_bytes(damage(data, p.read_bytes(), b"{}[]#\",-0123 .eEx\n"))
     try:
         s = read_scan(p, units="mm")
     except InputError:

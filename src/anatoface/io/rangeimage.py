@@ -32,15 +32,14 @@ Management (BIOID 2008), LNCS 5372, 47–56. doi:10.1007/978-3-540-89991-4_6
 
 from __future__ import annotations
 
-import gzip
 import re
-import zlib
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
 from ..mesh.grid import grid_triangles
+from ._gzip import read_maybe_gzipped
 
 #: FRGC's value of a coordinate with no return
 FRGC_INVALID = -999999.0
@@ -185,12 +184,7 @@ def read_abs(path: str | Path) -> dict:
         A file that is not an FRGC range image, or whose values do not fill its grid.
     """
     path = Path(path)
-    raw = path.read_bytes()
-    if raw[:2] == b"\x1f\x8b":
-        try:
-            raw = gzip.decompress(raw)
-        except (OSError, EOFError, zlib.error):
-            raise InputError(f"{path}: not a readable gzip file") from None
+    raw = read_maybe_gzipped(path)
     head = raw[:512].decode("latin-1")
     m = re.match(r"\s*(\d+)\s+rows\s*\n\s*(\d+)\s+columns\s*\n[^\n]*pixels[^\n]*\n", head, re.IGNORECASE)
     if not m:

@@ -29,15 +29,14 @@ specification and UTF-8 encoding (https://www.web3d.org/documents/specifications
 
 from __future__ import annotations
 
-import gzip
 import re
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from ._gzip import read_maybe_gzipped
 from ._warn import warn as _warn
 
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|0[xX][0-9a-fA-F]+")
@@ -488,12 +487,7 @@ def read_vrml(path: str | Path) -> dict:
         of range, or a scene without a mesh.
     """
     path = Path(path)
-    raw = path.read_bytes()
-    if raw[:2] == b"\x1f\x8b":
-        try:
-            raw = gzip.decompress(raw)
-        except (OSError, EOFError, zlib.error):
-            raise InputError(f"{path}: not a readable gzip file") from None
+    raw = read_maybe_gzipped(path)
     head = raw[:64].lstrip(b"\xef\xbb\xbf")
     if head.startswith(b"#VRML V1.0"):
         raise InputError(f"{path}: a VRML 1.0 file; anatoface reads VRML97 (2.0): convert it, e.g. with MeshLab, "

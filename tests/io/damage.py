@@ -1,0 +1,17 @@
+"""Damaged copies of valid files for the readers' hypothesis tests."""
+
+from __future__ import annotations
+
+from hypothesis import strategies as st
+
+
+def damage(data: st.DataObject, raw: bytes, alphabet: bytes | None = None) -> bytes:
+    """``raw`` cut at a drawn length (or not), with up to four bytes overwritten (from ``alphabet``, or any)."""
+    out = bytearray(raw)
+    if data.draw(st.booleans()):
+        out = out[:data.draw(st.integers(0, len(out)))]
+    for _ in range(data.draw(st.integers(0, 4))):
+        if out:
+            byte = data.draw(st.sampled_from(alphabet) if alphabet else st.integers(0, 255))
+            out[data.draw(st.integers(0, len(out) - 1))] = byte
+    return bytes(out)
