@@ -96,3 +96,13 @@ def test_regular_files_take_the_fast_path_and_irregular_ones_do_not(tmp_path):
     p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 5\n")
     with pytest.raises(InputError, match="does not exist"):
         read_obj(p)
+
+
+def test_faces_of_different_forms_whose_token_counts_coincide(tmp_path):
+    """a/b first, then a/b/c and a faces: as many numbers as all-a/b faces would have, yet not that form."""
+    p = tmp_path / "m.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\nvt 0.5 0.5\nvn 0 0 1\n"
+                 "f 1/1 2/2 3/3\nf 2/2/1 4/1/1 3/3/1\nf 1 2 4\n")
+    assert _read_regular(p) is None
+    d = read_obj(p)
+    assert d.faces.tolist() == [[0, 1, 2], [1, 3, 2], [0, 1, 3]]

@@ -179,3 +179,14 @@ def test_deep_nesting_and_self_reference_are_refused(tmp_path):
             "0 100 0 ] } coordIndex [ 0 1 2 ] } } USE G ] }")
     with pytest.raises(InputError, match="nested more than"):
         read_scan(_wrl(tmp_path / "loop.wrl", loop))
+
+
+def test_comments_with_brackets_and_quotes_inside_numeric_arrays(tmp_path):
+    p = _wrl(tmp_path / "c.wrl", """Shape { geometry IndexedFaceSet {
+  coord Coordinate { point [ 0 0 0,  # the "origin" [see below] {x}
+                             100 0 0, 0 100 0 ] }
+  coordIndex [ 0 1 2 -1 # one triangle ]
+  ] } }""")
+    d = read_vrml(p)
+    np.testing.assert_allclose(d["vertices"], [[0, 0, 0], [100, 0, 0], [0, 100, 0]])
+    assert d["faces"].tolist() == [[0, 1, 2]]

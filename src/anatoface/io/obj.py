@@ -158,8 +158,15 @@ def _read_regular(path: Path) -> ObjData | None:
     if fl and n_idx is None:
         return None
     if fl:
+        n_corners = int(counts.sum())
+        # every corner of every face in the first one's form: each line has as many slashes (and double
+        # slashes) as its corners in that form have
+        slashes = np.fromiter((ln.count("/") for ln in fl), dtype=np.int64, count=len(fl))
+        doubles = np.fromiter((ln.count("//") for ln in fl), dtype=np.int64, count=len(fl)) if form[1] else 0
+        if (slashes != form[0] * counts).any() or (form[1] and (doubles != counts).any()):
+            return None
         flat = _numbers(corners.replace("//", " ").replace("/", " "), np.int64)
-        if flat is None or len(flat) != n_idx * int(counts.sum()):
+        if flat is None or len(flat) != n_idx * n_corners:
             return None
         idx = flat.reshape(-1, n_idx) - 1
         if idx.min() < 0:

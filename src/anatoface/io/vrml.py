@@ -41,7 +41,6 @@ from ._warn import warn as _warn
 
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|0[xX][0-9a-fA-F]+")
 _WORD = re.compile(r"[^\s,\[\]{}\"#]+")
-_COMMENT = re.compile(r"#[^\n\r]*")
 _MAX_DEPTH = 200  # nodes within nodes (scanners write 3 or 4)
 _GROUPS = ("Transform", "Group", "Anchor", "Collision", "Billboard", "StaticGroup")
 
@@ -237,9 +236,7 @@ class _Parser:
         if end < 0:
             raise self.fail("an array that does not end")
         chunk = self.s[self.i:end]
-        if "{" not in chunk and '"' not in chunk and "USE" not in chunk:
-            if "#" in chunk:
-                chunk = _COMMENT.sub(" ", chunk)
+        if "{" not in chunk and '"' not in chunk and "USE" not in chunk and "#" not in chunk:
             if "TRUE" in chunk or "FALSE" in chunk:
                 vals = [w == "TRUE" for w in chunk.replace(",", " ").split()]
                 self.i = end + 1
@@ -250,18 +247,28 @@ class _Parser:
                 raise self.fail("an array value that is not a number") from None
             self.i = end + 1
             return vals
-        items = []
+        # token by token (nodes, strings, or numbers with comments among them)
+        items: list = []
+        numbers: list[float] = []
         while True:
             c = self.peek()
             if c == "]":
                 self.i += 1
-                return items
+                if numbers and items:
+                    raise self.fail("an array of both numbers and nodes or strings")
+                return np.asarray(numbers, dtype=np.float64) if numbers else items
             if not c:
                 raise self.fail("an array that does not end")
             if c == '"':
                 items.append(self.string())
+                continue
+            w = self.word()
+            if _NUMBER.fullmatch(w):
+                numbers.append(float(int(w, 16)) if w[:2].lower() == "0x" else float(w))
+            elif w in ("TRUE", "FALSE"):
+                numbers.append(float(w == "TRUE"))
             else:
-                node = self.node(self.word())
+                node = self.node(w)
                 if node is not None:
                     items.append(node)
 
