@@ -30,6 +30,15 @@ def _write_vrml(path: Path, v: np.ndarray, f: np.ndarray) -> None:
         fh.write("] } }\n")
 
 
+def _write_x3d(path: Path, v: np.ndarray, f: np.ndarray) -> None:
+    """One IndexedFaceSet in X3D's XML encoding."""
+    pts = " ".join(f"{x:.4f}" for x in v.ravel())
+    idx = " ".join(f"{a} {b} {c} -1" for a, b, c in f)
+    path.write_text(f'<?xml version="1.0" encoding="UTF-8"?>\n<X3D profile="Interchange" version="3.3"><Scene>'
+                    f'<Shape><IndexedFaceSet coordIndex="{idx}"><Coordinate point="{pts}"/></IndexedFaceSet>'
+                    f"</Shape></Scene></X3D>\n")
+
+
 def _range_image():
     """A 640 x 480 range image of an ICT subject in the camera's frame: (H, W, 3) points and the hit mask."""
     from anatoface.synth import cast_rays, ict_subject, orbit_pose
@@ -115,6 +124,8 @@ def main() -> None:
             rows.append((name, f"{len(s.vertices):,} V", best(fn, args.repeat)))
         _write_vrml(t / "n.wrl", s.vertices, s.faces)
         rows.append(("read_scan VRML97 .wrl", f"{len(s.vertices):,} V", best(lambda: read_scan(t / "n.wrl"), args.repeat)))
+        _write_x3d(t / "n.x3d", s.vertices, s.faces)
+        rows.append(("read_scan X3D .x3d", f"{len(s.vertices):,} V", best(lambda: read_scan(t / "n.x3d"), args.repeat)))
         from anatoface.synth import ict_subject, scan_mesh
 
         subj = ict_subject(1)
@@ -148,7 +159,7 @@ def main() -> None:
         "(normals from the faces, as neither has any). The `of which` rows time the",
         "neighbour search that `estimate_normals` makes, on its own, so the rest is the covariances and the",
         "batched 3×3 `eigh`.",
-        "The VRML, FRGC and Bosphorus files are written by this script in the layouts those formats use (the",
+        "The VRML, X3D, FRGC and Bosphorus files are written by this script in the layouts those formats use (the",
         "nefertiti mesh; a 3-view virtual scan of an ICT subject; a 640 × 480 range image of an ICT subject at",
         "1 m, in the camera's frame); their `read_scan` includes the triangulation of the range images and the",
         "normals from the faces.",

@@ -190,3 +190,85 @@ def test_comments_with_brackets_and_quotes_inside_numeric_arrays(tmp_path):
     d = read_vrml(p)
     np.testing.assert_allclose(d["vertices"], [[0, 0, 0], [100, 0, 0], [0, 100, 0]])
     assert d["faces"].tolist() == [[0, 1, 2]]
+
+
+X3D = """<?xml version="1.0" encoding="UTF-8"?>
+<!DOCTYPE X3D PUBLIC "ISO//Web3D//DTD X3D 3.3//EN" "https://www.web3d.org/specifications/x3d-3.3.dtd">
+<X3D profile="Interchange" version="3.3" xmlns:xsd="http://www.w3.org/2001/XMLSchema-instance">
+  <head><meta name="generator" content="scanner"/></head>
+  <Scene>
+    <!-- the VRML scene of test_a_textured_scene_with_a_transform, in X3D's XML encoding -->
+    <Transform translation="10 0 0" rotation="0 1 0 1.5707963267948966" scale="2 2 2">
+      <Shape>
+        <Appearance><Material diffuseColor="1 0 0"/>
+          <ImageTexture url='"missing.png" "F0001_NE00WH_F3D.bmp"'/></Appearance>
+        <IndexedFaceSet DEF="IFS" ccw="true" solid="false" creaseAngle="1.0" coordIndex="0 1 2 3 -1"
+                        texCoordIndex="0, 1, 2, 3, -1">
+          <Coordinate DEF="C" point="0 0 0, 100 0 0, 100 100 0, 0 100 0"/>
+          <TextureCoordinate point="0 0, 1 0, 1 1, 0 1"/>
+        </IndexedFaceSet>
+      </Shape>
+      <Shape>
+        <IndexedFaceSet coordIndex="0 2 1" colorPerVertex="true">
+          <Coordinate USE="C"/><Color color="1 0 0, 0 1 0, 0 0 1"/>
+        </IndexedFaceSet>
+      </Shape>
+    </Transform>
+  </Scene>
+</X3D>
+"""
+
+
+def test_x3d_xml_reads_as_the_same_scene_in_vrml(tmp_path):
+    Image.fromarray(np.zeros((8, 8, 3), np.uint8)).save(tmp_path / "F0001_NE00WH_F3D.bmp")
+    (tmp_path / "a.x3d").write_text(X3D)
+    _wrl(tmp_path / "a.wrl", f"""Transform {{ translation 10 0 0 rotation 0 1 0 1.5707963267948966 scale 2 2 2
+  children [ {QUAD}
+    Shape {{ geometry IndexedFaceSet {{ coord USE C coordIndex [ 0 2 1 ]
+             color Color {{ color [ 1 0 0, 0 1 0, 0 0 1 ] }} colorPerVertex TRUE }} }} ] }}""")
+    x, w = read_scan(tmp_path / "a.x3d", units="mm"), read_scan(tmp_path / "a.wrl", units="mm")
+    for name in ("vertices", "faces", "uv", "corner_uv", "colors", "normals"):
+        np.testing.assert_array_equal(getattr(x, name), getattr(w, name), err_msg=name)
+    assert x.texture == w.texture
+
+
+def test_x3d_indexed_triangle_sets_and_use(tmp_path):
+    (tmp_path / "t.x3d").write_bytes(gzip.compress(b"""<X3D><Scene>
+      <Shape DEF="S"><IndexedTriangleSet index="0 1 2 2 1 3">
+        <Coordinate point="0 0 0 100 0 0 0 100 0 100 100 0"/></IndexedTriangleSet></Shape>
+      <Transform translation="0 0 40"><Shape USE="S"/></Transform></Scene></X3D>"""))
+    (tmp_path / "t.x3d").rename(tmp_path / "t.x3dz")
+    s = read_scan(tmp_path / "t.x3dz", units="mm")
+    assert s.faces.tolist() == [[0, 1, 2], [2, 1, 3], [4, 5, 6], [6, 5, 7]]
+    np.testing.assert_allclose(s.vertices[4:, 2], 40)
+
+
+@pytest.mark.parametrize("text, match", [
+    ("<X3D><Scene><Shape>", "not a readable X3D file"),
+    ("<html><body/></html>", "not an X3D document"),
+    ("<X3D><head/></X3D>", "without a <Scene>"),
+    ("<X3D><Scene><Shape USE='S'/></Scene></X3D>", "no DEF names"),
+    ("<X3D><Scene><Shape><IndexedTriangleSet index='0 1'><Coordinate point='0 0 0 1 0 0'/>"
+     "</IndexedTriangleSet></Shape></Scene></X3D>", "not whole triangles"),
+    ("<X3D><Scene><Shape><IndexedFaceSet coordIndex='0 1 2'><Coordinate point='0 0 0 1 0 0 0 1 x'/>"
+     "</IndexedFaceSet></Shape></Scene></X3D>", "is not a list of numbers"),
+    ("<X3D><Scene><Viewpoint/></Scene></X3D>", "no IndexedFaceSet"),
+])
+def test_bad_x3d_files(tmp_path, text, match):
+    p = tmp_path / "bad.x3d"
+    p.write_text(text)
+    with pytest.raises(InputError, match=match):
+        read_scan(p)
+
+
+@pytest.mark.filterwarnings("ignore::anatoface.io.UnitsWarning", "ignore::anatoface.io.ScanWarning")
+@given(st.data())
+@HYP
+def test_damaged_x3d_gives_an_input_error_or_a_scan(tmp_path, data):
+    p = tmp_path / "d.x3d"
+    p.write_bytes(damage(data, X3D.encode(), b"<>/=\"' -0123.,eE\n"))
+    try:
+        s = read_scan(p, units="mm")
+    except InputError:
+        return
+    assert np.isfinite(s.vertices).all() and len(s.vertices) >= 3

@@ -254,7 +254,7 @@ class _FitHelpCommand(typer.core.TyperCommand):
 @user_errors
 @_with_fit_options
 def reconstruct_cmd(
-    scan: Path = typer.Argument(..., help="Scan file (.obj .ply .stl .off .glb .vtk .vtp .wrl meshes; FRGC .abs/.abs.gz and Bosphorus .bnt range images; .xyz .pts .csv clouds)."),
+    scan: Path = typer.Argument(..., help="Scan file (.obj .ply .stl .off .glb .vtk .vtp .wrl .x3d meshes; FRGC .abs/.abs.gz and Bosphorus .bnt range images; .xyz .pts .csv clouds)."),
     landmarks: Path | None = typer.Option(None, "--landmarks", "-l",
                                              help="Landmark file (JSON/CSV/.pp with prototype names, iBUG-68 "
                                                   ".ljson, Bosphorus .lm3, or 3D Slicer .mrk.json/.fcsv)."),

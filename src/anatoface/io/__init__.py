@@ -6,11 +6,11 @@ file in the target folder, then :func:`os.replace`); every reader raises
 file's vertex order.
 
 Readers
-    :func:`read_scan` (OBJ, PLY, STL, OFF, GLB, VTK, VTP/VTU, VRML97 ``.wrl``, FRGC ``.abs``, Bosphorus ``.bnt``, XYZ, PTS, CSV
+    :func:`read_scan` (OBJ, PLY, STL, OFF, GLB, VTK, VTP/VTU, VRML97 ``.wrl``, X3D ``.x3d``, FRGC ``.abs``, Bosphorus ``.bnt``, XYZ, PTS, CSV
     → :class:`Scan`, mm),
     :func:`read_landmarks` (JSON, CSV, MeshLab ``.pp``, menpo ``.ljson``, 3D Slicer
     ``.mrk.json``/``.fcsv``), :func:`load_landmarks_for_fit`, :func:`read_obj`,
-    :func:`read_glb`, :func:`read_vtk`, :func:`read_vtk_xml`, :func:`read_vrml`, :func:`read_abs`, :func:`read_bnt`,
+    :func:`read_glb`, :func:`read_vtk`, :func:`read_vtk_xml`, :func:`read_vrml`, :func:`read_x3d`, :func:`read_abs`, :func:`read_bnt`,
     :func:`declared_space`.
 Checks and conversions
     :func:`validate_landmarks`, :func:`ibug68_to_prototype`, :func:`bosphorus_to_prototype`,
@@ -49,7 +49,7 @@ from .scans import (
     estimate_normals,
     read_scan,
 )
-from .vrml import read_vrml
+from .vrml import read_vrml, read_x3d
 from .vtk import read_vtk
 from .vtkxml import read_vtk_xml
 from .writers import MESH_WRITE_SUFFIXES, write_mesh, write_obj, write_ply, write_vtk
@@ -58,7 +58,7 @@ __all__ = [
     "BOSPHORUS_LABELS", "BOSPHORUS_TO_PROTOTYPE", "IBUG68_NAMES", "IBUG68_TO_PROTOTYPE", "LANDMARK_SUFFIXES", "MESH_WRITE_SUFFIXES",
     "SCAN_SUFFIXES", "UNIT_SCALE", "GlbData", "ObjData", "Scan",
     "ScanWarning", "Units", "UnitsWarning", "bosphorus_to_prototype", "declared_space", "estimate_normals", "ibug68_to_prototype",
-    "load_landmarks_for_fit", "read_abs", "read_bnt", "read_glb", "read_landmarks", "read_obj", "read_scan", "read_vrml", "read_vtk", "read_vtk_xml",
+    "load_landmarks_for_fit", "read_abs", "read_bnt", "read_glb", "read_landmarks", "read_obj", "read_scan", "read_vrml", "read_vtk", "read_vtk_xml", "read_x3d",
     "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_json", "write_landmarks_slicer",
     "write_mesh", "write_obj", "write_ply", "write_vtk",
 ]

@@ -1,4 +1,4 @@
-"""Read 3D face scans: meshes (OBJ, PLY, STL, OFF, GLB, VTK, VTP, VRML), range images (FRGC .abs, Bosphorus .bnt) and point clouds (PLY, XYZ, PTS, CSV).
+"""Read 3D face scans: meshes (OBJ, PLY, STL, OFF, GLB, VTK, VTP, VRML, X3D), range images (FRGC .abs, Bosphorus .bnt) and point clouds (PLY, XYZ, PTS, CSV).
 
 Every reader returns a :class:`Scan` in millimetres with unit normals, keeping the
 file's vertex order (OBJ is read by :func:`anatoface.io.obj.read_obj`, legacy VTK
@@ -58,7 +58,7 @@ PLAUSIBLE_DIAGONAL_MM: tuple[float, float] = (50.0, 1500.0)
 #: largest coordinate magnitude accepted in a file (1e12: a million km in mm), beyond which distances overflow
 MAX_COORDINATE = 1e12
 
-MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".vtk", ".vtp", ".vtu", ".wrl", ".wrz")
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".vtk", ".vtp", ".vtu", ".wrl", ".wrz", ".x3d", ".x3dz")
 #: range images of the face-recognition databases (FRGC, Bosphorus), triangulated on reading
 RANGE_SUFFIXES = (".abs", ".bnt")
 CLOUD_SUFFIXES = (".xyz", ".pts", ".csv")
@@ -831,7 +831,7 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
     ----------
     path : str or Path
         ``.obj``, ``.ply``, ``.stl``, ``.off``, ``.glb``, ``.vtk``, ``.vtp``, ``.vtu``, ``.wrl`` (VRML97, also
-        gzip-compressed as ``.wrl.gz`` or ``.wrz``: :mod:`anatoface.io.vrml`) (meshes; PLY and VRML may also be
+        gzip-compressed as ``.wrl.gz`` or ``.wrz``), ``.x3d``/``.x3dz`` (X3D's XML encoding; :mod:`anatoface.io.vrml`) (meshes; PLY and VRML may also be
         point clouds), ``.abs`` (or ``.abs.gz``) and ``.bnt`` (FRGC and Bosphorus range images, triangulated
         with their colour image as texture: :mod:`anatoface.io.rangeimage`) or ``.xyz``, ``.pts``, ``.csv`` (point clouds: rows
         ``x y z [nx ny nz]``, comma-, semicolon- or space-separated, ``#`` comments;
@@ -886,6 +886,10 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
         from .vrml import read_vrml
 
         raw = read_vrml(path)
+    elif suffix in (".x3d", ".x3dz"):
+        from .vrml import read_x3d
+
+        raw = read_x3d(path)
     elif suffix in RANGE_SUFFIXES:
         from .rangeimage import read_abs, read_bnt
 

@@ -1,4 +1,4 @@
-"""VRML97 (VRML 2.0) files (``.wrl``, gzip-compressed ``.wrl.gz``/``.wrz``): the meshes of a scene.
+"""VRML97 (VRML 2.0) files (``.wrl``, gzip-compressed ``.wrl.gz``/``.wrz``) and X3D (``.x3d``): the meshes of a scene.
 
 Face scanners (3dMD, Artec, Minolta's polygon software) and face databases (BU-3DFE, BU-4DFE)
 write scans as VRML. The reader parses the whole scene graph (nodes, ``DEF``/``USE``,
@@ -18,7 +18,8 @@ reaches through ``Transform``, ``Group``, ``Anchor``, ``Collision``, ``Billboard
   own), else computed.
 
 Numeric arrays are parsed in bulk with numpy (timings in ``benchmarks/results_io.md``).
-Classic-encoded X3D (``#X3D V3``) is read the same way. VRML 1.0 is refused with a
+Classic-encoded X3D (``#X3D V3``) is read the same way, and X3D's XML encoding by
+:func:`read_x3d` into the same scene graph (``IndexedTriangleSet`` too). VRML 1.0 is refused with a
 clear error (its scene graph is a different language).
 
 References
@@ -293,7 +294,10 @@ def _rotation(axis_angle) -> np.ndarray:
 
 
 def _vec(v, n: int, default) -> np.ndarray:
-    a = np.asarray(default if v is None else v, dtype=np.float64).ravel()
+    try:
+        a = np.asarray(default if v is None else v, dtype=np.float64).ravel()
+    except (TypeError, ValueError):
+        raise InputError(f"a field value that is not {n} numbers") from None
     return a if a.shape == (n,) else np.asarray(default, dtype=np.float64)
 
 
@@ -316,7 +320,10 @@ def _points(node, key: str, width: int) -> np.ndarray | None:
     a = node.fields.get(key)
     if a is None or (isinstance(a, list) and not a):
         return np.zeros((0, width))
-    a = np.asarray(a, dtype=np.float64).ravel()
+    try:
+        a = np.asarray(a, dtype=np.float64).ravel()
+    except (TypeError, ValueError):
+        raise InputError(f"a {node.kind} whose {key} is not a list of numbers") from None
     if len(a) % width:
         raise InputError(f"a {node.kind} whose {key} does not hold {width}-vectors ({len(a)} values)")
     return a.reshape(-1, width)
@@ -325,7 +332,10 @@ def _points(node, key: str, width: int) -> np.ndarray | None:
 def _index(v) -> np.ndarray:
     if v is None or (isinstance(v, list) and not v):
         return np.zeros(0, dtype=np.int64)
-    a = np.asarray(v, dtype=np.float64).ravel()
+    try:
+        a = np.asarray(v, dtype=np.float64).ravel()
+    except (TypeError, ValueError):
+        raise InputError("an index list that is not a list of numbers") from None
     if not (np.isfinite(a).all() and (a == np.round(a)).all()):
         raise InputError("an index that is not an integer")
     return a.astype(np.int64)
@@ -379,9 +389,15 @@ def _shape(node: _Node, m: np.ndarray, base: Path) -> _Shape | None:
 
     geo = node.fields.get("geometry")
     app = node.fields.get("appearance")
-    if not isinstance(geo, _Node) or geo.kind not in ("IndexedFaceSet", "PointSet"):
+    if not isinstance(geo, _Node) or geo.kind not in ("IndexedFaceSet", "IndexedTriangleSet", "PointSet"):
         return None
     g = geo.fields
+    if geo.kind == "IndexedTriangleSet":  # X3D: one index list of whole triangles for points, UVs and colours
+        tri = _index(g.get("index"))
+        if len(tri) % 3:
+            raise InputError(f"an IndexedTriangleSet index of {len(tri)} values (not whole triangles)")
+        flat = np.column_stack([tri.reshape(-1, 3), np.full(len(tri) // 3, -1)]).ravel()
+        g = {**g, "coordIndex": flat, "texCoordIndex": None, "colorIndex": None, "normalIndex": None}
     pts = _points(g.get("coord"), "point", 3)
     if pts is None or len(pts) == 0:
         return None
@@ -515,6 +531,117 @@ def read_vrml(path: str | Path) -> dict:
     return _merge([s for s, _ in shapes], path)
 
 
+#: the field an X3D child element fills when it names none (``containerField``)
+_X3D_FIELD = {"Coordinate": "coord", "CoordinateDouble": "coord", "TextureCoordinate": "texCoord",
+              "Color": "color", "ColorRGBA": "color", "Normal": "normal", "Appearance": "appearance",
+              "Material": "material", "ImageTexture": "texture", "PixelTexture": "texture",
+              "IndexedFaceSet": "geometry", "IndexedTriangleSet": "geometry", "PointSet": "geometry",
+              "TriangleSet": "geometry", "Box": "geometry", "Sphere": "geometry", "Cylinder": "geometry",
+              "Cone": "geometry", "ElevationGrid": "geometry", "Extrusion": "geometry", "IndexedLineSet": "geometry"}
+#: fields that hold one node (the others hold lists of nodes)
+_X3D_SINGLE = {"coord", "texCoord", "color", "normal", "appearance", "material", "texture", "geometry"}
+
+
+def _x3d_value(text: str):
+    """An X3D attribute: numbers (an array, or one number), booleans, or a list of quoted strings."""
+    t = text.strip()
+    if t in ("true", "false", "TRUE", "FALSE"):
+        return t.lower() == "true"
+    if t.startswith('"'):
+        return re.findall(r'"((?:[^"\\]|\\.)*)"', t)
+    parts = t.replace(",", " ").split()
+    if parts and all(_NUMBER.fullmatch(w) for w in parts):
+        vals = np.array([float(int(w, 16)) if w[:2].lower() == "0x" else float(w) for w in parts]) \
+            if len(parts) < 8 else np.array(parts, dtype=np.float64)
+        return float(vals[0]) if len(vals) == 1 else vals
+    return t
+
+
+def _x3d_nodes(elem, defs: dict, path: Path, depth: int = 0) -> _Node | None:
+    if depth > _MAX_DEPTH:
+        raise InputError(f"{path}: nodes nested more than {_MAX_DEPTH} deep")
+    tag = elem.tag.rsplit("}", 1)[-1]
+    if elem.get("USE"):
+        name = elem.get("USE")
+        if name not in defs:
+            raise InputError(f"{path}: USE of {name!r}, which no DEF names")
+        return defs[name]
+    node = _Node(tag)
+    if elem.get("DEF"):
+        defs[elem.get("DEF")] = node
+    for key, text in elem.attrib.items():
+        key = key.rsplit("}", 1)[-1]
+        if key not in ("DEF", "USE", "containerField", "class", "id"):
+            try:
+                node.fields[key] = _x3d_value(text)
+            except ValueError:
+                raise InputError(f"{path}: a {tag} attribute {key!r} that is not a number list") from None
+    for child in elem:
+        if not isinstance(child.tag, str):  # comments, processing instructions
+            continue
+        sub = _x3d_nodes(child, defs, path, depth + 1)
+        ctag = child.tag.rsplit("}", 1)[-1]
+        name = child.get("containerField") or _X3D_FIELD.get(ctag, "children")
+        if name in _X3D_SINGLE:
+            node.fields[name] = sub
+        else:
+            node.fields.setdefault(name, []).append(sub)
+    return node
+
+
+def read_x3d(path: str | Path) -> dict:
+    """Read the meshes of an X3D file in its XML encoding (``.x3d``, gzip-compressed ``.x3dz``) as one scan.
+
+    The scene graph is the one VRML97 describes (X3D is its successor), so the meshes are taken
+    exactly as :func:`read_vrml` takes them, ``IndexedTriangleSet`` included. Child elements fill
+    the field their ``containerField`` names, or their type's usual one.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    dict
+        Raw scan fields as :func:`read_vrml` returns them.
+
+    Raises
+    ------
+    InputError
+        Not well-formed XML, not an X3D document, a ``USE`` without its ``DEF``, an index out of
+        range, or a scene without a mesh.
+
+    References
+    ----------
+    ISO/IEC 19775-1, Extensible 3D (X3D), and ISO/IEC 19776-1, X3D encodings: XML
+    (https://www.web3d.org/standards).
+    """
+    import xml.etree.ElementTree as ET
+
+    path = Path(path)
+    raw = read_maybe_gzipped(path)
+    try:
+        root = ET.fromstring(raw)
+    except (ET.ParseError, LookupError, ValueError) as exc:  # LookupError: an unknown declared encoding
+        raise InputError(f"{path}: not a readable X3D file ({exc})") from None
+    if root.tag.rsplit("}", 1)[-1] != "X3D":
+        raise InputError(f"{path}: not an X3D document (its root element is <{root.tag.rsplit('}', 1)[-1]}>)")
+    scene = next((e for e in root if isinstance(e.tag, str) and e.tag.rsplit("}", 1)[-1] == "Scene"), None)
+    if scene is None:
+        raise InputError(f"{path}: an X3D document without a <Scene>")
+    defs: dict[str, _Node] = {}
+    top = _x3d_nodes(scene, defs, path)
+    shapes: list = []
+    try:
+        _walk(top.fields.get("children", []), np.eye(4), path, shapes)
+    except InputError as exc:
+        msg = str(exc)
+        raise InputError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+    if not shapes:
+        raise InputError(f"{path}: no IndexedFaceSet, IndexedTriangleSet or PointSet in the scene")
+    return _merge([sh for sh, _ in shapes], path)
+
+
 def _merge(shapes: list[_Shape], path: Path) -> dict:
     offsets = np.cumsum([0] + [len(s.vertices) for s in shapes])
     v = np.concatenate([s.vertices for s in shapes])
@@ -540,4 +667,4 @@ def _merge(shapes: list[_Shape], path: Path) -> dict:
     return out
 
 
-__all__ = ["read_vrml"]
+__all__ = ["read_vrml", "read_x3d"]
