@@ -112,8 +112,8 @@ def view(
 @app.command("landmarks")
 @user_errors
 def landmarks(
-    scan: Annotated[Path, typer.Argument(help="The scan to place landmarks on (OBJ, PLY, STL, OFF, GLB, VTK/VTP, or a "
-                                              "point cloud).")],
+    scan: Annotated[Path, typer.Argument(help="The scan to place landmarks on (OBJ, PLY, STL, OFF, GLB, VTK/VTP, "
+                                              "VRML/X3D, an FRGC or Bosphorus range image, or a point cloud).")],
     output: Annotated[Path | None, typer.Option("--output", "-o", help="HTML file to write (default: "
                                                 "SCAN's name + '.landmarks.html' beside it).")] = None,
     start: Annotated[Path | None, typer.Option("--start", "-l", help="Landmark file to start from and "
