@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import numpy as np
 from hypothesis import strategies as st
+
+from anatoface.errors import InputError
+from anatoface.io import read_scan
 
 
 def damage(data: st.DataObject, raw: bytes, alphabet: bytes | None = None) -> bytes:
@@ -15,3 +19,12 @@ def damage(data: st.DataObject, raw: bytes, alphabet: bytes | None = None) -> by
             byte = data.draw(st.sampled_from(alphabet) if alphabet else st.integers(0, 255))
             out[data.draw(st.integers(0, len(out) - 1))] = byte
     return bytes(out)
+
+
+def read_or_refuse(path) -> None:
+    """``read_scan`` of a damaged file gives an InputError or a valid scan, never another exception."""
+    try:
+        s = read_scan(path, units="mm")
+    except InputError:
+        return
+    assert np.isfinite(s.vertices).all() and len(s.vertices) >= 3

@@ -7,7 +7,7 @@ import struct
 
 import numpy as np
 import pytest
-from damage import damage
+from damage import damage, read_or_refuse
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from PIL import Image
@@ -158,8 +158,4 @@ def test_damaged_range_images_give_an_input_error_or_a_scan(tmp_path, data):
     p = (write_abs(tmp_path / "d.abs", xyz, valid) if kind == "abs"
          else write_bnt(tmp_path / "d.bnt", xyz, valid, np.zeros((4, 5, 2))))
     p.write_bytes(damage(data, p.read_bytes()))
-    try:
-        s = read_scan(p, units="mm")
-    except InputError:
-        return
-    assert np.isfinite(s.vertices).all() and len(s.vertices) >= 3
+    read_or_refuse(p)

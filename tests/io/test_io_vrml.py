@@ -6,7 +6,7 @@ import gzip
 
 import numpy as np
 import pytest
-from damage import damage
+from damage import damage, read_or_refuse
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from PIL import Image
@@ -163,11 +163,7 @@ def test_damaged_vrml_gives_an_input_error_or_a_scan(tmp_path, data):
     body = f"DEF T Transform {{ translation 1 2 3 children [ {QUAD} ] }}\nTransform {{ children USE T }}"
     p = _wrl(tmp_path / "d.wrl", body)
     p.write_bytes(damage(data, p.read_bytes(), b"{}[]#\",-0123 .eEx\n"))
-    try:
-        s = read_scan(p, units="mm")
-    except InputError:
-        return
-    assert np.isfinite(s.vertices).all() and len(s.vertices) >= 3
+    read_or_refuse(p)
 
 
 def test_deep_nesting_and_self_reference_are_refused(tmp_path):
@@ -267,8 +263,4 @@ def test_bad_x3d_files(tmp_path, text, match):
 def test_damaged_x3d_gives_an_input_error_or_a_scan(tmp_path, data):
     p = tmp_path / "d.x3d"
     p.write_bytes(damage(data, X3D.encode(), b"<>/=\"' -0123.,eE\n"))
-    try:
-        s = read_scan(p, units="mm")
-    except InputError:
-        return
-    assert np.isfinite(s.vertices).all() and len(s.vertices) >= 3
+    read_or_refuse(p)

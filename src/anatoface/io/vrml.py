@@ -520,15 +520,7 @@ def read_vrml(path: str | Path) -> dict:
     text = raw.decode("utf-8", errors="replace")
     parser = _Parser(text, path)
     parser.i = text.find("\n") + 1 if "\n" in text else len(text)
-    shapes: list = []
-    try:
-        _walk(parser.scene(), np.eye(4), path, shapes)
-    except InputError as exc:
-        msg = str(exc)
-        raise InputError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
-    if not shapes:
-        raise InputError(f"{path}: no IndexedFaceSet or PointSet in the scene")
-    return _merge([s for s, _ in shapes], path)
+    return _scene_scan(parser.scene, path)
 
 
 #: the field an X3D child element fills when it names none (``containerField``)
@@ -629,11 +621,14 @@ def read_x3d(path: str | Path) -> dict:
     scene = next((e for e in root if isinstance(e.tag, str) and e.tag.rsplit("}", 1)[-1] == "Scene"), None)
     if scene is None:
         raise InputError(f"{path}: an X3D document without a <Scene>")
-    defs: dict[str, _Node] = {}
-    top = _x3d_nodes(scene, defs, path)
+    return _scene_scan(lambda: _x3d_nodes(scene, {}, path).fields.get("children", []), path)
+
+
+def _scene_scan(nodes, path: Path) -> dict:
+    """The one scan of the meshes of the top-level ``nodes()`` (every error named after ``path``)."""
     shapes: list = []
     try:
-        _walk(top.fields.get("children", []), np.eye(4), path, shapes)
+        _walk(nodes(), np.eye(4), path, shapes)
     except InputError as exc:
         msg = str(exc)
         raise InputError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
