@@ -43,6 +43,11 @@ from ._warn import warn as _warn
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|0[xX][0-9a-fA-F]+")
 _WORD = re.compile(r"[^\s,\[\]{}\"#]+")
 _MAX_DEPTH = 200  # nodes within nodes (scanners write 3 or 4)
+
+
+def _to_float(w: str) -> float:
+    """A VRML number token (decimal, or hexadecimal ``0x..`` as SFImage pixels are written)."""
+    return float(int(w, 16)) if w[:2].lower() == "0x" else float(w)
 _GROUPS = ("Transform", "Group", "Anchor", "Collision", "Billboard", "StaticGroup")
 
 
@@ -216,7 +221,7 @@ class _Parser:
             if w in ("TRUE", "FALSE"):
                 vals.append(w == "TRUE")
             elif _NUMBER.fullmatch(w):
-                vals.append(float(int(w, 16)) if w[:2].lower() == "0x" else float(w))
+                vals.append(_to_float(w))
             else:
                 break
             self.i = m.end()
@@ -265,7 +270,7 @@ class _Parser:
                 continue
             w = self.word()
             if _NUMBER.fullmatch(w):
-                numbers.append(float(int(w, 16)) if w[:2].lower() == "0x" else float(w))
+                numbers.append(_to_float(w))
             elif w in ("TRUE", "FALSE"):
                 numbers.append(float(w == "TRUE"))
             else:
@@ -437,9 +442,9 @@ def _shape(node: _Node, m: np.ndarray, base: Path) -> _Shape | None:
         ci = _index(g.get("colorIndex"))
         colors = col.copy() if len(col) == n_v and not len(ci) else np.tile(_diffuse(app), (n_v, 1))
         if g.get("colorPerVertex", True) is not False:
-            if len(ci) and len(_polygons(ci)[1]) != len(conn):
-                raise InputError("a colorIndex whose polygons do not match coordIndex")
             which = _polygons(ci)[1] if len(ci) else conn
+            if len(which) != len(conn):
+                raise InputError("a colorIndex whose polygons do not match coordIndex")
         else:  # one colour per polygon, through colorIndex or in polygon order
             per_face = ci[ci >= 0][: len(counts)] if len(ci) else np.arange(len(counts))
             if len(per_face) < len(counts):
@@ -468,7 +473,7 @@ def _walk(nodes, m: np.ndarray, path: Path, out: list, depth: int = 0) -> None:
         if node.kind == "Shape":
             s = _shape(node, m, path.parent)
             if s is not None:
-                out.append((s, node))
+                out.append(s)
         elif node.kind in _GROUPS:
             mm = m @ _transform_matrix(f) if node.kind == "Transform" else m
             kids = f.get("children", [])
@@ -542,11 +547,15 @@ def _x3d_value(text: str):
     if t.startswith('"'):
         return re.findall(r'"((?:[^"\\]|\\.)*)"', t)
     parts = t.replace(",", " ").split()
-    if parts and all(_NUMBER.fullmatch(w) for w in parts):
-        vals = np.array([float(int(w, 16)) if w[:2].lower() == "0x" else float(w) for w in parts]) \
-            if len(parts) < 8 else np.array(parts, dtype=np.float64)
-        return float(vals[0]) if len(vals) == 1 else vals
-    return t
+    if not parts:
+        return t
+    try:
+        vals = np.array(parts, dtype=np.float64)  # in bulk: the point lists are long
+    except ValueError:
+        if not all(_NUMBER.fullmatch(w) for w in parts):
+            return t  # a name or some other text
+        vals = np.array([_to_float(w) for w in parts])
+    return float(vals[0]) if len(vals) == 1 else vals
 
 
 def _x3d_nodes(elem, defs: dict, path: Path, depth: int = 0) -> _Node | None:
@@ -626,7 +635,7 @@ def read_x3d(path: str | Path) -> dict:
 
 def _scene_scan(nodes, path: Path) -> dict:
     """The one scan of the meshes of the top-level ``nodes()`` (every error named after ``path``)."""
-    shapes: list = []
+    shapes: list[_Shape] = []
     try:
         _walk(nodes(), np.eye(4), path, shapes)
     except InputError as exc:
@@ -634,7 +643,7 @@ def _scene_scan(nodes, path: Path) -> dict:
         raise InputError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
     if not shapes:
         raise InputError(f"{path}: no IndexedFaceSet, IndexedTriangleSet or PointSet in the scene")
-    return _merge([sh for sh, _ in shapes], path)
+    return _merge(shapes, path)
 
 
 def _merge(shapes: list[_Shape], path: Path) -> dict:
