@@ -40,6 +40,7 @@ import numpy as np
 from ..errors import InputError
 from ..mesh.grid import grid_triangles
 from ._gzip import read_maybe_gzipped
+from .scans import check_coordinates, scan_stem
 
 #: FRGC's value of a coordinate with no return
 FRGC_INVALID = -999999.0
@@ -143,8 +144,6 @@ def _texture_beside(path: Path, stem: str, named: str | None = None) -> Path | N
 
 def _grid_raw(path: Path, xyz: np.ndarray, valid: np.ndarray, uv_grid: np.ndarray, texture: Path | None) -> dict:
     """The raw scan fields of a range image (for :func:`anatoface.io.scans._finish`)."""
-    from .scans import check_coordinates
-
     check_coordinates(xyz[valid], str(path))
     vertices, faces, pixel = triangulate_range_image(xyz, valid)
     out: dict = {"vertices": vertices, "faces": faces if len(faces) else None, "source_index": pixel}
@@ -152,15 +151,6 @@ def _grid_raw(path: Path, xyz: np.ndarray, valid: np.ndarray, uv_grid: np.ndarra
         uv = uv_grid.reshape(-1, 2)[pixel]
         out.update(uv=uv, texture=texture, corner_uv=uv[faces] if len(faces) else None)
     return out
-
-
-def range_stem(path: Path) -> str:
-    """The scan's name without ``.abs``, ``.abs.gz`` or ``.bnt``."""
-    name = path.name
-    for suffix in (".abs.gz", ".abs", ".bnt"):
-        if name.lower().endswith(suffix):
-            return name[: -len(suffix)]
-    return path.stem
 
 
 def read_abs(path: str | Path) -> dict:
@@ -206,7 +196,7 @@ def read_abs(path: str | Path) -> dict:
     valid = (flag > 0) & (xyz != FRGC_INVALID).all(axis=2)
     jj, ii = np.meshgrid(np.arange(w), np.arange(h))
     uv = np.stack([(jj + 0.5) / w, 1.0 - (ii + 0.5) / h], axis=-1)  # OBJ convention, v up
-    return _grid_raw(path, xyz, valid, uv, _texture_beside(path, range_stem(path)))
+    return _grid_raw(path, xyz, valid, uv, _texture_beside(path, scan_stem(path)))
 
 
 def read_bnt(path: str | Path) -> dict:
@@ -248,7 +238,7 @@ def read_bnt(path: str | Path) -> dict:
     xyz = np.stack(data[:3], axis=-1)
     valid = (xyz != zmin).all(axis=2)
     uv = np.stack([data[3], 1.0 - data[4]], axis=-1)  # the file's v runs down the image
-    return _grid_raw(path, xyz, valid, uv, _texture_beside(path, range_stem(path), name or None))
+    return _grid_raw(path, xyz, valid, uv, _texture_beside(path, scan_stem(path), name or None))
 
 
-__all__ = ["FRGC_INVALID", "MAX_EDGE_PX", "range_stem", "read_abs", "read_bnt", "triangulate_range_image"]
+__all__ = ["FRGC_INVALID", "MAX_EDGE_PX", "read_abs", "read_bnt", "triangulate_range_image"]
