@@ -154,7 +154,12 @@ def estimate_normals(points, *, k: int = 16,
         raise InputError(f"`points` should have shape (N >= 3, 3), shape is {p.shape}")
     if not isinstance(k, (int, np.integer)) or k < 3:
         raise InputError(f"`k` should be an integer >= 3, got {k!r}")
-    normals = _pca_normals(p, cKDTree(p), p, k)
+    tree = cKDTree(p)
+    normals = np.empty_like(p)
+    step = 200_000  # query points per batch (memory)
+    for s in range(0, len(p), step):
+        _, idx = tree.query(p[s:s + step], k=int(min(k, len(p))), workers=-1)
+        normals[s:s + step] = _pca_normals(p, idx)
     if isinstance(orient, str):
         if orient == "centroid":
             ref = p - p.mean(axis=0)
@@ -172,19 +177,12 @@ def estimate_normals(points, *, k: int = 16,
     return normals / np.linalg.norm(normals, axis=1, keepdims=True)
 
 
-def _pca_normals(p: np.ndarray, tree: cKDTree, q: np.ndarray, k: int) -> np.ndarray:
-    """Unsigned PCA normals at the points ``q`` from their ``k`` nearest points of ``p`` (indexed by ``tree``)."""
-    kk = int(min(k, len(p)))
-    normals = np.empty((len(q), 3))
-    step = 200_000
-    for s in range(0, len(q), step):
-        _, idx = tree.query(q[s:s + step], k=kk, workers=-1)
-        nb = p[idx]
-        nb = nb - nb.mean(axis=1, keepdims=True)
-        cov = np.matmul(nb.transpose(0, 2, 1), nb)
-        _, vec = np.linalg.eigh(cov)
-        normals[s:s + step] = vec[:, :, 0]
-    return normals
+def _pca_normals(p: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Unsigned PCA normals of the neighbourhoods ``p[idx]`` ((M, k) indices into ``p``): (M, 3)."""
+    nb = p[idx]
+    nb = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.matmul(nb.transpose(0, 2, 1), nb)
+    return np.linalg.eigh(cov)[1][:, :, 0]
 
 
 def _unit_rows(n: np.ndarray) -> np.ndarray:
@@ -308,11 +306,10 @@ class Scan:
         if bad.any():
             # isolated or fully degenerate vertices: PCA over their neighbourhood, turned to agree with
             # the face normals of the vertices around them (away from the centroid where none has one)
-            tree = cKDTree(v)
             q = v[bad]
-            pca = _pca_normals(v, tree, q, 16)
-            _, idx = tree.query(q, k=min(16, len(v)), workers=-1)
-            ref = nr[idx].sum(axis=1)
+            _, idx = cKDTree(v).query(q, k=min(16, len(v)), workers=-1)
+            pca = _pca_normals(v, idx)
+            ref = nr[idx].sum(axis=1)  # the neighbours' face normals
             lone = np.linalg.norm(ref, axis=1) < 1e-9
             ref[lone] = q[lone] - v.mean(axis=0)
             pca[np.einsum("ij,ij->i", pca, ref) < 0] *= -1.0
