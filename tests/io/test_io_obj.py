@@ -16,6 +16,10 @@ FIELDS = ("vertices", "colors", "uv", "normals", "faces", "face_uv", "face_mater
           "face_normal")
 
 
+def _text(p) -> str:
+    return p.read_bytes().decode("utf-8", errors="replace")
+
+
 def _same(a, b) -> None:
     for k in FIELDS:
         x, y = getattr(a, k), getattr(b, k)
@@ -32,7 +36,7 @@ def obj_text(draw):
     nv = draw(st.integers(3, 12))
     coord = st.floats(-500, 500, allow_nan=False, width=32)
     colours = draw(st.booleans())
-    rows = ["# exported", "mtllib face.mtl"] if draw(st.booleans()) else []
+    rows = ["# exported"] + [f"mtllib face{k}.mtl" for k in range(draw(st.integers(0, 2)))]
     for _ in range(nv):
         c = [draw(coord) for _ in range(3)]
         extra = [draw(st.integers(0, 255)) for _ in range(3)] if colours else []
@@ -54,7 +58,7 @@ def obj_text(draw):
             c = draw(st.integers(1, max(nn, 1)))
             corners.append({"a": f"{a}", "a/b": f"{a}/{b}", "a//c": f"{a}//{c}", "a/b/c": f"{a}/{b}/{c}"}[form])
         rows.append("f " + " ".join(corners))
-    irregular = draw(st.sampled_from(["", "", "", "negative", "indent", "mixed", "g", "crlf"]))
+    irregular = draw(st.sampled_from(["", "", "", "negative", "indent", "mixed", "g", "crlf", "cr"]))
     if irregular == "negative" and any(r.startswith("f ") for r in rows):
         rows.append("f -1 -2 -3")
     elif irregular == "indent":
@@ -64,7 +68,7 @@ def obj_text(draw):
     elif irregular == "g":
         rows.insert(1, "g head")
         rows.append("s off")
-    sep = "\r\n" if irregular == "crlf" else "\n"
+    sep = {"crlf": "\r\n", "cr": "\r"}.get(irregular, "\n")
     return sep.join(rows) + sep
 
 
@@ -74,12 +78,12 @@ def test_the_fast_reader_agrees_with_the_line_reader(tmp_path, text):
     p = tmp_path / "m.obj"
     p.write_bytes(text.encode())
     try:
-        slow = _read_lines(p)
+        slow = _read_lines(p, _text(p))
     except InputError:
         with pytest.raises(InputError):
             read_obj(p)
         return
-    fast = _read_regular(p)
+    fast = _read_regular(_text(p))
     if fast is not None:
         _same(fast, slow)
     _same(read_obj(p), slow)
@@ -89,10 +93,10 @@ def test_regular_files_take_the_fast_path_and_irregular_ones_do_not(tmp_path):
     p = tmp_path / "m.obj"
     p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nusemtl a\nf 1/1 2/2 3/3\n"
                  "usemtl b\nf 2/2 4/1 3/3\n")
-    d = _read_regular(p)
+    d = _read_regular(_text(p))
     assert d is not None and d.materials == ["a", "b"] and d.face_material.tolist() == [0, 1]
     p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n")  # relative indices
-    assert _read_regular(p) is None and read_obj(p).faces.tolist() == [[0, 1, 2]]
+    assert _read_regular(_text(p)) is None and read_obj(p).faces.tolist() == [[0, 1, 2]]
     p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 5\n")
     with pytest.raises(InputError, match="does not exist"):
         read_obj(p)
@@ -103,6 +107,6 @@ def test_faces_of_different_forms_whose_token_counts_coincide(tmp_path):
     p = tmp_path / "m.obj"
     p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\nvt 0.5 0.5\nvn 0 0 1\n"
                  "f 1/1 2/2 3/3\nf 2/2/1 4/1/1 3/3/1\nf 1 2 4\n")
-    assert _read_regular(p) is None
+    assert _read_regular(_text(p)) is None
     d = read_obj(p)
     assert d.faces.tolist() == [[0, 1, 2], [1, 3, 2], [0, 1, 3]]

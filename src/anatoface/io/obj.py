@@ -8,6 +8,7 @@ per-corner UV indices and the material of each face.
 
 from __future__ import annotations
 
+import io
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -96,8 +97,9 @@ def read_obj(path: str | Path) -> ObjData:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"no such file: {path}")
-    fast = _read_regular(path)
-    return fast if fast is not None else _read_lines(path)
+    text = path.read_bytes().decode("utf-8", errors="replace")
+    fast = _read_regular(text)
+    return fast if fast is not None else _read_lines(path, text)
 
 
 def _numbers(text: str, dtype) -> np.ndarray | None:
@@ -123,17 +125,17 @@ def _uniform_rows(lines: list[str], widths: tuple[int, ...], tag: int) -> np.nda
     return flat.reshape(len(lines), w)
 
 
-def _read_regular(path: Path) -> ObjData | None:
+def _read_regular(text: str) -> ObjData | None:
     """The vectorised reader of the files scanners and modellers write; ``None`` for anything irregular.
 
     It takes files whose ``v``/``vt``/``vn`` lines each have one token count, whose face corners all
-    have one form (``a``, ``a/b``, ``a//c`` or ``a/b/c``) with positive indices, and without indented or
-    continued lines; the line-by-line reader takes the rest (and reports errors with their line).
+    have one form (``a``, ``a/b``, ``a//c`` or ``a/b/c``) with positive indices, and without indented
+    lines or tabs; the line-by-line reader takes the rest (and reports errors with their line).
     """
-    text = path.read_bytes().decode("utf-8", errors="replace")
-    if "\\\n" in text or "\n " in text or "\t" in text or text[:1] == " ":
+    if "\n " in text or "\t" in text or text[:1] == " ":
         return None
-    lines = text.splitlines()
+    # the lines as the line reader sees them (universal newlines)
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
     vl = [ln for ln in lines if ln[:2] == "v "]
     v6 = _uniform_rows(vl, (3, 6), 2)
     if v6 is None:
@@ -200,7 +202,9 @@ def _read_regular(path: Path) -> ObjData | None:
             mat_of_line[k] = mat_of_line[k - 1]
     which = np.searchsorted(np.asarray(m_at, np.int64), np.asarray(f_at, np.int64)) - 1
     poly_mat = np.where(which >= 0, mat_of_line[np.maximum(which, 0)] if len(m_at) else -1, -1)
-    mtllib = next((" ".join(ln.split()[1:]) for ln in lines if ln[:7] == "mtllib " and len(ln.split()) > 1), None)
+    # the last mtllib line counts, as in the line reader
+    mtllib = next((" ".join(ln.split()[1:]) for ln in reversed(lines) if ln[:7] == "mtllib " and len(ln.split()) > 1),
+                  None)
     if v6.shape[1] == 6:
         v, col = v6[:, :3], v6[:, 3:6]
         if col.max() > 1.0:
@@ -214,8 +218,9 @@ def _read_regular(path: Path) -> ObjData | None:
                    face_normal=face_n.astype(np.int64) if len(nr) else None)
 
 
-def _read_lines(path: Path) -> ObjData:
-    """The line-by-line reader: every form OBJ allows (negative indices, mixed corners, continued lines)."""
+def _read_lines(path: Path, text: str) -> ObjData:
+    """The line-by-line reader of ``text`` (read from ``path``): negative indices, mixed corner forms,
+    indented lines and tabs; errors name their line."""
     verts: list[list[float]] = []
     uvs: list[list[float]] = []
     norms: list[list[float]] = []
@@ -230,7 +235,7 @@ def _read_lines(path: Path) -> ObjData:
     mtllib = None
     npoly = 0
     try:
-        with open(path, encoding="utf-8", errors="replace") as fh:
+        with io.StringIO(text, newline=None) as fh:  # universal newlines, as open() reads files
             for lineno, line in enumerate(fh, 1):  # noqa: B007  (used in the error message)
                 if not line or line[0] == "#":
                     continue
