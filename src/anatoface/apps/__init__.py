@@ -10,5 +10,7 @@ anatomical point on every face. That makes these one-liners on arrays:
 - :mod:`~anatoface.apps.database`: face-recognition databases with inter-subject (identity)
   and intra-subject (expression, pose) variation;
 - :mod:`~anatoface.apps.anthropometry`: Farkas' craniofacial distances and indices, read off
-  every model at the same landmark vertices.
+  every model at the same landmark vertices;
+- :mod:`~anatoface.apps.capture`: expression capture, the muscle activations that pose a
+  subject's neutral model into an expressive reconstruction (replayable on any model).
 """

@@ -37,7 +37,7 @@ console = Console(stderr=True)
 F = TypeVar("F", bound=Callable)
 
 #: modules that add commands to :data:`app` (imported in order; missing ones are skipped)
-COMMAND_MODULES = ("prototype", "reconstruct", "animate", "view", "apps")
+COMMAND_MODULES = ("prototype", "reconstruct", "animate", "capture", "view", "apps")
 
 
 def user_errors(fn: F) -> F:

@@ -85,6 +85,39 @@ def _load_head(model: str):
     return b.skin_vertices, b.skin_faces, b.skin_uv, b.skull_vertices, b.skull_faces, muscles, folder
 
 
+def read_activations(path: Path) -> dict[str, float]:
+    """Control levels from a JSON file: ``anatoface capture``'s output or a plain object.
+
+    The capture file's ``activations`` object is used when present; otherwise the file must
+    be an object of control names (muscles, muscle parts, ``jaw``) to levels in [0, 1].
+    Names a model lacks are mapped as :func:`anatoface.animate.resolve_controls` does.
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, not JSON, not such an object, or a level outside [0, 1].
+    """
+    import json
+
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"no activations file at {path}") from None
+    except IsADirectoryError:
+        raise InputError(f"--activations {path} is a folder; give the .json that 'anatoface capture' wrote") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path} is not a JSON activations file ({' '.join(str(exc).split())})") from None
+    acts = doc.get("activations", doc) if isinstance(doc, dict) else doc
+    if not isinstance(acts, dict) or not acts:
+        raise InputError(f"{path} should hold an object of control names to levels (or capture's 'activations')")
+    out: dict[str, float] = {}
+    for k, v in acts.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or not 0.0 <= v <= 1.0:
+            raise InputError(f"{path}: control {k!r} should have a level from 0 to 1, got {v!r}")
+        out[str(k)] = float(v)
+    return out
+
+
 def read_expressions(path: Path, shape: tuple[int, ...]) -> tuple[list[str], list[np.ndarray]]:
     """The expressions already stored in an ``expressions.npz`` (none when the file is missing).
 
@@ -156,6 +189,9 @@ def animate(
                                           help="Preset: neutral, happiness, sadness, surprise, anger, disgust, fear."),
     au: str | None = typer.Option(None, "--au", help="Action units, e.g. AU12=0.8,AU6=0.5."),
     muscle: str | None = typer.Option(None, "--muscle", help="Muscle activations, e.g. zygomaticus_major_R=0.7."),
+    activations: Path | None = typer.Option(None, "--activations", help="Activations file: the .json that "  # noqa: B008
+                                            "'anatoface capture' writes (retargets a captured expression), or a "
+                                            "JSON object of control names to levels."),
     frames: int = typer.Option(30, "--frames", help=f"Frames of the animation from neutral (2 to {MAX_FRAMES})."),
     fps: float = typer.Option(30.0, "--fps", help="Frames per second of the animation."),
     name: str | None = typer.Option(None, "--name", help="Output file stem (default: the expression or "
@@ -166,8 +202,8 @@ def animate(
     from ..io import write_glb
     from ..io.writers import write_mesh
 
-    if expression is None and au is None and muscle is None:
-        raise InputError("give --expression, --au or --muscle")
+    if expression is None and au is None and muscle is None and activations is None:
+        raise InputError("give --expression, --au, --muscle or --activations")
     if not (2 <= frames <= MAX_FRAMES):
         raise InputError(f"--frames should be from 2 to {MAX_FRAMES}, got {frames}")
     if not (np.isfinite(fps) and 0.1 <= fps <= 1000):
@@ -183,6 +219,11 @@ def animate(
     if au is not None:
         for k, v in activations_from_aus(parse_levels(au, "au")).items():
             table_acts[k] = min(1.0, table_acts.get(k, 0.0) + v)
+    if activations is not None:
+        for k, v in read_activations(activations).items():
+            table_acts[k] = max(table_acts.get(k, 0.0), v)
+    if expression is None and activations is not None and name is None:
+        label = activations.stem if _NAME.match(activations.stem) else "expression"
     direct = parse_levels(muscle, "muscle") if muscle is not None else {}
     for k, v in direct.items():
         if not (np.isfinite(v) and 0.0 <= v <= 1.0):
