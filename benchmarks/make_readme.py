@@ -17,6 +17,7 @@ ORDER = [
     ("results_skin.md", "Skin fitting self-check and integrators (issue 3)"),
     ("results_simpop.md", "Inter-subject correspondence on MeshMonk's simulated faces (issue 3)"),
     ("results_animation.md", "Animation: plausibility vs ICT expressions, symmetry, speed (issue 4)"),
+    ("results_capture.md", "Expression capture: muscle activations from expressive faces"),
     ("results_muscles.md", "Muscle layer and adaptation (issues 2 and 4)"),
     ("results_skull.md", "Skull placement and warp (issue 2)"),
     ("results_viewer.md", "Viewer and previews (issue 5)"),

@@ -96,6 +96,23 @@ def test_activations_stay_within_their_range(sheet_animator, sheet_basis):
     assert 0.0 < cap.explained < 1.0
 
 
+def test_layout_noise_along_the_skin_is_weighted_down(sheet_animator, sheet_basis):
+    """Noise along the surface (where reconstructions differ) hardly moves the activations at a low weight."""
+    a_true = {"zygomaticus_major_R": 0.5, "depressor_anguli_oris_L": 0.4}
+    rest = sheet_animator.rest
+    target = sheet_animator.pose(a_true)
+    # a smooth in-plane sliding (the sheet's normal is z), up to 2 mm, like two fits' layouts: a lateral
+    # stretch, which the lateral muscles could mimic
+    noise = np.stack([0.08 * rest[:, 0], 0.03 * rest[:, 1], np.zeros(len(rest))], axis=1)
+    errs = {}
+    for w in (1.0, 0.1):
+        cap = capture_expression(sheet_animator, target + noise, basis=sheet_basis,
+                                 params=CaptureParams(tangential_weight=w, align=False))
+        errs[w] = max(abs(cap.activations[k] - a_true.get(k, 0.0)) for k in cap.activations)
+    assert errs[0.1] < 0.5 * errs[1.0]
+    assert errs[0.1] < 0.05
+
+
 def test_region_limits_the_fit(sheet_animator, sheet_basis):
     target = sheet_animator.pose({"depressor_anguli_oris_R": 0.5})
     region = sheet_animator.rest[:, 1] > 0  # the depressor moves mostly the lower half
@@ -124,7 +141,8 @@ def test_bad_region_basis_and_controls(sheet_animator, sheet_basis):
 
 
 @pytest.mark.parametrize("kw", [dict(level=0.0), dict(ridge=-1.0), dict(iterations=-1), dict(iterations=2.5),
-                                dict(trim=0.0), dict(tol_mm=float("nan")), dict(level=True)])
+                                dict(trim=0.0), dict(tol_mm=float("nan")), dict(level=True),
+                                dict(tangential_weight=1.5)])
 def test_bad_params(kw):
     with pytest.raises(InputError, match="capture parameter"):
         CaptureParams(**kw)

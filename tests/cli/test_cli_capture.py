@@ -111,7 +111,8 @@ def test_capture_refuses_bad_input(models, tmp_path):
     for args, msg in (([str(neutral), str(tmp_path / "none")], "no model"),
                       ([str(tmp_path / "none"), str(smile)], "no model"),
                       ([str(neutral), str(smile), "--name", ".x"], "--name"),
-                      ([str(neutral), str(smile), "--iterations", "-1"], "iterations")):
+                      ([str(neutral), str(smile), "--iterations", "-1"], "iterations"),
+                      ([str(neutral), str(smile), "--tangential-weight", "2"], "tangential_weight")):
         r = runner.invoke(app, ["capture", *args, "-o", str(out)])
         assert r.exit_code == 2, r.output
         assert msg in r.output and len(r.output.strip().splitlines()) == 1

@@ -10,7 +10,8 @@ the neutral model to the expression:
 2. each independent control's response is sampled once, ``(pose(level · e_j) − rest) / level``,
    giving a linear model ``x(a) ≈ rest + B a`` (:func:`response_basis`);
 3. the activations solve ``min |W (B a − d)|² + λ |a|²`` with ``0 ≤ a ≤ 1`` (bounded least
-   squares), and the nonlinear residual ``d − (pose(a) − rest)`` is fed back through the
+   squares; ``W`` weighs the residual's part along the skin down, where two reconstructions
+   of one face differ by layout noise, and a rigid motion of the target is solved with it), and the nonlinear residual ``d − (pose(a) − rest)`` is fed back through the
    same ``B`` until it stops falling (a chord iteration: each step costs one pose solve).
 
 The activations are the model's own controls, so they replay on any other reconstruction
@@ -65,6 +66,14 @@ class CaptureParams:
     trim : float
         Share (0–1] of the vertices kept by each round of the trimmed alignment (those that
         moved least: the skull-fixed part of the face).
+    tangential_weight : float
+        Weight (0–1) of the residual's part along the skin surface, relative to its part along
+        the normal. Two reconstructions of one face differ mostly by where their vertices sit
+        along the surface (the fit's tangential layout noise), hardly across it; weighting
+        that part down keeps the muscles from explaining layout noise. 1 weighs all
+        directions alike (for targets posed by a model, without such noise). The default
+        0.1 reproduced the true expressions best among 1, 0.3, 0.1, 0.03 and 0 on pairs of
+        reconstructed virtual scans (``benchmarks/bench_capture.py`` measures it).
     """
 
     level: float = 0.5
@@ -74,9 +83,11 @@ class CaptureParams:
     tol_mm: float = 0.005
     align: bool = True
     trim: float = 0.5
+    tangential_weight: float = 0.1
 
     def __post_init__(self) -> None:
-        checks = (("level", 0.05, 1.0), ("ridge", 0.0, 1e3), ("tol_mm", 0.0, 10.0), ("trim", 0.05, 1.0))
+        checks = (("level", 0.05, 1.0), ("ridge", 0.0, 1e3), ("tol_mm", 0.0, 10.0), ("trim", 0.05, 1.0),
+                  ("tangential_weight", 0.0, 1.0))
         for name, lo, hi in checks:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or not lo <= v <= hi:
@@ -111,7 +122,8 @@ class Capture:
         Pose solves of the refinement.
     seconds : float
     history_mm : tuple of float
-        RMS residual after the linear solve and after each refinement step.
+        RMS residual (weighted by ``tangential_weight``) after the linear solve and after each
+        refinement step.
     """
 
     activations: dict[str, float]
@@ -311,13 +323,24 @@ def capture_expression(animator, target: np.ndarray, *, params: CaptureParams = 
         raise InputError(f"basis should have shape {(len(rest), 3, len(ctr))}, got {basis.shape}")
 
     pair = _pairs(ctr, params.symmetric)
-    B = basis[reg].reshape(-1, len(ctr)) @ pair  # (3R, G)
+    reg_idx = np.flatnonzero(reg)
+    # per-vertex square-root weight: n nᵀ + √w_t (I − n nᵀ), normals of the neutral skin
+    from ..mesh import vertex_normals
+
+    nrm = vertex_normals(rest, animator.faces)[reg_idx]
+    nn = nrm[:, :, None] * nrm[:, None, :]
+    W = nn + np.sqrt(params.tangential_weight) * (np.eye(3) - nn)  # (R, 3, 3)
+
+    def weigh(m: np.ndarray) -> np.ndarray:
+        """Rows (3R, ...) of per-vertex residual blocks, weighted."""
+        return np.einsum("rij,rj...->ri...", W, m.reshape(len(reg_idx), 3, *m.shape[1:])).reshape(m.shape)
+
+    B = weigh(basis[reg_idx].reshape(-1, len(ctr)) @ pair)  # (3R, G)
     G = B.shape[1]
     scale = float(np.mean(B * B)) * len(B)  # mean squared column norm
     lam = np.sqrt(params.ridge * max(scale, 1e-12))
     n_rigid = 6 if params.align else 0
     hi = np.concatenate([np.ones(G), np.full(n_rigid, np.inf)])
-    reg_idx = np.flatnonzero(reg)
     aligned0 = tgt
 
     def solve(T: np.ndarray, x: np.ndarray, g0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -330,11 +353,11 @@ def capture_expression(animator, target: np.ndarray, *, params: CaptureParams = 
             jr = np.stack([np.stack([z, q[:, 2], -q[:, 1]], 1), np.stack([-q[:, 2], z, q[:, 0]], 1),
                            np.stack([q[:, 1], -q[:, 0], z], 1)], axis=1).reshape(-1, 3)
             jt = np.tile(np.eye(3), (len(q), 1))
-            cols += [jr, -jt]
+            cols += [weigh(jr), -weigh(jt)]
         A = np.hstack(cols)
         A = np.vstack([A, np.hstack([lam * np.eye(G), np.zeros((G, n_rigid))])])
         # the ridge pulls the total activation (g0 + step) towards 0, not the step
-        b = np.concatenate([(T - x)[reg].reshape(-1), -lam * g0])
+        b = np.concatenate([weigh((T - x)[reg_idx].reshape(-1)), -lam * g0])
         lo = np.concatenate([-g0, np.full(n_rigid, -np.inf)])
         r = lsq_linear(A, b, bounds=(lo, hi - np.concatenate([g0, np.zeros(n_rigid)])), method="bvls")
         g = np.clip(g0 + r.x[:G], 0.0, 1.0)
@@ -356,7 +379,8 @@ def capture_expression(animator, target: np.ndarray, *, params: CaptureParams = 
         a = pair @ g
         x = animator.pose(dict(zip(ctr, a, strict=True)))
         steps += 1
-        err = _rms((tgt - x)[reg])
+        # the weighted RMS residual: what the solve minimises, so what decides the best step and the stop
+        err = _rms(weigh((tgt - x)[reg_idx].reshape(-1)).reshape(-1, 3))
         history.append(err)
         if progress is not None:
             progress("solve", k + 1, params.iterations + 1)
@@ -364,7 +388,8 @@ def capture_expression(animator, target: np.ndarray, *, params: CaptureParams = 
             best = (err, a, x, tgt)
         if len(history) > 1 and history[-2] - err < params.tol_mm:
             break
-    err, a, x, tgt = best
+    _, a, x, tgt = best
+    err = _rms((tgt - x)[reg])
     steps -= 1  # the first solve is the linear estimate, not a refinement
     expr = _rms((aligned0 - rest)[reg])  # the expression's own size, as the trimmed alignment sees it
     explained = 1.0 - (err / expr) ** 2 if expr > 1e-9 else 0.0  # no expression: nothing to explain

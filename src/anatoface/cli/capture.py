@@ -65,6 +65,9 @@ def capture(
                                    "symmetric expressions; steadier on noisy reconstructions)."),
     whole_skin: bool = typer.Option(False, "--whole-skin", help="Fit every skin vertex, not only the face region "
                                     "(scalp and neck carry no expression and only add noise)."),
+    tangential_weight: float = typer.Option(0.1, "--tangential-weight", help="Weight (0 to 1) of the residual "
+                                            "along the skin surface relative to across it: reconstructions differ "
+                                            "mostly along it (layout noise); 1 for targets posed by a model."),
     iterations: int = typer.Option(6, "--iterations", help="Most pose solves of the nonlinear refinement "
                                    "(0 to 100; 0 keeps the linear estimate)."),
     name: str = typer.Option("capture", "--name", help="Output file stem: letters, digits, '_', '-', '.', not "
@@ -87,7 +90,7 @@ def capture(
     if not _NAME.match(name):
         raise InputError(f"--name should be a plain file name stem (letters, digits, '_', '-', '.', not starting "
                          f"with '.', at most 100 characters), got {name!r}")
-    params = CaptureParams(symmetric=symmetric, iterations=iterations)
+    params = CaptureParams(symmetric=symmetric, iterations=iterations, tangential_weight=tangential_weight)
     if out.exists() and not out.is_dir():
         raise InputError(f"output path {out} exists and is not a folder")
     targets = [out / f"{name}{ext}" for ext in (".json", ".ply", ".png")]
@@ -117,7 +120,7 @@ def capture(
             "residual_rms_mm": cap.residual_rms_mm, "expression_rms_mm": cap.expression_rms_mm,
             "explained": cap.explained, "residual_max_mm": float(cap.residual[cap.region].max()),
             "region": "whole skin" if region is None else "face region (prototype vertices 0-9408)",
-            "symmetric": symmetric, "refinement_solves": cap.iterations, "history_mm": list(cap.history_mm),
+            "symmetric": symmetric, "tangential_weight": tangential_weight, "refinement_solves": cap.iterations, "history_mm": list(cap.history_mm),
             "seconds": cap.seconds,
             "replay": f"anatoface animate MODEL --activations {out / (name + '.json')} -o OUT",
         }
