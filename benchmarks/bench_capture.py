@@ -47,7 +47,11 @@ EXPRESSIONS = (
     ("smile + jaw open + brows", {"mouthSmile_L": 0.5, "mouthSmile_R": 0.5, "jawOpen": 0.25, "browInnerUp_L": 0.4,
                                   "browInnerUp_R": 0.4}),
 )
-PIPELINE_EXPRESSIONS = ("smile", "jaw open", "brows raised")
+PIPELINE_EXPRESSIONS = ("smile", "jaw open", "brows raised", "frown (mouth)")
+#: ICT identities (subject indices of the seed) reconstructed neutral and with each pipeline expression
+PIPELINE_SUBJECTS = (7, 8)
+#: tangential weights compared through the pipeline (the first is the default)
+TANGENTIAL_WEIGHTS = (0.1, 1.0, 0.3, 0.0)
 
 
 def _top(act: dict[str, float], n: int = 4) -> str:
@@ -65,12 +69,93 @@ def _vec(act: dict[str, float], names: list[str]) -> np.ndarray:
     return np.array([act.get(n, 0.0) for n in names])
 
 
+def _pipeline_part(args, proto, face, controls, proto_caps) -> list[str]:
+    """Reconstructed neutral/expressive pairs: the true expression reproduced, by tangential weight."""
+    from bench_fit import SCAN  # the fit benchmark's VIVID-like scanner
+
+    from anatoface.apps.capture import (
+        CaptureParams,
+        capture_expression,
+        independent_controls,
+        response_basis,
+    )
+    from anatoface.muscles import MuscleSet
+    from anatoface.pipeline import reconstruct
+    from anatoface.prototype import LANDMARK_NAMES
+    from anatoface.synth import ict_subject, scan_mesh
+
+    def rec(ex, subj, seed):
+        s = ict_subject(np.random.default_rng([args.seed, subj]), expression=ex)
+        r = np.random.default_rng([args.seed, subj, seed])
+        scan = scan_mesh(s.vertices, s.faces, views=3, rng=r, **SCAN)
+        lm = {n: s.skin_vertices[proto.landmarks[n]] + r.normal(size=3) for n in LANDMARK_NAMES}
+        return reconstruct((scan.points, scan.faces), lm).to_bundle(), s
+
+    def reproduced(x, rest, d_true):
+        """Share of the true expression's squared displacement the captured pose reproduces."""
+        e = np.sum((x - rest - d_true)[face] ** 2, axis=1).mean()
+        return 1.0 - e / np.sum(d_true[face] ** 2, axis=1).mean()
+
+    out = ["## Through the pipeline (reconstructed neutral and expressive scans of ICT identities)", "",
+           f"ICT identities {', '.join(map(str, PIPELINE_SUBJECTS))} of seed {args.seed}, each scanned (3 views, "
+           "the fit benchmark's VIVID-like scanner) neutral and with each expression, every scan reconstructed "
+           "with its 23 landmarks + N(0, 1 mm); each expressive reconstruction captured against the subject's "
+           "neutral one. `true expression reproduced`: the share of the true expression's squared displacement "
+           "(expressive minus neutral truth, face region) that the captured pose reproduces: 1 is perfect, 0 "
+           "is no better than leaving the face neutral, below 0 worse; `reconstructed` is `explained` against "
+           "the reconstructed pair, the figure `anatoface capture` prints. `true pair`: the same capture "
+           "between the true skins (the reconstruction noise left out). `cos vs prototype`: cosine between the "
+           "activations found and those for the same ICT expression on the prototype (default weight).", ""]
+    head = " | ".join(f"w={w:g}" for w in TANGENTIAL_WEIGHTS)
+    out += [f"| subject | expression | expression RMS mm | true expression reproduced: {head} | true pair "
+            f"| reconstructed (w={TANGENTIAL_WEIGHTS[0]:g}) | cos vs prototype | top controls (w={TANGENTIAL_WEIGHTS[0]:g}) "
+            "| s |", "|---:|---|---:|" + "---:|" * len(TANGENTIAL_WEIGHTS) + "---:|---:|---:|---|---:|"]
+    per_w = {w: [] for w in TANGENTIAL_WEIGHTS}
+    setups = []
+    for subj in PIPELINE_SUBJECTS:
+        neutral, n_true = rec({}, subj, 0)
+        t0 = time.perf_counter()
+        an = _animator(neutral.skin_vertices, neutral.skin_faces, MuscleSet.from_dict(neutral.muscles),
+                       neutral.skull_vertices, neutral.skull_faces)
+        c2 = independent_controls(an.controls)
+        b2 = response_basis(an, c2)
+        setups.append(time.perf_counter() - t0)
+        for i, name in enumerate(PIPELINE_EXPRESSIONS, start=1):
+            b, s_true = rec(dict(EXPRESSIONS)[name], subj, i)
+            d_true = s_true.skin_vertices - n_true.skin_vertices
+            cells, first = [], None
+            for w in TANGENTIAL_WEIGHTS:
+                cap = capture_expression(an, b.skin_vertices, basis=b2, region=face, controls=c2,
+                                         params=CaptureParams(tangential_weight=w))
+                q = reproduced(cap.vertices, an.rest, d_true)
+                per_w[w].append(q)
+                cells.append(f"{q:.2f}")
+                first = first or cap
+            # the true pair, in the neutral reconstruction's frame (the scans are in the subjects' frame)
+            cap_t = capture_expression(an, neutral.skin_vertices + d_true, basis=b2, region=face, controls=c2)
+            names = sorted(set(controls) | set(c2))
+            u, v = _vec(first.activations, names), _vec(proto_caps[name], names)
+            cos = float(u @ v / max(np.linalg.norm(u) * np.linalg.norm(v), 1e-12))
+            rms = float(np.sqrt(np.sum(d_true[face] ** 2, axis=1).mean()))
+            out.append(f"| {subj} | {name} | {rms:.2f} | {' | '.join(cells)} | "
+                       f"{reproduced(cap_t.vertices, an.rest, d_true):.2f} | {first.explained:.2f} | {cos:.2f} | "
+                       f"{_top(first.activations)} | {first.seconds:.1f} |")
+            print(out[-1], flush=True)
+    means = " | ".join(f"{np.mean(per_w[w]):.2f}" for w in TANGENTIAL_WEIGHTS)
+    out += ["", f"Mean `true expression reproduced` by weight ({head}): {means}. The neutral reconstruction's "
+            f"animator and response basis took {np.mean(setups):.1f} s. Two independent reconstructions of one "
+            "face differ by their tangential layout noise (see the skin-fitting benchmark): muscles that "
+            "explain it reproduce less of the true expression, which is what the weight guards against. Small "
+            "expressions (the mouth frown, under 1 mm RMS) are of the size of that noise.", ""]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     from scipy.spatial.transform import Rotation
 
     from anatoface.apps.capture import capture_expression, independent_controls, response_basis
-    from anatoface.prototype import LANDMARK_NAMES, load_prototype
-    from anatoface.synth import ict_subject, scan_mesh
+    from anatoface.prototype import load_prototype
+    from anatoface.synth import ict_subject
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", help="results markdown file (default: print)")
@@ -142,53 +227,7 @@ def main(argv: list[str] | None = None) -> int:
               "of the animation benchmark.", ""]
 
     if not args.no_pipeline:
-        from bench_fit import SCAN  # the fit benchmark's VIVID-like scanner
-
-        from anatoface.muscles import MuscleSet
-        from anatoface.pipeline import reconstruct
-
-        def rec(ex, seed):
-            s = ict_subject(np.random.default_rng([args.seed, 7]), expression=ex)
-            r = np.random.default_rng([args.seed, 7, seed])
-            scan = scan_mesh(s.vertices, s.faces, views=3, rng=r, **SCAN)
-            lm = {n: s.skin_vertices[proto.landmarks[n]] + r.normal(size=3) for n in LANDMARK_NAMES}
-            t = time.perf_counter()
-            b = reconstruct((scan.points, scan.faces), lm).to_bundle()
-            return b, s, time.perf_counter() - t
-
-        neutral, n_true, n_s = rec({}, 0)
-        print(f"neutral reconstructed in {n_s:.1f} s", flush=True)
-        t0 = time.perf_counter()
-        an2 = _animator(neutral.skin_vertices, neutral.skin_faces, MuscleSet.from_dict(neutral.muscles),
-                        neutral.skull_vertices, neutral.skull_faces)
-        c2 = independent_controls(an2.controls)
-        b2 = response_basis(an2, c2)
-        setup2 = time.perf_counter() - t0
-        lines += ["## Through the pipeline (reconstructed neutral and expressive scans of one ICT identity)", "",
-                  f"The neutral reconstruction's animator and response basis: {setup2:.1f} s. `true pair`: the same "
-                  "capture between the subject's true neutral and expressive skins, on the reconstructed neutral "
-                  "model's muscles (the scan and fit noise left out). `cos vs prototype`: cosine between the "
-                  "activation vector found here and the one found for the same ICT expression on the prototype "
-                  "(1 = the same controls in the same proportions).", "",
-                  "| expression | reconstructed: expression RMS mm | residual RMS mm | explained | true pair: "
-                  "explained | cos vs prototype | top controls | s |", "|---|---:|---:|---:|---:|---:|---|---:|"]
-        for i, name in enumerate(PIPELINE_EXPRESSIONS, start=1):
-            ex = dict(EXPRESSIONS)[name]
-            b, s_true, _ = rec(ex, i)
-            cap = capture_expression(an2, b.skin_vertices, basis=b2, region=face, controls=c2)
-            # the true pair: the true expressive skin moved into the neutral reconstruction's frame by the
-            # displacement the truth has, so only the scan and fit noise are left out
-            true_target = neutral.skin_vertices + (s_true.skin_vertices - n_true.skin_vertices)
-            cap_t = capture_expression(an2, true_target, basis=b2, region=face, controls=c2)
-            names = sorted(set(controls) | set(c2))
-            u, v = _vec(cap.activations, names), _vec(proto_caps[name], names)
-            cos = float(u @ v / max(np.linalg.norm(u) * np.linalg.norm(v), 1e-12))
-            lines.append(f"| {name} | {cap.expression_rms_mm:.2f} | {cap.residual_rms_mm:.2f} | {cap.explained:.2f} "
-                         f"| {cap_t.explained:.2f} | {cos:.2f} | {_top(cap.activations)} | {cap.seconds:.1f} |")
-            print(lines[-1], flush=True)
-        lines += ["", "Two independent reconstructions of one face differ by their tangential layout noise "
-                  "(see the skin-fitting benchmark): that part of the 'expression' no muscle makes, so the "
-                  "explained share drops from the true pair's to the reconstructed pair's.", ""]
+        lines += _pipeline_part(args, proto, face, controls, proto_caps)
     lines[3] = header.line()
     emit(lines, args.out)
     return 0
