@@ -33,7 +33,10 @@ peak memory
     start of the call (includes C++ allocations, which tracemalloc would miss).
 
 Method ``anatoface_exact_lm`` is the anatoface fit given the true landmark positions (no
-noise): not a peer, a measure of what the landmark noise costs.
+noise): not a peer, a measure of what the landmark noise costs. Method ``anatoface_true_rest``
+is the anatoface fit with the subject's true skin as its rest shape (in place of the landmark
+warp of the prototype): not a method either, a measure of what is left once the tangential
+layout is right.
 
 Usage::
 
@@ -60,11 +63,13 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from _timing import _commit, load_average  # noqa: E402
 
-ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "anatoface_exact_lm", "anatoface_cloud",
+ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "anatoface_exact_lm", "anatoface_true_rest", "anatoface_cloud",
                "anatoface_no_landmarks", "anatoface_no_landmarks_turned", "anatoface_no_landmarks_cloud_turned",
                "meshmonk", "meshmonk_tuned", "trimesh")
 #: methods given the true landmark positions instead of the noisy ones (a diagnostic, not a peer)
 EXACT_LANDMARKS = ("anatoface_exact_lm",)
+#: diagnostics given the subject's true skin (``anatoface_true_rest``: as the fit's rest shape)
+TRUE_SKIN = ("anatoface_true_rest",)
 #: bands of the distance from a vertex to its nearest landmark (prototype rest frame, mm)
 LANDMARK_BANDS = (0.0, 10.0, 20.0, 30.0, 50.0, np.inf)
 #: expression per subject (cycled): neutral, smile, neutral, open jaw with raised brows
@@ -122,6 +127,7 @@ def make_case(k: int, *, seed: int, landmark_noise_mm: float, scanner: str = "vi
 def _save_case(case: dict, path: Path) -> None:
     np.savez(path, points=case["points"], normals=case["normals"], faces=case["faces"],
              lm=case["lm"], lm_true=case["skin_true"][case["lm_index"]], lm_index=case["lm_index"],
+             skin_true=case["skin_true"],
              lm_names=np.array(case["lm_names"]))
 
 
@@ -194,6 +200,8 @@ def _worker(method: str, case_path: str, out_path: str, options_json: str) -> No
     kw = dict(options)
     if method.startswith("anatoface"):
         kw["landmark_names"] = [str(n) for n in d["lm_names"]]
+    if method in TRUE_SKIN:
+        kw["true_skin"] = d["skin_true"].astype(np.float64)
     gc.collect()
     _reset_peak()
     rss0 = _rss_mb()

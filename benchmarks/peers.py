@@ -15,6 +15,8 @@ anatoface ``anatoface.reconstruct`` (MSD skin fit, this project).
 anatoface_visible  the same, given only the landmarks within 5 mm of a scan point.
 anatoface_exact_lm the same fit given the *true* landmark positions (``bench_fit.py``'s worker
           passes them): a diagnostic of how much of the error the landmark noise causes.
+anatoface_true_rest the same fit with the subject's true skin as its rest shape (a diagnostic: what the
+          fit costs once the tangential layout is right).
 anatoface_cloud the same fit given the scan's points only (no triangles, no normals): the point-cloud
           path (PCA normals, no hole-rim rejection).
 meshmonk  MeshMonk ``pyramid_register`` (White et al. 2019), on the landmark-aligned template.
@@ -247,6 +249,36 @@ def fit_anatoface_no_landmarks_cloud_turned(scan, template, faces, lm_index, lm_
     return fit_anatoface_no_landmarks(scan, template, faces, lm_index, lm_scan, turned=True, cloud=True, **options)
 
 
+def fit_anatoface_true_rest(scan, template, faces, lm_index, lm_scan, *, true_skin, **options):
+    """A diagnostic, not a method: anatoface with the subject's *true* skin as the rest shape.
+
+    The landmark warp's result (the rest shape of the mass-spring system, and its coarse level)
+    is replaced by the true skin, so the fit starts from, and its elastic forces hold, the true
+    tangential layout: what is left is what the data and landmark forces, the integrator and
+    the scan's noise cost. ``bench_fit.py``'s worker passes ``true_skin``.
+    """
+    from scipy.spatial import cKDTree
+
+    import anatoface.pipeline as pipeline
+    from anatoface.prototype import load_prototype
+
+    proto = load_prototype()
+    truth = np.asarray(true_skin, dtype=np.float64)
+    # the coarse level's vertices: the true position of the nearest full-level vertex
+    coarse_truth = truth[cKDTree(proto.skin.vertices).query(proto.coarse.vertices)[1]]
+
+    class _TrueRest:
+        def __call__(self, points):
+            return truth.copy() if len(points) == len(truth) else coarse_truth.copy()
+
+    original = pipeline.landmark_warp
+    pipeline.landmark_warp = lambda *a, **k: _TrueRest()
+    try:
+        return fit_anatoface(scan, template, faces, lm_index, lm_scan, **options)
+    finally:
+        pipeline.landmark_warp = original
+
+
 def fit_meshmonk_tuned(scan, template, faces, lm_index, lm_scan, **options):
     """MeshMonk pyramid with the usual flags: scan boundary and template head/neck flagged 0."""
     return fit_meshmonk(scan, template, faces, lm_index, lm_scan, flag_scan_boundary=True,
@@ -258,6 +290,7 @@ METHODS = {
     "anatoface": fit_anatoface,
     "anatoface_visible": fit_anatoface_visible,
     "anatoface_exact_lm": fit_anatoface,  # the worker passes the true landmark positions
+    "anatoface_true_rest": fit_anatoface_true_rest,  # the worker passes the true skin
     "anatoface_cloud": fit_anatoface_cloud,
     "anatoface_no_landmarks": fit_anatoface_no_landmarks,
     "anatoface_no_landmarks_turned": fit_anatoface_no_landmarks_turned,
