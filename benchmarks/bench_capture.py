@@ -105,7 +105,7 @@ def _pipeline_part(args, proto, face, controls, proto_caps) -> list[str]:
            "is no better than leaving the face neutral, below 0 worse; `reconstructed` is `explained` against "
            "the reconstructed pair, the figure `anatoface capture` prints. `true pair`: the same capture "
            "between the true skins (the reconstruction noise left out). `cos vs prototype`: cosine between the "
-           "activations found and those for the same ICT expression on the prototype (default weight).", ""]
+           "activations found (default weight) and those for the same ICT expression on the prototype.", ""]
     head = " | ".join(f"w={w:g}" for w in TANGENTIAL_WEIGHTS)
     out += [f"| subject | expression | expression RMS mm | true expression reproduced: {head} | true pair "
             f"| reconstructed (w={TANGENTIAL_WEIGHTS[0]:g}) | cos vs prototype | top controls (w={TANGENTIAL_WEIGHTS[0]:g}) "
@@ -153,7 +153,7 @@ def _pipeline_part(args, proto, face, controls, proto_caps) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     from scipy.spatial.transform import Rotation
 
-    from anatoface.apps.capture import capture_expression, independent_controls, response_basis
+    from anatoface.apps.capture import CaptureParams, capture_expression, independent_controls, response_basis
     from anatoface.prototype import load_prototype
     from anatoface.synth import ict_subject
 
@@ -173,6 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     anim = _animator(skin.vertices, skin.faces, proto.muscles, proto.skull.vertices, proto.skull.faces)
     setup_s = time.perf_counter() - t0
     controls = independent_controls(anim.controls)
+    # targets without reconstruction noise (posed by the model, or blendshapes on the prototype itself):
+    # every direction of the residual counts alike, as the capture's documentation advises for them
+    EXACT = CaptureParams(tangential_weight=1.0)
     t0 = time.perf_counter()
     basis = response_basis(anim, controls)
     basis_s = time.perf_counter() - t0
@@ -184,7 +187,10 @@ def main(argv: list[str] | None = None) -> int:
              f"Prototype animator: {len(controls)} independent controls (muscles, muscle parts, jaw); set-up "
              f"{setup_s:.1f} s; the response basis (one pose solve per control, once per neutral model) "
              f"{basis_s:.1f} s. Residuals and `explained` (share of the expression's squared displacement "
-             "reproduced) over the face region (prototype vertices 0–9408); capture times exclude the basis.", "",
+             "reproduced) over the face region (prototype vertices 0–9408); capture times exclude the basis. On the "
+             "prototype (the first two parts) the targets carry no reconstruction noise and the capture weighs "
+             "every direction of the residual alike (`tangential_weight` 1); through the pipeline the default "
+             "(0.1) and other weights are compared.", "",
              "## Self-consistency (expressions the prototype's own muscles made, moved rigidly)", "",
              "| trial | true controls | activation error mean / max | skin RMS residual mm (of expression) "
              "| explained | pose solves | s |", "|---:|---|---:|---:|---:|---:|---:|"]
@@ -196,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         target = anim.pose(dict(zip(controls, a_true, strict=True)))
         R = Rotation.from_euler("xyz", rng.uniform(-10, 10, 3), degrees=True).as_matrix()
         moved = target @ R.T + rng.uniform(-10, 10, 3)
-        cap = capture_expression(anim, moved, basis=basis, region=face, controls=controls)
+        cap = capture_expression(anim, moved, basis=basis, region=face, controls=controls, params=EXACT)
         got = _vec(cap.activations, controls)
         e = np.abs(got - a_true)
         errs.append((e.mean(), e.max(), cap.residual_rms_mm, cap.explained))
@@ -215,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     proto_caps = {}
     for name, ex in EXPRESSIONS:
         target = ict_subject(0, n_modes=0, expression=ex).skin_vertices
-        cap = capture_expression(anim, target, basis=basis, region=face, controls=controls)
+        cap = capture_expression(anim, target, basis=basis, region=face, controls=controls, params=EXACT)
         proto_caps[name] = cap.activations
         w = ", ".join(f"{k} {v:g}" for k, v in ex.items())
         lines.append(f"| {name} ({w}) | {cap.expression_rms_mm:.2f} | {cap.residual_rms_mm:.2f} | "
