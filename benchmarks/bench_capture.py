@@ -153,7 +153,12 @@ def _pipeline_part(args, proto, face, controls, proto_caps) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     from scipy.spatial.transform import Rotation
 
-    from anatoface.apps.capture import CaptureParams, capture_expression, independent_controls, response_basis
+    from anatoface.apps.capture import (
+        CaptureParams,
+        capture_expression,
+        independent_controls,
+        response_basis,
+    )
     from anatoface.prototype import load_prototype
     from anatoface.synth import ict_subject
 
