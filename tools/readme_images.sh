@@ -19,5 +19,23 @@ anatoface view "$tmp/demo" -o "$tmp/demo/view.html" --screenshot "$out/viewer.pn
 james=$(python -c "from anatoface.assets import fetch; print(fetch('scans/james/james.obj'))")
 anatoface landmarks "$james" -o "$tmp/pick.html" --guess \
   --select gonion_R --screenshot "$out/landmarks.png"
+# expression capture: one ICT identity scanned neutral and smiling by the virtual scanner, both reconstructed
+python - "$tmp" <<'PY'
+import sys
+import numpy as np
+from anatoface.io import write_landmarks_json, write_mesh
+from anatoface.prototype import LANDMARK_NAMES, load_prototype
+from anatoface.synth import ict_subject, scan_mesh
+p, tmp = load_prototype(), sys.argv[1]
+for name, ex in (("neutral", {}), ("smile", {"mouthSmile_L": 0.7, "mouthSmile_R": 0.7})):
+    s = ict_subject(np.random.default_rng(5), expression=ex)
+    scan = scan_mesh(s.vertices, s.faces, views=3, rng=np.random.default_rng(1))
+    write_mesh(f"{tmp}/{name}.ply", scan.points, scan.faces)
+    noise = np.random.default_rng(2).normal(size=3)
+    write_landmarks_json(f"{tmp}/{name}.json", {n: s.skin_vertices[p.landmarks[n]] + noise for n in LANDMARK_NAMES})
+PY
+for e in neutral smile; do anatoface reconstruct "$tmp/$e.ply" -l "$tmp/$e.json" -o "$tmp/m_$e" -q; done
+anatoface capture "$tmp/m_neutral" "$tmp/m_smile" -o "$tmp/cap"
+cp "$tmp/cap/capture.png" "$out/capture.png"
 rm -rf "$tmp"
-echo "wrote $out/{prototype,preview,anatomy,viewer,landmarks}.png"
+echo "wrote $out/{prototype,preview,anatomy,viewer,landmarks,capture}.png"
