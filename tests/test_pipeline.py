@@ -192,8 +192,15 @@ def test_no_landmarks_on_a_head_sized_ball_warns(prototype, caplog, shape):
     if shape == "hemisphere":
         f = f[(v[f][:, :, 2] > 0).all(axis=1)]
     with caplog.at_level(logging.WARNING, logger="anatoface"):
-        r = reconstruct((v + [0.0, 0.0, 40.0], f), None, params=FitParams(levels="coarse", max_iterations=3),
-                        adapt_layers=False)
+        try:
+            r = reconstruct((v + [0.0, 0.0, 40.0], f), None, params=FitParams(levels="coarse", max_iterations=3),
+                            adapt_layers=False)
+        except InputError as exc:
+            # the best pose's ICP keeps too little overlap: refused, with the same question. Which of the two
+            # a ball gets is decided by an inlier share near its threshold (0.3), and floating-point
+            # differences between machines move the ICP's path enough to cross it
+            assert "is it a face scan" in str(exc)
+            return
     assert r.report["alignment"]["pose_search"]["score"] < 0.35
     assert any("is it a face scan" in m.getMessage() for m in caplog.records)
 
