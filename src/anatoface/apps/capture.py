@@ -272,8 +272,9 @@ def capture_expression(animator, target: np.ndarray, *, params: CaptureParams = 
         reconstruction of the prototype), in any frame when ``params.align``.
     params : CaptureParams
     region : (V,) bool, optional
-        Vertices to fit (default: all). The prototype's face region leaves out the scalp and
-        neck, whose reconstructions carry no expression.
+        Vertices to fit (default: all). The prototype's face region (ICT's, with the front of
+        the neck) leaves out the scalp, the ears and the back of the head, which carry no
+        expression and which scans often miss.
     basis : (V, 3, C) float64, optional
         A :func:`response_basis` of ``animator`` for ``controls`` from an earlier call (the
         costly part: one pose solve per control); computed when absent.

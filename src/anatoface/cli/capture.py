@@ -64,7 +64,7 @@ def capture(
     symmetric: bool = typer.Option(False, "--symmetric", help="One activation per left/right muscle pair (for "
                                    "symmetric expressions; steadier on noisy reconstructions)."),
     whole_skin: bool = typer.Option(False, "--whole-skin", help="Fit every skin vertex, not only the face region "
-                                    "(scalp and neck carry no expression and only add noise)."),
+                                    "(the scalp, ears and back of the head carry no expression and add noise)."),
     tangential_weight: float = typer.Option(0.1, "--tangential-weight", help="Weight (0 to 1) of the residual "
                                             "along the skin surface relative to across it: reconstructions differ "
                                             "mostly along it (layout noise); 1 for targets posed by a model."),
