@@ -123,3 +123,37 @@ def test_capture_refuses_bad_input(models, tmp_path):
     r = runner.invoke(app, ["capture", str(neutral), str(tmp_path / "other"), "-o", str(out)])
     assert r.exit_code == 2 and "topology" in r.output
     assert not out.exists()
+
+
+def test_database_poses_every_subject_with_a_captured_expression(models, tmp_path):
+    import csv
+
+    neutral, smile, posed = models
+    r = runner.invoke(app, ["capture", str(neutral), str(smile), "-o", str(tmp_path / "cap"), "--name", "grin"])
+    assert r.exit_code == 0, r.output
+    other = tmp_path / "other"
+    b = ModelBundle.load(neutral)
+    b.replace(skin_vertices=b.skin_vertices * [1.1, 0.95, 1.0], skull_vertices=b.skull_vertices * [1.1, 0.95, 1.0]
+              ).save(other / "model.npz")
+    out = tmp_path / "db"
+    r = runner.invoke(app, ["database", str(neutral), str(other), "-o", str(out), "--expressions", "neutral",
+                            "--intensities", "1.0", "--captured", str(tmp_path / "cap" / "grin.json")])
+    assert r.exit_code == 0, r.output
+    rows = list(csv.DictReader(open(out / "labels.csv")))
+    assert {(row["subject"], row["expression"]) for row in rows} == {
+        ("neutral", "neutral"), ("neutral", "grin"), ("other", "neutral"), ("other", "grin")}
+    from anatoface.io import read_scan
+
+    grin = [row for row in rows if row["subject"] == "neutral" and row["expression"] == "grin"][0]
+    assert np.abs(read_scan(out / grin["file"]).vertices - posed).max() < 0.2  # the captured expression
+    other_grin = [row for row in rows if row["subject"] == "other" and row["expression"] == "grin"][0]
+    moved = read_scan(out / other_grin["file"]).vertices - b.skin_vertices * [1.1, 0.95, 1.0]
+    assert np.linalg.norm(moved, axis=1).max() > 1.0  # retargeted: the other face makes it too
+    meta = json.loads((out / "database.json").read_text())
+    assert "zygomaticus_major_R" in meta["params"]["captured"]["grin"]
+    # a clash with a preset's name is refused
+    f = tmp_path / "happiness.json"
+    f.write_text(json.dumps({"zygomaticus_major_R": 0.5}))
+    r = runner.invoke(app, ["database", str(neutral), "-o", str(tmp_path / "db2"), "--expressions", "happiness",
+                            "--captured", str(f)])
+    assert r.exit_code == 2 and "differ from the presets" in r.output

@@ -37,6 +37,11 @@ class DatabaseParams:
         Random head poses per expression (0 keeps the frontal pose only).
     max_yaw_deg, max_pitch_deg, max_roll_deg : float
         Uniform pose ranges (degrees).
+    captured : tuple of (str, tuple of (str, float))
+        Further expressions by name, each as control activations, e.g. captured from a real
+        expressive scan by :func:`anatoface.apps.capture.capture_expression` (``anatoface
+        capture`` writes them): every subject is posed with them, names mapped to its controls
+        as :func:`anatoface.animate.resolve_controls` does.
     """
 
     expressions: tuple[str, ...] = DEFAULT_EXPRESSIONS
@@ -45,10 +50,18 @@ class DatabaseParams:
     max_yaw_deg: float = 30.0
     max_pitch_deg: float = 15.0
     max_roll_deg: float = 10.0
+    captured: tuple[tuple[str, tuple[tuple[str, float], ...]], ...] = ()
 
     def __post_init__(self) -> None:
-        if not self.expressions:
-            raise InputError("`expressions` must name at least one preset")
+        if not self.expressions and not self.captured:
+            raise InputError("`expressions` must name at least one preset (or give captured expressions)")
+        names = [n for n, _ in self.captured]
+        clash = sorted({n for n in names if names.count(n) > 1 or n in self.expressions})
+        if clash:
+            raise InputError(f"captured expression names must be unique and differ from the presets: {clash}")
+        for n, acts in self.captured:
+            if not acts or any(not (np.isfinite(v) and 0.0 <= v <= 1.0) for _, v in acts):
+                raise InputError(f"captured expression {n!r} needs activations in [0, 1]")
         if any(not (0 < i <= 1) for i in self.intensities):
             raise InputError("`intensities` must lie in (0, 1]")
         if self.poses < 0:
@@ -91,12 +104,13 @@ def subject_samples(name: str, animator, params: DatabaseParams, *, rng: np.rand
     -------
     list of Sample
     """
-    from ..animate import preset
+    from ..animate import preset, resolve_controls
 
     out: list[Sample] = []
     centre = animator.rest.mean(axis=0)
-    for expr in params.expressions:
-        acts = preset(expr)
+    captured = {n: resolve_controls(dict(acts), animator.controls) for n, acts in params.captured}
+    for expr in (*params.expressions, *captured):
+        acts = captured[expr] if expr in captured else preset(expr)
         levels = (0.0,) if not acts else params.intensities
         for lvl in levels:
             v = animator.rest if not acts else animator.pose({k: a * lvl for k, a in acts.items()})
@@ -175,5 +189,6 @@ def build_database(subjects: Sequence[tuple[str, object]], output: str | Path, *
             w.writerows(rows)
         (tmp / "database.json").write_text(json.dumps(
             {"subjects": [n for n, _ in subjects], "samples": len(rows),
-             "params": {k: getattr(params, k) for k in params.__dataclass_fields__}}, indent=2))
+             "params": {k: (dict((n, dict(a)) for n, a in params.captured) if k == "captured" else getattr(params, k))
+                        for k in params.__dataclass_fields__}}, indent=2))
     return Path(output)

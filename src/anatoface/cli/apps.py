@@ -462,6 +462,9 @@ def database(
     intensities: str = typer.Option("0.5,1.0", help="Comma-separated expression intensities in (0, 1]."),
     poses: int = typer.Option(0, help=f"Random head poses per expression (besides the frontal one), 0 to {MAX_POSES}."),
     seed: int = typer.Option(0, help="Random seed for the poses (>= 0)."),
+    captured: list[Path] = typer.Option(None, "--captured", help="An expression captured by 'anatoface "  # noqa: B008
+                                        "capture' (its .json; repeat for more): every subject also makes it, named "
+                                        "after the file."),
 ) -> None:
     """Build a face-recognition database: each subject in every expression, intensity and pose, labelled."""
     from ..animate import preset
@@ -480,7 +483,16 @@ def database(
         raise InputError(f"--poses should be from 0 to {MAX_POSES}, got {poses}")
     if seed < 0:
         raise InputError(f"--seed should be a non-negative integer, got {seed}")
-    params = DatabaseParams(exprs, lv, poses)
+    from .animate import _NAME, read_activations
+
+    caps = []
+    for path in captured or []:
+        label = path.stem
+        if not _NAME.match(label):
+            raise InputError(f"--captured {path}: its file name should be a plain stem (letters, digits, '_', '-', "
+                             "'.'), as it names the expression")
+        caps.append((label, tuple(read_activations(path).items())))
+    params = DatabaseParams(exprs, lv, poses, captured=tuple(caps))
     subjects = []
     for m in models:
         b = ModelBundle.load(m)
