@@ -17,6 +17,7 @@ https://doi.org/10.1109/IM.2001.924423
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -659,5 +660,57 @@ def landmark_warp(source: np.ndarray, target: np.ndarray, *, smoothing: float = 
     return LandmarkWarp(w, src, float(falloff_mm))
 
 
+def symmetrise_landmarks(names: Sequence[str], points: np.ndarray, transform: Similarity, share: float
+                         ) -> np.ndarray:
+    """Landmarks with ``share`` of their asymmetric part removed.
+
+    Each landmark moves towards the mirror image of its partner (``cheilion_R`` ↔
+    ``cheilion_L``) or, on the midline, of itself: ``p' = (1 − share/2) p + (share/2) M(q)``,
+    with ``M`` the reflection through the face's midplane, the prototype's ``x = 0`` plane
+    carried into the scan by ``transform``. A sided landmark whose partner is absent stays.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Prototype landmark names (``_R``/``_L`` the subject's sides).
+    points : (K, 3) float64, mm
+        Their scan positions.
+    transform : Similarity
+        Prototype → scan (the landmark alignment).
+    share : float
+        0 keeps the points; 1 makes the set mirror-symmetric.
+
+    Returns
+    -------
+    (K, 3) float64, mm
+
+    Examples
+    --------
+    >>> T = Similarity()
+    >>> p = np.array([[30.0, 0, 0], [-28.0, 2, 0], [1.0, 5, 0]])
+    >>> symmetrise_landmarks(["a_L", "a_R", "m"], p, T, 1.0).round(1).tolist()
+    [[29.0, 1.0, 0.0], [-29.0, 1.0, 0.0], [0.0, 5.0, 0.0]]
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    names = list(names)
+    if share == 0 or not len(pts):
+        return pts.copy()
+    inv = transform.inverse()
+    mirrored = transform.apply(inv.apply(pts) * [-1.0, 1.0, 1.0])
+    where = {n: i for i, n in enumerate(names)}
+    partner = np.arange(len(names))
+    keep = np.zeros(len(names), dtype=bool)
+    for i, n in enumerate(names):
+        if n.endswith(("_R", "_L")):
+            j = where.get(n[:-2] + ("_L" if n.endswith("_R") else "_R"))
+            if j is None:
+                keep[i] = True
+            else:
+                partner[i] = j
+    out = (1.0 - share / 2) * pts + (share / 2) * mirrored[partner]
+    out[keep] = pts[keep]
+    return out
+
+
 __all__ = ["IcpResult", "LandmarkWarp", "PoseSearch", "Similarity", "axis_rotations", "landmark_warp",
-           "pose_score", "rigid_icp", "search_pose", "umeyama"]
+           "pose_score", "rigid_icp", "search_pose", "symmetrise_landmarks", "umeyama"]

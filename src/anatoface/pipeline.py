@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .align import IcpResult, Similarity, landmark_warp, rigid_icp, umeyama
+from .align import IcpResult, Similarity, landmark_warp, rigid_icp, symmetrise_landmarks, umeyama
 from .errors import AnatofaceError, FitError, InputError
 from .mesh import MeshClosestPoint, check_mesh
 from .skin.correspond import ScanIndex, model_to_scan
@@ -642,6 +642,13 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
         ainfo["scan_normals_turned"] = True
     if names:
         ainfo["landmarks_snapped_mm"] = {nm: float(m) for nm, m in zip(names, snapped, strict=True)}
+    if names and params.landmark_symmetry > 0:
+        # noise is independent on the two sides, faces nearly symmetric: part of the asymmetry goes
+        sym = symmetrise_landmarks(names, pts, T, params.landmark_symmetry)
+        sym, _ = snap_landmarks(index, sym, params.snap_landmarks_mm)  # back onto the surface
+        ainfo["landmarks_symmetrised_mm"] = {nm: float(m) for nm, m in
+                                             zip(names, np.linalg.norm(sym - pts, axis=1), strict=True)}
+        pts = sym
     stages["align"] = {"iterations": int(ainfo.get("icp_iterations", 0)), "seconds": time.perf_counter() - t0}
     if progress is not None:
         progress("align", 1, 1, {})

@@ -136,6 +136,14 @@ class FitParams:
         proportions.
     landmark_warp_smoothing : float
         Regularisation λ of that warp (0 = exact; larger tolerates noisier landmarks).
+    landmark_symmetry : float
+        Share (0–1) by which the asymmetric part of the landmark set is removed before the fit:
+        each landmark moves towards the mirror image of its partner (``_R``/``_L``) or, on the
+        midline, of itself, through the face's midplane as the landmark alignment places the
+        prototype's. Annotation noise is independent on the two sides while faces are nearly
+        symmetric, so this removes noise; it removes the face's own landmark asymmetry with it,
+        so it is off (0) by default: leave it off for asymmetry studies
+        (``benchmarks/results_fit_variants.md`` measures it on near-symmetric subjects).
     landmark_warp_falloff_mm : float, mm
         The warp's displacement fades with the distance to the nearest landmark (Gaussian of
         this length), so a landmark set covering only the middle of the face (lateral points
@@ -202,6 +210,7 @@ class FitParams:
     landmark_warp: bool = True
     landmark_warp_smoothing: float = 0.1
     landmark_warp_falloff_mm: float = 60.0
+    landmark_symmetry: float = 0.0
     icp_iterations: int = 20
     icp_trim: float = 0.8
     icp_landmark_weight: float = 0.3
@@ -392,7 +401,8 @@ def _check_ranges(p: FitParams) -> None:
         if any(not s > 0 for s in val):
             raise InputError(f"{param_label(name)} must be a list of positive multipliers, got {_show(list(val))}")
     for name, lo, hi, lo_in, hi_in in (("dt_safety", 0, 1, False, False), ("max_angle_deg", 0, 180, False, True),
-                                       ("icp_trim", 0, 1, False, True), ("icp_landmark_weight", 0, 1, True, False)):
+                                       ("icp_trim", 0, 1, False, True), ("icp_landmark_weight", 0, 1, True, False),
+                                       ("landmark_symmetry", 0, 1, True, True)):
         val = getattr(p, name)
         if not ((lo <= val if lo_in else lo < val) and (val <= hi if hi_in else val < hi)):
             interval = f"{'[' if lo_in else '('}{lo}, {hi}{']' if hi_in else ')'}"
