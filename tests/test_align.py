@@ -177,3 +177,36 @@ def test_search_pose_finds_the_prototype_in_any_frame(prototype, k):
     from scipy.spatial import cKDTree
 
     assert pose_score(res.transform, skin.vertices[idx], nrm[idx], cKDTree(tgt), nrm @ rot.T) == pytest.approx(res.score)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2 ** 16), share=st.floats(0.0, 1.0))
+def test_symmetrise_landmarks_on_the_prototype(prototype, seed, share):
+    """Through any similarity: a symmetric set stays, noise shrinks by the share, 1 makes the set symmetric."""
+    from anatoface.align import symmetrise_landmarks
+    from anatoface.prototype import LANDMARK_NAMES
+
+    rng = np.random.default_rng(seed)
+    names = list(LANDMARK_NAMES)
+    T = Similarity(float(rng.uniform(0.8, 1.2)), Rotation.random(random_state=seed).as_matrix(),
+                   rng.uniform(-100, 100, 3))
+    true = T.apply(prototype.landmark_positions(names))  # the prototype is mirror-symmetric (to 0.05 mm)
+    assert np.abs(symmetrise_landmarks(names, true, T, share) - true).max() < 0.1
+    noisy = true + rng.normal(size=true.shape)
+    out = symmetrise_landmarks(names, noisy, T, share)
+    if share == 0:
+        assert np.array_equal(out, noisy)
+    # the asymmetric part shrinks by (1 - share); the symmetric part stays
+    mirror = symmetrise_landmarks(names, noisy, T, 1.0)
+    assert np.allclose(out, noisy + share * (mirror - noisy))
+    # a fully symmetrised set is its own mirror image
+    assert np.allclose(symmetrise_landmarks(names, mirror, T, 1.0), mirror, atol=1e-9)
+
+
+def test_symmetrise_landmarks_keeps_a_side_without_its_partner():
+    from anatoface.align import symmetrise_landmarks
+
+    p = np.array([[30.0, 1.0, 0.0], [0.5, 5.0, 2.0]])
+    out = symmetrise_landmarks(["cheilion_L", "pronasale"], p, Similarity(), 1.0)
+    assert np.array_equal(out[0], p[0])
+    assert np.allclose(out[1], [0.0, 5.0, 2.0])

@@ -521,3 +521,20 @@ def test_slicer_markups_meet_a_slicer_scan_in_its_coordinates(prototype, tmp_pat
         assert read_scan(tmp_path / "layers" / "skin.vtk").space == "RAS"
         assert json.loads((tmp_path / "layers" / "landmarks.mrk.json").read_text())["markups"][0][
             "coordinateSystem"] == "RAS"
+
+
+def test_landmark_symmetry_moves_noisy_landmarks_and_reports_it(prototype):
+    skin = prototype.skin
+    lm = _landmarks(prototype, skin.vertices, noise=1.5, seed=4)
+    p = FitParams(levels="coarse", max_iterations=3)
+    plain = reconstruct((skin.vertices, skin.faces), lm, params=p, adapt_layers=False)
+    assert "landmarks_symmetrised_mm" not in plain.report["alignment"]
+    sym = reconstruct((skin.vertices, skin.faces), lm, params=p.replace(landmark_symmetry=1.0), adapt_layers=False)
+    moved = sym.report["alignment"]["landmarks_symmetrised_mm"]
+    assert set(moved) == set(lm) and max(moved.values()) > 0.3
+    # the prototype is symmetric: the symmetrised landmarks lie nearer its own landmark vertices
+    true = skin.vertices[[prototype.landmarks[n] for n in sym.landmark_names]]
+    assert np.linalg.norm(sym.landmarks_scan - true, axis=1).mean() < np.linalg.norm(
+        plain.landmarks_scan - true, axis=1).mean()
+    with pytest.raises(InputError, match="landmark_symmetry"):
+        FitParams(landmark_symmetry=1.5)
