@@ -24,7 +24,7 @@ def test_reflow_joins_paragraph_lines_and_keeps_lists():
 
 
 @pytest.mark.parametrize("command", [[], ["reconstruct"], ["prototype", "export"], ["batch"], ["view"], ["database"],
-                                     ["animate"], ["texture"], ["morph"], ["stats"]])
+                                     ["animate"], ["capture"], ["texture"], ["morph"], ["stats"]])
 def test_help_paragraphs_are_wrapped_once(command):
     r = runner.invoke(app, [*command, "--help"], terminal_width=80)
     assert r.exit_code == 0, r.output

@@ -142,8 +142,8 @@ class FitParams:
         midline, of itself, through the face's midplane as the landmark alignment places the
         prototype's. Annotation noise is independent on the two sides while faces are nearly
         symmetric, so this removes noise; it removes the face's own landmark asymmetry with it,
-        so it is off (0) by default: leave it off for asymmetry studies
-        (``benchmarks/results_fit_variants.md`` measures it on near-symmetric subjects).
+        so it is off (0) by default: leave it off for asymmetry studies. The fit benchmark's
+        table of variants measures it, on near-symmetric subjects.
     landmark_warp_falloff_mm : float, mm
         The warp's displacement fades with the distance to the nearest landmark (Gaussian of
         this length), so a landmark set covering only the middle of the face (lateral points
