@@ -44,11 +44,10 @@ def render_capture(path: str | Path, rest: np.ndarray, faces: np.ndarray, target
     """
     from matplotlib import colormaps
     from matplotlib.cm import ScalarMappable
-    from matplotlib.collections import PolyCollection
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
 
-    from .preview import PLAIN_RGB, _basis, shaded_polygons
+    from .preview import PLAIN_RGB, _basis, draw_panel
 
     rest = np.asarray(rest, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
@@ -70,22 +69,11 @@ def render_capture(path: str | Path, rest: np.ndarray, faces: np.ndarray, target
     grid = fig.add_gridspec(1, 4, width_ratios=[1, 1, 1, 0.05], left=0.01, right=0.94, top=0.88, bottom=0.03,
                             wspace=0.04)
     for k, (name, v, d) in enumerate(shown):
-        ax = fig.add_subplot(grid[0, k])
-        ax.set_facecolor("#1b1d22")
         fd = d[f].mean(axis=1)
         rgb = np.asarray(colormaps[cmap](np.clip(fd / vmax, 0, 1)))[:, :3]
         rgb[~face_in] = PLAIN_RGB
-        polys, col = shaded_polygons(np.asarray(v, dtype=np.float64) - centre, f, rgb, basis)
-        ax.add_collection(PolyCollection(polys, facecolors=col, edgecolors=col, linewidths=0.3,
-                                         antialiaseds=False, rasterized=True))
-        xy = ((rest[reg] if reg.any() else rest) - centre) @ basis[:2].T
-        lo, hi = xy.min(0), xy.max(0)
-        pad = 0.06 * (hi - lo).max()
-        ax.set_xlim(lo[0] - pad, hi[0] + pad)
-        ax.set_ylim(lo[1] - pad, hi[1] + pad)
-        ax.set_aspect("equal")
-        ax.set_axis_off()
-        ax.set_title(name, color="#c8ccd4", fontsize=11)
+        draw_panel(fig.add_subplot(grid[0, k]), np.asarray(v, dtype=np.float64) - centre, f, rgb, basis, title=name,
+                   frame=(rest[reg] if reg.any() else rest) - centre, pad=0.06)
     cax = fig.add_subplot(grid[0, 3])
     cb = fig.colorbar(ScalarMappable(Normalize(0, vmax), cmap), cax=cax, extend="max")
     cb.set_label("mm", color="#c8ccd4")

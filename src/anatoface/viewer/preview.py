@@ -86,6 +86,41 @@ def shaded_polygons(vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarra
     return tri[order][:, :, :2], out
 
 
+def draw_panel(ax, vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray, basis: np.ndarray, *,
+               title: str, frame: np.ndarray | None = None, pad: float = 0.03) -> None:
+    """Draw one shaded view of a mesh on a matplotlib axis (dark background, no axes, equal aspect).
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    vertices : (V, 3) float64, mm
+        Already centred on the view's centre.
+    faces : (F, 3) int64
+    face_rgb : (F, 3) float64
+    basis : (3, 3) float64
+        Screen axes (:func:`shaded_polygons`).
+    title : str
+    frame : (N, 3) float64, optional
+        Points the view must show (default: every vertex).
+    pad : float
+        Margin as a share of the larger extent.
+    """
+    from matplotlib.collections import PolyCollection
+
+    ax.set_facecolor("#1b1d22")
+    polys, col = shaded_polygons(vertices, faces, face_rgb, basis)
+    ax.add_collection(PolyCollection(polys, facecolors=col, edgecolors=col, linewidths=0.3,
+                                     antialiaseds=False, rasterized=True))
+    xy = (vertices if frame is None else frame) @ basis[:2].T
+    lo, hi = xy.min(0), xy.max(0)
+    margin = pad * (hi - lo).max()
+    ax.set_xlim(lo[0] - margin, hi[0] + margin)
+    ax.set_ylim(lo[1] - margin, hi[1] + margin)
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+    ax.set_title(title, color="#c8ccd4", fontsize=11)
+
+
 def _face_colours(bundle: Any, dist: np.ndarray | None, vmax: float, cmap_name: str) -> np.ndarray:
     from matplotlib import colormaps
 
@@ -133,7 +168,7 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
         Malformed bundle (skin arrays of the wrong shape).
     """
     from matplotlib.cm import ScalarMappable
-    from matplotlib.collections import LineCollection, PolyCollection
+    from matplotlib.collections import LineCollection
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
 
@@ -164,19 +199,8 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
     lm_m = None if bundle.landmarks_model is None else np.asarray(bundle.landmarks_model, dtype=np.float64)
     for k, (name, d) in enumerate((("front", fwd), ("side", side))):
         ax = fig.add_subplot(grid[0, k])
-        ax.set_facecolor("#1b1d22")
         basis = _basis(d, up)
-        polys, col = shaded_polygons(v - centre, f, rgb, basis)
-        ax.add_collection(PolyCollection(polys, facecolors=col, edgecolors=col, linewidths=0.3,
-                                         antialiaseds=False, rasterized=True))
-        xy = (v - centre) @ basis[:2].T
-        lo, hi = xy.min(0), xy.max(0)
-        pad = 0.03 * (hi - lo).max()
-        ax.set_xlim(lo[0] - pad, hi[0] + pad)
-        ax.set_ylim(lo[1] - pad, hi[1] + pad)
-        ax.set_aspect("equal")
-        ax.set_axis_off()
-        ax.set_title(name, color="#c8ccd4", fontsize=11)
+        draw_panel(ax, v - centre, f, rgb, basis, title=name)
         if lm_m is not None and len(lm_m):
             # landmarks whose nearest skin vertex faces the camera
             near = np.argmin(((lm_m[:, None, :] - v[None, :, :]) ** 2).sum(-1), axis=1) if len(v) * len(lm_m) < 5e6 \
