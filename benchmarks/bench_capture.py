@@ -130,7 +130,8 @@ def _pipeline_part(args, proto, face, controls, proto_caps) -> list[str]:
                 q = reproduced(cap.vertices, an.rest, d_true)
                 per_w[w].append(q)
                 cells.append(f"{q:.2f}")
-                first = first or cap
+                if first is None:  # the default weight's capture
+                    first = cap
             # the true pair, in the neutral reconstruction's frame (the scans are in the subjects' frame)
             cap_t = capture_expression(an, neutral.skin_vertices + d_true, basis=b2, region=face, controls=c2)
             names = sorted(set(controls) | set(c2))

@@ -128,7 +128,7 @@ def capture(
         write_mesh(t_ply, cap.vertices, skin_f)
         fwd, up = _view(anim.rest)
         render_capture(t_png, anim.rest, skin_f, cap.target, cap.vertices, region=cap.region, forward=fwd, up=up,
-                       title=f"{Path(str(expressive)).name}: {100 * cap.explained:.0f}% of the expression "
+                       title=f"{expressive.name}: {100 * cap.explained:.0f}% of the expression "
                              f"reproduced · residual RMS {cap.residual_rms_mm:.2f} mm of {cap.expression_rms_mm:.2f}")
     top = ", ".join(f"{k} {v:.2f}" for k, v in list(active.items())[:6]) or "none"
     console.print(f"{len(active)} controls active ({top}); {100 * cap.explained:.0f}% of the expression reproduced, "
