@@ -35,6 +35,25 @@ def grid_sheet(n: int = 21, spacing: float = 2.0):
     return v, f
 
 
+#: muscle pairs of :func:`sheet_muscles`: name, insertion and attachment of the subject's left one (mm)
+SHEET_MUSCLES = {
+    "zygomaticus_major": ([4.0, 0.0, 0.0], [20.0, 12.0, -6.0]),
+    "depressor_anguli_oris": ([6.0, -2.0, 0.0], [8.0, -20.0, -6.0]),
+}
+
+
+def sheet_muscles(v: np.ndarray, f: np.ndarray, names=("zygomaticus_major",)) -> MuscleSet:
+    """Linear muscle pairs on a :func:`grid_sheet` (skull 6 mm below), mirrored in x (``_R`` at −x)."""
+    cp = MeshClosestPoint(v, f)
+    muscles = []
+    for side, sgn in (("R", -1.0), ("L", 1.0)):
+        for name in names:
+            ins, att = (np.asarray(p) * [sgn, 1.0, 1.0] for p in SHEET_MUSCLES[name])
+            fib = Fibre(att, anchor_at(v, f, ins, cp), anchor_at(v, f, att * [1, 1, 0], cp), np.array([0, 0, 6.0]))
+            muscles.append(LinearMuscle(f"{name}_{side}", side, fib, 40.0, 1.0, 30.0))
+    return MuscleSet(tuple(muscles))
+
+
 def synthetic_skull(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Skin offset inward by a symmetric depth field, as a (vertices, faces) "skull"."""
     from scipy.spatial import cKDTree

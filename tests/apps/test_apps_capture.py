@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "animate"))
-from animate_testdata import grid_sheet  # noqa: E402
+from animate_testdata import grid_sheet, sheet_muscles  # noqa: E402
 
 from anatoface.apps.capture import (  # noqa: E402
     CaptureParams,
@@ -23,13 +23,6 @@ from anatoface.apps.capture import (  # noqa: E402
     sided_partner,
 )
 from anatoface.errors import InputError  # noqa: E402
-from anatoface.mesh import MeshClosestPoint  # noqa: E402
-from anatoface.muscles.types import Fibre, LinearMuscle, MuscleSet, SkinAnchor  # noqa: E402
-
-
-def _anchor(v, f, p):
-    _, _, face, bary = MeshClosestPoint(v, f).query(np.asarray(p, dtype=float)[None])
-    return SkinAnchor(int(face[0]), bary[0])
 
 
 @pytest.fixture(scope="module")
@@ -38,14 +31,8 @@ def sheet_animator():
     from anatoface.animate import Animator
 
     v, f = grid_sheet(25, 2.0)
-    muscles = []
-    for side, sgn in (("R", -1.0), ("L", 1.0)):
-        for name, ins, att in (("zygomaticus_major", [sgn * 4.0, 0.0, 0.0], [sgn * 20.0, 12.0, -6.0]),
-                               ("depressor_anguli_oris", [sgn * 6.0, -2.0, 0.0], [sgn * 8.0, -20.0, -6.0])):
-            att = np.array(att)
-            fib = Fibre(att, _anchor(v, f, ins), _anchor(v, f, att * [1, 1, 0]), np.array([0, 0, 6.0]))
-            muscles.append(LinearMuscle(f"{name}_{side}", side, fib, 40.0, 1.0, 30.0))
-    return Animator(v, f, MuscleSet(tuple(muscles)), v + [0, 0, -6.0], f)
+    ms = sheet_muscles(v, f, ("zygomaticus_major", "depressor_anguli_oris"))
+    return Animator(v, f, ms, v + [0, 0, -6.0], f)
 
 
 @pytest.fixture(scope="module")

@@ -10,32 +10,19 @@ import pytest
 from typer.testing import CliRunner
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "animate"))
-from animate_testdata import grid_sheet  # noqa: E402
+from animate_testdata import grid_sheet, sheet_muscles  # noqa: E402
 
 from anatoface.cli import _register, app  # noqa: E402
-from anatoface.mesh import MeshClosestPoint  # noqa: E402
 from anatoface.model import ModelBundle  # noqa: E402
-from anatoface.muscles.types import Fibre, LinearMuscle, MuscleSet, SkinAnchor  # noqa: E402
 
 _register()
 runner = CliRunner()
 
 
-def _anchor(v, f, p):
-    _, _, face, bary = MeshClosestPoint(v, f).query(np.asarray(p, dtype=float)[None])
-    return SkinAnchor(int(face[0]), bary[0])
-
-
 @pytest.fixture()
 def model_dir(tmp_path):
     v, f = grid_sheet(25, 2.0)
-    muscles = []
-    for side, sgn in (("R", -1.0), ("L", 1.0)):
-        att = np.array([sgn * 20.0, 12.0, -6.0])
-        fib = Fibre(att, _anchor(v, f, [sgn * 4.0, 0.0, 0.0]), _anchor(v, f, att * [1, 1, 0]),
-                    np.array([0, 0, 6.0]))
-        muscles.append(LinearMuscle(f"zygomaticus_major_{side}", side, fib, 40.0, 1.0, 30.0))
-    ms = MuscleSet(tuple(muscles))
+    ms = sheet_muscles(v, f)
     b = ModelBundle(skin_vertices=v, skin_faces=f, ict_index=np.arange(len(v)), status=np.ones(len(v), np.int8),
                     skull_vertices=v + [0, 0, -6.0], skull_faces=f, muscles=ms.to_dict())
     d = tmp_path / "model"
