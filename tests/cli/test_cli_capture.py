@@ -92,6 +92,24 @@ def test_animate_refuses_bad_activation_files(models, tmp_path, content, msg):
     assert not (tmp_path / "o").exists()
 
 
+def test_animate_refuses_an_activations_file_of_another_model(models, tmp_path, caplog):
+    import logging
+
+    f = tmp_path / "other.json"
+    f.write_text(json.dumps({"activations": {"orbicularis_oris": 0.5, "zygomaticus_major_R": 0.0}}))
+    r = runner.invoke(app, ["animate", str(models[0]), "--activations", str(f), "-o", str(tmp_path / "o")])
+    assert r.exit_code == 2, r.output
+    assert "none of its active controls" in r.output and len(r.output.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+    # some known, some not: posed with the known ones, the others named in a warning
+    f.write_text(json.dumps({"orbicularis_oris": 0.5, "zygomaticus_major_R": 0.6}))
+    with caplog.at_level(logging.WARNING, logger="anatoface"):
+        r = runner.invoke(app, ["animate", str(models[0]), "--activations", str(f), "--frames", "2", "-o",
+                                str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    assert any("orbicularis_oris" in m.getMessage() and "left out" in m.getMessage() for m in caplog.records)
+
+
 def test_capture_refuses_bad_input(models, tmp_path):
     neutral, smile, _ = models
     out = tmp_path / "cap"
@@ -144,3 +162,8 @@ def test_database_poses_every_subject_with_a_captured_expression(models, tmp_pat
     r = runner.invoke(app, ["database", str(neutral), "-o", str(tmp_path / "db2"), "--expressions", "happiness",
                             "--captured", str(f)])
     assert r.exit_code == 2 and "differ from the presets" in r.output
+    f = tmp_path / "alien.json"
+    f.write_text(json.dumps({"orbicularis_oris": 0.5}))
+    r = runner.invoke(app, ["database", str(neutral), "-o", str(tmp_path / "db3"), "--captured", str(f)])
+    assert r.exit_code == 2 and "none of its active controls" in r.output
+    assert not (tmp_path / "db3").exists()

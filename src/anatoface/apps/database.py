@@ -109,6 +109,10 @@ def subject_samples(name: str, animator, params: DatabaseParams, *, rng: np.rand
     out: list[Sample] = []
     centre = animator.rest.mean(axis=0)
     captured = {n: resolve_controls(dict(acts), animator.controls) for n, acts in params.captured}
+    for n, acts in params.captured:
+        if any(v > 0 for _, v in acts) and not captured[n]:
+            raise InputError(f"captured expression {n!r}: none of its active controls is in subject {name!r}'s "
+                             "model (captured on another muscle set?)")
     for expr in (*params.expressions, *captured):
         acts = captured[expr] if expr in captured else preset(expr)
         levels = (0.0,) if not acts else params.intensities

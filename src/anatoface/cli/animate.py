@@ -14,6 +14,7 @@ together at the end, so a failure leaves none of them (and no new ``OUT`` folder
 
 from __future__ import annotations
 
+import logging
 import re
 import time
 import zipfile
@@ -26,6 +27,7 @@ from rich.markup import escape
 from ..errors import InputError
 from . import app, console, user_errors
 
+log = logging.getLogger(__name__)
 _NAME = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}$")
 #: most animation frames (the glTF holds one morph weight per frame; the poses solved are the keyframes)
 MAX_FRAMES = 10_000
@@ -219,9 +221,9 @@ def animate(
     if au is not None:
         for k, v in activations_from_aus(parse_levels(au, "au")).items():
             table_acts[k] = min(1.0, table_acts.get(k, 0.0) + v)
-    if activations is not None:
-        for k, v in read_activations(activations).items():
-            table_acts[k] = max(table_acts.get(k, 0.0), v)
+    from_file: dict[str, float] = read_activations(activations) if activations is not None else {}
+    for k, v in from_file.items():
+        table_acts[k] = max(table_acts.get(k, 0.0), v)
     if expression is None and activations is not None and name is None:
         label = activations.stem if _NAME.match(activations.stem) else "expression"
     direct = parse_levels(muscle, "muscle") if muscle is not None else {}
@@ -242,6 +244,13 @@ def animate(
     t0 = time.perf_counter()
     anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f)
     acts = resolve_controls(table_acts, anim.controls)
+    # presets and AUs name muscles a model may lack on purpose; a file's names were meant for a model
+    lost = sorted(k for k, v in from_file.items() if v > 0 and not resolve_controls({k: v}, anim.controls))
+    if lost and len(lost) == sum(v > 0 for v in from_file.values()):
+        raise InputError(f"{activations}: none of its active controls is in this model ({', '.join(lost[:5])}"
+                         f"{', ...' if len(lost) > 5 else ''}); known: {', '.join(anim.controls)}")
+    if lost:
+        log.warning("%s: controls not in this model, left out: %s", activations, ", ".join(lost))
     for k, v in direct.items():
         if k not in anim.controls:
             raise InputError(f"unknown muscle {k!r} for this model (known: {', '.join(anim.controls)})")
