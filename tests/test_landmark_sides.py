@@ -8,20 +8,26 @@ import numpy as np
 import pytest
 
 from anatoface.errors import InputError
-from anatoface.pipeline import _check_sides, _swap_side, reconstruct
+from anatoface.pipeline import _check_sides, reconstruct
+from anatoface.sides import sided_partner
 from anatoface.skin.fit import FitParams
 
 
+def _swap(name: str) -> str:
+    """The landmark name of the other side (midline names unchanged), as the side check swaps them."""
+    return sided_partner(name) or name
+
+
 def test_swap_side():
-    assert _swap_side("cheilion_R") == "cheilion_L"
-    assert _swap_side("zygion_L") == "zygion_R"
-    assert _swap_side("pronasale") == "pronasale"
+    assert _swap("cheilion_R") == "cheilion_L"
+    assert _swap("zygion_L") == "zygion_R"
+    assert _swap("pronasale") == "pronasale"
 
 
 def _swapped(prototype, shift=(3.0, -2.0, 5.0)):
     skin = prototype.skin
     v = skin.vertices + np.asarray(shift)
-    lms = {_swap_side(n): v[i] for n, i in prototype.landmarks.items()}
+    lms = {_swap(n): v[i] for n, i in prototype.landmarks.items()}
     return v, lms
 
 
@@ -35,7 +41,7 @@ def test_reconstruct_refuses_swapped_sides(prototype):
 def test_five_swapped_points_are_refused_too(prototype):
     five = ["endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L"]
     v = prototype.skin.vertices
-    pts = np.array([v[prototype.landmarks[_swap_side(n)]] for n in five])
+    pts = np.array([v[prototype.landmarks[_swap(n)]] for n in five])
     with pytest.raises(InputError, match="swapped"):
         _check_sides(prototype, tuple(five), pts, rms=30.0)
 

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import FitError, InputError
+from .sides import sided_partner
 
 log = logging.getLogger(__name__)
 
@@ -698,15 +699,9 @@ def symmetrise_landmarks(names: Sequence[str], points: np.ndarray, transform: Si
     inv = transform.inverse()
     mirrored = transform.apply(inv.apply(pts) * [-1.0, 1.0, 1.0])
     where = {n: i for i, n in enumerate(names)}
-    partner = np.arange(len(names))
-    keep = np.zeros(len(names), dtype=bool)
-    for i, n in enumerate(names):
-        if n.endswith(("_R", "_L")):
-            j = where.get(n[:-2] + ("_L" if n.endswith("_R") else "_R"))
-            if j is None:
-                keep[i] = True
-            else:
-                partner[i] = j
+    other = [sided_partner(n) for n in names]
+    partner = np.array([i if o is None else where.get(o, i) for i, o in enumerate(other)])
+    keep = np.array([o is not None and o not in where for o in other], dtype=bool)
     out = (1.0 - share / 2) * pts + (share / 2) * mirrored[partner]
     out[keep] = pts[keep]
     return out

@@ -75,6 +75,7 @@ from .mesh import (
 )
 from .muscles.types import MuscleSet, SheetMuscle, SphincterMuscle
 from .muscles.waters import MuscleField, muscle_field
+from .sides import sided_partner
 
 log = logging.getLogger(__name__)
 
@@ -442,14 +443,6 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
     return t * t * (3 - 2 * t)
 
 
-def _partner(name: str) -> str | None:
-    if name.endswith("_R"):
-        return name[:-2] + "_L"
-    if name.endswith("_L"):
-        return name[:-2] + "_R"
-    return None
-
-
 def _rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rotation matrices about unit ``axis`` by ``angle`` (N,) rad → (N, 3, 3)."""
     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
@@ -629,7 +622,7 @@ class Animator:
         """Part weights of a muscle: medial/lateral fibres, inner/outer rings."""
         if isinstance(m, SheetMuscle) and len(m.fibres) >= 2:
             a = np.array([fb.attachment for fb in m.fibres])
-            partner = _partner(m.name)
+            partner = sided_partner(m.name)
             if partner is not None and partner in self.muscles.names:
                 other = self.muscles[partner]
                 oa = (np.array([fb.attachment for fb in other.fibres]) if isinstance(other, SheetMuscle)

@@ -23,6 +23,7 @@ import numpy as np
 from .align import IcpResult, Similarity, landmark_warp, rigid_icp, symmetrise_landmarks, umeyama
 from .errors import AnatofaceError, FitError, InputError
 from .mesh import MeshClosestPoint, check_mesh
+from .sides import sided_partner
 from .skin.correspond import ScanIndex, model_to_scan
 from .skin.fit import FitParams, Level, Progress, fit_skin
 from .skin.forces import build_features
@@ -201,14 +202,6 @@ def _landmark_similarity(proto, names, pts: np.ndarray) -> tuple[Similarity, flo
     return T, float(np.sqrt(np.mean(np.sum((T.apply(src) - pts) ** 2, axis=1))))
 
 
-def _swap_side(name: str) -> str:
-    if name.endswith("_R"):
-        return name[:-2] + "_L"
-    if name.endswith("_L"):
-        return name[:-2] + "_R"
-    return name
-
-
 def _check_sides(proto, names: tuple[str, ...], pts: np.ndarray, rms: float) -> None:
     """Refuse landmarks whose ``_R``/``_L`` names are swapped; warn on a poor landmark fit.
 
@@ -223,7 +216,7 @@ def _check_sides(proto, names: tuple[str, ...], pts: np.ndarray, rms: float) -> 
     """
     if rms <= SUSPECT_LANDMARK_RMS_MM:
         return
-    swapped = tuple(_swap_side(n) for n in names)
+    swapped = tuple(sided_partner(n) or n for n in names)
     if swapped != tuple(names):
         _, rms_sw = _landmark_similarity(proto, swapped, pts)
         if rms_sw < 0.5 * rms and rms_sw <= SUSPECT_LANDMARK_RMS_MM:

@@ -20,9 +20,9 @@ from anatoface.apps.capture import (  # noqa: E402
     capture_expression,
     independent_controls,
     response_basis,
-    sided_partner,
 )
 from anatoface.errors import InputError  # noqa: E402
+from anatoface.sides import sided_partner  # noqa: E402
 
 
 @pytest.fixture(scope="module")

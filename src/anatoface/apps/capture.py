@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..sides import sided_partner
 
 #: ``progress(stage, done, total)``; stages ``'basis'`` and ``'solve'``
 CaptureProgress = Callable[[str, int, int], None]
@@ -157,21 +158,6 @@ def independent_controls(controls: Sequence[str]) -> list[str]:
     """
     names = list(controls)
     return [c for c in names if not any(o.startswith(c + ":") for o in names)]
-
-
-def sided_partner(name: str) -> str | None:
-    """The other side's control (``risorius_R`` ↔ ``risorius_L``, parts included), or None.
-
-    Examples
-    --------
-    >>> sided_partner("frontalis_R:medial"), sided_partner("procerus")
-    ('frontalis_L:medial', None)
-    """
-    base, sep, part = name.partition(":")
-    for a, b in (("_R", "_L"), ("_L", "_R")):
-        if base.endswith(a):
-            return base[: -len(a)] + b + sep + part
-    return None
 
 
 def response_basis(animator, controls: Sequence[str], *, level: float = 0.5,
@@ -399,4 +385,4 @@ def capture_expression(animator, target: np.ndarray, *, params: CaptureParams = 
 
 
 __all__ = ["Capture", "CaptureParams", "align_rigid", "capture_expression", "independent_controls",
-           "response_basis", "sided_partner"]
+           "response_basis"]
