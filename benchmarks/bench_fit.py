@@ -33,7 +33,10 @@ peak memory
     start of the call (includes C++ allocations, which tracemalloc would miss).
 
 Method ``anatoface_exact_lm`` is the anatoface fit given the true landmark positions (no
-noise): not a peer, a measure of what the landmark noise costs. Method ``anatoface_true_rest``
+noise): not a peer, a measure of what the landmark noise costs. Method ``anatoface_identity`` is
+the anatoface fit with its identity prior on (``identity_modes=100``); the subjects here are drawn
+from those same modes, so on this benchmark it is fitted with the model that made the data (its
+honest test is ``bench_simpop.py``). Method ``anatoface_true_rest``
 is the anatoface fit with the subject's true skin as its rest shape (in place of the landmark
 warp of the prototype): not a method either, a measure of what is left once the tangential
 layout is right.
@@ -63,7 +66,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from _timing import _commit, load_average  # noqa: E402
 
-ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "anatoface_exact_lm", "anatoface_true_rest", "anatoface_cloud",
+ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "anatoface_exact_lm", "anatoface_true_rest",
+               "anatoface_identity", "anatoface_cloud",
                "anatoface_no_landmarks", "anatoface_no_landmarks_turned", "anatoface_no_landmarks_cloud_turned",
                "meshmonk", "meshmonk_tuned", "trimesh")
 #: methods given the true landmark positions instead of the noisy ones (a diagnostic, not a peer)
@@ -193,6 +197,10 @@ def _worker(method: str, case_path: str, out_path: str, options_json: str) -> No
             import anatoface.pipeline  # noqa: F401
         except ImportError:
             pass
+        if method == "anatoface_identity":  # the modes file is read once per process, like the prototype
+            from anatoface.identity import identity_modes
+
+            identity_modes()
     elif method.startswith("meshmonk"):
         import meshmonk  # noqa: F401
     elif method == "trimesh":

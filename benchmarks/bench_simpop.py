@@ -51,7 +51,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from _timing import load_average  # noqa: E402
 
-METHODS = ("rigid", "anatoface", "meshmonk", "meshmonk_tuned")
+METHODS = ("rigid", "anatoface", "anatoface_identity", "meshmonk", "meshmonk_tuned")
 #: MeshMonk's TemplateLandmarks.csv rows, in file order (see README: landmarks)
 FIVE = ("endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L")
 

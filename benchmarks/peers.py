@@ -17,6 +17,8 @@ anatoface_exact_lm the same fit given the *true* landmark positions (``bench_fit
           passes them): a diagnostic of how much of the error the landmark noise causes.
 anatoface_true_rest the same fit with the subject's true skin as its rest shape (a diagnostic: what the
           fit costs once the tangential layout is right).
+anatoface_identity the same fit with the identity prior on (``identity_modes=100``: the rest shape is
+          the ICT identity modes' best explanation of the scan, then the landmark warp).
 anatoface_cloud the same fit given the scan's points only (no triangles, no normals): the point-cloud
           path (PCA normals, no hole-rim rejection).
 meshmonk  MeshMonk ``pyramid_register`` (White et al. 2019), on the landmark-aligned template.
@@ -206,6 +208,11 @@ def fit_anatoface_visible(scan, template, faces, lm_index, lm_scan, **options):
     return fit_anatoface(scan, template, faces, lm_index, lm_scan, visible_only_mm=5.0, **options)
 
 
+def fit_anatoface_identity(scan, template, faces, lm_index, lm_scan, **options):
+    """anatoface with the identity prior (:mod:`anatoface.identity`) over all 100 ICT identity modes."""
+    return fit_anatoface(scan, template, faces, lm_index, lm_scan, **{"identity_modes": 100, **options})
+
+
 def fit_anatoface_cloud(scan, template, faces, lm_index, lm_scan, **options):
     """anatoface given the scan as a bare point cloud: no triangles, no normals (estimated, unoriented)."""
     cloud = {"points": scan["points"], "normals": None, "faces": None}
@@ -291,6 +298,7 @@ METHODS = {
     "anatoface_visible": fit_anatoface_visible,
     "anatoface_exact_lm": fit_anatoface,  # the worker passes the true landmark positions
     "anatoface_true_rest": fit_anatoface_true_rest,  # the worker passes the true skin
+    "anatoface_identity": fit_anatoface_identity,
     "anatoface_cloud": fit_anatoface_cloud,
     "anatoface_no_landmarks": fit_anatoface_no_landmarks,
     "anatoface_no_landmarks_turned": fit_anatoface_no_landmarks_turned,

@@ -538,3 +538,28 @@ def test_landmark_symmetry_moves_noisy_landmarks_and_reports_it(prototype):
         plain.landmarks_scan - true, axis=1).mean()
     with pytest.raises(InputError, match="landmark_symmetry"):
         FitParams(landmark_symmetry=1.5)
+
+
+def test_identity_prior_sets_the_layout_of_a_face_of_the_model(prototype):
+    """A 30-mode ICT identity with few landmarks: the identity prior's rest shape carries the model's
+    layout, so the fit lands closer to the truth than from the warped mean face; the report says so."""
+    truth = _subject(prototype, n_modes=30, seed=4)
+    faces = _face_faces(prototype)
+    names = ["pronasale", "endocanthion_R", "endocanthion_L", "cheilion_R", "cheilion_L"]
+    lm = _landmarks(prototype, truth, noise=0.5, names=names)
+    errs = {}
+    for modes in (0, 30):
+        r = reconstruct((truth, faces), lm, params=FAST.replace(identity_modes=modes), adapt_layers=False)
+        face = prototype.skin.face_region & (r.status == 1)
+        errs[modes] = float(np.linalg.norm(r.vertices - truth, axis=1)[face].mean())
+        assert ("identity" in r.report["alignment"]) is (modes > 0)
+    info = r.report["alignment"]["identity"]
+    assert info["modes"] == 30 and info["matched"] > 1000 and info["residual_mm"] < 1.0
+    assert errs[30] < 0.8 * errs[0], errs
+
+
+def test_identity_prior_parameters_are_checked():
+    for bad in ({"identity_modes": 101}, {"identity_modes": -1}, {"identity_huber_mm": 0.0},
+                {"identity_data_sigma_mm": -1.0}):
+        with pytest.raises(InputError, match="identity"):
+            FitParams(**bad)

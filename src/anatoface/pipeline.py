@@ -376,6 +376,11 @@ POSE_SEARCH_SAMPLES = 400
 
 #: pose-search finalists settled by the alignment ICP (the best-fitting one is kept)
 POSE_FINALISTS = 3
+#: identity prior: face-region vertices in its data term, its closest-point distance limit (mm; the
+#: skin fit's own ``max_distance_mm`` when smaller), and the matched count below which it warns
+IDENTITY_SAMPLES = 3000
+IDENTITY_MAX_DISTANCE_MM = 5.0
+IDENTITY_MIN_MATCHED = 200
 
 
 @dataclass(frozen=True, eq=False)
@@ -647,19 +652,22 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
         progress("align", 1, 1, {})
 
     t0 = time.perf_counter()
+    lm_idx = np.array([proto.landmarks[nm] for nm in names], dtype=np.int64)
     rest_full = T.apply(skin.vertices)
     aligned = rest_full
+    identity_disp = None
+    if params.identity_modes > 0:  # the morphable model's layout for the scan's shape, then the warp
+        rest_full, identity_disp = _identity_rest(proto, T, fit_index, lm_idx, pts, params, rng, ainfo)
     warp = None
     if params.landmark_warp and names:
-        warp = landmark_warp(T.apply(proto.landmark_positions(list(names))), pts,
-                             smoothing=params.landmark_warp_smoothing,
+        warp = landmark_warp(rest_full[lm_idx], pts, smoothing=params.landmark_warp_smoothing,
                              falloff_mm=params.landmark_warp_falloff_mm)
         if warp is not None:
+            before = rest_full
             rest_full = warp(rest_full)
-            ainfo["landmark_warp_max_mm"] = float(np.linalg.norm(rest_full - aligned, axis=1).max())
+            ainfo["landmark_warp_max_mm"] = float(np.linalg.norm(rest_full - before, axis=1).max())
     full_model = SkinModel.from_mesh(rest_full, skin.faces, density=params.density)
     a_ref = float(full_model.masses.mean())
-    lm_idx = np.array([proto.landmarks[nm] for nm in names], dtype=np.int64)
     full_feat = None
     if names:
         af, ab = _anchor_full(lm_idx)
@@ -669,6 +677,10 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     if params.levels in ("coarse+full", "coarse"):
         coarse = proto.coarse
         cv = T.apply(coarse.vertices)
+        if identity_disp is not None:  # the displacement of the nearest full-level vertex
+            from scipy.spatial import cKDTree
+
+            cv = cv + identity_disp[cKDTree(skin.vertices).query(coarse.vertices, workers=-1)[1]]
         if warp is not None:
             cv = warp(cv)
         cm = SkinModel.from_mesh(cv, coarse.faces, density=params.density)
@@ -723,6 +735,37 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     report["seconds"] = time.perf_counter() - t_all
     return Reconstruction(x, skin.faces, status, T.matrix, aligned, names, pts,
                           x[lm_idx] if len(lm_idx) else np.zeros((0, 3)), stages, report, params, layers)
+
+
+def _identity_rest(proto, T: Similarity, scan: ScanIndex, lm_idx: np.ndarray, pts: np.ndarray, params: FitParams,
+                   rng: np.random.Generator, ainfo: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The identity prior's rest shape (scan frame) and its displacement from the aligned prototype.
+
+    Fits ``params.identity_modes`` ICT identity modes (:func:`anatoface.identity.fit_identity`) over
+    a sample of face-region vertices; the fit's figures go into ``ainfo["identity"]``.
+    """
+    from .identity import fit_identity, identity_modes
+
+    t0 = time.perf_counter()
+    skin = proto.skin
+    face = np.flatnonzero(skin.face_region)
+    sample = np.sort(rng.choice(face, size=min(len(face), IDENTITY_SAMPLES), replace=False))
+    fit = fit_identity(skin.vertices, skin.faces, identity_modes(params.identity_modes), T, scan, sample,
+                       landmark_index=lm_idx, landmarks=pts, data_sigma_mm=params.identity_data_sigma_mm,
+                       landmark_sigma_mm=params.identity_landmark_sigma_mm, huber_mm=params.identity_huber_mm,
+                       max_distance_mm=min(params.max_distance_mm, IDENTITY_MAX_DISTANCE_MM),
+                       max_angle_deg=params.max_angle_deg)
+    aligned = T.apply(skin.vertices)
+    disp = fit.vertices - aligned
+    ainfo["identity"] = {"modes": int(params.identity_modes), "rounds": fit.rounds,
+                         "residual_mm": fit.residual_mm, "matched": fit.matched,
+                         "weights_rms": float(np.sqrt(np.mean(fit.weights ** 2))),
+                         "max_displacement_mm": float(np.linalg.norm(disp, axis=1).max()),
+                         "seconds": time.perf_counter() - t0}
+    if fit.matched < IDENTITY_MIN_MATCHED:
+        log.warning("identity prior: only %d face vertices found the scan; the prior rests mostly on the "
+                    "landmarks", fit.matched)
+    return fit.vertices, disp
 
 
 def biharmonic_fill(x: np.ndarray, rest: np.ndarray, adjacency, *, fixed: np.ndarray) -> np.ndarray:

@@ -144,6 +144,20 @@ class FitParams:
         symmetric, so this removes noise; it removes the face's own landmark asymmetry with it,
         so it is off (0) by default: leave it off for asymmetry studies. The fit benchmark's
         table of variants measures it, on near-symmetric subjects.
+    identity_modes : int
+        Identity prior: before the warp, morph the prototype by this many ICT identity modes fitted to the scan and the landmarks (robust point-to-plane,
+        Gaussian prior on the weights), so the rest shape carries the layout the morphable model
+        gives a face of the scan's shape instead of the mean face's. 0 (default) = off, at most
+        100. Needs the modes file from ``ANATOFACE_DATA`` (see ``anatoface.identity``).
+        ``benchmarks/results_fit_identity.md`` measures it.
+    identity_data_sigma_mm : float, mm
+        Identity prior: standard deviation of a scan point's point-to-plane residual (its
+        weight against the modes' unit prior).
+    identity_landmark_sigma_mm : float, mm
+        Identity prior: standard deviation of a landmark's residual.
+    identity_huber_mm : float, mm
+        Identity prior: Huber threshold of the point-to-plane residuals (larger residuals, such
+        as an expression the identity modes cannot explain, count linearly).
     landmark_warp_falloff_mm : float, mm
         The warp's displacement fades with the distance to the nearest landmark (Gaussian of
         this length), so a landmark set covering only the middle of the face (lateral points
@@ -211,6 +225,10 @@ class FitParams:
     landmark_warp_smoothing: float = 0.1
     landmark_warp_falloff_mm: float = 60.0
     landmark_symmetry: float = 0.0
+    identity_modes: int = 0
+    identity_data_sigma_mm: float = 0.5
+    identity_landmark_sigma_mm: float = 1.0
+    identity_huber_mm: float = 0.5
     icp_iterations: int = 20
     icp_trim: float = 0.8
     icp_landmark_weight: float = 0.3
@@ -379,7 +397,8 @@ def _coerce(name: str, hint: Any, value: Any) -> Any:
 def _check_ranges(p: FitParams) -> None:
     """Range checks of type-checked parameters; an :class:`InputError` on the first violation."""
     for name in ("alpha", "h_norm", "l_norm", "density", "implicit_dt", "max_distance_mm", "landmark_warp_falloff_mm",
-                 "huber_mm", "tol_mm", "max_landmark_distance_mm"):
+                 "huber_mm", "tol_mm", "max_landmark_distance_mm", "identity_data_sigma_mm",
+                 "identity_landmark_sigma_mm", "identity_huber_mm"):
         if not getattr(p, name) > 0:
             raise InputError(f"{param_label(name)} must be positive, got {getattr(p, name)!r}")
     for name in ("beta", "fine_feature_scale", "spring_stiffness", "shape_stiffness", "bending_stiffness",
@@ -390,6 +409,9 @@ def _check_ranges(p: FitParams) -> None:
     if p.spring_stiffness + p.shape_stiffness + p.bending_stiffness <= 0:
         raise InputError("fit parameters spring_stiffness, shape_stiffness and bending_stiffness "
                          "(--spring-stiffness, --shape-stiffness, --bending-stiffness) cannot all be 0")
+    if not 0 <= p.identity_modes <= 100:
+        raise InputError(f"{param_label('identity_modes')} must be an integer in 0..100 (0 = no identity prior), "
+                         f"got {p.identity_modes!r}")
     if not p.q_ref >= 0:
         raise InputError(f"{param_label('q_ref')} must be a non-negative integer, got {p.q_ref!r}")
     for name in ("verlet_steps", "implicit_sweeps", "scan_samples", "icp_iterations", "max_iterations",

@@ -1,0 +1,211 @@
+"""Identity prior: the prototype morphed by the ICT identity modes to fit the scan.
+
+The skin fit's elastic forces hold the tangential layout of their rest shape: where the
+scan's surface is smooth (cheeks, forehead, neck) nothing in the data says where along it
+a vertex belongs, so the layout comes from the rest shape. By default that is the prototype,
+similarity-aligned and warped to the landmarks. With an identity prior the rest shape is
+first the ICT morphable model's best explanation of the scan,
+
+    x(w) = T(neutral + Σ_i w_i · mode_i),   w ~ N(0, I),
+
+so the rest shape carries the layout that a face of that shape has in the model, not the
+mean face's. The weights minimise a robust least-squares energy (a MAP estimate under the
+Gaussian prior of the modes):
+
+    Σ_j ρ(n_j · (x_j(w) − p_j)) / σ_d² + Σ_k |x_{q_k}(w) − s_k|² / σ_l² + |w|²,
+
+over a sample of face-region vertices ``j`` with their closest scan points ``p_j`` and scan
+normals ``n_j`` (point-to-plane, so the data constrain only the surface's shape and the
+layout is left to the model), ``ρ`` the Huber function (expressions and scan artefacts that
+the identity modes cannot explain are down-weighted, not fitted by a distorted identity),
+and the landmarks ``s_k`` with their prototype vertices ``q_k``. Closest points are
+re-found after each solve (a few Gauss–Newton/ICP rounds; each is a K×K linear solve).
+
+The modes are ICT-FaceKit's 100 identity modes (MIT). Their file is a repack with no public
+URL of its own (:mod:`anatoface.assets`), so the prior needs ``ANATOFACE_DATA``.
+
+References
+----------
+Blanz, V. and Vetter, T. (1999). A morphable model for the synthesis of 3D faces. SIGGRAPH.
+Li, R. et al. (2020). Learning formation of physically-based face attributes. CVPR (ICT-FaceKit).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import assets
+from .align import Similarity
+from .errors import InputError
+from .mesh import vertex_normals
+from .prototype.skin import CM_TO_MM, N_SKIN
+from .skin.correspond import ScanIndex
+
+#: number of identity modes in the ICT model
+N_MODES = 100
+#: Gauss–Newton/ICP rounds at most; they stop earlier once the shape moves less than this (mm RMS)
+MAX_ROUNDS = 10
+ROUND_TOL_MM = 0.01
+
+
+@functools.lru_cache(maxsize=2)
+def _modes(mirror: str | None) -> np.ndarray:
+    with np.load(assets.fetch("ict/ict_identity_modes.npz")) as d:
+        deltas = np.asarray(d["deltas"], dtype=np.float64)
+    if deltas.ndim != 3 or deltas.shape[1] < N_SKIN or deltas.shape[2] != 3:
+        raise InputError(f"ict/ict_identity_modes.npz: deltas should have shape (K, >= {N_SKIN}, 3), "
+                         f"shape is {deltas.shape}")
+    out = deltas[:, :N_SKIN] * CM_TO_MM
+    out.setflags(write=False)
+    return out
+
+
+def identity_modes(n: int = N_MODES) -> np.ndarray:
+    """The first ``n`` ICT identity modes on the prototype skin.
+
+    Parameters
+    ----------
+    n : int
+        Number of modes, 1–100 (ICT's order: largest variance first).
+
+    Returns
+    -------
+    (n, 11248, 3) float64, mm, read-only
+        Displacement of each skin vertex for a unit weight, prototype frame.
+
+    Raises
+    ------
+    InputError
+        ``n`` out of range.
+    AssetError
+        The modes file is not available (it needs ``ANATOFACE_DATA``).
+    """
+    if not 1 <= int(n) <= N_MODES:
+        raise InputError(f"the number of identity modes should be in 1..{N_MODES}, got {n}")
+    m = assets.mirror_dir()
+    return _modes(None if m is None else str(m))[: int(n)]
+
+
+@dataclass(frozen=True, eq=False)
+class IdentityFit:
+    """The identity prior fitted to a scan.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64, mm
+        The morphed prototype skin in the scan frame: ``T(neutral + Σ w_i mode_i)``.
+    weights : (K,) float64
+        Mode weights (unitless; the model's spread is 1).
+    rounds : int
+        Closest-point rounds used.
+    residual_mm : float, mm
+        RMS point-to-plane distance of the matched sample vertices at the end (before Huber).
+    matched : int
+        Sample vertices with an accepted closest point in the last round.
+    """
+
+    vertices: np.ndarray
+    weights: np.ndarray
+    rounds: int
+    residual_mm: float
+    matched: int
+
+
+def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Similarity, scan: ScanIndex,
+                 sample: np.ndarray, *, landmark_index: np.ndarray | None = None,
+                 landmarks: np.ndarray | None = None, data_sigma_mm: float = 0.5,
+                 landmark_sigma_mm: float = 1.0, huber_mm: float = 0.5, max_distance_mm: float = 5.0,
+                 max_angle_deg: float = 60.0) -> IdentityFit:
+    """Fit identity-mode weights to a scan (MAP, robust point-to-plane; see the module docstring).
+
+    Parameters
+    ----------
+    rest : (V, 3) float64, mm
+        The neutral skin (prototype frame).
+    faces : (F, 3) int64
+        Its triangles (for the model's normals in the angle test).
+    modes : (K, V, 3) float64, mm
+        Identity modes (:func:`identity_modes`).
+    T : Similarity
+        Prototype frame → scan frame.
+    scan : ScanIndex
+        The scan (its normals: sign-blind tests when they are not oriented).
+    sample : (S,) int64
+        Vertices that take part in the data term (e.g. a subsample of the face region).
+    landmark_index, landmarks : (L,) int64 and (L, 3) float64 mm, optional
+        Prototype vertices of the landmarks and their scan positions.
+    data_sigma_mm, landmark_sigma_mm : float, mm
+        Standard deviations of the data and landmark residuals against the modes' unit prior.
+    huber_mm : float, mm
+        Huber threshold on the point-to-plane residuals.
+    max_distance_mm, max_angle_deg : float
+        Closest-point rejection: farther than this, or normals more than this apart.
+
+    Returns
+    -------
+    IdentityFit
+
+    Raises
+    ------
+    InputError
+        Shapes that do not match, non-positive sigmas or threshold.
+    """
+    rest = np.asarray(rest, dtype=np.float64)
+    modes = np.asarray(modes, dtype=np.float64)
+    if modes.ndim != 3 or modes.shape[1:] != rest.shape:
+        raise InputError(f"modes should have shape (K, {len(rest)}, 3), shape is {modes.shape}")
+    for name, val in (("data_sigma_mm", data_sigma_mm), ("landmark_sigma_mm", landmark_sigma_mm),
+                      ("huber_mm", huber_mm), ("max_distance_mm", max_distance_mm)):
+        if not val > 0:
+            raise InputError(f"{name} should be positive, got {val!r}")
+    if scan.normals is None:
+        raise InputError("fit_identity needs a scan index with normals (ScanIndex.thinned gives a cloud its own)")
+    k = len(modes)
+    sample = np.asarray(sample, dtype=np.int64)
+    li = np.zeros(0, np.int64) if landmark_index is None else np.asarray(landmark_index, dtype=np.int64)
+    lp = np.zeros((0, 3)) if landmarks is None else np.asarray(landmarks, dtype=np.float64)
+    if lp.shape != (len(li), 3):
+        raise InputError(f"landmarks should have shape ({len(li)}, 3), shape is {lp.shape}")
+    a = T.scale * (modes @ T.rotation.T)  # (K, V, 3): the modes in the scan frame
+    base = T.apply(rest)
+    # landmark rows are fixed: |base + A w - s|^2 over the landmark coordinates
+    al = a[:, li].transpose(1, 2, 0).reshape(-1, k)
+    bl = (lp - base[li]).reshape(-1)
+    m_lm = al.T @ al / landmark_sigma_mm ** 2
+    r_lm = al.T @ bl / landmark_sigma_mm ** 2
+    prior = np.eye(k)
+    cos_min = np.cos(np.deg2rad(max_angle_deg))
+    w = np.zeros(k)
+    x = base
+    residual, matched, rounds = 0.0, 0, 0
+    for rounds in range(1, MAX_ROUNDS + 1):  # noqa: B007 - the count is reported
+        nm = vertex_normals(x, faces)[sample]
+        d, j = scan.tree.query(x[sample], distance_upper_bound=max_distance_mm, workers=-1)
+        ok = np.isfinite(d)
+        jj = np.where(ok, j, 0)
+        cos = np.einsum("ij,ij->i", nm, scan.normals[jj])
+        ok &= (cos if scan.oriented else np.abs(cos)) >= cos_min
+        si, nj = sample[ok], scan.normals[jj[ok]]
+        ad = np.einsum("kic,ic->ik", a[:, si], nj)  # (n, K): d(n · x)/dw
+        bd = np.einsum("ic,ic->i", scan.points[jj[ok]] - base[si], nj)
+        # Huber as iteratively reweighted least squares, weights from the current residuals (not in
+        # the first round: from the mean face, every residual says as much about the alignment)
+        res = np.abs(ad @ w - bd)
+        rw = np.where(res <= huber_mm, 1.0, huber_mm / np.maximum(res, 1e-12)) if rounds > 1 else np.ones(len(res))
+        adw = ad * rw[:, None]
+        m = adw.T @ ad / data_sigma_mm ** 2 + m_lm + prior
+        w_new = np.linalg.solve(m, adw.T @ bd / data_sigma_mm ** 2 + r_lm)
+        x_new = base + np.tensordot(w_new, a, axes=1)
+        moved = float(np.sqrt(np.mean(np.sum((x_new - x) ** 2, axis=1))))
+        w, x = w_new, x_new
+        matched = int(ok.sum())
+        residual = float(np.sqrt(np.mean((ad @ w - bd) ** 2))) if matched else 0.0
+        if moved < ROUND_TOL_MM:
+            break
+    return IdentityFit(x, w, rounds, residual, matched)
+
+
+__all__ = ["N_MODES", "IdentityFit", "fit_identity", "identity_modes"]
