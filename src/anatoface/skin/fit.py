@@ -145,9 +145,10 @@ class FitParams:
         so it is off (0) by default: leave it off for asymmetry studies. The fit benchmark's
         table of variants measures it, on near-symmetric subjects.
     identity_modes : int
-        Identity prior: before the warp, morph the prototype by this many ICT identity modes fitted to the scan and the landmarks (robust point-to-plane,
-        Gaussian prior on the weights), so the rest shape carries the layout the morphable model
-        gives a face of the scan's shape instead of the mean face's. 0 (default) = off, at most
+        Identity prior: before the warp, morph the prototype by this many ICT identity modes
+        fitted to the scan and the landmarks (robust point-to-plane, Gaussian prior on the
+        weights), so the rest shape carries the layout the morphable model gives a face of the
+        scan's shape instead of the mean face's. 0 (default) = off, at most
         100. Needs the modes file from ``ANATOFACE_DATA`` (see ``anatoface.identity``).
         ``benchmarks/results_fit_identity.md`` measures it.
     identity_data_sigma_mm : float, mm
