@@ -149,8 +149,8 @@ class FitParams:
         fitted to the scan and the landmarks (robust point-to-plane, Gaussian prior on the
         weights), so the rest shape carries the layout the morphable model gives a face of the
         scan's shape instead of the mean face's. 0 (default) = off, at most
-        100. Needs the modes file from ``ANATOFACE_DATA`` (see ``anatoface.identity``).
-        ``benchmarks/results_fit_identity.md`` measures it.
+        100. Needs the modes file from ``ANATOFACE_DATA`` (see ``anatoface.identity``). The
+        benchmarks' identity-prior table measures it.
     identity_data_sigma_mm : float, mm
         Identity prior: standard deviation of a scan point's point-to-plane residual (its
         weight against the modes' unit prior).
