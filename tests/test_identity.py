@@ -7,7 +7,7 @@ import pytest
 
 from anatoface.align import Similarity
 from anatoface.errors import InputError
-from anatoface.identity import N_MODES, fit_identity, identity_modes
+from anatoface.identity import N_MODES, fade_from_data, fit_identity, identity_modes
 from anatoface.skin.correspond import ScanIndex
 
 
@@ -91,3 +91,14 @@ def test_bad_input(case):
     with pytest.raises(InputError, match="landmarks should have shape"):
         fit_identity(*args, c["modes"], c["T"], c["scan"], c["sample"], landmark_index=np.array([1, 2]),
                      landmarks=np.zeros((3, 3)))
+
+
+def test_the_morph_fades_away_from_the_matched_vertices():
+    rest = np.array([[0.0, 0, 0], [10.0, 0, 0], [30.0, 0, 0], [100.0, 0, 0]])
+    disp = np.ones((4, 3))
+    out = fade_from_data(disp, rest, np.array([0]), 30.0)
+    assert np.allclose(out[0], 1.0)
+    assert np.allclose(out[:, 0], np.exp(-(rest[:, 0] / 30.0) ** 2))
+    assert out[3, 0] < 1e-4
+    assert np.allclose(fade_from_data(disp, rest, np.array([0]), np.inf), disp)
+    assert np.allclose(fade_from_data(disp, rest, np.array([], dtype=np.int64), 30.0), 0.0)

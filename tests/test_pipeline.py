@@ -560,6 +560,6 @@ def test_identity_prior_sets_the_layout_of_a_face_of_the_model(prototype):
 
 def test_identity_prior_parameters_are_checked():
     for bad in ({"identity_modes": 101}, {"identity_modes": -1}, {"identity_huber_mm": 0.0},
-                {"identity_data_sigma_mm": -1.0}):
+                {"identity_data_sigma_mm": -1.0}, {"identity_falloff_mm": 0.0}):
         with pytest.raises(InputError, match="identity"):
             FitParams(**bad)

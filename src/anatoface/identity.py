@@ -103,15 +103,20 @@ class IdentityFit:
         Closest-point rounds used.
     residual_mm : float, mm
         RMS point-to-plane distance of the matched sample vertices at the end (before Huber).
-    matched : int
-        Sample vertices with an accepted closest point in the last round.
+    matched_index : (M,) int64
+        The sample vertices with an accepted closest point in the last round.
     """
 
     vertices: np.ndarray
     weights: np.ndarray
     rounds: int
     residual_mm: float
-    matched: int
+    matched_index: np.ndarray
+
+    @property
+    def matched(self) -> int:
+        """Number of sample vertices matched to the scan in the last round."""
+        return len(self.matched_index)
 
 
 def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Similarity, scan: ScanIndex,
@@ -180,7 +185,7 @@ def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Simi
     cos_min = np.cos(np.deg2rad(max_angle_deg))
     w = np.zeros(k)
     x = base
-    residual, matched, rounds = 0.0, 0, 0
+    residual, matched, rounds = 0.0, sample[:0], 0
     for rounds in range(1, MAX_ROUNDS + 1):  # noqa: B007 - the count is reported
         nm = vertex_normals(x, faces)[sample]
         d, j = scan.tree.query(x[sample], distance_upper_bound=max_distance_mm, workers=-1)
@@ -201,11 +206,44 @@ def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Simi
         x_new = base + np.tensordot(w_new, a, axes=1)
         moved = float(np.sqrt(np.mean(np.sum((x_new - x) ** 2, axis=1))))
         w, x = w_new, x_new
-        matched = int(ok.sum())
-        residual = float(np.sqrt(np.mean((ad @ w - bd) ** 2))) if matched else 0.0
+        matched = si
+        residual = float(np.sqrt(np.mean((ad @ w - bd) ** 2))) if len(si) else 0.0
         if moved < ROUND_TOL_MM:
             break
     return IdentityFit(x, w, rounds, residual, matched)
 
 
-__all__ = ["N_MODES", "IdentityFit", "fit_identity", "identity_modes"]
+def fade_from_data(displacement: np.ndarray, rest: np.ndarray, matched_index: np.ndarray,
+                   falloff_mm: float) -> np.ndarray:
+    """The prior's displacement kept where the scan constrained it, fading away from there.
+
+    The modes move the whole head together, so a face that the scan shows also moves the
+    back of the head, the neck's rim and the shoulders, where nothing checks the
+    extrapolation. Each vertex keeps ``exp(-(d / falloff_mm)²)`` of its displacement, ``d`` the
+    distance (rest shape) to the nearest matched vertex.
+
+    Parameters
+    ----------
+    displacement : (V, 3) float64, mm
+    rest : (V, 3) float64, mm
+        Positions that measure the distances (e.g. the prototype skin).
+    matched_index : (M,) int64
+        Vertices the scan constrained (:attr:`IdentityFit.matched_index`).
+    falloff_mm : float, mm
+        Gaussian length; ``inf`` keeps the displacement everywhere.
+
+    Returns
+    -------
+    (V, 3) float64, mm
+    """
+    if not np.isfinite(falloff_mm):
+        return np.array(displacement, dtype=np.float64)
+    if len(matched_index) == 0:
+        return np.zeros_like(displacement, dtype=np.float64)
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(rest[matched_index]).query(rest, workers=-1)
+    return displacement * np.exp(-((d / falloff_mm) ** 2))[:, None]
+
+
+__all__ = ["N_MODES", "IdentityFit", "fade_from_data", "fit_identity", "identity_modes"]

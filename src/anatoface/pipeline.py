@@ -744,7 +744,7 @@ def _identity_rest(proto, T: Similarity, scan: ScanIndex, lm_idx: np.ndarray, pt
     Fits ``params.identity_modes`` ICT identity modes (:func:`anatoface.identity.fit_identity`) over
     a sample of face-region vertices; the fit's figures go into ``ainfo["identity"]``.
     """
-    from .identity import fit_identity, identity_modes
+    from .identity import fade_from_data, fit_identity, identity_modes
 
     t0 = time.perf_counter()
     skin = proto.skin
@@ -756,7 +756,8 @@ def _identity_rest(proto, T: Similarity, scan: ScanIndex, lm_idx: np.ndarray, pt
                        max_distance_mm=min(params.max_distance_mm, IDENTITY_MAX_DISTANCE_MM),
                        max_angle_deg=params.max_angle_deg)
     aligned = T.apply(skin.vertices)
-    disp = fit.vertices - aligned
+    disp = fade_from_data(fit.vertices - aligned, skin.vertices, fit.matched_index,
+                          params.identity_falloff_mm / T.scale)
     ainfo["identity"] = {"modes": int(params.identity_modes), "rounds": fit.rounds,
                          "residual_mm": fit.residual_mm, "matched": fit.matched,
                          "weights_rms": float(np.sqrt(np.mean(fit.weights ** 2))),
@@ -765,7 +766,7 @@ def _identity_rest(proto, T: Similarity, scan: ScanIndex, lm_idx: np.ndarray, pt
     if fit.matched < IDENTITY_MIN_MATCHED:
         log.warning("identity prior: only %d face vertices found the scan; the prior rests mostly on the "
                     "landmarks", fit.matched)
-    return fit.vertices, disp
+    return aligned + disp, disp
 
 
 def biharmonic_fill(x: np.ndarray, rest: np.ndarray, adjacency, *, fixed: np.ndarray) -> np.ndarray:

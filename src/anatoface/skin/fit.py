@@ -159,6 +159,10 @@ class FitParams:
     identity_huber_mm : float, mm
         Identity prior: Huber threshold of the point-to-plane residuals (larger residuals, such
         as an expression the identity modes cannot explain, count linearly).
+    identity_falloff_mm : float, mm
+        Identity prior: the morph fades with the distance from the face vertices that found the
+        scan (Gaussian of this length), so what the modes do to the unscanned back of the head,
+        neck rim and shoulders does not reach the rest shape. ``inf`` keeps all of it.
     landmark_warp_falloff_mm : float, mm
         The warp's displacement fades with the distance to the nearest landmark (Gaussian of
         this length), so a landmark set covering only the middle of the face (lateral points
@@ -230,6 +234,7 @@ class FitParams:
     identity_data_sigma_mm: float = 0.5
     identity_landmark_sigma_mm: float = 1.0
     identity_huber_mm: float = 0.5
+    identity_falloff_mm: float = 30.0
     icp_iterations: int = 20
     icp_trim: float = 0.8
     icp_landmark_weight: float = 0.3
@@ -399,7 +404,7 @@ def _check_ranges(p: FitParams) -> None:
     """Range checks of type-checked parameters; an :class:`InputError` on the first violation."""
     for name in ("alpha", "h_norm", "l_norm", "density", "implicit_dt", "max_distance_mm", "landmark_warp_falloff_mm",
                  "huber_mm", "tol_mm", "max_landmark_distance_mm", "identity_data_sigma_mm",
-                 "identity_landmark_sigma_mm", "identity_huber_mm"):
+                 "identity_landmark_sigma_mm", "identity_huber_mm", "identity_falloff_mm"):
         if not getattr(p, name) > 0:
             raise InputError(f"{param_label(name)} must be positive, got {getattr(p, name)!r}")
     for name in ("beta", "fine_feature_scale", "spring_stiffness", "shape_stiffness", "bending_stiffness",
