@@ -13,6 +13,7 @@ ORDER = [
     ("results_fit_idle.md", "Skin fitting vs peers, idle machine (issue 3)"),
     ("results_fit_ideal.md", "Skin fitting on ideal scans: what the tangential layout costs (issue 3)"),
     ("results_fit_true_rest.md", "Skin fitting from the true layout: what the fit itself costs (issue 3)"),
+    ("results_fit_identity.md", "Skin fitting with the identity prior (issue 3)"),
     ("results_fit_variants.md", "Skin-fit variants (issue 3)"),
     ("results_fit_no_landmarks.md", "Skin fitting without landmarks (pose search)"),
     ("results_skin.md", "Skin fitting self-check and integrators (issue 3)"),
