@@ -245,3 +245,32 @@ Transform {{ scale 1000 1000 1000 children [ Shape {{
     assert report["scan_to_model_mm"]["median"] < 0.05
     res = runner.invoke(app, ["texture", str(tmp_path / "m"), "-o", str(tmp_path / "tex.png"), "--height", "64"])
     assert res.exit_code == 0 and "from the scan's texture" in res.output, res.output
+
+
+def test_identity_prior_from_the_command_line(files, tmp_path, monkeypatch):
+    """--identity-modes turns the prior on (reported); without its modes file: one line, exit 2, no output."""
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "-l", str(files / "face.json"), "-o", str(out),
+                              *QUICK, "--identity-modes", "10"])
+    assert res.exit_code == 0, res.output
+    ident = json.loads((out / "report.json").read_text())["alignment"]["identity"]
+    assert ident["modes"] == 10 and ident["matched"] > 1000
+    assert ident["weights_rms"] < 0.5  # the prototype itself: the mean face
+
+    import anatoface.identity
+    from anatoface.errors import AssetError
+
+    def missing(n):
+        raise AssetError("ANATOFACE_DATA=/x has no ict/ict_identity_modes.npz; point it at a folder with the "
+                         "layout of the development mirror")
+
+    monkeypatch.setattr(anatoface.identity, "identity_modes", missing)
+    out2 = tmp_path / "out2"
+    res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "-l", str(files / "face.json"),
+                              "-o", str(out2), *QUICK, "--identity-modes", "10"])
+    assert res.exit_code == 2, res.output
+    assert "ict_identity_modes.npz" in res.output and len(res.output.strip().splitlines()) <= 3
+    assert not out2.exists()
+    res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "-l", str(files / "face.json"),
+                              "-o", str(out2), *QUICK, "--identity-modes", "101"])
+    assert res.exit_code == 2 and "identity_modes" in res.output
