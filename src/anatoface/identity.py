@@ -186,7 +186,7 @@ def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Simi
     w = np.zeros(k)
     x = base
     residual, matched, rounds = 0.0, sample[:0], 0
-    for rounds in range(1, MAX_ROUNDS + 1):  # noqa: B007 - the count is reported
+    for rounds in range(1, MAX_ROUNDS + 1):
         nm = vertex_normals(x, faces)[sample]
         d, j = scan.tree.query(x[sample], distance_upper_bound=max_distance_mm, workers=-1)
         ok = np.isfinite(d)
@@ -196,8 +196,8 @@ def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Simi
         si, nj = sample[ok], scan.normals[jj[ok]]
         ad = np.einsum("kic,ic->ik", a[:, si], nj)  # (n, K): d(n · x)/dw
         bd = np.einsum("ic,ic->i", scan.points[jj[ok]] - base[si], nj)
-        # Huber as iteratively reweighted least squares, weights from the current residuals (not in
-        # the first round: from the mean face, every residual says as much about the alignment)
+        # Huber as iteratively reweighted least squares, weights from the current residuals; not in the
+        # first round, where the large residuals are the identity still to be fitted, not outliers
         res = np.abs(ad @ w - bd)
         rw = np.where(res <= huber_mm, 1.0, huber_mm / np.maximum(res, 1e-12)) if rounds > 1 else np.ones(len(res))
         adw = ad * rw[:, None]
