@@ -102,3 +102,13 @@ def test_the_morph_fades_away_from_the_matched_vertices():
     assert out[3, 0] < 1e-4
     assert np.allclose(fade_from_data(disp, rest, np.array([0]), np.inf), disp)
     assert np.allclose(fade_from_data(disp, rest, np.array([], dtype=np.int64), 30.0), 0.0)
+
+
+def test_a_point_cloud_without_normals_works(case):
+    """A bare cloud (no triangles, no normals): normals by local PCA, sign-blind angle test."""
+    c = case
+    cloud = ScanIndex.build(c["scan"].points, None, None)
+    assert cloud.normals is None and not cloud.oriented
+    fit = fit_identity(c["skin"].vertices, c["skin"].faces, c["modes"], c["T"], cloud, c["sample"])
+    err = np.linalg.norm(fit.vertices - c["truth"], axis=1)[c["skin"].face_region]
+    assert err.mean() < 0.5 and fit.matched > 0.8 * len(c["sample"])

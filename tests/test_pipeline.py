@@ -563,3 +563,14 @@ def test_identity_prior_parameters_are_checked():
                 {"identity_data_sigma_mm": -1.0}, {"identity_falloff_mm": 0.0}):
         with pytest.raises(InputError, match="identity"):
             FitParams(**bad)
+
+
+def test_identity_prior_on_a_sparse_point_cloud_and_without_landmarks(prototype):
+    """The prior needs neither triangles nor normals (a cloud too sparse to thin) nor landmarks."""
+    skin = prototype.skin
+    params = FAST.replace(max_iterations=5, identity_modes=10)
+    pts = skin.vertices[np.flatnonzero(skin.face_region)[::2]]
+    r = reconstruct(pts, _landmarks(prototype, skin.vertices), params=params, adapt_layers=False)
+    assert r.report["alignment"]["identity"]["matched"] > 1000
+    r = reconstruct((skin.vertices, skin.faces), None, params=params, adapt_layers=False)
+    assert r.report["alignment"]["identity"]["weights_rms"] < 0.1  # the prototype: the mean face

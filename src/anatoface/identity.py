@@ -137,7 +137,8 @@ def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Simi
     T : Similarity
         Prototype frame → scan frame.
     scan : ScanIndex
-        The scan (its normals: sign-blind tests when they are not oriented).
+        The scan. Without normals (a point cloud) they are estimated at the matched points;
+        the angle test is sign-blind when they are not oriented.
     sample : (S,) int64
         Vertices that take part in the data term (e.g. a subsample of the face region).
     landmark_index, landmarks : (L,) int64 and (L, 3) float64 mm, optional
@@ -166,8 +167,6 @@ def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Simi
                       ("huber_mm", huber_mm), ("max_distance_mm", max_distance_mm)):
         if not val > 0:
             raise InputError(f"{name} should be positive, got {val!r}")
-    if scan.normals is None:
-        raise InputError("fit_identity needs a scan index with normals (ScanIndex.thinned gives a cloud its own)")
     k = len(modes)
     sample = np.asarray(sample, dtype=np.int64)
     li = np.zeros(0, np.int64) if landmark_index is None else np.asarray(landmark_index, dtype=np.int64)
@@ -191,9 +190,10 @@ def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Simi
         d, j = scan.tree.query(x[sample], distance_upper_bound=max_distance_mm, workers=-1)
         ok = np.isfinite(d)
         jj = np.where(ok, j, 0)
-        cos = np.einsum("ij,ij->i", nm, scan.normals[jj])
+        sn = scan.normals_at(jj)  # a point cloud without normals: local PCA, unoriented
+        cos = np.einsum("ij,ij->i", nm, sn)
         ok &= (cos if scan.oriented else np.abs(cos)) >= cos_min
-        si, nj = sample[ok], scan.normals[jj[ok]]
+        si, nj = sample[ok], sn[ok]
         ad = np.einsum("kic,ic->ik", a[:, si], nj)  # (n, K): d(n · x)/dw
         bd = np.einsum("ic,ic->i", scan.points[jj[ok]] - base[si], nj)
         # Huber as iteratively reweighted least squares, weights from the current residuals; not in the
