@@ -657,7 +657,8 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     aligned = rest_full
     identity_disp = None
     if params.identity_modes > 0:  # the morphable model's layout for the scan's shape, then the warp
-        rest_full, identity_disp = _identity_rest(proto, T, fit_index, lm_idx, pts, params, rng, ainfo)
+        identity_disp = _identity_displacement(proto, T, aligned, fit_index, lm_idx, pts, params, rng, ainfo)
+        rest_full = aligned + identity_disp
     warp = None
     if params.landmark_warp and names:
         warp = landmark_warp(rest_full[lm_idx], pts, smoothing=params.landmark_warp_smoothing,
@@ -737,12 +738,13 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
                           x[lm_idx] if len(lm_idx) else np.zeros((0, 3)), stages, report, params, layers)
 
 
-def _identity_rest(proto, T: Similarity, scan: ScanIndex, lm_idx: np.ndarray, pts: np.ndarray, params: FitParams,
-                   rng: np.random.Generator, ainfo: dict) -> tuple[np.ndarray, np.ndarray]:
-    """The identity prior's rest shape (scan frame) and its displacement from the aligned prototype.
+def _identity_displacement(proto, T: Similarity, aligned: np.ndarray, scan: ScanIndex, lm_idx: np.ndarray,
+                           pts: np.ndarray, params: FitParams, rng: np.random.Generator, ainfo: dict) -> np.ndarray:
+    """The identity prior's displacement of the aligned prototype skin ``aligned`` (scan frame, mm).
 
     Fits ``params.identity_modes`` ICT identity modes (:func:`anatoface.identity.fit_identity`) over
-    a sample of face-region vertices; the fit's figures go into ``ainfo["identity"]``.
+    a sample of face-region vertices and fades the morph away from the vertices that found the
+    scan (:func:`anatoface.identity.fade_from_data`); the fit's figures go into ``ainfo["identity"]``.
     """
     from .identity import fade_from_data, fit_identity, identity_modes
 
@@ -755,7 +757,6 @@ def _identity_rest(proto, T: Similarity, scan: ScanIndex, lm_idx: np.ndarray, pt
                        landmark_sigma_mm=params.identity_landmark_sigma_mm, huber_mm=params.identity_huber_mm,
                        max_distance_mm=min(params.max_distance_mm, IDENTITY_MAX_DISTANCE_MM),
                        max_angle_deg=params.max_angle_deg)
-    aligned = T.apply(skin.vertices)
     disp = fade_from_data(fit.vertices - aligned, skin.vertices, fit.matched_index,
                           params.identity_falloff_mm / T.scale)
     ainfo["identity"] = {"modes": int(params.identity_modes), "rounds": fit.rounds,
@@ -766,7 +767,7 @@ def _identity_rest(proto, T: Similarity, scan: ScanIndex, lm_idx: np.ndarray, pt
     if fit.matched < IDENTITY_MIN_MATCHED:
         log.warning("identity prior: only %d face vertices found the scan; the prior rests mostly on the "
                     "landmarks", fit.matched)
-    return aligned + disp, disp
+    return disp
 
 
 def biharmonic_fill(x: np.ndarray, rest: np.ndarray, adjacency, *, fixed: np.ndarray) -> np.ndarray:
