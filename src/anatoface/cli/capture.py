@@ -15,6 +15,7 @@ renamed together at the end:
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -100,6 +101,7 @@ def capture(
     region = None if whole_skin or len(skin_v) != len(skin.vertices) else skin.face_region
     sources = input_files(expressive, *([folder] if folder is not None else []))
     with atomic_files(targets, inputs=sources) as (t_json, t_ply, t_png):
+        t0 = time.perf_counter()
         anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f)
         controls = independent_controls(anim.controls)
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
@@ -113,6 +115,7 @@ def capture(
             basis = response_basis(anim, controls, level=params.level, progress=progress)
             cap = capture_expression(anim, target, params=params, region=region, basis=basis, controls=controls,
                                      progress=progress)
+        seconds = time.perf_counter() - t0  # the muscle responses included, which cap.seconds leaves out
         active = cap.active()
         doc = {
             "neutral": str(neutral), "expressive": str(expressive),
@@ -120,8 +123,8 @@ def capture(
             "residual_rms_mm": cap.residual_rms_mm, "expression_rms_mm": cap.expression_rms_mm,
             "explained": cap.explained, "residual_max_mm": float(cap.residual[cap.region].max()),
             "region": "whole skin" if region is None else "face region (prototype vertices 0-9408)",
-            "symmetric": symmetric, "tangential_weight": tangential_weight, "refinement_solves": cap.iterations, "history_mm": list(cap.history_mm),
-            "seconds": cap.seconds,
+            "symmetric": symmetric, "tangential_weight": tangential_weight, "refinement_solves": cap.iterations,
+            "history_mm": list(cap.history_mm), "seconds": seconds, "solve_seconds": cap.seconds,
             "replay": f"anatoface animate MODEL --activations {out / (name + '.json')} -o OUT",
         }
         t_json.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
@@ -132,7 +135,7 @@ def capture(
                              f"reproduced · residual RMS {cap.residual_rms_mm:.2f} mm of {cap.expression_rms_mm:.2f}")
     top = ", ".join(f"{k} {v:.2f}" for k, v in list(active.items())[:6]) or "none"
     console.print(f"{len(active)} controls active ({top}); {100 * cap.explained:.0f}% of the expression reproduced, "
-                  f"residual RMS {cap.residual_rms_mm:.2f} mm of {cap.expression_rms_mm:.2f} mm; {cap.seconds:.0f} s",
+                  f"residual RMS {cap.residual_rms_mm:.2f} mm of {cap.expression_rms_mm:.2f} mm; {seconds:.0f} s",
                   highlight=False)
     for p in targets:
         console.print(f"  wrote {escape(str(p))}", highlight=False)
