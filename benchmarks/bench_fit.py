@@ -250,6 +250,31 @@ def _boundary_edge_flags(faces: np.ndarray) -> np.ndarray:
     return (cnt[inv.ravel()] == 1).reshape(-1, 3)
 
 
+def flipped_triangles(fitted: np.ndarray, true: np.ndarray, faces: np.ndarray, region: np.ndarray) -> int:
+    """Triangles of ``region`` (all three vertices in it) that the fit turned over.
+
+    A triangle counts when its normal in ``fitted`` points away from its normal in ``true``
+    (negative dot product): a fold-over, or a triangle squashed through its neighbours. A
+    degenerate (zero-area) fitted triangle does not count.
+
+    Parameters
+    ----------
+    fitted, true : (V, 3) float64, mm
+    faces : (F, 3) int64
+    region : (V,) bool
+
+    Returns
+    -------
+    int
+    """
+    f = np.asarray(faces)[np.asarray(region)[faces].all(axis=1)]
+
+    def normals(v):
+        return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+
+    return int((np.einsum("ij,ij->i", normals(np.asarray(fitted, float)), normals(np.asarray(true, float))) < 0).sum())
+
+
 def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.ndarray,
              landmark_distance: np.ndarray | None = None) -> dict:
     """Correspondence and scan-to-model metrics of one fit (see the module docstring)."""
@@ -266,7 +291,9 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
     e = err[observed]
     out = {"observed": int(observed.sum()), "mean": float(e.mean()), "median": float(np.median(e)),
            "p95": float(np.percentile(e, 95)), "max": float(e.max()),
-           "mean_all_face": float(err[face].mean())}
+           "mean_all_face": float(err[face].mean()),
+           # fold-overs anywhere in the face region, over holes and unobserved parts included
+           "flipped": flipped_triangles(fitted, true, skin.faces, face)}
     # split into the part along the true surface normal and the part sliding along the surface
     from anatoface.mesh import local_closest_points, vertex_normals
 
@@ -331,7 +358,7 @@ def summarise(rows: list[dict], methods: list[str]) -> dict:
             continue
         s[m] = {k: float(np.mean([r[k] for r in ok])) for k in
                 ("mean", "median", "p95", "s2m_median", "seconds", "cpu", "rss_mb", "rss_growth_mb", "mean_all_face")}
-        for k in ("normal_mean", "tangential_mean"):
+        for k in ("normal_mean", "tangential_mean", "flipped"):
             vals = [r[k] for r in ok if k in r]
             s[m][k] = float(np.mean(vals)) if len(vals) == len(ok) else float("nan")
         s[m]["n"] = len(ok)
@@ -388,25 +415,28 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
         L.append(f"| {c['name']} | {expr} | {len(c['points']):,} | {len(c['faces']):,} | "
                  f"{obs if obs is not None else '—'} | {c['scan_seconds']:.1f} |")
     L.append("\n## Per case\n")
-    L.append("| case | method | mean | median | p95 | max | mean (all face) | s2m | time (s) | CPU (s) | mem (MB) |")
-    L.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    L.append("| case | method | mean | median | p95 | max | mean (all face) | flipped | s2m | time (s) | CPU (s) | "
+             "mem (MB) |")
+    L.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         if "error" in r:
-            L.append(f"| {r['case']} | {r['method']} | failed: {r['error']} | | | | | | | | |")
+            L.append(f"| {r['case']} | {r['method']} | failed: {r['error']} | | | | | | | | | |")
             continue
         L.append(f"| {r['case']} | {r['method']} | {_fmt(r['mean'])} | {_fmt(r['median'])} | {_fmt(r['p95'])} | "
-                 f"{_fmt(r['max'], 1)} | {_fmt(r['mean_all_face'])} | {_fmt(r['s2m_median'], 3)} | "
+                 f"{_fmt(r['max'], 1)} | {_fmt(r['mean_all_face'])} | {r['flipped'] if 'flipped' in r else '—'} | "
+                 f"{_fmt(r['s2m_median'], 3)} | "
                  f"{_fmt(r['seconds'], 1)} | {_fmt(r['cpu'], 1)} | {r['rss_mb']:.0f} / {r['rss_growth_mb']:.0f} |")
     s = summarise(rows, methods)
     L.append("\n## Summary (mean over cases)\n")
     L.append("normal / tangential: mean of the error's component along the true surface normal / of its part "
-             "along the surface (sliding).\n")
-    L.append("| method | cases | mean | median | p95 | normal / tangential | s2m | time (s) | max time (s) | CPU (s) | "
-             "mem (MB) |")
-    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+             "along the surface (sliding). flipped: face-region triangles whose fitted normal points away from "
+             "their true normal (fold-overs, over holes and unobserved parts too), mean per case.\n")
+    L.append("| method | cases | mean | median | p95 | normal / tangential | flipped | s2m | time (s) | max time (s) | "
+             "CPU (s) | mem (MB) |")
+    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for m, v in s.items():
         L.append(f"| {m} | {v['n']} | {_fmt(v['mean'])} | {_fmt(v['median'])} | {_fmt(v['p95'])} | "
-                 f"{_fmt(v['normal_mean'])} / {_fmt(v['tangential_mean'])} | "
+                 f"{_fmt(v['normal_mean'])} / {_fmt(v['tangential_mean'])} | {_fmt(v['flipped'], 1)} | "
                  f"{_fmt(v['s2m_median'], 3)} | {_fmt(v['seconds'], 1)} | {_fmt(v['seconds_max'], 1)} | "
                  f"{_fmt(v['cpu'], 1)} | {v['rss_mb']:.0f} / {v['rss_growth_mb']:.0f} |")
     peers_ = ("rigid", "meshmonk", "meshmonk_tuned", "trimesh")

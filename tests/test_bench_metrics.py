@@ -29,3 +29,25 @@ def test_transfer_error_is_zero_for_exact_fits_and_the_offset_for_a_shifted_one(
     # vertices that only one scan observed are left out
     other_partial = {"truth": b, "points": b[b[:, 2] > b[:, 2].mean()]}
     assert 0 < len(transfer_errors(ref, other_partial, a, b, tf)) < len(a)
+
+
+def test_flipped_triangles_counts_the_triangles_a_fit_turned_over():
+    from bench_fit import flipped_triangles
+
+    g = trimesh.creation.icosphere(2)
+    v, f = np.asarray(g.vertices) * 50.0, np.asarray(g.faces)
+    everywhere = np.ones(len(v), bool)
+    assert flipped_triangles(v * 1.3 + 2.0, v, f, everywhere) == 0  # scaled and moved: nothing turned over
+    # one vertex pushed through the sphere's centre turns its fan of triangles over
+    fitted = v.copy()
+    fitted[0] = -fitted[0]
+    fan = int((f == 0).any(axis=1).sum())
+    assert flipped_triangles(fitted, v, f, everywhere) == fan
+    # only triangles with all three vertices in the region count
+    region = everywhere.copy()
+    region[0] = False
+    assert flipped_triangles(fitted, v, f, region) == 0
+    # the same shape with every triangle wound the other way round is turned over everywhere
+    assert flipped_triangles(v, v, f[:, ::-1], everywhere) == 0
+    assert flipped_triangles(v[f[:, ::-1]].reshape(-1, 3), v[f].reshape(-1, 3), np.arange(3 * len(f)).reshape(-1, 3),
+                             np.ones(3 * len(f), bool)) == len(f)
