@@ -23,6 +23,11 @@ scan-to-model distance
 wall time
     Of the fitting call only, in a fresh subprocess per (case, method), with the
     template, the scan and the method's modules loaded beforehand.
+flipped triangles
+    Face-region triangles whose fitted normal points away from their normal in the
+    prototype (similarity-aligned to the subject): the fold-overs a fit made, over holes and
+    unobserved parts too. Counted against the prototype, not the true skin, because the ICT
+    identity modes fold a few tiny triangles of the truth itself (mouth corners, eyelids).
 error by landmark distance
     Mean correspondence error of the observed vertices binned by the distance from their
     prototype position to the nearest landmark (0–10, 10–20, 20–30, 30–50, ≥ 50 mm):
@@ -250,16 +255,18 @@ def _boundary_edge_flags(faces: np.ndarray) -> np.ndarray:
     return (cnt[inv.ravel()] == 1).reshape(-1, 3)
 
 
-def flipped_triangles(fitted: np.ndarray, true: np.ndarray, faces: np.ndarray, region: np.ndarray) -> int:
+def flipped_triangles(fitted: np.ndarray, reference: np.ndarray, faces: np.ndarray, region: np.ndarray) -> int:
     """Triangles of ``region`` (all three vertices in it) that the fit turned over.
 
-    A triangle counts when its normal in ``fitted`` points away from its normal in ``true``
-    (negative dot product): a fold-over, or a triangle squashed through its neighbours. A
-    degenerate (zero-area) fitted triangle does not count.
+    A triangle counts when its normal in ``fitted`` points away from its normal in
+    ``reference`` (negative dot product): a fold-over, or a triangle squashed through its
+    neighbours. A degenerate (zero-area) fitted triangle does not count.
 
     Parameters
     ----------
-    fitted, true : (V, 3) float64, mm
+    fitted, reference : (V, 3) float64, mm
+        The same mesh twice; ``reference`` in roughly the same orientation (e.g. the
+        template, similarity-aligned to the fit's frame).
     faces : (F, 3) int64
     region : (V,) bool
 
@@ -272,7 +279,17 @@ def flipped_triangles(fitted: np.ndarray, true: np.ndarray, faces: np.ndarray, r
     def normals(v):
         return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
 
-    return int((np.einsum("ij,ij->i", normals(np.asarray(fitted, float)), normals(np.asarray(true, float))) < 0).sum())
+    return int((np.einsum("ij,ij->i", normals(np.asarray(fitted, float)),
+                          normals(np.asarray(reference, float))) < 0).sum())
+
+
+def _prototype_in_subject_frame(case: dict) -> np.ndarray:
+    """The prototype skin, similarity-aligned by its landmark vertices to the subject's true ones."""
+    from anatoface.align import umeyama
+    from anatoface.prototype import load_prototype
+
+    v = load_prototype().skin.vertices
+    return umeyama(v[case["lm_index"]], case["skin_true"][case["lm_index"]], scale=True).apply(v)
 
 
 def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.ndarray,
@@ -292,8 +309,11 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
     out = {"observed": int(observed.sum()), "mean": float(e.mean()), "median": float(np.median(e)),
            "p95": float(np.percentile(e, 95)), "max": float(e.max()),
            "mean_all_face": float(err[face].mean()),
-           # fold-overs anywhere in the face region, over holes and unobserved parts included
-           "flipped": flipped_triangles(fitted, true, skin.faces, face)}
+           # fold-overs the fit made anywhere in the face region, over holes and unobserved parts included:
+           # triangles turned over from their orientation in the prototype (carried into the subject's frame).
+           # Not against the true skin: the identity modes fold a few tiny triangles of the truth itself
+           # (mouth corners, eyelids), which no fit should copy
+           "flipped": flipped_triangles(fitted, _prototype_in_subject_frame(case), skin.faces, face)}
     # split into the part along the true surface normal and the part sliding along the surface
     from anatoface.mesh import local_closest_points, vertex_normals
 
@@ -429,8 +449,9 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
     s = summarise(rows, methods)
     L.append("\n## Summary (mean over cases)\n")
     L.append("normal / tangential: mean of the error's component along the true surface normal / of its part "
-             "along the surface (sliding). flipped: face-region triangles whose fitted normal points away from "
-             "their true normal (fold-overs, over holes and unobserved parts too), mean per case.\n")
+             "along the surface (sliding). flipped: face-region triangles the fit turned over (its normal points "
+             "away from the triangle's normal in the prototype): fold-overs, over holes and unobserved parts "
+             "too, mean per case.\n")
     L.append("| method | cases | mean | median | p95 | normal / tangential | flipped | s2m | time (s) | max time (s) | "
              "CPU (s) | mem (MB) |")
     L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
