@@ -28,7 +28,10 @@ from ..errors import InputError
 from . import app, console, user_errors
 
 log = logging.getLogger(__name__)
-_NAME = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}$")
+#: an expression's name as the commands take it (``--name``, capture labels): it becomes a file name
+#: (``OUT/<name>.glb``) and a key of ``expressions.npz``, so letters, digits, ``_``, ``-`` and ``.``
+#: only, not starting with ``.``, at most 100 characters
+EXPRESSION_NAME = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}$")
 #: most animation frames (the glTF holds one morph weight per frame; the poses solved are the keyframes)
 MAX_FRAMES = 10_000
 
@@ -58,8 +61,22 @@ def parse_levels(text: str, what: str) -> dict[str, float]:
     return out
 
 
-def _load_head(model: str):
-    """(skin_v, skin_f, uv, skull_v, skull_f, muscles, model_dir or None)."""
+def load_head(model: str):
+    """The layers an expression needs, from a model folder, a ``model.npz`` or ``"prototype"``.
+
+    Shared by ``animate``, ``capture`` and the applications that pose models.
+
+    Returns
+    -------
+    tuple
+        ``(skin_v (V, 3) mm, skin_f (F, 3), uv (V, 2) or None, skull_v (S, 3) mm, skull_f,
+        muscles: MuscleSet, model_dir: Path or None)``; ``model_dir`` is None for the prototype.
+
+    Raises
+    ------
+    InputError
+        No model there, or a model without its skull or muscle layer.
+    """
     from ..muscles import MuscleSet
 
     if model.strip().lower() == "prototype":
@@ -215,7 +232,7 @@ def animate(
     if expression is not None:
         table_acts.update(preset(expression))
     label = name if name is not None else (expression or "expression")
-    if not _NAME.match(label):
+    if not EXPRESSION_NAME.match(label):
         raise InputError(f"--name should be a plain file name stem (letters, digits, '_', '-', '.', not "
                          f"starting with '.', at most 100 characters), got {label!r}")
     if au is not None:
@@ -225,7 +242,7 @@ def animate(
     for k, v in from_file.items():
         table_acts[k] = max(table_acts.get(k, 0.0), v)
     if expression is None and activations is not None and name is None:
-        label = activations.stem if _NAME.match(activations.stem) else "expression"
+        label = activations.stem if EXPRESSION_NAME.match(activations.stem) else "expression"
     direct = parse_levels(muscle, "muscle") if muscle is not None else {}
     for k, v in direct.items():
         if not (np.isfinite(v) and 0.0 <= v <= 1.0):
@@ -237,7 +254,7 @@ def animate(
         if p.is_dir():
             raise InputError(f"cannot write {p}: it is a folder")
 
-    skin_v, skin_f, uv, skull_v, skull_f, muscles, folder = _load_head(model)
+    skin_v, skin_f, uv, skull_v, skull_f, muscles, folder = load_head(model)
     # the expressions file is checked (and read) before any work, and written with the other outputs
     store = (folder or out) / "expressions.npz"
     stored = read_expressions(store, np.shape(skin_v))

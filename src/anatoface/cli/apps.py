@@ -483,12 +483,12 @@ def database(
         raise InputError(f"--poses should be from 0 to {MAX_POSES}, got {poses}")
     if seed < 0:
         raise InputError(f"--seed should be a non-negative integer, got {seed}")
-    from .animate import _NAME, read_activations
+    from .animate import EXPRESSION_NAME, read_activations
 
     caps = []
     for path in captured or []:
         label = path.stem
-        if not _NAME.match(label):
+        if not EXPRESSION_NAME.match(label):
             raise InputError(f"--captured {path}: its file name should be a plain stem (letters, digits, '_', '-', "
                              "'.'), as it names the expression")
         caps.append((label, tuple(read_activations(path).items())))

@@ -25,7 +25,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from ..errors import InputError
 from . import app, console, user_errors
-from .animate import _NAME, _load_head
+from .animate import EXPRESSION_NAME, load_head
 
 
 def _expressive_skin(path: Path, faces: np.ndarray) -> np.ndarray:
@@ -88,14 +88,14 @@ def capture(
     from ..viewer.capture_figure import render_capture
     from .apps import input_files
 
-    if not _NAME.match(name):
+    if not EXPRESSION_NAME.match(name):
         raise InputError(f"--name should be a plain file name stem (letters, digits, '_', '-', '.', not starting "
                          f"with '.', at most 100 characters), got {name!r}")
     params = CaptureParams(symmetric=symmetric, iterations=iterations, tangential_weight=tangential_weight)
     if out.exists() and not out.is_dir():
         raise InputError(f"output path {out} exists and is not a folder")
     targets = [out / f"{name}{ext}" for ext in (".json", ".ply", ".png")]
-    skin_v, skin_f, _, skull_v, skull_f, muscles, folder = _load_head(neutral)
+    skin_v, skin_f, _, skull_v, skull_f, muscles, folder = load_head(neutral)
     target = _expressive_skin(expressive, skin_f)
     skin = load_prototype().skin
     region = None if whole_skin or len(skin_v) != len(skin.vertices) else skin.face_region
