@@ -41,11 +41,11 @@ from . import assets
 from .align import Similarity
 from .errors import InputError
 from .mesh import vertex_normals
-from .prototype.skin import CM_TO_MM, N_SKIN
+from .prototype.skin import CM_TO_MM, N_IDENTITY_MODES, N_SKIN
 from .skin.correspond import ScanIndex
 
 #: number of identity modes in the ICT model
-N_MODES = 100
+N_MODES = N_IDENTITY_MODES
 #: Gauss–Newton/ICP rounds at most; they stop earlier once the shape moves less than this (mm RMS)
 MAX_ROUNDS = 10
 ROUND_TOL_MM = 0.01

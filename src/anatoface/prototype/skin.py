@@ -31,6 +31,8 @@ N_SKIN = 11248
 #: last ICT vertex index of the face region (inclusive)
 FACE_LAST = 9408
 CM_TO_MM = 10.0
+#: number of identity modes in ICT-FaceKit's morphable model (``ict/ict_identity_modes.npz``)
+N_IDENTITY_MODES = 100
 
 
 @dataclass(frozen=True, eq=False)

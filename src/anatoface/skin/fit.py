@@ -29,6 +29,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ..errors import FitError, InputError
+from ..prototype.skin import N_IDENTITY_MODES
 from .correspond import Correspondences, ScanIndex, model_to_scan, scan_to_model
 from .forces import Features
 from .integrate import ImplicitSolver, Loads, implicit, max_frequency, verlet
@@ -415,8 +416,9 @@ def _check_ranges(p: FitParams) -> None:
     if p.spring_stiffness + p.shape_stiffness + p.bending_stiffness <= 0:
         raise InputError("fit parameters spring_stiffness, shape_stiffness and bending_stiffness "
                          "(--spring-stiffness, --shape-stiffness, --bending-stiffness) cannot all be 0")
-    if not 0 <= p.identity_modes <= 100:
-        raise InputError(f"{param_label('identity_modes')} must be an integer in 0..100 (0 = no identity prior), "
+    if not 0 <= p.identity_modes <= N_IDENTITY_MODES:
+        raise InputError(f"{param_label('identity_modes')} must be an integer in 0..{N_IDENTITY_MODES} "
+                         "(0 = no identity prior), "
                          f"got {p.identity_modes!r}")
     if not p.q_ref >= 0:
         raise InputError(f"{param_label('q_ref')} must be a non-negative integer, got {p.q_ref!r}")

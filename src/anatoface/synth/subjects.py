@@ -29,13 +29,11 @@ import numpy as np
 from .. import assets
 from ..errors import InputError
 from ..io.obj import read_obj
-from ..prototype.skin import CM_TO_MM, N_SKIN
+from ..prototype.skin import CM_TO_MM, N_IDENTITY_MODES, N_SKIN
 
 #: ICT materials a range scanner can see (the others are transparent overlays)
 SCANNABLE_MATERIALS = ("M_Face", "M_BackHead", "M_GumsTongue", "M_Teeth", "M_ScleraLeft",
                        "M_IrisLeft", "M_ScleraRight", "M_IrisRight")
-#: number of ICT identity modes available
-N_IDENTITY_MODES = 100
 
 
 @dataclass(frozen=True, eq=False)
