@@ -13,7 +13,7 @@ from .closest import (
     point_triangle_closest,
     points_from_barycentric,
 )
-from .geometry import face_areas, face_normals, flipped_faces, lumped_areas, vertex_normals
+from .geometry import face_areas, face_normals, flipped_faces, lumped_areas, unfold, vertex_normals
 from .topology import (
     adjacency,
     boundary_edges,
@@ -30,5 +30,5 @@ __all__ = [
     "MeshClosestPoint", "adjacency", "barycentric", "boundary_edges", "boundary_loops", "boundary_vertices",
     "check_mesh", "closest_points", "edge_lengths", "exhaustive_distances", "edges", "face_areas", "face_normals",
     "flipped_faces", "hop_distance", "local_closest_points", "lumped_areas", "point_triangle_closest",
-    "points_from_barycentric", "vertex_normals", "weld_seams",
+    "points_from_barycentric", "unfold", "vertex_normals", "weld_seams",
 ]

@@ -85,3 +85,81 @@ def flipped_faces(rest: np.ndarray, deformed: np.ndarray, faces: np.ndarray,
     n0 = face_normals(rest, faces)
     n1 = face_normals(deformed, faces)
     return np.einsum("ij,ij->i", n0, n1) < threshold
+
+
+def unfold(deformed: np.ndarray, reference: np.ndarray, faces: np.ndarray, *, max_rounds: int = 10
+           ) -> tuple[np.ndarray, int, int]:
+    """Turn back the triangles a deformation turned over, moving only the vertices around them.
+
+    A fit that pulls tiny triangles (a mouth corner, an eye corner, a nostril rim) onto a
+    scan can fold them over their neighbours: their normal then points into the head,
+    which shows as a dark speck in a render and inverts the local frame that the muscle
+    and texture layers use. The vertices of the turned-over triangles are freed and their
+    displacement ``deformed − reference`` is replaced by the harmonic one (one sparse solve)
+    that the displacement of the surrounding vertices determines: the smoothest the rim
+    allows. The Laplacian weighs each edge by ``1 / length²`` in ``reference``, so the
+    displacement is smooth in space, not merely from vertex to vertex (with equal weights
+    a patch of tiny triangles next to large ones takes the large ones' differences across
+    a fraction of a millimetre and folds again). Where a triangle is still turned over, the
+    free patch grows by its vertices and one ring of neighbours, and is solved again.
+
+    Parameters
+    ----------
+    deformed : (V, 3) float64, mm
+        The deformed mesh (e.g. a fitted skin).
+    reference : (V, 3) float64, mm
+        The same mesh without folds, in roughly the same orientation (e.g. the template,
+        similarity-aligned to the fit).
+    faces : (F, 3) int64
+    max_rounds : int
+        Solves (growths of the patch) at most.
+
+    Returns
+    -------
+    vertices : (V, 3) float64, mm
+        ``deformed`` with the folds relaxed (a new array; vertices away from them unchanged).
+    before, after : int
+        Turned-over triangles before and after.
+
+    Examples
+    --------
+    >>> v = np.array([[0.0, 0, 0], [2, 0, 0], [0, 2, 0], [2, 2, 0], [1, 1, 0]])
+    >>> f = np.array([[0, 1, 4], [1, 3, 4], [3, 2, 4], [2, 0, 4]])
+    >>> folded = v.copy(); folded[4] = [3.0, 1, 0]   # the centre pushed past an edge
+    >>> x, before, after = unfold(folded, v, f)
+    >>> before, after, bool(np.allclose(x[[0, 2]], v[[0, 2]]))  # the far corners stay
+    (1, 0, True)
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    from .topology import edges
+
+    x = np.array(deformed, dtype=np.float64)
+    ref = np.asarray(reference, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    flipped = flipped_faces(ref, x, f)
+    before = int(flipped.sum())
+    if before == 0:
+        return x, 0, 0
+    e = edges(f)
+    w = 1.0 / np.maximum(np.sum((ref[e[:, 0]] - ref[e[:, 1]]) ** 2, axis=1), 1e-12)
+    a = sp.csr_matrix((np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]]))),
+                      shape=(len(x), len(x)))
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    d = x - ref
+    free = np.zeros(len(x), dtype=bool)
+    free[f[flipped].ravel()] = True
+    for _ in range(max_rounds):
+        fi, bi = np.flatnonzero(free), np.flatnonzero(~free)
+        # L_ff d_f = A_fb d_b; the small diagonal term keeps a patch without a rim (all free) solvable
+        lff = sp.diags(deg[fi] * (1.0 + 1e-9) + 1e-12) - a[fi][:, fi]
+        rhs = a[fi][:, bi] @ d[bi]
+        df = spsolve(lff.tocsc(), rhs)
+        x[fi] = ref[fi] + np.asarray(df).reshape(-1, 3)
+        flipped = flipped_faces(ref, x, f)
+        if not flipped.any():
+            break
+        free[f[flipped].ravel()] = True
+        free |= (a @ free.astype(np.float64)) > 0  # one ring of neighbours
+    return x, before, int(flipped.sum())
