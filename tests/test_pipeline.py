@@ -65,6 +65,15 @@ def test_known_subject_converges(prototype, subject):
     assert err.mean() < 1.5
     assert r.report["scan_to_model_mm"]["median"] < 0.2
     assert r.report["coverage"]["face"] > 0.8
+    # no triangle is left turned over; the report says how many were turned back
+    assert r.report["flipped_triangles"] == 0 and r.report["unfolded_triangles"] >= 0
+    assert not flipped_faces(r.prototype_vertices, r.vertices, prototype.skin.faces).any()
+
+
+def test_unfold_can_be_switched_off(prototype, subject):
+    r = reconstruct((subject, _face_faces(prototype)), _landmarks(prototype, subject), params=FAST.replace(unfold=False),
+                    adapt_layers=False)
+    assert "unfolded_triangles" not in r.report and "flipped_triangles" not in r.report
 
 
 def test_transformed_scan_gives_transformed_fit(prototype, subject):

@@ -22,7 +22,7 @@ import numpy as np
 
 from .align import IcpResult, Similarity, landmark_warp, rigid_icp, symmetrise_landmarks, umeyama
 from .errors import AnatofaceError, FitError, InputError
-from .mesh import MeshClosestPoint, check_mesh
+from .mesh import MeshClosestPoint, check_mesh, unfold
 from .sides import sided_partner
 from .skin.correspond import ScanIndex, model_to_scan
 from .skin.fit import FitParams, Level, Progress, fit_skin
@@ -718,7 +718,16 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     status = (corr.weight > 0).astype(np.int8)
     if params.fill_unobserved and status.any() and not status.all():
         x = biharmonic_fill(x, rest_full, skin.adjacency, fixed=(status > 0) | np.isin(np.arange(len(x)), lm_idx))
+    folds = None
+    if params.unfold:
+        x, n_folds, n_left = unfold(x, aligned, skin.faces)
+        folds = {"unfolded_triangles": n_folds, "flipped_triangles": n_left}
+        if n_left:
+            log.warning("%d of the %d triangles the fit turned over could not be turned back; they are folded "
+                        "in the model", n_left, n_folds)
     report = _report(index, x, skin, status, names, pts, lm_idx, params, rng)
+    if folds is not None:
+        report.update(folds)
     report["alignment"] = {"scale": T.scale, **ainfo}
     report["converged"] = bool(res.converged)
     if not res.converged:

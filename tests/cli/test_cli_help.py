@@ -69,7 +69,8 @@ def test_reconstruct_help_is_rich_when_wide_and_plain_when_narrow():
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["reconstruct", "--foo"], "No such option: --foo (see anatoface reconstruct --help)"),
+    # a name like no option (click would otherwise suggest the nearest, e.g. --foo → --unfold)
+    (["reconstruct", "--qqq"], "No such option: --qqq (see anatoface reconstruct --help)"),
     (["reconstruct"], "Missing argument"),
     (["texture", "m", "-o", "t.png", "--height", "abc"], "'--height'"),
     (["nosuch"], "No such command"),

@@ -194,6 +194,11 @@ class FitParams:
         After the fit, re-solve the vertices without scan data (holes, missing regions) as the
         smoothest (biharmonic) extension of the displacement of the data-attached vertices and
         landmark vertices, so unobserved regions join the fitted surface without a ridge.
+    unfold : bool
+        Last, turn back any triangle the fit turned over (a fold at a mouth or eye corner or a
+        nostril rim, where the triangles are small): the displacement of the vertices around it
+        is smoothed until its orientation agrees with the prototype's again
+        (:func:`anatoface.mesh.unfold`); the report counts them (``unfolded_triangles``).
     """
 
     integrator: Literal["implicit", "verlet"] = "implicit"
@@ -246,6 +251,7 @@ class FitParams:
     max_iterations: int = 20
     max_landmark_distance_mm: float = 20.0
     fill_unobserved: bool = True
+    unfold: bool = True
 
     def __post_init__(self) -> None:
         hints = _field_hints()
