@@ -274,13 +274,10 @@ def flipped_triangles(fitted: np.ndarray, reference: np.ndarray, faces: np.ndarr
     -------
     int
     """
+    from anatoface.mesh import flipped_faces
+
     f = np.asarray(faces)[np.asarray(region)[faces].all(axis=1)]
-
-    def normals(v):
-        return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-
-    return int((np.einsum("ij,ij->i", normals(np.asarray(fitted, float)),
-                          normals(np.asarray(reference, float))) < 0).sum())
+    return int(flipped_faces(reference, fitted, f).sum())
 
 
 def _prototype_in_subject_frame(case: dict) -> np.ndarray:
