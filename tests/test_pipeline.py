@@ -104,7 +104,8 @@ def test_holes_stay_smooth(prototype, subject):
     skin = prototype.skin
     faces = _cut_holes(prototype, subject, _face_faces(prototype), ["zygion_R", "orbitale_L"], 14.0)
     lm = _landmarks(prototype, subject, names=[n for n in prototype.landmarks if n not in ("zygion_R", "orbitale_L")])
-    r = reconstruct((subject, faces), lm, params=FAST, adapt_layers=False)
+    # the elastic skin itself, without the last unfolding step (which would hide a fold over a hole)
+    r = reconstruct((subject, faces), lm, params=FAST.replace(unfold=False), adapt_layers=False)
     for name in ("zygion_R", "orbitale_L"):
         near = np.linalg.norm(subject - subject[prototype.landmarks[name]], axis=1) < 8.0
         assert r.status[near].mean() < 0.2  # interpolated, not attached
