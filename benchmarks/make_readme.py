@@ -11,6 +11,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ORDER = [
     ("results_fit_idle.md", "Skin fitting vs peers, idle machine (issue 3)"),
+    ("results_fit_subjects.md", "Skin fitting on 12 subjects: how much the headline's 4 vary (issue 3)"),
     ("results_fit_ideal.md", "Skin fitting on ideal scans: what the tangential layout costs (issue 3)"),
     ("results_fit_true_rest.md", "Skin fitting from the true layout: what the fit itself costs (issue 3)"),
     ("results_fit_identity.md", "Skin fitting with the identity prior (issue 3)"),
