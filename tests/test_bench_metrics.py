@@ -47,7 +47,8 @@ def test_flipped_triangles_counts_the_triangles_a_fit_turned_over():
     region = everywhere.copy()
     region[0] = False
     assert flipped_triangles(fitted, v, f, region) == 0
-    # the same shape with every triangle wound the other way round is turned over everywhere
+    # the same winding in both is no turn, however it winds; each triangle's own vertices in reverse
+    # order (the same points) is a turn of every triangle
     assert flipped_triangles(v, v, f[:, ::-1], everywhere) == 0
     assert flipped_triangles(v[f[:, ::-1]].reshape(-1, 3), v[f].reshape(-1, 3), np.arange(3 * len(f)).reshape(-1, 3),
                              np.ones(3 * len(f), bool)) == len(f)

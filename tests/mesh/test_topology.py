@@ -123,3 +123,15 @@ def test_weld_seams_leaves_distinct_or_interior_vertices():
     v2 = np.vstack([v, v + [0, 0, 1.0]])
     rep2, _ = weld_seams(v2, np.vstack([f, f + len(v)]))
     np.testing.assert_array_equal(rep2, np.arange(len(v2)))
+
+
+def test_adjacency_with_edge_weights():
+    v, f = grid(3)
+    e = edges(f)
+    w = edge_lengths(v, e) ** 2
+    a = adjacency(f, len(v), weights=w)
+    assert (a != a.T).nnz == 0
+    assert np.allclose([a[i, j] for i, j in e], w)
+    assert np.array_equal(a.indptr, adjacency(f, len(v)).indptr)  # same pattern as the ones
+    with pytest.raises(InputError, match="one per edge"):
+        adjacency(f, len(v), weights=w[:-1])

@@ -133,7 +133,7 @@ def unfold(deformed: np.ndarray, reference: np.ndarray, faces: np.ndarray, *, ma
     import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve
 
-    from .topology import edges
+    from .topology import adjacency, edge_lengths, edges
 
     x = np.array(deformed, dtype=np.float64)
     ref = np.asarray(reference, dtype=np.float64)
@@ -142,10 +142,7 @@ def unfold(deformed: np.ndarray, reference: np.ndarray, faces: np.ndarray, *, ma
     before = int(flipped.sum())
     if before == 0:
         return x, 0, 0
-    e = edges(f)
-    w = 1.0 / np.maximum(np.sum((ref[e[:, 0]] - ref[e[:, 1]]) ** 2, axis=1), 1e-12)
-    a = sp.csr_matrix((np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]]))),
-                      shape=(len(x), len(x)))
+    a = adjacency(f, len(x), weights=1.0 / np.maximum(edge_lengths(ref, edges(f)) ** 2, 1e-12))
     deg = np.asarray(a.sum(axis=1)).ravel()
     d = x - ref
     free = np.zeros(len(x), dtype=bool)
@@ -153,8 +150,9 @@ def unfold(deformed: np.ndarray, reference: np.ndarray, faces: np.ndarray, *, ma
     for _ in range(max_rounds):
         fi, bi = np.flatnonzero(free), np.flatnonzero(~free)
         # L_ff d_f = A_fb d_b; the small diagonal term keeps a patch without a rim (all free) solvable
-        lff = sp.diags(deg[fi] * (1.0 + 1e-9) + 1e-12) - a[fi][:, fi]
-        rhs = a[fi][:, bi] @ d[bi]
+        rows = a[fi]
+        lff = sp.diags(deg[fi] * (1.0 + 1e-9) + 1e-12) - rows[:, fi]
+        rhs = rows[:, bi] @ d[bi]
         df = spsolve(lff.tocsc(), rhs)
         x[fi] = ref[fi] + np.asarray(df).reshape(-1, 3)
         flipped = flipped_faces(ref, x, f)

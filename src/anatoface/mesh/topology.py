@@ -93,10 +93,20 @@ def edge_lengths(vertices: np.ndarray, edge_index: np.ndarray) -> np.ndarray:
     return np.linalg.norm(vertices[edge_index[:, 1]] - vertices[edge_index[:, 0]], axis=1)
 
 
-def adjacency(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
-    """Symmetric vertex adjacency as a CSR matrix of ones, shape (V, V)."""
+def adjacency(faces: np.ndarray, n_vertices: int, weights: np.ndarray | None = None) -> sp.csr_matrix:
+    """Symmetric vertex adjacency as a CSR matrix, shape (V, V).
+
+    Its entries are ones, or ``weights`` (E,), one per edge in the order of
+    :func:`edges` ``(faces)`` (e.g. a function of :func:`edge_lengths`).
+    """
     e = edges(faces)
-    data = np.ones(2 * len(e))
+    if weights is None:
+        data = np.ones(2 * len(e))
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != (len(e),):
+            raise InputError(f"weights should have shape ({len(e)},), one per edge, shape is {w.shape}")
+        data = np.concatenate([w, w])
     rows = np.concatenate([e[:, 0], e[:, 1]])
     cols = np.concatenate([e[:, 1], e[:, 0]])
     return sp.csr_matrix((data, (rows, cols)), shape=(n_vertices, n_vertices))
