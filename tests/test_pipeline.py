@@ -48,7 +48,10 @@ def test_prototype_fits_itself(prototype):
     assert r.vertices.shape == skin.vertices.shape
     assert np.abs(r.vertices - skin.vertices).max() < 0.1
     assert np.allclose(r.transform, np.eye(4), atol=1e-6)
-    assert r.status[skin.face_region].mean() > 0.95
+    lining = prototype.nostril_lining
+    assert r.status[skin.face_region & ~lining].mean() > 0.95
+    # the nostril linings take no data even where the scan has them (no real scanner does)
+    assert not r.status[lining].any()
     assert r.report["scan_to_model_mm"]["median"] < 0.01
     assert set(r.report["landmark_residuals_mm"]) == set(prototype.landmarks)
     assert all(s["seconds"] >= 0 for s in r.stages.values())
@@ -68,6 +71,13 @@ def test_known_subject_converges(prototype, subject):
     # no triangle is left turned over; the report says how many were turned back
     assert r.report["flipped_triangles"] == 0 and r.report["unfolded_triangles"] >= 0
     assert not flipped_faces(r.prototype_vertices, r.vertices, prototype.skin.faces).any()
+
+
+def test_nostril_linings_take_data_when_asked(prototype):
+    skin = prototype.skin
+    r = reconstruct((skin.vertices, skin.faces), _landmarks(prototype, skin.vertices),
+                    params=FAST.replace(nostril_data=True), adapt_layers=False)
+    assert r.status[prototype.nostril_lining].mean() > 0.9
 
 
 def test_unfold_can_be_switched_off(prototype, subject):

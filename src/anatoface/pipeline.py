@@ -673,15 +673,15 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     if names:
         af, ab = _anchor_full(lm_idx)
         full_feat = build_features(full_model, af, ab, pts, names, q_ref=params.q_ref, adjacency=skin.adjacency)
+    # the nostril linings take no data (FitParams.nostril_data): no scanner sees into a nostril
+    eligible = None if params.nostril_data else ~proto.nostril_lining
     levels = []
     upsample: Callable | None = None
     if params.levels in ("coarse+full", "coarse"):
         coarse = proto.coarse
         cv = T.apply(coarse.vertices)
         if identity_disp is not None:  # the displacement of the nearest full-level vertex
-            from scipy.spatial import cKDTree
-
-            cv = cv + identity_disp[cKDTree(skin.vertices).query(coarse.vertices, workers=-1)[1]]
+            cv = cv + identity_disp[proto.coarse_nearest]
         if warp is not None:
             cv = warp(cv)
         cm = SkinModel.from_mesh(cv, coarse.faces, density=params.density)
@@ -692,14 +692,15 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
             cfeat = build_features(cm, coarse.faces[coarse.fine_face[lm_idx]], coarse.fine_bary[lm_idx], pts,
                                    names, q_ref=qc)
         levels.append(Level("coarse", cm, cfeat, cm.masses / a_ref,
-                            tol_scale=cm.mean_edge_length / full_model.mean_edge_length))
+                            tol_scale=cm.mean_edge_length / full_model.mean_edge_length,
+                            eligible=None if eligible is None else eligible[proto.coarse_nearest]))
         Tinv = T.inverse()
 
         def upsample(xc: np.ndarray) -> np.ndarray:
             return T.apply(coarse.upsample(Tinv.apply(xc)))
         x0 = cm.rest
     if params.levels in ("coarse+full", "full"):
-        levels.append(Level("full", full_model, full_feat, full_model.masses / a_ref))
+        levels.append(Level("full", full_model, full_feat, full_model.masses / a_ref, eligible=eligible))
         if params.levels == "full":
             x0 = full_model.rest
     stages["setup"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
@@ -714,7 +715,7 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     nrm = full_model.normals(x)
     corr = model_to_scan(index, x, nrm, max_distance_mm=params.max_distance_mm, max_angle_deg=params.max_angle_deg,
                          huber_mm=params.huber_mm, point_to_plane=params.point_to_plane,
-                         reject_boundary=params.reject_boundary)
+                         reject_boundary=params.reject_boundary, eligible=eligible)
     status = (corr.weight > 0).astype(np.int8)
     if params.fill_unobserved and status.any() and not status.all():
         x = biharmonic_fill(x, rest_full, skin.adjacency, fixed=(status > 0) | np.isin(np.arange(len(x)), lm_idx))

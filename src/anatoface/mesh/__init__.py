@@ -1,7 +1,8 @@
 """Pure geometry on ``(V, 3) float64`` vertex and ``(F, 3) int64`` face arrays.
 
 Topology (edges, adjacency, boundaries, hop distances), differential quantities
-(normals, areas) and queries (closest points, barycentric location). No file I/O.
+(normals, areas, openness to the outside) and queries (closest points, barycentric
+location). No file I/O.
 """
 
 from .closest import (
@@ -25,10 +26,12 @@ from .topology import (
     hop_distance,
     weld_seams,
 )
+from .visibility import fibonacci_directions, openness
 
 __all__ = [
     "MeshClosestPoint", "adjacency", "barycentric", "boundary_edges", "boundary_loops", "boundary_vertices",
     "check_mesh", "closest_points", "edge_lengths", "exhaustive_distances", "edges", "face_areas", "face_normals",
-    "flipped_faces", "hop_distance", "local_closest_points", "lumped_areas", "point_triangle_closest",
+    "fibonacci_directions", "flipped_faces", "hop_distance", "local_closest_points", "lumped_areas", "openness",
+    "point_triangle_closest",
     "points_from_barycentric", "unfold", "vertex_normals", "weld_seams",
 ]

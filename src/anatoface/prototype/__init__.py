@@ -37,6 +37,21 @@ class Prototype:
         return load_coarse()
 
     @functools.cached_property
+    def coarse_nearest(self) -> np.ndarray:
+        """(Vc,) int64: the full-level skin vertex nearest each coarse-level vertex (rest frame)."""
+        from scipy.spatial import cKDTree
+
+        return cKDTree(self.skin.vertices).query(self.coarse.vertices)[1].astype(np.int64)
+
+    @functools.cached_property
+    def nostril_lining(self) -> np.ndarray:
+        """(V,) bool: the skin vertices lining the nostrils, which no scanner sees
+        (:func:`anatoface.prototype.regions.nostril_lining`; the fit gives them no data force)."""
+        from .regions import nostril_lining
+
+        return nostril_lining(self.skin.vertices, self.skin.faces, self.landmarks)
+
+    @functools.cached_property
     def skull(self):
         """The placed skull (:class:`anatoface.prototype.skull.Skull`)."""
         from .skull import load_skull

@@ -104,6 +104,11 @@ class FitParams:
         Data force towards the scan's tangent plane (sliding allowed) instead of the point.
     reject_boundary : bool
         Reject data pairs on scan hole rims/borders (mesh scans only).
+    nostril_data : bool
+        Let the nostril linings of the prototype (its ``nostril_lining``) take data forces. Off by default: no scanner sees into a nostril, so a lining vertex's
+        closest scan point lies on the outside of the nose, and those pairs drag the lining out
+        of the nostril in the relaxed last stages; without data the linings follow the elastic
+        skin and the fill of unobserved regions.
     bidirectional : float
         Weight (relative to α) of the scan→model data term; 0 disables it.
     scan_thinning_mm : float, mm
@@ -225,6 +230,7 @@ class FitParams:
     huber_mm: float = 1.0
     point_to_plane: bool = True
     reject_boundary: bool = True
+    nostril_data: bool = False
     bidirectional: float = 0.0
     scan_thinning_mm: float = 0.8
     scan_samples: int = 20000
@@ -550,6 +556,8 @@ class Level:
         The motion tolerances (``tol_mm``) scale with the level's edge length: the closest
         points of a coarser mesh jitter by proportionally more at the noise floor, so its
         stages would otherwise run to the iteration cap without gaining accuracy.
+    eligible : (V,) bool or None
+        Vertices that may take data forces (None: all); the others follow the elastic skin.
     """
 
     name: str
@@ -557,6 +565,7 @@ class Level:
     features: Features | None
     area_weight: np.ndarray
     tol_scale: float = 1.0
+    eligible: np.ndarray | None = None
 
 
 def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, mult: float, feat_scale: float,
@@ -566,7 +575,8 @@ def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, mult
     nrm = model.normals(x)
     corr = model_to_scan(scan, x, nrm, max_distance_mm=params.max_distance_mm,
                          max_angle_deg=params.max_angle_deg, huber_mm=params.huber_mm,
-                         point_to_plane=params.point_to_plane, reject_boundary=params.reject_boundary)
+                         point_to_plane=params.point_to_plane, reject_boundary=params.reject_boundary,
+                         eligible=level.eligible)
     kd = params.alpha / params.h_norm * level.area_weight * corr.weight
     num = kd[:, None] * corr.target
     kz = kd.copy()

@@ -1,0 +1,47 @@
+"""prototype.regions: the nostril linings of the prototype skin."""
+
+import numpy as np
+
+from anatoface.mesh import openness
+from anatoface.prototype.regions import LINING_OPENNESS, NOSE_RADIUS_MM
+
+
+def test_the_nostril_linings_are_two_symmetric_pockets_inside_the_nose(prototype):
+    skin, lm = prototype.skin, prototype.landmarks
+    lining = prototype.nostril_lining
+    assert lining.shape == (len(skin.vertices),) and lining.dtype == bool
+    v = skin.vertices[lining]
+    right, left = (v[:, 0] < 0).sum(), (v[:, 0] > 0).sum()
+    assert right > 100 and left > 100
+    assert abs(right - left) <= 0.1 * max(right, left)
+    # inside the nose: behind the tip, above the upper lip, between the alae (rest frame, mm)
+    tip, sub = skin.vertices[lm["pronasale"]], skin.vertices[lm["subnasale"]]
+    ar, al = skin.vertices[lm["alare_R"]], skin.vertices[lm["alare_L"]]
+    assert (v[:, 2] < tip[2]).all()
+    assert (v[:, 1] > sub[1] - 5.0).all()
+    assert (np.abs(v[:, 0]) < 0.5 * (al[0] - ar[0]) + 2.0).all()
+    assert (np.linalg.norm(v - 0.5 * (ar + al), axis=1) <= NOSE_RADIUS_MM).all()
+    # no landmark and no vertex of the face's outside is in it
+    assert not lining[list(lm.values())].any()
+    assert skin.face_region[lining].all()
+
+
+def test_the_linings_are_hidden_and_their_rims_are_not(prototype):
+    skin = prototype.skin
+    lining = prototype.nostril_lining
+    op = openness(skin.vertices, skin.faces)
+    assert np.median(op[lining]) <= LINING_OPENNESS
+    # the one-ring around the linings (the nostril rims) is mostly open to the scanner
+    rim = np.zeros_like(lining)
+    rim[skin.faces[lining[skin.faces].any(axis=1)].ravel()] = True
+    rim &= ~lining
+    assert rim.sum() > 20 and np.median(op[rim]) > LINING_OPENNESS
+
+
+def test_the_coarse_level_maps_to_its_nearest_skin_vertices(prototype):
+    near = prototype.coarse_nearest
+    assert near.shape == (len(prototype.coarse.vertices),)
+    cv, sv = prototype.coarse.vertices, prototype.skin.vertices
+    pick = np.random.default_rng(0).choice(len(cv), 40, replace=False)
+    brute = np.linalg.norm(cv[pick, None] - sv[None], axis=2).min(axis=1)
+    assert np.allclose(np.linalg.norm(sv[near[pick]] - cv[pick], axis=1), brute)
