@@ -82,3 +82,15 @@ def test_bad_arguments_are_refused():
         openness(v, f, normals=np.zeros((3, 3)))
     with pytest.raises(ValueError):
         openness(v[:, :2], f)
+    with pytest.raises(ValueError):
+        openness(v, f, directions=np.zeros((2, 3)))
+    with pytest.raises(ValueError):
+        openness(v, f, directions=np.ones((2, 2)))
+    with pytest.raises(ValueError, match="larger pixel_mm"):
+        openness(v * 1e4, f, pixel_mm=0.01)
+
+
+def test_given_directions_are_used_as_they_are():
+    v, f, _ = _plate_with_well(n=11, well_radius=0.0)  # a flat plate
+    assert (openness(v, f, directions=np.array([[0.0, 0.0, 2.0]])) == 1.0).all()  # straight down onto the plate
+    assert (openness(v, f, directions=np.array([[0.0, 0.0, -1.0]])) == 0.0).all()  # from below: faces none

@@ -6,6 +6,9 @@ import numpy as np
 
 from .geometry import face_areas, vertex_normals
 
+#: largest z-buffer (pixels) :func:`openness` builds (about 400 MB of float64)
+_MAX_PIXELS = 50_000_000
+
 
 def fibonacci_directions(n: int) -> np.ndarray:
     """``n`` unit vectors spread evenly over the sphere (a Fibonacci lattice).
@@ -72,7 +75,9 @@ def openness(vertices: np.ndarray, faces: np.ndarray, *, normals: np.ndarray | N
     Raises
     ------
     ValueError
-        Shapes that do not match, or a non-positive ``pixel_mm``, ``samples_per_pixel`` or ``min_cos``.
+        Shapes that do not match, a non-positive ``pixel_mm``, ``samples_per_pixel`` or ``min_cos``,
+        directions that are not non-zero 3-vectors, or a mesh too large for ``pixel_mm``
+        (over :data:`_MAX_PIXELS` pixels in one view).
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
@@ -85,13 +90,19 @@ def openness(vertices: np.ndarray, faces: np.ndarray, *, normals: np.ndarray | N
     if n.shape != v.shape:
         raise ValueError(f"normals should have shape {v.shape}, shape is {n.shape}")
     dirs = fibonacci_directions(directions) if np.ndim(directions) == 0 else np.asarray(directions, np.float64)
+    if dirs.ndim != 2 or dirs.shape[1] != 3 or not (np.isfinite(dirs).all() and (np.linalg.norm(dirs, axis=1) > 0).all()):
+        raise ValueError(f"directions should be a count or a (D, 3) array of non-zero vectors, got shape {dirs.shape}")
     dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
     if len(v) == 0 or len(f) == 0:
         return np.zeros(len(v))
     rng = np.random.default_rng(seed)
     area = face_areas(v, f)
     total = float(area.sum())
+    diagonal = float(np.linalg.norm(np.ptp(v, axis=0)))
     m = max(1, int(np.ceil(samples_per_pixel * total / pixel_mm ** 2)))
+    if (diagonal / pixel_mm) ** 2 > _MAX_PIXELS or m > _MAX_PIXELS:
+        raise ValueError(f"a mesh of {diagonal:.4g} mm across and {total:.4g} mm² needs too many pixels of "
+                         f"{pixel_mm} mm; use a larger pixel_mm")
     tri = rng.choice(len(f), size=m, p=area / total) if total > 0 else rng.integers(0, len(f), m)
     r1, r2 = rng.random(m), rng.random(m)
     s = np.sqrt(r1)
