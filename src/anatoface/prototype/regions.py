@@ -11,10 +11,10 @@ elastic skin and the fill of unobserved regions instead.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from ..mesh.topology import adjacency
 from ..mesh.visibility import openness
 from .landmarks import LANDMARK_NAMES
 
@@ -60,17 +60,13 @@ def nostril_lining(vertices: np.ndarray, faces: np.ndarray, landmarks: dict[str,
     low = np.zeros(len(v), dtype=bool)
     low[keep] = openness(v[keep], remap[sub_f]) <= LINING_OPENNESS
     # pockets: connected parts of the low-openness vertices
-    e = np.concatenate([sub_f[:, [0, 1]], sub_f[:, [1, 2]], sub_f[:, [2, 0]]])
-    e = e[low[e].all(axis=1)]
-    graph = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(v), len(v)))
-    _, label = connected_components(graph, directed=False)
-    nearest = cKDTree(v[lm]).query(v[low])[1]
+    idx = np.flatnonzero(low)
+    _, lab = connected_components(adjacency(sub_f, len(v))[idx][:, idx], directed=False)
+    nearest = cKDTree(v[lm]).query(v[idx])[1]
     nostril = np.isin(nearest, [LANDMARK_NAMES.index(nm) for nm in NOSTRIL_LANDMARKS])
-    lab = label[low]
-    share = np.bincount(lab, weights=nostril, minlength=label.max() + 1) / np.maximum(
-        np.bincount(lab, minlength=label.max() + 1), 1)
+    share = np.bincount(lab, weights=nostril) / np.bincount(lab)
     out = np.zeros(len(v), dtype=bool)
-    out[np.flatnonzero(low)[share[lab] > 0.5]] = True
+    out[idx[share[lab] > 0.5]] = True
     return out
 
 

@@ -105,10 +105,11 @@ class FitParams:
     reject_boundary : bool
         Reject data pairs on scan hole rims/borders (mesh scans only).
     nostril_data : bool
-        Let the nostril linings of the prototype (its ``nostril_lining``) take data forces. Off by default: no scanner sees into a nostril, so a lining vertex's
-        closest scan point lies on the outside of the nose, and those pairs drag the lining out
-        of the nostril in the relaxed last stages; without data the linings follow the elastic
-        skin and the fill of unobserved regions.
+        Let the nostril linings of the prototype (its ``nostril_lining``) take data forces.
+        Off by default: no scanner sees into a nostril, so a lining vertex's closest scan point
+        lies on the outside of the nose, and those pairs drag the lining out of the nostril in
+        the relaxed last stages; without data the linings follow the elastic skin and the fill
+        of unobserved regions.
     bidirectional : float
         Weight (relative to α) of the scan→model data term; 0 disables it.
     scan_thinning_mm : float, mm
