@@ -96,13 +96,15 @@ def test_query_clustered_is_exact(seed, big, max_distance, spread):
 
 
 @settings(max_examples=10, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.floats(0.0, 3.0))
-def test_query_near_the_surface_is_exact(seed, max_distance):
-    """Enough points near the surface take query()'s voxel-clustered path; far ones the per-point one."""
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 3.0), st.sampled_from([12, 700]))
+def test_query_near_the_surface_is_exact(seed, max_distance, spots):
+    """Near-surface points bunched into few voxels (``spots`` = 12) take query()'s voxel-clustered
+    path, spread ones (700) the per-point search with more first candidates; far ones the per-point one."""
     rng = np.random.default_rng(seed)
     g = trimesh.creation.icosphere(3)
     v = g.vertices * 40.0
-    near = v[rng.integers(0, len(v), 700)] + rng.normal(0.0, 1.0, (700, 3))
+    centre = v[rng.integers(0, len(v), spots)]
+    near = centre[rng.integers(0, spots, 700)] + rng.normal(0.0, 1.0 if spots > 100 else 0.4, (700, 3))
     far = rng.normal(size=(50, 3)) * 80.0
     p = np.concatenate([near, far])
     from anatoface.mesh import MeshClosestPoint

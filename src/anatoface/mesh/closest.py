@@ -33,46 +33,43 @@ def point_triangle_closest(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.nd
     ap = p - a
     d1 = np.einsum("ij,ij->i", ab, ap)
     d2 = np.einsum("ij,ij->i", ac, ap)
-    bp = p - b
-    d3 = np.einsum("ij,ij->i", ab, bp)
-    d4 = np.einsum("ij,ij->i", ac, bp)
-    cp = p - c
-    d5 = np.einsum("ij,ij->i", ab, cp)
-    d6 = np.einsum("ij,ij->i", ac, cp)
+    # the dot products with bp = ap - ab and cp = ap - ac, from three more
+    ab2 = np.einsum("ij,ij->i", ab, ab)
+    ac2 = np.einsum("ij,ij->i", ac, ac)
+    abac = np.einsum("ij,ij->i", ab, ac)
+    d3 = d1 - ab2
+    d4 = d2 - abac
+    d5 = d1 - abac
+    d6 = d2 - ac2
     va = d3 * d6 - d5 * d4
     vb = d5 * d2 - d1 * d6
     vc = d1 * d4 - d3 * d2
-    n = len(p)
-    w = np.zeros((n, 3))
-    done = np.zeros(n, dtype=bool)
     eps = 1e-300
 
-    def _set(mask: np.ndarray, wa, wb, wc) -> None:
-        m = mask & ~done
-        w[m, 0] = wa[m] if np.ndim(wa) else wa
-        w[m, 1] = wb[m] if np.ndim(wb) else wb
-        w[m, 2] = wc[m] if np.ndim(wc) else wc
-        done[m] = True
+    def ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+        return num / np.where(np.abs(den) > eps, den, eps)
 
-    zero = np.zeros(n)
-    one = np.ones(n)
-    _set((d1 <= 0) & (d2 <= 0), one, zero, zero)
-    _set((d3 >= 0) & (d4 <= d3), zero, one, zero)
-    t = d1 / np.where(np.abs(d1 - d3) > eps, d1 - d3, eps)
-    _set((vc <= 0) & (d1 >= 0) & (d3 <= 0), 1 - t, t, zero)
-    _set((d6 >= 0) & (d5 <= d6), zero, zero, one)
-    t = d2 / np.where(np.abs(d2 - d6) > eps, d2 - d6, eps)
-    _set((vb <= 0) & (d2 >= 0) & (d6 <= 0), 1 - t, zero, t)
-    den = (d4 - d3) + (d5 - d6)
-    t = (d4 - d3) / np.where(np.abs(den) > eps, den, eps)
-    _set((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), zero, 1 - t, t)
-    den = va + vb + vc
-    den = np.where(np.abs(den) > eps, den, eps)
-    v = vb / den
-    ww = vc / den
-    _set(np.ones(n, dtype=bool), 1 - v - ww, v, ww)
-    q = w[:, [0]] * a + w[:, [1]] * b + w[:, [2]] * c
-    return q, w
+    # (v, w) are the weights of b and c. Ericson tests the Voronoi regions in the order vertex a,
+    # vertex b, edge ab, vertex c, edge ac, edge bc, face; here the face comes first and each
+    # region, in the reverse order, overrides what came before where its test holds
+    v = ratio(vb, va + vb + vc)
+    w = ratio(vc, va + vb + vc)
+    e1, e2 = d4 - d3, d5 - d6
+    t = ratio(e1, e1 + e2)
+    m = (va <= 0) & (e1 >= 0) & (e2 >= 0)
+    v, w = np.where(m, 1 - t, v), np.where(m, t, w)
+    m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+    v, w = np.where(m, 0.0, v), np.where(m, ratio(d2, d2 - d6), w)
+    m = (d6 >= 0) & (d5 <= d6)
+    v, w = np.where(m, 0.0, v), np.where(m, 1.0, w)
+    m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+    v, w = np.where(m, ratio(d1, d1 - d3), v), np.where(m, 0.0, w)
+    m = (d3 >= 0) & (d4 <= d3)
+    v, w = np.where(m, 1.0, v), np.where(m, 0.0, w)
+    m = (d1 <= 0) & (d2 <= 0)
+    v, w = np.where(m, 0.0, v), np.where(m, 0.0, w)
+    q = a + v[:, None] * ab + w[:, None] * ac
+    return q, np.stack([1 - v - w, v, w], axis=1)
 
 
 def triangle_samples(vertices: np.ndarray, faces: np.ndarray, *, split: float = 1.5
@@ -191,10 +188,13 @@ class MeshClosestPoint:
         Notes
         -----
         Points within twice the largest sample radius of a sample (near the surface) are grouped
-        by voxels of the median sample radius and answered by :meth:`query_clustered`, which
-        needs one candidate search per voxel instead of per point; the others go through a
-        per-point search (the ``k`` nearest samples, then a wider exact search where those
-        cannot certify the answer). Both are exact up to ``max_distance``.
+        by voxels of the median sample radius; where they come 8 or more to a voxel on average
+        (dense queries such as texels) they are answered by :meth:`query_clustered`, which
+        needs one candidate search per voxel instead of per point. The others go through a
+        per-point search: the ``k`` nearest samples (at least 24 near the surface), of which
+        only those that can beat the exact distance to the nearest one's triangle are tested,
+        then a wider exact search where those cannot certify the answer. Both are exact up to
+        ``max_distance``.
         """
         p = _finite_points(points)
         if len(p) < _CLUSTER_MIN_POINTS or len(self.centroids) == 0:
@@ -210,6 +210,20 @@ class MeshClosestPoint:
             label = (key[:, 0] * ext[1] + key[:, 1]) * ext[2] + key[:, 2]
         else:  # a huge mesh for its triangle size: label the occupied voxels instead
             label = np.unique(key, axis=0, return_inverse=True)[1].ravel()
+        if np.unique(label).size * _CLUSTER_MIN_SIZE > len(near):
+            # sparse: too few points per voxel to share a candidate search, one search per point
+            # (with more first candidates, since near the surface the closest is among the nearest)
+            near_k = max(k, _NEAR_K)
+            if len(near) == len(p):
+                return self._query_points(p, k=near_k, max_distance=max_distance)
+            out = (np.zeros((len(p), 3)), np.full(len(p), np.inf), np.zeros(len(p), dtype=np.int64),
+                   np.zeros((len(p), 3)))
+            far = np.ones(len(p), dtype=bool)
+            far[near] = False
+            for rows, kk in ((near, near_k), (np.flatnonzero(far), k)):
+                for o, a in zip(out, self._query_points(p[rows], k=kk, max_distance=max_distance), strict=True):
+                    o[rows] = a
+            return out
         q, d, face, w = self.query_clustered(p[near], label, max_distance=max_distance)
         out = (np.zeros((len(p), 3)), np.full(len(p), np.inf), np.zeros(len(p), dtype=np.int64), np.zeros((len(p), 3)))
         for o, a in zip(out, (q, d, face, w), strict=True):
@@ -269,25 +283,32 @@ class MeshClosestPoint:
                 dk[none, 0], ik[none, 0] = d1, i1
             found = np.isfinite(dk)
             ik = np.where(found, ik, 0)
-            # a sample lies on its triangle, so the nearest sample's distance bounds the answer from
-            # above; a candidate whose sample is farther than that plus its radius cannot be closer
+            # the nearest sample's triangle, exactly: its distance bounds the answer from above, and a
+            # candidate whose sample, less its radius, is farther than that cannot be closer
             ff = self.owner[ik]
-            live = found & (dk - self.sample_radius[ik] <= dk[:, :1])
+            tri = self.faces[ff[:, 0]]
+            pp = p[idx]
+            q0, w0 = point_triangle_closest(pp, self.vertices[tri[:, 0]], self.vertices[tri[:, 1]],
+                                            self.vertices[tri[:, 2]])
+            d0 = np.linalg.norm(q0 - pp, axis=1)
+            live = found & (dk - self.sample_radius[ik] <= d0[:, None]) & (ff != ff[:, :1])
             rows, cols = np.nonzero(live)
             tri = self.faces[ff[rows, cols]]
             pp = p[idx[rows]]
             q, w = point_triangle_closest(pp, self.vertices[tri[:, 0]], self.vertices[tri[:, 1]],
                                           self.vertices[tri[:, 2]])
             d = np.full((len(idx), kk), np.inf)
+            d[:, 0] = d0
             d[rows, cols] = np.linalg.norm(q - pp, axis=1)
             j = np.argmin(d, axis=1)
             pair = np.full((len(idx), kk), -1, dtype=np.int64)
             pair[rows, cols] = np.arange(len(rows))
             sel = pair[np.arange(len(idx)), j]
+            first = j == 0
             best_d[idx] = d[np.arange(len(idx)), j]
-            best_q[idx] = q[sel]
+            best_q[idx] = np.where(first[:, None], q0, q[np.maximum(sel, 0)] if len(q) else q0)
             best_f[idx] = ff[np.arange(len(idx)), j]
-            best_w[idx] = w[sel]
+            best_w[idx] = np.where(first[:, None], w0, w[np.maximum(sel, 0)] if len(w) else w0)
             if kk < nf:
                 # samples beyond the k-th are at least dk[:, -1] - radius away
                 bound = dk[:, -1] - self.radius
@@ -462,6 +483,11 @@ class MeshClosestPoint:
 
 #: below this many (near-surface) points :meth:`MeshClosestPoint.query` searches point by point
 _CLUSTER_MIN_POINTS = 256
+#: fewer near-surface points than this per occupied voxel, on average: :meth:`MeshClosestPoint.query`
+#: searches point by point (a shared candidate search per voxel does not pay)
+_CLUSTER_MIN_SIZE = 8
+#: first candidates per point of the per-point search near the surface (:meth:`MeshClosestPoint.query`)
+_NEAR_K = 24
 
 
 def _finite_points(points: np.ndarray) -> np.ndarray:
