@@ -80,6 +80,21 @@ def test_nostril_linings_take_data_when_asked(prototype):
     assert r.status[prototype.nostril_lining].mean() > 0.9
 
 
+def test_alignment_and_identity_samples_leave_the_linings_out(prototype):
+    """The vertex samples matched with the scan (rigid ICP, pose search, identity prior) skip the
+    nostril linings unless they take data."""
+    from anatoface.pipeline import _face_sample, _unseen
+
+    skin = prototype.skin
+    lining = prototype.nostril_lining
+    hidden = _unseen(prototype, FitParams())
+    assert hidden is lining and _unseen(prototype, FitParams(nostril_data=True)) is None
+    idx = _face_sample(skin, np.random.default_rng(0), n=10**6, hidden=hidden)
+    assert not lining[idx].any()
+    everyone = _face_sample(skin, np.random.default_rng(0), n=10**6)
+    assert set(everyone) - set(idx) == set(np.flatnonzero(lining & skin.face_region & ~skin.boundary))
+
+
 def test_unfold_can_be_switched_off(prototype, subject):
     r = reconstruct((subject, _face_faces(prototype)), _landmarks(prototype, subject), params=FAST.replace(unfold=False),
                     adapt_layers=False)
@@ -334,6 +349,32 @@ def test_biharmonic_fill_extends_displacement_smoothly(prototype):
     jump_before = np.abs((x - rest)[e[:, 0]] - (x - rest)[e[:, 1]]).max()
     jump_after = np.abs((y - rest)[e[:, 0]] - (y - rest)[e[:, 1]]).max()
     assert jump_before == pytest.approx(3.0) and jump_after < 0.5
+
+
+def test_biharmonic_fill_minimises_the_bilaplacian_energy(prototype):
+    """The free displacement solves the normal equations of min |L d|² (the sparse LDLᵀ solve is
+    exact), and a free patch with no fixed vertex at all leaves the fit finite."""
+    import scipy.sparse as sp
+
+    from anatoface.pipeline import biharmonic_fill
+
+    skin = prototype.skin
+    rest = skin.vertices
+    rng = np.random.default_rng(3)
+    fixed = rest[:, 2] > 40
+    x = rest + rng.normal(0, 0.5, rest.shape)
+    y = biharmonic_fill(x, rest, skin.adjacency, fixed=fixed)
+    a = sp.csr_matrix(skin.adjacency, dtype=np.float64)
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    lap = sp.identity(len(x), format="csr") - sp.diags(1.0 / deg) @ a
+    grad = (lap.T @ lap) @ (y - rest)  # gradient of |L d|² / 2 with respect to d
+    assert np.abs(grad[~fixed]).max() < 1e-6 * np.abs((lap.T @ lap) @ (x - rest)).max()
+    # two separate components, one wholly free: no fixed vertex anchors it
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 0, 0], [6, 0, 0], [5, 1, 0]])
+    adj = sp.csr_matrix((np.ones(12), ([0, 1, 0, 2, 1, 2, 3, 4, 3, 5, 4, 5], [1, 0, 2, 0, 2, 1, 4, 3, 5, 3, 5, 4])),
+                        shape=(6, 6))
+    out = biharmonic_fill(v + 0.1, v, adj, fixed=np.array([True, False, False, False, False, False]))
+    assert np.isfinite(out).all() and np.allclose(out[:3], v[:3] + 0.1)
 
 
 def test_landmark_warp_sets_the_tangential_layout(prototype, subject):

@@ -154,9 +154,19 @@ def _landmarks(landmarks: Mapping[str, Any] | None, known: Mapping[str, int]
     return tuple(names), np.asarray(pts)
 
 
-def _face_sample(skin, rng: np.random.Generator, n: int = 3000) -> np.ndarray:
-    idx = np.flatnonzero(skin.face_region & ~skin.boundary)
+def _face_sample(skin, rng: np.random.Generator, n: int = 3000, *, hidden: np.ndarray | None = None) -> np.ndarray:
+    """Up to ``n`` face-region skin vertices off the border (and not ``hidden``), sorted: the rigid fits' sample."""
+    keep = skin.face_region & ~skin.boundary
+    if hidden is not None:
+        keep &= ~hidden
+    idx = np.flatnonzero(keep)
     return idx if len(idx) <= n else np.sort(rng.choice(idx, size=n, replace=False))
+
+
+def _unseen(proto, params: FitParams) -> np.ndarray | None:
+    """Skin vertices no scanner sees, left out of every match with the scan: the nostril linings
+    (unless ``params.nostril_data``; ADR 008)."""
+    return None if params.nostril_data else proto.nostril_lining
 
 
 def _normals_point_inward(skin, T: Similarity, scan: ScanIndex, *, n: int = 2000, within_mm: float = 5.0) -> bool:
@@ -309,12 +319,12 @@ def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, para
     starts = [T]
     pose = None
     if not names and params.pose_search:
-        pose = _PoseSearch.run(skin, scan, rng)
+        pose = _PoseSearch.run(skin, scan, rng, hidden=_unseen(proto, params))
         starts = [t for _, t in pose.result.ranked[:POSE_FINALISTS]]
         info["pose_search"] = {"score": pose.result.score, "runner_up": pose.result.runner_up,
                                "candidates": pose.result.candidates}
     if params.icp or not names:
-        idx = _face_sample(skin, rng)
+        idx = _face_sample(skin, rng, hidden=_unseen(proto, params))
         anchors = None
         if names and params.icp_landmark_weight > 0:
             anchors = (proto.landmark_positions(list(names)), pts, params.icp_landmark_weight)
@@ -393,12 +403,14 @@ class _PoseSearch:
     view: ScanIndex
 
     @classmethod
-    def run(cls, skin, scan: ScanIndex, rng: np.random.Generator) -> _PoseSearch:
-        """Search the pose (:func:`anatoface.align.search_pose`) on a coarse view of ``scan``."""
+    def run(cls, skin, scan: ScanIndex, rng: np.random.Generator, *,
+            hidden: np.ndarray | None = None) -> _PoseSearch:
+        """Search the pose (:func:`anatoface.align.search_pose`) on a coarse view of ``scan``
+        with a sample of the face vertices that are not ``hidden``."""
         from .align import search_pose
         from .mesh import vertex_normals
 
-        idx = _face_sample(skin, rng, n=POSE_SEARCH_SAMPLES)
+        idx = _face_sample(skin, rng, n=POSE_SEARCH_SAMPLES, hidden=hidden)
         view = scan.thinned(POSE_SEARCH_VOXEL_MM)
         if view.normals is None:
             view = dataclasses.replace(view, normals=view.normals_at(np.arange(len(view.points))))
@@ -674,7 +686,8 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
         af, ab = _anchor_full(lm_idx)
         full_feat = build_features(full_model, af, ab, pts, names, q_ref=params.q_ref, adjacency=skin.adjacency)
     # the nostril linings take no data (FitParams.nostril_data): no scanner sees into a nostril
-    eligible = None if params.nostril_data else ~proto.nostril_lining
+    unseen = _unseen(proto, params)
+    eligible = None if unseen is None else ~unseen
     levels = []
     upsample: Callable | None = None
     if params.levels in ("coarse+full", "coarse"):
@@ -760,7 +773,8 @@ def _identity_displacement(proto, T: Similarity, aligned: np.ndarray, scan: Scan
 
     t0 = time.perf_counter()
     skin = proto.skin
-    face = np.flatnonzero(skin.face_region)
+    hidden = _unseen(proto, params)
+    face = np.flatnonzero(skin.face_region if hidden is None else skin.face_region & ~hidden)
     sample = np.sort(rng.choice(face, size=min(len(face), IDENTITY_SAMPLES), replace=False))
     fit = fit_identity(skin.vertices, skin.faces, identity_modes(params.identity_modes), T, scan, sample,
                        landmark_index=lm_idx, landmarks=pts, data_sigma_mm=params.identity_data_sigma_mm,
@@ -799,6 +813,7 @@ def biharmonic_fill(x: np.ndarray, rest: np.ndarray, adjacency, *, fixed: np.nda
     -------
     (V, 3) float64
     """
+    import qdldl
     import scipy.sparse as sp
     from scipy.sparse.linalg import splu
 
@@ -811,11 +826,17 @@ def biharmonic_fill(x: np.ndarray, rest: np.ndarray, adjacency, *, fixed: np.nda
     if not free.any():
         return x
     d = x - rest
-    qff = q[free][:, free].tocsc()
+    qff = (q[free][:, free] + sp.identity(int(free.sum()), format="csr") * 1e-10).tocsc()
     rhs = -(q[free][:, ~free] @ d[~free])
-    try:
-        df = splu(qff + sp.identity(qff.shape[0], format="csc") * 1e-10).solve(rhs)
-    except RuntimeError:  # singular (a free component without fixed vertices): keep the fit
+    try:  # symmetric positive definite: LDLᵀ with AMD ordering, a few times faster than SuperLU here
+        solver = qdldl.Solver(sp.triu(qff, format="csc"), upper=True)
+        df = np.column_stack([solver.solve(np.ascontiguousarray(rhs[:, c])) for c in range(3)])
+    except RuntimeError:  # qdldl: a zero pivot
+        try:
+            df = splu(qff).solve(rhs)
+        except RuntimeError:  # singular (a free component without fixed vertices): keep the fit
+            return x
+    if not np.isfinite(df).all():
         return x
     out = x.copy()
     out[free] = rest[free] + df

@@ -109,7 +109,8 @@ class FitParams:
         Off by default: no scanner sees into a nostril, so a lining vertex's closest scan point
         lies on the outside of the nose, and those pairs drag the lining out of the nostril in
         the relaxed last stages; without data the linings follow the elastic skin and the fill
-        of unobserved regions.
+        of unobserved regions. Off, the linings are also left out of the vertex samples that the
+        alignment (rigid ICP, the pose search) and the identity prior match with the scan.
     bidirectional : float
         Weight (relative to α) of the scan→model data term; 0 disables it.
     scan_thinning_mm : float, mm
