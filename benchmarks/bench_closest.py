@@ -8,7 +8,10 @@ triangles of a few mm), MeshMonk's DemoFace
 * ``near``: points 1 mm (s.d.) around random vertices, like skin vertices near a scan or
   the atlas points of a texture transfer;
 * ``box``: uniform in the bounding box, with ``max_distance`` 3 mm (the texture
-  transfer's default), exact only up to that distance.
+  transfer's default), exact only up to that distance;
+* ``surface``: random points of the surface (area-weighted) moved 0.2 mm (s.d.), like a
+  sample of a scan against the mesh fitted to it (the reconstruction report), through
+  ``query`` and through ``query(per_point=True, k=24)``, which the report uses.
 
 Every row checks the distances against an exhaustive search on 2,000 of the queries (max
 error in the table) and times trimesh's ``proximity.closest_point`` on the same queries
@@ -32,8 +35,10 @@ import numpy as np
 from _timing import best, emit
 
 
-def _queries(v: np.ndarray, rng: np.random.Generator, n: int
-             ) -> dict[str, tuple[np.ndarray, float, np.ndarray | None]]:
+def _queries(v: np.ndarray, f: np.ndarray, rng: np.random.Generator, n: int
+             ) -> dict[str, tuple[np.ndarray, float, np.ndarray | str | None]]:
+    """Query points per row: (points, max_distance, how), ``how`` None for ``query``, a label
+    array for ``query_clustered``, ``"per_point"`` for ``query(per_point=True, k=24)``."""
     origin = rng.integers(0, len(v), n)
     near = v[origin] + rng.normal(0.0, 1.0, (n, 3))
     box = rng.uniform(v.min(0), v.max(0), (n, 3))
@@ -42,8 +47,19 @@ def _queries(v: np.ndarray, rng: np.random.Generator, n: int
     centre = rng.integers(0, len(v), n // 64 + 1)
     label = np.repeat(np.arange(len(centre)), 64)[:n]
     clustered = v[centre[label]] + rng.normal(0.0, 1.0, (n, 3))
+    # points of the surface, area-weighted, moved 0.2 mm: a scan sample against its fitted mesh
+    tri = v[f]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    face = rng.choice(len(f), size=n, p=area / area.sum())
+    a, b = rng.random((2, n))
+    flip = a + b > 1
+    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+    surface = (tri[face, 0] + a[:, None] * (tri[face, 1] - tri[face, 0]) + b[:, None] * (tri[face, 2] - tri[face, 0])
+               + rng.normal(0.0, 0.2, (n, 3)))
     return {"near": (near, np.inf, None), "box": (box, 3.0, None), "near, 64-point clusters": (clustered, np.inf, None),
-            "near, 64-point clusters, query_clustered": (clustered, np.inf, label)}
+            "near, 64-point clusters, query_clustered": (clustered, np.inf, label),
+            "surface (0.2 mm)": (surface, np.inf, None),
+            "surface (0.2 mm), per_point k=24": (surface, np.inf, "per_point")}
 
 
 def main() -> None:
@@ -64,11 +80,11 @@ def main() -> None:
               "DemoFace_10K": read_scan(data / "scans/demoface/DemoFace_10K.obj")}
     rng = np.random.default_rng(0)
     rows = []
-    cases: list[tuple[str, np.ndarray, np.ndarray, str, np.ndarray, float, np.ndarray | None]] = []
+    cases: list[tuple[str, np.ndarray, np.ndarray, str, np.ndarray, float, np.ndarray | str | None]] = []
     for name, s in meshes.items():
-        for q, (pts, md, label) in _queries(s.vertices, rng, args.queries).items():
+        for q, (pts, md, label) in _queries(s.vertices, s.faces, rng, args.queries).items():
             cases.append((name, s.vertices, s.faces, q, pts, md, label))
-    for q, (pts, md, label) in _queries(skin.vertices, rng, args.queries).items():
+    for q, (pts, md, label) in _queries(skin.vertices, skin.faces, rng, args.queries).items():
         cases.append(("prototype skin", skin.vertices, skin.faces, q, pts, md, label))
     for name, v, f, q, pts, md, label in cases:
         t_build = best(lambda v=v, f=f: MeshClosestPoint(v, f), 1)
@@ -76,6 +92,9 @@ def main() -> None:
         if label is None:
             def run(m=m, pts=pts, md=md):
                 return m.query(pts, max_distance=md)
+        elif isinstance(label, str):
+            def run(m=m, pts=pts, md=md):
+                return m.query(pts, max_distance=md, k=24, per_point=True)
         else:
             def run(m=m, pts=pts, md=md, label=label):
                 return m.query_clustered(pts, label, max_distance=md)
@@ -86,7 +105,7 @@ def main() -> None:
         exact = ref <= md
         err = float(np.abs(d[sub][exact] - ref[exact]).max()) if exact.any() else 0.0
         t_tm = None
-        if not args.no_trimesh and label is None:  # trimesh's time for the clustered points is the row above
+        if not args.no_trimesh and label is None:  # for the clustered and per-point rows: the row above
             import trimesh
 
             tm = trimesh.Trimesh(v, f, process=False)
@@ -107,7 +126,9 @@ def main() -> None:
            "`near`: 1 mm (s.d.) around random vertices; `box`: uniform in the bounding box, exact up to 3 mm "
            "(`max_distance`); `near, 64-point clusters`: 1 mm around random vertices, 64 points per vertex, "
            "through `query` and through `query_clustered` (one candidate search per cluster, as the texture "
-           "transfer uses for the texels of each skin triangle). Max error: largest distance difference to an "
+           "transfer uses for the texels of each skin triangle); `surface`: random points of the surface "
+           "(area-weighted) moved 0.2 mm, through `query` and through `query(per_point=True, k=24)`, as the "
+           "reconstruction report measures a scan sample against the fitted skin. Max error: largest distance difference to an "
            "exhaustive search over 2,000 of the queries (those within `max_distance`). trimesh has no distance bound: on `box` it searches "
            "exactly up to any distance, so those rows compare different work.", "",
            "| mesh | vertices | triangles | queries | build (s) | query (s) | µs / point | max error (mm) "

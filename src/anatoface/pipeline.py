@@ -848,8 +848,10 @@ def _report(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, names, pt
     m = len(index.points)
     pick = rng.choice(m, size=min(m, max(params.scan_samples, 20000)), replace=False)
     q = index.points[pick]
-    # exact closest points: the one ring of the nearest vertex can miss the closest face
-    _, d, face, _ = MeshClosestPoint(x, skin.faces).query(q, max_distance=params.max_distance_mm)
+    # exact closest points: the one ring of the nearest vertex can miss the closest face. A sparse
+    # sample of points on the surface: the per-point search beats the voxel clusters
+    _, d, face, _ = MeshClosestPoint(x, skin.faces).query(q, k=24, max_distance=params.max_distance_mm,
+                                                          per_point=True)
     onb = skin.boundary[skin.faces[face]].any(axis=1)
     overlap = (d < params.max_distance_mm) & ~onb
     if index.boundary is not None:

@@ -96,10 +96,10 @@ def test_query_clustered_is_exact(seed, big, max_distance, spread):
 
 
 @settings(max_examples=10, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.floats(0.0, 3.0), st.sampled_from([12, 700]))
-def test_query_near_the_surface_is_exact(seed, max_distance, spots):
-    """Near-surface points bunched into few voxels (``spots`` = 12) take query()'s voxel-clustered
-    path, spread ones (700) the per-point search with more first candidates; far ones the per-point one."""
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 3.0), st.sampled_from([12, 700]), st.booleans())
+def test_query_near_the_surface_is_exact(seed, max_distance, spots, per_point):
+    """Near-surface points (bunched around 12 spots or spread over 700) take query()'s voxel-clustered
+    path, or with ``per_point`` the per-point search; far ones the per-point one."""
     rng = np.random.default_rng(seed)
     g = trimesh.creation.icosphere(3)
     v = g.vertices * 40.0
@@ -110,7 +110,8 @@ def test_query_near_the_surface_is_exact(seed, max_distance, spots):
     from anatoface.mesh import MeshClosestPoint
 
     limit = max_distance or np.inf
-    q, d, face, w = MeshClosestPoint(v, g.faces).query(p, max_distance=limit)
+    q, d, face, w = MeshClosestPoint(v, g.faces).query(p, max_distance=limit, per_point=per_point,
+                                                       k=24 if per_point else 8)
     best = exhaustive_distances(v, g.faces, p)
     exact = best <= limit
     assert np.allclose(d[exact], best[exact], atol=1e-9)

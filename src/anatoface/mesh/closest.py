@@ -160,7 +160,7 @@ class MeshClosestPoint:
         self._tri_centre = tri.mean(axis=1)
         self._tri_radius = np.linalg.norm(tri - self._tri_centre[:, None], axis=2).max(axis=1)
 
-    def query(self, points: np.ndarray, *, k: int = 8, max_distance: float = np.inf
+    def query(self, points: np.ndarray, *, k: int = 8, max_distance: float = np.inf, per_point: bool = False
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Closest surface points.
 
@@ -168,10 +168,15 @@ class MeshClosestPoint:
         ----------
         points : ndarray, (N, 3)
         k : int
-            Initial number of candidate triangles per point.
+            Initial number of candidate triangles per point (of the per-point search).
         max_distance : float
             Results are exact up to this distance (mm); beyond it the search stops
             early and the returned point is a close, not necessarily the closest, one.
+        per_point : bool
+            Search point by point, without the voxel clusters near the surface (see Notes).
+            Faster for sparse points on or very near the surface, such as a random sample of a
+            scan against the mesh fitted to it (with ``k`` about 24); slower for dense points or
+            points a few millimetres off. Exact either way.
 
         Returns
         -------
@@ -188,16 +193,14 @@ class MeshClosestPoint:
         Notes
         -----
         Points within twice the largest sample radius of a sample (near the surface) are grouped
-        by voxels of the median sample radius; where they come 8 or more to a voxel on average
-        (dense queries such as texels) they are answered by :meth:`query_clustered`, which
-        needs one candidate search per voxel instead of per point. The others go through a
-        per-point search: the ``k`` nearest samples (at least 24 near the surface), of which
-        only those that can beat the exact distance to the nearest one's triangle are tested,
-        then a wider exact search where those cannot certify the answer. Both are exact up to
-        ``max_distance``.
+        by voxels of the median sample radius and answered by :meth:`query_clustered`, which
+        needs one candidate search per voxel instead of per point; the others go through a
+        per-point search: the ``k`` nearest samples, of which only those that can beat the exact
+        distance to the nearest one's triangle are tested, then a wider exact search where
+        those cannot certify the answer. Both are exact up to ``max_distance``.
         """
         p = _finite_points(points)
-        if len(p) < _CLUSTER_MIN_POINTS or len(self.centroids) == 0:
+        if per_point or len(p) < _CLUSTER_MIN_POINTS or len(self.centroids) == 0:
             return self._query_points(p, k=k, max_distance=max_distance)
         d0, _ = self.tree.query(p, k=1, distance_upper_bound=2.0 * self.radius, workers=-1)
         near = np.flatnonzero(np.isfinite(d0))
@@ -210,20 +213,6 @@ class MeshClosestPoint:
             label = (key[:, 0] * ext[1] + key[:, 1]) * ext[2] + key[:, 2]
         else:  # a huge mesh for its triangle size: label the occupied voxels instead
             label = np.unique(key, axis=0, return_inverse=True)[1].ravel()
-        if np.unique(label).size * _CLUSTER_MIN_SIZE > len(near):
-            # sparse: too few points per voxel to share a candidate search, one search per point
-            # (with more first candidates, since near the surface the closest is among the nearest)
-            near_k = max(k, _NEAR_K)
-            if len(near) == len(p):
-                return self._query_points(p, k=near_k, max_distance=max_distance)
-            out = (np.zeros((len(p), 3)), np.full(len(p), np.inf), np.zeros(len(p), dtype=np.int64),
-                   np.zeros((len(p), 3)))
-            far = np.ones(len(p), dtype=bool)
-            far[near] = False
-            for rows, kk in ((near, near_k), (np.flatnonzero(far), k)):
-                for o, a in zip(out, self._query_points(p[rows], k=kk, max_distance=max_distance), strict=True):
-                    o[rows] = a
-            return out
         q, d, face, w = self.query_clustered(p[near], label, max_distance=max_distance)
         out = (np.zeros((len(p), 3)), np.full(len(p), np.inf), np.zeros(len(p), dtype=np.int64), np.zeros((len(p), 3)))
         for o, a in zip(out, (q, d, face, w), strict=True):
@@ -483,11 +472,6 @@ class MeshClosestPoint:
 
 #: below this many (near-surface) points :meth:`MeshClosestPoint.query` searches point by point
 _CLUSTER_MIN_POINTS = 256
-#: fewer near-surface points than this per occupied voxel, on average: :meth:`MeshClosestPoint.query`
-#: searches point by point (a shared candidate search per voxel does not pay)
-_CLUSTER_MIN_SIZE = 8
-#: first candidates per point of the per-point search near the surface (:meth:`MeshClosestPoint.query`)
-_NEAR_K = 24
 
 
 def _finite_points(points: np.ndarray) -> np.ndarray:
