@@ -48,8 +48,10 @@ def _queries(v: np.ndarray, f: np.ndarray, rng: np.random.Generator, n: int
     label = np.repeat(np.arange(len(centre)), 64)[:n]
     clustered = v[centre[label]] + rng.normal(0.0, 1.0, (n, 3))
     # points of the surface, area-weighted, moved 0.2 mm: a scan sample against its fitted mesh
+    from anatoface.mesh import face_areas
+
     tri = v[f]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area = face_areas(v, f)
     face = rng.choice(len(f), size=n, p=area / area.sum())
     a, b = rng.random((2, n))
     flip = a + b > 1

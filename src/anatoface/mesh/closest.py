@@ -290,14 +290,16 @@ class MeshClosestPoint:
             d[:, 0] = d0
             d[rows, cols] = np.linalg.norm(q - pp, axis=1)
             j = np.argmin(d, axis=1)
-            pair = np.full((len(idx), kk), -1, dtype=np.int64)
-            pair[rows, cols] = np.arange(len(rows))
+            # each (point, column) pair's row in the tested results: column 0 first, then the live ones
+            q, w = np.concatenate([q0, q]), np.concatenate([w0, w])
+            pair = np.zeros((len(idx), kk), dtype=np.int64)
+            pair[:, 0] = np.arange(len(idx))
+            pair[rows, cols] = len(idx) + np.arange(len(rows))
             sel = pair[np.arange(len(idx)), j]
-            first = j == 0
             best_d[idx] = d[np.arange(len(idx)), j]
-            best_q[idx] = np.where(first[:, None], q0, q[np.maximum(sel, 0)] if len(q) else q0)
+            best_q[idx] = q[sel]
             best_f[idx] = ff[np.arange(len(idx)), j]
-            best_w[idx] = np.where(first[:, None], w0, w[np.maximum(sel, 0)] if len(w) else w0)
+            best_w[idx] = w[sel]
             if kk < nf:
                 # samples beyond the k-th are at least dk[:, -1] - radius away
                 bound = dk[:, -1] - self.radius
