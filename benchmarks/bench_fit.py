@@ -197,7 +197,7 @@ def _worker(method: str, case_path: str, out_path: str, options_json: str) -> No
     template, faces = skin.vertices, skin.faces
     _ = skin.edges, skin.adjacency, skin.boundary  # template preprocessing is not timed
     if method.startswith("anatoface"):
-        _ = proto.coarse, proto.coarse_nearest, proto.nostril_lining  # the prototype's, like the skin's above
+        _ = proto.coarse, proto.coarse_nearest, proto.slide_level, proto.nostril_lining  # the prototype's, like the skin's above
         try:
             import anatoface.pipeline  # noqa: F401
         except ImportError:

@@ -73,6 +73,33 @@ def test_known_subject_converges(prototype, subject):
     assert not flipped_faces(r.prototype_vertices, r.vertices, prototype.skin.faces).any()
 
 
+def test_tangential_relaxation_is_a_stage_and_brings_the_layout_closer(prototype, subject):
+    """The slide stage (on by default) is reported and moves the skin towards the subject's true
+    layout; with slide_iterations=0 it is not run."""
+    faces = _face_faces(prototype)
+    lm = _landmarks(prototype, subject, noise=0.5)
+    errs = {}
+    for n in (0, 2):
+        r = reconstruct((subject, faces), lm, params=FAST.replace(slide_iterations=n), adapt_layers=False)
+        face = prototype.skin.face_region & (r.status == 1)
+        errs[n] = float(np.linalg.norm(r.vertices - subject, axis=1)[face].mean())
+        assert ("slide" in r.stages) is (n > 0)
+        assert r.report["scan_to_model_mm"]["median"] < 0.2
+    assert r.stages["slide"]["iterations"] == 2 and r.stages["slide"]["rms_move_mm"] > 0
+    assert errs[2] < errs[0], errs
+
+
+def test_slide_operators_use_the_fit_laplacian(prototype):
+    from anatoface.pipeline import _slide_operators
+    from anatoface.skin.model import SkinModel
+
+    ops = _slide_operators(prototype, 0.0)
+    lap = SkinModel.from_mesh(prototype.skin.vertices, prototype.skin.faces).laplacian
+    assert abs(ops.stiffness - lap).max() == 0
+    assert ops.basis.shape == (len(prototype.skin.vertices), len(prototype.slide_level.vertices))
+    assert np.allclose(ops.basis @ np.ones(ops.basis.shape[1]), 1.0)  # barycentric rows
+
+
 def test_nostril_linings_take_data_when_asked(prototype):
     skin = prototype.skin
     r = reconstruct((skin.vertices, skin.faces), _landmarks(prototype, skin.vertices),

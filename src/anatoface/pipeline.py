@@ -12,6 +12,7 @@ using multi-layer deformation. WSCG 2005.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import time
 from collections.abc import Callable, Mapping
@@ -19,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 
 from .align import IcpResult, Similarity, landmark_warp, rigid_icp, symmetrise_landmarks, umeyama
 from .errors import AnatofaceError, FitError, InputError
@@ -723,6 +725,8 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
         stages[s.name] = {"iterations": s.iterations, "steps": s.steps, "seconds": s.seconds,
                           "converged": s.converged, "residual_mm": s.residual_mm}
     x = res.vertices
+    if params.slide_iterations > 0 and params.levels != "coarse":
+        x = _slide(proto, full_model, x, fit_index, full_feat, eligible, a_ref, params, progress, stages)
 
     t0 = time.perf_counter()
     nrm = full_model.normals(x)
@@ -759,6 +763,38 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     report["seconds"] = time.perf_counter() - t_all
     return Reconstruction(x, skin.faces, status, T.matrix, aligned, names, pts,
                           x[lm_idx] if len(lm_idx) else np.zeros((0, 3)), stages, report, params, layers)
+
+
+@functools.lru_cache(maxsize=4)
+def _slide_operators(proto, bending: float):
+    """The tangential relaxation's basis and regulariser for ``proto`` (topology only: built once)."""
+    from .skin.slide import SlideOperators, coarse_basis
+
+    level = proto.slide_level
+    basis = coarse_basis(level.faces, level.fine_face, level.fine_bary, len(level.vertices))
+    adj = proto.skin.adjacency
+    laplacian = sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj  # = SkinModel.laplacian (unit edges)
+    return SlideOperators(laplacian, basis, bending)
+
+
+def _slide(proto, model: SkinModel, x: np.ndarray, scan: ScanIndex, features, eligible: np.ndarray | None,
+           a_ref: float, params: FitParams, progress: Progress | None, stages: dict) -> np.ndarray:
+    """The tangential relaxation after the full-level stages (:func:`anatoface.skin.slide.slide`)."""
+    from .skin.slide import slide
+
+    if progress is not None:
+        progress("slide", 0, params.slide_iterations, {})
+    x, rep = slide(model, x, scan, _slide_operators(proto, params.slide_bending), stiffness=params.slide_stiffness,
+                   data_weight=params.alpha / params.h_norm * model.masses / a_ref, features=features,
+                   feature_strength=params.beta / params.l_norm * params.fine_feature_scale,
+                   iterations=params.slide_iterations, max_distance_mm=params.max_distance_mm,
+                   max_angle_deg=params.max_angle_deg, huber_mm=params.huber_mm,
+                   reject_boundary=params.reject_boundary, eligible=eligible)
+    stages["slide"] = {"iterations": rep.iterations, "seconds": rep.seconds, "max_move_mm": rep.max_move_mm,
+                       "rms_move_mm": rep.rms_move_mm}
+    if progress is not None:
+        progress("slide", rep.iterations, params.slide_iterations, {"move_mm": rep.rms_move_mm})
+    return x
 
 
 def _identity_displacement(proto, T: Similarity, aligned: np.ndarray, scan: ScanIndex, lm_idx: np.ndarray,

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .landmarks import LANDMARK_NAMES, MIRROR, landmark_indices
-from .skin import CoarseLevel, Skin, load_coarse, load_skin
+from .skin import SLIDE_FACES, CoarseLevel, Skin, load_coarse, load_skin
 
 
 @dataclass(frozen=True, eq=False)
@@ -35,6 +35,12 @@ class Prototype:
     def coarse(self) -> CoarseLevel:
         """Coarse skin level with its mapping to the full skin."""
         return load_coarse()
+
+    @functools.cached_property
+    def slide_level(self) -> CoarseLevel:
+        """A coarser skin level (about 850 vertices) whose barycentric map to the full skin is the
+        basis of the fit's tangential relaxation (:func:`anatoface.skin.slide.slide`)."""
+        return load_coarse(SLIDE_FACES)
 
     @functools.cached_property
     def coarse_nearest(self) -> np.ndarray:

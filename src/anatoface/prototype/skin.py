@@ -166,7 +166,13 @@ def load_skin() -> Skin:
     return _cached_skin(None if m is None else str(m))
 
 
-def build_coarse(skin: Skin, *, target_faces: int = 6000) -> CoarseLevel:
+#: triangles of the coarse level (coarse-to-fine fitting; about 3.1k vertices)
+COARSE_FACES = 6000
+#: triangles of the slide level (the tangential relaxation's basis; about 850 vertices)
+SLIDE_FACES = 1500
+
+
+def build_coarse(skin: Skin, *, target_faces: int = COARSE_FACES) -> CoarseLevel:
     """Decimate the skin to a coarse level and map every full vertex onto it.
 
     Parameters
@@ -196,7 +202,7 @@ def build_coarse(skin: Skin, *, target_faces: int = 6000) -> CoarseLevel:
     return CoarseLevel(cv, cf, face, bary, skin.vertices - q)
 
 
-def _coarse_cache_path(skin: Skin):
+def _coarse_cache_path(skin: Skin, target_faces: int = COARSE_FACES):
     import hashlib
 
     import pooch
@@ -205,6 +211,8 @@ def _coarse_cache_path(skin: Skin):
     h.update(np.ascontiguousarray(skin.vertices).tobytes())
     h.update(np.ascontiguousarray(skin.faces).tobytes())
     h.update(_BUILD_VERSION.encode())
+    if target_faces != COARSE_FACES:  # the coarse level's own cache name stays as it was
+        h.update(f"faces={int(target_faces)}".encode())
     try:
         import pyfqmr
 
@@ -218,17 +226,17 @@ def _coarse_cache_path(skin: Skin):
 _BUILD_VERSION = "coarse-1"
 
 
-@functools.lru_cache(maxsize=2)
-def _cached_coarse(mirror: str | None) -> CoarseLevel:
+@functools.lru_cache(maxsize=4)
+def _cached_coarse(mirror: str | None, target_faces: int = COARSE_FACES) -> CoarseLevel:
     skin = load_skin()
-    path = _coarse_cache_path(skin)
+    path = _coarse_cache_path(skin, target_faces)
     if path.is_file():
         try:
             with np.load(path) as z:
                 return CoarseLevel(z["vertices"], z["faces"], z["fine_face"], z["fine_bary"], z["fine_offset"])
         except (OSError, KeyError, ValueError):
             pass
-    coarse = build_coarse(skin)
+    coarse = build_coarse(skin, target_faces=target_faces)
     try:
         from ..fsutil import atomic_path
 
@@ -241,7 +249,14 @@ def _cached_coarse(mirror: str | None) -> CoarseLevel:
     return coarse
 
 
-def load_coarse() -> CoarseLevel:
-    """The coarse prototype level (cached in memory and on disk in the user cache)."""
+def load_coarse(target_faces: int = COARSE_FACES) -> CoarseLevel:
+    """A decimated prototype level (cached in memory and on disk in the user cache).
+
+    Parameters
+    ----------
+    target_faces : int
+        :data:`COARSE_FACES` for the coarse level of the coarse-to-fine fit (default),
+        :data:`SLIDE_FACES` for the slide level of the tangential relaxation.
+    """
     m = assets.mirror_dir()
-    return _cached_coarse(None if m is None else str(m))
+    return _cached_coarse(None if m is None else str(m), int(target_faces))

@@ -226,11 +226,15 @@ class Correspondences:
         Robust weight in [0, 1] (0: rejected, no data force).
     distance : (V,) float64, mm
         Distance to the closest scan point (inf where none within range).
+    normal : (V, 3) float64 or None
+        Unit scan normal at the closest point (the plane of a point-to-plane target;
+        zero rows where rejected); None where the pairing has no plane.
     """
 
     target: np.ndarray
     weight: np.ndarray
     distance: np.ndarray
+    normal: np.ndarray | None = None
 
 
 def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_distance_mm: float,
@@ -288,7 +292,7 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_di
     w = np.where(res > huber_mm, huber_mm / np.maximum(res, 1e-12), 1.0)
     w = np.where(ok, w, 0.0)
     target = np.where(ok[:, None], target, x)
-    return Correspondences(target, w, np.where(np.isfinite(d), d, np.inf))
+    return Correspondences(target, w, np.where(np.isfinite(d), d, np.inf), np.where(ok[:, None], nn, 0.0))
 
 
 def scan_to_model(scan_points: np.ndarray, scan_normals: np.ndarray | None, x: np.ndarray,

@@ -197,6 +197,18 @@ class FitParams:
     max_landmark_distance_mm : float, mm
         After alignment, scan landmarks farther than this from the scan are reported; most of
         them (or any beyond 5× this) that far is an input error.
+    slide_iterations : int
+        After the full-level stages, this many tangential relaxations (0 = off): the
+        point-to-plane data term solved with the skin free to slide along the scan, over the
+        smooth corrections the coarse level can express (:func:`anatoface.skin.slide.slide`).
+        The fit's isotropic data springs hold each vertex where it is along the surface, so
+        their face-wide sliding settles far too slowly for the stages' convergence test.
+    slide_stiffness : float, mN/mm
+        Tangential relaxation: membrane stiffness on the displacement from the rest shape,
+        against data springs of about 1 (smaller: the data decide more of the normal offsets).
+    slide_bending : float
+        Tangential relaxation: weight of the bending term ``LᵀL`` against the membrane ``L``
+        on that displacement (0: membrane alone).
     fill_unobserved : bool
         After the fit, re-solve the vertices without scan data (holes, missing regions) as the
         smoothest (biharmonic) extension of the displacement of the data-attached vertices and
@@ -258,6 +270,9 @@ class FitParams:
     kinetic_tol: float = 1e-4
     max_iterations: int = 20
     max_landmark_distance_mm: float = 20.0
+    slide_iterations: int = 2
+    slide_stiffness: float = 0.02
+    slide_bending: float = 1.0
     fill_unobserved: bool = True
     unfold: bool = True
 
@@ -419,12 +434,12 @@ def _check_ranges(p: FitParams) -> None:
     """Range checks of type-checked parameters; an :class:`InputError` on the first violation."""
     for name in ("alpha", "h_norm", "l_norm", "density", "implicit_dt", "max_distance_mm", "landmark_warp_falloff_mm",
                  "huber_mm", "tol_mm", "max_landmark_distance_mm", "identity_data_sigma_mm",
-                 "identity_landmark_sigma_mm", "identity_huber_mm", "identity_falloff_mm"):
+                 "identity_landmark_sigma_mm", "identity_huber_mm", "identity_falloff_mm", "slide_stiffness"):
         if not getattr(p, name) > 0:
             raise InputError(f"{param_label(name)} must be positive, got {getattr(p, name)!r}")
     for name in ("beta", "fine_feature_scale", "spring_stiffness", "shape_stiffness", "bending_stiffness",
                  "damping_ratio", "residual_rtol", "bidirectional", "kinetic_tol", "landmark_warp_smoothing",
-                 "scan_thinning_mm", "snap_landmarks_mm"):
+                 "scan_thinning_mm", "snap_landmarks_mm", "slide_bending"):
         if not getattr(p, name) >= 0:
             raise InputError(f"{param_label(name)} must be non-negative, got {getattr(p, name)!r}")
     if p.spring_stiffness + p.shape_stiffness + p.bending_stiffness <= 0:
@@ -434,6 +449,9 @@ def _check_ranges(p: FitParams) -> None:
         raise InputError(f"{param_label('identity_modes')} must be an integer in 0..{N_IDENTITY_MODES} "
                          "(0 = no identity prior), "
                          f"got {p.identity_modes!r}")
+    if not p.slide_iterations >= 0:
+        raise InputError(f"{param_label('slide_iterations')} must be a non-negative integer (0 = off), "
+                         f"got {p.slide_iterations!r}")
     if not p.q_ref >= 0:
         raise InputError(f"{param_label('q_ref')} must be a non-negative integer, got {p.q_ref!r}")
     for name in ("verlet_steps", "implicit_sweeps", "scan_samples", "icp_iterations", "max_iterations",
