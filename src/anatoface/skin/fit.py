@@ -200,12 +200,14 @@ class FitParams:
     slide_iterations : int
         After the full-level stages, this many tangential relaxations (0 = off): the
         point-to-plane data term solved with the skin free to slide along the scan, over the
-        smooth corrections the coarse level can express (:func:`anatoface.skin.slide.slide`).
-        The fit's isotropic data springs hold each vertex where it is along the surface, so
-        their face-wide sliding settles far too slowly for the stages' convergence test.
+        smooth corrections that the prototype's slide level (about 850 vertices) can express
+        (:func:`anatoface.skin.slide.slide`). The stages' isotropic data springs hold each
+        vertex where it is along the surface, so the skin's face-wide sliding settles far too
+        slowly for their convergence test; each relaxation is one sparse solve.
     slide_stiffness : float, mN/mm
-        Tangential relaxation: membrane stiffness on the displacement from the rest shape,
-        against data springs of about 1 (smaller: the data decide more of the normal offsets).
+        Tangential relaxation: stiffness of the membrane (and bending) on the displacement
+        from the rest shape, against data springs of about 1 (smaller: the data decide more
+        of the normal offsets).
     slide_bending : float
         Tangential relaxation: weight of the bending term ``LᵀL`` against the membrane ``L``
         on that displacement (0: membrane alone).

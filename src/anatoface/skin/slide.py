@@ -221,16 +221,20 @@ class _Factor:
 
     def __init__(self) -> None:
         self._qd = None
-        self._nnz = -1
+        self._pattern: tuple[np.ndarray, np.ndarray] | None = None
 
     def solve(self, a: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
         if _qdldl is not None:
             upper = sp.triu(a, format="csc")
+            upper.sort_indices()
             try:
-                if self._qd is not None and upper.nnz == self._nnz:
+                same = self._pattern is not None and np.array_equal(upper.indptr, self._pattern[0]) \
+                    and np.array_equal(upper.indices, self._pattern[1])
+                if self._qd is not None and same:
                     self._qd.update(upper, upper=True)
                 else:
-                    self._qd, self._nnz = _qdldl.Solver(upper, upper=True), upper.nnz
+                    self._qd = _qdldl.Solver(upper, upper=True)
+                    self._pattern = (upper.indptr.copy(), upper.indices.copy())
                 return self._qd.solve(rhs)
             except Exception:  # pragma: no cover - fall back to SuperLU
                 self._qd = None
