@@ -13,6 +13,7 @@ from anatoface.pipeline import Reconstruction, reconstruct
 from anatoface.skin.fit import FitParams
 
 FAST = FitParams(max_iterations=12)
+LAST_FULL = f"full-{len(FAST.fine_schedule)}"  # the last fit stage's name
 
 
 def _subject(prototype, n_modes=10, seed=0):
@@ -204,7 +205,7 @@ def test_no_landmarks_finds_the_pose_of_a_scan_in_a_scanner_frame(prototype, sub
     assert "pose_search" in r.report["alignment"]
     # the second fit, from the first one's landmark vertices, is reported as such: no landmarks were given
     assert r.report["alignment"]["landmarks"].startswith("none given") and "first_fit" in r.report["alignment"]
-    assert any(k.startswith("first-full") for k in r.stages) and "full-3" in r.stages
+    assert any(k.startswith("first-full") for k in r.stages) and LAST_FULL in r.stages
     assert r.landmark_names == () and r.report["landmark_residuals_mm"] == {}
     once = reconstruct((scan, faces), None, params=FAST.replace(landmark_free_refit=False), adapt_layers=False)
     assert "first_fit" not in once.report["alignment"] and not any(k.startswith("first-") for k in once.stages)
@@ -446,7 +447,7 @@ def test_converged_follows_the_last_stage_and_a_capped_one_warns(prototype, subj
     ok = reconstruct((subject, faces), lm, params=FAST, adapt_layers=False)
     capped = [name for name, s in ok.stages.items() if "converged" in s and not s["converged"]]
     assert ok.report["stages_at_cap"] == capped
-    assert ok.report["converged"] is ok.stages["full-3"]["converged"]
+    assert ok.report["converged"] is ok.stages[LAST_FULL]["converged"]
     with caplog.at_level(logging.WARNING, logger="anatoface"):
         short = reconstruct((subject, faces), lm, params=FitParams(max_iterations=1), adapt_layers=False)
     assert short.report["converged"] is False
