@@ -78,9 +78,10 @@ class FitParams:
         Stiffness of the displacement bending term ``|L(x − X)|²`` (carries smooth
         stretches and tilts into regions where data only fix the normal direction).
     coarse_schedule, fine_schedule : tuple of float
-        Stiffness multipliers of the elastic terms, one stage each, stiff → relaxed. The full
-        level stops at 0.15: the tangential relaxation after it (``slide_iterations``) does
-        what a softer third stage (0.05, the default before it) did, more accurately.
+        Stiffness multipliers of the elastic terms, one stage each, stiff → relaxed. On the
+        synthetic benchmark the tangential relaxation (``slide_iterations``) makes the full
+        level's third stage (0.05) nearly redundant, but on the real sample scan (``anatoface
+        demo``) the skin ends 0.07 mm farther from the scan without it, so it stays.
     density : float, kg/mm²
         Areal skin density; lumped vertex masses are density × vertex area.
     damping_ratio : float
@@ -236,7 +237,7 @@ class FitParams:
     shape_stiffness: float = 1.0
     bending_stiffness: float = 0.0
     coarse_schedule: tuple[float, ...] = (8.0, 2.0, 0.5)
-    fine_schedule: tuple[float, ...] = (0.5, 0.15)
+    fine_schedule: tuple[float, ...] = (0.5, 0.15, 0.05)
     density: float = 1e-6
     damping_ratio: float = 1.0
     dt_safety: float = 0.9
