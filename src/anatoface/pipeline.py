@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
 from .align import IcpResult, Similarity, landmark_warp, rigid_icp, symmetrise_landmarks, umeyama
 from .errors import AnatofaceError, FitError, InputError
@@ -772,9 +771,8 @@ def _slide_operators(proto, bending: float):
 
     level = proto.slide_level
     basis = coarse_basis(level.faces, level.fine_face, level.fine_bary, len(level.vertices))
-    adj = proto.skin.adjacency
-    laplacian = sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj  # = SkinModel.laplacian (unit edges)
-    return SlideOperators(laplacian, basis, bending)
+    # the fit's uniform graph Laplacian depends on the topology only: the prototype's is every fit's
+    return SlideOperators(SkinModel.from_mesh(proto.skin.vertices, proto.skin.faces).laplacian, basis, bending)
 
 
 def _slide(proto, model: SkinModel, x: np.ndarray, scan: ScanIndex, features, eligible: np.ndarray | None,
