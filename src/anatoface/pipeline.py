@@ -847,9 +847,9 @@ def biharmonic_fill(x: np.ndarray, rest: np.ndarray, adjacency, *, fixed: np.nda
     -------
     (V, 3) float64
     """
-    import qdldl
     import scipy.sparse as sp
-    from scipy.sparse.linalg import splu
+
+    from .skin.spd import spd_solve
 
     n = len(x)
     a = sp.csr_matrix(adjacency, dtype=np.float64)
@@ -863,13 +863,9 @@ def biharmonic_fill(x: np.ndarray, rest: np.ndarray, adjacency, *, fixed: np.nda
     qff = (q[free][:, free] + sp.identity(int(free.sum()), format="csr") * 1e-10).tocsc()
     rhs = -(q[free][:, ~free] @ d[~free])
     try:  # symmetric positive definite: LDLᵀ with AMD ordering, a few times faster than SuperLU here
-        solver = qdldl.Solver(sp.triu(qff, format="csc"), upper=True)
-        df = np.column_stack([solver.solve(np.ascontiguousarray(rhs[:, c])) for c in range(3)])
-    except RuntimeError:  # qdldl: a zero pivot
-        try:
-            df = splu(qff).solve(rhs)
-        except RuntimeError:  # singular (a free component without fixed vertices): keep the fit
-            return x
+        df = spd_solve(qff, rhs, context="filling the unobserved skin")
+    except FitError:  # singular (a free component without fixed vertices): keep the fit
+        return x
     if not np.isfinite(df).all():
         return x
     out = x.copy()

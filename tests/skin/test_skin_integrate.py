@@ -91,11 +91,11 @@ def test_implicit_decreases_energy():
 
 
 def test_implicit_superlu_fallback_agrees(monkeypatch):
-    import anatoface.skin.integrate as integ
+    import anatoface.skin.spd as spd
 
     m, v, x0, loads = _stretched()
     a, _ = implicit(m, x0, loads, proximal=1e-3, sweeps=2)
-    monkeypatch.setattr(integ, "_qdldl", None)
+    monkeypatch.setattr(spd, "_qdldl", None)
     b, _ = implicit(m, x0, loads, proximal=1e-3, sweeps=2)
     assert np.allclose(a, b, atol=1e-9)
 

@@ -105,16 +105,3 @@ def test_slide_parameters_are_validated():
         FitParams(slide_stiffness=0.0)
     with pytest.raises(InputError, match="slide_bending"):
         FitParams(slide_bending=-1.0)
-
-
-def test_the_coarse_factorisation_is_reused_only_for_the_same_pattern():
-    from anatoface.skin.slide import _Factor
-
-    rng = np.random.default_rng(0)
-    m = sp.random(30, 30, density=0.1, random_state=1)
-    a = (m @ m.T + sp.identity(30) * 3.0).tocsc()
-    b = (sp.diags(rng.uniform(1, 2, 30)) + sp.diags(np.ones(29), 1) * 0.3 + sp.diags(np.ones(29), -1) * 0.3).tocsc()
-    f = _Factor()
-    for mat in (a, 2.0 * a, b, a):  # same pattern twice (numeric update), then other patterns
-        rhs = rng.normal(size=30)
-        assert np.allclose(mat @ f.solve(mat, rhs), rhs)

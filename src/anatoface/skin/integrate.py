@@ -26,7 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as sla
 
 from ..errors import FitError
 from .forces import (
@@ -37,14 +36,9 @@ from .forces import (
     zero_length_forces,
 )
 from .model import SkinModel
+from .spd import SpdFactor
 
 log = logging.getLogger(__name__)
-
-try:  # optional: fast sparse LDLᵀ with numeric refactorisation
-    import qdldl as _qdldl
-except ImportError:  # pragma: no cover - SuperLU fallback
-    _qdldl = None
-
 
 @dataclass(frozen=True)
 class Loads:
@@ -203,10 +197,10 @@ class ImplicitSolver:
 
     The system ``A = (k_s + k_m) L + k_b LᵀL + diag(k_z + μ)`` is symmetric positive
     definite and keeps its sparsity pattern through a level (only the data weights
-    and the stiffness schedule change its values). With the optional ``qdldl``
-    package (LDLᵀ with AMD ordering) the symbolic factorisation is done once and
-    every later matrix is a numeric update (about 17 ms on the 11k-vertex skin,
-    against about 100 ms for a fresh SuperLU factorisation, the fallback).
+    and the stiffness schedule change its values). :class:`~anatoface.skin.spd.SpdFactor`
+    (qdldl's LDLᵀ with AMD ordering) does the symbolic factorisation once and every
+    later matrix is a numeric update (about 17 ms on the 11k-vertex skin, against about
+    100 ms for a fresh SuperLU factorisation, the fallback).
     Within one step the factors are shared by the local/global sweeps.
     """
 
@@ -214,10 +208,12 @@ class ImplicitSolver:
         self.model = model
         self._diag: np.ndarray | None = None
         self._key: tuple | None = None
-        self._qd = None
-        self._qd_bend: bool | None = None
-        self._lu = None
-        self.factorisations = 0
+        self._factor = SpdFactor(context="implicit step", permc_spec="COLAMD")
+
+    @property
+    def factorisations(self) -> int:
+        """Systems factorised so far (numeric refactorisations included)."""
+        return self._factor.factorisations
 
     def matrix(self, loads: Loads, diag: np.ndarray) -> sp.csc_matrix:
         kk = loads.k_spring + loads.k_shape
@@ -236,37 +232,13 @@ class ImplicitSolver:
         n = self.model.n_vertices
         return sp.csc_matrix((data, indices, indptr), shape=(n, n))
 
-    def _factor(self, loads: Loads, diag: np.ndarray) -> None:
-        self.factorisations += 1
-        if _qdldl is not None:
-            try:
-                a = self.upper(loads, diag)
-                if self._qd is not None and self._qd_bend == (loads.k_bend > 0):
-                    self._qd.update(a, upper=True)  # same pattern: numeric refactorisation only
-                else:
-                    self._qd = _qdldl.Solver(a, upper=True)
-                    self._qd_bend = loads.k_bend > 0
-                return
-            except Exception as exc:  # pragma: no cover - fall back to SuperLU
-                log.debug("qdldl failed (%s); using SuperLU", exc)
-                self._qd = None
-        try:
-            self._lu = sla.splu(self.matrix(loads, diag), permc_spec="COLAMD")
-        except RuntimeError as exc:  # singular matrix
-            raise FitError(f"implicit step: singular system ({exc})", code="DEGENERATE_INPUT") from None
-
-    def _solve(self, rhs: np.ndarray) -> np.ndarray:
-        if self._qd is not None:
-            return np.column_stack([self._qd.solve(np.ascontiguousarray(rhs[:, c])) for c in range(rhs.shape[1])])
-        return self._lu.solve(rhs)
-
     def solve(self, loads: Loads, diag: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """Solve ``A y = rhs`` (V, 3), refactorising only when the system changed."""
         key = (loads.k_spring, loads.k_shape, loads.k_bend)
         if not (self._key == key and diag is self._diag):
-            self._factor(loads, diag)
+            self._factor.factor(self.upper(loads, diag))
             self._key, self._diag = key, diag
-        return self._solve(rhs)
+        return self._factor.solve(rhs)
 
 
 def implicit(model: SkinModel, x: np.ndarray, loads: Loads, *, proximal: np.ndarray | float,

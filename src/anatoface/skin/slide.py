@@ -40,17 +40,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as sla
 
 from ..errors import FitError
 from .correspond import ScanIndex, model_to_scan
 from .forces import Features
 from .model import SkinModel
-
-try:  # optional: fast sparse LDLᵀ
-    import qdldl as _qdldl
-except ImportError:  # pragma: no cover - SuperLU fallback
-    _qdldl = None
+from .spd import SpdFactor
 
 
 def coarse_basis(coarse_faces: np.ndarray, fine_face: np.ndarray, fine_bary: np.ndarray,
@@ -187,7 +182,7 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
     # keeps the coarse system definite where nothing holds it, and every 3×3 block's pattern
     # fixed from one iteration to the next (so the factorisation is a numeric update)
     tiny = 1e-9 * max(float(np.mean(data_weight)) if len(data_weight) else 0.0, 1e-3)
-    factor = _Factor()
+    factor = SpdFactor(context="tangential relaxation")
     n_it = max(0, int(iterations))
     for _ in range(n_it):
         corr = model_to_scan(scan, y, model.normals(y), max_distance_mm=max_distance_mm,
@@ -205,7 +200,8 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
             blocks += kf[:, None, None] * np.eye(3)
         u3 = ops.basis3
         a = stiffness * ops.coarse_stiffness3 + u3.T @ ops.block_diagonal(blocks) @ u3
-        step = (u3 @ factor.solve(a.tocsc(), u3.T @ grad.ravel())).reshape(nv, 3)
+        factor.factor(sp.triu(a, format="csc"))
+        step = (u3 @ factor.solve(u3.T @ grad.ravel())).reshape(nv, 3)
         if not np.isfinite(step).all():
             raise FitError("tangential relaxation produced non-finite positions", code="NON_CONVERGENCE")
         y = y + step
@@ -213,35 +209,6 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
     m2 = np.einsum("ij,ij->i", move, move)
     return y, SlideReport(n_it, time.perf_counter() - t0, float(np.sqrt(m2.max(initial=0.0))),
                           float(np.sqrt(m2.mean())) if len(m2) else 0.0)
-
-
-class _Factor:
-    """Solves of the coarse system: qdldl LDLᵀ (numeric refactorisation while the pattern
-    holds), SuperLU without it."""
-
-    def __init__(self) -> None:
-        self._qd = None
-        self._pattern: tuple[np.ndarray, np.ndarray] | None = None
-
-    def solve(self, a: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
-        if _qdldl is not None:
-            upper = sp.triu(a, format="csc")
-            upper.sort_indices()
-            try:
-                same = self._pattern is not None and np.array_equal(upper.indptr, self._pattern[0]) \
-                    and np.array_equal(upper.indices, self._pattern[1])
-                if self._qd is not None and same:
-                    self._qd.update(upper, upper=True)
-                else:
-                    self._qd = _qdldl.Solver(upper, upper=True)
-                    self._pattern = (upper.indptr.copy(), upper.indices.copy())
-                return self._qd.solve(rhs)
-            except Exception:  # pragma: no cover - fall back to SuperLU
-                self._qd = None
-        try:
-            return sla.splu(a, permc_spec="MMD_AT_PLUS_A").solve(rhs)
-        except RuntimeError as exc:  # singular matrix
-            raise FitError(f"tangential relaxation: singular system ({exc})", code="DEGENERATE_INPUT") from None
 
 
 __all__ = ["SlideOperators", "SlideReport", "coarse_basis", "slide"]
