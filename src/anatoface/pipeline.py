@@ -772,7 +772,7 @@ def _slide_operators(proto, bending: float):
     level = proto.slide_level
     basis = coarse_basis(level.faces, level.fine_face, level.fine_bary, len(level.vertices))
     # the fit's uniform graph Laplacian depends on the topology only: the prototype's is every fit's
-    return SlideOperators(SkinModel.from_mesh(proto.skin.vertices, proto.skin.faces).laplacian, basis, bending)
+    return SlideOperators(SkinModel.from_mesh(proto.skin.vertices, proto.skin.faces), basis, bending)
 
 
 def _slide(proto, model: SkinModel, x: np.ndarray, scan: ScanIndex, features, eligible: np.ndarray | None,

@@ -43,7 +43,7 @@ def _slide(model, scan, x, basis, *, bending=0.0, **kw):
                 feature_strength=0.0, iterations=2, max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0,
                 reject_boundary=False)
     args.update(kw)
-    return slide(model, x, scan, SlideOperators(model.laplacian, basis, bending), **args)
+    return slide(model, x, scan, SlideOperators(model, basis, bending), **args)
 
 
 def test_the_isotropic_data_springs_pin_the_sliding_and_the_relaxation_frees_it():

@@ -113,18 +113,18 @@ class SlideOperators:
 
     Parameters
     ----------
-    laplacian : (V, V) sparse
-        Uniform graph Laplacian of the skin (:attr:`SkinModel.laplacian`).
+    model : SkinModel
+        The skin (its :attr:`SkinModel.laplacian` and :attr:`SkinModel.bilaplacian`, which
+        depend on the topology only).
     basis : (V, V_c) CSR float64
         Coarse-to-full map (:func:`coarse_basis`).
     bending : float
         Weight ``b`` of ``LᵀL`` against ``L`` (0: membrane alone).
     """
 
-    def __init__(self, laplacian: sp.spmatrix, basis: sp.csr_matrix, bending: float) -> None:
-        lap = sp.csr_matrix(laplacian)
-        k = lap + bending * (lap.T @ lap) if bending > 0 else lap
-        self.stiffness = k.tocsr()
+    def __init__(self, model: SkinModel, basis: sp.csr_matrix, bending: float) -> None:
+        k = model.laplacian + bending * model.bilaplacian if bending > 0 else model.laplacian
+        self.stiffness = sp.csr_matrix(k)
         self.basis = sp.csr_matrix(basis)
         self.basis3 = sp.kron(self.basis, sp.identity(3, format="csr"), format="csr")
         coarse = (self.basis.T @ self.stiffness @ self.basis).tocsr()
