@@ -58,6 +58,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -687,7 +688,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  anatoface/{m}: error ratio {s['anatoface']['mean'] / s[m]['mean']:.2f}, "
                       f"speed-up {s[m]['seconds'] / s['anatoface']['seconds']:.1f}x")
     if args.out != "-":
-        meta = {"command": "ANATOFACE_DATA=../shared/data python benchmarks/bench_fit.py " + " ".join(argv),
+        meta = {"command": "ANATOFACE_DATA=../shared/data python benchmarks/bench_fit.py " + shlex.join(argv),
                 "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
                            f"Python {platform.python_version()}, numpy {np.__version__}",
                 "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),

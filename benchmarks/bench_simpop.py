@@ -39,6 +39,7 @@ import json
 import logging
 import os
 import platform
+import shlex
 import sys
 import tempfile
 import time
@@ -199,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     for m, s in summary.items():
         print(f"  {m:15s} mean {s['mean']:.2f}  median {s['median']:.2f}  p95 {s['p95']:.2f}  {s['seconds']:.1f} s")
     if args.out != "-":
-        meta = {"command": "ANATOFACE_DATA=../shared/data python benchmarks/bench_simpop.py " + " ".join(argv),
+        meta = {"command": "ANATOFACE_DATA=../shared/data python benchmarks/bench_simpop.py " + shlex.join(argv),
                 "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
                            f"Python {platform.python_version()}, numpy {np.__version__}",
                 "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),

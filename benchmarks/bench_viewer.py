@@ -12,6 +12,7 @@ reports ready (software WebGL, no GPU).
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 import tempfile
 import time
@@ -137,7 +138,7 @@ def main() -> None:
     lines = [
         "# Viewer timings (issue 5)",
         "",
-        f"Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_viewer.py {' '.join(sys.argv[1:])}`  ",
+        f"Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_viewer.py {shlex.join(sys.argv[1:])}`  ",
         header.line(),
         "",
         f"Model: {model}; {len(b.skin_vertices):,} skin vertices / {len(b.skin_faces):,} triangles; the scan has "
