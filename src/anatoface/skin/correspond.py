@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +61,11 @@ def opposed_normal_share(faces: np.ndarray, normals: np.ndarray, *, sample: int 
     opposed = ((np.einsum("ij,ij->i", a, b) < 0).sum() + (np.einsum("ij,ij->i", b, c) < 0).sum()
                + (np.einsum("ij,ij->i", c, a) < 0).sum())
     return float(opposed) / (3 * len(f))
+
+
+def _tree(points: np.ndarray) -> cKDTree:
+    """A k-d tree for closest-point queries: unbalanced, uncompacted nodes build 2x faster and query as fast."""
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,21 +129,26 @@ class ScanIndex:
             ln = np.linalg.norm(nrm, axis=1, keepdims=True)
             nrm = np.divide(nrm, ln, out=np.zeros_like(nrm), where=ln > 0)
         bnd = None
+        tree = None
         if f is not None:
             used = np.zeros(len(v), dtype=bool)
             used[f.ravel()] = True
-            # texture seams split a mesh into coincident vertex copies: merged, they are no hole rims
-            rep, bnd = weld_seams(v, f)
-            if nrm is None:
-                nrm = vertex_normals(v, f, merge=rep)
-            opposed = opposed_normal_share(f, nrm)
+            keep = None if used.all() else np.flatnonzero(used)
+            with ThreadPoolExecutor(max_workers=1) as pool:
+                # the k-d tree of the points the faces use builds (without the GIL) beside the rest
+                future = pool.submit(_tree, v if keep is None else v[keep])
+                # texture seams split a mesh into coincident vertex copies: merged, they are no hole rims
+                rep, bnd = weld_seams(v, f)
+                if nrm is None:
+                    nrm = vertex_normals(v, f, merge=rep)
+                opposed = opposed_normal_share(f, nrm)
+                tree = future.result()
             if opposed > MAX_OPPOSED_NORMALS:
                 log.warning("scan: the normals at %.0f%% of the mesh's edges point opposite ways (triangles wound "
                             "inconsistently); its normals are estimated from the points instead (local PCA, "
                             "sign-blind, as for a point cloud)", 100 * opposed)
                 nrm, oriented = None, False
-            if not used.all():
-                keep = np.flatnonzero(used)
+            if keep is not None:
                 v, bnd = v[keep], bnd[keep]
                 nrm = None if nrm is None else nrm[keep]
             if len(bnd) and bnd.mean() > MAX_BORDER_SHARE:
@@ -147,7 +158,7 @@ class ScanIndex:
                 bnd = np.zeros(len(v), dtype=bool)
         if len(v) < 100:
             raise InputError(f"the scan has only {len(v)} usable points; a face scan needs thousands")
-        tree = cKDTree(v, balanced_tree=False, compact_nodes=False)  # builds 2x faster, queries as fast
+        tree = tree if tree is not None else _tree(v)
         rng = rng if rng is not None else np.random.default_rng(0)
         probe = v[rng.choice(len(v), size=min(len(v), 2000), replace=False)]
         dd, _ = tree.query(probe, k=2, workers=-1)
@@ -191,7 +202,7 @@ class ScanIndex:
         pts = p[idx]
         view = ScanIndex(pts, None if self.normals is None else self.normals[idx],
                          None if self.boundary is None else self.boundary[idx],
-                         cKDTree(pts, balanced_tree=False, compact_nodes=False),
+                         _tree(pts),
                          max(self.spacing, float(spacing_mm)), oriented=self.oriented)
         if view.normals is None:  # a cloud: PCA over the view's own (voxel-spaced) neighbours
             view = dataclasses.replace(view, normals=view.normals_at(np.arange(len(pts))))
