@@ -573,6 +573,9 @@ def _refit_from_first_fit(scan: Any, params: FitParams, progress: Progress | Non
     t0 = time.perf_counter()
     indexes = _scan_indexes(scan, params, rng)  # both fits query the same scan
     index_s = time.perf_counter() - t0
+    # the first fit keeps its tangential relaxation: it places the landmark vertices the second fit
+    # starts from better (without it 2.08 / 5.24 mm against 2.04 / 5.10 mean / p95 on bench_fit's 8
+    # cases, method anatoface_no_landmarks, 2026-12-22)
     first = _reconstruct(scan, None, params, first_progress, False, rng, indexes)
     first.stages["index"]["seconds"] += index_s
     proto = load_prototype()
