@@ -42,9 +42,9 @@ noise): not a peer, a measure of what the landmark noise costs. Method ``anatofa
 the anatoface fit with its identity prior on (``identity_modes=100``); the subjects here are drawn
 from those same modes, so on this benchmark it is fitted with the model that made the data (its
 honest test is ``bench_simpop.py``). Method ``anatoface_true_rest``
-is the anatoface fit with the subject's true skin as its rest shape (in place of the landmark
-warp of the prototype): not a method either, a measure of what is left once the tangential
-layout is right.
+is the anatoface fit from the subject's true skin as its template (``reconstruct(template=...)``,
+in place of the prototype, landmark warp off): not a method either, a measure of what is left
+once the tangential layout is right.
 
 Usage::
 
@@ -78,7 +78,7 @@ ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "anatoface_exact_lm", 
                "meshmonk", "meshmonk_tuned", "trimesh")
 #: methods given the true landmark positions instead of the noisy ones (a diagnostic, not a peer)
 EXACT_LANDMARKS = ("anatoface_exact_lm",)
-#: diagnostics given the subject's true skin (``anatoface_true_rest``: as the fit's rest shape)
+#: diagnostics given the subject's true skin (``anatoface_true_rest``: as the fit's template)
 TRUE_SKIN = ("anatoface_true_rest",)
 #: bands of the distance from a vertex to its nearest landmark (prototype rest frame, mm)
 LANDMARK_BANDS = (0.0, 10.0, 20.0, 30.0, 50.0, np.inf)

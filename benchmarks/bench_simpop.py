@@ -52,7 +52,9 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from _timing import load_average  # noqa: E402
 
-METHODS = ("rigid", "anatoface", "anatoface_identity", "meshmonk", "meshmonk_tuned")
+METHODS = ("rigid", "anatoface", "anatoface_identity", "anatoface_cohort", "meshmonk", "meshmonk_tuned")
+#: fitted after the others, from what they gave (``anatoface_cohort``: the mean of the anatoface fits)
+SECOND_PASS = ("anatoface_cohort",)
 #: MeshMonk's TemplateLandmarks.csv rows, in file order (see README: landmarks)
 FIVE = ("endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L")
 
@@ -157,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"unknown methods {bad}; choose from {METHODS}")
     if args.faces < 2:
         ap.error("--faces needs at least 2 (a reference and one other face)")
+    if "anatoface_cohort" in methods and "anatoface" not in methods:
+        ap.error("anatoface_cohort refits from the mean of the anatoface fits: add anatoface to --methods")
     os.environ.setdefault("ANATOFACE_DATA", str(HERE.parent.parent / "shared" / "data"))
     from bench_fit import run_method
 
@@ -174,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
             _save(case, path)
             line = [f"{case['name']}: {len(case['points']):,} points, {int(case['observed'].sum()):,} observed vertices"]
             for m in methods:
+                if m in SECOND_PASS:
+                    continue
                 r = run_method(m, path, {}, args.timeout)
                 if "error" in r:
                     raise SystemExit(f"{m} failed on {case['name']}: {r['error']}")
@@ -181,6 +187,22 @@ def main(argv: list[str] | None = None) -> int:
                 times[m].append(r["seconds"])
                 line.append(f"{m} {r['seconds']:.1f} s")
             print("  ".join(line), flush=True)
+        if "anatoface_cohort" in methods:
+            # the groupwise step: the cohort's mean face (generalised Procrustes of its anatoface fits,
+            # size kept) becomes the template, and every face is fitted again from it
+            from anatoface.apps.stats import procrustes_align
+
+            _, mean = procrustes_align(np.stack(fits["anatoface"]), scale=True)
+            mean_path = Path(tmp) / "cohort_mean.npy"
+            np.save(mean_path, mean)
+            for i, case in enumerate(cases):
+                r = run_method("anatoface_cohort", Path(tmp) / f"face{i}.npz", {"template_skin": str(mean_path)},
+                               args.timeout)
+                if "error" in r:
+                    raise SystemExit(f"anatoface_cohort failed on {case['name']}: {r['error']}")
+                fits["anatoface_cohort"].append(r["fitted"])
+                times["anatoface_cohort"].append(r["seconds"])
+                print(f"{case['name']}: anatoface_cohort {r['seconds']:.1f} s", flush=True)
     from anatoface.mesh import MeshClosestPoint
 
     rows = []

@@ -19,6 +19,7 @@ ORDER = [
     ("results_fit_no_landmarks.md", "Skin fitting without landmarks (pose search)"),
     ("results_skin.md", "Skin fitting self-check and integrators (issue 3)"),
     ("results_simpop.md", "Inter-subject correspondence on MeshMonk's simulated faces (issue 3)"),
+    ("results_template.md", "Fitting from a template: a person's expressions from their neutral model (issue 3)"),
     ("results_animation.md", "Animation: plausibility vs ICT expressions, symmetry, speed (issue 4)"),
     ("results_capture.md", "Expression capture: muscle activations from expressive faces"),
     ("results_muscles.md", "Muscle layer and adaptation (issues 2 and 4)"),

@@ -15,8 +15,8 @@ anatoface ``anatoface.reconstruct`` (MSD skin fit, this project).
 anatoface_visible  the same, given only the landmarks within 5 mm of a scan point.
 anatoface_exact_lm the same fit given the *true* landmark positions (``bench_fit.py``'s worker
           passes them): a diagnostic of how much of the error the landmark noise causes.
-anatoface_true_rest the same fit with the subject's true skin as its rest shape (a diagnostic: what the
-          fit costs once the tangential layout is right).
+anatoface_true_rest the same fit from the subject's true skin as its template, landmark warp off (a
+          diagnostic: what the fit costs once the tangential layout is right).
 anatoface_identity the same fit with the identity prior on (``identity_modes=100``: the rest shape is
           the ICT identity modes' best explanation of the scan, then the landmark warp).
 anatoface_cloud the same fit given the scan's points only (no triangles, no normals): the point-cloud
@@ -67,13 +67,14 @@ def fit_rigid(scan, template, faces, lm_index, lm_scan, **_):
 
 
 def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=None, visible_only_mm=None,
-                  **options):
+                  template_skin=None, **options):
     """``anatoface.reconstruct`` on the scan (points, normals, faces) and named landmarks.
 
     Skin layer only (``adapt_layers=False``: the muscle and skull adaptation that follows
     is not part of this comparison). ``options`` are :class:`anatoface.skin.FitParams` fields.
     ``visible_only_mm``: pass only the landmarks within this distance of a scan point (the
-    ones an annotator could place on this scan); the others are left out.
+    ones an annotator could place on this scan); the others are left out. ``template_skin``: the
+    fit's template (``reconstruct(template=...)``) instead of the prototype.
     """
     import anatoface
 
@@ -88,15 +89,15 @@ def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=No
         d, _ = cKDTree(scan["points"]).query(np.asarray(lm_scan), workers=-1)
         landmarks = {n: p for (n, p), dd in zip(landmarks.items(), d, strict=True) if dd <= visible_only_mm}
         info["landmarks_left_out"] = [n for n, dd in zip(landmark_names, d, strict=True) if dd > visible_only_mm]
-    v, out = _reconstruct_skin(scan, landmarks, options, reconstruct)
+    v, out = _reconstruct_skin(scan, landmarks, options, reconstruct, template=template_skin)
     return v, {**info, **out}
 
 
-def _reconstruct_skin(scan, landmarks, options, reconstruct=None):
+def _reconstruct_skin(scan, landmarks, options, reconstruct=None, template=None):
     """``reconstruct`` (skin layer only) with ``options`` as FitParams; fitted vertices and the report/stages."""
     if reconstruct is None:
         from anatoface.pipeline import reconstruct
-    kw = {}
+    kw = {} if template is None else {"template": np.asarray(template, dtype=np.float64)}
     if options:
         from anatoface.skin import FitParams
 
@@ -257,33 +258,23 @@ def fit_anatoface_no_landmarks_cloud_turned(scan, template, faces, lm_index, lm_
 
 
 def fit_anatoface_true_rest(scan, template, faces, lm_index, lm_scan, *, true_skin, **options):
-    """A diagnostic, not a method: anatoface with the subject's *true* skin as the rest shape.
+    """A diagnostic, not a method: anatoface fitted from the subject's *true* skin as its template.
 
-    The landmark warp's result (the rest shape of the mass-spring system, and its coarse level)
-    is replaced by the true skin, so the fit starts from, and its elastic forces hold, the true
-    tangential layout: what is left is what the data and landmark forces, the integrator and
-    the scan's noise cost. ``bench_fit.py``'s worker passes ``true_skin``.
+    ``reconstruct(template=true_skin)`` with the landmark warp off: the fit starts from, and its
+    elastic forces hold, the true tangential layout, aligned to the scan like any template (landmark
+    similarity, then ICP); what is left is what that alignment, the data and landmark forces, the
+    integrator and the scan's noise cost. ``bench_fit.py``'s worker passes ``true_skin``.
     """
-    from scipy.spatial import cKDTree
+    return fit_anatoface(scan, template, faces, lm_index, lm_scan, template_skin=true_skin,
+                         **{"landmark_warp": False, **options})
 
-    import anatoface.pipeline as pipeline
-    from anatoface.prototype import load_prototype
 
-    proto = load_prototype()
-    truth = np.asarray(true_skin, dtype=np.float64)
-    # the coarse level's vertices: the true position of the nearest full-level vertex
-    coarse_truth = truth[cKDTree(proto.skin.vertices).query(proto.coarse.vertices)[1]]
-
-    class _TrueRest:
-        def __call__(self, points):
-            return truth.copy() if len(points) == len(truth) else coarse_truth.copy()
-
-    original = pipeline.landmark_warp
-    pipeline.landmark_warp = lambda *a, **k: _TrueRest()
-    try:
-        return fit_anatoface(scan, template, faces, lm_index, lm_scan, **options)
-    finally:
-        pipeline.landmark_warp = original
+def fit_anatoface_cohort(scan, template, faces, lm_index, lm_scan, *, template_skin, **options):
+    """anatoface fitted from a cohort's mean face: ``template_skin`` (a ``.npy`` path or an array) is the
+    mean of the cohort's first anatoface fits (``bench_simpop.py`` computes it), the groupwise refit
+    ``anatoface batch --template`` makes."""
+    skin = np.load(template_skin) if isinstance(template_skin, str) else template_skin
+    return fit_anatoface(scan, template, faces, lm_index, lm_scan, template_skin=skin, **options)
 
 
 def fit_meshmonk_tuned(scan, template, faces, lm_index, lm_scan, **options):
@@ -299,6 +290,7 @@ METHODS = {
     "anatoface_exact_lm": fit_anatoface,  # the worker passes the true landmark positions
     "anatoface_true_rest": fit_anatoface_true_rest,  # the worker passes the true skin
     "anatoface_identity": fit_anatoface_identity,
+    "anatoface_cohort": fit_anatoface_cohort,
     "anatoface_cloud": fit_anatoface_cloud,
     "anatoface_no_landmarks": fit_anatoface_no_landmarks,
     "anatoface_no_landmarks_turned": fit_anatoface_no_landmarks_turned,

@@ -216,3 +216,17 @@ def test_a_bosphorus_folder_runs_with_its_landmarks(prototype, tmp_path):
     assert res.ok, res.message
     rep = json.loads((tmp_path / "out" / "bs001_N_N_0" / "report.json").read_text())
     assert rep["scan_to_model_mm"]["median"] < 0.1 and len(rep["landmark_residuals_mm"]) == 12
+
+
+def test_a_batch_fits_every_scan_from_the_template(scan_folder, tmp_path, prototype):
+    template = tmp_path / "mean.npz"
+    np.savez(template, mean=prototype.skin.vertices * 1.02)
+    jobs = [j for j in plan([scan_folder], tmp_path / "out", pictures=False, template=template) if "face1" in j.scan]
+    assert jobs[0].template == str(template.resolve())
+    res = run_batch(jobs, scheduler="serial")
+    assert res[0].ok, res[0].message
+    assert "template" in json.loads((tmp_path / "out" / "face1" / "report.json").read_text())
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, mean=prototype.skin.vertices[:10])
+    with pytest.raises(InputError, match="template"):
+        plan([scan_folder], tmp_path / "out2", template=bad)

@@ -663,3 +663,75 @@ def test_identity_prior_on_a_sparse_point_cloud_and_without_landmarks(prototype)
     assert r.report["alignment"]["identity"]["matched"] > 1000
     r = reconstruct((skin.vertices, skin.faces), None, params=params, adapt_layers=False)
     assert r.report["alignment"]["identity"]["weights_rms"] < 0.1  # the prototype: the mean face
+
+
+def test_a_template_of_the_subject_holds_its_layout(prototype):
+    """Fitted from its own (moved, turned) true skin, a subject lands far closer to the truth than
+    from the prototype; the layers and ``prototype_vertices`` stay the prototype's."""
+    from anatoface.align import Similarity
+
+    truth = _subject(prototype, n_modes=30, seed=4)
+    faces = _face_faces(prototype)
+    lm = _landmarks(prototype, truth, noise=0.5)
+    c, s = np.cos(0.4), np.sin(0.4)
+    moved = truth @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]).T + [30.0, -5.0, 200.0]  # any frame
+    errs, recs = {}, {}
+    for name, tmpl in (("prototype", None), ("own", moved)):
+        r = reconstruct((truth, faces), lm, params=FAST, template=tmpl)
+        face = prototype.skin.face_region & (r.status == 1)
+        errs[name] = float(np.linalg.norm(r.vertices - truth, axis=1)[face].mean())
+        recs[name] = r
+    assert errs["own"] < 0.4 * errs["prototype"], errs
+    info = recs["own"].report["template"]
+    assert 2.0 < info["rms_from_prototype_mm"] < 10.0 and 0.9 < info["size_to_prototype"] < 1.1
+    assert "template" not in recs["prototype"].report
+    # prototype_vertices: the prototype (not the template) in the frame of the fit
+    T = Similarity.from_matrix(recs["own"].transform)
+    assert np.allclose(recs["own"].prototype_vertices, T.apply(prototype.skin.vertices))
+    assert recs["own"].layers.get("muscles") is not None and recs["own"].layers.get("skull_vertices") is not None
+
+
+def test_the_prototype_as_template_changes_nothing(prototype, subject):
+    faces = _face_faces(prototype)
+    lm = _landmarks(prototype, subject, noise=0.5)
+    a = reconstruct((subject, faces), lm, params=FAST, adapt_layers=False)
+    b = reconstruct((subject, faces), lm, params=FAST, adapt_layers=False, template=prototype.skin.vertices + 50.0)
+    assert np.abs(a.vertices - b.vertices).max() < 1e-4
+    assert b.report["template"]["rms_from_prototype_mm"] < 1e-9
+
+
+def test_a_template_without_landmarks(prototype, subject):
+    """The landmark-free path (pose search, refit) takes the template in both fits."""
+    faces = _face_faces(prototype)
+    r = reconstruct((subject, faces), None, params=FAST, adapt_layers=False, template=subject)
+    face = prototype.skin.face_region & (r.status == 1)
+    assert float(np.linalg.norm(r.vertices - subject, axis=1)[face].mean()) < 0.5
+    assert "template" in r.report
+
+
+def test_bad_templates_are_refused(prototype, subject):
+    from anatoface.pipeline import validate_template
+
+    faces = _face_faces(prototype)
+    lm = _landmarks(prototype, subject)
+    v = prototype.skin.vertices
+    nan = v.copy()
+    nan[5] = np.nan
+    shuffled = v[np.random.default_rng(0).permutation(len(v))]
+    for bad, match in ((v[:-1], "11248 vertices"), (nan, "NaN"), (v / 10.0, "in mm"),
+                       (shuffled, "vertex order"), ("face", "not an array")):
+        with pytest.raises(InputError, match=match):
+            reconstruct((subject, faces), lm, params=FAST, adapt_layers=False, template=bad)
+    with pytest.raises(InputError, match="identity prior"):
+        reconstruct((subject, faces), lm, params=FAST.replace(identity_modes=5), adapt_layers=False, template=v)
+    assert validate_template(subject)["size_to_prototype"] > 0.5
+
+
+def test_with_template_moves_the_coarse_level_along(prototype):
+    t = prototype.with_template(prototype.skin.vertices * 1.05 + [0.0, 3.0, 0.0])
+    assert np.allclose(t.coarse.upsample(t.coarse.vertices), t.skin.vertices, atol=1e-9)
+    assert t.slide_level is prototype.slide_level and t.nostril_lining is prototype.nostril_lining
+    assert t.landmarks == prototype.landmarks and t.skin.faces is prototype.skin.faces
+    near = prototype.coarse_nearest
+    assert np.allclose(t.coarse.vertices - prototype.coarse.vertices,
+                       (t.skin.vertices - prototype.skin.vertices)[near])

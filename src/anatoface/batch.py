@@ -63,6 +63,7 @@ class BatchJob:
     units: str | None = None
     pictures: bool = True
     landmark_names: tuple[str, ...] | None = None
+    template: str | None = None
 
 
 @dataclass(frozen=True)
@@ -163,12 +164,14 @@ def find_landmarks(scan: Path) -> Path | None:
 
 
 def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None = None,
-         pictures: bool = True, landmark_names: Sequence[str] | None = None) -> list[BatchJob]:
+         pictures: bool = True, landmark_names: Sequence[str] | None = None,
+         template: str | Path | None = None) -> list[BatchJob]:
     """One job per scan file (folders are searched for scan files), outputs under ``output/<stem>``.
 
     ``landmark_names`` names the rows of landmark CSV files without names (see :class:`BatchJob`);
     landmark files that name their points (JSON, ``.ljson``, ``.pp``, CSV with a name column) keep
-    their names, so one folder can mix both.
+    their names, so one folder can mix both. ``template``: every scan is fitted from this skin
+    (:func:`anatoface.outputs.read_template`), checked here once.
 
     Raises
     ------
@@ -196,6 +199,13 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
         raise InputError(f"several scans share the name(s) {sorted(dup)}; outputs would collide")
     out = Path(output)
     check_summary_path(out / "batch.json")
+    tmpl = None
+    if template is not None:
+        from .outputs import read_template
+        from .pipeline import validate_template
+
+        validate_template(read_template(template))
+        tmpl = str(resolve(template))
     names = None if landmark_names is None else tuple(landmark_names)
     jobs = []
     for f in files:
@@ -203,13 +213,13 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
         # the names are for the CSV files of bare x,y,z rows; files that name their points keep their names
         own = None if lm is None or names_its_points(lm) else names
         jobs.append(BatchJob(str(resolve(f)), None if lm is None else str(resolve(lm)), str(resolve(out / scan_stem(f))),
-                             units, pictures, own))
+                             units, pictures, own, tmpl))
     if names is not None and all(j.landmark_names is None for j in jobs):
         raise InputError("--landmark-names (names=) is for landmark CSV files of x,y,z rows and 3D Slicer files "
                          "of generic labels, and no scan here has one (their landmark files name their points, "
                          "or there are none)")
     for job in jobs:  # before any work: a per-scan folder replaces what is there as a whole
-        check_output_dir(job.output, kind="model", inputs=[p for p in (job.scan, job.landmarks) if p])
+        check_output_dir(job.output, kind="model", inputs=[p for p in (job.scan, job.landmarks, job.template) if p])
     return jobs
 
 
@@ -231,7 +241,8 @@ def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
                 warnings.simplefilter("ignore", ScanWarning)
                 warnings.simplefilter("ignore", UnitsWarning)
                 rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
-                                       pictures=job.pictures, landmark_names=job.landmark_names)
+                                       pictures=job.pictures, landmark_names=job.landmark_names,
+                                       template=job.template)
             return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report,
                                warnings=tuple(said))
         except AnatofaceError as exc:

@@ -90,11 +90,51 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
     return output
 
 
+def read_template(path: str | Path) -> np.ndarray:
+    """A fit template's skin vertices (mm) from a file (see :func:`anatoface.pipeline.reconstruct`).
+
+    Parameters
+    ----------
+    path : str or Path
+        A model folder or its ``model.npz`` (the fitted skin), a shape model ``.npz`` of
+        ``anatoface stats`` (its ``mean``), or a mesh file in the prototype's vertex order
+        (e.g. a model folder's ``skin.ply``).
+
+    Returns
+    -------
+    (V, 3) float64, mm
+        Checked against the prototype by :func:`anatoface.pipeline.reconstruct`.
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, an ``.npz`` that is neither a model nor a shape model.
+    """
+    from .io import read_scan
+    from .model import ModelBundle, is_bundle
+
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"template {p}: no such file or folder")
+    if p.is_dir() or is_bundle(p):
+        return np.asarray(ModelBundle.load(p).skin_vertices, dtype=np.float64)
+    if p.suffix.lower() == ".npz":
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                if "mean" not in z.files:
+                    raise InputError(f"template {p}: an .npz without 'mean' (neither an `anatoface stats` shape "
+                                     "model nor a model bundle)")
+                return np.asarray(z["mean"], dtype=np.float64)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"template {p}: not a readable .npz archive ({exc})") from None
+    return np.asarray(read_scan(p).vertices, dtype=np.float64)
+
+
 def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, output: str | Path, *,
                      units: str | None = None, config: dict | None = None, params: Any | None = None,
                      progress: Any | None = None, pictures: bool = True, layers: bool = True,
                      meta: dict | None = None, on_written: Any | None = None,
-                     landmark_names: Sequence[str] | None = None):
+                     landmark_names: Sequence[str] | None = None, template: str | Path | None = None):
     """Read a scan (and landmarks), reconstruct it and write its model folder.
 
     The one path from files to a model folder: ``anatoface reconstruct``, ``anatoface demo``
@@ -126,6 +166,9 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     landmark_names : sequence of str, optional
         Prototype names for the rows of a landmark CSV file that does not name them (in file
         order; MeshMonk's five-point files, for instance).
+    template : path, optional
+        A skin to fit instead of the prototype's (:func:`read_template`; e.g. a population's
+        mean from ``anatoface stats``).
 
     Returns
     -------
@@ -145,19 +188,24 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
 
     output = Path(output)
     inputs = [scan_path] if landmarks_path is None else [scan_path, landmarks_path]
+    if template is not None:
+        inputs.append(template)
     check_output_dir(output, kind="model", inputs=inputs)  # before the work, not after it
+    tmpl = None if template is None else read_template(template)
     scan = read_scan(scan_path, units=units)
     lms = None if landmarks_path is None else load_landmarks_for_fit(
         landmarks_path, units=units, names=landmark_names, space=scan.space)
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
-    rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers)
+    rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl)
     from .io.scans import scan_stem
 
     info = {"name": scan_stem(scan_path), "scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
             "landmarks": None if landmarks_path is None else str(landmarks_path),
             "landmarks_path": None if landmarks_path is None else str(Path(landmarks_path).resolve()),
             "units": units or "mm", "scan_space": scan.space}
+    if template is not None:
+        info.update(template=str(template), template_path=str(Path(template).resolve()))
     info.update(meta or {})
     if on_written is not None:
         on_written("fitted")

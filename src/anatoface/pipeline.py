@@ -495,7 +495,7 @@ def _adapt_layers(proto, fitted: np.ndarray, T: Similarity) -> dict:
 
 def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitParams | None = None,
                 progress: Progress | None = None, adapt_layers: bool = True,
-                rng: np.random.Generator | int | None = 0) -> Reconstruction:
+                rng: np.random.Generator | int | None = 0, template: np.ndarray | None = None) -> Reconstruction:
     """Fit the prototype skin to a range scan.
 
     Parameters
@@ -518,6 +518,14 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
         the adaptation fails on a degenerate fit).
     rng : Generator or int, optional
         Seed for subsampling.
+    template : (V, 3) float64, mm, optional
+        A skin shape in the prototype's topology and vertex order to fit instead of the
+        prototype's own: the mean face of a population (``anatoface stats``), or an earlier
+        fit of the same person. Any frame (it is moved rigidly onto the prototype first). The
+        fit starts from it and its elastic forces hold its tangential layout, so faces fitted
+        from one template share its layout; the muscle and skull layers are still adapted from
+        the prototype. ``report['template']`` says how far it lies from the prototype. Not with
+        the identity prior (``identity_modes``), which models faces from the prototype's own.
 
     Returns
     -------
@@ -528,7 +536,8 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     InputError
         Empty scan, NaN points, fewer than 3 landmarks, unknown landmark names,
         landmarks far off the scan (most of them, or all but two; a minority off the scan is
-        kept with a warning in ``report['alignment']``), scale implying other units.
+        kept with a warning in ``report['alignment']``), scale implying other units, a
+        ``template`` of the wrong shape or size or that is no face in the prototype's topology.
     FitError
         Degenerate landmarks (``DEGENERATE_INPUT``), no data found (``INSUFFICIENT_DATA``),
         divergence (``NON_CONVERGENCE``).
@@ -546,13 +555,85 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
     if not isinstance(params, FitParams):
         raise InputError(f"params should be a FitParams, got {type(params).__name__}")
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    tmpl = None if template is None else _template(template, params)
     if landmarks is None and params.landmark_free_refit:
-        return _refit_from_first_fit(scan, params, progress, adapt_layers, rng)
-    return _reconstruct(scan, landmarks, params, progress, adapt_layers, rng)
+        return _refit_from_first_fit(scan, params, progress, adapt_layers, rng, tmpl)
+    return _reconstruct(scan, landmarks, params, progress, adapt_layers, rng, template=tmpl)
+
+
+#: a template further than this from the prototype (RMS over the skin, mm, after a similarity
+#: alignment) is taken for another mesh in the same vertex count; ICT identities lie within ~8 mm
+TEMPLATE_MAX_RMS_MM = 25.0
+#: template size (centroid size) relative to the prototype's outside which it is taken for other units
+TEMPLATE_SIZE_RANGE = (0.5, 2.0)
+
+
+@dataclass(frozen=True, eq=False)
+class _Template:
+    """A checked template: the prototype with the template's skin (prototype frame), and its report."""
+
+    prototype: Any
+    info: dict
+
+
+def validate_template(vertices: Any, params: FitParams | None = None) -> dict:
+    """Check a fit template as :func:`reconstruct` does; how far it lies from the prototype.
+
+    Parameters
+    ----------
+    vertices : (V, 3) array_like, mm
+    params : FitParams, optional
+        The fit's parameters (the identity prior does not combine with a template).
+
+    Returns
+    -------
+    dict
+        ``rms_from_prototype_mm`` (after a similarity alignment), ``size_to_prototype``,
+        ``max_from_prototype_mm`` (after a rigid one): ``report['template']`` of the fit.
+
+    Raises
+    ------
+    InputError
+        Wrong shape, NaN, other units, not a face in the prototype's vertex order.
+    """
+    return dict(_template(vertices, params if params is not None else FitParams()).info)
+
+
+def _template(vertices: Any, params: FitParams) -> _Template:
+    """Check a user's template and move it rigidly onto the prototype (see :func:`reconstruct`)."""
+    from .prototype import load_prototype
+
+    proto = load_prototype()
+    ref = proto.skin.vertices
+    try:
+        t = np.asarray(vertices, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("template: not an array of vertex positions") from None
+    if t.shape != ref.shape:
+        raise InputError(f"template: should have the prototype's {len(ref)} vertices, in its order (shape "
+                         f"{ref.shape}), shape is {t.shape}")
+    if not np.isfinite(t).all():
+        raise InputError(f"template: {int((~np.isfinite(t).all(axis=1)).sum())} vertices are NaN or infinite")
+    if params.identity_modes > 0:
+        raise InputError("template: the identity prior (identity_modes) models faces from the prototype's own "
+                         "shape and does not combine with a template; set identity_modes = 0")
+    size = float(np.sqrt(((t - t.mean(0)) ** 2).sum(1).mean()) / np.sqrt(((ref - ref.mean(0)) ** 2).sum(1).mean()))
+    if not TEMPLATE_SIZE_RANGE[0] < size < TEMPLATE_SIZE_RANGE[1]:
+        raise InputError(f"template: {size:.3g} times the prototype's size; it should be in mm")
+    rigid = umeyama(t, ref, scale=False)
+    tp = rigid.apply(t)
+    sim = umeyama(tp, ref, scale=True)
+    rms = float(np.sqrt(np.mean(np.sum((sim.apply(tp) - ref) ** 2, axis=1))))
+    if rms > TEMPLATE_MAX_RMS_MM:
+        raise InputError(f"template: {rms:.0f} mm RMS from the prototype after alignment; it should be a face in "
+                         "the prototype's topology and vertex order (an anatoface skin)")
+    info = {"rms_from_prototype_mm": rms, "size_to_prototype": size,
+            "max_from_prototype_mm": float(np.linalg.norm(tp - ref, axis=1).max())}
+    return _Template(proto.with_template(tp), info)
 
 
 def _refit_from_first_fit(scan: Any, params: FitParams, progress: Progress | None, adapt_layers: bool,
-                          rng: np.random.Generator) -> Reconstruction:
+                          rng: np.random.Generator, template: _Template | None = None) -> Reconstruction:
     """A fit without landmarks, then a second one from the first one's landmark vertices.
 
     The second fit warps its rest shape to those estimated landmarks, as a fit with landmarks
@@ -576,7 +657,7 @@ def _refit_from_first_fit(scan: Any, params: FitParams, progress: Progress | Non
     # the first fit keeps its tangential relaxation: it places the landmark vertices the second fit
     # starts from better (without it 2.08 / 5.24 mm against 2.04 / 5.10 mean / p95 on bench_fit's 8
     # cases, method anatoface_no_landmarks, 2026-12-22)
-    first = _reconstruct(scan, None, params, first_progress, False, rng, indexes)
+    first = _reconstruct(scan, None, params, first_progress, False, rng, indexes, template=template)
     first.stages["index"]["seconds"] += index_s
     proto = load_prototype()
 
@@ -599,7 +680,7 @@ def _refit_from_first_fit(scan: Any, params: FitParams, progress: Progress | Non
         indexes = (_turned(indexes[0]), _turned(indexes[1]))
     try:
         second = _reconstruct(scan, estimated, params.replace(fine_feature_scale=0.0), progress, adapt_layers, rng,
-                              indexes)
+                              indexes, template=template)
     except AnatofaceError as exc:
         log.warning("the second fit, from the landmarks the first fit estimated, failed (%s); keeping the first", exc)
         return keep_first()
@@ -630,15 +711,21 @@ def _scan_indexes(scan: Any, params: FitParams, rng: np.random.Generator) -> tup
 
 def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitParams, progress: Progress | None,
                  adapt_layers: bool, rng: np.random.Generator,
-                 indexes: tuple[ScanIndex, ScanIndex] | None = None) -> Reconstruction:
-    """:func:`reconstruct` in one fit (with the given landmarks, or none); ``indexes`` from :func:`_scan_indexes`."""
+                 indexes: tuple[ScanIndex, ScanIndex] | None = None, *,
+                 template: _Template | None = None) -> Reconstruction:
+    """:func:`reconstruct` in one fit (with the given landmarks, or none); ``indexes`` from :func:`_scan_indexes`.
+
+    With a ``template`` the fit (alignment, rest shapes, levels) uses the template's skin; the
+    prototype's stays the reference of the layers and of ``prototype_vertices``.
+    """
     from .prototype import load_prototype
 
     t_all = time.perf_counter()
     stages: dict[str, dict] = {}
 
     t0 = time.perf_counter()
-    proto = load_prototype()
+    base = load_prototype()
+    proto = base if template is None else template.prototype
     skin = proto.skin
     names, pts = _landmarks(landmarks, proto.landmarks)
     index, fit_index = indexes if indexes is not None else _scan_indexes(scan, params, rng)
@@ -728,7 +815,7 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
                           "converged": s.converged, "residual_mm": s.residual_mm}
     x = res.vertices
     if params.slide_iterations > 0 and params.levels != "coarse":
-        x = _slide(proto, full_model, x, fit_index, full_feat, eligible, a_ref, params, progress, stages)
+        x = _slide(base, full_model, x, fit_index, full_feat, eligible, a_ref, params, progress, stages)
 
     t0 = time.perf_counter()
     nrm = full_model.normals(x)
@@ -749,6 +836,8 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     if folds is not None:
         report.update(folds)
     report["alignment"] = {"scale": T.scale, **ainfo}
+    if template is not None:
+        report["template"] = dict(template.info)
     report["converged"] = bool(res.converged)
     if not res.converged:
         # on noisy or sparse scans this is mostly the noise floor: the residual jitters and more
@@ -760,9 +849,11 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     report["stages_at_cap"] = list(res.capped_stages)
     stages["report"] = {"iterations": 0, "seconds": time.perf_counter() - t0}
 
-    layers = _layer_step(proto, x, T, progress, stages, report) if adapt_layers else {}
+    layers = _layer_step(base, x, T, progress, stages, report) if adapt_layers else {}
     report["stages"] = stages
     report["seconds"] = time.perf_counter() - t_all
+    if template is not None:  # the bundle's reference stays the prototype, in the frame the fit used
+        aligned = T.apply(base.skin.vertices)
     return Reconstruction(x, skin.faces, status, T.matrix, aligned, names, pts,
                           x[lm_idx] if len(lm_idx) else np.zeros((0, 3)), stages, report, params, layers)
 
@@ -904,4 +995,4 @@ def _report(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, names, pt
     }
 
 
-__all__ = ["FitParams", "Reconstruction", "reconstruct", "snap_landmarks"]
+__all__ = ["FitParams", "Reconstruction", "reconstruct", "snap_landmarks", "validate_template"]

@@ -183,6 +183,16 @@ def test_batch_command(textured_scan, tmp_path):
     summary = json.loads((out / "batch.json").read_text())
     assert summary["ok"] == 1 and summary["results"][0]["report"]["scan_to_model_mm"]["median"] < 0.5
     assert (out / "face" / "model.npz").is_file()
+    # refit from the first batch's result as the template; a bad template stops before any work
+    again = tmp_path / "again"
+    r = runner.invoke(app, ["batch", str(scan), "-o", str(again), "--scheduler", "serial", "--no-pictures",
+                            "--template", str(out / "face")])
+    assert r.exit_code == 0, r.output
+    assert "template" in json.loads((again / "face" / "report.json").read_text())
+    np.savez(tmp_path / "bad.npz", mean=np.zeros((10, 3)))
+    r = runner.invoke(app, ["batch", str(scan), "-o", str(tmp_path / "never"), "--scheduler", "serial",
+                            "--template", str(tmp_path / "bad.npz")])
+    assert r.exit_code == 2 and "template" in r.output and not (tmp_path / "never").exists(), r.output
 
 
 def test_batch_names_the_scan_of_each_warning(prototype, tmp_path):

@@ -30,6 +30,8 @@ def files(prototype, tmp_path_factory):
     # MeshMonk-style file: x,y,z rows without names
     rows = [v[prototype.landmarks[n]] for n in FIVE]
     (d / "five.csv").write_text("".join(f"{x:.4f},{y:.4f},{z:.4f}\n" for x, y, z in rows))
+    write_ply(d / "small.ply", v[:3], np.array([[0, 1, 2]]))  # a mesh, not in the prototype's topology
+    np.savez(d / "nomean.npz", modes=np.zeros((2, 3)))
     return d
 
 
@@ -92,6 +94,9 @@ def test_config_file_and_overrides(files, tmp_path):
     (["{scan}", "-l", "{dir}/five.csv", "--landmark-names", "pronasale,nasion"], "2 landmark names given"),
     (["{scan}", "-l", "{dir}/five.csv", "--landmark-names", "a,b,c,d,e"], "unknown landmark names"),
     (["{scan}", "--no-landmarks", "--landmark-names", "pronasale"], "landmark-names"),
+    (["{scan}", "-l", "{dir}/face.json", "--template", "{dir}/none.ply"], "template"),
+    (["{scan}", "-l", "{dir}/face.json", "--template", "{dir}/small.ply"], "template: should have the prototype's"),
+    (["{scan}", "-l", "{dir}/face.json", "--template", "{dir}/nomean.npz"], "without 'mean'"),
     (["{scan}", "-l", "{dir}/face.json", "--integrator", "verlet", "--spring-stiffness", "1e200"],
      "(verlet) integrator the stiffnesses (spring_stiffness=1e+200"),
 ])
@@ -105,6 +110,25 @@ def test_bad_input_exits_2_with_one_line(files, tmp_path, args, message):
     assert len(text.splitlines()) <= 3  # one (possibly wrapped) line
     assert message in text.lower()
     assert not out.exists()
+
+
+def test_template_from_a_model_folder_a_mesh_and_a_shape_model(files, tmp_path, prototype):
+    first = tmp_path / "first"
+    args = ["reconstruct", str(files / "face.ply"), "-l", str(files / "face.json"), *QUICK]
+    assert runner.invoke(app, [*args, "-o", str(first)]).exit_code == 0
+    shape_model = tmp_path / "cohort.npz"
+    np.savez(shape_model, mean=prototype.skin.vertices * 1.02, modes=np.zeros((0, 11248, 3)))
+    for k, template in enumerate((first, first / "skin.ply", shape_model)):
+        out = tmp_path / f"o{k}"
+        res = runner.invoke(app, [*args, "-o", str(out), "--template", str(template)])
+        assert res.exit_code == 0, res.output
+        report = json.loads((out / "report.json").read_text())
+        assert report["template"]["rms_from_prototype_mm"] < 1.0
+        assert report["scan_to_model_mm"]["median"] < 0.1
+        assert ModelBundle.load(out).meta["template"] == str(template)
+    # the template's folder is an input: a fit into it is refused before any work
+    res = runner.invoke(app, [*args, "-o", str(first), "--template", str(first)])
+    assert res.exit_code == 2 and "template" not in json.loads((first / "report.json").read_text())
 
 
 def test_landmark_names_for_a_csv_without_names(files, tmp_path):

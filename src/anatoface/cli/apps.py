@@ -128,6 +128,10 @@ def batch(
                                             "of x,y,z rows (and 3D Slicer files of generic labels such as F-1), "
                                             "in file order; landmark files that name their points keep their "
                                             "names."),
+    template: Path = typer.Option(None, "--template",
+                                  help="Fit every scan from this skin instead of the prototype's (see reconstruct "
+                                       "--template): e.g. the mean of a first batch (`anatoface stats`), to refit "
+                                       "the cohort from its own mean face."),
 ) -> None:
     """Reconstruct many scans in parallel, on this machine or an existing Dask cluster.
 
@@ -151,7 +155,7 @@ def batch(
     if output.exists() and not output.is_dir():
         raise InputError(f"output path {output} exists and is not a folder")
     jobs = plan(scans, output, units=units, pictures=pictures,
-                landmark_names=name_list(landmark_names, "--landmark-names"))
+                landmark_names=name_list(landmark_names, "--landmark-names"), template=template)
     cfg = FitParams.from_toml(config).to_dict() if config else None
     if address is not None:
         probe_scheduler(scheduler, *address)

@@ -206,7 +206,7 @@ def progress_bar(*, disable: bool = False) -> Progress:
 
 def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir: Path, *, units: str | None = None,
          meta: dict | None = None, quiet: bool = False, layers: bool = True, pictures: bool = True,
-         landmark_names: list[str] | None = None):
+         landmark_names: list[str] | None = None, template: Path | None = None):
     """Reconstruct a scan file into ``outdir`` with a progress bar per stage (:func:`anatoface.outputs.reconstruct_file`)."""
     from ..outputs import reconstruct_file
 
@@ -221,7 +221,7 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
 
         recon = reconstruct_file(scan_path, landmarks_path, outdir, units=units, params=params, progress=cb,
                                  pictures=pictures, layers=layers, meta=meta, on_written=fitted,
-                                 landmark_names=landmark_names)
+                                 landmark_names=landmark_names, template=template)
         for tid in writing:
             prog.update(tid, completed=1)
     r = recon.report
@@ -267,6 +267,12 @@ def reconstruct_cmd(
         help="Comma-separated prototype names for the rows of a landmark CSV without names, or for the "
              "points of a 3D Slicer file (replacing labels such as F-1), in file order; MeshMonk's five points are endocanthion_R, endocanthion_L, pronasale, cheilion_R, cheilion_L."),
     config: Path | None = typer.Option(None, "--config", help="TOML file of fit parameters (see FitParams)."),
+    template: Path | None = typer.Option(
+        None, "--template",
+        help="Fit this skin instead of the prototype's: a model folder (or its model.npz or skin.ply) or the "
+             ".npz shape model of `anatoface stats` (its mean), in the prototype's vertex order, mm. Faces fitted "
+             "from one template share its layout: refit a cohort from its own mean, or a person's later scans "
+             "from their first model."),
     no_landmarks: bool = typer.Option(False, "--no-landmarks",
                                       help="Fit without landmarks: the scan's pose is searched (any axis-aligned "
                                            "orientation and offset; --no-pose-search: the scan must be in the "
@@ -303,7 +309,7 @@ def reconstruct_cmd(
             raise InputError("--landmark-names names the rows of a --landmarks file; no --landmarks given")
         names = name_list(landmark_names, "--landmark-names")
     _run(scan, landmarks, params, outdir, units=units, quiet=quiet, layers=layers, pictures=pictures,
-         landmark_names=names)
+         landmark_names=names, template=template)
 
 
 @app.command("demo")

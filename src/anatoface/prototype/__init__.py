@@ -71,6 +71,39 @@ class Prototype:
 
         return load_prototype_muscles()
 
+    def with_template(self, vertices: np.ndarray) -> Prototype:
+        """This prototype with another skin shape in its topology: a template for the fit.
+
+        The skin takes ``vertices`` (a population's mean face, an earlier fit of the same
+        person); the coarse level moves with it, each coarse vertex by the displacement of its
+        nearest full-level vertex (:attr:`coarse_nearest`), and the offsets of the full level
+        from it are recomputed, so that :meth:`CoarseLevel.upsample` of the template's coarse
+        vertices gives the template. What depends on the topology alone (landmark indices, the
+        slide level, the nostril linings, ``coarse_nearest``) is shared. The skull and muscles
+        stay the prototype's: they belong to its skin, not to the template's, and the pipeline
+        adapts them from the prototype.
+
+        Parameters
+        ----------
+        vertices : (V, 3) float64, mm
+            The template skin in the prototype's vertex order and frame.
+
+        Returns
+        -------
+        Prototype
+        """
+        v = np.asarray(vertices, dtype=np.float64)
+        skin = self.skin.with_vertices(v)
+        c = self.coarse
+        cv = c.vertices + (v - self.skin.vertices)[self.coarse_nearest]
+        bary_points = np.einsum("nk,nkj->nj", c.fine_bary, cv[c.faces[c.fine_face]])
+        out = Prototype(skin, self.landmarks)
+        shared = {"coarse": CoarseLevel(cv, c.faces, c.fine_face, c.fine_bary, v - bary_points),
+                  "slide_level": self.slide_level, "coarse_nearest": self.coarse_nearest,
+                  "nostril_lining": self.nostril_lining}
+        out.__dict__.update(shared)  # cached properties, filled in (they are per instance)
+        return out
+
     def landmark_positions(self, names: list[str] | tuple[str, ...] | None = None) -> np.ndarray:
         """Skin positions of landmarks, (K, 3) mm, in the order of ``names`` (default all)."""
         names = LANDMARK_NAMES if names is None else names
