@@ -245,7 +245,10 @@ def render(cases, rows, summary, methods, args, meta) -> str:
          f"Faces: SIMPOP_01–{len(cases):02d} (MeshMonk, Apache-2.0; 7,160-vertex face masks in one vertex order), "
          f"{args.views}-view virtual scans (`bench_fit.py`'s scanner settings); landmarks: MeshMonk's five template "
          f"points carried to each face, + N(0, {args.landmark_noise} mm) per coordinate; template: the prototype "
-         "skin for every method.  ",
+         "skin for every method"
+         + (", except `anatoface_cohort`: every face fitted again from the mean of the `anatoface` fits "
+            "(generalised Procrustes, size kept; `reconstruct(template=...)`, `anatoface batch --template`), "
+            "its time that of the second fit alone" if "anatoface_cohort" in methods else "") + ".  ",
          "Transfer error: a SIMPOP vertex located on the first face's fit and read off at the same barycentric point "
          "of another face's fit, against its true position there; over the vertices both scans observed; mean, "
          "median and p95 per pair, averaged over the pairs (mm). It adds two fits' errors. Time: wall time of one "
@@ -259,7 +262,8 @@ def render(cases, rows, summary, methods, args, meta) -> str:
     if "anatoface" in summary:
         a = summary["anatoface"]
         ratios = [f"{m}: error ratio {a['mean'] / summary[m]['mean']:.2f} (p95 {a['p95'] / summary[m]['p95']:.2f})"
-                  + (f", speed-up {summary[m]['seconds'] / a['seconds']:.1f}×" if m != "rigid" else "")
+                  + (f", speed-up {summary[m]['seconds'] / a['seconds']:.1f}×" if m not in ("rigid", *SECOND_PASS)
+                     else "")
                   for m in methods if m != "anatoface"]
         if ratios:
             L += ["", "anatoface vs " + "; ".join(ratios) + "."]

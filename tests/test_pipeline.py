@@ -735,3 +735,18 @@ def test_with_template_moves_the_coarse_level_along(prototype):
     near = prototype.coarse_nearest
     assert np.allclose(t.coarse.vertices - prototype.coarse.vertices,
                        (t.skin.vertices - prototype.skin.vertices)[near])
+
+
+def test_a_folded_template_still_gives_a_fold_free_model(prototype, subject):
+    """Folds are judged against the prototype, so the fold of a template is turned back too."""
+    skin = prototype.skin
+    folded = subject.copy()
+    i = int(np.flatnonzero(skin.face_region & ~skin.boundary)[500])
+    j = int(adjacency(skin.faces, len(folded))[i].indices[0])
+    folded[i] = folded[j] + 0.6 * (folded[j] - folded[i])  # past its neighbour: its triangles turn over
+    assert flipped_faces(skin.vertices, folded, skin.faces).any()
+    faces = _face_faces(prototype)
+    r = reconstruct((subject, faces), _landmarks(prototype, subject), params=FAST, adapt_layers=False,
+                    template=folded)
+    assert r.report["flipped_triangles"] == 0 and r.report["unfolded_triangles"] > 0
+    assert not flipped_faces(r.prototype_vertices, r.vertices, skin.faces).any()

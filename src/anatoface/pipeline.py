@@ -562,7 +562,8 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
 
 
 #: a template further than this from the prototype (RMS over the skin, mm, after a similarity
-#: alignment) is taken for another mesh in the same vertex count; ICT identities lie within ~8 mm
+#: alignment) is taken for another mesh in the same vertex count; the fit benchmark's 12 ICT identities lie
+#: 3.5–6.1 mm from it
 TEMPLATE_MAX_RMS_MM = 25.0
 #: template size (centroid size) relative to the prototype's outside which it is taken for other units
 TEMPLATE_SIZE_RANGE = (0.5, 2.0)
@@ -827,7 +828,10 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
         x = biharmonic_fill(x, rest_full, skin.adjacency, fixed=(status > 0) | np.isin(np.arange(len(x)), lm_idx))
     folds = None
     if params.unfold:
-        x, n_folds, n_left = unfold(x, aligned, skin.faces)
+        # turned over against the prototype, which has no folds (a template may: the ICT modes fold a few
+        # tiny triangles at the mouth corners and eyelids), so every model is fold-free whatever its template
+        reference = aligned if template is None else T.apply(base.skin.vertices)
+        x, n_folds, n_left = unfold(x, reference, skin.faces)
         folds = {"unfolded_triangles": n_folds, "flipped_triangles": n_left}
         if n_left:
             log.warning("%d of the %d triangles the fit turned over could not be turned back; they are folded "
