@@ -36,12 +36,15 @@ def load_average() -> float:
 
 
 def _commit() -> str:
-    """Short hash of the checkout's HEAD, with ``+`` when the tracked files differ from it."""
+    """Short hash of the checkout's HEAD, with ``+`` when its code differs from it (src/, benchmarks/ but for
+    the results files, which earlier benchmarks of the same session write)."""
     root = Path(__file__).resolve().parents[1]
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
                               check=True).stdout.strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "src", "benchmarks"], cwd=root).returncode
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "src", "benchmarks",
+                                ":(exclude)benchmarks/results_*.md", ":(exclude)benchmarks/README.md"],
+                               cwd=root).returncode
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+" if dirty else "")
