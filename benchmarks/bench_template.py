@@ -6,7 +6,7 @@ reconstruction and the scans are the same subject's expressions: ICT identities 
 2005, the capture benchmark's subjects and more), each scanned neutral and with each
 expression (3 views, the fit benchmark's VIVID-like scanner, every scan with its own
 23 landmarks + N(0, 1 mm)). The neutral scan is reconstructed from the prototype; each
-expressive scan is reconstructed three ways:
+expressive scan is reconstructed four ways:
 
 ``prototype``
     from the prototype, independently of the neutral model (what ``capture`` took so far);
@@ -14,7 +14,11 @@ expressive scan is reconstructed three ways:
     from the subject's neutral reconstruction as the template, landmark warp on (the default);
 ``neutral model, no warp``
     the same with ``landmark_warp`` off: the template already has the subject's layout, and
-    the warp to this scan's noisy landmarks would carry their noise into it.
+    the warp to this scan's noisy landmarks would carry their noise into it;
+``neutral model, no warp, no relaxation``
+    the same with ``slide_iterations`` 0 as well: the tangential relaxation after the stages
+    (ADR 009) lets the skin slide to lower its elastic energy, which helps a rest shape whose
+    layout is wrong and can cost one whose layout is already the subject's.
 
 Metrics, over the face region (prototype vertices 0–9408):
 
@@ -48,7 +52,7 @@ from _timing import Header, emit  # noqa: E402
 #: subjects (indices of seed 2005's ICT identities) and the expressions each is scanned with
 SUBJECTS = (7, 8, 9, 10)
 EXPRESSION_NAMES = ("smile", "jaw open", "brows raised", "frown (mouth)")
-VARIANTS = ("prototype", "neutral model", "neutral model, no warp")
+VARIANTS = ("prototype", "neutral model", "neutral model, no warp", "neutral model, no warp, no relaxation")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -70,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     proto = load_prototype()
     face = proto.skin.face_region
     params = {"prototype": FitParams(), "neutral model": FitParams(),
-              "neutral model, no warp": FitParams(landmark_warp=False)}
+              "neutral model, no warp": FitParams(landmark_warp=False),
+              "neutral model, no warp, no relaxation": FitParams(landmark_warp=False, slide_iterations=0)}
 
     def scan_of(expression: dict, subj: int, k: int):
         s = ict_subject(np.random.default_rng([args.seed, subj]), expression=expression)
@@ -111,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
              "(3 views, the fit benchmark's VIVID-like scanner) neutral and with each expression, every scan with "
              "its own 23 landmarks + N(0, 1 mm). The neutral scan is fitted from the prototype; each expressive "
              "scan from the prototype (independently), from the subject's neutral model as the template "
-             "(`reconstruct(template=...)`, `--template`), and from it with the landmark warp off. "
+             "(`reconstruct(template=...)`, `--template`), from it with the landmark warp off, and with the "
+             "tangential relaxation off as well (`slide_iterations` 0). "
              "`expression error`: mean distance between the reconstructed expression (expressive minus neutral "
              "fit) and the true one, face region, mm; `share`: the share of the true expression's squared "
              "displacement reproduced (1 perfect, 0 no better than none, `bench_capture.py`'s measure); "
