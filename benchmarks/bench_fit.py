@@ -281,6 +281,25 @@ def flipped_triangles(fitted: np.ndarray, reference: np.ndarray, faces: np.ndarr
     return int(flipped_faces(reference, fitted, f).sum())
 
 
+def pose_free_error(fitted: np.ndarray, true: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """Per-vertex error left once the best similarity carries the truth onto the fit, (N,) mm.
+
+    The least-squares similarity (rotation, translation, uniform scale; Umeyama) from
+    ``true[where]`` to ``fitted[where]`` is the part of the error that is the fit's global
+    pose and size; what it leaves is the error in the fit's shape and layout.
+
+    Parameters
+    ----------
+    fitted, true : (V, 3) float64, mm
+    where : (V,) bool
+        The vertices compared (at least 3, not collinear).
+    """
+    from anatoface.align import umeyama
+
+    t = umeyama(true[where], fitted[where], scale=True)
+    return np.linalg.norm(fitted[where] - t.apply(true[where]), axis=1)
+
+
 def _prototype_in_subject_frame(case: dict) -> np.ndarray:
     """The prototype skin, similarity-aligned by its landmark vertices to the subject's true ones."""
     from anatoface.align import umeyama
@@ -307,6 +326,8 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
     out = {"observed": int(observed.sum()), "mean": float(e.mean()), "median": float(np.median(e)),
            "p95": float(np.percentile(e, 95)), "max": float(e.max()),
            "mean_all_face": float(err[face].mean()),
+           # the error left once a global similarity (the fit's pose and size) is taken out of it
+           "mean_pose_free": float(pose_free_error(fitted, true, observed).mean()),
            # fold-overs the fit made anywhere in the face region, over holes and unobserved parts included:
            # triangles turned over from their orientation in the prototype (carried into the subject's frame).
            # Not against the true skin: the identity modes fold a few tiny triangles of the truth itself
@@ -376,7 +397,7 @@ def summarise(rows: list[dict], methods: list[str]) -> dict:
             continue
         s[m] = {k: float(np.mean([r[k] for r in ok])) for k in
                 ("mean", "median", "p95", "s2m_median", "seconds", "cpu", "rss_mb", "rss_growth_mb", "mean_all_face")}
-        for k in ("normal_mean", "tangential_mean", "flipped"):
+        for k in ("normal_mean", "tangential_mean", "flipped", "mean_pose_free"):
             vals = [r[k] for r in ok if k in r]
             s[m][k] = float(np.mean(vals)) if len(vals) == len(ok) else float("nan")
         s[m]["n"] = len(ok)
@@ -449,12 +470,14 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
     L.append("normal / tangential: mean of the error's component along the true surface normal / of its part "
              "along the surface (sliding). flipped: face-region triangles the fit turned over (its normal points "
              "away from the triangle's normal in the prototype): fold-overs, over holes and unobserved parts "
-             "too, mean per case.\n")
-    L.append("| method | cases | mean | median | p95 | normal / tangential | flipped | s2m | time (s) | max time (s) | "
-             "CPU (s) | mem (MB) |")
-    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+             "too, mean per case. pose-free: the mean error left once the least-squares similarity from the "
+             "true to the fitted observed vertices (the fit's global pose and size) is taken out.\n")
+    L.append("| method | cases | mean | median | p95 | pose-free mean | normal / tangential | flipped | s2m | time (s) | "
+             "max time (s) | CPU (s) | mem (MB) |")
+    L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for m, v in s.items():
         L.append(f"| {m} | {v['n']} | {_fmt(v['mean'])} | {_fmt(v['median'])} | {_fmt(v['p95'])} | "
+                 f"{_fmt(v['mean_pose_free'])} | "
                  f"{_fmt(v['normal_mean'])} / {_fmt(v['tangential_mean'])} | {_fmt(v['flipped'], 1)} | "
                  f"{_fmt(v['s2m_median'], 3)} | {_fmt(v['seconds'], 1)} | {_fmt(v['seconds_max'], 1)} | "
                  f"{_fmt(v['cpu'], 1)} | {v['rss_mb']:.0f} / {v['rss_growth_mb']:.0f} |")

@@ -52,3 +52,23 @@ def test_flipped_triangles_counts_the_triangles_a_fit_turned_over():
     assert flipped_triangles(v, v, f[:, ::-1], everywhere) == 0
     assert flipped_triangles(v[f[:, ::-1]].reshape(-1, 3), v[f].reshape(-1, 3), np.arange(3 * len(f)).reshape(-1, 3),
                              np.ones(3 * len(f), bool)) == len(f)
+
+
+def test_pose_free_error_takes_out_a_global_similarity_and_nothing_else():
+    from bench_fit import pose_free_error
+    from scipy.spatial.transform import Rotation
+
+    g = trimesh.creation.icosphere(3)
+    v = np.asarray(g.vertices) * [60.0, 80.0, 50.0]
+    every = np.ones(len(v), bool)
+    moved = 1.01 * Rotation.from_rotvec([0.01, -0.02, 0.015]).apply(v) + [0.4, -0.3, 0.2]
+    assert np.linalg.norm(moved - v, axis=1).mean() > 0.5
+    assert pose_free_error(moved, v, every).max() < 1e-9  # all of that error is pose and size
+    # a local bump stays: it is no similarity
+    bumped = v.copy()
+    bumped[0] += [0.0, 0.0, 5.0]
+    e = pose_free_error(bumped, v, every)
+    assert e[0] > 4.5 and np.median(e) < 0.05
+    # only the selected vertices are compared (and fit)
+    half = v[:, 2] > 0
+    assert len(pose_free_error(moved, v, half)) == int(half.sum())
