@@ -827,11 +827,12 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     if params.fill_unobserved and status.any() and not status.all():
         x = biharmonic_fill(x, rest_full, skin.adjacency, fixed=(status > 0) | np.isin(np.arange(len(x)), lm_idx))
     folds = None
+    # the aligned prototype: the reference of the unfolding and of the bundle (a template's own skin may fold
+    # a few tiny triangles, as the ICT modes do at the mouth corners and eyelids; the prototype has none, so
+    # every model is fold-free whatever its template)
+    aligned_prototype = aligned if template is None else T.apply(base.skin.vertices)
     if params.unfold:
-        # turned over against the prototype, which has no folds (a template may: the ICT modes fold a few
-        # tiny triangles at the mouth corners and eyelids), so every model is fold-free whatever its template
-        reference = aligned if template is None else T.apply(base.skin.vertices)
-        x, n_folds, n_left = unfold(x, reference, skin.faces)
+        x, n_folds, n_left = unfold(x, aligned_prototype, skin.faces)
         folds = {"unfolded_triangles": n_folds, "flipped_triangles": n_left}
         if n_left:
             log.warning("%d of the %d triangles the fit turned over could not be turned back; they are folded "
@@ -856,9 +857,7 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     layers = _layer_step(base, x, T, progress, stages, report) if adapt_layers else {}
     report["stages"] = stages
     report["seconds"] = time.perf_counter() - t_all
-    if template is not None:  # the bundle's reference stays the prototype, in the frame the fit used
-        aligned = T.apply(base.skin.vertices)
-    return Reconstruction(x, skin.faces, status, T.matrix, aligned, names, pts,
+    return Reconstruction(x, skin.faces, status, T.matrix, aligned_prototype, names, pts,
                           x[lm_idx] if len(lm_idx) else np.zeros((0, 3)), stages, report, params, layers)
 
 
