@@ -275,10 +275,18 @@ def flipped_triangles(fitted: np.ndarray, reference: np.ndarray, faces: np.ndarr
     -------
     int
     """
-    from anatoface.mesh import flipped_faces
+    return len(flipped_cosines(fitted, reference, faces, region))
+
+
+def flipped_cosines(fitted: np.ndarray, reference: np.ndarray, faces: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """Cosines between the fitted and the reference normal of the triangles :func:`flipped_triangles`
+    counts, ascending, (N,): near −1 a triangle folded flat over its neighbours, near 0 one that
+    stands at 90° (turned over by one reference frame and not by a slightly different one)."""
+    from anatoface.mesh import face_normals
 
     f = np.asarray(faces)[np.asarray(region)[faces].all(axis=1)]
-    return int(flipped_faces(reference, fitted, f).sum())
+    cos = np.einsum("ij,ij->i", face_normals(reference, f), face_normals(fitted, f))
+    return np.sort(cos[cos < 0.0])
 
 
 def pose_free_error(fitted: np.ndarray, true: np.ndarray, where: np.ndarray) -> np.ndarray:
@@ -323,6 +331,7 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
     observed = face & np.isfinite(d_obs)
     err = np.linalg.norm(fitted - true, axis=1)
     e = err[observed]
+    flip_cos = flipped_cosines(fitted, _prototype_in_subject_frame(case), skin.faces, face)
     out = {"observed": int(observed.sum()), "mean": float(e.mean()), "median": float(np.median(e)),
            "p95": float(np.percentile(e, 95)), "max": float(e.max()),
            "mean_all_face": float(err[face].mean()),
@@ -332,7 +341,8 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
            # triangles turned over from their orientation in the prototype (carried into the subject's frame).
            # Not against the true skin: the identity modes fold a few tiny triangles of the truth itself
            # (mouth corners, eyelids), which no fit should copy
-           "flipped": flipped_triangles(fitted, _prototype_in_subject_frame(case), skin.faces, face)}
+           "flipped": len(flip_cos),
+           "flipped_min_cos": float(flip_cos[0]) if len(flip_cos) else None}
     # split into the part along the true surface normal and the part sliding along the surface
     from anatoface.mesh import local_closest_points, vertex_normals
 
@@ -384,6 +394,14 @@ def landmark_groups() -> tuple[np.ndarray, list[str], np.ndarray]:
 
 
 # --------------------------------------------------------------------------- report
+
+def _flipped_cell(r: dict) -> str:
+    """A row's flipped count, with the most turned one's cosine when there are any."""
+    if "flipped" not in r:
+        return "—"
+    c = r.get("flipped_min_cos")
+    return f"{r['flipped']} (cos ≥ {c:.3f})" if r["flipped"] and c is not None else str(r["flipped"])
+
 
 def _fmt(x, nd=2):
     return "—" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{nd}f}"
@@ -446,13 +464,20 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
              "mm over the observed face vertices; s2m = median scan-to-model distance over the overlap (mm); "
              "time = wall time of the fit call (s); CPU = its process CPU time, all threads (s); mem = subprocess peak RSS during the fit (MB) / its growth over the RSS before the fit.\n")
     L.append("## Cases\n")
-    L.append("| case | expression | scan points | triangles | observed face vertices | scan time (s) |")
-    L.append("|---|---|---:|---:|---:|---:|")
+    from anatoface.prototype import load_prototype
+
+    skin = load_prototype().skin
+    L.append("`true skin flipped`: triangles of the true skin itself turned over against the prototype, by the "
+             "`flipped` count below (the ICT expression shapes fold a few).\n")
+    L.append("| case | expression | scan points | triangles | observed face vertices | true skin flipped | "
+             "scan time (s) |")
+    L.append("|---|---|---:|---:|---:|---:|---:|")
     for c in cases:
         obs = next((r["observed"] for r in rows if r["case"] == c["name"] and "observed" in r), None)
         expr = ", ".join(f"{k} {v}" for k, v in c["expression"].items()) or "neutral"
+        true_flips = flipped_triangles(c["skin_true"], _prototype_in_subject_frame(c), skin.faces, skin.face_region)
         L.append(f"| {c['name']} | {expr} | {len(c['points']):,} | {len(c['faces']):,} | "
-                 f"{obs if obs is not None else '—'} | {c['scan_seconds']:.1f} |")
+                 f"{obs if obs is not None else '—'} | {true_flips} | {c['scan_seconds']:.1f} |")
     L.append("\n## Per case\n")
     L.append("| case | method | mean | median | p95 | max | mean (all face) | flipped | s2m | time (s) | CPU (s) | "
              "mem (MB) |")
@@ -462,7 +487,7 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
             L.append(f"| {r['case']} | {r['method']} | failed: {r['error']} | | | | | | | | | |")
             continue
         L.append(f"| {r['case']} | {r['method']} | {_fmt(r['mean'])} | {_fmt(r['median'])} | {_fmt(r['p95'])} | "
-                 f"{_fmt(r['max'], 1)} | {_fmt(r['mean_all_face'])} | {r['flipped'] if 'flipped' in r else '—'} | "
+                 f"{_fmt(r['max'], 1)} | {_fmt(r['mean_all_face'])} | {_flipped_cell(r)} | "
                  f"{_fmt(r['s2m_median'], 3)} | "
                  f"{_fmt(r['seconds'], 1)} | {_fmt(r['cpu'], 1)} | {r['rss_mb']:.0f} / {r['rss_growth_mb']:.0f} |")
     s = summarise(rows, methods)
@@ -470,7 +495,8 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
     L.append("normal / tangential: mean of the error's component along the true surface normal / of its part "
              "along the surface (sliding). flipped: face-region triangles the fit turned over (its normal points "
              "away from the triangle's normal in the prototype): fold-overs, over holes and unobserved parts "
-             "too, mean per case. pose-free: the mean error left once the least-squares similarity from the "
+             "too, mean per case (per case: the count, and the cosine of the most turned one: near 0 a "
+             "triangle at 90°, near −1 a fold). pose-free: the mean error left once the least-squares similarity from the "
              "true to the fitted observed vertices (the fit's global pose and size) is taken out.\n")
     L.append("| method | cases | mean | median | p95 | pose-free mean | normal / tangential | flipped | s2m | time (s) | "
              "max time (s) | CPU (s) | mem (MB) |")

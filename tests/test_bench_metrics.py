@@ -72,3 +72,20 @@ def test_pose_free_error_takes_out_a_global_similarity_and_nothing_else():
     # only the selected vertices are compared (and fit)
     half = v[:, 2] > 0
     assert len(pose_free_error(moved, v, half)) == int(half.sum())
+
+
+def test_flipped_cosines_tell_a_fold_from_a_triangle_at_ninety_degrees():
+    from bench_fit import flipped_cosines, flipped_triangles
+
+    v = np.array([[0.0, 0, 0], [2, 0, 0], [0, 2, 0], [2, 2, 0], [1, 1, 0]])
+    f = np.array([[0, 1, 4], [1, 3, 4], [3, 2, 4], [2, 0, 4]])
+    every = np.ones(len(v), bool)
+    assert len(flipped_cosines(v, v, f, every)) == 0
+    folded = v.copy()
+    folded[4] = [3.0, 1.0, 0.0]  # the centre pushed past an edge: one triangle folded flat
+    cos = flipped_cosines(folded, v, f, every)
+    assert len(cos) == flipped_triangles(folded, v, f, every) == 1 and cos[0] < -0.99
+    steep = v.copy()
+    steep[4] = [2.01, 1.0, 0.5]  # just past the edge, lifted: that triangle stands at about 90°
+    cos = flipped_cosines(steep, v, f, every)
+    assert len(cos) == 1 and -0.1 < cos[0] < 0
