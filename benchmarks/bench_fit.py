@@ -468,7 +468,7 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
 
     skin = load_prototype().skin
     L.append("`true skin flipped`: triangles of the true skin itself turned over against the prototype, by the "
-             "`flipped` count below (the ICT expression shapes fold a few).\n")
+             "`flipped` count below (the ICT identity modes and expression shapes fold a few tiny triangles, in neutral faces too).\n")
     L.append("| case | expression | scan points | triangles | observed face vertices | true skin flipped | "
              "scan time (s) |")
     L.append("|---|---|---:|---:|---:|---:|---:|")
