@@ -127,7 +127,10 @@ def read_template(path: str | Path) -> np.ndarray:
                 return np.asarray(z["mean"], dtype=np.float64)
         except (OSError, ValueError) as exc:
             raise InputError(f"template {p}: not a readable .npz archive ({exc})") from None
-    return np.asarray(read_scan(p).vertices, dtype=np.float64)
+    try:
+        return np.asarray(read_scan(p).vertices, dtype=np.float64)
+    except InputError as exc:  # say which input it is: the scan's own errors read the same
+        raise InputError(f"template: {exc}") from None
 
 
 def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, output: str | Path, *,

@@ -131,6 +131,16 @@ def test_template_from_a_model_folder_a_mesh_and_a_shape_model(files, tmp_path, 
     assert res.exit_code == 2 and "template" not in json.loads((first / "report.json").read_text())
 
 
+def test_a_template_file_that_is_no_mesh_is_named_as_the_template(files, tmp_path):
+    bad = tmp_path / "notes.txt"
+    bad.write_text("not a mesh")
+    res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "-l", str(files / "face.json"), *QUICK,
+                              "-o", str(tmp_path / "o"), "--template", str(bad)])
+    assert res.exit_code == 2
+    assert "template:" in res.output and "notes.txt" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "o").exists()
+
+
 def test_landmark_names_for_a_csv_without_names(files, tmp_path):
     out = tmp_path / "o"
     res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "-l", str(files / "five.csv"),
