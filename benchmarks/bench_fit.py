@@ -73,7 +73,7 @@ sys.path.insert(0, str(HERE))
 from _timing import _commit, load_average  # noqa: E402
 
 ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "anatoface_exact_lm", "anatoface_true_rest",
-               "anatoface_identity", "anatoface_cloud",
+               "anatoface_identity", "anatoface_verlet", "anatoface_cloud",
                "anatoface_no_landmarks", "anatoface_no_landmarks_turned", "anatoface_no_landmarks_cloud_turned",
                "meshmonk", "meshmonk_tuned", "trimesh")
 #: methods given the true landmark positions instead of the noisy ones (a diagnostic, not a peer)
@@ -433,6 +433,36 @@ def _means(rows: list[dict], m: str, cases: list[str]) -> dict:
     return {k: float(np.mean([r[k] for r in rr])) for k in ("mean", "p95", "seconds", "cpu")}
 
 
+def stage_table(rows: list[dict], methods: list[str]) -> list[str]:
+    """Markdown lines of the per-stage time table: one row per anatoface method (in ``methods`` order)
+    that recorded stages, its wall seconds and iterations per stage averaged over its cases; the
+    columns are the stages in the order they first appear (methods may run different stages: a
+    landmark-free fit has a pose search and two fits). Empty when no row has stages."""
+    per: dict[str, list[dict]] = {}
+    for r in rows:
+        st = r.get("info", {}).get("stages") if isinstance(r.get("info"), dict) and "error" not in r else None
+        if r["method"].startswith("anatoface") and isinstance(st, dict):
+            per.setdefault(r["method"], []).append(st)
+    order = [m for m in methods if m in per] + [m for m in per if m not in methods]
+    if not order:
+        return []
+    names: list[str] = []
+    for m in order:
+        for st in per[m]:
+            names.extend(nm for nm in st if nm not in names)
+    L = ["\n## anatoface time per stage (wall s, mean over cases; iterations)\n",
+         "| method | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+    for m in order:
+        cells = []
+        for nm in names:
+            got = [st[nm] for st in per[m] if isinstance(st.get(nm), dict)]
+            sec = [g.get("seconds", np.nan) for g in got]
+            it = [g.get("iterations", 0) for g in got]
+            cells.append(f"{np.mean(sec):.2f} ({np.mean(it):.0f})" if sec else "—")
+        L.append(f"| {m} | " + " | ".join(cells) + " |")
+    return L
+
+
 def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_names, meta) -> str:
     L = []
     L.append("# Skin-fitting benchmark (virtual range scans with ground truth)\n")
@@ -557,20 +587,7 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
                 sp, sc = p_["seconds"] / a_["seconds"], p_["cpu"] / a_["cpu"]
                 L.append(f"| ≥ 5× faster than MeshMonk pyramid ({m}) | wall {sp:.1f}×, CPU {sc:.1f}× | "
                          f"{'yes' if min(sp, sc) >= 5 else 'no'} |")
-    stage_rows = [r["info"].get("stages") for r in rows
-                  if r["method"].startswith("anatoface") and "error" not in r and isinstance(r.get("info"), dict)]
-    stage_rows = [st for st in stage_rows if isinstance(st, dict)]
-    if stage_rows:
-        names = list(stage_rows[0])
-        L.append("\n## anatoface time per stage (wall s, mean over cases; iterations)\n")
-        L.append("| " + " | ".join(names) + " |")
-        L.append("|" + "---:|" * len(names))
-        cells = []
-        for nm in names:
-            sec = [st[nm].get("seconds", np.nan) for st in stage_rows if isinstance(st.get(nm), dict)]
-            it = [st[nm].get("iterations", 0) for st in stage_rows if isinstance(st.get(nm), dict)]
-            cells.append(f"{np.mean(sec):.2f} ({np.mean(it):.0f})" if sec else "—")
-        L.append("| " + " | ".join(cells) + " |")
+    L.extend(stage_table(rows, methods))
     L.append("\n## Where the error is (mean error per landmark neighbourhood, mm, mean over cases)\n")
     L.append("Face-region vertices grouped by their nearest prototype landmark (rest frame); worst 8 per method.\n")
     L.append("| method | worst neighbourhoods |")

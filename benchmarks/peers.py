@@ -19,6 +19,8 @@ anatoface_true_rest the same fit from the subject's true skin as its template, l
           diagnostic: what the fit costs once the tangential layout is right).
 anatoface_identity the same fit with the identity prior on (``identity_modes=100``: the rest shape is
           the ICT identity modes' best explanation of the scan, then the landmark warp).
+anatoface_verlet the same fit integrated with the paper's explicit Verlet–leapfrog integrator
+          (``integrator="verlet"``) instead of the default implicit (projective-dynamics) solver.
 anatoface_cloud the same fit given the scan's points only (no triangles, no normals): the point-cloud
           path (PCA normals, no hole-rim rejection).
 meshmonk  MeshMonk ``pyramid_register`` (White et al. 2019), on the landmark-aligned template.
@@ -214,6 +216,11 @@ def fit_anatoface_identity(scan, template, faces, lm_index, lm_scan, **options):
     return fit_anatoface(scan, template, faces, lm_index, lm_scan, **{"identity_modes": 100, **options})
 
 
+def fit_anatoface_verlet(scan, template, faces, lm_index, lm_scan, **options):
+    """anatoface with the paper's explicit Verlet–leapfrog integrator (the default is the implicit solver)."""
+    return fit_anatoface(scan, template, faces, lm_index, lm_scan, **{"integrator": "verlet", **options})
+
+
 def fit_anatoface_cloud(scan, template, faces, lm_index, lm_scan, **options):
     """anatoface given the scan as a bare point cloud: no triangles, no normals (estimated, unoriented)."""
     cloud = {"points": scan["points"], "normals": None, "faces": None}
@@ -291,6 +298,7 @@ METHODS = {
     "anatoface_true_rest": fit_anatoface_true_rest,  # the worker passes the true skin
     "anatoface_identity": fit_anatoface_identity,
     "anatoface_cohort": fit_anatoface_cohort,
+    "anatoface_verlet": fit_anatoface_verlet,
     "anatoface_cloud": fit_anatoface_cloud,
     "anatoface_no_landmarks": fit_anatoface_no_landmarks,
     "anatoface_no_landmarks_turned": fit_anatoface_no_landmarks_turned,

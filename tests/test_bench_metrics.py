@@ -89,3 +89,24 @@ def test_flipped_cosines_tell_a_fold_from_a_triangle_at_ninety_degrees():
     steep[4] = [2.01, 1.0, 0.5]  # just past the edge, lifted: that triangle stands at about 90°
     cos = flipped_cosines(steep, v, f, every)
     assert len(cos) == 1 and -0.1 < cos[0] < 0
+
+
+def test_stage_table_gives_each_anatoface_method_its_own_row():
+    from bench_fit import stage_table
+
+    def row(method, case, seconds, stages=("index", "full-1")):
+        return {"method": method, "case": case,
+                "info": {"stages": {nm: {"seconds": seconds, "iterations": 3} for nm in stages}}}
+
+    rows = [row("anatoface", "a", 1.0), row("anatoface", "b", 3.0),
+            row("anatoface_verlet", "a", 10.0), row("anatoface_verlet", "b", 30.0),
+            row("anatoface_no_landmarks", "a", 5.0, stages=("index", "pose search", "full-1")),
+            {"method": "rigid", "case": "a", "info": {}},
+            {"method": "anatoface", "case": "c", "error": "timeout", "info": {}}]
+    lines = stage_table(rows, ["rigid", "anatoface", "anatoface_verlet", "anatoface_no_landmarks"])
+    assert lines[1] == "| method | index | full-1 | pose search |"
+    assert lines[3] == "| anatoface | 2.00 (3) | 2.00 (3) | — |"  # its own two cases, not the Verlet fit's
+    assert lines[4] == "| anatoface_verlet | 20.00 (3) | 20.00 (3) | — |"
+    assert lines[5] == "| anatoface_no_landmarks | 5.00 (3) | 5.00 (3) | 5.00 (3) |"
+    assert len(lines) == 6
+    assert stage_table([{"method": "rigid", "case": "a", "info": {}}], ["rigid"]) == []
