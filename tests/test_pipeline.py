@@ -309,6 +309,9 @@ def test_invalid_input(prototype):
     # scan and landmarks in metres
     with pytest.raises(InputError, match="units"):
         reconstruct((skin.vertices / 1000.0, skin.faces), {k: v / 1000.0 for k, v in lm.items()}, params=p)
+    # scan in metres, landmarks in millimetres: the landmarks fit the prototype, the scan is a thousandth their size
+    with pytest.raises(InputError, match=r"scan file is probably in other units than the landmark file"):
+        reconstruct((skin.vertices / 1000.0, skin.faces), lm, params=p)
     # scan in millimetres, landmarks in centimetres: --units (both files) is not the fix
     with pytest.raises(InputError, match="other units than the scan"):
         reconstruct((skin.vertices, skin.faces), {k: v / 10.0 for k, v in lm.items()}, params=p)

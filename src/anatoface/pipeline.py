@@ -287,6 +287,22 @@ def snap_landmarks(scan: ScanIndex, points: np.ndarray, limit_mm: float) -> tupl
     return out, moved
 
 
+#: a scan smaller than this share of its landmarks' extent cannot hold them: other units than the landmarks
+_SCAN_SMALLER_THAN_LANDMARKS = 0.3
+
+
+def _units_hint(scan_points: np.ndarray, landmarks: np.ndarray) -> str:
+    """The end of the "landmarks far off the scan" message: what to check, naming the units when the
+    scan is far smaller than the landmarks' spread (a scan in m or cm with landmarks in mm; landmarks
+    in other units than the prototype already fail the alignment's scale check)."""
+    scan_mm = float(np.linalg.norm(np.ptp(scan_points, axis=0)))
+    lm_mm = float(np.linalg.norm(np.ptp(landmarks, axis=0)))
+    if lm_mm > 0 and scan_mm < _SCAN_SMALLER_THAN_LANDMARKS * lm_mm:
+        return (f"the scan is {scan_mm:.3g} across and its landmarks {lm_mm:.3g}, so the scan file is probably in "
+                "other units than the landmark file (--units applies to both files); convert one of them")
+    return "check the landmark file and units"
+
+
 def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, params: FitParams,
            rng: np.random.Generator) -> tuple[Similarity, dict]:
     skin = proto.skin
@@ -311,7 +327,7 @@ def _align(proto, scan: ScanIndex, names: tuple[str, ...], pts: np.ndarray, para
             # the file belongs to another scan, frame or unit.
             if (far.sum() * 2 > len(names) or (~far).sum() < 3
                     or (d > 5 * params.max_landmark_distance_mm).any()):
-                raise InputError(f"landmarks far off the scan: {bad}; check the landmark file and units")
+                raise InputError(f"landmarks far off the scan: {bad}; {_units_hint(scan.points, pts)}")
             log.warning("landmarks away from the scan data (kept; the scan may miss that region): %s", bad)
             info["landmarks_off_scan"] = {n: float(dd) for n, dd, f in zip(names, d, far, strict=True) if f}
     else:
