@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
+import sys
 import time
 from pathlib import Path
 
@@ -137,13 +137,12 @@ def symmetric_head_asymmetry(proto) -> dict:
 
 
 def write_md(path: Path, rows: list[dict], times: dict, setup: float, params: AnimParams,
-             sym: dict, solve_ms: float, load: tuple) -> None:
+             sym: dict, solve_ms: float, load: tuple, machine: str) -> None:
     lines = [
         "# Animation: plausibility and speed",
         "",
         "Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_animation.py --write`",
-        f"Machine: {platform.machine()}, 2 cores; load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} "
-        "when measured (1, 5, 15 min).",
+        machine,
         "",
         "## Muscle-driven expressions vs ICT-FaceKit expression shapes (prototype, face region)",
         "",
@@ -184,6 +183,10 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--write", action="store_true")
     args = ap.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _timing import Header
+
+    header = Header()
     proto = load_prototype()
     skull, muscles = proto.skull, proto.muscles
     params = AnimParams()
@@ -206,7 +209,7 @@ def main() -> None:
     sym = symmetric_head_asymmetry(proto)
     if args.write:
         write_md(Path(__file__).with_name("results_animation.md"), rows, times, setup, params, sym,
-                 solve_ms, load)
+                 solve_ms, load, header.line())
 
 
 if __name__ == "__main__":

@@ -29,9 +29,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import platform
 import sys
-from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -65,7 +63,7 @@ def measure_case(case: dict) -> dict[str, dict[str, float]]:
 
 def main(argv: list[str] | None = None) -> int:
     import bench_fit
-    from _timing import emit
+    from _timing import Header, emit
 
     from anatoface.apps.anthropometry import DISTANCES, INDICES, labels
 
@@ -75,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--landmark-noise", type=float, default=1.0, help="landmark noise σ per coordinate, mm")
     ap.add_argument("--out", default=str(HERE / "results_anthropometry.md"), help="markdown results ('-' to print)")
     args = ap.parse_args(argv)
+    header = Header()
 
     keys = list(labels())
     err = {m: {k: [] for k in keys} for m in METHODS}
@@ -98,8 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_anthropometry.py --cases {args.cases}"
         f" --seed {args.seed} --landmark-noise {args.landmark_noise}`  ",
-        f"Machine: {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}; "
-        f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC.  ",
+        header.line() + "  ",
         f"Cases: those of `bench_fit.py` ({', '.join(names)}); landmarks = truth + N(0, {args.landmark_noise} mm) per "
         "coordinate. Truth: each measurement on the true subject's landmark vertices. Error: |measured − true|, mean "
         "over the cases (distances mm, indices percentage points). See the script's docstring for the methods.",
