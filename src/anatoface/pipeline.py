@@ -838,7 +838,8 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     nrm = full_model.normals(x)
     corr = model_to_scan(index, x, nrm, max_distance_mm=params.max_distance_mm, max_angle_deg=params.max_angle_deg,
                          huber_mm=params.huber_mm, point_to_plane=params.point_to_plane,
-                         reject_boundary=params.reject_boundary, eligible=eligible)
+                         reject_boundary=params.reject_boundary, rim_tolerance_mm=params.rim_tolerance_mm,
+                         eligible=eligible)
     status = (corr.weight > 0).astype(np.int8)
     if params.fill_unobserved and status.any() and not status.all():
         x = biharmonic_fill(x, rest_full, skin.adjacency, fixed=(status > 0) | np.isin(np.arange(len(x)), lm_idx))
@@ -900,7 +901,8 @@ def _slide(proto, model: SkinModel, x: np.ndarray, scan: ScanIndex, features, el
                    feature_strength=params.beta / params.l_norm * params.fine_feature_scale,
                    iterations=params.slide_iterations, max_distance_mm=params.max_distance_mm,
                    max_angle_deg=params.max_angle_deg, huber_mm=params.huber_mm,
-                   reject_boundary=params.reject_boundary, eligible=eligible)
+                   reject_boundary=params.reject_boundary, rim_tolerance_mm=params.rim_tolerance_mm,
+                   eligible=eligible)
     stages["slide"] = {"iterations": rep.iterations, "seconds": rep.seconds, "max_move_mm": rep.max_move_mm,
                        "rms_move_mm": rep.rms_move_mm}
     if progress is not None:

@@ -60,6 +60,7 @@ def test_wrong_types_name_field_and_value(changes, words):
     ({"h_norm": -1.0}, ["h_norm (--h-norm) must be positive, got -1.0"]),
     ({"alpha": 0}, ["alpha (--alpha) must be positive, got 0.0"]),
     ({"beta": -1}, ["beta (--beta) must be non-negative"]),
+    ({"rim_tolerance_mm": -1.0}, ["rim_tolerance_mm (--rim-tolerance-mm) must be non-negative"]),
     ({"q_ref": -1}, ["q_ref (--q-ref) must be a non-negative integer, got -1"]),
     ({"max_iterations": 0}, ["max_iterations (--max-iterations) must be a positive integer"]),
     ({"fine_schedule": (1.0, -2.0)}, ["fine_schedule (--fine-schedule)", "positive multipliers"]),

@@ -250,7 +250,8 @@ class Correspondences:
 
 def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_distance_mm: float,
                   max_angle_deg: float, huber_mm: float, point_to_plane: bool = True,
-                  reject_boundary: bool = True, eligible: np.ndarray | None = None) -> Correspondences:
+                  reject_boundary: bool = True, rim_tolerance_mm: float = 0.0,
+                  eligible: np.ndarray | None = None) -> Correspondences:
     """Closest scan point for every skin vertex, with rejection and robust weights.
 
     Parameters
@@ -271,6 +272,10 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_di
         point (lets the skin slide along the surface) instead of the point itself.
     reject_boundary : bool
         Reject pairs whose closest scan point is on a hole rim or border (meshes).
+    rim_tolerance_mm : float, mm
+        Keep a rim pair whose vertex lies within this distance of the rim point along the
+        scan's tangent plane (over the data's edge, not out over the hole), its weight ramping
+        from 1 on the rim point to 0 at this distance; 0 rejects them all.
     eligible : (V,) bool, optional
         Vertices allowed to receive data at all (others get weight 0).
 
@@ -291,8 +296,17 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_di
     if not scan.oriented:
         cos = np.abs(cos)
     ok &= cos >= np.cos(np.radians(max_angle_deg))
+    rim_w = None
     if reject_boundary and scan.boundary is not None:
-        ok &= ~scan.boundary[jj]
+        rim = scan.boundary[jj]
+        if rim_tolerance_mm > 0:
+            # a ramp, not a cut: a vertex hovering at the cut would take and lose its data from one
+            # iteration to the next and keep the stage from converging
+            v = x - p
+            tang = np.linalg.norm(v - np.einsum("ij,ij->i", v, nn)[:, None] * nn, axis=1)
+            rim_w = np.where(rim, np.clip(1.0 - tang / rim_tolerance_mm, 0.0, 1.0), 1.0)
+            rim &= rim_w <= 0.0
+        ok &= ~rim
     if point_to_plane:
         r = np.einsum("ij,ij->i", x - p, nn)
         target = x - r[:, None] * nn
@@ -301,6 +315,8 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_di
         target = p
         res = d
     w = np.where(res > huber_mm, huber_mm / np.maximum(res, 1e-12), 1.0)
+    if rim_w is not None:
+        w = w * rim_w
     w = np.where(ok, w, 0.0)
     target = np.where(ok[:, None], target, x)
     return Correspondences(target, w, np.where(np.isfinite(d), d, np.inf), np.where(ok[:, None], nn, 0.0))

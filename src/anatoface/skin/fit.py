@@ -107,6 +107,13 @@ class FitParams:
         Data force towards the scan's tangent plane (sliding allowed) instead of the point.
     reject_boundary : bool
         Reject data pairs on scan hole rims/borders (mesh scans only).
+    rim_tolerance_mm : float, mm
+        Keep a rim pair whose skin vertex lies within this distance of the rim point along the
+        scan's tangent plane (it is at the data's edge, not out over the hole), its weight ramping
+        from 1 to 0 over that distance. 0 (default) rejects every rim pair (Turk & Levoy). On the
+        synthetic benchmark's clean range-image holes 2.0 gains a little (8 cases: 1.42 / 3.28 mm
+        against 1.45 / 3.32 mm), but on the real sample scans, whose rims curl and fray, it costs
+        (james: median scan-to-model 0.213 → 0.225 mm; DemoFace: p95 3.23 → 3.31 mm), so it is off.
     nostril_data : bool
         Let the nostril linings of the prototype (its ``nostril_lining``) take data forces.
         Off by default: no scanner sees into a nostril, so a lining vertex's closest scan point
@@ -249,6 +256,7 @@ class FitParams:
     huber_mm: float = 1.0
     point_to_plane: bool = True
     reject_boundary: bool = True
+    rim_tolerance_mm: float = 0.0
     nostril_data: bool = False
     bidirectional: float = 0.0
     scan_thinning_mm: float = 0.8
@@ -444,7 +452,7 @@ def _check_ranges(p: FitParams) -> None:
             raise InputError(f"{param_label(name)} must be positive, got {getattr(p, name)!r}")
     for name in ("beta", "fine_feature_scale", "spring_stiffness", "shape_stiffness", "bending_stiffness",
                  "damping_ratio", "residual_rtol", "bidirectional", "kinetic_tol", "landmark_warp_smoothing",
-                 "scan_thinning_mm", "snap_landmarks_mm", "slide_bending"):
+                 "scan_thinning_mm", "snap_landmarks_mm", "slide_bending", "rim_tolerance_mm"):
         if not getattr(p, name) >= 0:
             raise InputError(f"{param_label(name)} must be non-negative, got {getattr(p, name)!r}")
     if p.spring_stiffness + p.shape_stiffness + p.bending_stiffness <= 0:
@@ -601,7 +609,7 @@ def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, mult
     corr = model_to_scan(scan, x, nrm, max_distance_mm=params.max_distance_mm,
                          max_angle_deg=params.max_angle_deg, huber_mm=params.huber_mm,
                          point_to_plane=params.point_to_plane, reject_boundary=params.reject_boundary,
-                         eligible=level.eligible)
+                         rim_tolerance_mm=params.rim_tolerance_mm, eligible=level.eligible)
     kd = params.alpha / params.h_norm * level.area_weight * corr.weight
     num = kd[:, None] * corr.target
     kz = kd.copy()

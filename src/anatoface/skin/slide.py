@@ -141,7 +141,8 @@ class SlideOperators:
 def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators, *, stiffness: float,
           data_weight: np.ndarray, features: Features | None, feature_strength: float,
           iterations: int, max_distance_mm: float, max_angle_deg: float, huber_mm: float,
-          reject_boundary: bool = True, eligible: np.ndarray | None = None) -> tuple[np.ndarray, SlideReport]:
+          reject_boundary: bool = True, rim_tolerance_mm: float = 0.0,
+          eligible: np.ndarray | None = None) -> tuple[np.ndarray, SlideReport]:
     """Relax the fitted skin's tangential layout against the point-to-plane data (see module docstring).
 
     Parameters
@@ -163,7 +164,7 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
         Their ``β/L`` × the full level's feature scale.
     iterations : int
         Correspondence updates (each one coarse solve).
-    max_distance_mm, max_angle_deg, huber_mm, reject_boundary, eligible
+    max_distance_mm, max_angle_deg, huber_mm, reject_boundary, rim_tolerance_mm, eligible
         Correspondence rejection, as in the fit.
 
     Returns
@@ -187,7 +188,8 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
     for _ in range(n_it):
         corr = model_to_scan(scan, y, model.normals(y), max_distance_mm=max_distance_mm,
                              max_angle_deg=max_angle_deg, huber_mm=huber_mm, point_to_plane=True,
-                             reject_boundary=reject_boundary, eligible=eligible)
+                             reject_boundary=reject_boundary, rim_tolerance_mm=rim_tolerance_mm,
+                             eligible=eligible)
         k = data_weight * corr.weight
         n = corr.normal
         # −∇E at y: regulariser, data along the scan normal, landmark springs
