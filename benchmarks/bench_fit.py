@@ -437,13 +437,19 @@ def stage_table(rows: list[dict], methods: list[str]) -> list[str]:
     """Markdown lines of the per-stage time table: one row per anatoface method (in ``methods`` order)
     that recorded stages, its wall seconds and iterations per stage averaged over its cases; the
     columns are the stages in the order they first appear (methods may run different stages: a
-    landmark-free fit has a pose search and two fits). Empty when no row has stages."""
+    landmark-free fit runs two fits: the first one's stages, ``first-…``, make a row of their own, before the
+    method's). Empty when no row has stages."""
     per: dict[str, list[dict]] = {}
     for r in rows:
         st = r.get("info", {}).get("stages") if isinstance(r.get("info"), dict) and "error" not in r else None
         if r["method"].startswith("anatoface") and isinstance(st, dict):
-            per.setdefault(r["method"], []).append(st)
-    order = [m for m in methods if m in per] + [m for m in per if m not in methods]
+            # a landmark-free fit runs twice: its first fit's stages ("first-…") get a row of their own
+            first = {nm[len("first-"):]: v for nm, v in st.items() if nm.startswith("first-")}
+            if first:
+                per.setdefault(f"{r['method']}, first fit", []).append(first)
+            per.setdefault(r["method"], []).append({nm: v for nm, v in st.items() if not nm.startswith("first-")})
+    rank = {m: i for i, m in enumerate(methods)}
+    order = sorted(per, key=lambda m: (rank.get(m.split(", ")[0], len(rank)), not m.endswith("first fit")))
     if not order:
         return []
     names: list[str] = []

@@ -100,13 +100,15 @@ def test_stage_table_gives_each_anatoface_method_its_own_row():
 
     rows = [row("anatoface", "a", 1.0), row("anatoface", "b", 3.0),
             row("anatoface_verlet", "a", 10.0), row("anatoface_verlet", "b", 30.0),
-            row("anatoface_no_landmarks", "a", 5.0, stages=("index", "pose search", "full-1")),
+            row("anatoface_no_landmarks", "a", 5.0, stages=("index", "pose search", "full-1", "first-index",
+                                                              "first-full-1")),
             {"method": "rigid", "case": "a", "info": {}},
             {"method": "anatoface", "case": "c", "error": "timeout", "info": {}}]
     lines = stage_table(rows, ["rigid", "anatoface", "anatoface_verlet", "anatoface_no_landmarks"])
     assert lines[1] == "| method | index | full-1 | pose search |"
     assert lines[3] == "| anatoface | 2.00 (3) | 2.00 (3) | — |"  # its own two cases, not the Verlet fit's
     assert lines[4] == "| anatoface_verlet | 20.00 (3) | 20.00 (3) | — |"
-    assert lines[5] == "| anatoface_no_landmarks | 5.00 (3) | 5.00 (3) | 5.00 (3) |"
-    assert len(lines) == 6
+    assert lines[5] == "| anatoface_no_landmarks, first fit | 5.00 (3) | 5.00 (3) | — |"  # before the second
+    assert lines[6] == "| anatoface_no_landmarks | 5.00 (3) | 5.00 (3) | 5.00 (3) |"
+    assert len(lines) == 7
     assert stage_table([{"method": "rigid", "case": "a", "info": {}}], ["rigid"]) == []
