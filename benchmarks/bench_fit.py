@@ -282,10 +282,9 @@ def flipped_cosines(fitted: np.ndarray, reference: np.ndarray, faces: np.ndarray
     """Cosines between the fitted and the reference normal of the triangles :func:`flipped_triangles`
     counts, ascending, (N,): near −1 a triangle folded flat over its neighbours, near 0 one that
     stands at 90° (turned over by one reference frame and not by a slightly different one)."""
-    from anatoface.mesh import face_normals
+    from anatoface.mesh import normal_cosines
 
-    f = np.asarray(faces)[np.asarray(region)[faces].all(axis=1)]
-    cos = np.einsum("ij,ij->i", face_normals(reference, f), face_normals(fitted, f))
+    cos = normal_cosines(reference, fitted, np.asarray(faces)[np.asarray(region)[faces].all(axis=1)])
     return np.sort(cos[cos < 0.0])
 
 

@@ -67,3 +67,16 @@ def test_property_one_pushed_vertex_is_either_left_or_restored(k, dx, dy, dz):
         assert np.array_equal(x, pushed)
     else:  # the harmonic displacement with the rest of the grid at rest is no displacement
         assert np.allclose(x, v, atol=1e-8)
+
+
+def test_normal_cosines_are_one_for_unturned_faces_minus_one_for_flipped_and_zero_for_degenerate():
+    from anatoface.mesh import flipped_faces, normal_cosines
+
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    f = np.array([[0, 1, 2]])
+    assert np.allclose(normal_cosines(v, v, f), [1.0])
+    mirrored = v * [1.0, -1.0, 1.0]  # the same triangle seen from behind
+    assert np.allclose(normal_cosines(v, mirrored, f), [-1.0]) and flipped_faces(v, mirrored, f).all()
+    flat = v.copy()
+    flat[2] = [2.0, 0, 0]  # collinear: no normal
+    assert np.allclose(normal_cosines(v, flat, f), [0.0]) and not flipped_faces(v, flat, f).any()

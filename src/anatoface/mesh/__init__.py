@@ -14,7 +14,15 @@ from .closest import (
     point_triangle_closest,
     points_from_barycentric,
 )
-from .geometry import face_areas, face_normals, flipped_faces, lumped_areas, unfold, vertex_normals
+from .geometry import (
+    face_areas,
+    face_normals,
+    flipped_faces,
+    lumped_areas,
+    normal_cosines,
+    unfold,
+    vertex_normals,
+)
 from .topology import (
     adjacency,
     boundary_edges,
@@ -31,7 +39,8 @@ from .visibility import fibonacci_directions, openness
 __all__ = [
     "MeshClosestPoint", "adjacency", "barycentric", "boundary_edges", "boundary_loops", "boundary_vertices",
     "check_mesh", "closest_points", "edge_lengths", "exhaustive_distances", "edges", "face_areas", "face_normals",
-    "fibonacci_directions", "flipped_faces", "hop_distance", "local_closest_points", "lumped_areas", "openness",
+    "fibonacci_directions", "flipped_faces", "hop_distance", "local_closest_points", "lumped_areas", "normal_cosines",
+    "openness",
     "point_triangle_closest",
     "points_from_barycentric", "unfold", "vertex_normals", "weld_seams",
 ]

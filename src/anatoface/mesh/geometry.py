@@ -66,6 +66,23 @@ def lumped_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.bincount(faces.ravel(), weights=np.repeat(a, 3), minlength=len(vertices))
 
 
+def normal_cosines(rest: np.ndarray, deformed: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Cosine of the angle each face's normal turned through from ``rest`` to ``deformed``.
+
+    Parameters
+    ----------
+    rest, deformed : ndarray, (V, 3)
+        Same topology, two geometries.
+    faces : ndarray, (F, 3)
+
+    Returns
+    -------
+    ndarray, (F,) float64
+        1 for an unturned face, −1 for one turned over flat, 0 for a zero-area face.
+    """
+    return np.einsum("ij,ij->i", face_normals(rest, faces), face_normals(deformed, faces))
+
+
 def flipped_faces(rest: np.ndarray, deformed: np.ndarray, faces: np.ndarray,
                   *, threshold: float = 0.0) -> np.ndarray:
     """Faces whose normal turned by more than 90° from ``rest`` to ``deformed``.
@@ -82,9 +99,7 @@ def flipped_faces(rest: np.ndarray, deformed: np.ndarray, faces: np.ndarray,
     -------
     ndarray, (F,) bool
     """
-    n0 = face_normals(rest, faces)
-    n1 = face_normals(deformed, faces)
-    return np.einsum("ij,ij->i", n0, n1) < threshold
+    return normal_cosines(rest, deformed, faces) < threshold
 
 
 def unfold(deformed: np.ndarray, reference: np.ndarray, faces: np.ndarray, *, max_rounds: int = 10
