@@ -317,8 +317,15 @@ def _prototype_in_subject_frame(case: dict) -> np.ndarray:
 
 
 def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.ndarray,
-             landmark_distance: np.ndarray | None = None) -> dict:
-    """Correspondence and scan-to-model metrics of one fit (see the module docstring)."""
+             landmark_distance: np.ndarray | None = None, below_jaw: np.ndarray | None = None, error_map=None,
+             method: str | None = None) -> dict:
+    """Correspondence and scan-to-model metrics of one fit (see the module docstring).
+
+    ``below_jaw`` ((V,) bool, :func:`anatoface.prototype.regions.below_mandible`), if given, splits
+    the errors into the face above the mandible's lower border and the neck below it (``by_part``).
+    ``error_map`` (an :class:`error_map.ErrorMap`), if given, also takes this fit's per-vertex
+    errors over the observed vertices, under ``method``.
+    """
     from anatoface.prototype import load_prototype
 
     skin = load_prototype().skin
@@ -348,7 +355,12 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
     nrm = vertex_normals(true, skin.faces)[observed]
     along = np.abs(np.einsum("ij,ij->i", fitted[observed] - true[observed], nrm))
     out["normal_mean"] = float(along.mean())
-    out["tangential_mean"] = float(np.sqrt(np.maximum(e ** 2 - along ** 2, 0.0)).mean())
+    sliding = np.sqrt(np.maximum(e ** 2 - along ** 2, 0.0))
+    out["tangential_mean"] = float(sliding.mean())
+    if error_map is not None:
+        tang = np.zeros(len(err))
+        tang[observed] = sliding
+        error_map.add(method, err, tang, observed)
     # error per landmark neighbourhood (face-region vertices grouped by nearest landmark)
     out["by_group"] = {int(g): float(err[observed & (groups == g)].mean())
                        for g in np.unique(groups[observed])}
@@ -361,6 +373,14 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
         out["by_band"] = {int(b): [float(err[observed & (band == b)].mean()), int((observed & (band == b)).sum()),
                                    int((worst & (band == b)).sum())]
                           for b in np.unique(band[observed])}
+    if below_jaw is not None:
+        # [mean, p95, vertex count, count among the case's largest 5 % of errors] above / below the jaw
+        worst = observed & (err > out["p95"])
+        out["by_part"] = {}
+        for part, where in (("face", observed & ~below_jaw), ("neck", observed & below_jaw)):
+            ep = err[where]
+            out["by_part"][part] = ([float(ep.mean()), float(np.percentile(ep, 95)), int(where.sum()),
+                                     int((worst & where).sum())] if len(ep) else [None, None, 0, 0])
     # the fitted landmark vertices against their true positions: with landmarks, how far the fit
     # carries the landmark noise; without, how good the fit's landmark vertices are as guesses
     lm_err = np.linalg.norm(fitted[case["lm_index"]] - true[case["lm_index"]], axis=1)
@@ -390,6 +410,41 @@ def landmark_groups() -> tuple[np.ndarray, list[str], np.ndarray]:
     pos = proto.landmark_positions(LANDMARK_NAMES)
     dist, g = cKDTree(pos).query(proto.skin.vertices)
     return g, list(LANDMARK_NAMES), dist
+
+
+def jaw_split() -> np.ndarray:
+    """(V,) bool: the prototype skin vertices below the mandible's lower border (neck, under the chin)."""
+    from anatoface.prototype import load_prototype
+    from anatoface.prototype.regions import below_mandible
+
+    proto = load_prototype()
+    return below_mandible(proto.skin.vertices, proto.landmarks)
+
+
+def part_table(rows: list[dict], methods: list[str]) -> list[str]:
+    """Markdown lines: each method's error on the face above the jaw and on the neck below it (``by_part``)."""
+    per = [(m, [r["by_part"] for r in rows if r["method"] == m and "by_part" in r]) for m in methods]
+    per = [(m, pp) for m, pp in per if pp]
+    if not per:
+        return []
+    L = ["\n## Face above the jaw and neck below it (mm, mean over cases)\n",
+         "The observed face vertices split by the plane through gonion_R, gonion_L and gnathion, the mandible's "
+         "lower border (`anatoface.prototype.regions.below_mandible`): above it the face, below it the neck and the "
+         "underside of the chin, where no landmark lies. Share: of the observed vertices; p95 share: of each case's "
+         "errors above its 95th percentile (all cases together). The targets are judged on the whole observed face "
+         "region (the tables above), not on either part.\n",
+         "| method | face: mean | face: p95 | neck: mean | neck: p95 | neck share | neck's p95 share |",
+         "|---|---:|---:|---:|---:|---:|---:|"]
+    def avg(pp: list[dict], part: str, i: int) -> str:
+        v = [p[part][i] for p in pp if p[part][i] is not None]
+        return f"{np.mean(v):.2f}" if v else "—"
+
+    for m, pp in per:
+        n_face, n_neck = (sum(p[k][2] for p in pp) for k in ("face", "neck"))
+        w_face, w_neck = (sum(p[k][3] for p in pp) for k in ("face", "neck"))
+        L.append(f"| {m} | {avg(pp, 'face', 0)} | {avg(pp, 'face', 1)} | {avg(pp, 'neck', 0)} | {avg(pp, 'neck', 1)} | "
+                 f"{100 * n_neck / max(n_face + n_neck, 1):.0f} % | {100 * w_neck / max(w_face + w_neck, 1):.0f} % |")
+    return L
 
 
 # --------------------------------------------------------------------------- report
@@ -639,6 +694,7 @@ def render(cases: list[dict], rows: list[dict], methods: list[str], args, group_
             L.append("| method | " + " | ".join(heads) + " |")
             L.append("|---|" + "---:|" * len(heads))
             L.extend(worst_rows)
+    L.extend(part_table(rows, list(s)))
     lm_rows = [(m, [r["landmark_errors"] for r in rows if r["method"] == m and "landmark_errors" in r]) for m in s]
     lm_rows = [(m, ll) for m, ll in lm_rows if ll]
     if lm_rows:
@@ -691,6 +747,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="add the rows of an earlier run (its --json file; same --cases/--seed) to the report")
     ap.add_argument("--json", default=None, help="also write the raw rows as JSON to this path")
     ap.add_argument("--note", action="append", default=[], help="free-text note line for the results file")
+    ap.add_argument("--error-map", default=None, metavar="NPZ",
+                    help="also write each method's per-vertex errors summed over the cases (draw them with "
+                         "benchmarks/error_map.py)")
     args = ap.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip() and m.strip() != "none"]
     bad = sorted(set(methods) - set(ALL_METHODS))
@@ -711,6 +770,14 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("ANATOFACE_DATA", str(HERE.parent.parent / "shared" / "data"))
 
     groups, group_names, lm_dist = landmark_groups()
+    below_jaw = jaw_split()
+    emap = None
+    if args.error_map:
+        from error_map import ErrorMap
+
+        from anatoface.prototype import load_prototype
+
+        emap = ErrorMap(len(load_prototype().skin.vertices))
     cases, rows = [], []
     with tempfile.TemporaryDirectory(prefix="bench_fit_") as tmp:
         for k in range(n_cases):
@@ -730,7 +797,8 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"  {m:10s} FAILED {r['error']}", flush=True)
                 else:
                     row.update(evaluate(case, r["fitted"], observed_mm=args.observed_mm, groups=groups,
-                                        landmark_distance=lm_dist))
+                                        landmark_distance=lm_dist, below_jaw=below_jaw, error_map=emap,
+                                        method=m))
                     row.update(seconds=r["seconds"], cpu=r["cpu"], rss_mb=r["rss_mb"], rss_growth_mb=r["rss_growth_mb"],
                                info=r["info"])
                     print(f"  {m:10s} mean {row['mean']:.2f} (normal {row['normal_mean']:.2f}, tangential "
@@ -776,6 +844,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {out}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1, default=str))
+    if emap is not None:
+        if args.merge:
+            print("note: the error map holds this run's fits only, not the --merge rows")
+        emap.save(args.error_map)
+        print(f"wrote {args.error_map} (draw it: python benchmarks/error_map.py {args.error_map} -o error_map.png)")
     return 0
 
 

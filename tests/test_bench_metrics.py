@@ -4,6 +4,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import trimesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -112,3 +113,52 @@ def test_stage_table_gives_each_anatoface_method_its_own_row():
     assert lines[6] == "| anatoface_no_landmarks | 5.00 (3) | 5.00 (3) | 5.00 (3) |"
     assert len(lines) == 7
     assert stage_table([{"method": "rigid", "case": "a", "info": {}}], ["rigid"]) == []
+
+
+def test_error_map_means_count_only_the_cases_that_observed_a_vertex(tmp_path):
+    from error_map import ErrorMap
+
+    em = ErrorMap(4)
+    em.add("a", np.array([1.0, 2.0, 3.0, 4.0]), np.array([0.5, 1.0, 1.5, 2.0]), np.array([True, True, False, False]))
+    em.add("a", np.array([3.0, 9.0, 5.0, 4.0]), np.array([1.5, 3.0, 2.5, 2.0]), np.array([True, False, True, False]))
+    em.add("b", np.ones(4), np.zeros(4), np.ones(4, bool))
+    m = em.mean("a")
+    assert m[:3].tolist() == [2.0, 2.0, 5.0] and np.isnan(m[3])  # vertex 3 was never observed
+    assert em.mean("a", sliding=True)[:3].tolist() == [1.0, 1.0, 2.5]
+    twice = em.mean("a", min_cases=2)
+    assert twice[0] == 2.0 and np.isnan(twice[1:]).all()
+    path = tmp_path / "m.npz"
+    em.save(path)
+    back = ErrorMap.load(path)
+    assert back.cases == {"a": 2, "b": 1} and np.array_equal(back.counts["a"], [2, 1, 1, 0])
+    assert np.array_equal(back.mean("a"), m, equal_nan=True)
+    with pytest.raises(ValueError, match="per-vertex arrays of 4"):
+        em.add("a", np.ones(3), np.ones(3), np.ones(3, bool))
+
+
+def test_error_map_picture_and_its_command(prototype, tmp_path):
+    import error_map
+
+    v = prototype.skin.vertices
+    em = error_map.ErrorMap(len(v))
+    em.add("anatoface", np.abs(v[:, 1]) / 50.0, np.abs(v[:, 1]) / 60.0, prototype.skin.face_region)
+    em.save(tmp_path / "m.npz")
+    assert error_map.main([str(tmp_path / "m.npz"), "-o", str(tmp_path / "m.png")]) == 0
+    assert (tmp_path / "m.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # a method that is not in the map, or a map that is not there: one line, exit 2
+    assert error_map.main([str(tmp_path / "m.npz"), "-o", str(tmp_path / "x.png"), "--methods", "meshmonk"]) == 2
+    assert error_map.main([str(tmp_path / "none.npz"), "-o", str(tmp_path / "x.png")]) == 2
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_part_table_splits_face_and_neck():
+    from bench_fit import part_table
+
+    rows = [{"method": "anatoface", "by_part": {"face": [1.0, 2.0, 90, 3], "neck": [3.0, 6.0, 10, 7]}},
+            {"method": "anatoface", "by_part": {"face": [2.0, 4.0, 90, 5], "neck": [5.0, 8.0, 30, 15]}},
+            {"method": "rigid", "by_part": {"face": [4.0, 9.0, 100, 5], "neck": [None, None, 0, 0]}}]
+    lines = part_table(rows, ["rigid", "anatoface", "trimesh"])
+    body = [ln for ln in lines if ln.startswith("| anatoface") or ln.startswith("| rigid")]
+    assert body[0] == "| rigid | 4.00 | 9.00 | — | — | 0 % | 0 % |"
+    assert body[1] == "| anatoface | 1.50 | 3.00 | 4.00 | 7.00 | 18 % | 73 % |"
+    assert part_table([{"method": "rigid"}], ["rigid"]) == []  # rows from runs before the split: no table

@@ -1,8 +1,10 @@
-"""prototype.regions: the nostril linings of the prototype skin."""
+"""prototype.regions: the nostril linings and the neck of the prototype skin."""
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from anatoface.mesh import openness
+from anatoface.prototype import LANDMARK_NAMES
 from anatoface.prototype.regions import LINING_OPENNESS, NOSE_RADIUS_MM
 
 
@@ -45,3 +47,27 @@ def test_the_coarse_level_maps_to_its_nearest_skin_vertices(prototype):
     pick = np.random.default_rng(0).choice(len(cv), 40, replace=False)
     brute = np.linalg.norm(cv[pick, None] - sv[None], axis=2).min(axis=1)
     assert np.allclose(np.linalg.norm(sv[near[pick]] - cv[pick], axis=1), brute)
+
+
+def test_below_the_mandible_is_the_neck_and_the_underside_of_the_chin(prototype):
+    from anatoface.prototype.regions import below_mandible
+
+    v, lm = prototype.skin.vertices, prototype.landmarks
+    below = below_mandible(v, lm)
+    # every landmark but the three that span the plane lies above it (on the face)
+    for n in LANDMARK_NAMES:
+        if n not in ("gonion_R", "gonion_L", "gnathion"):
+            assert not below[lm[n]], n
+    # the lowest skin vertex (the neck's rim) is below it, the top of the head above it
+    assert below[np.argmin(v[:, 1])] and not below[np.argmax(v[:, 1])]
+    # it is a band of the face region: the neck, not half the face
+    share = below[prototype.skin.face_region].mean()
+    assert 0.1 < share < 0.4
+    # mirror-symmetric like the prototype: a vertex and its mirror image agree
+    mirror = cKDTree(v).query(v * [-1.0, 1.0, 1.0])[1]
+    assert (below == below[mirror]).mean() > 0.99
+    # it follows the skin's own landmarks: rotated and moved with the skin, it is the same set
+    from scipy.spatial.transform import Rotation
+
+    moved = Rotation.from_rotvec([0.3, -0.5, 0.2]).apply(v) * 1.1 + [10.0, -40.0, 5.0]
+    assert np.array_equal(below_mandible(moved, lm), below)

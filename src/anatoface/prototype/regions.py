@@ -1,4 +1,4 @@
-"""Regions of the prototype skin found from its geometry: the nostril linings.
+"""Regions of the prototype skin found from its geometry: the nostril linings; the neck.
 
 The ICT-FaceKit head models the nasal vestibules: each nostril is a pocket about 2 cm deep
 lined with skin vertices. No range scanner sees into it, so a lining vertex's closest scan
@@ -70,4 +70,41 @@ def nostril_lining(vertices: np.ndarray, faces: np.ndarray, landmarks: dict[str,
     return out
 
 
-__all__ = ["LINING_OPENNESS", "NOSE_RADIUS_MM", "NOSTRIL_LANDMARKS", "nostril_lining"]
+def below_mandible(vertices: np.ndarray, landmarks: dict[str, int]) -> np.ndarray:
+    """The skin below the lower border of the mandible: the neck and the underside of the chin.
+
+    The mandible's lower border is taken as the plane through gonion_R, gonion_L and gnathion
+    (Farkas 1994: the jaw angles and the lowest point of the chin); a vertex is below it when it
+    lies on the side of that plane away from nasion, by more than a micrometre (the three
+    landmark vertices themselves lie on the plane: above it). No landmark of the 23 lies below it, so
+    there nothing but the elastic skin and the surface's shape sets where along the surface a
+    vertex belongs.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+        A skin in the prototype's vertex order (any pose: the plane is built from its own
+        landmark vertices).
+    landmarks : dict of str to int
+        Skin vertex index of gonion_R, gonion_L, gnathion and nasion (at least).
+
+    Returns
+    -------
+    (V,) bool
+
+    Examples
+    --------
+    >>> v = np.array([[-50.0, 0, 0], [50, 0, 0], [0, -10, 80], [0, 90, 90], [0, -60, 20]])
+    >>> below_mandible(v, {"gonion_R": 0, "gonion_L": 1, "gnathion": 2, "nasion": 3}).tolist()
+    [False, False, False, False, True]
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    a, b, c = (v[landmarks[n]] for n in ("gonion_R", "gonion_L", "gnathion"))
+    n = np.cross(b - a, c - a)
+    n /= np.linalg.norm(n)
+    if (v[landmarks["nasion"]] - a) @ n < 0:
+        n = -n
+    return (v - a) @ n < -1e-3
+
+
+__all__ = ["LINING_OPENNESS", "NOSE_RADIUS_MM", "NOSTRIL_LANDMARKS", "below_mandible", "nostril_lining"]

@@ -47,7 +47,7 @@ def render_capture(path: str | Path, rest: np.ndarray, faces: np.ndarray, target
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
 
-    from .preview import PLAIN_RGB, _basis, draw_panel
+    from .preview import PLAIN_RGB, draw_panel, view_basis
 
     rest = np.asarray(rest, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
@@ -62,7 +62,7 @@ def render_capture(path: str | Path, rest: np.ndarray, faces: np.ndarray, target
     vmax = max(vmax, 0.5)
     face_in = reg[f].all(axis=1)
     centre = rest[reg].mean(axis=0) if reg.any() else rest.mean(axis=0)
-    basis = _basis(np.asarray(forward, dtype=np.float64), np.asarray(up, dtype=np.float64))
+    basis = view_basis(np.asarray(forward, dtype=np.float64), np.asarray(up, dtype=np.float64))
     w, h = size_px
     dpi = 100
     fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi, facecolor="#1b1d22")

@@ -27,8 +27,26 @@ HOLE_RGB = np.array([0.85, 0.56, 0.78])  # #d88fc8
 PLAIN_RGB = np.array([0.85, 0.72, 0.63])
 
 
-def _basis(view: np.ndarray, up: np.ndarray) -> np.ndarray:
-    """Rows: screen x, screen y, towards the camera."""
+def view_basis(view: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Screen axes of an orthographic view.
+
+    Parameters
+    ----------
+    view : (3,) float64
+        Direction from the object towards the camera (any length).
+    up : (3,) float64
+        Direction that should point up on the screen (need not be orthogonal to ``view``).
+
+    Returns
+    -------
+    (3, 3) float64
+        Rows: screen x, screen y, towards the camera (orthonormal, right-handed).
+
+    Examples
+    --------
+    >>> view_basis(np.array([0, 0, 2.0]), np.array([0, 1.0, 0.3])).round(6).tolist()
+    [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    """
     d = view / np.linalg.norm(view)
     u = up - d * (up @ d)
     u /= np.linalg.norm(u)
@@ -199,7 +217,7 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
     lm_m = None if bundle.landmarks_model is None else np.asarray(bundle.landmarks_model, dtype=np.float64)
     for k, (name, d) in enumerate((("front", fwd), ("side", side))):
         ax = fig.add_subplot(grid[0, k])
-        basis = _basis(d, up)
+        basis = view_basis(d, up)
         draw_panel(ax, v - centre, f, rgb, basis, title=name)
         if lm_m is not None and len(lm_m):
             # landmarks whose nearest skin vertex faces the camera
