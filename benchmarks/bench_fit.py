@@ -32,6 +32,15 @@ error by landmark distance
     Mean correspondence error of the observed vertices binned by the distance from their
     prototype position to the nearest landmark (0–10, 10–20, 20–30, 30–50, ≥ 50 mm):
     where the landmarks fix the tangential layout and where only the surface shape does.
+face above the jaw, neck below it
+    The same errors split by the plane through gonion_R, gonion_L and gnathion, the
+    mandible's lower border (:func:`anatoface.prototype.regions.below_mandible`): mean and
+    95th percentile on each side, and the neck's share of the vertices and of each case's
+    errors above its 95th percentile. The targets are judged on the whole region above.
+error map
+    ``--error-map FILE.npz``: each method's per-vertex errors summed over the cases that
+    observed the vertex; ``benchmarks/error_map.py FILE.npz -o map.png`` draws their means
+    on the prototype.
 peak memory
     Peak RSS of that subprocess during the fit (``VmHWM`` after resetting it through
     ``/proc/self/clear_refs`` just before the call), and its growth over the RSS at the
@@ -50,6 +59,7 @@ Usage::
 
     ANATOFACE_DATA=../shared/data python benchmarks/bench_fit.py            # 8 cases
     python benchmarks/bench_fit.py --quick --methods rigid,anatoface         # 2 cases
+    python benchmarks/bench_fit.py --methods anatoface --out - --error-map /tmp/e.npz   # + per-vertex map
 """
 
 from __future__ import annotations

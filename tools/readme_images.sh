@@ -37,5 +37,9 @@ PY
 for e in neutral smile; do anatoface reconstruct "$tmp/$e.ply" -l "$tmp/$e.json" -o "$tmp/m_$e" -q; done
 anatoface capture "$tmp/m_neutral" "$tmp/m_smile" -o "$tmp/cap"
 cp "$tmp/cap/capture.png" "$out/capture.png"
+# where the skin fit's correspondence error lies: the fit benchmark's 8 cases (a few minutes)
+python benchmarks/bench_fit.py --cases 8 --methods anatoface,anatoface_exact_lm,anatoface_true_rest --out - \
+  --error-map "$tmp/error_map.npz" > "$tmp/bench_fit.log"
+python benchmarks/error_map.py "$tmp/error_map.npz" -o "$out/error_map.png"
 rm -rf "$tmp"
-echo "wrote $out/{prototype,preview,anatomy,viewer,landmarks,capture}.png"
+echo "wrote $out/{prototype,preview,anatomy,viewer,landmarks,capture,error_map}.png"
