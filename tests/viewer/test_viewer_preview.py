@@ -9,7 +9,7 @@ from viewer_testdata import grid_mesh, small_bundle
 
 from anatoface.errors import InputError
 from anatoface.viewer import ScanMesh, render_preview
-from anatoface.viewer.preview import _basis, shaded_polygons
+from anatoface.viewer.preview import shaded_polygons, view_basis
 
 
 def _sphere(n: int = 24) -> tuple[np.ndarray, np.ndarray]:
@@ -32,7 +32,7 @@ def test_shaded_polygons_cull_back_faces_and_sort_far_to_near():
 
 
 def test_basis_is_orthonormal_and_right_handed():
-    b = _basis(np.array([0.0, 0, 2]), np.array([0.0, 1, 0.3]))
+    b = view_basis(np.array([0.0, 0, 2]), np.array([0.0, 1, 0.3]))
     np.testing.assert_allclose(b @ b.T, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(b[0], [1, 0, 0], atol=1e-12)
     assert np.linalg.det(b) > 0
