@@ -188,11 +188,14 @@ def main(argv: list[str] | None = None) -> int:
                 line.append(f"{m} {r['seconds']:.1f} s")
             print("  ".join(line), flush=True)
         if "anatoface_cohort" in methods:
-            # the groupwise step: the cohort's mean face (generalised Procrustes of its anatoface fits,
-            # size kept) becomes the template, and every face is fitted again from it
+            # the groupwise step: the cohort's mean face (generalised Procrustes of its anatoface fits on the
+            # face region, as `anatoface stats` does by default; size kept) becomes the template, and every
+            # face is fitted again from it
             from anatoface.apps.stats import procrustes_align
+            from anatoface.prototype import load_prototype
 
-            _, mean = procrustes_align(np.stack(fits["anatoface"]), scale=True)
+            _, mean = procrustes_align(np.stack(fits["anatoface"]), scale=True,
+                                       region=load_prototype().skin.face_region)
             mean_path = Path(tmp) / "cohort_mean.npy"
             np.save(mean_path, mean)
             for i, case in enumerate(cases):
@@ -247,7 +250,8 @@ def render(cases, rows, summary, methods, args, meta) -> str:
          f"points carried to each face, + N(0, {args.landmark_noise} mm) per coordinate; template: the prototype "
          "skin for every method"
          + (", except `anatoface_cohort`: every face fitted again from the mean of the `anatoface` fits "
-            "(generalised Procrustes, size kept; `reconstruct(template=...)`, `anatoface batch --template`), "
+            "(generalised Procrustes on the face region, as `anatoface stats` by default, size kept; "
+            "`reconstruct(template=...)`, `anatoface batch --template`), "
             "its time that of the second fit alone" if "anatoface_cohort" in methods else "") + ".  ",
          "Transfer error: a SIMPOP vertex located on the first face's fit and read off at the same barycentric point "
          "of another face's fit, against its true position there; over the vertices both scans observed; mean, "

@@ -63,3 +63,46 @@ def test_morph_endpoints_and_invalid():
         morph(a, b[:4], 0.5)
     with pytest.raises(InputError):
         fit_shape_model(np.zeros((1, 5, 3)))
+
+
+def test_a_region_model_ignores_what_lies_outside_it(rng):
+    base = rng.normal(size=(80, 3)) * 40
+    region = np.zeros(80, bool)
+    region[:50] = True
+    mode = rng.normal(size=(80, 3))
+    mode /= np.linalg.norm(mode[region])
+    shapes = base + (rng.normal(size=12) * 10.0)[:, None, None] * mode
+    shapes = np.stack([s @ random_rotation(rng).T + rng.normal(size=3) * 10 for s in shapes])
+    # the vertices outside the region are junk (an interpolated back of the head, say)
+    shapes[:, ~region] += rng.normal(size=(12, 30, 3)) * 25.0
+    model = fit_shape_model(shapes, n_modes=2, scale=False, region=region)
+    alone = fit_shape_model(shapes[:, region], n_modes=2, scale=False)
+    assert model.region is not None and np.array_equal(model.region, region)
+    # inside the region: the model of the region's vertices alone (same modes up to sign, same variance)
+    assert np.allclose(model.stdev, alone.stdev) and model.explained[0] > 0.99
+    assert np.allclose(np.abs((model.modes[:, region] * alone.modes).sum((1, 2))), 1.0)
+    # outside it: no variation, and the mean carries the vertices along by each face's alignment
+    assert np.abs(model.modes[:, ~region]).max() == 0.0
+    assert model.mean.shape == (80, 3) and np.isfinite(model.mean).all()
+    # the junk does not leak into the coefficients either
+    c = model.project(shapes[0])
+    junk = shapes[0].copy()
+    junk[~region] += 100.0
+    assert np.allclose(model.project(junk), c)
+    # the model without a region sees the junk as variation
+    assert fit_shape_model(shapes, n_modes=2, scale=False).explained[0] < 0.9
+
+
+def test_procrustes_and_asymmetry_on_a_region(rng, prototype):
+    v = prototype.skin.vertices
+    face = prototype.skin.face_region
+    mirror = mirror_correspondence(v)
+    skewed = v.copy()
+    skewed[~face] += [6.0, 0.0, 0.0]  # the back of the head pushed sideways: asymmetric there only
+    both = face & face[mirror]
+    assert np.median(asymmetry(skewed, mirror, region=both)[both]) < 0.05
+    assert np.median(asymmetry(skewed, mirror)[both]) > 0.5  # aligned on everything, the face looks skewed
+    with pytest.raises(InputError, match="region"):
+        procrustes_align(np.stack([v, v + 1.0]), region=np.ones(5, bool))
+    with pytest.raises(InputError, match="at least 3"):
+        procrustes_align(np.stack([v, v + 1.0]), region=np.zeros(len(v), bool))

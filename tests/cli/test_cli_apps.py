@@ -131,6 +131,42 @@ def test_morph_refuses_different_muscle_sets(model_dir):
     assert np.allclose(mid[0]["fibre"]["attachment"], b.muscles["muscles"][0]["fibre"]["attachment"])
 
 
+
+def test_stats_analyses_the_face_by_default_and_other_regions_on_request(model_dir, tmp_path, prototype):
+    b = ModelBundle.load(model_dir)
+    wide = b.skin_vertices * [1.05, 1.0, 0.97]
+    # a second face that differs from the first on the face, with the back of the head pushed far off as well
+    # (an interpolated region that a fit got wrong): the face model does not see it
+    junk = wide.copy()
+    junk[~prototype.skin.face_region] += [0.0, 0.0, 30.0]
+    b.replace(skin_vertices=junk).save(tmp_path / "junk" / "model.npz")
+    b.replace(skin_vertices=wide).save(tmp_path / "wide" / "model.npz")
+    outs = {}
+    for name, extra in (("face", []), ("head", ["--region", "head"]), ("jaw", ["--region", "face-above-jaw"]),
+                        ("seen", ["--observed-only"])):
+        out = tmp_path / f"{name}.npz"
+        r = runner.invoke(app, ["stats", str(model_dir), str(tmp_path / "junk"), "-o", str(out), *extra])
+        assert r.exit_code == 0, r.output
+        outs[name] = (json.loads(r.stdout), np.load(out))
+    info, z = outs["face"]
+    face = prototype.skin.face_region
+    assert info["region"] == "face" and info["vertices"] == int(face.sum())
+    assert np.array_equal(z["region"], face) and z["mean"].shape == (len(face), 3)  # a whole skin: a template
+    assert np.abs(z["modes"][:, ~face]).max() == 0.0
+    # the same analysis of the face as with the clean second face: the back of the head does not count
+    r = runner.invoke(app, ["stats", str(model_dir), str(tmp_path / "wide"), "-o", str(tmp_path / "w.npz")])
+    assert r.exit_code == 0, r.output
+    assert np.allclose(np.load(tmp_path / "w.npz")["stdev"], z["stdev"])
+    # the whole head sees the junk as variation
+    assert outs["head"][0]["vertices"] == len(face) and outs["head"][1]["stdev"][0] > 2 * z["stdev"][0]
+    assert outs["jaw"][0]["vertices"] < info["vertices"]
+    seen = face & (b.status > 0)
+    assert outs["seen"][0]["observed_only"] and outs["seen"][0]["vertices"] == int(seen.sum())
+    r = runner.invoke(app, ["stats", str(model_dir), str(tmp_path / "wide"), "-o", str(tmp_path / "x.npz"),
+                            "--region", "nose"])
+    assert r.exit_code == 2 and "--region must be one of face, face-above-jaw, head" in r.output
+    assert not (tmp_path / "x.npz").exists()
+
 def test_stats_with_one_model_is_a_user_error(model_dir, tmp_path):
     r = runner.invoke(app, ["stats", str(model_dir), "-o", str(tmp_path / "s.npz")])
     assert r.exit_code == 2, r.output

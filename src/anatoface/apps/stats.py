@@ -86,8 +86,20 @@ def similarity_to(source: np.ndarray, target: np.ndarray, *, scale: bool = True,
     return float(t.scale), t.rotation, t.translation
 
 
-def procrustes_align(shapes, *, scale: bool = True, iterations: int = 20, tol: float = 1e-8
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def _region_weights(region, n_vertices: int) -> np.ndarray | None:
+    """(V,) float64 0/1 weights from a (V,) bool region (None: every vertex counts alike)."""
+    if region is None:
+        return None
+    r = np.asarray(region)
+    if r.dtype != bool or r.shape != (n_vertices,):
+        raise InputError(f"`region` should be a ({n_vertices},) bool array, got {r.dtype} {r.shape}")
+    if r.sum() < 3:
+        raise InputError(f"`region` should select at least 3 vertices, it selects {int(r.sum())}")
+    return r.astype(np.float64)
+
+
+def procrustes_align(shapes, *, scale: bool = True, iterations: int = 20, tol: float = 1e-8,
+                     region: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Generalised Procrustes analysis of corresponding shapes.
 
     Parameters
@@ -97,13 +109,17 @@ def procrustes_align(shapes, *, scale: bool = True, iterations: int = 20, tol: f
         Remove size as well as position and orientation.
     iterations : int
     tol : float
-        Stop when the mean changes by less than this (RMS, mm).
+        Stop when the mean changes by less than this (RMS over the region, mm).
+    region : (V,) bool, optional
+        The vertices that the alignment, the centring and the size are computed from (default:
+        all). Every vertex is carried along by each shape's similarity.
 
     Returns
     -------
     aligned : (N, V, 3) float64
     mean : (V, 3) float64
-        The consensus, scaled to the mean centroid size of the input.
+        The consensus, centred on the region's centroid and scaled to the mean centroid size
+        (over the region) of the input.
 
     Examples
     --------
@@ -116,18 +132,20 @@ def procrustes_align(shapes, *, scale: bool = True, iterations: int = 20, tol: f
     True
     """
     s = _check_shapes(shapes)
-    size = np.sqrt(((s - s.mean(1, keepdims=True)) ** 2).sum((1, 2))).mean()
-    mean = s[0] - s[0].mean(0)
+    w = _region_weights(region, s.shape[1])
+    sel = slice(None) if w is None else w > 0
+    size = np.sqrt(((s[:, sel] - s[:, sel].mean(1, keepdims=True)) ** 2).sum((1, 2))).mean()
+    mean = s[0] - s[0][sel].mean(0)
     aligned = s.copy()
     for _ in range(iterations):
         for i in range(len(s)):
-            sc, r, t = similarity_to(s[i], mean, scale=scale)
+            sc, r, t = similarity_to(s[i], mean, scale=scale, weights=w)
             aligned[i] = sc * s[i] @ r.T + t
         new = aligned.mean(0)
-        new -= new.mean(0)
+        new -= new[sel].mean(0)
         if scale:
-            new *= size / np.sqrt((new**2).sum())
-        change = np.sqrt(((new - mean) ** 2).sum(1).mean())
+            new *= size / np.sqrt((new[sel] ** 2).sum())
+        change = np.sqrt(((new[sel] - mean[sel]) ** 2).sum(1).mean())
         mean = new
         if change < tol:
             break
@@ -154,6 +172,9 @@ class ShapeModel:
     faces : (F, 3) int64 or None
     scale : bool
         Whether size was removed before the analysis.
+    region : (V,) bool or None
+        The vertices the model was fitted on (None: all). Outside it the modes are zero: the
+        model's faces keep the mean there.
     """
 
     mean: np.ndarray
@@ -162,14 +183,16 @@ class ShapeModel:
     explained: np.ndarray
     faces: np.ndarray | None = None
     scale: bool = True
+    region: np.ndarray | None = None
 
     def project(self, vertices: np.ndarray, *, align: bool = True) -> np.ndarray:
-        """Mode coefficients (in standard deviations) of a shape, (K,)."""
+        """Mode coefficients (in standard deviations) of a shape, (K,); aligned to the mean over the region."""
         v = np.asarray(vertices, dtype=np.float64)
         if v.shape != self.mean.shape:
             raise InputError(f"`vertices` should have shape {self.mean.shape}, shape is {v.shape}")
         if align:
-            sc, r, t = similarity_to(v, self.mean, scale=self.scale)
+            w = None if self.region is None else np.asarray(self.region, dtype=np.float64)
+            sc, r, t = similarity_to(v, self.mean, scale=self.scale, weights=w)
             v = sc * v @ r.T + t
         d = (v - self.mean).ravel()
         return (self.modes.reshape(len(self.modes), -1) @ d) / np.maximum(self.stdev, 1e-12)
@@ -189,7 +212,7 @@ class ShapeModel:
 
 
 def fit_shape_model(shapes, *, faces: np.ndarray | None = None, variance: float = 0.98,
-                    n_modes: int | None = None, scale: bool = True) -> ShapeModel:
+                    n_modes: int | None = None, scale: bool = True, region: np.ndarray | None = None) -> ShapeModel:
     """Procrustes-align faces in correspondence and fit a PCA shape model.
 
     Parameters
@@ -203,6 +226,10 @@ def fit_shape_model(shapes, *, faces: np.ndarray | None = None, variance: float 
     n_modes : int, optional
     scale : bool
         Remove size before the analysis.
+    region : (V,) bool, optional
+        Analyse these vertices only (e.g. the face region, or the vertices every scan observed):
+        the alignment, the variance and the modes come from them; the other vertices are
+        carried along by the alignment into the mean and stay zero in the modes. Default: all.
 
     Returns
     -------
@@ -211,27 +238,30 @@ def fit_shape_model(shapes, *, faces: np.ndarray | None = None, variance: float 
     Raises
     ------
     InputError
-        ``variance`` outside (0, 1], ``n_modes`` below 1, bad ``shapes``, or faces that are all
-        the same shape once aligned (no variation to model).
+        ``variance`` outside (0, 1], ``n_modes`` below 1, bad ``shapes`` or ``region``, or faces
+        that are all the same shape once aligned (no variation to model).
     """
     variance = check_variance(variance)
     if n_modes is not None and (isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer))
                                 or n_modes < 1):
         raise InputError(f"`n_modes` should be a positive integer, got {n_modes!r}")
-    aligned, mean = procrustes_align(shapes, scale=scale)
-    x = (aligned - mean).reshape(len(aligned), -1)
+    aligned, mean = procrustes_align(shapes, scale=scale, region=region)
+    sel = np.ones(aligned.shape[1], dtype=bool) if region is None else np.asarray(region, dtype=bool)
+    x = (aligned - mean)[:, sel].reshape(len(aligned), -1)
     if not np.sqrt((x**2).mean()) > _SAME_SHAPE_MM:
         raise InputError(f"the {len(aligned)} faces have the same shape once aligned; a shape model needs "
                          "at least two different faces")
-    _, sv, vt = np.linalg.svd(x, full_matrices=False)
+    _, sv, vt_sel = np.linalg.svd(x, full_matrices=False)
+    vt = np.zeros((len(vt_sel), aligned.shape[1], 3))
+    vt[:, sel] = vt_sel.reshape(len(vt_sel), -1, 3)
     var = sv**2 / max(len(aligned) - 1, 1)
     total = var.sum()
     expl = var / total if total > 0 else np.zeros_like(var)
     if n_modes is None:
         n_modes = int(np.searchsorted(np.cumsum(expl), variance) + 1)
     n_modes = max(1, min(n_modes, len(sv)))
-    return ShapeModel(mean, vt[:n_modes].reshape(n_modes, -1, 3), np.sqrt(var[:n_modes]),
-                      expl[:n_modes], faces, scale)
+    return ShapeModel(mean, vt[:n_modes], np.sqrt(var[:n_modes]), expl[:n_modes], faces, scale,
+                      None if region is None else sel.copy())
 
 
 def mirror_correspondence(vertices: np.ndarray, *, axis: int = 0) -> np.ndarray:
@@ -251,7 +281,8 @@ def mirror_correspondence(vertices: np.ndarray, *, axis: int = 0) -> np.ndarray:
     return cKDTree(vertices).query(m, workers=-1)[1].astype(np.int64)
 
 
-def asymmetry(vertices: np.ndarray, mirror: np.ndarray, *, axis: int = 0) -> np.ndarray:
+def asymmetry(vertices: np.ndarray, mirror: np.ndarray, *, axis: int = 0,
+              region: np.ndarray | None = None) -> np.ndarray:
     """Per-vertex asymmetry (mm): distance between a vertex and its mirrored partner,
     after aligning the mirrored face onto the original (so pose does not count).
 
@@ -260,6 +291,11 @@ def asymmetry(vertices: np.ndarray, mirror: np.ndarray, *, axis: int = 0) -> np.
     vertices : (V, 3) float64
     mirror : (V,) int64
         From :func:`mirror_correspondence` on the prototype.
+    axis : int
+        The axis the prototype is mirrored along (x).
+    region : (V,) bool, optional
+        Align the mirrored face on these vertices (and their partners) only, e.g. the face
+        without the interpolated back of the head (default: all).
 
     Returns
     -------
@@ -268,5 +304,8 @@ def asymmetry(vertices: np.ndarray, mirror: np.ndarray, *, axis: int = 0) -> np.
     v = np.asarray(vertices, dtype=np.float64)
     m = v[mirror].copy()
     m[:, axis] *= -1
-    s, r, t = similarity_to(m, v, scale=False)
+    w = _region_weights(region, len(v))
+    if w is not None:
+        w = w * w[np.asarray(mirror)]
+    s, r, t = similarity_to(m, v, scale=False, weights=w)
     return np.linalg.norm(v - (m @ r.T + t), axis=1)

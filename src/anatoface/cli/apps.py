@@ -331,19 +331,51 @@ def refuse_repeated_models(models: list[Path], why: str) -> None:
         seen[key] = m
 
 
+#: ``stats --region`` choices: what each analyses of the prototype skin
+STATS_REGIONS = {
+    "face": "the face region of the ICT head (its vertices 0–9408: face, ears, front of the neck)",
+    "face-above-jaw": "the face region above the mandible's lower border (no neck, no underside of the chin)",
+    "head": "every skin vertex (the back of the head is interpolated on face scans)",
+}
+
+
+def stats_region(name: str, skin, landmarks: dict[str, int]) -> np.ndarray:
+    """(V,) bool of a ``--region`` name (:data:`STATS_REGIONS`)."""
+    if name not in STATS_REGIONS:
+        raise InputError(f"--region must be one of {', '.join(STATS_REGIONS)}, got {name!r}")
+    if name == "head":
+        return np.ones(len(skin.vertices), dtype=bool)
+    region = np.asarray(skin.face_region, dtype=bool).copy()
+    if name == "face-above-jaw":
+        from ..prototype.regions import below_mandible
+
+        region &= ~below_mandible(skin.vertices, landmarks)
+    return region
+
+
 @app.command("stats")
 @user_errors
 def stats(
     models: list[Path] = typer.Argument(..., help="Two or more different model folders."),
-    output: Path = typer.Option(..., "-o", "--output", help="Output .npz shape model (mean, modes, stdev)."),
+    output: Path = typer.Option(..., "-o", "--output", help="Output .npz shape model (mean, modes, stdev, region)."),
     variance: float = typer.Option(0.98, help="Keep the fewest modes explaining this fraction of the variance, "
                                    "in (0, 1]."),
     keep_size: bool = typer.Option(False, help="Keep size in the analysis (default: removed by Procrustes)."),
+    region: str = typer.Option("face", help="Vertices to analyse: " + "; ".join(
+        f"{k}: {v}" for k, v in STATS_REGIONS.items()) + "."),
+    observed_only: bool = typer.Option(False, help="Analyse only the region's vertices that found scan data in "
+                                       "every model (status 1), leaving out what any fit interpolated."),
 ) -> None:
-    """Procrustes-align reconstructions and fit a PCA shape model; print variance and asymmetry."""
+    """Procrustes-align reconstructions and fit a PCA shape model; print variance and asymmetry.
+
+    The alignment, the variance and the modes come from the --region vertices (the face by
+    default: on face scans the back of the head is the prototype's, interpolated, and would
+    dilute both); the other vertices follow each model's alignment into the mean (which stays a
+    whole skin, usable as a template: reconstruct --template shape.npz) and are zero in the modes.
+    """
     from ..apps.stats import asymmetry, check_variance, fit_shape_model, mirror_correspondence
     from ..model import ModelBundle, check_topology
-    from ..prototype import load_skin
+    from ..prototype import load_prototype
 
     check_variance(variance, name="--variance")
     if output.suffix.lower() != ".npz":
@@ -352,20 +384,32 @@ def stats(
     if len(models) < 2:
         raise InputError(f"stats needs two or more model folders to compare, got {len(models)}")
     refuse_repeated_models(models, "stats needs two or more different models")
+    proto = load_prototype()  # its mirror map and regions serve every model: all must be in its topology
+    skin = proto.skin
+    mask = stats_region(region, skin, proto.landmarks)
     with atomic_files([output], inputs=input_files(*models)) as (tmp,):  # checked before the work
         bundles = [ModelBundle.load(m) for m in models]
-        proto = load_skin()  # its mirror map serves every model: all must be in its topology
-        check_topology([(str(m), bb) for m, bb in zip(models, bundles, strict=True)], proto.faces,
-                       len(proto.vertices), reference="the prototype", why="stats")
+        check_topology([(str(m), bb) for m, bb in zip(models, bundles, strict=True)], skin.faces,
+                       len(skin.vertices), reference="the prototype", why="stats")
+        if observed_only:
+            seen = np.all([np.asarray(bb.status).reshape(-1) > 0 for bb in bundles], axis=0)
+            n_region = int(mask.sum())
+            mask = mask & seen
+            if mask.sum() < 100:
+                raise InputError(f"--observed-only: only {int(mask.sum())} of the {n_region} vertices of --region "
+                                 f"{region} found scan data in all {len(bundles)} models; leave the option out or "
+                                 "drop the models with the least coverage")
         shapes = np.stack([bb.skin_vertices for bb in bundles])
-        model = fit_shape_model(shapes, faces=bundles[0].skin_faces, variance=variance, scale=not keep_size)
-        mirror = mirror_correspondence(proto.vertices)
-        asym = [float(np.median(asymmetry(s, mirror))) for s in shapes]
+        model = fit_shape_model(shapes, faces=bundles[0].skin_faces, variance=variance, scale=not keep_size,
+                                region=mask)
+        mirror = mirror_correspondence(skin.vertices)
+        both = mask & mask[mirror]
+        asym = [float(np.median(asymmetry(s, mirror, region=both)[both])) for s in shapes]
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, mean=model.mean, modes=model.modes, stdev=model.stdev,
-                                explained=model.explained, faces=model.faces)
-    out = {"faces": len(shapes), "modes": len(model.modes),
-           "explained": [round(float(e), 4) for e in model.explained],
+                                explained=model.explained, faces=model.faces, region=mask)
+    out = {"faces": len(shapes), "region": region, "observed_only": observed_only, "vertices": int(mask.sum()),
+           "modes": len(model.modes), "explained": [round(float(e), 4) for e in model.explained],
            "median_asymmetry_mm": dict(zip([str(m) for m in models], [round(x, 3) for x in asym], strict=True))}
     typer.echo(json.dumps(out, indent=2))
 
