@@ -38,11 +38,9 @@ import argparse
 import json
 import logging
 import os
-import platform
 import shlex
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +48,7 @@ from scipy.spatial import cKDTree
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _timing import load_average  # noqa: E402
+from _timing import Header  # noqa: E402
 
 METHODS = ("rigid", "anatoface", "anatoface_identity", "anatoface_cohort", "meshmonk", "meshmonk_tuned")
 #: fitted after the others, from what they gave (``anatoface_cohort``: the mean of the anatoface fits)
@@ -167,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     from anatoface.prototype import load_prototype
 
     faces = load_prototype().skin.faces
-    load_start = load_average()
+    header = Header()  # at the start: the commit the workers run, the load before them
     verts, tri, lms = load_faces(args.faces)
     cases, fits, times = [], {m: [] for m in methods}, {m: [] for m in methods}
     with tempfile.TemporaryDirectory(prefix="bench_simpop_") as tmp:
@@ -226,10 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {m:15s} mean {s['mean']:.2f}  median {s['median']:.2f}  p95 {s['p95']:.2f}  {s['seconds']:.1f} s")
     if args.out != "-":
         meta = {"command": "ANATOFACE_DATA=../shared/data python benchmarks/bench_simpop.py " + shlex.join(argv),
-                "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
-                           f"Python {platform.python_version()}, numpy {np.__version__}",
-                "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-                "load": (load_start, load_average())}
+                "machine_line": header.line()}
         out = Path(args.out)
         tmp_out = out.with_suffix(out.suffix + ".tmp")
         tmp_out.write_text(render(cases, rows, summary, methods, args, meta))
@@ -243,8 +238,7 @@ def main(argv: list[str] | None = None) -> int:
 def render(cases, rows, summary, methods, args, meta) -> str:
     L = ["# Inter-subject correspondence on MeshMonk's simulated faces", "",
          f"Command: `{meta['command']}`  ",
-         f"Machine: {meta['machine']}; {meta['date']}; load average {meta['load'][0]:.2f} at the start, "
-         f"{meta['load'][1]:.2f} at the end.  ",
+         meta["machine_line"] + "  ",
          f"Faces: SIMPOP_01–{len(cases):02d} (MeshMonk, Apache-2.0; 7,160-vertex face masks in one vertex order), "
          f"{args.views}-view virtual scans (`bench_fit.py`'s scanner settings); landmarks: MeshMonk's five template "
          f"points carried to each face, + N(0, {args.landmark_noise} mm) per coordinate; template: the prototype "
