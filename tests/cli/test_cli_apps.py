@@ -166,6 +166,12 @@ def test_stats_analyses_the_face_by_default_and_other_regions_on_request(model_d
                             "--region", "nose"])
     assert r.exit_code == 2 and "--region must be one of face, face-above-jaw, head" in r.output
     assert not (tmp_path / "x.npz").exists()
+    # a model whose fit found no data: nothing is observed in every model
+    b.replace(skin_vertices=wide, status=np.zeros_like(b.status)).save(tmp_path / "blind" / "model.npz")
+    r = runner.invoke(app, ["stats", str(model_dir), str(tmp_path / "blind"), "-o", str(tmp_path / "x.npz"),
+                            "--observed-only"])
+    assert r.exit_code == 2 and "--observed-only: only 0 of the" in r.output
+    assert not (tmp_path / "x.npz").exists()
 
 def test_stats_with_one_model_is_a_user_error(model_dir, tmp_path):
     r = runner.invoke(app, ["stats", str(model_dir), "-o", str(tmp_path / "s.npz")])
