@@ -374,18 +374,17 @@ def evaluate(case: dict, fitted: np.ndarray, *, observed_mm: float, groups: np.n
     # error per landmark neighbourhood (face-region vertices grouped by nearest landmark)
     out["by_group"] = {int(g): float(err[observed & (groups == g)].mean())
                        for g in np.unique(groups[observed])}
+    worst = observed & (err > out["p95"])  # the case's largest 5 % of errors
     if landmark_distance is not None:
         # error against the distance to the nearest landmark: the fit's tangential layout is
         # fixed by the landmarks near them and only by the surface's shape farther away
         # [mean error, vertex count, count among the case's largest 5 % of errors (above its p95)]
         band = np.digitize(landmark_distance, LANDMARK_BANDS[1:-1])
-        worst = observed & (err > out["p95"])
         out["by_band"] = {int(b): [float(err[observed & (band == b)].mean()), int((observed & (band == b)).sum()),
                                    int((worst & (band == b)).sum())]
                           for b in np.unique(band[observed])}
     if below_jaw is not None:
         # [mean, p95, vertex count, count among the case's largest 5 % of errors] above / below the jaw
-        worst = observed & (err > out["p95"])
         out["by_part"] = {}
         for part, where in (("face", observed & ~below_jaw), ("neck", observed & below_jaw)):
             ep = err[where]
@@ -445,6 +444,7 @@ def part_table(rows: list[dict], methods: list[str]) -> list[str]:
          "region (the tables above), not on either part.\n",
          "| method | face: mean | face: p95 | neck: mean | neck: p95 | neck share | neck's p95 share |",
          "|---|---:|---:|---:|---:|---:|---:|"]
+
     def avg(pp: list[dict], part: str, i: int) -> str:
         v = [p[part][i] for p in pp if p[part][i] is not None]
         return f"{np.mean(v):.2f}" if v else "—"
@@ -767,6 +767,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"unknown methods {bad}; choose from {ALL_METHODS}")
     if args.out is None:
         args.out = str(HERE / ("results_fit_ideal.md" if args.scanner == "ideal" else "results_fit_idle.md"))
+    for opt, path in (("--out", args.out), ("--json", args.json), ("--error-map", args.error_map)):
+        if path and path != "-" and not Path(path).resolve().parent.is_dir():
+            ap.error(f"{opt} {path}: its folder does not exist (the results are written at the end of the run)")
     n_cases = 2 if args.quick else args.cases
     options = json.loads(args.options)
     limits = {}

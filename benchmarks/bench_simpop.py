@@ -190,7 +190,6 @@ def main(argv: list[str] | None = None) -> int:
             # face region, as `anatoface stats` does by default; size kept) becomes the template, and every
             # face is fitted again from it
             from anatoface.apps.stats import procrustes_align
-            from anatoface.prototype import load_prototype
 
             _, mean = procrustes_align(np.stack(fits["anatoface"]), scale=True,
                                        region=load_prototype().skin.face_region)

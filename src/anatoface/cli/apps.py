@@ -404,7 +404,7 @@ def stats(
                                 region=mask)
         mirror = mirror_correspondence(skin.vertices)
         both = mask & mask[mirror]
-        asym = [float(np.median(asymmetry(s, mirror, region=both)[both])) for s in shapes]
+        asym = [float(np.median(asymmetry(s, mirror, region=mask)[both])) for s in shapes]
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, mean=model.mean, modes=model.modes, stdev=model.stdev,
                                 explained=model.explained, faces=model.faces, region=mask)
