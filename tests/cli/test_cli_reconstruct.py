@@ -112,6 +112,14 @@ def test_bad_input_exits_2_with_one_line(files, tmp_path, args, message):
     assert not out.exists()
 
 
+def test_an_error_before_the_first_stage_is_the_only_line(files, tmp_path):
+    """With the progress display on (no -q), an input error is not preceded by the display's empty line."""
+    res = runner.invoke(app, ["reconstruct", str(files / "missing.ply"), "-l", str(files / "face.json"),
+                              "-o", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert res.output.startswith("error:") and res.output.count("\n") == 1, repr(res.output)
+
+
 def test_template_from_a_model_folder_a_mesh_and_a_shape_model(files, tmp_path, prototype):
     first = tmp_path / "first"
     args = ["reconstruct", str(files / "face.ply"), "-l", str(files / "face.json"), *QUICK]

@@ -197,9 +197,24 @@ class _StageProgress:
             self.progress.update(tid, total=done, completed=done)
 
 
+class _StageBars(Progress):
+    """A :class:`rich.progress.Progress` that leaves nothing behind when it never showed a bar.
+
+    Outside a terminal (a log, a pipe) rich ends every display with an empty line; when a user error
+    ends the command before its first stage, the one-line ``error:`` message would follow it.
+    """
+
+    def stop(self) -> None:
+        if self.tasks:
+            super().stop()
+        elif not self.disable:
+            self.live.transient = True
+            self.live.stop()
+
+
 def progress_bar(*, disable: bool = False) -> Progress:
     """The progress display of the fitting commands: one bar per stage, its iterations and residual."""
-    return Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+    return _StageBars(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                     TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console, disable=disable,
                     transient=False)
 
