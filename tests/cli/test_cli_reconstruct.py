@@ -182,6 +182,9 @@ def test_demo(tmp_path):
     report = json.loads((out / "report.json").read_text())
     assert report["scan_to_model_mm"]["median"] < 1.0
     assert report["coverage"]["face"] > 0.5
+    # its last stage stops at the scan's noise floor, not at the iteration cap (the vertices at the scan's rim
+    # that gain and lose their data from one iteration to the next kept it running to the cap before 2026-12-22)
+    assert report["converged"], report["stages_at_cap"]
     b = ModelBundle.load(out)
     assert b.skull_vertices is not None and b.muscles  # the layers were adapted
 

@@ -7,8 +7,9 @@ point, rejected on scan boundaries, beyond a distance or with normals too far
 apart, Huber-weighted) and the feature targets are recomputed, then the integrator
 (implicit quasi-static or explicit Verlet–leapfrog) advances the mass-spring-damper
 system. A stage ends when the RMS vertex motion per iteration falls below
-``tol_mm`` (and, explicitly, the kinetic energy below ``kinetic_tol``), or at the
-iteration cap.
+``tol_mm`` (and, explicitly, the kinetic energy below ``kinetic_tol``), when the data
+residual has stopped improving while the skin has stopped (:class:`StageClock`), or at
+the iteration cap.
 """
 
 from __future__ import annotations
@@ -197,9 +198,11 @@ class FitParams:
         Relative change of the RMS data residual per iteration counted as settled.
     stall_iterations : int
         Stage convergence at the noise floor: this many iterations in a row without the RMS
-        data residual improving on its best by ``residual_rtol`` (while the RMS motion is below
-        ``5 tol_mm``). Noisy scans keep the closest points changing, so the motion alone never
-        falls below ``tol_mm`` there.
+        data residual improving on its best by ``residual_rtol``, while the RMS motion per
+        iteration, taken over the last two, is below ``5 tol_mm``. Noisy scans keep the closest
+        points changing, so the motion alone never falls below ``tol_mm`` there; at a scan's rim a
+        few vertices gain and lose their data from one iteration to the next and swing by
+        millimetres, which the motion over two iterations cancels (:class:`StageClock`).
     kinetic_tol : float, mN·mm
         Explicit stage convergence: kinetic energy.
     max_iterations : int
@@ -694,6 +697,72 @@ def diverged_message(params: FitParams, stage: str, what: str) -> str:
             "try values nearer the defaults")
 
 
+class StageClock:
+    """When a fitting stage has converged: the motion and data-residual tests of :class:`FitParams`.
+
+    One per stage; :meth:`step` is told each iteration's new positions and RMS data residual. The
+    stage has converged when the RMS vertex motion per iteration falls below ``tol_mm``, or below
+    ``5 tol_mm`` while the residual has settled (changed by less than ``residual_rtol``), or at the
+    noise floor: the residual has not improved on its best by ``residual_rtol`` for
+    ``stall_iterations`` iterations while the skin has stopped. For that last test the motion is
+    taken over the last two iterations (half of ``x_t − x_{t−2}``): at a scan's rim a few vertices gain
+    and lose their data from one iteration to the next and swing by millimetres, which keeps the
+    per-iteration RMS motion above any tolerance until the cap, while their swings cancel over two.
+
+    Parameters
+    ----------
+    x : (V, 3) float64, mm
+        Positions at the start of the stage.
+    tol_mm : float, mm
+        Motion tolerance (``FitParams.tol_mm`` times the level's ``tol_scale``).
+    residual_rtol : float
+    stall_iterations : int
+
+    Examples
+    --------
+    >>> x = np.zeros((100, 3))
+    >>> clock = StageClock(x, tol_mm=0.01, residual_rtol=0.005, stall_iterations=3)
+    >>> swing = np.zeros((100, 3)); swing[:2, 0] = 2.0  # two vertices swinging by 2 mm, the rest still
+    >>> [clock.step(swing * (k % 2), 0.2 + 0.01 * (k % 2)) for k in range(1, 6)]
+    [False, False, False, False, True]
+    >>> round(clock.move_mm, 3)  # the RMS motion per iteration, which alone would never have stopped it
+    0.283
+    >>> clock = StageClock(x, tol_mm=0.01, residual_rtol=0.005, stall_iterations=3)
+    >>> [clock.step(swing * k, 0.2) for k in range(1, 6)]  # the same two moving on by 2 mm each time
+    [False, False, False, False, False]
+    """
+
+    def __init__(self, x: np.ndarray, *, tol_mm: float, residual_rtol: float, stall_iterations: int) -> None:
+        self.tol, self.rtol, self.stall_limit = float(tol_mm), float(residual_rtol), int(stall_iterations)
+        self._last = np.asarray(x, dtype=np.float64)
+        self._before: np.ndarray | None = None
+        self.iterations = 0
+        self.move_mm = float("inf")
+        self.residual_mm = float("nan")
+        self._best, self._stalled = float("inf"), 0
+
+    @staticmethod
+    def _rms(d: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d))))
+
+    def step(self, x: np.ndarray, residual_mm: float) -> bool:
+        """Record an iteration's positions ``x`` (V, 3) and RMS data residual (mm); True once converged."""
+        self.iterations += 1
+        res_prev = self.residual_mm
+        self.move_mm = self._rms(x - self._last)
+        self.residual_mm = float(residual_mm)
+        if self.residual_mm < self._best * (1.0 - self.rtol):
+            self._best, self._stalled = self.residual_mm, 0
+        else:
+            self._stalled += 1
+        settled = (abs(res_prev - self.residual_mm) < self.rtol * max(self.residual_mm, 1e-3)
+                   and self.move_mm < 5 * self.tol)
+        if not settled and self._stalled >= self.stall_limit and self._before is not None:
+            settled = 0.5 * self._rms(x - self._before) < 5 * self.tol
+        self._before, self._last = self._last, x
+        return (self.move_mm < self.tol or settled) and self.iterations > 1
+
+
 def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, schedule: tuple[float, ...],
                feat_scale: float, samples, sample_normals, progress: Progress | None
                ) -> tuple[np.ndarray, Correspondences, list[StageReport]]:
@@ -711,8 +780,8 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
         steps = 0
         it = 0
         res = float("nan")
-        res_prev = float("inf")
-        res_best, stalled = float("inf"), 0
+        clock = StageClock(x, tol_mm=tol, residual_rtol=params.residual_rtol,
+                           stall_iterations=params.stall_iterations)
         for it in range(1, params.max_iterations + 1):
             loads, corr = _loads(level, scan, x, params, mult, feat_scale, samples, sample_normals)
             att = corr.weight > 0
@@ -753,16 +822,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
             res = float(np.sqrt(np.mean(np.einsum("ij,ij->i", r[att], r[att]))))
             if progress is not None:
                 progress(name, it, params.max_iterations, {"move_mm": move, "residual_mm": res})
-            settled = abs(res_prev - res) < params.residual_rtol * max(res, 1e-3) and move < 5 * tol
-            res_prev = res
-            # at the noise floor the closest points keep changing, so the residual jitters
-            # instead of settling: count iterations that did not improve on the best one
-            if res < res_best * (1.0 - params.residual_rtol):
-                res_best, stalled = res, 0
-            else:
-                stalled += 1
-            settled = settled or (stalled >= params.stall_iterations and move < 5 * tol)
-            if (move < tol or settled) and kinetic_ok and it > 1:
+            if clock.step(x, res) and kinetic_ok:
                 converged = True
                 break
         rep = StageReport(name, it, steps, time.perf_counter() - t0, converged, res)
@@ -830,4 +890,4 @@ def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: Fi
                      tuple(reports), reports[-1].converged, res)
 
 
-__all__ = ["FitParams", "FitResult", "Level", "Progress", "StageReport", "fit_skin", "param_label"]
+__all__ = ["FitParams", "FitResult", "Level", "Progress", "StageClock", "StageReport", "fit_skin", "param_label"]
