@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -75,3 +76,13 @@ def test_never_converges_while_every_vertex_drifts(n, speed_mm, seed):
     xs = [x0 + speed_mm * k * direction for k in range(1, 15)]
     res = rng.uniform(0.1, 1.0, size=14)
     assert _first_converged(_clock(x0), xs, res) is None
+
+
+def test_an_array_updated_in_place_is_not_mistaken_for_a_still_skin():
+    x = np.zeros((20, 3))
+    clock = _clock(x)
+    results = []
+    for k in range(1, 6):
+        x += 1.0  # the caller's own array, moved on in place
+        results.append(clock.step(x, 1.0 / k))
+    assert not any(results) and clock.move_mm == pytest.approx(np.sqrt(3))

@@ -734,7 +734,7 @@ class StageClock:
 
     def __init__(self, x: np.ndarray, *, tol_mm: float, residual_rtol: float, stall_iterations: int) -> None:
         self.tol, self.rtol, self.stall_limit = float(tol_mm), float(residual_rtol), int(stall_iterations)
-        self._last = np.asarray(x, dtype=np.float64)
+        self._last = np.array(x, dtype=np.float64)  # copies: a caller may update its array in place
         self._before: np.ndarray | None = None
         self.iterations = 0
         self.move_mm = float("inf")
@@ -759,7 +759,7 @@ class StageClock:
                    and self.move_mm < 5 * self.tol)
         if not settled and self._stalled >= self.stall_limit and self._before is not None:
             settled = 0.5 * self._rms(x - self._before) < 5 * self.tol
-        self._before, self._last = self._last, x
+        self._before, self._last = self._last, np.array(x, dtype=np.float64)
         return (self.move_mm < self.tol or settled) and self.iterations > 1
 
 
