@@ -811,18 +811,18 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
                     raise
                 raise FitError(diverged_message(params, name, str(exc)), code="NON_CONVERGENCE") from None
             steps += info.steps
-            d = x_new - x
-            move = float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d))))
+            r = loads.target - x_new
+            res = float(np.sqrt(np.mean(np.einsum("ij,ij->i", r[att], r[att]))))
+            done = clock.step(x_new, res)
+            move = clock.move_mm  # RMS vertex motion of this iteration
             if not move <= extent:  # also NaN: the solve lost all precision (overflowing stiffnesses)
                 raise FitError(diverged_message(params, name, f"the skin moved {move:.3g} mm (RMS) in one "
                                                 f"iteration, more than the scan's size ({extent:.0f} mm)"),
                                code="NON_CONVERGENCE")
             x = x_new
-            r = loads.target - x
-            res = float(np.sqrt(np.mean(np.einsum("ij,ij->i", r[att], r[att]))))
             if progress is not None:
                 progress(name, it, params.max_iterations, {"move_mm": move, "residual_mm": res})
-            if clock.step(x, res) and kinetic_ok:
+            if done and kinetic_ok:
                 converged = True
                 break
         rep = StageReport(name, it, steps, time.perf_counter() - t0, converged, res)
