@@ -83,7 +83,7 @@ sys.path.insert(0, str(HERE))
 from _timing import _commit, load_average  # noqa: E402
 
 ALL_METHODS = ("rigid", "anatoface", "anatoface_visible", "anatoface_exact_lm", "anatoface_true_rest",
-               "anatoface_identity", "anatoface_verlet", "anatoface_cloud",
+               "anatoface_identity", "anatoface_verlet", "anatoface_cloud", "anatoface_lmref",
                "anatoface_no_landmarks", "anatoface_no_landmarks_turned", "anatoface_no_landmarks_cloud_turned",
                "meshmonk", "meshmonk_tuned", "trimesh")
 #: methods given the true landmark positions instead of the noisy ones (a diagnostic, not a peer)

@@ -23,6 +23,9 @@ anatoface_verlet the same fit integrated with the paper's explicit Verlet–leap
           (``integrator="verlet"``) instead of the default implicit (projective-dynamics) solver.
 anatoface_cloud the same fit given the scan's points only (no triangles, no normals): the point-cloud
           path (PCA normals, no hole-rim rejection).
+anatoface_lmref the same fit after each landmark was moved along the scan by matching the prototype's
+          patch around it (:func:`refine_landmarks`): tried as a cure for the landmark noise and not
+          adopted (README).
 meshmonk  MeshMonk ``pyramid_register`` (White et al. 2019), on the landmark-aligned template.
 meshmonk_tuned  the same with MeshMonk's usual flags (scan boundary and template head/neck
           vertices flagged 0), MeshMonk defaults otherwise.
@@ -284,6 +287,71 @@ def fit_anatoface_cohort(scan, template, faces, lm_index, lm_scan, *, template_s
     return fit_anatoface(scan, template, faces, lm_index, lm_scan, template_skin=skin, **options)
 
 
+def refine_landmarks(scan, template, faces, lm_index, lm_scan, *, radius_mm: float = 6.0, prior_mm: float = 1.7,
+                     iterations: int = 10) -> np.ndarray:
+    """Landmarks moved onto the scan and along it by matching the template's patch around each one.
+
+    Each landmark is first snapped onto the scan's tangent plane (``anatoface.pipeline.snap_landmarks``,
+    3 mm, as the fit does). Then the template's vertices within ``radius_mm`` of its landmark vertex,
+    placed by the landmark similarity and shifted so that the landmark vertex sits on the given
+    landmark, are matched to the scan by a translation ``t`` alone: point-to-plane residuals to the
+    closest scan points (within 6 mm, normals within 60°, no hole-rim points, Huber 1 mm) taken
+    together as one observation of variance 0.25 mm² (their mean: the patch's shape differs from
+    the subject's as a whole, so its residuals are not independent), and a Gaussian prior of
+    ``prior_mm`` per coordinate on ``t``, the landmark noise. Where at least 10 pairs remain, the
+    landmark becomes the given one + ``t``.
+
+    Returns
+    -------
+    (K, 3) float64, mm
+    """
+    from anatoface.mesh import vertex_normals
+    from anatoface.pipeline import snap_landmarks
+    from anatoface.skin.correspond import ScanIndex
+
+    index = ScanIndex.build(scan["points"], scan["faces"], scan["normals"])
+    lm = np.asarray(lm_scan, dtype=np.float64)
+    s, r, t0 = umeyama(template[lm_index], lm)
+    placed = s * template @ r.T + t0
+    normals = vertex_normals(template, faces) @ r.T
+    out, _ = snap_landmarks(index, lm, 3.0)
+    for k, q in enumerate(lm_index):
+        near = np.flatnonzero(np.linalg.norm(template - template[q], axis=1) < radius_mm)
+        patch = placed[near] + (lm[k] - placed[q])
+        t = np.zeros(3)
+        pairs = 0
+        for _ in range(iterations):
+            x = patch + t
+            d, j = index.tree.query(x, distance_upper_bound=6.0, workers=-1)
+            ok = np.isfinite(d)
+            jj = np.where(ok, j, 0)
+            n = index.normals[jj]
+            ok &= (np.einsum("ij,ij->i", n, normals[near]) > 0.5) & ~index.boundary[jj]
+            pairs = int(ok.sum())
+            if pairs < 10:
+                break
+            n = n[ok]
+            res = np.einsum("ij,ij->i", x[ok] - index.points[jj[ok]], n)
+            w = np.where(np.abs(res) > 1.0, 1.0 / np.abs(res), 1.0)
+            var = 0.25 * pairs
+            step = -np.linalg.solve((n * w[:, None]).T @ n / var + np.eye(3) / prior_mm ** 2,
+                                    (n * (w * res)[:, None]).sum(0) / var + t / prior_mm ** 2)
+            t = t + step
+            if np.linalg.norm(step) < 1e-3:
+                break
+        if pairs >= 10:
+            out[k] = lm[k] + t
+    return out
+
+
+def fit_anatoface_lmref(scan, template, faces, lm_index, lm_scan, **options):
+    """anatoface given the landmarks :func:`refine_landmarks` moved (a diagnostic of landmark refinement)."""
+    refined = refine_landmarks(scan, template, faces, lm_index, lm_scan)
+    v, info = fit_anatoface(scan, template, faces, lm_index, refined, **options)
+    info["landmarks_moved_mm"] = np.linalg.norm(refined - np.asarray(lm_scan), axis=1).round(3).tolist()
+    return v, info
+
+
 def fit_meshmonk_tuned(scan, template, faces, lm_index, lm_scan, **options):
     """MeshMonk pyramid with the usual flags: scan boundary and template head/neck flagged 0."""
     return fit_meshmonk(scan, template, faces, lm_index, lm_scan, flag_scan_boundary=True,
@@ -300,6 +368,7 @@ METHODS = {
     "anatoface_cohort": fit_anatoface_cohort,
     "anatoface_verlet": fit_anatoface_verlet,
     "anatoface_cloud": fit_anatoface_cloud,
+    "anatoface_lmref": fit_anatoface_lmref,
     "anatoface_no_landmarks": fit_anatoface_no_landmarks,
     "anatoface_no_landmarks_turned": fit_anatoface_no_landmarks_turned,
     "anatoface_no_landmarks_cloud_turned": fit_anatoface_no_landmarks_cloud_turned,
