@@ -332,7 +332,7 @@ def refine_landmarks(scan, template, faces, lm_index, lm_scan, *, radius_mm: flo
                 break
             n = n[ok]
             res = np.einsum("ij,ij->i", x[ok] - index.points[jj[ok]], n)
-            w = np.where(np.abs(res) > 1.0, 1.0 / np.abs(res), 1.0)
+            w = 1.0 / np.maximum(np.abs(res), 1.0)  # Huber, 1 mm
             var = 0.25 * pairs
             step = -np.linalg.solve((n * w[:, None]).T @ n / var + np.eye(3) / prior_mm ** 2,
                                     (n * (w * res)[:, None]).sum(0) / var + t / prior_mm ** 2)

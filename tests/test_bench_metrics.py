@@ -162,3 +162,23 @@ def test_part_table_splits_face_and_neck():
     assert body[0] == "| rigid | 4.00 | 9.00 | — | — | 0 % | 0 % |"
     assert body[1] == "| anatoface | 1.50 | 3.00 | 4.00 | 7.00 | 18 % | 73 % |"
     assert part_table([{"method": "rigid"}], ["rigid"]) == []  # rows from runs before the split: no table
+
+
+def test_refine_landmarks_moves_a_displaced_nose_tip_back(prototype):
+    """On a scan of the prototype itself, a nose tip given 1.5 mm off along the face comes back nearer its
+    vertex (the patch's shape is distinct there); the exact landmarks hardly move."""
+    from peers import refine_landmarks
+
+    from anatoface.mesh import vertex_normals
+
+    skin = prototype.skin
+    v, f = skin.vertices, skin.faces
+    scan = {"points": v, "faces": f, "normals": vertex_normals(v, f)}
+    idx = np.array(list(prototype.landmarks.values()))
+    exact = refine_landmarks(scan, v, f, idx, v[idx])
+    assert np.linalg.norm(exact - v[idx], axis=1).max() < 0.3
+    k = list(prototype.landmarks).index("pronasale")
+    given = v[idx].copy()
+    given[k] += [1.5, 0.0, 0.0]  # sideways across the tip
+    moved = refine_landmarks(scan, v, f, idx, given)
+    assert np.linalg.norm(moved[k] - v[idx[k]]) < 0.75 * 1.5
