@@ -2,9 +2,9 @@
 
 Outputs go into a temporary sibling folder that is renamed onto OUTDIR at the end,
 so an existing OUTDIR is replaced whole or left untouched, never half-overwritten.
-Every fit option is derived from :class:`anatoface.skin.FitParams` (names, types,
-defaults and help); a ``--config`` TOML file sets them too, options on the command
-line win.
+Every fit option is derived from :class:`anatoface.params.FitParams` (names, types,
+defaults, and the unit and help in each field's metadata); a ``--config`` TOML file (one
+table per stage) sets them too, options on the command line win.
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import os
-import re
 import shutil
 import typing
 from pathlib import Path
@@ -24,43 +23,20 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..errors import InputError
-from ..skin.fit import FitParams, param_label
+from ..params import FitParams, stage_of
+from ..paramspec import help_text as param_help
+from ..paramspec import param_label
 from . import app, console, name_list, units_option, user_errors
 
 DEFAULT_DEMO_DIR = Path("anatoface-demo")
 
 
-def _field_help() -> dict[str, str]:
-    """Help text per FitParams field, from its numpydoc Attributes section."""
-    doc = inspect.getdoc(FitParams) or ""
-    out: dict[str, str] = {}
-    cur: list[str] | None = None
-    names: list[str] = []
-    for line in doc.splitlines():
-        m = re.match(r"^(\w+(?:, \w+)*) : (.*)$", line)
-        if m:
-            names = [n.strip() for n in m.group(1).split(",")]
-            kind = m.group(2)
-            unit = kind.split(",", 1)[1].strip() if "," in kind and not kind.startswith("{") else ""
-            cur = [f"({unit})"] if unit else []
-            for n in names:
-                out[n] = ""
-            continue
-        if cur is not None and line.startswith("    "):
-            cur.append(line.strip())
-            for n in names:
-                out[n] = _plain(" ".join(cur))
-    return out
-
-
-def _plain(text: str) -> str:
-    """Docstring reST as terminal text: ``code`` becomes code, :role:`anatoface.x.name` becomes x.name."""
-    text = re.sub(r":\w+:`~?(?:anatoface\.)?([\w.]+)`", r"\1", text)
-    return re.sub(r"``(.+?)``", r"\1", text)
-
-
 _HINTS = typing.get_type_hints(FitParams)
-_HELP = _field_help()
+
+
+#: the --help panel of each stage's parameters (the TOML config's table names, anatoface.params.STAGES)
+_PANELS = {"align": "alignment [align]", "rest_shape": "rest shape [rest_shape]", "spring": "spring system [spring]",
+           "correspondence": "correspondences [correspondence]", "finish": "finish [finish]"}
 
 
 #: metavar shown in --help for the numeric options, which typer receives as text (parsed by _parse_value)
@@ -148,11 +124,11 @@ def _fit_option_parameters() -> list[inspect.Parameter]:
         flag = "--" + f.name.replace("_", "-")
         decls = [f"{flag}/--no-{f.name.replace('_', '-')}"] if typ is bool else [flag]
         choices = typing.get_args(hint) if typing.get_origin(hint) is typing.Literal else ()
-        help_text = _HELP.get(f.name, "")
+        help_text = param_help(FitParams, f.name)
         if choices:
             help_text = f"{{{', '.join(choices)}}} " + help_text
         opt = typer.Option(None, *decls, help=f"{help_text} (default: {shown})", show_default=False,
-                           metavar=_NUMBER_METAVAR.get(hint), rich_help_panel="Fit parameters")
+                           metavar=_NUMBER_METAVAR.get(hint), rich_help_panel=escape(f"Fit parameters: {_PANELS[stage_of(f.name)]}"))
         params.append(inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=opt,
                                         annotation=Optional[typ]))  # noqa: UP045 - built at run time for typer
     return params
@@ -281,7 +257,8 @@ def reconstruct_cmd(
         None, "--landmark-names",
         help="Comma-separated prototype names for the rows of a landmark CSV without names, or for the "
              "points of a 3D Slicer file (replacing labels such as F-1), in file order; MeshMonk's five points are endocanthion_R, endocanthion_L, pronasale, cheilion_R, cheilion_L."),
-    config: Path | None = typer.Option(None, "--config", help="TOML file of fit parameters (see FitParams)."),
+    config: Path | None = typer.Option(None, "--config", help="TOML file of fit parameters, one table per stage ([align], [rest_shape], [spring], "
+                                        "[correspondence], [finish]; the panels below)."),
     template: Path | None = typer.Option(
         None, "--template",
         help="Fit this skin instead of the prototype's: a model folder (or its model.npz or skin.ply) or the "

@@ -1,0 +1,401 @@
+"""The reconstruction's parameters, one frozen dataclass per stage.
+
+Each stage of :func:`anatoface.reconstruct` reads its own parameters:
+
+- :class:`AlignParams`: landmark snapping and symmetry, the pose search, rigid ICP;
+- :class:`RestShapeParams`: the rest shape (identity prior, landmark warp) and the levels;
+- :class:`SpringParams`: the skin's mass-spring-damper system, its schedule and convergence;
+- :class:`CorrespondenceParams`: how the skin finds the scan (distance, angle, robust weights);
+- :class:`FinishParams`: tangential relaxation, filling the unobserved skin, unfolding.
+
+:class:`ReconstructParams` composes them (one TOML table per stage); :class:`FitParams` is the
+same parameters in one flat frozen dataclass (it *is* each stage's dataclass, by inheritance), as
+the command line's flat options and older configs and callers use them. Units, ranges and help
+live in each field's metadata (:func:`anatoface.paramspec.param`) and drive both the validation
+and the command-line options. Units: mm, kg, s; forces in mN, stiffnesses in mN/mm.
+
+Examples
+--------
+>>> p = ReconstructParams(align=AlignParams(icp=False))
+>>> p.flat().icp, p.flat().alpha
+(False, 1.0)
+>>> ReconstructParams.from_flat(FitParams(alpha=2.0)).spring.alpha
+2.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from .errors import InputError
+from .paramspec import help_text, param, param_label, validate
+from .prototype.skin import N_IDENTITY_MODES
+
+
+@dataclass(frozen=True)
+class AlignParams:
+    """Alignment of the prototype to the scan: landmarks, pose search, rigid ICP."""
+
+    snap_landmarks_mm: float = param(
+        3.0, unit="mm", ge=0,
+        help="Scan landmarks within this distance of the scan are first moved onto its surface (the tangent plane "
+             "at the nearest scan point); farther ones (over holes) stay. 0 disables.")
+    landmark_symmetry: float = param(
+        0.0, ge=0, le=1,
+        help="Share (0-1) of the landmark set's asymmetry removed before the fit (each landmark moves towards the "
+             "mirror image of its partner through the face's midplane). Removes annotation noise and the face's "
+             "own asymmetry with it: leave it at 0 for asymmetry studies.")
+    max_landmark_distance_mm: float = param(
+        20.0, unit="mm", gt=0,
+        help="After alignment, scan landmarks farther than this from the scan are reported; most of them (or any "
+             "beyond 5x this) that far is an input error.")
+    icp: bool = param(True, help="Refine the landmark similarity by robust rigid ICP.")
+    icp_iterations: int = param(20, ge=1, help="Iterations of the rigid ICP.")
+    icp_trim: float = param(0.8, gt=0, le=1, help="Share of ICP pairs kept (0 < . <= 1).")
+    icp_landmark_weight: float = param(0.3, ge=0, lt=1, help="Share (0-1) of the ICP solve given to the landmark "
+                                                              "pairs.")
+    pose_search: bool = param(
+        True,
+        help="Without landmarks: search the scan's pose first (24 orientations x 10 placements and the scan's own "
+             "frame, multi-start ICP), so scans in any scanner frame work. Off: the scan must already be roughly in "
+             "the prototype's frame (mm, y up, facing +z).")
+    landmark_free_refit: bool = param(
+        True,
+        help="Without landmarks: after the first fit, fit again from its landmark vertices as if they had been "
+             "given, so the elastic forces keep the layout the first fit found.")
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+@dataclass(frozen=True)
+class RestShapeParams:
+    """The rest shape of the skin's spring system and the levels it is fitted on."""
+
+    levels: Literal["coarse+full", "full", "coarse"] = param(
+        "coarse+full",
+        help="Coarse-to-fine (the coarse prototype level, upsampled, then the full level), the full level only, or "
+             "the coarse level only (upsampled; fast previews and tests).")
+    landmark_warp: bool = param(
+        True,
+        help="After the alignment, warp the prototype skin smoothly so that its landmarks meet the scan's (needs "
+             ">= 5 landmarks); the warped skin is the rest shape, so the elastic forces keep the layout the "
+             "landmarks set.")
+    landmark_warp_smoothing: float = param(0.1, ge=0, help="Regularisation of that warp (0 = exact; larger "
+                                                             "tolerates noisier landmarks).")
+    landmark_warp_falloff_mm: float = param(
+        60.0, unit="mm", gt=0,
+        help="The warp's displacement fades with the distance to the nearest landmark (Gaussian of this length), "
+             "so landmarks on the middle of the face do not extrapolate over the ears and jaw.")
+    identity_modes: int = param(
+        0, ge=0, le=N_IDENTITY_MODES, note="0 = no identity prior",
+        help="Identity prior: before the warp, morph the prototype by this many ICT identity modes fitted to the "
+             "scan and the landmarks. 0 = off. Needs the modes file from ANATOFACE_DATA.")
+    identity_data_sigma_mm: float = param(
+        0.5, unit="mm", gt=0, help="Identity prior: standard deviation of a scan point's point-to-plane residual.")
+    identity_landmark_sigma_mm: float = param(1.0, unit="mm", gt=0,
+                                              help="Identity prior: standard deviation of a landmark's residual.")
+    identity_huber_mm: float = param(0.5, unit="mm", gt=0,
+                                     help="Identity prior: Huber threshold of the point-to-plane residuals.")
+    identity_falloff_mm: float = param(
+        30.0, unit="mm", gt=0,
+        help="Identity prior: the morph fades with the distance from the face vertices that found the scan "
+             "(Gaussian of this length); inf keeps all of it.")
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+@dataclass(frozen=True)
+class SpringParams:
+    """The skin's mass-spring-damper system (Zhang et al. 2005, section 3): forces, schedule, solver."""
+
+    integrator: Literal["implicit", "verlet"] = param(
+        "implicit", help="Quasi-static projective-dynamics solver (faster) or the paper's explicit Verlet-leapfrog "
+                         "integrator.")
+    alpha: float = param(1.0, unit="mN", gt=0, help="Data-force strength alpha (paper Eq. 2).")
+    h_norm: float = param(1.0, unit="mm", gt=0, help="Data-force normalising length H; the data spring stiffness is "
+                                                      "alpha/H per vertex of average area.")
+    beta: float = param(2.0, unit="mN", ge=0, help="Feature-force strength beta (paper Eq. 3).")
+    l_norm: float = param(1.0, unit="mm", gt=0, help="Feature-force normalising length L (stiffness beta/L).")
+    q_ref: int = param(2, ge=0, help="Vertices within this many edge hops of a landmark's vertex are dragged with "
+                                     "it on the full level (linear falloff).")
+    fine_feature_scale: float = param(0.1, ge=0, help="Multiplier of beta on the full level (landmarks are noisy; "
+                                                      "the data decide).")
+    spring_stiffness: float = param(0.5, unit="mN/mm", ge=0, help="Edge-spring stiffness (rest lengths = the rest "
+                                                                  "shape's edge lengths).")
+    shape_stiffness: float = param(1.0, unit="mN/mm", ge=0, help="Stiffness of the displacement membrane (resists "
+                                                                 "sliding and folding).")
+    bending_stiffness: float = param(0.0, unit="mN/mm", ge=0, help="Stiffness of the displacement bending term "
+                                                                   "|L(x - X)|^2.")
+    coarse_schedule: tuple[float, ...] = param((8.0, 2.0, 0.5), items_gt=0,
+                                               help="Stiffness multipliers of the coarse level's stages, stiff to "
+                                                    "relaxed.")
+    fine_schedule: tuple[float, ...] = param((0.5, 0.15, 0.05), items_gt=0,
+                                             help="Stiffness multipliers of the full level's stages, stiff to relaxed.")
+    density: float = param(1e-6, unit="kg/mm^2", gt=0, help="Areal skin density; vertex masses are density x vertex "
+                                                            "area.")
+    damping_ratio: float = param(1.0, ge=0, help="Explicit integrator: damping ratio of the data springs.")
+    dt_safety: float = param(0.9, gt=0, lt=1, help="Explicit time step as a fraction of the stability limit.")
+    verlet_steps: int = param(60, ge=1, help="Explicit steps between correspondence updates.")
+    implicit_dt: float = param(0.03, unit="s", gt=0, help="Proximal time step of the implicit solver (inertia term "
+                                                          "M/h^2).")
+    implicit_sweeps: int = param(1, ge=1, help="Local/global sweeps per implicit step.")
+    tol_mm: float = param(0.01, unit="mm", gt=0, help="Stage convergence: RMS vertex motion per iteration below "
+                                                      "this.")
+    residual_rtol: float = param(0.005, ge=0, help="Relative change of the RMS data residual per iteration counted "
+                                                   "as settled.")
+    stall_iterations: int = param(3, ge=1, help="Stage convergence at the noise floor: iterations in a row without "
+                                                "the data residual improving while the skin has stopped.")
+    kinetic_tol: float = param(1e-4, unit="mN mm", ge=0, help="Explicit stage convergence: kinetic energy.")
+    max_iterations: int = param(20, ge=1, help="Iteration cap per stage (a safety net; stages normally converge).")
+
+    def __post_init__(self) -> None:
+        validate(self)
+        _check_springs(self)
+
+
+@dataclass(frozen=True)
+class CorrespondenceParams:
+    """How the skin finds the scan: which pairs count and how much."""
+
+    max_distance_mm: float = param(10.0, unit="mm", gt=0, help="Data pairs farther apart are rejected.")
+    max_angle_deg: float = param(60.0, unit="degrees", gt=0, le=180,
+                                 help="Data pairs whose normals differ by more are rejected.")
+    huber_mm: float = param(1.0, unit="mm", gt=0, help="Robust (Huber) threshold of the data residual.")
+    point_to_plane: bool = param(True, help="Pull towards the scan's tangent plane (sliding allowed) instead of the "
+                                            "point.")
+    reject_boundary: bool = param(True, help="Reject data pairs on scan hole rims and borders (mesh scans only).")
+    rim_tolerance_mm: float = param(
+        0.0, unit="mm", ge=0,
+        help="Keep a rim pair whose skin vertex lies within this distance of the rim point along the scan's "
+             "tangent plane, its weight ramping to 0 over it. 0 rejects every rim pair.")
+    nostril_data: bool = param(False, help="Let the prototype's nostril linings take data (no scanner sees into a "
+                                           "nostril, so they are left out by default).")
+    bidirectional: float = param(0.0, ge=0, help="Weight (relative to alpha) of the scan-to-model data term; 0 "
+                                                 "disables it.")
+    scan_thinning_mm: float = param(
+        0.8, unit="mm", ge=0,
+        help="The alignment and the fit iterations query a voxel-thinned view of the scan (one point per voxel of "
+             "this size, hole rims kept); the final correspondences and the report use every point. 0 disables.")
+    scan_samples: int = param(20000, ge=1, help="Scan points used for the scan-to-model term and for the report.")
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+@dataclass(frozen=True)
+class FinishParams:
+    """After the fit: tangential relaxation, the unobserved skin, fold-overs."""
+
+    slide_iterations: int = param(
+        2, ge=0, note="0 = off",
+        help="Tangential relaxations after the full-level stages: the point-to-plane data term solved with the skin "
+             "free to slide along the scan over smooth corrections. 0 = off.")
+    slide_stiffness: float = param(0.02, unit="mN/mm", gt=0, help="Tangential relaxation: stiffness of the membrane "
+                                                                  "on the displacement from the rest shape.")
+    slide_bending: float = param(1.0, ge=0, help="Tangential relaxation: weight of the bending term against the "
+                                                 "membrane (0: membrane alone).")
+    fill_unobserved: bool = param(True, help="Re-solve the skin without scan data as the smoothest extension of the "
+                                             "data-attached displacement, so holes join the surface without a ridge.")
+    unfold: bool = param(True, help="Last, turn back any triangle the fit turned over, by smoothing the "
+                                    "displacement around it.")
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+def _check_springs(p: SpringParams) -> None:
+    if p.spring_stiffness + p.shape_stiffness + p.bending_stiffness <= 0:
+        raise InputError("fit parameters spring_stiffness, shape_stiffness and bending_stiffness "
+                         "(--spring-stiffness, --shape-stiffness, --bending-stiffness) cannot all be 0")
+
+
+#: the stages' parameter classes, by their table name in a TOML config and field name in ReconstructParams
+STAGES: dict[str, type] = {"align": AlignParams, "rest_shape": RestShapeParams, "spring": SpringParams,
+                           "correspondence": CorrespondenceParams, "finish": FinishParams}
+
+
+@dataclass(frozen=True)
+class FitParams(FinishParams, AlignParams, CorrespondenceParams, RestShapeParams, SpringParams):
+    """Every parameter of the reconstruction in one flat dataclass (the command line's options).
+
+    It is an instance of each stage's parameter class (:class:`AlignParams`, :class:`RestShapeParams`,
+    :class:`SpringParams`, :class:`CorrespondenceParams`, :class:`FinishParams`), so a stage takes it
+    as its own; :class:`ReconstructParams` is the same set grouped by stage. Load from TOML with
+    :meth:`from_toml`. Each field's unit, range and help: ``anatoface reconstruct --help``.
+    """
+
+    def __post_init__(self) -> None:
+        validate(self)
+        _check_springs(self)
+
+    def replace(self, **changes) -> FitParams:
+        """A copy with some parameters changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> FitParams:
+        """Parameters from a flat mapping; unknown keys or ill-typed values are an :class:`InputError`."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - names, key=str)
+        if unknown:
+            raise InputError(f"unknown fit parameter(s): {', '.join(map(str, unknown))}")
+        return cls(**values)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> FitParams:
+        """Read parameters from a TOML file: one table per stage, or (older files) flat keys or a ``[fit]`` table.
+
+        Raises
+        ------
+        InputError
+            The file is missing, a folder, unreadable, not UTF-8 text or not valid TOML;
+            a key is not a fit parameter or a value has the wrong type or range.
+
+        Examples
+        --------
+        A file ``fit.toml`` with::
+
+            [spring]
+            integrator = "verlet"
+            coarse_schedule = [16, 4, 1]
+        """
+        return cls.from_dict(_config_values(Path(path)))
+
+    def to_dict(self) -> dict:
+        """Plain flat dict (JSON/TOML-friendly)."""
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
+
+
+def _stage_values(cls: type, flat: Any) -> Any:
+    """The ``cls`` stage parameters taken from a flat FitParams."""
+    return cls(**{f.name: getattr(flat, f.name) for f in dataclasses.fields(cls)})
+
+
+@dataclass(frozen=True)
+class ReconstructParams:
+    """The reconstruction's parameters grouped by stage; :meth:`flat` gives the :class:`FitParams`."""
+
+    align: AlignParams = field(default_factory=AlignParams)
+    rest_shape: RestShapeParams = field(default_factory=RestShapeParams)
+    spring: SpringParams = field(default_factory=SpringParams)
+    correspondence: CorrespondenceParams = field(default_factory=CorrespondenceParams)
+    finish: FinishParams = field(default_factory=FinishParams)
+
+    def __post_init__(self) -> None:
+        for name, cls in STAGES.items():
+            if not isinstance(getattr(self, name), cls):
+                raise InputError(f"ReconstructParams.{name} should be a {cls.__name__}, got "
+                                 f"{type(getattr(self, name)).__name__}")
+
+    def flat(self) -> FitParams:
+        """The same parameters as one flat :class:`FitParams`."""
+        values: dict[str, Any] = {}
+        for name in STAGES:
+            values.update(dataclasses.asdict(getattr(self, name)))
+        return FitParams(**values)
+
+    @classmethod
+    def from_flat(cls, flat: FitParams) -> ReconstructParams:
+        """Group a flat :class:`FitParams` by stage."""
+        return cls(**{name: _stage_values(stage, flat) for name, stage in STAGES.items()})
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> ReconstructParams:
+        """Read a TOML config (see :meth:`FitParams.from_toml`)."""
+        return cls.from_flat(FitParams.from_toml(path))
+
+    def to_dict(self) -> dict:
+        """Nested plain dict, one table per stage (the TOML layout)."""
+        flat = self.flat().to_dict()
+        return {name: {f.name: flat[f.name] for f in dataclasses.fields(stage)} for name, stage in STAGES.items()}
+
+
+def stage_of(name: str) -> str:
+    """The stage table a parameter belongs to.
+
+    Examples
+    --------
+    >>> stage_of("huber_mm")
+    'correspondence'
+    """
+    for stage, cls in STAGES.items():
+        if name in {f.name for f in dataclasses.fields(cls)}:
+            return stage
+    raise KeyError(name)
+
+
+def _config_values(p: Path) -> dict:
+    """The flat parameter values of a TOML config, from per-stage tables or (deprecated) flat keys."""
+    data = _read_toml(p)
+    tables = [k for k in data if k in STAGES]
+    if tables:
+        others = sorted(k for k in data if k not in STAGES)
+        if others:
+            raise InputError(f"config {p}: besides its stage tables ({', '.join(tables)}) it has {', '.join(others)}; "
+                             f"put every parameter in its stage's table ({', '.join(f'[{s}]' for s in STAGES)})")
+        flat: dict[str, Any] = {}
+        for stage in tables:
+            values = data[stage]
+            if not isinstance(values, dict):
+                raise InputError(f"config {p}: '{stage}' should be a table of parameters ([{stage}])")
+            fields = {f.name for f in dataclasses.fields(STAGES[stage])}
+            for k in values:
+                if k not in fields:
+                    where = f"; it belongs in [{stage_of(k)}]" if _known(k) else ""
+                    raise InputError(f"config {p}: [{stage}] has no parameter {k}{where}")
+            flat.update(values)
+        return flat
+    if "fit" in data and isinstance(data["fit"], dict):
+        others = sorted(k for k in data if k != "fit")
+        if others:  # they would be ignored silently: a typo'd table, or keys meant for [fit]
+            raise InputError(f"config {p}: besides its [fit] table it has {', '.join(others)}; put every "
+                             "fit parameter in [fit] (or use no table at all)")
+        data = data["fit"]
+    elif "fit" in data:
+        raise InputError(f"config {p}: 'fit' should be a table of fit parameters ([fit]), got {data['fit']!r:.40}")
+    if data:
+        warnings.warn(f"config {p}: flat fit parameters are deprecated; put each in its stage's table "
+                      f"({', '.join(f'[{s}]' for s in STAGES)}; `anatoface reconstruct --help` groups them)",
+                      DeprecationWarning, stacklevel=4)
+    return data
+
+
+def _known(name: str) -> bool:
+    try:
+        stage_of(name)
+    except KeyError:
+        return False
+    return True
+
+
+def _read_toml(p: Path) -> dict:
+    """The table of a TOML file; every way the file can be unusable is an :class:`InputError`."""
+    if p.is_dir():
+        raise InputError(f"config {p} is a folder, not a TOML file")
+    if not p.exists():
+        raise InputError(f"config file {p} does not exist")
+    if not p.is_file():
+        raise InputError(f"config {p} is not a regular file")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"config {p} cannot be read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(f"config {p} is not UTF-8 text") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{p}: not valid TOML ({exc})") from None
+
+
+__all__ = ["STAGES", "AlignParams", "CorrespondenceParams", "FinishParams", "FitParams", "ReconstructParams",
+           "RestShapeParams", "SpringParams", "help_text", "param_label", "stage_of"]
