@@ -80,8 +80,8 @@ def _pipeline_part(args, proto, face, controls, proto_caps) -> list[str]:
         response_basis,
     )
     from anatoface.muscles import MuscleSet
-    from anatoface.pipeline import reconstruct
     from anatoface.prototype import LANDMARK_NAMES
+    from anatoface.reconstruct import reconstruct
     from anatoface.synth import ict_subject, scan_mesh
 
     def rec(ex, subj, seed):

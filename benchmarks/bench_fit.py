@@ -210,7 +210,7 @@ def _worker(method: str, case_path: str, out_path: str, options_json: str) -> No
     if method.startswith("anatoface"):
         _ = proto.coarse, proto.coarse_nearest, proto.slide_level, proto.nostril_lining  # the prototype's, like the skin's above
         try:
-            import anatoface.pipeline  # noqa: F401
+            import anatoface.reconstruct  # noqa: F401
         except ImportError:
             pass
         if method == "anatoface_identity":  # the modes file is read once per process, like the prototype

@@ -59,8 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     from bench_capture import EXPRESSIONS
     from bench_fit import SCAN
 
-    from anatoface.pipeline import reconstruct
     from anatoface.prototype import LANDMARK_NAMES, load_prototype
+    from anatoface.reconstruct import reconstruct
     from anatoface.skin.fit import FitParams
     from anatoface.synth import ict_subject, scan_mesh
 

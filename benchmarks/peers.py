@@ -85,7 +85,7 @@ def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=No
 
     reconstruct = getattr(anatoface, "reconstruct", None)
     if reconstruct is None:
-        from anatoface.pipeline import reconstruct
+        from anatoface.reconstruct import reconstruct
     landmarks = dict(zip(landmark_names, np.asarray(lm_scan, dtype=np.float64), strict=True))
     info = {}
     if visible_only_mm is not None:
@@ -101,7 +101,7 @@ def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=No
 def _reconstruct_skin(scan, landmarks, options, reconstruct=None, template=None):
     """``reconstruct`` (skin layer only) with ``options`` as FitParams; fitted vertices and the report/stages."""
     if reconstruct is None:
-        from anatoface.pipeline import reconstruct
+        from anatoface.reconstruct import reconstruct
     kw = {} if template is None else {"template": np.asarray(template, dtype=np.float64)}
     if options:
         from anatoface.skin import FitParams
@@ -291,7 +291,7 @@ def refine_landmarks(scan, template, faces, lm_index, lm_scan, *, radius_mm: flo
                      iterations: int = 10) -> np.ndarray:
     """Landmarks moved onto the scan and along it by matching the template's patch around each one.
 
-    Each landmark is first snapped onto the scan's tangent plane (``anatoface.pipeline.snap_landmarks``,
+    Each landmark is first snapped onto the scan's tangent plane (``anatoface.reconstruct.snap_landmarks``,
     3 mm, as the fit does). Then the template's vertices within ``radius_mm`` of its landmark vertex,
     placed by the landmark similarity and shifted so that the landmark vertex sits on the given
     landmark, are matched to the scan by a translation ``t`` alone: point-to-plane residuals to the
@@ -306,7 +306,7 @@ def refine_landmarks(scan, template, faces, lm_index, lm_scan, *, radius_mm: flo
     (K, 3) float64, mm
     """
     from anatoface.mesh import vertex_normals
-    from anatoface.pipeline import snap_landmarks
+    from anatoface.reconstruct import snap_landmarks
     from anatoface.skin.correspond import ScanIndex
 
     index = ScanIndex.build(scan["points"], scan["faces"], scan["normals"])

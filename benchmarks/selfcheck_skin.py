@@ -36,8 +36,8 @@ def main() -> None:
     args = ap.parse_args()
     header = Header()
 
-    from anatoface.pipeline import reconstruct
     from anatoface.prototype import load_prototype
+    from anatoface.reconstruct import reconstruct
     from anatoface.skin.fit import FitParams
     from anatoface.synth.scanner import scan_mesh
     from anatoface.synth.subjects import ict_subject

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from anatoface.errors import InputError
-from anatoface.pipeline import _check_sides, reconstruct
+from anatoface.reconstruct import reconstruct
+from anatoface.reconstruct.align import check_sides as _check_sides
 from anatoface.sides import sided_partner
 from anatoface.skin.fit import FitParams
 

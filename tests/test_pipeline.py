@@ -1,4 +1,4 @@
-"""Tests of anatoface.pipeline.reconstruct: the skin fit end to end."""
+"""Tests of anatoface.reconstruct: the skin fit end to end."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from anatoface.errors import AnatofaceError, InputError
 from anatoface.mesh import adjacency, flipped_faces
-from anatoface.pipeline import Reconstruction, reconstruct
+from anatoface.reconstruct import Reconstruction, reconstruct
 from anatoface.skin.fit import FitParams
 
 FAST = FitParams(max_iterations=12)
@@ -91,7 +91,7 @@ def test_tangential_relaxation_is_a_stage_and_brings_the_layout_closer(prototype
 
 
 def test_slide_operators_use_the_fit_laplacian(prototype):
-    from anatoface.pipeline import _slide_operators
+    from anatoface.reconstruct.finish import slide_operators as _slide_operators
     from anatoface.skin.model import SkinModel
 
     ops = _slide_operators(prototype, 0.0)
@@ -111,7 +111,8 @@ def test_nostril_linings_take_data_when_asked(prototype):
 def test_alignment_and_identity_samples_leave_the_linings_out(prototype):
     """The vertex samples matched with the scan (rigid ICP, pose search, identity prior) skip the
     nostril linings unless they take data."""
-    from anatoface.pipeline import _face_sample, _unseen
+    from anatoface.reconstruct.align import face_sample as _face_sample
+    from anatoface.reconstruct.align import unseen as _unseen
 
     skin = prototype.skin
     lining = prototype.nostril_lining
@@ -346,7 +347,7 @@ def test_outliers_are_rejected(prototype, subject):
 
 def test_landmark_on_unscanned_region_is_kept(prototype):
     """A minority of landmarks over regions the scanner missed is kept, with a note in the report."""
-    from anatoface.pipeline import reconstruct
+    from anatoface.reconstruct import reconstruct
     from anatoface.skin.fit import FitParams
 
     skin = prototype.skin
@@ -361,7 +362,7 @@ def test_landmark_on_unscanned_region_is_kept(prototype):
 
 def test_biharmonic_fill_extends_displacement_smoothly(prototype):
     """Free vertices take the smoothest extension of the fixed vertices' displacement."""
-    from anatoface.pipeline import biharmonic_fill
+    from anatoface.reconstruct import biharmonic_fill
 
     skin = prototype.skin
     rest = skin.vertices
@@ -387,7 +388,7 @@ def test_biharmonic_fill_minimises_the_bilaplacian_energy(prototype):
     exact), and a free patch with no fixed vertex at all leaves the fit finite."""
     import scipy.sparse as sp
 
-    from anatoface.pipeline import biharmonic_fill
+    from anatoface.reconstruct import biharmonic_fill
 
     skin = prototype.skin
     rest = skin.vertices
@@ -484,7 +485,7 @@ def test_reconstruct_file_writes_one_folder_and_refuses_a_file(textured_scan, tm
 
 def test_snap_landmarks_moves_noisy_landmarks_onto_the_scan(prototype, subject):
     """Landmarks off the surface are moved onto its tangent plane; far ones and a limit of 0 leave them."""
-    from anatoface.pipeline import snap_landmarks
+    from anatoface.reconstruct import snap_landmarks
     from anatoface.skin.correspond import ScanIndex
 
     faces = _face_faces(prototype)
@@ -519,7 +520,7 @@ def test_report_scan_to_model_distance_is_exact_where_the_nearest_vertex_misses_
     # nearest to a vertex of the small one, whose one ring alone would say 6.5 mm
     from types import SimpleNamespace
 
-    from anatoface.pipeline import _report
+    from anatoface.reconstruct.measure import scan_measures as _report
     from anatoface.skin.correspond import ScanIndex
 
     x = np.array([[0, 0, 0], [100, 0, 0], [0, 100, 0], [30, 30, 5], [31, 30, 5], [30, 31, 5]], dtype=float)
@@ -713,7 +714,7 @@ def test_a_template_without_landmarks(prototype, subject):
 
 
 def test_bad_templates_are_refused(prototype, subject):
-    from anatoface.pipeline import validate_template
+    from anatoface.reconstruct import validate_template
 
     faces = _face_faces(prototype)
     lm = _landmarks(prototype, subject)

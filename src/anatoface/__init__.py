@@ -16,10 +16,12 @@ from .errors import AnatofaceError, AssetError, FitError, InputError  # noqa: E4
 
 def __getattr__(name: str):
     # lazy public API, so `import anatoface` stays fast
-    if name in ("reconstruct", "Reconstruction"):
-        from . import pipeline as _r
+    if name in ("reconstruct", "Reconstruction", "ReconstructParams"):
+        import importlib
 
-        return getattr(_r, name)
+        _r = importlib.import_module(".reconstruct", __name__)  # the package, callable as the function
+
+        return _r if name == "reconstruct" else getattr(_r, name)
     if name == "load_prototype":
         from .prototype import load_prototype
 
@@ -32,4 +34,4 @@ def __getattr__(name: str):
 
 
 __all__ = ["AnatofaceError", "AssetError", "FitError", "InputError", "ModelBundle",
-           "Reconstruction", "__version__", "load_prototype", "reconstruct"]
+           "ReconstructParams", "Reconstruction", "__version__", "load_prototype", "reconstruct"]

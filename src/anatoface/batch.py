@@ -202,7 +202,7 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
     tmpl = None
     if template is not None:
         from .outputs import read_template
-        from .pipeline import validate_template
+        from .reconstruct import validate_template
 
         validate_template(read_template(template))
         tmpl = str(resolve(template))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -77,6 +78,30 @@ class ModelBundle:
     report: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_reconstruction(cls, rec: Any, *, meta: Mapping[str, Any] | None = None) -> ModelBundle:
+        """The bundle of a :class:`anatoface.reconstruct.Reconstruction` (skin, layers, report, provenance)."""
+        from . import __version__
+        from .prototype import load_prototype
+
+        skin = (rec.prototype if rec.prototype is not None else load_prototype()).skin
+        m = {"anatoface_version": __version__, "params": rec.params.to_dict()}
+        if meta:
+            m.update(meta)
+        kw: dict[str, Any] = {}
+        if "skull_vertices" in rec.layers:
+            kw["skull_vertices"] = rec.layers["skull_vertices"]
+            kw["skull_faces"] = rec.layers.get("skull_faces")
+        if "muscles" in rec.layers:
+            kw["muscles"] = rec.layers["muscles"]
+            m["muscles_frame"] = "scan"
+        return cls(
+            skin_vertices=rec.vertices, skin_faces=rec.faces, ict_index=skin.ict_index,
+            status=rec.status.astype(np.int8), transform=rec.transform,
+            prototype_vertices=rec.prototype_vertices, skin_uv=skin.uv,
+            landmark_names=list(rec.landmark_names), landmarks_scan=rec.landmarks_scan,
+            landmarks_model=rec.landmarks_model, report=rec.report, meta=m, **kw)
 
     def replace(self, **changes: Any) -> ModelBundle:
         """A copy with some fields changed."""

@@ -32,7 +32,7 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
 
     Parameters
     ----------
-    rec : anatoface.pipeline.Reconstruction
+    rec : anatoface.reconstruct.Reconstruction
     output : str or Path
         Folder to create or replace.
     scan : Scan, optional
@@ -91,7 +91,7 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
 
 
 def read_template(path: str | Path) -> np.ndarray:
-    """A fit template's skin vertices (mm) from a file (see :func:`anatoface.pipeline.reconstruct`).
+    """A fit template's skin vertices (mm) from a file (see :func:`anatoface.reconstruct`).
 
     Parameters
     ----------
@@ -103,7 +103,7 @@ def read_template(path: str | Path) -> np.ndarray:
     Returns
     -------
     (V, 3) float64, mm
-        Checked against the prototype by :func:`anatoface.pipeline.reconstruct`.
+        Checked against the prototype by :func:`anatoface.reconstruct`.
 
     Raises
     ------
@@ -156,7 +156,7 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         FitParams fields (ignored when ``params`` is given).
     params : FitParams, optional
     progress : callable, optional
-        Passed to :func:`anatoface.pipeline.reconstruct`.
+        Passed to :func:`anatoface.reconstruct`.
     pictures : bool
         Also write preview.png, anatomy.png and view.html.
     layers : bool
@@ -186,8 +186,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     from .fsutil import check_output_dir
     from .io import read_scan
     from .io.landmarks import load_landmarks_for_fit
-    from .pipeline import reconstruct
-    from .skin.fit import FitParams
+    from .params import FitParams
+    from .reconstruct import reconstruct
 
     output = Path(output)
     inputs = [scan_path] if landmarks_path is None else [scan_path, landmarks_path]

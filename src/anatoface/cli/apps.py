@@ -143,7 +143,7 @@ def batch(
     import importlib.util
 
     from ..batch import plan, run_batch, write_summary
-    from ..skin.fit import FitParams
+    from ..params import FitParams
 
     # every option before any work, and before the output folder exists
     units_option(units)

@@ -214,8 +214,8 @@ def guess_landmarks(scan: Any, *, progress: Any = None) -> tuple[dict[str, np.nd
     InputError, FitError
         As :func:`anatoface.reconstruct` without landmarks.
     """
-    from ..pipeline import reconstruct
     from ..prototype import load_prototype
+    from ..reconstruct import reconstruct
 
     rec = reconstruct(scan, None, adapt_layers=False, progress=progress)
     proto = load_prototype()

@@ -1,0 +1,152 @@
+"""The finishing stage: tangential relaxation, the unobserved skin filled, fold-overs turned back."""
+
+from __future__ import annotations
+
+import functools
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import FitError
+from ..mesh import unfold
+from ..params import CorrespondenceParams, FinishParams, FitParams
+from ..skin.correspond import ScanIndex, model_to_scan
+from ..skin.model import SkinModel
+from ..skin.slide import SlideOperators, coarse_basis, slide
+from ..skin.spd import spd_solve
+from .rest_shape import RestShape
+from .timer import StageTimer
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class Finished:
+    """Outcome of :func:`finish`.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64, mm
+        The finished skin (scan frame).
+    status : (V,) int8
+        1 data-attached, 0 interpolated.
+    folds : dict or None
+        ``unfolded_triangles`` and ``flipped_triangles`` (None when ``unfold`` is off).
+    """
+
+    vertices: np.ndarray
+    status: np.ndarray
+    folds: dict | None
+
+
+def relax(base, rest: RestShape, x: np.ndarray, scan: ScanIndex, params: FitParams, timer: StageTimer) -> np.ndarray:
+    """The tangential relaxation after the full-level stages (:func:`anatoface.skin.slide.slide`); stage ``slide``.
+
+    ``base`` is the prototype whose slide level and topology the relaxation uses (a template
+    shares them). Needs the spring system's data and feature strengths as well as ``FinishParams``.
+    """
+    if params.slide_iterations <= 0 or params.levels == "coarse":
+        return x
+    model = rest.model
+    if timer.progress is not None:
+        timer.progress("slide", 0, params.slide_iterations, {})
+    x, rep = slide(model, x, scan, slide_operators(base, params.slide_bending), stiffness=params.slide_stiffness,
+                   data_weight=params.alpha / params.h_norm * model.masses / rest.area_ref, features=rest.features,
+                   feature_strength=params.beta / params.l_norm * params.fine_feature_scale,
+                   iterations=params.slide_iterations, max_distance_mm=params.max_distance_mm,
+                   max_angle_deg=params.max_angle_deg, huber_mm=params.huber_mm,
+                   reject_boundary=params.reject_boundary, rim_tolerance_mm=params.rim_tolerance_mm,
+                   eligible=rest.eligible)
+    timer.stop("slide", iterations=rep.iterations, seconds=rep.seconds, max_move_mm=rep.max_move_mm,
+               rms_move_mm=rep.rms_move_mm)
+    if timer.progress is not None:
+        timer.progress("slide", rep.iterations, params.slide_iterations, {"move_mm": rep.rms_move_mm})
+    return x
+
+
+@functools.lru_cache(maxsize=4)
+def slide_operators(proto, bending: float) -> SlideOperators:
+    """The tangential relaxation's basis and regulariser for ``proto`` (topology only: built once)."""
+    level = proto.slide_level
+    basis = coarse_basis(level.faces, level.fine_face, level.fine_bary, len(level.vertices))
+    # the fit's uniform graph Laplacian depends on the topology only: the prototype's is every fit's
+    return SlideOperators(SkinModel.from_mesh(proto.skin.vertices, proto.skin.faces), basis, bending)
+
+
+def finish(rest: RestShape, x: np.ndarray, scan: ScanIndex, faces: np.ndarray, adjacency, reference: np.ndarray,
+           params: FinishParams, correspondence: CorrespondenceParams) -> Finished:
+    """Which vertices found the scan, the others filled smoothly, fold-overs turned back.
+
+    Parameters
+    ----------
+    rest : RestShape
+    x : (V, 3) float64, mm
+        The fitted (and relaxed, :func:`relax`) skin.
+    scan : ScanIndex
+        Every scan point.
+    faces : (F, 3) int64
+    adjacency : sparse (V, V)
+    reference : (V, 3) float64, mm
+        The aligned prototype, whose triangle orientations the unfolding restores.
+    params : FinishParams
+    correspondence : CorrespondenceParams
+    """
+    corr = model_to_scan(scan, x, rest.model.normals(x), max_distance_mm=correspondence.max_distance_mm,
+                         max_angle_deg=correspondence.max_angle_deg, huber_mm=correspondence.huber_mm,
+                         point_to_plane=correspondence.point_to_plane, reject_boundary=correspondence.reject_boundary,
+                         rim_tolerance_mm=correspondence.rim_tolerance_mm, eligible=rest.eligible)
+    status = (corr.weight > 0).astype(np.int8)
+    if params.fill_unobserved and status.any() and not status.all():
+        fixed = (status > 0) | np.isin(np.arange(len(x)), rest.landmark_index)
+        x = biharmonic_fill(x, rest.vertices, adjacency, fixed=fixed)
+    folds = None
+    if params.unfold:
+        x, n_folds, n_left = unfold(x, reference, faces)
+        folds = {"unfolded_triangles": n_folds, "flipped_triangles": n_left}
+        if n_left:
+            log.warning("%d of the %d triangles the fit turned over could not be turned back; they are folded "
+                        "in the model", n_left, n_folds)
+    return Finished(x, status, folds)
+
+
+def biharmonic_fill(x: np.ndarray, rest: np.ndarray, adjacency, *, fixed: np.ndarray) -> np.ndarray:
+    """Replace the displacement of the free vertices by the smoothest extension of the fixed ones.
+
+    Minimises ``|L d|²`` over the free vertices, ``d = x − rest``, ``L`` the uniform graph
+    Laplacian, with ``d`` fixed where ``fixed`` (a sparse biharmonic solve, three right-hand sides).
+
+    Parameters
+    ----------
+    x, rest : (V, 3) float64, mm
+        Fitted and rest (aligned prototype) positions.
+    adjacency : sparse (V, V)
+        Vertex adjacency.
+    fixed : (V,) bool
+        Vertices whose fitted position is kept.
+
+    Returns
+    -------
+    (V, 3) float64
+    """
+    n = len(x)
+    a = sp.csr_matrix(adjacency, dtype=np.float64)
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    lap = sp.identity(n, format="csr") - sp.diags(1.0 / np.maximum(deg, 1)) @ a
+    q = (lap.T @ lap).tocsr()
+    free = ~np.asarray(fixed, dtype=bool)
+    if not free.any():
+        return x
+    d = x - rest
+    qff = (q[free][:, free] + sp.identity(int(free.sum()), format="csr") * 1e-10).tocsc()
+    rhs = -(q[free][:, ~free] @ d[~free])
+    try:  # symmetric positive definite: LDLᵀ with AMD ordering, a few times faster than SuperLU here
+        df = spd_solve(qff, rhs, context="filling the unobserved skin")
+    except FitError:  # singular (a free component without fixed vertices): keep the fit
+        return x
+    if not np.isfinite(df).all():
+        return x
+    out = x.copy()
+    out[free] = rest[free] + df
+    return out

@@ -1,0 +1,133 @@
+"""The measuring stage: how well the fitted skin meets the scan, as a :class:`FitReport`."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..mesh import MeshClosestPoint
+from ..params import CorrespondenceParams
+from ..skin.correspond import ScanIndex
+
+
+@dataclass(frozen=True, eq=False)
+class FitReport:
+    """What a reconstruction measured; :meth:`to_dict` is ``report.json`` (less its ``meta``).
+
+    Attributes
+    ----------
+    scan_to_model_mm : dict
+        ``median``, ``rms``, ``p95`` (mm, None without overlap), ``n`` and ``overlap_fraction`` of
+        the distances from a sample of scan points to the fitted surface, over the overlap.
+    landmark_residuals_mm : dict of str to float
+        Per landmark, fitted landmark vertex to scan landmark, mm.
+    landmark_residual_mean_mm : float or None
+    coverage : dict
+        Share of skin vertices with data: ``skin`` (all), ``face`` (the face region).
+    n_scan_points : int
+    alignment : dict
+        ``scale`` and the alignment's figures (:class:`anatoface.reconstruct.align.Alignment`).
+    converged : bool
+        The last fit stage converged before its iteration cap.
+    stages_at_cap : list of str
+    stages : dict
+        Per stage: ``iterations``, ``seconds`` and its figures.
+    seconds : float
+    folds : dict or None
+        ``unfolded_triangles``, ``flipped_triangles``.
+    template : dict or None
+        How far the fit's template lies from the prototype.
+    tissue_depth : dict or None
+        Soft-tissue depth statistics of the adapted layers.
+    """
+
+    scan_to_model_mm: dict
+    landmark_residuals_mm: dict
+    landmark_residual_mean_mm: float | None
+    coverage: dict
+    n_scan_points: int
+    alignment: dict = dataclasses.field(default_factory=dict)
+    converged: bool = True
+    stages_at_cap: list = dataclasses.field(default_factory=list)
+    stages: dict = dataclasses.field(default_factory=dict)
+    seconds: float = 0.0
+    folds: dict | None = None
+    template: dict | None = None
+    tissue_depth: dict | None = None
+
+    def replace(self, **changes: Any) -> FitReport:
+        """A copy with some entries changed."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """The report as ``report.json`` writes it (keys in that file's order; absent parts left out)."""
+        out = {"scan_to_model_mm": self.scan_to_model_mm, "landmark_residuals_mm": self.landmark_residuals_mm,
+               "landmark_residual_mean_mm": self.landmark_residual_mean_mm, "coverage": self.coverage,
+               "n_scan_points": self.n_scan_points}
+        if self.folds is not None:
+            out.update(self.folds)
+        out["alignment"] = self.alignment
+        if self.template is not None:
+            out["template"] = self.template
+        out.update(converged=self.converged, stages_at_cap=self.stages_at_cap)
+        if self.tissue_depth is not None:
+            out["tissue_depth"] = self.tissue_depth
+        out.update(stages=self.stages, seconds=self.seconds)
+        return out
+
+
+def measure(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, names, pts, lm_idx,
+            params: CorrespondenceParams, rng: np.random.Generator, **parts: Any) -> FitReport:
+    """The fit's distances to the scan, landmark residuals and coverage; ``parts``: the other fields.
+
+    Parameters
+    ----------
+    index : ScanIndex
+        Every scan point.
+    x : (V, 3) float64, mm
+        The fitted skin.
+    skin : Skin
+        Its faces, boundary and face region.
+    status : (V,) int8
+    names : tuple of str
+    pts : (K, 3) float64, mm
+        The scan landmarks.
+    lm_idx : (K,) int64
+        Their skin vertices.
+    params : CorrespondenceParams
+        ``scan_samples`` and the overlap distance ``max_distance_mm``.
+    rng : Generator
+    """
+    return FitReport(**scan_measures(index, x, skin, status, names, pts, lm_idx, params, rng), **parts)
+
+
+def scan_measures(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, names, pts, lm_idx,
+                  params: CorrespondenceParams, rng: np.random.Generator) -> dict:
+    """The measured entries of :class:`FitReport` as a dict (see :func:`measure`)."""
+    m = len(index.points)
+    pick = rng.choice(m, size=min(m, max(params.scan_samples, 20000)), replace=False)
+    q = index.points[pick]
+    # exact closest points: the one ring of the nearest vertex can miss the closest face. A sparse
+    # sample of points on the surface: the per-point search beats the voxel clusters
+    _, d, face, _ = MeshClosestPoint(x, skin.faces).query(q, k=24, max_distance=params.max_distance_mm,
+                                                          per_point=True)
+    onb = skin.boundary[skin.faces[face]].any(axis=1)
+    overlap = (d < params.max_distance_mm) & ~onb
+    if index.boundary is not None:
+        overlap &= ~index.boundary[pick]
+    dd = d[overlap]
+    s2m = {"median": float(np.median(dd)) if len(dd) else None,
+           "rms": float(np.sqrt(np.mean(dd ** 2))) if len(dd) else None,
+           "p95": float(np.percentile(dd, 95)) if len(dd) else None,
+           "n": int(len(dd)), "overlap_fraction": float(overlap.mean())}
+    lres = {nm: float(np.linalg.norm(x[i] - p)) for nm, i, p in zip(names, lm_idx, pts, strict=True)}
+    return {
+        "scan_to_model_mm": s2m,
+        "landmark_residuals_mm": lres,
+        "landmark_residual_mean_mm": float(np.mean(list(lres.values()))) if lres else None,
+        "coverage": {"skin": float(status.mean()), "face": float(status[skin.face_region].mean())},
+        "n_scan_points": int(m),
+    }

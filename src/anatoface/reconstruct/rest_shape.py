@@ -1,0 +1,175 @@
+"""The rest-shape stage: the aligned prototype morphed (identity prior) and warped to the landmarks, and its levels."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..align import Similarity, landmark_warp
+from ..identity import fade_from_data, fit_identity, identity_modes
+from ..params import CorrespondenceParams, RestShapeParams, SpringParams
+from ..skin.correspond import ScanIndex
+from ..skin.fit import Level
+from ..skin.forces import Features, build_features
+from ..skin.model import SkinModel
+from .align import Alignment, unseen
+
+log = logging.getLogger(__name__)
+
+#: identity prior: face-region vertices in its data term, its closest-point distance limit (mm; the
+#: skin fit's own ``max_distance_mm`` when smaller), and the matched count below which it warns
+IDENTITY_SAMPLES = 3000
+IDENTITY_MAX_DISTANCE_MM = 5.0
+IDENTITY_MIN_MATCHED = 200
+
+
+@dataclass(frozen=True, eq=False)
+class RestShape:
+    """Outcome of :func:`rest_shape`: what the skin fit starts from and is held to.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64, mm
+        The full level's rest shape (scan frame): aligned, morphed, warped.
+    aligned : (V, 3) float64, mm
+        The similarity-aligned skin of the fit's prototype (or template).
+    landmark_index : (K,) int64
+        The landmarks' skin vertices.
+    model : SkinModel
+        The full level's spring system.
+    features : Features or None
+        The full level's landmark (feature) forces.
+    area_ref : float
+        Mean vertex mass of the full level (the data weights' unit).
+    eligible : (V,) bool or None
+        Vertices that take data (None: all).
+    levels : tuple of Level
+        What :func:`anatoface.skin.fit_skin` fits, coarse first.
+    x0 : (N, 3) float64, mm
+        Start of the first level.
+    upsample : callable or None
+        Coarse → full level positions.
+    """
+
+    vertices: np.ndarray
+    aligned: np.ndarray
+    landmark_index: np.ndarray
+    model: SkinModel
+    features: Features | None
+    area_ref: float
+    eligible: np.ndarray | None
+    levels: tuple[Level, ...]
+    x0: np.ndarray
+    upsample: Callable | None
+
+
+def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: SpringParams,
+               correspondence: CorrespondenceParams, rng: np.random.Generator) -> RestShape:
+    """The rest shape of the skin fit and its levels; figures go into ``alignment.info``.
+
+    Parameters
+    ----------
+    proto : Prototype
+        The fit's prototype (or template).
+    alignment : Alignment
+    params : RestShapeParams
+    spring : SpringParams
+        Density and feature forces of the levels.
+    correspondence : CorrespondenceParams
+        The identity prior's distance and angle limits; the vertices that take no data.
+    rng : Generator
+    """
+    skin, T, lms = proto.skin, alignment.transform, alignment.landmarks
+    lm_idx = np.array([proto.landmarks[nm] for nm in lms.names], dtype=np.int64)
+    aligned = rest = T.apply(skin.vertices)
+    disp = None
+    if params.identity_modes > 0:  # the morphable model's layout for the scan's shape, then the warp
+        disp = identity_displacement(proto, T, aligned, alignment.scan.thinned, lm_idx, lms.points, params,
+                                     correspondence, rng, alignment.info)
+        rest = aligned + disp
+    warp = None
+    if params.landmark_warp and lms:
+        warp = landmark_warp(rest[lm_idx], lms.points, smoothing=params.landmark_warp_smoothing,
+                             falloff_mm=params.landmark_warp_falloff_mm)
+        if warp is not None:
+            before, rest = rest, warp(rest)
+            alignment.info["landmark_warp_max_mm"] = float(np.linalg.norm(rest - before, axis=1).max())
+    model = SkinModel.from_mesh(rest, skin.faces, density=spring.density)
+    a_ref = float(model.masses.mean())
+    feat = None
+    if lms:
+        f = np.repeat(lm_idx[:, None], 3, axis=1)
+        b = np.zeros((len(lm_idx), 3))
+        b[:, 0] = 1.0
+        feat = build_features(model, f, b, lms.points, lms.names, q_ref=spring.q_ref, adjacency=skin.adjacency)
+    # the nostril linings take no data (CorrespondenceParams.nostril_data): no scanner sees into a nostril
+    hidden = unseen(proto, correspondence)
+    eligible = None if hidden is None else ~hidden
+    levels, x0, upsample = [], model.rest, None
+    if params.levels in ("coarse+full", "coarse"):
+        coarse, x0, upsample = _coarse_level(proto, T, disp, warp, model, a_ref, lm_idx, lms, spring, eligible)
+        levels.append(coarse)
+    if params.levels in ("coarse+full", "full"):
+        levels.append(Level("full", model, feat, model.masses / a_ref, eligible=eligible))
+    return RestShape(rest, aligned, lm_idx, model, feat, a_ref, eligible, tuple(levels), x0, upsample)
+
+
+def _coarse_level(proto, T: Similarity, disp, warp, model: SkinModel, a_ref: float, lm_idx: np.ndarray, lms,
+                  spring: SpringParams, eligible) -> tuple[Level, np.ndarray, Callable]:
+    """The coarse level, moved as the full one (identity displacement of the nearest full vertex, warp)."""
+    coarse = proto.coarse
+    cv = T.apply(coarse.vertices)
+    if disp is not None:  # the displacement of the nearest full-level vertex
+        cv = cv + disp[proto.coarse_nearest]
+    if warp is not None:
+        cv = warp(cv)
+    cm = SkinModel.from_mesh(cv, coarse.faces, density=spring.density)
+    cfeat = None
+    if lms:
+        qc = int(max(0, round(spring.q_ref * (model.mean_edge_length / cm.mean_edge_length))))
+        cfeat = build_features(cm, coarse.faces[coarse.fine_face[lm_idx]], coarse.fine_bary[lm_idx], lms.points,
+                               lms.names, q_ref=qc)
+    level = Level("coarse", cm, cfeat, cm.masses / a_ref, tol_scale=cm.mean_edge_length / model.mean_edge_length,
+                  eligible=None if eligible is None else eligible[proto.coarse_nearest])
+    Tinv = T.inverse()
+
+    def upsample(xc: np.ndarray) -> np.ndarray:
+        return T.apply(coarse.upsample(Tinv.apply(xc)))
+
+    return level, cm.rest, upsample
+
+
+def identity_displacement(proto, T: Similarity, aligned: np.ndarray, scan: ScanIndex, lm_idx: np.ndarray,
+                          pts: np.ndarray, params: RestShapeParams, correspondence: CorrespondenceParams,
+                          rng: np.random.Generator, info: dict) -> np.ndarray:
+    """The identity prior's displacement of the aligned prototype skin ``aligned`` (scan frame, mm).
+
+    Fits ``params.identity_modes`` ICT identity modes (:func:`anatoface.identity.fit_identity`) over
+    a sample of face-region vertices and fades the morph away from the vertices that found the
+    scan (:func:`anatoface.identity.fade_from_data`); the fit's figures go into ``info["identity"]``.
+    """
+    t0 = time.perf_counter()
+    skin = proto.skin
+    hidden = unseen(proto, correspondence)
+    face = np.flatnonzero(skin.face_region if hidden is None else skin.face_region & ~hidden)
+    sample = np.sort(rng.choice(face, size=min(len(face), IDENTITY_SAMPLES), replace=False))
+    fit = fit_identity(skin.vertices, skin.faces, identity_modes(params.identity_modes), T, scan, sample,
+                       landmark_index=lm_idx, landmarks=pts, data_sigma_mm=params.identity_data_sigma_mm,
+                       landmark_sigma_mm=params.identity_landmark_sigma_mm, huber_mm=params.identity_huber_mm,
+                       max_distance_mm=min(correspondence.max_distance_mm, IDENTITY_MAX_DISTANCE_MM),
+                       max_angle_deg=correspondence.max_angle_deg)
+    disp = fade_from_data(fit.vertices - aligned, skin.vertices, fit.matched_index,
+                          params.identity_falloff_mm / T.scale)
+    info["identity"] = {"modes": int(params.identity_modes), "rounds": fit.rounds,
+                        "residual_mm": fit.residual_mm, "matched": fit.matched,
+                        "weights_rms": float(np.sqrt(np.mean(fit.weights ** 2))),
+                        "max_displacement_mm": float(np.linalg.norm(disp, axis=1).max()),
+                        "seconds": time.perf_counter() - t0}
+    if fit.matched < IDENTITY_MIN_MATCHED:
+        log.warning("identity prior: only %d face vertices found the scan; the prior rests mostly on the "
+                    "landmarks", fit.matched)
+    return disp

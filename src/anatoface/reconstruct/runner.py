@@ -1,0 +1,207 @@
+"""The runner: the stages of :func:`reconstruct` in order (landmarks, align, rest shape, fit, finish, measure, layers)."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ..errors import AnatofaceError, InputError
+from ..params import FitParams, ReconstructParams
+from ..prototype import load_prototype
+from ..skin.fit import Progress, fit_skin
+from .align import POOR_POSE, Similarity, align
+from .finish import finish, relax
+from .layers import adapt_layers
+from .measure import measure
+from .rest_shape import rest_shape
+from .result import Reconstruction
+from .scan import LandmarkSet, ScanIndexes, landmark_set
+from .template import template_prototype
+from .timer import StageTimer
+
+log = logging.getLogger(__name__)
+
+
+def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
+                params: FitParams | ReconstructParams | None = None, progress: Progress | None = None,
+                adapt_layers: bool = True, rng: np.random.Generator | int | None = 0,
+                template: np.ndarray | None = None, prototype=None) -> Reconstruction:
+    """Fit the prototype skin to a range scan.
+
+    Parameters
+    ----------
+    scan : Scan, (vertices, faces) pair, or (N, 3) array
+        The scan in mm: an :class:`anatoface.io.scans.Scan` (anything with ``vertices``,
+        ``faces`` and optionally ``normals``), a ``(vertices (N, 3), faces (F, 3) or None)``
+        pair, or a bare point cloud.
+    landmarks : dict of str to (3,) array_like, mm, LandmarkSet, or None
+        Scan positions of prototype landmarks (any subset of ≥ 3 of the 23 names;
+        entries with NaN are skipped), or a :class:`LandmarkSet` (a detector's, with its source and
+        confidences). ``None``: the pose is searched (``AlignParams.pose_search``: every
+        axis-aligned orientation, multi-start ICP; the report's ``alignment.pose_search`` scores it),
+        rigid ICP with scale aligns the prototype, and a second fit starts from the first one's
+        landmark vertices (``AlignParams.landmark_free_refit``); the scan must be in mm.
+    params : FitParams or ReconstructParams, optional
+    progress : callable, optional
+        ``progress(stage, iteration, cap, info)``; stage ``'align'``, the fit stages and ``'layers'``.
+    adapt_layers : bool
+        Adapt the muscle and skull layers to the fitted skin (skipped with a warning when
+        the adaptation fails on a degenerate fit).
+    rng : Generator or int, optional
+        Seed for subsampling.
+    template : (V, 3) float64, mm, optional
+        A skin shape in the prototype's topology and vertex order to fit instead of the
+        prototype's own: the mean face of a population (``anatoface stats``), or an earlier
+        fit of the same person. Any frame (it is moved rigidly onto the prototype first). The
+        fit starts from it and its elastic forces hold its tangential layout, so faces fitted
+        from one template share its layout; the muscle and skull layers are still adapted from
+        the prototype. ``report['template']`` says how far it lies from the prototype. Not with
+        the identity prior (``identity_modes``), which models faces from the prototype's own.
+    prototype : Prototype, optional
+        The layered head to fit (default :func:`anatoface.prototype.load_prototype`).
+
+    Returns
+    -------
+    Reconstruction
+
+    Raises
+    ------
+    InputError
+        Empty scan, NaN points, fewer than 3 landmarks, unknown landmark names,
+        landmarks far off the scan (most of them, or all but two; a minority off the scan is
+        kept with a warning in ``report['alignment']``), scale implying other units, a
+        ``template`` of the wrong shape or size or that is no face in the prototype's topology.
+    FitError
+        Degenerate landmarks (``DEGENERATE_INPUT``), no data found (``INSUFFICIENT_DATA``),
+        divergence (``NON_CONVERGENCE``).
+
+    Examples
+    --------
+    >>> from anatoface.prototype import load_prototype          # doctest: +SKIP
+    >>> p = load_prototype()                                    # doctest: +SKIP
+    >>> lm = dict(zip(p.landmarks, p.landmark_positions()))     # doctest: +SKIP
+    >>> r = reconstruct((p.skin.vertices, p.skin.faces), lm)    # doctest: +SKIP
+    >>> float(abs(r.vertices - p.skin.vertices).max()) < 0.1    # doctest: +SKIP
+    True
+    """
+    params = params.flat() if isinstance(params, ReconstructParams) else params
+    params = params if params is not None else FitParams()
+    if not isinstance(params, FitParams):
+        raise InputError(f"params should be a FitParams or a ReconstructParams, got {type(params).__name__}")
+    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    base = prototype if prototype is not None else load_prototype()
+    proto, tinfo = (base, None) if template is None else template_prototype(base, template, params)
+    if landmarks is None and params.landmark_free_refit:
+        return _refit(base, proto, scan, params, progress, adapt_layers, rng, tinfo)
+    return fit(base, proto, scan, landmarks, params, progress=progress, layers=adapt_layers, rng=rng,
+               template_info=tinfo)
+
+
+def fit(base, proto, scan: Any, landmarks, params: FitParams, *, progress: Progress | None, layers: bool,
+        rng: np.random.Generator, indexes: ScanIndexes | None = None, template_info: dict | None = None,
+        timer: StageTimer | None = None) -> Reconstruction:
+    """One fit of ``proto`` (the prototype ``base``, or a template of it) to the scan: every stage in order."""
+    timer = timer if timer is not None else StageTimer(progress)
+    indexes = indexes if indexes is not None else ScanIndexes.build(scan, params, rng)
+    lms = landmark_set(landmarks, proto.landmarks, indexes.full, params)
+    timer.stop("index")
+    timer.start("align")
+    al = align(proto, indexes, lms, params, params, rng)
+    timer.stop("align", iterations=int(al.info.get("icp_iterations", 0)), shown=True)
+    rest = rest_shape(proto, al, params, params, params, rng)
+    timer.stop("setup")
+    res = fit_skin(list(rest.levels), al.scan.thinned, rest.x0, params=params, upsample=rest.upsample,
+                   progress=progress, rng=rng)
+    timer.fitted(res)
+    x = relax(base, rest, res.vertices, al.scan.thinned, params, timer)
+    # the aligned prototype: the reference of the unfolding and of the bundle (a template's own skin may fold
+    # a few tiny triangles, as the ICT modes do at the mouth corners and eyelids; the prototype has none)
+    reference = rest.aligned if proto is base else al.transform.apply(base.skin.vertices)
+    done = finish(rest, x, al.scan.full, proto.skin.faces, proto.skin.adjacency, reference, params, params)
+    _warn_if_capped(res, params)
+    report = measure(al.scan.full, done.vertices, proto.skin, done.status, al.landmarks.names, al.landmarks.points,
+                     rest.landmark_index, params, rng, folds=done.folds, alignment={"scale": al.transform.scale,
+                     **al.info}, template=template_info, converged=bool(res.converged),
+                     stages_at_cap=list(res.capped_stages))
+    timer.stop("report")
+    rec = Reconstruction(done.vertices, proto.skin.faces, done.status, al.transform.matrix, reference,
+                         al.landmarks.names, al.landmarks.points, done.vertices[rest.landmark_index]
+                         if len(rest.landmark_index) else np.zeros((0, 3)), timer.stages, {}, params,
+                         fit_report=report, prototype=base)
+    return _with_layers(rec, base, timer, layers, al.transform)
+
+
+def _with_layers(rec: Reconstruction, base, timer: StageTimer, layers: bool,
+                 transform: Similarity | None = None) -> Reconstruction:
+    """``rec`` with the adapted layers (when ``layers``), its stages and its report's total time."""
+    T = transform if transform is not None else Similarity.from_matrix(rec.transform)
+    found = adapt_layers(base, rec.vertices, T, timer) if layers else {}
+    report = rec.fit_report.replace(stages=timer.stages, seconds=timer.seconds)
+    if "depth_stats" in found:
+        report = report.replace(tissue_depth=found["depth_stats"])
+    return dataclasses.replace(rec, stages=timer.stages, report=report.to_dict(), fit_report=report, layers=found)
+
+
+def _warn_if_capped(res, params: FitParams) -> None:
+    if not res.converged:
+        # on noisy or sparse scans this is mostly the noise floor: the residual jitters and more
+        # iterations slide the skin along the scan rather than bring it closer (selfcheck_skin seed 3)
+        log.warning("the last fit stage (%s) stopped at its iteration cap (%d) before converging (residual %.3f "
+                    "mm); on a noisy or sparse scan that is often its noise floor. If preview.png shows the skin "
+                    "short of the scan, a larger max_iterations (--max-iterations) lets it settle",
+                    res.stages[-1].name, params.max_iterations, res.stages[-1].residual_mm)
+
+
+#: what the report says of the landmarks of a landmark-free fit
+_ESTIMATED = "none given: estimated by a first fit without landmarks"
+
+
+def _refit(base, proto, scan: Any, params: FitParams, progress: Progress | None, layers: bool,
+           rng: np.random.Generator, template_info: dict | None) -> Reconstruction:
+    """A fit without landmarks, then :func:`fit` again from the first one's landmark vertices.
+
+    The second fit warps its rest shape to those estimated landmarks, as a fit with landmarks
+    does, so the elastic forces keep the layout the first fit found instead of pulling it back
+    to the prototype's proportions; it puts no landmark forces on the full level
+    (``fine_feature_scale`` 0), so the data alone decide there. The first fit keeps its
+    tangential relaxation (it places the landmark vertices better). The report keeps the first
+    fit's alignment and stages (``first-…``) and lists no landmark residuals.
+    """
+    def first_progress(stage: str, it: int, cap: int, info: dict) -> None:
+        if progress is not None:
+            progress(f"first-{stage}", it, cap, info)
+
+    first_timer = StageTimer(first_progress)  # its index stage includes indexing the scan both fits query
+    indexes = ScanIndexes.build(scan, params, rng)
+    first = fit(base, proto, scan, None, params, progress=first_progress, layers=False, rng=rng, indexes=indexes,
+                template_info=template_info, timer=first_timer)
+    first_timer.progress = progress
+    pose = first.report["alignment"].get("pose_search")
+    if pose is not None and pose["score"] < POOR_POSE:  # warned already: no face to refine
+        return _with_layers(first, base, first_timer, layers)
+    estimated = LandmarkSet(tuple(proto.landmarks), first.vertices[list(proto.landmarks.values())], "estimated")
+    turned = bool(first.report["alignment"].get("scan_normals_turned"))
+    try:  # found (and warned about) by the first fit: the second starts from outward normals
+        second = fit(base, proto, scan, estimated, params.replace(fine_feature_scale=0.0), progress=progress,
+                     layers=layers, rng=rng, indexes=indexes.turned() if turned else indexes,
+                     template_info=template_info)
+    except AnatofaceError as exc:
+        log.warning("the second fit, from the landmarks the first fit estimated, failed (%s); keeping the first", exc)
+        return _with_layers(first, base, first_timer, layers)
+    drop = ("landmark_rms_mm", "landmarks_snapped_mm", "landmarks_off_scan")
+    alignment = {**{k: v for k, v in second.report["alignment"].items() if k not in drop},
+                 "landmarks": _ESTIMATED, "first_fit": first.report["alignment"]}
+    if turned:
+        alignment["scan_normals_turned"] = True
+    if pose is not None:
+        alignment["pose_search"] = pose
+    stages = {**{f"first-{k}": v for k, v in first.stages.items()}, **second.stages}
+    report = second.fit_report.replace(alignment=alignment, landmark_residuals_mm={}, landmark_residual_mean_mm=None,
+                                       stages=stages, seconds=first_timer.seconds)
+    return dataclasses.replace(second, landmark_names=(), landmarks_scan=np.zeros((0, 3)),
+                               landmarks_model=np.zeros((0, 3)), stages=stages, report=report.to_dict(),
+                               fit_report=report)

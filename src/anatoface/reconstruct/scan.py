@@ -1,0 +1,194 @@
+"""The scan and its landmarks as the stages take them: the scan indexes and the landmark set.
+
+The landmark set is its own stage (:func:`landmark_set`), between reading the scan and the
+alignment: landmarks come from the caller (``'given'``), from a detector (``'detected'``), or
+from a first fit without landmarks (``'estimated'``), each with a confidence in [0, 1]; a detector
+plugs in by passing a :class:`LandmarkSet` to :func:`anatoface.reconstruct`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from ..errors import InputError
+from ..mesh import check_mesh
+from ..params import AlignParams, CorrespondenceParams
+from ..skin.correspond import ScanIndex
+
+#: where a landmark set came from
+LandmarkSource = Literal["given", "detected", "guessed", "estimated"]
+
+
+@dataclass(frozen=True, eq=False)
+class ScanIndexes:
+    """The scan indexed with every point (final correspondences, report) and voxel-thinned (alignment, fit)."""
+
+    full: ScanIndex
+    thinned: ScanIndex
+
+    @classmethod
+    def build(cls, scan: Any, params: CorrespondenceParams, rng: np.random.Generator) -> ScanIndexes:
+        """Index ``scan`` (see :func:`scan_arrays`), thinned to ``params.scan_thinning_mm``."""
+        v, f, n = scan_arrays(scan)
+        index = ScanIndex.build(v, f, n, rng=rng)
+        return cls(index, index.thinned(params.scan_thinning_mm))
+
+    def turned(self) -> ScanIndexes:
+        """Both indexes with the scan's normals reversed."""
+        return ScanIndexes(turned(self.full), turned(self.thinned))
+
+
+def turned(scan: ScanIndex) -> ScanIndex:
+    """``scan`` with its normals reversed."""
+    return scan if scan.normals is None else dataclasses.replace(scan, normals=-scan.normals)
+
+
+def scan_arrays(scan: Any) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """(vertices, faces or None, normals or None) from a Scan object, a (V, F) pair or an (N, 3) array."""
+    if hasattr(scan, "vertices"):
+        v = scan.vertices
+        f = getattr(scan, "faces", None)
+        n = getattr(scan, "normals", None)
+    elif isinstance(scan, (tuple, list)) and len(scan) == 2 and not np.isscalar(scan[0]) \
+            and np.ndim(scan[0]) == 2:
+        v, f = scan
+        n = None
+    else:
+        v, f, n = scan, None, None
+    try:
+        v, f = check_mesh(v, f, name="scan")
+    except InputError as exc:
+        if "has no vertices" in str(exc):
+            raise InputError("scan is empty (no points)") from None
+        raise
+    if f is not None and len(f) == 0:
+        f = None
+    if n is not None:
+        n = np.asarray(n, dtype=np.float64)
+        if n.shape != v.shape or not np.isfinite(n).all():
+            n = None
+    return v, f, n
+
+
+@dataclass(frozen=True, eq=False)
+class LandmarkSet:
+    """Named scan landmarks, where they came from and how far each is trusted.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Prototype landmark names (empty: no landmarks).
+    points : (K, 3) float64, mm
+        Scan-frame positions.
+    source : {'given', 'detected', 'guessed', 'estimated'}
+    confidence : (K,) float64
+        Per landmark, in [0, 1] (1 for given ones).
+    snapped_mm : (K,) float64, mm
+        How far :func:`snap_landmarks` moved each onto the scan.
+    """
+
+    names: tuple[str, ...] = ()
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    source: LandmarkSource = "given"
+    confidence: np.ndarray | None = None
+    snapped_mm: np.ndarray | None = None
+
+    def __bool__(self) -> bool:
+        return bool(self.names)
+
+    def moved_to(self, points: np.ndarray, **changes: Any) -> LandmarkSet:
+        """The same landmarks at ``points``."""
+        return dataclasses.replace(self, points=np.asarray(points, dtype=np.float64), **changes)
+
+
+def parse_landmarks(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Mapping[str, int]) -> LandmarkSet:
+    """The landmark argument of :func:`anatoface.reconstruct` checked against the ``known`` names.
+
+    Raises
+    ------
+    InputError
+        Not a mapping, an unknown name, a position that is not 3 numbers, fewer than 3 finite ones.
+    """
+    if landmarks is None:
+        return LandmarkSet()
+    source: LandmarkSource = "given"
+    conf = None
+    if isinstance(landmarks, LandmarkSet):
+        source, conf = landmarks.source, landmarks.confidence
+        landmarks = dict(zip(landmarks.names, landmarks.points, strict=True))
+    if not isinstance(landmarks, Mapping):
+        raise InputError("landmarks should be a dict of name -> (3,) position in mm")
+    names, pts = [], []
+    for name, p in landmarks.items():
+        if name not in known:
+            raise InputError(f"unknown landmark {name!r}; expected names like {', '.join(list(known)[:4])}, ...")
+        a = np.asarray(p, dtype=np.float64).reshape(-1)
+        if a.shape != (3,):
+            raise InputError(f"landmark {name!r} should be 3 coordinates, got shape {np.shape(p)}")
+        if not np.isfinite(a).all():
+            continue  # a landmark that is not present in the scan
+        names.append(name)
+        pts.append(a)
+    if len(names) < 3:
+        raise InputError(f"need at least 3 landmarks with finite positions to align the prototype, got {len(names)}")
+    keep = [list(landmarks).index(n) for n in names]
+    conf = np.ones(len(names)) if conf is None else np.asarray(conf, dtype=np.float64)[keep]
+    return LandmarkSet(tuple(names), np.asarray(pts), source, conf)
+
+
+def landmark_set(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Mapping[str, int], scan: ScanIndex,
+                 params: AlignParams) -> LandmarkSet:
+    """The landmark stage: the landmarks checked and snapped onto the scan surface (``params.snap_landmarks_mm``)."""
+    lms = parse_landmarks(landmarks, known)
+    pts, snapped = snap_landmarks(scan, lms.points, params.snap_landmarks_mm)
+    return lms.moved_to(pts, snapped_mm=snapped)
+
+
+def snap_landmarks(scan: ScanIndex, points: np.ndarray, limit_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Landmarks near the scan moved onto its surface: the tangent plane at the nearest scan point.
+
+    Landmarks picked on a scan lie on it already (they hardly move); noisy ones (a detector, another
+    scan's annotation) lose the part of their error along the surface normal, which would otherwise
+    pull the skin off the scan near them.
+
+    Parameters
+    ----------
+    scan : ScanIndex
+    points : (K, 3) float64, mm
+    limit_mm : float, mm
+        Landmarks farther than this from the nearest scan point stay where they are (over a hole
+        or a region the scanner missed, the nearest surface is not theirs). 0 moves none.
+
+    Returns
+    -------
+    points : (K, 3) float64, mm
+    moved : (K,) float64, mm
+        How far each landmark moved (0 for those left alone).
+
+    Examples
+    --------
+    >>> g = np.stack(np.meshgrid(np.arange(20.0), np.arange(20.0)), -1).reshape(-1, 2)
+    >>> plane = ScanIndex.build(np.c_[g, np.zeros(len(g))])  # a point cloud in z = 0
+    >>> p, moved = snap_landmarks(plane, np.array([[5.2, 6.1, 0.8], [5.0, 5.0, 9.0]]), 3.0)
+    >>> np.round(p, 6).tolist(), np.round(moved, 6).tolist()
+    ([[5.2, 6.1, 0.0], [5.0, 5.0, 9.0]], [0.8, 0.0])
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    moved = np.zeros(len(pts))
+    if len(pts) == 0 or not limit_mm > 0:
+        return pts.copy(), moved
+    d, i = scan.tree.query(pts, workers=-1)
+    near = d <= limit_mm
+    if not near.any():
+        return pts.copy(), moved
+    n = scan.normals_at(i[near])
+    off = np.einsum("ij,ij->i", pts[near] - scan.points[i[near]], n)
+    out = pts.copy()
+    out[near] = pts[near] - off[:, None] * n
+    moved[near] = np.abs(off)
+    return out, moved
