@@ -11,6 +11,7 @@ import contextlib
 import os
 import shutil
 import tempfile
+import zipfile
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO
@@ -158,6 +159,19 @@ def _foreign_entries(folder: Path, kind: str) -> list[str]:
     return sorted(e.name for e in folder.iterdir() if e.name not in (dirs if e.is_dir() else files))
 
 
+#: the member of a model bundle's ``.npz`` archive that marks it as one (:func:`anatoface.model.is_bundle`)
+BUNDLE_MARKER = "format.npy"
+
+
+def zip_has_member(path: str | Path, name: str) -> bool:
+    """Whether ``path`` is a zip archive (an ``.npz``) with a member ``name``, without reading it."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            return name in z.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
 def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()) -> Path:
     """Refuse an output folder that a new output of ``kind`` must not replace.
 
@@ -185,8 +199,6 @@ def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path
         non-empty folder that is not an earlier output of this kind, or holds files or
         folders besides those such an output has (:data:`OUTPUT_ENTRIES`).
     """
-    from .model import is_bundle  # the bundle format is model.py's business
-
     if kind not in OUTPUT_KINDS:
         raise ValueError(f"unknown output kind {kind!r}")
     given = str(path)
@@ -211,7 +223,7 @@ def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path
             raise InputError(f"cannot use output folder {given}: {os_reason(exc)}") from None
         if not entries:
             return out
-        if not set(OUTPUT_KINDS[kind]) <= entries or (kind == "model" and not is_bundle(out / "model.npz")):
+        if not set(OUTPUT_KINDS[kind]) <= entries or (kind == "model" and not zip_has_member(out / "model.npz", BUNDLE_MARKER)):
             shown = ", ".join(sorted(entries)[:3]) + (", ..." if len(entries) > 3 else "")
             raise InputError(f"output folder {given} exists and is not an anatoface {kind} folder "
                              f"(it holds {shown}); it would be replaced as a whole: name a new or empty "

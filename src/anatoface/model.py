@@ -17,7 +17,11 @@ from typing import Any
 
 import numpy as np
 
+from . import __version__
 from .errors import InputError
+from .fsutil import BUNDLE_MARKER, atomic_path, zip_has_member
+from .muscles import LinearMuscle, MuscleSet, SheetMuscle
+from .prototype import load_prototype
 
 BUNDLE_FORMAT = "anatoface-model"
 BUNDLE_VERSION = 1
@@ -82,9 +86,6 @@ class ModelBundle:
     @classmethod
     def from_reconstruction(cls, rec: Any, *, meta: Mapping[str, Any] | None = None) -> ModelBundle:
         """The bundle of a :class:`anatoface.reconstruct.Reconstruction` (skin, layers, report, provenance)."""
-        from . import __version__
-        from .prototype import load_prototype
-
         skin = (rec.prototype if rec.prototype is not None else load_prototype()).skin
         m = {"anatoface_version": __version__, "params": rec.params.to_dict()}
         if meta:
@@ -130,8 +131,6 @@ class ModelBundle:
             out[name] = np.array(json.dumps(getattr(self, name), default=json_default))
         for k, v in self.extra.items():
             out[k] = np.asarray(v)
-        from .fsutil import atomic_path
-
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez_compressed(fh, **out)
         return path
@@ -212,11 +211,7 @@ def _bundle_file(path: Path) -> Path:
 
 def is_bundle(path: str | Path) -> bool:
     """Whether ``path`` is a file holding an anatoface model bundle (its format marker), without loading it."""
-    try:
-        with zipfile.ZipFile(path) as z:
-            return "format.npy" in z.namelist()
-    except (OSError, zipfile.BadZipFile):
-        return False
+    return zip_has_member(path, BUNDLE_MARKER)
 
 
 def _read_members(npz: Path) -> dict[str, np.ndarray]:
@@ -406,8 +401,6 @@ def _validate(kw: dict[str, Any], npz: Path) -> None:
 
 def _check_muscles(d: dict, n_faces: int, npz: Path) -> None:
     """Parse the muscle layer as :meth:`MuscleSet.from_dict` does; check anchors and geometry."""
-    from .muscles import LinearMuscle, MuscleSet, SheetMuscle
-
     try:
         ms = MuscleSet.from_dict(d)
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:

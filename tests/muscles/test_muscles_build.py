@@ -7,13 +7,14 @@ import pytest
 
 from anatoface.errors import InputError
 from anatoface.mesh import MeshClosestPoint, vertex_normals
-from anatoface.muscles import MuscleSet, load_prototype_muscles
+from anatoface.muscles import MuscleSet
 from anatoface.muscles.build import (
     REQUIRED_LINEAR,
     build_muscles,
     expand_definitions,
     load_definitions,
 )
+from anatoface.prototype import load_prototype_muscles
 
 MIRROR = np.array([-1.0, 1.0, 1.0])
 

@@ -281,7 +281,7 @@ def animate(
     names, displacements = expressions_with(*stored, label, disp.astype(np.float32))
 
     from ..fsutil import atomic_files
-    from .apps import input_files
+    from .common import input_files
 
     # -o may be the model folder itself: its own files (skin.ply, model.npz, ...) stay untouched
     sources = [] if folder is None else [p for p in input_files(folder) if p.name != store.name]

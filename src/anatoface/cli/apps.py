@@ -21,6 +21,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from ..errors import InputError
 from ..fsutil import atomic_files, os_reason, resolve
 from . import app, console, name_list, units_option, user_errors
+from .common import check_range, input_files  # noqa: F401  (used by the commands here and in animate)
 
 #: image formats ``texture`` writes, by extension (Pillow format names)
 TEXTURE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF",
@@ -39,27 +40,6 @@ DASK_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
 _PROBED = ("tcp", "tls", "ws", "wss")
 #: seconds to wait for the scheduler's port to answer
 CONNECT_TIMEOUT_S = 5.0
-
-
-def input_files(*paths: str | Path) -> list[Path]:
-    """The files a command reads from its model arguments: a folder's files, or the file itself.
-
-    Outputs may not be any of them (:func:`anatoface.fsutil.atomic_files`), so ``-o`` pointing
-    into a model folder cannot overwrite its model.npz, skin.ply or pictures.
-    """
-    out: list[Path] = []
-    for p in map(Path, paths):
-        if p.is_dir():
-            out += [q for q in p.iterdir() if q.is_file()]
-        elif p.exists():
-            out.append(p)
-    return out
-
-
-def check_range(value: float, option: str, lo: float, hi: float, *, unit: str = "") -> None:
-    """Refuse a number outside ``[lo, hi]`` (or not finite) with a one-line :class:`InputError`."""
-    if not (np.isfinite(value) and lo <= value <= hi):
-        raise InputError(f"{option} should be from {lo:g} to {hi:g}{unit}, got {value:g}")
 
 
 def check_scheduler(scheduler: str | None) -> tuple[str, str, int] | None:

@@ -86,7 +86,7 @@ def capture(
     from ..io.writers import write_mesh
     from ..prototype import load_prototype
     from ..viewer.capture_figure import render_capture
-    from .apps import input_files
+    from .common import input_files
 
     if not EXPRESSION_NAME.match(name):
         raise InputError(f"--name should be a plain file name stem (letters, digits, '_', '-', '.', not starting "

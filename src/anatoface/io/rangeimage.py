@@ -39,8 +39,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..mesh.grid import grid_triangles
+from ._common import check_coordinates, scan_stem
 from ._gzip import read_maybe_gzipped
-from .scans import check_coordinates, scan_stem
 
 #: FRGC's value of a coordinate with no return
 FRGC_INVALID = -999999.0

@@ -33,7 +33,6 @@ Decisions
 from __future__ import annotations
 
 import logging
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +43,14 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ._arrays import as_faces
+from ._common import (  # noqa: F401
+    _GZ_FORMATS,
+    _SPACE_TAG,
+    MAX_COORDINATE,
+    check_coordinates,
+    scan_stem,
+    scan_suffix,
+)
 from ._warn import ScanWarning, UnitsWarning  # noqa: F401  (re-exported)
 from ._warn import warn as _warn
 from .obj import read_obj
@@ -55,48 +62,11 @@ Units = Literal["mm", "cm", "m"]
 UNIT_SCALE: dict[str, float] = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 #: plausible bounding-box diagonal of a face/head/bust scan, mm
 PLAUSIBLE_DIAGONAL_MM: tuple[float, float] = (50.0, 1500.0)
-#: largest coordinate magnitude accepted in a file (1e12: a million km in mm), beyond which distances overflow
-MAX_COORDINATE = 1e12
-
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".vtk", ".vtp", ".vtu", ".wrl", ".wrz", ".x3d", ".x3dz")
 #: range images of the face-recognition databases (FRGC, Bosphorus), triangulated on reading
 RANGE_SUFFIXES = (".abs", ".bnt")
 CLOUD_SUFFIXES = (".xyz", ".pts", ".csv")
 SCAN_SUFFIXES = MESH_SUFFIXES + RANGE_SUFFIXES + CLOUD_SUFFIXES
-#: gzip-compressed forms, read as the format they hold (FRGC distributes ``.abs.gz``)
-_GZ_FORMATS = {".abs.gz": ".abs", ".wrl.gz": ".wrl"}
-
-
-def scan_suffix(path: str | Path) -> str:
-    """The scan format of a file name: its lower-case extension (``.abs`` for ``.abs.gz``, ``.wrl`` for ``.wrl.gz``).
-
-    Examples
-    --------
-    >>> scan_suffix("02463d452.abs.gz"), scan_suffix("F0001_NE00WH_F3D.wrl.gz"), scan_suffix("Face.OBJ")
-    ('.abs', '.wrl', '.obj')
-    """
-    name = Path(path).name.lower()
-    for gz, fmt in _GZ_FORMATS.items():
-        if name.endswith(gz):
-            return fmt
-    return Path(name).suffix
-
-
-def scan_stem(path: str | Path) -> str:
-    """A scan file's name without its format extension (``02463d452`` for ``02463d452.abs.gz``).
-
-    Examples
-    --------
-    >>> scan_stem("/data/02463d452.abs.gz"), scan_stem("face.ply")
-    ('02463d452', 'face')
-    """
-    p = Path(path)
-    for gz in _GZ_FORMATS:
-        if p.name.lower().endswith(gz):
-            return p.name[: -len(gz)]
-    return p.stem
-
-
 def check_units(units: Units | None) -> float:
     """Scale factor to millimetres for ``units`` (``None`` means mm)."""
     if units is None:
@@ -671,14 +641,6 @@ def _read_text_cloud(path: Path) -> dict:
 # --------------------------------------------------------------------------------------
 
 
-def check_coordinates(v: np.ndarray, what: str) -> None:
-    """InputError when a finite coordinate of ``v`` exceeds :data:`MAX_COORDINATE` in magnitude."""
-    big = float(np.abs(v).max(initial=0.0, where=np.isfinite(v)))
-    if big > MAX_COORDINATE:
-        raise InputError(f"{what}: a coordinate of {big:.3g}, which no face scan in mm, cm or m has "
-                         "(a damaged file, or a no-data value the format does not declare)")
-
-
 def _finish(raw: dict, *, units: Units | None, path: Path | None, warn_units: bool) -> Scan:
     """Drop non-finite points, scale to mm, check size, build the Scan."""
     what = str(path) if path is not None else "scan"
@@ -754,10 +716,6 @@ def _finish(raw: dict, *, units: Units | None, path: Path | None, warn_units: bo
     if normals is not None:
         object.__setattr__(scan, "normals_source", "file" if path is not None else "given")
     return scan
-
-
-#: 3D Slicer's coordinate-system tag in mesh file headers ("3D Slicer output. SPACE=LPS")
-_SPACE_TAG = re.compile(rb"\bSPACE=(RAS|LPS)\b")
 
 
 def check_space(space: str | None) -> str | None:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .scans import _SPACE_TAG
+from ._common import _SPACE_TAG
 
 #: legacy VTK data type names -> big-endian numpy dtypes
 _TYPES = {

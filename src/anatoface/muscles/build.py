@@ -453,38 +453,4 @@ def _sphincter(name: str, side: str, d: dict, skin: _Surface, landmarks: dict[st
                            SkinAnchor(int(f[1]), w[1]), float(d.get("falloff", 1.0)), float(d.get("depth_mm", 3.0)))
 
 
-# ----------------------------------------------------------------------------- the prototype
-
-
-@functools.lru_cache(maxsize=2)
-def _cached(mirror: str | None) -> MuscleSet:
-    from ..prototype import load_prototype
-
-    proto = load_prototype()
-    skull = proto.skull
-    return build_muscles(proto.skin.vertices, proto.skin.faces, proto.landmarks, skull.vertices, skull.faces)
-
-
-def load_prototype_muscles() -> MuscleSet:
-    """The prototype muscle layer, built on the prototype skin and skull (cached).
-
-    Returns
-    -------
-    MuscleSet
-        28 muscles: 21 linear (10 pairs and procerus), 4 sheet (frontalis and
-        platysma, left and right), 3 sphincter (orbicularis oris, orbicularis oculi
-        left and right).
-
-    Examples
-    --------
-    >>> ms = load_prototype_muscles()                 # doctest: +SKIP
-    >>> len(ms), len(ms.of_kind("sphincter"))         # doctest: +SKIP
-    (28, 3)
-    """
-    from .. import assets
-
-    m = assets.mirror_dir()
-    return _cached(None if m is None else str(m))
-
-
-__all__ = ["REQUIRED_LINEAR", "build_muscles", "expand_definitions", "load_definitions", "load_prototype_muscles"]
+__all__ = ["REQUIRED_LINEAR", "build_muscles", "expand_definitions", "load_definitions"]

@@ -13,8 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import assets
+from ..muscles import MuscleSet
+from ..muscles.build import build_muscles
 from .landmarks import LANDMARK_NAMES, MIRROR, landmark_indices
 from .skin import SLIDE_FACES, CoarseLevel, Skin, load_coarse, load_skin
+from .skull import load_skull
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,15 +64,11 @@ class Prototype:
     @functools.cached_property
     def skull(self):
         """The placed skull (:class:`anatoface.prototype.skull.Skull`)."""
-        from .skull import load_skull
-
         return load_skull()
 
     @functools.cached_property
     def muscles(self):
-        """The prototype muscle set (:class:`anatoface.muscles.MuscleSet`)."""
-        from ..muscles import load_prototype_muscles
-
+        """The prototype muscle set (:class:`anatoface.muscles.MuscleSet`, :func:`load_prototype_muscles`)."""
         return load_prototype_muscles()
 
     def with_template(self, vertices: np.ndarray) -> Prototype:
@@ -117,11 +117,36 @@ def _cached(key: str | None) -> Prototype:
 
 def load_prototype() -> Prototype:
     """The prototype head (cached per asset location)."""
-    from .. import assets
-
     m = assets.mirror_dir()
     return _cached(None if m is None else str(m))
 
 
+@functools.lru_cache(maxsize=2)
+def _muscles(mirror: str | None) -> MuscleSet:
+    proto = load_prototype()
+    skull = proto.skull
+    return build_muscles(proto.skin.vertices, proto.skin.faces, proto.landmarks, skull.vertices, skull.faces)
+
+
+def load_prototype_muscles() -> MuscleSet:
+    """The prototype muscle layer, built on the prototype skin and skull (cached per asset location).
+
+    Returns
+    -------
+    MuscleSet
+        28 muscles: 21 linear (10 pairs and procerus), 4 sheet (frontalis and
+        platysma, left and right), 3 sphincter (orbicularis oris, orbicularis oculi
+        left and right).
+
+    Examples
+    --------
+    >>> ms = load_prototype_muscles()                 # doctest: +SKIP
+    >>> len(ms), len(ms.of_kind("sphincter"))         # doctest: +SKIP
+    (28, 3)
+    """
+    m = assets.mirror_dir()
+    return _muscles(None if m is None else str(m))
+
+
 __all__ = ["LANDMARK_NAMES", "MIRROR", "CoarseLevel", "Prototype", "Skin", "landmark_indices",
-           "load_coarse", "load_prototype", "load_skin"]
+           "load_coarse", "load_prototype", "load_prototype_muscles", "load_skin"]

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import assets
+from ..fsutil import atomic_path
 from ..io.obj import read_obj
 from ..mesh import adjacency, boundary_vertices, closest_points, edges, lumped_areas
 
@@ -238,8 +239,6 @@ def _cached_coarse(mirror: str | None, target_faces: int = COARSE_FACES) -> Coar
             pass
     coarse = build_coarse(skin, target_faces=target_faces)
     try:
-        from ..fsutil import atomic_path
-
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, vertices=coarse.vertices, faces=coarse.faces, fine_face=coarse.fine_face,

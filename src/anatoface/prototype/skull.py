@@ -58,9 +58,12 @@ from scipy.spatial import cKDTree
 
 from .. import assets
 from ..errors import FitError, InputError
+from ..fsutil import atomic_path
 from ..io.obj import read_obj
 from ..mesh import MeshClosestPoint, boundary_vertices, vertex_normals
 from ..mesh.warp import Warp, fit_warp
+from .landmarks import landmark_indices
+from .skin import load_skin
 
 log = logging.getLogger(__name__)
 
@@ -645,14 +648,11 @@ def _push_inside(v: np.ndarray, side: _SkinSide, clearance: float, *, iterations
 
 
 def _build(resolution: str) -> Skull:
-    from . import load_prototype
-
-    proto = load_prototype()
-    skin = proto.skin
-    points = depth_points(proto.landmarks)
+    skin, landmarks = load_skin(), landmark_indices()
+    points = depth_points(landmarks)
     low = read_obj(assets.fetch(_ASSET["low"]))
     vault = tissue_depth_table()["vault"]
-    vault_above = float(skin.vertices[proto.landmarks["glabella"], 1]) + float(vault["above_glabella_mm"])
+    vault_above = float(skin.vertices[landmarks["glabella"], 1]) + float(vault["above_glabella_mm"])
     transform, warp, v_low, min_clear = _place(low.vertices, low.faces, skin.vertices, skin.faces, points,
                                                 skull_landmarks(), scalp_mm=float(vault["scalp_mm"]),
                                                 vault_above_mm=vault_above)
@@ -714,8 +714,6 @@ def _save(skull: Skull, path) -> None:
         d_point=np.array([r.skull_point for r in t]).reshape(-1, 3), d_measure=np.array([r.measure for r in t]),
         d_ray=np.array([r.ray_mm for r in t]), d_closest=np.array([r.closest_mm for r in t]),
     )
-    from ..fsutil import atomic_path
-
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
 
