@@ -16,6 +16,7 @@ https://doi.org/10.1109/IM.2001.924423
 
 from __future__ import annotations
 
+import itertools
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import FitError, InputError
+from .mesh.warp import fit_warp
 from .sides import sided_partner
 
 log = logging.getLogger(__name__)
@@ -349,8 +351,6 @@ def axis_rotations() -> np.ndarray:
     >>> r.shape, bool(np.allclose(r[0], np.eye(3))), bool(np.allclose(np.linalg.det(r), 1))
     ((24, 3, 3), True, True)
     """
-    import itertools
-
     out = []
     for perm in itertools.permutations(range(3)):
         for signs in itertools.product((1.0, -1.0), repeat=3):
@@ -645,8 +645,6 @@ def landmark_warp(source: np.ndarray, target: np.ndarray, *, smoothing: float = 
     >>> bool(np.allclose(w(np.zeros((1, 3))), [[1.0, 0, 0]]))
     True
     """
-    from .mesh.warp import fit_warp
-
     src = np.asarray(source, dtype=np.float64)
     tgt = np.asarray(target, dtype=np.float64)
     if len(src) < 5:

@@ -75,6 +75,7 @@ from .mesh import (
 )
 from .muscles.types import MuscleSet, SheetMuscle, SphincterMuscle
 from .muscles.waters import MuscleField, muscle_field
+from .prototype import load_prototype
 from .sides import sided_partner
 
 log = logging.getLogger(__name__)
@@ -659,8 +660,6 @@ class Animator:
     def _jaw_setup(self, landmarks: Mapping[str, int] | None) -> dict | None:
         """Hinge axis and per-vertex jaw weight of the mandible's skin, from landmarks."""
         if landmarks is None:
-            from .prototype import load_prototype
-
             try:
                 proto = load_prototype()
             except Exception:  # noqa: BLE001 - assets unavailable: no jaw

@@ -19,14 +19,19 @@ import time
 import traceback
 import warnings
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import as_completed as futures_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .errors import AnatofaceError, InputError
-from .fsutil import check_output_dir, resolve
+from .fsutil import atomic_path, check_output_dir, resolve
+from .io._warn import ScanWarning, UnitsWarning
 from .io.landmarks import names_its_points
 from .io.scans import SCAN_SUFFIXES, scan_stem, scan_suffix
+from .outputs import read_template, reconstruct_file
+from .reconstruct import validate_template
 
 log = logging.getLogger(__name__)
 
@@ -201,9 +206,6 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
     check_summary_path(out / "batch.json")
     tmpl = None
     if template is not None:
-        from .outputs import read_template
-        from .reconstruct import validate_template
-
         validate_template(read_template(template))
         tmpl = str(resolve(template))
     names = None if landmark_names is None else tuple(landmark_names)
@@ -232,9 +234,6 @@ def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
     t0 = time.perf_counter()
     with _collect_warnings() as said:
         try:
-            from .io._warn import ScanWarning, UnitsWarning
-            from .outputs import reconstruct_file
-
             with warnings.catch_warnings():
                 # the I/O layer logs these warnings too; on a Dask worker the Python warning would
                 # print them a second time, with a source line
@@ -299,11 +298,9 @@ def run_batch(jobs: Sequence[BatchJob], *, scheduler: str | None = None, workers
         for i, j in enumerate(jobs):
             done(i, run_job(j, config))
     elif scheduler == "processes":
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
         with ProcessPoolExecutor(max_workers=workers) as ex:
             futs = {ex.submit(run_job, j, config): i for i, j in enumerate(jobs)}
-            for f in as_completed(futs):
+            for f in futures_completed(futs):
                 done(futs[f], f.result())
     else:
         try:
@@ -364,8 +361,6 @@ def check_summary_path(path: str | Path) -> Path:
 
 def write_summary(results: Sequence[BatchResult], path: str | Path) -> Path:
     """Write :func:`summary` as JSON (atomically)."""
-    from .fsutil import atomic_path
-
     path = Path(path)
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(summary(results), indent=2, default=float))

@@ -8,6 +8,7 @@ permissions an ordinary ``open`` would give (``0o666`` less the umask), not ``mk
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import tempfile
@@ -151,7 +152,6 @@ def _foreign_entries(folder: Path, kind: str) -> list[str]:
     """Names in ``folder`` that an output of ``kind`` does not write there."""
     files, dirs = OUTPUT_ENTRIES[kind], set()
     if kind == "database":  # one folder per subject that its database.json names
-        import json
 
         with contextlib.suppress(OSError, ValueError, AttributeError):
             dirs = {x for x in json.loads((folder / "database.json").read_text()).get("subjects", [])

@@ -36,6 +36,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from . import assets
 from .align import Similarity
@@ -240,7 +241,6 @@ def fade_from_data(displacement: np.ndarray, rest: np.ndarray, matched_index: np
         return np.array(displacement, dtype=np.float64)
     if len(matched_index) == 0:
         return np.zeros_like(displacement, dtype=np.float64)
-    from scipy.spatial import cKDTree
 
     d, _ = cKDTree(rest[matched_index]).query(rest, workers=-1)
     return displacement * np.exp(-((d / falloff_mm) ** 2))[:, None]

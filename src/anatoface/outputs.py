@@ -21,6 +21,15 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
+from .fsutil import atomic_dir, check_output_dir
+from .io import read_scan
+from .io.landmarks import load_landmarks_for_fit, write_landmarks_slicer
+from .io.scans import declared_space, scan_stem
+from .io.writers import write_obj, write_ply, write_vtk
+from .model import ModelBundle, is_bundle, json_default
+from .params import FitParams
+from .prototype import load_prototype
+from .reconstruct import reconstruct
 
 log = logging.getLogger(__name__)
 
@@ -49,10 +58,6 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
     Path
         The output folder.
     """
-    from .fsutil import atomic_dir
-    from .io.writers import write_ply
-    from .model import json_default
-
     bundle = rec.to_bundle(meta=meta)
     shown = None  # the scan as the pictures draw it, built once for all of them
     if pictures and scan is not None:
@@ -110,9 +115,6 @@ def read_template(path: str | Path) -> np.ndarray:
     InputError
         Missing or unreadable file, an ``.npz`` that is neither a model nor a shape model.
     """
-    from .io import read_scan
-    from .model import ModelBundle, is_bundle
-
     p = Path(path)
     if not p.exists():
         raise InputError(f"template {p}: no such file or folder")
@@ -183,12 +185,6 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         Unreadable inputs, bad parameters, an output path that is a file, a folder holding an
         input or the current folder, or a non-empty folder that is not an earlier model folder.
     """
-    from .fsutil import check_output_dir
-    from .io import read_scan
-    from .io.landmarks import load_landmarks_for_fit
-    from .params import FitParams
-    from .reconstruct import reconstruct
-
     output = Path(output)
     inputs = [scan_path] if landmarks_path is None else [scan_path, landmarks_path]
     if template is not None:
@@ -201,7 +197,6 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
     rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl)
-    from .io.scans import scan_stem
 
     info = {"name": scan_stem(scan_path), "scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
             "landmarks": None if landmarks_path is None else str(landmarks_path),
@@ -251,9 +246,6 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
     list of str
         The names of the files written.
     """
-    from .io.landmarks import write_landmarks_slicer
-    from .io.writers import write_obj, write_ply, write_vtk
-
     if fmt not in LAYER_FORMATS:
         raise InputError(f"unknown mesh format {fmt!r}; choose one of {', '.join(LAYER_FORMATS)}")
     folder = Path(folder)
@@ -310,11 +302,6 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply") ->
     InputError
         Not a model, an unknown format, or an output folder that may not be replaced.
     """
-    from .fsutil import atomic_dir
-    from .io.scans import declared_space
-    from .model import ModelBundle
-    from .prototype import load_prototype
-
     model = Path(model)
     source = model / "model.npz" if model.is_dir() else model
     b = ModelBundle.load(model)

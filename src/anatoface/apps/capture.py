@@ -34,9 +34,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import lsq_linear
+from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
+from ..mesh import vertex_normals
 from ..sides import sided_partner
+from .stats import similarity_to
 
 #: ``progress(stage, done, total)``; stages ``'basis'`` and ``'solve'``
 CaptureProgress = Callable[[str, int, int], None]
@@ -206,8 +210,6 @@ def align_rigid(source: np.ndarray, target: np.ndarray, *, region: np.ndarray | 
     -------
     (V, 3) float64, mm
     """
-    from .stats import similarity_to
-
     src = np.asarray(source, dtype=np.float64)
     tgt = np.asarray(target, dtype=np.float64)
     idx = np.flatnonzero(region) if region is not None else np.arange(len(src))
@@ -285,8 +287,6 @@ def capture_expression(animator, target: np.ndarray, *, params: CaptureParams = 
     >>> capture_expression(anim, smile).active()                    # doctest: +SKIP
     {'zygomaticus_major_R': 0.6, 'zygomaticus_major_L': 0.6}
     """
-    from scipy.optimize import lsq_linear
-
     t0 = time.perf_counter()
     rest = animator.rest
     tgt = np.asarray(target, dtype=np.float64)
@@ -312,7 +312,6 @@ def capture_expression(animator, target: np.ndarray, *, params: CaptureParams = 
     pair = _pairs(ctr, params.symmetric)
     reg_idx = np.flatnonzero(reg)
     # per-vertex square-root weight: n nᵀ + √w_t (I − n nᵀ), normals of the neutral skin
-    from ..mesh import vertex_normals
 
     nrm = vertex_normals(rest, animator.faces)[reg_idx]
     nn = nrm[:, :, None] * nrm[:, None, :]
@@ -349,8 +348,6 @@ def capture_expression(animator, target: np.ndarray, *, params: CaptureParams = 
         r = lsq_linear(A, b, bounds=(lo, hi - np.concatenate([g0, np.zeros(n_rigid)])), method="bvls")
         g = np.clip(g0 + r.x[:G], 0.0, 1.0)
         if n_rigid:
-            from scipy.spatial.transform import Rotation
-
             c = T[reg_idx].mean(axis=0)
             R = Rotation.from_rotvec(-r.x[G:G + 3]).as_matrix()
             T = (T - c) @ R.T + c + r.x[G + 3:]

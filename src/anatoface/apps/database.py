@@ -18,7 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..animate import Animator, preset, resolve_controls
 from ..errors import InputError
+from ..fsutil import atomic_dir
+from ..io import write_ply
+from ..muscles import MuscleSet
 
 DEFAULT_EXPRESSIONS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
@@ -104,8 +108,6 @@ def subject_samples(name: str, animator, params: DatabaseParams, *, rng: np.rand
     -------
     list of Sample
     """
-    from ..animate import preset, resolve_controls
-
     out: list[Sample] = []
     centre = animator.rest.mean(axis=0)
     captured = {n: resolve_controls(dict(acts), animator.controls) for n, acts in params.captured}
@@ -159,11 +161,6 @@ def build_database(subjects: Sequence[tuple[str, object]], output: str | Path, *
         No or duplicate subjects, a subject without layers, or an output folder that may not be
         replaced (:func:`anatoface.fsutil.check_output_dir`).
     """
-    from ..animate import Animator
-    from ..fsutil import atomic_dir
-    from ..io import write_ply
-    from ..muscles import MuscleSet
-
     rng = np.random.default_rng(0) if rng is None else rng
     if not subjects:
         raise InputError("no subjects given")

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model import check_topology
+from ..muscles import MuscleSet
 from .stats import similarity_to
 
 
@@ -136,8 +137,6 @@ def morph_bundles(a, b, t: float, *, names: tuple[str, str] = ("a", "b")):
         skull = (1 - t) * a.skull_vertices + t * (b.skull_vertices @ r.T + tr)
     muscles = None
     if a.muscles and b.muscles:
-        from ..muscles import MuscleSet
-
         rigid = np.eye(4)
         rigid[:3, :3], rigid[:3, 3] = r, tr
         mb = MuscleSet.from_dict(b.muscles).transformed(rigid).to_dict()

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..align import umeyama
 from ..errors import InputError
 
 
@@ -80,8 +81,6 @@ def similarity_to(source: np.ndarray, target: np.ndarray, *, scale: bool = True,
     Umeyama, S. (1991). Least-squares estimation of transformation parameters between two
     point patterns. IEEE TPAMI 13(4), 376–380. https://doi.org/10.1109/34.88573
     """
-    from ..align import umeyama
-
     t = umeyama(np.asarray(source, float), np.asarray(target, float), scale=scale, weights=weights)
     return float(t.scale), t.rotation, t.translation
 

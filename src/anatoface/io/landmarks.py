@@ -53,6 +53,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fsutil import atomic_write_text
+from ..prototype.landmarks import LANDMARK_NAMES
 from ._warn import ScanWarning, UnitsWarning, warn
 from .scans import Units, check_space, check_units
 
@@ -612,8 +613,6 @@ def validate_landmarks(lms: Mapping[str, object], *,
     if not isinstance(lms, Mapping):
         raise InputError(f"landmarks should be a dict of name -> (3,) position, got {type(lms).__name__}")
     if isinstance(allowed, str) and allowed == "prototype":
-        from ..prototype.landmarks import LANDMARK_NAMES
-
         allowed = LANDMARK_NAMES
     elif isinstance(allowed, str):
         raise InputError(f"`allowed` should be a sequence of names, 'prototype' or None, got {allowed!r}")

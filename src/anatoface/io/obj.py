@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .vtk import _polys_to_triangles
 
 
 @dataclass(frozen=True)
@@ -178,7 +179,6 @@ def _read_regular(text: str) -> ObjData | None:
         iv, it, inn = cols[form]
     else:
         idx, iv, it, inn = np.zeros((0, 1), np.int64), 0, None, None
-    from .vtk import _polys_to_triangles
 
     tri = _polys_to_triangles(counts, np.arange(len(idx)), strips=False)  # corner ordinals per triangle
     poly = np.repeat(np.arange(len(counts)), np.maximum(counts - 2, 0))

@@ -39,10 +39,12 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+import trimesh
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
-from ._arrays import as_faces
+from ..mesh import vertex_normals, weld_seams
+from ._arrays import as_colors, as_faces
 from ._common import (  # noqa: F401
     _GZ_FORMATS,
     _SPACE_TAG,
@@ -53,7 +55,12 @@ from ._common import (  # noqa: F401
 )
 from ._warn import ScanWarning, UnitsWarning  # noqa: F401  (re-exported)
 from ._warn import warn as _warn
+from .gltf import read_glb
 from .obj import read_obj
+from .rangeimage import read_abs, read_bnt
+from .vrml import read_vrml, read_x3d
+from .vtk import read_vtk
+from .vtkxml import read_vtk_xml
 
 log = logging.getLogger(__name__)
 
@@ -267,7 +274,6 @@ class Scan:
     def _compute_normals(v: np.ndarray, f: np.ndarray | None) -> tuple[np.ndarray, str]:
         if f is None:
             return estimate_normals(v), "pca"
-        from ..mesh import vertex_normals, weld_seams
 
         nr = vertex_normals(v, f, merge=weld_seams(v, f)[0])  # seam copies share one normal
         bad = np.linalg.norm(nr, axis=1) == 0
@@ -506,13 +512,9 @@ def _ply_texture_name(path: Path) -> str | None:
 
 def _read_trimesh(path: Path, suffix: str) -> dict:
     try:
-        import trimesh
-
         kw = {"force": "mesh"} if suffix == ".glb" else {}
         obj = trimesh.load(str(path), file_type=suffix[1:], process=False, **kw)
         if suffix == ".glb" and len(getattr(obj, "vertices", ())) == 0:
-            from .gltf import read_glb
-
             g = read_glb(path)  # a point primitive, which trimesh's force="mesh" drops
             return {"vertices": g.vertices, "faces": g.faces, "normals": g.normals,
                     "colors": None if g.colors is None else g.colors[:, :3]}
@@ -668,8 +670,6 @@ def _finish(raw: dict, *, units: Units | None, path: Path | None, warn_units: bo
             log.info("%s: file normals unusable; recomputing", what)
             normals = None
     if colors is not None:
-        from ._arrays import as_colors
-
         try:
             colors = as_colors("colors", colors, n)[:, :3]
         except InputError as exc:
@@ -830,24 +830,14 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
     if suffix == ".obj":
         raw = _read_obj_scan(path)
     elif suffix == ".vtk":
-        from .vtk import read_vtk
-
         raw = read_vtk(path)
     elif suffix in (".vtp", ".vtu"):
-        from .vtkxml import read_vtk_xml
-
         raw = read_vtk_xml(path)
     elif suffix in (".wrl", ".wrz"):
-        from .vrml import read_vrml
-
         raw = read_vrml(path)
     elif suffix in (".x3d", ".x3dz"):
-        from .vrml import read_x3d
-
         raw = read_x3d(path)
     elif suffix in RANGE_SUFFIXES:
-        from .rangeimage import read_abs, read_bnt
-
         raw = (read_abs if suffix == ".abs" else read_bnt)(path)
     elif suffix in CLOUD_SUFFIXES:
         raw = _read_text_cloud(path)

@@ -31,6 +31,7 @@ specification and UTF-8 encoding (https://www.web3d.org/documents/specifications
 from __future__ import annotations
 
 import re
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +40,7 @@ import numpy as np
 from ..errors import InputError
 from ._gzip import read_maybe_gzipped
 from ._warn import warn as _warn
+from .vtk import _polys_to_triangles
 
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|0[xX][0-9a-fA-F]+")
 _WORD = re.compile(r"[^\s,\[\]{}\"#]+")
@@ -390,8 +392,6 @@ def _diffuse(app: _Node | None) -> np.ndarray:
 
 
 def _shape(node: _Node, m: np.ndarray, base: Path) -> _Shape | None:
-    from .vtk import _polys_to_triangles
-
     geo = node.fields.get("geometry")
     app = node.fields.get("appearance")
     if not isinstance(geo, _Node) or geo.kind not in ("IndexedFaceSet", "IndexedTriangleSet", "PointSet"):
@@ -617,8 +617,6 @@ def read_x3d(path: str | Path) -> dict:
     ISO/IEC 19775-1, Extensible 3D (X3D), and ISO/IEC 19776-1, X3D encodings: XML
     (https://www.web3d.org/standards).
     """
-    import xml.etree.ElementTree as ET
-
     path = Path(path)
     raw = read_maybe_gzipped(path)
     try:

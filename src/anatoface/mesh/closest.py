@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 
@@ -559,8 +560,6 @@ def local_closest_points(vertices: np.ndarray, faces: np.ndarray, points: np.nda
     >>> d.round(6).tolist()
     [2.0, 3.0]
     """
-    import scipy.sparse as sp
-
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     p = np.asarray(points, dtype=np.float64)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import vertex_normals
+
 
 def triangle_frames(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Orthonormal frame of each triangle, columns (edge direction, in-plane normal, face normal).
@@ -31,8 +33,6 @@ def triangle_frames(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def vertex_frames(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None = None
                   ) -> np.ndarray:
     """Orthonormal frame per vertex (tangent from the first incident edge, normal), (V, 3, 3)."""
-    from .geometry import vertex_normals
-
     n = vertex_normals(vertices, faces) if normals is None else normals
     nb = np.zeros(len(vertices), dtype=np.int64)
     nb[faces[:, 0]] = faces[:, 1]

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
+
+from .topology import adjacency, edge_lengths, edges
 
 
 def _cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -145,11 +149,6 @@ def unfold(deformed: np.ndarray, reference: np.ndarray, faces: np.ndarray, *, ma
     >>> before, after, bool(np.allclose(x[[0, 2]], v[[0, 2]]))  # the far corners stay
     (1, 0, True)
     """
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
-
-    from .topology import adjacency, edge_lengths, edges
-
     x = np.array(deformed, dtype=np.float64)
     ref = np.asarray(reference, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)

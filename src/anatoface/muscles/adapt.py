@@ -62,7 +62,9 @@ from scipy.spatial import cKDTree
 
 from ..errors import FitError, InputError
 from ..mesh import adjacency, boundary_vertices, vertex_normals
+from ..mesh.closest import MeshClosestPoint
 from ..mesh.ray import MeshRayCaster
+from ..mesh.warp import fit_warp
 from .types import Fibre, LinearMuscle, MuscleSet, SheetMuscle, SkinAnchor, SphincterMuscle
 
 log = logging.getLogger(__name__)
@@ -494,7 +496,6 @@ def adapt_skull(proto_skull_vertices: np.ndarray, proto_skin_vertices: np.ndarra
     for i, j in sorted(tree.query_pairs(1.0)):
         if keep[i] and keep[j]:
             keep[j] = False
-    from ..mesh.warp import fit_warp
 
     warp = fit_warp(src[keep], dst[keep], kernel="biharmonic", regularization=params.regularization, affine=True)
     k1 = warp(k0)
@@ -525,8 +526,6 @@ class _SkinIndex:
     """
 
     def __init__(self, skin_vertices: np.ndarray, faces: np.ndarray) -> None:
-        from ..mesh.closest import MeshClosestPoint
-
         tri = skin_vertices[faces]
         rad = np.linalg.norm(tri - tri.mean(axis=1)[:, None], axis=2).max(axis=1)
         self.vrad = np.zeros(len(skin_vertices))

@@ -12,13 +12,13 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .. import assets
 from ..muscles import MuscleSet
-from ..muscles.build import build_muscles
 from .landmarks import LANDMARK_NAMES, MIRROR, landmark_indices
+from .regions import nostril_lining
 from .skin import SLIDE_FACES, CoarseLevel, Skin, load_coarse, load_skin
-from .skull import load_skull
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,21 +49,19 @@ class Prototype:
     @functools.cached_property
     def coarse_nearest(self) -> np.ndarray:
         """(Vc,) int64: the full-level skin vertex nearest each coarse-level vertex (rest frame)."""
-        from scipy.spatial import cKDTree
-
         return cKDTree(self.skin.vertices).query(self.coarse.vertices)[1].astype(np.int64)
 
     @functools.cached_property
     def nostril_lining(self) -> np.ndarray:
         """(V,) bool: the skin vertices lining the nostrils, which no scanner sees
         (:func:`anatoface.prototype.regions.nostril_lining`; the fit gives them no data force)."""
-        from .regions import nostril_lining
-
         return nostril_lining(self.skin.vertices, self.skin.faces, self.landmarks)
 
     @functools.cached_property
     def skull(self):
-        """The placed skull (:class:`anatoface.prototype.skull.Skull`)."""
+        """The placed skull (:class:`anatoface.prototype.skull.Skull`), loaded on first use."""
+        from .skull import load_skull  # (LAZY) importing the prototype stays fast
+
         return load_skull()
 
     @functools.cached_property
@@ -123,6 +121,8 @@ def load_prototype() -> Prototype:
 
 @functools.lru_cache(maxsize=2)
 def _muscles(mirror: str | None) -> MuscleSet:
+    from ..muscles.build import build_muscles  # on first use (LAZY)
+
     proto = load_prototype()
     skull = proto.skull
     return build_muscles(proto.skin.vertices, proto.skin.faces, proto.landmarks, skull.vertices, skull.faces)

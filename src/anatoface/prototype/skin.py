@@ -18,14 +18,17 @@ Li, T. et al. (2020). Learning formation of physically-based face attributes. CV
 from __future__ import annotations
 
 import functools
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
+import pyfqmr
 
 from .. import assets
 from ..fsutil import atomic_path
 from ..io.obj import read_obj
 from ..mesh import adjacency, boundary_vertices, closest_points, edges, lumped_areas
+from ..mesh.frames import triangle_frames
 
 #: number of ICT vertices in the skin (face + head and neck)
 N_SKIN = 11248
@@ -125,8 +128,6 @@ class CoarseLevel:
             Barycentric interpolation plus the rest offset rotated by each coarse
             triangle's rotation (approximated by its normal frame).
         """
-        from ..mesh.frames import triangle_frames
-
         tri = self.faces[self.fine_face]
         p = np.einsum("nk,nkj->nj", self.fine_bary, coarse_vertices[tri])
         r0 = triangle_frames(self.vertices, self.faces)[self.fine_face]
@@ -186,8 +187,6 @@ def build_coarse(skin: Skin, *, target_faces: int = COARSE_FACES) -> CoarseLevel
     -------
     CoarseLevel
     """
-    import pyfqmr
-
     s = pyfqmr.Simplify()
     s.setMesh(skin.vertices, skin.faces.astype(np.int32))
     s.simplify_mesh(target_count=target_faces, aggressiveness=7, preserve_border=True, verbose=False)
@@ -204,8 +203,6 @@ def build_coarse(skin: Skin, *, target_faces: int = COARSE_FACES) -> CoarseLevel
 
 
 def _coarse_cache_path(skin: Skin, target_faces: int = COARSE_FACES):
-    import hashlib
-
     import pooch
 
     h = hashlib.sha256()
@@ -215,8 +212,6 @@ def _coarse_cache_path(skin: Skin, target_faces: int = COARSE_FACES):
     if target_faces != COARSE_FACES:  # the coarse level's own cache name stays as it was
         h.update(f"faces={int(target_faces)}".encode())
     try:
-        import pyfqmr
-
         h.update(str(getattr(pyfqmr, "__version__", "?")).encode())
     except ImportError:  # pragma: no cover
         pass

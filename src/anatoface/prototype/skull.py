@@ -46,6 +46,7 @@ multi-layer deformation. WSCG.
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 import logging
 import tomllib
@@ -57,10 +58,17 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .. import assets
+from ..align import umeyama
 from ..errors import FitError, InputError
 from ..fsutil import atomic_path
 from ..io.obj import read_obj
-from ..mesh import MeshClosestPoint, boundary_vertices, vertex_normals
+from ..mesh import (
+    MeshClosestPoint,
+    boundary_loops,
+    boundary_vertices,
+    point_triangle_closest,
+    vertex_normals,
+)
 from ..mesh.warp import Warp, fit_warp
 from .landmarks import landmark_indices
 from .skin import load_skin
@@ -211,8 +219,6 @@ def depth_points(landmarks: dict[str, int] | None = None) -> tuple[DepthPoint, .
     tuple of DepthPoint
     """
     if landmarks is None:
-        from .landmarks import landmark_indices
-
         landmarks = landmark_indices()
 
     def resolve(ref) -> int:
@@ -255,8 +261,6 @@ def similarity_umeyama(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     ----------
     Umeyama (1991), https://doi.org/10.1109/34.88573
     """
-    from ..align import umeyama
-
     return umeyama(np.asarray(src, dtype=np.float64), np.asarray(dst, dtype=np.float64), scale=True).matrix
 
 
@@ -348,8 +352,6 @@ class _SkinSide:
     """
 
     def __init__(self, skin_v: np.ndarray, skin_f: np.ndarray, *, k: int = 6) -> None:
-        from ..mesh import boundary_loops
-
         nv = len(skin_v)
         loops = boundary_loops(skin_f)
         cents = np.array([skin_v[lp].mean(axis=0) for lp in loops]).reshape(-1, 3)
@@ -415,8 +417,6 @@ class _SkinSide:
         return np.where(cand >= 0, cand, cand.max(axis=1, keepdims=True))
 
     def _among(self, p: np.ndarray, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        from ..mesh import point_triangle_closest
-
         m = cand.shape[1]
         out = [np.zeros((len(p), 3)), np.zeros(len(p)), np.zeros(len(p), dtype=np.int64), np.zeros((len(p), 3))]
         step = max(1, 400_000 // m)
@@ -680,8 +680,6 @@ def _build(resolution: str) -> Skull:
 
 def _cache_key(resolution: str) -> str:
     """Hash of everything the built skull depends on: code, data files, asset checksums."""
-    import hashlib
-
     h = hashlib.sha256(resolution.encode())
     here = resources.files("anatoface.prototype")
     for part in ("skull.py", "data/tissue_depth.toml", "data/skull_landmarks.json", "data/landmarks.json",

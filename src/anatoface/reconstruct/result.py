@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ..model import ModelBundle
 from ..params import FitParams
 from .measure import FitReport
 
@@ -67,8 +68,4 @@ class Reconstruction:
 
     def to_bundle(self, *, meta: Mapping[str, Any] | None = None):
         """The result as a :class:`anatoface.model.ModelBundle` (:meth:`ModelBundle.from_reconstruction`)."""
-        from ..model import (
-            ModelBundle,  # the bundle is the layer above: model builds itself from this
-        )
-
         return ModelBundle.from_reconstruction(self, meta=meta)

@@ -35,6 +35,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..mesh import check_mesh, vertex_normals
@@ -435,8 +436,6 @@ def scan_mesh(vertices: np.ndarray, faces: np.ndarray, *,
     if holes:
         allp = np.concatenate([pv["true"] for pv in per_view])
         if len(allp):
-            from scipy.spatial import cKDTree
-
             centres = allp[rng.integers(0, len(allp), holes)]
             radii = rng.uniform(r_lo, r_hi, holes) if r_hi > r_lo else np.full(holes, r_lo)
             for pv in per_view:

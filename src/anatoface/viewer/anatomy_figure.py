@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..fsutil import atomic_path
 from ..mesh import face_normals
 
 _VIEWS = {
@@ -68,7 +69,6 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
     import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection, PolyCollection
 
-    from ..fsutil import atomic_path
     from .scene import muscle_lines
 
     lines = muscle_lines(muscles, skin_vertices, skin_faces)

@@ -32,6 +32,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..fsutil import atomic_write_text
+from ..io.scans import estimate_normals
+from ..mesh import vertex_normals
+from ..model import ModelBundle
 from .scene import (
     MUSCLE_KINDS,
     ScanMesh,
@@ -168,9 +171,6 @@ def point_shading(normals: np.ndarray, light: np.ndarray) -> np.ndarray:
 def _point_normals(scan: ScanMesh, keep: np.ndarray) -> np.ndarray:
     """Normals of the shown points: as read with the scan, else from the triangles of a mesh, else PCA
     over the shown points."""
-    from ..io.scans import estimate_normals
-    from ..mesh import vertex_normals
-
     if scan.normals is not None:
         return scan.normals[keep]
     if len(scan.faces):
@@ -467,8 +467,6 @@ def write_page(model_dir: str | Path, out: str | Path | None = None, *, scan: Sc
     InputError
         No readable model bundle at ``model_dir``.
     """
-    from ..model import ModelBundle
-
     model_dir = Path(model_dir)
     if not model_dir.exists():
         raise InputError(f"model folder not found: {model_dir}")

@@ -24,9 +24,12 @@ import numpy as np
 
 from ..errors import InputError
 from ..fsutil import atomic_write_text
-from ..io.landmarks import SLICER_MARKUPS_SCHEMA
-from ..io.scans import check_space
+from ..io import read_scan
+from ..io.landmarks import SLICER_MARKUPS_SCHEMA, load_landmarks_for_fit
+from ..io.scans import check_space, check_units
+from ..prototype import load_prototype
 from ..prototype.landmarks import LANDMARK_NAMES
+from ..reconstruct import reconstruct
 from .html import _f32, _indices, _scan_payload, html_page
 from .scene import ScanMesh
 
@@ -109,8 +112,6 @@ def reference_payload() -> dict[str, Any]:
         ``positions`` / ``indices`` (base64 typed arrays of the coarse level, mm, prototype
         frame: y up, facing +z), ``n``, ``landmarks`` (name → [x, y, z], mm).
     """
-    from ..prototype import load_prototype
-
     proto = load_prototype()
     coarse = proto.coarse
     lm = proto.landmark_positions(list(LANDMARK_NAMES))
@@ -214,9 +215,6 @@ def guess_landmarks(scan: Any, *, progress: Any = None) -> tuple[dict[str, np.nd
     InputError, FitError
         As :func:`anatoface.reconstruct` without landmarks.
     """
-    from ..prototype import load_prototype
-    from ..reconstruct import reconstruct
-
     rec = reconstruct(scan, None, adapt_layers=False, progress=progress)
     proto = load_prototype()
     lm = {name: np.asarray(rec.vertices[i], dtype=np.float64) for name, i in proto.landmarks.items()}
@@ -262,9 +260,6 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     InputError
         Unreadable scan or landmark file, unknown landmark names, wrong units.
     """
-    from ..io import read_scan
-    from ..io.landmarks import load_landmarks_for_fit
-    from ..io.scans import check_units
     from .scene import as_scan_mesh
 
     scan_path, out = Path(scan_path), Path(out)

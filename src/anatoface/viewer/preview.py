@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fsutil import atomic_path
+from ..mesh import vertex_normals
 from .scene import ScanMesh, as_scan_mesh, bundle_scan, distance_range, skin_distance, view_frame
 
 log = logging.getLogger(__name__)
@@ -190,7 +191,6 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
 
-    from ..mesh import vertex_normals
 
     v = np.asarray(bundle.skin_vertices, dtype=np.float64)
     f = np.asarray(bundle.skin_faces, dtype=np.int64)

@@ -15,8 +15,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..errors import InputError
+from ..io import read_scan
+from ..mesh import MeshClosestPoint, local_closest_points
 
 log = logging.getLogger(__name__)
 
@@ -187,8 +190,6 @@ def load_scan(path: str | Path) -> ScanMesh:
     InputError
         The file does not exist or cannot be read.
     """
-    from ..io import read_scan
-
     path = Path(path)
     if not path.is_file():
         raise InputError(f"scan not found: {path}")
@@ -266,9 +267,6 @@ def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     >>> surface_distance(v, f, np.array([[2.0, 2, 3]])).round(6).tolist()
     [3.0]
     """
-    from scipy.spatial import cKDTree
-
-    from ..mesh import MeshClosestPoint, local_closest_points
 
     vertices = np.asarray(vertices, dtype=np.float64)
     points = np.asarray(points, dtype=np.float64)
@@ -320,8 +318,6 @@ def cloud_distance(cloud: np.ndarray, points: np.ndarray, *, k: int = 8, tree: A
     >>> round(float(cloud_distance(cloud, np.array([[9.0, 9.0, 1.0]]))[0]), 6)
     1.0
     """
-    from scipy.spatial import cKDTree
-
     cloud = np.asarray(cloud, dtype=np.float64)
     points = np.asarray(points, dtype=np.float64)
     tree = tree if tree is not None else cKDTree(cloud)
