@@ -30,6 +30,8 @@ ORDER = [
     ("results_closest.md", "Exact closest points on a mesh vs trimesh"),
     ("results_texture.md", "Texture transfer by atlas size"),
     ("results_anthropometry.md", "Anthropometric measurements from reconstructions"),
+    ("results_refactor_31.md", "The typed reconstruction stages give the same fits (issue 31)"),
+    ("results_readme_history.md", "The README's former results section, with the history of its figures"),
 ]
 
 HEAD = """# Benchmarks
