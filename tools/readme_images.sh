@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Regenerate the README pictures into docs/images/ (not committed: they are renders of the
-# licensed base assets and sample scan, which stay out of the repository).
+# Regenerate the README pictures into docs/images/. The two the README shows (prototype.png,
+# preview.png) are committed, palette-quantised to stay under 300 kB (issue 31); the others are
+# not. They are renders of the credited base assets and sample scan, which stay out of the repository.
 # Needs the assets (pinned downloads, or ANATOFACE_DATA) and, for the viewer screenshot,
 # Debian's chromium + the playwright Python package.
 set -euo pipefail
@@ -42,4 +43,12 @@ python benchmarks/bench_fit.py --cases 8 --methods anatoface,anatoface_exact_lm,
   --error-map "$tmp/error_map.npz" > "$tmp/bench_fit.log"
 python benchmarks/error_map.py "$tmp/error_map.npz" -o "$out/error_map.png"
 rm -rf "$tmp"
+# the committed pictures: 256 colours, each under 300 kB
+python - "$out/prototype.png" "$out/preview.png" <<'PY'
+import sys
+from PIL import Image
+for path in sys.argv[1:]:
+    img = Image.open(path).convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    img.save(path, optimize=True)
+PY
 echo "wrote $out/{prototype,preview,anatomy,viewer,landmarks,capture,error_map}.png"
