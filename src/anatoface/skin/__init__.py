@@ -5,7 +5,8 @@ and masses; :mod:`.forces` the elastic, data and feature forces (sparse, vectori
 :mod:`.correspond` the scan index and correspondence search with rejection;
 :mod:`.integrate` the explicit Verlet–leapfrog integrator and the implicit
 (quasi-static, projective-dynamics) solver; :mod:`.fit` the schedule
-(coarse-to-fine, stiffness schedule, convergence) and :class:`FitParams`;
+(coarse-to-fine, stiffness schedule, convergence), which reads :class:`FitParams`
+(defined with the other stages' parameters in :mod:`anatoface.params`);
 :mod:`.slide` the tangential relaxation after the schedule (point-to-plane data with
 the skin free to slide, solved over a coarse basis).
 

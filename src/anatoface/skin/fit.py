@@ -1,4 +1,4 @@
-"""The skin-fitting schedule and its parameters.
+"""The skin-fitting schedule; its parameters are the spring and correspondence stages' (:mod:`anatoface.params`).
 
 :func:`fit_skin` deforms the (aligned) prototype skin onto a scan: coarse level
 first, upsampled to the full level, each level through a stiffness schedule
