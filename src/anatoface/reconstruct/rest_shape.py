@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import identity
 from ..align import Similarity, landmark_warp
-from ..identity import fade_from_data, fit_identity, identity_modes
 from ..params import CorrespondenceParams, RestShapeParams, SpringParams
 from ..skin.correspond import ScanIndex
 from ..skin.fit import Level
@@ -157,12 +157,13 @@ def identity_displacement(proto, T: Similarity, aligned: np.ndarray, scan: ScanI
     hidden = unseen(proto, correspondence)
     face = np.flatnonzero(skin.face_region if hidden is None else skin.face_region & ~hidden)
     sample = np.sort(rng.choice(face, size=min(len(face), IDENTITY_SAMPLES), replace=False))
-    fit = fit_identity(skin.vertices, skin.faces, identity_modes(params.identity_modes), T, scan, sample,
-                       landmark_index=lm_idx, landmarks=pts, data_sigma_mm=params.identity_data_sigma_mm,
-                       landmark_sigma_mm=params.identity_landmark_sigma_mm, huber_mm=params.identity_huber_mm,
-                       max_distance_mm=min(correspondence.max_distance_mm, IDENTITY_MAX_DISTANCE_MM),
-                       max_angle_deg=correspondence.max_angle_deg)
-    disp = fade_from_data(fit.vertices - aligned, skin.vertices, fit.matched_index,
+    modes = identity.identity_modes(params.identity_modes)  # through the module: tests replace it
+    fit = identity.fit_identity(skin.vertices, skin.faces, modes, T, scan, sample, landmark_index=lm_idx, landmarks=pts,
+                                data_sigma_mm=params.identity_data_sigma_mm,
+                                landmark_sigma_mm=params.identity_landmark_sigma_mm, huber_mm=params.identity_huber_mm,
+                                max_distance_mm=min(correspondence.max_distance_mm, IDENTITY_MAX_DISTANCE_MM),
+                                max_angle_deg=correspondence.max_angle_deg)
+    disp = identity.fade_from_data(fit.vertices - aligned, skin.vertices, fit.matched_index,
                           params.identity_falloff_mm / T.scale)
     info["identity"] = {"modes": int(params.identity_modes), "rounds": fit.rounds,
                         "residual_mm": fit.residual_mm, "matched": fit.matched,
