@@ -17,6 +17,9 @@ ErrorCode = Literal[
     "NON_CONVERGENCE",
     "ASSET_UNAVAILABLE",
     "UNSUPPORTED_FORMAT",
+    "NO_FACE",
+    "MULTIPLE_FACES",
+    "DETECTOR_UNAVAILABLE",
 ]
 
 
@@ -30,7 +33,7 @@ class AnatofaceError(Exception):
     code : str
         Machine-readable code, one of ``INVALID_INPUT``, ``DEGENERATE_INPUT``,
         ``INSUFFICIENT_DATA``, ``NON_CONVERGENCE``, ``ASSET_UNAVAILABLE``,
-        ``UNSUPPORTED_FORMAT``.
+        ``UNSUPPORTED_FORMAT``, ``NO_FACE``, ``MULTIPLE_FACES``, ``DETECTOR_UNAVAILABLE``.
     """
 
     code: str = "INVALID_INPUT"
@@ -57,3 +60,11 @@ class FitError(AnatofaceError, RuntimeError):
     """A numerical procedure failed (degenerate data, divergence)."""
 
     code = "NON_CONVERGENCE"
+
+
+class DetectionError(AnatofaceError, RuntimeError):
+    """Landmark detection found no usable face (``NO_FACE``), more than one (``MULTIPLE_FACES``),
+    or the detector is not installed (``DETECTOR_UNAVAILABLE``); the pipeline then falls back to
+    the landmark-free fit."""
+
+    code = "NO_FACE"

@@ -1,0 +1,366 @@
+"""Landmarks from the scan's own image: render, detect in 2D, lift to the surface, fuse, name.
+
+:func:`detect_landmarks` renders the scan (its texture, its vertex colours, or shaded
+geometry) in a search over viewing directions until mediapipe's face mesh finds a face,
+derives the face's frame from the points lifted in that view, renders a few views around
+it, lifts and fuses the points, checks that they form a face, and maps them to the
+prototype's 23 landmarks, to iBUG-68 and to eyelid/lip/brow contours.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, fields
+from typing import Literal
+
+import numpy as np
+
+from ..errors import DetectionError, InputError
+from ..prototype.landmarks import LANDMARK_NAMES
+from . import landmarker
+from .camera import Camera, fit_camera, frame, turn
+from .fuse import fuse_views
+from .lift import lift_points
+from .mapping import gather, mediapipe_map
+from .raster import rasterize
+from .shade import shade
+
+log = logging.getLogger(__name__)
+
+Source = Literal["texture", "colors", "shading"]
+
+#: mediapipe points that fix the face frame: eye corners (subject's right, left) and mouth corners
+_EYES = (33, 133, 362, 263)
+_MOUTH = (61, 291)
+#: the 468 face-mesh points (the last 10 are irises)
+_FACE = slice(0, 468)
+#: prototype landmarks whose positions test that the detected points form a face (stable, well defined)
+_SHAPE_NAMES = ("exocanthion_R", "exocanthion_L", "endocanthion_R", "endocanthion_L", "pronasale", "subnasale",
+                "cheilion_R", "cheilion_L", "labiale_superius", "labiale_inferius", "nasion", "gnathion")
+
+
+@dataclass(frozen=True)
+class DetectParams:
+    """Parameters of :func:`detect_landmarks`.
+
+    Attributes
+    ----------
+    image_size : int
+        Width and height of every render, pixels.
+    yaw_deg, pitch_deg : float
+        Turn of the side and up/down views around the face direction, degrees.
+    views : {1, 3, 5}
+        Views fused: frontal; plus left/right; plus up/down.
+    face_fill : float
+        Share of the image the face spans in the fused views.
+    max_grazing_deg : float
+        A view whose line of sight meets the surface at more than this angle from its normal is
+        dropped for that point, degrees.
+    inlier_mm : float
+        Views farther than this from the median of a point are dropped (hidden or mislocated), mm.
+    min_detector_score : float
+        The 2D face detector's minimum score, in (0, 1).
+    max_shape_rms_mm : float
+        The detected eye, nose and mouth points must match the prototype's after a similarity
+        within this RMS (at the prototype's scale), mm; else the "face" is rejected.
+    """
+
+    image_size: int = field(default=512, metadata={"help": "render size, pixels", "range": (128, 2048)})
+    yaw_deg: float = field(default=20.0, metadata={"help": "side-view turn, degrees", "range": (0.0, 60.0)})
+    pitch_deg: float = field(default=12.0, metadata={"help": "up/down-view turn, degrees", "range": (0.0, 45.0)})
+    views: int = field(default=5, metadata={"help": "views fused (1, 3 or 5)", "range": (1, 5)})
+    face_fill: float = field(default=0.6, metadata={"help": "share of the image the face spans", "range": (0.2, 1.0)})
+    max_grazing_deg: float = field(default=70.0, metadata={"help": "drop views beyond this angle", "range": (10.0, 89.0)})
+    inlier_mm: float = field(default=3.0, metadata={"help": "view agreement radius, mm", "range": (0.1, 50.0)})
+    min_detector_score: float = field(default=0.5, metadata={"help": "2D face detector score", "range": (0.05, 0.99)})
+    max_shape_rms_mm: float = field(default=7.0, metadata={"help": "face-shape check RMS, mm", "range": (0.5, 50.0)})
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            lo, hi = f.metadata["range"]
+            val = getattr(self, f.name)
+            if not (isinstance(val, (int, float)) and np.isfinite(val) and lo <= val <= hi):
+                raise InputError(f"DetectParams.{f.name} should be in [{lo}, {hi}], got {val!r}")
+        if self.views not in (1, 3, 5):
+            raise InputError(f"DetectParams.views should be 1, 3 or 5, got {self.views!r}")
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Landmarks detected on a scan.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Prototype landmark names found (a subset of the 23, in their order).
+    points : (N, 3) float64, mm
+        Their positions on the scan surface.
+    confidence : (N,) float64 in [0, 1]
+        Per landmark: view agreement times how closely the detector's point matches the definition.
+    ibug68 : (68, 3) float64, mm
+        iBUG-68 points (NaN where not seen); 17-26 are eyebrow hair, not skin.
+    ibug68_confidence : (68,) float64
+    contours : dict of str to (K, 3) float64
+        Ordered points along ``eyelid_R/L``, ``lips_outer/inner``, ``brow_{R,L}_{lower,upper}``
+        (NaN where not seen).
+    mediapipe : (478, 3) float64, mm
+        All fused face-mesh points.
+    source : {'texture', 'colors', 'shading'}
+        What the renders showed.
+    forward : (3,) float64
+        Unit direction the face looks towards, scan coordinates.
+    views : int
+        Views fused.
+    seconds : float
+        Wall time of the detection.
+    reason : str or None
+        Why the renders did not show the scan's texture or colours (black or unreadable), if so.
+    """
+
+    names: tuple[str, ...]
+    points: np.ndarray
+    confidence: np.ndarray
+    ibug68: np.ndarray
+    ibug68_confidence: np.ndarray
+    contours: dict[str, np.ndarray]
+    mediapipe: np.ndarray
+    source: Source
+    forward: np.ndarray
+    views: int
+    seconds: float
+    reason: str | None = None
+
+    def landmarks(self, *, min_confidence: float = 0.0) -> dict[str, np.ndarray]:
+        """The prototype landmarks as a name → (3,) dict, those at or above ``min_confidence``."""
+        return {n: p.copy() for n, p, c in zip(self.names, self.points, self.confidence, strict=True)
+                if c >= min_confidence}
+
+
+def _blank(image: np.ndarray) -> bool:
+    """Whether an image carries no picture (black, or one flat colour)."""
+    small = image[:: max(1, image.shape[0] // 256), :: max(1, image.shape[1] // 256), :3].astype(np.float64)
+    return bool(small.max() < 8.0 or small.std() < 2.0)
+
+
+def _colour_source(n_vertices: int, n_faces: int, corner_uv, texture, colors) -> tuple[Source, np.ndarray | None,
+                                                                                         np.ndarray | None,
+                                                                                         np.ndarray | None, str | None]:
+    reason = None
+    if texture is not None:
+        tex = np.asarray(texture)
+        if tex.ndim != 3 or tex.shape[2] not in (3, 4) or tex.dtype != np.uint8 or min(tex.shape[:2]) < 2:
+            raise InputError(f"`texture` should be an (H, W, 3|4) uint8 image, got shape {tex.shape} {tex.dtype}")
+        if corner_uv is None:
+            reason = "the scan has a texture but no texture coordinates; rendered its shaded geometry"
+        elif _blank(tex):
+            reason = "the scan's texture is black or blank; rendered its shaded geometry"
+        else:
+            return "texture", corner_uv, tex, None, None
+    if colors is not None:
+        c = np.asarray(colors, dtype=np.float64)
+        if c.shape != (n_vertices, 3):
+            raise InputError(f"`colors` should have shape ({n_vertices}, 3), shape is {c.shape}")
+        if c.max() > 1.0 + 1e-9:
+            c = c / 255.0
+        if _blank(c[None]):
+            reason = reason or "the scan's vertex colours are black or uniform; rendered its shaded geometry"
+        else:
+            return "colors", None, None, c, reason
+    return "shading", None, None, None, reason
+
+
+def _corner_uv(uv, faces: np.ndarray, n_vertices: int) -> np.ndarray | None:
+    if uv is None:
+        return None
+    a = np.asarray(uv, dtype=np.float64)
+    if a.shape == (len(faces), 3, 2):
+        return a
+    if a.shape == (n_vertices, 2):
+        return a[faces]
+    raise InputError(f"`uv` should have shape ({n_vertices}, 2) or ({len(faces)}, 3, 2), shape is {a.shape}")
+
+
+def _search_frames(vertices: np.ndarray, faces: np.ndarray, forward, up) -> list[np.ndarray]:
+    """Camera frames to look for a face in: the given direction, else the scan's and its principal axes."""
+    if forward is not None:
+        fw = np.asarray(forward, dtype=np.float64)
+        ups = [np.asarray(up, dtype=np.float64)] if up is not None else []
+        cands = [fw]
+    else:
+        c = vertices - vertices.mean(axis=0)
+        axes = np.linalg.svd(c[:: max(1, len(c) // 5000)], full_matrices=False)[2]
+        from ..mesh import face_areas, face_normals
+
+        mean_n = (face_normals(vertices, faces) * face_areas(vertices, faces)[:, None]).sum(axis=0)
+        cands = [np.array([0.0, 0, 1])]  # most scanners write +z towards the camera, +y up
+        for a in list(axes) + list(np.eye(3)):
+            cands += [a, -a]
+        # an open face scan's area-weighted normal points out of the face
+        if np.linalg.norm(mean_n) > 1e-9:
+            m = mean_n / np.linalg.norm(mean_n)
+            cands.sort(key=lambda d: -float(np.dot(d, m)) if abs(np.dot(d, m)) > 0.5 else 0.0)
+        ups = []
+    out: list[np.ndarray] = []
+    for fw in cands:
+        fw = fw / np.linalg.norm(fw)
+        if any(np.dot(fw, r[2]) > 0.97 for r in out[::4]):
+            continue
+        hints = ups + [np.array([0.0, 1, 0]), np.array([0.0, 0, 1]), np.array([1.0, 0, 0])]
+        hint = next(h for h in hints if abs(np.dot(h / np.linalg.norm(h), fw)) < 0.9)
+        r0 = frame(fw, hint)
+        out += [turn(r0, 0.0, 0.0, roll) for roll in (0.0, 90.0, 180.0, 270.0)]
+    return out
+
+
+def _face_frame(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frame (rows right, up, forward) of a face from its lifted mediapipe points, and its centre."""
+    eyes_r, eyes_l = p[[_EYES[0], _EYES[1]]].mean(axis=0), p[[_EYES[2], _EYES[3]]].mean(axis=0)
+    mouth = p[list(_MOUTH)].mean(axis=0)
+    right = eyes_l - eyes_r                 # towards the subject's left = the viewer's right
+    up = (eyes_r + eyes_l) / 2 - mouth
+    fw = np.cross(right, up)
+    return frame(fw, up), np.nanmean(p[_FACE], axis=0)
+
+
+class _Scene:
+    """The scan and what to paint it with, rendered through any camera."""
+
+    def __init__(self, vertices, faces, corner_uv, texture, colors):
+        self.v, self.f, self.uv, self.tex, self.col = vertices, faces, corner_uv, texture, colors
+        self.renders = 0
+
+    def look(self, cam: Camera, max_faces: int, score: float):
+        buf = rasterize(self.v, self.f, cam)
+        img = shade(buf, self.v, self.f, corner_uv=self.uv, texture=self.tex, colors=self.col)
+        self.renders += 1
+        return buf, landmarker.face_mesh_points(img, max_faces=max_faces, min_confidence=score)
+
+
+def _check_shape(fused: np.ndarray, params: DetectParams) -> None:
+    """Reject point sets that do not have a face's layout (a skull's sockets, a hallucinated face)."""
+    from ..align import umeyama
+    from ..prototype import load_prototype
+
+    m = mediapipe_map()
+    proto = load_prototype()
+    src = np.array([proto.skin.vertices[proto.landmarks[n]] for n in _SHAPE_NAMES])
+    dst, _ = gather(fused, np.ones(len(fused)), [m.prototype[n] for n in _SHAPE_NAMES])
+    ok = np.isfinite(dst).all(axis=1)
+    if ok.sum() < 6:
+        raise DetectionError(f"a face was found in the image but only {int(ok.sum())} of its {len(_SHAPE_NAMES)} "
+                             "eye, nose and mouth points lie on the scan", "NO_FACE")
+    t = umeyama(src[ok], dst[ok])
+    rms = float(np.sqrt(((t.apply(src[ok]) - dst[ok]) ** 2).sum(axis=1).mean())) / t.scale
+    if not (0.5 < t.scale < 2.0) or rms > params.max_shape_rms_mm:
+        raise DetectionError(f"the points found do not have a face's layout on the surface (scale {t.scale:.2f} "
+                             f"of the prototype's, shape RMS {rms:.1f} mm > {params.max_shape_rms_mm:g} mm)",
+                             "NO_FACE")
+
+
+def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray | None = None,
+                     texture: np.ndarray | None = None, colors: np.ndarray | None = None,
+                     forward: np.ndarray | None = None, up: np.ndarray | None = None,
+                     params: DetectParams = DetectParams()) -> Detection:
+    """Detect face landmarks on a scan from renders of its texture, colours or shaded geometry.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+        Triangles (a point cloud cannot be rendered).
+    uv : (V, 2) or (F, 3, 2) float64, optional
+        Texture coordinates per vertex or per face corner (OBJ convention, ``v`` up).
+    texture : (H, W, 3|4) uint8, optional
+        Texture image.
+    colors : (V, 3) float, optional
+        Vertex colours in [0, 1] (or [0, 255]); used when there is no usable texture.
+    forward, up : (3,) float, optional
+        Direction the face looks towards and its up direction, if known (e.g. from the
+        pose search); otherwise the scan's axes and principal axes are tried, each at four rolls.
+    params : DetectParams
+
+    Returns
+    -------
+    Detection
+
+    Raises
+    ------
+    DetectionError
+        ``NO_FACE`` (no view shows a face, or what was found does not have a face's layout),
+        ``MULTIPLE_FACES`` (a view shows two), ``DETECTOR_UNAVAILABLE`` (the extra is not installed).
+    InputError
+        Bad arrays.
+
+    References
+    ----------
+    Kartynnik et al., "Real-time Facial Surface Geometry from Monocular Video on Mobile GPUs",
+    CVPR Workshops 2019, arXiv:1907.06724.
+    """
+    t0 = time.perf_counter()
+    v = np.asarray(vertices, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) < 3 or not np.isfinite(v).all():
+        raise InputError(f"`vertices` should be finite with shape (V, 3), V >= 3; shape is {v.shape}")
+    if faces is None:
+        raise InputError("landmark detection renders the scan's surface: it needs faces (got a point cloud)")
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3 or not len(f) or f.min() < 0 or f.max() >= len(v):
+        raise InputError(f"`faces` should be (F, 3) indices into {len(v)} vertices, F >= 1; shape is {f.shape}")
+    f = f.astype(np.int64)
+    source, cuv, tex, col, reason = _colour_source(len(v), len(f), _corner_uv(uv, f, len(v)), texture, colors)
+    if reason:
+        log.warning("%s", reason)
+    landmarker._solutions()  # DETECTOR_UNAVAILABLE before any rendering
+    scene = _Scene(v, f, cuv, tex, col)
+
+    # 1. search: the first view (direction x roll) that shows one face
+    size = params.image_size
+    found = None
+    for rot in _search_frames(v, f, forward, up):
+        cam = fit_camera(rot, v, size, fill=0.95)
+        buf, faces2d = scene.look(cam, 2, params.min_detector_score)
+        if len(faces2d) > 1:
+            raise DetectionError("two faces were found in one view of the scan; crop it to one face", "MULTIPLE_FACES")
+        if faces2d:
+            found = (buf, faces2d[0])
+            break
+    if found is None:
+        raise DetectionError(f"no face was found in {scene.renders} renders of the scan ({source}) from its "
+                             "axes and principal axes", "NO_FACE")
+    first = lift_points(found[1], found[0], v, f)
+    if np.isfinite(first.points[list(_EYES + _MOUTH)]).all(axis=1).sum() < len(_EYES + _MOUTH):
+        raise DetectionError("a face was found in the image but its eyes and mouth do not lie on the scan", "NO_FACE")
+
+    # 2. views around the face's own frame, zoomed on it
+    rot0, centre = _face_frame(first.points)
+    turns = [(0.0, 0.0), (params.yaw_deg, 0.0), (-params.yaw_deg, 0.0), (0.0, params.pitch_deg),
+             (0.0, -params.pitch_deg)][: params.views]
+    face_pts = first.points[_FACE][np.isfinite(first.points[_FACE]).all(axis=1)]
+    lifted, cos = [], []
+    for yaw, pitch in turns:
+        rot = turn(rot0, yaw, pitch)
+        cam = fit_camera(rot, face_pts, size, fill=params.face_fill, center=centre)
+        buf, faces2d = scene.look(cam, 1, params.min_detector_score)
+        if not faces2d:
+            continue
+        li = lift_points(faces2d[0], buf, v, f)
+        lifted.append(li.points)
+        cos.append(li.cosine)
+    if not lifted:
+        lifted, cos = [first.points], [first.cosine]
+    fused = fuse_views(np.stack(lifted), np.stack(cos), min_cosine=float(np.cos(np.radians(params.max_grazing_deg))),
+                       inlier_mm=params.inlier_mm)
+    _check_shape(fused.points, params)
+
+    # 3. names
+    m = mediapipe_map()
+    pts, conf = gather(fused.points, fused.confidence, [m.prototype[n] for n in LANDMARK_NAMES])
+    conf = conf * np.array([m.agreement[n] for n in LANDMARK_NAMES])
+    keep = np.isfinite(pts).all(axis=1) & (conf > 0)
+    ib, ibc = gather(fused.points, fused.confidence, m.ibug68)
+    contours = {k: fused.points[list(idx)].copy() for k, idx in m.contours.items()}
+    return Detection(
+        names=tuple(n for n, k in zip(LANDMARK_NAMES, keep, strict=True) if k),
+        points=pts[keep], confidence=conf[keep], ibug68=ib, ibug68_confidence=ibc, contours=contours,
+        mediapipe=fused.points, source=source, forward=rot0[2].copy(), views=len(lifted),
+        seconds=time.perf_counter() - t0, reason=reason)

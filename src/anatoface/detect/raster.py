@@ -1,0 +1,163 @@
+"""A vectorised z-buffer rasteriser: triangle id, barycentric and depth buffers of a mesh.
+
+Every triangle is expanded into the pixel centres of its bounding box (in chunks), tested
+with edge functions, and the nearest candidate per pixel wins (a lexicographic sort by
+pixel and depth). The buffers give, per pixel, the scan triangle seen there and the
+barycentric coordinates of the pixel centre in it, which is what lifting a 2D landmark
+onto the surface needs (:mod:`anatoface.detect.lift`).
+
+On the 2-core machine this beats casting one ray per pixel through
+:class:`anatoface.mesh.ray.MeshRayCaster` by far (see ``benchmarks/results_detect.md``).
+
+Examples
+--------
+>>> from anatoface.detect.camera import Camera
+>>> v = np.array([[-1.0, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]])
+>>> f = np.array([[0, 1, 2], [0, 2, 3]])
+>>> buf = rasterize(v, f, Camera(np.eye(3), np.zeros(3), 4.0, 16))
+>>> buf.face.shape, int((buf.face >= 0).sum()), sorted(set(buf.face.ravel().tolist()))
+((16, 16), 64, [-1, 0, 1])
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from .camera import Camera
+
+#: (pixel, triangle) candidates tested per chunk
+_CHUNK = 3_000_000
+
+
+@dataclass(frozen=True)
+class Buffers:
+    """What a camera sees of a mesh, per pixel.
+
+    Attributes
+    ----------
+    face : (H, W) int64
+        Triangle seen at each pixel centre, ``-1`` for background.
+    bary : (H, W, 3) float64
+        Barycentric coordinates of the pixel centre in that triangle (0 on background).
+    depth : (H, W) float64, mm
+        Depth along the camera's forward axis (larger is nearer; ``-inf`` on background).
+    camera : Camera
+    """
+
+    face: np.ndarray
+    bary: np.ndarray
+    depth: np.ndarray
+    camera: Camera
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(H, W) bool: pixels that see the mesh."""
+        return self.face >= 0
+
+
+def _edge_bary(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Barycentric coordinates of 2D points in 2D triangles, row by row, and the signed double area."""
+    area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    safe = np.where(np.abs(area) > 1e-12, area, 1.0)
+    wa = ((b[:, 0] - p[:, 0]) * (c[:, 1] - p[:, 1]) - (b[:, 1] - p[:, 1]) * (c[:, 0] - p[:, 0])) / safe
+    wb = ((c[:, 0] - p[:, 0]) * (a[:, 1] - p[:, 1]) - (c[:, 1] - p[:, 1]) * (a[:, 0] - p[:, 0])) / safe
+    return np.column_stack([wa, wb, 1.0 - wa - wb]), area
+
+
+def barycentric_2d(points: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates of 2D points in 2D triangles, row by row.
+
+    Parameters
+    ----------
+    points, a, b, c : (N, 2) float64
+
+    Returns
+    -------
+    (N, 3) float64
+        Weights of ``a``, ``b``, ``c`` (rows of degenerate triangles are meaningless).
+
+    Examples
+    --------
+    >>> barycentric_2d(np.array([[0.25, 0.25]]), np.array([[0.0, 0]]), np.array([[1.0, 0]]),
+    ...                np.array([[0.0, 1]])).tolist()
+    [[0.5, 0.25, 0.25]]
+    """
+    return _edge_bary(points, a, b, c)[0]
+
+
+def rasterize(vertices: np.ndarray, faces: np.ndarray, camera: Camera) -> Buffers:
+    """Render the triangle id, barycentric and depth buffers of a mesh.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    camera : Camera
+
+    Returns
+    -------
+    Buffers
+        Both sides of every triangle are drawn; the nearest surface wins.
+
+    Raises
+    ------
+    InputError
+        Bad shapes or face indices out of range.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise InputError(f"`vertices` should have shape (V, 3), shape is {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3 or (f.size and (f.min() < 0 or f.max() >= len(v))):
+        raise InputError(f"`faces` should be (F, 3) indices into {len(v)} vertices, shape is {f.shape}")
+    f = f.astype(np.int64)
+    size = camera.size
+    uv, depth = camera.project(v)
+    best_key = np.full(size * size, -np.inf)
+    best_face = np.full(size * size, -1, dtype=np.int64)
+    best_bary = np.zeros((size * size, 3))
+    if not len(f):
+        return _buffers(best_face, best_bary, best_key, camera)
+    tri = uv[f]                                             # (F, 3, 2)
+    lo = np.clip(np.floor(tri.min(axis=1) - 0.5).astype(np.int64) + 1, 0, size)   # first pixel index whose centre may be inside
+    hi = np.clip(np.floor(tri.max(axis=1) - 0.5).astype(np.int64) + 1, 0, size)   # one past the last
+    w = np.maximum(hi[:, 0] - lo[:, 0], 0)
+    h = np.maximum(hi[:, 1] - lo[:, 1], 0)
+    count = w * h
+    live = np.nonzero(count > 0)[0]
+    csum = np.cumsum(count[live])
+    start = 0
+    while start < len(live):
+        base = csum[start - 1] if start else 0
+        stop = int(np.searchsorted(csum, base + _CHUNK, side="right"))
+        stop = max(stop, start + 1)
+        ids = live[start:stop]
+        n = count[ids]
+        t = np.repeat(ids, n)
+        off = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+        px = lo[t, 0] + off % w[t]
+        py = lo[t, 1] + off // w[t]
+        p = np.column_stack([px + 0.5, py + 0.5])
+        bary, area = _edge_bary(p, tri[t, 0], tri[t, 1], tri[t, 2])
+        inside = (np.abs(area) > 1e-12) & (bary >= -1e-9).all(axis=1)
+        t, px, py, bary = t[inside], px[inside], py[inside], bary[inside]
+        z = np.einsum("ij,ij->i", bary, depth[f[t]])
+        pix = py * size + px
+        order = np.lexsort((-z, pix))
+        pix, first = np.unique(pix[order], return_index=True)
+        sel = order[first]
+        better = z[sel] > best_key[pix]
+        pix, sel = pix[better], sel[better]
+        best_key[pix] = z[sel]
+        best_face[pix] = t[sel]
+        best_bary[pix] = bary[sel]
+        start = stop
+    return _buffers(best_face, best_bary, best_key, camera)
+
+
+def _buffers(face: np.ndarray, bary: np.ndarray, depth: np.ndarray, camera: Camera) -> Buffers:
+    s = camera.size
+    return Buffers(face.reshape(s, s), bary.reshape(s, s, 3), depth.reshape(s, s), camera)
