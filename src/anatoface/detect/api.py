@@ -9,6 +9,7 @@ prototype's 23 landmarks, to iBUG-68 and to eyelid/lip/brow contours.
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from dataclasses import dataclass, field, fields
@@ -33,6 +34,7 @@ Source = Literal["texture", "colors", "shading"]
 #: mediapipe points that fix the face frame: eye corners (subject's right, left) and mouth corners
 _EYES = (33, 133, 362, 263)
 _MOUTH = (61, 291)
+_NOSE_TIP = 4
 #: the 468 face-mesh points (the last 10 are irises)
 _FACE = slice(0, 468)
 #: prototype landmarks whose positions test that the detected points form a face (stable, well defined)
@@ -47,7 +49,9 @@ class DetectParams:
     Attributes
     ----------
     image_size : int
-        Width and height of every render, pixels.
+        Width and height of the fused views, pixels.
+    search_size : int
+        Width and height of the views searched for a face, pixels.
     yaw_deg, pitch_deg : float
         Turn of the side and up/down views around the face direction, degrees.
     views : {1, 3, 5}
@@ -64,9 +68,18 @@ class DetectParams:
     max_shape_rms_mm : float
         The detected eye, nose and mouth points must match the prototype's after a similarity
         within this RMS (at the prototype's scale), mm; else the "face" is rejected.
+    max_search_views : int
+        Most views (directions x four rolls) searched for a face before giving up.
+    min_nose_mm : float
+        The nose tip must lie this far in front of the eye corners, seen from the view it was found
+        in, mm; else the "face" is rejected (the inside of an open face scan, seen from behind,
+        looks like a face: the hollow-face illusion).
     """
 
-    image_size: int = field(default=512, metadata={"help": "render size, pixels", "range": (128, 2048)})
+    image_size: int = field(default=384, metadata={"help": "render size of the fused views, pixels",
+                                                   "range": (128, 2048)})
+    search_size: int = field(default=256, metadata={"help": "render size of the search views, pixels",
+                                                    "range": (128, 2048)})
     yaw_deg: float = field(default=20.0, metadata={"help": "side-view turn, degrees", "range": (0.0, 60.0)})
     pitch_deg: float = field(default=12.0, metadata={"help": "up/down-view turn, degrees", "range": (0.0, 45.0)})
     views: int = field(default=5, metadata={"help": "views fused (1, 3 or 5)", "range": (1, 5)})
@@ -75,6 +88,10 @@ class DetectParams:
     inlier_mm: float = field(default=3.0, metadata={"help": "view agreement radius, mm", "range": (0.1, 50.0)})
     min_detector_score: float = field(default=0.5, metadata={"help": "2D face detector score", "range": (0.05, 0.99)})
     max_shape_rms_mm: float = field(default=7.0, metadata={"help": "face-shape check RMS, mm", "range": (0.5, 50.0)})
+    max_search_views: int = field(default=24, metadata={"help": "most views searched for a face",
+                                                        "range": (1, 200)})
+    min_nose_mm: float = field(default=5.0, metadata={"help": "nose tip in front of the eye corners, mm",
+                                                      "range": (0.0, 40.0)})
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -204,7 +221,7 @@ def _search_frames(vertices: np.ndarray, faces: np.ndarray, forward, up) -> list
     out: list[np.ndarray] = []
     for fw in cands:
         fw = fw / np.linalg.norm(fw)
-        if any(np.dot(fw, r[2]) > 0.97 for r in out[::4]):
+        if any(np.dot(fw, r[2]) > 0.9 for r in out[::4]):
             continue
         hints = ups + [np.array([0.0, 1, 0]), np.array([0.0, 0, 1]), np.array([1.0, 0, 0])]
         hint = next(h for h in hints if abs(np.dot(h / np.linalg.norm(h), fw)) < 0.9)
@@ -226,7 +243,15 @@ def _face_frame(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class _Scene:
     """The scan and what to paint it with, rendered through any camera."""
 
-    def __init__(self, vertices, faces, corner_uv, texture, colors):
+    def __init__(self, vertices, faces, corner_uv, texture, colors, size: int):
+        if texture is not None and max(texture.shape[:2]) > 2 * size:
+            # renders never show more than about `size` texels across the face: sample a smaller copy
+            from PIL import Image
+
+            k = 2 * size / max(texture.shape[:2])
+            im = Image.fromarray(np.ascontiguousarray(texture[..., :3]))
+            texture = np.asarray(im.resize((max(2, round(im.width * k)), max(2, round(im.height * k))),
+                                           Image.Resampling.BOX))
         self.v, self.f, self.uv, self.tex, self.col = vertices, faces, corner_uv, texture, colors
         self.renders = 0
 
@@ -237,25 +262,42 @@ class _Scene:
         return buf, landmarker.face_mesh_points(img, max_faces=max_faces, min_confidence=score)
 
 
-def _check_shape(fused: np.ndarray, params: DetectParams) -> None:
-    """Reject point sets that do not have a face's layout (a skull's sockets, a hallucinated face)."""
-    from ..align import umeyama
+@functools.lru_cache(maxsize=1)
+def _prototype_shape() -> np.ndarray:
+    """(len(_SHAPE_NAMES), 3) positions of the shape-check landmarks on the prototype skin, mm."""
     from ..prototype import load_prototype
 
-    m = mediapipe_map()
     proto = load_prototype()
-    src = np.array([proto.skin.vertices[proto.landmarks[n]] for n in _SHAPE_NAMES])
-    dst, _ = gather(fused, np.ones(len(fused)), [m.prototype[n] for n in _SHAPE_NAMES])
+    return np.array([proto.skin.vertices[proto.landmarks[n]] for n in _SHAPE_NAMES])
+
+
+def _reject(points: np.ndarray, forward: np.ndarray, params: DetectParams) -> str | None:
+    """Why lifted face-mesh points do not form a face (``None`` when they do).
+
+    A face's eyes and mouth lie on the surface, its nose tip stands in front of its eye corners
+    (seen from the view it was found in), and its eye, nose and mouth points match the
+    prototype's after a similarity.
+    """
+    from ..align import umeyama
+
+    key = list(_EYES + _MOUTH) + [_NOSE_TIP]
+    if not np.isfinite(points[key]).all():
+        return "its eyes, nose or mouth do not lie on the scan"
+    nose = float((points[_NOSE_TIP] - points[list(_EYES)].mean(axis=0)) @ forward)
+    if nose < params.min_nose_mm:
+        return f"its nose tip is {nose:.0f} mm in front of its eyes (< {params.min_nose_mm:g} mm: not a face's relief)"
+    m = mediapipe_map()
+    src = _prototype_shape()
+    dst, _ = gather(points, np.ones(len(points)), [m.prototype[n] for n in _SHAPE_NAMES])
     ok = np.isfinite(dst).all(axis=1)
     if ok.sum() < 6:
-        raise DetectionError(f"a face was found in the image but only {int(ok.sum())} of its {len(_SHAPE_NAMES)} "
-                             "eye, nose and mouth points lie on the scan", "NO_FACE")
+        return f"only {int(ok.sum())} of its {len(_SHAPE_NAMES)} eye, nose and mouth points lie on the scan"
     t = umeyama(src[ok], dst[ok])
     rms = float(np.sqrt(((t.apply(src[ok]) - dst[ok]) ** 2).sum(axis=1).mean())) / t.scale
     if not (0.5 < t.scale < 2.0) or rms > params.max_shape_rms_mm:
-        raise DetectionError(f"the points found do not have a face's layout on the surface (scale {t.scale:.2f} "
-                             f"of the prototype's, shape RMS {rms:.1f} mm > {params.max_shape_rms_mm:g} mm)",
-                             "NO_FACE")
+        return (f"its points do not have a face's layout on the surface (scale {t.scale:.2f} of the prototype's, "
+                f"shape RMS {rms:.1f} mm > {params.max_shape_rms_mm:g} mm)")
+    return None
 
 
 def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray | None = None,
@@ -311,25 +353,31 @@ def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray 
     if reason:
         log.warning("%s", reason)
     landmarker._solutions()  # DETECTOR_UNAVAILABLE before any rendering
-    scene = _Scene(v, f, cuv, tex, col)
+    scene = _Scene(v, f, cuv, tex, col, params.image_size)
 
     # 1. search: the first view (direction x roll) that shows one face
-    size = params.image_size
-    found = None
-    for rot in _search_frames(v, f, forward, up):
-        cam = fit_camera(rot, v, size, fill=0.95)
+    first = None
+    rejected: list[str] = []
+    for rot in _search_frames(v, f, forward, up)[: params.max_search_views]:
+        cam = fit_camera(rot, v, params.search_size, fill=0.95)
         buf, faces2d = scene.look(cam, 2, params.min_detector_score)
-        if len(faces2d) > 1:
+        good = []
+        for uv2d in faces2d:
+            li = lift_points(uv2d, buf, v, f)
+            why = _reject(li.points, cam.forward, params)
+            if why is None:
+                good.append(li)
+            else:
+                rejected.append(why)
+        if len(good) > 1:
             raise DetectionError("two faces were found in one view of the scan; crop it to one face", "MULTIPLE_FACES")
-        if faces2d:
-            found = (buf, faces2d[0])
+        if good:
+            first = good[0]
             break
-    if found is None:
+    if first is None:
+        why = f"; {len(rejected)} candidate(s) rejected, the last because {rejected[-1]}" if rejected else ""
         raise DetectionError(f"no face was found in {scene.renders} renders of the scan ({source}) from its "
-                             "axes and principal axes", "NO_FACE")
-    first = lift_points(found[1], found[0], v, f)
-    if np.isfinite(first.points[list(_EYES + _MOUTH)]).all(axis=1).sum() < len(_EYES + _MOUTH):
-        raise DetectionError("a face was found in the image but its eyes and mouth do not lie on the scan", "NO_FACE")
+                             f"axes and principal axes{why}", "NO_FACE")
 
     # 2. views around the face's own frame, zoomed on it
     rot0, centre = _face_frame(first.points)
@@ -339,7 +387,7 @@ def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray 
     lifted, cos = [], []
     for yaw, pitch in turns:
         rot = turn(rot0, yaw, pitch)
-        cam = fit_camera(rot, face_pts, size, fill=params.face_fill, center=centre)
+        cam = fit_camera(rot, face_pts, params.image_size, fill=params.face_fill, center=centre)
         buf, faces2d = scene.look(cam, 1, params.min_detector_score)
         if not faces2d:
             continue
@@ -350,7 +398,9 @@ def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray 
         lifted, cos = [first.points], [first.cosine]
     fused = fuse_views(np.stack(lifted), np.stack(cos), min_cosine=float(np.cos(np.radians(params.max_grazing_deg))),
                        inlier_mm=params.inlier_mm)
-    _check_shape(fused.points, params)
+    why = _reject(fused.points, rot0[2], params)
+    if why is not None:
+        raise DetectionError(f"the face found does not hold up over {len(lifted)} views: {why}", "NO_FACE")
 
     # 3. names
     m = mediapipe_map()

@@ -122,6 +122,8 @@ def rasterize(vertices: np.ndarray, faces: np.ndarray, camera: Camera) -> Buffer
     if not len(f):
         return _buffers(best_face, best_bary, best_key, camera)
     tri = uv[f]                                             # (F, 3, 2)
+    zmax = float(depth.max())
+    zspan = max(zmax - float(depth.min()), 1e-9) * (1.0 + 1e-9)
     lo = np.clip(np.floor(tri.min(axis=1) - 0.5).astype(np.int64) + 1, 0, size)   # first pixel index whose centre may be inside
     hi = np.clip(np.floor(tri.max(axis=1) - 0.5).astype(np.int64) + 1, 0, size)   # one past the last
     w = np.maximum(hi[:, 0] - lo[:, 0], 0)
@@ -146,9 +148,14 @@ def rasterize(vertices: np.ndarray, faces: np.ndarray, camera: Camera) -> Buffer
         t, px, py, bary = t[inside], px[inside], py[inside], bary[inside]
         z = np.einsum("ij,ij->i", bary, depth[f[t]])
         pix = py * size + px
-        order = np.lexsort((-z, pix))
-        pix, first = np.unique(pix[order], return_index=True)
+        # one sort on pixel, then nearest first: the depth, scaled into [0, 0.5), breaks ties within a pixel
+        key = pix + 0.5 * (zmax - z) / zspan
+        order = np.argsort(key, kind="stable")
+        ps = pix[order]
+        first = np.ones(len(ps), dtype=bool)
+        first[1:] = ps[1:] != ps[:-1]
         sel = order[first]
+        pix = ps[first]
         better = z[sel] > best_key[pix]
         pix, sel = pix[better], sel[better]
         best_key[pix] = z[sel]
