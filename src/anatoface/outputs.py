@@ -137,7 +137,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
                      units: str | None = None, config: dict | None = None, params: Any | None = None,
                      progress: Any | None = None, pictures: bool = True, layers: bool = True,
                      meta: dict | None = None, on_written: Any | None = None,
-                     landmark_names: Sequence[str] | None = None, template: str | Path | None = None):
+                     landmark_names: Sequence[str] | None = None, template: str | Path | None = None,
+                     detect: str = "off"):
     """Read a scan (and landmarks), reconstruct it and write its model folder.
 
     The one path from files to a model folder: ``anatoface reconstruct``, ``anatoface demo``
@@ -172,6 +173,10 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     template : path, optional
         A skin to fit instead of the prototype's (:func:`read_template`; e.g. a population's
         mean from ``anatoface stats``).
+    detect : {'off', 'auto', 'on'}
+        Without ``landmarks_path``: detect landmarks on the scan (:func:`anatoface.detect.landmarks_for_fit`;
+        ``'auto'`` falls back to the landmark-free fit when no face is found or the extra is
+        missing, ``'on'`` raises). ``report.json`` then has ``detection`` and ``landmark_sources``.
 
     Returns
     -------
@@ -200,7 +205,21 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         landmarks_path, units=units, names=landmark_names, space=scan.space)
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
+    # --- landmark detection (issue 29): landmarks from the scan's own image when none are given
+    detection = None
+    if lms is None and detect != "off":
+        from .detect.scan import landmarks_for_fit
+
+        lms, detection = landmarks_for_fit(scan, mode=detect)
+    # ---
     rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl)
+    if detect != "off" or landmarks_path is not None:
+        from .detect.scan import landmark_sources
+
+        rec.report["landmark_sources"] = landmark_sources(None if landmarks_path is None else rec.landmark_names,
+                                                          detection)
+        if detection is not None:
+            rec.report["detection"] = detection
     from .io.scans import scan_stem
 
     info = {"name": scan_stem(scan_path), "scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),

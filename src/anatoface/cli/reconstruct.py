@@ -221,7 +221,7 @@ def progress_bar(*, disable: bool = False) -> Progress:
 
 def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir: Path, *, units: str | None = None,
          meta: dict | None = None, quiet: bool = False, layers: bool = True, pictures: bool = True,
-         landmark_names: list[str] | None = None, template: Path | None = None):
+         landmark_names: list[str] | None = None, template: Path | None = None, detect: str = "off"):
     """Reconstruct a scan file into ``outdir`` with a progress bar per stage (:func:`anatoface.outputs.reconstruct_file`)."""
     from ..outputs import reconstruct_file
 
@@ -236,7 +236,7 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
 
         recon = reconstruct_file(scan_path, landmarks_path, outdir, units=units, params=params, progress=cb,
                                  pictures=pictures, layers=layers, meta=meta, on_written=fitted,
-                                 landmark_names=landmark_names, template=template)
+                                 landmark_names=landmark_names, template=template, detect=detect)
         for tid in writing:
             prog.update(tid, completed=1)
     r = recon.report
@@ -246,6 +246,14 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
                   f"coverage {r['coverage']['face']:.0%} of the face; wrote {escape(str(outdir))}/ "
                   f"({', '.join(sorted(p.name for p in Path(outdir).iterdir()))})",
                   highlight=False)
+    det = r.get("detection")  # landmark detection (issue 29)
+    if det is not None and det["status"] == "detected":
+        used = sum(v["used"] for v in det["landmarks"].values())
+        console.print(f"landmarks: {used} detected on the scan's {det['source']} ({det['views']} views, "
+                      f"{det['seconds']:.1f} s); report.json lists each one's confidence", highlight=False)
+    elif det is not None:
+        console.print(f"[yellow]landmarks: none detected[/] ({escape(str(det['reason']))}); "
+                      "fitted without landmarks (geometric guesses)", highlight=False)
     return recon
 
 
@@ -294,6 +302,12 @@ def reconstruct_cmd(
                                            "prototype's frame, y up, facing +z), rigid ICP with scale aligns it, "
                                            "and a second fit starts from the first one's landmark vertices "
                                            "(--no-landmark-free-refit: one fit). Check preview.png."),
+    detect: bool | None = typer.Option(None, "--detect/--no-detect",
+                                       help="Without --landmarks: detect landmarks on the scan's texture, colours "
+                                            "or shaded geometry (default when the anatoface[detect] extra is "
+                                            "installed; when no face is found the landmark-free fit runs). "
+                                            "--detect: a failed detection is an error. --no-detect: pass -l or "
+                                            "--no-landmarks."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     layers: bool = typer.Option(True, "--layers/--no-layers", help="Adapt the muscle and skull layers to the fit."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures",
@@ -309,9 +323,14 @@ def reconstruct_cmd(
     one is complete, and only if it is empty or an earlier model folder.
     """
     units_option(units)
-    if landmarks is None and not no_landmarks:
-        raise InputError("no --landmarks given: pass a landmark file (>= 3 prototype or iBUG-68 points), "
-                         "or --no-landmarks if the scan is already aligned with the prototype")
+    # --- landmark detection (issue 29): without -l the landmarks are detected unless --no-detect
+    if detect and (landmarks is not None or no_landmarks):
+        raise InputError(f"--detect and {'--landmarks' if landmarks is not None else '--no-landmarks'} exclude each other")
+    if landmarks is None and not no_landmarks and detect is False:
+        raise InputError("no --landmarks given and --no-detect: pass a landmark file (>= 3 prototype or iBUG-68 "
+                         "points), or --no-landmarks if the scan is already aligned with the prototype")
+    mode = "off" if landmarks is not None or no_landmarks else ("on" if detect else "auto")
+    # ---
     if landmarks is not None and no_landmarks:
         raise InputError("--landmarks and --no-landmarks exclude each other")
     params = fit_params_from_options(config, fit_options or {})
@@ -324,7 +343,7 @@ def reconstruct_cmd(
             raise InputError("--landmark-names names the rows of a --landmarks file; no --landmarks given")
         names = name_list(landmark_names, "--landmark-names")
     _run(scan, landmarks, params, outdir, units=units, quiet=quiet, layers=layers, pictures=pictures,
-         landmark_names=names, template=template)
+         landmark_names=names, template=template, detect=mode)
 
 
 @app.command("demo")

@@ -16,5 +16,7 @@ from __future__ import annotations
 
 from .api import Detection, DetectParams, detect_landmarks
 from .landmarker import available
+from .scan import detect_scan, landmark_sources, landmarks_for_fit
 
-__all__ = ["DetectParams", "Detection", "available", "detect_landmarks"]
+__all__ = ["DetectParams", "Detection", "available", "detect_landmarks", "detect_scan", "landmark_sources",
+           "landmarks_for_fit"]

@@ -127,6 +127,9 @@ class Detection:
         What the renders showed.
     forward : (3,) float64
         Unit direction the face looks towards, scan coordinates.
+    rotation : (3, 3) float64
+        The face's frame in scan coordinates (columns: towards the subject's left, up, forward),
+        i.e. the rotation from the prototype's frame to the scan's.
     views : int
         Views fused.
     seconds : float
@@ -144,6 +147,7 @@ class Detection:
     mediapipe: np.ndarray
     source: Source
     forward: np.ndarray
+    rotation: np.ndarray
     views: int
     seconds: float
     reason: str | None = None
@@ -412,5 +416,5 @@ def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray 
     return Detection(
         names=tuple(n for n, k in zip(LANDMARK_NAMES, keep, strict=True) if k),
         points=pts[keep], confidence=conf[keep], ibug68=ib, ibug68_confidence=ibc, contours=contours,
-        mediapipe=fused.points, source=source, forward=rot0[2].copy(), views=len(lifted),
+        mediapipe=fused.points, source=source, forward=rot0[2].copy(), rotation=rot0.T.copy(), views=len(lifted),
         seconds=time.perf_counter() - t0, reason=reason)

@@ -17,7 +17,10 @@ CVPR Workshops 2020, arXiv:2006.10962.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
+import sys
 import threading
 
 import numpy as np
@@ -49,6 +52,24 @@ def _solutions():
             f"it could not be imported ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})",
             "DETECTOR_UNAVAILABLE") from None
     return face_mesh
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence file descriptor 2 (mediapipe's C++ logs and TensorFlow Lite's banner bypass Python)."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no real stderr (an embedding host): nothing to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 @functools.lru_cache(maxsize=4)
@@ -83,7 +104,7 @@ def face_mesh_points(image: np.ndarray, *, max_faces: int = 2, min_confidence: f
     """
     img = np.ascontiguousarray(image[..., :3], dtype=np.uint8)
     h, w = img.shape[:2]
-    with _LOCK:  # one graph per setting, not re-entrant
+    with _LOCK, _quiet_stderr():  # one graph per setting, not re-entrant
         res = _mesh(int(max_faces), float(min_confidence)).process(img)
     out = []
     for face in res.multi_face_landmarks or ():

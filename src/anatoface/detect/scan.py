@@ -1,0 +1,159 @@
+"""Detection on a :class:`~anatoface.io.scans.Scan`, and what the pipeline records of it.
+
+:func:`detect_scan` reads what the scan has to show (texture, colours) and runs
+:func:`~anatoface.detect.detect_landmarks`; :func:`landmarks_for_fit` decides, for a fit
+without given landmarks, whether to detect, and turns a failure into the landmark-free
+fit's fallback (or an error when detection was asked for explicitly);
+:func:`landmark_sources` says per landmark where it came from for ``report.json``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import replace
+from typing import Any, Literal
+
+import numpy as np
+
+from ..errors import DetectionError, InputError
+from ..prototype.landmarks import LANDMARK_NAMES
+from .api import Detection, DetectParams, detect_landmarks
+
+log = logging.getLogger(__name__)
+
+DetectMode = Literal["auto", "on", "off"]
+
+#: detected landmarks below this confidence are not passed to the fit (they are still reported)
+MIN_FIT_CONFIDENCE = 0.2
+
+
+def detect_scan(scan: Any, *, params: DetectParams = DetectParams()) -> Detection:
+    """Detect landmarks on a scan from its texture, its vertex colours, or its shaded geometry.
+
+    Parameters
+    ----------
+    scan : Scan
+        In mm, with faces.
+    params : DetectParams
+
+    Returns
+    -------
+    Detection
+        ``reason`` says why a texture was not used (unreadable, black).
+
+    Raises
+    ------
+    DetectionError, InputError
+        As :func:`anatoface.detect.detect_landmarks`; a point cloud is an ``InputError``.
+    """
+    if getattr(scan, "faces", None) is None:
+        raise InputError("landmark detection renders the scan's surface: it needs faces (got a point cloud)")
+    texture, why = None, None
+    try:
+        texture = scan.texture_array()
+    except InputError as exc:  # a corrupt or unreadable image file: detect on the geometry
+        why = f"{exc}; rendered its shaded geometry"
+        log.warning("%s", why)
+    uv = scan.corner_uv if scan.corner_uv is not None else scan.uv
+    det = detect_landmarks(scan.vertices, scan.faces, uv=uv, texture=texture, colors=scan.colors, params=params)
+    return det if why is None or det.reason else replace(det, reason=why)
+
+
+def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectParams = DetectParams()
+                      ) -> tuple[dict[str, np.ndarray] | None, dict[str, Any]]:
+    """Landmarks for a fit that was given none: detected ones, or ``None`` for the landmark-free fit.
+
+    Parameters
+    ----------
+    scan : Scan
+    mode : {'auto', 'on', 'off'}
+        ``'auto'``: detect when the extra is installed, fall back to the landmark-free fit
+        (with a warning) when no face is found; ``'on'``: detection failures are errors;
+        ``'off'``: do not detect.
+    params : DetectParams
+
+    Returns
+    -------
+    landmarks : dict of str to (3,) float64, or None
+        Detected landmarks at or above :data:`MIN_FIT_CONFIDENCE`.
+    report : dict
+        ``report.json``'s ``detection`` entry: ``status`` (``'detected'``, ``'fell_back'``,
+        ``'off'``), ``reason``, and for a detection its points, confidences, source and time.
+
+    Raises
+    ------
+    DetectionError
+        With ``mode='on'``: no face, two faces, or the extra missing.
+    """
+    from . import landmarker
+
+    if mode not in ("auto", "on", "off"):
+        raise InputError(f"`mode` should be 'auto', 'on' or 'off', got {mode!r}")
+    if mode == "off":
+        return None, {"status": "off", "reason": "detection was turned off"}
+    if mode == "auto" and not landmarker.available():
+        why = "landmark detection needs the anatoface[detect] extra (mediapipe 0.10.21), not installed"
+        log.info("%s; fitting without landmarks", why)
+        return None, {"status": "fell_back", "reason": why, "code": "DETECTOR_UNAVAILABLE"}
+    try:
+        det = detect_scan(scan, params=params)
+    except (DetectionError, InputError) as exc:
+        if mode == "on":
+            raise
+        code = getattr(exc, "code", "NO_FACE")
+        log.warning("landmark detection: %s; fitting without landmarks (geometric guesses)", exc)
+        return None, {"status": "fell_back", "reason": str(exc), "code": code}
+    lms = det.landmarks(min_confidence=MIN_FIT_CONFIDENCE)
+    report = {
+        "status": "detected", "reason": det.reason, "source": det.source, "views": det.views,
+        "seconds": round(det.seconds, 3),
+        "landmarks": {n: {"xyz": np.round(p, 3).tolist(), "confidence": round(float(c), 3),
+                          "used": n in lms}
+                      for n, p, c in zip(det.names, det.points, det.confidence, strict=True)},
+        "ibug68": [None if not np.isfinite(p).all() else np.round(p, 3).tolist() for p in det.ibug68],
+        "ibug68_confidence": np.round(det.ibug68_confidence, 3).tolist(),
+    }
+    log.info("landmark detection: %d landmarks (%d used) from %d views of the %s in %.1f s",
+             len(det.names), len(lms), det.views, det.source, det.seconds)
+    if len(lms) < 3:
+        if mode == "on":
+            raise DetectionError(f"only {len(lms)} landmarks were detected with confidence >= "
+                                 f"{MIN_FIT_CONFIDENCE}", "NO_FACE")
+        report.update(status="fell_back", reason=f"only {len(lms)} confident landmarks detected")
+        return None, report
+    return lms, report
+
+
+def landmark_sources(given: Any, detection: dict[str, Any] | None) -> dict[str, dict[str, Any]]:
+    """Where each of the 23 prototype landmarks came from, for ``report.json``.
+
+    Parameters
+    ----------
+    given : iterable of str or None
+        Names the user gave (a landmark file).
+    detection : dict or None
+        The ``report`` of :func:`landmarks_for_fit`.
+
+    Returns
+    -------
+    dict of str to dict
+        Per landmark ``{"source": 'given' | 'detected' | 'guessed', "confidence": float or None}``;
+        ``guessed`` is the fitted skin's landmark vertex (no constraint held it).
+
+    Examples
+    --------
+    >>> s = landmark_sources(["pronasale"], None)
+    >>> s["pronasale"], s["nasion"]
+    ({'source': 'given', 'confidence': None}, {'source': 'guessed', 'confidence': None})
+    """
+    given = set(given or ())
+    det = (detection or {}).get("landmarks", {}) if (detection or {}).get("status") == "detected" else {}
+    out = {}
+    for n in LANDMARK_NAMES:
+        if n in given:
+            out[n] = {"source": "given", "confidence": None}
+        elif n in det and det[n].get("used"):
+            out[n] = {"source": "detected", "confidence": det[n]["confidence"]}
+        else:
+            out[n] = {"source": "guessed", "confidence": None}
+    return out
