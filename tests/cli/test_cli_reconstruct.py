@@ -83,7 +83,9 @@ def test_config_file_and_overrides(files, tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["{scan}"], "landmarks"),
+    (["{scan}", "--no-detect"], "landmarks"),
+    (["{scan}", "--detect", "--no-landmarks"], "exclude each other"),
+    (["{scan}", "-l", "{dir}/face.json", "--detect"], "exclude each other"),
     (["{scan}", "-l", "{dir}/two.json"], "landmarks"),
     (["{dir}/missing.ply", "-l", "{dir}/face.json"], ""),
     (["{scan}", "-l", "{dir}/face.json", "--units", "inch"], "units"),

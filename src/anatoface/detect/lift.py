@@ -43,12 +43,16 @@ class Lifted:
         Barycentric coordinates in that triangle.
     cosine : (N,) float64
         ``|n . forward|`` of the triangle: 1 facing the camera, 0 grazing (0 on background).
+    inside : (N,) bool
+        The point's ray meets its triangle (else, at a silhouette or a hole's rim, it was
+        clamped onto the nearest triangle around its pixel).
     """
 
     points: np.ndarray
     face: np.ndarray
     bary: np.ndarray
     cosine: np.ndarray
+    inside: np.ndarray
 
 
 def lift_points(uv: np.ndarray, buffers: Buffers, vertices: np.ndarray, faces: np.ndarray) -> Lifted:
@@ -101,4 +105,4 @@ def lift_points(uv: np.ndarray, buffers: Buffers, vertices: np.ndarray, faces: n
     pts[hit] = np.einsum("ij,ijk->ik", bary[hit], vertices[faces[face[hit]]])
     cos = np.zeros(n)
     cos[hit] = np.abs(face_normals(vertices, faces[face[hit]]) @ buffers.camera.forward)
-    return Lifted(pts, face, bary, cos)
+    return Lifted(pts, face, bary, cos, hit & ~out)
