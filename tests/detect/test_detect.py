@@ -1,0 +1,225 @@
+"""Landmark detection on scans: real scans from the data mirror, and every bad input of issue 29."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from anatoface.detect import DetectParams, detect_landmarks, detect_scan, landmark_sources, landmarks_for_fit
+from anatoface.detect import landmarker
+from anatoface.detect.mapping import mediapipe_map
+from anatoface.errors import DetectionError, InputError
+from anatoface.prototype.landmarks import LANDMARK_NAMES
+
+JAMES = Path(os.environ["ANATOFACE_DATA"]) / "scans" / "james"  # set by conftest.py
+needs_james = pytest.mark.skipif(not (JAMES / "james.obj").is_file(), reason="james scan not in ANATOFACE_DATA")
+needs_detector = pytest.mark.skipif(not landmarker.available(), reason="the anatoface[detect] extra is not installed")
+#: iBUG-68 eye and mouth corners (subject's right/left outer and inner eye corners, mouth corners)
+CORNERS = [36, 39, 42, 45, 48, 54]
+
+
+def test_mapping_tables_are_complete():
+    m = mediapipe_map()
+    assert len(m.ibug68) == 68 and all(1 <= len(g) <= 2 for g in m.ibug68)
+    assert set(m.prototype) == set(LANDMARK_NAMES) and all(0 < a <= 1 for a in m.agreement.values())
+    used = [i for g in (*m.ibug68, *m.prototype.values(), *m.contours.values()) for i in g]
+    assert 0 <= min(used) and max(used) < landmarker.N_POINTS
+    # the shared definitions agree: the prototype's eye and mouth corners are iBUG's 36, 39, 42, 45, 48, 54
+    for name, i in (("exocanthion_R", 36), ("endocanthion_R", 39), ("endocanthion_L", 42), ("exocanthion_L", 45),
+                    ("cheilion_R", 48), ("cheilion_L", 54)):
+        assert m.prototype[name] == m.ibug68[i]
+    assert {"eyelid_R", "eyelid_L", "lips_outer", "lips_inner"} <= set(m.contours)
+
+
+def test_params_and_arrays_invalid_input():
+    with pytest.raises(InputError, match="views"):
+        DetectParams(views=2)
+    with pytest.raises(InputError, match="image_size"):
+        DetectParams(image_size=16)
+    with pytest.raises(InputError, match="inlier_mm"):
+        DetectParams(inlier_mm=float("nan"))
+    v = np.random.default_rng(0).normal(size=(10, 3))
+    with pytest.raises(InputError, match="point cloud"):
+        detect_landmarks(v, None)
+    with pytest.raises(InputError, match="faces"):
+        detect_landmarks(v, np.array([[0, 1, 10]]))
+    with pytest.raises(InputError, match="vertices"):
+        detect_landmarks(v[:, :2], np.array([[0, 1, 2]]))
+    with pytest.raises(InputError, match="uv"):
+        detect_landmarks(v, np.array([[0, 1, 2]]), uv=np.zeros((4, 2)), texture=np.zeros((4, 4, 3), np.uint8))
+    with pytest.raises(InputError, match="texture"):
+        detect_landmarks(v, np.array([[0, 1, 2]]), uv=np.zeros((10, 2)), texture=np.zeros((4, 4), np.uint8))
+
+
+@pytest.fixture()
+def no_mediapipe(monkeypatch):
+    """Imports of mediapipe fail, as without the extra."""
+    landmarker._solutions.cache_clear()
+    for name in ("mediapipe", "mediapipe.python", "mediapipe.python.solutions"):
+        monkeypatch.setitem(sys.modules, name, None)
+    yield
+    landmarker._solutions.cache_clear()
+
+
+def test_extra_not_installed_is_a_clear_error_or_the_landmark_free_fit(no_mediapipe):
+    assert not landmarker.available()
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    with pytest.raises(DetectionError, match=r"anatoface\[detect\]") as e:
+        detect_landmarks(v, np.array([[0, 1, 2]]))
+    assert e.value.code == "DETECTOR_UNAVAILABLE"
+
+    class Tiny:
+        vertices, faces, colors, uv, corner_uv = v, np.array([[0, 1, 2]]), None, None, None
+
+        def texture_array(self):
+            return None
+
+    lms, report = landmarks_for_fit(Tiny(), mode="auto")
+    assert lms is None and report["status"] == "fell_back" and report["code"] == "DETECTOR_UNAVAILABLE"
+    with pytest.raises(DetectionError):
+        landmarks_for_fit(Tiny(), mode="on")
+    assert landmarks_for_fit(Tiny(), mode="off") == (None, {"status": "off", "reason": "detection was turned off"})
+
+
+def test_landmark_sources():
+    report = {"status": "detected", "landmarks": {"pronasale": {"confidence": 0.8, "used": True},
+                                                  "gonion_R": {"confidence": 0.1, "used": False}}}
+    s = landmark_sources(None, report)
+    assert s["pronasale"] == {"source": "detected", "confidence": 0.8}
+    assert s["gonion_R"]["source"] == "guessed" and s["nasion"]["source"] == "guessed"
+    assert landmark_sources(["nasion"], None)["nasion"]["source"] == "given"
+    assert len(s) == len(LANDMARK_NAMES)
+
+
+# ---------------------------------------------------------------- real scans (mediapipe needed)
+
+@pytest.fixture(scope="module")
+def james():
+    from anatoface.io import read_landmarks, read_scan
+
+    scan = read_scan(JAMES / "james.obj")
+    lm = read_landmarks(JAMES / "james.ljson")
+    return scan, np.array([lm[f"ibug_{i:02d}"] for i in range(68)])
+
+
+def _errors(det_ibug: np.ndarray, manual: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(det_ibug - manual, axis=1)
+
+
+@pytest.mark.slow
+@needs_james
+@needs_detector
+def test_detection_on_james_lands_near_its_manual_ibug_points(james):
+    scan, manual = james
+    det = detect_scan(scan)
+    assert det.source == "texture" and det.reason is None and det.views == 5
+    err = _errors(det.ibug68, manual)
+    assert err[CORNERS].max() < 4.0, err[CORNERS].round(2)          # measured 1.2-2.9 mm
+    assert np.nanmean(err[36:68]) < 2.5                              # eyes and lips, measured 1.9 mm
+    assert set(det.names) >= {"exocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L"}
+    assert ((det.confidence > 0) & (det.confidence <= 1)).all()
+    # the contours run along the features: the lip loop through both mouth corners
+    lips = det.contours["lips_outer"]
+    assert np.linalg.norm(lips - manual[48], axis=1).min() < 4 and np.linalg.norm(lips - manual[54], axis=1).min() < 4
+    # the face looks along james' +z
+    assert det.forward[2] > 0.9
+
+
+@pytest.mark.slow
+@needs_james
+@needs_detector
+@pytest.mark.parametrize("pose", ["upside_down", "profile"])
+def test_a_face_upside_down_or_in_profile_is_found_by_turning_the_views(james, pose):
+    scan, manual = james
+    rot = np.diag([1.0, -1, -1]) if pose == "upside_down" else np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]])
+    det = detect_landmarks(scan.vertices @ rot.T, scan.faces, uv=scan.corner_uv, texture=scan.texture_array())
+    err = _errors(det.ibug68 @ rot, manual)
+    assert err[CORNERS].max() < 4.5, err[CORNERS].round(2)
+
+
+@pytest.mark.slow
+@needs_james
+@needs_detector
+def test_black_or_corrupt_texture_renders_the_shaded_geometry(james, tmp_path):
+    from dataclasses import replace
+
+    scan, manual = james
+    det = detect_landmarks(scan.vertices, scan.faces, uv=scan.corner_uv, texture=np.zeros((32, 32, 3), np.uint8))
+    assert det.source == "shading" and "black" in det.reason
+    assert np.nanmean(_errors(det.ibug68, manual)[36:68]) < 4.0       # measured 2.7-2.9 mm
+    bad = tmp_path / "james.jpg"
+    bad.write_bytes(b"\xff\xd8\xff not a jpeg")
+    det = detect_scan(replace(scan, texture=bad))
+    assert det.source == "shading" and "cannot read texture" in det.reason
+
+
+@pytest.mark.slow
+@needs_james
+@needs_detector
+def test_two_faces_in_one_scan(james):
+    scan, _ = james
+    v = np.vstack([scan.vertices, scan.vertices + [230.0, 0, 0]])
+    f = np.vstack([scan.faces, scan.faces + len(scan.vertices)])
+    with pytest.raises(DetectionError, match="two faces") as e:
+        detect_landmarks(v, f, uv=np.concatenate([scan.corner_uv] * 2), texture=scan.texture_array())
+    assert e.value.code == "MULTIPLE_FACES"
+
+
+@pytest.mark.slow
+@needs_detector
+def test_no_face_on_a_sphere_or_a_skull(data_dir):
+    import trimesh
+
+    from anatoface.io import read_scan
+
+    sphere = trimesh.creation.icosphere(3, radius=100.0)
+    with pytest.raises(DetectionError, match="no face") as e:
+        detect_landmarks(sphere.vertices, sphere.faces)
+    assert e.value.code == "NO_FACE"
+    skull = read_scan(data_dir / "skull" / "skull_low_resolution.obj", units="cm")
+    with pytest.raises(DetectionError, match="no face"):
+        detect_landmarks(skull.vertices * 1.6, skull.faces)   # about 16 mm per file unit (SOURCES.md)
+
+
+@pytest.mark.slow
+@needs_james
+@needs_detector
+def test_reconstruct_without_landmarks_detects_them_and_reports_their_sources(james, tmp_path):
+    import anatoface.cli.reconstruct  # noqa: F401
+    from anatoface.cli import app
+
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["reconstruct", str(JAMES / "james.obj"), "-o", str(out), "--levels", "coarse",
+                                   "--max-iterations", "3", "-q", "--no-layers", "--no-pictures"])
+    assert res.exit_code == 0, res.output
+    assert "detected on the scan's texture" in res.output
+    report = json.loads((out / "report.json").read_text())
+    assert report["detection"]["status"] == "detected"
+    src = report["landmark_sources"]
+    assert src["exocanthion_R"]["source"] == "detected" and 0 < src["exocanthion_R"]["confidence"] <= 1
+    assert set(report["landmark_residuals_mm"]) == {n for n, s in src.items() if s["source"] == "detected"}
+
+
+def test_reconstruct_cli_falls_back_or_exits_2_without_the_extra(prototype, tmp_path, no_mediapipe):
+    import anatoface.cli.reconstruct  # noqa: F401
+    from anatoface.cli import app
+    from anatoface.io import write_ply
+
+    write_ply(tmp_path / "face.ply", prototype.skin.vertices, prototype.skin.faces)
+    quick = ["--levels", "coarse", "--max-iterations", "3", "-q", "--no-layers", "--no-pictures"]
+    res = CliRunner().invoke(app, ["reconstruct", str(tmp_path / "face.ply"), "--detect", "-o", str(tmp_path / "a"),
+                                   *quick])
+    assert res.exit_code == 2 and res.output.startswith("error:") and "anatoface[detect]" in res.output, res.output
+    assert not (tmp_path / "a").exists()
+    res = CliRunner().invoke(app, ["reconstruct", str(tmp_path / "face.ply"), "-o", str(tmp_path / "b"), *quick])
+    assert res.exit_code == 0, res.output
+    assert "none detected" in res.output
+    report = json.loads((tmp_path / "b" / "report.json").read_text())
+    assert report["detection"]["status"] == "fell_back"
+    assert {s["source"] for s in report["landmark_sources"].values()} == {"guessed"}
