@@ -20,6 +20,7 @@ ErrorCode = Literal[
     "NO_FACE",
     "MULTIPLE_FACES",
     "DETECTOR_UNAVAILABLE",
+    "NO_COLOUR",
 ]
 
 
@@ -33,7 +34,7 @@ class AnatofaceError(Exception):
     code : str
         Machine-readable code, one of ``INVALID_INPUT``, ``DEGENERATE_INPUT``,
         ``INSUFFICIENT_DATA``, ``NON_CONVERGENCE``, ``ASSET_UNAVAILABLE``,
-        ``UNSUPPORTED_FORMAT``, ``NO_FACE``, ``MULTIPLE_FACES``, ``DETECTOR_UNAVAILABLE``.
+        ``UNSUPPORTED_FORMAT``, ``NO_FACE``, ``MULTIPLE_FACES``, ``DETECTOR_UNAVAILABLE``, ``NO_COLOUR``.
     """
 
     code: str = "INVALID_INPUT"
@@ -64,7 +65,7 @@ class FitError(AnatofaceError, RuntimeError):
 
 class DetectionError(AnatofaceError, RuntimeError):
     """Landmark detection found no usable face (``NO_FACE``), more than one (``MULTIPLE_FACES``),
-    or the detector is not installed (``DETECTOR_UNAVAILABLE``); the pipeline then falls back to
-    the landmark-free fit."""
+    the detector is not installed (``DETECTOR_UNAVAILABLE``), or the scan shows no usable texture
+    or colours (``NO_COLOUR``); the pipeline then falls back to the landmark-free fit."""
 
     code = "NO_FACE"

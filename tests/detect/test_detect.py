@@ -159,6 +159,26 @@ def test_black_or_corrupt_texture_renders_the_shaded_geometry(james, tmp_path):
     assert det.source == "shading" and "cannot read texture" in det.reason
 
 
+@needs_james
+@needs_detector
+def test_without_colour_the_default_falls_back_and_an_explicit_request_fails_on_a_bad_texture(james, tmp_path):
+    from dataclasses import replace
+
+    scan, _ = james
+    grey = replace(scan, texture=None, corner_uv=None, uv=None)
+    lms, report = landmarks_for_fit(grey, mode="auto")
+    assert lms is None and report["status"] == "fell_back" and report["code"] == "NO_COLOUR"
+    bad = tmp_path / "james.jpg"
+    bad.write_bytes(b"\xff\xd8\xff not a jpeg")
+    lms, report = landmarks_for_fit(replace(scan, texture=bad), mode="auto")
+    assert lms is None and "cannot read texture" in report["reason"]
+    with pytest.raises(DetectionError, match="cannot read texture") as e:
+        landmarks_for_fit(replace(scan, texture=bad), mode="on")
+    assert e.value.code == "NO_COLOUR"
+    with pytest.raises(DetectionError, match="no texture image"):
+        landmarks_for_fit(replace(scan, texture=None), mode="on")   # the OBJ's texture file is missing
+
+
 @pytest.mark.slow
 @needs_james
 @needs_detector

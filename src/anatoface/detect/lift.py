@@ -78,8 +78,8 @@ def lift_points(uv: np.ndarray, buffers: Buffers, vertices: np.ndarray, faces: n
     face = np.full(n, -1, dtype=np.int64)
     bary = np.zeros((n, 3))
     slack = np.full(n, -np.inf)               # the smallest barycentric weight found so far
-    base = np.floor(uv).astype(np.int64)
     finite = np.isfinite(uv).all(axis=1)
+    base = np.floor(np.where(finite[:, None], uv, -10.0)).astype(np.int64)
     for du, dv in _RING:
         px, py = base[:, 0] + du, base[:, 1] + dv
         ok = finite & (px >= 0) & (px < s) & (py >= 0) & (py < s)

@@ -27,6 +27,31 @@ DetectMode = Literal["auto", "on", "off"]
 MIN_FIT_CONFIDENCE = 0.2
 
 
+def _scan_inputs(scan: Any) -> tuple[Any, Any, Any, str | None]:
+    """Texture coordinates, texture pixels and colours of a scan, and why its texture cannot be used."""
+    if getattr(scan, "faces", None) is None:
+        raise InputError("landmark detection renders the scan's surface: it needs faces (got a point cloud)")
+    texture, why = None, None
+    try:
+        texture = scan.texture_array()
+    except InputError as exc:  # a corrupt or unreadable image file
+        why = str(exc)
+    uv = scan.corner_uv if scan.corner_uv is not None else scan.uv
+    if texture is None and why is None and uv is not None:
+        why = "the scan has texture coordinates but no texture image (missing file?)"
+    return uv, texture, scan.colors, why
+
+
+def _shows_colour(scan: Any, uv, texture, colors) -> tuple[bool, str | None]:
+    """Whether renders of the scan would show its texture or colours, else why not."""
+    from .api import _colour_source, _corner_uv
+
+    f = np.asarray(scan.faces, dtype=np.int64)
+    source, *_, reason = _colour_source(len(scan.vertices), len(f), _corner_uv(uv, f, len(scan.vertices)),
+                                        texture, colors)
+    return source != "shading", reason
+
+
 def detect_scan(scan: Any, *, params: DetectParams = DetectParams()) -> Detection:
     """Detect landmarks on a scan from its texture, its vertex colours, or its shaded geometry.
 
@@ -39,24 +64,20 @@ def detect_scan(scan: Any, *, params: DetectParams = DetectParams()) -> Detectio
     Returns
     -------
     Detection
-        ``reason`` says why a texture was not used (unreadable, black).
+        ``reason`` says why a texture was not used (unreadable, missing, black).
 
     Raises
     ------
     DetectionError, InputError
         As :func:`anatoface.detect.detect_landmarks`; a point cloud is an ``InputError``.
     """
-    if getattr(scan, "faces", None) is None:
-        raise InputError("landmark detection renders the scan's surface: it needs faces (got a point cloud)")
-    texture, why = None, None
-    try:
-        texture = scan.texture_array()
-    except InputError as exc:  # a corrupt or unreadable image file: detect on the geometry
-        why = f"{exc}; rendered its shaded geometry"
-        log.warning("%s", why)
-    uv = scan.corner_uv if scan.corner_uv is not None else scan.uv
-    det = detect_landmarks(scan.vertices, scan.faces, uv=uv, texture=texture, colors=scan.colors, params=params)
-    return det if why is None or det.reason else replace(det, reason=why)
+    uv, texture, colors, why = _scan_inputs(scan)
+    if why:
+        log.warning("%s; rendering its shaded geometry", why)
+    det = detect_landmarks(scan.vertices, scan.faces, uv=uv, texture=texture, colors=colors, params=params)
+    if why is None or det.reason:
+        return det
+    return replace(det, reason=f"{why}; rendered its shaded geometry")
 
 
 def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectParams = DetectParams()
@@ -67,9 +88,12 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
     ----------
     scan : Scan
     mode : {'auto', 'on', 'off'}
-        ``'auto'``: detect when the extra is installed, fall back to the landmark-free fit
-        (with a warning) when no face is found; ``'on'``: detection failures are errors;
-        ``'off'``: do not detect.
+        ``'auto'``: detect when the extra is installed and the scan shows its texture or vertex
+        colours, else fall back to the landmark-free fit (with a warning), as when no face is
+        found: on shaded geometry alone the detected landmarks fitted no better than the
+        landmark-free fit (``benchmarks/results_detect.md``). ``'on'``: detect (on shaded
+        geometry when the scan has neither texture nor colours); failures, and a texture that is
+        missing, black or unreadable, are errors. ``'off'``: do not detect.
     params : DetectParams
 
     Returns
@@ -96,6 +120,13 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
         log.info("%s; fitting without landmarks", why)
         return None, {"status": "fell_back", "reason": why, "code": "DETECTOR_UNAVAILABLE"}
     try:
+        uv, texture, colors, why = _scan_inputs(scan)
+        colour, reason = _shows_colour(scan, uv, texture, colors)
+        why = why or reason
+        if not colour and (mode == "auto" or why):
+            raise DetectionError((why or "the scan has neither a texture nor vertex colours")
+                                 + " (detection on shaded geometry alone fits no better than without landmarks)",
+                                 "NO_COLOUR")
         det = detect_scan(scan, params=params)
     except (DetectionError, InputError) as exc:
         if mode == "on":
