@@ -243,3 +243,31 @@ def test_reconstruct_cli_falls_back_or_exits_2_without_the_extra(prototype, tmp_
     report = json.loads((tmp_path / "b" / "report.json").read_text())
     assert report["detection"]["status"] == "fell_back"
     assert {s["source"] for s in report["landmark_sources"].values()} == {"guessed"}
+
+
+@pytest.mark.slow
+@needs_james
+@needs_detector
+def test_landmarks_page_with_detected_points(tmp_path):
+    import re
+
+    import anatoface.cli.view  # noqa: F401
+    from anatoface.cli import app
+
+    page = tmp_path / "james.html"
+    res = CliRunner().invoke(app, ["landmarks", str(JAMES / "james.obj"), "--detect", "-o", str(page)])
+    assert res.exit_code == 0, res.output
+    assert "23 detected" in res.output
+    data = json.loads(re.search(r'id="anatoface-data"[^>]*>(.*?)</script>', page.read_text(), re.S).group(1))
+    assert len(data["detected"]) == 23 and not data["placed"]
+
+
+def test_landmarks_page_detect_without_the_extra_exits_2(tmp_path, no_mediapipe, prototype):
+    import anatoface.cli.view  # noqa: F401
+    from anatoface.cli import app
+    from anatoface.io import write_ply
+
+    write_ply(tmp_path / "face.ply", prototype.skin.vertices, prototype.skin.faces)
+    res = CliRunner().invoke(app, ["landmarks", str(tmp_path / "face.ply"), "--detect", "-o", str(tmp_path / "p.html")])
+    assert res.exit_code == 2 and res.output.startswith("error:"), res.output
+    assert not (tmp_path / "p.html").exists()

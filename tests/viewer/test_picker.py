@@ -65,6 +65,10 @@ def test_start_landmarks_win_over_guesses_and_bad_names_are_refused():
         picker_data(_plate(), start={"nose": [0, 0, 0]})
     with pytest.raises(InputError, match="expected 3 coordinates"):
         picker_data(_plate(), guesses={"nasion": [0, 0]})
+    # detected landmarks (anatoface.detect) win over guesses, the given ones over both
+    d = picker_data(_plate(), start={"pronasale": [0, 0, 5]}, detected={"pronasale": [1, 1, 1], "nasion": [0, 9, 4]},
+                    guesses={"nasion": [0, 30, 4], "glabella": [0, 30, 4]})
+    assert d["detected"] == {"nasion": [0.0, 9.0, 4.0]} and d["guesses"] == {"glabella": [0.0, 30.0, 4.0]}
 
 
 def test_reference_inset_carries_the_prototype_and_its_landmarks(prototype):

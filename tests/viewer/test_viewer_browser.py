@@ -219,6 +219,7 @@ def test_landmark_picker_places_on_the_surface_and_exports_in_file_units(browser
     start = {"exocanthion_R": scan.vertices[100], "gnathion": scan.vertices[200]}
     page = tmp_path / "pick.html"
     page.write_text(build_picker_page(scan, start=start, guesses={"nasion": scan.vertices[300]},
+                                      detected={"labiale_superius": scan.vertices[350]},
                                       file_scale=10.0, title="james"))
     p = Page(browser, page, artifacts, api="__anatoface_picker")
     try:
@@ -230,12 +231,12 @@ def test_landmark_picker_places_on_the_surface_and_exports_in_file_units(browser
         assert cKDTree(scan.vertices).query(hit)[0] < 3.0        # on the surface (james' edges are ~2 mm)
         assert p.js(f"{pick}.selected()") == "subnasale"
         assert p.js(f"{pick}.pickAt(0.01, 0.01)") is None        # background: nothing placed
-        assert p.page.locator("#counter").inner_text() == "3 of 23 placed, 1 guessed"
+        assert p.page.locator("#counter").inner_text() == "3 of 23 placed, 1 detected, 1 guessed"
         p.page.locator("#canvas").screenshot(path=str(artifacts / "picker.png"))
         inset = np.asarray(Image.open(io.BytesIO(p.page.locator("#reference").screenshot())).convert("RGB")).astype(int)
         assert (np.abs(inset - inset[2, 2]).sum(axis=2) > 30).mean() > 0.1   # the prototype is drawn
         exported = json.loads(p.js(f"{pick}.json()"))
-        assert set(exported) == {"exocanthion_R", "gnathion", "nasion", "pronasale"}
+        assert set(exported) == {"exocanthion_R", "gnathion", "nasion", "pronasale", "labiale_superius"}
         assert np.allclose(exported["pronasale"], hit / 10.0, atol=1e-5)   # cm, the file's units
         (tmp_path / "lm.json").write_text(json.dumps(exported))
         back = load_landmarks_for_fit(tmp_path / "lm.json", units="cm")

@@ -124,6 +124,9 @@ def landmarks(
     guess: Annotated[bool, typer.Option("--guess", help="Fill the landmarks not given with first guesses "
                                         "from a landmark-free fit (pose search + skin fit, a few "
                                         "seconds).")] = False,
+    detect: Annotated[bool, typer.Option("--detect", help="Fill the landmarks not given with ones detected on "
+                                         "the scan's texture, colours or shaded geometry (the anatoface[detect] "
+                                         "extra; violet markers). No face found: an error.")] = False,
     units: Annotated[str | None, typer.Option("--units", help="Units of the scan and landmark files {mm, cm, "
                                               "m}; the page exports landmarks in them (default mm).")] = None,
     open_browser: OpenOption = False,
@@ -162,7 +165,7 @@ def landmarks(
         console.print("first guesses: fitting the prototype without landmarks", highlight=False)
     with _fit_progress(disable=not guess) as cb:
         kw = {"units": units, "start": start, "landmark_names": names, "guess": guess, "select": select,
-              "progress": cb}
+              "progress": cb, "detect": detect}
         if screenshot is None:
             out, n_start, n_guess = write_picker_page(scan, page, **kw)
         else:
@@ -175,5 +178,6 @@ def landmarks(
                 errors = screenshot_page(tmp_page, tmp_shot, api="__anatoface_picker")
             out = page
     extra = ", ".join(s for s in (f"{n_start} from {start.name}" if start is not None else "",
-                                  f"{n_guess} guessed" if guess else "") if s)
+                                  f"{n_guess} {'detected or guessed' if detect and guess else 'detected' if detect else 'guessed'}"
+                                  if guess or detect else "") if s)
     _report(out, extra, screenshot, errors, open_browser, "")

@@ -121,7 +121,7 @@ def reference_payload() -> dict[str, Any]:
 
 
 def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses: dict[str, Any] | None = None,
-                rotation: np.ndarray | None = None, file_scale: float = 1.0, title: str = "scan",
+                detected: dict[str, Any] | None = None, rotation: np.ndarray | None = None, file_scale: float = 1.0, title: str = "scan",
                 reference: bool = True, select: str | None = None, space: str | None = None) -> dict[str, Any]:
     """The data block of the picking page.
 
@@ -133,6 +133,9 @@ def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses:
         Landmarks given by the user (shown as placed).
     guesses : dict of str to (3,) array_like, mm, optional
         First guesses (shown as guesses until the user places them); ``start`` wins.
+    detected : dict of str to (3,) array_like, mm, optional
+        Landmarks detected on the scan's image (:mod:`anatoface.detect`), shown in their own
+        colour until the user places them; ``start`` wins, and they win over ``guesses``.
     rotation : (3, 3) float64, optional
         Prototype-to-scan rotation for the initial view (see :func:`scan_frame`).
     file_scale : float
@@ -155,7 +158,8 @@ def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses:
     if select is not None and select not in LANDMARK_NAMES:
         raise InputError(f"unknown landmark name {select!r}; the prototype's are {', '.join(LANDMARK_NAMES)}")
     start_mm = _checked_landmarks(start)
-    guess_mm = {k: v for k, v in _checked_landmarks(guesses).items() if k not in start_mm}
+    detected_mm = {k: v for k, v in _checked_landmarks(detected).items() if k not in start_mm}
+    guess_mm = {k: v for k, v in _checked_landmarks(guesses).items() if k not in start_mm and k not in detected_mm}
     return {
         "title": title,
         "scan": _scan_payload(scan, np.random.default_rng(0), max_mesh_vertices=MAX_MESH_VERTICES,
@@ -165,6 +169,7 @@ def picker_data(scan: ScanMesh, *, start: dict[str, Any] | None = None, guesses:
         "definitions": LANDMARK_DEFINITIONS,
         "placed": start_mm,
         "guesses": guess_mm,
+        "detected": detected_mm,
         "file_scale": float(file_scale),
         "space": space or "LPS",
         "slicer_schema": SLICER_MARKUPS_SCHEMA,
@@ -227,8 +232,8 @@ def guess_landmarks(scan: Any, *, progress: Any = None) -> tuple[dict[str, np.nd
 
 def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | None = None,
                       start: str | Path | None = None, landmark_names: list[str] | None = None,
-                      guess: bool = False, select: str | None = None, progress: Any = None
-                      ) -> tuple[Path, int, int]:
+                      guess: bool = False, select: str | None = None, progress: Any = None,
+                      detect: bool = False) -> tuple[Path, int, int]:
     """Write the landmark picking page for a scan file (atomically).
 
     Parameters
@@ -250,17 +255,22 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
         Landmark selected when the page opens.
     progress : callable, optional
         Progress of the landmark-free fit (see :func:`guess_landmarks`).
+    detect : bool
+        Fill the landmarks ``start`` lacks with ones detected on the scan's image
+        (:func:`anatoface.detect.detect_scan`; then ``guess`` fills the rest).
 
     Returns
     -------
     page : Path
     n_start, n_guessed : int
-        Landmarks taken from ``start`` and guessed.
+        Landmarks taken from ``start``, and detected or guessed.
 
     Raises
     ------
     InputError
         Unreadable scan or landmark file, unknown landmark names, wrong units.
+    DetectionError
+        With ``detect``: no face found on the scan, or the ``anatoface[detect]`` extra missing.
     """
     from ..io import read_scan
     from ..io.landmarks import load_landmarks_for_fit
@@ -274,14 +284,21 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     first = load_landmarks_for_fit(start, units=units, names=landmark_names, min_count=0,
                                    space=scan.space) if start is not None else {}
     guesses: dict[str, np.ndarray] = {}
+    detected: dict[str, np.ndarray] = {}
     rotation = None
-    if guess and len(first) < len(LANDMARK_NAMES):
-        guesses, rotation = guess_landmarks(scan, progress=progress)
-    text = build_picker_page(mesh, start=first, guesses=guesses, rotation=rotation, file_scale=scale,
-                             title=scan_path.name, select=select, space=scan.space)
+    if detect and len(first) < len(LANDMARK_NAMES):
+        from ..detect import detect_scan
+
+        det = detect_scan(scan)
+        detected, rotation = det.landmarks(), det.rotation
+    if guess and len(first) + len(set(detected) - set(first)) < len(LANDMARK_NAMES):
+        guesses, rot = guess_landmarks(scan, progress=progress)
+        rotation = rot if rotation is None else rotation
+    text = build_picker_page(mesh, start=first, guesses=guesses, detected=detected, rotation=rotation,
+                             file_scale=scale, title=scan_path.name, select=select, space=scan.space)
     atomic_write_text(out, text)
     log.info("wrote %s (%.1f MB)", out, out.stat().st_size / 1e6)
-    return out, len(first), len([k for k in guesses if k not in first])
+    return out, len(first), len({*guesses, *detected} - set(first))
 
 
 __all__ = ["LANDMARK_DEFINITIONS", "build_picker_page", "guess_landmarks", "picker_data", "reference_payload",

@@ -15,6 +15,8 @@
   const pos = {};
   const state = {};
   for (const [k, p] of Object.entries(data.guesses || {})) { pos[k] = p.slice(); state[k] = 'guess'; }
+  // detected on the scan's image (anatoface.detect): guesses with their own colour
+  for (const [k, p] of Object.entries(data.detected || {})) { pos[k] = p.slice(); state[k] = 'detected'; }
   for (const [k, p] of Object.entries(data.placed || {})) { pos[k] = p.slice(); state[k] = 'placed'; }
 
   const C = window.AnatofaceCommon;
@@ -46,7 +48,7 @@
   scene.add(scanObj);
 
   // markers ------------------------------------------------------------
-  const COLORS = { placed: 0x2ee86b, guess: 0xffa31a, selected: 0x00e5ff };
+  const COLORS = { placed: 0x2ee86b, guess: 0xffa31a, detected: 0xd070ff, selected: 0x00e5ff };
   const markerGeo = new THREE.SphereGeometry(R * 0.012, 16, 12);
   const markers = {};
   function marker(name) {
@@ -73,12 +75,14 @@
       const row = document.getElementById('lm-' + n);
       if (row) {
         row.className = (n === selected ? 'sel ' : '') + (has ? state[n] : 'missing');
-        row.querySelector('.st').textContent = has ? (state[n] === 'guess' ? 'guess' : 'placed') : '—';
+        row.querySelector('.st').textContent = has ? (state[n] === 'placed' ? 'placed' : state[n]) : '—';
       }
     }
     const done = names.filter((n) => state[n] === 'placed').length;
     const guessed = names.filter((n) => state[n] === 'guess').length;
-    counter.textContent = `${done} of ${names.length} placed` + (guessed ? `, ${guessed} guessed` : '');
+    const detected = names.filter((n) => state[n] === 'detected').length;
+    counter.textContent = `${done} of ${names.length} placed` + (detected ? `, ${detected} detected` : '') +
+      (guessed ? `, ${guessed} guessed` : '');
     defBox.textContent = selected ? `${selected}: ${defs[selected] || ''}` : 'all landmarks are placed';
     showReference(selected);
     render();
@@ -88,7 +92,8 @@
   const panel = document.getElementById('panel');
   panel.append(el('h1', {}, 'Landmarks: ' + data.title));
   panel.append(el('p', { class: 'summary' }, 'Select a landmark, then click its place on the scan; the next ' +
-    'one is selected. Orange markers are guesses: click to confirm or move them. _R / _L are the subject\'s ' +
+    'one is selected. Orange markers are guesses, violet ones were detected on the scan\'s image: click to ' +
+    'confirm or move them. _R / _L are the subject\'s ' +
     'right / left. Delete removes the selected one.'));
   const counter = el('p', { class: 'summary', id: 'counter' });
   const defBox = el('p', { class: 'definition', id: 'definition' });
@@ -114,6 +119,7 @@
   const style = document.createElement('style');
   style.textContent = 'table.landmarks tr.sel th{color:#00e5ff;font-weight:600}' +
     'table.landmarks tr.placed td{color:#2ee86b}table.landmarks tr.guess td{color:#ffa31a}' +
+    'table.landmarks tr.detected td{color:#d070ff}' +
     'table.landmarks tr.missing td{color:#8a909b}.definition{min-height:2.6em;color:#e6e8ec}';
   document.head.append(style);
 
@@ -182,7 +188,7 @@
     refresh();
   }
   function confirmGuesses() {
-    for (const n of names) if (state[n] === 'guess') state[n] = 'placed';
+    for (const n of names) if (state[n] === 'guess' || state[n] === 'detected') state[n] = 'placed';
     select(nextOpen(selected));
   }
   // scan-file units, rounded to 1 µm
