@@ -11,8 +11,14 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from anatoface.detect import DetectParams, detect_landmarks, detect_scan, landmark_sources, landmarks_for_fit
-from anatoface.detect import landmarker
+from anatoface.detect import (
+    DetectParams,
+    detect_landmarks,
+    detect_scan,
+    landmark_sources,
+    landmarker,
+    landmarks_for_fit,
+)
 from anatoface.detect.mapping import mediapipe_map
 from anatoface.errors import DetectionError, InputError
 from anatoface.prototype.landmarks import LANDMARK_NAMES
