@@ -65,12 +65,11 @@ def load_demoface():
 
 
 def ibug_errors(points: np.ndarray, manual: np.ndarray) -> dict[str, float]:
-    """Mean distance per iBUG region, the six eye/mouth corners, and eyes+lips+nose, mm."""
+    """Mean distance per iBUG region, the six eye/mouth corners, and the 41 inner points (eyes, lips, nose), mm."""
     e = np.linalg.norm(points - manual, axis=1)
     out = {k: float(np.nanmean(e[list(r)])) for k, r in REGIONS.items()}
     out["corners"] = float(np.nanmean(e[CORNERS]))
-    out["inner (no brows, no jaw)"] = float(np.nanmean(e[INNER]))
-    out["all but brows"] = float(np.nanmean(np.delete(e, list(REGIONS["brows"]))))
+    out["inner"] = float(np.nanmean(e[INNER]))
     return out
 
 
@@ -140,20 +139,28 @@ def main(argv=None) -> None:
     from anatoface.prototype import load_prototype
 
     load_prototype()
+    from dataclasses import replace
+
+    grey = replace(james, texture=None, corner_uv=None, uv=None)   # james with its texture withheld
     dets = {}
-    for name, scan in (("james", james), ("DemoFace", demo)):
+    for name, scan in (("james", james), ("james, texture withheld", grey), ("DemoFace", demo)):
         measure_detection(scan)                     # warm: the timings below exclude one-off loading
         dets[name] = measure_detection(scan)
     dj, tj, cj = dets["james"]
     dd, td, cd = dets["DemoFace"]
+    dg, tg, cg = dets["james, texture withheld"]
     ej = ibug_errors(dj.ibug68, james_manual)
+    eg = ibug_errors(dg.ibug68, james_manual)
     lines += ["", "## Detection: the detector's own error after lifting and fusing", "",
-              "| scan | rendered | views | wall s | CPU s | eyes | lips | nose | corners (6) | eyes+lips+nose "
+              "| scan | rendered | views | wall s | CPU s | eyes | lips | nose | corners (6) | inner 41 "
               "| brows (hair) | jaw (silhouette) |",
               "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
               f"| james (68 manual iBUG) | {dj.source} | {dj.views} | {tj:.2f} | {cj:.2f} | {ej['eyes']:.2f} | "
-              f"{ej['lips']:.2f} | {ej['nose']:.2f} | {ej['corners']:.2f} | {ej['inner (no brows, no jaw)']:.2f} | "
-              f"{ej['brows']:.2f} | {ej['jaw']:.2f} |"]
+              f"{ej['lips']:.2f} | {ej['nose']:.2f} | {ej['corners']:.2f} | {ej['inner']:.2f} | "
+              f"{ej['brows']:.2f} | {ej['jaw']:.2f} |",
+              f"| james, texture withheld | {dg.source} | {dg.views} | {tg:.2f} | {cg:.2f} | {eg['eyes']:.2f} | "
+              f"{eg['lips']:.2f} | {eg['nose']:.2f} | {eg['corners']:.2f} | {eg['inner']:.2f} | "
+              f"{eg['brows']:.2f} | {eg['jaw']:.2f} |"]
     dl = dd.landmarks()
     e5 = {n: float(np.linalg.norm(dl[n] - p)) if n in dl else float("nan") for n, p in demo_manual.items()}
     lines += ["", "| DemoFace (5 manual) | rendered | wall s | CPU s | " + " | ".join(DEMO_NAMES) + " | mean |",
@@ -168,20 +175,23 @@ def main(argv=None) -> None:
         lines += ["", "## Fit from detected landmarks only", "",
                   "Default FitParams, no layers. james: the fitted skin's iBUG-68 vertices vs the manual points; "
                   "DemoFace: the fitted landmark vertices vs its five manual points. Wall s: detection + fit.", "",
-                  "| scan | landmarks | used | eyes | lips | nose | jaw | all but brows | brows (hair) | wall s |",
+                  "| scan | landmarks | used | eyes | lips | nose | inner 41 | brows (hair) | jaw (silhouette) | wall s |",
                   "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         from anatoface.detect.scan import MIN_FIT_CONFIDENCE
 
-        for label, lms in (("detected", dj.landmarks(min_confidence=MIN_FIT_CONFIDENCE)), ("none (landmark-free)", None)):
+        for label, lms, t_det in (("detected (texture)", dj.landmarks(min_confidence=MIN_FIT_CONFIDENCE), tj),
+                                  ("detected (shading, texture withheld)", dg.landmarks(min_confidence=MIN_FIT_CONFIDENCE), tg),
+                                  ("none (landmark-free)", None, 0.0)):
             rec, tf = _fit(james, lms)
             e = ibug_errors(rec.vertices[ict], james_manual)
             lines.append(f"| james | {label} | {0 if lms is None else len(lms)} | {e['eyes']:.2f} | {e['lips']:.2f} | "
-                         f"{e['nose']:.2f} | {e['jaw']:.2f} | {e['all but brows']:.2f} | {e['brows']:.2f} | "
-                         f"{tf + (tj if lms is not None else 0):.1f} |")
+                         f"{e['nose']:.2f} | {e['inner']:.2f} | {e['brows']:.2f} | {e['jaw']:.2f} | "
+                         f"{tf + t_det:.1f} |")
         proto = load_prototype()
         lines += ["", "| scan | landmarks | used | " + " | ".join(DEMO_NAMES) + " | mean | wall s |",
                   "|---|---|---:|" + "---:|" * (len(DEMO_NAMES) + 2)]
-        for label, lms in (("detected", dd.landmarks(min_confidence=MIN_FIT_CONFIDENCE)), ("none (landmark-free)", None)):
+        for label, lms in (("detected (shading)", dd.landmarks(min_confidence=MIN_FIT_CONFIDENCE)),
+                           ("none (landmark-free)", None)):
             rec, tf = _fit(demo, lms)
             e = [float(np.linalg.norm(rec.vertices[proto.landmarks[n]] - demo_manual[n])) for n in DEMO_NAMES]
             lines.append(f"| DemoFace | {label} | {0 if lms is None else len(lms)} | " + " | ".join(f"{x:.2f}" for x in e)
