@@ -13,7 +13,7 @@ Examples
 >>> cam = Camera(np.eye(3), np.zeros(3), 2.0, 64)
 >>> lifted = lift_points(np.array([[32.0, 32.0]]), rasterize(v, f, cam), v, f)
 >>> lifted.points.round(6).tolist(), lifted.face.tolist()
-[[[0.0, 0.0, 2.5]], [0]]
+([[0.0, 0.0, 2.5]], [0])
 """
 
 from __future__ import annotations
