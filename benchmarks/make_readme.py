@@ -17,6 +17,7 @@ ORDER = [
     ("results_fit_identity.md", "Skin fitting with the identity prior (issue 3)"),
     ("results_fit_variants.md", "Skin-fit variants (issue 3)"),
     ("results_fit_no_landmarks.md", "Skin fitting without landmarks (pose search)"),
+    ("results_detect.md", "Landmark detection on real annotated scans (issue 29)"),
     ("results_fit_integrators.md", "Integrators on the benchmark cases: implicit solver vs the paper's Verlet–leapfrog (issue 3)"),
     ("results_skin.md", "Skin fitting self-check and integrators (issue 3)"),
     ("results_simpop.md", "Inter-subject correspondence on MeshMonk's simulated faces (issue 3)"),
