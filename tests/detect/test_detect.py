@@ -174,6 +174,8 @@ def test_without_colour_the_default_falls_back_and_an_explicit_request_fails_on_
     grey = replace(scan, texture=None, corner_uv=None, uv=None)
     lms, report = landmarks_for_fit(grey, mode="auto")
     assert lms is None and report["status"] == "fell_back" and report["code"] == "NO_COLOUR"
+    lms, report = landmarks_for_fit(replace(grey, colors=np.zeros((len(scan.vertices), 3))), mode="auto")
+    assert lms is None and "colours are black" in report["reason"]
     bad = tmp_path / "james.jpg"
     bad.write_bytes(b"\xff\xd8\xff not a jpeg")
     lms, report = landmarks_for_fit(replace(scan, texture=bad), mode="auto")
@@ -277,3 +279,18 @@ def test_landmarks_page_detect_without_the_extra_exits_2(tmp_path, no_mediapipe,
     res = CliRunner().invoke(app, ["landmarks", str(tmp_path / "face.ply"), "--detect", "-o", str(tmp_path / "p.html")])
     assert res.exit_code == 2 and res.output.startswith("error:"), res.output
     assert not (tmp_path / "p.html").exists()
+
+
+@pytest.mark.slow
+@needs_james
+@needs_detector
+def test_vertex_colours_are_rendered_when_there_is_no_texture(james):
+    from anatoface.detect.shade import sample_image
+
+    scan, manual = james
+    uv = np.full((len(scan.vertices), 2), np.nan)
+    uv[scan.faces.ravel()] = scan.corner_uv.reshape(-1, 2)   # one uv per vertex (the last corner wins)
+    colors = sample_image(scan.texture_array(), uv) / 255.0
+    det = detect_landmarks(scan.vertices, scan.faces, colors=colors)
+    assert det.source == "colors" and det.reason is None
+    assert _errors(det.ibug68, manual)[CORNERS].max() < 4.5

@@ -182,9 +182,10 @@ def _colour_source(n_vertices: int, n_faces: int, corner_uv, texture, colors) ->
         c = np.asarray(colors, dtype=np.float64)
         if c.shape != (n_vertices, 3):
             raise InputError(f"`colors` should have shape ({n_vertices}, 3), shape is {c.shape}")
+        c = np.nan_to_num(c)
         if c.max() > 1.0 + 1e-9:
             c = c / 255.0
-        if _blank(c[None]):
+        if _blank(255.0 * c[None]):
             reason = reason or "the scan's vertex colours are black or uniform; rendered its shaded geometry"
         else:
             return "colors", None, None, c, reason
