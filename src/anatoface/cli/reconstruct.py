@@ -249,10 +249,11 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
     det = r.get("detection")  # landmark detection (issue 29)
     if det is not None and det["status"] == "detected":
         used = sum(v["used"] for v in det["landmarks"].values())
-        console.print(f"landmarks: {used} detected on the scan's {det['source']} ({det['views']} views, "
+        shown = {"texture": "texture", "colors": "vertex colours", "shading": "shaded geometry"}[det["source"]]
+        console.print(f"landmarks: {used} detected on the scan's {shown} ({det['views']} views, "
                       f"{det['seconds']:.1f} s); report.json lists each one's confidence", highlight=False)
     elif det is not None:
-        console.print(f"[yellow]landmarks: none detected[/] ({escape(str(det['reason']))}); "
+        console.print(f"[yellow]landmarks: none detected[/]: {escape(str(det['reason']))}; "
                       "fitted without landmarks (geometric guesses)", highlight=False)
     return recon
 
@@ -303,11 +304,11 @@ def reconstruct_cmd(
                                            "and a second fit starts from the first one's landmark vertices "
                                            "(--no-landmark-free-refit: one fit). Check preview.png."),
     detect: bool | None = typer.Option(None, "--detect/--no-detect",
-                                       help="Without --landmarks: detect landmarks on the scan's texture, colours "
-                                            "or shaded geometry (default when the anatoface[detect] extra is "
-                                            "installed; when no face is found the landmark-free fit runs). "
-                                            "--detect: a failed detection is an error. --no-detect: pass -l or "
-                                            "--no-landmarks."),
+                                       help="Without --landmarks: detect landmarks on the scan's own image "
+                                            "(default when the optional detect extra is installed and the scan "
+                                            "has a texture or vertex colours; otherwise, or when no face is found, "
+                                            "the landmark-free fit runs). --detect: detect (on shaded geometry if "
+                                            "need be); a failure is an error. --no-detect: pass -l or --no-landmarks."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     layers: bool = typer.Option(True, "--layers/--no-layers", help="Adapt the muscle and skull layers to the fit."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures",

@@ -125,7 +125,7 @@ def landmarks(
                                         "from a landmark-free fit (pose search + skin fit, a few "
                                         "seconds).")] = False,
     detect: Annotated[bool, typer.Option("--detect", help="Fill the landmarks not given with ones detected on "
-                                         "the scan's texture, colours or shaded geometry (the anatoface[detect] "
+                                         "the scan's texture, colours or shaded geometry (the optional detect "
                                          "extra; violet markers). No face found: an error.")] = False,
     units: Annotated[str | None, typer.Option("--units", help="Units of the scan and landmark files {mm, cm, "
                                               "m}; the page exports landmarks in them (default mm).")] = None,

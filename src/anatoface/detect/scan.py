@@ -125,8 +125,8 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
         why = why or reason
         if not colour and (mode == "auto" or why):
             raise DetectionError((why or "the scan has neither a texture nor vertex colours")
-                                 + " (detection on shaded geometry alone fits no better than without landmarks)",
-                                 "NO_COLOUR")
+                                 + ", and landmarks detected on shaded geometry alone fit no better than none "
+                                 "(--detect to use them anyway)", "NO_COLOUR")
         det = detect_scan(scan, params=params)
     except (DetectionError, InputError) as exc:
         if mode == "on":
