@@ -17,6 +17,10 @@ ErrorCode = Literal[
     "NON_CONVERGENCE",
     "ASSET_UNAVAILABLE",
     "UNSUPPORTED_FORMAT",
+    "NO_FACE",
+    "MULTIPLE_FACES",
+    "DETECTOR_UNAVAILABLE",
+    "NO_COLOUR",
 ]
 
 
@@ -30,7 +34,7 @@ class AnatofaceError(Exception):
     code : str
         Machine-readable code, one of ``INVALID_INPUT``, ``DEGENERATE_INPUT``,
         ``INSUFFICIENT_DATA``, ``NON_CONVERGENCE``, ``ASSET_UNAVAILABLE``,
-        ``UNSUPPORTED_FORMAT``.
+        ``UNSUPPORTED_FORMAT``, ``NO_FACE``, ``MULTIPLE_FACES``, ``DETECTOR_UNAVAILABLE``, ``NO_COLOUR``.
     """
 
     code: str = "INVALID_INPUT"
@@ -57,3 +61,11 @@ class FitError(AnatofaceError, RuntimeError):
     """A numerical procedure failed (degenerate data, divergence)."""
 
     code = "NON_CONVERGENCE"
+
+
+class DetectionError(AnatofaceError, RuntimeError):
+    """Landmark detection found no usable face (``NO_FACE``), more than one (``MULTIPLE_FACES``),
+    the detector is not installed (``DETECTOR_UNAVAILABLE``), or the scan shows no usable texture
+    or colours (``NO_COLOUR``); the pipeline then falls back to the landmark-free fit."""
+
+    code = "NO_FACE"
