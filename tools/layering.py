@@ -47,10 +47,11 @@ LAYERS: dict[str, int] = {
     "cli": 12, "__main__": 12,
 }
 
-#: third-party packages that are optional extras: imported where they are used, not at module top
+#: third-party packages that are optional extras, or heavy and needed by one feature (trimesh: a few
+#: formats): imported where they are used, not at module top
 OPTIONAL = {"meshmonk", "embreex", "point_cloud_utils", "igl", "pyvista", "playwright", "mediapipe", "dask",
             "distributed", "matplotlib", "PIL", "pygltflib", "rich", "typer", "pooch", "potpourri3d", "robust_laplacian",
-            "pytest", "hypothesis", "IPython", "skimage", "vtk", "openmesh", "gpytoolbox", "torch"}
+            "pytest", "hypothesis", "trimesh", "IPython", "skimage", "vtk", "openmesh", "gpytoolbox", "torch"}
 
 
 def module_name(path: Path) -> str:

@@ -39,7 +39,6 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import trimesh
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
@@ -448,6 +447,8 @@ def _ply_texture_name(path: Path) -> str | None:
 
 
 def _read_trimesh(path: Path, suffix: str) -> dict:
+    import trimesh  # heavy (shapely, networkx, ...): loaded when a file needs it, not by `import anatoface.io`
+
     try:
         kw = {"force": "mesh"} if suffix == ".glb" else {}
         obj = trimesh.load(str(path), file_type=suffix[1:], process=False, **kw)
