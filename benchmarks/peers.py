@@ -43,22 +43,11 @@ log = logging.getLogger(__name__)
 
 
 def umeyama(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Similarity ``(s, R, t)`` with ``target ≈ s R source + t`` (Umeyama 1991)."""
-    try:
-        from anatoface.align import umeyama as _u
+    """Similarity ``(s, R, t)`` with ``target ≈ s R source + t`` (:func:`anatoface.align.umeyama`)."""
+    from anatoface.align import umeyama as _u
 
-        tr = _u(source, target, scale=True)
-        return tr.scale, tr.rotation, tr.translation
-    except ImportError:  # pragma: no cover - anatoface.align not there yet
-        ma, mb = source.mean(0), target.mean(0)
-        a, b = source - ma, target - mb
-        u, sv, vt = np.linalg.svd(b.T @ a / len(a))
-        d = np.ones(3)
-        if np.linalg.det(u) * np.linalg.det(vt) < 0:
-            d[2] = -1
-        r = u @ np.diag(d) @ vt
-        s = (sv * d).sum() / (a * a).sum(1).mean()
-        return s, r, mb - s * r @ ma
+    tr = _u(source, target, scale=True)
+    return tr.scale, tr.rotation, tr.translation
 
 
 def _aligned(template, lm_index, lm_scan):

@@ -34,11 +34,11 @@ import numpy as np
 
 os.environ.setdefault("ANATOFACE_DATA", str(Path(__file__).resolve().parents[2] / "shared" / "data"))
 from anatoface import assets  # noqa: E402
+from anatoface.align import umeyama  # noqa: E402
 from anatoface.io.obj import read_obj  # noqa: E402
 from anatoface.mesh import boundary_vertices, vertex_normals  # noqa: E402
 from anatoface.mesh.warp import fit_warp  # noqa: E402
 from anatoface.prototype import load_prototype  # noqa: E402
-from anatoface.prototype.skull import similarity_umeyama  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "src" / "anatoface" / "prototype" / "data"
 
@@ -92,7 +92,7 @@ depth_of_pair = {"glabella": 5.3, "nasion": 6.5, "pogonion": 11.3, "menton": 7.3
                  "zygion_L": 7.0, "gonion_R": 11.5, "gonion_L": 11.5}
 src = v[list(S.values())]
 dst = np.array([sv[L[SKIN_OF_PAIR[n]]] - depth_of_pair[n] * svn[L[SKIN_OF_PAIR[n]]] for n in S])
-T = similarity_umeyama(src, dst)
+T = umeyama(src, dst, scale=True).matrix
 w_sim = v @ T[:3, :3].T + T[:3, 3]
 # a first warp on these pairs only, so that skull features are found roughly where the final skull has them
 w = fit_warp(w_sim[list(S.values())], dst)(w_sim)

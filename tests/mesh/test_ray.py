@@ -1,4 +1,4 @@
-"""Ray casting (Möller–Trumbore) against brute force and analytic cases."""
+"""Ray casting (Möller–Trumbore) against brute force and analytic cases, on both backends."""
 
 from __future__ import annotations
 
@@ -8,7 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from anatoface.errors import InputError
-from anatoface.mesh.ray import MeshRayCaster, ray_triangle_intersect
+from anatoface.mesh.ray import MeshRayCaster, embree_available, ray_triangle_intersect
+
+BACKENDS = ["numpy", pytest.param("embree", marks=pytest.mark.skipif(
+    not embree_available(), reason="embreex not installed (the `fast` extra)"))]
 
 
 def _sphere(r=10.0, sub=3):
@@ -31,19 +34,21 @@ def test_single_triangle_hit_and_miss():
     assert not hit[0]
 
 
-def test_sphere_from_centre_hits_at_radius(rng):
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_sphere_from_centre_hits_at_radius(rng, backend):
     v, f = _sphere(10.0, 4)
     d = rng.normal(size=(200, 3))
-    hit, t, face, bary = MeshRayCaster(v, f).cast(np.zeros((200, 3)), d)
+    hit, t, face, bary = MeshRayCaster(v, f, backend=backend).cast(np.zeros((200, 3)), d)
     assert hit.all()
     assert np.all((t > 9.8) & (t <= 10.0 + 1e-9))        # inscribed facets
     p = np.einsum("nk,nkj->nj", bary, v[f[face]])
     assert np.allclose(p, t[:, None] * d / np.linalg.norm(d, axis=1, keepdims=True), atol=1e-9)
 
 
-def test_max_distance_and_t_min():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_max_distance_and_t_min(backend):
     v, f = _sphere(10.0)
-    rc = MeshRayCaster(v, f)
+    rc = MeshRayCaster(v, f, backend=backend)
     o = np.array([[0.0, 0.0, -30.0]])
     d = np.array([[0.0, 0.0, 1.0]])
     hit, t, _, _ = rc.cast(o, d, max_distance=15.0)
@@ -54,16 +59,17 @@ def test_max_distance_and_t_min():
     assert hit[0] and t[0] == pytest.approx(40.0, abs=0.2)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
-def test_matches_brute_force(seed):
+def test_matches_brute_force(backend, seed):
     rng = np.random.default_rng(seed)
     v, f = _sphere(10.0, 3)
     v = v + rng.normal(scale=0.3, size=v.shape)
     # a few stretched triangles (as a warp leaves at a skull's rim): split into several samples
     far = rng.choice(len(v), size=3, replace=False)
     v[far] *= rng.uniform(1.5, 2.5, size=(3, 1))
-    rc = MeshRayCaster(v, f)
+    rc = MeshRayCaster(v, f, backend=backend)
     tri = v[f]
     face_radius = np.linalg.norm(tri - tri.mean(axis=1, keepdims=True), axis=2).max(axis=1)
     assert len(rc.samples) > len(f) and rc.radius < face_radius.max()  # the query balls did not widen
@@ -79,6 +85,41 @@ def test_matches_brute_force(seed):
     best = tt.min(axis=1)
     assert np.array_equal(hit, np.isfinite(best))
     assert np.allclose(t[hit], best[hit], atol=1e-9)
+
+
+@pytest.mark.skipif(not embree_available(), reason="embreex not installed (the `fast` extra)")
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), t_min=st.sampled_from([0.0, 0.5, 5.0]),
+       span=st.sampled_from([None, 3.0, 12.0, 40.0]))
+def test_embree_gives_the_numpy_hits(seed, t_min, span):
+    """Same hit, triangle, distance and barycentric coordinates, rays starting on the surface too.
+
+    (Not from a vertex: a ray through a vertex or an edge, to float32 precision, is where Embree
+    may miss, as the module docstring says.)"""
+    rng = np.random.default_rng(seed)
+    v, f = _sphere(10.0, 3)
+    v = v * rng.uniform(0.6, 1.4, size=3) + rng.normal(scale=0.2, size=v.shape)
+    w = rng.dirichlet([2.0, 2.0, 2.0], size=20)
+    on_surface = np.einsum("nk,nkj->nj", w, v[f[rng.choice(len(f), 20)]])
+    o = np.vstack([rng.uniform(-15, 15, size=(60, 3)), on_surface])
+    d = rng.normal(size=(80, 3))
+    max_distance = None if span is None else t_min + span
+    a = MeshRayCaster(v, f, backend="numpy").cast(o, d, t_min=t_min, max_distance=max_distance)
+    b = MeshRayCaster(v, f, backend="embree").cast(o, d, t_min=t_min, max_distance=max_distance)
+    assert np.array_equal(a[0], b[0])
+    assert np.array_equal(a[2], b[2])
+    np.testing.assert_allclose(b[1], a[1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b[3], a[3], rtol=0, atol=1e-12)
+
+
+def test_auto_backend_and_unknown_backend():
+    v, f = _sphere()
+    assert MeshRayCaster(v, f).backend == ("embree" if embree_available() else "numpy")
+    assert MeshRayCaster(v, f, backend="numpy").backend == "numpy"
+    with pytest.raises(InputError, match="backend"):
+        MeshRayCaster(v, f, backend="optix")
+    with pytest.raises(InputError, match="index"):
+        MeshRayCaster(v, f + len(v))
 
 
 def test_invalid_input():

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from anatoface.align import umeyama
 from anatoface.errors import InputError
 from anatoface.mesh import boundary_loops, vertex_normals
 from anatoface.prototype import load_prototype
@@ -16,7 +17,6 @@ from anatoface.prototype.skull import (
     depth_report,
     load_skull,
     ray_first_hit,
-    similarity_umeyama,
     tissue_depth_table,
 )
 
@@ -208,7 +208,7 @@ def test_similarity_umeyama_recovers_transform() -> None:
     if np.linalg.det(q) < 0:
         q[:, 0] *= -1
     dst = 16.0 * src @ q.T + [1.0, 2.0, 3.0]
-    t = similarity_umeyama(src, dst)
+    t = umeyama(src, dst, scale=True).matrix
     np.testing.assert_allclose(src @ t[:3, :3].T + t[:3, 3], dst, atol=1e-9)
 
 

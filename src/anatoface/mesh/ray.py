@@ -1,10 +1,26 @@
-"""Ray casting on triangle meshes (vectorised Möller–Trumbore).
+"""Ray casting on triangle meshes: the one ray caster of the package.
 
-:func:`ray_triangle_intersect` tests rays against triangles pairwise;
-:class:`MeshRayCaster` finds the first hit of many rays on one mesh, testing each
-ray only against the triangles whose centroids (of sub-triangles, for big ones) lie near it (a
-:class:`scipy.spatial.cKDTree` over centroids, queried at points sampled along the
-ray), which is exact for rays of bounded length.
+:func:`ray_triangle_intersect` tests rays against triangles pairwise (vectorised
+Möller–Trumbore, float64); every ray query of the package goes through it.
+:class:`MeshRayCaster` finds the first hit of many rays on one mesh with one of two
+backends:
+
+``"numpy"``
+    Tests each ray only against the triangles whose centroids (of sub-triangles, for big
+    ones) lie near it (a :class:`scipy.spatial.cKDTree` over centroids, queried at points
+    sampled along the ray), which is exact for rays of bounded length.
+``"embree"``
+    Intel Embree through trimesh (``trimesh.ray.ray_pyembree``, the ``embreex`` package of
+    the ``fast`` extra) picks the first triangle in float32; the hit is then recomputed on
+    that triangle in float64 by :func:`ray_triangle_intersect`, so distances and
+    barycentric coordinates are those of the numpy backend. Rays where float64 does not
+    confirm Embree's triangle (within about 1e-6 of an edge, or at the distance bounds)
+    are cast again by the numpy backend.
+
+``backend="auto"`` (the default) takes Embree when ``embreex`` is installed. The two
+agree hit for hit except for a ray that passes through a vertex or an edge of the mesh
+to within float32 precision, which Embree may report as a miss
+(``benchmarks/results_kernels.md`` counts them on the skull and skin).
 
 References
 ----------
@@ -22,6 +38,10 @@ Examples
 
 from __future__ import annotations
 
+import functools
+import importlib.util
+from typing import Literal
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
@@ -31,10 +51,21 @@ from .closest import triangle_samples
 
 #: (ray, candidate triangle) pairs tested per chunk
 _CHUNK_PAIRS = 2_000_000
+#: a float64 hit this close to ``t_min``/``max_distance`` (relative to the mesh's bounding-box
+#: diagonal: about 100 float32 ulps of Embree's scaled coordinates) is re-cast by the numpy backend
+_BOUND_REL = 1e-6
+
+RayBackend = Literal["auto", "embree", "numpy"]
+
+
+def embree_available() -> bool:
+    """Whether the Embree backend (``pip install anatoface[fast]``: embreex) can be used."""
+    return importlib.util.find_spec("embreex") is not None
 
 
 def ray_triangle_intersect(origins: np.ndarray, directions: np.ndarray, a: np.ndarray, b: np.ndarray,
-                           c: np.ndarray, *, eps: float = 1e-12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                           c: np.ndarray, *, eps: float = 1e-12, tol: float = 1e-12
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Intersect rays with triangles row by row (Möller–Trumbore 1997).
 
     Parameters
@@ -46,6 +77,9 @@ def ray_triangle_intersect(origins: np.ndarray, directions: np.ndarray, a: np.nd
     eps : float
         Rays closer than this to parallel with the triangle plane (relative
         determinant) count as missing it.
+    tol : float
+        Barycentric slack: a hit may lie this far outside the triangle (in barycentric
+        units), so that a ray through a shared edge hits at least one of its triangles.
 
     Returns
     -------
@@ -76,7 +110,6 @@ def ray_triangle_intersect(origins: np.ndarray, directions: np.ndarray, a: np.nd
     qvec = np.cross(tvec, e1)
     v = np.einsum("ij,ij->i", directions, qvec) * inv
     t = np.einsum("ij,ij->i", e2, qvec) * inv
-    tol = 1e-12
     hit = ok & (u >= -tol) & (v >= -tol) & (u + v <= 1 + tol)
     t = np.where(hit, t, np.nan)
     bary = np.stack([1 - u - v, u, v], axis=1)
@@ -90,10 +123,13 @@ class MeshRayCaster:
     ----------
     vertices : (V, 3) float64, mm
     faces : (F, 3) int64
+    backend : {'auto', 'embree', 'numpy'}
+        ``'embree'`` needs the ``embreex`` package (the ``fast`` extra); ``'auto'`` takes it
+        when installed, else ``'numpy'``. Both give the same hits (module docstring).
 
     Notes
     -----
-    Each triangle stands in the tree as its centroid, or as the centroids of a regular
+    The numpy backend: each triangle stands in the tree as its centroid, or as the centroids of a regular
     subdivision when it is over 1.5× the median size (:func:`anatoface.mesh.closest.triangle_samples`),
     so that a few big triangles (a warped skull's rim) do not widen every query ball.
     A triangle hit at ray point ``p`` has a sample within ``radius`` (the largest
@@ -101,18 +137,60 @@ class MeshRayCaster:
     of points taken every ``step`` along the ray finds every triangle the ray segment can hit.
     """
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, *, backend: RayBackend = "auto") -> None:
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
         if self.vertices.ndim != 2 or self.vertices.shape[1] != 3:
             raise InputError(f"`vertices` should have shape (V, 3), shape is {self.vertices.shape}")
         if self.faces.ndim != 2 or self.faces.shape[1] != 3 or len(self.faces) == 0:
             raise InputError(f"`faces` should have shape (F, 3) with F > 0, shape is {self.faces.shape}")
-        self.samples, self.owner, self.sample_radius = triangle_samples(self.vertices, self.faces)
-        self.radius = float(self.sample_radius.max())
-        self.tree = cKDTree(self.samples)
+        if self.faces.min() < 0 or self.faces.max() >= len(self.vertices):
+            raise InputError(f"`faces` index vertices 0..{len(self.vertices) - 1}, "
+                             f"range is {self.faces.min()}..{self.faces.max()}")
+        if backend not in ("auto", "embree", "numpy"):
+            raise InputError(f"`backend` should be one of 'auto', 'embree', 'numpy', got {backend!r}")
+        if backend == "embree" and not embree_available():
+            raise InputError("backend='embree' needs the embreex package: pip install 'anatoface[fast]'")
+        self.backend: Literal["embree", "numpy"] = (
+            "embree" if backend == "embree" or (backend == "auto" and embree_available()) else "numpy")
         lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         self.diagonal = float(np.linalg.norm(hi - lo))
+
+    @functools.cached_property
+    def _samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return triangle_samples(self.vertices, self.faces)
+
+    @property
+    def samples(self) -> np.ndarray:
+        """(S, 3) float64, mm: the points standing for the triangles in the numpy backend's tree."""
+        return self._samples[0]
+
+    @property
+    def owner(self) -> np.ndarray:
+        """(S,) int64: the triangle of each sample."""
+        return self._samples[1]
+
+    @property
+    def sample_radius(self) -> np.ndarray:
+        """(S,) float64, mm: the largest distance from a sample to a corner of its (sub-)triangle."""
+        return self._samples[2]
+
+    @functools.cached_property
+    def radius(self) -> float:
+        """The largest sample radius, mm."""
+        return float(self.sample_radius.max())
+
+    @functools.cached_property
+    def tree(self) -> cKDTree:
+        """k-d tree over :attr:`samples`."""
+        return cKDTree(self.samples)
+
+    @functools.cached_property
+    def _embree(self):
+        import trimesh
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+        return RayMeshIntersector(trimesh.Trimesh(self.vertices, self.faces, process=False, validate=False))
 
     def cast(self, origins: np.ndarray, directions: np.ndarray, *, max_distance: float | None = None,
              t_min: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -155,6 +233,39 @@ class MeshRayCaster:
             max_distance = self.diagonal + float(np.linalg.norm(o - centre, axis=1).max(initial=0.0))
         if not max_distance > t_min:
             raise InputError(f"`max_distance` ({max_distance}) should exceed `t_min` ({t_min})")
+        if self.backend == "embree" and n:
+            return self._cast_embree(o, d, float(max_distance), float(t_min))
+        return self._cast_numpy(o, d, float(max_distance), float(t_min))
+
+    def _cast_embree(self, o: np.ndarray, d: np.ndarray, max_distance: float, t_min: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Embree's first triangle, confirmed in float64; the doubtful rays through numpy."""
+        n = len(o)
+        bound = _BOUND_REL * max(self.diagonal, float(np.abs(o).max(initial=0.0)))
+        # start a little before t_min, so that a surface at t_min is seen, and sent to numpy below
+        face = np.asarray(self._embree.intersects_first(o + (t_min - bound) * d, d), dtype=np.int64)
+        t = np.full(n, np.nan)
+        w = np.full((n, 3), np.nan)
+        r = np.flatnonzero(face >= 0)
+        tri = self.faces[face[r]]
+        hit, tr, wr = ray_triangle_intersect(o[r], d[r], self.vertices[tri[:, 0]], self.vertices[tri[:, 1]],
+                                             self.vertices[tri[:, 2]])
+        sure_hit = hit & (tr >= t_min + bound) & (tr <= max_distance - bound)
+        sure_miss = hit & (tr > max_distance + bound)      # the first hit lies beyond the bound
+        doubt = r[~(sure_hit | sure_miss)]
+        keep = sure_hit
+        t[r[keep]] = tr[keep]
+        w[r[keep]] = np.clip(wr[keep], 0.0, 1.0) / np.clip(wr[keep], 0.0, 1.0).sum(axis=1, keepdims=True)
+        face[r[~keep]] = -1
+        if len(doubt):
+            h2, t2, f2, w2 = self._cast_numpy(o[doubt], d[doubt], max_distance, t_min)
+            t[doubt], face[doubt], w[doubt] = t2, f2, w2
+        return face >= 0, t, face, w
+
+    def _cast_numpy(self, o: np.ndarray, d: np.ndarray, max_distance: float, t_min: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The k-d tree candidate search (exact in float64)."""
+        n = len(o)
         step = max(self.radius, (max_distance - t_min) / 512.0)
         ns = int(np.ceil((max_distance - t_min) / step)) + 1
         s = t_min + np.linspace(0.0, max_distance - t_min, ns)

@@ -60,6 +60,7 @@ from .. import assets
 from ..errors import FitError, InputError
 from ..io.obj import read_obj
 from ..mesh import MeshClosestPoint, boundary_vertices, vertex_normals
+from ..mesh.ray import MeshRayCaster
 from ..mesh.warp import Warp, fit_warp
 
 log = logging.getLogger(__name__)
@@ -236,30 +237,9 @@ def skull_landmarks() -> dict[str, dict]:
 # ----------------------------------------------------------------------------- geometry helpers
 
 
-def similarity_umeyama(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """Least-squares similarity (scale, rotation, translation) taking ``src`` to ``dst``.
-
-    Parameters
-    ----------
-    src, dst : (K, 3) float64, K >= 3
-
-    Returns
-    -------
-    (4, 4) float64
-        Homogeneous matrix ``T`` with ``dst ≈ (T @ [src, 1])[:3]``.
-
-    References
-    ----------
-    Umeyama (1991), https://doi.org/10.1109/34.88573
-    """
-    from ..align import umeyama
-
-    return umeyama(np.asarray(src, dtype=np.float64), np.asarray(dst, dtype=np.float64), scale=True).matrix
-
-
 def ray_first_hit(origins: np.ndarray, directions: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
                   *, t_min: float = 1e-9) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """First intersection of rays with a triangle mesh (Möller–Trumbore, vectorised).
+    """First intersection of rays with a triangle mesh (:class:`anatoface.mesh.ray.MeshRayCaster`).
 
     Parameters
     ----------
@@ -276,41 +256,10 @@ def ray_first_hit(origins: np.ndarray, directions: np.ndarray, vertices: np.ndar
     face : (R,) int64
         Triangle hit (-1 on a miss).
     bary : (R, 3) float64
-        Barycentric coordinates of the hit in that triangle.
+        Barycentric coordinates of the hit in that triangle (0 on a miss).
     """
-    o = np.asarray(origins, dtype=np.float64)
-    d = np.asarray(directions, dtype=np.float64)
-    tri = vertices[faces]
-    a = tri[:, 0]
-    e1 = tri[:, 1] - a
-    e2 = tri[:, 2] - a
-    n = len(o)
-    best_t = np.full(n, np.inf)
-    best_f = np.full(n, -1, dtype=np.int64)
-    best_uv = np.zeros((n, 2))
-    step = max(1, 2_000_000 // max(len(faces), 1))
-    for s in range(0, n, step):
-        oo, dd = o[s:s + step, None, :], d[s:s + step, None, :]
-        p = np.cross(dd, e2[None])
-        det = np.einsum("rfk,fk->rf", p, e1)
-        ok = np.abs(det) > 1e-14
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        tv = oo - a[None]
-        u = np.einsum("rfk,rfk->rf", tv, p) * inv
-        q = np.cross(tv, e1[None])
-        v = np.einsum("rfk,rfk->rf", dd, q) * inv
-        t = np.einsum("fk,rfk->rf", e2, q) * inv
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > t_min)
-        t = np.where(hit, t, np.inf)
-        j = np.argmin(t, axis=1)
-        rows = np.arange(len(j))
-        tj = t[rows, j]
-        sl = slice(s, s + len(j))
-        best_t[sl] = tj
-        best_f[sl] = np.where(np.isfinite(tj), j, -1)
-        best_uv[sl] = np.stack([u[rows, j], v[rows, j]], axis=1)
-    bary = np.column_stack([1 - best_uv.sum(axis=1), best_uv])
-    return best_t, best_f, bary
+    hit, t, face, bary = MeshRayCaster(vertices, faces).cast(origins, directions, t_min=t_min)
+    return np.where(hit, t, np.inf), face, np.where(hit[:, None], bary, 0.0)
 
 
 def _fps(points: np.ndarray, spacing: float) -> np.ndarray:
@@ -508,7 +457,9 @@ def _place(skull_units: np.ndarray, skull_faces: np.ndarray, skin_v: np.ndarray,
     names = list(sl)
     src = skull_units[[sl[n]["vertex"] for n in names]]
     dst = np.array([goal0[by_name.index(sl[n]["depth_point"])] for n in names])
-    transform = similarity_umeyama(src, dst)
+    from ..align import umeyama  # (align sits above prototype in the layering)
+
+    transform = umeyama(src, dst, scale=True).matrix
     v0 = skull_units @ transform[:3, :3].T + transform[:3, 3]
 
     side = _SkinSide(skin_v, skin_f)
@@ -687,7 +638,7 @@ def _cache_key(resolution: str) -> str:
     for part in ("skull.py", "data/tissue_depth.toml", "data/skull_landmarks.json", "data/landmarks.json",
                  "skin.py"):
         h.update(here.joinpath(part).read_bytes())
-    for part in ("warp.py", "closest.py", "geometry.py", "topology.py"):
+    for part in ("warp.py", "closest.py", "geometry.py", "topology.py", "ray.py"):
         h.update(resources.files("anatoface.mesh").joinpath(part).read_bytes())
     h.update(resources.files("anatoface.io").joinpath("obj.py").read_bytes())
     for key in ("ict/generic_neutral_mesh.obj", _ASSET[resolution]):
@@ -804,4 +755,4 @@ def depth_report(skull: Skull) -> list[dict]:
 
 
 __all__ = ["CLEARANCE_MM", "DepthPoint", "DepthRow", "Skull", "depth_points", "depth_report", "load_skull",
-           "ray_first_hit", "similarity_umeyama", "skull_landmarks", "tissue_depth_table"]
+           "ray_first_hit", "skull_landmarks", "tissue_depth_table"]
