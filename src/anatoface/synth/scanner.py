@@ -3,7 +3,8 @@
 Each view is a pinhole range camera (default 640 × 480 pixels, wide lens: about
 333 × 250 mm at 600 mm) that casts one ray per pixel and records the first surface hit
 (true occlusion: a numpy z-buffer rasteriser that intersects each pixel ray exactly
-with every triangle whose screen bounding box covers the pixel, Möller–Trumbore).
+with every triangle whose screen bounding box covers the pixel, by the package's one
+Möller–Trumbore kernel, :func:`anatoface.mesh.ray.ray_triangle_intersect`).
 The returns are then degraded the way a real scanner degrades them:
 
 * **grazing-angle dropout** — a return whose incidence angle (between the ray and the
@@ -39,6 +40,7 @@ import numpy as np
 from ..errors import InputError
 from ..mesh import check_mesh, vertex_normals
 from ..mesh.grid import grid_triangles
+from ..mesh.ray import ray_triangle_intersect
 
 #: candidate (triangle, pixel) pairs processed per chunk of the rasteriser
 _CHUNK = 1_500_000
@@ -238,10 +240,7 @@ def cast_rays(vertices: np.ndarray, faces: np.ndarray, camera: CameraPose, *,
     tris = np.flatnonzero(counts > 0)
     j0, i0, nw = j0.astype(np.int64), i0.astype(np.int64), nw.astype(np.int64)
 
-    a = vertices[faces[:, 0]]
-    e1 = vertices[faces[:, 1]] - a
-    e2 = vertices[faces[:, 2]] - a
-    tv = c - a
+    a, b, cc = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
 
     zbuf = np.full(w * h, np.inf)
     fbuf = np.full(w * h, -1, dtype=np.int64)
@@ -259,18 +258,10 @@ def cast_rays(vertices: np.ndarray, faces: np.ndarray, camera: CameraPose, *,
         col = j0[tri] + local % nw[tri]
         row = i0[tri] + local // nw[tri]
         pix = row * w + col
-        d = flat_dirs[pix]
-        ee1, ee2, tt = e1[tri], e2[tri], tv[tri]
-        p = np.cross(d, ee2)
-        det = np.einsum("ij,ij->i", ee1, p)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / det
-            bu = np.einsum("ij,ij->i", tt, p) * inv
-            q = np.cross(tt, ee1)
-            bv = np.einsum("ij,ij->i", d, q) * inv
-            t = np.einsum("ij,ij->i", ee2, q) * inv
-        eps = 1e-9
-        ok = (np.abs(det) > 1e-12) & (bu >= -eps) & (bv >= -eps) & (bu + bv <= 1 + eps) & (t > 0)
+        ok, t, bw = ray_triangle_intersect(np.broadcast_to(c, (len(pix), 3)), flat_dirs[pix], a[tri], b[tri],
+                                           cc[tri], tol=1e-9)
+        ok &= t > 0
+        bu, bv = bw[:, 1], bw[:, 2]
         if ok.any():
             pix, t, tri, bu, bv = pix[ok], t[ok], tri[ok], bu[ok], bv[ok]
             order = np.argsort(t, kind="stable")
