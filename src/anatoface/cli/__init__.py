@@ -39,6 +39,35 @@ F = TypeVar("F", bound=Callable)
 #: modules that add commands to :data:`app` (imported in order; missing ones are skipped)
 COMMAND_MODULES = ("prototype", "reconstruct", "animate", "capture", "view", "apps")
 
+#: command -> (module of this package that defines it, first paragraph of its help), in the
+#: order ``anatoface --help`` lists them. :func:`main` imports only the module of the command it
+#: runs, and lists the commands from this table (``tests/cli/test_cli_lazy.py`` checks it against
+#: the commands themselves), so that ``anatoface --help`` does not load numpy/scipy.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "reconstruct": ("reconstruct", "Fit the prototype skin to SCAN and write the model folder OUTDIR."),
+    "demo": ("reconstruct", "Reconstruct the sample scan 'james' (menpo3d, BSD-3) with its iBUG-68 landmarks."),
+    "animate": ("animate", "Pose MODEL with muscle activations (preset, FACS AUs or muscles) and export it."),
+    "capture": ("capture", "Find the muscle activations that pose NEUTRAL into EXPRESSIVE (replay them with "
+                           "animate --activations)."),
+    "view": ("view", "Write a self-contained HTML page (works offline) to inspect a reconstruction."),
+    "landmarks": ("view", "Write a page (works offline) to place the 23 prototype landmarks on a scan by "
+                          "clicking."),
+    "batch": ("apps", "Reconstruct many scans in parallel, on this machine or an existing Dask cluster."),
+    "texture": ("apps", "Transfer a scan's texture into the prototype's UV atlas (usable on every "
+                        "reconstruction)."),
+    "morph": ("apps", "Morph between two reconstructions (skin, skull and muscles stay in correspondence)."),
+    "export": ("apps", "Export a reconstruction's layers for other tools (3D Slicer, MeshLab, Blender, "
+                       "R/Morpho)."),
+    "stats": ("apps", "Procrustes-align reconstructions and fit a PCA shape model; print variance and "
+                      "asymmetry."),
+    "measure": ("apps", "Anthropometric measurements of reconstructions: Farkas' distances (mm) and indices "
+                        "(%)."),
+    "database": ("apps", "Build a face-recognition database: each subject in every expression, intensity and "
+                         "pose, labelled."),
+    "prototype": ("prototype", "Inspect and export the layered prototype head (skin, skull, muscles, "
+                               "landmarks)."),
+}
+
 
 def user_errors(fn: F) -> F:
     """Decorator: report :class:`AnatofaceError`/``OSError`` as one line and exit 2."""
@@ -162,14 +191,38 @@ def _reflow_help(t: typer.Typer) -> None:
             _reflow_help(group.typer_instance)
 
 
-def _register() -> None:
-    for name in COMMAND_MODULES:
+def _register(modules: tuple[str, ...] = COMMAND_MODULES) -> None:
+    """Import the command modules (all by default), which add their commands to :data:`app`."""
+    for name in modules:
         try:
             importlib.import_module(f"{__name__}.{name}")
         except ModuleNotFoundError as exc:
             if exc.name != f"{__name__}.{name}":
                 raise
     _reflow_help(app)
+
+
+def _listing_app() -> typer.Typer:
+    """:data:`app`'s twin whose commands only carry their help (:data:`COMMANDS`), for the listing."""
+    listing = typer.Typer(name=app.info.name, help=app.info.help, no_args_is_help=True, add_completion=False,
+                          pretty_exceptions_enable=False)
+    for name, (_, text) in COMMANDS.items():
+        listing.command(name, help=text)(_never_run)
+    return listing
+
+
+def _never_run() -> None:  # pragma: no cover - the listing app never gets a command to run
+    raise AssertionError("the command listing was asked to run a command")
+
+
+def _app_for(args: list[str]) -> typer.Typer:
+    """The app to run ``args`` with: the real one with only the named command's module imported,
+    or the listing when no known command is named (``anatoface``, ``anatoface --help``)."""
+    name = next((a for a in args if not a.startswith("-")), None)
+    if name in COMMANDS:
+        _register((COMMANDS[name][0],))
+        return app
+    return _listing_app()
 
 
 def _usage_error_class() -> type[Exception]:
@@ -188,12 +241,14 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _run(argv: list[str] | None) -> int:
-    _register()
-    _setup_output()
+    args = sys.argv[1:] if argv is None else list(argv)
+    run_app = _app_for(args)
+    if run_app is app:  # (the listing prints help only: no library warnings, no outputs to clean up)
+        _setup_output()
     usage_error = _usage_error_class()
-    command = typer.main.get_command(app)
+    command = typer.main.get_command(run_app)
     try:
-        rv = command.main(args=sys.argv[1:] if argv is None else argv, prog_name="anatoface",
+        rv = command.main(args=args, prog_name="anatoface",
                           standalone_mode=False)
     except usage_error as exc:
         if not exc.format_message().strip():  # a group called without a command: its help was printed

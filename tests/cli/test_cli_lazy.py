@@ -1,0 +1,55 @@
+"""``anatoface --help`` lists the commands without importing them; a command imports only its module."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from typer.testing import CliRunner
+
+from anatoface.cli import COMMANDS, _listing_app, _register, app
+
+_register()
+runner = CliRunner()
+
+
+def _callbacks(t) -> dict[str, str]:
+    """Command name -> module of its callback (a group: of its first command)."""
+    out = {c.name: c.callback.__module__ for c in t.registered_commands}
+    for g in t.registered_groups:
+        sub = g.typer_instance.registered_commands
+        out[g.name] = sub[0].callback.__module__
+    return out
+
+
+def test_listing_is_the_full_apps_help():
+    full = runner.invoke(app, ["--help"], terminal_width=100)
+    lazy = runner.invoke(_listing_app(), ["--help"], terminal_width=100)
+    assert full.exit_code == lazy.exit_code == 0
+    assert lazy.output == full.output
+
+
+def test_every_command_is_listed_with_its_module():
+    owners = _callbacks(app)
+    assert set(owners) == set(COMMANDS)
+    for name, (module, _) in COMMANDS.items():
+        assert owners[name] == f"anatoface.cli.{module}", name
+
+
+@pytest.mark.parametrize("args, heavy", [(["--help"], ("numpy", "scipy", "anatoface.io")),
+                                         (["view", "--help"], ("matplotlib", "anatoface.skin")),
+                                         (["reconstruct", "--help"], ("matplotlib", "anatoface.viewer"))])
+def test_help_imports_no_heavy_module(args, heavy):
+    code = (f"import sys\nfrom anatoface.cli import _run\nrc = _run({args!r})\n"
+            f"print(rc, *[m for m in {heavy!r} if m in sys.modules])")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "0"
+
+
+def test_unknown_command_is_one_error_line():
+    r = subprocess.run([sys.executable, "-c", "from anatoface.cli import main; main()", "frobnicate"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.strip().startswith("error:") and "frobnicate" in r.stderr and len(r.stderr.splitlines()) == 1
