@@ -281,3 +281,28 @@ def test_invalid_input(prototype):
         load_definitions("[[linear]\nname=")
     with pytest.raises(InputError, match="shape"):
         build_muscles(skin.vertices[:, :2], skin.faces, prototype.landmarks, skull.vertices, skull.faces)
+
+
+def test_disk_cache_round_trips_and_survives_a_broken_file(tmp_path, monkeypatch, caplog):
+    """The cached layer is the built one exactly; an unreadable cache file is rebuilt, with a warning."""
+    import json
+
+    from anatoface.muscles import build
+
+    path = tmp_path / "muscles" / "muscles-test.json"
+    monkeypatch.setattr(build, "_cache_path", lambda: path)
+    built = build._build_prototype()
+    build._cached.cache_clear()
+    try:
+        assert build._cached("test").to_dict() == built.to_dict() and path.is_file()   # built, then written
+        build._cached.cache_clear()
+        again = build._cached("test")                                                   # read back
+        assert json.dumps(again.to_dict()) == json.dumps(built.to_dict())
+        path.write_text("{not json")
+        build._cached.cache_clear()
+        with caplog.at_level("WARNING", logger="anatoface.muscles.build"):
+            assert build._cached("test").to_dict() == built.to_dict()
+        assert "unreadable muscle cache" in caplog.text
+        assert json.loads(path.read_text())["format"] == "anatoface-muscles"            # rewritten
+    finally:
+        build._cached.cache_clear()

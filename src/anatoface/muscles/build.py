@@ -456,8 +456,7 @@ def _sphincter(name: str, side: str, d: dict, skin: _Surface, landmarks: dict[st
 # ----------------------------------------------------------------------------- the prototype
 
 
-@functools.lru_cache(maxsize=2)
-def _cached(mirror: str | None) -> MuscleSet:
+def _build_prototype() -> MuscleSet:
     from ..prototype import load_prototype
 
     proto = load_prototype()
@@ -465,8 +464,50 @@ def _cached(mirror: str | None) -> MuscleSet:
     return build_muscles(proto.skin.vertices, proto.skin.faces, proto.landmarks, skull.vertices, skull.faces)
 
 
+def _cache_path():
+    """``pooch.os_cache("anatoface")/muscles/muscles-<hash>.json``: the hash covers this package's
+    code, the muscle definitions, everything the prototype skull's cache key covers and the ray
+    backend, so that any change rebuilds the layer."""
+    import hashlib
+
+    import pooch
+
+    from ..mesh.ray import embree_available
+    from ..prototype.skull import _cache_key as skull_key
+
+    h = hashlib.sha256(skull_key("low").encode())
+    for part in ("build.py", "types.py"):
+        h.update(resources.files("anatoface.muscles").joinpath(part).read_bytes())
+    h.update(resources.files("anatoface.prototype").joinpath("data/muscles.toml").read_bytes())
+    h.update(resources.files("anatoface.mesh").joinpath("ray.py").read_bytes())
+    h.update(b"embree" if embree_available() else b"numpy")
+    return pooch.os_cache("anatoface") / "muscles" / f"muscles-{h.hexdigest()[:24]}.json"
+
+
+@functools.lru_cache(maxsize=2)
+def _cached(mirror: str | None) -> MuscleSet:
+    import json
+
+    path = _cache_path()
+    if path.is_file():
+        try:
+            return MuscleSet.from_dict(json.loads(path.read_text()))
+        except (OSError, KeyError, TypeError, ValueError) as exc:  # a stale or broken cache file: rebuild
+            log.warning("ignoring unreadable muscle cache %s: %s", path, exc)
+    muscles = _build_prototype()
+    try:
+        from ..fsutil import atomic_path
+
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(muscles.to_dict()))
+    except OSError as exc:
+        log.warning("could not write the muscle cache %s: %s", path, exc)
+    return muscles
+
+
 def load_prototype_muscles() -> MuscleSet:
-    """The prototype muscle layer, built on the prototype skin and skull (cached).
+    """The prototype muscle layer, built on the prototype skin and skull (cached in memory and on
+    disk, beside the skull's cache: building takes about a second).
 
     Returns
     -------
