@@ -1066,29 +1066,25 @@ class Animator:
     def _pcg(self, op, b: np.ndarray, rtol: float, maxiter: int, precond=None) -> tuple[np.ndarray, int]:
         """Preconditioned conjugate gradients on (V, 3) arrays (3 coupled right-hand sides).
 
-        ``precond`` (default: the factorised rest stiffness) maps a residual to a step.
+        :func:`scipy.sparse.linalg.cg` on the flattened system, stopping when
+        ``|r| < rtol |b|``; returns the solution and the number of iterations (``maxiter``
+        when it did not converge). ``precond`` (default: the factorised rest stiffness) maps
+        a residual to a step.
         """
+        from scipy.sparse.linalg import LinearOperator, cg
+
         solve = self._solve if precond is None else precond
-        x = np.zeros_like(b)
-        r = b.copy()
-        z = solve(r)
-        pdir = z.copy()
-        rz = _dot(r, z)
-        b0 = np.sqrt(_dot(b, b))
-        if b0 == 0:
-            return x, 0
-        for k in range(1, maxiter + 1):
-            q = op(pdir)
-            alpha = rz / _dot(pdir, q)
-            x += alpha * pdir
-            r -= alpha * q
-            if np.sqrt(_dot(r, r)) < rtol * b0:
-                return x, k
-            z = solve(r)
-            rz_new = _dot(r, z)
-            pdir = z + (rz_new / rz) * pdir
-            rz = rz_new
-        return x, maxiter
+        shape = b.shape
+        n = b.size
+        a_op = LinearOperator((n, n), matvec=lambda v: op(v.reshape(shape)).ravel(), dtype=np.float64)
+        m_op = LinearOperator((n, n), matvec=lambda v: solve(v.reshape(shape)).ravel(), dtype=np.float64)
+        steps = [0]
+
+        def count(_x) -> None:
+            steps[0] += 1
+
+        x, info = cg(a_op, b.ravel(), rtol=rtol, atol=0.0, maxiter=maxiter, M=m_op, callback=count)
+        return x.reshape(shape), (maxiter if info > 0 else steps[0])
 
     def _muscle_terms(self, a: np.ndarray):
         """Concatenated (index, magnitude, pull) of the active muscle controls."""

@@ -225,6 +225,7 @@ def test_batch_command(textured_scan, tmp_path):
     summary = json.loads((out / "batch.json").read_text())
     assert summary["ok"] == 1 and summary["results"][0]["report"]["scan_to_model_mm"]["median"] < 0.5
     assert (out / "face" / "model.npz").is_file()
+    assert not any((out / "face" / n).exists() for n in ("preview.png", "anatomy.png", "view.html"))
     # refit from the first batch's result as the template; a bad template stops before any work
     again = tmp_path / "again"
     r = runner.invoke(app, ["batch", str(scan), "-o", str(again), "--scheduler", "serial", "--no-pictures",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -53,3 +54,13 @@ def test_unknown_command_is_one_error_line():
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     assert r.stderr.strip().startswith("error:") and "frobnicate" in r.stderr and len(r.stderr.splitlines()) == 1
+
+
+@pytest.mark.parametrize("name", ["animate", "capture", "view", "batch", "prototype"])
+def test_a_command_runs_with_only_its_module_imported(name):
+    """With one module imported, the app stays a group (typer would run a lone command as the app)."""
+    code = f"from anatoface.cli import _run\nraise SystemExit(_run([{name!r}, '--help']))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "COLUMNS": "100"})
+    assert r.returncode == 0, r.stderr
+    assert f"Usage: anatoface {name}" in r.stdout

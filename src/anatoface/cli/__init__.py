@@ -246,7 +246,7 @@ def _run(argv: list[str] | None) -> int:
     if run_app is app:  # (the listing prints help only: no library warnings, no outputs to clean up)
         _setup_output()
     usage_error = _usage_error_class()
-    command = typer.main.get_command(run_app)
+    command = typer.main.get_group(run_app)  # a group even when one command is imported
     try:
         rv = command.main(args=args, prog_name="anatoface",
                           standalone_mode=False)

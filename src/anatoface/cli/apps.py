@@ -122,7 +122,9 @@ def batch(
                                 "address)."),
     units: str = typer.Option(None, help="Scan units mm|cm|m (default mm with a unit check)."),
     config: Path = typer.Option(None, help="TOML file of fit parameters (FitParams fields)."),
-    pictures: bool = typer.Option(True, "--pictures/--no-pictures", help="Write preview.png/anatomy.png per scan."),
+    pictures: bool = typer.Option(True, "--pictures/--no-pictures",
+                                  help="Write preview.png, anatomy.png and the viewer page view.html per scan "
+                                       "(--no-pictures: the model files only, faster)."),
     landmark_names: str = typer.Option(None, "--landmark-names",
                                        help="Comma-separated prototype names for the rows of landmark CSV files "
                                             "of x,y,z rows (and 3D Slicer files of generic labels such as F-1), "

@@ -264,7 +264,10 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
     else:
         m, rhs = phi, d
     try:
-        sol = scipy.linalg.solve(m, rhs, assume_a="sym", check_finite=False)
+        # LU with partial pivoting (LAPACK gesv): 3x less CPU than the symmetric-indefinite
+        # Bunch-Kaufman solver (sysv) on this system, same solution to 1e-11 mm
+        # (benchmarks/results_kernels.md)
+        sol = scipy.linalg.solve(m, rhs, assume_a="gen", check_finite=False)
     except (np.linalg.LinAlgError, scipy.linalg.LinAlgError) as exc:
         raise FitError(f"warp system is singular ({kernel}, {k} points): {exc}", code="DEGENERATE_INPUT") from exc
     if not np.isfinite(sol).all():
