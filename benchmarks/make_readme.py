@@ -28,6 +28,8 @@ ORDER = [
     ("results_viewer.md", "Viewer and previews (issue 5)"),
     ("results_io.md", "File I/O (issue 2)"),
     ("results_closest.md", "Exact closest points on a mesh vs trimesh"),
+    ("results_kernels.md", "Kernels: the package's own vs the libraries' (issue 31)"),
+    ("results_e2e.md", "End to end: whole-process reconstruct and batch vs MeshMonk (issue 31)"),
     ("results_texture.md", "Texture transfer by atlas size"),
     ("results_anthropometry.md", "Anthropometric measurements from reconstructions"),
 ]
