@@ -182,6 +182,28 @@ def cg(rows: list, repeat: int, proto) -> None:
                 f"{tl:.3f} | {ts:.3f} | {tl / ts:.1f}× | iterations {kl} vs {ks}, max relative Δx {rel:.1e} |")
 
 
+#: what the package does with each kernel, from these measurements
+DECISIONS = """What the package uses, from these measurements:
+
+- **Rays: Embree when installed** (`pip install anatoface[fast]`: embreex, about 45 MB installed), the numpy
+  k-d-tree caster otherwise. Embree picks the triangle; the hit is recomputed on it in float64, and rays
+  Embree's float32 leaves in doubt (near an edge or a distance bound) go through numpy, so the hits are
+  the same. One ray caster (`mesh.ray.MeshRayCaster`) and one Möller–Trumbore kernel
+  (`mesh.ray.ray_triangle_intersect`), which the skull builder and the virtual scanner also use now.
+- **Closest points: the package's `MeshClosestPoint` stays the only backend for now.** point-cloud-utils
+  (libigl's AABB tree, a ~46 MB install) is 4–7× faster with the same distances, but breaks ties at shared
+  edges and vertices on other triangles (the rows above), and callers read the triangle index (the
+  skull builder's skin-side test, for one): adopting it needs each caller checked. The pairwise kernel `point_triangle_closest` stays: it is faster than
+  `trimesh.triangles.closest_point`, with the same points.
+- **Warp: `fit_warp` stays, with an LU solve** (it used LAPACK's symmetric-indefinite `sysv`, 3× slower
+  on this system). `RBFInterpolator` gives the same warp to 1e-11 mm and is faster still, but keeps its
+  coefficients private, and the skull cache and the model store the warp as centres, weights and affine
+  part: moving to it means storing the interpolator's inputs instead.
+- **Conjugate gradients: `scipy.sparse.linalg.cg`** in `Animator._pcg` (same iterations, same solution to
+  1e-15; the same speed).
+"""
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=3)
@@ -202,7 +224,7 @@ def main() -> None:
              "--out benchmarks/results_kernels.md`. CPU seconds of this process, best of the repeats, building "
              "the search structures included; 'speed-up' is the package's kernel time over the library's.", "",
              "| kernel | case | package (s CPU) | library (s CPU) | speed-up | same results? |",
-             "|---|---|---:|---:|---:|---|", *rows, "", header.line()]
+             "|---|---|---:|---:|---:|---|", *rows, "", DECISIONS, header.line()]
     emit(lines, args.out)
 
 
