@@ -1070,19 +1070,17 @@ class Animator:
         when it did not converge). ``precond`` (default: the factorised rest stiffness) maps
         a residual to a step.
         """
-        from scipy.sparse.linalg import LinearOperator, cg
-
         solve = self._solve if precond is None else precond
         shape = b.shape
         n = b.size
-        a_op = LinearOperator((n, n), matvec=lambda v: op(v.reshape(shape)).ravel(), dtype=np.float64)
-        m_op = LinearOperator((n, n), matvec=lambda v: solve(v.reshape(shape)).ravel(), dtype=np.float64)
+        a_op = sla.LinearOperator((n, n), matvec=lambda v: op(v.reshape(shape)).ravel(), dtype=np.float64)
+        m_op = sla.LinearOperator((n, n), matvec=lambda v: solve(v.reshape(shape)).ravel(), dtype=np.float64)
         steps = [0]
 
         def count(_x) -> None:
             steps[0] += 1
 
-        x, info = cg(a_op, b.ravel(), rtol=rtol, atol=0.0, maxiter=maxiter, M=m_op, callback=count)
+        x, info = sla.cg(a_op, b.ravel(), rtol=rtol, atol=0.0, maxiter=maxiter, M=m_op, callback=count)
         return x.reshape(shape), (maxiter if info > 0 else steps[0])
 
     def _muscle_terms(self, a: np.ndarray):

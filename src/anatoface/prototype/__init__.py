@@ -9,16 +9,24 @@
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
+import logging
 from dataclasses import dataclass
+from importlib import resources
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from .. import assets
+from ..fsutil import atomic_path
+from ..mesh.ray import embree_available
 from ..muscles import MuscleSet
 from .landmarks import LANDMARK_NAMES, MIRROR, landmark_indices
 from .regions import nostril_lining
 from .skin import SLIDE_FACES, CoarseLevel, Skin, load_coarse, load_skin
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,13 +139,9 @@ def _muscle_cache_path():
     """``pooch.os_cache("anatoface")/muscles/muscles-<hash>.json``: the hash covers the muscle code,
     the muscle definitions, everything the prototype skull's cache key covers and the ray backend,
     so that any change rebuilds the layer."""
-    import hashlib
-    from importlib import resources
-
     import pooch
 
-    from ..mesh.ray import embree_available
-    from .skull import _cache_key as skull_key  # (LAZY) the skull module is heavy
+    from .skull import _cache_key as skull_key  # (LAZY) the skull is built on first use
 
     h = hashlib.sha256(skull_key("low").encode())
     for part in ("build.py", "types.py"):
@@ -151,12 +155,6 @@ def _muscle_cache_path():
 
 @functools.lru_cache(maxsize=2)
 def _muscles(mirror: str | None) -> MuscleSet:
-    import json
-    import logging
-
-    from ..fsutil import atomic_path
-
-    log = logging.getLogger(__name__)
     path = _muscle_cache_path()
     if path.is_file():
         try:
