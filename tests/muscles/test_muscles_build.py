@@ -288,22 +288,22 @@ def test_disk_cache_round_trips_and_survives_a_broken_file(tmp_path, monkeypatch
     """The cached layer is the built one exactly; an unreadable cache file is rebuilt, with a warning."""
     import json
 
-    from anatoface.muscles import build
+    import anatoface.prototype as build
 
     path = tmp_path / "muscles" / "muscles-test.json"
-    monkeypatch.setattr(build, "_cache_path", lambda: path)
-    built = build._build_prototype()
-    build._cached.cache_clear()
+    monkeypatch.setattr(build, "_muscle_cache_path", lambda: path)
+    built = build._build_muscles()
+    build._muscles.cache_clear()
     try:
-        assert build._cached("test").to_dict() == built.to_dict() and path.is_file()   # built, then written
-        build._cached.cache_clear()
-        again = build._cached("test")                                                   # read back
+        assert build._muscles("test").to_dict() == built.to_dict() and path.is_file()   # built, then written
+        build._muscles.cache_clear()
+        again = build._muscles("test")                                                   # read back
         assert json.dumps(again.to_dict()) == json.dumps(built.to_dict())
         path.write_text("{not json")
-        build._cached.cache_clear()
-        with caplog.at_level("WARNING", logger="anatoface.muscles.build"):
-            assert build._cached("test").to_dict() == built.to_dict()
+        build._muscles.cache_clear()
+        with caplog.at_level("WARNING", logger="anatoface.prototype"):
+            assert build._muscles("test").to_dict() == built.to_dict()
         assert "unreadable muscle cache" in caplog.text
         assert json.loads(path.read_text())["format"] == "anatoface-muscles"            # rewritten
     finally:
-        build._cached.cache_clear()
+        build._muscles.cache_clear()
