@@ -217,7 +217,80 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
 
 
 #: mesh formats of :func:`export_layers`
-LAYER_FORMATS = ("ply", "obj", "vtk")
+LAYER_FORMATS = ("ply", "obj", "vtk", "glb")
+
+#: base colours (RGBA) of the optional GLB layers
+SKULL_RGBA = (0.91, 0.87, 0.78, 1.0)
+MUSCLE_RGBA = (0.75, 0.16, 0.14, 1.0)
+
+
+def write_head_glb(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.ndarray, *,
+                   uv: np.ndarray | None = None, texture: Any = None,
+                   expressions: dict[str, np.ndarray] | None = None, animations: Sequence[dict] = (),
+                   skull_vertices: np.ndarray | None = None, skull_faces: np.ndarray | None = None,
+                   muscles: dict | None = None, name: str = "skin") -> Path:
+    """A head as a GLB for Blender, three.js and other glTF tools.
+
+    The scene is in metres (a 0.001 root-node scale over the millimetre accessors,
+    :data:`anatoface.io.gltf.MM_TO_M`), the skin has smooth vertex normals, a material with
+    the texture atlas when one is given, one named morph target per expression (with its
+    normal displacement, so the posed skin shades correctly) and the animations given; the
+    skull and the muscle fibres (as lines) are optional nodes beside the skin. Vertex order
+    is the skin's, so the file stays in correspondence with the prototype.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output ``.glb`` (written atomically).
+    skin_vertices : (V, 3) float64, mm
+        The neutral skin.
+    skin_faces : (F, 3) int64
+    uv : (V, 2) float64, optional
+        One texture coordinate per vertex (OBJ convention).
+    texture : path or (H, W, 3|4) uint8, optional
+        The texture atlas (needs ``uv``).
+    expressions : dict of str to (V, 3) float64, mm, optional
+        Displacement of each expression from the neutral skin (the morph targets, in order).
+    animations : sequence of dict
+        As :func:`anatoface.io.write_glb`'s ``animation`` (weights may name the targets).
+    skull_vertices, skull_faces : arrays, optional
+        The skull mesh (mm), a node named ``skull``.
+    muscles : dict, optional
+        The muscle layer (:meth:`anatoface.muscles.MuscleSet.to_dict`), a node named
+        ``muscles`` of line segments (fibres from skull to skin, sphincter ellipses).
+    name : str
+        Name of the skin's mesh and node.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    InputError
+        As :func:`anatoface.io.write_glb`.
+    """
+    from .io.gltf import MM_TO_M, GlbLayer, write_glb
+    from .mesh import vertex_normals
+
+    v = np.asarray(skin_vertices, dtype=np.float64)
+    f = np.asarray(skin_faces, dtype=np.int64)
+    n0 = vertex_normals(v, f)
+    targets = {k: np.asarray(d, dtype=np.float64) for k, d in (expressions or {}).items()}
+    tnormals = {k: vertex_normals(v + d, f) - n0 for k, d in targets.items()}
+    layers: dict[str, GlbLayer] = {}
+    if skull_vertices is not None and skull_faces is not None:
+        layers["skull"] = GlbLayer(skull_vertices, skull_faces, SKULL_RGBA)
+    if muscles:
+        from .viewer.scene import muscle_lines
+
+        segs = [d["segments"] for d in muscle_lines(muscles, v, f).values()]
+        if segs:
+            seg = np.concatenate(segs)
+            layers["muscles"] = GlbLayer(seg.reshape(-1, 3), np.arange(2 * len(seg)).reshape(-1, 2), MUSCLE_RGBA)
+    return write_glb(path, v, f, normals=n0, uv=uv, texture=texture, morph_targets=targets or None,
+                     morph_normals=tnormals or None, animation=list(animations) or None, name=name,
+                     node_scale=MM_TO_M, layers=layers or None)
 
 
 def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: np.ndarray,

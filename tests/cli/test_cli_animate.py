@@ -87,3 +87,43 @@ def test_missing_model(tmp_path):
     b.save(tmp_path / "m" / "model.npz")
     r = runner.invoke(app, ["animate", str(tmp_path / "m"), "--expression", "happiness", "-o", str(tmp_path)])
     assert r.exit_code == 2 and "no skull layer" in r.output
+
+
+def test_animate_several_presets_in_one_glb(model_dir, tmp_path):
+    """--expression a,b and --all-presets: one GLB, a named morph target and an animation each."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "io"))
+    from gltf_oracle import assert_valid
+
+    from anatoface.animate import PRESETS
+    from anatoface.io import read_glb
+
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["animate", str(model_dir), "--expression", "happiness,surprise", "--frames", "3",
+                            "-o", str(out), "--layers"])
+    assert r.exit_code == 0, r.output
+    g = read_glb(out / "expressions.glb")
+    assert g.target_names == ["happiness", "surprise"]
+    assert [a["name"] for a in g.animations] == ["neutral-to-happiness", "neutral-to-surprise"]
+    assert g.normals is not None
+    for f in ("happiness.obj", "happiness.ply", "surprise.obj", "surprise.ply"):
+        assert (out / f).is_file() and f in r.output
+    with np.load(model_dir / "expressions.npz") as z:
+        assert list(z["names"]) == ["happiness", "surprise"]
+    r = runner.invoke(app, ["animate", str(model_dir), "--all-presets", "--frames", "2", "-o", str(out),
+                            "--name", "all", "-q"])
+    assert r.exit_code == 0 and r.output == "", r.output
+    g = read_glb(out / "all.glb")
+    assert g.target_names == [p for p in PRESETS if p != "neutral"]
+    assert_valid(out / "expressions.glb", out / "all.glb")
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--expression", "happiness,happiness"], "twice"),
+    (["--expression", "happiness,nope"], "nope"),
+    (["--all-presets", "--au", "AU12=0.5"], "presets only"),
+    (["--expression", "happiness", "--texture", "missing.png"], "--texture"),
+])
+def test_animate_several_bad_input(model_dir, tmp_path, args, match):
+    r = runner.invoke(app, ["animate", str(model_dir), "-o", str(tmp_path / "o"), *args])
+    assert r.exit_code == 2 and match in r.output, r.output
+    assert not (tmp_path / "o").exists()

@@ -4,7 +4,11 @@ Writes ``OUT/<name>.glb`` (the neutral skin with the expression as a morph targe
 an animation of its weight from neutral to the pose), ``OUT/<name>.obj`` and
 ``OUT/<name>.ply`` (the final pose), and appends the displacement to
 ``expressions.npz`` in the model folder (``OUT`` for the prototype) so the viewer can
-offer a slider per expression.
+offer a slider per expression. Several presets (``--expression happiness,surprise`` or
+``--all-presets``) go into one GLB as named morph targets, each with its animation, and
+an ``.obj``/``.ply`` pose each. The GLB is in metres (a 0.001 node scale over millimetre
+data), with normals, the ``--texture`` atlas as its material and, with ``--layers``, the
+skull and the muscles as nodes of their own.
 
 Options and the existing ``expressions.npz`` are checked before any work: an unreadable
 one, or one holding another skin's expressions, is an error (it may hold earlier work, so
@@ -25,7 +29,7 @@ import typer
 from rich.markup import escape
 
 from ..errors import InputError
-from . import app, console, user_errors
+from . import app, console, name_list, user_errors
 
 log = logging.getLogger(__name__)
 #: an expression's name as the commands take it (``--name``, capture labels): it becomes a file name
@@ -205,7 +209,10 @@ def animate(
     model: str = typer.Argument(..., help="Model folder, model.npz, or 'prototype'."),
     out: Path = typer.Option(..., "-o", "--out", help="Output folder (created)."),  # noqa: B008
     expression: str | None = typer.Option(None, "--expression", "-e",
-                                          help="Preset: neutral, happiness, sadness, surprise, anger, disgust, fear."),
+                                          help="Preset: neutral, happiness, sadness, surprise, anger, disgust, fear; "
+                                          "several, comma-separated, go into one GLB as named morph targets."),
+    all_presets: bool = typer.Option(False, "--all-presets", help="Every preset but neutral, as morph targets of "
+                                     "one GLB (like --expression happiness,sadness,...)."),
     au: str | None = typer.Option(None, "--au", help="Action units, e.g. AU12=0.8,AU6=0.5."),
     muscle: str | None = typer.Option(None, "--muscle", help="Muscle activations, e.g. zygomaticus_major_R=0.7."),
     activations: Path | None = typer.Option(None, "--activations", help="Activations file: the .json that "  # noqa: B008
@@ -214,27 +221,107 @@ def animate(
     frames: int = typer.Option(30, "--frames", help=f"Frames of the animation from neutral (2 to {MAX_FRAMES})."),
     fps: float = typer.Option(30.0, "--fps", help="Frames per second of the animation."),
     name: str | None = typer.Option(None, "--name", help="Output file stem (default: the expression or "
-                                    "'expression'): letters, digits, '_', '-', '.', not starting with '.'."),
+                                    "'expression'; 'expressions' for several): letters, digits, '_', '-', '.', "
+                                    "not starting with '.'."),
+    texture: Path | None = typer.Option(None, "--texture", help="Texture atlas (e.g. from 'anatoface texture') "  # noqa: B008
+                                        "for the GLB's material and the OBJ's MTL."),
+    layers: bool = typer.Option(False, "--layers", help="Put the skull and the muscles into the GLB as nodes."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors."),
 ) -> None:
     """Pose MODEL with muscle activations (preset, FACS AUs or muscles) and export it."""
-    from ..animate import Animator, activations_from_aus, preset, resolve_controls
-    from ..io import write_glb
-    from ..io.writers import write_mesh
+    from ..animate import PRESETS
 
-    if expression is None and au is None and muscle is None and activations is None:
-        raise InputError("give --expression, --au, --muscle or --activations")
+    if all_presets or (expression is not None and "," in expression):
+        if au is not None or muscle is not None or activations is not None:
+            raise InputError("several expressions (--all-presets or a list in --expression) take presets only; "
+                             "leave out --au, --muscle and --activations")
+        names = [p for p in PRESETS if p != "neutral"] if all_presets else name_list(expression, "--expression")
+        _animate_presets(model, out, names, frames=frames, fps=fps, name=name or "expressions",
+                         texture=texture, layers=layers, quiet=quiet)
+        return
+    _animate_one(model, out, expression=expression, au=au, muscle=muscle, activations=activations,
+                 frames=frames, fps=fps, name=name, texture=texture, layers=layers, quiet=quiet)
+
+
+def _check_common(frames: int, fps: float, texture: Path | None, label: str) -> None:
     if not (2 <= frames <= MAX_FRAMES):
         raise InputError(f"--frames should be from 2 to {MAX_FRAMES}, got {frames}")
     if not (np.isfinite(fps) and 0.1 <= fps <= 1000):
         raise InputError(f"--fps should be from 0.1 to 1000 frames per second, got {fps:g}")
+    if texture is not None and not texture.is_file():
+        raise InputError(f"--texture {texture}: no such image file")
+    if not EXPRESSION_NAME.match(label):
+        raise InputError(f"--name should be a plain file name stem (letters, digits, '_', '-', '.', not "
+                         f"starting with '.', at most 100 characters), got {label!r}")
+
+
+def _animate_presets(model: str, out: Path, names: list[str], *, frames: int, fps: float, name: str,
+                     texture: Path | None, layers: bool, quiet: bool) -> None:
+    """Several presets: one GLB with a morph target and an animation each, a pose file pair each."""
+    from ..animate import Animator, preset, resolve_controls
+    from ..fsutil import atomic_files
+    from ..io.writers import write_mesh
+    from ..outputs import write_head_glb
+    from .apps import input_files
+
+    _check_common(frames, fps, texture, name)
+    if len(set(names)) != len(names):
+        raise InputError(f"--expression names an expression twice: {', '.join(names)}")
+    tables = {n: preset(n) for n in names}  # unknown presets fail here, before the set-up
+    if out.exists() and not out.is_dir():
+        raise InputError(f"output path {out} exists and is not a folder")
+    glb = out / f"{name}.glb"
+    poses = [out / f"{n}{ext}" for n in names for ext in (".obj", ".ply")]
+    for p in (glb, *poses):
+        if p.is_dir():
+            raise InputError(f"cannot write {p}: it is a folder")
+    t_start = time.perf_counter()
+    skin_v, skin_f, uv, skull_v, skull_f, muscles, folder = load_head(model)
+    store = (folder or out) / "expressions.npz"
+    stored = read_expressions(store, np.shape(skin_v))
+    anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f)
+    times = np.arange(frames) / fps
+    disps: dict[str, np.ndarray] = {}
+    finals: dict[str, np.ndarray] = {}
+    clips = []
+    for n in names:
+        final, weights = anim.sequence_weights(resolve_controls(tables[n], anim.controls), frames)
+        disps[n], finals[n] = final - anim.rest, final
+        clips.append({"times": times, "weights": {n: weights}, "name": f"neutral-to-{n}"})
+    keep_names, keep = stored
+    for n in names:
+        keep_names, keep = expressions_with(keep_names, keep, n, disps[n].astype(np.float32))
+    sources = [] if folder is None else [p for p in input_files(folder) if p.name != store.name]
+    with atomic_files([glb, *poses, store], inputs=sources) as tmps:
+        write_head_glb(tmps[0], anim.rest, skin_f, uv=uv, texture=texture, expressions=disps, animations=clips,
+                       skull_vertices=skull_v if layers else None, skull_faces=skull_f if layers else None,
+                       muscles=muscles.to_dict() if layers else None)
+        for k, n in enumerate(names):
+            write_mesh(tmps[1 + 2 * k], finals[n], skin_f, uv=uv)
+            write_mesh(tmps[2 + 2 * k], finals[n], skin_f)
+        save_expressions(tmps[-1], keep_names, keep)
+    if not quiet:
+        console.print(f"{len(names)} expressions ({', '.join(names)}) as morph targets of one GLB, "
+                      f"{frames} frames each, in {time.perf_counter() - t_start:.1f} s", highlight=False)
+        for p in (glb, *poses, store):
+            console.print(f"  wrote {escape(str(p))}", highlight=False)
+
+
+def _animate_one(model: str, out: Path, *, expression: str | None, au: str | None, muscle: str | None,
+                 activations: Path | None, frames: int, fps: float, name: str | None, texture: Path | None,
+                 layers: bool, quiet: bool) -> None:
+    from ..animate import Animator, activations_from_aus, preset, resolve_controls
+    from ..io.writers import write_mesh
+    from ..outputs import write_head_glb
+
+    if expression is None and au is None and muscle is None and activations is None:
+        raise InputError("give --expression, --au, --muscle or --activations")
     # parse everything before the expensive set-up, so bad input fails fast
     table_acts: dict[str, float] = {}
     if expression is not None:
         table_acts.update(preset(expression))
     label = name if name is not None else (expression or "expression")
-    if not EXPRESSION_NAME.match(label):
-        raise InputError(f"--name should be a plain file name stem (letters, digits, '_', '-', '.', not "
-                         f"starting with '.', at most 100 characters), got {label!r}")
+    _check_common(frames, fps, texture, label)
     if au is not None:
         for k, v in activations_from_aus(parse_levels(au, "au")).items():
             table_acts[k] = min(1.0, table_acts.get(k, 0.0) + v)
@@ -286,13 +373,16 @@ def animate(
     # -o may be the model folder itself: its own files (skin.ply, model.npz, ...) stay untouched
     sources = [] if folder is None else [p for p in input_files(folder) if p.name != store.name]
     with atomic_files([*targets, store], inputs=sources) as (t_glb, t_obj, t_ply, t_store):
-        write_glb(t_glb, rest, skin_f, uv=uv, morph_targets={label: disp},
-                  animation={"times": times, "weights": weights[:, None], "name": f"neutral-to-{label}"},
-                  name=label)
-        write_mesh(t_obj, final, skin_f, uv=uv)
+        write_head_glb(t_glb, rest, skin_f, uv=uv, texture=texture, expressions={label: disp},
+                       animations=[{"times": times, "weights": weights[:, None], "name": f"neutral-to-{label}"}],
+                       skull_vertices=skull_v if layers else None, skull_faces=skull_f if layers else None,
+                       muscles=muscles.to_dict() if layers else None, name=label)
+        write_mesh(t_obj, final, skin_f, uv=uv, texture=texture)
         write_mesh(t_ply, final, skin_f)
         save_expressions(t_store, names, displacements)
     moved = np.linalg.norm(disp, axis=1)
+    if quiet:
+        return
     console.print(f"{label}: {len(acts)} controls active, max displacement {moved.max():.1f} mm, "
                   f"set-up {t1 - t0:.1f} s, {frames} frames {t2 - t1:.1f} s", highlight=False)
     for p in (*targets, store):

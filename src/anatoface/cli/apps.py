@@ -271,8 +271,9 @@ def morph_cmd(
 ) -> None:
     """Morph between two reconstructions (skin, skull and muscles stay in correspondence)."""
     from ..apps.morph import morph, morph_bundles
-    from ..io import write_glb, write_mesh
+    from ..io import write_mesh
     from ..model import ModelBundle
+    from ..outputs import write_head_glb
 
     suffix = output.suffix.lower()
     if suffix not in (".glb", ".ply", ".obj", ".vtk"):
@@ -288,8 +289,10 @@ def morph_cmd(
         if suffix == ".glb":
             end = morph(A.skin_vertices, B.skin_vertices, 1.0)
             times = np.linspace(0, 2.0, frames)
-            write_glb(tmps[0], A.skin_vertices, A.skin_faces, morph_targets={"morph": end - A.skin_vertices},
-                      animation={"times": times, "weights": np.linspace(0, 1, frames)[:, None]})
+            write_head_glb(tmps[0], A.skin_vertices, A.skin_faces, uv=A.skin_uv,
+                           expressions={"morph": end - A.skin_vertices},
+                           animations=[{"name": "a-to-b", "times": times,
+                                        "weights": np.linspace(0, 1, frames)[:, None]}], name="skin")
             write_mesh(tmps[1], mid.skin_vertices, mid.skin_faces)
         else:
             write_mesh(tmps[0], mid.skin_vertices, mid.skin_faces, uv=mid.skin_uv if suffix == ".obj" else None)

@@ -1,10 +1,14 @@
 """Binary glTF 2.0 (``.glb``): a small writer and reader with numpy and struct.
 
 The writer emits one mesh in one node, with optional normals, UVs, a base-colour
-texture (embedded), per-vertex colours, morph targets (``POSITION`` displacements,
-their names in ``mesh.extras.targetNames``) and keyframe animations of the morph
-weights. Vertex order is kept exactly, so a model written here stays in dense
-correspondence with the prototype.
+texture (embedded), per-vertex colours, morph targets (``POSITION`` and optional
+``NORMAL`` displacements, their names in ``mesh.extras.targetNames``) and keyframe
+animations of the morph weights. Vertex order is kept exactly, so a model written here
+stays in dense correspondence with the prototype. Optional further layers (the skull,
+the muscles as lines) become sibling nodes under one root node, which may carry a
+uniform scale: ``node_scale=0.001`` keeps the numbers in millimetres and tells Blender,
+three.js and every other glTF reader that the head is 0.2 m tall, not 200 m
+(:data:`MM_TO_M`).
 
 UV convention: arguments and results use the OBJ convention (origin at the
 bottom-left of the image, v up); the file stores glTF's (origin top-left), i.e.
@@ -29,6 +33,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fsutil import atomic_write_bytes
+from ..mesh.geometry import vertex_normals
 from ._arrays import as_colors, as_faces, as_points
 from ._image import texture_bytes
 
@@ -44,6 +49,28 @@ _COMPONENT = {
 }
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+
+#: ``node_scale`` that turns anatoface's millimetres into glTF's metres
+MM_TO_M = 0.001
+
+
+@dataclass(frozen=True, eq=False)
+class GlbLayer:
+    """A further mesh of a GLB file: its own node beside the main mesh (skull, muscles).
+
+    Attributes
+    ----------
+    vertices : (N, 3) float
+        Positions, mm (scaled by ``write_glb``'s ``scale`` like the main mesh).
+    indices : (F, 3) or (S, 2) int
+        Triangles, or line segments (``LINES`` primitive: muscle fibres).
+    color : (4,) float in [0, 1]
+        RGBA base colour of the layer's material.
+    """
+
+    vertices: Any
+    indices: Any
+    color: tuple[float, float, float, float] = (0.85, 0.82, 0.75, 1.0)
 
 
 class _Builder:
@@ -128,6 +155,32 @@ def _animations(animation, names: list[str]) -> list[dict]:
     return out
 
 
+def _unit(nr: np.ndarray) -> np.ndarray:
+    """Rows scaled to unit length; zero rows become +z (glTF requires unit normals)."""
+    length = np.linalg.norm(nr, axis=1, keepdims=True)
+    return np.where(length > 0, nr / np.where(length > 0, length, 1.0), [0.0, 0.0, 1.0])
+
+
+def _layers(layers: Mapping[str, GlbLayer] | None, scale: float) -> dict[str, tuple]:
+    """``layers`` checked: name -> (positions (N, 3) scaled, indices (K, 2|3) int64, RGBA)."""
+    out: dict[str, tuple] = {}
+    for key, layer in (layers or {}).items():
+        if not isinstance(layer, GlbLayer):
+            raise InputError(f"`layers[{key!r}]` should be a GlbLayer, got {type(layer).__name__}")
+        lv = as_points(f"layers[{key!r}].vertices", layer.vertices)
+        li = np.asarray(layer.indices)
+        if li.ndim != 2 or li.shape[1] not in (2, 3) or len(li) == 0 or li.dtype.kind not in "iu":
+            raise InputError(f"`layers[{key!r}].indices` should be (F, 3) triangles or (S, 2) segments of "
+                             f"integers, shape is {li.shape}")
+        if li.min() < 0 or li.max() >= len(lv):
+            raise InputError(f"`layers[{key!r}].indices` point outside its {len(lv)} vertices")
+        color = np.asarray(layer.color, dtype=np.float64)
+        if color.shape != (4,) or not np.all((color >= 0) & (color <= 1)):
+            raise InputError(f"`layers[{key!r}].color` should be 4 numbers in [0, 1], got {layer.color!r}")
+        out[str(key)] = (lv * scale, li.astype(np.int64), [float(c) for c in color])
+    return out
+
+
 def write_glb(
     path: str | Path,
     vertices,
@@ -138,9 +191,12 @@ def write_glb(
     texture=None,
     vertex_colors=None,
     morph_targets: Mapping[str, Any] | None = None,
+    morph_normals: Mapping[str, Any] | None = None,
     animation: Mapping[str, Any] | Sequence[Mapping[str, Any]] | None = None,
     name: str = "anatoface",
     scale: float = 1.0,
+    node_scale: float | None = None,
+    layers: Mapping[str, GlbLayer] | None = None,
 ) -> Path:
     """Write one mesh as binary glTF 2.0, atomically.
 
@@ -162,6 +218,9 @@ def write_glb(
         ``COLOR_0``.
     morph_targets : dict of str to (V, 3) float, optional
         Named ``POSITION`` displacements (mm) from ``vertices``; order kept.
+    morph_normals : dict of str to (V, 3) float, optional
+        ``NORMAL`` displacements of some or all of the targets (the posed normals minus
+        ``normals``), so that a reader shades the posed skin; needs ``normals``.
     animation : dict or list of dict, optional
         Keyframes of the morph weights: ``{"times": (T,) s, "weights": (T, n_targets)
         or {target name: (T,)}, "name": str, "interpolation": 'LINEAR'|'STEP'}``.
@@ -171,6 +230,12 @@ def write_glb(
         Factor applied to positions and morph displacements on write; the default
         keeps millimetres, ``0.001`` stores metres (glTF's nominal unit, which
         some viewers assume). Recorded in ``asset.extras.anatoface_scale``.
+    node_scale : float, optional
+        Uniform scale of a root node above the mesh and its layers, recorded in
+        ``asset.extras.anatoface_node_scale``: :data:`MM_TO_M` keeps millimetres in the
+        accessors and makes the scene metres, as glTF means and Blender imports it.
+    layers : dict of str to GlbLayer, optional
+        Further meshes, each in a node of its own named after its key (under the root node).
 
     Returns
     -------
@@ -181,7 +246,8 @@ def write_glb(
     ------
     InputError
         Wrong shapes, non-finite values, a texture without UVs, an animation
-        without targets or with non-increasing times.
+        without targets or with non-increasing times, normal targets without normals
+        or for unknown targets, a bad layer.
 
     Examples
     --------
@@ -211,6 +277,20 @@ def write_glb(
             raise InputError(f"`morph_targets[{key!r}]` should have shape ({n}, 3), shape is {arr.shape}")
         targets[str(key)] = arr * float(scale)
     names = list(targets)
+    tnormals: dict[str, np.ndarray] = {}
+    for key, d in (morph_normals or {}).items():
+        if normals is None:
+            raise InputError("`morph_normals` needs `normals`")
+        if str(key) not in targets:
+            raise InputError(f"`morph_normals[{key!r}]` names no morph target; targets: {names}")
+        arr = as_points(f"morph_normals[{key!r}]", d)
+        if arr.shape != (n, 3):
+            raise InputError(f"`morph_normals[{key!r}]` should have shape ({n}, 3), shape is {arr.shape}")
+        tnormals[str(key)] = arr
+    if node_scale is not None and (isinstance(node_scale, bool) or not isinstance(node_scale, (int, float))
+                                   or not np.isfinite(node_scale) or node_scale <= 0):
+        raise InputError(f"`node_scale` should be a positive number, got {node_scale!r}")
+    extra = _layers(layers, float(scale))
     anims = [] if animation is None else _animations(animation, names)
     if texture is not None and uv is None:
         raise InputError("`texture` needs `uv` coordinates")
@@ -221,9 +301,7 @@ def write_glb(
         nr = as_points("normals", normals)
         if nr.shape != (n, 3):
             raise InputError(f"`normals` should have shape ({n}, 3), shape is {nr.shape}")
-        length = np.linalg.norm(nr, axis=1, keepdims=True)
-        nr = np.where(length > 0, nr / np.where(length > 0, length, 1.0), [0.0, 0.0, 1.0])
-        attrs["NORMAL"] = b.accessor(nr, "VEC3")
+        attrs["NORMAL"] = b.accessor(_unit(nr), "VEC3")
     if uv is not None:
         t = as_points("uv", uv, width=2)
         if t.shape != (n, 2):
@@ -238,15 +316,28 @@ def write_glb(
         prim["indices"] = b.accessor(f.reshape(-1), "SCALAR", component=_UINT,
                                      target=_ELEMENT_ARRAY_BUFFER)
     if targets:
-        prim["targets"] = [{"POSITION": b.accessor(d, "VEC3", bounds=True)} for d in targets.values()]
+        prim["targets"] = []
+        for key, d in targets.items():
+            tgt = {"POSITION": b.accessor(d, "VEC3", bounds=True)}
+            if key in tnormals:
+                tgt["NORMAL"] = b.accessor(tnormals[key], "VEC3")
+            prim["targets"].append(tgt)
 
-    doc: dict[str, Any] = {
-        "asset": {"version": "2.0", "generator": "anatoface",
-                  "extras": {"anatoface_scale": float(scale), "anatoface_units": "mm"}},
-        "scene": 0,
-        "scenes": [{"nodes": [0]}],
-        "nodes": [{"mesh": 0, "name": name}],
-    }
+    asset_extras: dict[str, Any] = {"anatoface_scale": float(scale), "anatoface_units": "mm"}
+    doc: dict[str, Any] = {"asset": {"version": "2.0", "generator": "anatoface", "extras": asset_extras},
+                           "scene": 0}
+    if node_scale is None and not extra:
+        doc["scenes"], doc["nodes"], mesh_node = [{"nodes": [0]}], [{"mesh": 0, "name": name}], 0
+    else:
+        root: dict[str, Any] = {"name": f"{name}_root", "children": list(range(1, 2 + len(extra)))}
+        if node_scale is not None:
+            root["scale"] = [float(node_scale)] * 3
+            asset_extras["anatoface_node_scale"] = float(node_scale)
+            if float(node_scale) * float(scale) == MM_TO_M:
+                asset_extras["anatoface_scene_units"] = "m"
+        doc["scenes"], mesh_node = [{"nodes": [0]}], 1
+        doc["nodes"] = [root, {"mesh": 0, "name": name},
+                        *({"mesh": 1 + k, "name": key} for k, key in enumerate(extra))]
     mesh: dict[str, Any] = {"name": name, "primitives": [prim]}
     if targets:
         mesh["weights"] = [0.0] * len(names)
@@ -264,6 +355,20 @@ def write_glb(
                              "doubleSided": True}]
         prim["material"] = 0
     doc["meshes"] = [mesh]
+    for key, (lv, li, color) in extra.items():
+        lprim: dict[str, Any] = {
+            "attributes": {"POSITION": b.accessor(lv, "VEC3", bounds=True)},
+            "indices": b.accessor(li.reshape(-1), "SCALAR", component=_UINT, target=_ELEMENT_ARRAY_BUFFER),
+            "mode": 4 if li.shape[1] == 3 else 1,
+        }
+        if li.shape[1] == 3:  # a shaded surface: normals, as for the main mesh
+            lprim["attributes"]["NORMAL"] = b.accessor(_unit(vertex_normals(lv, li)), "VEC3")
+        doc.setdefault("materials", []).append({
+            "name": f"{key}_material", "doubleSided": True,
+            "pbrMetallicRoughness": {"baseColorFactor": list(color), "metallicFactor": 0.0,
+                                     "roughnessFactor": 0.8}})
+        lprim["material"] = len(doc["materials"]) - 1
+        doc["meshes"].append({"name": key, "primitives": [lprim]})
     if anims:
         doc["animations"] = []
         for a in anims:
@@ -272,7 +377,7 @@ def write_glb(
             doc["animations"].append({
                 "name": a["name"],
                 "samplers": [{"input": ti, "output": wi, "interpolation": a["interpolation"]}],
-                "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
+                "channels": [{"sampler": 0, "target": {"node": mesh_node, "path": "weights"}}],
             })
     blob = b.blob()
     doc["buffers"] = [{"byteLength": len(blob)}]
