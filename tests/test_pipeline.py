@@ -611,7 +611,8 @@ def test_slicer_markups_meet_a_slicer_scan_in_its_coordinates(prototype, tmp_pat
 
         export_layers(tmp_path / "out", tmp_path / "layers", fmt="vtk")
         assert read_scan(tmp_path / "layers" / "skin.vtk").space == "RAS"
-        assert json.loads((tmp_path / "layers" / "landmarks.mrk.json").read_text())["markups"][0][
+        (slicer,) = (tmp_path / "layers").glob("*.mrk.json")  # named after the model
+        assert json.loads(slicer.read_text())["markups"][0][
             "coordinateSystem"] == "RAS"
 
 

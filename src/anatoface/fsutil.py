@@ -120,8 +120,12 @@ OUTPUT_ENTRIES: dict[str, frozenset[str]] = {
     "prototype": frozenset({"skin.ply", "skull.ply", "muscles.json", "landmarks.json", "landmarks.mrk.json",
                             "ict_index.npy", "tissue_depth.json", "prototype.png"}),
     "layers": frozenset({f"{layer}{ext}" for layer in ("skin", "skull") for ext in (".ply", ".obj", ".vtk")}
-                        | {"muscles.json", "landmarks.json", "landmarks.mrk.json"}),
+                        | {"muscles.json", "landmarks.json", "landmarks.mrk.json", "head.glb", "skin.mtl",
+                           "skin.png", "skin.jpg"}),
 }
+#: name endings of the further files a folder of each kind may hold (``export`` names its point
+#: lists after the model: ``<name>.mrk.json``, ``<name>.fcsv``, ``<name>.pp``)
+OUTPUT_SUFFIXES: dict[str, tuple[str, ...]] = {"layers": (".mrk.json", ".fcsv", ".pp")}
 
 #: temporary files and folders being written now (removed by :func:`remove_temporaries`)
 _ACTIVE: set[Path] = set()
@@ -155,7 +159,9 @@ def _foreign_entries(folder: Path, kind: str) -> list[str]:
         with contextlib.suppress(OSError, ValueError, AttributeError):
             dirs = {x for x in json.loads((folder / "database.json").read_text()).get("subjects", [])
                     if isinstance(x, str)}
-    return sorted(e.name for e in folder.iterdir() if e.name not in (dirs if e.is_dir() else files))
+    ends = OUTPUT_SUFFIXES.get(kind, ())
+    return sorted(e.name for e in folder.iterdir() if e.name not in (dirs if e.is_dir() else files)
+                  and not (e.is_file() and e.name.endswith(ends)))
 
 
 def check_output_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()) -> Path:

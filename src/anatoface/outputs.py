@@ -293,85 +293,53 @@ def write_head_glb(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
                      node_scale=MM_TO_M, layers=layers or None)
 
 
+#: landmark files :func:`write_layers` can add beside ``landmarks.json`` (3D Slicer, SlicerMorph, MeshLab)
+LANDMARK_FORMATS = ("mrk.json", "fcsv", "pp")
+
+
 def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: np.ndarray,
                  skull_vertices: np.ndarray | None = None, skull_faces: np.ndarray | None = None,
                  muscles: dict | None = None, landmarks: dict[str, int] | None = None,
-                 corner_uv: np.ndarray | None = None, fmt: str = "ply", space: str | None = None) -> list[str]:
+                 corner_uv: np.ndarray | None = None, fmt: str = "ply", space: str | None = None,
+                 uv: np.ndarray | None = None, texture: Any = None, point_data: dict | None = None,
+                 stem: str = "landmarks", landmark_formats: Sequence[str] = ("mrk.json",),
+                 units: str = "mm") -> list[str]:
     """Write a head's layers into an existing folder, each a file other tools read.
 
     Parameters
     ----------
     folder : str or Path
         Existing folder (a temporary one of :func:`anatoface.fsutil.atomic_dir`).
-    skin_vertices : (V, 3) float64, mm
+    skin_vertices : (V, 3) float64, in ``units``
     skin_faces : (F, 3) int64
     skull_vertices, skull_faces : arrays, optional
-        The skull mesh (mm).
+        The skull mesh (in ``units``).
     muscles : dict, optional
         Muscle layer in JSON form (:meth:`anatoface.muscles.MuscleSet.to_dict`).
     landmarks : dict of str to int, optional
         Landmark name -> skin vertex index; written with their positions on this skin.
     corner_uv : (F, 3, 2) float64, optional
-        Per-corner UVs of the skin (OBJ only).
-    fmt : {'ply', 'obj', 'vtk'}
-        Mesh format of ``skin`` and ``skull``.
+        Per-corner UVs of the skin (OBJ only; a layout with seams loses the vertex order in
+        common readers, see :func:`anatoface.io.write_obj`).
+    fmt : {'ply', 'obj', 'vtk', 'glb'}
+        Mesh format of ``skin`` and ``skull``; ``glb`` writes one ``head.glb`` (skin, skull
+        and muscles as nodes, :func:`write_head_glb`).
     space : {'LPS', 'RAS'} or None
         Anatomical coordinate system of the coordinates, written into the mesh headers and
-        ``landmarks.mrk.json`` (3D Slicer then places them on the scan).
-
-    Returns
-    -------
-    list of str
-        The names of the files written.
-    """
-    from .io.landmarks import write_landmarks_slicer
-    from .io.writers import write_obj, write_ply, write_vtk
-
-    if fmt not in LAYER_FORMATS:
-        raise InputError(f"unknown mesh format {fmt!r}; choose one of {', '.join(LAYER_FORMATS)}")
-    folder = Path(folder)
-
-    def mesh(name: str, v: np.ndarray, f: np.ndarray, uv: np.ndarray | None = None) -> str:
-        path = folder / f"{name}.{fmt}"
-        if fmt == "ply":
-            write_ply(path, v, f, space=space)
-        elif fmt == "vtk":
-            write_vtk(path, v, f, space=space)
-        else:
-            write_obj(path, v, f, corner_uv=uv, space=space)
-        return path.name
-
-    written = [mesh("skin", skin_vertices, skin_faces, corner_uv)]
-    if skull_vertices is not None and skull_faces is not None:
-        written.append(mesh("skull", skull_vertices, skull_faces))
-    if muscles:
-        (folder / "muscles.json").write_text(json.dumps(muscles, indent=1))
-        written.append("muscles.json")
-    if landmarks:
-        pos = {n: np.asarray(skin_vertices[i], dtype=np.float64) for n, i in landmarks.items()}
-        doc = {n: {"vertex": int(i), "xyz": pos[n].tolist()} for n, i in landmarks.items()}
-        (folder / "landmarks.json").write_text(json.dumps(doc, indent=2) + "\n")
-        write_landmarks_slicer(folder / "landmarks.mrk.json", pos, space=space)
-        written += ["landmarks.json", "landmarks.mrk.json"]
-    return written
-
-
-def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply") -> list[str]:
-    """Export a reconstruction's layers (skin, skull, muscles, landmarks) to a folder.
-
-    The meshes and landmarks are in the scan's frame (mm) and carry the coordinate system the
-    scan declared (3D Slicer's ``SPACE=``), so they overlay the scan in other tools. The
-    landmarks are the 23 prototype landmark vertices of the fitted skin.
-
-    Parameters
-    ----------
-    model : str or Path
-        Model folder or its ``model.npz``.
-    output : str or Path
-        Folder to write (replaced as a whole when it is an earlier export; refused when it holds
-        other files).
-    fmt : {'ply', 'obj', 'vtk'}
-        Mesh format.
+        the Slicer point lists (3D Slicer then places them on the scan).
+    uv : (V, 2) float64, optional
+        One UV per skin vertex (OBJ and GLB; preferred over ``corner_uv``: the order stays).
+    texture : path or (H, W, 3|4) uint8, optional
+        Texture atlas of the skin (OBJ: an MTL and the image beside the mesh; GLB: embedded).
+    point_data : dict of str to (V,) numbers, optional
+        Per-vertex values of the skin (PLY and VTK), e.g. ``observed`` and ``distance_mm``.
+    stem : str
+        Name of the point-list files (``<stem>.mrk.json`` ...): the model's, so that point
+        lists of many subjects can share a folder.
+    landmark_formats : sequence of {'mrk.json', 'fcsv', 'pp'}
+        Point lists to write beside ``landmarks.json``.
+    units : {'mm', 'cm', 'm'}
+        Unit of the coordinates, written into the mesh and point-list headers.
 
     Returns
     -------
@@ -381,7 +349,115 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply") ->
     Raises
     ------
     InputError
-        Not a model, an unknown format, or an output folder that may not be replaced.
+        An unknown format, or a texture for a format that cannot hold one (PLY, VTK).
+    """
+    from .io.landmarks import write_landmarks_fcsv, write_landmarks_pp, write_landmarks_slicer
+    from .io.writers import write_obj, write_ply, write_vtk
+
+    if fmt not in LAYER_FORMATS:
+        raise InputError(f"unknown mesh format {fmt!r}; choose one of {', '.join(LAYER_FORMATS)}")
+    if texture is not None and fmt not in ("obj", "glb"):
+        raise InputError(f"{fmt} files cannot hold a texture; use the obj or glb format for --texture")
+    bad = sorted(set(landmark_formats) - set(LANDMARK_FORMATS))
+    if bad:
+        raise InputError(f"unknown landmark format(s) {', '.join(bad)}; choose from {', '.join(LANDMARK_FORMATS)}")
+    folder = Path(folder)
+
+    def mesh(name: str, v: np.ndarray, f: np.ndarray, skin: bool) -> str:
+        path = folder / f"{name}.{fmt}"
+        data = point_data if skin else None
+        if fmt == "ply":
+            write_ply(path, v, f, space=space, units=units, point_data=data)
+        elif fmt == "vtk":
+            write_vtk(path, v, f, space=space, units=units, point_data=data)
+        else:
+            write_obj(path, v, f, uv=uv if skin else None, corner_uv=corner_uv if skin and uv is None else None,
+                      texture=texture if skin else None, space=space, units=units)
+        return path.name
+
+    if fmt == "glb":
+        if units != "mm":
+            raise InputError("glb files are written in metres (their unit); leave out the output units")
+        write_head_glb(folder / "head.glb", skin_vertices, skin_faces, uv=uv, texture=texture,
+                       skull_vertices=skull_vertices, skull_faces=skull_faces, muscles=muscles)
+        written = ["head.glb"]
+    else:
+        written = [mesh("skin", skin_vertices, skin_faces, True)]
+        if texture is not None:
+            written += [p.name for p in sorted(folder.iterdir()) if p.stem == "skin" and p.name not in written]
+        if skull_vertices is not None and skull_faces is not None:
+            written.append(mesh("skull", skull_vertices, skull_faces, False))
+    if muscles:
+        (folder / "muscles.json").write_text(json.dumps(muscles, indent=1))
+        written.append("muscles.json")
+    if landmarks:
+        pos = {n: np.asarray(skin_vertices[i], dtype=np.float64) for n, i in landmarks.items()}
+        doc = {n: {"vertex": int(i), "xyz": pos[n].tolist()} for n, i in landmarks.items()}
+        (folder / "landmarks.json").write_text(json.dumps(doc, indent=2) + "\n")
+        written.append("landmarks.json")
+        for lf in landmark_formats:
+            target = folder / f"{stem}.{lf}"
+            if lf == "mrk.json":
+                write_landmarks_slicer(target, pos, space=space)
+            elif lf == "fcsv":
+                write_landmarks_fcsv(target, pos, space=space)
+            else:
+                write_landmarks_pp(target, pos, mesh_name=written[0])
+            written.append(target.name)
+    return written
+
+
+#: a model name usable as a file stem (the landmark files of :func:`export_layers`)
+_STEM = __import__("re").compile(r"^[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}$")
+
+
+def model_stem(model: str | Path, meta: dict) -> str:
+    """The name an export gives a model's files: its scan's stem, else its folder's name."""
+    model = Path(model)
+    for cand in (meta.get("name"), (model if model.is_dir() else model.parent).resolve().name):
+        if isinstance(cand, str) and _STEM.match(cand) and cand not in ("landmarks",):
+            return cand
+    return "landmarks"
+
+
+def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply", texture: Any = None,
+                  units: str = "mm") -> list[str]:
+    """Export a reconstruction's layers (skin, skull, muscles, landmarks) to a folder.
+
+    The meshes and landmarks are in the scan's frame and carry the coordinate system the
+    scan declared (3D Slicer's ``SPACE=``), so they overlay the scan in other tools. The
+    landmarks are the 23 prototype landmark vertices of the fitted skin, as ``landmarks.json``
+    and as point lists named after the model (``<name>.mrk.json``, ``<name>.fcsv`` for 3D
+    Slicer and SlicerMorph, ``<name>.pp`` for MeshLab). The skin keeps the prototype's
+    vertex order in every format (OBJ: one UV per vertex); PLY and VTK skins carry the
+    per-vertex ``observed`` flag (1 where the fit found scan data) and ``distance_mm``
+    (skin to scan, NaN where unknown) when the model has them.
+
+    Parameters
+    ----------
+    model : str or Path
+        Model folder or its ``model.npz``.
+    output : str or Path
+        Folder to write (replaced as a whole when it is an earlier export; refused when it holds
+        other files).
+    fmt : {'ply', 'obj', 'vtk', 'glb'}
+        Mesh format.
+    texture : path, optional
+        Texture atlas of the skin (``anatoface texture``), for ``obj`` and ``glb``.
+    units : {'mm', 'cm', 'm', 'scan'}
+        Unit to write the coordinates in (converted from mm; ``scan``: the unit the scan was
+        read in). GLB is always metres.
+
+    Returns
+    -------
+    list of str
+        The names of the files written.
+
+    Raises
+    ------
+    InputError
+        Not a model, an unknown format or unit, a texture for PLY or VTK, or an output folder
+        that may not be replaced.
     """
     from .fsutil import atomic_dir
     from .io.scans import declared_space
@@ -399,8 +475,21 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply") ->
     scan_path = b.meta.get("scan_path")
     if space is None and scan_path and Path(scan_path).is_file():  # models written before scan_space was kept
         space = declared_space(scan_path)
+    from .io import UNIT_SCALE
+
+    if units == "scan":  # the units the scan was read in (reconstruct --units)
+        units = b.meta.get("units") or "mm"
+    if units not in UNIT_SCALE:
+        raise InputError(f"unknown units {units!r}; choose one of {', '.join(UNIT_SCALE)} or scan")
+    k = 1.0 / UNIT_SCALE[units]
+    data = {"observed": (np.asarray(b.status).reshape(-1) > 0).astype(np.int32)}
+    dist = (b.extra or {}).get("skin_distance")
+    if dist is not None and np.shape(dist) == (len(b.skin_vertices),):
+        data["distance_mm"] = np.asarray(dist, dtype=np.float64)
+    skull = None if b.skull_vertices is None else b.skull_vertices * k
     with atomic_dir(output, kind="layers", inputs=[source]) as tmp:
-        return write_layers(tmp, skin_vertices=b.skin_vertices, skin_faces=b.skin_faces,
-                            skull_vertices=b.skull_vertices, skull_faces=b.skull_faces, muscles=b.muscles,
-                            landmarks=dict(proto.landmarks), corner_uv=proto.skin.corner_uv, fmt=fmt,
-                            space=space)
+        return write_layers(tmp, skin_vertices=b.skin_vertices * k, skin_faces=b.skin_faces,
+                            skull_vertices=skull, skull_faces=b.skull_faces, muscles=b.muscles,
+                            landmarks=dict(proto.landmarks), uv=proto.skin.uv, fmt=fmt, space=space,
+                            texture=texture, point_data=data, stem=model_stem(model, b.meta),
+                            landmark_formats=LANDMARK_FORMATS, units=units)

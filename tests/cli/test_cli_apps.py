@@ -337,8 +337,11 @@ def test_export_writes_every_layer_for_other_tools(model_dir, tmp_path, prototyp
     r = runner.invoke(app, ["export", str(model_dir), "-o", str(out), "--format", fmt])
     assert r.exit_code == 0, r.output
     b = ModelBundle.load(model_dir)
+    stem = b.meta["name"]  # the point lists are named after the model, so cohorts can share a folder
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        [f"skin.{fmt}", f"skull.{fmt}", "muscles.json", "landmarks.json", "landmarks.mrk.json"])
+        [f"skin.{fmt}", f"skull.{fmt}", "muscles.json", "landmarks.json", f"{stem}.mrk.json", f"{stem}.fcsv",
+         f"{stem}.pp"])
+    assert all(f"{stem}{ext}" in r.output for ext in (".mrk.json", ".fcsv", ".pp"))
     skin = read_scan(out / f"skin.{fmt}")
     np.testing.assert_allclose(skin.vertices, b.skin_vertices, atol=1e-9)
     np.testing.assert_array_equal(skin.faces, b.skin_faces)
@@ -347,8 +350,9 @@ def test_export_writes_every_layer_for_other_tools(model_dir, tmp_path, prototyp
     lms = load_landmarks_for_fit(out / "landmarks.json")
     assert len(lms) == 23
     assert all(np.allclose(lms[n], b.skin_vertices[i]) for n, i in prototype.landmarks.items())
-    slicer = read_landmarks(out / "landmarks.mrk.json", space=skin.space)
-    assert all(np.allclose(slicer[n], lms[n]) for n in lms)
+    for ext in (".mrk.json", ".fcsv", ".pp"):
+        pts = read_landmarks(out / f"{stem}{ext}", space=skin.space)
+        assert list(pts) == list(lms) and all(np.allclose(pts[n], lms[n]) for n in lms), ext
     # again into the same folder: an earlier export is replaced; a folder of other files is not
     assert runner.invoke(app, ["export", str(model_dir), "-o", str(out), "--format", fmt]).exit_code == 0
     (out / "notes.txt").write_text("mine")

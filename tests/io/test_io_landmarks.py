@@ -470,3 +470,34 @@ def test_bosphorus_without_a_mapped_point():
 
     with pytest.raises(InputError, match="lack all"):
         bosphorus_to_prototype({"Left ear lobe": [0, 0, 0]})
+
+
+@pytest.mark.parametrize("suffix", [".pp", ".fcsv"])
+def test_pp_and_fcsv_writers_round_trip(tmp_path, suffix):
+    from anatoface.io import write_landmarks_fcsv, write_landmarks_pp
+
+    pts = {"pronasale": [1.5, -2.25, 3.0], "nasion": [0.1, 0.2, 0.30000000000000004], "odd <&\"> name": [4, 5, 6],
+           "gone": [np.nan, np.nan, np.nan]}
+    p = tmp_path / f"s{suffix}"
+    if suffix == ".pp":
+        write_landmarks_pp(p, pts, mesh_name="skin.ply")
+    else:
+        write_landmarks_fcsv(p, pts, space="RAS")
+    back = read_landmarks(p, space="RAS") if suffix == ".fcsv" else read_landmarks(p)
+    placed = {k: v for k, v in pts.items() if k != "gone"}
+    if suffix == ".pp":  # inactive points are skipped by MeshLab and by the reader
+        assert list(back) == list(placed)
+    for k, v in placed.items():
+        assert back[k].tolist() == [float(c) for c in v]
+
+
+def test_pp_and_fcsv_writers_invalid_input(tmp_path):
+    from anatoface.io import write_landmarks_fcsv, write_landmarks_pp
+
+    with pytest.raises(InputError, match="shape"):
+        write_landmarks_pp(tmp_path / "a.pp", {"a": [1, 2]})
+    with pytest.raises(InputError, match="dict"):
+        write_landmarks_fcsv(tmp_path / "a.fcsv", [[1, 2, 3]])
+    with pytest.raises(InputError):
+        write_landmarks_fcsv(tmp_path / "a.fcsv", {"a": [1, 2, 3]}, space="XYZ")
+    assert not any(tmp_path.iterdir())

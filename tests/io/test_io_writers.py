@@ -178,3 +178,17 @@ def test_vtk_round_trip_normals_colours_and_space(tmp_path, grid, rng, binary):
     assert cloud["faces"] is None and read_scan(tmp_path / "c.vtk").space is None
     with pytest.raises(InputError, match="space"):
         write_vtk(tmp_path / "x.vtk", v, f, space="lps")
+
+
+def test_obj_corner_uv_without_seams_is_one_vt_per_vertex(tmp_path, prototype):
+    """Common readers keep the vertex order of an OBJ with one vt per v; a seam layout warns."""
+    from anatoface.io import ScanWarning
+
+    s = prototype.skin
+    p = write_obj(tmp_path / "a.obj", s.vertices, s.faces, corner_uv=s.uv[s.faces])
+    t = trimesh.load(p, process=False)
+    assert len(t.vertices) == len(s.vertices)
+    np.testing.assert_allclose(t.vertices, s.vertices)
+    assert sum(ln.startswith("vt ") for ln in p.read_text().splitlines()) == len(s.vertices)
+    with pytest.warns(ScanWarning, match="seams .* PLY or VTK"):
+        write_obj(tmp_path / "b.obj", s.vertices, s.faces, corner_uv=s.corner_uv)

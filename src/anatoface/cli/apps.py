@@ -305,23 +305,42 @@ def export_cmd(
     model: Path = typer.Argument(..., help="Model folder (or model.npz) of a reconstruction."),
     output: Path = typer.Option(..., "-o", "--output", help="Folder to write (replaced as a whole when it is an "
                                 "earlier export; a folder holding other files is refused)."),
-    fmt: str = typer.Option("ply", "--format", help="Mesh format of skin and skull: ply, obj (with the "
-                            "prototype's UVs) or vtk."),
+    fmt: str = typer.Option("ply", "--format", help="Mesh format of skin and skull: ply, obj (one UV per vertex, "
+                            "the vertex order kept), vtk, or glb (one head.glb for Blender: metres, skin, skull "
+                            "and muscles as nodes)."),
+    texture: Path | None = typer.Option(None, "--texture", help="Texture atlas of the skin (from 'anatoface "  # noqa: B008
+                                        "texture'): obj writes skin.mtl and the image beside skin.obj, glb "
+                                        "embeds it; ply and vtk cannot hold one."),
+    output_units: str = typer.Option("mm", "--output-units", help="Unit of the written coordinates: mm, cm, m, "
+                                     "or scan (the unit the scan was read in); the files say which."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors."),
 ) -> None:
-    """Export a reconstruction's layers for other tools (3D Slicer, MeshLab, Blender, R/Morpho).
+    """Export a reconstruction's layers for other tools (Blender, 3D Slicer/SlicerMorph, MeshLab, R/Morpho).
 
-    Files: skin and skull meshes (the scan's frame, mm, the coordinate system the scan declared),
-    muscles.json (the adapted muscle layer), landmarks.json (the 23 landmark vertices of the
-    fitted skin: {"name": {"vertex": i, "xyz": [...]}}) and landmarks.mrk.json (the same as a
-    3D Slicer point list).
+    Files: skin and skull meshes (the scan's frame, the coordinate system the scan declared, the
+    unit in the header; the skin in the prototype's vertex order, PLY and VTK with the per-vertex
+    observed flag and skin-to-scan distance), muscles.json (the adapted muscle layer),
+    landmarks.json (the 23 landmark vertices of the fitted skin: {"name": {"vertex": i, "xyz":
+    [...]}}) and the same landmarks named after the model: NAME.mrk.json and NAME.fcsv (3D Slicer,
+    SlicerMorph) and NAME.pp (MeshLab).
     """
     from ..outputs import LAYER_FORMATS, export_layers
 
     fmt = fmt.lower().lstrip(".")
     if fmt not in LAYER_FORMATS:
         raise InputError(f"--format should be one of {', '.join(LAYER_FORMATS)}, got {fmt!r}")
-    written = export_layers(model, output, fmt=fmt)
-    console.print(f"wrote {escape(str(output))}/ ({', '.join(written)})")
+    if output_units not in ("mm", "cm", "m", "scan"):
+        raise InputError(f"--output-units should be mm, cm, m or scan, got {output_units!r}")
+    if texture is not None:
+        if fmt not in ("obj", "glb"):
+            raise InputError(f"--format {fmt} cannot hold a texture; use --format obj or glb with --texture")
+        if not texture.is_file():
+            raise InputError(f"--texture {texture}: no such image file")
+    if fmt == "glb" and output_units not in ("mm",):
+        raise InputError("--format glb is always written in metres (glTF's unit); leave out --output-units")
+    written = export_layers(model, output, fmt=fmt, texture=texture, units=output_units)
+    if not quiet:
+        console.print(f"wrote {escape(str(output))}/ ({', '.join(written)})", highlight=False)
 
 
 def refuse_repeated_models(models: list[Path], why: str) -> None:

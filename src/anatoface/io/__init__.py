@@ -18,7 +18,8 @@ Checks and conversions
 Writers
     :func:`write_mesh` (dispatch on extension), :func:`write_ply`, :func:`write_obj`, :func:`write_vtk`,
     :func:`write_glb` (morph targets and weight animations), :func:`write_landmarks_json`,
-    :func:`write_landmarks_csv`, :func:`write_landmarks_slicer` (3D Slicer ``.mrk.json``).
+    :func:`write_landmarks_csv`, :func:`write_landmarks_slicer` (3D Slicer ``.mrk.json``),
+    :func:`write_landmarks_fcsv` (3D Slicer / SlicerMorph ``.fcsv``), :func:`write_landmarks_pp` (MeshLab).
 """
 
 from ._warn import ScanWarning, UnitsWarning
@@ -35,7 +36,9 @@ from .landmarks import (
     read_landmarks,
     validate_landmarks,
     write_landmarks_csv,
+    write_landmarks_fcsv,
     write_landmarks_json,
+    write_landmarks_pp,
     write_landmarks_slicer,
 )
 from .obj import ObjData, read_obj
@@ -59,6 +62,7 @@ __all__ = [
     "SCAN_SUFFIXES", "UNIT_SCALE", "GlbData", "ObjData", "Scan",
     "ScanWarning", "Units", "UnitsWarning", "bosphorus_to_prototype", "declared_space", "estimate_normals", "ibug68_to_prototype",
     "load_landmarks_for_fit", "read_abs", "read_bnt", "read_glb", "read_landmarks", "read_obj", "read_scan", "read_vrml", "read_vtk", "read_vtk_xml", "read_x3d",
-    "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_json", "write_landmarks_slicer",
+    "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_fcsv", "write_landmarks_json",
+    "write_landmarks_pp", "write_landmarks_slicer",
     "write_mesh", "write_obj", "write_ply", "write_vtk",
 ]

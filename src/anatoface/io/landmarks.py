@@ -874,3 +874,98 @@ def write_landmarks_slicer(path: str | Path, landmarks: Mapping[str, object], *,
                         "controlPoints": points}]}
     atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
     return path
+
+
+def _positions(landmarks: Mapping[str, object]) -> list[tuple[str, np.ndarray]]:
+    """``landmarks`` checked: (name, (3,) float64) pairs in order."""
+    if not isinstance(landmarks, Mapping):
+        raise InputError(f"`landmarks` should be a dict of name -> (3,) position, got {type(landmarks).__name__}")
+    out = []
+    for k, v in landmarks.items():
+        p = np.asarray(v, dtype=np.float64)
+        if p.shape != (3,):
+            raise InputError(f"landmark {k!r} should have shape (3,), shape is {p.shape}")
+        out.append((str(k), p))
+    return out
+
+
+def write_landmarks_pp(path: str | Path, landmarks: Mapping[str, object], *, mesh_name: str = "") -> Path:
+    """Write a MeshLab picked-points file (``.pp``), atomically.
+
+    MeshLab's *Edit > PickPoints* loads it onto the mesh named in ``DataFileName``.
+
+    Parameters
+    ----------
+    path : str or Path
+    landmarks : dict of str to (3,) float
+        Positions (mm, the mesh's coordinates); NaN points are written inactive (``active="0"``).
+    mesh_name : str
+        File name of the mesh the points belong to (``DataFileName``).
+
+    Returns
+    -------
+    Path
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "face.pp")
+    >>> _ = write_landmarks_pp(p, {"pronasale": [1.0, 2.0, 3.0]}, mesh_name="skin.ply")
+    >>> read_landmarks(p)["pronasale"].tolist()
+    [1.0, 2.0, 3.0]
+    """
+    from xml.sax.saxutils import quoteattr
+
+    path = Path(path)
+    pts = _positions(landmarks)
+    lines = ["<!DOCTYPE PickedPoints>", "<PickedPoints>", " <DocumentData>", '  <User name="anatoface"/>',
+             f"  <DataFileName name={quoteattr(str(mesh_name))}/>", '  <templateName name=""/>', " </DocumentData>"]
+    for name, p in pts:
+        ok = bool(np.isfinite(p).all())
+        x, y, z = (repr(float(c)) for c in (p if ok else np.zeros(3)))
+        lines.append(f' <point x="{x}" y="{y}" z="{z}" active="{int(ok)}" name={quoteattr(name)}/>')
+    lines.append("</PickedPoints>")
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+def write_landmarks_fcsv(path: str | Path, landmarks: Mapping[str, object], *, space: str | None = None) -> Path:
+    """Write a 3D Slicer markups fiducial file (``.fcsv``, version 4.11), atomically.
+
+    The legacy point-list format, which SlicerMorph's tools (GPA, auto-landmarking) and older
+    Slicer versions read; ``.mrk.json`` (:func:`write_landmarks_slicer`) is Slicer 5's own.
+
+    Parameters
+    ----------
+    path : str or Path
+    landmarks : dict of str to (3,) float
+        Positions in the scan's coordinates (mm); NaN points are written invisible at 0, 0, 0.
+    space : {'LPS', 'RAS'} or None
+        The coordinate system written in the ``# CoordinateSystem`` line (``None``: LPS).
+
+    Returns
+    -------
+    Path
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "face.fcsv")
+    >>> _ = write_landmarks_fcsv(p, {"pronasale": [1.0, 2.0, 3.0]}, space="RAS")
+    >>> read_landmarks(p, space="RAS")["pronasale"].tolist()
+    [1.0, 2.0, 3.0]
+    """
+    path = Path(path)
+    check_space(space)
+    pts = _positions(landmarks)
+    buf = io.StringIO()
+    buf.write("# Markups fiducial file version = 4.11\n"
+              f"# CoordinateSystem = {space or 'LPS'}\n"
+              "# columns = id,x,y,z,ow,ox,oy,oz,vis,sel,lock,label,desc,associatedNodeID\n")
+    w = csv.writer(buf, lineterminator="\n")
+    for i, (name, p) in enumerate(pts):
+        ok = bool(np.isfinite(p).all())
+        xyz = [repr(float(c)) for c in (p if ok else np.zeros(3))]
+        w.writerow([f"vtkMRMLMarkupsFiducialNode_{i}", *xyz, 0, 0, 0, 1, int(ok), 1, 1, name, "", ""])
+    atomic_write_text(path, buf.getvalue())
+    return path

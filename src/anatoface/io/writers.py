@@ -20,6 +20,7 @@ from ..errors import InputError
 from ..fsutil import atomic_open, atomic_write_bytes, atomic_write_text
 from ._arrays import as_colors, as_faces, as_points
 from ._image import encode_png, texture_bytes
+from ._warn import warn
 from .gltf import write_glb
 from .scans import check_space
 
@@ -43,8 +44,30 @@ def _check_common(vertices, faces, normals, colors):
     return v, f, nr, c
 
 
+def _point_data(point_data, n: int) -> dict[str, np.ndarray]:
+    """``point_data`` checked: name (a plain identifier) -> (n,) float64 or int."""
+    out: dict[str, np.ndarray] = {}
+    for key, arr in (point_data or {}).items():
+        if not (isinstance(key, str) and key.isidentifier() and key.isascii()):
+            raise InputError(f"`point_data` names should be plain identifiers (letters, digits, _), got {key!r}")
+        a = np.asarray(arr)
+        if a.shape != (n,) or a.dtype.kind not in "biuf":
+            raise InputError(f"`point_data[{key!r}]` should be {n} numbers (one per vertex), shape is {a.shape}")
+        out[key] = a.astype(np.int32) if a.dtype.kind in "biu" else a.astype(np.float64)
+    return out
+
+
+_MM_PER_UNIT = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+
+
+def _check_units(units: str | None) -> None:
+    if units is not None and units not in ("mm", "cm", "m"):
+        raise InputError(f"`units` should be 'mm', 'cm', 'm' or None, got {units!r}")
+
+
 def write_ply(path: str | Path, vertices, faces=None, *, colors=None, normals=None,
-              binary: bool = True, space: str | None = None) -> Path:
+              binary: bool = True, space: str | None = None, units: str | None = "mm",
+              point_data=None) -> Path:
     """Write a mesh or point cloud as PLY, keeping vertex order exactly.
 
     Parameters
@@ -63,6 +86,12 @@ def write_ply(path: str | Path, vertices, faces=None, *, colors=None, normals=No
     space : {'LPS', 'RAS'} or None
         Written as 3D Slicer's ``comment SPACE=...`` header line (the anatomical coordinate
         system of the coordinates, as the scan declared it); ``None``: no such line.
+    units : {'mm', 'cm', 'm'} or None
+        The length unit of the coordinates, written as a ``comment UNITS=...`` header line
+        (the numbers are written as given); ``None``: no such line.
+    point_data : dict of str to (V,) numbers, optional
+        Further per-vertex properties (``int`` for integer arrays, ``double`` otherwise),
+        e.g. ``observed`` (1 where the fit found scan data) and ``distance_mm``.
 
     Returns
     -------
@@ -78,7 +107,9 @@ def write_ply(path: str | Path, vertices, faces=None, *, colors=None, normals=No
     """
     path = Path(path)
     check_space(space)
+    _check_units(units)
     v, f, nr, c = _check_common(vertices, faces, normals, colors)
+    extra = _point_data(point_data, len(v))
     if f is not None and v.shape[0] > np.iinfo(np.int32).max:
         raise InputError("`vertices`: too many vertices for 32-bit PLY indices")
     fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
@@ -89,10 +120,13 @@ def write_ply(path: str | Path, vertices, faces=None, *, colors=None, normals=No
     if c is not None:
         fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
         cols.append(np.clip(np.round(c * 255.0), 0, 255))
-    ply_type = {"<f8": "double", "u1": "uchar"}
+    for key, a in extra.items():
+        fields.append((key, "<i4" if a.dtype.kind == "i" else "<f8"))
+        cols.append(a[:, None])
+    ply_type = {"<f8": "double", "u1": "uchar", "<i4": "int"}
     header = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0",
               "comment written by anatoface", *([f"comment SPACE={space}"] if space else []),
-              f"element vertex {len(v)}"]
+              *([f"comment UNITS={units}"] if units else []), f"element vertex {len(v)}"]
     header += [f"property {ply_type[t]} {name}" for name, t in fields]
     if f is not None:
         header += [f"element face {len(f)}", "property list uchar int vertex_indices"]
@@ -115,7 +149,8 @@ def write_ply(path: str | Path, vertices, faces=None, *, colors=None, normals=No
                 fh.write(frec.tobytes())
         else:
             buf = io.StringIO()
-            fmt = " ".join(["%.17g"] * (3 + (3 if nr is not None else 0)) + ["%d"] * (3 if c is not None else 0))
+            fmt = " ".join(["%.17g"] * (3 + (3 if nr is not None else 0)) + ["%d"] * (3 if c is not None else 0)
+                           + ["%d" if a.dtype.kind == "i" else "%.17g" for a in extra.values()])
             np.savetxt(buf, np.column_stack(cols), fmt=fmt)
             if f is not None:
                 np.savetxt(buf, f, fmt="3 %d %d %d")
@@ -125,7 +160,7 @@ def write_ply(path: str | Path, vertices, faces=None, *, colors=None, normals=No
 
 
 def write_obj(path: str | Path, vertices, faces, *, uv=None, texture=None, normals=None,
-              colors=None, corner_uv=None, space: str | None = None) -> Path:
+              colors=None, corner_uv=None, space: str | None = None, units: str | None = "mm") -> Path:
     """Write a mesh as Wavefront OBJ, with an MTL file and the texture beside it.
 
     Parameters
@@ -147,10 +182,18 @@ def write_obj(path: str | Path, vertices, faces, *, uv=None, texture=None, norma
     colors : (V, 3) float in [0, 1] or uint8, optional
         Written as ``v x y z r g b``.
     corner_uv : (F, 3, 2) float, optional
-        Per-corner texture coordinates (keeps UV seams); overrides ``uv`` for the faces.
+        Per-corner texture coordinates; overrides ``uv`` for the faces. When every vertex
+        has one coordinate at all its corners they are written one ``vt`` per ``v`` (as
+        ``uv``), which common readers (trimesh, meshio, VTK, Blender) load without
+        reordering or splitting the vertices. A layout with UV seams is written with
+        its seams and a warning: those readers then split the seam vertices, and the
+        file no longer lists the vertices in correspondence order for them (write PLY or
+        VTK, or pass ``uv``, when the order matters).
     space : {'LPS', 'RAS'} or None
         Written as 3D Slicer's ``# SPACE=...`` header comment (the anatomical coordinate
         system of the coordinates); ``None``: no such line.
+    units : {'mm', 'cm', 'm'} or None
+        Length unit of the coordinates, written as a ``# UNITS=...`` comment.
 
     Returns
     -------
@@ -158,6 +201,7 @@ def write_obj(path: str | Path, vertices, faces, *, uv=None, texture=None, norma
     """
     path = Path(path)
     check_space(space)
+    _check_units(units)
     v, f, nr, c = _check_common(vertices, faces, normals, colors)
     n = len(v)
     vt = None
@@ -168,8 +212,17 @@ def write_obj(path: str | Path, vertices, faces, *, uv=None, texture=None, norma
         cu = np.asarray(corner_uv, dtype=np.float64)
         if cu.shape != (len(f), 3, 2) or not np.isfinite(cu).all():
             raise InputError(f"`corner_uv` should be finite with shape ({len(f)}, 3, 2), shape is {cu.shape}")
-        vt, inv = np.unique(cu.reshape(-1, 2), axis=0, return_inverse=True)
-        ft = inv.reshape(-1, 3)
+        per_vertex = np.zeros((n, 2))
+        per_vertex[f.reshape(-1)] = cu.reshape(-1, 2)
+        if np.array_equal(per_vertex[f], cu):  # no seams: one vt per v keeps the order in every reader
+            vt, ft = per_vertex, f
+        else:
+            vt, inv = np.unique(cu.reshape(-1, 2), axis=0, return_inverse=True)
+            ft = inv.reshape(-1, 3)
+            seam = int(np.any(per_vertex[f] != cu, axis=2).sum())
+            warn(f"{path.name}: the UV layout has seams ({seam} corners differ from their vertex's UV), so "
+                 "trimesh, meshio and VTK split the seam vertices on reading and lose the vertex order; "
+                 "write PLY or VTK (or one UV per vertex) where correspondence matters")
     elif uv is not None:
         vt = as_points("uv", uv, width=2)
         if vt.shape != (n, 2):
@@ -203,6 +256,8 @@ def write_obj(path: str | Path, vertices, faces, *, uv=None, texture=None, norma
 
     buf = io.StringIO()
     buf.write("# written by anatoface\n")
+    if units:
+        buf.write(f"# UNITS={units}\n")
     if space:
         buf.write(f"# SPACE={space}\n")  # 3D Slicer's coordinate-system tag
     if mtl_name:
@@ -238,7 +293,7 @@ def write_obj(path: str | Path, vertices, faces, *, uv=None, texture=None, norma
 
 
 def write_vtk(path: str | Path, vertices, faces=None, *, normals=None, colors=None, binary: bool = True,
-              space: str | None = None) -> Path:
+              space: str | None = None, units: str | None = "mm", point_data=None) -> Path:
     """Write a mesh or point cloud as legacy VTK polydata (version 4.2, as 3D Slicer writes models).
 
     Parameters
@@ -257,6 +312,11 @@ def write_vtk(path: str | Path, vertices, faces=None, *, normals=None, colors=No
     space : {'LPS', 'RAS'} or None
         Written as 3D Slicer's ``SPACE=`` tag in the title line, so that Slicer places the
         mesh in that anatomical coordinate system (``None``: no tag; Slicer then assumes LPS).
+    units : {'mm', 'cm', 'm'} or None
+        Length unit of the coordinates: a ``UNITS=`` tag in the title line and a one-value
+        field ``mm_per_unit`` of the dataset (1, 10 or 1000; ParaView shows it as field data).
+    point_data : dict of str to (V,) numbers, optional
+        Further point scalars (``int`` or ``double``), e.g. ``observed`` and ``distance_mm``.
 
     Returns
     -------
@@ -273,7 +333,9 @@ def write_vtk(path: str | Path, vertices, faces=None, *, normals=None, colors=No
     ([[0, 1, 2]], 'RAS')
     """
     check_space(space)
+    _check_units(units)
     v, f, nr, c = _check_common(vertices, faces, normals, colors)
+    extra = _point_data(point_data, len(v))
 
     def block(a: np.ndarray, dtype: str) -> bytes:
         if binary:
@@ -283,14 +345,22 @@ def write_vtk(path: str | Path, vertices, faces=None, *, normals=None, colors=No
         np.savetxt(buf, np.asarray(a).reshape(len(a), -1), fmt=fmt)
         return buf.getvalue().encode()
 
-    title = "anatoface" + (f" SPACE={space}" if space else "")
-    parts = [f"# vtk DataFile Version 4.2\n{title}\n{'BINARY' if binary else 'ASCII'}\nDATASET POLYDATA\n"
-             f"POINTS {len(v)} double\n".encode(), block(v, ">f8")]
+    title = "anatoface" + (f" UNITS={units}" if units else "") + (f" SPACE={space}" if space else "")
+    parts = [f"# vtk DataFile Version 4.2\n{title}\n{'BINARY' if binary else 'ASCII'}\nDATASET POLYDATA\n".encode()]
+    if units:  # the unit as a number too, in the dataset's field data (readers keep numeric fields)
+        parts += [b"FIELD FieldData 1\nmm_per_unit 1 1 double\n",
+                  block(np.array([[_MM_PER_UNIT[units]]]), ">f8")]
+    parts += [f"POINTS {len(v)} double\n".encode(), block(v, ">f8")]
     if f is not None:
         cells = np.column_stack([np.full(len(f), 3, dtype=np.int64), f])
         parts += [f"POLYGONS {len(f)} {cells.size}\n".encode(), block(cells, ">i4")]
-    if nr is not None or c is not None:
+    if nr is not None or c is not None or extra:
         parts.append(f"POINT_DATA {len(v)}\n".encode())
+    if extra:  # a field of arrays (VTK's reader keeps only the first SCALARS block of several)
+        parts.append(f"FIELD FieldData {len(extra)}\n".encode())
+        for key, a in extra.items():
+            kind, dt = ("int", ">i4") if a.dtype.kind == "i" else ("double", ">f8")
+            parts += [f"{key} 1 {len(v)} {kind}\n".encode(), block(a[:, None], dt)]
     if nr is not None:
         parts += [b"NORMALS Normals double\n", block(nr, ">f8")]
     if c is not None:

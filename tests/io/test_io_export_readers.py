@@ -1,0 +1,134 @@
+"""Every exported mesh format read back by independent readers with the 11,248 skin vertices in order.
+
+Readers: trimesh (``process=False``), meshio, VTK (the ``vtk`` wheel as a test oracle) and,
+for the legacy ``.vtk`` that meshio does not read (it reads no POLYDATA), anatoface's own reader.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from anatoface.model import ModelBundle
+from anatoface.outputs import export_layers
+
+vtk = pytest.importorskip("vtk")
+meshio = pytest.importorskip("meshio")
+from vtk.util.numpy_support import vtk_to_numpy  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory, prototype):
+    """The prototype skin as a model folder, exported in every format (and a texture for OBJ)."""
+    root = tmp_path_factory.mktemp("export")
+    s, sk = prototype.skin, prototype.skull
+    status = (np.arange(len(s.vertices)) % 3 > 0).astype(np.int8)
+    dist = np.linspace(0.0, 2.0, len(s.vertices))
+    b = ModelBundle(skin_vertices=s.vertices, skin_faces=s.faces, ict_index=s.ict_index, status=status,
+                    skull_vertices=sk.vertices, skull_faces=sk.faces, muscles=prototype.muscles.to_dict(),
+                    meta={"name": "subject_07", "units": "m"}, extra={"skin_distance": dist})
+    b.save(root / "model" / "model.npz")
+    img = np.zeros((32, 64, 3), np.uint8)
+    img[..., 0] = 200
+    from PIL import Image
+
+    Image.fromarray(img).save(root / "atlas.png")
+    for fmt in ("ply", "obj", "vtk", "glb"):
+        tex = root / "atlas.png" if fmt in ("obj", "glb") else None
+        export_layers(root / "model", root / fmt, fmt=fmt, texture=tex)
+    export_layers(root / "model", root / "ply_m", fmt="ply", units="scan")
+    return root, s.vertices, status, dist
+
+
+def _vtk_points(reader_cls, path):
+    r = reader_cls()
+    r.SetFileName(str(path))
+    r.Update()
+    out = r.GetOutput()
+    return vtk_to_numpy(out.GetPoints().GetData()).astype(np.float64), out
+
+
+def test_ply_three_readers(exported):
+    root, v, status, dist = exported
+    p = root / "ply" / "skin.ply"
+    t = trimesh.load(p, process=False)
+    m = meshio.read(p)
+    pv, out = _vtk_points(vtk.vtkPLYReader, p)
+    for got in (t.vertices, m.points):
+        np.testing.assert_array_equal(np.asarray(got), v)
+    np.testing.assert_allclose(pv, v, atol=1e-4)  # VTK's PLY reader keeps float32 points
+    np.testing.assert_array_equal(m.point_data["observed"], status > 0)
+    np.testing.assert_allclose(m.point_data["distance_mm"], dist)
+    assert b"comment UNITS=mm" in p.read_bytes()[:300]
+
+
+def test_obj_three_readers_keep_order_and_texture(exported, prototype):
+    root, v, *_ = exported
+    p = root / "obj" / "skin.obj"
+    t = trimesh.load(p, process=False)
+    m = meshio.read(p)
+    pv, out = _vtk_points(vtk.vtkOBJReader, p)
+    for got, tol in ((t.vertices, 1e-12), (m.points, 1e-12), (pv, 1e-4)):  # VTK: float32 points
+        assert len(got) == 11248
+        np.testing.assert_allclose(np.asarray(got), v, atol=tol)
+    np.testing.assert_allclose(np.asarray(t.visual.uv), prototype.skin.uv, atol=1e-12)
+    text = p.read_text()
+    assert "mtllib skin.mtl" in text and "# UNITS=mm" in text
+    assert "map_Kd skin.png" in (root / "obj" / "skin.mtl").read_text() and (root / "obj" / "skin.png").is_file()
+    assert np.asarray(t.visual.material.image).shape[:2] == (32, 64)
+
+
+def test_vtk_two_readers_with_point_data_and_units(exported):
+    from anatoface.io import read_scan
+
+    root, v, status, dist = exported
+    p = root / "vtk" / "skin.vtk"
+    pv, out = _vtk_points(vtk.vtkPolyDataReader, p)
+    np.testing.assert_array_equal(pv, v)
+    np.testing.assert_array_equal(read_scan(p).vertices, v)
+    np.testing.assert_array_equal(vtk_to_numpy(out.GetPointData().GetArray("observed")), status > 0)
+    np.testing.assert_allclose(vtk_to_numpy(out.GetPointData().GetArray("distance_mm")), dist)
+    assert out.GetFieldData().GetArray("mm_per_unit").GetValue(0) == 1.0
+
+
+def test_glb_three_readers(exported):
+    from anatoface.io import read_glb
+
+    root, v, *_ = exported
+    p = root / "glb" / "head.glb"
+    scene = trimesh.load(p)
+    skin = next(g for g in scene.dump() if g.metadata.get("name") == "skin")
+    np.testing.assert_allclose(np.asarray(skin.vertices), v / 1000.0, atol=1e-6)  # metres, in order
+    np.testing.assert_allclose(read_glb(p).vertices, v, atol=1e-4)
+    r = vtk.vtkGLTFReader()
+    r.SetFileName(str(p))
+    r.Update()
+    block = r.GetOutput().GetBlock(0)
+    while not hasattr(block, "GetPoints"):
+        block = block.GetBlock(0)
+    np.testing.assert_allclose(vtk_to_numpy(block.GetPoints().GetData()), v / 1000.0, atol=1e-7)  # metres too
+    assert read_glb(p).texture is not None
+
+
+def test_output_units_scan(exported):
+    root, v, *_ = exported
+    p = root / "ply_m" / "skin.ply"
+    np.testing.assert_allclose(meshio.read(p).points, v / 1000.0)
+    assert b"comment UNITS=m\n" in p.read_bytes()[:300]
+
+
+def test_landmarks_are_named_after_the_model(exported):
+    root, *_ = exported
+    names = {q.name for q in (root / "ply").iterdir()}
+    assert {"subject_07.mrk.json", "subject_07.fcsv", "subject_07.pp"} <= names
+    assert "landmarks.mrk.json" not in names
+
+
+def test_texture_in_ply_is_refused(exported):
+    from anatoface.errors import InputError
+
+    root, *_ = exported
+    with pytest.raises(InputError, match="cannot hold a texture"):
+        export_layers(root / "model", root / "bad", fmt="ply", texture=root / "atlas.png")
+    assert not (root / "bad").exists()
