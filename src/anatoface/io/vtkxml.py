@@ -1,7 +1,7 @@
 """VTK XML surface meshes (``.vtp`` PolyData, ``.vtu`` UnstructuredGrid of surface cells).
 
 What VTK, ParaView and 3D Slicer write: ``ascii``, inline ``binary`` (base64) and
-``appended`` data (raw or base64), uncompressed or compressed block by block
+``appended`` data (raw, or base64 as VTK's XML writers write it by default), uncompressed or compressed block by block
 (``vtkZLibDataCompressor``; ``vtkLZMADataCompressor`` too, through the standard
 library), either byte order, ``UInt32`` or ``UInt64`` headers. Polygons become
 triangle fans, triangle strips triangles; vertex and line cells are skipped, volume
@@ -111,7 +111,7 @@ class _Decoder:
         data, hs = self.appended, self.header.itemsize
         assert data is not None
         if self.appended_base64:
-            raise self.fail("base64-encoded AppendedData (use raw encoding or inline binary)")
+            return self._appended_b64(offset)
         if self.decompress is None:
             n = int(np.frombuffer(data, self.header, count=1, offset=offset)[0]) if offset + hs <= len(data) else -1
             if n < 0 or offset + hs + n > len(data):
@@ -126,6 +126,41 @@ class _Decoder:
         head = data[offset:offset + head_len]
         sizes = np.frombuffer(head, self.header)[3:]
         return self._payload(head, data[offset + head_len:offset + head_len + int(sizes.sum())])
+
+    def _appended_b64(self, offset: int) -> bytes:
+        """An array of base64 AppendedData (VTK's writer default): ``offset`` counts characters.
+
+        VTK encodes the header and the data of each array as two base64 runs; a writer that
+        encodes them as one run is read too.
+        """
+        text, hs = self.appended, self.header.itemsize
+        assert text is not None
+
+        def chars(nbytes: int) -> int:
+            return -(-nbytes // 3) * 4
+
+        first = self._b64(text[offset:offset + chars(hs)])
+        if len(first) < hs:
+            raise self.fail("appended data shorter than its header says")
+        head_len = hs if self.decompress is None else hs * (3 + int(np.frombuffer(first[:hs], self.header)[0]))
+        hc = chars(head_len)
+        if self.decompress is not None:
+            got = self._b64(text[offset:offset + hc])
+            if len(got) < head_len:
+                raise self.fail("appended data shorter than its header says")
+            sizes = np.frombuffer(got[:head_len], self.header)[3:]
+            body_len = int(sizes.sum())
+        else:
+            body_len = int(np.frombuffer(first[:hs], self.header)[0])
+        if head_len % 3 == 0 or text[offset + hc - 1:offset + hc] == b"=":  # two runs (VTK)
+            head = self._b64(text[offset:offset + hc])[:head_len]
+            body = self._b64(text[offset + hc:offset + hc + chars(body_len)])
+        else:  # one run
+            both = self._b64(text[offset:offset + chars(head_len + body_len)])
+            head, body = both[:head_len], both[head_len:]
+        if len(head) < head_len or len(body) < body_len:
+            raise self.fail("appended data shorter than its header says")
+        return self._payload(head, body)
 
     def _payload(self, head: bytes, body: bytes) -> bytes:
         """The uncompressed bytes of an array from its header and the bytes after it."""
