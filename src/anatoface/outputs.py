@@ -493,3 +493,103 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply", te
                             landmarks=dict(proto.landmarks), uv=proto.skin.uv, fmt=fmt, space=space,
                             texture=texture, point_data=data, stem=model_stem(model, b.meta),
                             landmark_formats=LANDMARK_FORMATS, units=units)
+
+
+def subject_ids(models: Sequence[str | Path]) -> list[str]:
+    """Subject IDs of model paths: each model folder's name (a ``model.npz``: its folder's).
+
+    Names that repeat (``cohortA/s01``, ``cohortB/s01``) get their parent folder's name in front
+    (``cohortA/s01``), and a number after it if that still repeats.
+
+    Examples
+    --------
+    >>> subject_ids(["data/s01", "data/s02/model.npz", "other/s01"])
+    ['data/s01', 's02', 'other/s01']
+    """
+    paths = [Path(m) for m in models]
+    folders = [p.parent if p.suffix.lower() == ".npz" else p for p in paths]
+    names = [f.resolve().name or str(f) for f in folders]
+    out = list(names)
+    for i, name in enumerate(names):
+        if names.count(name) > 1:
+            out[i] = f"{folders[i].resolve().parent.name}/{name}"
+    seen: dict[str, int] = {}
+    for i, name in enumerate(out):
+        if out.count(name) > 1:
+            seen[name] = seen.get(name, 0) + 1
+            out[i] = f"{name}_{seen[name]}"
+    return out
+
+
+#: the files ``anatoface stats -o NAME.npz`` writes beside the shape model, by role
+STATS_FILES = {"scores": "_scores.csv", "variance": "_variance.csv", "aligned_csv": "_aligned.csv",
+               "aligned_npz": "_aligned.npz", "scree": "_scree.png", "modes": "_modes.png"}
+
+
+def stats_paths(output: str | Path) -> dict[str, Path]:
+    """Where :func:`write_stats_files` puts each file for a shape model written to ``output``."""
+    output = Path(output)
+    return {k: output.with_name(output.stem + suffix) for k, suffix in STATS_FILES.items()}
+
+
+def write_stats_files(paths: dict[str, Path], model: Any, subjects: Sequence[str], *,
+                      reference: np.ndarray, theme: str = "print", n_modes: int = 3) -> None:
+    """The tables and pictures a morphometrician takes from a shape model to R or SlicerMorph.
+
+    Parameters
+    ----------
+    paths : dict of str to Path
+        Where to write each file (keys of :data:`STATS_FILES`; temporary paths of
+        :func:`anatoface.fsutil.atomic_files`).
+    model : anatoface.apps.stats.ShapeModel
+        With ``scores``, ``variances`` and ``aligned`` (as :func:`~anatoface.apps.stats.fit_shape_model` fits it).
+    subjects : sequence of str
+        One ID per training shape, in order.
+    reference : (V, 3) float64, mm
+        The prototype skin (the frame of the modes picture).
+    theme : {'print', 'dark'}
+    n_modes : int
+        Modes in the picture.
+
+    Notes
+    -----
+    - ``scores``: ``subject,PC1,...,PCk`` (mm: each aligned face's deviation from the mean
+      projected on the mode).
+    - ``variance``: ``component,variance_mm2,share,cumulative,kept`` for every component.
+    - ``aligned_csv``: one row per subject, ``subject`` then ``x,y,z`` of each analysed vertex
+      in order (columns ``v<index>_x``...), the layout geomorph's ``arrayspecs(A, p, 3)`` turns
+      into a p × 3 × n array.
+    - ``aligned_npz``: ``coords`` (p, 3, n) float64 (geomorph's order), ``subjects`` (n,),
+      ``vertices`` (p,) (prototype vertex indices) and ``faces`` of the analysed region.
+    """
+    from .viewer.stats_figure import render_modes, render_scree
+
+    n = len(subjects)
+    if model.scores is None or model.aligned is None or model.variances is None or len(model.scores) != n:
+        raise InputError(f"the shape model should carry scores, variances and aligned shapes for the {n} subjects")
+    ids = np.array([str(s) for s in subjects])
+    if any("," in s or '"' in s or "\n" in s for s in ids):
+        ids = np.array([s.replace(",", "_").replace('"', "_").replace("\n", "_") for s in ids])
+    k = model.scores.shape[1]
+    body = "\n".join(f"{sid}," + ",".join(f"{x:.6f}" for x in row) for sid, row in zip(ids, model.scores, strict=True))
+    Path(paths["scores"]).write_text("subject," + ",".join(f"PC{i + 1}" for i in range(k)) + "\n" + body + "\n")
+    var = np.asarray(model.variances, dtype=np.float64)
+    share = var / var.sum() if var.sum() > 0 else np.zeros_like(var)
+    rows = [f"{i + 1},{v:.9g},{s:.6f},{c:.6f},{int(i < k)}" for i, (v, s, c) in
+            enumerate(zip(var, share, np.cumsum(share), strict=True))]
+    Path(paths["variance"]).write_text("component,variance_mm2,share,cumulative,kept\n" + "\n".join(rows) + "\n")
+    region = np.ones(model.aligned.shape[1], bool) if model.region is None else np.asarray(model.region, bool)
+    verts = np.flatnonzero(region)
+    coords = model.aligned[:, verts]  # (n, p, 3)
+    with open(paths["aligned_csv"], "w", encoding="utf-8", newline="\n") as fh:
+        fh.write("subject," + ",".join(f"v{j}_{c}" for j in verts for c in "xyz") + "\n")
+        for sid, c in zip(ids, coords, strict=True):
+            fh.write(sid + "," + ",".join(f"{x:.6f}" for x in c.ravel()) + "\n")
+    faces = None if model.faces is None else np.asarray(model.faces)[region[np.asarray(model.faces)].all(axis=1)]
+    remap = np.full(len(region), -1, dtype=np.int64)
+    remap[verts] = np.arange(len(verts))
+    with open(paths["aligned_npz"], "wb") as fh:
+        np.savez_compressed(fh, coords=np.transpose(coords, (1, 2, 0)), subjects=ids, vertices=verts,
+                            faces=np.zeros((0, 3), np.int64) if faces is None else remap[faces])
+    render_scree(paths["scree"], var, n_kept=k, theme=theme)
+    render_modes(paths["modes"], model, reference=reference, n_modes=n_modes, theme=theme)

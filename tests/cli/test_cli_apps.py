@@ -366,3 +366,51 @@ def test_export_bad_options(model_dir, tmp_path):
     r = runner.invoke(app, ["export", str(tmp_path / "missing"), "-o", str(tmp_path / "y")])
     assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_stats_writes_what_r_and_slicermorph_read(model_dir, tmp_path, prototype):
+    """PC scores, variance table, aligned coordinates (CSV for geomorph's arrayspecs, .npz p x 3 x n),
+    the scree plot and the modes picture, with the subject IDs from the folder names."""
+    b = ModelBundle.load(model_dir)
+    rng = np.random.default_rng(3)
+    names = ["s01", "s02", "s03"]
+    for k, n in enumerate(names):
+        bump = np.zeros_like(b.skin_vertices)
+        bump[:, 0] = (k + 1) * 0.02 * b.skin_vertices[:, 0] + rng.normal(scale=0.05, size=len(bump))
+        b.replace(skin_vertices=b.skin_vertices + bump).save(tmp_path / "cohort" / n / "model.npz")
+    out = tmp_path / "res" / "shape.npz"
+    r = runner.invoke(app, ["stats", *[str(tmp_path / "cohort" / n) for n in names], "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    info = json.loads(r.stdout)
+    assert info["subjects"] == names
+    files = sorted(p.name for p in out.parent.iterdir())
+    assert files == sorted(["shape.npz", "shape_scores.csv", "shape_variance.csv", "shape_aligned.csv",
+                            "shape_aligned.npz", "shape_scree.png", "shape_modes.png"])
+    assert all(f"wrote {out.parent / f}" in r.output.replace("\n", "") for f in files)
+    z = np.load(out)
+    k = len(z["modes"])
+    scores = np.genfromtxt(out.parent / "shape_scores.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    assert list(scores["subject"]) == names and len(scores.dtype.names) == 1 + k
+    a = np.load(out.parent / "shape_aligned.npz")
+    face = prototype.skin.face_region
+    assert a["coords"].shape == (int(face.sum()), 3, 3) and list(a["subjects"]) == names
+    assert np.array_equal(a["vertices"], np.flatnonzero(face))
+    # the scores are the aligned faces' projections on the modes
+    centred = (np.transpose(a["coords"], (2, 0, 1)) - z["mean"][face]).reshape(3, -1)
+    proj = centred @ z["modes"][:, face].reshape(k, -1).T
+    np.testing.assert_allclose(proj, np.column_stack([scores[f"PC{i + 1}"] for i in range(k)]), atol=2e-5)
+    # the CSV holds the same numbers in geomorph's x1, y1, z1, x2, ... order
+    row = np.loadtxt(out.parent / "shape_aligned.csv", delimiter=",", skiprows=1, usecols=range(1, 7), max_rows=1)
+    np.testing.assert_allclose(row, a["coords"][:2, :, 0].ravel(), atol=1e-6)
+    var = np.genfromtxt(out.parent / "shape_variance.csv", delimiter=",", names=True)
+    assert var["cumulative"][-1] == pytest.approx(1.0) and int(var["kept"].sum()) == k
+    from PIL import Image
+
+    modes = np.asarray(Image.open(out.parent / "shape_modes.png").convert("RGB"))
+    assert modes.mean() > 200  # the print theme: a light background
+
+
+def test_stats_bad_theme(model_dir, tmp_path):
+    r = runner.invoke(app, ["stats", str(model_dir), str(model_dir), "-o", str(tmp_path / "s.npz"), "--theme", "neon"])
+    assert r.exit_code == 2 and "--theme should be one of dark, print" in r.output
+    assert not any(tmp_path.glob("s*"))

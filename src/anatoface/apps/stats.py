@@ -175,6 +175,14 @@ class ShapeModel:
     region : (V,) bool or None
         The vertices the model was fitted on (None: all). Outside it the modes are zero: the
         model's faces keep the mean there.
+    scores : (N, K) float64, mm, or None
+        PC scores of the training shapes: each aligned shape's deviation from the mean
+        projected on each mode (divide by ``stdev`` for standard deviations).
+    variances : (M,) float64, mm², or None
+        Variance along every principal component of the training set (``M = min(N, 3V)``,
+        the last ones zero), kept modes and the rest: the scree plot's values.
+    aligned : (N, V, 3) float64, mm, or None
+        The training shapes after generalised Procrustes alignment (same order as given).
     """
 
     mean: np.ndarray
@@ -184,6 +192,9 @@ class ShapeModel:
     faces: np.ndarray | None = None
     scale: bool = True
     region: np.ndarray | None = None
+    scores: np.ndarray | None = None
+    variances: np.ndarray | None = None
+    aligned: np.ndarray | None = None
 
     def project(self, vertices: np.ndarray, *, align: bool = True) -> np.ndarray:
         """Mode coefficients (in standard deviations) of a shape, (K,); aligned to the mean over the region."""
@@ -251,7 +262,7 @@ def fit_shape_model(shapes, *, faces: np.ndarray | None = None, variance: float 
     if not np.sqrt((x**2).mean()) > _SAME_SHAPE_MM:
         raise InputError(f"the {len(aligned)} faces have the same shape once aligned; a shape model needs "
                          "at least two different faces")
-    _, sv, vt_sel = np.linalg.svd(x, full_matrices=False)
+    u, sv, vt_sel = np.linalg.svd(x, full_matrices=False)
     vt = np.zeros((len(vt_sel), aligned.shape[1], 3))
     vt[:, sel] = vt_sel.reshape(len(vt_sel), -1, 3)
     var = sv**2 / max(len(aligned) - 1, 1)
@@ -261,7 +272,8 @@ def fit_shape_model(shapes, *, faces: np.ndarray | None = None, variance: float 
         n_modes = int(np.searchsorted(np.cumsum(expl), variance) + 1)
     n_modes = max(1, min(n_modes, len(sv)))
     return ShapeModel(mean, vt[:n_modes], np.sqrt(var[:n_modes]), expl[:n_modes], faces, scale,
-                      None if region is None else sel.copy())
+                      None if region is None else sel.copy(), scores=u[:, :n_modes] * sv[:n_modes],
+                      variances=var, aligned=aligned)
 
 
 def mirror_correspondence(vertices: np.ndarray, *, axis: int = 0) -> np.ndarray:

@@ -387,6 +387,10 @@ def stats(
         f"{k}: {v}" for k, v in STATS_REGIONS.items()) + "."),
     observed_only: bool = typer.Option(False, help="Analyse only the region's vertices that found scan data in "
                                        "every model (status 1), leaving out what any fit interpolated."),
+    theme: str = typer.Option("print", "--theme", help="Colours of the scree and modes pictures: print (light) "
+                              "or dark."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="No 'wrote' lines (the JSON summary still goes to "
+                               "stdout)."),
 ) -> None:
     """Procrustes-align reconstructions and fit a PCA shape model; print variance and asymmetry.
 
@@ -394,12 +398,21 @@ def stats(
     default: on face scans the back of the head is the prototype's, interpolated, and would
     dilute both); the other vertices follow each model's alignment into the mean (which stays a
     whole skin, usable as a template: reconstruct --template shape.npz) and are zero in the modes.
+
+    Beside OUTPUT (NAME.npz) go, for R (geomorph, Morpho) and SlicerMorph: NAME_scores.csv (PC
+    scores per subject, mm), NAME_variance.csv (variance per component), NAME_aligned.csv and
+    NAME_aligned.npz (the Procrustes-aligned region vertices per subject: a geomorph p x 3 x n
+    array), NAME_scree.png and NAME_modes.png (the first three modes at mean +/- 2 SD). Subject
+    IDs are the model folders' names.
     """
     from ..apps.stats import asymmetry, check_variance, fit_shape_model, mirror_correspondence
     from ..model import ModelBundle, check_topology
+    from ..outputs import stats_paths, subject_ids, write_stats_files
     from ..prototype import load_prototype
+    from ..viewer.preview import check_theme
 
     check_variance(variance, name="--variance")
+    check_theme(theme, name="--theme")
     if output.suffix.lower() != ".npz":
         raise InputError(f"--output {output}: the shape model is written as .npz, got "
                          f"{output.suffix or '(no extension)'!r}")
@@ -409,7 +422,8 @@ def stats(
     proto = load_prototype()  # its mirror map and regions serve every model: all must be in its topology
     skin = proto.skin
     mask = stats_region(region, skin, proto.landmarks)
-    with atomic_files([output], inputs=input_files(*models)) as (tmp,):  # checked before the work
+    extra = stats_paths(output)
+    with atomic_files([output, *extra.values()], inputs=input_files(*models)) as (tmp, *tmps):  # before the work
         bundles = [ModelBundle.load(m) for m in models]
         check_topology([(str(m), bb) for m, bb in zip(models, bundles, strict=True)], skin.faces,
                        len(skin.vertices), reference="the prototype", why="stats")
@@ -427,10 +441,16 @@ def stats(
         mirror = mirror_correspondence(skin.vertices)
         both = mask & mask[mirror]
         asym = [float(np.median(asymmetry(s, mirror, region=mask)[both])) for s in shapes]
+        ids = subject_ids(models)
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, mean=model.mean, modes=model.modes, stdev=model.stdev,
-                                explained=model.explained, faces=model.faces, region=mask)
-    out = {"faces": len(shapes), "region": region, "observed_only": observed_only, "vertices": int(mask.sum()),
+                                explained=model.explained, faces=model.faces, region=mask,
+                                subjects=np.array(ids), scores=model.scores, variances=model.variances)
+        write_stats_files(dict(zip(extra, tmps, strict=True)), model, ids, reference=skin.vertices, theme=theme)
+    if not quiet:
+        for p in (output, *extra.values()):
+            console.print(f"wrote {escape(str(p))}", highlight=False)
+    out = {"faces": len(shapes), "subjects": ids, "region": region, "observed_only": observed_only, "vertices": int(mask.sum()),
            "modes": len(model.modes), "explained": [round(float(e), 4) for e in model.explained],
            "median_asymmetry_mm": dict(zip([str(m) for m in models], [round(x, 3) for x in asym], strict=True))}
     typer.echo(json.dumps(out, indent=2))

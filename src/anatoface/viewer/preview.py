@@ -26,6 +26,44 @@ log = logging.getLogger(__name__)
 HOLE_RGB = np.array([0.85, 0.56, 0.78])  # #d88fc8
 PLAIN_RGB = np.array([0.85, 0.72, 0.63])
 
+#: figure colours: ``dark`` for screens (the default), ``print`` light for papers and slides
+THEMES: dict[str, dict[str, str]] = {
+    "dark": {"background": "#1b1d22", "text": "#c8ccd4", "title": "#e6e8ec", "edge": "k"},
+    "print": {"background": "#ffffff", "text": "#222222", "title": "#000000", "edge": "#555555"},
+}
+
+
+def check_theme(theme: str, *, name: str = "`theme`") -> dict[str, str]:
+    """The colours of a figure theme (:data:`THEMES`).
+
+    Raises
+    ------
+    InputError
+        An unknown theme name.
+    """
+    if theme not in THEMES:
+        raise InputError(f"{name} should be one of {', '.join(THEMES)}, got {theme!r}")
+    return THEMES[theme]
+
+
+def check_vmax(vmax: float | None, *, name: str = "`vmax`") -> float | None:
+    """A fixed top of the distance colour scale, mm: a positive, finite number, or None (automatic).
+
+    Raises
+    ------
+    InputError
+        Zero, negative, NaN or infinite.
+    """
+    if vmax is None:
+        return None
+    try:
+        x = float(vmax)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} should be a positive number of mm, got {vmax!r}") from None
+    if not (np.isfinite(x) and x > 0):
+        raise InputError(f"{name} should be a positive number of mm (the top of the colour scale), got {vmax!r}")
+    return x
+
 
 def view_basis(view: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Screen axes of an orthographic view.
@@ -105,8 +143,8 @@ def shaded_polygons(vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarra
 
 
 def draw_panel(ax, vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray, basis: np.ndarray, *,
-               title: str, frame: np.ndarray | None = None, pad: float = 0.03) -> None:
-    """Draw one shaded view of a mesh on a matplotlib axis (dark background, no axes, equal aspect).
+               title: str, frame: np.ndarray | None = None, pad: float = 0.03, theme: str = "dark") -> None:
+    """Draw one shaded view of a mesh on a matplotlib axis (themed background, no axes, equal aspect).
 
     Parameters
     ----------
@@ -122,10 +160,13 @@ def draw_panel(ax, vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray
         Points the view must show (default: every vertex).
     pad : float
         Margin as a share of the larger extent.
+    theme : {'dark', 'print'}
+        Colours (:data:`THEMES`).
     """
     from matplotlib.collections import PolyCollection
 
-    ax.set_facecolor("#1b1d22")
+    colours = check_theme(theme)
+    ax.set_facecolor(colours["background"])
     polys, col = shaded_polygons(vertices, faces, face_rgb, basis)
     ax.add_collection(PolyCollection(polys, facecolors=col, edgecolors=col, linewidths=0.3,
                                      antialiaseds=False, rasterized=True))
@@ -136,7 +177,7 @@ def draw_panel(ax, vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray
     ax.set_ylim(lo[1] - margin, hi[1] + margin)
     ax.set_aspect("equal")
     ax.set_axis_off()
-    ax.set_title(title, color="#c8ccd4", fontsize=11)
+    ax.set_title(title, color=colours["text"], fontsize=11)
 
 
 def _face_colours(bundle: Any, dist: np.ndarray | None, vmax: float, cmap_name: str) -> np.ndarray:
