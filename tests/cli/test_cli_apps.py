@@ -414,3 +414,42 @@ def test_stats_bad_theme(model_dir, tmp_path):
     r = runner.invoke(app, ["stats", str(model_dir), str(model_dir), "-o", str(tmp_path / "s.npz"), "--theme", "neon"])
     assert r.exit_code == 2 and "--theme should be one of dark, print" in r.output
     assert not any(tmp_path.glob("s*"))
+
+
+def test_preview_print_theme_fixed_scale_and_anatomy(model_dir, tmp_path):
+    from PIL import Image
+
+    dark, light = tmp_path / "dark.png", tmp_path / "print.png"
+    assert runner.invoke(app, ["preview", str(model_dir), "-o", str(dark)]).exit_code == 0
+    r = runner.invoke(app, ["preview", str(model_dir), "-o", str(light), "--theme", "print", "--vmax", "1.5"])
+    assert r.exit_code == 0 and f"wrote {light}" in r.output.replace("\n", ""), r.output
+    corner = lambda p: np.asarray(Image.open(p).convert("RGB"))[:20, :20].mean()  # noqa: E731
+    assert corner(light) > 240 > 60 > corner(dark)
+    r = runner.invoke(app, ["preview", str(model_dir), "-o", str(tmp_path / "a.png"), "--anatomy", "-q"])
+    assert r.exit_code == 0 and r.output == "" and (tmp_path / "a.png").is_file()
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--vmax", "0"], "--vmax should be a positive number"),
+    (["--vmax", "-2"], "--vmax should be a positive number"),
+    (["--vmax", "nan"], "--vmax should be a positive number"),
+    (["--theme", "neon"], "--theme should be one of dark, print"),
+])
+def test_preview_bad_options(model_dir, tmp_path, args, match):
+    r = runner.invoke(app, ["preview", str(model_dir), "-o", str(tmp_path / "p.png"), *args])
+    assert r.exit_code == 2 and match in r.output, r.output
+    assert len([ln for ln in r.output.splitlines() if ln.strip()]) == 1
+    assert not (tmp_path / "p.png").exists()
+
+
+def test_texture_alpha_marks_real_texels(model_dir, textured_scan, tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "tex.png"
+    r = runner.invoke(app, ["texture", str(model_dir), "-o", str(out), "--height", "64", "--alpha"])
+    assert r.exit_code == 0, r.output
+    img = np.asarray(Image.open(out))
+    assert img.shape == (64, 128, 4) and set(np.unique(img[..., 3])) <= {0, 255}
+    assert 0 < (img[..., 3] == 255).mean() < 1
+    r = runner.invoke(app, ["texture", str(model_dir), "-o", str(tmp_path / "t.jpg"), "--alpha"])
+    assert r.exit_code == 2 and "--alpha needs an image format with an alpha channel" in r.output

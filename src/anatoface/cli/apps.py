@@ -205,6 +205,9 @@ def texture(
                                "time and memory grow with its square)."),
     max_distance: float = typer.Option(3.0, help="Texels farther than this from the scan (mm, > 0) get no scan "
                                        "colour."),
+    alpha: bool = typer.Option(False, "--alpha", help="Add an alpha channel that marks the texels coloured from "
+                               "the scan (255) and those filled from their neighbours (0); .png, .tif or .webp."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors."),
 ) -> None:
     """Transfer a scan's texture into the prototype's UV atlas (usable on every reconstruction).
 
@@ -226,6 +229,9 @@ def texture(
                          f"use one of {', '.join(TEXTURE_FORMATS)}")
     if fmt == "WEBP" and not features.check("webp"):
         raise InputError("this Pillow cannot write WebP; use .png")
+    if alpha and fmt not in ("PNG", "TIFF", "WEBP"):
+        raise InputError(f"--alpha needs an image format with an alpha channel (.png, .tif, .webp), got "
+                         f"{output.suffix!r}")
     if output.is_dir():
         raise InputError(f"--output {output} is a folder; give an image file name")
     b = ModelBundle.load(model)
@@ -251,10 +257,15 @@ def texture(
             else:
                 res = transfer_vertex_colors(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.colors,
                                              s.faces, height=height, max_distance_mm=max_distance)
-        Image.fromarray(res.image).save(tmp, format=fmt, **({"quality": 95} if fmt in ("JPEG", "WEBP") else {}))
+        img = res.image
+        if alpha:
+            img = np.dstack([img, np.where(res.mask, 255, 0).astype(np.uint8)])
+        Image.fromarray(img).save(tmp, format=fmt, **({"quality": 95} if fmt in ("JPEG", "WEBP") else {}))
     source = "the scan's texture" if textured else "the scan's vertex colours"
-    console.print(f"wrote {escape(str(output))} ({res.image.shape[1]}x{res.image.shape[0]}, "
-                  f"{100 * res.mask.mean():.0f}% of texels from {source})")
+    if not quiet:
+        console.print(f"wrote {escape(str(output))} ({res.image.shape[1]}x{res.image.shape[0]}, "
+                      f"{100 * res.mask.mean():.0f}% of texels from {source}"
+                      f"{'; alpha 255 where they are' if alpha else ''})", highlight=False)
 
 
 @app.command("morph")
@@ -341,6 +352,50 @@ def export_cmd(
     written = export_layers(model, output, fmt=fmt, texture=texture, units=output_units)
     if not quiet:
         console.print(f"wrote {escape(str(output))}/ ({', '.join(written)})", highlight=False)
+
+
+@app.command("preview")
+@user_errors
+def preview_cmd(
+    model: Path = typer.Argument(..., help="Model folder (or model.npz) of a reconstruction."),
+    output: Path = typer.Option(..., "-o", "--output", help="Picture to write (.png)."),
+    theme: str = typer.Option("dark", "--theme", help="Colours: dark (screens) or print (light, for papers)."),
+    vmax: float | None = typer.Option(None, "--vmax", help="Top of the skin→scan distance colour scale, mm (> 0); "
+                                      "the same value for every subject makes their pictures comparable "
+                                      "(default: chosen per model)."),
+    anatomy: bool = typer.Option(False, "--anatomy", help="Draw the layers instead (skin, skull, muscles, "
+                                 "labelled landmarks), as anatomy.png."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors."),
+) -> None:
+    """Redraw a model's preview picture (front and side, coloured by skin→scan distance), e.g. for a paper."""
+    from ..model import ModelBundle
+    from ..viewer.preview import check_theme, check_vmax, render_preview
+
+    check_theme(theme, name="--theme")
+    check_vmax(vmax, name="--vmax")
+    if output.suffix.lower() != ".png":
+        raise InputError(f"--output {output}: the picture is written as .png, got {output.suffix or '(no extension)'!r}")
+    if output.is_dir():
+        raise InputError(f"--output {output} is a folder; give a .png file name")
+    if anatomy and vmax is not None:
+        raise InputError("--vmax colours the distance picture; leave it out with --anatomy")
+    b = ModelBundle.load(model)
+    folder = model if model.is_dir() else model.parent
+    with atomic_files([output], inputs=input_files(model)) as (tmp,):
+        if anatomy:
+            if not b.muscles:
+                raise InputError(f"{model} has no muscle layer to draw; reconstruct it with the layers")
+            from ..viewer.anatomy_figure import render_anatomy
+
+            lms = None if b.landmarks_model is None else dict(zip(b.landmark_names, np.asarray(b.landmarks_model),
+                                                                  strict=False))
+            render_anatomy(tmp, b.skin_vertices, b.skin_faces, skull_vertices=b.skull_vertices,
+                           skull_faces=b.skull_faces, muscles=b.muscles, landmarks=lms,
+                           title="reconstruction: skin, adapted skull and muscles")
+        else:
+            render_preview(b, tmp, model_dir=folder, theme=theme, vmax=vmax)
+    if not quiet:
+        console.print(f"wrote {escape(str(output))}", highlight=False)
 
 
 def refuse_repeated_models(models: list[Path], why: str) -> None:

@@ -39,6 +39,61 @@ def _shaded_polys(vertices, faces, rot, base_rgb, alpha, light=(0.3, 0.4, 1.0)):
     return polys, rgba
 
 
+def spread_labels(y: np.ndarray, gap: float) -> np.ndarray:
+    """Label heights near ``y`` with at least ``gap`` between neighbours, in the same order.
+
+    The labels keep their order from top to bottom; a run of crowded labels is centred on
+    the points it labels.
+
+    Examples
+    --------
+    >>> spread_labels(np.array([10.0, 10.5, 11.0, -40.0]), 4.0).round(2).tolist()
+    [6.5, 10.5, 14.5, -40.0]
+    """
+    y = np.asarray(y, dtype=np.float64)
+    order = np.argsort(-y, kind="stable")
+    want = y[order]
+    # clusters of labels closer than the gap are laid out evenly around their mean, merged until none overlap
+    groups = [[float(t)] for t in want]
+    centres = list(want)
+    changed = True
+    while changed:
+        changed = False
+        k = 0
+        while k < len(groups) - 1:
+            top = centres[k] - gap * (len(groups[k]) - 1) / 2  # lowest label of group k
+            bottom = centres[k + 1] + gap * (len(groups[k + 1]) - 1) / 2  # highest label of group k + 1
+            if top - bottom < gap:
+                groups[k] += groups.pop(k + 1)
+                centres.pop(k + 1)
+                centres[k] = float(np.mean(groups[k]))
+                changed = True
+            else:
+                k += 1
+    out = np.concatenate([c + gap * ((len(g) - 1) / 2 - np.arange(len(g))) for g, c in zip(groups, centres,
+                                                                                              strict=True)])
+    res = np.empty_like(y)
+    res[order] = out
+    return res
+
+
+def _label_landmarks(ax, names: list[str], pts: np.ndarray, extent: np.ndarray, *, color: str) -> None:
+    """Labels in two columns beside the face (the subject's right on the left), leader lines to the points."""
+    lo, hi = extent
+    gap = 0.032 * (hi[1] - lo[1])
+    for side in (-1, 1):
+        sel = np.flatnonzero(pts[:, 0] < -1.0) if side < 0 else np.flatnonzero(pts[:, 0] >= -1.0)
+        if not len(sel):
+            continue
+        ys = spread_labels(pts[sel, 1], gap)
+        x_text = (lo[0] - 6) if side < 0 else (hi[0] + 6)
+        for i, yt in zip(sel, ys, strict=True):
+            ax.annotate(names[i], pts[i, :2], xytext=(x_text, yt), textcoords="data", fontsize=7, color=color,
+                        ha="right" if side < 0 else "left", va="center",
+                        arrowprops={"arrowstyle": "-", "color": color, "lw": 0.4, "alpha": 0.7,
+                                    "shrinkA": 1, "shrinkB": 2})
+
+
 def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.ndarray, *,
                    skull_vertices: np.ndarray | None = None, skull_faces: np.ndarray | None = None,
                    muscles: dict | None = None, landmarks: dict[str, np.ndarray] | None = None,
@@ -73,7 +128,7 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
 
     lines = muscle_lines(muscles, skin_vertices, skin_faces)
     centre = skin_vertices.mean(axis=0)
-    fig, axes = plt.subplots(1, 2, figsize=(12, 7.2))
+    fig, axes = plt.subplots(1, 2, figsize=(13, 7.2), width_ratios=[1.5, 1] if landmarks else [1, 1])
     for ax, (vname, rot) in zip(axes, _VIEWS.items(), strict=True):
         def proj(p, rot=rot):
             return (np.asarray(p) - centre) @ rot.T
@@ -92,12 +147,11 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
             pts = np.array([proj(p) for p in landmarks.values()])
             ax.scatter(pts[:, 0], pts[:, 1], s=14, c="#1f77b4", zorder=5, edgecolors="white",
                        linewidths=0.5)
-            if vname == "front":
-                for name, p in zip(landmarks, pts, strict=True):
-                    ax.annotate(name, p[:2], fontsize=5.5, color="#0b3d66", xytext=(3, 2),
-                                textcoords="offset points")
         pv = proj(skin_vertices)
         pad = 8
+        if landmarks and vname == "front":
+            _label_landmarks(ax, list(landmarks), pts, np.stack([pv.min(0), pv.max(0)]), color="#0b3d66")
+            pad = 75  # room for the label columns
         ax.set_xlim(pv[:, 0].min() - pad, pv[:, 0].max() + pad)
         ax.set_ylim(pv[:, 1].min() - pad, pv[:, 1].max() + pad)
         ax.set_aspect("equal")

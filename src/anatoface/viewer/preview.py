@@ -28,8 +28,10 @@ PLAIN_RGB = np.array([0.85, 0.72, 0.63])
 
 #: figure colours: ``dark`` for screens (the default), ``print`` light for papers and slides
 THEMES: dict[str, dict[str, str]] = {
-    "dark": {"background": "#1b1d22", "text": "#c8ccd4", "title": "#e6e8ec", "edge": "k"},
-    "print": {"background": "#ffffff", "text": "#222222", "title": "#000000", "edge": "#555555"},
+    "dark": {"background": "#1b1d22", "text": "#c8ccd4", "title": "#e6e8ec", "edge": "k",
+             "scan_mark": "#ff8c00", "model_mark": "#00e5ff", "offset": "#fff36b"},
+    "print": {"background": "#ffffff", "text": "#222222", "title": "#000000", "edge": "#333333",
+              "scan_mark": "#e66100", "model_mark": "#0072b2", "offset": "#7a5c00"},
 }
 
 
@@ -199,7 +201,7 @@ def _face_colours(bundle: Any, dist: np.ndarray | None, vmax: float, cmap_name: 
 
 def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, model_dir: str | Path | None = None,
                    size_px: tuple[int, int] = (1400, 760), title: str | None = None,
-                   cmap: str = "viridis") -> Path:
+                   cmap: str = "viridis", theme: str = "dark", vmax: float | None = None) -> Path:
     """Write a PNG with the fitted skin from the front and the side, error-coloured.
 
     Parameters
@@ -216,6 +218,11 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
     title : str, optional
     cmap : str
         matplotlib colour map of the distance scale.
+    theme : {'dark', 'print'}
+        Screen colours, or a light figure for papers (:data:`THEMES`).
+    vmax : float, optional
+        Top of the distance colour scale, mm (the same for every subject, so their pictures
+        compare); default: chosen per model from its distances.
 
     Returns
     -------
@@ -224,7 +231,8 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
     Raises
     ------
     InputError
-        Malformed bundle (skin arrays of the wrong shape).
+        Malformed bundle (skin arrays of the wrong shape), an unknown theme, a ``vmax`` that
+        is not a positive number.
     """
     from matplotlib.cm import ScalarMappable
     from matplotlib.collections import LineCollection
@@ -233,6 +241,8 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
 
     from ..mesh import vertex_normals
 
+    colours = check_theme(theme)
+    fixed = check_vmax(vmax)
     v = np.asarray(bundle.skin_vertices, dtype=np.float64)
     f = np.asarray(bundle.skin_faces, dtype=np.int64)
     if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
@@ -243,7 +253,7 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
         scan = bundle_scan(bundle, model_dir=model_dir)
     dist = skin_distance(bundle, scan)
     status = np.asarray(bundle.status).reshape(-1)
-    vmax = distance_range(dist, status)
+    vmax = fixed if fixed is not None else distance_range(dist, status)
     rgb = _face_colours(bundle, dist, vmax, cmap)
     centre, fwd, up = view_frame(bundle)
     side = -np.cross(up, fwd)  # towards the subject's right (-x): a profile view
@@ -251,15 +261,16 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
 
     w, h = size_px
     dpi = 100
-    fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi, facecolor="#1b1d22")
-    grid = fig.add_gridspec(1, 3, width_ratios=[1, 1, 0.05], left=0.02, right=0.94, top=0.9, bottom=0.04,
+    fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi, facecolor=colours["background"])
+    grid = fig.add_gridspec(1, 3, width_ratios=[1, 1, 0.05], left=0.02, right=0.94, top=0.9, bottom=0.1,
                             wspace=0.05)
+    marks: dict[str, Any] = {}  # legend entries of what was drawn
     lm_s = None if bundle.landmarks_scan is None else np.asarray(bundle.landmarks_scan, dtype=np.float64)
     lm_m = None if bundle.landmarks_model is None else np.asarray(bundle.landmarks_model, dtype=np.float64)
     for k, (name, d) in enumerate((("front", fwd), ("side", side))):
         ax = fig.add_subplot(grid[0, k])
         basis = view_basis(d, up)
-        draw_panel(ax, v - centre, f, rgb, basis, title=name)
+        draw_panel(ax, v - centre, f, rgb, basis, title=name, theme=theme)
         if lm_m is not None and len(lm_m):
             # landmarks whose nearest skin vertex faces the camera
             near = np.argmin(((lm_m[:, None, :] - v[None, :, :]) ** 2).sum(-1), axis=1) if len(v) * len(lm_m) < 5e6 \
@@ -268,15 +279,18 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
             pm = (lm_m - centre) @ basis[:2].T
             if lm_s is not None and len(lm_s) == len(lm_m):
                 ps = (lm_s - centre) @ basis[:2].T
-                ax.add_collection(LineCollection(np.stack([ps[vis], pm[vis]], axis=1), colors="#fff36b",
-                                                 linewidths=0.8, zorder=2))
-                ax.scatter(ps[vis, 0], ps[vis, 1], s=14, c="#ff8c00", edgecolors="k", linewidths=0.4, zorder=3)
-            ax.scatter(pm[vis, 0], pm[vis, 1], s=10, c="#00e5ff", edgecolors="k", linewidths=0.4, zorder=4)
+                marks["offset"] = ax.add_collection(LineCollection(
+                    np.stack([ps[vis], pm[vis]], axis=1), colors=colours["offset"], linewidths=0.8, zorder=2))
+                marks["scan"] = ax.scatter(ps[vis, 0], ps[vis, 1], s=14, c=colours["scan_mark"],
+                                           edgecolors=colours["edge"], linewidths=0.4, zorder=3)
+            marks["model"] = ax.scatter(pm[vis, 0], pm[vis, 1], s=10, c=colours["model_mark"],
+                                        edgecolors=colours["edge"], linewidths=0.4, zorder=4)
     cax = fig.add_subplot(grid[0, 2])
     if dist is not None:
         cb = fig.colorbar(ScalarMappable(Normalize(0, vmax), cmap), cax=cax, extend="max")
-        cb.set_label("skin-to-scan distance (mm)", color="#c8ccd4")
-        cb.ax.tick_params(colors="#c8ccd4")
+        cb.set_label("skin→scan distance (mm)" + (" · fixed scale" if fixed is not None else ""),
+                     color=colours["text"])
+        cb.ax.tick_params(colors=colours["text"])
     else:
         cax.set_axis_off()
     head = title or str((bundle.meta or {}).get("name") or "anatoface model")
@@ -284,10 +298,18 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
         att = dist[status > 0] if len(status) == len(dist) and np.any(status > 0) else dist
         att = att[np.isfinite(att)]
         if len(att):
-            head += f" · median {np.median(att):.2f} mm · 95% {np.percentile(att, 95):.2f} mm"
+            head += f" · skin→scan median {np.median(att):.2f} mm · 95% {np.percentile(att, 95):.2f} mm"
     if np.any(status == 0):
-        head += f" · {int(np.sum(status == 0)):,} interpolated vertices (shaded pink)"
-    fig.suptitle(head, color="#e6e8ec", fontsize=12)
+        from matplotlib.patches import Patch
+
+        marks["hole"] = Patch(color=HOLE_RGB, label="interpolated (no scan data)")
+    fig.suptitle(head, color=colours["title"], fontsize=12)
+    labels = {"scan": "landmark on the scan", "model": "landmark on the fitted skin",
+              "offset": "landmark offset (scan → skin)", "hole": f"interpolated: {int(np.sum(status == 0)):,} "
+              "vertices without scan data"}
+    if marks:
+        fig.legend([marks[k] for k in labels if k in marks], [labels[k] for k in labels if k in marks],
+                   loc="lower center", ncol=len(marks), frameon=False, labelcolor=colours["text"], fontsize=9)
 
     path = Path(path)
     with atomic_path(path) as tmp:
