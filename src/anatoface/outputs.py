@@ -69,6 +69,16 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
                   space=None if scan is None else scan.space)
         bundle.save(tmp / "model.npz")
         report = dict(bundle.report)
+        # every length in the folder is in mm (the scan was converted on reading, --units)
+        report["units"] = {"coordinates": "mm", "distances": "mm", "scan_units": (meta or {}).get("units") or "mm"}
+        dist = (bundle.extra or {}).get("skin_distance")
+        if dist is not None:
+            d = np.asarray(dist, dtype=np.float64)
+            status = np.asarray(bundle.status).reshape(-1)
+            d = d[(status > 0) & np.isfinite(d)] if len(status) == len(d) and np.any(status > 0) else d[np.isfinite(d)]
+            if len(d):  # the figure preview.png shows: from the observed skin vertices to the scan
+                report["skin_to_scan_mm"] = {"median": float(np.median(d)), "p95": float(np.percentile(d, 95)),
+                                             "n": int(len(d))}
         if meta:
             report["meta"] = meta
         (tmp / "report.json").write_text(json.dumps(report, indent=2, default=json_default) + "\n")
@@ -88,6 +98,42 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
                                muscles=bundle.muscles, landmarks=lms,
                                title="reconstruction: skin, adapted skull and muscles")
     return output
+
+
+def closing_line(folder: str | Path, wall_s: float) -> str:
+    """The line a reconstruction ends with: wall time, both distances with their direction, what was written.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The model folder just written (its ``report.json`` gives the figures).
+    wall_s : float
+        Seconds from the start of the command's work to the end of the writing.
+
+    Returns
+    -------
+    str
+        E.g. ``"in 24.1 s: scan→skin median 0.214 mm, skin→scan median 0.140 mm (observed skin),
+        coverage 91% of the face; wrote out/ (anatomy.png, ...)"``.
+    """
+    folder = Path(folder)
+    try:
+        r = json.loads((folder / "report.json").read_text())
+    except (OSError, ValueError):
+        r = {}
+
+    def median(key: str) -> str:
+        m = (r.get(key) or {}).get("median")
+        return "n/a" if m is None else f"{m:.3f}"
+
+    parts = [f"in {wall_s:.1f} s: scan→skin median {median('scan_to_model_mm')} mm"]
+    if "skin_to_scan_mm" in r:
+        parts.append(f"skin→scan median {median('skin_to_scan_mm')} mm (preview.png)")
+    cov = (r.get("coverage") or {}).get("face")
+    if cov is not None:
+        parts.append(f"coverage {cov:.0%} of the face")
+    names = ", ".join(sorted(p.name for p in folder.iterdir())) if folder.is_dir() else ""
+    return ", ".join(parts) + f"; wrote {folder}/ ({names})"
 
 
 def read_template(path: str | Path) -> np.ndarray:

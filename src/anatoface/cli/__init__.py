@@ -15,6 +15,7 @@ import logging
 import os
 import signal
 import sys
+import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -32,9 +33,26 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 console = Console(stderr=True)
 F = TypeVar("F", bound=Callable)
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from .. import __version__
+
+        typer.echo(f"anatoface {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main_options(
+    version: bool = typer.Option(False, "--version", "-V", callback=_print_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    """Animatable, anatomy-based head models (skin, skull, muscles) from 3D face scans."""
 
 #: modules that add commands to :data:`app` (imported in order; missing ones are skipped)
 COMMAND_MODULES = ("prototype", "reconstruct", "animate", "capture", "view", "apps")
@@ -119,6 +137,10 @@ def _terminate(signum, frame) -> None:
     os._exit(128 + signum)
 
 
+#: help of every command's ``-q/--quiet``
+QUIET_HELP = "Print nothing but errors (no progress, no 'wrote' lines)."
+
+
 def units_option(units: str | None) -> str | None:
     """The ``--units`` value checked (``None``: millimetres, with the reader's plausibility check)."""
     from ..io import UNIT_SCALE
@@ -187,7 +209,23 @@ def main(argv: list[str] | None = None) -> None:
     sys.exit(_run(argv))
 
 
+#: when :func:`main` started (perf_counter seconds), for closing lines that give the whole wall time
+_STARTED: float | None = None
+
+
+def started() -> float:
+    """When this command started: :func:`main`'s start (imports included), else now (embedded use).
+
+    Read once per command: a second call, or a call without :func:`main`, gives the present time.
+    """
+    global _STARTED
+    t, _STARTED = _STARTED, None
+    return time.perf_counter() if t is None else t
+
+
 def _run(argv: list[str] | None) -> int:
+    global _STARTED
+    _STARTED = time.perf_counter()
     _register()
     _setup_output()
     usage_error = _usage_error_class()

@@ -7,6 +7,7 @@ the end (:func:`anatoface.fsutil.atomic_files`), so a failure leaves none of the
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 import tempfile
@@ -20,7 +21,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from ..errors import InputError
 from ..fsutil import atomic_files, os_reason, resolve
-from . import app, console, name_list, units_option, user_errors
+from . import QUIET_HELP, app, console, name_list, units_option, user_errors
 
 #: image formats ``texture`` writes, by extension (Pillow format names)
 TEXTURE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF",
@@ -248,7 +249,7 @@ def texture(
     sources = [*input_files(model), Path(scan_path)] + ([Path(s.texture)] if textured and s.texture else [])
     # the temporary output exists before the work: an unwritable destination fails at once
     with atomic_files([output], inputs=sources) as (tmp,):
-        with console.status("transferring texture"):
+        with contextlib.nullcontext() if quiet else console.status("transferring texture"):
             if textured:
                 img = (s.texture_image if s.texture_image is not None
                        else np.asarray(Image.open(s.texture).convert("RGB")))
@@ -279,6 +280,7 @@ def morph_cmd(
     t: float = typer.Option(0.5, help="Blend of the .ply/.obj/.vtk skin (0 = A, 1 = B; -1 to 2, values outside "
                             "[0, 1] exaggerate the difference)."),
     frames: int = typer.Option(30, help=f"Animation frames from A to B in the .glb (2 to {MAX_FRAMES})."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help=QUIET_HELP),
 ) -> None:
     """Morph between two reconstructions (skin, skull and muscles stay in correspondence)."""
     from ..apps.morph import morph, morph_bundles
@@ -307,7 +309,9 @@ def morph_cmd(
             write_mesh(tmps[1], mid.skin_vertices, mid.skin_faces)
         else:
             write_mesh(tmps[0], mid.skin_vertices, mid.skin_faces, uv=mid.skin_uv if suffix == ".obj" else None)
-    console.print(f"wrote {' and '.join(escape(str(p)) for p in targets)} (t={t:g})")
+    if not quiet:
+        console.print(f"wrote {' and '.join(escape(str(p)) for p in targets)} (t={t:g}; the .glb in metres)"
+                      if suffix == ".glb" else f"wrote {escape(str(targets[0]))} (t={t:g}, mm)", highlight=False)
 
 
 @app.command("export")
@@ -518,6 +522,7 @@ def measure_cmd(
     output: Path | None = typer.Option(None, "-o", "--output",
                                        help="Also write the table as CSV: a row per model, a column per "
                                             "measurement (mm, indices in %), then the unobserved landmarks."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors (no table: use -o)."),
 ) -> None:
     """Anthropometric measurements of reconstructions: Farkas' distances (mm) and indices (%).
 
@@ -554,6 +559,8 @@ def measure_cmd(
                 w.writerow(["model", *names, "unobserved_landmarks"])
                 w.writerows([str(m), *(f"{r[k]:.3f}" for k in names), ";".join(n for n in proto.landmarks if n in u)]
                             for m, r, u in zip(models, rows, unseen, strict=True))
+    if quiet:
+        return
     table = Table(title="anthropometric measurements (Farkas 1994)")
     table.add_column("measurement", no_wrap=True)
     for m in models:
@@ -610,6 +617,7 @@ def database(
     captured: list[Path] = typer.Option(None, "--captured", help="An expression captured by 'anatoface "  # noqa: B008
                                         "capture' (its .json; repeat for more): every subject also makes it, named "
                                         "after the file."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help=QUIET_HELP),
 ) -> None:
     """Build a face-recognition database: each subject in every expression, intensity and pose, labelled."""
     from ..animate import preset
@@ -647,7 +655,11 @@ def database(
         while name in taken:  # the same folder twice, or two folders of one name
             name, k = f"{base}_{k}", k + 1
         subjects.append((name, b))
-    with console.status("building database") as st:
+    status = contextlib.nullcontext(None) if quiet else console.status("building database")
+    with status as st:
         build_database(subjects, output, params=params, rng=np.random.default_rng(seed),
-                       progress=lambda n: st.update(f"built {n}"), inputs=models)
-    console.print(f"wrote {escape(str(output))}/ (labels.csv, database.json, one folder per subject)")
+                       progress=(lambda n: None) if st is None else (lambda n: st.update(f"built {n}")),
+                       inputs=models)
+    if not quiet:
+        console.print(f"wrote {escape(str(output))}/ (labels.csv, database.json, one folder per subject)",
+                      highlight=False)

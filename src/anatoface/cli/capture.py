@@ -24,7 +24,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..errors import InputError
-from . import app, console, user_errors
+from . import QUIET_HELP, app, console, user_errors
 from .animate import EXPRESSION_NAME, load_head
 
 
@@ -73,6 +73,7 @@ def capture(
                                    "(0 to 100; 0 keeps the linear estimate)."),
     name: str = typer.Option("capture", "--name", help="Output file stem: letters, digits, '_', '-', '.', not "
                              "starting with '.'."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help=QUIET_HELP),
 ) -> None:
     """Find the muscle activations that pose NEUTRAL into EXPRESSIVE (replay them with animate --activations)."""
     from ..animate import Animator
@@ -105,7 +106,7 @@ def capture(
         anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f)
         controls = independent_controls(anim.controls)
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-        with Progress(*columns, console=console, transient=True) as bar:
+        with Progress(*columns, console=console, transient=True, disable=quiet) as bar:
             tasks = {"basis": bar.add_task("muscle responses", total=len(controls)),
                      "solve": bar.add_task("activations", total=params.iterations + 1)}
 
@@ -133,6 +134,8 @@ def capture(
         render_capture(t_png, anim.rest, skin_f, cap.target, cap.vertices, region=cap.region, forward=fwd, up=up,
                        title=f"{expressive.name}: {100 * cap.explained:.0f}% of the expression "
                              f"reproduced · residual RMS {cap.residual_rms_mm:.2f} mm of {cap.expression_rms_mm:.2f}")
+    if quiet:
+        return
     top = ", ".join(f"{k} {v:.2f}" for k, v in list(active.items())[:6]) or "none"
     console.print(f"{len(active)} controls active ({top}); {100 * cap.explained:.0f}% of the expression reproduced, "
                   f"residual RMS {cap.residual_rms_mm:.2f} mm of {cap.expression_rms_mm:.2f} mm; {seconds:.0f} s",

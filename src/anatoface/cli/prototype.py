@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from . import app, console, user_errors
+from . import QUIET_HELP, app, console, user_errors
 
 prototype_app = typer.Typer(help="Inspect and export the layered prototype head (skin, skull, muscles, landmarks).",
                             no_args_is_help=True)
@@ -88,6 +89,7 @@ def export(
     output: Path = typer.Option(..., "-o", "--output", help="Folder to write (replaced as a whole when it exists)."),
     dpi: int = typer.Option(110, help=f"Resolution of prototype.png, {MIN_DPI} to {MAX_DPI} dots per inch (the "
                             "figure is 12 x 7.2 inches)."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help=QUIET_HELP),
 ) -> None:
     """Write the prototype's layers to a folder.
 
@@ -106,7 +108,8 @@ def export(
         raise InputError(f"--dpi should be from {MIN_DPI} to {MAX_DPI}, got {dpi}")
     proto = load_prototype()
     skin, skull, muscles = proto.skin, proto.skull, proto.muscles
-    with console.status("exporting prototype"), atomic_dir(output, kind="prototype") as tmp:
+    with (contextlib.nullcontext() if quiet else console.status("exporting prototype"),
+          atomic_dir(output, kind="prototype") as tmp):
         write_layers(tmp, skin_vertices=skin.vertices, skin_faces=skin.faces, skull_vertices=skull.vertices,
                      skull_faces=skull.faces, muscles=muscles.to_dict(), landmarks=dict(proto.landmarks))
         np.save(tmp / "ict_index.npy", skin.ict_index)
@@ -115,5 +118,6 @@ def export(
                        skull_faces=skull.faces, muscles=muscles.to_dict(),
                        landmarks={n: skin.vertices[i] for n, i in proto.landmarks.items()},
                        title="anatoface prototype: skin, skull, muscles, landmarks", dpi=dpi)
-    console.print(f"wrote prototype to {escape(str(output))}/ (skin.ply, skull.ply, muscles.json, landmarks.json, "
-                  "landmarks.mrk.json, ict_index.npy, tissue_depth.json, prototype.png)")
+    if not quiet:
+        console.print(f"wrote prototype to {escape(str(output))}/ (skin.ply, skull.ply, muscles.json, landmarks.json, "
+                      "landmarks.mrk.json, ict_index.npy, tissue_depth.json, prototype.png)")

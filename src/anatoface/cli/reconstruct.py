@@ -1,7 +1,7 @@
 """``anatoface reconstruct`` and ``anatoface demo``: fit the prototype to a scan, write the outputs.
 
-Outputs go into a temporary sibling folder that is renamed onto OUTDIR at the end,
-so an existing OUTDIR is replaced whole or left untouched, never half-overwritten.
+Outputs go into a temporary sibling folder that is renamed onto the output folder (``-o``)
+at the end, so an existing one is replaced whole or left untouched, never half-overwritten.
 Every fit option is derived from :class:`anatoface.skin.FitParams` (names, types,
 defaults and help); a ``--config`` TOML file sets them too, options on the command
 line win.
@@ -14,6 +14,7 @@ import inspect
 import os
 import re
 import shutil
+import time
 import typing
 from pathlib import Path
 from typing import Any, Optional
@@ -223,8 +224,10 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
          meta: dict | None = None, quiet: bool = False, layers: bool = True, pictures: bool = True,
          landmark_names: list[str] | None = None, template: Path | None = None):
     """Reconstruct a scan file into ``outdir`` with a progress bar per stage (:func:`anatoface.outputs.reconstruct_file`)."""
-    from ..outputs import reconstruct_file
+    from ..outputs import closing_line, reconstruct_file
+    from . import started
 
+    t_start = started()  # the command's start, so the closing line gives the whole wall time
     with progress_bar(disable=quiet) as prog:
         cb = _StageProgress(prog)
         writing: list[int] = []
@@ -239,13 +242,7 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
                                  landmark_names=landmark_names, template=template)
         for tid in writing:
             prog.update(tid, completed=1)
-    r = recon.report
-    s2m = r["scan_to_model_mm"]
-    med = "n/a" if s2m["median"] is None else f"{s2m['median']:.3f}"
-    console.print(f"[green]done[/] in {r['seconds']:.1f} s: scan-to-model median {med} mm, "
-                  f"coverage {r['coverage']['face']:.0%} of the face; wrote {escape(str(outdir))}/ "
-                  f"({', '.join(sorted(p.name for p in Path(outdir).iterdir()))})",
-                  highlight=False)
+    console.print(f"[green]done[/] {escape(closing_line(outdir, time.perf_counter() - t_start))}", highlight=False)
     return recon
 
 
@@ -300,12 +297,12 @@ def reconstruct_cmd(
                                   help="Also write preview.png, anatomy.png and the offline viewer page view.html."),
     fit_options: dict | None = None,
 ) -> None:
-    """Fit the prototype skin to SCAN and write the model folder OUTDIR.
+    """Fit the prototype skin to SCAN and write its model folder (-o, default SCAN-model).
 
-    OUTDIR gets skin.ply (fitted skin, prototype vertex order), model.npz (every layer:
-    skin, per-vertex status, transform, adapted skull and muscles), report.json (scan-to-model
-    distances, landmark residuals, coverage, time per stage) and, unless --no-pictures,
-    preview.png, anatomy.png and view.html. An existing OUTDIR is replaced only once the new
+    The folder gets skin.ply (fitted skin, prototype vertex order, mm), model.npz (every layer:
+    skin, per-vertex status, transform, adapted skull and muscles), report.json (scan→skin and
+    skin→scan distances, landmark residuals, coverage, time per stage) and, unless --no-pictures,
+    preview.png, anatomy.png and view.html. An existing folder is replaced only once the new
     one is complete, and only if it is empty or an earlier model folder.
     """
     units_option(units)

@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from . import app, console, user_errors
+from . import QUIET_HELP, app, console, user_errors
 
 
 @contextlib.contextmanager
@@ -26,6 +26,7 @@ def _fit_progress(disable: bool):
 
 #: the options the viewer page and the landmark page share
 OpenOption = Annotated[bool, typer.Option("--open", help="Open the page in the default web browser.")]
+QuietOption = Annotated[bool, typer.Option("-q", "--quiet", help=QUIET_HELP)]
 ScreenshotOption = Annotated[Path | None, typer.Option("--screenshot", help="Also save a picture (.png, .jpg or "
                                                        ".jpeg) of the page rendered by headless chromium (needs "
                                                        "playwright and chromium).")]
@@ -51,16 +52,18 @@ def _check_outputs(page: Path, screenshot: Path | None) -> None:
 
 
 def _report(page: Path, extra: str, screenshot: Path | None, errors: list[str], open_browser: bool,
-            fragment: str) -> None:
+            fragment: str, quiet: bool = False) -> None:
     """Say what was written (page size, ``extra``), the page's console errors, and open the page if asked."""
+    if open_browser:
+        webbrowser.open(page.resolve().as_uri() + fragment)
+    if quiet:
+        return
     size = page.stat().st_size / 1e6
     console.print(f"wrote {escape(str(page))} ({size:.1f} MB{'; ' + extra if extra else ''})", highlight=False)
     if screenshot is not None:
         console.print(f"wrote {escape(str(screenshot))}", highlight=False)
         for e in errors:
             console.print(f"[yellow]page console error:[/] {escape(str(e))}", highlight=False)
-    if open_browser:
-        webbrowser.open(page.resolve().as_uri() + fragment)
 
 
 @app.command("view")
@@ -77,6 +80,7 @@ def view(
     state: Annotated[str, typer.Option("--state", help="Initial page settings, also used for the screenshot, "
                                        "as key=value pairs joined by &, e.g. 'view=left&side_by_side=1' or "
                                        "'opacity.scan=1&muscles_linear=1'.")] = "",
+    quiet: QuietOption = False,
 ) -> None:
     """Write a self-contained HTML page (works offline) to inspect a reconstruction.
 
@@ -106,7 +110,7 @@ def view(
             write_page(model_dir, tmp_page, scan=scan_mesh)
             errors = screenshot_page(tmp_page, tmp_shot, state=state)
         out = page
-    _report(out, "", screenshot, errors, open_browser, "#" + state.lstrip("#") if state else "")
+    _report(out, "", screenshot, errors, open_browser, "#" + state.lstrip("#") if state else "", quiet)
 
 
 @app.command("landmarks")
@@ -130,6 +134,7 @@ def landmarks(
     screenshot: ScreenshotOption = None,
     select: Annotated[str | None, typer.Option("--select", help="Landmark selected when the page opens "
                                                "(default: the first one not placed).")] = None,
+    quiet: QuietOption = False,
 ) -> None:
     """Write a page (works offline) to place the 23 prototype landmarks on a scan by clicking.
 
@@ -158,9 +163,9 @@ def landmarks(
     if select is not None and select not in LANDMARK_NAMES:
         raise InputError(f"--select {select!r} is not a landmark name; the prototype's are {', '.join(LANDMARK_NAMES)}")
     errors: list[str] = []
-    if guess:
+    if guess and not quiet:
         console.print("first guesses: fitting the prototype without landmarks", highlight=False)
-    with _fit_progress(disable=not guess) as cb:
+    with _fit_progress(disable=not guess or quiet) as cb:
         kw = {"units": units, "start": start, "landmark_names": names, "guess": guess, "select": select,
               "progress": cb}
         if screenshot is None:
@@ -176,4 +181,4 @@ def landmarks(
             out = page
     extra = ", ".join(s for s in (f"{n_start} from {start.name}" if start is not None else "",
                                   f"{n_guess} guessed" if guess else "") if s)
-    _report(out, extra, screenshot, errors, open_browser, "")
+    _report(out, extra, screenshot, errors, open_browser, "", quiet)
