@@ -191,7 +191,7 @@ def test_page_is_self_contained_and_carries_the_layers():
     assert data["muscle_kinds"] == ["linear", "sheet", "sphincter"]
     assert data["landmarks"]["residual_mm"] == [2.0, 2.0, 2.0]
     assert ["iterations", "7"] in data["report"]
-    assert ["scan_to_model_mm.median", "2"] in data["report"]
+    assert ["scan→skin distance · median (mm)", "2"] in data["report"]
 
 
 def test_unknown_distances_are_left_uncoloured(tmp_path):
@@ -232,8 +232,18 @@ def test_large_point_scans_are_subsampled(monkeypatch):
 def test_report_rows_flatten_and_format():
     rows = report_rows({"a": {"b": 1.23456, "c": [1, 2]}, "ok": True, "n": 12345, "tiny": 1e-6,
                         "big": list(range(50))})
-    assert rows == [["a.b", "1.235"], ["a.c", "1, 2"], ["ok", "yes"], ["n", "12,345"], ["tiny", "1e-06"],
+    assert rows == [["a · b", "1.235"], ["a · c", "1, 2"], ["ok", "yes"], ["count", "12,345"], ["tiny", "1e-06"],
                     ["big", "[50 values]"]]
+
+
+def test_report_labels_are_written_for_people():
+    from anatoface.viewer.html import report_label
+
+    assert report_label(["scan_to_model_mm", "median"]) == "scan→skin distance · median (mm)"
+    assert report_label(["skin_to_scan_mm", "p95"]) == "skin→scan distance · 95th percentile (mm)"
+    assert report_label(["coverage", "face"]) == "coverage · face"
+    assert report_label(["stages", "fine", "iterations"]) == "stage fine · iterations"
+    assert "_" not in report_label(["alignment", "icp_rms_mm"])
 
 
 @pytest.mark.skipif(not JAMES.is_file(), reason="james scan not in ANATOFACE_DATA")

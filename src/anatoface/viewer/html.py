@@ -273,16 +273,65 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
-def report_rows(report: dict | None, prefix: str = "") -> list[list[str]]:
-    """Flatten a nested report into ``[key, formatted value]`` rows (nested keys joined by '.')."""
+#: how the viewer's report panel names the report's groups and figures (others: their key, spaced)
+REPORT_LABELS = {
+    "scan_to_model_mm": "scan→skin distance", "skin_to_scan_mm": "skin→scan distance",
+    "landmark_residuals_mm": "landmark residual", "landmark_residual_mean_mm": "mean landmark residual",
+    "landmarks_snapped_mm": "landmark snapped by", "tissue_depth": "tissue depth", "stages": "stage",
+    "median": "median", "rms": "RMS", "p95": "95th percentile", "p05": "5th percentile", "n": "count",
+    "min": "minimum", "overlap_fraction": "share of scan points near the skin", "n_scan_points": "scan points",
+    "unfolded_triangles": "unfolded triangles", "flipped_triangles": "flipped triangles",
+    "stages_at_cap": "stages stopped at their iteration cap", "seconds": "time", "landmark_rms_mm": "landmark RMS",
+    "icp_iterations": "ICP iterations", "icp_rms_mm": "ICP RMS", "icp_inliers": "ICP inliers",
+    "landmark_warp_max_mm": "largest landmark warp", "skin": "whole skin", "inside_hits": "rays inside the skull",
+    "scan_units": "scan file", "overlap": "overlap",
+}
+
+
+def report_label(keys: list[str]) -> str:
+    """A report figure's name for people, from its nested keys, with its unit.
+
+    Examples
+    --------
+    >>> report_label(["scan_to_model_mm", "overlap_fraction"])
+    'scan→skin distance · share of scan points near the skin'
+    >>> report_label(["stages", "coarse-1", "seconds"])
+    'stage coarse-1 · time (s)'
+    >>> report_label(["landmark_residuals_mm", "alare_R"])
+    'landmark residual · alare_R (mm)'
+    """
+    words, unit = [], ""
+    for i, k in enumerate(keys):
+        key = str(k)
+        if key.endswith("_mm") or key == "tissue_depth":
+            unit = "mm"
+        name = REPORT_LABELS.get(key)
+        if name is None:  # a landmark or stage name stays as it is; other keys are spaced
+            name = key if (i and keys[i - 1] in ("landmark_residuals_mm", "landmarks_snapped_mm", "stages")) \
+                else key.removesuffix("_mm").replace("_", " ")
+        words.append(name)
+    if keys and keys[-1] == "seconds":
+        unit = "s"
+    elif keys and keys[-1] in ("n", "overlap_fraction", "iterations", "steps", "icp_iterations", "icp_inliers",
+                               "inside_hits", "converged"):
+        unit = ""
+    text = words[0] + (f" {words[1]}" if keys[0] == "stages" and len(words) > 1 else "")
+    rest = words[2:] if keys[0] == "stages" else words[1:]
+    if rest:
+        text += " · " + " · ".join(rest)
+    return text + (f" ({unit})" if unit else "")
+
+
+def report_rows(report: dict | None, prefix: tuple[str, ...] = ()) -> list[list[str]]:
+    """Flatten a nested report into ``[label, formatted value]`` rows (:func:`report_label`)."""
     rows: list[list[str]] = []
     for k, v in (report or {}).items():
-        key = f"{prefix}{k}"
+        keys = (*prefix, str(k))
         if isinstance(v, dict):
             if len(rows) < 400:
-                rows.extend(report_rows(v, key + "."))
+                rows.extend(report_rows(v, keys))
         else:
-            rows.append([key, _fmt(v)])
+            rows.append([report_label(list(keys)), _fmt(v)])
     return rows
 
 

@@ -294,7 +294,7 @@
   if (S.distance_stats) {
     const st = S.distance_stats;
     panel.append(el('p', { class: 'summary' },
-      `skin-to-scan distance (data-attached vertices): median ${st.median.toFixed(2)} mm, ` +
+      `skin→scan distance (vertices with scan data): median ${st.median.toFixed(2)} mm, ` +
       `95th percentile ${st.p95.toFixed(2)} mm, max ${st.max.toFixed(2)} mm`));
   }
   const groups = {};
