@@ -782,6 +782,19 @@ def load_landmarks_for_fit(path: str | Path, *, units: Units | None = None,
     return validate_landmarks(lms, min_count=min_count)
 
 
+def _positions(landmarks: Mapping[str, object]) -> list[tuple[str, np.ndarray]]:
+    """``landmarks`` checked: (name, (3,) float64) pairs in order."""
+    if not isinstance(landmarks, Mapping):
+        raise InputError(f"`landmarks` should be a dict of name -> (3,) position, got {type(landmarks).__name__}")
+    out = []
+    for k, v in landmarks.items():
+        p = np.asarray(v, dtype=np.float64)
+        if p.shape != (3,):
+            raise InputError(f"landmark {k!r} should have shape (3,), shape is {p.shape}")
+        out.append((str(k), p))
+    return out
+
+
 def write_landmarks_json(path: str | Path, landmarks: Mapping[str, object]) -> Path:
     """Write ``{"name": [x, y, z]}`` JSON (mm), atomically.
 
@@ -796,14 +809,7 @@ def write_landmarks_json(path: str | Path, landmarks: Mapping[str, object]) -> P
     Path
     """
     path = Path(path)
-    if not isinstance(landmarks, Mapping):
-        raise InputError(f"`landmarks` should be a dict of name -> (3,) position, got {type(landmarks).__name__}")
-    doc = {}
-    for k, v in landmarks.items():
-        p = np.asarray(v, dtype=np.float64)
-        if p.shape != (3,):
-            raise InputError(f"landmark {k!r} should have shape (3,), shape is {p.shape}")
-        doc[str(k)] = [float(c) if np.isfinite(c) else None for c in p]
+    doc = {k: [float(c) if np.isfinite(c) else None for c in p] for k, p in _positions(landmarks)}
     atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
     return path
 
@@ -811,16 +817,12 @@ def write_landmarks_json(path: str | Path, landmarks: Mapping[str, object]) -> P
 def write_landmarks_csv(path: str | Path, landmarks: Mapping[str, object]) -> Path:
     """Write ``name,x,y,z`` CSV with a header (mm, full float precision), atomically."""
     path = Path(path)
-    if not isinstance(landmarks, Mapping):
-        raise InputError(f"`landmarks` should be a dict of name -> (3,) position, got {type(landmarks).__name__}")
+    pts = _positions(landmarks)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["name", "x", "y", "z"])
-    for k, v in landmarks.items():
-        p = np.asarray(v, dtype=np.float64)
-        if p.shape != (3,):
-            raise InputError(f"landmark {k!r} should have shape (3,), shape is {p.shape}")
-        w.writerow([str(k)] + [repr(float(c)) for c in p])
+    for k, p in pts:
+        w.writerow([k] + [repr(float(c)) for c in p])
     atomic_write_text(path, buf.getvalue())
     return path
 
@@ -858,13 +860,8 @@ def write_landmarks_slicer(path: str | Path, landmarks: Mapping[str, object], *,
     """
     path = Path(path)
     check_space(space)
-    if not isinstance(landmarks, Mapping):
-        raise InputError(f"`landmarks` should be a dict of name -> (3,) position, got {type(landmarks).__name__}")
     points = []
-    for i, (k, v) in enumerate(landmarks.items()):
-        p = np.asarray(v, dtype=np.float64)
-        if p.shape != (3,):
-            raise InputError(f"landmark {k!r} should have shape (3,), shape is {p.shape}")
+    for i, (k, p) in enumerate(_positions(landmarks)):
         placed = bool(np.isfinite(p).all())
         points.append({"id": str(i + 1), "label": str(k),
                        "position": [float(c) for c in p] if placed else [0.0, 0.0, 0.0],
@@ -874,19 +871,6 @@ def write_landmarks_slicer(path: str | Path, landmarks: Mapping[str, object], *,
                         "controlPoints": points}]}
     atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
     return path
-
-
-def _positions(landmarks: Mapping[str, object]) -> list[tuple[str, np.ndarray]]:
-    """``landmarks`` checked: (name, (3,) float64) pairs in order."""
-    if not isinstance(landmarks, Mapping):
-        raise InputError(f"`landmarks` should be a dict of name -> (3,) position, got {type(landmarks).__name__}")
-    out = []
-    for k, v in landmarks.items():
-        p = np.asarray(v, dtype=np.float64)
-        if p.shape != (3,):
-            raise InputError(f"landmark {k!r} should have shape (3,), shape is {p.shape}")
-        out.append((str(k), p))
-    return out
 
 
 def write_landmarks_pp(path: str | Path, landmarks: Mapping[str, object], *, mesh_name: str = "") -> Path:

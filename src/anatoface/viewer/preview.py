@@ -67,6 +67,14 @@ def check_vmax(vmax: float | None, *, name: str = "`vmax`") -> float | None:
     return x
 
 
+def save_png(fig: Any, path: str | Path, *, dpi: int) -> Path:
+    """Save a matplotlib figure as a PNG atomically, on its own background colour."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi, facecolor=fig.get_facecolor())
+    return path
+
+
 def view_basis(view: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Screen axes of an orthographic view.
 
@@ -311,7 +319,4 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
         fig.legend([marks[k] for k in labels if k in marks], [labels[k] for k in labels if k in marks],
                    loc="lower center", ncol=len(marks), frameon=False, labelcolor=colours["text"], fontsize=9)
 
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi, facecolor=fig.get_facecolor())
-    return path
+    return save_png(fig, path, dpi=dpi)

@@ -13,8 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..fsutil import atomic_path
-from .preview import check_theme, draw_panel, view_basis
+from .preview import check_theme, draw_panel, save_png, view_basis
 
 
 def render_scree(path: str | Path, variances: np.ndarray, *, n_kept: int, theme: str = "print",
@@ -69,10 +68,7 @@ def render_scree(path: str | Path, variances: np.ndarray, *, n_kept: int, theme:
               frameon=False, labelcolor=colours["text"], fontsize=8)
     ax.set_title(f"scree plot: {n_kept} of {len(var)} components kept", color=colours["title"], fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi, facecolor=fig.get_facecolor())
-    return path
+    return save_png(fig, path, dpi=dpi)
 
 
 def render_modes(path: str | Path, model, *, reference: np.ndarray, n_modes: int = 3, sd: float = 2.0,
@@ -155,7 +151,4 @@ def render_modes(path: str | Path, model, *, reference: np.ndarray, n_modes: int
         cb = fig.colorbar(ScalarMappable(Normalize(-lim, lim), cmap), cax=cax)
         cb.set_label("outward (+) / inward (−) from the mean, mm", color=colours["text"], fontsize=8)
         cb.ax.tick_params(colors=colours["text"], labelsize=7)
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi, facecolor=fig.get_facecolor())
-    return path
+    return save_png(fig, path, dpi=dpi)
