@@ -27,7 +27,7 @@ log = logging.getLogger(__name__)
 
 def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
                     meta: dict | None = None, pictures: bool = True,
-                    inputs: Sequence[str | Path] = ()) -> Path:
+                    inputs: Sequence[str | Path] = (), theme: str = "dark", vmax: float | None = None) -> Path:
     """Write a reconstruction's files into ``output`` (atomically, as a whole).
 
     Parameters
@@ -43,6 +43,11 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
         Write ``preview.png`` / ``anatomy.png``.
     inputs : sequence of paths
         Input files; ``output`` may not hold them (:func:`anatoface.fsutil.check_output_dir`).
+    theme : {'dark', 'print'}
+        Colours of ``preview.png``.
+    vmax : float, optional
+        Top of ``preview.png``'s distance scale, mm (the same for a cohort makes its pictures
+        comparable); default: chosen per model.
 
     Returns
     -------
@@ -52,7 +57,10 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
     from .fsutil import atomic_dir
     from .io.writers import write_ply
     from .model import json_default
+    from .viewer.preview import check_theme, check_vmax
 
+    check_theme(theme)
+    check_vmax(vmax)
     bundle = rec.to_bundle(meta=meta)
     shown = None  # the scan as the pictures draw it, built once for all of them
     if pictures and scan is not None:
@@ -85,7 +93,7 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
         if pictures:
             from .viewer import render_preview, write_page
 
-            render_preview(bundle, tmp / "preview.png", scan=shown)
+            render_preview(bundle, tmp / "preview.png", scan=shown, theme=theme, vmax=vmax)
             write_page(tmp, tmp / "view.html", scan=shown)
             if bundle.muscles:
                 from .viewer.anatomy_figure import render_anatomy
