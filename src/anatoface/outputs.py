@@ -300,9 +300,10 @@ def write_head_glb(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
         The neutral skin.
     skin_faces : (F, 3) int64
     uv : (V, 2) float64, optional
-        One texture coordinate per vertex (OBJ convention).
+        One texture coordinate per vertex (OBJ convention; the prototype's layout, u in [0, 2]).
     texture : path or (H, W, 3|4) uint8, optional
-        The texture atlas (needs ``uv``).
+        The texture atlas of ``anatoface texture`` (needs ``uv``, which is then divided into
+        the image's [0, 1]: :func:`anatoface.apps.texture.atlas_uv`).
     expressions : dict of str to (V, 3) float64, mm, optional
         Displacement of each expression from the neutral skin (the morph targets, in order).
     animations : sequence of dict
@@ -327,6 +328,10 @@ def write_head_glb(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
     from .io.gltf import MM_TO_M, GlbLayer, write_glb
     from .mesh import vertex_normals
 
+    if texture is not None and uv is not None:
+        from .apps.texture import atlas_uv
+
+        uv = atlas_uv(uv)
     v = np.asarray(skin_vertices, dtype=np.float64)
     f = np.asarray(skin_faces, dtype=np.int64)
     n0 = vertex_normals(v, f)
@@ -382,7 +387,8 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
         Anatomical coordinate system of the coordinates, written into the mesh headers and
         the Slicer point lists (3D Slicer then places them on the scan).
     uv : (V, 2) float64, optional
-        One UV per skin vertex (OBJ and GLB; preferred over ``corner_uv``: the order stays).
+        One UV per skin vertex (OBJ and GLB; preferred over ``corner_uv``: the order stays);
+        with ``texture``, divided into the atlas image's [0, 1].
     texture : path or (H, W, 3|4) uint8, optional
         Texture atlas of the skin (OBJ: an MTL and the image beside the mesh; GLB: embedded).
     point_data : dict of str to (V,) numbers, optional
@@ -416,6 +422,11 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
     if bad:
         raise InputError(f"unknown landmark format(s) {', '.join(bad)}; choose from {', '.join(LANDMARK_FORMATS)}")
     folder = Path(folder)
+    if texture is not None and fmt == "obj":  # the atlas image spans the layout's tiles (u in [0, 2])
+        from .apps.texture import atlas_uv
+
+        uv = None if uv is None else atlas_uv(uv)
+        corner_uv = None if corner_uv is None else atlas_uv(corner_uv)
 
     def mesh(name: str, v: np.ndarray, f: np.ndarray, skin: bool) -> str:
         path = folder / f"{name}.{fmt}"

@@ -29,8 +29,9 @@ def exported(tmp_path_factory, prototype):
                     skull_vertices=sk.vertices, skull_faces=sk.faces, muscles=prototype.muscles.to_dict(),
                     meta={"name": "subject_07", "units": "m"}, extra={"skin_distance": dist})
     b.save(root / "model" / "model.npz")
-    img = np.zeros((32, 64, 3), np.uint8)
-    img[..., 0] = 200
+    img = np.zeros((32, 64, 3), np.uint8)  # the atlas: tile u in [0, 1] red, tile [1, 2] blue
+    img[:, :32, 0] = 220
+    img[:, 32:, 2] = 220
     from PIL import Image
 
     Image.fromarray(img).save(root / "atlas.png")
@@ -72,7 +73,11 @@ def test_obj_three_readers_keep_order_and_texture(exported, prototype):
     for got, tol in ((t.vertices, 1e-12), (m.points, 1e-12), (pv, 1e-4)):  # VTK: float32 points
         assert len(got) == 11248
         np.testing.assert_allclose(np.asarray(got), v, atol=tol)
-    np.testing.assert_allclose(np.asarray(t.visual.uv), prototype.skin.uv, atol=1e-12)
+    uv = prototype.skin.uv
+    np.testing.assert_allclose(np.asarray(t.visual.uv), uv * [0.5, 1.0], atol=1e-12)  # one image, both tiles
+    rgb = np.asarray(t.visual.to_color().vertex_colors)[:, :3].astype(int)
+    first, second = uv[:, 0] < 0.95, uv[:, 0] > 1.05
+    assert (rgb[first, 0] > 150).mean() > 0.99 and (rgb[second, 2] > 150).mean() > 0.99
     text = p.read_text()
     assert "mtllib skin.mtl" in text and "# UNITS=mm" in text
     assert "map_Kd skin.png" in (root / "obj" / "skin.mtl").read_text() and (root / "obj" / "skin.png").is_file()
@@ -108,7 +113,8 @@ def test_glb_three_readers(exported):
     while not hasattr(block, "GetPoints"):
         block = block.GetBlock(0)
     np.testing.assert_allclose(vtk_to_numpy(block.GetPoints().GetData()), v / 1000.0, atol=1e-7)  # metres too
-    assert read_glb(p).texture is not None
+    g = read_glb(p)
+    assert g.texture is not None and 0 <= g.uv[:, 0].min() and g.uv[:, 0].max() <= 1.0
 
 
 def test_output_units_scan(exported):

@@ -377,3 +377,21 @@ class _Atlas:
             iy, ix = ndimage.distance_transform_edt(~mask, return_distances=False, return_indices=True)
             img = img[iy, ix]
         return TextureTransfer(img, mask, self.u_max)
+
+
+def atlas_uv(uv: np.ndarray) -> np.ndarray:
+    """Texture coordinates of the prototype's UV layout on one image of its atlas, (V, 2) or (F, 3, 2).
+
+    The ICT layout spans two tiles (u in [0, 2]) and :func:`transfer_texture` draws both into one
+    image twice as wide as high; an OBJ or GLB that carries that image needs u divided by the
+    number of tiles, so that a reader's [0, 1] spans the whole image.
+
+    Examples
+    --------
+    >>> atlas_uv(np.array([[0.5, 0.25], [1.5, 0.75]])).tolist()
+    [[0.25, 0.25], [0.75, 0.75]]
+    """
+    out = np.array(uv, dtype=np.float64)
+    tiles = max(1.0, float(np.ceil(out[..., 0].max() - 1e-9)))
+    out[..., 0] /= tiles
+    return out

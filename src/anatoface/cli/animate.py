@@ -243,6 +243,13 @@ def animate(
                  frames=frames, fps=fps, name=name, texture=texture, layers=layers, quiet=quiet)
 
 
+def _atlas(uv):
+    """The UVs on the texture atlas image (:func:`anatoface.apps.texture.atlas_uv`), None stays None."""
+    from ..apps.texture import atlas_uv
+
+    return None if uv is None else atlas_uv(uv)
+
+
 def _check_common(frames: int, fps: float, texture: Path | None, label: str) -> None:
     if not (2 <= frames <= MAX_FRAMES):
         raise InputError(f"--frames should be from 2 to {MAX_FRAMES}, got {frames}")
@@ -297,7 +304,8 @@ def _animate_presets(model: str, out: Path, names: list[str], *, frames: int, fp
                        skull_vertices=skull_v if layers else None, skull_faces=skull_f if layers else None,
                        muscles=muscles.to_dict() if layers else None)
         for k, n in enumerate(names):
-            write_mesh(tmps[1 + 2 * k], finals[n], skin_f, uv=uv)
+            write_mesh(tmps[1 + 2 * k], finals[n], skin_f, uv=_atlas(uv) if texture is not None else uv,
+                       texture=texture)
             write_mesh(tmps[2 + 2 * k], finals[n], skin_f)
         save_expressions(tmps[-1], keep_names, keep)
     if not quiet:
@@ -377,7 +385,7 @@ def _animate_one(model: str, out: Path, *, expression: str | None, au: str | Non
                        animations=[{"times": times, "weights": weights[:, None], "name": f"neutral-to-{label}"}],
                        skull_vertices=skull_v if layers else None, skull_faces=skull_f if layers else None,
                        muscles=muscles.to_dict() if layers else None, name=label)
-        write_mesh(t_obj, final, skin_f, uv=uv, texture=texture)
+        write_mesh(t_obj, final, skin_f, uv=_atlas(uv) if texture is not None else uv, texture=texture)
         write_mesh(t_ply, final, skin_f)
         save_expressions(t_store, names, displacements)
     moved = np.linalg.norm(disp, axis=1)
