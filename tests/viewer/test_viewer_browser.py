@@ -151,7 +151,7 @@ def test_opacity_morph_slider_and_views(viewer):
 
 def test_panel_shows_report_and_controls(viewer):
     text = viewer.page.locator("#panel").inner_text()
-    assert "landmark_rms_mm" in text and "1.5" in text
+    assert "landmark RMS (mm)" in text and "1.5" in text and "landmark_rms_mm" not in text  # labels for people
     assert "Expressions" in text and "jaw_open" in text
     cb = viewer.page.locator("#colorbar").inner_text()
     assert "mm" in cb and "interpolated" in cb
