@@ -362,7 +362,7 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
                  corner_uv: np.ndarray | None = None, fmt: str = "ply", space: str | None = None,
                  uv: np.ndarray | None = None, texture: Any = None, point_data: dict | None = None,
                  stem: str = "landmarks", landmark_formats: Sequence[str] = ("mrk.json",),
-                 units: str = "mm") -> list[str]:
+                 units: str = "mm", expressions: dict[str, np.ndarray] | None = None) -> list[str]:
     """Write a head's layers into an existing folder, each a file other tools read.
 
     Parameters
@@ -400,6 +400,9 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
         Point lists to write beside ``landmarks.json``.
     units : {'mm', 'cm', 'm'}
         Unit of the coordinates, written into the mesh and point-list headers.
+    expressions : dict of str to (V, 3) float64, mm, optional
+        Expression displacements of the skin (``animate``'s ``expressions.npz``): morph targets
+        of ``head.glb``, each with a one-second animation from neutral (GLB only).
 
     Returns
     -------
@@ -443,8 +446,11 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
     if fmt == "glb":
         if units != "mm":
             raise InputError("glb files are written in metres (their unit); leave out the output units")
+        clips = [{"name": f"neutral-to-{n}", "times": np.linspace(0.0, 1.0, 2), "weights": {n: np.array([0.0, 1.0])}}
+                 for n in expressions or {}]
         write_head_glb(folder / "head.glb", skin_vertices, skin_faces, uv=uv, texture=texture,
-                       skull_vertices=skull_vertices, skull_faces=skull_faces, muscles=muscles)
+                       skull_vertices=skull_vertices, skull_faces=skull_faces, muscles=muscles,
+                       expressions=expressions, animations=clips)
         written = ["head.glb"]
     else:
         written = [mesh("skin", skin_vertices, skin_faces, True)]
@@ -485,6 +491,24 @@ def model_stem(model: str | Path, meta: dict) -> str:
     return "landmarks"
 
 
+def _stored_expressions(model: Path, n: int) -> dict[str, np.ndarray] | None:
+    """The expressions ``animate`` stored beside a model (``expressions.npz``), when they fit its skin."""
+    path = (model if model.is_dir() else model.parent) / "expressions.npz"
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            names, disp = [str(x) for x in z["names"]], np.asarray(z["displacements"], dtype=np.float64)
+    except Exception as exc:  # noqa: BLE001 - a broken file is the user's to fix, the export goes on
+        log.warning("%s: not a readable expressions file (%s); head.glb has no morph targets", path,
+                    " ".join(str(exc).split()) or type(exc).__name__)
+        return None
+    if disp.shape != (len(names), n, 3):
+        log.warning("%s holds expressions of another skin; head.glb has no morph targets", path)
+        return None
+    return dict(zip(names, disp, strict=True)) or None
+
+
 def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply", texture: Any = None,
                   units: str = "mm") -> list[str]:
     """Export a reconstruction's layers (skin, skull, muscles, landmarks) to a folder.
@@ -496,7 +520,8 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply", te
     Slicer and SlicerMorph, ``<name>.pp`` for MeshLab). The skin keeps the prototype's
     vertex order in every format (OBJ: one UV per vertex); PLY and VTK skins carry the
     per-vertex ``observed`` flag (1 where the fit found scan data) and ``distance_mm``
-    (skin to scan, NaN where unknown) when the model has them.
+    (skin to scan, NaN where unknown) when the model has them. A GLB export carries the
+    expressions ``anatoface animate`` stored in the model folder as named morph targets.
 
     Parameters
     ----------
@@ -552,12 +577,13 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply", te
     if dist is not None and np.shape(dist) == (len(b.skin_vertices),):
         data["distance_mm"] = np.asarray(dist, dtype=np.float64)
     skull = None if b.skull_vertices is None else b.skull_vertices * k
+    expressions = _stored_expressions(model, len(b.skin_vertices)) if fmt == "glb" else None
     with atomic_dir(output, kind="layers", inputs=[source]) as tmp:
         return write_layers(tmp, skin_vertices=b.skin_vertices * k, skin_faces=b.skin_faces,
                             skull_vertices=skull, skull_faces=b.skull_faces, muscles=b.muscles,
                             landmarks=dict(proto.landmarks), uv=proto.skin.uv, fmt=fmt, space=space,
                             texture=texture, point_data=data, stem=model_stem(model, b.meta),
-                            landmark_formats=LANDMARK_FORMATS, units=units)
+                            landmark_formats=LANDMARK_FORMATS, units=units, expressions=expressions)
 
 
 def subject_ids(models: Sequence[str | Path]) -> list[str]:

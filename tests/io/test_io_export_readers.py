@@ -6,6 +6,9 @@ for the legacy ``.vtk`` that meshio does not read (it reads no POLYDATA), anatof
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -29,6 +32,9 @@ def exported(tmp_path_factory, prototype):
                     skull_vertices=sk.vertices, skull_faces=sk.faces, muscles=prototype.muscles.to_dict(),
                     meta={"name": "subject_07", "units": "m"}, extra={"skin_distance": dist})
     b.save(root / "model" / "model.npz")
+    up = np.zeros((2, len(s.vertices), 3), np.float32)
+    up[0, :, 1], up[1, :, 2] = 1.0, -1.0
+    np.savez(root / "model" / "expressions.npz", names=np.array(["up", "back"]), displacements=up)
     img = np.zeros((32, 64, 3), np.uint8)  # the atlas: tile u in [0, 1] red, tile [1, 2] blue
     img[:, :32, 0] = 220
     img[:, 32:, 2] = 220
@@ -115,6 +121,12 @@ def test_glb_three_readers(exported):
     np.testing.assert_allclose(vtk_to_numpy(block.GetPoints().GetData()), v / 1000.0, atol=1e-7)  # metres too
     g = read_glb(p)
     assert g.texture is not None and 0 <= g.uv[:, 0].min() and g.uv[:, 0].max() <= 1.0
+    assert g.target_names == ["up", "back"] and np.allclose(g.morph_targets["back"][:, 2], -1.0)
+    assert [a["name"] for a in g.animations] == ["neutral-to-up", "neutral-to-back"]
+    sys.path.insert(0, str(Path(__file__).parent))
+    from gltf_oracle import assert_valid
+
+    assert_valid(p)
 
 
 def test_output_units_scan(exported):

@@ -322,7 +322,7 @@ def export_cmd(
                                 "earlier export; a folder holding other files is refused)."),
     fmt: str = typer.Option("ply", "--format", help="Mesh format of skin and skull: ply, obj (one UV per vertex, "
                             "the vertex order kept), vtk, or glb (one head.glb for Blender: metres, skin, skull "
-                            "and muscles as nodes)."),
+                            "and muscles as nodes, the model's 'animate' expressions as morph targets)."),
     texture: Path | None = typer.Option(None, "--texture", help="Texture atlas of the skin (from 'anatoface "  # noqa: B008
                                         "texture'): obj writes skin.mtl and the image beside skin.obj, glb "
                                         "embeds it; ply and vtk cannot hold one."),
