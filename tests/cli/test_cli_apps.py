@@ -338,8 +338,11 @@ def test_export_writes_every_layer_for_other_tools(model_dir, tmp_path, prototyp
     r = runner.invoke(app, ["export", str(model_dir), "-o", str(out), "--format", fmt])
     assert r.exit_code == 0, r.output
     b = ModelBundle.load(model_dir)
+    stem = b.meta["name"]  # the point lists are named after the model, so cohorts can share a folder
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        [f"skin.{fmt}", f"skull.{fmt}", "muscles.json", "landmarks.json", "landmarks.mrk.json"])
+        [f"skin.{fmt}", f"skull.{fmt}", "muscles.json", "landmarks.json", f"{stem}.mrk.json", f"{stem}.fcsv",
+         f"{stem}.pp"])
+    assert all(f"{stem}{ext}" in r.output for ext in (".mrk.json", ".fcsv", ".pp"))
     skin = read_scan(out / f"skin.{fmt}")
     np.testing.assert_allclose(skin.vertices, b.skin_vertices, atol=1e-9)
     np.testing.assert_array_equal(skin.faces, b.skin_faces)
@@ -348,8 +351,9 @@ def test_export_writes_every_layer_for_other_tools(model_dir, tmp_path, prototyp
     lms = load_landmarks_for_fit(out / "landmarks.json")
     assert len(lms) == 23
     assert all(np.allclose(lms[n], b.skin_vertices[i]) for n, i in prototype.landmarks.items())
-    slicer = read_landmarks(out / "landmarks.mrk.json", space=skin.space)
-    assert all(np.allclose(slicer[n], lms[n]) for n in lms)
+    for ext in (".mrk.json", ".fcsv", ".pp"):
+        pts = read_landmarks(out / f"{stem}{ext}", space=skin.space)
+        assert list(pts) == list(lms) and all(np.allclose(pts[n], lms[n]) for n in lms), ext
     # again into the same folder: an earlier export is replaced; a folder of other files is not
     assert runner.invoke(app, ["export", str(model_dir), "-o", str(out), "--format", fmt]).exit_code == 0
     (out / "notes.txt").write_text("mine")
@@ -363,3 +367,90 @@ def test_export_bad_options(model_dir, tmp_path):
     r = runner.invoke(app, ["export", str(tmp_path / "missing"), "-o", str(tmp_path / "y")])
     assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_stats_writes_what_r_and_slicermorph_read(model_dir, tmp_path, prototype):
+    """PC scores, variance table, aligned coordinates (CSV for geomorph's arrayspecs, .npz p x 3 x n),
+    the scree plot and the modes picture, with the subject IDs from the folder names."""
+    b = ModelBundle.load(model_dir)
+    rng = np.random.default_rng(3)
+    names = ["s01", "s02", "s03"]
+    for k, n in enumerate(names):
+        bump = np.zeros_like(b.skin_vertices)
+        bump[:, 0] = (k + 1) * 0.02 * b.skin_vertices[:, 0] + rng.normal(scale=0.05, size=len(bump))
+        b.replace(skin_vertices=b.skin_vertices + bump).save(tmp_path / "cohort" / n / "model.npz")
+    out = tmp_path / "res" / "shape.npz"
+    r = runner.invoke(app, ["stats", *[str(tmp_path / "cohort" / n) for n in names], "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    info = json.loads(r.stdout)
+    assert info["subjects"] == names
+    files = sorted(p.name for p in out.parent.iterdir())
+    assert files == sorted(["shape.npz", "shape_scores.csv", "shape_variance.csv", "shape_aligned.csv",
+                            "shape_aligned.npz", "shape_scree.png", "shape_modes.png"])
+    assert all(f"wrote {out.parent / f}" in r.output.replace("\n", "") for f in files)
+    z = np.load(out)
+    k = len(z["modes"])
+    scores = np.genfromtxt(out.parent / "shape_scores.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    assert list(scores["subject"]) == names and len(scores.dtype.names) == 1 + k
+    a = np.load(out.parent / "shape_aligned.npz")
+    face = prototype.skin.face_region
+    assert a["coords"].shape == (int(face.sum()), 3, 3) and list(a["subjects"]) == names
+    assert np.array_equal(a["vertices"], np.flatnonzero(face))
+    # the scores are the aligned faces' projections on the modes
+    centred = (np.transpose(a["coords"], (2, 0, 1)) - z["mean"][face]).reshape(3, -1)
+    proj = centred @ z["modes"][:, face].reshape(k, -1).T
+    np.testing.assert_allclose(proj, np.column_stack([scores[f"PC{i + 1}"] for i in range(k)]), atol=2e-5)
+    # the CSV holds the same numbers in geomorph's x1, y1, z1, x2, ... order
+    row = np.loadtxt(out.parent / "shape_aligned.csv", delimiter=",", skiprows=1, usecols=range(1, 7), max_rows=1)
+    np.testing.assert_allclose(row, a["coords"][:2, :, 0].ravel(), atol=1e-6)
+    var = np.genfromtxt(out.parent / "shape_variance.csv", delimiter=",", names=True)
+    assert var["cumulative"][-1] == pytest.approx(1.0) and int(var["kept"].sum()) == k
+    from PIL import Image
+
+    modes = np.asarray(Image.open(out.parent / "shape_modes.png").convert("RGB"))
+    assert modes.mean() > 200  # the print theme: a light background
+
+
+def test_stats_bad_theme(model_dir, tmp_path):
+    r = runner.invoke(app, ["stats", str(model_dir), str(model_dir), "-o", str(tmp_path / "s.npz"), "--theme", "neon"])
+    assert r.exit_code == 2 and "--theme should be one of dark, print" in r.output
+    assert not any(tmp_path.glob("s*"))
+
+
+def test_preview_print_theme_fixed_scale_and_anatomy(model_dir, tmp_path):
+    from PIL import Image
+
+    dark, light = tmp_path / "dark.png", tmp_path / "print.png"
+    assert runner.invoke(app, ["preview", str(model_dir), "-o", str(dark)]).exit_code == 0
+    r = runner.invoke(app, ["preview", str(model_dir), "-o", str(light), "--theme", "print", "--vmax", "1.5"])
+    assert r.exit_code == 0 and f"wrote {light}" in r.output.replace("\n", ""), r.output
+    corner = lambda p: np.asarray(Image.open(p).convert("RGB"))[:20, :20].mean()  # noqa: E731
+    assert corner(light) > 240 > 60 > corner(dark)
+    r = runner.invoke(app, ["preview", str(model_dir), "-o", str(tmp_path / "a.png"), "--anatomy", "-q"])
+    assert r.exit_code == 0 and r.output == "" and (tmp_path / "a.png").is_file()
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--vmax", "0"], "--vmax should be a positive number"),
+    (["--vmax", "-2"], "--vmax should be a positive number"),
+    (["--vmax", "nan"], "--vmax should be a positive number"),
+    (["--theme", "neon"], "--theme should be one of dark, print"),
+])
+def test_preview_bad_options(model_dir, tmp_path, args, match):
+    r = runner.invoke(app, ["preview", str(model_dir), "-o", str(tmp_path / "p.png"), *args])
+    assert r.exit_code == 2 and match in r.output, r.output
+    assert len([ln for ln in r.output.splitlines() if ln.strip()]) == 1
+    assert not (tmp_path / "p.png").exists()
+
+
+def test_texture_alpha_marks_real_texels(model_dir, textured_scan, tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "tex.png"
+    r = runner.invoke(app, ["texture", str(model_dir), "-o", str(out), "--height", "64", "--alpha"])
+    assert r.exit_code == 0, r.output
+    img = np.asarray(Image.open(out))
+    assert img.shape == (64, 128, 4) and set(np.unique(img[..., 3])) <= {0, 255}
+    assert 0 < (img[..., 3] == 255).mean() < 1
+    r = runner.invoke(app, ["texture", str(model_dir), "-o", str(tmp_path / "t.jpg"), "--alpha"])
+    assert r.exit_code == 2 and "--alpha needs an image format with an alpha channel" in r.output

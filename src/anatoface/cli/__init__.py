@@ -15,6 +15,7 @@ import logging
 import os
 import signal
 import sys
+import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -32,9 +33,26 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 console = Console(stderr=True)
 F = TypeVar("F", bound=Callable)
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from .. import __version__
+
+        typer.echo(f"anatoface {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main_options(
+    version: bool = typer.Option(False, "--version", "-V", callback=_print_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    """Animatable, anatomy-based head models (skin, skull, muscles) from 3D face scans."""
 
 #: modules that add commands to :data:`app` (imported in order; missing ones are skipped)
 COMMAND_MODULES = ("prototype", "reconstruct", "animate", "capture", "view", "apps")
@@ -44,7 +62,7 @@ COMMAND_MODULES = ("prototype", "reconstruct", "animate", "capture", "view", "ap
 #: runs, and lists the commands from this table (``tests/cli/test_cli_lazy.py`` checks it against
 #: the commands themselves), so that ``anatoface --help`` does not load numpy/scipy.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "reconstruct": ("reconstruct", "Fit the prototype skin to SCAN and write the model folder OUTDIR."),
+    "reconstruct": ("reconstruct", "Fit the prototype skin to SCAN and write the model folder (-o)."),
     "demo": ("reconstruct", "Reconstruct the sample scan 'james' (menpo3d, BSD-3) with its iBUG-68 landmarks."),
     "animate": ("animate", "Pose MODEL with muscle activations (preset, FACS AUs or muscles) and export it."),
     "capture": ("capture", "Find the muscle activations that pose NEUTRAL into EXPRESSIVE (replay them with "
@@ -58,6 +76,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "morph": ("apps", "Morph between two reconstructions (skin, skull and muscles stay in correspondence)."),
     "export": ("apps", "Export a reconstruction's layers for other tools (3D Slicer, MeshLab, Blender, "
                        "R/Morpho)."),
+    "preview": ("apps", "Redraw a model's preview picture (front and side, coloured by skin→scan distance), "
+                        "e.g. for a paper."),
     "stats": ("apps", "Procrustes-align reconstructions and fit a PCA shape model; print variance and "
                       "asymmetry."),
     "measure": ("apps", "Anthropometric measurements of reconstructions: Farkas' distances (mm) and indices "
@@ -148,6 +168,10 @@ def _terminate(signum, frame) -> None:
     os._exit(128 + signum)
 
 
+#: help of every command's ``-q/--quiet``
+QUIET_HELP = "Print nothing but errors (no progress, no 'wrote' lines)."
+
+
 def units_option(units: str | None) -> str | None:
     """The ``--units`` value checked (``None``: millimetres, with the reader's plausibility check)."""
     from ..io import UNIT_SCALE
@@ -205,7 +229,8 @@ def _register(modules: tuple[str, ...] = COMMAND_MODULES) -> None:
 def _listing_app() -> typer.Typer:
     """:data:`app`'s twin whose commands only carry their help (:data:`COMMANDS`), for the listing."""
     listing = typer.Typer(name=app.info.name, help=app.info.help, no_args_is_help=True, add_completion=False,
-                          pretty_exceptions_enable=False)
+                          pretty_exceptions_enable=False, context_settings={"help_option_names": ["-h", "--help"]})
+    listing.callback()(_main_options)
     for name, (_, text) in COMMANDS.items():
         listing.command(name, help=text)(_never_run)
     return listing
@@ -240,7 +265,23 @@ def main(argv: list[str] | None = None) -> None:
     sys.exit(_run(argv))
 
 
+#: when :func:`main` started (perf_counter seconds), for closing lines that give the whole wall time
+_STARTED: float | None = None
+
+
+def started() -> float:
+    """When this command started: :func:`main`'s start (imports included), else now (embedded use).
+
+    Read once per command: a second call, or a call without :func:`main`, gives the present time.
+    """
+    global _STARTED
+    t, _STARTED = _STARTED, None
+    return time.perf_counter() if t is None else t
+
+
 def _run(argv: list[str] | None) -> int:
+    global _STARTED
+    _STARTED = time.perf_counter()
     args = sys.argv[1:] if argv is None else list(argv)
     run_app = _app_for(args)
     if run_app is app:  # (the listing prints help only: no library warnings, no outputs to clean up)

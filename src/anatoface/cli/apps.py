@@ -7,6 +7,7 @@ the end (:func:`anatoface.fsutil.atomic_files`), so a failure leaves none of the
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 import tempfile
@@ -20,7 +21,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from ..errors import InputError
 from ..fsutil import atomic_files, os_reason, resolve
-from . import app, console, name_list, units_option, user_errors
+from . import QUIET_HELP, app, console, name_list, units_option, user_errors
 from .common import check_range, input_files  # noqa: F401  (used by the commands here and in animate)
 
 #: image formats ``texture`` writes, by extension (Pillow format names)
@@ -187,6 +188,9 @@ def texture(
                                "time and memory grow with its square)."),
     max_distance: float = typer.Option(3.0, help="Texels farther than this from the scan (mm, > 0) get no scan "
                                        "colour."),
+    alpha: bool = typer.Option(False, "--alpha", help="Add an alpha channel that marks the texels coloured from "
+                               "the scan (255) and those filled from their neighbours (0); .png, .tif or .webp."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors."),
 ) -> None:
     """Transfer a scan's texture into the prototype's UV atlas (usable on every reconstruction).
 
@@ -208,6 +212,9 @@ def texture(
                          f"use one of {', '.join(TEXTURE_FORMATS)}")
     if fmt == "WEBP" and not features.check("webp"):
         raise InputError("this Pillow cannot write WebP; use .png")
+    if alpha and fmt not in ("PNG", "TIFF", "WEBP"):
+        raise InputError(f"--alpha needs an image format with an alpha channel (.png, .tif, .webp), got "
+                         f"{output.suffix!r}")
     if output.is_dir():
         raise InputError(f"--output {output} is a folder; give an image file name")
     b = ModelBundle.load(model)
@@ -224,7 +231,7 @@ def texture(
     sources = [*input_files(model), Path(scan_path)] + ([Path(s.texture)] if textured and s.texture else [])
     # the temporary output exists before the work: an unwritable destination fails at once
     with atomic_files([output], inputs=sources) as (tmp,):
-        with console.status("transferring texture"):
+        with contextlib.nullcontext() if quiet else console.status("transferring texture"):
             if textured:
                 img = (s.texture_image if s.texture_image is not None
                        else np.asarray(Image.open(s.texture).convert("RGB")))
@@ -233,10 +240,15 @@ def texture(
             else:
                 res = transfer_vertex_colors(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.colors,
                                              s.faces, height=height, max_distance_mm=max_distance)
-        Image.fromarray(res.image).save(tmp, format=fmt, **({"quality": 95} if fmt in ("JPEG", "WEBP") else {}))
+        img = res.image
+        if alpha:
+            img = np.dstack([img, np.where(res.mask, 255, 0).astype(np.uint8)])
+        Image.fromarray(img).save(tmp, format=fmt, **({"quality": 95} if fmt in ("JPEG", "WEBP") else {}))
     source = "the scan's texture" if textured else "the scan's vertex colours"
-    console.print(f"wrote {escape(str(output))} ({res.image.shape[1]}x{res.image.shape[0]}, "
-                  f"{100 * res.mask.mean():.0f}% of texels from {source})")
+    if not quiet:
+        console.print(f"wrote {escape(str(output))} ({res.image.shape[1]}x{res.image.shape[0]}, "
+                      f"{100 * res.mask.mean():.0f}% of texels from {source}"
+                      f"{'; alpha 255 where they are' if alpha else ''})", highlight=False)
 
 
 @app.command("morph")
@@ -250,11 +262,13 @@ def morph_cmd(
     t: float = typer.Option(0.5, help="Blend of the .ply/.obj/.vtk skin (0 = A, 1 = B; -1 to 2, values outside "
                             "[0, 1] exaggerate the difference)."),
     frames: int = typer.Option(30, help=f"Animation frames from A to B in the .glb (2 to {MAX_FRAMES})."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help=QUIET_HELP),
 ) -> None:
     """Morph between two reconstructions (skin, skull and muscles stay in correspondence)."""
     from ..apps.morph import morph, morph_bundles
-    from ..io import write_glb, write_mesh
+    from ..io import write_mesh
     from ..model import ModelBundle
+    from ..outputs import write_head_glb
 
     suffix = output.suffix.lower()
     if suffix not in (".glb", ".ply", ".obj", ".vtk"):
@@ -270,12 +284,16 @@ def morph_cmd(
         if suffix == ".glb":
             end = morph(A.skin_vertices, B.skin_vertices, 1.0)
             times = np.linspace(0, 2.0, frames)
-            write_glb(tmps[0], A.skin_vertices, A.skin_faces, morph_targets={"morph": end - A.skin_vertices},
-                      animation={"times": times, "weights": np.linspace(0, 1, frames)[:, None]})
+            write_head_glb(tmps[0], A.skin_vertices, A.skin_faces, uv=A.skin_uv,
+                           expressions={"morph": end - A.skin_vertices},
+                           animations=[{"name": "a-to-b", "times": times,
+                                        "weights": np.linspace(0, 1, frames)[:, None]}], name="skin")
             write_mesh(tmps[1], mid.skin_vertices, mid.skin_faces)
         else:
             write_mesh(tmps[0], mid.skin_vertices, mid.skin_faces, uv=mid.skin_uv if suffix == ".obj" else None)
-    console.print(f"wrote {' and '.join(escape(str(p)) for p in targets)} (t={t:g})")
+    if not quiet:
+        console.print(f"wrote {' and '.join(escape(str(p)) for p in targets)} (t={t:g}; the .glb in metres)"
+                      if suffix == ".glb" else f"wrote {escape(str(targets[0]))} (t={t:g}, mm)", highlight=False)
 
 
 @app.command("export")
@@ -284,23 +302,86 @@ def export_cmd(
     model: Path = typer.Argument(..., help="Model folder (or model.npz) of a reconstruction."),
     output: Path = typer.Option(..., "-o", "--output", help="Folder to write (replaced as a whole when it is an "
                                 "earlier export; a folder holding other files is refused)."),
-    fmt: str = typer.Option("ply", "--format", help="Mesh format of skin and skull: ply, obj (with the "
-                            "prototype's UVs) or vtk."),
+    fmt: str = typer.Option("ply", "--format", help="Mesh format of skin and skull: ply, obj (one UV per vertex, "
+                            "the vertex order kept), vtk, or glb (one head.glb for Blender: metres, skin, skull "
+                            "and muscles as nodes, the model's 'animate' expressions as morph targets)."),
+    texture: Path | None = typer.Option(None, "--texture", help="Texture atlas of the skin (from 'anatoface "  # noqa: B008
+                                        "texture'): obj writes skin.mtl and the image beside skin.obj, glb "
+                                        "embeds it; ply and vtk cannot hold one."),
+    output_units: str = typer.Option("mm", "--output-units", help="Unit of the written coordinates: mm, cm, m, "
+                                     "or scan (the unit the scan was read in); the files say which."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors."),
 ) -> None:
-    """Export a reconstruction's layers for other tools (3D Slicer, MeshLab, Blender, R/Morpho).
+    """Export a reconstruction's layers for other tools (Blender, 3D Slicer/SlicerMorph, MeshLab, R/Morpho).
 
-    Files: skin and skull meshes (the scan's frame, mm, the coordinate system the scan declared),
-    muscles.json (the adapted muscle layer), landmarks.json (the 23 landmark vertices of the
-    fitted skin: {"name": {"vertex": i, "xyz": [...]}}) and landmarks.mrk.json (the same as a
-    3D Slicer point list).
+    Files: skin and skull meshes (the scan's frame, the coordinate system the scan declared, the
+    unit in the header; the skin in the prototype's vertex order, PLY and VTK with the per-vertex
+    observed flag and skin-to-scan distance), muscles.json (the adapted muscle layer),
+    landmarks.json (the 23 landmark vertices of the fitted skin: {"name": {"vertex": i, "xyz":
+    [...]}}) and the same landmarks named after the model: NAME.mrk.json and NAME.fcsv (3D Slicer,
+    SlicerMorph) and NAME.pp (MeshLab).
     """
     from ..outputs import LAYER_FORMATS, export_layers
 
     fmt = fmt.lower().lstrip(".")
     if fmt not in LAYER_FORMATS:
         raise InputError(f"--format should be one of {', '.join(LAYER_FORMATS)}, got {fmt!r}")
-    written = export_layers(model, output, fmt=fmt)
-    console.print(f"wrote {escape(str(output))}/ ({', '.join(written)})")
+    if output_units not in ("mm", "cm", "m", "scan"):
+        raise InputError(f"--output-units should be mm, cm, m or scan, got {output_units!r}")
+    if texture is not None:
+        if fmt not in ("obj", "glb"):
+            raise InputError(f"--format {fmt} cannot hold a texture; use --format obj or glb with --texture")
+        if not texture.is_file():
+            raise InputError(f"--texture {texture}: no such image file")
+    if fmt == "glb" and output_units not in ("mm",):
+        raise InputError("--format glb is always written in metres (glTF's unit); leave out --output-units")
+    written = export_layers(model, output, fmt=fmt, texture=texture, units=output_units)
+    if not quiet:
+        console.print(f"wrote {escape(str(output))}/ ({', '.join(written)})", highlight=False)
+
+
+@app.command("preview")
+@user_errors
+def preview_cmd(
+    model: Path = typer.Argument(..., help="Model folder (or model.npz) of a reconstruction."),
+    output: Path = typer.Option(..., "-o", "--output", help="Picture to write (.png)."),
+    theme: str = typer.Option("dark", "--theme", help="Colours: dark (screens) or print (light, for papers)."),
+    vmax: float | None = typer.Option(None, "--vmax", help="Top of the skin→scan distance colour scale, mm (> 0); "
+                                      "the same value for every subject makes their pictures comparable "
+                                      "(default: chosen per model)."),
+    anatomy: bool = typer.Option(False, "--anatomy", help="Draw the layers instead (skin, skull, muscles, "
+                                 "labelled landmarks), as anatomy.png."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors."),
+) -> None:
+    """Redraw a model's preview picture (front and side, coloured by skin→scan distance), e.g. for a paper."""
+    from ..model import ModelBundle
+    from ..viewer.preview import check_theme, check_vmax, render_preview
+
+    check_theme(theme, name="--theme")
+    check_vmax(vmax, name="--vmax")
+    if output.suffix.lower() != ".png":
+        raise InputError(f"--output {output}: the picture is written as .png, got {output.suffix or '(no extension)'!r}")
+    if output.is_dir():
+        raise InputError(f"--output {output} is a folder; give a .png file name")
+    if anatomy and vmax is not None:
+        raise InputError("--vmax colours the distance picture; leave it out with --anatomy")
+    b = ModelBundle.load(model)
+    folder = model if model.is_dir() else model.parent
+    with atomic_files([output], inputs=input_files(model)) as (tmp,):
+        if anatomy:
+            if not b.muscles:
+                raise InputError(f"{model} has no muscle layer to draw; reconstruct it with the layers")
+            from ..viewer.anatomy_figure import render_anatomy
+
+            lms = None if b.landmarks_model is None else dict(zip(b.landmark_names, np.asarray(b.landmarks_model),
+                                                                  strict=False))
+            render_anatomy(tmp, b.skin_vertices, b.skin_faces, skull_vertices=b.skull_vertices,
+                           skull_faces=b.skull_faces, muscles=b.muscles, landmarks=lms,
+                           title="reconstruction: skin, adapted skull and muscles")
+        else:
+            render_preview(b, tmp, model_dir=folder, theme=theme, vmax=vmax)
+    if not quiet:
+        console.print(f"wrote {escape(str(output))}", highlight=False)
 
 
 def refuse_repeated_models(models: list[Path], why: str) -> None:
@@ -347,6 +428,10 @@ def stats(
         f"{k}: {v}" for k, v in STATS_REGIONS.items()) + "."),
     observed_only: bool = typer.Option(False, help="Analyse only the region's vertices that found scan data in "
                                        "every model (status 1), leaving out what any fit interpolated."),
+    theme: str = typer.Option("print", "--theme", help="Colours of the scree and modes pictures: print (light) "
+                              "or dark."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="No 'wrote' lines (the JSON summary still goes to "
+                               "stdout)."),
 ) -> None:
     """Procrustes-align reconstructions and fit a PCA shape model; print variance and asymmetry.
 
@@ -354,12 +439,21 @@ def stats(
     default: on face scans the back of the head is the prototype's, interpolated, and would
     dilute both); the other vertices follow each model's alignment into the mean (which stays a
     whole skin, usable as a template: reconstruct --template shape.npz) and are zero in the modes.
+
+    Beside OUTPUT (NAME.npz) go, for R (geomorph, Morpho) and SlicerMorph: NAME_scores.csv (PC
+    scores per subject, mm), NAME_variance.csv (variance per component), NAME_aligned.csv and
+    NAME_aligned.npz (the Procrustes-aligned region vertices per subject: a geomorph p x 3 x n
+    array), NAME_scree.png and NAME_modes.png (the first three modes at mean +/- 2 SD). Subject
+    IDs are the model folders' names.
     """
     from ..apps.stats import asymmetry, check_variance, fit_shape_model, mirror_correspondence
     from ..model import ModelBundle, check_topology
+    from ..outputs import stats_paths, subject_ids, write_stats_files
     from ..prototype import load_prototype
+    from ..viewer.preview import check_theme
 
     check_variance(variance, name="--variance")
+    check_theme(theme, name="--theme")
     if output.suffix.lower() != ".npz":
         raise InputError(f"--output {output}: the shape model is written as .npz, got "
                          f"{output.suffix or '(no extension)'!r}")
@@ -369,7 +463,8 @@ def stats(
     proto = load_prototype()  # its mirror map and regions serve every model: all must be in its topology
     skin = proto.skin
     mask = stats_region(region, skin, proto.landmarks)
-    with atomic_files([output], inputs=input_files(*models)) as (tmp,):  # checked before the work
+    extra = stats_paths(output)
+    with atomic_files([output, *extra.values()], inputs=input_files(*models)) as (tmp, *tmps):  # before the work
         bundles = [ModelBundle.load(m) for m in models]
         check_topology([(str(m), bb) for m, bb in zip(models, bundles, strict=True)], skin.faces,
                        len(skin.vertices), reference="the prototype", why="stats")
@@ -387,10 +482,16 @@ def stats(
         mirror = mirror_correspondence(skin.vertices)
         both = mask & mask[mirror]
         asym = [float(np.median(asymmetry(s, mirror, region=mask)[both])) for s in shapes]
+        ids = subject_ids(models)
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, mean=model.mean, modes=model.modes, stdev=model.stdev,
-                                explained=model.explained, faces=model.faces, region=mask)
-    out = {"faces": len(shapes), "region": region, "observed_only": observed_only, "vertices": int(mask.sum()),
+                                explained=model.explained, faces=model.faces, region=mask,
+                                subjects=np.array(ids), scores=model.scores, variances=model.variances)
+        write_stats_files(dict(zip(extra, tmps, strict=True)), model, ids, reference=skin.vertices, theme=theme)
+    if not quiet:
+        for p in (output, *extra.values()):
+            console.print(f"wrote {escape(str(p))}", highlight=False)
+    out = {"faces": len(shapes), "subjects": ids, "region": region, "observed_only": observed_only, "vertices": int(mask.sum()),
            "modes": len(model.modes), "explained": [round(float(e), 4) for e in model.explained],
            "median_asymmetry_mm": dict(zip([str(m) for m in models], [round(x, 3) for x in asym], strict=True))}
     typer.echo(json.dumps(out, indent=2))
@@ -403,6 +504,7 @@ def measure_cmd(
     output: Path | None = typer.Option(None, "-o", "--output",
                                        help="Also write the table as CSV: a row per model, a column per "
                                             "measurement (mm, indices in %), then the unobserved landmarks."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors (no table: use -o)."),
 ) -> None:
     """Anthropometric measurements of reconstructions: Farkas' distances (mm) and indices (%).
 
@@ -439,6 +541,8 @@ def measure_cmd(
                 w.writerow(["model", *names, "unobserved_landmarks"])
                 w.writerows([str(m), *(f"{r[k]:.3f}" for k in names), ";".join(n for n in proto.landmarks if n in u)]
                             for m, r, u in zip(models, rows, unseen, strict=True))
+    if quiet:
+        return
     table = Table(title="anthropometric measurements (Farkas 1994)")
     table.add_column("measurement", no_wrap=True)
     for m in models:
@@ -495,6 +599,7 @@ def database(
     captured: list[Path] = typer.Option(None, "--captured", help="An expression captured by 'anatoface "  # noqa: B008
                                         "capture' (its .json; repeat for more): every subject also makes it, named "
                                         "after the file."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help=QUIET_HELP),
 ) -> None:
     """Build a face-recognition database: each subject in every expression, intensity and pose, labelled."""
     from ..animate import preset
@@ -532,7 +637,11 @@ def database(
         while name in taken:  # the same folder twice, or two folders of one name
             name, k = f"{base}_{k}", k + 1
         subjects.append((name, b))
-    with console.status("building database") as st:
+    status = contextlib.nullcontext(None) if quiet else console.status("building database")
+    with status as st:
         build_database(subjects, output, params=params, rng=np.random.default_rng(seed),
-                       progress=lambda n: st.update(f"built {n}"), inputs=models)
-    console.print(f"wrote {escape(str(output))}/ (labels.csv, database.json, one folder per subject)")
+                       progress=(lambda n: None) if st is None else (lambda n: st.update(f"built {n}")),
+                       inputs=models)
+    if not quiet:
+        console.print(f"wrote {escape(str(output))}/ (labels.csv, database.json, one folder per subject)",
+                      highlight=False)
