@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .apps.texture import atlas_uv
 from .errors import InputError
 from .fsutil import atomic_dir, check_output_dir
 from .io import UNIT_SCALE, read_scan
@@ -352,8 +353,6 @@ def write_head_glb(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
     """
 
     if texture is not None and uv is not None:
-        from .apps.texture import atlas_uv
-
         uv = atlas_uv(uv)
     v = np.asarray(skin_vertices, dtype=np.float64)
     f = np.asarray(skin_faces, dtype=np.int64)
@@ -447,8 +446,6 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
         raise InputError(f"unknown landmark format(s) {', '.join(bad)}; choose from {', '.join(LANDMARK_FORMATS)}")
     folder = Path(folder)
     if texture is not None and fmt == "obj":  # the atlas image spans the layout's tiles (u in [0, 2])
-        from .apps.texture import atlas_uv
-
         uv = None if uv is None else atlas_uv(uv)
         corner_uv = None if corner_uv is None else atlas_uv(corner_uv)
 

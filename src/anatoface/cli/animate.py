@@ -269,7 +269,7 @@ def _animate_presets(model: str, out: Path, names: list[str], *, frames: int, fp
     from ..fsutil import atomic_files
     from ..io.writers import write_mesh
     from ..outputs import write_head_glb
-    from .apps import input_files
+    from .common import input_files
 
     _check_common(frames, fps, texture, name)
     if len(set(names)) != len(names):

@@ -12,7 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..align import umeyama
 from ..errors import InputError
+from ..mesh import vertex_normals
 from .preview import check_theme, draw_panel, save_png, view_basis
 
 
@@ -102,9 +104,6 @@ def render_modes(path: str | Path, model, *, reference: np.ndarray, n_modes: int
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
-
-    from ..align import umeyama
-    from ..mesh import vertex_normals
 
     colours = check_theme(theme)
     if model.faces is None:
