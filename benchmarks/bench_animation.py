@@ -1,18 +1,19 @@
-"""Benchmark and plausibility figures of the muscle-driven animation on the prototype.
+"""Every action unit of the muscle-driven animation against ICT-FaceKit, lip/eyelid contact, speed.
 
 Run::
 
-    ANATOFACE_DATA=../shared/data python benchmarks/bench_animation.py [--write]
+    ANATOFACE_DATA=../shared/data python benchmarks/bench_animation.py --write [--subjects 2]
 
-For smile (AU12), brow raise (AU1+2), lip-corner depressor (AU15) and jaw drop (AU26,
-the jaw control), the muscle-driven displacement on the prototype is compared with the
-ICT-FaceKit expression shapes (light-stage based, ``ict_expression_shapes.npz``):
-cosine similarity of the stacked per-vertex displacements over the face region (ICT
-0..9408, cm → mm), at the activation level whose RMS amplitude best matches the ICT
-shape (levels 0.1, 0.2, ..., 1.0), and the best cosine over all levels. Also: the
-left/right asymmetry of the symmetric activations, flipped triangles, and timings of
-the set-up, one pose per preset and a 30-frame sequence. ``--write`` writes
-``benchmarks/results_animation.md``.
+Every AU of the FACS table with an ICT-FaceKit counterpart (:data:`AU_ICT`) is posed at the levels
+0.1, 0.2, ..., 1.0 and its displacement over the face region (ICT vertices 0..9408) compared with the
+ICT expression shapes (light-stage based, ``ict_expression_shapes.npz``, cm -> mm): the cosine of the
+stacked per-vertex displacements and the amplitude ratio (RMS ours / ICT) at the level whose amplitude
+matches best, the best cosine over all levels, the deepest crossing of the lip and eyelid margins
+(:mod:`anatoface.prototype.margins`) over all levels, and flipped triangles. The same on the
+reconstructions of ``--subjects`` virtual subjects (ICT identities, scanned and reconstructed), against
+their own ICT expressions. Also the presets' crossings, the symmetry on an exactly symmetric head and
+the timings of the set-up, one pose per preset and a 30-frame sequence. ``--write`` writes
+``benchmarks/results_animation.md``. AUs that the FACS table lacks are listed as not modelled.
 """
 
 from __future__ import annotations
@@ -124,11 +125,13 @@ def measure_aus(anim: Animator, face: np.ndarray, real: np.ndarray, fissures: di
                 cross[k] = max(cross[k], float(max(0.0, -fissure_gaps(fs, x).min())))
             flips = max(flips, int(flipped_faces(anim.rest, x, anim.faces)[real].sum()))
         cpu = time.process_time() - t0
-        i = int(np.argmax([c for _, c, _ in per_level]))
+        # the best-matching level: the one whose RMS amplitude is closest to ICT's (in ratio)
+        i = int(np.argmin([abs(np.log(max(r, 1e-9) / t_rms)) for _, _, r in per_level]))
         lv, cos, rms = per_level[i]
+        best_cos = max(c for _, c, _ in per_level)
         gaps = {k: fissure_gaps(fs, x) for k, fs in fissures.items()}
         eyes = [g for k, g in gaps.items() if k.startswith("eye")]
-        row = dict(measure=label, modelled=True, level=lv, cos=cos, amp=rms / t_rms, rms=rms, ict_rms=t_rms,
+        row = dict(measure=label, modelled=True, level=lv, cos=cos, best_cos=best_cos, amp=rms / t_rms, rms=rms, ict_rms=t_rms,
                    lip_cross=cross.get("lips", float("nan")),
                    eye_cross=max([v for k, v in cross.items() if k.startswith("eye")], default=float("nan")),
                    eye_gap_max=float(max(g.max() for g in eyes)) if eyes else float("nan"),
@@ -136,7 +139,7 @@ def measure_aus(anim: Animator, face: np.ndarray, real: np.ndarray, fissures: di
                    flips=flips, cpu=cpu)
         rows.append(row)
         if verbose:
-            print(f"{label:28s} level {lv:.1f}  cos {cos:.3f}  amp {row['amp']:.2f} ({rms:.2f}/{t_rms:.2f} mm)  "
+            print(f"{label:28s} level {lv:.1f}  cos {cos:.3f} (best {best_cos:.3f})  amp {row['amp']:.2f} ({rms:.2f}/{t_rms:.2f} mm)  "
                   f"cross lips {row['lip_cross']:.2f} eyes {row['eye_cross']:.2f} mm  eye gap at 1.0 "
                   f"{row['eye_gap_max']:.1f} mm  flips {flips}  {cpu:.1f} cpu-s", flush=True)
     return rows
@@ -173,16 +176,16 @@ def summary(rows: list[dict]) -> str:
 
 
 def au_table(rows: list[dict]) -> list[str]:
-    lines = ["| action unit (ICT shapes) | best level | cos | amplitude ours/ICT (RMS mm) | lip crossing mm "
-             "| eyelid crossing mm | eyelid gap at 1.0, max mm | flipped | cpu s |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| action unit (ICT shapes) | best level | cos | best cos | amplitude ours/ICT (RMS mm) "
+             "| lip crossing mm | eyelid crossing mm | eyelid gap at 1.0, max mm | flipped | cpu s |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     icts = {label: names for label, _, names in AU_ICT}
     for r in rows:
         name = f"{r['measure']} ({', '.join(icts[r['measure']])})"
         if not r["modelled"]:
-            lines.append(f"| {name} | not in the FACS table | | | | | | | |")
+            lines.append(f"| {name} | not in the FACS table | | | | | | | | |")
             continue
-        lines.append(f"| {name} | {r['level']:.1f} | {r['cos']:.3f} | {r['amp']:.2f} ({r['rms']:.2f} / "
+        lines.append(f"| {name} | {r['level']:.1f} | {r['cos']:.3f} | {r['best_cos']:.3f} | {r['amp']:.2f} ({r['rms']:.2f} / "
                      f"{r['ict_rms']:.2f}) | {r['lip_cross']:.2f} | {r['eye_cross']:.2f} | {r['eye_gap_max']:.1f} | "
                      f"{r['flips']} | {r['cpu']:.1f} |")
     return lines
@@ -270,12 +273,13 @@ def symmetric_head_asymmetry(proto) -> dict:
     return out
 
 
-def write_md(path: Path, rows: list[dict], subj_rows: list[tuple[str, list[dict]]], crossings: dict, times: dict,
+def write_md(path: Path, title: str, rows: list[dict], subj_rows: list[tuple[str, list[dict]]], crossings: dict, times: dict,
              setup: float, params: AnimParams, sym: dict, solve_ms: float, load: tuple, machine: str,
              command: str) -> None:
     lines = [
         "# Animation: every action unit vs ICT-FaceKit, contact, symmetry and speed",
         "",
+        *([title, ""] if title else []),
         f"Command: `{command}`",
         machine,
         "",
@@ -283,8 +287,9 @@ def write_md(path: Path, rows: list[dict], subj_rows: list[tuple[str, list[dict]
         "",
         "Each AU of the FACS table (`prototype/data/facs.toml`) is posed at levels 0.1, 0.2, ..., 1.0; its skin "
         "displacement over the face region (ICT vertices 0..9408) is compared with the sum of its ICT-FaceKit "
-        "expression shapes (cm -> mm). `best level`: the level of highest cosine (of the stacked per-vertex "
-        "displacements); `amplitude`: RMS displacement ours / ICT's at that level. `crossing`: the deepest crossing "
+        "expression shapes (cm -> mm). `best level`: the level whose RMS displacement best matches ICT's (in "
+        "ratio), where `cos` (of the stacked per-vertex displacements) and `amplitude` (RMS ours / ICT's) are read; "
+        "`best cos`: the highest cosine over all levels. `crossing`: the deepest crossing "
         "of the lip margins (the mouth opening's boundary loop, split at its corners) and of the eyelid margins "
         "(the eye openings' loops, split at the canthi) over all levels: how far one margin passed the other along "
         "the fissure's rest up direction (`anatoface.prototype.margins`); 0 = never crossed. `eyelid gap at 1.0`: "
@@ -337,6 +342,9 @@ def main() -> None:
     ap.add_argument("--write", action="store_true", help="write benchmarks/results_animation.md")
     ap.add_argument("--subjects", type=int, default=2, help="virtual subjects reconstructed and measured")
     ap.add_argument("--seed", type=int, default=2005)
+    ap.add_argument("--out", default=str(Path(__file__).with_name("results_animation.md")),
+                    help="results file of --write")
+    ap.add_argument("--title", default="", help="a note under the results' title (e.g. which code was measured)")
     args = ap.parse_args()
     command = ("ANATOFACE_DATA=../shared/data python benchmarks/bench_animation.py --write"
                + (f" --subjects {args.subjects}" if args.subjects != 2 else ""))
@@ -374,7 +382,7 @@ def main() -> None:
     load = os.getloadavg()
     sym = symmetric_head_asymmetry(proto)
     if args.write:
-        write_md(Path(__file__).with_name("results_animation.md"), rows, subj_rows, crossings, times, setup, params,
+        write_md(Path(args.out), args.title, rows, subj_rows, crossings, times, setup, params,
                  sym, solve_ms, load, header.line(), command)
 
 

@@ -8,9 +8,11 @@ tissue is thin, softer across it than along it so the skin can slide a little), 
 bending term; the skull pushes back through a stiff one-sided contact spring and a
 penalty on strongly compressed or inverted triangles keeps the skin from folding. No
 vertex is ever moved directly (except that the contact penalty's sub-millimetre
-residual penetration is projected out after the solve). An optional jaw control rotates the
-skull anchors of the lower face (the mandible's skin) about the condyle axis, and the
-skin follows through the same springs.
+residual penetration is projected out after the solve). The jaw controls move the skull
+anchors of the lower face (the mandible's skin) rigidly with the mandible: opening about
+the condyle axis with the condyles sliding forward down the eminence, protrusion, and
+lateral excursion about the working condyle, within an envelope after Posselt
+(:meth:`Animator.jaw_envelope`); the skin follows through the same springs.
 
 The pose solve is quasi-static: the stiffness at rest, approximated isotropically per
 coordinate, is factorised once (:class:`Animator`), and a few preconditioned
@@ -25,7 +27,9 @@ expression on every face the muscle layer was adapted to. Besides every muscle o
 :class:`~anatoface.muscles.MuscleSet` there are parts (``<sheet>:medial`` and
 ``<sheet>:lateral`` fibres of a sheet muscle; ``<sphincter>:inner`` and
 ``<sphincter>:outer`` rings of a sphincter, e.g. the palpebral and orbital parts of
-orbicularis oculi) and ``jaw`` (0 closed … 1 fully open).
+orbicularis oculi) and the jaw: ``jaw`` (0 closed … 1 fully open; ``jaw_open`` is accepted
+for it), ``jaw_forward``, ``jaw_left`` and ``jaw_right`` (0 … 1 of the maximal protrusion and
+lateral excursion).
 
 References
 ----------
@@ -51,6 +55,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import time
@@ -80,6 +85,10 @@ from .sides import sided_partner
 log = logging.getLogger(__name__)
 
 JAW = "jaw"
+#: the jaw's other degrees of freedom (protrusion, lateral excursion toward the subject's left / right)
+JAW_FORWARD, JAW_LEFT, JAW_RIGHT = "jaw_forward", "jaw_left", "jaw_right"
+#: names accepted for the opening control besides :data:`JAW`
+JAW_ALIASES = {"jaw_open": JAW}
 #: a skin counts as mirror-symmetric when every vertex has a mirror partner this close (mm)
 MIRROR_TOL_MM = 0.1
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
@@ -128,7 +137,30 @@ class AnimParams:
         Skin may come no closer to its skull anchor than this (or its rest depth,
         if smaller).
     jaw_max_deg : float
-        Jaw rotation at ``jaw = 1`` (degrees of mouth opening).
+        Jaw rotation about the condyle axis at ``jaw = 1`` (degrees of mouth opening).
+    jaw_rotation_only : float
+        Share of the opening, in [0, 1), that is pure rotation; beyond it the condyles also
+        slide forward and down the articular eminence (Posselt 1952: the first 20–25 mm of
+        incisal opening are a hinge movement, the rest needs the condyles' translation).
+    jaw_open_slide_mm : float
+        Condylar translation at ``jaw = 1`` (mm along the eminence; 10–20 mm at maximal
+        opening in adults).
+    jaw_eminence_deg : float
+        Slope of the eminence below the forward direction (degrees; 30–60° in adults), the
+        direction of the opening slide and of protrusion.
+    jaw_protrusion_mm : float
+        Forward translation of the mandible at ``jaw_forward = 1`` (maximal protrusion, 8–11 mm).
+    jaw_lateral_mm : float
+        Sideways movement of the chin at ``jaw_left = 1`` or ``jaw_right = 1`` (maximal lateral
+        excursion, 8–12 mm): a rotation about a vertical axis through the working-side condyle,
+        which swings the other (balancing) condyle forward.
+    jaw_condyle_travel_mm : float
+        The envelope: neither condyle may travel forward more than this along the eminence
+        (opening slide + protrusion + the balancing swing of a lateral excursion). A pose
+        beyond it is clamped: protrusion and lateral excursion are scaled down together until
+        it fits, the opening is kept (:meth:`Animator.jaw_envelope`). With the defaults a full
+        opening leaves 6 mm of protrusion, and a full protrusion allows 85 % of the opening:
+        the narrowing of Posselt's envelope as the jaw protrudes.
     max_iterations : int
         Newton iterations per pose (or per frame of a sequence).
     tol_mm : float
@@ -205,6 +237,12 @@ class AnimParams:
     depth_max_mm: float = 20.0
     clearance_mm: float = 1.0
     jaw_max_deg: float = 25.0
+    jaw_rotation_only: float = 0.4
+    jaw_open_slide_mm: float = 12.0
+    jaw_eminence_deg: float = 35.0
+    jaw_protrusion_mm: float = 9.0
+    jaw_lateral_mm: float = 9.0
+    jaw_condyle_travel_mm: float = 18.0
     max_iterations: int = 8
     tol_mm: float = 0.1
     cg_rtol: float = 0.02
@@ -237,6 +275,17 @@ class AnimParams:
             raise InputError("AnimParams.clearance_mm should be >= 0")
         if not 0 < self.jaw_max_deg <= 45:
             raise InputError(f"AnimParams.jaw_max_deg should be in (0, 45], got {self.jaw_max_deg!r}")
+        if not 0 <= self.jaw_rotation_only < 1:
+            raise InputError(f"AnimParams.jaw_rotation_only should be in [0, 1), got {self.jaw_rotation_only!r}")
+        if not 0 <= self.jaw_eminence_deg <= 80:
+            raise InputError(f"AnimParams.jaw_eminence_deg should be in [0, 80], got {self.jaw_eminence_deg!r}")
+        for k in ("jaw_open_slide_mm", "jaw_protrusion_mm", "jaw_lateral_mm"):
+            v = getattr(self, k)
+            if not (np.isfinite(v) and 0 <= v <= 30):
+                raise InputError(f"AnimParams.{k} should be in [0, 30] mm, got {v!r}")
+        if not self.jaw_condyle_travel_mm >= self.jaw_open_slide_mm:
+            raise InputError("AnimParams.jaw_condyle_travel_mm should be at least jaw_open_slide_mm "
+                             "(a full opening must fit the envelope)")
         if self.sequence_keyframes != 0 and self.sequence_keyframes < 2:
             raise InputError("AnimParams.sequence_keyframes should be 0 or >= 2")
         if self.max_iterations < 1 or self.cg_max_iterations < 1:
@@ -260,12 +309,16 @@ class PoseResult:
     converged : bool
     update_mm : float
         Largest vertex update of the last iteration.
+    jaw_clamped : dict of str to float or None
+        The jaw controls actually posed when the requested jaw pose lay outside the
+        envelope (``AnimParams.jaw_condyle_travel_mm``) and was clamped; None otherwise.
     """
 
     vertices: np.ndarray
     iterations: int
     converged: bool
     update_mm: float
+    jaw_clamped: dict | None = None
 
 
 # --------------------------------------------------------------------------- FACS table
@@ -370,6 +423,7 @@ def resolve_controls(activations: Mapping[str, float], controls: Sequence[str]) 
         out[k] = max(out.get(k, 0.0), v)
 
     for name, v in activations.items():
+        name = JAW_ALIASES.get(name, name)
         cands = [name]
         base, _, part = name.partition(":")
         if part:
@@ -591,7 +645,7 @@ class Animator:
                     fld.name, fld.kind, fld.index, fld.weight * w, fld.pull), stress)
         self._jaw = self._jaw_setup(landmarks)
         if self._jaw is not None:
-            self.controls.append(JAW)
+            self.controls += [JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT]
         self._index = {c: i for i, c in enumerate(self.controls)}
         self.setup_seconds = time.perf_counter() - t0
         log.debug("Animator: %d vertices, %d controls, set up in %.2f s", n, len(self.controls),
@@ -703,7 +757,11 @@ class Animator:
         # ... and in front of the ramus
         back = (self.rest - gon) @ fwd
         w = w * _smoothstep((back + 5.0) / 15.0)
-        return {"axis": lr, "hinge": hinge, "weight": w}
+        # the condyles: on the hinge axis, 80 % of the skin's bigonial half-width apart from the
+        # midline (about 100 mm apart on an adult, medial to the skin over the ramus)
+        half = 0.4 * (p["gonion_L"] - p["gonion_R"]) @ lr
+        return {"axis": lr, "hinge": hinge, "weight": w, "up": up, "fwd": fwd,
+                "condyle_R": hinge - half * lr, "condyle_L": hinge + half * lr, "incisal": mouth}
 
     # ---------------------------------------------------------------- public API
 
@@ -724,9 +782,10 @@ class Animator:
         if isinstance(activations, Mapping):
             a = np.zeros(c)
             for k, v in activations.items():
+                k = JAW_ALIASES.get(k, k)
                 if k not in self._index:
-                    raise InputError(f"unknown muscle {k!r} for this model (known: {', '.join(self.controls)})")
-                a[self._index[k]] = _check_level("muscle", k, v)
+                    raise InputError(f"unknown muscle or control {k!r} for this model (known: {', '.join(self.controls)})")
+                a[self._index[k]] = _check_level("control", k, v)
             return a
         a = np.asarray(activations, dtype=np.float64)
         if a.shape != (c,):
@@ -752,12 +811,13 @@ class Animator:
     def solve(self, activations: Mapping[str, float] | np.ndarray, *,
               start: np.ndarray | None = None) -> PoseResult:
         """Like :meth:`pose`, with convergence information and an optional warm start."""
-        a = self.activation_vector(activations)
+        a, clamped = self._enveloped(activations)
         x = self.rest.copy() if start is None else np.array(start, dtype=np.float64)
         target = self._anchor_targets(a)
         if not a.any():
-            return PoseResult(self.rest.copy(), 0, True, 0.0)
-        return self._equilibrium(a, target, x)
+            return PoseResult(self.rest.copy(), 0, True, 0.0, clamped)
+        r = self._equilibrium(a, target, x)
+        return r if clamped is None else dataclasses.replace(r, jaw_clamped=clamped)
 
     def sequence(self, activations: Mapping[str, float] | np.ndarray, frames: int, *,
                  start: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:
@@ -827,8 +887,8 @@ class Animator:
         """
         if not isinstance(frames, (int, np.integer)) or frames < 2:
             raise InputError(f"frames should be an integer >= 2, got {frames!r}")
-        a1 = self.activation_vector(activations)
-        a0 = np.zeros_like(a1) if start is None else self.activation_vector(start)
+        a1 = self._enveloped(activations)[0]
+        a0 = np.zeros_like(a1) if start is None else self._enveloped(start)[0]
         ramp = _smoothstep(np.linspace(0.0, 1.0, frames))
         k = self.params.sequence_keyframes
         levels = ramp if (k == 0 or k >= frames) else np.linspace(0.0, 1.0, k)
@@ -849,21 +909,111 @@ class Animator:
 
     # ---------------------------------------------------------------- internals
 
-    def _anchor_targets(self, a: np.ndarray) -> np.ndarray:
-        """Skull anchor displacement per vertex (the jaw rotation), (V, 3) mm."""
-        t = np.zeros_like(self.rest)
+    def _jaw_dofs(self, a: np.ndarray) -> tuple[float, float, float, float] | None:
+        """(opening, protrusion, left, right) controls of ``a``, or None without a jaw."""
         if self._jaw is None or JAW not in self._index:
-            return t
-        aj = a[self._index[JAW]]
-        if aj <= 0:
-            return t
+            return None
+        return tuple(float(a[self._index[k]]) for k in (JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT))
+
+    def _jaw_motion(self, o: float, pr: float, left: float, right: float) -> tuple[float, float, float]:
+        """Opening slide (mm), protrusion (mm) and signed lateral swing angle (rad, + to the left)."""
+        p = self.params
+        slide = p.jaw_open_slide_mm * min(1.0, max(0.0, (o - p.jaw_rotation_only) / (1 - p.jaw_rotation_only)))
         jw = self._jaw
+        s = left - right
+        work = jw["condyle_L"] if s > 0 else jw["condyle_R"]
+        # the yaw that moves the incisal point sideways by jaw_lateral_mm
+        arm = float((jw["incisal"] - work) @ jw["fwd"])
+        phi = np.sign(s) * p.jaw_lateral_mm * abs(s) / max(arm, 1.0)
+        return slide, p.jaw_protrusion_mm * pr, float(phi)
+
+    def _condyle_travel(self, slide: float, protrusion: float, phi: float) -> float:
+        """Largest forward travel (mm) of the two condyles for a jaw motion."""
+        span = float(np.linalg.norm(self._jaw["condyle_L"] - self._jaw["condyle_R"]))
+        return slide + protrusion + abs(phi) * span
+
+    def jaw_envelope(self, activations: Mapping[str, float] | np.ndarray) -> tuple[np.ndarray, dict | None]:
+        """Clamp the jaw controls of an activation into the jaw's envelope.
+
+        The envelope (after Posselt's border movements; Zoss et al. 2018 build their jaw rig on
+        it): each condyle travels forward along the articular eminence by the opening slide,
+        the protrusion and, for the balancing condyle of a lateral excursion, the swing about
+        the working condyle; neither may travel more than ``AnimParams.jaw_condyle_travel_mm``.
+        Outside it, protrusion and lateral excursion are scaled down together until the pose
+        fits (the opening is always reachable).
+
+        Parameters
+        ----------
+        activations : mapping of str to float, or (C,) array
+
+        Returns
+        -------
+        a : (C,) float64
+            The activations, jaw controls clamped.
+        clamped : dict of str to float or None
+            The clamped jaw controls (``jaw``, ``jaw_forward``, ``jaw_left``, ``jaw_right``)
+            when the pose was outside the envelope, else None.
+
+        References
+        ----------
+        Posselt, U. (1952). Studies in the mobility of the human mandible. Acta Odontologica
+        Scandinavica 10, suppl. 10.
+
+        Zoss, G., Bradley, D., Bérard, P. & Beeler, T. (2018). An empirical rig for jaw
+        animation. ACM Transactions on Graphics 37(4), 59. https://doi.org/10.1145/3197517.3201382
+        """
+        a = self.activation_vector(activations).copy()
+        dofs = self._jaw_dofs(a)
+        if dofs is None:
+            return a, None
+        o, pr, le, ri = dofs
+        slide, prot, phi = self._jaw_motion(o, pr, le, ri)
+        lim = self.params.jaw_condyle_travel_mm
+        if self._condyle_travel(slide, prot, phi) <= lim + 1e-9:
+            return a, None
+        extra = self._condyle_travel(0.0, prot, phi)
+        c = max(0.0, (lim - slide) / extra) * (1 - 1e-9)
+        for k in (JAW_FORWARD, JAW_LEFT, JAW_RIGHT):
+            a[self._index[k]] *= c
+        return a, {k: float(a[self._index[k]]) for k in (JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT)}
+
+    def _enveloped(self, activations) -> tuple[np.ndarray, dict | None]:
+        """:meth:`jaw_envelope`, with a warning when it clamped."""
+        a, clamped = self.jaw_envelope(activations)
+        if clamped is not None:
+            log.warning("jaw pose outside its envelope (condyle travel over %.1f mm): clamped to %s",
+                        self.params.jaw_condyle_travel_mm, ", ".join(f"{k} {v:.2f}" for k, v in clamped.items()))
+        return a, clamped
+
+    def _anchor_targets(self, a: np.ndarray) -> np.ndarray:
+        """Skull anchor displacement per vertex (the jaw's rotation and translation), (V, 3) mm.
+
+        The mandible's anchors (weighted by the mandible's skin weight, so the motion fades into
+        the cheeks and the neck) open about the condyle axis, swing about a vertical axis through
+        the working condyle (lateral excursion) and translate along the eminence (opening slide and
+        protrusion).
+        """
+        t = np.zeros_like(self.rest)
+        dofs = self._jaw_dofs(a)
+        if dofs is None or not any(dofs):
+            return t
+        o, pr, le, ri = dofs
+        jw = self._jaw
+        slide, prot, phi = self._jaw_motion(o, pr, le, ri)
         idx = np.flatnonzero(jw["weight"] > 1e-4)
-        ang = np.deg2rad(self.params.jaw_max_deg) * aj * jw["weight"][idx]
+        wv = jw["weight"][idx]
+        anc = self.anchors[idx]
         # opening: the chin goes down and back, i.e. a rotation about +x (left) by +angle
-        r = _rotation(jw["axis"], ang)
-        rel = self.anchors[idx] - jw["hinge"]
-        t[idx] = np.einsum("nij,nj->ni", r, rel) - rel
+        rel = anc - jw["hinge"]
+        y = jw["hinge"] + np.einsum("nij,nj->ni", _rotation(jw["axis"], np.deg2rad(self.params.jaw_max_deg) * o * wv),
+                                    rel)
+        if phi != 0.0:
+            work = jw["condyle_L"] if phi > 0 else jw["condyle_R"]
+            y = work + np.einsum("nij,nj->ni", _rotation(jw["up"], phi * wv), y - work)
+        em = np.deg2rad(self.params.jaw_eminence_deg)
+        slope = np.cos(em) * jw["fwd"] - np.sin(em) * jw["up"]
+        y += (wv * (slide + prot))[:, None] * slope
+        t[idx] = y - anc
         return t
 
     def _internal(self, x: np.ndarray, target: np.ndarray, kc_scale: float = 1.0) -> np.ndarray:
@@ -1266,5 +1416,5 @@ def mirror_partners(vertices: np.ndarray) -> np.ndarray:
     return idx.astype(np.int64)
 
 
-__all__ = ["JAW", "PRESETS", "AnimParams", "Animator", "PoseResult", "activations_from_aus",
+__all__ = ["JAW", "JAW_ALIASES", "JAW_FORWARD", "JAW_LEFT", "JAW_RIGHT", "PRESETS", "AnimParams", "Animator", "PoseResult", "activations_from_aus",
            "au_names", "facs_table", "mirror_partners", "preset", "preset_aus", "resolve_controls"]

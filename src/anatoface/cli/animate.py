@@ -217,7 +217,7 @@ def animate(
                                     "'expression'): letters, digits, '_', '-', '.', not starting with '.'."),
 ) -> None:
     """Pose MODEL with muscle activations (preset, FACS AUs or muscles) and export it."""
-    from ..animate import Animator, activations_from_aus, preset, resolve_controls
+    from ..animate import JAW_ALIASES, Animator, activations_from_aus, preset, resolve_controls
     from ..io import write_glb
     from ..io.writers import write_mesh
 
@@ -269,9 +269,16 @@ def animate(
     if lost:
         log.warning("%s: controls not in this model, left out: %s", activations, ", ".join(lost))
     for k, v in direct.items():
+        k = JAW_ALIASES.get(k, k)
         if k not in anim.controls:
-            raise InputError(f"unknown muscle {k!r} for this model (known: {', '.join(anim.controls)})")
+            raise InputError(f"unknown muscle or control {k!r} for this model (known: {', '.join(anim.controls)})")
         acts[k] = v
+    # the API clamps a jaw pose outside its envelope; the command refuses it, naming the nearest pose inside
+    _, clamped = anim.jaw_envelope(acts)
+    if clamped is not None:
+        near = ",".join(f"{k}={v:.2f}" for k, v in clamped.items() if v > 0)
+        raise InputError(f"the jaw pose is outside the jaw's envelope (the condyles would slide more than "
+                         f"{anim.params.jaw_condyle_travel_mm:g} mm); the nearest pose inside it is {near}")
     t1 = time.perf_counter()
     final, weights = anim.sequence_weights(acts, frames)  # the keyframes only, not frames x vertices
     t2 = time.perf_counter()
