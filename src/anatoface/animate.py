@@ -73,6 +73,7 @@ from .errors import FitError, InputError
 from .mesh import (
     adjacency,
     edges,
+    hop_distance,
     local_closest_points,
     lumped_areas,
     points_from_barycentric,
@@ -80,6 +81,7 @@ from .mesh import (
 )
 from .muscles.types import MuscleSet, SheetMuscle, SphincterMuscle
 from .muscles.waters import MuscleField, muscle_field
+from .prototype.margins import find_fissures
 from .sides import sided_partner
 
 log = logging.getLogger(__name__)
@@ -161,6 +163,29 @@ class AnimParams:
         it fits, the opening is kept (:meth:`Animator.jaw_envelope`). With the defaults a full
         opening leaves 6 mm of protrusion, and a full protrusion allows 85 % of the opening:
         the narrowing of Posselt's envelope as the jaw protrudes.
+    lid_force_mN, levator_force_mN : float
+        Pull of the palpebral orbicularis oculi (closing the eye) and of levator palpebrae
+        superioris (raising the upper lid) at activation 1, over one eye's lids (mN).
+    lid_margin_force_mN : float
+        Of the palpebral pull, the part that draws the margins together pair by pair
+        (the pretarsal fibres), in mN over one eye's margins.
+    lid_lower_share : float
+        Weight of the lower lid in the palpebral pull, in [0, 1] (in a blink the upper lid
+        travels most of the way).
+    lid_rings : int
+        The lid muscles act within this many edge hops of the lid margin.
+    lip_pucker_force_mN, lip_funnel_force_mN : float
+        Pull of orbicularis oris' pucker and funnel parts at activation 1 (mN).
+    lip_pucker_inward, lip_funnel_outward : float
+        Inward (toward the mouth's centre) and outward (away from the fissure) component of
+        the pucker and funnel directions, relative to their forward component.
+    margin_stiffness : float
+        Contact between the lip margins and between the eyelid margins (mN/mm per margin
+        pair): a one-sided spring on the gap of every pair (:mod:`anatoface.prototype.margins`)
+        below ``margin_clearance_mm``; what is left of a crossing after the solve is projected
+        out, so the margins never pass each other. 0 disables it.
+    margin_clearance_mm : float
+        Gap the margin contact keeps (mm).
     max_iterations : int
         Newton iterations per pose (or per frame of a sequence).
     tol_mm : float
@@ -243,6 +268,17 @@ class AnimParams:
     jaw_protrusion_mm: float = 9.0
     jaw_lateral_mm: float = 9.0
     jaw_condyle_travel_mm: float = 18.0
+    lid_force_mN: float = 80.0
+    lid_margin_force_mN: float = 50.0
+    levator_force_mN: float = 30.0
+    lid_lower_share: float = 0.3
+    lid_rings: int = 5
+    lip_pucker_force_mN: float = 360.0
+    lip_funnel_force_mN: float = 200.0
+    lip_pucker_inward: float = 0.6
+    lip_funnel_outward: float = 0.5
+    margin_stiffness: float = 50.0
+    margin_clearance_mm: float = 0.2
     max_iterations: int = 8
     tol_mm: float = 0.1
     cg_rtol: float = 0.02
@@ -294,6 +330,13 @@ class AnimParams:
             raise InputError("AnimParams.contact_stiffness and area_stiffness should be >= 0, area_min in (0, 1)")
         if not (self.contact_ramp >= 1 and self.contact_ramp_steps >= 0):
             raise InputError("AnimParams.contact_ramp should be >= 1 and contact_ramp_steps >= 0")
+        for k in ("lid_force_mN", "lid_margin_force_mN", "levator_force_mN", "lip_pucker_force_mN", "lip_funnel_force_mN", "lip_pucker_inward", "lip_funnel_outward",
+                  "margin_stiffness", "margin_clearance_mm"):
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v >= 0):
+                raise InputError(f"AnimParams.{k} should be a number >= 0, got {v!r}")
+        if not 0 <= self.lid_lower_share <= 1 or not 1 <= self.lid_rings <= 20:
+            raise InputError("AnimParams.lid_lower_share should be in [0, 1] and lid_rings in 1..20")
         if not (0 < self.cg_rtol < 1 and 0 < self.precond_edge <= 1):
             raise InputError("AnimParams.cg_rtol should be in (0, 1) and precond_edge in (0, 1]")
 
@@ -630,6 +673,7 @@ class Animator:
         # muscle fields and controls
         self.fields: list[MuscleField] = []
         self.stress: list[float] = []
+        self._force: list[np.ndarray] = []
         self.controls: list[str] = []
         force_of = {"linear": params.linear_force_mN, "sheet": params.sheet_force_mN,
                     "sphincter": params.sphincter_force_mN}
@@ -643,7 +687,18 @@ class Animator:
             for part, w in self._parts(m, fld, x0).items():
                 self._add_control(f"{m.name}:{part}", MuscleField(
                     fld.name, fld.kind, fld.index, fld.weight * w, fld.pull), stress)
-        self._jaw = self._jaw_setup(landmarks)
+        lms = self._landmarks(landmarks)
+        self._jaw = self._jaw_setup(lms)
+        # lip and eyelid margins: their contact, the lid muscles and the lips' protrusion
+        self.fissures = find_fissures(x0, f, lms) if lms is not None else {}
+        if self.fissures:
+            st = [fs.stencil() for fs in self.fissures.values()]
+            self._margin_verts = np.concatenate([v for v, _ in st])
+            self._margin_coef = np.concatenate([c for _, c in st])
+        else:
+            self._margin_verts, self._margin_coef = np.zeros((0, 3), np.int64), np.zeros((0, 3, 3))
+        for name, fld, stress, force in self._fissure_controls(adj):
+            self._add_control(name, fld, stress, force)
         if self._jaw is not None:
             self.controls += [JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT]
         self._index = {c: i for i, c in enumerate(self.controls)}
@@ -665,12 +720,15 @@ class Animator:
         self.depth = depth
         self.anchors = self.rest - depth[:, None] * dirn
 
-    def _add_control(self, name: str, fld: MuscleField, stress: float) -> None:
+    def _add_control(self, name: str, fld: MuscleField, stress: float, force: np.ndarray | None = None) -> None:
+        """A muscle control: its field, its stress (mN/mm²) and the pull per field entry at activation 1
+        (mN; default stress × weight × vertex area)."""
         if name in self.controls:
             raise InputError(f"duplicate muscle name {name!r}")
         self.controls.append(name)
         self.fields.append(fld)
         self.stress.append(stress)
+        self._force.append(stress * fld.weight * self.areas[fld.index] if force is None else force)
 
     def _parts(self, m, fld: MuscleField, x0: np.ndarray) -> dict[str, np.ndarray]:
         """Part weights of a muscle: medial/lateral fibres, inner/outer rings."""
@@ -710,18 +768,99 @@ class Animator:
             return {"inner": inner, "outer": 1.0 - inner}
         return {}
 
+    def _landmarks(self, landmarks: Mapping[str, int] | None) -> Mapping[str, int] | None:
+        """The landmarks given, else the prototype's when the skin has its vertex count."""
+        if landmarks is not None:
+            return landmarks
+        from .prototype import load_prototype
+
+        try:
+            proto = load_prototype()
+        except Exception:  # noqa: BLE001 - assets unavailable: no jaw, no margins
+            return None
+        return proto.landmarks if len(proto.skin.vertices) == self.n_vertices else None
+
+    def _fissure_controls(self, adj: sp.spmatrix) -> list[tuple[str, MuscleField, float]]:
+        """Controls that act on the lip and eyelid margins, as fields of a constant-direction pull.
+
+        * ``orbicularis_oculi_<S>:palpebral`` (blink, AU45/43; the pretarsal and preseptal fibres):
+          the upper lid drawn down toward the lower one, the lower lid a little up;
+        * ``levator_palpebrae_<S>`` (upper lid raiser, AU5): the upper lid drawn up and back;
+        * ``orbicularis_oris:pucker`` and ``:funnel`` (AU18, AU22; the incisivi and the marginal
+          part of orbicularis oris): the lips pushed forward, toward the mouth's centre (pucker) or
+          turned out, away from the fissure (funnel).
+
+        Each pulls with a fixed direction per vertex (a pull point far along it), over the lid
+        (within ``lid_rings`` edge hops of its margin, weight falling linearly) or the lips (the
+        inner ring of orbicularis oris). The margin contact stops what the pull closes.
+        """
+        p = self.params
+        far = 1e5   # mm: a pull point this far away gives a constant direction
+        out = []
+        x0 = self.rest
+
+        def field(name, idx, w, dirs, force, extra=None):
+            """A constant-direction field spreading ``force`` (mN) by weight × area, plus ``extra``
+            entries (index, direction, pull mN) that pull with a fixed force each."""
+            keep = w > 1e-6
+            idx, w, dirs = idx[keep], w[keep], dirs[keep]
+            total = float((w * self.areas[idx]).sum())
+            stress = force / max(total, 1e-9)
+            f = stress * w * self.areas[idx]
+            if extra is not None:
+                idx, w, dirs, f = np.r_[idx, extra[0]], np.r_[w, np.ones(len(extra[0]))], np.r_[dirs, extra[1]], \
+                    np.r_[f, extra[2]]
+            dirs = dirs / np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-12)
+            return name, MuscleField(name, "sphincter", idx, w, x0[idx] + far * dirs), stress, f
+
+        fwd = self._jaw["fwd"] if self._jaw is not None else None
+        for key, fs in self.fissures.items():
+            if not key.startswith("eye"):
+                continue
+            side = key[-1]
+            up = fs.up[fs.upper][0] if fs.upper.any() else None
+            if up is None:
+                continue
+            rel_up = (x0 - fs.centre) @ up
+            lids = {}
+            for upper in (True, False):
+                margin = np.unique(np.r_[fs.vertex[fs.upper == upper], fs.opposite[fs.upper != upper].ravel()])
+                hops = hop_distance(adj, margin, limit=p.lid_rings)
+                sgn = 1.0 if upper else -1.0
+                idx = np.flatnonzero(np.isfinite(hops) & (sgn * rel_up > -0.5))
+                lids[upper] = (idx, 1.0 - hops[idx] / (p.lid_rings + 1.0))
+            (iu, wu), (il, wl) = lids[True], lids[False]
+            d = np.r_[np.tile(-up, (len(iu), 1)), np.tile(up, (len(il), 1))]
+            # the pretarsal fibres along the margins: every margin pair drawn closed with the same force
+            # (the gap's gradient), so the fissure closes out to the canthi, where the lid pull is weak
+            verts, coef = fs.stencil()
+            n_pairs = len(verts)
+            cn = np.linalg.norm(coef, axis=2)
+            extra = (verts.ravel(), -coef.reshape(-1, 3), (p.lid_margin_force_mN / n_pairs * cn).ravel())
+            out.append(field(f"orbicularis_oculi_{side}:palpebral", np.r_[iu, il], np.r_[wu, p.lid_lower_share * wl],
+                             d, p.lid_force_mN, extra))
+            back = -fwd if fwd is not None else np.zeros(3)
+            out.append(field(f"levator_palpebrae_{side}", iu, wu, np.tile(up + 0.4 * back, (len(iu), 1)),
+                             p.levator_force_mN))
+        lips = self.fissures.get("lips")
+        if lips is not None and fwd is not None and "orbicularis_oris:inner" in self.controls:
+            fld = self.fields[self.controls.index("orbicularis_oris:inner")]
+            idx, w = fld.index, fld.weight
+            up = lips.up[lips.upper][0]
+            rel = x0[idx] - lips.centre
+            radial = rel - np.outer(rel @ fwd, fwd)
+            radial /= np.maximum(np.linalg.norm(radial, axis=1, keepdims=True), 1e-9)
+            out.append(field("orbicularis_oris:pucker", idx, w, fwd - p.lip_pucker_inward * radial,
+                             p.lip_pucker_force_mN))
+            turn = np.sign(rel @ up)[:, None] * up
+            out.append(field("orbicularis_oris:funnel", idx, w, fwd + p.lip_funnel_outward * turn,
+                             p.lip_funnel_force_mN))
+        return out
+
     def _jaw_setup(self, landmarks: Mapping[str, int] | None) -> dict | None:
         """Hinge axis and per-vertex jaw weight of the mandible's skin, from landmarks."""
         if landmarks is None:
-            from .prototype import load_prototype
-
-            try:
-                proto = load_prototype()
-            except Exception:  # noqa: BLE001 - assets unavailable: no jaw
-                return None
-            if len(proto.skin.vertices) != self.n_vertices:
-                return None
-            landmarks = proto.landmarks
+            return None
         need = ("cheilion_R", "cheilion_L", "gonion_R", "gonion_L", "zygion_R", "zygion_L",
                 "gnathion", "nasion")
         if any(k not in landmarks for k in need):
@@ -1031,11 +1170,57 @@ class Animator:
         if self.params.contact_stiffness > 0:
             i, gap, n = self._penetration(x, target)
             out[i] += (kc_scale * self._kc[i] * gap)[:, None] * n
+        rv, short, g, coef = self._rank_one(x)
+        if len(rv):
+            np.add.at(out, rv, (2 * coef * short)[:, None, None] * g)
+        return out
+
+    def _rank_one(self, x: np.ndarray):
+        """The one-sided quadratic terms of a scalar linear-ish measure: area compression and margin contact.
+
+        Returns
+        -------
+        verts : (K, 3) int64
+            The three vertices of each term (a triangle's corners; a margin vertex and the
+            opposite segment's ends).
+        short : (K,) float64
+            How far the measure fell below its threshold (``> 0``).
+        grad : (K, 3, 3) float64
+            The measure's gradient at the three vertices.
+        coef : (K,) float64
+            Energy ``coef × short²`` of each term (mN/mm).
+        """
+        parts = []
         if self.params.area_stiffness > 0:
             fi, short, g = self._compression(x)
-            w = 2 * self.params.area_stiffness * self._fa0[fi] * short
-            np.add.at(out, self.faces[fi], w[:, None, None] * g)
-        return out
+            parts.append((self.faces[fi], short, g, self.params.area_stiffness * self._fa0[fi]))
+        if self.params.margin_stiffness > 0 and len(self._margin_verts):
+            gap = np.einsum("pkj,pkj->p", self._margin_coef, x[self._margin_verts])
+            i = np.flatnonzero(gap < self.params.margin_clearance_mm)
+            parts.append((self._margin_verts[i], self.params.margin_clearance_mm - gap[i], self._margin_coef[i],
+                          np.full(len(i), 0.5 * self.params.margin_stiffness)))
+        if not parts:
+            return np.zeros((0, 3), np.int64), np.zeros(0), np.zeros((0, 3, 3)), np.zeros(0)
+        return tuple(np.concatenate(c) for c in zip(*parts, strict=True))
+
+    def _clear_margins(self, x: np.ndarray, rounds: int = 20) -> np.ndarray:
+        """Project out what is left of a margin crossing after the solve (the gap of every pair ≥ 0)."""
+        if not len(self._margin_verts) or self.params.margin_stiffness <= 0:
+            return x
+        x = x.copy()
+        for _ in range(rounds):
+            gap = np.einsum("pkj,pkj->p", self._margin_coef, x[self._margin_verts])
+            i = np.flatnonzero(gap < 0)
+            if not len(i):
+                break
+            c = self._margin_coef[i]
+            # the smallest move of the three vertices that opens the pair's gap to +1 µm
+            lam = (1e-3 - gap[i]) / np.einsum("pkj,pkj->p", c, c)
+            dx = np.zeros_like(x)
+            np.add.at(dx, self._margin_verts[i], lam[:, None, None] * c)
+            cnt = np.bincount(self._margin_verts[i].ravel(), minlength=len(x))
+            x += dx / np.maximum(cnt, 1)[:, None]
+        return x
 
     def _compression(self, x: np.ndarray):
         """Triangles whose signed area (in their rest normal) fell below ``area_min`` of the rest area.
@@ -1120,12 +1305,9 @@ class Animator:
             np.add.at(bsum, inv, bv)
         else:
             ub, bsum = np.zeros(0, dtype=np.int64), np.zeros((0, 3, 3))
-        if self.params.area_stiffness > 0:
-            af, _, ag = self._compression(x)
-            aw = 2 * self.params.area_stiffness * self._fa0[af]
-            avf = self.faces[af]
-        else:
-            af = np.zeros(0, dtype=np.int64)
+        avf, _, ag, aw = self._rank_one(x)
+        aw = 2 * aw
+        af = np.arange(len(avf))
 
         def op(v: np.ndarray) -> np.ndarray:
             dv = self._inc @ v
@@ -1247,8 +1429,7 @@ class Animator:
         if not sel:
             return None
         idx = np.concatenate([self.fields[i].index for i in sel])
-        mag = np.concatenate([am[i] * self.stress[i] * self.fields[i].weight * self.areas[self.fields[i].index]
-                              for i in sel])
+        mag = np.concatenate([am[i] * self._force[i] for i in sel])
         pull = np.concatenate([self.fields[i].pull for i in sel])
         return idx, mag, pull
 
@@ -1276,9 +1457,8 @@ class Animator:
         if self.params.contact_stiffness > 0:
             i, gap, _ = self._penetration(x, target)
             e += 0.5 * float((kc_scale * self._kc[i] * gap ** 2).sum())
-        if self.params.area_stiffness > 0:
-            fi, short, _ = self._compression(x)
-            e += self.params.area_stiffness * float((self._fa0[fi] * short ** 2).sum())
+        _, short, _, coef = self._rank_one(x)
+        e += float((coef * short ** 2).sum())
         if terms is not None:
             idx, mag, pull = terms
             e += float((mag * np.linalg.norm(pull - x[idx], axis=1)).sum())
@@ -1321,7 +1501,7 @@ class Animator:
                 break
         # the contact penalty leaves a small residual penetration: remove it (with
         # contact_stiffness = 0 every step was already projected)
-        x = self._clear_skull(x, target)
+        x = self._clear_margins(self._clear_skull(x, target))
         conv = upd < p.tol_mm and kc == 1.0
         if not conv:
             log.info("expression solve stopped after %d iterations (update %.3g mm)", it, upd)

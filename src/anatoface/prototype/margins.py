@@ -12,7 +12,8 @@ Examples
 --------
 >>> import numpy as np
 >>> from anatoface.prototype.margins import fissure_gaps, Fissure
->>> f = Fissure("slit", np.array([0]), np.array([[1, 2]]), np.array([0.5]), np.array([0.0, 1.0, 0.0]))
+>>> f = Fissure("slit", np.array([0]), np.array([[1, 2]]), np.array([0.5]), np.array([0.0, 1.0, 0.0]),
+...             np.array([True]), np.zeros(3))
 >>> x = np.array([[0.0, 2.0, 0.0], [-1.0, 0.5, 0.0], [1.0, 0.5, 0.0]])
 >>> float(fissure_gaps(f, x)[0])
 1.5
@@ -55,6 +56,10 @@ class Fissure:
         Unit direction from the lower to the upper margin at rest, per pair or shared; the gap of a
         pair whose vertex lies on the lower margin is measured with ``-up``, so that a positive gap
         is always an open fissure (this is folded into the sign of ``up`` per pair).
+    upper : (P,) bool
+        Whether the pair's vertex lies on the upper margin.
+    centre : (3,) float64, mm
+        Midpoint of the two corners at rest.
     """
 
     name: str
@@ -62,6 +67,8 @@ class Fissure:
     opposite: np.ndarray
     t: np.ndarray
     up: np.ndarray
+    upper: np.ndarray
+    centre: np.ndarray
 
     def stencil(self) -> tuple[np.ndarray, np.ndarray]:
         """The gap as a linear map: vertices (P, 3) int64 and coefficients (P, 3, 3) with
@@ -140,7 +147,8 @@ def find_fissures(vertices: np.ndarray, faces: np.ndarray, landmarks: Mapping[st
         iu, ou, tu = _pairs(upper, lower, s)
         il, ol, tl = _pairs(lower, upper, s)
         ups = np.r_[np.tile(up, (len(iu), 1)), np.tile(-up, (len(il), 1))]
-        out[name] = Fissure(name, np.r_[iu, il], np.r_[ou, ol], np.r_[tu, tl], ups)
+        upper_flag = np.r_[np.ones(len(iu), bool), np.zeros(len(il), bool)]
+        out[name] = Fissure(name, np.r_[iu, il], np.r_[ou, ol], np.r_[tu, tl], ups, upper_flag, mid)
     return out
 
 
