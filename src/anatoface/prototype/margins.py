@@ -34,7 +34,7 @@ FISSURES = {
     "eye_R": ("exocanthion_R", "endocanthion_R"),
     "eye_L": ("endocanthion_L", "exocanthion_L"),
 }
-#: a loop counts as an opening's when its centroid lies this close to the corners' midpoint (mm)
+#: a loop counts as an opening's when it passes this close to both corners' landmarks (mm)
 LOOP_TOL_MM = 15.0
 
 
@@ -129,7 +129,9 @@ def find_fissures(vertices: np.ndarray, faces: np.ndarray, landmarks: Mapping[st
             continue
         pa, pb = v[int(landmarks[ca])], v[int(landmarks[cb])]
         mid = 0.5 * (pa + pb)
-        dist = [np.linalg.norm(v[lp].mean(axis=0) - mid) for lp in loops]
+        # the opening's loop passes close to both corners
+        dist = [max(np.linalg.norm(v[lp] - pa, axis=1).min(), np.linalg.norm(v[lp] - pb, axis=1).min())
+                for lp in loops]
         i = int(np.argmin(dist))
         if dist[i] > LOOP_TOL_MM or len(loops[i]) < 6:
             continue
