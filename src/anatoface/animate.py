@@ -139,7 +139,9 @@ class AnimParams:
         Skin may come no closer to its skull anchor than this (or its rest depth,
         if smaller).
     jaw_max_deg : float
-        Jaw rotation about the condyle axis at ``jaw = 1`` (degrees of mouth opening).
+        Jaw rotation about the condyle axis at ``jaw = 1`` (degrees of mouth opening; with the
+        condylar slide, 35° moves the prototype's lower-lip anchor by 38 mm; adults open 40–60 mm
+        between the incisors at most).
     jaw_rotation_only : float
         Share of the opening, in [0, 1), that is pure rotation; beyond it the condyles also
         slide forward and down the articular eminence (Posselt 1952: the first 20–25 mm of
@@ -156,12 +158,18 @@ class AnimParams:
         Sideways movement of the chin at ``jaw_left = 1`` or ``jaw_right = 1`` (maximal lateral
         excursion, 8–12 mm): a rotation about a vertical axis through the working-side condyle,
         which swings the other (balancing) condyle forward.
+    jaw_lateral_pivot : float
+        Where the vertical axis of a lateral excursion lies, from the midpoint between the
+        condyles (0) to the working-side condyle (1, a rotation about the working condyle).
+        The skin's hinge estimate lies closer to the lips than a real condyle, so a pivot at
+        the condyle itself swings the chin forward more than sideways; 0.3 keeps the chin's
+        path mostly lateral (measured against ICT-FaceKit's jawLeft/Right).
     jaw_condyle_travel_mm : float
         The envelope: neither condyle may travel forward more than this along the eminence
         (opening slide + protrusion + the balancing swing of a lateral excursion). A pose
         beyond it is clamped: protrusion and lateral excursion are scaled down together until
         it fits, the opening is kept (:meth:`Animator.jaw_envelope`). With the defaults a full
-        opening leaves 6 mm of protrusion, and a full protrusion allows 85 % of the opening:
+        opening leaves 3 mm of protrusion, and a full protrusion allows 72 % of the opening:
         the narrowing of Posselt's envelope as the jaw protrudes.
     lid_force_mN, levator_force_mN : float
         Pull of the palpebral orbicularis oculi (closing the eye) and of levator palpebrae
@@ -261,15 +269,16 @@ class AnimParams:
     depth_min_mm: float = 2.0
     depth_max_mm: float = 20.0
     clearance_mm: float = 1.0
-    jaw_max_deg: float = 25.0
+    jaw_max_deg: float = 35.0
     jaw_rotation_only: float = 0.4
-    jaw_open_slide_mm: float = 12.0
-    jaw_eminence_deg: float = 35.0
-    jaw_protrusion_mm: float = 9.0
-    jaw_lateral_mm: float = 9.0
+    jaw_open_slide_mm: float = 15.0
+    jaw_eminence_deg: float = 25.0
+    jaw_protrusion_mm: float = 10.0
+    jaw_lateral_mm: float = 10.0
+    jaw_lateral_pivot: float = 0.3
     jaw_condyle_travel_mm: float = 18.0
-    lid_force_mN: float = 80.0
-    lid_margin_force_mN: float = 50.0
+    lid_force_mN: float = 60.0
+    lid_margin_force_mN: float = 70.0
     levator_force_mN: float = 30.0
     lid_lower_share: float = 0.3
     lid_rings: int = 5
@@ -279,7 +288,7 @@ class AnimParams:
     lip_funnel_outward: float = 0.5
     margin_stiffness: float = 50.0
     margin_clearance_mm: float = 0.2
-    max_iterations: int = 8
+    max_iterations: int = 12
     tol_mm: float = 0.1
     cg_rtol: float = 0.02
     cg_max_iterations: int = 40
@@ -313,6 +322,8 @@ class AnimParams:
             raise InputError(f"AnimParams.jaw_max_deg should be in (0, 45], got {self.jaw_max_deg!r}")
         if not 0 <= self.jaw_rotation_only < 1:
             raise InputError(f"AnimParams.jaw_rotation_only should be in [0, 1), got {self.jaw_rotation_only!r}")
+        if not 0 <= self.jaw_lateral_pivot <= 1:
+            raise InputError(f"AnimParams.jaw_lateral_pivot should be in [0, 1], got {self.jaw_lateral_pivot!r}")
         if not 0 <= self.jaw_eminence_deg <= 80:
             raise InputError(f"AnimParams.jaw_eminence_deg should be in [0, 80], got {self.jaw_eminence_deg!r}")
         for k in ("jaw_open_slide_mm", "jaw_protrusion_mm", "jaw_lateral_mm"):
@@ -1060,16 +1071,25 @@ class Animator:
         slide = p.jaw_open_slide_mm * min(1.0, max(0.0, (o - p.jaw_rotation_only) / (1 - p.jaw_rotation_only)))
         jw = self._jaw
         s = left - right
-        work = jw["condyle_L"] if s > 0 else jw["condyle_R"]
+        work = self._jaw_pivot(s)
         # the yaw that moves the incisal point sideways by jaw_lateral_mm
         arm = float((jw["incisal"] - work) @ jw["fwd"])
         phi = np.sign(s) * p.jaw_lateral_mm * abs(s) / max(arm, 1.0)
         return slide, p.jaw_protrusion_mm * pr, float(phi)
 
+    def _jaw_pivot(self, side: float) -> np.ndarray:
+        """Vertical axis point of a lateral excursion to the left (``side > 0``) or right: the working
+        condyle, moved toward the midline by ``1 - jaw_lateral_pivot``."""
+        jw = self._jaw
+        work = jw["condyle_L"] if side > 0 else jw["condyle_R"]
+        return jw["hinge"] + self.params.jaw_lateral_pivot * (work - jw["hinge"])
+
     def _condyle_travel(self, slide: float, protrusion: float, phi: float) -> float:
-        """Largest forward travel (mm) of the two condyles for a jaw motion."""
-        span = float(np.linalg.norm(self._jaw["condyle_L"] - self._jaw["condyle_R"]))
-        return slide + protrusion + abs(phi) * span
+        """Largest forward travel (mm) of the two condyles for a jaw motion (the balancing condyle's)."""
+        jw = self._jaw
+        bal = jw["condyle_R"] if phi > 0 else jw["condyle_L"]
+        return slide + protrusion + abs(phi) * float(np.linalg.norm((bal - self._jaw_pivot(phi)) -
+                                                                  ((bal - self._jaw_pivot(phi)) @ jw["up"]) * jw["up"]))
 
     def jaw_envelope(self, activations: Mapping[str, float] | np.ndarray) -> tuple[np.ndarray, dict | None]:
         """Clamp the jaw controls of an activation into the jaw's envelope.
@@ -1147,7 +1167,7 @@ class Animator:
         y = jw["hinge"] + np.einsum("nij,nj->ni", _rotation(jw["axis"], np.deg2rad(self.params.jaw_max_deg) * o * wv),
                                     rel)
         if phi != 0.0:
-            work = jw["condyle_L"] if phi > 0 else jw["condyle_R"]
+            work = self._jaw_pivot(phi)
             y = work + np.einsum("nij,nj->ni", _rotation(jw["up"], phi * wv), y - work)
         em = np.deg2rad(self.params.jaw_eminence_deg)
         slope = np.cos(em) * jw["fwd"] - np.sin(em) * jw["up"]
