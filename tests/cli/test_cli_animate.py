@@ -68,10 +68,7 @@ def test_animate_au_writes_glb_obj_ply_and_expressions(model_dir, tmp_path):
     (["--au", "AU12"], "NAME=LEVEL"),
     (["--muscle", "nope_R=0.5"], "unknown muscle"),
     (["--muscle", "zygomaticus_major_R=-1"], "[0, 1]"),
-    (["--muscle", "jaw=1,jaw_forward=1"], "outside the jaw's envelope"),
-    (["--au", "AU27=1,AU29=1"], "outside the jaw's envelope"),
     (["--muscle", "jaw_forward=1.2"], "[0, 1]"),
-    (["--muscle", "jaw_up=0.5"], "unknown muscle or control"),
     (["--expression", "smug"], "unknown expression"),
     ([], "give --expression"),
     (["--au", "AU12=0.5", "--frames", "1"], "--frames"),
@@ -81,6 +78,22 @@ def test_invalid_input(model_dir, tmp_path, args, msg):
     assert r.exit_code == 2
     assert msg in r.output
     assert len(r.output.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--muscle", "jaw=1,jaw_forward=1"], "outside the jaw's envelope"),
+    (["--au", "AU27=1,AU29=1"], "nearest pose inside it is jaw=1.00,jaw_forward=0.30"),
+    (["--muscle", "jaw_up=0.5"], "unknown muscle or control"),
+    (["--muscle", "jaw_left=2"], "[0, 1]"),
+])
+def test_invalid_jaw_input(tmp_path, args, msg):
+    """The prototype has the jaw; a pose outside its envelope is refused, not clamped, by the command."""
+    out = tmp_path / "o"
+    r = runner.invoke(app, ["animate", "prototype", "-o", str(out), *args])
+    assert r.exit_code == 2
+    assert msg in r.output
+    assert len(r.output.strip().splitlines()) == 1
+    assert not out.exists()
 
 
 def test_missing_model(tmp_path):
