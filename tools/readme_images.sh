@@ -37,9 +37,22 @@ PY
 for e in neutral smile; do anatoface reconstruct "$tmp/$e.ply" -l "$tmp/$e.json" -o "$tmp/m_$e" -q; done
 anatoface capture "$tmp/m_neutral" "$tmp/m_smile" -o "$tmp/cap"
 cp "$tmp/cap/capture.png" "$out/capture.png"
+# the animation: the presets, a blink and a pucker on the prototype (the animator's own poses)
+python - "$out/expressions.png" <<'PY'
+import sys
+from anatoface.animate import Animator, activations_from_aus, preset, resolve_controls
+from anatoface.prototype import load_prototype
+from anatoface.viewer.expression_strip import render_expressions
+p = load_prototype()
+anim = Animator(p.skin.vertices, p.skin.faces, p.muscles, p.skull.vertices, p.skull.faces)
+acts = {k: preset(k) for k in ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")}
+acts |= {"blink (AU45)": activations_from_aus({"AU45": 1.0}), "pucker (AU18)": activations_from_aus({"AU18": 1.0})}
+poses = {k: anim.pose(resolve_controls(a, anim.controls)) for k, a in acts.items()}
+render_expressions(sys.argv[1], anim.rest, anim.faces, poses, region=p.skin.face_region, panel_px=(200, 250))
+PY
 # where the skin fit's correspondence error lies: the fit benchmark's 8 cases (a few minutes)
 python benchmarks/bench_fit.py --cases 8 --methods anatoface,anatoface_exact_lm,anatoface_true_rest --out - \
   --error-map "$tmp/error_map.npz" > "$tmp/bench_fit.log"
 python benchmarks/error_map.py "$tmp/error_map.npz" -o "$out/error_map.png"
 rm -rf "$tmp"
-echo "wrote $out/{prototype,preview,anatomy,viewer,landmarks,capture,error_map}.png"
+echo "wrote $out/{prototype,preview,anatomy,viewer,landmarks,capture,expressions,error_map}.png"
