@@ -585,8 +585,13 @@ class Animator:
     Attributes
     ----------
     controls : list of str
-        Names accepted by :meth:`pose` (muscles, muscle parts, ``jaw``); an array
-        activation follows this order.
+        Names accepted by :meth:`pose` (muscles, muscle parts, the lid and lip controls of
+        :meth:`_fissure_controls` where the skin has eye and mouth openings, and the jaw's
+        ``jaw``, ``jaw_forward``, ``jaw_left``, ``jaw_right``); an array activation follows
+        this order.
+    fissures : dict of str to Fissure
+        The lip and eyelid margins (:func:`anatoface.prototype.margins.find_fissures`) that
+        the margin contact acts on; empty without landmarks or openings.
     mirror : (V,) int64 or None
         Mirror partner of each skin vertex when the skin is mirror-symmetric and the
         tissue anchors were made mirror-consistent (``AnimParams.mirror_anchors``).
