@@ -1070,17 +1070,31 @@ class Animator:
             return None
         return tuple(float(a[self._index[k]]) for k in (JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT))
 
-    def _jaw_motion(self, o: float, pr: float, left: float, right: float) -> tuple[float, float, float]:
-        """Opening slide (mm), protrusion (mm) and signed lateral swing angle (rad, + to the left)."""
+    def _jaw_move(self, dofs: tuple[float, float, float, float], points: np.ndarray, weight: np.ndarray
+                  ) -> np.ndarray:
+        """Moved ``points`` (N, 3) mm of the mandible, each by ``weight`` (N,) of the jaw's motion.
+
+        Opening about the condyle axis, a yaw about a vertical axis near each working condyle for
+        each side's lateral excursion (both sides together swing the chin forward, as the two
+        lateral pterygoids do), then the slide along the eminence (opening past the hinge phase,
+        protrusion).
+        """
+        o, pr, left, right = dofs
         p = self.params
-        slide = p.jaw_open_slide_mm * min(1.0, max(0.0, (o - p.jaw_rotation_only) / (1 - p.jaw_rotation_only)))
         jw = self._jaw
-        s = left - right
-        work = self._jaw_pivot(s)
-        # the yaw that moves the incisal point sideways by jaw_lateral_mm
-        arm = float((jw["incisal"] - work) @ jw["fwd"])
-        phi = np.sign(s) * p.jaw_lateral_mm * abs(s) / max(arm, 1.0)
-        return slide, p.jaw_protrusion_mm * pr, float(phi)
+        slide = p.jaw_open_slide_mm * min(1.0, max(0.0, (o - p.jaw_rotation_only) / (1 - p.jaw_rotation_only)))
+        rel = points - jw["hinge"]
+        y = jw["hinge"] + np.einsum("nij,nj->ni", _rotation(jw["axis"], np.deg2rad(p.jaw_max_deg) * o * weight), rel)
+        for side, level in ((1.0, left), (-1.0, right)):
+            if level > 0:
+                pivot = self._jaw_pivot(side)
+                # the yaw that moves the incisal point sideways by jaw_lateral_mm
+                arm = max(float((jw["incisal"] - pivot) @ jw["fwd"]), 1.0)
+                phi = side * p.jaw_lateral_mm * level / arm
+                y = pivot + np.einsum("nij,nj->ni", _rotation(jw["up"], phi * weight), y - pivot)
+        em = np.deg2rad(p.jaw_eminence_deg)
+        slope = np.cos(em) * jw["fwd"] - np.sin(em) * jw["up"]
+        return y + (weight * (slide + p.jaw_protrusion_mm * pr))[:, None] * slope
 
     def _jaw_pivot(self, side: float) -> np.ndarray:
         """Vertical axis point of a lateral excursion to the left (``side > 0``) or right: the working
@@ -1089,12 +1103,12 @@ class Animator:
         work = jw["condyle_L"] if side > 0 else jw["condyle_R"]
         return jw["hinge"] + self.params.jaw_lateral_pivot * (work - jw["hinge"])
 
-    def _condyle_travel(self, slide: float, protrusion: float, phi: float) -> float:
-        """Largest forward travel (mm) of the two condyles for a jaw motion (the balancing condyle's)."""
+    def _condyle_travel(self, dofs: tuple[float, float, float, float]) -> float:
+        """Largest forward travel (mm) of the two condyles, projected on the eminence."""
         jw = self._jaw
-        bal = jw["condyle_R"] if phi > 0 else jw["condyle_L"]
-        return slide + protrusion + abs(phi) * float(np.linalg.norm((bal - self._jaw_pivot(phi)) -
-                                                                  ((bal - self._jaw_pivot(phi)) @ jw["up"]) * jw["up"]))
+        c = np.array([jw["condyle_R"], jw["condyle_L"]])
+        d = self._jaw_move(dofs, c, np.ones(2)) - c
+        return float((d @ jw["fwd"]).max() / np.cos(np.deg2rad(self.params.jaw_eminence_deg)))
 
     def jaw_envelope(self, activations: Mapping[str, float] | np.ndarray) -> tuple[np.ndarray, dict | None]:
         """Clamp the jaw controls of an activation into the jaw's envelope.
@@ -1102,7 +1116,7 @@ class Animator:
         The envelope (after Posselt's border movements; Zoss et al. 2018 build their jaw rig on
         it): each condyle travels forward along the articular eminence by the opening slide,
         the protrusion and, for the balancing condyle of a lateral excursion, the swing about
-        the working condyle; neither may travel more than ``AnimParams.jaw_condyle_travel_mm``.
+        the working side; neither may travel more than ``AnimParams.jaw_condyle_travel_mm``.
         Outside it, protrusion and lateral excursion are scaled down together until the pose
         fits (the opening is always reachable).
 
@@ -1131,14 +1145,15 @@ class Animator:
         if dofs is None:
             return a, None
         o, pr, le, ri = dofs
-        slide, prot, phi = self._jaw_motion(o, pr, le, ri)
         lim = self.params.jaw_condyle_travel_mm
-        if self._condyle_travel(slide, prot, phi) <= lim + 1e-9:
+        if self._condyle_travel(dofs) <= lim + 1e-9:
             return a, None
-        extra = self._condyle_travel(0.0, prot, phi)
-        c = max(0.0, (lim - slide) / extra) * (1 - 1e-9)
+        lo, hi = 0.0, 1.0      # the largest common scale of protrusion and lateral excursion that fits
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if self._condyle_travel((o, mid * pr, mid * le, mid * ri)) <= lim else (lo, mid)
         for k in (JAW_FORWARD, JAW_LEFT, JAW_RIGHT):
-            a[self._index[k]] *= c
+            a[self._index[k]] *= lo
         return a, {k: float(a[self._index[k]]) for k in (JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT)}
 
     def _enveloped(self, activations) -> tuple[np.ndarray, dict | None]:
@@ -1161,22 +1176,10 @@ class Animator:
         dofs = self._jaw_dofs(a)
         if dofs is None or not any(dofs):
             return t
-        o, pr, le, ri = dofs
         jw = self._jaw
-        slide, prot, phi = self._jaw_motion(o, pr, le, ri)
         idx = np.flatnonzero(jw["weight"] > 1e-4)
-        wv = jw["weight"][idx]
         anc = self.anchors[idx]
-        # opening: the chin goes down and back, i.e. a rotation about +x (left) by +angle
-        rel = anc - jw["hinge"]
-        y = jw["hinge"] + np.einsum("nij,nj->ni", _rotation(jw["axis"], np.deg2rad(self.params.jaw_max_deg) * o * wv),
-                                    rel)
-        if phi != 0.0:
-            work = self._jaw_pivot(phi)
-            y = work + np.einsum("nij,nj->ni", _rotation(jw["up"], phi * wv), y - work)
-        em = np.deg2rad(self.params.jaw_eminence_deg)
-        slope = np.cos(em) * jw["fwd"] - np.sin(em) * jw["up"]
-        y += (wv * (slide + prot))[:, None] * slope
+        y = self._jaw_move(dofs, anc, jw["weight"][idx])
         t[idx] = y - anc
         return t
 

@@ -109,3 +109,13 @@ def test_invalid_jaw_input(synth_animator):
         AnimParams(jaw_open_slide_mm=12.0, jaw_condyle_travel_mm=10.0)
     with pytest.raises(InputError, match="jaw_rotation_only"):
         AnimParams(jaw_rotation_only=1.0)
+
+
+def test_both_sides_lateral_is_a_protrusion(synth_animator):
+    """Both lateral pterygoids together protrude the jaw: the chin goes forward, not sideways."""
+    anim = synth_animator
+    jw = anim._jaw
+    i = int(np.argmax(jw["weight"] * (anim.rest @ jw["fwd"])))
+    t, _ = _targets(anim, {JAW_LEFT: 0.5, JAW_RIGHT: 0.5})
+    assert t[i] @ jw["fwd"] > 0.5
+    assert abs(t[i] @ jw["axis"]) < 0.2 * (t[i] @ jw["fwd"])
