@@ -24,6 +24,7 @@ ORDER = [
     ("results_animation.md", "Animation: every action unit vs ICT expressions, lip/eyelid contact, symmetry, speed (issues 4 and 30)"),
     ("results_animation_baseline.md", "Animation before issue 30: the same benchmark on the earlier code"),
     ("results_capture.md", "Expression capture: muscle activations from expressive faces"),
+    ("results_capture_prototype.md", "Expression capture on the prototype with the jaw, lid and lip controls (issue 30)"),
     ("results_muscles.md", "Muscle layer and adaptation (issues 2 and 4)"),
     ("results_skull.md", "Skull placement and warp (issue 2)"),
     ("results_viewer.md", "Viewer and previews (issue 5)"),
