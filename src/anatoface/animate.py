@@ -8,9 +8,11 @@ tissue is thin, softer across it than along it so the skin can slide a little), 
 bending term; the skull pushes back through a stiff one-sided contact spring and a
 penalty on strongly compressed or inverted triangles keeps the skin from folding. No
 vertex is ever moved directly (except that the contact penalty's sub-millimetre
-residual penetration is projected out after the solve). An optional jaw control rotates the
-skull anchors of the lower face (the mandible's skin) about the condyle axis, and the
-skin follows through the same springs.
+residual penetration is projected out after the solve). The jaw controls move the skull
+anchors of the lower face (the mandible's skin) rigidly with the mandible: opening about
+the condyle axis with the condyles sliding forward down the eminence, protrusion, and
+lateral excursion about the working condyle, within an envelope after Posselt
+(:meth:`Animator.jaw_envelope`); the skin follows through the same springs.
 
 The pose solve is quasi-static: the stiffness at rest, approximated isotropically per
 coordinate, is factorised once (:class:`Animator`), and a few preconditioned
@@ -25,7 +27,9 @@ expression on every face the muscle layer was adapted to. Besides every muscle o
 :class:`~anatoface.muscles.MuscleSet` there are parts (``<sheet>:medial`` and
 ``<sheet>:lateral`` fibres of a sheet muscle; ``<sphincter>:inner`` and
 ``<sphincter>:outer`` rings of a sphincter, e.g. the palpebral and orbital parts of
-orbicularis oculi) and ``jaw`` (0 closed … 1 fully open).
+orbicularis oculi) and the jaw: ``jaw`` (0 closed … 1 fully open; ``jaw_open`` is accepted
+for it), ``jaw_forward``, ``jaw_left`` and ``jaw_right`` (0 … 1 of the maximal protrusion and
+lateral excursion).
 
 References
 ----------
@@ -51,6 +55,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import time
@@ -68,6 +73,7 @@ from .errors import FitError, InputError
 from .mesh import (
     adjacency,
     edges,
+    hop_distance,
     local_closest_points,
     lumped_areas,
     points_from_barycentric,
@@ -76,11 +82,16 @@ from .mesh import (
 from .muscles.types import MuscleSet, SheetMuscle, SphincterMuscle
 from .muscles.waters import MuscleField, muscle_field
 from .prototype import load_prototype
+from .prototype.margins import find_fissures
 from .sides import sided_partner
 
 log = logging.getLogger(__name__)
 
 JAW = "jaw"
+#: the jaw's other degrees of freedom (protrusion, lateral excursion toward the subject's left / right)
+JAW_FORWARD, JAW_LEFT, JAW_RIGHT = "jaw_forward", "jaw_left", "jaw_right"
+#: names accepted for the opening control besides :data:`JAW`
+JAW_ALIASES = {"jaw_open": JAW}
 #: a skin counts as mirror-symmetric when every vertex has a mirror partner this close (mm)
 MIRROR_TOL_MM = 0.1
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
@@ -129,7 +140,61 @@ class AnimParams:
         Skin may come no closer to its skull anchor than this (or its rest depth,
         if smaller).
     jaw_max_deg : float
-        Jaw rotation at ``jaw = 1`` (degrees of mouth opening).
+        Jaw rotation about the condyle axis at ``jaw = 1`` (degrees of mouth opening; with the
+        condylar slide, 35° moves the prototype's lower-lip anchor by 38 mm; adults open 40–60 mm
+        between the incisors at most).
+    jaw_rotation_only : float
+        Share of the opening, in [0, 1), that is pure rotation; beyond it the condyles also
+        slide forward and down the articular eminence (Posselt 1952: the first 20–25 mm of
+        incisal opening are a hinge movement, the rest needs the condyles' translation).
+    jaw_open_slide_mm : float
+        Condylar translation at ``jaw = 1`` (mm along the eminence; 10–20 mm at maximal
+        opening in adults).
+    jaw_eminence_deg : float
+        Slope of the eminence below the forward direction (degrees; 30–60° in adults), the
+        direction of the opening slide and of protrusion.
+    jaw_protrusion_mm : float
+        Forward translation of the mandible at ``jaw_forward = 1`` (maximal protrusion, 8–11 mm).
+    jaw_lateral_mm : float
+        Sideways movement of the chin at ``jaw_left = 1`` or ``jaw_right = 1`` (maximal lateral
+        excursion, 8–12 mm): a rotation about a vertical axis through the working-side condyle,
+        which swings the other (balancing) condyle forward.
+    jaw_lateral_pivot : float
+        Where the vertical axis of a lateral excursion lies, from the midpoint between the
+        condyles (0) to the working-side condyle (1, a rotation about the working condyle).
+        The skin's hinge estimate lies closer to the lips than a real condyle, so a pivot at
+        the condyle itself swings the chin forward more than sideways; 0.3 keeps the chin's
+        path mostly lateral (measured against ICT-FaceKit's jawLeft/Right).
+    jaw_condyle_travel_mm : float
+        The envelope: neither condyle may travel forward more than this along the eminence
+        (opening slide + protrusion + the balancing swing of a lateral excursion). A pose
+        beyond it is clamped: protrusion and lateral excursion are scaled down together until
+        it fits, the opening is kept (:meth:`Animator.jaw_envelope`). With the defaults a full
+        opening leaves 3 mm of protrusion, and a full protrusion allows 72 % of the opening:
+        the narrowing of Posselt's envelope as the jaw protrudes.
+    lid_force_mN, levator_force_mN : float
+        Pull of the palpebral orbicularis oculi (closing the eye) and of levator palpebrae
+        superioris (raising the upper lid) at activation 1, over one eye's lids (mN).
+    lid_margin_force_mN : float
+        Of the palpebral pull, the part that draws the margins together pair by pair
+        (the pretarsal fibres), in mN over one eye's margins.
+    lid_lower_share : float
+        Weight of the lower lid in the palpebral pull, in [0, 1] (in a blink the upper lid
+        travels most of the way).
+    lid_rings : int
+        The lid muscles act within this many edge hops of the lid margin.
+    lip_pucker_force_mN, lip_funnel_force_mN : float
+        Pull of orbicularis oris' pucker and funnel parts at activation 1 (mN).
+    lip_pucker_inward, lip_funnel_outward : float
+        Inward (toward the mouth's centre) and outward (away from the fissure) component of
+        the pucker and funnel directions, relative to their forward component.
+    margin_stiffness : float
+        Contact between the lip margins and between the eyelid margins (mN/mm per margin
+        pair): a one-sided spring on the gap of every pair (:mod:`anatoface.prototype.margins`)
+        below ``margin_clearance_mm``; what is left of a crossing after the solve is projected
+        out, so the margins never pass each other. 0 disables it.
+    margin_clearance_mm : float
+        Gap the margin contact keeps (mm).
     max_iterations : int
         Newton iterations per pose (or per frame of a sequence).
     tol_mm : float
@@ -205,8 +270,26 @@ class AnimParams:
     depth_min_mm: float = 2.0
     depth_max_mm: float = 20.0
     clearance_mm: float = 1.0
-    jaw_max_deg: float = 25.0
-    max_iterations: int = 8
+    jaw_max_deg: float = 35.0
+    jaw_rotation_only: float = 0.4
+    jaw_open_slide_mm: float = 15.0
+    jaw_eminence_deg: float = 25.0
+    jaw_protrusion_mm: float = 10.0
+    jaw_lateral_mm: float = 10.0
+    jaw_lateral_pivot: float = 0.3
+    jaw_condyle_travel_mm: float = 18.0
+    lid_force_mN: float = 60.0
+    lid_margin_force_mN: float = 70.0
+    levator_force_mN: float = 30.0
+    lid_lower_share: float = 0.3
+    lid_rings: int = 5
+    lip_pucker_force_mN: float = 360.0
+    lip_funnel_force_mN: float = 200.0
+    lip_pucker_inward: float = 0.6
+    lip_funnel_outward: float = 0.5
+    margin_stiffness: float = 50.0
+    margin_clearance_mm: float = 0.2
+    max_iterations: int = 12
     tol_mm: float = 0.1
     cg_rtol: float = 0.02
     cg_max_iterations: int = 40
@@ -238,6 +321,19 @@ class AnimParams:
             raise InputError("AnimParams.clearance_mm should be >= 0")
         if not 0 < self.jaw_max_deg <= 45:
             raise InputError(f"AnimParams.jaw_max_deg should be in (0, 45], got {self.jaw_max_deg!r}")
+        if not 0 <= self.jaw_rotation_only < 1:
+            raise InputError(f"AnimParams.jaw_rotation_only should be in [0, 1), got {self.jaw_rotation_only!r}")
+        if not 0 <= self.jaw_lateral_pivot <= 1:
+            raise InputError(f"AnimParams.jaw_lateral_pivot should be in [0, 1], got {self.jaw_lateral_pivot!r}")
+        if not 0 <= self.jaw_eminence_deg <= 80:
+            raise InputError(f"AnimParams.jaw_eminence_deg should be in [0, 80], got {self.jaw_eminence_deg!r}")
+        for k in ("jaw_open_slide_mm", "jaw_protrusion_mm", "jaw_lateral_mm"):
+            v = getattr(self, k)
+            if not (np.isfinite(v) and 0 <= v <= 30):
+                raise InputError(f"AnimParams.{k} should be in [0, 30] mm, got {v!r}")
+        if not self.jaw_condyle_travel_mm >= self.jaw_open_slide_mm:
+            raise InputError("AnimParams.jaw_condyle_travel_mm should be at least jaw_open_slide_mm "
+                             "(a full opening must fit the envelope)")
         if self.sequence_keyframes != 0 and self.sequence_keyframes < 2:
             raise InputError("AnimParams.sequence_keyframes should be 0 or >= 2")
         if self.max_iterations < 1 or self.cg_max_iterations < 1:
@@ -246,6 +342,13 @@ class AnimParams:
             raise InputError("AnimParams.contact_stiffness and area_stiffness should be >= 0, area_min in (0, 1)")
         if not (self.contact_ramp >= 1 and self.contact_ramp_steps >= 0):
             raise InputError("AnimParams.contact_ramp should be >= 1 and contact_ramp_steps >= 0")
+        for k in ("lid_force_mN", "lid_margin_force_mN", "levator_force_mN", "lip_pucker_force_mN", "lip_funnel_force_mN", "lip_pucker_inward", "lip_funnel_outward",
+                  "margin_stiffness", "margin_clearance_mm"):
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v >= 0):
+                raise InputError(f"AnimParams.{k} should be a number >= 0, got {v!r}")
+        if not 0 <= self.lid_lower_share <= 1 or not 1 <= self.lid_rings <= 20:
+            raise InputError("AnimParams.lid_lower_share should be in [0, 1] and lid_rings in 1..20")
         if not (0 < self.cg_rtol < 1 and 0 < self.precond_edge <= 1):
             raise InputError("AnimParams.cg_rtol should be in (0, 1) and precond_edge in (0, 1]")
 
@@ -261,12 +364,16 @@ class PoseResult:
     converged : bool
     update_mm : float
         Largest vertex update of the last iteration.
+    jaw_clamped : dict of str to float or None
+        The jaw controls actually posed when the requested jaw pose lay outside the
+        envelope (``AnimParams.jaw_condyle_travel_mm``) and was clamped; None otherwise.
     """
 
     vertices: np.ndarray
     iterations: int
     converged: bool
     update_mm: float
+    jaw_clamped: dict | None = None
 
 
 # --------------------------------------------------------------------------- FACS table
@@ -371,6 +478,7 @@ def resolve_controls(activations: Mapping[str, float], controls: Sequence[str]) 
         out[k] = max(out.get(k, 0.0), v)
 
     for name, v in activations.items():
+        name = JAW_ALIASES.get(name, name)
         cands = [name]
         base, _, part = name.partition(":")
         if part:
@@ -478,8 +586,13 @@ class Animator:
     Attributes
     ----------
     controls : list of str
-        Names accepted by :meth:`pose` (muscles, muscle parts, ``jaw``); an array
-        activation follows this order.
+        Names accepted by :meth:`pose` (muscles, muscle parts, the lid and lip controls of
+        :meth:`_fissure_controls` where the skin has eye and mouth openings, and the jaw's
+        ``jaw``, ``jaw_forward``, ``jaw_left``, ``jaw_right``); an array activation follows
+        this order.
+    fissures : dict of str to Fissure
+        The lip and eyelid margins (:func:`anatoface.prototype.margins.find_fissures`) that
+        the margin contact acts on; empty without landmarks or openings.
     mirror : (V,) int64 or None
         Mirror partner of each skin vertex when the skin is mirror-symmetric and the
         tissue anchors were made mirror-consistent (``AnimParams.mirror_anchors``).
@@ -577,6 +690,7 @@ class Animator:
         # muscle fields and controls
         self.fields: list[MuscleField] = []
         self.stress: list[float] = []
+        self._force: list[np.ndarray] = []
         self.controls: list[str] = []
         force_of = {"linear": params.linear_force_mN, "sheet": params.sheet_force_mN,
                     "sphincter": params.sphincter_force_mN}
@@ -590,9 +704,20 @@ class Animator:
             for part, w in self._parts(m, fld, x0).items():
                 self._add_control(f"{m.name}:{part}", MuscleField(
                     fld.name, fld.kind, fld.index, fld.weight * w, fld.pull), stress)
-        self._jaw = self._jaw_setup(landmarks)
+        lms = self._landmarks(landmarks)
+        self._jaw = self._jaw_setup(lms)
+        # lip and eyelid margins: their contact, the lid muscles and the lips' protrusion
+        self.fissures = find_fissures(x0, f, lms) if lms is not None else {}
+        if self.fissures:
+            st = [fs.stencil() for fs in self.fissures.values()]
+            self._margin_verts = np.concatenate([v for v, _ in st])
+            self._margin_coef = np.concatenate([c for _, c in st])
+        else:
+            self._margin_verts, self._margin_coef = np.zeros((0, 3), np.int64), np.zeros((0, 3, 3))
+        for name, fld, stress, force in self._fissure_controls(adj):
+            self._add_control(name, fld, stress, force)
         if self._jaw is not None:
-            self.controls.append(JAW)
+            self.controls += [JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT]
         self._index = {c: i for i, c in enumerate(self.controls)}
         self.setup_seconds = time.perf_counter() - t0
         log.debug("Animator: %d vertices, %d controls, set up in %.2f s", n, len(self.controls),
@@ -612,12 +737,15 @@ class Animator:
         self.depth = depth
         self.anchors = self.rest - depth[:, None] * dirn
 
-    def _add_control(self, name: str, fld: MuscleField, stress: float) -> None:
+    def _add_control(self, name: str, fld: MuscleField, stress: float, force: np.ndarray | None = None) -> None:
+        """A muscle control: its field, its stress (mN/mm²) and the pull per field entry at activation 1
+        (mN; default stress × weight × vertex area)."""
         if name in self.controls:
             raise InputError(f"duplicate muscle name {name!r}")
         self.controls.append(name)
         self.fields.append(fld)
         self.stress.append(stress)
+        self._force.append(stress * fld.weight * self.areas[fld.index] if force is None else force)
 
     def _parts(self, m, fld: MuscleField, x0: np.ndarray) -> dict[str, np.ndarray]:
         """Part weights of a muscle: medial/lateral fibres, inner/outer rings."""
@@ -657,16 +785,97 @@ class Animator:
             return {"inner": inner, "outer": 1.0 - inner}
         return {}
 
+    def _landmarks(self, landmarks: Mapping[str, int] | None) -> Mapping[str, int] | None:
+        """The landmarks given, else the prototype's when the skin has its vertex count."""
+        if landmarks is not None:
+            return landmarks
+        try:
+            proto = load_prototype()
+        except Exception:  # noqa: BLE001 - assets unavailable: no jaw, no margins
+            return None
+        return proto.landmarks if len(proto.skin.vertices) == self.n_vertices else None
+
+    def _fissure_controls(self, adj: sp.spmatrix) -> list[tuple[str, MuscleField, float]]:
+        """Controls that act on the lip and eyelid margins, as fields of a constant-direction pull.
+
+        * ``orbicularis_oculi_<S>:palpebral`` (blink, AU45/43; the pretarsal and preseptal fibres):
+          the upper lid drawn down toward the lower one, the lower lid a little up;
+        * ``levator_palpebrae_<S>`` (upper lid raiser, AU5): the upper lid drawn up and back;
+        * ``orbicularis_oris:pucker`` and ``:funnel`` (AU18, AU22; the incisivi and the marginal
+          part of orbicularis oris): the lips pushed forward, toward the mouth's centre (pucker) or
+          turned out, away from the fissure (funnel).
+
+        Each pulls with a fixed direction per vertex (a pull point far along it), over the lid
+        (within ``lid_rings`` edge hops of its margin, weight falling linearly) or the lips (the
+        inner ring of orbicularis oris). The margin contact stops what the pull closes.
+        """
+        p = self.params
+        far = 1e5   # mm: a pull point this far away gives a constant direction
+        out = []
+        x0 = self.rest
+
+        def field(name, idx, w, dirs, force, extra=None):
+            """A constant-direction field spreading ``force`` (mN) by weight × area, plus ``extra``
+            entries (index, direction, pull mN) that pull with a fixed force each."""
+            keep = w > 1e-6
+            idx, w, dirs = idx[keep], w[keep], dirs[keep]
+            total = float((w * self.areas[idx]).sum())
+            stress = force / max(total, 1e-9)
+            f = stress * w * self.areas[idx]
+            if extra is not None:
+                idx, w, dirs, f = np.r_[idx, extra[0]], np.r_[w, np.ones(len(extra[0]))], np.r_[dirs, extra[1]], \
+                    np.r_[f, extra[2]]
+            dirs = dirs / np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-12)
+            return name, MuscleField(name, "sphincter", idx, w, x0[idx] + far * dirs), stress, f
+
+        fwd = self._jaw["fwd"] if self._jaw is not None else None
+        for key, fs in self.fissures.items():
+            if not key.startswith("eye"):
+                continue
+            side = key[-1]
+            up = fs.up[fs.upper][0] if fs.upper.any() else None
+            if up is None:
+                continue
+            rel_up = (x0 - fs.centre) @ up
+            lids = {}
+            for upper in (True, False):
+                margin = np.unique(np.r_[fs.vertex[fs.upper == upper], fs.opposite[fs.upper != upper].ravel()])
+                hops = hop_distance(adj, margin, limit=p.lid_rings)
+                sgn = 1.0 if upper else -1.0
+                idx = np.flatnonzero(np.isfinite(hops) & (sgn * rel_up > -0.5))
+                lids[upper] = (idx, 1.0 - hops[idx] / (p.lid_rings + 1.0))
+            (iu, wu), (il, wl) = lids[True], lids[False]
+            d = np.r_[np.tile(-up, (len(iu), 1)), np.tile(up, (len(il), 1))]
+            # the pretarsal fibres along the margins: every margin pair drawn closed with the same force
+            # (the gap's gradient), so the fissure closes out to the canthi, where the lid pull is weak
+            verts, coef = fs.stencil()
+            n_pairs = len(verts)
+            cn = np.linalg.norm(coef, axis=2)
+            extra = (verts.ravel(), -coef.reshape(-1, 3), (p.lid_margin_force_mN / n_pairs * cn).ravel())
+            out.append(field(f"orbicularis_oculi_{side}:palpebral", np.r_[iu, il], np.r_[wu, p.lid_lower_share * wl],
+                             d, p.lid_force_mN, extra))
+            back = -fwd if fwd is not None else np.zeros(3)
+            out.append(field(f"levator_palpebrae_{side}", iu, wu, np.tile(up + 0.4 * back, (len(iu), 1)),
+                             p.levator_force_mN))
+        lips = self.fissures.get("lips")
+        if lips is not None and fwd is not None and "orbicularis_oris:inner" in self.controls:
+            fld = self.fields[self.controls.index("orbicularis_oris:inner")]
+            idx, w = fld.index, fld.weight
+            up = lips.up[lips.upper][0]
+            rel = x0[idx] - lips.centre
+            radial = rel - np.outer(rel @ fwd, fwd)
+            radial /= np.maximum(np.linalg.norm(radial, axis=1, keepdims=True), 1e-9)
+            out.append(field("orbicularis_oris:pucker", idx, w, fwd - p.lip_pucker_inward * radial,
+                             p.lip_pucker_force_mN))
+            turn = np.sign(rel @ up)[:, None] * up
+            out.append(field("orbicularis_oris:funnel", idx, w, fwd + p.lip_funnel_outward * turn,
+                             p.lip_funnel_force_mN))
+        return out
+
     def _jaw_setup(self, landmarks: Mapping[str, int] | None) -> dict | None:
         """Hinge axis and per-vertex jaw weight of the mandible's skin, from landmarks."""
         if landmarks is None:
-            try:
-                proto = load_prototype()
-            except Exception:  # noqa: BLE001 - assets unavailable: no jaw
-                return None
-            if len(proto.skin.vertices) != self.n_vertices:
-                return None
-            landmarks = proto.landmarks
+            return None
         need = ("cheilion_R", "cheilion_L", "gonion_R", "gonion_L", "zygion_R", "zygion_L",
                 "gnathion", "nasion")
         if any(k not in landmarks for k in need):
@@ -702,7 +911,11 @@ class Animator:
         # ... and in front of the ramus
         back = (self.rest - gon) @ fwd
         w = w * _smoothstep((back + 5.0) / 15.0)
-        return {"axis": lr, "hinge": hinge, "weight": w}
+        # the condyles: on the hinge axis, 80 % of the skin's bigonial half-width apart from the
+        # midline (about 100 mm apart on an adult, medial to the skin over the ramus)
+        half = 0.4 * (p["gonion_L"] - p["gonion_R"]) @ lr
+        return {"axis": lr, "hinge": hinge, "weight": w, "up": up, "fwd": fwd,
+                "condyle_R": hinge - half * lr, "condyle_L": hinge + half * lr, "incisal": mouth}
 
     # ---------------------------------------------------------------- public API
 
@@ -723,9 +936,10 @@ class Animator:
         if isinstance(activations, Mapping):
             a = np.zeros(c)
             for k, v in activations.items():
+                k = JAW_ALIASES.get(k, k)
                 if k not in self._index:
-                    raise InputError(f"unknown muscle {k!r} for this model (known: {', '.join(self.controls)})")
-                a[self._index[k]] = _check_level("muscle", k, v)
+                    raise InputError(f"unknown muscle or control {k!r} for this model (known: {', '.join(self.controls)})")
+                a[self._index[k]] = _check_level("control", k, v)
             return a
         a = np.asarray(activations, dtype=np.float64)
         if a.shape != (c,):
@@ -751,12 +965,13 @@ class Animator:
     def solve(self, activations: Mapping[str, float] | np.ndarray, *,
               start: np.ndarray | None = None) -> PoseResult:
         """Like :meth:`pose`, with convergence information and an optional warm start."""
-        a = self.activation_vector(activations)
+        a, clamped = self._enveloped(activations)
         x = self.rest.copy() if start is None else np.array(start, dtype=np.float64)
         target = self._anchor_targets(a)
         if not a.any():
-            return PoseResult(self.rest.copy(), 0, True, 0.0)
-        return self._equilibrium(a, target, x)
+            return PoseResult(self.rest.copy(), 0, True, 0.0, clamped)
+        r = self._equilibrium(a, target, x)
+        return r if clamped is None else dataclasses.replace(r, jaw_clamped=clamped)
 
     def sequence(self, activations: Mapping[str, float] | np.ndarray, frames: int, *,
                  start: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:
@@ -826,8 +1041,8 @@ class Animator:
         """
         if not isinstance(frames, (int, np.integer)) or frames < 2:
             raise InputError(f"frames should be an integer >= 2, got {frames!r}")
-        a1 = self.activation_vector(activations)
-        a0 = np.zeros_like(a1) if start is None else self.activation_vector(start)
+        a1 = self._enveloped(activations)[0]
+        a0 = np.zeros_like(a1) if start is None else self._enveloped(start)[0]
         ramp = _smoothstep(np.linspace(0.0, 1.0, frames))
         k = self.params.sequence_keyframes
         levels = ramp if (k == 0 or k >= frames) else np.linspace(0.0, 1.0, k)
@@ -848,21 +1063,123 @@ class Animator:
 
     # ---------------------------------------------------------------- internals
 
-    def _anchor_targets(self, a: np.ndarray) -> np.ndarray:
-        """Skull anchor displacement per vertex (the jaw rotation), (V, 3) mm."""
-        t = np.zeros_like(self.rest)
+    def _jaw_dofs(self, a: np.ndarray) -> tuple[float, float, float, float] | None:
+        """(opening, protrusion, left, right) controls of ``a``, or None without a jaw."""
         if self._jaw is None or JAW not in self._index:
-            return t
-        aj = a[self._index[JAW]]
-        if aj <= 0:
+            return None
+        return tuple(float(a[self._index[k]]) for k in (JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT))
+
+    def _jaw_move(self, dofs: tuple[float, float, float, float], points: np.ndarray, weight: np.ndarray
+                  ) -> np.ndarray:
+        """Moved ``points`` (N, 3) mm of the mandible, each by ``weight`` (N,) of the jaw's motion.
+
+        Opening about the condyle axis, a yaw about a vertical axis near each working condyle for
+        each side's lateral excursion (both sides together swing the chin forward, as the two
+        lateral pterygoids do), then the slide along the eminence (opening past the hinge phase,
+        protrusion).
+        """
+        o, pr, left, right = dofs
+        p = self.params
+        jw = self._jaw
+        slide = p.jaw_open_slide_mm * min(1.0, max(0.0, (o - p.jaw_rotation_only) / (1 - p.jaw_rotation_only)))
+        rel = points - jw["hinge"]
+        y = jw["hinge"] + np.einsum("nij,nj->ni", _rotation(jw["axis"], np.deg2rad(p.jaw_max_deg) * o * weight), rel)
+        for side, level in ((1.0, left), (-1.0, right)):
+            if level > 0:
+                pivot = self._jaw_pivot(side)
+                # the yaw that moves the incisal point sideways by jaw_lateral_mm
+                arm = max(float((jw["incisal"] - pivot) @ jw["fwd"]), 1.0)
+                phi = side * p.jaw_lateral_mm * level / arm
+                y = pivot + np.einsum("nij,nj->ni", _rotation(jw["up"], phi * weight), y - pivot)
+        em = np.deg2rad(p.jaw_eminence_deg)
+        slope = np.cos(em) * jw["fwd"] - np.sin(em) * jw["up"]
+        return y + (weight * (slide + p.jaw_protrusion_mm * pr))[:, None] * slope
+
+    def _jaw_pivot(self, side: float) -> np.ndarray:
+        """Vertical axis point of a lateral excursion to the left (``side > 0``) or right: the working
+        condyle, moved toward the midline by ``1 - jaw_lateral_pivot``."""
+        jw = self._jaw
+        work = jw["condyle_L"] if side > 0 else jw["condyle_R"]
+        return jw["hinge"] + self.params.jaw_lateral_pivot * (work - jw["hinge"])
+
+    def _condyle_travel(self, dofs: tuple[float, float, float, float]) -> float:
+        """Largest forward travel (mm) of the two condyles, projected on the eminence."""
+        jw = self._jaw
+        c = np.array([jw["condyle_R"], jw["condyle_L"]])
+        d = self._jaw_move(dofs, c, np.ones(2)) - c
+        return float((d @ jw["fwd"]).max() / np.cos(np.deg2rad(self.params.jaw_eminence_deg)))
+
+    def jaw_envelope(self, activations: Mapping[str, float] | np.ndarray) -> tuple[np.ndarray, dict | None]:
+        """Clamp the jaw controls of an activation into the jaw's envelope.
+
+        The envelope (after Posselt's border movements; Zoss et al. 2018 build their jaw rig on
+        it): each condyle travels forward along the articular eminence by the opening slide,
+        the protrusion and, for the balancing condyle of a lateral excursion, the swing about
+        the working side; neither may travel more than ``AnimParams.jaw_condyle_travel_mm``.
+        Outside it, protrusion and lateral excursion are scaled down together until the pose
+        fits (the opening is always reachable).
+
+        Parameters
+        ----------
+        activations : mapping of str to float, or (C,) array
+
+        Returns
+        -------
+        a : (C,) float64
+            The activations, jaw controls clamped.
+        clamped : dict of str to float or None
+            The clamped jaw controls (``jaw``, ``jaw_forward``, ``jaw_left``, ``jaw_right``)
+            when the pose was outside the envelope, else None.
+
+        References
+        ----------
+        Posselt, U. (1952). Studies in the mobility of the human mandible. Acta Odontologica
+        Scandinavica 10, suppl. 10.
+
+        Zoss, G., Bradley, D., Bérard, P. & Beeler, T. (2018). An empirical rig for jaw
+        animation. ACM Transactions on Graphics 37(4), 59. https://doi.org/10.1145/3197517.3201382
+        """
+        a = self.activation_vector(activations).copy()
+        dofs = self._jaw_dofs(a)
+        if dofs is None:
+            return a, None
+        o, pr, le, ri = dofs
+        lim = self.params.jaw_condyle_travel_mm
+        if self._condyle_travel(dofs) <= lim + 1e-9:
+            return a, None
+        lo, hi = 0.0, 1.0      # the largest common scale of protrusion and lateral excursion that fits
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if self._condyle_travel((o, mid * pr, mid * le, mid * ri)) <= lim else (lo, mid)
+        for k in (JAW_FORWARD, JAW_LEFT, JAW_RIGHT):
+            a[self._index[k]] *= lo
+        return a, {k: float(a[self._index[k]]) for k in (JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT)}
+
+    def _enveloped(self, activations) -> tuple[np.ndarray, dict | None]:
+        """:meth:`jaw_envelope`, with a warning when it clamped."""
+        a, clamped = self.jaw_envelope(activations)
+        if clamped is not None:
+            log.warning("jaw pose outside its envelope (condyle travel over %.1f mm): clamped to %s",
+                        self.params.jaw_condyle_travel_mm, ", ".join(f"{k} {v:.2f}" for k, v in clamped.items()))
+        return a, clamped
+
+    def _anchor_targets(self, a: np.ndarray) -> np.ndarray:
+        """Skull anchor displacement per vertex (the jaw's rotation and translation), (V, 3) mm.
+
+        The mandible's anchors (weighted by the mandible's skin weight, so the motion fades into
+        the cheeks and the neck) open about the condyle axis, swing about a vertical axis through
+        the working condyle (lateral excursion) and translate along the eminence (opening slide and
+        protrusion).
+        """
+        t = np.zeros_like(self.rest)
+        dofs = self._jaw_dofs(a)
+        if dofs is None or not any(dofs):
             return t
         jw = self._jaw
         idx = np.flatnonzero(jw["weight"] > 1e-4)
-        ang = np.deg2rad(self.params.jaw_max_deg) * aj * jw["weight"][idx]
-        # opening: the chin goes down and back, i.e. a rotation about +x (left) by +angle
-        r = _rotation(jw["axis"], ang)
-        rel = self.anchors[idx] - jw["hinge"]
-        t[idx] = np.einsum("nij,nj->ni", r, rel) - rel
+        anc = self.anchors[idx]
+        y = self._jaw_move(dofs, anc, jw["weight"][idx])
+        t[idx] = y - anc
         return t
 
     def _internal(self, x: np.ndarray, target: np.ndarray, kc_scale: float = 1.0) -> np.ndarray:
@@ -880,11 +1197,57 @@ class Animator:
         if self.params.contact_stiffness > 0:
             i, gap, n = self._penetration(x, target)
             out[i] += (kc_scale * self._kc[i] * gap)[:, None] * n
+        rv, short, g, coef = self._rank_one(x)
+        if len(rv):
+            np.add.at(out, rv, (2 * coef * short)[:, None, None] * g)
+        return out
+
+    def _rank_one(self, x: np.ndarray):
+        """The one-sided quadratic terms of a scalar linear-ish measure: area compression and margin contact.
+
+        Returns
+        -------
+        verts : (K, 3) int64
+            The three vertices of each term (a triangle's corners; a margin vertex and the
+            opposite segment's ends).
+        short : (K,) float64
+            How far the measure fell below its threshold (``> 0``).
+        grad : (K, 3, 3) float64
+            The measure's gradient at the three vertices.
+        coef : (K,) float64
+            Energy ``coef × short²`` of each term (mN/mm).
+        """
+        parts = []
         if self.params.area_stiffness > 0:
             fi, short, g = self._compression(x)
-            w = 2 * self.params.area_stiffness * self._fa0[fi] * short
-            np.add.at(out, self.faces[fi], w[:, None, None] * g)
-        return out
+            parts.append((self.faces[fi], short, g, self.params.area_stiffness * self._fa0[fi]))
+        if self.params.margin_stiffness > 0 and len(self._margin_verts):
+            gap = np.einsum("pkj,pkj->p", self._margin_coef, x[self._margin_verts])
+            i = np.flatnonzero(gap < self.params.margin_clearance_mm)
+            parts.append((self._margin_verts[i], self.params.margin_clearance_mm - gap[i], self._margin_coef[i],
+                          np.full(len(i), 0.5 * self.params.margin_stiffness)))
+        if not parts:
+            return np.zeros((0, 3), np.int64), np.zeros(0), np.zeros((0, 3, 3)), np.zeros(0)
+        return tuple(np.concatenate(c) for c in zip(*parts, strict=True))
+
+    def _clear_margins(self, x: np.ndarray, rounds: int = 20) -> np.ndarray:
+        """Project out what is left of a margin crossing after the solve (the gap of every pair ≥ 0)."""
+        if not len(self._margin_verts) or self.params.margin_stiffness <= 0:
+            return x
+        x = x.copy()
+        for _ in range(rounds):
+            gap = np.einsum("pkj,pkj->p", self._margin_coef, x[self._margin_verts])
+            i = np.flatnonzero(gap < 0)
+            if not len(i):
+                break
+            c = self._margin_coef[i]
+            # the smallest move of the three vertices that opens the pair's gap to +1 µm
+            lam = (1e-3 - gap[i]) / np.einsum("pkj,pkj->p", c, c)
+            dx = np.zeros_like(x)
+            np.add.at(dx, self._margin_verts[i], lam[:, None, None] * c)
+            cnt = np.bincount(self._margin_verts[i].ravel(), minlength=len(x))
+            x += dx / np.maximum(cnt, 1)[:, None]
+        return x
 
     def _compression(self, x: np.ndarray):
         """Triangles whose signed area (in their rest normal) fell below ``area_min`` of the rest area.
@@ -969,12 +1332,9 @@ class Animator:
             np.add.at(bsum, inv, bv)
         else:
             ub, bsum = np.zeros(0, dtype=np.int64), np.zeros((0, 3, 3))
-        if self.params.area_stiffness > 0:
-            af, _, ag = self._compression(x)
-            aw = 2 * self.params.area_stiffness * self._fa0[af]
-            avf = self.faces[af]
-        else:
-            af = np.zeros(0, dtype=np.int64)
+        avf, _, ag, aw = self._rank_one(x)
+        aw = 2 * aw
+        af = np.arange(len(avf))
 
         def op(v: np.ndarray) -> np.ndarray:
             dv = self._inc @ v
@@ -1090,8 +1450,7 @@ class Animator:
         if not sel:
             return None
         idx = np.concatenate([self.fields[i].index for i in sel])
-        mag = np.concatenate([am[i] * self.stress[i] * self.fields[i].weight * self.areas[self.fields[i].index]
-                              for i in sel])
+        mag = np.concatenate([am[i] * self._force[i] for i in sel])
         pull = np.concatenate([self.fields[i].pull for i in sel])
         return idx, mag, pull
 
@@ -1119,9 +1478,8 @@ class Animator:
         if self.params.contact_stiffness > 0:
             i, gap, _ = self._penetration(x, target)
             e += 0.5 * float((kc_scale * self._kc[i] * gap ** 2).sum())
-        if self.params.area_stiffness > 0:
-            fi, short, _ = self._compression(x)
-            e += self.params.area_stiffness * float((self._fa0[fi] * short ** 2).sum())
+        _, short, _, coef = self._rank_one(x)
+        e += float((coef * short ** 2).sum())
         if terms is not None:
             idx, mag, pull = terms
             e += float((mag * np.linalg.norm(pull - x[idx], axis=1)).sum())
@@ -1164,7 +1522,7 @@ class Animator:
                 break
         # the contact penalty leaves a small residual penetration: remove it (with
         # contact_stiffness = 0 every step was already projected)
-        x = self._clear_skull(x, target)
+        x = self._clear_margins(self._clear_skull(x, target))
         conv = upd < p.tol_mm and kc == 1.0
         if not conv:
             log.info("expression solve stopped after %d iterations (update %.3g mm)", it, upd)
@@ -1259,5 +1617,5 @@ def mirror_partners(vertices: np.ndarray) -> np.ndarray:
     return idx.astype(np.int64)
 
 
-__all__ = ["JAW", "PRESETS", "AnimParams", "Animator", "PoseResult", "activations_from_aus",
+__all__ = ["JAW", "JAW_ALIASES", "JAW_FORWARD", "JAW_LEFT", "JAW_RIGHT", "PRESETS", "AnimParams", "Animator", "PoseResult", "activations_from_aus",
            "au_names", "facs_table", "mirror_partners", "preset", "preset_aus", "resolve_controls"]

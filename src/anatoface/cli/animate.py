@@ -318,7 +318,7 @@ def _animate_presets(model: str, out: Path, names: list[str], *, frames: int, fp
 def _animate_one(model: str, out: Path, *, expression: str | None, au: str | None, muscle: str | None,
                  activations: Path | None, frames: int, fps: float, name: str | None, texture: Path | None,
                  layers: bool, quiet: bool) -> None:
-    from ..animate import Animator, activations_from_aus, preset, resolve_controls
+    from ..animate import JAW_ALIASES, Animator, activations_from_aus, preset, resolve_controls
     from ..io.writers import write_mesh
     from ..outputs import write_head_glb
 
@@ -364,9 +364,16 @@ def _animate_one(model: str, out: Path, *, expression: str | None, au: str | Non
     if lost:
         log.warning("%s: controls not in this model, left out: %s", activations, ", ".join(lost))
     for k, v in direct.items():
+        k = JAW_ALIASES.get(k, k)
         if k not in anim.controls:
-            raise InputError(f"unknown muscle {k!r} for this model (known: {', '.join(anim.controls)})")
+            raise InputError(f"unknown muscle or control {k!r} for this model (known: {', '.join(anim.controls)})")
         acts[k] = v
+    # the API clamps a jaw pose outside its envelope; the command refuses it, naming the nearest pose inside
+    _, clamped = anim.jaw_envelope(acts)
+    if clamped is not None:
+        near = ",".join(f"{k}={v:.2f}" for k, v in clamped.items() if v > 0)
+        raise InputError(f"the jaw pose is outside the jaw's envelope (the condyles would slide more than "
+                         f"{anim.params.jaw_condyle_travel_mm:g} mm); the nearest pose inside it is {near}")
     t1 = time.perf_counter()
     final, weights = anim.sequence_weights(acts, frames)  # the keyframes only, not frames x vertices
     t2 = time.perf_counter()
