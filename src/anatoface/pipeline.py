@@ -511,7 +511,9 @@ def _adapt_layers(proto, fitted: np.ndarray, T: Similarity) -> dict:
 
 def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitParams | None = None,
                 progress: Progress | None = None, adapt_layers: bool = True,
-                rng: np.random.Generator | int | None = 0, template: np.ndarray | None = None) -> Reconstruction:
+                rng: np.random.Generator | int | None = 0, template: np.ndarray | None = None,
+                contours: Mapping[str, Any] | None = None,
+                contour_weights: Mapping[str, Any] | None = None) -> Reconstruction:
     """Fit the prototype skin to a range scan.
 
     Parameters
@@ -542,6 +544,13 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
         from one template share its layout; the muscle and skull layers are still adapted from
         the prototype. ``report['template']`` says how far it lies from the prototype. Not with
         the identity prior (``identity_modes``), which models faces from the prototype's own.
+    contours : dict of str to (P, 3) array_like, mm, optional
+        Scan points on feature lines, keyed by the iBUG-68 contour names
+        (:data:`anatoface.prototype.ibug68.IBUG68_CONTOURS`: ``upper_lid_R``, ``upper_lip_outer``,
+        ``jaw``, ...): each holds the skin's contour across the line and lets it slide along it
+        (:mod:`anatoface.skin.contours`). Needs ``landmarks``.
+    contour_weights : dict of str to (P,) array_like, optional
+        Confidence of each contour point in [0, 1] (default 1).
 
     Returns
     -------
@@ -572,9 +581,12 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, *, params: FitPa
         raise InputError(f"params should be a FitParams, got {type(params).__name__}")
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     tmpl = None if template is None else _template(template, params)
+    if contours is not None and landmarks is None:
+        raise InputError("contour constraints need landmarks (the alignment starts from them); pass landmarks too")
     if landmarks is None and params.landmark_free_refit:
         return _refit_from_first_fit(scan, params, progress, adapt_layers, rng, tmpl)
-    return _reconstruct(scan, landmarks, params, progress, adapt_layers, rng, template=tmpl)
+    return _reconstruct(scan, landmarks, params, progress, adapt_layers, rng, template=tmpl,
+                        contours=None if contours is None else (contours, contour_weights))
 
 
 #: a template further than this from the prototype (RMS over the skin, mm, after a similarity
@@ -729,7 +741,7 @@ def _scan_indexes(scan: Any, params: FitParams, rng: np.random.Generator) -> tup
 def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitParams, progress: Progress | None,
                  adapt_layers: bool, rng: np.random.Generator,
                  indexes: tuple[ScanIndex, ScanIndex] | None = None, *,
-                 template: _Template | None = None) -> Reconstruction:
+                 template: _Template | None = None, contours: tuple | None = None) -> Reconstruction:
     """:func:`reconstruct` in one fit (with the given landmarks, or none); ``indexes`` from :func:`_scan_indexes`.
 
     With a ``template`` the fit (alignment, rest shapes, levels) uses the template's skin; the
@@ -793,6 +805,11 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
     if names:
         af, ab = _anchor_full(lm_idx)
         full_feat = build_features(full_model, af, ab, pts, names, q_ref=params.q_ref, adjacency=skin.adjacency)
+    ccont = fcont = None
+    if contours is not None:  # contour constraints (issue 29): (points, weights) per iBUG-68 contour
+        from .skin.contours import prototype_contours
+
+        ccont, fcont = prototype_contours(proto, contours[0], weights=contours[1])
     # the nostril linings take no data (FitParams.nostril_data): no scanner sees into a nostril
     unseen = _unseen(proto, params)
     eligible = None if unseen is None else ~unseen
@@ -814,14 +831,15 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
                                    names, q_ref=qc)
         levels.append(Level("coarse", cm, cfeat, cm.masses / a_ref,
                             tol_scale=cm.mean_edge_length / full_model.mean_edge_length,
-                            eligible=None if eligible is None else eligible[proto.coarse_nearest]))
+                            eligible=None if eligible is None else eligible[proto.coarse_nearest], contours=ccont))
         Tinv = T.inverse()
 
         def upsample(xc: np.ndarray) -> np.ndarray:
             return T.apply(coarse.upsample(Tinv.apply(xc)))
         x0 = cm.rest
     if params.levels in ("coarse+full", "full"):
-        levels.append(Level("full", full_model, full_feat, full_model.masses / a_ref, eligible=eligible))
+        levels.append(Level("full", full_model, full_feat, full_model.masses / a_ref, eligible=eligible,
+                            contours=fcont))
         if params.levels == "full":
             x0 = full_model.rest
     stages["setup"] = {"iterations": 0, "seconds": time.perf_counter() - t0}

@@ -153,5 +153,21 @@ def contour_polylines(vertices: np.ndarray, faces: np.ndarray, *,
     return out
 
 
+@functools.lru_cache(maxsize=1)
+def _cached_paths(key: str | None) -> dict[str, np.ndarray]:
+    from .skin import load_skin
+
+    skin = load_skin()
+    return contour_polylines(skin.vertices, skin.faces)
+
+
+def prototype_contour_paths() -> dict[str, np.ndarray]:
+    """:func:`contour_polylines` on the prototype skin (cached per asset location)."""
+    from .. import assets
+
+    m = assets.mirror_dir()
+    return {k: v.copy() for k, v in _cached_paths(None if m is None else str(m)).items()}
+
+
 __all__ = ["IBUG68_CONTOURS", "IBUG68_POINT_NAMES", "IBUG68_REGIONS", "N_IBUG68", "contour_polylines",
-           "ibug68_definitions", "ibug68_indices", "region_of"]
+           "ibug68_definitions", "ibug68_indices", "prototype_contour_paths", "region_of"]

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import FitError, InputError
 from ..prototype.skin import N_IDENTITY_MODES
+from .contours import Contours
 from .correspond import Correspondences, ScanIndex, model_to_scan, scan_to_model
 from .forces import Features
 from .integrate import ImplicitSolver, Loads, implicit, max_frequency, verlet
@@ -594,6 +595,8 @@ class Level:
         stages would otherwise run to the iteration cap without gaining accuracy.
     eligible : (V,) bool or None
         Vertices that may take data forces (None: all); the others follow the elastic skin.
+    contours : Contours or None
+        Contour constraints (:mod:`anatoface.skin.contours`), weighted like the features.
     """
 
     name: str
@@ -602,6 +605,7 @@ class Level:
     area_weight: np.ndarray
     tol_scale: float = 1.0
     eligible: np.ndarray | None = None
+    contours: Contours | None = None
 
 
 def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, mult: float, feat_scale: float,
@@ -628,6 +632,10 @@ def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, mult
         tf, kf = level.features.targets(x, params.beta / params.l_norm * feat_scale)
         num += kf[:, None] * tf
         kz += kf
+    if level.contours is not None and params.beta > 0 and feat_scale > 0:  # contour constraints (issue 29)
+        tc, kc = level.contours.targets(x, nrm, params.beta / params.l_norm * feat_scale)
+        num += kc[:, None] * tc
+        kz += kc
     has = kz > 0
     target = x.copy()
     target[has] = num[has] / kz[has, None]

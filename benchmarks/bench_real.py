@@ -1,0 +1,352 @@
+"""Landmark accuracy on real annotated scans: anatoface vs MeshMonk, per region.
+
+The fit benchmarks measure on virtual scans of ICT identities, the model the prototype comes
+from. This one measures on real scans against landmarks placed by hand:
+
+* ``james`` (menpo3d sample scan): 68 manual iBUG-300W points (``james.ljson``, its groups stored
+  out of order and read by label by :func:`anatoface.io.read_landmarks`);
+* ``DemoFace`` (MeshMonk's real demo scan): 5 manual points (inner eye corners, nose tip, mouth
+  corners, in MeshMonk's order).
+
+Inputs (rows)
+    ``manual``: the fit is given a subset of the manual points and evaluated on the rest. On james
+    the subset is the 11 iBUG points whose definition agrees with a prototype landmark
+    (:data:`anatoface.io.landmarks.IBUG68_TO_PROTOTYPE` without iBUG 27, whose bridge point is not
+    the nasion's depth), evaluated on the other 57 (41 inner points + 16 jaw-line points, the jaw
+    reported apart). On DemoFace (5 points) every point is left out in turn (5 fits on 4 points).
+    ``manual+contours``: the same subset, plus the even-numbered points of each iBUG contour
+    (lids, lips, nose base, brows, jaw line) as contour constraints (:mod:`anatoface.skin.contours`:
+    they hold the skin across the contour and let it slide along), evaluated on the same held-out set
+    (the constraint points are in it: their error along the contour is what is left free).
+    ``none``: no landmarks (pose search); evaluated on the same points as ``manual`` (all five on DemoFace).
+    ``detected``: the points found by :mod:`anatoface.detect` (when installed), mapped to prototype
+    landmarks, the iBUG contours as contour constraints; evaluated on the same points as ``none``.
+    The detector's own error (its iBUG-68 points against the manual ones) is given too.
+
+Methods
+    ``rigid``: landmark similarity only; ``anatoface``: :func:`anatoface.reconstruct` (skin only);
+    ``meshmonk``, ``meshmonk_tuned``: MeshMonk's ``pyramid_register`` from the same landmarks and the
+    same template (the prototype skin), as in ``bench_fit.py``/``bench_simpop.py``.
+
+Metric
+    For each held-out manual point, the distance (mm) from the fitted template's vertex for that
+    point (the prototype's iBUG-68 vertex, :mod:`anatoface.prototype.ibug68`; on DemoFace the
+    prototype landmark's vertex) to the manual point. Every method fits the same template, so
+    MeshMonk's fitted mesh has the same vertices. Regions: brows (eyebrow hair, apart), eyes, nose,
+    lips, jaw (a silhouette that depends on the annotator's view, apart).
+
+Usage::
+
+    ANATOFACE_DATA=../shared/data python benchmarks/bench_real.py
+    ANATOFACE_DATA=../shared/data python benchmarks/bench_real.py --scans james --methods rigid,anatoface --out -
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import shlex
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+METHODS = ("rigid", "anatoface", "meshmonk", "meshmonk_tuned")
+INPUTS = ("manual", "manual+contours", "none", "detected")
+SCANS = ("james", "demoface")
+#: methods run for each input
+ALLOWED = {"manual": METHODS, "manual+contours": ("anatoface",), "none": ("anatoface",), "detected": METHODS}
+#: iBUG points the james fit is given (those with a prototype counterpart, but the bridge point 27)
+JAMES_GIVEN = (8, 30, 33, 36, 39, 42, 45, 48, 51, 54, 57)
+#: DemoFace's five manual points, in the file's order (MeshMonk's template landmark order)
+DEMOFACE_NAMES = ("endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L")
+#: the report's regions, from the iBUG regions
+REGION_OF = {"jaw": "jaw", "brow_R": "brows", "brow_L": "brows", "nose": "nose", "eye_R": "eyes",
+             "eye_L": "eyes", "lips_outer": "lips", "lips_inner": "lips"}
+REGIONS = ("eyes", "nose", "lips", "brows", "jaw")
+_PROTO_REGION = {"endocanthion_R": "eyes", "endocanthion_L": "eyes", "pronasale": "nose", "cheilion_R": "lips",
+                 "cheilion_L": "lips"}
+
+
+def _data() -> Path:
+    from anatoface.assets import mirror_dir
+
+    d = mirror_dir()
+    if d is None:
+        raise SystemExit("set ANATOFACE_DATA to the data mirror (../shared/data)")
+    return Path(d)
+
+
+def _quiet():
+    log = logging.getLogger("anatoface")
+    level = log.level
+    log.setLevel(logging.ERROR)
+    return log, level
+
+
+def load_scans(names) -> list[dict]:
+    """Each scan as a dict: points, normals, faces, the scan object, manual points and their evaluation ids."""
+    from anatoface.io import read_landmarks, read_scan
+    from anatoface.prototype import load_prototype
+    from anatoface.prototype.ibug68 import ibug68_indices, region_of
+
+    d = _data()
+    proto = load_prototype()
+    out = []
+    log, level = _quiet()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for name in names:
+                if name == "james":
+                    scan = read_scan(d / "scans/james/james.obj", units="mm")
+                    lm = read_landmarks(d / "scans/james/james.ljson", units="mm")
+                    pts = np.stack([lm[f"ibug_{i:02d}"] for i in range(68)])
+                    vid = ibug68_indices()
+                    labels = [f"ibug_{i:02d}" for i in range(68)]
+                    region = [REGION_OF[region_of(i)] for i in range(68)]
+                else:
+                    scan = read_scan(d / "scans/demoface/DemoFace_10K.obj", units="mm")
+                    pts = np.loadtxt(d / "scans/demoface/DemoFaceLandmarks.csv", delimiter=",")
+                    vid = np.array([proto.landmarks[n] for n in DEMOFACE_NAMES])
+                    labels = list(DEMOFACE_NAMES)
+                    region = [_PROTO_REGION[n] for n in DEMOFACE_NAMES]
+                out.append(dict(name=name, scan=scan, points=scan.vertices, normals=scan.normals, faces=scan.faces,
+                                manual=np.asarray(pts, dtype=np.float64), vertex=np.asarray(vid, dtype=np.int64),
+                                labels=labels, region=np.array(region)))
+    finally:
+        log.setLevel(level)
+    return out
+
+
+def folds(case: dict, inp: str) -> list[tuple[dict[str, np.ndarray], np.ndarray, dict | None]]:
+    """Fits to run for one input: (prototype landmarks given, evaluated point ids, contour points or None)."""
+    from anatoface.io.landmarks import IBUG68_TO_PROTOTYPE
+
+    n = len(case["manual"])
+    if inp == "none":  # on james the held-out set of the manual rows, to compare like with like
+        return [({}, np.setdiff1d(np.arange(68), JAMES_GIVEN) if case["name"] == "james" else np.arange(n), None)]
+    if case["name"] == "james":
+        name_of = {i: nm for nm, i in IBUG68_TO_PROTOTYPE.items()}
+        given = {name_of[i]: case["manual"][i] for i in JAMES_GIVEN}
+        rest = np.setdiff1d(np.arange(68), JAMES_GIVEN)
+        contours = None
+        if inp == "manual+contours":
+            contours = even_contour_points(case["manual"])
+        return [(given, rest, contours)]
+    if inp == "manual+contours":
+        return []  # five points make no contour
+    out = []
+    for k in range(n):
+        given = {nm: case["manual"][i] for i, nm in enumerate(DEMOFACE_NAMES) if i != k}
+        out.append((given, np.array([k]), None))
+    return out
+
+
+def even_contour_points(ibug: np.ndarray) -> dict[str, np.ndarray]:
+    """The even-numbered iBUG points of each contour chain, as contour point sets (mm)."""
+    from anatoface.prototype.ibug68 import IBUG68_CONTOURS
+
+    out = {}
+    for name, chain in IBUG68_CONTOURS.items():
+        ids = sorted({i for i in chain if i % 2 == 0 and i not in JAMES_GIVEN})
+        if len(ids) and name != "nose_bridge":
+            out[name] = ibug[ids]
+    return out
+
+
+def detect(case: dict):
+    """The detector's iBUG-68 points and confidences on the scan, or None (module absent or no face)."""
+    try:
+        from anatoface import detect as det_mod
+    except ImportError:
+        return None
+    s = case["scan"]
+    det = det_mod.detect_landmarks(s.vertices, s.faces, uv=getattr(s, "uv", None),
+                                   texture=getattr(s, "texture", None), colors=getattr(s, "colors", None))
+    return det
+
+
+def run_fit(method: str, case: dict, given: dict[str, np.ndarray], contours, weights=None) -> tuple[np.ndarray, float,
+                                                                                                    float]:
+    """Fitted template vertices, wall and CPU seconds."""
+    import peers
+
+    from anatoface.pipeline import reconstruct
+    from anatoface.prototype import load_prototype
+
+    proto = load_prototype()
+    template, faces = proto.skin.vertices, proto.skin.faces
+    names = list(given)
+    lm_index = np.array([proto.landmarks[n] for n in names], dtype=np.int64)
+    lm = np.array([given[n] for n in names]) if names else np.zeros((0, 3))
+    scan = {"points": case["points"], "normals": case["normals"], "faces": case["faces"]}
+    t0, c0 = time.perf_counter(), time.process_time()
+    if method == "anatoface":
+        kw = {}
+        if contours:
+            kw["contours"] = contours
+            if weights is not None:
+                kw["contour_weights"] = weights
+        rec = reconstruct(peers._anatoface_scan(scan), given or None, adapt_layers=False, **kw)
+        fitted = rec.vertices
+    elif method == "rigid":
+        fitted, _ = peers.fit_rigid(scan, template, faces, lm_index, lm)
+    else:
+        fitted, _ = peers.METHODS[method](scan, template, faces, lm_index, lm)
+    return np.asarray(fitted, dtype=np.float64), time.perf_counter() - t0, time.process_time() - c0
+
+
+def summarise(err: np.ndarray, region: np.ndarray) -> dict:
+    out = {}
+    for r in REGIONS:
+        m = region == r
+        if m.any():
+            out[r] = float(err[m].mean())
+    inner = (region != "jaw")
+    out["inner"] = float(err[inner].mean()) if inner.any() else float("nan")
+    out["inner_median"] = float(np.median(err[inner])) if inner.any() else float("nan")
+    nb = inner & (region != "brows")
+    out["no_brows"] = float(err[nb].mean()) if nb.any() else float("nan")
+    out["no_brows_median"] = float(np.median(err[nb])) if nb.any() else float("nan")
+    out["n_no_brows"] = int(nb.sum())
+    out["n_inner"] = int(inner.sum())
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scans", default=",".join(SCANS), help=f"comma list of {SCANS}")
+    ap.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {METHODS}")
+    ap.add_argument("--inputs", default=",".join(INPUTS), help=f"comma list of {INPUTS}")
+    ap.add_argument("--out", default=str(HERE / "results_real.md"), help="markdown results ('-' for none)")
+    ap.add_argument("--json", default=None, help="also write the raw rows as JSON to this path")
+    args = ap.parse_args(argv)
+    scans = [s.strip() for s in args.scans.split(",") if s.strip()]
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    inputs = [m.strip() for m in args.inputs.split(",") if m.strip()]
+    for what, got, known in (("scans", scans, SCANS), ("methods", methods, METHODS), ("inputs", inputs, INPUTS)):
+        bad = sorted(set(got) - set(known))
+        if bad:
+            ap.error(f"unknown {what} {bad}; choose from {known}")
+    os.environ.setdefault("ANATOFACE_DATA", str(HERE.parent.parent / "shared" / "data"))
+    from _timing import Header
+
+    header = Header()
+    cases = load_scans(scans)
+    rows, notes = [], []
+    log, level = _quiet()
+    try:
+        for case in cases:
+            det = None
+            if "detected" in inputs:
+                det = detect(case)
+                if det is None:
+                    notes.append(f"{case['name']}: `anatoface.detect` is not importable in this checkout; the "
+                                 "detected rows are left out")
+                elif case["name"] == "james" and getattr(det, "ibug68", None) is not None:
+                    e = np.linalg.norm(np.asarray(det.ibug68) - case["manual"], axis=1)
+                    rows.append({"scan": case["name"], "input": "detected", "method": "detector", "fits": 1,
+                                 "seconds": float("nan"), **summarise(e, case["region"])})
+            for inp in inputs:
+                fl = folds(case, inp) if inp != "detected" else []
+                if inp == "detected" and det is not None:
+                    from anatoface.io.landmarks import ibug68_to_prototype
+
+                    given = ibug68_to_prototype(np.asarray(det.ibug68))
+                    from anatoface.prototype.ibug68 import IBUG68_CONTOURS
+
+                    ib = np.asarray(det.ibug68)
+                    contours = {k: ib[list(dict.fromkeys(c))] for k, c in IBUG68_CONTOURS.items()}
+                    held = np.setdiff1d(np.arange(68), JAMES_GIVEN) if case["name"] == "james" else np.arange(
+                        len(case["manual"]))
+                    fl = [(given, held, contours)]
+                if not fl:
+                    continue
+                for m in methods:
+                    if m not in ALLOWED[inp]:
+                        continue  # the peers need landmarks; contour constraints are anatoface's
+                    errs, ids, secs = [], [], []
+                    for given, held, contours in fl:
+                        if m != "anatoface" and len(given) < 3:
+                            continue
+                        fitted, wall, cpu = run_fit(m, case, given, contours if m == "anatoface" else None)
+                        errs.append(np.linalg.norm(fitted[case["vertex"][held]] - case["manual"][held], axis=1))
+                        ids.append(held)
+                        secs.append(cpu)
+                    if not errs:
+                        continue
+                    e = np.concatenate(errs)
+                    reg = case["region"][np.concatenate(ids)]
+                    row = {"scan": case["name"], "input": inp, "method": m, "fits": len(errs),
+                           "seconds": float(np.mean(secs)), **summarise(e, reg),
+                           "per_point": {case["labels"][i]: float(v) for i, v in
+                                         zip(np.concatenate(ids), e, strict=True)}}
+                    rows.append(row)
+                    print(f"{case['name']:9s} {inp:16s} {m:15s} inner {row['inner']:.2f}  no-brows "
+                          f"{row['no_brows']:.2f}  ({len(errs)} fits, {row['seconds']:.1f} CPU s)", flush=True)
+    finally:
+        log.setLevel(level)
+    if args.out != "-":
+        meta = {"command": "ANATOFACE_DATA=../shared/data python benchmarks/bench_real.py " + shlex.join(argv),
+                "machine_line": header.line()}
+        out = Path(args.out)
+        tmp = out.with_suffix(out.suffix + ".tmp")
+        tmp.write_text(render(rows, notes, meta))
+        os.replace(tmp, out)
+        print(f"wrote {out}")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"rows": rows, "notes": notes}, indent=1))
+    return 0
+
+
+def _f(x) -> str:
+    return "–" if x is None or not np.isfinite(x) else f"{x:.2f}"
+
+
+def render(rows, notes, meta) -> str:
+    L = ["# Landmark accuracy on real annotated scans", "",
+         f"Command: `{meta['command']}`  ", meta["machine_line"] + "  ",
+         "Scans: james (menpo3d, 68 manual iBUG-300W points), DemoFace (MeshMonk, 5 manual points). Template: the "
+         "prototype skin for every method. Error: distance from the fitted template's vertex of each held-out manual "
+         "point (the prototype's iBUG-68 vertex; on DemoFace the prototype landmark's) to the manual point, mm, mean "
+         "per region. `manual` on james: fitted on 11 iBUG points (jaw 8, nose 30 and 33, eye corners 36/39/42/45, "
+         "lips 48/51/54/57), evaluated on the other 57; on DemoFace leave-one-out (5 fits on 4 points). "
+         "`manual+contours`: the same plus the even-numbered held-out contour points as contour constraints "
+         "(slide along, held across). `none`: no landmarks. Inner = all but the jaw line; brows are eyebrow hair. "
+         "Time: CPU seconds per fit (the machine was shared by other jobs: upper bounds).", "",
+         "| scan | input | method | fits | eyes | nose | lips | brows | jaw | inner (mean / median) | "
+         "inner, no brows (mean / median) | points (no brows) | CPU s |",
+         "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        L.append(f"| {r['scan']} | {r['input']} | {r['method']} | {r['fits']} | {_f(r.get('eyes'))} | "
+                 f"{_f(r.get('nose'))} | {_f(r.get('lips'))} | {_f(r.get('brows'))} | {_f(r.get('jaw'))} | "
+                 f"{_f(r['inner'])} / {_f(r['inner_median'])} | {_f(r['no_brows'])} / {_f(r['no_brows_median'])} | "
+                 f"{r['n_no_brows']} | {_f(r['seconds'])} |")
+    L.append("")
+    by = {(r["scan"], r["input"], r["method"]): r for r in rows}
+    ratios = []
+    for (scan, inp, m), r in by.items():
+        if m != "anatoface":
+            continue
+        for peer in ("meshmonk", "meshmonk_tuned"):
+            p = by.get((scan, "manual", peer))
+            if p is not None and inp in ("manual", "manual+contours"):
+                ratios.append(f"{scan}, {inp}: anatoface / {peer} = {r['no_brows'] / p['no_brows']:.2f} "
+                              f"(no brows), {r['inner'] / p['inner']:.2f} (brows included)")
+    if ratios:
+        L += ["Error ratios (the issue's target: ≤ 0.7):", ""] + [f"- {x}" for x in ratios] + [""]
+    L += [f"- {n}" for n in notes]
+    return "\n".join(L) + "\n"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
