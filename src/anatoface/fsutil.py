@@ -120,7 +120,7 @@ OUTPUT_ENTRIES: dict[str, frozenset[str]] = {
     "prototype": frozenset({"skin.ply", "skull.ply", "muscles.json", "landmarks.json", "landmarks.mrk.json",
                             "ict_index.npy", "tissue_depth.json", "prototype.png"}),
     "layers": frozenset({f"{layer}{ext}" for layer in ("skin", "skull") for ext in (".ply", ".obj", ".vtk")}
-                        | {"muscles.json", "landmarks.json", "landmarks.mrk.json"}),
+                        | {"muscles.json", "landmarks.json", "landmarks.mrk.json", "ibug68.pts", "ibug68.json"}),
 }
 
 #: temporary files and folders being written now (removed by :func:`remove_temporaries`)

@@ -223,7 +223,8 @@ LAYER_FORMATS = ("ply", "obj", "vtk")
 def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: np.ndarray,
                  skull_vertices: np.ndarray | None = None, skull_faces: np.ndarray | None = None,
                  muscles: dict | None = None, landmarks: dict[str, int] | None = None,
-                 corner_uv: np.ndarray | None = None, fmt: str = "ply", space: str | None = None) -> list[str]:
+                 corner_uv: np.ndarray | None = None, fmt: str = "ply", space: str | None = None,
+                 ibug68: np.ndarray | None = None) -> list[str]:
     """Write a head's layers into an existing folder, each a file other tools read.
 
     Parameters
@@ -240,6 +241,9 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
         Landmark name -> skin vertex index; written with their positions on this skin.
     corner_uv : (F, 3, 2) float64, optional
         Per-corner UVs of the skin (OBJ only).
+    ibug68 : (68,) int64, optional
+        Skin vertex of each iBUG-68 point (:func:`anatoface.prototype.ibug68.ibug68_indices`); their
+        positions on this skin are written as ``ibug68.pts`` (iBUG order) and ``ibug68.json``.
     fmt : {'ply', 'obj', 'vtk'}
         Mesh format of ``skin`` and ``skull``.
     space : {'LPS', 'RAS'} or None
@@ -280,6 +284,15 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
         (folder / "landmarks.json").write_text(json.dumps(doc, indent=2) + "\n")
         write_landmarks_slicer(folder / "landmarks.mrk.json", pos, space=space)
         written += ["landmarks.json", "landmarks.mrk.json"]
+    if ibug68 is not None:  # the iBUG-68 set (issue 29): the brow points mark where eyebrow hair would be
+        from .io.landmarks import IBUG68_NAMES, write_landmarks_pts
+
+        ids = np.asarray(ibug68, dtype=np.int64)
+        write_landmarks_pts(folder / "ibug68.pts", skin_vertices[ids])
+        doc = {n: {"vertex": int(i), "xyz": np.asarray(skin_vertices[i], dtype=np.float64).tolist()}
+               for n, i in zip(IBUG68_NAMES, ids, strict=True)}
+        (folder / "ibug68.json").write_text(json.dumps(doc, indent=2) + "\n")
+        written += ["ibug68.pts", "ibug68.json"]
     return written
 
 
@@ -288,7 +301,8 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply") ->
 
     The meshes and landmarks are in the scan's frame (mm) and carry the coordinate system the
     scan declared (3D Slicer's ``SPACE=``), so they overlay the scan in other tools. The
-    landmarks are the 23 prototype landmark vertices of the fitted skin.
+    landmarks are the 23 prototype landmark vertices of the fitted skin, and the iBUG-68 set's
+    (``ibug68.pts``, ``ibug68.json``).
 
     Parameters
     ----------
@@ -314,6 +328,7 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply") ->
     from .io.scans import declared_space
     from .model import ModelBundle
     from .prototype import load_prototype
+    from .prototype.ibug68 import ibug68_indices
 
     model = Path(model)
     source = model / "model.npz" if model.is_dir() else model
@@ -330,4 +345,4 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply") ->
         return write_layers(tmp, skin_vertices=b.skin_vertices, skin_faces=b.skin_faces,
                             skull_vertices=b.skull_vertices, skull_faces=b.skull_faces, muscles=b.muscles,
                             landmarks=dict(proto.landmarks), corner_uv=proto.skin.corner_uv, fmt=fmt,
-                            space=space)
+                            space=space, ibug68=ibug68_indices())

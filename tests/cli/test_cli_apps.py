@@ -338,7 +338,8 @@ def test_export_writes_every_layer_for_other_tools(model_dir, tmp_path, prototyp
     assert r.exit_code == 0, r.output
     b = ModelBundle.load(model_dir)
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        [f"skin.{fmt}", f"skull.{fmt}", "muscles.json", "landmarks.json", "landmarks.mrk.json"])
+        [f"skin.{fmt}", f"skull.{fmt}", "muscles.json", "landmarks.json", "landmarks.mrk.json", "ibug68.pts",
+         "ibug68.json"])
     skin = read_scan(out / f"skin.{fmt}")
     np.testing.assert_allclose(skin.vertices, b.skin_vertices, atol=1e-9)
     np.testing.assert_array_equal(skin.faces, b.skin_faces)
@@ -349,6 +350,12 @@ def test_export_writes_every_layer_for_other_tools(model_dir, tmp_path, prototyp
     assert all(np.allclose(lms[n], b.skin_vertices[i]) for n, i in prototype.landmarks.items())
     slicer = read_landmarks(out / "landmarks.mrk.json", space=skin.space)
     assert all(np.allclose(slicer[n], lms[n]) for n in lms)
+    from anatoface.prototype.ibug68 import ibug68_indices
+
+    ibug = read_landmarks(out / "ibug68.pts", units="mm")  # the iBUG-68 set, in iBUG order
+    assert list(ibug) == [f"ibug_{i:02d}" for i in range(68)]
+    np.testing.assert_allclose(np.stack(list(ibug.values())), b.skin_vertices[ibug68_indices()], atol=1e-9)
+    assert len(load_landmarks_for_fit(out / "ibug68.pts", units="mm")) == 12  # mapped to prototype names
     # again into the same folder: an earlier export is replaced; a folder of other files is not
     assert runner.invoke(app, ["export", str(model_dir), "-o", str(out), "--format", fmt]).exit_code == 0
     (out / "notes.txt").write_text("mine")

@@ -470,3 +470,41 @@ def test_bosphorus_without_a_mapped_point():
 
     with pytest.raises(InputError, match="lack all"):
         bosphorus_to_prototype({"Left ear lobe": [0, 0, 0]})
+
+
+def test_pts_round_trip_names_ibug(tmp_path, rng):
+    """iBUG ``.pts`` (3D): written and read back in order; 68 points are the iBUG-68 names."""
+    from anatoface.io import write_landmarks_pts
+
+    pts = rng.normal(0, 40, (68, 3))
+    p = write_landmarks_pts(tmp_path / "f.pts", pts)
+    got = read_landmarks(p, units="mm")
+    assert list(got) == [f"ibug_{i:02d}" for i in range(68)]
+    np.testing.assert_array_equal(np.stack(list(got.values())), pts)
+    five = write_landmarks_pts(tmp_path / "g.pts", pts[:5])
+    assert list(read_landmarks(five, units="mm")) == [f"point_{i:02d}" for i in range(5)]
+
+
+@pytest.mark.parametrize("text, words", [
+    ("version: 1\nn_points: 2\n{\n1 2\n3 4\n}\n", "2D .pts"),
+    ("version: 1\nn_points: 3\n{\n1 2 3\n}\n", "says 3 points but holds 1"),
+    ("1 2 3\n", "not an iBUG .pts file"),
+    ("version: 1\nn_points: 1\n{\n1 x 3\n}\n", "point 0"),
+])
+def test_pts_invalid_input(tmp_path, text, words):
+    p = tmp_path / "bad.pts"
+    p.write_text(text)
+    with pytest.raises(InputError, match=words):
+        read_landmarks(p, units="mm")
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(*[st.floats(-1e4, 1e4, allow_nan=False)] * 3), min_size=1, max_size=70))
+def test_pts_round_trip_property(tmp_path, rows):
+    from anatoface.io import write_landmarks_pts
+
+    p = write_landmarks_pts(tmp_path / "h.pts", np.array(rows, dtype=np.float64).reshape(-1, 3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # tiny or huge spans warn about units
+        got = read_landmarks(p)
+    np.testing.assert_array_equal(np.stack(list(got.values())), np.array(rows).reshape(-1, 3))

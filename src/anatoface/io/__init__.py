@@ -36,6 +36,7 @@ from .landmarks import (
     validate_landmarks,
     write_landmarks_csv,
     write_landmarks_json,
+    write_landmarks_pts,
     write_landmarks_slicer,
 )
 from .obj import ObjData, read_obj
@@ -59,6 +60,6 @@ __all__ = [
     "SCAN_SUFFIXES", "UNIT_SCALE", "GlbData", "ObjData", "Scan",
     "ScanWarning", "Units", "UnitsWarning", "bosphorus_to_prototype", "declared_space", "estimate_normals", "ibug68_to_prototype",
     "load_landmarks_for_fit", "read_abs", "read_bnt", "read_glb", "read_landmarks", "read_obj", "read_scan", "read_vrml", "read_vtk", "read_vtk_xml", "read_x3d",
-    "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_json", "write_landmarks_slicer",
+    "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_json", "write_landmarks_pts", "write_landmarks_slicer",
     "write_mesh", "write_obj", "write_ply", "write_vtk",
 ]

@@ -58,7 +58,7 @@ from .scans import Units, check_space, check_units
 
 log = logging.getLogger(__name__)
 
-LANDMARK_SUFFIXES = (".json", ".csv", ".pp", ".ljson", ".fcsv", ".lm3")
+LANDMARK_SUFFIXES = (".json", ".csv", ".pp", ".ljson", ".fcsv", ".lm3", ".pts")
 
 #: iBUG-68 index of each prototype landmark whose definition agrees (0-based;
 #: iBUG 36-41 is the subject's right eye, the jaw 0..16 runs from the subject's right to left)
@@ -465,6 +465,26 @@ def _read_lm3(path: Path, text: str) -> dict[str, np.ndarray]:
     return out
 
 
+def _read_pts(path: Path, text: str) -> dict[str, np.ndarray]:
+    """iBUG ``.pts``: ``version: 1``, ``n_points: N``, ``{``, one ``x y z`` row per point, ``}``.
+
+    68 points are named ``ibug_00`` .. ``ibug_67`` (the iBUG-300W order), other counts ``point_NN``.
+    2D files (two columns, image pixels) are refused: a 3D fit needs 3D points.
+    """
+    m = re.search(r"n_points\s*:\s*(\d+)\s*\{(.*?)\}", text, re.DOTALL)
+    if m is None:
+        raise InputError(f"{path}: not an iBUG .pts file (no 'n_points: N' followed by a {{ ... }} block)")
+    count = int(m.group(1))
+    rows = [ln.split() for ln in m.group(2).splitlines() if ln.strip()]
+    if len(rows) != count:
+        raise InputError(f"{path}: says {count} points but holds {len(rows)}")
+    if rows and all(len(r) == 2 for r in rows):
+        raise InputError(f"{path}: 2D .pts (image pixels); 3D landmarks (x y z per row, mm) are needed")
+    pts = [_xyz(r, f"{path}: point {i}") for i, r in enumerate(rows)]
+    names = IBUG68_NAMES if count == 68 else _point_names(count)
+    return dict(zip(names, pts, strict=True))
+
+
 def read_landmarks(path: str | Path, *, units: Units | None = None,
                    names: Sequence[str] | None = None, space: str | None = None) -> dict[str, np.ndarray]:
     """Read named 3D landmarks.
@@ -472,8 +492,8 @@ def read_landmarks(path: str | Path, *, units: Units | None = None,
     Parameters
     ----------
     path : str or Path
-        ``.json``, ``.csv``, ``.pp`` (MeshLab), ``.ljson`` (menpo), ``.lm3`` (Bosphorus), or 3D
-        Slicer markups (``.mrk.json``, ``.fcsv``).
+        ``.json``, ``.csv``, ``.pp`` (MeshLab), ``.ljson`` (menpo), ``.lm3`` (Bosphorus), ``.pts``
+        (iBUG, 3D: 68 points are ``ibug_00`` .. ``ibug_67``), or 3D Slicer markups (``.mrk.json``, ``.fcsv``).
     units : {'mm', 'cm', 'm'} or None
         Units of the file; positions are returned in mm. ``None``: mm.
     names : sequence of str, optional
@@ -527,6 +547,8 @@ def read_landmarks(path: str | Path, *, units: Units | None = None,
         got = _read_fcsv(path, text)
     elif suffix == ".lm3":
         got = _read_lm3(path, text)
+    elif suffix == ".pts":
+        got = _read_pts(path, text)
     else:
         got = _read_pp(path, text)
     if isinstance(got, _Markups):
@@ -805,6 +827,29 @@ def write_landmarks_json(path: str | Path, landmarks: Mapping[str, object]) -> P
             raise InputError(f"landmark {k!r} should have shape (3,), shape is {p.shape}")
         doc[str(k)] = [float(c) if np.isfinite(c) else None for c in p]
     atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+    return path
+
+
+def write_landmarks_pts(path: str | Path, points: object) -> Path:
+    """Write 3D points as an iBUG ``.pts`` file (``version: 1``, ``n_points``, ``{ x y z ... }``), atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+    points : (N, 3) array_like, mm
+        In order (for the iBUG-68 set, the iBUG-300W order: :func:`read_landmarks` reads 68 points back
+        as ``ibug_00`` .. ``ibug_67``).
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or not np.isfinite(p).all():
+        raise InputError(f"points should be a finite (N, 3) array, shape is {p.shape}")
+    rows = "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in p.tolist())
+    atomic_write_text(path, f"version: 1\nn_points: {len(p)}\n{{\n{rows}}}\n")
     return path
 
 
