@@ -138,8 +138,9 @@ def folds(case: dict, inp: str) -> list[tuple[dict[str, np.ndarray], np.ndarray,
         given = {name_of[i]: case["manual"][i] for i in JAMES_GIVEN}
         rest = np.setdiff1d(np.arange(68), JAMES_GIVEN)
         contours = None
-        if inp == "manual+contours":
-            contours = even_contour_points(case["manual"])
+        if inp == "manual+contours":  # evaluated on the points given neither as landmarks nor as contour points
+            contours, used = even_contour_points(case["manual"])
+            rest = np.setdiff1d(rest, used)
         return [(given, rest, contours)]
     if inp == "manual+contours":
         return []  # five points make no contour
@@ -150,16 +151,18 @@ def folds(case: dict, inp: str) -> list[tuple[dict[str, np.ndarray], np.ndarray,
     return out
 
 
-def even_contour_points(ibug: np.ndarray) -> dict[str, np.ndarray]:
-    """The even-numbered iBUG points of each contour chain, as contour point sets (mm)."""
+def even_contour_points(ibug: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The even-numbered iBUG points of each contour chain (but the nose bridge), as contour point sets (mm),
+    and the iBUG ids used."""
     from anatoface.prototype.ibug68 import IBUG68_CONTOURS
 
-    out = {}
+    out, used = {}, set()
     for name, chain in IBUG68_CONTOURS.items():
         ids = sorted({i for i in chain if i % 2 == 0 and i not in JAMES_GIVEN})
         if len(ids) and name != "nose_bridge":
             out[name] = ibug[ids]
-    return out
+            used |= set(ids)
+    return out, np.array(sorted(used), dtype=np.int64)
 
 
 def detect(case: dict):
@@ -174,8 +177,8 @@ def detect(case: dict):
     return det
 
 
-def run_fit(method: str, case: dict, given: dict[str, np.ndarray], contours, weights=None) -> tuple[np.ndarray, float,
-                                                                                                    float]:
+def run_fit(method: str, case: dict, given: dict[str, np.ndarray], contours, weights=None, options=None
+            ) -> tuple[np.ndarray, float, float]:
     """Fitted template vertices, wall and CPU seconds."""
     import peers
 
@@ -190,7 +193,9 @@ def run_fit(method: str, case: dict, given: dict[str, np.ndarray], contours, wei
     scan = {"points": case["points"], "normals": case["normals"], "faces": case["faces"]}
     t0, c0 = time.perf_counter(), time.process_time()
     if method == "anatoface":
-        kw = {}
+        from anatoface.skin import FitParams
+
+        kw = {"params": FitParams(**(options or {}))}
         if contours:
             kw["contours"] = contours
             if weights is not None:
@@ -227,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scans", default=",".join(SCANS), help=f"comma list of {SCANS}")
     ap.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {METHODS}")
     ap.add_argument("--inputs", default=",".join(INPUTS), help=f"comma list of {INPUTS}")
+    ap.add_argument("--options", default="{}", help="FitParams fields for the anatoface fits, as JSON")
     ap.add_argument("--out", default=str(HERE / "results_real.md"), help="markdown results ('-' for none)")
     ap.add_argument("--json", default=None, help="also write the raw rows as JSON to this path")
     args = ap.parse_args(argv)
@@ -278,7 +284,8 @@ def main(argv: list[str] | None = None) -> int:
                     for given, held, contours in fl:
                         if m != "anatoface" and len(given) < 3:
                             continue
-                        fitted, wall, cpu = run_fit(m, case, given, contours if m == "anatoface" else None)
+                        fitted, wall, cpu = run_fit(m, case, given, contours if m == "anatoface" else None,
+                                                    options=json.loads(args.options))
                         errs.append(np.linalg.norm(fitted[case["vertex"][held]] - case["manual"][held], axis=1))
                         ids.append(held)
                         secs.append(cpu)
@@ -308,6 +315,12 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def region_of_label(label: str) -> str:
+    from anatoface.prototype.ibug68 import region_of
+
+    return REGION_OF[region_of(int(label[5:]))] if label.startswith("ibug_") else _PROTO_REGION[label]
+
+
 def _f(x) -> str:
     return "–" if x is None or not np.isfinite(x) else f"{x:.2f}"
 
@@ -320,8 +333,9 @@ def render(rows, notes, meta) -> str:
          "point (the prototype's iBUG-68 vertex; on DemoFace the prototype landmark's) to the manual point, mm, mean "
          "per region. `manual` on james: fitted on 11 iBUG points (jaw 8, nose 30 and 33, eye corners 36/39/42/45, "
          "lips 48/51/54/57), evaluated on the other 57; on DemoFace leave-one-out (5 fits on 4 points). "
-         "`manual+contours`: the same plus the even-numbered held-out contour points as contour constraints "
-         "(slide along, held across). `none`: no landmarks. Inner = all but the jaw line; brows are eyebrow hair. "
+         "`manual+contours`: the same plus the even-numbered contour points (lids, lips, nose base, brows, jaw) "
+         "as contour constraints (slide along, held across), evaluated on the points given neither way. `none`: no "
+         "landmarks, evaluated as `manual`. Inner = all but the jaw line; brows are eyebrow hair. "
          "Time: CPU seconds per fit (the machine was shared by other jobs: upper bounds).", "",
          "| scan | input | method | fits | eyes | nose | lips | brows | jaw | inner (mean / median) | "
          "inner, no brows (mean / median) | points (no brows) | CPU s |",
@@ -335,13 +349,26 @@ def render(rows, notes, meta) -> str:
     by = {(r["scan"], r["input"], r["method"]): r for r in rows}
     ratios = []
     for (scan, inp, m), r in by.items():
-        if m != "anatoface":
+        if m != "anatoface" or inp != "manual":
             continue
         for peer in ("meshmonk", "meshmonk_tuned"):
             p = by.get((scan, "manual", peer))
-            if p is not None and inp in ("manual", "manual+contours"):
+            if p is not None:
                 ratios.append(f"{scan}, {inp}: anatoface / {peer} = {r['no_brows'] / p['no_brows']:.2f} "
                               f"(no brows), {r['inner'] / p['inner']:.2f} (brows included)")
+    for (scan, inp, _m), r in by.items():
+        if inp != "manual+contours":
+            continue
+        # like with like: every row's error on the points the contour fit was given nothing about
+        keep = [k for k in r["per_point"] if region_of_label(k) not in ("jaw", "brows")]
+        line = []
+        for key in (("manual", "anatoface"), ("manual+contours", "anatoface"), ("manual", "meshmonk"),
+                    ("manual", "meshmonk_tuned")):
+            q = by.get((scan, *key))
+            if q is not None:
+                line.append(f"{key[1]} ({key[0]}) {np.mean([q['per_point'][k] for k in keep]):.2f}")
+        ratios.append(f"{scan}, on the {len(keep)} inner points (brows out) given neither as landmarks nor as "
+                      f"contour points: " + ", ".join(line) + " mm")
     if ratios:
         L += ["Error ratios (the issue's target: ≤ 0.7):", ""] + [f"- {x}" for x in ratios] + [""]
     L += [f"- {n}" for n in notes]

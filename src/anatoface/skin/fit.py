@@ -76,6 +76,11 @@ class FitParams:
         Edge-spring stiffness k_s (rest lengths = prototype edge lengths).
     shape_stiffness : float, mN/mm
         Stiffness of the displacement membrane (resists sliding and folding).
+    shape_local : {'linear', 'rigid', 'similar'}
+        Local frames of that membrane (:mod:`anatoface.skin.asap`): ``'linear'`` keeps every edge
+        vector as in the rest shape; ``'rigid'`` / ``'similar'`` keep every one-ring as-rigid /
+        as-similar-as-possible to its rest shape (a rotation, or a rotation and scale, per vertex,
+        re-estimated in every local/global sweep).
     bending_stiffness : float, mN/mm
         Stiffness of the displacement bending term ``|L(x − X)|²`` (carries smooth
         stretches and tilts into regions where data only fix the normal direction).
@@ -246,6 +251,7 @@ class FitParams:
     fine_feature_scale: float = 0.1
     spring_stiffness: float = 0.5
     shape_stiffness: float = 1.0
+    shape_local: Literal["linear", "rigid", "similar"] = "linear"
     bending_stiffness: float = 0.0
     coarse_schedule: tuple[float, ...] = (8.0, 2.0, 0.5)
     fine_schedule: tuple[float, ...] = (0.5, 0.15, 0.05)
@@ -640,7 +646,7 @@ def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, mult
     target = x.copy()
     target[has] = num[has] / kz[has, None]
     return Loads(params.spring_stiffness * mult, params.shape_stiffness * mult, params.bending_stiffness * mult,
-                 kz, target), corr
+                 kz, target, params.shape_local), corr
 
 
 def _check_verlet_reach(params: FitParams, stage: str, ratio: float) -> None:

@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import FitError
+from .asap import local_shape_forces, rest_edges
 from .forces import (
     bending_forces,
     shape_forces,
@@ -56,6 +57,8 @@ class Loads:
         Combined data + feature stiffness per vertex.
     target : (V, 3) float64, mm
         Combined target per vertex.
+    shape_local : {'linear', 'rigid', 'similar'}
+        Local frames of the shape term (:mod:`anatoface.skin.asap`; ``'linear'``: none).
     """
 
     k_spring: float
@@ -63,12 +66,16 @@ class Loads:
     k_bend: float
     k_zero: np.ndarray
     target: np.ndarray
+    shape_local: str = "linear"
 
 
 def total_forces(model: SkinModel, x: np.ndarray, loads: Loads) -> tuple[np.ndarray, float]:
     """Sum of elastic, data and feature forces (mN) and the potential energy (mN·mm)."""
     f1, e1 = spring_forces(model, x, loads.k_spring)
-    f2, e2 = shape_forces(model, x, loads.k_shape) if loads.k_shape > 0 else (0.0, 0.0)
+    if loads.k_shape > 0 and loads.shape_local != "linear":
+        f2, e2 = local_shape_forces(model, x, loads.k_shape, loads.shape_local)
+    else:
+        f2, e2 = shape_forces(model, x, loads.k_shape) if loads.k_shape > 0 else (0.0, 0.0)
     f3, e3 = zero_length_forces(x, loads.target, loads.k_zero)
     f4, e4 = bending_forces(model, x, loads.k_bend) if loads.k_bend > 0 else (0.0, 0.0)
     return f1 + f2 + f3 + f4, e1 + e2 + e3 + e4
@@ -271,7 +278,8 @@ def implicit(model: SkinModel, x: np.ndarray, loads: Loads, *, proximal: np.ndar
     solver = solver if solver is not None else ImplicitSolver(model)
     diag = loads.k_zero + mu + 1e-12
     base = loads.k_zero[:, None] * loads.target + mu[:, None] * x
-    if loads.k_shape > 0:
+    local = loads.k_shape > 0 and loads.shape_local != "linear"
+    if loads.k_shape > 0 and not local:
         base = base + loads.k_shape * model.rest_laplacian
     if loads.k_bend > 0:
         base = base + loads.k_bend * (model.laplacian.T @ model.rest_laplacian)
@@ -279,6 +287,8 @@ def implicit(model: SkinModel, x: np.ndarray, loads: Loads, *, proximal: np.ndar
     y = x
     for _ in range(max(1, sweeps)):
         rhs = base + loads.k_spring * (bt @ spring_directions(model, y)) if loads.k_spring > 0 else base
+        if local:  # the local step of the as-rigid/similar-as-possible shape term
+            rhs = rhs + loads.k_shape * (bt @ rest_edges(model, y, loads.shape_local))
         y = solver.solve(loads, diag, rhs)
     if not np.isfinite(y).all():
         raise FitError("implicit step produced NaN", code="NON_CONVERGENCE")
