@@ -214,6 +214,7 @@ def test_page_without_scan_or_optional_layers():
     b = small_bundle(landmarks_scan=None)
     data = page_data(b)
     assert data["scan"] is None and data["skull"] is None and data["muscles"] == {}
+    assert data["ibug68"] is None  # not a skin in the prototype's topology
     assert "distance" not in data["skin"]
     assert "residual_mm" not in data["landmarks"]
 
@@ -340,3 +341,14 @@ def test_a_seamless_texture_keeps_the_scans_vertices_and_normals():
     cuv[1, 0] = [0.9, 0.1]
     m = as_scan_mesh(Scan(v, f, uv=uv, corner_uv=cuv))
     assert len(m.vertices) == 5 and m.normals is None
+
+
+def test_ibug68_points_of_a_prototype_skin(prototype):
+    """A skin in the prototype's topology carries its iBUG-68 points as a layer of their own."""
+    from anatoface.prototype.ibug68 import ibug68_indices
+
+    b = small_bundle().replace(skin_vertices=prototype.skin.vertices + [0, 0, 1.0], skin_faces=prototype.skin.faces,
+                               status=np.ones(len(prototype.skin.vertices), dtype=np.int8))
+    data = page_data(b)
+    np.testing.assert_allclose(data["ibug68"], prototype.skin.vertices[ibug68_indices()] + [0, 0, 1.0], atol=1e-3)
+    assert "iBUG-68 (model)" in build_page(b)

@@ -373,7 +373,18 @@ def page_data(bundle: Any, *, scan: ScanMesh | None = None, model_dir: str | Pat
         data["muscles"][kind] = {"positions": _f32(m["segments"].reshape(-1, 3)),
                                  "owner": m["owner"].tolist(), "names": m["names"]}
     data["muscle_kinds"] = [k for k in MUSCLE_KINDS if k in data["muscles"]]
+    data["ibug68"] = _ibug68_payload(skin_v, skin_f)
     return data
+
+
+def _ibug68_payload(skin_v: np.ndarray, skin_f: np.ndarray) -> list | None:
+    """The fitted skin's iBUG-68 points (mm), for a skin in the prototype's topology; else None."""
+    from ..prototype.ibug68 import ibug68_indices
+    from ..prototype.skin import N_SKIN
+
+    if len(skin_v) != N_SKIN or len(skin_f) == 0 or int(skin_f.max()) >= N_SKIN:
+        return None
+    return np.round(skin_v[ibug68_indices()], 3).tolist()
 
 
 def _static(name: str) -> str:

@@ -232,6 +232,10 @@
       layers.residuals.color = '#fff36b';
     }
   }
+  if (data.ibug68) {  // the fitted skin's iBUG-68 points (brows: where eyebrow hair is on a scan)
+    addLayer('ibug68', 'iBUG-68 (model)', [spheres(data.ibug68, 0xc77dff, scene)], false, 'Landmarks');
+    layers.ibug68.color = '#c77dff';
+  }
   function updateResiduals() {
     if (!residualGeom) return;
     const a = residualGeom.attributes.position.array;
