@@ -165,16 +165,24 @@ def even_contour_points(ibug: np.ndarray) -> tuple[dict[str, np.ndarray], np.nda
     return out, np.array(sorted(used), dtype=np.int64)
 
 
-def detect(case: dict):
-    """The detector's iBUG-68 points and confidences on the scan, or None (module absent or no face)."""
+def detect(case: dict) -> tuple[np.ndarray | None, np.ndarray | None, str | None]:
+    """The detector's iBUG-68 points (68, 3) mm and their confidences (68,) or None, or a note why not."""
     try:
         from anatoface import detect as det_mod
     except ImportError:
-        return None
+        return None, None, "`anatoface.detect` is not importable in this checkout; the detected rows are left out"
     s = case["scan"]
-    det = det_mod.detect_landmarks(s.vertices, s.faces, uv=getattr(s, "uv", None),
-                                   texture=getattr(s, "texture", None), colors=getattr(s, "colors", None))
-    return det
+    texture = getattr(s, "texture_image", None)
+    texture = texture if texture is not None else getattr(s, "texture", None)
+    try:
+        det = det_mod.detect_landmarks(s.vertices, s.faces, uv=getattr(s, "uv", None), texture=texture,
+                                       colors=getattr(s, "colors", None))
+        ib = np.asarray(det.ibug68, dtype=np.float64).reshape(68, 3)
+    except Exception as exc:  # noqa: BLE001 - a benchmark notes any failure of the stage it does not own
+        return None, None, f"the detector found no usable iBUG-68 points ({type(exc).__name__}: {exc})"
+    conf = getattr(det, "ibug68_confidence", None)
+    conf = None if conf is None else np.clip(np.asarray(conf, dtype=np.float64).reshape(68), 0.0, 1.0)
+    return ib, conf, None
 
 
 def run_fit(method: str, case: dict, given: dict[str, np.ndarray], contours, weights=None, options=None
@@ -252,26 +260,36 @@ def main(argv: list[str] | None = None) -> int:
     log, level = _quiet()
     try:
         for case in cases:
-            det = None
+            det = conf = None
             if "detected" in inputs:
-                det = detect(case)
+                t0 = time.process_time()
+                det, conf, why = detect(case)
+                secs = time.process_time() - t0
                 if det is None:
-                    notes.append(f"{case['name']}: `anatoface.detect` is not importable in this checkout; the "
-                                 "detected rows are left out")
-                elif case["name"] == "james" and getattr(det, "ibug68", None) is not None:
-                    e = np.linalg.norm(np.asarray(det.ibug68) - case["manual"], axis=1)
+                    notes.append(f"{case['name']}: {why}")
+                else:  # the detector's own error against the manual points
+                    if case["name"] == "james":
+                        mine = det
+                    else:
+                        from anatoface.io.landmarks import ibug68_to_prototype
+
+                        got = ibug68_to_prototype(det)
+                        mine = np.stack([got[n] for n in DEMOFACE_NAMES])
+                    e = np.linalg.norm(mine - case["manual"], axis=1)
                     rows.append({"scan": case["name"], "input": "detected", "method": "detector", "fits": 1,
-                                 "seconds": float("nan"), **summarise(e, case["region"])})
+                                 "seconds": secs, **summarise(e, case["region"]),
+                                 "per_point": {lb: float(v) for lb, v in zip(case["labels"], e, strict=True)}})
             for inp in inputs:
                 fl = folds(case, inp) if inp != "detected" else []
+                weights = None
                 if inp == "detected" and det is not None:
                     from anatoface.io.landmarks import ibug68_to_prototype
-
-                    given = ibug68_to_prototype(np.asarray(det.ibug68))
                     from anatoface.prototype.ibug68 import IBUG68_CONTOURS
 
-                    ib = np.asarray(det.ibug68)
-                    contours = {k: ib[list(dict.fromkeys(c))] for k, c in IBUG68_CONTOURS.items()}
+                    given = ibug68_to_prototype(det)
+                    chains = {k: list(dict.fromkeys(c)) for k, c in IBUG68_CONTOURS.items()}
+                    contours = {k: det[c] for k, c in chains.items()}
+                    weights = None if conf is None else {k: conf[c] for k, c in chains.items()}
                     held = np.setdiff1d(np.arange(68), JAMES_GIVEN) if case["name"] == "james" else np.arange(
                         len(case["manual"]))
                     fl = [(given, held, contours)]
@@ -285,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
                         if m != "anatoface" and len(given) < 3:
                             continue
                         fitted, wall, cpu = run_fit(m, case, given, contours if m == "anatoface" else None,
-                                                    options=json.loads(args.options))
+                                                    weights, options=json.loads(args.options))
                         errs.append(np.linalg.norm(fitted[case["vertex"][held]] - case["manual"][held], axis=1))
                         ids.append(held)
                         secs.append(cpu)

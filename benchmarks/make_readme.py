@@ -20,6 +20,7 @@ ORDER = [
     ("results_fit_integrators.md", "Integrators on the benchmark cases: implicit solver vs the paper's Verlet–leapfrog (issue 3)"),
     ("results_skin.md", "Skin fitting self-check and integrators (issue 3)"),
     ("results_simpop.md", "Inter-subject correspondence on MeshMonk's simulated faces (issue 3)"),
+    ("results_real.md", "Landmark accuracy on real annotated scans: anatoface vs MeshMonk (issue 29)"),
     ("results_template.md", "Fitting from a template: a person's expressions from their neutral model (issue 3)"),
     ("results_animation.md", "Animation: plausibility vs ICT expressions, symmetry, speed (issue 4)"),
     ("results_capture.md", "Expression capture: muscle activations from expressive faces"),
