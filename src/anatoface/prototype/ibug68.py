@@ -153,6 +153,48 @@ def contour_polylines(vertices: np.ndarray, faces: np.ndarray, *,
     return out
 
 
+def ibug68_contour_points(points, *, contours: dict[str, tuple[int, ...]] | None = None,
+                          skip: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Scan points per iBUG-68 contour, for :func:`anatoface.reconstruct`'s ``contours``.
+
+    Parameters
+    ----------
+    points : (68, 3) array_like or dict of ``ibug_NN`` to (3,), mm
+        iBUG-68 positions (missing or NaN points are left out).
+    contours : dict of str to tuple of int, optional
+        :data:`IBUG68_CONTOURS` by default.
+    skip : tuple of str
+        Contours to leave out (e.g. ``('brow_R', 'brow_L')``).
+
+    Returns
+    -------
+    dict of str to (P, 3) float64
+        Contours with at least one finite point.
+
+    >>> pts = np.zeros((68, 3)); pts[17:22] = np.nan
+    >>> sorted(ibug68_contour_points(pts))[:3]
+    ['brow_L', 'jaw', 'lower_lid_L']
+    """
+    if isinstance(points, dict):
+        arr = np.full((N_IBUG68, 3), np.nan)
+        for i, name in enumerate(IBUG68_POINT_NAMES):
+            if name in points:
+                arr[i] = np.asarray(points[name], dtype=np.float64).reshape(3)
+    else:
+        arr = np.asarray(points, dtype=np.float64)
+        if arr.shape != (N_IBUG68, 3):
+            raise ValueError(f"iBUG-68 points should have shape (68, 3), shape is {arr.shape}")
+    out = {}
+    for name, chain in (IBUG68_CONTOURS if contours is None else contours).items():
+        if name in skip:
+            continue
+        p = arr[list(dict.fromkeys(chain))]
+        p = p[np.isfinite(p).all(axis=1)]
+        if len(p):
+            out[name] = p
+    return out
+
+
 @functools.lru_cache(maxsize=1)
 def _cached_paths(key: str | None) -> dict[str, np.ndarray]:
     from .skin import load_skin
@@ -170,4 +212,4 @@ def prototype_contour_paths() -> dict[str, np.ndarray]:
 
 
 __all__ = ["IBUG68_CONTOURS", "IBUG68_POINT_NAMES", "IBUG68_REGIONS", "N_IBUG68", "contour_polylines",
-           "ibug68_definitions", "ibug68_indices", "prototype_contour_paths", "region_of"]
+           "ibug68_contour_points", "ibug68_definitions", "ibug68_indices", "prototype_contour_paths", "region_of"]
