@@ -92,3 +92,32 @@ def test_invalid_input():
         build_contours(len(v), poly, {"lip": np.zeros((2, 3))}, q_ref=2)
     with pytest.raises(InputError, match="dict"):
         build_contours(len(v), poly, [np.zeros((2, 3))])
+
+
+def test_reconstruct_takes_ibug68_contours(prototype):
+    """The prototype fitted to itself with its own iBUG-68 contour points stays put; contour points moved
+    across the upper lip line pull the lip's vertices that way; bad contours are input errors."""
+    from anatoface.pipeline import reconstruct
+    from anatoface.prototype.ibug68 import ibug68_contour_points, ibug68_indices
+
+    skin = prototype.skin
+    lm = dict(zip(prototype.landmarks, prototype.landmark_positions(), strict=True))
+    p = FitParams(levels="coarse", max_iterations=4)
+    ib = skin.vertices[ibug68_indices()]
+    same = reconstruct((skin.vertices, skin.faces), lm, params=p, adapt_layers=False,
+                       contours=ibug68_contour_points(ib))
+    assert np.abs(same.vertices - skin.vertices).max() < 0.5
+    pts = ibug68_contour_points(ib)
+    pts["upper_lip_outer"] = pts["upper_lip_outer"] + [0.0, 2.0, 0.0]  # 2 mm up, across the lip line
+    up = reconstruct((skin.vertices, skin.faces), lm, params=p, adapt_layers=False, contours=pts)
+    lip = ibug68_indices()[49:54]
+    rise = up.vertices[lip, 1] - same.vertices[lip, 1]
+    assert rise.mean() > 0.5, rise
+    with pytest.raises(InputError, match="unknown contours"):
+        reconstruct((skin.vertices, skin.faces), lm, params=p, adapt_layers=False, contours={"lip": ib[:3]})
+    with pytest.raises(InputError, match="need landmarks"):
+        reconstruct((skin.vertices, skin.faces), None, params=p, adapt_layers=False,
+                    contours=ibug68_contour_points(ib))
+    with pytest.raises(InputError, match="weights"):
+        reconstruct((skin.vertices, skin.faces), lm, params=p, adapt_layers=False,
+                    contours={"jaw": ib[:17]}, contour_weights={"jaw": np.full(17, 2.0)})
