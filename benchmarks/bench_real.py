@@ -15,7 +15,7 @@ Inputs (rows)
     the nasion's depth), evaluated on the other 57 (41 inner points + 16 jaw-line points, the jaw
     reported apart). On DemoFace (5 points) every point is left out in turn (5 fits on 4 points).
     ``manual+contours``: the same subset, plus the even-numbered points of each iBUG contour
-    (lids, lips, nose base, brows, jaw line) as contour constraints (:mod:`anatoface.skin.contours`:
+    (lids, lips, nose base, brows; not the jaw line, a silhouette) as contour constraints (:mod:`anatoface.skin.contours`:
     they hold the skin across the contour and let it slide along), evaluated on the same held-out set
     (the constraint points are in it: their error along the contour is what is left free).
     ``none``: no landmarks (pose search); evaluated on the same points as ``manual`` (all five on DemoFace).
@@ -61,6 +61,9 @@ sys.path.insert(0, str(HERE))
 METHODS = ("rigid", "anatoface", "meshmonk", "meshmonk_tuned")
 INPUTS = ("manual", "manual+contours", "none", "detected")
 SCANS = ("james", "demoface")
+#: contours the manual+contours rows leave out: the bridge is no line across which to slide, and the jaw points
+#: of a 3D mark-up are a silhouette of the annotator's view (reconstruct_file leaves the jaw out too)
+CONTOURS_LEFT_OUT = ("nose_bridge", "jaw")
 #: methods run for each input
 ALLOWED = {"manual": METHODS, "manual+contours": ("anatoface",), "none": ("anatoface",), "detected": METHODS}
 #: iBUG points the james fit is given (those with a prototype counterpart, but the bridge point 27)
@@ -152,14 +155,14 @@ def folds(case: dict, inp: str) -> list[tuple[dict[str, np.ndarray], np.ndarray,
 
 
 def even_contour_points(ibug: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """The even-numbered iBUG points of each contour chain (but the nose bridge), as contour point sets (mm),
+    """The even-numbered iBUG points of each contour chain (not :data:`CONTOURS_LEFT_OUT`), as contour point sets (mm),
     and the iBUG ids used."""
     from anatoface.prototype.ibug68 import IBUG68_CONTOURS
 
     out, used = {}, set()
     for name, chain in IBUG68_CONTOURS.items():
         ids = sorted({i for i in chain if i % 2 == 0 and i not in JAMES_GIVEN})
-        if len(ids) and name != "nose_bridge":
+        if len(ids) and name not in CONTOURS_LEFT_OUT:
             out[name] = ibug[ids]
             used |= set(ids)
     return out, np.array(sorted(used), dtype=np.int64)
@@ -351,7 +354,7 @@ def render(rows, notes, meta) -> str:
          "point (the prototype's iBUG-68 vertex; on DemoFace the prototype landmark's) to the manual point, mm, mean "
          "per region. `manual` on james: fitted on 11 iBUG points (jaw 8, nose 30 and 33, eye corners 36/39/42/45, "
          "lips 48/51/54/57), evaluated on the other 57; on DemoFace leave-one-out (5 fits on 4 points). "
-         "`manual+contours`: the same plus the even-numbered contour points (lids, lips, nose base, brows, jaw) "
+         "`manual+contours`: the same plus the even-numbered contour points (lids, lips, nose base, brows) "
          "as contour constraints (slide along, held across), evaluated on the points given neither way. `none`: no "
          "landmarks, evaluated as `manual`. Inner = all but the jaw line; brows are eyebrow hair. "
          "Time: CPU seconds per fit (the machine was shared by other jobs: upper bounds).", "",

@@ -147,8 +147,10 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     ----------
     scan_path : path
     landmarks_path : path or None
-        Landmarks (JSON, CSV, MeshLab .pp, menpo .ljson with iBUG-68 points); ``None`` fits
-        without landmarks (the pose is then searched: ``FitParams.pose_search``).
+        Landmarks (JSON, CSV, MeshLab .pp, menpo .ljson or iBUG .pts with iBUG-68 points); ``None`` fits
+        without landmarks (the pose is then searched: ``FitParams.pose_search``). The lid, lip,
+        nose-base and brow points of an iBUG-68 file also act as contour constraints
+        (:func:`ibug68_file_contours`).
     output : path
         Model folder (created or replaced whole).
     units : {'mm', 'cm', 'm'}, optional
@@ -198,9 +200,12 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     scan = read_scan(scan_path, units=units)
     lms = None if landmarks_path is None else load_landmarks_for_fit(
         landmarks_path, units=units, names=landmark_names, space=scan.space)
+    contours = None if landmarks_path is None else ibug68_file_contours(
+        landmarks_path, units=units, names=landmark_names, space=scan.space)
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
-    rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl)
+    rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl,
+                      contours=contours)
     from .io.scans import scan_stem
 
     info = {"name": scan_stem(scan_path), "scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
@@ -214,6 +219,33 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         on_written("fitted")
     write_model_dir(rec, output, scan=scan, meta=info, pictures=pictures, inputs=inputs)
     return rec
+
+
+#: iBUG-68 contours a landmark file's points do not constrain: the nose bridge is no line to slide along, and the
+#: jaw points of a 3D mark-up trace the silhouette of the annotator's view, not a line on the skin
+#: (benchmarks/results_real.md: with the jaw james's held-out points got worse, without it slightly better)
+FILE_CONTOURS_LEFT_OUT = ("nose_bridge", "jaw")
+
+
+def ibug68_file_contours(path: str | Path, *, units: str | None = None, names: Sequence[str] | None = None,
+                         space: str | None = None) -> dict[str, np.ndarray] | None:
+    """Contour points (lids, lips, nose base, brows) of a landmark file that holds the iBUG-68 set, else None.
+
+    Each fit from an iBUG-68 file takes its 12 points with a prototype counterpart as landmarks
+    (:func:`anatoface.io.landmarks.load_landmarks_for_fit`) and these as contour constraints
+    (:mod:`anatoface.skin.contours`): the skin is held across each feature line and slides along it.
+    """
+    import warnings
+
+    from .io.landmarks import IBUG68_NAMES, read_landmarks
+    from .prototype.ibug68 import ibug68_contour_points
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # load_landmarks_for_fit has said what there is to say about the file
+        raw = read_landmarks(path, units=units, names=names, space=space)
+    if not raw or not set(raw) <= set(IBUG68_NAMES):
+        return None
+    return ibug68_contour_points(raw, skip=FILE_CONTOURS_LEFT_OUT) or None
 
 
 #: mesh formats of :func:`export_layers`

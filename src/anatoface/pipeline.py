@@ -873,6 +873,11 @@ def _reconstruct(scan: Any, landmarks: Mapping[str, Any] | None, params: FitPara
             log.warning("%d of the %d triangles the fit turned over could not be turned back; they are folded "
                         "in the model", n_left, n_folds)
     report = _report(index, x, skin, status, names, pts, lm_idx, params, rng)
+    if fcont is not None:  # contour constraints (issue 29): how far each contour's points stay across it
+        across = np.abs(fcont.residual_mm(x, full_model.normals(x)))
+        own = fcont.point_contour
+        report["contours"] = {nm: {"points": int((own == k).sum()), "across_mm": float(across[own == k].mean())}
+                              for k, nm in enumerate(fcont.names)}
     if folds is not None:
         report.update(folds)
     report["alignment"] = {"scale": T.scale, **ainfo}

@@ -113,6 +113,8 @@ def test_reconstruct_takes_ibug68_contours(prototype):
     lip = ibug68_indices()[49:54]
     rise = up.vertices[lip, 1] - same.vertices[lip, 1]
     assert rise.mean() > 0.5, rise
+    assert up.report["contours"]["upper_lip_outer"]["points"] == 7
+    assert same.report["contours"]["upper_lip_outer"]["across_mm"] < 0.3
     with pytest.raises(InputError, match="unknown contours"):
         reconstruct((skin.vertices, skin.faces), lm, params=p, adapt_layers=False, contours={"lip": ib[:3]})
     with pytest.raises(InputError, match="need landmarks"):
@@ -121,3 +123,26 @@ def test_reconstruct_takes_ibug68_contours(prototype):
     with pytest.raises(InputError, match="weights"):
         reconstruct((skin.vertices, skin.faces), lm, params=p, adapt_layers=False,
                     contours={"jaw": ib[:17]}, contour_weights={"jaw": np.full(17, 2.0)})
+
+
+def test_reconstruct_file_takes_an_ibug68_files_contours(prototype, tmp_path):
+    """A 68-point iBUG file gives its 12 shared points as landmarks and its lid, lip, nose-base and brow
+    points as contours (not the jaw silhouette); other landmark files give none."""
+    import json
+
+    from anatoface.io import write_landmarks_csv, write_landmarks_pts, write_ply
+    from anatoface.outputs import ibug68_file_contours, reconstruct_file
+    from anatoface.prototype.ibug68 import ibug68_indices
+
+    skin = prototype.skin
+    scan = write_ply(tmp_path / "face.ply", skin.vertices, skin.faces)
+    pts = write_landmarks_pts(tmp_path / "face.pts", skin.vertices[ibug68_indices()])
+    rec = reconstruct_file(scan, pts, tmp_path / "out", units="mm", pictures=False, layers=False,
+                           config={"levels": "coarse", "max_iterations": 3})
+    assert len(rec.landmark_names) == 12
+    got = json.loads((tmp_path / "out" / "report.json").read_text())["contours"]
+    assert "jaw" not in got and "nose_bridge" not in got and len(got) == 11
+    assert got["upper_lid_R"]["points"] == 4 and got["upper_lid_R"]["across_mm"] < 0.5
+    csv = write_landmarks_csv(tmp_path / "lm.csv", dict(zip(prototype.landmarks, prototype.landmark_positions(),
+                                                            strict=True)))
+    assert ibug68_file_contours(csv, units="mm") is None

@@ -47,6 +47,8 @@ class Contours:
         Scan contour points.
     weight : (P,) float64
         Confidence of each point, in [0, 1].
+    point_contour : (P,) int64
+        Contour (index into ``names``) of each point.
     pair_point, pair_segment : (R,) int64
         Every (point, segment of the point's contour) pair, sorted by point.
     spread : (M, V) CSR float64
@@ -63,6 +65,7 @@ class Contours:
     seg_end: np.ndarray
     points: np.ndarray
     weight: np.ndarray
+    point_contour: np.ndarray
     pair_point: np.ndarray
     pair_segment: np.ndarray
     spread: sp.csr_matrix
@@ -214,7 +217,7 @@ def build_contours(n_vertices: int, polylines: Mapping[str, tuple[np.ndarray, np
         raise InputError(f"unknown contours {unknown}; expected names among {sorted(polylines)}")
     if not np.isfinite(strength) or strength < 0:
         raise InputError(f"contour strength should be a finite number >= 0, got {strength}")
-    names, rows, cols, vals, s0, s1, pts, wts, pp, ps = [], [], [], [], [], [], [], [], [], []
+    names, rows, cols, vals, s0, s1, pts, wts, pp, ps, pc = [], [], [], [], [], [], [], [], [], [], []
     node0 = seg0 = pnt0 = 0
     for name in polylines:
         if name not in points:
@@ -242,6 +245,7 @@ def build_contours(n_vertices: int, polylines: Mapping[str, tuple[np.ndarray, np
         s1.append(np.arange(1, m) + node0)
         pts.append(p)
         wts.append(w)
+        pc.append(np.full(len(p), len(names) - 1))
         pp.append(np.repeat(np.arange(len(p)) + pnt0, m - 1))
         ps.append(np.tile(s, len(p)))
         node0, seg0, pnt0 = node0 + m, seg0 + m - 1, pnt0 + len(p)
@@ -253,7 +257,8 @@ def build_contours(n_vertices: int, polylines: Mapping[str, tuple[np.ndarray, np
                            shape=(node0, n_vertices))
     spread = anchor if q_ref == 0 else (anchor @ _hop_falloff(adjacency, q_ref)).tocsr()
     return Contours(tuple(names), anchor, np.concatenate(s0).astype(np.int64), np.concatenate(s1).astype(np.int64),
-                    np.concatenate(pts), np.concatenate(wts), np.concatenate(pp).astype(np.int64),
+                    np.concatenate(pts), np.concatenate(wts), np.concatenate(pc).astype(np.int64),
+                    np.concatenate(pp).astype(np.int64),
                     np.concatenate(ps).astype(np.int64), spread, float(strength))
 
 
