@@ -246,6 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--options", default="{}", help="FitParams fields for the anatoface fits, as JSON")
     ap.add_argument("--out", default=str(HERE / "results_real.md"), help="markdown results ('-' for none)")
     ap.add_argument("--json", default=None, help="also write the raw rows as JSON to this path")
+    ap.add_argument("--note", action="append", default=[], help="free-text note line for the results file")
     args = ap.parse_args(argv)
     scans = [s.strip() for s in args.scans.split(",") if s.strip()]
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -328,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
                 "machine_line": header.line()}
         out = Path(args.out)
         tmp = out.with_suffix(out.suffix + ".tmp")
-        tmp.write_text(render(rows, notes, meta))
+        tmp.write_text(render(rows, notes + args.note, meta))
         os.replace(tmp, out)
         print(f"wrote {out}")
     if args.json:
