@@ -325,8 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         log.setLevel(level)
     if args.out != "-":
-        meta = {"command": "ANATOFACE_DATA=../shared/data python benchmarks/bench_real.py " + shlex.join(argv),
-                "machine_line": header.line()}
+        meta = {"command": command_line(argv), "machine_line": header.line()}
         out = Path(args.out)
         tmp = out.with_suffix(out.suffix + ".tmp")
         tmp.write_text(render(rows, notes + args.note, meta))
@@ -343,13 +342,27 @@ def region_of_label(label: str) -> str:
     return REGION_OF[region_of(int(label[5:]))] if label.startswith("ibug_") else _PROTO_REGION[label]
 
 
+def command_line(argv: list[str]) -> str:
+    """The command of the results file: the arguments but ``--json`` and the ``--note`` lines (shown below)."""
+    keep, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a in ("--json", "--note"):
+            skip = True
+        elif not a.startswith(("--json=", "--note=")):
+            keep.append(a)
+    notes = " (and the `--note` lines below)" if any(a == "--note" or a.startswith("--note=") for a in argv) else ""
+    return f"`{f'ANATOFACE_DATA=../shared/data python benchmarks/bench_real.py {shlex.join(keep)}'.rstrip()}`{notes}"
+
+
 def _f(x) -> str:
     return "–" if x is None or not np.isfinite(x) else f"{x:.2f}"
 
 
 def render(rows, notes, meta) -> str:
     L = ["# Landmark accuracy on real annotated scans", "",
-         f"Command: `{meta['command']}`  ", meta["machine_line"] + "  ",
+         f"Command: {meta['command']}  ", meta["machine_line"] + "  ",
          "Scans: james (menpo3d, 68 manual iBUG-300W points), DemoFace (MeshMonk, 5 manual points). Template: the "
          "prototype skin for every method. Error: distance from the fitted template's vertex of each held-out manual "
          "point (the prototype's iBUG-68 vertex; on DemoFace the prototype landmark's) to the manual point, mm, mean "
