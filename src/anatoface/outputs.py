@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -23,12 +24,19 @@ import numpy as np
 from .errors import InputError
 from .fsutil import atomic_dir, check_output_dir
 from .io import read_scan
-from .io.landmarks import load_landmarks_for_fit, write_landmarks_slicer
+from .io.landmarks import (
+    IBUG68_NAMES,
+    load_landmarks_for_fit,
+    read_landmarks,
+    write_landmarks_pts,
+    write_landmarks_slicer,
+)
 from .io.scans import declared_space, scan_stem
 from .io.writers import write_obj, write_ply, write_vtk
 from .model import ModelBundle, is_bundle, json_default
 from .params import FitParams
 from .prototype import load_prototype
+from .prototype.ibug68 import ibug68_contour_points, ibug68_indices
 from .reconstruct import reconstruct
 
 log = logging.getLogger(__name__)
@@ -150,8 +158,10 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     ----------
     scan_path : path
     landmarks_path : path or None
-        Landmarks (JSON, CSV, MeshLab .pp, menpo .ljson with iBUG-68 points); ``None`` fits
-        without landmarks (the pose is then searched: ``FitParams.pose_search``).
+        Landmarks (JSON, CSV, MeshLab .pp, menpo .ljson or iBUG .pts with iBUG-68 points); ``None`` fits
+        without landmarks (the pose is then searched: ``FitParams.pose_search``). The lid, lip,
+        nose-base and brow points of an iBUG-68 file also act as contour constraints
+        (:func:`ibug68_file_contours`).
     output : path
         Model folder (created or replaced whole).
     units : {'mm', 'cm', 'm'}, optional
@@ -199,6 +209,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     scan = read_scan(scan_path, units=units)
     lms = None if landmarks_path is None else load_landmarks_for_fit(
         landmarks_path, units=units, names=landmark_names, space=scan.space)
+    contours = None if landmarks_path is None else ibug68_file_contours(
+        landmarks_path, units=units, names=landmark_names, space=scan.space)
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
     # --- landmark detection (issue 29): landmarks from the scan's own image when none are given
@@ -208,7 +220,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
 
         lms, detection = landmarks_for_fit(scan, mode=detect)
     # ---
-    rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl)
+    rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl,
+                      contours=contours)
     if detect != "off" or landmarks_path is not None:
         from .detect.scan import landmark_sources
 
@@ -230,6 +243,28 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     return rec
 
 
+#: iBUG-68 contours a landmark file's points do not constrain: the nose bridge is no line to slide along, and the
+#: jaw points of a 3D mark-up trace the silhouette of the annotator's view, not a line on the skin
+#: (benchmarks/results_real.md: with the jaw james's held-out points got worse, without it slightly better)
+FILE_CONTOURS_LEFT_OUT = ("nose_bridge", "jaw")
+
+
+def ibug68_file_contours(path: str | Path, *, units: str | None = None, names: Sequence[str] | None = None,
+                         space: str | None = None) -> dict[str, np.ndarray] | None:
+    """Contour points (lids, lips, nose base, brows) of a landmark file that holds the iBUG-68 set, else None.
+
+    Each fit from an iBUG-68 file takes its 12 points with a prototype counterpart as landmarks
+    (:func:`anatoface.io.landmarks.load_landmarks_for_fit`) and these as contour constraints
+    (:mod:`anatoface.skin.contours`): the skin is held across each feature line and slides along it.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # load_landmarks_for_fit has said what there is to say about the file
+        raw = read_landmarks(path, units=units, names=names, space=space)
+    if not raw or not set(raw) <= set(IBUG68_NAMES):
+        return None
+    return ibug68_contour_points(raw, skip=FILE_CONTOURS_LEFT_OUT) or None
+
+
 #: mesh formats of :func:`export_layers`
 LAYER_FORMATS = ("ply", "obj", "vtk")
 
@@ -237,7 +272,8 @@ LAYER_FORMATS = ("ply", "obj", "vtk")
 def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: np.ndarray,
                  skull_vertices: np.ndarray | None = None, skull_faces: np.ndarray | None = None,
                  muscles: dict | None = None, landmarks: dict[str, int] | None = None,
-                 corner_uv: np.ndarray | None = None, fmt: str = "ply", space: str | None = None) -> list[str]:
+                 corner_uv: np.ndarray | None = None, fmt: str = "ply", space: str | None = None,
+                 ibug68: np.ndarray | None = None) -> list[str]:
     """Write a head's layers into an existing folder, each a file other tools read.
 
     Parameters
@@ -254,6 +290,9 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
         Landmark name -> skin vertex index; written with their positions on this skin.
     corner_uv : (F, 3, 2) float64, optional
         Per-corner UVs of the skin (OBJ only).
+    ibug68 : (68,) int64, optional
+        Skin vertex of each iBUG-68 point (:func:`anatoface.prototype.ibug68.ibug68_indices`); their
+        positions on this skin are written as ``ibug68.pts`` (iBUG order) and ``ibug68.json``.
     fmt : {'ply', 'obj', 'vtk'}
         Mesh format of ``skin`` and ``skull``.
     space : {'LPS', 'RAS'} or None
@@ -291,6 +330,13 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
         (folder / "landmarks.json").write_text(json.dumps(doc, indent=2) + "\n")
         write_landmarks_slicer(folder / "landmarks.mrk.json", pos, space=space)
         written += ["landmarks.json", "landmarks.mrk.json"]
+    if ibug68 is not None:  # the iBUG-68 set (issue 29): the brow points mark where eyebrow hair would be
+        ids = np.asarray(ibug68, dtype=np.int64)
+        write_landmarks_pts(folder / "ibug68.pts", skin_vertices[ids])
+        doc = {n: {"vertex": int(i), "xyz": np.asarray(skin_vertices[i], dtype=np.float64).tolist()}
+               for n, i in zip(IBUG68_NAMES, ids, strict=True)}
+        (folder / "ibug68.json").write_text(json.dumps(doc, indent=2) + "\n")
+        written += ["ibug68.pts", "ibug68.json"]
     return written
 
 
@@ -299,7 +345,8 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply") ->
 
     The meshes and landmarks are in the scan's frame (mm) and carry the coordinate system the
     scan declared (3D Slicer's ``SPACE=``), so they overlay the scan in other tools. The
-    landmarks are the 23 prototype landmark vertices of the fitted skin.
+    landmarks are the 23 prototype landmark vertices of the fitted skin, and the iBUG-68 set's
+    (``ibug68.pts``, ``ibug68.json``).
 
     Parameters
     ----------
@@ -336,4 +383,4 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply") ->
         return write_layers(tmp, skin_vertices=b.skin_vertices, skin_faces=b.skin_faces,
                             skull_vertices=b.skull_vertices, skull_faces=b.skull_faces, muscles=b.muscles,
                             landmarks=dict(proto.landmarks), corner_uv=proto.skin.corner_uv, fmt=fmt,
-                            space=space)
+                            space=space, ibug68=ibug68_indices())

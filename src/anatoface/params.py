@@ -131,6 +131,11 @@ class SpringParams:
                                                                   "shape's edge lengths).")
     shape_stiffness: float = param(1.0, unit="mN/mm", ge=0, help="Stiffness of the displacement membrane (resists "
                                                                  "sliding and folding).")
+    shape_local: Literal["linear", "rigid", "similar"] = param(
+        "linear",
+        help="Local frames of that membrane (anatoface.skin.asap): 'linear' keeps every edge vector as in the rest "
+             "shape; 'rigid' / 'similar' keep every one-ring as-rigid / as-similar-as-possible to its rest shape (a "
+             "rotation, or a rotation and scale, per vertex, re-estimated in every local/global sweep).")
     bending_stiffness: float = param(0.0, unit="mN/mm", ge=0, help="Stiffness of the displacement bending term "
                                                                    "|L(x - X)|^2.")
     coarse_schedule: tuple[float, ...] = param((8.0, 2.0, 0.5), items_gt=0,

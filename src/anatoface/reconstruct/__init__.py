@@ -44,7 +44,7 @@ from .measure import FitReport, measure
 from .rest_shape import RestShape, rest_shape
 from .result import Reconstruction
 from .runner import fit, reconstruct
-from .scan import LandmarkSet, ScanIndexes, landmark_set, snap_landmarks
+from .scan import ContourSet, LandmarkSet, ScanIndexes, contour_set, landmark_set, snap_landmarks
 from .template import validate_template
 from .timer import StageTimer
 
@@ -58,7 +58,7 @@ class _CallableModule(types.ModuleType):
 
 sys.modules[__name__].__class__ = _CallableModule
 
-__all__ = ["AlignParams", "Alignment", "CorrespondenceParams", "FinishParams", "Finished", "FitParams", "FitReport",
+__all__ = ["AlignParams", "Alignment", "ContourSet", "CorrespondenceParams", "FinishParams", "Finished", "FitParams", "FitReport",
            "LandmarkSet", "Reconstruction", "ReconstructParams", "RestShape", "RestShapeParams", "ScanIndexes",
-           "SpringParams", "StageTimer", "align", "biharmonic_fill", "finish", "fit", "landmark_set", "measure",
+           "SpringParams", "StageTimer", "align", "biharmonic_fill", "contour_set", "finish", "fit", "landmark_set", "measure",
            "reconstruct", "relax", "rest_shape", "snap_landmarks", "validate_template"]

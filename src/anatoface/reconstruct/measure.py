@@ -28,6 +28,9 @@ class FitReport:
     coverage : dict
         Share of skin vertices with data: ``skin`` (all), ``face`` (the face region).
     n_scan_points : int
+    contours : dict or None
+        Per contour constraint (:func:`contour_residuals`): ``points`` and ``across_mm``, the mean
+        distance of its scan points across the fitted skin's contour (None without contours).
     alignment : dict
         ``scale`` and the alignment's figures (:class:`anatoface.reconstruct.align.Alignment`).
     converged : bool
@@ -49,6 +52,7 @@ class FitReport:
     landmark_residual_mean_mm: float | None
     coverage: dict
     n_scan_points: int
+    contours: dict | None = None
     alignment: dict = dataclasses.field(default_factory=dict)
     converged: bool = True
     stages_at_cap: list = dataclasses.field(default_factory=list)
@@ -67,6 +71,8 @@ class FitReport:
         out = {"scan_to_model_mm": self.scan_to_model_mm, "landmark_residuals_mm": self.landmark_residuals_mm,
                "landmark_residual_mean_mm": self.landmark_residual_mean_mm, "coverage": self.coverage,
                "n_scan_points": self.n_scan_points}
+        if self.contours is not None:
+            out["contours"] = self.contours
         if self.folds is not None:
             out.update(self.folds)
         out["alignment"] = self.alignment
@@ -102,6 +108,31 @@ def measure(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, names, pt
     rng : Generator
     """
     return FitReport(**scan_measures(index, x, skin, status, names, pts, lm_idx, params, rng), **parts)
+
+
+def contour_residuals(contours, model, x: np.ndarray) -> dict | None:
+    """How far each contour's scan points stay across the fitted skin's contour (None without contours).
+
+    Parameters
+    ----------
+    contours : Contours or None
+        The full level's contour constraints (:attr:`anatoface.reconstruct.rest_shape.RestShape.contours`).
+    model : SkinModel
+        The full level (its vertex normals at ``x``).
+    x : (V, 3) float64, mm
+        The fitted skin.
+
+    Returns
+    -------
+    dict of str to dict or None
+        Per contour: ``points`` (int) and ``across_mm`` (float, mm).
+    """
+    if contours is None:
+        return None
+    across = np.abs(contours.residual_mm(x, model.normals(x)))
+    own = contours.point_contour
+    return {nm: {"points": int((own == k).sum()), "across_mm": float(across[own == k].mean())}
+            for k, nm in enumerate(contours.names)}
 
 
 def scan_measures(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, names, pts, lm_idx,

@@ -1,4 +1,8 @@
-"""The rest-shape stage: the aligned prototype morphed (identity prior) and warped to the landmarks, and its levels."""
+"""The rest-shape stage: the aligned prototype morphed (identity prior) and warped to the landmarks, and its levels.
+
+The levels carry the landmarks' feature forces and, where the landmark set has contours, their
+contour constraints (:func:`anatoface.skin.contours.prototype_contours`, issue 29).
+"""
 
 from __future__ import annotations
 
@@ -12,6 +16,7 @@ import numpy as np
 from .. import identity
 from ..align import Similarity, landmark_warp
 from ..params import CorrespondenceParams, RestShapeParams, SpringParams
+from ..skin.contours import Contours, prototype_contours
 from ..skin.correspond import ScanIndex
 from ..skin.fit import Level
 from ..skin.forces import Features, build_features
@@ -53,6 +58,8 @@ class RestShape:
         Start of the first level.
     upsample : callable or None
         Coarse → full level positions.
+    contours : Contours or None
+        The full level's contour constraints (None without contours).
     """
 
     vertices: np.ndarray
@@ -65,6 +72,7 @@ class RestShape:
     levels: tuple[Level, ...]
     x0: np.ndarray
     upsample: Callable | None
+    contours: Contours | None = None
 
 
 def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: SpringParams,
@@ -109,17 +117,25 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Spr
     # the nostril linings take no data (CorrespondenceParams.nostril_data): no scanner sees into a nostril
     hidden = unseen(proto, correspondence)
     eligible = None if hidden is None else ~hidden
+    # --- contour constraints (issue 29): (coarse, full) on the prototype's iBUG-68 contour paths
+    ccont = fcont = None
+    if lms.contours:
+        ccont, fcont = prototype_contours(proto, lms.contours.points, weights=lms.contours.weights,
+                                          q_ref=spring.q_ref)
+    # ---
     levels, x0, upsample = [], model.rest, None
     if params.levels in ("coarse+full", "coarse"):
-        coarse, x0, upsample = _coarse_level(proto, T, disp, warp, model, a_ref, lm_idx, lms, spring, eligible)
+        coarse, x0, upsample = _coarse_level(proto, T, disp, warp, model, a_ref, lm_idx, lms, spring, eligible,
+                                             ccont)
         levels.append(coarse)
     if params.levels in ("coarse+full", "full"):
-        levels.append(Level("full", model, feat, model.masses / a_ref, eligible=eligible))
-    return RestShape(rest, aligned, lm_idx, model, feat, a_ref, eligible, tuple(levels), x0, upsample)
+        levels.append(Level("full", model, feat, model.masses / a_ref, eligible=eligible, contours=fcont))
+    return RestShape(rest, aligned, lm_idx, model, feat, a_ref, eligible, tuple(levels), x0, upsample, fcont)
 
 
 def _coarse_level(proto, T: Similarity, disp, warp, model: SkinModel, a_ref: float, lm_idx: np.ndarray, lms,
-                  spring: SpringParams, eligible) -> tuple[Level, np.ndarray, Callable]:
+                  spring: SpringParams, eligible, contours: Contours | None = None
+                  ) -> tuple[Level, np.ndarray, Callable]:
     """The coarse level, moved as the full one (identity displacement of the nearest full vertex, warp)."""
     coarse = proto.coarse
     cv = T.apply(coarse.vertices)
@@ -134,7 +150,7 @@ def _coarse_level(proto, T: Similarity, disp, warp, model: SkinModel, a_ref: flo
         cfeat = build_features(cm, coarse.faces[coarse.fine_face[lm_idx]], coarse.fine_bary[lm_idx], lms.points,
                                lms.names, q_ref=qc)
     level = Level("coarse", cm, cfeat, cm.masses / a_ref, tol_scale=cm.mean_edge_length / model.mean_edge_length,
-                  eligible=None if eligible is None else eligible[proto.coarse_nearest])
+                  eligible=None if eligible is None else eligible[proto.coarse_nearest], contours=contours)
     Tinv = T.inverse()
 
     def upsample(xc: np.ndarray) -> np.ndarray:

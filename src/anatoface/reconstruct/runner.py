@@ -16,10 +16,16 @@ from ..skin.fit import Progress, fit_skin
 from .align import POOR_POSE, Similarity, align
 from .finish import finish, relax
 from .layers import adapt_layers
-from .measure import measure
+from .measure import contour_residuals, measure
 from .rest_shape import rest_shape
 from .result import Reconstruction
-from .scan import LandmarkSet, ScanIndexes, landmark_set
+from .scan import (
+    ContourSet,
+    LandmarkSet,
+    ScanIndexes,
+    contour_set,
+    landmark_set,
+)
 from .template import template_prototype
 from .timer import StageTimer
 
@@ -29,7 +35,8 @@ log = logging.getLogger(__name__)
 def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
                 params: FitParams | ReconstructParams | None = None, progress: Progress | None = None,
                 adapt_layers: bool = True, rng: np.random.Generator | int | None = 0,
-                template: np.ndarray | None = None, prototype=None) -> Reconstruction:
+                template: np.ndarray | None = None, prototype=None, contours: Mapping[str, Any] | ContourSet | None = None,
+                contour_weights: Mapping[str, Any] | None = None) -> Reconstruction:
     """Fit the prototype skin to a range scan.
 
     Parameters
@@ -63,6 +70,11 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
         the identity prior (``identity_modes``), which models faces from the prototype's own.
     prototype : Prototype, optional
         The layered head to fit (default :func:`anatoface.prototype.load_prototype`).
+    contours : dict of str to (P, 3) array_like, mm, or ContourSet, optional
+        Scan points on iBUG-68 feature lines (:class:`ContourSet`; a :class:`LandmarkSet` may carry its own):
+        the skin is held across each line, free along it; ``report['contours']``. Needs ``landmarks``.
+    contour_weights : dict of str to (P,) array_like, optional
+        Their confidences in [0, 1] (default 1).
 
     Returns
     -------
@@ -74,7 +86,7 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
         Empty scan, NaN points, fewer than 3 landmarks, unknown landmark names,
         landmarks far off the scan (most of them, or all but two; a minority off the scan is
         kept with a warning in ``report['alignment']``), scale implying other units, a
-        ``template`` of the wrong shape or size or that is no face in the prototype's topology.
+        ``template`` of the wrong shape or size or that is no face in the prototype's topology, bad contours.
     FitError
         Degenerate landmarks (``DEGENERATE_INPUT``), no data found (``INSUFFICIENT_DATA``),
         divergence (``NON_CONVERGENCE``).
@@ -94,20 +106,25 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
         raise InputError(f"params should be a FitParams or a ReconstructParams, got {type(params).__name__}")
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     base = prototype if prototype is not None else load_prototype()
+    cset = contour_set(contours, contour_weights, with_landmarks=landmarks is not None)  # issue 29
     proto, tinfo = (base, None) if template is None else template_prototype(base, template, params)
     if landmarks is None and params.landmark_free_refit:
         return _refit(base, proto, scan, params, progress, adapt_layers, rng, tinfo)
     return fit(base, proto, scan, landmarks, params, progress=progress, layers=adapt_layers, rng=rng,
-               template_info=tinfo)
+               template_info=tinfo, contours=cset)
 
 
 def fit(base, proto, scan: Any, landmarks, params: FitParams, *, progress: Progress | None, layers: bool,
         rng: np.random.Generator, indexes: ScanIndexes | None = None, template_info: dict | None = None,
-        timer: StageTimer | None = None) -> Reconstruction:
-    """One fit of ``proto`` (the prototype ``base``, or a template of it) to the scan: every stage in order."""
+        timer: StageTimer | None = None, contours: ContourSet | None = None) -> Reconstruction:
+    """One fit of ``proto`` (the prototype ``base``, or a template of it) to the scan: every stage in order.
+
+    ``contours`` go with the landmarks (:func:`anatoface.reconstruct.scan.landmark_set`) into the rest
+    shape's levels; ``landmarks`` may also be a :class:`LandmarkSet` that carries its own.
+    """
     timer = timer if timer is not None else StageTimer(progress)
     indexes = indexes if indexes is not None else ScanIndexes.build(scan, params, rng)
-    lms = landmark_set(landmarks, proto.landmarks, indexes.full, params)
+    lms = landmark_set(landmarks, proto.landmarks, indexes.full, params, contours=contours)
     timer.stop("index")
     timer.start("align")
     al = align(proto, indexes, lms, params, params, rng)
@@ -126,7 +143,8 @@ def fit(base, proto, scan: Any, landmarks, params: FitParams, *, progress: Progr
     report = measure(al.scan.full, done.vertices, proto.skin, done.status, al.landmarks.names, al.landmarks.points,
                      rest.landmark_index, params, rng, folds=done.folds, alignment={"scale": al.transform.scale,
                      **al.info}, template=template_info, converged=bool(res.converged),
-                     stages_at_cap=list(res.capped_stages))
+                     stages_at_cap=list(res.capped_stages),
+                     contours=contour_residuals(rest.contours, rest.model, done.vertices))
     timer.stop("report")
     rec = Reconstruction(done.vertices, proto.skin.faces, done.status, al.transform.matrix, reference,
                          al.landmarks.names, al.landmarks.points, done.vertices[rest.landmark_index]
