@@ -19,9 +19,13 @@ Inputs (rows)
     they hold the skin across the contour and let it slide along), evaluated on the same held-out set
     (the constraint points are in it: their error along the contour is what is left free).
     ``none``: no landmarks (pose search); evaluated on the same points as ``manual`` (all five on DemoFace).
-    ``detected``: the points found by :mod:`anatoface.detect` (when installed), mapped to prototype
-    landmarks, the iBUG contours as contour constraints; evaluated on the same points as ``none``.
-    The detector's own error (its iBUG-68 points against the manual ones) is given too.
+    ``detected``: the prototype landmarks found by :func:`anatoface.detect.scan.detect_scan` (those at or
+    above :data:`anatoface.detect.scan.MIN_FIT_CONFIDENCE`, as ``anatoface reconstruct`` fits them), no
+    manual point; evaluated on the same points as ``none``. ``detected+contours``: the same plus the
+    detector's iBUG-68 lid, lip, nose-base and brow points (``Detection.ibug68``, weighted by
+    ``Detection.ibug68_confidence``; not the jaw or the bridge, as for a landmark file) as contour
+    constraints. The detector's own error (its iBUG-68 points, or on DemoFace its prototype landmarks,
+    against the manual ones; points it did not see left out) is given too.
 
 Methods
     ``rigid``: landmark similarity only; ``anatoface``: :func:`anatoface.reconstruct` (skin only);
@@ -59,13 +63,14 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 METHODS = ("rigid", "anatoface", "meshmonk", "meshmonk_tuned")
-INPUTS = ("manual", "manual+contours", "none", "detected")
+INPUTS = ("manual", "manual+contours", "none", "detected", "detected+contours")
 SCANS = ("james", "demoface")
 #: contours the manual+contours rows leave out: the bridge is no line across which to slide, and the jaw points
 #: of a 3D mark-up are a silhouette of the annotator's view (reconstruct_file leaves the jaw out too)
 CONTOURS_LEFT_OUT = ("nose_bridge", "jaw")
 #: methods run for each input
-ALLOWED = {"manual": METHODS, "manual+contours": ("anatoface",), "none": ("anatoface",), "detected": METHODS}
+ALLOWED = {"manual": METHODS, "manual+contours": ("anatoface",), "none": ("anatoface",), "detected": METHODS,
+           "detected+contours": ("anatoface",)}
 #: iBUG points the james fit is given (those with a prototype counterpart, but the bridge point 27)
 JAMES_GIVEN = (8, 30, 33, 36, 39, 42, 45, 48, 51, 54, 57)
 #: DemoFace's five manual points, in the file's order (MeshMonk's template landmark order)
@@ -168,24 +173,47 @@ def even_contour_points(ibug: np.ndarray) -> tuple[dict[str, np.ndarray], np.nda
     return out, np.array(sorted(used), dtype=np.int64)
 
 
-def detect(case: dict) -> tuple[np.ndarray | None, np.ndarray | None, str | None]:
-    """The detector's iBUG-68 points (68, 3) mm and their confidences (68,) or None, or a note why not."""
+def detect(case: dict):
+    """The detector's :class:`anatoface.detect.Detection` of the scan, or None and a note why not."""
     try:
-        from anatoface import detect as det_mod
+        from anatoface.detect.scan import detect_scan
     except ImportError:
-        return None, None, "`anatoface.detect` is not importable in this checkout; the detected rows are left out"
-    s = case["scan"]
-    texture = getattr(s, "texture_image", None)
-    texture = texture if texture is not None else getattr(s, "texture", None)
+        return None, "`anatoface.detect` is not importable in this checkout; the detected rows are left out"
     try:
-        det = det_mod.detect_landmarks(s.vertices, s.faces, uv=getattr(s, "uv", None), texture=texture,
-                                       colors=getattr(s, "colors", None))
-        ib = np.asarray(det.ibug68, dtype=np.float64).reshape(68, 3)
+        return detect_scan(case["scan"]), None
     except Exception as exc:  # noqa: BLE001 - a benchmark notes any failure of the stage it does not own
-        return None, None, f"the detector found no usable iBUG-68 points ({type(exc).__name__}: {exc})"
-    conf = getattr(det, "ibug68_confidence", None)
-    conf = None if conf is None else np.clip(np.asarray(conf, dtype=np.float64).reshape(68), 0.0, 1.0)
-    return ib, conf, None
+        return None, f"the detector found no face ({type(exc).__name__}: {exc}); the detected rows are left out"
+
+
+def detected_inputs(det, case: dict) -> dict[str, list]:
+    """The folds of the ``detected`` and ``detected+contours`` rows: (landmarks, evaluated ids, contours, weights)."""
+    from anatoface.detect.scan import MIN_FIT_CONFIDENCE
+    from anatoface.prototype.ibug68 import IBUG68_CONTOURS
+
+    given = det.landmarks(min_confidence=MIN_FIT_CONFIDENCE)
+    held = np.setdiff1d(np.arange(68), JAMES_GIVEN) if case["name"] == "james" else np.arange(len(case["manual"]))
+    ib = np.asarray(det.ibug68, dtype=np.float64)
+    conf = np.nan_to_num(np.clip(np.asarray(det.ibug68_confidence, dtype=np.float64), 0.0, 1.0))
+    contours, weights = {}, {}
+    for name, chain in IBUG68_CONTOURS.items():
+        ids = [i for i in dict.fromkeys(chain) if np.isfinite(ib[i]).all()]
+        if ids and name not in CONTOURS_LEFT_OUT:
+            contours[name], weights[name] = ib[ids], conf[ids]
+    return {"detected": [(given, held, None, None)], "detected+contours": [(given, held, contours, weights)]}
+
+
+def detector_row(det, case: dict, seconds: float) -> dict:
+    """The detector's own error against the manual points (those it saw)."""
+    if case["name"] == "james":
+        mine = np.asarray(det.ibug68, dtype=np.float64)
+    else:
+        got = det.landmarks()
+        mine = np.stack([got.get(n, np.full(3, np.nan)) for n in DEMOFACE_NAMES])
+    e = np.linalg.norm(mine - case["manual"], axis=1)
+    seen = np.isfinite(e)
+    return {"scan": case["name"], "input": "detected", "method": f"detector ({det.source})", "fits": 1,
+            "seconds": seconds, **summarise(e[seen], case["region"][seen]),
+            "per_point": {lb: float(v) for lb, v, ok in zip(case["labels"], e, seen, strict=True) if ok}}
 
 
 def run_fit(method: str, case: dict, given: dict[str, np.ndarray], contours, weights=None, options=None
@@ -264,46 +292,25 @@ def main(argv: list[str] | None = None) -> int:
     log, level = _quiet()
     try:
         for case in cases:
-            det = conf = None
-            if "detected" in inputs:
+            detected: dict[str, list] = {}
+            if any(i.startswith("detected") for i in inputs):
                 t0 = time.process_time()
-                det, conf, why = detect(case)
+                det, why = detect(case)
                 secs = time.process_time() - t0
                 if det is None:
                     notes.append(f"{case['name']}: {why}")
-                else:  # the detector's own error against the manual points
-                    if case["name"] == "james":
-                        mine = det
-                    else:
-                        from anatoface.io.landmarks import ibug68_to_prototype
-
-                        got = ibug68_to_prototype(det)
-                        mine = np.stack([got[n] for n in DEMOFACE_NAMES])
-                    e = np.linalg.norm(mine - case["manual"], axis=1)
-                    rows.append({"scan": case["name"], "input": "detected", "method": "detector", "fits": 1,
-                                 "seconds": secs, **summarise(e, case["region"]),
-                                 "per_point": {lb: float(v) for lb, v in zip(case["labels"], e, strict=True)}})
+                else:
+                    rows.append(detector_row(det, case, secs))
+                    detected = detected_inputs(det, case)
             for inp in inputs:
-                fl = folds(case, inp) if inp != "detected" else []
-                weights = None
-                if inp == "detected" and det is not None:
-                    from anatoface.io.landmarks import ibug68_to_prototype
-                    from anatoface.prototype.ibug68 import IBUG68_CONTOURS
-
-                    given = ibug68_to_prototype(det)
-                    chains = {k: list(dict.fromkeys(c)) for k, c in IBUG68_CONTOURS.items()}
-                    contours = {k: det[c] for k, c in chains.items()}
-                    weights = None if conf is None else {k: conf[c] for k, c in chains.items()}
-                    held = np.setdiff1d(np.arange(68), JAMES_GIVEN) if case["name"] == "james" else np.arange(
-                        len(case["manual"]))
-                    fl = [(given, held, contours)]
+                fl = detected.get(inp, []) if inp.startswith("detected") else [(*f, None) for f in folds(case, inp)]
                 if not fl:
                     continue
                 for m in methods:
                     if m not in ALLOWED[inp]:
                         continue  # the peers need landmarks; contour constraints are anatoface's
                     errs, ids, secs = [], [], []
-                    for given, held, contours in fl:
+                    for given, held, contours, weights in fl:
                         if m != "anatoface" and len(given) < 3:
                             continue
                         fitted, wall, cpu = run_fit(m, case, given, contours if m == "anatoface" else None,
@@ -370,7 +377,11 @@ def render(rows, notes, meta) -> str:
          "lips 48/51/54/57), evaluated on the other 57; on DemoFace leave-one-out (5 fits on 4 points). "
          "`manual+contours`: the same plus the even-numbered contour points (lids, lips, nose base, brows) "
          "as contour constraints (slide along, held across), evaluated on the points given neither way. `none`: no "
-         "landmarks, evaluated as `manual`. Inner = all but the jaw line; brows are eyebrow hair. "
+         "landmarks, evaluated as `manual`. `detected`: the detector's prototype landmarks (confidence >= 0.2, as "
+         "`anatoface reconstruct` fits them) and no manual point, evaluated as `none`; `detected+contours`: the same "
+         "plus the detector's iBUG-68 lid, lip, nose-base and brow points as contour constraints weighted by their "
+         "confidence; `detector` rows: the detector's own points against the manual ones. "
+         "Inner = all but the jaw line; brows are eyebrow hair. "
          "Time: CPU seconds per fit (the machine was shared by other jobs: upper bounds).", "",
          "| scan | input | method | fits | eyes | nose | lips | brows | jaw | inner (mean / median) | "
          "inner, no brows (mean / median) | points (no brows) | CPU s |",
@@ -384,10 +395,10 @@ def render(rows, notes, meta) -> str:
     by = {(r["scan"], r["input"], r["method"]): r for r in rows}
     ratios = []
     for (scan, inp, m), r in by.items():
-        if m != "anatoface" or inp != "manual":
+        if m != "anatoface" or inp not in ("manual", "detected", "detected+contours"):
             continue
         for peer in ("meshmonk", "meshmonk_tuned"):
-            p = by.get((scan, "manual", peer))
+            p = by.get((scan, inp.split("+")[0], peer))  # the peers take the same landmarks, no contours
             if p is not None:
                 ratios.append(f"{scan}, {inp}: anatoface / {peer} = {r['no_brows'] / p['no_brows']:.2f} "
                               f"(no brows), {r['inner'] / p['inner']:.2f} (brows included)")
@@ -405,7 +416,7 @@ def render(rows, notes, meta) -> str:
         ratios.append(f"{scan}, on the {len(keep)} inner points (brows out) given neither as landmarks nor as "
                       f"contour points: " + ", ".join(line) + " mm")
     if ratios:
-        L += ["Error ratios (the issue's target: ≤ 0.7):", ""] + [f"- {x}" for x in ratios] + [""]
+        L += ["Error ratios (the issue's targets: ≤ 0.7; detected-only ≤ 2.0 mm inner without brows):", ""] + [f"- {x}" for x in ratios] + [""]
     L += [f"- {n}" for n in notes]
     return "\n".join(L) + "\n"
 
