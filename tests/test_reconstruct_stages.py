@@ -8,8 +8,8 @@ import pytest
 import anatoface
 from anatoface.errors import InputError
 from anatoface.params import FitParams, ReconstructParams, RestShapeParams, SpringParams
-from anatoface.reconstruct import FitReport, LandmarkSet, StageTimer, reconstruct
-from anatoface.reconstruct.scan import ScanIndexes, landmark_set, parse_landmarks
+from anatoface.reconstruct import ContourSet, FitReport, LandmarkSet, StageTimer, reconstruct
+from anatoface.reconstruct.scan import ScanIndexes, contour_set, landmark_set, parse_landmarks
 
 FAST = FitParams(levels="coarse", max_iterations=2)
 
@@ -67,3 +67,43 @@ def test_runner_takes_grouped_params_a_landmark_set_and_the_prototype(prototype)
     assert list(r.stages)[:3] == ["index", "align", "setup"] and list(r.stages)[-1] == "report"
     with pytest.raises(InputError, match="FitParams or a ReconstructParams"):
         reconstruct((skin.vertices, skin.faces), lm, params={"alpha": 1.0})
+
+
+def test_contours_are_a_typed_input_of_the_landmark_stage_and_the_report_lists_them(prototype):
+    """Contours go with the landmark set into the rest shape's levels (either way in, the same fit);
+    ``report['contours']`` comes after the scan measures; contours without landmarks are refused."""
+    from anatoface.prototype.ibug68 import ibug68_contour_points, ibug68_indices
+
+    skin = prototype.skin
+    lm = dict(zip(prototype.landmarks, prototype.landmark_positions(), strict=True))
+    pts = ibug68_contour_points(skin.vertices[ibug68_indices()], skip=("jaw", "nose_bridge"))
+    pts["upper_lip_outer"] = pts["upper_lip_outer"] + [0.0, 2.0, 0.0]  # across the lip line
+    by_kw = reconstruct((skin.vertices, skin.faces), lm, params=FAST, adapt_layers=False, contours=pts)
+    carried = LandmarkSet(tuple(lm), np.array(list(lm.values())), "detected", contours=ContourSet(pts))
+    by_set = reconstruct((skin.vertices, skin.faces), carried, params=FAST, adapt_layers=False)
+    plain = reconstruct((skin.vertices, skin.faces), lm, params=FAST, adapt_layers=False)
+    assert np.array_equal(by_kw.vertices, by_set.vertices) and not np.allclose(by_kw.vertices, plain.vertices)
+    assert by_kw.fit_report.contours == by_kw.report["contours"] and set(by_kw.report["contours"]) == set(pts)
+    assert "contours" not in plain.report and plain.fit_report.contours is None
+    keys = list(by_kw.report)
+    assert keys.index("n_scan_points") + 1 == keys.index("contours") < keys.index("alignment")
+    index = ScanIndexes.build((skin.vertices, skin.faces), FitParams(), np.random.default_rng(0))
+    with pytest.raises(InputError, match="need landmarks"):
+        landmark_set(None, prototype.landmarks, index.full, FitParams(), contours=ContourSet(pts))
+    with pytest.raises(InputError, match="need contour points"):
+        contour_set(None, {"jaw": np.ones(17)})
+    with pytest.raises(InputError, match="should be a dict"):
+        contour_set([[0.0, 0.0, 0.0]])
+
+
+def test_shape_local_is_a_spring_parameter_with_its_help_and_choices(tmp_path):
+    from anatoface.params import help_text, stage_of
+
+    assert stage_of("shape_local") == "spring" and SpringParams().shape_local == "linear"
+    assert "as-rigid" in help_text(SpringParams, "shape_local")
+    with pytest.raises(InputError, match="shape_local"):
+        SpringParams(shape_local="affine")
+    cfg = tmp_path / "fit.toml"
+    cfg.write_text('[spring]\nshape_local = "rigid"\n')
+    assert FitParams.from_toml(cfg).shape_local == "rigid"
+    assert ReconstructParams.from_toml(cfg).spring.shape_local == "rigid"

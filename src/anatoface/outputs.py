@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -26,9 +27,12 @@ from .fsutil import atomic_dir, check_output_dir
 from .io import UNIT_SCALE, read_scan
 from .io.gltf import MM_TO_M, GlbLayer, write_glb
 from .io.landmarks import (
+    IBUG68_NAMES,
     load_landmarks_for_fit,
+    read_landmarks,
     write_landmarks_fcsv,
     write_landmarks_pp,
+    write_landmarks_pts,
     write_landmarks_slicer,
 )
 from .io.scans import declared_space, scan_stem
@@ -37,6 +41,7 @@ from .mesh import vertex_normals
 from .model import ModelBundle, is_bundle, json_default
 from .params import FitParams
 from .prototype import load_prototype
+from .prototype.ibug68 import ibug68_contour_points, ibug68_indices
 from .reconstruct import reconstruct
 
 log = logging.getLogger(__name__)
@@ -214,8 +219,10 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     ----------
     scan_path : path
     landmarks_path : path or None
-        Landmarks (JSON, CSV, MeshLab .pp, menpo .ljson with iBUG-68 points); ``None`` fits
-        without landmarks (the pose is then searched: ``FitParams.pose_search``).
+        Landmarks (JSON, CSV, MeshLab .pp, menpo .ljson or iBUG .pts with iBUG-68 points); ``None`` fits
+        without landmarks (the pose is then searched: ``FitParams.pose_search``). The lid, lip,
+        nose-base and brow points of an iBUG-68 file also act as contour constraints
+        (:func:`ibug68_file_contours`).
     output : path
         Model folder (created or replaced whole).
     units : {'mm', 'cm', 'm'}, optional
@@ -265,6 +272,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     scan = read_scan(scan_path, units=units)
     lms = None if landmarks_path is None else load_landmarks_for_fit(
         landmarks_path, units=units, names=landmark_names, space=scan.space)
+    contours = None if landmarks_path is None else ibug68_file_contours(
+        landmarks_path, units=units, names=landmark_names, space=scan.space)
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
     # --- landmark detection (issue 29): landmarks from the scan's own image when none are given
@@ -274,7 +283,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
 
         lms, detection = landmarks_for_fit(scan, mode=detect)
     # ---
-    rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl)
+    rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl,
+                      contours=contours)
     if detect != "off" or landmarks_path is not None:
         from .detect.scan import landmark_sources
 
@@ -294,6 +304,28 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         on_written("fitted")
     write_model_dir(rec, output, scan=scan, meta=info, pictures=pictures, inputs=inputs)
     return rec
+
+
+#: iBUG-68 contours a landmark file's points do not constrain: the nose bridge is no line to slide along, and the
+#: jaw points of a 3D mark-up trace the silhouette of the annotator's view, not a line on the skin
+#: (benchmarks/results_real.md: with the jaw james's held-out points got worse, without it slightly better)
+FILE_CONTOURS_LEFT_OUT = ("nose_bridge", "jaw")
+
+
+def ibug68_file_contours(path: str | Path, *, units: str | None = None, names: Sequence[str] | None = None,
+                         space: str | None = None) -> dict[str, np.ndarray] | None:
+    """Contour points (lids, lips, nose base, brows) of a landmark file that holds the iBUG-68 set, else None.
+
+    Each fit from an iBUG-68 file takes its 12 points with a prototype counterpart as landmarks
+    (:func:`anatoface.io.landmarks.load_landmarks_for_fit`) and these as contour constraints
+    (:mod:`anatoface.skin.contours`): the skin is held across each feature line and slides along it.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # load_landmarks_for_fit has said what there is to say about the file
+        raw = read_landmarks(path, units=units, names=names, space=space)
+    if not raw or not set(raw) <= set(IBUG68_NAMES):
+        return None
+    return ibug68_contour_points(raw, skip=FILE_CONTOURS_LEFT_OUT) or None
 
 
 #: mesh formats of :func:`export_layers`
@@ -384,7 +416,8 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
                  corner_uv: np.ndarray | None = None, fmt: str = "ply", space: str | None = None,
                  uv: np.ndarray | None = None, texture: Any = None, point_data: dict | None = None,
                  stem: str = "landmarks", landmark_formats: Sequence[str] = ("mrk.json",),
-                 units: str = "mm", expressions: dict[str, np.ndarray] | None = None) -> list[str]:
+                 units: str = "mm", expressions: dict[str, np.ndarray] | None = None,
+                 ibug68: np.ndarray | None = None) -> list[str]:
     """Write a head's layers into an existing folder, each a file other tools read.
 
     Parameters
@@ -425,6 +458,9 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
     expressions : dict of str to (V, 3) float64, mm, optional
         Expression displacements of the skin (``animate``'s ``expressions.npz``): morph targets
         of ``head.glb``, each with a one-second animation from neutral (GLB only).
+    ibug68 : (68,) int64, optional
+        Skin vertex of each iBUG-68 point (:func:`anatoface.prototype.ibug68.ibug68_indices`); their
+        positions on this skin are written as ``ibug68.pts`` (iBUG order) and ``ibug68.json``.
 
     Returns
     -------
@@ -493,6 +529,13 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
             else:
                 write_landmarks_pp(target, pos, mesh_name=written[0])
             written.append(target.name)
+    if ibug68 is not None:  # the iBUG-68 set (issue 29): the brow points mark where eyebrow hair would be
+        ids = np.asarray(ibug68, dtype=np.int64)
+        write_landmarks_pts(folder / "ibug68.pts", skin_vertices[ids])
+        doc = {n: {"vertex": int(i), "xyz": np.asarray(skin_vertices[i], dtype=np.float64).tolist()}
+               for n, i in zip(IBUG68_NAMES, ids, strict=True)}
+        (folder / "ibug68.json").write_text(json.dumps(doc, indent=2) + "\n")
+        written += ["ibug68.pts", "ibug68.json"]
     return written
 
 
@@ -596,7 +639,8 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply", te
                             skull_vertices=skull, skull_faces=b.skull_faces, muscles=b.muscles,
                             landmarks=dict(proto.landmarks), uv=proto.skin.uv, fmt=fmt, space=space,
                             texture=texture, point_data=data, stem=model_stem(model, b.meta),
-                            landmark_formats=LANDMARK_FORMATS, units=units, expressions=expressions)
+                            landmark_formats=LANDMARK_FORMATS, units=units, expressions=expressions,
+                            ibug68=ibug68_indices())
 
 
 def subject_ids(models: Sequence[str | Path]) -> list[str]:

@@ -341,7 +341,7 @@ def test_export_writes_every_layer_for_other_tools(model_dir, tmp_path, prototyp
     stem = b.meta["name"]  # the point lists are named after the model, so cohorts can share a folder
     assert sorted(p.name for p in out.iterdir()) == sorted(
         [f"skin.{fmt}", f"skull.{fmt}", "muscles.json", "landmarks.json", f"{stem}.mrk.json", f"{stem}.fcsv",
-         f"{stem}.pp"])
+         f"{stem}.pp", "ibug68.pts", "ibug68.json"])
     assert all(f"{stem}{ext}" in r.output for ext in (".mrk.json", ".fcsv", ".pp"))
     skin = read_scan(out / f"skin.{fmt}")
     np.testing.assert_allclose(skin.vertices, b.skin_vertices, atol=1e-9)
@@ -354,6 +354,12 @@ def test_export_writes_every_layer_for_other_tools(model_dir, tmp_path, prototyp
     for ext in (".mrk.json", ".fcsv", ".pp"):
         pts = read_landmarks(out / f"{stem}{ext}", space=skin.space)
         assert list(pts) == list(lms) and all(np.allclose(pts[n], lms[n]) for n in lms), ext
+    from anatoface.prototype.ibug68 import ibug68_indices
+
+    ibug = read_landmarks(out / "ibug68.pts", units="mm")  # the iBUG-68 set, in iBUG order
+    assert list(ibug) == [f"ibug_{i:02d}" for i in range(68)]
+    np.testing.assert_allclose(np.stack(list(ibug.values())), b.skin_vertices[ibug68_indices()], atol=1e-9)
+    assert len(load_landmarks_for_fit(out / "ibug68.pts", units="mm")) == 12  # mapped to prototype names
     # again into the same folder: an earlier export is replaced; a folder of other files is not
     assert runner.invoke(app, ["export", str(model_dir), "-o", str(out), "--format", fmt]).exit_code == 0
     (out / "notes.txt").write_text("mine")

@@ -39,6 +39,7 @@ from .landmarks import (
     write_landmarks_fcsv,
     write_landmarks_json,
     write_landmarks_pp,
+    write_landmarks_pts,
     write_landmarks_slicer,
 )
 from .obj import ObjData, read_obj
@@ -63,6 +64,6 @@ __all__ = [
     "ScanWarning", "Units", "UnitsWarning", "bosphorus_to_prototype", "declared_space", "estimate_normals", "ibug68_to_prototype",
     "load_landmarks_for_fit", "read_abs", "read_bnt", "read_glb", "read_landmarks", "read_obj", "read_scan", "read_vrml", "read_vtk", "read_vtk_xml", "read_x3d",
     "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_fcsv", "write_landmarks_json",
-    "write_landmarks_pp", "write_landmarks_slicer",
+    "write_landmarks_pp", "write_landmarks_pts", "write_landmarks_slicer",
     "write_mesh", "write_obj", "write_ply", "write_vtk",
 ]

@@ -3,7 +3,9 @@
 The landmark set is its own stage (:func:`landmark_set`), between reading the scan and the
 alignment: landmarks come from the caller (``'given'``), from a detector (``'detected'``), or
 from a first fit without landmarks (``'estimated'``), each with a confidence in [0, 1]; a detector
-plugs in by passing a :class:`LandmarkSet` to :func:`anatoface.reconstruct`.
+plugs in by passing a :class:`LandmarkSet` to :func:`anatoface.reconstruct`. A landmark set may
+carry contours (:class:`ContourSet`: scan points on the lids, lips, nose base and brows, issue 29),
+which the rest-shape stage turns into contour constraints (:mod:`anatoface.skin.contours`).
 """
 
 from __future__ import annotations
@@ -19,6 +21,9 @@ from ..errors import InputError
 from ..mesh import check_mesh
 from ..params import AlignParams, CorrespondenceParams
 from ..skin.correspond import ScanIndex
+
+#: why contours without landmarks are refused
+CONTOURS_NEED_LANDMARKS = "contour constraints need landmarks (the alignment starts from them); pass landmarks too"
 
 #: where a landmark set came from
 LandmarkSource = Literal["given", "detected", "guessed", "estimated"]
@@ -76,6 +81,52 @@ def scan_arrays(scan: Any) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | 
 
 
 @dataclass(frozen=True, eq=False)
+class ContourSet:
+    """Scan points on feature lines, per iBUG-68 contour, and how far each is trusted.
+
+    Attributes
+    ----------
+    points : dict of str to (P, 3) float64, mm
+        Scan points per contour, keyed by :data:`anatoface.prototype.ibug68.IBUG68_CONTOURS` names
+        (``upper_lid_R``, ``upper_lip_outer``, ``jaw``, ...).
+    weights : dict of str to (P,) float64, or None
+        Confidence of each point in [0, 1] (None, or a contour left out: 1).
+    """
+
+    points: Mapping[str, np.ndarray]
+    weights: Mapping[str, np.ndarray] | None = None
+
+    def __bool__(self) -> bool:
+        return bool(self.points)
+
+
+def contour_set(points: Mapping[str, Any] | ContourSet | None, weights: Mapping[str, Any] | None = None, *,
+                with_landmarks: bool = True) -> ContourSet | None:
+    """The contour arguments of :func:`anatoface.reconstruct` as a :class:`ContourSet` (None for none).
+
+    The points and weights are checked where the constraints are built
+    (:func:`anatoface.skin.contours.build_contours`: names, shapes, finite, weights in [0, 1]).
+
+    Raises
+    ------
+    InputError
+        ``points`` or ``weights`` not a mapping, weights with a :class:`ContourSet` or without points,
+        contours without landmarks (``with_landmarks`` False).
+    """
+    if points is not None and not with_landmarks:
+        raise InputError(CONTOURS_NEED_LANDMARKS)
+    if points is None or isinstance(points, ContourSet):
+        if weights is not None:
+            raise InputError("contour weights need contour points (a dict of contour name -> (P, 3) positions)")
+        return points
+    if not isinstance(points, Mapping):
+        raise InputError("contours should be a dict of contour name -> (P, 3) positions in mm")
+    if weights is not None and not isinstance(weights, Mapping):
+        raise InputError("contour weights should be a dict of contour name -> (P,) confidences in [0, 1]")
+    return ContourSet(dict(points), None if weights is None else dict(weights))
+
+
+@dataclass(frozen=True, eq=False)
 class LandmarkSet:
     """Named scan landmarks, where they came from and how far each is trusted.
 
@@ -90,6 +141,8 @@ class LandmarkSet:
         Per landmark, in [0, 1] (1 for given ones).
     snapped_mm : (K,) float64, mm
         How far :func:`snap_landmarks` moved each onto the scan.
+    contours : ContourSet or None
+        Scan points on feature lines that hold the skin across them (none: None).
     """
 
     names: tuple[str, ...] = ()
@@ -97,6 +150,7 @@ class LandmarkSet:
     source: LandmarkSource = "given"
     confidence: np.ndarray | None = None
     snapped_mm: np.ndarray | None = None
+    contours: ContourSet | None = None
 
     def __bool__(self) -> bool:
         return bool(self.names)
@@ -117,9 +171,9 @@ def parse_landmarks(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Ma
     if landmarks is None:
         return LandmarkSet()
     source: LandmarkSource = "given"
-    conf = None
+    conf = contours = None
     if isinstance(landmarks, LandmarkSet):
-        source, conf = landmarks.source, landmarks.confidence
+        source, conf, contours = landmarks.source, landmarks.confidence, landmarks.contours
         landmarks = dict(zip(landmarks.names, landmarks.points, strict=True))
     if not isinstance(landmarks, Mapping):
         raise InputError("landmarks should be a dict of name -> (3,) position in mm")
@@ -138,13 +192,21 @@ def parse_landmarks(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Ma
         raise InputError(f"need at least 3 landmarks with finite positions to align the prototype, got {len(names)}")
     keep = [list(landmarks).index(n) for n in names]
     conf = np.ones(len(names)) if conf is None else np.asarray(conf, dtype=np.float64)[keep]
-    return LandmarkSet(tuple(names), np.asarray(pts), source, conf)
+    return LandmarkSet(tuple(names), np.asarray(pts), source, conf, contours=contours)
 
 
 def landmark_set(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Mapping[str, int], scan: ScanIndex,
-                 params: AlignParams) -> LandmarkSet:
-    """The landmark stage: the landmarks checked and snapped onto the scan surface (``params.snap_landmarks_mm``)."""
+                 params: AlignParams, contours: ContourSet | None = None) -> LandmarkSet:
+    """The landmark stage: the landmarks checked and snapped onto the scan surface (``params.snap_landmarks_mm``).
+
+    ``contours`` (or a given :class:`LandmarkSet`'s own) go with the landmarks, unsnapped: a contour
+    point constrains the skin across its line only. Contours without landmarks are an :class:`InputError`.
+    """
     lms = parse_landmarks(landmarks, known)
+    if contours is not None:
+        lms = dataclasses.replace(lms, contours=contours)
+    if lms.contours is not None and not lms:
+        raise InputError(CONTOURS_NEED_LANDMARKS)
     pts, snapped = snap_landmarks(scan, lms.points, params.snap_landmarks_mm)
     return lms.moved_to(pts, snapped_mm=snapped)
 
