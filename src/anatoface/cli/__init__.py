@@ -62,7 +62,7 @@ COMMAND_MODULES = ("prototype", "reconstruct", "animate", "capture", "view", "ap
 #: runs, and lists the commands from this table (``tests/cli/test_cli_lazy.py`` checks it against
 #: the commands themselves), so that ``anatoface --help`` does not load numpy/scipy.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "reconstruct": ("reconstruct", "Fit the prototype skin to SCAN and write the model folder (-o)."),
+    "reconstruct": ("reconstruct", "Fit the prototype skin to SCAN and write its model folder (-o, default SCAN-model)."),
     "demo": ("reconstruct", "Reconstruct the sample scan 'james' (menpo3d, BSD-3) with its iBUG-68 landmarks."),
     "animate": ("animate", "Pose MODEL with muscle activations (preset, FACS AUs or muscles) and export it."),
     "capture": ("capture", "Find the muscle activations that pose NEUTRAL into EXPRESSIVE (replay them with "
@@ -74,8 +74,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "texture": ("apps", "Transfer a scan's texture into the prototype's UV atlas (usable on every "
                         "reconstruction)."),
     "morph": ("apps", "Morph between two reconstructions (skin, skull and muscles stay in correspondence)."),
-    "export": ("apps", "Export a reconstruction's layers for other tools (3D Slicer, MeshLab, Blender, "
-                       "R/Morpho)."),
+    "export": ("apps", "Export a reconstruction's layers for other tools (Blender, 3D Slicer/SlicerMorph, "
+                       "MeshLab, R/Morpho)."),
     "preview": ("apps", "Redraw a model's preview picture (front and side, coloured by skin→scan distance), "
                         "e.g. for a paper."),
     "stats": ("apps", "Procrustes-align reconstructions and fit a PCA shape model; print variance and "
