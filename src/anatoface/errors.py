@@ -17,6 +17,8 @@ ErrorCode = Literal[
     "NON_CONVERGENCE",
     "ASSET_UNAVAILABLE",
     "UNSUPPORTED_FORMAT",
+    "INPUT_TOO_LARGE",
+    "WORKER_LOST",
 ]
 
 
@@ -30,7 +32,8 @@ class AnatofaceError(Exception):
     code : str
         Machine-readable code, one of ``INVALID_INPUT``, ``DEGENERATE_INPUT``,
         ``INSUFFICIENT_DATA``, ``NON_CONVERGENCE``, ``ASSET_UNAVAILABLE``,
-        ``UNSUPPORTED_FORMAT``.
+        ``UNSUPPORTED_FORMAT``, ``INPUT_TOO_LARGE`` (a file past a reader's limit,
+        :mod:`anatoface.io.limits`), ``WORKER_LOST`` (a batch worker died on the scan).
     """
 
     code: str = "INVALID_INPUT"
@@ -45,6 +48,12 @@ class InputError(AnatofaceError, ValueError):
     """The caller passed something unusable (file, array, option)."""
 
     code = "INVALID_INPUT"
+
+
+class InputTooLargeError(InputError):
+    """A file past one of the readers' limits (expanded size, counts, instancing, nesting)."""
+
+    code = "INPUT_TOO_LARGE"
 
 
 class AssetError(AnatofaceError, RuntimeError):

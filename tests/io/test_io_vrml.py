@@ -173,7 +173,7 @@ def test_deep_nesting_and_self_reference_are_refused(tmp_path):
     # a group that lists itself (USE of a DEF inside its own body)
     loop = ("DEF G Group { children [ Shape { geometry IndexedFaceSet { coord Coordinate { point [ 0 0 0 100 0 0 "
             "0 100 0 ] } coordIndex [ 0 1 2 ] } } USE G ] }")
-    with pytest.raises(InputError, match="nested more than"):
+    with pytest.raises(InputError, match="contains itself"):
         read_scan(_wrl(tmp_path / "loop.wrl", loop))
 
 

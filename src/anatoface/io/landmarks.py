@@ -43,7 +43,6 @@ import json
 import logging
 import math
 import re
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,6 +53,7 @@ import numpy as np
 from ..errors import InputError
 from ..fsutil import atomic_write_text
 from ._warn import ScanWarning, UnitsWarning, warn
+from ._xml import parse_xml
 from .scans import Units, check_space, check_units
 
 log = logging.getLogger(__name__)
@@ -423,10 +423,7 @@ def _read_csv(path: Path, text: str, names: Sequence[str] | None) -> dict[str, n
 
 
 def _read_pp(path: Path, text: str) -> dict[str, np.ndarray]:
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise InputError(f"{path}: not a valid MeshLab .pp XML file ({exc})") from None
+    root = parse_xml(text, path, "MeshLab .pp XML")
     out: dict[str, np.ndarray] = {}
     pts = root.iter("point")
     for i, p in enumerate(pts):

@@ -39,10 +39,12 @@ import numpy as np
 from ..errors import InputError
 from ._gzip import read_maybe_gzipped
 from ._warn import warn as _warn
+from ._xml import parse_xml
+from .limits import Limits, current_limits
 
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|0[xX][0-9a-fA-F]+")
 _WORD = re.compile(r"[^\s,\[\]{}\"#]+")
-_MAX_DEPTH = 200  # nodes within nodes (scanners write 3 or 4)
+_MAX_DEPTH = 200  # nodes within nodes (scanners write 3 or 4); at most Limits.max_depth
 
 
 def _to_float(w: str) -> float:
@@ -64,6 +66,7 @@ class _Parser:
         self.s, self.i, self.n, self.path = text, 0, len(text), path
         self.defs: dict[str, _Node] = {}
         self.depth = 0
+        self.max_depth = min(_MAX_DEPTH, current_limits().max_depth)
 
     def fail(self, what: str) -> InputError:
         line = self.s.count("\n", 0, min(self.i, self.n)) + 1
@@ -174,8 +177,8 @@ class _Parser:
             self.defs[name] = node
         self.expect("{")
         self.depth += 1
-        if self.depth > _MAX_DEPTH:
-            raise self.fail(f"nodes nested more than {_MAX_DEPTH} deep")
+        if self.depth > self.max_depth:
+            raise current_limits().too_large(f"{self.path}: nodes nested more than {self.max_depth} deep", "max_depth")
         try:
             return self._fields(node, w)
         finally:
@@ -492,6 +495,80 @@ def _walk(nodes, m: np.ndarray, path: Path, out: list, depth: int = 0) -> None:
             _warn(f"{path}: an Inline node (a scene in another file) is not read")
 
 
+def _check_expanded(nodes, path: Path, limits: Limits) -> None:
+    """Refuse a scene whose ``DEF``/``USE`` instancing expands past the limits, before any mesh is built.
+
+    The scene graph is a DAG (a ``USE`` is the same node again), so the expanded counts of each
+    node are computed once, in time linear in the file, as the walk of :func:`_walk` would reach
+    them; a node that contains itself is refused too.
+    """
+    memo: dict[int, tuple[int, int, int]] = {}
+    active: set[int] = set()
+
+    def kids_of(node: _Node) -> list:
+        f = node.fields
+        if node.kind in _GROUPS:
+            kids = f.get("children", [])
+        elif node.kind == "Switch":
+            kids = f.get("choice", f.get("children", []))
+            kids = kids if isinstance(kids, list) else [kids]
+            k = f.get("whichChoice", -1)
+            return [kids[int(k)]] if isinstance(k, float) and 0 <= k < len(kids) else []
+        elif node.kind == "LOD":
+            kids = f.get("level", f.get("children", []))
+            return (kids if isinstance(kids, list) else [kids])[:1]
+        else:
+            return []
+        return kids if isinstance(kids, list) else [kids]
+
+    def size(node, depth: int) -> tuple[int, int, int]:
+        if not isinstance(node, _Node):
+            return 0, 0, 0
+        key = id(node)
+        if key in memo:
+            return memo[key]
+        if key in active:
+            raise InputError(f"{path}: a node that contains itself (DEF/USE cycle)")
+        if depth > limits.max_depth:
+            raise limits.too_large(f"{path}: a scene graph nested more than {limits.max_depth} levels deep",
+                                   "max_depth")
+        if node.kind == "Shape":
+            geo = node.fields.get("geometry")
+            g = geo.fields if isinstance(geo, _Node) else {}
+            coord = g.get("coord")
+            n_v = int(np.size(coord.fields.get("point", ()))) // 3 if isinstance(coord, _Node) else 0
+            n_c = int(np.size(g.get("coordIndex", g.get("index", ()))))
+            out = (n_v, n_c, 1)
+        else:
+            active.add(key)
+            v = c = k = 0
+            for kid in kids_of(node):
+                dv, dc, dk = size(kid, depth + 1)
+                v, c, k = v + dv, c + dc, k + dk
+            active.discard(key)
+            out = (v, c, k)
+        memo[key] = out
+        if out[2] > limits.max_instances:
+            raise limits.too_large(f"{path}: DEF/USE instancing expands the scene to {out[2]:,} shapes",
+                                   "max_instances")
+        if out[0] > limits.max_vertices:
+            raise limits.too_large(f"{path}: the scene expands to {out[0]:,} vertices", "max_vertices")
+        if out[1] > limits.max_faces:
+            raise limits.too_large(f"{path}: the scene expands to {out[1]:,} polygon corners", "max_faces")
+        return out
+
+    total = [0, 0, 0]
+    for node in nodes:
+        for i, x in enumerate(size(node, 0)):
+            total[i] += x
+    if total[2] > limits.max_instances:
+        raise limits.too_large(f"{path}: DEF/USE instancing expands the scene to {total[2]:,} shapes", "max_instances")
+    if total[0] > limits.max_vertices:
+        raise limits.too_large(f"{path}: the scene expands to {total[0]:,} vertices", "max_vertices")
+    if total[1] > limits.max_faces:
+        raise limits.too_large(f"{path}: the scene expands to {total[1]:,} polygon corners", "max_faces")
+
+
 def read_vrml(path: str | Path) -> dict:
     """Read the meshes of a VRML97 file as one scan.
 
@@ -513,6 +590,9 @@ def read_vrml(path: str | Path) -> dict:
     InputError
         A file that is not VRML97, a VRML 1.0 file, a syntax error (with its line), an index out
         of range, or a scene without a mesh.
+    InputTooLargeError
+        A file past :mod:`~anatoface.io.limits` (decompressed size, nesting, ``DEF``/``USE``
+        expansion).
     """
     path = Path(path)
     raw = read_maybe_gzipped(path)
@@ -525,7 +605,10 @@ def read_vrml(path: str | Path) -> dict:
     text = raw.decode("utf-8", errors="replace")
     parser = _Parser(text, path)
     parser.i = text.find("\n") + 1 if "\n" in text else len(text)
-    return _scene_scan(parser.scene, path)
+    try:
+        return _scene_scan(parser.scene, path)
+    except RecursionError:  # a max_depth raised past what Python's stack holds
+        raise current_limits().too_large(f"{path}: nodes nested too deep for the parser", "max_depth") from None
 
 
 #: the field an X3D child element fills when it names none (``containerField``)
@@ -559,8 +642,9 @@ def _x3d_value(text: str):
 
 
 def _x3d_nodes(elem, defs: dict, path: Path, depth: int = 0) -> _Node | None:
-    if depth > _MAX_DEPTH:
-        raise InputError(f"{path}: nodes nested more than {_MAX_DEPTH} deep")
+    if depth > min(_MAX_DEPTH, current_limits().max_depth):
+        raise current_limits().too_large(f"{path}: nodes nested more than {min(_MAX_DEPTH, current_limits().max_depth)} "
+                                         "deep", "max_depth")
     tag = elem.tag.rsplit("}", 1)[-1]
     if elem.get("USE"):
         name = elem.get("USE")
@@ -617,14 +701,9 @@ def read_x3d(path: str | Path) -> dict:
     ISO/IEC 19775-1, Extensible 3D (X3D), and ISO/IEC 19776-1, X3D encodings: XML
     (https://www.web3d.org/standards).
     """
-    import xml.etree.ElementTree as ET
-
     path = Path(path)
     raw = read_maybe_gzipped(path)
-    try:
-        root = ET.fromstring(raw)
-    except (ET.ParseError, LookupError, ValueError) as exc:  # LookupError: an unknown declared encoding
-        raise InputError(f"{path}: not a readable X3D file ({exc})") from None
+    root = parse_xml(raw, path, "X3D")
     if root.tag.rsplit("}", 1)[-1] != "X3D":
         raise InputError(f"{path}: not an X3D document (its root element is <{root.tag.rsplit('}', 1)[-1]}>)")
     scene = next((e for e in root if isinstance(e.tag, str) and e.tag.rsplit("}", 1)[-1] == "Scene"), None)
@@ -637,10 +716,12 @@ def _scene_scan(nodes, path: Path) -> dict:
     """The one scan of the meshes of the top-level ``nodes()`` (every error named after ``path``)."""
     shapes: list[_Shape] = []
     try:
-        _walk(nodes(), np.eye(4), path, shapes)
+        top = nodes()
+        _check_expanded(top, path, current_limits())
+        _walk(top, np.eye(4), path, shapes)
     except InputError as exc:
         msg = str(exc)
-        raise InputError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+        raise type(exc)(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
     if not shapes:
         raise InputError(f"{path}: no IndexedFaceSet, IndexedTriangleSet or PointSet in the scene")
     return _merge(shapes, path)

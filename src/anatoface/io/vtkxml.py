@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ._xml import parse_xml
 from .vtk import _polys_to_triangles, cell_triangles
 
 _TYPES = {"Int8": "i1", "UInt8": "u1", "Int16": "i2", "UInt16": "u2", "Int32": "i4", "UInt32": "u4",
@@ -193,10 +194,7 @@ def read_vtk_xml(path: str | Path) -> dict:
     """
     path = Path(path)
     xml, appended, b64 = _split_appended(path.read_bytes())
-    try:
-        root = ET.fromstring(xml)
-    except ET.ParseError as exc:
-        raise InputError(f"{path}: not a readable VTK XML file ({exc})") from None
+    root = parse_xml(xml, path, "VTK XML")
     if root.tag != "VTKFile":
         raise InputError(f"{path}: not a VTK XML file (root element {root.tag!r})")
     kind = root.get("type", "")
