@@ -352,8 +352,10 @@ def check_summary_path(path: str | Path) -> Path:
     if not path.exists() and not path.is_symlink():
         return path
     try:
-        doc = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
-    except (OSError, UnicodeDecodeError, ValueError):
+        from .io.structured import load_json
+
+        doc = load_json(path) if path.is_file() else None
+    except (OSError, ValueError):
         doc = None
     legacy = {"scans", "ok", "failed_by_code", "results"}  # written before the summary had a format name
     if isinstance(doc, dict) and (doc.get("format") == SUMMARY_FORMAT or set(doc) == legacy):

@@ -150,10 +150,10 @@ def _foreign_entries(folder: Path, kind: str) -> list[str]:
     """Names in ``folder`` that an output of ``kind`` does not write there."""
     files, dirs = OUTPUT_ENTRIES[kind], set()
     if kind == "database":  # one folder per subject that its database.json names
-        import json
+        from .io.structured import load_json
 
         with contextlib.suppress(OSError, ValueError, AttributeError):
-            dirs = {x for x in json.loads((folder / "database.json").read_text()).get("subjects", [])
+            dirs = {x for x in load_json(folder / "database.json").get("subjects", [])
                     if isinstance(x, str)}
     return sorted(e.name for e in folder.iterdir() if e.name not in (dirs if e.is_dir() else files))
 

@@ -275,13 +275,16 @@ def _json_member(k: str, a: np.ndarray, npz: Path) -> Any:
     if a.shape != () or a.dtype.kind != "U":
         raise InputError(f"{npz} is damaged: its {k!r} layer should be a JSON string, "
                          f"got a {a.dtype} array of shape {a.shape}")
+    from .io.structured import loads_json
+
     try:
-        return json.loads(str(a))
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{npz} is damaged: its {k!r} layer is not valid JSON ({exc.msg} at line "
-                         f"{exc.lineno} column {exc.colno}); reconstruct the model again") from None
-    except (ValueError, RecursionError) as exc:
-        raise InputError(f"{npz} is damaged: its {k!r} layer is not valid JSON ({_why(exc)})") from None
+        return loads_json(str(a), "layer", allow_duplicates=True)
+    except InputError as exc:
+        why = str(exc).removeprefix("layer: ")
+        if why.startswith("not valid JSON ("):
+            why = why.removeprefix("not valid JSON (").removesuffix(")")
+        raise InputError(f"{npz} is damaged: its {k!r} layer is not valid JSON ({_why(Exception(why))}); "
+                         "reconstruct the model again") from None
 
 
 def _points(kw: dict[str, Any], k: str, npz: Path, dim: int = 3, rows: int | None = None,

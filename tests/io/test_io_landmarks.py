@@ -285,7 +285,7 @@ def test_junk_raises_input_error_only(tmp_path_factory, data, suffix):
 def test_absurd_landmark_files_are_input_errors(tmp_path):
     deep = tmp_path / "deep.json"
     deep.write_text("[" * 100_000 + "]" * 100_000)
-    with pytest.raises(InputError, match="nested too deeply"):
+    with pytest.raises(InputError, match="nested too deep"):
         read_landmarks(deep)
     huge = tmp_path / "huge.json"
     huge.write_text(json.dumps({"pronasale": [1e308, 0, 0]}))

@@ -116,16 +116,13 @@ def read_activations(path: Path) -> dict[str, float]:
     InputError
         Missing or unreadable file, not JSON, not such an object, or a level outside [0, 1].
     """
-    import json
+    from ..io.structured import load_json
 
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"no activations file at {path}") from None
-    except IsADirectoryError:
-        raise InputError(f"--activations {path} is a folder; give the .json that 'anatoface capture' wrote") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{path} is not a JSON activations file ({' '.join(str(exc).split())})") from None
+    if not path.exists():
+        raise InputError(f"no activations file at {path}")
+    if path.is_dir():
+        raise InputError(f"--activations {path} is a folder; give the .json that 'anatoface capture' wrote")
+    doc = load_json(path, what="activations file")
     acts = doc.get("activations", doc) if isinstance(doc, dict) else doc
     if not isinstance(acts, dict) or not acts:
         raise InputError(f"{path} should hold an object of control names to levels (or capture's 'activations')")

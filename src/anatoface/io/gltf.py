@@ -350,10 +350,12 @@ def _parse(path: Path) -> tuple[dict, bytes]:
         if len(chunk) != length:
             raise InputError(f"{path}: truncated GLB chunk")
         if kind == _JSON and doc is None:
+            from .structured import loads_json
+
             try:
-                doc = json.loads(chunk.decode("utf-8"))
-            except (UnicodeDecodeError, ValueError):
-                raise InputError(f"{path}: GLB JSON chunk is not valid JSON") from None
+                doc = loads_json(chunk, path)
+            except InputError as exc:
+                raise type(exc)(f"{path}: GLB JSON chunk is unusable ({str(exc).removeprefix(f'{path}: ')})") from None
         elif kind == _BIN and not blob:
             blob = chunk
         off += 8 + length + ((-length) % 4)

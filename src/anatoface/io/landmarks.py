@@ -55,6 +55,7 @@ from ..fsutil import atomic_write_text
 from ._warn import ScanWarning, UnitsWarning, warn
 from ._xml import parse_xml
 from .scans import Units, check_space, check_units
+from .structured import capped, loads_json
 
 log = logging.getLogger(__name__)
 
@@ -310,12 +311,7 @@ def _version_at_least(text: str, want: tuple[int, ...]) -> bool:
 
 
 def _read_json(path: Path, text: str, ljson: bool) -> dict[str, np.ndarray] | _Markups:
-    try:
-        doc = json.loads(text)
-    except ValueError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc})") from None
-    except RecursionError:
-        raise InputError(f"{path}: not a landmark file (JSON nested too deeply)") from None
+    doc = loads_json(text, path)  # a repeated name is an error here too, as in every other format
     if not isinstance(doc, Mapping):
         raise InputError(f"{path}: expected a JSON object of name -> [x, y, z]")
     if not ljson and _is_slicer_json(doc):
@@ -622,7 +618,7 @@ def validate_landmarks(lms: Mapping[str, object], *,
                              "each row (name,x,y,z) or label each point (3D Slicer), or pass the names in file "
                              f"order (CLI --landmark-names a,b,..; API names=[...]) from: {', '.join(allowed)}")
         if unknown:
-            raise InputError(f"unknown landmark names {unknown}; allowed: {', '.join(allowed)}")
+            raise InputError(f"unknown landmark names [{capped(unknown)}]; allowed: {', '.join(allowed)}")
     out: dict[str, np.ndarray] = {}
     dropped = []
     for k, v in lms.items():

@@ -535,6 +535,10 @@ def _ply_texture_name(path: Path) -> str | None:
 
 
 def _read_trimesh(path: Path, suffix: str) -> dict:
+    if suffix == ".ply":
+        from ._plycheck import check_ascii_ply
+
+        check_ascii_ply(path)  # trimesh's ASCII reader accepts counts that the data does not hold
     try:
         import trimesh
 

@@ -20,7 +20,6 @@ import logging
 import math
 import numbers
 import time
-import tomllib
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -509,10 +508,9 @@ def _read_toml(p: Path) -> dict:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise InputError(f"config {p} is not UTF-8 text") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{p}: not valid TOML ({exc})") from None
+    from ..io.structured import loads_toml  # depth and decode errors: one line
+
+    return loads_toml(text, p)
 
 
 @dataclass(frozen=True)
