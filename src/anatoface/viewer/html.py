@@ -19,6 +19,7 @@ For tests and scripting the page defines ``window.__anatoface`` with ``ready``,
 from __future__ import annotations
 
 import base64
+import hashlib
 import html as _html
 import io
 import json
@@ -384,6 +385,41 @@ def _script_safe(js: str) -> str:
     return js.replace("</script", "<\\/script").replace("</SCRIPT", "<\\/SCRIPT")
 
 
+#: characters of the JSON data block written as ``\\uXXXX`` escapes, so that no text in the data
+#: (a file name such as ``<!--<script>``) can end the block or change how the HTML parser reads it
+_JSON_ESCAPES = {"<": "\\u003c", ">": "\\u003e", "&": "\\u0026", "\u2028": "\\u2028", "\u2029": "\\u2029"}
+
+
+def json_block(data: Any) -> str:
+    """``data`` as JSON safe inside ``<script type="application/json">``: ``<``, ``>``, ``&``, U+2028/9 escaped.
+
+    The escapes are JSON's own (``\\u003c``), so ``JSON.parse`` of the block's ``textContent``
+    gives back exactly the data.
+
+    Examples
+    --------
+    >>> json_block({"name": "<!--<script>&"})
+    '{"name":"\\\\u003c!--\\\\u003cscript\\\\u003e\\\\u0026"}'
+    """
+    text = json.dumps(data, separators=(",", ":"), allow_nan=False)  # ensure_ascii: U+2028/9 already escaped
+    for c, esc in _JSON_ESCAPES.items():
+        text = text.replace(c, esc)
+    return text
+
+
+def _csp(scripts: list[str]) -> str:
+    """The Content-Security-Policy of a page: only its own inline scripts (by SHA-256) may run.
+
+    No network access at all (``default-src 'none'``), images only from ``data:``/``blob:`` URLs
+    (the texture atlas), inline styles (the side panel's layout; they cannot run code), no
+    ``<base>``, no form submission.
+    """
+    hashes = " ".join(f"'sha256-{base64.b64encode(hashlib.sha256(js.encode('utf-8')).digest()).decode()}'"
+                      for js in scripts)
+    return (f"default-src 'none'; script-src {hashes}; style-src 'unsafe-inline'; img-src data: blob:; "
+            "base-uri 'none'; form-action 'none'")
+
+
 def build_page(bundle: Any, *, scan: ScanMesh | None = None, model_dir: str | Path | None = None,
                title: str | None = None) -> str:
     """The viewer page for a bundle, as one HTML string (no external resources).
@@ -426,9 +462,11 @@ def html_page(data: dict[str, Any], *, title: str, script: str, hint: str, overl
     -------
     str
     """
-    payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    payload = json_block(data)
+    scripts = [f"\n{_script_safe(_static(name))}\n" for name in ("three.iife.min.js", "common.js", script)]
     return (
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+        f"<meta http-equiv=\"Content-Security-Policy\" content=\"{_csp(scripts)}\">\n"
         "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
         f"<title>{_html.escape(title)} · anatoface</title>\n"
         f"<style>\n{_static('viewer.css')}\n</style>\n</head>\n<body>\n"
@@ -436,9 +474,7 @@ def html_page(data: dict[str, Any], *, title: str, script: str, hint: str, overl
         f"<div id=\"hint\">{_html.escape(hint)}</div></div>"
         "<aside id=\"panel\"></aside></div>\n"
         f"<script type=\"application/json\" id=\"anatoface-data\">{payload}</script>\n"
-        f"<script>\n{_script_safe(_static('three.iife.min.js'))}\n</script>\n"
-        f"<script>\n{_script_safe(_static('common.js'))}\n</script>\n"
-        f"<script>\n{_script_safe(_static(script))}\n</script>\n"
+        + "".join(f"<script>{js}</script>\n" for js in scripts) +
         "</body>\n</html>\n"
     )
 
