@@ -9,6 +9,7 @@ newer versions are kept in ``extra`` and written back unchanged.
 from __future__ import annotations
 
 import json
+import os
 import zipfile
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -453,6 +454,68 @@ def check_topology(bundles: list[tuple[str, ModelBundle]], faces: np.ndarray, n_
                     f"topology of {reference} ({n_ref:,} vertices, {len(faces):,} triangles)")
         raise InputError(f"{name}: {what}: {why} needs models of one prototype (reconstruct them with the same "
                          "anatoface version)")
+
+
+def model_file(model_dir: str | Path, stored: str | Path | None) -> Path | None:
+    """The file a model names (``meta['scan_path']``...), only if it lies inside the model folder.
+
+    A model folder may come from anyone: the paths it stores are shown, but a command opens one
+    only when it is relative and resolves (symbolic links followed) to a regular file inside
+    ``model_dir``. Anything else is a file the user must name on the command line.
+
+    Parameters
+    ----------
+    model_dir : path
+        The model folder (or its ``model.npz``).
+    stored : str or Path or None
+        The path as the model stores it.
+
+    Returns
+    -------
+    Path or None
+        The file, or None when it is absolute, outside the folder, or missing.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = (d / "scan.obj").write_text("v 0 0 0")
+    >>> model_file(d, "scan.obj") == (d / "scan.obj").resolve(), model_file(d, "/etc/passwd"), model_file(d, "../x")
+    (True, None, None)
+    """
+    if not stored:
+        return None
+    folder = Path(model_dir)
+    folder = (folder if folder.is_dir() else folder.parent).resolve()
+    p = Path(str(stored))
+    if p.is_absolute() or p.drive:
+        return None
+    try:
+        full = (folder / p).resolve()
+    except (OSError, RuntimeError):  # a symlink loop
+        return None
+    if not full.is_relative_to(folder) or not full.is_file():
+        return None
+    return full
+
+
+def stored_path(path: str | Path, output: str | Path, *, absolute: bool = False) -> str:
+    """How a model or report stores an input's path: relative to the output folder (POSIX), or absolute.
+
+    Examples
+    --------
+    >>> stored_path("/data/scans/a.obj", "/data/models/a")
+    '../../scans/a.obj'
+    >>> stored_path("/data/scans/a.obj", "/data/models/a", absolute=True)
+    '/data/scans/a.obj'
+    """
+    full = Path(os.path.abspath(path))
+    if absolute:
+        return str(full)
+    try:
+        return Path(os.path.relpath(full, os.path.abspath(output))).as_posix()
+    except ValueError:  # another drive (Windows)
+        return full.name
 
 
 def json_default(obj: Any) -> Any:

@@ -137,7 +137,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
                      units: str | None = None, config: dict | None = None, params: Any | None = None,
                      progress: Any | None = None, pictures: bool = True, layers: bool = True,
                      meta: dict | None = None, on_written: Any | None = None,
-                     landmark_names: Sequence[str] | None = None, template: str | Path | None = None):
+                     landmark_names: Sequence[str] | None = None, template: str | Path | None = None,
+                     absolute_paths: bool = False):
     """Read a scan (and landmarks), reconstruct it and write its model folder.
 
     The one path from files to a model folder: ``anatoface reconstruct``, ``anatoface demo``
@@ -172,6 +173,10 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     template : path, optional
         A skin to fit instead of the prototype's (:func:`read_template`; e.g. a population's
         mean from ``anatoface stats``).
+    absolute_paths : bool
+        Store the input paths in the model and report.json as absolute paths; by default they
+        are relative to the model folder (and the file name alone under ``scan``/``landmarks``),
+        so a folder can be shared without revealing where its inputs lay.
 
     Returns
     -------
@@ -203,12 +208,17 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl)
     from .io.scans import scan_stem
 
-    info = {"name": scan_stem(scan_path), "scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
-            "landmarks": None if landmarks_path is None else str(landmarks_path),
-            "landmarks_path": None if landmarks_path is None else str(Path(landmarks_path).resolve()),
+    from .model import stored_path
+
+    def keep(p):  # relative to the model folder, or absolute on request (absolute_paths)
+        return stored_path(p, output, absolute=absolute_paths)
+
+    info = {"name": scan_stem(scan_path), "scan": Path(scan_path).name, "scan_path": keep(scan_path),
+            "landmarks": None if landmarks_path is None else Path(landmarks_path).name,
+            "landmarks_path": None if landmarks_path is None else keep(landmarks_path),
             "units": units or "mm", "scan_space": scan.space}
     if template is not None:
-        info.update(template=str(template), template_path=str(Path(template).resolve()))
+        info.update(template=Path(template).name, template_path=keep(template))
     info.update(meta or {})
     if on_written is not None:
         on_written("fitted")
@@ -323,8 +333,10 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply") ->
         raise InputError(f"{model} is not in the prototype's topology ({len(b.skin_vertices):,} vertices); "
                          "only reconstructions can be exported")
     space = b.meta.get("scan_space")
-    scan_path = b.meta.get("scan_path")
-    if space is None and scan_path and Path(scan_path).is_file():  # models written before scan_space was kept
+    from .model import model_file
+
+    scan_path = model_file(model, b.meta.get("scan_path"))  # only a file inside the model folder is opened
+    if space is None and scan_path is not None:  # models written before scan_space was kept
         space = declared_space(scan_path)
     with atomic_dir(output, kind="layers", inputs=[source]) as tmp:
         return write_layers(tmp, skin_vertices=b.skin_vertices, skin_faces=b.skin_faces,

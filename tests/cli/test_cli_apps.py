@@ -14,9 +14,10 @@ _register()
 runner = CliRunner()
 
 
-def test_texture_transfer_reproduces_scan_texture(model_dir, tmp_path, prototype):
+def test_texture_transfer_reproduces_scan_texture(model_dir, tmp_path, prototype, textured_scan):
     out = tmp_path / "tex.png"
-    r = runner.invoke(app, ["texture", str(model_dir), "-o", str(out), "--height", "128"])
+    r = runner.invoke(app, ["texture", str(model_dir), "--scan", str(textured_scan[0]), "-o", str(out),
+                            "--height", "128"])
     assert r.exit_code == 0, r.output
     img = np.asarray(Image.open(out))
     assert img.shape == (128, 256, 3)
@@ -95,12 +96,13 @@ def _other_topology(model_dir, folder):
     return folder / "small", folder / "shuffled"
 
 
-def test_models_of_another_topology_are_refused(model_dir, tmp_path):
+def test_models_of_another_topology_are_refused(model_dir, tmp_path, textured_scan):
     """texture, stats and morph refuse a model that is not in the prototype's (or the other model's) topology."""
     small, shuffled = _other_topology(model_dir, tmp_path)
+    scan = str(textured_scan[0])
     for args, words in (
-        (["texture", str(small), "-o", str(tmp_path / "t.png")], "9,000 vertices, 17,585 triangles"),
-        (["texture", str(shuffled), "-o", str(tmp_path / "t.png")], "but other triangles"),
+        (["texture", str(small), "--scan", scan, "-o", str(tmp_path / "t.png")], "9,000 vertices, 17,585 triangles"),
+        (["texture", str(shuffled), "--scan", scan, "-o", str(tmp_path / "t.png")], "but other triangles"),
         (["stats", str(model_dir), str(small), "-o", str(tmp_path / "s.npz")], "stats needs"),
         (["stats", str(model_dir), str(shuffled), "-o", str(tmp_path / "s.npz")], "but other triangles"),
         (["morph", str(model_dir), str(small), "-o", str(tmp_path / "m.ply")], "morph needs"),

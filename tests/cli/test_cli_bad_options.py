@@ -76,11 +76,12 @@ def test_3_texture_unknown_extension_is_refused(model_dir, tmp_path, name):
     nothing_in(tmp_path)
 
 
-def test_3_texture_writes_the_format_its_extension_names(model_dir, tmp_path):
+def test_3_texture_writes_the_format_its_extension_names(model_dir, tmp_path, textured_scan):
     from PIL import Image
 
     out = tmp_path / "t.jpg"
-    r = runner.invoke(app, ["texture", str(model_dir), "-o", str(out), "--height", "16"])
+    r = runner.invoke(app, ["texture", str(model_dir), "--scan", str(textured_scan[0]), "-o", str(out),
+                            "--height", "16"])
     assert r.exit_code == 0, r.output
     with Image.open(out) as im:
         assert im.format == "JPEG" and im.size == (32, 16)

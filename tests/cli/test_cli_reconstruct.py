@@ -248,7 +248,8 @@ def test_an_frgc_range_image_is_reconstructed_with_its_texture(prototype, tmp_pa
     assert res.exit_code == 0, res.output
     report = json.loads((tmp_path / "m" / "report.json").read_text())
     assert report["scan_to_model_mm"]["median"] < 0.1 and report["meta"]["name"] == "04200d74"
-    res = runner.invoke(app, ["texture", str(tmp_path / "m"), "-o", str(tmp_path / "tex.png"), "--height", "64"])
+    res = runner.invoke(app, ["texture", str(tmp_path / "m"), "--scan", str(scan), "-o", str(tmp_path / "tex.png"),
+                              "--height", "64"])
     assert res.exit_code == 0, res.output
     assert "of texels from the scan's texture" in res.output
 
@@ -288,7 +289,8 @@ Transform {{ scale 1000 1000 1000 children [ Shape {{
     assert res.exit_code == 0, res.output
     report = json.loads((tmp_path / "m" / "report.json").read_text())
     assert report["scan_to_model_mm"]["median"] < 0.05
-    res = runner.invoke(app, ["texture", str(tmp_path / "m"), "-o", str(tmp_path / "tex.png"), "--height", "64"])
+    res = runner.invoke(app, ["texture", str(tmp_path / "m"), "--scan", str(tmp_path / "F0001_NE00WH_F3D.wrl"),
+                              "-o", str(tmp_path / "tex.png"), "--height", "64"])
     assert res.exit_code == 0 and "from the scan's texture" in res.output, res.output
 
 

@@ -168,3 +168,41 @@ def test_cli_deep_json_and_toml_inputs_are_one_line_errors(model_dir, tmp_path):
     line = _one_error_line(runner.invoke(app, ["animate", str(model_dir), "--activations", str(dup),
                                                "-o", str(tmp_path / "o2")]))
     assert "appears twice" in line
+
+
+def test_a_model_folder_is_not_trusted_with_paths(tmp_path):
+    """Only a relative path that stays inside the model folder is opened; others are shown, never read."""
+    from anatoface.model import model_file, stored_path
+
+    d = tmp_path / "model"
+    d.mkdir()
+    (d / "scan.obj").write_text("v 0 0 0\n")
+    secret = tmp_path / "secret.txt"
+    secret.write_text("private")
+    (d / "link.obj").symlink_to(secret)
+    assert model_file(d, "scan.obj") == (d / "scan.obj").resolve()
+    assert model_file(d / "model.npz", "scan.obj") == (d / "scan.obj").resolve()
+    for bad in (str(secret), "../secret.txt", "link.obj", "sub/../../secret.txt", "", None, "missing.obj"):
+        assert model_file(d, bad) is None, bad
+    assert stored_path(tmp_path / "scans" / "a.obj", d) == "../scans/a.obj"
+
+
+@pytest.mark.slow
+def test_view_does_not_inline_a_file_the_model_names_outside_its_folder(tmp_path):
+    """A hostile model whose meta names a local file: the page embeds nothing of it."""
+    import dataclasses
+
+    from anatoface.viewer import write_page
+
+    secret = tmp_path / "secret.obj"
+    secret.write_text("# SECRET-CONTENT\nv 1 2 3\nv 4 5 6\nv 7 8 9\nf 1 2 3\n")
+    d = tmp_path / "m"
+    v, f = grid_sheet(25, 2.0)
+    b = ModelBundle(skin_vertices=v, skin_faces=f, ict_index=np.arange(len(v)), status=np.ones(len(v), np.int8),
+                    meta={"scan_path": str(secret), "scan": "../secret.obj"})
+    b.save(d / "model.npz")
+    page = write_page(d).read_text()
+    assert '"scan":null' in page.replace(" ", "")
+    b = dataclasses.replace(b, meta={"scan_path": "../secret.obj"})
+    b.save(d / "model.npz")
+    assert '"scan":null' in write_page(d).read_text().replace(" ", "")

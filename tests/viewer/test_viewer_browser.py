@@ -46,8 +46,10 @@ def artifacts(tmp_path_factory) -> Path:
 def page_file(tmp_path_factory) -> Path:
     from anatoface.viewer import write_page
 
+    from anatoface.viewer import load_scan
+
     d = make_model_dir(tmp_path_factory.mktemp("model") / "james", skull=True)
-    return write_page(d)
+    return write_page(d, scan=load_scan(JAMES))  # a model's own scan path outside its folder is not opened
 
 
 @pytest.fixture(scope="module")
@@ -195,7 +197,7 @@ def test_cli_view_writes_page_and_screenshot(page_file, artifacts):
     out = artifacts / "00_page.png"
     html = page_file.parent / "cli_view.html"
     r = subprocess.run([sys.executable, "-c", "from anatoface.cli import main; main()", "view",
-                        str(page_file.parent), "-o", str(html), "--screenshot", str(out),
+                        str(page_file.parent), "--scan", str(JAMES), "-o", str(html), "--screenshot", str(out),
                         "--state", "side_by_side=1&opacity.scan=1&view=three_quarter&muscles_linear=1"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr

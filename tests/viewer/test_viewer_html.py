@@ -15,6 +15,7 @@ from anatoface.viewer import (
     ScanMesh,
     build_page,
     load_morph_targets,
+    load_scan,
     muscle_lines,
     page_data,
     skin_distance,
@@ -241,7 +242,7 @@ def test_textured_scan_is_embedded(tmp_path):
     from viewer_testdata import make_model_dir
 
     d = make_model_dir(tmp_path / "m", muscles=False, morphs=False)
-    out = write_page(d)
+    out = write_page(d, scan=load_scan(JAMES))  # the model's own (absolute) scan path is never opened
     assert out == d / "view.html"
     data = _payload(out.read_text())
     assert data["scan"]["texture"].startswith("data:image/jpeg;base64,")

@@ -221,7 +221,7 @@ def progress_bar(*, disable: bool = False) -> Progress:
 
 def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir: Path, *, units: str | None = None,
          meta: dict | None = None, quiet: bool = False, layers: bool = True, pictures: bool = True,
-         landmark_names: list[str] | None = None, template: Path | None = None):
+         landmark_names: list[str] | None = None, template: Path | None = None, absolute_paths: bool = False):
     """Reconstruct a scan file into ``outdir`` with a progress bar per stage (:func:`anatoface.outputs.reconstruct_file`)."""
     from ..outputs import reconstruct_file
 
@@ -236,7 +236,8 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
 
         recon = reconstruct_file(scan_path, landmarks_path, outdir, units=units, params=params, progress=cb,
                                  pictures=pictures, layers=layers, meta=meta, on_written=fitted,
-                                 landmark_names=landmark_names, template=template)
+                                 landmark_names=landmark_names, template=template,
+                                 absolute_paths=absolute_paths)
         for tid in writing:
             prog.update(tid, completed=1)
     r = recon.report
@@ -298,6 +299,9 @@ def reconstruct_cmd(
     layers: bool = typer.Option(True, "--layers/--no-layers", help="Adapt the muscle and skull layers to the fit."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures",
                                   help="Also write preview.png, anatomy.png and the offline viewer page view.html."),
+    absolute_paths: bool = typer.Option(False, "--absolute-paths",
+                                        help="Store the scan's and landmarks' absolute paths in the model and "
+                                             "report.json (default: relative to the output folder)."),
     fit_options: dict | None = None,
 ) -> None:
     """Fit the prototype skin to SCAN and write the model folder OUTDIR.
@@ -324,7 +328,7 @@ def reconstruct_cmd(
             raise InputError("--landmark-names names the rows of a --landmarks file; no --landmarks given")
         names = name_list(landmark_names, "--landmark-names")
     _run(scan, landmarks, params, outdir, units=units, quiet=quiet, layers=layers, pictures=pictures,
-         landmark_names=names, template=template)
+         landmark_names=names, template=template, absolute_paths=absolute_paths)
 
 
 @app.command("demo")

@@ -199,25 +199,27 @@ def load_scan(path: str | Path) -> ScanMesh:
 
 
 def bundle_scan(bundle: Any, *, model_dir: str | Path | None = None) -> ScanMesh | None:
-    """The scan a bundle was fitted to, read from ``meta['scan_path']``; None if unknown or missing.
+    """The scan a bundle was fitted to, from ``meta['scan_path']``, only when it lies inside the model folder.
 
-    A relative ``scan_path`` is tried relative to ``model_dir`` and to the working directory.
+    A model folder is not trusted: a path it stores is opened only when it is relative and
+    resolves inside ``model_dir`` (:func:`anatoface.model.model_file`); any other scan is
+    one the user names (``--scan``). None when unknown, outside or missing.
     """
+    from ..model import model_file
+
     sp = (bundle.meta or {}).get("scan_path") or (bundle.meta or {}).get("scan")
     if not sp:
         return None
-    cands = [Path(sp)]
-    if model_dir is not None and not Path(sp).is_absolute():
-        cands.insert(0, Path(model_dir) / sp)
-    for c in cands:
-        if c.is_file():
-            try:
-                return load_scan(c)
-            except InputError as exc:
-                log.warning("cannot read the scan %s: %s", c, exc)
-                return None
-    log.warning("scan %s named in the bundle was not found; showing the model only", sp)
-    return None
+    c = model_file(model_dir, sp) if model_dir is not None else None
+    if c is None:
+        log.warning("the scan %s named in the model is not inside the model folder, so it is not opened; "
+                    "showing the model only (name the scan with --scan to overlay it)", sp)
+        return None
+    try:
+        return load_scan(c)
+    except InputError as exc:
+        log.warning("cannot read the scan %s: %s", c, exc)
+        return None
 
 
 def skin_distance(bundle: Any, scan: ScanMesh | None) -> np.ndarray | None:
