@@ -12,8 +12,13 @@ the same paths); ``scheduler="processes"`` uses the standard library instead of 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import hashlib
 import json
 import logging
+import os
+import signal
+import socket
 import threading
 import time
 import traceback
@@ -55,6 +60,11 @@ class BatchJob:
         Write ``preview.png``/``anatomy.png`` into each model folder.
     landmark_names : tuple of str or None
         Prototype names for the rows of landmark CSV files without names, in file order.
+    template : str or None
+        Skin to fit instead of the prototype's.
+    data_dir : str or None
+        The base-data mirror (``ANATOFACE_DATA``) of the machine that planned the batch; a
+        worker without one of its own uses it when that folder exists there too.
     """
 
     scan: str
@@ -64,6 +74,7 @@ class BatchJob:
     pictures: bool = True
     landmark_names: tuple[str, ...] | None = None
     template: str | None = None
+    data_dir: str | None = None
 
 
 @dataclass(frozen=True)
@@ -86,6 +97,17 @@ class BatchResult:
     warnings : tuple of str
         The library's warnings while this scan was processed (a turned scan, landmarks off the
         scan, a stage at its iteration cap, ...), in the order they came.
+    landmarks : {'found', 'guessed'}
+        Whether a landmark file was found beside the scan, or the fit went without one
+        (landmark-free: the pose is searched and the landmarks guessed from the fit).
+    attempts : int
+        Worker processes the scan took (a worker that dies is replaced and the scan retried once).
+    skipped : bool
+        A rerun found the scan's model complete and its inputs and parameters unchanged.
+    redo_reason : str or None
+        Why a rerun fitted the scan again (changed inputs, an earlier failure, a missing model).
+    fingerprint : str or None
+        SHA-256 of the scan's inputs (file contents) and parameters, kept in the journal.
     """
 
     scan: str
@@ -96,6 +118,11 @@ class BatchResult:
     report: dict = field(default_factory=dict)
     earlier_output_kept: bool = False
     warnings: tuple[str, ...] = ()
+    landmarks: str = "found"
+    attempts: int = 1
+    skipped: bool = False
+    redo_reason: str | None = None
+    fingerprint: str | None = None
 
 
 _job_local = threading.local()
@@ -213,7 +240,7 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
         # the names are for the CSV files of bare x,y,z rows; files that name their points keep their names
         own = None if lm is None or names_its_points(lm) else names
         jobs.append(BatchJob(str(resolve(f)), None if lm is None else str(resolve(lm)), str(resolve(out / scan_stem(f))),
-                             units, pictures, own, tmpl))
+                             units, pictures, own, tmpl, os.environ.get("ANATOFACE_DATA") or None))
     if names is not None and all(j.landmark_names is None for j in jobs):
         raise InputError("--landmark-names (names=) is for landmark CSV files of x,y,z rows and 3D Slicer files "
                          "of generic labels, and no scan here has one (their landmark files name their points, "
@@ -230,6 +257,10 @@ def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
     (they are still passed to the ``anatoface`` logger's other handlers).
     """
     t0 = time.perf_counter()
+    lm = "found" if job.landmarks else "guessed"
+    fp = fingerprint(job, config)
+    if job.data_dir and not os.environ.get("ANATOFACE_DATA") and Path(job.data_dir).is_dir():
+        os.environ["ANATOFACE_DATA"] = job.data_dir  # the planning machine's mirror, readable here too
     with _collect_warnings() as said:
         try:
             from .io._warn import ScanWarning, UnitsWarning
@@ -242,17 +273,23 @@ def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
                 warnings.simplefilter("ignore", UnitsWarning)
                 rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
                                        pictures=job.pictures, landmark_names=job.landmark_names,
-                                       template=job.template)
+                                       template=job.template, meta={"batch_fingerprint": fp})
             return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report,
-                               warnings=tuple(said))
+                               warnings=tuple(said), landmarks=lm, fingerprint=fp)
         except AnatofaceError as exc:
-            return BatchResult(job.scan, False, exc.code, str(exc), time.perf_counter() - t0,
-                               earlier_output_kept=_has_model(job.output), warnings=tuple(said))
+            msg = str(exc)
+            if exc.code == "ASSET_UNAVAILABLE":
+                msg += (f" (on {socket.gethostname()}: every batch worker needs the base data; set ANATOFACE_DATA "
+                        "in each worker's environment to a copy of the mirror"
+                        + (f", or make {job.data_dir} readable there" if job.data_dir else "") + ")")
+            return BatchResult(job.scan, False, exc.code, msg, time.perf_counter() - t0,
+                               earlier_output_kept=_has_model(job.output), warnings=tuple(said), landmarks=lm,
+                               fingerprint=fp)
         except Exception as exc:  # a bug, recorded with its traceback so the batch goes on
             log.error("internal error on %s:\n%s", job.scan, traceback.format_exc())
             return BatchResult(job.scan, False, "INTERNAL", f"{type(exc).__name__}: {exc}",
                                time.perf_counter() - t0, earlier_output_kept=_has_model(job.output),
-                               warnings=tuple(said))
+                               warnings=tuple(said), landmarks=lm, fingerprint=fp)
 
 
 def _has_model(folder: str) -> bool:
@@ -262,82 +299,375 @@ def _has_model(folder: str) -> bool:
         return False
 
 
+def _file_digest(path: str | None) -> str | None:
+    if not path:
+        return None
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    except OSError:
+        return None
+    return h.hexdigest()
+
+
+def fingerprint(job: BatchJob, config: dict | None = None) -> str:
+    """SHA-256 of what a scan's model depends on: the input files' contents and the parameters.
+
+    The scan, landmark and template files are hashed by content (a copy or a ``touch`` does not
+    count as a change); the parameters are the fit configuration, units, pictures, landmark
+    names and the anatoface version.
+    """
+    from . import __version__
+
+    doc = {"scan": _file_digest(job.scan), "landmarks": _file_digest(job.landmarks),
+           "template": _file_digest(job.template) if job.template and Path(job.template).is_file() else job.template,
+           "units": job.units, "pictures": job.pictures, "landmark_names": job.landmark_names,
+           "config": config or {}, "version": __version__}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def read_journal(path: str | Path) -> dict[str, dict]:
+    """The rows of an earlier ``batch.json`` by scan path (empty when there is none or it is unusable)."""
+    from .io.structured import load_json
+
+    path = Path(path)
+    try:
+        doc = load_json(path) if path.is_file() else None
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(doc, dict) or not isinstance(doc.get("results"), list):
+        return {}
+    return {str(r["scan"]): r for r in doc["results"] if isinstance(r, dict) and "scan" in r}
+
+
+def _model_fingerprint(folder: str) -> str | None:
+    """The ``batch_fingerprint`` a model folder's report.json records (a scan finished just before a kill)."""
+    from .io.structured import load_json
+
+    try:
+        meta = load_json(Path(folder) / "report.json").get("meta") or {}
+    except (OSError, ValueError, AttributeError):
+        return None
+    fp = meta.get("batch_fingerprint") if isinstance(meta, dict) else None
+    return fp if isinstance(fp, str) else None
+
+
+def redo_reason(job: BatchJob, fp: str, row: dict | None) -> str | None:
+    """Why ``job`` must be fitted (again), or None when its complete model can be kept.
+
+    A model is kept when ``model.npz`` is in its folder and either the journal's row for the
+    scan, or the model's own report (written before the journal, so a kill between the two
+    loses nothing), records the same fingerprint.
+    """
+    if not _has_model(job.output):
+        return "new scan" if row is None else "its model folder is missing"
+    if row is not None and row.get("ok") and row.get("fingerprint") == fp:
+        return None
+    if _model_fingerprint(job.output) == fp:
+        return None
+    if row is None:
+        return "not in the journal"
+    if not row.get("ok"):
+        return f"it failed before ({row.get('code')})"
+    return "its inputs or parameters changed"
+
+
+class BatchInterrupted(AnatofaceError):
+    """The batch was stopped by SIGTERM or SIGINT (the journal holds every scan finished so far)."""
+
+    code = "INVALID_INPUT"
+
+    def __init__(self, signum: int, done: int, total: int) -> None:
+        name = signal.Signals(signum).name
+        super().__init__(f"batch stopped by {name} after {done} of {total} scans; rerun the same command to "
+                         "resume (finished scans are kept)")
+        self.signum = signum
+
+
+class _Stop(BaseException):
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _stop_on_signals():
+    """SIGTERM and SIGINT raise :class:`_Stop` in the main thread (then the old handlers are back)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise _Stop(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _worker_main(job: BatchJob, config: dict | None, watch, out) -> None:
+    """A worker process: one job; it stops at once when the batch's main process is gone."""
+    from .fsutil import remove_temporaries
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides; it sends SIGTERM
+
+    def on_term(signum, frame):
+        remove_temporaries()
+        os._exit(128 + signum)
+
+    signal.signal(signal.SIGTERM, on_term)
+
+    def watchdog():
+        try:
+            watch.recv_bytes()  # never sent: returns (EOFError) only when the main process has died
+        except (EOFError, OSError):
+            pass
+        remove_temporaries()
+        os._exit(1)
+
+    threading.Thread(target=watchdog, daemon=True).start()
+    out.send(run_job(job, config))
+    out.close()
+
+
+def _run_processes(todo: list[tuple[int, BatchJob]], config: dict | None, workers: int, retries: int,
+                   done: Callable[[int, BatchResult], None]) -> None:
+    """Each job in a fresh worker process (at most ``workers`` at once); a dead worker fails only its job.
+
+    Workers start from a fork server (a clean process, not a copy of this one), so that each one
+    holds the only copy of its watch pipe: when this process dies, even by SIGKILL, every
+    worker's pipe reaches EOF and the worker exits within a moment.
+    """
+    import multiprocessing as mp
+    from multiprocessing.connection import wait
+
+    methods = mp.get_all_start_methods()
+    ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
+    queue = list(todo)
+    tries: dict[int, int] = {}
+    running: dict[Any, tuple[int, BatchJob, Any, Any, Any]] = {}  # sentinel -> (i, job, proc, result conn, watch)
+    try:
+        while queue or running:
+            while queue and len(running) < workers:
+                i, job = queue.pop(0)
+                tries[i] = tries.get(i, 0) + 1
+                watch_r, watch_w = ctx.Pipe(duplex=False)
+                res_r, res_w = ctx.Pipe(duplex=False)
+                proc = ctx.Process(target=_worker_main, args=(job, config, watch_r, res_w), daemon=False,
+                                   name=f"anatoface-batch-{i}")
+                proc.start()
+                watch_r.close()
+                res_w.close()
+                running[proc.sentinel] = (i, job, proc, res_r, watch_w)
+            ready = wait(list(running), timeout=1.0)
+            for sentinel in ready:
+                i, job, proc, res_r, watch_w = running.pop(sentinel)
+                result = None
+                with contextlib.suppress(EOFError, OSError):
+                    if res_r.poll():
+                        result = res_r.recv()
+                proc.join(5)
+                res_r.close()
+                watch_w.close()
+                if isinstance(result, BatchResult):
+                    done(i, dataclasses.replace(result, attempts=tries[i]))
+                elif tries[i] <= retries:
+                    log.warning("%s: its worker process died (%s); retrying it in a new one",
+                                Path(job.scan).name, _exit_text(proc.exitcode))
+                    queue.append((i, job))
+                else:
+                    done(i, BatchResult(job.scan, False, "WORKER_LOST",
+                                        f"its worker process died ({_exit_text(proc.exitcode)}) "
+                                        f"{tries[i]} times; the scan may need more memory than a worker has",
+                                        0.0, earlier_output_kept=_has_model(job.output),
+                                        landmarks="found" if job.landmarks else "guessed",
+                                        attempts=tries[i], fingerprint=fingerprint(job, config)))
+    finally:  # stopped (a signal) or failed: no worker outlives the batch
+        for _, _, proc, _res, _watch in running.values():
+            with contextlib.suppress(OSError):
+                proc.terminate()
+        for _, _, proc, res_r, watch_w in running.values():
+            proc.join(5)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(2)
+            res_r.close()
+            watch_w.close()
+
+
+def _exit_text(code: int | None) -> str:
+    if code is not None and code < 0:
+        with contextlib.suppress(ValueError):
+            return f"killed by {signal.Signals(-code).name}"
+    return f"exit code {code}"
+
+
+def _run_dask(todo: list[tuple[int, BatchJob]], config: dict | None, scheduler: str | None, workers: int,
+              done: Callable[[int, BatchResult], None], note: Callable[[str], None]) -> None:
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+        link = getattr(client, "dashboard_link", None)
+        if link and "status" in str(link):
+            note(f"Dask dashboard: {link}")
+    try:
+        jobs = [j for _, j in todo]
+        futs = client.map(run_job, jobs, config=config, pure=False)
+        index = {f.key: k for k, f in enumerate(futs)}
+        for f in as_completed(futs):
+            k = index[f.key]
+            i, job = todo[k]
+            try:
+                r = f.result()
+            except Exception as exc:  # KilledWorker: the scheduler lost workers on this task (it retried it)
+                r = BatchResult(job.scan, False, "WORKER_LOST", f"the Dask workers running it died "
+                                f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]})", 0.0,
+                                earlier_output_kept=_has_model(job.output),
+                                landmarks="found" if job.landmarks else "guessed",
+                                fingerprint=fingerprint(job, config))
+            done(i, r)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def run_batch(jobs: Sequence[BatchJob], *, scheduler: str | None = None, workers: int = 2,
-              config: dict | None = None, on_result: Callable[[BatchResult], None] | None = None
-              ) -> list[BatchResult]:
-    """Run jobs in parallel and return their results in job order.
+              config: dict | None = None, on_result: Callable[[BatchResult], None] | None = None,
+              journal: str | Path | None = None, retries: int = 1,
+              on_note: Callable[[str], None] | None = None) -> list[BatchResult]:
+    """Run jobs in parallel and return their results in job order; resumable, and safe under kills.
 
     Parameters
     ----------
     jobs : sequence of BatchJob
     scheduler : str, optional
-        ``None``: a local Dask cluster with ``workers`` single-threaded processes;
-        a Dask scheduler address (``tcp://...``) for an existing cluster;
-        ``"processes"``: :class:`concurrent.futures.ProcessPoolExecutor` (no Dask);
-        ``"serial"``: in this process (debugging).
+        ``None``: a local Dask cluster with ``workers`` single-threaded processes (local
+        processes, with a note, when Dask is not installed); a Dask scheduler address
+        (``tcp://...``) for an existing cluster; ``"processes"``: one fresh local process per
+        scan (no Dask); ``"serial"``: in this process (debugging).
     workers : int
         Local worker processes.
     config : dict, optional
         Fit parameters (``FitParams`` fields) for every job.
     on_result : callable, optional
-        Called as each job finishes (progress reporting).
+        Called as each job finishes, or is kept from an earlier run (progress reporting).
+    journal : path, optional
+        The batch's ``batch.json``: read first (scans whose model is complete and whose inputs
+        and parameters are unchanged are kept, :func:`redo_reason`), then rewritten
+        atomically as each scan finishes, so that a kill at any moment leaves it true.
+    retries : int
+        How many times a scan whose worker process died is tried again (``"processes"``; Dask
+        retries by its own ``allowed-failures``).
+    on_note : callable, optional
+        Called with one-line notes (no Dask, the dashboard address).
 
     Returns
     -------
     list of BatchResult
+
+    Raises
+    ------
+    BatchInterrupted
+        SIGTERM or SIGINT: the workers are stopped and the journal written first.
     """
     if workers < 1:
         raise InputError("`workers` must be at least 1")
+    note = on_note or (lambda text: log.warning("%s", text))
     results: dict[int, BatchResult] = {}
+    prior = read_journal(journal) if journal is not None else {}
+    lock = _lock(journal) if journal is not None else contextlib.nullcontext()
+
+    def write() -> None:
+        if journal is not None:
+            pending = [j.scan for i, j in enumerate(jobs) if i not in results]
+            write_summary([results[i] for i in sorted(results)], journal, pending=pending)
 
     def done(i: int, r: BatchResult) -> None:
+        if i in reasons and not r.skipped:
+            r = dataclasses.replace(r, redo_reason=reasons[i])
         results[i] = r
+        write()
         if on_result is not None:
             on_result(r)
 
-    if scheduler == "serial":
-        for i, j in enumerate(jobs):
-            done(i, run_job(j, config))
-    elif scheduler == "processes":
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+    with lock, _stop_on_signals():
+        try:
+            from .fsutil import remove_stale_temporaries
 
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            futs = {ex.submit(run_job, j, config): i for i, j in enumerate(jobs)}
-            for f in as_completed(futs):
-                done(futs[f], f.result())
-    else:
-        try:
-            from dask.distributed import Client, LocalCluster, as_completed
-        except ImportError as exc:
-            raise InputError("Dask is not installed: pip install 'anatoface[batch]', or use "
-                             "--scheduler processes") from exc
-        cluster = None
-        if scheduler is None:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
-            client = Client(cluster)
-        else:
-            client = Client(scheduler)
-        try:
-            futs = client.map(run_job, list(jobs), config=config, pure=False)
-            index = {f.key: i for i, f in enumerate(futs)}
-            for f in as_completed(futs):
-                done(index[f.key], f.result())
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            todo: list[tuple[int, BatchJob]] = []
+            reasons: dict[int, str] = {}
+            for i, j in enumerate(jobs):
+                remove_stale_temporaries(j.output, min_age_s=0)  # a killed run's, beside this scan's model
+                fp = fingerprint(j, config)
+                why = redo_reason(j, fp, prior.get(j.scan)) if journal is not None else "new scan"
+                if why is None:
+                    row = prior.get(j.scan) or {}
+                    done(i, BatchResult(j.scan, True, None, None, 0.0, row.get("report") or {},
+                                        landmarks=row.get("landmarks", "found" if j.landmarks else "guessed"),
+                                        skipped=True, fingerprint=fp))
+                else:
+                    reasons[i] = why
+                    todo.append((i, j))
+            write()
+            if scheduler is None:
+                try:
+                    import dask.distributed  # noqa: F401
+                except ImportError:
+                    note(f"Dask is not installed: running on {workers} local processes "
+                         "(pip install 'anatoface[batch]' for Dask)")
+                    scheduler = "processes"
+            if scheduler == "serial":
+                for i, j in todo:
+                    done(i, run_job(j, config))
+            elif scheduler == "processes":
+                _run_processes(todo, config, workers, retries, done)
+            elif todo:
+                _run_dask(todo, config, scheduler, workers, done, note)
+        except _Stop as stop:
+            write()
+            raise BatchInterrupted(stop.signum, len(results), len(jobs)) from None
     return [results[i] for i in range(len(jobs))]
 
 
-def summary(results: Sequence[BatchResult]) -> dict[str, Any]:
-    """Counts, failures by code and per-scan rows (written as ``batch.json``)."""
+@contextlib.contextmanager
+def _lock(journal: str | Path):
+    """One batch at a time on an output folder (an advisory lock, released when the process dies)."""
+    path = Path(journal).parent / ".anatoface-batch.lock"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fh = open(path, "a+")  # noqa: SIM115 - held for the whole batch
+    try:
+        try:
+            import fcntl
+
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except ImportError:  # pragma: no cover - not POSIX
+            pass
+        except OSError:
+            raise InputError(f"another batch is running on {path.parent} (it holds {path.name})") from None
+        yield
+    finally:
+        fh.close()
+
+
+def summary(results: Sequence[BatchResult], *, pending: Sequence[str] = ()) -> dict[str, Any]:
+    """Counts, failures by code and per-scan rows (written as ``batch.json``); ``pending``: scans not done yet."""
     codes: dict[str, int] = {}
     for r in results:
         if not r.ok:
             codes[r.code or "?"] = codes.get(r.code or "?", 0) + 1
-    return {"format": SUMMARY_FORMAT, "version": SUMMARY_VERSION, "scans": len(results),
-            "ok": sum(r.ok for r in results), "failed_by_code": codes, "results": [r.__dict__ for r in results]}
+    return {"format": SUMMARY_FORMAT, "version": SUMMARY_VERSION, "scans": len(results) + len(pending),
+            "ok": sum(r.ok for r in results), "failed_by_code": codes, "pending": list(pending),
+            "results": [r.__dict__ for r in results]}
 
 
 def check_summary_path(path: str | Path) -> Path:
@@ -364,11 +694,11 @@ def check_summary_path(path: str | Path) -> Path:
                      "(move it, or choose another -o)")
 
 
-def write_summary(results: Sequence[BatchResult], path: str | Path) -> Path:
-    """Write :func:`summary` as JSON (atomically)."""
+def write_summary(results: Sequence[BatchResult], path: str | Path, *, pending: Sequence[str] = ()) -> Path:
+    """Write :func:`summary` as JSON (atomically: a kill leaves the previous version or this one)."""
     from .fsutil import atomic_path
 
     path = Path(path)
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(summary(results), indent=2, default=float))
+        tmp.write_text(json.dumps(summary(results, pending=pending), indent=2, default=float))
     return path

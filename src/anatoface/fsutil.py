@@ -8,14 +8,19 @@ permissions an ordinary ``open`` would give (``0o666`` less the umask), not ``mk
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
+import re
 import shutil
 import tempfile
+import time
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO
 
 from .errors import InputError
+
+log = logging.getLogger(__name__)
 
 
 def _umask_mode(base: int = 0o666) -> int:
@@ -138,6 +143,57 @@ def remove_temporaries() -> None:
         _ACTIVE.discard(tmp)
 
 
+def stale_temporaries(path: str | Path, *, min_age_s: float = 600.0) -> list[Path]:
+    """The temporary siblings of ``path`` that a killed run of :func:`atomic_dir` left behind.
+
+    They are recognised by their name (``.NAME-XXXXXXXX`` and ``.NAME-old-XXXXXXXX``, as
+    :func:`tempfile.mkdtemp` makes them) and by holding only what an anatoface output holds;
+    a folder touched less than ``min_age_s`` seconds ago may be another run's, still writing,
+    and is left (a batch, which holds its output's lock, passes 0).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> (d / ".face-abc123_z").mkdir(); _ = (d / ".face-abc123_z" / "skin.ply").write_text("x")
+    >>> (d / ".face-notmine").mkdir()
+    >>> [p.name for p in stale_temporaries(d / "face", min_age_s=0)]
+    ['.face-abc123_z']
+    """
+    path = Path(path)
+    pat = re.compile(rf"^\.{re.escape(path.name)}-(?:old-)?[a-z0-9_]{{8}}$")
+    known = set().union(*OUTPUT_ENTRIES.values()) | {"x"}  # "x": the earlier output renamed aside
+    out = []
+    now = time.time()
+    try:
+        entries = list(path.parent.iterdir()) if path.parent.is_dir() else []
+    except OSError:
+        return []
+    for e in entries:
+        if not pat.match(e.name) or e in _ACTIVE:
+            continue
+        try:
+            if not e.is_dir() or e.is_symlink() or now - e.stat().st_mtime < min_age_s:
+                continue
+            if all(c.name in known or c.name.startswith(".") for c in e.iterdir()):
+                out.append(e)
+        except OSError:
+            continue
+    return sorted(out)
+
+
+def remove_stale_temporaries(path: str | Path, *, min_age_s: float = 600.0) -> list[Path]:
+    """Remove :func:`stale_temporaries` of ``path``; return what was removed."""
+    gone = []
+    for e in stale_temporaries(path, min_age_s=min_age_s):
+        shutil.rmtree(e, ignore_errors=True)
+        if not e.exists():
+            gone.append(e)
+    if gone:
+        log.info("removed %d temporary folder(s) a killed run left beside %s", len(gone), path)
+    return gone
+
+
 def resolve(path: str | Path) -> Path:
     """``Path(path).resolve()``, with a symlink loop or an unreadable path as an :class:`InputError`."""
     try:
@@ -250,6 +306,7 @@ def atomic_dir(path: str | Path, *, kind: str, inputs: Iterable[str | Path] = ()
     """
     given = path
     path = check_output_dir(path, kind=kind, inputs=inputs)
+    remove_stale_temporaries(path)  # what a run killed (SIGKILL) while writing here left behind
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}-", dir=path.parent))

@@ -142,7 +142,7 @@ def batch(
     """
     import importlib.util
 
-    from ..batch import plan, run_batch, write_summary
+    from ..batch import BatchInterrupted, plan, run_batch
     from ..skin.fit import FitParams
 
     # every option before any work, and before the output folder exists
@@ -150,8 +150,8 @@ def batch(
     address = check_scheduler(scheduler)
     if not (1 <= workers <= MAX_WORKERS):
         raise InputError(f"--workers should be from 1 to {MAX_WORKERS}, got {workers}")
-    if scheduler not in ("processes", "serial") and importlib.util.find_spec("distributed") is None:
-        raise InputError("Dask is not installed: pip install 'anatoface[batch]', or use --scheduler processes")
+    if address is not None and importlib.util.find_spec("distributed") is None:
+        raise InputError("Dask is not installed, and a cluster address needs it: pip install 'anatoface[batch]'")
     if output.exists() and not output.is_dir():
         raise InputError(f"output path {output} exists and is not a folder")
     jobs = plan(scans, output, units=units, pictures=pictures,
@@ -172,6 +172,14 @@ def batch(
 
         def tick(r):
             prog.advance(task)
+            name = escape(Path(r.scan).name)
+            if r.skipped:
+                console.print(f"{name}: kept (its model is complete and its inputs are unchanged)", highlight=False)
+            elif r.redo_reason and r.redo_reason != "new scan":
+                console.print(f"{name}: fitted again ({escape(r.redo_reason)})", highlight=False)
+            if r.landmarks == "guessed" and not r.skipped:
+                console.print(f"[yellow]note:[/] {name}: no landmark file beside it; fitted landmark-free "
+                              "(landmarks guessed from the fit; check its preview.png)", highlight=False)
             for w in r.warnings:
                 console.print(f"[yellow]warning:[/] {escape(f'{Path(r.scan).name}: {w}')}", highlight=False,
                               soft_wrap=True)
@@ -180,13 +188,19 @@ def batch(
                         if r.earlier_output_kept else "")
                 console.print(f"[yellow]{escape(f'{Path(r.scan).name}: {r.code}: {r.message}{kept}')}")
 
+        def note(text):
+            console.print(f"[yellow]note:[/] {escape(text)}", highlight=False, soft_wrap=True)
+
         try:
-            results = run_batch(jobs, scheduler=scheduler, workers=workers, config=cfg, on_result=tick)
+            results = run_batch(jobs, scheduler=scheduler, workers=workers, config=cfg, on_result=tick,
+                                journal=output / "batch.json", on_note=note)
+        except BatchInterrupted as exc:
+            console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
+            raise typer.Exit(128 + exc.signum) from None
         except OSError as exc:  # TimeoutError included: the scheduler answered the probe, not the client
             if address is None:
                 raise
             raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {os_reason(exc)}") from None
-    write_summary(results, output / "batch.json")
     n_ok = sum(r.ok for r in results)
     console.print(f"{n_ok}/{len(results)} scans reconstructed; summary in {escape(str(output / 'batch.json'))}")
     if n_ok < len(results):
@@ -229,9 +243,14 @@ def texture(
     if output.is_dir():
         raise InputError(f"--output {output} is a folder; give an image file name")
     b = ModelBundle.load(model)
-    scan_path = scan or b.meta.get("scan_path")
+    from ..model import model_file
+
+    stored = b.meta.get("scan_path")
+    scan_path = scan or model_file(model, stored)  # a model's own path is opened only inside its folder
     if not scan_path:
-        raise InputError("the model does not record its scan; pass --scan")
+        raise InputError("the model does not record its scan; pass --scan" if not stored else
+                         f"the model's scan {stored} is not inside the model folder, so it is not opened "
+                         "(a model folder is not trusted); pass --scan")
     s = read_scan(scan_path, units=b.meta.get("units"))
     textured = s.corner_uv is not None and (s.texture is not None or s.texture_image is not None)
     if not textured and s.colors is None:
