@@ -1,0 +1,181 @@
+"""A batch under faults: its main process killed, a worker killed, SIGTERM, a real Dask cluster.
+
+Every process is started by the test and stopped by its own pid. The scans are the prototype
+(slightly scaled, shifted) with quick fit settings, so each takes seconds, not minutes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from .procs import descendants, kill_tree, wait_gone, wait_journal
+
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")]
+
+QUICK = 'levels = "coarse"\nmax_iterations = 3\n'
+
+
+@pytest.fixture(scope="module")
+def scans(tmp_path_factory, prototype):
+    from anatoface.io import write_landmarks_json, write_ply
+
+    d = tmp_path_factory.mktemp("batch-scans")
+    s = prototype.skin
+    for k in range(4):
+        v = s.vertices * (1 + 0.01 * k) + [k, -k, 0.5 * k]
+        write_ply(d / f"f{k}.ply", v, s.faces)
+        write_landmarks_json(d / f"f{k}.json", {n: v[i] for n, i in prototype.landmarks.items()})
+    (d / "quick.toml").write_text(QUICK)
+    return d
+
+
+def _batch(scans: Path, out: Path, *extra: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "anatoface", "batch", str(scans), "-o", str(out), "--no-pictures",
+           "--config", str(scans / "quick.toml"), *extra]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _finish(proc: subprocess.Popen, timeout_s: float = 600) -> tuple[int, str]:
+    try:
+        _, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        kill_tree(proc.pid)
+        raise
+    return proc.returncode, err
+
+
+def _rows(out: Path) -> dict[str, dict]:
+    doc = json.loads((out / "batch.json").read_text())
+    return {Path(r["scan"]).name: r for r in doc["results"]}
+
+
+def test_sigkill_of_the_main_process_stops_its_workers_and_a_rerun_resumes(scans, tmp_path):
+    out = tmp_path / "out"
+    proc = _batch(scans, out, "--scheduler", "processes", "--workers", "2")
+    try:
+        first = wait_journal(out / "batch.json", ok_at_least=1, timeout_s=400, proc=proc)
+        kids = descendants(proc.pid)
+        assert kids, "the batch should have worker processes"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        t0 = time.monotonic()
+        left = wait_gone(kids, 5.0)
+        assert not left, f"workers {left} outlived the killed batch"
+        assert time.monotonic() - t0 <= 5.0
+    finally:
+        kill_tree(proc.pid)
+    done_before = {Path(r["scan"]).name for r in first["results"] if r["ok"]}
+    # the rerun: finished scans kept, the rest fitted, every temp folder gone
+    code, err = _finish(_batch(scans, out, "--scheduler", "processes", "--workers", "2"))
+    assert code == 0, err
+    rows = _rows(out)
+    assert len(rows) == 4 and all(r["ok"] for r in rows.values())
+    for name in done_before:
+        assert rows[name]["skipped"], f"{name} was fitted again after it completed"
+    assert all((out / Path(n).stem / "model.npz").is_file() for n in rows)
+    assert not [e.name for e in out.iterdir() if e.name.startswith(".f")], "temp folders left behind"
+
+
+def test_sigterm_stops_the_workers_and_writes_the_journal(scans, tmp_path):
+    out = tmp_path / "out"
+    proc = _batch(scans, out, "--scheduler", "processes", "--workers", "2")
+    try:
+        wait_journal(out / "batch.json", ok_at_least=1, timeout_s=400, proc=proc)
+        kids = descendants(proc.pid)
+        proc.send_signal(signal.SIGTERM)
+        code, err = _finish(proc, 30)
+        assert code == 128 + signal.SIGTERM, err
+        assert "batch stopped by SIGTERM" in err and "Traceback" not in err
+        assert not wait_gone(kids, 5.0)
+    finally:
+        kill_tree(proc.pid)
+    doc = json.loads((out / "batch.json").read_text())
+    assert doc["ok"] >= 1 and doc["scans"] == 4 and len(doc["pending"]) == 4 - len(doc["results"])
+
+
+def test_a_killed_worker_costs_only_a_retry(scans, tmp_path):
+    out = tmp_path / "out"
+    proc = _batch(scans, out, "--scheduler", "processes", "--workers", "1")
+    try:
+        victim = None
+        end = time.monotonic() + 120
+        while victim is None and time.monotonic() < end:  # the first worker, once it runs a scan
+            workers = sorted(_workers(proc.pid))
+            victim = workers[0] if workers else None
+            time.sleep(0.5)
+        assert victim is not None
+        time.sleep(3)
+        os.kill(victim, signal.SIGKILL)
+        code, err = _finish(proc)
+    finally:
+        kill_tree(proc.pid)
+    assert code == 0, err
+    rows = _rows(out)
+    assert all(r["ok"] for r in rows.values())
+    assert sorted(r["attempts"] for r in rows.values()) == [1, 1, 1, 2]
+    assert "retrying it in a new one" in err
+
+
+def _workers(main: int) -> set[int]:
+    """The batch's worker processes: the children of its fork server (whose command line they share)."""
+    from .procs import children
+
+    servers = [p for p in children(main) if b"forkserver" in _cmdline(p)]
+    return set().union(*(children(s) for s in servers)) if servers else set()
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_real_dask_cluster_survives_a_dead_worker(scans, tmp_path):
+    pytest.importorskip("dask.distributed")
+    port = _free_port()
+    env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "3"}
+    procs: list[subprocess.Popen] = []
+    try:
+        sched = subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                  "--dashboard-address", ":0", "--no-show"],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+        procs.append(sched)
+        addr = f"tcp://127.0.0.1:{port}"
+        for k in range(2):
+            procs.append(subprocess.Popen(["dask", "worker", addr, "--nthreads", "1", "--nworkers", "1",
+                                           "--no-dashboard", "--name", f"w{k}"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
+        from dask.distributed import Client
+
+        with Client(addr, timeout=60) as c:
+            c.wait_for_workers(2, timeout=120)
+        out = tmp_path / "out"
+        batch = _batch(scans, out, "--scheduler", addr)
+        procs.append(batch)
+        wait_journal(out / "batch.json", ok_at_least=1, timeout_s=400, proc=batch)
+        kill_tree(procs[1].pid)  # one of the two workers dies mid-run
+        code, err = _finish(batch)
+        assert code == 0, err
+        rows = _rows(out)
+        assert len(rows) == 4 and all(r["ok"] for r in rows.values())
+        assert all((out / Path(n).stem / "model.npz").is_file() for n in rows)
+    finally:
+        for p in reversed(procs):
+            kill_tree(p.pid)
+            p.wait(10)
