@@ -150,6 +150,7 @@ def test_a_real_dask_cluster_survives_a_dead_worker(scans, tmp_path):
     pytest.importorskip("dask.distributed")
     port = _free_port()
     env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "3"}
+    env.pop("ANATOFACE_DATA", None)  # the workers get the data mirror from the jobs (BatchJob.data_dir)
     procs: list[subprocess.Popen] = []
     try:
         sched = subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),

@@ -314,7 +314,8 @@ def page_data(bundle: Any, *, scan: ScanMesh | None = None, model_dir: str | Pat
     ----------
     bundle : ModelBundle
     scan : ScanMesh, optional
-        The scan to overlay; when None it is read from ``bundle.meta['scan_path']`` if it exists.
+        The scan to overlay; when None it is read from ``bundle.meta['scan_path']`` if that names a
+        file inside ``model_dir`` (a model folder is not trusted with other paths).
     model_dir : path, optional
         Folder of the bundle (for relative scan paths and ``expressions.npz``).
     title : str, optional
@@ -428,7 +429,7 @@ def build_page(bundle: Any, *, scan: ScanMesh | None = None, model_dir: str | Pa
     ----------
     bundle : ModelBundle
     scan : ScanMesh or Scan, optional
-        Scan to overlay (default: read from ``bundle.meta['scan_path']`` when that file exists).
+        Scan to overlay (default: ``bundle.meta['scan_path']`` when it names a file inside ``model_dir``).
     model_dir : path, optional
         The bundle's folder (relative scan paths, ``expressions.npz``).
     title : str, optional

@@ -554,6 +554,12 @@ def _as_deltas(arr: np.ndarray, skin: np.ndarray) -> np.ndarray:
     return arr
 
 
+def _own_file(model_dir: str | Path, name: str) -> Path | None:
+    from ..model import model_file
+
+    return model_file(model_dir, name)
+
+
 def load_morph_targets(bundle: Any, model_dir: str | Path | None = None) -> MorphTargets | None:
     """Morph targets of a bundle: ``extra['morph_names'/'morph_targets']`` or ``expressions.npz``.
 
@@ -574,8 +580,8 @@ def load_morph_targets(bundle: Any, model_dir: str | Path | None = None) -> Morp
         arr = np.asarray(extra["morph_targets"])
         if "morph_groups" in extra:
             groups = [str(g) for g in np.asarray(extra["morph_groups"]).reshape(-1)]
-    elif model_dir is not None and (Path(model_dir) / "expressions.npz").is_file():
-        p = Path(model_dir) / "expressions.npz"
+    elif model_dir is not None and _own_file(model_dir, "expressions.npz") is not None:
+        p = _own_file(model_dir, "expressions.npz")  # not a symbolic link out of the folder
         try:
             with np.load(p, allow_pickle=False) as z:
                 keys = list(z.files)
