@@ -35,7 +35,8 @@ try:
     fn(path)
     outcome = "read"
 except Exception as exc:
-    outcome = f"{type(exc).__name__}: {str(exc).split(' (INPUT_TOO_LARGE')[0][-90:]}"
+    msg = str(exc).split(" (INPUT_TOO_LARGE")[0]
+    outcome = f"{type(exc).__name__}: {msg.split(': ', 1)[-1] if msg.startswith(str(path)) else msg}"
 cpu, wall = time.process_time() - c0, time.perf_counter() - w0
 grow = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) / 1024
 print(json.dumps({"cpu": cpu, "wall": wall, "mib": grow, "outcome": outcome}))

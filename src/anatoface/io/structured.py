@@ -72,6 +72,16 @@ def _no_duplicates(source: str):
     return hook
 
 
+def _text(raw: str | bytes, source: str | Path) -> str:
+    """``raw`` as text (bytes decoded as UTF-8, a BOM allowed)."""
+    if isinstance(raw, str):
+        return raw
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(f"{source}: not UTF-8 text") from None
+
+
 def _check_depth(doc: Any, source: str, what: str) -> Any:
     lim = current_limits()
     if _depth(doc) > lim.max_depth:
@@ -111,11 +121,7 @@ def loads_json(text: str | bytes, source: str | Path, *, allow_duplicates: bool 
     ...
     anatoface.errors.InputTooLargeError: x.json: JSON nested too deep to parse (INPUT_TOO_LARGE: ...)
     """
-    if isinstance(text, bytes):
-        try:
-            text = text.decode("utf-8-sig")
-        except UnicodeDecodeError:
-            raise InputError(f"{source}: not UTF-8 text") from None
+    text = _text(text, source)
     try:
         doc = json.loads(text, object_pairs_hook=None if allow_duplicates else _no_duplicates(str(source)))
     except RecursionError:
@@ -142,11 +148,7 @@ def loads_toml(text: str | bytes, source: str | Path) -> dict:
     >>> loads_toml("a = 1", "x.toml")
     {'a': 1}
     """
-    if isinstance(text, bytes):
-        try:
-            text = text.decode("utf-8-sig")
-        except UnicodeDecodeError:
-            raise InputError(f"{source}: not UTF-8 text") from None
+    text = _text(text, source)
     try:
         doc = tomllib.loads(text)
     except RecursionError:
