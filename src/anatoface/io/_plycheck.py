@@ -79,7 +79,11 @@ def check_ascii_ply(path: Path) -> None:
     space = (b == 32) | (b == 9) | (b == 13) | nl
     starts = np.flatnonzero(~space & np.concatenate([[True], space[:-1]]))  # the first byte of each token
     line_of = np.concatenate([[0], np.cumsum(nl)])[starts]  # 0-based line of each token in the body
-    lines, first_tok, per_line = np.unique(line_of, return_index=True, return_counts=True)
+    # line_of is sorted: the tokens of a line are a run (no sort needed)
+    first_tok = np.flatnonzero(np.concatenate([[True], line_of[1:] != line_of[:-1]])) if len(line_of) \
+        else np.zeros(0, np.int64)
+    lines = line_of[first_tok]
+    per_line = np.diff(np.append(first_tok, len(line_of)))
     expected = sum(n for _, n, _ in elements)
     if len(lines) != expected:
         what = "more" if len(lines) > expected else "fewer"

@@ -549,8 +549,8 @@ def _check_expanded(nodes, path: Path, limits: Limits) -> None:
             out = (v, c, k)
         memo[key] = out
         if out[2] > limits.max_instances:
-            raise limits.too_large(f"{path}: DEF/USE instancing expands the scene to {out[2]:,} shapes",
-                                   "max_instances")
+            raise limits.too_large(f"{path}: DEF/USE instancing expands the scene past {limits.max_instances:,} "
+                                   f"shapes ({out[2]:,} under one node already)", "max_instances")
         if out[0] > limits.max_vertices:
             raise limits.too_large(f"{path}: the scene expands to {out[0]:,} vertices", "max_vertices")
         if out[1] > limits.max_faces:
