@@ -28,6 +28,7 @@ ORDER = [
     ("results_viewer.md", "Viewer and previews (issue 5)"),
     ("results_io.md", "File I/O (issue 2)"),
     ("results_reliability.md", "Refusing hostile files: time and memory (issue 33)"),
+    ("results_batch_kills.md", "A batch killed and rerun: resumes, no refits, no orphans (issue 33)"),
     ("results_closest.md", "Exact closest points on a mesh vs trimesh"),
     ("results_texture.md", "Texture transfer by atlas size"),
     ("results_anthropometry.md", "Anthropometric measurements from reconstructions"),

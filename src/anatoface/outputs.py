@@ -207,7 +207,6 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         params = FitParams.from_dict(config) if config else FitParams()
     rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl)
     from .io.scans import scan_stem
-
     from .model import stored_path
 
     def keep(p):  # relative to the model folder, or absolute on request (absolute_paths)

@@ -44,9 +44,7 @@ def artifacts(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def page_file(tmp_path_factory) -> Path:
-    from anatoface.viewer import write_page
-
-    from anatoface.viewer import load_scan
+    from anatoface.viewer import load_scan, write_page
 
     d = make_model_dir(tmp_path_factory.mktemp("model") / "james", skull=True)
     return write_page(d, scan=load_scan(JAMES))  # a model's own scan path outside its folder is not opened
