@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -476,8 +477,12 @@ def test_reconstruct_file_writes_one_folder_and_refuses_a_file(textured_scan, tm
                            on_written=seen.append)
     assert seen == ["fitted"]
     assert sorted(p.name for p in out.iterdir()) == ["model.npz", "report.json", "skin.ply"]
-    meta = json.loads((out / "report.json").read_text())["meta"]
-    assert meta["subject"] == "s1" and meta["landmarks"] == str(lms) and meta["units"] == "mm"
+    text = (out / "report.json").read_text()
+    meta = json.loads(text)["meta"]
+    assert meta["subject"] == "s1" and meta["landmarks"] == Path(lms).name and meta["units"] == "mm"
+    # paths relative to the model folder: the folder can be shared without the local layout
+    assert (out / meta["landmarks_path"]).resolve() == Path(lms).resolve()
+    assert str(Path(scan).resolve().parent) not in text
     b = ModelBundle.load(out)
     assert not b.muscles and np.allclose(b.skin_vertices, rec.vertices)
 
