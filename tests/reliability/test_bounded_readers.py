@@ -114,3 +114,28 @@ def test_the_cli_refuses_a_bomb_with_one_line_and_exit_2(tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error:") and "INPUT_TOO_LARGE" in lines[0]
     assert not (tmp_path / "out").exists()
+
+
+def _vtp_zlib(path, payload: bytes, declared_block: int):
+    """A VTK XML PolyData whose Points array is one zlib block of ``payload``, header claiming ``declared_block``."""
+    import base64
+    import struct
+    import zlib
+
+    comp = zlib.compress(payload)
+    head = struct.pack("<4I", 1, declared_block, declared_block, len(comp))
+    text = base64.b64encode(head).decode() + base64.b64encode(comp).decode()
+    path.write_text('<VTKFile type="PolyData" header_type="UInt32" compressor="vtkZLibDataCompressor">'
+                    '<PolyData><Piece NumberOfPoints="3" NumberOfPolys="0"><Points>'
+                    f'<DataArray type="Float32" NumberOfComponents="3" format="binary">{text}</DataArray>'
+                    '</Points></Piece></PolyData></VTKFile>')
+    return path
+
+
+def test_a_vtk_xml_block_cannot_expand_past_its_declared_size(tmp_path):
+    import numpy as np
+
+    pts = np.array([[0, 0, 0], [100, 0, 0], [0, 100, 0]], np.float32).tobytes()
+    assert len(read_scan(_vtp_zlib(tmp_path / "ok.vtp", pts, len(pts))).vertices) == 3
+    with pytest.raises(InputError, match="larger than the header's block size"):  # 256 MiB of zeros, claimed 36 B
+        read_scan(_vtp_zlib(tmp_path / "bomb.vtp", bytes(256 * 2**20), len(pts)))

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..errors import InputError
 from ._xml import parse_xml
+from .limits import current_limits
 from .vtk import _polys_to_triangles, cell_triangles
 
 _TYPES = {"Int8": "i1", "UInt8": "u1", "Int16": "i2", "UInt16": "u2", "Int32": "i4", "UInt32": "u4",
@@ -140,10 +141,24 @@ class _Decoder:
         if len(sizes) != nb or sizes.sum() > len(body):
             raise self.fail("compressed data shorter than its header says")
         ends = np.cumsum(sizes)
+        block = max(int(h[1]), 1)  # each block expands to at most this (the last to h[2], when set)
+        lim = current_limits()
+        if nb * block > lim.max_input_bytes:
+            raise lim.too_large(f"{self.path}: compressed arrays declaring {nb * block / 2**20:.0f} MiB",
+                                "max_input_mib")
         try:
-            return b"".join(self.decompress(body[e - s:e]) for s, e in zip(sizes, ends, strict=True))
+            out = [_inflate(self.decompress, body[e - s:e], block) for s, e in zip(sizes, ends, strict=True)]
         except (zlib.error, lzma.LZMAError):
             raise self.fail("a compressed block does not decompress") from None
+        if any(len(b) > block for b in out):
+            raise self.fail("a compressed block larger than the header's block size")
+        return b"".join(out)
+
+
+def _inflate(fn, raw: bytes, block: int) -> bytes:
+    """One compressed block, expanded to at most ``block + 1`` bytes (a hostile block cannot balloon)."""
+    d = zlib.decompressobj() if fn is zlib.decompress else lzma.LZMADecompressor()
+    return d.decompress(raw, block + 1)
 
 
 def _split_appended(data: bytes) -> tuple[bytes, bytes | None, bool]:
