@@ -24,6 +24,9 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from _timing import _commit  # noqa: E402
+
 sys.path.insert(0, str(HERE.parent / "tests"))
 
 
@@ -107,14 +110,6 @@ def main() -> None:
              f"{max(exits) if exits else 0:.2f} | {len(temps)} | {total:.0f} |", ""]
     args.out.write_text("\n".join(lines))
     print("\n".join(lines))
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=HERE).stdout.strip()
-    except OSError:
-        return "?"
 
 
 if __name__ == "__main__":

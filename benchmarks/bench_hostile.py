@@ -20,6 +20,9 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from _timing import _commit  # noqa: E402
+
 sys.path.insert(0, str(HERE.parent / "tests"))
 
 CASE = r"""
@@ -115,14 +118,6 @@ def _time_check(fn, path: Path) -> float:
     t = time.process_time()
     fn(path)
     return time.process_time() - t
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=HERE).stdout.strip()
-    except OSError:
-        return "?"
 
 
 if __name__ == "__main__":
