@@ -67,7 +67,9 @@ def main() -> None:
                 inodes.setdefault(m.parent.name, set()).add(m.stat().st_ino)
 
         for k in range(args.kills + 1):
-            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            last = k == args.kills  # only the last run's messages are read (a full pipe would stall the others)
+            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE if last else subprocess.DEVNULL,
+                                    text=True)
             t0 = time.perf_counter()
             if k < args.kills:
                 delay = rng.uniform(8, 40)
