@@ -139,3 +139,12 @@ def test_a_vtk_xml_block_cannot_expand_past_its_declared_size(tmp_path):
     assert len(read_scan(_vtp_zlib(tmp_path / "ok.vtp", pts, len(pts))).vertices) == 3
     with pytest.raises(InputError, match="larger than the header's block size"):  # 256 MiB of zeros, claimed 36 B
         read_scan(_vtp_zlib(tmp_path / "bomb.vtp", bytes(256 * 2**20), len(pts)))
+
+
+def test_every_scan_format_is_refused_past_the_input_size(tmp_path, monkeypatch):
+    monkeypatch.setenv("ANATOFACE_MAX_INPUT_MB", "0.001")  # 1 KiB
+    for name in ("big.obj", "big.stl", "big.xyz"):
+        p = tmp_path / name
+        p.write_bytes(b"0 0 0\n" * 400)
+        with pytest.raises(InputTooLargeError, match="ANATOFACE_MAX_INPUT_MB"):
+            read_scan(p)

@@ -854,6 +854,8 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
     InputError
         Missing file, unknown extension, unreadable or corrupt file, empty scan,
         or fewer than 3 finite points.
+    InputTooLargeError
+        A file past :mod:`anatoface.io.limits` (size, decompressed size, scene expansion).
 
     Examples
     --------
@@ -871,8 +873,14 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
                          f"expected one of {', '.join(SCAN_SUFFIXES)}")
     if not path.is_file():
         raise InputError(f"no such file: {path}")
-    if path.stat().st_size == 0:
+    size = path.stat().st_size
+    if size == 0:
         raise InputError(f"empty scan: {path} is an empty file")
+    from .limits import current_limits
+
+    lim = current_limits()
+    if size > lim.max_input_bytes:  # every format: before any reader takes it into memory
+        raise lim.too_large(f"{path}: a file of {size / 2**20:,.0f} MiB", "max_input_mib")
     if suffix == ".obj":
         raw = _read_obj_scan(path)
     elif suffix == ".vtk":
