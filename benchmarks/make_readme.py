@@ -31,6 +31,8 @@ ORDER = [
     ("results_skull.md", "Skull placement and warp (issue 2)"),
     ("results_viewer.md", "Viewer and previews (issue 5)"),
     ("results_io.md", "File I/O (issue 2)"),
+    ("results_reliability.md", "Refusing hostile files: time and memory (issue 33)"),
+    ("results_batch_kills.md", "A batch killed and rerun: resumes, no refits, no orphans (issue 33)"),
     ("results_closest.md", "Exact closest points on a mesh vs trimesh"),
     ("results_kernels.md", "Kernels: the package's own vs the libraries' (issue 31)"),
     ("results_e2e.md", "End to end: whole-process reconstruct and batch vs MeshMonk (issue 31)"),

@@ -21,6 +21,8 @@ ErrorCode = Literal[
     "MULTIPLE_FACES",
     "DETECTOR_UNAVAILABLE",
     "NO_COLOUR",
+    "INPUT_TOO_LARGE",
+    "WORKER_LOST",
 ]
 
 
@@ -34,7 +36,9 @@ class AnatofaceError(Exception):
     code : str
         Machine-readable code, one of ``INVALID_INPUT``, ``DEGENERATE_INPUT``,
         ``INSUFFICIENT_DATA``, ``NON_CONVERGENCE``, ``ASSET_UNAVAILABLE``,
-        ``UNSUPPORTED_FORMAT``, ``NO_FACE``, ``MULTIPLE_FACES``, ``DETECTOR_UNAVAILABLE``, ``NO_COLOUR``.
+        ``UNSUPPORTED_FORMAT``, ``NO_FACE``, ``MULTIPLE_FACES``, ``DETECTOR_UNAVAILABLE``, ``NO_COLOUR``
+        (landmark detection, :mod:`anatoface.detect`), ``INPUT_TOO_LARGE`` (a file past a reader's
+        limit, :mod:`anatoface.io.limits`), ``WORKER_LOST`` (a batch worker died on the scan).
     """
 
     code: str = "INVALID_INPUT"
@@ -49,6 +53,12 @@ class InputError(AnatofaceError, ValueError):
     """The caller passed something unusable (file, array, option)."""
 
     code = "INVALID_INPUT"
+
+
+class InputTooLargeError(InputError):
+    """A file past one of the readers' limits (expanded size, counts, instancing, nesting)."""
+
+    code = "INPUT_TOO_LARGE"
 
 
 class AssetError(AnatofaceError, RuntimeError):

@@ -9,6 +9,7 @@ newer versions are kept in ``extra`` and written back unchanged.
 from __future__ import annotations
 
 import json
+import os
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
@@ -20,6 +21,7 @@ import numpy as np
 from . import __version__
 from .errors import InputError
 from .fsutil import BUNDLE_MARKER, atomic_path, zip_has_member
+from .io.structured import loads_json
 from .muscles import LinearMuscle, MuscleSet, SheetMuscle
 from .prototype import load_prototype
 
@@ -295,13 +297,15 @@ def _json_member(k: str, a: np.ndarray, npz: Path) -> Any:
     if a.shape != () or a.dtype.kind != "U":
         raise InputError(f"{npz} is damaged: its {k!r} layer should be a JSON string, "
                          f"got a {a.dtype} array of shape {a.shape}")
+
     try:
-        return json.loads(str(a))
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{npz} is damaged: its {k!r} layer is not valid JSON ({exc.msg} at line "
-                         f"{exc.lineno} column {exc.colno}); reconstruct the model again") from None
-    except (ValueError, RecursionError) as exc:
-        raise InputError(f"{npz} is damaged: its {k!r} layer is not valid JSON ({_why(exc)})") from None
+        return loads_json(str(a), "layer", allow_duplicates=True)
+    except InputError as exc:
+        why = str(exc).removeprefix("layer: ")
+        if why.startswith("not valid JSON ("):
+            why = why.removeprefix("not valid JSON (").removesuffix(")")
+        raise InputError(f"{npz} is damaged: its {k!r} layer is not valid JSON ({_why(Exception(why))}); "
+                         "reconstruct the model again") from None
 
 
 def _points(kw: dict[str, Any], k: str, npz: Path, dim: int = 3, rows: int | None = None,
@@ -468,6 +472,68 @@ def check_topology(bundles: list[tuple[str, ModelBundle]], faces: np.ndarray, n_
                     f"topology of {reference} ({n_ref:,} vertices, {len(faces):,} triangles)")
         raise InputError(f"{name}: {what}: {why} needs models of one prototype (reconstruct them with the same "
                          "anatoface version)")
+
+
+def model_file(model_dir: str | Path, stored: str | Path | None) -> Path | None:
+    """The file a model names (``meta['scan_path']``...), only if it lies inside the model folder.
+
+    A model folder may come from anyone: the paths it stores are shown, but a command opens one
+    only when it is relative and resolves (symbolic links followed) to a regular file inside
+    ``model_dir``. Anything else is a file the user must name on the command line.
+
+    Parameters
+    ----------
+    model_dir : path
+        The model folder (or its ``model.npz``).
+    stored : str or Path or None
+        The path as the model stores it.
+
+    Returns
+    -------
+    Path or None
+        The file, or None when it is absolute, outside the folder, or missing.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = (d / "scan.obj").write_text("v 0 0 0")
+    >>> model_file(d, "scan.obj") == (d / "scan.obj").resolve(), model_file(d, "/etc/passwd"), model_file(d, "../x")
+    (True, None, None)
+    """
+    if not stored:
+        return None
+    folder = Path(model_dir)
+    folder = (folder if folder.is_dir() else folder.parent).resolve()
+    p = Path(str(stored))
+    if p.is_absolute() or p.drive:
+        return None
+    try:
+        full = (folder / p).resolve()
+    except (OSError, RuntimeError):  # a symlink loop
+        return None
+    if not full.is_relative_to(folder) or not full.is_file():
+        return None
+    return full
+
+
+def stored_path(path: str | Path, output: str | Path, *, absolute: bool = False) -> str:
+    """How a model or report stores an input's path: relative to the output folder (POSIX), or absolute.
+
+    Examples
+    --------
+    >>> stored_path("/data/scans/a.obj", "/data/models/a")
+    '../../scans/a.obj'
+    >>> stored_path("/data/scans/a.obj", "/data/models/a", absolute=True)
+    '/data/scans/a.obj'
+    """
+    full = Path(os.path.abspath(path))
+    if absolute:
+        return str(full)
+    try:
+        return Path(os.path.relpath(full, os.path.abspath(output))).as_posix()
+    except ValueError:  # another drive (Windows)
+        return full.name
 
 
 def json_default(obj: Any) -> Any:

@@ -38,7 +38,7 @@ from .io.landmarks import (
 from .io.scans import declared_space, scan_stem
 from .io.writers import write_obj, write_ply, write_vtk
 from .mesh import vertex_normals
-from .model import ModelBundle, is_bundle, json_default
+from .model import ModelBundle, is_bundle, json_default, model_file, stored_path
 from .params import FitParams
 from .prototype import load_prototype
 from .prototype.ibug68 import ibug68_contour_points, ibug68_indices
@@ -209,7 +209,7 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
                      progress: Any | None = None, pictures: bool = True, layers: bool = True,
                      meta: dict | None = None, on_written: Any | None = None,
                      landmark_names: Sequence[str] | None = None, template: str | Path | None = None,
-                     detect: str = "off"):
+                     detect: str = "off", absolute_paths: bool = False):
     """Read a scan (and landmarks), reconstruct it and write its model folder.
 
     The one path from files to a model folder: ``anatoface reconstruct``, ``anatoface demo``
@@ -246,7 +246,10 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     template : path, optional
         A skin to fit instead of the prototype's (:func:`read_template`; e.g. a population's
         mean from ``anatoface stats``).
-
+    absolute_paths : bool
+        Store the input paths in the model and report.json as absolute paths; by default they
+        are relative to the model folder (and the file name alone under ``scan``/``landmarks``),
+        so a folder can be shared without revealing where its inputs lay.
     detect : {'off', 'auto', 'on'}
         Without ``landmarks_path``: detect landmarks on the scan (:func:`anatoface.detect.landmarks_for_fit`;
         ``'auto'`` falls back to the landmark-free fit when no face is found or the extra is
@@ -293,12 +296,15 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         if detection is not None:
             rec.report["detection"] = detection
 
-    info = {"name": scan_stem(scan_path), "scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
-            "landmarks": None if landmarks_path is None else str(landmarks_path),
-            "landmarks_path": None if landmarks_path is None else str(Path(landmarks_path).resolve()),
+    def keep(p):  # relative to the model folder, or absolute on request (absolute_paths)
+        return stored_path(p, output, absolute=absolute_paths)
+
+    info = {"name": scan_stem(scan_path), "scan": Path(scan_path).name, "scan_path": keep(scan_path),
+            "landmarks": None if landmarks_path is None else Path(landmarks_path).name,
+            "landmarks_path": None if landmarks_path is None else keep(landmarks_path),
             "units": units or "mm", "scan_space": scan.space}
     if template is not None:
-        info.update(template=str(template), template_path=str(Path(template).resolve()))
+        info.update(template=Path(template).name, template_path=keep(template))
     info.update(meta or {})
     if on_written is not None:
         on_written("fitted")
@@ -619,8 +625,8 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply", te
         raise InputError(f"{model} is not in the prototype's topology ({len(b.skin_vertices):,} vertices); "
                          "only reconstructions can be exported")
     space = b.meta.get("scan_space")
-    scan_path = b.meta.get("scan_path")
-    if space is None and scan_path and Path(scan_path).is_file():  # models written before scan_space was kept
+    scan_path = model_file(model, b.meta.get("scan_path"))  # only a file inside the model folder is opened
+    if space is None and scan_path is not None:  # models written before scan_space was kept
         space = declared_space(scan_path)
 
     if units == "scan":  # the units the scan was read in (reconstruct --units)

@@ -26,13 +26,13 @@ Examples
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from .errors import InputError
+from .io.structured import loads_toml
 from .paramspec import help_text, param, param_label, validate
 from .prototype.skin import N_IDENTITY_MODES
 
@@ -396,10 +396,7 @@ def _read_toml(p: Path) -> dict:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise InputError(f"config {p} is not UTF-8 text") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{p}: not valid TOML ({exc})") from None
+    return loads_toml(text, p)  # depth and decode errors: one line
 
 
 __all__ = ["STAGES", "AlignParams", "CorrespondenceParams", "FinishParams", "FitParams", "ReconstructParams",

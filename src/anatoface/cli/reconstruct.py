@@ -198,7 +198,8 @@ def progress_bar(*, disable: bool = False) -> Progress:
 
 def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir: Path, *, units: str | None = None,
          meta: dict | None = None, quiet: bool = False, layers: bool = True, pictures: bool = True,
-         landmark_names: list[str] | None = None, template: Path | None = None, detect: str = "off"):
+         landmark_names: list[str] | None = None, template: Path | None = None, detect: str = "off",
+         absolute_paths: bool = False):
     """Reconstruct a scan file into ``outdir`` with a progress bar per stage (:func:`anatoface.outputs.reconstruct_file`)."""
     from ..outputs import closing_line, reconstruct_file
     from . import started
@@ -215,7 +216,8 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
 
         recon = reconstruct_file(scan_path, landmarks_path, outdir, units=units, params=params, progress=cb,
                                  pictures=pictures, layers=layers, meta=meta, on_written=fitted,
-                                 landmark_names=landmark_names, template=template, detect=detect)
+                                 landmark_names=landmark_names, template=template, detect=detect,
+                                 absolute_paths=absolute_paths)
         for tid in writing:
             prog.update(tid, completed=1)
     r = recon.report
@@ -288,6 +290,9 @@ def reconstruct_cmd(
     layers: bool = typer.Option(True, "--layers/--no-layers", help="Adapt the muscle and skull layers to the fit."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures",
                                   help="Also write preview.png, anatomy.png and the offline viewer page view.html."),
+    absolute_paths: bool = typer.Option(False, "--absolute-paths",
+                                        help="Store the scan's and landmarks' absolute paths in the model and "
+                                             "report.json (default: relative to the output folder)."),
     fit_options: dict | None = None,
 ) -> None:
     """Fit the prototype skin to SCAN and write its model folder (-o, default SCAN-model).

@@ -36,6 +36,7 @@ from ..fsutil import atomic_write_bytes
 from ..mesh.geometry import vertex_normals
 from ._arrays import as_colors, as_faces, as_points
 from ._image import texture_bytes
+from .structured import loads_json
 
 log = logging.getLogger(__name__)
 
@@ -455,10 +456,11 @@ def _parse(path: Path) -> tuple[dict, bytes]:
         if len(chunk) != length:
             raise InputError(f"{path}: truncated GLB chunk")
         if kind == _JSON and doc is None:
+
             try:
-                doc = json.loads(chunk.decode("utf-8"))
-            except (UnicodeDecodeError, ValueError):
-                raise InputError(f"{path}: GLB JSON chunk is not valid JSON") from None
+                doc = loads_json(chunk, path)
+            except InputError as exc:
+                raise type(exc)(f"{path}: GLB JSON chunk is unusable ({str(exc).removeprefix(f'{path}: ')})") from None
         elif kind == _BIN and not blob:
             blob = chunk
         off += 8 + length + ((-length) % 4)

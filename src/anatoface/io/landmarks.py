@@ -43,7 +43,6 @@ import json
 import logging
 import math
 import re
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,7 +55,9 @@ from ..errors import InputError
 from ..fsutil import atomic_write_text
 from ..prototype.landmarks import LANDMARK_NAMES
 from ._warn import ScanWarning, UnitsWarning, warn
+from ._xml import parse_xml
 from .scans import Units, check_space, check_units
+from .structured import capped, loads_json
 
 log = logging.getLogger(__name__)
 
@@ -312,12 +313,7 @@ def _version_at_least(text: str, want: tuple[int, ...]) -> bool:
 
 
 def _read_json(path: Path, text: str, ljson: bool) -> dict[str, np.ndarray] | _Markups:
-    try:
-        doc = json.loads(text)
-    except ValueError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc})") from None
-    except RecursionError:
-        raise InputError(f"{path}: not a landmark file (JSON nested too deeply)") from None
+    doc = loads_json(text, path)  # a repeated name is an error here too, as in every other format
     if not isinstance(doc, Mapping):
         raise InputError(f"{path}: expected a JSON object of name -> [x, y, z]")
     if not ljson and _is_slicer_json(doc):
@@ -425,10 +421,7 @@ def _read_csv(path: Path, text: str, names: Sequence[str] | None) -> dict[str, n
 
 
 def _read_pp(path: Path, text: str) -> dict[str, np.ndarray]:
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise InputError(f"{path}: not a valid MeshLab .pp XML file ({exc})") from None
+    root = parse_xml(text, path, "MeshLab .pp XML")
     out: dict[str, np.ndarray] = {}
     pts = root.iter("point")
     for i, p in enumerate(pts):
@@ -647,7 +640,7 @@ def validate_landmarks(lms: Mapping[str, object], *,
                              "each row (name,x,y,z) or label each point (3D Slicer), or pass the names in file "
                              f"order (CLI --landmark-names a,b,..; API names=[...]) from: {', '.join(allowed)}")
         if unknown:
-            raise InputError(f"unknown landmark names {unknown}; allowed: {', '.join(allowed)}")
+            raise InputError(f"unknown landmark names [{capped(unknown)}]; allowed: {', '.join(allowed)}")
     out: dict[str, np.ndarray] = {}
     dropped = []
     for k, v in lms.items():

@@ -54,9 +54,11 @@ from ._common import (  # noqa: F401
     scan_stem,
     scan_suffix,
 )
+from ._plycheck import check_ascii_ply
 from ._warn import ScanWarning, UnitsWarning  # noqa: F401  (re-exported)
 from ._warn import warn as _warn
 from .gltf import read_glb
+from .limits import current_limits
 from .obj import read_obj
 from .rangeimage import read_abs, read_bnt
 from .vrml import read_vrml, read_x3d
@@ -447,6 +449,8 @@ def _ply_texture_name(path: Path) -> str | None:
 
 
 def _read_trimesh(path: Path, suffix: str) -> dict:
+    if suffix == ".ply":
+        check_ascii_ply(path)  # trimesh's ASCII reader accepts counts that the data does not hold
     import trimesh  # heavy (shapely, networkx, ...): loaded when a file needs it, not by `import anatoface.io`
 
     try:
@@ -746,6 +750,8 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
     InputError
         Missing file, unknown extension, unreadable or corrupt file, empty scan,
         or fewer than 3 finite points.
+    InputTooLargeError
+        A file past :mod:`anatoface.io.limits` (size, decompressed size, scene expansion).
 
     Examples
     --------
@@ -763,8 +769,13 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
                          f"expected one of {', '.join(SCAN_SUFFIXES)}")
     if not path.is_file():
         raise InputError(f"no such file: {path}")
-    if path.stat().st_size == 0:
+    size = path.stat().st_size
+    if size == 0:
         raise InputError(f"empty scan: {path} is an empty file")
+
+    lim = current_limits()
+    if size > lim.max_input_bytes:  # every format: before any reader takes it into memory
+        raise lim.too_large(f"{path}: a file of {size / 2**20:,.0f} MiB", "max_input_mib")
     if suffix == ".obj":
         raw = _read_obj_scan(path)
     elif suffix == ".vtk":

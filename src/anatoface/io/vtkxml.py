@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ._xml import parse_xml
+from .limits import current_limits
 from .vtk import _polys_to_triangles, cell_triangles
 
 _TYPES = {"Int8": "i1", "UInt8": "u1", "Int16": "i2", "UInt16": "u2", "Int32": "i4", "UInt32": "u4",
@@ -174,10 +176,24 @@ class _Decoder:
         if len(sizes) != nb or sizes.sum() > len(body):
             raise self.fail("compressed data shorter than its header says")
         ends = np.cumsum(sizes)
+        block = max(int(h[1]), 1)  # each block expands to at most this (the last to h[2], when set)
+        lim = current_limits()
+        if nb * block > lim.max_input_bytes:
+            raise lim.too_large(f"{self.path}: compressed arrays declaring {nb * block / 2**20:.0f} MiB",
+                                "max_input_mib")
         try:
-            return b"".join(self.decompress(body[e - s:e]) for s, e in zip(sizes, ends, strict=True))
+            out = [_inflate(self.decompress, body[e - s:e], block) for s, e in zip(sizes, ends, strict=True)]
         except (zlib.error, lzma.LZMAError):
             raise self.fail("a compressed block does not decompress") from None
+        if any(len(b) > block for b in out):
+            raise self.fail("a compressed block larger than the header's block size")
+        return b"".join(out)
+
+
+def _inflate(fn, raw: bytes, block: int) -> bytes:
+    """One compressed block, expanded to at most ``block + 1`` bytes (a hostile block cannot balloon)."""
+    d = zlib.decompressobj() if fn is zlib.decompress else lzma.LZMADecompressor()
+    return d.decompress(raw, block + 1)
 
 
 def _split_appended(data: bytes) -> tuple[bytes, bytes | None, bool]:
@@ -228,10 +244,7 @@ def read_vtk_xml(path: str | Path) -> dict:
     """
     path = Path(path)
     xml, appended, b64 = _split_appended(path.read_bytes())
-    try:
-        root = ET.fromstring(xml)
-    except ET.ParseError as exc:
-        raise InputError(f"{path}: not a readable VTK XML file ({exc})") from None
+    root = parse_xml(xml, path, "VTK XML")
     if root.tag != "VTKFile":
         raise InputError(f"{path}: not a VTK XML file (root element {root.tag!r})")
     kind = root.get("type", "")

@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 from ..errors import InputError
 from ..io import read_scan
 from ..mesh import MeshClosestPoint, local_closest_points
+from ..model import model_file
 
 log = logging.getLogger(__name__)
 
@@ -200,25 +201,26 @@ def load_scan(path: str | Path) -> ScanMesh:
 
 
 def bundle_scan(bundle: Any, *, model_dir: str | Path | None = None) -> ScanMesh | None:
-    """The scan a bundle was fitted to, read from ``meta['scan_path']``; None if unknown or missing.
+    """The scan a bundle was fitted to, from ``meta['scan_path']``, only when it lies inside the model folder.
 
-    A relative ``scan_path`` is tried relative to ``model_dir`` and to the working directory.
+    A model folder is not trusted: a path it stores is opened only when it is relative and
+    resolves inside ``model_dir`` (:func:`anatoface.model.model_file`); any other scan is
+    one the user names (``--scan``). None when unknown, outside or missing.
     """
+
     sp = (bundle.meta or {}).get("scan_path") or (bundle.meta or {}).get("scan")
     if not sp:
         return None
-    cands = [Path(sp)]
-    if model_dir is not None and not Path(sp).is_absolute():
-        cands.insert(0, Path(model_dir) / sp)
-    for c in cands:
-        if c.is_file():
-            try:
-                return load_scan(c)
-            except InputError as exc:
-                log.warning("cannot read the scan %s: %s", c, exc)
-                return None
-    log.warning("scan %s named in the bundle was not found; showing the model only", sp)
-    return None
+    c = model_file(model_dir, sp) if model_dir is not None else None
+    if c is None:
+        log.warning("the scan %s named in the model is not inside the model folder, so it is not opened; "
+                    "showing the model only (name the scan with --scan to overlay it)", sp)
+        return None
+    try:
+        return load_scan(c)
+    except InputError as exc:
+        log.warning("cannot read the scan %s: %s", c, exc)
+        return None
 
 
 def skin_distance(bundle: Any, scan: ScanMesh | None) -> np.ndarray | None:
@@ -548,6 +550,11 @@ def _as_deltas(arr: np.ndarray, skin: np.ndarray) -> np.ndarray:
     return arr
 
 
+def _own_file(model_dir: str | Path, name: str) -> Path | None:
+
+    return model_file(model_dir, name)
+
+
 def load_morph_targets(bundle: Any, model_dir: str | Path | None = None) -> MorphTargets | None:
     """Morph targets of a bundle: ``extra['morph_names'/'morph_targets']`` or ``expressions.npz``.
 
@@ -568,8 +575,8 @@ def load_morph_targets(bundle: Any, model_dir: str | Path | None = None) -> Morp
         arr = np.asarray(extra["morph_targets"])
         if "morph_groups" in extra:
             groups = [str(g) for g in np.asarray(extra["morph_groups"]).reshape(-1)]
-    elif model_dir is not None and (Path(model_dir) / "expressions.npz").is_file():
-        p = Path(model_dir) / "expressions.npz"
+    elif model_dir is not None and _own_file(model_dir, "expressions.npz") is not None:
+        p = _own_file(model_dir, "expressions.npz")  # not a symbolic link out of the folder
         try:
             with np.load(p, allow_pickle=False) as z:
                 keys = list(z.files)
