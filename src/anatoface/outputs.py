@@ -176,9 +176,10 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         A skin to fit instead of the prototype's (:func:`read_template`; e.g. a population's
         mean from ``anatoface stats``).
     detect : {'off', 'auto', 'on'}
-        Without ``landmarks_path``: detect landmarks on the scan (:func:`anatoface.detect.landmarks_for_fit`;
-        ``'auto'`` falls back to the landmark-free fit when no face is found or the extra is
-        missing, ``'on'`` raises). ``report.json`` then has ``detection`` and ``landmark_sources``.
+        Without ``landmarks_path``: the detect stage of :func:`anatoface.reconstruct` (``'auto'``
+        falls back to the landmark-free fit when no face is found or the extra is missing, ``'on'``
+        raises). ``report.json`` then has ``detection``, and ``landmark_sources`` whenever
+        landmarks were given or detection was tried.
 
     Returns
     -------
@@ -201,21 +202,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         landmarks_path, units=units, names=landmark_names, space=scan.space)
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
-    # --- landmark detection (issue 29): landmarks from the scan's own image when none are given
-    detection = None
-    if lms is None and detect != "off":
-        from .detect.scan import landmarks_for_fit
-
-        lms, detection = landmarks_for_fit(scan, mode=detect)
-    # ---
-    rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl)
-    if detect != "off" or landmarks_path is not None:
-        from .detect.scan import landmark_sources
-
-        rec.report["landmark_sources"] = landmark_sources(None if landmarks_path is None else rec.landmark_names,
-                                                          detection)
-        if detection is not None:
-            rec.report["detection"] = detection
+    rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl,
+                      detect=detect)
 
     info = {"name": scan_stem(scan_path), "scan": str(scan_path), "scan_path": str(Path(scan_path).resolve()),
             "landmarks": None if landmarks_path is None else str(landmarks_path),

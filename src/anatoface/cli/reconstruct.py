@@ -222,7 +222,7 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
                   f"coverage {r['coverage']['face']:.0%} of the face; wrote {escape(str(outdir))}/ "
                   f"({', '.join(sorted(p.name for p in Path(outdir).iterdir()))})",
                   highlight=False)
-    det = r.get("detection")  # landmark detection (issue 29)
+    det = r.get("detection")
     if det is not None and det["status"] == "detected":
         used = sum(v["used"] for v in det["landmarks"].values())
         shown = {"texture": "texture", "colors": "vertex colours", "shading": "shaded geometry"}[det["source"]]
@@ -301,14 +301,13 @@ def reconstruct_cmd(
     one is complete, and only if it is empty or an earlier model folder.
     """
     units_option(units)
-    # --- landmark detection (issue 29): without -l the landmarks are detected unless --no-detect
+    # without -l the landmarks are detected (the detect stage of anatoface.reconstruct) unless --no-detect
     if detect and (landmarks is not None or no_landmarks):
         raise InputError(f"--detect and {'--landmarks' if landmarks is not None else '--no-landmarks'} exclude each other")
     if landmarks is None and not no_landmarks and detect is False:
         raise InputError("no --landmarks given and --no-detect: pass a landmark file (>= 3 prototype or iBUG-68 "
                          "points), or --no-landmarks if the scan is already aligned with the prototype")
     mode = "off" if landmarks is not None or no_landmarks else ("on" if detect else "auto")
-    # ---
     if landmarks is not None and no_landmarks:
         raise InputError("--landmarks and --no-landmarks exclude each other")
     params = fit_params_from_options(config, fit_options or {})

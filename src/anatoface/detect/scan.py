@@ -32,14 +32,15 @@ def _scan_inputs(scan: Any) -> tuple[Any, Any, Any, str | None]:
     if getattr(scan, "faces", None) is None:
         raise InputError("landmark detection renders the scan's surface: it needs faces (got a point cloud)")
     texture, why = None, None
-    try:
-        texture = scan.texture_array()
+    try:  # a bare (vertices, faces) scan of the API has neither texture nor colours
+        texture = scan.texture_array() if hasattr(scan, "texture_array") else None
     except InputError as exc:  # a corrupt or unreadable image file
         why = str(exc)
-    uv = scan.corner_uv if scan.corner_uv is not None else scan.uv
+    uv = getattr(scan, "corner_uv", None)
+    uv = uv if uv is not None else getattr(scan, "uv", None)
     if texture is None and why is None and uv is not None:
         why = "the scan has texture coordinates but no texture image (missing file?)"
-    return uv, texture, scan.colors, why
+    return uv, texture, getattr(scan, "colors", None), why
 
 
 def _shows_colour(scan: Any, uv, texture, colors) -> tuple[bool, str | None]:

@@ -42,6 +42,14 @@ class FitReport:
         How far the fit's template lies from the prototype.
     tissue_depth : dict or None
         Soft-tissue depth statistics of the adapted layers.
+    landmark_sources : dict or None
+        Per prototype landmark ``{"source": 'given' | 'detected' | 'guessed', "confidence": float or
+        None}`` (:func:`anatoface.reconstruct.scan.landmark_sources`); None for a landmark-free fit
+        that did not try detection.
+    detection : dict or None
+        The detect stage's record (:func:`anatoface.detect.landmarks_for_fit`): ``status``
+        (``'detected'`` or ``'fell_back'``), ``reason``, and for a detection its points,
+        confidences, source and time; None when detection was not tried.
     """
 
     scan_to_model_mm: dict
@@ -57,6 +65,8 @@ class FitReport:
     folds: dict | None = None
     template: dict | None = None
     tissue_depth: dict | None = None
+    landmark_sources: dict | None = None
+    detection: dict | None = None
 
     def replace(self, **changes: Any) -> FitReport:
         """A copy with some entries changed."""
@@ -76,6 +86,10 @@ class FitReport:
         if self.tissue_depth is not None:
             out["tissue_depth"] = self.tissue_depth
         out.update(stages=self.stages, seconds=self.seconds)
+        if self.landmark_sources is not None:
+            out["landmark_sources"] = self.landmark_sources
+        if self.detection is not None:
+            out["detection"] = self.detection
         return out
 
 

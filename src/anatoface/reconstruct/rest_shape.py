@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable
@@ -105,7 +106,8 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Spr
         f = np.repeat(lm_idx[:, None], 3, axis=1)
         b = np.zeros((len(lm_idx), 3))
         b[:, 0] = 1.0
-        feat = build_features(model, f, b, lms.points, lms.names, q_ref=spring.q_ref, adjacency=skin.adjacency)
+        feat = weighted(build_features(model, f, b, lms.points, lms.names, q_ref=spring.q_ref,
+                                       adjacency=skin.adjacency), lms.confidence)
     # the nostril linings take no data (CorrespondenceParams.nostril_data): no scanner sees into a nostril
     hidden = unseen(proto, correspondence)
     eligible = None if hidden is None else ~hidden
@@ -131,8 +133,8 @@ def _coarse_level(proto, T: Similarity, disp, warp, model: SkinModel, a_ref: flo
     cfeat = None
     if lms:
         qc = int(max(0, round(spring.q_ref * (model.mean_edge_length / cm.mean_edge_length))))
-        cfeat = build_features(cm, coarse.faces[coarse.fine_face[lm_idx]], coarse.fine_bary[lm_idx], lms.points,
-                               lms.names, q_ref=qc)
+        cfeat = weighted(build_features(cm, coarse.faces[coarse.fine_face[lm_idx]], coarse.fine_bary[lm_idx],
+                                        lms.points, lms.names, q_ref=qc), lms.confidence)
     level = Level("coarse", cm, cfeat, cm.masses / a_ref, tol_scale=cm.mean_edge_length / model.mean_edge_length,
                   eligible=None if eligible is None else eligible[proto.coarse_nearest])
     Tinv = T.inverse()
@@ -141,6 +143,20 @@ def _coarse_level(proto, T: Similarity, disp, warp, model: SkinModel, a_ref: flo
         return T.apply(coarse.upsample(Tinv.apply(xc)))
 
     return level, cm.rest, upsample
+
+
+def weighted(feat: Features, confidence: np.ndarray | None) -> Features:
+    """``feat`` with each landmark's force scaled by its confidence in [0, 1] (a detector's; given ones are 1).
+
+    The feature force on a vertex is ``strength · min(Σ w, 1)`` towards the weighted mean of its
+    landmarks' offsets (:meth:`anatoface.skin.forces.Features.targets`): scaling the weights ``w``
+    of landmark k by its confidence scales its pull by it, and where two landmarks share a vertex,
+    the surer one moves it more.
+    """
+    if confidence is None or np.all(np.asarray(confidence) == 1.0):
+        return feat
+    c = np.clip(np.asarray(confidence, dtype=np.float64), 0.0, 1.0)
+    return dataclasses.replace(feat, falloff=feat.falloff * c[feat.landmark])
 
 
 def identity_displacement(proto, T: Similarity, aligned: np.ndarray, scan: ScanIndex, lm_idx: np.ndarray,

@@ -14,12 +14,13 @@ from ..params import FitParams, ReconstructParams
 from ..prototype import load_prototype
 from ..skin.fit import Progress, fit_skin
 from .align import POOR_POSE, Similarity, align
+from .detect import DetectMode, detect_stage
 from .finish import finish, relax
 from .layers import adapt_layers
 from .measure import measure
 from .rest_shape import rest_shape
 from .result import Reconstruction
-from .scan import LandmarkSet, ScanIndexes, landmark_set
+from .scan import LandmarkSet, ScanIndexes, landmark_set, landmark_sources, parse_landmarks
 from .template import template_prototype
 from .timer import StageTimer
 
@@ -29,7 +30,8 @@ log = logging.getLogger(__name__)
 def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
                 params: FitParams | ReconstructParams | None = None, progress: Progress | None = None,
                 adapt_layers: bool = True, rng: np.random.Generator | int | None = 0,
-                template: np.ndarray | None = None, prototype=None) -> Reconstruction:
+                template: np.ndarray | None = None, prototype=None, detect: DetectMode = "off",
+                detect_params: Any | None = None) -> Reconstruction:
     """Fit the prototype skin to a range scan.
 
     Parameters
@@ -63,6 +65,16 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
         the identity prior (``identity_modes``), which models faces from the prototype's own.
     prototype : Prototype, optional
         The layered head to fit (default :func:`anatoface.prototype.load_prototype`).
+    detect : {'off', 'auto', 'on'}
+        Without ``landmarks``: the detect stage (:func:`.detect.detect_stage`) renders the scan and
+        detects its landmarks (the ``anatoface[detect]`` extra); they go into the fit with source
+        ``'detected'``, each landmark's feature force weighed by its confidence. ``'auto'``
+        falls back to the landmark-free fit when the extra is missing, the scan shows no texture or
+        colours, or no face is found (logged, and said in ``report['detection']``); ``'on'``
+        raises instead. ``report['landmark_sources']`` then says per landmark where it came from
+        (also whenever ``landmarks`` are given).
+    detect_params : DetectParams, optional
+        The detector's parameters (:class:`anatoface.detect.DetectParams`).
 
     Returns
     -------
@@ -75,6 +87,8 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
         landmarks far off the scan (most of them, or all but two; a minority off the scan is
         kept with a warning in ``report['alignment']``), scale implying other units, a
         ``template`` of the wrong shape or size or that is no face in the prototype's topology.
+    DetectionError
+        With ``detect='on'``: no face, two faces, no usable texture, or the extra missing.
     FitError
         Degenerate landmarks (``DEGENERATE_INPUT``), no data found (``INSUFFICIENT_DATA``),
         divergence (``NON_CONVERGENCE``).
@@ -95,10 +109,21 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     base = prototype if prototype is not None else load_prototype()
     proto, tinfo = (base, None) if template is None else template_prototype(base, template, params)
+    timer = StageTimer(progress)
+    detection = None
+    if landmarks is None:
+        landmarks, detection = detect_stage(scan, detect, detect_params, timer)
     if landmarks is None and params.landmark_free_refit:
-        return _refit(base, proto, scan, params, progress, adapt_layers, rng, tinfo)
-    return fit(base, proto, scan, landmarks, params, progress=progress, layers=adapt_layers, rng=rng,
-               template_info=tinfo)
+        rec = _refit(base, proto, scan, params, progress, adapt_layers, rng, tinfo, timer)
+    else:
+        rec = fit(base, proto, scan, landmarks, params, progress=progress, layers=adapt_layers, rng=rng,
+                  template_info=tinfo, timer=timer)
+    if landmarks is None and detection is None:
+        return rec
+    # where each landmark came from: the landmarks as the fit took them (parsed again; they passed)
+    used = parse_landmarks(landmarks, proto.landmarks)
+    report = rec.fit_report.replace(landmark_sources=landmark_sources(used, proto.landmarks), detection=detection)
+    return dataclasses.replace(rec, report=report.to_dict(), fit_report=report)
 
 
 def fit(base, proto, scan: Any, landmarks, params: FitParams, *, progress: Progress | None, layers: bool,
@@ -156,12 +181,16 @@ def _warn_if_capped(res, params: FitParams) -> None:
                     res.stages[-1].name, params.max_iterations, res.stages[-1].residual_mm)
 
 
+#: stages before the first fit of a landmark-free fit: not prefixed ``first-``
+_OWN_STAGES = ("detect",)
+
 #: what the report says of the landmarks of a landmark-free fit
 _ESTIMATED = "none given: estimated by a first fit without landmarks"
 
 
 def _refit(base, proto, scan: Any, params: FitParams, progress: Progress | None, layers: bool,
-           rng: np.random.Generator, template_info: dict | None) -> Reconstruction:
+           rng: np.random.Generator, template_info: dict | None, timer: StageTimer | None = None
+           ) -> Reconstruction:
     """A fit without landmarks, then :func:`fit` again from the first one's landmark vertices.
 
     The second fit warps its rest shape to those estimated landmarks, as a fit with landmarks
@@ -169,13 +198,16 @@ def _refit(base, proto, scan: Any, params: FitParams, progress: Progress | None,
     to the prototype's proportions; it puts no landmark forces on the full level
     (``fine_feature_scale`` 0), so the data alone decide there. The first fit keeps its
     tangential relaxation (it places the landmark vertices better). The report keeps the first
-    fit's alignment and stages (``first-…``) and lists no landmark residuals.
+    fit's alignment and stages (``first-…``; an earlier ``detect`` stage keeps its name) and lists
+    no landmark residuals. ``timer``: the reconstruction's, if a stage ran before (detection).
     """
     def first_progress(stage: str, it: int, cap: int, info: dict) -> None:
         if progress is not None:
             progress(f"first-{stage}", it, cap, info)
 
-    first_timer = StageTimer(first_progress)  # its index stage includes indexing the scan both fits query
+    # its index stage includes indexing the scan both fits query
+    first_timer = timer if timer is not None else StageTimer()
+    first_timer.progress = first_progress
     indexes = ScanIndexes.build(scan, params, rng)
     first = fit(base, proto, scan, None, params, progress=first_progress, layers=False, rng=rng, indexes=indexes,
                 template_info=template_info, timer=first_timer)
@@ -199,7 +231,7 @@ def _refit(base, proto, scan: Any, params: FitParams, progress: Progress | None,
         alignment["scan_normals_turned"] = True
     if pose is not None:
         alignment["pose_search"] = pose
-    stages = {**{f"first-{k}": v for k, v in first.stages.items()}, **second.stages}
+    stages = {**{k if k in _OWN_STAGES else f"first-{k}": v for k, v in first.stages.items()}, **second.stages}
     report = second.fit_report.replace(alignment=alignment, landmark_residuals_mm={}, landmark_residual_mean_mm=None,
                                        stages=stages, seconds=first_timer.seconds)
     return dataclasses.replace(second, landmark_names=(), landmarks_scan=np.zeros((0, 3)),

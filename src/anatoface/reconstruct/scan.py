@@ -149,6 +149,37 @@ def landmark_set(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Mappi
     return lms.moved_to(pts, snapped_mm=snapped)
 
 
+def landmark_sources(used: LandmarkSet, known: Mapping[str, int]) -> dict[str, dict[str, Any]]:
+    """Where each ``known`` landmark of a fit came from, for ``report.json``.
+
+    Parameters
+    ----------
+    used : LandmarkSet
+        The landmarks the fit was given (or detected); empty for a landmark-free fit.
+    known : mapping of str
+        The prototype's landmark names.
+
+    Returns
+    -------
+    dict of str to dict
+        Per landmark ``{"source": 'given' | 'detected' | 'guessed', "confidence": float or None}``:
+        ``guessed`` is the fitted skin's landmark vertex (no constraint held it); a detected one
+        carries its confidence, a given one none.
+
+    Examples
+    --------
+    >>> s = landmark_sources(LandmarkSet(("pronasale",), np.zeros((1, 3)), "detected", np.array([0.8])),
+    ...                      {"pronasale": 0, "nasion": 1})
+    >>> s["pronasale"], s["nasion"]
+    ({'source': 'detected', 'confidence': 0.8}, {'source': 'guessed', 'confidence': None})
+    """
+    source = used.source if used.source in ("given", "detected") else "guessed"
+    conf = used.confidence if used.confidence is not None else np.ones(len(used.names))
+    mine = dict(zip(used.names, conf, strict=True))
+    return {n: {"source": source, "confidence": None if source == "given" else round(float(mine[n]), 3)}
+            if n in mine else {"source": "guessed", "confidence": None} for n in known}
+
+
 def snap_landmarks(scan: ScanIndex, points: np.ndarray, limit_mm: float) -> tuple[np.ndarray, np.ndarray]:
     """Landmarks near the scan moved onto its surface: the tangent plane at the nearest scan point.
 
