@@ -230,3 +230,16 @@ def test_a_batch_fits_every_scan_from_the_template(scan_folder, tmp_path, protot
     np.savez(bad, mean=prototype.skin.vertices[:10])
     with pytest.raises(InputError, match="template"):
         plan([scan_folder], tmp_path / "out2", template=bad)
+
+
+def test_detection_outcomes_and_the_detect_mode_of_a_plan(scan_folder, tmp_path):
+    from anatoface.batch import BatchResult, detection_outcomes
+
+    jobs = plan([scan_folder], tmp_path / "out", detect="off")
+    assert {j.detect for j in jobs} == {"off"}
+    assert {j.detect for j in plan([scan_folder], tmp_path / "out")} == {"auto"}
+    res = [BatchResult("a.obj", True, None, None, 1.0, {"detection": {"status": "detected"}}),
+           BatchResult("b.obj", True, None, None, 1.0, {"detection": {"status": "fell_back", "reason": "no face"}}),
+           BatchResult("c.obj", True, None, None, 1.0, {}),
+           BatchResult("d.obj", False, "NO_FACE", "no face", 1.0)]
+    assert detection_outcomes(res) == (["a.obj"], [("b.obj", "no face")])

@@ -60,6 +60,10 @@ class BatchJob:
         Write ``preview.png``/``anatomy.png`` into each model folder.
     landmark_names : tuple of str or None
         Prototype names for the rows of landmark CSV files without names, in file order.
+    detect : {'auto', 'on', 'off'}
+        Without a landmark file: detect the landmarks on the scan (the detect stage of
+        :func:`anatoface.reconstruct`; ``'auto'`` falls back to the landmark-free fit and says so in
+        the report's ``detection``, ``'on'`` fails the scan instead).
     """
 
     scan: str
@@ -69,6 +73,7 @@ class BatchJob:
     pictures: bool = True
     landmark_names: tuple[str, ...] | None = None
     template: str | None = None
+    detect: str = "auto"  # landmark detection (issue 29)
 
 
 @dataclass(frozen=True)
@@ -170,13 +175,14 @@ def find_landmarks(scan: Path) -> Path | None:
 
 def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None = None,
          pictures: bool = True, landmark_names: Sequence[str] | None = None,
-         template: str | Path | None = None) -> list[BatchJob]:
+         template: str | Path | None = None, detect: str = "auto") -> list[BatchJob]:
     """One job per scan file (folders are searched for scan files), outputs under ``output/<stem>``.
 
     ``landmark_names`` names the rows of landmark CSV files without names (see :class:`BatchJob`);
     landmark files that name their points (JSON, ``.ljson``, ``.pp``, CSV with a name column) keep
     their names, so one folder can mix both. ``template``: every scan is fitted from this skin
-    (:func:`anatoface.outputs.read_template`), checked here once.
+    (:func:`anatoface.outputs.read_template`), checked here once. ``detect``: for the scans
+    without a landmark file (:attr:`BatchJob.detect`).
 
     Raises
     ------
@@ -215,7 +221,7 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
         # the names are for the CSV files of bare x,y,z rows; files that name their points keep their names
         own = None if lm is None or names_its_points(lm) else names
         jobs.append(BatchJob(str(resolve(f)), None if lm is None else str(resolve(lm)), str(resolve(out / scan_stem(f))),
-                             units, pictures, own, tmpl))
+                             units, pictures, own, tmpl, detect))
     if names is not None and all(j.landmark_names is None for j in jobs):
         raise InputError("--landmark-names (names=) is for landmark CSV files of x,y,z rows and 3D Slicer files "
                          "of generic labels, and no scan here has one (their landmark files name their points, "
@@ -241,7 +247,7 @@ def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
                 warnings.simplefilter("ignore", UnitsWarning)
                 rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
                                        pictures=job.pictures, landmark_names=job.landmark_names,
-                                       template=job.template)
+                                       template=job.template, detect=job.detect)
             return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report,
                                warnings=tuple(said))
         except AnatofaceError as exc:
@@ -325,6 +331,28 @@ def run_batch(jobs: Sequence[BatchJob], *, scheduler: str | None = None, workers
             if cluster is not None:
                 cluster.close()
     return [results[i] for i in range(len(jobs))]
+
+
+# --- landmark detection (issue 29)
+def detection_outcomes(results: Sequence[BatchResult]) -> tuple[list[str], list[tuple[str, str]]]:
+    """The scans whose landmarks were detected, and those where detection fell back, with why.
+
+    Returns
+    -------
+    detected : list of str
+        Scan paths fitted from detected landmarks.
+    fell_back : list of (str, str)
+        Scan path and reason of each scan fitted without landmarks after detection failed.
+    """
+    detected, fell_back = [], []
+    for r in results:
+        det = r.report.get("detection") if r.ok else None
+        if det is not None and det.get("status") == "detected":
+            detected.append(r.scan)
+        elif det is not None:
+            fell_back.append((r.scan, str(det.get("reason"))))
+    return detected, fell_back
+# ---
 
 
 def summary(results: Sequence[BatchResult]) -> dict[str, Any]:

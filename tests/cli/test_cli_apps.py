@@ -362,3 +362,61 @@ def test_export_bad_options(model_dir, tmp_path):
     r = runner.invoke(app, ["export", str(tmp_path / "missing"), "-o", str(tmp_path / "y")])
     assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_batch_lists_the_scans_whose_landmark_detection_fell_back(prototype, tmp_path):
+    """A scan without a landmark file is detected on; one that shows no colour falls back and is listed."""
+    from anatoface.io import write_landmarks_json, write_ply
+
+    s = prototype.skin
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    write_ply(scans / "bare.ply", s.vertices, s.faces)  # no landmarks, no texture, no colours
+    write_ply(scans / "given.ply", s.vertices, s.faces)
+    write_landmarks_json(scans / "given.json", {n: s.vertices[i] for n, i in prototype.landmarks.items()})
+    cfg = tmp_path / "fit.toml"
+    cfg.write_text('[fit]\nlevels = "coarse"\nmax_iterations = 3\n')
+    quick = ["--scheduler", "serial", "--no-pictures", "--config", str(cfg)]
+    r = runner.invoke(app, ["batch", str(scans), "-o", str(tmp_path / "out"), *quick])
+    assert r.exit_code == 0, r.output
+    text = " ".join(r.output.split())
+    assert "landmarks detected on 0 scan(s) without a landmark file; 1 fell back to the landmark-free fit:" in text
+    assert "bare.ply: the scan has neither a texture nor vertex colours" in text and "given.ply:" not in text
+    rows = {r["scan"].rsplit("/", 1)[-1]: r for r in json.loads((tmp_path / "out" / "batch.json").read_text())
+            ["results"]}
+    assert rows["bare.ply"]["report"]["detection"]["code"] == "NO_COLOUR"
+    assert {v["source"] for v in rows["given.ply"]["report"]["landmark_sources"].values()} == {"given"}
+    assert "detection" not in rows["given.ply"]["report"]
+    # --no-detect: the landmark-free fit, nothing listed
+    r = runner.invoke(app, ["batch", str(scans / "bare.ply"), "-o", str(tmp_path / "off"), "--no-detect", *quick])
+    assert r.exit_code == 0 and "fell back" not in r.output, r.output
+    assert "detection" not in json.loads((tmp_path / "off" / "bare" / "report.json").read_text())
+    # --detect: detection on the shaded geometry, and a scan where it finds no face fails (the batch goes on)
+    r = runner.invoke(app, ["batch", str(scans / "bare.ply"), "-o", str(tmp_path / "on"), "--detect", *quick])
+    assert r.exit_code == 1 and "bare.ply: NO_FACE: no face was found" in " ".join(r.output.split()), r.output
+
+
+@pytest.mark.slow
+def test_batch_detects_the_landmarks_of_a_textured_scan(tmp_path):
+    """james (textured, its .ljson left behind) is fitted from landmarks detected on its texture."""
+    import os
+    import shutil
+
+    from anatoface.detect import available
+
+    james = __import__("pathlib").Path(os.environ["ANATOFACE_DATA"]) / "scans" / "james"
+    if not (james / "james.obj").is_file() or not available():
+        pytest.skip("needs the james scan and the detect extra")
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    for name in ("james.obj", "james.obj.mtl", "james.jpg"):  # a temporary copy without its landmark file
+        shutil.copy(james / name, scans / name)
+    cfg = tmp_path / "fit.toml"
+    cfg.write_text('[fit]\nlevels = "coarse"\nmax_iterations = 3\n')
+    r = runner.invoke(app, ["batch", str(scans), "-o", str(tmp_path / "out"), "--scheduler", "serial",
+                            "--no-pictures", "--config", str(cfg)])
+    assert r.exit_code == 0, r.output
+    assert "landmarks detected on 1 scan(s) without a landmark file; 0 fell back" in " ".join(r.output.split())
+    report = json.loads((tmp_path / "out" / "james" / "report.json").read_text())
+    assert report["detection"]["status"] == "detected" and "detect" in report["stages"]
+    assert sum(v["source"] == "detected" for v in report["landmark_sources"].values()) >= 15

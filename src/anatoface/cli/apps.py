@@ -112,6 +112,12 @@ def batch(
                                   help="Fit every scan from this skin instead of the prototype's (see reconstruct "
                                        "--template): e.g. the mean of a first batch (`anatoface stats`), to refit "
                                        "the cohort from its own mean face."),
+    detect: bool | None = typer.Option(None, "--detect/--no-detect",
+                                       help="Scans without a landmark file: detect their landmarks (default when the "
+                                            "detect extra is installed and the scan has a texture or vertex colours; "
+                                            "otherwise, or when no face is found, the landmark-free fit runs, and "
+                                            "the scan is listed at the end). --detect: a failed detection fails the "
+                                            "scan. --no-detect: fit them without landmarks."),
 ) -> None:
     """Reconstruct many scans in parallel, on this machine or an existing Dask cluster.
 
@@ -122,7 +128,7 @@ def batch(
     """
     import importlib.util
 
-    from ..batch import plan, run_batch, write_summary
+    from ..batch import detection_outcomes, plan, run_batch, write_summary
     from ..params import FitParams
 
     # every option before any work, and before the output folder exists
@@ -135,7 +141,8 @@ def batch(
     if output.exists() and not output.is_dir():
         raise InputError(f"output path {output} exists and is not a folder")
     jobs = plan(scans, output, units=units, pictures=pictures,
-                landmark_names=name_list(landmark_names, "--landmark-names"), template=template)
+                landmark_names=name_list(landmark_names, "--landmark-names"), template=template,
+                detect="auto" if detect is None else ("on" if detect else "off"))
     cfg = FitParams.from_toml(config).to_dict() if config else None
     if address is not None:
         probe_scheduler(scheduler, *address)
@@ -167,6 +174,15 @@ def batch(
                 raise
             raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {os_reason(exc)}") from None
     write_summary(results, output / "batch.json")
+    # --- landmark detection (issue 29): which scans were fitted from detected landmarks, which fell back
+    detected, fell_back = detection_outcomes(results)
+    if detected or fell_back:
+        console.print(f"landmarks detected on {len(detected)} scan(s) without a landmark file; "
+                      f"{len(fell_back)} fell back to the landmark-free fit{':' if fell_back else ''}",
+                      highlight=False)
+        for scan, why in fell_back:
+            console.print(f"  [yellow]{escape(f'{Path(scan).name}: {why}')}[/]", highlight=False, soft_wrap=True)
+    # ---
     n_ok = sum(r.ok for r in results)
     console.print(f"{n_ok}/{len(results)} scans reconstructed; summary in {escape(str(output / 'batch.json'))}")
     if n_ok < len(results):

@@ -42,6 +42,20 @@ def available() -> bool:
     return True
 
 
+def installed() -> bool:
+    """Whether mediapipe is installed, without importing it (about 3 s): a broken install passes.
+
+    Lets the fit skip detection on a scan that shows no colour without paying for the import;
+    :func:`available` is the real test.
+    """
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("mediapipe") is not None
+    except (ImportError, ValueError):  # blocked in sys.modules (None), or a broken parent package
+        return False
+
+
 @functools.lru_cache(maxsize=1)
 def _solutions():
     try:

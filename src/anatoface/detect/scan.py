@@ -116,7 +116,8 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
         raise InputError(f"`mode` should be 'auto', 'on' or 'off', got {mode!r}")
     if mode == "off":
         return None, {"status": "off", "reason": "detection was turned off"}
-    if mode == "auto" and not landmarker.available():
+    # 'auto' on a scan without colour falls back before paying for mediapipe's import (about 3 s)
+    if mode == "auto" and not landmarker.installed():
         why = "landmark detection needs the anatoface[detect] extra (mediapipe 0.10.21), not installed"
         log.info("%s; fitting without landmarks", why)
         return None, {"status": "fell_back", "reason": why, "code": "DETECTOR_UNAVAILABLE"}
