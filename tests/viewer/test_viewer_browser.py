@@ -281,3 +281,26 @@ def test_cli_landmarks_writes_page_and_screenshot(tmp_path, artifacts):
     assert '"select":"gonion_R"' in html.read_text()
     img = np.asarray(Image.open(shot).convert("RGB"))
     assert img.shape[0] > 500 and (np.abs(img[:, : img.shape[1] // 2].astype(int) - img[2, 2]).sum(axis=2) > 30).mean() > 0.05
+
+
+def test_detected_landmarks_are_their_own_layer(browser, artifacts, tmp_path):
+    """Landmarks report.json marks as detected are drawn in their own (violet) layer, the rest as before."""
+    from viewer_testdata import small_bundle
+
+    from anatoface.viewer import build_page
+
+    sources = {"a": {"source": "detected", "confidence": 0.9}, "b": {"source": "given", "confidence": None},
+               "c": {"source": "detected", "confidence": 0.4}}
+    path = tmp_path / "detected.html"
+    path.write_text(build_page(small_bundle(report={"scan_to_model_mm": {"median": 1.0},
+                                                    "landmark_sources": sources})))
+    p = Page(browser, path, artifacts)
+    try:
+        layers = p.js("window.__anatoface.layers()")
+        assert "landmarks_detected" in layers and "landmarks_scan" in layers
+        before = p.canvas("10_detected_landmarks")
+        p.js("window.__anatoface.toggle('landmarks_detected', false)")
+        assert _changed(before, p.canvas()) > 20, "hiding the detected landmarks did not change the picture"
+        assert p.errors() == []
+    finally:
+        p.page.close()

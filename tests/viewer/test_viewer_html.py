@@ -340,3 +340,15 @@ def test_a_seamless_texture_keeps_the_scans_vertices_and_normals():
     cuv[1, 0] = [0.9, 0.1]
     m = as_scan_mesh(Scan(v, f, uv=uv, corner_uv=cuv))
     assert len(m.vertices) == 5 and m.normals is None
+
+
+def test_detected_landmarks_are_flagged_for_their_own_colour():
+    """report.json's landmark_sources marks the detected scan landmarks; the page draws them violet."""
+    sources = {"a": {"source": "detected", "confidence": 0.9}, "b": {"source": "given", "confidence": None},
+               "c": {"source": "detected", "confidence": 0.41}, "z": {"source": "guessed", "confidence": None}}
+    b = small_bundle(report={"scan_to_model_mm": {"median": 1.0}, "landmark_sources": sources})
+    lm = page_data(b)["landmarks"]
+    assert lm["detected"] == [True, False, True] and lm["confidence"] == [0.9, None, 0.41]
+    assert "detected" not in page_data(small_bundle())["landmarks"]  # given landmarks only: as before
+    html = build_page(b)
+    assert "landmarks_detected" in html and "0xd070ff" in html

@@ -302,6 +302,13 @@ def _landmarks_payload(bundle: Any) -> dict[str, Any] | None:
         out["residual_mm"] = np.round(res, 3).tolist()
     if len(names) != max(len(out.get("scan", [])), len(out.get("model", []))):
         out["names"] = [f"L{i}" for i in range(max(len(out.get("scan", [])), len(out.get("model", []))))]
+    # landmarks detected on the scan's image (report.json's landmark_sources): drawn in their own colour
+    sources = (getattr(bundle, "report", None) or {}).get("landmark_sources") or {}
+    conf = [(sources.get(n) or {}).get("confidence") if (sources.get(n) or {}).get("source") == "detected"
+            else None for n in out["names"]]
+    if any(c is not None for c in conf):
+        out["detected"] = [c is not None for c in conf]
+        out["confidence"] = conf
     return out
 
 

@@ -213,9 +213,17 @@
     return inst;
   }
   if (L) {
-    if (L.scan) {
-      addLayer('landmarks_scan', 'Scan landmarks', [spheres(L.scan, 0xff8c00, scanGroup)], true, 'Landmarks');
+    // landmarks detected on the scan's image (anatoface.detect) in their own colour, the picker's violet
+    const detected = L.scan && L.detected ? L.scan.filter((p, i) => L.detected[i]) : [];
+    const given = L.scan && L.detected ? L.scan.filter((p, i) => !L.detected[i]) : L.scan;
+    if (given && given.length) {
+      addLayer('landmarks_scan', 'Scan landmarks', [spheres(given, 0xff8c00, scanGroup)], true, 'Landmarks');
       layers.landmarks_scan.color = '#ff8c00';
+    }
+    if (detected.length) {
+      addLayer('landmarks_detected', 'Detected landmarks (' + detected.length + ')',
+        [spheres(detected, 0xd070ff, scanGroup)], true, 'Landmarks');
+      layers.landmarks_detected.color = '#d070ff';
     }
     if (L.model) {
       addLayer('landmarks_model', 'Model landmarks', [spheres(L.model, 0x00e5ff, scene)], true, 'Landmarks');
@@ -358,7 +366,9 @@
 
   if (L && L.residual_mm) {
     const sec = section('Landmark residuals (mm)', false);
-    sec.append(table(L.names.map((n, i) => [n, L.residual_mm[i].toFixed(2)]), 'numbers'));
+    sec.append(table(L.names.map((n, i) => [L.detected && L.detected[i]
+      ? n + ' (detected, confidence ' + L.confidence[i].toFixed(2) + ')' : n, L.residual_mm[i].toFixed(2)]),
+    'numbers'));
   }
   if (data.report && data.report.length) section('Report').append(table(data.report, 'numbers'));
   if (data.meta && data.meta.length) section('Provenance', false).append(table(data.meta));
