@@ -294,3 +294,16 @@ def test_vertex_colours_are_rendered_when_there_is_no_texture(james):
     det = detect_landmarks(scan.vertices, scan.faces, colors=colors)
     assert det.source == "colors" and det.reason is None
     assert _errors(det.ibug68, manual)[CORNERS].max() < 4.5
+
+
+@needs_detector
+def test_the_face_mesh_is_imported_without_mediapipes_tasks_api_or_matplotlib():
+    """The lean import leaves out what mediapipe's __init__ pulls in, and `import mediapipe` still gets it all."""
+    import subprocess
+
+    code = ("import sys; from anatoface.detect import landmarker; assert landmarker.available(); "
+            "assert 'matplotlib' not in sys.modules and 'mediapipe.tasks.python' not in sys.modules, 'heavy'; "
+            "import mediapipe as mp; assert mp.__version__ == '0.10.21'; "
+            "assert mp.solutions.face_mesh is landmarker._solutions(); mp.solutions.drawing_utils; mp.tasks.vision")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]

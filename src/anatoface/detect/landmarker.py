@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import importlib
+import importlib.util
 import os
 import sys
 import threading
@@ -48,18 +50,67 @@ def installed() -> bool:
     Lets the fit skip detection on a scan that shows no colour without paying for the import;
     :func:`available` is the real test.
     """
-    import importlib.util
-
     try:
         return importlib.util.find_spec("mediapipe") is not None
     except (ImportError, ValueError):  # blocked in sys.modules (None), or a broken parent package
         return False
 
 
+def _complete_on_use(module, spec, first: tuple[str, ...] = ()) -> None:
+    """Run a package's own ``__init__`` (skipped by :func:`_import_face_mesh`) on its first missing attribute.
+
+    ``first``: its subpackages that the ``__init__`` expects imported (it deletes their names).
+    """
+    def __getattr__(name: str):
+        del module.__dict__["__getattr__"]
+        for sub in first:
+            importlib.import_module(f"{module.__name__}.{sub}")
+        spec.loader.exec_module(module)
+        return getattr(module, name)
+
+    module.__getattr__ = __getattr__
+
+
+def _import_face_mesh():
+    """``mediapipe.python.solutions.face_mesh`` without the top-level packages' ``__init__``.
+
+    ``mediapipe/__init__.py`` imports the whole tasks API and ``mediapipe.python.solutions``'s imports
+    matplotlib (for its drawing utilities): about 2.8 s of a 3 s import (``benchmarks/results_detect.md``),
+    none of which the face mesh uses. Both packages are put in ``sys.modules`` with their real specs,
+    their ``__init__`` deferred to the first use of an attribute the face mesh did not import (so
+    ``import mediapipe`` elsewhere in the process still gets all of it). Where mediapipe is imported
+    already, or the lean route fails, the ordinary import runs.
+    """
+    if "mediapipe" in sys.modules:  # imported already (or blocked: None raises ImportError)
+        from mediapipe.python.solutions import face_mesh
+
+        return face_mesh
+    try:
+        spec = importlib.util.find_spec("mediapipe")
+        if spec is None:
+            raise ImportError("No module named 'mediapipe'")
+        pkg = importlib.util.module_from_spec(spec)
+        sys.modules["mediapipe"] = pkg
+        _complete_on_use(pkg, spec, ("framework", "gpu", "modules", "util", "python", "tasks.python"))
+        python = importlib.import_module("mediapipe.python")
+        sspec = importlib.util.find_spec("mediapipe.python.solutions")
+        sol = importlib.util.module_from_spec(sspec)
+        sys.modules["mediapipe.python.solutions"] = sol
+        python.solutions = sol
+        _complete_on_use(sol, sspec)
+        return importlib.import_module("mediapipe.python.solutions.face_mesh")
+    except Exception:  # not installed, broken, or an unforeseen layout: the ordinary import decides
+        for name in [n for n in sys.modules if n == "mediapipe" or n.startswith("mediapipe.")]:
+            del sys.modules[name]
+        from mediapipe.python.solutions import face_mesh
+
+        return face_mesh
+
+
 @functools.lru_cache(maxsize=1)
 def _solutions():
     try:
-        from mediapipe.python.solutions import face_mesh
+        face_mesh = _import_face_mesh()
     except Exception as exc:  # ImportError, or a broken install (protobuf/numpy mismatch)
         raise DetectionError(
             "landmark detection needs mediapipe 0.10.21 (pip install 'anatoface[detect]'); "
