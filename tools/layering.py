@@ -3,7 +3,7 @@
 The layering (ADR 011), lowest first; a module may import its own layer's and lower layers' modules:
 
     errors, paramspec, sides, assets, fsutil  →  mesh  →  io  →  muscles, align  →  prototype  →  params
-    →  skin, identity, synth  →  model  →  reconstruct (pipeline)  →  animate  →  apps, viewer
+    →  skin, identity, synth, detect  →  model  →  reconstruct (pipeline)  →  animate  →  apps, viewer
     →  outputs, batch  →  cli
 
 Every import counts, at module top or inside a function, for the cycles and the layering.
@@ -38,7 +38,7 @@ LAYERS: dict[str, int] = {
     "muscles": 3, "align": 3,
     "prototype": 4,
     "params": 5,
-    "skin": 6, "identity": 6, "synth": 6,
+    "skin": 6, "identity": 6, "synth": 6, "detect": 6,  # detect: landmarks from the scan's image (issue 29)
     "model": 7,
     "reconstruct": 8, "pipeline": 8,
     "animate": 9,

@@ -17,11 +17,14 @@ from typing import Literal
 
 import numpy as np
 
+from ..align import umeyama
 from ..errors import DetectionError, InputError
+from ..mesh import face_areas, face_normals
+from ..prototype import load_prototype
 from ..prototype.landmarks import LANDMARK_NAMES
-from . import landmarker
 from .camera import Camera, fit_camera, frame, turn
 from .fuse import fuse_views
+from .landmarker import _solutions, face_mesh_points
 from .lift import lift_points
 from .mapping import gather, mediapipe_map
 from .raster import rasterize
@@ -212,8 +215,6 @@ def _search_frames(vertices: np.ndarray, faces: np.ndarray, forward, up) -> list
     else:
         c = vertices - vertices.mean(axis=0)
         axes = np.linalg.svd(c[:: max(1, len(c) // 5000)], full_matrices=False)[2]
-        from ..mesh import face_areas, face_normals
-
         mean_n = (face_normals(vertices, faces) * face_areas(vertices, faces)[:, None]).sum(axis=0)
         cands = [np.array([0.0, 0, 1])]  # most scanners write +z towards the camera, +y up
         for a in list(axes) + list(np.eye(3)):
@@ -264,14 +265,12 @@ class _Scene:
         buf = rasterize(self.v, self.f, cam)
         img = shade(buf, self.v, self.f, corner_uv=self.uv, texture=self.tex, colors=self.col)
         self.renders += 1
-        return buf, landmarker.face_mesh_points(img, max_faces=max_faces, min_confidence=score)
+        return buf, face_mesh_points(img, max_faces=max_faces, min_confidence=score)
 
 
 @functools.lru_cache(maxsize=1)
 def _prototype_shape() -> np.ndarray:
     """(len(_SHAPE_NAMES), 3) positions of the shape-check landmarks on the prototype skin, mm."""
-    from ..prototype import load_prototype
-
     proto = load_prototype()
     return np.array([proto.skin.vertices[proto.landmarks[n]] for n in _SHAPE_NAMES])
 
@@ -283,8 +282,6 @@ def _reject(points: np.ndarray, forward: np.ndarray, params: DetectParams) -> st
     (seen from the view it was found in), and its eye, nose and mouth points match the
     prototype's after a similarity.
     """
-    from ..align import umeyama
-
     key = list(_EYES + _MOUTH) + [_NOSE_TIP]
     if not np.isfinite(points[key]).all():
         return "its eyes, nose or mouth do not lie on the scan"
@@ -357,7 +354,7 @@ def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray 
     source, cuv, tex, col, reason = _colour_source(len(v), len(f), _corner_uv(uv, f, len(v)), texture, colors)
     if reason:
         log.warning("%s", reason)
-    landmarker._solutions()  # DETECTOR_UNAVAILABLE before any rendering
+    _solutions()  # DETECTOR_UNAVAILABLE before any rendering
     scene = _Scene(v, f, cuv, tex, col, params.image_size)
 
     # 1. search: the first view (direction x roll) that shows one face

@@ -17,7 +17,8 @@ import numpy as np
 
 from ..errors import DetectionError, InputError
 from ..prototype.landmarks import LANDMARK_NAMES
-from .api import Detection, DetectParams, detect_landmarks
+from .api import Detection, DetectParams, _colour_source, _corner_uv, detect_landmarks
+from .landmarker import installed
 
 log = logging.getLogger(__name__)
 
@@ -45,8 +46,6 @@ def _scan_inputs(scan: Any) -> tuple[Any, Any, Any, str | None]:
 
 def _shows_colour(scan: Any, uv, texture, colors) -> tuple[bool, str | None]:
     """Whether renders of the scan would show its texture or colours, else why not."""
-    from .api import _colour_source, _corner_uv
-
     f = np.asarray(scan.faces, dtype=np.int64)
     source, *_, reason = _colour_source(len(scan.vertices), len(f), _corner_uv(uv, f, len(scan.vertices)),
                                         texture, colors)
@@ -110,14 +109,12 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
     DetectionError
         With ``mode='on'``: no face, two faces, or the extra missing.
     """
-    from . import landmarker
-
     if mode not in ("auto", "on", "off"):
         raise InputError(f"`mode` should be 'auto', 'on' or 'off', got {mode!r}")
     if mode == "off":
         return None, {"status": "off", "reason": "detection was turned off"}
     # 'auto' on a scan without colour falls back before paying for mediapipe's import (about 3 s)
-    if mode == "auto" and not landmarker.installed():
+    if mode == "auto" and not installed():
         why = "landmark detection needs the anatoface[detect] extra (mediapipe 0.10.21), not installed"
         log.info("%s; fitting without landmarks", why)
         return None, {"status": "fell_back", "reason": why, "code": "DETECTOR_UNAVAILABLE"}

@@ -4,7 +4,7 @@ Between reading the scan and the alignment: with ``detect='auto'`` or ``'on'`` a
 :func:`anatoface.detect.landmarks_for_fit` renders the scan and detects its landmarks; they go on as
 a :class:`LandmarkSet` with source ``'detected'`` and the detector's confidences, or, where no face
 is found or the extra is missing (``'auto'`` only), the fit runs without landmarks and the record
-says why. The detector is imported only here and only when asked for.
+says why. mediapipe is imported only when a detection runs (:mod:`anatoface.detect.landmarker`).
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ..detect import DetectParams
+from ..detect.scan import landmarks_for_fit
 from ..errors import InputError
 from .scan import LandmarkSet, scan_arrays
 from .timer import StageTimer
@@ -53,9 +55,6 @@ def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTi
         raise InputError(f"detect should be 'auto', 'on' or 'off', got {mode!r}")
     if mode == "off":
         return None, None
-    from ..detect import DetectParams
-    from ..detect.scan import landmarks_for_fit
-
     if not hasattr(scan, "vertices"):
         v, f, _ = scan_arrays(scan)
         scan = SimpleNamespace(vertices=v, faces=f)

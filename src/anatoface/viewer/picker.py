@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from ..detect import detect_scan
 from ..errors import InputError
 from ..fsutil import atomic_write_text
 from ..io import read_scan
@@ -282,8 +283,6 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     detected: dict[str, np.ndarray] = {}
     rotation = None
     if detect and len(first) < len(LANDMARK_NAMES):
-        from ..detect import detect_scan
-
         det = detect_scan(scan)
         detected, rotation = det.landmarks(), det.rotation
     if guess and len(first) + len(set(detected) - set(first)) < len(LANDMARK_NAMES):
