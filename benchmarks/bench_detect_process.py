@@ -10,6 +10,13 @@ Tables
        and the layers): median of ``--repeat`` runs, wall and CPU seconds of the whole process (its
        rusage), and the ``detect`` stage and the total of ``report.json``.
 
+    3. The confidence weights: james fitted (default FitParams, no layers) from its detected
+       landmarks as a plain dict (every landmark's feature force at full strength) and as a
+       ``LandmarkSet`` with source ``'detected'`` and the detector's confidences, each force
+       scaled by its confidence (``reconstruct.rest_shape.weighted``), as the detect stage passes
+       them; the fitted skin's iBUG-68 vertices against james' manual points (``bench_detect.py``'s
+       measure: 41 inner points, eyebrow hair apart).
+
 It replaces the section it wrote before in ``--out`` (``benchmarks/results_detect.md``, which
 ``bench_detect.py`` writes), between its marker lines; the rest of the file is left as it was.
 
@@ -89,6 +96,29 @@ def process_times(scan: Path, repeat: int) -> dict:
             "status": rep["detection"]["status"]}
 
 
+def weights_effect() -> list[dict]:
+    """james fitted from its detected landmarks without and with their confidences as weights."""
+    import bench_detect as bd
+
+    from anatoface.detect.scan import MIN_FIT_CONFIDENCE
+    from anatoface.reconstruct import LandmarkSet, reconstruct
+
+    scan, manual = bd.load_james()
+    ict = np.asarray(json.loads((bd.DATA / "ict" / "vertex_indices.json").read_text())["idx_to_landmark_verts"],
+                     dtype=np.int64)
+    det, _, _ = bd.measure_detection(scan)
+    keep = det.confidence >= MIN_FIT_CONFIDENCE
+    names, pts, conf = tuple(n for n, k in zip(det.names, keep, strict=True) if k), det.points[keep], det.confidence[keep]
+    rows = []
+    for label, lms in (("unweighted (a dict of the same points)", dict(zip(names, pts, strict=True))),
+                       ("weighted by confidence (the detect stage's LandmarkSet)",
+                        LandmarkSet(names, pts, "detected", conf))):
+        rec = reconstruct(scan, lms, adapt_layers=False)
+        rows.append({"label": label, "n": len(names), **bd.ibug_errors(rec.vertices[ict], manual)})
+    rows[0]["conf"] = (float(conf.min()), float(np.median(conf)), float(conf.max()))
+    return rows
+
+
 def _has_cli() -> bool:
     from shutil import which
 
@@ -108,6 +138,7 @@ def main(argv=None) -> None:
     lean = import_times(True, args.repeat)
     full = import_times(False, args.repeat)
     proc = process_times(scan, args.repeat)
+    weights = weights_effect()
     cmd = "ANATOFACE_DATA=../shared/data python benchmarks/bench_detect_process.py --out benchmarks/results_detect.md"
     lines = [BEGIN, "## Whole process: detection + fit per scan", "", f"Command: `{cmd}`", "",
              f"Median of {args.repeat} fresh processes each; wall and CPU seconds.", "",
@@ -126,7 +157,15 @@ def main(argv=None) -> None:
              f"({proc['wall']:.1f} s wall for the whole process, of which the report's stages, detection "
              f"{proc['detect']:.2f} s included, take {proc['total']:.1f} s; the rest is starting Python, importing "
              "anatoface, reading the scan and its texture and writing the model folder). The lean import takes "
-             f"{full['wall'] - lean['wall']:.2f} s off each process that detects.", "", head.line(), END]
+             f"{full['wall'] - lean['wall']:.2f} s off each process that detects.", "",
+             "## Confidence weights in the fit (james, detected landmarks only)", "",
+             f"{weights[0]['n']} detected landmarks, confidences {weights[0]['conf'][0]:.2f} to "
+             f"{weights[0]['conf'][2]:.2f} (median {weights[0]['conf'][1]:.2f}). Fitted iBUG-68 vertices against "
+             "james' manual points, mm; default FitParams, no layers.", "",
+             "| landmarks | eyes | lips | nose | inner 41 | brows (hair) |", "|---|---:|---:|---:|---:|---:|"]
+    lines += [f"| {w['label']} | {w['eyes']:.2f} | {w['lips']:.2f} | {w['nose']:.2f} | {w['inner']:.2f} | "
+              f"{w['brows']:.2f} |" for w in weights]
+    lines += ["", head.line(), END]
     text = "\n".join(lines) + "\n"
     if not args.out:
         print(text)
