@@ -82,6 +82,10 @@ class BatchJob:
     data_dir : str or None
         The base-data mirror (``ANATOFACE_DATA``) of the machine that planned the batch; a
         worker without one of its own uses it when that folder exists there too.
+    detect : {'auto', 'on', 'off'}
+        Without a landmark file: detect the landmarks on the scan (the detect stage of
+        :func:`anatoface.reconstruct`; ``'auto'`` falls back to the landmark-free fit and says so in
+        the report's ``detection``, ``'on'`` fails the scan instead).
     """
 
     scan: str
@@ -92,6 +96,7 @@ class BatchJob:
     landmark_names: tuple[str, ...] | None = None
     template: str | None = None
     data_dir: str | None = None
+    detect: str = "auto"  # landmark detection (issue 29)
 
 
 @dataclass(frozen=True)
@@ -114,9 +119,10 @@ class BatchResult:
     warnings : tuple of str
         The library's warnings while this scan was processed (a turned scan, landmarks off the
         scan, a stage at its iteration cap, ...), in the order they came.
-    landmarks : {'found', 'guessed'}
-        Whether a landmark file was found beside the scan, or the fit went without one
-        (landmark-free: the pose is searched and the landmarks guessed from the fit).
+    landmarks : {'found', 'detected', 'guessed'}
+        Whether a landmark file was found beside the scan, the landmarks were detected on the
+        scan's image (the detect stage), or the fit went without any (landmark-free: the pose is
+        searched and the landmarks guessed from the fit).
     attempts : int
         Worker processes the scan took (a worker that dies is replaced and the scan retried once).
     skipped : bool
@@ -209,13 +215,14 @@ def find_landmarks(scan: Path) -> Path | None:
 
 def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None = None,
          pictures: bool = True, landmark_names: Sequence[str] | None = None,
-         template: str | Path | None = None) -> list[BatchJob]:
+         template: str | Path | None = None, detect: str = "auto") -> list[BatchJob]:
     """One job per scan file (folders are searched for scan files), outputs under ``output/<stem>``.
 
     ``landmark_names`` names the rows of landmark CSV files without names (see :class:`BatchJob`);
     landmark files that name their points (JSON, ``.ljson``, ``.pp``, CSV with a name column) keep
     their names, so one folder can mix both. ``template``: every scan is fitted from this skin
-    (:func:`anatoface.outputs.read_template`), checked here once.
+    (:func:`anatoface.outputs.read_template`), checked here once. ``detect``: for the scans
+    without a landmark file (:attr:`BatchJob.detect`).
 
     Raises
     ------
@@ -254,7 +261,7 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
         # the names are for the CSV files of bare x,y,z rows; files that name their points keep their names
         own = None if lm is None or names_its_points(lm) else names
         jobs.append(BatchJob(str(resolve(f)), None if lm is None else str(resolve(lm)), str(resolve(out / scan_stem(f))),
-                             units, pictures, own, tmpl, os.environ.get("ANATOFACE_DATA") or None))
+                             units, pictures, own, tmpl, os.environ.get("ANATOFACE_DATA") or None, detect))
     if names is not None and all(j.landmark_names is None for j in jobs):
         raise InputError("--landmark-names (names=) is for landmark CSV files of x,y,z rows and 3D Slicer files "
                          "of generic labels, and no scan here has one (their landmark files name their points, "
@@ -284,7 +291,9 @@ def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
                 warnings.simplefilter("ignore", UnitsWarning)
                 rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
                                        pictures=job.pictures, landmark_names=job.landmark_names,
-                                       template=job.template, meta={"batch_fingerprint": fp})
+                                       template=job.template, meta={"batch_fingerprint": fp}, detect=job.detect)
+            if (rec.report.get("detection") or {}).get("status") == "detected":
+                lm = "detected"
             return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report,
                                warnings=tuple(said), landmarks=lm, fingerprint=fp)
         except AnatofaceError as exc:
@@ -659,6 +668,28 @@ def _lock(journal: str | Path):
         yield
     finally:
         fh.close()
+
+
+# --- landmark detection (issue 29)
+def detection_outcomes(results: Sequence[BatchResult]) -> tuple[list[str], list[tuple[str, str]]]:
+    """The scans whose landmarks were detected, and those where detection fell back, with why.
+
+    Returns
+    -------
+    detected : list of str
+        Scan paths fitted from detected landmarks.
+    fell_back : list of (str, str)
+        Scan path and reason of each scan fitted without landmarks after detection failed.
+    """
+    detected, fell_back = [], []
+    for r in results:
+        det = r.report.get("detection") if r.ok else None
+        if det is not None and det.get("status") == "detected":
+            detected.append(r.scan)
+        elif det is not None:
+            fell_back.append((r.scan, str(det.get("reason"))))
+    return detected, fell_back
+# ---
 
 
 def summary(results: Sequence[BatchResult], *, pending: Sequence[str] = ()) -> dict[str, Any]:

@@ -41,7 +41,7 @@ from .mesh import vertex_normals
 from .model import ModelBundle, is_bundle, json_default, model_file, stored_path
 from .params import FitParams
 from .prototype import load_prototype
-from .prototype.ibug68 import ibug68_contour_points, ibug68_indices
+from .prototype.ibug68 import FIT_CONTOURS_LEFT_OUT, ibug68_contour_points, ibug68_indices
 from .reconstruct import reconstruct
 
 log = logging.getLogger(__name__)
@@ -251,9 +251,10 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         are relative to the model folder (and the file name alone under ``scan``/``landmarks``),
         so a folder can be shared without revealing where its inputs lay.
     detect : {'off', 'auto', 'on'}
-        Without ``landmarks_path``: detect landmarks on the scan (:func:`anatoface.detect.landmarks_for_fit`;
-        ``'auto'`` falls back to the landmark-free fit when no face is found or the extra is
-        missing, ``'on'`` raises). ``report.json`` then has ``detection`` and ``landmark_sources``.
+        Without ``landmarks_path``: the detect stage of :func:`anatoface.reconstruct` (``'auto'``
+        falls back to the landmark-free fit when no face is found or the extra is missing, ``'on'``
+        raises). ``report.json`` then has ``detection``, and ``landmark_sources`` whenever
+        landmarks were given or detection was tried.
 
     Returns
     -------
@@ -279,22 +280,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         landmarks_path, units=units, names=landmark_names, space=scan.space)
     if params is None:
         params = FitParams.from_dict(config) if config else FitParams()
-    # --- landmark detection (issue 29): landmarks from the scan's own image when none are given
-    detection = None
-    if lms is None and detect != "off":
-        from .detect.scan import landmarks_for_fit
-
-        lms, detection = landmarks_for_fit(scan, mode=detect)
-    # ---
     rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl,
-                      contours=contours)
-    if detect != "off" or landmarks_path is not None:
-        from .detect.scan import landmark_sources
-
-        rec.report["landmark_sources"] = landmark_sources(None if landmarks_path is None else rec.landmark_names,
-                                                          detection)
-        if detection is not None:
-            rec.report["detection"] = detection
+                      detect=detect, contours=contours)
 
     def keep(p):  # relative to the model folder, or absolute on request (absolute_paths)
         return stored_path(p, output, absolute=absolute_paths)
@@ -312,10 +299,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     return rec
 
 
-#: iBUG-68 contours a landmark file's points do not constrain: the nose bridge is no line to slide along, and the
-#: jaw points of a 3D mark-up trace the silhouette of the annotator's view, not a line on the skin
-#: (benchmarks/results_real.md: with the jaw james's held-out points got worse, without it slightly better)
-FILE_CONTOURS_LEFT_OUT = ("nose_bridge", "jaw")
+#: iBUG-68 contours a landmark file's points do not constrain (:data:`anatoface.prototype.ibug68.FIT_CONTOURS_LEFT_OUT`)
+FILE_CONTOURS_LEFT_OUT = FIT_CONTOURS_LEFT_OUT
 
 
 def ibug68_file_contours(path: str | Path, *, units: str | None = None, names: Sequence[str] | None = None,

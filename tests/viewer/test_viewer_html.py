@@ -363,3 +363,15 @@ def test_ibug68_points_of_a_prototype_skin(prototype):
     data = page_data(b)
     np.testing.assert_allclose(data["ibug68"], prototype.skin.vertices[ibug68_indices()] + [0, 0, 1.0], atol=1e-3)
     assert "iBUG-68 (model)" in build_page(b)
+
+
+def test_detected_landmarks_are_flagged_for_their_own_colour():
+    """report.json's landmark_sources marks the detected scan landmarks; the page draws them violet."""
+    sources = {"a": {"source": "detected", "confidence": 0.9}, "b": {"source": "given", "confidence": None},
+               "c": {"source": "detected", "confidence": 0.41}, "z": {"source": "guessed", "confidence": None}}
+    b = small_bundle(report={"scan_to_model_mm": {"median": 1.0}, "landmark_sources": sources})
+    lm = page_data(b)["landmarks"]
+    assert lm["detected"] == [True, False, True] and lm["confidence"] == [0.9, None, 0.41]
+    assert "detected" not in page_data(small_bundle())["landmarks"]  # given landmarks only: as before
+    html = build_page(b)
+    assert "landmarks_detected" in html and "0xd070ff" in html

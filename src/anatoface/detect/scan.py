@@ -17,7 +17,8 @@ import numpy as np
 
 from ..errors import DetectionError, InputError
 from ..prototype.landmarks import LANDMARK_NAMES
-from .api import Detection, DetectParams, detect_landmarks
+from .api import Detection, DetectParams, _colour_source, _corner_uv, detect_landmarks
+from .landmarker import installed
 
 log = logging.getLogger(__name__)
 
@@ -32,20 +33,19 @@ def _scan_inputs(scan: Any) -> tuple[Any, Any, Any, str | None]:
     if getattr(scan, "faces", None) is None:
         raise InputError("landmark detection renders the scan's surface: it needs faces (got a point cloud)")
     texture, why = None, None
-    try:
-        texture = scan.texture_array()
+    try:  # a bare (vertices, faces) scan of the API has neither texture nor colours
+        texture = scan.texture_array() if hasattr(scan, "texture_array") else None
     except InputError as exc:  # a corrupt or unreadable image file
         why = str(exc)
-    uv = scan.corner_uv if scan.corner_uv is not None else scan.uv
+    uv = getattr(scan, "corner_uv", None)
+    uv = uv if uv is not None else getattr(scan, "uv", None)
     if texture is None and why is None and uv is not None:
         why = "the scan has texture coordinates but no texture image (missing file?)"
-    return uv, texture, scan.colors, why
+    return uv, texture, getattr(scan, "colors", None), why
 
 
 def _shows_colour(scan: Any, uv, texture, colors) -> tuple[bool, str | None]:
     """Whether renders of the scan would show its texture or colours, else why not."""
-    from .api import _colour_source, _corner_uv
-
     f = np.asarray(scan.faces, dtype=np.int64)
     source, *_, reason = _colour_source(len(scan.vertices), len(f), _corner_uv(uv, f, len(scan.vertices)),
                                         texture, colors)
@@ -109,13 +109,12 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
     DetectionError
         With ``mode='on'``: no face, two faces, or the extra missing.
     """
-    from . import landmarker
-
     if mode not in ("auto", "on", "off"):
         raise InputError(f"`mode` should be 'auto', 'on' or 'off', got {mode!r}")
     if mode == "off":
         return None, {"status": "off", "reason": "detection was turned off"}
-    if mode == "auto" and not landmarker.available():
+    # 'auto' on a scan without colour falls back before paying for mediapipe's import (about 3 s)
+    if mode == "auto" and not installed():
         why = "landmark detection needs the anatoface[detect] extra (mediapipe 0.10.21), not installed"
         log.info("%s; fitting without landmarks", why)
         return None, {"status": "fell_back", "reason": why, "code": "DETECTOR_UNAVAILABLE"}

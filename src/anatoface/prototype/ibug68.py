@@ -68,6 +68,12 @@ IBUG68_CONTOURS: dict[str, tuple[int, ...]] = {
     "lower_lip_inner": (64, 65, 66, 67, 60),
 }
 
+#: contours a fit takes no constraint from, whether the points come from a landmark file or the detector:
+#: the nose bridge is no line to slide along, and the jaw points trace the silhouette of a view (the
+#: annotator's or the detector's), not a line on the skin (benchmarks/results_real.md: with the jaw,
+#: james's held-out points got worse; without it slightly better)
+FIT_CONTOURS_LEFT_OUT = ("nose_bridge", "jaw")
+
 
 def region_of(index: int) -> str:
     """The region (a key of :data:`IBUG68_REGIONS`) of an iBUG-68 point.
@@ -208,5 +214,5 @@ def prototype_contour_paths() -> dict[str, np.ndarray]:
     return {k: v.copy() for k, v in _cached_paths(None if m is None else str(m)).items()}
 
 
-__all__ = ["IBUG68_CONTOURS", "IBUG68_POINT_NAMES", "IBUG68_REGIONS", "N_IBUG68", "contour_polylines",
+__all__ = ["FIT_CONTOURS_LEFT_OUT", "IBUG68_CONTOURS", "IBUG68_POINT_NAMES", "IBUG68_REGIONS", "N_IBUG68", "contour_polylines",
            "ibug68_contour_points", "ibug68_definitions", "ibug68_indices", "prototype_contour_paths", "region_of"]

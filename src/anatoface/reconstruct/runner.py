@@ -14,6 +14,7 @@ from ..params import FitParams, ReconstructParams
 from ..prototype import load_prototype
 from ..skin.fit import Progress, fit_skin
 from .align import POOR_POSE, Similarity, align
+from .detect import DetectMode, detect_stage
 from .finish import finish, relax
 from .layers import adapt_layers
 from .measure import contour_residuals, measure
@@ -25,6 +26,8 @@ from .scan import (
     ScanIndexes,
     contour_set,
     landmark_set,
+    landmark_sources,
+    parse_landmarks,
 )
 from .template import template_prototype
 from .timer import StageTimer
@@ -36,45 +39,45 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
                 params: FitParams | ReconstructParams | None = None, progress: Progress | None = None,
                 adapt_layers: bool = True, rng: np.random.Generator | int | None = 0,
                 template: np.ndarray | None = None, prototype=None, contours: Mapping[str, Any] | ContourSet | None = None,
-                contour_weights: Mapping[str, Any] | None = None) -> Reconstruction:
-    """Fit the prototype skin to a range scan.
+                contour_weights: Mapping[str, Any] | None = None, detect: DetectMode = "off",
+                detect_params: Any | None = None) -> Reconstruction:
+    """Fit the prototype skin to a range scan: detect → align → rest shape → fit → finish → measure → layers.
 
     Parameters
     ----------
     scan : Scan, (vertices, faces) pair, or (N, 3) array
-        The scan in mm: an :class:`anatoface.io.scans.Scan` (anything with ``vertices``,
-        ``faces`` and optionally ``normals``), a ``(vertices (N, 3), faces (F, 3) or None)``
-        pair, or a bare point cloud.
+        The scan in mm: an :class:`anatoface.io.scans.Scan` (``vertices``, ``faces``, optionally
+        ``normals``, a texture or colours), a ``(vertices (N, 3), faces (F, 3) or None)`` pair, or a point cloud.
     landmarks : dict of str to (3,) array_like, mm, LandmarkSet, or None
-        Scan positions of prototype landmarks (any subset of ≥ 3 of the 23 names;
-        entries with NaN are skipped), or a :class:`LandmarkSet` (a detector's, with its source and
-        confidences). ``None``: the pose is searched (``AlignParams.pose_search``: every
-        axis-aligned orientation, multi-start ICP; the report's ``alignment.pose_search`` scores it),
-        rigid ICP with scale aligns the prototype, and a second fit starts from the first one's
-        landmark vertices (``AlignParams.landmark_free_refit``); the scan must be in mm.
+        Scan positions of ≥ 3 of the 23 prototype landmarks (NaN entries skipped), or a
+        :class:`LandmarkSet` (source, confidences, contours). ``None``: detected (``detect``), else
+        the pose is searched (``AlignParams.pose_search``) and a second fit starts from the first
+        one's landmark vertices (``AlignParams.landmark_free_refit``); the scan must be in mm.
     params : FitParams or ReconstructParams, optional
     progress : callable, optional
-        ``progress(stage, iteration, cap, info)``; stage ``'align'``, the fit stages and ``'layers'``.
+        ``progress(stage, iteration, cap, info)``; stages ``'detect'``, ``'align'``, the fit's, ``'layers'``.
     adapt_layers : bool
-        Adapt the muscle and skull layers to the fitted skin (skipped with a warning when
-        the adaptation fails on a degenerate fit).
+        Adapt the muscle and skull layers to the fitted skin (skipped with a warning on a degenerate fit).
     rng : Generator or int, optional
         Seed for subsampling.
     template : (V, 3) float64, mm, optional
-        A skin shape in the prototype's topology and vertex order to fit instead of the
-        prototype's own: the mean face of a population (``anatoface stats``), or an earlier
-        fit of the same person. Any frame (it is moved rigidly onto the prototype first). The
-        fit starts from it and its elastic forces hold its tangential layout, so faces fitted
-        from one template share its layout; the muscle and skull layers are still adapted from
-        the prototype. ``report['template']`` says how far it lies from the prototype. Not with
-        the identity prior (``identity_modes``), which models faces from the prototype's own.
+        A skin in the prototype's topology to fit instead (a population's mean from ``anatoface stats``,
+        a person's earlier fit), in any frame; its elastic forces hold its layout. ``report['template']``
+        says how far it lies from the prototype. Not with the identity prior (``identity_modes``).
     prototype : Prototype, optional
         The layered head to fit (default :func:`anatoface.prototype.load_prototype`).
     contours : dict of str to (P, 3) array_like, mm, or ContourSet, optional
-        Scan points on iBUG-68 feature lines (:class:`ContourSet`; a :class:`LandmarkSet` may carry its own):
-        the skin is held across each line, free along it; ``report['contours']``. Needs ``landmarks``.
+        Scan points on iBUG-68 feature lines: the skin is held across each line, free along it
+        (``report['contours']``). Needs ``landmarks``.
     contour_weights : dict of str to (P,) array_like, optional
         Their confidences in [0, 1] (default 1).
+    detect : {'off', 'auto', 'on'}
+        Without ``landmarks``: the detect stage (:func:`.detect.detect_stage`, the ``anatoface[detect]``
+        extra) finds them on the scan's image, with their confidences and the detector's contours.
+        ``'auto'`` falls back to the landmark-free fit (no extra, no texture or colours, no face; said
+        in ``report['detection']``), ``'on'`` raises. ``report['landmark_sources']`` says per landmark
+        where it came from.
+    detect_params : DetectParams, optional
 
     Returns
     -------
@@ -83,13 +86,13 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
     Raises
     ------
     InputError
-        Empty scan, NaN points, fewer than 3 landmarks, unknown landmark names,
-        landmarks far off the scan (most of them, or all but two; a minority off the scan is
-        kept with a warning in ``report['alignment']``), scale implying other units, a
-        ``template`` of the wrong shape or size or that is no face in the prototype's topology, bad contours.
+        Empty scan, NaN points, fewer than 3 or unknown landmarks, landmarks far off the scan, a scale
+        implying other units, a bad ``template`` or bad contours.
+    DetectionError
+        With ``detect='on'``: no face, two faces, no usable texture, or the extra missing.
     FitError
-        Degenerate landmarks (``DEGENERATE_INPUT``), no data found (``INSUFFICIENT_DATA``),
-        divergence (``NON_CONVERGENCE``).
+        Degenerate landmarks (``DEGENERATE_INPUT``), no data (``INSUFFICIENT_DATA``), divergence
+        (``NON_CONVERGENCE``).
 
     Examples
     --------
@@ -100,18 +103,35 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
     >>> float(abs(r.vertices - p.skin.vertices).max()) < 0.1    # doctest: +SKIP
     True
     """
+    return _run(scan, landmarks, params, progress, adapt_layers, rng, template, prototype,
+                contour_set(contours, contour_weights, with_landmarks=landmarks is not None), detect, detect_params)
+
+
+def _run(scan: Any, landmarks, params, progress: Progress | None, adapt_layers: bool, rng, template, prototype,
+         cset: ContourSet | None, detect: DetectMode, detect_params: Any | None) -> Reconstruction:
+    """:func:`reconstruct`'s stages, its arguments checked and converted."""
     params = params.flat() if isinstance(params, ReconstructParams) else params
     params = params if params is not None else FitParams()
     if not isinstance(params, FitParams):
         raise InputError(f"params should be a FitParams or a ReconstructParams, got {type(params).__name__}")
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     base = prototype if prototype is not None else load_prototype()
-    cset = contour_set(contours, contour_weights, with_landmarks=landmarks is not None)  # issue 29
     proto, tinfo = (base, None) if template is None else template_prototype(base, template, params)
+    timer = StageTimer(progress)
+    detection = None
+    if landmarks is None:
+        landmarks, detection = detect_stage(scan, detect, detect_params, timer)
     if landmarks is None and params.landmark_free_refit:
-        return _refit(base, proto, scan, params, progress, adapt_layers, rng, tinfo)
-    return fit(base, proto, scan, landmarks, params, progress=progress, layers=adapt_layers, rng=rng,
-               template_info=tinfo, contours=cset)
+        rec = _refit(base, proto, scan, params, progress, adapt_layers, rng, tinfo, timer)
+    else:
+        rec = fit(base, proto, scan, landmarks, params, progress=progress, layers=adapt_layers, rng=rng,
+                  template_info=tinfo, timer=timer, contours=cset)
+    if landmarks is None and detection is None:
+        return rec
+    # where each landmark came from: the landmarks as the fit took them (parsed again; they passed)
+    used = parse_landmarks(landmarks, proto.landmarks)
+    report = rec.fit_report.replace(landmark_sources=landmark_sources(used, proto.landmarks), detection=detection)
+    return dataclasses.replace(rec, report=report.to_dict(), fit_report=report)
 
 
 def fit(base, proto, scan: Any, landmarks, params: FitParams, *, progress: Progress | None, layers: bool,
@@ -174,12 +194,16 @@ def _warn_if_capped(res, params: FitParams) -> None:
                     res.stages[-1].name, params.max_iterations, res.stages[-1].residual_mm)
 
 
+#: stages before the first fit of a landmark-free fit: not prefixed ``first-``
+_OWN_STAGES = ("detect",)
+
 #: what the report says of the landmarks of a landmark-free fit
 _ESTIMATED = "none given: estimated by a first fit without landmarks"
 
 
 def _refit(base, proto, scan: Any, params: FitParams, progress: Progress | None, layers: bool,
-           rng: np.random.Generator, template_info: dict | None) -> Reconstruction:
+           rng: np.random.Generator, template_info: dict | None, timer: StageTimer | None = None
+           ) -> Reconstruction:
     """A fit without landmarks, then :func:`fit` again from the first one's landmark vertices.
 
     The second fit warps its rest shape to those estimated landmarks, as a fit with landmarks
@@ -187,13 +211,16 @@ def _refit(base, proto, scan: Any, params: FitParams, progress: Progress | None,
     to the prototype's proportions; it puts no landmark forces on the full level
     (``fine_feature_scale`` 0), so the data alone decide there. The first fit keeps its
     tangential relaxation (it places the landmark vertices better). The report keeps the first
-    fit's alignment and stages (``first-…``) and lists no landmark residuals.
+    fit's alignment and stages (``first-…``; an earlier ``detect`` stage keeps its name) and lists
+    no landmark residuals. ``timer``: the reconstruction's, if a stage ran before (detection).
     """
     def first_progress(stage: str, it: int, cap: int, info: dict) -> None:
         if progress is not None:
             progress(f"first-{stage}", it, cap, info)
 
-    first_timer = StageTimer(first_progress)  # its index stage includes indexing the scan both fits query
+    # its index stage includes indexing the scan both fits query
+    first_timer = timer if timer is not None else StageTimer()
+    first_timer.progress = first_progress
     indexes = ScanIndexes.build(scan, params, rng)
     first = fit(base, proto, scan, None, params, progress=first_progress, layers=False, rng=rng, indexes=indexes,
                 template_info=template_info, timer=first_timer)
@@ -217,7 +244,7 @@ def _refit(base, proto, scan: Any, params: FitParams, progress: Progress | None,
         alignment["scan_normals_turned"] = True
     if pose is not None:
         alignment["pose_search"] = pose
-    stages = {**{f"first-{k}": v for k, v in first.stages.items()}, **second.stages}
+    stages = {**{k if k in _OWN_STAGES else f"first-{k}": v for k, v in first.stages.items()}, **second.stages}
     report = second.fit_report.replace(alignment=alignment, landmark_residuals_mm={}, landmark_residual_mean_mm=None,
                                        stages=stages, seconds=first_timer.seconds)
     return dataclasses.replace(second, landmark_names=(), landmarks_scan=np.zeros((0, 3)),
