@@ -455,12 +455,14 @@ def test_texture_alpha_marks_real_texels(model_dir, textured_scan, tmp_path):
     from PIL import Image
 
     out = tmp_path / "tex.png"
-    r = runner.invoke(app, ["texture", str(model_dir), "-o", str(out), "--height", "64", "--alpha"])
+    r = runner.invoke(app, ["texture", str(model_dir), "--scan", str(textured_scan[0]), "-o", str(out), "--height", "64",
+                            "--alpha"])
     assert r.exit_code == 0, r.output
     img = np.asarray(Image.open(out))
     assert img.shape == (64, 128, 4) and set(np.unique(img[..., 3])) <= {0, 255}
     assert 0 < (img[..., 3] == 255).mean() < 1
-    r = runner.invoke(app, ["texture", str(model_dir), "-o", str(tmp_path / "t.jpg"), "--alpha"])
+    r = runner.invoke(app, ["texture", str(model_dir), "--scan", str(textured_scan[0]), "-o", str(tmp_path / "t.jpg"),
+                            "--alpha"])
     assert r.exit_code == 2 and "--alpha needs an image format with an alpha channel" in r.output
 
 

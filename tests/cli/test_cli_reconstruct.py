@@ -135,7 +135,7 @@ def test_template_from_a_model_folder_a_mesh_and_a_shape_model(files, tmp_path, 
         report = json.loads((out / "report.json").read_text())
         assert report["template"]["rms_from_prototype_mm"] < 1.0
         assert report["scan_to_model_mm"]["median"] < 0.1
-        assert ModelBundle.load(out).meta["template"] == str(template)
+        assert ModelBundle.load(out).meta["template"] == template.name  # the file name alone (issue 33: no local paths)
     # the template's folder is an input: a fit into it is refused before any work
     res = runner.invoke(app, [*args, "-o", str(first), "--template", str(first)])
     assert res.exit_code == 2 and "template" not in json.loads((first / "report.json").read_text())

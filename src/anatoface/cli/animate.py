@@ -126,7 +126,12 @@ def read_activations(path: Path) -> dict[str, float]:
         raise InputError(f"no activations file at {path}")
     if path.is_dir():
         raise InputError(f"--activations {path} is a folder; give the .json that 'anatoface capture' wrote")
-    doc = load_json(path, what="activations file")
+    try:
+        doc = load_json(path, what="activations file")
+    except InputError as exc:  # say what the file should have been
+        if ": not valid JSON (" not in str(exc):
+            raise
+        raise InputError(str(exc).replace(": not valid JSON (", ": not a JSON activations file (", 1)) from None
     acts = doc.get("activations", doc) if isinstance(doc, dict) else doc
     if not isinstance(acts, dict) or not acts:
         raise InputError(f"{path} should hold an object of control names to levels (or capture's 'activations')")
