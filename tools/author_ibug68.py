@@ -1,7 +1,7 @@
 """Author the iBUG-68 prototype landmark set as ICT skin vertex indices.
 
-Run once by a developer (``python tools/author_ibug68.py``); it writes
-``src/anatoface/prototype/data/ibug68.json``. The positions are ICT-FaceKit's own
+Run once by a developer (``python tools/author_ibug68.py``); it writes the definitions into
+``src/anatoface/prototype/data/ibug68.json``. The positions (read at run time, not stored) are ICT-FaceKit's own
 Multi-PIE-68 vertices (``idx_to_landmark_verts`` in the fetched asset
 ``ict/vertex_indices.json``), which follow the iBUG-300W mark-up (Sagonas et al. 2013);
 the prototype skin's vertex ``i`` is ICT vertex ``i``. The definitions are written
@@ -66,13 +66,13 @@ for k, what in enumerate(inner):
     DEF[60 + k] = f"lips, inner contour (where the lips meet): {what}"
 
 out = {
-    "_comment": ("iBUG-68 (iBUG-300W mark-up, Sagonas et al. 2013) as prototype skin vertex indices (= ICT-FaceKit "
-                 "vertex ids), taken from ICT-FaceKit's Multi-PIE-68 vertices (ict/vertex_indices.json, "
-                 "idx_to_landmark_verts); authored by tools/author_ibug68.py. 0-based; _R/_L the subject's right/left "
-                 "(-x/+x). Points 17-26 mark eyebrow hair on a scan."),
-    "vertices": [int(i) for i in ids],
+    "_comment": ("iBUG-68 (iBUG-300W mark-up, Sagonas et al. 2013): the written definition of each point, in iBUG "
+                 "order, authored by tools/author_ibug68.py. The points' prototype skin vertices are ICT-FaceKit's "
+                 "own Multi-PIE-68 vertices, read at run time from the fetched asset ict/vertex_indices.json "
+                 "(idx_to_landmark_verts); ICT's data is not copied here. _R/_L the subject's right/left (-x/+x). "
+                 "Points 17-26 mark eyebrow hair on a scan."),
     "definitions": [DEF[i] for i in range(68)],
 }
 path = Path(__file__).resolve().parents[1] / "src/anatoface/prototype/data/ibug68.json"
-path.write_text(json.dumps(out, indent=1) + "\n")
+path.write_text(json.dumps(out, indent=1, ensure_ascii=False) + "\n")
 print(f"wrote {path}")

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Regenerate the README pictures into docs/images/. The two the README shows (prototype.png,
-# preview.png) are committed, palette-quantised to stay under 300 kB (issue 31); the others are
+# Regenerate the README pictures into docs/images/. The three the README shows (prototype.png,
+# preview.png, expressions.png) are committed, palette-quantised to stay under 300 kB (issue 31); the others are
 # not. They are renders of the credited base assets and sample scan, which stay out of the repository.
 # Needs the assets (pinned downloads, or ANATOFACE_DATA) and, for the viewer screenshot,
 # Debian's chromium + the playwright Python package.

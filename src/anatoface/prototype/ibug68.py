@@ -89,10 +89,24 @@ def region_of(index: int) -> str:
 
 @functools.lru_cache(maxsize=1)
 def _raw() -> dict:
+    """The authored definitions, and the 68 vertices from ICT-FaceKit's fetched ``vertex_indices.json``."""
     raw = json.loads(resources.files("anatoface.prototype").joinpath("data/ibug68.json").read_text())
-    if len(raw["vertices"]) != N_IBUG68 or len(raw["definitions"]) != N_IBUG68:
-        raise ValueError("prototype/data/ibug68.json: expected 68 vertices and 68 definitions")
-    return raw
+    if len(raw["definitions"]) != N_IBUG68:
+        raise ValueError("prototype/data/ibug68.json: expected 68 definitions")
+    return {**raw, "vertices": _ict_vertices()}
+
+
+@functools.lru_cache(maxsize=2)
+def _ict_vertices_at(path: str) -> tuple[int, ...]:
+    ids = json.loads(open(path, encoding="utf-8").read())["idx_to_landmark_verts"]
+    if len(ids) != N_IBUG68:
+        raise ValueError(f"{path}: expected 68 Multi-PIE-68 landmark vertices, got {len(ids)}")
+    return tuple(int(i) for i in ids)
+
+
+def _ict_vertices() -> tuple[int, ...]:
+    """ICT-FaceKit's Multi-PIE-68 vertex ids (= prototype skin vertices), from the pinned asset."""
+    return _ict_vertices_at(str(assets.fetch("ict/vertex_indices.json")))
 
 
 def ibug68_indices() -> np.ndarray:
