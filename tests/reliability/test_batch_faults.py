@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from .procs import descendants, kill_tree, wait_gone, wait_journal
+from .procs import alive, descendants, kill_tree, wait_gone, wait_journal
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")]
 
@@ -180,3 +180,60 @@ def test_a_real_dask_cluster_survives_a_dead_worker(scans, tmp_path):
         for p in reversed(procs):
             kill_tree(p.pid)
             p.wait(10)
+
+
+# --- the default scheduler: a local Dask cluster (LocalCluster) started by the batch itself
+def _default_batch_running(scans: Path, out: Path) -> tuple[subprocess.Popen, dict, set[int]]:
+    """``anatoface batch`` with no ``--scheduler``, once its journal records a finished scan.
+
+    Returns the process, that journal, and every process below it then (the cluster's workers).
+    """
+    pytest.importorskip("dask.distributed")
+    proc = _batch(scans, out, "--workers", "2")
+    first = wait_journal(out / "batch.json", ok_at_least=1, timeout_s=400, proc=proc)
+    kids = descendants(proc.pid)
+    assert kids, "the local Dask cluster should have worker processes"
+    return proc, first, kids
+
+
+def test_default_scheduler_sigkill_leaves_no_process_and_a_rerun_resumes(scans, tmp_path):
+    out = tmp_path / "out"
+    proc, first, kids = _default_batch_running(scans, out)
+    try:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        t0 = time.monotonic()
+        left = wait_gone(kids, 5.0)
+        assert not left, f"processes {left} of the local Dask cluster outlived the killed batch"
+        assert time.monotonic() - t0 <= 5.0
+    finally:
+        kill_tree(proc.pid)
+        for p in alive(kids):
+            kill_tree(p)
+    json.loads((out / "batch.json").read_text())  # still valid JSON after the kill
+    done_before = {Path(r["scan"]).name for r in first["results"] if r["ok"]}
+    code, err = _finish(_batch(scans, out, "--workers", "2"))
+    assert code == 0, err
+    rows = _rows(out)
+    assert len(rows) == 4 and all(r["ok"] for r in rows.values())
+    for name in done_before:
+        assert rows[name]["skipped"], f"{name} was fitted again after it completed"
+    assert all((out / Path(n).stem / "model.npz").is_file() for n in rows)
+    assert not [e.name for e in out.iterdir() if e.name.startswith(".f")], "temp folders left behind"
+
+
+def test_default_scheduler_sigterm_stops_the_cluster_and_writes_the_journal(scans, tmp_path):
+    out = tmp_path / "out"
+    proc, _, kids = _default_batch_running(scans, out)
+    try:
+        proc.send_signal(signal.SIGTERM)
+        code, err = _finish(proc, 30)
+        assert code == 128 + signal.SIGTERM, err
+        assert "batch stopped by SIGTERM" in err and "Traceback" not in err
+        assert not wait_gone(kids, 5.0)
+    finally:
+        kill_tree(proc.pid)
+        for p in alive(kids):
+            kill_tree(p)
+    doc = json.loads((out / "batch.json").read_text())
+    assert doc["ok"] >= 1 and doc["scans"] == 4 and len(doc["pending"]) == 4 - len(doc["results"])
