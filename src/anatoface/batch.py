@@ -527,6 +527,8 @@ def _run_dask(todo: list[tuple[int, BatchJob]], config: dict | None, scheduler: 
 
     cluster = None
     if scheduler is None:
+        # the cluster's worker processes exit when this process dies, even by SIGKILL: Dask spawns each
+        # with a pipe only this process holds and exits it at EOF (tests/reliability/test_batch_faults.py)
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)
     else:
