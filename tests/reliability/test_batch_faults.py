@@ -65,17 +65,26 @@ def test_sigkill_of_the_main_process_stops_its_workers_and_a_rerun_resumes(scans
         first = wait_journal(out / "batch.json", ok_at_least=1, timeout_s=400, proc=proc)
         kids = descendants(proc.pid)
         assert kids, "the batch should have worker processes"
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(10)
-        t0 = time.monotonic()
-        left = wait_gone(kids, 5.0)
-        assert not left, f"workers {left} outlived the killed batch"
-        assert time.monotonic() - t0 <= 5.0
+        _sigkill_and_check_gone(proc, kids)
     finally:
         kill_tree(proc.pid)
+    _check_rerun_resumes(scans, out, first, "--scheduler", "processes", "--workers", "2")
+
+
+def _sigkill_and_check_gone(proc: subprocess.Popen, kids: set[int]) -> None:
+    """SIGKILL the batch's main process; none of ``kids`` may outlive it by more than 5 s."""
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(10)
+    t0 = time.monotonic()
+    left = wait_gone(kids, 5.0)
+    assert not left, f"processes {left} of the batch outlived its killed main process"
+    assert time.monotonic() - t0 <= 5.0
+
+
+def _check_rerun_resumes(scans: Path, out: Path, first: dict, *options: str) -> None:
+    """Rerun the batch: finished scans (in the journal ``first``) kept, the rest fitted, every temp folder gone."""
     done_before = {Path(r["scan"]).name for r in first["results"] if r["ok"]}
-    # the rerun: finished scans kept, the rest fitted, every temp folder gone
-    code, err = _finish(_batch(scans, out, "--scheduler", "processes", "--workers", "2"))
+    code, err = _finish(_batch(scans, out, *options))
     assert code == 0, err
     rows = _rows(out)
     assert len(rows) == 4 and all(r["ok"] for r in rows.values())
@@ -200,26 +209,13 @@ def test_default_scheduler_sigkill_leaves_no_process_and_a_rerun_resumes(scans, 
     out = tmp_path / "out"
     proc, first, kids = _default_batch_running(scans, out)
     try:
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(10)
-        t0 = time.monotonic()
-        left = wait_gone(kids, 5.0)
-        assert not left, f"processes {left} of the local Dask cluster outlived the killed batch"
-        assert time.monotonic() - t0 <= 5.0
+        _sigkill_and_check_gone(proc, kids)
     finally:
         kill_tree(proc.pid)
         for p in alive(kids):
             kill_tree(p)
     json.loads((out / "batch.json").read_text())  # still valid JSON after the kill
-    done_before = {Path(r["scan"]).name for r in first["results"] if r["ok"]}
-    code, err = _finish(_batch(scans, out, "--workers", "2"))
-    assert code == 0, err
-    rows = _rows(out)
-    assert len(rows) == 4 and all(r["ok"] for r in rows.values())
-    for name in done_before:
-        assert rows[name]["skipped"], f"{name} was fitted again after it completed"
-    assert all((out / Path(n).stem / "model.npz").is_file() for n in rows)
-    assert not [e.name for e in out.iterdir() if e.name.startswith(".f")], "temp folders left behind"
+    _check_rerun_resumes(scans, out, first, "--workers", "2")
 
 
 def test_default_scheduler_sigterm_stops_the_cluster_and_writes_the_journal(scans, tmp_path):
