@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from .procs import descendants, kill_tree, wait_gone, wait_journal
+from .procs import alive, descendants, kill_tree, wait_gone, wait_journal
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")]
 
@@ -65,17 +65,26 @@ def test_sigkill_of_the_main_process_stops_its_workers_and_a_rerun_resumes(scans
         first = wait_journal(out / "batch.json", ok_at_least=1, timeout_s=400, proc=proc)
         kids = descendants(proc.pid)
         assert kids, "the batch should have worker processes"
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(10)
-        t0 = time.monotonic()
-        left = wait_gone(kids, 5.0)
-        assert not left, f"workers {left} outlived the killed batch"
-        assert time.monotonic() - t0 <= 5.0
+        _sigkill_and_check_gone(proc, kids)
     finally:
         kill_tree(proc.pid)
+    _check_rerun_resumes(scans, out, first, "--scheduler", "processes", "--workers", "2")
+
+
+def _sigkill_and_check_gone(proc: subprocess.Popen, kids: set[int]) -> None:
+    """SIGKILL the batch's main process; none of ``kids`` may outlive it by more than 5 s."""
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(10)
+    t0 = time.monotonic()
+    left = wait_gone(kids, 5.0)
+    assert not left, f"processes {left} of the batch outlived its killed main process"
+    assert time.monotonic() - t0 <= 5.0
+
+
+def _check_rerun_resumes(scans: Path, out: Path, first: dict, *options: str) -> None:
+    """Rerun the batch: finished scans (in the journal ``first``) kept, the rest fitted, every temp folder gone."""
     done_before = {Path(r["scan"]).name for r in first["results"] if r["ok"]}
-    # the rerun: finished scans kept, the rest fitted, every temp folder gone
-    code, err = _finish(_batch(scans, out, "--scheduler", "processes", "--workers", "2"))
+    code, err = _finish(_batch(scans, out, *options))
     assert code == 0, err
     rows = _rows(out)
     assert len(rows) == 4 and all(r["ok"] for r in rows.values())
@@ -180,3 +189,47 @@ def test_a_real_dask_cluster_survives_a_dead_worker(scans, tmp_path):
         for p in reversed(procs):
             kill_tree(p.pid)
             p.wait(10)
+
+
+# --- the default scheduler: a local Dask cluster (LocalCluster) started by the batch itself
+def _default_batch_running(scans: Path, out: Path) -> tuple[subprocess.Popen, dict, set[int]]:
+    """``anatoface batch`` with no ``--scheduler``, once its journal records a finished scan.
+
+    Returns the process, that journal, and every process below it then (the cluster's workers).
+    """
+    pytest.importorskip("dask.distributed")
+    proc = _batch(scans, out, "--workers", "2")
+    first = wait_journal(out / "batch.json", ok_at_least=1, timeout_s=400, proc=proc)
+    kids = descendants(proc.pid)
+    assert kids, "the local Dask cluster should have worker processes"
+    return proc, first, kids
+
+
+def test_default_scheduler_sigkill_leaves_no_process_and_a_rerun_resumes(scans, tmp_path):
+    out = tmp_path / "out"
+    proc, first, kids = _default_batch_running(scans, out)
+    try:
+        _sigkill_and_check_gone(proc, kids)
+    finally:
+        kill_tree(proc.pid)
+        for p in alive(kids):
+            kill_tree(p)
+    json.loads((out / "batch.json").read_text())  # still valid JSON after the kill
+    _check_rerun_resumes(scans, out, first, "--workers", "2")
+
+
+def test_default_scheduler_sigterm_stops_the_cluster_and_writes_the_journal(scans, tmp_path):
+    out = tmp_path / "out"
+    proc, _, kids = _default_batch_running(scans, out)
+    try:
+        proc.send_signal(signal.SIGTERM)
+        code, err = _finish(proc, 30)
+        assert code == 128 + signal.SIGTERM, err
+        assert "batch stopped by SIGTERM" in err and "Traceback" not in err
+        assert not wait_gone(kids, 5.0)
+    finally:
+        kill_tree(proc.pid)
+        for p in alive(kids):
+            kill_tree(p)
+    doc = json.loads((out / "batch.json").read_text())
+    assert doc["ok"] >= 1 and doc["scans"] == 4 and len(doc["pending"]) == 4 - len(doc["results"])
