@@ -124,3 +124,42 @@ def test_landmark_page_with_a_hostile_title(browser, tmp_path):
     out = _open(browser, p, "__anatoface_picker")
     assert out["pwned"] is None and out["csp"] == [] and out["errors"] == []
     assert HOSTILE_NAMES[0] in out["title"]
+
+
+def _sheet() -> tuple[np.ndarray, np.ndarray]:
+    """A gently curved 100 x 120 mm sheet (a face-sized scan)."""
+    g = np.stack(np.meshgrid(np.linspace(-50, 50, 21), np.linspace(-60, 60, 25)), -1).reshape(-1, 2)
+    v = np.c_[g, 5 * np.cos(g[:, 0] / 40)]
+    i = np.arange(21 * 25).reshape(25, 21)
+    a, bb, c, dd = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, :-1].ravel(), i[1:, 1:].ravel()
+    return v, np.r_[np.c_[a, bb, dd], np.c_[a, dd, c]]
+
+
+@browser_only
+def test_landmark_pages_of_scans_with_hostile_file_material_and_comment_names(browser, tmp_path):
+    """Through the readers: an OBJ whose file, folder and material names are hostile, and a PLY whose
+    header comment is, each made into the landmark page: it renders and runs none of it."""
+    from anatoface.viewer.picker import write_picker_page
+
+    v, f = _sheet()
+    folder = tmp_path / ("<!--<script> " + HOSTILE_NAMES[2].replace("/", "_"))
+    folder.mkdir()
+    material = "m" + "".join(c for c in HOSTILE_NAMES[0] if not c.isspace())
+    obj = folder / (HOSTILE_NAMES[1].replace("/", "_") + ".obj")
+    (folder / "a.mtl").write_text(f"newmtl {material}\nKd 0.8 0.7 0.6\n", encoding="utf-8")
+    lines = ["mtllib a.mtl", f"usemtl {material}"] + [f"v {x:.4f} {y:.4f} {z:.4f}" for x, y, z in v]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]
+    obj.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    ply = folder / "comment.ply"
+    comment = " ".join(HOSTILE_NAMES[0].split())
+    header = ["ply", "format ascii 1.0", f"comment {comment}", f"element vertex {len(v)}",
+              "property float x", "property float y", "property float z", f"element face {len(f)}",
+              "property list uchar int vertex_indices", "end_header"]
+    body = [f"{x:.4f} {y:.4f} {z:.4f}" for x, y, z in v] + [f"3 {a} {b} {c}" for a, b, c in f]
+    ply.write_text("\n".join(header + body) + "\n", encoding="utf-8")
+    for scan in (obj, ply):
+        page = tmp_path / f"{scan.suffix[1:]}.html"
+        write_picker_page(scan, page, units="mm")
+        out = _open(browser, page, "__anatoface_picker")
+        assert out["pwned"] is None and out["csp"] == [] and out["errors"] == [], scan.suffix
+        assert out["scripts"] == 4, scan.suffix
