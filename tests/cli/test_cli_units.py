@@ -44,8 +44,8 @@ def test_model_folder_says_its_units_and_the_closing_line_its_directions(model_d
     assert "report.json" in line and "skin.ply" in line
 
 
-#: commands whose printed output is their result (``prototype info``), or that another change reworks (``batch``)
-NO_QUIET = {"prototype info", "batch"}
+#: commands whose printed output is their result (``prototype info``)
+NO_QUIET = {"prototype info"}
 
 
 def test_every_command_has_quiet():

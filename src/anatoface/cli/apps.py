@@ -12,6 +12,7 @@ import json
 import socket
 import tempfile
 from pathlib import Path
+from typing import Any
 from urllib.parse import urlsplit
 
 import numpy as np
@@ -91,6 +92,10 @@ def probe_scheduler(scheduler: str, scheme: str, host: str, port: int, *,
         raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {reason}") from None
 
 
+def _silent(*_args: Any, **_kwargs: Any) -> None:
+    """A ``console.print`` that prints nothing (``-q``)."""
+
+
 @app.command("batch")
 @user_errors
 def batch(
@@ -121,6 +126,7 @@ def batch(
                                             "otherwise, or when no face is found, the landmark-free fit runs, and "
                                             "the scan is listed at the end). --detect: a failed detection fails the "
                                             "scan. --no-detect: fit them without landmarks."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help=QUIET_HELP + " Failed scans are still listed."),
 ) -> None:
     """Reconstruct many scans in parallel, on this machine or an existing Dask cluster.
 
@@ -156,30 +162,30 @@ def batch(
         probe.close()
     except OSError as exc:
         raise InputError(f"cannot write the output folder {output}: {os_reason(exc)}") from None
+    say = _silent if quiet else console.print  # -q: only errors (failed scans) are printed
     with Progress(TextColumn("[bold]batch"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=console) as prog:
+                  console=console, disable=quiet) as prog:
         task = prog.add_task("batch", total=len(jobs))
 
         def tick(r):
             prog.advance(task)
             name = escape(Path(r.scan).name)
             if r.skipped:
-                console.print(f"{name}: kept (its model is complete and its inputs are unchanged)", highlight=False)
+                say(f"{name}: kept (its model is complete and its inputs are unchanged)", highlight=False)
             elif r.redo_reason and r.redo_reason != "new scan":
-                console.print(f"{name}: fitted again ({escape(r.redo_reason)})", highlight=False)
+                say(f"{name}: fitted again ({escape(r.redo_reason)})", highlight=False)
             if r.landmarks == "guessed" and not r.skipped:
-                console.print(f"[yellow]note:[/] {name}: no landmark file beside it; fitted landmark-free "
-                              "(landmarks guessed from the fit; check its preview.png)", highlight=False)
+                say(f"[yellow]note:[/] {name}: no landmark file beside it; fitted landmark-free "
+                    "(landmarks guessed from the fit; check its preview.png)", highlight=False)
             for w in r.warnings:
-                console.print(f"[yellow]warning:[/] {escape(f'{Path(r.scan).name}: {w}')}", highlight=False,
-                              soft_wrap=True)
+                say(f"[yellow]warning:[/] {escape(f'{Path(r.scan).name}: {w}')}", highlight=False, soft_wrap=True)
             if not r.ok:
                 kept = (" (its model folder holds an earlier run's model, left as it was)"
                         if r.earlier_output_kept else "")
                 console.print(f"[yellow]{escape(f'{Path(r.scan).name}: {r.code}: {r.message}{kept}')}")
 
         def note(text):
-            console.print(f"[yellow]note:[/] {escape(text)}", highlight=False, soft_wrap=True)
+            say(f"[yellow]note:[/] {escape(text)}", highlight=False, soft_wrap=True)
 
         try:
             results = run_batch(jobs, scheduler=scheduler, workers=workers, config=cfg, on_result=tick,
@@ -194,14 +200,13 @@ def batch(
     # --- landmark detection (issue 29): which scans were fitted from detected landmarks, which fell back
     detected, fell_back = detection_outcomes(results)
     if detected or fell_back:
-        console.print(f"landmarks detected on {len(detected)} scan(s) without a landmark file; "
-                      f"{len(fell_back)} fell back to the landmark-free fit{':' if fell_back else ''}",
-                      highlight=False)
+        say(f"landmarks detected on {len(detected)} scan(s) without a landmark file; "
+            f"{len(fell_back)} fell back to the landmark-free fit{':' if fell_back else ''}", highlight=False)
         for scan, why in fell_back:
-            console.print(f"  [yellow]{escape(f'{Path(scan).name}: {why}')}[/]", highlight=False, soft_wrap=True)
+            say(f"  [yellow]{escape(f'{Path(scan).name}: {why}')}[/]", highlight=False, soft_wrap=True)
     # ---
     n_ok = sum(r.ok for r in results)
-    console.print(f"{n_ok}/{len(results)} scans reconstructed; summary in {escape(str(output / 'batch.json'))}")
+    say(f"{n_ok}/{len(results)} scans reconstructed; summary in {escape(str(output / 'batch.json'))}")
     if n_ok < len(results):
         raise typer.Exit(1)
 
