@@ -49,7 +49,8 @@ log = logging.getLogger(__name__)
 
 def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
                     meta: dict | None = None, pictures: bool = True,
-                    inputs: Sequence[str | Path] = (), theme: str = "dark", vmax: float | None = None) -> Path:
+                    inputs: Sequence[str | Path] = (), theme: str = "dark", vmax: float | None = None,
+                    output_units: str = "mm") -> Path:
     """Write a reconstruction's files into ``output`` (atomically, as a whole).
 
     Parameters
@@ -70,16 +71,26 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
     vmax : float, optional
         Top of ``preview.png``'s distance scale, mm (the same for a cohort makes its pictures
         comparable); default: chosen per model.
+    output_units : {'mm', 'cm', 'm', 'scan'}
+        Unit of the coordinates in ``skin.ply`` (converted from mm, and named in its header;
+        ``scan``: the unit the scan was read in, ``meta['units']``). ``model.npz`` and
+        ``report.json`` stay in mm; ``report.json`` names the unit of the mesh files.
 
     Returns
     -------
     Path
         The output folder.
+
+    Raises
+    ------
+    InputError
+        An unknown theme or unit, a ``vmax`` that is not a positive number.
     """
     from .viewer.preview import check_theme, check_vmax
 
     check_theme(theme)
     check_vmax(vmax)
+    mesh_units = check_output_units(output_units, scan_units=(meta or {}).get("units"))
     bundle = rec.to_bundle(meta=meta)
     shown = None  # the scan as the pictures draw it, built once for all of them
     if pictures and scan is not None:
@@ -92,12 +103,14 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
     output = Path(output)
     with atomic_dir(output, kind="model", inputs=inputs) as tmp:
         # in the scan's coordinates, so its declared system too (3D Slicer places the skin on the scan)
-        write_ply(tmp / "skin.ply", bundle.skin_vertices, bundle.skin_faces,
-                  space=None if scan is None else scan.space)
+        write_ply(tmp / "skin.ply", bundle.skin_vertices / UNIT_SCALE[mesh_units], bundle.skin_faces,
+                  space=None if scan is None else scan.space, units=mesh_units)
         bundle.save(tmp / "model.npz")
         report = dict(bundle.report)
-        # every length in the folder is in mm (the scan was converted on reading, --units)
-        report["units"] = {"coordinates": "mm", "distances": "mm", "scan_units": (meta or {}).get("units") or "mm"}
+        # every length in model.npz and report.json is in mm (the scan was converted on reading, --units);
+        # the mesh files (skin.ply) are in mesh_files (--output-units)
+        report["units"] = {"coordinates": "mm", "distances": "mm", "scan_units": (meta or {}).get("units") or "mm",
+                           "mesh_files": mesh_units}
         dist = (bundle.extra or {}).get("skin_distance")
         if dist is not None:
             d = np.asarray(dist, dtype=np.float64)
@@ -125,6 +138,39 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
                                muscles=bundle.muscles, landmarks=lms,
                                title="reconstruction: skin, adapted skull and muscles")
     return output
+
+
+def check_output_units(units: str, *, scan_units: str | None = None, name: str = "`output_units`") -> str:
+    """The length unit to write mesh files in: ``mm``, ``cm``, ``m``, or ``scan`` (the scan's own unit).
+
+    Parameters
+    ----------
+    units : str
+        The unit asked for.
+    scan_units : {'mm', 'cm', 'm'} or None
+        The unit the scan was read in (``None``: mm), for ``'scan'``.
+    name : str
+        How the error names the setting (``--output-units`` on the command line).
+
+    Returns
+    -------
+    {'mm', 'cm', 'm'}
+
+    Raises
+    ------
+    InputError
+        Any other value.
+
+    Examples
+    --------
+    >>> check_output_units("scan", scan_units="m")
+    'm'
+    """
+    if units == "scan":
+        units = scan_units or "mm"
+    if units not in UNIT_SCALE:
+        raise InputError(f"{name} should be one of {', '.join(UNIT_SCALE)} or scan, got {units!r}")
+    return units
 
 
 def closing_line(folder: str | Path, wall_s: float) -> str:
@@ -209,7 +255,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
                      progress: Any | None = None, pictures: bool = True, layers: bool = True,
                      meta: dict | None = None, on_written: Any | None = None,
                      landmark_names: Sequence[str] | None = None, template: str | Path | None = None,
-                     detect: str = "off", absolute_paths: bool = False):
+                     detect: str = "off", absolute_paths: bool = False, theme: str = "dark",
+                     vmax: float | None = None, output_units: str = "mm"):
     """Read a scan (and landmarks), reconstruct it and write its model folder.
 
     The one path from files to a model folder: ``anatoface reconstruct``, ``anatoface demo``
@@ -255,6 +302,12 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         falls back to the landmark-free fit when no face is found or the extra is missing, ``'on'``
         raises). ``report.json`` then has ``detection``, and ``landmark_sources`` whenever
         landmarks were given or detection was tried.
+    theme : {'dark', 'print'}
+        Colours of ``preview.png`` (:func:`write_model_dir`).
+    vmax : float, optional
+        Top of ``preview.png``'s distance scale, mm; default: chosen per model.
+    output_units : {'mm', 'cm', 'm', 'scan'}
+        Unit of ``skin.ply`` (:func:`write_model_dir`; ``scan``: ``units``).
 
     Returns
     -------
@@ -263,10 +316,15 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     Raises
     ------
     InputError
-        Unreadable inputs, bad parameters, an output path that is a file, a folder holding an
-        input or the current folder, or a non-empty folder that is not an earlier model folder.
+        Unreadable inputs, bad parameters (theme, vmax and units included, checked before the
+        fit), an output path that is a file, a folder holding an input or the current folder,
+        or a non-empty folder that is not an earlier model folder.
     """
+    from .viewer.preview import check_theme, check_vmax
 
+    check_theme(theme)  # before the work, not after it
+    check_vmax(vmax)
+    check_output_units(output_units, scan_units=units)
     output = Path(output)
     inputs = [scan_path] if landmarks_path is None else [scan_path, landmarks_path]
     if template is not None:
@@ -295,7 +353,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     info.update(meta or {})
     if on_written is not None:
         on_written("fitted")
-    write_model_dir(rec, output, scan=scan, meta=info, pictures=pictures, inputs=inputs)
+    write_model_dir(rec, output, scan=scan, meta=info, pictures=pictures, inputs=inputs, theme=theme, vmax=vmax,
+                    output_units=output_units)
     return rec
 
 
@@ -614,10 +673,8 @@ def export_layers(model: str | Path, output: str | Path, *, fmt: str = "ply", te
     if space is None and scan_path is not None:  # models written before scan_space was kept
         space = declared_space(scan_path)
 
-    if units == "scan":  # the units the scan was read in (reconstruct --units)
-        units = b.meta.get("units") or "mm"
-    if units not in UNIT_SCALE:
-        raise InputError(f"unknown units {units!r}; choose one of {', '.join(UNIT_SCALE)} or scan")
+    # 'scan': the units the scan was read in (reconstruct --units)
+    units = check_output_units(units, scan_units=b.meta.get("units"), name="`units`")
     k = 1.0 / UNIT_SCALE[units]
     data = {"observed": (np.asarray(b.status).reshape(-1) > 0).astype(np.int32)}
     dist = (b.extra or {}).get("skin_distance")

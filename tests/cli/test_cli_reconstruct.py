@@ -101,6 +101,12 @@ def test_config_file_and_overrides(files, tmp_path):
     (["{scan}", "-l", "{dir}/face.json", "--template", "{dir}/nomean.npz"], "without 'mean'"),
     (["{scan}", "-l", "{dir}/face.json", "--integrator", "verlet", "--spring-stiffness", "1e200"],
      "(verlet) integrator the stiffnesses (spring_stiffness=1e+200"),
+    (["{scan}", "-l", "{dir}/face.json", "--theme", "neon"], "--theme should be one of dark, print"),
+    (["{scan}", "-l", "{dir}/face.json", "--vmax", "0"], "--vmax should be a positive number"),
+    (["{scan}", "-l", "{dir}/face.json", "--vmax", "-2"], "--vmax should be a positive number"),
+    (["{scan}", "-l", "{dir}/face.json", "--vmax", "nan"], "--vmax should be a positive number"),
+    (["{scan}", "-l", "{dir}/face.json", "--vmax", "two"], "--vmax should be a positive number"),
+    (["{scan}", "-l", "{dir}/face.json", "--output-units", "inch"], "--output-units should be one of mm, cm, m"),
 ])
 @pytest.mark.filterwarnings("ignore::anatoface.io.UnitsWarning")  # '--units m' on a mm scan: warned, then refused
 def test_bad_input_exits_2_with_one_line(files, tmp_path, args, message):
@@ -112,6 +118,54 @@ def test_bad_input_exits_2_with_one_line(files, tmp_path, args, message):
     assert len(text.splitlines()) <= 3  # one (possibly wrapped) line
     assert message in text.lower()
     assert not out.exists()
+
+
+@pytest.mark.parametrize("bad", [["--theme", "neon"], ["--vmax", "0"], ["--output-units", "ft"]])
+def test_picture_and_unit_options_are_checked_before_any_work(files, tmp_path, monkeypatch, bad):
+    import anatoface.outputs
+
+    def no_work(*_a, **_k):
+        raise AssertionError("the scan was read before the options were checked")
+
+    monkeypatch.setattr(anatoface.outputs, "read_scan", no_work)
+    res = runner.invoke(app, ["reconstruct", str(files / "face.ply"), "-l", str(files / "face.json"),
+                              "-o", str(tmp_path / "o"), *QUICK, *bad])
+    assert res.exit_code == 2 and res.output.startswith("error:") and bad[0] in res.output, res.output
+    res = runner.invoke(app, ["demo", "-o", str(tmp_path / "d"), "-q", *bad])
+    assert res.exit_code == 2 and res.output.startswith("error:") and bad[0] in res.output, res.output
+    assert not (tmp_path / "o").exists() and not (tmp_path / "d").exists()
+
+
+def test_print_theme_fixed_vmax_and_output_units(files, tmp_path, prototype):
+    """``--theme print --vmax``: a light preview.png; ``--output-units scan``: skin.ply in the scan's cm."""
+    import meshio
+    from PIL import Image
+
+    from anatoface.io import write_landmarks_json, write_ply
+
+    skin = prototype.skin
+    v = skin.vertices + [1.0, 2.0, -1.0]
+    write_ply(tmp_path / "cm.ply", v / 10.0, skin.faces, units="cm")
+    write_landmarks_json(tmp_path / "cm.json", {n: v[i] / 10.0 for n, i in prototype.landmarks.items()})
+    out = tmp_path / "m"
+    res = runner.invoke(app, ["reconstruct", str(tmp_path / "cm.ply"), "-l", str(tmp_path / "cm.json"), "-o", str(out),
+                              "--units", "cm", "--output-units", "scan", "--theme", "print", "--vmax", "1.5", *QUICK])
+    assert res.exit_code == 0, res.output
+    b = ModelBundle.load(out)
+    assert np.abs(b.skin_vertices - v).max() < 0.1  # model.npz stays in mm
+    ply = out / "skin.ply"
+    assert b"comment UNITS=cm\n" in ply.read_bytes()[:400]
+    np.testing.assert_allclose(meshio.read(ply).points, b.skin_vertices / 10.0, rtol=0, atol=1e-9)
+    report = json.loads((out / "report.json").read_text())
+    assert report["units"] == {"coordinates": "mm", "distances": "mm", "scan_units": "cm", "mesh_files": "cm"}
+    corner = np.asarray(Image.open(out / "preview.png").convert("RGB"))[2, 2]
+    assert corner.min() > 200, corner  # the print theme's light background
+    # the default: mm everywhere, as before
+    res = runner.invoke(app, ["reconstruct", str(tmp_path / "cm.ply"), "-l", str(tmp_path / "cm.json"),
+                              "-o", str(tmp_path / "mm"), "--units", "cm", "--no-pictures", *QUICK])
+    assert res.exit_code == 0, res.output
+    assert b"comment UNITS=mm\n" in (tmp_path / "mm" / "skin.ply").read_bytes()[:400]
+    assert json.loads((tmp_path / "mm" / "report.json").read_text())["units"]["mesh_files"] == "mm"
 
 
 def test_an_error_before_the_first_stage_is_the_only_line(files, tmp_path):

@@ -199,7 +199,7 @@ def progress_bar(*, disable: bool = False) -> Progress:
 def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir: Path, *, units: str | None = None,
          meta: dict | None = None, quiet: bool = False, layers: bool = True, pictures: bool = True,
          landmark_names: list[str] | None = None, template: Path | None = None, detect: str = "off",
-         absolute_paths: bool = False):
+         absolute_paths: bool = False, theme: str = "dark", vmax: float | None = None, output_units: str = "mm"):
     """Reconstruct a scan file into ``outdir`` with a progress bar per stage (:func:`anatoface.outputs.reconstruct_file`)."""
     from ..outputs import closing_line, reconstruct_file
     from . import started
@@ -217,7 +217,8 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
         recon = reconstruct_file(scan_path, landmarks_path, outdir, units=units, params=params, progress=cb,
                                  pictures=pictures, layers=layers, meta=meta, on_written=fitted,
                                  landmark_names=landmark_names, template=template, detect=detect,
-                                 absolute_paths=absolute_paths)
+                                 absolute_paths=absolute_paths, theme=theme, vmax=vmax,
+                                 output_units=output_units)
         for tid in writing:
             prog.update(tid, completed=1)
     r = recon.report
@@ -232,6 +233,35 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
                       "fitted without landmarks (geometric guesses)", highlight=False)
     console.print(f"[green]done[/] {escape(closing_line(outdir, time.perf_counter() - t_start))}", highlight=False)
     return recon
+
+
+#: ``--theme`` of the commands that write a model folder's pictures
+THEME_OPTION = typer.Option("dark", "--theme", help="Colours of preview.png: dark (screens) or print (light, for "
+                            "papers).")
+#: ``--vmax``, taken as text so that a bad number is one error line (checked by ``check_vmax``)
+VMAX_OPTION = typer.Option(None, "--vmax", metavar="MM", help="Top of preview.png's skin→scan distance colour "
+                           "scale, mm (> 0); the same value for every subject makes their pictures comparable "
+                           "(default: chosen per model).")
+#: ``--output-units`` of the model folder's mesh files
+OUTPUT_UNITS_OPTION = typer.Option("mm", "--output-units", help="Unit of skin.ply's coordinates: mm, cm, m, or "
+                                   "scan (the --units the scan was read in); its header says which, and "
+                                   "report.json too. model.npz and report.json stay in mm.")
+
+
+def picture_options(theme: str, vmax: str | None, output_units: str, units: str | None) -> float | None:
+    """Check ``--theme``, ``--vmax`` and ``--output-units`` before any work; return ``--vmax`` in mm.
+
+    Raises
+    ------
+    InputError
+        An unknown theme or unit, a ``--vmax`` that is not a positive number.
+    """
+    from ..outputs import check_output_units
+    from ..viewer.preview import check_theme, check_vmax
+
+    check_theme(theme, name="--theme")
+    check_output_units(output_units, scan_units=units, name="--output-units")
+    return check_vmax(vmax, name="--vmax")
 
 
 #: terminal columns below which ``reconstruct --help`` is printed plain: rich's option table
@@ -293,17 +323,21 @@ def reconstruct_cmd(
     absolute_paths: bool = typer.Option(False, "--absolute-paths",
                                         help="Store the scan's and landmarks' absolute paths in the model and "
                                              "report.json (default: relative to the output folder)."),
+    theme: str = THEME_OPTION,
+    vmax: str | None = VMAX_OPTION,
+    output_units: str = OUTPUT_UNITS_OPTION,
     fit_options: dict | None = None,
 ) -> None:
     """Fit the prototype skin to SCAN and write its model folder (-o, default SCAN-model).
 
-    The folder gets skin.ply (fitted skin, prototype vertex order, mm), model.npz (every layer:
-    skin, per-vertex status, transform, adapted skull and muscles), report.json (scan→skin and
+    The folder gets skin.ply (fitted skin, prototype vertex order, mm or --output-units), model.npz
+    (every layer in mm: skin, per-vertex status, transform, adapted skull and muscles), report.json (scan→skin and
     skin→scan distances, landmark residuals, coverage, time per stage) and, unless --no-pictures,
     preview.png, anatomy.png and view.html. An existing folder is replaced only once the new
     one is complete, and only if it is empty or an earlier model folder.
     """
     units_option(units)
+    vmax_mm = picture_options(theme, vmax, output_units, units)
     # without -l the landmarks are detected (the detect stage of anatoface.reconstruct) unless --no-detect
     if detect and (landmarks is not None or no_landmarks):
         raise InputError(f"--detect and {'--landmarks' if landmarks is not None else '--no-landmarks'} exclude each other")
@@ -323,7 +357,8 @@ def reconstruct_cmd(
             raise InputError("--landmark-names names the rows of a --landmarks file; no --landmarks given")
         names = name_list(landmark_names, "--landmark-names")
     _run(scan, landmarks, params, outdir, units=units, quiet=quiet, layers=layers, pictures=pictures,
-         landmark_names=names, template=template, detect=mode)
+         landmark_names=names, template=template, detect=mode, theme=theme, vmax=vmax_mm,
+         output_units=output_units)
 
 
 @app.command("demo")
@@ -331,16 +366,20 @@ def reconstruct_cmd(
 def demo_cmd(
     output: Path = typer.Option(DEFAULT_DEMO_DIR, "--output", "-o", help="Output folder."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    theme: str = THEME_OPTION,
+    vmax: str | None = VMAX_OPTION,
+    output_units: str = OUTPUT_UNITS_OPTION,
 ) -> None:
     """Reconstruct the sample scan 'james' (menpo3d, BSD-3) with its iBUG-68 landmarks."""
     from ..assets import fetch
 
+    vmax_mm = picture_options(theme, vmax, output_units, "mm")
     scan_path = fetch("scans/james/james.obj")
     lm_path = fetch("scans/james/james.ljson")
     console.print("demo: james.obj (menpo3d sample scan) with its iBUG-68 landmarks mapped to prototype names",
                   highlight=False)
     _run(scan_path, lm_path, FitParams(), output, units="mm", meta={"demo": True, "name": "james (menpo3d sample scan)"},
-         quiet=quiet)
+         quiet=quiet, theme=theme, vmax=vmax_mm, output_units=output_units)
     if not quiet:
         console.print(f"next: open {escape(str(output / 'view.html'))} in a browser to inspect it; for a scan of your own, "
                       "`anatoface landmarks SCAN --guess --open` to place its landmarks, then "
