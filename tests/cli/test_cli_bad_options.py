@@ -247,6 +247,28 @@ def test_12_view_screenshot_path_is_checked_first(model_dir, tmp_path, shot):
     nothing_in(tmp_path / "folder")
 
 
+@pytest.mark.parametrize("size, match", [
+    ("big", "WIDTHxHEIGHT"), ("800", "WIDTHxHEIGHT"), ("800x", "WIDTHxHEIGHT"), ("1.5x2", "WIDTHxHEIGHT"),
+    ("0x600", "from 1 to 8192"), ("800x-600", "from 1 to 8192"), ("8193x100", "from 1 to 8192"),
+])
+def test_12_view_screenshot_size_is_checked_first(model_dir, tmp_path, size, match):
+    user_error(["view", model_dir, "-o", tmp_path / "v.html", "--screenshot", tmp_path / "s.png", "--size", size,
+                "--no-panel"], match=match)
+    nothing_in(tmp_path)
+
+
+@pytest.mark.parametrize("opts", [["--size", "800x600"], ["--no-panel"]])
+def test_12_view_size_and_panel_need_a_screenshot(model_dir, tmp_path, opts):
+    user_error(["view", model_dir, "-o", tmp_path / "v.html", *opts], match="no --screenshot given")
+    nothing_in(tmp_path)
+
+
+def test_12_view_size_parses_width_by_height():
+    from anatoface.cli.view import parse_size
+
+    assert parse_size("1920x1080") == (1920, 1080) and parse_size(" 8192 X 1 ") == (8192, 1)
+
+
 # ---------------------------------------------------------------- 13: batch
 
 

@@ -205,6 +205,32 @@ def test_cli_view_writes_page_and_screenshot(page_file, artifacts):
     assert (np.abs(img[:, : img.shape[1] // 2].astype(int) - img[2, 2]).sum(axis=2) > 30).mean() > 0.05
 
 
+def test_cli_view_screenshot_at_a_size_without_the_panel(page_file, artifacts):
+    """``view --screenshot --size 640x400 --no-panel``: a 640x400 picture, the head in its middle (no panel)."""
+    import subprocess
+    import sys
+
+    shots = {}
+    for name, opts in (("panel", []), ("no_panel", ["--no-panel"])):
+        out = artifacts / f"00_size_{name}.png"
+        r = subprocess.run([sys.executable, "-c", "from anatoface.cli import main; main()", "view",
+                            str(page_file.parent), "--scan", str(JAMES), "-o", str(page_file.parent / f"{name}.html"),
+                            "--screenshot", str(out), "--size", "640x400", "-q", *opts],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        shots[name] = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    for name, img in shots.items():
+        assert img.shape == (400, 640, 3), (name, img.shape)
+    # the head (pixels unlike the background), above the colour scale: centred in what the panel leaves
+    centre = {}
+    for name, img in shots.items():
+        fg = np.abs(img[:280] - img[2, 2]).sum(axis=2) > 30
+        if name == "panel":
+            fg = fg[:, :640 - 300]  # the 300-pixel panel on the right
+        centre[name] = np.nonzero(fg)[1].mean()
+    assert abs(centre["no_panel"] - 320) < 40 and abs(centre["panel"] - 170) < 40, centre
+
+
 def test_landmark_picker_places_on_the_surface_and_exports_in_file_units(browser, tmp_path, artifacts):
     """Clicking on the scan places the selected landmark on its surface and selects the next open one;
     the exported JSON is in the scan file's units and reads back as fit landmarks."""

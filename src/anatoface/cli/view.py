@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import re
 import webbrowser
 from pathlib import Path
 from typing import Annotated
@@ -33,6 +34,34 @@ ScreenshotOption = Annotated[Path | None, typer.Option("--screenshot", help="Als
 
 #: image types of ``--screenshot`` (what headless chromium can write)
 SCREENSHOT_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+#: ``--size`` of a screenshot when none is given, and the longest side it may have, pixels
+DEFAULT_SCREENSHOT_SIZE = (1400, 860)
+MAX_SCREENSHOT_SIDE = 8192
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """A ``--size`` value ``WxH`` as (width, height) in pixels, each from 1 to :data:`MAX_SCREENSHOT_SIDE`.
+
+    Raises
+    ------
+    InputError
+        Not two whole numbers joined by ``x``, or a side out of range.
+
+    Examples
+    --------
+    >>> parse_size("1920x1080")
+    (1920, 1080)
+    """
+    from ..errors import InputError
+
+    m = re.fullmatch(r"\s*([+-]?\d+)\s*[x×]\s*([+-]?\d+)\s*", text, flags=re.IGNORECASE)
+    if m is None:
+        raise InputError(f"--size should be WIDTHxHEIGHT in pixels, e.g. 1920x1080; got {text!r}")
+    w, h = int(m.group(1)), int(m.group(2))
+    if not (1 <= w <= MAX_SCREENSHOT_SIDE and 1 <= h <= MAX_SCREENSHOT_SIDE):
+        raise InputError(f"--size {text}: each side should be from 1 to {MAX_SCREENSHOT_SIDE} pixels")
+    return w, h
 
 
 def _check_outputs(page: Path, screenshot: Path | None) -> None:
@@ -79,7 +108,15 @@ def view(
     screenshot: ScreenshotOption = None,
     state: Annotated[str, typer.Option("--state", help="Initial page settings, also used for the screenshot, "
                                        "as key=value pairs joined by &, e.g. 'view=left&side_by_side=1' or "
-                                       "'opacity.scan=1&muscles_linear=1'.")] = "",
+                                       "'opacity.scan=1&muscles_linear=1' ('panel=0' hides the side "
+                                       "panel).")] = "",
+    size: Annotated[str | None, typer.Option("--size", metavar="WxH", help="Size of the --screenshot in "
+                                             f"pixels, e.g. 1920x1080 (default {DEFAULT_SCREENSHOT_SIZE[0]}x"
+                                             f"{DEFAULT_SCREENSHOT_SIZE[1]}; at most {MAX_SCREENSHOT_SIDE} a "
+                                             "side).")] = None,
+    no_panel: Annotated[bool, typer.Option("--no-panel", help="Leave the side panel (report, layers) out of the "
+                                           "--screenshot: the 3-D view and its colour scale fill the "
+                                           "picture.")] = False,
     quiet: QuietOption = False,
 ) -> None:
     """Write a self-contained HTML page (works offline) to inspect a reconstruction.
@@ -96,6 +133,10 @@ def view(
     folder = model_dir if model_dir.is_dir() else model_dir.parent
     page = output if output is not None else folder / "view.html"
     _check_outputs(page, screenshot)
+    shot_size = DEFAULT_SCREENSHOT_SIZE if size is None else parse_size(size)
+    if screenshot is None and (size is not None or no_panel):
+        raise InputError(f"{'--size' if size is not None else '--no-panel'} is a setting of the screenshot; "
+                         "no --screenshot given")
     scan_mesh = load_scan(scan) if scan is not None else None
     errors: list[str] = []
     if screenshot is None:
@@ -108,7 +149,7 @@ def view(
         sources = [p for p in (folder / "model.npz", scan) if p is not None]
         with atomic_files([page, screenshot], inputs=sources) as (tmp_page, tmp_shot):
             write_page(model_dir, tmp_page, scan=scan_mesh)
-            errors = screenshot_page(tmp_page, tmp_shot, state=state)
+            errors = screenshot_page(tmp_page, tmp_shot, state=state, size=shot_size, panel=not no_panel)
         out = page
     _report(out, "", screenshot, errors, open_browser, "#" + state.lstrip("#") if state else "", quiet)
 

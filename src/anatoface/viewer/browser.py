@@ -36,7 +36,7 @@ def find_chromium() -> Path | None:
 
 def screenshot_page(html: str | Path, png: str | Path, *, size: tuple[int, int] = (1400, 860),
                     state: str = "", actions: Sequence[str] = (), timeout_s: float = 120.0,
-                    api: str = "__anatoface") -> list[str]:
+                    api: str = "__anatoface", panel: bool = True) -> list[str]:
     """Load a viewer page from disk in headless chromium and save a PNG of the whole window.
 
     Parameters
@@ -58,6 +58,9 @@ def screenshot_page(html: str | Path, png: str | Path, *, size: tuple[int, int] 
     api : str
         The page's scripting object: ``"__anatoface"`` (viewer) or ``"__anatoface_picker"``
         (landmark picker, :mod:`anatoface.viewer.picker`).
+    panel : bool
+        Show the viewer's side panel; ``False`` hides it (the ``panel=0`` setting of ``state``)
+        and the 3-D view fills the whole ``size``.
 
     Returns
     -------
@@ -77,6 +80,8 @@ def screenshot_page(html: str | Path, png: str | Path, *, size: tuple[int, int] 
     chromium = find_chromium()
     if chromium is None:
         raise InputError("screenshots need chromium (apt-get install chromium, or set ANATOFACE_CHROMIUM)")
+    if not panel:
+        state = "&".join(s for s in (state.lstrip("#"), "panel=0") if s)
     html = Path(html)
     if not html.is_file():
         raise InputError(f"page not found: {html}")

@@ -408,16 +408,23 @@
   api.view = setView;
   api.render = render;
   api.camera = camera;
+  // the side panel (and the mouse hint) shown or hidden; hidden, the 3-D view fills the window
+  function setPanel(on) {
+    document.body.classList.toggle('no-panel', !on);
+    resize();  // at once (reading the view's size lays the page out), not at the next ResizeObserver call
+  }
+  api.panel = setPanel;
   new ResizeObserver(resize).observe(view);
   resize();
   setView('front');
-  // initial state from the URL fragment, e.g. #side_by_side=1&opacity.scan=1&view=left&morph.smile=0.5
+  // initial state from the URL fragment, e.g. #side_by_side=1&opacity.scan=1&view=left&morph.smile=0.5&panel=0
   function applyHash(hash) {
     for (const part of (hash || '').replace(/^#/, '').split('&')) {
       if (!part) continue;
       const [k, raw] = part.split('=').map(decodeURIComponent);
       const v = raw === undefined ? '1' : raw;
       if (k === 'view') setView(v);
+      else if (k === 'panel') setPanel(v === '1' || v === 'true' || v === 'on');
       else if (k.startsWith('opacity.')) setOpacity(k.slice(8), parseFloat(v));
       else if (k.startsWith('morph.')) setMorph(k.slice(6), parseFloat(v));
       else if (k in layers) toggle(k, v === '1' || v === 'true' || v === 'on');
