@@ -240,41 +240,9 @@ def test_batch_command(textured_scan, tmp_path):
     assert r.exit_code == 2 and "template" in r.output and not (tmp_path / "never").exists(), r.output
 
 
-def test_batch_quiet_prints_only_the_failed_scans(prototype, tmp_path):
-    """``batch -q``: no progress, notes, warnings or summary; a failed scan's line (an error) still shows."""
-    from anatoface.io import write_landmarks_json, write_ply
-
-    s = prototype.skin
-    scans = tmp_path / "scans"
-    scans.mkdir()
-    write_ply(scans / "nose.ply", s.vertices, s.faces)
-    lms = {n: s.vertices[i].copy() for n, i in prototype.landmarks.items()}
-    lms["pronasale"] = lms["pronasale"] + [0.0, 0.0, 30.0]  # a warning the quiet run does not print
-    write_landmarks_json(scans / "nose.json", lms)
-    (scans / "broken.ply").write_bytes(b"ply\nformat nonsense\n")
-    cfg = tmp_path / "fit.toml"
-    cfg.write_text('[rest_shape]\nlevels = "coarse"\n[spring]\nmax_iterations = 3\n')
-    out = tmp_path / "out"
-    r = runner.invoke(app, ["batch", str(scans), "-o", str(out), "--scheduler", "serial", "--no-pictures",
-                            "--config", str(cfg), "-q"])
-    assert r.exit_code == 1, r.output
-    text = " ".join(r.output.split())  # the failure's line, as the terminal's width wraps it
-    assert text.startswith("broken.ply: INVALID_INPUT: ") and "cannot read PLY file" in text, r.output
-    assert not any(w in text for w in ("warning", "nose", "reconstructed", "batch.json")), r.output
-    assert (out / "nose" / "model.npz").is_file()
-    summary = json.loads((out / "batch.json").read_text())
-    assert summary["ok"] == 1 and any("landmarks away" in w for row in summary["results"] for w in row["warnings"])
-    # the same scans again: both kept or failed again, still silent but for the failure; bad input is one error line
-    r = runner.invoke(app, ["batch", str(scans / "nose.ply"), "-o", str(out), "--scheduler", "serial",
-                            "--no-pictures", "--config", str(cfg), "--quiet"])
-    assert r.exit_code == 0 and r.output.strip() == "", r.output
-    r = runner.invoke(app, ["batch", str(scans), "-o", str(tmp_path / "never"), "--workers", "0", "-q"])
-    assert r.exit_code == 2 and r.output.startswith("error:") and len(r.output.strip().splitlines()) == 1
-    assert not (tmp_path / "never").exists()
-
-
-def test_batch_names_the_scan_of_each_warning(prototype, tmp_path):
-    """A warning of one scan's fit is printed once, after that scan's name."""
+def _nose_scan(prototype, tmp_path):
+    """A folder with the prototype skin as ``nose.ply`` whose pronasale landmark lies 30 mm off it
+    (a fit warning), and a quick fit config; returns (folder, config file)."""
     from anatoface.io import write_landmarks_json, write_ply
 
     s = prototype.skin
@@ -285,7 +253,36 @@ def test_batch_names_the_scan_of_each_warning(prototype, tmp_path):
     lms["pronasale"] = lms["pronasale"] + [0.0, 0.0, 30.0]
     write_landmarks_json(scans / "nose.json", lms)
     cfg = tmp_path / "fit.toml"
-    cfg.write_text('[fit]\nlevels = "coarse"\nmax_iterations = 3\n')
+    cfg.write_text('[rest_shape]\nlevels = "coarse"\n[spring]\nmax_iterations = 3\n')
+    return scans, cfg
+
+
+def test_batch_quiet_prints_only_the_failed_scans(prototype, tmp_path):
+    """``batch -q``: no progress, notes, warnings or summary; a failed scan's line (an error) still shows."""
+    scans, cfg = _nose_scan(prototype, tmp_path)  # its warning is one the quiet run does not print
+    (scans / "broken.ply").write_bytes(b"ply\nformat nonsense\n")
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["batch", str(scans), "-o", str(out), "--scheduler", "serial", "--no-pictures",
+                            "--config", str(cfg), "-q"])
+    assert r.exit_code == 1, r.output
+    text = " ".join(r.output.split())  # the failure's line, as the terminal's width wraps it
+    assert text.startswith("broken.ply: INVALID_INPUT: ") and "cannot read PLY file" in text, r.output
+    assert not any(w in text for w in ("warning", "nose", "reconstructed", "batch.json")), r.output
+    assert (out / "nose" / "model.npz").is_file()
+    summary = json.loads((out / "batch.json").read_text())
+    assert summary["ok"] == 1 and any("landmarks away" in w for row in summary["results"] for w in row["warnings"])
+    # the good scan again: kept, and nothing printed; bad input is still its one error line
+    r = runner.invoke(app, ["batch", str(scans / "nose.ply"), "-o", str(out), "--scheduler", "serial",
+                            "--no-pictures", "--config", str(cfg), "--quiet"])
+    assert r.exit_code == 0 and r.output.strip() == "", r.output
+    r = runner.invoke(app, ["batch", str(scans), "-o", str(tmp_path / "never"), "--workers", "0", "-q"])
+    assert r.exit_code == 2 and r.output.startswith("error:") and len(r.output.strip().splitlines()) == 1
+    assert not (tmp_path / "never").exists()
+
+
+def test_batch_names_the_scan_of_each_warning(prototype, tmp_path):
+    """A warning of one scan's fit is printed once, after that scan's name."""
+    scans, cfg = _nose_scan(prototype, tmp_path)
     r = runner.invoke(app, ["batch", str(scans), "-o", str(tmp_path / "out"), "--scheduler", "serial",
                             "--no-pictures", "--config", str(cfg)])
     assert r.exit_code == 0, r.output
