@@ -24,18 +24,28 @@ pytestmark = [pytest.mark.slow, pytest.mark.skipif(not Path("/proc/self/stat").e
 QUICK = 'levels = "coarse"\nmax_iterations = 3\n'
 
 
-@pytest.fixture(scope="module")
-def scans(tmp_path_factory, prototype):
+def _make_scans(d: Path, prototype, n: int) -> Path:
+    """``n`` quick scans (the prototype slightly scaled and shifted) with their landmark files and a quick config."""
     from anatoface.io import write_landmarks_json, write_ply
 
-    d = tmp_path_factory.mktemp("batch-scans")
     s = prototype.skin
-    for k in range(4):
+    for k in range(n):
         v = s.vertices * (1 + 0.01 * k) + [k, -k, 0.5 * k]
         write_ply(d / f"f{k}.ply", v, s.faces)
         write_landmarks_json(d / f"f{k}.json", {n: v[i] for n, i in prototype.landmarks.items()})
     (d / "quick.toml").write_text(QUICK)
     return d
+
+
+@pytest.fixture(scope="module")
+def scans(tmp_path_factory, prototype):
+    return _make_scans(tmp_path_factory.mktemp("batch-scans"), prototype, 4)
+
+
+@pytest.fixture(scope="module")
+def eight_scans(tmp_path_factory, prototype):
+    """The eight scans of issue 32's cluster test."""
+    return _make_scans(tmp_path_factory.mktemp("batch-scans-8"), prototype, 8)
 
 
 def _batch(scans: Path, out: Path, *extra: str) -> subprocess.Popen:
@@ -117,13 +127,18 @@ def test_a_killed_worker_costs_only_a_retry(scans, tmp_path):
     try:
         victim = None
         end = time.monotonic() + 120
-        while victim is None and time.monotonic() < end:  # the first worker, once it runs a scan
+        while victim is None and time.monotonic() < end:  # a worker, one second into its scan
             workers = sorted(_workers(proc.pid))
-            victim = workers[0] if workers else None
-            time.sleep(0.5)
+            if not workers:
+                time.sleep(0.1)
+                continue
+            time.sleep(1.0)  # a quick scan takes a few seconds in its own process (imports included)
+            try:
+                os.kill(workers[0], signal.SIGKILL)
+                victim = workers[0]
+            except ProcessLookupError:  # it finished first: take the next one
+                pass
         assert victim is not None
-        time.sleep(3)
-        os.kill(victim, signal.SIGKILL)
         code, err = _finish(proc)
     finally:
         kill_tree(proc.pid)
@@ -155,7 +170,10 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_a_real_dask_cluster_survives_a_dead_worker(scans, tmp_path):
+def test_a_real_dask_cluster_survives_a_dead_worker(eight_scans, tmp_path):
+    """Eight scans on a `dask scheduler` with two `dask worker`s on 127.0.0.1, one killed mid-run: all eight
+    models, each scan in the journal once and complete."""
+    scans = eight_scans
     pytest.importorskip("dask.distributed")
     port = _free_port()
     env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "3"}
@@ -183,8 +201,10 @@ def test_a_real_dask_cluster_survives_a_dead_worker(scans, tmp_path):
         code, err = _finish(batch)
         assert code == 0, err
         rows = _rows(out)
-        assert len(rows) == 4 and all(r["ok"] for r in rows.values())
+        assert len(rows) == 8 and all(r["ok"] for r in rows.values())
         assert all((out / Path(n).stem / "model.npz").is_file() for n in rows)
+        doc = json.loads((out / "batch.json").read_text())
+        assert doc["scans"] == 8 and not doc.get("pending")
     finally:
         for p in reversed(procs):
             kill_tree(p.pid)
