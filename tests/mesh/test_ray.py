@@ -91,7 +91,8 @@ def test_matches_brute_force(backend, seed):
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), t_min=st.sampled_from([0.0, 0.5, 5.0]),
        span=st.sampled_from([None, 3.0, 12.0, 40.0]))
-@example(seed=268641, t_min=0.0, span=None)  # a ray starting on the surface that Embree missed in a batch
+@example(seed=268641, t_min=0.0, span=None)  # rays starting on the surface: Embree missed one in a batch
+@example(seed=63289, t_min=0.0, span=None)  # ... and reported a later triangle for another
 def test_embree_gives_the_numpy_hits(seed, t_min, span):
     """Same hit, triangle, distance and barycentric coordinates, rays starting on the surface too.
 

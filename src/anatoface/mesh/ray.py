@@ -253,12 +253,12 @@ class MeshRayCaster:
         sure_hit = hit & (tr >= t_min + bound) & (tr <= max_distance - bound)
         sure_miss = hit & (tr > max_distance + bound)      # the first hit lies beyond the bound
         doubt = r[~(sure_hit | sure_miss)]
-        # a ray that starts on the surface (within a sample's reach of it) and that Embree misses may have
-        # started on a triangle it did not see in float32: those misses go to numpy too
-        missed = np.flatnonzero(face < 0)
-        if len(missed):
-            dist, _ = self.tree.query(o[missed] + t_min * d[missed], distance_upper_bound=self.radius, workers=-1)
-            doubt = np.concatenate([doubt, missed[np.isfinite(dist)]])
+        # a ray that starts on the surface (within a sample's reach of it) may start on a triangle Embree
+        # does not see in float32, and miss it or report a later one: those rays go to numpy too
+        dist, _ = self.tree.query(o + t_min * d, distance_upper_bound=self.radius, workers=-1)
+        near = np.isfinite(dist)
+        doubt = np.union1d(doubt, np.flatnonzero(near))
+        sure_hit &= ~near[r]
         keep = sure_hit
         t[r[keep]] = tr[keep]
         w[r[keep]] = np.clip(wr[keep], 0.0, 1.0) / np.clip(wr[keep], 0.0, 1.0).sum(axis=1, keepdims=True)
