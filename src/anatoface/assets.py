@@ -101,6 +101,16 @@ def mirror_dir() -> Path | None:
     return Path(value).expanduser().resolve()
 
 
+def cache_dir() -> Path:
+    """The user cache folder of anatoface: ``pooch.os_cache("anatoface")``, without importing pooch.
+
+    Downloaded assets and the prototype's derived caches (coarse level, skull, muscles) live under it.
+    """
+    import platformdirs  # (LAZY) what pooch.os_cache calls; pooch itself imports requests (0.1 s)
+
+    return Path(platformdirs.user_cache_dir("anatoface"))
+
+
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -156,7 +166,7 @@ def fetch(key: str) -> Path:
         )
     import pooch
 
-    cache = Path(pooch.os_cache("anatoface"))
+    cache = cache_dir()
     try:
         local = pooch.retrieve(
             asset.url,

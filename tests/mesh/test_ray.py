@@ -135,3 +135,22 @@ def test_invalid_input():
         rc.cast(np.zeros((1, 3)), np.zeros((1, 3)))
     with pytest.raises(InputError, match="max_distance"):
         rc.cast(np.zeros((1, 3)), np.ones((1, 3)), max_distance=1.0, t_min=2.0)
+
+
+@pytest.mark.skipif(not embree_available(), reason="embreex not installed (the `fast` extra)")
+def test_embree_scene_is_trimeshs_without_trimesh(rng):
+    """The direct embreex scene picks the same float32 triangles as trimesh's intersector,
+    unreferenced vertices (which trimesh leaves out of its scale) included."""
+    trimesh = pytest.importorskip("trimesh")
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    from anatoface.mesh.ray import _EmbreeScene
+
+    v, f = _sphere(30.0, 3)
+    v = np.vstack([v * [1.0, 0.8, 1.2] + 200.0, [[-500.0, 0.0, 0.0]]])  # one far unused vertex
+    o = 200.0 + rng.uniform(-50, 50, size=(3000, 3))
+    d = rng.normal(size=(3000, 3))
+    want = RayMeshIntersector(trimesh.Trimesh(v, f, process=False, validate=False)).intersects_first(o, d)
+    got = _EmbreeScene(v, f).first(o, d)
+    assert 0.2 < (got >= 0).mean() < 0.9
+    assert np.array_equal(np.asarray(want, dtype=np.int64), got)

@@ -11,7 +11,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
@@ -75,6 +74,8 @@ class TextureTransfer:
 
 
 def _sample_bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    from scipy import ndimage  # (LAZY) 0.15 s of imports, for a texture only
+
     h, w = img.shape[:2]
     x = np.clip(uv[:, 0] % 1.0 * (w - 1), 0, w - 1)
     y = np.clip((1.0 - uv[:, 1] % 1.0) * (h - 1), 0, h - 1)
@@ -374,6 +375,8 @@ class _Atlas:
         img = img.reshape(self.height, self.width, 3)
         mask = mask.reshape(self.height, self.width)
         if fill and mask.any():
+            from scipy import ndimage  # (LAZY) as in _sample_bilinear
+
             iy, ix = ndimage.distance_transform_edt(~mask, return_distances=False, return_indices=True)
             img = img[iy, ix]
         return TextureTransfer(img, mask, self.u_max)

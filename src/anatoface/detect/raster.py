@@ -122,6 +122,9 @@ def rasterize(vertices: np.ndarray, faces: np.ndarray, camera: Camera) -> Buffer
     if not len(f):
         return _buffers(best_face, best_bary, best_key, camera)
     tri = uv[f]                                             # (F, 3, 2)
+    tx, ty = np.ascontiguousarray(tri[..., 0]), np.ascontiguousarray(tri[..., 1])   # (F, 3) each
+    # the signed double area of each triangle, as _edge_bary computes it per candidate
+    tri_area = (tx[:, 1] - tx[:, 0]) * (ty[:, 2] - ty[:, 0]) - (ty[:, 1] - ty[:, 0]) * (tx[:, 2] - tx[:, 0])
     zmax = float(depth.max())
     zspan = max(zmax - float(depth.min()), 1e-9) * (1.0 + 1e-9)
     lo = np.clip(np.floor(tri.min(axis=1) - 0.5).astype(np.int64) + 1, 0, size)   # first pixel index whose centre may be inside
@@ -140,12 +143,22 @@ def rasterize(vertices: np.ndarray, faces: np.ndarray, camera: Camera) -> Buffer
         n = count[ids]
         t = np.repeat(ids, n)
         off = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
-        px = lo[t, 0] + off % w[t]
-        py = lo[t, 1] + off // w[t]
-        p = np.column_stack([px + 0.5, py + 0.5])
-        bary, area = _edge_bary(p, tri[t, 0], tri[t, 1], tri[t, 2])
-        inside = (np.abs(area) > 1e-12) & (bary >= -1e-9).all(axis=1)
-        t, px, py, bary = t[inside], px[inside], py[inside], bary[inside]
+        row, col = np.divmod(off, w[t])
+        px = lo[t, 0] + col
+        py = lo[t, 1] + row
+        # edge functions (as _edge_bary), the barycentric rows built for the pixels inside only
+        x, y = px + 0.5, py + 0.5
+        ax, ay = np.take(tx[:, 0], t), np.take(ty[:, 0], t)
+        bx, by = np.take(tx[:, 1], t), np.take(ty[:, 1], t)
+        cx, cy = np.take(tx[:, 2], t), np.take(ty[:, 2], t)
+        area = np.take(tri_area, t)
+        safe = np.where(np.abs(area) > 1e-12, area, 1.0)
+        wa = ((bx - x) * (cy - y) - (by - y) * (cx - x)) / safe
+        wb = ((cx - x) * (ay - y) - (cy - y) * (ax - x)) / safe
+        wc = 1.0 - wa - wb
+        inside = (np.abs(area) > 1e-12) & (wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9)
+        t, px, py = t[inside], px[inside], py[inside]
+        bary = np.column_stack([wa[inside], wb[inside], wc[inside]])
         z = np.einsum("ij,ij->i", bary, depth[f[t]])
         pix = py * size + px
         # one sort on pixel, then nearest first: the depth, scaled into [0, 0.5), breaks ties within a pixel

@@ -11,7 +11,7 @@ Readers
     :func:`read_landmarks` (JSON, CSV, MeshLab ``.pp``, menpo ``.ljson``, 3D Slicer
     ``.mrk.json``/``.fcsv``), :func:`load_landmarks_for_fit`, :func:`read_obj`,
     :func:`read_glb`, :func:`read_vtk`, :func:`read_vtk_xml`, :func:`read_vrml`, :func:`read_x3d`, :func:`read_abs`, :func:`read_bnt`,
-    :func:`declared_space`.
+    :func:`declared_space`, :func:`declared_units`.
 Checks and conversions
     :func:`validate_landmarks`, :func:`ibug68_to_prototype`, :func:`bosphorus_to_prototype`,
     :func:`estimate_normals`.
@@ -50,6 +50,7 @@ from .scans import (
     Scan,
     Units,
     declared_space,
+    declared_units,
     estimate_normals,
     read_scan,
 )
@@ -61,7 +62,8 @@ from .writers import MESH_WRITE_SUFFIXES, write_mesh, write_obj, write_ply, writ
 __all__ = [
     "BOSPHORUS_LABELS", "BOSPHORUS_TO_PROTOTYPE", "IBUG68_NAMES", "IBUG68_TO_PROTOTYPE", "LANDMARK_SUFFIXES", "MESH_WRITE_SUFFIXES",
     "SCAN_SUFFIXES", "UNIT_SCALE", "GlbData", "ObjData", "Scan",
-    "ScanWarning", "Units", "UnitsWarning", "bosphorus_to_prototype", "declared_space", "estimate_normals", "ibug68_to_prototype",
+    "ScanWarning", "Units", "UnitsWarning", "bosphorus_to_prototype", "declared_space", "declared_units",
+    "estimate_normals", "ibug68_to_prototype",
     "load_landmarks_for_fit", "read_abs", "read_bnt", "read_glb", "read_landmarks", "read_obj", "read_scan", "read_vrml", "read_vtk", "read_vtk_xml", "read_x3d",
     "validate_landmarks", "write_glb", "write_landmarks_csv", "write_landmarks_fcsv", "write_landmarks_json",
     "write_landmarks_pp", "write_landmarks_pts", "write_landmarks_slicer",

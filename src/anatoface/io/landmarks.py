@@ -47,7 +47,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -936,6 +935,8 @@ def write_landmarks_pp(path: str | Path, landmarks: Mapping[str, object], *, mes
     >>> read_landmarks(p)["pronasale"].tolist()
     [1.0, 2.0, 3.0]
     """
+    from xml.sax.saxutils import quoteattr  # (LAZY) it imports urllib.request and http
+
     path = Path(path)
     pts = _positions(landmarks)
     lines = ["<!DOCTYPE PickedPoints>", "<PickedPoints>", " <DocumentData>", '  <User name="anatoface"/>',

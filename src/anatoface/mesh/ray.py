@@ -10,8 +10,8 @@ backends:
     ones) lie near it (a :class:`scipy.spatial.cKDTree` over centroids, queried at points
     sampled along the ray), which is exact for rays of bounded length.
 ``"embree"``
-    Intel Embree through trimesh (``trimesh.ray.ray_pyembree``, the ``embreex`` package of
-    the ``fast`` extra) picks the first triangle in float32; the hit is then recomputed on
+    Intel Embree (the ``embreex`` package of the ``fast`` extra, called as
+    ``trimesh.ray.ray_pyembree`` calls it, without importing trimesh) picks the first triangle in float32; the hit is then recomputed on
     that triangle in float64 by :func:`ray_triangle_intersect`, so distances and
     barycentric coordinates are those of the numpy backend. Rays where float64 does not
     confirm Embree's triangle (within about 1e-6 of an edge, or at the distance bounds)
@@ -116,6 +116,44 @@ def ray_triangle_intersect(origins: np.ndarray, directions: np.ndarray, a: np.nd
     return hit, t, bary
 
 
+class _EmbreeScene:
+    """An Embree scene of one mesh, scaled as ``trimesh.ray.ray_pyembree`` scales it.
+
+    embreex is called directly: the same float32 scene and rays as trimesh 4–5's
+    ``RayMeshIntersector(...).intersects_first`` (vertices shifted to the bounding box's
+    minimum and scaled to a diagonal of 100, directions unitised in float32), without
+    importing trimesh, which costs about a second per process.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        used = vertices[np.unique(faces)] if len(faces) else vertices
+        diag = float(np.sqrt((np.ptp(used, axis=0) ** 2).sum())) if len(used) else 0.0
+        self.scale = 100.0 / diag if diag >= 1e-13 else 100.0
+        self.origin = vertices.min(axis=0)
+        self.scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(scene=self.scene, vertices=((vertices - self.origin) * self.scale).astype(np.float32),
+                     indices=faces.astype(np.int32))
+
+    def first(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(N,) int64: the first triangle each ray hits in float32, -1 for none."""
+        o32 = np.asarray(origins, dtype=np.float32)
+        d32 = np.asarray(directions, dtype=np.float32)
+        norm = np.sqrt(np.dot(d32 * d32, np.ones(3)))
+        valid = norm > 1e-13
+        norm[valid] **= -1
+        unit = (d32 * norm[:, None]).astype(np.float32)
+        scaled = ((o32.astype(np.float64) - self.origin) * self.scale).astype(np.float32)
+        return np.asarray(self.scene.run(scaled, unit), dtype=np.int64)
+
+
 class MeshRayCaster:
     """First-hit ray queries on one triangle mesh.
 
@@ -186,11 +224,8 @@ class MeshRayCaster:
         return cKDTree(self.samples)
 
     @functools.cached_property
-    def _embree(self):
-        import trimesh
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-
-        return RayMeshIntersector(trimesh.Trimesh(self.vertices, self.faces, process=False, validate=False))
+    def _embree(self) -> _EmbreeScene:
+        return _EmbreeScene(self.vertices, self.faces)
 
     def cast(self, origins: np.ndarray, directions: np.ndarray, *, max_distance: float | None = None,
              t_min: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -243,7 +278,7 @@ class MeshRayCaster:
         n = len(o)
         bound = _BOUND_REL * max(self.diagonal, float(np.abs(o).max(initial=0.0)))
         # start a little before t_min, so that a surface at t_min is seen, and sent to numpy below
-        face = np.asarray(self._embree.intersects_first(o + (t_min - bound) * d, d), dtype=np.int64)
+        face = self._embree.first(o + (t_min - bound) * d, d)
         t = np.full(n, np.nan)
         w = np.full((n, 3), np.nan)
         r = np.flatnonzero(face >= 0)

@@ -247,7 +247,15 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
     # fit in centred, normalised coordinates for conditioning, then map back
     sn = (s - centre) / scale
     d = t - s
-    r = np.sqrt(np.maximum(((sn[:, None, :] - sn[None, :, :]) ** 2).sum(axis=2), 0.0))
+    # squared distances summed over x, y, z in that order (as a sum over the last axis does), without a (K, K, 3) array
+    r = np.subtract.outer(sn[:, 0], sn[:, 0])
+    r *= r
+    for ax in (1, 2):
+        dx = np.subtract.outer(sn[:, ax], sn[:, ax])
+        dx *= dx
+        r += dx
+    del dx
+    np.sqrt(np.maximum(r, 0.0, out=r), out=r)
     phi = _phi(kernel, r, width_n)
     # Smoothing adds λ to the kernel's definite side: r² log r is conditionally positive
     # definite (order 2), so Φ + λI; r is conditionally *negative* definite (−r is CPD of

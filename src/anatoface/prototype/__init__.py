@@ -22,8 +22,9 @@ from .. import assets
 from ..fsutil import atomic_path
 from ..mesh.ray import embree_available
 from ..muscles import MuscleSet
+from ._cache import array_bytes, cached_arrays, code_bytes
 from .landmarks import LANDMARK_NAMES, MIRROR, landmark_indices
-from .regions import nostril_lining
+from .regions import ears, nostril_lining
 from .skin import SLIDE_FACES, CoarseLevel, Skin, load_coarse, load_skin
 
 log = logging.getLogger(__name__)
@@ -62,8 +63,20 @@ class Prototype:
     @functools.cached_property
     def nostril_lining(self) -> np.ndarray:
         """(V,) bool: the skin vertices lining the nostrils, which no scanner sees
-        (:func:`anatoface.prototype.regions.nostril_lining`; the fit gives them no data force)."""
-        return nostril_lining(self.skin.vertices, self.skin.faces, self.landmarks)
+        (:func:`anatoface.prototype.regions.nostril_lining`; the fit gives them no data force).
+        Cached on disk (:mod:`anatoface.prototype._cache`): finding them takes 0.3 s."""
+        v, f = self.skin.vertices, self.skin.faces
+        key = (array_bytes(v, f), json.dumps(sorted(self.landmarks.items())).encode(),
+               code_bytes("anatoface.prototype", "regions.py", "landmarks.py"),
+               code_bytes("anatoface.mesh", "visibility.py", "geometry.py", "topology.py"))
+        return cached_arrays("nostrils", key, lambda: {"lining": nostril_lining(v, f, self.landmarks)})["lining"]
+
+    @functools.cached_property
+    def ears(self) -> np.ndarray:
+        """(V,) bool: the skin of the external ears, cartilage with no bone under it
+        (:func:`anatoface.prototype.regions.ears`): they do not drive the skull warp, and the
+        skull's clearance does not judge their depth rays."""
+        return ears(self.skin.vertices, self.skin.faces, self.skull.vertices)
 
     @functools.cached_property
     def skull(self):
@@ -77,6 +90,40 @@ class Prototype:
         """The prototype muscle set (:class:`anatoface.muscles.MuscleSet`, :func:`load_prototype_muscles`)."""
         return load_prototype_muscles()
 
+    def skull_basis(self, params=None):
+        """What the skull adaptation needs of this prototype alone
+        (:class:`anatoface.muscles.adapt.SkullBasis`, :func:`anatoface.muscles.adapt.skull_basis`).
+
+        Kept in memory per ``params``, and on disk (:mod:`anatoface.prototype._cache`) for the
+        prototype's own skin: computing it takes about 0.3 s (its ray casts and exact
+        closest points). A template (:meth:`with_template`) computes its own, in memory only.
+
+        Parameters
+        ----------
+        params : anatoface.muscles.adapt.AdaptParams, optional
+        """
+        from ..muscles.adapt import AdaptParams, SkullBasis, skull_basis  # (LAZY) the layers' code
+
+        params = AdaptParams() if params is None else params
+        memo = self.__dict__.setdefault("_skull_bases", {})
+        if params in memo:
+            return memo[params]
+        if self.__dict__.get("_template", False):
+            basis = skull_basis(self, params=params)
+        else:
+            skull, skin = self.skull, self.skin
+            rows = [(r.skin_vertex, *np.asarray(r.skull_point, dtype=np.float64).tolist())
+                    for r in getattr(skull, "depth_table", ())]
+            key = (array_bytes(skin.vertices, skin.faces, np.asarray(skull.vertices, dtype=np.float64),
+                               np.asarray(skull.faces, dtype=np.int64)),
+                   repr((params, rows)).encode(), b"embree" if embree_available() else b"numpy",
+                   code_bytes("anatoface.muscles", "adapt.py"), code_bytes("anatoface.prototype", "regions.py"),
+                   code_bytes("anatoface.mesh", "ray.py", "closest.py", "geometry.py", "topology.py"))
+            basis = SkullBasis(**cached_arrays(
+                "skull-basis", key, lambda: skull_basis(self, params=params).as_arrays()))
+        memo[params] = basis
+        return basis
+
     def with_template(self, vertices: np.ndarray) -> Prototype:
         """This prototype with another skin shape in its topology: a template for the fit.
 
@@ -85,7 +132,7 @@ class Prototype:
         nearest full-level vertex (:attr:`coarse_nearest`), and the offsets of the full level
         from it are recomputed, so that :meth:`CoarseLevel.upsample` of the template's coarse
         vertices gives the template. What depends on the topology alone (landmark indices, the
-        slide level, the nostril linings, ``coarse_nearest``) is shared. The skull and muscles
+        slide level, the nostril linings, the ears, ``coarse_nearest``) is shared. The skull and muscles
         stay the prototype's: they belong to its skin, not to the template's, and the pipeline
         adapts them from the prototype.
 
@@ -106,7 +153,8 @@ class Prototype:
         out = Prototype(skin, self.landmarks)
         shared = {"coarse": CoarseLevel(cv, c.faces, c.fine_face, c.fine_bary, v - bary_points),
                   "slide_level": self.slide_level, "coarse_nearest": self.coarse_nearest,
-                  "nostril_lining": self.nostril_lining}
+                  "nostril_lining": self.nostril_lining, "ears": self.ears}
+        shared["_template"] = True  # (its skull basis is computed for its skin, not cached on disk)
         out.__dict__.update(shared)  # cached properties, filled in (they are per instance)
         return out
 
@@ -139,8 +187,6 @@ def _muscle_cache_path():
     """``pooch.os_cache("anatoface")/muscles/muscles-<hash>.json``: the hash covers the muscle code,
     the muscle definitions, everything the prototype skull's cache key covers and the ray backend,
     so that any change rebuilds the layer."""
-    import pooch
-
     from .skull import _cache_key as skull_key  # (LAZY) the skull is built on first use
 
     h = hashlib.sha256(skull_key("low").encode())
@@ -150,7 +196,7 @@ def _muscle_cache_path():
     h.update(resources.files("anatoface.prototype").joinpath("__init__.py").read_bytes())
     h.update(resources.files("anatoface.mesh").joinpath("ray.py").read_bytes())
     h.update(b"embree" if embree_available() else b"numpy")
-    return pooch.os_cache("anatoface") / "muscles" / f"muscles-{h.hexdigest()[:24]}.json"
+    return assets.cache_dir() / "muscles" / f"muscles-{h.hexdigest()[:24]}.json"
 
 
 @functools.lru_cache(maxsize=2)

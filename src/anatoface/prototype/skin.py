@@ -29,6 +29,7 @@ from ..fsutil import atomic_path
 from ..io.obj import read_obj
 from ..mesh import adjacency, boundary_vertices, closest_points, edges, lumped_areas
 from ..mesh.frames import triangle_frames
+from ._cache import cached_arrays, code_bytes
 
 #: number of ICT vertices in the skin (face + head and neck)
 N_SKIN = 11248
@@ -137,7 +138,26 @@ class CoarseLevel:
 
 
 def _skin_from_ict() -> Skin:
-    obj = read_obj(assets.fetch("ict/generic_neutral_mesh.obj"))
+    """The skin read from the ICT-FaceKit OBJ (through the prototype disk cache: parsing takes 0.3 s)."""
+    path = assets.fetch("ict/generic_neutral_mesh.obj")  # present and hash-verified, as without the cache
+    pinned = assets.ASSETS["ict/generic_neutral_mesh.obj"].sha256
+    key = (code_bytes("anatoface.prototype", "skin.py"), code_bytes("anatoface.io", "obj.py"),
+           pinned.encode() if pinned else path.read_bytes())
+    z = cached_arrays("skin", key, lambda: _skin_arrays(_parse_ict_skin(path)))
+    return Skin(z["vertices"], z["faces"], z["uv"] if z["has_uv"] else None, z["ict_index"], z["face_region"],
+                z["corner_uv"] if z["has_corner_uv"] else None)
+
+
+def _skin_arrays(skin: Skin) -> dict[str, np.ndarray]:
+    return {"vertices": skin.vertices, "faces": skin.faces, "ict_index": skin.ict_index,
+            "face_region": skin.face_region, "has_uv": np.array(skin.uv is not None),
+            "uv": np.zeros((0, 2)) if skin.uv is None else skin.uv,
+            "has_corner_uv": np.array(skin.corner_uv is not None),
+            "corner_uv": np.zeros((0, 3, 2)) if skin.corner_uv is None else skin.corner_uv}
+
+
+def _parse_ict_skin(path) -> Skin:
+    obj = read_obj(path)
     keep = (obj.faces < N_SKIN).all(axis=1)
     faces = obj.faces[keep]
     v = obj.vertices[:N_SKIN] * CM_TO_MM
@@ -203,8 +223,6 @@ def build_coarse(skin: Skin, *, target_faces: int = COARSE_FACES) -> CoarseLevel
 
 
 def _coarse_cache_path(skin: Skin, target_faces: int = COARSE_FACES):
-    import pooch
-
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(skin.vertices).tobytes())
     h.update(np.ascontiguousarray(skin.faces).tobytes())
@@ -215,7 +233,7 @@ def _coarse_cache_path(skin: Skin, target_faces: int = COARSE_FACES):
         h.update(str(getattr(pyfqmr, "__version__", "?")).encode())
     except ImportError:  # pragma: no cover
         pass
-    return pooch.os_cache("anatoface") / "prototype" / f"coarse-{h.hexdigest()[:16]}.npz"
+    return assets.cache_dir() / "prototype" / f"coarse-{h.hexdigest()[:16]}.npz"
 
 
 #: bump when build_coarse changes, to invalidate disk caches

@@ -646,9 +646,7 @@ def _cache_key(resolution: str) -> str:
 
 
 def _cache_path(resolution: str):
-    import pooch
-
-    return pooch.os_cache("anatoface") / "skull" / f"skull-{resolution}-{_cache_key(resolution)}.npz"
+    return assets.cache_dir() / "skull" / f"skull-{resolution}-{_cache_key(resolution)}.npz"
 
 
 def _save(skull: Skull, path) -> None:
