@@ -1,5 +1,6 @@
 """Batch reconstruction: planning, per-scan error codes, local Dask cluster."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -36,6 +37,26 @@ def test_plan_invalid(tmp_path):
         plan([tmp_path / "missing.obj"], tmp_path)
     with pytest.raises(InputError, match="no scan"):
         plan([tmp_path], tmp_path / "o")
+
+
+@pytest.mark.parametrize("kw, message", [({"theme": "neon"}, "theme"), ({"vmax": 0.0}, "vmax"),
+                                         ({"vmax": float("nan")}, "vmax"), ({"output_units": "ft"}, "output_units")])
+def test_plan_checks_the_looks_of_the_model_folders(scan_folder, tmp_path, kw, message):
+    with pytest.raises(InputError, match=message):
+        plan([scan_folder], tmp_path / "out", **kw)
+
+
+def test_plan_carries_theme_vmax_and_output_units_into_the_jobs_and_their_fingerprints(scan_folder, tmp_path):
+    from anatoface.batch import fingerprint
+
+    plain = plan([scan_folder], tmp_path / "out")
+    looks = plan([scan_folder], tmp_path / "out", units="cm", theme="print", vmax=1.5, output_units="scan")
+    assert {(j.theme, j.vmax, j.output_units) for j in plain} == {("dark", None, "mm")}
+    assert {(j.theme, j.vmax, j.output_units) for j in looks} == {("print", 1.5, "scan")}
+    # a model folder drawn or written otherwise is redone
+    fp = fingerprint(plain[1])
+    for change in ({"theme": "print"}, {"vmax": 1.5}, {"output_units": "m"}):
+        assert fingerprint(dataclasses.replace(plain[1], **change)) != fp, change
 
 
 def test_serial_batch_records_error_codes(scan_folder, tmp_path):

@@ -23,6 +23,7 @@ import socket
 import threading
 import time
 import traceback
+import uuid
 import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -42,7 +43,8 @@ from .io._warn import ScanWarning, UnitsWarning
 from .io.landmarks import names_its_points
 from .io.scans import SCAN_SUFFIXES, scan_stem, scan_suffix
 from .io.structured import load_json
-from .outputs import read_template, reconstruct_file
+from .outputs import check_output_units, read_template, reconstruct_file
+from .prototype import load_prototype
 from .reconstruct import validate_template
 
 try:
@@ -86,6 +88,14 @@ class BatchJob:
         Without a landmark file: detect the landmarks on the scan (the detect stage of
         :func:`anatoface.reconstruct`; ``'auto'`` falls back to the landmark-free fit and says so in
         the report's ``detection``, ``'on'`` fails the scan instead).
+    theme : {'dark', 'print'}
+        Colours of the model folder's ``preview.png`` (:data:`anatoface.viewer.preview.THEMES`).
+    vmax : float or None
+        Top of ``preview.png``'s skin→scan distance colour scale, mm (> 0); one value for every
+        scan makes their pictures comparable (``None``: chosen per scan).
+    output_units : {'mm', 'cm', 'm', 'scan'}
+        Unit of the coordinates in ``skin.ply`` (``'scan'``: :attr:`units`); ``model.npz`` and
+        ``report.json`` stay in mm.
     """
 
     scan: str
@@ -97,6 +107,9 @@ class BatchJob:
     template: str | None = None
     data_dir: str | None = None
     detect: str = "auto"  # landmark detection (issue 29)
+    theme: str = "dark"
+    vmax: float | None = None
+    output_units: str = "mm"
 
 
 @dataclass(frozen=True)
@@ -131,6 +144,9 @@ class BatchResult:
         Why a rerun fitted the scan again (changed inputs, an earlier failure, a missing model).
     fingerprint : str or None
         SHA-256 of the scan's inputs (file contents) and parameters, kept in the journal.
+    reused : bool
+        Not fitted again: a retry of the scan (its worker died after writing the model, before
+        the result came back) found the model this same batch run had written for these inputs.
     """
 
     scan: str
@@ -146,6 +162,7 @@ class BatchResult:
     skipped: bool = False
     redo_reason: str | None = None
     fingerprint: str | None = None
+    reused: bool = False
 
 
 _job_local = threading.local()
@@ -215,23 +232,30 @@ def find_landmarks(scan: Path) -> Path | None:
 
 def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None = None,
          pictures: bool = True, landmark_names: Sequence[str] | None = None,
-         template: str | Path | None = None, detect: str = "auto") -> list[BatchJob]:
+         template: str | Path | None = None, detect: str = "auto", theme: str = "dark",
+         vmax: float | None = None, output_units: str = "mm") -> list[BatchJob]:
     """One job per scan file (folders are searched for scan files), outputs under ``output/<stem>``.
 
     ``landmark_names`` names the rows of landmark CSV files without names (see :class:`BatchJob`);
     landmark files that name their points (JSON, ``.ljson``, ``.pp``, CSV with a name column) keep
     their names, so one folder can mix both. ``template``: every scan is fitted from this skin
     (:func:`anatoface.outputs.read_template`), checked here once. ``detect``: for the scans
-    without a landmark file (:attr:`BatchJob.detect`).
+    without a landmark file (:attr:`BatchJob.detect`). ``theme``, ``vmax`` and ``output_units``: the
+    pictures and the mesh files' unit of every scan's model folder (:class:`BatchJob`).
 
     Raises
     ------
     InputError
-        No scans found, two scans with the same stem, ``landmark_names`` while no landmark file is
+        An unknown ``theme`` or ``output_units``, a ``vmax`` that is not a positive number, no scans found, two scans with the same stem, ``landmark_names`` while no landmark file is
         a CSV of ``x,y,z`` rows, a ``batch.json`` in ``output`` that is not an earlier summary
         (:func:`check_summary_path`), or a scan's output folder that may not be
         replaced (it holds the scan, or other files: :func:`anatoface.fsutil.check_output_dir`).
     """
+    from .viewer.preview import check_theme, check_vmax
+
+    check_theme(theme)
+    check_output_units(output_units, scan_units=units)
+    vmax = check_vmax(vmax)
     files: list[Path] = []
     for s in scans:
         p = Path(s)
@@ -261,7 +285,8 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
         # the names are for the CSV files of bare x,y,z rows; files that name their points keep their names
         own = None if lm is None or names_its_points(lm) else names
         jobs.append(BatchJob(str(resolve(f)), None if lm is None else str(resolve(lm)), str(resolve(out / scan_stem(f))),
-                             units, pictures, own, tmpl, os.environ.get("ANATOFACE_DATA") or None, detect))
+                             units, pictures, own, tmpl, os.environ.get("ANATOFACE_DATA") or None, detect,
+                             theme, vmax, output_units))
     if names is not None and all(j.landmark_names is None for j in jobs):
         raise InputError("--landmark-names (names=) is for landmark CSV files of x,y,z rows and 3D Slicer files "
                          "of generic labels, and no scan here has one (their landmark files name their points, "
@@ -271,15 +296,40 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
     return jobs
 
 
-def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
+def _written_in_run(folder: str, run_id: str, fp: str) -> dict | None:
+    """The report of the complete model that batch run ``run_id`` wrote into ``folder`` for fingerprint ``fp``."""
+    if not _has_model(folder):
+        return None
+    try:
+        report = load_json(Path(folder) / "report.json")
+    except (OSError, ValueError):
+        return None
+    meta = report.get("meta") if isinstance(report, dict) else None
+    if isinstance(meta, dict) and meta.get("batch_run") == run_id and meta.get("batch_fingerprint") == fp:
+        return report
+    return None
+
+
+def run_job(job: BatchJob, config: dict | None = None, *, run_id: str | None = None) -> BatchResult:
     """Reconstruct one scan into its output folder; never raises for a bad scan.
 
     The library's warnings on the way are collected into :attr:`BatchResult.warnings`
     (they are still passed to the ``anatoface`` logger's other handlers).
+
+    ``run_id`` names the batch run (:func:`run_batch` makes one per call) in the model's
+    ``report.json``: a retry of the job in the same run (its worker died after writing the model,
+    before the result came back) finds that model and returns it (:attr:`BatchResult.reused`)
+    instead of fitting the scan twice.
     """
     t0 = time.perf_counter()
     lm = "found" if job.landmarks else "guessed"
     fp = fingerprint(job, config)
+    done_before = None if run_id is None else _written_in_run(job.output, run_id, fp)
+    if done_before is not None:
+        if (done_before.get("detection") or {}).get("status") == "detected":
+            lm = "detected"
+        return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, done_before, landmarks=lm,
+                           fingerprint=fp, reused=True)
     if job.data_dir and not os.environ.get("ANATOFACE_DATA") and Path(job.data_dir).is_dir():
         os.environ["ANATOFACE_DATA"] = job.data_dir  # the planning machine's mirror, readable here too
     with _collect_warnings() as said:
@@ -291,7 +341,9 @@ def run_job(job: BatchJob, config: dict | None = None) -> BatchResult:
                 warnings.simplefilter("ignore", UnitsWarning)
                 rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
                                        pictures=job.pictures, landmark_names=job.landmark_names,
-                                       template=job.template, meta={"batch_fingerprint": fp}, detect=job.detect)
+                                       template=job.template, detect=job.detect,
+                                       meta={"batch_fingerprint": fp, **({"batch_run": run_id} if run_id else {})},
+                                       theme=job.theme, vmax=job.vmax, output_units=job.output_units)
             if (rec.report.get("detection") or {}).get("status") == "detected":
                 lm = "detected"
             return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report,
@@ -332,12 +384,17 @@ def _file_digest(path: str | None) -> str | None:
     return h.hexdigest()
 
 
+#: the :class:`BatchJob` fields of the model folder's looks, at their defaults (left out of the fingerprint)
+_DEFAULT_LOOKS = {"theme": "dark", "vmax": None, "output_units": "mm"}
+
+
 def fingerprint(job: BatchJob, config: dict | None = None) -> str:
     """SHA-256 of what a scan's model depends on: the input files' contents and the parameters.
 
     The scan, landmark and template files are hashed by content (a copy or a ``touch`` does not
     count as a change); the parameters are the fit configuration, units, pictures, landmark
-    names and the anatoface version.
+    names, the anatoface version and, when they differ from the defaults, the pictures' theme and
+    colour range and the mesh files' unit (so a model folder of earlier defaults is kept as it was).
     """
     from . import __version__
 
@@ -345,6 +402,8 @@ def fingerprint(job: BatchJob, config: dict | None = None) -> str:
            "template": _file_digest(job.template) if job.template and Path(job.template).is_file() else job.template,
            "units": job.units, "pictures": job.pictures, "landmark_names": job.landmark_names,
            "config": config or {}, "version": __version__}
+    looks = {"theme": job.theme, "vmax": job.vmax, "output_units": job.output_units}
+    doc.update({k: v for k, v in looks.items() if v != _DEFAULT_LOOKS[k]})
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -427,7 +486,7 @@ def _stop_on_signals():
             signal.signal(s, h)
 
 
-def _worker_main(job: BatchJob, config: dict | None, watch, out) -> None:
+def _worker_main(job: BatchJob, config: dict | None, watch, out, run_id: str | None = None) -> None:
     """A worker process: one job; it stops at once when the batch's main process is gone."""
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides; it sends SIGTERM
@@ -447,12 +506,12 @@ def _worker_main(job: BatchJob, config: dict | None, watch, out) -> None:
         os._exit(1)
 
     threading.Thread(target=watchdog, daemon=True).start()
-    out.send(run_job(job, config))
+    out.send(run_job(job, config, run_id=run_id))
     out.close()
 
 
 def _run_processes(todo: list[tuple[int, BatchJob]], config: dict | None, workers: int, retries: int,
-                   done: Callable[[int, BatchResult], None]) -> None:
+                   done: Callable[[int, BatchResult], None], run_id: str | None = None) -> None:
     """Each job in a fresh worker process (at most ``workers`` at once); a dead worker fails only its job.
 
     Workers start from a fork server (a clean process, not a copy of this one), so that each one
@@ -472,7 +531,7 @@ def _run_processes(todo: list[tuple[int, BatchJob]], config: dict | None, worker
                 tries[i] = tries.get(i, 0) + 1
                 watch_r, watch_w = ctx.Pipe(duplex=False)
                 res_r, res_w = ctx.Pipe(duplex=False)
-                proc = ctx.Process(target=_worker_main, args=(job, config, watch_r, res_w), daemon=False,
+                proc = ctx.Process(target=_worker_main, args=(job, config, watch_r, res_w, run_id), daemon=False,
                                    name=f"anatoface-batch-{i}")
                 proc.start()
                 watch_r.close()
@@ -521,8 +580,63 @@ def _exit_text(code: int | None) -> str:
     return f"exit code {code}"
 
 
+def _data_problem(data_dir: str | None) -> str | None:
+    """On a worker: ``None`` when the base data loads there, else why not (one line)."""
+    if data_dir and not os.environ.get("ANATOFACE_DATA") and Path(data_dir).is_dir():
+        os.environ["ANATOFACE_DATA"] = data_dir  # as run_job does
+    try:
+        _ = load_prototype().skull  # skin, landmarks and skull: the assets every reconstruction reads
+    except AnatofaceError as exc:
+        if exc.code != "ASSET_UNAVAILABLE":
+            raise
+        return " ".join(str(exc).split())
+    return None
+
+
+def check_workers_data(scheduler: str, data_dir: str | None = None, *, timeout_s: float = 60.0) -> int:
+    """Before any work: every worker of the Dask cluster at ``scheduler`` can load the base data.
+
+    Each worker loads the prototype (skin, landmarks, skull) once, as its first scan would (the
+    result stays cached there for its scans).
+
+    Parameters
+    ----------
+    scheduler : str
+        The scheduler's address (``tcp://host:8786``).
+    data_dir : str, optional
+        The mirror the jobs carry (:attr:`BatchJob.data_dir`): a worker without ``ANATOFACE_DATA``
+        uses it when that folder exists there.
+    timeout_s : float
+        Seconds to wait for the scheduler.
+
+    Returns
+    -------
+    int
+        The number of workers checked.
+
+    Raises
+    ------
+    InputError
+        Some worker cannot load the data: how many, the first one's address and reason, and the fix.
+    OSError
+        The scheduler does not answer.
+    """
+    from dask.distributed import Client
+
+    with Client(scheduler, timeout=timeout_s) as client:
+        said = client.run(_data_problem, data_dir)
+    bad = sorted((w, why) for w, why in said.items() if why)
+    if bad:
+        w, why = bad[0]
+        raise InputError(f"{len(bad)} of {len(said)} Dask workers cannot load the base data (first: {w}: {why}); "
+                         "every batch worker needs it: set ANATOFACE_DATA in each worker's environment to a copy "
+                         "of the mirror" + (f", or make {data_dir} readable there" if data_dir else ""))
+    return len(said)
+
+
 def _run_dask(todo: list[tuple[int, BatchJob]], config: dict | None, scheduler: str | None, workers: int,
-              done: Callable[[int, BatchResult], None], note: Callable[[str], None]) -> None:
+              done: Callable[[int, BatchResult], None], note: Callable[[str], None],
+              run_id: str | None = None) -> None:
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -538,7 +652,7 @@ def _run_dask(todo: list[tuple[int, BatchJob]], config: dict | None, scheduler: 
             note(f"Dask dashboard: {link}")
     try:
         jobs = [j for _, j in todo]
-        futs = client.map(run_job, jobs, config=config, pure=False)
+        futs = client.map(run_job, jobs, config=config, run_id=run_id, pure=False)
         index = {f.key: k for k, f in enumerate(futs)}
         for f in as_completed(futs):
             k = index[f.key]
@@ -601,6 +715,7 @@ def run_batch(jobs: Sequence[BatchJob], *, scheduler: str | None = None, workers
         raise InputError("`workers` must be at least 1")
     note = on_note or (lambda text: log.warning("%s", text))
     results: dict[int, BatchResult] = {}
+    run_id = uuid.uuid4().hex  # in each model's report.json: a retry in this run finds its model, not refits it
     prior = read_journal(journal) if journal is not None else {}
     lock = _lock(journal) if journal is not None else contextlib.nullcontext()
 
@@ -646,9 +761,9 @@ def run_batch(jobs: Sequence[BatchJob], *, scheduler: str | None = None, workers
                 for i, j in todo:
                     done(i, run_job(j, config))
             elif scheduler == "processes":
-                _run_processes(todo, config, workers, retries, done)
+                _run_processes(todo, config, workers, retries, done, run_id)
             elif todo:
-                _run_dask(todo, config, scheduler, workers, done, note)
+                _run_dask(todo, config, scheduler, workers, done, note, run_id)
         except _Stop as stop:
             write()
             raise BatchInterrupted(stop.signum, len(results), len(jobs)) from None

@@ -273,6 +273,9 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     output : path
         Model folder (created or replaced whole).
     units : {'mm', 'cm', 'm'}, optional
+        Unit of the scan and landmark files. Default: the unit the scan file states
+        (``UNITS=`` in its header, as anatoface's own ``skin.ply`` has it:
+        :func:`anatoface.io.read_scan`), else mm.
     config : dict, optional
         FitParams fields (ignored when ``params`` is given).
     params : FitParams, optional
@@ -307,7 +310,7 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     vmax : float, optional
         Top of ``preview.png``'s distance scale, mm; default: chosen per model.
     output_units : {'mm', 'cm', 'm', 'scan'}
-        Unit of ``skin.ply`` (:func:`write_model_dir`; ``scan``: ``units``).
+        Unit of ``skin.ply`` (:func:`write_model_dir`; ``scan``: the unit the scan was read in).
 
     Returns
     -------
@@ -332,6 +335,7 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     check_output_dir(output, kind="model", inputs=inputs)  # before the work, not after it
     tmpl = None if template is None else read_template(template)
     scan = read_scan(scan_path, units=units)
+    units = scan.units  # --units, else the unit the scan file states (a skin.ply written in m): landmarks too
     lms = None if landmarks_path is None else load_landmarks_for_fit(
         landmarks_path, units=units, names=landmark_names, space=scan.space)
     contours = None if landmarks_path is None else ibug68_file_contours(

@@ -74,6 +74,13 @@ def test_stats_and_morph(model_dir, tmp_path):
     r = runner.invoke(app, ["morph", str(model_dir), str(model_dir), "-o", str(glb), "--frames", "5"])
     assert r.exit_code == 0, r.output
     assert glb.is_file() and glb.with_suffix(".ply").is_file()
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "io"))
+    from gltf_oracle import assert_valid
+
+    assert_valid(glb)  # the Khronos glTF-Validator: 0 errors, 0 warnings
     vtk = tmp_path / "m.vtk"  # for 3D Slicer
     r = runner.invoke(app, ["morph", str(model_dir), str(model_dir), "-o", str(vtk)])
     assert r.exit_code == 0, r.output
@@ -240,6 +247,59 @@ def test_batch_command(textured_scan, tmp_path):
     assert r.exit_code == 2 and "template" in r.output and not (tmp_path / "never").exists(), r.output
 
 
+@pytest.mark.parametrize("bad", [["--theme", "neon"], ["--vmax", "0"], ["--vmax", "-1"], ["--vmax", "x"],
+                                 ["--output-units", "ft"]])
+def test_batch_picture_and_unit_options_are_checked_before_any_work(prototype, tmp_path, monkeypatch, bad):
+    import anatoface.batch
+
+    def no_work(*_a, **_k):
+        raise AssertionError("the scans were planned before the options were checked")
+
+    monkeypatch.setattr(anatoface.batch, "plan", no_work)
+    (tmp_path / "face.ply").write_text("not read")
+    r = runner.invoke(app, ["batch", str(tmp_path / "face.ply"), "-o", str(tmp_path / "o"), *bad])
+    assert r.exit_code == 2 and r.output.startswith("error:") and bad[0] in r.output, r.output
+    assert len(r.output.strip().splitlines()) == 1 and not (tmp_path / "o").exists(), r.output
+
+
+def test_batch_theme_vmax_and_output_units_reach_every_model_folder(prototype, tmp_path):
+    """``batch --theme print --vmax 1.5 --units cm --output-units scan`` on a local Dask cluster (the
+    jobs carry the options to the worker): each model folder's preview.png is the print theme's,
+    drawn with the 1.5 mm scale (``preview --vmax 1.5`` redraws it pixel for pixel), and its
+    skin.ply is in cm."""
+    pytest.importorskip("dask.distributed")
+    import meshio
+
+    from anatoface.io import write_landmarks_json, write_ply
+
+    s = prototype.skin
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    for k, shift in enumerate([(0.0, 0.0, 0.0), (1.0, -2.0, 0.5)]):
+        v = (s.vertices + shift) / 10.0  # cm
+        write_ply(scans / f"s{k}.ply", v, s.faces, units="cm")
+        write_landmarks_json(scans / f"s{k}.json", {n: v[i] for n, i in prototype.landmarks.items()})
+    cfg = tmp_path / "fit.toml"
+    cfg.write_text('[rest_shape]\nlevels = "coarse"\n[spring]\nmax_iterations = 3\n')
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["batch", str(scans), "-o", str(out), "--workers", "1", "--config", str(cfg), "--units", "cm",
+                            "--output-units", "scan", "--theme", "print", "--vmax", "1.5", "--no-detect"])
+    assert r.exit_code == 0, r.output
+    for k in range(2):
+        folder = out / f"s{k}"
+        b = ModelBundle.load(folder)
+        assert b"comment UNITS=cm\n" in (folder / "skin.ply").read_bytes()[:400]
+        np.testing.assert_allclose(meshio.read(folder / "skin.ply").points, b.skin_vertices / 10.0, atol=1e-9)
+        assert json.loads((folder / "report.json").read_text())["units"]["mesh_files"] == "cm"
+        shown = np.asarray(Image.open(folder / "preview.png").convert("RGB"))
+        assert shown[2, 2].min() > 200, shown[2, 2]  # the print theme's light background
+        for vmax, same in (("1.5", True), ("0.01", False)):
+            again = tmp_path / f"again{k}_{vmax}.png"
+            r = runner.invoke(app, ["preview", str(folder), "-o", str(again), "--theme", "print", "--vmax", vmax, "-q"])
+            assert r.exit_code == 0, r.output
+            assert np.array_equal(np.asarray(Image.open(again).convert("RGB")), shown) == same, vmax
+
+
 def _nose_scan(prototype, tmp_path):
     """A folder with the prototype skin as ``nose.ply`` whose pronasale landmark lies 30 mm off it
     (a fit warning), and a quick fit config; returns (folder, config file)."""
@@ -404,6 +464,15 @@ def test_export_bad_options(model_dir, tmp_path):
     assert r.exit_code == 2 and "--format should be one of ply, obj, vtk" in r.output
     r = runner.invoke(app, ["export", str(tmp_path / "missing"), "-o", str(tmp_path / "y")])
     assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1
+    Image.new("RGB", (8, 4)).save(tmp_path / "atlas.png")
+    for fmt in ("ply", "vtk"):  # a format that cannot hold what was asked: a texture
+        r = runner.invoke(app, ["export", str(model_dir), "-o", str(tmp_path / "x"), "--format", fmt,
+                                "--texture", str(tmp_path / "atlas.png")])
+        assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1, r.output
+        assert r.output.startswith("error:") and f"--format {fmt} cannot hold a texture" in r.output, r.output
+    r = runner.invoke(app, ["export", str(model_dir), "-o", str(tmp_path / "x"), "--format", "glb",
+                            "--output-units", "cm"])  # glTF is metres: no other unit
+    assert r.exit_code == 2 and "always written in metres" in r.output and len(r.output.strip().splitlines()) == 1
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
 
 

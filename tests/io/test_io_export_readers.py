@@ -1,7 +1,8 @@
 """Every exported mesh format read back by independent readers with the 11,248 skin vertices in order.
 
 Readers: trimesh (``process=False``), meshio, VTK (the ``vtk`` wheel as a test oracle) and,
-for the legacy ``.vtk`` that meshio does not read (it reads no POLYDATA), anatoface's own reader.
+for the legacy ``.vtk`` that meshio does not read (it reads no POLYDATA), ITK's own VTK polydata
+reader (the ``itk-io`` wheel; independent of VTK's code) and anatoface's reader.
 """
 
 from __future__ import annotations
@@ -90,9 +91,11 @@ def test_obj_three_readers_keep_order_and_texture(exported, prototype):
     assert np.asarray(t.visual.material.image).shape[:2] == (32, 64)
 
 
-def test_vtk_two_readers_with_point_data_and_units(exported):
+@pytest.mark.filterwarnings("ignore:builtin type .* has no __module__ attribute:DeprecationWarning")  # ITK's SWIG
+def test_vtk_three_readers_with_point_data_and_units(exported):
     from anatoface.io import read_scan
 
+    itk = pytest.importorskip("itk")
     root, v, status, dist = exported
     p = root / "vtk" / "skin.vtk"
     pv, out = _vtk_points(vtk.vtkPolyDataReader, p)
@@ -101,6 +104,13 @@ def test_vtk_two_readers_with_point_data_and_units(exported):
     np.testing.assert_array_equal(vtk_to_numpy(out.GetPointData().GetArray("observed")), status > 0)
     np.testing.assert_allclose(vtk_to_numpy(out.GetPointData().GetArray("distance_mm")), dist)
     assert out.GetFieldData().GetArray("mm_per_unit").GetValue(0) == 1.0
+    m = itk.meshread(str(p), pixel_type=itk.F)  # ITK's VTKPolyDataMeshIO: float32 points
+    pi = itk.array_from_vector_container(m.GetPoints())
+    assert pi.shape == (11248, 3)
+    np.testing.assert_allclose(pi, v, atol=1e-4)
+    cells = itk.array_from_vector_container(m.GetCellsArray()).reshape(-1, 5)  # type, 3, i, j, k
+    np.testing.assert_array_equal(cells[:, 2:], read_scan(p).faces)
+    np.testing.assert_array_equal(itk.array_from_vector_container(m.GetPointData()), status > 0)
 
 
 def test_glb_three_readers(exported):

@@ -43,18 +43,41 @@ def test_head_glb_passes_the_khronos_validator(head_glb):
     assert_valid(head_glb)
 
 
-def test_head_is_metres_in_blender_convention(head_glb, prototype):
-    """trimesh applies node transforms as Blender does: the head (above the chin) is 0.15-0.30 m."""
-    scene = trimesh.load(head_glb)
-    skin = next(g for g in scene.dump() if g.metadata.get("name") == "skin")
-    v = np.asarray(skin.vertices)
+def _nodes_in_metres(head_glb) -> dict[str, np.ndarray]:
+    """Each node's vertices as Blender imports them: trimesh applies the node transforms (+Y up)."""
+    return {g.metadata.get("name"): np.asarray(g.vertices) for g in trimesh.load(head_glb).dump()}
+
+
+def test_head_above_the_gnathion_is_0_15_to_0_30_m_in_blender_convention(head_glb, prototype):
+    """The Numbers' Blender check, on the head itself: vertex to gnathion (menton), 0.15-0.30 m each way.
+
+    The prototype head measures 0.184 (width) x 0.221 (vertex to gnathion) x 0.218 (depth) m.
+    """
+    v = _nodes_in_metres(head_glb)["skin"]
     assert v.shape == (11248, 3)
     assert np.allclose(v, prototype.skin.vertices * MM_TO_M, atol=1e-7)  # order kept, metres
-    chin = prototype.skin.vertices[prototype.landmarks["gnathion"], 1] * MM_TO_M
+    chin = v[prototype.landmarks["gnathion"], 1]
     head = v[v[:, 1] >= chin]
     ext = head.max(axis=0) - head.min(axis=0)
     assert np.all((ext >= 0.15) & (ext <= 0.30)), ext
-    assert {g.metadata.get("name") for g in scene.dump()} == {"skin", "skull", "muscles"}
+    assert 0.20 < v[:, 1].max() - chin < 0.25  # head height, vertex to gnathion (an adult's is ~0.22-0.24 m)
+
+
+def test_whole_skin_with_its_neck_is_0_338_m_tall_and_every_node_is_in_metres(head_glb, prototype):
+    """The whole skin is not within 0.15-0.30 m: its neck reaches 0.117 m below the gnathion.
+
+    Whole skin: 0.248 x 0.338 x 0.223 m (width, height, depth); skull and muscles lie inside it,
+    so the 0.001 scale reached every node (a node left in mm would be 1000 times larger).
+    """
+    nodes = _nodes_in_metres(head_glb)
+    assert set(nodes) == {"skin", "skull", "muscles"}
+    skin = nodes["skin"]
+    lo, hi = skin.min(axis=0), skin.max(axis=0)
+    np.testing.assert_allclose(hi - lo, np.ptp(prototype.skin.vertices, axis=0) * MM_TO_M, atol=1e-7)
+    np.testing.assert_allclose(hi - lo, [0.248, 0.338, 0.223], atol=0.001)
+    assert skin[prototype.landmarks["gnathion"], 1] - lo[1] > 0.10  # the neck below the chin
+    for name in ("skull", "muscles"):
+        assert np.all(nodes[name].min(axis=0) > lo) and np.all(nodes[name].max(axis=0) < hi), name
 
 
 def test_pygltflib_reads_targets_animations_material(head_glb):

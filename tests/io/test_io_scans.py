@@ -224,11 +224,56 @@ def test_text_cloud_drops_nan_rows(tmp_path, head):
 @pytest.mark.parametrize(("units", "factor"), [("mm", 1.0), ("cm", 10.0), ("m", 1000.0)])
 def test_units_scale_to_mm(tmp_path, head, units, factor):
     v, f = head
-    p = write_ply(tmp_path / "m.ply", v / factor, f)
+    p = write_ply(tmp_path / "m.ply", v / factor, f, units=None)  # a file that states no unit
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         s = read_scan(p, units=units)
     np.testing.assert_allclose(s.vertices, v, rtol=1e-12)
+    assert s.units == units
+
+
+@pytest.mark.parametrize("fmt", ["ply", "obj", "vtk"])
+@pytest.mark.parametrize(("units", "factor"), [("mm", 1.0), ("cm", 10.0), ("m", 1000.0)])
+def test_the_unit_a_file_states_is_used_without_units(tmp_path, head, fmt, units, factor):
+    """anatoface's own skin.ply/.obj/.vtk written in cm or m (``--output-units``) read back in mm."""
+    from anatoface.io import declared_units, write_vtk
+
+    v, f = head
+    writer = {"ply": write_ply, "obj": write_obj, "vtk": write_vtk}[fmt]
+    p = writer(tmp_path / f"s.{fmt}", v / factor, f, units=units)
+    assert declared_units(p) == units
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no size warning: read in the stated unit
+        s = read_scan(p)
+        again = read_scan(p, units=units)  # the same unit given: no conflict
+    np.testing.assert_allclose(s.vertices, v, rtol=1e-12)
+    np.testing.assert_array_equal(again.vertices, s.vertices)
+    assert s.units == again.units == units
+
+
+def test_given_units_win_over_the_stated_unit_with_one_warning(tmp_path, head, caplog):
+    v, f = head
+    p = write_ply(tmp_path / "s.ply", v / 1000.0, f, units="m")
+    with pytest.warns(UnitsWarning) as said:
+        s = read_scan(p, units="cm")
+    stated = [w for w in said if "states its coordinates are in m" in str(w.message)]
+    assert len(stated) == 1 and "read in cm" in str(stated[0].message)
+    assert "\n" not in str(stated[0].message)
+    np.testing.assert_allclose(s.vertices, v / 100.0)  # as cm, as asked
+    assert s.units == "cm"
+
+
+def test_a_file_without_a_unit_tag_is_millimetres(tmp_path, head):
+    from anatoface.io import declared_units
+
+    v, f = head
+    p = write_ply(tmp_path / "s.ply", v, f, units=None)
+    (tmp_path / "tag.ply").write_bytes(p.read_bytes().replace(b"end_header", b"comment MY_UNITS=mmm\nend_header"))
+    for q in (p, tmp_path / "tag.ply", tmp_path / "missing.ply"):
+        assert declared_units(q) is None
+    s = read_scan(p)
+    np.testing.assert_array_equal(s.vertices, v)
+    assert s.units is None
 
 
 @pytest.mark.parametrize(("factor", "guess"), [(10.0, "cm"), (1000.0, "m")])

@@ -6,6 +6,7 @@ Every process is started by the test and stopped by its own pid. The scans are t
 
 from __future__ import annotations
 
+import collections
 import json
 import os
 import signal
@@ -170,13 +171,38 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+#: a `dask worker --preload`: wraps ``anatoface.batch.run_job`` (which the batch's tasks name) to log each
+#: job it finishes, and whether it fitted the scan or kept the model this batch had already written
+COUNT_FITS = """
+import json, os
+import anatoface.batch as batch
+_run_job = getattr(batch.run_job, "__wrapped__", batch.run_job)  # Dask imports a preload more than once
+def run_job(job, config=None, **kw):
+    r = _run_job(job, config, **kw)
+    with open(os.environ["FITS_LOG"], "a") as fh:
+        fh.write(json.dumps({"scan": job.scan, "pid": os.getpid(), "reused": r.reused,
+                             "fitted": r.ok and not r.skipped and not r.reused}) + "\\n")
+    return r
+run_job.__wrapped__ = _run_job
+batch.run_job = run_job
+"""
+
+
+def rows_paths(scans: Path) -> list[Path]:
+    return sorted(p.resolve() for p in scans.glob("f*.ply"))
+
+
 def test_a_real_dask_cluster_survives_a_dead_worker(eight_scans, tmp_path):
     """Eight scans on a `dask scheduler` with two `dask worker`s on 127.0.0.1, one killed mid-run: all eight
-    models, each scan in the journal once and complete."""
+    models, each scan in the journal once and complete, and none fitted to the end twice (each worker
+    logs every fit it finishes through a preload that wraps ``run_job``)."""
     scans = eight_scans
     pytest.importorskip("dask.distributed")
     port = _free_port()
-    env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "3"}
+    fits = tmp_path / "fits.log"
+    preload = tmp_path / "count_fits.py"
+    preload.write_text(COUNT_FITS)
+    env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "3", "FITS_LOG": str(fits)}
     env.pop("ANATOFACE_DATA", None)  # the workers get the data mirror from the jobs (BatchJob.data_dir)
     procs: list[subprocess.Popen] = []
     try:
@@ -187,7 +213,7 @@ def test_a_real_dask_cluster_survives_a_dead_worker(eight_scans, tmp_path):
         addr = f"tcp://127.0.0.1:{port}"
         for k in range(2):
             procs.append(subprocess.Popen(["dask", "worker", addr, "--nthreads", "1", "--nworkers", "1",
-                                           "--no-dashboard", "--name", f"w{k}"],
+                                           "--no-dashboard", "--name", f"w{k}", "--preload", str(preload)],
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
         from dask.distributed import Client
 
@@ -205,6 +231,44 @@ def test_a_real_dask_cluster_survives_a_dead_worker(eight_scans, tmp_path):
         assert all((out / Path(n).stem / "model.npz").is_file() for n in rows)
         doc = json.loads((out / "batch.json").read_text())
         assert doc["scans"] == 8 and not doc.get("pending")
+        finished = [json.loads(ln) for ln in fits.read_text().splitlines()]
+        fitted = collections.Counter(f["scan"] for f in finished if f["fitted"])
+        assert max(fitted.values()) == 1, finished  # no scan fitted to the end twice
+        # every scan fitted, or (its worker killed between writing the model and logging) its model reused
+        done = set(fitted) | {f["scan"] for f in finished if f["reused"]}
+        assert done == {str(p) for p in rows_paths(scans)}, finished
+    finally:
+        for p in reversed(procs):
+            kill_tree(p.pid)
+            p.wait(10)
+
+
+def test_a_cluster_worker_without_the_data_is_one_line_and_exit_2_before_any_work(scans, tmp_path):
+    """A `dask worker` whose ANATOFACE_DATA is an empty folder: `batch --scheduler` stops before it
+    creates the output folder, in one line that names the worker and the fix."""
+    pytest.importorskip("dask.distributed")
+    port = _free_port()
+    (tmp_path / "empty").mkdir()
+    env = {**os.environ, "ANATOFACE_DATA": str(tmp_path / "empty")}
+    procs: list[subprocess.Popen] = []
+    try:
+        procs.append(subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                       "--dashboard-address", ":0", "--no-show"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
+        addr = f"tcp://127.0.0.1:{port}"
+        procs.append(subprocess.Popen(["dask", "worker", addr, "--nthreads", "1", "--nworkers", "1",
+                                       "--no-dashboard", "--name", "nodata"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
+        from dask.distributed import Client
+
+        with Client(addr, timeout=60) as c:
+            c.wait_for_workers(1, timeout=120)
+        out = tmp_path / "out"
+        code, err = _finish(_batch(scans, out, "--scheduler", addr), timeout_s=300)
+        lines = err.strip().splitlines()
+        assert code == 2 and len(lines) == 1 and lines[0].startswith("error:"), err
+        assert "1 of 1 Dask workers cannot load the base data" in lines[0] and "ANATOFACE_DATA" in lines[0], err
+        assert not out.exists()
     finally:
         for p in reversed(procs):
             kill_tree(p.pid)

@@ -114,3 +114,32 @@ def test_a_worker_without_the_data_is_told_that_workers_need_it(tmp_path, protot
     code_line, msg = r.stdout.strip().splitlines()[:2]
     assert code_line == "ASSET_UNAVAILABLE", r.stdout + r.stderr
     assert "every batch worker needs the base data" in msg and "ANATOFACE_DATA" in msg
+
+
+def test_a_retry_in_the_same_run_returns_the_model_that_run_wrote(tmp_path, monkeypatch):
+    """A job retried after its worker died with the model written (the result lost): not fitted twice."""
+    import anatoface.batch
+    from anatoface.batch import run_job
+
+    job = _job(tmp_path)
+    fp = fingerprint(job)
+    _model(job, fp)
+    report = json.loads((tmp_path / "out" / "a" / "report.json").read_text())
+    report["meta"]["batch_run"] = "run-1"
+    report["scan_to_model_mm"] = {"median": 0.1}
+    (tmp_path / "out" / "a" / "report.json").write_text(json.dumps(report))
+    calls = []
+
+    def fit(*a, **k):
+        calls.append(k["meta"])
+        raise anatoface.batch.InputError("fitted")
+
+    monkeypatch.setattr(anatoface.batch, "reconstruct_file", fit)
+    r = run_job(job, run_id="run-1")
+    assert r.ok and r.reused and not calls and r.report["scan_to_model_mm"] == {"median": 0.1}
+    # another run, another fingerprint, or no run id: fitted (here: the fake fit's error)
+    for kw, j in (({"run_id": "run-2"}, job), ({}, job), ({"run_id": "run-1"}, BatchJob(job.scan, None, job.output,
+                                                                                         units="cm"))):
+        r = run_job(j, **kw)
+        assert not r.ok and not r.reused and r.message == "fitted", kw
+    assert [m.get("batch_run") for m in calls] == ["run-2", None, "run-1"]

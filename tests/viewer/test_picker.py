@@ -90,7 +90,7 @@ def test_page_is_self_contained():
 
 def test_cli_writes_the_page_from_a_start_file(tmp_path):
     s = _plate()
-    write_ply(tmp_path / "plate.ply", s.vertices / 10.0, s.faces)          # written in cm
+    write_ply(tmp_path / "plate.ply", s.vertices / 10.0, s.faces, units="cm")  # written in cm
     write_landmarks_json(tmp_path / "start.json", {"pronasale": [0.0, 0.0, 0.5], "gnathion": [0.0, -5.0, 0.4]})
     r = runner.invoke(app, ["landmarks", str(tmp_path / "plate.ply"), "--start", str(tmp_path / "start.json"),
                             "--units", "cm"])

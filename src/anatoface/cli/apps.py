@@ -23,7 +23,14 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from ..errors import InputError
 from ..fsutil import atomic_files, os_reason, resolve
 from . import QUIET_HELP, app, console, name_list, units_option, user_errors
-from .common import check_range, input_files  # noqa: F401  (used by the commands here and in animate)
+from .common import (  # noqa: F401  (used by the commands here and in animate)
+    OUTPUT_UNITS_OPTION,
+    THEME_OPTION,
+    VMAX_OPTION,
+    check_range,
+    input_files,
+    picture_options,
+)
 
 #: image formats ``texture`` writes, by extension (Pillow format names)
 TEXTURE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF",
@@ -126,6 +133,9 @@ def batch(
                                             "otherwise, or when no face is found, the landmark-free fit runs, and "
                                             "the scan is listed at the end). --detect: a failed detection fails the "
                                             "scan. --no-detect: fit them without landmarks."),
+    theme: str = THEME_OPTION,
+    vmax: str | None = VMAX_OPTION,
+    output_units: str = OUTPUT_UNITS_OPTION,
     quiet: bool = typer.Option(False, "-q", "--quiet", help=QUIET_HELP + " Failed scans are still listed."),
 ) -> None:
     """Reconstruct many scans in parallel, on this machine or an existing Dask cluster.
@@ -142,6 +152,7 @@ def batch(
 
     # every option before any work, and before the output folder exists
     units_option(units)
+    vmax_mm = picture_options(theme, vmax, output_units, units)
     address = check_scheduler(scheduler)
     if not (1 <= workers <= MAX_WORKERS):
         raise InputError(f"--workers should be from 1 to {MAX_WORKERS}, got {workers}")
@@ -151,10 +162,17 @@ def batch(
         raise InputError(f"output path {output} exists and is not a folder")
     jobs = plan(scans, output, units=units, pictures=pictures,
                 landmark_names=name_list(landmark_names, "--landmark-names"), template=template,
-                detect="auto" if detect is None else ("on" if detect else "off"))
+                detect="auto" if detect is None else ("on" if detect else "off"), theme=theme, vmax=vmax_mm,
+                output_units=output_units)
     cfg = FitParams.from_toml(config).to_dict() if config else None
     if address is not None:
+        from ..batch import check_workers_data
+
         probe_scheduler(scheduler, *address)
+        try:  # a worker without the base data: one line now, rather than every scan failing on it
+            check_workers_data(scheduler, jobs[0].data_dir if jobs else None)
+        except OSError as exc:
+            raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {os_reason(exc)}") from None
     # every check passed: the output folder now (a read-only or full disk shows before any work)
     try:
         output.mkdir(parents=True, exist_ok=True)

@@ -28,6 +28,7 @@ from ..params import FitParams, stage_of
 from ..paramspec import help_text as param_help
 from ..paramspec import param_label
 from . import app, console, name_list, units_option, user_errors
+from .common import OUTPUT_UNITS_OPTION, THEME_OPTION, VMAX_OPTION, picture_options
 
 DEFAULT_DEMO_DIR = Path("anatoface-demo")
 
@@ -233,35 +234,6 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
                       "fitted without landmarks (geometric guesses)", highlight=False)
     console.print(f"[green]done[/] {escape(closing_line(outdir, time.perf_counter() - t_start))}", highlight=False)
     return recon
-
-
-#: ``--theme`` of the commands that write a model folder's pictures
-THEME_OPTION = typer.Option("dark", "--theme", help="Colours of preview.png: dark (screens) or print (light, for "
-                            "papers).")
-#: ``--vmax``, taken as text so that a bad number is one error line (checked by ``check_vmax``)
-VMAX_OPTION = typer.Option(None, "--vmax", metavar="MM", help="Top of preview.png's skin→scan distance colour "
-                           "scale, mm (> 0); the same value for every subject makes their pictures comparable "
-                           "(default: chosen per model).")
-#: ``--output-units`` of the model folder's mesh files
-OUTPUT_UNITS_OPTION = typer.Option("mm", "--output-units", help="Unit of skin.ply's coordinates: mm, cm, m, or "
-                                   "scan (the --units the scan was read in); its header says which, and "
-                                   "report.json too. model.npz and report.json stay in mm.")
-
-
-def picture_options(theme: str, vmax: str | None, output_units: str, units: str | None) -> float | None:
-    """Check ``--theme``, ``--vmax`` and ``--output-units`` before any work; return ``--vmax`` in mm.
-
-    Raises
-    ------
-    InputError
-        An unknown theme or unit, a ``--vmax`` that is not a positive number.
-    """
-    from ..outputs import check_output_units
-    from ..viewer.preview import check_theme, check_vmax
-
-    check_theme(theme, name="--theme")
-    check_output_units(output_units, scan_units=units, name="--output-units")
-    return check_vmax(vmax, name="--vmax")
 
 
 #: terminal columns below which ``reconstruct --help`` is printed plain: rich's option table

@@ -60,3 +60,5 @@ def check_coordinates(v: np.ndarray, what: str) -> None:
 
 #: 3D Slicer's coordinate-system tag in mesh file headers ("3D Slicer output. SPACE=LPS")
 _SPACE_TAG = re.compile(rb"\bSPACE=(RAS|LPS)\b")
+#: anatoface's length-unit tag in mesh file headers (PLY ``comment UNITS=m``, OBJ ``# UNITS=m``, VTK title)
+_UNITS_TAG = re.compile(rb"\bUNITS=(mm|cm|m)\b")

@@ -9,8 +9,11 @@ first appearance).
 
 Decisions
 ---------
-* **Units.** ``units`` scales the file to mm. Without it the file is taken as mm,
-  and when the bounding-box diagonal is implausible for a face or head scan
+* **Units.** ``units`` scales the file to mm. Without it, the unit the file states
+  (``UNITS=mm|cm|m``, as anatoface's PLY, OBJ and VTK writers put it in the header:
+  :func:`declared_units`) is used, and a file that states none is taken as mm. When
+  ``units`` is given and the file states another unit, ``units`` wins and a
+  :class:`UnitsWarning` says so. When the bounding-box diagonal is implausible for a face or head scan
   (outside 50–1500 mm) a :class:`UnitsWarning` (and a log line) names the unit
   that would make it plausible (a face is about 150–400 mm across, a bust up to
   about 800 mm).
@@ -49,6 +52,7 @@ from ._arrays import as_colors, as_faces
 from ._common import (  # noqa: F401
     _GZ_FORMATS,
     _SPACE_TAG,
+    _UNITS_TAG,
     MAX_COORDINATE,
     check_coordinates,
     scan_stem,
@@ -140,6 +144,10 @@ class Scan:
         ``SPACE=RAS`` into the header of the VTK, OBJ, PLY and STL files it saves, and a
         ``SPACE`` field into VTP files); ``None`` when it declares none. :func:`anatoface.io.read_landmarks` uses it to bring 3D Slicer
         markups into the scan's coordinates.
+    units : {'mm', 'cm', 'm'} or None
+        The unit the file's coordinates were read in (:attr:`vertices` are mm whatever it is):
+        ``units`` of :func:`read_scan`, else the unit the file states (:func:`declared_units`);
+        ``None`` when neither says (taken as mm).
     """
 
     vertices: np.ndarray
@@ -154,6 +162,7 @@ class Scan:
     source_index: np.ndarray | None = None
     normals_source: str = "given"
     space: str | None = None
+    units: str | None = None
 
     def __post_init__(self) -> None:
         v = np.asarray(self.vertices, dtype=np.float64)
@@ -692,33 +701,70 @@ def declared_space(path: str | Path) -> str | None:
     >>> declared_space(p)
     'LPS'
     """
+    return _header_tag(path, _SPACE_TAG)
+
+
+def declared_units(path: str | Path) -> str | None:
+    """The length unit (``'mm'``, ``'cm'`` or ``'m'``) a mesh file's header states, if any.
+
+    anatoface's writers state it as ``UNITS=...``: a PLY ``comment`` line, an OBJ ``#`` line
+    before the first vertex, the legacy VTK title line (the header lines :func:`declared_space`
+    reads). :func:`read_scan` reads a file in this unit unless ``units`` is given.
+
+    Parameters
+    ----------
+    path : str or Path
+        VTK, OBJ, PLY or STL file.
+
+    Returns
+    -------
+    {'mm', 'cm', 'm'} or None
+        ``None`` when the header states no unit, or the file cannot be read.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "m.ply")
+    >>> _ = open(p, "w").write("ply\\nformat ascii 1.0\\ncomment UNITS=m\\nelement vertex 0\\nend_header\\n")
+    >>> declared_units(p)
+    'm'
+    """
+    return _header_tag(path, _UNITS_TAG)
+
+
+def _header_tag(path: str | Path, tag) -> str | None:
+    """The value of the first match of ``tag`` (a bytes regex with one group) in the header lines."""
+    for ln in _header_lines(path):
+        m = tag.search(ln)
+        if m:
+            return m.group(1).decode()
+    return None
+
+
+def _header_lines(path: str | Path) -> list[bytes]:
+    """The header lines of a VTK, OBJ, PLY or STL file that may carry tags (empty when unreadable)."""
     path = Path(path)
     try:
         with open(path, "rb") as fh:
             head = fh.read(65536)
     except OSError:
-        return None
+        return []
     suffix = path.suffix.lower()
     if suffix == ".vtk":  # the title line
-        lines = head.split(b"\n", 2)[1:2]
-    elif suffix == ".stl":
-        lines = [head[:80]] if not head.lstrip().lower().startswith(b"solid") else head.splitlines()[:1]
-    elif suffix == ".ply":
+        return head.split(b"\n", 2)[1:2]
+    if suffix == ".stl":
+        return [head[:80]] if not head.lstrip().lower().startswith(b"solid") else head.splitlines()[:1]
+    if suffix == ".ply":
         end = head.find(b"end_header")
-        lines = [ln for ln in head[:end if end >= 0 else len(head)].splitlines()
-                 if ln.strip().startswith((b"comment", b"obj_info"))]
-    else:  # OBJ: the comment block before the data
-        lines = []
-        for ln in head.splitlines():
-            t = ln.strip()
-            if t and not t.startswith(b"#") and not t.startswith((b"mtllib",)):
-                break
-            lines.append(t)
-    for ln in lines:
-        m = _SPACE_TAG.search(ln)
-        if m:
-            return m.group(1).decode()
-    return None
+        return [ln for ln in head[:end if end >= 0 else len(head)].splitlines()
+                if ln.strip().startswith((b"comment", b"obj_info"))]
+    lines = []  # OBJ: the comment block before the data
+    for ln in head.splitlines():
+        t = ln.strip()
+        if t and not t.startswith(b"#") and not t.startswith((b"mtllib",)):
+            break
+        lines.append(t)
+    return lines
 
 
 def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
@@ -738,8 +784,10 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
         7 Leica PTS xyz + intensity + RGB, 9 xyz + normals + RGB; a PTS point-count
         line is skipped. The GLB morph targets and animations are not part of a scan.
     units : {'mm', 'cm', 'm'} or None
-        Units of the file. ``None``: millimetres, with a :class:`UnitsWarning`
-        when the scan's size suggests another unit.
+        Units of the file. ``None``: the unit the file states (``UNITS=``, as anatoface's own
+        PLY, OBJ and VTK files do: :func:`declared_units`), else millimetres, with a
+        :class:`UnitsWarning` when the scan's size suggests another unit. Given, it wins over a
+        unit the file states; a different stated unit gives a :class:`UnitsWarning`.
 
     Returns
     -------
@@ -794,7 +842,12 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
         raw = _read_trimesh(path, suffix)
     if suffix in (".obj", ".ply", ".stl"):  # the VTK readers take it from the file they parse
         raw["space"] = declared_space(path)
-    scan = _finish(raw, units=units, path=path, warn_units=units is None)
+    stated = declared_units(path) if suffix in (".obj", ".ply", ".stl", ".vtk") else None
+    if units is not None and stated is not None and stated != units:
+        _warn(f"{path} states its coordinates are in {stated} (UNITS={stated} in its header); read in "
+              f"{units}, as --units (API units=) asks", UnitsWarning)
+    scan = _finish(raw, units=units or stated, path=path, warn_units=units is None and stated is None)
+    object.__setattr__(scan, "units", units or stated)
     log.info("read %s: %d vertices, %s faces, normals from %s", path, len(scan.vertices),
              "no" if scan.faces is None else len(scan.faces), scan.normals_source)
     return scan

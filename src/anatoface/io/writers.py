@@ -316,7 +316,10 @@ def write_vtk(path: str | Path, vertices, faces=None, *, normals=None, colors=No
         Length unit of the coordinates: a ``UNITS=`` tag in the title line and a one-value
         field ``mm_per_unit`` of the dataset (1, 10 or 1000; ParaView shows it as field data).
     point_data : dict of str to (V,) numbers, optional
-        Further point scalars (``int`` or ``double``), e.g. ``observed`` and ``distance_mm``.
+        Further point scalars (``int`` or ``double``), e.g. ``observed`` and ``distance_mm``: the
+        first as ``SCALARS`` (the active scalars), the others in a ``FIELD`` (so that VTK's reader,
+        which keeps one ``SCALARS`` block, keeps them all, and ITK's reader, which refuses a
+        ``POINT_DATA`` section that opens with a ``FIELD``, reads the mesh).
 
     Returns
     -------
@@ -356,10 +359,15 @@ def write_vtk(path: str | Path, vertices, faces=None, *, normals=None, colors=No
         parts += [f"POLYGONS {len(f)} {cells.size}\n".encode(), block(cells, ">i4")]
     if nr is not None or c is not None or extra:
         parts.append(f"POINT_DATA {len(v)}\n".encode())
-    if extra:  # a field of arrays (VTK's reader keeps only the first SCALARS block of several)
-        parts.append(f"FIELD FieldData {len(extra)}\n".encode())
-        for key, a in extra.items():
-            kind, dt = ("int", ">i4") if a.dtype.kind == "i" else ("double", ">f8")
+    if extra:  # the first as SCALARS (ITK's reader refuses POINT_DATA that opens with a FIELD),
+        # the others as a field of arrays (VTK's reader keeps only the first SCALARS block of several)
+        arrays = [(key, *(("int", ">i4") if a.dtype.kind == "i" else ("double", ">f8")), a)
+                  for key, a in extra.items()]
+        key, kind, dt, a = arrays[0]
+        parts += [f"SCALARS {key} {kind} 1\nLOOKUP_TABLE default\n".encode(), block(a[:, None], dt)]
+        if len(arrays) > 1:
+            parts.append(f"FIELD FieldData {len(arrays) - 1}\n".encode())
+        for key, kind, dt, a in arrays[1:]:
             parts += [f"{key} 1 {len(v)} {kind}\n".encode(), block(a[:, None], dt)]
     if nr is not None:
         parts += [b"NORMALS Normals double\n", block(nr, ">f8")]

@@ -274,8 +274,10 @@ def write_picker_page(scan_path: str | Path, out: str | Path, *, units: str | No
     from .scene import as_scan_mesh
 
     scan_path, out = Path(scan_path), Path(out)
-    scale = check_units(units)
+    check_units(units)
     scan = read_scan(scan_path, units=units)
+    units = scan.units  # --units, else the unit the scan file states
+    scale = check_units(units)
     mesh = as_scan_mesh(scan)
     first = load_landmarks_for_fit(start, units=units, names=landmark_names, min_count=0,
                                    space=scan.space) if start is not None else {}
