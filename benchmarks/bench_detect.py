@@ -108,11 +108,19 @@ def bench_raster(scan) -> list[str]:
             "", f"Same triangle at {agree:.1%} of the pixels both hit (the rest: ties on shared edges)."]
 
 
-def _fit(scan, lms):
+def _fit(scan, det):
+    """Fit from a detection as ``anatoface reconstruct`` does (None: the landmark-free fit): the landmarks at or
+    above the confidence threshold weighted by their confidence, the iBUG lip points, and the contours."""
+    from anatoface.detect.scan import MIN_FIT_CONFIDENCE, detection_record
     from anatoface.pipeline import reconstruct
+    from anatoface.prototype import load_prototype
+    from anatoface.reconstruct.detect import detected_landmark_set, with_ibug_landmarks
 
+    lms = None if det is None else detected_landmark_set(det.landmarks(min_confidence=MIN_FIT_CONFIDENCE),
+                                                         detection_record(det))
+    proto = load_prototype() if lms is None else with_ibug_landmarks(load_prototype(), lms.names)
     t = time.perf_counter()
-    rec = reconstruct(scan, lms, adapt_layers=False)
+    rec = reconstruct(scan, lms, adapt_layers=False, prototype=proto)
     return rec, time.perf_counter() - t
 
 
@@ -173,29 +181,33 @@ def main(argv=None) -> None:
         ict = json.loads((DATA / "ict" / "vertex_indices.json").read_text())["idx_to_landmark_verts"]
         ict = np.asarray(ict, dtype=np.int64)
         lines += ["", "## Fit from detected landmarks only", "",
-                  "Default FitParams, no layers. james: the fitted skin's iBUG-68 vertices vs the manual points; "
-                  "DemoFace: the fitted landmark vertices vs its five manual points. Wall s: detection + fit.", "",
+                  "Default FitParams, no layers; the detected landmarks as `anatoface reconstruct` fits them "
+                  "(`reconstruct.detect.detected_landmark_set`: the prototype landmarks at or above the confidence "
+                  "threshold, weighted by it; the iBUG lip points as point landmarks at half weight; the lid, lip, "
+                  "nose-base and brow contours). `used`: prototype landmarks. james: the fitted skin's iBUG-68 "
+                  "vertices vs the manual points; DemoFace: the fitted landmark vertices vs its five manual points. "
+                  "Wall s: detection + fit.", "",
                   "| scan | landmarks | used | eyes | lips | nose | inner 41 | brows (hair) | jaw (silhouette) | wall s |",
                   "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         from anatoface.detect.scan import MIN_FIT_CONFIDENCE
 
-        for label, lms, t_det in (("detected (texture)", dj.landmarks(min_confidence=MIN_FIT_CONFIDENCE), tj),
-                                  ("detected (shading, texture withheld)", dg.landmarks(min_confidence=MIN_FIT_CONFIDENCE), tg),
+        for label, det, t_det in (("detected (texture)", dj, tj), ("detected (shading, texture withheld)", dg, tg),
                                   ("none (landmark-free)", None, 0.0)):
-            rec, tf = _fit(james, lms)
+            rec, tf = _fit(james, det)
             e = ibug_errors(rec.vertices[ict], james_manual)
-            lines.append(f"| james | {label} | {0 if lms is None else len(lms)} | {e['eyes']:.2f} | {e['lips']:.2f} | "
+            used = 0 if det is None else len(det.landmarks(min_confidence=MIN_FIT_CONFIDENCE))
+            lines.append(f"| james | {label} | {used} | {e['eyes']:.2f} | {e['lips']:.2f} | "
                          f"{e['nose']:.2f} | {e['inner']:.2f} | {e['brows']:.2f} | {e['jaw']:.2f} | "
                          f"{tf + t_det:.1f} |")
         proto = load_prototype()
         lines += ["", "| scan | landmarks | used | " + " | ".join(DEMO_NAMES) + " | mean | wall s |",
                   "|---|---|---:|" + "---:|" * (len(DEMO_NAMES) + 2)]
-        for label, lms in (("detected (shading)", dd.landmarks(min_confidence=MIN_FIT_CONFIDENCE)),
-                           ("none (landmark-free)", None)):
-            rec, tf = _fit(demo, lms)
+        for label, det in (("detected (shading)", dd), ("none (landmark-free)", None)):
+            rec, tf = _fit(demo, det)
             e = [float(np.linalg.norm(rec.vertices[proto.landmarks[n]] - demo_manual[n])) for n in DEMO_NAMES]
-            lines.append(f"| DemoFace | {label} | {0 if lms is None else len(lms)} | " + " | ".join(f"{x:.2f}" for x in e)
-                         + f" | {np.mean(e):.2f} | {tf + (td if lms is not None else 0):.1f} |")
+            used = 0 if det is None else len(det.landmarks(min_confidence=MIN_FIT_CONFIDENCE))
+            lines.append(f"| DemoFace | {label} | {used} | " + " | ".join(f"{x:.2f}" for x in e)
+                         + f" | {np.mean(e):.2f} | {tf + (td if det is not None else 0):.1f} |")
     lines += ["", head.line()]
     emit(lines, args.out)
 

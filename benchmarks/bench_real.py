@@ -19,12 +19,15 @@ Inputs (rows)
     they hold the skin across the contour and let it slide along), evaluated on the same held-out set
     (the constraint points are in it: their error along the contour is what is left free).
     ``none``: no landmarks (pose search); evaluated on the same points as ``manual`` (all five on DemoFace).
-    ``detected``: the prototype landmarks found by :func:`anatoface.detect.scan.detect_scan` (those at or
-    above :data:`anatoface.detect.scan.MIN_FIT_CONFIDENCE`, as ``anatoface reconstruct`` fits them), no
-    manual point; evaluated on the same points as ``none``. ``detected+contours``: the same plus the
-    detector's iBUG-68 lid, lip, nose-base and brow points (``Detection.ibug68``, weighted by
-    ``Detection.ibug68_confidence``; not the jaw or the bridge, as for a landmark file) as contour
-    constraints. The detector's own error (its iBUG-68 points, or on DemoFace its prototype landmarks,
+    ``detected``: the landmarks ``anatoface reconstruct`` fits from :func:`anatoface.detect.scan.detect_scan`
+    (:func:`anatoface.reconstruct.detect.detected_landmark_set`): the prototype landmarks at or above
+    :data:`anatoface.detect.scan.MIN_FIT_CONFIDENCE`, weighted by their confidence, and the detector's iBUG lip
+    points between the corners and the midpoints as point landmarks on the prototype's iBUG-68 vertices (half
+    weight); no manual point; evaluated on the same points as ``none``. MeshMonk and the rigid fit get the same
+    points. ``detected+contours``: the same plus the detector's iBUG-68 lid, lip, nose-base and brow points
+    (``Detection.ibug68``, weighted by ``Detection.ibug68_confidence``; not the jaw or the bridge) as contour
+    constraints, as ``anatoface reconstruct`` fits them. The detector's own error (its iBUG-68 points, or on
+    DemoFace its prototype landmarks,
     against the manual ones; points it did not see left out) is given too.
 
 Methods
@@ -186,20 +189,23 @@ def detect(case: dict):
 
 
 def detected_inputs(det, case: dict) -> dict[str, list]:
-    """The folds of the ``detected`` and ``detected+contours`` rows: (landmarks, evaluated ids, contours, weights)."""
-    from anatoface.detect.scan import MIN_FIT_CONFIDENCE
-    from anatoface.prototype.ibug68 import IBUG68_CONTOURS
+    """The folds of the ``detected`` and ``detected+contours`` rows: (landmarks, evaluated ids, contours, weights).
 
-    given = det.landmarks(min_confidence=MIN_FIT_CONFIDENCE)
+    The landmarks are those ``anatoface reconstruct`` fits (:func:`anatoface.reconstruct.detect.detected_landmark_set`:
+    the prototype landmarks at or above the confidence threshold, weighted by their confidence, and the iBUG lip
+    points as point landmarks); ``detected+contours`` adds the detector's contours as reconstruct does
+    (:func:`anatoface.reconstruct.detect.detected_contours`).
+    """
+    import dataclasses
+
+    from anatoface.detect.scan import MIN_FIT_CONFIDENCE, detection_record
+    from anatoface.reconstruct.detect import detected_landmark_set
+
+    record = detection_record(det)
+    lms = detected_landmark_set(det.landmarks(min_confidence=MIN_FIT_CONFIDENCE), record)
     held = np.setdiff1d(np.arange(68), JAMES_GIVEN) if case["name"] == "james" else np.arange(len(case["manual"]))
-    ib = np.asarray(det.ibug68, dtype=np.float64)
-    conf = np.nan_to_num(np.clip(np.asarray(det.ibug68_confidence, dtype=np.float64), 0.0, 1.0))
-    contours, weights = {}, {}
-    for name, chain in IBUG68_CONTOURS.items():
-        ids = [i for i in dict.fromkeys(chain) if np.isfinite(ib[i]).all()]
-        if ids and name not in CONTOURS_LEFT_OUT:
-            contours[name], weights[name] = ib[ids], conf[ids]
-    return {"detected": [(given, held, None, None)], "detected+contours": [(given, held, contours, weights)]}
+    return {"detected": [(dataclasses.replace(lms, contours=None), held, None, None)],
+            "detected+contours": [(lms, held, None, None)]}
 
 
 def detector_row(det, case: dict, seconds: float) -> dict:
@@ -223,12 +229,15 @@ def run_fit(method: str, case: dict, given: dict[str, np.ndarray], contours, wei
 
     from anatoface.pipeline import reconstruct
     from anatoface.prototype import load_prototype
+    from anatoface.reconstruct.detect import with_ibug_landmarks
+    from anatoface.reconstruct.scan import LandmarkSet
 
-    proto = load_prototype()
+    names = list(given.names if isinstance(given, LandmarkSet) else given)
+    proto = with_ibug_landmarks(load_prototype(), names)   # the detected lip points name iBUG-68 vertices
     template, faces = proto.skin.vertices, proto.skin.faces
-    names = list(given)
     lm_index = np.array([proto.landmarks[n] for n in names], dtype=np.int64)
-    lm = np.array([given[n] for n in names]) if names else np.zeros((0, 3))
+    lm = (np.asarray(given.points, dtype=np.float64) if isinstance(given, LandmarkSet)
+          else np.array([given[n] for n in names]) if names else np.zeros((0, 3)))
     scan = {"points": case["points"], "normals": case["normals"], "faces": case["faces"]}
     t0, c0 = time.perf_counter(), time.process_time()
     if method == "anatoface":
@@ -239,7 +248,7 @@ def run_fit(method: str, case: dict, given: dict[str, np.ndarray], contours, wei
             kw["contours"] = contours
             if weights is not None:
                 kw["contour_weights"] = weights
-        rec = reconstruct(peers._anatoface_scan(scan), given or None, adapt_layers=False, **kw)
+        rec = reconstruct(peers._anatoface_scan(scan), given or None, adapt_layers=False, prototype=proto, **kw)
         fitted = rec.vertices
     elif method == "rigid":
         fitted, _ = peers.fit_rigid(scan, template, faces, lm_index, lm)
@@ -311,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
                         continue  # the peers need landmarks; contour constraints are anatoface's
                     errs, ids, secs = [], [], []
                     for given, held, contours, weights in fl:
-                        if m != "anatoface" and len(given) < 3:
+                        if m != "anatoface" and len(getattr(given, "names", given)) < 3:
                             continue
                         fitted, wall, cpu = run_fit(m, case, given, contours if m == "anatoface" else None,
                                                     weights, options=json.loads(args.options))
@@ -377,10 +386,12 @@ def render(rows, notes, meta) -> str:
          "lips 48/51/54/57), evaluated on the other 57; on DemoFace leave-one-out (5 fits on 4 points). "
          "`manual+contours`: the same plus the even-numbered contour points (lids, lips, nose base, brows) "
          "as contour constraints (slide along, held across), evaluated on the points given neither way. `none`: no "
-         "landmarks, evaluated as `manual`. `detected`: the detector's prototype landmarks (confidence >= 0.2, as "
-         "`anatoface reconstruct` fits them) and no manual point, evaluated as `none`; `detected+contours`: the same "
-         "plus the detector's iBUG-68 lid, lip, nose-base and brow points as contour constraints weighted by their "
-         "confidence; `detector` rows: the detector's own points against the manual ones. "
+         "landmarks, evaluated as `manual`. `detected`: the detector's prototype landmarks (confidence >= 0.2, "
+         "weighted by it) and its iBUG lip points between the corners and midpoints (point landmarks at half "
+         "weight), no manual point, evaluated as `none` (MeshMonk and rigid get the same points); "
+         "`detected+contours`: the same plus the detector's iBUG-68 lid, lip, nose-base and brow points as "
+         "contour constraints weighted by their confidence, as `anatoface reconstruct` fits them; `detector` rows: "
+         "the detector's own points against the manual ones. "
          "Inner = all but the jaw line; brows are eyebrow hair. "
          "Time: CPU seconds per fit (the machine was shared by other jobs: upper bounds).", "",
          "| scan | input | method | fits | eyes | nose | lips | brows | jaw | inner (mean / median) | "

@@ -30,12 +30,13 @@ def test_stage_timer_records_stages_in_order_and_tells_progress():
 def test_fit_report_writes_report_json_keys_in_their_order():
     r = FitReport({"median": 0.1}, {}, None, {"skin": 1.0, "face": 1.0}, 10, alignment={"scale": 1.0},
                   folds={"unfolded_triangles": 0, "flipped_triangles": 0}, template={"rms_from_prototype_mm": 1.0},
-                  tissue_depth={"n": 1}, stages={"index": {}}, seconds=1.5)
+                  tissue_depth={"n": 1}, skull={"ok": True}, stages={"index": {}}, seconds=1.5)
     assert list(r.to_dict()) == ["scan_to_model_mm", "landmark_residuals_mm", "landmark_residual_mean_mm", "coverage",
                                  "n_scan_points", "unfolded_triangles", "flipped_triangles", "alignment", "template",
-                                 "converged", "stages_at_cap", "tissue_depth", "stages", "seconds"]
+                                 "converged", "stages_at_cap", "tissue_depth", "skull", "stages", "seconds"]
     bare = FitReport({}, {}, None, {}, 0).to_dict()
     assert "template" not in bare and "tissue_depth" not in bare and "unfolded_triangles" not in bare
+    assert "skull" not in bare
 
 
 def test_landmark_set_keeps_its_source_and_confidences(prototype):
@@ -107,3 +108,63 @@ def test_shape_local_is_a_spring_parameter_with_its_help_and_choices(tmp_path):
     cfg.write_text('[spring]\nshape_local = "rigid"\n')
     assert FitParams.from_toml(cfg).shape_local == "rigid"
     assert ReconstructParams.from_toml(cfg).spring.shape_local == "rigid"
+
+
+def test_affine_icp_recovers_an_affine_stretch_of_the_face(prototype):
+    from anatoface.params import CorrespondenceParams
+    from anatoface.reconstruct.align import face_sample
+    from anatoface.reconstruct.rest_shape import affine_displacement
+    from anatoface.skin.correspond import ScanIndex
+
+    skin = prototype.skin
+    a = np.array([[1.08, 0.02, 0.0], [0.0, 0.95, 0.03], [0.01, 0.0, 1.02]])  # wider, shorter, deeper, a little shear
+    b = np.array([1.5, -2.0, 0.5])
+    centre = skin.vertices[skin.face_region].mean(axis=0)
+    true = (skin.vertices - centre) @ a.T + centre + b
+    scan = ScanIndex.build(true, skin.faces)
+    lm_idx = np.array(list(prototype.landmarks.values()))
+    sample = face_sample(skin, np.random.default_rng(0), hidden=prototype.nostril_lining)
+    corr = CorrespondenceParams()
+    info = {}
+    d = affine_displacement(skin.vertices, skin.faces, scan, lm_idx, true[lm_idx], sample,
+                            RestShapeParams(affine_icp=True, affine_stiffness=0.0), corr, info)
+    err = np.linalg.norm(skin.vertices + d - true, axis=1)
+    assert err[skin.face_region].max() < 0.05 and err.max() < 0.5
+    assert np.allclose(sorted(info["affine"]["singular_values"]), sorted(np.linalg.svd(a, compute_uv=False)), atol=1e-3)
+    # the stiffness holds the linear part at the identity (the alignment's similarity): then the map
+    # is a translation, the same displacement everywhere
+    stiff = affine_displacement(skin.vertices, skin.faces, scan, lm_idx, true[lm_idx], sample,
+                                RestShapeParams(affine_icp=True, affine_stiffness=1e6, affine_landmark_weight=0.0),
+                                corr, {})
+    face = skin.face_region
+    assert np.ptp(stiff[face], axis=0).max() < 0.1 < np.ptp(d[face], axis=0).max()
+
+
+def test_affine_icp_is_left_out_where_the_scan_does_not_meet_the_face(prototype):
+    from anatoface.params import CorrespondenceParams
+    from anatoface.reconstruct.align import face_sample
+    from anatoface.reconstruct.rest_shape import affine_displacement
+    from anatoface.skin.correspond import ScanIndex
+
+    skin = prototype.skin
+    far = skin.vertices + [0.0, 0.0, 500.0]  # nothing within reach
+    info = {}
+    d = affine_displacement(skin.vertices, skin.faces, ScanIndex.build(far, skin.faces), np.zeros(0, dtype=np.int64),
+                            np.zeros((0, 3)), face_sample(skin, np.random.default_rng(0)),
+                            RestShapeParams(affine_icp=True), CorrespondenceParams(), info)
+    assert not d.any() and info["affine"]["kept"] is False and info["affine"]["matched"] == 0
+
+
+def test_affine_icp_in_a_reconstruction_reports_its_map(prototype):
+    skin = prototype.skin
+    centre = skin.vertices[skin.face_region].mean(axis=0)
+    stretch = np.diag([1.06, 0.97, 1.0])
+    scan = (skin.vertices - centre) @ stretch.T + centre
+    lm = dict(zip(prototype.landmarks, scan[list(prototype.landmarks.values())], strict=True))
+    r = reconstruct((scan, skin.faces), lm, params=FAST.replace(affine_icp=True), adapt_layers=False)
+    aff = r.report["alignment"]["affine"]
+    # the similarity takes the mean scale; the affine map the rest of the stretch
+    assert aff["kept"] is True and aff["matched"] > 1000
+    assert np.ptp(aff["singular_values"]) > 0.05
+    off = reconstruct((scan, skin.faces), lm, params=FAST, adapt_layers=False)
+    assert "affine" not in off.report["alignment"]

@@ -92,6 +92,16 @@ class RestShapeParams:
         60.0, unit="mm", gt=0,
         help="The warp's displacement fades with the distance to the nearest landmark (Gaussian of this length), "
              "so landmarks on the middle of the face do not extrapolate over the ears and jaw.")
+    affine_icp: bool = param(
+        False,
+        help="Before the warp, fit an affine map of the aligned skin's face region to the scan (robust "
+             "point-to-plane ICP, the landmarks as constraints), so the face's proportions come from its whole "
+             "surface and not from the landmarks alone. Helps neutral faces with few landmarks; off by default, "
+             "since an expression (an open or smiling mouth) misleads it (ADR 018).")
+    affine_stiffness: float = param(0.01, ge=0, help="Affine map: weight holding it towards the alignment's "
+                                                     "similarity (against the data's 1).")
+    affine_landmark_weight: float = param(1.0, ge=0, help="Affine map: weight of the landmarks against the "
+                                                          "data's 1.")
     identity_modes: int = param(
         0, ge=0, le=N_IDENTITY_MODES, note="0 = no identity prior",
         help="Identity prior: before the warp, morph the prototype by this many ICT identity modes fitted to the "

@@ -128,6 +128,11 @@ def test_detection_on_james_lands_near_its_manual_ibug_points(james):
     err = _errors(det.ibug68, manual)
     assert err[CORNERS].max() < 4.0, err[CORNERS].round(2)          # measured 1.2-2.9 mm
     assert np.nanmean(err[36:68]) < 2.5                              # eyes and lips, measured 1.9 mm
+    # the bridge (27-30) and the subnasale (33) by their definitions on the profile: measured 0.7-2.2 mm
+    # (mediapipe's stand-ins for 27-29 and 33 were 6.9-9.6 mm off)
+    assert err[[27, 28, 29, 30, 33]].max() < 3.5, err[27:36].round(2)
+    lm = det.landmarks()
+    assert np.linalg.norm(lm["nasion"] - manual[27]) < 3.5 and np.linalg.norm(lm["subnasale"] - manual[33]) < 3.5
     assert set(det.names) >= {"exocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L"}
     assert ((det.confidence > 0) & (det.confidence <= 1)).all()
     # the contours run along the features: the lip loop through both mouth corners
@@ -307,3 +312,45 @@ def test_the_face_mesh_is_imported_without_mediapipes_tasks_api_or_matplotlib():
             "assert mp.solutions.face_mesh is landmarker._solutions(); mp.solutions.drawing_utils; mp.tasks.vision")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
+
+
+def _record(ibug: np.ndarray, conf: np.ndarray) -> dict:
+    return {"landmarks": {"pronasale": {"confidence": 0.8}, "cheilion_R": {"confidence": 0.6},
+                          "cheilion_L": {"confidence": 0.5}},
+            "ibug68": [None if not np.isfinite(p).all() else p.tolist() for p in ibug],
+            "ibug68_confidence": conf.tolist()}
+
+
+def test_detected_landmark_set_carries_the_lip_points_and_their_prototype_vertices(prototype):
+    from anatoface.prototype.ibug68 import ibug68_indices
+    from anatoface.reconstruct.detect import (
+        LIP_POINT_WEIGHT,
+        LIP_POINTS,
+        detected_landmark_set,
+        with_ibug_landmarks,
+    )
+
+    rng = np.random.default_rng(3)
+    ibug = rng.normal(size=(68, 3)) * 20
+    conf = np.full(68, 0.8)
+    ibug[LIP_POINTS[0]] = np.nan          # not seen: left out
+    conf[LIP_POINTS[1]] = 0.0             # no confidence: left out
+    found = {"pronasale": ibug[30], "cheilion_R": ibug[48], "cheilion_L": ibug[54]}
+    lms = detected_landmark_set(found, _record(ibug, conf))
+    lips = [f"ibug_{k:02d}" for k in LIP_POINTS[2:]]
+    assert lms.names == ("pronasale", "cheilion_R", "cheilion_L", *lips) and lms.source == "detected"
+    np.testing.assert_allclose(lms.points[3:], ibug[list(LIP_POINTS[2:])])
+    np.testing.assert_allclose(lms.confidence, [0.8, 0.6, 0.5] + [LIP_POINT_WEIGHT * 0.8] * len(lips))
+    assert lms.contours is not None and "upper_lip_inner" in lms.contours.points
+    # the fit's prototype names the lip points' iBUG-68 vertices; the 23 stay as they are
+    p = with_ibug_landmarks(prototype, lms.names)
+    assert {n: p.landmarks[n] for n in prototype.landmarks} == dict(prototype.landmarks)
+    assert [p.landmarks[n] for n in lips] == [int(ibug68_indices()[k]) for k in LIP_POINTS[2:]]
+    assert with_ibug_landmarks(prototype, ["pronasale"]) is prototype
+    # a template's own coarse level goes with it
+    t = prototype.with_template(prototype.skin.vertices + 1.0)
+    tp = with_ibug_landmarks(t, lms.names)
+    assert tp.coarse is t.coarse and tp.skin is t.skin and "ibug_52" in tp.landmarks
+    # a record without iBUG-68 points gives the prototype landmarks alone
+    bare = detected_landmark_set(found, {"landmarks": _record(ibug, conf)["landmarks"]})
+    assert bare.names == ("pronasale", "cheilion_R", "cheilion_L") and bare.contours is None

@@ -27,6 +27,7 @@ from .fuse import fuse_views
 from .landmarker import _solutions, face_mesh_points
 from .lift import lift_points
 from .mapping import gather, mediapipe_map
+from .profile import MIDLINE_POINTS, profile_landmarks
 from .raster import rasterize
 from .shade import shade
 
@@ -43,6 +44,21 @@ _FACE = slice(0, 468)
 #: prototype landmarks whose positions test that the detected points form a face (stable, well defined)
 _SHAPE_NAMES = ("exocanthion_R", "exocanthion_L", "endocanthion_R", "endocanthion_L", "pronasale", "subnasale",
                 "cheilion_R", "cheilion_L", "labiale_superius", "labiale_inferius", "nasion", "gnathion")
+#: landmarks whose detected points place the prototype's frame on the scan (eye and mouth corners, lips, nose
+#: tip: features the face mesh marks as such, unlike the bony or extremal midline points)
+_FRAME_NAMES = ("exocanthion_R", "exocanthion_L", "endocanthion_R", "endocanthion_L", "cheilion_R", "cheilion_L",
+                "labiale_superius", "labiale_inferius", "pronasale")
+#: iBUG-68 points that are profile landmarks by their written definitions (:mod:`anatoface.prototype.ibug68`):
+#: 27 the top of the nasal bridge between the eyes (the nasion, the bridge's deepest point) and 33 the subnasale;
+#: 28 and 29 divide the bridge between 27 and 30 (the nose tip, mediapipe's point 4) in thirds
+_IBUG_ON_PROFILE = {27: "nasion", 33: "subnasale"}
+#: the profile landmarks that replace the face mesh's stand-ins: those of the nose's root and base. The chin's
+#: (sublabiale, pogonion) are extrema of a rounded curve whose place along it is ill-defined, and no manual point
+#: tests them; with them on the profile james's fitted lower lip moved 0.6 mm farther from its manual points
+#: (``benchmarks/results_real.md``), so they keep mediapipe's points 18 and 199. The nose tip keeps mediapipe's
+#: point 4 too: on a coarse scan the profile's most prominent point is no closer (james 0.74 against 0.91 mm,
+#: DemoFace 2.37 against 1.41 mm, the profile's plane a little off the tip there)
+_PROFILE_USED = ("nasion", "glabella", "subnasale")
 
 
 @dataclass(frozen=True)
@@ -73,6 +89,10 @@ class DetectParams:
         within this RMS (at the prototype's scale), mm; else the "face" is rejected.
     max_search_views : int
         Most views (directions x four rolls) searched for a face before giving up.
+    profile : bool
+        Place the midline landmarks (nasion, glabella, pronasale, subnasale, sublabiale, pogonion)
+        and iBUG 27-29 and 33 on the scan's midsagittal profile by their definitions
+        (:mod:`anatoface.detect.profile`) instead of at the face mesh's stand-in points.
     min_nose_mm : float
         The nose tip must lie this far in front of the eye corners, seen from the view it was found
         in, mm; else the "face" is rejected (the inside of an open face scan, seen from behind,
@@ -95,6 +115,8 @@ class DetectParams:
                                                         "range": (1, 200)})
     min_nose_mm: float = field(default=5.0, metadata={"help": "nose tip in front of the eye corners, mm",
                                                       "range": (0.0, 40.0)})
+    profile: bool = field(default=True, metadata={"help": "midline landmarks by their definitions on the profile",
+                                                  "range": (0, 1)})
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -269,6 +291,55 @@ class _Scene:
 
 
 @functools.lru_cache(maxsize=1)
+def _prototype_frame_points() -> np.ndarray:
+    """The prototype's :data:`_FRAME_NAMES` positions, mm."""
+    proto = load_prototype()
+    return np.array([proto.skin.vertices[proto.landmarks[n]] for n in _FRAME_NAMES])
+
+
+def _on_profile(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, confidence: np.ndarray,
+                named: np.ndarray, named_conf: np.ndarray, ib: np.ndarray, ibc: np.ndarray) -> None:
+    """Move the midline landmarks and the iBUG bridge and subnasale onto the scan's profile, in place.
+
+    ``points``/``confidence``: the fused face-mesh points; ``named``/``named_conf``: the 23 landmarks
+    (:data:`LANDMARK_NAMES` order); ``ib``/``ibc``: iBUG-68. The prototype's frame is placed on the scan by
+    the similarity of :data:`_FRAME_NAMES`; a landmark gets the definition's agreement (1) times the
+    mean view agreement of the midline points the profile is drawn through
+    (:func:`anatoface.detect.profile.profile_landmarks`).
+    """
+    idx = {n: i for i, n in enumerate(LANDMARK_NAMES)}
+    src = _prototype_frame_points()
+    dst = named[[idx[n] for n in _FRAME_NAMES]]
+    ok = np.isfinite(dst).all(axis=1)
+    if ok.sum() < 4:
+        return
+    t = umeyama(src[ok], dst[ok])
+    axes = t.rotation.T
+    mid = points[list(MIDLINE_POINTS)]
+    guess = {n: named[idx[n]].copy() for n in ("endocanthion_R", "endocanthion_L", "pronasale", "labiale_superius",
+                                        "labiale_inferius")}
+    try:
+        prof = profile_landmarks(vertices, faces, axes=axes, scale=t.scale, midline=mid, guess=guess)
+    except InputError:
+        return
+    seen = np.isfinite(mid).all(axis=1)
+    conf = float(confidence[list(MIDLINE_POINTS)][seen].mean())
+    for n in _PROFILE_USED:
+        if n in prof.points:
+            named[idx[n]], named_conf[idx[n]] = prof.points[n], conf
+    for k, n in _IBUG_ON_PROFILE.items():
+        if n in prof.points:
+            ib[k], ibc[k] = prof.points[n], conf
+    if "nasion" in prof.points and np.isfinite(ib[30]).all():
+        # 28 and 29 at the thirds of the bridge's height from 27 down to 30
+        top, tip = (prof.points["nasion"] - prof.origin) @ axes[1], (ib[30] - prof.origin) @ axes[1]
+        for k, fr in ((28, 1.0 / 3.0), (29, 2.0 / 3.0)):
+            p = prof.at_height(float(top + fr * (tip - top)))
+            if np.isfinite(p).all():
+                ib[k], ibc[k] = p, conf
+
+
+@functools.lru_cache(maxsize=1)
 def _prototype_shape() -> np.ndarray:
     """(len(_SHAPE_NAMES), 3) positions of the shape-check landmarks on the prototype skin, mm."""
     proto = load_prototype()
@@ -408,8 +479,10 @@ def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray 
     m = mediapipe_map()
     pts, conf = gather(fused.points, fused.confidence, [m.prototype[n] for n in LANDMARK_NAMES])
     conf = conf * np.array([m.agreement[n] for n in LANDMARK_NAMES])
-    keep = np.isfinite(pts).all(axis=1) & (conf > 0)
     ib, ibc = gather(fused.points, fused.confidence, m.ibug68)
+    if params.profile:
+        _on_profile(v, f, fused.points, fused.confidence, pts, conf, ib, ibc)
+    keep = np.isfinite(pts).all(axis=1) & (conf > 0)
     contours = {k: fused.points[list(idx)].copy() for k, idx in m.contours.items()}
     return Detection(
         names=tuple(n for n, k in zip(LANDMARK_NAMES, keep, strict=True) if k),

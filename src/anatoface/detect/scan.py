@@ -71,7 +71,11 @@ def detect_scan(scan: Any, *, params: DetectParams = DetectParams()) -> Detectio
     DetectionError, InputError
         As :func:`anatoface.detect.detect_landmarks`; a point cloud is an ``InputError``.
     """
-    uv, texture, colors, why = _scan_inputs(scan)
+    return _detect_with(scan, *_scan_inputs(scan), params=params)
+
+
+def _detect_with(scan: Any, uv, texture, colors, why: str | None, *, params: DetectParams) -> Detection:
+    """:func:`detect_scan` on the scan's inputs as :func:`_scan_inputs` read them (the texture decoded once)."""
     if why:
         log.warning("%s; rendering its shaded geometry", why)
     det = detect_landmarks(scan.vertices, scan.faces, uv=uv, texture=texture, colors=colors, params=params)
@@ -119,14 +123,14 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
         log.info("%s; fitting without landmarks", why)
         return None, {"status": "fell_back", "reason": why, "code": "DETECTOR_UNAVAILABLE"}
     try:
-        uv, texture, colors, why = _scan_inputs(scan)
+        uv, texture, colors, unread = _scan_inputs(scan)
         colour, reason = _shows_colour(scan, uv, texture, colors)
-        why = why or reason
+        why = unread or reason
         if not colour and (mode == "auto" or why):
             raise DetectionError((why or "the scan has neither a texture nor vertex colours")
                                  + ", and landmarks detected on shaded geometry alone fit no better than none "
                                  "(--detect to use them anyway)", "NO_COLOUR")
-        det = detect_scan(scan, params=params)
+        det = _detect_with(scan, uv, texture, colors, unread, params=params)
     except (DetectionError, InputError) as exc:
         if mode == "on":
             raise
@@ -134,15 +138,7 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
         log.warning("landmark detection: %s; fitting without landmarks (geometric guesses)", exc)
         return None, {"status": "fell_back", "reason": str(exc), "code": code}
     lms = det.landmarks(min_confidence=MIN_FIT_CONFIDENCE)
-    report = {
-        "status": "detected", "reason": det.reason, "source": det.source, "views": det.views,
-        "seconds": round(det.seconds, 3),
-        "landmarks": {n: {"xyz": np.round(p, 3).tolist(), "confidence": round(float(c), 3),
-                          "used": n in lms}
-                      for n, p, c in zip(det.names, det.points, det.confidence, strict=True)},
-        "ibug68": [None if not np.isfinite(p).all() else np.round(p, 3).tolist() for p in det.ibug68],
-        "ibug68_confidence": np.round(det.ibug68_confidence, 3).tolist(),
-    }
+    report = detection_record(det)
     log.info("landmark detection: %d landmarks (%d used) from %d views of the %s in %.1f s",
              len(det.names), len(lms), det.views, det.source, det.seconds)
     if len(lms) < 3:
@@ -152,6 +148,23 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
         report.update(status="fell_back", reason=f"only {len(lms)} confident landmarks detected")
         return None, report
     return lms, report
+
+
+def detection_record(det: Detection) -> dict[str, Any]:
+    """``report.json``'s ``detection`` entry of a detection: its points, confidences, source and time.
+
+    Landmarks at or above :data:`MIN_FIT_CONFIDENCE` are marked ``used``.
+    """
+    lms = det.landmarks(min_confidence=MIN_FIT_CONFIDENCE)
+    return {
+        "status": "detected", "reason": det.reason, "source": det.source, "views": det.views,
+        "seconds": round(det.seconds, 3),
+        "landmarks": {n: {"xyz": np.round(p, 3).tolist(), "confidence": round(float(c), 3),
+                          "used": n in lms}
+                      for n, p, c in zip(det.names, det.points, det.confidence, strict=True)},
+        "ibug68": [None if not np.isfinite(p).all() else np.round(p, 3).tolist() for p in det.ibug68],
+        "ibug68_confidence": np.round(det.ibug68_confidence, 3).tolist(),
+    }
 
 
 def landmark_sources(given: Any, detection: dict[str, Any] | None) -> dict[str, dict[str, Any]]:

@@ -32,6 +32,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from .. import assets
 from ..mesh import edges as mesh_edges
+from ._cache import array_bytes, cached_arrays, code_bytes
 from .skin import load_skin
 
 #: number of points of the iBUG-300W mark-up
@@ -219,7 +220,16 @@ def ibug68_contour_points(points, *, contours: dict[str, tuple[int, ...]] | None
 @functools.lru_cache(maxsize=1)
 def _cached_paths(key: str | None) -> dict[str, np.ndarray]:
     skin = load_skin()
-    return contour_polylines(skin.vertices, skin.faces)
+    names = tuple(IBUG68_CONTOURS)
+    key = (array_bytes(skin.vertices, skin.faces), code_bytes("anatoface.prototype", "ibug68.py"),
+           json.dumps(_raw()).encode(), code_bytes("anatoface.mesh", "topology.py"))
+
+    def build() -> dict[str, np.ndarray]:
+        paths = contour_polylines(skin.vertices, skin.faces)
+        return {f"c{i}": paths[n] for i, n in enumerate(names)}
+
+    z = cached_arrays("ibug68-paths", key, build)  # (Dijkstra from every point: 0.3 s)
+    return {n: z[f"c{i}"] for i, n in enumerate(names)}
 
 
 def prototype_contour_paths() -> dict[str, np.ndarray]:

@@ -17,11 +17,23 @@ import numpy as np
 from ..detect import DetectParams
 from ..detect.scan import landmarks_for_fit
 from ..errors import InputError
-from ..prototype.ibug68 import FIT_CONTOURS_LEFT_OUT, IBUG68_CONTOURS, N_IBUG68
+from ..prototype import Prototype
+from ..prototype.ibug68 import FIT_CONTOURS_LEFT_OUT, IBUG68_CONTOURS, N_IBUG68, ibug68_indices
 from .scan import ContourSet, LandmarkSet, scan_arrays
 from .timer import StageTimer
 
 DetectMode = Literal["auto", "on", "off"]
+
+#: iBUG-68 lip points the detected landmarks also carry as point landmarks (named ``ibug_NN``), beside their
+#: contour constraints: the outer and inner lip points between the corners and the midpoints (the corners and
+#: midpoints 48/51/54/57 are prototype landmarks already; the inner corners 60/64 sit at the mouth corners).
+#: mediapipe's lip points are fixed vertices of its face mesh, each at the same place along the lip on every
+#: face, so their place along the line carries information that a contour point leaves free: on james (texture
+#: and texture withheld) the fitted lips came 0.3-0.4 mm closer to the manual points (``benchmarks/results_real.md``)
+LIP_POINTS = (49, 50, 52, 53, 55, 56, 58, 59, 61, 62, 63, 65, 66, 67)
+#: their weight relative to a prototype landmark's (times their confidence): the contour holds them across the
+#: line at full weight; along it they are half as sure as a landmark of its own definition
+LIP_POINT_WEIGHT = 0.5
 
 
 def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTimer
@@ -64,10 +76,59 @@ def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTi
     timer.stop("detect", shown=True)
     if found is None:
         return None, record
-    names = tuple(found)
-    conf = np.array([record["landmarks"][n]["confidence"] for n in names], dtype=np.float64)
-    return LandmarkSet(names, np.array([found[n] for n in names], dtype=np.float64), "detected", conf,
-                       contours=detected_contours(record)), record
+    return detected_landmark_set(found, record), record
+
+
+def detected_landmark_set(found: dict[str, np.ndarray], record: dict) -> LandmarkSet:
+    """The detected landmarks as the fit takes them: the prototype landmarks ``found``, the
+    :data:`LIP_POINTS` as ``ibug_NN`` point landmarks (weight :data:`LIP_POINT_WEIGHT` times their
+    confidence; :func:`with_ibug_landmarks` names their prototype vertices), and
+    :func:`detected_contours`.
+
+    Parameters
+    ----------
+    found : dict of str to (3,) float64, mm
+        Detected prototype landmarks used by the fit (:func:`anatoface.detect.scan.landmarks_for_fit`).
+    record : dict
+        The detect stage's record (``report.json``'s ``detection``).
+
+    Returns
+    -------
+    LandmarkSet
+        Source ``'detected'``.
+    """
+    names = list(found)
+    pts = [np.asarray(found[n], dtype=np.float64) for n in names]
+    conf = [float(record["landmarks"][n]["confidence"]) for n in names]
+    ib = record.get("ibug68") or []
+    ibc = record.get("ibug68_confidence") or []
+    if len(ib) == N_IBUG68 and len(ibc) == N_IBUG68:
+        for k in LIP_POINTS:
+            if ib[k] is not None and np.isfinite(ib[k]).all() and ibc[k] > 0:
+                names.append(f"ibug_{k:02d}")
+                pts.append(np.asarray(ib[k], dtype=np.float64))
+                conf.append(LIP_POINT_WEIGHT * float(np.clip(ibc[k], 0.0, 1.0)))
+    return LandmarkSet(tuple(names), np.array(pts, dtype=np.float64), "detected", np.array(conf, dtype=np.float64),
+                       contours=detected_contours(record))
+
+
+def with_ibug_landmarks(proto: Prototype, names) -> Prototype:
+    """``proto`` with the prototype vertices of the ``ibug_NN`` names among ``names`` as landmarks too.
+
+    The skin and what ``proto`` has cached (a template's coarse level) are shared.
+
+    >>> p = with_ibug_landmarks(load_prototype(), ["pronasale", "ibug_49"])   # doctest: +SKIP
+    >>> p.landmarks["ibug_49"] == int(ibug68_indices()[49])                  # doctest: +SKIP
+    True
+    """
+    extra = [n for n in names if n.startswith("ibug_") and n not in proto.landmarks]
+    if not extra:
+        return proto
+    idx = ibug68_indices()
+    out = Prototype(proto.skin, {**proto.landmarks, **{n: int(idx[int(n[5:])]) for n in extra}})
+    # what is cached per instance (a template's own coarse level: Prototype.with_template) stays as it was
+    out.__dict__.update({k: v for k, v in vars(proto).items() if k not in ("skin", "landmarks")})
+    return out
 
 
 def detected_contours(record: dict) -> ContourSet | None:
@@ -75,8 +136,9 @@ def detected_contours(record: dict) -> ContourSet | None:
     confidence (points it did not see left out; not the jaw, a silhouette, nor the nose bridge:
     :data:`anatoface.prototype.ibug68.FIT_CONTOURS_LEFT_OUT`).
 
-    On james they bring the held-out inner points (brows out) from 2.58 to 2.40 mm, and on DemoFace
-    (shaded geometry) they change nothing (``benchmarks/results_real.md``, ``detected+contours``).
+    On james they bring the held-out inner points (brows out) from 1.96 to 1.91 mm (2.58 to 2.40 before the
+    lip points were point landmarks too), and on DemoFace (shaded geometry) 3.91 to 3.95 mm
+    (``benchmarks/results_real.md``, ``detected+contours``).
 
     Parameters
     ----------

@@ -16,13 +16,14 @@ import numpy as np
 
 from .. import identity
 from ..align import Similarity, landmark_warp
+from ..mesh import vertex_normals
 from ..params import CorrespondenceParams, RestShapeParams, SpringParams
 from ..skin.contours import Contours, prototype_contours
 from ..skin.correspond import ScanIndex
 from ..skin.fit import Level
 from ..skin.forces import Features, build_features
 from ..skin.model import SkinModel
-from .align import Alignment, unseen
+from .align import Alignment, face_sample, unseen
 
 log = logging.getLogger(__name__)
 
@@ -100,6 +101,12 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Spr
         disp = identity_displacement(proto, T, aligned, alignment.scan.thinned, lm_idx, lms.points, params,
                                      correspondence, rng, alignment.info)
         rest = aligned + disp
+    if params.affine_icp and lms:  # the face's proportions from its whole surface, before the landmark warp
+        d_aff = affine_displacement(rest, skin.faces, alignment.scan.thinned, lm_idx, lms.points,
+                                    face_sample(skin, rng, hidden=unseen(proto, correspondence)), params,
+                                    correspondence, alignment.info)
+        disp = d_aff if disp is None else disp + d_aff
+        rest = rest + d_aff
     warp = None
     if params.landmark_warp and lms:
         warp = landmark_warp(rest[lm_idx], lms.points, smoothing=params.landmark_warp_smoothing,
@@ -133,6 +140,107 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Spr
     if params.levels in ("coarse+full", "full"):
         levels.append(Level("full", model, feat, model.masses / a_ref, eligible=eligible, contours=fcont))
     return RestShape(rest, aligned, lm_idx, model, feat, a_ref, eligible, tuple(levels), x0, upsample, fcont)
+
+
+#: affine ICP: iterations, closest-point distance limit (mm; the fit's own when smaller), Huber threshold (mm)
+AFFINE_ITERATIONS = 10
+AFFINE_MAX_DISTANCE_MM = 10.0
+AFFINE_HUBER_MM = 1.0
+#: affine ICP: its stretches (singular values) outside this range, or a reflection, leave it out
+AFFINE_SCALE_RANGE = (0.7, 1.4)
+
+
+def affine_displacement(x: np.ndarray, faces: np.ndarray, scan: ScanIndex, lm_idx: np.ndarray, pts: np.ndarray,
+                        sample: np.ndarray, params: RestShapeParams, correspondence: CorrespondenceParams,
+                        info: dict) -> np.ndarray:
+    """The displacement (V, 3) mm of the similarity-aligned skin ``x`` by the affine map that best fits the scan.
+
+    Robust point-to-plane ICP of the face-region ``sample`` of ``x`` to the scan over the 12
+    parameters of an affine map ``A x + b``, with the landmarks as point constraints (weight
+    ``affine_landmark_weight`` of the data's total) and ``A`` held towards the identity (the
+    alignment's similarity) by ``affine_stiffness`` on a face-sized lever (100 mm). The similarity
+    leaves the face's own proportions (wider, longer, deeper than the prototype's) to the
+    landmark warp, which has only the landmarks to go by and fades away from them; the affine map
+    takes them from the whole observed surface, and the warp then does the rest near the landmarks.
+
+    Parameters
+    ----------
+    x : (V, 3) float64, mm
+        The aligned (or morphed) skin, scan frame.
+    faces : (F, 3) int64
+    scan : ScanIndex
+    lm_idx : (K,) int64
+        The landmarks' skin vertices.
+    pts : (K, 3) float64, mm
+        Their scan positions.
+    sample : (N,) int64
+        Face-region skin vertices that take part.
+    params : RestShapeParams
+    correspondence : CorrespondenceParams
+        Distance and angle limits.
+    info : dict
+        ``info["affine"]``: its figures.
+
+    Returns
+    -------
+    (V, 3) float64, mm
+    """
+    t0 = time.perf_counter()
+    centre = x[sample].mean(axis=0)
+    a, b = np.eye(3), np.zeros(3)
+    v = x[sample] - centre
+    nrm0 = vertex_normals(x, faces)[sample]
+    lv = x[lm_idx] - centre
+    max_d = min(correspondence.max_distance_mm, AFFINE_MAX_DISTANCE_MM)
+    cos_min = np.cos(np.radians(correspondence.max_angle_deg))
+    lever = 100.0  # mm: A's entries are weighed as displacements at this distance
+    matched, res = 0, float("nan")
+    for _ in range(AFFINE_ITERATIONS):
+        y = v @ a.T + b + centre
+        n_model = nrm0 @ np.linalg.inv(a)  # normals transform by A^-T
+        n_model /= np.linalg.norm(n_model, axis=1, keepdims=True)
+        d, j = scan.tree.query(y, workers=-1, distance_upper_bound=max_d)
+        ok = np.isfinite(d)
+        jj = np.where(ok, j, 0)
+        n = scan.normals_at(jj)
+        cos = np.einsum("ij,ij->i", n, n_model)
+        ok &= (cos if scan.oriented else np.abs(cos)) >= cos_min
+        if scan.boundary is not None and correspondence.reject_boundary:
+            ok &= ~scan.boundary[jj]
+        matched = int(ok.sum())
+        if matched < 12:
+            a, b = np.full((3, 3), np.nan), np.full(3, np.nan)  # nothing to go by: left out below
+            break
+        n, p, vv = n[ok], scan.points[jj[ok]] - centre, v[ok]
+        r = np.einsum("ij,ij->i", n, vv @ a.T + b - p)
+        res = float(np.sqrt(np.mean(r ** 2)))
+        w = np.sqrt(np.where(np.abs(r) > AFFINE_HUBER_MM, AFFINE_HUBER_MM / np.maximum(np.abs(r), 1e-12), 1.0)
+                    / matched)
+        # unknowns: A row-major (9), then b (3); a data row is n ⊗ v, then n
+        rows = [w[:, None] * np.hstack([(n[:, :, None] * vv[:, None, :]).reshape(-1, 9), n]),
+                np.sqrt(params.affine_stiffness) * lever * np.hstack([np.eye(9), np.zeros((9, 3))])]
+        rhs = [w * np.einsum("ij,ij->i", n, p), np.sqrt(params.affine_stiffness) * lever * np.eye(3).ravel()]
+        if len(lm_idx) and params.affine_landmark_weight > 0:
+            wl = np.sqrt(params.affine_landmark_weight / len(lm_idx))
+            lrow = np.zeros((3 * len(lm_idx), 12))
+            for c in range(3):
+                lrow[c::3, 3 * c:3 * c + 3] = lv
+                lrow[c::3, 9 + c] = 1.0
+            rows.append(wl * lrow)
+            rhs.append(wl * (pts - centre).ravel())
+        sol = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+        a, b = sol[:9].reshape(3, 3), sol[9:]
+    finite = bool(np.isfinite(a).all() and np.isfinite(b).all())
+    sv = np.linalg.svd(a, compute_uv=False) if finite else np.full(3, np.nan)
+    kept = finite and bool(np.linalg.det(a) > 0 and sv.min() >= AFFINE_SCALE_RANGE[0]
+                           and sv.max() <= AFFINE_SCALE_RANGE[1])
+    if not kept:  # too few matches, or a scan that shows too little of the face to say: keep the similarity
+        log.info("affine ICP left out: stretches %s, %d matches", np.round(sv, 3).tolist(), matched)
+    disp = (x - centre) @ (a - np.eye(3)).T + b if kept else np.zeros_like(x)
+    info["affine"] = {"kept": kept, "matched": matched, "residual_mm": res, "singular_values": [float(s) for s in sv],
+                      "max_displacement_mm": float(np.linalg.norm(disp, axis=1).max()),
+                      "seconds": time.perf_counter() - t0}
+    return disp
 
 
 def _coarse_level(proto, T: Similarity, disp, warp, model: SkinModel, a_ref: float, lm_idx: np.ndarray, lms,

@@ -14,7 +14,7 @@ from ..params import FitParams, ReconstructParams
 from ..prototype import load_prototype
 from ..skin.fit import Progress, fit_skin
 from .align import POOR_POSE, Similarity, align
-from .detect import DetectMode, detect_stage
+from .detect import DetectMode, detect_stage, with_ibug_landmarks
 from .finish import finish, relax
 from .layers import adapt_layers
 from .measure import contour_residuals, measure
@@ -121,6 +121,8 @@ def _run(scan: Any, landmarks, params, progress: Progress | None, adapt_layers: 
     detection = None
     if landmarks is None:
         landmarks, detection = detect_stage(scan, detect, detect_params, timer)
+        if landmarks is not None:  # the detected lip points name prototype vertices of iBUG-68
+            proto = with_ibug_landmarks(proto, landmarks.names)
     if landmarks is None and params.landmark_free_refit:
         rec = _refit(base, proto, scan, params, progress, adapt_layers, rng, tinfo, timer)
     else:
@@ -181,6 +183,8 @@ def _with_layers(rec: Reconstruction, base, timer: StageTimer, layers: bool,
     report = rec.fit_report.replace(stages=timer.stages, seconds=timer.seconds)
     if "depth_stats" in found:
         report = report.replace(tissue_depth=found["depth_stats"])
+    if found.get("skull_check"):
+        report = report.replace(skull=found["skull_check"])
     return dataclasses.replace(rec, stages=timer.stages, report=report.to_dict(), fit_report=report, layers=found)
 
 
