@@ -3,6 +3,7 @@
 Run::
 
     ANATOFACE_DATA=../shared/data python benchmarks/bench_animation.py --write [--subjects 2]
+    ANATOFACE_DATA=../shared/data python benchmarks/bench_animation.py --only AU6,AU7   # a few rows, printed
 
 Every AU of the FACS table with an ICT-FaceKit counterpart (:data:`AU_ICT`) is posed at the levels
 0.1, 0.2, ..., 1.0 and its displacement over the face region (ICT vertices 0..9408) compared with the
@@ -63,8 +64,8 @@ AU_ICT = (
     ("AU20 lip stretcher", {"AU20": 1.0}, ("mouthStretch_L", "mouthStretch_R")),
     ("AU22 lip funneler", {"AU22": 1.0}, ("mouthFunnel",)),
     ("AU24 lip pressor", {"AU24": 1.0}, ("mouthPress_L", "mouthPress_R")),
-    ("AU28 lip suck (lower)", {"AU28": 1.0}, ("mouthRollLower",)),
-    ("AU28 lip suck (upper)", {"AU28": 1.0}, ("mouthRollUpper",)),
+    ("AU28 lip suck (lower)", {"AU28B": 1.0}, ("mouthRollLower",)),
+    ("AU28 lip suck (upper)", {"AU28T": 1.0}, ("mouthRollUpper",)),
     ("AU26/27 jaw drop", {"AU27": 1.0}, ("jawOpen",)),
     ("AU29 jaw thrust", {"AU29": 1.0}, ("jawForward",)),
     ("AU30 jaw sideways (left)", {"AU30L": 1.0}, ("jawLeft",)),
@@ -90,16 +91,18 @@ def _known(aus: dict) -> bool:
 
 
 def measure_aus(anim: Animator, face: np.ndarray, real: np.ndarray, fissures: dict, targets: dict,
-                *, verbose: bool = True) -> list[dict]:
+                *, verbose: bool = True, only: set[str] | None = None) -> list[dict]:
     """Every AU of :data:`AU_ICT` against its ICT displacement ``targets[label]`` (V, 3) mm.
 
     The pose is solved at every level of :data:`LEVELS` (warm-started from the previous level); the best level
     is the one of highest cosine over the face region, where the amplitude ratio (RMS ours / ICT) is read. The
     interpenetration of a fissure is the deepest crossing of its margins over all levels (0 when they never
-    cross), the closure its largest gap at full activation.
+    cross), the closure its largest gap at full activation. ``only``: the labels to measure (default all).
     """
     rows = []
     for label, aus, _ in AU_ICT:
+        if only is not None and label not in only:
+            continue
         if not _known(aus):
             rows.append(dict(measure=label, modelled=False))
             continue
@@ -345,13 +348,27 @@ def main() -> None:
     ap.add_argument("--out", default=str(Path(__file__).with_name("results_animation.md")),
                     help="results file of --write")
     ap.add_argument("--title", default="", help="a note under the results' title (e.g. which code was measured)")
+    ap.add_argument("--volume-stiffness", type=float, default=None,
+                    help="AnimParams.volume_stiffness (mN/mm²) instead of its default: the soft-tissue volume layer")
+    ap.add_argument("--only", default="", help="measure only these rows on the prototype, by their AU "
+                    "(comma-separated, e.g. AU6,AU28: both lip-suck rows), print them and stop; not with --write")
     args = ap.parse_args()
+    only = None
+    if args.only:
+        if args.write:
+            ap.error("--only measures a few rows: it cannot --write the results file")
+        keys = {k.strip() for k in args.only.split(",") if k.strip()}
+        rows = [r for r in AU_ICT if r[0].split()[0] in keys]
+        if not rows:
+            ap.error(f"--only {args.only!r} matches no row (rows: {', '.join(sorted({r[0].split()[0] for r in AU_ICT}))})")
+        only = {r[0] for r in rows}
     command = ("ANATOFACE_DATA=../shared/data python benchmarks/bench_animation.py --write"
-               + (f" --subjects {args.subjects}" if args.subjects != 2 else ""))
+               + (f" --subjects {args.subjects}" if args.subjects != 2 else "")
+               + (f" --volume-stiffness {args.volume_stiffness:g}" if args.volume_stiffness is not None else ""))
     header = Header()
     proto = load_prototype()
     skull, muscles = proto.skull, proto.muscles
-    params = AnimParams()
+    params = AnimParams() if args.volume_stiffness is None else AnimParams(volume_stiffness=args.volume_stiffness)
     t = time.perf_counter()
     anim = Animator(proto.skin.vertices, proto.skin.faces, muscles, skull.vertices, skull.faces, params=params)
     setup = time.perf_counter() - t
@@ -360,8 +377,10 @@ def main() -> None:
     real = face_areas(proto.skin.vertices, proto.skin.faces) > 0.01
     fissures = find_fissures(proto.skin.vertices, proto.skin.faces, proto.landmarks)
     targets = {label: ict_deltas(names, anim.n_vertices) for label, _, names in AU_ICT}
-    rows = measure_aus(anim, face, real, fissures, targets)
+    rows = measure_aus(anim, face, real, fissures, targets, only=only)
     print(summary(rows))
+    if only is not None:
+        return
     crossings = preset_crossings(anim, fissures)
     print("preset crossings", crossings)
     subj_rows = []

@@ -5,34 +5,55 @@ On a shared machine wall times are upper bounds; CPU seconds are steadier. Run::
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 ANATOFACE_DATA=../shared/data python benchmarks/bench_animation_cpu.py
 
 (with ``PYTHONPATH`` pointing at another checkout's ``src`` to time other code the same way).
+``--volume-stiffness 0,0.05`` times the solver without and with the soft-tissue volume layer
+(``AnimParams.volume_stiffness``), each line with the CPU and wall seconds of every preset's pose
+(best of 2) and of a 30-frame happiness sequence, and the layer's total volume change.
 """
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
 
-from anatoface.animate import PRESETS, Animator, preset, resolve_controls
+from anatoface.animate import PRESETS, Animator, AnimParams, preset, resolve_controls
 from anatoface.prototype import load_prototype
 
 
+def timed(fn) -> tuple[float, float, object]:
+    """(CPU s, wall s, result) of ``fn()``."""
+    c, w = time.process_time(), time.perf_counter()
+    out = fn()
+    return time.process_time() - c, time.perf_counter() - w, out
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--volume-stiffness", default=None,
+                    help="comma-separated AnimParams.volume_stiffness values to time (mN/mm²; default: the default)")
+    args = ap.parse_args()
+    values = ([float(v) for v in args.volume_stiffness.split(",")] if args.volume_stiffness
+              else [AnimParams().volume_stiffness])
     p = load_prototype()
-    a = Animator(p.skin.vertices, p.skin.faces, p.muscles, p.skull.vertices, p.skull.faces)
-    out = []
-    for name in PRESETS[1:]:
-        act = resolve_controls(preset(name), a.controls)
-        best = np.inf
-        for _ in range(2):
-            t = time.process_time()
-            a.solve(act)
-            best = min(best, time.process_time() - t)
-        out.append(f"{name} {best:.2f}")
-    act = resolve_controls(preset("happiness"), a.controls)
-    t = time.process_time()
-    a.sequence(act, 30)
-    print("CPU s per pose (best of 2):", ", ".join(out), f"| 30-frame sequence {time.process_time() - t:.2f}")
+    for kv in values:
+        a = Animator(p.skin.vertices, p.skin.faces, p.muscles, p.skull.vertices, p.skull.faces,
+                     params=AnimParams(volume_stiffness=kv))
+        out, worst, dv = [], (0.0, 0.0), []
+        for name in PRESETS[1:]:
+            act = resolve_controls(preset(name), a.controls)
+            best = (np.inf, np.inf)
+            for _ in range(2):
+                cpu, wall, r = timed(lambda a=a, act=act: a.solve(act))
+                best = (min(best[0], cpu), min(best[1], wall))
+            worst = (max(worst[0], best[0]), max(worst[1], best[1]))
+            dv.append(100 * (a.layer_volumes(r.vertices, act).sum() / a._vol0.sum() - 1))
+            out.append(f"{name} {best[0]:.2f}/{best[1]:.2f}")
+        act = resolve_controls(preset("happiness"), a.controls)
+        cpu, wall, _ = timed(lambda a=a, act=act: a.sequence(act, 30))
+        print(f"volume_stiffness {kv:g}: CPU/wall s per pose (best of 2): {', '.join(out)} | slowest pose "
+              f"{worst[0]:.2f}/{worst[1]:.2f} | 30-frame sequence {cpu:.2f}/{wall:.2f} | layer volume change "
+              f"per preset {', '.join(f'{v:+.2f}' for v in dv)} %", flush=True)
 
 
 if __name__ == "__main__":

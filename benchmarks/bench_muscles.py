@@ -32,6 +32,7 @@ from anatoface import assets  # noqa: E402
 from anatoface.mesh import MeshClosestPoint, vertex_normals  # noqa: E402
 from anatoface.muscles import adapt as A  # noqa: E402
 from anatoface.muscles.build import build_muscles  # noqa: E402
+from anatoface.muscles.clearance import check_skull  # noqa: E402
 from anatoface.prototype import load_prototype  # noqa: E402
 
 MIRROR = np.array([-1.0, 1.0, 1.0])
@@ -94,13 +95,13 @@ def main() -> None:
         w = np.random.default_rng(seed).normal(size=len(deltas))
         v1 = v + 10.0 * np.einsum("k,kvj->vj", w, deltas[:, :len(v)].astype(np.float64))
         before = A.tissue_depth_stats(v1, f, skull.vertices, skull_faces=skull.faces, mask=skin.face_region)
-        # the adapted skull before the clearance push, to count what the push had to repair
-        orig = A._push_inside
-        A._push_inside = lambda k, s, ff, c: k
+        # the adapted skull before the clearance correction, to count what it had to repair
+        orig = A.enforce_clearance
+        A.enforce_clearance = lambda k, kf, s, ff, **kw: (k, check_skull(k, kf, s, ff, **kw))
         try:
             raw = A.adapt_model(proto, v1)
         finally:
-            A._push_inside = orig
+            A.enforce_clearance = orig
         n_raw = int(A.skull_outside_skin(raw.skull_vertices, v1, f, clearance_mm=1.0).sum())
         out = A.adapt_model(proto, v1)
         n_out = int(A.skull_outside_skin(out.skull_vertices, v1, f).sum())

@@ -27,9 +27,22 @@ expression on every face the muscle layer was adapted to. Besides every muscle o
 :class:`~anatoface.muscles.MuscleSet` there are parts (``<sheet>:medial`` and
 ``<sheet>:lateral`` fibres of a sheet muscle; ``<sphincter>:inner`` and
 ``<sphincter>:outer`` rings of a sphincter, e.g. the palpebral and orbital parts of
-orbicularis oculi) and the jaw: ``jaw`` (0 closed … 1 fully open; ``jaw_open`` is accepted
+orbicularis oculi), the controls that act on the lips, the lids and the cheek below the eye
+(:meth:`Animator._fissure_controls`: blink, lid raiser, lid tightener, cheek raiser, pucker,
+funnel, press, lip suck) and the jaw: ``jaw`` (0 closed … 1 fully open; ``jaw_open`` is accepted
 for it), ``jaw_forward``, ``jaw_left`` and ``jaw_right`` (0 … 1 of the maximal protrusion and
 lateral excursion).
+
+A linear or sheet muscle pulls its skin along the skin surface (``AnimParams.muscle_normal_share``:
+the mimetic muscles lie in the superficial fascia and wrap around the face to their origin), and a
+linear one also pushes it outward as its belly thickens (``AnimParams.muscle_bulge``).
+
+The soft tissue keeps its volume (``AnimParams.volume_stiffness``; 0 switches it off): a layer of
+one prism per skin face over bone, from the skin triangle down to its corners' skull anchors
+(or their inward offsets along the skin normals where those cross; :func:`volume_layer`, built
+with the animator), each penalised for changing its volume
+(:func:`prism_volumes`), so the skin a muscle shortens bulges and the skin it stretches thins. The
+prisms' skull side is fixed, and moves with the mandible under the jaw controls.
 
 References
 ----------
@@ -81,6 +94,7 @@ from .mesh import (
 )
 from .muscles.types import MuscleSet, SheetMuscle, SphincterMuscle
 from .muscles.waters import MuscleField, muscle_field
+from .paramspec import param
 from .prototype import load_prototype
 from .prototype.margins import find_fissures
 from .sides import sided_partner
@@ -94,6 +108,8 @@ JAW_FORWARD, JAW_LEFT, JAW_RIGHT = "jaw_forward", "jaw_left", "jaw_right"
 JAW_ALIASES = {"jaw_open": JAW}
 #: a skin counts as mirror-symmetric when every vertex has a mirror partner this close (mm)
 MIRROR_TOL_MM = 0.1
+#: share of the volume term's rest stiffness ``2 c g gᵀ`` put on each coordinate of the isotropic preconditioner
+_VOL_PRECOND = 1.0 / 3.0   # measured: 2/3, 1 and 2 need 5-45 % more CG iterations on the presets
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -133,6 +149,24 @@ class AnimParams:
         The force is spread over at least this much weighted area (mm²), so a muscle
         with a tiny field (mentalis) does not concentrate its whole force on a few
         vertices.
+    muscle_normal_share : float
+        Share, in [0, 1], of the component normal to the skin that the pull of a linear or sheet
+        muscle keeps (1: straight toward the bony attachment, as in Waters 1987; 0: along the skin
+        surface). The mimetic muscles lie in the superficial fascia, parallel to the skin, and
+        reach their bony origin by wrapping around the curved face, so the force they apply to the
+        skin lies in its tangent plane (Kähler, Haber & Seidel 2001 route every fibre along the
+        skin for this reason); a straight line to the origin points deep into the face and drew
+        the skin inward (the lip stretcher moved the lip corner 9 mm backward, ICT-FaceKit's
+        mouthStretch moves it 5 mm sideways). The pull point keeps its distance from the vertex
+        and its direction is turned into the tangent plane by this share, so it still rotates
+        as the skin moves.
+    muscle_bulge : float
+        Outward push of a contracting muscle on the skin over it, as a share of its pull, in
+        [0, 1] (linear muscles and the lower orbicularis oculi controls). Muscle keeps its
+        volume as it shortens, so its belly thickens and lifts the skin (the brows bunch
+        forward under AU4, the chin boss rises under the mentalis); the push is along the rest
+        normal of each vertex the muscle pulls. The sheets (frontalis, platysma) are thin
+        (1-2 mm) and get none. 0 disables it.
     depth_min_mm, depth_max_mm : float
         Tissue depths are clamped to this range before they set stiffness (the neck
         and the back of the head have no bone close below).
@@ -175,6 +209,10 @@ class AnimParams:
     lid_force_mN, levator_force_mN : float
         Pull of the palpebral orbicularis oculi (closing the eye) and of levator palpebrae
         superioris (raising the upper lid) at activation 1, over one eye's lids (mN).
+    lid_tightener_force_mN, cheek_raiser_force_mN : float
+        Pull of the lower palpebral fibres of orbicularis oculi (the lower lid raised and drawn
+        toward the medial canthus, AU7) and of its lower orbital fibres (the cheek lifted, AU6)
+        at activation 1, over one eye (mN).
     lid_margin_force_mN : float
         Of the palpebral pull, the part that draws the margins together pair by pair
         (the pretarsal fibres), in mN over one eye's margins.
@@ -188,6 +226,19 @@ class AnimParams:
     lip_pucker_inward, lip_funnel_outward : float
         Inward (toward the mouth's centre) and outward (away from the fissure) component of
         the pucker and funnel directions, relative to their forward component.
+    lip_press_force_mN : float
+        Pull of orbicularis oris' press part (pars marginalis pressing the red lips together,
+        AU24) at activation 1 (mN), over both lips.
+    lip_press_upper_share : float
+        Weight of the upper lip in the press, in [0, 1], the lower lip's being 1 (the upper lip
+        is tethered to the maxilla; the lower one, on the mobile soft tissue over the mandible,
+        travels most: ICT-FaceKit's mouthPress raises the lower lip by 3 mm and moves the upper
+        one by less than 1 mm).
+    lip_suck_force_mN : float
+        Pull of orbicularis oris' lip-suck parts (AU28) at activation 1, per lip (mN).
+    lip_suck_rings : int
+        The lip suck acts within this many edge hops of the lip's margin: at the margin the lip
+        is drawn straight back into the mouth, at the last ring toward the fissure.
     margin_stiffness : float
         Contact between the lip margins and between the eyelid margins (mN/mm per margin
         pair): a one-sided spring on the gap of every pair (:mod:`anatoface.prototype.margins`)
@@ -248,6 +299,19 @@ class AnimParams:
     precond_edge : float
         Scale of the edge term in the isotropic preconditioner (edge springs resist
         along their direction only, about half of an isotropic spring on average).
+    volume_stiffness : float
+        Incompressibility of the soft-tissue volume layer (mN/mm², i.e. kPa; 0 = off; range [0, ∞)):
+        one prism per skin face whose corners all lie over bone (tissue depth at most
+        ``depth_max_mm``), from the skin triangle down to its corners' skull anchors, or where
+        that prism would be inverted to their inward offsets by the tissue depth along the skin
+        normals (:func:`volume_layer`, :func:`prism_volumes`; the bottoms move with the jaw). An element of rest volume ``V0``
+        posed to ``V`` adds ``volume_stiffness × V0 × (V / V0 − 1)²`` to the energy (a penalty on
+        the volume change, half a bulk modulus), so where a muscle shortens the skin over it the
+        tissue thickens, and where the skin is stretched it thins. The default 0.05 was chosen on
+        the prototype against ICT-FaceKit's expressions (``benchmarks/results_volume.md``): the
+        mean cosine over the 24 action units rose from 0.773 (off) to 0.785 (0.2 gave smaller
+        amplitudes and poses over 1 s), at about a quarter more CPU time per pose. With a larger stiffness
+        the volumes are kept more closely and the Gauss–Newton solve needs more iterations.
     precond_local : bool
         Correct the factorised preconditioner exactly on the vertices where the stiff
         terms act (skull contact, compressed triangles): a symmetric two-level
@@ -267,6 +331,8 @@ class AnimParams:
     sheet_force_mN: float = 160.0
     sphincter_force_mN: float = 250.0
     force_area_min_mm2: float = 400.0
+    muscle_normal_share: float = 0.0
+    muscle_bulge: float = 0.3
     depth_min_mm: float = 2.0
     depth_max_mm: float = 20.0
     clearance_mm: float = 1.0
@@ -281,12 +347,18 @@ class AnimParams:
     lid_force_mN: float = 60.0
     lid_margin_force_mN: float = 70.0
     levator_force_mN: float = 30.0
+    lid_tightener_force_mN: float = 40.0
+    cheek_raiser_force_mN: float = 100.0
     lid_lower_share: float = 0.3
     lid_rings: int = 5
     lip_pucker_force_mN: float = 360.0
     lip_funnel_force_mN: float = 200.0
     lip_pucker_inward: float = 0.6
     lip_funnel_outward: float = 0.5
+    lip_press_force_mN: float = 60.0
+    lip_press_upper_share: float = 0.2
+    lip_suck_force_mN: float = 120.0
+    lip_suck_rings: int = 6
     margin_stiffness: float = 50.0
     margin_clearance_mm: float = 0.2
     max_iterations: int = 12
@@ -303,6 +375,9 @@ class AnimParams:
     contact_ramp_steps: int = 1
     area_stiffness: float = 30.0
     area_min: float = 0.3
+    volume_stiffness: float = param(0.05, unit="mN/mm²", ge=0, note="0 = off",
+                                    help="Incompressibility of the soft-tissue prisms between the skin and "
+                                         "the skull (a penalty on each prism's volume change).")
     precond_local: bool = True
 
     def __post_init__(self) -> None:
@@ -313,6 +388,10 @@ class AnimParams:
                 raise InputError(f"AnimParams.{k} should be a positive number, got {v!r}")
         if not 0 < self.tissue_shear <= 1:
             raise InputError(f"AnimParams.tissue_shear should be in (0, 1], got {self.tissue_shear!r}")
+        if not (np.isfinite(self.muscle_bulge) and 0 <= self.muscle_bulge <= 1):
+            raise InputError(f"AnimParams.muscle_bulge should be in [0, 1], got {self.muscle_bulge!r}")
+        if not (np.isfinite(self.muscle_normal_share) and 0 <= self.muscle_normal_share <= 1):
+            raise InputError(f"AnimParams.muscle_normal_share should be in [0, 1], got {self.muscle_normal_share!r}")
         if not self.bending_stiffness >= 0:
             raise InputError(f"AnimParams.bending_stiffness should be >= 0, got {self.bending_stiffness!r}")
         if self.depth_min_mm >= self.depth_max_mm:
@@ -340,13 +419,22 @@ class AnimParams:
             raise InputError("AnimParams.max_iterations and cg_max_iterations should be >= 1")
         if not (self.contact_stiffness >= 0 and self.area_stiffness >= 0 and 0 < self.area_min < 1):
             raise InputError("AnimParams.contact_stiffness and area_stiffness should be >= 0, area_min in (0, 1)")
+        if not (np.isfinite(self.volume_stiffness) and self.volume_stiffness >= 0):
+            raise InputError(f"AnimParams.volume_stiffness should be a number >= 0 (0 = off), got "
+                             f"{self.volume_stiffness!r}")
         if not (self.contact_ramp >= 1 and self.contact_ramp_steps >= 0):
             raise InputError("AnimParams.contact_ramp should be >= 1 and contact_ramp_steps >= 0")
-        for k in ("lid_force_mN", "lid_margin_force_mN", "levator_force_mN", "lip_pucker_force_mN", "lip_funnel_force_mN", "lip_pucker_inward", "lip_funnel_outward",
+        for k in ("lid_force_mN", "lid_margin_force_mN", "levator_force_mN", "lid_tightener_force_mN",
+                  "cheek_raiser_force_mN", "lip_pucker_force_mN", "lip_funnel_force_mN", "lip_pucker_inward", "lip_funnel_outward",
+                  "lip_press_force_mN", "lip_suck_force_mN",
                   "margin_stiffness", "margin_clearance_mm"):
             v = getattr(self, k)
             if not (np.isfinite(v) and v >= 0):
                 raise InputError(f"AnimParams.{k} should be a number >= 0, got {v!r}")
+        if not 1 <= self.lip_suck_rings <= 20:
+            raise InputError(f"AnimParams.lip_suck_rings should be in 1..20, got {self.lip_suck_rings!r}")
+        if not 0 <= self.lip_press_upper_share <= 1:
+            raise InputError(f"AnimParams.lip_press_upper_share should be in [0, 1], got {self.lip_press_upper_share!r}")
         if not 0 <= self.lid_lower_share <= 1 or not 1 <= self.lid_rings <= 20:
             raise InputError("AnimParams.lid_lower_share should be in [0, 1] and lid_rings in 1..20")
         if not (0 < self.cg_rtol < 1 and 0 < self.precond_edge <= 1):
@@ -596,6 +684,9 @@ class Animator:
     mirror : (V,) int64 or None
         Mirror partner of each skin vertex when the skin is mirror-symmetric and the
         tissue anchors were made mirror-consistent (``AnimParams.mirror_anchors``).
+    volume_faces : (K,) int64
+        The skin faces that carry a prism of the soft-tissue volume layer (:func:`volume_layer`;
+        built whatever ``AnimParams.volume_stiffness``, which switches its term on).
 
     Examples
     --------
@@ -665,6 +756,23 @@ class Animator:
         wb = params.bending_stiffness * self.areas / np.maximum(mean_len, 1e-6) ** 4
         self._bend = (lap.T @ sp.diags(wb) @ lap).tocsr()
 
+        # the soft-tissue volume layer: one prism per face over bone (AnimParams.volume_stiffness)
+        vf, self._vol_bottom, self._vol0 = volume_layer(x0, f, self.anchors, self.depth, params.depth_max_mm,
+                                                        normals=nrm)
+        self.volume_faces = vf
+        self._vol_verts = f[vf]
+        self._vol_coef = params.volume_stiffness * self._vol0
+        self._vol_cache = None
+        vol_iso = sp.csr_matrix((n, n))
+        if params.volume_stiffness > 0 and len(vf):
+            # the rest Gauss-Newton term 2 c g gᵀ, averaged over the coordinates
+            _, g0 = prism_volumes(x0[self._vol_verts], self._vol_bottom, gradient=True)
+            g0 /= self._vol0[:, None, None]
+            w = 2.0 * _VOL_PRECOND * self._vol_coef[:, None, None] * np.einsum("kij,klj->kil", g0, g0)
+            vv = self._vol_verts
+            vol_iso = sp.coo_matrix((w.ravel(), (np.repeat(vv, 3, axis=1).ravel(), np.tile(vv, (1, 3)).ravel())),
+                                    shape=(n, n)).tocsr()
+
         # isotropic rest stiffness (upper bound of the true tangent): preconditioner
         e0, e1 = self.edges[:, 0], self.edges[:, 1]
         ke = np.full(len(self.edges), params.edge_stiffness)
@@ -673,7 +781,7 @@ class Animator:
         self._pre = (params.pretension / params.edge_stiffness) * lg
         k_iso = ((params.precond_edge + params.pretension / params.edge_stiffness) * lg
                  + (self._bend if params.precond_bending else 0 * lg)
-                 + sp.diags(self.k_normal * (1 + 2 * params.tissue_shear) / 3)).tocsc()
+                 + sp.diags(self.k_normal * (1 + 2 * params.tissue_shear) / 3) + vol_iso).tocsc()
         try:
             lu = sla.splu(k_iso, permc_spec="COLAMD")
             # SuperLU returns Fortran-ordered arrays, which make every later (V, 3) operation slow
@@ -696,10 +804,17 @@ class Animator:
                     "sphincter": params.sphincter_force_mN}
         for m in muscles:
             fld = muscle_field(m, x0, f)
+            if m.kind in ("linear", "sheet"):
+                fld = tangential_pull(fld, x0, nrm, params.muscle_normal_share)
             total = float((fld.weight * self.areas[fld.index]).sum())
             if total <= 0:
                 log.warning("muscle %s acts on no skin vertex", m.name)
             stress = force_of[m.kind] / max(total, params.force_area_min_mm2)   # mN/mm²
+            if params.muscle_bulge > 0 and len(fld.index) and m.kind == "linear":
+                far = 1e5
+                fld = MuscleField(fld.name, fld.kind, np.r_[fld.index, fld.index],
+                                  np.r_[fld.weight, params.muscle_bulge * fld.weight],
+                                  np.r_[fld.pull, x0[fld.index] + far * nrm[fld.index]])
             self._add_control(m.name, fld, stress)
             for part, w in self._parts(m, fld, x0).items():
                 self._add_control(f"{m.name}:{part}", MuscleField(
@@ -801,9 +916,19 @@ class Animator:
         * ``orbicularis_oculi_<S>:palpebral`` (blink, AU45/43; the pretarsal and preseptal fibres):
           the upper lid drawn down toward the lower one, the lower lid a little up;
         * ``levator_palpebrae_<S>`` (upper lid raiser, AU5): the upper lid drawn up and back;
+        * ``orbicularis_oculi_<S>:palpebral_lower`` (lid tightener, AU7): the palpebral fibres of the
+          lower lid (the ring's inner part below the fissure) drawn up and toward the medial canthus,
+          where they arise from the medial palpebral ligament;
+        * ``orbicularis_oculi_<S>:orbital_lower`` (cheek raiser, AU6, with the ring's outer part): the
+          lower orbital fibres and the cheek tissue bound to them (:meth:`_orbital_lower`) drawn up;
         * ``orbicularis_oris:pucker`` and ``:funnel`` (AU18, AU22; the incisivi and the marginal
           part of orbicularis oris): the lips pushed forward, toward the mouth's centre (pucker) or
-          turned out, away from the fissure (funnel).
+          turned out, away from the fissure (funnel);
+        * ``orbicularis_oris:press`` (AU24; pars marginalis): the lips pressed toward the fissure,
+          the lower lip most (``lip_press_upper_share``);
+        * ``orbicularis_oris:suck_upper`` and ``:suck_lower`` (AU28 lip suck; pars marginalis): the
+          lip rolled in over the teeth, its red margin drawn back into the mouth, the skin beyond it
+          toward the fissure (``lip_suck_rings``).
 
         Each pulls with a fixed direction per vertex (a pull point far along it), over the lid
         (within ``lid_rings`` edge hops of its margin, weight falling linearly) or the lips (the
@@ -829,6 +954,9 @@ class Animator:
             return name, MuscleField(name, "sphincter", idx, w, x0[idx] + far * dirs), stress, f
 
         fwd = self._jaw["fwd"] if self._jaw is not None else None
+        nrm = vertex_normals(x0, self.faces)
+        eye_centres = [fs.centre for k, fs in self.fissures.items() if k.startswith("eye")]
+        mid = np.mean(eye_centres, axis=0) if eye_centres else None
         for key, fs in self.fissures.items():
             if not key.startswith("eye"):
                 continue
@@ -857,6 +985,24 @@ class Animator:
             back = -fwd if fwd is not None else np.zeros(3)
             out.append(field(f"levator_palpebrae_{side}", iu, wu, np.tile(up + 0.4 * back, (len(iu), 1)),
                              p.levator_force_mN))
+            # the lower fibres of the ring, below the fissure, drawn up: the palpebral ones also toward the
+            # medial palpebral ligament they arise from (AU7), the orbital ones lift the cheek (AU6)
+            ring = f"orbicularis_oculi_{side}"
+            if f"{ring}:inner" in self.controls and len(eye_centres) == 2:
+                medial = mid - fs.centre
+                medial -= (medial @ up) * up
+                medial /= max(np.linalg.norm(medial), 1e-12)
+                fl = self.fields[self.controls.index(f"{ring}:inner")]
+                below = (x0[fl.index] - fs.centre) @ up < 0
+                lower = [("palpebral_lower", fl.index[below], fl.weight[below], p.lid_tightener_force_mN, 1.0)]
+                m = self.muscles[ring]
+                if isinstance(m, SphincterMuscle):
+                    lower.append(("orbital_lower", *self._orbital_lower(m, up), p.cheek_raiser_force_mN, 0.0))
+                for name, ib, wb, force, med in lower:
+                    dirs = np.tile(up + med * medial, (len(ib), 1))
+                    dirs -= np.einsum("ij,ij->i", dirs, nrm[ib])[:, None] * nrm[ib]
+                    dirs /= np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-12)
+                    out.append(field(f"{ring}:{name}", ib, wb, dirs + p.muscle_bulge * nrm[ib], force))
         lips = self.fissures.get("lips")
         if lips is not None and fwd is not None and "orbicularis_oris:inner" in self.controls:
             fld = self.fields[self.controls.index("orbicularis_oris:inner")]
@@ -870,7 +1016,46 @@ class Animator:
             turn = np.sign(rel @ up)[:, None] * up
             out.append(field("orbicularis_oris:funnel", idx, w, fwd + p.lip_funnel_outward * turn,
                              p.lip_funnel_force_mN))
+            lower = (rel @ up) < 0
+            out.append(field("orbicularis_oris:press", idx, w * np.where(lower, 1.0, p.lip_press_upper_share), -turn,
+                             p.lip_press_force_mN))
+            # lip suck: each lip's red margin drawn back into the mouth over the teeth, the skin beyond it
+            # toward the fissure, so the lip rolls in about its margin (a pull of the margin toward the
+            # fissure would push the other lip away through the margin contact)
+            rel_up = (x0 - lips.centre) @ up
+            for upper, name in ((True, "suck_upper"), (False, "suck_lower")):
+                margin = np.unique(np.r_[lips.vertex[lips.upper == upper], lips.opposite[lips.upper != upper].ravel()])
+                hops = hop_distance(adj, margin, limit=p.lip_suck_rings)
+                sgn = 1.0 if upper else -1.0
+                ib = np.flatnonzero(np.isfinite(hops) & (sgn * rel_up > -0.5))
+                sh = (hops[ib] / (p.lip_suck_rings + 1.0))[:, None]
+                dirs = (1.0 - sh) * -fwd - sh * sgn * up
+                out.append(field(f"orbicularis_oris:{name}", ib, 1.0 - sh[:, 0], dirs, p.lip_suck_force_mN))
         return out
+
+    def _orbital_lower(self, m: SphincterMuscle, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The lower orbital fibres of orbicularis oculi with the cheek tissue they lift: vertices and weights.
+
+        Below the ring's centre, outside its palpebral part (elliptical radius over 0.5 of the
+        ring), on an ellipse twice as tall as the ring below it: the orbital part spreads over the
+        zygoma and the maxilla, and the suborbicularis and malar fat pads bound to its deep
+        surface rise with it.
+        """
+        x0 = self.rest
+        nrm = m.normal
+        au = m.axis_u - (m.axis_u @ nrm) * nrm
+        au /= np.linalg.norm(au)
+        av = np.cross(nrm, au)
+        if av @ up < 0:
+            av = -av
+        rel = x0 - m.centre
+        u, v, h = rel @ au, rel @ av, rel @ nrm
+        rho = np.sqrt((u / m.semi_u_mm) ** 2 + (v / m.semi_v_mm) ** 2)
+        tall = np.sqrt((u / m.semi_u_mm) ** 2 + (v / (2.0 * m.semi_v_mm)) ** 2)
+        w = (np.cos(np.minimum(tall, 1.0) * np.pi / 2) * _smoothstep((rho - 0.8) / 0.4)
+             * np.exp(-0.5 * (h / max(m.semi_u_mm, m.semi_v_mm)) ** 2) * (v < 0) * (tall < 1))
+        idx = np.flatnonzero(w > 1e-6)
+        return idx, w[idx]
 
     def _jaw_setup(self, landmarks: Mapping[str, int] | None) -> dict | None:
         """Hinge axis and per-vertex jaw weight of the mandible's skin, from landmarks."""
@@ -1200,7 +1385,60 @@ class Animator:
         rv, short, g, coef = self._rank_one(x)
         if len(rv):
             np.add.at(out, rv, (2 * coef * short)[:, None, None] * g)
+        if self.params.volume_stiffness > 0:
+            short, gs = self._volume_terms(x, target)
+            out += (gs.T @ (2 * self._vol_coef * short)).reshape(-1, 3)
         return out
+
+    def _volumes(self, x: np.ndarray, target: np.ndarray, gradient: bool = False):
+        """Volumes (K,) mm³ of the layer's prisms at skin positions ``x`` (bottoms moved by ``target``)."""
+        vv = self._vol_verts
+        return prism_volumes(x[vv], self._vol_bottom + target[vv], gradient=gradient)
+
+    def _volume_terms(self, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
+        """The volume penalty's measure: ``1 - V/V0`` per prism (K,) and ``∂(V/V0)/∂x`` as a sparse (K, 3V) matrix.
+
+        The last result is kept for the same ``x`` and ``target`` objects (a Newton iteration asks for
+        it twice: for the force and for the stiffness; the solver never changes an iterate in place).
+        """
+        hit = self._vol_cache
+        if hit is not None and hit[0] is x and hit[1] is target:
+            return hit[2]
+        out = self._volume_terms_at(x, target)
+        self._vol_cache = (x, target, out)
+        return out
+
+    def _volume_terms_at(self, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
+        vol, g = self._volumes(x, target, gradient=True)
+        g /= self._vol0[:, None, None]
+        k = len(vol)
+        cols = (3 * self._vol_verts[:, :, None] + np.arange(3)).reshape(k, 9)
+        gs = sp.csr_matrix((g.reshape(k, 9).ravel(), cols.ravel(), np.arange(0, 9 * k + 1, 9)),
+                           shape=(k, 3 * self.n_vertices))
+        return 1.0 - vol / self._vol0, gs
+
+    def layer_volumes(self, vertices: np.ndarray, activations: Mapping[str, float] | np.ndarray | None = None
+                      ) -> np.ndarray:
+        """Volumes of the soft-tissue layer's prisms (:attr:`volume_faces`) under a posed skin.
+
+        Parameters
+        ----------
+        vertices : (V, 3) float64, mm
+            A posed skin (e.g. :meth:`pose`'s result).
+        activations : mapping or (C,) array, optional
+            The pose's activations: the jaw controls move the prisms' bottoms with the mandible.
+
+        Returns
+        -------
+        (K,) float64, mm³
+            The rest volumes for the rest skin.
+        """
+        x = np.asarray(vertices, dtype=np.float64)
+        if x.shape != self.rest.shape:
+            raise InputError(f"vertices should have shape {self.rest.shape}, shape is {x.shape}")
+        target = (np.zeros_like(self.rest) if activations is None
+                  else self._anchor_targets(self._enveloped(activations)[0]))
+        return self._volumes(x, target)
 
     def _rank_one(self, x: np.ndarray):
         """The one-sided quadratic terms of a scalar linear-ish measure: area compression and margin contact.
@@ -1347,6 +1585,16 @@ class Animator:
                 np.add.at(out, avf, gv[:, None, None] * ag)
             return out
 
+        if self.params.volume_stiffness > 0 and len(self._vol0):
+            _, gs = self._volume_terms(x, target)
+            vw = 2 * self._vol_coef
+            gst = gs.T.tocsr()
+            op_nv = op
+
+            def op(v: np.ndarray) -> np.ndarray:
+                return op_nv(v) + (gst @ (vw * (gs @ v.ravel()))).reshape(-1, 3)
+        else:
+            gs = None
         sv = np.unique(np.r_[pi_, avf.ravel()]) if len(af) else pi_
         log.debug("local preconditioner on %d vertices (%d in contact, %d compressed triangles)",
                   len(sv), len(pi_), len(af))
@@ -1355,6 +1603,8 @@ class Animator:
         hs = self._hessian_columns(sv, c, kp, e, ub, bsum, avf if len(af) else None,
                                    aw if len(af) else None, ag if len(af) else None)
         dof = (3 * sv[:, None] + np.arange(3)).ravel()
+        if gs is not None:
+            hs = (hs + gst @ sp.diags(vw) @ gs[:, dof]).tocsr()
         try:
             # sparse: S holds up to a few thousand vertices early in a solve
             lu = sla.splu(hs[dof].tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
@@ -1480,6 +1730,9 @@ class Animator:
             e += 0.5 * float((kc_scale * self._kc[i] * gap ** 2).sum())
         _, short, _, coef = self._rank_one(x)
         e += float((coef * short ** 2).sum())
+        if self.params.volume_stiffness > 0:
+            short = 1.0 - self._volumes(x, target) / self._vol0
+            e += float((self._vol_coef * short ** 2).sum())
         if terms is not None:
             idx, mag, pull = terms
             e += float((mag * np.linalg.norm(pull - x[idx], axis=1)).sum())
@@ -1523,6 +1776,7 @@ class Animator:
         # the contact penalty leaves a small residual penetration: remove it (with
         # contact_stiffness = 0 every step was already projected)
         x = self._clear_margins(self._clear_skull(x, target))
+        self._vol_cache = None
         conv = upd < p.tol_mm and kc == 1.0
         if not conv:
             log.info("expression solve stopped after %d iterations (update %.3g mm)", it, upd)
@@ -1538,6 +1792,162 @@ class Animator:
             x = x.copy()
             x[bad] += (lim[bad] - h[bad])[:, None] * self.anchor_dir[bad]
         return x
+
+
+def tangential_pull(fld: MuscleField, vertices: np.ndarray, normals: np.ndarray, share: float) -> MuscleField:
+    """The field with its pull turned toward the skin's tangent plane (``AnimParams.muscle_normal_share``).
+
+    Parameters
+    ----------
+    fld : MuscleField
+    vertices : (V, 3) float64, mm
+        Rest skin.
+    normals : (V, 3) float64
+        Unit rest normals of the skin.
+    share : float
+        Share of the normal component of each pull direction that is kept, in [0, 1].
+
+    Returns
+    -------
+    MuscleField
+        The same vertices and weights; each pull point at its old distance from its vertex, in the
+        direction ``t + share * n`` (``t`` and ``n`` the tangential and normal parts of the old one).
+
+    References
+    ----------
+    Kähler, K., Haber, J. & Seidel, H.-P. (2001). Geometry-based muscle modeling for facial
+    animation. Graphics Interface 2001, 37–46.
+
+    Examples
+    --------
+    >>> fld = MuscleField("m", "linear", np.array([0]), np.array([1.0]), np.array([[3.0, 0.0, -4.0]]))
+    >>> tangential_pull(fld, np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), 0.0).pull
+    array([[5., 0., 0.]])
+    """
+    if share >= 1.0 or not len(fld.index):
+        return fld
+    x = vertices[fld.index]
+    d = fld.pull - x
+    n = normals[fld.index]
+    dt = d - (1.0 - share) * np.einsum("ij,ij->i", d, n)[:, None] * n
+    ln, lt = np.linalg.norm(d, axis=1), np.linalg.norm(dt, axis=1)
+    # a pull straight along the normal has no tangential part: it keeps its direction
+    ok = lt > 1e-6 * np.maximum(ln, 1e-12)
+    pull = np.where(ok[:, None], x + dt * (ln / np.where(ok, lt, 1.0))[:, None], fld.pull)
+    return MuscleField(fld.name, fld.kind, fld.index, fld.weight, pull)
+
+
+def prism_volumes(top: np.ndarray, bottom: np.ndarray, *, gradient: bool = False):
+    """Signed volumes of prisms between skin triangles and their triangles on the skull.
+
+    The prism's surface is its top and bottom triangles and three side quads, each the mean of
+    its two diagonal splits (so no diagonal is preferred); the volume is the divergence
+    theorem's sum over that closed surface, exact for planar sides and invariant under rigid
+    motion.
+
+    Parameters
+    ----------
+    top : (K, 3, 3) float64, mm
+        The skin triangles' corners, counter-clockwise seen from outside (the skin's face order).
+    bottom : (K, 3, 3) float64, mm
+        The corresponding points below them (the same corner order).
+    gradient : bool
+        Also return the volumes' gradient with respect to the top corners.
+
+    Returns
+    -------
+    volumes : (K,) float64, mm³
+        Positive when the top lies outside the bottom (along the top's normal).
+    grad : (K, 3, 3) float64, mm²
+        ``∂V/∂top`` (only with ``gradient=True``).
+
+    Examples
+    --------
+    >>> top = np.array([[[0.0, 0, 2], [1, 0, 2], [0, 1, 2]]])
+    >>> round(float(prism_volumes(top, top - [0, 0, 2])[0]), 12)  # a 1 x 1 / 2 triangle, 2 mm deep
+    1.0
+    """
+    o = bottom.mean(axis=1, keepdims=True)          # local origin: no cancellation far from 0
+    a, b, c = (np.ascontiguousarray(top[:, i] - o[:, 0]) for i in range(3))
+    p, q, r = (np.ascontiguousarray(bottom[:, i] - o[:, 0]) for i in range(3))
+    pq, qr, rp = _cross(p, q), _cross(q, r), _cross(r, p)
+    sab, sbc, sca = p + q, q + r, r + p
+    bc, ca, ab = _cross(b, c), _cross(c, a), _cross(a, b)
+    # side quads b a p q, c b q r, a c r p as the mean of their two diagonal splits
+    vol = (_rowdot(a, bc) - _rowdot(p, qr)
+           + 0.5 * (_rowdot(a, _cross(sab, b)) + _rowdot(b, _cross(sbc, c)) + _rowdot(c, _cross(sca, a))
+                    + _rowdot(a + b, pq) + _rowdot(b + c, qr) + _rowdot(c + a, rp))) / 6.0
+    if not gradient:
+        return vol
+    half = 0.5 * (pq + qr + rp)
+    ga = bc + 0.5 * (_cross(sab, b) + _cross(c, sca)) + half - 0.5 * qr
+    gb = ca + 0.5 * (_cross(sbc, c) + _cross(a, sab)) + half - 0.5 * rp
+    gc = ab + 0.5 * (_cross(sca, a) + _cross(b, sbc)) + half - 0.5 * pq
+    return vol, np.stack([ga, gb, gc], axis=1) / 6.0
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (K, 3) arrays (faster than :func:`numpy.cross` on many short rows)."""
+    u0, u1, u2 = u[:, 0], u[:, 1], u[:, 2]
+    v0, v1, v2 = v[:, 0], v[:, 1], v[:, 2]
+    return np.column_stack([u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0])
+
+
+def _rowdot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,ij->i", u, v)
+
+
+def volume_layer(skin_vertices: np.ndarray, faces: np.ndarray, anchors: np.ndarray, depth: np.ndarray,
+                 max_depth_mm: float, *, normals: np.ndarray | None = None, min_volume_share: float = 0.05
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The soft-tissue layer: one prism per skin face over bone, down to the skull anchors.
+
+    Parameters
+    ----------
+    skin_vertices : (V, 3) float64, mm
+        Rest skin.
+    faces : (F, 3) int64
+    anchors : (V, 3) float64, mm
+        Each skin vertex's point on the skull (the tissue spring's anchor).
+    depth : (V,) float64, mm
+        Tissue depth of each vertex (its distance to the anchor).
+    max_depth_mm : float
+        A face is in the layer only if every corner lies over bone at most this deep (the
+        neck and the back of the head have none close below).
+    normals : (V, 3) float64, optional
+        Unit skin normals. Where the prism down to the anchors is too thin (``min_volume_share``:
+        the closest skull points of neighbouring vertices cross, as around the mouth), the face's
+        bottom is its corners' inward offsets by their tissue depths along these normals instead,
+        if that prism is not too thin.
+    min_volume_share : float
+        Faces whose prism has less than this share of ``area × mean depth`` (anchor directions
+        crossing under a fold, sliver prisms) are left out.
+
+    Returns
+    -------
+    faces : (K,) int64
+        Index of each prism's skin face.
+    bottom : (K, 3, 3) float64, mm
+        Its bottom triangle (the anchors of the face's corners, or their normal offsets, in the
+        face's corner order).
+    volume : (K,) float64, mm³
+        Rest volumes, all positive.
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    over = (depth[f] <= max_depth_mm).all(axis=1)
+    top = skin_vertices[f]
+    bottom = anchors[f]
+    vol = prism_volumes(top, bottom)
+    area = 0.5 * np.linalg.norm(np.cross(top[:, 1] - top[:, 0], top[:, 2] - top[:, 0]), axis=1)
+    least = np.maximum(min_volume_share * area * depth[f].mean(axis=1), 1e-9)
+    if normals is not None:
+        redo = np.flatnonzero(over & (vol <= least))
+        alt = (skin_vertices - depth[:, None] * normals)[f[redo]]
+        va = prism_volumes(top[redo], alt)
+        ok = va > least[redo]
+        bottom[redo[ok]], vol[redo[ok]] = alt[ok], va[ok]
+    keep = np.flatnonzero(over & (vol > least))
+    return keep, bottom[keep], vol[keep]
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> float:
@@ -1618,4 +2028,5 @@ def mirror_partners(vertices: np.ndarray) -> np.ndarray:
 
 
 __all__ = ["JAW", "JAW_ALIASES", "JAW_FORWARD", "JAW_LEFT", "JAW_RIGHT", "PRESETS", "AnimParams", "Animator", "PoseResult", "activations_from_aus",
-           "au_names", "facs_table", "mirror_partners", "preset", "preset_aus", "resolve_controls"]
+           "au_names", "facs_table", "mirror_partners", "preset", "preset_aus", "prism_volumes", "resolve_controls",
+           "tangential_pull", "volume_layer"]

@@ -83,8 +83,21 @@ def test_activations_stay_within_their_range(sheet_animator, sheet_basis):
     assert 0.0 < cap.explained < 1.0
 
 
-def test_layout_noise_along_the_skin_is_weighted_down(sheet_animator, sheet_basis):
-    """Noise along the surface (where reconstructions differ) hardly moves the activations at a low weight."""
+@pytest.mark.parametrize("volume_stiffness, tol", [(None, 0.1), (0.0, 0.05)])
+def test_layout_noise_along_the_skin_is_weighted_down(sheet_animator, sheet_basis, volume_stiffness, tol):
+    """Noise along the surface (where reconstructions differ) hardly moves the activations at a low weight.
+
+    With the soft-tissue volume layer (the default) a stretch of the skin thins the tissue, so the
+    muscles' responses and a lateral stretch look more alike: the largest activation error at weight 0.1
+    is 0.076 (0.022 without the layer, ``volume_stiffness`` 0; measured).
+    """
+    if volume_stiffness is not None:
+        from anatoface.animate import Animator, AnimParams
+
+        sheet_animator = Animator(sheet_animator.rest, sheet_animator.faces, sheet_animator.muscles,
+                                  sheet_animator.skull_vertices, sheet_animator.skull_faces,
+                                  params=AnimParams(volume_stiffness=volume_stiffness))
+        sheet_basis = response_basis(sheet_animator, independent_controls(sheet_animator.controls))
     a_true = {"zygomaticus_major_R": 0.5, "depressor_anguli_oris_L": 0.4}
     rest = sheet_animator.rest
     target = sheet_animator.pose(a_true)
@@ -97,7 +110,7 @@ def test_layout_noise_along_the_skin_is_weighted_down(sheet_animator, sheet_basi
                                  params=CaptureParams(tangential_weight=w, align=False))
         errs[w] = max(abs(cap.activations[k] - a_true.get(k, 0.0)) for k in cap.activations)
     assert errs[0.1] < 0.5 * errs[1.0]
-    assert errs[0.1] < 0.05
+    assert errs[0.1] < tol
 
 
 def test_region_limits_the_fit(sheet_animator, sheet_basis):

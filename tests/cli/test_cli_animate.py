@@ -46,6 +46,10 @@ def test_animate_au_writes_glb_obj_ply_and_expressions(model_dir, tmp_path):
     w = np.asarray(anim["weights"]).ravel()
     assert len(w) == 4 and w[0] == pytest.approx(0.0, abs=1e-6) and w[-1] == pytest.approx(1.0, abs=1e-3)
     assert (out / "smile.obj").is_file() and (out / "smile.ply").is_file()
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "io"))
+    from gltf_oracle import assert_valid
+
+    assert_valid(out / "smile.glb")  # the Khronos glTF-Validator: 0 errors, 0 warnings
     with np.load(model_dir / "expressions.npz") as z:
         assert list(z["names"]) == ["smile"]
         d = z["displacements"]
@@ -65,6 +69,8 @@ def test_animate_au_writes_glb_obj_ply_and_expressions(model_dir, tmp_path):
 @pytest.mark.parametrize("args, msg", [
     (["--au", "AU99=0.5"], "unknown action unit"),
     (["--au", "AU12=1.5"], "[0, 1]"),
+    (["--au", "AU28B=1.5"], "[0, 1]"),
+    (["--au", "AU28X=0.5"], "unknown action unit"),
     (["--au", "AU12"], "NAME=LEVEL"),
     (["--muscle", "nope_R=0.5"], "unknown muscle"),
     (["--muscle", "zygomaticus_major_R=-1"], "[0, 1]"),
@@ -72,6 +78,8 @@ def test_animate_au_writes_glb_obj_ply_and_expressions(model_dir, tmp_path):
     (["--expression", "smug"], "unknown expression"),
     ([], "give --expression"),
     (["--au", "AU12=0.5", "--frames", "1"], "--frames"),
+    (["--au", "AU12=0.5", "--volume-stiffness", "-1"], "volume_stiffness should be a number >= 0"),
+    (["--au", "AU12=0.5", "--volume-stiffness", "nan"], "volume_stiffness should be a number >= 0"),
 ])
 def test_invalid_input(model_dir, tmp_path, args, msg):
     r = runner.invoke(app, ["animate", str(model_dir), "-o", str(tmp_path / "o"), *args])
@@ -144,3 +152,15 @@ def test_animate_several_bad_input(model_dir, tmp_path, args, match):
     r = runner.invoke(app, ["animate", str(model_dir), "-o", str(tmp_path / "o"), *args])
     assert r.exit_code == 2 and match in r.output, r.output
     assert not (tmp_path / "o").exists()
+
+
+def test_volume_layer_option(tmp_path):
+    """``--volume-stiffness`` poses the prototype with the soft-tissue volume layer: another pose than without."""
+    outs = {}
+    for kv in ("0", "0.2"):
+        out = tmp_path / f"o{kv}"
+        r = runner.invoke(app, ["animate", "prototype", "--au", "AU12=1", "--frames", "2", "-o", str(out), "-q",
+                                "--volume-stiffness", kv, "--name", "smile"])
+        assert r.exit_code == 0, r.output
+        outs[kv] = (out / "smile.obj").read_text()
+    assert outs["0"] != outs["0.2"]

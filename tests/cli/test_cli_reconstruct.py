@@ -51,6 +51,12 @@ def test_reconstruct_writes_outputs(files, tmp_path, prototype):
     assert b.muscles is not None and b.skull_vertices is not None  # the layers followed the skin
     assert report["scan_to_model_mm"]["median"] < 0.05
     assert "coarse-1" in report["stages"]
+    # the skull's clearance under the skin (the prototype fitted to a shifted copy of itself: all clear)
+    skull = report["skull"]
+    assert {"ok", "vertices_under", "clearance_mm", "below_min", "outside", "rays", "rays_leaving",
+            "ray_depth_min_mm", "rays_below_min", "stretched_triangles", "max_stretch", "min_clearance_mm",
+            "stretch_limit"} == set(skull)
+    assert skull["ok"] and skull["clearance_mm"]["min"] >= skull["min_clearance_mm"] == 1.0
     b = ModelBundle.load(out)
     assert b.skin_vertices.shape == prototype.skin.vertices.shape
     assert np.abs(b.skin_vertices - (prototype.skin.vertices + [1.0, 2.0, -1.0])).max() < 0.1
@@ -166,6 +172,36 @@ def test_print_theme_fixed_vmax_and_output_units(files, tmp_path, prototype):
     assert res.exit_code == 0, res.output
     assert b"comment UNITS=mm\n" in (tmp_path / "mm" / "skin.ply").read_bytes()[:400]
     assert json.loads((tmp_path / "mm" / "report.json").read_text())["units"]["mesh_files"] == "mm"
+
+
+def test_a_skin_ply_written_in_metres_is_read_in_metres(files, tmp_path, prototype):
+    """A skin.ply of ``--output-units m`` (``comment UNITS=m``) fed back: read in m without ``--units``
+    (its landmarks too), recorded as the scan's unit; a ``--units`` that disagrees wins, with one warning."""
+    from anatoface.io import write_landmarks_json, write_ply
+
+    skin = prototype.skin
+    v = skin.vertices + [1.0, 2.0, -1.0]
+    write_ply(tmp_path / "skin.ply", v / 1000.0, skin.faces, units="m")
+    write_landmarks_json(tmp_path / "skin.json", {n: v[i] / 1000.0 for n, i in prototype.landmarks.items()})
+    out = tmp_path / "again"
+    res = runner.invoke(app, ["reconstruct", str(tmp_path / "skin.ply"), "-l", str(tmp_path / "skin.json"),
+                              "-o", str(out), "--output-units", "scan", "--no-pictures", *QUICK])
+    assert res.exit_code == 0, res.output
+    assert "warning" not in res.output.lower(), res.output
+    b = ModelBundle.load(out)
+    assert np.abs(b.skin_vertices - v).max() < 0.1  # mm, not 1000 times too small
+    assert json.loads((out / "report.json").read_text())["units"]["scan_units"] == "m"
+    assert b"comment UNITS=m\n" in (out / "skin.ply").read_bytes()[:400]  # 'scan': the stated unit
+    from anatoface.io import UnitsWarning
+
+    with pytest.warns(UnitsWarning) as said:  # the command line prints each as one "warning:" line
+        res = runner.invoke(app, ["reconstruct", str(tmp_path / "skin.ply"), "-l", str(tmp_path / "skin.json"),
+                                  "-o", str(tmp_path / "cm"), "--units", "cm", "--no-pictures", *QUICK])
+    stated = [str(w.message) for w in said if "states its coordinates are in m" in str(w.message)]
+    assert len(stated) == 1 and "read in cm" in stated[0], stated
+    # read in cm as asked, the scan is 10 times too small for its landmarks' prototype: refused in one line
+    assert res.exit_code == 2 and res.output.startswith("error:") and "units" in res.output, res.output
+    assert not (tmp_path / "cm").exists()
 
 
 def test_an_error_before_the_first_stage_is_the_only_line(files, tmp_path):

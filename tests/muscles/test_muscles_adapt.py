@@ -169,6 +169,7 @@ def test_adapt_model_identity(prototype):
     assert out.depth_stats == pytest.approx(ref)
     d = out.as_dict()
     assert d["muscles"]["format"] == "anatoface-muscles" and d["skull_faces"].shape[1] == 3
+    assert d["skull_check"]["ok"] and d["skull_check"]["max_stretch"] == pytest.approx(1.0)
 
 
 def _ict_subject(prototype, seed: int, sigma: float = 1.0) -> np.ndarray:
@@ -187,6 +188,8 @@ def test_ict_identity_skull_stays_inside(prototype, seed):
     out = adapt_model(prototype, v1)
     # the skull never pierces the fitted skin (away from the eye/mouth openings and the neck cut)
     assert not skull_outside_skin(out.skull_vertices, v1, skin.faces).any()
+    # ≥ 1 mm under the skin wherever it lies under it, no depth ray leaving through it, no stretched triangle
+    assert out.skull_check["ok"], out.skull_check
     # tissue depths stay plausible: same median as the prototype within 2 mm, no vanishing depth
     proto = tissue_depth_stats(skin.vertices, skin.faces, prototype.skull.vertices,
                                skull_faces=prototype.skull.faces, mask=skin.face_region)
@@ -230,3 +233,83 @@ def test_invalid_input(prototype):
         adapt_skull(sk.vertices, v, v, f, ms, MuscleSet(ms.muscles[:-1]), skull_faces=sk.faces)
     with pytest.raises(InputError, match="mask"):
         tissue_depth_stats(v, f, sk.vertices, mask=np.ones(3, bool))
+    with pytest.raises(InputError, match="exclude_skin"):
+        skull_control_points(sk.vertices, sk.faces, v, f, exclude_skin=np.ones(3, bool))
+
+
+def test_the_ears_drive_no_skull_control_point(prototype, layer):
+    """The basis leaves the ears out (cartilage: a fit of a scan without ears says nothing of the bone)."""
+    skin, skull = prototype.skin, prototype.skull
+    _, cv_all, _ = layer
+    assert prototype.ears[cv_all].any()  # without the mask some ear vertices drive it
+    b = prototype.skull_basis()
+    assert not prototype.ears[b.control_skin_vertices].any()
+    cv, cp = skull_control_points(skull.vertices, skull.faces, skin.vertices, skin.faces,
+                                  exclude_skin=prototype.ears)
+    assert not prototype.ears[cv].any()
+    # elsewhere the same points (one per voxel: a voxel across the ear's border may pick another vertex)
+    rest = cv_all[~prototype.ears[cv_all]]
+    assert np.isin(rest, cv).mean() > 0.95
+
+
+def test_skull_basis_from_the_cache_is_the_computed_one(prototype, tmp_path, monkeypatch):
+    """The prototype's cached skull basis (memory and disk) gives what computing it gives,
+    for a template too, and the adaptation takes it as its default."""
+    from anatoface.muscles.adapt import SkullBasis, skull_basis
+    from anatoface.prototype import _cache
+
+    monkeypatch.setattr(_cache, "cache_dir", lambda: tmp_path)
+    fresh = skull_basis(prototype)
+    proto = type(prototype)(prototype.skin, prototype.landmarks)  # an instance with empty memos
+    for p in (proto, type(prototype)(prototype.skin, prototype.landmarks)):  # computed + written, then read
+        b = p.skull_basis()
+        assert isinstance(b, SkullBasis) and b is p.skull_basis()
+        for k, v in fresh.as_arrays().items():
+            assert getattr(b, k).dtype == v.dtype and np.array_equal(getattr(b, k), v)
+    assert len(list(tmp_path.glob("skull-basis-*.npz"))) == 1
+    s0 = prototype.skin.vertices
+    tpl = prototype.with_template(s0 * 1.02)
+    assert np.array_equal(tpl.skull_basis().control_skull_points, skull_basis(tpl).control_skull_points)
+    assert len(list(tmp_path.glob("skull-basis-*.npz"))) == 1  # a template's stays in memory
+    v1 = s0 * 1.03 + 1.0
+    a = adapt_model(proto, v1)
+    b = adapt_model(proto, v1, basis=fresh)
+    assert np.array_equal(a.skull_vertices, b.skull_vertices)
+    with pytest.raises(InputError, match="control_skull_points"):
+        adapt_skull(prototype.skull.vertices, s0, s0, prototype.skin.faces, prototype.muscles, prototype.muscles,
+                    skull_faces=prototype.skull.faces, control_skin_vertices=fresh.control_skin_vertices,
+                    control_skull_points=np.zeros((3, 3)))
+
+
+def test_vertices_outside_the_skin_are_pushed_under_it():
+    """`_push_outside_in`: a sphere skull with a few vertices poked out through a sphere skin comes
+    back under it at the clearance; the other vertices do not move."""
+    import trimesh
+
+    from anatoface.muscles.adapt import _push_outside_in
+
+    skin = trimesh.creation.icosphere(3, radius=50.0)
+    bone = np.asarray(trimesh.creation.icosphere(3, radius=45.0).vertices) * 1.0
+    poked = np.array([0, 7, 40])
+    bone[poked] *= 53.0 / 45.0
+    out, moved = _push_outside_in(bone, np.asarray(skin.vertices), np.asarray(skin.faces, dtype=np.int64), 1.0)
+    r = np.linalg.norm(out, axis=1)
+    assert moved == 3 and np.all(r[poked] < 49.2) and np.all(r[poked] > 48.8)
+    keep = np.setdiff1d(np.arange(len(bone)), poked)
+    assert np.array_equal(out[keep], bone[keep])
+
+
+@pytest.mark.slow
+def test_an_extreme_identity_keeps_its_skull_under_the_skin(prototype):
+    """An ICT identity with 10x mode weights (seed 4 of bench_muscles.py) used as the fitted skin: the
+    smooth clearance correction alone left 14 skull vertices outside it; none are left."""
+    from anatoface import assets
+    from anatoface.muscles.adapt import skull_outside_skin
+
+    skin = prototype.skin
+    deltas = np.load(assets.fetch("ict/ict_identity_modes.npz"))["deltas"]
+    w = np.random.default_rng(4).normal(size=len(deltas))
+    v1 = skin.vertices + 10.0 * np.einsum("k,kvj->vj", w, deltas[:, :len(skin.vertices)].astype(np.float64))
+    out = adapt_model(prototype, v1)
+    assert not skull_outside_skin(out.skull_vertices, v1, skin.faces).any()
+    assert out.skull_check["outside"] == 0

@@ -71,3 +71,34 @@ def test_below_the_mandible_is_the_neck_and_the_underside_of_the_chin(prototype)
 
     moved = Rotation.from_rotvec([0.3, -0.5, 0.2]).apply(v) * 1.1 + [10.0, -40.0, 5.0]
     assert np.array_equal(below_mandible(moved, lm), below)
+
+
+def test_the_ears_are_two_symmetric_patches_beside_the_skull(prototype):
+    from anatoface.prototype.regions import EAR_LATERAL_MM
+
+    skin, lm, skull = prototype.skin, prototype.landmarks, prototype.skull
+    ear = prototype.ears
+    assert ear.shape == (len(skin.vertices),) and ear.dtype == bool
+    v = skin.vertices[ear]
+    right, left = (v[:, 0] < 0).sum(), (v[:, 0] > 0).sum()
+    assert right > 100 and left > 100
+    assert abs(right - left) <= 0.1 * max(right, left)
+    # lateral of the skull (2 rings may reach a little in), at the height of the eyes to the jaw angles,
+    # behind the cheekbones; an auricle is about 6 cm tall (Farkas 1994)
+    xmax = np.abs(skull.vertices[:, 0]).max()
+    assert (np.abs(v[:, 0]) > xmax + EAR_LATERAL_MM - 10.0).all()
+    for side in (v[:, 0] < 0, v[:, 0] > 0):
+        height = np.ptp(v[side, 1])
+        assert 30.0 < height < 80.0
+    assert (v[:, 2] < skin.vertices[lm["zygion_L"], 2]).all()
+    assert (v[:, 1] > skin.vertices[lm["gonion_L"], 1]).all()
+    assert (v[:, 1] < skin.vertices[lm["exocanthion_L"], 1] + 20.0).all()
+    # no landmark, no nostril lining in it; mirror-symmetric about x = 0 (within 3 mm)
+    assert not ear[list(lm.values())].any() and not (ear & prototype.nostril_lining).any()
+    mirrored = v * [-1.0, 1.0, 1.0]
+    assert np.percentile(cKDTree(v).query(mirrored)[0], 95) < 3.0
+
+
+def test_a_template_shares_the_prototypes_ears(prototype):
+    tpl = prototype.with_template(prototype.skin.vertices + [1.0, 0.0, 0.0])
+    assert tpl.ears is prototype.ears

@@ -228,10 +228,15 @@ def animate(
     texture: Path | None = typer.Option(None, "--texture", help="Texture atlas (e.g. from 'anatoface texture') "  # noqa: B008
                                         "for the GLB's material and the OBJ's MTL."),
     layers: bool = typer.Option(False, "--layers", help="Put the skull and the muscles into the GLB as nodes."),
+    volume_stiffness: float = typer.Option(0.05, "--volume-stiffness", help="(mN/mm²) Incompressibility of the "
+                                           "soft-tissue prisms between the skin and the skull, >= 0; 0 leaves "
+                                           "the volume layer out."),
     quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors."),
 ) -> None:
     """Pose MODEL with muscle activations (preset, FACS AUs or muscles) and export it."""
-    from ..animate import PRESETS
+    from ..animate import PRESETS, AnimParams
+
+    params = AnimParams(volume_stiffness=volume_stiffness)   # checked before anything is read
 
     if all_presets or (expression is not None and "," in expression):
         if au is not None or muscle is not None or activations is not None:
@@ -239,10 +244,10 @@ def animate(
                              "leave out --au, --muscle and --activations")
         names = [p for p in PRESETS if p != "neutral"] if all_presets else name_list(expression, "--expression")
         _animate_presets(model, out, names, frames=frames, fps=fps, name=name or "expressions",
-                         texture=texture, layers=layers, quiet=quiet)
+                         texture=texture, layers=layers, quiet=quiet, params=params)
         return
     _animate_one(model, out, expression=expression, au=au, muscle=muscle, activations=activations,
-                 frames=frames, fps=fps, name=name, texture=texture, layers=layers, quiet=quiet)
+                 frames=frames, fps=fps, name=name, texture=texture, layers=layers, quiet=quiet, params=params)
 
 
 def _atlas(uv):
@@ -265,9 +270,9 @@ def _check_common(frames: int, fps: float, texture: Path | None, label: str) -> 
 
 
 def _animate_presets(model: str, out: Path, names: list[str], *, frames: int, fps: float, name: str,
-                     texture: Path | None, layers: bool, quiet: bool) -> None:
+                     texture: Path | None, layers: bool, quiet: bool, params=None) -> None:
     """Several presets: one GLB with a morph target and an animation each, a pose file pair each."""
-    from ..animate import Animator, preset, resolve_controls
+    from ..animate import Animator, AnimParams, preset, resolve_controls
     from ..fsutil import atomic_files
     from ..io.writers import write_mesh
     from ..outputs import write_head_glb
@@ -288,7 +293,7 @@ def _animate_presets(model: str, out: Path, names: list[str], *, frames: int, fp
     skin_v, skin_f, uv, skull_v, skull_f, muscles, folder = load_head(model)
     store = (folder or out) / "expressions.npz"
     stored = read_expressions(store, np.shape(skin_v))
-    anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f)
+    anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f, params=params or AnimParams())
     times = np.arange(frames) / fps
     disps: dict[str, np.ndarray] = {}
     finals: dict[str, np.ndarray] = {}
@@ -319,8 +324,15 @@ def _animate_presets(model: str, out: Path, names: list[str], *, frames: int, fp
 
 def _animate_one(model: str, out: Path, *, expression: str | None, au: str | None, muscle: str | None,
                  activations: Path | None, frames: int, fps: float, name: str | None, texture: Path | None,
-                 layers: bool, quiet: bool) -> None:
-    from ..animate import JAW_ALIASES, Animator, activations_from_aus, preset, resolve_controls
+                 layers: bool, quiet: bool, params=None) -> None:
+    from ..animate import (
+        JAW_ALIASES,
+        Animator,
+        AnimParams,
+        activations_from_aus,
+        preset,
+        resolve_controls,
+    )
     from ..io.writers import write_mesh
     from ..outputs import write_head_glb
 
@@ -356,7 +368,7 @@ def _animate_one(model: str, out: Path, *, expression: str | None, au: str | Non
     store = (folder or out) / "expressions.npz"
     stored = read_expressions(store, np.shape(skin_v))
     t0 = time.perf_counter()
-    anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f)
+    anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f, params=params or AnimParams())
     acts = resolve_controls(table_acts, anim.controls)
     # presets and AUs name muscles a model may lack on purpose; a file's names were meant for a model
     lost = sorted(k for k, v in from_file.items() if v > 0 and not resolve_controls({k: v}, anim.controls))

@@ -32,9 +32,10 @@ layers follow it:
   skull points under a sparse, evenly spread set of skin vertices, each carried as
   ``s' - R (s - h)`` (new skin position minus the locally rotated prototype depth
   offset ``s - h``). So tissue depths stay what they were on the prototype where
-  the skin is known; skull vertices that still end up closer than
-  ``AdaptParams.clearance_mm`` to the fitted skin (or outside it) are pushed
-  inward along the skin normal.
+  the skin is known; where the skull still comes closer than
+  ``AdaptParams.clearance_mm`` to the fitted skin (or through it), a smooth
+  correction field moves it inward (:func:`anatoface.muscles.clearance.enforce_clearance`),
+  and :func:`anatoface.muscles.clearance.check_skull` measures the result.
 
 Muscle fall-off distances (Waters' ``R_s``, ``R_f``) are scaled by the ratio of the
 adapted to the prototype mean fibre length of each muscle, so they keep their
@@ -65,6 +66,14 @@ from ..mesh import adjacency, boundary_vertices, vertex_normals
 from ..mesh.closest import MeshClosestPoint
 from ..mesh.ray import MeshRayCaster
 from ..mesh.warp import fit_warp
+from .clearance import (
+    ClearanceParams,
+    SkullCheck,
+    check_skull,
+    enforce_clearance,
+    failing_rays,
+    outward_face_normals,
+)
 from .types import Fibre, LinearMuscle, MuscleSet, SheetMuscle, SkinAnchor, SphincterMuscle
 
 log = logging.getLogger(__name__)
@@ -91,8 +100,9 @@ class AdaptParams:
         Skin control points whose prototype depth (inward ray to the skull) exceeds
         this are not used (nose tip, neck).
     clearance_mm : float
-        Minimum skin–skull distance after adaptation; closer skull vertices are
-        pushed inward.
+        Minimum skin–skull distance after adaptation, mm of the scan frame (see the
+        ``scale`` of :func:`adapt_model`); where the skull comes closer, it is moved
+        inward (:func:`anatoface.muscles.clearance.enforce_clearance`).
     regularization : float
         Smoothing of the skull warp (see :func:`anatoface.mesh.warp.fit_warp`).
     """
@@ -381,7 +391,8 @@ def _thin(points: np.ndarray, spacing: float) -> np.ndarray:
 def skull_control_points(proto_skull_vertices: np.ndarray, skull_faces: np.ndarray,
                          proto_skin_vertices: np.ndarray, faces: np.ndarray, *,
                          extra_skin_vertices: np.ndarray | None = None, extra_skull_points: np.ndarray | None = None,
-                         params: AdaptParams | None = None) -> tuple[np.ndarray, np.ndarray]:
+                         exclude_skin: np.ndarray | None = None, params: AdaptParams | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
     """Prototype skin vertices and the skull points under them that drive the skull warp.
 
     Parameters
@@ -394,6 +405,10 @@ def skull_control_points(proto_skull_vertices: np.ndarray, skull_faces: np.ndarr
         Skin vertices that must be included (e.g. the tissue-depth table points).
     extra_skull_points : (K, 3) float64, optional
         Their skull points (default: the inward-normal ray hits).
+    exclude_skin : (V,) bool, optional
+        Skin vertices that drive nothing (the external ears, whose fit on a scan without ears
+        says nothing of the bone; :attr:`anatoface.prototype.Prototype.ears`). They also
+        exclude the extra vertices among them.
     params : AdaptParams, optional
 
     Returns
@@ -410,7 +425,12 @@ def skull_control_points(proto_skull_vertices: np.ndarray, skull_faces: np.ndarr
     near_bnd[bnd] = True
     a = adjacency(faces, len(proto_skin_vertices))
     near_bnd |= (a @ near_bnd.astype(float)) > 0
-    cand = np.where(~near_bnd)[0]
+    skip = np.zeros(len(proto_skin_vertices), dtype=bool)
+    if exclude_skin is not None:
+        skip = np.asarray(exclude_skin, dtype=bool)
+        if skip.shape != (len(proto_skin_vertices),):
+            raise InputError(f"`exclude_skin` should have shape ({len(proto_skin_vertices)},), shape is {skip.shape}")
+    cand = np.where(~(near_bnd | skip))[0]
     cand = cand[_thin(proto_skin_vertices[cand], params.skin_spacing_mm)]
     hit, t, fh, wh = MeshRayCaster(proto_skull_vertices, skull_faces).cast(
         proto_skin_vertices[cand], -vn[cand], max_distance=params.max_depth_mm)
@@ -424,6 +444,7 @@ def skull_control_points(proto_skull_vertices: np.ndarray, skull_faces: np.ndarr
             ev, ep = ev[h2], proto_skin_vertices[ev[h2]] - t2[h2, None] * vn[ev[h2]]
         else:
             ep = _points(extra_skull_points, "extra_skull_points", len(ev))
+        ev, ep = ev[~skip[ev]], ep[~skip[ev]]
         # drop sparse points close to the extra ones
         if len(ev):
             far = cKDTree(ep).query(pts)[0] > 0.5 * params.skin_spacing_mm
@@ -435,6 +456,7 @@ def adapt_skull(proto_skull_vertices: np.ndarray, proto_skin_vertices: np.ndarra
                 fitted_skin_vertices: np.ndarray, faces: np.ndarray, proto_muscles: MuscleSet,
                 adapted_muscles: MuscleSet, *, skull_faces: np.ndarray,
                 control_skin_vertices: np.ndarray | None = None, control_skull_points: np.ndarray | None = None,
+                skip_skin: np.ndarray | None = None, boneless_skin: np.ndarray | None = None, scale: float = 1.0,
                 params: AdaptParams | None = None) -> np.ndarray:
     """Warp the prototype skull consistently with the adapted muscles and the fitted skin.
 
@@ -451,20 +473,44 @@ def adapt_skull(proto_skull_vertices: np.ndarray, proto_skin_vertices: np.ndarra
         Skin vertices whose skull points drive the warp, with
         ``control_skull_points`` (C, 3); default :func:`skull_control_points`.
     control_skull_points : (C, 3) float64, optional
+    skip_skin : (V,) bool, optional
+        Skin vertices whose depth rays the clearance does not judge (the nostril linings,
+        :func:`nostril_rays`); default: those whose rays fail on the prototype itself
+        (:func:`anatoface.muscles.clearance.failing_rays`).
+    boneless_skin : (V,) bool, optional
+        Skin vertices with no bone under them (the ears, ``Prototype.ears``): the clearance
+        does not judge the skull vertices nearest them.
+    scale : float
+        Similarity scale from this frame to the scan's: the clearance is held in scan millimetres.
     params : AdaptParams, optional
 
     Returns
     -------
     (S, 3) float64, mm
-        Adapted skull vertices; no vertex closer than ``params.clearance_mm`` to the
-        fitted skin (outside the skin openings), or than it was on the prototype
-        where the prototype has less clearance.
+        Adapted skull vertices, at least ``params.clearance_mm`` under the fitted skin where
+        :func:`anatoface.muscles.clearance.enforce_clearance` can move them there (its check
+        says where it could not: :func:`adapt_model` reports it).
 
     Raises
     ------
     InputError
         Bad shapes, or muscle sets that do not match.
     """
+    return _adapt_skull_checked(proto_skull_vertices, proto_skin_vertices, fitted_skin_vertices, faces,
+                                proto_muscles, adapted_muscles, skull_faces=skull_faces,
+                                control_skin_vertices=control_skin_vertices,
+                                control_skull_points=control_skull_points, skip_skin=skip_skin,
+                                boneless_skin=boneless_skin, scale=scale, params=params)[0]
+
+
+def _adapt_skull_checked(proto_skull_vertices: np.ndarray, proto_skin_vertices: np.ndarray,
+                         fitted_skin_vertices: np.ndarray, faces: np.ndarray, proto_muscles: MuscleSet,
+                         adapted_muscles: MuscleSet, *, skull_faces: np.ndarray,
+                         control_skin_vertices: np.ndarray | None = None,
+                         control_skull_points: np.ndarray | None = None, skip_skin: np.ndarray | None = None,
+                         boneless_skin: np.ndarray | None = None, scale: float = 1.0,
+                         params: AdaptParams | None = None) -> tuple[np.ndarray, SkullCheck]:
+    """:func:`adapt_skull` and the :class:`~anatoface.muscles.clearance.SkullCheck` of its result."""
     params = AdaptParams() if params is None else params
     k0 = _points(proto_skull_vertices, "proto_skull_vertices")
     kf = _faces(skull_faces, len(k0), "skull_faces")
@@ -483,10 +529,10 @@ def adapt_skull(proto_skull_vertices: np.ndarray, proto_skin_vertices: np.ndarra
     # carry each control's prototype depth offset with the local skin rotation
     vf = _vertex_faces(f, len(s0))[cv]
     rows, cols = _ring_pairs(f, len(s0), vf, params.ring)
-    rot, scale, _, _ = local_similarities(rows, cols, len(cv), s0, s1)
+    rot, local_scale, _, _ = local_similarities(rows, cols, len(cv), s0, s1)
     off = np.einsum("nij,nj->ni", rot, s0[cv] - cp)
     if params.scale_depth:
-        off *= scale[:, None]
+        off *= local_scale[:, None]
     tgt = s1[cv] - off
     src = np.vstack([np.asarray(a0).reshape(-1, 3), cp])
     dst = np.vstack([np.asarray(a1).reshape(-1, 3), tgt])
@@ -498,13 +544,56 @@ def adapt_skull(proto_skull_vertices: np.ndarray, proto_skin_vertices: np.ndarra
             keep[j] = False
 
     warp = fit_warp(src[keep], dst[keep], kernel="biharmonic", regularization=params.regularization, affine=True)
-    k1 = warp(k0)
-    # never demand more clearance than the prototype itself has at a vertex (so the
-    # prototype adapted to itself is returned unchanged)
-    clear = np.full(len(k0), params.clearance_mm)
-    idx0, sd0, _, _, _ = _near_skin(k0, s0, f, params.clearance_mm)
-    clear[idx0] = np.clip(-sd0, 0.0, params.clearance_mm)
-    return _push_inside(k1, s1, f, clear)
+    if skip_skin is None:
+        skip_skin = failing_rays(k0, kf, s0, f, params=ClearanceParams(min_clearance_mm=params.clearance_mm))
+    return _clear_skull(warp(k0), kf, s1, f, k0, skip_skin, boneless_skin, scale, params)
+
+
+def _clear_skull(k1: np.ndarray, kf: np.ndarray, s1: np.ndarray, f: np.ndarray, k0: np.ndarray,
+                 skip_skin: np.ndarray | None, boneless_skin: np.ndarray | None, scale: float,
+                 params: AdaptParams) -> tuple[np.ndarray, SkullCheck]:
+    """The warped skull moved to its clearance, and its check (stretch against the prototype ``k0``).
+
+    The smooth correction (:func:`~anatoface.muscles.clearance.enforce_clearance`) comes first;
+    skull vertices it leaves outside the skin (a fitted skin folded round the bone, an extreme
+    shape) are then put at their clearance under their closest skin point, one by one, so that no
+    bone ever shows through the skin, and the check is taken again.
+    """
+    cp = ClearanceParams(min_clearance_mm=params.clearance_mm)
+    kw = dict(reference_vertices=k0, skip_skin=skip_skin, boneless_skin=boneless_skin, report_scale=scale, params=cp)
+    k, check = enforce_clearance(k1, kf, s1, f, **kw)
+    if check.outside:
+        k, moved = _push_outside_in(k, s1, f, params.clearance_mm / scale)
+        if moved:
+            check = check_skull(k, kf, s1, f, **kw)
+    return k, check
+
+
+def _push_outside_in(skull: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float,
+                     *, rounds: int = 8) -> tuple[np.ndarray, int]:
+    """Skull vertices outside the skin put ``clearance`` (mm) under their closest skin point.
+
+    Vertices whose closest point lies next to an opening (eyes, mouth, neck) are left, as
+    :func:`skull_outside_skin` leaves them. A few rounds settle vertices in narrow places, where
+    one push brings a vertex near another part of the skin. Returns the skull and the number of
+    pushes.
+    """
+    index = _SkinIndex(skin_vertices, faces)
+    active = np.arange(len(skull))  # the skin is fixed: only moved vertices can change status
+    total = 0
+    for _ in range(rounds):
+        sub, sd, q, n, near = _near_skin(skull[active], skin_vertices, faces, clearance, index)
+        idx = active[sub]
+        bad = (~near) & (sd > 0.0)
+        if not bad.any():
+            break
+        total += int(bad.sum())
+        skull = skull.copy()
+        skull[idx[bad]] = q[bad] - clearance * n[bad]
+        active = idx[bad]
+    if total:
+        log.info("adapted skull: %d vertices outside the skin pushed under it", total)
+    return skull, total
 
 
 def _vertex_faces(faces: np.ndarray, nv: int) -> np.ndarray:
@@ -605,36 +694,6 @@ def skull_outside_skin(skull_vertices: np.ndarray, skin_vertices: np.ndarray, fa
     return out
 
 
-def _push_inside(skull: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float | np.ndarray,
-                 *, rounds: int = 8) -> np.ndarray:
-    """Move skull vertices closer than ``clearance`` to the skin (or outside it) inward.
-
-    ``clearance`` is one value (mm) or one per skull vertex. Each round puts the
-    violators at their clearance below their closest skin point; a few rounds settle
-    vertices in narrow places (nostrils) where one push brings a vertex near another
-    part of the skin.
-    """
-    c_all = np.broadcast_to(np.asarray(clearance, dtype=np.float64), (len(skull),))
-    cmax = float(c_all.max(initial=0.0))
-    total = 0
-    index = _SkinIndex(skin_vertices, faces)
-    active = np.arange(len(skull))  # the skin is fixed: only moved vertices can change status
-    for _ in range(rounds):
-        sub, sd, q, n, near = _near_skin(skull[active], skin_vertices, faces, cmax, index)
-        idx = active[sub]
-        c = c_all[idx]
-        bad = (~near) & (sd > -c)
-        if not bad.any():
-            break
-        total += int(bad.sum())
-        skull = skull.copy()
-        skull[idx[bad]] = q[bad] - (c[bad] + 0.05 * cmax)[:, None] * n[bad]
-        active = idx[bad]
-    if total:
-        log.info("adapted skull: %d pushes of vertices closer than %.1f mm to the skin", total, cmax)
-    return skull
-
-
 def tissue_depth_stats(skin_vertices: np.ndarray, faces: np.ndarray, skull_vertices: np.ndarray, *,
                        skull_faces: np.ndarray | None = None, mask: np.ndarray | None = None,
                        max_depth_mm: float = 40.0) -> dict[str, float]:
@@ -682,11 +741,7 @@ def tissue_depth_stats(skin_vertices: np.ndarray, faces: np.ndarray, skull_verti
         kf = _faces(skull_faces, len(kv), "skull_faces")
         inward = -vertex_normals(sv, f)[idx]
         hit, t, fh, _ = MeshRayCaster(kv, kf).cast(sv[idx], inward, max_distance=max_depth_mm)
-        tri = kv[kf]
-        fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0
-        if vol < 0:
-            fn = -fn
+        fn = outward_face_normals(kv, kf)
         leaving = np.einsum("ij,ij->i", fn[fh[hit]], inward[hit]) > 0
         signed = t[hit][~leaving]
         n_leaving = int(leaving.sum())
@@ -712,12 +767,16 @@ class AdaptedLayers:
     skull_faces : (G, 3) int64
     depth_stats : dict
         :func:`tissue_depth_stats` of the fitted skin (face region) over the adapted skull.
+    skull_check : dict
+        :meth:`anatoface.muscles.clearance.SkullCheck.to_dict` of the adapted skull
+        (``report.json``'s ``skull``).
     """
 
     muscles: MuscleSet
     skull_vertices: np.ndarray
     skull_faces: np.ndarray
     depth_stats: dict = field(default_factory=dict)
+    skull_check: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         v = np.asarray(self.skull_vertices, dtype=np.float64)
@@ -730,13 +789,64 @@ class AdaptedLayers:
         object.__setattr__(self, "skull_faces", f)
 
     def as_dict(self) -> dict:
-        """Model-bundle fields: ``skull_vertices``, ``skull_faces``, ``muscles`` (JSON-able), ``depth_stats``."""
+        """Model-bundle fields: ``skull_vertices``, ``skull_faces``, ``muscles`` (JSON-able), ``depth_stats``,
+        ``skull_check``."""
         return {"skull_vertices": self.skull_vertices, "skull_faces": self.skull_faces,
-                "muscles": self.muscles.to_dict(), "depth_stats": dict(self.depth_stats)}
+                "muscles": self.muscles.to_dict(), "depth_stats": dict(self.depth_stats),
+                "skull_check": dict(self.skull_check)}
 
 
-def adapt_model(prototype, fitted_skin_vertices: np.ndarray, *, params: AdaptParams | None = None
-                ) -> AdaptedLayers:
+@dataclass(frozen=True, eq=False)
+class SkullBasis:
+    """What the skull adaptation needs of the prototype alone (the same for every fit).
+
+    Attributes
+    ----------
+    control_skin_vertices : (C,) int64
+        The skin vertices that drive the skull warp (:func:`skull_control_points`, the
+        tissue-depth table's points included).
+    control_skull_points : (C, 3) float64, mm
+        Their points on the prototype skull.
+    """
+
+    control_skin_vertices: np.ndarray
+    control_skull_points: np.ndarray
+
+    def as_arrays(self) -> dict[str, np.ndarray]:
+        """The arrays by field name (for a disk cache; ``SkullBasis(**arrays)`` reads them back)."""
+        return {"control_skin_vertices": self.control_skin_vertices,
+                "control_skull_points": self.control_skull_points}
+
+
+def skull_basis(prototype, *, params: AdaptParams | None = None) -> SkullBasis:
+    """The prototype's :class:`SkullBasis`: its skull control points (the ears left out).
+
+    :attr:`anatoface.prototype.Prototype.skull_basis` keeps it on disk (it costs about 0.3 s).
+
+    Parameters
+    ----------
+    prototype : anatoface.prototype.Prototype
+    params : AdaptParams, optional
+
+    Returns
+    -------
+    SkullBasis
+    """
+    params = AdaptParams() if params is None else params
+    skin, skull = prototype.skin, prototype.skull
+    extra_v = extra_p = None
+    table = getattr(skull, "depth_table", None)
+    if table:
+        extra_v = np.array([r.skin_vertex for r in table], dtype=np.int64)
+        extra_p = np.stack([np.asarray(r.skull_point, dtype=np.float64) for r in table])
+    cv, cp = skull_control_points(skull.vertices, skull.faces, skin.vertices, skin.faces,
+                                  extra_skin_vertices=extra_v, extra_skull_points=extra_p,
+                                  exclude_skin=getattr(prototype, "ears", None), params=params)
+    return SkullBasis(np.asarray(cv, dtype=np.int64), np.asarray(cp, dtype=np.float64))
+
+
+def adapt_model(prototype, fitted_skin_vertices: np.ndarray, *, scale: float = 1.0,
+                params: AdaptParams | None = None, basis: SkullBasis | None = None) -> AdaptedLayers:
     """Adapt the prototype's muscles and skull to a fitted skin.
 
     Parameters
@@ -744,7 +854,13 @@ def adapt_model(prototype, fitted_skin_vertices: np.ndarray, *, params: AdaptPar
     prototype : anatoface.prototype.Prototype
     fitted_skin_vertices : (V, 3) float64, mm
         The prototype skin deformed onto a scan (prototype topology and frame).
+    scale : float
+        Similarity scale from the prototype frame to the scan's: the skull's clearance is held,
+        and ``skull_check`` reports it, in scan millimetres.
     params : AdaptParams, optional
+    basis : SkullBasis, optional
+        The prototype's skull basis; default ``prototype.skull_basis(params)`` (cached on
+        disk), or :func:`skull_basis` for a prototype without that method.
 
     Returns
     -------
@@ -756,18 +872,55 @@ def adapt_model(prototype, fitted_skin_vertices: np.ndarray, *, params: AdaptPar
     skull = prototype.skull
     muscles0 = prototype.muscles
     muscles1 = adapt_muscles(skin.vertices, v1, skin.faces, muscles0, params=params)
-    extra_v = extra_p = None
-    table = getattr(skull, "depth_table", None)
-    if table:
-        extra_v = np.array([r.skin_vertex for r in table], dtype=np.int64)
-        extra_p = np.stack([np.asarray(r.skull_point, dtype=np.float64) for r in table])
-    cv, cp = skull_control_points(skull.vertices, skull.faces, skin.vertices, skin.faces,
-                                  extra_skin_vertices=extra_v, extra_skull_points=extra_p, params=params)
-    k1 = adapt_skull(skull.vertices, skin.vertices, v1, skin.faces, muscles0, muscles1, skull_faces=skull.faces,
-                     control_skin_vertices=cv, control_skull_points=cp, params=params)
+    if basis is None:
+        basis = (prototype.skull_basis(params) if hasattr(prototype, "skull_basis")
+                 else skull_basis(prototype, params=params))
+    k1, check = _adapt_skull_checked(skull.vertices, skin.vertices, v1, skin.faces, muscles0, muscles1,
+                                     skull_faces=skull.faces, control_skin_vertices=basis.control_skin_vertices,
+                                     control_skull_points=basis.control_skull_points,
+                                     skip_skin=unjudged_rays(prototype),
+                                     boneless_skin=getattr(prototype, "ears", None), scale=scale, params=params)
     stats = tissue_depth_stats(v1, skin.faces, k1, skull_faces=skull.faces, mask=skin.face_region)
-    return AdaptedLayers(muscles1, k1, skull.faces, stats)
+    return AdaptedLayers(muscles1, k1, skull.faces, stats, check.to_dict())
 
 
-__all__ = ["AdaptParams", "AdaptedLayers", "adapt_model", "adapt_muscles", "adapt_skull", "local_similarities",
-           "skull_control_points", "skull_outside_skin", "sphincter_ring_vertices", "tissue_depth_stats"]
+def nostril_rays(prototype) -> np.ndarray | None:
+    """Skin vertices whose depth rays the skull check leaves out: the nostril linings and one edge ring around.
+
+    Their inward rays run along the nasal cavity and meet its inner walls from behind, on the
+    prototype itself (None for a prototype without ``nostril_lining``).
+
+    Returns
+    -------
+    (V,) bool or None
+    """
+    lining = getattr(prototype, "nostril_lining", None)
+    if lining is None:
+        return None
+    lining = np.asarray(lining, dtype=bool)
+    skin = prototype.skin
+    return lining | ((adjacency(skin.faces, len(skin.vertices)) @ lining.astype(np.float64)) > 0)
+
+
+def unjudged_rays(prototype) -> np.ndarray | None:
+    """Skin vertices whose depth rays the skull check leaves out: :func:`nostril_rays` and the ears.
+
+    The external ear (``prototype.ears``) is cartilage with no bone under it: its inward rays say
+    nothing of the skull, and on a scan without ears the fit pulls it, and the canal's mouth,
+    well out of the head. (None for a prototype with neither.)
+
+    Returns
+    -------
+    (V,) bool or None
+    """
+    out = nostril_rays(prototype)
+    ear = getattr(prototype, "ears", None)
+    if ear is None:
+        return out
+    ear = np.asarray(ear, dtype=bool)
+    return ear if out is None else out | ear
+
+
+__all__ = ["AdaptParams", "AdaptedLayers", "SkullBasis", "adapt_model", "adapt_muscles", "adapt_skull",
+           "local_similarities", "nostril_rays", "skull_basis", "skull_control_points", "skull_outside_skin",
+           "sphincter_ring_vertices", "tissue_depth_stats", "unjudged_rays"]

@@ -1,4 +1,4 @@
-"""Regions of the prototype skin found from its geometry: the nostril linings; the neck.
+"""Regions of the prototype skin found from its geometry: the nostril linings; the ears; the neck.
 
 The ICT-FaceKit head models the nasal vestibules: each nostril is a pocket about 2 cm deep
 lined with skin vertices. No range scanner sees into it, so a lining vertex's closest scan
@@ -22,6 +22,11 @@ from .landmarks import LANDMARK_NAMES
 LINING_OPENNESS = 0.1
 #: occluders and candidates: the skin within this distance of the alare midpoint, mm
 NOSE_RADIUS_MM = 50.0
+#: the external ears: skin this far lateral of the skull's widest point (the scalp over the temporal
+#: bone is thinner), mm
+EAR_LATERAL_MM = 6.0
+#: the ears: edge rings added round that lateral part (the root of the auricle, the canal's mouth)
+EAR_RINGS = 2
 #: the landmarks whose neighbourhoods (nearest landmark, rest frame) make a pocket a nostril
 NOSTRIL_LANDMARKS = ("alare_R", "alare_L", "subnasale")
 
@@ -70,6 +75,55 @@ def nostril_lining(vertices: np.ndarray, faces: np.ndarray, landmarks: dict[str,
     return out
 
 
+def ears(vertices: np.ndarray, faces: np.ndarray, skull_vertices: np.ndarray) -> np.ndarray:
+    """The skin of the external ears: the auricles and the mouths of the ear canals.
+
+    The auricle is cartilage standing out of the side of the head, with no bone under it. On each
+    side (x < 0: right, x > 0: left) the largest connected part of the skin that lies more than
+    :data:`EAR_LATERAL_MM` lateral of the skull's widest point (|x| beyond the skull's largest
+    |x|), above the skull's lowest point (not the shoulders), is that side's auricle; the ear is
+    that part and :data:`EAR_RINGS` edge rings round it.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+        The prototype skin in its rest frame (x: the subject's left).
+    faces : (F, 3) int64
+    skull_vertices : (S, 3) float64, mm
+        The prototype skull, placed under that skin.
+
+    Returns
+    -------
+    (V,) bool
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> head = trimesh.creation.icosphere(3, radius=76.0)
+    >>> ear = trimesh.creation.icosphere(2, radius=8.0)
+    >>> v = np.vstack([head.vertices, ear.vertices + [92.0, 0, 0]])
+    >>> f = np.vstack([head.faces, ear.faces + len(head.vertices)])
+    >>> m = ears(v, f, 0.95 * head.vertices)  # a skull 72 mm wide of the midline
+    >>> bool(m[len(head.vertices):].all()), int(m[:len(head.vertices)].sum())
+    (True, 0)
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    k = np.asarray(skull_vertices, dtype=np.float64)
+    lateral = (np.abs(v[:, 0]) > np.abs(k[:, 0]).max() + EAR_LATERAL_MM) & (v[:, 1] > k[:, 1].min())
+    a = adjacency(f, len(v))
+    out = np.zeros(len(v), dtype=bool)
+    for side in (v[:, 0] < 0, v[:, 0] > 0):
+        idx = np.flatnonzero(lateral & side)
+        if len(idx) == 0:
+            continue
+        _, lab = connected_components(a[idx][:, idx], directed=False)
+        out[idx[lab == np.argmax(np.bincount(lab))]] = True
+    for _ in range(EAR_RINGS):
+        out |= (a @ out.astype(np.float64)) > 0
+    return out
+
+
 def below_mandible(vertices: np.ndarray, landmarks: dict[str, int]) -> np.ndarray:
     """The skin below the lower border of the mandible: the neck and the underside of the chin.
 
@@ -107,4 +161,5 @@ def below_mandible(vertices: np.ndarray, landmarks: dict[str, int]) -> np.ndarra
     return (v - a) @ n < -1e-3
 
 
-__all__ = ["LINING_OPENNESS", "NOSE_RADIUS_MM", "NOSTRIL_LANDMARKS", "below_mandible", "nostril_lining"]
+__all__ = ["EAR_LATERAL_MM", "EAR_RINGS", "LINING_OPENNESS", "NOSE_RADIUS_MM", "NOSTRIL_LANDMARKS", "below_mandible",
+           "ears", "nostril_lining"]

@@ -25,10 +25,12 @@ def adapt_layers(proto, fitted: np.ndarray, T: Similarity, timer: StageTimer) ->
     """
     timer.start("layers")
     try:
-        layers = adapt_model(proto, T.inverse().apply(fitted)).as_dict()
+        # the skull's clearance is held, and checked, in the scan's millimetres
+        layers = adapt_model(proto, T.inverse().apply(fitted), scale=float(T.scale)).as_dict()
     except AnatofaceError as exc:
         log.warning("layer adaptation skipped: %s", exc)
         layers = {}
+    _warn_if_skull_short(layers.get("skull_check"))
     if layers.get("skull_vertices") is not None:
         layers["skull_vertices"] = T.apply(layers["skull_vertices"])
     if layers.get("muscles") is not None:
@@ -39,3 +41,14 @@ def adapt_layers(proto, fitted: np.ndarray, T: Similarity, timer: StageTimer) ->
     elif timer.progress is not None:
         timer.progress("layers", 1, 1, {})
     return layers
+
+
+def _warn_if_skull_short(check: dict | None) -> None:
+    """Log a warning when the adapted skull misses its clearance (``report.json``'s ``skull``)."""
+    if not check or check.get("ok", True):
+        return
+    log.warning("the adapted skull comes within %.2f mm of the skin (%d skull vertices under %.1f mm, %d outside "
+                "the skin, %d depth rays shorter or leaving through the bone, %d stretched triangles); see "
+                "report.json 'skull'", check["clearance_mm"]["min"] or 0.0, check["below_min"],
+                check["min_clearance_mm"], check["outside"], check["rays_below_min"] + check["rays_leaving"],
+                check["stretched_triangles"])

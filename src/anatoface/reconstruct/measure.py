@@ -45,6 +45,10 @@ class FitReport:
         How far the fit's template lies from the prototype.
     tissue_depth : dict or None
         Soft-tissue depth statistics of the adapted layers.
+    skull : dict or None
+        How the adapted skull lies under the skin (:class:`anatoface.muscles.clearance.SkullCheck`):
+        ``ok``, clearance of the skull vertices under the skin, vertices below the minimum or
+        outside the skin, depth rays leaving through the bone, stretched triangles.
     landmark_sources : dict or None
         Per prototype landmark ``{"source": 'given' | 'detected' | 'guessed', "confidence": float or
         None}`` (:func:`anatoface.reconstruct.scan.landmark_sources`); None for a landmark-free fit
@@ -69,6 +73,7 @@ class FitReport:
     folds: dict | None = None
     template: dict | None = None
     tissue_depth: dict | None = None
+    skull: dict | None = None
     landmark_sources: dict | None = None
     detection: dict | None = None
 
@@ -91,6 +96,8 @@ class FitReport:
         out.update(converged=self.converged, stages_at_cap=self.stages_at_cap)
         if self.tissue_depth is not None:
             out["tissue_depth"] = self.tissue_depth
+        if self.skull is not None:
+            out["skull"] = self.skull
         out.update(stages=self.stages, seconds=self.seconds)
         if self.landmark_sources is not None:
             out["landmark_sources"] = self.landmark_sources

@@ -1,0 +1,130 @@
+"""The pull along the skin, the muscle bulge, and the lower-lid, cheek, lip-press and lip-suck controls."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from anatoface.animate import (
+    Animator,
+    AnimParams,
+    activations_from_aus,
+    facs_table,
+    resolve_controls,
+    tangential_pull,
+)
+from anatoface.errors import InputError
+from anatoface.mesh import flipped_faces
+from anatoface.muscles.waters import MuscleField
+from anatoface.prototype.margins import fissure_gaps
+
+
+def test_tangential_pull_analytic():
+    """A pull 3 mm along and 4 mm into a flat skin becomes a 5 mm pull along it; share 1 keeps it."""
+    fld = MuscleField("m", "linear", np.array([0, 1]), np.array([1.0, 0.5]),
+                      np.array([[3.0, 0.0, -4.0], [0.0, 0.0, -2.0]]))
+    v = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    n = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    t = tangential_pull(fld, v, n, 0.0)
+    np.testing.assert_allclose(t.pull[0], [5.0, 0.0, 0.0])
+    np.testing.assert_allclose(t.pull[1], [0.0, 0.0, -2.0])      # straight down: nothing to turn
+    np.testing.assert_array_equal(t.weight, fld.weight)
+    assert tangential_pull(fld, v, n, 1.0) is fld
+    half = tangential_pull(fld, v, n, 0.5).pull[0]
+    np.testing.assert_allclose(np.linalg.norm(half), 5.0)
+    np.testing.assert_allclose(half / 5.0, np.array([3.0, 0.0, -2.0]) / np.sqrt(13.0))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-50, 50), min_size=3, max_size=3), st.lists(st.floats(-1, 1), min_size=3, max_size=3),
+       st.floats(0.0, 0.999))
+def test_tangential_pull_keeps_distance_and_lowers_the_normal_part(d, nv, share):
+    d, nv = np.array(d), np.array(nv)
+    if np.linalg.norm(nv) < 1e-3 or np.linalg.norm(d) < 1e-3:
+        return
+    nv = nv / np.linalg.norm(nv)
+    x = np.array([[1.0, 2.0, 3.0]])
+    fld = MuscleField("m", "linear", np.array([0]), np.array([1.0]), x + d)
+    p = tangential_pull(fld, x, nv[None], share).pull[0] - x[0]
+    np.testing.assert_allclose(np.linalg.norm(p), np.linalg.norm(d), rtol=1e-9, atol=1e-9)
+    assert abs(p @ nv) <= abs(d @ nv) + 1e-9
+
+
+@pytest.mark.parametrize("kw", [
+    {"muscle_normal_share": -0.1}, {"muscle_normal_share": 1.5}, {"muscle_normal_share": float("nan")},
+    {"muscle_bulge": -0.1}, {"muscle_bulge": 2.0}, {"lip_press_force_mN": -1.0}, {"lip_press_upper_share": 1.2},
+    {"lip_suck_force_mN": -5.0}, {"lip_suck_rings": 0}, {"lid_tightener_force_mN": -1.0},
+    {"cheek_raiser_force_mN": float("nan")},
+])
+def test_invalid_params(kw):
+    with pytest.raises(InputError, match=next(iter(kw))):
+        AnimParams(**kw)
+
+
+def test_lip_suck_in_the_facs_table():
+    table = facs_table()["au"]
+    for k in ("AU28", "AU28T", "AU28B"):
+        assert k in table
+    assert set(activations_from_aus({"AU28": 1.0})) == {"orbicularis_oris:suck_upper", "orbicularis_oris:suck_lower"}
+    assert activations_from_aus({"AU28B": 0.5}) == {"orbicularis_oris:suck_lower": 0.5}
+    with pytest.raises(InputError, match=r"\[0, 1\]"):
+        activations_from_aus({"AU28": 1.5})
+    with pytest.raises(InputError, match="unknown action unit"):
+        activations_from_aus({"AU28X": 0.5})
+
+
+@pytest.fixture(scope="module")
+def proto_anim(prototype):
+    p = prototype
+    return Animator(p.skin.vertices, p.skin.faces, p.muscles, p.skull.vertices, p.skull.faces)
+
+
+def _pose(anim, aus, level):
+    act = resolve_controls(activations_from_aus(aus), anim.controls)
+    return anim.solve({k: level * a for k, a in act.items()}).vertices
+
+
+def test_new_controls_exist(proto_anim):
+    for c in ("orbicularis_oris:press", "orbicularis_oris:suck_upper", "orbicularis_oris:suck_lower",
+              "orbicularis_oculi_R:palpebral_lower", "orbicularis_oculi_L:orbital_lower"):
+        assert c in proto_anim.controls
+    with pytest.raises(InputError):
+        proto_anim.activation_vector({"orbicularis_oris:suck_lower": 1.5})
+
+
+@pytest.mark.slow
+def test_lip_suck_rolls_the_lip_in_without_crossing(proto_anim, prototype):
+    anim = proto_anim
+    lips = anim.fissures["lips"]
+    lower = np.unique(lips.vertex[~lips.upper])
+    upper = np.unique(lips.vertex[lips.upper])
+    fwd = np.array([0.0, 0.0, 1.0])
+    for au, moved, other in (("AU28B", lower, upper), ("AU28T", upper, lower)):
+        x = _pose(anim, {au: 1.0}, 1.0)
+        d = x - anim.rest
+        assert (d[moved] @ fwd).mean() < -2.0, au              # the red margin goes back into the mouth
+        assert (d[moved] @ fwd).mean() < (d[other] @ fwd).mean() - 1.0, au
+        assert fissure_gaps(lips, x).min() >= 0, au
+        assert not flipped_faces(anim.rest, x, anim.faces).any(), au
+
+
+@pytest.mark.slow
+def test_press_raises_the_lower_lip_and_lid_tightener_the_lower_lid(proto_anim):
+    anim = proto_anim
+    lips = anim.fissures["lips"]
+    x = _pose(anim, {"AU24": 1.0}, 0.8)
+    d = x - anim.rest
+    lower, upper = np.unique(lips.vertex[~lips.upper]), np.unique(lips.vertex[lips.upper])
+    assert d[lower, 1].mean() > 1.0 and d[lower, 1].mean() > d[upper, 1].mean()
+    assert fissure_gaps(lips, x).min() >= 0
+    x = _pose(anim, {"AU7": 1.0}, 0.7)
+    d = x - anim.rest
+    for k in ("eye_R", "eye_L"):
+        fs = anim.fissures[k]
+        low = np.unique(fs.vertex[~fs.upper])
+        up = np.unique(fs.vertex[fs.upper])
+        assert d[low, 1].mean() > 0.5, k                      # the lower lid rises ...
+        assert abs(d[up, 1].mean()) < d[low, 1].mean(), k     # ... more than the upper lid moves
+        assert fissure_gaps(fs, x).min() >= 0, k
