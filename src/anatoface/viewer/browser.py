@@ -87,20 +87,31 @@ def screenshot_page(html: str | Path, png: str | Path, *, size: tuple[int, int] 
         raise InputError(f"page not found: {html}")
     msgs: list[str] = []
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(chromium), args=list(CHROMIUM_ARGS))
+        try:
+            b = p.chromium.launch(executable_path=str(chromium), args=list(CHROMIUM_ARGS))
+        except PlaywrightError as e:
+            raise InputError(f"chromium ({chromium}) did not start: {str(e).strip().splitlines()[0]}") from None
         try:
             page = b.new_page(viewport={"width": int(size[0]), "height": int(size[1])})
             page.on("console", lambda m: msgs.append(m.text) if m.type == "error" else None)
             page.on("pageerror", lambda e: msgs.append(str(e)))
-            page.goto(html.resolve().as_uri() + ("#" + state.lstrip("#") if state else ""))
-            try:
+            try:  # the page carries the model's data inline: on a loaded machine it takes a while to parse
+                page.goto(html.resolve().as_uri() + ("#" + state.lstrip("#") if state else ""),
+                          timeout=timeout_s * 1000)
                 page.wait_for_function(f"window.{api} && window.{api}.ready === true", timeout=timeout_s * 1000)
             except PlaywrightError:
-                raise InputError(f"the page {html} did not finish loading: {'; '.join(msgs) or 'timeout'}") from None
+                raise InputError(f"the page {html} did not finish loading within {timeout_s:g} s: "
+                                 f"{'; '.join(msgs) or 'timeout'}") from None
             for a in actions:
                 page.evaluate(a)
-            Path(png).parent.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(png))
+            png = Path(png)
+            png.parent.mkdir(parents=True, exist_ok=True)
+            part = png.with_name(f".{png.stem}-{os.getpid()}.part.png")  # written whole, then renamed
+            try:
+                page.screenshot(path=str(part))
+                os.replace(part, png)
+            finally:
+                part.unlink(missing_ok=True)
             msgs.extend(page.evaluate(f"window.{api}.errors"))
         finally:
             b.close()
