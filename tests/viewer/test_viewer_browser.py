@@ -205,6 +205,22 @@ def test_cli_view_writes_page_and_screenshot(page_file, artifacts):
     assert (np.abs(img[:, : img.shape[1] // 2].astype(int) - img[2, 2]).sum(axis=2) > 30).mean() > 0.05
 
 
+def test_a_page_that_does_not_load_in_time_is_one_error_and_no_picture(page_file, tmp_path):
+    """``screenshot_page`` with a wait too short for the page: an ``InputError`` that says so, no PNG."""
+    import subprocess
+    import sys
+
+    png = tmp_path / "never.png"
+    code = ("import sys; from anatoface.errors import InputError; from anatoface.viewer.browser import screenshot_page\n"
+            "try:\n    screenshot_page(sys.argv[1], sys.argv[2], timeout_s=0.001)\n"
+            "except InputError as e:\n    print('InputError:', e); sys.exit(3)\n")
+    r = subprocess.run([sys.executable, "-c", code, str(page_file), str(png)], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 3, r.stdout + r.stderr
+    assert "did not finish loading within 0.001 s" in r.stdout and "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_cli_view_screenshot_at_a_size_without_the_panel(page_file, artifacts):
     """``view --screenshot --size 640x400 --no-panel``: a 640x400 picture, the head in its middle (no panel)."""
     import subprocess
