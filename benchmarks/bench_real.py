@@ -241,9 +241,9 @@ def run_fit(method: str, case: dict, given: dict[str, np.ndarray], contours, wei
     scan = {"points": case["points"], "normals": case["normals"], "faces": case["faces"]}
     t0, c0 = time.perf_counter(), time.process_time()
     if method == "anatoface":
-        from anatoface.skin import FitParams
+        from anatoface.params import ReconstructParams
 
-        kw = {"params": FitParams(**(options or {}))}
+        kw = {"params": ReconstructParams.from_flat(options or {})}
         if contours:
             kw["contours"] = contours
             if weights is not None:
@@ -280,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scans", default=",".join(SCANS), help=f"comma list of {SCANS}")
     ap.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {METHODS}")
     ap.add_argument("--inputs", default=",".join(INPUTS), help=f"comma list of {INPUTS}")
-    ap.add_argument("--options", default="{}", help="FitParams fields for the anatoface fits, as JSON")
+    ap.add_argument("--options", default="{}", help="FlatParams fields for the anatoface fits, as JSON")
     ap.add_argument("--out", default=str(HERE / "results_real.md"), help="markdown results ('-' for none)")
     ap.add_argument("--json", default=None, help="also write the raw rows as JSON to this path")
     ap.add_argument("--note", action="append", default=[], help="free-text note line for the results file")

@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=1200.0, help="seconds per (face, method)")
     ap.add_argument("--out", default=str(HERE / "results_simpop.md"), help="markdown results ('-' for none)")
     ap.add_argument("--json", default=None, help="also write the raw rows as JSON to this path")
-    ap.add_argument("--options", default="{}", help="FitParams fields for the anatoface methods, as JSON")
+    ap.add_argument("--options", default="{}", help="FlatParams fields for the anatoface methods, as JSON")
     args = ap.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     bad = sorted(set(methods) - set(METHODS))

@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from anatoface.prototype import LANDMARK_NAMES, load_prototype
     from anatoface.reconstruct import reconstruct
-    from anatoface.skin.fit import FitParams
+    from anatoface.params import ReconstructParams
     from anatoface.synth import ict_subject, scan_mesh
 
     argv = sys.argv[1:] if argv is None else argv
@@ -73,9 +73,10 @@ def main(argv: list[str] | None = None) -> int:
     header = Header()
     proto = load_prototype()
     face = proto.skin.face_region
-    params = {"prototype": FitParams(), "neutral model": FitParams(),
-              "neutral model, no warp": FitParams(landmark_warp=False),
-              "neutral model, no warp, no relaxation": FitParams(landmark_warp=False, slide_iterations=0)}
+    flat = ReconstructParams.from_flat
+    params = {"prototype": flat({}), "neutral model": flat({}),
+              "neutral model, no warp": flat({"landmark_warp": False}),
+              "neutral model, no warp, no relaxation": flat({"landmark_warp": False, "slide_iterations": 0})}
 
     def scan_of(expression: dict, subj: int, k: int):
         s = ict_subject(np.random.default_rng([args.seed, subj]), expression=expression)

@@ -20,7 +20,7 @@ Usage::
         --out benchmarks/results_simpop_diagnosis.md
     ANATOFACE_DATA=../shared/data python benchmarks/diagnose_simpop.py --landmark-noise 0 --out -   # diagnostic
 
-``--options`` passes FitParams fields to the anatoface fits (as ``bench_simpop.py``); ``--cache``
+``--options`` passes FlatParams fields to the anatoface fits (as ``bench_simpop.py``); ``--cache``
 keeps the fits (default ``/tmp/diagnose_simpop``), keyed by method, options, noise and seed.
 """
 
@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=2005)
     ap.add_argument("--landmark-noise", default="1.0",
                     help="landmark noise σ per coordinate, mm; a comma list gives one table per value (0: diagnostic)")
-    ap.add_argument("--options", default="{}", help="FitParams fields for the anatoface fits, as JSON")
+    ap.add_argument("--options", default="{}", help="FlatParams fields for the anatoface fits, as JSON")
     ap.add_argument("--cache", default="/tmp/diagnose_simpop", help="folder of cached fits")
     ap.add_argument("--out", default="-", help="markdown results ('-': print only)")
     args = ap.parse_args(argv)

@@ -65,7 +65,7 @@ def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=No
     """``anatoface.reconstruct`` on the scan (points, normals, faces) and named landmarks.
 
     Skin layer only (``adapt_layers=False``: the muscle and skull adaptation that follows
-    is not part of this comparison). ``options`` are :class:`anatoface.skin.FitParams` fields.
+    is not part of this comparison). ``options`` are :class:`anatoface.params.FlatParams` fields.
     ``visible_only_mm``: pass only the landmarks within this distance of a scan point (the
     ones an annotator could place on this scan); the others are left out. ``template_skin``: the
     fit's template (``reconstruct(template=...)``) instead of the prototype.
@@ -88,14 +88,14 @@ def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=No
 
 
 def _reconstruct_skin(scan, landmarks, options, reconstruct=None, template=None):
-    """``reconstruct`` (skin layer only) with ``options`` as FitParams; fitted vertices and the report/stages."""
+    """``reconstruct`` (skin layer only) with ``options`` (flat parameter names); fitted vertices and the report/stages."""
     if reconstruct is None:
         from anatoface.reconstruct import reconstruct
     kw = {} if template is None else {"template": np.asarray(template, dtype=np.float64)}
     if options:
-        from anatoface.skin import FitParams
+        from anatoface.params import ReconstructParams
 
-        kw["params"] = FitParams(**options)
+        kw["params"] = ReconstructParams.from_flat(options)
     rec = reconstruct(_anatoface_scan(scan), landmarks, adapt_layers=False, **kw)
     info = {name: _jsonable(getattr(rec, name)) for name in ("report", "stages") if hasattr(rec, name)}
     return _fitted_vertices(rec), info

@@ -28,7 +28,10 @@ def _strip(d):
 def main(out: str) -> None:
     from anatoface.pipeline import reconstruct  # the name both versions have
     from anatoface.prototype import load_prototype
-    from anatoface.skin.fit import FitParams
+    try:  # the flat parameter class, by the name each version gives it
+        from anatoface.params import FlatParams as FitParams
+    except ImportError:
+        from anatoface.skin.fit import FitParams
 
     p = load_prototype()
     skin = p.skin
@@ -46,6 +49,8 @@ def main(out: str) -> None:
     }
     rows = {}
     for name, kw in cases.items():
+        if hasattr(kw["params"], "grouped"):  # the stage classes' version takes them grouped
+            kw["params"] = kw["params"].grouped()
         r = reconstruct((subj, faces), kw.pop("landmarks"), **kw)
         rows[name] = {"vertices": r.vertices.tolist(), "report": _strip(r.report), "stages": list(r.stages),
                       "layers": sorted(r.layers), "landmarks": np.asarray(r.landmarks_scan).tolist()}

@@ -31,20 +31,20 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--views", type=int, default=1)
     ap.add_argument("--seeds", default="1,2,3")
-    ap.add_argument("--params", default="{}", help="JSON dict of FitParams overrides")
+    ap.add_argument("--params", default="{}", help="JSON dict of parameter overrides (flat names)")
     ap.add_argument("--markdown", action="store_true", help="also print the rows of results_skin.md's table")
     args = ap.parse_args()
     header = Header()
 
     from anatoface.prototype import load_prototype
     from anatoface.reconstruct import reconstruct
-    from anatoface.skin.fit import FitParams
+    from anatoface.params import ReconstructParams
     from anatoface.synth.scanner import scan_mesh
     from anatoface.synth.subjects import ict_subject
 
     proto = load_prototype()
     _ = proto.coarse  # built once per process (not part of the timing)
-    params = FitParams.from_dict(json.loads(args.params))
+    params = ReconstructParams.from_flat(json.loads(args.params))
     rows = []
     for seed in [int(s) for s in args.seeds.split(",")]:
         rng = np.random.default_rng(seed)

@@ -11,7 +11,7 @@ from anatoface.errors import InputError
 from anatoface.reconstruct import reconstruct
 from anatoface.reconstruct.align import check_sides as _check_sides
 from anatoface.sides import sided_partner
-from anatoface.skin.fit import FitParams
+from anatoface.params import FlatParams
 
 
 def _swap(name: str) -> str:
@@ -35,7 +35,7 @@ def _swapped(prototype, shift=(3.0, -2.0, 5.0)):
 def test_reconstruct_refuses_swapped_sides(prototype):
     v, lms = _swapped(prototype)
     with pytest.raises(InputError, match="_R and _L swapped"):
-        reconstruct((v, prototype.skin.faces), lms, params=FitParams(max_iterations=2, levels="coarse"),
+        reconstruct((v, prototype.skin.faces), lms, params=FlatParams(max_iterations=2, levels="coarse"),
                     adapt_layers=False)
 
 

@@ -14,9 +14,9 @@ from anatoface.params import (
     CorrespondenceParams,
     FinishParams,
     FitParams,
+    FlatParams,
     ReconstructParams,
     RestShapeParams,
-    SpringParams,
     stage_of,
 )
 from anatoface.paramspec import help_text
@@ -25,16 +25,16 @@ from anatoface.paramspec import help_text
 def test_every_field_belongs_to_exactly_one_stage_and_the_flat_class_has_them_all():
     names = [f.name for cls in STAGES.values() for f in dataclasses.fields(cls)]
     assert len(names) == len(set(names))
-    assert set(names) == {f.name for f in dataclasses.fields(FitParams)}
-    assert all(isinstance(FitParams(), cls) for cls in STAGES.values())
+    assert set(names) == {f.name for f in dataclasses.fields(FlatParams)}
+    assert all(isinstance(FlatParams(), cls) for cls in STAGES.values())
 
 
 def test_flat_and_grouped_parameters_round_trip():
-    p = ReconstructParams(align=AlignParams(icp=False), spring=SpringParams(alpha=2), finish=FinishParams(unfold=False))
+    p = ReconstructParams(align=AlignParams(icp=False), spring=FitParams(alpha=2), finish=FinishParams(unfold=False))
     flat = p.flat()
     assert (flat.icp, flat.alpha, flat.unfold, flat.huber_mm) == (False, 2.0, False, CorrespondenceParams().huber_mm)
     assert ReconstructParams.from_flat(flat) == p
-    assert ReconstructParams().flat() == FitParams()
+    assert ReconstructParams().flat() == FlatParams()
     nested = p.to_dict()
     assert list(nested) == list(STAGES) and nested["align"]["icp"] is False
 
@@ -43,17 +43,17 @@ def test_each_stage_validates_its_own_fields():
     with pytest.raises(InputError, match=r"huber_mm \(--huber-mm\) must be positive"):
         CorrespondenceParams(huber_mm=0)
     with pytest.raises(InputError, match="cannot all be 0"):
-        SpringParams(spring_stiffness=0, shape_stiffness=0, bending_stiffness=0)
+        FitParams(spring_stiffness=0, shape_stiffness=0, bending_stiffness=0)
     with pytest.raises(InputError, match=r"identity_modes .* must be an integer in 0\.\.100 \(0 = no identity prior\)"):
         RestShapeParams(identity_modes=101)
     with pytest.raises(InputError, match="ReconstructParams.align should be a AlignParams"):
-        ReconstructParams(align=SpringParams())
+        ReconstructParams(align=FitParams())
 
 
 def test_help_comes_from_the_field_metadata_with_its_unit():
-    assert help_text(FitParams, "max_distance_mm").startswith("(mm) ")
-    assert help_text(FitParams, "icp") == "Refine the landmark similarity by robust rigid ICP."
-    for f in dataclasses.fields(FitParams):
+    assert help_text(FlatParams, "max_distance_mm").startswith("(mm) ")
+    assert help_text(FlatParams, "icp") == "Refine the landmark similarity by robust rigid ICP."
+    for f in dataclasses.fields(FlatParams):
         assert f.metadata["help"], f.name
         assert "commit" not in f.metadata["help"] and "2026" not in f.metadata["help"]  # no run history
     assert stage_of("slide_iterations") == "finish"
@@ -64,7 +64,7 @@ def test_toml_tables_per_stage(tmp_path):
     cfg.write_text('[align]\nicp = false\n[spring]\nintegrator = "verlet"\n[finish]\nslide_iterations = 0\n')
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # per-stage tables are not deprecated
-        p = FitParams.from_toml(cfg)
+        p = FlatParams.from_toml(cfg)
     assert (p.icp, p.integrator, p.slide_iterations, p.alpha) == (False, "verlet", 0, 1.0)
     assert ReconstructParams.from_toml(cfg).align.icp is False
 
@@ -73,7 +73,7 @@ def test_toml_flat_files_still_load_with_a_deprecation_warning(tmp_path):
     cfg = tmp_path / "old.toml"
     cfg.write_text("alpha = 2\nicp = false\n")
     with pytest.warns(DeprecationWarning, match="one table per stage|stage's table"):
-        p = FitParams.from_toml(cfg)
+        p = FlatParams.from_toml(cfg)
     assert (p.alpha, p.icp) == (2.0, False)
 
 
@@ -89,7 +89,7 @@ def test_toml_table_mistakes_are_one_line(tmp_path, text, words):
     cfg = tmp_path / "bad.toml"
     cfg.write_text(text)
     with pytest.raises(InputError) as exc:
-        FitParams.from_toml(cfg)
+        FlatParams.from_toml(cfg)
     assert "\n" not in str(exc.value)
     for w in words:
         assert w in str(exc.value)

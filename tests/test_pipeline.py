@@ -11,6 +11,7 @@ import pytest
 from anatoface.errors import AnatofaceError, InputError
 from anatoface.mesh import adjacency, flipped_faces
 from anatoface.reconstruct import Reconstruction, reconstruct
+from anatoface.params import FlatParams
 from anatoface.skin.fit import FitParams
 
 FAST = FitParams(max_iterations=12)
@@ -117,8 +118,8 @@ def test_alignment_and_identity_samples_leave_the_linings_out(prototype):
 
     skin = prototype.skin
     lining = prototype.nostril_lining
-    hidden = _unseen(prototype, FitParams())
-    assert hidden is lining and _unseen(prototype, FitParams(nostril_data=True)) is None
+    hidden = _unseen(prototype, FlatParams())
+    assert hidden is lining and _unseen(prototype, FlatParams(nostril_data=True)) is None
     idx = _face_sample(skin, np.random.default_rng(0), n=10**6, hidden=hidden)
     assert not lining[idx].any()
     everyone = _face_sample(skin, np.random.default_rng(0), n=10**6)
@@ -138,7 +139,7 @@ def test_transformed_scan_gives_transformed_fit(prototype, subject):
     from anatoface.align import Similarity
 
     faces = _face_faces(prototype)
-    p = FitParams(levels="coarse", max_iterations=8)
+    p = FlatParams(levels="coarse", max_iterations=8)
     lm = _landmarks(prototype, subject)
     a = reconstruct((subject, faces), lm, params=p, adapt_layers=False)
     T = Similarity(1.0, Rotation.from_euler("xyz", [10, 25, -5], degrees=True).as_matrix(), np.array([5., -30, 400]))
@@ -185,7 +186,7 @@ def test_point_cloud_input(prototype, subject):
     mesh = trimesh.Trimesh(subject, faces, process=False)
     pts, _ = trimesh.sample.sample_surface(mesh, 40000, seed=3)
     r = reconstruct(np.asarray(pts), _landmarks(prototype, subject, noise=0.5),
-                    params=FitParams(levels="coarse", max_iterations=10), adapt_layers=False)
+                    params=FlatParams(levels="coarse", max_iterations=10), adapt_layers=False)
     face = prototype.skin.face_region & (r.status == 1)
     err = np.linalg.norm(r.vertices - subject, axis=1)[face]
     err0 = np.linalg.norm(r.prototype_vertices - subject, axis=1)[face]
@@ -217,7 +218,7 @@ def test_no_landmarks_finds_the_pose_of_a_scan_in_a_scanner_frame(prototype, sub
     assert face.mean() > 0.5 and err.mean() < 2.5
     # a scan already in the prototype's frame keeps that pose
     shifted = skin.vertices + [2.0, -3.0, 1.5]
-    r = reconstruct((shifted, skin.faces), None, params=FitParams(levels="coarse", max_iterations=5),
+    r = reconstruct((shifted, skin.faces), None, params=FlatParams(levels="coarse", max_iterations=5),
                     adapt_layers=False)
     assert np.abs(r.transform[:3, 3] - [2.0, -3.0, 1.5]).max() < 0.5
 
@@ -226,7 +227,7 @@ def test_no_landmarks_without_pose_search_needs_rough_alignment(prototype):
     skin = prototype.skin
     far = skin.vertices + [0.0, 0.0, 500.0]
     with pytest.raises(InputError, match="roughly aligned"):
-        reconstruct((far, skin.faces), None, params=FitParams(levels="coarse", max_iterations=3, pose_search=False),
+        reconstruct((far, skin.faces), None, params=FlatParams(levels="coarse", max_iterations=3, pose_search=False),
                     adapt_layers=False)
 
 
@@ -237,7 +238,7 @@ def test_no_landmarks_on_something_else_warns(prototype, caplog):
     g = np.stack(np.meshgrid(np.arange(-100.0, 100.0, 2.0), np.arange(-100.0, 100.0, 2.0)), -1).reshape(-1, 2)
     plate = np.c_[g, np.zeros(len(g))]
     with caplog.at_level(logging.WARNING, logger="anatoface"):
-        r = reconstruct(plate, None, params=FitParams(levels="coarse", max_iterations=3))
+        r = reconstruct(plate, None, params=FlatParams(levels="coarse", max_iterations=3))
     assert r.report["alignment"]["pose_search"]["score"] < 0.35
     assert any("is it a face scan" in m.getMessage() for m in caplog.records)
     # no second fit from landmarks estimated on something that is no face: the first fit is kept, layers added
@@ -258,7 +259,7 @@ def test_no_landmarks_on_a_head_sized_ball_warns(prototype, caplog, shape):
         f = f[(v[f][:, :, 2] > 0).all(axis=1)]
     with caplog.at_level(logging.WARNING, logger="anatoface"):
         try:
-            r = reconstruct((v + [0.0, 0.0, 40.0], f), None, params=FitParams(levels="coarse", max_iterations=3),
+            r = reconstruct((v + [0.0, 0.0, 40.0], f), None, params=FlatParams(levels="coarse", max_iterations=3),
                             adapt_layers=False)
         except InputError as exc:
             # the best pose's ICP keeps too little overlap: refused, with the same question. Which of the two
@@ -275,7 +276,7 @@ def test_bundle_roundtrip(prototype, tmp_path):
 
     skin = prototype.skin
     r = reconstruct((skin.vertices, skin.faces), _landmarks(prototype, skin.vertices),
-                    params=FitParams(levels="coarse", max_iterations=3), adapt_layers=False)
+                    params=FlatParams(levels="coarse", max_iterations=3), adapt_layers=False)
     b = r.to_bundle(meta={"scan": "x"})
     b.save(tmp_path / "model.npz")
     c = ModelBundle.load(tmp_path)
@@ -290,7 +291,7 @@ def test_bundle_roundtrip(prototype, tmp_path):
 def test_invalid_input(prototype):
     skin = prototype.skin
     lm = _landmarks(prototype, skin.vertices)
-    p = FitParams(levels="coarse", max_iterations=2)
+    p = FlatParams(levels="coarse", max_iterations=2)
     with pytest.raises(InputError, match="empty"):
         reconstruct(np.zeros((0, 3)), lm, params=p)
     bad = skin.vertices.copy()
@@ -336,7 +337,7 @@ def test_outliers_are_rejected(prototype, subject):
     wall = np.c_[rng.uniform(-150, 150, (8000, 2)), np.full(8000, -120.0)]  # background behind the head
     blob = rng.normal(scale=25, size=(4000, 3)) + [0, -230, 20]  # shoulders below the chin
     cloud = np.vstack([pts, wall, blob])
-    p = FitParams(levels="coarse", max_iterations=10)
+    p = FlatParams(levels="coarse", max_iterations=10)
     clean = reconstruct(clean_pts, _landmarks(prototype, subject), params=p, adapt_layers=False)
     noisy = reconstruct(cloud, _landmarks(prototype, subject), params=p, adapt_layers=False)
     face = prototype.skin.face_region & (clean.status == 1)
@@ -348,14 +349,14 @@ def test_outliers_are_rejected(prototype, subject):
 
 def test_landmark_on_unscanned_region_is_kept(prototype):
     """A minority of landmarks over regions the scanner missed is kept, with a note in the report."""
+    from anatoface.params import FlatParams
     from anatoface.reconstruct import reconstruct
-    from anatoface.skin.fit import FitParams
 
     skin = prototype.skin
     keep = skin.vertices[:, 0] < 45  # the scan misses the subject's far left side
     faces = skin.faces[keep[skin.faces].all(axis=1)]
     lm = {k: skin.vertices[i] for k, i in prototype.landmarks.items()}
-    rec = reconstruct((skin.vertices, faces), lm, params=FitParams(levels="coarse", max_iterations=5),
+    rec = reconstruct((skin.vertices, faces), lm, params=FlatParams(levels="coarse", max_iterations=5),
                       adapt_layers=False)
     off = rec.report["alignment"].get("landmarks_off_scan", {})
     assert "zygion_L" in off and "zygion_R" not in off
@@ -511,10 +512,10 @@ def test_snap_landmarks_moves_noisy_landmarks_onto_the_scan(prototype, subject):
 def test_reconstruct_reports_the_landmark_snap(prototype, subject):
     faces = _face_faces(prototype)
     lm = _landmarks(prototype, subject, noise=1.0)
-    r = reconstruct((subject, faces), lm, params=FitParams(levels="coarse", max_iterations=3), adapt_layers=False)
+    r = reconstruct((subject, faces), lm, params=FlatParams(levels="coarse", max_iterations=3), adapt_layers=False)
     snapped = r.report["alignment"]["landmarks_snapped_mm"]
     assert set(snapped) == set(lm) and 0 < max(snapped.values()) <= 3.0
-    r0 = reconstruct((subject, faces), lm, params=FitParams(levels="coarse", max_iterations=3, snap_landmarks_mm=0),
+    r0 = reconstruct((subject, faces), lm, params=FlatParams(levels="coarse", max_iterations=3, snap_landmarks_mm=0),
                      adapt_layers=False)
     assert not any(r0.report["alignment"]["landmarks_snapped_mm"].values())
     assert np.allclose(r0.landmarks_scan, np.array([lm[n] for n in r0.landmark_names]))
@@ -535,7 +536,7 @@ def test_report_scan_to_model_distance_is_exact_where_the_nearest_vertex_misses_
     pts = np.array([30.0, 30.0, -1.5]) + rng.uniform(-0.2, 0.2, size=(200, 3)) * [1, 1, 0]
     index = ScanIndex.build(pts, None, np.tile([0.0, 0.0, 1.0], (200, 1)))
     rep = _report(index, x, skin, np.ones(6, dtype=np.int8), (), np.zeros((0, 3)), np.zeros(0, dtype=np.int64),
-                  FitParams(), rng)
+                  FlatParams(), rng)
     s2m = rep["scan_to_model_mm"]
     assert s2m["n"] == 200
     assert s2m["median"] == pytest.approx(1.5) and s2m["p95"] == pytest.approx(1.5)
@@ -625,7 +626,7 @@ def test_slicer_markups_meet_a_slicer_scan_in_its_coordinates(prototype, tmp_pat
 def test_landmark_symmetry_moves_noisy_landmarks_and_reports_it(prototype):
     skin = prototype.skin
     lm = _landmarks(prototype, skin.vertices, noise=1.5, seed=4)
-    p = FitParams(levels="coarse", max_iterations=3)
+    p = FlatParams(levels="coarse", max_iterations=3)
     plain = reconstruct((skin.vertices, skin.faces), lm, params=p, adapt_layers=False)
     assert "landmarks_symmetrised_mm" not in plain.report["alignment"]
     sym = reconstruct((skin.vertices, skin.faces), lm, params=p.replace(landmark_symmetry=1.0), adapt_layers=False)
@@ -636,7 +637,7 @@ def test_landmark_symmetry_moves_noisy_landmarks_and_reports_it(prototype):
     assert np.linalg.norm(sym.landmarks_scan - true, axis=1).mean() < np.linalg.norm(
         plain.landmarks_scan - true, axis=1).mean()
     with pytest.raises(InputError, match="landmark_symmetry"):
-        FitParams(landmark_symmetry=1.5)
+        FlatParams(landmark_symmetry=1.5)
 
 
 def test_identity_prior_sets_the_layout_of_a_face_of_the_model(prototype):
@@ -661,7 +662,7 @@ def test_identity_prior_parameters_are_checked():
     for bad in ({"identity_modes": 101}, {"identity_modes": -1}, {"identity_huber_mm": 0.0},
                 {"identity_data_sigma_mm": -1.0}, {"identity_falloff_mm": 0.0}):
         with pytest.raises(InputError, match="identity"):
-            FitParams(**bad)
+            FlatParams(**bad)
 
 
 def test_identity_prior_on_a_sparse_point_cloud_and_without_landmarks(prototype):

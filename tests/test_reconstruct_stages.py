@@ -7,11 +7,11 @@ import pytest
 
 import anatoface
 from anatoface.errors import InputError
-from anatoface.params import FitParams, ReconstructParams, RestShapeParams, SpringParams
+from anatoface.params import FitParams, FlatParams, ReconstructParams, RestShapeParams
 from anatoface.reconstruct import ContourSet, FitReport, LandmarkSet, StageTimer, reconstruct
 from anatoface.reconstruct.scan import ScanIndexes, contour_set, landmark_set, parse_landmarks
 
-FAST = FitParams(levels="coarse", max_iterations=2)
+FAST = FlatParams(levels="coarse", max_iterations=2)
 
 
 def test_stage_timer_records_stages_in_order_and_tells_progress():
@@ -48,8 +48,8 @@ def test_landmark_set_keeps_its_source_and_confidences(prototype):
     assert lms.source == "detected" and "nasion" not in lms.names
     assert np.allclose(lms.confidence, np.delete(given.confidence, names.index("nasion")))
     skin = prototype.skin
-    index = ScanIndexes.build((skin.vertices, skin.faces), FitParams(), np.random.default_rng(0))
-    snapped = landmark_set(pos, prototype.landmarks, index.full, FitParams())
+    index = ScanIndexes.build((skin.vertices, skin.faces), FlatParams(), np.random.default_rng(0))
+    snapped = landmark_set(pos, prototype.landmarks, index.full, FlatParams())
     assert snapped.source == "given" and np.allclose(snapped.confidence, 1.0) and snapped.snapped_mm.max() < 1e-6
     with pytest.raises(InputError, match="at least 3 landmarks"):
         parse_landmarks({"nasion": [0, 0, 0]}, prototype.landmarks)
@@ -59,7 +59,7 @@ def test_runner_takes_grouped_params_a_landmark_set_and_the_prototype(prototype)
     skin = prototype.skin
     lm = dict(zip(prototype.landmarks, prototype.landmark_positions(), strict=True))
     flat = reconstruct((skin.vertices, skin.faces), lm, params=FAST, adapt_layers=False)
-    grouped = ReconstructParams(rest_shape=RestShapeParams(levels="coarse"), spring=SpringParams(max_iterations=2))
+    grouped = ReconstructParams(rest_shape=RestShapeParams(levels="coarse"), spring=FitParams(max_iterations=2))
     detected = LandmarkSet(tuple(lm), np.array(list(lm.values())), "detected")
     r = anatoface.reconstruct((skin.vertices, skin.faces), detected, params=grouped, adapt_layers=False,
                               prototype=prototype)
@@ -88,9 +88,9 @@ def test_contours_are_a_typed_input_of_the_landmark_stage_and_the_report_lists_t
     assert "contours" not in plain.report and plain.fit_report.contours is None
     keys = list(by_kw.report)
     assert keys.index("n_scan_points") + 1 == keys.index("contours") < keys.index("alignment")
-    index = ScanIndexes.build((skin.vertices, skin.faces), FitParams(), np.random.default_rng(0))
+    index = ScanIndexes.build((skin.vertices, skin.faces), FlatParams(), np.random.default_rng(0))
     with pytest.raises(InputError, match="need landmarks"):
-        landmark_set(None, prototype.landmarks, index.full, FitParams(), contours=ContourSet(pts))
+        landmark_set(None, prototype.landmarks, index.full, FlatParams(), contours=ContourSet(pts))
     with pytest.raises(InputError, match="need contour points"):
         contour_set(None, {"jaw": np.ones(17)})
     with pytest.raises(InputError, match="should be a dict"):
@@ -100,13 +100,13 @@ def test_contours_are_a_typed_input_of_the_landmark_stage_and_the_report_lists_t
 def test_shape_local_is_a_spring_parameter_with_its_help_and_choices(tmp_path):
     from anatoface.params import help_text, stage_of
 
-    assert stage_of("shape_local") == "spring" and SpringParams().shape_local == "linear"
-    assert "as-rigid" in help_text(SpringParams, "shape_local")
+    assert stage_of("shape_local") == "spring" and FitParams().shape_local == "linear"
+    assert "as-rigid" in help_text(FitParams, "shape_local")
     with pytest.raises(InputError, match="shape_local"):
-        SpringParams(shape_local="affine")
+        FitParams(shape_local="affine")
     cfg = tmp_path / "fit.toml"
     cfg.write_text('[spring]\nshape_local = "rigid"\n')
-    assert FitParams.from_toml(cfg).shape_local == "rigid"
+    assert FlatParams.from_toml(cfg).shape_local == "rigid"
     assert ReconstructParams.from_toml(cfg).spring.shape_local == "rigid"
 
 

@@ -689,7 +689,7 @@ def run_batch(jobs: Sequence[BatchJob], *, scheduler: str | None = None, workers
     workers : int
         Local worker processes.
     config : dict, optional
-        Fit parameters (``FitParams`` fields) for every job.
+        Fit parameters by their flat names (:class:`anatoface.params.FlatParams` fields) for every job.
     on_result : callable, optional
         Called as each job finishes, or is kept from an earlier run (progress reporting).
     journal : path, optional

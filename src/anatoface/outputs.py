@@ -39,7 +39,7 @@ from .io.scans import declared_space, scan_stem
 from .io.writers import write_obj, write_ply, write_vtk
 from .mesh import vertex_normals
 from .model import ModelBundle, is_bundle, json_default, model_file, stored_path
-from .params import FitParams
+from .params import ReconstructParams
 from .prototype import load_prototype
 from .prototype.ibug68 import FIT_CONTOURS_LEFT_OUT, ibug68_contour_points, ibug68_indices
 from .reconstruct import reconstruct
@@ -267,7 +267,7 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     scan_path : path
     landmarks_path : path or None
         Landmarks (JSON, CSV, MeshLab .pp, menpo .ljson or iBUG .pts with iBUG-68 points); ``None`` fits
-        without landmarks (the pose is then searched: ``FitParams.pose_search``). The lid, lip,
+        without landmarks (the pose is then searched: ``AlignParams.pose_search``). The lid, lip,
         nose-base and brow points of an iBUG-68 file also act as contour constraints
         (:func:`ibug68_file_contours`).
     output : path
@@ -277,8 +277,8 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         (``UNITS=`` in its header, as anatoface's own ``skin.ply`` has it:
         :func:`anatoface.io.read_scan`), else mm.
     config : dict, optional
-        FitParams fields (ignored when ``params`` is given).
-    params : FitParams, optional
+        Fit parameters by their flat names (the command line's; ignored when ``params`` is given).
+    params : ReconstructParams, optional
     progress : callable, optional
         Passed to :func:`anatoface.reconstruct`.
     pictures : bool
@@ -341,7 +341,7 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
     contours = None if landmarks_path is None else ibug68_file_contours(
         landmarks_path, units=units, names=landmark_names, space=scan.space)
     if params is None:
-        params = FitParams.from_dict(config) if config else FitParams()
+        params = ReconstructParams.from_flat(config) if config else ReconstructParams()
     rec = reconstruct(scan, lms, params=params, progress=progress, adapt_layers=layers, template=tmpl,
                       detect=detect, contours=contours)
 

@@ -4,23 +4,31 @@ Each stage of :func:`anatoface.reconstruct` reads its own parameters:
 
 - :class:`AlignParams`: landmark snapping and symmetry, the pose search, rigid ICP;
 - :class:`RestShapeParams`: the rest shape (identity prior, landmark warp) and the levels;
-- :class:`SpringParams`: the skin's mass-spring-damper system, its schedule and convergence;
+- :class:`FitParams`: the skin's mass-spring-damper system, its schedule and convergence (what
+  :func:`anatoface.skin.fit_skin` integrates; TOML table ``[spring]``);
 - :class:`CorrespondenceParams`: how the skin finds the scan (distance, angle, robust weights);
 - :class:`FinishParams`: tangential relaxation, filling the unobserved skin, unfolding.
 
-:class:`ReconstructParams` composes them (one TOML table per stage); :class:`FitParams` is the
-same parameters in one flat frozen dataclass (it *is* each stage's dataclass, by inheritance), as
-the command line's flat options and older configs and callers use them. Units, ranges and help
-live in each field's metadata (:func:`anatoface.paramspec.param`) and drive both the validation
-and the command-line options. Units: mm, kg, s; forces in mN, stiffnesses in mN/mm.
+:class:`ReconstructParams` composes them (one TOML table per stage). The command line's options
+are flat: :class:`FlatParams` is every parameter in one flat frozen dataclass (it *is* each stage's
+dataclass, by inheritance), the form the options, older configs and older callers use;
+:meth:`ReconstructParams.from_flat` groups it (or a flat mapping) by stage and
+:meth:`ReconstructParams.flat` flattens it again. Passing a :class:`FlatParams` to
+:func:`anatoface.reconstruct` or :func:`anatoface.skin.fit_skin` still works, with a
+``DeprecationWarning``. Units, ranges and help live in each field's metadata
+(:func:`anatoface.paramspec.param`) and drive both the validation and the command-line options.
+Units: mm, kg, s; forces in mN, stiffnesses in mN/mm.
 
 Examples
 --------
 >>> p = ReconstructParams(align=AlignParams(icp=False))
 >>> p.flat().icp, p.flat().alpha
 (False, 1.0)
->>> ReconstructParams.from_flat(FitParams(alpha=2.0)).spring.alpha
-2.0
+>>> g = ReconstructParams.from_flat({"alpha": 2.0, "icp": False})
+>>> g.spring.alpha, g.align.icp, type(g.spring).__name__
+(2.0, False, 'FitParams')
+>>> ReconstructParams().replace(fine_feature_scale=0.0, icp=False).align.icp
+False
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ import dataclasses
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any, Literal
 
 from .errors import InputError
@@ -122,8 +131,14 @@ class RestShapeParams:
 
 
 @dataclass(frozen=True)
-class SpringParams:
-    """The skin's mass-spring-damper system (Zhang et al. 2005, section 3): forces, schedule, solver."""
+class FitParams:
+    """The skin's mass-spring-damper system (Zhang et al. 2005, section 3): forces, schedule, solver.
+
+    What :func:`anatoface.skin.fit_skin` integrates (with a :class:`CorrespondenceParams` for the data
+    pairs); the ``[spring]`` table of a TOML config and :attr:`ReconstructParams.spring`. Before issue 31
+    this name was the flat union of every stage's parameters, now :class:`FlatParams`, and this class
+    was called ``SpringParams`` (still importable under that name, with a ``DeprecationWarning``).
+    """
 
     integrator: Literal["implicit", "verlet"] = param(
         "implicit", help="Quasi-static projective-dynamics solver (faster) or the paper's explicit Verlet-leapfrog "
@@ -225,37 +240,45 @@ class FinishParams:
         validate(self)
 
 
-def _check_springs(p: SpringParams) -> None:
+def _check_springs(p: FitParams) -> None:
     if p.spring_stiffness + p.shape_stiffness + p.bending_stiffness <= 0:
         raise InputError("fit parameters spring_stiffness, shape_stiffness and bending_stiffness "
                          "(--spring-stiffness, --shape-stiffness, --bending-stiffness) cannot all be 0")
 
 
 #: the stages' parameter classes, by their table name in a TOML config and field name in ReconstructParams
-STAGES: dict[str, type] = {"align": AlignParams, "rest_shape": RestShapeParams, "spring": SpringParams,
+STAGES: dict[str, type] = {"align": AlignParams, "rest_shape": RestShapeParams, "spring": FitParams,
                            "correspondence": CorrespondenceParams, "finish": FinishParams}
 
 
 @dataclass(frozen=True)
-class FitParams(FinishParams, AlignParams, CorrespondenceParams, RestShapeParams, SpringParams):
+class FlatParams(FinishParams, AlignParams, CorrespondenceParams, RestShapeParams, FitParams):
     """Every parameter of the reconstruction in one flat dataclass (the command line's options).
 
-    It is an instance of each stage's parameter class (:class:`AlignParams`, :class:`RestShapeParams`,
-    :class:`SpringParams`, :class:`CorrespondenceParams`, :class:`FinishParams`), so a stage takes it
-    as its own; :class:`ReconstructParams` is the same set grouped by stage. Load from TOML with
-    :meth:`from_toml`. Each field's unit, range and help: ``anatoface reconstruct --help``.
+    The compatibility form: the command line's flat options, flat TOML files and callers written
+    before the stages had their own classes (this was ``FitParams`` until issue 31). It is an
+    instance of each stage's parameter class (:class:`AlignParams`, :class:`RestShapeParams`,
+    :class:`FitParams`, :class:`CorrespondenceParams`, :class:`FinishParams`);
+    :class:`ReconstructParams` is the same set grouped by stage (:meth:`grouped`), which is what
+    :func:`anatoface.reconstruct` takes (given a ``FlatParams`` it warns, ``DeprecationWarning``, and
+    groups it). Load from TOML with :meth:`from_toml`. Each field's unit, range and help:
+    ``anatoface reconstruct --help``.
     """
 
     def __post_init__(self) -> None:
         validate(self)
         _check_springs(self)
 
-    def replace(self, **changes) -> FitParams:
+    def replace(self, **changes) -> FlatParams:
         """A copy with some parameters changed (validated)."""
         return dataclasses.replace(self, **changes)
 
+    def grouped(self) -> ReconstructParams:
+        """The same parameters grouped by stage (:meth:`ReconstructParams.from_flat`)."""
+        return ReconstructParams.from_flat(self)
+
     @classmethod
-    def from_dict(cls, values: dict) -> FitParams:
+    def from_dict(cls, values: dict) -> FlatParams:
         """Parameters from a flat mapping; unknown keys or ill-typed values are an :class:`InputError`."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - names, key=str)
@@ -264,7 +287,7 @@ class FitParams(FinishParams, AlignParams, CorrespondenceParams, RestShapeParams
         return cls(**values)
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> FitParams:
+    def from_toml(cls, path: str | Path) -> FlatParams:
         """Read parameters from a TOML file: one table per stage, or (older files) flat keys or a ``[fit]`` table.
 
         Raises
@@ -289,17 +312,22 @@ class FitParams(FinishParams, AlignParams, CorrespondenceParams, RestShapeParams
 
 
 def _stage_values(cls: type, flat: Any) -> Any:
-    """The ``cls`` stage parameters taken from a flat FitParams."""
+    """The ``cls`` stage parameters taken from a flat FlatParams."""
     return cls(**{f.name: getattr(flat, f.name) for f in dataclasses.fields(cls)})
 
 
 @dataclass(frozen=True)
 class ReconstructParams:
-    """The reconstruction's parameters grouped by stage; :meth:`flat` gives the :class:`FitParams`."""
+    """The reconstruction's parameters grouped by stage (what :func:`anatoface.reconstruct` takes).
+
+    :meth:`flat` gives them as one :class:`FlatParams`, :meth:`from_flat` groups a flat one (or a
+    flat mapping: the command line's options), :meth:`replace` changes parameters by their (unique)
+    names, whatever their stage.
+    """
 
     align: AlignParams = field(default_factory=AlignParams)
     rest_shape: RestShapeParams = field(default_factory=RestShapeParams)
-    spring: SpringParams = field(default_factory=SpringParams)
+    spring: FitParams = field(default_factory=FitParams)
     correspondence: CorrespondenceParams = field(default_factory=CorrespondenceParams)
     finish: FinishParams = field(default_factory=FinishParams)
 
@@ -309,22 +337,39 @@ class ReconstructParams:
                 raise InputError(f"ReconstructParams.{name} should be a {cls.__name__}, got "
                                  f"{type(getattr(self, name)).__name__}")
 
-    def flat(self) -> FitParams:
-        """The same parameters as one flat :class:`FitParams`."""
+    def flat(self) -> FlatParams:
+        """The same parameters as one flat :class:`FlatParams`."""
         values: dict[str, Any] = {}
         for name in STAGES:
             values.update(dataclasses.asdict(getattr(self, name)))
-        return FitParams(**values)
+        return FlatParams(**values)
+
+    def replace(self, **changes) -> ReconstructParams:
+        """A copy with some parameters changed, each in its own stage (validated).
+
+        Raises
+        ------
+        InputError
+            A name is no parameter of any stage.
+        """
+        by_stage: dict[str, dict[str, Any]] = {}
+        for k, v in changes.items():
+            if not _known(k):
+                raise InputError(f"unknown fit parameter: {k}")
+            by_stage.setdefault(stage_of(k), {})[k] = v
+        return dataclasses.replace(self, **{s: dataclasses.replace(getattr(self, s), **v) for s, v in by_stage.items()})
 
     @classmethod
-    def from_flat(cls, flat: FitParams) -> ReconstructParams:
-        """Group a flat :class:`FitParams` by stage."""
+    def from_flat(cls, flat: FlatParams | Mapping[str, Any]) -> ReconstructParams:
+        """Group flat parameters by stage: a :class:`FlatParams` or a flat mapping (unknown keys: :class:`InputError`)."""
+        if not isinstance(flat, FlatParams):
+            flat = FlatParams.from_dict(dict(flat))
         return cls(**{name: _stage_values(stage, flat) for name, stage in STAGES.items()})
 
     @classmethod
     def from_toml(cls, path: str | Path) -> ReconstructParams:
-        """Read a TOML config (see :meth:`FitParams.from_toml`)."""
-        return cls.from_flat(FitParams.from_toml(path))
+        """Read a TOML config (see :meth:`FlatParams.from_toml`)."""
+        return cls.from_flat(FlatParams.from_toml(path))
 
     def to_dict(self) -> dict:
         """Nested plain dict, one table per stage (the TOML layout)."""
@@ -409,5 +454,13 @@ def _read_toml(p: Path) -> dict:
     return loads_toml(text, p)  # depth and decode errors: one line
 
 
-__all__ = ["STAGES", "AlignParams", "CorrespondenceParams", "FinishParams", "FitParams", "ReconstructParams",
-           "RestShapeParams", "SpringParams", "help_text", "param_label", "stage_of"]
+def __getattr__(name: str) -> Any:
+    if name == "SpringParams":  # the spring system's class was called so until issue 31
+        warnings.warn("anatoface.params.SpringParams is now called FitParams (the spring system only; the flat "
+                      "union of every stage's parameters is FlatParams)", DeprecationWarning, stacklevel=2)
+        return FitParams
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["STAGES", "AlignParams", "CorrespondenceParams", "FinishParams", "FitParams", "FlatParams",
+           "ReconstructParams", "RestShapeParams", "help_text", "param_label", "stage_of"]

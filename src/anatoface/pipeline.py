@@ -2,6 +2,7 @@
 
 from .reconstruct import (
     FitParams,
+    FlatParams,
     Reconstruction,
     biharmonic_fill,
     reconstruct,
@@ -9,4 +10,4 @@ from .reconstruct import (
     validate_template,
 )
 
-__all__ = ["FitParams", "Reconstruction", "biharmonic_fill", "reconstruct", "snap_landmarks", "validate_template"]
+__all__ = ["FitParams", "FlatParams", "Reconstruction", "biharmonic_fill", "reconstruct", "snap_landmarks", "validate_template"]

@@ -10,7 +10,8 @@ from anatoface.errors import InputError
 from anatoface.mesh import adjacency, vertex_normals
 from anatoface.skin.contours import build_contours, vertex_polylines
 from anatoface.skin.correspond import ScanIndex
-from anatoface.skin.fit import FitParams, Level, fit_skin
+from anatoface.params import FlatParams
+from anatoface.skin.fit import Level, fit_skin
 from anatoface.skin.model import SkinModel
 
 
@@ -56,7 +57,7 @@ def test_flat_sheet_contour_moves_across_and_slides_along(kind):
     on = row[2:-2:2]  # every other vertex of the row, away from the ends
     pts = v[on] + np.array([0.5, 1.5, 0.0])
     # the sheet slides over the flat scan freely (point-to-plane data); a small motion tolerance lets it get there
-    p = FitParams(levels="full", fine_schedule=(0.2,), max_iterations=300, huber_mm=5.0, tol_mm=1e-3,
+    p = FlatParams(levels="full", fine_schedule=(0.2,), max_iterations=300, huber_mm=5.0, tol_mm=1e-3,
                   residual_rtol=1e-9)
     if kind == "contour":
         c = build_contours(len(v), vertex_polylines({"lip": row}), {"lip": pts}, q_ref=2, adjacency=adjacency(f, len(v)))
@@ -102,7 +103,7 @@ def test_reconstruct_takes_ibug68_contours(prototype):
 
     skin = prototype.skin
     lm = dict(zip(prototype.landmarks, prototype.landmark_positions(), strict=True))
-    p = FitParams(levels="coarse", max_iterations=4)
+    p = FlatParams(levels="coarse", max_iterations=4)
     ib = skin.vertices[ibug68_indices()]
     same = reconstruct((skin.vertices, skin.faces), lm, params=p, adapt_layers=False,
                        contours=ibug68_contour_points(ib))

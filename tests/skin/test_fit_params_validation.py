@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from anatoface.errors import InputError
-from anatoface.skin.fit import FitParams
+from anatoface.params import FlatParams
 
 runner = CliRunner()
 
@@ -49,7 +49,7 @@ def _one_line(exc: pytest.ExceptionInfo) -> str:
 ])
 def test_wrong_types_name_field_and_value(changes, words):
     with pytest.raises(InputError) as exc:
-        FitParams(**changes)
+        FlatParams(**changes)
     text = _one_line(exc)
     assert text.startswith("fit parameter ")
     for w in words:
@@ -73,14 +73,14 @@ def test_wrong_types_name_field_and_value(changes, words):
 ])
 def test_range_messages_name_key_and_option(changes, words):
     with pytest.raises(InputError) as exc:
-        FitParams(**changes)
+        FlatParams(**changes)
     text = _one_line(exc)
     for w in words:
         assert w in text
 
 
 def test_values_are_normalised():
-    p = FitParams(alpha=2, q_ref=3.0, coarse_schedule=[4, 1], fine_schedule=np.array([0.5, 0.1]),
+    p = FlatParams(alpha=2, q_ref=3.0, coarse_schedule=[4, 1], fine_schedule=np.array([0.5, 0.1]),
                   icp=np.bool_(False), dt_safety=np.float32(0.5), scan_samples=np.int64(100))
     assert type(p.alpha) is float and p.alpha == 2.0
     assert type(p.q_ref) is int and p.q_ref == 3
@@ -89,7 +89,7 @@ def test_values_are_normalised():
     assert p.icp is False
     assert type(p.dt_safety) is float and math.isclose(p.dt_safety, 0.5)
     assert type(p.scan_samples) is int
-    assert FitParams.from_dict(p.to_dict()) == p
+    assert FlatParams.from_dict(p.to_dict()) == p
     assert p.replace(alpha=3).alpha == 3.0
 
 
@@ -116,7 +116,7 @@ def test_toml_values_are_type_checked(tmp_path, line, words):
     cfg = tmp_path / "c.toml"
     cfg.write_text(line + "\n")
     with pytest.raises(InputError) as exc:
-        FitParams.from_toml(cfg)
+        FlatParams.from_toml(cfg)
     text = _one_line(exc)
     for w in words:
         assert w in text
@@ -125,21 +125,21 @@ def test_toml_values_are_type_checked(tmp_path, line, words):
 def test_toml_good_values_still_load(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text("max_iterations = 3.0\ncoarse_schedule = [4, 1.5]\nicp = false\nalpha = 2\n")
-    p = FitParams.from_toml(cfg)
+    p = FlatParams.from_toml(cfg)
     assert (p.max_iterations, p.coarse_schedule, p.icp, p.alpha) == (3, (4.0, 1.5), False, 2.0)
     cfg.write_bytes(b"\xef\xbb\xbfalpha = 3\n")  # a UTF-8 byte-order mark, as some editors write
-    assert FitParams.from_toml(cfg).alpha == 3.0
+    assert FlatParams.from_toml(cfg).alpha == 3.0
 
 
 def test_toml_file_problems(tmp_path):
     binary = tmp_path / "c.toml"
     binary.write_bytes(b"\xff\xfe\x00\x01alpha = 1\n\x89PNG")
     with pytest.raises(InputError, match=r"^config .*c\.toml is not UTF-8 text$"):
-        FitParams.from_toml(binary)
+        FlatParams.from_toml(binary)
     folder = tmp_path / "cfg"
     folder.mkdir()
     with pytest.raises(InputError, match=r"^config .*cfg is a folder, not a TOML file$"):
-        FitParams.from_toml(folder)
+        FlatParams.from_toml(folder)
     # missing files, invalid TOML and unknown keys: tests/skin/test_skin_fit.py::test_invalid_toml
 
 
@@ -219,7 +219,7 @@ def test_cli_options_parse_numbers():
     p = fit_params_from_options(None, {"alpha": "2", "q_ref": "3", "coarse_schedule": "4;1", "icp": False,
                                        "integrator": "verlet", "beta": None})
     assert (p.alpha, p.q_ref, p.coarse_schedule, p.icp, p.integrator, p.beta) == (2.0, 3, (4.0, 1.0), False,
-                                                                                   "verlet", FitParams().beta)
+                                                                                   "verlet", FlatParams().beta)
 
 
 def test_cli_batch_bad_config(tmp_path):
@@ -239,12 +239,12 @@ def test_fit_table_with_stray_keys_is_refused(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text("alpha = 5\n[fit]\nbeta = 1\n")
     with pytest.raises(InputError, match=r"besides its \[fit\] table it has alpha"):
-        FitParams.from_toml(cfg)
+        FlatParams.from_toml(cfg)
     cfg.write_text("[fit]\nbeta = 1\n[fitt]\nalpha = 2\n")
     with pytest.raises(InputError, match="fitt"):
-        FitParams.from_toml(cfg)
+        FlatParams.from_toml(cfg)
     cfg.write_text("fit = 3\n")
     with pytest.raises(InputError, match="should be a table"):
-        FitParams.from_toml(cfg)
+        FlatParams.from_toml(cfg)
     cfg.write_text("[fit]\nbeta = 1\n")
-    assert FitParams.from_toml(cfg).beta == 1.0
+    assert FlatParams.from_toml(cfg).beta == 1.0

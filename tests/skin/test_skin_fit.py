@@ -13,20 +13,21 @@ from anatoface.skin.correspond import (
     model_to_scan,
     scan_to_model,
 )
-from anatoface.skin.fit import FitParams, Level, fit_skin
+from anatoface.params import FlatParams
+from anatoface.skin.fit import Level, fit_skin
 from anatoface.skin.model import SkinModel
 
 
 def test_params_defaults_valid_and_roundtrip(tmp_path):
-    p = FitParams()
+    p = FlatParams()
     assert p.integrator in ("implicit", "verlet")
     cfg = tmp_path / "fit.toml"
     cfg.write_text('integrator = "verlet"\nalpha = 2\ncoarse_schedule = [4, 1]\nicp = false\n')
-    q = FitParams.from_toml(cfg)
+    q = FlatParams.from_toml(cfg)
     assert (q.integrator, q.alpha, q.coarse_schedule, q.icp) == ("verlet", 2.0, (4.0, 1.0), False)
-    assert FitParams.from_dict(q.to_dict()) == q
+    assert FlatParams.from_dict(q.to_dict()) == q
     cfg.write_text('[fit]\nq_ref = 5\n')
-    assert FitParams.from_toml(cfg).q_ref == 5
+    assert FlatParams.from_toml(cfg).q_ref == 5
 
 
 @pytest.mark.parametrize("changes", [
@@ -37,19 +38,19 @@ def test_params_defaults_valid_and_roundtrip(tmp_path):
 ])
 def test_invalid_params(changes):
     with pytest.raises(InputError):
-        FitParams(**changes)
+        FlatParams(**changes)
 
 
 def test_invalid_toml(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("alpha = = 1")
     with pytest.raises(InputError, match="TOML"):
-        FitParams.from_toml(bad)
+        FlatParams.from_toml(bad)
     bad.write_text("alhpa = 1")
     with pytest.raises(InputError, match="alhpa"):
-        FitParams.from_toml(bad)
+        FlatParams.from_toml(bad)
     with pytest.raises(InputError, match="does not exist"):
-        FitParams.from_toml(tmp_path / "nope.toml")
+        FlatParams.from_toml(tmp_path / "nope.toml")
 
 
 def test_fast_boundary_matches_reference():
@@ -170,7 +171,7 @@ def test_fit_flat_sheet_onto_bump(integrator):
     """A flat skin sheet is pulled onto a bumped scan; both integrators agree with the data."""
     scan, mv, m = _bump_and_sheet()
     lvl = Level("full", m, None, m.masses / m.masses.mean())
-    p = FitParams(integrator=integrator, levels="full", fine_schedule=(1.0, 0.2), max_iterations=60, verlet_steps=200,
+    p = FlatParams(integrator=integrator, levels="full", fine_schedule=(1.0, 0.2), max_iterations=60, verlet_steps=200,
                   huber_mm=5.0)
     r = fit_skin([lvl], scan, mv, params=p)
     inner = np.linalg.norm(mv[:, :2], axis=1) < 6
@@ -184,7 +185,7 @@ def test_fit_flat_sheet_onto_bump(integrator):
 def test_overflowing_parameters_are_a_clear_fit_error():
     """Parameters that overflow the solve stop the fit with an error naming them, not garbage or a data error."""
     scan, mv, m = _bump_and_sheet()
-    p = FitParams(levels="full", fine_schedule=(1.0,), huber_mm=5.0, implicit_dt=1e-300)
+    p = FlatParams(levels="full", fine_schedule=(1.0,), huber_mm=5.0, implicit_dt=1e-300)
     with pytest.raises(FitError) as info:
         fit_skin([Level("full", m, None, m.masses / m.masses.mean())], scan, mv, params=p)
     assert info.value.code == "NON_CONVERGENCE"
@@ -196,14 +197,14 @@ def test_verlet_with_a_time_step_too_small_to_reach_the_scan_is_an_input_error()
     """Stiffnesses that shrink the stable Verlet step below what the stage budget can carry onto the scan
     are refused, naming them, instead of returning the start shape as a converged fit."""
     scan, mv, m = _bump_and_sheet()
-    p = FitParams(integrator="verlet", levels="full", fine_schedule=(1.0,), huber_mm=5.0, spring_stiffness=1e200)
+    p = FlatParams(integrator="verlet", levels="full", fine_schedule=(1.0,), huber_mm=5.0, spring_stiffness=1e200)
     with pytest.raises(InputError, match=r"explicit \(Verlet\) integrator the stiffnesses \(spring_stiffness=1e\+200, fine_schedule=\(1\.0,\)\) "
                                          r"make stage full-1 need about .* time steps per relaxation time of the data "
                                          r"springs, more than its cap of 1200") as info:
         fit_skin([Level("full", m, None, m.masses / m.masses.mean())], scan, mv, params=p)
     assert "implicit integrator" in str(info.value)
     # the same stiffness ratio with a step budget large enough is fitted
-    p = FitParams(integrator="verlet", levels="full", fine_schedule=(1.0,), huber_mm=5.0, spring_stiffness=50.0,
+    p = FlatParams(integrator="verlet", levels="full", fine_schedule=(1.0,), huber_mm=5.0, spring_stiffness=50.0,
                   max_iterations=60, verlet_steps=200)
     assert fit_skin([Level("full", m, None, m.masses / m.masses.mean())], scan, mv, params=p).stages
 
@@ -215,7 +216,7 @@ def test_a_step_beyond_the_scan_is_divergence(monkeypatch):
 
     scan, mv, m = _bump_and_sheet()
     monkeypatch.setattr(fit, "implicit", lambda model, x, *a, **k: (x + 1e4, StepInfo(1, 0.0, 0.0, 0.0)))
-    p = FitParams(levels="full", fine_schedule=(1.0,), huber_mm=5.0, spring_stiffness=1e200)
+    p = FlatParams(levels="full", fine_schedule=(1.0,), huber_mm=5.0, spring_stiffness=1e200)
     with pytest.raises(FitError, match=r"moved 1\.73e\+04 mm \(RMS\) in one iteration, more than the scan's size") as info:
         fit_skin([Level("full", m, None, m.masses / m.masses.mean())], scan, mv, params=p)
     assert "spring_stiffness=1e+200 (default 0.5)" in str(info.value)
@@ -224,7 +225,7 @@ def test_a_step_beyond_the_scan_is_divergence(monkeypatch):
 def test_level_tol_scale_scales_the_motion_tolerance():
     """A level's ``tol_scale`` multiplies ``tol_mm``: a huge scale stops each stage at its second iteration."""
     scan, mv, m = _bump_and_sheet()
-    p = FitParams(levels="full", fine_schedule=(1.0,), max_iterations=60, huber_mm=5.0)
+    p = FlatParams(levels="full", fine_schedule=(1.0,), max_iterations=60, huber_mm=5.0)
     plain = fit_skin([Level("full", m, None, m.masses / m.masses.mean())], scan, mv, params=p)
     loose = fit_skin([Level("full", m, None, m.masses / m.masses.mean(), tol_scale=1e4)], scan, mv, params=p)
     assert plain.stages[0].iterations > 2

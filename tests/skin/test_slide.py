@@ -8,7 +8,7 @@ import scipy.sparse as sp
 from test_skin_model import grid  # noqa: E402  (same folder)
 
 from anatoface.errors import InputError
-from anatoface.skin import FitParams
+from anatoface.params import FlatParams
 from anatoface.skin.correspond import ScanIndex, model_to_scan
 from anatoface.skin.integrate import Loads, implicit
 from anatoface.skin.model import SkinModel
@@ -100,8 +100,8 @@ def test_landmark_springs_enter_the_relaxation():
 
 def test_slide_parameters_are_validated():
     with pytest.raises(InputError, match="slide_iterations"):
-        FitParams(slide_iterations=-1)
+        FlatParams(slide_iterations=-1)
     with pytest.raises(InputError, match="slide_stiffness"):
-        FitParams(slide_stiffness=0.0)
+        FlatParams(slide_stiffness=0.0)
     with pytest.raises(InputError, match="slide_bending"):
-        FitParams(slide_bending=-1.0)
+        FlatParams(slide_bending=-1.0)

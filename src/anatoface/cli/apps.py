@@ -114,7 +114,7 @@ def batch(
     workers: int = typer.Option(2, help=f"Local worker processes, 1 to {MAX_WORKERS} (ignored with a cluster "
                                 "address)."),
     units: str = typer.Option(None, help="Scan units mm|cm|m (default mm with a unit check)."),
-    config: Path = typer.Option(None, help="TOML file of fit parameters (FitParams fields)."),
+    config: Path = typer.Option(None, help="TOML file of fit parameters (one table per stage, as for reconstruct --config)."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures",
                                   help="Write preview.png, anatomy.png and the viewer page view.html per scan "
                                        "(--no-pictures: the model files only, faster)."),
@@ -148,7 +148,7 @@ def batch(
     import importlib.util
 
     from ..batch import BatchInterrupted, detection_outcomes, plan, run_batch
-    from ..params import FitParams
+    from ..params import FlatParams
 
     # every option before any work, and before the output folder exists
     units_option(units)
@@ -164,7 +164,7 @@ def batch(
                 landmark_names=name_list(landmark_names, "--landmark-names"), template=template,
                 detect="auto" if detect is None else ("on" if detect else "off"), theme=theme, vmax=vmax_mm,
                 output_units=output_units)
-    cfg = FitParams.from_toml(config).to_dict() if config else None
+    cfg = FlatParams.from_toml(config).to_dict() if config else None
     if address is not None:
         from ..batch import check_workers_data
 

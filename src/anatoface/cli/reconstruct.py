@@ -2,8 +2,8 @@
 
 Outputs go into a temporary sibling folder that is renamed onto the output folder (``-o``)
 at the end, so an existing one is replaced whole or left untouched, never half-overwritten.
-Every fit option is derived from :class:`anatoface.params.FitParams` (names, types,
-defaults, and the unit and help in each field's metadata); a ``--config`` TOML file (one
+Every fit option is derived from :class:`anatoface.params.FlatParams`, the flat union of the
+stages' parameter classes (names, types, defaults, and the unit and help in each field's metadata); a ``--config`` TOML file (one
 table per stage) sets them too, options on the command line win.
 """
 
@@ -24,7 +24,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..errors import InputError
-from ..params import FitParams, stage_of
+from ..params import FlatParams, stage_of
 from ..paramspec import help_text as param_help
 from ..paramspec import param_label
 from . import app, console, name_list, units_option, user_errors
@@ -33,7 +33,7 @@ from .common import OUTPUT_UNITS_OPTION, THEME_OPTION, VMAX_OPTION, picture_opti
 DEFAULT_DEMO_DIR = Path("anatoface-demo")
 
 
-_HINTS = typing.get_type_hints(FitParams)
+_HINTS = typing.get_type_hints(FlatParams)
 
 
 #: the --help panel of each stage's parameters (the TOML config's table names, anatoface.params.STAGES)
@@ -55,7 +55,7 @@ def _option_type(hint: Any) -> type:
 
 
 def _parse_number(name: str, text: Any) -> Any:
-    """Command-line text of a numeric option as an int or float; FitParams checks the rest.
+    """Command-line text of a numeric option as an int or float; FlatParams checks the rest.
 
     Raises
     ------
@@ -92,7 +92,7 @@ def _parse_schedule(name: str, text: Any) -> Any:
 
 
 def _parse_value(name: str, text: Any) -> Any:
-    """A fit option's command-line value converted for :class:`FitParams` (which validates it)."""
+    """A fit option's command-line value converted for :class:`FlatParams` (which validates it)."""
     hint = _HINTS[name]
     if hint in (float, int):
         return _parse_number(name, text)
@@ -101,8 +101,8 @@ def _parse_value(name: str, text: Any) -> Any:
     return text
 
 
-def fit_params_from_options(config: Path | None, options: dict[str, Any]) -> FitParams:
-    """FitParams from an optional TOML file and command-line overrides (``None`` = not given).
+def fit_params_from_options(config: Path | None, options: dict[str, Any]) -> FlatParams:
+    """FlatParams from an optional TOML file and command-line overrides (``None`` = not given).
 
     Raises
     ------
@@ -110,15 +110,15 @@ def fit_params_from_options(config: Path | None, options: dict[str, Any]) -> Fit
         The config file is unusable, or a value (file or option) has the wrong type or range;
         one line naming the parameter as TOML key and option.
     """
-    base = FitParams.from_toml(config) if config is not None else FitParams()
+    base = FlatParams.from_toml(config) if config is not None else FlatParams()
     given = {k: _parse_value(k, v) for k, v in options.items() if v is not None}
     return base.replace(**given) if given else base
 
 
 def _fit_option_parameters() -> list[inspect.Parameter]:
     params = []
-    defaults = FitParams()
-    for f in dataclasses.fields(FitParams):
+    defaults = FlatParams()
+    for f in dataclasses.fields(FlatParams):
         hint = _HINTS[f.name]
         typ = _option_type(hint)
         default = getattr(defaults, f.name)
@@ -126,7 +126,7 @@ def _fit_option_parameters() -> list[inspect.Parameter]:
         flag = "--" + f.name.replace("_", "-")
         decls = [f"{flag}/--no-{f.name.replace('_', '-')}"] if typ is bool else [flag]
         choices = typing.get_args(hint) if typing.get_origin(hint) is typing.Literal else ()
-        help_text = param_help(FitParams, f.name)
+        help_text = param_help(FlatParams, f.name)
         if choices:
             help_text = f"{{{', '.join(choices)}}} " + help_text
         opt = typer.Option(None, *decls, help=f"{help_text} (default: {shown})", show_default=False,
@@ -137,12 +137,12 @@ def _fit_option_parameters() -> list[inspect.Parameter]:
 
 
 def _with_fit_options(fn):
-    """Add one option per FitParams field to a command; they arrive as ``fit_options``."""
+    """Add one option per FlatParams field to a command; they arrive as ``fit_options``."""
     sig = inspect.signature(fn)
     hints = typing.get_type_hints(fn)  # resolve the postponed (string) annotations for typer
     base = [p.replace(annotation=hints.get(p.name, p.annotation)) for p in sig.parameters.values()
             if p.name != "fit_options"]
-    names = [f.name for f in dataclasses.fields(FitParams)]
+    names = [f.name for f in dataclasses.fields(FlatParams)]
 
     def wrapper(**kwargs):
         fit_opts = {n: kwargs.pop(n) for n in names if n in kwargs}
@@ -197,7 +197,7 @@ def progress_bar(*, disable: bool = False) -> Progress:
                     transient=False)
 
 
-def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir: Path, *, units: str | None = None,
+def _run(scan_path: Path, landmarks_path: Path | None, params: FlatParams, outdir: Path, *, units: str | None = None,
          meta: dict | None = None, quiet: bool = False, layers: bool = True, pictures: bool = True,
          landmark_names: list[str] | None = None, template: Path | None = None, detect: str = "off",
          absolute_paths: bool = False, theme: str = "dark", vmax: float | None = None, output_units: str = "mm"):
@@ -215,7 +215,7 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FitParams, outdir
             what = "model folder, pictures, viewer page" if pictures else "model folder"
             writing.append(prog.add_task("writing", total=1, info=what))
 
-        recon = reconstruct_file(scan_path, landmarks_path, outdir, units=units, params=params, progress=cb,
+        recon = reconstruct_file(scan_path, landmarks_path, outdir, units=units, params=params.grouped(), progress=cb,
                                  pictures=pictures, layers=layers, meta=meta, on_written=fitted,
                                  landmark_names=landmark_names, template=template, detect=detect,
                                  absolute_paths=absolute_paths, theme=theme, vmax=vmax,
@@ -350,7 +350,7 @@ def demo_cmd(
     lm_path = fetch("scans/james/james.ljson")
     console.print("demo: james.obj (menpo3d sample scan) with its iBUG-68 landmarks mapped to prototype names",
                   highlight=False)
-    _run(scan_path, lm_path, FitParams(), output, units="mm", meta={"demo": True, "name": "james (menpo3d sample scan)"},
+    _run(scan_path, lm_path, FlatParams(), output, units="mm", meta={"demo": True, "name": "james (menpo3d sample scan)"},
          quiet=quiet, theme=theme, vmax=vmax_mm, output_units=output_units)
     if not quiet:
         console.print(f"next: open {escape(str(output / 'view.html'))} in a browser to inspect it; for a scan of your own, "

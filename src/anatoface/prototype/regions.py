@@ -4,7 +4,7 @@ The ICT-FaceKit head models the nasal vestibules: each nostril is a pocket about
 lined with skin vertices. No range scanner sees into it, so a lining vertex's closest scan
 point lies on the outside of the nose (an ala, the columella, the upper lip); with the
 relaxed last stages of the fit those pairs drag the lining out of the nostril. The fit
-(``FitParams.nostril_data``) therefore gives these vertices no data force: they follow the
+(``CorrespondenceParams.nostril_data``) therefore gives these vertices no data force: they follow the
 elastic skin and the fill of unobserved regions instead.
 """
 

@@ -29,14 +29,15 @@ from __future__ import annotations
 import sys
 import types
 
+from .. import params as _params
 from ..params import (
     AlignParams,
     CorrespondenceParams,
     FinishParams,
     FitParams,
+    FlatParams,
     ReconstructParams,
     RestShapeParams,
-    SpringParams,
 )
 from .align import Alignment, align
 from .finish import Finished, biharmonic_fill, finish, relax
@@ -58,7 +59,13 @@ class _CallableModule(types.ModuleType):
 
 sys.modules[__name__].__class__ = _CallableModule
 
-__all__ = ["AlignParams", "Alignment", "ContourSet", "CorrespondenceParams", "FinishParams", "Finished", "FitParams", "FitReport",
+
+def __getattr__(name: str):
+    if name == "SpringParams":  # renamed FitParams in issue 31 (the warning comes from anatoface.params)
+        return _params.SpringParams
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+__all__ = ["AlignParams", "Alignment", "ContourSet", "CorrespondenceParams", "FinishParams", "Finished", "FitParams", "FitReport", "FlatParams",
            "LandmarkSet", "Reconstruction", "ReconstructParams", "RestShape", "RestShapeParams", "ScanIndexes",
-           "SpringParams", "StageTimer", "align", "biharmonic_fill", "contour_set", "finish", "fit", "landmark_set", "measure",
+           "StageTimer", "align", "biharmonic_fill", "contour_set", "finish", "fit", "landmark_set", "measure",
            "reconstruct", "relax", "rest_shape", "snap_landmarks", "validate_template"]

@@ -11,7 +11,7 @@ import scipy.sparse as sp
 
 from ..errors import FitError
 from ..mesh import unfold
-from ..params import CorrespondenceParams, FinishParams, FitParams
+from ..params import CorrespondenceParams, FinishParams, ReconstructParams
 from ..skin.correspond import ScanIndex, model_to_scan
 from ..skin.model import SkinModel
 from ..skin.slide import SlideOperators, coarse_basis, slide
@@ -41,28 +41,31 @@ class Finished:
     folds: dict | None
 
 
-def relax(base, rest: RestShape, x: np.ndarray, scan: ScanIndex, params: FitParams, timer: StageTimer) -> np.ndarray:
+def relax(base, rest: RestShape, x: np.ndarray, scan: ScanIndex, params: ReconstructParams,
+          timer: StageTimer) -> np.ndarray:
     """The tangential relaxation after the full-level stages (:func:`anatoface.skin.slide.slide`); stage ``slide``.
 
     ``base`` is the prototype whose slide level and topology the relaxation uses (a template
-    shares them). Needs the spring system's data and feature strengths as well as ``FinishParams``.
+    shares them). Reads ``params.finish`` and the spring system's data and feature strengths
+    (``params.spring``), the levels (``params.rest_shape``) and the correspondences.
     """
-    if params.slide_iterations <= 0 or params.levels == "coarse":
+    fin, spring, pairs = params.finish, params.spring, params.correspondence
+    if fin.slide_iterations <= 0 or params.rest_shape.levels == "coarse":
         return x
     model = rest.model
     if timer.progress is not None:
-        timer.progress("slide", 0, params.slide_iterations, {})
-    x, rep = slide(model, x, scan, slide_operators(base, params.slide_bending), stiffness=params.slide_stiffness,
-                   data_weight=params.alpha / params.h_norm * model.masses / rest.area_ref, features=rest.features,
-                   feature_strength=params.beta / params.l_norm * params.fine_feature_scale,
-                   iterations=params.slide_iterations, max_distance_mm=params.max_distance_mm,
-                   max_angle_deg=params.max_angle_deg, huber_mm=params.huber_mm,
-                   reject_boundary=params.reject_boundary, rim_tolerance_mm=params.rim_tolerance_mm,
+        timer.progress("slide", 0, fin.slide_iterations, {})
+    x, rep = slide(model, x, scan, slide_operators(base, fin.slide_bending), stiffness=fin.slide_stiffness,
+                   data_weight=spring.alpha / spring.h_norm * model.masses / rest.area_ref, features=rest.features,
+                   feature_strength=spring.beta / spring.l_norm * spring.fine_feature_scale,
+                   iterations=fin.slide_iterations, max_distance_mm=pairs.max_distance_mm,
+                   max_angle_deg=pairs.max_angle_deg, huber_mm=pairs.huber_mm,
+                   reject_boundary=pairs.reject_boundary, rim_tolerance_mm=pairs.rim_tolerance_mm,
                    eligible=rest.eligible)
     timer.stop("slide", iterations=rep.iterations, seconds=rep.seconds, max_move_mm=rep.max_move_mm,
                rms_move_mm=rep.rms_move_mm)
     if timer.progress is not None:
-        timer.progress("slide", rep.iterations, params.slide_iterations, {"move_mm": rep.rms_move_mm})
+        timer.progress("slide", rep.iterations, fin.slide_iterations, {"move_mm": rep.rms_move_mm})
     return x
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from .. import identity
 from ..align import Similarity, landmark_warp
 from ..mesh import vertex_normals
-from ..params import CorrespondenceParams, RestShapeParams, SpringParams
+from ..params import CorrespondenceParams, RestShapeParams, FitParams
 from ..skin.contours import Contours, prototype_contours
 from ..skin.correspond import ScanIndex
 from ..skin.fit import Level
@@ -77,7 +77,7 @@ class RestShape:
     contours: Contours | None = None
 
 
-def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: SpringParams,
+def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: FitParams,
                correspondence: CorrespondenceParams, rng: np.random.Generator) -> RestShape:
     """The rest shape of the skin fit and its levels; figures go into ``alignment.info``.
 
@@ -87,7 +87,7 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Spr
         The fit's prototype (or template).
     alignment : Alignment
     params : RestShapeParams
-    spring : SpringParams
+    spring : FitParams
         Density and feature forces of the levels.
     correspondence : CorrespondenceParams
         The identity prior's distance and angle limits; the vertices that take no data.
@@ -244,7 +244,7 @@ def affine_displacement(x: np.ndarray, faces: np.ndarray, scan: ScanIndex, lm_id
 
 
 def _coarse_level(proto, T: Similarity, disp, warp, model: SkinModel, a_ref: float, lm_idx: np.ndarray, lms,
-                  spring: SpringParams, eligible, contours: Contours | None = None
+                  spring: FitParams, eligible, contours: Contours | None = None
                   ) -> tuple[Level, np.ndarray, Callable]:
     """The coarse level, moved as the full one (identity displacement of the nearest full vertex, warp)."""
     coarse = proto.coarse

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..model import ModelBundle
-from ..params import FitParams
+from ..params import FlatParams
 from .measure import FitReport
 
 
@@ -42,7 +42,8 @@ class Reconstruction:
         :meth:`FitReport.to_dict` of :attr:`fit_report`: ``scan_to_model_mm`` (median, rms, p95, n
         over the overlap), ``landmark_residuals_mm`` (per name), ``coverage``, ``converged``,
         ``stages_at_cap``, ``seconds``, ...
-    params : FitParams
+    params : FlatParams
+        Every parameter the fit used, flat (the bundle's ``meta['params']``; ``params.grouped()`` by stage).
     layers : dict
         Extra layers added by later pipeline steps (skull, muscles).
     fit_report : FitReport or None
@@ -61,7 +62,7 @@ class Reconstruction:
     landmarks_model: np.ndarray
     stages: dict
     report: dict
-    params: FitParams
+    params: FlatParams
     layers: dict = field(default_factory=dict)
     fit_report: FitReport | None = None
     prototype: Any = None

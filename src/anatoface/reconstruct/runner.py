@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from ..errors import AnatofaceError, InputError
-from ..params import FitParams, ReconstructParams
+from ..params import FitParams, FlatParams, ReconstructParams
 from ..prototype import load_prototype
 from ..skin.fit import Progress, fit_skin
 from .align import POOR_POSE, Similarity, align
@@ -36,7 +37,7 @@ log = logging.getLogger(__name__)
 
 
 def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
-                params: FitParams | ReconstructParams | None = None, progress: Progress | None = None,
+                params: ReconstructParams | FitParams | None = None, progress: Progress | None = None,
                 adapt_layers: bool = True, rng: np.random.Generator | int | None = 0,
                 template: np.ndarray | None = None, prototype=None, contours: Mapping[str, Any] | ContourSet | None = None,
                 contour_weights: Mapping[str, Any] | None = None, detect: DetectMode = "off",
@@ -53,7 +54,10 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
         :class:`LandmarkSet` (source, confidences, contours). ``None``: detected (``detect``), else
         the pose is searched (``AlignParams.pose_search``) and a second fit starts from the first
         one's landmark vertices (``AlignParams.landmark_free_refit``); the scan must be in mm.
-    params : FitParams or ReconstructParams, optional
+    params : ReconstructParams or FitParams, optional
+        Every stage's parameters (default ``ReconstructParams()``), or only the spring system's (the
+        other stages at their defaults). A flat :class:`anatoface.params.FlatParams` (the form
+        before issue 31) is grouped by stage, with a ``DeprecationWarning``.
     progress : callable, optional
         ``progress(stage, iteration, cap, info)``; stages ``'detect'``, ``'align'``, the fit's, ``'layers'``.
     adapt_layers : bool
@@ -110,20 +114,17 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
 def _run(scan: Any, landmarks, params, progress: Progress | None, adapt_layers: bool, rng, template, prototype,
          cset: ContourSet | None, detect: DetectMode, detect_params: Any | None) -> Reconstruction:
     """:func:`reconstruct`'s stages, its arguments checked and converted."""
-    params = params.flat() if isinstance(params, ReconstructParams) else params
-    params = params if params is not None else FitParams()
-    if not isinstance(params, FitParams):
-        raise InputError(f"params should be a FitParams or a ReconstructParams, got {type(params).__name__}")
+    params = stage_params(params)
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     base = prototype if prototype is not None else load_prototype()
-    proto, tinfo = (base, None) if template is None else template_prototype(base, template, params)
+    proto, tinfo = (base, None) if template is None else template_prototype(base, template, params.rest_shape)
     timer = StageTimer(progress)
     detection = None
     if landmarks is None:
         landmarks, detection = detect_stage(scan, detect, detect_params, timer)
         if landmarks is not None:  # the detected lip points name prototype vertices of iBUG-68
             proto = with_ibug_landmarks(proto, landmarks.names)
-    if landmarks is None and params.landmark_free_refit:
+    if landmarks is None and params.align.landmark_free_refit:
         rec = _refit(base, proto, scan, params, progress, adapt_layers, rng, tinfo, timer)
     else:
         rec = fit(base, proto, scan, landmarks, params, progress=progress, layers=adapt_layers, rng=rng,
@@ -136,7 +137,30 @@ def _run(scan: Any, landmarks, params, progress: Progress | None, adapt_layers: 
     return dataclasses.replace(rec, report=report.to_dict(), fit_report=report)
 
 
-def fit(base, proto, scan: Any, landmarks, params: FitParams, *, progress: Progress | None, layers: bool,
+def stage_params(params: Any) -> ReconstructParams:
+    """:func:`reconstruct`'s ``params`` as a :class:`ReconstructParams`.
+
+    Raises
+    ------
+    InputError
+        ``params`` is none of the parameter classes.
+    """
+    if params is None:
+        return ReconstructParams()
+    if isinstance(params, ReconstructParams):
+        return params
+    if isinstance(params, FlatParams):  # before FitParams, which it inherits
+        warnings.warn("reconstruct(params=FlatParams(...)) is deprecated: pass a ReconstructParams (one "
+                      "parameter class per stage; ReconstructParams.from_flat(p) groups a flat one)",
+                      DeprecationWarning, stacklevel=4)
+        return ReconstructParams.from_flat(params)
+    if isinstance(params, FitParams):
+        return ReconstructParams(spring=params)
+    raise InputError(f"params should be a FitParams or a ReconstructParams (or a FlatParams, deprecated), "
+                     f"got {type(params).__name__}")
+
+
+def fit(base, proto, scan: Any, landmarks, params: ReconstructParams, *, progress: Progress | None, layers: bool,
         rng: np.random.Generator, indexes: ScanIndexes | None = None, template_info: dict | None = None,
         timer: StageTimer | None = None, contours: ContourSet | None = None) -> Reconstruction:
     """One fit of ``proto`` (the prototype ``base``, or a template of it) to the scan: every stage in order.
@@ -145,32 +169,33 @@ def fit(base, proto, scan: Any, landmarks, params: FitParams, *, progress: Progr
     shape's levels; ``landmarks`` may also be a :class:`LandmarkSet` that carries its own.
     """
     timer = timer if timer is not None else StageTimer(progress)
-    indexes = indexes if indexes is not None else ScanIndexes.build(scan, params, rng)
-    lms = landmark_set(landmarks, proto.landmarks, indexes.full, params, contours=contours)
+    indexes = indexes if indexes is not None else ScanIndexes.build(scan, params.correspondence, rng)
+    lms = landmark_set(landmarks, proto.landmarks, indexes.full, params.align, contours=contours)
     timer.stop("index")
     timer.start("align")
-    al = align(proto, indexes, lms, params, params, rng)
+    al = align(proto, indexes, lms, params.align, params.correspondence, rng)
     timer.stop("align", iterations=int(al.info.get("icp_iterations", 0)), shown=True)
-    rest = rest_shape(proto, al, params, params, params, rng)
+    rest = rest_shape(proto, al, params.rest_shape, params.spring, params.correspondence, rng)
     timer.stop("setup")
-    res = fit_skin(list(rest.levels), al.scan.thinned, rest.x0, params=params, upsample=rest.upsample,
-                   progress=progress, rng=rng)
+    res = fit_skin(list(rest.levels), al.scan.thinned, rest.x0, params=params.spring,
+                   correspondence=params.correspondence, upsample=rest.upsample, progress=progress, rng=rng)
     timer.fitted(res)
     x = relax(base, rest, res.vertices, al.scan.thinned, params, timer)
     # the aligned prototype: the reference of the unfolding and of the bundle (a template's own skin may fold
     # a few tiny triangles, as the ICT modes do at the mouth corners and eyelids; the prototype has none)
     reference = rest.aligned if proto is base else al.transform.apply(base.skin.vertices)
-    done = finish(rest, x, al.scan.full, proto.skin.faces, proto.skin.adjacency, reference, params, params)
-    _warn_if_capped(res, params)
+    done = finish(rest, x, al.scan.full, proto.skin.faces, proto.skin.adjacency, reference, params.finish,
+                  params.correspondence)
+    _warn_if_capped(res, params.spring)
     report = measure(al.scan.full, done.vertices, proto.skin, done.status, al.landmarks.names, al.landmarks.points,
-                     rest.landmark_index, params, rng, folds=done.folds, alignment={"scale": al.transform.scale,
+                     rest.landmark_index, params.correspondence, rng, folds=done.folds, alignment={"scale": al.transform.scale,
                      **al.info}, template=template_info, converged=bool(res.converged),
                      stages_at_cap=list(res.capped_stages),
                      contours=contour_residuals(rest.contours, rest.model, done.vertices))
     timer.stop("report")
     rec = Reconstruction(done.vertices, proto.skin.faces, done.status, al.transform.matrix, reference,
                          al.landmarks.names, al.landmarks.points, done.vertices[rest.landmark_index]
-                         if len(rest.landmark_index) else np.zeros((0, 3)), timer.stages, {}, params,
+                         if len(rest.landmark_index) else np.zeros((0, 3)), timer.stages, {}, params.flat(),
                          fit_report=report, prototype=base)
     return _with_layers(rec, base, timer, layers, al.transform)
 
@@ -205,7 +230,7 @@ _OWN_STAGES = ("detect",)
 _ESTIMATED = "none given: estimated by a first fit without landmarks"
 
 
-def _refit(base, proto, scan: Any, params: FitParams, progress: Progress | None, layers: bool,
+def _refit(base, proto, scan: Any, params: ReconstructParams, progress: Progress | None, layers: bool,
            rng: np.random.Generator, template_info: dict | None, timer: StageTimer | None = None
            ) -> Reconstruction:
     """A fit without landmarks, then :func:`fit` again from the first one's landmark vertices.
@@ -225,7 +250,7 @@ def _refit(base, proto, scan: Any, params: FitParams, progress: Progress | None,
     # its index stage includes indexing the scan both fits query
     first_timer = timer if timer is not None else StageTimer()
     first_timer.progress = first_progress
-    indexes = ScanIndexes.build(scan, params, rng)
+    indexes = ScanIndexes.build(scan, params.correspondence, rng)
     first = fit(base, proto, scan, None, params, progress=first_progress, layers=False, rng=rng, indexes=indexes,
                 template_info=template_info, timer=first_timer)
     first_timer.progress = progress

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..align import umeyama
 from ..errors import InputError
-from ..params import FitParams, RestShapeParams
+from ..params import ReconstructParams, RestShapeParams
 from ..prototype import load_prototype
 
 #: a template further than this from the prototype (RMS over the skin, mm, after a similarity
@@ -19,14 +19,15 @@ TEMPLATE_MAX_RMS_MM = 25.0
 TEMPLATE_SIZE_RANGE = (0.5, 2.0)
 
 
-def validate_template(vertices: Any, params: FitParams | None = None, *, prototype=None) -> dict:
+def validate_template(vertices: Any, params: ReconstructParams | RestShapeParams | None = None, *,
+                      prototype=None) -> dict:
     """Check a fit template as :func:`anatoface.reconstruct` does; how far it lies from the prototype.
 
     Parameters
     ----------
     vertices : (V, 3) array_like, mm
-    params : FitParams, optional
-        The fit's parameters (the identity prior does not combine with a template).
+    params : ReconstructParams or RestShapeParams, optional
+        The fit's parameters, or its rest shape's (the identity prior does not combine with a template).
     prototype : Prototype, optional
         Default :func:`anatoface.prototype.load_prototype`.
 
@@ -43,7 +44,8 @@ def validate_template(vertices: Any, params: FitParams | None = None, *, prototy
     """
     if prototype is None:
         prototype = load_prototype()
-    return dict(template_prototype(prototype, vertices, params if params is not None else FitParams())[1])
+    rest = params.rest_shape if isinstance(params, ReconstructParams) else params
+    return dict(template_prototype(prototype, vertices, rest if rest is not None else RestShapeParams())[1])
 
 
 def template_prototype(proto, vertices: Any, params: RestShapeParams) -> tuple[Any, dict]:

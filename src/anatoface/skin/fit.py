@@ -1,4 +1,4 @@
-"""The skin-fitting schedule; its parameters are the spring and correspondence stages' (:mod:`anatoface.params`).
+"""The skin-fitting schedule; it reads :class:`FitParams` (the spring system) and :class:`CorrespondenceParams`.
 
 :func:`fit_skin` deforms the (aligned) prototype skin onto a scan: coarse level
 first, upsampled to the full level, each level through a stiffness schedule
@@ -17,13 +17,14 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import FitError, InputError
-from ..params import FitParams
+from ..params import CorrespondenceParams, FitParams, FlatParams
 from ..paramspec import param_label
 from .contours import Contours
 from .correspond import Correspondences, ScanIndex, model_to_scan, scan_to_model
@@ -129,24 +130,24 @@ class Level:
     contours: Contours | None = None
 
 
-def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, mult: float, feat_scale: float,
-           samples: np.ndarray | None, sample_normals: np.ndarray | None
+def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, pairs: CorrespondenceParams, mult: float,
+           feat_scale: float, samples: np.ndarray | None, sample_normals: np.ndarray | None
            ) -> tuple[Loads, Correspondences]:
     model = level.model
     nrm = model.normals(x)
-    corr = model_to_scan(scan, x, nrm, max_distance_mm=params.max_distance_mm,
-                         max_angle_deg=params.max_angle_deg, huber_mm=params.huber_mm,
-                         point_to_plane=params.point_to_plane, reject_boundary=params.reject_boundary,
-                         rim_tolerance_mm=params.rim_tolerance_mm, eligible=level.eligible)
+    corr = model_to_scan(scan, x, nrm, max_distance_mm=pairs.max_distance_mm,
+                         max_angle_deg=pairs.max_angle_deg, huber_mm=pairs.huber_mm,
+                         point_to_plane=pairs.point_to_plane, reject_boundary=pairs.reject_boundary,
+                         rim_tolerance_mm=pairs.rim_tolerance_mm, eligible=level.eligible)
     kd = params.alpha / params.h_norm * level.area_weight * corr.weight
     num = kd[:, None] * corr.target
     kz = kd.copy()
-    if params.bidirectional > 0 and samples is not None:
-        c2 = scan_to_model(samples, sample_normals, x, nrm, max_distance_mm=params.max_distance_mm,
-                           max_angle_deg=params.max_angle_deg, skip=model.boundary)
+    if pairs.bidirectional > 0 and samples is not None:
+        c2 = scan_to_model(samples, sample_normals, x, nrm, max_distance_mm=pairs.max_distance_mm,
+                           max_angle_deg=pairs.max_angle_deg, skip=model.boundary)
         # only vertices that also found data themselves: elsewhere (beyond scan borders, over holes)
         # scan points at the edge would pull the free skin sideways
-        kb = params.bidirectional * params.alpha / params.h_norm * level.area_weight * c2.weight * (corr.weight > 0)
+        kb = pairs.bidirectional * params.alpha / params.h_norm * level.area_weight * c2.weight * (corr.weight > 0)
         num += kb[:, None] * c2.target
         kz += kb
     if level.features is not None and params.beta > 0 and feat_scale > 0:
@@ -292,8 +293,8 @@ class StageClock:
         return (self.move_mm < self.tol or settled) and self.iterations > 1
 
 
-def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, schedule: tuple[float, ...],
-               feat_scale: float, samples, sample_normals, progress: Progress | None
+def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, pairs: CorrespondenceParams,
+               schedule: tuple[float, ...], feat_scale: float, samples, sample_normals, progress: Progress | None
                ) -> tuple[np.ndarray, Correspondences, list[StageReport]]:
     model = level.model
     v = np.zeros_like(x)
@@ -312,11 +313,11 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
         clock = StageClock(x, tol_mm=tol, residual_rtol=params.residual_rtol,
                            stall_iterations=params.stall_iterations)
         for it in range(1, params.max_iterations + 1):
-            loads, corr = _loads(level, scan, x, params, mult, feat_scale, samples, sample_normals)
+            loads, corr = _loads(level, scan, x, params, pairs, mult, feat_scale, samples, sample_normals)
             att = corr.weight > 0
             if att.sum() < 10:
                 raise FitError(f"only {int(att.sum())} skin vertices found scan data within "
-                               f"{params.max_distance_mm} mm; check landmarks and units",
+                               f"{pairs.max_distance_mm} mm; check landmarks and units",
                                code="INSUFFICIENT_DATA")
             try:
                 # overflowing parameters give non-finite positions, which are caught below
@@ -363,6 +364,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
 
 
 def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: FitParams,
+             correspondence: CorrespondenceParams | None = None,
              upsample: Callable[[np.ndarray], np.ndarray] | None = None,
              progress: Progress | None = None, rng: np.random.Generator | None = None) -> FitResult:
     """Fit the skin level(s) to the scan.
@@ -376,6 +378,11 @@ def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: Fi
     x0 : (V0, 3) float64, mm
         Start positions of the first level (the aligned prototype).
     params : FitParams
+        The spring system: forces, schedule, solver, convergence.
+    correspondence : CorrespondenceParams, optional
+        How the skin finds the scan (default ``CorrespondenceParams()``). Omitted with a flat
+        :class:`FlatParams` as ``params`` (the form before issue 31), its correspondence fields are
+        used, with a ``DeprecationWarning``.
     upsample : callable, optional
         Maps coarse-level positions to full-level positions (scan frame); required
         when the first level is coarse.
@@ -388,13 +395,14 @@ def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: Fi
     -------
     FitResult
     """
+    pairs = _pairs(params, correspondence)
     rng = rng if rng is not None else np.random.default_rng(0)
     samples = sample_normals = None
-    if params.bidirectional > 0:
+    if pairs.bidirectional > 0:
         pool = np.arange(len(scan.points))
-        if params.reject_boundary and scan.boundary is not None:
+        if pairs.reject_boundary and scan.boundary is not None:
             pool = pool[~scan.boundary]  # rim points would drag the skin into the hole's edge
-        pick = rng.choice(pool, size=min(params.scan_samples, len(pool)), replace=False)
+        pick = rng.choice(pool, size=min(pairs.scan_samples, len(pool)), replace=False)
         samples = scan.points[pick]
         sample_normals = scan.normals[pick] if scan.normals is not None and scan.oriented else None
     x = np.asarray(x0, dtype=np.float64)
@@ -406,7 +414,7 @@ def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: Fi
         feat = 1.0 if is_coarse else params.fine_feature_scale
         if li > 0 and upsample is not None and len(x) != level.model.n_vertices:
             x = upsample(x)
-        x, corr, rep = _run_level(level, scan, x, params, schedule, feat, samples, sample_normals, progress)
+        x, corr, rep = _run_level(level, scan, x, params, pairs, schedule, feat, samples, sample_normals, progress)
         reports.extend(rep)
     status_level = corr.weight > 0
     if upsample is not None and levels[-1].name == "coarse":
@@ -419,4 +427,20 @@ def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: Fi
                      tuple(reports), reports[-1].converged, res)
 
 
-__all__ = ["FitParams", "FitResult", "Level", "Progress", "StageClock", "StageReport", "fit_skin", "param_label"]
+def _pairs(params: FitParams, correspondence: CorrespondenceParams | None) -> CorrespondenceParams:
+    """:func:`fit_skin`'s correspondence parameters: given, from a flat ``params`` (deprecated), or the defaults."""
+    if not isinstance(params, FitParams):
+        raise InputError(f"params should be a FitParams, got {type(params).__name__}")
+    if correspondence is not None:
+        if not isinstance(correspondence, CorrespondenceParams):
+            raise InputError(f"correspondence should be a CorrespondenceParams, got {type(correspondence).__name__}")
+        return correspondence
+    if isinstance(params, FlatParams):
+        warnings.warn("fit_skin(params=FlatParams(...)) is deprecated: pass the spring system as params=FitParams(...) "
+                      "and the correspondences as correspondence=CorrespondenceParams(...)", DeprecationWarning,
+                      stacklevel=3)
+        return params
+    return CorrespondenceParams()
+
+
+__all__ = ["CorrespondenceParams", "FitParams", "FitResult", "Level", "Progress", "StageClock", "StageReport", "fit_skin", "param_label"]
