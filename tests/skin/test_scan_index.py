@@ -97,6 +97,7 @@ def test_a_mesh_wound_both_ways_is_indexed_like_a_cloud(caplog):
 def test_rim_tolerance_ramps_the_weight_of_pairs_at_the_data_edge():
     """Rim pairs are rejected by default; with a tolerance, a vertex over the rim point keeps full
     weight, one farther along the tangent plane less, one beyond the tolerance (out over the hole) none."""
+    from anatoface.params import CorrespondenceParams
     from anatoface.skin.correspond import model_to_scan
 
     pts, faces = _grid()  # unit spacing, z = 0; its border x = 0 is rim
@@ -105,8 +106,9 @@ def test_rim_tolerance_ramps_the_weight_of_pairs_at_the_data_edge():
     x = np.array([[0.0, 10.0, 0.3], [-0.5, 10.0, 0.3], [-1.5, 10.0, 0.3], [5.0, 5.0, 0.3]])
     nx = np.tile([0.0, 0.0, 1.0], (4, 1))
     kw = dict(max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0)
-    assert model_to_scan(idx, x, nx, **kw).weight.tolist() == [0.0, 0.0, 0.0, 1.0]
-    c = model_to_scan(idx, x, nx, rim_tolerance_mm=1.0, **kw)
+    assert model_to_scan(idx, x, nx, params=CorrespondenceParams(**kw)).weight.tolist() == [0.0, 0.0, 0.0, 1.0]
+    c = model_to_scan(idx, x, nx, params=CorrespondenceParams(rim_tolerance_mm=1.0, **kw))
     assert np.allclose(c.weight, [1.0, 0.5, 0.0, 1.0])
     assert np.allclose(c.target[:2], [[0.0, 10.0, 0.0], [-0.5, 10.0, 0.0]])  # onto the tangent plane
-    assert model_to_scan(idx, x, nx, rim_tolerance_mm=1.0, reject_boundary=False, **kw).weight.tolist() == [1.0] * 4
+    assert model_to_scan(idx, x, nx, params=CorrespondenceParams(rim_tolerance_mm=1.0, reject_boundary=False,
+                                                                  **kw)).weight.tolist() == [1.0] * 4

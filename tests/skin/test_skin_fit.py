@@ -8,12 +8,12 @@ from test_skin_model import grid  # noqa: E402
 
 from anatoface.errors import FitError, InputError
 from anatoface.mesh import boundary_edges, boundary_vertices
+from anatoface.params import CorrespondenceParams, FlatParams
 from anatoface.skin.correspond import (
     ScanIndex,
     model_to_scan,
     scan_to_model,
 )
-from anatoface.params import FlatParams
 from anatoface.skin.fit import Level, fit_skin
 from anatoface.skin.model import SkinModel
 
@@ -78,12 +78,12 @@ def test_correspondence_rejection():
                   [8.0, -8.0, 30.0],  # too far -> rejected
                   [-8.0, 8.0, 0.3]])  # normal flipped -> rejected
     nx = np.array([[0, 0, 1.0], [0, 0, 1.0], [0, 0, 1.0], [0, 0, -1.0]])
-    c = model_to_scan(scan, x, nx, max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0)
+    c = model_to_scan(scan, x, nx, params=CorrespondenceParams(max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0))
     assert c.weight.tolist() == [0.0, 1.0, 0.0, 0.0]
     assert np.allclose(c.target[1], [8.0, 8.0, 0.0])
     # point clouds: no boundary, unoriented normals (the flipped one is accepted)
     cloud = ScanIndex.build(v[np.unique(f)])
-    c2 = model_to_scan(cloud, x, nx, max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0)
+    c2 = model_to_scan(cloud, x, nx, params=CorrespondenceParams(max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0))
     assert c2.weight[1] == 1.0 and c2.weight[3] == 1.0 and c2.weight[2] == 0.0
     assert np.allclose(c2.target[1], [8.0, 8.0, 0.0], atol=1e-6)
 
@@ -104,7 +104,7 @@ def test_thinned_view_keeps_rims_and_rejection():
     x = np.array([[0.0, 0, 1.0], [5.0, 5.0, 0.5]])
     nx = np.tile([0, 0, 1.0], (2, 1))
     for s in (scan, thin):
-        c = model_to_scan(s, x, nx, max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0)
+        c = model_to_scan(s, x, nx, params=CorrespondenceParams(max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0))
         assert c.weight.tolist() == [0.0, 1.0]
         assert np.allclose(c.target[1], [5.0, 5.0, 0.0])
     assert scan.thinned(0.0) is scan and scan.thinned(0.1) is scan  # finer than the scan: unchanged
@@ -133,7 +133,8 @@ def test_huber_weights():
     v, f = _sheet_scan(hole=False)
     scan = ScanIndex.build(v, f)
     x = np.array([[1.0, 1.0, 0.5], [1.0, 1.0, 4.0]])
-    c = model_to_scan(scan, x, np.tile([0, 0, 1.0], (2, 1)), max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0)
+    c = model_to_scan(scan, x, np.tile([0, 0, 1.0], (2, 1)),
+                      params=CorrespondenceParams(max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0))
     assert c.weight.tolist() == pytest.approx([1.0, 0.25])
 
 
@@ -141,7 +142,8 @@ def test_scan_to_model_pulls_vertices():
     v, f = _sheet_scan(hole=False)
     x = v[::7] + [0, 0, 0.5]
     nx = np.tile([0, 0, 1.0], (len(x), 1))
-    c = scan_to_model(v, np.tile([0, 0, 1.0], (len(v), 1)), x, nx, max_distance_mm=5.0, max_angle_deg=60.0)
+    c = scan_to_model(v, np.tile([0, 0, 1.0], (len(v), 1)), x, nx,
+                      params=CorrespondenceParams(max_distance_mm=5.0, max_angle_deg=60.0))
     has = c.weight > 0
     assert has.mean() > 0.9
     assert np.allclose(c.target[has, 2], 0.0)

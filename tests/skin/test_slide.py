@@ -8,7 +8,7 @@ import scipy.sparse as sp
 from test_skin_model import grid  # noqa: E402  (same folder)
 
 from anatoface.errors import InputError
-from anatoface.params import FlatParams
+from anatoface.params import CorrespondenceParams, FlatParams
 from anatoface.skin.correspond import ScanIndex, model_to_scan
 from anatoface.skin.integrate import Loads, implicit
 from anatoface.skin.model import SkinModel
@@ -40,8 +40,9 @@ def _identity_basis(n: int) -> sp.csr_matrix:
 
 def _slide(model, scan, x, basis, *, bending=0.0, **kw):
     args = dict(stiffness=0.05, data_weight=np.ones(model.n_vertices), features=None,
-                feature_strength=0.0, iterations=2, max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0,
-                reject_boundary=False)
+                feature_strength=0.0, iterations=2,
+                correspondence=CorrespondenceParams(max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0,
+                                                    reject_boundary=False))
     args.update(kw)
     return slide(model, x, scan, SlideOperators(model, basis, bending), **args)
 
@@ -52,8 +53,9 @@ def test_the_isotropic_data_springs_pin_the_sliding_and_the_relaxation_frees_it(
     # the fit's own step: isotropic springs to the tangent-plane projections hold the layout
     y = x
     for _ in range(5):
-        corr = model_to_scan(scan, y, model.normals(y), max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0,
-                             reject_boundary=False)
+        corr = model_to_scan(scan, y, model.normals(y),
+                             params=CorrespondenceParams(max_distance_mm=10.0, max_angle_deg=60.0, huber_mm=1.0,
+                                                         reject_boundary=False))
         y, _ = implicit(model, y, Loads(0.0, 0.05, 0.0, corr.weight, corr.target), proximal=1e-6)
     assert _off_rest(y, rest) > 0.8 * before
     z, rep = _slide(model, scan, x, _identity_basis(model.n_vertices))

@@ -58,10 +58,7 @@ def relax(base, rest: RestShape, x: np.ndarray, scan: ScanIndex, params: Reconst
     x, rep = slide(model, x, scan, slide_operators(base, fin.slide_bending), stiffness=fin.slide_stiffness,
                    data_weight=spring.alpha / spring.h_norm * model.masses / rest.area_ref, features=rest.features,
                    feature_strength=spring.beta / spring.l_norm * spring.fine_feature_scale,
-                   iterations=fin.slide_iterations, max_distance_mm=pairs.max_distance_mm,
-                   max_angle_deg=pairs.max_angle_deg, huber_mm=pairs.huber_mm,
-                   reject_boundary=pairs.reject_boundary, rim_tolerance_mm=pairs.rim_tolerance_mm,
-                   eligible=rest.eligible)
+                   iterations=fin.slide_iterations, correspondence=pairs, eligible=rest.eligible)
     timer.stop("slide", iterations=rep.iterations, seconds=rep.seconds, max_move_mm=rep.max_move_mm,
                rms_move_mm=rep.rms_move_mm)
     if timer.progress is not None:
@@ -96,10 +93,7 @@ def finish(rest: RestShape, x: np.ndarray, scan: ScanIndex, faces: np.ndarray, a
     params : FinishParams
     correspondence : CorrespondenceParams
     """
-    corr = model_to_scan(scan, x, rest.model.normals(x), max_distance_mm=correspondence.max_distance_mm,
-                         max_angle_deg=correspondence.max_angle_deg, huber_mm=correspondence.huber_mm,
-                         point_to_plane=correspondence.point_to_plane, reject_boundary=correspondence.reject_boundary,
-                         rim_tolerance_mm=correspondence.rim_tolerance_mm, eligible=rest.eligible)
+    corr = model_to_scan(scan, x, rest.model.normals(x), params=correspondence, eligible=rest.eligible)
     status = (corr.weight > 0).astype(np.int8)
     if params.fill_unobserved and status.any() and not status.all():
         fixed = (status > 0) | np.isin(np.arange(len(x)), rest.landmark_index)

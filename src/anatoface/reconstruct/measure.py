@@ -125,7 +125,7 @@ def measure(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, names, pt
     lm_idx : (K,) int64
         Their skin vertices.
     params : CorrespondenceParams
-        ``scan_samples`` and the overlap distance ``max_distance_mm``.
+        ``scan_samples``, and its distance limit: the overlap.
     rng : Generator
     """
     return FitReport(**scan_measures(index, x, skin, status, names, pts, lm_idx, params, rng), **parts)
@@ -164,10 +164,10 @@ def scan_measures(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, nam
     q = index.points[pick]
     # exact closest points: the one ring of the nearest vertex can miss the closest face. A sparse
     # sample of points on the surface: the per-point search beats the voxel clusters
-    _, d, face, _ = MeshClosestPoint(x, skin.faces).query(q, k=24, max_distance=params.max_distance_mm,
-                                                          per_point=True)
+    reach = params.max_distance_mm  # the overlap: scan points within the correspondences' distance limit
+    _, d, face, _ = MeshClosestPoint(x, skin.faces).query(q, k=24, max_distance=reach, per_point=True)
     onb = skin.boundary[skin.faces[face]].any(axis=1)
-    overlap = (d < params.max_distance_mm) & ~onb
+    overlap = (d < reach) & ~onb
     if index.boundary is not None:
         overlap &= ~index.boundary[pick]
     dd = d[overlap]

@@ -6,7 +6,9 @@ estimated by local PCA on demand for point clouds) and, for meshes, the mask of
 hole-rim/border vertices. :func:`model_to_scan` pairs every skin vertex with its
 closest scan point and rejects pairs on a scan boundary, too far away or with
 normals too far apart; :func:`scan_to_model` does the reverse direction (scan
-points pulling their closest skin vertex) for a bidirectional data term.
+points pulling their closest skin vertex) for a bidirectional data term. Both take
+their rules as one :class:`anatoface.params.CorrespondenceParams` and pair through
+:func:`nearest_within`.
 
 References
 ----------
@@ -26,6 +28,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..mesh import check_mesh, vertex_normals, weld_seams
+from ..params import CorrespondenceParams
 
 log = logging.getLogger(__name__)
 
@@ -248,9 +251,36 @@ class Correspondences:
     normal: np.ndarray | None = None
 
 
-def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_distance_mm: float,
-                  max_angle_deg: float, huber_mm: float, point_to_plane: bool = True,
-                  reject_boundary: bool = True, rim_tolerance_mm: float = 0.0,
+def nearest_within(tree: cKDTree, points: np.ndarray, params: CorrespondenceParams) -> tuple[np.ndarray, np.ndarray]:
+    """The nearest indexed point of each of ``points`` within the correspondences' distance limit.
+
+    The one place the pairs' distance limit (:class:`anatoface.params.CorrespondenceParams`) is applied.
+
+    Parameters
+    ----------
+    tree : cKDTree
+        Over the points to pair with.
+    points : (N, 3) float64, mm
+    params : CorrespondenceParams
+
+    Returns
+    -------
+    d : (N,) float64, mm
+        Distance to the nearest point; ``inf`` where none lies within the limit.
+    j : (N,) int64
+        Its index; ``tree.n`` where none.
+
+    Examples
+    --------
+    >>> tree = cKDTree(np.array([[0.0, 0.0, 0.0]]))
+    >>> d, j = nearest_within(tree, np.array([[3.0, 0.0, 0.0], [30.0, 0.0, 0.0]]), CorrespondenceParams())
+    >>> d.tolist(), j.tolist()
+    ([3.0, inf], [0, 1])
+    """
+    return tree.query(points, workers=-1, distance_upper_bound=params.max_distance_mm)
+
+
+def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, params: CorrespondenceParams,
                   eligible: np.ndarray | None = None) -> Correspondences:
     """Closest scan point for every skin vertex, with rejection and robust weights.
 
@@ -261,21 +291,16 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_di
         Current skin positions.
     normals : (V, 3) float64
         Current unit skin normals.
-    max_distance_mm : float
-        Pairs farther apart are rejected.
-    max_angle_deg : float
-        Pairs whose normals differ by more are rejected (unoriented for clouds).
-    huber_mm : float
-        Residuals above this get weight ``huber_mm / r`` (Huber).
-    point_to_plane : bool
-        Target the projection of ``x`` onto the scan's tangent plane at the closest
-        point (lets the skin slide along the surface) instead of the point itself.
-    reject_boundary : bool
-        Reject pairs whose closest scan point is on a hole rim or border (meshes).
-    rim_tolerance_mm : float, mm
-        Keep a rim pair whose vertex lies within this distance of the rim point along the
-        scan's tangent plane (over the data's edge, not out over the hole), its weight ramping
-        from 1 on the rim point to 0 at this distance; 0 rejects them all.
+    params : CorrespondenceParams
+        The rules: pairs beyond its distance limit (:func:`nearest_within`) or whose normals differ
+        by more than ``max_angle_deg`` (unoriented for clouds) are rejected; residuals above
+        ``huber_mm`` get weight ``huber_mm / r`` (Huber); ``point_to_plane`` targets the projection
+        of ``x`` onto the scan's tangent plane at the closest point (lets the skin slide along the
+        surface) instead of the point itself; ``reject_boundary`` rejects pairs whose closest scan
+        point is on a hole rim or border (meshes), except, with ``rim_tolerance_mm`` > 0, a rim pair
+        whose vertex lies within that distance of the rim point along the scan's tangent plane (over
+        the data's edge, not out over the hole), its weight ramping from 1 on the rim point to 0 at
+        that distance.
     eligible : (V,) bool, optional
         Vertices allowed to receive data at all (others get weight 0).
 
@@ -283,7 +308,8 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_di
     -------
     Correspondences
     """
-    d, j = scan.tree.query(x, workers=-1, distance_upper_bound=max_distance_mm)
+    max_angle_deg, huber_mm, rim_tolerance_mm = params.max_angle_deg, params.huber_mm, params.rim_tolerance_mm
+    d, j = nearest_within(scan.tree, x, params)
     ok = np.isfinite(d)
     if eligible is not None:
         ok &= eligible
@@ -297,7 +323,7 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_di
         cos = np.abs(cos)
     ok &= cos >= np.cos(np.radians(max_angle_deg))
     rim_w = None
-    if reject_boundary and scan.boundary is not None:
+    if params.reject_boundary and scan.boundary is not None:
         rim = scan.boundary[jj]
         if rim_tolerance_mm > 0:
             # a ramp, not a cut: a vertex hovering at the cut would take and lose its data from one
@@ -307,7 +333,7 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_di
             rim_w = np.where(rim, np.clip(1.0 - tang / rim_tolerance_mm, 0.0, 1.0), 1.0)
             rim &= rim_w <= 0.0
         ok &= ~rim
-    if point_to_plane:
+    if params.point_to_plane:
         r = np.einsum("ij,ij->i", x - p, nn)
         target = x - r[:, None] * nn
         res = np.abs(r)
@@ -323,7 +349,7 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, max_di
 
 
 def scan_to_model(scan_points: np.ndarray, scan_normals: np.ndarray | None, x: np.ndarray,
-                  normals: np.ndarray, *, max_distance_mm: float, max_angle_deg: float,
+                  normals: np.ndarray, *, params: CorrespondenceParams,
                   skip: np.ndarray | None = None) -> Correspondences:
     """Scan points pull their closest skin vertex (the reverse data direction).
 
@@ -338,19 +364,19 @@ def scan_to_model(scan_points: np.ndarray, scan_normals: np.ndarray | None, x: n
     scan_normals : (M, 3) float64 or None
     x, normals : (V, 3) float64
         Current skin positions and unit normals.
-    max_distance_mm, max_angle_deg : float
-        Rejection thresholds.
+    params : CorrespondenceParams
+        Its distance limit (:func:`nearest_within`) and ``max_angle_deg`` reject pairs.
     skip : (V,) bool, optional
         Skin vertices that may not be chosen (mesh boundary: scan points beyond
         the skin's border must not drag it).
     """
     tree = cKDTree(x)
-    d, i = tree.query(scan_points, workers=-1, distance_upper_bound=max_distance_mm)
+    d, i = nearest_within(tree, scan_points, params)
     ok = np.isfinite(d)
     ii = np.where(ok, i, 0)
     if scan_normals is not None:
         cos = np.einsum("ij,ij->i", scan_normals, normals[ii])
-        ok &= cos >= np.cos(np.radians(max_angle_deg))
+        ok &= cos >= np.cos(np.radians(params.max_angle_deg))
     if skip is not None:
         ok &= ~skip[ii]
     nv = len(x)
@@ -367,4 +393,4 @@ def scan_to_model(scan_points: np.ndarray, scan_normals: np.ndarray | None, x: n
     return Correspondences(tgt, w, np.where(has, np.linalg.norm(tgt - x, axis=1), np.inf))
 
 
-__all__ = ["Correspondences", "ScanIndex", "model_to_scan", "scan_to_model"]
+__all__ = ["Correspondences", "ScanIndex", "model_to_scan", "nearest_within", "scan_to_model"]

@@ -135,16 +135,12 @@ def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, pair
            ) -> tuple[Loads, Correspondences]:
     model = level.model
     nrm = model.normals(x)
-    corr = model_to_scan(scan, x, nrm, max_distance_mm=pairs.max_distance_mm,
-                         max_angle_deg=pairs.max_angle_deg, huber_mm=pairs.huber_mm,
-                         point_to_plane=pairs.point_to_plane, reject_boundary=pairs.reject_boundary,
-                         rim_tolerance_mm=pairs.rim_tolerance_mm, eligible=level.eligible)
+    corr = model_to_scan(scan, x, nrm, params=pairs, eligible=level.eligible)
     kd = params.alpha / params.h_norm * level.area_weight * corr.weight
     num = kd[:, None] * corr.target
     kz = kd.copy()
     if pairs.bidirectional > 0 and samples is not None:
-        c2 = scan_to_model(samples, sample_normals, x, nrm, max_distance_mm=pairs.max_distance_mm,
-                           max_angle_deg=pairs.max_angle_deg, skip=model.boundary)
+        c2 = scan_to_model(samples, sample_normals, x, nrm, params=pairs, skip=model.boundary)
         # only vertices that also found data themselves: elsewhere (beyond scan borders, over holes)
         # scan points at the edge would pull the free skin sideways
         kb = pairs.bidirectional * params.alpha / params.h_norm * level.area_weight * c2.weight * (corr.weight > 0)

@@ -35,6 +35,7 @@ ch. 5 (Galerkin coarse-grid correction).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -42,6 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import FitError
+from ..params import CorrespondenceParams
 from .correspond import ScanIndex, model_to_scan
 from .forces import Features
 from .model import SkinModel
@@ -140,8 +142,7 @@ class SlideOperators:
 
 def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators, *, stiffness: float,
           data_weight: np.ndarray, features: Features | None, feature_strength: float,
-          iterations: int, max_distance_mm: float, max_angle_deg: float, huber_mm: float,
-          reject_boundary: bool = True, rim_tolerance_mm: float = 0.0,
+          iterations: int, correspondence: CorrespondenceParams,
           eligible: np.ndarray | None = None) -> tuple[np.ndarray, SlideReport]:
     """Relax the fitted skin's tangential layout against the point-to-plane data (see module docstring).
 
@@ -164,8 +165,10 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
         Their ``β/L`` × the full level's feature scale.
     iterations : int
         Correspondence updates (each one coarse solve).
-    max_distance_mm, max_angle_deg, huber_mm, reject_boundary, rim_tolerance_mm, eligible
-        Correspondence rejection, as in the fit.
+    correspondence : CorrespondenceParams
+        Correspondence rejection and robust weights, as in the fit (always point-to-plane here).
+    eligible : (V,) bool, optional
+        Vertices that may take data, as in the fit.
 
     Returns
     -------
@@ -185,11 +188,9 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
     tiny = 1e-9 * max(float(np.mean(data_weight)) if len(data_weight) else 0.0, 1e-3)
     factor = SpdFactor(context="tangential relaxation")
     n_it = max(0, int(iterations))
+    pairs = dataclasses.replace(correspondence, point_to_plane=True)  # the relaxation is the point-to-plane term
     for _ in range(n_it):
-        corr = model_to_scan(scan, y, model.normals(y), max_distance_mm=max_distance_mm,
-                             max_angle_deg=max_angle_deg, huber_mm=huber_mm, point_to_plane=True,
-                             reject_boundary=reject_boundary, rim_tolerance_mm=rim_tolerance_mm,
-                             eligible=eligible)
+        corr = model_to_scan(scan, y, model.normals(y), params=pairs, eligible=eligible)
         k = data_weight * corr.weight
         n = corr.normal
         # −∇E at y: regulariser, data along the scan normal, landmark springs
