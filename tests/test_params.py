@@ -93,3 +93,34 @@ def test_toml_table_mistakes_are_one_line(tmp_path, text, words):
     assert "\n" not in str(exc.value)
     for w in words:
         assert w in str(exc.value)
+
+
+def test_fit_params_is_the_spring_system_and_the_flat_forms_are_deprecated():
+    from anatoface import params
+    from anatoface.reconstruct.runner import stage_params
+
+    assert {f.name for f in dataclasses.fields(FitParams)} == {f.name for f in dataclasses.fields(STAGES["spring"])}
+    assert not hasattr(FitParams(), "max_distance_mm") and not hasattr(FitParams(), "levels")
+    with pytest.warns(DeprecationWarning, match="now called FitParams"):
+        assert params.SpringParams is FitParams
+    flat = FlatParams(levels="coarse", alpha=2.0, huber_mm=3.0)
+    with pytest.warns(DeprecationWarning, match="ReconstructParams"):
+        grouped = stage_params(flat)
+    assert grouped == flat.grouped() == ReconstructParams.from_flat(flat.to_dict()) and grouped.flat() == flat
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the grouped form and a bare spring system are not deprecated
+        assert stage_params(FitParams(alpha=2.0)) == ReconstructParams(spring=FitParams(alpha=2.0))
+        assert stage_params(grouped) is grouped and stage_params(None) == ReconstructParams()
+    with pytest.raises(InputError, match="FitParams or a ReconstructParams"):
+        stage_params(flat.to_dict())
+
+
+def test_grouped_parameters_are_changed_by_name_in_their_stage():
+    p = ReconstructParams().replace(icp=False, fine_feature_scale=0.0, huber_mm=2.0)
+    assert (p.align.icp, p.spring.fine_feature_scale, p.correspondence.huber_mm) == (False, 0.0, 2.0)
+    assert p.rest_shape == RestShapeParams() and p.finish == FinishParams()
+    with pytest.raises(InputError, match="unknown fit parameter: alhpa"):
+        ReconstructParams().replace(alhpa=2.0)
+    with pytest.raises(InputError, match=r"huber_mm \(--huber-mm\) must be positive"):
+        ReconstructParams().replace(huber_mm=0.0)
+    assert type(ReconstructParams(spring=FlatParams(alpha=3.0)).spring) is FitParams  # a flat one is cut to its stage

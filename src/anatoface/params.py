@@ -333,9 +333,11 @@ class ReconstructParams:
 
     def __post_init__(self) -> None:
         for name, cls in STAGES.items():
-            if not isinstance(getattr(self, name), cls):
-                raise InputError(f"ReconstructParams.{name} should be a {cls.__name__}, got "
-                                 f"{type(getattr(self, name)).__name__}")
+            value = getattr(self, name)
+            if not isinstance(value, cls):
+                raise InputError(f"ReconstructParams.{name} should be a {cls.__name__}, got {type(value).__name__}")
+            if isinstance(value, FlatParams):  # a flat one is every stage's class: keep only this stage's fields
+                object.__setattr__(self, name, _stage_values(cls, value))
 
     def flat(self) -> FlatParams:
         """The same parameters as one flat :class:`FlatParams`."""
