@@ -59,9 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     from bench_capture import EXPRESSIONS
     from bench_fit import SCAN
 
+    from anatoface.params import ReconstructParams
     from anatoface.prototype import LANDMARK_NAMES, load_prototype
     from anatoface.reconstruct import reconstruct
-    from anatoface.params import ReconstructParams
     from anatoface.synth import ict_subject, scan_mesh
 
     argv = sys.argv[1:] if argv is None else argv

@@ -36,9 +36,9 @@ def main() -> None:
     args = ap.parse_args()
     header = Header()
 
+    from anatoface.params import ReconstructParams
     from anatoface.prototype import load_prototype
     from anatoface.reconstruct import reconstruct
-    from anatoface.params import ReconstructParams
     from anatoface.synth.scanner import scan_mesh
     from anatoface.synth.subjects import ict_subject
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from anatoface.errors import InputError
+from anatoface.params import FlatParams
 from anatoface.reconstruct import reconstruct
 from anatoface.reconstruct.align import check_sides as _check_sides
 from anatoface.sides import sided_partner
-from anatoface.params import FlatParams
 
 
 def _swap(name: str) -> str:

@@ -10,8 +10,8 @@ import pytest
 
 from anatoface.errors import AnatofaceError, InputError
 from anatoface.mesh import adjacency, flipped_faces
-from anatoface.reconstruct import Reconstruction, reconstruct
 from anatoface.params import FlatParams
+from anatoface.reconstruct import Reconstruction, reconstruct
 from anatoface.skin.fit import FitParams
 
 FAST = FitParams(max_iterations=12)

@@ -8,9 +8,9 @@ from test_skin_model import grid  # noqa: E402
 
 from anatoface.errors import InputError
 from anatoface.mesh import adjacency, vertex_normals
+from anatoface.params import FlatParams
 from anatoface.skin.contours import build_contours, vertex_polylines
 from anatoface.skin.correspond import ScanIndex
-from anatoface.params import FlatParams
 from anatoface.skin.fit import Level, fit_skin
 from anatoface.skin.model import SkinModel
 

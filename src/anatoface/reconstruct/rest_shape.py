@@ -17,7 +17,7 @@ import numpy as np
 from .. import identity
 from ..align import Similarity, landmark_warp
 from ..mesh import vertex_normals
-from ..params import CorrespondenceParams, RestShapeParams, FitParams
+from ..params import CorrespondenceParams, FitParams, RestShapeParams
 from ..skin.contours import Contours, prototype_contours
 from ..skin.correspond import ScanIndex
 from ..skin.fit import Level
