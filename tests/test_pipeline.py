@@ -12,9 +12,8 @@ from anatoface.errors import AnatofaceError, InputError
 from anatoface.mesh import adjacency, flipped_faces
 from anatoface.params import FlatParams
 from anatoface.reconstruct import Reconstruction, reconstruct
-from anatoface.skin.fit import FitParams
 
-FAST = FitParams(max_iterations=12)
+FAST = FlatParams(max_iterations=12)
 LAST_FULL = f"full-{len(FAST.fine_schedule)}"  # the last fit stage's name
 
 
@@ -437,7 +436,7 @@ def test_noisy_scan_stage_stops_at_the_noise_floor(prototype, subject):
     faces = _face_faces(prototype)
     rng = np.random.default_rng(4)
     noisy = subject + rng.normal(scale=0.3, size=subject.shape)
-    params = FitParams(max_iterations=40)
+    params = FlatParams(max_iterations=40)
     r = reconstruct((noisy, faces), _landmarks(prototype, subject, noise=0.5), params=params, adapt_layers=False)
     full = [s for name, s in r.stages.items() if name.startswith("full-")]
     assert full and all(s["iterations"] < params.max_iterations for s in full)
@@ -455,7 +454,7 @@ def test_converged_follows_the_last_stage_and_a_capped_one_warns(prototype, subj
     assert ok.report["stages_at_cap"] == capped
     assert ok.report["converged"] is ok.stages[LAST_FULL]["converged"]
     with caplog.at_level(logging.WARNING, logger="anatoface"):
-        short = reconstruct((subject, faces), lm, params=FitParams(max_iterations=1), adapt_layers=False)
+        short = reconstruct((subject, faces), lm, params=FlatParams(max_iterations=1), adapt_layers=False)
     assert short.report["converged"] is False
     assert short.report["stages_at_cap"] == [n for n in short.stages if n.startswith(("coarse-", "full-"))]
     assert any("stopped at its iteration cap (1)" in r.getMessage() for r in caplog.records)
