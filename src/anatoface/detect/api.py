@@ -3,8 +3,9 @@
 :func:`detect_landmarks` renders the scan (its texture, its vertex colours, or shaded
 geometry) in a search over viewing directions until mediapipe's face mesh finds a face,
 derives the face's frame from the points lifted in that view, renders a few views around
-it, lifts and fuses the points, checks that they form a face, and maps them to the
-prototype's 23 landmarks, to iBUG-68 and to eyelid/lip/brow contours.
+it, lifts and fuses the points, checks that they form a face, moves the inner eye corners and
+the nose tip onto the surface features their definitions name (:mod:`anatoface.detect.refine`), and
+maps them to the prototype's 23 landmarks, to iBUG-68 and to eyelid/lip/brow contours.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from .lift import lift_points
 from .mapping import gather, mediapipe_map
 from .profile import MIDLINE_POINTS, profile_landmarks
 from .raster import rasterize
+from .refine import refine_to_pit, refine_to_tip
 from .shade import shade
 
 log = logging.getLogger(__name__)
@@ -56,9 +58,18 @@ _IBUG_ON_PROFILE = {27: "nasion", 33: "subnasale"}
 #: (sublabiale, pogonion) are extrema of a rounded curve whose place along it is ill-defined, and no manual point
 #: tests them; with them on the profile james's fitted lower lip moved 0.6 mm farther from its manual points
 #: (``benchmarks/results_real.md``), so they keep mediapipe's points 18 and 199. The nose tip keeps mediapipe's
-#: point 4 too: on a coarse scan the profile's most prominent point is no closer (james 0.74 against 0.91 mm,
-#: DemoFace 2.37 against 1.41 mm, the profile's plane a little off the tip there)
+#: point 4 too (on a coarse scan the profile's most prominent point is no closer: james 0.74 against 0.91 mm,
+#: DemoFace 2.37 against 1.41 mm, the profile's plane a little off the tip there), moved to the most prominent
+#: surface point within ``DetectParams.tip_mm`` of it, seen from the face's front (a search over the surface, not
+#: along the profile's line; :func:`_refine`)
 _PROFILE_USED = ("nasion", "glabella", "subnasale")
+#: face-mesh points moved to the surface's pit near them (:func:`anatoface.detect.refine.refine_to_pit`): the inner
+#: eye corners (133, 362: endocanthion, iBUG 39/42), whose definition (where the lids meet, in the medial canthus)
+#: is a pit of the surface. The outer eye corners (33, 263) and the mouth corners (61, 291) were tried too and left
+#: with the detector's points: the pit near them is not their definition's point on james (textured: the outer eye
+#: corner 1.1 -> 3.3 mm, the mouth corner 2.0 -> 3.4 mm), and on shaded renders the fit from detected landmarks
+#: came out worse with them (james shaded 2.03 -> 2.25 mm, DemoFace 3.79 -> 4.02; ``benchmarks/results_detect.md``)
+PITS = (133, 362)
 
 
 @dataclass(frozen=True)
@@ -97,9 +108,17 @@ class DetectParams:
         The nose tip must lie this far in front of the eye corners, seen from the view it was found
         in, mm; else the "face" is rejected (the inside of an open face scan, seen from behind,
         looks like a face: the hollow-face illusion).
+    refine_mm : float
+        Move the inner eye corners (endocanthion, :data:`PITS`) to the surface point lying deepest below
+        its surroundings within this radius of the detected point, seen from the face's front, mm
+        (:func:`anatoface.detect.refine.refine_to_pit`); 0 for none.
+    tip_mm : float
+        Move the nose tip (pronasale, iBUG 30) to the surface point standing farthest towards the face's
+        front within this radius of the detected point, mm (:func:`anatoface.detect.refine.refine_to_tip`);
+        0 for none.
     """
 
-    image_size: int = field(default=384, metadata={"help": "render size of the fused views, pixels",
+    image_size: int = field(default=320, metadata={"help": "render size of the fused views, pixels",
                                                    "range": (128, 2048)})
     search_size: int = field(default=256, metadata={"help": "render size of the search views, pixels",
                                                     "range": (128, 2048)})
@@ -117,6 +136,10 @@ class DetectParams:
                                                       "range": (0.0, 40.0)})
     profile: bool = field(default=True, metadata={"help": "midline landmarks by their definitions on the profile",
                                                   "range": (0, 1)})
+    refine_mm: float = field(default=3.0, metadata={"help": "inner eye corners to the surface's pit within, mm",
+                                                     "range": (0.0, 10.0)})
+    tip_mm: float = field(default=2.5, metadata={"help": "nose tip to the most prominent point within, mm",
+                                                  "range": (0.0, 10.0)})
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -339,6 +362,20 @@ def _on_profile(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, con
                 ib[k], ibc[k] = p, conf
 
 
+def _refine(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, which: tuple[int, ...],
+            radius_mm: float, tip_mm: float) -> None:
+    """Move the fused face-mesh points ``which`` to the surface's pit within ``radius_mm`` and the nose tip (point 4)
+    to the most prominent point within ``tip_mm``, seen from the face's front, in place (0: not moved)."""
+    if not np.isfinite(points[list(_EYES + _MOUTH)]).all():
+        return
+    rot = _face_frame(points)[0]
+    for k in which:
+        if np.isfinite(points[k]).all():
+            points[k] = refine_to_pit(vertices, faces, points[k], rot, radius_mm=radius_mm)
+    if tip_mm > 0 and np.isfinite(points[_NOSE_TIP]).all():
+        points[_NOSE_TIP] = refine_to_tip(vertices, faces, points[_NOSE_TIP], rot, radius_mm=tip_mm)
+
+
 @functools.lru_cache(maxsize=1)
 def _prototype_shape() -> np.ndarray:
     """(len(_SHAPE_NAMES), 3) positions of the shape-check landmarks on the prototype skin, mm."""
@@ -474,6 +511,8 @@ def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray 
     why = _reject(fused.points, rot0[2], params)
     if why is not None:
         raise DetectionError(f"the face found does not hold up over {len(lifted)} views: {why}", "NO_FACE")
+
+    _refine(v, f, fused.points, PITS if params.refine_mm > 0 else (), params.refine_mm, params.tip_mm)
 
     # 3. names
     m = mediapipe_map()

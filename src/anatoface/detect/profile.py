@@ -102,6 +102,8 @@ def midsagittal_section(vertices: np.ndarray, faces: np.ndarray, origin: np.ndar
         raise InputError("`normal` should be a non-zero vector")
     d = (np.asarray(vertices, dtype=np.float64) - origin) @ (n / np.linalg.norm(n))
     f = np.asarray(faces, dtype=np.int64)
+    df = d[f]
+    f = f[(df.min(axis=1) < 0) & (df.max(axis=1) > 0)]   # every crossing edge is an edge of a crossing face
     e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
     da, db = d[e[:, 0]], d[e[:, 1]]
     cross = (da * db < 0)

@@ -1,5 +1,10 @@
 """Colour images of rendered buffers: the scan's texture, its vertex colours, or shaded geometry.
 
+Shaded geometry is Lambert-shaded with a head light and darkened where the surface lies below its
+surroundings (:func:`cavity`, a screen-space measure in mm): the palpebral fissures, the nostrils, the
+lip line and the eye sockets then read dark as they do in a photograph (lashes, shadow, the lip line),
+which the 2D face detector, trained on photographs, expects.
+
 Examples
 --------
 >>> from anatoface.detect.camera import Camera
@@ -15,11 +20,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
 from ..mesh import face_normals
 from .raster import Buffers
 
 #: ambient share of the Lambert shading used when a scan has neither texture nor colours
 _AMBIENT = 0.15
+#: cavity darkening of shaded geometry: (Gaussian sigma, mm; darkening per mm of depth below the surroundings).
+#: A fine scale for the lid and lip lines and the nostrils, a coarse one for the eye sockets. On james with its
+#: texture withheld the detector's 41 inner iBUG points went 3.02 -> 2.57 mm (``benchmarks/results_detect.md``)
+CAVITY = ((2.0, 0.6), (6.0, 0.2))
 
 
 def sample_image(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -52,9 +62,56 @@ def sample_image(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return top * (1 - fy) + bottom * fy
 
 
+def cavity(buffers: Buffers, sigma_mm: float) -> np.ndarray:
+    """How far each pixel's surface lies behind the Gaussian-weighted mean of its surroundings, mm.
+
+    A screen-space measure (of the depth buffer, so independent of the mesh's resolution): positive in
+    creases and pits seen by the camera, negative on ridges and bumps; the background is left out of the
+    mean (normalised convolution).
+
+    Parameters
+    ----------
+    buffers : Buffers
+    sigma_mm : float
+        Gaussian sigma of the surroundings, mm (> 0).
+
+    Returns
+    -------
+    (S, S) float64, mm
+        0 on the background.
+
+    Examples
+    --------
+    >>> from anatoface.detect.camera import Camera
+    >>> from anatoface.detect.raster import rasterize
+    >>> x, y = np.meshgrid(np.linspace(-10, 10, 41), np.linspace(-10, 10, 41))
+    >>> v = np.column_stack([x.ravel(), y.ravel(), -2.0 * np.exp(-(x**2 + y**2).ravel() / 2)])
+    >>> i = np.arange(41 * 41).reshape(41, 41)
+    >>> f = np.concatenate([np.column_stack([i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()]),
+    ...                     np.column_stack([i[:-1, :-1].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()])])
+    >>> c = cavity(rasterize(v, f, Camera(np.eye(3), np.zeros(3), 3.0, 48)), 2.0)
+    >>> bool(c[24, 24] > 1.0), bool(abs(c[24, 3]) < 0.05)
+    (True, True)
+    """
+    if not (np.isfinite(sigma_mm) and sigma_mm > 0):
+        raise InputError(f"`sigma_mm` should be > 0, got {sigma_mm!r}")
+    from scipy import ndimage  # (LAZY) 0.15 s of imports, for shaded geometry only
+
+    m = buffers.face >= 0
+    d = np.where(m, buffers.depth, 0.0)
+    sig = float(sigma_mm) * buffers.camera.pixels_per_mm
+    weight = ndimage.gaussian_filter(m.astype(np.float64), sig, mode="constant")
+    mean = ndimage.gaussian_filter(d, sig, mode="constant") / np.maximum(weight, 1e-9)
+    return np.where(m, mean - d, 0.0)
+
+
 def shade(buffers: Buffers, vertices: np.ndarray, faces: np.ndarray, *, corner_uv: np.ndarray | None = None,
-          texture: np.ndarray | None = None, colors: np.ndarray | None = None) -> np.ndarray:
-    """The RGB image of a render: textured, vertex-coloured, or Lambert-shaded with a head light.
+          texture: np.ndarray | None = None, colors: np.ndarray | None = None,
+          cavities: tuple[tuple[float, float], ...] = CAVITY) -> np.ndarray:
+    """The RGB image of a render: textured, vertex-coloured, or shaded geometry.
+
+    Shaded geometry: Lambert with a head light (flat faces), times ``exp(-sum k * max(cavity, 0))``
+    over the ``(sigma_mm, k)`` of ``cavities`` (:func:`cavity`).
 
     Parameters
     ----------
@@ -66,6 +123,9 @@ def shade(buffers: Buffers, vertices: np.ndarray, faces: np.ndarray, *, corner_u
     texture : (H, W, 3) uint8, optional
     colors : (V, 3) float64 in [0, 1], optional
         Vertex colours (used when there is no texture).
+    cavities : tuple of (float, float)
+        Cavity darkening of shaded geometry: Gaussian sigma (mm) and darkening per mm; ``()`` for
+        none (plain Lambert).
 
     Returns
     -------
@@ -88,5 +148,9 @@ def shade(buffers: Buffers, vertices: np.ndarray, faces: np.ndarray, *, corner_u
     elif len(on):
         n = face_normals(vertices, faces)[t]
         lam = np.abs(n @ buffers.camera.forward)
-        out[on] = 255.0 * (_AMBIENT + (1.0 - _AMBIENT) * lam)[:, None]
+        grey = _AMBIENT + (1.0 - _AMBIENT) * lam
+        if cavities:
+            dark = sum(k * np.maximum(cavity(buffers, sig), 0.0) for sig, k in cavities).ravel()[on]
+            grey = grey * np.exp(-dark)
+        out[on] = 255.0 * grey[:, None]
     return np.clip(np.rint(out), 0, 255).astype(np.uint8).reshape(s, s, 3)

@@ -1,0 +1,146 @@
+"""Detected points moved onto the surface feature their landmark's definition names.
+
+A face-mesh point is a place in a learnt 2D layout; on shaded geometry (no texture) the detector
+places the eyes from the relief alone and its inner eye corners land up to 5 mm off (DemoFace,
+``benchmarks/results_detect.md``). Some landmarks are defined by the surface's own shape: the
+endocanthion is the inner corner of the palpebral fissure, where the upper and lower lids meet in
+the pit of the medial canthus; the exocanthion the outer corner; the cheilion the lateral end of the
+oral fissure, where the lip line ends in the commissure's crease. :func:`refine_to_pit` looks, within a
+small radius of the detected point, for the surface point lying deepest below its surroundings as seen
+from the face's front (:func:`anatoface.detect.shade.cavity`), the radius keeping the search on the
+feature the detector found.
+
+Examples
+--------
+>>> x, y = np.meshgrid(np.linspace(-10, 10, 41), np.linspace(-10, 10, 41))
+>>> z = -1.5 * np.exp(-((x - 1.0) ** 2 + y ** 2) / 2)                      # a pit at (1, 0)
+>>> v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+>>> i = np.arange(41 * 41).reshape(41, 41)
+>>> f = np.concatenate([np.column_stack([i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()]),
+...                     np.column_stack([i[:-1, :-1].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()])])
+>>> p = refine_to_pit(v, f, np.array([-1.0, 1.0, 0.0]), np.eye(3), radius_mm=3.0)
+>>> np.round(p[:2]).tolist()
+[1.0, 0.0]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from .camera import Camera
+from .lift import lift_points
+from .raster import rasterize
+from .shade import cavity
+
+
+def refine_to_pit(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotation: np.ndarray, *,
+                  radius_mm: float, sigma_mm: float = 1.0, pixels_per_mm: float = 8.0) -> np.ndarray:
+    """The surface point near ``point`` that lies deepest below its surroundings, seen along ``rotation``.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    point : (3,) float64, mm
+        The detected point (on or near the surface).
+    rotation : (3, 3) float64
+        The view: rows right, up and towards the viewer (the face's frame, looking at its front).
+    radius_mm : float
+        Search radius around ``point`` in the image plane, mm (> 0).
+    sigma_mm : float
+        Scale of the surroundings (:func:`anatoface.detect.shade.cavity`), mm.
+    pixels_per_mm : float
+        Resolution of the search render.
+
+    Returns
+    -------
+    (3,) float64, mm
+        The surface point maximising ``cavity * exp(-r^2 / (2 radius^2))`` over the disc ``r <= radius``
+        (``r`` the distance from ``point`` in the image plane); ``point`` itself where no pixel of the disc
+        lies in a hollow (a cavity > 0) or the disc sees no surface.
+
+    Raises
+    ------
+    InputError
+        A non-finite point, a non-positive radius, sigma or resolution.
+    """
+    p = np.asarray(point, dtype=np.float64)
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise InputError(f"`point` should be a finite (3,) point, got {np.asarray(point).tolist()}")
+    for name, val in (("radius_mm", radius_mm), ("sigma_mm", sigma_mm), ("pixels_per_mm", pixels_per_mm)):
+        if not (np.isfinite(val) and val > 0):
+            raise InputError(f"`{name}` should be > 0, got {val!r}")
+    size = max(16, int(np.ceil(2.0 * (radius_mm + 3.0 * sigma_mm) * pixels_per_mm)) + 2)
+    cam = Camera(rotation, p, pixels_per_mm, size)
+    buf = rasterize(vertices, faces, cam)
+    c = cavity(buf, sigma_mm)
+    jj, ii = np.indices(c.shape)
+    r2 = ((ii + 0.5 - size / 2.0) ** 2 + (jj + 0.5 - size / 2.0) ** 2) / pixels_per_mm ** 2
+    score = np.where(buf.mask & (r2 <= radius_mm ** 2), c * np.exp(-r2 / (2.0 * radius_mm ** 2)), -np.inf)
+    best = int(np.argmax(score))
+    if not score.flat[best] > 0:
+        return p.copy()
+    j, i = divmod(best, size)
+    lifted = lift_points(np.array([[i + 0.5, j + 0.5]]), buf, vertices, faces)
+    q = lifted.points[0]
+    return q if np.isfinite(q).all() else p.copy()
+
+
+def refine_to_tip(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotation: np.ndarray, *,
+                  radius_mm: float, pixels_per_mm: float = 8.0) -> np.ndarray:
+    """The surface point near ``point`` that stands farthest towards the viewer of ``rotation``.
+
+    The pronasale's definition (the most prominent point of the nose tip, seen along the face's
+    direction), searched within ``radius_mm`` of the detected point in the image plane.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    point : (3,) float64, mm
+    rotation : (3, 3) float64
+        Rows right, up and towards the viewer (the face's frame).
+    radius_mm : float
+        Search radius in the image plane, mm (> 0).
+    pixels_per_mm : float
+
+    Returns
+    -------
+    (3,) float64, mm
+        ``point`` itself where the disc sees no surface.
+
+    Raises
+    ------
+    InputError
+        A non-finite point, a non-positive radius or resolution.
+
+    Examples
+    --------
+    >>> x, y = np.meshgrid(np.linspace(-10, 10, 41), np.linspace(-10, 10, 41))
+    >>> z = 5.0 * np.exp(-((x - 1.0) ** 2 + (y + 1.0) ** 2) / 8)                 # a bump at (1, -1)
+    >>> v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    >>> i = np.arange(41 * 41).reshape(41, 41)
+    >>> f = np.concatenate([np.column_stack([i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()]),
+    ...                     np.column_stack([i[:-1, :-1].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()])])
+    >>> np.round(refine_to_tip(v, f, np.array([-1.0, 1.0, 0.0]), np.eye(3), radius_mm=4.0)[:2]).tolist()
+    [1.0, -1.0]
+    """
+    p = np.asarray(point, dtype=np.float64)
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise InputError(f"`point` should be a finite (3,) point, got {np.asarray(point).tolist()}")
+    for name, val in (("radius_mm", radius_mm), ("pixels_per_mm", pixels_per_mm)):
+        if not (np.isfinite(val) and val > 0):
+            raise InputError(f"`{name}` should be > 0, got {val!r}")
+    size = max(16, int(np.ceil(2.0 * radius_mm * pixels_per_mm)) + 2)
+    cam = Camera(rotation, p, pixels_per_mm, size)
+    buf = rasterize(vertices, faces, cam)
+    jj, ii = np.indices((size, size))
+    r2 = ((ii + 0.5 - size / 2.0) ** 2 + (jj + 0.5 - size / 2.0) ** 2) / pixels_per_mm ** 2
+    score = np.where(buf.mask & (r2 <= radius_mm ** 2), buf.depth, -np.inf)
+    best = int(np.argmax(score))
+    if not np.isfinite(score.flat[best]):
+        return p.copy()
+    j, i = divmod(best, size)
+    q = lift_points(np.array([[i + 0.5, j + 0.5]]), buf, vertices, faces).points[0]
+    return q if np.isfinite(q).all() else p.copy()
