@@ -7,7 +7,7 @@ import pytest
 
 from anatoface.detect.camera import Camera, frame
 from anatoface.detect.raster import rasterize
-from anatoface.detect.refine import refine_to_pit, refine_to_tip
+from anatoface.detect.refine import crease_end, refine_to_pit, refine_to_tip
 from anatoface.detect.shade import cavity, shade
 from anatoface.errors import InputError
 
@@ -94,3 +94,33 @@ def test_refine_to_tip_finds_the_most_prominent_point_seen_from_the_front():
     assert np.linalg.norm(far[:2] - [8.0, 0.0]) <= 2.0 + 0.2                 # never beyond its radius
     with pytest.raises(InputError, match="radius_mm"):
         refine_to_tip(v, f, np.zeros(3), np.eye(3), radius_mm=-1.0)
+
+
+def _groove(x0: float, x1: float, y0: float = 0.0):
+    """A lip-line-like groove along y = y0 from x0 to x1 (1 mm deep, ends tapered over 1 mm)."""
+    def h(x, y):
+        along = np.clip(np.minimum(x - x0, x1 - x), -1.0, 0.0) + 1.0       # 1 inside, 0 beyond 1 mm past an end
+        return -1.0 * np.exp(-((y - y0) ** 2) / 0.5) * along
+    return h
+
+
+@pytest.mark.parametrize("side, start, end", [(1, 1.0, 7.0), (-1, -3.0, -4.0), (1, 6.5, 7.0)])
+def test_crease_end_follows_the_groove_to_its_end_on_the_side_asked(side, start, end):
+    v, f = _field(_groove(-4.0, 7.0, 0.8), n=121)
+    p = crease_end(v, f, np.array([start, 0.0, 0.0]), np.eye(3), side, reach_mm=8.0)
+    assert abs(p[0] - end) < 1.0                                           # the groove's end (its taper)
+    assert abs(p[1] - 0.8) < 0.3                                           # on the groove, not where it started
+
+
+def test_crease_end_keeps_a_point_without_a_crease_and_stops_at_its_reach():
+    v, f = _field(lambda x, y: 0.0 * x, n=31)
+    p0 = np.array([1.0, 2.0, 0.0])
+    assert np.array_equal(crease_end(v, f, p0, np.eye(3), 1), p0)
+    v, f = _field(_groove(-14.0, 14.0), n=121)
+    p = crease_end(v, f, np.array([0.0, 0.0, 0.0]), np.eye(3), 1, reach_mm=3.0)
+    assert abs(p[0] - 3.0) < 0.3
+    for bad, match in (({"side": 0}, "side"), ({"keep": 1.5}, "keep"), ({"reach_mm": 0.0}, "reach_mm")):
+        kw = {"side": 1, **bad}
+        side = kw.pop("side")
+        with pytest.raises(InputError, match=match):
+            crease_end(v, f, p0, np.eye(3), side, **kw)

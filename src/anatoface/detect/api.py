@@ -30,7 +30,7 @@ from .lift import lift_points
 from .mapping import gather, mediapipe_map
 from .profile import MIDLINE_POINTS, profile_landmarks
 from .raster import rasterize
-from .refine import refine_to_pit, refine_to_tip
+from .refine import crease_end, refine_to_pit, refine_to_tip
 from .shade import shade
 
 log = logging.getLogger(__name__)
@@ -66,10 +66,14 @@ _PROFILE_USED = ("nasion", "glabella", "subnasale")
 #: face-mesh points moved to the surface's pit near them (:func:`anatoface.detect.refine.refine_to_pit`): the inner
 #: eye corners (133, 362: endocanthion, iBUG 39/42), whose definition (where the lids meet, in the medial canthus)
 #: is a pit of the surface. The outer eye corners (33, 263) and the mouth corners (61, 291) were tried too and left
-#: with the detector's points: the pit near them is not their definition's point on james (textured: the outer eye
-#: corner 1.1 -> 3.3 mm, the mouth corner 2.0 -> 3.4 mm), and on shaded renders the fit from detected landmarks
-#: came out worse with them (james shaded 2.03 -> 2.25 mm, DemoFace 3.79 -> 4.02; ``benchmarks/results_detect.md``)
+#: out: the pit near them is not their definition's point on james (textured: the outer eye corner 1.1 -> 3.3 mm,
+#: the mouth corner 2.0 -> 3.4 mm), and on shaded renders the fit from detected landmarks came out worse with them
+#: (james shaded 2.03 -> 2.25 mm, DemoFace 3.79 -> 4.02; ADR 021); the mouth corners follow the lip line instead
 PITS = (133, 362)
+#: face-mesh mouth corners (61: cheilion_R, iBUG 48; 291: cheilion_L, iBUG 54) moved to the lateral end of the lip
+#: line (:func:`anatoface.detect.refine.crease_end`), and the side each is followed to in the face's frame (whose
+#: right axis points to the subject's left)
+CREASE_ENDS = {61: -1, 291: 1}
 
 
 @dataclass(frozen=True)
@@ -116,6 +120,9 @@ class DetectParams:
         Move the nose tip (pronasale, iBUG 30) to the surface point standing farthest towards the face's
         front within this radius of the detected point, mm (:func:`anatoface.detect.refine.refine_to_tip`);
         0 for none.
+    crease_mm : float
+        Move the mouth corners (cheilion, :data:`CREASE_ENDS`) to the lateral end of the lip line, followed
+        from the detected point at most this far, mm (:func:`anatoface.detect.refine.crease_end`); 0 for none.
     """
 
     image_size: int = field(default=320, metadata={"help": "render size of the fused views, pixels",
@@ -140,6 +147,8 @@ class DetectParams:
                                                      "range": (0.0, 10.0)})
     tip_mm: float = field(default=2.5, metadata={"help": "nose tip to the most prominent point within, mm",
                                                   "range": (0.0, 10.0)})
+    crease_mm: float = field(default=8.0, metadata={"help": "mouth corners along the lip line at most, mm",
+                                                     "range": (0.0, 20.0)})
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -363,9 +372,13 @@ def _on_profile(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, con
 
 
 def _refine(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, which: tuple[int, ...],
-            radius_mm: float, tip_mm: float) -> None:
-    """Move the fused face-mesh points ``which`` to the surface's pit within ``radius_mm`` and the nose tip (point 4)
-    to the most prominent point within ``tip_mm``, seen from the face's front, in place (0: not moved)."""
+            radius_mm: float, tip_mm: float, crease_mm: float) -> None:
+    """Move fused face-mesh points onto the features their definitions name, seen from the face's front, in place.
+
+    ``which`` to the surface's pit within ``radius_mm``, the nose tip (point 4) to the most prominent point within
+    ``tip_mm``, the mouth corners (:data:`CREASE_ENDS`) to the lateral end of the lip line within ``crease_mm``
+    (0: not moved).
+    """
     if not np.isfinite(points[list(_EYES + _MOUTH)]).all():
         return
     rot = _face_frame(points)[0]
@@ -374,6 +387,10 @@ def _refine(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, which: 
             points[k] = refine_to_pit(vertices, faces, points[k], rot, radius_mm=radius_mm)
     if tip_mm > 0 and np.isfinite(points[_NOSE_TIP]).all():
         points[_NOSE_TIP] = refine_to_tip(vertices, faces, points[_NOSE_TIP], rot, radius_mm=tip_mm)
+    if crease_mm > 0:
+        for k, side in CREASE_ENDS.items():
+            if np.isfinite(points[k]).all():
+                points[k] = crease_end(vertices, faces, points[k], rot, side, reach_mm=crease_mm)
 
 
 @functools.lru_cache(maxsize=1)
@@ -512,7 +529,8 @@ def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray 
     if why is not None:
         raise DetectionError(f"the face found does not hold up over {len(lifted)} views: {why}", "NO_FACE")
 
-    _refine(v, f, fused.points, PITS if params.refine_mm > 0 else (), params.refine_mm, params.tip_mm)
+    _refine(v, f, fused.points, PITS if params.refine_mm > 0 else (), params.refine_mm, params.tip_mm,
+            params.crease_mm)
 
     # 3. names
     m = mediapipe_map()

@@ -144,3 +144,87 @@ def refine_to_tip(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, ro
     j, i = divmod(best, size)
     q = lift_points(np.array([[i + 0.5, j + 0.5]]), buf, vertices, faces).points[0]
     return q if np.isfinite(q).all() else p.copy()
+
+
+def crease_end(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotation: np.ndarray, side: int, *,
+               reach_mm: float = 8.0, keep: float = 0.7, sigma_mm: float = 1.0, band_mm: float = 1.0,
+               pixels_per_mm: float = 8.0) -> np.ndarray:
+    """Where the crease through ``point`` ends, followed sideways: the cheilion as the lateral end of the lip line.
+
+    Seen along ``rotation``, the crease is the ridge of :func:`anatoface.detect.shade.cavity` (sigma
+    ``sigma_mm``): it is picked up at the deepest pixel within 2 mm above or below ``point`` and followed
+    column by column towards ``side`` (each column's deepest pixel within ``band_mm`` of the last) while it
+    stays at least ``keep`` times as deep as where it was picked up, at most ``reach_mm``.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    point : (3,) float64, mm
+        The detected point (a mouth corner).
+    rotation : (3, 3) float64
+        Rows right, up and towards the viewer (the face's frame).
+    side : {-1, 1}
+        Follow the crease towards ``-right`` or ``+right`` (``+1`` for the subject's left corner in the
+        face's frame, whose right axis points to the subject's left).
+    reach_mm, keep, sigma_mm, band_mm, pixels_per_mm : float
+        As above; ``keep`` in (0, 1).
+
+    Returns
+    -------
+    (3,) float64, mm
+        The crease's last point; ``point`` itself where no crease passes within 2 mm of it.
+
+    Raises
+    ------
+    InputError
+        A non-finite point, a ``side`` other than -1 or 1, a ``keep`` outside (0, 1), a non-positive length.
+
+    Examples
+    --------
+    >>> x, y = np.meshgrid(np.linspace(-15, 15, 61), np.linspace(-10, 10, 41))
+    >>> z = -1.0 * np.exp(-y ** 2 / 0.5) * (np.abs(x) < 6.0)                   # a groove from x = -6 to 6
+    >>> v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    >>> i = np.arange(61 * 41).reshape(41, 61)
+    >>> f = np.concatenate([np.column_stack([i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()]),
+    ...                     np.column_stack([i[:-1, :-1].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()])])
+    >>> bool(5.0 < crease_end(v, f, np.array([2.0, 0.5, 0.0]), np.eye(3), 1)[0] < 6.5)
+    True
+    """
+    p = np.asarray(point, dtype=np.float64)
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise InputError(f"`point` should be a finite (3,) point, got {np.asarray(point).tolist()}")
+    if side not in (-1, 1):
+        raise InputError(f"`side` should be -1 or 1, got {side!r}")
+    if not (0.0 < keep < 1.0):
+        raise InputError(f"`keep` should be in (0, 1), got {keep!r}")
+    for name, val in (("reach_mm", reach_mm), ("sigma_mm", sigma_mm), ("band_mm", band_mm),
+                      ("pixels_per_mm", pixels_per_mm)):
+        if not (np.isfinite(val) and val > 0):
+            raise InputError(f"`{name}` should be > 0, got {val!r}")
+    size = max(16, int(np.ceil(2.0 * (reach_mm + 3.0 * sigma_mm) * pixels_per_mm)) + 2)
+    cam = Camera(rotation, p, pixels_per_mm, size)
+    buf = rasterize(vertices, faces, cam)
+    c = np.where(buf.mask, cavity(buf, sigma_mm), -np.inf)
+    col = row = size // 2
+    w, b = max(1, round(2.0 * pixels_per_mm)), max(1, round(band_mm * pixels_per_mm))
+
+    def deepest(r: int, half: int, k: int) -> tuple[int, float]:
+        lo, hi = max(0, r - half), min(size, r + half + 1)
+        j = lo + int(np.argmax(c[lo:hi, k]))
+        return j, float(c[j, k])
+
+    row, start = deepest(row, w, col)
+    if not start > 0:
+        return p.copy()
+    last = (row, col)
+    for step in range(1, int(reach_mm * pixels_per_mm) + 1):
+        k = col + side * step
+        if not 0 <= k < size:
+            break
+        j, depth = deepest(last[0], b, k)
+        if not depth >= keep * start:
+            break
+        last = (j, k)
+    q = lift_points(np.array([[last[1] + 0.5, last[0] + 0.5]]), buf, vertices, faces).points[0]
+    return q if np.isfinite(q).all() else p.copy()
