@@ -94,8 +94,9 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
     mode : {'auto', 'on', 'off'}
         ``'auto'``: detect when the extra is installed and the scan shows its texture or vertex
         colours, else fall back to the landmark-free fit (with a warning), as when no face is
-        found: on shaded geometry alone the detected landmarks fitted no better than the
-        landmark-free fit (``benchmarks/results_detect.md``). ``'on'``: detect (on shaded
+        found: on shaded geometry alone the detected landmarks fitted worse than the landmark-free
+        fit on DemoFace (2.77 against 2.10 mm) though better on james with its texture withheld
+        (2.06 against 2.83; ADR 021, ``benchmarks/results_detect.md``). ``'on'``: detect (on shaded
         geometry when the scan has neither texture nor colours); failures, and a texture that is
         missing, black or unreadable, are errors. ``'off'``: do not detect.
     params : DetectParams
@@ -128,8 +129,8 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
         why = unread or reason
         if not colour and (mode == "auto" or why):
             raise DetectionError((why or "the scan has neither a texture nor vertex colours")
-                                 + ", and landmarks detected on shaded geometry alone fit no better than none "
-                                 "(--detect to use them anyway)", "NO_COLOUR")
+                                 + ", and landmarks detected on shaded geometry alone do not reliably fit better "
+                                 "than none (--detect to use them anyway)", "NO_COLOUR")
         det = _detect_with(scan, uv, texture, colors, unread, params=params)
     except (DetectionError, InputError) as exc:
         if mode == "on":
