@@ -592,9 +592,13 @@ def test_batch_lists_the_scans_whose_landmark_detection_fell_back(prototype, tmp
     r = runner.invoke(app, ["batch", str(scans / "bare.ply"), "-o", str(tmp_path / "off"), "--no-detect", *quick])
     assert r.exit_code == 0 and "fell back" not in r.output, r.output
     assert "detection" not in json.loads((tmp_path / "off" / "bare" / "report.json").read_text())
-    # --detect: detection on the shaded geometry, and a scan where it finds no face fails (the batch goes on)
+    # --detect: detection on the shaded geometry, and a scan where it finds no face fails (the batch goes on). On
+    # the cavity-shaded renders (ADR 021) a search view of the bare prototype skin passes for a face and the five
+    # fused views then fail the face-shape check: NO_FACE either way, with either reason
     r = runner.invoke(app, ["batch", str(scans / "bare.ply"), "-o", str(tmp_path / "on"), "--detect", *quick])
-    assert r.exit_code == 1 and "bare.ply: NO_FACE: no face was found" in " ".join(r.output.split()), r.output
+    out = " ".join(r.output.split())
+    assert r.exit_code == 1 and ("bare.ply: NO_FACE: no face was found" in out
+                                 or "bare.ply: NO_FACE: the face found does not hold up" in out), r.output
 
 
 @pytest.mark.slow

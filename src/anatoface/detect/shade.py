@@ -62,6 +62,19 @@ def sample_image(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return top * (1 - fy) + bottom * fy
 
 
+def _gaussian_matrix(n: int, sigma: float) -> np.ndarray:
+    """(n, n) matrix of a 1D Gaussian filter (sigma in pixels, taps to 4 sigma, zero outside the image).
+
+    ``G @ a @ G.T`` blurs an (n, n) image as ``scipy.ndimage.gaussian_filter(a, sigma, mode='constant')`` does,
+    without importing ``scipy.ndimage`` (0.15 s) on every detection.
+    """
+    r = int(4.0 * sigma + 0.5)
+    k = np.arange(n)
+    off = k[:, None] - k[None, :]
+    g = np.where(np.abs(off) <= r, np.exp(-0.5 * (off / max(sigma, 1e-9)) ** 2), 0.0)
+    return g / np.exp(-0.5 * (np.arange(-r, r + 1) / max(sigma, 1e-9)) ** 2).sum()
+
+
 def cavity(buffers: Buffers, sigma_mm: float) -> np.ndarray:
     """How far each pixel's surface lies behind the Gaussian-weighted mean of its surroundings, mm.
 
@@ -95,13 +108,13 @@ def cavity(buffers: Buffers, sigma_mm: float) -> np.ndarray:
     """
     if not (np.isfinite(sigma_mm) and sigma_mm > 0):
         raise InputError(f"`sigma_mm` should be > 0, got {sigma_mm!r}")
-    from scipy import ndimage  # (LAZY) 0.15 s of imports, for shaded geometry only
-
     m = buffers.face >= 0
     d = np.where(m, buffers.depth, 0.0)
-    sig = float(sigma_mm) * buffers.camera.pixels_per_mm
-    weight = ndimage.gaussian_filter(m.astype(np.float64), sig, mode="constant")
-    mean = ndimage.gaussian_filter(d, sig, mode="constant") / np.maximum(weight, 1e-9)
+    g = _gaussian_matrix(m.shape[0], float(sigma_mm) * buffers.camera.pixels_per_mm)
+    both = g @ np.hstack([d, m.astype(np.float64)])              # the columns' pass, then the rows'
+    s = m.shape[1]
+    total, weight = both[:, :s] @ g.T, both[:, s:] @ g.T
+    mean = total / np.maximum(weight, 1e-9)
     return np.where(m, mean - d, 0.0)
 
 
