@@ -30,8 +30,16 @@ import numpy as np
 from ..errors import InputError
 from .camera import Camera
 from .lift import lift_points
-from .raster import rasterize
+from .raster import Buffers, rasterize
 from .shade import cavity
+
+
+def _window(vertices: np.ndarray, faces: np.ndarray, cam: Camera) -> tuple[np.ndarray, Buffers]:
+    """The faces whose projection meets the camera's small image, and their render (the rest cannot be seen)."""
+    uv = cam.project(vertices)[0][faces]                                   # (F, 3, 2)
+    lo, hi = uv.min(axis=1), uv.max(axis=1)
+    f = faces[(hi >= 0).all(axis=1) & (lo <= cam.size).all(axis=1)]
+    return f, rasterize(vertices, f, cam)
 
 
 def refine_to_pit(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotation: np.ndarray, *,
@@ -73,7 +81,7 @@ def refine_to_pit(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, ro
             raise InputError(f"`{name}` should be > 0, got {val!r}")
     size = max(16, int(np.ceil(2.0 * (radius_mm + 3.0 * sigma_mm) * pixels_per_mm)) + 2)
     cam = Camera(rotation, p, pixels_per_mm, size)
-    buf = rasterize(vertices, faces, cam)
+    faces, buf = _window(vertices, np.asarray(faces, dtype=np.int64), cam)
     c = cavity(buf, sigma_mm)
     jj, ii = np.indices(c.shape)
     r2 = ((ii + 0.5 - size / 2.0) ** 2 + (jj + 0.5 - size / 2.0) ** 2) / pixels_per_mm ** 2
@@ -134,7 +142,7 @@ def refine_to_tip(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, ro
             raise InputError(f"`{name}` should be > 0, got {val!r}")
     size = max(16, int(np.ceil(2.0 * radius_mm * pixels_per_mm)) + 2)
     cam = Camera(rotation, p, pixels_per_mm, size)
-    buf = rasterize(vertices, faces, cam)
+    faces, buf = _window(vertices, np.asarray(faces, dtype=np.int64), cam)
     jj, ii = np.indices((size, size))
     r2 = ((ii + 0.5 - size / 2.0) ** 2 + (jj + 0.5 - size / 2.0) ** 2) / pixels_per_mm ** 2
     score = np.where(buf.mask & (r2 <= radius_mm ** 2), buf.depth, -np.inf)
@@ -204,7 +212,7 @@ def crease_end(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotat
             raise InputError(f"`{name}` should be > 0, got {val!r}")
     size = max(16, int(np.ceil(2.0 * (reach_mm + 3.0 * sigma_mm) * pixels_per_mm)) + 2)
     cam = Camera(rotation, p, pixels_per_mm, size)
-    buf = rasterize(vertices, faces, cam)
+    faces, buf = _window(vertices, np.asarray(faces, dtype=np.int64), cam)
     c = np.where(buf.mask, cavity(buf, sigma_mm), -np.inf)
     col = row = size // 2
     w, b = max(1, round(2.0 * pixels_per_mm)), max(1, round(band_mm * pixels_per_mm))
