@@ -1,0 +1,238 @@
+"""Detected points moved onto the surface feature their landmark's definition names.
+
+A face-mesh point is a place in a learnt 2D layout; on shaded geometry (no texture) the detector
+places the eyes from the relief alone and its inner eye corners land up to 5 mm off (DemoFace,
+``benchmarks/results_detect.md``). Some landmarks are defined by the surface's own shape: the
+endocanthion is the inner corner of the palpebral fissure, where the upper and lower lids meet in
+the pit of the medial canthus; the exocanthion the outer corner; the cheilion the lateral end of the
+oral fissure, where the lip line ends in the commissure's crease. :func:`refine_to_pit` looks, within a
+small radius of the detected point, for the surface point lying deepest below its surroundings as seen
+from the face's front (:func:`anatoface.detect.shade.cavity`), the radius keeping the search on the
+feature the detector found.
+
+Examples
+--------
+>>> x, y = np.meshgrid(np.linspace(-10, 10, 41), np.linspace(-10, 10, 41))
+>>> z = -1.5 * np.exp(-((x - 1.0) ** 2 + y ** 2) / 2)                      # a pit at (1, 0)
+>>> v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+>>> i = np.arange(41 * 41).reshape(41, 41)
+>>> f = np.concatenate([np.column_stack([i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()]),
+...                     np.column_stack([i[:-1, :-1].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()])])
+>>> p = refine_to_pit(v, f, np.array([-1.0, 1.0, 0.0]), np.eye(3), radius_mm=3.0)
+>>> np.round(p[:2]).tolist()
+[1.0, 0.0]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from .camera import Camera
+from .lift import lift_points
+from .raster import Buffers, rasterize
+from .shade import cavity
+
+
+def _window(vertices: np.ndarray, faces: np.ndarray, cam: Camera) -> tuple[np.ndarray, Buffers]:
+    """The faces whose projection meets the camera's small image, and their render (the rest cannot be seen)."""
+    uv = cam.project(vertices)[0][faces]                                   # (F, 3, 2)
+    lo, hi = uv.min(axis=1), uv.max(axis=1)
+    f = faces[(hi >= 0).all(axis=1) & (lo <= cam.size).all(axis=1)]
+    return f, rasterize(vertices, f, cam)
+
+
+def refine_to_pit(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotation: np.ndarray, *,
+                  radius_mm: float, sigma_mm: float = 1.0, pixels_per_mm: float = 8.0) -> np.ndarray:
+    """The surface point near ``point`` that lies deepest below its surroundings, seen along ``rotation``.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    point : (3,) float64, mm
+        The detected point (on or near the surface).
+    rotation : (3, 3) float64
+        The view: rows right, up and towards the viewer (the face's frame, looking at its front).
+    radius_mm : float
+        Search radius around ``point`` in the image plane, mm (> 0).
+    sigma_mm : float
+        Scale of the surroundings (:func:`anatoface.detect.shade.cavity`), mm.
+    pixels_per_mm : float
+        Resolution of the search render.
+
+    Returns
+    -------
+    (3,) float64, mm
+        The surface point maximising ``cavity * exp(-r^2 / (2 radius^2))`` over the disc ``r <= radius``
+        (``r`` the distance from ``point`` in the image plane); ``point`` itself where no pixel of the disc
+        lies in a hollow (a cavity > 0) or the disc sees no surface.
+
+    Raises
+    ------
+    InputError
+        A non-finite point, a non-positive radius, sigma or resolution.
+    """
+    p = np.asarray(point, dtype=np.float64)
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise InputError(f"`point` should be a finite (3,) point, got {np.asarray(point).tolist()}")
+    for name, val in (("radius_mm", radius_mm), ("sigma_mm", sigma_mm), ("pixels_per_mm", pixels_per_mm)):
+        if not (np.isfinite(val) and val > 0):
+            raise InputError(f"`{name}` should be > 0, got {val!r}")
+    size = max(16, int(np.ceil(2.0 * (radius_mm + 3.0 * sigma_mm) * pixels_per_mm)) + 2)
+    cam = Camera(rotation, p, pixels_per_mm, size)
+    faces, buf = _window(vertices, np.asarray(faces, dtype=np.int64), cam)
+    c = cavity(buf, sigma_mm)
+    jj, ii = np.indices(c.shape)
+    r2 = ((ii + 0.5 - size / 2.0) ** 2 + (jj + 0.5 - size / 2.0) ** 2) / pixels_per_mm ** 2
+    score = np.where(buf.mask & (r2 <= radius_mm ** 2), c * np.exp(-r2 / (2.0 * radius_mm ** 2)), -np.inf)
+    best = int(np.argmax(score))
+    if not score.flat[best] > 0:
+        return p.copy()
+    j, i = divmod(best, size)
+    lifted = lift_points(np.array([[i + 0.5, j + 0.5]]), buf, vertices, faces)
+    q = lifted.points[0]
+    return q if np.isfinite(q).all() else p.copy()
+
+
+def refine_to_tip(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotation: np.ndarray, *,
+                  radius_mm: float, pixels_per_mm: float = 8.0) -> np.ndarray:
+    """The surface point near ``point`` that stands farthest towards the viewer of ``rotation``.
+
+    The pronasale's definition (the most prominent point of the nose tip, seen along the face's
+    direction), searched within ``radius_mm`` of the detected point in the image plane.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    point : (3,) float64, mm
+    rotation : (3, 3) float64
+        Rows right, up and towards the viewer (the face's frame).
+    radius_mm : float
+        Search radius in the image plane, mm (> 0).
+    pixels_per_mm : float
+
+    Returns
+    -------
+    (3,) float64, mm
+        ``point`` itself where the disc sees no surface.
+
+    Raises
+    ------
+    InputError
+        A non-finite point, a non-positive radius or resolution.
+
+    Examples
+    --------
+    >>> x, y = np.meshgrid(np.linspace(-10, 10, 41), np.linspace(-10, 10, 41))
+    >>> z = 5.0 * np.exp(-((x - 1.0) ** 2 + (y + 1.0) ** 2) / 8)                 # a bump at (1, -1)
+    >>> v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    >>> i = np.arange(41 * 41).reshape(41, 41)
+    >>> f = np.concatenate([np.column_stack([i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()]),
+    ...                     np.column_stack([i[:-1, :-1].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()])])
+    >>> np.round(refine_to_tip(v, f, np.array([-1.0, 1.0, 0.0]), np.eye(3), radius_mm=4.0)[:2]).tolist()
+    [1.0, -1.0]
+    """
+    p = np.asarray(point, dtype=np.float64)
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise InputError(f"`point` should be a finite (3,) point, got {np.asarray(point).tolist()}")
+    for name, val in (("radius_mm", radius_mm), ("pixels_per_mm", pixels_per_mm)):
+        if not (np.isfinite(val) and val > 0):
+            raise InputError(f"`{name}` should be > 0, got {val!r}")
+    size = max(16, int(np.ceil(2.0 * radius_mm * pixels_per_mm)) + 2)
+    cam = Camera(rotation, p, pixels_per_mm, size)
+    faces, buf = _window(vertices, np.asarray(faces, dtype=np.int64), cam)
+    jj, ii = np.indices((size, size))
+    r2 = ((ii + 0.5 - size / 2.0) ** 2 + (jj + 0.5 - size / 2.0) ** 2) / pixels_per_mm ** 2
+    score = np.where(buf.mask & (r2 <= radius_mm ** 2), buf.depth, -np.inf)
+    best = int(np.argmax(score))
+    if not np.isfinite(score.flat[best]):
+        return p.copy()
+    j, i = divmod(best, size)
+    q = lift_points(np.array([[i + 0.5, j + 0.5]]), buf, vertices, faces).points[0]
+    return q if np.isfinite(q).all() else p.copy()
+
+
+def crease_end(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotation: np.ndarray, side: int, *,
+               reach_mm: float = 8.0, keep: float = 0.7, sigma_mm: float = 1.0, band_mm: float = 1.0,
+               pixels_per_mm: float = 8.0) -> np.ndarray:
+    """Where the crease through ``point`` ends, followed sideways: the cheilion as the lateral end of the lip line.
+
+    Seen along ``rotation``, the crease is the ridge of :func:`anatoface.detect.shade.cavity` (sigma
+    ``sigma_mm``): it is picked up at the deepest pixel within 2 mm above or below ``point`` and followed
+    column by column towards ``side`` (each column's deepest pixel within ``band_mm`` of the last) while it
+    stays at least ``keep`` times as deep as where it was picked up, at most ``reach_mm``.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    point : (3,) float64, mm
+        The detected point (a mouth corner).
+    rotation : (3, 3) float64
+        Rows right, up and towards the viewer (the face's frame).
+    side : {-1, 1}
+        Follow the crease towards ``-right`` or ``+right`` (``+1`` for the subject's left corner in the
+        face's frame, whose right axis points to the subject's left).
+    reach_mm, keep, sigma_mm, band_mm, pixels_per_mm : float
+        As above; ``keep`` in (0, 1).
+
+    Returns
+    -------
+    (3,) float64, mm
+        The crease's last point; ``point`` itself where no crease passes within 2 mm of it.
+
+    Raises
+    ------
+    InputError
+        A non-finite point, a ``side`` other than -1 or 1, a ``keep`` outside (0, 1), a non-positive length.
+
+    Examples
+    --------
+    >>> x, y = np.meshgrid(np.linspace(-15, 15, 61), np.linspace(-10, 10, 41))
+    >>> z = -1.0 * np.exp(-y ** 2 / 0.5) * (np.abs(x) < 6.0)                   # a groove from x = -6 to 6
+    >>> v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    >>> i = np.arange(61 * 41).reshape(41, 61)
+    >>> f = np.concatenate([np.column_stack([i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()]),
+    ...                     np.column_stack([i[:-1, :-1].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()])])
+    >>> bool(5.0 < crease_end(v, f, np.array([2.0, 0.5, 0.0]), np.eye(3), 1)[0] < 6.5)
+    True
+    """
+    p = np.asarray(point, dtype=np.float64)
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise InputError(f"`point` should be a finite (3,) point, got {np.asarray(point).tolist()}")
+    if side not in (-1, 1):
+        raise InputError(f"`side` should be -1 or 1, got {side!r}")
+    if not (0.0 < keep < 1.0):
+        raise InputError(f"`keep` should be in (0, 1), got {keep!r}")
+    for name, val in (("reach_mm", reach_mm), ("sigma_mm", sigma_mm), ("band_mm", band_mm),
+                      ("pixels_per_mm", pixels_per_mm)):
+        if not (np.isfinite(val) and val > 0):
+            raise InputError(f"`{name}` should be > 0, got {val!r}")
+    size = max(16, int(np.ceil(2.0 * (reach_mm + 3.0 * sigma_mm) * pixels_per_mm)) + 2)
+    cam = Camera(rotation, p, pixels_per_mm, size)
+    faces, buf = _window(vertices, np.asarray(faces, dtype=np.int64), cam)
+    c = np.where(buf.mask, cavity(buf, sigma_mm), -np.inf)
+    col = row = size // 2
+    w, b = max(1, round(2.0 * pixels_per_mm)), max(1, round(band_mm * pixels_per_mm))
+
+    def deepest(r: int, half: int, k: int) -> tuple[int, float]:
+        lo, hi = max(0, r - half), min(size, r + half + 1)
+        j = lo + int(np.argmax(c[lo:hi, k]))
+        return j, float(c[j, k])
+
+    row, start = deepest(row, w, col)
+    if not start > 0:
+        return p.copy()
+    last = (row, col)
+    for step in range(1, int(reach_mm * pixels_per_mm) + 1):
+        k = col + side * step
+        if not 0 <= k < size:
+            break
+        j, depth = deepest(last[0], b, k)
+        if not depth >= keep * start:
+            break
+        last = (j, k)
+    q = lift_points(np.array([[last[1] + 0.5, last[0] + 0.5]]), buf, vertices, faces).points[0]
+    return q if np.isfinite(q).all() else p.copy()
