@@ -64,3 +64,27 @@ def test_a_command_runs_with_only_its_module_imported(name):
                        env={**os.environ, "COLUMNS": "100"})
     assert r.returncode == 0, r.stderr
     assert f"Usage: anatoface {name}" in r.stdout
+
+
+@pytest.mark.parametrize("env, expected", [({}, "1"), ({"OPENBLAS_NUM_THREADS": "2"}, "2"),
+                                           ({"OMP_NUM_THREADS": "2"}, None)])
+def test_blas_runs_single_threaded_unless_chosen(env, expected):
+    """The command line sets ``OPENBLAS_NUM_THREADS=1`` before numpy loads, unless a thread count was chosen."""
+    base = {k: v for k, v in os.environ.items()
+            if k not in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")}
+    code = ("import os\nfrom anatoface.cli import _run\nrc = _run(['reconstruct', '--help'])\n"
+            "print(rc, os.environ.get('OPENBLAS_NUM_THREADS'))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env={**base, **env})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == f"0 {expected}"
+
+
+def test_blas_threads_are_left_alone_once_numpy_is_loaded(monkeypatch):
+    """Embedded use (numpy already imported): too late for OpenBLAS, so nothing is set."""
+    from anatoface.cli import single_threaded_blas
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    import numpy  # noqa: F401
+
+    assert single_threaded_blas() is False
+    assert "OPENBLAS_NUM_THREADS" not in os.environ

@@ -279,9 +279,30 @@ def started() -> float:
     return time.perf_counter() if t is None else t
 
 
+#: the environment variables OpenBLAS takes its thread count from, in its order
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
+
+
+def single_threaded_blas() -> bool:
+    """Run numpy's and scipy's OpenBLAS on one thread in this process (and its children), unless
+    the user chose a thread count; True when it was set here.
+
+    The commands' dense algebra is small (a skull warp of 800 centres, 3-column products), and a
+    second BLAS thread that waits for work spins: on 2 cores shared with other processes it more
+    than doubled the warp's CPU and wall time (``benchmarks/results_speed.md``). OpenBLAS reads
+    the variable when it loads, so this only acts before numpy is first imported; set
+    ``OPENBLAS_NUM_THREADS`` to choose another count.
+    """
+    if "numpy" in sys.modules or any(v in os.environ for v in BLAS_THREAD_VARIABLES):
+        return False
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    return True
+
+
 def _run(argv: list[str] | None) -> int:
     global _STARTED
     _STARTED = time.perf_counter()
+    single_threaded_blas()
     args = sys.argv[1:] if argv is None else list(argv)
     run_app = _app_for(args)
     if run_app is app:  # (the listing prints help only: no library warnings, no outputs to clean up)

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import itertools
 from typing import Literal
 
 import numpy as np
@@ -318,13 +319,15 @@ class MeshRayCaster:
             idx = np.arange(lo, min(n, lo + rays_per_chunk))
             pts = (o[idx, None, :] + s[None, :, None] * d[idx, None, :]).reshape(-1, 3)
             near = self.tree.query_ball_point(pts, self.radius + 0.5 * step, workers=-1)
-            lens = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
-            if lens.sum() == 0:
+            # the lists flattened in C (map, chain), not element by element in Python
+            lens = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+            total = int(lens.sum())
+            if total == 0:
                 continue
             ray_of_pt = np.repeat(idx, ns)
             pt_of_pair = np.repeat(np.arange(len(pts)), lens)
             rr = ray_of_pt[pt_of_pair]
-            smp = np.concatenate([np.asarray(x, dtype=np.int64) for x in near if len(x)])
+            smp = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=total)
             # keep samples whose own (sub-)triangle reaches the stretch of ray around the point
             close = (np.linalg.norm(self.samples[smp] - pts[pt_of_pair], axis=1)
                      <= self.sample_radius[smp] + 0.5 * step)
