@@ -52,6 +52,7 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+import qdldl as _qdldl
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
@@ -463,6 +464,13 @@ def _smoother(skull_faces: np.ndarray, nv: int, weights: np.ndarray, params: Cle
     a.data[:] = 1.0
     lap = sp.diags(np.asarray(a.sum(axis=1)).ravel()) - a
     m = sp.diags(weights + params.decay) + params.smoothing * lap
+    if params.decay > 0:  # symmetric positive definite: qdldl's LDLᵀ, half SuperLU's CPU on the skull
+        try:
+            solver = _qdldl.Solver(sp.triu(m, format="csc"), upper=True)
+        except Exception as exc:  # a zero pivot in floating point: SuperLU, as before
+            log.debug("qdldl failed on the skull smoother (%s); using SuperLU", exc)
+        else:
+            return lambda rhs: solver.solve(np.ascontiguousarray(rhs, dtype=np.float64))
     return spla.factorized(m.tocsc())
 
 
