@@ -134,7 +134,8 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
             return (np.asarray(p) - centre) @ rot.T
         if skull_vertices is not None and skull_faces is not None:
             polys, rgba = _shaded_polys(skull_vertices - centre, skull_faces, rot, (0.93, 0.89, 0.80), 1.0)
-            ax.add_collection(PolyCollection(polys, facecolors=rgba, edgecolors="none"))
+            # autolim=False: the limits are set below (without measuring every triangle's extent)
+            ax.add_collection(PolyCollection(polys, facecolors=rgba, edgecolors="none"), autolim=False)
         for kind in ("sheet", "linear", "sphincter"):
             segs = [proj(seg)[:, :2] for seg in lines[kind]["segments"]] if kind in lines else []
             if segs:
@@ -142,7 +143,7 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
                                                  label=kind))
         polys, rgba = _shaded_polys(skin_vertices - centre, skin_faces, rot, (0.96, 0.78, 0.68),
                                     0.10 if (skull_vertices is not None or lines) else 1.0)
-        ax.add_collection(PolyCollection(polys, facecolors=rgba, edgecolors="none"))
+        ax.add_collection(PolyCollection(polys, facecolors=rgba, edgecolors="none"), autolim=False)
         if landmarks:
             pts = np.array([proj(p) for p in landmarks.values()])
             ax.scatter(pts[:, 0], pts[:, 1], s=14, c="#1f77b4", zorder=5, edgecolors="white",

@@ -179,8 +179,9 @@ def draw_panel(ax, vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray
     colours = check_theme(theme)
     ax.set_facecolor(colours["background"])
     polys, col = shaded_polygons(vertices, faces, face_rgb, basis)
+    # autolim=False: the limits are set below, so matplotlib need not measure the triangles' extent
     ax.add_collection(PolyCollection(polys, facecolors=col, edgecolors=col, linewidths=0.3,
-                                     antialiaseds=False, rasterized=True))
+                                     antialiaseds=False, rasterized=True), autolim=False)
     xy = (vertices if frame is None else frame) @ basis[:2].T
     lo, hi = xy.min(0), xy.max(0)
     margin = pad * (hi - lo).max()
