@@ -335,7 +335,7 @@ class MeshRayCaster:
             if len(rr) == 0:
                 continue
             # drop duplicate (ray, triangle) pairs from overlapping sample balls
-            dedup = sp.csr_matrix((np.ones(len(rr), dtype=np.int8), (rr - lo, ff)),
+            dedup = sp.csr_matrix((np.ones(len(rr), dtype=np.int32), (rr - lo, ff)),  # int8 could wrap to 0 at 256
                                   shape=(len(idx), len(self.faces)))
             dedup.sum_duplicates()
             r_loc, ff = dedup.nonzero()
