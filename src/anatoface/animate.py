@@ -110,6 +110,17 @@ JAW_ALIASES = {"jaw_open": JAW}
 MIRROR_TOL_MM = 0.1
 #: share of the volume term's rest stiffness ``2 c g gᵀ`` put on each coordinate of the isotropic preconditioner
 _VOL_PRECOND = 1.0 / 3.0   # measured: 2/3, 1 and 2 need 5-45 % more CG iterations on the presets
+#: the lid tightener's (AU7) draw toward the medial canthus, relative to its lift: the lower lid's palpebral
+#: fibres run in an arc between the medial and lateral palpebral ligaments, and shortening mostly straightens
+#: and lifts the lid (1.0 before issue 30; 0.5 measured against ICT-FaceKit's eyeSquint: cosine 0.738 -> 0.756)
+_LID_TIGHTENER_MEDIAL = 0.5
+#: the cheek raiser's (AU6) region (:meth:`Animator._orbital_lower`), in units of the ring's half-axes: its
+#: centre moved laterally by 0.4, its width 1.2, faded out medial of -0.3 (the skin over the nose, tethered to
+#: the frontal process of the maxilla, does not rise) and 4 times as tall as the ring below it (the malar fat
+#: pad and the cheek skin down to the nasolabial fold rise with the orbital fibres)
+_CHEEK_REGION = (0.4, 1.2, -0.3, 4.0)
+#: outward share of the cheek raiser's pull (the bunched malar tissue bulges forward; ``muscle_bulge`` elsewhere)
+_CHEEK_BULGE = 0.6
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -994,7 +1005,8 @@ class Animator:
                 medial /= max(np.linalg.norm(medial), 1e-12)
                 fl = self.fields[self.controls.index(f"{ring}:inner")]
                 below = (x0[fl.index] - fs.centre) @ up < 0
-                lower = [("palpebral_lower", fl.index[below], fl.weight[below], p.lid_tightener_force_mN, 1.0)]
+                lower = [("palpebral_lower", fl.index[below], fl.weight[below], p.lid_tightener_force_mN,
+                          _LID_TIGHTENER_MEDIAL)]
                 m = self.muscles[ring]
                 if isinstance(m, SphincterMuscle):
                     lower.append(("orbital_lower", *self._orbital_lower(m, up), p.cheek_raiser_force_mN, 0.0))
@@ -1002,7 +1014,8 @@ class Animator:
                     dirs = np.tile(up + med * medial, (len(ib), 1))
                     dirs -= np.einsum("ij,ij->i", dirs, nrm[ib])[:, None] * nrm[ib]
                     dirs /= np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-12)
-                    out.append(field(f"{ring}:{name}", ib, wb, dirs + p.muscle_bulge * nrm[ib], force))
+                    bulge = _CHEEK_BULGE if name == "orbital_lower" else p.muscle_bulge
+                    out.append(field(f"{ring}:{name}", ib, wb, dirs + bulge * nrm[ib], force))
         lips = self.fissures.get("lips")
         if lips is not None and fwd is not None and "orbicularis_oris:inner" in self.controls:
             fld = self.fields[self.controls.index("orbicularis_oris:inner")]
@@ -1037,9 +1050,13 @@ class Animator:
         """The lower orbital fibres of orbicularis oculi with the cheek tissue they lift: vertices and weights.
 
         Below the ring's centre, outside its palpebral part (elliptical radius over 0.5 of the
-        ring), on an ellipse twice as tall as the ring below it: the orbital part spreads over the
+        ring), on an ellipse below the ring (:data:`_CHEEK_REGION`: centred lateral of the eye, 4
+        times as tall as the ring, faded out over the nose): the orbital part spreads over the
         zygoma and the maxilla, and the suborbicularis and malar fat pads bound to its deep
-        surface rise with it.
+        surface, with the cheek skin down to the nasolabial fold, rise with it (Ekman, Friesen &
+        Hager 2002: AU6 lifts the infraorbital triangle and the cheek). Before issue 30 the
+        ellipse was centred on the ring and twice as tall, and lifted the side of the nose
+        (cosine with ICT-FaceKit's cheekSquint 0.59; 0.70 now, ``bench_animation.py --only AU6``).
         """
         x0 = self.rest
         nrm = m.normal
@@ -1051,9 +1068,11 @@ class Animator:
         rel = x0 - m.centre
         u, v, h = rel @ au, rel @ av, rel @ nrm
         rho = np.sqrt((u / m.semi_u_mm) ** 2 + (v / m.semi_v_mm) ** 2)
-        tall = np.sqrt((u / m.semi_u_mm) ** 2 + (v / (2.0 * m.semi_v_mm)) ** 2)
+        shift, wide, medial, tall_v = _CHEEK_REGION
+        tall = np.sqrt(((u - shift * m.semi_u_mm) / (wide * m.semi_u_mm)) ** 2 + (v / (tall_v * m.semi_v_mm)) ** 2)
         w = (np.cos(np.minimum(tall, 1.0) * np.pi / 2) * _smoothstep((rho - 0.8) / 0.4)
-             * np.exp(-0.5 * (h / max(m.semi_u_mm, m.semi_v_mm)) ** 2) * (v < 0) * (tall < 1))
+             * np.exp(-0.5 * (h / max(m.semi_u_mm, m.semi_v_mm)) ** 2) * (v < 0) * (tall < 1)
+             * _smoothstep((u / m.semi_u_mm - medial) / 0.5))
         idx = np.flatnonzero(w > 1e-6)
         return idx, w[idx]
 
