@@ -121,6 +121,14 @@ _LID_TIGHTENER_MEDIAL = 0.5
 _CHEEK_REGION = (0.4, 1.2, -0.3, 4.0)
 #: outward share of the cheek raiser's pull (the bunched malar tissue bulges forward; ``muscle_bulge`` elsewhere)
 _CHEEK_BULGE = 0.6
+#: the lip suck's (AU28) roll axis: through a pivot this far (mm) from the mouth's centre toward the lip (up for
+#: the upper lip, down for the lower) and forward, about where the incisal edges lie behind the red lip; measured
+#: against ICT-FaceKit's mouthRollLower / Upper (cosine 0.626 / 0.658 with the pull of issue 30's first version,
+#: 0.716 / 0.726 with the roll)
+_LIP_ROLL_PIVOT = (10.0, 8.0)
+#: the lip suck's lift of the rolled lip toward the fissure, relative to the roll, and the largest weight of the
+#: roll's growth with the distance from its axis (in pivot distances)
+_LIP_ROLL_LIFT, _LIP_ROLL_REACH = 0.2, 2.0
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -248,8 +256,9 @@ class AnimParams:
     lip_suck_force_mN : float
         Pull of orbicularis oris' lip-suck parts (AU28) at activation 1, per lip (mN).
     lip_suck_rings : int
-        The lip suck acts within this many edge hops of the lip's margin: at the margin the lip
-        is drawn straight back into the mouth, at the last ring toward the fissure.
+        The lip suck acts within this many edge hops of the lip's margin: the lip rolls in about
+        a transverse axis behind it (the margin back into the mouth, the skin beyond it toward
+        the fissure and forward), the pull fading toward the last ring.
     margin_stiffness : float
         Contact between the lip margins and between the eyelid margins (mN/mm per margin
         pair): a one-sided spring on the gap of every pair (:mod:`anatoface.prototype.margins`)
@@ -368,8 +377,8 @@ class AnimParams:
     lip_funnel_outward: float = 0.5
     lip_press_force_mN: float = 60.0
     lip_press_upper_share: float = 0.2
-    lip_suck_force_mN: float = 120.0
-    lip_suck_rings: int = 6
+    lip_suck_force_mN: float = 200.0
+    lip_suck_rings: int = 14
     margin_stiffness: float = 50.0
     margin_clearance_mm: float = 0.2
     max_iterations: int = 12
@@ -938,8 +947,9 @@ class Animator:
         * ``orbicularis_oris:press`` (AU24; pars marginalis): the lips pressed toward the fissure,
           the lower lip most (``lip_press_upper_share``);
         * ``orbicularis_oris:suck_upper`` and ``:suck_lower`` (AU28 lip suck; pars marginalis): the
-          lip rolled in over the teeth, its red margin drawn back into the mouth, the skin beyond it
-          toward the fissure (``lip_suck_rings``).
+          lip rolled in over the teeth about a transverse axis behind it (:data:`_LIP_ROLL_PIVOT`),
+          its red margin back into the mouth, the skin beyond it toward the fissure and forward
+          (``lip_suck_rings``).
 
         Each pulls with a fixed direction per vertex (a pull point far along it), over the lid
         (within ``lid_rings`` edge hops of its margin, weight falling linearly) or the lips (the
@@ -1032,18 +1042,30 @@ class Animator:
             lower = (rel @ up) < 0
             out.append(field("orbicularis_oris:press", idx, w * np.where(lower, 1.0, p.lip_press_upper_share), -turn,
                              p.lip_press_force_mN))
-            # lip suck: each lip's red margin drawn back into the mouth over the teeth, the skin beyond it
-            # toward the fissure, so the lip rolls in about its margin (a pull of the margin toward the
-            # fissure would push the other lip away through the margin contact)
+            # lip suck: each lip rolled in over the incisors' edges, about a transverse axis through a pivot
+            # behind it (_LIP_ROLL_PIVOT): the red margin goes back into the mouth, the lip's skin surface
+            # turns toward the fissure and the skin beyond it (the chin's for the lower lip) follows forward,
+            # with a little lift toward the fissure (_LIP_ROLL_LIFT); the pull grows with the distance from
+            # the axis as a roll's does (capped at _LIP_ROLL_REACH pivot distances) and fades with the edge
+            # hops from the margin (``lip_suck_rings``). A pull of the margin toward the fissure would push
+            # the other lip away through the margin contact.
             rel_up = (x0 - lips.centre) @ up
+            side = np.cross(fwd, up)
+            pu, pf = _LIP_ROLL_PIVOT
             for upper, name in ((True, "suck_upper"), (False, "suck_lower")):
                 margin = np.unique(np.r_[lips.vertex[lips.upper == upper], lips.opposite[lips.upper != upper].ravel()])
                 hops = hop_distance(adj, margin, limit=p.lip_suck_rings)
                 sgn = 1.0 if upper else -1.0
                 ib = np.flatnonzero(np.isfinite(hops) & (sgn * rel_up > -0.5))
-                sh = (hops[ib] / (p.lip_suck_rings + 1.0))[:, None]
-                dirs = (1.0 - sh) * -fwd - sh * sgn * up
-                out.append(field(f"orbicularis_oris:{name}", ib, 1.0 - sh[:, 0], dirs, p.lip_suck_force_mN))
+                sh = hops[ib] / (p.lip_suck_rings + 1.0)
+                pivot = lips.centre + sgn * pu * up + pf * fwd
+                tang = np.cross(side, x0[ib] - pivot)
+                if np.cross(side, -sgn * up) @ fwd > 0:     # the margin, on the fissure's side of the pivot, goes back
+                    tang = -tang
+                arm = np.linalg.norm(tang, axis=1)
+                dirs = tang / np.maximum(arm, 1e-9)[:, None] - _LIP_ROLL_LIFT * sgn * up
+                w = np.sqrt(1.0 - sh) * np.clip(arm / pu, 0.0, _LIP_ROLL_REACH)
+                out.append(field(f"orbicularis_oris:{name}", ib, w, dirs, p.lip_suck_force_mN))
         return out
 
     def _orbital_lower(self, m: SphincterMuscle, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
