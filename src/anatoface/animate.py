@@ -251,8 +251,9 @@ class AnimParams:
     lip_press_upper_share : float
         Weight of the upper lip in the press, in [0, 1], the lower lip's being 1 (the upper lip
         is tethered to the maxilla; the lower one, on the mobile soft tissue over the mandible,
-        travels most: ICT-FaceKit's mouthPress raises the lower lip by 3 mm and moves the upper
-        one by less than 1 mm).
+        travels most: ICT-FaceKit's mouthPress raises the lower lip by 2-3 mm and lowers the upper
+        one by about 1 mm). Set with the lips told apart by their nearer margin (issue 30; before,
+        the front of the lower lip counted as upper lip and the share was 0.2, the force 60 mN).
     lip_suck_force_mN : float
         Pull of orbicularis oris' lip-suck parts (AU28) at activation 1, per lip (mN).
     lip_suck_rings : int
@@ -375,8 +376,8 @@ class AnimParams:
     lip_funnel_force_mN: float = 200.0
     lip_pucker_inward: float = 0.6
     lip_funnel_outward: float = 0.5
-    lip_press_force_mN: float = 60.0
-    lip_press_upper_share: float = 0.2
+    lip_press_force_mN: float = 40.0
+    lip_press_upper_share: float = 0.6
     lip_suck_force_mN: float = 200.0
     lip_suck_rings: int = 14
     margin_stiffness: float = 50.0
@@ -1036,10 +1037,14 @@ class Animator:
             radial /= np.maximum(np.linalg.norm(radial, axis=1, keepdims=True), 1e-9)
             out.append(field("orbicularis_oris:pucker", idx, w, fwd - p.lip_pucker_inward * radial,
                              p.lip_pucker_force_mN))
-            turn = np.sign(rel @ up)[:, None] * up
+            # which lip a vertex belongs to: the nearer margin in edge hops (the side of a plane through the
+            # mouth's centre, set back at the corners, put the front of the lower lip with the upper one)
+            hop_up, hop_low = (hop_distance(adj, np.unique(lips.vertex[lips.upper == u]))[idx] for u in (True, False))
+            on_up = np.where(np.isfinite(hop_up) | np.isfinite(hop_low), hop_up <= hop_low, (rel @ up) >= 0)
+            turn = np.where(on_up, 1.0, -1.0)[:, None] * up
             out.append(field("orbicularis_oris:funnel", idx, w, fwd + p.lip_funnel_outward * turn,
                              p.lip_funnel_force_mN))
-            lower = (rel @ up) < 0
+            lower = ~on_up
             out.append(field("orbicularis_oris:press", idx, w * np.where(lower, 1.0, p.lip_press_upper_share), -turn,
                              p.lip_press_force_mN))
             # lip suck: each lip rolled in over the incisors' edges, about a transverse axis through a pivot
