@@ -128,3 +128,50 @@ def test_press_raises_the_lower_lip_and_lid_tightener_the_lower_lid(proto_anim):
         assert d[low, 1].mean() > 0.5, k                      # the lower lid rises ...
         assert abs(d[up, 1].mean()) < d[low, 1].mean(), k     # ... more than the upper lid moves
         assert fissure_gaps(fs, x).min() >= 0, k
+
+
+def test_buccinator_in_the_muscles_and_the_facs_table(prototype):
+    """The buccinator arises behind the lip corner (alveolar processes at the molars) and is AU14's muscle."""
+    for side in ("R", "L"):
+        m = prototype.muscles[f"buccinator_{side}"]
+        ins = m.fibre.insertion.position(prototype.skin.vertices, prototype.skin.faces)
+        cheilion = prototype.skin.vertices[prototype.landmarks[f"cheilion_{side}"]]
+        assert np.linalg.norm(ins - cheilion) < 8.0                     # at the modiolus
+        assert ins[2] - m.fibre.attachment[2] > 15.0                   # its origin lies well behind it
+    au14 = activations_from_aus({"AU14": 1.0})
+    assert au14["buccinator_R"] == au14["buccinator_L"] == 1.0
+    assert "risorius_R" not in au14
+
+
+def test_buccinator_pulls_the_lip_corner_back(proto_anim, prototype):
+    d = proto_anim.displacement({"buccinator_R": 1.0, "buccinator_L": 1.0})
+    for side, lateral in (("R", -1.0), ("L", 1.0)):
+        c = d[prototype.landmarks[f"cheilion_{side}"]]
+        assert c[2] < -2.5, side                                        # backward, toward the molars
+        assert -c[2] > 3.0 * abs(c[1]), side                            # ... more than up or down
+        assert c[0] * lateral > 0, side                                 # and outward, not across the midline
+
+
+def test_cheek_raiser_lifts_the_cheek_not_the_nose(proto_anim, prototype):
+    """AU6 raises the cheek below the outer eye and bulges it forward; the nose barely moves."""
+    x0 = proto_anim.rest
+    d = _pose(proto_anim, {"AU6": 1.0}, 0.6) - x0
+    lm = prototype.landmarks
+    cheek = int(np.argmin(np.linalg.norm(x0 - (x0[lm["exocanthion_R"]] + [0.0, -20.0, 5.0]), axis=1)))
+    assert d[cheek, 1] > 2.0 and d[cheek, 2] > 1.0
+    assert d[lm["pronasale"], 1] < 0.2 * d[cheek, 1]
+
+
+def test_funnel_turns_both_lips_out(proto_anim):
+    """AU22: both lips forward, the upper one up and the lower one down (each away from the fissure)."""
+    lips = proto_anim.fissures["lips"]
+    d = _pose(proto_anim, {"AU22": 1.0}, 1.0) - proto_anim.rest
+    lower, upper = d[np.unique(lips.vertex[~lips.upper])].mean(axis=0), d[np.unique(lips.vertex[lips.upper])].mean(axis=0)
+    assert lower[2] > 3.0 and upper[2] > 3.0
+    assert lower[1] < -1.0 and upper[1] > 0.5
+
+
+def test_lower_lip_suck_rolls_the_chin_skin_up(proto_anim, prototype):
+    """AU28 (bottom lip): the lip rolls in about its incisal edge, so the skin below it rises."""
+    d = _pose(proto_anim, {"AU28B": 1.0}, 1.0) - proto_anim.rest
+    assert d[prototype.landmarks["sublabiale"], 1] > 2.0
