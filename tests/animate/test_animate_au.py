@@ -166,7 +166,8 @@ def test_funnel_turns_both_lips_out(proto_anim):
     """AU22: both lips forward, the upper one up and the lower one down (each away from the fissure)."""
     lips = proto_anim.fissures["lips"]
     d = _pose(proto_anim, {"AU22": 1.0}, 1.0) - proto_anim.rest
-    lower, upper = d[np.unique(lips.vertex[~lips.upper])].mean(axis=0), d[np.unique(lips.vertex[lips.upper])].mean(axis=0)
+    lower = d[np.unique(lips.vertex[~lips.upper])].mean(axis=0)
+    upper = d[np.unique(lips.vertex[lips.upper])].mean(axis=0)
     assert lower[2] > 3.0 and upper[2] > 3.0
     assert lower[1] < -1.0 and upper[1] > 0.5
 
