@@ -110,6 +110,25 @@ JAW_ALIASES = {"jaw_open": JAW}
 MIRROR_TOL_MM = 0.1
 #: share of the volume term's rest stiffness ``2 c g gᵀ`` put on each coordinate of the isotropic preconditioner
 _VOL_PRECOND = 1.0 / 3.0   # measured: 2/3, 1 and 2 need 5-45 % more CG iterations on the presets
+#: the lid tightener's (AU7) draw toward the medial canthus, relative to its lift: the lower lid's palpebral
+#: fibres run in an arc between the medial and lateral palpebral ligaments, and shortening mostly straightens
+#: and lifts the lid (1.0 before issue 30; 0.5 measured against ICT-FaceKit's eyeSquint: cosine 0.738 -> 0.756)
+_LID_TIGHTENER_MEDIAL = 0.5
+#: the cheek raiser's (AU6) region (:meth:`Animator._orbital_lower`), in units of the ring's half-axes: its
+#: centre moved laterally by 0.4, its width 1.2, faded out medial of -0.3 (the skin over the nose, tethered to
+#: the frontal process of the maxilla, does not rise) and 4 times as tall as the ring below it (the malar fat
+#: pad and the cheek skin down to the nasolabial fold rise with the orbital fibres)
+_CHEEK_REGION = (0.4, 1.2, -0.3, 4.0)
+#: outward share of the cheek raiser's pull (the bunched malar tissue bulges forward; ``muscle_bulge`` elsewhere)
+_CHEEK_BULGE = 0.6
+#: the lip suck's (AU28) roll axis: through a pivot this far (mm) from the mouth's centre toward the lip (up for
+#: the upper lip, down for the lower) and forward, about where the incisal edges lie behind the red lip; measured
+#: against ICT-FaceKit's mouthRollLower / Upper (cosine 0.626 / 0.658 with the pull of issue 30's first version,
+#: 0.716 / 0.726 with the roll)
+_LIP_ROLL_PIVOT = (10.0, 8.0)
+#: the lip suck's lift of the rolled lip toward the fissure, relative to the roll, and the largest weight of the
+#: roll's growth with the distance from its axis (in pivot distances)
+_LIP_ROLL_LIFT, _LIP_ROLL_REACH = 0.2, 2.0
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -232,13 +251,15 @@ class AnimParams:
     lip_press_upper_share : float
         Weight of the upper lip in the press, in [0, 1], the lower lip's being 1 (the upper lip
         is tethered to the maxilla; the lower one, on the mobile soft tissue over the mandible,
-        travels most: ICT-FaceKit's mouthPress raises the lower lip by 3 mm and moves the upper
-        one by less than 1 mm).
+        travels most: ICT-FaceKit's mouthPress raises the lower lip by 2-3 mm and lowers the upper
+        one by about 1 mm). Set with the lips told apart by their nearer margin (issue 30; before,
+        the front of the lower lip counted as upper lip and the share was 0.2, the force 60 mN).
     lip_suck_force_mN : float
         Pull of orbicularis oris' lip-suck parts (AU28) at activation 1, per lip (mN).
     lip_suck_rings : int
-        The lip suck acts within this many edge hops of the lip's margin: at the margin the lip
-        is drawn straight back into the mouth, at the last ring toward the fissure.
+        The lip suck acts within this many edge hops of the lip's margin: the lip rolls in about
+        a transverse axis behind it (the margin back into the mouth, the skin beyond it toward
+        the fissure and forward), the pull fading toward the last ring.
     margin_stiffness : float
         Contact between the lip margins and between the eyelid margins (mN/mm per margin
         pair): a one-sided spring on the gap of every pair (:mod:`anatoface.prototype.margins`)
@@ -355,10 +376,10 @@ class AnimParams:
     lip_funnel_force_mN: float = 200.0
     lip_pucker_inward: float = 0.6
     lip_funnel_outward: float = 0.5
-    lip_press_force_mN: float = 60.0
-    lip_press_upper_share: float = 0.2
-    lip_suck_force_mN: float = 120.0
-    lip_suck_rings: int = 6
+    lip_press_force_mN: float = 40.0
+    lip_press_upper_share: float = 0.6
+    lip_suck_force_mN: float = 200.0
+    lip_suck_rings: int = 14
     margin_stiffness: float = 50.0
     margin_clearance_mm: float = 0.2
     max_iterations: int = 12
@@ -927,8 +948,9 @@ class Animator:
         * ``orbicularis_oris:press`` (AU24; pars marginalis): the lips pressed toward the fissure,
           the lower lip most (``lip_press_upper_share``);
         * ``orbicularis_oris:suck_upper`` and ``:suck_lower`` (AU28 lip suck; pars marginalis): the
-          lip rolled in over the teeth, its red margin drawn back into the mouth, the skin beyond it
-          toward the fissure (``lip_suck_rings``).
+          lip rolled in over the teeth about a transverse axis behind it (:data:`_LIP_ROLL_PIVOT`),
+          its red margin back into the mouth, the skin beyond it toward the fissure and forward
+          (``lip_suck_rings``).
 
         Each pulls with a fixed direction per vertex (a pull point far along it), over the lid
         (within ``lid_rings`` edge hops of its margin, weight falling linearly) or the lips (the
@@ -994,7 +1016,8 @@ class Animator:
                 medial /= max(np.linalg.norm(medial), 1e-12)
                 fl = self.fields[self.controls.index(f"{ring}:inner")]
                 below = (x0[fl.index] - fs.centre) @ up < 0
-                lower = [("palpebral_lower", fl.index[below], fl.weight[below], p.lid_tightener_force_mN, 1.0)]
+                lower = [("palpebral_lower", fl.index[below], fl.weight[below], p.lid_tightener_force_mN,
+                          _LID_TIGHTENER_MEDIAL)]
                 m = self.muscles[ring]
                 if isinstance(m, SphincterMuscle):
                     lower.append(("orbital_lower", *self._orbital_lower(m, up), p.cheek_raiser_force_mN, 0.0))
@@ -1002,7 +1025,8 @@ class Animator:
                     dirs = np.tile(up + med * medial, (len(ib), 1))
                     dirs -= np.einsum("ij,ij->i", dirs, nrm[ib])[:, None] * nrm[ib]
                     dirs /= np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-12)
-                    out.append(field(f"{ring}:{name}", ib, wb, dirs + p.muscle_bulge * nrm[ib], force))
+                    bulge = _CHEEK_BULGE if name == "orbital_lower" else p.muscle_bulge
+                    out.append(field(f"{ring}:{name}", ib, wb, dirs + bulge * nrm[ib], force))
         lips = self.fissures.get("lips")
         if lips is not None and fwd is not None and "orbicularis_oris:inner" in self.controls:
             fld = self.fields[self.controls.index("orbicularis_oris:inner")]
@@ -1013,33 +1037,53 @@ class Animator:
             radial /= np.maximum(np.linalg.norm(radial, axis=1, keepdims=True), 1e-9)
             out.append(field("orbicularis_oris:pucker", idx, w, fwd - p.lip_pucker_inward * radial,
                              p.lip_pucker_force_mN))
-            turn = np.sign(rel @ up)[:, None] * up
+            # which lip a vertex belongs to: the nearer margin in edge hops (the side of a plane through the
+            # mouth's centre, set back at the corners, put the front of the lower lip with the upper one)
+            hop_up, hop_low = (hop_distance(adj, np.unique(lips.vertex[lips.upper == u]))[idx] for u in (True, False))
+            on_up = np.where(np.isfinite(hop_up) | np.isfinite(hop_low), hop_up <= hop_low, (rel @ up) >= 0)
+            turn = np.where(on_up, 1.0, -1.0)[:, None] * up
             out.append(field("orbicularis_oris:funnel", idx, w, fwd + p.lip_funnel_outward * turn,
                              p.lip_funnel_force_mN))
-            lower = (rel @ up) < 0
+            lower = ~on_up
             out.append(field("orbicularis_oris:press", idx, w * np.where(lower, 1.0, p.lip_press_upper_share), -turn,
                              p.lip_press_force_mN))
-            # lip suck: each lip's red margin drawn back into the mouth over the teeth, the skin beyond it
-            # toward the fissure, so the lip rolls in about its margin (a pull of the margin toward the
-            # fissure would push the other lip away through the margin contact)
+            # lip suck: each lip rolled in over the incisors' edges, about a transverse axis through a pivot
+            # behind it (_LIP_ROLL_PIVOT): the red margin goes back into the mouth, the lip's skin surface
+            # turns toward the fissure and the skin beyond it (the chin's for the lower lip) follows forward,
+            # with a little lift toward the fissure (_LIP_ROLL_LIFT); the pull grows with the distance from
+            # the axis as a roll's does (capped at _LIP_ROLL_REACH pivot distances) and fades with the edge
+            # hops from the margin (``lip_suck_rings``). A pull of the margin toward the fissure would push
+            # the other lip away through the margin contact.
             rel_up = (x0 - lips.centre) @ up
+            side = np.cross(fwd, up)
+            pu, pf = _LIP_ROLL_PIVOT
             for upper, name in ((True, "suck_upper"), (False, "suck_lower")):
                 margin = np.unique(np.r_[lips.vertex[lips.upper == upper], lips.opposite[lips.upper != upper].ravel()])
                 hops = hop_distance(adj, margin, limit=p.lip_suck_rings)
                 sgn = 1.0 if upper else -1.0
                 ib = np.flatnonzero(np.isfinite(hops) & (sgn * rel_up > -0.5))
-                sh = (hops[ib] / (p.lip_suck_rings + 1.0))[:, None]
-                dirs = (1.0 - sh) * -fwd - sh * sgn * up
-                out.append(field(f"orbicularis_oris:{name}", ib, 1.0 - sh[:, 0], dirs, p.lip_suck_force_mN))
+                sh = hops[ib] / (p.lip_suck_rings + 1.0)
+                pivot = lips.centre + sgn * pu * up + pf * fwd
+                tang = np.cross(side, x0[ib] - pivot)
+                if np.cross(side, -sgn * up) @ fwd > 0:     # the margin, on the fissure's side of the pivot, goes back
+                    tang = -tang
+                arm = np.linalg.norm(tang, axis=1)
+                dirs = tang / np.maximum(arm, 1e-9)[:, None] - _LIP_ROLL_LIFT * sgn * up
+                w = np.sqrt(1.0 - sh) * np.clip(arm / pu, 0.0, _LIP_ROLL_REACH)
+                out.append(field(f"orbicularis_oris:{name}", ib, w, dirs, p.lip_suck_force_mN))
         return out
 
     def _orbital_lower(self, m: SphincterMuscle, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The lower orbital fibres of orbicularis oculi with the cheek tissue they lift: vertices and weights.
 
         Below the ring's centre, outside its palpebral part (elliptical radius over 0.5 of the
-        ring), on an ellipse twice as tall as the ring below it: the orbital part spreads over the
+        ring), on an ellipse below the ring (:data:`_CHEEK_REGION`: centred lateral of the eye, 4
+        times as tall as the ring, faded out over the nose): the orbital part spreads over the
         zygoma and the maxilla, and the suborbicularis and malar fat pads bound to its deep
-        surface rise with it.
+        surface, with the cheek skin down to the nasolabial fold, rise with it (Ekman, Friesen &
+        Hager 2002: AU6 lifts the infraorbital triangle and the cheek). Before issue 30 the
+        ellipse was centred on the ring and twice as tall, and lifted the side of the nose
+        (cosine with ICT-FaceKit's cheekSquint 0.59; 0.70 now, ``bench_animation.py --only AU6``).
         """
         x0 = self.rest
         nrm = m.normal
@@ -1051,9 +1095,11 @@ class Animator:
         rel = x0 - m.centre
         u, v, h = rel @ au, rel @ av, rel @ nrm
         rho = np.sqrt((u / m.semi_u_mm) ** 2 + (v / m.semi_v_mm) ** 2)
-        tall = np.sqrt((u / m.semi_u_mm) ** 2 + (v / (2.0 * m.semi_v_mm)) ** 2)
+        shift, wide, medial, tall_v = _CHEEK_REGION
+        tall = np.sqrt(((u - shift * m.semi_u_mm) / (wide * m.semi_u_mm)) ** 2 + (v / (tall_v * m.semi_v_mm)) ** 2)
         w = (np.cos(np.minimum(tall, 1.0) * np.pi / 2) * _smoothstep((rho - 0.8) / 0.4)
-             * np.exp(-0.5 * (h / max(m.semi_u_mm, m.semi_v_mm)) ** 2) * (v < 0) * (tall < 1))
+             * np.exp(-0.5 * (h / max(m.semi_u_mm, m.semi_v_mm)) ** 2) * (v < 0) * (tall < 1)
+             * _smoothstep((u / m.semi_u_mm - medial) / 0.5))
         idx = np.flatnonzero(w > 1e-6)
         return idx, w[idx]
 
