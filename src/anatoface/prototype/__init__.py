@@ -223,7 +223,7 @@ def load_prototype_muscles() -> MuscleSet:
     Returns
     -------
     MuscleSet
-        28 muscles: 21 linear (10 pairs and procerus), 4 sheet (frontalis and
+        30 muscles: 23 linear (11 pairs and procerus), 4 sheet (frontalis and
         platysma, left and right), 3 sphincter (orbicularis oris, orbicularis oculi
         left and right).
 
