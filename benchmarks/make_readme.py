@@ -41,6 +41,7 @@ ORDER = [
     ("results_e2e.md", "End to end: whole-process reconstruct and batch vs MeshMonk (issue 31)"),
     ("results_speed.md", "Whole-process reconstruct on james against an earlier commit, stage by stage (issues 31 and 29)"),
     ("results_speed_parts.md", "The parts the speed work changed, old against new (issue 31)"),
+    ("results_pcg.md", "Skin-fit solves: refactorising against PCG on a kept factorisation (issue 31)"),
     ("results_texture.md", "Texture transfer by atlas size"),
     ("results_anthropometry.md", "Anthropometric measurements from reconstructions"),
     ("results_refactor_31.md", "The typed reconstruction stages give the same fits (issue 31)"),
