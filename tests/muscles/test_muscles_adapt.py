@@ -286,7 +286,7 @@ def test_vertices_outside_the_skin_are_pushed_under_it():
     back under it at the clearance; the other vertices do not move."""
     import trimesh
 
-    from anatoface.muscles.adapt import _push_outside_in
+    from anatoface.muscles.clearance import _push_outside_in
 
     skin = trimesh.creation.icosphere(3, radius=50.0)
     bone = np.asarray(trimesh.creation.icosphere(3, radius=45.0).vertices) * 1.0

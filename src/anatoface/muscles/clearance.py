@@ -59,6 +59,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..mesh import adjacency, boundary_vertices, check_mesh, face_normals, vertex_normals
+from ..mesh.closest import MeshClosestPoint
 from ..mesh.ray import MeshRayCaster
 
 log = logging.getLogger(__name__)
@@ -504,6 +505,94 @@ def _needs(st: _State, k: np.ndarray, kf: np.ndarray, c_v: np.ndarray, margin: f
     return need, want, int(short.sum()), int(bad.sum())
 
 
+class _SkinIndex:
+    """What :func:`_near_skin` needs of one skin, built once and shared by its calls.
+
+    Vertex normals, the largest radius of the triangles around each vertex, a tree of the
+    vertices, one of the boundary (eye, mouth, neck) vertices and the exact
+    :class:`anatoface.mesh.closest.MeshClosestPoint` search.
+    """
+
+    def __init__(self, skin_vertices: np.ndarray, faces: np.ndarray) -> None:
+        tri = skin_vertices[faces]
+        rad = np.linalg.norm(tri - tri.mean(axis=1)[:, None], axis=2).max(axis=1)
+        self.vrad = np.zeros(len(skin_vertices))
+        np.maximum.at(self.vrad, faces.ravel(), np.repeat(rad, 3))
+        self.vn = vertex_normals(skin_vertices, faces)
+        self.tree = cKDTree(skin_vertices)
+        bnd = boundary_vertices(faces, len(skin_vertices))
+        self.boundary_tree = cKDTree(skin_vertices[bnd]) if bnd.any() else None
+        # exact closest points; MeshClosestPoint subdivides the few stretched triangles of a
+        # fit so they do not widen every point's search
+        self.search = MeshClosestPoint(skin_vertices, faces)
+
+
+def _near_skin(points: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float,
+               index: _SkinIndex | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Exact closest skin points of the points that may be within ``clearance`` of the skin or outside it.
+
+    Candidates are found cheaply from the nearest skin *vertex* (distance within
+    ``clearance`` plus twice the largest radius of the triangles around it, or on
+    the outer side of its normal); only those get an exact closest-point search
+    (:class:`anatoface.mesh.closest.MeshClosestPoint`). Pass an ``index`` built on the same
+    skin to reuse it across calls.
+
+    Returns
+    -------
+    idx : (M,) int64
+        Candidate points.
+    signed : (M,) float64, mm
+        Signed distance, negative inside the skin (by the interpolated vertex normal).
+    closest, normal : (M, 3) float64
+    near_opening : (M,) bool
+        The closest point lies within 4 mm of a skin boundary (eye, mouth, neck),
+        where the normal side test is not reliable.
+    """
+    ix = index if index is not None else _SkinIndex(skin_vertices, faces)
+    d_nn, i_nn = ix.tree.query(points, workers=-1)
+    outer = np.einsum("ij,ij->i", points - skin_vertices[i_nn], ix.vn[i_nn]) > 0
+    cand = np.where(outer | (d_nn <= clearance + 2.0 * ix.vrad[i_nn]))[0]
+    empty = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool))
+    if len(cand) == 0:
+        return empty
+    p = points[cand]
+    q, d, fi, w = ix.search.query(p)
+    n = np.einsum("nk,nkj->nj", w, ix.vn[faces[fi]])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    sd = np.where(np.einsum("nj,nj->n", p - q, n) >= 0, d, -d)
+    near_open = np.zeros(len(p), dtype=bool)
+    if ix.boundary_tree is not None:
+        near_open = ix.boundary_tree.query(q, workers=-1)[0] < 4.0
+    return cand, sd, q, n, near_open
+
+
+def _push_outside_in(skull: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float,
+                     *, rounds: int = 8) -> tuple[np.ndarray, int]:
+    """Skull vertices outside the skin put ``clearance`` (mm) under their closest skin point.
+
+    Vertices whose closest point lies next to an opening (eyes, mouth, neck) are left, as
+    :func:`anatoface.muscles.adapt.skull_outside_skin` leaves them. A few rounds settle vertices in narrow places, where
+    one push brings a vertex near another part of the skin. Returns the skull and the number of
+    pushes.
+    """
+    index = _SkinIndex(skin_vertices, faces)
+    active = np.arange(len(skull))  # the skin is fixed: only moved vertices can change status
+    total = 0
+    for _ in range(rounds):
+        sub, sd, q, n, near = _near_skin(skull[active], skin_vertices, faces, clearance, index)
+        idx = active[sub]
+        bad = (~near) & (sd > 0.0)
+        if not bad.any():
+            break
+        total += int(bad.sum())
+        skull = skull.copy()
+        skull[idx[bad]] = q[bad] - clearance * n[bad]
+        active = idx[bad]
+    if total:
+        log.info("adapted skull: %d vertices outside the skin pushed under it", total)
+    return skull, total
+
+
 def enforce_clearance(skull_vertices: np.ndarray, skull_faces: np.ndarray, skin_vertices: np.ndarray,
                       skin_faces: np.ndarray, *, clearance_mm: float | np.ndarray | None = None,
                       reference_vertices: np.ndarray | None = None, skip_skin: np.ndarray | None = None,
@@ -587,7 +676,12 @@ def enforce_clearance(skull_vertices: np.ndarray, skull_faces: np.ndarray, skin_
     if targets:
         log.info("adapted skull: %d clearance targets over the rounds", targets)
     _, k, st = best
-    return k, st.summary(k, kf, ref, report_scale, params)
+    check = st.summary(k, kf, ref, report_scale, params)
+    if check.outside:  # a fitted skin folded round the bone: no smooth field clears it
+        k, moved = _push_outside_in(k, skin.v, skin.f, float(c_v.max()))
+        if moved:
+            check = _State(k, kf, skin, skip, params.max_ray_mm).summary(k, kf, ref, report_scale, params)
+    return k, check
 
 
 __all__ = ["ClearanceParams", "SkullCheck", "check_skull", "edge_stretch", "enforce_clearance", "failing_rays",
