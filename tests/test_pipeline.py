@@ -100,6 +100,10 @@ def test_slide_operators_use_the_fit_laplacian(prototype):
     assert abs(ops.stiffness - lap).max() == 0
     assert ops.basis.shape == (len(prototype.skin.vertices), len(prototype.slide_level.vertices))
     assert np.allclose(ops.basis @ np.ones(ops.basis.shape[1]), 1.0)  # barycentric rows
+    fine = _slide_operators(prototype, 0.0, "coarse")  # FinishParams.slide_basis
+    assert fine.basis.shape == (len(prototype.skin.vertices), len(prototype.coarse.vertices))
+    assert fine.basis.shape[1] > 2 * ops.basis.shape[1]
+    assert np.allclose(fine.basis @ np.ones(fine.basis.shape[1]), 1.0)
 
 
 def test_nostril_linings_take_data_when_asked(prototype):

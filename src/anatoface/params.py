@@ -216,6 +216,13 @@ class FinishParams:
                                                                   "on the displacement from the rest shape.")
     slide_bending: float = param(1.0, ge=0, help="Tangential relaxation: weight of the bending term against the "
                                                  "membrane (0: membrane alone).")
+    slide_basis: Literal["slide", "coarse"] = param(
+        "slide",
+        help="Tangential relaxation: the corrections it solves for, on the prototype's slide level (about 850 "
+             "vertices) or on its coarse level (about 3,100: a little more of the sliding freed, about twice the fit "
+             "time).")
+    slide_project: bool = param(False, help="Tangential relaxation: last, move the skin along the scan normal onto "
+                                            "the scan's tangent planes (the layout kept).")
     fill_unobserved: bool = param(True, help="Re-solve the skin without scan data as the smoothest extension of the "
                                              "data-attached displacement, so holes join the surface without a ridge.")
     unfold: bool = param(True, help="Last, turn back any triangle the fit turned over, by smoothing the "

@@ -105,3 +105,17 @@ def test_slide_parameters_are_validated():
         FitParams(slide_stiffness=0.0)
     with pytest.raises(InputError, match="slide_bending"):
         FitParams(slide_bending=-1.0)
+
+
+def test_the_projection_puts_a_stiffly_held_skin_back_on_the_scan_without_moving_its_layout():
+    model, scan, x, rest = _sheet_slid_along_its_plane()
+    c = rest[:, :2] - rest[:, :2].mean(axis=0)
+    bump = 0.8 * np.cos(c[:, 0] / 8.0) * np.cos(c[:, 1] / 8.0)
+    bumpy = SkinModel.from_mesh(rest + np.c_[0 * bump, 0 * bump, bump], model.faces)  # a rest shape off the plane
+    lifted = x + np.c_[0 * bump, 0 * bump, bump]
+    kw = dict(stiffness=50.0, iterations=1)  # a regulariser far stiffer than the data: it holds the bump
+    held, _ = _slide(bumpy, scan, lifted, _identity_basis(model.n_vertices), **kw)
+    put, _ = _slide(bumpy, scan, lifted, _identity_basis(model.n_vertices), project=True, **kw)
+    assert np.abs(held[:, 2]).max() > 0.5
+    assert np.abs(put[:, 2]).max() < 1e-9
+    assert np.abs(put[:, :2] - held[:, :2]).max() < 1e-9  # along the plane, nothing moved

@@ -52,13 +52,14 @@ def relax(base, rest: RestShape, x: np.ndarray, scan: ScanIndex, params: FitPara
     model = rest.model
     if timer.progress is not None:
         timer.progress("slide", 0, params.slide_iterations, {})
-    x, rep = slide(model, x, scan, slide_operators(base, params.slide_bending), stiffness=params.slide_stiffness,
+    x, rep = slide(model, x, scan, slide_operators(base, params.slide_bending, params.slide_basis),
+                   stiffness=params.slide_stiffness,
                    data_weight=params.alpha / params.h_norm * model.masses / rest.area_ref, features=rest.features,
                    feature_strength=params.beta / params.l_norm * params.fine_feature_scale,
                    iterations=params.slide_iterations, max_distance_mm=params.max_distance_mm,
                    max_angle_deg=params.max_angle_deg, huber_mm=params.huber_mm,
                    reject_boundary=params.reject_boundary, rim_tolerance_mm=params.rim_tolerance_mm,
-                   eligible=rest.eligible)
+                   eligible=rest.eligible, project=params.slide_project)
     timer.stop("slide", iterations=rep.iterations, seconds=rep.seconds, max_move_mm=rep.max_move_mm,
                rms_move_mm=rep.rms_move_mm)
     if timer.progress is not None:
@@ -67,12 +68,13 @@ def relax(base, rest: RestShape, x: np.ndarray, scan: ScanIndex, params: FitPara
 
 
 @functools.lru_cache(maxsize=4)
-def slide_operators(proto, bending: float) -> SlideOperators:
-    """The tangential relaxation's basis and regulariser for ``proto`` (topology only: built once)."""
-    level = proto.slide_level
-    basis = coarse_basis(level.faces, level.fine_face, level.fine_bary, len(level.vertices))
+def slide_operators(proto, bending: float, basis: str = "slide") -> SlideOperators:
+    """The tangential relaxation's basis (``proto``'s slide level or its coarse level) and regulariser (topology
+    only: built once)."""
+    level = proto.coarse if basis == "coarse" else proto.slide_level
+    u = coarse_basis(level.faces, level.fine_face, level.fine_bary, len(level.vertices))
     # the fit's uniform graph Laplacian depends on the topology only: the prototype's is every fit's
-    return SlideOperators(SkinModel.from_mesh(proto.skin.vertices, proto.skin.faces), basis, bending)
+    return SlideOperators(SkinModel.from_mesh(proto.skin.vertices, proto.skin.faces), u, bending)
 
 
 def finish(rest: RestShape, x: np.ndarray, scan: ScanIndex, faces: np.ndarray, adjacency, reference: np.ndarray,

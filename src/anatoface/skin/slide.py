@@ -142,7 +142,7 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
           data_weight: np.ndarray, features: Features | None, feature_strength: float,
           iterations: int, max_distance_mm: float, max_angle_deg: float, huber_mm: float,
           reject_boundary: bool = True, rim_tolerance_mm: float = 0.0,
-          eligible: np.ndarray | None = None) -> tuple[np.ndarray, SlideReport]:
+          eligible: np.ndarray | None = None, project: bool = False) -> tuple[np.ndarray, SlideReport]:
     """Relax the fitted skin's tangential layout against the point-to-plane data (see module docstring).
 
     Parameters
@@ -166,6 +166,10 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
         Correspondence updates (each one coarse solve).
     max_distance_mm, max_angle_deg, huber_mm, reject_boundary, rim_tolerance_mm, eligible
         Correspondence rejection, as in the fit.
+    project : bool
+        Last, move every vertex that found the scan along the scan normal onto its closest
+        point's tangent plane (the layout stays; a stiff regulariser on the coarse space may
+        have held the surface off the scan).
 
     Returns
     -------
@@ -207,6 +211,13 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
         if not np.isfinite(step).all():
             raise FitError("tangential relaxation produced non-finite positions", code="NON_CONVERGENCE")
         y = y + step
+    if project and n_it:
+        corr = model_to_scan(scan, y, model.normals(y), max_distance_mm=max_distance_mm,
+                             max_angle_deg=max_angle_deg, huber_mm=huber_mm, point_to_plane=True,
+                             reject_boundary=reject_boundary, rim_tolerance_mm=rim_tolerance_mm,
+                             eligible=eligible)
+        on = corr.weight > 0
+        y[on] += np.einsum("ij,ij->i", corr.normal[on], corr.target[on] - y[on])[:, None] * corr.normal[on]
     move = y - x
     m2 = np.einsum("ij,ij->i", move, move)
     return y, SlideReport(n_it, time.perf_counter() - t0, float(np.sqrt(m2.max(initial=0.0))),
