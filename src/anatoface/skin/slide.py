@@ -143,7 +143,7 @@ class SlideOperators:
 def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators, *, stiffness: float,
           data_weight: np.ndarray, features: Features | None, feature_strength: float,
           iterations: int, correspondence: CorrespondenceParams,
-          eligible: np.ndarray | None = None) -> tuple[np.ndarray, SlideReport]:
+          eligible: np.ndarray | None = None, project: bool = False) -> tuple[np.ndarray, SlideReport]:
     """Relax the fitted skin's tangential layout against the point-to-plane data (see module docstring).
 
     Parameters
@@ -169,6 +169,10 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
         Correspondence rejection and robust weights, as in the fit (always point-to-plane here).
     eligible : (V,) bool, optional
         Vertices that may take data, as in the fit.
+    project : bool
+        Last, move every vertex that found the scan along the scan normal onto its closest
+        point's tangent plane (the layout stays; a stiff regulariser on the coarse space may
+        have held the surface off the scan).
 
     Returns
     -------
@@ -208,6 +212,10 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
         if not np.isfinite(step).all():
             raise FitError("tangential relaxation produced non-finite positions", code="NON_CONVERGENCE")
         y = y + step
+    if project and n_it:
+        corr = model_to_scan(scan, y, model.normals(y), params=pairs, eligible=eligible)
+        on = corr.weight > 0
+        y[on] += np.einsum("ij,ij->i", corr.normal[on], corr.target[on] - y[on])[:, None] * corr.normal[on]
     move = y - x
     m2 = np.einsum("ij,ij->i", move, move)
     return y, SlideReport(n_it, time.perf_counter() - t0, float(np.sqrt(m2.max(initial=0.0))),
