@@ -129,6 +129,14 @@ _LIP_ROLL_PIVOT = (10.0, 8.0)
 #: the lip suck's lift of the rolled lip toward the fissure, relative to the roll, and the largest weight of the
 #: roll's growth with the distance from its axis (in pivot distances)
 _LIP_ROLL_LIFT, _LIP_ROLL_REACH = 0.2, 2.0
+#: muscles (by name without the side) whose pull keeps this share of its normal part instead of
+#: ``AnimParams.muscle_normal_share``: the buccinator is no mimetic muscle of the superficial fascia but lies
+#: deep, on the outer surface of the alveolar processes, against the teeth and the buccal mucosa (Standring 2016,
+#: ch. 30); its fibres run straight forward from the molars to the modiolus and draw the lip corner back against
+#: the dental arch, not along the curved skin. Measured against ICT-FaceKit's mouthDimple (AU14): along the skin
+#: the corner went 3.5 mm outward and 3.2 mm back (ICT 1.5 and 3.7), cosine 0.666; straight, 1.6 and 4.5,
+#: cosine 0.726 (``benchmarks/bench_animation.py --only AU14``)
+_DEEP_PULL = {"buccinator": 1.0}
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -826,7 +834,8 @@ class Animator:
         for m in muscles:
             fld = muscle_field(m, x0, f)
             if m.kind in ("linear", "sheet"):
-                fld = tangential_pull(fld, x0, nrm, params.muscle_normal_share)
+                base = m.name[:-2] if m.name.endswith(("_R", "_L")) else m.name
+                fld = tangential_pull(fld, x0, nrm, _DEEP_PULL.get(base, params.muscle_normal_share))
             total = float((fld.weight * self.areas[fld.index]).sum())
             if total <= 0:
                 log.warning("muscle %s acts on no skin vertex", m.name)

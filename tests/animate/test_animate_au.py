@@ -152,6 +152,16 @@ def test_buccinator_pulls_the_lip_corner_back(proto_anim, prototype):
         assert c[0] * lateral > 0, side                                 # and outward, not across the midline
 
 
+def test_buccinator_pulls_straight_back_against_the_teeth(proto_anim, prototype):
+    """The buccinator lies deep, on the alveolar processes: it draws the corner back along the dental arch
+    (more than twice as far back as outward), not along the skin's curve (which sent it 4.9 mm outward and
+    4.1 mm back)."""
+    d = proto_anim.displacement({"buccinator_R": 1.0, "buccinator_L": 1.0})
+    for side in ("R", "L"):
+        c = d[prototype.landmarks[f"cheilion_{side}"]]
+        assert -c[2] > 2.0 * abs(c[0]), side
+
+
 def test_cheek_raiser_lifts_the_cheek_not_the_nose(proto_anim, prototype):
     """AU6 raises the cheek below the outer eye and bulges it forward; the nose barely moves."""
     x0 = proto_anim.rest
