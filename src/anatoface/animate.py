@@ -124,8 +124,15 @@ _CHEEK_BULGE = 0.6
 #: the lip suck's (AU28) roll axis: through a pivot this far (mm) from the mouth's centre toward the lip (up for
 #: the upper lip, down for the lower) and forward, about where the incisal edges lie behind the red lip; measured
 #: against ICT-FaceKit's mouthRollLower / Upper (cosine 0.626 / 0.658 with the pull of issue 30's first version,
-#: 0.716 / 0.726 with the roll)
+#: 0.716 / 0.726 with the roll). The first value is the fallback of :data:`_LIP_ROLL_HEIGHT` where the skin lacks
+#: the landmarks
 _LIP_ROLL_PIVOT = (10.0, 8.0)
+#: the roll's pivot lies this share of the lip's own height from the mouth's centre (the upper lip's: stomion to
+#: subnasale; the lower lip's: stomion to sublabiale, the labiomental fold): each lip turns in about its own middle,
+#: so the taller upper lip (26.0 mm above the mouth opening's centre on the prototype; the lower 15.6 mm) rolls
+#: about a higher axis. With one 10 mm pivot for both: cosine 0.716 / 0.726 against ICT-FaceKit's mouthRollLower /
+#: Upper; at half the heights (7.8 / 13.0 mm on the prototype) 0.768 / 0.750 (``bench_animation.py --only AU28``)
+_LIP_ROLL_HEIGHT = 0.5
 #: the lip suck's lift of the rolled lip toward the fissure, relative to the roll, and the largest weight of the
 #: roll's growth with the distance from its axis (in pivot distances)
 _LIP_ROLL_LIFT, _LIP_ROLL_REACH = 0.2, 2.0
@@ -859,7 +866,7 @@ class Animator:
             self._margin_coef = np.concatenate([c for _, c in st])
         else:
             self._margin_verts, self._margin_coef = np.zeros((0, 3), np.int64), np.zeros((0, 3, 3))
-        for name, fld, stress, force in self._fissure_controls(adj):
+        for name, fld, stress, force in self._fissure_controls(adj, lms):
             self._add_control(name, fld, stress, force)
         if self._jaw is not None:
             self.controls += [JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT]
@@ -940,7 +947,8 @@ class Animator:
             return None
         return proto.landmarks if len(proto.skin.vertices) == self.n_vertices else None
 
-    def _fissure_controls(self, adj: sp.spmatrix) -> list[tuple[str, MuscleField, float]]:
+    def _fissure_controls(self, adj: sp.spmatrix,
+                          landmarks: Mapping[str, int] | None = None) -> list[tuple[str, MuscleField, float]]:
         """Controls that act on the lip and eyelid margins, as fields of a constant-direction pull.
 
         * ``orbicularis_oculi_<S>:palpebral`` (blink, AU45/43; the pretarsal and preseptal fibres):
@@ -957,8 +965,9 @@ class Animator:
         * ``orbicularis_oris:press`` (AU24; pars marginalis): the lips pressed toward the fissure,
           the lower lip most (``lip_press_upper_share``);
         * ``orbicularis_oris:suck_upper`` and ``:suck_lower`` (AU28 lip suck; pars marginalis): the
-          lip rolled in over the teeth about a transverse axis behind it (:data:`_LIP_ROLL_PIVOT`),
-          its red margin back into the mouth, the skin beyond it toward the fissure and forward
+          lip rolled in over the teeth about a transverse axis behind it (:data:`_LIP_ROLL_PIVOT`,
+          at the middle of the lip's height from ``landmarks``: :data:`_LIP_ROLL_HEIGHT`), its red
+          margin back into the mouth, the skin beyond it toward the fissure and forward
           (``lip_suck_rings``).
 
         Each pulls with a fixed direction per vertex (a pull point far along it), over the lid
@@ -1065,8 +1074,14 @@ class Animator:
             # the other lip away through the margin contact.
             rel_up = (x0 - lips.centre) @ up
             side = np.cross(fwd, up)
-            pu, pf = _LIP_ROLL_PIVOT
+            pu0, pf = _LIP_ROLL_PIVOT
             for upper, name in ((True, "suck_upper"), (False, "suck_lower")):
+                edge = "subnasale" if upper else "sublabiale"
+                pu = pu0
+                if landmarks is not None and edge in landmarks:
+                    height = abs(float((x0[int(landmarks[edge])] - lips.centre) @ up))
+                    if height > 1.0:
+                        pu = _LIP_ROLL_HEIGHT * height
                 margin = np.unique(np.r_[lips.vertex[lips.upper == upper], lips.opposite[lips.upper != upper].ravel()])
                 hops = hop_distance(adj, margin, limit=p.lip_suck_rings)
                 sgn = 1.0 if upper else -1.0

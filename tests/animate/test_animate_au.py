@@ -186,3 +186,14 @@ def test_lower_lip_suck_rolls_the_chin_skin_up(proto_anim, prototype):
     """AU28 (bottom lip): the lip rolls in about its incisal edge, so the skin below it rises."""
     d = _pose(proto_anim, {"AU28B": 1.0}, 1.0) - proto_anim.rest
     assert d[prototype.landmarks["sublabiale"], 1] > 2.0
+
+
+def test_lip_suck_rolls_each_lip_about_its_own_middle(proto_anim):
+    """AU28: each lip turns in about an axis at half its own height (the upper lip's is the taller), so its red
+    margin goes back into the mouth, far more than toward the fissure (with one 10 mm pivot for both lips the
+    lower margin rose 2.5 mm as it went back 5.3 mm, the upper one 2.0 mm with 6.3 mm)."""
+    lips = proto_anim.fissures["lips"]
+    for au, upper in (("AU28B", False), ("AU28T", True)):
+        d = _pose(proto_anim, {au: 1.0}, 1.0) - proto_anim.rest
+        m = d[np.unique(lips.vertex[lips.upper == upper])].mean(axis=0)
+        assert -m[2] > 4.0 * abs(m[1]), au
