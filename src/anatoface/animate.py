@@ -144,6 +144,17 @@ _LIP_ROLL_LIFT, _LIP_ROLL_REACH = 0.2, 2.0
 #: the corner went 3.5 mm outward and 3.2 mm back (ICT 1.5 and 3.7), cosine 0.666; straight, 1.6 and 4.5,
 #: cosine 0.726 (``benchmarks/bench_animation.py --only AU14``)
 _DEEP_PULL = {"buccinator": 1.0}
+#: sheets (by name without the side) whose upper attachment is a mobile aponeurosis, with the share of the fibre
+#: length, from the attachment line, whose skin is drawn toward the insertion instead of away from it
+#: (:func:`mobile_origin`). The frontalis has no bony origin: it arises from the galea aponeurotica, which slides
+#: over the pericranium on the loose subaponeurotic layer (Standring 2016, ch. 29), so as the muscle shortens
+#: its upper end and the scalp are drawn down while the brows go up (on the prototype the skin under the hairline
+#: then rises 1.7 mm with the brows' 6.7, against 4.5 with 7.5 before). Measured against ICT-FaceKit's browInnerUp /
+#: browOuterUp (AU1 / AU2), whose forehead skin above about the hairline moves 1-2 mm down and forward: with the
+#: pull toward the attachment everywhere 0.706 / 0.815; share 0.3: 0.764 / 0.824; 0.4: 0.801 / 0.826 (AU2's
+#: amplitude 0.57); 0.5 (the belly's middle): 0.833 / 0.808 with AU2's amplitude 0.48, below the issue's 0.5
+#: (``bench_animation.py --only AU1,AU2``)
+_MOBILE_ORIGIN = {"frontalis": 0.4}
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -843,6 +854,8 @@ class Animator:
             if m.kind in ("linear", "sheet"):
                 base = m.name[:-2] if m.name.endswith(("_R", "_L")) else m.name
                 fld = tangential_pull(fld, x0, nrm, _DEEP_PULL.get(base, params.muscle_normal_share))
+                if base in _MOBILE_ORIGIN and isinstance(m, SheetMuscle):
+                    fld = mobile_origin(fld, m, x0, f, _MOBILE_ORIGIN[base])
             total = float((fld.weight * self.areas[fld.index]).sum())
             if total <= 0:
                 log.warning("muscle %s acts on no skin vertex", m.name)
@@ -1907,6 +1920,46 @@ def tangential_pull(fld: MuscleField, vertices: np.ndarray, normals: np.ndarray,
     return MuscleField(fld.name, fld.kind, fld.index, fld.weight, pull)
 
 
+def mobile_origin(fld: MuscleField, muscle: SheetMuscle, vertices: np.ndarray, faces: np.ndarray,
+                  share: float) -> MuscleField:
+    """A sheet's field with the skin near its attachment line drawn toward the insertion (a mobile origin).
+
+    A sheet attached to an aponeurosis that slides on the bone (the frontalis on the galea) shortens from both
+    ends: the skin over the upper ``share`` of its fibre length, measured from the attachment line along the
+    mean fibre, is pulled toward the insertion (down), the rest toward the attachment (up) as before
+    (:data:`_MOBILE_ORIGIN`).
+
+    Parameters
+    ----------
+    fld : MuscleField
+        The sheet's field (pull points toward its attachment line).
+    muscle : SheetMuscle
+    vertices : (V, 3) float64, mm
+        Rest skin.
+    faces : (F, 3) int64
+    share : float
+        Share of the mean fibre length, in [0, 1], from the attachment line.
+
+    Returns
+    -------
+    MuscleField
+        The same vertices and weights; on the upper part each pull point mirrored through its vertex (the
+        same distance, the opposite direction).
+    """
+    if not len(fld.index) or share <= 0:
+        return fld
+    a = np.array([fb.attachment for fb in muscle.fibres]).mean(axis=0)
+    b = np.array([fb.insertion.position(vertices, faces) for fb in muscle.fibres]).mean(axis=0)
+    t = b - a
+    length = float(np.linalg.norm(t))
+    if length < 1e-9:
+        return fld
+    x = vertices[fld.index]
+    upper = (x - a) @ (t / length) < share * length
+    pull = np.where(upper[:, None], 2.0 * x - fld.pull, fld.pull)
+    return MuscleField(fld.name, fld.kind, fld.index, fld.weight, pull)
+
+
 def prism_volumes(top: np.ndarray, bottom: np.ndarray, *, gradient: bool = False):
     """Signed volumes of prisms between skin triangles and their triangles on the skull.
 
@@ -2099,4 +2152,4 @@ def mirror_partners(vertices: np.ndarray) -> np.ndarray:
 
 __all__ = ["JAW", "JAW_ALIASES", "JAW_FORWARD", "JAW_LEFT", "JAW_RIGHT", "PRESETS", "AnimParams", "Animator", "PoseResult", "activations_from_aus",
            "au_names", "facs_table", "mirror_partners", "preset", "preset_aus", "prism_volumes", "resolve_controls",
-           "tangential_pull", "volume_layer"]
+           "mobile_origin", "tangential_pull", "volume_layer"]

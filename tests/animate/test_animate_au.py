@@ -197,3 +197,19 @@ def test_lip_suck_rolls_each_lip_about_its_own_middle(proto_anim):
         d = _pose(proto_anim, {au: 1.0}, 1.0) - proto_anim.rest
         m = d[np.unique(lips.vertex[lips.upper == upper])].mean(axis=0)
         assert -m[2] > 4.0 * abs(m[1]), au
+
+
+def test_frontalis_draws_the_galea_down_as_it_raises_the_brows(proto_anim, prototype):
+    """The frontalis arises from the galea aponeurotica, which slides on the skull: its upper end is drawn down
+    while the brows go up, so the skin under the hairline rises far less than the brows (with the pull toward
+    the attachment everywhere it rose 4.5 mm with the brows' 7.5 mm; 1.7 with 6.7 now)."""
+    x0, f = prototype.skin.vertices, prototype.skin.faces
+    d = proto_anim.displacement({"frontalis_R": 1.0, "frontalis_L": 1.0})
+    for side in ("R", "L"):
+        m = prototype.muscles[f"frontalis_{side}"]
+        top = np.array([fb.attachment_skin.position(x0, f) for fb in m.fibres]).mean(axis=0)
+        brow = np.array([fb.insertion.position(x0, f) for fb in m.fibres]).mean(axis=0)
+        i_top = int(np.argmin(np.linalg.norm(x0 - (top + 0.2 * (brow - top)), axis=1)))
+        i_brow = int(np.argmin(np.linalg.norm(x0 - brow, axis=1)))
+        assert d[i_brow, 1] > 3.0, side
+        assert d[i_top, 1] < 0.4 * d[i_brow, 1], side
