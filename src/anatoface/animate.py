@@ -124,11 +124,37 @@ _CHEEK_BULGE = 0.6
 #: the lip suck's (AU28) roll axis: through a pivot this far (mm) from the mouth's centre toward the lip (up for
 #: the upper lip, down for the lower) and forward, about where the incisal edges lie behind the red lip; measured
 #: against ICT-FaceKit's mouthRollLower / Upper (cosine 0.626 / 0.658 with the pull of issue 30's first version,
-#: 0.716 / 0.726 with the roll)
+#: 0.716 / 0.726 with the roll). The first value is the fallback of :data:`_LIP_ROLL_HEIGHT` where the skin lacks
+#: the landmarks
 _LIP_ROLL_PIVOT = (10.0, 8.0)
+#: the roll's pivot lies this share of the lip's own height from the mouth's centre (the upper lip's: stomion to
+#: subnasale; the lower lip's: stomion to sublabiale, the labiomental fold): each lip turns in about its own middle,
+#: so the taller upper lip (26.0 mm above the mouth opening's centre on the prototype; the lower 15.6 mm) rolls
+#: about a higher axis. With one 10 mm pivot for both: cosine 0.716 / 0.726 against ICT-FaceKit's mouthRollLower /
+#: Upper; at half the heights (7.8 / 13.0 mm on the prototype) 0.768 / 0.750 (``bench_animation.py --only AU28``)
+_LIP_ROLL_HEIGHT = 0.5
 #: the lip suck's lift of the rolled lip toward the fissure, relative to the roll, and the largest weight of the
 #: roll's growth with the distance from its axis (in pivot distances)
 _LIP_ROLL_LIFT, _LIP_ROLL_REACH = 0.2, 2.0
+#: muscles (by name without the side) whose pull keeps this share of its normal part instead of
+#: ``AnimParams.muscle_normal_share``: the buccinator is no mimetic muscle of the superficial fascia but lies
+#: deep, on the outer surface of the alveolar processes, against the teeth and the buccal mucosa (Standring 2016,
+#: ch. 30); its fibres run straight forward from the molars to the modiolus and draw the lip corner back against
+#: the dental arch, not along the curved skin. Measured against ICT-FaceKit's mouthDimple (AU14): along the skin
+#: the corner went 3.5 mm outward and 3.2 mm back (ICT 1.5 and 3.7), cosine 0.666; straight, 1.6 and 4.5,
+#: cosine 0.726 (``benchmarks/bench_animation.py --only AU14``)
+_DEEP_PULL = {"buccinator": 1.0}
+#: sheets (by name without the side) whose upper attachment is a mobile aponeurosis, with the share of the fibre
+#: length, from the attachment line, whose skin is drawn toward the insertion instead of away from it
+#: (:func:`mobile_origin`). The frontalis has no bony origin: it arises from the galea aponeurotica, which slides
+#: over the pericranium on the loose subaponeurotic layer (Standring 2016, ch. 29), so as the muscle shortens
+#: its upper end and the scalp are drawn down while the brows go up (on the prototype the skin under the hairline
+#: then rises 1.7 mm with the brows' 6.7, against 4.5 with 7.5 before). Measured against ICT-FaceKit's browInnerUp /
+#: browOuterUp (AU1 / AU2), whose forehead skin above about the hairline moves 1-2 mm down and forward: with the
+#: pull toward the attachment everywhere 0.706 / 0.815; share 0.3: 0.764 / 0.824; 0.4: 0.801 / 0.826 (AU2's
+#: amplitude 0.57); 0.5 (the belly's middle): 0.833 / 0.808 with AU2's amplitude 0.48, below the issue's 0.5
+#: (``bench_animation.py --only AU1,AU2``)
+_MOBILE_ORIGIN = {"frontalis": 0.4}
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -826,7 +852,10 @@ class Animator:
         for m in muscles:
             fld = muscle_field(m, x0, f)
             if m.kind in ("linear", "sheet"):
-                fld = tangential_pull(fld, x0, nrm, params.muscle_normal_share)
+                base = m.name[:-2] if m.name.endswith(("_R", "_L")) else m.name
+                fld = tangential_pull(fld, x0, nrm, _DEEP_PULL.get(base, params.muscle_normal_share))
+                if base in _MOBILE_ORIGIN and isinstance(m, SheetMuscle):
+                    fld = mobile_origin(fld, m, x0, f, _MOBILE_ORIGIN[base])
             total = float((fld.weight * self.areas[fld.index]).sum())
             if total <= 0:
                 log.warning("muscle %s acts on no skin vertex", m.name)
@@ -850,7 +879,7 @@ class Animator:
             self._margin_coef = np.concatenate([c for _, c in st])
         else:
             self._margin_verts, self._margin_coef = np.zeros((0, 3), np.int64), np.zeros((0, 3, 3))
-        for name, fld, stress, force in self._fissure_controls(adj):
+        for name, fld, stress, force in self._fissure_controls(adj, lms):
             self._add_control(name, fld, stress, force)
         if self._jaw is not None:
             self.controls += [JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT]
@@ -931,7 +960,8 @@ class Animator:
             return None
         return proto.landmarks if len(proto.skin.vertices) == self.n_vertices else None
 
-    def _fissure_controls(self, adj: sp.spmatrix) -> list[tuple[str, MuscleField, float]]:
+    def _fissure_controls(self, adj: sp.spmatrix,
+                          landmarks: Mapping[str, int] | None = None) -> list[tuple[str, MuscleField, float]]:
         """Controls that act on the lip and eyelid margins, as fields of a constant-direction pull.
 
         * ``orbicularis_oculi_<S>:palpebral`` (blink, AU45/43; the pretarsal and preseptal fibres):
@@ -948,8 +978,9 @@ class Animator:
         * ``orbicularis_oris:press`` (AU24; pars marginalis): the lips pressed toward the fissure,
           the lower lip most (``lip_press_upper_share``);
         * ``orbicularis_oris:suck_upper`` and ``:suck_lower`` (AU28 lip suck; pars marginalis): the
-          lip rolled in over the teeth about a transverse axis behind it (:data:`_LIP_ROLL_PIVOT`),
-          its red margin back into the mouth, the skin beyond it toward the fissure and forward
+          lip rolled in over the teeth about a transverse axis behind it (:data:`_LIP_ROLL_PIVOT`,
+          at the middle of the lip's height from ``landmarks``: :data:`_LIP_ROLL_HEIGHT`), its red
+          margin back into the mouth, the skin beyond it toward the fissure and forward
           (``lip_suck_rings``).
 
         Each pulls with a fixed direction per vertex (a pull point far along it), over the lid
@@ -1056,8 +1087,14 @@ class Animator:
             # the other lip away through the margin contact.
             rel_up = (x0 - lips.centre) @ up
             side = np.cross(fwd, up)
-            pu, pf = _LIP_ROLL_PIVOT
+            pu0, pf = _LIP_ROLL_PIVOT
             for upper, name in ((True, "suck_upper"), (False, "suck_lower")):
+                edge = "subnasale" if upper else "sublabiale"
+                pu = pu0
+                if landmarks is not None and edge in landmarks:
+                    height = abs(float((x0[int(landmarks[edge])] - lips.centre) @ up))
+                    if height > 1.0:
+                        pu = _LIP_ROLL_HEIGHT * height
                 margin = np.unique(np.r_[lips.vertex[lips.upper == upper], lips.opposite[lips.upper != upper].ravel()])
                 hops = hop_distance(adj, margin, limit=p.lip_suck_rings)
                 sgn = 1.0 if upper else -1.0
@@ -1883,6 +1920,46 @@ def tangential_pull(fld: MuscleField, vertices: np.ndarray, normals: np.ndarray,
     return MuscleField(fld.name, fld.kind, fld.index, fld.weight, pull)
 
 
+def mobile_origin(fld: MuscleField, muscle: SheetMuscle, vertices: np.ndarray, faces: np.ndarray,
+                  share: float) -> MuscleField:
+    """A sheet's field with the skin near its attachment line drawn toward the insertion (a mobile origin).
+
+    A sheet attached to an aponeurosis that slides on the bone (the frontalis on the galea) shortens from both
+    ends: the skin over the upper ``share`` of its fibre length, measured from the attachment line along the
+    mean fibre, is pulled toward the insertion (down), the rest toward the attachment (up) as before
+    (:data:`_MOBILE_ORIGIN`).
+
+    Parameters
+    ----------
+    fld : MuscleField
+        The sheet's field (pull points toward its attachment line).
+    muscle : SheetMuscle
+    vertices : (V, 3) float64, mm
+        Rest skin.
+    faces : (F, 3) int64
+    share : float
+        Share of the mean fibre length, in [0, 1], from the attachment line.
+
+    Returns
+    -------
+    MuscleField
+        The same vertices and weights; on the upper part each pull point mirrored through its vertex (the
+        same distance, the opposite direction).
+    """
+    if not len(fld.index) or share <= 0:
+        return fld
+    a = np.array([fb.attachment for fb in muscle.fibres]).mean(axis=0)
+    b = np.array([fb.insertion.position(vertices, faces) for fb in muscle.fibres]).mean(axis=0)
+    t = b - a
+    length = float(np.linalg.norm(t))
+    if length < 1e-9:
+        return fld
+    x = vertices[fld.index]
+    upper = (x - a) @ (t / length) < share * length
+    pull = np.where(upper[:, None], 2.0 * x - fld.pull, fld.pull)
+    return MuscleField(fld.name, fld.kind, fld.index, fld.weight, pull)
+
+
 def prism_volumes(top: np.ndarray, bottom: np.ndarray, *, gradient: bool = False):
     """Signed volumes of prisms between skin triangles and their triangles on the skull.
 
@@ -2075,4 +2152,4 @@ def mirror_partners(vertices: np.ndarray) -> np.ndarray:
 
 __all__ = ["JAW", "JAW_ALIASES", "JAW_FORWARD", "JAW_LEFT", "JAW_RIGHT", "PRESETS", "AnimParams", "Animator", "PoseResult", "activations_from_aus",
            "au_names", "facs_table", "mirror_partners", "preset", "preset_aus", "prism_volumes", "resolve_controls",
-           "tangential_pull", "volume_layer"]
+           "mobile_origin", "tangential_pull", "volume_layer"]

@@ -152,6 +152,16 @@ def test_buccinator_pulls_the_lip_corner_back(proto_anim, prototype):
         assert c[0] * lateral > 0, side                                 # and outward, not across the midline
 
 
+def test_buccinator_pulls_straight_back_against_the_teeth(proto_anim, prototype):
+    """The buccinator lies deep, on the alveolar processes: it draws the corner back along the dental arch
+    (more than twice as far back as outward), not along the skin's curve (which sent it 4.9 mm outward and
+    4.1 mm back)."""
+    d = proto_anim.displacement({"buccinator_R": 1.0, "buccinator_L": 1.0})
+    for side in ("R", "L"):
+        c = d[prototype.landmarks[f"cheilion_{side}"]]
+        assert -c[2] > 2.0 * abs(c[0]), side
+
+
 def test_cheek_raiser_lifts_the_cheek_not_the_nose(proto_anim, prototype):
     """AU6 raises the cheek below the outer eye and bulges it forward; the nose barely moves."""
     x0 = proto_anim.rest
@@ -176,3 +186,30 @@ def test_lower_lip_suck_rolls_the_chin_skin_up(proto_anim, prototype):
     """AU28 (bottom lip): the lip rolls in about its incisal edge, so the skin below it rises."""
     d = _pose(proto_anim, {"AU28B": 1.0}, 1.0) - proto_anim.rest
     assert d[prototype.landmarks["sublabiale"], 1] > 2.0
+
+
+def test_lip_suck_rolls_each_lip_about_its_own_middle(proto_anim):
+    """AU28: each lip turns in about an axis at half its own height (the upper lip's is the taller), so its red
+    margin goes back into the mouth, far more than toward the fissure (with one 10 mm pivot for both lips the
+    lower margin rose 2.5 mm as it went back 5.3 mm, the upper one 2.0 mm with 6.3 mm)."""
+    lips = proto_anim.fissures["lips"]
+    for au, upper in (("AU28B", False), ("AU28T", True)):
+        d = _pose(proto_anim, {au: 1.0}, 1.0) - proto_anim.rest
+        m = d[np.unique(lips.vertex[lips.upper == upper])].mean(axis=0)
+        assert -m[2] > 4.0 * abs(m[1]), au
+
+
+def test_frontalis_draws_the_galea_down_as_it_raises_the_brows(proto_anim, prototype):
+    """The frontalis arises from the galea aponeurotica, which slides on the skull: its upper end is drawn down
+    while the brows go up, so the skin under the hairline rises far less than the brows (with the pull toward
+    the attachment everywhere it rose 4.5 mm with the brows' 7.5 mm; 1.7 with 6.7 now)."""
+    x0, f = prototype.skin.vertices, prototype.skin.faces
+    d = proto_anim.displacement({"frontalis_R": 1.0, "frontalis_L": 1.0})
+    for side in ("R", "L"):
+        m = prototype.muscles[f"frontalis_{side}"]
+        top = np.array([fb.attachment_skin.position(x0, f) for fb in m.fibres]).mean(axis=0)
+        brow = np.array([fb.insertion.position(x0, f) for fb in m.fibres]).mean(axis=0)
+        i_top = int(np.argmin(np.linalg.norm(x0 - (top + 0.2 * (brow - top)), axis=1)))
+        i_brow = int(np.argmin(np.linalg.norm(x0 - brow, axis=1)))
+        assert d[i_brow, 1] > 3.0, side
+        assert d[i_top, 1] < 0.4 * d[i_brow, 1], side
