@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import InputError
+from ..fsutil import atomic_path
 
 #: flags for a sandbox-less, GPU-less, offline machine (CI); WebGL falls back to SwiftShader
 CHROMIUM_ARGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -104,14 +105,8 @@ def screenshot_page(html: str | Path, png: str | Path, *, size: tuple[int, int] 
                                  f"{'; '.join(msgs) or 'timeout'}") from None
             for a in actions:
                 page.evaluate(a)
-            png = Path(png)
-            png.parent.mkdir(parents=True, exist_ok=True)
-            part = png.with_name(f".{png.stem}-{os.getpid()}.part.png")  # written whole, then renamed
-            try:
-                page.screenshot(path=str(part))
-                os.replace(part, png)
-            finally:
-                part.unlink(missing_ok=True)
+            with atomic_path(png) as tmp:  # written whole, then renamed
+                page.screenshot(path=str(tmp))
             msgs.extend(page.evaluate(f"window.{api}.errors"))
         finally:
             b.close()
