@@ -73,3 +73,17 @@ def test_the_prototypes_own_midline_landmarks_are_found_again_on_its_profile(pro
     assert np.isfinite(mid).all()
     assert np.min(np.linalg.norm(w - mid, axis=1)) < 3.0 * s
     assert np.isnan(got.at_height(y_n + 400.0)).all()
+
+
+def test_without_the_lower_lip_the_upper_profile_points_are_still_placed(prototype):
+    # the lower lip is only where the chin's points are looked for: the nasion, glabella, subnasale and nose
+    # tip come without it, and the chin's are left out
+    from anatoface.prototype.ibug68 import ibug68_indices
+
+    v, lm = prototype.skin.vertices, prototype.landmarks
+    guess = {n: v[lm[n]] for n in _GUESS if n != "labiale_inferius"}
+    mid = v[[lm[n] for n in _MIDLINE] + list(ibug68_indices()[27:31])]
+    got = profile_landmarks(v, prototype.skin.faces, axes=np.eye(3), scale=1.0, midline=mid, guess=guess)
+    assert set(got.points) == {"pronasale", "nasion", "glabella", "subnasale"}
+    for n in got.points:
+        np.testing.assert_allclose(got.points[n], v[lm[n]], atol=1e-6, err_msg=n)

@@ -134,8 +134,8 @@ def profile_landmarks(vertices: np.ndarray, faces: np.ndarray, *, axes: np.ndarr
         Detected midline points (NaN rows ignored): the plane passes through their mean, and the
         profile is kept within 12 mm (times ``scale``) of them.
     guess : dict of str to (3,) float64
-        Detected ``endocanthion_R``, ``endocanthion_L``, ``pronasale``, ``labiale_superius`` and
-        ``labiale_inferius`` (where to look).
+        Detected ``endocanthion_R``, ``endocanthion_L``, ``pronasale`` and ``labiale_superius`` (where
+        to look), and ``labiale_inferius`` for the sublabiale and pogonion (left out without it).
 
     Returns
     -------
@@ -155,9 +155,13 @@ def profile_landmarks(vertices: np.ndarray, faces: np.ndarray, *, axes: np.ndarr
     ax = np.asarray(axes, dtype=np.float64)
     mid = np.asarray(midline, dtype=np.float64)
     mid = mid[np.isfinite(mid).all(axis=1)]
-    need = ("endocanthion_R", "endocanthion_L", "pronasale", "labiale_superius", "labiale_inferius")
-    if len(mid) < 3 or any(n not in guess or not np.isfinite(guess[n]).all() for n in need):
-        raise InputError("profile landmarks need 3 midline points and the detected eye corners, nose tip and lips")
+    def given(n: str) -> bool:
+        return n in guess and bool(np.isfinite(guess[n]).all())
+
+    need = ("endocanthion_R", "endocanthion_L", "pronasale", "labiale_superius")
+    if len(mid) < 3 or not all(given(n) for n in need):
+        raise InputError("profile landmarks need 3 midline points and the detected eye corners, nose tip and "
+                         "upper lip")
     origin = mid.mean(axis=0)
     sec = midsagittal_section(vertices, faces, origin, ax[0])
     if len(sec):
@@ -188,9 +192,10 @@ def profile_landmarks(vertices: np.ndarray, faces: np.ndarray, *, axes: np.ndarr
             normal = normal if normal[1] < 0 else -normal
             length = float(np.linalg.norm(p1 - p0))
             got["subnasale"] = _pick((along > 0) & (along < length) & (y < p0[0]) & (y > p1[0]), rel @ normal)
-    li_y = g["labiale_inferius"][0]
-    got["sublabiale"] = _pick((y > li_y - 22 * s) & (y < li_y - 2 * s), -z)
-    if got["sublabiale"] is not None:
+    if given("labiale_inferius"):  # the chin's points hang from the lower lip; the rest do not need it
+        li_y = g["labiale_inferius"][0]
+        got["sublabiale"] = _pick((y > li_y - 22 * s) & (y < li_y - 2 * s), -z)
+    if got.get("sublabiale") is not None:
         sl_y = y[got["sublabiale"]]
         got["pogonion"] = _pick((y > sl_y - 30 * s) & (y < sl_y - 2 * s), z)
     pts = {n: sec[i].copy() for n, i in got.items() if i is not None}
