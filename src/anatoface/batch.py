@@ -74,7 +74,8 @@ class BatchJob:
     output : str
         Output folder for this scan.
     units : str or None
-        Scan units ({'mm', 'cm', 'm'}) or None for millimetres with a unit check.
+        Scan units ({'mm', 'cm', 'm'}) or None: the unit the file's header states (``UNITS=``),
+        else millimetres with a unit check.
     pictures : bool
         Write ``preview.png``/``anatomy.png`` into each model folder.
     landmark_names : tuple of str or None
@@ -385,7 +386,8 @@ def _file_digest(path: str | None) -> str | None:
 
 
 #: the :class:`BatchJob` fields of the model folder's looks, at their defaults (left out of the fingerprint)
-_DEFAULT_LOOKS = {"theme": "dark", "vmax": None, "output_units": "mm"}
+_DEFAULT_LOOKS = {f.name: f.default for f in dataclasses.fields(BatchJob)
+                  if f.name in ("theme", "vmax", "output_units")}
 
 
 def fingerprint(job: BatchJob, config: dict | None = None) -> str:
@@ -617,14 +619,17 @@ def check_workers_data(scheduler: str, data_dir: str | None = None, *, timeout_s
     Raises
     ------
     InputError
-        Some worker cannot load the data: how many, the first one's address and reason, and the fix.
+        Some worker cannot load the data, or the check fails there (another anatoface version, a
+        missing dependency): how many, the first one's address and reason, and the fix.
     OSError
         The scheduler does not answer.
     """
     from dask.distributed import Client
 
     with Client(scheduler, timeout=timeout_s) as client:
-        said = client.run(_data_problem, data_dir)
+        said = client.run(_data_problem, data_dir, on_error="return")  # a worker's exception is its reason
+    said = {w: (" ".join(f"{type(why).__name__}: {why}".split()) if isinstance(why, BaseException) else why)
+            for w, why in said.items()}
     bad = sorted((w, why) for w, why in said.items() if why)
     if bad:
         w, why = bad[0]

@@ -113,7 +113,8 @@ def batch(
                                   "local Dask cluster; 'processes' for no Dask; 'serial' for debugging."),
     workers: int = typer.Option(2, help=f"Local worker processes, 1 to {MAX_WORKERS} (ignored with a cluster "
                                 "address)."),
-    units: str = typer.Option(None, help="Scan units mm|cm|m (default mm with a unit check)."),
+    units: str = typer.Option(None, help="Scan units mm|cm|m (default: the unit each file's header states, UNITS=, "
+                              "else mm with a unit check)."),
     config: Path = typer.Option(None, help="TOML file of fit parameters (one table per stage, as for reconstruct --config)."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures",
                                   help="Write preview.png, anatomy.png and the viewer page view.html per scan "

@@ -40,7 +40,8 @@ VMAX_OPTION = typer.Option(None, "--vmax", metavar="MM", help="Top of preview.pn
                            "(default: chosen per model).")
 #: ``--output-units`` of the model folder's mesh files
 OUTPUT_UNITS_OPTION = typer.Option("mm", "--output-units", help="Unit of skin.ply's coordinates: mm, cm, m, or "
-                                   "scan (the --units the scan was read in); its header says which, and "
+                                   "scan (the unit the scan was read in: --units, else its header's, else mm); "
+                                   "its header says which, and "
                                    "report.json too. model.npz and report.json stay in mm.")
 
 

@@ -263,7 +263,8 @@ def reconstruct_cmd(
     output: Path | None = typer.Option(None, "--output", "-o",
                                           help="Output folder (default: <scan name>-model next to the current folder)."),
     units: str | None = typer.Option(None, "--units", help="Units of the scan and landmark files {mm, cm, m} "
-                                                              "(default mm, with a warning when the size disagrees)."),
+                                                              "(default: the unit the file's header states, UNITS=, else mm; a warning when "
+                                                              "the size disagrees)."),
     landmark_names: str | None = typer.Option(
         None, "--landmark-names",
         help="Comma-separated prototype names for the rows of a landmark CSV without names, or for the "

@@ -173,7 +173,8 @@ def landmarks(
                                          "the scan's texture, colours or shaded geometry (the optional detect "
                                          "extra; violet markers). No face found: an error.")] = False,
     units: Annotated[str | None, typer.Option("--units", help="Units of the scan and landmark files {mm, cm, "
-                                              "m}; the page exports landmarks in them (default mm).")] = None,
+                                              "m}; the page exports landmarks in them (default: the unit the scan file's "
+                                              "header states, UNITS=, else mm).")] = None,
     open_browser: OpenOption = False,
     screenshot: ScreenshotOption = None,
     select: Annotated[str | None, typer.Option("--select", help="Landmark selected when the page opens "
