@@ -183,7 +183,7 @@ def fit(base, proto, scan: Any, landmarks, params: ReconstructParams, *, progres
     x = relax(base, rest, res.vertices, al.scan.thinned, params, timer)
     # the aligned prototype: the reference of the unfolding and of the bundle (a template's own skin may fold
     # a few tiny triangles, as the ICT modes do at the mouth corners and eyelids; the prototype has none)
-    reference = rest.aligned if proto is base else al.transform.apply(base.skin.vertices)
+    reference = rest.aligned if proto.skin is base.skin else al.transform.apply(base.skin.vertices)
     done = finish(rest, x, al.scan.full, proto.skin.faces, proto.skin.adjacency, reference, params.finish,
                   params.correspondence)
     _warn_if_capped(res, params.spring)
