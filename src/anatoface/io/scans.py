@@ -662,7 +662,7 @@ def _finish(raw: dict, *, units: Units | None, path: Path | None, warn_units: bo
         vertices=v, faces=faces, normals=normals, colors=colors,
         uv=None if uv is None else np.asarray(uv, dtype=np.float64),
         corner_uv=corner_uv, texture=raw.get("texture"), texture_image=raw.get("texture_image"),
-        path=path, source_index=source_index, space=raw.get("space"),
+        path=path, source_index=source_index, space=raw.get("space"), units=units,
     )
     if normals is not None:
         object.__setattr__(scan, "normals_source", "file" if path is not None else "given")
@@ -847,7 +847,6 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
         _warn(f"{path} states its coordinates are in {stated} (UNITS={stated} in its header); read in "
               f"{units}, as --units (API units=) asks", UnitsWarning)
     scan = _finish(raw, units=units or stated, path=path, warn_units=units is None and stated is None)
-    object.__setattr__(scan, "units", units or stated)
     log.info("read %s: %d vertices, %s faces, normals from %s", path, len(scan.vertices),
              "no" if scan.faces is None else len(scan.faces), scan.normals_source)
     return scan

@@ -562,7 +562,7 @@ def _near_skin(points: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray,
     sd = np.where(np.einsum("nj,nj->n", p - q, n) >= 0, d, -d)
     near_open = np.zeros(len(p), dtype=bool)
     if ix.boundary_tree is not None:
-        near_open = ix.boundary_tree.query(q, workers=-1)[0] < 4.0
+        near_open = ix.boundary_tree.query(q, workers=-1)[0] < OPENING_MM
     return cand, sd, q, n, near_open
 
 
