@@ -109,10 +109,10 @@ JAW_ALIASES = {"jaw_open": JAW}
 #: a skin counts as mirror-symmetric when every vertex has a mirror partner this close (mm)
 MIRROR_TOL_MM = 0.1
 #: share of the volume term's rest stiffness ``2 c g gᵀ`` put on each coordinate of the isotropic preconditioner
-_VOL_PRECOND = 1.0 / 3.0   # measured: 2/3, 1 and 2 need 5-45 % more CG iterations on the presets
+_VOL_PRECOND = 1.0 / 3.0   # the share needing the fewest CG iterations on the presets
 #: the lid tightener's (AU7) draw toward the medial canthus, relative to its lift: the lower lid's palpebral
 #: fibres run in an arc between the medial and lateral palpebral ligaments, and shortening mostly straightens
-#: and lifts the lid (1.0 before issue 30; 0.5 measured against ICT-FaceKit's eyeSquint: cosine 0.738 -> 0.756)
+#: and lifts the lid (set against ICT-FaceKit's eyeSquint, ``benchmarks/results_animation.md``)
 _LID_TIGHTENER_MEDIAL = 0.5
 #: the cheek raiser's (AU6) region (:meth:`Animator._orbital_lower`), in units of the ring's half-axes: its
 #: centre moved laterally by 0.4, its width 1.2, faded out medial of -0.3 (the skin over the nose, tethered to
@@ -122,16 +122,14 @@ _CHEEK_REGION = (0.4, 1.2, -0.3, 4.0)
 #: outward share of the cheek raiser's pull (the bunched malar tissue bulges forward; ``muscle_bulge`` elsewhere)
 _CHEEK_BULGE = 0.6
 #: the lip suck's (AU28) roll axis: through a pivot this far (mm) from the mouth's centre toward the lip (up for
-#: the upper lip, down for the lower) and forward, about where the incisal edges lie behind the red lip; measured
-#: against ICT-FaceKit's mouthRollLower / Upper (cosine 0.626 / 0.658 with the pull of issue 30's first version,
-#: 0.716 / 0.726 with the roll). The first value is the fallback of :data:`_LIP_ROLL_HEIGHT` where the skin lacks
-#: the landmarks
+#: the upper lip, down for the lower) and forward, about where the incisal edges lie behind the red lip (set
+#: against ICT-FaceKit's mouthRollLower / Upper, ``benchmarks/results_animation.md``). The first value is the
+#: fallback of :data:`_LIP_ROLL_HEIGHT` where the skin lacks the landmarks
 _LIP_ROLL_PIVOT = (10.0, 8.0)
 #: the roll's pivot lies this share of the lip's own height from the mouth's centre (the upper lip's: stomion to
 #: subnasale; the lower lip's: stomion to sublabiale, the labiomental fold): each lip turns in about its own middle,
-#: so the taller upper lip (26.0 mm above the mouth opening's centre on the prototype; the lower 15.6 mm) rolls
-#: about a higher axis. With one 10 mm pivot for both: cosine 0.716 / 0.726 against ICT-FaceKit's mouthRollLower /
-#: Upper; at half the heights (7.8 / 13.0 mm on the prototype) 0.768 / 0.750 (``bench_animation.py --only AU28``)
+#: so the taller upper lip rolls about a higher axis; half the heights matches ICT-FaceKit's mouthRollLower /
+#: Upper better than one fixed pivot for both lips (``benchmarks/results_animation.md``)
 _LIP_ROLL_HEIGHT = 0.5
 #: the lip suck's lift of the rolled lip toward the fissure, relative to the roll, and the largest weight of the
 #: roll's growth with the distance from its axis (in pivot distances)
@@ -140,20 +138,18 @@ _LIP_ROLL_LIFT, _LIP_ROLL_REACH = 0.2, 2.0
 #: ``AnimParams.muscle_normal_share``: the buccinator is no mimetic muscle of the superficial fascia but lies
 #: deep, on the outer surface of the alveolar processes, against the teeth and the buccal mucosa (Standring 2016,
 #: ch. 30); its fibres run straight forward from the molars to the modiolus and draw the lip corner back against
-#: the dental arch, not along the curved skin. Measured against ICT-FaceKit's mouthDimple (AU14): along the skin
-#: the corner went 3.5 mm outward and 3.2 mm back (ICT 1.5 and 3.7), cosine 0.666; straight, 1.6 and 4.5,
-#: cosine 0.726 (``benchmarks/bench_animation.py --only AU14``)
+#: the dental arch, not along the curved skin. Against ICT-FaceKit's mouthDimple (AU14) the straight pull draws
+#: the corner back more and outward less than a pull along the skin, as the reference does
+#: (``benchmarks/results_animation.md``)
 _DEEP_PULL = {"buccinator": 1.0}
 #: sheets (by name without the side) whose upper attachment is a mobile aponeurosis, with the share of the fibre
 #: length, from the attachment line, whose skin is drawn toward the insertion instead of away from it
 #: (:func:`mobile_origin`). The frontalis has no bony origin: it arises from the galea aponeurotica, which slides
 #: over the pericranium on the loose subaponeurotic layer (Standring 2016, ch. 29), so as the muscle shortens
-#: its upper end and the scalp are drawn down while the brows go up (on the prototype the skin under the hairline
-#: then rises 1.7 mm with the brows' 6.7, against 4.5 with 7.5 before). Measured against ICT-FaceKit's browInnerUp /
-#: browOuterUp (AU1 / AU2), whose forehead skin above about the hairline moves 1-2 mm down and forward: with the
-#: pull toward the attachment everywhere 0.706 / 0.815; share 0.3: 0.764 / 0.824; 0.4: 0.801 / 0.826 (AU2's
-#: amplitude 0.57); 0.5 (the belly's middle): 0.833 / 0.808 with AU2's amplitude 0.48, below the issue's 0.5
-#: (``bench_animation.py --only AU1,AU2``)
+#: its upper end and the scalp are drawn down while the brows go up, so the skin under the hairline rises much
+#: less than the brows. The share 0.4 was set against ICT-FaceKit's browInnerUp / browOuterUp (AU1 / AU2), whose
+#: forehead skin above about the hairline moves down and forward; a larger share shrinks the outer brow's lift
+#: (``benchmarks/results_animation.md``)
 _MOBILE_ORIGIN = {"frontalis": 0.4}
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
@@ -243,7 +239,7 @@ class AnimParams:
         condyles (0) to the working-side condyle (1, a rotation about the working condyle).
         The skin's hinge estimate lies closer to the lips than a real condyle, so a pivot at
         the condyle itself swings the chin forward more than sideways; 0.3 keeps the chin's
-        path mostly lateral (measured against ICT-FaceKit's jawLeft/Right).
+        path mostly lateral (set against ICT-FaceKit's jawLeft/Right).
     jaw_condyle_travel_mm : float
         The envelope: neither condyle may travel forward more than this along the eminence
         (opening slide + protrusion + the balancing swing of a lateral excursion). A pose
@@ -278,8 +274,8 @@ class AnimParams:
         Weight of the upper lip in the press, in [0, 1], the lower lip's being 1 (the upper lip
         is tethered to the maxilla; the lower one, on the mobile soft tissue over the mandible,
         travels most: ICT-FaceKit's mouthPress raises the lower lip by 2-3 mm and lowers the upper
-        one by about 1 mm). Set with the lips told apart by their nearer margin (issue 30; before,
-        the front of the lower lip counted as upper lip and the share was 0.2, the force 60 mN).
+        one by about 1 mm). The lips are told apart by their nearer margin
+        (``benchmarks/results_animation.md``).
     lip_suck_force_mN : float
         Pull of orbicularis oris' lip-suck parts (AU28) at activation 1, per lip (mN).
     lip_suck_rings : int
@@ -306,7 +302,7 @@ class AnimParams:
     precond_bending : bool
         Include the bending term in the factorised preconditioner. Its 2-ring stencil
         doubles the factor's fill and the cost of a solve, but without it the
-        conjugate gradients need about three times as many iterations (measured).
+        conjugate gradients need several times as many iterations.
     muscle_jacobian : bool
         Include the lateral stiffness of the muscle pull in the Newton matrix.
     mirror_anchors : bool
@@ -315,18 +311,18 @@ class AnimParams:
         mirror-consistent: each vertex and its partner get the mean (mirrored) anchor
         direction and the smaller of their two depths. The closest point on a coarse,
         faceted and slightly asymmetric skull slides by a millimetre or more between
-        mirror partners (median 1.2 mm on the prototype), which made symmetric
-        activations up to 1.6 mm asymmetric. With the smaller depth the anchor stays
+        mirror partners, which would make symmetric activations visibly
+        asymmetric. With the smaller depth the anchor stays
         outside the skull (it lies within the empty ball of radius the closest-skull
         distance around the vertex). Skins that are not symmetric are not changed.
     contact_stiffness : float
         Skull contact inside the energy: a vertex closer to its anchor than the
         clearance is pushed out by a one-sided spring of ``contact_stiffness × k_normal``
         (quadratic penalty, part of the energy the Newton solve minimises). 0 falls
-        back to projecting vertices out of the skull after every step, which crumpled
+        back to projecting vertices out of the skull after every step, which crumples
         the skin where muscles pull toward bone under thin tissue (upper lip, nose
-        wings: 114 flipped triangles under AU9 on the prototype). The small residual
-        penetration of the penalty (below 0.3 mm at the default) is projected out
+        wings: flipped triangles under AU9). The small residual
+        penetration of the penalty is projected out
         after the solve, so the skin never passes through its anchor.
     contact_ramp, contact_ramp_steps : float, int
         The contact spring starts at ``contact_ramp ** -contact_ramp_steps`` of its
@@ -355,18 +351,17 @@ class AnimParams:
         posed to ``V`` adds ``volume_stiffness × V0 × (V / V0 − 1)²`` to the energy (a penalty on
         the volume change, half a bulk modulus), so where a muscle shortens the skin over it the
         tissue thickens, and where the skin is stretched it thins. The default 0.05 was chosen on
-        the prototype against ICT-FaceKit's expressions (``benchmarks/results_volume.md``): the
-        mean cosine over the 24 action units rose from 0.773 (off) to 0.785 (0.2 gave smaller
-        amplitudes and poses over 1 s), at about a quarter more CPU time per pose. With a larger stiffness
-        the volumes are kept more closely and the Gauss–Newton solve needs more iterations.
+        the prototype against ICT-FaceKit's expressions, for a modest extra CPU time per pose
+        (``benchmarks/results_volume.md``). With a larger stiffness the volumes are kept more
+        closely, the amplitudes shrink and the Gauss–Newton solve needs more iterations.
     precond_local : bool
         Correct the factorised preconditioner exactly on the vertices where the stiff
         terms act (skull contact, compressed triangles): a symmetric two-level
         preconditioner with a sparse LU solve of the Newton matrix restricted to those
         vertices before and after the factorised solve. The contact and area springs
         are anisotropic and change with every iterate, so they cannot go into the
-        isotropic factor; without the correction the conjugate gradients need about
-        three times as many iterations once contact sets in (measured on the presets).
+        isotropic factor; without the correction the conjugate gradients need several
+        times as many iterations once contact sets in.
     """
 
     edge_stiffness: float = 1.0
@@ -1118,9 +1113,8 @@ class Animator:
         times as tall as the ring, faded out over the nose): the orbital part spreads over the
         zygoma and the maxilla, and the suborbicularis and malar fat pads bound to its deep
         surface, with the cheek skin down to the nasolabial fold, rise with it (Ekman, Friesen &
-        Hager 2002: AU6 lifts the infraorbital triangle and the cheek). Before issue 30 the
-        ellipse was centred on the ring and twice as tall, and lifted the side of the nose
-        (cosine with ICT-FaceKit's cheekSquint 0.59; 0.70 now, ``bench_animation.py --only AU6``).
+        Hager 2002: AU6 lifts the infraorbital triangle and the cheek; the region was set against
+        ICT-FaceKit's cheekSquint, ``benchmarks/results_animation.md``).
         """
         x0 = self.rest
         nrm = m.normal
@@ -1926,8 +1920,8 @@ def mobile_origin(fld: MuscleField, muscle: SheetMuscle, vertices: np.ndarray, f
 
     A sheet attached to an aponeurosis that slides on the bone (the frontalis on the galea) shortens from both
     ends: the skin over the upper ``share`` of its fibre length, measured from the attachment line along the
-    mean fibre, is pulled toward the insertion (down), the rest toward the attachment (up) as before
-    (:data:`_MOBILE_ORIGIN`).
+    mean fibre, is pulled toward the insertion (down), the rest toward the attachment (up) as in any
+    sheet (:data:`_MOBILE_ORIGIN`).
 
     Parameters
     ----------
@@ -2077,7 +2071,7 @@ def _dot(a: np.ndarray, b: np.ndarray) -> float:
     """Inner product of two equal-shape arrays without BLAS.
 
     ``np.vdot`` goes to the threaded BLAS, whose thread hand-off costs milliseconds per
-    call on a busy 2-core machine (measured: 3 ms instead of 20 µs for (11248, 3)).
+    call on a busy 2-core machine; the einsum stays in the calling thread.
     """
     return float(np.einsum("ij,ij->", a, b))
 

@@ -135,9 +135,9 @@ class FitParams:
     """The skin's mass-spring-damper system (Zhang et al. 2005, section 3): forces, schedule, solver.
 
     What :func:`anatoface.skin.fit_skin` integrates (with a :class:`CorrespondenceParams` for the data
-    pairs); the ``[spring]`` table of a TOML config and :attr:`ReconstructParams.spring`. Before issue 31
-    this name was the flat union of every stage's parameters, now :class:`FlatParams`, and this class
-    was called ``SpringParams`` (still importable under that name, with a ``DeprecationWarning``).
+    pairs); the ``[spring]`` table of a TOML config and :attr:`ReconstructParams.spring`. The flat
+    union of every stage's parameters is :class:`FlatParams`; the old name ``SpringParams`` of this
+    class is still importable, with a ``DeprecationWarning`` (ADR 011).
     """
 
     integrator: Literal["implicit", "verlet"] = param(
@@ -263,8 +263,8 @@ class FlatParams(FinishParams, AlignParams, CorrespondenceParams, RestShapeParam
     """Every parameter of the reconstruction in one flat dataclass (the command line's options).
 
     The compatibility form: the command line's flat options, flat TOML files and callers written
-    before the stages had their own classes (this was ``FitParams`` until issue 31). It is an
-    instance of each stage's parameter class (:class:`AlignParams`, :class:`RestShapeParams`,
+    for the flat parameter set (ADR 011). It is an instance of each stage's parameter class
+    (:class:`AlignParams`, :class:`RestShapeParams`,
     :class:`FitParams`, :class:`CorrespondenceParams`, :class:`FinishParams`);
     :class:`ReconstructParams` is the same set grouped by stage (:meth:`grouped`), which is what
     :func:`anatoface.reconstruct` takes (given a ``FlatParams`` it warns, ``DeprecationWarning``, and
@@ -464,7 +464,7 @@ def _read_toml(p: Path) -> dict:
 
 
 def __getattr__(name: str) -> Any:
-    if name == "SpringParams":  # the spring system's class was called so until issue 31
+    if name == "SpringParams":  # the spring system's class under its deprecated name (ADR 011)
         warnings.warn("anatoface.params.SpringParams is now called FitParams (the spring system only; the flat "
                       "union of every stage's parameters is FlatParams)", DeprecationWarning, stacklevel=2)
         return FitParams

@@ -288,8 +288,8 @@ def single_threaded_blas() -> bool:
     the user chose a thread count; True when it was set here.
 
     The commands' dense algebra is small (a skull warp of 800 centres, 3-column products), and a
-    second BLAS thread that waits for work spins: on 2 cores shared with other processes it more
-    than doubled the warp's CPU and wall time (``benchmarks/results_speed.md``). OpenBLAS reads
+    second BLAS thread that waits for work spins, which on a few cores shared with other processes
+    costs the warp CPU and wall time (``benchmarks/results_speed.md``). OpenBLAS reads
     the variable when it loads, so this only acts before numpy is first imported; set
     ``OPENBLAS_NUM_THREADS`` to choose another count.
     """

@@ -56,19 +56,18 @@ _FRAME_NAMES = ("exocanthion_R", "exocanthion_L", "endocanthion_R", "endocanthio
 _IBUG_ON_PROFILE = {27: "nasion", 33: "subnasale"}
 #: the profile landmarks that replace the face mesh's stand-ins: those of the nose's root and base. The chin's
 #: (sublabiale, pogonion) are extrema of a rounded curve whose place along it is ill-defined, and no manual point
-#: tests them; with them on the profile james's fitted lower lip moved 0.6 mm farther from its manual points
+#: tests them; placed on the profile they moved the fitted lower lip away from its manual points
 #: (``benchmarks/results_real.md``), so they keep mediapipe's points 18 and 199. The nose tip keeps mediapipe's
-#: point 4 too (on a coarse scan the profile's most prominent point is no closer: james 0.74 against 0.91 mm,
-#: DemoFace 2.37 against 1.41 mm, the profile's plane a little off the tip there), moved to the most prominent
+#: point 4 too (on a coarse scan the profile's most prominent point is no closer to the manual tip, the profile's
+#: plane running a little off the tip; ``benchmarks/results_real.md``), moved to the most prominent
 #: surface point within ``DetectParams.tip_mm`` of it, seen from the face's front (a search over the surface, not
 #: along the profile's line; :func:`_refine`)
 _PROFILE_USED = ("nasion", "glabella", "subnasale")
 #: face-mesh points moved to the surface's pit near them (:func:`anatoface.detect.refine.refine_to_pit`): the inner
 #: eye corners (133, 362: endocanthion, iBUG 39/42), whose definition (where the lids meet, in the medial canthus)
-#: is a pit of the surface. The outer eye corners (33, 263) and the mouth corners (61, 291) were tried too and left
-#: out: the pit near them is not their definition's point on james (textured: the outer eye corner 1.1 -> 3.3 mm,
-#: the mouth corner 2.0 -> 3.4 mm), and on shaded renders the fit from detected landmarks came out worse with them
-#: (james shaded 2.03 -> 2.25 mm, DemoFace 3.79 -> 4.02; ADR 021); the mouth corners follow the lip line instead
+#: is a pit of the surface. The outer eye corners (33, 263) and the mouth corners (61, 291) are left out: the pit
+#: near them is not their definition's point, and on shaded renders the fit from detected landmarks is worse with
+#: them (ADR 021, ``benchmarks/results_detect.md``); the mouth corners follow the lip line instead
 PITS = (133, 362)
 #: face-mesh mouth corners (61: cheilion_R, iBUG 48; 291: cheilion_L, iBUG 54) moved to the lateral end of the lip
 #: line (:func:`anatoface.detect.refine.crease_end`), and the side each is followed to in the face's frame (whose
@@ -105,9 +104,10 @@ class DetectParams:
     max_search_views : int
         Most views (directions x four rolls) searched for a face before giving up.
     profile : bool
-        Place the midline landmarks (nasion, glabella, pronasale, subnasale, sublabiale, pogonion)
-        and iBUG 27-29 and 33 on the scan's midsagittal profile by their definitions
-        (:mod:`anatoface.detect.profile`) instead of at the face mesh's stand-in points.
+        Place the nasion, glabella and subnasale and iBUG 27-29 and 33 on the scan's midsagittal
+        profile by their definitions (:mod:`anatoface.detect.profile`, :data:`_PROFILE_USED`) instead
+        of at the face mesh's stand-in points. The other midline landmarks (pronasale, sublabiale,
+        pogonion) keep the face mesh's points, the nose tip refined by ``tip_mm``.
     min_nose_mm : float
         The nose tip must lie this far in front of the eye corners, seen from the view it was found
         in, mm; else the "face" is rejected (the inside of an open face scan, seen from behind,

@@ -1,8 +1,8 @@
 """Detected points moved onto the surface feature their landmark's definition names.
 
 A face-mesh point is a place in a learnt 2D layout; on shaded geometry (no texture) the detector
-places the eyes from the relief alone and its inner eye corners land up to 5 mm off (DemoFace,
-``benchmarks/results_detect.md``). Some landmarks are defined by the surface's own shape: the
+places the eyes from the relief alone and its inner eye corners can land millimetres off
+(``benchmarks/results_detect.md``). Some landmarks are defined by the surface's own shape: the
 endocanthion is the inner corner of the palpebral fissure, where the upper and lower lids meet in
 the pit of the medial canthus; the exocanthion the outer corner; the cheilion the lateral end of the
 oral fissure, where the lip line ends in the commissure's crease. :func:`refine_to_pit` looks, within a

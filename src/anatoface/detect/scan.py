@@ -94,9 +94,8 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
     mode : {'auto', 'on', 'off'}
         ``'auto'``: detect when the extra is installed and the scan shows its texture or vertex
         colours, else fall back to the landmark-free fit (with a warning), as when no face is
-        found: on shaded geometry alone the detected landmarks fitted worse than the landmark-free
-        fit on DemoFace (2.77 against 2.10 mm) though better on james with its texture withheld
-        (2.06 against 2.83; ADR 021, ``benchmarks/results_detect.md``). ``'on'``: detect (on shaded
+        found: on shaded geometry alone the detected landmarks do not reliably fit better than the
+        landmark-free fit (ADR 021, ``benchmarks/results_detect.md``). ``'on'``: detect (on shaded
         geometry when the scan has neither texture nor colours); failures, and a texture that is
         missing, black or unreadable, are errors. ``'off'``: do not detect.
     params : DetectParams
@@ -118,7 +117,7 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
         raise InputError(f"`mode` should be 'auto', 'on' or 'off', got {mode!r}")
     if mode == "off":
         return None, {"status": "off", "reason": "detection was turned off"}
-    # 'auto' on a scan without colour falls back before paying for mediapipe's import (about 3 s)
+    # 'auto' on a scan without colour falls back before paying for mediapipe's slow import
     if mode == "auto" and not installed():
         why = "landmark detection needs the anatoface[detect] extra (mediapipe 0.10.21), not installed"
         log.info("%s; fitting without landmarks", why)

@@ -27,8 +27,8 @@ from .raster import Buffers
 #: ambient share of the Lambert shading used when a scan has neither texture nor colours
 _AMBIENT = 0.15
 #: cavity darkening of shaded geometry: (Gaussian sigma, mm; darkening per mm of depth below the surroundings).
-#: A fine scale for the lid and lip lines and the nostrils, a coarse one for the eye sockets. On james with its
-#: texture withheld the detector's 41 inner iBUG points went 3.02 -> 2.57 mm (``benchmarks/results_detect.md``)
+#: A fine scale for the lid and lip lines and the nostrils, a coarse one for the eye sockets; the darkening brings
+#: the detector's inner iBUG points on shaded geometry closer to the manual ones (``benchmarks/results_detect.md``)
 CAVITY = ((2.0, 0.6), (6.0, 0.2))
 
 
@@ -54,7 +54,7 @@ def sample_image(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     y0c, y1c = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
     flat = image.reshape(h * w, -1)
 
-    def px(yy: np.ndarray, xx: np.ndarray) -> np.ndarray:  # (np.take: 3x faster than image[yy, xx])
+    def px(yy: np.ndarray, xx: np.ndarray) -> np.ndarray:  # (np.take: faster than image[yy, xx])
         return np.take(flat, yy * w + xx, axis=0)[:, :3].astype(np.float64)
 
     top = px(y0c, x0c) * (1 - fx) + px(y0c, x1c) * fx
@@ -66,7 +66,7 @@ def _gaussian_matrix(n: int, sigma: float) -> np.ndarray:
     """(n, n) matrix of a 1D Gaussian filter (sigma in pixels, taps to 4 sigma, zero outside the image).
 
     ``G @ a @ G.T`` blurs an (n, n) image as ``scipy.ndimage.gaussian_filter(a, sigma, mode='constant')`` does,
-    without importing ``scipy.ndimage`` (0.15 s) on every detection.
+    without importing ``scipy.ndimage`` (a slow import) on every detection.
     """
     r = int(4.0 * sigma + 0.5)
     k = np.arange(n)

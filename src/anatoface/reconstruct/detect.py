@@ -28,8 +28,8 @@ DetectMode = Literal["auto", "on", "off"]
 #: contour constraints: the outer and inner lip points between the corners and the midpoints (the corners and
 #: midpoints 48/51/54/57 are prototype landmarks already; the inner corners 60/64 sit at the mouth corners).
 #: mediapipe's lip points are fixed vertices of its face mesh, each at the same place along the lip on every
-#: face, so their place along the line carries information that a contour point leaves free: on james (texture
-#: and texture withheld) the fitted lips came 0.3-0.4 mm closer to the manual points (``benchmarks/results_real.md``)
+#: face, so their place along the line carries information that a contour point leaves free: with them the
+#: fitted lips come closer to the manual points (``benchmarks/results_real.md``)
 LIP_POINTS = (49, 50, 52, 53, 55, 56, 58, 59, 61, 62, 63, 65, 66, 67)
 #: their weight relative to a prototype landmark's (times their confidence): the contour holds them across the
 #: line at full weight; along it they are half as sure as a landmark of its own definition
@@ -136,9 +136,8 @@ def detected_contours(record: dict) -> ContourSet | None:
     confidence (points it did not see left out; not the jaw, a silhouette, nor the nose bridge:
     :data:`anatoface.prototype.ibug68.FIT_CONTOURS_LEFT_OUT`).
 
-    On james they bring the held-out inner points (brows out) from 1.96 to 1.91 mm (2.58 to 2.40 before the
-    lip points were point landmarks too), and on DemoFace (shaded geometry) 3.91 to 3.95 mm
-    (``benchmarks/results_real.md``, ``detected+contours``).
+    Their effect on the held-out inner points, textured and on shaded geometry, is in
+    ``benchmarks/results_real.md`` (``detected+contours``).
 
     Parameters
     ----------
