@@ -55,6 +55,24 @@ def test_landmark_set_keeps_its_source_and_confidences(prototype):
         parse_landmarks({"nasion": [0, 0, 0]}, prototype.landmarks)
 
 
+def test_a_full_level_weight_of_zero_leaves_the_full_level_to_the_data(prototype):
+    """LandmarkSet.full_level_weight 0: the landmarks align, warp and pull the coarse level, not the full one
+    (the same fit as FitParams.fine_feature_scale 0); carried through parsing; outside [0, 1] refused."""
+    skin = prototype.skin
+    lm = {n: p + [0.0, 1.5, 0.0] for n, p in zip(prototype.landmarks, prototype.landmark_positions(), strict=True)}
+    layout = LandmarkSet(tuple(lm), np.array(list(lm.values())), "detected", full_level_weight=0.0)
+    fast = ReconstructParams(spring=FitParams(max_iterations=3))
+    a = reconstruct((skin.vertices, skin.faces), layout, params=fast, adapt_layers=False)
+    b = reconstruct((skin.vertices, skin.faces), lm, params=fast.replace(fine_feature_scale=0.0),
+                    adapt_layers=False)
+    c = reconstruct((skin.vertices, skin.faces), lm, params=fast, adapt_layers=False)
+    np.testing.assert_allclose(a.vertices, b.vertices, atol=1e-9)
+    assert np.abs(a.vertices - c.vertices).max() > 1e-3
+    assert parse_landmarks(layout, prototype.landmarks).full_level_weight == 0.0
+    with pytest.raises(InputError, match="full_level_weight"):
+        LandmarkSet(tuple(lm), np.array(list(lm.values())), "detected", full_level_weight=1.5)
+
+
 def test_runner_takes_grouped_params_a_landmark_set_and_the_prototype(prototype):
     skin = prototype.skin
     lm = dict(zip(prototype.landmarks, prototype.landmark_positions(), strict=True))

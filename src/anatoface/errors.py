@@ -75,7 +75,8 @@ class FitError(AnatofaceError, RuntimeError):
 
 class DetectionError(AnatofaceError, RuntimeError):
     """Landmark detection found no usable face (``NO_FACE``), more than one (``MULTIPLE_FACES``),
-    the detector is not installed (``DETECTOR_UNAVAILABLE``), or the scan shows no usable texture
-    or colours (``NO_COLOUR``); the pipeline then falls back to the landmark-free fit."""
+    the detector is not installed (``DETECTOR_UNAVAILABLE``), or the scan's texture or colours
+    cannot be shown (missing, black, unreadable: ``NO_COLOUR``); the pipeline then falls back to the
+    landmark-free fit."""
 
     code = "NO_FACE"

@@ -566,7 +566,8 @@ def test_texture_alpha_marks_real_texels(model_dir, textured_scan, tmp_path):
 
 
 def test_batch_lists_the_scans_whose_landmark_detection_fell_back(prototype, tmp_path):
-    """A scan without a landmark file is detected on; one that shows no colour falls back and is listed."""
+    """A scan without a landmark file is detected on (the bare prototype skin on its shaded geometry, ADR 024);
+    one where no face is found falls back and is listed."""
     from anatoface.io import write_landmarks_json, write_ply
 
     s = prototype.skin
@@ -582,10 +583,13 @@ def test_batch_lists_the_scans_whose_landmark_detection_fell_back(prototype, tmp
     assert r.exit_code == 0, r.output
     text = " ".join(r.output.split())
     assert "landmarks detected on 0 scan(s) without a landmark file; 1 fell back to the landmark-free fit:" in text
-    assert "bare.ply: the scan has neither a texture nor vertex colours" in text and "given.ply:" not in text
+    # on the cavity-shaded renders (ADR 021) a search view of the bare prototype skin passes for a face and the five
+    # fused views then fail the face-shape check (as with --detect below): NO_FACE either way, with either reason
+    assert ("bare.ply: no face was found" in text or "bare.ply: the face found does not hold up" in text), text
+    assert "given.ply:" not in text
     rows = {r["scan"].rsplit("/", 1)[-1]: r for r in json.loads((tmp_path / "out" / "batch.json").read_text())
             ["results"]}
-    assert rows["bare.ply"]["report"]["detection"]["code"] == "NO_COLOUR"
+    assert rows["bare.ply"]["report"]["detection"]["code"] == "NO_FACE"
     assert {v["source"] for v in rows["given.ply"]["report"]["landmark_sources"].values()} == {"given"}
     assert "detection" not in rows["given.ply"]["report"]
     # --no-detect: the landmark-free fit, nothing listed

@@ -172,13 +172,13 @@ def test_black_or_corrupt_texture_renders_the_shaded_geometry(james, tmp_path):
 
 @needs_james
 @needs_detector
-def test_without_colour_the_default_falls_back_and_an_explicit_request_fails_on_a_bad_texture(james, tmp_path):
+def test_without_colour_the_default_detects_on_shading_and_falls_back_on_a_bad_texture(james, tmp_path):
     from dataclasses import replace
 
     scan, _ = james
     grey = replace(scan, texture=None, corner_uv=None, uv=None)
-    lms, report = landmarks_for_fit(grey, mode="auto")
-    assert lms is None and report["status"] == "fell_back" and report["code"] == "NO_COLOUR"
+    lms, report = landmarks_for_fit(grey, mode="auto")   # neither texture nor colours: the shaded geometry (ADR 024)
+    assert report["status"] == "detected" and report["source"] == "shading" and len(lms) >= 3
     lms, report = landmarks_for_fit(replace(grey, colors=np.zeros((len(scan.vertices), 3))), mode="auto")
     assert lms is None and "colours are black" in report["reason"]
     bad = tmp_path / "james.jpg"
@@ -354,3 +354,20 @@ def test_detected_landmark_set_carries_the_lip_points_and_their_prototype_vertic
     # a record without iBUG-68 points gives the prototype landmarks alone
     bare = detected_landmark_set(found, {"landmarks": _record(ibug, conf)["landmarks"]})
     assert bare.names == ("pronasale", "cheilion_R", "cheilion_L") and bare.contours is None
+
+
+def test_landmarks_detected_on_shaded_geometry_place_the_layout_only():
+    """On shaded geometry (ADR 024) the detected points go in without contours and with no pull on the full
+    level; on a texture or colours they keep their contours and full weight."""
+    from anatoface.reconstruct.detect import SHADED_FULL_LEVEL_WEIGHT, detected_landmark_set
+
+    rng = np.random.default_rng(4)
+    ibug = rng.normal(size=(68, 3)) * 20
+    found = {"pronasale": ibug[30], "cheilion_R": ibug[48], "cheilion_L": ibug[54]}
+    rec = _record(ibug, np.full(68, 0.8))
+    for source in ("texture", "colors"):
+        lms = detected_landmark_set(found, {**rec, "source": source})
+        assert lms.contours is not None and lms.full_level_weight == 1.0
+    shaded = detected_landmark_set(found, {**rec, "source": "shading"})
+    assert shaded.contours is None and shaded.full_level_weight == SHADED_FULL_LEVEL_WEIGHT == 0.0
+    assert shaded.names == lms.names and np.array_equal(shaded.confidence, lms.confidence)

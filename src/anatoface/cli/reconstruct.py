@@ -285,10 +285,11 @@ def reconstruct_cmd(
                                            "(--no-landmark-free-refit: one fit). Check preview.png."),
     detect: bool | None = typer.Option(None, "--detect/--no-detect",
                                        help="Without --landmarks: detect landmarks on the scan's own image "
-                                            "(default when the optional detect extra is installed and the scan "
-                                            "has a texture or vertex colours; otherwise, or when no face is found, "
-                                            "the landmark-free fit runs). --detect: detect (on shaded geometry if "
-                                            "need be); a failure is an error. --no-detect: pass -l or --no-landmarks."),
+                                            "(default when the optional detect extra is installed: on its texture, "
+                                            "its vertex colours, or its shaded geometry when it has neither; without "
+                                            "the extra, when its texture cannot be shown or when no face is found, "
+                                            "the landmark-free fit runs). --detect: detect; a failure is an error. "
+                                            "--no-detect: pass -l or --no-landmarks."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     layers: bool = typer.Option(True, "--layers/--no-layers", help="Adapt the muscle and skull layers to the fit."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures",

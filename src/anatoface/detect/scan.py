@@ -92,11 +92,11 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
     ----------
     scan : Scan
     mode : {'auto', 'on', 'off'}
-        ``'auto'``: detect when the extra is installed and the scan shows its texture or vertex
-        colours, else fall back to the landmark-free fit (with a warning), as when no face is
-        found: on shaded geometry alone the detected landmarks do not reliably fit better than the
-        landmark-free fit (ADR 021, ``benchmarks/results_detect.md``). ``'on'``: detect (on shaded
-        geometry when the scan has neither texture nor colours); failures, and a texture that is
+        ``'auto'``: detect when the extra is installed, on the scan's texture or vertex colours, or on
+        its shaded geometry when it has neither (the fit then takes them for the face's layout only:
+        :func:`anatoface.reconstruct.detect.detected_landmark_set`, ADR 024); fall back to the
+        landmark-free fit (with a warning) when no face is found or the texture or colours cannot be
+        shown (missing, black, unreadable). ``'on'``: detect likewise; failures, and a texture that is
         missing, black or unreadable, are errors. ``'off'``: do not detect.
     params : DetectParams
 
@@ -117,7 +117,7 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
         raise InputError(f"`mode` should be 'auto', 'on' or 'off', got {mode!r}")
     if mode == "off":
         return None, {"status": "off", "reason": "detection was turned off"}
-    # 'auto' on a scan without colour falls back before paying for mediapipe's slow import
+    # 'auto' without the extra falls back before paying for mediapipe's slow import
     if mode == "auto" and not installed():
         why = "landmark detection needs the anatoface[detect] extra (mediapipe 0.10.21), not installed"
         log.info("%s; fitting without landmarks", why)
@@ -126,10 +126,9 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
         uv, texture, colors, unread = _scan_inputs(scan)
         colour, reason = _shows_colour(scan, uv, texture, colors)
         why = unread or reason
-        if not colour and (mode == "auto" or why):
-            raise DetectionError((why or "the scan has neither a texture nor vertex colours")
-                                 + ", and landmarks detected on shaded geometry alone do not reliably fit better "
-                                 "than none (--detect to use them anyway)", "NO_COLOUR")
+        if not colour and why:  # a texture or colours meant to be shown: not the shaded geometry in their place
+            raise DetectionError(why.removesuffix("; rendered its shaded geometry")
+                                 + "; not detected on the shaded geometry in its place", "NO_COLOUR")
         det = _detect_with(scan, uv, texture, colors, unread, params=params)
     except (DetectionError, InputError) as exc:
         if mode == "on":

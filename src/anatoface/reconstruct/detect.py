@@ -34,6 +34,12 @@ LIP_POINTS = (49, 50, 52, 53, 55, 56, 58, 59, 61, 62, 63, 65, 66, 67)
 #: their weight relative to a prototype landmark's (times their confidence): the contour holds them across the
 #: line at full weight; along it they are half as sure as a landmark of its own definition
 LIP_POINT_WEIGHT = 0.5
+#: the full-level weight (:attr:`LandmarkSet.full_level_weight`) of landmarks detected on shaded geometry (no
+#: texture, no colours), which also carry no contours: rendered relief places the face's layout (the alignment,
+#: the rest shape's warp, the coarse level) but its points can lie millimetres off along the surface, where the
+#: data do not hold them, so on the full level and in its tangential relaxation the scan's surface decides alone
+#: (ADR 024, ``benchmarks/results_detect.md``). Textured and coloured detections keep their full weight
+SHADED_FULL_LEVEL_WEIGHT = 0.0
 
 
 def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTimer
@@ -44,7 +50,7 @@ def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTi
     ----------
     scan : Scan, (vertices, faces) pair, or (N, 3) array
         A :class:`anatoface.io.scans.Scan` shows its texture or vertex colours; a bare mesh only
-        its shaded geometry (``'auto'`` then falls back, ``'on'`` detects on it).
+        its shaded geometry (detected on with ``'auto'`` and ``'on'``; :func:`detected_landmark_set`).
     mode : {'auto', 'on', 'off'}
         As :func:`anatoface.detect.landmarks_for_fit`.
     params : DetectParams or None
@@ -83,7 +89,8 @@ def detected_landmark_set(found: dict[str, np.ndarray], record: dict) -> Landmar
     """The detected landmarks as the fit takes them: the prototype landmarks ``found``, the
     :data:`LIP_POINTS` as ``ibug_NN`` point landmarks (weight :data:`LIP_POINT_WEIGHT` times their
     confidence; :func:`with_ibug_landmarks` names their prototype vertices), and
-    :func:`detected_contours`.
+    :func:`detected_contours`. Detected on shaded geometry (``record['source'] == 'shading'``): no
+    contours, and :data:`SHADED_FULL_LEVEL_WEIGHT` on the full level.
 
     Parameters
     ----------
@@ -108,8 +115,10 @@ def detected_landmark_set(found: dict[str, np.ndarray], record: dict) -> Landmar
                 names.append(f"ibug_{k:02d}")
                 pts.append(np.asarray(ib[k], dtype=np.float64))
                 conf.append(LIP_POINT_WEIGHT * float(np.clip(ibc[k], 0.0, 1.0)))
+    shaded = record.get("source") == "shading"
     return LandmarkSet(tuple(names), np.array(pts, dtype=np.float64), "detected", np.array(conf, dtype=np.float64),
-                       contours=detected_contours(record))
+                       contours=None if shaded else detected_contours(record),
+                       full_level_weight=SHADED_FULL_LEVEL_WEIGHT if shaded else 1.0)
 
 
 def with_ibug_landmarks(proto: Prototype, names) -> Prototype:

@@ -121,8 +121,10 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Fit
         f = np.repeat(lm_idx[:, None], 3, axis=1)
         b = np.zeros((len(lm_idx), 3))
         b[:, 0] = 1.0
+        # the full level's pull: the landmarks' confidence times their full-level weight (LandmarkSet)
+        conf = np.ones(len(lm_idx)) if lms.confidence is None else np.asarray(lms.confidence, dtype=np.float64)
         feat = weighted(build_features(model, f, b, lms.points, lms.names, q_ref=spring.q_ref,
-                                       adjacency=skin.adjacency), lms.confidence)
+                                       adjacency=skin.adjacency), conf * lms.full_level_weight)
     # the nostril linings take no data (CorrespondenceParams.nostril_data): no scanner sees into a nostril
     hidden = unseen(proto, correspondence)
     eligible = None if hidden is None else ~hidden

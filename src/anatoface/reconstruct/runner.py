@@ -78,8 +78,10 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
     detect : {'off', 'auto', 'on'}
         Without ``landmarks``: the detect stage (:func:`.detect.detect_stage`, the ``anatoface[detect]``
         extra) finds them on the scan's image, with their confidences and the detector's contours.
-        ``'auto'`` falls back to the landmark-free fit (no extra, no texture or colours, no face; said
-        in ``report['detection']``), ``'on'`` raises. ``report['landmark_sources']`` says per landmark
+        On a scan with neither texture nor colours it detects on the shaded geometry (the points then
+        place the face's layout only: :func:`.detect.detected_landmark_set`, ADR 024). ``'auto'`` falls
+        back to the landmark-free fit (no extra, a texture or colours that cannot be shown, no face;
+        said in ``report['detection']``), ``'on'`` raises. ``report['landmark_sources']`` says per landmark
         where it came from.
     detect_params : DetectParams, optional
 

@@ -143,6 +143,11 @@ class LandmarkSet:
         How far :func:`snap_landmarks` moved each onto the scan.
     contours : ContourSet or None
         Scan points on feature lines that hold the skin across them (none: None).
+    full_level_weight : float
+        Their pull on the full level (and in its tangential relaxation) relative to the coarse level's, in
+        [0, 1]: 1 for points to be met in detail; 0 for points that place the face's layout (the alignment,
+        the rest shape's warp, the coarse level) but not its detail, which the scan's surface then decides
+        alone, as for landmarks detected on shaded geometry (:mod:`anatoface.reconstruct.detect`).
     """
 
     names: tuple[str, ...] = ()
@@ -151,6 +156,12 @@ class LandmarkSet:
     confidence: np.ndarray | None = None
     snapped_mm: np.ndarray | None = None
     contours: ContourSet | None = None
+    full_level_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        w = self.full_level_weight
+        if not (isinstance(w, (int, float)) and np.isfinite(w) and 0.0 <= w <= 1.0):
+            raise InputError(f"LandmarkSet.full_level_weight should be in [0, 1], got {w!r}")
 
     def __bool__(self) -> bool:
         return bool(self.names)
@@ -172,8 +183,10 @@ def parse_landmarks(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Ma
         return LandmarkSet()
     source: LandmarkSource = "given"
     conf = contours = None
+    full = 1.0
     if isinstance(landmarks, LandmarkSet):
         source, conf, contours = landmarks.source, landmarks.confidence, landmarks.contours
+        full = landmarks.full_level_weight
         landmarks = dict(zip(landmarks.names, landmarks.points, strict=True))
     if not isinstance(landmarks, Mapping):
         raise InputError("landmarks should be a dict of name -> (3,) position in mm")
@@ -192,7 +205,7 @@ def parse_landmarks(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Ma
         raise InputError(f"need at least 3 landmarks with finite positions to align the prototype, got {len(names)}")
     keep = [list(landmarks).index(n) for n in names]
     conf = np.ones(len(names)) if conf is None else np.asarray(conf, dtype=np.float64)[keep]
-    return LandmarkSet(tuple(names), np.asarray(pts), source, conf, contours=contours)
+    return LandmarkSet(tuple(names), np.asarray(pts), source, conf, contours=contours, full_level_weight=full)
 
 
 def landmark_set(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Mapping[str, int], scan: ScanIndex,
