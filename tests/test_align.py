@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from anatoface.align import Similarity, rigid_icp, umeyama
 from anatoface.errors import FitError, InputError
+from anatoface.params import CorrespondenceParams
 
 
 def _random_similarity(rng, scale=True):
@@ -98,7 +99,7 @@ def test_rigid_icp_recovers_small_motion_with_outliers():
     T = Similarity(1.0, Rotation.from_euler("xyz", [3, -2, 4], degrees=True).as_matrix(), np.array([2.0, -1.5, 1.0]))
     moved = T.inverse().apply(src)  # source displaced away from the target
     res = rigid_icp(moved, target_all, target_normals=normals_all, iterations=60, trim=0.9, huber_mm=1.0,
-                    max_distance_mm=15.0)
+                    pairs=CorrespondenceParams(max_distance_mm=15.0))
     err = np.linalg.norm(res.transform.apply(moved) - src, axis=1)
     assert err.mean() < 0.3
     assert res.rms_mm < 1.0
@@ -107,7 +108,7 @@ def test_rigid_icp_recovers_small_motion_with_outliers():
 def test_rigid_icp_needs_overlap():
     src = _sheet(10)
     with pytest.raises(FitError) as exc:
-        rigid_icp(src, src + 1000.0, max_distance_mm=5.0)
+        rigid_icp(src, src + 1000.0, pairs=CorrespondenceParams(max_distance_mm=5.0))
     assert exc.value.code == "INSUFFICIENT_DATA"
 
 

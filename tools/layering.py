@@ -2,7 +2,7 @@
 
 The layering (ADR 011), lowest first; a module may import its own layer's and lower layers' modules:
 
-    errors, paramspec, sides, assets, fsutil  →  mesh  →  io  →  muscles, align  →  prototype  →  params
+    errors, paramspec, sides, assets, fsutil  →  mesh, pairs  →  io  →  muscles, align  →  prototype  →  params
     →  skin, identity, synth, detect  →  model  →  reconstruct (pipeline)  →  animate  →  apps, viewer
     →  outputs, batch  →  cli
 
@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1] / "src" / "anatoface"
 #: layer of each top-level module or subpackage of anatoface (or of a submodule named in full), lowest 0
 LAYERS: dict[str, int] = {
     "errors": 0, "paramspec": 0, "sides": 0, "assets": 0, "fsutil": 0,
-    "mesh": 1,
+    "mesh": 1, "pairs": 1,  # the correspondence rules and their capped nearest search (rigid ICP takes them)
     "io": 2, "prototype.landmarks": 2,  # the prototype's landmark names: the vocabulary landmark files use
     "muscles": 3, "align": 3,
     "prototype": 4,

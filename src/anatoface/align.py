@@ -26,9 +26,14 @@ from scipy.spatial import cKDTree
 
 from .errors import FitError, InputError
 from .mesh.warp import fit_warp
+from .pairs import CorrespondenceParams, nearest_within
 from .sides import sided_partner
 
 log = logging.getLogger(__name__)
+
+#: :func:`rigid_icp`'s pairs by default: twice the skin fit's default distance limit (20 mm; ICP
+#: starts from a landmark similarity, farther off the scan than the fit starts)
+ICP_PAIRS = CorrespondenceParams().widened(2.0)
 
 
 @dataclass(frozen=True)
@@ -235,15 +240,15 @@ def _point_to_plane_step(x: np.ndarray, p: np.ndarray, n: np.ndarray, w: np.ndar
 def rigid_icp(source: np.ndarray, target: np.ndarray, *, init: Similarity | None = None,
               target_normals: np.ndarray | None = None, tree: cKDTree | None = None,
               iterations: int = 30, trim: float = 0.8, huber_mm: float = 2.0,
-              max_distance_mm: float = 20.0, scale: bool = False, tol_mm: float = 1e-3,
+              pairs: CorrespondenceParams = ICP_PAIRS, scale: bool = False, tol_mm: float = 1e-3,
               anchors: tuple[np.ndarray, np.ndarray, float] | None = None) -> IcpResult:
     """Robust rigid (or similarity) ICP of ``source`` points onto a target point set.
 
     Each iteration matches every transformed source point to its nearest target
-    point, drops the worst ``1 - trim`` share and those farther than
-    ``max_distance_mm``, weights the rest with Huber weights on the (point-to-plane,
-    when normals are given) residual and re-solves the transform with
-    :func:`umeyama` on the projected targets.
+    point within ``pairs``' distance limit (:func:`anatoface.pairs.nearest_within`),
+    drops the worst ``1 - trim`` share, weights the rest with Huber weights on the
+    (point-to-plane, when normals are given) residual and re-solves the transform
+    with :func:`umeyama` on the projected targets.
 
     Parameters
     ----------
@@ -263,8 +268,9 @@ def rigid_icp(source: np.ndarray, target: np.ndarray, *, init: Similarity | None
         Share of correspondences kept (0 < trim ≤ 1).
     huber_mm : float
         Huber threshold on the residual (mm).
-    max_distance_mm : float
-        Correspondences farther than this are ignored (mm).
+    pairs : CorrespondenceParams
+        Its distance limit: correspondences farther apart are ignored (default
+        :data:`ICP_PAIRS`, 20 mm). Its other rules are the skin fit's, not ICP's.
     scale : bool
         Also refine the uniform scale.
     tol_mm : float
@@ -294,10 +300,10 @@ def rigid_icp(source: np.ndarray, target: np.ndarray, *, init: Similarity | None
     it = 0
     for it in range(1, iterations + 1):  # noqa: B007 - it is reported after the loop
         x = T.apply(src)
-        d, j = tree.query(x, workers=-1, distance_upper_bound=max_distance_mm)
+        d, j = nearest_within(tree, x, pairs)
         ok = np.isfinite(d)
         if ok.sum() < 10:
-            raise FitError(f"rigid ICP found only {int(ok.sum())} scan points within {max_distance_mm} mm of "
+            raise FitError(f"rigid ICP found only {int(ok.sum())} scan points within {pairs.distance_text()} of "
                            "the prototype; check the landmarks and units", code="INSUFFICIENT_DATA")
         xi = x[ok]
         p = tgt[j[ok]]

@@ -42,6 +42,7 @@ from . import assets
 from .align import Similarity
 from .errors import InputError
 from .mesh import vertex_normals
+from .pairs import CorrespondenceParams, nearest_within
 from .prototype.skin import CM_TO_MM, N_IDENTITY_MODES, N_SKIN
 from .skin.correspond import ScanIndex
 
@@ -50,6 +51,8 @@ N_MODES = N_IDENTITY_MODES
 #: Gauss–Newton/ICP rounds at most; they stop earlier once the shape moves less than this (mm RMS)
 MAX_ROUNDS = 10
 ROUND_TOL_MM = 0.01
+#: :func:`fit_identity`'s closest-point rules by default: the skin fit's, the distance limit capped at 5 mm
+IDENTITY_PAIRS = CorrespondenceParams().capped(5.0)
 
 
 @functools.lru_cache(maxsize=2)
@@ -123,8 +126,8 @@ class IdentityFit:
 def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Similarity, scan: ScanIndex,
                  sample: np.ndarray, *, landmark_index: np.ndarray | None = None,
                  landmarks: np.ndarray | None = None, data_sigma_mm: float = 0.5,
-                 landmark_sigma_mm: float = 1.0, huber_mm: float = 0.5, max_distance_mm: float = 5.0,
-                 max_angle_deg: float = 60.0) -> IdentityFit:
+                 landmark_sigma_mm: float = 1.0, huber_mm: float = 0.5,
+                 pairs: CorrespondenceParams = IDENTITY_PAIRS) -> IdentityFit:
     """Fit identity-mode weights to a scan (MAP, robust point-to-plane; see the module docstring).
 
     Parameters
@@ -148,8 +151,10 @@ def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Simi
         Standard deviations of the data and landmark residuals against the modes' unit prior.
     huber_mm : float, mm
         Huber threshold on the point-to-plane residuals.
-    max_distance_mm, max_angle_deg : float
-        Closest-point rejection: farther than this, or normals more than this apart.
+    pairs : CorrespondenceParams
+        Closest-point rejection: beyond its distance limit (:func:`anatoface.pairs.nearest_within`),
+        or normals more than its ``max_angle_deg`` apart (default :data:`IDENTITY_PAIRS`: 5 mm,
+        60°). Its Huber threshold is not used: ``huber_mm`` is this fit's own.
 
     Returns
     -------
@@ -165,7 +170,7 @@ def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Simi
     if modes.ndim != 3 or modes.shape[1:] != rest.shape:
         raise InputError(f"modes should have shape (K, {len(rest)}, 3), shape is {modes.shape}")
     for name, val in (("data_sigma_mm", data_sigma_mm), ("landmark_sigma_mm", landmark_sigma_mm),
-                      ("huber_mm", huber_mm), ("max_distance_mm", max_distance_mm)):
+                      ("huber_mm", huber_mm)):
         if not val > 0:
             raise InputError(f"{name} should be positive, got {val!r}")
     k = len(modes)
@@ -182,13 +187,13 @@ def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Simi
     m_lm = al.T @ al / landmark_sigma_mm ** 2
     r_lm = al.T @ bl / landmark_sigma_mm ** 2
     prior = np.eye(k)
-    cos_min = np.cos(np.deg2rad(max_angle_deg))
+    cos_min = np.cos(np.deg2rad(pairs.max_angle_deg))
     w = np.zeros(k)
     x = base
     residual, matched, rounds = 0.0, sample[:0], 0
     for rounds in range(1, MAX_ROUNDS + 1):
         nm = vertex_normals(x, faces)[sample]
-        d, j = scan.tree.query(x[sample], distance_upper_bound=max_distance_mm, workers=-1)
+        d, j = nearest_within(scan.tree, x[sample], pairs)
         ok = np.isfinite(d)
         jj = np.where(ok, j, 0)
         sn = scan.normals_at(jj)  # a point cloud without normals: local PCA, unoriented

@@ -42,6 +42,7 @@ from typing import Any, Literal
 
 from .errors import InputError
 from .io.structured import loads_toml
+from .pairs import CorrespondenceParams
 from .paramspec import help_text, param, param_label, validate
 from .prototype.skin import N_IDENTITY_MODES
 
@@ -188,35 +189,6 @@ class FitParams:
     def __post_init__(self) -> None:
         validate(self)
         _check_springs(self)
-
-
-@dataclass(frozen=True)
-class CorrespondenceParams:
-    """How the skin finds the scan: which pairs count and how much."""
-
-    max_distance_mm: float = param(10.0, unit="mm", gt=0, help="Data pairs farther apart are rejected.")
-    max_angle_deg: float = param(60.0, unit="degrees", gt=0, le=180,
-                                 help="Data pairs whose normals differ by more are rejected.")
-    huber_mm: float = param(1.0, unit="mm", gt=0, help="Robust (Huber) threshold of the data residual.")
-    point_to_plane: bool = param(True, help="Pull towards the scan's tangent plane (sliding allowed) instead of the "
-                                            "point.")
-    reject_boundary: bool = param(True, help="Reject data pairs on scan hole rims and borders (mesh scans only).")
-    rim_tolerance_mm: float = param(
-        0.0, unit="mm", ge=0,
-        help="Keep a rim pair whose skin vertex lies within this distance of the rim point along the scan's "
-             "tangent plane, its weight ramping to 0 over it. 0 rejects every rim pair.")
-    nostril_data: bool = param(False, help="Let the prototype's nostril linings take data (no scanner sees into a "
-                                           "nostril, so they are left out by default).")
-    bidirectional: float = param(0.0, ge=0, help="Weight (relative to alpha) of the scan-to-model data term; 0 "
-                                                 "disables it.")
-    scan_thinning_mm: float = param(
-        0.8, unit="mm", ge=0,
-        help="The alignment and the fit iterations query a voxel-thinned view of the scan (one point per voxel of "
-             "this size, hole rims kept); the final correspondences and the report use every point. 0 disables.")
-    scan_samples: int = param(20000, ge=1, help="Scan points used for the scan-to-model term and for the report.")
-
-    def __post_init__(self) -> None:
-        validate(self)
 
 
 @dataclass(frozen=True)

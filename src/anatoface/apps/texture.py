@@ -24,16 +24,16 @@ MIN_HEIGHT, MAX_HEIGHT = 16, 8192
 _CHUNK = 1 << 16
 
 
-def check_texture_options(height: int, max_distance_mm: float, *, names: tuple[str, str] = (
-        "`height`", "`max_distance_mm`")) -> None:
-    """Refuse an atlas height or distance threshold that cannot give a useful texture.
+def check_texture_options(height: int, reach_mm: float, *, names: tuple[str, str] = (
+        "`height`", "`reach_mm`")) -> None:
+    """Refuse an atlas height or texel reach that cannot give a useful texture.
 
     Parameters
     ----------
     height : int
         Atlas height in texels, :data:`MIN_HEIGHT` to :data:`MAX_HEIGHT`.
-    max_distance_mm : float
-        Positive, finite distance threshold (mm).
+    reach_mm : float
+        Texel-to-scan distance beyond which texels take no scan colour (mm), positive and finite.
     names : (str, str)
         How to name the two values in the message (``("--height", "--max-distance")`` on the
         command line).
@@ -47,11 +47,11 @@ def check_texture_options(height: int, max_distance_mm: float, *, names: tuple[s
             MIN_HEIGHT <= height <= MAX_HEIGHT):
         raise InputError(f"{names[0]} should be an integer from {MIN_HEIGHT} to {MAX_HEIGHT} texels, got {height!r}")
     try:
-        d = float(max_distance_mm)
+        d = float(reach_mm)
     except (TypeError, ValueError):
-        raise InputError(f"{names[1]} should be a positive number of mm, got {max_distance_mm!r}") from None
+        raise InputError(f"{names[1]} should be a positive number of mm, got {reach_mm!r}") from None
     if not (np.isfinite(d) and d > 0):
-        raise InputError(f"{names[1]} should be a positive, finite number of mm, got {max_distance_mm!r}")
+        raise InputError(f"{names[1]} should be a positive, finite number of mm, got {reach_mm!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,7 +204,7 @@ def rasterize_uv(corner_uv: np.ndarray, width: int, height: int, u_max: float = 
 
 def transfer_texture(fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray,
                      scan_vertices: np.ndarray, scan_faces: np.ndarray, scan_corner_uv: np.ndarray,
-                     scan_image: np.ndarray, *, height: int = 1024, max_distance_mm: float = 3.0,
+                     scan_image: np.ndarray, *, height: int = 1024, reach_mm: float = 3.0,
                      fill: bool = True) -> TextureTransfer:
     """Resample a textured scan into the prototype's UV atlas through a reconstruction.
 
@@ -229,9 +229,11 @@ def transfer_texture(fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: 
     height : int
         Atlas height in texels (width follows the UV extent), :data:`MIN_HEIGHT` to
         :data:`MAX_HEIGHT`.
-    max_distance_mm : float
-        Texels whose skin point is farther than this from the scan get no colour (mm,
-        positive and finite).
+    reach_mm : float
+        The texels' reach (mm, positive and finite): texels whose skin point is farther than
+        this from the scan take no colour from it (left unfilled, or filled from their
+        neighbours with ``fill``). Not a correspondence limit: the fit's own distance limit
+        (:class:`anatoface.params.CorrespondenceParams`) plays no part here.
     fill : bool
         Fill uncovered texels from the nearest covered one (so seams and holes do not show black).
 
@@ -242,30 +244,30 @@ def transfer_texture(fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: 
     Raises
     ------
     InputError
-        ``height`` or ``max_distance_mm`` out of range (:func:`check_texture_options`), skin
+        ``height`` or ``reach_mm`` out of range (:func:`check_texture_options`), skin
         triangles and ``corner_uv`` that do not match, or a scan without faces or an RGB texture.
     """
     if scan_faces is None or len(scan_faces) == 0:
         raise InputError("texture transfer needs a scan mesh with faces and UVs")
     if scan_image.ndim != 3:
         raise InputError("scan texture must be an RGB image")
-    atlas = _Atlas.of(fitted_vertices, faces, corner_uv, height, max_distance_mm)
+    atlas = _Atlas.of(fitted_vertices, faces, corner_uv, height, reach_mm)
     closest = MeshClosestPoint(scan_vertices, scan_faces)
     # the texels of one skin triangle lie close together: one candidate search per triangle; exact up
-    # to max_distance_mm (farther texels are dropped anyway, so the search stops early)
-    _, all_dist, all_sf, all_sb = closest.query_clustered(atlas.points, atlas.faces, max_distance=max_distance_mm)
+    # to reach_mm (farther texels are dropped anyway, so the search stops early)
+    _, all_dist, all_sf, all_sb = closest.query_clustered(atlas.points, atlas.faces, max_distance=reach_mm)
 
     def colours(sl: slice) -> tuple[np.ndarray, np.ndarray]:
         sf = np.maximum(all_sf[sl], 0)  # out of reach (face -1): dropped by the distance
         suv = np.einsum("nk,nkj->nj", all_sb[sl], scan_corner_uv[sf])
-        return _sample_bilinear(scan_image[..., :3], suv), all_dist[sl] <= max_distance_mm
+        return _sample_bilinear(scan_image[..., :3], suv), all_dist[sl] <= reach_mm
 
     return atlas.paint(colours, fill=fill)
 
 
 def transfer_vertex_colors(fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray,
                            scan_vertices: np.ndarray, scan_colors: np.ndarray, scan_faces: np.ndarray | None = None,
-                           *, height: int = 1024, max_distance_mm: float = 3.0, k: int = 4,
+                           *, height: int = 1024, reach_mm: float = 3.0, k: int = 4,
                            fill: bool = True) -> TextureTransfer:
     """Resample a scan's per-vertex colours into the prototype's UV atlas through a reconstruction.
 
@@ -273,7 +275,7 @@ def transfer_vertex_colors(fitted_vertices: np.ndarray, faces: np.ndarray, corne
     photogrammetry exports, coloured point clouds). For every texel of the prototype atlas: its
     3D point on the fitted skin, then on a mesh the closest surface point and the colours of that
     triangle's corners interpolated there; on a point cloud the inverse-distance weighted colour
-    of the ``k`` nearest scan points within ``max_distance_mm``.
+    of the ``k`` nearest scan points within ``reach_mm``.
 
     Parameters
     ----------
@@ -285,7 +287,7 @@ def transfer_vertex_colors(fitted_vertices: np.ndarray, faces: np.ndarray, corne
         Colour of each scan point.
     scan_faces : (G, 3) int64, optional
         Scan triangles; ``None`` or empty for a point cloud.
-    height, max_distance_mm, fill
+    height, reach_mm, fill
         As in :func:`transfer_texture`.
     k : int
         Point clouds: neighbours averaged per texel (1 = the nearest point's colour).
@@ -308,21 +310,21 @@ def transfer_vertex_colors(fitted_vertices: np.ndarray, faces: np.ndarray, corne
         raise InputError("`scan_colors` contains NaN or infinite values")
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= 64:
         raise InputError(f"`k` should be an integer from 1 to 64, got {k!r}")
-    atlas = _Atlas.of(fitted_vertices, faces, corner_uv, height, max_distance_mm)
+    atlas = _Atlas.of(fitted_vertices, faces, corner_uv, height, reach_mm)
     if scan_faces is not None and len(scan_faces):
         sf_all = np.asarray(scan_faces, dtype=np.int64)
         _, all_dist, all_sf, all_sb = MeshClosestPoint(sv, sf_all).query_clustered(
-            atlas.points, atlas.faces, max_distance=max_distance_mm)
+            atlas.points, atlas.faces, max_distance=reach_mm)
 
         def colours(sl: slice) -> tuple[np.ndarray, np.ndarray]:
             sf = np.maximum(all_sf[sl], 0)
-            return np.einsum("nk,nkj->nj", all_sb[sl], col[sf_all[sf]]), all_dist[sl] <= max_distance_mm
+            return np.einsum("nk,nkj->nj", all_sb[sl], col[sf_all[sf]]), all_dist[sl] <= reach_mm
     else:
         tree = cKDTree(sv)
         kk = int(min(k, len(sv)))
 
         def colours(sl: slice) -> tuple[np.ndarray, np.ndarray]:
-            d, j = tree.query(atlas.points[sl], k=kk, distance_upper_bound=max_distance_mm, workers=-1)
+            d, j = tree.query(atlas.points[sl], k=kk, distance_upper_bound=reach_mm, workers=-1)
             d, j = d.reshape(len(d), kk), j.reshape(len(j), kk)
             ok = np.isfinite(d)
             w = np.where(ok, 1.0 / np.maximum(d, 1e-3), 0.0)
@@ -346,8 +348,8 @@ class _Atlas:
 
     @classmethod
     def of(cls, fitted_vertices: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray, height: int,
-           max_distance_mm: float) -> _Atlas:
-        check_texture_options(height, max_distance_mm)
+           reach_mm: float) -> _Atlas:
+        check_texture_options(height, reach_mm)
         faces = np.asarray(faces)
         if np.shape(corner_uv) != (len(faces), 3, 2):
             raise InputError(f"`corner_uv` should be (F, 3, 2) for the {len(faces):,} skin triangles, shape is "

@@ -295,10 +295,10 @@ def texture(
                 img = (s.texture_image if s.texture_image is not None
                        else np.asarray(Image.open(s.texture).convert("RGB")))
                 res = transfer_texture(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.faces,
-                                       s.corner_uv, img, height=height, max_distance_mm=max_distance)
+                                       s.corner_uv, img, height=height, reach_mm=max_distance)
             else:
                 res = transfer_vertex_colors(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.colors,
-                                             s.faces, height=height, max_distance_mm=max_distance)
+                                             s.faces, height=height, reach_mm=max_distance)
         img = res.image
         if alpha:
             img = np.dstack([img, np.where(res.mask, 255, 0).astype(np.uint8)])

@@ -185,12 +185,13 @@ def _settle(proto, scan: ScanIndex, lms: LandmarkSet, T: Similarity, params: Ali
     kw = dict(target_normals=scan.normals, tree=scan.tree, iterations=params.icp_iterations, trim=params.icp_trim,
               huber_mm=corr.huber_mm)
 
+    # without landmarks the pose search's finalists start farther off: pairs from 4x as far at first
+    first = corr if names else corr.widened(4.0)
+
     def settle(T0: Similarity) -> IcpResult:
-        maxd = corr.max_distance_mm if names else 4 * corr.max_distance_mm
-        res = rigid_icp(src, scan.points, init=T0, max_distance_mm=maxd, scale=False, anchors=anchors, **kw)
+        res = rigid_icp(src, scan.points, init=T0, pairs=first, scale=False, anchors=anchors, **kw)
         if not names:  # no landmarks to fix the scale: refine it once the pose is right
-            res2 = rigid_icp(src, scan.points, init=res.transform, max_distance_mm=corr.max_distance_mm, scale=True,
-                             **kw)
+            res2 = rigid_icp(src, scan.points, init=res.transform, pairs=corr, scale=True, **kw)
             res = IcpResult(res2.transform, res.iterations + res2.iterations, res2.rms_mm, res2.inlier_fraction,
                             res2.converged)
         return res

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..mesh import MeshClosestPoint
+from ..pairs import nearest_within
 from ..params import CorrespondenceParams
 from ..skin.correspond import ScanIndex
 
@@ -164,10 +165,10 @@ def scan_measures(index: ScanIndex, x: np.ndarray, skin, status: np.ndarray, nam
     q = index.points[pick]
     # exact closest points: the one ring of the nearest vertex can miss the closest face. A sparse
     # sample of points on the surface: the per-point search beats the voxel clusters
-    reach = params.max_distance_mm  # the overlap: scan points within the correspondences' distance limit
-    _, d, face, _ = MeshClosestPoint(x, skin.faces).query(q, k=24, max_distance=reach, per_point=True)
+    # the overlap: scan points closer to the skin than the correspondences' distance limit
+    d, face = nearest_within(MeshClosestPoint(x, skin.faces), q, params, k=24, per_point=True)
     onb = skin.boundary[skin.faces[face]].any(axis=1)
-    overlap = (d < reach) & ~onb
+    overlap = np.isfinite(d) & ~onb
     if index.boundary is not None:
         overlap &= ~index.boundary[pick]
     dd = d[overlap]

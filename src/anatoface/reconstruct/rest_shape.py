@@ -17,6 +17,7 @@ import numpy as np
 from .. import identity
 from ..align import Similarity, landmark_warp
 from ..mesh import vertex_normals
+from ..pairs import nearest_within
 from ..params import CorrespondenceParams, FitParams, RestShapeParams
 from ..skin.contours import Contours, prototype_contours
 from ..skin.correspond import ScanIndex
@@ -27,8 +28,9 @@ from .align import Alignment, face_sample, unseen
 
 log = logging.getLogger(__name__)
 
-#: identity prior: face-region vertices in its data term, its closest-point distance limit (mm; the
-#: skin fit's own ``max_distance_mm`` when smaller), and the matched count below which it warns
+#: identity prior: face-region vertices in its data term, the cap on its closest-point distance limit
+#: (mm; :meth:`CorrespondenceParams.capped`: the skin fit's own limit when smaller), and the matched
+#: count below which it warns
 IDENTITY_SAMPLES = 3000
 IDENTITY_MAX_DISTANCE_MM = 5.0
 IDENTITY_MIN_MATCHED = 200
@@ -142,7 +144,8 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Fit
     return RestShape(rest, aligned, lm_idx, model, feat, a_ref, eligible, tuple(levels), x0, upsample, fcont)
 
 
-#: affine ICP: iterations, closest-point distance limit (mm; the fit's own when smaller), Huber threshold (mm)
+#: affine ICP: iterations, the cap on its closest-point distance limit (mm; the fit's own when smaller), Huber
+#: threshold (mm)
 AFFINE_ITERATIONS = 10
 AFFINE_MAX_DISTANCE_MM = 10.0
 AFFINE_HUBER_MM = 1.0
@@ -177,7 +180,7 @@ def affine_displacement(x: np.ndarray, faces: np.ndarray, scan: ScanIndex, lm_id
         Face-region skin vertices that take part.
     params : RestShapeParams
     correspondence : CorrespondenceParams
-        Distance and angle limits.
+        Distance (capped at :data:`AFFINE_MAX_DISTANCE_MM`) and angle limits.
     info : dict
         ``info["affine"]``: its figures.
 
@@ -191,7 +194,7 @@ def affine_displacement(x: np.ndarray, faces: np.ndarray, scan: ScanIndex, lm_id
     v = x[sample] - centre
     nrm0 = vertex_normals(x, faces)[sample]
     lv = x[lm_idx] - centre
-    max_d = min(correspondence.max_distance_mm, AFFINE_MAX_DISTANCE_MM)
+    pairs = correspondence.capped(AFFINE_MAX_DISTANCE_MM)
     cos_min = np.cos(np.radians(correspondence.max_angle_deg))
     lever = 100.0  # mm: A's entries are weighed as displacements at this distance
     matched, res = 0, float("nan")
@@ -199,7 +202,7 @@ def affine_displacement(x: np.ndarray, faces: np.ndarray, scan: ScanIndex, lm_id
         y = v @ a.T + b + centre
         n_model = nrm0 @ np.linalg.inv(a)  # normals transform by A^-T
         n_model /= np.linalg.norm(n_model, axis=1, keepdims=True)
-        d, j = scan.tree.query(y, workers=-1, distance_upper_bound=max_d)
+        d, j = nearest_within(scan.tree, y, pairs)
         ok = np.isfinite(d)
         jj = np.where(ok, j, 0)
         n = scan.normals_at(jj)
@@ -301,8 +304,7 @@ def identity_displacement(proto, T: Similarity, aligned: np.ndarray, scan: ScanI
     fit = identity.fit_identity(skin.vertices, skin.faces, modes, T, scan, sample, landmark_index=lm_idx, landmarks=pts,
                                 data_sigma_mm=params.identity_data_sigma_mm,
                                 landmark_sigma_mm=params.identity_landmark_sigma_mm, huber_mm=params.identity_huber_mm,
-                                max_distance_mm=min(correspondence.max_distance_mm, IDENTITY_MAX_DISTANCE_MM),
-                                max_angle_deg=correspondence.max_angle_deg)
+                                pairs=correspondence.capped(IDENTITY_MAX_DISTANCE_MM))
     disp = identity.fade_from_data(fit.vertices - aligned, skin.vertices, fit.matched_index,
                           params.identity_falloff_mm / T.scale)
     info["identity"] = {"modes": int(params.identity_modes), "rounds": fit.rounds,

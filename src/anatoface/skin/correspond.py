@@ -8,7 +8,7 @@ closest scan point and rejects pairs on a scan boundary, too far away or with
 normals too far apart; :func:`scan_to_model` does the reverse direction (scan
 points pulling their closest skin vertex) for a bidirectional data term. Both take
 their rules as one :class:`anatoface.params.CorrespondenceParams` and pair through
-:func:`nearest_within`.
+:func:`anatoface.pairs.nearest_within` (re-exported here).
 
 References
 ----------
@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..mesh import check_mesh, vertex_normals, weld_seams
-from ..params import CorrespondenceParams
+from ..pairs import CorrespondenceParams, nearest_within
 
 log = logging.getLogger(__name__)
 
@@ -249,35 +249,6 @@ class Correspondences:
     weight: np.ndarray
     distance: np.ndarray
     normal: np.ndarray | None = None
-
-
-def nearest_within(tree: cKDTree, points: np.ndarray, params: CorrespondenceParams) -> tuple[np.ndarray, np.ndarray]:
-    """The nearest indexed point of each of ``points`` within the correspondences' distance limit.
-
-    The one place the pairs' distance limit (:class:`anatoface.params.CorrespondenceParams`) is applied.
-
-    Parameters
-    ----------
-    tree : cKDTree
-        Over the points to pair with.
-    points : (N, 3) float64, mm
-    params : CorrespondenceParams
-
-    Returns
-    -------
-    d : (N,) float64, mm
-        Distance to the nearest point; ``inf`` where none lies within the limit.
-    j : (N,) int64
-        Its index; ``tree.n`` where none.
-
-    Examples
-    --------
-    >>> tree = cKDTree(np.array([[0.0, 0.0, 0.0]]))
-    >>> d, j = nearest_within(tree, np.array([[3.0, 0.0, 0.0], [30.0, 0.0, 0.0]]), CorrespondenceParams())
-    >>> d.tolist(), j.tolist()
-    ([3.0, inf], [0, 1])
-    """
-    return tree.query(points, workers=-1, distance_upper_bound=params.max_distance_mm)
 
 
 def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, params: CorrespondenceParams,

@@ -313,7 +313,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
             att = corr.weight > 0
             if att.sum() < 10:
                 raise FitError(f"only {int(att.sum())} skin vertices found scan data within "
-                               f"{pairs.max_distance_mm} mm; check landmarks and units",
+                               f"{pairs.distance_text()}; check landmarks and units",
                                code="INSUFFICIENT_DATA")
             try:
                 # overflowing parameters give non-finite positions, which are caught below

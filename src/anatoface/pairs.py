@@ -1,0 +1,132 @@
+"""Correspondence pairs: their rules (:class:`CorrespondenceParams`) and the one search under their distance limit.
+
+Every stage that pairs points under the reconstruction's correspondence distance limit (the rigid
+ICP of :mod:`anatoface.align`, the identity prior, the affine rest shape, the skin fit's
+:mod:`anatoface.skin.correspond`, the report's overlap) searches through :func:`nearest_within`,
+with a :class:`CorrespondenceParams`. A stage that needs another limit derives it from the
+reconstruction's own (:meth:`CorrespondenceParams.widened`, :meth:`CorrespondenceParams.capped`),
+so that ``--max-distance-mm`` reaches all of them. The pose search of a scan without landmarks
+(:func:`anatoface.align.search_pose`, :func:`anatoface.align.pose_score`) and the check of a
+scan's normals against the aligned prototype score poses with distances of their own, which do not
+follow that limit. The class is defined here, low in the layers, so that :mod:`anatoface.align`
+can take it; :mod:`anatoface.params` composes it with the other stages' parameters and
+re-exports it.
+
+Examples
+--------
+>>> tree = cKDTree(np.array([[0.0, 0.0, 0.0]]))
+>>> d, j = nearest_within(tree, np.array([[3.0, 0.0, 0.0], [30.0, 0.0, 0.0]]), CorrespondenceParams())
+>>> d.tolist(), j.tolist()
+([3.0, inf], [0, 1])
+>>> nearest_within(tree, np.array([[30.0, 0.0, 0.0]]), CorrespondenceParams().widened(4.0))[0].tolist()
+[30.0]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .mesh.closest import MeshClosestPoint
+from .paramspec import param, validate
+
+
+@dataclass(frozen=True)
+class CorrespondenceParams:
+    """How the skin finds the scan: which pairs count and how much."""
+
+    max_distance_mm: float = param(10.0, unit="mm", gt=0, help="Data pairs farther apart are rejected.")
+    max_angle_deg: float = param(60.0, unit="degrees", gt=0, le=180,
+                                 help="Data pairs whose normals differ by more are rejected.")
+    huber_mm: float = param(1.0, unit="mm", gt=0, help="Robust (Huber) threshold of the data residual.")
+    point_to_plane: bool = param(True, help="Pull towards the scan's tangent plane (sliding allowed) instead of the "
+                                            "point.")
+    reject_boundary: bool = param(True, help="Reject data pairs on scan hole rims and borders (mesh scans only).")
+    rim_tolerance_mm: float = param(
+        0.0, unit="mm", ge=0,
+        help="Keep a rim pair whose skin vertex lies within this distance of the rim point along the scan's "
+             "tangent plane, its weight ramping to 0 over it. 0 rejects every rim pair.")
+    nostril_data: bool = param(False, help="Let the prototype's nostril linings take data (no scanner sees into a "
+                                           "nostril, so they are left out by default).")
+    bidirectional: float = param(0.0, ge=0, help="Weight (relative to alpha) of the scan-to-model data term; 0 "
+                                                 "disables it.")
+    scan_thinning_mm: float = param(
+        0.8, unit="mm", ge=0,
+        help="The alignment and the fit iterations query a voxel-thinned view of the scan (one point per voxel of "
+             "this size, hole rims kept); the final correspondences and the report use every point. 0 disables.")
+    scan_samples: int = param(20000, ge=1, help="Scan points used for the scan-to-model term and for the report.")
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    def widened(self, factor: float) -> CorrespondenceParams:
+        """The same rules with the distance limit multiplied by ``factor`` (> 0).
+
+        Examples
+        --------
+        >>> CorrespondenceParams().widened(4.0).distance_text()
+        '40.0 mm'
+        """
+        return dataclasses.replace(self, max_distance_mm=self.max_distance_mm * factor)
+
+    def capped(self, limit_mm: float) -> CorrespondenceParams:
+        """The same rules with the distance limit at most ``limit_mm`` (mm, > 0).
+
+        Examples
+        --------
+        >>> CorrespondenceParams().capped(5.0).distance_text(), CorrespondenceParams().capped(50.0).distance_text()
+        ('5.0 mm', '10.0 mm')
+        """
+        return dataclasses.replace(self, max_distance_mm=min(self.max_distance_mm, limit_mm))
+
+    def distance_text(self) -> str:
+        """The distance limit as a message states it.
+
+        Examples
+        --------
+        >>> CorrespondenceParams().distance_text()
+        '10.0 mm'
+        """
+        return f"{self.max_distance_mm} mm"
+
+
+def nearest_within(index: cKDTree | MeshClosestPoint, points: np.ndarray, params: CorrespondenceParams,
+                   **options: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The nearest point (k-d tree) or closest surface point (mesh) of each of ``points`` closer than the limit.
+
+    The one place the correspondence distance limit (``params``', a :class:`CorrespondenceParams`,
+    or one derived from the reconstruction's by :meth:`~CorrespondenceParams.widened` or
+    :meth:`~CorrespondenceParams.capped`) is applied. A point exactly at the limit is not found.
+
+    Parameters
+    ----------
+    index : cKDTree or MeshClosestPoint
+        A tree over the points to pair with, or a mesh to find the closest surface points on.
+    points : (N, 3) float64, mm
+    params : CorrespondenceParams
+        Only its distance limit counts here.
+    **options
+        Passed to the index's ``query`` (e.g. ``k`` and ``per_point`` of
+        :meth:`anatoface.mesh.MeshClosestPoint.query`).
+
+    Returns
+    -------
+    d : (N,) float64, mm
+        Distance to the nearest point (or to the closest point of the surface); ``inf`` where
+        none lies closer than the limit.
+    j : (N,) int64
+        Its index: of the tree's point (``index.n`` where none), or of the mesh's triangle
+        (meaningless where none).
+    """
+    limit = params.max_distance_mm
+    if isinstance(index, MeshClosestPoint):
+        _, d, face, _ = index.query(points, max_distance=limit, **options)
+        return np.where(d < limit, d, np.inf), face
+    return index.query(points, workers=-1, distance_upper_bound=limit, **options)
+
+
+__all__ = ["CorrespondenceParams", "nearest_within"]
