@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from .errors import InputError
-from .io.structured import loads_toml
+from .io.structured import load_toml
 from .pairs import CorrespondenceParams
 from .paramspec import help_text, param, param_label, validate
 from .prototype.skin import N_IDENTITY_MODES
@@ -272,8 +272,8 @@ class FlatParams(FinishParams, AlignParams, CorrespondenceParams, RestShapeParam
         Raises
         ------
         InputError
-            The file is missing, a folder, unreadable, not UTF-8 text or not valid TOML;
-            a key is not a fit parameter or a value has the wrong type or range.
+            The file is missing, a folder, unreadable, too large, not UTF-8 text or not valid
+            TOML (:func:`anatoface.io.structured.load_toml`); a key is not a fit parameter or a value has the wrong type or range.
 
         Examples
         --------
@@ -374,7 +374,7 @@ def stage_of(name: str) -> str:
 
 def _config_values(p: Path) -> dict:
     """The flat parameter values of a TOML config, from per-stage tables or (deprecated) flat keys."""
-    data = _read_toml(p)
+    data = load_toml(p, what="config")
     tables = [k for k in data if k in STAGES]
     if tables:
         others = sorted(k for k in data if k not in STAGES)
@@ -414,25 +414,6 @@ def _known(name: str) -> bool:
     except KeyError:
         return False
     return True
-
-
-def _read_toml(p: Path) -> dict:
-    """The table of a TOML file; every way the file can be unusable is an :class:`InputError`."""
-    if p.is_dir():
-        raise InputError(f"config {p} is a folder, not a TOML file")
-    if not p.exists():
-        raise InputError(f"config file {p} does not exist")
-    if not p.is_file():
-        raise InputError(f"config {p} is not a regular file")
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"config {p} cannot be read: {exc.strerror or exc}") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise InputError(f"config {p} is not UTF-8 text") from None
-    return loads_toml(text, p)  # depth and decode errors: one line
 
 
 def __getattr__(name: str) -> Any:

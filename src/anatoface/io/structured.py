@@ -158,29 +158,34 @@ def loads_toml(text: str | bytes, source: str | Path) -> dict:
     return _check_depth(doc, str(source), "TOML")
 
 
-def _read(path: Path, what: str) -> bytes:
+def _read(path: Path, what: str, kind: str) -> str:
+    """The text of the ``kind`` (``'JSON'``, ``'TOML'``) file ``path``, named ``what`` in the errors."""
     if path.is_dir():
-        raise InputError(f"{what} {path} is a folder, not a file")
+        raise InputError(f"{what} {path} is a folder, not a {kind} file")
     if not path.exists():
         raise InputError(f"{what} {path} does not exist")
     if not path.is_file():
         raise InputError(f"{what} {path} is not a regular file")
     try:
-        return read_bounded(path)
-    except PermissionError:
-        raise InputError(f"{what} {path} cannot be read (permission denied)") from None
+        raw = read_bounded(path)
+    except OSError as exc:
+        raise InputError(f"{what} {path} cannot be read ({(exc.strerror or str(exc)).lower()})") from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(f"{what} {path} is not UTF-8 text") from None
 
 
 def load_json(path: str | Path, *, what: str = "file", allow_duplicates: bool = False) -> Any:
     """:func:`loads_json` of a file (missing, a folder, unreadable or too large: one line each)."""
     path = Path(path)
-    return loads_json(_read(path, what), path, allow_duplicates=allow_duplicates)
+    return loads_json(_read(path, what, "JSON"), path, allow_duplicates=allow_duplicates)
 
 
 def load_toml(path: str | Path, *, what: str = "file") -> dict:
     """:func:`loads_toml` of a file (missing, a folder, unreadable or too large: one line each)."""
     path = Path(path)
-    return loads_toml(_read(path, what), path)
+    return loads_toml(_read(path, what, "TOML"), path)
 
 
 __all__ = ["MAX_QUOTED", "capped", "load_json", "load_toml", "loads_json", "loads_toml"]
