@@ -8,10 +8,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
 import logging
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
 
@@ -19,6 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .. import assets
+from ..errors import InputError
 from ..fsutil import atomic_path
 from ..mesh.ray import embree_available
 from ..muscles import MuscleSet
@@ -157,6 +160,47 @@ class Prototype:
         shared["_template"] = True  # (its skull basis is computed for its skin, not cached on disk)
         out.__dict__.update(shared)  # cached properties, filled in (they are per instance)
         return out
+
+    def with_landmarks(self, extra: Mapping[str, int]) -> Prototype:
+        """This prototype with more named skin vertices as landmarks (``extra``: index per name).
+
+        Its own landmarks stay as they are; nothing this instance has computed depends on more
+        than them (the nostril linings read the 23 by name), so the skin and every cached level
+        (a template's own coarse level, :meth:`with_template`, included) are shared.
+
+        Parameters
+        ----------
+        extra : mapping of str to int
+            Skin vertex per new name (e.g. the detector's ``ibug_NN`` lip points).
+
+        Returns
+        -------
+        Prototype
+            ``self`` when ``extra`` is empty.
+
+        Raises
+        ------
+        InputError
+            A name of ``extra`` that already is a landmark, or an index outside the skin.
+        """
+        clash = sorted(set(extra) & set(self.landmarks))
+        if clash:
+            raise InputError(f"`extra` should name new landmarks; {', '.join(clash)} already are")
+        bad = [n for n, i in extra.items() if not 0 <= int(i) < len(self.skin.vertices)]
+        if bad:
+            raise InputError(f"`extra` should index the {len(self.skin.vertices):,} skin vertices; "
+                             f"{', '.join(bad)} do not")
+        if not extra:
+            return self
+        out = dataclasses.replace(self, landmarks={**self.landmarks, **{n: int(i) for n, i in extra.items()}})
+        out.__dict__.update(self._computed())  # cached properties, filled in (they are per instance)
+        return out
+
+    def _computed(self) -> dict:
+        """What this instance computed or was given besides its fields: its cached properties, a
+        template's coarse level and marker, its skull bases."""
+        fields = {f.name for f in dataclasses.fields(self)}
+        return {k: v for k, v in vars(self).items() if k not in fields}
 
     def landmark_positions(self, names: list[str] | tuple[str, ...] | None = None) -> np.ndarray:
         """Skin positions of landmarks, (K, 3) mm, in the order of ``names`` (default all)."""

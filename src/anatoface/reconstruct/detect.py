@@ -115,20 +115,16 @@ def detected_landmark_set(found: dict[str, np.ndarray], record: dict) -> Landmar
 def with_ibug_landmarks(proto: Prototype, names) -> Prototype:
     """``proto`` with the prototype vertices of the ``ibug_NN`` names among ``names`` as landmarks too.
 
-    The skin and what ``proto`` has cached (a template's coarse level) are shared.
+    The skin and what ``proto`` has cached (a template's coarse level) are shared
+    (:meth:`anatoface.prototype.Prototype.with_landmarks`).
 
     >>> p = with_ibug_landmarks(load_prototype(), ["pronasale", "ibug_49"])   # doctest: +SKIP
     >>> p.landmarks["ibug_49"] == int(ibug68_indices()[49])                  # doctest: +SKIP
     True
     """
-    extra = [n for n in names if n.startswith("ibug_") and n not in proto.landmarks]
-    if not extra:
-        return proto
     idx = ibug68_indices()
-    out = Prototype(proto.skin, {**proto.landmarks, **{n: int(idx[int(n[5:])]) for n in extra}})
-    # what is cached per instance (a template's own coarse level: Prototype.with_template) stays as it was
-    out.__dict__.update({k: v for k, v in vars(proto).items() if k not in ("skin", "landmarks")})
-    return out
+    return proto.with_landmarks({n: int(idx[int(n[5:])]) for n in names
+                                 if n.startswith("ibug_") and n not in proto.landmarks})
 
 
 def detected_contours(record: dict) -> ContourSet | None:

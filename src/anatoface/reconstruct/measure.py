@@ -57,7 +57,9 @@ class FitReport:
     detection : dict or None
         The detect stage's record (:func:`anatoface.detect.landmarks_for_fit`): ``status``
         (``'detected'`` or ``'fell_back'``), ``reason``, and for a detection its points,
-        confidences, source and time; None when detection was not tried.
+        confidences, source and time, and ``lip_point_residuals_mm`` (per iBUG-68 lip point the fit
+        took, ``ibug_NN``: as ``landmark_residuals_mm``, which lists the prototype's landmarks only);
+        None when detection was not tried.
     """
 
     scan_to_model_mm: dict

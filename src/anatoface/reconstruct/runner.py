@@ -18,7 +18,7 @@ from .align import POOR_POSE, Similarity, align
 from .detect import DetectMode, detect_stage, with_ibug_landmarks
 from .finish import finish, relax
 from .layers import adapt_layers
-from .measure import contour_residuals, measure
+from .measure import FitReport, contour_residuals, measure
 from .rest_shape import rest_shape
 from .result import Reconstruction
 from .scan import (
@@ -120,6 +120,7 @@ def _run(scan: Any, landmarks, params, progress: Progress | None, adapt_layers: 
     proto, tinfo = (base, None) if template is None else template_prototype(base, template, params.rest_shape)
     timer = StageTimer(progress)
     detection = None
+    known = proto.landmarks  # the prototype's own landmarks: those report.json's landmark_sources lists
     if landmarks is None:
         landmarks, detection = detect_stage(scan, detect, detect_params, timer)
         if landmarks is not None:  # the detected lip points name prototype vertices of iBUG-68
@@ -133,8 +134,26 @@ def _run(scan: Any, landmarks, params, progress: Progress | None, adapt_layers: 
         return rec
     # where each landmark came from: the landmarks as the fit took them (parsed again; they passed)
     used = parse_landmarks(landmarks, proto.landmarks)
-    report = rec.fit_report.replace(landmark_sources=landmark_sources(used, proto.landmarks), detection=detection)
+    report = _with_sources(rec.fit_report, used, known, detection)
     return dataclasses.replace(rec, report=report.to_dict(), fit_report=report)
+
+
+def _with_sources(report: FitReport, used: LandmarkSet, known: Mapping[str, int],
+                  detection: dict | None) -> FitReport:
+    """``report`` with the sources of the prototype's landmarks ``known`` and the detect stage's record.
+
+    The fit's other points (the detector's iBUG-68 lip points, ``ibug_NN``) are reported with the
+    detection: their residuals move from ``landmark_residuals_mm`` (and its mean) to
+    ``detection['lip_point_residuals_mm']``.
+    """
+    res = report.landmark_residuals_mm
+    others = {n: r for n, r in res.items() if n not in known}
+    if others:
+        res = {n: r for n, r in res.items() if n in known}
+        report = report.replace(landmark_residuals_mm=res,
+                                landmark_residual_mean_mm=float(np.mean(list(res.values()))) if res else None)
+        detection = {**(detection or {}), "lip_point_residuals_mm": others}
+    return report.replace(landmark_sources=landmark_sources(used, known), detection=detection)
 
 
 def stage_params(params: Any) -> ReconstructParams:
