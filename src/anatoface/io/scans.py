@@ -445,19 +445,17 @@ def _ply_fields(obj) -> dict:
     return out
 
 
-def _ply_texture_name(path: Path) -> str | None:
-    """The ``comment TextureFile NAME`` of a PLY header, if any."""
-    with open(path, "rb") as fh:
-        head = fh.read(65536)
-    end = head.find(b"end_header")
-    for line in head[:end if end >= 0 else len(head)].decode("latin-1").splitlines():
-        parts = line.strip().split(None, 2)
+def _ply_texture_name(head: list[bytes]) -> str | None:
+    """The ``comment TextureFile NAME`` among a PLY header's comment lines ``head``
+    (:func:`_header_lines`), if any."""
+    for line in head:
+        parts = line.decode("latin-1").strip().split(None, 2)
         if len(parts) == 3 and parts[0] == "comment" and parts[1].lower() == "texturefile":
             return parts[2].strip()
     return None
 
 
-def _read_trimesh(path: Path, suffix: str) -> dict:
+def _read_trimesh(path: Path, suffix: str, head: list[bytes]) -> dict:
     if suffix == ".ply":
         check_ascii_ply(path)  # trimesh's ASCII reader accepts counts that the data does not hold
     import trimesh  # heavy (shapely, networkx, ...): loaded when a file needs it, not by `import anatoface.io`
@@ -496,7 +494,7 @@ def _read_trimesh(path: Path, suffix: str) -> dict:
             out["corner_uv"] = uv[out["faces"]]
         mat = getattr(visual, "material", None)
         img = getattr(mat, "baseColorTexture", None) or getattr(mat, "image", None)
-        tex_name = _ply_texture_name(path) if suffix == ".ply" else None
+        tex_name = _ply_texture_name(head) if suffix == ".ply" else None
         if tex_name and (path.parent / tex_name).is_file():
             out["texture"] = path.parent / tex_name
         elif img is not None:
@@ -701,7 +699,7 @@ def declared_space(path: str | Path) -> str | None:
     >>> declared_space(p)
     'LPS'
     """
-    return _header_tag(path, _SPACE_TAG)
+    return _header_tag(_header_lines(path), _SPACE_TAG)
 
 
 def declared_units(path: str | Path) -> str | None:
@@ -729,12 +727,13 @@ def declared_units(path: str | Path) -> str | None:
     >>> declared_units(p)
     'm'
     """
-    return _header_tag(path, _UNITS_TAG)
+    return _header_tag(_header_lines(path), _UNITS_TAG)
 
 
-def _header_tag(path: str | Path, tag) -> str | None:
-    """The value of the first match of ``tag`` (a bytes regex with one group) in the header lines."""
-    for ln in _header_lines(path):
+def _header_tag(lines: list[bytes], tag) -> str | None:
+    """The value of the first match of ``tag`` (a bytes regex with one group) in header ``lines``
+    (:func:`_header_lines`)."""
+    for ln in lines:
         m = tag.search(ln)
         if m:
             return m.group(1).decode()
@@ -824,6 +823,8 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
     lim = current_limits()
     if size > lim.max_input_bytes:  # every format: before any reader takes it into memory
         raise lim.too_large(f"{path}: a file of {size / 2**20:,.0f} MiB", "max_input_mib")
+    # the header lines that may carry tags (declared_space, declared_units; a PLY's TextureFile), read once
+    head = _header_lines(path) if suffix in (".obj", ".ply", ".stl", ".vtk") else []
     if suffix == ".obj":
         raw = _read_obj_scan(path)
     elif suffix == ".vtk":
@@ -839,10 +840,10 @@ def read_scan(path: str | Path, *, units: Units | None = None) -> Scan:
     elif suffix in CLOUD_SUFFIXES:
         raw = _read_text_cloud(path)
     else:
-        raw = _read_trimesh(path, suffix)
-    if suffix in (".obj", ".ply", ".stl"):  # the VTK readers take it from the file they parse
-        raw["space"] = declared_space(path)
-    stated = declared_units(path) if suffix in (".obj", ".ply", ".stl", ".vtk") else None
+        raw = _read_trimesh(path, suffix, head)
+    if suffix in (".obj", ".ply", ".stl"):  # the VTK readers take the space from the file they parse
+        raw["space"] = _header_tag(head, _SPACE_TAG)
+    stated = _header_tag(head, _UNITS_TAG)
     if units is not None and stated is not None and stated != units:
         _warn(f"{path} states its coordinates are in {stated} (UNITS={stated} in its header); read in "
               f"{units}, as --units (API units=) asks", UnitsWarning)
