@@ -38,7 +38,7 @@ LAYERS: dict[str, int] = {
     "muscles": 3, "align": 3,
     "prototype": 4,
     "params": 5,
-    "skin": 6, "identity": 6, "synth": 6, "detect": 6,  # detect: landmarks from the scan's image (issue 29)
+    "skin": 6, "identity": 6, "synth": 6, "detect": 6,  # detect: landmarks from the scan's image (ADR 012)
     "model": 7,
     "reconstruct": 8, "pipeline": 8,
     "animate": 9,

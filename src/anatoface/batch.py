@@ -107,7 +107,7 @@ class BatchJob:
     landmark_names: tuple[str, ...] | None = None
     template: str | None = None
     data_dir: str | None = None
-    detect: str = "auto"  # landmark detection (issue 29)
+    detect: str = "auto"  # landmark detection for scans without a landmark file: 'auto', 'on' or 'off' (ADR 012)
     theme: str = "dark"
     vmax: float | None = None
     output_units: str = "mm"
@@ -792,7 +792,7 @@ def _lock(journal: str | Path):
         fh.close()
 
 
-# --- landmark detection (issue 29)
+# --- landmark detection (ADR 012): which scans were fitted from detected landmarks
 def detection_outcomes(results: Sequence[BatchResult]) -> tuple[list[str], list[tuple[str, str]]]:
     """The scans whose landmarks were detected, and those where detection fell back, with why.
 

@@ -583,7 +583,7 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
             else:
                 write_landmarks_pp(target, pos, mesh_name=written[0])
             written.append(target.name)
-    if ibug68 is not None:  # the iBUG-68 set (issue 29): the brow points mark where eyebrow hair would be
+    if ibug68 is not None:  # the iBUG-68 points on the fitted skin; its brow points mark where eyebrow hair would be
         ids = np.asarray(ibug68, dtype=np.int64)
         write_landmarks_pts(folder / "ibug68.pts", skin_vertices[ids])
         doc = {n: {"vertex": int(i), "xyz": np.asarray(skin_vertices[i], dtype=np.float64).tolist()}

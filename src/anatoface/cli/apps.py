@@ -216,7 +216,7 @@ def batch(
             if address is None:
                 raise
             raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {os_reason(exc)}") from None
-    # --- landmark detection (issue 29): which scans were fitted from detected landmarks, which fell back
+    # --- landmark detection (ADR 012): which scans were fitted from detected landmarks, which fell back
     detected, fell_back = detection_outcomes(results)
     if detected or fell_back:
         say(f"landmarks detected on {len(detected)} scan(s) without a landmark file; "

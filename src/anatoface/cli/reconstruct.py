@@ -223,7 +223,7 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FlatParams, outdi
         for tid in writing:
             prog.update(tid, completed=1)
     r = recon.report
-    det = r.get("detection")  # landmark detection (issue 29)
+    det = r.get("detection")  # the detect stage's record (ADR 012); None when detection was not tried
     if det is not None and det["status"] == "detected":
         used = sum(v["used"] for v in det["landmarks"].values())
         shown = {"texture": "texture", "colors": "vertex colours", "shading": "shaded geometry"}[det["source"]]

@@ -61,7 +61,7 @@ sys.modules[__name__].__class__ = _CallableModule
 
 
 def __getattr__(name: str):
-    if name == "SpringParams":  # renamed FitParams in issue 31 (the warning comes from anatoface.params)
+    if name == "SpringParams":  # FitParams under its former name, ADR 011 (the warning comes from anatoface.params)
         return _params.SpringParams
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 

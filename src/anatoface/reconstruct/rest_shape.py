@@ -1,7 +1,7 @@
 """The rest-shape stage: the aligned prototype morphed (identity prior) and warped to the landmarks, and its levels.
 
 The levels carry the landmarks' feature forces and, where the landmark set has contours, their
-contour constraints (:func:`anatoface.skin.contours.prototype_contours`, issue 29).
+contour constraints (:func:`anatoface.skin.contours.prototype_contours`, ADR 013).
 """
 
 from __future__ import annotations
@@ -128,7 +128,7 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Fit
     # the nostril linings take no data (CorrespondenceParams.nostril_data): no scanner sees into a nostril
     hidden = unseen(proto, correspondence)
     eligible = None if hidden is None else ~hidden
-    # --- contour constraints (issue 29): (coarse, full) on the prototype's iBUG-68 contour paths
+    # --- contour constraints (ADR 013): (coarse, full) on the prototype's iBUG-68 contour paths
     ccont = fcont = None
     if lms.contours:
         ccont, fcont = prototype_contours(proto, lms.contours.points, weights=lms.contours.weights,

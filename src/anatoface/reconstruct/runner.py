@@ -56,8 +56,8 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
         one's landmark vertices (``AlignParams.landmark_free_refit``); the scan must be in mm.
     params : ReconstructParams or FitParams, optional
         Every stage's parameters (default ``ReconstructParams()``), or only the spring system's (the
-        other stages at their defaults). A flat :class:`anatoface.params.FlatParams` (the form
-        before issue 31) is grouped by stage, with a ``DeprecationWarning``.
+        other stages at their defaults). A flat :class:`anatoface.params.FlatParams` (every stage's
+        parameters in one flat set, ADR 011) is grouped by stage, with a ``DeprecationWarning``.
     progress : callable, optional
         ``progress(stage, iteration, cap, info)``; stages ``'detect'``, ``'align'``, the fit's, ``'layers'``.
     adapt_layers : bool

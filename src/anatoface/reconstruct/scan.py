@@ -4,7 +4,7 @@ The landmark set is its own stage (:func:`landmark_set`), between reading the sc
 alignment: landmarks come from the caller (``'given'``), from a detector (``'detected'``), or
 from a first fit without landmarks (``'estimated'``), each with a confidence in [0, 1]; a detector
 plugs in by passing a :class:`LandmarkSet` to :func:`anatoface.reconstruct`. A landmark set may
-carry contours (:class:`ContourSet`: scan points on the lids, lips, nose base and brows, issue 29),
+carry contours (:class:`ContourSet`: scan points on the lids, lips, nose base and brows; ADR 013),
 which the rest-shape stage turns into contour constraints (:mod:`anatoface.skin.contours`).
 """
 

@@ -150,7 +150,7 @@ def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, pair
         tf, kf = level.features.targets(x, params.beta / params.l_norm * feat_scale)
         num += kf[:, None] * tf
         kz += kf
-    if level.contours is not None and params.beta > 0 and feat_scale > 0:  # contour constraints (issue 29)
+    if level.contours is not None and params.beta > 0 and feat_scale > 0:  # contour constraints (ADR 013)
         tc, kc = level.contours.targets(x, nrm, params.beta / params.l_norm * feat_scale)
         num += kc[:, None] * tc
         kz += kc
@@ -377,8 +377,8 @@ def fit_skin(levels: list[Level], scan: ScanIndex, x0: np.ndarray, *, params: Fi
         The spring system: forces, schedule, solver, convergence.
     correspondence : CorrespondenceParams, optional
         How the skin finds the scan (default ``CorrespondenceParams()``). Omitted with a flat
-        :class:`FlatParams` as ``params`` (the form before issue 31), its correspondence fields are
-        used, with a ``DeprecationWarning``.
+        :class:`FlatParams` as ``params`` (every stage's parameters in one flat set, ADR 011), its
+        correspondence fields are used, with a ``DeprecationWarning``.
     upsample : callable, optional
         Maps coarse-level positions to full-level positions (scan frame); required
         when the first level is coarse.
