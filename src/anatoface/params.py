@@ -41,7 +41,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 from .errors import InputError
-from .io.structured import loads_toml
+from .io.structured import load_toml
+from .pairs import CorrespondenceParams
 from .paramspec import help_text, param, param_label, validate
 from .prototype.skin import N_IDENTITY_MODES
 
@@ -191,35 +192,6 @@ class FitParams:
 
 
 @dataclass(frozen=True)
-class CorrespondenceParams:
-    """How the skin finds the scan: which pairs count and how much."""
-
-    max_distance_mm: float = param(10.0, unit="mm", gt=0, help="Data pairs farther apart are rejected.")
-    max_angle_deg: float = param(60.0, unit="degrees", gt=0, le=180,
-                                 help="Data pairs whose normals differ by more are rejected.")
-    huber_mm: float = param(1.0, unit="mm", gt=0, help="Robust (Huber) threshold of the data residual.")
-    point_to_plane: bool = param(True, help="Pull towards the scan's tangent plane (sliding allowed) instead of the "
-                                            "point.")
-    reject_boundary: bool = param(True, help="Reject data pairs on scan hole rims and borders (mesh scans only).")
-    rim_tolerance_mm: float = param(
-        0.0, unit="mm", ge=0,
-        help="Keep a rim pair whose skin vertex lies within this distance of the rim point along the scan's "
-             "tangent plane, its weight ramping to 0 over it. 0 rejects every rim pair.")
-    nostril_data: bool = param(False, help="Let the prototype's nostril linings take data (no scanner sees into a "
-                                           "nostril, so they are left out by default).")
-    bidirectional: float = param(0.0, ge=0, help="Weight (relative to alpha) of the scan-to-model data term; 0 "
-                                                 "disables it.")
-    scan_thinning_mm: float = param(
-        0.8, unit="mm", ge=0,
-        help="The alignment and the fit iterations query a voxel-thinned view of the scan (one point per voxel of "
-             "this size, hole rims kept); the final correspondences and the report use every point. 0 disables.")
-    scan_samples: int = param(20000, ge=1, help="Scan points used for the scan-to-model term and for the report.")
-
-    def __post_init__(self) -> None:
-        validate(self)
-
-
-@dataclass(frozen=True)
 class FinishParams:
     """After the fit: tangential relaxation, the unobserved skin, fold-overs."""
 
@@ -300,8 +272,8 @@ class FlatParams(FinishParams, AlignParams, CorrespondenceParams, RestShapeParam
         Raises
         ------
         InputError
-            The file is missing, a folder, unreadable, not UTF-8 text or not valid TOML;
-            a key is not a fit parameter or a value has the wrong type or range.
+            The file is missing, a folder, unreadable, too large, not UTF-8 text or not valid
+            TOML (:func:`anatoface.io.structured.load_toml`); a key is not a fit parameter or a value has the wrong type or range.
 
         Examples
         --------
@@ -402,7 +374,7 @@ def stage_of(name: str) -> str:
 
 def _config_values(p: Path) -> dict:
     """The flat parameter values of a TOML config, from per-stage tables or (deprecated) flat keys."""
-    data = _read_toml(p)
+    data = load_toml(p, what="config")
     tables = [k for k in data if k in STAGES]
     if tables:
         others = sorted(k for k in data if k not in STAGES)
@@ -442,25 +414,6 @@ def _known(name: str) -> bool:
     except KeyError:
         return False
     return True
-
-
-def _read_toml(p: Path) -> dict:
-    """The table of a TOML file; every way the file can be unusable is an :class:`InputError`."""
-    if p.is_dir():
-        raise InputError(f"config {p} is a folder, not a TOML file")
-    if not p.exists():
-        raise InputError(f"config file {p} does not exist")
-    if not p.is_file():
-        raise InputError(f"config {p} is not a regular file")
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"config {p} cannot be read: {exc.strerror or exc}") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise InputError(f"config {p} is not UTF-8 text") from None
-    return loads_toml(text, p)  # depth and decode errors: one line
 
 
 def __getattr__(name: str) -> Any:

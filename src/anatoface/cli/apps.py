@@ -216,7 +216,7 @@ def batch(
             if address is None:
                 raise
             raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {os_reason(exc)}") from None
-    # --- landmark detection (issue 29): which scans were fitted from detected landmarks, which fell back
+    # --- landmark detection (ADR 012): which scans were fitted from detected landmarks, which fell back
     detected, fell_back = detection_outcomes(results)
     if detected or fell_back:
         say(f"landmarks detected on {len(detected)} scan(s) without a landmark file; "
@@ -295,10 +295,10 @@ def texture(
                 img = (s.texture_image if s.texture_image is not None
                        else np.asarray(Image.open(s.texture).convert("RGB")))
                 res = transfer_texture(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.faces,
-                                       s.corner_uv, img, height=height, max_distance_mm=max_distance)
+                                       s.corner_uv, img, height=height, reach_mm=max_distance)
             else:
                 res = transfer_vertex_colors(b.skin_vertices, b.skin_faces, skin.corner_uv, s.vertices, s.colors,
-                                             s.faces, height=height, max_distance_mm=max_distance)
+                                             s.faces, height=height, reach_mm=max_distance)
         img = res.image
         if alpha:
             img = np.dstack([img, np.where(res.mask, 255, 0).astype(np.uint8)])
