@@ -91,6 +91,20 @@ def test_tangential_relaxation_is_a_stage_and_brings_the_layout_closer(prototype
     assert errs[2] < errs[0], errs
 
 
+def test_the_tangential_layout_is_an_opt_in_stage_that_keeps_the_skin_on_the_scan(prototype, subject):
+    """FinishParams.layout (off by default) runs after the relaxation as stage ``layout`` (ADR 025)."""
+    faces = _face_faces(prototype)
+    lm = _landmarks(prototype, subject, noise=0.5)
+    r = reconstruct((subject, faces), lm, params=FAST.replace(layout="similar", layout_iterations=2,
+                                                              layout_symmetry=1.0), adapt_layers=False)
+    assert r.stages["layout"]["iterations"] == 2 and r.stages["layout"]["rms_move_mm"] > 0
+    assert list(r.stages).index("layout") == list(r.stages).index("slide") + 1
+    assert r.report["scan_to_model_mm"]["median"] < 0.2
+    face = prototype.skin.face_region & (r.status == 1)
+    assert float(np.linalg.norm(r.vertices - subject, axis=1)[face].mean()) < 1.5
+    assert "layout" not in reconstruct((subject, faces), lm, params=FAST, adapt_layers=False).stages
+
+
 def test_slide_operators_use_the_fit_laplacian(prototype):
     from anatoface.reconstruct.finish import slide_operators as _slide_operators
     from anatoface.skin.model import SkinModel

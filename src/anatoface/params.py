@@ -238,6 +238,25 @@ class FinishParams:
              "time).")
     slide_project: bool = param(False, help="Tangential relaxation: last, move the skin along the scan normal onto "
                                             "the scan's tangent planes (the layout kept).")
+    layout: Literal["off", "rigid", "similar"] = param(
+        "off",
+        help="Tangential layout after the relaxation: re-lay the skin along the scan's tangent planes so that every "
+             "one-ring is as rigid ('rigid') or as similar, scale free ('similar') as possible to the aligned "
+             "prototype's, the landmarks held (ADR 025). 'off' = none.")
+    layout_iterations: int = param(5, ge=1, help="Tangential layout: local/global iterations (each one sparse solve).")
+    layout_normal_weight: float = param(10.0, gt=0, help="Tangential layout: weight of the skin's offset from the "
+                                                         "scan's tangent planes against the unit edge weights.")
+    layout_landmark_weight: float = param(10.0, ge=0, help="Tangential layout: weight of the landmarks against the "
+                                                           "unit edge weights (0: not held).")
+    layout_template: Literal["aligned", "rest"] = param(
+        "aligned", help="Tangential layout: the one-rings it keeps, the similarity-aligned prototype's ('aligned') or "
+                        "the rest shape's (aligned, warped to the landmarks: 'rest').")
+    layout_basis: Literal["full", "coarse", "slide"] = param(
+        "full", help="Tangential layout: the corrections it solves for, on the full level or restricted to the "
+                     "prototype's coarse (about 3,100 vertices) or slide level (about 850).")
+    layout_symmetry: float = param(0.0, ge=0, help="Tangential layout: weight of the symmetric layout (mirrored "
+                                                   "prototype vertices on mirrored points about the skin's plane of "
+                                                   "symmetry, face region) against the unit edge weights; 0 = off.")
     fill_unobserved: bool = param(True, help="Re-solve the skin without scan data as the smoothest extension of the "
                                              "data-attached displacement, so holes join the surface without a ridge.")
     unfold: bool = param(True, help="Last, turn back any triangle the fit turned over, by smoothing the "

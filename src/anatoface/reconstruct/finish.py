@@ -8,11 +8,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial import cKDTree
 
 from ..errors import FitError
 from ..mesh import unfold
 from ..params import CorrespondenceParams, FinishParams, ReconstructParams
 from ..skin.correspond import ScanIndex, model_to_scan
+from ..skin.layout import layout
 from ..skin.model import SkinModel
 from ..skin.slide import SlideOperators, coarse_basis, slide
 from ..skin.spd import spd_solve
@@ -43,15 +45,64 @@ class Finished:
 
 def relax(base, rest: RestShape, x: np.ndarray, scan: ScanIndex, params: ReconstructParams,
           timer: StageTimer) -> np.ndarray:
-    """The tangential relaxation after the full-level stages (:func:`anatoface.skin.slide.slide`); stage ``slide``.
+    """The tangential relaxation after the full-level stages (:func:`anatoface.skin.slide.slide`; stage ``slide``),
+    then, when ``params.finish.layout`` is on, the tangential layout (:func:`anatoface.skin.layout.layout`; stage
+    ``layout``).
 
     ``base`` is the prototype whose slide level and topology the relaxation uses (a template
     shares them). Reads ``params.finish`` and the spring system's data and feature strengths
     (``params.spring``), the levels (``params.rest_shape``) and the correspondences.
     """
-    fin, spring, pairs = params.finish, params.spring, params.correspondence
-    if fin.slide_iterations <= 0 or params.rest_shape.levels == "coarse":
+    fin = params.finish
+    if params.rest_shape.levels == "coarse":
         return x
+    if fin.slide_iterations > 0:
+        x = _slide(base, rest, x, scan, params, timer)
+    if fin.layout != "off":
+        x = _layout(base, rest, x, scan, fin, params.correspondence, timer)
+    return x
+
+
+def _layout(base, rest: RestShape, x: np.ndarray, scan: ScanIndex, fin: FinishParams,
+            pairs: CorrespondenceParams, timer: StageTimer) -> np.ndarray:
+    """The tangential layout (:func:`anatoface.skin.layout.layout`); stage ``layout``."""
+    template = rest.aligned if fin.layout_template == "aligned" else rest.vertices
+    model = SkinModel.from_mesh(template, rest.model.faces)
+    feats = rest.features
+    anchor = targets = None
+    if feats is not None and len(feats.names):
+        anchor, targets = feats.anchor, feats.scan_points
+    basis = None if fin.layout_basis == "full" else slide_operators(base, 0.0, fin.layout_basis).basis
+    x, rep = layout(model, x, scan, mode=fin.layout, iterations=fin.layout_iterations,
+                    normal_weight=fin.layout_normal_weight, anchor=anchor, targets=targets,
+                    landmark_weight=fin.layout_landmark_weight, correspondence=pairs, eligible=rest.eligible,
+                    basis=basis, mirror=mirror_map(base) if fin.layout_symmetry > 0 else None,
+                    symmetry_weight=fin.layout_symmetry)
+    timer.stop("layout", iterations=rep.iterations, seconds=rep.seconds, max_move_mm=rep.max_move_mm,
+               rms_move_mm=rep.rms_move_mm)
+    return x
+
+
+@functools.lru_cache(maxsize=4)
+def mirror_map(proto, tolerance_mm: float = 0.5) -> np.ndarray:
+    """Each skin vertex's mirror partner across the prototype's midsagittal plane x = 0 (its own frame), (V,) int64.
+
+    -1 outside the face region and where no vertex lies within ``tolerance_mm`` of the mirror image
+    or the pairing is not mutual (the ICT-derived skin is symmetric vertex for vertex).
+    """
+    v = proto.skin.vertices
+    d, j = cKDTree(v).query(v * [-1.0, 1.0, 1.0])
+    m = np.where(d <= tolerance_mm, j, -1)
+    ok = (m >= 0) & proto.skin.face_region
+    ok &= np.where(m >= 0, m[np.maximum(m, 0)] == np.arange(len(v)), False)
+    ok &= np.where(m >= 0, ok[np.maximum(m, 0)], False)
+    return np.where(ok, m, -1).astype(np.int64)
+
+
+def _slide(base, rest: RestShape, x: np.ndarray, scan: ScanIndex, params: ReconstructParams,
+           timer: StageTimer) -> np.ndarray:
+    """The tangential relaxation; stage ``slide``."""
+    fin, spring, pairs = params.finish, params.spring, params.correspondence
     model = rest.model
     if timer.progress is not None:
         timer.progress("slide", 0, fin.slide_iterations, {})
