@@ -198,43 +198,15 @@ def affine_displacement(x: np.ndarray, faces: np.ndarray, scan: ScanIndex, lm_id
     lv = x[lm_idx] - centre
     pairs = correspondence.capped(AFFINE_MAX_DISTANCE_MM)
     cos_min = np.cos(np.radians(correspondence.max_angle_deg))
-    lever = 100.0  # mm: A's entries are weighed as displacements at this distance
     matched, res = 0, float("nan")
     for _ in range(AFFINE_ITERATIONS):
-        y = v @ a.T + b + centre
-        n_model = nrm0 @ np.linalg.inv(a)  # normals transform by A^-T
-        n_model /= np.linalg.norm(n_model, axis=1, keepdims=True)
-        d, j = nearest_within(scan.tree, y, pairs)
-        ok = np.isfinite(d)
-        jj = np.where(ok, j, 0)
-        n = scan.normals_at(jj)
-        cos = np.einsum("ij,ij->i", n, n_model)
-        ok &= (cos if scan.oriented else np.abs(cos)) >= cos_min
-        if scan.boundary is not None and correspondence.reject_boundary:
-            ok &= ~scan.boundary[jj]
-        matched = int(ok.sum())
+        n, p, vv = _affine_pairs(v @ a.T + b + centre, nrm0 @ np.linalg.inv(a), v, centre, scan, pairs, cos_min,
+                                 correspondence.reject_boundary)
+        matched = len(vv)
         if matched < 12:
             a, b = np.full((3, 3), np.nan), np.full(3, np.nan)  # nothing to go by: left out below
             break
-        n, p, vv = n[ok], scan.points[jj[ok]] - centre, v[ok]
-        r = np.einsum("ij,ij->i", n, vv @ a.T + b - p)
-        res = float(np.sqrt(np.mean(r ** 2)))
-        w = np.sqrt(np.where(np.abs(r) > AFFINE_HUBER_MM, AFFINE_HUBER_MM / np.maximum(np.abs(r), 1e-12), 1.0)
-                    / matched)
-        # unknowns: A row-major (9), then b (3); a data row is n ⊗ v, then n
-        rows = [w[:, None] * np.hstack([(n[:, :, None] * vv[:, None, :]).reshape(-1, 9), n]),
-                np.sqrt(params.affine_stiffness) * lever * np.hstack([np.eye(9), np.zeros((9, 3))])]
-        rhs = [w * np.einsum("ij,ij->i", n, p), np.sqrt(params.affine_stiffness) * lever * np.eye(3).ravel()]
-        if len(lm_idx) and params.affine_landmark_weight > 0:
-            wl = np.sqrt(params.affine_landmark_weight / len(lm_idx))
-            lrow = np.zeros((3 * len(lm_idx), 12))
-            for c in range(3):
-                lrow[c::3, 3 * c:3 * c + 3] = lv
-                lrow[c::3, 9 + c] = 1.0
-            rows.append(wl * lrow)
-            rhs.append(wl * (pts - centre).ravel())
-        sol = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
-        a, b = sol[:9].reshape(3, 3), sol[9:]
+        a, b, res = _affine_step(n, p, vv, a, b, lv, pts - centre, params)
     finite = bool(np.isfinite(a).all() and np.isfinite(b).all())
     sv = np.linalg.svd(a, compute_uv=False) if finite else np.full(3, np.nan)
     kept = finite and bool(np.linalg.det(a) > 0 and sv.min() >= AFFINE_SCALE_RANGE[0]
@@ -246,6 +218,59 @@ def affine_displacement(x: np.ndarray, faces: np.ndarray, scan: ScanIndex, lm_id
                       "max_displacement_mm": float(np.linalg.norm(disp, axis=1).max()),
                       "seconds": time.perf_counter() - t0}
     return disp
+
+
+def _affine_pairs(y: np.ndarray, n_model: np.ndarray, v: np.ndarray, centre: np.ndarray, scan: ScanIndex,
+                  pairs: CorrespondenceParams, cos_min: float, reject_boundary: bool
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The affine ICP's matches: scan normals (M, 3), centred scan points (M, 3), centred skin points (M, 3).
+
+    ``y`` (N, 3) mm are the mapped skin points, ``n_model`` (N, 3) their (unnormalised) mapped
+    normals, ``v`` (N, 3) mm the unmapped centred skin points; pairs beyond ``pairs``' distance, at
+    more than the angle whose cosine is ``cos_min``, or (``reject_boundary``) on the scan's border are
+    dropped.
+    """
+    n_model = n_model / np.linalg.norm(n_model, axis=1, keepdims=True)
+    d, j = nearest_within(scan.tree, y, pairs)
+    ok = np.isfinite(d)
+    jj = np.where(ok, j, 0)
+    n = scan.normals_at(jj)
+    cos = np.einsum("ij,ij->i", n, n_model)
+    ok &= (cos if scan.oriented else np.abs(cos)) >= cos_min
+    if scan.boundary is not None and reject_boundary:
+        ok &= ~scan.boundary[jj]
+    return n[ok], scan.points[jj[ok]] - centre, v[ok]
+
+
+def _affine_step(n: np.ndarray, p: np.ndarray, vv: np.ndarray, a: np.ndarray, b: np.ndarray, lv: np.ndarray,
+                 lp: np.ndarray, params: RestShapeParams) -> tuple[np.ndarray, np.ndarray, float]:
+    """One Gauss-Newton step of the affine ICP: the new ``A`` (3, 3), ``b`` (3,) mm and the RMS residual, mm.
+
+    Point-to-plane rows of the matches (normals ``n``, scan points ``p``, skin points ``vv``, all
+    centred, mm) with Huber weights at the current map ``A``, ``b``; ``A`` held towards the identity
+    by ``affine_stiffness`` on a 100 mm lever; the landmarks ``lv`` (K, 3) → ``lp`` (K, 3) (centred, mm)
+    as point rows weighted by ``affine_landmark_weight``.
+    """
+    lever = 100.0  # mm: A's entries are weighed as displacements at this distance
+    matched = len(vv)
+    r = np.einsum("ij,ij->i", n, vv @ a.T + b - p)
+    res = float(np.sqrt(np.mean(r ** 2)))
+    w = np.sqrt(np.where(np.abs(r) > AFFINE_HUBER_MM, AFFINE_HUBER_MM / np.maximum(np.abs(r), 1e-12), 1.0)
+                / matched)
+    # unknowns: A row-major (9), then b (3); a data row is n ⊗ v, then n
+    rows = [w[:, None] * np.hstack([(n[:, :, None] * vv[:, None, :]).reshape(-1, 9), n]),
+            np.sqrt(params.affine_stiffness) * lever * np.hstack([np.eye(9), np.zeros((9, 3))])]
+    rhs = [w * np.einsum("ij,ij->i", n, p), np.sqrt(params.affine_stiffness) * lever * np.eye(3).ravel()]
+    if len(lv) and params.affine_landmark_weight > 0:
+        wl = np.sqrt(params.affine_landmark_weight / len(lv))
+        lrow = np.zeros((3 * len(lv), 12))
+        for c in range(3):
+            lrow[c::3, 3 * c:3 * c + 3] = lv
+            lrow[c::3, 9 + c] = 1.0
+        rows.append(wl * lrow)
+        rhs.append(wl * lp.ravel())
+    sol = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+    return sol[:9].reshape(3, 3), sol[9:], res
 
 
 def _coarse_level(proto, T: Similarity, disp, warp, model: SkinModel, a_ref: float, lm_idx: np.ndarray, lms,
