@@ -1,8 +1,9 @@
 """Static pictures of the layered head (skin, skull, muscles, landmarks), front and side.
 
-Rendered with matplotlib (always installed, no OpenGL needed): triangles are
-projected orthographically, depth-sorted (painter's algorithm) and Lambert-shaded;
-layers are composited skull → muscles → translucent skin → landmarks.
+Rendered without matplotlib or OpenGL: triangles are projected orthographically, back
+faces culled, rasterised with a z-buffer (:mod:`anatoface.viewer.raster`) and
+Lambert-shaded per triangle; layers are composited skull → muscles → translucent skin →
+landmarks, and the axes, labels and legend drawn with PIL (:mod:`anatoface.viewer.canvas`).
 """
 
 from __future__ import annotations
@@ -11,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..fsutil import atomic_path
 from ..mesh import face_normals
+from .canvas import Canvas, LegendEntry, axes_frame, fit_view, legend, rgb8, text
 
 _VIEWS = {
     "front": np.eye(3),
@@ -20,24 +21,19 @@ _VIEWS = {
     "side": np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
 }
 _KIND_COLOURS = {"linear": "#d62728", "sheet": "#ff7f0e", "sphincter": "#9467bd"}
+_LANDMARK_COLOUR = "#1f77b4"
+#: the layers are drawn this many times finer, then box-filtered (antialiasing)
+SUPERSAMPLE = 1
 
 
-def _shaded_polys(vertices, faces, rot, base_rgb, alpha, light=(0.3, 0.4, 1.0)):
-    v = vertices @ rot.T
-    n = face_normals(v, faces)
-    facing = n[:, 2] > 0
-    f = faces[facing]
-    n = n[facing]
+def _shaded_faces(cam: np.ndarray, faces: np.ndarray, base_rgb, light=(0.3, 0.4, 1.0)):
+    """Front-facing triangles of camera-space vertices and their Lambert-shaded colours."""
+    n = face_normals(cam, faces)
+    keep = np.flatnonzero(n[:, 2] > 0)
     lt = np.asarray(light, float)
     lt /= np.linalg.norm(lt)
-    shade = 0.35 + 0.65 * np.clip(n @ lt, 0, 1)
-    depth = v[f].mean(axis=1)[:, 2]
-    order = np.argsort(depth)
-    polys = v[f[order]][:, :, :2]
-    rgba = np.empty((len(order), 4))
-    rgba[:, :3] = np.clip(shade[order, None] * np.asarray(base_rgb)[None], 0, 1)
-    rgba[:, 3] = alpha
-    return polys, rgba
+    shade = 0.35 + 0.65 * np.clip(n[keep] @ lt, 0, 1)
+    return faces[keep], np.clip(shade[:, None] * np.asarray(base_rgb, dtype=np.float64)[None], 0, 1)
 
 
 def spread_labels(y: np.ndarray, gap: float) -> np.ndarray:
@@ -78,21 +74,29 @@ def spread_labels(y: np.ndarray, gap: float) -> np.ndarray:
     return res
 
 
-def _label_landmarks(ax, names: list[str], pts: np.ndarray, extent: np.ndarray, *, color: str) -> None:
+def _label_landmarks(draw, view, names: list[str], pts: np.ndarray, extent: np.ndarray, *, color: str,
+                     size_px: float, pt: float) -> None:
     """Labels in two columns beside the face (the subject's right on the left), leader lines to the points."""
     lo, hi = extent
     gap = 0.032 * (hi[1] - lo[1])
+    line = (*rgb8(color), int(0.7 * 255 + 0.5))  # drawn at 70 % opacity (an RGBA ImageDraw blends it)
+    width = max(int(round(0.4 * pt)), 1)
     for side in (-1, 1):
         sel = np.flatnonzero(pts[:, 0] < -1.0) if side < 0 else np.flatnonzero(pts[:, 0] >= -1.0)
         if not len(sel):
             continue
         ys = spread_labels(pts[sel, 1], gap)
         x_text = (lo[0] - 6) if side < 0 else (hi[0] + 6)
-        for i, yt in zip(sel, ys, strict=True):
-            ax.annotate(names[i], pts[i, :2], xytext=(x_text, yt), textcoords="data", fontsize=7, color=color,
-                        ha="right" if side < 0 else "left", va="center",
-                        arrowprops={"arrowstyle": "-", "color": color, "lw": 0.4, "alpha": 0.7,
-                                    "shrinkA": 1, "shrinkB": 2})
+        anchors = view.px(np.column_stack([np.full(len(sel), x_text), ys]))
+        targets = view.px(pts[sel, :2])
+        for i, a, b in zip(sel, anchors, targets, strict=True):
+            # from the text's edge to the point, 1 pt short of the text and 2 pt of the point (shrinkA, shrinkB)
+            start = a - [side * 1.0 * pt, 0.0]
+            d = b - start
+            dn = float(np.hypot(*d))
+            if dn > 3 * pt:
+                draw.line([tuple(start), tuple(start + d * (1 - 2 * pt / dn))], fill=line, width=width)
+            text(draw, tuple(a), names[i], size_px=size_px, colour=color, anchor="rm" if side < 0 else "lm")
 
 
 def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.ndarray, *,
@@ -100,6 +104,11 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
                    muscles: dict | None = None, landmarks: dict[str, np.ndarray] | None = None,
                    title: str | None = None, dpi: int = 110) -> Path:
     """Write a PNG with front and side views of all layers.
+
+    The figure is 13 x 7.2 inches at ``dpi`` (1430 x 792 pixels by default): each view is a
+    panel with its axes in mm; the skull is drawn opaque, the muscles' fibres over it, the skin
+    at 10 % opacity over both (opaque when it is the only layer), then the landmarks, named on
+    the front view.
 
     Parameters
     ----------
@@ -118,54 +127,68 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
     -------
     Path
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.collections import LineCollection, PolyCollection
-
     from .scene import muscle_lines
 
+    skin_vertices = np.asarray(skin_vertices, dtype=np.float64)
+    skin_faces = np.asarray(skin_faces, dtype=np.int64)
     lines = muscle_lines(muscles, skin_vertices, skin_faces)
     centre = skin_vertices.mean(axis=0)
-    fig, axes = plt.subplots(1, 2, figsize=(13, 7.2), width_ratios=[1.5, 1] if landmarks else [1, 1])
-    for ax, (vname, rot) in zip(axes, _VIEWS.items(), strict=True):
-        def proj(p, rot=rot):
-            return (np.asarray(p) - centre) @ rot.T
-        if skull_vertices is not None and skull_faces is not None:
-            polys, rgba = _shaded_polys(skull_vertices - centre, skull_faces, rot, (0.93, 0.89, 0.80), 1.0)
-            # autolim=False: the limits are set below (without measuring every triangle's extent)
-            ax.add_collection(PolyCollection(polys, facecolors=rgba, edgecolors="none"), autolim=False)
-        for kind in ("sheet", "linear", "sphincter"):
-            segs = [proj(seg)[:, :2] for seg in lines[kind]["segments"]] if kind in lines else []
-            if segs:
-                ax.add_collection(LineCollection(segs, colors=_KIND_COLOURS[kind], linewidths=2.2,
-                                                 label=kind))
-        polys, rgba = _shaded_polys(skin_vertices - centre, skin_faces, rot, (0.96, 0.78, 0.68),
-                                    0.10 if (skull_vertices is not None or lines) else 1.0)
-        ax.add_collection(PolyCollection(polys, facecolors=rgba, edgecolors="none"), autolim=False)
-        if landmarks:
-            pts = np.array([proj(p) for p in landmarks.values()])
-            ax.scatter(pts[:, 0], pts[:, 1], s=14, c="#1f77b4", zorder=5, edgecolors="white",
-                       linewidths=0.5)
-        pv = proj(skin_vertices)
-        pad = 8
-        if landmarks and vname == "front":
-            _label_landmarks(ax, list(landmarks), pts, np.stack([pv.min(0), pv.max(0)]), color="#0b3d66")
-            pad = 75  # room for the label columns
-        ax.set_xlim(pv[:, 0].min() - pad, pv[:, 0].max() + pad)
-        ax.set_ylim(pv[:, 1].min() - pad, pv[:, 1].max() + pad)
-        ax.set_aspect("equal")
-        ax.set_title(f"{vname} (mm)")
-        ax.tick_params(labelsize=7)
-    handles = [plt.Line2D([], [], color=c, lw=2.5, label=k) for k, c in _KIND_COLOURS.items()]
-    handles.append(plt.Line2D([], [], marker="o", ls="", color="#1f77b4", label="landmarks"))
-    fig.legend(handles=handles, loc="lower center", ncol=4, frameon=False)
+    pt = dpi / 72.0
+    w, h = int(round(13 * dpi)), int(round(7.2 * dpi))
+    canvas = Canvas((w, h), "white", ss=SUPERSAMPLE)
+    ss = canvas.ss
+    skull = skull_vertices is not None and skull_faces is not None
+    skin_alpha = 0.10 if (skull or lines) else 1.0
+    # the panels' cells (width ratios 1.5 : 1 with the landmark labels), room for the titles and tick labels
+    ratios = np.array([1.5, 1.0] if landmarks else [1.0, 1.0])
+    left, right, top, bottom, gap = 0.08 * w, 0.985 * w, 0.125 * h, 0.9 * h, 0.09 * w
+    widths = ratios / ratios.sum() * (right - left - gap)
+    cells = [(left, top, left + widths[0], bottom), (left + widths[0] + gap, top, right, bottom)]
+    names = list(landmarks) if landmarks else []
+    pts_all = np.array([landmarks[n] for n in names], dtype=np.float64).reshape(-1, 3) if landmarks else None
+    panels = []
+    for cell, (vname, rot) in zip(cells, _VIEWS.items(), strict=True):
+        sv = (skin_vertices - centre) @ rot.T
+        pad = 75 if (landmarks and vname == "front") else 8  # room for the label columns
+        lo, hi = sv[:, :2].min(0), sv[:, :2].max(0)
+        view = fit_view(lo - pad, hi + pad, cell)
+        if skull:
+            kv = (np.asarray(skull_vertices, dtype=np.float64) - centre) @ rot.T
+            kf, krgb = _shaded_faces(kv, np.asarray(skull_faces, dtype=np.int64), (0.93, 0.89, 0.80))
+            canvas.mesh(view, kv, kf, krgb)
+        if lines:
+            draw = canvas.draw()
+            lw = max(int(round(2.2 * pt * ss)), 1)
+            for kind in ("sheet", "linear", "sphincter"):
+                for seg in (lines[kind]["segments"] if kind in lines else []):
+                    p = view.px((np.asarray(seg, dtype=np.float64) - centre) @ rot.T[:, :2]) * ss
+                    draw.line([tuple(q) for q in p], fill=rgb8(_KIND_COLOURS[kind]), width=lw, joint="curve")
+            canvas.sync()
+        sf, srgb = _shaded_faces(sv, skin_faces, (0.96, 0.78, 0.68))
+        canvas.mesh(view, sv, sf, srgb, alpha=skin_alpha)
+        pts = None
+        if pts_all is not None:
+            pts = (pts_all - centre) @ rot.T
+            draw = canvas.draw()
+            r = np.sqrt(14) * pt * ss / 2
+            for x, y in view.px(pts[:, :2]) * ss:
+                draw.ellipse([x - r, y - r, x + r, y + r], fill=rgb8(_LANDMARK_COLOUR), outline=(255, 255, 255),
+                             width=max(int(round(0.5 * pt * ss)), 1))
+            canvas.sync()
+        panels.append((vname, view, pts, np.stack([lo, hi])))
+    image, _ = canvas.finish()
+    from PIL import ImageDraw
+
+    draw = ImageDraw.Draw(image, "RGBA")
+    for vname, view, pts, extent in panels:
+        axes_frame(draw, view, size_px=7 * pt)
+        text(draw, ((view.box[0] + view.box[2]) / 2, view.box[1] - 6 * pt), f"{vname} (mm)", size_px=12 * pt,
+             colour="#000000", anchor="md")
+        if pts is not None and vname == "front":
+            _label_landmarks(draw, view, names, pts, extent, color="#0b3d66", size_px=7 * pt, pt=pt)
+    entries = [LegendEntry("line", c, k, size_px=2.5 * pt) for k, c in _KIND_COLOURS.items()]
+    entries.append(LegendEntry("marker", _LANDMARK_COLOUR, "landmarks", size_px=6 * pt))
+    legend(draw, w / 2, h - 0.03 * h, entries, size_px=10 * pt, colour="#000000")
     if title:
-        fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.05, 1, 0.97))
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, format="png")
-    plt.close(fig)
-    return path
+        text(draw, (w / 2, 0.02 * h), title, size_px=12 * pt, colour="#000000", anchor="ma")
+    return canvas.save(path)

@@ -75,10 +75,10 @@ def _indices(faces: np.ndarray, n_vertices: int) -> dict[str, str]:
 
 
 def colormap_lut(name: str = COLORMAP, n: int = 256) -> np.ndarray:
-    """RGB look-up table of a matplotlib colour map, (n, 3) uint8."""
-    from matplotlib import colormaps
+    """RGB look-up table of a matplotlib colour map, (n, 3) uint8 (viridis without importing matplotlib)."""
+    from .colormap import colormap_rgb
 
-    return (np.asarray(colormaps[name](np.linspace(0, 1, n)))[:, :3] * 255 + 0.5).astype(np.uint8)
+    return (colormap_rgb(name, np.linspace(0, 1, n)) * 255 + 0.5).astype(np.uint8)
 
 
 def _texture_pixels(tex: Path | np.ndarray) -> np.ndarray | None:
@@ -209,6 +209,9 @@ def _scan_payload(scan: ScanMesh, rng: np.random.Generator, max_mesh_vertices: i
         return out
     faces = scan.faces
     out = {"points": False, "positions": _f32(v), "n": int(len(v))}
+    if scan.uv is not None and tex is not None:
+        if isinstance(tex, Path):
+            tex = _texture_pixels(tex)  # decoded once, for the page's texture and the seam colours
     if scan.uv is not None and tex is not None:
         uri = _texture_data_uri(tex)
         if uri is not None:

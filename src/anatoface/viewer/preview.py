@@ -20,9 +20,16 @@ import numpy as np
 from ..errors import InputError
 from ..fsutil import atomic_path
 from ..mesh import vertex_normals
+from .canvas import Canvas, LegendEntry, colour_bar, fit_view, legend, rgb8, text
+from .colormap import colormap_rgb, colormap_table
 from .scene import ScanMesh, as_scan_mesh, bundle_scan, distance_range, skin_distance, view_frame
 
 log = logging.getLogger(__name__)
+
+#: resolution of the figures' pixels (a ``size_px`` figure is ``size_px / DPI`` inches): sets point sizes
+DPI = 100
+#: meshes, lines and markers are drawn this many times finer, then box-filtered (antialiasing)
+SUPERSAMPLE = 1
 
 HOLE_RGB = np.array([0.85, 0.56, 0.78])  # #d88fc8
 PLAIN_RGB = np.array([0.85, 0.72, 0.63])
@@ -135,22 +142,59 @@ def shaded_polygons(vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarra
     >>> p.shape, bool(c.max() <= 1)
     ((1, 3, 2), True)
     """
-    cam = vertices @ basis.T
-    tri = cam[faces]
+    cam, keep, out = shade_faces(vertices, faces, face_rgb, basis, light=light, ambient=ambient)
+    tri = cam[np.asarray(faces, dtype=np.int64)[keep]]
+    order = np.argsort(tri[:, :, 2].mean(axis=1), kind="stable")
+    return tri[order][:, :, :2], out[order]
+
+
+def shade_faces(vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray, basis: np.ndarray, *,
+                light: tuple[float, float, float] = (-0.35, 0.45, 1.0), ambient: float = 0.28
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Camera coordinates, front-facing triangles and their shaded colours (Lambert plus a faint highlight).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    face_rgb : (F, 3) float64 in [0, 1]
+    basis : (3, 3) float64
+        Rows: screen x, screen y and the direction towards the camera (orthonormal).
+    light : 3 floats
+        Light direction in camera coordinates (towards the light).
+    ambient : float
+        Ambient share of the shading.
+
+    Returns
+    -------
+    cam : (V, 3) float64, mm
+        Vertices in camera coordinates (screen x, screen y, towards the camera).
+    keep : (G,) int64
+        Indices of the triangles that face the camera (the others are culled).
+    rgb : (G, 3) float64
+        Their shaded colours, in [0, 1].
+
+    Examples
+    --------
+    >>> v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]); f = np.array([[0, 1, 2], [0, 2, 1]])
+    >>> cam, keep, c = shade_faces(v, f, np.ones((2, 3)), np.eye(3))
+    >>> keep.tolist(), bool(c.max() <= 1)
+    ([0], True)
+    """
+    cam = np.asarray(vertices, dtype=np.float64) @ basis.T
+    f = np.asarray(faces, dtype=np.int64)
+    tri = cam[f]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     norm = np.linalg.norm(n, axis=1)
-    keep = (n[:, 2] > 0) & (norm > 0)
+    keep = np.flatnonzero((n[:, 2] > 0) & (norm > 0))
     n = n[keep] / norm[keep, None]
-    tri = tri[keep]
     rgb = np.asarray(face_rgb, dtype=np.float64)[keep]
-    order = np.argsort(tri[:, :, 2].mean(axis=1), kind="stable")
     lv = np.asarray(light, dtype=np.float64)
     lv /= np.linalg.norm(lv)
-    lam = np.clip(n[order] @ lv, 0.0, 1.0)
+    lam = np.clip(n @ lv, 0.0, 1.0)
     shade = ambient + (1 - ambient) * lam
-    spec = 0.12 * np.clip(n[order] @ (lv + [0, 0, 1]) / np.linalg.norm(lv + [0, 0, 1]), 0, 1) ** 24
-    out = np.clip(rgb[order] * shade[:, None] + spec[:, None], 0, 1)
-    return tri[order][:, :, :2], out
+    spec = 0.12 * np.clip(n @ (lv + [0, 0, 1]) / np.linalg.norm(lv + [0, 0, 1]), 0, 1) ** 24
+    return cam, keep, np.clip(rgb * shade[:, None] + spec[:, None], 0, 1)
 
 
 def draw_panel(ax, vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray, basis: np.ndarray, *,
@@ -193,13 +237,11 @@ def draw_panel(ax, vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray
 
 
 def _face_colours(bundle: Any, dist: np.ndarray | None, vmax: float, cmap_name: str) -> np.ndarray:
-    from matplotlib import colormaps
-
     faces = np.asarray(bundle.skin_faces, dtype=np.int64)
     status = np.asarray(bundle.status).reshape(-1)
     if dist is not None:
         fd = dist[faces].mean(axis=1)
-        rgb = np.asarray(colormaps[cmap_name](np.clip(np.nan_to_num(fd) / vmax, 0, 1)))[:, :3]
+        rgb = colormap_rgb(cmap_name, np.clip(np.nan_to_num(fd) / vmax, 0, 1)).copy()
         rgb[~np.isfinite(fd)] = PLAIN_RGB
     else:
         rgb = np.tile(PLAIN_RGB, (len(faces), 1))
@@ -244,12 +286,6 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
         Malformed bundle (skin arrays of the wrong shape), an unknown theme, a ``vmax`` that
         is not a positive number.
     """
-    from matplotlib.cm import ScalarMappable
-    from matplotlib.collections import LineCollection
-    from matplotlib.colors import Normalize
-    from matplotlib.figure import Figure
-
-
     colours = check_theme(theme)
     fixed = check_vmax(vmax)
     v = np.asarray(bundle.skin_vertices, dtype=np.float64)
@@ -268,40 +304,57 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
     side = -np.cross(up, fwd)  # towards the subject's right (-x): a profile view
     vn = vertex_normals(v, f)
 
-    w, h = size_px
-    dpi = 100
-    fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi, facecolor=colours["background"])
-    grid = fig.add_gridspec(1, 3, width_ratios=[1, 1, 0.05], left=0.02, right=0.94, top=0.9, bottom=0.1,
-                            wspace=0.05)
-    marks: dict[str, Any] = {}  # legend entries of what was drawn
+    w, h = (int(c) for c in size_px)
+    pt = DPI / 72.0  # pixels per point
+    canvas = Canvas((w, h), colours["background"], ss=SUPERSAMPLE)
+    # the cells of matplotlib's gridspec(1, 3, width_ratios=[1, 1, 0.05], left=0.02, right=0.94,
+    # top=0.9, bottom=0.1, wspace=0.05): two square-ish panels and the colour bar
+    ratios = np.array([1.0, 1.0, 0.05])
+    left, right, top, bottom = 0.02 * w, 0.94 * w, 0.1 * h, 0.9 * h
+    avg = (right - left) / (len(ratios) + 0.05 * (len(ratios) - 1))
+    widths = ratios / ratios.sum() * avg * len(ratios)
+    x_cells = left + np.concatenate([[0.0], np.cumsum(widths + 0.05 * avg)])
+    cells = [(float(x_cells[k]), top, float(x_cells[k] + widths[k]), bottom) for k in range(3)]
     lm_s = None if bundle.landmarks_scan is None else np.asarray(bundle.landmarks_scan, dtype=np.float64)
     lm_m = None if bundle.landmarks_model is None else np.asarray(bundle.landmarks_model, dtype=np.float64)
+    marks: set[str] = set()  # legend entries of what was drawn
+    panels = []
+    near = None
+    if lm_m is not None and len(lm_m):
+        # landmarks are drawn where their nearest skin vertex faces the camera
+        near = np.argmin(((lm_m[:, None, :] - v[None, :, :]) ** 2).sum(-1), axis=1) if len(v) * len(lm_m) < 5e6 \
+            else np.zeros(len(lm_m), dtype=int)
     for k, (name, d) in enumerate((("front", fwd), ("side", side))):
-        ax = fig.add_subplot(grid[0, k])
         basis = view_basis(d, up)
-        draw_panel(ax, v - centre, f, rgb, basis, title=name, theme=theme)
-        if lm_m is not None and len(lm_m):
-            # landmarks whose nearest skin vertex faces the camera
-            near = np.argmin(((lm_m[:, None, :] - v[None, :, :]) ** 2).sum(-1), axis=1) if len(v) * len(lm_m) < 5e6 \
-                else np.zeros(len(lm_m), dtype=int)
+        cam, keep, col = shade_faces(v - centre, f, rgb, basis)
+        xy = cam[:, :2]
+        lo, hi = xy.min(0), xy.max(0)
+        margin = 0.03 * (hi - lo).max()
+        view = fit_view(lo - margin, hi + margin, cells[k])
+        canvas.mesh(view, cam, f[keep], col)
+        panels.append((name, view))
+        if near is not None:
             vis = vn[near] @ d > 0.1
-            pm = (lm_m - centre) @ basis[:2].T
+            ss = canvas.ss
+            pm = view.px((lm_m - centre) @ basis[:2].T)[vis] * ss
+            draw = canvas.draw()
             if lm_s is not None and len(lm_s) == len(lm_m):
-                ps = (lm_s - centre) @ basis[:2].T
-                marks["offset"] = ax.add_collection(LineCollection(
-                    np.stack([ps[vis], pm[vis]], axis=1), colors=colours["offset"], linewidths=0.8, zorder=2))
-                marks["scan"] = ax.scatter(ps[vis, 0], ps[vis, 1], s=14, c=colours["scan_mark"],
-                                           edgecolors=colours["edge"], linewidths=0.4, zorder=3)
-            marks["model"] = ax.scatter(pm[vis, 0], pm[vis, 1], s=10, c=colours["model_mark"],
-                                        edgecolors=colours["edge"], linewidths=0.4, zorder=4)
-    cax = fig.add_subplot(grid[0, 2])
+                ps = view.px((lm_s - centre) @ basis[:2].T)[vis] * ss
+                lw = max(int(round(0.8 * pt * ss)), 1)
+                for a, b in zip(ps, pm, strict=True):
+                    draw.line([tuple(a), tuple(b)], fill=rgb8(colours["offset"]), width=lw)
+                _markers(draw, ps, np.sqrt(14) * pt * ss, colours["scan_mark"], colours["edge"], 0.4 * pt * ss)
+                marks.update(("offset", "scan"))
+            _markers(draw, pm, np.sqrt(10) * pt * ss, colours["model_mark"], colours["edge"], 0.4 * pt * ss)
+            marks.add("model")
+            canvas.sync()
+    image, draw = canvas.finish()
+    for name, view in panels:
+        text(draw, ((view.box[0] + view.box[2]) / 2, view.box[1] - 6 * pt), name, size_px=11 * pt,
+             colour=colours["text"], anchor="md")
     if dist is not None:
-        cb = fig.colorbar(ScalarMappable(Normalize(0, vmax), cmap), cax=cax, extend="max")
-        cb.set_label("skin→scan distance (mm)" + (" · fixed scale" if fixed is not None else ""),
-                     color=colours["text"])
-        cb.ax.tick_params(colors=colours["text"])
-    else:
-        cax.set_axis_off()
+        colour_bar(image, draw, cells[2], colormap_table(cmap), vmax, size_px=10 * pt, colour=colours["text"],
+                   label="skin→scan distance (mm)" + (" · fixed scale" if fixed is not None else ""))
     head = title or str((bundle.meta or {}).get("name") or "anatoface model")
     if dist is not None:
         att = dist[status > 0] if len(status) == len(dist) and np.any(status > 0) else dist
@@ -309,15 +362,25 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
         if len(att):
             head += f" · skin→scan median {np.median(att):.2f} mm · 95% {np.percentile(att, 95):.2f} mm"
     if np.any(status == 0):
-        from matplotlib.patches import Patch
-
-        marks["hole"] = Patch(color=HOLE_RGB, label="interpolated (no scan data)")
-    fig.suptitle(head, color=colours["title"], fontsize=12)
-    labels = {"scan": "landmark on the scan", "model": "landmark on the fitted skin",
-              "offset": "landmark offset (scan → skin)", "hole": f"interpolated: {int(np.sum(status == 0)):,} "
-              "vertices without scan data"}
+        marks.add("hole")
+    text(draw, (w / 2, 0.02 * h), head, size_px=12 * pt, colour=colours["title"], anchor="ma")
+    entries = {
+        "scan": LegendEntry("marker", colours["scan_mark"], "landmark on the scan", size_px=np.sqrt(14) * pt),
+        "model": LegendEntry("marker", colours["model_mark"], "landmark on the fitted skin", size_px=np.sqrt(10) * pt),
+        "offset": LegendEntry("line", colours["offset"], "landmark offset (scan → skin)", size_px=0.8 * pt),
+        "hole": LegendEntry("patch", tuple(HOLE_RGB), f"interpolated: {int(np.sum(status == 0)):,} "
+                            "vertices without scan data"),
+    }
     if marks:
-        fig.legend([marks[k] for k in labels if k in marks], [labels[k] for k in labels if k in marks],
-                   loc="lower center", ncol=len(marks), frameon=False, labelcolor=colours["text"], fontsize=9)
+        legend(draw, w / 2, h - 1.9 * 9 * pt, [e for k, e in entries.items() if k in marks], size_px=9 * pt,
+               colour=colours["text"])
+    return canvas.save(path)
 
-    return save_png(fig, path, dpi=dpi)
+
+def _markers(draw: Any, xy: np.ndarray, diameter: float, fill: str, edge: str, edge_width: float) -> None:
+    """Filled round markers with an outline, at pixel points (the size of matplotlib's ``scatter(s=d**2)``)."""
+    r = diameter / 2
+    fc, ec = rgb8(fill), rgb8(edge)
+    ew = max(int(round(edge_width)), 1)
+    for x, y in xy:
+        draw.ellipse([x - r, y - r, x + r, y + r], fill=fc, outline=ec, width=ew)
