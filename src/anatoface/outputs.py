@@ -123,21 +123,34 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
             report["meta"] = meta
         (tmp / "report.json").write_text(json.dumps(report, indent=2, default=json_default) + "\n")
         if pictures:
-            from .viewer import render_preview, write_page
-
-            render_preview(bundle, tmp / "preview.png", scan=shown, theme=theme, vmax=vmax)
-            write_page(tmp, tmp / "view.html", scan=shown)
-            if bundle.muscles:
-                from .viewer.anatomy_figure import render_anatomy
-
-                lms = None
-                if bundle.landmarks_model is not None:
-                    lms = dict(zip(bundle.landmark_names, np.asarray(bundle.landmarks_model), strict=False))
-                render_anatomy(tmp / "anatomy.png", bundle.skin_vertices, bundle.skin_faces,
-                               skull_vertices=bundle.skull_vertices, skull_faces=bundle.skull_faces,
-                               muscles=bundle.muscles, landmarks=lms,
-                               title="reconstruction: skin, adapted skull and muscles")
+            _write_pictures(tmp, bundle, shown, theme=theme, vmax=vmax)
     return output
+
+
+def _write_pictures(folder: Path, bundle: Any, shown: Any, *, theme: str, vmax: float | None) -> None:
+    """``preview.png``, ``view.html`` and (with muscles) ``anatomy.png`` of a model folder being written.
+
+    The page is built in a second thread while the pictures are drawn: they are independent files,
+    and numpy, zlib and PIL release the GIL for most of their work, so on two cores they overlap.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .viewer import render_preview, write_page
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="anatoface-page") as pool:
+        page = pool.submit(write_page, folder, folder / "view.html", scan=shown)
+        render_preview(bundle, folder / "preview.png", scan=shown, theme=theme, vmax=vmax)
+        if bundle.muscles:
+            from .viewer.anatomy_figure import render_anatomy
+
+            lms = None
+            if bundle.landmarks_model is not None:
+                lms = dict(zip(bundle.landmark_names, np.asarray(bundle.landmarks_model), strict=False))
+            render_anatomy(folder / "anatomy.png", bundle.skin_vertices, bundle.skin_faces,
+                           skull_vertices=bundle.skull_vertices, skull_faces=bundle.skull_faces,
+                           muscles=bundle.muscles, landmarks=lms,
+                           title="reconstruction: skin, adapted skull and muscles")
+        page.result()
 
 
 def check_output_units(units: str, *, scan_units: str | None = None, name: str = "`output_units`") -> str:

@@ -2,7 +2,7 @@
 
 - :func:`write_page` / :func:`build_page`: self-contained three.js page of a model
   (scan overlay, distance colours, landmarks, skull, muscles, morph-target sliders).
-- :func:`render_preview`: front and side views as a PNG (matplotlib, no OpenGL).
+- :func:`render_preview`: front and side views as a PNG (a numpy z-buffer and PIL; no matplotlib, no OpenGL).
 - :func:`muscle_lines`: the muscle layer as drawable line segments.
 - :func:`write_picker_page`: a page to place the 23 landmarks on a scan by clicking.
 """

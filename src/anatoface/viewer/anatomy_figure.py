@@ -2,8 +2,9 @@
 
 Rendered without matplotlib or OpenGL: triangles are projected orthographically, back
 faces culled, rasterised with a z-buffer (:mod:`anatoface.viewer.raster`) and
-Lambert-shaded per triangle; layers are composited skull → muscles → translucent skin →
-landmarks, and the axes, labels and legend drawn with PIL (:mod:`anatoface.viewer.canvas`).
+Lambert-shaded per triangle; layers are composited skull → translucent skin → muscle
+fibres → landmarks (the order matplotlib drew them in), and the axes, labels and legend
+drawn with PIL (:mod:`anatoface.viewer.canvas`).
 """
 
 from __future__ import annotations
@@ -106,9 +107,9 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
     """Write a PNG with front and side views of all layers.
 
     The figure is 13 x 7.2 inches at ``dpi`` (1430 x 792 pixels by default): each view is a
-    panel with its axes in mm; the skull is drawn opaque, the muscles' fibres over it, the skin
-    at 10 % opacity over both (opaque when it is the only layer), then the landmarks, named on
-    the front view.
+    panel with its axes in mm; the skull is drawn opaque, the skin over it at 10 % opacity
+    (opaque when it is the only layer), the muscles' fibres over both, then the landmarks,
+    named on the front view.
 
     Parameters
     ----------
@@ -136,7 +137,6 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
     pt = dpi / 72.0
     w, h = int(round(13 * dpi)), int(round(7.2 * dpi))
     canvas = Canvas((w, h), "white", ss=SUPERSAMPLE)
-    ss = canvas.ss
     skull = skull_vertices is not None and skull_faces is not None
     skin_alpha = 0.10 if (skull or lines) else 1.0
     # the panels' cells (width ratios 1.5 : 1 with the landmark labels), room for the titles and tick labels
@@ -156,31 +156,25 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
             kv = (np.asarray(skull_vertices, dtype=np.float64) - centre) @ rot.T
             kf, krgb = _shaded_faces(kv, np.asarray(skull_faces, dtype=np.int64), (0.93, 0.89, 0.80))
             canvas.mesh(view, kv, kf, krgb)
-        if lines:
-            draw = canvas.draw()
-            lw = max(int(round(2.2 * pt * ss)), 1)
-            for kind in ("sheet", "linear", "sphincter"):
-                for seg in (lines[kind]["segments"] if kind in lines else []):
-                    p = view.px((np.asarray(seg, dtype=np.float64) - centre) @ rot.T[:, :2]) * ss
-                    draw.line([tuple(q) for q in p], fill=rgb8(_KIND_COLOURS[kind]), width=lw, joint="curve")
-            canvas.sync()
         sf, srgb = _shaded_faces(sv, skin_faces, (0.96, 0.78, 0.68))
         canvas.mesh(view, sv, sf, srgb, alpha=skin_alpha)
-        pts = None
-        if pts_all is not None:
-            pts = (pts_all - centre) @ rot.T
-            draw = canvas.draw()
-            r = np.sqrt(14) * pt * ss / 2
-            for x, y in view.px(pts[:, :2]) * ss:
-                draw.ellipse([x - r, y - r, x + r, y + r], fill=rgb8(_LANDMARK_COLOUR), outline=(255, 255, 255),
-                             width=max(int(round(0.5 * pt * ss)), 1))
-            canvas.sync()
+        if lines:  # over the translucent skin, as matplotlib drew its line collections over the triangles
+            for kind in ("sheet", "linear", "sphincter"):
+                segs = [(np.asarray(seg, dtype=np.float64) - centre) @ rot.T[:, :2]
+                        for seg in (lines[kind]["segments"] if kind in lines else [])]
+                canvas.lines(view, segs, _KIND_COLOURS[kind], 2.2 * pt)
+        pts = None if pts_all is None else (pts_all - centre) @ rot.T
         panels.append((vname, view, pts, np.stack([lo, hi])))
     image, _ = canvas.finish()
     from PIL import ImageDraw
 
     draw = ImageDraw.Draw(image, "RGBA")
     for vname, view, pts, extent in panels:
+        if pts is not None:
+            r = np.sqrt(14) * pt / 2
+            ew = max(int(round(0.5 * pt)), 1)
+            for x, y in view.px(pts[:, :2]):
+                draw.ellipse([x - r, y - r, x + r, y + r], fill=rgb8(_LANDMARK_COLOUR), outline=(255, 255, 255), width=ew)
         axes_frame(draw, view, size_px=7 * pt)
         text(draw, ((view.box[0] + view.box[2]) / 2, view.box[1] - 6 * pt), f"{vname} (mm)", size_px=12 * pt,
              colour="#000000", anchor="md")

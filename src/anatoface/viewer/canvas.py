@@ -1,9 +1,9 @@
 """The figure around the rasterised meshes, drawn with PIL: panels, text, ticks, colour bar, legend.
 
-The static pictures are drawn without matplotlib: the meshes are rasterised with
-:mod:`anatoface.viewer.raster` into a float image, optionally supersampled; lines and
-markers are drawn on it with ``PIL.ImageDraw`` before it is reduced (so they are
-antialiased with it), text after (PIL antialiases glyphs itself). Fonts are DejaVu Sans
+The static pictures are drawn without matplotlib: the meshes and thick lines are
+rasterised with :mod:`anatoface.viewer.raster` into an 8-bit image (optionally
+supersampled, then box-filtered); markers, thin lines and text are drawn on the final
+image with ``PIL.ImageDraw`` (PIL antialiases glyphs itself). Fonts are DejaVu Sans
 (matplotlib's default face) when the system has it, else PIL's default font. Sizes are
 given in points and converted with the figure's ``dpi``, as matplotlib does.
 
@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..fsutil import atomic_path
-from .raster import composite, face_buffer
+from .raster import composite, face_buffer, line_quads
 
 #: named colours the figures use, besides ``#rrggbb``
 _NAMED = {"k": "#000000", "black": "#000000", "white": "#ffffff", "w": "#ffffff"}
@@ -150,7 +150,8 @@ def fit_view(lo: np.ndarray, hi: np.ndarray, cell: tuple[float, float, float, fl
 
 
 class Canvas:
-    """A figure being drawn: an 8-bit RGB image, supersampled ``ss`` times until :meth:`finish`.
+    """A figure being drawn: an 8-bit RGB image of the meshes and lines, supersampled ``ss`` times until
+    :meth:`finish` reduces it and hands it to PIL for the markers and text.
 
     Parameters
     ----------
@@ -165,9 +166,10 @@ class Canvas:
     def __init__(self, size_px: tuple[int, int], background: str, *, ss: int = 1) -> None:
         self.w, self.h = int(size_px[0]), int(size_px[1])
         self.ss = int(ss)
-        self.image = np.empty((self.h * self.ss, self.w * self.ss, 3), dtype=np.uint8)
-        self.image[:] = np.array(rgb8(background), dtype=np.uint8)
-        self._pil: Any = None
+        from PIL import Image
+
+        # PIL fills an image faster than numpy broadcasts a colour over (H, W, 3)
+        self.image = np.array(Image.new("RGB", (self.w * self.ss, self.h * self.ss), rgb8(background)))
         self._final: Any = None
 
     def fill(self, box: tuple[float, float, float, float], colour: str) -> None:
@@ -191,6 +193,16 @@ class Canvas:
         alpha : float
             Opacity of the layer.
         """
+        self._layer(view, view.px(cam[:, :2]), cam[:, 2], faces, face_rgb, alpha)
+
+    def lines(self, view: View, polylines: list[np.ndarray], colour: str, width_px: float) -> None:
+        """Opaque polylines (screen mm) ``width_px`` final-size pixels wide, over the image, inside the view's box."""
+        xy, faces = line_quads([view.px(p) for p in polylines], width_px)
+        self._layer(view, xy, np.zeros(len(xy)), faces, np.tile(rgb(colour), (len(faces), 1)), 1.0)
+
+    def _layer(self, view: View, xy: np.ndarray, depth: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray,
+               alpha: float) -> None:
+        """Triangles at final-size pixel coordinates, rasterised in the view's box (clipped to it)."""
         s = self.ss
         bx0 = max(int(math.floor(view.box[0] * s)), 0)
         by0 = max(int(math.floor(view.box[1] * s)), 0)
@@ -198,21 +210,8 @@ class Canvas:
         by1 = min(int(math.ceil(view.box[3] * s)), self.image.shape[0])
         if bx1 <= bx0 or by1 <= by0 or not len(faces):
             return
-        xy = view.px(cam[:, :2]) * s - [bx0, by0]
-        ids = face_buffer(xy, cam[:, 2], faces, (by1 - by0, bx1 - bx0))
+        ids = face_buffer(xy * s - [bx0, by0], depth, faces, (by1 - by0, bx1 - bx0))
         composite(self.image[by0:by1, bx0:bx1], ids, np.asarray(face_rgb) * 255.0, alpha)
-
-    def draw(self) -> Any:
-        """A ``PIL.ImageDraw`` on the supersampled image (coordinates times :attr:`ss`); call :meth:`sync` after."""
-        from PIL import Image, ImageDraw
-
-        self._pil = Image.fromarray(self.image)
-        return ImageDraw.Draw(self._pil)
-
-    def sync(self) -> None:
-        """Take back what was drawn on :meth:`draw`'s image."""
-        self.image = np.array(self._pil)
-        self._pil = None
 
     def finish(self) -> Any:
         """Reduce to the final size (box filter); returns ``(PIL image, ImageDraw)`` to put the text on."""
@@ -226,7 +225,7 @@ class Canvas:
         """Write the finished figure as a PNG, atomically."""
         path = Path(path)
         with atomic_path(path) as tmp:
-            self._final.save(tmp, format="PNG", compress_level=6)
+            self._final.save(tmp, format="PNG", compress_level=4)
         return path
 
 
@@ -294,8 +293,11 @@ def colour_bar(canvas_image: Any, draw: Any, box: tuple[float, float, float, flo
     ramp = table[np.clip(((np.arange(hgt)[::-1] + 0.5) / hgt * len(table)).astype(int), 0, len(table) - 1)]
     bar = np.repeat((np.clip(ramp, 0, 1) * 255 + 0.5).astype(np.uint8)[:, None, :], wid, axis=1)
     canvas_image.paste(Image.fromarray(bar), (int(round(x0)), int(round(top))))
+    outline = [(x0, y1), (x0, top), ((x0 + x1) / 2, y0), (x1, top), (x1, y1)] if extend_max \
+        else [(x0, y1), (x0, top), (x1, top), (x1, y1)]
     if extend_max:
-        draw.polygon([(x0, top), (x1, top), ((x0 + x1) / 2, y0)], fill=rgb8(tuple(table[-1])))
+        draw.polygon(outline[1:4], fill=rgb8(tuple(table[-1])))
+    draw.line([*outline, outline[0]], fill=(0, 0, 0), width=1)  # matplotlib's black outline
     ticks = nice_ticks(0.0, vmax, max_bins=min(_MAX_BINS, max(int((y1 - top) / (size_px * 2)), 1)))
     labels = tick_labels(ticks)
     tick_len = size_px * 0.35

@@ -93,7 +93,8 @@ def _texture_pixels(tex: Path | np.ndarray) -> np.ndarray | None:
 
     try:
         with Image.open(tex) as im:
-            return np.asarray(im.convert("RGB"))
+            im.load()
+            return np.asarray(im if im.mode == "RGB" else im.convert("RGB"))  # no copy of an RGB file's pixels
     except (OSError, ValueError) as exc:
         log.warning("cannot read the texture %s: %s", tex, exc)
         return None

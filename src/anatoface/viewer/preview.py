@@ -1,12 +1,15 @@
 """``preview.png``: front and side views of a fitted skin, shaded and coloured by error.
 
-Rendered with matplotlib (Agg, no display, no OpenGL): triangles are projected
-orthographically, back faces culled, the rest painted far-to-near (painter's
-algorithm, per-triangle depth) as one :class:`~matplotlib.collections.PolyCollection`
-with Lambert shading. For a closed-ish head surface seen from outside this gives the
-same picture as a z-buffer at preview resolution, and it runs wherever matplotlib
-does (CI included); OpenGL renderers (pyrender, pyvista/VTK) need a GL context
-(EGL/OSMesa or a display) that headless machines often lack.
+:func:`render_preview` draws without matplotlib, display or OpenGL: triangles are
+projected orthographically, back faces culled, the rest rasterised with a numpy z-buffer
+(:mod:`anatoface.viewer.raster`) and Lambert-shaded per triangle (:func:`shade_faces`);
+the titles, colour bar and legend are drawn with PIL (:mod:`anatoface.viewer.canvas`).
+Importing matplotlib and drawing an 11k-triangle ``PolyCollection`` cost more than the
+rest of the picture (``benchmarks/results_pictures.md``); OpenGL renderers (pyrender,
+pyvista/VTK) need a GL context (EGL/OSMesa or a display) that headless machines often lack.
+
+:func:`shaded_polygons` and :func:`draw_panel` draw the same views on a matplotlib axis,
+for the figures that are laid out with matplotlib (statistics, capture, expression strip).
 """
 
 from __future__ import annotations
@@ -319,6 +322,7 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
     lm_m = None if bundle.landmarks_model is None else np.asarray(bundle.landmarks_model, dtype=np.float64)
     marks: set[str] = set()  # legend entries of what was drawn
     panels = []
+    marked = []  # (model, scan) landmark pixels of each panel, drawn over both panels at the end
     near = None
     if lm_m is not None and len(lm_m):
         # landmarks are drawn where their nearest skin vertex faces the camera
@@ -335,20 +339,19 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
         panels.append((name, view))
         if near is not None:
             vis = vn[near] @ d > 0.1
-            ss = canvas.ss
-            pm = view.px((lm_m - centre) @ basis[:2].T)[vis] * ss
-            draw = canvas.draw()
-            if lm_s is not None and len(lm_s) == len(lm_m):
-                ps = view.px((lm_s - centre) @ basis[:2].T)[vis] * ss
-                lw = max(int(round(0.8 * pt * ss)), 1)
-                for a, b in zip(ps, pm, strict=True):
-                    draw.line([tuple(a), tuple(b)], fill=rgb8(colours["offset"]), width=lw)
-                _markers(draw, ps, np.sqrt(14) * pt * ss, colours["scan_mark"], colours["edge"], 0.4 * pt * ss)
-                marks.update(("offset", "scan"))
-            _markers(draw, pm, np.sqrt(10) * pt * ss, colours["model_mark"], colours["edge"], 0.4 * pt * ss)
-            marks.add("model")
-            canvas.sync()
+            pm = view.px((lm_m - centre) @ basis[:2].T)[vis]
+            ps = view.px((lm_s - centre) @ basis[:2].T)[vis] if lm_s is not None and len(lm_s) == len(lm_m) else None
+            marked.append((pm, ps))
     image, draw = canvas.finish()
+    for pm, ps in marked:
+        if ps is not None:
+            lw = max(int(round(0.8 * pt)), 1)
+            for a, b in zip(ps, pm, strict=True):
+                draw.line([tuple(a), tuple(b)], fill=rgb8(colours["offset"]), width=lw)
+            _markers(draw, ps, np.sqrt(14) * pt, colours["scan_mark"], colours["edge"], 0.4 * pt)
+            marks.update(("offset", "scan"))
+        _markers(draw, pm, np.sqrt(10) * pt, colours["model_mark"], colours["edge"], 0.4 * pt)
+        marks.add("model")
     for name, view in panels:
         text(draw, ((view.box[0] + view.box[2]) / 2, view.box[1] - 6 * pt), name, size_px=11 * pt,
              colour=colours["text"], anchor="md")

@@ -148,6 +148,51 @@ def face_buffer(xy: np.ndarray, depth: np.ndarray, faces: np.ndarray, shape: tup
     return buf.reshape(h, w)
 
 
+def line_quads(polylines: list[np.ndarray], width: float) -> tuple[np.ndarray, np.ndarray]:
+    """Thick polylines as triangles: two per segment, ``width`` pixels across, for :func:`face_buffer`.
+
+    Interior joints are covered by extending each segment by half the width there (matplotlib's
+    ``projecting`` cap, at the joints only); the ends are cut square (its ``butt`` cap).
+
+    Parameters
+    ----------
+    polylines : list of (P_k, 2) float64
+        Pixel coordinates of each line's points.
+    width : float
+        Line width, pixels.
+
+    Returns
+    -------
+    xy : (4 S, 2) float64
+        Quad corners of the ``S`` segments.
+    faces : (2 S, 3) int64
+        Two triangles per segment.
+
+    Examples
+    --------
+    >>> xy, f = line_quads([np.array([[0.0, 2], [8, 2]])], 2.0)
+    >>> xy.tolist(), f.shape
+    ([[0.0, 3.0], [8.0, 3.0], [8.0, 1.0], [0.0, 1.0]], (2, 3))
+    """
+    segs = [np.stack([p[:-1], p[1:]], axis=1) for p in (np.asarray(q, dtype=np.float64) for q in polylines)
+            if len(p) >= 2]
+    if not segs:
+        return np.zeros((0, 2)), np.zeros((0, 3), dtype=np.int64)
+    firsts = np.concatenate([np.arange(len(s)) == 0 for s in segs])
+    lasts = np.concatenate([np.arange(len(s)) == len(s) - 1 for s in segs])
+    seg = np.concatenate(segs)                                   # (S, 2, 2)
+    d = seg[:, 1] - seg[:, 0]
+    length = np.linalg.norm(d, axis=1)
+    u = d / np.where(length > 0, length, 1.0)[:, None]
+    n = np.column_stack([-u[:, 1], u[:, 0]]) * (width / 2)
+    a = seg[:, 0] - u * np.where(firsts, 0.0, width / 2)[:, None]
+    b = seg[:, 1] + u * np.where(lasts, 0.0, width / 2)[:, None]
+    xy = np.stack([a - n, b - n, b + n, a + n], axis=1).reshape(-1, 2)
+    k = 4 * np.arange(len(seg))[:, None]
+    faces = np.concatenate([k + [0, 1, 2], k + [0, 2, 3]], axis=1).reshape(-1, 3)
+    return xy, faces
+
+
 def composite(image: np.ndarray, ids: np.ndarray, face_rgb: np.ndarray, alpha: float = 1.0) -> np.ndarray:
     """Lay a layer over an image: ``out = alpha * colour + (1 - alpha) * image`` where the layer shows.
 
