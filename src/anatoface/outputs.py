@@ -16,6 +16,7 @@ import json
 import logging
 import warnings
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -133,8 +134,6 @@ def _write_pictures(folder: Path, bundle: Any, shown: Any, *, theme: str, vmax: 
     The page is built in a second thread while the pictures are drawn: they are independent files,
     and numpy, zlib and PIL release the GIL for most of their work, so on two cores they overlap.
     """
-    from concurrent.futures import ThreadPoolExecutor
-
     from .viewer import render_preview, write_page
 
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="anatoface-page") as pool:

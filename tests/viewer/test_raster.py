@@ -8,7 +8,7 @@ import pytest
 from anatoface.errors import InputError
 from anatoface.viewer.canvas import fit_view, nice_ticks, tick_labels
 from anatoface.viewer.colormap import colormap_rgb
-from anatoface.viewer.raster import composite, downsample, face_buffer
+from anatoface.viewer.raster import composite, downsample, face_buffer, line_quads
 
 
 def _square(x0: float, y0: float, x1: float, y1: float, z: float, base: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -80,6 +80,17 @@ def test_composite_blends_with_the_layer_opacity():
     b = np.full((1, 1, 3), 100, np.uint8)
     composite(b, np.zeros((1, 1), np.int64), np.array([[200.0, 0.0, 255.0]]), alpha=0.25)
     assert b[0, 0].tolist() == [125, 75, 139]
+
+
+def test_thick_lines_cover_their_width_and_their_joints():
+    xy, f = line_quads([np.array([[0.0, 2], [8, 2]])], 2.0)
+    ids = face_buffer(xy, np.zeros(len(xy)), f, (6, 10))
+    assert (ids >= 0).sum() == 16 and (ids[1:3, :8] >= 0).all()  # 2 rows of 8 pixel centres
+    # a right-angled polyline: the corner pixel is covered (the segments are extended by half the width there)
+    xy, f = line_quads([np.array([[1.0, 1], [9, 1], [9, 9]])], 2.0)
+    ids = face_buffer(xy, np.zeros(len(xy)), f, (12, 12))
+    assert ids[0, 9] >= 0 and ids[1, 9] >= 0 and ids[0, 8] >= 0
+    assert line_quads([np.zeros((1, 2))], 2.0)[1].shape == (0, 3)
 
 
 def test_downsample_averages_blocks():

@@ -172,7 +172,7 @@ def line_quads(polylines: list[np.ndarray], width: float) -> tuple[np.ndarray, n
     --------
     >>> xy, f = line_quads([np.array([[0.0, 2], [8, 2]])], 2.0)
     >>> xy.tolist(), f.shape
-    ([[0.0, 3.0], [8.0, 3.0], [8.0, 1.0], [0.0, 1.0]], (2, 3))
+    ([[0.0, 1.0], [8.0, 1.0], [8.0, 3.0], [0.0, 3.0]], (2, 3))
     """
     segs = [np.stack([p[:-1], p[1:]], axis=1) for p in (np.asarray(q, dtype=np.float64) for q in polylines)
             if len(p) >= 2]
@@ -220,16 +220,11 @@ def composite(image: np.ndarray, ids: np.ndarray, face_rgb: np.ndarray, alpha: f
     """
     if not 0.0 <= alpha <= 1.0:
         raise InputError(f"`alpha` should be in [0, 1], got {alpha}")
-    m = ids >= 0
-    col = np.asarray(face_rgb, dtype=np.float64)
-    integer = np.issubdtype(image.dtype, np.integer)
-    if alpha >= 1.0:
-        # a gather of every pixel's colour (the background's pick the last row) and a masked copy: cheaper
-        # than gathering the masked pixels of a strided view
-        np.copyto(image, ((col + 0.5).astype(image.dtype) if integer else col)[ids], where=m[..., None])
-    else:
-        mixed = image[m] * (1.0 - alpha) + col[ids[m]] * alpha
-        image[m] = (mixed + 0.5).astype(image.dtype) if integer else mixed
+    r, c = np.nonzero(ids >= 0)  # the covered pixels only: a sparse layer (thin lines) costs little
+    col = np.asarray(face_rgb, dtype=np.float64)[ids[r, c]]
+    if alpha < 1.0:
+        col = image[r, c] * (1.0 - alpha) + col * alpha
+    image[r, c] = (col + 0.5).astype(image.dtype) if np.issubdtype(image.dtype, np.integer) else col
     return image
 
 
