@@ -256,7 +256,10 @@ def vertical_text(image: Any, xy: tuple[float, float], s: str, *, size_px: float
     w = int(text_width(s, size_px)) + 4
     h = int(size_px * 1.4) + 4
     layer = Image.new("L", (w, h), 0)
-    ImageDraw.Draw(layer).text((w / 2, h / 2), s, fill=255, font=f, anchor="mm")
+    try:
+        ImageDraw.Draw(layer).text((w / 2, h / 2), s, fill=255, font=f, anchor="mm")
+    except (ValueError, TypeError):  # a bitmap font takes no anchor
+        ImageDraw.Draw(layer).text((2, 2), s, fill=255, font=f)
     layer = layer.rotate(90, expand=True)
     solid = Image.new("RGB", layer.size, rgb8(colour))
     image.paste(solid, (int(round(xy[0] - layer.width / 2)), int(round(xy[1] - layer.height / 2))), layer)
