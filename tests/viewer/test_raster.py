@@ -66,6 +66,25 @@ def test_depth_is_interpolated_per_pixel():
     assert (ids[:, 11:] <= 1).all() and (ids[:, :9] >= 2).all()
 
 
+def test_same_pixels_as_the_detection_rasteriser():
+    """On a sphere's front faces (no ties in depth), the nearest triangle per pixel is detect.raster's."""
+    import trimesh
+
+    from anatoface.detect.camera import Camera
+    from anatoface.detect.raster import rasterize
+
+    m = trimesh.creation.icosphere(subdivisions=3, radius=80.0)
+    v, f = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
+    rot = np.linalg.qr(np.random.default_rng(3).normal(size=(3, 3)))[0]
+    rot *= np.sign(np.linalg.det(rot))
+    cam = Camera(rot, np.zeros(3), 0.9, 160)
+    uv, depth = cam.project(v)
+    ids = face_buffer(uv, depth, f, (160, 160))
+    ref = rasterize(v, f, cam).face
+    assert (ids >= 0).sum() > 0.5 * np.pi * 72**2
+    assert (ids == ref).mean() > 0.999
+
+
 def test_composite_blends_with_the_layer_opacity():
     img = np.full((2, 3, 3), 0.5)
     ids = np.array([[0, 1, -1], [-1, -1, -1]])

@@ -23,7 +23,7 @@ _VIEWS = {
 }
 _KIND_COLOURS = {"linear": "#d62728", "sheet": "#ff7f0e", "sphincter": "#9467bd"}
 _LANDMARK_COLOUR = "#1f77b4"
-#: the layers are drawn this many times finer, then box-filtered (antialiasing)
+#: the layers are rasterised this many times finer, then box-filtered (antialiasing); 1: none
 SUPERSAMPLE = 1
 
 

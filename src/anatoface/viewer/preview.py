@@ -31,7 +31,8 @@ log = logging.getLogger(__name__)
 
 #: resolution of the figures' pixels (a ``size_px`` figure is ``size_px / DPI`` inches): sets point sizes
 DPI = 100
-#: meshes, lines and markers are drawn this many times finer, then box-filtered (antialiasing)
+#: the meshes are rasterised this many times finer, then box-filtered (antialiasing); 1: as matplotlib drew
+#: them, without (2 costs about 1.5 times the CPU and makes preview.png over 300 kB: results_pictures.md)
 SUPERSAMPLE = 1
 
 HOLE_RGB = np.array([0.85, 0.56, 0.78])  # #d88fc8
@@ -244,7 +245,7 @@ def _face_colours(bundle: Any, dist: np.ndarray | None, vmax: float, cmap_name: 
     status = np.asarray(bundle.status).reshape(-1)
     if dist is not None:
         fd = dist[faces].mean(axis=1)
-        rgb = colormap_rgb(cmap_name, np.clip(np.nan_to_num(fd) / vmax, 0, 1)).copy()
+        rgb = colormap_rgb(cmap_name, np.clip(np.nan_to_num(fd) / vmax, 0, 1))
         rgb[~np.isfinite(fd)] = PLAIN_RGB
     else:
         rgb = np.tile(PLAIN_RGB, (len(faces), 1))
@@ -272,7 +273,8 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
     size_px : (width, height)
     title : str, optional
     cmap : str
-        matplotlib colour map of the distance scale.
+        matplotlib colour map of the distance scale (``viridis`` is built in; another name
+        imports matplotlib for its colours).
     theme : {'dark', 'print'}
         Screen colours, or a light figure for papers (:data:`THEMES`).
     vmax : float, optional
