@@ -14,8 +14,9 @@ backends:
     ``trimesh.ray.ray_pyembree`` calls it, without importing trimesh) picks the first triangle in float32; the hit is then recomputed on
     that triangle in float64 by :func:`ray_triangle_intersect`, so distances and
     barycentric coordinates are those of the numpy backend. Rays where float64 does not
-    confirm Embree's triangle (within about 1e-6 of an edge, or at the distance bounds)
-    are cast again by the numpy backend.
+    confirm Embree's triangle (within about 1e-6 of an edge, or at the distance bounds),
+    and rays that start within about 1e-3 of the mesh's size of a triangle (measured
+    exactly), are cast again by the numpy backend.
 
 ``backend="auto"`` (the default) takes Embree when ``embreex`` is installed. The two
 agree hit for hit except for a ray that passes through a vertex or an edge of the mesh
@@ -48,13 +49,16 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
-from .closest import triangle_samples
+from .closest import point_triangle_closest, triangle_samples
 
 #: (ray, candidate triangle) pairs tested per chunk
 _CHUNK_PAIRS = 2_000_000
 #: a float64 hit this close to ``t_min``/``max_distance`` (relative to the mesh's bounding-box
 #: diagonal: about 100 float32 ulps of Embree's scaled coordinates) is re-cast by the numpy backend
 _BOUND_REL = 1e-6
+#: a ray whose start lies this close to a triangle (relative, as ``_BOUND_REL``: 0.3 mm on a 300 mm head,
+#: some ten thousand times Embree's float32 resolution there) is cast by the numpy backend
+_NEAR_REL = 1e-3
 
 RayBackend = Literal["auto", "embree", "numpy"]
 
@@ -289,10 +293,9 @@ class MeshRayCaster:
         sure_hit = hit & (tr >= t_min + bound) & (tr <= max_distance - bound)
         sure_miss = hit & (tr > max_distance + bound)      # the first hit lies beyond the bound
         doubt = r[~(sure_hit | sure_miss)]
-        # a ray that starts on the surface (within a sample's reach of it) may start on a triangle Embree
-        # does not see in float32, and miss it or report a later one: those rays go to numpy too
-        dist, _ = self.tree.query(o + t_min * d, distance_upper_bound=self.radius, workers=-1)
-        near = np.isfinite(dist)
+        # a ray that starts on the surface (within _NEAR_REL of the scale of a triangle) may start on a
+        # triangle Embree does not see in float32, and miss it or report a later one: those rays go to numpy too
+        near = self._near_surface(o + t_min * d, _NEAR_REL / _BOUND_REL * bound)
         doubt = np.union1d(doubt, np.flatnonzero(near))
         sure_hit &= ~near[r]
         keep = sure_hit
@@ -303,6 +306,29 @@ class MeshRayCaster:
             h2, t2, f2, w2 = self._cast_numpy(o[doubt], d[doubt], max_distance, t_min)
             t[doubt], face[doubt], w[doubt] = t2, f2, w2
         return face >= 0, t, face, w
+
+    def _near_surface(self, points: np.ndarray, reach: float) -> np.ndarray:
+        """(N,) bool: points within ``reach`` (mm) of a triangle, exactly (float64 closest points).
+
+        The nearest sample prefilters (a triangle within ``reach`` has a sample within
+        ``radius + reach``); the triangles of the samples in reach are then measured.
+        """
+        dist, _ = self.tree.query(points, distance_upper_bound=self.radius + reach, workers=-1)
+        out = np.zeros(len(points), dtype=bool)
+        cand = np.flatnonzero(np.isfinite(dist))
+        if len(cand) == 0:
+            return out
+        p = points[cand]
+        balls = self.tree.query_ball_point(p, self.radius + reach, workers=-1)
+        lens = np.fromiter(map(len, balls), dtype=np.int64, count=len(balls))
+        pt = np.repeat(np.arange(len(p)), lens)
+        smp = np.fromiter(itertools.chain.from_iterable(balls), dtype=np.int64, count=int(lens.sum()))
+        close = np.linalg.norm(self.samples[smp] - p[pt], axis=1) <= self.sample_radius[smp] + reach
+        pt, tri = pt[close], self.faces[self.owner[smp[close]]]  # a split triangle may come more than once
+        q, _ = point_triangle_closest(p[pt], self.vertices[tri[:, 0]], self.vertices[tri[:, 1]],
+                                      self.vertices[tri[:, 2]])
+        out[cand[pt[np.linalg.norm(q - p[pt], axis=1) <= reach]]] = True
+        return out
 
     def _cast_numpy(self, o: np.ndarray, d: np.ndarray, max_distance: float, t_min: float
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
