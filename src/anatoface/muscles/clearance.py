@@ -459,20 +459,47 @@ def failing_rays(skull_vertices: np.ndarray, skull_faces: np.ndarray, skin_verti
 # ----------------------------------------------------------------------------- correction
 
 
+class _Smoother:
+    """Factorised ``W + λ L + μ I`` of the skull's edge graph (uniform Laplacian), for one weight vector after another.
+
+    The Laplacian is built once; every matrix has its pattern (the full diagonal and the edges), so after
+    the first qdldl factorisation (AMD ordering, symbolic and numeric) the later ones are numeric only,
+    on the same ordering: the same factors as a fresh factorisation.
+    """
+
+    def __init__(self, skull_faces: np.ndarray, nv: int, params: ClearanceParams) -> None:
+        a = adjacency(skull_faces, nv).tocsr()
+        a.data[:] = 1.0
+        self.lap = sp.diags(np.asarray(a.sum(axis=1)).ravel()) - a
+        self.params = params
+        self._qd = None
+        self._pattern: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
+
+    def __call__(self, weights: np.ndarray):
+        """The solve ``rhs (S,) -> (S,)`` of the matrix with these weights ``W`` (S,)."""
+        params = self.params
+        m = sp.diags(weights + params.decay) + params.smoothing * self.lap
+        if params.decay > 0:  # symmetric positive definite: qdldl's LDLᵀ, half SuperLU's CPU on the skull
+            upper = sp.triu(m, format="csc")
+            try:
+                if (self._qd is not None and np.array_equal(upper.indptr, self._pattern[0])
+                        and np.array_equal(upper.indices, self._pattern[1])):
+                    self._qd.update(upper, upper=True)
+                else:
+                    self._qd = _qdldl.Solver(upper, upper=True)
+                    self._pattern = (upper.indptr.copy(), upper.indices.copy())
+            except Exception as exc:  # a zero pivot in floating point: SuperLU, as before
+                log.debug("qdldl failed on the skull smoother (%s); using SuperLU", exc)
+                self._qd = None
+            else:
+                solver = self._qd
+                return lambda rhs: solver.solve(np.ascontiguousarray(rhs, dtype=np.float64))
+        return spla.factorized(m.tocsc())
+
+
 def _smoother(skull_faces: np.ndarray, nv: int, weights: np.ndarray, params: ClearanceParams):
-    """Factorised ``W + λ L + μ I`` of the skull's edge graph (uniform Laplacian)."""
-    a = adjacency(skull_faces, nv).tocsr()
-    a.data[:] = 1.0
-    lap = sp.diags(np.asarray(a.sum(axis=1)).ravel()) - a
-    m = sp.diags(weights + params.decay) + params.smoothing * lap
-    if params.decay > 0:  # symmetric positive definite: qdldl's LDLᵀ, half SuperLU's CPU on the skull
-        try:
-            solver = _qdldl.Solver(sp.triu(m, format="csc"), upper=True)
-        except Exception as exc:  # a zero pivot in floating point: SuperLU, as before
-            log.debug("qdldl failed on the skull smoother (%s); using SuperLU", exc)
-        else:
-            return lambda rhs: solver.solve(np.ascontiguousarray(rhs, dtype=np.float64))
-    return spla.factorized(m.tocsc())
+    """Factorised ``W + λ L + μ I`` of the skull's edge graph (uniform Laplacian): one matrix."""
+    return _Smoother(skull_faces, nv, params)(weights)
 
 
 def _needs(st: _State, k: np.ndarray, kf: np.ndarray, c_v: np.ndarray, margin: float
@@ -652,6 +679,7 @@ def enforce_clearance(skull_vertices: np.ndarray, skull_faces: np.ndarray, skin_
     targets = 0
     st = _State(k, kf, skin, skip, params.max_ray_mm)
     best, stalled = None, 0
+    smoother = None
     for r in range(params.rounds + 1):
         need, want, n_short, n_rays = _needs(st, k, kf, c_v, margin)
         log.debug("clearance round: %d vertices short, %d rays short or leaving", n_short, n_rays)
@@ -669,7 +697,8 @@ def enforce_clearance(skull_vertices: np.ndarray, skull_faces: np.ndarray, skin_
         target[fresh] = (k - k0)[fresh]
         target[want] += need[want]
         weight[want] = 1.0
-        solve = _smoother(kf, len(k0), weight, params)
+        smoother = smoother if smoother is not None else _Smoother(kf, len(k0), params)
+        solve = smoother(weight)
         rhs = weight[:, None] * target
         k = k0 + np.column_stack([solve(rhs[:, j]) for j in range(3)])
         st = _State(k, kf, skin, skip, params.max_ray_mm)
