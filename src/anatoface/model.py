@@ -34,6 +34,19 @@ _ARRAYS = ("skin_vertices", "skin_faces", "ict_index", "skin_uv", "status", "tra
 _JSON = ("landmark_names", "muscles", "report", "meta")
 
 
+#: deflate level of model.npz: 1 writes james's bundle in half the CPU of numpy's default (6), 2 % larger
+NPZ_COMPRESSLEVEL = 1
+
+
+def _savez(fh, arrays: Mapping[str, np.ndarray]) -> None:
+    """``np.savez_compressed(fh, **arrays)`` at deflate level :data:`NPZ_COMPRESSLEVEL` (``np.load`` reads it)."""
+    with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=NPZ_COMPRESSLEVEL,
+                         allowZip64=True) as zf:
+        for key, val in arrays.items():
+            with zf.open(f"{key}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(val), allow_pickle=True)  # as np.savez_compressed
+
+
 @dataclass(frozen=True, eq=False)
 class ModelBundle:
     """A reconstructed (or prototype) layered head.
@@ -134,7 +147,7 @@ class ModelBundle:
         for k, v in self.extra.items():
             out[k] = np.asarray(v)
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **out)
+            _savez(fh, out)
         return path
 
     @classmethod
