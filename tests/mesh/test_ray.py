@@ -114,6 +114,28 @@ def test_embree_gives_the_numpy_hits(seed, t_min, span):
     np.testing.assert_allclose(b[3], a[3], rtol=0, atol=1e-12)
 
 
+@pytest.mark.skipif(not embree_available(), reason="embreex not installed (the `fast` extra)")
+@pytest.mark.parametrize("offset_rel", [0.0, 5e-4, 2e-3, 0.02, 0.1])
+def test_embree_gives_the_numpy_hits_just_off_the_surface(rng, offset_rel):
+    """Rays starting at, or a little off, the surface (inside and outside the distance within which Embree's
+    rays go to numpy, 1e-3 of the mesh's size) get the numpy backend's hits (not through a vertex or an edge)."""
+    v, f = _sphere(10.0, 3)
+    diag = float(np.linalg.norm(np.ptp(v, axis=0)))
+    tri = rng.choice(len(f), 200)
+    w = rng.dirichlet([3.0, 3.0, 3.0], size=200)
+    p = np.einsum("nk,nkj->nj", w, v[f[tri]])
+    n = np.cross(v[f[tri, 1]] - v[f[tri, 0]], v[f[tri, 2]] - v[f[tri, 0]])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    side = np.where(rng.random(200) < 0.5, -1.0, 1.0)[:, None]
+    o = p + side * offset_rel * diag * n
+    d = rng.normal(size=(200, 3))
+    a = MeshRayCaster(v, f, backend="numpy").cast(o, d)
+    b = MeshRayCaster(v, f, backend="embree").cast(o, d)
+    assert np.array_equal(a[0], b[0])
+    assert np.array_equal(a[2], b[2])
+    np.testing.assert_allclose(b[1], a[1], rtol=0, atol=1e-12)
+
+
 def test_auto_backend_and_unknown_backend():
     v, f = _sphere()
     assert MeshRayCaster(v, f).backend == ("embree" if embree_available() else "numpy")
