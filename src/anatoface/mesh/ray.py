@@ -20,8 +20,9 @@ backends:
 
 ``backend="auto"`` (the default) takes Embree when ``embreex`` is installed. The two
 agree hit for hit except for a ray that passes through a vertex or an edge of the mesh
-to within float32 precision, which Embree may report as a miss
-(``benchmarks/results_kernels.md`` counts them on the skull and skin).
+to within float32 precision, which Embree may report as a miss or as a later triangle
+(``benchmarks/results_kernels.md`` counts them on the skull and skin; a ray that starts
+within 1e-3 of the mesh's size of it goes to numpy, whatever its direction).
 
 References
 ----------
