@@ -110,47 +110,12 @@ JAW_ALIASES = {"jaw_open": JAW}
 MIRROR_TOL_MM = 0.1
 #: share of the volume term's rest stiffness ``2 c g gᵀ`` put on each coordinate of the isotropic preconditioner
 _VOL_PRECOND = 1.0 / 3.0   # the share needing the fewest CG iterations on the presets
-#: the lid tightener's (AU7) draw toward the medial canthus, relative to its lift: the lower lid's palpebral
-#: fibres run in an arc between the medial and lateral palpebral ligaments, and shortening mostly straightens
-#: and lifts the lid (set against ICT-FaceKit's eyeSquint, ``benchmarks/results_animation.md``)
-_LID_TIGHTENER_MEDIAL = 0.5
 #: the cheek raiser's (AU6) region (:meth:`Animator._orbital_lower`), in units of the ring's half-axes: its
 #: centre moved laterally by 0.4, its width 1.2, faded out medial of -0.3 (the skin over the nose, tethered to
 #: the frontal process of the maxilla, does not rise) and 4 times as tall as the ring below it (the malar fat
-#: pad and the cheek skin down to the nasolabial fold rise with the orbital fibres)
+#: pad and the cheek skin down to the nasolabial fold rise with the orbital fibres). Set against ICT-FaceKit's
+#: cheekSquint (ADR 022, ``benchmarks/results_animation.md``)
 _CHEEK_REGION = (0.4, 1.2, -0.3, 4.0)
-#: outward share of the cheek raiser's pull (the bunched malar tissue bulges forward; ``muscle_bulge`` elsewhere)
-_CHEEK_BULGE = 0.6
-#: the lip suck's (AU28) roll axis: through a pivot this far (mm) from the mouth's centre toward the lip (up for
-#: the upper lip, down for the lower) and forward, about where the incisal edges lie behind the red lip (set
-#: against ICT-FaceKit's mouthRollLower / Upper, ``benchmarks/results_animation.md``). The first value is the
-#: fallback of :data:`_LIP_ROLL_HEIGHT` where the skin lacks the landmarks
-_LIP_ROLL_PIVOT = (10.0, 8.0)
-#: the roll's pivot lies this share of the lip's own height from the mouth's centre (the upper lip's: stomion to
-#: subnasale; the lower lip's: stomion to sublabiale, the labiomental fold): each lip turns in about its own middle,
-#: so the taller upper lip rolls about a higher axis; half the heights matches ICT-FaceKit's mouthRollLower /
-#: Upper better than one fixed pivot for both lips (``benchmarks/results_animation.md``)
-_LIP_ROLL_HEIGHT = 0.5
-#: the lip suck's lift of the rolled lip toward the fissure, relative to the roll, and the largest weight of the
-#: roll's growth with the distance from its axis (in pivot distances)
-_LIP_ROLL_LIFT, _LIP_ROLL_REACH = 0.2, 2.0
-#: muscles (by name without the side) whose pull keeps this share of its normal part instead of
-#: ``AnimParams.muscle_normal_share``: the buccinator is no mimetic muscle of the superficial fascia but lies
-#: deep, on the outer surface of the alveolar processes, against the teeth and the buccal mucosa (Standring 2016,
-#: ch. 30); its fibres run straight forward from the molars to the modiolus and draw the lip corner back against
-#: the dental arch, not along the curved skin. Against ICT-FaceKit's mouthDimple (AU14) the straight pull draws
-#: the corner back more and outward less than a pull along the skin, as the reference does
-#: (``benchmarks/results_animation.md``)
-_DEEP_PULL = {"buccinator": 1.0}
-#: sheets (by name without the side) whose upper attachment is a mobile aponeurosis, with the share of the fibre
-#: length, from the attachment line, whose skin is drawn toward the insertion instead of away from it
-#: (:func:`mobile_origin`). The frontalis has no bony origin: it arises from the galea aponeurotica, which slides
-#: over the pericranium on the loose subaponeurotic layer (Standring 2016, ch. 29), so as the muscle shortens
-#: its upper end and the scalp are drawn down while the brows go up, so the skin under the hairline rises much
-#: less than the brows. The share 0.4 was set against ICT-FaceKit's browInnerUp / browOuterUp (AU1 / AU2), whose
-#: forehead skin above about the hairline moves down and forward; a larger share shrinks the outer brow's lift
-#: (``benchmarks/results_animation.md``)
-_MOBILE_ORIGIN = {"frontalis": 0.4}
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -362,6 +327,12 @@ class AnimParams:
         are anisotropic and change with every iterate, so they cannot go into the
         isotropic factor; without the correction the conjugate gradients need several
         times as many iterations once contact sets in.
+    lid_tightener_medial, cheek_raiser_bulge : float
+        Shares shaping the lid tightener's (AU7) and the cheek raiser's (AU6) pulls (see their
+        field help); set against ICT-FaceKit's eyeSquint / cheekSquint (ADR 022).
+    lip_suck_pivot_height, lip_suck_pivot_mm, lip_suck_pivot_forward_mm, lip_suck_lift, lip_suck_reach : float
+        The lip suck's (AU28) roll of each lip about a transverse axis behind it (see their field
+        help); set against ICT-FaceKit's mouthRollLower / Upper (ADR 022).
     """
 
     edge_stiffness: float = 1.0
@@ -421,8 +392,48 @@ class AnimParams:
                                     help="Incompressibility of the soft-tissue prisms between the skin and "
                                          "the skull (a penalty on each prism's volume change).")
     precond_local: bool = True
+    lid_tightener_medial: float = param(
+        0.5, unit="share", ge=0, le=2,
+        help="The lid tightener's (AU7) draw of the lower lid toward the medial canthus, relative to its lift: the "
+             "lower lid's palpebral fibres run in an arc between the palpebral ligaments, and shortening mostly "
+             "straightens and lifts the lid (ADR 022).")
+    cheek_raiser_bulge: float = param(
+        0.6, unit="share", ge=0, le=2,
+        help="Outward share of the cheek raiser's (AU6) pull: the malar tissue bunched by the orbital fibres "
+             "bulges forward (muscle_bulge for the other muscles; ADR 022).")
+    lip_suck_pivot_height: float = param(
+        0.5, unit="share", gt=0, le=1,
+        help="The lip suck (AU28) rolls each lip about a transverse axis this share of the lip's own height "
+             "(stomion to subnasale / sublabiale) from the mouth's centre: each lip turns in about its middle "
+             "(ADR 022).")
+    lip_suck_pivot_mm: float = param(
+        10.0, unit="mm", gt=0,
+        help="The lip suck's pivot distance from the mouth's centre where the skin lacks the subnasale / "
+             "sublabiale landmarks (ADR 022).")
+    lip_suck_pivot_forward_mm: float = param(
+        8.0, unit="mm", ge=0, le=30,
+        help="How far forward of the mouth's centre the lip suck's roll axis lies: about at the incisal edges "
+             "behind the red lip (ADR 022).")
+    lip_suck_lift: float = param(
+        0.2, unit="share", ge=0, le=1,
+        help="The lip suck's lift of the rolled lip toward the fissure, relative to the roll (ADR 022).")
+    lip_suck_reach: float = param(
+        2.0, unit="pivot distances", gt=0,
+        help="The lip suck's pull grows with the distance from its axis, as a roll's does, up to this many "
+             "pivot distances (ADR 022).")
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            m, v = f.metadata, getattr(self, f.name)
+            if not m or isinstance(v, bool):
+                continue
+            ok = (np.isfinite(v) and (m["gt"] is None or v > m["gt"]) and (m["ge"] is None or v >= m["ge"])
+                  and (m["lt"] is None or v < m["lt"]) and (m["le"] is None or v <= m["le"]))
+            if not ok:
+                lo = f"> {m['gt']}" if m["gt"] is not None else f">= {m['ge']}" if m["ge"] is not None else ""
+                hi = f"< {m['lt']}" if m["lt"] is not None else f"<= {m['le']}" if m["le"] is not None else ""
+                raise InputError(f"AnimParams.{f.name} should be a number {' and '.join(x for x in (lo, hi) if x)}, "
+                                 f"got {v!r}")
         for k in ("edge_stiffness", "pretension", "tissue_stiffness", "linear_force_mN", "sheet_force_mN",
                   "sphincter_force_mN", "force_area_min_mm2", "depth_min_mm", "depth_max_mm", "tol_mm"):
             v = getattr(self, k)
@@ -847,10 +858,11 @@ class Animator:
         for m in muscles:
             fld = muscle_field(m, x0, f)
             if m.kind in ("linear", "sheet"):
-                base = m.name[:-2] if m.name.endswith(("_R", "_L")) else m.name
-                fld = tangential_pull(fld, x0, nrm, _DEEP_PULL.get(base, params.muscle_normal_share))
-                if base in _MOBILE_ORIGIN and isinstance(m, SheetMuscle):
-                    fld = mobile_origin(fld, m, x0, f, _MOBILE_ORIGIN[base])
+                # the muscle's own share (a deep muscle's straight pull) or the mimetic muscles' default
+                share = params.muscle_normal_share if m.normal_share is None else m.normal_share
+                fld = tangential_pull(fld, x0, nrm, share)
+                if isinstance(m, SheetMuscle) and m.mobile_origin > 0:
+                    fld = mobile_origin(fld, m, x0, f, m.mobile_origin)
             total = float((fld.weight * self.areas[fld.index]).sum())
             if total <= 0:
                 log.warning("muscle %s acts on no skin vertex", m.name)
@@ -973,8 +985,8 @@ class Animator:
         * ``orbicularis_oris:press`` (AU24; pars marginalis): the lips pressed toward the fissure,
           the lower lip most (``lip_press_upper_share``);
         * ``orbicularis_oris:suck_upper`` and ``:suck_lower`` (AU28 lip suck; pars marginalis): the
-          lip rolled in over the teeth about a transverse axis behind it (:data:`_LIP_ROLL_PIVOT`,
-          at the middle of the lip's height from ``landmarks``: :data:`_LIP_ROLL_HEIGHT`), its red
+          lip rolled in over the teeth about a transverse axis behind it (``lip_suck_pivot_forward_mm``
+          forward, at ``lip_suck_pivot_height`` of the lip's height from ``landmarks``), its red
           margin back into the mouth, the skin beyond it toward the fissure and forward
           (``lip_suck_rings``).
 
@@ -1043,7 +1055,7 @@ class Animator:
                 fl = self.fields[self.controls.index(f"{ring}:inner")]
                 below = (x0[fl.index] - fs.centre) @ up < 0
                 lower = [("palpebral_lower", fl.index[below], fl.weight[below], p.lid_tightener_force_mN,
-                          _LID_TIGHTENER_MEDIAL)]
+                          p.lid_tightener_medial)]
                 m = self.muscles[ring]
                 if isinstance(m, SphincterMuscle):
                     lower.append(("orbital_lower", *self._orbital_lower(m, up), p.cheek_raiser_force_mN, 0.0))
@@ -1051,7 +1063,7 @@ class Animator:
                     dirs = np.tile(up + med * medial, (len(ib), 1))
                     dirs -= np.einsum("ij,ij->i", dirs, nrm[ib])[:, None] * nrm[ib]
                     dirs /= np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-12)
-                    bulge = _CHEEK_BULGE if name == "orbital_lower" else p.muscle_bulge
+                    bulge = p.cheek_raiser_bulge if name == "orbital_lower" else p.muscle_bulge
                     out.append(field(f"{ring}:{name}", ib, wb, dirs + bulge * nrm[ib], force))
         lips = self.fissures.get("lips")
         if lips is not None and fwd is not None and "orbicularis_oris:inner" in self.controls:
@@ -1074,22 +1086,22 @@ class Animator:
             out.append(field("orbicularis_oris:press", idx, w * np.where(lower, 1.0, p.lip_press_upper_share), -turn,
                              p.lip_press_force_mN))
             # lip suck: each lip rolled in over the incisors' edges, about a transverse axis through a pivot
-            # behind it (_LIP_ROLL_PIVOT): the red margin goes back into the mouth, the lip's skin surface
+            # behind it (``lip_suck_pivot_*``): the red margin goes back into the mouth, the lip's skin surface
             # turns toward the fissure and the skin beyond it (the chin's for the lower lip) follows forward,
-            # with a little lift toward the fissure (_LIP_ROLL_LIFT); the pull grows with the distance from
-            # the axis as a roll's does (capped at _LIP_ROLL_REACH pivot distances) and fades with the edge
+            # with a little lift toward the fissure (``lip_suck_lift``); the pull grows with the distance from
+            # the axis as a roll's does (capped at ``lip_suck_reach`` pivot distances) and fades with the edge
             # hops from the margin (``lip_suck_rings``). A pull of the margin toward the fissure would push
             # the other lip away through the margin contact.
             rel_up = (x0 - lips.centre) @ up
             side = np.cross(fwd, up)
-            pu0, pf = _LIP_ROLL_PIVOT
+            pu0, pf = p.lip_suck_pivot_mm, p.lip_suck_pivot_forward_mm
             for upper, name in ((True, "suck_upper"), (False, "suck_lower")):
                 edge = "subnasale" if upper else "sublabiale"
                 pu = pu0
                 if landmarks is not None and edge in landmarks:
                     height = abs(float((x0[int(landmarks[edge])] - lips.centre) @ up))
                     if height > 1.0:
-                        pu = _LIP_ROLL_HEIGHT * height
+                        pu = p.lip_suck_pivot_height * height
                 margin = np.unique(np.r_[lips.vertex[lips.upper == upper], lips.opposite[lips.upper != upper].ravel()])
                 hops = hop_distance(adj, margin, limit=p.lip_suck_rings)
                 sgn = 1.0 if upper else -1.0
@@ -1100,8 +1112,8 @@ class Animator:
                 if np.cross(side, -sgn * up) @ fwd > 0:     # the margin, on the fissure's side of the pivot, goes back
                     tang = -tang
                 arm = np.linalg.norm(tang, axis=1)
-                dirs = tang / np.maximum(arm, 1e-9)[:, None] - _LIP_ROLL_LIFT * sgn * up
-                w = np.sqrt(1.0 - sh) * np.clip(arm / pu, 0.0, _LIP_ROLL_REACH)
+                dirs = tang / np.maximum(arm, 1e-9)[:, None] - p.lip_suck_lift * sgn * up
+                w = np.sqrt(1.0 - sh) * np.clip(arm / pu, 0.0, p.lip_suck_reach)
                 out.append(field(f"orbicularis_oris:{name}", ib, w, dirs, p.lip_suck_force_mN))
         return out
 
@@ -1921,7 +1933,7 @@ def mobile_origin(fld: MuscleField, muscle: SheetMuscle, vertices: np.ndarray, f
     A sheet attached to an aponeurosis that slides on the bone (the frontalis on the galea) shortens from both
     ends: the skin over the upper ``share`` of its fibre length, measured from the attachment line along the
     mean fibre, is pulled toward the insertion (down), the rest toward the attachment (up) as in any
-    sheet (:data:`_MOBILE_ORIGIN`).
+    sheet (``SheetMuscle.mobile_origin``, from ``mobile_origin`` in ``muscles.toml``; ADR 022).
 
     Parameters
     ----------

@@ -115,7 +115,8 @@ def make_test_muscles(skin_v, skin_f, skull_v, skull_f, lm: dict[str, int]) -> M
             ins = front_point(dx, p["glabella"][1] - 4.0)
             att = front_point(dx, p["glabella"][1] + 45.0)
             fibres.append(fibre(skin_v, skin_f, skull_v, skull_f, at(ins), at(att), cp, cps))
-        out.append(SheetMuscle(f"frontalis_{side}", side, tuple(fibres), 8.0, 1.5, 58.0))
+        # the galea's mobile origin, as the prototype's frontalis (muscles.toml)
+        out.append(SheetMuscle(f"frontalis_{side}", side, tuple(fibres), 8.0, 1.5, 58.0, mobile_origin=0.4))
     c = 0.5 * (p["cheilion_R"] + p["cheilion_L"]) + [0.0, 0.0, -4.0]
     c[0] = 0.0
     ru = anchor_at(skin_v, skin_f, c + [30.0, 0.0, 0.0], cp)

@@ -305,10 +305,11 @@ def adapt_muscles(proto_skin_vertices: np.ndarray, fitted_skin_vertices: np.ndar
             ratio = float(len1 / len0) if len0 > 0 else 1.0
             if isinstance(m, LinearMuscle):
                 out.append(LinearMuscle(m.name, m.side, new_fs[0], m.zone_angle_deg,
-                                        m.falloff_start_mm * ratio, m.falloff_end_mm * ratio))
+                                        m.falloff_start_mm * ratio, m.falloff_end_mm * ratio, m.normal_share))
             else:
                 out.append(SheetMuscle(m.name, m.side, new_fs, m.band_width_mm * ratio,
-                                       m.falloff_start_mm * ratio, m.falloff_end_mm * ratio))
+                                       m.falloff_start_mm * ratio, m.falloff_end_mm * ratio, m.normal_share,
+                                       m.mobile_origin))
         elif isinstance(m, SphincterMuscle):
             out.append(_adapt_sphincter(m, p0, p1, f, params))
         else:  # pragma: no cover - MuscleSet holds only the three kinds

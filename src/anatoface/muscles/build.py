@@ -48,7 +48,7 @@ from scipy.spatial import cKDTree
 from ..errors import InputError
 from ..mesh import MeshClosestPoint, vertex_normals
 from ..mesh.ray import MeshRayCaster
-from .types import Fibre, LinearMuscle, MuscleSet, SheetMuscle, SkinAnchor, SphincterMuscle
+from .types import Fibre, LinearMuscle, MuscleSet, SheetMuscle, SkinAnchor, SphincterMuscle, behaviour_fields
 
 log = logging.getLogger(__name__)
 
@@ -371,10 +371,11 @@ def build_muscles(skin_vertices: np.ndarray, skin_faces: np.ndarray, landmarks: 
             f0, f1 = _falloff(d, name)
             length = float(lengths.mean())
             if kind == "linear":
-                muscles.append(LinearMuscle(name, side, fs[0], float(d["zone_angle_deg"]), f0 * length, f1 * length))
+                muscles.append(LinearMuscle(name, side, fs[0], float(d["zone_angle_deg"]), f0 * length, f1 * length,
+                                            **behaviour_fields(kind, d)))
             else:
                 muscles.append(SheetMuscle(name, side, tuple(fs), float(d.get("band_width_mm", 8.0)),
-                                           f0 * length, f1 * length))
+                                           f0 * length, f1 * length, **behaviour_fields(kind, d)))
         else:
             muscles.append(_sphincter(name, side, d, skin, landmarks))
     return MuscleSet(tuple(_mirror_left(muscles, entries, skin, skull)))
@@ -391,7 +392,7 @@ def _mirror_left(muscles: list, entries: list[tuple[str, str, dict]], skin: _Sur
     to the mirrored right attachment (on the skull, off the exact mirror image only by
     the skull's own asymmetry there), insertion and skin counterpart = the skin points
     closest to the mirrored right ones, tissue depth = counterpart - attachment; the
-    fall-off distances (mm), zone angle and band width are the right muscle's.
+    fall-off distances (mm), zone angle, band width and behaviour fields are the right muscle's.
     """
     by_name = {m.name: i for i, m in enumerate(muscles)}
     todo = [(by_name[d["name"]], by_name[d["name"][:-2] + "_R"]) for kind, side, d in entries
@@ -417,10 +418,10 @@ def _mirror_left(muscles: list, entries: list[tuple[str, str, dict]], skin: _Sur
         r, left = muscles[ri], muscles[li]
         if r.kind == "linear":
             out[li] = LinearMuscle(left.name, left.side, fibres[0], r.zone_angle_deg, r.falloff_start_mm,
-                                   r.falloff_end_mm)
+                                   r.falloff_end_mm, r.normal_share)
         else:
             out[li] = SheetMuscle(left.name, left.side, tuple(fibres), r.band_width_mm, r.falloff_start_mm,
-                                  r.falloff_end_mm)
+                                  r.falloff_end_mm, r.normal_share, r.mobile_origin)
     return out
 
 

@@ -15,10 +15,15 @@ SIGGRAPH Computer Graphics 21(4), 17–24. https://doi.org/10.1145/37402.37405
 
 from __future__ import annotations
 
+import functools
+import tomllib
 from dataclasses import dataclass, field
+from importlib import resources
 from typing import Any, Literal
 
 import numpy as np
+
+from ..errors import InputError
 
 Side = Literal["R", "L", "M"]
 
@@ -109,6 +114,11 @@ class LinearMuscle:
         Half-angle Ω of the cone of influence around the fibre, at the attachment.
     falloff_start_mm, falloff_end_mm : float
         Radial fall-off start R_s and end R_f, distances from the attachment (mm).
+    normal_share : float or None
+        Share in [0, 1] of its pull's component along the skin normal that the muscle keeps
+        (1: a straight pull toward the attachment, as of a deep muscle lying on the bone);
+        ``None``: ``AnimParams.muscle_normal_share`` (a mimetic muscle of the superficial
+        fascia pulls along the skin). Definitions: ``normal_share`` in ``muscles.toml``.
     """
 
     name: str
@@ -117,12 +127,16 @@ class LinearMuscle:
     zone_angle_deg: float
     falloff_start_mm: float
     falloff_end_mm: float
+    normal_share: float | None = None
     kind: Literal["linear"] = field(default="linear", init=False)
+
+    def __post_init__(self) -> None:
+        _check_share(self.name, "normal_share", self.normal_share)
 
     def to_dict(self) -> dict:
         return {"kind": "linear", "name": self.name, "side": self.side, "fibre": self.fibre.to_dict(),
                 "zone_angle_deg": self.zone_angle_deg, "falloff_start_mm": self.falloff_start_mm,
-                "falloff_end_mm": self.falloff_end_mm}
+                "falloff_end_mm": self.falloff_end_mm, "normal_share": self.normal_share}
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,6 +153,14 @@ class SheetMuscle:
         Half-width of the influence band across the fibres.
     falloff_start_mm, falloff_end_mm : float
         Fall-off along the fibres, distances from the attachment line (mm).
+    normal_share : float or None
+        As :attr:`LinearMuscle.normal_share`.
+    mobile_origin : float
+        Share in [0, 1) of the fibre length, from the attachment line, whose skin is drawn toward
+        the insertion instead of away from it: the upper attachment is a mobile aponeurosis
+        (the frontalis arises from the galea aponeurotica, which slides over the pericranium),
+        so the muscle shortens from both ends (:func:`anatoface.animate.mobile_origin`; ADR 022).
+        0: a fixed origin. Definitions: ``mobile_origin`` in ``muscles.toml``.
     """
 
     name: str
@@ -147,12 +169,21 @@ class SheetMuscle:
     band_width_mm: float
     falloff_start_mm: float
     falloff_end_mm: float
+    normal_share: float | None = None
+    mobile_origin: float = 0.0
     kind: Literal["sheet"] = field(default="sheet", init=False)
+
+    def __post_init__(self) -> None:
+        _check_share(self.name, "normal_share", self.normal_share)
+        m = self.mobile_origin
+        if not (isinstance(m, int | float) and 0.0 <= m < 1.0):
+            raise InputError(f"muscle {self.name!r}: `mobile_origin` should be a share in [0, 1), got {m!r}")
 
     def to_dict(self) -> dict:
         return {"kind": "sheet", "name": self.name, "side": self.side,
                 "fibres": [f.to_dict() for f in self.fibres], "band_width_mm": self.band_width_mm,
-                "falloff_start_mm": self.falloff_start_mm, "falloff_end_mm": self.falloff_end_mm}
+                "falloff_start_mm": self.falloff_start_mm, "falloff_end_mm": self.falloff_end_mm,
+                "normal_share": self.normal_share, "mobile_origin": self.mobile_origin}
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,15 +250,72 @@ class SphincterMuscle:
 Muscle = LinearMuscle | SheetMuscle | SphincterMuscle
 
 
+def _check_share(name: str, key: str, value: float | None) -> None:
+    """``value`` is None or a number in [0, 1], else an InputError naming the muscle and the field."""
+    if value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= 1.0:
+        raise InputError(f"muscle {name!r}: `{key}` should be a share in [0, 1] (or absent), got {value!r}")
+
+
+#: the per-muscle behaviour fields of each kind, with their values where a definition leaves them out
+BEHAVIOUR_DEFAULTS: dict[str, dict[str, float | None]] = {
+    "linear": {"normal_share": None}, "sheet": {"normal_share": None, "mobile_origin": 0.0}}
+
+
+def behaviour_fields(kind: str, d: dict) -> dict:
+    """The behaviour fields a linear or sheet muscle definition (``muscles.toml`` table) sets, checked.
+
+    ``normal_share`` (share in [0, 1] of the pull's normal part kept) and, for sheets, ``mobile_origin``
+    (share in [0, 1) of the fibre length whose skin moves toward the insertion); see
+    :class:`LinearMuscle` and :class:`SheetMuscle`. Raises InputError naming the muscle and the field.
+    """
+    name = d.get("name", "?")
+    if kind == "linear" and "mobile_origin" in d:
+        raise InputError(f"muscle {name!r}: `mobile_origin` is a sheet muscle's field, not a linear one's")
+    out = {}
+    for k in BEHAVIOUR_DEFAULTS.get(kind, {}):
+        v = d.get(k)
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise InputError(f"muscle {name!r}: `{k}` should be a number, got {v!r}")
+        out[k] = float(v)
+    return out
+
+
+@functools.cache
+def _packaged_behaviour() -> dict[str, dict]:
+    """Behaviour fields of every linear and sheet muscle of the packaged definitions, by unsided name."""
+    text = resources.files("anatoface.prototype").joinpath("data/muscles.toml").read_text(encoding="utf-8")
+    defs = tomllib.loads(text)
+    return {d["name"]: behaviour_fields(kind, d) for kind in ("linear", "sheet") for d in defs.get(kind, [])}
+
+
+def _stored_behaviour(d: dict) -> dict:
+    """The behaviour fields of a stored muscle (``Muscle.to_dict``).
+
+    A muscle stored before these fields existed (a model bundle or ``muscles.json`` written earlier)
+    takes them from the packaged definitions of its name, so it animates as it did.
+    """
+    defaults = BEHAVIOUR_DEFAULTS[d["kind"]]
+    if all(k in d for k in defaults):
+        return {k: d[k] for k in defaults}
+    name = d["name"]
+    known = _packaged_behaviour().get(name[:-2] if name.endswith(("_R", "_L")) else name, {})
+    return {k: d[k] if k in d else known.get(k, v) for k, v in defaults.items()}
+
+
 def muscle_from_dict(d: dict) -> Muscle:
     """Inverse of ``Muscle.to_dict``."""
     kind = d["kind"]
     if kind == "linear":
         return LinearMuscle(d["name"], d["side"], Fibre.from_dict(d["fibre"]), float(d["zone_angle_deg"]),
-                            float(d["falloff_start_mm"]), float(d["falloff_end_mm"]))
+                            float(d["falloff_start_mm"]), float(d["falloff_end_mm"]), **_stored_behaviour(d))
     if kind == "sheet":
         return SheetMuscle(d["name"], d["side"], tuple(Fibre.from_dict(f) for f in d["fibres"]),
-                           float(d["band_width_mm"]), float(d["falloff_start_mm"]), float(d["falloff_end_mm"]))
+                           float(d["band_width_mm"]), float(d["falloff_start_mm"]), float(d["falloff_end_mm"]),
+                           **_stored_behaviour(d))
     if kind == "sphincter":
         return SphincterMuscle(d["name"], d["side"], np.asarray(d["centre"]), np.asarray(d["axis_u"]),
                                np.asarray(d["axis_v"]), float(d["semi_u_mm"]), float(d["semi_v_mm"]),
@@ -295,10 +383,11 @@ class MuscleSet:
         for mu in self.muscles:
             if isinstance(mu, LinearMuscle):
                 out.append(LinearMuscle(mu.name, mu.side, fib(mu.fibre), mu.zone_angle_deg,
-                                        mu.falloff_start_mm * s, mu.falloff_end_mm * s))
+                                        mu.falloff_start_mm * s, mu.falloff_end_mm * s, mu.normal_share))
             elif isinstance(mu, SheetMuscle):
                 out.append(SheetMuscle(mu.name, mu.side, tuple(fib(f) for f in mu.fibres),
-                                       mu.band_width_mm * s, mu.falloff_start_mm * s, mu.falloff_end_mm * s))
+                                       mu.band_width_mm * s, mu.falloff_start_mm * s, mu.falloff_end_mm * s,
+                                       mu.normal_share, mu.mobile_origin))
             else:
                 out.append(SphincterMuscle(mu.name, mu.side, a @ mu.centre + t, r @ mu.axis_u, r @ mu.axis_v,
                                            mu.semi_u_mm * s, mu.semi_v_mm * s, mu.ref_u, mu.ref_v,
