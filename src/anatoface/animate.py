@@ -116,6 +116,11 @@ _VOL_PRECOND = 1.0 / 3.0   # the share needing the fewest CG iterations on the p
 #: pad and the cheek skin down to the nasolabial fold rise with the orbital fibres). Set against ICT-FaceKit's
 #: cheekSquint (ADR 022, ``benchmarks/results_animation.md``)
 _CHEEK_REGION = (0.4, 1.2, -0.3, 4.0)
+#: the lip suck (AU28) acts on a lip's own skin: the vertices nearer its own margin than the other lip's in
+#: edge hops, the share ``q = other / (own + other)`` of the two hop counts ramped from 0 at the corners (where
+#: the lips meet, q = 0.5) to 1 over this much of q, so the roll fades out toward the modiolus instead of
+#: ending at a seam of sliver triangles (ADR 023)
+_LIP_SUCK_TAPER = 0.3
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -388,6 +393,11 @@ class AnimParams:
     contact_ramp_steps: int = 1
     area_stiffness: float = 30.0
     area_min: float = 0.3
+    area_floor_mm2: float = param(
+        0.5, unit="mm²", ge=0,
+        help="The area term weighs a triangle as if its rest area were at least this: a sliver triangle (a mouth "
+             "or eye corner of a fitted skin, 0.01-0.03 mm²) then resists being turned over as an ordinary one "
+             "does, not in proportion to its own tiny area; 0 = every triangle by its own area.")
     volume_stiffness: float = param(0.05, unit="mN/mm²", ge=0, note="0 = off",
                                     help="Incompressibility of the soft-tissue prisms between the skin and "
                                          "the skull (a penalty on each prism's volume change).")
@@ -988,7 +998,8 @@ class Animator:
           lip rolled in over the teeth about a transverse axis behind it (``lip_suck_pivot_forward_mm``
           forward, at ``lip_suck_pivot_height`` of the lip's height from ``landmarks``), its red
           margin back into the mouth, the skin beyond it toward the fissure and forward
-          (``lip_suck_rings``).
+          (``lip_suck_rings``); only the lip's own skin, nearer its margin than the other lip's
+          (:data:`_LIP_SUCK_TAPER`), so the other lip stays where it is.
 
         Each pulls with a fixed direction per vertex (a pull point far along it), over the lid
         (within ``lid_rings`` edge hops of its margin, weight falling linearly) or the lips (the
@@ -1102,10 +1113,16 @@ class Animator:
                     height = abs(float((x0[int(landmarks[edge])] - lips.centre) @ up))
                     if height > 1.0:
                         pu = p.lip_suck_pivot_height * height
-                margin = np.unique(np.r_[lips.vertex[lips.upper == upper], lips.opposite[lips.upper != upper].ravel()])
-                hops = hop_distance(adj, margin, limit=p.lip_suck_rings)
+                margins = [np.unique(np.r_[lips.vertex[lips.upper == u], lips.opposite[lips.upper != u].ravel()])
+                           for u in (upper, not upper)]
+                hops, other = (hop_distance(adj, mg, limit=p.lip_suck_rings) for mg in margins)
                 sgn = 1.0 if upper else -1.0
-                ib = np.flatnonzero(np.isfinite(hops) & (sgn * rel_up > -0.5))
+                # the lip's own skin: nearer its own margin than the other lip's in edge hops (as the funnel's
+                # and the press's sides), and not beyond the mouth's centre (the corners' skin)
+                with np.errstate(invalid="ignore"):
+                    q = np.where(np.isfinite(other), other / np.maximum(hops + other, 1e-9), 1.0)
+                own = _smoothstep((q - 0.5) / _LIP_SUCK_TAPER)
+                ib = np.flatnonzero(np.isfinite(hops) & (own > 0) & (sgn * rel_up > -0.5))
                 sh = hops[ib] / (p.lip_suck_rings + 1.0)
                 pivot = lips.centre + sgn * pu * up + pf * fwd
                 tang = np.cross(side, x0[ib] - pivot)
@@ -1113,7 +1130,7 @@ class Animator:
                     tang = -tang
                 arm = np.linalg.norm(tang, axis=1)
                 dirs = tang / np.maximum(arm, 1e-9)[:, None] - p.lip_suck_lift * sgn * up
-                w = np.sqrt(1.0 - sh) * np.clip(arm / pu, 0.0, p.lip_suck_reach)
+                w = np.sqrt(1.0 - sh) * np.clip(arm / pu, 0.0, p.lip_suck_reach) * own[ib]
                 out.append(field(f"orbicularis_oris:{name}", ib, w, dirs, p.lip_suck_force_mN))
         return out
 
@@ -1547,7 +1564,8 @@ class Animator:
         parts = []
         if self.params.area_stiffness > 0:
             fi, short, g = self._compression(x)
-            parts.append((self.faces[fi], short, g, self.params.area_stiffness * self._fa0[fi]))
+            parts.append((self.faces[fi], short, g,
+                          self.params.area_stiffness * np.maximum(self._fa0[fi], self.params.area_floor_mm2)))
         if self.params.margin_stiffness > 0 and len(self._margin_verts):
             gap = np.einsum("pkj,pkj->p", self._margin_coef, x[self._margin_verts])
             i = np.flatnonzero(gap < self.params.margin_clearance_mm)
@@ -1589,7 +1607,7 @@ class Animator:
         """
         f = self.faces
         a, b, c = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
-        s = 0.5 * np.einsum("ij,ij->i", np.cross(b - a, c - a), self._fn0) / np.maximum(self._fa0, 1e-12)
+        s = self._signed_area_ratio(x)
         fi = np.flatnonzero(s < self.params.area_min)
         n0 = self._fn0[fi]
         a, b, c = a[fi], b[fi], c[fi]
@@ -1871,16 +1889,37 @@ class Animator:
             log.info("expression solve stopped after %d iterations (update %.3g mm)", it, upd)
         return PoseResult(x, it, conv, upd)
 
-    def _clear_skull(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Push vertices that came too close to (or into) their skull anchor back out."""
+    def _clear_skull(self, x: np.ndarray, target: np.ndarray, rounds: int = 6) -> np.ndarray:
+        """Push vertices that came too close to (or into) their skull anchor back out.
+
+        The push moves each vertex alone, along its anchor direction; where that would turn a
+        triangle over (a crease of thin tissue, the lips' inner surface against the teeth) the pushes
+        of its corners are halved, up to ``rounds`` times, then dropped: a sub-millimetre
+        penetration is left there rather than a folded triangle.
+        """
         anc = self.anchors + target
         h = np.einsum("ij,ij->i", x - anc, self.anchor_dir)
         lim = np.minimum(self.depth, self.params.clearance_mm)
         bad = h < lim
-        if bad.any():
-            x = x.copy()
-            x[bad] += (lim[bad] - h[bad])[:, None] * self.anchor_dir[bad]
-        return x
+        if not bad.any():
+            return x
+        push = np.where(bad, lim - h, 0.0)[:, None] * self.anchor_dir
+        ok0 = self._signed_area_ratio(x) > 0
+        for r in range(rounds + 1):
+            xn = x + push
+            turned = ok0 & (self._signed_area_ratio(xn) <= 0)
+            if not turned.any():
+                return xn
+            corners = np.unique(self.faces[turned])
+            push[corners] *= 0.5 if r < rounds else 0.0
+        return x + push
+
+    def _signed_area_ratio(self, x: np.ndarray) -> np.ndarray:
+        """Each triangle's area projected on its rest normal over its rest area, (F,) (negative: turned over)."""
+        f = self.faces
+        a = x[f[:, 0]]
+        return 0.5 * np.einsum("ij,ij->i", np.cross(x[f[:, 1]] - a, x[f[:, 2]] - a), self._fn0) / np.maximum(
+            self._fa0, 1e-12)
 
 
 def tangential_pull(fld: MuscleField, vertices: np.ndarray, normals: np.ndarray, share: float) -> MuscleField:
