@@ -8,7 +8,9 @@ tissue is thin, softer across it than along it so the skin can slide a little), 
 bending term; the skull pushes back through a stiff one-sided contact spring and a
 penalty on strongly compressed or inverted triangles keeps the skin from folding. No
 vertex is ever moved directly (except that the contact penalty's sub-millimetre
-residual penetration is projected out after the solve). The jaw controls move the skull
+residual penetration is projected out after the solve, where that turns no triangle over,
+and that a sliver triangle the solve left turned over is unfolded,
+:func:`anatoface.mesh.unfold`). The jaw controls move the skull
 anchors of the lower face (the mandible's skin) rigidly with the mandible: opening about
 the condyle axis with the condyles sliding forward down the eminence, protrusion, and
 lateral excursion about the working condyle, within an envelope after Posselt
@@ -90,6 +92,7 @@ from .mesh import (
     local_closest_points,
     lumped_areas,
     points_from_barycentric,
+    unfold,
     vertex_normals,
 )
 from .muscles.types import MuscleSet, SheetMuscle, SphincterMuscle
@@ -393,11 +396,6 @@ class AnimParams:
     contact_ramp_steps: int = 1
     area_stiffness: float = 30.0
     area_min: float = 0.3
-    area_floor_mm2: float = param(
-        0.5, unit="mm²", ge=0,
-        help="The area term weighs a triangle as if its rest area were at least this: a sliver triangle (a mouth "
-             "or eye corner of a fitted skin, 0.01-0.03 mm²) then resists being turned over as an ordinary one "
-             "does, not in proportion to its own tiny area; 0 = every triangle by its own area.")
     volume_stiffness: float = param(0.05, unit="mN/mm²", ge=0, note="0 = off",
                                     help="Incompressibility of the soft-tissue prisms between the skin and "
                                          "the skull (a penalty on each prism's volume change).")
@@ -1564,8 +1562,7 @@ class Animator:
         parts = []
         if self.params.area_stiffness > 0:
             fi, short, g = self._compression(x)
-            parts.append((self.faces[fi], short, g,
-                          self.params.area_stiffness * np.maximum(self._fa0[fi], self.params.area_floor_mm2)))
+            parts.append((self.faces[fi], short, g, self.params.area_stiffness * self._fa0[fi]))
         if self.params.margin_stiffness > 0 and len(self._margin_verts):
             gap = np.einsum("pkj,pkj->p", self._margin_coef, x[self._margin_verts])
             i = np.flatnonzero(gap < self.params.margin_clearance_mm)
@@ -1883,6 +1880,11 @@ class Animator:
         # the contact penalty leaves a small residual penetration: remove it (with
         # contact_stiffness = 0 every step was already projected)
         x = self._clear_margins(self._clear_skull(x, target))
+        # a sliver triangle (a fitted skin's mouth corner, 0.01-0.05 mm²) can be left turned over by the solve:
+        # its corners take the smoothest displacement the skin around them allows (mesh.unfold, as the skin fit)
+        x, n_turned, _ = unfold(x, self.rest, self.faces)
+        if n_turned:
+            x = self._clear_margins(x)
         self._vol_cache = None
         conv = upd < p.tol_mm and kc == 1.0
         if not conv:

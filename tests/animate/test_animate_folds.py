@@ -1,4 +1,4 @@
-"""No folded skin: the area term's floor for sliver triangles, the skull projection that never turns one over."""
+"""No folded skin: the skull projection never turns a triangle over, a sliver left turned over is unfolded."""
 
 from __future__ import annotations
 
@@ -20,14 +20,19 @@ def _sheet(**kw):
     return Animator(v, f, ms, v + [0.0, 0.0, -6.0], f, landmarks={}, params=AnimParams(**kw))
 
 
-def test_area_term_weighs_a_triangle_by_at_least_the_floor():
-    """Every triangle turned over (the sheet mirrored): each term's weight is area_stiffness × max(A, floor)."""
-    for floor in (0.0, 0.5, 5.0):
-        anim = _sheet(area_floor_mm2=floor)
-        x = anim.rest * [1.0, -1.0, 1.0]
-        verts, short, _, coef = anim._rank_one(x)
-        assert len(verts) == len(anim.faces) and (short > 1.0).all()
-        np.testing.assert_allclose(coef, anim.params.area_stiffness * np.maximum(2.0, floor))
+def test_a_turned_over_sliver_is_unfolded_after_the_solve(monkeypatch):
+    """Whatever the Newton iterations leave turned over (a sliver at a fitted skin's mouth corner) comes out of
+    the solve unfolded, the rest of the skin unchanged."""
+    anim = _sheet()
+    c = int(np.argmin(np.linalg.norm(anim.rest, axis=1)))
+    folded = anim.rest.copy()
+    folded[c] += [3.0, 0.0, 0.0]                                   # past its +x neighbour, 2 mm away
+    assert flipped_faces(anim.rest, folded, anim.faces).any()
+    monkeypatch.setattr(anim, "_clear_skull", lambda x, target: folded)   # the solve's end state, folded
+    x = anim._equilibrium(np.zeros(len(anim.controls)), np.zeros_like(folded), anim.rest.copy()).vertices
+    assert not flipped_faces(anim.rest, x, anim.faces).any()
+    far = np.linalg.norm(anim.rest - anim.rest[c], axis=1) > 5.0
+    np.testing.assert_array_equal(x[far], folded[far])
 
 
 def test_skull_projection_never_turns_a_triangle_over():
@@ -53,7 +58,7 @@ def test_skull_projection_never_turns_a_triangle_over():
     assert (y[c] - anim.anchors[c]) @ d == pytest.approx(anim.params.clearance_mm)
 
 
-@pytest.mark.parametrize("kw", [{"area_floor_mm2": -1.0}, {"lip_suck_reach": 0.0}, {"cheek_raiser_bulge": -0.1},
+@pytest.mark.parametrize("kw", [{"lip_suck_reach": 0.0}, {"cheek_raiser_bulge": -0.1},
                                 {"lid_tightener_medial": float("nan")}, {"lip_suck_pivot_height": 1.5}])
 def test_invalid_params(kw):
     with pytest.raises(InputError, match=next(iter(kw))):
