@@ -15,7 +15,9 @@ Every figure is the wall time of a fresh process, from start to exit, imports in
   cluster, 2 workers), in scans per minute.
 
 Each reconstruct figure is the median of ``--repeat`` runs, after one warm-up run that fills the
-skull cache (built once per install). CPU seconds (user + system of the process and its
+skull cache (built once per install) and writes the modules' bytecode, as an installed package has
+it (the processes get a ``PYTHONPYCACHEPREFIX`` of their own, and ``PYTHONDONTWRITEBYTECODE``, set on
+the development machines, is dropped for them; ``--no-bytecode`` keeps the caller's environment). CPU seconds (user + system of the process and its
 children) are given beside the wall time: on a shared machine the wall times are upper bounds.
 
 Run (one line; the virtual scans are written to a temporary folder and removed)::
@@ -51,11 +53,16 @@ def _data() -> Path:
     return Path(os.environ.get("ANATOFACE_DATA", HERE.parents[1] / "shared" / "data"))
 
 
+#: environment of the timed processes (set in :func:`main`; None: the caller's)
+ENV: dict[str, str] | None = None
+
+
 def timed(cmd: list[str], *, timeout: float = 900.0) -> tuple[float, float, int]:
     """(wall s, CPU s of the process and its children, exit code) of one run of ``cmd``."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    r = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, timeout=timeout)
+    r = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, timeout=timeout,
+                       env=ENV)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -135,6 +142,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2, help="batch --workers")
     ap.add_argument("--no-meshmonk", action="store_true", help="skip the MeshMonk script")
     ap.add_argument("--seed", type=int, default=2005)
+    ap.add_argument("--bytecode", action=argparse.BooleanOptionalAction, default=True,
+                    help="write the bytecode in a warm-up run, as an installed package has it (default)")
     ap.add_argument("--out", default=None, help="markdown results file (default: print)")
     ap.add_argument("--meshmonk", nargs=3, metavar=("SCAN", "LM", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -146,6 +155,11 @@ def main() -> None:
     cli = [sys.executable, "-m", "anatoface"]
     data = _data()
     work = Path(tempfile.mkdtemp(prefix="anatoface-e2e-"))
+    global ENV
+    if args.bytecode:
+        ENV = dict(os.environ)
+        ENV.pop("PYTHONDONTWRITEBYTECODE", None)
+        ENV["PYTHONPYCACHEPREFIX"] = str(work / "pycache")
     rows: list[tuple[str, str, dict]] = []
     try:
         ks = [2 * i for i in range(max(args.virtual, args.batch))]
@@ -154,7 +168,10 @@ def main() -> None:
         cases += [(f"virtual {p.stem} (1 view)", p, lm) for p, lm in scans[:args.virtual]]
         out = work / "out"
         timed([*cli, "reconstruct", str(scans[0][0]), "-l", str(scans[0][1]), "-o", str(out), "-q",
-               "--no-pictures"])  # warm-up: the skull cache
+               "--no-pictures"])  # warm-up: the skull cache and the bytecode
+        if args.bytecode:  # the pictures' modules and the MeshMonk script's too
+            timed([*cli, "reconstruct", str(scans[0][0]), "-l", str(scans[0][1]), "-o", str(out), "-q"])
+            shutil.rmtree(out, ignore_errors=True)
         helped = median_of([*cli, "--help"], max(args.repeat, 5))
         rows.append(("`anatoface --help`", "", helped))
         for name, scan, lm in cases:
@@ -180,8 +197,11 @@ def main() -> None:
 
     lines = ["# End to end: whole-process time of the command line vs a MeshMonk script", "",
              "Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_e2e.py "
-             f"--repeat {args.repeat} --virtual {args.virtual} --batch {args.batch} --out benchmarks/results_e2e.md`. "
-             "Fresh process per run, imports included; median of the runs (the single walls in brackets); "
+             f"--repeat {args.repeat} --virtual {args.virtual} --batch {args.batch}{'' if args.bytecode else ' --no-bytecode'} "
+             "--out benchmarks/results_e2e.md`. "
+             "Fresh process per run, imports included"
+             f"{' (bytecode written in a warm-up run, as an installed package has it)' if args.bytecode else ' (no bytecode: every module compiled in every run)'}; "
+             "median of the runs (the single walls in brackets); "
              "CPU = user + system seconds of the process and its children.", "",
              "| scan | command | median wall (s) | runs (s) | median CPU (s) | vs MeshMonk (wall) |",
              "|---|---|---:|---|---:|---:|"]
