@@ -42,6 +42,7 @@ ORDER = [
     ("results_speed.md", "Whole-process reconstruct on james against an earlier commit, stage by stage (issues 31 and 29)"),
     ("results_speed_parts.md", "The parts the speed work changed, old against new (issue 31)"),
     ("results_pcg.md", "Skin-fit solves: refactorising against PCG on a kept factorisation (issue 31)"),
+    ("results_pictures.md", "The pictures (preview.png, anatomy.png, view.html) without matplotlib (issue 31)"),
     ("results_texture.md", "Texture transfer by atlas size"),
     ("results_anthropometry.md", "Anthropometric measurements from reconstructions"),
     ("results_refactor_31.md", "The typed reconstruction stages give the same fits (issue 31)"),
@@ -63,6 +64,10 @@ Contents:
 def main() -> None:
     parts = [HEAD]
     present = [(f, t) for f, t in ORDER if (HERE / f).is_file()]
+    listed = {f for f, _ in ORDER}
+    for path in sorted(HERE.glob("results_*.md")):
+        if path.name not in listed:
+            print(f"warning: {path.name} is not in ORDER and is left out of benchmarks/README.md")
     for f, t in present:
         anchor = t.lower().replace(" ", "-")
         parts.append(f"- [{t}](#{''.join(c for c in anchor if c.isalnum() or c == '-')}) (`{f}`)\n")
