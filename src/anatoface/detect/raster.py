@@ -58,12 +58,23 @@ class Buffers:
         return self.face >= 0
 
 
+def _double_area(ax, ay, bx, by, cx, cy):
+    """Signed double area of 2D triangles, from their corners' coordinates (arrays alike)."""
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+def _edge_weights(x, y, ax, ay, bx, by, cx, cy, safe):
+    """Weights of ``a`` and ``b`` of 2D points (edge functions over ``safe``, the double area, 1 where degenerate)."""
+    wa = ((bx - x) * (cy - y) - (by - y) * (cx - x)) / safe
+    wb = ((cx - x) * (ay - y) - (cy - y) * (ax - x)) / safe
+    return wa, wb
+
+
 def _edge_bary(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Barycentric coordinates of 2D points in 2D triangles, row by row, and the signed double area."""
-    area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
-    safe = np.where(np.abs(area) > 1e-12, area, 1.0)
-    wa = ((b[:, 0] - p[:, 0]) * (c[:, 1] - p[:, 1]) - (b[:, 1] - p[:, 1]) * (c[:, 0] - p[:, 0])) / safe
-    wb = ((c[:, 0] - p[:, 0]) * (a[:, 1] - p[:, 1]) - (c[:, 1] - p[:, 1]) * (a[:, 0] - p[:, 0])) / safe
+    corners = (a[:, 0], a[:, 1], b[:, 0], b[:, 1], c[:, 0], c[:, 1])
+    area = _double_area(*corners)
+    wa, wb = _edge_weights(p[:, 0], p[:, 1], *corners, np.where(np.abs(area) > 1e-12, area, 1.0))
     return np.column_stack([wa, wb, 1.0 - wa - wb]), area
 
 
@@ -123,8 +134,9 @@ def rasterize(vertices: np.ndarray, faces: np.ndarray, camera: Camera) -> Buffer
         return _buffers(best_face, best_bary, best_key, camera)
     tri = uv[f]                                             # (F, 3, 2)
     tx, ty = np.ascontiguousarray(tri[..., 0]), np.ascontiguousarray(tri[..., 1])   # (F, 3) each
-    # the signed double area of each triangle, as _edge_bary computes it per candidate
-    tri_area = (tx[:, 1] - tx[:, 0]) * (ty[:, 2] - ty[:, 0]) - (ty[:, 1] - ty[:, 0]) * (tx[:, 2] - tx[:, 0])
+    area = _double_area(tx[:, 0], ty[:, 0], tx[:, 1], ty[:, 1], tx[:, 2], ty[:, 2])
+    ok = np.abs(area) > 1e-12  # not degenerate in the image (no pixel is inside those that are)
+    safe = np.where(ok, area, 1.0)
     zmax = float(depth.max())
     zspan = max(zmax - float(depth.min()), 1e-9) * (1.0 + 1e-9)
     lo = np.clip(np.floor(tri.min(axis=1) - 0.5).astype(np.int64) + 1, 0, size)   # first pixel index whose centre may be inside
@@ -146,17 +158,11 @@ def rasterize(vertices: np.ndarray, faces: np.ndarray, camera: Camera) -> Buffer
         row, col = np.divmod(off, w[t])
         px = lo[t, 0] + col
         py = lo[t, 1] + row
-        # edge functions (as _edge_bary), the barycentric rows built for the pixels inside only
-        x, y = px + 0.5, py + 0.5
-        ax, ay = np.take(tx[:, 0], t), np.take(ty[:, 0], t)
-        bx, by = np.take(tx[:, 1], t), np.take(ty[:, 1], t)
-        cx, cy = np.take(tx[:, 2], t), np.take(ty[:, 2], t)
-        area = np.take(tri_area, t)
-        safe = np.where(np.abs(area) > 1e-12, area, 1.0)
-        wa = ((bx - x) * (cy - y) - (by - y) * (cx - x)) / safe
-        wb = ((cx - x) * (ay - y) - (cy - y) * (ax - x)) / safe
+        # edge functions at the pixel centres, the barycentric rows built for the pixels inside only
+        corners = [np.take(c[:, k], t) for k in range(3) for c in (tx, ty)]   # ax, ay, bx, by, cx, cy
+        wa, wb = _edge_weights(px + 0.5, py + 0.5, *corners, np.take(safe, t))
         wc = 1.0 - wa - wb
-        inside = (np.abs(area) > 1e-12) & (wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9)
+        inside = np.take(ok, t) & (wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9)
         t, px, py = t[inside], px[inside], py[inside]
         bary = np.column_stack([wa[inside], wb[inside], wc[inside]])
         z = np.einsum("ij,ij->i", bary, depth[f[t]])
