@@ -210,9 +210,8 @@ def _scan_payload(scan: ScanMesh, rng: np.random.Generator, max_mesh_vertices: i
         return out
     faces = scan.faces
     out = {"points": False, "positions": _f32(v), "n": int(len(v))}
-    if scan.uv is not None and tex is not None:
-        if isinstance(tex, Path):
-            tex = _texture_pixels(tex)  # decoded once, for the page's texture and the seam colours
+    if scan.uv is not None and isinstance(tex, Path):
+        tex = _texture_pixels(tex)  # decoded once, for the page's texture and the seam colours
     if scan.uv is not None and tex is not None:
         uri = _texture_data_uri(tex)
         if uri is not None:
