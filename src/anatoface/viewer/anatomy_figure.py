@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..mesh import face_normals
-from .canvas import Canvas, LegendEntry, axes_frame, fit_view, legend, rgb8, text
+from .canvas import Canvas, LegendEntry, axes_frame, fit_view, legend, markers, rgb8, text
 
 _VIEWS = {
     "front": np.eye(3),
@@ -171,10 +171,7 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
     draw = ImageDraw.Draw(image, "RGBA")
     for vname, view, pts, extent in panels:
         if pts is not None:
-            r = np.sqrt(14) * pt / 2
-            ew = max(int(round(0.5 * pt)), 1)
-            for x, y in view.px(pts[:, :2]):
-                draw.ellipse([x - r, y - r, x + r, y + r], fill=rgb8(_LANDMARK_COLOUR), outline=(255, 255, 255), width=ew)
+            markers(draw, view.px(pts[:, :2]), np.sqrt(14) * pt, _LANDMARK_COLOUR, "white", 0.5 * pt)
         axes_frame(draw, view, size_px=7 * pt)
         text(draw, ((view.box[0] + view.box[2]) / 2, view.box[1] - 6 * pt), f"{vname} (mm)", size_px=12 * pt,
              colour="#000000", anchor="md")

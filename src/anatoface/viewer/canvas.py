@@ -172,11 +172,6 @@ class Canvas:
         self.image = np.array(Image.new("RGB", (self.w * self.ss, self.h * self.ss), rgb8(background)))
         self._final: Any = None
 
-    def fill(self, box: tuple[float, float, float, float], colour: str) -> None:
-        """Paint a pixel rectangle (final-size pixels) with a colour."""
-        x0, y0, x1, y1 = (int(round(c * self.ss)) for c in box)
-        self.image[max(y0, 0):y1, max(x0, 0):x1] = rgb8(colour)
-
     def mesh(self, view: View, cam: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray, *,
              alpha: float = 1.0) -> None:
         """Rasterise triangles (nearest wins) inside the view's box and lay them over the image.
@@ -227,6 +222,15 @@ class Canvas:
         with atomic_path(path) as tmp:
             self._final.save(tmp, format="PNG", compress_level=4)
         return path
+
+
+def markers(draw: Any, xy: np.ndarray, diameter: float, fill: str, edge: str, edge_width: float) -> None:
+    """Filled round markers with an outline, at pixel points (the size of matplotlib's ``scatter(s=d**2)``)."""
+    r = diameter / 2
+    fc, ec = rgb8(fill), rgb8(edge)
+    ew = max(int(round(edge_width)), 1)
+    for x, y in xy:
+        draw.ellipse([x - r, y - r, x + r, y + r], fill=fc, outline=ec, width=ew)
 
 
 def text(draw: Any, xy: tuple[float, float], s: str, *, size_px: float, colour: str, anchor: str = "mm") -> None:
@@ -316,12 +320,11 @@ def colour_bar(canvas_image: Any, draw: Any, box: tuple[float, float, float, flo
 
 @dataclass(frozen=True)
 class LegendEntry:
-    """One legend item: a ``kind`` of handle (``'marker'``, ``'line'`` or ``'patch'``), its colour(s), a label."""
+    """One legend item: a ``kind`` of handle (``'marker'``, ``'line'`` or ``'patch'``), its colour, a label."""
 
     kind: str
     colour: str | tuple[float, float, float]
     label: str
-    edge: str | None = None
     size_px: float = 5.0
 
 
@@ -338,7 +341,7 @@ def legend(draw: Any, centre_x: float, y: float, entries: Sequence[LegendEntry],
         if e.kind == "marker":
             r = e.size_px / 2
             cx = x + handle / 2
-            draw.ellipse([cx - r, y - r, cx + r, y + r], fill=c, outline=None if e.edge is None else rgb8(e.edge))
+            draw.ellipse([cx - r, y - r, cx + r, y + r], fill=c)
         elif e.kind == "line":
             draw.line([(x, y), (x + handle, y)], fill=c, width=max(int(round(e.size_px)), 1))
         else:

@@ -23,7 +23,7 @@ import numpy as np
 from ..errors import InputError
 from ..fsutil import atomic_path
 from ..mesh import vertex_normals
-from .canvas import Canvas, LegendEntry, colour_bar, fit_view, legend, rgb8, text
+from .canvas import Canvas, LegendEntry, colour_bar, fit_view, legend, markers, rgb8, text
 from .colormap import colormap_rgb, colormap_table
 from .scene import ScanMesh, as_scan_mesh, bundle_scan, distance_range, skin_distance, view_frame
 
@@ -350,9 +350,9 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
             lw = max(int(round(0.8 * pt)), 1)
             for a, b in zip(ps, pm, strict=True):
                 draw.line([tuple(a), tuple(b)], fill=rgb8(colours["offset"]), width=lw)
-            _markers(draw, ps, np.sqrt(14) * pt, colours["scan_mark"], colours["edge"], 0.4 * pt)
+            markers(draw, ps, np.sqrt(14) * pt, colours["scan_mark"], colours["edge"], 0.4 * pt)
             marks.update(("offset", "scan"))
-        _markers(draw, pm, np.sqrt(10) * pt, colours["model_mark"], colours["edge"], 0.4 * pt)
+        markers(draw, pm, np.sqrt(10) * pt, colours["model_mark"], colours["edge"], 0.4 * pt)
         marks.add("model")
     for name, view in panels:
         text(draw, ((view.box[0] + view.box[2]) / 2, view.box[1] - 6 * pt), name, size_px=11 * pt,
@@ -380,12 +380,3 @@ def render_preview(bundle: Any, path: str | Path, *, scan: Any | None = None, mo
         legend(draw, w / 2, h - 1.9 * 9 * pt, [e for k, e in entries.items() if k in marks], size_px=9 * pt,
                colour=colours["text"])
     return canvas.save(path)
-
-
-def _markers(draw: Any, xy: np.ndarray, diameter: float, fill: str, edge: str, edge_width: float) -> None:
-    """Filled round markers with an outline, at pixel points (the size of matplotlib's ``scatter(s=d**2)``)."""
-    r = diameter / 2
-    fc, ec = rgb8(fill), rgb8(edge)
-    ew = max(int(round(edge_width)), 1)
-    for x, y in xy:
-        draw.ellipse([x - r, y - r, x + r, y + r], fill=fc, outline=ec, width=ew)
