@@ -4,8 +4,9 @@ The static pictures are drawn without matplotlib: the meshes and thick lines are
 rasterised with :mod:`anatoface.viewer.raster` into an 8-bit image (optionally
 supersampled, then box-filtered); markers, thin lines and text are drawn on the final
 image with ``PIL.ImageDraw`` (PIL antialiases glyphs itself). Fonts are DejaVu Sans
-(matplotlib's default face) when the system has it, else PIL's default font. Sizes are
-given in points and converted with the figure's ``dpi``, as matplotlib does.
+(matplotlib's default face) when the system has it, else PIL's default font. The functions
+here take sizes in pixels; the figures state theirs in points and convert them with their
+``dpi`` (``dpi / 72`` pixels a point), as matplotlib does.
 
 Examples
 --------
