@@ -23,6 +23,7 @@ import re
 import time
 import zipfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import typer
@@ -30,6 +31,9 @@ from rich.markup import escape
 
 from ..errors import InputError
 from . import app, console, name_list, user_errors
+
+if TYPE_CHECKING:
+    from ..animate import AnimParams
 
 log = logging.getLogger(__name__)
 #: an expression's name as the commands take it (``--name``, capture labels): it becomes a file name
@@ -270,9 +274,9 @@ def _check_common(frames: int, fps: float, texture: Path | None, label: str) -> 
 
 
 def _animate_presets(model: str, out: Path, names: list[str], *, frames: int, fps: float, name: str,
-                     texture: Path | None, layers: bool, quiet: bool, params=None) -> None:
+                     texture: Path | None, layers: bool, quiet: bool, params: AnimParams) -> None:
     """Several presets: one GLB with a morph target and an animation each, a pose file pair each."""
-    from ..animate import Animator, AnimParams, preset, resolve_controls
+    from ..animate import Animator, preset, resolve_controls
     from ..fsutil import atomic_files
     from ..io.writers import write_mesh
     from ..outputs import write_head_glb
@@ -293,7 +297,7 @@ def _animate_presets(model: str, out: Path, names: list[str], *, frames: int, fp
     skin_v, skin_f, uv, skull_v, skull_f, muscles, folder = load_head(model)
     store = (folder or out) / "expressions.npz"
     stored = read_expressions(store, np.shape(skin_v))
-    anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f, params=params or AnimParams())
+    anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f, params=params)
     times = np.arange(frames) / fps
     disps: dict[str, np.ndarray] = {}
     finals: dict[str, np.ndarray] = {}
@@ -324,15 +328,8 @@ def _animate_presets(model: str, out: Path, names: list[str], *, frames: int, fp
 
 def _animate_one(model: str, out: Path, *, expression: str | None, au: str | None, muscle: str | None,
                  activations: Path | None, frames: int, fps: float, name: str | None, texture: Path | None,
-                 layers: bool, quiet: bool, params=None) -> None:
-    from ..animate import (
-        JAW_ALIASES,
-        Animator,
-        AnimParams,
-        activations_from_aus,
-        preset,
-        resolve_controls,
-    )
+                 layers: bool, quiet: bool, params: AnimParams) -> None:
+    from ..animate import JAW_ALIASES, Animator, activations_from_aus, preset, resolve_controls
     from ..io.writers import write_mesh
     from ..outputs import write_head_glb
 
@@ -368,7 +365,7 @@ def _animate_one(model: str, out: Path, *, expression: str | None, au: str | Non
     store = (folder or out) / "expressions.npz"
     stored = read_expressions(store, np.shape(skin_v))
     t0 = time.perf_counter()
-    anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f, params=params or AnimParams())
+    anim = Animator(skin_v, skin_f, muscles, skull_v, skull_f, params=params)
     acts = resolve_controls(table_acts, anim.controls)
     # presets and AUs name muscles a model may lack on purpose; a file's names were meant for a model
     lost = sorted(k for k, v in from_file.items() if v > 0 and not resolve_controls({k: v}, anim.controls))
