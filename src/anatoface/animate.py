@@ -480,9 +480,6 @@ class AnimParams:
             raise InputError("AnimParams.max_iterations and cg_max_iterations should be >= 1")
         if not (self.contact_stiffness >= 0 and self.area_stiffness >= 0 and 0 < self.area_min < 1):
             raise InputError("AnimParams.contact_stiffness and area_stiffness should be >= 0, area_min in (0, 1)")
-        if not (np.isfinite(self.volume_stiffness) and self.volume_stiffness >= 0):
-            raise InputError(f"AnimParams.volume_stiffness should be a number >= 0 (0 = off), got "
-                             f"{self.volume_stiffness!r}")
         if not (self.contact_ramp >= 1 and self.contact_ramp_steps >= 0):
             raise InputError("AnimParams.contact_ramp should be >= 1 and contact_ramp_steps >= 0")
         for k in ("lid_force_mN", "lid_margin_force_mN", "levator_force_mN", "lid_tightener_force_mN",
