@@ -819,6 +819,9 @@ class Animator:
                                                         normals=nrm)
         self.volume_faces = vf
         self._vol_verts = f[vf]
+        # the sparsity of ∂(V/V0)/∂x (K, 3V), the same at every iterate: 9 columns per prism row
+        self._vol_cols = (3 * self._vol_verts[:, :, None] + np.arange(3)).reshape(-1)
+        self._vol_indptr = np.arange(0, 9 * len(vf) + 1, 9)
         self._vol_coef = params.volume_stiffness * self._vol0
         self._vol_cache = None
         vol_iso = sp.csr_matrix((n, n))
@@ -1512,10 +1515,7 @@ class Animator:
     def _volume_terms_at(self, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
         vol, g = self._volumes(x, target, gradient=True)
         g /= self._vol0[:, None, None]
-        k = len(vol)
-        cols = (3 * self._vol_verts[:, :, None] + np.arange(3)).reshape(k, 9)
-        gs = sp.csr_matrix((g.reshape(k, 9).ravel(), cols.ravel(), np.arange(0, 9 * k + 1, 9)),
-                           shape=(k, 3 * self.n_vertices))
+        gs = sp.csr_matrix((g.reshape(-1), self._vol_cols, self._vol_indptr), shape=(len(vol), 3 * self.n_vertices))
         return 1.0 - vol / self._vol0, gs
 
     def layer_volumes(self, vertices: np.ndarray, activations: Mapping[str, float] | np.ndarray | None = None
