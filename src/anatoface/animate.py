@@ -111,6 +111,8 @@ JAW_FORWARD, JAW_LEFT, JAW_RIGHT = "jaw_forward", "jaw_left", "jaw_right"
 JAW_ALIASES = {"jaw_open": JAW}
 #: a skin counts as mirror-symmetric when every vertex has a mirror partner this close (mm)
 MIRROR_TOL_MM = 0.1
+#: distance of a pull point that stands for a constant direction (mm): the muscle bulge, the fissure controls
+_FAR_MM = 1e5
 #: share of the volume term's rest stiffness ``2 c g gᵀ`` put on each coordinate of the isotropic preconditioner
 _VOL_PRECOND = 1.0 / 3.0   # the share needing the fewest CG iterations on the presets
 #: the cheek raiser's (AU6) region (:meth:`Animator._orbital_lower`), in units of the ring's half-axes: its
@@ -876,10 +878,9 @@ class Animator:
                 log.warning("muscle %s acts on no skin vertex", m.name)
             stress = force_of[m.kind] / max(total, params.force_area_min_mm2)   # mN/mm²
             if params.muscle_bulge > 0 and len(fld.index) and m.kind == "linear":
-                far = 1e5
                 fld = MuscleField(fld.name, fld.kind, np.r_[fld.index, fld.index],
                                   np.r_[fld.weight, params.muscle_bulge * fld.weight],
-                                  np.r_[fld.pull, x0[fld.index] + far * nrm[fld.index]])
+                                  np.r_[fld.pull, x0[fld.index] + _FAR_MM * nrm[fld.index]])
             self._add_control(m.name, fld, stress)
             for part, w in self._parts(m, fld, x0).items():
                 self._add_control(f"{m.name}:{part}", MuscleField(
@@ -894,7 +895,7 @@ class Animator:
             self._margin_coef = np.concatenate([c for _, c in st])
         else:
             self._margin_verts, self._margin_coef = np.zeros((0, 3), np.int64), np.zeros((0, 3, 3))
-        for name, fld, stress, force in self._fissure_controls(adj, lms):
+        for name, fld, stress, force in self._fissure_controls(adj, nrm, lms):
             self._add_control(name, fld, stress, force)
         if self._jaw is not None:
             self.controls += [JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT]
@@ -975,7 +976,7 @@ class Animator:
             return None
         return proto.landmarks if len(proto.skin.vertices) == self.n_vertices else None
 
-    def _fissure_controls(self, adj: sp.spmatrix,
+    def _fissure_controls(self, adj: sp.spmatrix, nrm: np.ndarray,
                           landmarks: Mapping[str, int] | None = None) -> list[tuple[str, MuscleField, float]]:
         """Controls that act on the lip and eyelid margins, as fields of a constant-direction pull.
 
@@ -1002,9 +1003,9 @@ class Animator:
         Each pulls with a fixed direction per vertex (a pull point far along it), over the lid
         (within ``lid_rings`` edge hops of its margin, weight falling linearly) or the lips (the
         inner ring of orbicularis oris). The margin contact stops what the pull closes.
+        ``adj`` is the skin's vertex adjacency, ``nrm`` its unit rest vertex normals (V, 3).
         """
         p = self.params
-        far = 1e5   # mm: a pull point this far away gives a constant direction
         out = []
         x0 = self.rest
 
@@ -1020,10 +1021,9 @@ class Animator:
                 idx, w, dirs, f = np.r_[idx, extra[0]], np.r_[w, np.ones(len(extra[0]))], np.r_[dirs, extra[1]], \
                     np.r_[f, extra[2]]
             dirs = dirs / np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-12)
-            return name, MuscleField(name, "sphincter", idx, w, x0[idx] + far * dirs), stress, f
+            return name, MuscleField(name, "sphincter", idx, w, x0[idx] + _FAR_MM * dirs), stress, f
 
         fwd = self._jaw["fwd"] if self._jaw is not None else None
-        nrm = vertex_normals(x0, self.faces)
         eye_centres = [fs.centre for k, fs in self.fissures.items() if k.startswith("eye")]
         mid = np.mean(eye_centres, axis=0) if eye_centres else None
         for key, fs in self.fissures.items():
