@@ -957,10 +957,7 @@ class Animator:
             return {"medial": 1.0 - lat, "lateral": lat}
         if isinstance(m, SphincterMuscle):
             rel = x0[fld.index] - m.centre
-            nrm = m.normal
-            au = m.axis_u - (m.axis_u @ nrm) * nrm
-            au /= np.linalg.norm(au)
-            av = np.cross(nrm, au)
+            au, av, _ = m.frame()
             rho = np.sqrt((rel @ au / m.semi_u_mm) ** 2 + (rel @ av / m.semi_v_mm) ** 2)
             inner = 1.0 - _smoothstep((rho - 0.35) / 0.3)
             return {"inner": inner, "outer": 1.0 - inner}
@@ -1144,10 +1141,7 @@ class Animator:
         ICT-FaceKit's cheekSquint, ``benchmarks/results_animation.md``).
         """
         x0 = self.rest
-        nrm = m.normal
-        au = m.axis_u - (m.axis_u @ nrm) * nrm
-        au /= np.linalg.norm(au)
-        av = np.cross(nrm, au)
+        au, av, nrm = m.frame()
         if av @ up < 0:
             av = -av
         rel = x0 - m.centre

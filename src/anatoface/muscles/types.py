@@ -232,6 +232,13 @@ class SphincterMuscle:
         n = np.cross(self.axis_u, self.axis_v)
         return n / np.linalg.norm(n)
 
+    def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Orthonormal axes ``(u, v, n)`` of the ellipse: ``axis_u`` made orthogonal to the normal ``n``, ``v = n × u``."""
+        n = self.normal
+        u = self.axis_u - (self.axis_u @ n) * n
+        u /= np.linalg.norm(u)
+        return u, np.cross(n, u), n
+
     def polyline(self, n: int = 64) -> np.ndarray:
         """Points on the ellipse, (n, 3) mm."""
         t = np.linspace(0, 2 * np.pi, n, endpoint=False)

@@ -229,10 +229,7 @@ def sphincter_field(muscle: SphincterMuscle, vertices: np.ndarray, faces: np.nda
     if not muscle.falloff > 0:
         raise InputError(f"muscle {muscle.name!r}: fall-off should be positive")
     c = muscle.centre
-    n = muscle.normal
-    au = muscle.axis_u - (muscle.axis_u @ n) * n
-    au /= np.linalg.norm(au)
-    av = np.cross(n, au)
+    au, av, n = muscle.frame()
     rel = vertices - c
     u = rel @ au
     v = rel @ av
