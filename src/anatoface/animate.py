@@ -1593,12 +1593,10 @@ class Animator:
         grad : (K, 3, 3) float64, 1/mm
             ``∂s/∂x`` of the three corners.
         """
-        f = self.faces
-        a, b, c = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
         s = self._signed_area_ratio(x)
         fi = np.flatnonzero(s < self.params.area_min)
         n0 = self._fn0[fi]
-        a, b, c = a[fi], b[fi], c[fi]
+        a, b, c = (x[self.faces[fi, i]] for i in range(3))
         k = (0.5 / np.maximum(self._fa0[fi], 1e-12))[:, None]
         g = np.stack([k * np.cross(n0, c - b), k * np.cross(n0, a - c), k * np.cross(n0, b - a)], axis=1)
         return fi, self.params.area_min - s[fi], g
