@@ -111,6 +111,8 @@ JAW_FORWARD, JAW_LEFT, JAW_RIGHT = "jaw_forward", "jaw_left", "jaw_right"
 JAW_ALIASES = {"jaw_open": JAW}
 #: a skin counts as mirror-symmetric when every vertex has a mirror partner this close (mm)
 MIRROR_TOL_MM = 0.1
+#: distance of a pull point that stands for a constant direction (mm): the muscle bulge, the fissure controls
+_FAR_MM = 1e5
 #: share of the volume term's rest stiffness ``2 c g gᵀ`` put on each coordinate of the isotropic preconditioner
 _VOL_PRECOND = 1.0 / 3.0   # the share needing the fewest CG iterations on the presets
 #: the cheek raiser's (AU6) region (:meth:`Animator._orbital_lower`), in units of the ring's half-axes: its
@@ -480,9 +482,6 @@ class AnimParams:
             raise InputError("AnimParams.max_iterations and cg_max_iterations should be >= 1")
         if not (self.contact_stiffness >= 0 and self.area_stiffness >= 0 and 0 < self.area_min < 1):
             raise InputError("AnimParams.contact_stiffness and area_stiffness should be >= 0, area_min in (0, 1)")
-        if not (np.isfinite(self.volume_stiffness) and self.volume_stiffness >= 0):
-            raise InputError(f"AnimParams.volume_stiffness should be a number >= 0 (0 = off), got "
-                             f"{self.volume_stiffness!r}")
         if not (self.contact_ramp >= 1 and self.contact_ramp_steps >= 0):
             raise InputError("AnimParams.contact_ramp should be >= 1 and contact_ramp_steps >= 0")
         for k in ("lid_force_mN", "lid_margin_force_mN", "levator_force_mN", "lid_tightener_force_mN",
@@ -822,6 +821,9 @@ class Animator:
                                                         normals=nrm)
         self.volume_faces = vf
         self._vol_verts = f[vf]
+        # the sparsity of ∂(V/V0)/∂x (K, 3V), the same at every iterate: 9 columns per prism row
+        self._vol_cols = (3 * self._vol_verts[:, :, None] + np.arange(3)).reshape(-1)
+        self._vol_indptr = np.arange(0, 9 * len(vf) + 1, 9)
         self._vol_coef = params.volume_stiffness * self._vol0
         self._vol_cache = None
         vol_iso = sp.csr_matrix((n, n))
@@ -876,10 +878,9 @@ class Animator:
                 log.warning("muscle %s acts on no skin vertex", m.name)
             stress = force_of[m.kind] / max(total, params.force_area_min_mm2)   # mN/mm²
             if params.muscle_bulge > 0 and len(fld.index) and m.kind == "linear":
-                far = 1e5
                 fld = MuscleField(fld.name, fld.kind, np.r_[fld.index, fld.index],
                                   np.r_[fld.weight, params.muscle_bulge * fld.weight],
-                                  np.r_[fld.pull, x0[fld.index] + far * nrm[fld.index]])
+                                  np.r_[fld.pull, x0[fld.index] + _FAR_MM * nrm[fld.index]])
             self._add_control(m.name, fld, stress)
             for part, w in self._parts(m, fld, x0).items():
                 self._add_control(f"{m.name}:{part}", MuscleField(
@@ -894,7 +895,7 @@ class Animator:
             self._margin_coef = np.concatenate([c for _, c in st])
         else:
             self._margin_verts, self._margin_coef = np.zeros((0, 3), np.int64), np.zeros((0, 3, 3))
-        for name, fld, stress, force in self._fissure_controls(adj, lms):
+        for name, fld, stress, force in self._fissure_controls(adj, nrm, lms):
             self._add_control(name, fld, stress, force)
         if self._jaw is not None:
             self.controls += [JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT]
@@ -956,10 +957,7 @@ class Animator:
             return {"medial": 1.0 - lat, "lateral": lat}
         if isinstance(m, SphincterMuscle):
             rel = x0[fld.index] - m.centre
-            nrm = m.normal
-            au = m.axis_u - (m.axis_u @ nrm) * nrm
-            au /= np.linalg.norm(au)
-            av = np.cross(nrm, au)
+            au, av, _ = m.frame()
             rho = np.sqrt((rel @ au / m.semi_u_mm) ** 2 + (rel @ av / m.semi_v_mm) ** 2)
             inner = 1.0 - _smoothstep((rho - 0.35) / 0.3)
             return {"inner": inner, "outer": 1.0 - inner}
@@ -975,7 +973,7 @@ class Animator:
             return None
         return proto.landmarks if len(proto.skin.vertices) == self.n_vertices else None
 
-    def _fissure_controls(self, adj: sp.spmatrix,
+    def _fissure_controls(self, adj: sp.spmatrix, nrm: np.ndarray,
                           landmarks: Mapping[str, int] | None = None) -> list[tuple[str, MuscleField, float]]:
         """Controls that act on the lip and eyelid margins, as fields of a constant-direction pull.
 
@@ -1002,9 +1000,9 @@ class Animator:
         Each pulls with a fixed direction per vertex (a pull point far along it), over the lid
         (within ``lid_rings`` edge hops of its margin, weight falling linearly) or the lips (the
         inner ring of orbicularis oris). The margin contact stops what the pull closes.
+        ``adj`` is the skin's vertex adjacency, ``nrm`` its unit rest vertex normals (V, 3).
         """
         p = self.params
-        far = 1e5   # mm: a pull point this far away gives a constant direction
         out = []
         x0 = self.rest
 
@@ -1020,10 +1018,9 @@ class Animator:
                 idx, w, dirs, f = np.r_[idx, extra[0]], np.r_[w, np.ones(len(extra[0]))], np.r_[dirs, extra[1]], \
                     np.r_[f, extra[2]]
             dirs = dirs / np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-12)
-            return name, MuscleField(name, "sphincter", idx, w, x0[idx] + far * dirs), stress, f
+            return name, MuscleField(name, "sphincter", idx, w, x0[idx] + _FAR_MM * dirs), stress, f
 
         fwd = self._jaw["fwd"] if self._jaw is not None else None
-        nrm = vertex_normals(x0, self.faces)
         eye_centres = [fs.centre for k, fs in self.fissures.items() if k.startswith("eye")]
         mid = np.mean(eye_centres, axis=0) if eye_centres else None
         for key, fs in self.fissures.items():
@@ -1144,10 +1141,7 @@ class Animator:
         ICT-FaceKit's cheekSquint, ``benchmarks/results_animation.md``).
         """
         x0 = self.rest
-        nrm = m.normal
-        au = m.axis_u - (m.axis_u @ nrm) * nrm
-        au /= np.linalg.norm(au)
-        av = np.cross(nrm, au)
+        au, av, nrm = m.frame()
         if av @ up < 0:
             av = -av
         rel = x0 - m.centre
@@ -1515,10 +1509,7 @@ class Animator:
     def _volume_terms_at(self, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
         vol, g = self._volumes(x, target, gradient=True)
         g /= self._vol0[:, None, None]
-        k = len(vol)
-        cols = (3 * self._vol_verts[:, :, None] + np.arange(3)).reshape(k, 9)
-        gs = sp.csr_matrix((g.reshape(k, 9).ravel(), cols.ravel(), np.arange(0, 9 * k + 1, 9)),
-                           shape=(k, 3 * self.n_vertices))
+        gs = sp.csr_matrix((g.reshape(-1), self._vol_cols, self._vol_indptr), shape=(len(vol), 3 * self.n_vertices))
         return 1.0 - vol / self._vol0, gs
 
     def layer_volumes(self, vertices: np.ndarray, activations: Mapping[str, float] | np.ndarray | None = None
@@ -1602,12 +1593,10 @@ class Animator:
         grad : (K, 3, 3) float64, 1/mm
             ``∂s/∂x`` of the three corners.
         """
-        f = self.faces
-        a, b, c = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
         s = self._signed_area_ratio(x)
         fi = np.flatnonzero(s < self.params.area_min)
         n0 = self._fn0[fi]
-        a, b, c = a[fi], b[fi], c[fi]
+        a, b, c = (x[self.faces[fi, i]] for i in range(3))
         k = (0.5 / np.maximum(self._fa0[fi], 1e-12))[:, None]
         g = np.stack([k * np.cross(n0, c - b), k * np.cross(n0, a - c), k * np.cross(n0, b - a)], axis=1)
         return fi, self.params.area_min - s[fi], g
