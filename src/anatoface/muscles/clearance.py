@@ -497,11 +497,6 @@ class _Smoother:
         return spla.factorized(m.tocsc())
 
 
-def _smoother(skull_faces: np.ndarray, nv: int, weights: np.ndarray, params: ClearanceParams):
-    """Factorised ``W + λ L + μ I`` of the skull's edge graph (uniform Laplacian): one matrix."""
-    return _Smoother(skull_faces, nv, params)(weights)
-
-
 def _needs(st: _State, k: np.ndarray, kf: np.ndarray, c_v: np.ndarray, margin: float
            ) -> tuple[np.ndarray, np.ndarray, int, int]:
     """Displacement each skull vertex still needs (S, 3), which need one, and the counts of short
