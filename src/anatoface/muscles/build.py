@@ -48,7 +48,15 @@ from scipy.spatial import cKDTree
 from ..errors import InputError
 from ..mesh import MeshClosestPoint, vertex_normals
 from ..mesh.ray import MeshRayCaster
-from .types import Fibre, LinearMuscle, MuscleSet, SheetMuscle, SkinAnchor, SphincterMuscle, behaviour_fields
+from .types import (
+    Fibre,
+    LinearMuscle,
+    MuscleSet,
+    SheetMuscle,
+    SkinAnchor,
+    SphincterMuscle,
+    behaviour_fields,
+)
 
 log = logging.getLogger(__name__)
 
