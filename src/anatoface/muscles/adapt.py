@@ -69,6 +69,7 @@ from .clearance import (
     ClearanceParams,
     SkullCheck,
     _near_skin,
+    _Skin,
     enforce_clearance,
     failing_rays,
     outward_face_normals,
@@ -593,7 +594,7 @@ def skull_outside_skin(skull_vertices: np.ndarray, skin_vertices: np.ndarray, fa
     k = _points(skull_vertices, "skull_vertices")
     s = _points(skin_vertices, "skin_vertices")
     f = _faces(faces, len(s))
-    idx, sd, _, _, near = _near_skin(k, s, f, max(clearance_mm, 0.0))
+    idx, sd, _, _, near = _near_skin(k, _Skin(s, f), max(clearance_mm, 0.0))
     out = np.zeros(len(k), dtype=bool)
     out[idx[(~near) & (sd > -clearance_mm)]] = True
     return out

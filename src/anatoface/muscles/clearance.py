@@ -48,6 +48,7 @@ rounds stop and the one with the fewest failures is returned; its check says wha
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -196,17 +197,43 @@ _INSIDE_MM = 10.0
 
 
 class _Skin:
-    """The skin's vertex tree, ray caster, normals and boundary, built once per skin."""
+    """One skin's vertex normals, vertex tree and boundary (eye, mouth, neck) tree, built once; its
+    face normals, ray caster, triangle radii and exact closest-point search, built when first used.
+
+    The rays of :func:`check_skull` and the closest points of :func:`_near_skin` share it.
+    """
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, boneless: np.ndarray | None = None) -> None:
         self.v, self.f = vertices, faces
         self.boneless = np.zeros(len(vertices), dtype=bool) if boneless is None else boneless
         self.vn = vertex_normals(vertices, faces)
-        self.fn = face_normals(vertices, faces)
         self.tree = cKDTree(vertices)
-        self.rays = MeshRayCaster(vertices, faces)
         bnd = boundary_vertices(faces, len(vertices))
         self.boundary = cKDTree(vertices[bnd]) if bnd.any() else None
+
+    @functools.cached_property
+    def fn(self) -> np.ndarray:
+        """(F, 3) unit face normals."""
+        return face_normals(self.v, self.f)
+
+    @functools.cached_property
+    def rays(self) -> MeshRayCaster:
+        return MeshRayCaster(self.v, self.f)
+
+    @functools.cached_property
+    def vrad(self) -> np.ndarray:
+        """(V,) largest radius (centroid to corner) of the triangles around each vertex."""
+        tri = self.v[self.f]
+        rad = np.linalg.norm(tri - tri.mean(axis=1)[:, None], axis=2).max(axis=1)
+        out = np.zeros(len(self.v))
+        np.maximum.at(out, self.f.ravel(), np.repeat(rad, 3))
+        return out
+
+    @functools.cached_property
+    def search(self) -> MeshClosestPoint:
+        """Exact closest points; MeshClosestPoint subdivides the few stretched triangles of a fit so
+        they do not widen every point's search."""
+        return MeshClosestPoint(self.v, self.f)
 
     def near_opening(self, points: np.ndarray) -> np.ndarray:
         """(N,) bool: points within :data:`OPENING_MM` of a boundary vertex."""
@@ -527,37 +554,14 @@ def _needs(st: _State, k: np.ndarray, kf: np.ndarray, c_v: np.ndarray, margin: f
     return need, want, int(short.sum()), int(bad.sum())
 
 
-class _SkinIndex:
-    """What :func:`_near_skin` needs of one skin, built once and shared by its calls.
-
-    Vertex normals, the largest radius of the triangles around each vertex, a tree of the
-    vertices, one of the boundary (eye, mouth, neck) vertices and the exact
-    :class:`anatoface.mesh.closest.MeshClosestPoint` search.
-    """
-
-    def __init__(self, skin_vertices: np.ndarray, faces: np.ndarray) -> None:
-        tri = skin_vertices[faces]
-        rad = np.linalg.norm(tri - tri.mean(axis=1)[:, None], axis=2).max(axis=1)
-        self.vrad = np.zeros(len(skin_vertices))
-        np.maximum.at(self.vrad, faces.ravel(), np.repeat(rad, 3))
-        self.vn = vertex_normals(skin_vertices, faces)
-        self.tree = cKDTree(skin_vertices)
-        bnd = boundary_vertices(faces, len(skin_vertices))
-        self.boundary_tree = cKDTree(skin_vertices[bnd]) if bnd.any() else None
-        # exact closest points; MeshClosestPoint subdivides the few stretched triangles of a
-        # fit so they do not widen every point's search
-        self.search = MeshClosestPoint(skin_vertices, faces)
-
-
-def _near_skin(points: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float,
-               index: _SkinIndex | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _near_skin(points: np.ndarray, skin: _Skin, clearance: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Exact closest skin points of the points that may be within ``clearance`` of the skin or outside it.
 
     Candidates are found cheaply from the nearest skin *vertex* (distance within
     ``clearance`` plus twice the largest radius of the triangles around it, or on
     the outer side of its normal); only those get an exact closest-point search
-    (:class:`anatoface.mesh.closest.MeshClosestPoint`). Pass an ``index`` built on the same
-    skin to reuse it across calls.
+    (:class:`anatoface.mesh.closest.MeshClosestPoint`).
 
     Returns
     -------
@@ -567,41 +571,37 @@ def _near_skin(points: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray,
         Signed distance, negative inside the skin (by the interpolated vertex normal).
     closest, normal : (M, 3) float64
     near_opening : (M,) bool
-        The closest point lies within 4 mm of a skin boundary (eye, mouth, neck),
+        The closest point lies within :data:`OPENING_MM` of a skin boundary (eye, mouth, neck),
         where the normal side test is not reliable.
     """
-    ix = index if index is not None else _SkinIndex(skin_vertices, faces)
-    d_nn, i_nn = ix.tree.query(points, workers=-1)
-    outer = np.einsum("ij,ij->i", points - skin_vertices[i_nn], ix.vn[i_nn]) > 0
-    cand = np.where(outer | (d_nn <= clearance + 2.0 * ix.vrad[i_nn]))[0]
+    d_nn, i_nn = skin.tree.query(points, workers=-1)
+    outer = np.einsum("ij,ij->i", points - skin.v[i_nn], skin.vn[i_nn]) > 0
+    cand = np.where(outer | (d_nn <= clearance + 2.0 * skin.vrad[i_nn]))[0]
     empty = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool))
     if len(cand) == 0:
         return empty
     p = points[cand]
-    q, d, fi, w = ix.search.query(p)
-    n = np.einsum("nk,nkj->nj", w, ix.vn[faces[fi]])
+    q, d, fi, w = skin.search.query(p)
+    n = np.einsum("nk,nkj->nj", w, skin.vn[skin.f[fi]])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
     sd = np.where(np.einsum("nj,nj->n", p - q, n) >= 0, d, -d)
-    near_open = np.zeros(len(p), dtype=bool)
-    if ix.boundary_tree is not None:
-        near_open = ix.boundary_tree.query(q, workers=-1)[0] < OPENING_MM
-    return cand, sd, q, n, near_open
+    return cand, sd, q, n, skin.near_opening(q)
 
 
 def _push_outside_in(skull: np.ndarray, skin_vertices: np.ndarray, faces: np.ndarray, clearance: float,
-                     *, rounds: int = 8) -> tuple[np.ndarray, int]:
+                     *, rounds: int = 8, skin: _Skin | None = None) -> tuple[np.ndarray, int]:
     """Skull vertices outside the skin put ``clearance`` (mm) under their closest skin point.
 
     Vertices whose closest point lies next to an opening (eyes, mouth, neck) are left, as
     :func:`anatoface.muscles.adapt.skull_outside_skin` leaves them. A few rounds settle vertices in narrow places, where
     one push brings a vertex near another part of the skin. Returns the skull and the number of
-    pushes.
+    pushes. ``skin``: the :class:`_Skin` of these skin vertices and faces, if one is built.
     """
-    index = _SkinIndex(skin_vertices, faces)
+    skin = _Skin(skin_vertices, faces) if skin is None else skin
     active = np.arange(len(skull))  # the skin is fixed: only moved vertices can change status
     total = 0
     for _ in range(rounds):
-        sub, sd, q, n, near = _near_skin(skull[active], skin_vertices, faces, clearance, index)
+        sub, sd, q, n, near = _near_skin(skull[active], skin, clearance)
         idx = active[sub]
         bad = (~near) & (sd > 0.0)
         if not bad.any():
@@ -702,7 +702,7 @@ def enforce_clearance(skull_vertices: np.ndarray, skull_faces: np.ndarray, skin_
     _, k, st = best
     check = st.summary(k, kf, ref, report_scale, params)
     if check.outside:  # a fitted skin folded round the bone: no smooth field clears it
-        k, moved = _push_outside_in(k, skin.v, skin.f, float(c_v.max()))
+        k, moved = _push_outside_in(k, skin.v, skin.f, float(c_v.max()), skin=skin)
         if moved:
             check = _State(k, kf, skin, skip, params.max_ray_mm).summary(k, kf, ref, report_scale, params)
     return k, check
