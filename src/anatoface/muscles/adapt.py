@@ -545,22 +545,13 @@ def _adapt_skull_checked(proto_skull_vertices: np.ndarray, proto_skin_vertices: 
             keep[j] = False
 
     warp = fit_warp(src[keep], dst[keep], kernel="biharmonic", regularization=params.regularization, affine=True)
-    if skip_skin is None:
-        skip_skin = failing_rays(k0, kf, s0, f, params=ClearanceParams(min_clearance_mm=params.clearance_mm))
-    return _clear_skull(warp(k0), kf, s1, f, k0, skip_skin, boneless_skin, scale, params)
-
-
-def _clear_skull(k1: np.ndarray, kf: np.ndarray, s1: np.ndarray, f: np.ndarray, k0: np.ndarray,
-                 skip_skin: np.ndarray | None, boneless_skin: np.ndarray | None, scale: float,
-                 params: AdaptParams) -> tuple[np.ndarray, SkullCheck]:
-    """The warped skull moved to its clearance, and its check (stretch against the prototype ``k0``).
-
-    :func:`~anatoface.muscles.clearance.enforce_clearance`: the smooth correction, then the
-    vertices it leaves outside the skin put under their closest skin point.
-    """
     cp = ClearanceParams(min_clearance_mm=params.clearance_mm)
-    return enforce_clearance(k1, kf, s1, f, reference_vertices=k0, skip_skin=skip_skin, boneless_skin=boneless_skin,
-                             report_scale=scale, params=cp)
+    if skip_skin is None:
+        skip_skin = failing_rays(k0, kf, s0, f, params=cp)
+    # the smooth correction, then the vertices it leaves outside the skin put under their closest
+    # skin point; checked with the stretch against the prototype skull
+    return enforce_clearance(warp(k0), kf, s1, f, reference_vertices=k0, skip_skin=skip_skin,
+                             boneless_skin=boneless_skin, report_scale=scale, params=cp)
 
 
 def _vertex_faces(faces: np.ndarray, nv: int) -> np.ndarray:
