@@ -680,9 +680,10 @@ def enforce_clearance(skull_vertices: np.ndarray, skull_faces: np.ndarray, skin_
         log.debug("clearance round: %d vertices short, %d rays short or leaving", n_short, n_rays)
         # two rounds without fewer failures: a pocket of the skin (a fitted ear canal wrapped round the
         # bone) that no push along its normals clears; stop there and keep the round that failed least
-        stalled = 0 if best is None or n_short + n_rays < best[0] else stalled + 1
         if best is None or n_short + n_rays < best[0]:
-            best = (n_short + n_rays, k, st)
+            best, stalled = (n_short + n_rays, k, st), 0
+        else:
+            stalled += 1
         if not want.any() or stalled >= 2 or r == params.rounds:
             break
         targets += int(want.sum())
