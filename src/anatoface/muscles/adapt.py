@@ -68,6 +68,7 @@ from ..mesh.warp import fit_warp
 from .clearance import (
     ClearanceParams,
     SkullCheck,
+    _mask,
     _near_skin,
     _Skin,
     enforce_clearance,
@@ -426,11 +427,7 @@ def skull_control_points(proto_skull_vertices: np.ndarray, skull_faces: np.ndarr
     near_bnd[bnd] = True
     a = adjacency(faces, len(proto_skin_vertices))
     near_bnd |= (a @ near_bnd.astype(float)) > 0
-    skip = np.zeros(len(proto_skin_vertices), dtype=bool)
-    if exclude_skin is not None:
-        skip = np.asarray(exclude_skin, dtype=bool)
-        if skip.shape != (len(proto_skin_vertices),):
-            raise InputError(f"`exclude_skin` should have shape ({len(proto_skin_vertices)},), shape is {skip.shape}")
+    skip = _mask(exclude_skin, len(proto_skin_vertices), "exclude_skin")
     cand = np.where(~(near_bnd | skip))[0]
     cand = cand[_thin(proto_skin_vertices[cand], params.skin_spacing_mm)]
     hit, t, fh, wh = MeshRayCaster(proto_skull_vertices, skull_faces).cast(
