@@ -515,7 +515,7 @@ class _Smoother:
                 else:
                     self._qd = _qdldl.Solver(upper, upper=True)
                     self._pattern = (upper.indptr.copy(), upper.indices.copy())
-            except Exception as exc:  # a zero pivot in floating point: SuperLU, as before
+            except Exception as exc:  # a zero pivot in floating point: SuperLU below
                 log.debug("qdldl failed on the skull smoother (%s); using SuperLU", exc)
                 self._qd = None
             else:
