@@ -218,17 +218,18 @@ def ibug68_contour_points(points, *, contours: dict[str, tuple[int, ...]] | None
 
 
 @functools.lru_cache(maxsize=1)
-def _cached_paths(key: str | None) -> dict[str, np.ndarray]:
+def _cached_paths(location: str | None) -> dict[str, np.ndarray]:
+    """The prototype's contour paths; ``location`` (the asset mirror) only keys the memory cache."""
     skin = load_skin()
     names = tuple(IBUG68_CONTOURS)
-    key = (array_bytes(skin.vertices, skin.faces), code_bytes("anatoface.prototype", "ibug68.py"),
-           json.dumps(_raw()).encode(), code_bytes("anatoface.mesh", "topology.py"))
+    disk_key = (array_bytes(skin.vertices, skin.faces), code_bytes("anatoface.prototype", "ibug68.py"),
+                json.dumps(_raw()).encode(), code_bytes("anatoface.mesh", "topology.py"))
 
     def build() -> dict[str, np.ndarray]:
         paths = contour_polylines(skin.vertices, skin.faces)
         return {f"c{i}": paths[n] for i, n in enumerate(names)}
 
-    z = cached_arrays("ibug68-paths", key, build)  # (Dijkstra from every point: 0.3 s)
+    z = cached_arrays("ibug68-paths", disk_key, build)  # (Dijkstra from every point: 0.3 s)
     return {n: z[f"c{i}"] for i, n in enumerate(names)}
 
 
