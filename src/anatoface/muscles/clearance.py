@@ -43,7 +43,9 @@ skull's edge graph (a sparse SPD solve): the field decays smoothly around the ta
 crumples the mesh and stretches its triangles). Targets accumulate over
 the rounds, so a vertex once pushed stays pushed. Where the failures stop falling for two rounds
 (a pocket of skin wrapped round the bone, such as a fitted ear canal pulled out of the head), the
-rounds stop and the one with the fewest failures is returned; its check says what is left.
+rounds stop and the one with the fewest failures is kept. Skull vertices it still leaves outside
+the skin (a fitted skin folded round the bone) are then put the largest clearance under their
+closest skin point; the check of the result says what is left.
 """
 
 from __future__ import annotations
