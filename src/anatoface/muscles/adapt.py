@@ -68,7 +68,9 @@ from ..mesh.warp import fit_warp
 from .clearance import (
     ClearanceParams,
     SkullCheck,
+    _mask,
     _near_skin,
+    _Skin,
     enforce_clearance,
     failing_rays,
     outward_face_normals,
@@ -425,11 +427,7 @@ def skull_control_points(proto_skull_vertices: np.ndarray, skull_faces: np.ndarr
     near_bnd[bnd] = True
     a = adjacency(faces, len(proto_skin_vertices))
     near_bnd |= (a @ near_bnd.astype(float)) > 0
-    skip = np.zeros(len(proto_skin_vertices), dtype=bool)
-    if exclude_skin is not None:
-        skip = np.asarray(exclude_skin, dtype=bool)
-        if skip.shape != (len(proto_skin_vertices),):
-            raise InputError(f"`exclude_skin` should have shape ({len(proto_skin_vertices)},), shape is {skip.shape}")
+    skip = _mask(exclude_skin, len(proto_skin_vertices), "exclude_skin")
     cand = np.where(~(near_bnd | skip))[0]
     cand = cand[_thin(proto_skin_vertices[cand], params.skin_spacing_mm)]
     hit, t, fh, wh = MeshRayCaster(proto_skull_vertices, skull_faces).cast(
@@ -544,22 +542,13 @@ def _adapt_skull_checked(proto_skull_vertices: np.ndarray, proto_skin_vertices: 
             keep[j] = False
 
     warp = fit_warp(src[keep], dst[keep], kernel="biharmonic", regularization=params.regularization, affine=True)
-    if skip_skin is None:
-        skip_skin = failing_rays(k0, kf, s0, f, params=ClearanceParams(min_clearance_mm=params.clearance_mm))
-    return _clear_skull(warp(k0), kf, s1, f, k0, skip_skin, boneless_skin, scale, params)
-
-
-def _clear_skull(k1: np.ndarray, kf: np.ndarray, s1: np.ndarray, f: np.ndarray, k0: np.ndarray,
-                 skip_skin: np.ndarray | None, boneless_skin: np.ndarray | None, scale: float,
-                 params: AdaptParams) -> tuple[np.ndarray, SkullCheck]:
-    """The warped skull moved to its clearance, and its check (stretch against the prototype ``k0``).
-
-    :func:`~anatoface.muscles.clearance.enforce_clearance`: the smooth correction, then the
-    vertices it leaves outside the skin put under their closest skin point.
-    """
     cp = ClearanceParams(min_clearance_mm=params.clearance_mm)
-    return enforce_clearance(k1, kf, s1, f, reference_vertices=k0, skip_skin=skip_skin, boneless_skin=boneless_skin,
-                             report_scale=scale, params=cp)
+    if skip_skin is None:
+        skip_skin = failing_rays(k0, kf, s0, f, params=cp)
+    # the smooth correction, then the vertices it leaves outside the skin put under their closest
+    # skin point; checked with the stretch against the prototype skull
+    return enforce_clearance(warp(k0), kf, s1, f, reference_vertices=k0, skip_skin=skip_skin,
+                             boneless_skin=boneless_skin, report_scale=scale, params=cp)
 
 
 def _vertex_faces(faces: np.ndarray, nv: int) -> np.ndarray:
@@ -593,7 +582,7 @@ def skull_outside_skin(skull_vertices: np.ndarray, skin_vertices: np.ndarray, fa
     k = _points(skull_vertices, "skull_vertices")
     s = _points(skin_vertices, "skin_vertices")
     f = _faces(faces, len(s))
-    idx, sd, _, _, near = _near_skin(k, s, f, max(clearance_mm, 0.0))
+    idx, sd, _, _, near = _near_skin(k, _Skin(s, f), max(clearance_mm, 0.0))
     out = np.zeros(len(k), dtype=bool)
     out[idx[(~near) & (sd > -clearance_mm)]] = True
     return out
