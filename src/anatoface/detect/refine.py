@@ -34,12 +34,44 @@ from .raster import Buffers, rasterize
 from .shade import cavity
 
 
-def _window(vertices: np.ndarray, faces: np.ndarray, cam: Camera) -> tuple[np.ndarray, Buffers]:
-    """The faces whose projection meets the camera's small image, and their render (the rest cannot be seen)."""
+def _point(point: np.ndarray) -> np.ndarray:
+    """``point`` as a finite (3,) float64 array (:class:`InputError` otherwise)."""
+    p = np.asarray(point, dtype=np.float64)
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise InputError(f"`point` should be a finite (3,) point, got {np.asarray(point).tolist()}")
+    return p
+
+
+def _positive(**values: float) -> None:
+    """:class:`InputError` for the first of ``values`` that is not finite and > 0."""
+    for name, val in values.items():
+        if not (np.isfinite(val) and val > 0):
+            raise InputError(f"`{name}` should be > 0, got {val!r}")
+
+
+def _view(vertices: np.ndarray, faces: np.ndarray, p: np.ndarray, rotation: np.ndarray, half_mm: float,
+          pixels_per_mm: float) -> tuple[int, np.ndarray, Buffers]:
+    """The search render around ``p``: its size (pixels, at least ``2 half_mm`` across), the faces whose
+    projection meets it (the rest cannot be seen) and its buffers."""
+    size = max(16, int(np.ceil(2.0 * half_mm * pixels_per_mm)) + 2)
+    cam = Camera(rotation, p, pixels_per_mm, size)
+    faces = np.asarray(faces, dtype=np.int64)
     uv = cam.project(vertices)[0][faces]                                   # (F, 3, 2)
     lo, hi = uv.min(axis=1), uv.max(axis=1)
     f = faces[(hi >= 0).all(axis=1) & (lo <= cam.size).all(axis=1)]
-    return f, rasterize(vertices, f, cam)
+    return size, f, rasterize(vertices, f, cam)
+
+
+def _disc_r2(size: int, pixels_per_mm: float) -> np.ndarray:
+    """(size, size) squared distance (mm^2) of each pixel's centre from the image centre."""
+    jj, ii = np.indices((size, size))
+    return ((ii + 0.5 - size / 2.0) ** 2 + (jj + 0.5 - size / 2.0) ** 2) / pixels_per_mm ** 2
+
+
+def _lifted(u: float, v: float, buf: Buffers, vertices: np.ndarray, faces: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The surface point under pixel coordinates ``(u, v)``; ``p`` itself where there is none."""
+    q = lift_points(np.array([[u, v]]), buf, vertices, faces).points[0]
+    return q if np.isfinite(q).all() else p.copy()
 
 
 def refine_to_pit(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotation: np.ndarray, *,
@@ -73,26 +105,17 @@ def refine_to_pit(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, ro
     InputError
         A non-finite point, a non-positive radius, sigma or resolution.
     """
-    p = np.asarray(point, dtype=np.float64)
-    if p.shape != (3,) or not np.isfinite(p).all():
-        raise InputError(f"`point` should be a finite (3,) point, got {np.asarray(point).tolist()}")
-    for name, val in (("radius_mm", radius_mm), ("sigma_mm", sigma_mm), ("pixels_per_mm", pixels_per_mm)):
-        if not (np.isfinite(val) and val > 0):
-            raise InputError(f"`{name}` should be > 0, got {val!r}")
-    size = max(16, int(np.ceil(2.0 * (radius_mm + 3.0 * sigma_mm) * pixels_per_mm)) + 2)
-    cam = Camera(rotation, p, pixels_per_mm, size)
-    faces, buf = _window(vertices, np.asarray(faces, dtype=np.int64), cam)
-    c = cavity(buf, sigma_mm)
-    jj, ii = np.indices(c.shape)
-    r2 = ((ii + 0.5 - size / 2.0) ** 2 + (jj + 0.5 - size / 2.0) ** 2) / pixels_per_mm ** 2
-    score = np.where(buf.mask & (r2 <= radius_mm ** 2), c * np.exp(-r2 / (2.0 * radius_mm ** 2)), -np.inf)
+    p = _point(point)
+    _positive(radius_mm=radius_mm, sigma_mm=sigma_mm, pixels_per_mm=pixels_per_mm)
+    size, faces, buf = _view(vertices, faces, p, rotation, radius_mm + 3.0 * sigma_mm, pixels_per_mm)
+    r2 = _disc_r2(size, pixels_per_mm)
+    score = np.where(buf.mask & (r2 <= radius_mm ** 2), cavity(buf, sigma_mm) * np.exp(-r2 / (2.0 * radius_mm ** 2)),
+                     -np.inf)
     best = int(np.argmax(score))
     if not score.flat[best] > 0:
         return p.copy()
     j, i = divmod(best, size)
-    lifted = lift_points(np.array([[i + 0.5, j + 0.5]]), buf, vertices, faces)
-    q = lifted.points[0]
-    return q if np.isfinite(q).all() else p.copy()
+    return _lifted(i + 0.5, j + 0.5, buf, vertices, faces, p)
 
 
 def refine_to_tip(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotation: np.ndarray, *,
@@ -134,24 +157,15 @@ def refine_to_tip(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, ro
     >>> np.round(refine_to_tip(v, f, np.array([-1.0, 1.0, 0.0]), np.eye(3), radius_mm=4.0)[:2]).tolist()
     [1.0, -1.0]
     """
-    p = np.asarray(point, dtype=np.float64)
-    if p.shape != (3,) or not np.isfinite(p).all():
-        raise InputError(f"`point` should be a finite (3,) point, got {np.asarray(point).tolist()}")
-    for name, val in (("radius_mm", radius_mm), ("pixels_per_mm", pixels_per_mm)):
-        if not (np.isfinite(val) and val > 0):
-            raise InputError(f"`{name}` should be > 0, got {val!r}")
-    size = max(16, int(np.ceil(2.0 * radius_mm * pixels_per_mm)) + 2)
-    cam = Camera(rotation, p, pixels_per_mm, size)
-    faces, buf = _window(vertices, np.asarray(faces, dtype=np.int64), cam)
-    jj, ii = np.indices((size, size))
-    r2 = ((ii + 0.5 - size / 2.0) ** 2 + (jj + 0.5 - size / 2.0) ** 2) / pixels_per_mm ** 2
-    score = np.where(buf.mask & (r2 <= radius_mm ** 2), buf.depth, -np.inf)
+    p = _point(point)
+    _positive(radius_mm=radius_mm, pixels_per_mm=pixels_per_mm)
+    size, faces, buf = _view(vertices, faces, p, rotation, radius_mm, pixels_per_mm)
+    score = np.where(buf.mask & (_disc_r2(size, pixels_per_mm) <= radius_mm ** 2), buf.depth, -np.inf)
     best = int(np.argmax(score))
     if not np.isfinite(score.flat[best]):
         return p.copy()
     j, i = divmod(best, size)
-    q = lift_points(np.array([[i + 0.5, j + 0.5]]), buf, vertices, faces).points[0]
-    return q if np.isfinite(q).all() else p.copy()
+    return _lifted(i + 0.5, j + 0.5, buf, vertices, faces, p)
 
 
 def crease_end(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotation: np.ndarray, side: int, *,
@@ -199,20 +213,13 @@ def crease_end(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotat
     >>> bool(5.0 < crease_end(v, f, np.array([2.0, 0.5, 0.0]), np.eye(3), 1)[0] < 6.5)
     True
     """
-    p = np.asarray(point, dtype=np.float64)
-    if p.shape != (3,) or not np.isfinite(p).all():
-        raise InputError(f"`point` should be a finite (3,) point, got {np.asarray(point).tolist()}")
+    p = _point(point)
     if side not in (-1, 1):
         raise InputError(f"`side` should be -1 or 1, got {side!r}")
     if not (0.0 < keep < 1.0):
         raise InputError(f"`keep` should be in (0, 1), got {keep!r}")
-    for name, val in (("reach_mm", reach_mm), ("sigma_mm", sigma_mm), ("band_mm", band_mm),
-                      ("pixels_per_mm", pixels_per_mm)):
-        if not (np.isfinite(val) and val > 0):
-            raise InputError(f"`{name}` should be > 0, got {val!r}")
-    size = max(16, int(np.ceil(2.0 * (reach_mm + 3.0 * sigma_mm) * pixels_per_mm)) + 2)
-    cam = Camera(rotation, p, pixels_per_mm, size)
-    faces, buf = _window(vertices, np.asarray(faces, dtype=np.int64), cam)
+    _positive(reach_mm=reach_mm, sigma_mm=sigma_mm, band_mm=band_mm, pixels_per_mm=pixels_per_mm)
+    size, faces, buf = _view(vertices, faces, p, rotation, reach_mm + 3.0 * sigma_mm, pixels_per_mm)
     c = np.where(buf.mask, cavity(buf, sigma_mm), -np.inf)
     col = row = size // 2
     w, b = max(1, round(2.0 * pixels_per_mm)), max(1, round(band_mm * pixels_per_mm))
@@ -234,5 +241,4 @@ def crease_end(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotat
         if not depth >= keep * start:
             break
         last = (j, k)
-    q = lift_points(np.array([[last[1] + 0.5, last[0] + 0.5]]), buf, vertices, faces).points[0]
-    return q if np.isfinite(q).all() else p.copy()
+    return _lifted(last[1] + 0.5, last[0] + 0.5, buf, vertices, faces, p)
