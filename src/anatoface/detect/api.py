@@ -322,11 +322,11 @@ class _Scene:
         return buf, face_mesh_points(img, max_faces=max_faces, min_confidence=score)
 
 
-@functools.lru_cache(maxsize=1)
-def _prototype_frame_points() -> np.ndarray:
-    """The prototype's :data:`_FRAME_NAMES` positions, mm."""
-    proto = load_prototype()
-    return np.array([proto.skin.vertices[proto.landmarks[n]] for n in _FRAME_NAMES])
+@functools.lru_cache(maxsize=2)
+def _prototype_points(names: tuple[str, ...]) -> np.ndarray:
+    """(len(names), 3) positions of the landmarks ``names`` on the prototype skin, mm (:data:`_FRAME_NAMES`,
+    :data:`_SHAPE_NAMES`)."""
+    return load_prototype().landmark_positions(names)
 
 
 def _on_profile(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, confidence: np.ndarray,
@@ -340,7 +340,7 @@ def _on_profile(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, con
     (:func:`anatoface.detect.profile.profile_landmarks`).
     """
     idx = {n: i for i, n in enumerate(LANDMARK_NAMES)}
-    src = _prototype_frame_points()
+    src = _prototype_points(_FRAME_NAMES)
     dst = named[[idx[n] for n in _FRAME_NAMES]]
     ok = np.isfinite(dst).all(axis=1)
     if ok.sum() < 4:
@@ -393,13 +393,6 @@ def _refine(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, which: 
                 points[k] = crease_end(vertices, faces, points[k], rot, side, reach_mm=crease_mm)
 
 
-@functools.lru_cache(maxsize=1)
-def _prototype_shape() -> np.ndarray:
-    """(len(_SHAPE_NAMES), 3) positions of the shape-check landmarks on the prototype skin, mm."""
-    proto = load_prototype()
-    return np.array([proto.skin.vertices[proto.landmarks[n]] for n in _SHAPE_NAMES])
-
-
 def _reject(points: np.ndarray, forward: np.ndarray, params: DetectParams) -> str | None:
     """Why lifted face-mesh points do not form a face (``None`` when they do).
 
@@ -414,7 +407,7 @@ def _reject(points: np.ndarray, forward: np.ndarray, params: DetectParams) -> st
     if nose < params.min_nose_mm:
         return f"its nose tip is {nose:.0f} mm in front of its eyes (< {params.min_nose_mm:g} mm: not a face's relief)"
     m = mediapipe_map()
-    src = _prototype_shape()
+    src = _prototype_points(_SHAPE_NAMES)
     dst, _ = gather(points, np.ones(len(points)), [m.prototype[n] for n in _SHAPE_NAMES])
     ok = np.isfinite(dst).all(axis=1)
     if ok.sum() < 6:
