@@ -297,17 +297,21 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
     return jobs
 
 
-def _written_in_run(folder: str, run_id: str, fp: str) -> dict | None:
-    """The report of the complete model that batch run ``run_id`` wrote into ``folder`` for fingerprint ``fp``."""
-    if not _has_model(folder):
-        return None
+def _report_meta(folder: str) -> tuple[dict, dict] | None:
+    """A model folder's report.json and its ``meta`` record (None where either is missing or unusable)."""
     try:
         report = load_json(Path(folder) / "report.json")
     except (OSError, ValueError):
         return None
     meta = report.get("meta") if isinstance(report, dict) else None
-    if isinstance(meta, dict) and meta.get("batch_run") == run_id and meta.get("batch_fingerprint") == fp:
-        return report
+    return (report, meta) if isinstance(meta, dict) else None
+
+
+def _written_in_run(folder: str, run_id: str, fp: str) -> dict | None:
+    """The report of the complete model that batch run ``run_id`` wrote into ``folder`` for fingerprint ``fp``."""
+    found = _report_meta(folder) if _has_model(folder) else None
+    if found is not None and found[1].get("batch_run") == run_id and found[1].get("batch_fingerprint") == fp:
+        return found[0]
     return None
 
 
@@ -424,12 +428,8 @@ def read_journal(path: str | Path) -> dict[str, dict]:
 
 def _model_fingerprint(folder: str) -> str | None:
     """The ``batch_fingerprint`` a model folder's report.json records (a scan finished just before a kill)."""
-
-    try:
-        meta = load_json(Path(folder) / "report.json").get("meta") or {}
-    except (OSError, ValueError, AttributeError):
-        return None
-    fp = meta.get("batch_fingerprint") if isinstance(meta, dict) else None
+    found = _report_meta(folder)
+    fp = None if found is None else found[1].get("batch_fingerprint")
     return fp if isinstance(fp, str) else None
 
 
