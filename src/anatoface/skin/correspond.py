@@ -319,6 +319,27 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, params
     return Correspondences(target, w, np.where(np.isfinite(d), d, np.inf), np.where(ok[:, None], nn, 0.0))
 
 
+def onto_tangent_planes(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, params: CorrespondenceParams,
+                        eligible: np.ndarray | None = None) -> None:
+    """Move every vertex that finds the scan (:func:`model_to_scan`) along the scan normal onto its closest
+    point's tangent plane, in place (its place along the surface stays).
+
+    Parameters
+    ----------
+    scan : ScanIndex
+    x : (V, 3) float64, mm
+        Skin positions, modified in place.
+    normals : (V, 3) float64
+        Their unit skin normals.
+    params : CorrespondenceParams
+        As :func:`model_to_scan` (point-to-plane, so that the target lies on the tangent plane).
+    eligible : (V,) bool, optional
+    """
+    corr = model_to_scan(scan, x, normals, params=params, eligible=eligible)
+    on = corr.weight > 0
+    x[on] += np.einsum("ij,ij->i", corr.normal[on], corr.target[on] - x[on])[:, None] * corr.normal[on]
+
+
 def scan_to_model(scan_points: np.ndarray, scan_normals: np.ndarray | None, x: np.ndarray,
                   normals: np.ndarray, *, params: CorrespondenceParams,
                   skip: np.ndarray | None = None) -> Correspondences:

@@ -40,7 +40,7 @@ import scipy.sparse as sp
 from ..errors import FitError, InputError
 from ..params import CorrespondenceParams
 from .asap import local_frames
-from .correspond import ScanIndex, model_to_scan
+from .correspond import ScanIndex, model_to_scan, onto_tangent_planes
 from .model import SkinModel
 from .spd import SpdFactor
 
@@ -225,9 +225,7 @@ def layout(template: SkinModel, x: np.ndarray, scan: ScanIndex | None, *, mode: 
             raise FitError("tangential layout produced non-finite positions", code="NON_CONVERGENCE")
         y = new
     if project and scan is not None and n_it:
-        corr = model_to_scan(scan, y, model.normals(y), params=pairs, eligible=eligible)
-        on = corr.weight > 0
-        y[on] += np.einsum("ij,ij->i", corr.normal[on], corr.target[on] - y[on])[:, None] * corr.normal[on]
+        onto_tangent_planes(scan, y, model.normals(y), params=pairs, eligible=eligible)
     move = y - np.asarray(x, dtype=np.float64)
     m2 = np.einsum("ij,ij->i", move, move)
     return y, LayoutReport(n_it, time.perf_counter() - t0, float(np.sqrt(m2.max(initial=0.0))),

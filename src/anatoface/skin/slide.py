@@ -44,7 +44,7 @@ import scipy.sparse as sp
 
 from ..errors import FitError
 from ..params import CorrespondenceParams
-from .correspond import ScanIndex, model_to_scan
+from .correspond import ScanIndex, model_to_scan, onto_tangent_planes
 from .forces import Features
 from .model import SkinModel
 from .spd import SpdFactor
@@ -213,9 +213,7 @@ def slide(model: SkinModel, x: np.ndarray, scan: ScanIndex, ops: SlideOperators,
             raise FitError("tangential relaxation produced non-finite positions", code="NON_CONVERGENCE")
         y = y + step
     if project and n_it:
-        corr = model_to_scan(scan, y, model.normals(y), params=pairs, eligible=eligible)
-        on = corr.weight > 0
-        y[on] += np.einsum("ij,ij->i", corr.normal[on], corr.target[on] - y[on])[:, None] * corr.normal[on]
+        onto_tangent_planes(scan, y, model.normals(y), params=pairs, eligible=eligible)
     move = y - x
     m2 = np.einsum("ij,ij->i", move, move)
     return y, SlideReport(n_it, time.perf_counter() - t0, float(np.sqrt(m2.max(initial=0.0))),
