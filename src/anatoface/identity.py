@@ -42,7 +42,7 @@ from . import assets
 from .align import Similarity
 from .errors import InputError
 from .mesh import vertex_normals
-from .pairs import CorrespondenceParams, nearest_within
+from .pairs import CorrespondenceParams
 from .prototype.skin import CM_TO_MM, N_IDENTITY_MODES, N_SKIN
 from .skin.correspond import ScanIndex
 
@@ -187,18 +187,12 @@ def fit_identity(rest: np.ndarray, faces: np.ndarray, modes: np.ndarray, T: Simi
     m_lm = al.T @ al / landmark_sigma_mm ** 2
     r_lm = al.T @ bl / landmark_sigma_mm ** 2
     prior = np.eye(k)
-    cos_min = np.cos(np.deg2rad(pairs.max_angle_deg))
     w = np.zeros(k)
     x = base
     residual, matched, rounds = 0.0, sample[:0], 0
     for rounds in range(1, MAX_ROUNDS + 1):
         nm = vertex_normals(x, faces)[sample]
-        d, j = nearest_within(scan.tree, x[sample], pairs)
-        ok = np.isfinite(d)
-        jj = np.where(ok, j, 0)
-        sn = scan.normals_at(jj)  # a point cloud without normals: local PCA, unoriented
-        cos = np.einsum("ij,ij->i", nm, sn)
-        ok &= (cos if scan.oriented else np.abs(cos)) >= cos_min
+        ok, jj, sn = scan.matches(x[sample], nm, pairs)  # a point cloud without normals: local PCA, unoriented
         si, nj = sample[ok], sn[ok]
         ad = np.einsum("kic,ic->ik", a[:, si], nj)  # (n, K): d(n · x)/dw
         bd = np.einsum("ic,ic->i", scan.points[jj[ok]] - base[si], nj)

@@ -17,7 +17,6 @@ import numpy as np
 from .. import identity
 from ..align import Similarity, landmark_warp
 from ..mesh import vertex_normals
-from ..pairs import nearest_within
 from ..params import CorrespondenceParams, FitParams, RestShapeParams
 from ..skin.contours import Contours, prototype_contours
 from ..skin.correspond import ScanIndex
@@ -197,11 +196,9 @@ def affine_displacement(x: np.ndarray, faces: np.ndarray, scan: ScanIndex, lm_id
     nrm0 = vertex_normals(x, faces)[sample]
     lv = x[lm_idx] - centre
     pairs = correspondence.capped(AFFINE_MAX_DISTANCE_MM)
-    cos_min = np.cos(np.radians(correspondence.max_angle_deg))
     matched, res = 0, float("nan")
     for _ in range(AFFINE_ITERATIONS):
-        n, p, vv = _affine_pairs(v @ a.T + b + centre, nrm0 @ np.linalg.inv(a), v, centre, scan, pairs, cos_min,
-                                 correspondence.reject_boundary)
+        n, p, vv = _affine_pairs(v @ a.T + b + centre, nrm0 @ np.linalg.inv(a), v, centre, scan, pairs)
         matched = len(vv)
         if matched < 12:
             a, b = np.full((3, 3), np.nan), np.full(3, np.nan)  # nothing to go by: left out below
@@ -221,23 +218,15 @@ def affine_displacement(x: np.ndarray, faces: np.ndarray, scan: ScanIndex, lm_id
 
 
 def _affine_pairs(y: np.ndarray, n_model: np.ndarray, v: np.ndarray, centre: np.ndarray, scan: ScanIndex,
-                  pairs: CorrespondenceParams, cos_min: float, reject_boundary: bool
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  pairs: CorrespondenceParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The affine ICP's matches: scan normals (M, 3), centred scan points (M, 3), centred skin points (M, 3).
 
     ``y`` (N, 3) mm are the mapped skin points, ``n_model`` (N, 3) their (unnormalised) mapped
-    normals, ``v`` (N, 3) mm the unmapped centred skin points; pairs beyond ``pairs``' distance, at
-    more than the angle whose cosine is ``cos_min``, or (``reject_boundary``) on the scan's border are
-    dropped.
+    normals, ``v`` (N, 3) mm the unmapped centred skin points; pairs beyond ``pairs``' distance or
+    angle (:meth:`ScanIndex.matches`), or (``pairs.reject_boundary``) on the scan's border are dropped.
     """
-    n_model = n_model / np.linalg.norm(n_model, axis=1, keepdims=True)
-    d, j = nearest_within(scan.tree, y, pairs)
-    ok = np.isfinite(d)
-    jj = np.where(ok, j, 0)
-    n = scan.normals_at(jj)
-    cos = np.einsum("ij,ij->i", n, n_model)
-    ok &= (cos if scan.oriented else np.abs(cos)) >= cos_min
-    if scan.boundary is not None and reject_boundary:
+    ok, jj, n = scan.matches(y, n_model / np.linalg.norm(n_model, axis=1, keepdims=True), pairs)
+    if scan.boundary is not None and pairs.reject_boundary:
         ok &= ~scan.boundary[jj]
     return n[ok], scan.points[jj[ok]] - centre, v[ok]
 

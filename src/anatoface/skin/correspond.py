@@ -227,6 +227,23 @@ class ScanIndex:
             out[s:s + 200_000] = vec[:, :, 0]
         return out
 
+    def matches(self, points: np.ndarray, normals: np.ndarray, params: CorrespondenceParams
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The closest scan point of each of ``points`` within ``params``' distance limit
+        (:func:`nearest_within`) whose normal lies within ``params.max_angle_deg`` of ``normals``
+        (unoriented when the scan's normals are).
+
+        Returns ``ok`` (N,) bool, the scan point indices ``jj`` (N,) int64 (0 where none was found)
+        and their normals (N, 3) (:meth:`normals_at`). Hole rims and borders are not rejected here.
+        """
+        d, j = nearest_within(self.tree, points, params)
+        ok = np.isfinite(d)
+        jj = np.where(ok, j, 0)
+        n = self.normals_at(jj)
+        cos = np.einsum("ij,ij->i", n, normals)
+        ok &= (cos if self.oriented else np.abs(cos)) >= np.cos(np.deg2rad(params.max_angle_deg))
+        return ok, jj, n
+
 
 @dataclass(frozen=True, eq=False)
 class Correspondences:
