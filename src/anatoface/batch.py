@@ -335,8 +335,7 @@ def run_job(job: BatchJob, config: dict | None = None, *, run_id: str | None = N
             lm = "detected"
         return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, done_before, landmarks=lm,
                            fingerprint=fp, reused=True)
-    if job.data_dir and not os.environ.get("ANATOFACE_DATA") and Path(job.data_dir).is_dir():
-        os.environ["ANATOFACE_DATA"] = job.data_dir  # the planning machine's mirror, readable here too
+    _use_data_dir(job.data_dir)
     with _collect_warnings() as said:
         try:
             with warnings.catch_warnings():
@@ -356,9 +355,7 @@ def run_job(job: BatchJob, config: dict | None = None, *, run_id: str | None = N
         except AnatofaceError as exc:
             msg = str(exc)
             if exc.code == "ASSET_UNAVAILABLE":
-                msg += (f" (on {socket.gethostname()}: every batch worker needs the base data; set ANATOFACE_DATA "
-                        "in each worker's environment to a copy of the mirror"
-                        + (f", or make {job.data_dir} readable there" if job.data_dir else "") + ")")
+                msg += f" (on {socket.gethostname()}: every batch worker needs the base data; {_data_fix(job.data_dir)})"
             return BatchResult(job.scan, False, exc.code, msg, time.perf_counter() - t0,
                                earlier_output_kept=_has_model(job.output), warnings=tuple(said), landmarks=lm,
                                fingerprint=fp)
@@ -367,6 +364,18 @@ def run_job(job: BatchJob, config: dict | None = None, *, run_id: str | None = N
             return BatchResult(job.scan, False, "INTERNAL", f"{type(exc).__name__}: {exc}",
                                time.perf_counter() - t0, earlier_output_kept=_has_model(job.output),
                                warnings=tuple(said), landmarks=lm, fingerprint=fp)
+
+
+def _use_data_dir(data_dir: str | None) -> None:
+    """On a worker without ``ANATOFACE_DATA``: the planning machine's mirror ``data_dir``, when it is readable here."""
+    if data_dir and not os.environ.get("ANATOFACE_DATA") and Path(data_dir).is_dir():
+        os.environ["ANATOFACE_DATA"] = data_dir
+
+
+def _data_fix(data_dir: str | None) -> str:
+    """What to do about a batch worker without the base data (the messages' fix)."""
+    return ("set ANATOFACE_DATA in each worker's environment to a copy of the mirror"
+            + (f", or make {data_dir} readable there" if data_dir else ""))
 
 
 def _has_model(folder: str) -> bool:
@@ -584,8 +593,7 @@ def _exit_text(code: int | None) -> str:
 
 def _data_problem(data_dir: str | None) -> str | None:
     """On a worker: ``None`` when the base data loads there, else why not (one line)."""
-    if data_dir and not os.environ.get("ANATOFACE_DATA") and Path(data_dir).is_dir():
-        os.environ["ANATOFACE_DATA"] = data_dir  # as run_job does
+    _use_data_dir(data_dir)
     try:
         _ = load_prototype().skull  # skin, landmarks and skull: the assets every reconstruction reads
     except AnatofaceError as exc:
@@ -634,8 +642,7 @@ def check_workers_data(scheduler: str, data_dir: str | None = None, *, timeout_s
     if bad:
         w, why = bad[0]
         raise InputError(f"{len(bad)} of {len(said)} Dask workers cannot load the base data (first: {w}: {why}); "
-                         "every batch worker needs it: set ANATOFACE_DATA in each worker's environment to a copy "
-                         "of the mirror" + (f", or make {data_dir} readable there" if data_dir else ""))
+                         f"every batch worker needs it: {_data_fix(data_dir)}")
     return len(said)
 
 
