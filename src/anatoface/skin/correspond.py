@@ -227,6 +227,23 @@ class ScanIndex:
             out[s:s + 200_000] = vec[:, :, 0]
         return out
 
+    def matches(self, points: np.ndarray, normals: np.ndarray, params: CorrespondenceParams
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The closest scan point of each of ``points`` within ``params``' distance limit
+        (:func:`nearest_within`) whose normal lies within ``params.max_angle_deg`` of ``normals``
+        (unoriented when the scan's normals are).
+
+        Returns ``ok`` (N,) bool, the scan point indices ``jj`` (N,) int64 (0 where none was found)
+        and their normals (N, 3) (:meth:`normals_at`). Hole rims and borders are not rejected here.
+        """
+        d, j = nearest_within(self.tree, points, params)
+        ok = np.isfinite(d)
+        jj = np.where(ok, j, 0)
+        n = self.normals_at(jj)
+        cos = np.einsum("ij,ij->i", n, normals)
+        ok &= (cos if self.oriented else np.abs(cos)) >= np.cos(np.deg2rad(params.max_angle_deg))
+        return ok, jj, n
+
 
 @dataclass(frozen=True, eq=False)
 class Correspondences:
@@ -317,6 +334,27 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, params
     w = np.where(ok, w, 0.0)
     target = np.where(ok[:, None], target, x)
     return Correspondences(target, w, np.where(np.isfinite(d), d, np.inf), np.where(ok[:, None], nn, 0.0))
+
+
+def onto_tangent_planes(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, params: CorrespondenceParams,
+                        eligible: np.ndarray | None = None) -> None:
+    """Move every vertex that finds the scan (:func:`model_to_scan`) along the scan normal onto its closest
+    point's tangent plane, in place (its place along the surface stays).
+
+    Parameters
+    ----------
+    scan : ScanIndex
+    x : (V, 3) float64, mm
+        Skin positions, modified in place.
+    normals : (V, 3) float64
+        Their unit skin normals.
+    params : CorrespondenceParams
+        As :func:`model_to_scan` (point-to-plane, so that the target lies on the tangent plane).
+    eligible : (V,) bool, optional
+    """
+    corr = model_to_scan(scan, x, normals, params=params, eligible=eligible)
+    on = corr.weight > 0
+    x[on] += np.einsum("ij,ij->i", corr.normal[on], corr.target[on] - x[on])[:, None] * corr.normal[on]
 
 
 def scan_to_model(scan_points: np.ndarray, scan_normals: np.ndarray | None, x: np.ndarray,
