@@ -171,9 +171,9 @@ class AnimParams:
         surface). The mimetic muscles lie in the superficial fascia, parallel to the skin, and
         reach their bony origin by wrapping around the curved face, so the force they apply to the
         skin lies in its tangent plane (Kähler, Haber & Seidel 2001 route every fibre along the
-        skin for this reason); a straight line to the origin points deep into the face and drew
-        the skin inward (the lip stretcher moved the lip corner 9 mm backward, ICT-FaceKit's
-        mouthStretch moves it 5 mm sideways). The pull point keeps its distance from the vertex
+        skin for this reason); a straight line to the origin points deep into the face and draws
+        the skin inward (the lip stretcher would pull the lip corner backward where ICT-FaceKit's
+        mouthStretch moves it sideways). The pull point keeps its distance from the vertex
         and its direction is turned into the tangent plane by this share, so it still rotates
         as the skin moves.
     muscle_bulge : float

@@ -508,7 +508,7 @@ class _Smoother:
         """The solve ``rhs (S,) -> (S,)`` of the matrix with these weights ``W`` (S,)."""
         params = self.params
         m = sp.diags(weights + params.decay) + params.smoothing * self.lap
-        if params.decay > 0:  # symmetric positive definite: qdldl's LDLᵀ, half SuperLU's CPU on the skull
+        if params.decay > 0:  # symmetric positive definite: qdldl's LDLᵀ (cheaper than SuperLU's LU; results_speed.md)
             upper = sp.triu(m, format="csc")
             try:
                 if (self._qd is not None and np.array_equal(upper.indptr, self._pattern[0])
