@@ -270,7 +270,7 @@ def test_landmarks_page_with_detected_points(tmp_path):
     page = tmp_path / "james.html"
     res = CliRunner().invoke(app, ["landmarks", str(JAMES / "james.obj"), "--detect", "-o", str(page)])
     assert res.exit_code == 0, res.output
-    assert "23 detected" in res.output
+    assert "23 detected" in " ".join(res.output.split())   # rich wraps the line at long temp paths
     data = json.loads(re.search(r'id="anatoface-data"[^>]*>(.*?)</script>', page.read_text(), re.S).group(1))
     assert len(data["detected"]) == 23 and not data["placed"]
 
