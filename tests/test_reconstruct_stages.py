@@ -73,6 +73,29 @@ def test_a_full_level_weight_of_zero_leaves_the_full_level_to_the_data(prototype
         LandmarkSet(tuple(lm), np.array(list(lm.values())), "detected", full_level_weight=1.5)
 
 
+def test_a_full_level_weight_per_landmark(prototype):
+    """LandmarkSet.full_level_weight per landmark: equal weights fit as the one number does; parsing keeps each
+    landmark's weight with it when a landmark without a position is left out; a wrong length or range refused."""
+    skin = prototype.skin
+    lm = {n: p + [0.0, 1.5, 0.0] for n, p in zip(prototype.landmarks, prototype.landmark_positions(), strict=True)}
+    pts, k = np.array(list(lm.values())), len(lm)
+    fast = ReconstructParams(spring=FitParams(max_iterations=3))
+    one = reconstruct((skin.vertices, skin.faces), LandmarkSet(tuple(lm), pts, "detected", full_level_weight=0.0),
+                      params=fast, adapt_layers=False)
+    per = LandmarkSet(tuple(lm), pts, "detected", full_level_weight=np.zeros(k))
+    np.testing.assert_allclose(reconstruct((skin.vertices, skin.faces), per, params=fast,
+                                           adapt_layers=False).vertices, one.vertices, atol=1e-12)
+    w = np.linspace(0.0, 1.0, k)
+    gap = pts.copy()
+    gap[2] = np.nan
+    parsed = parse_landmarks(LandmarkSet(tuple(lm), gap, "detected", full_level_weight=w), prototype.landmarks)
+    assert parsed.names == tuple(n for i, n in enumerate(lm) if i != 2)
+    np.testing.assert_array_equal(parsed.full_level_weight, np.delete(w, 2))
+    for bad in (np.zeros(k - 1), np.full(k, 1.5), np.full(k, np.nan), "all"):
+        with pytest.raises(InputError, match="full_level_weight"):
+            LandmarkSet(tuple(lm), pts, "detected", full_level_weight=bad)
+
+
 def test_runner_takes_grouped_params_a_landmark_set_and_the_prototype(prototype):
     skin = prototype.skin
     lm = dict(zip(prototype.landmarks, prototype.landmark_positions(), strict=True))

@@ -357,17 +357,30 @@ def test_detected_landmark_set_carries_the_lip_points_and_their_prototype_vertic
 
 
 def test_landmarks_detected_on_shaded_geometry_place_the_layout_only():
-    """On shaded geometry (ADR 024) the detected points go in without contours and with no pull on the full
-    level; on a texture or colours they keep their contours and full weight."""
-    from anatoface.reconstruct.detect import SHADED_FULL_LEVEL_WEIGHT, detected_landmark_set
+    """On shaded geometry (ADR 024, 026) the detected points go in without contours, without the outer eye
+    corners, and with no pull on the full level but for the profile's points and the lip midpoints; on a
+    texture or colours they all keep their contours and full weight."""
+    from anatoface.reconstruct.detect import (
+        SHADED_FULL_LEVEL,
+        SHADED_FULL_LEVEL_WEIGHT,
+        SHADED_LEFT_OUT,
+        detected_landmark_set,
+    )
 
     rng = np.random.default_rng(4)
     ibug = rng.normal(size=(68, 3)) * 20
-    found = {"pronasale": ibug[30], "cheilion_R": ibug[48], "cheilion_L": ibug[54]}
+    found = {"nasion": ibug[27], "exocanthion_R": ibug[36], "pronasale": ibug[30], "cheilion_R": ibug[48],
+             "labiale_superius": ibug[51], "cheilion_L": ibug[54]}
     rec = _record(ibug, np.full(68, 0.8))
+    rec["landmarks"].update({n: {"confidence": 0.7} for n in ("nasion", "exocanthion_R", "labiale_superius")})
     for source in ("texture", "colors"):
         lms = detected_landmark_set(found, {**rec, "source": source})
-        assert lms.contours is not None and lms.full_level_weight == 1.0
+        assert lms.contours is not None and lms.full_level_weight == 1.0 and lms.names[:len(found)] == tuple(found)
     shaded = detected_landmark_set(found, {**rec, "source": "shading"})
-    assert shaded.contours is None and shaded.full_level_weight == SHADED_FULL_LEVEL_WEIGHT == 0.0
-    assert shaded.names == lms.names and np.array_equal(shaded.confidence, lms.confidence)
+    assert shaded.contours is None and "exocanthion_R" in SHADED_LEFT_OUT
+    keep = [i for i, n in enumerate(lms.names) if n != "exocanthion_R"]
+    assert shaded.names == tuple(lms.names[i] for i in keep)
+    np.testing.assert_array_equal(shaded.confidence, lms.confidence[keep])
+    assert SHADED_FULL_LEVEL_WEIGHT == 0.0 and {"nasion", "labiale_superius"} <= set(SHADED_FULL_LEVEL)
+    np.testing.assert_array_equal(shaded.full_level_weight,
+                                  [1.0 if n in ("nasion", "labiale_superius") else 0.0 for n in shaded.names])

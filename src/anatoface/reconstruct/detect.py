@@ -38,8 +38,24 @@ LIP_POINT_WEIGHT = 0.5
 #: texture, no colours), which also carry no contours: rendered relief places the face's layout (the alignment,
 #: the rest shape's warp, the coarse level) but its points can lie millimetres off along the surface, where the
 #: data do not hold them, so on the full level and in its tangential relaxation the scan's surface decides alone
-#: (ADR 024, ``benchmarks/results_detect.md``). Textured and coloured detections keep their full weight
+#: (ADR 024, ``benchmarks/results_detect.md``). Textured and coloured detections keep their full weight, and so
+#: do the shaded :data:`SHADED_FULL_LEVEL`
 SHADED_FULL_LEVEL_WEIGHT = 0.0
+#: landmarks detected on shaded geometry that keep their full pull on the full level (ADR 026): the nasion,
+#: glabella and subnasale, which the detector places on the scan's midsagittal profile by their definitions
+#: (:mod:`anatoface.detect.profile`), points of the surface's own shape rather than of the face mesh's layout;
+#: and the lip midpoints (labiale superius and inferius), on the midline where the lips' relief stands out
+#: most. Over six detector settings each, the fit from detected landmarks came closer to the manual points with
+#: them held on the full level on james with its texture withheld (41 inner points, by 0.05-0.15 mm) and no
+#: farther on DemoFace (``benchmarks/results_detect.md``)
+SHADED_FULL_LEVEL = ("nasion", "glabella", "subnasale", "labiale_superius", "labiale_inferius")
+#: landmarks detected on shaded geometry that the fit leaves out (ADR 026): the outer eye corners. Where the
+#: lids meet laterally the surface has no pit or crease of its own (ADR 021: refined to the pit they moved
+#: away), so on shaded renders the face mesh places them from its learnt layout alone, and the rest shape's
+#: warp, which follows every landmark whatever its confidence, bent the eye region after them: without them
+#: the fit came closer to the manual points on DemoFace (by 0.1-0.15 mm over its five points, its inner eye
+#: corners among them) and no farther on james with its texture withheld, over six detector settings each
+SHADED_LEFT_OUT = ("exocanthion_R", "exocanthion_L")
 
 
 def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTimer
@@ -82,7 +98,10 @@ def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTi
     timer.stop("detect", shown=True)
     if found is None:
         return None, record
-    return detected_landmark_set(found, record), record
+    lms = detected_landmark_set(found, record)
+    for n, entry in record.get("landmarks", {}).items():  # those the policy leaves out are not used
+        entry["used"] = bool(entry.get("used")) and n in lms.names
+    return lms, record
 
 
 def detected_landmark_set(found: dict[str, np.ndarray], record: dict) -> LandmarkSet:
@@ -90,7 +109,8 @@ def detected_landmark_set(found: dict[str, np.ndarray], record: dict) -> Landmar
     :data:`LIP_POINTS` as ``ibug_NN`` point landmarks (weight :data:`LIP_POINT_WEIGHT` times their
     confidence; :func:`with_ibug_landmarks` names their prototype vertices), and
     :func:`detected_contours`. Detected on shaded geometry (``record['source'] == 'shading'``): no
-    contours, and :data:`SHADED_FULL_LEVEL_WEIGHT` on the full level.
+    contours, :data:`SHADED_LEFT_OUT` left out, and :data:`SHADED_FULL_LEVEL_WEIGHT` on the full level
+    but for the :data:`SHADED_FULL_LEVEL` (weight 1).
 
     Parameters
     ----------
@@ -104,7 +124,8 @@ def detected_landmark_set(found: dict[str, np.ndarray], record: dict) -> Landmar
     LandmarkSet
         Source ``'detected'``.
     """
-    names = list(found)
+    shaded = record.get("source") == "shading"
+    names = [n for n in found if not (shaded and n in SHADED_LEFT_OUT)]
     pts = [np.asarray(found[n], dtype=np.float64) for n in names]
     conf = [float(record["landmarks"][n]["confidence"]) for n in names]
     ib = record.get("ibug68") or []
@@ -115,10 +136,11 @@ def detected_landmark_set(found: dict[str, np.ndarray], record: dict) -> Landmar
                 names.append(f"ibug_{k:02d}")
                 pts.append(np.asarray(ib[k], dtype=np.float64))
                 conf.append(LIP_POINT_WEIGHT * float(np.clip(ibc[k], 0.0, 1.0)))
-    shaded = record.get("source") == "shading"
+    full: float | np.ndarray = 1.0
+    if shaded:
+        full = np.array([1.0 if n in SHADED_FULL_LEVEL else SHADED_FULL_LEVEL_WEIGHT for n in names])
     return LandmarkSet(tuple(names), np.array(pts, dtype=np.float64), "detected", np.array(conf, dtype=np.float64),
-                       contours=None if shaded else detected_contours(record),
-                       full_level_weight=SHADED_FULL_LEVEL_WEIGHT if shaded else 1.0)
+                       contours=None if shaded else detected_contours(record), full_level_weight=full)
 
 
 def with_ibug_landmarks(proto: Prototype, names) -> Prototype:

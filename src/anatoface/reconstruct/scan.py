@@ -143,11 +143,12 @@ class LandmarkSet:
         How far :func:`snap_landmarks` moved each onto the scan.
     contours : ContourSet or None
         Scan points on feature lines that hold the skin across them (none: None).
-    full_level_weight : float
+    full_level_weight : float or (K,) float64
         Their pull on the full level (and in its tangential relaxation) relative to the coarse level's, in
-        [0, 1]: 1 for points to be met in detail; 0 for points that place the face's layout (the alignment,
-        the rest shape's warp, the coarse level) but not its detail, which the scan's surface then decides
-        alone, as for landmarks detected on shaded geometry (:mod:`anatoface.reconstruct.detect`).
+        [0, 1], for all of them or per landmark: 1 for points to be met in detail; 0 for points that place
+        the face's layout (the alignment, the rest shape's warp, the coarse level) but not its detail, which
+        the scan's surface then decides alone, as for most landmarks detected on shaded geometry
+        (:mod:`anatoface.reconstruct.detect`).
     """
 
     names: tuple[str, ...] = ()
@@ -156,12 +157,21 @@ class LandmarkSet:
     confidence: np.ndarray | None = None
     snapped_mm: np.ndarray | None = None
     contours: ContourSet | None = None
-    full_level_weight: float = 1.0
+    full_level_weight: float | np.ndarray = 1.0
 
     def __post_init__(self) -> None:
         w = self.full_level_weight
-        if not (isinstance(w, (int, float)) and np.isfinite(w) and 0.0 <= w <= 1.0):
-            raise InputError(f"LandmarkSet.full_level_weight should be in [0, 1], got {w!r}")
+        if isinstance(w, (int, float)):
+            ok = bool(np.isfinite(w) and 0.0 <= w <= 1.0)
+        else:
+            w = np.asarray(w, dtype=np.float64) if isinstance(w, (np.ndarray, list, tuple)) else None
+            ok = (w is not None and w.shape == (len(self.names),) and bool(np.isfinite(w).all())
+                  and bool(((w >= 0.0) & (w <= 1.0)).all()))
+            if ok:
+                object.__setattr__(self, "full_level_weight", w)
+        if not ok:
+            raise InputError(f"LandmarkSet.full_level_weight should be a number in [0, 1] or one per landmark "
+                             f"({len(self.names)}), got {self.full_level_weight!r}")
 
     def __bool__(self) -> bool:
         return bool(self.names)
@@ -205,6 +215,8 @@ def parse_landmarks(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Ma
         raise InputError(f"need at least 3 landmarks with finite positions to align the prototype, got {len(names)}")
     keep = [list(landmarks).index(n) for n in names]
     conf = np.ones(len(names)) if conf is None else np.asarray(conf, dtype=np.float64)[keep]
+    if isinstance(full, np.ndarray):
+        full = full[keep]
     return LandmarkSet(tuple(names), np.asarray(pts), source, conf, contours=contours, full_level_weight=full)
 
 
