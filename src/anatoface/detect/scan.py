@@ -93,8 +93,9 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
     scan : Scan
     mode : {'auto', 'on', 'off'}
         ``'auto'``: detect when the extra is installed, on the scan's texture or vertex colours, or on
-        its shaded geometry when it has neither (the fit then takes them for the face's layout only:
-        :func:`anatoface.reconstruct.detect.detected_landmark_set`, ADR 024); fall back to the
+        its shaded geometry when it has neither (the fit then takes them for the face's layout, most of
+        them not for its detail: :func:`anatoface.reconstruct.detect.detected_landmark_set`, ADR 024,
+        026); fall back to the
         landmark-free fit (with a warning) when no face is found or the texture or colours cannot be
         shown (missing, black, unreadable). ``'on'``: detect likewise; failures, and a texture that is
         missing, black or unreadable, are errors. ``'off'``: do not detect.

@@ -79,7 +79,8 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
         Without ``landmarks``: the detect stage (:func:`.detect.detect_stage`, the ``anatoface[detect]``
         extra) finds them on the scan's image, with their confidences and the detector's contours.
         On a scan with neither texture nor colours it detects on the shaded geometry (the points then
-        place the face's layout only: :func:`.detect.detected_landmark_set`, ADR 024). ``'auto'`` falls
+        place the face's layout, most of them not its detail: :func:`.detect.detected_landmark_set`,
+        ADR 024, 026). ``'auto'`` falls
         back to the landmark-free fit (no extra, a texture or colours that cannot be shown, no face;
         said in ``report['detection']``), ``'on'`` raises. ``report['landmark_sources']`` says per landmark
         where it came from.
