@@ -124,6 +124,18 @@ def _fit(scan, det):
     return rec, time.perf_counter() - t
 
 
+def _used(det) -> int:
+    """Prototype landmarks the fit takes from ``det`` (those at or above the confidence threshold, less any the
+    shaded-detection policy leaves out); 0 for none."""
+    if det is None:
+        return 0
+    from anatoface.detect.scan import MIN_FIT_CONFIDENCE, detection_record
+    from anatoface.reconstruct.detect import detected_landmark_set
+
+    lms = detected_landmark_set(det.landmarks(min_confidence=MIN_FIT_CONFIDENCE), detection_record(det))
+    return sum(not n.startswith("ibug_") for n in lms.names)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fit", action="store_true", help="also fit from the detected landmarks (and without any)")
@@ -184,18 +196,19 @@ def main(argv=None) -> None:
                   "Default FitParams, no layers; the detected landmarks as `anatoface reconstruct` fits them "
                   "(`reconstruct.detect.detected_landmark_set`: the prototype landmarks at or above the confidence "
                   "threshold, weighted by it; the iBUG lip points as point landmarks at half weight; the lid, lip, "
-                  "nose-base and brow contours). `used`: prototype landmarks. james: the fitted skin's iBUG-68 "
+                  "nose-base and brow contours; detected on shaded geometry, no contours, the outer eye corners left out "
+                  "and a full-level pull for the profile's points and the lip midpoints only, ADR 024 and 026). "
+                  "`used`: prototype landmarks. james: the fitted skin's iBUG-68 "
                   "vertices vs the manual points; DemoFace: the fitted landmark vertices vs its five manual points. "
                   "Wall s: detection + fit.", "",
                   "| scan | landmarks | used | eyes | lips | nose | inner 41 | brows (hair) | jaw (silhouette) | wall s |",
                   "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-        from anatoface.detect.scan import MIN_FIT_CONFIDENCE
 
         for label, det, t_det in (("detected (texture)", dj, tj), ("detected (shading, texture withheld)", dg, tg),
                                   ("none (landmark-free)", None, 0.0)):
             rec, tf = _fit(james, det)
             e = ibug_errors(rec.vertices[ict], james_manual)
-            used = 0 if det is None else len(det.landmarks(min_confidence=MIN_FIT_CONFIDENCE))
+            used = _used(det)
             lines.append(f"| james | {label} | {used} | {e['eyes']:.2f} | {e['lips']:.2f} | "
                          f"{e['nose']:.2f} | {e['inner']:.2f} | {e['brows']:.2f} | {e['jaw']:.2f} | "
                          f"{tf + t_det:.1f} |")
@@ -205,7 +218,7 @@ def main(argv=None) -> None:
         for label, det in (("detected (shading)", dd), ("none (landmark-free)", None)):
             rec, tf = _fit(demo, det)
             e = [float(np.linalg.norm(rec.vertices[proto.landmarks[n]] - demo_manual[n])) for n in DEMO_NAMES]
-            used = 0 if det is None else len(det.landmarks(min_confidence=MIN_FIT_CONFIDENCE))
+            used = _used(det)
             lines.append(f"| DemoFace | {label} | {used} | " + " | ".join(f"{x:.2f}" for x in e)
                          + f" | {np.mean(e):.2f} | {tf + (td if det is not None else 0):.1f} |")
     lines += ["", head.line()]

@@ -384,3 +384,21 @@ def test_landmarks_detected_on_shaded_geometry_place_the_layout_only():
     assert SHADED_FULL_LEVEL_WEIGHT == 0.0 and {"nasion", "labiale_superius"} <= set(SHADED_FULL_LEVEL)
     np.testing.assert_array_equal(shaded.full_level_weight,
                                   [1.0 if n in ("nasion", "labiale_superius") else 0.0 for n in shaded.names])
+
+
+def test_the_detect_stage_marks_what_the_shaded_policy_leaves_out_as_not_used(monkeypatch):
+    """The outer eye corners detected on shaded geometry are left out of the fit (ADR 026): the record says so."""
+    import anatoface.reconstruct.detect as stage
+    from anatoface.reconstruct.timer import StageTimer
+
+    rng = np.random.default_rng(5)
+    ibug = rng.normal(size=(68, 3)) * 20
+    found = {"exocanthion_R": ibug[36], "pronasale": ibug[30], "cheilion_R": ibug[48], "cheilion_L": ibug[54]}
+    for source, used in (("shading", False), ("texture", True)):
+        rec = _record(ibug, np.full(68, 0.8))
+        rec["landmarks"]["exocanthion_R"] = {"confidence": 0.7}
+        rec = {**rec, "source": source, "landmarks": {n: {**e, "used": True} for n, e in rec["landmarks"].items()}}
+        monkeypatch.setattr(stage, "landmarks_for_fit", lambda scan, mode, params, rec=rec: (dict(found), rec))
+        lms, record = stage.detect_stage((np.zeros((3, 3)), np.array([[0, 1, 2]])), "on", None, StageTimer())
+        assert ("exocanthion_R" in lms.names) is used and record["landmarks"]["exocanthion_R"]["used"] is used
+        assert record["landmarks"]["pronasale"]["used"] is True

@@ -77,7 +77,8 @@ def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTi
     landmarks : LandmarkSet or None
         Source ``'detected'``, with confidences; None for the landmark-free fit.
     record : dict or None
-        ``report.json``'s ``detection`` entry; None with ``mode='off'``.
+        ``report.json``'s ``detection`` entry (a landmark :func:`detected_landmark_set` leaves out is not
+        ``used``); None with ``mode='off'``.
 
     Raises
     ------
