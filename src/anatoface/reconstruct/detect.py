@@ -46,15 +46,15 @@ SHADED_FULL_LEVEL_WEIGHT = 0.0
 #: (:mod:`anatoface.detect.profile`), points of the surface's own shape rather than of the face mesh's layout;
 #: and the lip midpoints (labiale superius and inferius), on the midline where the lips' relief stands out
 #: most. Over six detector settings each, the fit from detected landmarks came closer to the manual points with
-#: them held on the full level on james with its texture withheld (41 inner points, by 0.05-0.15 mm) and no
-#: farther on DemoFace (``benchmarks/results_detect.md``)
+#: them held on the full level on james with its texture withheld (41 inner points, by 0.12-0.14 mm), and on
+#: DemoFace within 0.02 mm of without (``benchmarks/results_detect.md``)
 SHADED_FULL_LEVEL = ("nasion", "glabella", "subnasale", "labiale_superius", "labiale_inferius")
 #: landmarks detected on shaded geometry that the fit leaves out (ADR 026): the outer eye corners. Where the
 #: lids meet laterally the surface has no pit or crease of its own (ADR 021: refined to the pit they moved
 #: away), so on shaded renders the face mesh places them from its learnt layout alone, and the rest shape's
 #: warp, which follows every landmark whatever its confidence, bent the eye region after them: without them
-#: the fit came closer to the manual points on DemoFace (by 0.1-0.15 mm over its five points, its inner eye
-#: corners among them) and no farther on james with its texture withheld, over six detector settings each
+#: the fit came closer to the manual points on DemoFace (by 0.10-0.17 mm over its five points, its inner eye
+#: corners among them) and on james with its texture withheld (by 0.00-0.03 mm), over six detector settings each
 SHADED_LEFT_OUT = ("exocanthion_R", "exocanthion_L")
 
 
