@@ -343,7 +343,7 @@ def test_an_frgc_range_image_is_reconstructed_with_its_texture(prototype, tmp_pa
     res = runner.invoke(app, ["texture", str(tmp_path / "m"), "--scan", str(scan), "-o", str(tmp_path / "tex.png"),
                               "--height", "64"])
     assert res.exit_code == 0, res.output
-    assert "of texels from the scan's texture" in res.output
+    assert "of texels from the scan's texture" in " ".join(res.output.split())   # rich wraps at long paths
 
 
 def test_batch_finds_frgc_scans_and_their_landmarks(prototype, tmp_path):
