@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 from anatoface import params
 from anatoface.errors import InputError
 from anatoface.mesh import MeshClosestPoint
-from anatoface.pairs import CorrespondenceParams, nearest_within
+from anatoface.pairs import CorrespondenceParams, NearestTracker, nearest_within
 from anatoface.skin import correspond
 
 
@@ -51,3 +51,36 @@ def test_invalid_input():
         CorrespondenceParams().widened(0.0)
     with pytest.raises(InputError, match="max_distance_mm"):
         CorrespondenceParams().capped(-1.0)
+
+
+def test_tracker_gives_the_search_of_every_step_with_fewer_searches():
+    rng = np.random.default_rng(3)
+    scan = rng.uniform(-20.0, 20.0, size=(3000, 3))
+    tree = cKDTree(scan)
+    p = CorrespondenceParams(max_distance_mm=2.0)
+    track = NearestTracker(tree, p)
+    x = rng.uniform(-25.0, 25.0, size=(2000, 3))  # some beyond the scan: none within the limit
+    x[:5] = 0.5 * (scan[:5] + scan[5:10])  # midway between two scan points: ties kept as the search breaks them
+    for step in range(30):
+        d, j = track.query(x)
+        d0, j0 = nearest_within(tree, x, p)
+        assert np.array_equal(j, j0)
+        assert np.allclose(d[np.isfinite(d0)], d0[np.isfinite(d0)], rtol=0, atol=1e-12)
+        assert np.array_equal(np.isfinite(d), np.isfinite(d0))
+        x = x + rng.normal(scale=0.01 if step % 10 else 0.5, size=x.shape)  # small moves, now and then a jump
+    assert track.searched < 0.6 * 30 * len(x)
+
+
+def test_tracker_must_track_the_scans_tree():
+    from anatoface.skin.correspond import ScanIndex, model_to_scan
+    pts = np.random.default_rng(0).normal(scale=50.0, size=(5000, 3))
+    scan = ScanIndex.build(pts)
+    p = CorrespondenceParams()
+    up = np.tile([0.0, 0.0, 1.0], (10, 1))
+    with pytest.raises(InputError, match="nearest"):
+        model_to_scan(scan, pts[:10], up, params=p, nearest=NearestTracker(cKDTree(pts), p))
+    with pytest.raises(InputError, match="nearest"):
+        model_to_scan(scan, pts[:10], up, params=p, nearest=NearestTracker(scan.tree, p.widened(2.0)))
+    d0 = model_to_scan(scan, pts[:10], up, params=p)
+    d1 = model_to_scan(scan, pts[:10], up, params=p, nearest=NearestTracker(scan.tree, p))
+    assert np.array_equal(d0.target, d1.target) and np.array_equal(d0.weight, d1.weight)

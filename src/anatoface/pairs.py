@@ -129,4 +129,93 @@ def nearest_within(index: cKDTree | MeshClosestPoint, points: np.ndarray, params
     return index.query(points, workers=-1, distance_upper_bound=limit, **options)
 
 
-__all__ = ["CorrespondenceParams", "nearest_within"]
+class NearestTracker:
+    """:func:`nearest_within` on a k-d tree for points that move a little between queries: the same
+    answer, the tree searched again only for the points that may have changed their nearest point.
+
+    A query after which no point moves far is a *reference*: the two nearest tree points of each
+    point within the limit plus ``margin_mm`` (``d₁ ≤ d₂``). A point that has since moved by ``δ``
+    keeps its nearest point while ``2δ < d₂ − d₁`` (triangle inequality: that point is at most
+    ``d₁ + δ`` away, every other at least ``d₂ − δ``), and has none within the limit while it had
+    none within the limit plus the margin and ``δ ≤ margin_mm``. Only the other points are searched
+    again; when they are more than ``refresh`` of all, the query becomes a new reference. Points
+    with two nearest points at the same distance are always searched again, so ties are broken as
+    :func:`nearest_within` breaks them.
+
+    Parameters
+    ----------
+    tree : cKDTree
+    params : CorrespondenceParams
+        Only its distance limit counts.
+    margin_mm : float, mm
+        How far beyond the limit a reference looks.
+    refresh : float
+        Share of points searched again above which a query becomes a new reference.
+
+    Attributes
+    ----------
+    searched : int
+        Points searched in the tree so far (a reference counts its points once).
+
+    Examples
+    --------
+    >>> tree = cKDTree(np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0]]))
+    >>> track = NearestTracker(tree, CorrespondenceParams())
+    >>> p = np.array([[1.0, 0.0, 0.0], [30.0, 0.0, 0.0]])
+    >>> [a.round(3).tolist() for a in track.query(p)], [a.round(3).tolist() for a in track.query(p + 0.1)]
+    ([[1.0, inf], [0, 2]], [[1.109, inf], [0, 2]])
+    >>> track.searched  # the second query searched nothing: neither point can have changed
+    2
+    """
+
+    def __init__(self, tree: cKDTree, params: CorrespondenceParams, *, margin_mm: float = 1.0,
+                 refresh: float = 0.5) -> None:
+        self.tree, self.limit = tree, float(params.max_distance_mm)
+        self.margin, self.refresh = float(margin_mm), float(refresh)
+        self.searched = 0
+        self._ref: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``nearest_within(tree, points, params)``: ``d`` (N,) mm (``inf`` where none), ``j`` (N,) int64."""
+        x = np.asarray(points, dtype=np.float64)
+        ref = self._ref
+        if ref is None or ref[0].shape != x.shape:
+            return self._reference(x)
+        x0, j1, d1, gap = ref
+        delta = np.sqrt(np.einsum("ij,ij->i", x - x0, x - x0))
+        far = ~np.isfinite(d1)
+        # 1e-9 mm of slack for the rounding of the distances
+        kept = np.where(far, delta <= self.margin, 2.0 * delta + 1e-9 < gap)
+        redo = np.flatnonzero(~kept)
+        if len(redo) > self.refresh * len(x):
+            return self._reference(x)
+        n = self.tree.n
+        d = np.full(len(x), np.inf)
+        j = np.full(len(x), n, dtype=np.int64)
+        near = np.flatnonzero(kept & ~far)
+        dn = np.linalg.norm(x[near] - self.tree.data[j1[near]], axis=1)
+        inside = dn < self.limit
+        d[near[inside]], j[near[inside]] = dn[inside], j1[near[inside]]
+        if len(redo):
+            d[redo], j[redo] = self.tree.query(x[redo], workers=-1, distance_upper_bound=self.limit)
+            self.searched += len(redo)
+        return d, j
+
+    def _reference(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        reach = self.limit + self.margin
+        dd, jj = self.tree.query(x, k=2, workers=-1, distance_upper_bound=reach)
+        d1, j1 = dd[:, 0], jj[:, 0]
+        gap = np.where(np.isfinite(dd[:, 1]), dd[:, 1], reach) - d1
+        self._ref = (x.copy(), j1, d1, gap)
+        self.searched += len(x)
+        n = self.tree.n
+        inside = d1 < self.limit
+        d = np.where(inside, d1, np.inf)
+        j = np.where(inside, j1, n)
+        tie = np.flatnonzero(inside & (gap <= 0.0))  # as nearest_within breaks the tie
+        if len(tie):
+            d[tie], j[tie] = self.tree.query(x[tie], workers=-1, distance_upper_bound=self.limit)
+        return d, j
+
+
+__all__ = ["CorrespondenceParams", "NearestTracker", "nearest_within"]

@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..mesh import check_mesh, vertex_normals, weld_seams
-from ..pairs import CorrespondenceParams, nearest_within
+from ..pairs import CorrespondenceParams, NearestTracker, nearest_within
 
 log = logging.getLogger(__name__)
 
@@ -269,7 +269,7 @@ class Correspondences:
 
 
 def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, params: CorrespondenceParams,
-                  eligible: np.ndarray | None = None) -> Correspondences:
+                  eligible: np.ndarray | None = None, nearest: NearestTracker | None = None) -> Correspondences:
     """Closest scan point for every skin vertex, with rejection and robust weights.
 
     Parameters
@@ -291,13 +291,19 @@ def model_to_scan(scan: ScanIndex, x: np.ndarray, normals: np.ndarray, *, params
         that distance.
     eligible : (V,) bool, optional
         Vertices allowed to receive data at all (others get weight 0).
+    nearest : NearestTracker, optional
+        A tracker of ``scan.tree`` under ``params``' distance limit, kept by a caller that queries
+        positions moving a little at a time (the fit's iterations): the same nearest points as
+        :func:`nearest_within`, with fewer tree searches.
 
     Returns
     -------
     Correspondences
     """
     max_angle_deg, huber_mm, rim_tolerance_mm = params.max_angle_deg, params.huber_mm, params.rim_tolerance_mm
-    d, j = nearest_within(scan.tree, x, params)
+    if nearest is not None and (nearest.tree is not scan.tree or nearest.limit != params.max_distance_mm):
+        raise InputError("`nearest` should track the scan's own tree under the same distance limit")
+    d, j = nearest_within(scan.tree, x, params) if nearest is None else nearest.query(x)
     ok = np.isfinite(d)
     if eligible is not None:
         ok &= eligible

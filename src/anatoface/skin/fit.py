@@ -27,6 +27,7 @@ from ..errors import FitError, InputError
 from ..params import CorrespondenceParams, FitParams, FlatParams
 from ..paramspec import param_label
 from .contours import Contours
+from ..pairs import NearestTracker
 from .correspond import Correspondences, ScanIndex, model_to_scan, scan_to_model
 from .forces import Features
 from .integrate import ImplicitSolver, Loads, implicit, max_frequency, verlet
@@ -131,11 +132,11 @@ class Level:
 
 
 def _loads(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, pairs: CorrespondenceParams, mult: float,
-           feat_scale: float, samples: np.ndarray | None, sample_normals: np.ndarray | None
-           ) -> tuple[Loads, Correspondences]:
+           feat_scale: float, samples: np.ndarray | None, sample_normals: np.ndarray | None,
+           nearest: NearestTracker | None = None) -> tuple[Loads, Correspondences]:
     model = level.model
     nrm = model.normals(x)
-    corr = model_to_scan(scan, x, nrm, params=pairs, eligible=level.eligible)
+    corr = model_to_scan(scan, x, nrm, params=pairs, eligible=level.eligible, nearest=nearest)
     kd = params.alpha / params.h_norm * level.area_weight * corr.weight
     num = kd[:, None] * corr.target
     kz = kd.copy()
@@ -298,6 +299,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
     corr = None
     tol = params.tol_mm * level.tol_scale
     solver = ImplicitSolver(model)  # one symbolic factorisation per level: the stages share the pattern
+    nearest = NearestTracker(scan.tree, pairs)  # the skin moves little per iteration: fewer tree searches
     extent = float(np.linalg.norm(np.ptp(scan.points, axis=0)))
     for si, mult in enumerate(schedule):
         name = f"{level.name}-{si + 1}"
@@ -309,7 +311,7 @@ def _run_level(level: Level, scan: ScanIndex, x: np.ndarray, params: FitParams, 
         clock = StageClock(x, tol_mm=tol, residual_rtol=params.residual_rtol,
                            stall_iterations=params.stall_iterations)
         for it in range(1, params.max_iterations + 1):
-            loads, corr = _loads(level, scan, x, params, pairs, mult, feat_scale, samples, sample_normals)
+            loads, corr = _loads(level, scan, x, params, pairs, mult, feat_scale, samples, sample_normals, nearest)
             att = corr.weight > 0
             if att.sum() < 10:
                 raise FitError(f"only {int(att.sum())} skin vertices found scan data within "
