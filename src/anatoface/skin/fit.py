@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import FitError, InputError
+from ..pairs import NearestTracker
 from ..params import CorrespondenceParams, FitParams, FlatParams
 from ..paramspec import param_label
 from .contours import Contours
-from ..pairs import NearestTracker
 from .correspond import Correspondences, ScanIndex, model_to_scan, scan_to_model
 from .forces import Features
 from .integrate import ImplicitSolver, Loads, implicit, max_frequency, verlet
