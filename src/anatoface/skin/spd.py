@@ -6,10 +6,9 @@ does the symbolic factorisation once per pattern and a numeric refactorisation f
 later matrix of that pattern. Systems of :data:`CHOLMOD_MIN_ROWS` rows or more (the full
 level of the skin) take CHOLMOD's supernodal Cholesky factorisation when cvxopt is installed
 (the ``fast`` extra); the others, and every system without cvxopt, qdldl's LDLᵀ (AMD
-ordering). Both give the solution to rounding (``benchmarks/results_speed.md``, branch h5:
-CHOLMOD refactorises and solves the 11,248-vertex full level in about 20 % less CPU than
-qdldl; on the 3,104-vertex coarse level qdldl is the faster). Where CHOLMOD finds the matrix
-not positive definite, qdldl is tried; where qdldl fails (a zero pivot), SuperLU.
+ordering). Both give the solution to rounding; which one is the faster at which size is
+measured in ``benchmarks/results_spd.md``. Where CHOLMOD finds the matrix not positive
+definite, qdldl is tried; where qdldl fails (a zero pivot), SuperLU.
 
 References
 ----------
@@ -42,8 +41,8 @@ except ImportError:  # pragma: no cover - depends on the environment
 
 log = logging.getLogger(__name__)
 
-#: systems with at least this many rows are factorised by CHOLMOD when cvxopt is installed
-#: (measured: faster on the skin's 11,248-vertex full level, slower on its 3,104-vertex coarse level)
+#: systems with at least this many rows are factorised by CHOLMOD when cvxopt is installed: between the
+#: skin's coarse level, where qdldl is the faster, and its full level, where CHOLMOD is (results_spd.md)
 CHOLMOD_MIN_ROWS = 6000
 
 
