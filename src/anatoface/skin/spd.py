@@ -62,7 +62,7 @@ class _Cholmod:
         self.a = _cvxopt.spmatrix(_cvxopt.matrix(upper.data.astype(np.float64)),
                                   _cvxopt.matrix(coo.row.astype(np.int64)),
                                   _cvxopt.matrix(coo.col.astype(np.int64)), (n, n))
-        with _options(supernodal=2):
+        with _options(supernodal=2, print=0):
             self.f = _cholmod.symbolic(self.a, uplo="U")
 
     def same(self, upper: sp.csc_matrix) -> bool:
@@ -71,7 +71,7 @@ class _Cholmod:
     def numeric(self, upper: sp.csc_matrix) -> None:
         """Factorise ``upper`` (this pattern); ArithmeticError when it is not positive definite."""
         self.a.V = _cvxopt.matrix(upper.data.astype(np.float64))
-        with _options(supernodal=2):
+        with _options(supernodal=2, print=0):
             _cholmod.numeric(self.a, self.f)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
@@ -89,7 +89,6 @@ class _options:
     def __enter__(self) -> None:
         self.saved = {k: _cholmod.options.get(k) for k in self.values}
         _cholmod.options.update(self.values)
-        _cholmod.options.setdefault("print", 0)
 
     def __exit__(self, *exc) -> None:
         for k, v in self.saved.items():
