@@ -7,8 +7,7 @@
 * :func:`implicit` — a quasi-static solver: backward-Euler-style proximal steps
   solved by projective dynamics (local step: spring directions; global step: one
   sparse LDLᵀ (qdldl) or LU (SuperLU) factorisation of ``(k_s + k_m) L + k_b LᵀL + diag(k_z + M/h²)`` reused for several
-  local/global sweeps; CHOLMOD's supernodal Cholesky for the full level when the ``fast`` extra
-  is installed: :class:`~anatoface.skin.spd.SpdFactor`). Same energy as the explicit scheme, far fewer steps.
+  local/global sweeps). Same energy as the explicit scheme, far fewer steps.
 
 The data and feature forces enter both as zero-length springs with per-vertex
 stiffness ``k_z`` and targets ``t`` held fixed during one call (they are
@@ -206,10 +205,9 @@ class ImplicitSolver:
     The system ``A = (k_s + k_m) L + k_b LᵀL + diag(k_z + μ)`` is symmetric positive
     definite and keeps its sparsity pattern through a level (only the data weights
     and the stiffness schedule change its values). :class:`~anatoface.skin.spd.SpdFactor`
-    (qdldl's LDLᵀ with AMD ordering, or CHOLMOD's supernodal LLᵀ on the full level with the
-    ``fast`` extra) does the symbolic factorisation once and every later matrix is a numeric
-    update (about 17 ms on the 11k-vertex skin, against about 100 ms for a fresh SuperLU
-    factorisation, the fallback).
+    (qdldl's LDLᵀ with AMD ordering) does the symbolic factorisation once and every
+    later matrix is a numeric update (about 17 ms on the 11k-vertex skin, against about
+    100 ms for a fresh SuperLU factorisation, the fallback).
     Within one step the factors are shared by the local/global sweeps.
     """
 

@@ -2,22 +2,15 @@
 
 The skin fit solves many systems with one sparsity pattern and changing values (the
 implicit steps of a level, the tangential relaxation's iterations): :class:`SpdFactor`
-does the symbolic factorisation once per pattern and a numeric refactorisation for every
-later matrix of that pattern. Systems of :data:`CHOLMOD_MIN_ROWS` rows or more (the full
-level of the skin) take CHOLMOD's supernodal Cholesky factorisation when cvxopt is installed
-(the ``fast`` extra); the others, and every system without cvxopt, qdldl's LDLᵀ (AMD
-ordering). Both give the solution to rounding; which one is the faster at which size is
-measured in ``benchmarks/results_spd.md``. Where CHOLMOD finds the matrix not positive
-definite, qdldl is tried; where qdldl fails (a zero pivot), SuperLU.
+does the symbolic LDLᵀ factorisation (qdldl, AMD ordering) once per pattern and a
+numeric refactorisation for every later matrix of that pattern. Where qdldl fails (a zero
+pivot: the matrix is not positive definite in floating point) it falls back to SuperLU.
 
 References
 ----------
 Stellato, B., Banjac, G., Goulart, P., Bemporad, A. & Boyd, S. (2020). OSQP: an operator
 splitting solver for quadratic programs. Math. Prog. Comp. 12 (qdldl, its LDLᵀ).
 https://doi.org/10.1007/s12532-020-00179-2
-Chen, Y., Davis, T. A., Hager, W. W. & Rajamanickam, S. (2008). Algorithm 887: CHOLMOD,
-supernodal sparse Cholesky factorization and update/downdate. ACM TOMS 35(3).
-https://doi.org/10.1145/1391989.1391995
 Amestoy, P., Davis, T. A. & Duff, I. S. (1996). An approximate minimum degree ordering
 algorithm. SIAM J. Matrix Anal. Appl. 17(4). https://doi.org/10.1137/S0895479894278952
 """
@@ -31,71 +24,9 @@ import qdldl as _qdldl
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from ..errors import FitError, InputError
-
-try:  # the fast extra: CHOLMOD (SuiteSparse) as cvxopt's wheel ships it
-    import cvxopt as _cvxopt
-    import cvxopt.cholmod as _cholmod
-except ImportError:  # pragma: no cover - depends on the environment
-    _cvxopt = _cholmod = None
+from ..errors import FitError
 
 log = logging.getLogger(__name__)
-
-#: systems with at least this many rows are factorised by CHOLMOD when cvxopt is installed: between the
-#: skin's coarse level, where qdldl is the faster, and its full level, where CHOLMOD is (results_spd.md)
-CHOLMOD_MIN_ROWS = 6000
-
-
-def cholmod_available() -> bool:
-    """Whether :class:`SpdFactor` can use CHOLMOD (``pip install anatoface[fast]``: cvxopt)."""
-    return _cholmod is not None
-
-
-class _Cholmod:
-    """CHOLMOD's supernodal LLᵀ of one sparsity pattern (cvxopt), refactorised numerically per matrix."""
-
-    def __init__(self, upper: sp.csc_matrix) -> None:
-        n = upper.shape[0]
-        coo = upper.tocoo()
-        self.pattern = (upper.indptr.copy(), upper.indices.copy())
-        # CSC order of the upper triangle: cvxopt keeps the values in that order (`V`)
-        self.a = _cvxopt.spmatrix(_cvxopt.matrix(upper.data.astype(np.float64)),
-                                  _cvxopt.matrix(coo.row.astype(np.int64)),
-                                  _cvxopt.matrix(coo.col.astype(np.int64)), (n, n))
-        with _options(supernodal=2, print=0):
-            self.f = _cholmod.symbolic(self.a, uplo="U")
-
-    def same(self, upper: sp.csc_matrix) -> bool:
-        return np.array_equal(upper.indptr, self.pattern[0]) and np.array_equal(upper.indices, self.pattern[1])
-
-    def numeric(self, upper: sp.csc_matrix) -> None:
-        """Factorise ``upper`` (this pattern); ArithmeticError when it is not positive definite."""
-        self.a.V = _cvxopt.matrix(upper.data.astype(np.float64))
-        with _options(supernodal=2, print=0):
-            _cholmod.numeric(self.a, self.f)
-
-    def solve(self, rhs: np.ndarray) -> np.ndarray:
-        x = _cvxopt.matrix(np.asarray(rhs, dtype=np.float64))
-        _cholmod.solve(self.f, x)
-        return np.array(x).reshape(np.shape(rhs))
-
-
-class _options:
-    """cvxopt.cholmod's (module-wide) options set for a block, and restored after it."""
-
-    def __init__(self, **values) -> None:
-        self.values = values
-
-    def __enter__(self) -> None:
-        self.saved = {k: _cholmod.options.get(k) for k in self.values}
-        _cholmod.options.update(self.values)
-
-    def __exit__(self, *exc) -> None:
-        for k, v in self.saved.items():
-            if v is None:
-                _cholmod.options.pop(k, None)
-            else:
-                _cholmod.options[k] = v
 
 
 class SpdFactor:
@@ -108,9 +39,6 @@ class SpdFactor:
         What the systems are, for the error message of a singular one.
     permc_spec : str
         SuperLU column ordering of the fallback.
-    backend : {'auto', 'qdldl'}
-        ``'auto'``: CHOLMOD for systems of :data:`CHOLMOD_MIN_ROWS` rows or more when cvxopt is
-        installed, qdldl otherwise; ``'qdldl'``: always qdldl.
 
     Attributes
     ----------
@@ -129,15 +57,9 @@ class SpdFactor:
     True
     """
 
-    def __init__(self, *, context: str = "sparse solve", permc_spec: str = "MMD_AT_PLUS_A",
-                 backend: str = "auto") -> None:
-        if backend not in ("auto", "qdldl"):
-            raise InputError(f"`backend` should be 'auto' or 'qdldl', got {backend!r}")
+    def __init__(self, *, context: str = "sparse solve", permc_spec: str = "MMD_AT_PLUS_A") -> None:
         self.context = context
         self.permc_spec = permc_spec
-        self.backend = backend
-        self._cm: _Cholmod | None = None
-        self._cm_ok = False
         self._qd = None
         self._pattern: tuple[np.ndarray, np.ndarray] | None = None
         self._lu = None
@@ -162,17 +84,6 @@ class SpdFactor:
             upper = upper.sorted_indices()
         self.factorisations += 1
         self._lu = None
-        self._cm_ok = False
-        if self.backend == "auto" and _cholmod is not None and upper.shape[0] >= CHOLMOD_MIN_ROWS:
-            try:
-                if self._cm is None or not self._cm.same(upper):
-                    self._cm = _Cholmod(upper)
-                    self.symbolic += 1
-                self._cm.numeric(upper)
-                self._cm_ok = True
-                return
-            except ArithmeticError as exc:  # not positive definite in floating point: qdldl, then SuperLU
-                log.debug("CHOLMOD failed (%s); using qdldl", exc)
         if _qdldl is not None:
             try:
                 same = (self._qd is not None and self._pattern is not None
@@ -207,8 +118,6 @@ class SpdFactor:
         """
         if self._lu is not None:
             return self._lu.solve(np.asarray(rhs, dtype=np.float64))
-        if self._cm_ok:
-            return self._cm.solve(rhs)
         if self._qd is None:
             raise RuntimeError("SpdFactor.solve before factor")
         rhs = np.asarray(rhs, dtype=np.float64)
