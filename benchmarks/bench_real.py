@@ -14,6 +14,12 @@ Inputs (rows)
     (:data:`anatoface.io.landmarks.IBUG68_TO_PROTOTYPE` without iBUG 27, whose bridge point is not
     the nasion's depth), evaluated on the other 57 (41 inner points + 16 jaw-line points, the jaw
     reported apart). On DemoFace (5 points) every point is left out in turn (5 fits on 4 points).
+    ``manual+detected``: the same folds as ``manual`` (the same given points, evaluated on the same held-out
+    points), the given points complemented by the scan's own detection as ``anatoface reconstruct -l`` does by
+    default (:func:`anatoface.reconstruct.complement.complement_landmarks`, ADR 027: ``reconstruct(detect='on')``
+    with the given landmarks; the detected prototype landmarks, lip points and contours the given set lacks,
+    aligned to the given points on their shared names, the given ones winning). The detector sees the scan only,
+    never a manual point; MeshMonk cannot detect, so its ``manual`` rows (the given points alone) are the peer.
     ``manual+contours``: the same subset, plus the even-numbered points of each iBUG contour
     (lids, lips, nose base, brows; not the jaw line, a silhouette) as contour constraints (:mod:`anatoface.skin.contours`:
     they hold the skin across the contour and let it slide along), evaluated on the same held-out set
@@ -66,14 +72,16 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 METHODS = ("rigid", "anatoface", "meshmonk", "meshmonk_tuned")
-INPUTS = ("manual", "manual+contours", "none", "detected", "detected+contours")
+INPUTS = ("manual", "manual+contours", "manual+detected", "none", "detected", "detected+contours")
 SCANS = ("james", "demoface")
 #: contours the manual+contours rows leave out: the bridge is no line across which to slide, and the jaw points
 #: of a 3D mark-up are a silhouette of the annotator's view (reconstruct_file leaves the jaw out too)
 CONTOURS_LEFT_OUT = ("nose_bridge", "jaw")
 #: methods run for each input
-ALLOWED = {"manual": METHODS, "manual+contours": ("anatoface",), "none": ("anatoface",), "detected": METHODS,
-           "detected+contours": ("anatoface",)}
+ALLOWED = {"manual": METHODS, "manual+contours": ("anatoface",), "manual+detected": ("anatoface",),
+           "none": ("anatoface",), "detected": METHODS, "detected+contours": ("anatoface",)}
+#: inputs whose anatoface fits detect on the scan to complement the given points (``reconstruct(detect='on')``)
+COMPLEMENTED = ("manual+detected",)
 #: iBUG points the james fit is given (those with a prototype counterpart, but the bridge point 27)
 JAMES_GIVEN = (8, 30, 33, 36, 39, 42, 45, 48, 51, 54, 57)
 #: DemoFace's five manual points, in the file's order (MeshMonk's template landmark order)
@@ -142,6 +150,8 @@ def folds(case: dict, inp: str) -> list[tuple[dict[str, np.ndarray], np.ndarray,
     from anatoface.io.landmarks import IBUG68_TO_PROTOTYPE
 
     n = len(case["manual"])
+    if inp in COMPLEMENTED:
+        inp = "manual"
     if inp == "none":  # on james the held-out set of the manual rows, to compare like with like
         return [({}, np.setdiff1d(np.arange(68), JAMES_GIVEN) if case["name"] == "james" else np.arange(n), None)]
     if case["name"] == "james":
@@ -222,9 +232,10 @@ def detector_row(det, case: dict, seconds: float) -> dict:
             "per_point": {lb: float(v) for lb, v, ok in zip(case["labels"], e, seen, strict=True) if ok}}
 
 
-def run_fit(method: str, case: dict, given: dict[str, np.ndarray], contours, weights=None, options=None
-            ) -> tuple[np.ndarray, float, float]:
-    """Fitted template vertices, wall and CPU seconds."""
+def run_fit(method: str, case: dict, given: dict[str, np.ndarray], contours, weights=None, options=None,
+            detect: bool = False) -> tuple[np.ndarray, float, float]:
+    """Fitted template vertices, wall and CPU seconds (the detection's included with ``detect``: the given
+    landmarks complemented by the scan's own, on the scan read with its texture)."""
     import peers
 
     from anatoface.pipeline import reconstruct
@@ -248,7 +259,10 @@ def run_fit(method: str, case: dict, given: dict[str, np.ndarray], contours, wei
             kw["contours"] = contours
             if weights is not None:
                 kw["contour_weights"] = weights
-        rec = reconstruct(peers._anatoface_scan(scan), given or None, adapt_layers=False, prototype=proto, **kw)
+        if detect:
+            kw["detect"] = "on"
+        rec = reconstruct(case["scan"] if detect else peers._anatoface_scan(scan), given or None,
+                          adapt_layers=False, prototype=proto, **kw)
         fitted = rec.vertices
     elif method == "rigid":
         fitted, _ = peers.fit_rigid(scan, template, faces, lm_index, lm)
@@ -323,7 +337,8 @@ def main(argv: list[str] | None = None) -> int:
                         if m != "anatoface" and len(getattr(given, "names", given)) < 3:
                             continue
                         fitted, wall, cpu = run_fit(m, case, given, contours if m == "anatoface" else None,
-                                                    weights, options=json.loads(args.options))
+                                                    weights, options=json.loads(args.options),
+                                                    detect=inp in COMPLEMENTED)
                         errs.append(np.linalg.norm(fitted[case["vertex"][held]] - case["manual"][held], axis=1))
                         ids.append(held)
                         secs.append(cpu)
@@ -385,7 +400,12 @@ def render(rows, notes, meta) -> str:
          "per region. `manual` on james: fitted on 11 iBUG points (jaw 8, nose 30 and 33, eye corners 36/39/42/45, "
          "lips 48/51/54/57), evaluated on the other 57; on DemoFace leave-one-out (5 fits on 4 points). "
          "`manual+contours`: the same plus the even-numbered contour points (lids, lips, nose base, brows) "
-         "as contour constraints (slide along, held across), evaluated on the points given neither way. `none`: no "
+         "as contour constraints (slide along, held across), evaluated on the points given neither way. "
+         "`manual+detected`: the `manual` folds (same given points, same held-out points), the given points "
+         "complemented by the scan's own detection as `anatoface reconstruct -l` does (ADR 027: the detected "
+         "landmarks, lip points and contours the given set lacks, aligned to the given points, the given ones "
+         "winning; CPU s include the detection); its MeshMonk peer is the `manual` row (MeshMonk cannot detect). "
+         "`none`: no "
          "landmarks, evaluated as `manual`. `detected`: the detector's prototype landmarks (confidence >= 0.2, "
          "weighted by it) and its iBUG lip points between the corners and midpoints (point landmarks at half "
          "weight), no manual point, evaluated as `none` (MeshMonk and rigid get the same points); "
@@ -406,7 +426,7 @@ def render(rows, notes, meta) -> str:
     by = {(r["scan"], r["input"], r["method"]): r for r in rows}
     ratios = []
     for (scan, inp, m), r in by.items():
-        if m != "anatoface" or inp not in ("manual", "detected", "detected+contours"):
+        if m != "anatoface" or inp not in ("manual", "manual+detected", "detected", "detected+contours"):
             continue
         for peer in ("meshmonk", "meshmonk_tuned"):
             p = by.get((scan, inp.split("+")[0], peer))  # the peers take the same landmarks, no contours

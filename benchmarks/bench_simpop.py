@@ -10,7 +10,9 @@ own five template points (inner eye corners, nose tip, mouth corners), carried t
 through the shared vertex order (barycentric coordinates on the template), plus Gaussian
 noise (σ = 1 mm per coordinate). Every method fits the same template (the prototype skin,
 a whole head: the face masks leave the rest of it unobserved) to every scan with the same
-five landmarks.
+five landmarks. ``anatoface_detect``: the five complemented by the scan's own detection
+(``reconstruct(detect='on')``, ADR 027; the virtual scans have no texture, so the detector sees
+their shaded geometry); a face the detector does not find fails the method.
 
 Metric: transfer error
     A fit maps each face into the prototype's vertex order. Take the first face as the
@@ -50,7 +52,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from _timing import Header  # noqa: E402
 
-METHODS = ("rigid", "anatoface", "anatoface_identity", "anatoface_cohort", "meshmonk", "meshmonk_tuned")
+METHODS = ("rigid", "anatoface", "anatoface_detect", "anatoface_identity", "anatoface_cohort", "meshmonk",
+           "meshmonk_tuned")
 #: fitted after the others, from what they gave (``anatoface_cohort``: the mean of the anatoface fits)
 SECOND_PASS = ("anatoface_cohort",)
 #: MeshMonk's TemplateLandmarks.csv rows, in file order (see README: landmarks)

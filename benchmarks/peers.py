@@ -61,14 +61,15 @@ def fit_rigid(scan, template, faces, lm_index, lm_scan, **_):
 
 
 def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=None, visible_only_mm=None,
-                  template_skin=None, **options):
+                  template_skin=None, detect="off", **options):
     """``anatoface.reconstruct`` on the scan (points, normals, faces) and named landmarks.
 
     Skin layer only (``adapt_layers=False``: the muscle and skull adaptation that follows
     is not part of this comparison). ``options`` are :class:`anatoface.params.FlatParams` fields.
     ``visible_only_mm``: pass only the landmarks within this distance of a scan point (the
     ones an annotator could place on this scan); the others are left out. ``template_skin``: the
-    fit's template (``reconstruct(template=...)``) instead of the prototype.
+    fit's template (``reconstruct(template=...)``) instead of the prototype. ``detect``: ``reconstruct``'s (with
+    landmarks, ``'on'`` complements them by the scan's own detection).
     """
     import anatoface
 
@@ -83,15 +84,17 @@ def fit_anatoface(scan, template, faces, lm_index, lm_scan, *, landmark_names=No
         d, _ = cKDTree(scan["points"]).query(np.asarray(lm_scan), workers=-1)
         landmarks = {n: p for (n, p), dd in zip(landmarks.items(), d, strict=True) if dd <= visible_only_mm}
         info["landmarks_left_out"] = [n for n, dd in zip(landmark_names, d, strict=True) if dd > visible_only_mm]
-    v, out = _reconstruct_skin(scan, landmarks, options, reconstruct, template=template_skin)
+    v, out = _reconstruct_skin(scan, landmarks, options, reconstruct, template=template_skin, detect=detect)
     return v, {**info, **out}
 
 
-def _reconstruct_skin(scan, landmarks, options, reconstruct=None, template=None):
+def _reconstruct_skin(scan, landmarks, options, reconstruct=None, template=None, detect="off"):
     """``reconstruct`` (skin layer only) with ``options`` (flat parameter names); fitted vertices and the report/stages."""
     if reconstruct is None:
         from anatoface.reconstruct import reconstruct
     kw = {} if template is None else {"template": np.asarray(template, dtype=np.float64)}
+    if detect != "off":
+        kw["detect"] = detect
     if options:
         from anatoface.params import ReconstructParams
 
@@ -196,6 +199,13 @@ def fit_trimesh(scan, template, faces, lm_index, lm_scan, **options):
     tgt = trimesh.Trimesh(scan["points"], scan["faces"], process=False)
     out = nricp_amberg(src, tgt, source_landmarks=np.asarray(lm_index), target_positions=lm_scan, **options)
     return np.asarray(out, dtype=np.float64), {}
+
+
+def fit_anatoface_detect(scan, template, faces, lm_index, lm_scan, **options):
+    """anatoface given the landmarks complemented by the scan's own detection (``reconstruct(detect='on')``,
+    :mod:`anatoface.reconstruct.complement`, ADR 027): on a scan without texture or colours the detector sees
+    its shaded geometry. The time includes the detection."""
+    return fit_anatoface(scan, template, faces, lm_index, lm_scan, detect="on", **options)
 
 
 def fit_anatoface_visible(scan, template, faces, lm_index, lm_scan, **options):
@@ -351,6 +361,7 @@ METHODS = {
     "rigid": fit_rigid,
     "anatoface": fit_anatoface,
     "anatoface_visible": fit_anatoface_visible,
+    "anatoface_detect": fit_anatoface_detect,
     "anatoface_exact_lm": fit_anatoface,  # the worker passes the true landmark positions
     "anatoface_true_rest": fit_anatoface_true_rest,  # the worker passes the true skin
     "anatoface_identity": fit_anatoface_identity,

@@ -313,10 +313,11 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         are relative to the model folder (and the file name alone under ``scan``/``landmarks``),
         so a folder can be shared without revealing where its inputs lay.
     detect : {'off', 'auto', 'on'}
-        Without ``landmarks_path``: the detect stage of :func:`anatoface.reconstruct` (``'auto'``
-        falls back to the landmark-free fit when no face is found or the extra is missing, ``'on'``
-        raises). ``report.json`` then has ``detection``, and ``landmark_sources`` whenever
-        landmarks were given or detection was tried.
+        The detect stage of :func:`anatoface.reconstruct`: without ``landmarks_path`` the fit's
+        landmarks (``'auto'`` falls back to the landmark-free fit when no face is found or the extra is
+        missing, ``'on'`` raises); with a file of fewer than the 23 prototype landmarks, their complement
+        (ADR 027; ``'auto'`` keeps the given ones alone where detection fails). ``report.json`` then has
+        ``detection``, and ``landmark_sources`` whenever landmarks were given or detection was tried.
     theme : {'dark', 'print'}
         Colours of ``preview.png`` (:func:`write_model_dir`).
     vmax : float, optional

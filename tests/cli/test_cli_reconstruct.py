@@ -91,7 +91,7 @@ def test_config_file_and_overrides(files, tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["{scan}", "--no-detect"], "landmarks"),
     (["{scan}", "--detect", "--no-landmarks"], "exclude each other"),
-    (["{scan}", "-l", "{dir}/face.json", "--detect"], "exclude each other"),
+    (["{scan}", "-l", "{dir}/face.json", "--no-landmarks"], "exclude each other"),
     (["{scan}", "-l", "{dir}/two.json"], "landmarks"),
     (["{dir}/missing.ply", "-l", "{dir}/face.json"], ""),
     (["{scan}", "-l", "{dir}/face.json", "--units", "inch"], "units"),

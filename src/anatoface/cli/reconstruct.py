@@ -224,11 +224,22 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FlatParams, outdi
             prog.update(tid, completed=1)
     r = recon.report
     det = r.get("detection")  # the detect stage's record (ADR 012); None when detection was not tried
-    if det is not None and det["status"] == "detected":
+    comp = (det or {}).get("complement")
+    if det is not None and det["status"] == "detected" and comp is not None:  # given landmarks complemented
+        shown = {"texture": "texture", "colors": "vertex colours", "shading": "shaded geometry"}[det["source"]]
+        given = sum(v["source"] == "given" for v in r.get("landmark_sources", {}).values())
+        added = "none added: " + comp["rejected"] if "rejected" in comp else \
+            f"{len(comp['added'])} points and {len(comp['contours'])} contours added from the scan's {shown}"
+        console.print(f"landmarks: {given} given, the rest detected ({escape(added)}; {det['seconds']:.1f} s); "
+                      "report.json lists each one's source", highlight=False)
+    elif det is not None and det["status"] == "detected":
         used = sum(v["used"] for v in det["landmarks"].values())
         shown = {"texture": "texture", "colors": "vertex colours", "shading": "shaded geometry"}[det["source"]]
         console.print(f"landmarks: {used} detected on the scan's {shown} ({det['views']} views, "
                       f"{det['seconds']:.1f} s); report.json lists each one's confidence", highlight=False)
+    elif det is not None and landmarks_path is not None:
+        console.print(f"[yellow]landmarks: none detected to complement the given ones[/]: "
+                      f"{escape(str(det['reason']))}", highlight=False)
     elif det is not None:
         console.print(f"[yellow]landmarks: none detected[/]: {escape(str(det['reason']))}; "
                       "fitted without landmarks (geometric guesses)", highlight=False)
@@ -284,12 +295,16 @@ def reconstruct_cmd(
                                            "and a second fit starts from the first one's landmark vertices "
                                            "(--no-landmark-free-refit: one fit). Check preview.png."),
     detect: bool | None = typer.Option(None, "--detect/--no-detect",
-                                       help="Without --landmarks: detect landmarks on the scan's own image "
-                                            "(default when the optional detect extra is installed: on its texture, "
-                                            "its vertex colours, or its shaded geometry when it has neither; without "
-                                            "the extra, when its texture cannot be shown or when no face is found, "
-                                            "the landmark-free fit runs). --detect: detect; a failure is an error. "
-                                            "--no-detect: pass -l or --no-landmarks."),
+                                       help="Detect landmarks on the scan's own image (default when the optional "
+                                            "detect extra is installed: on its texture, its vertex colours, or its "
+                                            "shaded geometry when it has neither). Without --landmarks they are the "
+                                            "fit's landmarks (without the extra, when its texture cannot be shown or "
+                                            "when no face is found, the landmark-free fit runs); with a --landmarks "
+                                            "file of fewer than the 23 prototype landmarks they complement it: the "
+                                            "landmarks, lip points and contours it lacks are added, the given ones "
+                                            "always winning (without the extra or a face, the given ones alone). "
+                                            "--detect: detect; a failure is an error. --no-detect: no detection "
+                                            "(then pass -l or --no-landmarks)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     layers: bool = typer.Option(True, "--layers/--no-layers", help="Adapt the muscle and skull layers to the fit."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures",
@@ -312,13 +327,14 @@ def reconstruct_cmd(
     """
     units_option(units)
     vmax_mm = picture_options(theme, vmax, output_units, units)
-    # without -l the landmarks are detected (the detect stage of anatoface.reconstruct) unless --no-detect
-    if detect and (landmarks is not None or no_landmarks):
-        raise InputError(f"--detect and {'--landmarks' if landmarks is not None else '--no-landmarks'} exclude each other")
+    # without -l the landmarks are detected (the detect stage of anatoface.reconstruct) unless --no-detect;
+    # with a partial -l set the detection complements it (anatoface.reconstruct.complement, ADR 027)
+    if detect and no_landmarks:
+        raise InputError("--detect and --no-landmarks exclude each other")
     if landmarks is None and not no_landmarks and detect is False:
         raise InputError("no --landmarks given and --no-detect: pass a landmark file (>= 3 prototype or iBUG-68 "
                          "points), or --no-landmarks if the scan is already aligned with the prototype")
-    mode = "off" if landmarks is not None or no_landmarks else ("on" if detect else "auto")
+    mode = "off" if no_landmarks or detect is False else ("on" if detect else "auto")
     if landmarks is not None and no_landmarks:
         raise InputError("--landmarks and --no-landmarks exclude each other")
     params = fit_params_from_options(config, fit_options or {})

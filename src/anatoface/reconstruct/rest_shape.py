@@ -110,7 +110,8 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Fit
         rest = rest + d_aff
     warp = None
     if params.landmark_warp and lms:
-        warp = landmark_warp(rest[lm_idx], lms.points, smoothing=params.landmark_warp_smoothing,
+        on = slice(None) if lms.warps is None else np.asarray(lms.warps, dtype=bool)  # LandmarkSet.warps
+        warp = landmark_warp(rest[lm_idx[on]], lms.points[on], smoothing=params.landmark_warp_smoothing,
                              falloff_mm=params.landmark_warp_falloff_mm)
         if warp is not None:
             before, rest = rest, warp(rest)

@@ -15,6 +15,7 @@ from ..params import FitParams, FlatParams, ReconstructParams
 from ..prototype import load_prototype
 from ..skin.fit import Progress, fit_skin
 from .align import POOR_POSE, Similarity, align
+from .complement import complement_landmarks
 from .detect import DetectMode, detect_stage, with_ibug_landmarks
 from .finish import finish, relax
 from .layers import adapt_layers
@@ -82,7 +83,11 @@ def reconstruct(scan: Any, landmarks: Mapping[str, Any] | LandmarkSet | None, *,
         place the face's layout only: :func:`.detect.detected_landmark_set`, ADR 024). ``'auto'`` falls
         back to the landmark-free fit (no extra, a texture or colours that cannot be shown, no face;
         said in ``report['detection']``), ``'on'`` raises. ``report['landmark_sources']`` says per landmark
-        where it came from.
+        where it came from. With given ``landmarks`` (a mapping, or a :class:`LandmarkSet` of source
+        ``'given'``) fewer than the prototype's: the detection complements them
+        (:func:`.complement.complement_landmarks`, ADR 027: the landmarks, lip points and contours they
+        lack, the given ones winning; ``report['detection']['complement']`` says what was added and
+        dropped); ``'auto'`` keeps the given ones alone where detection fails.
     detect_params : DetectParams, optional
 
     Returns
@@ -127,6 +132,10 @@ def _run(scan: Any, landmarks, params, progress: Progress | None, adapt_layers: 
         landmarks, detection = detect_stage(scan, detect, detect_params, timer)
         if landmarks is not None:  # the detected lip points name prototype vertices of iBUG-68
             proto = with_ibug_landmarks(proto, landmarks.names)
+    elif detect != "off":  # a partial given set completed by the scan's own detection (ADR 027)
+        landmarks, detection = _complemented(scan, landmarks, cset, proto, detect, detect_params, timer)
+        if detection is not None and detection.get("complement") is not None:
+            proto, cset = with_ibug_landmarks(proto, landmarks.names), None  # the contours went into the set
     if landmarks is None and params.align.landmark_free_refit:
         rec = _refit(base, proto, scan, params, progress, adapt_layers, rng, tinfo, timer)
     else:
@@ -138,6 +147,25 @@ def _run(scan: Any, landmarks, params, progress: Progress | None, adapt_layers: 
     used = parse_landmarks(landmarks, proto.landmarks)
     report = _with_sources(rec.fit_report, used, known, detection)
     return dataclasses.replace(rec, report=report.to_dict(), fit_report=report)
+
+
+def _complemented(scan: Any, landmarks, cset: ContourSet | None, proto, mode: DetectMode, detect_params: Any | None,
+                  timer: StageTimer) -> tuple[Any, dict | None]:
+    """Given ``landmarks`` completed by the detect stage's where they are fewer than the prototype's
+    (:func:`.complement.complement_landmarks`): the landmark set and the detection's record (None when
+    the given set is complete or not the user's)."""
+    given = parse_landmarks(landmarks, proto.landmarks)
+    if given.source != "given" or set(proto.landmarks) <= set(given.names):
+        return landmarks, None
+    if cset is not None:
+        given = dataclasses.replace(given, contours=cset)
+    found, detection = detect_stage(scan, mode, detect_params, timer)
+    if found is None:
+        return landmarks, detection
+    merged, info = complement_landmarks(given, found, detection, proto)
+    log.info("landmarks: %d given, %d detected added (%d dropped)%s", len(given.names), len(info["added"]),
+             len(info["dropped"]), f"; detection left out: {info['rejected']}" if "rejected" in info else "")
+    return merged, {**detection, "complement": info}
 
 
 def _with_sources(report: FitReport, used: LandmarkSet, known: Mapping[str, int],

@@ -143,11 +143,21 @@ class LandmarkSet:
         How far :func:`snap_landmarks` moved each onto the scan.
     contours : ContourSet or None
         Scan points on feature lines that hold the skin across them (none: None).
-    full_level_weight : float
+    full_level_weight : float or (K,) float64
         Their pull on the full level (and in its tangential relaxation) relative to the coarse level's, in
         [0, 1]: 1 for points to be met in detail; 0 for points that place the face's layout (the alignment,
         the rest shape's warp, the coarse level) but not its detail, which the scan's surface then decides
-        alone, as for landmarks detected on shaded geometry (:mod:`anatoface.reconstruct.detect`).
+        alone, as for landmarks detected on shaded geometry (:mod:`anatoface.reconstruct.detect`). One value
+        per landmark where a set mixes both (given landmarks complemented by shaded detections:
+        :mod:`anatoface.reconstruct.complement`).
+    sources : tuple of str, or None
+        Per landmark, where it came from (``'given'`` or ``'detected'``) where the set mixes them
+        (:func:`anatoface.reconstruct.complement.complement_landmarks`); None: all from ``source``.
+    warps : (K,) bool, or None
+        The landmarks the rest shape's warp follows (:func:`anatoface.align.landmark_warp`); None: all.
+        The warp interpolates its points, so an error of theirs goes into the rest shape whole; points
+        that pull on the full level anyway (detections on a texture beside given points) can leave it
+        to the given ones (:mod:`anatoface.reconstruct.complement`).
     """
 
     names: tuple[str, ...] = ()
@@ -156,12 +166,25 @@ class LandmarkSet:
     confidence: np.ndarray | None = None
     snapped_mm: np.ndarray | None = None
     contours: ContourSet | None = None
-    full_level_weight: float = 1.0
+    full_level_weight: float | np.ndarray = 1.0
+    sources: tuple[str, ...] | None = None
+    warps: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         w = self.full_level_weight
-        if not (isinstance(w, (int, float)) and np.isfinite(w) and 0.0 <= w <= 1.0):
+        if isinstance(w, np.ndarray):
+            ok = w.shape == (len(self.names),) and bool(np.isfinite(w).all() and (w >= 0).all() and (w <= 1).all())
+            if not ok:
+                raise InputError(f"LandmarkSet.full_level_weight should be in [0, 1], one per landmark "
+                                 f"({len(self.names)}), got shape {w.shape}")
+        elif not (isinstance(w, (int, float)) and np.isfinite(w) and 0.0 <= w <= 1.0):
             raise InputError(f"LandmarkSet.full_level_weight should be in [0, 1], got {w!r}")
+        if self.sources is not None and len(self.sources) != len(self.names):
+            raise InputError(f"LandmarkSet.sources should name one source per landmark ({len(self.names)}), "
+                             f"got {len(self.sources)}")
+        if self.warps is not None and np.shape(self.warps) != (len(self.names),):
+            raise InputError(f"LandmarkSet.warps should be one bool per landmark ({len(self.names)}), "
+                             f"got shape {np.shape(self.warps)}")
 
     def __bool__(self) -> bool:
         return bool(self.names)
@@ -182,11 +205,11 @@ def parse_landmarks(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Ma
     if landmarks is None:
         return LandmarkSet()
     source: LandmarkSource = "given"
-    conf = contours = None
-    full = 1.0
+    conf = contours = sources = warps = None
+    full: float | np.ndarray = 1.0
     if isinstance(landmarks, LandmarkSet):
         source, conf, contours = landmarks.source, landmarks.confidence, landmarks.contours
-        full = landmarks.full_level_weight
+        full, sources, warps = landmarks.full_level_weight, landmarks.sources, landmarks.warps
         landmarks = dict(zip(landmarks.names, landmarks.points, strict=True))
     if not isinstance(landmarks, Mapping):
         raise InputError("landmarks should be a dict of name -> (3,) position in mm")
@@ -205,7 +228,14 @@ def parse_landmarks(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Ma
         raise InputError(f"need at least 3 landmarks with finite positions to align the prototype, got {len(names)}")
     keep = [list(landmarks).index(n) for n in names]
     conf = np.ones(len(names)) if conf is None else np.asarray(conf, dtype=np.float64)[keep]
-    return LandmarkSet(tuple(names), np.asarray(pts), source, conf, contours=contours, full_level_weight=full)
+    if isinstance(full, np.ndarray):
+        full = full[keep]
+    if sources is not None:
+        sources = tuple(sources[k] for k in keep)
+    if warps is not None:
+        warps = np.asarray(warps, dtype=bool)[keep]
+    return LandmarkSet(tuple(names), np.asarray(pts), source, conf, contours=contours, full_level_weight=full,
+                       sources=sources, warps=warps)
 
 
 def landmark_set(landmarks: Mapping[str, Any] | LandmarkSet | None, known: Mapping[str, int], scan: ScanIndex,
@@ -249,9 +279,10 @@ def landmark_sources(used: LandmarkSet, known: Mapping[str, int]) -> dict[str, d
     ({'source': 'detected', 'confidence': 0.8}, {'source': 'guessed', 'confidence': None})
     """
     source = used.source if used.source in ("given", "detected") else "guessed"
+    each = used.sources if used.sources is not None else (source,) * len(used.names)
     conf = used.confidence if used.confidence is not None else np.ones(len(used.names))
-    mine = dict(zip(used.names, conf, strict=True))
-    return {n: {"source": source, "confidence": None if source == "given" else round(float(mine[n]), 3)}
+    mine = {n: (s, c) for n, s, c in zip(used.names, each, conf, strict=True)}
+    return {n: {"source": mine[n][0], "confidence": None if mine[n][0] == "given" else round(float(mine[n][1]), 3)}
             if n in mine else {"source": "guessed", "confidence": None} for n in known}
 
 
