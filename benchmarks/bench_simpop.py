@@ -11,8 +11,9 @@ through the shared vertex order (barycentric coordinates on the template), plus 
 noise (σ = 1 mm per coordinate). Every method fits the same template (the prototype skin,
 a whole head: the face masks leave the rest of it unobserved) to every scan with the same
 five landmarks. ``anatoface_detect``: the five complemented by the scan's own detection
-(``reconstruct(detect='on')``, ADR 027; the virtual scans have no texture, so the detector sees
-their shaded geometry); a face the detector does not find fails the method.
+(``reconstruct(detect='auto')``, ADR 027, as ``anatoface reconstruct -l`` does; the virtual scans have no
+texture, so the detector sees their shaded geometry); on a scan where it finds no face, the five alone
+(the results say on how many it found one).
 
 Metric: transfer error
     A fit maps each face into the prototype's vertex order. Take the first face as the
@@ -172,6 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     header = Header()  # at the start: the commit the workers run, the load before them
     verts, tri, lms = load_faces(args.faces)
     cases, fits, times = [], {m: [] for m in methods}, {m: [] for m in methods}
+    detected: list[bool] = []  # per face, anatoface_detect's detection complemented the five
     with tempfile.TemporaryDirectory(prefix="bench_simpop_") as tmp:
         for i, (v, lm) in enumerate(zip(verts, lms, strict=True)):
             case = make_case(i, v, tri, lm, views=args.views, seed=args.seed, noise_mm=args.landmark_noise)
@@ -188,6 +190,9 @@ def main(argv: list[str] | None = None) -> int:
                 fits[m].append(r["fitted"])
                 times[m].append(r["seconds"])
                 line.append(f"{m} {r['seconds']:.1f} s")
+                if m == "anatoface_detect":  # did the detector find a face to complement the five?
+                    det = ((r.get("info") or {}).get("report") or {}).get("detection") or {}
+                    detected.append(det.get("status") == "detected" and "rejected" not in (det.get("complement") or {}))
             print("  ".join(line), flush=True)
         if "anatoface_cohort" in methods:
             # the groupwise step: the cohort's mean face (generalised Procrustes of its anatoface fits on the
@@ -222,6 +227,8 @@ def main(argv: list[str] | None = None) -> int:
         summary[m] = {k: float(np.mean([r[k] for r in rr])) for k in ("mean", "median", "p95")}
         summary[m].update(seconds=float(np.mean(times[m])), seconds_max=float(np.max(times[m])),
                           n=float(np.mean([r["n"] for r in rr])))
+    if "anatoface_detect" in methods:
+        print(f"anatoface_detect: detection complemented the five on {sum(detected)} of {len(detected)} scans")
     print("\ntransfer error (mean over pairs)")
     for m, s in summary.items():
         print(f"  {m:15s} mean {s['mean']:.2f}  median {s['median']:.2f}  p95 {s['p95']:.2f}  {s['seconds']:.1f} s")
@@ -230,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
                 "machine_line": header.line()}
         out = Path(args.out)
         tmp_out = out.with_suffix(out.suffix + ".tmp")
-        tmp_out.write_text(render(cases, rows, summary, methods, args, meta))
+        tmp_out.write_text(render(cases, rows, summary, methods, args, meta, detected))
         os.replace(tmp_out, out)
         print(f"wrote {out}")
     if args.json:
@@ -238,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def render(cases, rows, summary, methods, args, meta) -> str:
+def render(cases, rows, summary, methods, args, meta, detected=()) -> str:
     L = ["# Inter-subject correspondence on MeshMonk's simulated faces", "",
          f"Command: `{meta['command']}`  ",
          meta["machine_line"] + "  ",
@@ -268,6 +275,9 @@ def render(cases, rows, summary, methods, args, meta) -> str:
                   for m in methods if m != "anatoface"]
         if ratios:
             L += ["", "anatoface vs " + "; ".join(ratios) + "."]
+    if "anatoface_detect" in methods:
+        L += ["", f"`anatoface_detect`: the detector found a face to complement the five landmarks on "
+                  f"{sum(detected)} of {len(detected)} scans (the others fitted from the five alone)."]
     L += ["", "## Per pair", "", "| method | pair | vertices | mean | median | p95 |", "|---|---|---:|---:|---:|---:|"]
     L += [f"| {r['method']} | {r['pair']} | {r['n']:,} | {r['mean']:.2f} | {r['median']:.2f} | {r['p95']:.2f} |"
           for r in rows]

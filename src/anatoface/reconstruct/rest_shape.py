@@ -102,7 +102,8 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Fit
         disp = identity_displacement(proto, T, aligned, alignment.scan.thinned, lm_idx, lms.points, params,
                                      correspondence, rng, alignment.info)
         rest = aligned + disp
-    if params.affine_icp and lms:  # the face's proportions from its whole surface, before the landmark warp
+    # the face's proportions from its whole surface, before the landmark warp: on request, or with few landmarks
+    if lms and (params.affine_icp or len(lms.names) < params.affine_icp_below):
         d_aff = affine_displacement(rest, skin.faces, alignment.scan.thinned, lm_idx, lms.points,
                                     face_sample(skin, rng, hidden=unseen(proto, correspondence)), params,
                                     correspondence, alignment.info)
