@@ -116,7 +116,8 @@ def test_reconstruct_complements_a_partial_given_set_unless_detection_is_off(pro
     off = reconstruct((skin.vertices, skin.faces), given, params=FAST, adapt_layers=False, detect="off")
     full = dict(zip(prototype.landmarks, prototype.landmark_positions(), strict=True))
     reconstruct((skin.vertices, skin.faces), full, params=FAST, adapt_layers=False, detect="auto")
-    assert calls == ["auto"] and "detection" not in off.report
+    cloud = reconstruct(skin.vertices, given, params=FAST, adapt_layers=False, detect="auto")  # nothing to render
+    assert calls == ["auto"] and "detection" not in off.report and "detection" not in cloud.report
     assert not np.allclose(off.vertices, r.vertices)
 
 

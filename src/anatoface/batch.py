@@ -345,7 +345,10 @@ def run_job(job: BatchJob, config: dict | None = None, *, run_id: str | None = N
                 warnings.simplefilter("ignore", UnitsWarning)
                 rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
                                        pictures=job.pictures, landmark_names=job.landmark_names,
-                                       template=job.template, detect=job.detect,
+                                       template=job.template,
+                                       # for scans without a landmark file: a file's landmarks are fitted as they
+                                       # are (reconstruct -l would complement a partial set, ADR 027)
+                                       detect=job.detect if not job.landmarks else "off",
                                        meta={"batch_fingerprint": fp, **({"batch_run": run_id} if run_id else {})},
                                        theme=job.theme, vmax=job.vmax, output_units=job.output_units)
             if (rec.report.get("detection") or {}).get("status") == "detected":

@@ -30,6 +30,7 @@ from .scan import (
     landmark_set,
     landmark_sources,
     parse_landmarks,
+    scan_arrays,
 )
 from .template import template_prototype
 from .timer import StageTimer
@@ -156,6 +157,8 @@ def _complemented(scan: Any, landmarks, cset: ContourSet | None, proto, mode: De
     the given set is complete or not the user's)."""
     given = parse_landmarks(landmarks, proto.landmarks)
     if given.source != "given" or set(proto.landmarks) <= set(given.names):
+        return landmarks, None
+    if mode == "auto" and scan_arrays(scan)[1] is None:  # a point cloud: no surface to render, nothing to add
         return landmarks, None
     if cset is not None:
         given = dataclasses.replace(given, contours=cset)
