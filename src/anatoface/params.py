@@ -110,9 +110,9 @@ class RestShapeParams:
              "since an expression (an open or smiling mouth) misleads it (ADR 018), but see affine_icp_below.")
     affine_icp_below: int = param(
         12, ge=0, note="0 = only with affine_icp",
-        help="Run that affine ICP also when the fit has fewer landmarks than this (by default fewer than half the "
-             "prototype's 23: five or eleven given points leave the face's proportions beyond them to the "
-             "prototype; ADR 027).")
+        help="Run that affine ICP also when the fit has fewer landmarks than this and no identity prior (by default "
+             "fewer than half the prototype's 23: five or eleven given points leave the face's proportions beyond "
+             "them to the prototype; ADR 027).")
     affine_stiffness: float = param(0.01, ge=0, help="Affine map: weight holding it towards the alignment's "
                                                      "similarity (against the data's 1).")
     affine_landmark_weight: float = param(1.0, ge=0, help="Affine map: weight of the landmarks against the "

@@ -103,7 +103,8 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Fit
                                      correspondence, rng, alignment.info)
         rest = aligned + disp
     # the face's proportions from its whole surface, before the landmark warp: on request, or with few landmarks
-    if lms and (params.affine_icp or len(lms.names) < params.affine_icp_below):
+    # where the identity prior does not give them already (both: simulated faces 2.22 mm against 2.14, ADR 027)
+    if lms and (params.affine_icp or (params.identity_modes == 0 and len(lms.names) < params.affine_icp_below)):
         d_aff = affine_displacement(rest, skin.faces, alignment.scan.thinned, lm_idx, lms.points,
                                     face_sample(skin, rng, hidden=unseen(proto, correspondence)), params,
                                     correspondence, alignment.info)
