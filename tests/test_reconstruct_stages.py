@@ -186,3 +186,9 @@ def test_affine_icp_in_a_reconstruction_reports_its_map(prototype):
     assert np.ptp(aff["singular_values"]) > 0.05
     off = reconstruct((scan, skin.faces), lm, params=FAST, adapt_layers=False)
     assert "affine" not in off.report["alignment"]
+    # fewer landmarks than RestShapeParams.affine_icp_below (12) turn it on by themselves (ADR 027)
+    five = {n: lm[n] for n in ("endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L")}
+    few = reconstruct((scan, skin.faces), five, params=FAST, adapt_layers=False)
+    assert few.report["alignment"]["affine"]["kept"] is True
+    none = reconstruct((scan, skin.faces), five, params=FAST.replace(affine_icp_below=0), adapt_layers=False)
+    assert "affine" not in none.report["alignment"]
