@@ -102,7 +102,9 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Fit
         disp = identity_displacement(proto, T, aligned, alignment.scan.thinned, lm_idx, lms.points, params,
                                      correspondence, rng, alignment.info)
         rest = aligned + disp
-    if params.affine_icp and lms:  # the face's proportions from its whole surface, before the landmark warp
+    # the face's proportions from its whole surface, before the landmark warp: on request, or with few landmarks
+    # where the identity prior does not give them already (both: simulated faces 2.22 mm against 2.14, ADR 027)
+    if lms and (params.affine_icp or (params.identity_modes == 0 and len(lms.names) < params.affine_icp_below)):
         d_aff = affine_displacement(rest, skin.faces, alignment.scan.thinned, lm_idx, lms.points,
                                     face_sample(skin, rng, hidden=unseen(proto, correspondence)), params,
                                     correspondence, alignment.info)
@@ -110,7 +112,8 @@ def rest_shape(proto, alignment: Alignment, params: RestShapeParams, spring: Fit
         rest = rest + d_aff
     warp = None
     if params.landmark_warp and lms:
-        warp = landmark_warp(rest[lm_idx], lms.points, smoothing=params.landmark_warp_smoothing,
+        on = slice(None) if lms.warps is None else np.asarray(lms.warps, dtype=bool)  # LandmarkSet.warps
+        warp = landmark_warp(rest[lm_idx[on]], lms.points[on], smoothing=params.landmark_warp_smoothing,
                              falloff_mm=params.landmark_warp_falloff_mm)
         if warp is not None:
             before, rest = rest, warp(rest)
