@@ -12,8 +12,12 @@ from anatoface.params import FlatParams
 from anatoface.prototype.ibug68 import ibug68_indices
 from anatoface.reconstruct import LandmarkSet, reconstruct
 from anatoface.reconstruct.complement import DROP_MM, WARP_BELOW, complement_landmarks
-from anatoface.reconstruct.detect import (SHADED_FULL_LEVEL, SHADED_FULL_LEVEL_WEIGHT, SHADED_LEFT_OUT,
-                                         detected_landmark_set)
+from anatoface.reconstruct.detect import (
+    SHADED_FULL_LEVEL,
+    SHADED_FULL_LEVEL_WEIGHT,
+    SHADED_LEFT_OUT,
+    detected_landmark_set,
+)
 from anatoface.reconstruct.scan import parse_landmarks
 
 FAST = FlatParams(levels="coarse", max_iterations=2)
