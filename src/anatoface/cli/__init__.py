@@ -8,6 +8,7 @@ into one line on stderr and exit code 2; no traceback for those.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import importlib
 import inspect
@@ -19,16 +20,87 @@ import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import typer
+import typer.core
 from rich.console import Console
 from rich.markup import escape
 
 from ..errors import AnatofaceError, InputError
 
+def _plain_runtime_param(param: Any) -> None:
+    """Give a typer parameter of text, path or flag type a coercion without pydantic (in place).
+
+    Typer builds a pydantic ``TypeAdapter`` for every parameter a command processes, given or
+    not (and so imports pydantic): about 0.25 s CPU at the start of ``reconstruct``, whose fit
+    options are text and flags. Text and flags come from click as ``str``/``bool`` already, and a
+    path is ``Path(text)``: those are returned as typer's adapters return them (a path goes
+    through typer's own existence checks, :func:`typer._param_types.coerce_cli_path`); any other
+    value or type is handed to typer's own coercion, built when first needed. A typer without
+    these internals is left as it is.
+    """
+    descriptor = getattr(param, "type_descriptor", None)
+    if getattr(param, "_runtime_param", False) is not None or descriptor is None or _PlainParam is None:
+        return
+    if descriptor.file_annotation is not None or descriptor.parameter_info.parser is not None:
+        return
+    param._runtime_param = _PlainParam(parameter_info=descriptor.parameter_info,  # type: ignore[attr-defined]
+                                       annotation=descriptor.annotation, descriptor=descriptor)
+
+
+def _plain_param_class() -> type | None:
+    """The class of :func:`_plain_runtime_param` (``None`` when typer lacks the internals it uses)."""
+    try:
+        from typer._coercion import RuntimeParam, TypeDescriptor, build_runtime_param
+        from typer._param_types import coerce_cli_path
+    except ImportError:  # pragma: no cover - another typer version: its own coercion throughout
+        return None
+
+    @dataclasses.dataclass(frozen=True)
+    class PlainParam(RuntimeParam):
+        descriptor: TypeDescriptor
+
+        def _coerce_value(self, value, param, ctx):
+            kind = self.annotation
+            if (kind is str and isinstance(value, str)) or (kind is bool and isinstance(value, bool)):
+                return value
+            if isinstance(kind, type) and issubclass(kind, Path) and isinstance(value, str):
+                return coerce_cli_path(kind(value), self.parameter_info, path_type=kind, param=param, ctx=ctx)
+            return build_runtime_param(self.descriptor)._coerce_value(value, param=param, ctx=ctx)
+
+    return PlainParam
+
+
+_PlainParam = _plain_param_class()
+
+
+class _Group(typer.core.TyperGroup):
+    """The ``anatoface`` group: its commands' text, path and flag parameters skip pydantic
+    (:func:`_plain_runtime_param`)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        todo: list[Any] = [self]
+        while todo:
+            cmd = todo.pop()
+            for p in cmd.params:
+                _plain_runtime_param(p)
+            cmd.get_help_option = functools.partial(_plain_help_option, cmd.get_help_option)
+            todo += getattr(cmd, "commands", {}).values()
+
+
+def _plain_help_option(get_help_option: Callable, ctx: Any) -> Any:
+    """A command's ``--help`` option (which click makes when first asked) with :func:`_plain_runtime_param`."""
+    option = get_help_option(ctx)
+    if option is not None:
+        _plain_runtime_param(option)
+    return option
+
+
 app = typer.Typer(
     name="anatoface",
+    cls=_Group,
     help="Animatable, anatomy-based head models (skin, skull, muscles) from 3D face scans.",
     no_args_is_help=True,
     add_completion=False,
