@@ -252,7 +252,7 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
         (:func:`check_summary_path`), or a scan's output folder that may not be
         replaced (it holds the scan, or other files: :func:`anatoface.fsutil.check_output_dir`).
     """
-    from .viewer.preview import check_theme, check_vmax
+    from .viewer.theme import check_theme, check_vmax
 
     check_theme(theme)
     check_output_units(output_units, scan_units=units)

@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 
-from .apps.texture import atlas_uv
 from .errors import InputError
 from .fsutil import atomic_dir, check_output_dir
 from .io import UNIT_SCALE, read_scan
@@ -87,7 +86,7 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
     InputError
         An unknown theme or unit, a ``vmax`` that is not a positive number.
     """
-    from .viewer.preview import check_theme, check_vmax
+    from .viewer.theme import check_theme, check_vmax
 
     check_theme(theme)
     check_vmax(vmax)
@@ -335,7 +334,7 @@ def reconstruct_file(scan_path: str | Path, landmarks_path: str | Path | None, o
         fit), an output path that is a file, a folder holding an input or the current folder,
         or a non-empty folder that is not an earlier model folder.
     """
-    from .viewer.preview import check_theme, check_vmax
+    from .viewer.theme import check_theme, check_vmax
 
     check_theme(theme)  # before the work, not after it
     check_vmax(vmax)
@@ -449,8 +448,9 @@ def write_head_glb(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
     InputError
         As :func:`anatoface.io.write_glb`.
     """
-
     if texture is not None and uv is not None:
+        from .apps.texture import atlas_uv  # (LAZY) for exports only
+
         uv = atlas_uv(uv)
     v = np.asarray(skin_vertices, dtype=np.float64)
     f = np.asarray(skin_faces, dtype=np.int64)
@@ -548,6 +548,8 @@ def write_layers(folder: str | Path, *, skin_vertices: np.ndarray, skin_faces: n
         raise InputError(f"unknown landmark format(s) {', '.join(bad)}; choose from {', '.join(LANDMARK_FORMATS)}")
     folder = Path(folder)
     if texture is not None and fmt == "obj":  # the atlas image spans the layout's tiles (u in [0, 2])
+        from .apps.texture import atlas_uv  # (LAZY) for exports only
+
         uv = None if uv is None else atlas_uv(uv)
         corner_uv = None if corner_uv is None else atlas_uv(corner_uv)
 

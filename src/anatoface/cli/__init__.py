@@ -29,6 +29,7 @@ from rich.markup import escape
 
 from ..errors import AnatofaceError, InputError
 
+
 def _plain_runtime_param(param: Any) -> None:
     """Give a typer parameter of text, path or flag type a coercion without pydantic (in place).
 

@@ -54,7 +54,7 @@ def picture_options(theme: str, vmax: str | None, output_units: str, units: str 
         An unknown theme or unit, a ``--vmax`` that is not a positive number.
     """
     from ..outputs import check_output_units
-    from ..viewer.preview import check_theme, check_vmax
+    from ..viewer.theme import check_theme, check_vmax
 
     check_theme(theme, name="--theme")
     check_output_units(output_units, scan_units=units, name="--output-units")

@@ -14,8 +14,6 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..detect import DetectParams
-from ..detect.scan import landmarks_for_fit
 from ..errors import InputError
 from ..prototype import Prototype
 from ..prototype.ibug68 import FIT_CONTOURS_LEFT_OUT, IBUG68_CONTOURS, N_IBUG68, ibug68_indices
@@ -77,6 +75,10 @@ def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTi
     if not hasattr(scan, "vertices"):
         v, f, _ = scan_arrays(scan)
         scan = SimpleNamespace(vertices=v, faces=f)
+    # the detector loads only when a detection runs: a fit from a landmark file never needs it
+    from ..detect import DetectParams  # (LAZY) detections only
+    from ..detect.scan import landmarks_for_fit  # (LAZY) detections only
+
     timer.start("detect")
     found, record = landmarks_for_fit(scan, mode=mode, params=params if params is not None else DetectParams())
     timer.stop("detect", shown=True)

@@ -7,17 +7,29 @@
 - :func:`write_picker_page`: a page to place the 23 landmarks on a scan by clicking.
 """
 
-from .html import build_page, page_data, write_page
-from .picker import build_picker_page, guess_landmarks, write_picker_page
-from .preview import render_preview
-from .scene import (
-           MorphTargets,
-           ScanMesh,
-           load_morph_targets,
-           load_scan,
-           muscle_lines,
-           skin_distance,
-)
+import importlib
+from typing import Any
+
+#: public name -> submodule that defines it; loaded on first use (PEP 562), so that a command that only
+#: checks its picture options (:mod:`.theme`) does not load the renderer and the page builder
+_SOURCES = {"build_page": "html", "page_data": "html", "write_page": "html",
+            "build_picker_page": "picker", "guess_landmarks": "picker", "write_picker_page": "picker",
+            "render_preview": "preview",
+            **dict.fromkeys(("MorphTargets", "ScanMesh", "load_morph_targets", "load_scan", "muscle_lines",
+                             "skin_distance"), "scene")}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _SOURCES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_SOURCES[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_SOURCES})
+
 
 __all__ = ["MorphTargets", "ScanMesh", "build_page", "build_picker_page", "guess_landmarks", "load_morph_targets",
            "load_scan", "muscle_lines", "page_data", "render_preview", "skin_distance", "write_page",

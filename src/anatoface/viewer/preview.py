@@ -26,6 +26,7 @@ from ..mesh import vertex_normals
 from .canvas import Canvas, LegendEntry, colour_bar, fit_view, legend, markers, rgb8, text
 from .colormap import colormap_rgb, colormap_table
 from .scene import ScanMesh, as_scan_mesh, bundle_scan, distance_range, skin_distance, view_frame
+from .theme import THEMES, check_theme, check_vmax  # noqa: F401 - also importable from here, as before
 
 log = logging.getLogger(__name__)
 
@@ -37,46 +38,6 @@ SUPERSAMPLE = 1
 
 HOLE_RGB = np.array([0.85, 0.56, 0.78])  # #d88fc8
 PLAIN_RGB = np.array([0.85, 0.72, 0.63])
-
-#: figure colours: ``dark`` for screens (the default), ``print`` light for papers and slides
-THEMES: dict[str, dict[str, str]] = {
-    "dark": {"background": "#1b1d22", "text": "#c8ccd4", "title": "#e6e8ec", "edge": "k",
-             "scan_mark": "#ff8c00", "model_mark": "#00e5ff", "offset": "#fff36b"},
-    "print": {"background": "#ffffff", "text": "#222222", "title": "#000000", "edge": "#333333",
-              "scan_mark": "#e66100", "model_mark": "#0072b2", "offset": "#7a5c00"},
-}
-
-
-def check_theme(theme: str, *, name: str = "`theme`") -> dict[str, str]:
-    """The colours of a figure theme (:data:`THEMES`).
-
-    Raises
-    ------
-    InputError
-        An unknown theme name.
-    """
-    if theme not in THEMES:
-        raise InputError(f"{name} should be one of {', '.join(THEMES)}, got {theme!r}")
-    return THEMES[theme]
-
-
-def check_vmax(vmax: float | None, *, name: str = "`vmax`") -> float | None:
-    """A fixed top of the distance colour scale, mm: a positive, finite number, or None (automatic).
-
-    Raises
-    ------
-    InputError
-        Zero, negative, NaN or infinite.
-    """
-    if vmax is None:
-        return None
-    try:
-        x = float(vmax)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} should be a positive number of mm, got {vmax!r}") from None
-    if not (np.isfinite(x) and x > 0):
-        raise InputError(f"{name} should be a positive number of mm (the top of the colour scale), got {vmax!r}")
-    return x
 
 
 def save_png(fig: Any, path: str | Path, *, dpi: int) -> Path:
