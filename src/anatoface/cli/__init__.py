@@ -17,6 +17,7 @@ import os
 import signal
 import sys
 import time
+import typing
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -31,15 +32,17 @@ from ..errors import AnatofaceError, InputError
 
 
 def _plain_runtime_param(param: Any) -> None:
-    """Give a typer parameter of text, path or flag type a coercion without pydantic (in place).
+    """Give a typer parameter a coercion that needs no pydantic for the values it usually gets (in place).
 
-    Typer builds a pydantic ``TypeAdapter`` for every parameter a command processes, given or
-    not (and so imports pydantic): about 0.25 s CPU at the start of ``reconstruct``, whose fit
-    options are text and flags. Text and flags come from click as ``str``/``bool`` already, and a
-    path is ``Path(text)``: those are returned as typer's adapters return them (a path goes
-    through typer's own existence checks, :func:`typer._param_types.coerce_cli_path`); any other
-    value or type is handed to typer's own coercion, built when first needed. A typer without
-    these internals is left as it is.
+    Typer builds a pydantic ``TypeAdapter`` for every parameter a command processes, given or not,
+    and so imports pydantic: a measurable part of the start of ``reconstruct``, whose 80-odd
+    options are text and flags (``benchmarks/results_speed.md``). Text and flags come from click
+    as ``str``/``bool`` already, a number default is an ``int``/``float`` already, and a path (or
+    each path of a list) is ``Path(text)`` through typer's own checks
+    (:func:`typer._param_types.coerce_cli_path`): those are returned as typer's adapters return
+    them. Any other value or type (a number typed on the command line, for one) goes to typer's
+    own coercion, built when first needed, so its messages stay typer's. A typer without these
+    internals is left as it is.
     """
     descriptor = getattr(param, "type_descriptor", None)
     if getattr(param, "_runtime_param", False) is not None or descriptor is None or _PlainParam is None:
@@ -66,11 +69,24 @@ def _plain_param_class() -> type | None:
             kind = self.annotation
             if (kind is str and isinstance(value, str)) or (kind is bool and isinstance(value, bool)):
                 return value
-            if isinstance(kind, type) and issubclass(kind, Path) and isinstance(value, str):
-                return coerce_cli_path(kind(value), self.parameter_info, path_type=kind, param=param, ctx=ctx)
+            if kind in (int, float) and type(value) is kind and not self.descriptor.is_ranged:
+                return value  # a number default (text from the command line goes through typer's check)
+            if _is_path(kind) and isinstance(value, str):
+                return self._path(kind, value, param, ctx)
+            if (typing.get_origin(kind) is list and len(typing.get_args(kind)) == 1 and _is_path(typing.get_args(kind)[0])
+                    and isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)):
+                item = typing.get_args(kind)[0]  # a list of paths (``batch SCANS...``), item by item as typer does
+                return [self._path(item, v, param, ctx) for v in value]
             return build_runtime_param(self.descriptor)._coerce_value(value, param=param, ctx=ctx)
 
+        def _path(self, kind, text, param, ctx):
+            return coerce_cli_path(kind(text), self.parameter_info, path_type=kind, param=param, ctx=ctx)
+
     return PlainParam
+
+
+def _is_path(kind: Any) -> bool:
+    return isinstance(kind, type) and issubclass(kind, Path)
 
 
 _PlainParam = _plain_param_class()
