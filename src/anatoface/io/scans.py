@@ -58,6 +58,7 @@ from ._common import (  # noqa: F401
     scan_stem,
     scan_suffix,
 )
+from ._plybinary import read_binary_ply
 from ._plycheck import check_ascii_ply
 from ._warn import ScanWarning, UnitsWarning  # noqa: F401  (re-exported)
 from ._warn import warn as _warn
@@ -457,6 +458,9 @@ def _ply_texture_name(head: list[bytes]) -> str | None:
 
 def _read_trimesh(path: Path, suffix: str, head: list[bytes]) -> dict:
     if suffix == ".ply":
+        fast = read_binary_ply(path)  # the common binary triangle layout, as trimesh reads it
+        if fast is not None:
+            return fast
         check_ascii_ply(path)  # trimesh's ASCII reader accepts counts that the data does not hold
     import trimesh  # heavy (shapely, networkx, ...): loaded when a file needs it, not by `import anatoface.io`
 
