@@ -71,7 +71,7 @@ def _plain_param_class() -> type | None:
                 return value
             if kind in (int, float) and type(value) is kind and not self.descriptor.is_ranged:
                 return value  # a number default (text from the command line goes through typer's check)
-            if _is_path(kind) and isinstance(value, str):
+            if _is_path(kind) and isinstance(value, (str, kind)):  # text, or a path default as it is
                 return self._path(kind, value, param, ctx)
             if (typing.get_origin(kind) is list and len(typing.get_args(kind)) == 1 and _is_path(typing.get_args(kind)[0])
                     and isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)):
@@ -79,8 +79,9 @@ def _plain_param_class() -> type | None:
                 return [self._path(item, v, param, ctx) for v in value]
             return build_runtime_param(self.descriptor)._coerce_value(value, param=param, ctx=ctx)
 
-        def _path(self, kind, text, param, ctx):
-            return coerce_cli_path(kind(text), self.parameter_info, path_type=kind, param=param, ctx=ctx)
+        def _path(self, kind, value, param, ctx):
+            path = value if isinstance(value, kind) else kind(value)  # what typer's pydantic adapter makes of text
+            return coerce_cli_path(path, self.parameter_info, path_type=kind, param=param, ctx=ctx)
 
     return PlainParam
 
