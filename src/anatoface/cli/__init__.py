@@ -8,6 +8,7 @@ into one line on stderr and exit code 2; no traceback for those.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import importlib
 import inspect
@@ -16,19 +17,108 @@ import os
 import signal
 import sys
 import time
+import typing
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import typer
+import typer.core
 from rich.console import Console
 from rich.markup import escape
 
 from ..errors import AnatofaceError, InputError
 
+
+def _plain_runtime_param(param: Any) -> None:
+    """Give a typer parameter a coercion that needs no pydantic for the values it usually gets (in place).
+
+    Typer builds a pydantic ``TypeAdapter`` for every parameter a command processes, given or not,
+    and so imports pydantic: a measurable part of the start of ``reconstruct``, whose 80-odd
+    options are text and flags (``benchmarks/results_speed.md``). Text and flags come from click
+    as ``str``/``bool`` already, a number default is an ``int``/``float`` already, and a path (or
+    each path of a list) is ``Path(text)`` through typer's own checks
+    (:func:`typer._param_types.coerce_cli_path`): those are returned as typer's adapters return
+    them. Any other value or type (a number typed on the command line, for one) goes to typer's
+    own coercion, built when first needed, so its messages stay typer's. A typer without these
+    internals is left as it is.
+    """
+    descriptor = getattr(param, "type_descriptor", None)
+    if getattr(param, "_runtime_param", False) is not None or descriptor is None or _PlainParam is None:
+        return
+    if descriptor.file_annotation is not None or descriptor.parameter_info.parser is not None:
+        return
+    param._runtime_param = _PlainParam(parameter_info=descriptor.parameter_info,  # type: ignore[attr-defined]
+                                       annotation=descriptor.annotation, descriptor=descriptor)
+
+
+def _plain_param_class() -> type | None:
+    """The class of :func:`_plain_runtime_param` (``None`` when typer lacks the internals it uses)."""
+    try:
+        from typer._coercion import RuntimeParam, TypeDescriptor, build_runtime_param
+        from typer._param_types import coerce_cli_path
+    except ImportError:  # pragma: no cover - another typer version: its own coercion throughout
+        return None
+
+    @dataclasses.dataclass(frozen=True)
+    class PlainParam(RuntimeParam):
+        descriptor: TypeDescriptor
+
+        def _coerce_value(self, value, param, ctx):
+            kind = self.annotation
+            if (kind is str and isinstance(value, str)) or (kind is bool and isinstance(value, bool)):
+                return value
+            if kind in (int, float) and type(value) is kind and not self.descriptor.is_ranged:
+                return value  # a number default (text from the command line goes through typer's check)
+            if _is_path(kind) and isinstance(value, (str, kind)):  # text, or a path default as it is
+                return self._path(kind, value, param, ctx)
+            if (typing.get_origin(kind) is list and len(typing.get_args(kind)) == 1 and _is_path(typing.get_args(kind)[0])
+                    and isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)):
+                item = typing.get_args(kind)[0]  # a list of paths (``batch SCANS...``), item by item as typer does
+                return [self._path(item, v, param, ctx) for v in value]
+            return build_runtime_param(self.descriptor)._coerce_value(value, param=param, ctx=ctx)
+
+        def _path(self, kind, value, param, ctx):
+            path = value if isinstance(value, kind) else kind(value)  # what typer's pydantic adapter makes of text
+            return coerce_cli_path(path, self.parameter_info, path_type=kind, param=param, ctx=ctx)
+
+    return PlainParam
+
+
+def _is_path(kind: Any) -> bool:
+    return isinstance(kind, type) and issubclass(kind, Path)
+
+
+_PlainParam = _plain_param_class()
+
+
+class _Group(typer.core.TyperGroup):
+    """The ``anatoface`` group: its commands' text, path and flag parameters skip pydantic
+    (:func:`_plain_runtime_param`)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        todo: list[Any] = [self]
+        while todo:
+            cmd = todo.pop()
+            for p in cmd.params:
+                _plain_runtime_param(p)
+            cmd.get_help_option = functools.partial(_plain_help_option, cmd.get_help_option)
+            todo += getattr(cmd, "commands", {}).values()
+
+
+def _plain_help_option(get_help_option: Callable, ctx: Any) -> Any:
+    """A command's ``--help`` option (which click makes when first asked) with :func:`_plain_runtime_param`."""
+    option = get_help_option(ctx)
+    if option is not None:
+        _plain_runtime_param(option)
+    return option
+
+
 app = typer.Typer(
     name="anatoface",
+    cls=_Group,
     help="Animatable, anatomy-based head models (skin, skull, muscles) from 3D face scans.",
     no_args_is_help=True,
     add_completion=False,
