@@ -58,6 +58,10 @@ Ekman, P. & Friesen, W. V. (1978). *Facial Action Coding System*. Consulting
 Psychologists Press. (action units; prototypical emotion combinations after
 Ekman, Friesen & Hager 2002, *FACS Investigator's Guide*.)
 
+Doane, M. G. (1980). Interactions of eyelids and tears in corneal wetting and the dynamics of the
+normal human eyeblink. American Journal of Ophthalmology 89(4), 507–516.
+https://doi.org/10.1016/0002-9394(80)90058-6 (the lower lid moves nasally in a blink)
+
 Zhang, Y., Sim, T. & Tan, C. L. / Zhang, Y., Sim, T. & Sung, E. (2005). Anatomy-based
 human face reconstruction using multi-layer deformation. WSCG 2005.
 
@@ -337,9 +341,9 @@ class AnimParams:
         are anisotropic and change with every iterate, so they cannot go into the
         isotropic factor; without the correction the conjugate gradients need several
         times as many iterations once contact sets in.
-    lid_tightener_medial, cheek_raiser_bulge : float
-        Shares shaping the lid tightener's (AU7) and the cheek raiser's (AU6) pulls (see their
-        field help); set against ICT-FaceKit's eyeSquint / cheekSquint (ADR 022).
+    blink_lower_medial, lid_tightener_medial, cheek_raiser_bulge : float
+        Shares shaping the blink's (AU43/45) lower lid, the lid tightener's (AU7) and the cheek raiser's (AU6)
+        pulls (see their field help); set against ICT-FaceKit's eyeBlink / eyeSquint / cheekSquint (ADR 022, 028).
     lip_suck_pivot_height, lip_suck_pivot_mm, lip_suck_pivot_forward_mm, lip_suck_lift, lip_suck_reach : float
         The lip suck's (AU28) roll of each lip about a transverse axis behind it (see their field
         help); set against ICT-FaceKit's mouthRollLower / Upper (ADR 022).
@@ -372,7 +376,7 @@ class AnimParams:
     levator_force_mN: float = 30.0
     lid_tightener_force_mN: float = 40.0
     cheek_raiser_force_mN: float = 100.0
-    lid_lower_share: float = 0.3
+    lid_lower_share: float = 0.6
     lid_rings: int = 5
     lip_pucker_force_mN: float = 360.0
     lip_funnel_force_mN: float = 200.0
@@ -411,6 +415,11 @@ class AnimParams:
         0.6, unit="share", ge=0, le=2,
         help="Outward share of the cheek raiser's (AU6) pull: the malar tissue bunched by the orbital fibres "
              "bulges forward (muscle_bulge for the other muscles; ADR 022).")
+    blink_lower_medial: float = param(
+        2.0, unit="share", ge=0, le=5,
+        help="The blink's (AU43/45) draw of the lower lid toward the medial canthus, relative to its lift: in a "
+             "blink the lower lid moves mostly nasally, little up (Doane 1980), drawn by the palpebral fibres "
+             "toward the medial palpebral ligament they arise from (ADR 028).")
     lip_suck_pivot_height: float = param(
         0.5, unit="share", gt=0, le=1,
         help="The lip suck (AU28) rolls each lip about a transverse axis this share of the lip's own height "
@@ -978,7 +987,8 @@ class Animator:
         """Controls that act on the lip and eyelid margins, as fields of a constant-direction pull.
 
         * ``orbicularis_oculi_<S>:palpebral`` (blink, AU45/43; the pretarsal and preseptal fibres):
-          the upper lid drawn down toward the lower one, the lower lid a little up;
+          the upper lid drawn down toward the lower one, the lower lid a little up and, more, toward the
+          medial canthus (``blink_lower_medial``);
         * ``levator_palpebrae_<S>`` (upper lid raiser, AU5): the upper lid drawn up and back;
         * ``orbicularis_oculi_<S>:palpebral_lower`` (lid tightener, AU7): the palpebral fibres of the
           lower lid (the ring's inner part below the fissure) drawn up and toward the medial canthus,
@@ -1039,7 +1049,13 @@ class Animator:
                 idx = np.flatnonzero(np.isfinite(hops) & (sgn * rel_up > -0.5))
                 lids[upper] = (idx, 1.0 - hops[idx] / (p.lid_rings + 1.0))
             (iu, wu), (il, wl) = lids[True], lids[False]
-            d = np.r_[np.tile(-up, (len(iu), 1)), np.tile(up, (len(il), 1))]
+            medial = np.zeros(3)
+            if len(eye_centres) == 2:
+                medial = mid - fs.centre
+                medial -= (medial @ up) * up
+                medial /= max(np.linalg.norm(medial), 1e-12)
+            # the upper lid drawn down; the lower lid drawn toward the medial canthus more than up (Doane 1980)
+            d = np.r_[np.tile(-up, (len(iu), 1)), np.tile(up + p.blink_lower_medial * medial, (len(il), 1))]
             # the pretarsal fibres along the margins: every margin pair drawn closed with the same force
             # (the gap's gradient), so the fissure closes out to the canthi, where the lid pull is weak
             verts, coef = fs.stencil()
@@ -1055,9 +1071,6 @@ class Animator:
             # medial palpebral ligament they arise from (AU7), the orbital ones lift the cheek (AU6)
             ring = f"orbicularis_oculi_{side}"
             if f"{ring}:inner" in self.controls and len(eye_centres) == 2:
-                medial = mid - fs.centre
-                medial -= (medial @ up) * up
-                medial /= max(np.linalg.norm(medial), 1e-12)
                 fl = self.fields[self.controls.index(f"{ring}:inner")]
                 below = (x0[fl.index] - fs.centre) @ up < 0
                 lower = [("palpebral_lower", fl.index[below], fl.weight[below], p.lid_tightener_force_mN,
