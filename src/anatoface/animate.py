@@ -341,6 +341,8 @@ class AnimParams:
         are anisotropic and change with every iterate, so they cannot go into the
         isotropic factor; without the correction the conjugate gradients need several
         times as many iterations once contact sets in.
+    canthal_tether, canthal_radius_mm : float
+        The palpebral ligaments' hold on the eyes' corners (see their field help; ADR 028).
     blink_lower_medial, lid_tightener_medial, cheek_raiser_bulge : float
         Shares shaping the blink's (AU43/45) lower lid, the lid tightener's (AU7) and the cheek raiser's (AU6)
         pulls (see their field help); set against ICT-FaceKit's eyeBlink / eyeSquint / cheekSquint (ADR 022, 028).
@@ -355,7 +357,7 @@ class AnimParams:
     tissue_shear: float = 0.3
     bending_stiffness: float = 5.0
     linear_force_mN: float = 150.0
-    sheet_force_mN: float = 160.0
+    sheet_force_mN: float = 180.0
     sphincter_force_mN: float = 250.0
     force_area_min_mm2: float = 400.0
     muscle_normal_share: float = 0.0
@@ -415,6 +417,14 @@ class AnimParams:
         0.6, unit="share", ge=0, le=2,
         help="Outward share of the cheek raiser's (AU6) pull: the malar tissue bunched by the orbital fibres "
              "bulges forward (muscle_bulge for the other muscles; ADR 022).")
+    canthal_tether: float = param(
+        30.0, unit="factor", ge=1, le=1000, note="1 = off",
+        help="The tissue springs at the eyes' corners are this many times stiffer, falling to 1 at "
+             "canthal_radius_mm: the palpebral ligaments bind the canthi to the orbital rims, so a lid "
+             "drawn up or down does not drag the corners and the other lid along (ADR 028).")
+    canthal_radius_mm: float = param(
+        6.0, unit="mm", gt=0, le=20,
+        help="Reach of canthal_tether from each canthus (endocanthion, exocanthion landmarks; ADR 028).")
     blink_lower_medial: float = param(
         2.0, unit="share", ge=0, le=5,
         help="The blink's (AU43/45) draw of the lower lid toward the medial canthus, relative to its lift: in a "
@@ -808,7 +818,8 @@ class Animator:
         if self.mirror is not None:
             self._mirror_anchors(self.mirror)
         dc = np.clip(self.depth, params.depth_min_mm, params.depth_max_mm)
-        self.k_normal = params.tissue_stiffness * self.areas / dc
+        lms = self._landmarks(landmarks)
+        self.k_normal = params.tissue_stiffness * self.areas / dc * self._canthal_tether(lms)
         self.k_shear = params.tissue_shear * self.k_normal
         self._kc = params.contact_stiffness * self.k_normal
         fa = np.cross(x0[f[:, 1]] - x0[f[:, 0]], x0[f[:, 2]] - x0[f[:, 0]])
@@ -894,7 +905,6 @@ class Animator:
             for part, w in self._parts(m, fld, x0).items():
                 self._add_control(f"{m.name}:{part}", MuscleField(
                     fld.name, fld.kind, fld.index, fld.weight * w, fld.pull), stress)
-        lms = self._landmarks(landmarks)
         self._jaw = self._jaw_setup(lms)
         # lip and eyelid margins: their contact, the lid muscles and the lips' protrusion
         self.fissures = find_fissures(x0, f, lms) if lms is not None else {}
@@ -981,6 +991,28 @@ class Animator:
         except Exception:  # noqa: BLE001 - assets unavailable: no jaw, no margins
             return None
         return proto.landmarks if len(proto.skin.vertices) == self.n_vertices else None
+
+    def _canthal_tether(self, landmarks: Mapping[str, int] | None) -> np.ndarray:
+        """Factor (V,) on the tissue springs: ``AnimParams.canthal_tether`` at the eyes' corners, falling
+        linearly to 1 at ``canthal_radius_mm`` from them.
+
+        The medial and lateral palpebral ligaments (canthal tendons) bind the corners of the lids to
+        the orbital rims, the medial one to the frontal process of the maxilla, the lateral one to the
+        orbital tubercle of the zygoma (Standring 2016, ch. 30): a lid drawn up or down moves, the
+        corners stay, and the other lid with them. Without landmarks (``endocanthion_*``,
+        ``exocanthion_*``) every factor is 1.
+        """
+        p = self.params
+        out = np.ones(self.n_vertices)
+        if landmarks is None or p.canthal_tether == 1.0:
+            return out
+        x0 = self.rest
+        w = np.zeros(self.n_vertices)
+        for name in ("endocanthion_R", "exocanthion_R", "endocanthion_L", "exocanthion_L"):
+            if name in landmarks:
+                d = np.linalg.norm(x0 - x0[int(landmarks[name])], axis=1)
+                w = np.maximum(w, np.clip(1.0 - d / p.canthal_radius_mm, 0.0, 1.0))
+        return out + (p.canthal_tether - 1.0) * w
 
     def _fissure_controls(self, adj: sp.spmatrix, nrm: np.ndarray,
                           landmarks: Mapping[str, int] | None = None) -> list[tuple[str, MuscleField, float]]:
