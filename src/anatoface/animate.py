@@ -356,7 +356,7 @@ class AnimParams:
     tissue_stiffness: float = 0.05
     tissue_shear: float = 0.3
     bending_stiffness: float = 5.0
-    linear_force_mN: float = 150.0
+    linear_force_mN: float = 190.0
     sheet_force_mN: float = 180.0
     sphincter_force_mN: float = 250.0
     force_area_min_mm2: float = 400.0
