@@ -374,10 +374,10 @@ class AnimParams:
     jaw_lateral_pivot: float = 0.3
     jaw_condyle_travel_mm: float = 18.0
     lid_force_mN: float = 60.0
-    lid_margin_force_mN: float = 70.0
+    lid_margin_force_mN: float = 80.0
     levator_force_mN: float = 30.0
     lid_tightener_force_mN: float = 40.0
-    cheek_raiser_force_mN: float = 100.0
+    cheek_raiser_force_mN: float = 150.0
     lid_lower_share: float = 0.6
     lid_rings: int = 5
     lip_pucker_force_mN: float = 360.0
