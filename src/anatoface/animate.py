@@ -58,6 +58,10 @@ Ekman, P. & Friesen, W. V. (1978). *Facial Action Coding System*. Consulting
 Psychologists Press. (action units; prototypical emotion combinations after
 Ekman, Friesen & Hager 2002, *FACS Investigator's Guide*.)
 
+Doane, M. G. (1980). Interactions of eyelids and tears in corneal wetting and the dynamics of the
+normal human eyeblink. American Journal of Ophthalmology 89(4), 507–516.
+https://doi.org/10.1016/0002-9394(80)90058-6 (the lower lid moves nasally in a blink)
+
 Zhang, Y., Sim, T. & Tan, C. L. / Zhang, Y., Sim, T. & Sung, E. (2005). Anatomy-based
 human face reconstruction using multi-layer deformation. WSCG 2005.
 
@@ -337,9 +341,11 @@ class AnimParams:
         are anisotropic and change with every iterate, so they cannot go into the
         isotropic factor; without the correction the conjugate gradients need several
         times as many iterations once contact sets in.
-    lid_tightener_medial, cheek_raiser_bulge : float
-        Shares shaping the lid tightener's (AU7) and the cheek raiser's (AU6) pulls (see their
-        field help); set against ICT-FaceKit's eyeSquint / cheekSquint (ADR 022).
+    canthal_tether, canthal_radius_mm : float
+        The palpebral ligaments' hold on the eyes' corners (see their field help; ADR 028).
+    blink_lower_medial, lid_tightener_medial, cheek_raiser_bulge : float
+        Shares shaping the blink's (AU43/45) lower lid, the lid tightener's (AU7) and the cheek raiser's (AU6)
+        pulls (see their field help); set against ICT-FaceKit's eyeBlink / eyeSquint / cheekSquint (ADR 022, 028).
     lip_suck_pivot_height, lip_suck_pivot_mm, lip_suck_pivot_forward_mm, lip_suck_lift, lip_suck_reach : float
         The lip suck's (AU28) roll of each lip about a transverse axis behind it (see their field
         help); set against ICT-FaceKit's mouthRollLower / Upper (ADR 022).
@@ -350,8 +356,8 @@ class AnimParams:
     tissue_stiffness: float = 0.05
     tissue_shear: float = 0.3
     bending_stiffness: float = 5.0
-    linear_force_mN: float = 150.0
-    sheet_force_mN: float = 160.0
+    linear_force_mN: float = 190.0
+    sheet_force_mN: float = 180.0
     sphincter_force_mN: float = 250.0
     force_area_min_mm2: float = 400.0
     muscle_normal_share: float = 0.0
@@ -368,11 +374,11 @@ class AnimParams:
     jaw_lateral_pivot: float = 0.3
     jaw_condyle_travel_mm: float = 18.0
     lid_force_mN: float = 60.0
-    lid_margin_force_mN: float = 70.0
+    lid_margin_force_mN: float = 80.0
     levator_force_mN: float = 30.0
     lid_tightener_force_mN: float = 40.0
-    cheek_raiser_force_mN: float = 100.0
-    lid_lower_share: float = 0.3
+    cheek_raiser_force_mN: float = 150.0
+    lid_lower_share: float = 0.6
     lid_rings: int = 5
     lip_pucker_force_mN: float = 360.0
     lip_funnel_force_mN: float = 200.0
@@ -411,6 +417,19 @@ class AnimParams:
         0.6, unit="share", ge=0, le=2,
         help="Outward share of the cheek raiser's (AU6) pull: the malar tissue bunched by the orbital fibres "
              "bulges forward (muscle_bulge for the other muscles; ADR 022).")
+    canthal_tether: float = param(
+        30.0, unit="factor", ge=1, le=1000, note="1 = off",
+        help="The tissue springs at the eyes' corners are this many times stiffer, falling to 1 at "
+             "canthal_radius_mm: the palpebral ligaments bind the canthi to the orbital rims, so a lid "
+             "drawn up or down does not drag the corners and the other lid along (ADR 028).")
+    canthal_radius_mm: float = param(
+        6.0, unit="mm", gt=0, le=20,
+        help="Reach of canthal_tether from each canthus (endocanthion, exocanthion landmarks; ADR 028).")
+    blink_lower_medial: float = param(
+        2.0, unit="share", ge=0, le=5,
+        help="The blink's (AU43/45) draw of the lower lid toward the medial canthus, relative to its lift: in a "
+             "blink the lower lid moves mostly nasally, little up (Doane 1980), drawn by the palpebral fibres "
+             "toward the medial palpebral ligament they arise from (ADR 028).")
     lip_suck_pivot_height: float = param(
         0.5, unit="share", gt=0, le=1,
         help="The lip suck (AU28) rolls each lip about a transverse axis this share of the lip's own height "
@@ -799,7 +818,8 @@ class Animator:
         if self.mirror is not None:
             self._mirror_anchors(self.mirror)
         dc = np.clip(self.depth, params.depth_min_mm, params.depth_max_mm)
-        self.k_normal = params.tissue_stiffness * self.areas / dc
+        lms = self._landmarks(landmarks)
+        self.k_normal = params.tissue_stiffness * self.areas / dc * self._canthal_tether(lms)
         self.k_shear = params.tissue_shear * self.k_normal
         self._kc = params.contact_stiffness * self.k_normal
         fa = np.cross(x0[f[:, 1]] - x0[f[:, 0]], x0[f[:, 2]] - x0[f[:, 0]])
@@ -885,7 +905,6 @@ class Animator:
             for part, w in self._parts(m, fld, x0).items():
                 self._add_control(f"{m.name}:{part}", MuscleField(
                     fld.name, fld.kind, fld.index, fld.weight * w, fld.pull), stress)
-        lms = self._landmarks(landmarks)
         self._jaw = self._jaw_setup(lms)
         # lip and eyelid margins: their contact, the lid muscles and the lips' protrusion
         self.fissures = find_fissures(x0, f, lms) if lms is not None else {}
@@ -973,12 +992,35 @@ class Animator:
             return None
         return proto.landmarks if len(proto.skin.vertices) == self.n_vertices else None
 
+    def _canthal_tether(self, landmarks: Mapping[str, int] | None) -> np.ndarray:
+        """Factor (V,) on the tissue springs: ``AnimParams.canthal_tether`` at the eyes' corners, falling
+        linearly to 1 at ``canthal_radius_mm`` from them.
+
+        The medial and lateral palpebral ligaments (canthal tendons) bind the corners of the lids to
+        the orbital rims, the medial one to the frontal process of the maxilla, the lateral one to the
+        orbital tubercle of the zygoma (Standring 2016, ch. 30): a lid drawn up or down moves, the
+        corners stay, and the other lid with them. Without landmarks (``endocanthion_*``,
+        ``exocanthion_*``) every factor is 1.
+        """
+        p = self.params
+        out = np.ones(self.n_vertices)
+        if landmarks is None or p.canthal_tether == 1.0:
+            return out
+        x0 = self.rest
+        w = np.zeros(self.n_vertices)
+        for name in ("endocanthion_R", "exocanthion_R", "endocanthion_L", "exocanthion_L"):
+            if name in landmarks:
+                d = np.linalg.norm(x0 - x0[int(landmarks[name])], axis=1)
+                w = np.maximum(w, np.clip(1.0 - d / p.canthal_radius_mm, 0.0, 1.0))
+        return out + (p.canthal_tether - 1.0) * w
+
     def _fissure_controls(self, adj: sp.spmatrix, nrm: np.ndarray,
                           landmarks: Mapping[str, int] | None = None) -> list[tuple[str, MuscleField, float]]:
         """Controls that act on the lip and eyelid margins, as fields of a constant-direction pull.
 
         * ``orbicularis_oculi_<S>:palpebral`` (blink, AU45/43; the pretarsal and preseptal fibres):
-          the upper lid drawn down toward the lower one, the lower lid a little up;
+          the upper lid drawn down toward the lower one, the lower lid a little up and, more, toward the
+          medial canthus (``blink_lower_medial``);
         * ``levator_palpebrae_<S>`` (upper lid raiser, AU5): the upper lid drawn up and back;
         * ``orbicularis_oculi_<S>:palpebral_lower`` (lid tightener, AU7): the palpebral fibres of the
           lower lid (the ring's inner part below the fissure) drawn up and toward the medial canthus,
@@ -1039,7 +1081,13 @@ class Animator:
                 idx = np.flatnonzero(np.isfinite(hops) & (sgn * rel_up > -0.5))
                 lids[upper] = (idx, 1.0 - hops[idx] / (p.lid_rings + 1.0))
             (iu, wu), (il, wl) = lids[True], lids[False]
-            d = np.r_[np.tile(-up, (len(iu), 1)), np.tile(up, (len(il), 1))]
+            medial = np.zeros(3)
+            if len(eye_centres) == 2:
+                medial = mid - fs.centre
+                medial -= (medial @ up) * up
+                medial /= max(np.linalg.norm(medial), 1e-12)
+            # the upper lid drawn down; the lower lid drawn toward the medial canthus more than up (Doane 1980)
+            d = np.r_[np.tile(-up, (len(iu), 1)), np.tile(up + p.blink_lower_medial * medial, (len(il), 1))]
             # the pretarsal fibres along the margins: every margin pair drawn closed with the same force
             # (the gap's gradient), so the fissure closes out to the canthi, where the lid pull is weak
             verts, coef = fs.stencil()
@@ -1055,9 +1103,6 @@ class Animator:
             # medial palpebral ligament they arise from (AU7), the orbital ones lift the cheek (AU6)
             ring = f"orbicularis_oculi_{side}"
             if f"{ring}:inner" in self.controls and len(eye_centres) == 2:
-                medial = mid - fs.centre
-                medial -= (medial @ up) * up
-                medial /= max(np.linalg.norm(medial), 1e-12)
                 fl = self.fields[self.controls.index(f"{ring}:inner")]
                 below = (x0[fl.index] - fs.centre) @ up < 0
                 lower = [("palpebral_lower", fl.index[below], fl.weight[below], p.lid_tightener_force_mN,
