@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from .errors import FitError, InputError
 from .mesh.warp import fit_warp
-from .pairs import CorrespondenceParams, nearest_within
+from .pairs import CorrespondenceParams, NearestTracker
 from .sides import sided_partner
 
 log = logging.getLogger(__name__)
@@ -298,9 +298,11 @@ def rigid_icp(source: np.ndarray, target: np.ndarray, *, init: Similarity | None
     frac = 0.0
     converged = False
     it = 0
+    # the same pairs as nearest_within(tree, x, pairs), the tree searched again only where they may have changed
+    nearest = NearestTracker(tree, pairs)
     for it in range(1, iterations + 1):  # noqa: B007 - it is reported after the loop
         x = T.apply(src)
-        d, j = nearest_within(tree, x, pairs)
+        d, j = nearest.query(x)
         ok = np.isfinite(d)
         if ok.sum() < 10:
             raise FitError(f"rigid ICP found only {int(ok.sum())} scan points within {pairs.distance_text()} of "
