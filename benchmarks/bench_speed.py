@@ -108,6 +108,11 @@ def environment(src: Path, pycache: Path | None) -> dict[str, str]:
     return env
 
 
+def _label(label: str, scan: str) -> str:
+    """A mode's label for ``scan`` (its landmark file)."""
+    return label if scan == "james" else label.replace("james.ljson", f"{scan}.json")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=3, help="runs per command and checkout (median)")
@@ -115,6 +120,8 @@ def main() -> None:
     ap.add_argument("--bytecode", action=argparse.BooleanOptionalAction, default=True,
                     help="let Python write (and then use) bytecode, as an installed package has it")
     ap.add_argument("--modes", default="0,1,2,3", help="which of the four commands (0-3, comma-separated)")
+    ap.add_argument("--scan", choices=("james", "v00"), default="james",
+                    help="james, or the 1-view virtual scan v00 of bench_e2e.py (its landmarks for -l)")
     ap.add_argument("--out", default=None, help="markdown results file (default: print)")
     args = ap.parse_args()
 
@@ -122,6 +129,10 @@ def main() -> None:
     data = _data()
     scan, lm = data / JAMES[0], data / JAMES[1]
     work = Path(tempfile.mkdtemp(prefix="anatoface-speed-"))
+    if args.scan == "v00":
+        from bench_e2e import write_virtual_scans
+
+        [(scan, lm)] = write_virtual_scans(work, [0], 2005)
     trees = [("this checkout", HERE.parents[0] / "src")]
     if args.baseline_src is not None:
         trees.append(("baseline", args.baseline_src.resolve()))
@@ -145,9 +156,9 @@ def main() -> None:
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
-    lines = ["# Whole-process reconstruct on james: this checkout against a baseline", "",
+    lines = [f"# Whole-process reconstruct on {args.scan}: this checkout against a baseline", "",
              "Command: `ANATOFACE_DATA=../shared/data python benchmarks/bench_speed.py "
-             f"--repeat {args.repeat}{' --baseline-src BASE/src' if args.baseline_src else ''}"
+             f"--repeat {args.repeat}{'' if args.scan == 'james' else ' --scan ' + args.scan}{' --baseline-src BASE/src' if args.baseline_src else ''}"
              f"{'' if args.bytecode else ' --no-bytecode'} --out benchmarks/results_speed.md` "
              "(BASE: `git archive <commit> src | tar -x -C BASE`). Fresh process per run "
              f"({'bytecode written in a warm-up run, as an installed package has it' if args.bytecode else 'no bytecode: every module compiled in every run'}); "
@@ -160,10 +171,11 @@ def main() -> None:
             r = results[(label, name)]
             same = difference(r, results[(label, "baseline")]) if name != "baseline" and len(trees) > 1 else ""
             flag = "" if r["ok"] else " (failed)"
-            lines.append(f"| reconstruct, {label} | {name}{flag} | {r['wall']:.2f} | "
+            lines.append(f"| reconstruct, {_label(label, args.scan)} | {name}{flag} | {r['wall']:.2f} | "
                          f"{', '.join(f'{w:.2f}' for w in r['walls'])} | {r['cpu']:.2f} | {same} |")
     stage_names = list(dict.fromkeys(n for r in results.values() for n in r.get("stages", {})))
-    lines += ["", "Median seconds of each stage in `report.json` (wall time inside the process):", "",
+    lines += ["", "Median seconds of each stage in `report.json` (wall time inside the process; stages that ran "
+              "side by side, as the report beside the layers, overlap and are counted twice in the sum):", "",
               "| command | code | " + " | ".join(stage_names) + " | sum | rest of the process |",
               "|---|---|" + "---:|" * (len(stage_names) + 2)]
     for label, _ in modes:
@@ -171,7 +183,7 @@ def main() -> None:
             r = results[(label, name)]
             st = r.get("stages", {})
             tot = sum(v for v in st.values() if np.isfinite(v))
-            lines.append(f"| {label} | {name} | " + " | ".join(f"{st[n]:.2f}" if n in st else "" for n in stage_names)
+            lines.append(f"| {_label(label, args.scan)} | {name} | " + " | ".join(f"{st[n]:.2f}" if n in st else "" for n in stage_names)
                          + f" | {tot:.2f} | {r['wall'] - tot:.2f} |")
     lines += ["", "Targets (issues 31 and 29): ≤ 2.0 s with `--no-pictures`, ≤ 2.5 s with the pictures, detection "
               "plus fit ≤ 3 s per scan.", "", header.line()]
