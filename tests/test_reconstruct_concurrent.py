@@ -77,18 +77,3 @@ def test_reserved_stage_keeps_its_place():
     t.settle("report", before + 1.5)
     assert list(t.stages) == ["report", "layers"]
     assert t.stages["report"]["seconds"] == pytest.approx(before + 1.5) and t.stages["layers"]["seconds"] == 2.0
-
-
-def test_one_core_runs_them_in_turn(monkeypatch):
-    seen = []
-    _fake_layers(monkeypatch, seen=seen)
-    monkeypatch.setattr(runner, "_cores", lambda: 1)
-    timer = StageTimer()
-    report_thread = []
-
-    def report():
-        report_thread.append(threading.current_thread() is threading.main_thread())
-        return 3
-
-    out, found = runner._report_beside_layers(report, None, np.ones((2, 3)), None, timer, True)
-    assert out == 3 and list(timer.stages) == ["report", "layers"] and report_thread == [True] and seen == [True]

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import os
 import time
 import warnings
 from collections.abc import Callable, Mapping
@@ -267,10 +266,9 @@ def _report_beside_layers(report: Callable[[], FitReport], base, fitted: np.ndar
     adaptation (its k-d tree queries and closest points release the GIL; the layers' ray casts
     and clearance rounds hold it much of the time), which keeps the main thread and so its
     progress calls. The results are those of running them one after the other, report first:
-    the report alone draws from ``rng``. On one core they do run one after the other. The
-    ``report`` stage's seconds are its own (with the finishing before it) and overlap the
-    ``layers`` stage's. An error of the report is raised (after the layers end) before one of
-    the layers, as when the report ran first.
+    the report alone draws from ``rng``. The ``report`` stage's seconds are its own (with the
+    finishing before it) and overlap the ``layers`` stage's. An error of the report is raised
+    (after the layers end) before one of the layers, as when the report ran first.
 
     Returns
     -------
@@ -278,10 +276,10 @@ def _report_beside_layers(report: Callable[[], FitReport], base, fitted: np.ndar
     dict
         The adapted layers (:func:`.layers.adapt_layers`; empty without ``layers``).
     """
-    if not layers or _cores() < 2:  # one core: a thread would only add switching
+    if not layers:
         out = report()
         timer.stop("report")
-        return out, (adapt_layers(base, fitted, T, timer) if layers else {})
+        return out, {}
     before = timer.reserve("report")
     t0 = time.perf_counter()
 
@@ -299,11 +297,6 @@ def _report_beside_layers(report: Callable[[], FitReport], base, fitted: np.ndar
         out, seconds = job.result()
     timer.settle("report", before + seconds)
     return out, found
-
-
-def _cores() -> int:
-    """CPU cores this process may run on."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def _with_layers(rec: Reconstruction, base, timer: StageTimer, layers: bool,
