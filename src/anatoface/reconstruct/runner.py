@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import time
 import warnings
-from collections.abc import Callable, Mapping
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -242,72 +240,24 @@ def fit(base, proto, scan: Any, landmarks, params: ReconstructParams, *, progres
     done = finish(rest, x, al.scan.full, proto.skin.faces, proto.skin.adjacency, reference, params.finish,
                   params.correspondence)
     _warn_if_capped(res, params.spring)
-
-    def report() -> FitReport:
-        return measure(al.scan.full, done.vertices, proto.skin, done.status, al.landmarks.names, al.landmarks.points,
-                       rest.landmark_index, params.correspondence, rng, folds=done.folds,
-                       alignment={"scale": al.transform.scale, **al.info}, template=template_info,
-                       converged=bool(res.converged), stages_at_cap=list(res.capped_stages),
-                       contours=contour_residuals(rest.contours, rest.model, done.vertices))
-
-    fit_report, found = _report_beside_layers(report, base, done.vertices, al.transform, timer, layers)
+    report = measure(al.scan.full, done.vertices, proto.skin, done.status, al.landmarks.names, al.landmarks.points,
+                     rest.landmark_index, params.correspondence, rng, folds=done.folds, alignment={"scale": al.transform.scale,
+                     **al.info}, template=template_info, converged=bool(res.converged),
+                     stages_at_cap=list(res.capped_stages),
+                     contours=contour_residuals(rest.contours, rest.model, done.vertices))
+    timer.stop("report")
     rec = Reconstruction(done.vertices, proto.skin.faces, done.status, al.transform.matrix, reference,
                          al.landmarks.names, al.landmarks.points, done.vertices[rest.landmark_index]
                          if len(rest.landmark_index) else np.zeros((0, 3)), timer.stages, {}, params.flat(),
-                         fit_report=fit_report, prototype=base)
-    return _with_found(rec, timer, found)
-
-
-def _report_beside_layers(report: Callable[[], FitReport], base, fitted: np.ndarray, T: Similarity,
-                          timer: StageTimer, layers: bool) -> tuple[FitReport, dict]:
-    """Stage ``report`` (``report()``: the skin→scan distances) and, when ``layers``, stage ``layers``.
-
-    Both only read the finished skin, so the report runs in a worker thread beside the layer
-    adaptation (its k-d tree queries and closest points release the GIL; the layers' ray casts
-    and clearance rounds hold it much of the time), which keeps the main thread and so its
-    progress calls. The results are those of running them one after the other, report first:
-    the report alone draws from ``rng``. The ``report`` stage's seconds are its own (with the
-    finishing before it) and overlap the ``layers`` stage's. An error of the report is raised
-    (after the layers end) before one of the layers, as when the report ran first.
-
-    Returns
-    -------
-    FitReport
-    dict
-        The adapted layers (:func:`.layers.adapt_layers`; empty without ``layers``).
-    """
-    if not layers:
-        out = report()
-        timer.stop("report")
-        return out, {}
-    before = timer.reserve("report")
-    t0 = time.perf_counter()
-
-    def timed() -> tuple[FitReport, float]:
-        out = report()
-        return out, time.perf_counter() - t0
-
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="anatoface-report") as pool:
-        job = pool.submit(timed)
-        try:
-            found = adapt_layers(base, fitted, T, timer)
-        except BaseException:
-            job.result()  # the report's own error first
-            raise
-        out, seconds = job.result()
-    timer.settle("report", before + seconds)
-    return out, found
+                         fit_report=report, prototype=base)
+    return _with_layers(rec, base, timer, layers, al.transform)
 
 
 def _with_layers(rec: Reconstruction, base, timer: StageTimer, layers: bool,
                  transform: Similarity | None = None) -> Reconstruction:
     """``rec`` with the adapted layers (when ``layers``), its stages and its report's total time."""
     T = transform if transform is not None else Similarity.from_matrix(rec.transform)
-    return _with_found(rec, timer, adapt_layers(base, rec.vertices, T, timer) if layers else {})
-
-
-def _with_found(rec: Reconstruction, timer: StageTimer, found: dict) -> Reconstruction:
-    """``rec`` with the adapted layers ``found`` (or none), its stages and its report's total time."""
+    found = adapt_layers(base, rec.vertices, T, timer) if layers else {}
     report = rec.fit_report.replace(stages=timer.stages, seconds=timer.seconds)
     if "depth_stats" in found:
         report = report.replace(tissue_depth=found["depth_stats"])

@@ -14,9 +14,6 @@ class StageTimer:
     A stage's time runs from the end of the previous one (or from the timer's start) to its
     :meth:`stop`; a stage that timed itself (the skin fit's stages, the tangential relaxation)
     passes its own ``seconds``. :meth:`start` tells ``progress`` a one-step stage began.
-    A stage that runs beside others (the report beside the layers, in a thread) keeps its place
-    with :meth:`reserve` and gets its own ``seconds`` with :meth:`settle`: the times of concurrent stages
-    overlap, so they may add up to more than :attr:`seconds`.
 
     Parameters
     ----------
@@ -52,21 +49,6 @@ class StageTimer:
         self._last = now
         if shown and self.progress is not None:
             self.progress(name, 1, 1, {})
-
-    def reserve(self, name: str) -> float:
-        """Stage ``name`` keeps its place in :attr:`stages` now; it runs beside the next ones.
-
-        Returns the seconds since the previous stage ended (the part of ``name`` that ran before),
-        and lets the next stage start now. :meth:`settle` gives it its whole ``seconds`` later.
-        """
-        now = time.perf_counter()
-        before, self._last = now - self._last, now
-        self.stages[name] = {"iterations": 0, "seconds": before}
-        return before
-
-    def settle(self, name: str, seconds: float) -> None:
-        """The :meth:`reserve`-d stage ``name`` took ``seconds`` in all; the other stages' times stay as they are."""
-        self.stages[name]["seconds"] = float(seconds)
 
     def fitted(self, res: FitResult) -> None:
         """The skin fit's stages (:func:`anatoface.skin.fit_skin`, each timed by itself)."""
