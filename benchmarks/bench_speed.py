@@ -174,8 +174,7 @@ def main() -> None:
             lines.append(f"| reconstruct, {_label(label, args.scan)} | {name}{flag} | {r['wall']:.2f} | "
                          f"{', '.join(f'{w:.2f}' for w in r['walls'])} | {r['cpu']:.2f} | {same} |")
     stage_names = list(dict.fromkeys(n for r in results.values() for n in r.get("stages", {})))
-    lines += ["", "Median seconds of each stage in `report.json` (wall time inside the process; stages that ran "
-              "side by side, as the report beside the layers, overlap and are counted twice in the sum):", "",
+    lines += ["", "Median seconds of each stage in `report.json` (wall time inside the process):", "",
               "| command | code | " + " | ".join(stage_names) + " | sum | rest of the process |",
               "|---|---|" + "---:|" * (len(stage_names) + 2)]
     for label, _ in modes:
