@@ -388,6 +388,7 @@ def test_landmarks_detected_on_shaded_geometry_place_the_layout_only():
 
 def test_the_detect_stage_marks_what_the_shaded_policy_leaves_out_as_not_used(monkeypatch):
     """The outer eye corners detected on shaded geometry are left out of the fit (ADR 026): the record says so."""
+    import anatoface.detect.scan as detect_scan
     import anatoface.reconstruct.detect as stage
     from anatoface.reconstruct.timer import StageTimer
 
@@ -398,7 +399,8 @@ def test_the_detect_stage_marks_what_the_shaded_policy_leaves_out_as_not_used(mo
         rec = _record(ibug, np.full(68, 0.8))
         rec["landmarks"]["exocanthion_R"] = {"confidence": 0.7}
         rec = {**rec, "source": source, "landmarks": {n: {**e, "used": True} for n, e in rec["landmarks"].items()}}
-        monkeypatch.setattr(stage, "landmarks_for_fit", lambda scan, mode, params, rec=rec: (dict(found), rec))
+        # the stage imports the detector on first use (anatoface.detect.scan): patch it there
+        monkeypatch.setattr(detect_scan, "landmarks_for_fit", lambda scan, mode, params, rec=rec: (dict(found), rec))
         lms, record = stage.detect_stage((np.zeros((3, 3)), np.array([[0, 1, 2]])), "on", None, StageTimer())
         assert ("exocanthion_R" in lms.names) is used and record["landmarks"]["exocanthion_R"]["used"] is used
         assert record["landmarks"]["pronasale"]["used"] is True
