@@ -31,7 +31,7 @@ from .mapping import gather, mediapipe_map
 from .profile import MIDLINE_POINTS, profile_landmarks
 from .raster import rasterize
 from .refine import crease_end, refine_to_pit, refine_to_tip
-from .shade import shade
+from .shade import HOLE_MM, shade, shading_normals
 
 log = logging.getLogger(__name__)
 
@@ -314,10 +314,12 @@ class _Scene:
                                            Image.Resampling.BOX))
         self.v, self.f, self.uv, self.tex, self.col = vertices, faces, corner_uv, texture, colors
         self.renders = 0
+        self.normals = shading_normals(vertices, faces) if texture is None and colors is None else None
 
     def look(self, cam: Camera, max_faces: int, score: float):
         buf = rasterize(self.v, self.f, cam)
-        img = shade(buf, self.v, self.f, corner_uv=self.uv, texture=self.tex, colors=self.col)
+        img = shade(buf, self.v, self.f, corner_uv=self.uv, texture=self.tex, colors=self.col, normals=self.normals,
+                    hole_mm=HOLE_MM)
         self.renders += 1
         return buf, face_mesh_points(img, max_faces=max_faces, min_confidence=score)
 

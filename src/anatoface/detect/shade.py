@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from ..mesh import face_normals
+from ..mesh import adjacency, edges, face_areas, face_normals, vertex_normals
 from .raster import Buffers
 
 #: ambient share of the Lambert shading used when a scan has neither texture nor colours
@@ -30,6 +30,61 @@ _AMBIENT = 0.15
 #: A fine scale for the lid and lip lines and the nostrils, a coarse one for the eye sockets; the darkening brings
 #: the detector's inner iBUG points on shaded geometry closer to the manual ones (``benchmarks/results_detect.md``)
 CAVITY = ((2.0, 0.6), (6.0, 0.2))
+#: Gaussian sigma over which :func:`cavity` averages a pixel's own depth, mm (range-scan noise along the ray)
+DEPTH_NOISE_MM = 0.75
+#: radius over which the shading normals of shaded geometry are averaged, mm (:func:`shading_normals`): a range
+#: scan's noise along the ray (0.1-0.3 mm on ~0.6 mm spacing) tilts its triangles' normals by tens of degrees,
+#: which Lambert-shades its skin as salt-and-pepper noise the 2D detector finds no face in
+NORMAL_MM = 1.5
+#: size of the holes painted over in shaded geometry, mm (:func:`_fill_holes`): a range scan's dropouts
+HOLE_MM = 12.0
+#: share of surface in a background pixel's neighbourhood that makes it a hole's
+_HOLE_COVER = 0.6
+#: most averaging steps of :func:`shading_normals` (a very fine mesh is averaged over a smaller radius)
+_MAX_STEPS = 40
+
+
+def shading_normals(vertices: np.ndarray, faces: np.ndarray, radius_mm: float = NORMAL_MM) -> np.ndarray:
+    """Unit vertex normals for shading, averaged over about ``radius_mm`` of the surface.
+
+    Area-weighted vertex normals, then ``n`` steps of area-weighted averaging over each vertex and its
+    edge neighbours, ``n = ceil((radius_mm / e)^2)`` for the median edge length ``e`` (a diffusion
+    whose reach grows as the square root of its steps; at most :data:`_MAX_STEPS`). Used for shading only:
+    the geometry the landmarks are lifted onto is the scan's own.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, mm
+    faces : (F, 3) int64
+    radius_mm : float
+        Averaging radius, mm (0: the area-weighted vertex normals).
+
+    Returns
+    -------
+    (V, 3) float64
+        Unit normals (zero on vertices no face uses).
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> shading_normals(v, np.array([[0, 1, 2]]))[0].tolist()
+    [0.0, 0.0, 1.0]
+    """
+    n = vertex_normals(vertices, faces)
+    if not radius_mm > 0 or len(faces) == 0:
+        return n
+    e = edges(faces)
+    edge = float(np.median(np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)))
+    steps = int(min(_MAX_STEPS, np.ceil((radius_mm / max(edge, 1e-9)) ** 2)))
+    area = np.bincount(np.asarray(faces).ravel(), weights=np.repeat(face_areas(vertices, faces), 3),
+                       minlength=len(vertices))
+    a = adjacency(faces, len(vertices)).tocsr()
+    a.setdiag(1.0)
+    a = a.multiply(area[None, :]).tocsr()                    # row i: area-weighted sum over i's 1-ring and i
+    for _ in range(steps):
+        n = a @ n
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    return n
 
 
 def sample_image(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -75,7 +130,7 @@ def _gaussian_matrix(n: int, sigma: float) -> np.ndarray:
     return g / np.exp(-0.5 * (np.arange(-r, r + 1) / max(sigma, 1e-9)) ** 2).sum()
 
 
-def cavity(buffers: Buffers, sigma_mm: float) -> np.ndarray:
+def cavity(buffers: Buffers, sigma_mm: float, depth_noise_mm: float = DEPTH_NOISE_MM) -> np.ndarray:
     """How far each pixel's surface lies behind the Gaussian-weighted mean of its surroundings, mm.
 
     A screen-space measure (of the depth buffer, so independent of the mesh's resolution): positive in
@@ -87,6 +142,9 @@ def cavity(buffers: Buffers, sigma_mm: float) -> np.ndarray:
     buffers : Buffers
     sigma_mm : float
         Gaussian sigma of the surroundings, mm (> 0).
+    depth_noise_mm : float
+        The pixel's own depth is its Gaussian-weighted mean over this sigma, mm (a range scan's noise
+        along the ray would otherwise read as pits and bumps pixel by pixel); 0 for the raw depth.
 
     Returns
     -------
@@ -110,17 +168,42 @@ def cavity(buffers: Buffers, sigma_mm: float) -> np.ndarray:
         raise InputError(f"`sigma_mm` should be > 0, got {sigma_mm!r}")
     m = buffers.face >= 0
     d = np.where(m, buffers.depth, 0.0)
-    g = _gaussian_matrix(m.shape[0], float(sigma_mm) * buffers.camera.pixels_per_mm)
+    mean = _blur(d, m, float(sigma_mm) * buffers.camera.pixels_per_mm)
+    if depth_noise_mm > 0:  # the pixel's own depth, averaged over the scanner's noise
+        d = _blur(d, m, float(depth_noise_mm) * buffers.camera.pixels_per_mm)
+    return np.where(m, mean - d, 0.0)
+
+
+def _blur(d: np.ndarray, m: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Normalised Gaussian convolution of ``d`` over the pixels ``m`` (the background left out)."""
+    g = _gaussian_matrix(m.shape[0], sigma_px)
     both = g @ np.hstack([d, m.astype(np.float64)])              # the columns' pass, then the rows'
     s = m.shape[1]
     total, weight = both[:, :s] @ g.T, both[:, s:] @ g.T
-    mean = total / np.maximum(weight, 1e-9)
-    return np.where(m, mean - d, 0.0)
+    return total / np.maximum(weight, 1e-9)
+
+
+def _fill_holes(out: np.ndarray, buffers: Buffers, hole_mm: float) -> None:
+    """Paint background pixels that the surface surrounds with the normalised-convolution mean grey, in place.
+
+    A background pixel is a hole's when the share of surface pixels in its Gaussian neighbourhood (sigma
+    ``hole_mm``) exceeds :data:`_HOLE_COVER` (outside a convex silhouette the share stays below one half).
+    """
+    m = buffers.face >= 0
+    sig = float(hole_mm) * buffers.camera.pixels_per_mm
+    g = _gaussian_matrix(m.shape[0], sig)
+    grey = out[:, 0].reshape(m.shape)
+    s = m.shape[1]
+    both = g @ np.hstack([np.where(m, grey, 0.0), m.astype(np.float64)])
+    total, weight = both[:, :s] @ g.T, both[:, s:] @ g.T
+    hole = ~m & (weight > _HOLE_COVER)
+    out[hole.ravel()] = (total[hole] / weight[hole])[:, None]
 
 
 def shade(buffers: Buffers, vertices: np.ndarray, faces: np.ndarray, *, corner_uv: np.ndarray | None = None,
           texture: np.ndarray | None = None, colors: np.ndarray | None = None,
-          cavities: tuple[tuple[float, float], ...] = CAVITY) -> np.ndarray:
+          cavities: tuple[tuple[float, float], ...] = CAVITY, normals: np.ndarray | None = None,
+          hole_mm: float = 0.0) -> np.ndarray:
     """The RGB image of a render: textured, vertex-coloured, or shaded geometry.
 
     Shaded geometry: Lambert with a head light (flat faces), times ``exp(-sum k * max(cavity, 0))``
@@ -139,6 +222,13 @@ def shade(buffers: Buffers, vertices: np.ndarray, faces: np.ndarray, *, corner_u
     cavities : tuple of (float, float)
         Cavity darkening of shaded geometry: Gaussian sigma (mm) and darkening per mm; ``()`` for
         none (plain Lambert).
+    normals : (V, 3) float64, optional
+        Vertex normals of shaded geometry, interpolated over each triangle (e.g.
+        :func:`shading_normals`); by default each triangle's own (flat shading).
+    hole_mm : float
+        Shaded geometry only: paint the scan's holes up to about this size (background pixels the surface
+        surrounds) with the grey around them, mm (:func:`_fill_holes`); 0 for none (holes stay black, and
+        a dark blob in a cheek reads as an eye to the 2D detector).
 
     Returns
     -------
@@ -159,11 +249,17 @@ def shade(buffers: Buffers, vertices: np.ndarray, faces: np.ndarray, *, corner_u
     if colors is not None and len(on):
         out[on] = 255.0 * np.clip(np.einsum("ij,ijk->ik", bary, colors[faces[t]]), 0.0, 1.0)
     elif len(on):
-        n = face_normals(vertices, faces)[t]
+        if normals is None:
+            n = face_normals(vertices, faces)[t]
+        else:
+            n = np.einsum("ij,ijk->ik", bary, normals[faces[t]])
+            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
         lam = np.abs(n @ buffers.camera.forward)
         grey = _AMBIENT + (1.0 - _AMBIENT) * lam
         if cavities:
             dark = sum(k * np.maximum(cavity(buffers, sig), 0.0) for sig, k in cavities).ravel()[on]
             grey = grey * np.exp(-dark)
         out[on] = 255.0 * grey[:, None]
+        if hole_mm > 0:
+            _fill_holes(out, buffers, hole_mm)
     return np.clip(np.rint(out), 0, 255).astype(np.uint8).reshape(s, s, 3)
