@@ -31,7 +31,7 @@ from .mapping import gather, mediapipe_map
 from .profile import MIDLINE_POINTS, profile_landmarks
 from .raster import rasterize
 from .refine import crease_end, refine_to_pit, refine_to_tip
-from .shade import HOLE_MM, shade, shading_normals
+from .shade import DEPTH_NOISE_MM, HOLE_MM, shade, shading_normals
 
 log = logging.getLogger(__name__)
 
@@ -314,12 +314,16 @@ class _Scene:
                                            Image.Resampling.BOX))
         self.v, self.f, self.uv, self.tex, self.col = vertices, faces, corner_uv, texture, colors
         self.renders = 0
+        # shaded geometry of a dense mesh (a raw range scan): smoothed normals, a cavity term that averages over
+        # the depth noise, holes painted over (ADR 029); a coarse mesh is shaded as before (flat, raw depth)
         self.normals = shading_normals(vertices, faces) if texture is None and colors is None else None
+        dense = self.normals is not None
+        self.hole_mm, self.depth_noise_mm = (HOLE_MM, DEPTH_NOISE_MM) if dense else (0.0, 0.0)
 
     def look(self, cam: Camera, max_faces: int, score: float):
         buf = rasterize(self.v, self.f, cam)
         img = shade(buf, self.v, self.f, corner_uv=self.uv, texture=self.tex, colors=self.col, normals=self.normals,
-                    hole_mm=HOLE_MM)
+                    hole_mm=self.hole_mm, depth_noise_mm=self.depth_noise_mm)
         self.renders += 1
         return buf, face_mesh_points(img, max_faces=max_faces, min_confidence=score)
 
@@ -374,25 +378,27 @@ def _on_profile(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, con
 
 
 def _refine(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, which: tuple[int, ...],
-            radius_mm: float, tip_mm: float, crease_mm: float) -> None:
+            radius_mm: float, tip_mm: float, crease_mm: float, depth_noise_mm: float = 0.0) -> None:
     """Move fused face-mesh points onto the features their definitions name, seen from the face's front, in place.
 
     ``which`` to the surface's pit within ``radius_mm``, the nose tip (point 4) to the most prominent point within
     ``tip_mm``, the mouth corners (:data:`CREASE_ENDS`) to the lateral end of the lip line within ``crease_mm``
-    (0: not moved).
+    (0: not moved); ``depth_noise_mm``: the cavity's averaging of a range scan's depth noise (the scene's).
     """
     if not np.isfinite(points[list(_EYES + _MOUTH)]).all():
         return
     rot = _face_frame(points)[0]
     for k in which:
         if np.isfinite(points[k]).all():
-            points[k] = refine_to_pit(vertices, faces, points[k], rot, radius_mm=radius_mm)
+            points[k] = refine_to_pit(vertices, faces, points[k], rot, radius_mm=radius_mm,
+                                       depth_noise_mm=depth_noise_mm)
     if tip_mm > 0 and np.isfinite(points[_NOSE_TIP]).all():
         points[_NOSE_TIP] = refine_to_tip(vertices, faces, points[_NOSE_TIP], rot, radius_mm=tip_mm)
     if crease_mm > 0:
         for k, side in CREASE_ENDS.items():
             if np.isfinite(points[k]).all():
-                points[k] = crease_end(vertices, faces, points[k], rot, side, reach_mm=crease_mm)
+                points[k] = crease_end(vertices, faces, points[k], rot, side, reach_mm=crease_mm,
+                                       depth_noise_mm=depth_noise_mm)
 
 
 def _reject(points: np.ndarray, forward: np.ndarray, params: DetectParams) -> str | None:
@@ -525,7 +531,7 @@ def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray 
         raise DetectionError(f"the face found does not hold up over {len(lifted)} views: {why}", "NO_FACE")
 
     _refine(v, f, fused.points, PITS if params.refine_mm > 0 else (), params.refine_mm, params.tip_mm,
-            params.crease_mm)
+            params.crease_mm, scene.depth_noise_mm)
 
     # 3. names
     m = mediapipe_map()

@@ -75,7 +75,8 @@ def _lifted(u: float, v: float, buf: Buffers, vertices: np.ndarray, faces: np.nd
 
 
 def refine_to_pit(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotation: np.ndarray, *,
-                  radius_mm: float, sigma_mm: float = 1.0, pixels_per_mm: float = 8.0) -> np.ndarray:
+                  radius_mm: float, sigma_mm: float = 1.0, pixels_per_mm: float = 8.0,
+                  depth_noise_mm: float = 0.0) -> np.ndarray:
     """The surface point near ``point`` that lies deepest below its surroundings, seen along ``rotation``.
 
     Parameters
@@ -92,6 +93,8 @@ def refine_to_pit(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, ro
         Scale of the surroundings (:func:`anatoface.detect.shade.cavity`), mm.
     pixels_per_mm : float
         Resolution of the search render.
+    depth_noise_mm : float
+        :func:`anatoface.detect.shade.cavity`'s ``depth_noise_mm`` (a range scan's noise), mm.
 
     Returns
     -------
@@ -109,7 +112,7 @@ def refine_to_pit(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, ro
     _positive(radius_mm=radius_mm, sigma_mm=sigma_mm, pixels_per_mm=pixels_per_mm)
     size, faces, buf = _view(vertices, faces, p, rotation, radius_mm + 3.0 * sigma_mm, pixels_per_mm)
     r2 = _disc_r2(size, pixels_per_mm)
-    score = np.where(buf.mask & (r2 <= radius_mm ** 2), cavity(buf, sigma_mm) * np.exp(-r2 / (2.0 * radius_mm ** 2)),
+    score = np.where(buf.mask & (r2 <= radius_mm ** 2), cavity(buf, sigma_mm, depth_noise_mm) * np.exp(-r2 / (2.0 * radius_mm ** 2)),
                      -np.inf)
     best = int(np.argmax(score))
     if not score.flat[best] > 0:
@@ -170,7 +173,7 @@ def refine_to_tip(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, ro
 
 def crease_end(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotation: np.ndarray, side: int, *,
                reach_mm: float = 8.0, keep: float = 0.7, sigma_mm: float = 1.0, band_mm: float = 1.0,
-               pixels_per_mm: float = 8.0) -> np.ndarray:
+               pixels_per_mm: float = 8.0, depth_noise_mm: float = 0.0) -> np.ndarray:
     """Where the crease through ``point`` ends, followed sideways: the cheilion as the lateral end of the lip line.
 
     Seen along ``rotation``, the crease is the ridge of :func:`anatoface.detect.shade.cavity` (sigma
@@ -191,6 +194,8 @@ def crease_end(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotat
         face's frame, whose right axis points to the subject's left).
     reach_mm, keep, sigma_mm, band_mm, pixels_per_mm : float
         As above; ``keep`` in (0, 1).
+    depth_noise_mm : float
+        :func:`anatoface.detect.shade.cavity`'s ``depth_noise_mm`` (a range scan's noise), mm.
 
     Returns
     -------
@@ -220,7 +225,7 @@ def crease_end(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray, rotat
         raise InputError(f"`keep` should be in (0, 1), got {keep!r}")
     _positive(reach_mm=reach_mm, sigma_mm=sigma_mm, band_mm=band_mm, pixels_per_mm=pixels_per_mm)
     size, faces, buf = _view(vertices, faces, p, rotation, reach_mm + 3.0 * sigma_mm, pixels_per_mm)
-    c = np.where(buf.mask, cavity(buf, sigma_mm), -np.inf)
+    c = np.where(buf.mask, cavity(buf, sigma_mm, depth_noise_mm), -np.inf)
     col = row = size // 2
     w, b = max(1, round(2.0 * pixels_per_mm)), max(1, round(band_mm * pixels_per_mm))
 

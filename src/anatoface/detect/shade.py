@@ -44,38 +44,45 @@ _HOLE_COVER = 0.6
 _MAX_STEPS = 40
 
 
-def shading_normals(vertices: np.ndarray, faces: np.ndarray, radius_mm: float = NORMAL_MM) -> np.ndarray:
-    """Unit vertex normals for shading, averaged over about ``radius_mm`` of the surface.
+def shading_normals(vertices: np.ndarray, faces: np.ndarray, radius_mm: float = NORMAL_MM) -> np.ndarray | None:
+    """Unit vertex normals for shading, averaged over about ``radius_mm`` of the surface; ``None`` on a coarse mesh.
 
     Area-weighted vertex normals, then ``n`` steps of area-weighted averaging over each vertex and its
-    edge neighbours, ``n = ceil((radius_mm / e)^2)`` for the median edge length ``e`` (a diffusion
-    whose reach grows as the square root of its steps; at most :data:`_MAX_STEPS`). Used for shading only:
-    the geometry the landmarks are lifted onto is the scan's own.
+    edge neighbours, ``n = floor((radius_mm / e)^2)`` for the median edge length ``e`` (a diffusion
+    whose reach grows as the square root of its steps; at most :data:`_MAX_STEPS`). A mesh whose edges are
+    longer than ``radius_mm`` (``n = 0``: a decimated or modelled mesh, not a raw range scan, whose noise lies
+    below its spacing) keeps the flat shading of its own triangles: ``None``. Smooth shading of such meshes
+    made the detector's points worse on james and DemoFace (ADR 021). Used for shading only: the geometry the
+    landmarks are lifted onto is the scan's own.
 
     Parameters
     ----------
     vertices : (V, 3) float64, mm
     faces : (F, 3) int64
     radius_mm : float
-        Averaging radius, mm (0: the area-weighted vertex normals).
+        Averaging radius, mm (0: ``None``).
 
     Returns
     -------
-    (V, 3) float64
-        Unit normals (zero on vertices no face uses).
+    (V, 3) float64 or None
+        Unit normals (zero on vertices no face uses); ``None``: shade the triangles flat.
 
     Examples
     --------
     >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
     >>> shading_normals(v, np.array([[0, 1, 2]]))[0].tolist()
     [0.0, 0.0, 1.0]
+    >>> shading_normals(10 * v, np.array([[0, 1, 2]])) is None
+    True
     """
-    n = vertex_normals(vertices, faces)
     if not radius_mm > 0 or len(faces) == 0:
-        return n
+        return None
     e = edges(faces)
     edge = float(np.median(np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)))
-    steps = int(min(_MAX_STEPS, np.ceil((radius_mm / max(edge, 1e-9)) ** 2)))
+    steps = int(min(_MAX_STEPS, np.floor((radius_mm / max(edge, 1e-9)) ** 2)))
+    if steps == 0:
+        return None
+    n = vertex_normals(vertices, faces)
     area = np.bincount(np.asarray(faces).ravel(), weights=np.repeat(face_areas(vertices, faces), 3),
                        minlength=len(vertices))
     a = adjacency(faces, len(vertices)).tocsr()
@@ -130,7 +137,7 @@ def _gaussian_matrix(n: int, sigma: float) -> np.ndarray:
     return g / np.exp(-0.5 * (np.arange(-r, r + 1) / max(sigma, 1e-9)) ** 2).sum()
 
 
-def cavity(buffers: Buffers, sigma_mm: float, depth_noise_mm: float = DEPTH_NOISE_MM) -> np.ndarray:
+def cavity(buffers: Buffers, sigma_mm: float, depth_noise_mm: float = 0.0) -> np.ndarray:
     """How far each pixel's surface lies behind the Gaussian-weighted mean of its surroundings, mm.
 
     A screen-space measure (of the depth buffer, so independent of the mesh's resolution): positive in
@@ -144,7 +151,8 @@ def cavity(buffers: Buffers, sigma_mm: float, depth_noise_mm: float = DEPTH_NOIS
         Gaussian sigma of the surroundings, mm (> 0).
     depth_noise_mm : float
         The pixel's own depth is its Gaussian-weighted mean over this sigma, mm (a range scan's noise
-        along the ray would otherwise read as pits and bumps pixel by pixel); 0 for the raw depth.
+        along the ray would otherwise read as pits and bumps pixel by pixel; :data:`DEPTH_NOISE_MM`); 0 for
+        the raw depth.
 
     Returns
     -------
@@ -203,7 +211,7 @@ def _fill_holes(out: np.ndarray, buffers: Buffers, hole_mm: float) -> None:
 def shade(buffers: Buffers, vertices: np.ndarray, faces: np.ndarray, *, corner_uv: np.ndarray | None = None,
           texture: np.ndarray | None = None, colors: np.ndarray | None = None,
           cavities: tuple[tuple[float, float], ...] = CAVITY, normals: np.ndarray | None = None,
-          hole_mm: float = 0.0) -> np.ndarray:
+          hole_mm: float = 0.0, depth_noise_mm: float = 0.0) -> np.ndarray:
     """The RGB image of a render: textured, vertex-coloured, or shaded geometry.
 
     Shaded geometry: Lambert with a head light (flat faces), times ``exp(-sum k * max(cavity, 0))``
@@ -229,6 +237,8 @@ def shade(buffers: Buffers, vertices: np.ndarray, faces: np.ndarray, *, corner_u
         Shaded geometry only: paint the scan's holes up to about this size (background pixels the surface
         surrounds) with the grey around them, mm (:func:`_fill_holes`); 0 for none (holes stay black, and
         a dark blob in a cheek reads as an eye to the 2D detector).
+    depth_noise_mm : float
+        Shaded geometry only: :func:`cavity`'s ``depth_noise_mm``.
 
     Returns
     -------
@@ -257,7 +267,7 @@ def shade(buffers: Buffers, vertices: np.ndarray, faces: np.ndarray, *, corner_u
         lam = np.abs(n @ buffers.camera.forward)
         grey = _AMBIENT + (1.0 - _AMBIENT) * lam
         if cavities:
-            dark = sum(k * np.maximum(cavity(buffers, sig), 0.0) for sig, k in cavities).ravel()[on]
+            dark = sum(k * np.maximum(cavity(buffers, sig, depth_noise_mm), 0.0) for sig, k in cavities).ravel()[on]
             grey = grey * np.exp(-dark)
         out[on] = 255.0 * grey[:, None]
         if hole_mm > 0:
