@@ -26,12 +26,12 @@ from ..prototype.landmarks import LANDMARK_NAMES
 from .camera import Camera, fit_camera, frame, turn
 from .fuse import fuse_views
 from .landmarker import _solutions, face_mesh_points
-from .lift import lift_points
+from .lift import Lifted, lift_points
 from .mapping import gather, mediapipe_map
 from .profile import MIDLINE_POINTS, profile_landmarks
 from .raster import rasterize
 from .refine import crease_end, refine_to_pit, refine_to_tip
-from .shade import DEPTH_NOISE_MM, HOLE_MM, shade, shading_normals
+from .shade import DEPTH_NOISE_MM, HOLE_MM, hole_depth, shade, shading_normals
 
 log = logging.getLogger(__name__)
 
@@ -328,6 +328,37 @@ class _Scene:
         return buf, face_mesh_points(img, max_faces=max_faces, min_confidence=score)
 
 
+#: view cosine given to a point lifted onto a hole's interpolated surface (:func:`_lift`): it counts as a
+#: moderately oblique view when the views are fused (not observed, but where the surface around it says)
+_HOLE_COSINE = 0.5
+
+
+def _lift(uv: np.ndarray, buf, scene: _Scene) -> Lifted:
+    """:func:`lift_points`, and on a range scan (``scene.hole_mm > 0``) the points that fall in a hole placed on
+    the depth interpolated across it (:func:`anatoface.detect.shade.hole_depth`): a mouth corner in a dropout
+    is where the surface around it says, not missing (which rejected the whole face)."""
+    li = lift_points(uv, buf, scene.v, scene.f)
+    if scene.hole_mm <= 0:
+        return li
+    cam = buf.camera
+    miss = ~np.isfinite(li.points).all(axis=1) & np.isfinite(uv).all(axis=1)
+    px = np.floor(np.where(miss[:, None], uv, -1.0)).astype(np.int64)
+    miss &= (px >= 0).all(axis=1) & (px < cam.size).all(axis=1)
+    if not miss.any():
+        return li
+    d = hole_depth(buf, scene.hole_mm)[px[miss, 1], px[miss, 0]]
+    ok = np.isfinite(d)
+    if not ok.any():
+        return li
+    idx = np.nonzero(miss)[0][ok]
+    half = cam.size / 2.0
+    q = np.column_stack([(uv[idx, 0] - half) / cam.pixels_per_mm, (half - uv[idx, 1]) / cam.pixels_per_mm, d[ok]])
+    points, cosine = li.points.copy(), li.cosine.copy()
+    points[idx] = cam.center + q @ cam.rotation
+    cosine[idx] = _HOLE_COSINE
+    return Lifted(points, li.face, li.bary, cosine, li.inside)
+
+
 @functools.lru_cache(maxsize=2)
 def _prototype_points(names: tuple[str, ...]) -> np.ndarray:
     """(len(names), 3) positions of the landmarks ``names`` on the prototype skin, mm (:data:`_FRAME_NAMES`,
@@ -491,7 +522,7 @@ def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray 
         buf, faces2d = scene.look(cam, 2, params.min_detector_score)
         good = []
         for uv2d in faces2d:
-            li = lift_points(uv2d, buf, v, f)
+            li = _lift(uv2d, buf, scene)
             why = _reject(li.points, cam.forward, params)
             if why is None:
                 good.append(li)
@@ -519,7 +550,7 @@ def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray 
         buf, faces2d = scene.look(cam, 1, params.min_detector_score)
         if not faces2d:
             continue
-        li = lift_points(faces2d[0], buf, v, f)
+        li = _lift(faces2d[0], buf, scene)
         lifted.append(li.points)
         cos.append(li.cosine)
     if not lifted:

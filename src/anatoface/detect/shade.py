@@ -208,6 +208,30 @@ def _fill_holes(out: np.ndarray, buffers: Buffers, hole_mm: float) -> None:
     out[hole.ravel()] = (total[hole] / weight[hole])[:, None]
 
 
+def hole_depth(buffers: Buffers, hole_mm: float) -> np.ndarray:
+    """Depth interpolated over the scan's holes (the pixels :func:`_fill_holes` paints), mm.
+
+    Parameters
+    ----------
+    buffers : Buffers
+    hole_mm : float
+        As :func:`shade`'s (> 0).
+
+    Returns
+    -------
+    (S, S) float64, mm
+        The normalised-convolution mean depth around each hole pixel; NaN elsewhere (on the surface and on
+        the background outside it).
+    """
+    m = buffers.face >= 0
+    g = _gaussian_matrix(m.shape[0], float(hole_mm) * buffers.camera.pixels_per_mm)
+    s = m.shape[1]
+    both = g @ np.hstack([np.where(m, buffers.depth, 0.0), m.astype(np.float64)])
+    total, weight = both[:, :s] @ g.T, both[:, s:] @ g.T
+    hole = ~m & (weight > _HOLE_COVER)
+    return np.where(hole, total / np.maximum(weight, 1e-9), np.nan)
+
+
 def shade(buffers: Buffers, vertices: np.ndarray, faces: np.ndarray, *, corner_uv: np.ndarray | None = None,
           texture: np.ndarray | None = None, colors: np.ndarray | None = None,
           cavities: tuple[tuple[float, float], ...] = CAVITY, normals: np.ndarray | None = None,
