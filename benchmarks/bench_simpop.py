@@ -143,6 +143,26 @@ def transfer_errors(ref: dict, other: dict, fit_ref: np.ndarray, fit_other: np.n
     return np.linalg.norm(pred - other["truth"][keep], axis=1)
 
 
+def detection_errors(case: dict) -> dict:
+    """The detector on a case's scan (shaded geometry, as ``anatoface_detect`` runs it): found or not, the five
+    landmarks' errors against their true positions (mm, NaN where not detected) and its CPU seconds."""
+    import time
+
+    from anatoface.detect import detect_landmarks
+    from anatoface.errors import DetectionError
+
+    c = time.process_time()
+    try:
+        det = detect_landmarks(case["points"], case["faces"])
+    except DetectionError as e:
+        return {"found": False, "errors": [float("nan")] * len(FIVE), "cpu_s": time.process_time() - c,
+                "why": str(e)}
+    cpu = time.process_time() - c
+    at = dict(zip(det.names, det.points, strict=True))
+    err = [float(np.linalg.norm(at[n] - case["lm_true"][k])) if n in at else float("nan") for k, n in enumerate(FIVE)]
+    return {"found": True, "errors": err, "cpu_s": cpu}
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -174,6 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     verts, tri, lms = load_faces(args.faces)
     cases, fits, times = [], {m: [] for m in methods}, {m: [] for m in methods}
     detected: list[bool] = []  # per face, anatoface_detect's detection complemented the five
+    detections: list[dict] = []  # per face, the detector's own error (with anatoface_detect)
     with tempfile.TemporaryDirectory(prefix="bench_simpop_") as tmp:
         for i, (v, lm) in enumerate(zip(verts, lms, strict=True)):
             case = make_case(i, v, tri, lm, views=args.views, seed=args.seed, noise_mm=args.landmark_noise)
@@ -193,6 +214,9 @@ def main(argv: list[str] | None = None) -> int:
                 if m == "anatoface_detect":  # did the detector find a face to complement the five?
                     det = ((r.get("info") or {}).get("report") or {}).get("detection") or {}
                     detected.append(det.get("status") == "detected" and "rejected" not in (det.get("complement") or {}))
+                    detections.append(detection_errors(case))
+                    line.append(f"detector {np.nanmean(detections[-1]['errors']):.2f} mm "
+                                f"{detections[-1]['cpu_s']:.2f} CPU s")
             print("  ".join(line), flush=True)
         if "anatoface_cohort" in methods:
             # the groupwise step: the cohort's mean face (generalised Procrustes of its anatoface fits on the
@@ -229,6 +253,11 @@ def main(argv: list[str] | None = None) -> int:
                           n=float(np.mean([r["n"] for r in rr])))
     if "anatoface_detect" in methods:
         print(f"anatoface_detect: detection complemented the five on {sum(detected)} of {len(detected)} scans")
+        found = [d for d in detections if d["found"]]
+        if found:
+            print(f"detector: face found on {len(found)} of {len(detections)} scans; five-point error "
+                  f"{np.nanmean([d['errors'] for d in found]):.2f} mm; {np.mean([d['cpu_s'] for d in detections]):.2f} "
+                  "CPU s per scan")
     print("\ntransfer error (mean over pairs)")
     for m, s in summary.items():
         print(f"  {m:15s} mean {s['mean']:.2f}  median {s['median']:.2f}  p95 {s['p95']:.2f}  {s['seconds']:.1f} s")
@@ -237,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
                 "machine_line": header.line()}
         out = Path(args.out)
         tmp_out = out.with_suffix(out.suffix + ".tmp")
-        tmp_out.write_text(render(cases, rows, summary, methods, args, meta, detected))
+        tmp_out.write_text(render(cases, rows, summary, methods, args, meta, detected, detections))
         os.replace(tmp_out, out)
         print(f"wrote {out}")
     if args.json:
@@ -245,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def render(cases, rows, summary, methods, args, meta, detected=()) -> str:
+def render(cases, rows, summary, methods, args, meta, detected=(), detections=()) -> str:
     L = ["# Inter-subject correspondence on MeshMonk's simulated faces", "",
          f"Command: `{meta['command']}`  ",
          meta["machine_line"] + "  ",
@@ -278,6 +307,20 @@ def render(cases, rows, summary, methods, args, meta, detected=()) -> str:
     if "anatoface_detect" in methods:
         L += ["", f"`anatoface_detect`: the detector found a face to complement the five landmarks on "
                   f"{sum(detected)} of {len(detected)} scans (the others fitted from the five alone)."]
+    if detections:
+        L += ["", "The detector itself on the scans (`detect_landmarks` on the scan's shaded geometry, in the benchmark's "
+              "process; error of the five detected landmarks against their true positions, before the landmark "
+              "noise, mm; CPU s of one detection):", "",
+              "| scan | found | " + " | ".join(FIVE) + " | mean | CPU s |", "|---|---|" + "---:|" * (len(FIVE) + 2)]
+        for c, d in zip(cases, detections, strict=True):
+            e = d["errors"]
+            L.append(f"| {c['name']} | {'yes' if d['found'] else 'no'} | " + " | ".join(f"{x:.2f}" for x in e)
+                     + f" | {np.nanmean(e) if d['found'] else float('nan'):.2f} | {d['cpu_s']:.2f} |")
+        found = [d for d in detections if d["found"]]
+        if found:
+            E = np.array([d["errors"] for d in found])
+            L.append(f"| mean ({len(found)} found) | | " + " | ".join(f"{x:.2f}" for x in np.nanmean(E, axis=0))
+                     + f" | {np.nanmean(E):.2f} | {np.mean([d['cpu_s'] for d in detections]):.2f} |")
     L += ["", "## Per pair", "", "| method | pair | vertices | mean | median | p95 |", "|---|---|---:|---:|---:|---:|"]
     L += [f"| {r['method']} | {r['pair']} | {r['n']:,} | {r['mean']:.2f} | {r['median']:.2f} | {r['p95']:.2f} |"
           for r in rows]
