@@ -11,9 +11,9 @@ through the shared vertex order (barycentric coordinates on the template), plus 
 noise (σ = 1 mm per coordinate). Every method fits the same template (the prototype skin,
 a whole head: the face masks leave the rest of it unobserved) to every scan with the same
 five landmarks. ``anatoface_detect``: the five complemented by the scan's own detection
-(``reconstruct(detect='auto')``, ADR 027, as ``anatoface reconstruct -l`` does; the virtual scans have no
-texture, so the detector sees their shaded geometry); on a scan where it finds no face, the five alone
-(the results say on how many it found one).
+(``reconstruct(detect='on')``, ADR 027, as ``anatoface reconstruct -l --detect`` does; the virtual scans have
+no texture, so the detector sees their shaded geometry, which the default ``'auto'`` leaves out beside given
+points); on a scan where it finds no face, the five alone (the results say on how many it found one).
 
 Metric: transfer error
     A fit maps each face into the prototype's vertex order. Take the first face as the

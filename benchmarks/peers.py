@@ -202,11 +202,17 @@ def fit_trimesh(scan, template, faces, lm_index, lm_scan, **options):
 
 
 def fit_anatoface_detect(scan, template, faces, lm_index, lm_scan, **options):
-    """anatoface given the landmarks complemented by the scan's own detection (``reconstruct(detect='auto')``,
-    :mod:`anatoface.reconstruct.complement`, ADR 027), as ``anatoface reconstruct -l`` does: on a scan without
-    texture or colours the detector sees its shaded geometry; where it finds no face, the given landmarks alone
+    """anatoface given the landmarks complemented by the scan's own detection (``reconstruct(detect='on')``,
+    :mod:`anatoface.reconstruct.complement`, ADR 027), as ``anatoface reconstruct -l --detect`` does: on a scan
+    without texture or colours the detector sees its shaded geometry (``'auto'``, the default, leaves the given
+    points alone there); where it finds no face, the given landmarks alone
     (``info['report']['detection']['status']`` says which). The time includes the detection."""
-    return fit_anatoface(scan, template, faces, lm_index, lm_scan, detect="auto", **options)
+    from anatoface.errors import DetectionError
+
+    try:
+        return fit_anatoface(scan, template, faces, lm_index, lm_scan, detect="on", **options)
+    except DetectionError:  # no face: the given landmarks alone, as 'auto' would fit them
+        return fit_anatoface(scan, template, faces, lm_index, lm_scan, **options)
 
 
 def fit_anatoface_visible(scan, template, faces, lm_index, lm_scan, **options):

@@ -115,6 +115,7 @@ def test_reconstruct_complements_a_partial_given_set_unless_detection_is_off(pro
         return _detected(prototype, rec), rec
 
     monkeypatch.setattr(runner, "detect_stage", fake_stage)
+    monkeypatch.setattr(runner, "_shows_colour", lambda scan: True)  # as a textured scan would
     skin = prototype.skin
     given = dict(zip(GIVEN, prototype.landmark_positions(list(GIVEN)), strict=True))
     r = reconstruct((skin.vertices, skin.faces), given, params=FAST, adapt_layers=False, detect="auto")
@@ -129,6 +130,26 @@ def test_reconstruct_complements_a_partial_given_set_unless_detection_is_off(pro
     cloud = reconstruct(skin.vertices, given, params=FAST, adapt_layers=False, detect="auto")  # nothing to render
     assert calls == ["auto"] and "detection" not in off.report and "detection" not in cloud.report
     assert not np.allclose(off.vertices, r.vertices)
+
+
+def test_auto_leaves_the_given_points_alone_on_a_scan_without_colour(prototype, monkeypatch):
+    """Shaded detections do not complete given landmarks by default (ADR 027): ``'auto'`` on a scan without
+    texture or colours fits the given points alone, ``'on'`` completes them."""
+    runner = sys.modules["anatoface.reconstruct.runner"]
+    rec = _record(prototype, source="shading")
+    calls = []
+
+    def fake_stage(scan, mode, params, timer):
+        calls.append(mode)
+        return _detected(prototype, rec), rec
+
+    monkeypatch.setattr(runner, "detect_stage", fake_stage)
+    skin = prototype.skin
+    given = dict(zip(GIVEN, prototype.landmark_positions(list(GIVEN)), strict=True))
+    auto = reconstruct((skin.vertices, skin.faces), given, params=FAST, adapt_layers=False, detect="auto")
+    assert calls == [] and "detection" not in auto.report
+    on = reconstruct((skin.vertices, skin.faces), given, params=FAST, adapt_layers=False, detect="on")
+    assert calls == ["on"] and on.report["detection"]["complement"] is not None
 
 
 def test_invalid_input(prototype):

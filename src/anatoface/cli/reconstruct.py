@@ -300,9 +300,11 @@ def reconstruct_cmd(
                                             "shaded geometry when it has neither). Without --landmarks they are the "
                                             "fit's landmarks (without the extra, when its texture cannot be shown or "
                                             "when no face is found, the landmark-free fit runs); with a --landmarks "
-                                            "file of fewer than the 23 prototype landmarks they complement it: the "
-                                            "landmarks, lip points and contours it lacks are added, the given ones "
-                                            "always winning (without the extra or a face, the given ones alone). "
+                                            "file of fewer than the 23 prototype landmarks, detections on the scan's "
+                                            "texture or colours complement it: the landmarks, lip points and "
+                                            "contours it lacks are added, the given ones always winning (on shaded "
+                                            "geometry only with --detect; without the extra or a face, the given "
+                                            "ones alone). "
                                             "--detect: detect; a failure is an error. --no-detect: no detection "
                                             "(then pass -l or --no-landmarks)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),

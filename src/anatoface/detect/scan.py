@@ -52,6 +52,19 @@ def _shows_colour(scan: Any, uv, texture, colors) -> tuple[bool, str | None]:
     return source != "shading", reason
 
 
+def shows_colour(scan: Any) -> bool:
+    """Whether the detector would see ``scan``'s texture or vertex colours, not its shaded geometry.
+
+    False for a point cloud, a bare ``(vertices, faces)`` pair, and a texture that cannot be shown
+    (missing, black, unreadable).
+    """
+    try:
+        uv, texture, colors, unread = _scan_inputs(scan)
+    except InputError:
+        return False
+    return not unread and _shows_colour(scan, uv, texture, colors)[0]
+
+
 def detect_scan(scan: Any, *, params: DetectParams = DetectParams()) -> Detection:
     """Detect landmarks on a scan from its texture, its vertex colours, or its shaded geometry.
 

@@ -155,11 +155,17 @@ def _complemented(scan: Any, landmarks, cset: ContourSet | None, proto, mode: De
                   timer: StageTimer) -> tuple[Any, dict | None]:
     """Given ``landmarks`` completed by the detect stage's where they are fewer than the prototype's
     (:func:`.complement.complement_landmarks`): the landmark set and the detection's record (None when
-    the given set is complete or not the user's)."""
+    the given set is complete or not the user's, and with ``mode='auto'`` when the scan has no texture or
+    colours to detect on: ``'on'`` completes them from its shaded geometry too)."""
     given = parse_landmarks(landmarks, proto.landmarks)
     if given.source != "given" or set(proto.landmarks) <= set(given.names):
         return landmarks, None
     if mode == "auto" and scan_arrays(scan)[1] is None:  # a point cloud: no surface to render, nothing to add
+        return landmarks, None
+    if mode == "auto" and not _shows_colour(scan):
+        # detections on shaded geometry are further off than a user's points: they completed DemoFace's and
+        # the simulated faces' given points for the worse (ADR 027's section on shaded scans); --detect adds them
+        log.info("landmarks: %d given; the scan has no texture or colours to detect the others on", len(given.names))
         return landmarks, None
     if cset is not None:
         given = dataclasses.replace(given, contours=cset)
@@ -170,6 +176,13 @@ def _complemented(scan: Any, landmarks, cset: ContourSet | None, proto, mode: De
     log.info("landmarks: %d given, %d detected added (%d dropped)%s", len(given.names), len(info["added"]),
              len(info["dropped"]), f"; detection left out: {info['rejected']}" if "rejected" in info else "")
     return merged, {**detection, "complement": info}
+
+
+def _shows_colour(scan: Any) -> bool:
+    """Whether the detector would see the scan's texture or colours (:func:`anatoface.detect.scan.shows_colour`)."""
+    from ..detect.scan import shows_colour  # (LAZY) the detector's modules load only where a scan is rendered
+
+    return shows_colour(scan)
 
 
 def _with_sources(report: FitReport, used: LandmarkSet, known: Mapping[str, int],
