@@ -30,6 +30,21 @@ def emit(lines: Sequence[str], out: str | None) -> None:
         print(text)
 
 
+def emit_section(text: str, out: str | None, begin: str, end: str) -> None:
+    """Put ``text`` (which starts with ``begin`` and ends with ``end``) into the file ``out`` in place of its
+    section between those markers, or append it there; print it when ``out`` is None."""
+    if not out:
+        print(text)
+        return
+    path = Path(out)
+    old = path.read_text() if path.is_file() else ""
+    if begin in old and end in old:
+        new = old[:old.index(begin)] + text + old[old.index(end) + len(end) + 1:]
+    else:
+        new = old.rstrip("\n") + "\n\n" + text if old else text
+    path.write_text(new)
+
+
 def load_average() -> float:
     """The 1-min load average (NaN where the platform has none)."""
     return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")

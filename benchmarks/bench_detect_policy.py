@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import Header  # noqa: E402
+from _timing import Header, emit_section  # noqa: E402
 from bench_detect import DATA, DEMO_NAMES, ibug_errors, load_demoface, load_james  # noqa: E402
 
 BEGIN = "<!-- bench_detect_policy.py: begin -->"
@@ -132,17 +132,7 @@ def main(argv=None) -> None:
     lines += ["", "CPU s, default settings, ADR 026 policy (detection + fit): "
               + "; ".join(f"{n} {a:.2f} + {b:.2f} = {a + b:.2f}" for n, (a, b) in cpu.items()) + ".",
               "", head.line(), END]
-    text = "\n".join(lines) + "\n"
-    if not args.out:
-        print(text)
-        return
-    path = Path(args.out)
-    old = path.read_text() if path.exists() else ""
-    if BEGIN in old and END in old:
-        new = old[:old.index(BEGIN)] + text + old[old.index(END) + len(END) + 1:]
-    else:
-        new = old.rstrip("\n") + "\n\n" + text
-    path.write_text(new)
+    emit_section("\n".join(lines) + "\n", args.out, BEGIN, END)
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import Header  # noqa: E402
+from _timing import Header, emit_section  # noqa: E402
 
 BEGIN = "<!-- bench_detect_process.py: begin -->"
 END = "<!-- bench_detect_process.py: end -->"
@@ -166,17 +166,7 @@ def main(argv=None) -> None:
     lines += [f"| {w['label']} | {w['eyes']:.2f} | {w['lips']:.2f} | {w['nose']:.2f} | {w['inner']:.2f} | "
               f"{w['brows']:.2f} |" for w in weights]
     lines += ["", head.line(), END]
-    text = "\n".join(lines) + "\n"
-    if not args.out:
-        print(text)
-        return
-    path = Path(args.out)
-    old = path.read_text() if path.is_file() else ""
-    if BEGIN in old and END in old:
-        new = old[:old.index(BEGIN)] + text + old[old.index(END) + len(END) + 1:]
-    else:
-        new = old + ("\n" if old and not old.endswith("\n\n") else "") + text
-    path.write_text(new)
+    emit_section("\n".join(lines) + "\n", args.out, BEGIN, END)
 
 
 if __name__ == "__main__":
