@@ -120,16 +120,22 @@ _FAR_MM = 1e5
 #: share of the volume term's rest stiffness ``2 c g gᵀ`` put on each coordinate of the isotropic preconditioner
 _VOL_PRECOND = 1.0 / 3.0   # the share needing the fewest CG iterations on the presets
 #: the cheek raiser's (AU6) region (:meth:`Animator._orbital_lower`), in units of the ring's half-axes: its
-#: centre moved laterally by 0.4, its width 1.2, faded out medial of -0.3 (the skin over the nose, tethered to
-#: the frontal process of the maxilla, does not rise) and 4 times as tall as the ring below it (the malar fat
-#: pad and the cheek skin down to the nasolabial fold rise with the orbital fibres). Set against ICT-FaceKit's
-#: cheekSquint (ADR 022, ``benchmarks/results_animation.md``)
-_CHEEK_REGION = (0.4, 1.2, -0.3, 4.0)
+#: centre moved laterally by 0.4, its width 1.2, faded out medial of the ring's centre (0; -0.3 before ADR 028's
+#: fifth pass: the orbital fibres end medially at the frontal process of the maxilla, and the skin over the side
+#: of the nose, tethered there, does not rise) and 4 times as tall as the ring below it (the malar fat pad and the
+#: cheek skin down to the nasolabial fold rise with the orbital fibres). Set against ICT-FaceKit's cheekSquint
+#: (ADR 022, ``benchmarks/results_animation.md``)
+_CHEEK_REGION = (0.4, 1.2, 0.0, 4.0)
 #: the lip suck (AU28) acts on a lip's own skin: the vertices nearer its own margin than the other lip's in
 #: edge hops, the share ``q = other / (own + other)`` of the two hop counts ramped from 0 at the corners (where
 #: the lips meet, q = 0.5) to 1 over this much of q, so the roll fades out toward the modiolus instead of
 #: ending at a seam of sliver triangles (ADR 023)
 _LIP_SUCK_TAPER = 0.3
+#: the lid tightener's (AU7) fibres: the ring's part below the fissure out to this elliptical radius (in units of
+#: the ring's half-axes; full weight inside it, fading to 0 over 0.3 beyond), the pretarsal and the preseptal
+#: palpebral fibres, which reach the orbital rim, so the skin below the lower lid rises with it (0.35, the
+#: ring's inner part, before ADR 028's fifth pass)
+_LID_TIGHTENER_RHO = 0.7
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -409,12 +415,12 @@ class AnimParams:
                                          "the skull (a penalty on each prism's volume change).")
     precond_local: bool = True
     lid_tightener_medial: float = param(
-        0.5, unit="share", ge=0, le=2,
+        0.8, unit="share", ge=0, le=2,
         help="The lid tightener's (AU7) draw of the lower lid toward the medial canthus, relative to its lift: the "
              "lower lid's palpebral fibres run in an arc between the palpebral ligaments, and shortening mostly "
              "straightens and lifts the lid (ADR 022).")
     cheek_raiser_bulge: float = param(
-        0.6, unit="share", ge=0, le=2,
+        1.2, unit="share", ge=0, le=2,
         help="Outward share of the cheek raiser's (AU6) pull: the malar tissue bunched by the orbital fibres "
              "bulges forward (muscle_bulge for the other muscles; ADR 022).")
     canthal_tether: float = param(
@@ -431,10 +437,10 @@ class AnimParams:
              "blink the lower lid moves mostly nasally, little up (Doane 1980), drawn by the palpebral fibres "
              "toward the medial palpebral ligament they arise from (ADR 028).")
     lip_suck_pivot_height: float = param(
-        0.5, unit="share", gt=0, le=1,
+        0.43, unit="share", gt=0, le=1,
         help="The lip suck (AU28) rolls each lip about a transverse axis this share of the lip's own height "
-             "(stomion to subnasale / sublabiale) from the mouth's centre: each lip turns in about its middle "
-             "(ADR 022).")
+             "(its red margin to subnasale / sublabiale) from its red margin: each lip turns in a little "
+             "above its middle (ADR 022; from the margin, not the mouth's centre, since ADR 028).")
     lip_suck_pivot_mm: float = param(
         10.0, unit="mm", gt=0,
         help="The lip suck's pivot distance from the mouth's centre where the skin lacks the subnasale / "
@@ -1023,8 +1029,9 @@ class Animator:
           medial canthus (``blink_lower_medial``);
         * ``levator_palpebrae_<S>`` (upper lid raiser, AU5): the upper lid drawn up and back;
         * ``orbicularis_oculi_<S>:palpebral_lower`` (lid tightener, AU7): the palpebral fibres of the
-          lower lid (the ring's inner part below the fissure) drawn up and toward the medial canthus,
-          where they arise from the medial palpebral ligament;
+          lower lid (the ring below the fissure out to :data:`_LID_TIGHTENER_RHO`, pretarsal and
+          preseptal) drawn up and toward the medial canthus, where they arise from the medial
+          palpebral ligament;
         * ``orbicularis_oculi_<S>:orbital_lower`` (cheek raiser, AU6, with the ring's outer part): the
           lower orbital fibres and the cheek tissue bound to them (:meth:`_orbital_lower`) drawn up;
         * ``orbicularis_oris:pucker`` and ``:funnel`` (AU18, AU22; the incisivi and the marginal
@@ -1034,7 +1041,9 @@ class Animator:
           the lower lip most (``lip_press_upper_share``);
         * ``orbicularis_oris:suck_upper`` and ``:suck_lower`` (AU28 lip suck; pars marginalis): the
           lip rolled in over the teeth about a transverse axis behind it (``lip_suck_pivot_forward_mm``
-          forward, at ``lip_suck_pivot_height`` of the lip's height from ``landmarks``), its red
+          forward, at ``lip_suck_pivot_height`` of the lip's height from ``landmarks``, both measured
+          from the lip's own red margin, not the fissure's centre, so lips parted at rest roll as
+          closed ones do), its red
           margin back into the mouth, the skin beyond it toward the fissure and forward
           (``lip_suck_rings``); only the lip's own skin, nearer its margin than the other lip's
           (:data:`_LIP_SUCK_TAPER`), so the other lip stays where it is.
@@ -1103,11 +1112,19 @@ class Animator:
             # medial palpebral ligament they arise from (AU7), the orbital ones lift the cheek (AU6)
             ring = f"orbicularis_oculi_{side}"
             if f"{ring}:inner" in self.controls and len(eye_centres) == 2:
-                fl = self.fields[self.controls.index(f"{ring}:inner")]
-                below = (x0[fl.index] - fs.centre) @ up < 0
-                lower = [("palpebral_lower", fl.index[below], fl.weight[below], p.lid_tightener_force_mN,
-                          p.lid_tightener_medial)]
                 m = self.muscles[ring]
+                fl = self.fields[self.controls.index(f"{ring}:inner")]
+                wl = fl.weight
+                if isinstance(m, SphincterMuscle):
+                    full = self.fields[self.controls.index(ring)]
+                    rel = x0[full.index] - m.centre
+                    au_, av_, _ = m.frame()
+                    rho = np.sqrt((rel @ au_ / m.semi_u_mm) ** 2 + (rel @ av_ / m.semi_v_mm) ** 2)
+                    fl = full
+                    wl = full.weight * (1.0 - _smoothstep((rho - _LID_TIGHTENER_RHO) / 0.3))
+                below = (x0[fl.index] - fs.centre) @ up < 0
+                lower = [("palpebral_lower", fl.index[below], wl[below], p.lid_tightener_force_mN,
+                          p.lid_tightener_medial)]
                 if isinstance(m, SphincterMuscle):
                     lower.append(("orbital_lower", *self._orbital_lower(m, up), p.cheek_raiser_force_mN, 0.0))
                 for name, ib, wb, force, med in lower:
@@ -1148,13 +1165,16 @@ class Animator:
             pu0, pf = p.lip_suck_pivot_mm, p.lip_suck_pivot_forward_mm
             for upper, name in ((True, "suck_upper"), (False, "suck_lower")):
                 edge = "subnasale" if upper else "sublabiale"
-                pu = pu0
-                if landmarks is not None and edge in landmarks:
-                    height = abs(float((x0[int(landmarks[edge])] - lips.centre) @ up))
-                    if height > 1.0:
-                        pu = p.lip_suck_pivot_height * height
                 margins = [np.unique(np.r_[lips.vertex[lips.upper == u], lips.opposite[lips.upper != u].ravel()])
                            for u in (upper, not upper)]
+                # heights from the lip's own red margin (the incisors' edge lies behind it), not the fissure's
+                # centre, which sits between the margins of lips parted at rest
+                base = lips.centre + float((x0[margins[0]] - lips.centre).mean(axis=0) @ up) * up
+                pu = pu0
+                if landmarks is not None and edge in landmarks:
+                    height = abs(float((x0[int(landmarks[edge])] - base) @ up))
+                    if height > 1.0:
+                        pu = p.lip_suck_pivot_height * height
                 hops, other = (hop_distance(adj, mg, limit=p.lip_suck_rings) for mg in margins)
                 sgn = 1.0 if upper else -1.0
                 # the lip's own skin: nearer its own margin than the other lip's in edge hops (as the funnel's
@@ -1164,7 +1184,7 @@ class Animator:
                 own = _smoothstep((q - 0.5) / _LIP_SUCK_TAPER)
                 ib = np.flatnonzero(np.isfinite(hops) & (own > 0) & (sgn * rel_up > -0.5))
                 sh = hops[ib] / (p.lip_suck_rings + 1.0)
-                pivot = lips.centre + sgn * pu * up + pf * fwd
+                pivot = base + sgn * pu * up + pf * fwd
                 tang = np.cross(side, x0[ib] - pivot)
                 if np.cross(side, -sgn * up) @ fwd > 0:     # the margin, on the fissure's side of the pivot, goes back
                     tang = -tang
