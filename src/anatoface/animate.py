@@ -136,6 +136,10 @@ _LIP_SUCK_TAPER = 0.3
 #: palpebral fibres, which reach the orbital rim, so the skin below the lower lid rises with it (0.35, the
 #: ring's inner part, before ADR 028's fifth pass)
 _LID_TIGHTENER_RHO = 0.7
+#: the upper lid raiser (AU5) draws the lid up, back and this much laterally (relative to its lift): the levator
+#: aponeurosis' lateral horn, stronger than the medial one, binds to the lateral orbital tubercle (Standring 2016,
+#: ch. 30), so the lid's peak moves up and out (ADR 028's fifth pass; 0 before)
+_LEVATOR_LATERAL = 0.2
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -1027,7 +1031,8 @@ class Animator:
         * ``orbicularis_oculi_<S>:palpebral`` (blink, AU45/43; the pretarsal and preseptal fibres):
           the upper lid drawn down toward the lower one, the lower lid a little up and, more, toward the
           medial canthus (``blink_lower_medial``);
-        * ``levator_palpebrae_<S>`` (upper lid raiser, AU5): the upper lid drawn up and back;
+        * ``levator_palpebrae_<S>`` (upper lid raiser, AU5): the upper lid drawn up, back and a little
+          laterally (:data:`_LEVATOR_LATERAL`);
         * ``orbicularis_oculi_<S>:palpebral_lower`` (lid tightener, AU7): the palpebral fibres of the
           lower lid (the ring below the fissure out to :data:`_LID_TIGHTENER_RHO`, pretarsal and
           preseptal) drawn up and toward the medial canthus, where they arise from the medial
@@ -1106,7 +1111,7 @@ class Animator:
             out.append(field(f"orbicularis_oculi_{side}:palpebral", np.r_[iu, il], np.r_[wu, p.lid_lower_share * wl],
                              d, p.lid_force_mN, extra))
             back = -fwd if fwd is not None else np.zeros(3)
-            out.append(field(f"levator_palpebrae_{side}", iu, wu, np.tile(up + 0.4 * back, (len(iu), 1)),
+            out.append(field(f"levator_palpebrae_{side}", iu, wu, np.tile(up + 0.4 * back - _LEVATOR_LATERAL * medial, (len(iu), 1)),
                              p.levator_force_mN))
             # the lower fibres of the ring, below the fissure, drawn up: the palpebral ones also toward the
             # medial palpebral ligament they arise from (AU7), the orbital ones lift the cheek (AU6)
