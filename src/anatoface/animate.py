@@ -424,7 +424,7 @@ class AnimParams:
              "lower lid's palpebral fibres run in an arc between the palpebral ligaments, and shortening mostly "
              "straightens and lifts the lid (ADR 022).")
     cheek_raiser_bulge: float = param(
-        1.2, unit="share", ge=0, le=2,
+        0.6, unit="share", ge=0, le=2,
         help="Outward share of the cheek raiser's (AU6) pull: the malar tissue bunched by the orbital fibres "
              "bulges forward (muscle_bulge for the other muscles; ADR 022).")
     canthal_tether: float = param(
