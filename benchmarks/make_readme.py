@@ -42,6 +42,7 @@ ORDER = [
     ("results_speed.md", "Whole-process reconstruct on james against an earlier commit, stage by stage (issues 31 and 29)"),
     ("results_speed_parts.md", "The parts the speed work changed, old against new (issue 31)"),
     ("results_pcg.md", "Skin-fit solves: refactorising against PCG on a kept factorisation (issue 31)"),
+    ("results_nearest.md", "Skin-fit correspondence searches: the k-d tree every query against the tracker (issue 31)"),
     ("results_pictures.md", "The pictures (preview.png, anatomy.png, view.html) without matplotlib (issue 31)"),
     ("results_texture.md", "Texture transfer by atlas size"),
     ("results_anthropometry.md", "Anthropometric measurements from reconstructions"),
