@@ -180,7 +180,7 @@ def _complemented(scan: Any, landmarks, cset: ContourSet | None, proto, mode: De
 
 def _shows_colour(scan: Any) -> bool:
     """Whether the detector would see the scan's texture or colours (:func:`anatoface.detect.scan.shows_colour`)."""
-    from ..detect.scan import shows_colour  # (LAZY) the detector's modules load only where a scan is rendered
+    from ..detect.scan import shows_colour  # (LAZY) detector modules load on use
 
     return shows_colour(scan)
 
