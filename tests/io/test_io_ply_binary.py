@@ -6,6 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from damage import damage, read_or_refuse
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import anatoface.io.scans as scans
 from anatoface.errors import InputError
@@ -103,3 +106,37 @@ def test_out_of_range_indices_keep_the_readers_error(tmp_path):
     assert read_binary_ply(p) is None
     with pytest.raises(InputError):
         read_scan(p)
+
+
+# property tests: any binary triangle mesh round-trips, and any damaged copy is read exactly or handed over
+HYP = settings(max_examples=40, deadline=None,
+               suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+
+
+@HYP
+@given(n=st.integers(3, 40), m=st.integers(1, 60), seed=st.integers(0, 2**32 - 1), normals=st.booleans(),
+       colors=st.booleans())
+def test_any_binary_triangle_mesh_round_trips(tmp_path, n, m, seed, normals, colors):
+    rng = np.random.default_rng(seed)
+    v, f = rng.normal(size=(n, 3)) * 50.0, rng.integers(0, n, size=(m, 3))
+    p = write_ply(tmp_path / "m.ply", v, f, normals=rng.normal(size=v.shape) if normals else None,
+                  colors=rng.random(v.shape) if colors else None)
+    out = read_binary_ply(p)
+    assert out is not None and np.array_equal(out["faces"], f) and out["faces"].dtype == np.int64
+    np.testing.assert_allclose(out["vertices"], v, rtol=1e-6, atol=1e-5)  # the file holds float32
+    assert ("normals" in out) is normals and ("colors" in out) is colors
+
+
+@HYP
+@given(data=st.data())
+def test_a_damaged_binary_ply_is_read_whole_or_handed_over(tmp_path, data):
+    rng = np.random.default_rng(11)
+    v, f = _mesh(rng, 30, 40)
+    raw = write_ply(tmp_path / "ok.ply", v, f).read_bytes()
+    p = tmp_path / "bad.ply"
+    p.write_bytes(damage(data, raw))
+    out = read_binary_ply(p)  # never raises: a file it cannot take whole goes to trimesh
+    if out is not None:
+        nv = len(out["vertices"])
+        assert out["faces"].shape[1] == 3 and out["faces"].min() >= 0 and out["faces"].max() < nv
+    read_or_refuse(p)  # and read_scan gives a valid scan or one InputError
