@@ -49,8 +49,12 @@ def _plain_runtime_param(param: Any) -> None:
         return
     if descriptor.file_annotation is not None or descriptor.parameter_info.parser is not None:
         return
-    param._runtime_param = _PlainParam(parameter_info=descriptor.parameter_info,  # type: ignore[attr-defined]
-                                       annotation=descriptor.annotation, descriptor=descriptor)
+    try:
+        plain = _PlainParam(parameter_info=descriptor.parameter_info, annotation=descriptor.annotation,
+                            descriptor=descriptor)
+    except (TypeError, AttributeError):  # pragma: no cover - typer's internals changed shape: its own coercion
+        return
+    param._runtime_param = plain  # type: ignore[attr-defined]
 
 
 def _plain_param_class() -> type | None:
