@@ -4,8 +4,10 @@ A user who gives part of the landmark set (five points clicked in a viewer, the 
 mark-up) leaves the rest of the face to the prototype's proportions. Where the detect extra is
 installed, the detector finds the other landmarks, the iBUG-68 lip points and the feature contours on
 the scan's own image (:func:`anatoface.reconstruct.detect.detect_stage`); :func:`complement_landmarks`
-adds those the user did not give, at their detected confidence (shaded detections, as ADR 024 fits
-them: no pull on the full level, no contours), the given ones always winning:
+adds those the user did not give, at their detected confidence (shaded detections as ADRs 024 and 026
+fit them: a pull on the full level only for the points the surface defines, no contours; the runner
+asks for shaded detections only with ``detect='on'``, see ADR 027's amendment), the given ones always
+winning:
 
 1. the detected points stay where the detector put them, on the scan: bringing them onto the given
    points first by the similarity (or rigid motion, or translation) that maps their shared names onto
