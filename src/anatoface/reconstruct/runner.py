@@ -162,6 +162,7 @@ def _complemented(scan: Any, landmarks, cset: ContourSet | None, proto, mode: De
         return landmarks, None
     if mode == "auto" and scan_arrays(scan)[1] is None:  # a point cloud: no surface to render, nothing to add
         return landmarks, None
+    scan = _with_texture_loaded(scan)  # decoded once for the colour check and the detection
     if mode == "auto" and not _shows_colour(scan):
         # detections on shaded geometry are further off than a user's points: they completed DemoFace's and
         # the simulated faces' given points for the worse (ADR 027's section on shaded scans); --detect adds them
@@ -176,6 +177,17 @@ def _complemented(scan: Any, landmarks, cset: ContourSet | None, proto, mode: De
     log.info("landmarks: %d given, %d detected added (%d dropped)%s", len(given.names), len(info["added"]),
              len(info["dropped"]), f"; detection left out: {info['rejected']}" if "rejected" in info else "")
     return merged, {**detection, "complement": info}
+
+
+def _with_texture_loaded(scan: Any) -> Any:
+    """``scan`` with its texture image decoded (:meth:`anatoface.io.Scan.texture_array`), where it has a file
+    not yet read; as it is otherwise, and where the image cannot be read (the detection says why)."""
+    if getattr(scan, "texture_image", True) is not None or getattr(scan, "texture", None) is None:
+        return scan
+    try:
+        return dataclasses.replace(scan, texture_image=scan.texture_array())
+    except InputError:
+        return scan
 
 
 def _shows_colour(scan: Any) -> bool:
