@@ -178,6 +178,9 @@ def main() -> None:
             base = [*cli, "reconstruct", str(scan), "-l", str(lm), "-o", str(out), "-q"]
             rows.append((name, "reconstruct", median_of(base, args.repeat, out)))
             rows.append((name, "reconstruct --no-pictures", median_of([*base, "--no-pictures"], args.repeat, out)))
+            if name == "james":  # its 68 iBUG points map to fewer than the 23 landmarks: -l detects the rest too
+                rows.append((name, "reconstruct --no-pictures --no-detect",
+                             median_of([*base, "--no-pictures", "--no-detect"], args.repeat, out)))
             if not args.no_meshmonk:
                 mm = [sys.executable, str(Path(__file__).resolve()), "--meshmonk", str(scan), str(lm),
                       str(work / "meshmonk.ply")]
