@@ -29,7 +29,7 @@ def _pit(cx: float, cy: float, depth: float = 1.5, width: float = 1.2):
 def test_cavity_is_positive_in_a_pit_negative_on_a_bump_and_zero_on_a_plane():
     cam = Camera(np.eye(3), np.zeros(3), 4.0, 96)
     for sign in (1.0, -1.0):
-        v, f = _field(lambda x, y: sign * _pit(0.0, 0.0)(x, y))
+        v, f = _field(lambda x, y, sign=sign: sign * _pit(0.0, 0.0)(x, y))
         c = cavity(rasterize(v, f, cam), 2.0)
         centre = c[46:50, 46:50].mean()
         assert sign * centre > 0.5
