@@ -110,7 +110,7 @@ def test_reconstruct_complements_a_partial_given_set_unless_detection_is_off(pro
     rec = _record(prototype, shift=(0.0, 0.5, 0.0))
     calls = []
 
-    def fake_stage(scan, mode, params, timer):
+    def fake_stage(scan, mode, params, timer, **kw):
         calls.append(mode)
         return _detected(prototype, rec), rec
 
@@ -139,7 +139,7 @@ def test_auto_leaves_the_given_points_alone_on_a_scan_without_colour(prototype, 
     rec = _record(prototype, source="shading")
     calls = []
 
-    def fake_stage(scan, mode, params, timer):
+    def fake_stage(scan, mode, params, timer, **kw):
         calls.append(mode)
         return _detected(prototype, rec), rec
 

@@ -73,7 +73,7 @@ def no_mediapipe(monkeypatch):
     landmarker._solutions.cache_clear()
 
 
-def test_extra_not_installed_is_a_clear_error_or_the_landmark_free_fit(no_mediapipe):
+def test_extra_not_installed_is_a_clear_error_or_the_landmark_free_fit(no_mediapipe, caplog):
     assert not landmarker.available()
     v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
     with pytest.raises(DetectionError, match=r"anatoface\[detect\]") as e:
@@ -86,8 +86,13 @@ def test_extra_not_installed_is_a_clear_error_or_the_landmark_free_fit(no_mediap
         def texture_array(self):
             return None
 
-    lms, report = landmarks_for_fit(Tiny(), mode="auto")
+    with caplog.at_level("INFO", logger="anatoface"):
+        lms, report = landmarks_for_fit(Tiny(), mode="auto")
+        landmarks_for_fit(Tiny(), mode="auto", fallback="fitting from the 5 given landmarks alone")
     assert lms is None and report["status"] == "fell_back" and report["code"] == "DETECTOR_UNAVAILABLE"
+    said = [r.getMessage() for r in caplog.records]
+    assert said[0].endswith("; fitting without landmarks (geometric guesses)"), said
+    assert said[1].endswith("; fitting from the 5 given landmarks alone"), said   # the complement path's wording
     with pytest.raises(DetectionError):
         landmarks_for_fit(Tiny(), mode="on")
     assert landmarks_for_fit(Tiny(), mode="off") == (None, {"status": "off", "reason": "detection was turned off"})
@@ -400,7 +405,7 @@ def test_the_detect_stage_marks_what_the_shaded_policy_leaves_out_as_not_used(mo
         rec["landmarks"]["exocanthion_R"] = {"confidence": 0.7}
         rec = {**rec, "source": source, "landmarks": {n: {**e, "used": True} for n, e in rec["landmarks"].items()}}
         # the stage imports the detector on first use (anatoface.detect.scan): patch it there
-        monkeypatch.setattr(detect_scan, "landmarks_for_fit", lambda scan, mode, params, rec=rec: (dict(found), rec))
+        monkeypatch.setattr(detect_scan, "landmarks_for_fit", lambda scan, mode, params, rec=rec, **kw: (dict(found), rec))
         lms, record = stage.detect_stage((np.zeros((3, 3)), np.array([[0, 1, 2]])), "on", None, StageTimer())
         assert ("exocanthion_R" in lms.names) is used and record["landmarks"]["exocanthion_R"]["used"] is used
         assert record["landmarks"]["pronasale"]["used"] is True

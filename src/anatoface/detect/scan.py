@@ -97,7 +97,8 @@ def _detect_with(scan: Any, uv, texture, colors, why: str | None, *, params: Det
     return replace(det, reason=f"{why}; rendered its shaded geometry")
 
 
-def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectParams = DetectParams()
+def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectParams = DetectParams(),
+                      fallback: str = "fitting without landmarks (geometric guesses)"
                       ) -> tuple[dict[str, np.ndarray] | None, dict[str, Any]]:
     """Landmarks for a fit that was given none: detected ones, or ``None`` for the landmark-free fit.
 
@@ -113,6 +114,9 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
         shown (missing, black, unreadable). ``'on'``: detect likewise; failures, and a texture that is
         missing, black or unreadable, are errors. ``'off'``: do not detect.
     params : DetectParams
+    fallback : str
+        What the fit does without the detections, for the log line of a fallback (a fit from a partial
+        set of given landmarks goes on from those alone).
 
     Returns
     -------
@@ -134,7 +138,7 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
     # 'auto' without the extra falls back before paying for mediapipe's slow import
     if mode == "auto" and not installed():
         why = "landmark detection needs the anatoface[detect] extra (mediapipe 0.10.21), not installed"
-        log.info("%s; fitting without landmarks", why)
+        log.info("%s; %s", why, fallback)
         return None, {"status": "fell_back", "reason": why, "code": "DETECTOR_UNAVAILABLE"}
     try:
         uv, texture, colors, unread = _scan_inputs(scan)
@@ -148,7 +152,7 @@ def landmarks_for_fit(scan: Any, *, mode: DetectMode = "auto", params: DetectPar
         if mode == "on":
             raise
         code = getattr(exc, "code", "NO_FACE")
-        log.warning("landmark detection: %s; fitting without landmarks (geometric guesses)", exc)
+        log.warning("landmark detection: %s; %s", exc, fallback)
         return None, {"status": "fell_back", "reason": str(exc), "code": code}
     lms = det.landmarks(min_confidence=MIN_FIT_CONFIDENCE)
     report = detection_record(det)

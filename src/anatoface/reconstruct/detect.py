@@ -56,7 +56,8 @@ SHADED_FULL_LEVEL = ("nasion", "glabella", "subnasale", "labiale_superius", "lab
 SHADED_LEFT_OUT = ("exocanthion_R", "exocanthion_L")
 
 
-def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTimer
+def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTimer, *,
+                 fallback: str = "fitting without landmarks (geometric guesses)"
                  ) -> tuple[LandmarkSet | None, dict | None]:
     """Detect landmarks on ``scan`` for a fit given none; timed as the ``detect`` stage.
 
@@ -69,6 +70,8 @@ def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTi
         As :func:`anatoface.detect.landmarks_for_fit`.
     params : DetectParams or None
     timer : StageTimer
+    fallback : str
+        What the fit does when the detection falls back, for its log line.
 
     Returns
     -------
@@ -97,7 +100,8 @@ def detect_stage(scan: Any, mode: DetectMode, params: Any | None, timer: StageTi
     from ..detect.scan import landmarks_for_fit  # (LAZY) detections only
 
     timer.start("detect")
-    found, record = landmarks_for_fit(scan, mode=mode, params=params if params is not None else DetectParams())
+    found, record = landmarks_for_fit(scan, mode=mode, params=params if params is not None else DetectParams(),
+                                      fallback=fallback)
     timer.stop("detect", shown=True)
     if found is None:
         return None, record

@@ -170,7 +170,8 @@ def _complemented(scan: Any, landmarks, cset: ContourSet | None, proto, mode: De
         return landmarks, None
     if cset is not None:
         given = dataclasses.replace(given, contours=cset)
-    found, detection = detect_stage(scan, mode, detect_params, timer)
+    found, detection = detect_stage(scan, mode, detect_params, timer,
+                                    fallback=f"fitting from the {len(given.names)} given landmarks alone")
     if found is None:
         return landmarks, detection
     merged, info = complement_landmarks(given, found, detection, proto)
