@@ -264,3 +264,46 @@ def test_detection_outcomes_and_the_detect_mode_of_a_plan(scan_folder, tmp_path)
            BatchResult("c.obj", True, None, None, 1.0, {}),
            BatchResult("d.obj", False, "NO_FACE", "no face", 1.0)]
     assert detection_outcomes(res) == (["a.obj"], [("b.obj", "no face")])
+
+
+def test_a_partial_landmark_file_is_completed_by_detection_as_reconstruct_does(prototype, tmp_path, monkeypatch):
+    """``batch`` complements a landmark file of fewer than the 23 landmarks (ADR 027) and says which scans
+    it completed and which it fitted from their own points alone; ``detect='off'`` keeps the file as it is."""
+    import sys
+
+    from anatoface.batch import detection_outcomes, run_job
+    from anatoface.reconstruct.detect import detected_landmark_set
+
+    runner = sys.modules["anatoface.reconstruct.runner"]
+    s = prototype.skin
+    write_ply(tmp_path / "a.ply", s.vertices, s.faces)
+    given = ("endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L")
+    write_landmarks_json(tmp_path / "a.json", {n: s.vertices[prototype.landmarks[n]] for n in given})
+    found = {n: s.vertices[i] + [0.0, 0.5, 0.0] for n, i in prototype.landmarks.items()}
+    record = {"status": "detected", "reason": None, "source": "texture", "views": 5, "seconds": 0.1,
+              "landmarks": {n: {"xyz": p.tolist(), "confidence": 0.8, "used": True} for n, p in found.items()},
+              "ibug68": [None] * 68, "ibug68_confidence": [0.0] * 68}
+    outcome = {"b": (None, {"status": "fell_back", "reason": "no face found"})}
+    calls = []
+
+    def fake_stage(scan, mode, params, timer, **kw):
+        calls.append((mode, kw.get("fallback")))
+        if outcome.get("now"):
+            return outcome["now"]
+        return detected_landmark_set(found, record), record
+
+    monkeypatch.setattr(runner, "detect_stage", fake_stage)
+    monkeypatch.setattr(runner, "_shows_colour", lambda scan: True)  # as a textured scan would
+    fast = {"levels": "coarse", "max_iterations": 2}
+    job = BatchJob(str(tmp_path / "a.ply"), str(tmp_path / "a.json"), str(tmp_path / "out" / "a"), pictures=False)
+    done = run_job(job, fast)
+    assert done.ok and done.landmarks == "complemented" and calls[0][0] == "auto"
+    assert "given landmarks alone" in calls[0][1]
+    assert done.report["detection"]["complement"]["added"]
+    outcome["now"] = outcome["b"]
+    alone = run_job(dataclasses.replace(job, output=str(tmp_path / "out" / "b")), fast)
+    assert alone.ok and alone.landmarks == "found" and alone.report["detection"]["complement"] is None
+    assert detection_outcomes([done, alone], complements=True) == ([done.scan], [(alone.scan, "no face found")])
+    assert detection_outcomes([done, alone]) == ([], [])  # neither is a scan without a landmark file
+    off = run_job(dataclasses.replace(job, output=str(tmp_path / "out" / "c"), detect="off"), fast)
+    assert off.ok and off.landmarks == "found" and "detection" not in off.report and len(calls) == 2

@@ -88,7 +88,10 @@ class BatchJob:
     detect : {'auto', 'on', 'off'}
         Without a landmark file: detect the landmarks on the scan (the detect stage of
         :func:`anatoface.reconstruct`; ``'auto'`` falls back to the landmark-free fit and says so in
-        the report's ``detection``, ``'on'`` fails the scan instead).
+        the report's ``detection``, ``'on'`` fails the scan instead). With a file of fewer than the
+        prototype's 23 landmarks: complement them with detected ones as ``reconstruct -l`` does
+        (:mod:`anatoface.reconstruct.complement`, ADR 027: with ``'auto'`` on scans with a texture or
+        vertex colours only; a failed detection leaves the file's landmarks alone).
     theme : {'dark', 'print'}
         Colours of the model folder's ``preview.png`` (:data:`anatoface.viewer.preview.THEMES`).
     vmax : float or None
@@ -107,7 +110,7 @@ class BatchJob:
     landmark_names: tuple[str, ...] | None = None
     template: str | None = None
     data_dir: str | None = None
-    detect: str = "auto"  # landmark detection for scans without a landmark file: 'auto', 'on' or 'off' (ADR 012)
+    detect: str = "auto"  # landmark detection, or the complement of a partial file: 'auto', 'on', 'off' (ADR 012, 027)
     theme: str = "dark"
     vmax: float | None = None
     output_units: str = "mm"
@@ -133,10 +136,11 @@ class BatchResult:
     warnings : tuple of str
         The library's warnings while this scan was processed (a turned scan, landmarks off the
         scan, a stage at its iteration cap, ...), in the order they came.
-    landmarks : {'found', 'detected', 'guessed'}
-        Whether a landmark file was found beside the scan, the landmarks were detected on the
-        scan's image (the detect stage), or the fit went without any (landmark-free: the pose is
-        searched and the landmarks guessed from the fit).
+    landmarks : {'found', 'complemented', 'detected', 'guessed'}
+        Whether a landmark file was found beside the scan (``'complemented'``: and its partial set
+        completed by detected landmarks), the landmarks were detected on the scan's image (the
+        detect stage), or the fit went without any (landmark-free: the pose is searched and the
+        landmarks guessed from the fit).
     attempts : int
         Worker processes the scan took (a worker that dies is replaced and the scan retried once).
     skipped : bool
@@ -240,8 +244,8 @@ def plan(scans: Iterable[str | Path], output: str | Path, *, units: str | None =
     ``landmark_names`` names the rows of landmark CSV files without names (see :class:`BatchJob`);
     landmark files that name their points (JSON, ``.ljson``, ``.pp``, CSV with a name column) keep
     their names, so one folder can mix both. ``template``: every scan is fitted from this skin
-    (:func:`anatoface.outputs.read_template`), checked here once. ``detect``: for the scans
-    without a landmark file (:attr:`BatchJob.detect`). ``theme``, ``vmax`` and ``output_units``: the
+    (:func:`anatoface.outputs.read_template`), checked here once. ``detect``: the detection for
+    scans without a landmark file, and the complement of partial ones (:attr:`BatchJob.detect`). ``theme``, ``vmax`` and ``output_units``: the
     pictures and the mesh files' unit of every scan's model folder (:class:`BatchJob`).
 
     Raises
@@ -331,8 +335,7 @@ def run_job(job: BatchJob, config: dict | None = None, *, run_id: str | None = N
     fp = fingerprint(job, config)
     done_before = None if run_id is None else _written_in_run(job.output, run_id, fp)
     if done_before is not None:
-        if (done_before.get("detection") or {}).get("status") == "detected":
-            lm = "detected"
+        lm = _landmark_outcome(lm, done_before)
         return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, done_before, landmarks=lm,
                            fingerprint=fp, reused=True)
     _use_data_dir(job.data_dir)
@@ -346,13 +349,12 @@ def run_job(job: BatchJob, config: dict | None = None, *, run_id: str | None = N
                 rec = reconstruct_file(job.scan, job.landmarks, job.output, units=job.units, config=config,
                                        pictures=job.pictures, landmark_names=job.landmark_names,
                                        template=job.template,
-                                       # for scans without a landmark file: a file's landmarks are fitted as they
-                                       # are (reconstruct -l would complement a partial set, ADR 027)
-                                       detect=job.detect if not job.landmarks else "off",
+                                       # without a landmark file: the detect stage; with a partial file's set:
+                                       # its complement, as reconstruct -l (ADR 027)
+                                       detect=job.detect,
                                        meta={"batch_fingerprint": fp, **({"batch_run": run_id} if run_id else {})},
                                        theme=job.theme, vmax=job.vmax, output_units=job.output_units)
-            if (rec.report.get("detection") or {}).get("status") == "detected":
-                lm = "detected"
+            lm = _landmark_outcome(lm, rec.report)
             return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, rec.report,
                                warnings=tuple(said), landmarks=lm, fingerprint=fp)
         except AnatofaceError as exc:
@@ -367,6 +369,15 @@ def run_job(job: BatchJob, config: dict | None = None, *, run_id: str | None = N
             return BatchResult(job.scan, False, "INTERNAL", f"{type(exc).__name__}: {exc}",
                                time.perf_counter() - t0, earlier_output_kept=_has_model(job.output),
                                warnings=tuple(said), landmarks=lm, fingerprint=fp)
+
+
+def _landmark_outcome(lm: str, report: dict) -> str:
+    """:attr:`BatchResult.landmarks` of a fitted scan: ``lm`` (``'found'`` or ``'guessed'``) after its report's
+    detection (``'detected'`` for a scan without a landmark file, ``'complemented'`` for a file's partial set)."""
+    det = report.get("detection") or {}
+    if det.get("status") != "detected":
+        return lm
+    return "complemented" if lm == "found" else "detected"
 
 
 def _use_data_dir(data_dir: str | None) -> None:
@@ -403,7 +414,7 @@ def _file_digest(path: str | None) -> str | None:
 
 #: the :class:`BatchJob` fields of the model folder's looks, at their defaults (left out of the fingerprint)
 _DEFAULT_LOOKS = {f.name: f.default for f in dataclasses.fields(BatchJob)
-                  if f.name in ("theme", "vmax", "output_units")}
+                  if f.name in ("theme", "vmax", "output_units", "detect")}
 
 
 def fingerprint(job: BatchJob, config: dict | None = None) -> str:
@@ -411,8 +422,9 @@ def fingerprint(job: BatchJob, config: dict | None = None) -> str:
 
     The scan, landmark and template files are hashed by content (a copy or a ``touch`` does not
     count as a change); the parameters are the fit configuration, units, pictures, landmark
-    names, the anatoface version and, when they differ from the defaults, the pictures' theme and
-    colour range and the mesh files' unit (so a model folder of earlier defaults is kept as it was).
+    names, the anatoface version and, when they differ from the defaults, the detection mode, the
+    pictures' theme and colour range and the mesh files' unit (so a model folder of earlier defaults is
+    kept as it was).
     """
     from . import __version__
 
@@ -420,7 +432,7 @@ def fingerprint(job: BatchJob, config: dict | None = None) -> str:
            "template": _file_digest(job.template) if job.template and Path(job.template).is_file() else job.template,
            "units": job.units, "pictures": job.pictures, "landmark_names": job.landmark_names,
            "config": config or {}, "version": __version__}
-    looks = {"theme": job.theme, "vmax": job.vmax, "output_units": job.output_units}
+    looks = {"theme": job.theme, "vmax": job.vmax, "output_units": job.output_units, "detect": job.detect}
     doc.update({k: v for k, v in looks.items() if v != _DEFAULT_LOOKS[k]})
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
@@ -803,19 +815,30 @@ def _lock(journal: str | Path):
 
 
 # --- landmark detection (ADR 012): which scans were fitted from detected landmarks
-def detection_outcomes(results: Sequence[BatchResult]) -> tuple[list[str], list[tuple[str, str]]]:
+def detection_outcomes(results: Sequence[BatchResult], *, complements: bool = False
+                       ) -> tuple[list[str], list[tuple[str, str]]]:
     """The scans whose landmarks were detected, and those where detection fell back, with why.
+
+    Parameters
+    ----------
+    results : sequence of BatchResult
+    complements : bool
+        False: the scans without a landmark file (detected, or fitted landmark-free after the
+        detection failed). True: those whose landmark file had a partial set (complemented by
+        detected landmarks, or fitted from the file's alone after the detection failed).
 
     Returns
     -------
     detected : list of str
-        Scan paths fitted from detected landmarks.
+        Scan paths fitted from detected landmarks (``complements``: from the file's and detected ones).
     fell_back : list of (str, str)
-        Scan path and reason of each scan fitted without landmarks after detection failed.
+        Scan path and reason of each scan whose detection failed.
     """
     detected, fell_back = [], []
     for r in results:
         det = r.report.get("detection") if r.ok else None
+        if det is not None and ("complement" in det) != complements:  # None where a complement fell back
+            continue
         if det is not None and det.get("status") == "detected":
             detected.append(r.scan)
         elif det is not None:

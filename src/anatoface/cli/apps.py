@@ -132,8 +132,10 @@ def batch(
                                        help="Scans without a landmark file: detect their landmarks (default when the "
                                             "detect extra is installed and the scan has a texture or vertex colours; "
                                             "otherwise, or when no face is found, the landmark-free fit runs, and "
-                                            "the scan is listed at the end). --detect: a failed detection fails the "
-                                            "scan. --no-detect: fit them without landmarks."),
+                                            "the scan is listed at the end). Landmark files of fewer than the 23 "
+                                            "prototype landmarks are completed by detected ones, as reconstruct -l "
+                                            "does. --detect: a failed detection fails the scan (and shaded geometry "
+                                            "completes files too). --no-detect: no detection; files as they are."),
     theme: str = THEME_OPTION,
     vmax: str | None = VMAX_OPTION,
     output_units: str = OUTPUT_UNITS_OPTION,
@@ -222,6 +224,13 @@ def batch(
         say(f"landmarks detected on {len(detected)} scan(s) without a landmark file; "
             f"{len(fell_back)} fell back to the landmark-free fit{':' if fell_back else ''}", highlight=False)
         for scan, why in fell_back:
+            say(f"  [yellow]{escape(f'{Path(scan).name}: {why}')}[/]", highlight=False, soft_wrap=True)
+    # partial landmark files completed by detection (ADR 027), and those fitted from their own points alone
+    completed, alone = detection_outcomes(results, complements=True)
+    if completed or alone:
+        say(f"landmark files of {len(completed)} scan(s) completed by detected landmarks; "
+            f"{len(alone)} fitted from their own points alone{':' if alone else ''}", highlight=False)
+        for scan, why in alone:
             say(f"  [yellow]{escape(f'{Path(scan).name}: {why}')}[/]", highlight=False, soft_wrap=True)
     # ---
     n_ok = sum(r.ok for r in results)

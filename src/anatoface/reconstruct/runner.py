@@ -172,8 +172,8 @@ def _complemented(scan: Any, landmarks, cset: ContourSet | None, proto, mode: De
         given = dataclasses.replace(given, contours=cset)
     found, detection = detect_stage(scan, mode, detect_params, timer,
                                     fallback=f"fitting from the {len(given.names)} given landmarks alone")
-    if found is None:
-        return landmarks, detection
+    if found is None:  # ``complement`` None: the detection was to complement given landmarks, and fell back
+        return landmarks, {**detection, "complement": None}
     merged, info = complement_landmarks(given, found, detection, proto)
     log.info("landmarks: %d given, %d detected added (%d dropped)%s", len(given.names), len(info["added"]),
              len(info["dropped"]), f"; detection left out: {info['rejected']}" if "rejected" in info else "")
