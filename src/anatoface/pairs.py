@@ -34,6 +34,22 @@ from scipy.spatial import cKDTree
 from .mesh.closest import MeshClosestPoint
 from .paramspec import param, validate
 
+#: k-d tree queries of fewer points than this run on the calling thread: scipy's ``workers=-1`` starts and
+#: joins a Python thread per core on every query, which costs more than it saves on the fit's queries of a
+#: few thousand points (0.3-0.7 ms CPU more per query of 10-4,000 points on the 2-core machine, and no gain
+#: in wall time at 11,000). The answer is the same either way: each point's search is independent.
+THREADED_QUERY_MIN = 16_384
+
+
+def query_workers(n: int) -> int:
+    """``workers`` for a :meth:`scipy.spatial.cKDTree.query` of ``n`` points: 1 below
+    :data:`THREADED_QUERY_MIN`, else -1 (all cores).
+
+    >>> query_workers(100), query_workers(100_000)
+    (1, -1)
+    """
+    return 1 if n < THREADED_QUERY_MIN else -1
+
 
 @dataclass(frozen=True)
 class CorrespondenceParams:
@@ -126,7 +142,7 @@ def nearest_within(index: cKDTree | MeshClosestPoint, points: np.ndarray, params
     if isinstance(index, MeshClosestPoint):
         _, d, face, _ = index.query(points, max_distance=limit, **options)
         return np.where(d < limit, d, np.inf), face
-    return index.query(points, workers=-1, distance_upper_bound=limit, **options)
+    return index.query(points, workers=query_workers(len(points)), distance_upper_bound=limit, **options)
 
 
 class NearestTracker:
@@ -138,7 +154,8 @@ class NearestTracker:
     keeps its nearest point while ``2δ < d₂ − d₁`` (triangle inequality: that point is at most
     ``d₁ + δ`` away, every other at least ``d₂ − δ``), and has none within the limit while it had
     none within the limit plus the margin and ``δ ≤ margin_mm``. Only the other points are searched
-    again; when they are more than ``refresh`` of all, the query becomes a new reference. Points
+    again, and their reference becomes where they are now (their two nearest points searched again);
+    when they are more than ``refresh`` of all, the whole query becomes a new reference. Points
     with two nearest points at the same distance are always searched again, so ties are broken as
     :func:`nearest_within` breaks them.
 
@@ -197,16 +214,25 @@ class NearestTracker:
         inside = dn < self.limit
         d[near[inside]], j[near[inside]] = dn[inside], j1[near[inside]]
         if len(redo):
-            d[redo], j[redo] = self.tree.query(x[redo], workers=-1, distance_upper_bound=self.limit)
-            self.searched += len(redo)
+            # the points searched again become references of their own (where they are now), so that a
+            # point that moved once is not searched again at every later query
+            x0[redo] = x[redo]
+            d[redo], j[redo] = self._search(x[redo], redo)
         return d, j
 
     def _reference(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self._ref = (x.copy(), np.empty(len(x), dtype=np.int64), np.empty(len(x)), np.empty(len(x)))
+        return self._search(x, slice(None))
+
+    def _search(self, x: np.ndarray, rows) -> tuple[np.ndarray, np.ndarray]:
+        """Search points ``x`` (the reference's ``rows``) for their two nearest within the limit plus the
+        margin, record them in the reference and return their ``nearest_within`` answer."""
         reach = self.limit + self.margin
-        dd, jj = self.tree.query(x, k=2, workers=-1, distance_upper_bound=reach)
+        dd, jj = self.tree.query(x, k=2, workers=query_workers(len(x)), distance_upper_bound=reach)
         d1, j1 = dd[:, 0], jj[:, 0]
         gap = np.where(np.isfinite(dd[:, 1]), dd[:, 1], reach) - d1
-        self._ref = (x.copy(), j1, d1, gap)
+        _, ref_j, ref_d, ref_gap = self._ref
+        ref_j[rows], ref_d[rows], ref_gap[rows] = j1, d1, gap
         self.searched += len(x)
         n = self.tree.n
         inside = d1 < self.limit
@@ -214,8 +240,8 @@ class NearestTracker:
         j = np.where(inside, j1, n)
         tie = np.flatnonzero(inside & (gap <= 0.0))  # as nearest_within breaks the tie
         if len(tie):
-            d[tie], j[tie] = self.tree.query(x[tie], workers=-1, distance_upper_bound=self.limit)
+            d[tie], j[tie] = self.tree.query(x[tie], workers=query_workers(len(tie)), distance_upper_bound=self.limit)
         return d, j
 
 
-__all__ = ["CorrespondenceParams", "NearestTracker", "nearest_within"]
+__all__ = ["CorrespondenceParams", "NearestTracker", "THREADED_QUERY_MIN", "nearest_within", "query_workers"]
