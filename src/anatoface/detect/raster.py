@@ -132,40 +132,47 @@ def rasterize(vertices: np.ndarray, faces: np.ndarray, camera: Camera) -> Buffer
     best_bary = np.zeros((size * size, 3))
     if not len(f):
         return _buffers(best_face, best_bary, best_key, camera)
-    tri = uv[f]                                             # (F, 3, 2)
-    tx, ty = np.ascontiguousarray(tri[..., 0]), np.ascontiguousarray(tri[..., 1])   # (F, 3) each
+    tx, ty = np.take(uv[:, 0], f), np.take(uv[:, 1], f)     # (F, 3) each: the corners' pixel coordinates
+    fz = np.take(depth, f)                                  # (F, 3): their depths
     area = _double_area(tx[:, 0], ty[:, 0], tx[:, 1], ty[:, 1], tx[:, 2], ty[:, 2])
     ok = np.abs(area) > 1e-12  # not degenerate in the image (no pixel is inside those that are)
     safe = np.where(ok, area, 1.0)
     zmax = float(depth.max())
     zspan = max(zmax - float(depth.min()), 1e-9) * (1.0 + 1e-9)
-    lo = np.clip(np.floor(tri.min(axis=1) - 0.5).astype(np.int64) + 1, 0, size)   # first pixel index whose centre may be inside
-    hi = np.clip(np.floor(tri.max(axis=1) - 0.5).astype(np.int64) + 1, 0, size)   # one past the last
-    w = np.maximum(hi[:, 0] - lo[:, 0], 0)
-    h = np.maximum(hi[:, 1] - lo[:, 1], 0)
+
+    def first_pixel(c: np.ndarray) -> np.ndarray:  # first pixel index whose centre may be at or past ``c``
+        return np.clip(np.floor(c - 0.5).astype(np.int64) + 1, 0, size)
+
+    lo_x = first_pixel(np.minimum(np.minimum(tx[:, 0], tx[:, 1]), tx[:, 2]))
+    lo_y = first_pixel(np.minimum(np.minimum(ty[:, 0], ty[:, 1]), ty[:, 2]))
+    w = np.maximum(first_pixel(np.maximum(np.maximum(tx[:, 0], tx[:, 1]), tx[:, 2])) - lo_x, 0)   # one past the last
+    h = np.maximum(first_pixel(np.maximum(np.maximum(ty[:, 0], ty[:, 1]), ty[:, 2])) - lo_y, 0)
     count = w * h
     live = np.nonzero(count > 0)[0]
     csum = np.cumsum(count[live])
+    # pixel and triangle indices of the candidates in int32 (faster to divide and gather; a chunk holds at
+    # most max(_CHUNK, size²) of them), the corners' coordinates gathered from contiguous columns
+    w32, lo_x32, lo_y32 = w.astype(np.int32), lo_x.astype(np.int32), lo_y.astype(np.int32)
+    corners = [np.ascontiguousarray(c[:, k]) for k in range(3) for c in (tx, ty)]   # ax, ay, bx, by, cx, cy
     start = 0
     while start < len(live):
         base = csum[start - 1] if start else 0
         stop = int(np.searchsorted(csum, base + _CHUNK, side="right"))
         stop = max(stop, start + 1)
-        ids = live[start:stop]
-        n = count[ids]
+        ids = live[start:stop].astype(np.int32)
+        n = count[ids].astype(np.int32)
         t = np.repeat(ids, n)
-        off = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
-        row, col = np.divmod(off, w[t])
-        px = lo[t, 0] + col
-        py = lo[t, 1] + row
+        off = np.arange(int(n.sum()), dtype=np.int32) - np.repeat(np.cumsum(n, dtype=np.int32) - n, n)
+        row, col = np.divmod(off, np.take(w32, t))
+        px = np.take(lo_x32, t) + col
+        py = np.take(lo_y32, t) + row
         # edge functions at the pixel centres, the barycentric rows built for the pixels inside only
-        corners = [np.take(c[:, k], t) for k in range(3) for c in (tx, ty)]   # ax, ay, bx, by, cx, cy
-        wa, wb = _edge_weights(px + 0.5, py + 0.5, *corners, np.take(safe, t))
+        wa, wb = _edge_weights(px + 0.5, py + 0.5, *[np.take(c, t) for c in corners], np.take(safe, t))
         wc = 1.0 - wa - wb
-        inside = np.take(ok, t) & (wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9)
-        t, px, py = t[inside], px[inside], py[inside]
-        bary = np.column_stack([wa[inside], wb[inside], wc[inside]])
-        z = np.einsum("ij,ij->i", bary, depth[f[t]])
+        inside = np.flatnonzero(np.take(ok, t) & (wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9))
+        t, px, py = np.take(t, inside), np.take(px, inside), np.take(py, inside)
+        bary = np.column_stack([np.take(wa, inside), np.take(wb, inside), np.take(wc, inside)])
+        z = np.einsum("ij,ij->i", bary, np.take(fz, t, axis=0))
         pix = py * size + px
         # one sort on pixel, then nearest first: the depth, scaled into [0, 0.5), breaks ties within a pixel
         key = pix + 0.5 * (zmax - z) / zspan
