@@ -137,11 +137,12 @@ class Contours:
         r = self.points - q
         d = np.einsum("ij,ij->i", r, across)[:, None] * across
         # vertex weights of each point: (1 - t) * anchor[start] + t * anchor[end], times confidence
+        # built in CSR form directly: row p holds the segment's two nodes, the start first (seg_start < seg_end:
+        # a segment joins consecutive nodes), as the canonical CSR of those (row, node, weight) triplets has them
         npnt = len(self.points)
-        rows = np.arange(npnt)
-        pick = sp.csr_matrix((np.r_[(1.0 - t) * self.weight, t * self.weight],
-                              (np.r_[rows, rows], np.r_[self.seg_start[seg], self.seg_end[seg]])),
-                             shape=(npnt, self.anchor.shape[0]))
+        pick = sp.csr_matrix((np.column_stack([(1.0 - t) * self.weight, t * self.weight]).ravel(),
+                              np.column_stack([self.seg_start[seg], self.seg_end[seg]]).ravel(),
+                              np.arange(0, 2 * npnt + 1, 2)), shape=(npnt, self.anchor.shape[0]))
         w = (pick @ self.spread).tocoo()  # (P, V)
         wsum = np.bincount(w.col, weights=w.data, minlength=nv)
         shift = np.empty((nv, 3))
