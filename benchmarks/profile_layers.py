@@ -9,7 +9,7 @@ rays starting near the surface (``_near_surface``, with the k-d tree of triangle
 Embree's scenes and traversal and the numpy caster, the skull warp, the muscles and the depth
 statistics. Not a test: nothing is asserted.
 
-Run::
+Run (``--scan SCAN --landmarks LM`` for another scan, ``--repeat N`` for N timed runs)::
 
     ANATOFACE_DATA=../shared/data python benchmarks/profile_layers.py
 """
@@ -30,6 +30,13 @@ HERE = Path(__file__).resolve().parent
 
 
 def main() -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scan", default=None, help="scan to fit (default: james)")
+    ap.add_argument("--landmarks", default=None, help="its landmarks (default: james.ljson)")
+    ap.add_argument("--repeat", type=int, default=1, help="timed adapt_model runs (parts summed over them)")
+    args = ap.parse_args()
     import anatoface.mesh.ray as ray
     import anatoface.mesh.warp as warp
     import anatoface.muscles.adapt as ad
@@ -41,7 +48,9 @@ def main() -> None:
     data = Path(os.environ.get("ANATOFACE_DATA", HERE.parents[1] / "shared" / "data"))
     with tempfile.TemporaryDirectory() as tmp:
         scan = data / "scans" / "james"
-        reconstruct_file(scan / "james.obj", scan / "james.ljson", f"{tmp}/out", pictures=False, layers=False)
+        scan_path = args.scan or scan / "james.obj"
+        lm_path = args.landmarks or scan / "james.ljson"
+        reconstruct_file(scan_path, lm_path, f"{tmp}/out", pictures=False, layers=False)
         z = np.load(f"{tmp}/out/model.npz")
         T = Similarity.from_matrix(z["transform"])
         fitted = T.inverse().apply(z["skin_vertices"])
@@ -76,9 +85,11 @@ def main() -> None:
     for n in ("local_similarities", "_ring_pairs"):
         setattr(ad, n, timed(f"adapt.{n}", getattr(ad, n)))
     c, w = time.process_time(), time.perf_counter()
-    ad.adapt_model(proto, fitted, scale=float(T.scale))
-    total, wall = time.process_time() - c, time.perf_counter() - w
-    print(f"adapt_model on james: {total:.3f} s CPU, {wall:.3f} s wall, load {os.getloadavg()[0]:.1f}")
+    for _ in range(args.repeat):
+        ad.adapt_model(proto, fitted, scale=float(T.scale))
+    total, wall = (time.process_time() - c) / args.repeat, (time.perf_counter() - w) / args.repeat
+    print(f"adapt_model on {Path(scan_path).name}: {total:.3f} s CPU, {wall:.3f} s wall (mean of {args.repeat}; "
+          f"parts summed), load {os.getloadavg()[0]:.1f}")
     print("| part | calls | CPU (s) |\n|---|---:|---:|")
     for k, (n, s) in sorted(acc.items(), key=lambda kv: -kv[1][1]):
         print(f"| {k} | {n} | {s:.3f} |")

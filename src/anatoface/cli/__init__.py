@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import gc
 import importlib
 import inspect
 import logging
@@ -356,7 +357,25 @@ def main(argv: list[str] | None = None) -> None:
     one ``error:`` line with a pointer to ``--help`` and exit code 2, like every other user
     mistake, instead of click's boxed usage message.
     """
-    sys.exit(_run(argv))
+    code = _run(argv)
+    _leave_heap_to_exit()
+    sys.exit(code)
+
+
+def _leave_heap_to_exit() -> None:
+    """Spare the interpreter's shutdown its garbage collections of the heap: the command is done.
+
+    After :func:`main`'s command returned (its files written and closed, its workers joined),
+    Python's shutdown still runs atexit handlers, then clears the modules and runs full cyclic
+    garbage collections over every object left, the ~50,000 of numpy, scipy, typer, rich and
+    this package: 0.15–0.2 s CPU of a ``reconstruct`` (``benchmarks/results_e2e.md``, branch h9),
+    for memory the operating system takes back anyway. ``gc.freeze()`` moves those objects to
+    the collector's permanent generation, which its collections skip; objects still freed by
+    reference counting are freed as before, atexit handlers (and ``weakref.finalize``) still
+    run, and the streams are flushed as usual. Only :func:`main`, the process's entry point,
+    does this; embedded calls of the commands (``typer.testing.CliRunner``) are untouched.
+    """
+    gc.freeze()
 
 
 #: when :func:`main` started (perf_counter seconds), for closing lines that give the whole wall time
