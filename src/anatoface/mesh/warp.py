@@ -54,8 +54,9 @@ from ..errors import FitError, InputError
 Kernel = Literal["thin_plate", "biharmonic", "gaussian"]
 KERNELS: tuple[str, ...] = ("thin_plate", "biharmonic", "gaussian")
 
-#: kernel-matrix entries evaluated per chunk when warping many points (~32 MB of float64)
-_CHUNK_ENTRIES = 4_000_000
+#: kernel-matrix entries evaluated per chunk when warping many points (2 MB of float64: the chunk's two
+#: arrays stay in the cache and in the heap, where larger ones are fresh zeroed pages every time)
+_CHUNK_ENTRIES = 262_144
 
 
 def _phi(kernel: str, r: np.ndarray, width: float) -> np.ndarray:
@@ -141,11 +142,19 @@ class Warp:
         if k == 0 or not np.any(self.weights):
             return out
         step = max(1, _CHUNK_ENTRIES // k)
+        cc = np.einsum("ij,ij->i", self.centres, self.centres)[None]
         for s in range(0, len(p), step):
             q = p[s:s + step]
-            d2 = (np.einsum("ij,ij->i", q, q)[:, None] + np.einsum("ij,ij->i", self.centres, self.centres)[None]
-                  - 2.0 * q @ self.centres.T)
-            r = np.sqrt(np.maximum(d2, 0.0)) / self.scale
+            # |q|² + |c|² − 2 q·c, then √ and the scale, in two (chunk, K) arrays instead of six; the
+            # same operations in the same order (2 q·c is exactly (2q)·c), so the same bits
+            g = q @ self.centres.T
+            g *= 2.0
+            r = np.einsum("ij,ij->i", q, q)[:, None] + cc
+            r -= g
+            del g
+            np.maximum(r, 0.0, out=r)
+            np.sqrt(r, out=r)
+            r /= self.scale
             out[s:s + step] += _phi(self.kernel, r, self.width) @ self.weights
         return out
 
