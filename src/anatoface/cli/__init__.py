@@ -218,9 +218,11 @@ class _ConsoleLog(logging.Handler):
     """Warnings of the library, one line each on stderr (``warning: ...``)."""
 
     def emit(self, record: logging.LogRecord) -> None:
-        from ..batch import in_batch_job
-
-        if in_batch_job() and record.levelno < logging.ERROR:
+        # a batch job runs inside anatoface.batch: where that module was never loaded (reconstruct, and the
+        # other commands) no thread can be in one, and loading it (multiprocessing, sockets) for the question
+        # would cost the first warning of such a command more than printing it
+        batch = sys.modules.get(f"{__package__.rpartition('.')[0]}.batch")
+        if batch is not None and batch.in_batch_job() and record.levelno < logging.ERROR:
             return  # `anatoface batch` prints it with its scan's name
         try:
             msg = record.getMessage()
