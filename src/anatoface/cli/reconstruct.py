@@ -10,18 +10,18 @@ table per stage) sets them too, options on the command line win.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import os
 import shutil
 import time
 import typing
 from pathlib import Path
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import typer
 import typer.core
 from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..errors import InputError
 from ..params import FlatParams, stage_of
@@ -29,6 +29,9 @@ from ..paramspec import help_text as param_help
 from ..paramspec import param_label
 from . import app, console, name_list, units_option, user_errors
 from .common import OUTPUT_UNITS_OPTION, THEME_OPTION, VMAX_OPTION, picture_options
+
+if TYPE_CHECKING:
+    from rich.progress import Progress
 
 DEFAULT_DEMO_DIR = Path("anatoface-demo")
 
@@ -175,26 +178,36 @@ class _StageProgress:
             self.progress.update(tid, total=done, completed=done)
 
 
-class _StageBars(Progress):
-    """A :class:`rich.progress.Progress` that leaves nothing behind when it never showed a bar.
+@functools.cache
+def _stage_bars() -> type:
+    """The class of :func:`progress_bar`'s display: :mod:`rich.progress` loads when a display is made
+    (``reconstruct -q`` makes none)."""
+    from rich.progress import Progress
 
-    Outside a terminal (a log, a pipe) rich ends every display with an empty line; when a user error
-    ends the command before its first stage, the one-line ``error:`` message would follow it.
-    """
+    class _StageBars(Progress):
+        """A :class:`rich.progress.Progress` that leaves nothing behind when it never showed a bar.
 
-    def stop(self) -> None:
-        if self.tasks:
-            super().stop()
-        elif not self.disable:
-            self.live.transient = True
-            self.live.stop()
+        Outside a terminal (a log, a pipe) rich ends every display with an empty line; when a user error
+        ends the command before its first stage, the one-line ``error:`` message would follow it.
+        """
+
+        def stop(self) -> None:
+            if self.tasks:
+                super().stop()
+            elif not self.disable:
+                self.live.transient = True
+                self.live.stop()
+
+    return _StageBars
 
 
 def progress_bar(*, disable: bool = False) -> Progress:
     """The progress display of the fitting commands: one bar per stage, its iterations and residual."""
-    return _StageBars(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                    TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console, disable=disable,
-                    transient=False)
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
+
+    return _stage_bars()(TextColumn("{task.description:<10}"), BarColumn(),
+                         TextColumn("{task.completed}/{task.total}"), TextColumn("{task.fields[info]}"),
+                         TimeElapsedColumn(), console=console, disable=disable, transient=False)
 
 
 def _run(scan_path: Path, landmarks_path: Path | None, params: FlatParams, outdir: Path, *, units: str | None = None,
@@ -206,22 +219,24 @@ def _run(scan_path: Path, landmarks_path: Path | None, params: FlatParams, outdi
     from . import started
 
     t_start = started()  # the command's start, so the closing line gives the whole wall time
-    with progress_bar(disable=quiet) as prog:
-        cb = _StageProgress(prog)
-        writing: list[int] = []
+    options = dict(units=units, params=params.grouped(), pictures=pictures, layers=layers, meta=meta,
+                   landmark_names=landmark_names, template=template, detect=detect, absolute_paths=absolute_paths,
+                   theme=theme, vmax=vmax, output_units=output_units)
+    if quiet:  # nothing to display (a disabled display would show nothing either)
+        recon = reconstruct_file(scan_path, landmarks_path, outdir, **options)
+    else:
+        with progress_bar() as prog:
+            cb = _StageProgress(prog)
+            writing: list[int] = []
 
-        def fitted(_stage: str) -> None:
-            cb.finish()
-            what = "model folder, pictures, viewer page" if pictures else "model folder"
-            writing.append(prog.add_task("writing", total=1, info=what))
+            def fitted(_stage: str) -> None:
+                cb.finish()
+                what = "model folder, pictures, viewer page" if pictures else "model folder"
+                writing.append(prog.add_task("writing", total=1, info=what))
 
-        recon = reconstruct_file(scan_path, landmarks_path, outdir, units=units, params=params.grouped(), progress=cb,
-                                 pictures=pictures, layers=layers, meta=meta, on_written=fitted,
-                                 landmark_names=landmark_names, template=template, detect=detect,
-                                 absolute_paths=absolute_paths, theme=theme, vmax=vmax,
-                                 output_units=output_units)
-        for tid in writing:
-            prog.update(tid, completed=1)
+            recon = reconstruct_file(scan_path, landmarks_path, outdir, progress=cb, on_written=fitted, **options)
+            for tid in writing:
+                prog.update(tid, completed=1)
     r = recon.report
     det = r.get("detection")  # the detect stage's record (ADR 012); None when detection was not tried
     comp = (det or {}).get("complement")
