@@ -166,12 +166,12 @@ def clearance_results(args, header: Header) -> list[str]:
     rows = []
     for name, scan, lms, contours in _cases(args.ict, args.simpop):
         rec = reconstruct(scan, lms, contours=contours, adapt_layers=False)
-        orig = A.enforce_clearance  # the warped skull as it was before the correction: checked, not moved
-        A.enforce_clearance = lambda k, kf, s, ff, **kw: (k, check_skull(k, kf, s, ff, **kw))
+        orig = A._enforce_clearance  # the warped skull as it was before the correction: checked, not moved
+        A._enforce_clearance = lambda k, kf, s, ff, **kw: (k, check_skull(k, kf, s, ff, **kw), None)
         try:
             raw_s, raw = layers_cpu(rec)
         finally:
-            A.enforce_clearance = orig
+            A._enforce_clearance = orig
         after_s, found = layers_cpu(rec)
         other = None
         if args.compare_src:

@@ -70,7 +70,7 @@ def main() -> None:
         return g
 
     for mod, names in ((cl, ("enforce_clearance", "_vertex_clearance", "_skin_rays", "_needs")),
-                       (ad, ("adapt_muscles", "fit_warp", "tissue_depth_stats", "enforce_clearance", "_adapt_skull_checked"))):
+                       (ad, ("adapt_muscles", "fit_warp", "tissue_depth_stats", "_enforce_clearance", "_adapt_skull_checked"))):
         for n in names:
             setattr(mod, n, timed(f"{mod.__name__.rsplit('.', 1)[1]}.{n}", getattr(mod, n)))
     for cls, names in ((ray.MeshRayCaster, ("cast", "_near_surface", "_cast_numpy")),

@@ -172,6 +172,20 @@ def test_adapt_model_identity(prototype):
     assert d["skull_check"]["ok"] and d["skull_check"]["max_stretch"] == pytest.approx(1.0)
 
 
+def test_tissue_depth_stats_casts_on_a_given_caster_of_its_skull_only(prototype):
+    from anatoface.mesh.ray import MeshRayCaster
+
+    skin, skull = prototype.skin, prototype.skull
+    args = (skin.vertices, skin.faces, skull.vertices)
+    ref = tissue_depth_stats(*args, skull_faces=skull.faces, mask=skin.face_region)
+    same = MeshRayCaster(skull.vertices, skull.faces)
+    assert tissue_depth_stats(*args, skull_faces=skull.faces, mask=skin.face_region, rays=same) == ref
+    assert "_embree" in same.__dict__ or same.backend == "numpy"  # it was cast on
+    other = MeshRayCaster(skull.vertices + [0.0, 0.0, 5.0], skull.faces)  # another skull's: not used
+    assert tissue_depth_stats(*args, skull_faces=skull.faces, mask=skin.face_region, rays=other) == ref
+    assert "_embree" not in other.__dict__ and "tree" not in other.__dict__
+
+
 def _ict_subject(prototype, seed: int, sigma: float = 1.0) -> np.ndarray:
     from anatoface import assets
 

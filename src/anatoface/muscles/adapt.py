@@ -68,10 +68,10 @@ from ..mesh.warp import fit_warp
 from .clearance import (
     ClearanceParams,
     SkullCheck,
+    _enforce_clearance,
     _mask,
     _near_skin,
     _Skin,
-    enforce_clearance,
     failing_rays,
     outward_face_normals,
 )
@@ -507,8 +507,9 @@ def _adapt_skull_checked(proto_skull_vertices: np.ndarray, proto_skin_vertices: 
                          control_skin_vertices: np.ndarray | None = None,
                          control_skull_points: np.ndarray | None = None, skip_skin: np.ndarray | None = None,
                          boneless_skin: np.ndarray | None = None, scale: float = 1.0,
-                         params: AdaptParams | None = None) -> tuple[np.ndarray, SkullCheck]:
-    """:func:`adapt_skull` and the :class:`~anatoface.muscles.clearance.SkullCheck` of its result."""
+                         params: AdaptParams | None = None) -> tuple[np.ndarray, SkullCheck, MeshRayCaster]:
+    """:func:`adapt_skull`, the :class:`~anatoface.muscles.clearance.SkullCheck` of its result and the
+    ray caster of that skull (built for the check)."""
     params = AdaptParams() if params is None else params
     k0 = _points(proto_skull_vertices, "proto_skull_vertices")
     kf = _faces(skull_faces, len(k0), "skull_faces")
@@ -547,8 +548,8 @@ def _adapt_skull_checked(proto_skull_vertices: np.ndarray, proto_skin_vertices: 
         skip_skin = failing_rays(k0, kf, s0, f, params=cp)
     # the smooth correction, then the vertices it leaves outside the skin put under their closest
     # skin point; checked with the stretch against the prototype skull
-    return enforce_clearance(warp(k0), kf, s1, f, reference_vertices=k0, skip_skin=skip_skin,
-                             boneless_skin=boneless_skin, report_scale=scale, params=cp)
+    return _enforce_clearance(warp(k0), kf, s1, f, reference_vertices=k0, skip_skin=skip_skin,
+                              boneless_skin=boneless_skin, report_scale=scale, params=cp)
 
 
 def _vertex_faces(faces: np.ndarray, nv: int) -> np.ndarray:
@@ -590,7 +591,7 @@ def skull_outside_skin(skull_vertices: np.ndarray, skin_vertices: np.ndarray, fa
 
 def tissue_depth_stats(skin_vertices: np.ndarray, faces: np.ndarray, skull_vertices: np.ndarray, *,
                        skull_faces: np.ndarray | None = None, mask: np.ndarray | None = None,
-                       max_depth_mm: float = 40.0) -> dict[str, float]:
+                       max_depth_mm: float = 40.0, rays: MeshRayCaster | None = None) -> dict[str, float]:
     """Soft-tissue depth statistics of a skin over a skull.
 
     With ``skull_faces``, the depth of a skin vertex is measured along its inward
@@ -612,6 +613,9 @@ def tissue_depth_stats(skin_vertices: np.ndarray, faces: np.ndarray, skull_verti
     mask : (V,) bool, optional
         Skin vertices to consider (default all).
     max_depth_mm : float
+    rays : MeshRayCaster, optional
+        A ray caster already built on ``skull_vertices`` and ``skull_faces`` (its Embree scene and
+        sample tree), cast on instead of a new one; one built on another mesh is not used.
 
     Returns
     -------
@@ -634,7 +638,10 @@ def tissue_depth_stats(skin_vertices: np.ndarray, faces: np.ndarray, skull_verti
     else:
         kf = _faces(skull_faces, len(kv), "skull_faces")
         inward = -vertex_normals(sv, f)[idx]
-        hit, t, fh, _ = MeshRayCaster(kv, kf).cast(sv[idx], inward, max_distance=max_depth_mm)
+        same = (rays is not None and rays.vertices.shape == kv.shape and rays.faces.shape == kf.shape
+                and np.array_equal(rays.vertices, kv) and np.array_equal(rays.faces, kf))
+        caster = rays if same else MeshRayCaster(kv, kf)
+        hit, t, fh, _ = caster.cast(sv[idx], inward, max_distance=max_depth_mm)
         fn = outward_face_normals(kv, kf)
         leaving = np.einsum("ij,ij->i", fn[fh[hit]], inward[hit]) > 0
         signed = t[hit][~leaving]
@@ -769,12 +776,13 @@ def adapt_model(prototype, fitted_skin_vertices: np.ndarray, *, scale: float = 1
     if basis is None:
         basis = (prototype.skull_basis(params) if hasattr(prototype, "skull_basis")
                  else skull_basis(prototype, params=params))
-    k1, check = _adapt_skull_checked(skull.vertices, skin.vertices, v1, skin.faces, muscles0, muscles1,
-                                     skull_faces=skull.faces, control_skin_vertices=basis.control_skin_vertices,
-                                     control_skull_points=basis.control_skull_points,
-                                     skip_skin=unjudged_rays(prototype),
-                                     boneless_skin=getattr(prototype, "ears", None), scale=scale, params=params)
-    stats = tissue_depth_stats(v1, skin.faces, k1, skull_faces=skull.faces, mask=skin.face_region)
+    k1, check, rays = _adapt_skull_checked(skull.vertices, skin.vertices, v1, skin.faces, muscles0, muscles1,
+                                           skull_faces=skull.faces, control_skin_vertices=basis.control_skin_vertices,
+                                           control_skull_points=basis.control_skull_points,
+                                           skip_skin=unjudged_rays(prototype),
+                                           boneless_skin=getattr(prototype, "ears", None), scale=scale,
+                                           params=params)
+    stats = tissue_depth_stats(v1, skin.faces, k1, skull_faces=skull.faces, mask=skin.face_region, rays=rays)
     return AdaptedLayers(muscles1, k1, skull.faces, stats, check.to_dict())
 
 

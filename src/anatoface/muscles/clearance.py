@@ -301,8 +301,9 @@ def _vertex_clearance(skull_vertices: np.ndarray, skin: _Skin, max_ray_mm: float
 
 
 def _skin_rays(skin: _Skin, judged: np.ndarray, skull_vertices: np.ndarray, skull_faces: np.ndarray,
-               max_ray_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Inward-normal rays of the judged skin vertices against the skull.
+               max_ray_mm: float, caster: MeshRayCaster | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Inward-normal rays of the judged skin vertices against the skull (``caster``: the skull's, if built).
 
     Returns
     -------
@@ -324,7 +325,7 @@ def _skin_rays(skin: _Skin, judged: np.ndarray, skull_vertices: np.ndarray, skul
     """
     idx = np.flatnonzero(judged)
     inward = -skin.vn[idx]
-    caster = MeshRayCaster(skull_vertices, skull_faces)
+    caster = MeshRayCaster(skull_vertices, skull_faces) if caster is None else caster
     hit, t, fh, _ = caster.cast(skin.v[idx], inward, max_distance=max_ray_mm)
     fn = outward_face_normals(skull_vertices, skull_faces)
     idx, t, fh, inward = idx[hit], t[hit], fh[hit], inward[hit]
@@ -373,8 +374,10 @@ class _State:
 
     def __init__(self, k: np.ndarray, kf: np.ndarray, skin: _Skin, skip: np.ndarray, max_ray_mm: float) -> None:
         self.under, self.clear, self.outside, self.q, self.n = _vertex_clearance(k, skin, max_ray_mm)
+        #: the skull's ray caster (its Embree scene and sample tree), for later rays on this skull
+        self.rays = MeshRayCaster(k, kf)
         (self.ridx, self.depth, self.face, self.leaving, self.inward,
-         self.back) = _skin_rays(skin, ~skip, k, kf, max_ray_mm)
+         self.back) = _skin_rays(skin, ~skip, k, kf, max_ray_mm, self.rays)
 
     def summary(self, k: np.ndarray, kf: np.ndarray, reference: np.ndarray | None, report_scale: float,
                 params: ClearanceParams) -> SkullCheck:
@@ -661,6 +664,18 @@ def enforce_clearance(skull_vertices: np.ndarray, skull_faces: np.ndarray, skin_
     >>> bool(np.linalg.norm(out, axis=1).max() <= 49.0), check.ok
     (True, True)
     """
+    k, check, _ = _enforce_clearance(skull_vertices, skull_faces, skin_vertices, skin_faces, clearance_mm=clearance_mm,
+                                     reference_vertices=reference_vertices, skip_skin=skip_skin,
+                                     boneless_skin=boneless_skin, report_scale=report_scale, params=params)
+    return k, check
+
+
+def _enforce_clearance(skull_vertices: np.ndarray, skull_faces: np.ndarray, skin_vertices: np.ndarray,
+                       skin_faces: np.ndarray, *, clearance_mm: float | np.ndarray | None = None,
+                       reference_vertices: np.ndarray | None = None, skip_skin: np.ndarray | None = None,
+                       boneless_skin: np.ndarray | None = None, report_scale: float = 1.0,
+                       params: ClearanceParams | None = None) -> tuple[np.ndarray, SkullCheck, MeshRayCaster]:
+    """:func:`enforce_clearance`, and the ray caster of the skull it returns (built for its check)."""
     params = ClearanceParams() if params is None else params
     k0, kf, skin, skip, ref = _inputs(skull_vertices, skull_faces, skin_vertices, skin_faces, reference_vertices,
                                       skip_skin, report_scale, boneless_skin)
@@ -707,8 +722,9 @@ def enforce_clearance(skull_vertices: np.ndarray, skull_faces: np.ndarray, skin_
     if check.outside:  # a fitted skin folded round the bone: no smooth field clears it
         k, moved = _push_outside_in(k, skin.v, skin.f, float(c_v.max()), skin=skin)
         if moved:
-            check = _State(k, kf, skin, skip, params.max_ray_mm).summary(k, kf, ref, report_scale, params)
-    return k, check
+            st = _State(k, kf, skin, skip, params.max_ray_mm)
+            check = st.summary(k, kf, ref, report_scale, params)
+    return k, check, st.rays
 
 
 __all__ = ["ClearanceParams", "SkullCheck", "check_skull", "edge_stretch", "enforce_clearance", "failing_rays",
