@@ -370,7 +370,7 @@ def _leave_heap_to_exit() -> None:
     After :func:`main`'s command returned (its files written and closed, its workers joined),
     Python's shutdown still runs atexit handlers, then clears the modules and runs full cyclic
     garbage collections over every object left, the ~50,000 of numpy, scipy, typer, rich and
-    this package: 0.15–0.2 s CPU of a ``reconstruct`` (``benchmarks/results_e2e.md``, branch h9),
+    this package (a measurable part of a ``reconstruct``'s CPU: ``benchmarks/results_e2e.md``),
     for memory the operating system takes back anyway. ``gc.freeze()`` moves those objects to
     the collector's permanent generation, which its collections skip; objects still freed by
     reference counting are freed as before, atexit handlers (and ``weakref.finalize``) still
