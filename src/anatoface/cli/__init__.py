@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import gc
 import importlib
 import inspect
 import logging
@@ -217,9 +218,11 @@ class _ConsoleLog(logging.Handler):
     """Warnings of the library, one line each on stderr (``warning: ...``)."""
 
     def emit(self, record: logging.LogRecord) -> None:
-        from ..batch import in_batch_job
-
-        if in_batch_job() and record.levelno < logging.ERROR:
+        # a batch job runs inside anatoface.batch: where that module was never loaded (reconstruct, and the
+        # other commands) no thread can be in one, and loading it (multiprocessing, sockets) for the question
+        # would cost the first warning of such a command more than printing it
+        batch = sys.modules.get(f"{__package__.rpartition('.')[0]}.batch")
+        if batch is not None and batch.in_batch_job() and record.levelno < logging.ERROR:
             return  # `anatoface batch` prints it with its scan's name
         try:
             msg = record.getMessage()
@@ -356,7 +359,25 @@ def main(argv: list[str] | None = None) -> None:
     one ``error:`` line with a pointer to ``--help`` and exit code 2, like every other user
     mistake, instead of click's boxed usage message.
     """
-    sys.exit(_run(argv))
+    code = _run(argv)
+    _leave_heap_to_exit()
+    sys.exit(code)
+
+
+def _leave_heap_to_exit() -> None:
+    """Spare the interpreter's shutdown its garbage collections of the heap: the command is done.
+
+    After :func:`main`'s command returned (its files written and closed, its workers joined),
+    Python's shutdown still runs atexit handlers, then clears the modules and runs full cyclic
+    garbage collections over every object left, the ~50,000 of numpy, scipy, typer, rich and
+    this package (a measurable part of a ``reconstruct``'s CPU: ``benchmarks/results_e2e.md``),
+    for memory the operating system takes back anyway. ``gc.freeze()`` moves those objects to
+    the collector's permanent generation, which its collections skip; objects still freed by
+    reference counting are freed as before, atexit handlers (and ``weakref.finalize``) still
+    run, and the streams are flushed as usual. Only :func:`main`, the process's entry point,
+    does this; embedded calls of the commands (``typer.testing.CliRunner``) are untouched.
+    """
+    gc.freeze()
 
 
 #: when :func:`main` started (perf_counter seconds), for closing lines that give the whole wall time
