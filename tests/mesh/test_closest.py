@@ -164,3 +164,55 @@ def test_queries_refuse_non_finite_points():
         m.query(np.zeros(3))
     with pytest.raises(ValueError, match="one label per point"):
         m.query_clustered(np.zeros((2, 3)), np.zeros(3, dtype=np.int64))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(3.0, 60.0), st.floats(0.0, 5.0), st.sampled_from([1, 4, 16, 24]))
+def test_surface_distances_exact_with_mixed_triangle_sizes(seed, big, max_distance, k):
+    """The one-batch kernel against exhaustive search: a fine grid plus a few huge triangles, points near and far."""
+    from anatoface.mesh import MeshClosestPoint, surface_distances
+
+    rng = np.random.default_rng(seed)
+    g = trimesh.creation.box().subdivide().subdivide()
+    v = np.concatenate([g.vertices, big * rng.normal(size=(9, 3))])
+    n = len(g.vertices)
+    f = np.concatenate([g.faces, n + np.arange(9).reshape(3, 3)])
+    p = rng.normal(size=(80, 3)) * rng.choice([0.05, 0.3, 2.0, big], size=(80, 1))
+    limit = max_distance or np.inf
+    d = surface_distances(v, f, p, max_distance=limit, k=k)
+    best = exhaustive_distances(v, f, p)
+    exact = best <= limit
+    assert np.allclose(d[exact], best[exact], atol=1e-9)
+    assert (d >= best - 1e-9).all() and (d[~exact] >= limit - 1e-9).all()  # beyond: a surface point, farther
+    _, d1, _, _ = MeshClosestPoint(v, f).query(p, max_distance=limit)
+    assert np.allclose(d1[exact], d[exact], atol=1e-9)
+
+
+def test_surface_distances_near_a_dense_surface_and_in_batches():
+    """Points bunched near a fine sphere (the skin against its scan) and far off it; batches give the same."""
+    from anatoface.mesh import surface_distances
+
+    rng = np.random.default_rng(5)
+    g = trimesh.creation.icosphere(4)
+    v, f = g.vertices * 40.0, np.asarray(g.faces, dtype=np.int64)
+    p = np.concatenate([v[rng.integers(0, len(v), 600)] + rng.normal(0.0, 0.3, (600, 3)),
+                        rng.normal(size=(60, 3)) * 80.0])
+    best = exhaustive_distances(v, f, p)
+    d = surface_distances(v, f, p, max_distance=20.0)
+    exact = best <= 20.0
+    assert np.allclose(d[exact], best[exact], atol=1e-9) and (d[~exact] >= 20.0).all()
+    assert np.array_equal(surface_distances(v, f, p, max_distance=20.0, chunk=7), d)
+
+
+def test_surface_distances_invalid_input():
+    from anatoface.mesh import surface_distances
+
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    f = np.array([[0, 1, 2]])
+    with pytest.raises(ValueError, match="must be finite"):
+        surface_distances(v, f, np.array([[0.2, 0.2, np.nan]]))
+    with pytest.raises(ValueError, match=r"\(N, 3\) array"):
+        surface_distances(v, f, np.zeros(3))
+    with pytest.raises(ValueError, match="at least one triangle"):
+        surface_distances(v, np.zeros((0, 3), dtype=np.int64), np.zeros((1, 3)))
+    assert surface_distances(v, f, np.zeros((0, 3))).shape == (0,)

@@ -13,6 +13,7 @@ from .closest import (
     local_closest_points,
     point_triangle_closest,
     points_from_barycentric,
+    surface_distances,
 )
 from .geometry import (
     face_areas,
@@ -42,5 +43,5 @@ __all__ = [
     "fibonacci_directions", "flipped_faces", "hop_distance", "local_closest_points", "lumped_areas", "normal_cosines",
     "openness",
     "point_triangle_closest",
-    "points_from_barycentric", "unfold", "vertex_normals", "weld_seams",
+    "points_from_barycentric", "surface_distances", "unfold", "vertex_normals", "weld_seams",
 ]

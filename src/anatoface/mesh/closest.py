@@ -587,6 +587,113 @@ def local_closest_points(vertices: np.ndarray, faces: np.ndarray, points: np.nda
     return dist, face, bary
 
 
+def surface_distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *,
+                      max_distance: float = np.inf, k: int = 24, chunk: int = 100_000) -> np.ndarray:
+    """Distance from points to a triangle mesh, for one batch of queries: an exact search on a lean index.
+
+    The distances of :class:`MeshClosestPoint` (``query(points, max_distance=...)[1]``, exact up to
+    ``max_distance``) at about half its cost where the mesh is queried once, as a model's skin
+    against its scan is: the index is built for speed rather than for many queries (an unbalanced
+    k-d tree of the :func:`triangle_samples`, no per-triangle tables), and each point takes its
+    ``k`` nearest samples, tests those whose triangle can beat the nearest one's, and only where the
+    ``k`` cannot certify the answer (a farther sample, less the largest sample radius, could still
+    be closer) searches the ball of the best distance plus that radius.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+        At least one triangle.
+    points : (N, 3) float64
+    max_distance : float
+        Exact up to this distance; beyond it the distance is to a near triangle, never less than
+        ``max_distance`` (points with no sample within reach take the triangle of an approximate
+        nearest sample).
+    k : int
+        Nearest samples per point in the first search.
+    chunk : int
+        Points per batch (bounded memory).
+
+    Returns
+    -------
+    (N,) float64
+
+    Raises
+    ------
+    ValueError
+        ``points`` not an (N, 3) array of finite numbers, or no faces.
+
+    Examples
+    --------
+    >>> sq = np.array([[0.0, 0, 0], [4, 0, 0], [4, 4, 0], [0, 4, 0]])
+    >>> surface_distances(sq, np.array([[0, 1, 2], [0, 2, 3]]), np.array([[1.0, 3, 2], [7.0, 2, 0]])).round(6).tolist()
+    [2.0, 3.0]
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    p = _finite_points(points)
+    if len(f) == 0:
+        raise ValueError("`faces` should hold at least one triangle, got none")
+    out = np.empty(len(p))
+    if len(p) == 0:
+        return out
+    cen, owner, rad = triangle_samples(v, f)
+    r = float(rad.max())
+    # unbalanced, uncompacted nodes: built in about half the time, queried about as fast
+    tree = cKDTree(cen, balanced_tree=False, compact_nodes=False)
+    kk = int(min(max(k, 1), len(cen)))
+    for s in range(0, len(p), chunk):
+        out[s:s + chunk] = _sample_search(v, f, p[s:s + chunk], tree, cen, owner, rad, r, kk, float(max_distance))
+    return out
+
+
+def _tri_distance(v: np.ndarray, f: np.ndarray, p: np.ndarray, face: np.ndarray) -> np.ndarray:
+    """Exact distances from ``p`` (N, 3) to the triangles ``face`` (N,), row by row."""
+    tri = f[face]
+    q, _ = point_triangle_closest(p, v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]])
+    return np.linalg.norm(q - p, axis=1)
+
+
+def _sample_search(v: np.ndarray, f: np.ndarray, p: np.ndarray, tree: cKDTree, cen: np.ndarray, owner: np.ndarray,
+                   rad: np.ndarray, r: float, kk: int, max_distance: float, ball_chunk: int = 2048) -> np.ndarray:
+    """:func:`surface_distances` of one batch of points."""
+    n = len(p)
+    dk, ik = tree.query(p, k=kk, distance_upper_bound=max_distance + r, workers=-1)
+    dk, ik = dk.reshape(n, kk), ik.reshape(n, kk)
+    found = np.isfinite(dk)
+    none = ~found[:, 0]
+    if none.any():  # nothing in reach: any near triangle will do (farther than max_distance)
+        _, ik[none, 0] = tree.query(p[none], k=1, eps=1.0, workers=-1)
+        dk[none, 0], found[none, 0] = -np.inf, True
+    ik = np.where(found, ik, 0)
+    ff = owner[ik]
+    # the nearest sample's triangle bounds the answer; a sample less its radius farther than that cannot win
+    best = _tri_distance(v, f, p, ff[:, 0])
+    live = found & (dk - rad[ik] <= best[:, None]) & (ff != ff[:, :1])
+    rows, cols = np.nonzero(live)
+    if len(rows):
+        d = np.full((n, kk), np.inf)
+        d[rows, cols] = _tri_distance(v, f, p[rows], ff[rows, cols])
+        best = np.minimum(best, d.min(axis=1))
+    # samples beyond the k-th lie at dk[:, -1] or farther: their triangles at least that less r
+    cap = np.minimum(best, max_distance)
+    unsure = np.flatnonzero(found[:, -1] & (dk[:, -1] - r < cap) & ~none)
+    nf = len(f)
+    for c0 in range(0, len(unsure), ball_chunk):
+        idx = unsure[c0:c0 + ball_chunk]
+        lists = tree.query_ball_point(p[idx], cap[idx] + r, workers=-1)
+        lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(idx))
+        if not lens.any():
+            continue
+        cand = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists if len(x)])
+        row = np.repeat(idx, lens)
+        keep = np.linalg.norm(cen[cand] - p[row], axis=1) - rad[cand] <= cap[row]
+        key = np.unique(row[keep] * nf + owner[cand[keep]])  # each (point, triangle) pair once
+        row, face = key // nf, key % nf
+        np.minimum.at(best, row, _tri_distance(v, f, p[row], face))
+    return best
+
+
 def exhaustive_distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *,
                          budget: int = 1 << 21) -> np.ndarray:
     """Distance from each point to a mesh by testing every triangle: the reference for tests and benchmarks.

@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..io import read_scan
-from ..mesh import MeshClosestPoint, local_closest_points
+from ..mesh import local_closest_points, surface_distances
 from ..model import model_file
 
 log = logging.getLogger(__name__)
@@ -245,8 +245,9 @@ def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
                      max_distance: float = 20.0) -> np.ndarray:
     """Distance from points to a triangle mesh, for colouring (mm).
 
-    Exact up to ``max_distance`` (:class:`anatoface.mesh.MeshClosestPoint`); beyond it the
-    value is the distance to a near triangle, never less than ``max_distance`` — colours
+    Exact up to ``max_distance`` (:func:`anatoface.mesh.surface_distances`: the distances of
+    :class:`anatoface.mesh.MeshClosestPoint` on an index built for one batch of queries); beyond it
+    the value is the distance to a near triangle, never less than ``max_distance`` — colours
     saturate long before. Scans of more than :data:`LOCAL_SEARCH_FACES` triangles (and far fewer
     query points) are measured over the triangles around the nearest vertices instead
     (:func:`anatoface.mesh.local_closest_points`). Point clouds (no faces) give the distance to the surface the
@@ -279,7 +280,7 @@ def surface_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
         return cloud_distance(vertices, points, tree=cKDTree(vertices))
     if len(faces) > LOCAL_SEARCH_FACES and len(points) * 20 < len(faces):
         return local_closest_points(vertices, faces, points)[0]
-    return MeshClosestPoint(vertices, faces).query(points, max_distance=max_distance)[1]
+    return surface_distances(vertices, faces, points, max_distance=max_distance)
 
 
 #: scans with more triangles than this (and 20 times as many as there are query points) are measured by
