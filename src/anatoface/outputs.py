@@ -92,19 +92,24 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
     check_vmax(vmax)
     mesh_units = check_output_units(output_units, scan_units=(meta or {}).get("units"))
     bundle = rec.to_bundle(meta=meta)
-    shown = None  # the scan as the pictures draw it, built once for all of them
-    if pictures and scan is not None:
-        # measured once, stored in the bundle, reused by preview.png, view.html and later views
-        from .viewer.scene import as_scan_mesh, skin_distance
-
-        shown = as_scan_mesh(scan)
-        dist = skin_distance(bundle, shown)
-        bundle = bundle.replace(extra={**bundle.extra, "skin_distance": dist})
     output = Path(output)
-    with atomic_dir(output, kind="model", inputs=inputs) as tmp:
+    with atomic_dir(output, kind="model", inputs=inputs) as tmp, \
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="anatoface-pictures") as pool:
+        shown = dist = None  # the scan as the pictures draw it, built once for all of them
+        if pictures and scan is not None:
+            # measured once, stored in the bundle, reused by preview.png, view.html and later views; in a
+            # second thread while skin.ply and anatomy.png (which do not show it) are written
+            from .viewer.scene import as_scan_mesh, skin_distance
+
+            shown = as_scan_mesh(scan)
+            dist = pool.submit(skin_distance, bundle, shown)
         # in the scan's coordinates, so its declared system too (3D Slicer places the skin on the scan)
         write_ply(tmp / "skin.ply", bundle.skin_vertices / UNIT_SCALE[mesh_units], bundle.skin_faces,
                   space=None if scan is None else scan.space, units=mesh_units)
+        if pictures and bundle.muscles:
+            _write_anatomy(tmp / "anatomy.png", bundle)
+        if dist is not None:
+            bundle = bundle.replace(extra={**bundle.extra, "skin_distance": dist.result()})
         bundle.save(tmp / "model.npz")
         report = dict(bundle.report)
         # every length in model.npz and report.json is in mm (the scan was converted on reading, --units);
@@ -123,32 +128,41 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
             report["meta"] = meta
         (tmp / "report.json").write_text(json.dumps(report, indent=2, default=json_default) + "\n")
         if pictures:
-            _write_pictures(tmp, bundle, shown, theme=theme, vmax=vmax)
+            _write_pictures(tmp, bundle, shown, pool, theme=theme, vmax=vmax)
     return output
 
 
-def _write_pictures(folder: Path, bundle: Any, shown: Any, *, theme: str, vmax: float | None) -> None:
-    """``preview.png``, ``view.html`` and (with muscles) ``anatomy.png`` of a model folder being written.
+def _write_anatomy(path: Path, bundle: Any) -> None:
+    """``anatomy.png`` of a model folder being written: skin, adapted skull, muscles and landmarks."""
+    from .viewer.anatomy_figure import render_anatomy
 
-    The page is built in a second thread while the pictures are drawn: they are independent files,
-    and numpy, zlib and PIL release the GIL for most of their work, so on two cores they overlap.
+    lms = None
+    if bundle.landmarks_model is not None:
+        lms = dict(zip(bundle.landmark_names, np.asarray(bundle.landmarks_model), strict=False))
+    render_anatomy(path, bundle.skin_vertices, bundle.skin_faces,
+                   skull_vertices=bundle.skull_vertices, skull_faces=bundle.skull_faces,
+                   muscles=bundle.muscles, landmarks=lms, title="reconstruction: skin, adapted skull and muscles")
+
+
+def _as_saved(bundle: Any) -> Any:
+    """``bundle`` as :meth:`ModelBundle.load` reads it back from its ``model.npz``: its JSON layers through JSON."""
+    return bundle.replace(**{name: json.loads(json.dumps(getattr(bundle, name), default=json_default))
+                             for name in ("landmark_names", "muscles", "report", "meta")})
+
+
+def _write_pictures(folder: Path, bundle: Any, shown: Any, pool: ThreadPoolExecutor, *, theme: str,
+                    vmax: float | None) -> None:
+    """``preview.png`` and ``view.html`` of a model folder being written (``anatomy.png`` is drawn before).
+
+    The page is built in the second thread while the preview is drawn: they are independent files,
+    and numpy, zlib and PIL release the GIL for most of their work, so on two cores they overlap. It
+    takes the bundle just saved in ``folder`` from memory, not from its ``model.npz``.
     """
     from .viewer import render_preview, write_page
 
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="anatoface-page") as pool:
-        page = pool.submit(write_page, folder, folder / "view.html", scan=shown)
-        render_preview(bundle, folder / "preview.png", scan=shown, theme=theme, vmax=vmax)
-        if bundle.muscles:
-            from .viewer.anatomy_figure import render_anatomy
-
-            lms = None
-            if bundle.landmarks_model is not None:
-                lms = dict(zip(bundle.landmark_names, np.asarray(bundle.landmarks_model), strict=False))
-            render_anatomy(folder / "anatomy.png", bundle.skin_vertices, bundle.skin_faces,
-                           skull_vertices=bundle.skull_vertices, skull_faces=bundle.skull_faces,
-                           muscles=bundle.muscles, landmarks=lms,
-                           title="reconstruction: skin, adapted skull and muscles")
-        page.result()
+    page = pool.submit(write_page, folder, folder / "view.html", scan=shown, bundle=_as_saved(bundle))
+    render_preview(bundle, folder / "preview.png", scan=shown, theme=theme, vmax=vmax)
+    page.result()
 
 
 def check_output_units(units: str, *, scan_units: str | None = None, name: str = "`output_units`") -> str:

@@ -550,7 +550,7 @@ def html_page(data: dict[str, Any], *, title: str, script: str, hint: str, overl
 
 
 def write_page(model_dir: str | Path, out: str | Path | None = None, *, scan: ScanMesh | None = None,
-               title: str | None = None) -> Path:
+               title: str | None = None, bundle: ModelBundle | None = None) -> Path:
     """Write the viewer page of the model in ``model_dir`` (atomically).
 
     Parameters
@@ -562,6 +562,10 @@ def write_page(model_dir: str | Path, out: str | Path | None = None, *, scan: Sc
     scan : ScanMesh or Scan, optional
     title : str, optional
         Defaults to ``meta['name']``, else the folder name.
+    bundle : ModelBundle, optional
+        The model of ``model_dir`` already in memory, as :meth:`ModelBundle.load` would read it back
+        (:func:`anatoface.outputs.write_model_dir` passes the bundle it has just saved there); read
+        from ``model_dir`` when None.
 
     Returns
     -------
@@ -576,7 +580,8 @@ def write_page(model_dir: str | Path, out: str | Path | None = None, *, scan: Sc
     model_dir = Path(model_dir)
     if not model_dir.exists():
         raise InputError(f"model folder not found: {model_dir}")
-    bundle = ModelBundle.load(model_dir)
+    if bundle is None:
+        bundle = ModelBundle.load(model_dir)
     folder = model_dir if model_dir.is_dir() else model_dir.parent
     out = Path(out) if out is not None else folder / "view.html"
     meta = bundle.meta or {}
