@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from ..fsutil import atomic_path
+from .png import write_png
 from .raster import composite, face_buffer, line_quads
 
 #: named colours the figures use, besides ``#rrggbb``
@@ -218,11 +218,8 @@ class Canvas:
         return self._final, ImageDraw.Draw(self._final)
 
     def save(self, path: str | Path) -> Path:
-        """Write the finished figure as a PNG, atomically."""
-        path = Path(path)
-        with atomic_path(path) as tmp:
-            self._final.save(tmp, format="PNG", compress_level=4)
-        return path
+        """Write the finished figure as a PNG, atomically (:func:`anatoface.viewer.png.write_png`)."""
+        return write_png(path, np.asarray(self._final))
 
 
 def markers(draw: Any, xy: np.ndarray, diameter: float, fill: str, edge: str, edge_width: float) -> None:
