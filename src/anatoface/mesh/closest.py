@@ -104,8 +104,12 @@ def triangle_samples(vertices: np.ndarray, faces: np.ndarray, *, split: float = 
     tri = vertices[faces]
     if len(tri) == 0:
         return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0)
-    cen = tri.mean(axis=1)
-    rad = np.linalg.norm(tri - cen[:, None], axis=2).max(axis=1)
+    # the same floats as tri.mean(axis=1) and norm(tri - cen, axis=2).max(axis=1), without numpy's strided
+    # reductions over the short axes (a third of the time on a 240k-triangle scan); sqrt is monotonic
+    cen = (tri[:, 0] + tri[:, 1] + tri[:, 2]) / 3
+    d = tri - cen[:, None]
+    d *= d
+    rad = np.sqrt((d[:, :, 0] + d[:, :, 1] + d[:, :, 2]).max(axis=1))
     nsub = np.ones(len(rad), dtype=np.int64)
     for pct in (50, 75, 90, 100):
         r0 = split * float(np.percentile(rad, pct))
@@ -126,7 +130,9 @@ def triangle_samples(vertices: np.ndarray, faces: np.ndarray, *, split: float = 
         bd = np.stack([(i[dn] + 2 / 3) / n, (j[dn] + 2 / 3) / n], 1)
         b = np.concatenate([bu, bd])
         w = np.stack([1 - b[:, 0] - b[:, 1], b[:, 0], b[:, 1]], 1)
-        pts.append(np.einsum("sk,tkj->tsj", w, tri[ids]).reshape(-1, 3))
+        t = tri[ids]  # sum_k w[s, k] t[:, k] (as einsum "sk,tkj->tsj" adds them, in half its time)
+        pts.append((w[None, :, 0, None] * t[:, None, 0] + w[None, :, 1, None] * t[:, None, 1]
+                    + w[None, :, 2, None] * t[:, None, 2]).reshape(-1, 3))
         owner.append(np.repeat(ids, len(w)))
     owner_all = np.concatenate(owner)
     # sub-triangles are similar to their triangle, scaled by 1/n (up and down ones alike)
