@@ -159,10 +159,10 @@ def render_anatomy(path: str | Path, skin_vertices: np.ndarray, skin_faces: np.n
         sf, srgb = _shaded_faces(sv, skin_faces, (0.96, 0.78, 0.68))
         canvas.mesh(view, sv, sf, srgb, alpha=skin_alpha)
         if lines:  # over the translucent skin, as matplotlib drew its line collections over the triangles
-            for kind in ("sheet", "linear", "sphincter"):
-                segs = [(np.asarray(seg, dtype=np.float64) - centre) @ rot.T[:, :2]
-                        for seg in (lines[kind]["segments"] if kind in lines else [])]
-                canvas.lines(view, segs, _KIND_COLOURS[kind], 2.2 * pt)
+            # one layer, sheet then linear then sphincter fibres on top; the rotations' entries are 0 and ±1,
+            # so projecting all segments at once gives the same floats as one at a time
+            canvas.line_groups(view, [(list((lines[kind]["segments"] - centre) @ rot.T[:, :2]), _KIND_COLOURS[kind])
+                                      for kind in ("sheet", "linear", "sphincter") if kind in lines], 2.2 * pt)
         pts = None if pts_all is None else (pts_all - centre) @ rot.T
         panels.append((vname, view, pts, np.stack([lo, hi])))
     image, _ = canvas.finish()

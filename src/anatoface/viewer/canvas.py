@@ -193,8 +193,25 @@ class Canvas:
 
     def lines(self, view: View, polylines: list[np.ndarray], colour: str, width_px: float) -> None:
         """Opaque polylines (screen mm) ``width_px`` final-size pixels wide, over the image, inside the view's box."""
-        xy, faces = line_quads([view.px(p) for p in polylines], width_px)
-        self._layer(view, xy, np.zeros(len(xy)), faces, np.tile(rgb(colour), (len(faces), 1)), 1.0)
+        self.line_groups(view, [(polylines, colour)], width_px)
+
+    def line_groups(self, view: View, groups: Sequence[tuple[list[np.ndarray], str]], width_px: float) -> None:
+        """Groups of opaque polylines (screen mm), each ``(polylines, colour)``, drawn as one layer.
+
+        The same pixels as one :meth:`lines` call per group in order: where lines cross, the later one
+        shows (the z-buffer keeps the highest triangle index at equal depth).
+        """
+        polys = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for g in groups for p in g[0]]
+        if not polys:
+            return
+        # every point through one View.px, then back into its polyline
+        lens = np.array([len(p) for p in polys])
+        px = np.split(view.px(np.concatenate(polys)), np.cumsum(lens)[:-1])
+        xy, faces = line_quads(px, width_px)
+        # 2 triangles per segment, of the lines of two or more points, in order
+        per_group = [2 * sum(max(len(np.asarray(p).reshape(-1, 2)) - 1, 0) for p in g[0]) for g in groups]
+        colours = np.repeat(np.array([rgb(g[1]) for g in groups]).reshape(-1, 3), per_group, axis=0)
+        self._layer(view, xy, np.zeros(len(xy)), faces, colours, 1.0)
 
     def _layer(self, view: View, xy: np.ndarray, depth: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray,
                alpha: float) -> None:

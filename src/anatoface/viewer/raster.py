@@ -174,13 +174,21 @@ def line_quads(polylines: list[np.ndarray], width: float) -> tuple[np.ndarray, n
     >>> xy.tolist(), f.shape
     ([[0.0, 1.0], [8.0, 1.0], [8.0, 3.0], [0.0, 3.0]], (2, 3))
     """
-    segs = [np.stack([p[:-1], p[1:]], axis=1) for p in (np.asarray(q, dtype=np.float64) for q in polylines)
-            if len(p) >= 2]
-    if not segs:
+    lines = [p for p in (np.asarray(q, dtype=np.float64).reshape(-1, 2) for q in polylines) if len(p) >= 2]
+    if not lines:
         return np.zeros((0, 2)), np.zeros((0, 3), dtype=np.int64)
-    firsts = np.concatenate([np.arange(len(s)) == 0 for s in segs])
-    lasts = np.concatenate([np.arange(len(s)) == len(s) - 1 for s in segs])
-    seg = np.concatenate(segs)                                   # (S, 2, 2)
+    # every line's points in one array, without a loop over the lines: segments start at each point but a
+    # line's last; the first and last segment of each line take no cap
+    pts = np.concatenate(lines)
+    lens = np.array([len(p) for p in lines])
+    ends = np.cumsum(lens)
+    first_pt = np.zeros(len(pts), dtype=bool)
+    first_pt[ends - lens] = True
+    last_pt = np.zeros(len(pts), dtype=bool)
+    last_pt[ends - 1] = True
+    i = np.flatnonzero(~last_pt)
+    firsts, lasts = first_pt[i], last_pt[i + 1]
+    seg = np.stack([pts[i], pts[i + 1]], axis=1)                 # (S, 2, 2)
     d = seg[:, 1] - seg[:, 0]
     length = np.linalg.norm(d, axis=1)
     u = d / np.where(length > 0, length, 1.0)[:, None]
