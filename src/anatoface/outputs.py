@@ -16,7 +16,7 @@ import json
 import logging
 import warnings
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -97,8 +97,8 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
             ThreadPoolExecutor(max_workers=1, thread_name_prefix="anatoface-pictures") as pool:
         shown = dist = None  # the scan as the pictures draw it, built once for all of them
         if pictures and scan is not None:
-            # measured once, stored in the bundle, reused by preview.png, view.html and later views; in a
-            # second thread while skin.ply and anatomy.png (which do not show it) are written
+            # measured once, stored in the bundle, reused by preview.png, view.html and later views; in the
+            # second thread while skin.ply and anatomy.png (which do not show it) are written, as view.html is next
             from .viewer.scene import as_scan_mesh, skin_distance
 
             shown = as_scan_mesh(scan)
@@ -110,6 +110,7 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
             _write_anatomy(tmp / "anatomy.png", bundle)
         if dist is not None:
             bundle = bundle.replace(extra={**bundle.extra, "skin_distance": dist.result()})
+        page = _start_page(tmp, bundle, shown, pool) if pictures else None
         bundle.save(tmp / "model.npz")
         report = dict(bundle.report)
         # every length in model.npz and report.json is in mm (the scan was converted on reading, --units);
@@ -128,7 +129,10 @@ def write_model_dir(rec: Any, output: str | Path, *, scan: Any | None = None,
             report["meta"] = meta
         (tmp / "report.json").write_text(json.dumps(report, indent=2, default=json_default) + "\n")
         if pictures:
-            _write_pictures(tmp, bundle, shown, pool, theme=theme, vmax=vmax)
+            from .viewer import render_preview
+
+            render_preview(bundle, tmp / "preview.png", scan=shown, theme=theme, vmax=vmax)
+            page.result()
     return output
 
 
@@ -150,19 +154,17 @@ def _as_saved(bundle: Any) -> Any:
                              for name in ("landmark_names", "muscles", "report", "meta")})
 
 
-def _write_pictures(folder: Path, bundle: Any, shown: Any, pool: ThreadPoolExecutor, *, theme: str,
-                    vmax: float | None) -> None:
-    """``preview.png`` and ``view.html`` of a model folder being written (``anatomy.png`` is drawn before).
+def _start_page(folder: Path, bundle: Any, shown: Any, pool: ThreadPoolExecutor) -> Future:
+    """``view.html`` of a model folder being written, started in the second thread.
 
-    The page is built in the second thread while the preview is drawn: they are independent files,
-    and numpy, zlib and PIL release the GIL for most of their work, so on two cores they overlap. It
-    takes the bundle just saved in ``folder`` from memory, not from its ``model.npz``.
+    It runs while ``model.npz``, ``report.json`` and ``preview.png`` are written: independent files,
+    and numpy, zlib and PIL release the GIL for most of their work, so on two cores they overlap.
+    The page takes the bundle from memory, as :meth:`ModelBundle.load` would read it back from
+    its ``model.npz``.
     """
-    from .viewer import render_preview, write_page
+    from .viewer import write_page
 
-    page = pool.submit(write_page, folder, folder / "view.html", scan=shown, bundle=_as_saved(bundle))
-    render_preview(bundle, folder / "preview.png", scan=shown, theme=theme, vmax=vmax)
-    page.result()
+    return pool.submit(write_page, folder, folder / "view.html", scan=shown, bundle=_as_saved(bundle))
 
 
 def check_output_units(units: str, *, scan_units: str | None = None, name: str = "`output_units`") -> str:
