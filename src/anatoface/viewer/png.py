@@ -4,11 +4,10 @@ Pillow chooses a filter for every row of a PNG by trying all five (libpng's heur
 that search costs about two thirds of its encoding time; it has no option to skip it.
 The pictures are flat-shaded meshes on a plain background, whose repeated pixels deflate
 well unfiltered, so :func:`encode_png` writes every row with filter 0 (None) and
-compresses with :mod:`zlib` at level 3: about 20 ms instead of 65 ms for a 1400 x 760
-``preview.png``, and files within 10 % of Pillow's at level 4
-(``benchmarks/results_pictures.md``). :mod:`zlib` also releases the GIL while it
-compresses, so a picture encoded in one thread leaves the other thread running. The
-pixels are the same as Pillow's; only the bytes of the file differ.
+compresses with :mod:`zlib` at level 3, in a third of Pillow's time for files of about
+the same size (``benchmarks/results_pictures.md``). :mod:`zlib` also releases the GIL
+while it compresses, so a picture encoded in one thread leaves the other thread running.
+The pixels are the same as Pillow's; only the bytes of the file differ.
 
 Examples
 --------
@@ -30,8 +29,8 @@ from ..fsutil import atomic_path
 
 #: the eight bytes every PNG file starts with
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-#: zlib level of the pictures: levels 1-3 use deflate's fast matcher (3 is its best), 4 and up the lazy one,
-#: about twice the CPU for files 10-15 % smaller
+#: zlib level of the pictures: levels 1-3 use deflate's fast matcher (3 is its best), 4 and up the slower
+#: lazy one (smaller files for about twice the time: benchmarks/results_pictures.md)
 LEVEL = 3
 
 
