@@ -136,6 +136,9 @@ _LIP_SUCK_TAPER = 0.3
 #: palpebral fibres, which reach the orbital rim, so the skin below the lower lid rises with it (0.35, the
 #: ring's inner part, before ADR 028's fifth pass)
 _LID_TIGHTENER_RHO = 0.7
+#: how far (mm) under the mandible's lower border the jaw's protrusion fades out (the rotations' reach is
+#: AnimParams.jaw_neck_mm)
+_JAW_NECK_MM = 20.0
 #: the upper lid raiser (AU5) draws the lid up, back and this much laterally (relative to its lift): the levator
 #: aponeurosis' lateral horn, stronger than the medial one, binds to the lateral orbital tubercle (Standring 2016,
 #: ch. 30), so the lid's peak moves up and out (ADR 028's fifth pass; 0 before)
@@ -435,6 +438,13 @@ class AnimParams:
     canthal_radius_mm: float = param(
         6.0, unit="mm", gt=0, le=20,
         help="Reach of canthal_tether from each canthus (endocanthion, exocanthion landmarks; ADR 028).")
+    jaw_neck_mm: float = param(
+        60.0, unit="mm", ge=0, le=100,
+        help="How far under the mandible's lower border (the gnathion-gonion line) the jaw's rotations (the "
+             "opening and the lateral swing) reach into the neck before they have faded out: the floor of the "
+             "mouth (mylohyoid, geniohyoid, the digastrics' anterior bellies) hangs from the mandible and the "
+             "hyoid descends as the mouth opens, so the submental skin goes with the chin. The protrusion fades "
+             "out over the 20 mm under the border (ADR 028, sixth pass; 20 mm for every motion before).")
     blink_lower_medial: float = param(
         2.0, unit="share", ge=0, le=5,
         help="The blink's (AU43/45) draw of the lower lid toward the medial canthus, relative to its lift: in a "
@@ -1260,14 +1270,15 @@ class Animator:
         if border_n @ up < 0:
             border_n = -border_n
         below = (self.rest - gn) @ border_n
-        w = w * _smoothstep((below + 20.0) / 20.0)
-        # ... and in front of the ramus
-        back = (self.rest - gon) @ fwd
-        w = w * _smoothstep((back + 5.0) / 15.0)
+        front = _smoothstep(((self.rest - gon) @ fwd + 5.0) / 15.0)   # ... and in front of the ramus
+        # the rotations' reach under the border: the floor of the mouth and the submental skin go with them
+        neck = self.params.jaw_neck_mm
+        w_swing = w * front * (_smoothstep((below + neck) / neck) if neck > 0 else (below >= 0).astype(float))
+        w = w * _smoothstep((below + _JAW_NECK_MM) / _JAW_NECK_MM) * front
         # the condyles: on the hinge axis, 80 % of the skin's bigonial half-width apart from the
         # midline (about 100 mm apart on an adult, medial to the skin over the ramus)
         half = 0.4 * (p["gonion_L"] - p["gonion_R"]) @ lr
-        return {"axis": lr, "hinge": hinge, "weight": w, "up": up, "fwd": fwd,
+        return {"axis": lr, "hinge": hinge, "weight": w, "swing_weight": w_swing, "up": up, "fwd": fwd,
                 "condyle_R": hinge - half * lr, "condyle_L": hinge + half * lr, "incisal": mouth}
 
     # ---------------------------------------------------------------- public API
@@ -1422,9 +1433,12 @@ class Animator:
             return None
         return tuple(float(a[self._index[k]]) for k in (JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT))
 
-    def _jaw_move(self, dofs: tuple[float, float, float, float], points: np.ndarray, weight: np.ndarray
-                  ) -> np.ndarray:
+    def _jaw_move(self, dofs: tuple[float, float, float, float], points: np.ndarray, weight: np.ndarray,
+                  swing_weight: np.ndarray | None = None) -> np.ndarray:
         """Moved ``points`` (N, 3) mm of the mandible, each by ``weight`` (N,) of the jaw's motion.
+
+        ``swing_weight`` (N,), default ``weight``: the share of the rotations (the opening with its slide,
+        the lateral swing; ``AnimParams.jaw_neck_mm``); ``weight`` is the protrusion's.
 
         Opening about the condyle axis, a yaw about a vertical axis near each working condyle for
         each side's lateral excursion (both sides together swing the chin forward, as the two
@@ -1434,19 +1448,20 @@ class Animator:
         o, pr, left, right = dofs
         p = self.params
         jw = self._jaw
+        wo = weight if swing_weight is None else swing_weight
         slide = p.jaw_open_slide_mm * min(1.0, max(0.0, (o - p.jaw_rotation_only) / (1 - p.jaw_rotation_only)))
         rel = points - jw["hinge"]
-        y = jw["hinge"] + np.einsum("nij,nj->ni", _rotation(jw["axis"], np.deg2rad(p.jaw_max_deg) * o * weight), rel)
+        y = jw["hinge"] + np.einsum("nij,nj->ni", _rotation(jw["axis"], np.deg2rad(p.jaw_max_deg) * o * wo), rel)
         for side, level in ((1.0, left), (-1.0, right)):
             if level > 0:
                 pivot = self._jaw_pivot(side)
                 # the yaw that moves the incisal point sideways by jaw_lateral_mm
                 arm = max(float((jw["incisal"] - pivot) @ jw["fwd"]), 1.0)
                 phi = side * p.jaw_lateral_mm * level / arm
-                y = pivot + np.einsum("nij,nj->ni", _rotation(jw["up"], phi * weight), y - pivot)
+                y = pivot + np.einsum("nij,nj->ni", _rotation(jw["up"], phi * wo), y - pivot)
         em = np.deg2rad(p.jaw_eminence_deg)
         slope = np.cos(em) * jw["fwd"] - np.sin(em) * jw["up"]
-        return y + (weight * (slide + p.jaw_protrusion_mm * pr))[:, None] * slope
+        return y + (wo * slide + weight * p.jaw_protrusion_mm * pr)[:, None] * slope
 
     def _jaw_pivot(self, side: float) -> np.ndarray:
         """Vertical axis point of a lateral excursion to the left (``side > 0``) or right: the working
@@ -1529,9 +1544,9 @@ class Animator:
         if dofs is None or not any(dofs):
             return t
         jw = self._jaw
-        idx = np.flatnonzero(jw["weight"] > 1e-4)
+        idx = np.flatnonzero(np.maximum(jw["weight"], jw["swing_weight"]) > 1e-4)
         anc = self.anchors[idx]
-        y = self._jaw_move(dofs, anc, jw["weight"][idx])
+        y = self._jaw_move(dofs, anc, jw["weight"][idx], jw["swing_weight"][idx])
         t[idx] = y - anc
         return t
 

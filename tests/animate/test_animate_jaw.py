@@ -29,7 +29,7 @@ def test_jaw_controls_and_aus(synth_animator):
 def test_opening_rotates_then_slides(synth_animator):
     anim = synth_animator
     jw = anim._jaw
-    w = jw["weight"]
+    w = jw["swing_weight"]   # the opening's share (AnimParams.jaw_neck_mm)
     rigid = np.flatnonzero(w > 0.99)
     assert len(rigid) > 50
     wr = w[rigid]

@@ -191,7 +191,7 @@ def test_prototype_posed_keeps_its_tissue_volume(proto_volume, name):
 def test_prototype_layer_bottoms_move_with_the_jaw(proto_volume):
     """The prisms' skull side follows the mandible: over the opened jaw the rest skin's prisms change."""
     a = proto_volume
-    moved = (a._jaw["weight"][a.faces[a.volume_faces]] > 1e-4).any(axis=1)
+    moved = (a._jaw["swing_weight"][a.faces[a.volume_faces]] > 1e-4).any(axis=1)   # the opening's share
     assert 0 < moved.sum() < len(moved)
     np.testing.assert_allclose(a.layer_volumes(a.rest), a._vol0)
     v = a.layer_volumes(a.rest, {"jaw": 1.0})
