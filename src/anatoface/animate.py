@@ -136,6 +136,10 @@ _LIP_SUCK_TAPER = 0.3
 #: palpebral fibres, which reach the orbital rim, so the skin below the lower lid rises with it (0.35, the
 #: ring's inner part, before ADR 028's fifth pass)
 _LID_TIGHTENER_RHO = 0.7
+#: the cheek raiser's upper orbital fibres (AnimParams.orbital_upper_force_mN): their region's inner and outer
+#: elliptical radii (in ring half-axes), its medial end (in ring half-widths lateral of the centre) and the
+#: medial share of their downward pull
+_ORBITAL_UPPER = (0.8, 1.6, 0.0, 0.5)
 #: how far (mm) under the mandible's lower border the jaw's protrusion fades out (the rotations' reach is
 #: AnimParams.jaw_neck_mm)
 _JAW_NECK_MM = 20.0
@@ -391,6 +395,12 @@ class AnimParams:
     levator_force_mN: float = 30.0
     lid_tightener_force_mN: float = 40.0
     cheek_raiser_force_mN: float = 150.0
+    orbital_upper_force_mN: float = param(
+        45.0, unit="mN", ge=0, le=1000,
+        help="Pull of orbicularis oculi's upper orbital fibres in the cheek raiser (AU6): the orbital part "
+             "closes as a ring, so above the eye its fibres draw the lateral brow's skin down and a little "
+             "medially (Ekman, Friesen & Hager 2002: AU6 may lower the brow's lateral part; ADR 028, sixth "
+             "pass).")
     lid_lower_share: float = 0.6
     lid_rings: int = 5
     lip_pucker_force_mN: float = 360.0
@@ -524,7 +534,7 @@ class AnimParams:
         if not (self.contact_ramp >= 1 and self.contact_ramp_steps >= 0):
             raise InputError("AnimParams.contact_ramp should be >= 1 and contact_ramp_steps >= 0")
         for k in ("lid_force_mN", "lid_margin_force_mN", "levator_force_mN", "lid_tightener_force_mN",
-                  "cheek_raiser_force_mN", "lip_pucker_force_mN", "lip_funnel_force_mN", "lip_pucker_inward", "lip_funnel_outward",
+                  "cheek_raiser_force_mN", "orbital_upper_force_mN", "lip_pucker_force_mN", "lip_funnel_force_mN", "lip_pucker_inward", "lip_funnel_outward",
                   "lip_press_force_mN", "lip_suck_force_mN",
                   "margin_stiffness", "margin_clearance_mm"):
             v = getattr(self, k)
@@ -1049,6 +1059,9 @@ class Animator:
           palpebral ligament;
         * ``orbicularis_oculi_<S>:orbital_lower`` (cheek raiser, AU6, with the ring's outer part): the
           lower orbital fibres and the cheek tissue bound to them (:meth:`_orbital_lower`) drawn up;
+        * ``orbicularis_oculi_<S>:orbital_upper`` (cheek raiser, AU6): the upper orbital fibres over the
+          lateral brow (:meth:`_orbital_upper`) drawn down and a little medially, along the skin
+          (``orbital_upper_force_mN``);
         * ``orbicularis_oris:pucker`` and ``:funnel`` (AU18, AU22; the incisivi and the marginal
           part of orbicularis oris): the lips pushed forward, toward the mouth's centre (pucker) or
           turned out, away from the fissure (funnel);
@@ -1142,11 +1155,16 @@ class Animator:
                           p.lid_tightener_medial)]
                 if isinstance(m, SphincterMuscle):
                     lower.append(("orbital_lower", *self._orbital_lower(m, up), p.cheek_raiser_force_mN, 0.0))
+                    # the upper orbital fibres: drawn down (-up) and medially
+                    lower.append(("orbital_upper", *self._orbital_upper(m, up), p.orbital_upper_force_mN,
+                                  _ORBITAL_UPPER[3]))
                 for name, ib, wb, force, med in lower:
-                    dirs = np.tile(up + med * medial, (len(ib), 1))
+                    dirs = np.tile((-up if name == "orbital_upper" else up) + med * medial, (len(ib), 1))
                     dirs -= np.einsum("ij,ij->i", dirs, nrm[ib])[:, None] * nrm[ib]
                     dirs /= np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-12)
-                    bulge = p.cheek_raiser_bulge if name == "orbital_lower" else p.muscle_bulge
+                    # the upper orbital fibres pull along the skin: an outward share pushed the happiness
+                    # preset's tissue volume past 1 % (muscle_bulge 0.3: +1.11 %)
+                    bulge = {"orbital_lower": p.cheek_raiser_bulge, "orbital_upper": 0.0}.get(name, p.muscle_bulge)
                     out.append(field(f"{ring}:{name}", ib, wb, dirs + bulge * nrm[ib], force))
         lips = self.fissures.get("lips")
         if lips is not None and fwd is not None and "orbicularis_oris:inner" in self.controls:
@@ -1232,6 +1250,28 @@ class Animator:
         w = (np.cos(np.minimum(tall, 1.0) * np.pi / 2) * _smoothstep((rho - 0.8) / 0.4)
              * np.exp(-0.5 * (h / max(m.semi_u_mm, m.semi_v_mm)) ** 2) * (v < 0) * (tall < 1)
              * _smoothstep((u / m.semi_u_mm - medial) / 0.5))
+        idx = np.flatnonzero(w > 1e-6)
+        return idx, w[idx]
+
+    def _orbital_upper(self, m: SphincterMuscle, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The upper orbital fibres of orbicularis oculi over the lateral brow: vertices and weights.
+
+        Above the ring's centre, on the orbital part (elliptical radius from :data:`_ORBITAL_UPPER`'s
+        inner to its outer end, each faded over 0.3), lateral of the ring's centre (faded over half the
+        ring's width) and near the ring's surface (a Gaussian of the ring's larger half-axis in depth):
+        the fibres that arch over the orbit from the medial palpebral ligament and lie on the lateral
+        brow's dermis, so that the ring closing draws the brow's tail down (Ekman, Friesen & Hager 2002).
+        """
+        au, av, nrm = m.frame()
+        if av @ up < 0:
+            av = -av
+        rel = self.rest - m.centre
+        u, v, h = rel @ au, rel @ av, rel @ nrm
+        rho = np.sqrt((u / m.semi_u_mm) ** 2 + (v / m.semi_v_mm) ** 2)
+        r0, r1, lat, _ = _ORBITAL_UPPER
+        w = (_smoothstep((rho - r0) / 0.3) * (1.0 - _smoothstep((rho - r1) / 0.3))
+             * np.exp(-0.5 * (h / max(m.semi_u_mm, m.semi_v_mm)) ** 2)
+             * _smoothstep((u / m.semi_u_mm - lat) / 0.5) * _smoothstep(v / m.semi_v_mm / 0.3))
         idx = np.flatnonzero(w > 1e-6)
         return idx, w[idx]
 
