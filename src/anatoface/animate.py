@@ -136,6 +136,13 @@ _LIP_SUCK_TAPER = 0.3
 #: palpebral fibres, which reach the orbital rim, so the skin below the lower lid rises with it (0.35, the
 #: ring's inner part, before ADR 028's fifth pass)
 _LID_TIGHTENER_RHO = 0.7
+#: the cheek raiser's upper orbital fibres (AnimParams.orbital_upper_force_mN): their region's inner and outer
+#: elliptical radii (in ring half-axes), its medial end (in ring half-widths lateral of the centre) and the
+#: medial share of their downward pull
+_ORBITAL_UPPER = (0.8, 1.6, 0.0, 0.5)
+#: how far (mm) under the mandible's lower border the jaw's protrusion fades out (the rotations' reach is
+#: AnimParams.jaw_neck_mm)
+_JAW_NECK_MM = 20.0
 #: the upper lid raiser (AU5) draws the lid up, back and this much laterally (relative to its lift): the levator
 #: aponeurosis' lateral horn, stronger than the medial one, binds to the lateral orbital tubercle (Standring 2016,
 #: ch. 30), so the lid's peak moves up and out (ADR 028's fifth pass; 0 before)
@@ -388,6 +395,12 @@ class AnimParams:
     levator_force_mN: float = 30.0
     lid_tightener_force_mN: float = 40.0
     cheek_raiser_force_mN: float = 150.0
+    orbital_upper_force_mN: float = param(
+        45.0, unit="mN", ge=0, le=1000,
+        help="Pull of orbicularis oculi's upper orbital fibres in the cheek raiser (AU6): the orbital part "
+             "closes as a ring, so above the eye its fibres draw the lateral brow's skin down and a little "
+             "medially (Ekman, Friesen & Hager 2002: AU6 may lower the brow's lateral part; ADR 028, sixth "
+             "pass).")
     lid_lower_share: float = 0.6
     lid_rings: int = 5
     lip_pucker_force_mN: float = 360.0
@@ -435,6 +448,13 @@ class AnimParams:
     canthal_radius_mm: float = param(
         6.0, unit="mm", gt=0, le=20,
         help="Reach of canthal_tether from each canthus (endocanthion, exocanthion landmarks; ADR 028).")
+    jaw_neck_mm: float = param(
+        60.0, unit="mm", ge=0, le=100,
+        help="How far under the mandible's lower border (the gnathion-gonion line) the jaw's rotations (the "
+             "opening and the lateral swing) reach into the neck before they have faded out: the floor of the "
+             "mouth (mylohyoid, geniohyoid, the digastrics' anterior bellies) hangs from the mandible and the "
+             "hyoid descends as the mouth opens, so the submental skin goes with the chin. The protrusion fades "
+             "out over the 20 mm under the border (ADR 028, sixth pass; 20 mm for every motion before).")
     blink_lower_medial: float = param(
         2.0, unit="share", ge=0, le=5,
         help="The blink's (AU43/45) draw of the lower lid toward the medial canthus, relative to its lift: in a "
@@ -514,7 +534,7 @@ class AnimParams:
         if not (self.contact_ramp >= 1 and self.contact_ramp_steps >= 0):
             raise InputError("AnimParams.contact_ramp should be >= 1 and contact_ramp_steps >= 0")
         for k in ("lid_force_mN", "lid_margin_force_mN", "levator_force_mN", "lid_tightener_force_mN",
-                  "cheek_raiser_force_mN", "lip_pucker_force_mN", "lip_funnel_force_mN", "lip_pucker_inward", "lip_funnel_outward",
+                  "cheek_raiser_force_mN", "orbital_upper_force_mN", "lip_pucker_force_mN", "lip_funnel_force_mN", "lip_pucker_inward", "lip_funnel_outward",
                   "lip_press_force_mN", "lip_suck_force_mN",
                   "margin_stiffness", "margin_clearance_mm"):
             v = getattr(self, k)
@@ -1039,6 +1059,9 @@ class Animator:
           palpebral ligament;
         * ``orbicularis_oculi_<S>:orbital_lower`` (cheek raiser, AU6, with the ring's outer part): the
           lower orbital fibres and the cheek tissue bound to them (:meth:`_orbital_lower`) drawn up;
+        * ``orbicularis_oculi_<S>:orbital_upper`` (cheek raiser, AU6): the upper orbital fibres over the
+          lateral brow (:meth:`_orbital_upper`) drawn down and a little medially, along the skin
+          (``orbital_upper_force_mN``);
         * ``orbicularis_oris:pucker`` and ``:funnel`` (AU18, AU22; the incisivi and the marginal
           part of orbicularis oris): the lips pushed forward, toward the mouth's centre (pucker) or
           turned out, away from the fissure (funnel);
@@ -1132,11 +1155,16 @@ class Animator:
                           p.lid_tightener_medial)]
                 if isinstance(m, SphincterMuscle):
                     lower.append(("orbital_lower", *self._orbital_lower(m, up), p.cheek_raiser_force_mN, 0.0))
+                    # the upper orbital fibres: drawn down (-up) and medially
+                    lower.append(("orbital_upper", *self._orbital_upper(m, up), p.orbital_upper_force_mN,
+                                  _ORBITAL_UPPER[3]))
                 for name, ib, wb, force, med in lower:
-                    dirs = np.tile(up + med * medial, (len(ib), 1))
+                    dirs = np.tile((-up if name == "orbital_upper" else up) + med * medial, (len(ib), 1))
                     dirs -= np.einsum("ij,ij->i", dirs, nrm[ib])[:, None] * nrm[ib]
                     dirs /= np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-12)
-                    bulge = p.cheek_raiser_bulge if name == "orbital_lower" else p.muscle_bulge
+                    # the upper orbital fibres pull along the skin: an outward share pushed the happiness
+                    # preset's tissue volume past 1 % (muscle_bulge 0.3: +1.11 %)
+                    bulge = {"orbital_lower": p.cheek_raiser_bulge, "orbital_upper": 0.0}.get(name, p.muscle_bulge)
                     out.append(field(f"{ring}:{name}", ib, wb, dirs + bulge * nrm[ib], force))
         lips = self.fissures.get("lips")
         if lips is not None and fwd is not None and "orbicularis_oris:inner" in self.controls:
@@ -1225,6 +1253,28 @@ class Animator:
         idx = np.flatnonzero(w > 1e-6)
         return idx, w[idx]
 
+    def _orbital_upper(self, m: SphincterMuscle, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The upper orbital fibres of orbicularis oculi over the lateral brow: vertices and weights.
+
+        Above the ring's centre, on the orbital part (elliptical radius from :data:`_ORBITAL_UPPER`'s
+        inner to its outer end, each faded over 0.3), lateral of the ring's centre (faded over half the
+        ring's width) and near the ring's surface (a Gaussian of the ring's larger half-axis in depth):
+        the fibres that arch over the orbit from the medial palpebral ligament and lie on the lateral
+        brow's dermis, so that the ring closing draws the brow's tail down (Ekman, Friesen & Hager 2002).
+        """
+        au, av, nrm = m.frame()
+        if av @ up < 0:
+            av = -av
+        rel = self.rest - m.centre
+        u, v, h = rel @ au, rel @ av, rel @ nrm
+        rho = np.sqrt((u / m.semi_u_mm) ** 2 + (v / m.semi_v_mm) ** 2)
+        r0, r1, lat, _ = _ORBITAL_UPPER
+        w = (_smoothstep((rho - r0) / 0.3) * (1.0 - _smoothstep((rho - r1) / 0.3))
+             * np.exp(-0.5 * (h / max(m.semi_u_mm, m.semi_v_mm)) ** 2)
+             * _smoothstep((u / m.semi_u_mm - lat) / 0.5) * _smoothstep(v / m.semi_v_mm / 0.3))
+        idx = np.flatnonzero(w > 1e-6)
+        return idx, w[idx]
+
     def _jaw_setup(self, landmarks: Mapping[str, int] | None) -> dict | None:
         """Hinge axis and per-vertex jaw weight of the mandible's skin, from landmarks."""
         if landmarks is None:
@@ -1260,14 +1310,15 @@ class Animator:
         if border_n @ up < 0:
             border_n = -border_n
         below = (self.rest - gn) @ border_n
-        w = w * _smoothstep((below + 20.0) / 20.0)
-        # ... and in front of the ramus
-        back = (self.rest - gon) @ fwd
-        w = w * _smoothstep((back + 5.0) / 15.0)
+        front = _smoothstep(((self.rest - gon) @ fwd + 5.0) / 15.0)   # ... and in front of the ramus
+        # the rotations' reach under the border: the floor of the mouth and the submental skin go with them
+        neck = self.params.jaw_neck_mm
+        w_swing = w * front * (_smoothstep((below + neck) / neck) if neck > 0 else (below >= 0).astype(float))
+        w = w * _smoothstep((below + _JAW_NECK_MM) / _JAW_NECK_MM) * front
         # the condyles: on the hinge axis, 80 % of the skin's bigonial half-width apart from the
         # midline (about 100 mm apart on an adult, medial to the skin over the ramus)
         half = 0.4 * (p["gonion_L"] - p["gonion_R"]) @ lr
-        return {"axis": lr, "hinge": hinge, "weight": w, "up": up, "fwd": fwd,
+        return {"axis": lr, "hinge": hinge, "weight": w, "swing_weight": w_swing, "up": up, "fwd": fwd,
                 "condyle_R": hinge - half * lr, "condyle_L": hinge + half * lr, "incisal": mouth}
 
     # ---------------------------------------------------------------- public API
@@ -1422,9 +1473,12 @@ class Animator:
             return None
         return tuple(float(a[self._index[k]]) for k in (JAW, JAW_FORWARD, JAW_LEFT, JAW_RIGHT))
 
-    def _jaw_move(self, dofs: tuple[float, float, float, float], points: np.ndarray, weight: np.ndarray
-                  ) -> np.ndarray:
+    def _jaw_move(self, dofs: tuple[float, float, float, float], points: np.ndarray, weight: np.ndarray,
+                  swing_weight: np.ndarray | None = None) -> np.ndarray:
         """Moved ``points`` (N, 3) mm of the mandible, each by ``weight`` (N,) of the jaw's motion.
+
+        ``swing_weight`` (N,), default ``weight``: the share of the rotations (the opening with its slide,
+        the lateral swing; ``AnimParams.jaw_neck_mm``); ``weight`` is the protrusion's.
 
         Opening about the condyle axis, a yaw about a vertical axis near each working condyle for
         each side's lateral excursion (both sides together swing the chin forward, as the two
@@ -1434,19 +1488,20 @@ class Animator:
         o, pr, left, right = dofs
         p = self.params
         jw = self._jaw
+        wo = weight if swing_weight is None else swing_weight
         slide = p.jaw_open_slide_mm * min(1.0, max(0.0, (o - p.jaw_rotation_only) / (1 - p.jaw_rotation_only)))
         rel = points - jw["hinge"]
-        y = jw["hinge"] + np.einsum("nij,nj->ni", _rotation(jw["axis"], np.deg2rad(p.jaw_max_deg) * o * weight), rel)
+        y = jw["hinge"] + np.einsum("nij,nj->ni", _rotation(jw["axis"], np.deg2rad(p.jaw_max_deg) * o * wo), rel)
         for side, level in ((1.0, left), (-1.0, right)):
             if level > 0:
                 pivot = self._jaw_pivot(side)
                 # the yaw that moves the incisal point sideways by jaw_lateral_mm
                 arm = max(float((jw["incisal"] - pivot) @ jw["fwd"]), 1.0)
                 phi = side * p.jaw_lateral_mm * level / arm
-                y = pivot + np.einsum("nij,nj->ni", _rotation(jw["up"], phi * weight), y - pivot)
+                y = pivot + np.einsum("nij,nj->ni", _rotation(jw["up"], phi * wo), y - pivot)
         em = np.deg2rad(p.jaw_eminence_deg)
         slope = np.cos(em) * jw["fwd"] - np.sin(em) * jw["up"]
-        return y + (weight * (slide + p.jaw_protrusion_mm * pr))[:, None] * slope
+        return y + (wo * slide + weight * p.jaw_protrusion_mm * pr)[:, None] * slope
 
     def _jaw_pivot(self, side: float) -> np.ndarray:
         """Vertical axis point of a lateral excursion to the left (``side > 0``) or right: the working
@@ -1529,9 +1584,9 @@ class Animator:
         if dofs is None or not any(dofs):
             return t
         jw = self._jaw
-        idx = np.flatnonzero(jw["weight"] > 1e-4)
+        idx = np.flatnonzero(np.maximum(jw["weight"], jw["swing_weight"]) > 1e-4)
         anc = self.anchors[idx]
-        y = self._jaw_move(dofs, anc, jw["weight"][idx])
+        y = self._jaw_move(dofs, anc, jw["weight"][idx], jw["swing_weight"][idx])
         t[idx] = y - anc
         return t
 
