@@ -91,6 +91,21 @@ def test_tangential_relaxation_is_a_stage_and_brings_the_layout_closer(prototype
     assert errs[2] < errs[0], errs
 
 
+def test_a_fit_from_few_landmarks_relaxes_with_the_bending_dominated_regulariser(prototype, subject):
+    """With at least one and fewer than slide_bending_below landmarks the slide stage uses slide_bending_few and
+    projects the skin onto the scan; with the full set (or slide_bending_below=0) slide_bending (issue 29)."""
+    faces = _face_faces(prototype)
+    five = _landmarks(prototype, subject, noise=0.5,
+                      names=["endocanthion_R", "endocanthion_L", "pronasale", "cheilion_R", "cheilion_L"])
+    for params, bending in ((FAST, FAST.slide_bending_few), (FAST.replace(slide_bending_below=0), FAST.slide_bending)):
+        r = reconstruct((subject, faces), five, params=params, adapt_layers=False)
+        assert r.stages["slide"]["bending"] == bending
+        assert r.report["scan_to_model_mm"]["median"] < 0.2
+    assert FAST.slide_bending_few != FAST.slide_bending and 5 < FAST.slide_bending_below <= len(prototype.landmarks)
+    r = reconstruct((subject, faces), _landmarks(prototype, subject, noise=0.5), params=FAST, adapt_layers=False)
+    assert r.stages["slide"]["bending"] == FAST.slide_bending
+
+
 def test_the_tangential_layout_is_an_opt_in_stage_that_keeps_the_skin_on_the_scan(prototype, subject):
     """FinishParams.layout (off by default) runs after the relaxation as stage ``layout`` (ADR 025)."""
     faces = _face_faces(prototype)

@@ -113,8 +113,8 @@ class RestShapeParams:
         help="Run that affine ICP also when the fit has fewer landmarks than this and no identity prior (by default "
              "fewer than half the prototype's 23: five or eleven given points leave the face's proportions beyond "
              "them to the prototype; ADR 027).")
-    affine_stiffness: float = param(0.01, ge=0, help="Affine map: weight holding it towards the alignment's "
-                                                     "similarity (against the data's 1).")
+    affine_stiffness: float = param(0.001, ge=0, help="Affine map: weight holding it towards the alignment's "
+                                                      "similarity (against the data's 1).")
     affine_landmark_weight: float = param(1.0, ge=0, help="Affine map: weight of the landmarks against the "
                                                           "data's 1.")
     identity_modes: int = param(
@@ -208,6 +208,17 @@ class FinishParams:
                                                                   "on the displacement from the rest shape.")
     slide_bending: float = param(1.0, ge=0, help="Tangential relaxation: weight of the bending term against the "
                                                  "membrane (0: membrane alone).")
+    slide_bending_few: float = param(
+        30.0, ge=0,
+        help="Tangential relaxation of a fit from few landmarks (see slide_bending_below): the bending weight used in "
+             "place of slide_bending, the skin then projected onto the scan's tangent planes (as slide_project). "
+             "Bending-dominated, so a displacement linear along the surface (the face's own proportions) costs "
+             "little and the layout between and beyond the landmarks follows what the data pin.")
+    slide_bending_below: int = param(
+        12, ge=0, note="0 = never",
+        help="Use slide_bending_few when the fit has at least one landmark and fewer than this (as the affine ICP's "
+             "affine_icp_below): with five or eleven points the layout away from them is the regulariser's; with "
+             "the full set the landmark warp sets it and the membrane keeps it (issue 29).")
     slide_basis: Literal["slide", "coarse"] = param(
         "slide",
         help="Tangential relaxation: the corrections it solves for, on the prototype's slide level (about 850 "

@@ -101,19 +101,26 @@ def mirror_map(proto, tolerance_mm: float = 0.5) -> np.ndarray:
 
 def _slide(base, rest: RestShape, x: np.ndarray, scan: ScanIndex, params: ReconstructParams,
            timer: StageTimer) -> np.ndarray:
-    """The tangential relaxation; stage ``slide``."""
+    """The tangential relaxation; stage ``slide``.
+
+    A fit from few landmarks (at least one, fewer than ``slide_bending_below``) relaxes with the
+    bending weight ``slide_bending_few`` and projects the skin onto the scan last; any other with
+    ``slide_bending`` and ``slide_project``.
+    """
     fin, spring, pairs = params.finish, params.spring, params.correspondence
     model = rest.model
+    few = 0 < len(rest.landmark_index) < fin.slide_bending_below
+    bending = fin.slide_bending_few if few else fin.slide_bending
     if timer.progress is not None:
         timer.progress("slide", 0, fin.slide_iterations, {})
-    x, rep = slide(model, x, scan, slide_operators(base, fin.slide_bending, fin.slide_basis),
+    x, rep = slide(model, x, scan, slide_operators(base, bending, fin.slide_basis),
                    stiffness=fin.slide_stiffness,
                    data_weight=spring.alpha / spring.h_norm * model.masses / rest.area_ref, features=rest.features,
                    feature_strength=spring.beta / spring.l_norm * spring.fine_feature_scale,
                    iterations=fin.slide_iterations, correspondence=pairs, eligible=rest.eligible,
-                   project=fin.slide_project)
+                   project=fin.slide_project or few)
     timer.stop("slide", iterations=rep.iterations, seconds=rep.seconds, max_move_mm=rep.max_move_mm,
-               rms_move_mm=rep.rms_move_mm)
+               rms_move_mm=rep.rms_move_mm, bending=float(bending))
     if timer.progress is not None:
         timer.progress("slide", rep.iterations, fin.slide_iterations, {"move_mm": rep.rms_move_mm})
     return x
