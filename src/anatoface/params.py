@@ -218,7 +218,7 @@ class FinishParams:
         12, ge=0, note="0 = never",
         help="Use slide_bending_few when the fit has at least one landmark and fewer than this (as the affine ICP's "
              "affine_icp_below): with five or eleven points the layout away from them is the regulariser's; with "
-             "the full set the landmark warp sets it and the membrane keeps it (issue 29).")
+             "the full set the landmark warp sets it and the membrane keeps it; ADR 030).")
     slide_basis: Literal["slide", "coarse"] = param(
         "slide",
         help="Tangential relaxation: the corrections it solves for, on the prototype's slide level (about 850 "
