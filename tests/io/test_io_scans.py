@@ -68,6 +68,23 @@ def test_from_arrays_units_and_computed_normals(head):
     assert cloud.is_point_cloud and cloud.normals_source == "pca"
 
 
+@HYP
+@given(arrays(np.float64, (12, 3), elements=st.floats(-1e3, 1e3, allow_nan=False)))
+def test_rebuilding_a_scan_keeps_its_normals_bit_for_bit(n):
+    """``dataclasses.replace`` runs ``__post_init__`` again, which normalises the given normals: normalising
+    twice must change nothing (a 2e-16 change in james's normals moved its fit by 1.6 um)."""
+    import dataclasses
+
+    v = np.arange(36, dtype=np.float64).reshape(12, 3)
+    s = Scan(v, normals=n)
+    t = dataclasses.replace(s)
+    assert np.array_equal(s.normals, t.normals)
+    ln = np.linalg.norm(s.normals, axis=1)
+    nonzero = np.linalg.norm(n, axis=1) > 0
+    assert np.allclose(ln[nonzero], 1.0, atol=1e-12)
+    assert np.all(s.normals[~nonzero] == 0)
+
+
 def test_from_arrays_drops_nan_points_and_their_faces(head):
     v, f = head
     v = v.copy()

@@ -106,8 +106,16 @@ def _unit_hint(raw_diag: float, units: str | None, what: str) -> None:
 
 
 def _unit_rows(n: np.ndarray) -> np.ndarray:
+    """(N, 3) rows scaled to unit length; zero rows stay zero.
+
+    Rows already of unit length (to 1e-12) are kept bit for bit, so that normalising twice changes
+    nothing: a :class:`Scan` rebuilt by :func:`dataclasses.replace` (its ``__post_init__`` normalises the
+    given normals again) has the same normals, and fits the same, as the one it came from.
+    """
     ln = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+    out = np.where(ln > 0, n, 0.0)
+    np.divide(n, ln, out=out, where=(ln > 0) & (np.abs(ln - 1.0) > 1e-12))
+    return out
 
 
 @dataclass(frozen=True, eq=False)
