@@ -156,6 +156,38 @@ def _as_float(name: str, value: Any, what: str = "a number") -> float:
     return out
 
 
+def positive_mm(value: Any, name: str, *, role: str = "") -> float:
+    """``value`` as a positive, finite length in mm, for options that are not dataclass fields.
+
+    Parameters
+    ----------
+    value : float, int or str
+        A number, or a string that reads as one (a command line's or a config file's text).
+    name : str
+        The option as the message names it (``"`vmax`"``, ``"--reach"``).
+    role : str, optional
+        What the length is, for the message (``"the top of the colour scale"``).
+
+    Returns
+    -------
+    float
+        The length, mm.
+
+    Raises
+    ------
+    InputError
+        Not a number, or zero, negative, NaN or infinite.
+    """
+    what = f"a positive number of mm ({role})" if role else "a positive number of mm"
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} should be {what}, got {value!r}") from None
+    if not (math.isfinite(x) and x > 0):
+        raise InputError(f"{name} should be {what}, got {value!r}")
+    return x
+
+
 def _as_int(name: str, value: Any) -> int:
     """``value`` as an int (a float without fraction accepted; bools are not)."""
     if isinstance(value, numbers.Integral) and not _is_bool(value):

@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..mesh import MeshClosestPoint, barycentric
+from ..paramspec import positive_mm
 
 #: allowed atlas heights in texels (the width follows the UV layout, twice the height for ICT);
 #: time and memory grow with the texel count (benchmarks/bench_texture.py, results_texture.md)
@@ -46,12 +47,7 @@ def check_texture_options(height: int, reach_mm: float, *, names: tuple[str, str
     if isinstance(height, bool) or not isinstance(height, (int, np.integer)) or not (
             MIN_HEIGHT <= height <= MAX_HEIGHT):
         raise InputError(f"{names[0]} should be an integer from {MIN_HEIGHT} to {MAX_HEIGHT} texels, got {height!r}")
-    try:
-        d = float(reach_mm)
-    except (TypeError, ValueError):
-        raise InputError(f"{names[1]} should be a positive number of mm, got {reach_mm!r}") from None
-    if not (np.isfinite(d) and d > 0):
-        raise InputError(f"{names[1]} should be a positive, finite number of mm, got {reach_mm!r}")
+    positive_mm(reach_mm, names[1], role="the texels' reach")
 
 
 @dataclass(frozen=True, eq=False)

@@ -13,9 +13,8 @@ Examples
 
 from __future__ import annotations
 
-import math
-
 from ..errors import InputError
+from ..paramspec import positive_mm
 
 #: figure colours: ``dark`` for screens (the default), ``print`` light for papers and slides
 THEMES: dict[str, dict[str, str]] = {
@@ -49,13 +48,7 @@ def check_vmax(vmax: float | None, *, name: str = "`vmax`") -> float | None:
     """
     if vmax is None:
         return None
-    try:
-        x = float(vmax)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} should be a positive number of mm, got {vmax!r}") from None
-    if not (math.isfinite(x) and x > 0):
-        raise InputError(f"{name} should be a positive number of mm (the top of the colour scale), got {vmax!r}")
-    return x
+    return positive_mm(vmax, name, role="the top of the colour scale")
 
 
 __all__ = ["THEMES", "check_theme", "check_vmax"]
