@@ -207,7 +207,10 @@ class FinishParams:
     slide_stiffness: float = param(0.02, unit="mN/mm", gt=0, help="Tangential relaxation: stiffness of the membrane "
                                                                   "on the displacement from the rest shape.")
     slide_bending: float = param(1.0, ge=0, help="Tangential relaxation: weight of the bending term against the "
-                                                 "membrane (0: membrane alone).")
+                                                 "membrane (0: membrane alone), for fits without landmarks or from "
+                                                 "at least slide_bending_below of them (fewer use "
+                                                 "slide_bending_few; set slide_bending_below to 0 for this one "
+                                                 "always).")
     slide_bending_few: float = param(
         30.0, ge=0,
         help="Tangential relaxation of a fit from few landmarks (see slide_bending_below): the bending weight used in "
