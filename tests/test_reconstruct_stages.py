@@ -215,3 +215,21 @@ def test_affine_icp_in_a_reconstruction_reports_its_map(prototype):
     assert few.report["alignment"]["affine"]["kept"] is True
     none = reconstruct((scan, skin.faces), five, params=FAST.replace(affine_icp_below=0), adapt_layers=False)
     assert "affine" not in none.report["alignment"]
+
+
+def test_no_function_of_the_reconstruct_package_is_over_80_lines():
+    """Issue 31's bound on the stages' size: every function of ``anatoface.reconstruct``, docstring
+    included, fits in 80 lines, so each stage reads as one screen."""
+    import ast
+    import importlib
+    from pathlib import Path
+
+    pkg = Path(importlib.import_module("anatoface.reconstruct").__file__).parent
+    long = {}
+    for path in sorted(pkg.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > 80:
+                    long[f"{path.name}:{node.name}"] = n
+    assert not long, f"functions over 80 lines: {long}"

@@ -117,23 +117,13 @@ def complement_landmarks(given: LandmarkSet, detected: LandmarkSet, record: dict
     if why is not None:
         info["rejected"] = why
         return dataclasses.replace(given, sources=("given",) * len(given.names)), info
-    ext = with_ibug_landmarks(proto, detected.names)
-    try:  # where the prototype, aligned to the given points, puts the detected ones
-        P = umeyama(ext.landmark_positions(list(given.names)), given.points, scale=True)
-    except FitError:  # (nearly) collinear given points: nothing to check against
-        P = None
     conf = np.ones(len(detected.names)) if detected.confidence is None else np.asarray(detected.confidence)
     fw = np.broadcast_to(np.asarray(detected.full_level_weight, dtype=np.float64), (len(detected.names),))
     names, pts = list(given.names), [np.asarray(given.points, dtype=np.float64)]
     cw, fws = [np.ones(len(given.names)) if given.confidence is None else np.asarray(given.confidence)], \
         [np.broadcast_to(np.asarray(given.full_level_weight, dtype=np.float64), (len(given.names),))]
     moved = T.apply(np.asarray(detected.points, dtype=np.float64)) if len(detected.names) else np.zeros((0, 3))
-    keep = np.array([n not in gpos for n in detected.names], dtype=bool)
-    if P is not None and keep.any():
-        off = np.linalg.norm(moved - P.apply(ext.landmark_positions(list(detected.names))), axis=1)
-        far = keep & (off > drop_mm)
-        info["dropped"] = {n: round(float(o), 2) for n, o, f in zip(detected.names, off, far, strict=True) if f}
-        keep &= ~far
+    keep, info["dropped"] = _kept(given, detected, moved, proto, drop_mm)
     names += [n for n, k in zip(detected.names, keep, strict=True) if k]
     info["added"] = names[len(given.names):]
     pts.append(moved[keep])
@@ -148,6 +138,43 @@ def complement_landmarks(given: LandmarkSet, detected: LandmarkSet, record: dict
     return LandmarkSet(tuple(names), np.concatenate(pts), "given", np.concatenate(cw), contours=contours,
                        full_level_weight=float(w[0]) if np.all(w == w[0]) else w, sources=sources,
                        warps=None if warps.all() else warps), info
+
+
+def _kept(given: LandmarkSet, detected: LandmarkSet, moved: np.ndarray, proto: Prototype, drop_mm: float
+          ) -> tuple[np.ndarray, dict[str, float]]:
+    """Which detected points complement the given ones, and which were dropped.
+
+    A detected point is kept when the given set lacks its name and it lies within ``drop_mm`` of where
+    the prototype, similarity-aligned to the given points, puts it (every one of them when the given
+    points are too few or collinear to align to).
+
+    Parameters
+    ----------
+    given, detected : LandmarkSet
+    moved : (D, 3) float
+        The detected points as brought onto the given ones (:func:`_alignment`), mm.
+    proto : Prototype
+    drop_mm : float, mm
+
+    Returns
+    -------
+    keep : (D,) bool
+    dropped : dict
+        Name → offset from the prototype's prediction (mm, two decimals) of each point dropped.
+    """
+    gnames = set(given.names)
+    keep = np.array([n not in gnames for n in detected.names], dtype=bool)
+    ext = with_ibug_landmarks(proto, detected.names)
+    try:  # where the prototype, aligned to the given points, puts the detected ones
+        P = umeyama(ext.landmark_positions(list(given.names)), given.points, scale=True)
+    except FitError:  # (nearly) collinear given points: nothing to check against
+        return keep, {}
+    if not keep.any():
+        return keep, {}
+    off = np.linalg.norm(moved - P.apply(ext.landmark_positions(list(detected.names))), axis=1)
+    far = keep & (off > drop_mm)
+    dropped = {n: round(float(o), 2) for n, o, f in zip(detected.names, off, far, strict=True) if f}
+    return keep & ~far, dropped
 
 
 def _alignment(detected: LandmarkSet, shared: list[str], gpos: dict[str, np.ndarray], mode: AlignMode
