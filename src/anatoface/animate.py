@@ -147,6 +147,12 @@ _JAW_NECK_MM = 20.0
 #: aponeurosis' lateral horn, stronger than the medial one, binds to the lateral orbital tubercle (Standring 2016,
 #: ch. 30), so the lid's peak moves up and out (ADR 028's fifth pass; 0 before)
 _LEVATOR_LATERAL = 0.2
+#: the lip suck's (AU28) roll axis lies this far (mm; upper, lower lip) behind the lip's most prominent point
+#: (labiale superius / inferius, along the jaw's forward direction), where those landmarks exist: the incisal
+#: edges lie about a lip's thickness behind it. The values put the prototype's axis where
+#: ``AnimParams.lip_suck_pivot_forward_mm`` (8 mm in front of the mouth corners' midpoint) put it; on the virtual
+#: subjects, whose lower lips protrude 2-3 mm more, the axis moves forward with the lip (ADR 028's seventh pass)
+_LIP_SUCK_BEHIND_LABIALE_MM = (8.3266, 5.7660)
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -471,8 +477,9 @@ class AnimParams:
              "sublabiale landmarks (ADR 022).")
     lip_suck_pivot_forward_mm: float = param(
         8.0, unit="mm", ge=0, le=30,
-        help="How far forward of the mouth's centre the lip suck's roll axis lies: about at the incisal edges "
-             "behind the red lip (ADR 022).")
+        help="How far forward of the mouth's centre the lip suck's roll axis lies, about at the incisal edges "
+             "behind the red lip, where the skin lacks the labiale superius / inferius landmarks (with them the "
+             "axis lies a lip's thickness behind them; ADR 022, 028).")
     lip_suck_lift: float = param(
         0.2, unit="share", ge=0, le=1,
         help="The lip suck's lift of the rolled lip toward the fissure, relative to the roll (ADR 022).")
@@ -1068,10 +1075,11 @@ class Animator:
         * ``orbicularis_oris:press`` (AU24; pars marginalis): the lips pressed toward the fissure,
           the lower lip most (``lip_press_upper_share``);
         * ``orbicularis_oris:suck_upper`` and ``:suck_lower`` (AU28 lip suck; pars marginalis): the
-          lip rolled in over the teeth about a transverse axis behind it (``lip_suck_pivot_forward_mm``
-          forward, at ``lip_suck_pivot_height`` of the lip's height from ``landmarks``, both measured
-          from the lip's own red margin, not the fissure's centre, so lips parted at rest roll as
-          closed ones do), its red
+          lip rolled in over the teeth about a transverse axis behind it (at ``lip_suck_pivot_height`` of
+          the lip's height from ``landmarks``, measured from the lip's own red margin, not the fissure's
+          centre, so lips parted at rest roll as closed ones do; :data:`_LIP_SUCK_BEHIND_LABIALE_MM`
+          behind the lip's most prominent point, or ``lip_suck_pivot_forward_mm`` in front of the
+          fissure's centre without that landmark), its red
           margin back into the mouth, the skin beyond it toward the fissure and forward
           (``lip_suck_rings``); only the lip's own skin, nearer its margin than the other lip's
           (:data:`_LIP_SUCK_TAPER`), so the other lip stays where it is.
@@ -1218,6 +1226,12 @@ class Animator:
                 ib = np.flatnonzero(np.isfinite(hops) & (own > 0) & (sgn * rel_up > -0.5))
                 sh = hops[ib] / (p.lip_suck_rings + 1.0)
                 pivot = base + sgn * pu * up + pf * fwd
+                lab = "labiale_superius" if upper else "labiale_inferius"
+                if landmarks is not None and lab in landmarks:
+                    # the incisal edge lies a lip's thickness behind the lip's most prominent point, not a fixed
+                    # distance in front of the corners: a fuller, everted lip rolls about an axis further forward
+                    ahead = float((x0[int(landmarks[lab])] - lips.centre) @ fwd)
+                    pivot += (ahead - _LIP_SUCK_BEHIND_LABIALE_MM[0 if upper else 1] - pf) * fwd
                 tang = np.cross(side, x0[ib] - pivot)
                 if np.cross(side, -sgn * up) @ fwd > 0:     # the margin, on the fissure's side of the pivot, goes back
                     tang = -tang
