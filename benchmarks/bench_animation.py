@@ -194,9 +194,14 @@ def au_table(rows: list[dict]) -> list[str]:
     return lines
 
 
-def subject_models(n: int, seed: int) -> list[tuple[str, object, object]]:
+def subject_models(n: int, seed: int, *, true_skin: bool = False) -> list[tuple[str, object, object]]:
     """``n`` virtual subjects (ICT identities, scanned with 3 views, reconstructed with 23 landmarks + 1 mm noise):
-    (label, model bundle, the true neutral subject)."""
+    (label, model bundle, the true neutral subject).
+
+    ``true_skin``: no scan and no fit; the layers are adapted (the layer stage,
+    :func:`anatoface.reconstruct.layers.adapt_layers`) to the subject's true neutral skin, which is in the
+    prototype's topology and frame, so the reconstruction's own error is taken out of the comparison.
+    """
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_fit import SCAN  # the fit benchmark's VIVID-like scanner
 
@@ -208,6 +213,18 @@ def subject_models(n: int, seed: int) -> list[tuple[str, object, object]]:
     out = []
     for subj in range(n):
         s = ict_subject(np.random.default_rng([seed, subj]))
+        if true_skin:
+            from types import SimpleNamespace
+
+            from anatoface.align import Similarity
+            from anatoface.reconstruct.layers import adapt_layers
+            from anatoface.reconstruct.timer import StageTimer
+
+            lay = adapt_layers(proto, s.skin_vertices, Similarity(), StageTimer())
+            b = SimpleNamespace(skin_vertices=s.skin_vertices, skin_faces=proto.skin.faces, muscles=lay["muscles"],
+                                skull_vertices=lay["skull_vertices"], skull_faces=lay["skull_faces"])
+            out.append((f"subject {subj} (seed {seed}), true skin", b, s))
+            continue
         r = np.random.default_rng([seed, subj, 0])
         scan = scan_mesh(s.vertices, s.faces, views=3, rng=r, **SCAN)
         lm = {k: s.skin_vertices[proto.landmarks[k]] + r.normal(size=3) for k in LANDMARK_NAMES}
@@ -352,6 +369,8 @@ def main() -> None:
                     help="AnimParams.volume_stiffness (mN/mm²) instead of its default: the soft-tissue volume layer")
     ap.add_argument("--only", default="", help="measure only these rows on the prototype, by their AU "
                     "(comma-separated, e.g. AU6,AU28: both lip-suck rows), print them and stop; not with --write")
+    ap.add_argument("--true-skin", action="store_true", help="adapt the subjects' layers to their true neutral "
+                    "skins instead of reconstructing them (the reconstruction's error taken out); not with --write")
     args = ap.parse_args()
     only = None
     if args.only:
@@ -362,6 +381,8 @@ def main() -> None:
         if not rows:
             ap.error(f"--only {args.only!r} matches no row (rows: {', '.join(sorted({r[0].split()[0] for r in AU_ICT}))})")
         only = {r[0] for r in rows}
+    if args.true_skin and args.write:
+        ap.error("--true-skin is a diagnosis: it cannot --write the results file")
     command = ("ANATOFACE_DATA=../shared/data python benchmarks/bench_animation.py --write"
                + (f" --subjects {args.subjects}" if args.subjects != 2 else "")
                + (f" --volume-stiffness {args.volume_stiffness:g}" if args.volume_stiffness is not None else ""))
@@ -384,7 +405,7 @@ def main() -> None:
     crossings = preset_crossings(anim, fissures)
     print("preset crossings", crossings)
     subj_rows = []
-    for subj, (label, b, _) in enumerate(subject_models(args.subjects, args.seed)):
+    for subj, (label, b, _) in enumerate(subject_models(args.subjects, args.seed, true_skin=args.true_skin)):
         sa = Animator(b.skin_vertices, b.skin_faces, MuscleSet.from_dict(b.muscles), b.skull_vertices,
                       b.skull_faces, params=params)
         sfis = find_fissures(b.skin_vertices, b.skin_faces, proto.landmarks)

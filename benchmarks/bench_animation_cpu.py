@@ -8,11 +8,14 @@ On a shared machine wall times are upper bounds; CPU seconds are steadier. Run::
 ``--volume-stiffness 0,0.05`` times the solver without and with the soft-tissue volume layer
 (``AnimParams.volume_stiffness``), each line with the CPU and wall seconds of every preset's pose
 (best of 2) and of a 30-frame happiness sequence, and the layer's total volume change.
+``--set cheek_raiser_bulge=0 --set muscle_bulge=0`` measures with one ``AnimParams`` field changed per line
+(each ``--set`` a line of its own, after the defaults' line), e.g. to find which term moves the volume.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -32,13 +35,22 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--volume-stiffness", default=None,
                     help="comma-separated AnimParams.volume_stiffness values to time (mN/mm²; default: the default)")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="an AnimParams field changed (a line of its own, after the defaults'); repeatable")
     args = ap.parse_args()
     values = ([float(v) for v in args.volume_stiffness.split(",")] if args.volume_stiffness
               else [AnimParams().volume_stiffness])
+    runs = [(f"volume_stiffness {kv:g}", AnimParams(volume_stiffness=kv)) for kv in values]
+    for item in args.set:
+        key, _, val = item.partition("=")
+        if key not in {f.name for f in dataclasses.fields(AnimParams)} or not val:
+            ap.error(f"--set {item!r}: expected FIELD=VALUE with an AnimParams field")
+        old = getattr(AnimParams(), key)
+        new = (val.lower() in ("1", "true")) if isinstance(old, bool) else type(old)(float(val))
+        runs.append((f"{key} {new}", dataclasses.replace(AnimParams(), **{key: new})))
     p = load_prototype()
-    for kv in values:
-        a = Animator(p.skin.vertices, p.skin.faces, p.muscles, p.skull.vertices, p.skull.faces,
-                     params=AnimParams(volume_stiffness=kv))
+    for label, prm in runs:
+        a = Animator(p.skin.vertices, p.skin.faces, p.muscles, p.skull.vertices, p.skull.faces, params=prm)
         out, worst, dv = [], (0.0, 0.0), []
         for name in PRESETS[1:]:
             act = resolve_controls(preset(name), a.controls)
@@ -51,7 +63,7 @@ def main() -> None:
             out.append(f"{name} {best[0]:.2f}/{best[1]:.2f}")
         act = resolve_controls(preset("happiness"), a.controls)
         cpu, wall, _ = timed(lambda a=a, act=act: a.sequence(act, 30))
-        print(f"volume_stiffness {kv:g}: CPU/wall s per pose (best of 2): {', '.join(out)} | slowest pose "
+        print(f"{label}: CPU/wall s per pose (best of 2): {', '.join(out)} | slowest pose "
               f"{worst[0]:.2f}/{worst[1]:.2f} | 30-frame sequence {cpu:.2f}/{wall:.2f} | layer volume change "
               f"per preset {', '.join(f'{v:+.2f}' for v in dv)} %", flush=True)
 

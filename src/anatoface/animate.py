@@ -147,12 +147,13 @@ _JAW_NECK_MM = 20.0
 #: aponeurosis' lateral horn, stronger than the medial one, binds to the lateral orbital tubercle (Standring 2016,
 #: ch. 30), so the lid's peak moves up and out (ADR 028's fifth pass; 0 before)
 _LEVATOR_LATERAL = 0.2
-#: the lip suck's (AU28) roll axis lies this far (mm; upper, lower lip) behind the lip's most prominent point
-#: (labiale superius / inferius, along the jaw's forward direction), where those landmarks exist: the incisal
-#: edges lie about a lip's thickness behind it. The values put the prototype's axis where
-#: ``AnimParams.lip_suck_pivot_forward_mm`` (8 mm in front of the mouth corners' midpoint) put it; on the virtual
-#: subjects, whose lower lips protrude 2-3 mm more, the axis moves forward with the lip (ADR 028's seventh pass)
-_LIP_SUCK_BEHIND_LABIALE_MM = (8.3266, 5.7660)
+#: how far the prototype's labiale superius / inferius (the lips' most prominent points) lie in front of its mouth
+#: corners' midpoint along the jaw's forward direction (mm). The lip suck's (AU28) roll axis lies
+#: ``AnimParams.lip_suck_pivot_forward_mm`` in front of that midpoint on a lip as prominent as the prototype's;
+#: a lip whose labiale lies further ahead (a fuller, everted lip: the virtual subjects' lower lips, 2-3 mm)
+#: moves its axis forward by the difference, since the incisal edges it rolls over lie about a lip's thickness
+#: behind it, not a fixed distance in front of the corners (ADR 028's seventh pass)
+_LIP_SUCK_LABIALE_AHEAD_MM = (16.3266, 13.7660)
 PRESETS = ("neutral", "happiness", "sadness", "surprise", "anger", "disgust", "fear")
 
 
@@ -478,8 +479,8 @@ class AnimParams:
     lip_suck_pivot_forward_mm: float = param(
         8.0, unit="mm", ge=0, le=30,
         help="How far forward of the mouth's centre the lip suck's roll axis lies, about at the incisal edges "
-             "behind the red lip, where the skin lacks the labiale superius / inferius landmarks (with them the "
-             "axis lies a lip's thickness behind them; ADR 022, 028).")
+             "behind the red lip, on a lip as prominent as the prototype's (a lip whose labiale lies further "
+             "ahead moves it forward by the difference; ADR 022, 028).")
     lip_suck_lift: float = param(
         0.2, unit="share", ge=0, le=1,
         help="The lip suck's lift of the rolled lip toward the fissure, relative to the roll (ADR 022).")
@@ -1077,9 +1078,9 @@ class Animator:
         * ``orbicularis_oris:suck_upper`` and ``:suck_lower`` (AU28 lip suck; pars marginalis): the
           lip rolled in over the teeth about a transverse axis behind it (at ``lip_suck_pivot_height`` of
           the lip's height from ``landmarks``, measured from the lip's own red margin, not the fissure's
-          centre, so lips parted at rest roll as closed ones do; :data:`_LIP_SUCK_BEHIND_LABIALE_MM`
-          behind the lip's most prominent point, or ``lip_suck_pivot_forward_mm`` in front of the
-          fissure's centre without that landmark), its red
+          centre, so lips parted at rest roll as closed ones do; ``lip_suck_pivot_forward_mm`` in front
+          of the fissure's centre, moved forward as far as the lip's most prominent point lies further
+          ahead than the prototype's, :data:`_LIP_SUCK_LABIALE_AHEAD_MM`), its red
           margin back into the mouth, the skin beyond it toward the fissure and forward
           (``lip_suck_rings``); only the lip's own skin, nearer its margin than the other lip's
           (:data:`_LIP_SUCK_TAPER`), so the other lip stays where it is.
@@ -1231,7 +1232,7 @@ class Animator:
                     # the incisal edge lies a lip's thickness behind the lip's most prominent point, not a fixed
                     # distance in front of the corners: a fuller, everted lip rolls about an axis further forward
                     ahead = float((x0[int(landmarks[lab])] - lips.centre) @ fwd)
-                    pivot += (ahead - _LIP_SUCK_BEHIND_LABIALE_MM[0 if upper else 1] - pf) * fwd
+                    pivot += (ahead - _LIP_SUCK_LABIALE_AHEAD_MM[0 if upper else 1]) * fwd
                 tang = np.cross(side, x0[ib] - pivot)
                 if np.cross(side, -sgn * up) @ fwd > 0:     # the margin, on the fissure's side of the pivot, goes back
                     tang = -tang

@@ -199,6 +199,39 @@ def test_lip_suck_rolls_each_lip_about_its_own_middle(proto_anim):
         assert -m[2] > 4.0 * abs(m[1]), au
 
 
+def _suck_axis(anim, upper: bool) -> np.ndarray:
+    """The lip suck's roll axis point (3,) recovered from its field: each pull is the roll's unit tangent
+    ``t`` (normal to the axis and to the vertex's arm from it) plus the lift, so ``t · axis = t · x``."""
+    lips = anim.fissures["lips"]
+    up = lips.up[lips.upper][0]
+    fld = anim.fields[anim.controls.index("orbicularis_oris:" + ("suck_upper" if upper else "suck_lower"))]
+    x = anim.rest[fld.index]
+    d = fld.pull - x
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    lift, sgn = anim.params.lip_suck_lift, (1.0 if upper else -1.0)
+    b = sgn * lift * (d @ up)               # d = (t - sgn lift up) / |t - sgn lift up|, |t| = 1
+    k = -b + np.sqrt(b * b - lift * lift + 1.0)
+    t = k[:, None] * d + sgn * lift * up
+    return np.linalg.lstsq(t, np.einsum("ij,ij->i", t, x), rcond=None)[0]
+
+
+def test_lip_suck_axis_follows_the_lips_prominence(proto_anim, prototype):
+    """AU28: the lower lip rolls about an axis a lip's thickness behind labiale inferius, so on a head whose
+    lower lip protrudes 3 mm further the axis lies about as much further forward (with an axis set from the
+    mouth corners it moved 0.5 mm, and subject 1's everted lower lip went up instead of back: ADR 028's
+    seventh pass)."""
+    p = prototype
+    lm = p.landmarks
+    fwd = proto_anim._jaw["fwd"]
+    x = p.skin.vertices.copy()
+    r = np.linalg.norm(x - x[lm["labiale_inferius"]], axis=1)
+    x += 3.0 * np.clip((14.0 - r) / 4.0, 0.0, 1.0)[:, None] * fwd        # the lower lip's 10 mm, faded over 4
+    moved = Animator(x, p.skin.faces, p.muscles, p.skull.vertices, p.skull.faces)
+    # 3.5 mm: the moved margin also tilts the fissure's up direction a little, and the axis with it (0.5 mm)
+    shift = float((_suck_axis(moved, upper=False) - _suck_axis(proto_anim, upper=False)) @ fwd)
+    assert 2.5 < shift < 4.0, shift
+
+
 def test_frontalis_draws_the_galea_down_as_it_raises_the_brows(proto_anim, prototype):
     """The frontalis arises from the galea aponeurotica, which slides on the skull: its upper end is drawn down
     while the brows go up, so the skin under the hairline rises far less than the brows (with the pull toward
