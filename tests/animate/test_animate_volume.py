@@ -182,8 +182,9 @@ def test_prototype_posed_keeps_its_tissue_volume(proto_volume, name):
     a = proto_volume
     act = resolve_controls(preset(name), a.controls)
     x = a.pose(act)
-    # the layer's total volume changes by at most 0.70 % at the default stiffness (fear; measured
-    # over the presets), by up to 2.15 % (fear) with the term off
+    # the layer's total volume changes by at most 0.99 % at the default stiffness (happiness, at 304e47d; 0.70 %
+    # when this test was written), by up to 2.15 % (fear) with the term off: the margin is the outward pushes
+    # of cheek_raiser_bulge and muscle_bulge (results_volume.md, "Why the happiness preset's volume grew")
     total = a.layer_volumes(x, act).sum() / a._vol0.sum() - 1
     assert abs(total) < 0.01
 
