@@ -661,16 +661,26 @@ def check_workers_data(scheduler: str, data_dir: str | None = None, *, timeout_s
     return len(said)
 
 
+#: Dask settings of the local cluster (:func:`run_batch` without a scheduler), which serves no dashboard:
+#: no statistical profiler (each worker would sample its running scan's stack every 10 ms for the
+#: dashboard's profile page) and the event loops' health ticks every second instead of every 20 ms
+#: (a loop blocked beyond ``distributed.admin.tick.limit``, 3 s, is still warned about)
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s"}
+
+
 def _run_dask(todo: list[tuple[int, BatchJob]], config: dict | None, scheduler: str | None, workers: int,
               done: Callable[[int, BatchResult], None], note: Callable[[str], None],
               run_id: str | None = None) -> None:
+    import dask
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
     if scheduler is None:
         # the cluster's worker processes exit when this process dies, even by SIGKILL: Dask spawns each
-        # with a pipe only this process holds and exits it at EOF (tests/reliability/test_batch_faults.py)
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        # with a pipe only this process holds and exits it at EOF (tests/reliability/test_batch_faults.py).
+        # The settings reach the workers: each nanny hands its config to the worker process it starts
+        with dask.config.set(LOCAL_CLUSTER_CONFIG):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)
     else:
         client = Client(scheduler)
