@@ -25,6 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import FitError, InputError
+from .mesh.threads import query_workers
 from .mesh.warp import fit_warp
 from .pairs import CorrespondenceParams, NearestTracker
 from .sides import sided_partner
@@ -423,7 +424,7 @@ def _batched_icp(src: np.ndarray, tgt: np.ndarray, tgt_n: np.ndarray, tree: cKDT
     k = 7 if fit_scale else 6
     for _ in range(iterations):
         x = scale[:, None, None] * np.einsum("bij,nj->bni", rot, src) + trans[:, None, :]
-        d, j = tree.query(x.reshape(-1, 3), workers=-1, distance_upper_bound=max_distance, eps=eps)
+        d, j = tree.query(x.reshape(-1, 3), workers=query_workers(x.size // 3), distance_upper_bound=max_distance, eps=eps)
         d, j = d.reshape(b, n), j.reshape(b, n)
         ok = np.isfinite(d)
         jj = np.where(ok, j, 0)
@@ -457,7 +458,7 @@ def _pose_scores(rot: np.ndarray, trans: np.ndarray, src: np.ndarray, src_n: np.
     """Per pose: share of source points within ``inlier_mm`` of the target with normals within 60°."""
     b, n = len(rot), len(src)
     x = np.reshape(scale, (-1, 1, 1)) * np.einsum("bij,nj->bni", rot, src) + trans[:, None, :]
-    d, j = tree.query(x.reshape(-1, 3), workers=-1, distance_upper_bound=inlier_mm)
+    d, j = tree.query(x.reshape(-1, 3), workers=query_workers(x.size // 3), distance_upper_bound=inlier_mm)
     ok = np.isfinite(d).reshape(b, n)
     if tgt_n is not None:
         nr = np.einsum("bij,nj->bni", rot, src_n)
@@ -606,7 +607,7 @@ class LandmarkWarp:
         p = np.asarray(points, dtype=np.float64)
         u = self.warp.displacement(p)
         if np.isfinite(self.falloff_mm):
-            d, _ = cKDTree(self.landmarks).query(p, workers=-1)
+            d, _ = cKDTree(self.landmarks).query(p, workers=query_workers(len(p)))
             u = u * np.exp(-(d / self.falloff_mm) ** 2)[:, None]
         return u
 

@@ -43,6 +43,7 @@ from .io._warn import ScanWarning, UnitsWarning
 from .io.landmarks import names_its_points
 from .io.scans import SCAN_SUFFIXES, scan_stem, scan_suffix
 from .io.structured import load_json
+from .mesh.threads import single_threaded_queries
 from .outputs import check_output_units, read_template, reconstruct_file
 from .prototype import load_prototype
 from .reconstruct import validate_template
@@ -339,7 +340,9 @@ def run_job(job: BatchJob, config: dict | None = None, *, run_id: str | None = N
         return BatchResult(job.scan, True, None, None, time.perf_counter() - t0, done_before, landmarks=lm,
                            fingerprint=fp, reused=True)
     _use_data_dir(job.data_dir)
-    with _collect_warnings() as said:
+    # one scan per worker process and core: a k-d tree query's own threads would only compete with the
+    # other workers' scans for the cores (the same answers, less CPU)
+    with _collect_warnings() as said, single_threaded_queries():
         try:
             with warnings.catch_warnings():
                 # the I/O layer logs these warnings too; on a Dask worker the Python warning would

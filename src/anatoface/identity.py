@@ -42,6 +42,7 @@ from . import assets
 from .align import Similarity
 from .errors import InputError
 from .mesh import vertex_normals
+from .mesh.threads import query_workers
 from .pairs import CorrespondenceParams
 from .prototype.skin import CM_TO_MM, N_IDENTITY_MODES, N_SKIN
 from .skin.correspond import ScanIndex
@@ -241,7 +242,7 @@ def fade_from_data(displacement: np.ndarray, rest: np.ndarray, matched_index: np
     if len(matched_index) == 0:
         return np.zeros_like(displacement, dtype=np.float64)
 
-    d, _ = cKDTree(rest[matched_index]).query(rest, workers=-1)
+    d, _ = cKDTree(rest[matched_index]).query(rest, workers=query_workers(len(rest)))
     return displacement * np.exp(-((d / falloff_mm) ** 2))[:, None]
 
 

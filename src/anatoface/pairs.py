@@ -32,23 +32,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .mesh.closest import MeshClosestPoint
+from .mesh.threads import THREADED_QUERY_MIN, query_workers
 from .paramspec import param, validate
-
-#: k-d tree queries of fewer points than this run on the calling thread: scipy's ``workers=-1`` starts and
-#: joins a Python thread per core on every query, which costs more than it saves on the fit's queries of a
-#: few thousand points (0.3-0.7 ms CPU more per query of 10-4,000 points on the 2-core machine, and no gain
-#: in wall time at 11,000). The answer is the same either way: each point's search is independent.
-THREADED_QUERY_MIN = 16_384
-
-
-def query_workers(n: int) -> int:
-    """``workers`` for a :meth:`scipy.spatial.cKDTree.query` of ``n`` points: 1 below
-    :data:`THREADED_QUERY_MIN`, else -1 (all cores).
-
-    >>> query_workers(100), query_workers(100_000)
-    (1, -1)
-    """
-    return 1 if n < THREADED_QUERY_MIN else -1
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,7 @@ from ..errors import InputError
 from ..mesh import vertex_normals, weld_seams
 from ..mesh.cloud import estimate_normals
 from ..mesh.cloud import pca_normals as _pca_normals
+from ..mesh.threads import query_workers
 from ._arrays import as_colors, as_faces
 from ._common import (  # noqa: F401
     _GZ_FORMATS,
@@ -231,7 +232,7 @@ class Scan:
             # isolated or fully degenerate vertices: PCA over their neighbourhood, turned to agree with
             # the face normals of the vertices around them (away from the centroid where none has one)
             q = v[bad]
-            _, idx = cKDTree(v).query(q, k=min(16, len(v)), workers=-1)
+            _, idx = cKDTree(v).query(q, k=min(16, len(v)), workers=query_workers(len(q)))
             pca = _pca_normals(v, idx)
             ref = nr[idx].sum(axis=1)  # the neighbours' face normals
             lone = np.linalg.norm(ref, axis=1) < 1e-9

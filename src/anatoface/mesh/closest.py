@@ -6,6 +6,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from .threads import query_workers
+
 
 def point_triangle_closest(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
                            ) -> tuple[np.ndarray, np.ndarray]:
@@ -209,7 +211,7 @@ class MeshClosestPoint:
         p = _finite_points(points)
         if per_point or len(p) < _CLUSTER_MIN_POINTS or len(self.centroids) == 0:
             return self._query_points(p, k=k, max_distance=max_distance)
-        d0, _ = self.tree.query(p, k=1, distance_upper_bound=2.0 * self.radius, workers=-1)
+        d0, _ = self.tree.query(p, k=1, distance_upper_bound=2.0 * self.radius, workers=query_workers(len(p)))
         near = np.flatnonzero(np.isfinite(d0))
         if len(near) < _CLUSTER_MIN_POINTS:
             return self._query_points(p, k=k, max_distance=max_distance)
@@ -270,12 +272,12 @@ class MeshClosestPoint:
             idx = todo[c0:c0 + step]
             # samples beyond max_distance + radius stand for triangles beyond max_distance: a bounded
             # search skips them (points far off the mesh would otherwise visit much of the tree)
-            dk, ik = self.tree.query(p[idx], k=kk, distance_upper_bound=reach, workers=-1)
+            dk, ik = self.tree.query(p[idx], k=kk, distance_upper_bound=reach, workers=query_workers(len(idx)))
             dk = dk.reshape(len(idx), kk)
             ik = ik.reshape(len(idx), kk)
             none = ~np.isfinite(dk[:, 0])
             if none.any():  # nothing in reach: any close triangle will do, from an approximate search
-                d1, i1 = self.tree.query(p[idx[none]], k=1, eps=1.0, workers=-1)
+                d1, i1 = self.tree.query(p[idx[none]], k=1, eps=1.0, workers=query_workers(int(none.sum())))
                 dk[none, 0], ik[none, 0] = d1, i1
             found = np.isfinite(dk)
             ik = np.where(found, ik, 0)
@@ -337,7 +339,7 @@ class MeshClosestPoint:
         for c0 in range(0, len(todo), step):
             idx = todo[c0:c0 + step]
             radius = np.minimum(best_d[idx], max_distance) + self.radius
-            dw, iw = self.tree.query(p[idx], k=wide, distance_upper_bound=float(radius.max()), workers=-1)
+            dw, iw = self.tree.query(p[idx], k=wide, distance_upper_bound=float(radius.max()), workers=query_workers(len(idx)))
             dw, iw = dw.reshape(len(idx), wide), iw.reshape(len(idx), wide)
             ok = dw <= radius[:, None]
             if wide < len(self.centroids):
@@ -349,7 +351,7 @@ class MeshClosestPoint:
             idx = todo[c0:c0 + 1024]
             c0 += len(idx)
             radius = np.minimum(best_d[idx], max_distance) + self.radius
-            lists = self.tree.query_ball_point(p[idx], radius, workers=-1)
+            lists = self.tree.query_ball_point(p[idx], radius, workers=query_workers(len(idx)))
             lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(idx))
             if lens.sum() == 0:
                 continue
@@ -419,10 +421,10 @@ class MeshClosestPoint:
         centre /= counts[:, None]
         rho = np.zeros(len(labels))
         np.maximum.at(rho, group, np.linalg.norm(p - centre[group], axis=1))
-        d0, _ = self.tree.query(centre, k=1, workers=-1)
+        d0, _ = self.tree.query(centre, k=1, workers=query_workers(len(centre)))
         # what a point of the cluster can be from the mesh (at most), capped where exactness ends
         reach = np.minimum(d0 + rho, max_distance) + rho
-        balls = self.tree.query_ball_point(centre, reach + self.radius, workers=-1)
+        balls = self.tree.query_ball_point(centre, reach + self.radius, workers=query_workers(len(centre)))
         sizes = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(balls))
         g_of = np.repeat(np.arange(len(labels)), sizes)
         cand = np.concatenate([np.asarray(b, dtype=np.int64) for b in balls]) if len(balls) else np.zeros(0, np.int64)
@@ -576,7 +578,7 @@ def local_closest_points(vertices: np.ndarray, faces: np.ndarray, points: np.nda
     dist, face, bary = np.empty(len(p)), np.empty(len(p), dtype=np.int64), np.empty((len(p), 3))
     for s in range(0, len(p), chunk):
         q = p[s:s + chunk]
-        _, vi = tree.query(q, k=k, workers=-1)
+        _, vi = tree.query(q, k=k, workers=query_workers(len(q)))
         vi = vi.reshape(len(q), k)
         rows = inc[vi.ravel()]  # (m*k, F) incidence rows
         r_idx = np.repeat(np.arange(len(q)), k)[np.repeat(np.arange(vi.size), np.diff(rows.indptr))]
@@ -664,12 +666,12 @@ def _sample_search(v: np.ndarray, f: np.ndarray, p: np.ndarray, tree: cKDTree, c
                    rad: np.ndarray, r: float, kk: int, max_distance: float, ball_chunk: int = 2048) -> np.ndarray:
     """:func:`surface_distances` of one batch of points."""
     n = len(p)
-    dk, ik = tree.query(p, k=kk, distance_upper_bound=max_distance + r, workers=-1)
+    dk, ik = tree.query(p, k=kk, distance_upper_bound=max_distance + r, workers=query_workers(len(p)))
     dk, ik = dk.reshape(n, kk), ik.reshape(n, kk)
     found = np.isfinite(dk)
     none = ~found[:, 0]
     if none.any():  # nothing in reach: any near triangle will do (farther than max_distance)
-        _, ik[none, 0] = tree.query(p[none], k=1, eps=1.0, workers=-1)
+        _, ik[none, 0] = tree.query(p[none], k=1, eps=1.0, workers=query_workers(int(none.sum())))
         dk[none, 0], found[none, 0] = -np.inf, True
     ik = np.where(found, ik, 0)
     ff = owner[ik]
@@ -687,7 +689,7 @@ def _sample_search(v: np.ndarray, f: np.ndarray, p: np.ndarray, tree: cKDTree, c
     nf = len(f)
     for c0 in range(0, len(unsure), ball_chunk):
         idx = unsure[c0:c0 + ball_chunk]
-        lists = tree.query_ball_point(p[idx], cap[idx] + r, workers=-1)
+        lists = tree.query_ball_point(p[idx], cap[idx] + r, workers=query_workers(len(idx)))
         lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(idx))
         if not lens.any():
             continue

@@ -8,6 +8,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
+from .threads import query_workers
 
 
 def estimate_normals(points, *, k: int = 16,
@@ -48,7 +49,7 @@ def estimate_normals(points, *, k: int = 16,
     normals = np.empty_like(p)
     step = 200_000  # query points per batch (memory)
     for s in range(0, len(p), step):
-        _, idx = tree.query(p[s:s + step], k=int(min(k, len(p))), workers=-1)
+        _, idx = tree.query(p[s:s + step], k=int(min(k, len(p))), workers=query_workers(len(p[s:s + step])))
         normals[s:s + step] = pca_normals(p, idx)
     if isinstance(orient, str):
         if orient == "centroid":

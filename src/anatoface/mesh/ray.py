@@ -51,6 +51,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from .closest import point_triangle_closest, triangle_samples
+from .threads import query_workers
 
 #: (ray, candidate triangle) pairs tested per chunk
 _CHUNK_PAIRS = 2_000_000
@@ -314,13 +315,13 @@ class MeshRayCaster:
         The nearest sample prefilters (a triangle within ``reach`` has a sample within
         ``radius + reach``); the triangles of the samples in reach are then measured.
         """
-        dist, _ = self.tree.query(points, distance_upper_bound=self.radius + reach, workers=-1)
+        dist, _ = self.tree.query(points, distance_upper_bound=self.radius + reach, workers=query_workers(len(points)))
         out = np.zeros(len(points), dtype=bool)
         cand = np.flatnonzero(np.isfinite(dist))
         if len(cand) == 0:
             return out
         p = points[cand]
-        balls = self.tree.query_ball_point(p, self.radius + reach, workers=-1)
+        balls = self.tree.query_ball_point(p, self.radius + reach, workers=query_workers(len(p)))
         lens = np.fromiter(map(len, balls), dtype=np.int64, count=len(balls))
         pt = np.repeat(np.arange(len(p)), lens)
         smp = np.fromiter(itertools.chain.from_iterable(balls), dtype=np.int64, count=int(lens.sum()))
@@ -345,7 +346,7 @@ class MeshRayCaster:
         for lo in range(0, n, rays_per_chunk):
             idx = np.arange(lo, min(n, lo + rays_per_chunk))
             pts = (o[idx, None, :] + s[None, :, None] * d[idx, None, :]).reshape(-1, 3)
-            near = self.tree.query_ball_point(pts, self.radius + 0.5 * step, workers=-1)
+            near = self.tree.query_ball_point(pts, self.radius + 0.5 * step, workers=query_workers(len(pts)))
             # the lists flattened in C (map, chain), not element by element in Python
             lens = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
             total = int(lens.sum())

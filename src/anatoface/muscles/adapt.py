@@ -64,6 +64,7 @@ from scipy.spatial import cKDTree
 from ..errors import FitError, InputError
 from ..mesh import adjacency, boundary_vertices, vertex_normals
 from ..mesh.ray import MeshRayCaster
+from ..mesh.threads import query_workers
 from ..mesh.warp import fit_warp
 from .clearance import (
     ClearanceParams,
@@ -633,7 +634,7 @@ def tissue_depth_stats(skin_vertices: np.ndarray, faces: np.ndarray, skull_verti
         raise InputError(f"`max_depth_mm` should be > 0, got {max_depth_mm!r}")
     idx = np.where(sel)[0]
     if skull_faces is None:
-        d, _ = cKDTree(kv).query(sv[idx], workers=-1)
+        d, _ = cKDTree(kv).query(sv[idx], workers=query_workers(len(idx)))
         signed = d[d <= max_depth_mm]
     else:
         kf = _faces(skull_faces, len(kv), "skull_faces")

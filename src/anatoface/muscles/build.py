@@ -48,6 +48,7 @@ from scipy.spatial import cKDTree
 from ..errors import InputError
 from ..mesh import MeshClosestPoint, vertex_normals
 from ..mesh.ray import MeshRayCaster
+from ..mesh.threads import query_workers
 from .types import (
     Fibre,
     LinearMuscle,
@@ -196,9 +197,9 @@ class _Surface:
     def smooth_normal(self, points: np.ndarray, radius: float) -> np.ndarray:
         """Area-weighted mean face normal over the faces with centroids within ``radius`` (unit, (N, 3))."""
         area_n, cen, tree = self._face_data
-        near = tree.query_ball_point(points, radius, workers=-1)
+        near = tree.query_ball_point(points, radius, workers=query_workers(len(points)))
         lens = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
-        _, nearest = tree.query(points, workers=-1)
+        _, nearest = tree.query(points, workers=query_workers(len(points)))
         out = area_n[nearest].copy()
         if lens.sum():
             rows = np.repeat(np.arange(len(points)), lens)

@@ -64,6 +64,7 @@ from ..errors import InputError
 from ..mesh import adjacency, boundary_vertices, check_mesh, face_normals, vertex_normals
 from ..mesh.closest import MeshClosestPoint
 from ..mesh.ray import MeshRayCaster
+from ..mesh.threads import query_workers
 
 log = logging.getLogger(__name__)
 
@@ -241,7 +242,7 @@ class _Skin:
         """(N,) bool: points within :data:`OPENING_MM` of a boundary vertex."""
         if self.boundary is None:
             return np.zeros(len(points), dtype=bool)
-        return self.boundary.query(points, workers=-1)[0] < OPENING_MM
+        return self.boundary.query(points, workers=query_workers(len(points)))[0] < OPENING_MM
 
 
 def outward_face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -276,7 +277,7 @@ def _vertex_clearance(skull_vertices: np.ndarray, skin: _Skin, max_ray_mm: float
         Nearest skin vertex and its outward normal (the ray's direction).
     """
     p = skull_vertices
-    d, nn = skin.tree.query(p, workers=-1)
+    d, nn = skin.tree.query(p, workers=query_workers(len(p)))
     q, n = skin.v[nn], skin.vn[nn]
     near = (d <= max_ray_mm) & ~skin.boneless[nn]
     clearance = np.full(len(p), np.nan)
@@ -579,7 +580,7 @@ def _near_skin(points: np.ndarray, skin: _Skin, clearance: float
         The closest point lies within :data:`OPENING_MM` of a skin boundary (eye, mouth, neck),
         where the normal side test is not reliable.
     """
-    d_nn, i_nn = skin.tree.query(points, workers=-1)
+    d_nn, i_nn = skin.tree.query(points, workers=query_workers(len(points)))
     outer = np.einsum("ij,ij->i", points - skin.v[i_nn], skin.vn[i_nn]) > 0
     cand = np.where(outer | (d_nn <= clearance + 2.0 * skin.vrad[i_nn]))[0]
     empty = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool))

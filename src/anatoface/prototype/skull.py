@@ -70,6 +70,7 @@ from ..mesh import (
     vertex_normals,
 )
 from ..mesh.ray import MeshRayCaster
+from ..mesh.threads import query_workers
 from ..mesh.warp import Warp, fit_warp
 from .landmarks import landmark_indices
 from .skin import load_skin
@@ -338,7 +339,7 @@ class _SkinSide:
         """(closest point, distance, face, bary) on the capped skin; faces index :attr:`f`."""
 
         p = np.asarray(points, dtype=np.float64)
-        d0, n0 = self.tree.query(p, workers=-1)
+        d0, n0 = self.tree.query(p, workers=query_workers(len(p)))
         q = self.v[n0].copy()
         dist = d0.copy()
         face = self.vertex_faces[n0, 0].copy()
@@ -346,15 +347,15 @@ class _SkinSide:
         near = d0 < _EXACT_MM
         if near.any():
             q[near], dist[near], face[near], bary[near] = self._among(p[near], self._candidates(p[near]))
-        near_cap = self.bnd_tree.query(p, workers=-1)[0] < 2 * _EXACT_MM
+        near_cap = self.bnd_tree.query(p, workers=query_workers(len(p)))[0] < 2 * _EXACT_MM
         if near_cap.any() and len(self.cap_f):
             # cap triangles next to the nearest rim vertices, and those with the nearest centroids
             pc = p[near_cap]
             kb = min(8, self.bnd_tree.n)
-            _, nb = self.bnd_tree.query(pc, k=kb, workers=-1)
+            _, nb = self.bnd_tree.query(pc, k=kb, workers=query_workers(len(pc)))
             by_rim = self.rim_faces[nb.reshape(len(pc), -1)].reshape(len(pc), -1)
             kc = min(8, self.cap_tree.n)
-            _, nc = self.cap_tree.query(pc, k=kc, workers=-1)
+            _, nc = self.cap_tree.query(pc, k=kc, workers=query_workers(len(pc)))
             cand = self.n_skin_faces + np.hstack([by_rim, nc.reshape(len(pc), -1)])
             qc, dc, fc, bc = self._among(pc, cand)
             better = dc < dist[near_cap]
@@ -363,7 +364,7 @@ class _SkinSide:
         return q, dist, face, bary
 
     def _candidates(self, p: np.ndarray) -> np.ndarray:
-        _, nn = self.tree.query(p, k=self.k, workers=-1)
+        _, nn = self.tree.query(p, k=self.k, workers=query_workers(len(p)))
         cand = self.vertex_faces[nn].reshape(len(p), -1)
         return np.where(cand >= 0, cand, cand.max(axis=1, keepdims=True))
 
@@ -391,7 +392,7 @@ class _SkinSide:
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         side = np.einsum("nj,nj->n", points - q, n)
         sd = np.where(side >= 0, dist, -dist)
-        near_bnd = (face >= self.n_skin_faces) | (self.bnd_tree.query(q, workers=-1)[0] < _BOUNDARY_MM)
+        near_bnd = (face >= self.n_skin_faces) | (self.bnd_tree.query(q, workers=query_workers(len(q)))[0] < _BOUNDARY_MM)
         return sd, n, near_bnd
 
 

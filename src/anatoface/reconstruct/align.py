@@ -20,6 +20,7 @@ from ..align import (
 )
 from ..errors import FitError, InputError
 from ..mesh import vertex_normals
+from ..mesh.threads import query_workers
 from ..params import AlignParams, CorrespondenceParams
 from ..sides import sided_partner
 from ..skin.correspond import ScanIndex
@@ -144,7 +145,7 @@ def _landmark_pose(proto, scan: ScanIndex, lms: LandmarkSet, params: AlignParams
         return Similarity(), info
     names, pts = lms.names, lms.points
     T, info["landmark_rms_mm"] = _landmark_similarity(proto, names, pts)
-    d, _ = scan.tree.query(pts, workers=-1)
+    d, _ = scan.tree.query(pts, workers=query_workers(len(pts)))
     if not 0.4 < T.scale < 2.5:
         if np.median(d) > params.max_landmark_distance_mm:
             # --units scales both files, so it cannot fix landmarks in other units than the scan
@@ -282,7 +283,7 @@ def _normals_point_inward(skin, T: Similarity, scan: ScanIndex, *, n: int = 2000
     idx = idx[:: max(1, len(idx) // n)]
     x = T.apply(skin.vertices[idx])
     nm = vertex_normals(skin.vertices, skin.faces)[idx] @ T.rotation.T
-    d, j = scan.tree.query(x, workers=-1, distance_upper_bound=within_mm)
+    d, j = scan.tree.query(x, workers=query_workers(len(x)), distance_upper_bound=within_mm)
     ok = np.isfinite(d)
     if ok.sum() < 50:
         return False

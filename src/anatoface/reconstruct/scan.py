@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..mesh import check_mesh
+from ..mesh.threads import query_workers
 from ..params import AlignParams, CorrespondenceParams
 from ..skin.correspond import ScanIndex
 
@@ -323,7 +324,7 @@ def snap_landmarks(scan: ScanIndex, points: np.ndarray, limit_mm: float) -> tupl
     moved = np.zeros(len(pts))
     if len(pts) == 0 or not limit_mm > 0:
         return pts.copy(), moved
-    d, i = scan.tree.query(pts, workers=-1)
+    d, i = scan.tree.query(pts, workers=query_workers(len(pts)))
     near = d <= limit_mm
     if not near.any():
         return pts.copy(), moved

@@ -28,6 +28,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..mesh import check_mesh, vertex_normals, weld_seams
+from ..mesh.threads import query_workers
 from ..pairs import CorrespondenceParams, NearestTracker, nearest_within
 
 log = logging.getLogger(__name__)
@@ -164,7 +165,7 @@ class ScanIndex:
         tree = tree if tree is not None else _tree(v)
         rng = rng if rng is not None else np.random.default_rng(0)
         probe = v[rng.choice(len(v), size=min(len(v), 2000), replace=False)]
-        dd, _ = tree.query(probe, k=2, workers=-1)
+        dd, _ = tree.query(probe, k=2, workers=query_workers(len(probe)))
         spacing = float(np.median(dd[:, 1]))
         return cls(v, nrm, bnd, tree, max(spacing, 1e-9), oriented=oriented)
 
@@ -219,7 +220,7 @@ class ScanIndex:
         index = np.asarray(index)
         out = np.empty((len(index), 3))
         for s in range(0, len(index), 200_000):  # bounded memory for whole clouds
-            _, nb = self.tree.query(self.points[index[s:s + 200_000]], k=k, workers=-1)
+            _, nb = self.tree.query(self.points[index[s:s + 200_000]], k=k, workers=query_workers(len(index[s:s + 200_000])))
             q = self.points[nb]
             q = q - q.mean(axis=1, keepdims=True)
             cov = np.einsum("mki,mkj->mij", q, q)
