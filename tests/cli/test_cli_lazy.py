@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 
 import pytest
-from typer.testing import CliRunner
 
-from anatoface.cli import COMMANDS, _listing_app, _register, app
+from anatoface.cli import COMMANDS, _register, app
 
 _register()
-runner = CliRunner()
 
 
 def _callbacks(t) -> dict[str, str]:
@@ -25,10 +24,19 @@ def _callbacks(t) -> dict[str, str]:
 
 
 def test_listing_is_the_full_apps_help():
-    full = runner.invoke(app, ["--help"], terminal_width=100)
-    lazy = runner.invoke(_listing_app(), ["--help"], terminal_width=100)
-    assert full.exit_code == lazy.exit_code == 0
-    assert lazy.output == full.output
+    """In a fresh process: the full app lists its commands in the order their modules were imported, and a
+    test module that imports some command modules itself (``test_cli_reconstruct``) changes that order in
+    this one."""
+    code = ("import json\nfrom typer.testing import CliRunner\nfrom anatoface.cli import _listing_app, _register, app\n"
+            "_register()\nrunner = CliRunner()\n"
+            "full = runner.invoke(app, ['--help'], terminal_width=100)\n"
+            "lazy = runner.invoke(_listing_app(), ['--help'], terminal_width=100)\n"
+            "print(json.dumps([full.exit_code, lazy.exit_code, full.output, lazy.output]))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    full_code, lazy_code, full, lazy = json.loads(r.stdout.strip().splitlines()[-1])
+    assert full_code == lazy_code == 0
+    assert lazy == full
 
 
 def test_every_command_is_listed_with_its_module():
