@@ -42,6 +42,13 @@ def subject(prototype):
     return _subject(prototype)
 
 
+@pytest.fixture(scope="module")
+def subject_fit(prototype, subject):
+    """The FAST fit (no layers) of :func:`subject` from all its landmarks, 0.5 mm noise: several tests read it."""
+    return reconstruct((subject, _face_faces(prototype)), _landmarks(prototype, subject, noise=0.5), params=FAST,
+                       adapt_layers=False)
+
+
 def test_prototype_fits_itself(prototype):
     skin = prototype.skin
     r = reconstruct((skin.vertices, skin.faces), _landmarks(prototype, skin.vertices), params=FAST,
@@ -59,10 +66,9 @@ def test_prototype_fits_itself(prototype):
     assert all(s["seconds"] >= 0 for s in r.stages.values())
 
 
-def test_known_subject_converges(prototype, subject):
+def test_known_subject_converges(prototype, subject, subject_fit):
     """Coarse-to-fine fit of a known ICT identity: bounded correspondence error, far below rigid."""
-    faces = _face_faces(prototype)
-    r = reconstruct((subject, faces), _landmarks(prototype, subject, noise=0.5), params=FAST, adapt_layers=False)
+    r = subject_fit
     face = prototype.skin.face_region & (r.status == 1)
     err = np.linalg.norm(r.vertices - subject, axis=1)[face]
     err0 = np.linalg.norm(r.prototype_vertices - subject, axis=1)[face]
@@ -75,14 +81,16 @@ def test_known_subject_converges(prototype, subject):
     assert not flipped_faces(r.prototype_vertices, r.vertices, prototype.skin.faces).any()
 
 
-def test_tangential_relaxation_is_a_stage_and_brings_the_layout_closer(prototype, subject):
+def test_tangential_relaxation_is_a_stage_and_brings_the_layout_closer(prototype, subject, subject_fit):
     """The slide stage (on by default) is reported and moves the skin towards the subject's true
     layout; with slide_iterations=0 it is not run."""
     faces = _face_faces(prototype)
     lm = _landmarks(prototype, subject, noise=0.5)
     errs = {}
+    assert FAST.slide_iterations == 2  # subject_fit is the fit with n = 2
     for n in (0, 2):
-        r = reconstruct((subject, faces), lm, params=FAST.replace(slide_iterations=n), adapt_layers=False)
+        r = subject_fit if n == 2 else reconstruct((subject, faces), lm, params=FAST.replace(slide_iterations=n),
+                                                   adapt_layers=False)
         face = prototype.skin.face_region & (r.status == 1)
         errs[n] = float(np.linalg.norm(r.vertices - subject, axis=1)[face].mean())
         assert ("slide" in r.stages) is (n > 0)
@@ -91,7 +99,8 @@ def test_tangential_relaxation_is_a_stage_and_brings_the_layout_closer(prototype
     assert errs[2] < errs[0], errs
 
 
-def test_a_fit_from_few_landmarks_relaxes_with_the_bending_dominated_regulariser(prototype, subject):
+def test_a_fit_from_few_landmarks_relaxes_with_the_bending_dominated_regulariser(prototype, subject,
+                                                                                 subject_fit):
     """With at least one and fewer than slide_bending_below landmarks the slide stage uses slide_bending_few and
     projects the skin onto the scan; with the full set (or slide_bending_below=0) slide_bending (issue 29)."""
     faces = _face_faces(prototype)
@@ -102,11 +111,11 @@ def test_a_fit_from_few_landmarks_relaxes_with_the_bending_dominated_regulariser
         assert r.stages["slide"]["bending"] == bending
         assert r.report["scan_to_model_mm"]["median"] < 0.2
     assert FAST.slide_bending_few != FAST.slide_bending and 5 < FAST.slide_bending_below <= len(prototype.landmarks)
-    r = reconstruct((subject, faces), _landmarks(prototype, subject, noise=0.5), params=FAST, adapt_layers=False)
-    assert r.stages["slide"]["bending"] == FAST.slide_bending
+    assert subject_fit.stages["slide"]["bending"] == FAST.slide_bending  # the full landmark set
 
 
-def test_the_tangential_layout_is_an_opt_in_stage_that_keeps_the_skin_on_the_scan(prototype, subject):
+def test_the_tangential_layout_is_an_opt_in_stage_that_keeps_the_skin_on_the_scan(prototype, subject,
+                                                                                  subject_fit):
     """FinishParams.layout (off by default) runs after the relaxation as stage ``layout`` (ADR 025)."""
     faces = _face_faces(prototype)
     lm = _landmarks(prototype, subject, noise=0.5)
@@ -117,7 +126,7 @@ def test_the_tangential_layout_is_an_opt_in_stage_that_keeps_the_skin_on_the_sca
     assert r.report["scan_to_model_mm"]["median"] < 0.2
     face = prototype.skin.face_region & (r.status == 1)
     assert float(np.linalg.norm(r.vertices - subject, axis=1)[face].mean()) < 1.5
-    assert "layout" not in reconstruct((subject, faces), lm, params=FAST, adapt_layers=False).stages
+    assert "layout" not in subject_fit.stages
 
 
 def test_slide_operators_use_the_fit_laplacian(prototype):
@@ -476,13 +485,13 @@ def test_noisy_scan_stage_stops_at_the_noise_floor(prototype, subject):
     assert sum(s["converged"] for s in full) == len(full)
 
 
-def test_converged_follows_the_last_stage_and_a_capped_one_warns(prototype, subject, caplog):
+def test_converged_follows_the_last_stage_and_a_capped_one_warns(prototype, subject, subject_fit, caplog):
     """``converged`` speaks of the final stage; stages at the cap are listed; a capped final stage warns."""
     import logging
 
     faces = _face_faces(prototype)
     lm = _landmarks(prototype, subject, noise=0.5)
-    ok = reconstruct((subject, faces), lm, params=FAST, adapt_layers=False)
+    ok = subject_fit
     capped = [name for name, s in ok.stages.items() if "converged" in s and not s["converged"]]
     assert ok.report["stages_at_cap"] == capped
     assert ok.report["converged"] is ok.stages[LAST_FULL]["converged"]
@@ -575,12 +584,13 @@ def test_report_scan_to_model_distance_is_exact_where_the_nearest_vertex_misses_
 
 
 @pytest.mark.parametrize("with_landmarks", [True, False])
-def test_a_scan_wound_the_other_way_round_is_turned_outwards(prototype, subject, caplog, with_landmarks):
+def test_a_scan_wound_the_other_way_round_is_turned_outwards(prototype, subject, subject_fit, caplog,
+                                                              with_landmarks):
     """Reversed triangles (normals into the head) are detected after the alignment and turned."""
     faces = _face_faces(prototype)
     lm = _landmarks(prototype, subject, noise=0.5) if with_landmarks else None
     params = FAST
-    good = reconstruct((subject, faces), lm, params=params, adapt_layers=False)
+    good = subject_fit if with_landmarks else reconstruct((subject, faces), lm, params=params, adapt_layers=False)
     with caplog.at_level(logging.WARNING, logger="anatoface"):
         r = reconstruct((subject, faces[:, ::-1]), lm, params=params, adapt_layers=False)
     assert caplog.text.count("wound the other way round") == 1  # once, also with the landmark-free refit
@@ -734,10 +744,10 @@ def test_a_template_of_the_subject_holds_its_layout(prototype):
     assert recs["own"].layers.get("muscles") is not None and recs["own"].layers.get("skull_vertices") is not None
 
 
-def test_the_prototype_as_template_changes_nothing(prototype, subject):
+def test_the_prototype_as_template_changes_nothing(prototype, subject, subject_fit):
     faces = _face_faces(prototype)
     lm = _landmarks(prototype, subject, noise=0.5)
-    a = reconstruct((subject, faces), lm, params=FAST, adapt_layers=False)
+    a = subject_fit
     b = reconstruct((subject, faces), lm, params=FAST, adapt_layers=False, template=prototype.skin.vertices + 50.0)
     assert np.abs(a.vertices - b.vertices).max() < 1e-4
     assert b.report["template"]["rms_from_prototype_mm"] < 1e-9
