@@ -130,8 +130,9 @@ def test_animate_several_presets_in_one_glb(model_dir, tmp_path):
     assert g.target_names == ["happiness", "surprise"]
     assert [a["name"] for a in g.animations] == ["neutral-to-happiness", "neutral-to-surprise"]
     assert g.normals is not None
+    wrote = r.output.replace("\n", "")  # a long path is folded at the terminal's width, inside a file name too
     for f in ("happiness.obj", "happiness.ply", "surprise.obj", "surprise.ply"):
-        assert (out / f).is_file() and f in r.output
+        assert (out / f).is_file() and f in wrote
     with np.load(model_dir / "expressions.npz") as z:
         assert list(z["names"]) == ["happiness", "surprise"]
     r = runner.invoke(app, ["animate", str(model_dir), "--all-presets", "--frames", "2", "-o", str(out),
