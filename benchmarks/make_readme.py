@@ -47,6 +47,7 @@ ORDER = [
     ("results_texture.md", "Texture transfer by atlas size"),
     ("results_anthropometry.md", "Anthropometric measurements from reconstructions"),
     ("results_refactor_31.md", "The typed reconstruction stages give the same fits (issue 31)"),
+    ("results_tests.md", "The test suite's time: where its CPU goes, and pytest-xdist"),
     ("results_readme_history.md", "The README's former results section, with the history of its figures"),
 ]
 
