@@ -25,7 +25,13 @@ from bench_detect import load_demoface, load_james  # noqa: E402
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5, help="detections timed per scan (median)")
+    ap.add_argument("--fit", action="store_true",
+                    help="time detection plus fit instead: the whole reconstruct(scan, None, detect='auto', "
+                         "adapt_layers=False) call (issue 29's 'detection plus fit <= 3 s per scan'), CPU and wall "
+                         "seconds, median of --repeat after a warm-up call")
     args = ap.parse_args(argv)
+    if args.fit:
+        return _detect_and_fit(args.repeat)
     import anatoface
     from anatoface.detect import detect_scan
 
@@ -41,6 +47,26 @@ def main(argv=None) -> None:
             detect_scan(scan)
             ts.append(time.process_time() - c)
         out[name] = round(float(np.median(ts)), 3)
+    print(Path(anatoface.__file__).parents[1], out, flush=True)
+
+
+def _detect_and_fit(repeat: int) -> None:
+    """Median CPU and wall seconds of detection plus fit (no muscle and skull layers) per scan, in this process."""
+    import anatoface
+    from anatoface.reconstruct import reconstruct
+
+    james, _ = load_james()
+    demo, _ = load_demoface()
+    out = {}
+    for name, scan in (("james", james), ("DemoFace", demo)):
+        reconstruct(scan, None, detect="auto", adapt_layers=False)  # warm-up: imports, the prototype's caches
+        cpu, wall = [], []
+        for _ in range(repeat):
+            c, w = time.process_time(), time.perf_counter()
+            reconstruct(scan, None, detect="auto", adapt_layers=False)
+            cpu.append(time.process_time() - c)
+            wall.append(time.perf_counter() - w)
+        out[name] = {"cpu_s": round(float(np.median(cpu)), 2), "wall_s": round(float(np.median(wall)), 2)}
     print(Path(anatoface.__file__).parents[1], out, flush=True)
 
 
