@@ -67,7 +67,7 @@ class Page:
         self.messages: list[tuple[str, str]] = []
         self.page.on("console", lambda m: self.messages.append((m.type, m.text)))
         self.page.on("pageerror", lambda e: self.messages.append(("pageerror", str(e))))
-        self.page.goto(path.resolve().as_uri())
+        self.page.goto(path.resolve().as_uri(), timeout=60_000)  # as the ready wait: a loaded machine takes > 30 s
         self.page.wait_for_function(f"window.{api} && window.{api}.ready === true", timeout=60_000)
         self.shots = shots
 
