@@ -1160,20 +1160,20 @@ class Animator:
                     fl = full
                     wl = full.weight * (1.0 - _smoothstep((rho - _LID_TIGHTENER_RHO) / 0.3))
                 below = (x0[fl.index] - fs.centre) @ up < 0
-                lower = [("palpebral_lower", fl.index[below], wl[below], p.lid_tightener_force_mN,
-                          p.lid_tightener_medial)]
+                # each part: name, vertices, weights, force, pull (before the medial share), medial share, bulge
+                lower = [("palpebral_lower", fl.index[below], wl[below], p.lid_tightener_force_mN, up,
+                          p.lid_tightener_medial, p.muscle_bulge)]
                 if isinstance(m, SphincterMuscle):
-                    lower.append(("orbital_lower", *self._orbital_lower(m, up), p.cheek_raiser_force_mN, 0.0))
-                    # the upper orbital fibres: drawn down (-up) and medially
-                    lower.append(("orbital_upper", *self._orbital_upper(m, up), p.orbital_upper_force_mN,
-                                  _ORBITAL_UPPER[3]))
-                for name, ib, wb, force, med in lower:
-                    dirs = np.tile((-up if name == "orbital_upper" else up) + med * medial, (len(ib), 1))
+                    lower.append(("orbital_lower", *self._orbital_lower(m, up), p.cheek_raiser_force_mN, up, 0.0,
+                                  p.cheek_raiser_bulge))
+                    # the upper orbital fibres: drawn down and medially, along the skin (an outward share pushed
+                    # the happiness preset's tissue volume past 1 %: muscle_bulge 0.3 gave +1.11 %)
+                    lower.append(("orbital_upper", *self._orbital_upper(m, up), p.orbital_upper_force_mN, -up,
+                                  _ORBITAL_UPPER[3], 0.0))
+                for name, ib, wb, force, pull, med, bulge in lower:
+                    dirs = np.tile(pull + med * medial, (len(ib), 1))
                     dirs -= np.einsum("ij,ij->i", dirs, nrm[ib])[:, None] * nrm[ib]
                     dirs /= np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-12)
-                    # the upper orbital fibres pull along the skin: an outward share pushed the happiness
-                    # preset's tissue volume past 1 % (muscle_bulge 0.3: +1.11 %)
-                    bulge = {"orbital_lower": p.cheek_raiser_bulge, "orbital_upper": 0.0}.get(name, p.muscle_bulge)
                     out.append(field(f"{ring}:{name}", ib, wb, dirs + bulge * nrm[ib], force))
         lips = self.fissures.get("lips")
         if lips is not None and fwd is not None and "orbicularis_oris:inner" in self.controls:

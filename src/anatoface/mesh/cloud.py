@@ -49,7 +49,8 @@ def estimate_normals(points, *, k: int = 16,
     normals = np.empty_like(p)
     step = 200_000  # query points per batch (memory)
     for s in range(0, len(p), step):
-        _, idx = tree.query(p[s:s + step], k=int(min(k, len(p))), workers=query_workers(len(p[s:s + step])))
+        q = p[s:s + step]
+        _, idx = tree.query(q, k=int(min(k, len(p))), workers=query_workers(len(q)))
         normals[s:s + step] = pca_normals(p, idx)
     if isinstance(orient, str):
         if orient == "centroid":
