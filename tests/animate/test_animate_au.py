@@ -232,6 +232,17 @@ def test_lip_suck_axis_follows_the_lips_prominence(proto_anim, prototype):
     assert 2.5 < shift < 4.0, shift
 
 
+def test_lip_suck_labiale_offsets_are_the_prototypes(proto_anim, prototype):
+    """``_LIP_SUCK_LABIALE_AHEAD_MM`` is a measurement of the prototype (how far its labiale superius /
+    inferius lie in front of the mouth's centre along the jaw's forward direction): it must stay the
+    prototype's, or the prototype's own lip-suck axis would move."""
+    from anatoface.animate import _LIP_SUCK_LABIALE_AHEAD_MM
+
+    lips, fwd, x0 = proto_anim.fissures["lips"], proto_anim._jaw["fwd"], prototype.skin.vertices
+    ahead = [float((x0[prototype.landmarks[n]] - lips.centre) @ fwd) for n in ("labiale_superius", "labiale_inferius")]
+    assert np.allclose(ahead, _LIP_SUCK_LABIALE_AHEAD_MM, atol=1e-3), ahead
+
+
 def test_frontalis_draws_the_galea_down_as_it_raises_the_brows(proto_anim, prototype):
     """The frontalis arises from the galea aponeurotica, which slides on the skull: its upper end is drawn down
     while the brows go up, so the skin under the hairline rises far less than the brows (with the pull toward
