@@ -220,7 +220,8 @@ class ScanIndex:
         index = np.asarray(index)
         out = np.empty((len(index), 3))
         for s in range(0, len(index), 200_000):  # bounded memory for whole clouds
-            _, nb = self.tree.query(self.points[index[s:s + 200_000]], k=k, workers=query_workers(len(index[s:s + 200_000])))
+            chunk = self.points[index[s:s + 200_000]]
+            _, nb = self.tree.query(chunk, k=k, workers=query_workers(len(chunk)))
             q = self.points[nb]
             q = q - q.mean(axis=1, keepdims=True)
             cov = np.einsum("mki,mkj->mij", q, q)
