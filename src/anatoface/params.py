@@ -46,6 +46,11 @@ from .pairs import CorrespondenceParams
 from .paramspec import help_text, param, param_label, validate
 from .prototype.skin import N_IDENTITY_MODES
 
+#: a fit from fewer landmarks than this (fewer than half the prototype's 23) counts as one from few: the default
+#: of both the rest shape's affine ICP (``affine_icp_below``) and the finish's bending-dominated relaxation
+#: (``slide_bending_below``), which ADR 027 and ADR 030 set at the same point
+FEW_LANDMARKS = 12
+
 
 @dataclass(frozen=True)
 class AlignParams:
@@ -109,7 +114,7 @@ class RestShapeParams:
              "surface and not from the landmarks alone. Helps neutral faces with few landmarks; off by default, "
              "since an expression (an open or smiling mouth) misleads it (ADR 018), but see affine_icp_below.")
     affine_icp_below: int = param(
-        12, ge=0, note="0 = only with affine_icp",
+        FEW_LANDMARKS, ge=0, note="0 = only with affine_icp",
         help="Run that affine ICP also when the fit has fewer landmarks than this and no identity prior (by default "
              "fewer than half the prototype's 23: five or eleven given points leave the face's proportions beyond "
              "them to the prototype; ADR 027).")
@@ -218,10 +223,10 @@ class FinishParams:
              "Bending-dominated, so a displacement linear along the surface (the face's own proportions) costs "
              "little and the layout between and beyond the landmarks follows what the data pin.")
     slide_bending_below: int = param(
-        12, ge=0, note="0 = never",
+        FEW_LANDMARKS, ge=0, note="0 = never",
         help="Use slide_bending_few when the fit has at least one landmark and fewer than this (as the affine ICP's "
              "affine_icp_below): with five or eleven points the layout away from them is the regulariser's; with "
-             "the full set the landmark warp sets it and the membrane keeps it; ADR 030).")
+             "the full set the landmark warp sets it and the membrane keeps it (ADR 030).")
     slide_basis: Literal["slide", "coarse"] = param(
         "slide",
         help="Tangential relaxation: the corrections it solves for, on the prototype's slide level (about 850 "
