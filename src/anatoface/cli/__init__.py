@@ -130,7 +130,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
-console = Console(stderr=True)
+console = Console(stderr=True, soft_wrap=True)  # rich never breaks a line: paths stay whole (the terminal wraps)
 F = TypeVar("F", bound=Callable)
 
 
