@@ -883,7 +883,7 @@ class Animator:
         self._vol_cols = (3 * self._vol_verts[:, :, None] + np.arange(3)).reshape(-1)
         self._vol_indptr = np.arange(0, 9 * len(vf) + 1, 9)
         self._vol_coef = params.volume_stiffness * self._vol0
-        self._vol_cache = None
+        self._iterate: _Iterate | None = None
         vol_iso = sp.csr_matrix((n, n))
         if params.volume_stiffness > 0 and len(vf):
             # the rest Gauss-Newton term 2 c g gᵀ, averaged over the coordinates
@@ -1612,23 +1612,36 @@ class Animator:
 
         ``kc_scale`` scales the contact stiffness (the continuation of ``contact_ramp``).
         """
-        d = self._inc @ x                                      # (E, 3) = x[e1] - x[e0]
-        ln = np.linalg.norm(d, axis=1)
+        m = self._measures(x, target)
+        d, ln = m.edges()                                      # (E, 3) = x[e1] - x[e0]
         fe = (self._ke * (ln - self.rest_lengths) / np.maximum(ln, 1e-12))[:, None] * d
         out = -(self._inc_t @ fe)                              # +fe on e0, -fe on e1
-        u = x - self.rest - target
-        out -= self._tissue(u)
-        out -= self._bend_pre @ (x - self.rest)
+        out -= m.tissue()[1]
+        out -= m.bending()[1]
         if self.params.contact_stiffness > 0:
-            i, gap, n = self._penetration(x, target)
+            i, gap, n = m.penetration()
             out[i] += (kc_scale * self._kc[i] * gap)[:, None] * n
-        rv, short, g, coef = self._rank_one(x)
+        rv, short, g, coef = m.rank_one()
         if len(rv):
             np.add.at(out, rv, (2 * coef * short)[:, None, None] * g)
         if self.params.volume_stiffness > 0:
-            short, gs = self._volume_terms(x, target)
+            short, gs = m.volume_terms()
             out += (gs.T @ (2 * self._vol_coef * short)).reshape(-1, 3)
         return out
+
+    def _measures(self, x: np.ndarray, target: np.ndarray) -> _Iterate:
+        """The measures of the solver's iterate ``x`` under the anchor motion ``target``, each computed once.
+
+        A Newton iteration needs the same edge vectors, spring forces, contact set, compressed
+        triangles and prism volumes for its energy, its force and its stiffness, and the energy of
+        the accepted trial point is the next iteration's: they are kept for the last ``x`` and
+        ``target`` objects asked for (the solver never changes an iterate in place;
+        :meth:`_equilibrium` drops them when it returns).
+        """
+        hit = self._iterate
+        if hit is None or hit.x is not x or hit.target is not target:
+            hit = self._iterate = _Iterate(self, x, target)
+        return hit
 
     def _volumes(self, x: np.ndarray, target: np.ndarray, gradient: bool = False):
         """Volumes (K,) mm³ of the layer's prisms at skin positions ``x`` (bottoms moved by ``target``)."""
@@ -1638,15 +1651,9 @@ class Animator:
     def _volume_terms(self, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
         """The volume penalty's measure: ``1 - V/V0`` per prism (K,) and ``∂(V/V0)/∂x`` as a sparse (K, 3V) matrix.
 
-        The last result is kept for the same ``x`` and ``target`` objects (a Newton iteration asks for
-        it twice: for the force and for the stiffness; the solver never changes an iterate in place).
+        Kept with the iterate's other measures (:meth:`_measures`).
         """
-        hit = self._vol_cache
-        if hit is not None and hit[0] is x and hit[1] is target:
-            return hit[2]
-        out = self._volume_terms_at(x, target)
-        self._vol_cache = (x, target, out)
-        return out
+        return self._measures(x, target).volume_terms()
 
     def _volume_terms_at(self, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
         vol, g = self._volumes(x, target, gradient=True)
@@ -1775,8 +1782,9 @@ class Animator:
         -------
         op, precond : callable
         """
-        d = self._inc @ x
-        ln = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
+        m = self._measures(x, target)
+        d, ln = m.edges()
+        ln = np.maximum(ln, 1e-12)
         e = d / ln[:, None]
         c = np.maximum(0.0, 1.0 - self.rest_lengths / ln) * self._ke
         kp = self._ke - c
@@ -1785,14 +1793,14 @@ class Animator:
         blk_i: list[np.ndarray] = []
         blk: list[np.ndarray] = []
         if terms is not None:
-            idx, mag, pull = terms
-            dm = pull - x[idx]
-            rm = np.maximum(np.linalg.norm(dm, axis=1), 1e-6)
+            idx, mag, _ = terms
+            dm, rm = m.muscle(terms)
+            rm = np.maximum(rm, 1e-6)
             u = dm / rm[:, None]
             blk_i.append(idx)
             blk.append((mag / rm)[:, None, None] * (np.eye(3) - u[:, :, None] * u[:, None, :]))
         if self.params.contact_stiffness > 0:
-            pi_, _, pn = self._penetration(x, target)
+            pi_, _, pn = m.penetration()
             blk_i.append(pi_)
             blk.append((kc_scale * self._kc[pi_])[:, None, None] * (pn[:, :, None] * pn[:, None, :]))
         else:
@@ -1805,7 +1813,7 @@ class Animator:
             np.add.at(bsum, inv, bv)
         else:
             ub, bsum = np.zeros(0, dtype=np.int64), np.zeros((0, 3, 3))
-        avf, _, ag, aw = self._rank_one(x)
+        avf, _, ag, aw = m.rank_one()
         aw = 2 * aw
         af = np.arange(len(avf))
 
@@ -1821,7 +1829,7 @@ class Animator:
             return out
 
         if self.params.volume_stiffness > 0 and len(self._vol0):
-            _, gs = self._volume_terms(x, target)
+            _, gs = m.volume_terms()
             vw = 2 * self._vol_coef
             gst = gs.T.tocsr()
             op_nv = op
@@ -1939,13 +1947,12 @@ class Animator:
         pull = np.concatenate([self.fields[i].pull for i in sel])
         return idx, mag, pull
 
-    def _muscle_force(self, terms, x: np.ndarray) -> np.ndarray:
+    def _muscle_force(self, terms, x: np.ndarray, target: np.ndarray) -> np.ndarray:
         out = np.zeros_like(x)
         if terms is None:
             return out
-        idx, mag, pull = terms
-        d = pull - x[idx]
-        ln = np.linalg.norm(d, axis=1)
+        idx, mag, _ = terms
+        d, ln = self._measures(x, target).muscle(terms)
         w = np.where(ln > 1e-9, mag / np.maximum(ln, 1e-12), 0.0)
         for k in range(3):
             out[:, k] = np.bincount(idx, weights=w * d[:, k], minlength=self.n_vertices)
@@ -1953,24 +1960,18 @@ class Animator:
 
     def _energy(self, terms, x: np.ndarray, target: np.ndarray, kc_scale: float = 1.0) -> float:
         """Total potential energy (mN·mm) whose negative gradient is the force."""
-        d = self._inc @ x
-        ln = np.linalg.norm(d, axis=1)
-        e = 0.5 * float((self._ke * (ln - self.rest_lengths) ** 2).sum())
-        u = x - self.rest
-        ut = u - target
-        e += 0.5 * _dot(ut, self._tissue(ut))
-        e += 0.5 * _dot(u, self._bend_pre @ u)
+        m = self._measures(x, target)
+        e = m.spring_energy()
         if self.params.contact_stiffness > 0:
-            i, gap, _ = self._penetration(x, target)
+            i, gap, _ = m.penetration()
             e += 0.5 * float((kc_scale * self._kc[i] * gap ** 2).sum())
-        _, short, _, coef = self._rank_one(x)
+        _, short, _, coef = m.rank_one()
         e += float((coef * short ** 2).sum())
         if self.params.volume_stiffness > 0:
-            short = 1.0 - self._volumes(x, target) / self._vol0
+            short = m.volume_terms()[0]
             e += float((self._vol_coef * short ** 2).sum())
         if terms is not None:
-            idx, mag, pull = terms
-            e += float((mag * np.linalg.norm(pull - x[idx], axis=1)).sum())
+            e += float((terms[1] * m.muscle(terms)[1]).sum())
         return e
 
     def _contact_scale(self, iteration: int) -> float:
@@ -1980,6 +1981,7 @@ class Animator:
 
     def _equilibrium(self, a: np.ndarray, target: np.ndarray, x: np.ndarray) -> PoseResult:
         p = self.params
+        self._iterate = None
         terms = self._muscle_terms(a)
         jac_terms = terms if p.muscle_jacobian else None
         upd = np.inf
@@ -1988,7 +1990,7 @@ class Animator:
         for it in range(1, p.max_iterations + 1):
             kc = self._contact_scale(it)
             e_cur = self._energy(terms, x, target, kc)
-            r = self._muscle_force(terms, x) + self._internal(x, target, kc)
+            r = self._muscle_force(terms, x, target) + self._internal(x, target, kc)
             op, precond = self._newton_system(x, jac_terms, target, kc)
             step, n_cg = self._pcg(op, r, p.cg_rtol, p.cg_max_iterations, precond)
             if not np.isfinite(step).all():
@@ -1997,11 +1999,15 @@ class Animator:
             # backtracking on the energy (the skin may buckle under compression)
             t = 1.0
             for _ in range(6):
-                e_new = self._energy(terms, x + t * step, target, kc)
+                xt = x + t * step
+                e_new = self._energy(terms, xt, target, kc)
                 if e_new <= e_cur + 1e-4 * t * _dot(-r, step):
                     break
                 t *= 0.5
-            xn = x + t * step if p.contact_stiffness > 0 else self._clear_skull(x + t * step, target)
+            else:
+                xt = x + t * step
+            # the accepted trial point itself (its measures are the next iteration's)
+            xn = xt if p.contact_stiffness > 0 else self._clear_skull(xt, target)
             upd = float(np.sqrt(((xn - x) ** 2).sum(axis=1)).max())
             log.debug("Newton %d: %d CG iterations, step %.2f, update %.4f mm (full step %.4f mm)",
                       it, n_cg, t, upd, full)
@@ -2016,7 +2022,7 @@ class Animator:
         x, n_turned, _ = unfold(x, self.rest, self.faces)
         if n_turned:
             x = self._clear_margins(x)
-        self._vol_cache = None
+        self._iterate = None
         conv = upd < p.tol_mm and kc == 1.0
         if not conv:
             log.info("expression solve stopped after %d iterations (update %.3g mm)", it, upd)
@@ -2054,6 +2060,86 @@ class Animator:
         return 0.5 * np.einsum("ij,ij->i", np.cross(x[f[:, 1]] - a, x[f[:, 2]] - a), self._fn0) / np.maximum(
             self._fa0, 1e-12)
 
+
+
+class _Iterate:
+    """The measures of one iterate ``x`` of the pose solve under the anchor motion ``target``,
+    each computed on first use (:meth:`Animator._measures`).
+
+    Every result is what the solver's functions computed themselves before (the same operations in
+    the same order), so a pose does not depend on which function asked first.
+    """
+
+    __slots__ = ("anim", "x", "target", "_got")
+
+    def __init__(self, anim: Animator, x: np.ndarray, target: np.ndarray) -> None:
+        self.anim, self.x, self.target = anim, x, target
+        self._got: dict = {}
+
+    def edges(self) -> tuple[np.ndarray, np.ndarray]:
+        """Edge vectors ``x[e1] - x[e0]`` (E, 3) mm and their lengths (E,) mm."""
+        got = self._got.get("edges")
+        if got is None:
+            d = self.anim._inc @ self.x
+            got = self._got["edges"] = (d, np.linalg.norm(d, axis=1))
+        return got
+
+    def tissue(self) -> tuple[np.ndarray, np.ndarray]:
+        """The tissue springs' stretch ``x - rest - target`` and their force magnitude, (V, 3) each."""
+        got = self._got.get("tissue")
+        if got is None:
+            ut = self.x - self.anim.rest - self.target
+            got = self._got["tissue"] = (ut, self.anim._tissue(ut))
+        return got
+
+    def bending(self) -> tuple[np.ndarray, np.ndarray]:
+        """The displacement ``x - rest`` and the bending and pre-tension force magnitude on it, (V, 3) each."""
+        got = self._got.get("bending")
+        if got is None:
+            u = self.x - self.anim.rest
+            got = self._got["bending"] = (u, self.anim._bend_pre @ u)
+        return got
+
+    def spring_energy(self) -> float:
+        """Energy of the edge, tissue, bending and pre-tension springs, mN·mm."""
+        a = self.anim
+        _, ln = self.edges()
+        e = 0.5 * float((a._ke * (ln - a.rest_lengths) ** 2).sum())
+        ut, ft = self.tissue()
+        e += 0.5 * _dot(ut, ft)
+        u, fb = self.bending()
+        e += 0.5 * _dot(u, fb)
+        return e
+
+    def penetration(self):
+        """:meth:`Animator._penetration` of the iterate."""
+        got = self._got.get("penetration")
+        if got is None:
+            got = self._got["penetration"] = self.anim._penetration(self.x, self.target)
+        return got
+
+    def rank_one(self):
+        """:meth:`Animator._rank_one` of the iterate (the compressed triangles and the margin contact)."""
+        got = self._got.get("rank_one")
+        if got is None:
+            got = self._got["rank_one"] = self.anim._rank_one(self.x)
+        return got
+
+    def volume_terms(self):
+        """:meth:`Animator._volume_terms_at` of the iterate."""
+        got = self._got.get("volume")
+        if got is None:
+            got = self._got["volume"] = self.anim._volume_terms_at(self.x, self.target)
+        return got
+
+    def muscle(self, terms) -> tuple[np.ndarray, np.ndarray]:
+        """Vectors from the muscle terms' skin vertices to their pull points (N, 3) mm and their lengths (N,)."""
+        got = self._got.get("muscle")
+        if got is None or got[0] is not terms:
+            idx, _, pull = terms
+            d = pull - self.x[idx]
+            got = self._got["muscle"] = (terms, d, np.linalg.norm(d, axis=1))
+        return got[1], got[2]
 
 def tangential_pull(fld: MuscleField, vertices: np.ndarray, normals: np.ndarray, share: float) -> MuscleField:
     """The field with its pull turned toward the skin's tangent plane (``AnimParams.muscle_normal_share``).
