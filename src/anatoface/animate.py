@@ -879,9 +879,18 @@ class Animator:
                                                         normals=nrm)
         self.volume_faces = vf
         self._vol_verts = f[vf]
+        self._vol_corner = tuple(np.ascontiguousarray(self._vol_verts[:, i]) for i in range(3))
+        self._vol_rest_base = _PrismBottoms(self._vol_bottom)
+        self._vol_base: tuple[np.ndarray, _PrismBottoms] | None = None   # (target, its bottoms)
         # the sparsity of ∂(V/V0)/∂x (K, 3V), the same at every iterate: 9 columns per prism row
-        self._vol_cols = (3 * self._vol_verts[:, :, None] + np.arange(3)).reshape(-1)
-        self._vol_indptr = np.arange(0, 9 * len(vf) + 1, 9)
+        # (scipy's index type, so that no iterate's matrix converts them)
+        itype = np.int32 if max(3 * n, 9 * len(vf)) < np.iinfo(np.int32).max else np.int64
+        self._vol_cols = (3 * self._vol_verts[:, :, None] + np.arange(3)).reshape(-1).astype(itype)
+        self._vol_indptr = np.arange(0, 9 * len(vf) + 1, 9, dtype=itype)
+        # its transpose (3V, K) has a fixed sparsity too: the order of its entries in the matrix's, once
+        probe = sp.csr_matrix((np.arange(9 * len(vf), dtype=np.float64), self._vol_cols, self._vol_indptr),
+                              shape=(len(vf), 3 * n)).T.tocsr()
+        self._vol_t = (probe.data.astype(np.int64), probe.indices, probe.indptr)
         self._vol_coef = params.volume_stiffness * self._vol0
         self._iterate: _Iterate | None = None
         vol_iso = sp.csr_matrix((n, n))
@@ -912,6 +921,7 @@ class Animator:
         except RuntimeError as exc:  # singular factor
             raise FitError(f"skin stiffness could not be factorised ({exc})", "DEGENERATE_INPUT") from None
         self._bend_pre = (self._bend + self._pre).tocsr()
+        self._bend_pre_csc = self._bend_pre.tocsc()       # its columns, for the local preconditioner
         self._ke = ke
         ne = len(self.edges)
         rows = np.r_[np.arange(ne), np.arange(ne)]
@@ -1644,9 +1654,16 @@ class Animator:
         return hit
 
     def _volumes(self, x: np.ndarray, target: np.ndarray, gradient: bool = False):
-        """Volumes (K,) mm³ of the layer's prisms at skin positions ``x`` (bottoms moved by ``target``)."""
-        vv = self._vol_verts
-        return prism_volumes(x[vv], self._vol_bottom + target[vv], gradient=gradient)
+        """Volumes (K,) mm³ of the layer's prisms at skin positions ``x`` (bottoms moved by ``target``).
+
+        The bottoms' share of the computation is kept for the last ``target`` object (a pose's).
+        """
+        hit = self._vol_base
+        if hit is None or hit[0] is not target:
+            moved = target[self._vol_verts]
+            base = _PrismBottoms(self._vol_bottom + moved) if moved.any() else self._vol_rest_base
+            hit = self._vol_base = (target, base)
+        return _prism_volumes_over(tuple(x[i] for i in self._vol_corner), hit[1], gradient=gradient)
 
     def _volume_terms(self, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
         """The volume penalty's measure: ``1 - V/V0`` per prism (K,) and ``∂(V/V0)/∂x`` as a sparse (K, 3V) matrix.
@@ -1831,7 +1848,8 @@ class Animator:
         if self.params.volume_stiffness > 0 and len(self._vol0):
             _, gs = m.volume_terms()
             vw = 2 * self._vol_coef
-            gst = gs.T.tocsr()
+            order, t_ind, t_ptr = self._vol_t
+            gst = sp.csr_matrix((gs.data[order], t_ind, t_ptr), shape=gs.shape[::-1])   # gs.T.tocsr()
             op_nv = op
 
             def op(v: np.ndarray) -> np.ndarray:
@@ -1898,7 +1916,7 @@ class Animator:
         put(sv, np.arange(len(sv)), self.k_shear[sv, None, None] * eye
             + (self.k_normal - self.k_shear)[sv, None, None] * (dn[:, :, None] * dn[:, None, :]))
         # bending and pre-tension (scalar, the same on every coordinate)
-        bc = self._bend_pre[:, sv].tocoo()
+        bc = self._bend_pre_csc[:, sv].tocsr().tocoo()    # self._bend_pre[:, sv], faster
         for k in range(3):
             rows.append(3 * bc.row + k)
             cols.append(3 * bc.col + k)
@@ -2254,30 +2272,61 @@ def prism_volumes(top: np.ndarray, bottom: np.ndarray, *, gradient: bool = False
     >>> round(float(prism_volumes(top, top - [0, 0, 2])[0]), 12)  # a 1 x 1 / 2 triangle, 2 mm deep
     1.0
     """
-    o = bottom.mean(axis=1, keepdims=True)          # local origin: no cancellation far from 0
-    a, b, c = (np.ascontiguousarray(top[:, i] - o[:, 0]) for i in range(3))
-    p, q, r = (np.ascontiguousarray(bottom[:, i] - o[:, 0]) for i in range(3))
-    pq, qr, rp = _cross(p, q), _cross(q, r), _cross(r, p)
-    sab, sbc, sca = p + q, q + r, r + p
+    return _prism_volumes_over(tuple(top[:, i] for i in range(3)), _PrismBottoms(bottom), gradient=gradient)
+
+
+class _PrismBottoms:
+    """What :func:`prism_volumes` computes from the bottoms alone (fixed during a pose solve).
+
+    Parameters
+    ----------
+    bottom : (K, 3, 3) float64, mm
+    """
+
+    __slots__ = ("o", "pqr", "pq", "qr", "rp", "sab", "sbc", "sca", "half", "hpq", "hqr", "hrp")
+
+    def __init__(self, bottom: np.ndarray) -> None:
+        o = bottom.mean(axis=1, keepdims=True)          # local origin: no cancellation far from 0
+        self.o = np.ascontiguousarray(o[:, 0])
+        p, q, r = (np.ascontiguousarray(bottom[:, i] - o[:, 0]) for i in range(3))
+        self.pq, self.qr, self.rp = pq, qr, rp = _cross(p, q), _cross(q, r), _cross(r, p)
+        self.pqr = _rowdot(p, qr)
+        self.sab, self.sbc, self.sca = p + q, q + r, r + p
+        self.half = 0.5 * (pq + qr + rp)
+        self.hpq, self.hqr, self.hrp = 0.5 * pq, 0.5 * qr, 0.5 * rp
+
+
+def _prism_volumes_over(corners: tuple[np.ndarray, np.ndarray, np.ndarray], base: _PrismBottoms, *,
+                        gradient: bool = False):
+    """:func:`prism_volumes` of the top corners ``corners`` (three (K, 3) arrays, mm) over precomputed bottoms."""
+    a, b, c = (t - base.o for t in corners)
+    pq, qr, rp, sab, sbc, sca = base.pq, base.qr, base.rp, base.sab, base.sbc, base.sca
     bc, ca, ab = _cross(b, c), _cross(c, a), _cross(a, b)
+    xa, xb, xc = _cross(sab, b), _cross(sbc, c), _cross(sca, a)
     # side quads b a p q, c b q r, a c r p as the mean of their two diagonal splits
-    vol = (_rowdot(a, bc) - _rowdot(p, qr)
-           + 0.5 * (_rowdot(a, _cross(sab, b)) + _rowdot(b, _cross(sbc, c)) + _rowdot(c, _cross(sca, a))
+    vol = (_rowdot(a, bc) - base.pqr
+           + 0.5 * (_rowdot(a, xa) + _rowdot(b, xb) + _rowdot(c, xc)
                     + _rowdot(a + b, pq) + _rowdot(b + c, qr) + _rowdot(c + a, rp))) / 6.0
     if not gradient:
         return vol
-    half = 0.5 * (pq + qr + rp)
-    ga = bc + 0.5 * (_cross(sab, b) + _cross(c, sca)) + half - 0.5 * qr
-    gb = ca + 0.5 * (_cross(sbc, c) + _cross(a, sab)) + half - 0.5 * rp
-    gc = ab + 0.5 * (_cross(sca, a) + _cross(b, sbc)) + half - 0.5 * pq
-    return vol, np.stack([ga, gb, gc], axis=1) / 6.0
+    half = base.half
+    g = np.empty((len(vol), 3, 3))
+    g[:, 0] = bc + 0.5 * (xa + _cross(c, sca)) + half - base.hqr
+    g[:, 1] = ca + 0.5 * (xb + _cross(a, sab)) + half - base.hrp
+    g[:, 2] = ab + 0.5 * (xc + _cross(b, sbc)) + half - base.hpq
+    g /= 6.0
+    return vol, g
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (K, 3) arrays (faster than :func:`numpy.cross` on many short rows)."""
     u0, u1, u2 = u[:, 0], u[:, 1], u[:, 2]
     v0, v1, v2 = v[:, 0], v[:, 1], v[:, 2]
-    return np.column_stack([u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0])
+    out = np.empty((len(u), 3))
+    np.subtract(u1 * v2, u2 * v1, out=out[:, 0])
+    np.subtract(u2 * v0, u0 * v2, out=out[:, 1])
+    np.subtract(u0 * v1, u1 * v0, out=out[:, 2])
+    return out
 
 
 def _rowdot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
