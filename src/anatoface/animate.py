@@ -1865,7 +1865,11 @@ class Animator:
                                    aw if len(af) else None, ag if len(af) else None)
         dof = (3 * sv[:, None] + np.arange(3)).ravel()
         if gs is not None:
-            hs = (hs + gst @ sp.diags(vw) @ gs[:, dof]).tocsr()
+            # the volume term's columns (gsᵀ W gs)[:, S] as ((W gs[:, S])ᵀ gs)ᵀ: the product runs over the few
+            # prisms at S, not over all of gsᵀ
+            gsw = gs[:, dof]
+            gsw.data *= np.repeat(vw, np.diff(gsw.indptr))
+            hs = (hs + (gsw.T.tocsr() @ gs).T).tocsr()
         try:
             # sparse: S holds up to a few thousand vertices early in a solve
             lu = sla.splu(hs[dof].tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
