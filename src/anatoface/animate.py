@@ -2083,7 +2083,6 @@ class Animator:
             self._fa0, 1e-12)
 
 
-
 class _Iterate:
     """The measures of one iterate ``x`` of the pose solve under the anchor motion ``target``,
     each computed on first use (:meth:`Animator._measures`).
@@ -2162,6 +2161,7 @@ class _Iterate:
             d = pull - self.x[idx]
             got = self._got["muscle"] = (terms, d, np.linalg.norm(d, axis=1))
         return got[1], got[2]
+
 
 def tangential_pull(fld: MuscleField, vertices: np.ndarray, normals: np.ndarray, share: float) -> MuscleField:
     """The field with its pull turned toward the skin's tangent plane (``AnimParams.muscle_normal_share``).
