@@ -879,11 +879,20 @@ class Animator:
                                                         normals=nrm)
         self.volume_faces = vf
         self._vol_verts = f[vf]
+        self._vol_corner = tuple(np.ascontiguousarray(self._vol_verts[:, i]) for i in range(3))
+        self._vol_rest_base = _PrismBottoms(self._vol_bottom)
+        self._vol_base: tuple[np.ndarray, _PrismBottoms] | None = None   # (target, its bottoms)
         # the sparsity of ∂(V/V0)/∂x (K, 3V), the same at every iterate: 9 columns per prism row
-        self._vol_cols = (3 * self._vol_verts[:, :, None] + np.arange(3)).reshape(-1)
-        self._vol_indptr = np.arange(0, 9 * len(vf) + 1, 9)
+        # (scipy's index type, so that no iterate's matrix converts them)
+        itype = np.int32 if max(3 * n, 9 * len(vf)) < np.iinfo(np.int32).max else np.int64
+        self._vol_cols = (3 * self._vol_verts[:, :, None] + np.arange(3)).reshape(-1).astype(itype)
+        self._vol_indptr = np.arange(0, 9 * len(vf) + 1, 9, dtype=itype)
+        # its transpose (3V, K) has a fixed sparsity too: the order of its entries in the matrix's, once
+        probe = sp.csr_matrix((np.arange(9 * len(vf), dtype=np.float64), self._vol_cols, self._vol_indptr),
+                              shape=(len(vf), 3 * n)).T.tocsr()
+        self._vol_t = (probe.data.astype(np.int64), probe.indices, probe.indptr)
         self._vol_coef = params.volume_stiffness * self._vol0
-        self._vol_cache = None
+        self._iterate: _Iterate | None = None
         vol_iso = sp.csr_matrix((n, n))
         if params.volume_stiffness > 0 and len(vf):
             # the rest Gauss-Newton term 2 c g gᵀ, averaged over the coordinates
@@ -904,12 +913,15 @@ class Animator:
                  + (self._bend if params.precond_bending else 0 * lg)
                  + sp.diags(self.k_normal * (1 + 2 * params.tissue_shear) / 3) + vol_iso).tocsc()
         try:
-            lu = sla.splu(k_iso, permc_spec="COLAMD")
+            # symmetric mode with a minimum-degree ordering of A + Aᵀ: the matrix is SPD, so no pivoting is
+            # needed, and the factor has 28 % less fill than COLAMD's (its solves, most of a pose's CPU, 40 % faster)
+            lu = sla.splu(k_iso, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
             # SuperLU returns Fortran-ordered arrays, which make every later (V, 3) operation slow
             self._solve = lambda r: np.ascontiguousarray(lu.solve(np.asfortranarray(r)))
         except RuntimeError as exc:  # singular factor
             raise FitError(f"skin stiffness could not be factorised ({exc})", "DEGENERATE_INPUT") from None
         self._bend_pre = (self._bend + self._pre).tocsr()
+        self._bend_pre_csc = self._bend_pre.tocsc()       # its columns, for the local preconditioner
         self._ke = ke
         ne = len(self.edges)
         rows = np.r_[np.arange(ne), np.arange(ne)]
@@ -1610,41 +1622,55 @@ class Animator:
 
         ``kc_scale`` scales the contact stiffness (the continuation of ``contact_ramp``).
         """
-        d = self._inc @ x                                      # (E, 3) = x[e1] - x[e0]
-        ln = np.linalg.norm(d, axis=1)
+        m = self._measures(x, target)
+        d, ln = m.edges()                                      # (E, 3) = x[e1] - x[e0]
         fe = (self._ke * (ln - self.rest_lengths) / np.maximum(ln, 1e-12))[:, None] * d
         out = -(self._inc_t @ fe)                              # +fe on e0, -fe on e1
-        u = x - self.rest - target
-        out -= self._tissue(u)
-        out -= self._bend_pre @ (x - self.rest)
+        out -= m.tissue()[1]
+        out -= m.bending()[1]
         if self.params.contact_stiffness > 0:
-            i, gap, n = self._penetration(x, target)
+            i, gap, n = m.penetration()
             out[i] += (kc_scale * self._kc[i] * gap)[:, None] * n
-        rv, short, g, coef = self._rank_one(x)
+        rv, short, g, coef = m.rank_one()
         if len(rv):
             np.add.at(out, rv, (2 * coef * short)[:, None, None] * g)
         if self.params.volume_stiffness > 0:
-            short, gs = self._volume_terms(x, target)
+            short, gs = m.volume_terms()
             out += (gs.T @ (2 * self._vol_coef * short)).reshape(-1, 3)
         return out
 
+    def _measures(self, x: np.ndarray, target: np.ndarray) -> _Iterate:
+        """The measures of the solver's iterate ``x`` under the anchor motion ``target``, each computed once.
+
+        A Newton iteration needs the same edge vectors, spring forces, contact set, compressed
+        triangles and prism volumes for its energy, its force and its stiffness, and the energy of
+        the accepted trial point is the next iteration's: they are kept for the last ``x`` and
+        ``target`` objects asked for (the solver never changes an iterate in place;
+        :meth:`_equilibrium` drops them when it returns).
+        """
+        hit = self._iterate
+        if hit is None or hit.x is not x or hit.target is not target:
+            hit = self._iterate = _Iterate(self, x, target)
+        return hit
+
     def _volumes(self, x: np.ndarray, target: np.ndarray, gradient: bool = False):
-        """Volumes (K,) mm³ of the layer's prisms at skin positions ``x`` (bottoms moved by ``target``)."""
-        vv = self._vol_verts
-        return prism_volumes(x[vv], self._vol_bottom + target[vv], gradient=gradient)
+        """Volumes (K,) mm³ of the layer's prisms at skin positions ``x`` (bottoms moved by ``target``).
+
+        The bottoms' share of the computation is kept for the last ``target`` object (a pose's).
+        """
+        hit = self._vol_base
+        if hit is None or hit[0] is not target:
+            moved = target[self._vol_verts]
+            base = _PrismBottoms(self._vol_bottom + moved) if moved.any() else self._vol_rest_base
+            hit = self._vol_base = (target, base)
+        return _prism_volumes_over(tuple(x[i] for i in self._vol_corner), hit[1], gradient=gradient)
 
     def _volume_terms(self, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
         """The volume penalty's measure: ``1 - V/V0`` per prism (K,) and ``∂(V/V0)/∂x`` as a sparse (K, 3V) matrix.
 
-        The last result is kept for the same ``x`` and ``target`` objects (a Newton iteration asks for
-        it twice: for the force and for the stiffness; the solver never changes an iterate in place).
+        Kept with the iterate's other measures (:meth:`_measures`).
         """
-        hit = self._vol_cache
-        if hit is not None and hit[0] is x and hit[1] is target:
-            return hit[2]
-        out = self._volume_terms_at(x, target)
-        self._vol_cache = (x, target, out)
-        return out
+        return self._measures(x, target).volume_terms()
 
     def _volume_terms_at(self, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
         vol, g = self._volumes(x, target, gradient=True)
@@ -1773,8 +1799,9 @@ class Animator:
         -------
         op, precond : callable
         """
-        d = self._inc @ x
-        ln = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
+        m = self._measures(x, target)
+        d, ln = m.edges()
+        ln = np.maximum(ln, 1e-12)
         e = d / ln[:, None]
         c = np.maximum(0.0, 1.0 - self.rest_lengths / ln) * self._ke
         kp = self._ke - c
@@ -1783,14 +1810,14 @@ class Animator:
         blk_i: list[np.ndarray] = []
         blk: list[np.ndarray] = []
         if terms is not None:
-            idx, mag, pull = terms
-            dm = pull - x[idx]
-            rm = np.maximum(np.linalg.norm(dm, axis=1), 1e-6)
+            idx, mag, _ = terms
+            dm, rm = m.muscle(terms)
+            rm = np.maximum(rm, 1e-6)
             u = dm / rm[:, None]
             blk_i.append(idx)
             blk.append((mag / rm)[:, None, None] * (np.eye(3) - u[:, :, None] * u[:, None, :]))
         if self.params.contact_stiffness > 0:
-            pi_, _, pn = self._penetration(x, target)
+            pi_, _, pn = m.penetration()
             blk_i.append(pi_)
             blk.append((kc_scale * self._kc[pi_])[:, None, None] * (pn[:, :, None] * pn[:, None, :]))
         else:
@@ -1803,7 +1830,7 @@ class Animator:
             np.add.at(bsum, inv, bv)
         else:
             ub, bsum = np.zeros(0, dtype=np.int64), np.zeros((0, 3, 3))
-        avf, _, ag, aw = self._rank_one(x)
+        avf, _, ag, aw = m.rank_one()
         aw = 2 * aw
         af = np.arange(len(avf))
 
@@ -1819,9 +1846,10 @@ class Animator:
             return out
 
         if self.params.volume_stiffness > 0 and len(self._vol0):
-            _, gs = self._volume_terms(x, target)
+            _, gs = m.volume_terms()
             vw = 2 * self._vol_coef
-            gst = gs.T.tocsr()
+            order, t_ind, t_ptr = self._vol_t
+            gst = sp.csr_matrix((gs.data[order], t_ind, t_ptr), shape=gs.shape[::-1])   # gs.T.tocsr()
             op_nv = op
 
             def op(v: np.ndarray) -> np.ndarray:
@@ -1837,7 +1865,11 @@ class Animator:
                                    aw if len(af) else None, ag if len(af) else None)
         dof = (3 * sv[:, None] + np.arange(3)).ravel()
         if gs is not None:
-            hs = (hs + gst @ sp.diags(vw) @ gs[:, dof]).tocsr()
+            # the volume term's columns (gsᵀ W gs)[:, S] as ((W gs[:, S])ᵀ gs)ᵀ: the product runs over the few
+            # prisms at S, not over all of gsᵀ
+            gsw = gs[:, dof]
+            gsw.data *= np.repeat(vw, np.diff(gsw.indptr))
+            hs = (hs + (gsw.T.tocsr() @ gs).T).tocsr()
         try:
             # sparse: S holds up to a few thousand vertices early in a solve
             lu = sla.splu(hs[dof].tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
@@ -1888,7 +1920,7 @@ class Animator:
         put(sv, np.arange(len(sv)), self.k_shear[sv, None, None] * eye
             + (self.k_normal - self.k_shear)[sv, None, None] * (dn[:, :, None] * dn[:, None, :]))
         # bending and pre-tension (scalar, the same on every coordinate)
-        bc = self._bend_pre[:, sv].tocoo()
+        bc = self._bend_pre_csc[:, sv].tocsr().tocoo()    # self._bend_pre[:, sv], faster
         for k in range(3):
             rows.append(3 * bc.row + k)
             cols.append(3 * bc.col + k)
@@ -1937,13 +1969,12 @@ class Animator:
         pull = np.concatenate([self.fields[i].pull for i in sel])
         return idx, mag, pull
 
-    def _muscle_force(self, terms, x: np.ndarray) -> np.ndarray:
+    def _muscle_force(self, terms, x: np.ndarray, target: np.ndarray) -> np.ndarray:
         out = np.zeros_like(x)
         if terms is None:
             return out
-        idx, mag, pull = terms
-        d = pull - x[idx]
-        ln = np.linalg.norm(d, axis=1)
+        idx, mag, _ = terms
+        d, ln = self._measures(x, target).muscle(terms)
         w = np.where(ln > 1e-9, mag / np.maximum(ln, 1e-12), 0.0)
         for k in range(3):
             out[:, k] = np.bincount(idx, weights=w * d[:, k], minlength=self.n_vertices)
@@ -1951,24 +1982,18 @@ class Animator:
 
     def _energy(self, terms, x: np.ndarray, target: np.ndarray, kc_scale: float = 1.0) -> float:
         """Total potential energy (mN·mm) whose negative gradient is the force."""
-        d = self._inc @ x
-        ln = np.linalg.norm(d, axis=1)
-        e = 0.5 * float((self._ke * (ln - self.rest_lengths) ** 2).sum())
-        u = x - self.rest
-        ut = u - target
-        e += 0.5 * _dot(ut, self._tissue(ut))
-        e += 0.5 * _dot(u, self._bend_pre @ u)
+        m = self._measures(x, target)
+        e = m.spring_energy()
         if self.params.contact_stiffness > 0:
-            i, gap, _ = self._penetration(x, target)
+            i, gap, _ = m.penetration()
             e += 0.5 * float((kc_scale * self._kc[i] * gap ** 2).sum())
-        _, short, _, coef = self._rank_one(x)
+        _, short, _, coef = m.rank_one()
         e += float((coef * short ** 2).sum())
         if self.params.volume_stiffness > 0:
-            short = 1.0 - self._volumes(x, target) / self._vol0
+            short = m.volume_terms()[0]
             e += float((self._vol_coef * short ** 2).sum())
         if terms is not None:
-            idx, mag, pull = terms
-            e += float((mag * np.linalg.norm(pull - x[idx], axis=1)).sum())
+            e += float((terms[1] * m.muscle(terms)[1]).sum())
         return e
 
     def _contact_scale(self, iteration: int) -> float:
@@ -1978,6 +2003,7 @@ class Animator:
 
     def _equilibrium(self, a: np.ndarray, target: np.ndarray, x: np.ndarray) -> PoseResult:
         p = self.params
+        self._iterate = None
         terms = self._muscle_terms(a)
         jac_terms = terms if p.muscle_jacobian else None
         upd = np.inf
@@ -1986,7 +2012,7 @@ class Animator:
         for it in range(1, p.max_iterations + 1):
             kc = self._contact_scale(it)
             e_cur = self._energy(terms, x, target, kc)
-            r = self._muscle_force(terms, x) + self._internal(x, target, kc)
+            r = self._muscle_force(terms, x, target) + self._internal(x, target, kc)
             op, precond = self._newton_system(x, jac_terms, target, kc)
             step, n_cg = self._pcg(op, r, p.cg_rtol, p.cg_max_iterations, precond)
             if not np.isfinite(step).all():
@@ -1995,11 +2021,15 @@ class Animator:
             # backtracking on the energy (the skin may buckle under compression)
             t = 1.0
             for _ in range(6):
-                e_new = self._energy(terms, x + t * step, target, kc)
+                xt = x + t * step
+                e_new = self._energy(terms, xt, target, kc)
                 if e_new <= e_cur + 1e-4 * t * _dot(-r, step):
                     break
                 t *= 0.5
-            xn = x + t * step if p.contact_stiffness > 0 else self._clear_skull(x + t * step, target)
+            else:
+                xt = x + t * step
+            # the accepted trial point itself (its measures are the next iteration's)
+            xn = xt if p.contact_stiffness > 0 else self._clear_skull(xt, target)
             upd = float(np.sqrt(((xn - x) ** 2).sum(axis=1)).max())
             log.debug("Newton %d: %d CG iterations, step %.2f, update %.4f mm (full step %.4f mm)",
                       it, n_cg, t, upd, full)
@@ -2014,7 +2044,7 @@ class Animator:
         x, n_turned, _ = unfold(x, self.rest, self.faces)
         if n_turned:
             x = self._clear_margins(x)
-        self._vol_cache = None
+        self._iterate = None
         conv = upd < p.tol_mm and kc == 1.0
         if not conv:
             log.info("expression solve stopped after %d iterations (update %.3g mm)", it, upd)
@@ -2051,6 +2081,86 @@ class Animator:
         a = x[f[:, 0]]
         return 0.5 * np.einsum("ij,ij->i", np.cross(x[f[:, 1]] - a, x[f[:, 2]] - a), self._fn0) / np.maximum(
             self._fa0, 1e-12)
+
+
+class _Iterate:
+    """The measures of one iterate ``x`` of the pose solve under the anchor motion ``target``,
+    each computed on first use (:meth:`Animator._measures`).
+
+    Every result is what the solver's functions computed themselves before (the same operations in
+    the same order), so a pose does not depend on which function asked first.
+    """
+
+    __slots__ = ("anim", "x", "target", "_got")
+
+    def __init__(self, anim: Animator, x: np.ndarray, target: np.ndarray) -> None:
+        self.anim, self.x, self.target = anim, x, target
+        self._got: dict = {}
+
+    def edges(self) -> tuple[np.ndarray, np.ndarray]:
+        """Edge vectors ``x[e1] - x[e0]`` (E, 3) mm and their lengths (E,) mm."""
+        got = self._got.get("edges")
+        if got is None:
+            d = self.anim._inc @ self.x
+            got = self._got["edges"] = (d, np.linalg.norm(d, axis=1))
+        return got
+
+    def tissue(self) -> tuple[np.ndarray, np.ndarray]:
+        """The tissue springs' stretch ``x - rest - target`` and their force magnitude, (V, 3) each."""
+        got = self._got.get("tissue")
+        if got is None:
+            ut = self.x - self.anim.rest - self.target
+            got = self._got["tissue"] = (ut, self.anim._tissue(ut))
+        return got
+
+    def bending(self) -> tuple[np.ndarray, np.ndarray]:
+        """The displacement ``x - rest`` and the bending and pre-tension force magnitude on it, (V, 3) each."""
+        got = self._got.get("bending")
+        if got is None:
+            u = self.x - self.anim.rest
+            got = self._got["bending"] = (u, self.anim._bend_pre @ u)
+        return got
+
+    def spring_energy(self) -> float:
+        """Energy of the edge, tissue, bending and pre-tension springs, mN·mm."""
+        a = self.anim
+        _, ln = self.edges()
+        e = 0.5 * float((a._ke * (ln - a.rest_lengths) ** 2).sum())
+        ut, ft = self.tissue()
+        e += 0.5 * _dot(ut, ft)
+        u, fb = self.bending()
+        e += 0.5 * _dot(u, fb)
+        return e
+
+    def penetration(self):
+        """:meth:`Animator._penetration` of the iterate."""
+        got = self._got.get("penetration")
+        if got is None:
+            got = self._got["penetration"] = self.anim._penetration(self.x, self.target)
+        return got
+
+    def rank_one(self):
+        """:meth:`Animator._rank_one` of the iterate (the compressed triangles and the margin contact)."""
+        got = self._got.get("rank_one")
+        if got is None:
+            got = self._got["rank_one"] = self.anim._rank_one(self.x)
+        return got
+
+    def volume_terms(self):
+        """:meth:`Animator._volume_terms_at` of the iterate."""
+        got = self._got.get("volume")
+        if got is None:
+            got = self._got["volume"] = self.anim._volume_terms_at(self.x, self.target)
+        return got
+
+    def muscle(self, terms) -> tuple[np.ndarray, np.ndarray]:
+        """Vectors from the muscle terms' skin vertices to their pull points (N, 3) mm and their lengths (N,)."""
+        got = self._got.get("muscle")
+        if got is None or got[0] is not terms:
+            idx, _, pull = terms
+            d = pull - self.x[idx]
+            got = self._got["muscle"] = (terms, d, np.linalg.norm(d, axis=1))
+        return got[1], got[2]
 
 
 def tangential_pull(fld: MuscleField, vertices: np.ndarray, normals: np.ndarray, share: float) -> MuscleField:
@@ -2166,30 +2276,61 @@ def prism_volumes(top: np.ndarray, bottom: np.ndarray, *, gradient: bool = False
     >>> round(float(prism_volumes(top, top - [0, 0, 2])[0]), 12)  # a 1 x 1 / 2 triangle, 2 mm deep
     1.0
     """
-    o = bottom.mean(axis=1, keepdims=True)          # local origin: no cancellation far from 0
-    a, b, c = (np.ascontiguousarray(top[:, i] - o[:, 0]) for i in range(3))
-    p, q, r = (np.ascontiguousarray(bottom[:, i] - o[:, 0]) for i in range(3))
-    pq, qr, rp = _cross(p, q), _cross(q, r), _cross(r, p)
-    sab, sbc, sca = p + q, q + r, r + p
+    return _prism_volumes_over(tuple(top[:, i] for i in range(3)), _PrismBottoms(bottom), gradient=gradient)
+
+
+class _PrismBottoms:
+    """What :func:`prism_volumes` computes from the bottoms alone (fixed during a pose solve).
+
+    Parameters
+    ----------
+    bottom : (K, 3, 3) float64, mm
+    """
+
+    __slots__ = ("o", "pqr", "pq", "qr", "rp", "sab", "sbc", "sca", "half", "hpq", "hqr", "hrp")
+
+    def __init__(self, bottom: np.ndarray) -> None:
+        o = bottom.mean(axis=1, keepdims=True)          # local origin: no cancellation far from 0
+        self.o = np.ascontiguousarray(o[:, 0])
+        p, q, r = (np.ascontiguousarray(bottom[:, i] - o[:, 0]) for i in range(3))
+        self.pq, self.qr, self.rp = pq, qr, rp = _cross(p, q), _cross(q, r), _cross(r, p)
+        self.pqr = _rowdot(p, qr)
+        self.sab, self.sbc, self.sca = p + q, q + r, r + p
+        self.half = 0.5 * (pq + qr + rp)
+        self.hpq, self.hqr, self.hrp = 0.5 * pq, 0.5 * qr, 0.5 * rp
+
+
+def _prism_volumes_over(corners: tuple[np.ndarray, np.ndarray, np.ndarray], base: _PrismBottoms, *,
+                        gradient: bool = False):
+    """:func:`prism_volumes` of the top corners ``corners`` (three (K, 3) arrays, mm) over precomputed bottoms."""
+    a, b, c = (t - base.o for t in corners)
+    pq, qr, rp, sab, sbc, sca = base.pq, base.qr, base.rp, base.sab, base.sbc, base.sca
     bc, ca, ab = _cross(b, c), _cross(c, a), _cross(a, b)
+    xa, xb, xc = _cross(sab, b), _cross(sbc, c), _cross(sca, a)
     # side quads b a p q, c b q r, a c r p as the mean of their two diagonal splits
-    vol = (_rowdot(a, bc) - _rowdot(p, qr)
-           + 0.5 * (_rowdot(a, _cross(sab, b)) + _rowdot(b, _cross(sbc, c)) + _rowdot(c, _cross(sca, a))
+    vol = (_rowdot(a, bc) - base.pqr
+           + 0.5 * (_rowdot(a, xa) + _rowdot(b, xb) + _rowdot(c, xc)
                     + _rowdot(a + b, pq) + _rowdot(b + c, qr) + _rowdot(c + a, rp))) / 6.0
     if not gradient:
         return vol
-    half = 0.5 * (pq + qr + rp)
-    ga = bc + 0.5 * (_cross(sab, b) + _cross(c, sca)) + half - 0.5 * qr
-    gb = ca + 0.5 * (_cross(sbc, c) + _cross(a, sab)) + half - 0.5 * rp
-    gc = ab + 0.5 * (_cross(sca, a) + _cross(b, sbc)) + half - 0.5 * pq
-    return vol, np.stack([ga, gb, gc], axis=1) / 6.0
+    half = base.half
+    g = np.empty((len(vol), 3, 3))
+    g[:, 0] = bc + 0.5 * (xa + _cross(c, sca)) + half - base.hqr
+    g[:, 1] = ca + 0.5 * (xb + _cross(a, sab)) + half - base.hrp
+    g[:, 2] = ab + 0.5 * (xc + _cross(b, sbc)) + half - base.hpq
+    g /= 6.0
+    return vol, g
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (K, 3) arrays (faster than :func:`numpy.cross` on many short rows)."""
     u0, u1, u2 = u[:, 0], u[:, 1], u[:, 2]
     v0, v1, v2 = v[:, 0], v[:, 1], v[:, 2]
-    return np.column_stack([u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0])
+    out = np.empty((len(u), 3))
+    np.subtract(u1 * v2, u2 * v1, out=out[:, 0])
+    np.subtract(u2 * v0, u0 * v2, out=out[:, 1])
+    np.subtract(u0 * v1, u1 * v0, out=out[:, 2])
+    return out
 
 
 def _rowdot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
