@@ -1,8 +1,9 @@
 """A vectorised z-buffer rasteriser: triangle id, barycentric and depth buffers of a mesh.
 
-Every triangle is expanded into the pixel centres of its bounding box (in chunks), tested
-with edge functions, and the nearest candidate per pixel wins (a lexicographic sort by
-pixel and depth). The buffers give, per pixel, the scan triangle seen there and the
+Every triangle is expanded into the pixel centres of its bounding box (in chunks; triangles
+of about the same box size together, on one padded grid), tested with edge functions, and
+the nearest candidate per pixel wins (the smallest key of pixel and depth, ties to the
+lowest triangle id). The buffers give, per pixel, the scan triangle seen there and the
 barycentric coordinates of the pixel centre in it, which is what lifting a 2D landmark
 onto the surface needs (:mod:`anatoface.detect.lift`).
 
@@ -56,6 +57,71 @@ class Buffers:
     def mask(self) -> np.ndarray:
         """(H, W) bool: pixels that see the mesh."""
         return self.face >= 0
+
+
+#: bounding-box sides (pixels) of the triangle groups :meth:`_Triangles.inside` tests together: a triangle's
+#: box is padded to its group's largest (a ladder of about 1.5x steps: few groups, little padding)
+_LADDER = 2 ** np.arange(13)
+#: padded (pixel, triangle) candidates tested at once by :meth:`_Triangles.inside`
+_BLOCK = 1 << 18
+
+
+class _Triangles:
+    """Projected triangles' bounding boxes (first pixel, width, height), corners and double areas."""
+
+    def __init__(self, lo_x, lo_y, w, h, corners, safe):
+        self.lo_x, self.lo_y, self.w, self.h, self.corners, self.safe = lo_x, lo_y, w, h, corners, safe
+
+    def inside(self, ids: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The pixel centres inside triangles ``ids``: their triangles, pixel indices and barycentric rows.
+
+        Triangles whose boxes fall in the same :data:`_LADDER` steps are tested together on a grid padded to
+        the group's largest box (no per-candidate gathers); the edge functions are computed as
+        :func:`_edge_weights` computes them, operation by operation, so the weights are the same numbers.
+        """
+        if not len(ids):
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3))
+        w, h = self.w[ids], self.h[ids]
+        group = np.searchsorted(_LADDER, w) * len(_LADDER) + np.searchsorted(_LADDER, h)
+        order = np.argsort(group, kind="stable")
+        bounds = np.flatnonzero(np.diff(group[order])) + 1
+        parts = []
+        for sel in np.split(order, bounds):
+            gw, gh = int(w[sel].max()), int(h[sel].max())
+            step = max(1, _BLOCK // (gw * gh))
+            for k in range(0, len(sel), step):
+                parts.append(self._block(ids[sel[k:k + step]], gw, gh, size))
+        t, pix, wa, wb, wc = (np.concatenate(c) for c in zip(*parts, strict=True))
+        return t, pix, np.column_stack([wa, wb, wc])
+
+    def _block(self, g: np.ndarray, gw: int, gh: int, size: int):
+        # (rows, columns, triangles): the triangles on the innermost axis, the long one numpy's loops run over
+        lx, ly = self.lo_x[g], self.lo_y[g]
+        cols, rows = np.arange(gw)[:, None], np.arange(gh)[:, None]
+        x = (lx + cols) + 0.5                                              # (gw, n) pixel centres
+        y = (ly + rows) + 0.5                                              # (gh, n)
+        ax, ay, bx, by, cx, cy = (c[g] for c in self.corners)
+        sx = [q - x for q in (ax, bx, cx)]                                 # (gw, n) -> (1, gw, n)
+        sy = [(q - y)[:, None, :] for q in (ay, by, cy)]                   # (gh, 1, n)
+        safe = self.safe[g]
+        wa = (sx[1] * sy[2] - sy[1] * sx[2]) / safe                        # as _edge_weights, op by op
+        wb = (sx[2] * sy[0] - sy[2] * sx[0]) / safe
+        wc = 1.0 - wa - wb
+        box = (cols < self.w[g]) & (rows < self.h[g])[:, None, :]
+        inside = box & (wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9)
+        r, c, i = np.nonzero(inside)
+        t = g[i]
+        return t, (ly[i] + r) * size + (lx[i] + c), wa[inside], wb[inside], wc[inside]
+
+
+def _nearest(pix: np.ndarray, key: np.ndarray, t: np.ndarray, n_pixels: int) -> np.ndarray:
+    """Indices of the candidates that win their pixels: the smallest ``key``, ties to the smallest ``t``."""
+    best = np.full(n_pixels, np.inf)
+    np.minimum.at(best, pix, key)
+    win = np.flatnonzero(key == best[pix])
+    first = np.full(n_pixels, np.iinfo(np.int64).max)
+    np.minimum.at(first, pix[win], t[win])
+    return win[t[win] == first[pix[win]]]
 
 
 def _double_area(ax, ay, bx, by, cx, cy):
@@ -150,38 +216,19 @@ def rasterize(vertices: np.ndarray, faces: np.ndarray, camera: Camera) -> Buffer
     count = w * h
     live = np.nonzero(count > 0)[0]
     csum = np.cumsum(count[live])
-    # pixel and triangle indices of the candidates in int32 (faster to divide and gather; a chunk holds at
-    # most max(_CHUNK, size²) of them), the corners' coordinates gathered from contiguous columns
-    w32, lo_x32, lo_y32 = w.astype(np.int32), lo_x.astype(np.int32), lo_y.astype(np.int32)
-    corners = [np.ascontiguousarray(c[:, k]) for k in range(3) for c in (tx, ty)]   # ax, ay, bx, by, cx, cy
+    tri = _Triangles(lo_x, lo_y, w, h, [np.ascontiguousarray(c[:, k]) for k in range(3) for c in (tx, ty)], safe)
     start = 0
     while start < len(live):
         base = csum[start - 1] if start else 0
         stop = int(np.searchsorted(csum, base + _CHUNK, side="right"))
         stop = max(stop, start + 1)
-        ids = live[start:stop].astype(np.int32)
-        n = count[ids].astype(np.int32)
-        t = np.repeat(ids, n)
-        off = np.arange(int(n.sum()), dtype=np.int32) - np.repeat(np.cumsum(n, dtype=np.int32) - n, n)
-        row, col = np.divmod(off, np.take(w32, t))
-        px = np.take(lo_x32, t) + col
-        py = np.take(lo_y32, t) + row
-        # edge functions at the pixel centres, the barycentric rows built for the pixels inside only
-        wa, wb = _edge_weights(px + 0.5, py + 0.5, *[np.take(c, t) for c in corners], np.take(safe, t))
-        wc = 1.0 - wa - wb
-        inside = np.flatnonzero(np.take(ok, t) & (wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9))
-        t, px, py = np.take(t, inside), np.take(px, inside), np.take(py, inside)
-        bary = np.column_stack([np.take(wa, inside), np.take(wb, inside), np.take(wc, inside)])
+        ids = live[start:stop]
+        t, pix, bary = tri.inside(ids[ok[ids]], size)   # (degenerate triangles have no pixel inside)
         z = np.einsum("ij,ij->i", bary, np.take(fz, t, axis=0))
-        pix = py * size + px
-        # one sort on pixel, then nearest first: the depth, scaled into [0, 0.5), breaks ties within a pixel
-        key = pix + 0.5 * (zmax - z) / zspan
-        order = np.argsort(key, kind="stable")
-        ps = pix[order]
-        first = np.ones(len(ps), dtype=bool)
-        first[1:] = ps[1:] != ps[:-1]
-        sel = order[first]
-        pix = ps[first]
+        # the nearest candidate per pixel: the smallest key, the depth scaled into [0, 0.5) after the pixel
+        # (ties within a key's resolution: the lowest triangle id)
+        sel = _nearest(pix, pix + 0.5 * (zmax - z) / zspan, t, size * size)
+        pix = pix[sel]
         better = z[sel] > best_key[pix]
         pix, sel = pix[better], sel[better]
         best_key[pix] = z[sel]
