@@ -18,7 +18,10 @@ Examples
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
+from scipy import sparse
 
 from ..errors import InputError
 from ..mesh import adjacency, edges, face_areas, face_normals, vertex_normals
@@ -124,17 +127,32 @@ def sample_image(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return top * (1 - fy) + bottom * fy
 
 
-def _gaussian_matrix(n: int, sigma: float) -> np.ndarray:
-    """(n, n) matrix of a 1D Gaussian filter (sigma in pixels, taps to 4 sigma, zero outside the image).
+@functools.lru_cache(maxsize=16)
+def _gaussian_matrix(n: int, sigma: float) -> sparse.csr_matrix:
+    """(n, n) banded sparse matrix of a 1D Gaussian filter (sigma in pixels, taps to 4 sigma, zero outside the image).
 
     ``G @ a @ G.T`` blurs an (n, n) image as ``scipy.ndimage.gaussian_filter(a, sigma, mode='constant')`` does,
-    without importing ``scipy.ndimage`` (a slow import) on every detection.
+    without importing ``scipy.ndimage`` (a slow import) on every detection; stored as its band only (the taps
+    within 4 sigma), so that a product costs the band's width, not the image's.
     """
     r = int(4.0 * sigma + 0.5)
-    k = np.arange(n)
-    off = k[:, None] - k[None, :]
-    g = np.where(np.abs(off) <= r, np.exp(-0.5 * (off / max(sigma, 1e-9)) ** 2), 0.0)
-    return g / np.exp(-0.5 * (np.arange(-r, r + 1) / max(sigma, 1e-9)) ** 2).sum()
+    taps = np.exp(-0.5 * (np.arange(-r, r + 1) / max(sigma, 1e-9)) ** 2)
+    taps = taps / taps.sum()
+    k = min(r, n - 1)                                        # taps that can fall inside the image
+    off = np.arange(-k, k + 1)
+    rows = np.repeat(np.arange(n), len(off))
+    cols = rows + np.tile(off, n)
+    keep = (cols >= 0) & (cols < n)
+    return sparse.csr_matrix((np.tile(taps[r - k:r + k + 1], n)[keep], (rows[keep], cols[keep])), shape=(n, n))
+
+
+def _blur_pair(a: np.ndarray, b: np.ndarray, sigma_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """``G a G^T`` and ``G b G^T`` of two (n, n) images (:func:`_gaussian_matrix`): the columns' pass, then the rows'."""
+    g = _gaussian_matrix(a.shape[0], float(sigma_px))
+    n = a.shape[1]
+    both = g @ np.hstack([a, b])
+    back = g @ np.hstack([both[:, :n].T, both[:, n:].T])
+    return back[:, :n].T, back[:, n:].T
 
 
 def cavity(buffers: Buffers, sigma_mm: float, depth_noise_mm: float = 0.0) -> np.ndarray:
@@ -184,10 +202,7 @@ def cavity(buffers: Buffers, sigma_mm: float, depth_noise_mm: float = 0.0) -> np
 
 def _blur(d: np.ndarray, m: np.ndarray, sigma_px: float) -> np.ndarray:
     """Normalised Gaussian convolution of ``d`` over the pixels ``m`` (the background left out)."""
-    g = _gaussian_matrix(m.shape[0], sigma_px)
-    both = g @ np.hstack([d, m.astype(np.float64)])              # the columns' pass, then the rows'
-    s = m.shape[1]
-    total, weight = both[:, :s] @ g.T, both[:, s:] @ g.T
+    total, weight = _blur_pair(d, m.astype(np.float64), sigma_px)
     return total / np.maximum(weight, 1e-9)
 
 
@@ -198,12 +213,9 @@ def _fill_holes(out: np.ndarray, buffers: Buffers, hole_mm: float) -> None:
     ``hole_mm``) exceeds :data:`_HOLE_COVER` (outside a convex silhouette the share stays below one half).
     """
     m = buffers.face >= 0
-    sig = float(hole_mm) * buffers.camera.pixels_per_mm
-    g = _gaussian_matrix(m.shape[0], sig)
     grey = out[:, 0].reshape(m.shape)
-    s = m.shape[1]
-    both = g @ np.hstack([np.where(m, grey, 0.0), m.astype(np.float64)])
-    total, weight = both[:, :s] @ g.T, both[:, s:] @ g.T
+    total, weight = _blur_pair(np.where(m, grey, 0.0), m.astype(np.float64),
+                               float(hole_mm) * buffers.camera.pixels_per_mm)
     hole = ~m & (weight > _HOLE_COVER)
     out[hole.ravel()] = (total[hole] / weight[hole])[:, None]
 
@@ -224,10 +236,8 @@ def hole_depth(buffers: Buffers, hole_mm: float) -> np.ndarray:
         the background outside it).
     """
     m = buffers.face >= 0
-    g = _gaussian_matrix(m.shape[0], float(hole_mm) * buffers.camera.pixels_per_mm)
-    s = m.shape[1]
-    both = g @ np.hstack([np.where(m, buffers.depth, 0.0), m.astype(np.float64)])
-    total, weight = both[:, :s] @ g.T, both[:, s:] @ g.T
+    total, weight = _blur_pair(np.where(m, buffers.depth, 0.0), m.astype(np.float64),
+                               float(hole_mm) * buffers.camera.pixels_per_mm)
     hole = ~m & (weight > _HOLE_COVER)
     return np.where(hole, total / np.maximum(weight, 1e-9), np.nan)
 
