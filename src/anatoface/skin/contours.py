@@ -22,6 +22,7 @@ Zhang, Sim & Sung (2005), section 3 (the feature force this generalises from poi
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -92,8 +93,8 @@ class Contours:
         across : (P, 3) float64
             Unit vector ``n × tangent`` (in the surface, across the contour).
         """
-        nodes = self.anchor @ x
-        nn = self.anchor @ normals
+        both = self.anchor @ np.hstack([x, normals])
+        nodes, nn = both[:, :3], both[:, 3:]
         a, b = nodes[self.seg_start[self.pair_segment]], nodes[self.seg_end[self.pair_segment]]
         ab = b - a
         p = self.points[self.pair_point]
@@ -101,10 +102,7 @@ class Contours:
         t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(den, 1e-24), 0.0, 1.0)
         q = a + t[:, None] * ab
         d2 = np.einsum("ij,ij->i", p - q, p - q)
-        # per point, the pair of least distance (pairs are sorted by point)
-        order = np.lexsort((d2, self.pair_point))
-        first = np.r_[True, self.pair_point[order][1:] != self.pair_point[order][:-1]]
-        best = order[first]
+        best = self._nearest_pair(d2)
         seg, tb, qb = self.pair_segment[best], t[best], q[best]
         tan = ab[best] / np.sqrt(np.maximum(den[best], 1e-24))[:, None]
         n = (1.0 - tb)[:, None] * nn[self.seg_start[seg]] + tb[:, None] * nn[self.seg_end[seg]]
@@ -132,22 +130,19 @@ class Contours:
         target : (V, 3) float64, mm
         stiffness : (V,) float64, mN/mm
         """
-        nv = x.shape[0]
         seg, t, q, across = self.closest(x, normals)
         r = self.points - q
         d = np.einsum("ij,ij->i", r, across)[:, None] * across
-        # vertex weights of each point: (1 - t) * anchor[start] + t * anchor[end], times confidence
-        # built in CSR form directly: row p holds the segment's two nodes, the start first (seg_start < seg_end:
-        # a segment joins consecutive nodes), as the canonical CSR of those (row, node, weight) triplets has them
-        npnt = len(self.points)
-        pick = sp.csr_matrix((np.column_stack([(1.0 - t) * self.weight, t * self.weight]).ravel(),
-                              np.column_stack([self.seg_start[seg], self.seg_end[seg]]).ravel(),
-                              np.arange(0, 2 * npnt + 1, 2)), shape=(npnt, self.anchor.shape[0]))
-        w = (pick @ self.spread).tocoo()  # (P, V)
-        wsum = np.bincount(w.col, weights=w.data, minlength=nv)
-        shift = np.empty((nv, 3))
-        for k in range(3):
-            shift[:, k] = np.bincount(w.col, weights=w.data * d[w.row, k], minlength=nv)
+        # vertex weights of each point: ((1 - t) * spread[start] + t * spread[end]) times its confidence; the
+        # points' weights and weighted residuals summed per node first, then spread to the vertices by one
+        # (V, M) product for all of them
+        node = np.concatenate([self.seg_start[seg], self.seg_end[seg]])
+        wn = np.concatenate([(1.0 - t) * self.weight, t * self.weight])
+        m = self.anchor.shape[0]
+        per_node = np.column_stack([np.bincount(node, weights=wn * np.concatenate([d[:, k], d[:, k]]), minlength=m)
+                                    for k in range(3)] + [np.bincount(node, weights=wn, minlength=m)])
+        spread = self._spread_t @ per_node                                  # (V, 4)
+        shift, wsum = spread[:, :3], spread[:, 3]
         has = wsum > 0
         shift[has] /= wsum[has, None]
         return x + shift, strength * self.strength * np.minimum(wsum, 1.0)
@@ -157,13 +152,36 @@ class Contours:
         _, _, q, across = self.closest(x, normals)
         return np.einsum("ij,ij->i", self.points - q, across)
 
+    @functools.cached_property
+    def _pair_starts(self) -> np.ndarray:
+        """First pair of each point (pairs are sorted by point; every point has at least one segment)."""
+        pp = self.pair_point
+        return np.flatnonzero(np.r_[True, pp[1:] != pp[:-1]])
 
-def _hop_falloff(adjacency: sp.spmatrix, q_ref: int) -> sp.csr_matrix:
-    """(V, V) weights ``1 − h / (q_ref + 1)`` of vertex pairs ``h ≤ q_ref`` edge hops apart (1 on the diagonal)."""
+    @functools.cached_property
+    def _spread_t(self) -> sp.csr_matrix:
+        """:attr:`spread` transposed, (V, M) CSR."""
+        return self.spread.T.tocsr()
+
+    def _nearest_pair(self, d2: np.ndarray) -> np.ndarray:
+        """Per point, its pair of least ``d2`` (the first of equals; the first pair where all are NaN)."""
+        starts = self._pair_starts
+        low = np.fmin.reduceat(d2, starts)
+        counts = np.diff(np.r_[starts, len(d2)])
+        pos = np.where(d2 == np.repeat(low, counts), np.arange(len(d2)), len(d2))
+        best = np.minimum.reduceat(pos, starts)
+        return np.where(best < len(d2), best, starts)
+
+
+def _hop_falloff(adjacency: sp.spmatrix, q_ref: int, rows: np.ndarray | None = None) -> sp.csr_matrix:
+    """(V, V) weights ``1 − h / (q_ref + 1)`` of vertex pairs ``h ≤ q_ref`` edge hops apart (1 on the diagonal);
+    with ``rows``, only those vertices' rows, (len(rows), V) (the same numbers: the hops are walked from them)."""
     nv = adjacency.shape[0]
     a = ((abs(adjacency) + sp.identity(nv, format="csr")) > 0).astype(np.float64).tocsr()
     out = sp.identity(nv, format="csr")
-    reach = sp.identity(nv, format="csr")
+    if rows is not None:
+        out = out[np.asarray(rows)]
+    reach = out
     for h in range(1, q_ref + 1):
         nxt = ((reach @ a) > 0).astype(np.float64)
         out = out + (1.0 - h / (q_ref + 1.0)) * (nxt - reach)
@@ -259,7 +277,11 @@ def build_contours(n_vertices: int, polylines: Mapping[str, tuple[np.ndarray, np
         raise InputError(f"q_ref should be >= 0 (and > 0 only with an adjacency), got {q_ref}")
     anchor = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                            shape=(node0, n_vertices))
-    spread = anchor if q_ref == 0 else (anchor @ _hop_falloff(adjacency, q_ref)).tocsr()
+    if q_ref == 0:
+        spread = anchor
+    else:  # the falloff's rows of the vertices the nodes lie on only (the product needs no others)
+        used = np.unique(anchor.indices)
+        spread = (anchor[:, used] @ _hop_falloff(adjacency, q_ref, used)).tocsr()
     return Contours(tuple(names), anchor, np.concatenate(s0).astype(np.int64), np.concatenate(s1).astype(np.int64),
                     np.concatenate(pts), np.concatenate(wts), np.concatenate(pc).astype(np.int64),
                     np.concatenate(pp).astype(np.int64),
@@ -317,11 +339,11 @@ def prototype_contours(proto, points: Mapping[str, np.ndarray], *, weights: Mapp
                           strength=strength, q_ref=q_ref, adjacency=skin.adjacency)
     cpoly = {k: (c.faces[c.fine_face[p]], c.fine_bary[p]) for k, p in paths.items()}
 
-    def mean_edge(v, f):
-        e = edges(f)
+    def mean_edge(v, e):
         return float(np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1).mean())
 
-    qc = int(max(0, round(q_ref * mean_edge(skin.vertices, skin.faces) / mean_edge(c.vertices, c.faces))))
+    # (the full level's edges as the skin keeps them: the same array, found once per prototype)
+    qc = int(max(0, round(q_ref * mean_edge(skin.vertices, skin.edges) / mean_edge(c.vertices, edges(c.faces)))))
     coarse = build_contours(len(c.vertices), cpoly, points, weights=weights, strength=strength, q_ref=qc,
                             adjacency=mesh_adjacency(c.faces, len(c.vertices)) if qc > 0 else None)
     return coarse, full
