@@ -56,9 +56,13 @@ def _view(vertices: np.ndarray, faces: np.ndarray, p: np.ndarray, rotation: np.n
     size = max(16, int(np.ceil(2.0 * half_mm * pixels_per_mm)) + 2)
     cam = Camera(rotation, p, pixels_per_mm, size)
     faces = np.asarray(faces, dtype=np.int64)
-    uv = cam.project(vertices)[0][faces]                                   # (F, 3, 2)
-    lo, hi = uv.min(axis=1), uv.max(axis=1)
-    f = faces[(hi >= 0).all(axis=1) & (lo <= cam.size).all(axis=1)]
+    uv = cam.project(vertices)[0]
+    seen = np.ones(len(faces), dtype=bool)
+    for k in range(2):  # the corners' extremes, column by column (a reduction over 3 corners is slow)
+        c = np.take(uv[:, k], faces)                                       # (F, 3)
+        seen &= (np.maximum(np.maximum(c[:, 0], c[:, 1]), c[:, 2]) >= 0)
+        seen &= (np.minimum(np.minimum(c[:, 0], c[:, 1]), c[:, 2]) <= cam.size)
+    f = faces[seen]
     return size, f, rasterize(vertices, f, cam)
 
 
