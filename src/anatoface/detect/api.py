@@ -547,7 +547,9 @@ def detect_landmarks(vertices: np.ndarray, faces: np.ndarray, *, uv: np.ndarray 
     for yaw, pitch in turns:
         rot = turn(rot0, yaw, pitch)
         cam = fit_camera(rot, face_pts, params.image_size, fill=params.face_fill, center=centre)
-        buf, faces2d = scene.look(cam, 1, params.min_detector_score)
+        # the search's graph (two faces): its first face is the one a one-face graph finds, the best-scoring
+        # detection, and one graph loads its models once per process instead of twice
+        buf, faces2d = scene.look(cam, 2, params.min_detector_score)
         if not faces2d:
             continue
         li = _lift(faces2d[0], buf, scene)
