@@ -328,8 +328,8 @@ class Scan:
         from PIL import Image
 
         try:
-            with Image.open(self.texture) as im:
-                return np.asarray(im.convert("RGB"))
+            with Image.open(self.texture) as im:  # (an RGB image as decoded: convert would copy it)
+                return np.asarray(im if im.mode == "RGB" else im.convert("RGB"))
         except Exception as exc:  # PIL raises many types for bad images
             raise InputError(f"cannot read texture {self.texture} ({type(exc).__name__})") from None
 
