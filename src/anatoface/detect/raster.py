@@ -60,9 +60,11 @@ class Buffers:
 
 
 #: bounding-box sides (pixels) of the triangle groups :meth:`_Triangles.inside` tests together: a triangle's
-#: box is padded to its group's largest (a ladder of about 1.5x steps: few groups, little padding)
+#: box is padded to the largest of its group, the triangles whose widths and heights lie between the same powers
+#: of two (about 1.6x the candidates on james and DemoFace in about 30 groups; a ladder of 1.5x steps pads less,
+#: in three times as many groups, and was slower)
 _LADDER = 2 ** np.arange(13)
-#: padded (pixel, triangle) candidates tested at once by :meth:`_Triangles.inside`
+#: padded (pixel, triangle) candidates tested at once by :meth:`_Triangles.inside` (bounds its working memory)
 _BLOCK = 1 << 18
 
 

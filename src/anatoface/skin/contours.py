@@ -133,16 +133,17 @@ class Contours:
         seg, t, q, across = self.closest(x, normals)
         r = self.points - q
         d = np.einsum("ij,ij->i", r, across)[:, None] * across
-        # vertex weights of each point: ((1 - t) * spread[start] + t * spread[end]) times its confidence; the
-        # points' weights and weighted residuals summed per node first, then spread to the vertices by one
-        # (V, M) product for all of them
-        node = np.concatenate([self.seg_start[seg], self.seg_end[seg]])
-        wn = np.concatenate([(1.0 - t) * self.weight, t * self.weight])
-        m = self.anchor.shape[0]
-        per_node = np.column_stack([np.bincount(node, weights=wn * np.concatenate([d[:, k], d[:, k]]), minlength=m)
-                                    for k in range(3)] + [np.bincount(node, weights=wn, minlength=m)])
-        spread = self._spread_t @ per_node                                  # (V, 4)
-        shift, wsum = spread[:, :3], spread[:, 3]
+        # vertex weights of each point: (1 - t) * spread[start] + t * spread[end], times confidence, over the union
+        # of the two rows (:attr:`_segment_spread`); summed per vertex point by point, as the CSR product of the
+        # points' node weights with ``spread`` and a bincount over its entries summed them
+        nv = x.shape[0]
+        cols, w_start, w_end = (a[seg] for a in self._segment_spread)                 # (P, K) each
+        w = ((1.0 - t) * self.weight)[:, None] * w_start + (t * self.weight)[:, None] * w_end
+        cols = cols.ravel()
+        wsum = np.bincount(cols, weights=w.ravel(), minlength=nv + 1)[:nv]
+        shift = np.empty((nv, 3))
+        for k in range(3):
+            shift[:, k] = np.bincount(cols, weights=(w * d[:, k, None]).ravel(), minlength=nv + 1)[:nv]
         has = wsum > 0
         shift[has] /= wsum[has, None]
         return x + shift, strength * self.strength * np.minimum(wsum, 1.0)
@@ -159,9 +160,28 @@ class Contours:
         return np.flatnonzero(np.r_[True, pp[1:] != pp[:-1]])
 
     @functools.cached_property
-    def _spread_t(self) -> sp.csr_matrix:
-        """:attr:`spread` transposed, (V, M) CSR."""
-        return self.spread.T.tocsr()
+    def _segment_spread(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per segment, the union of its two nodes' :attr:`spread` rows, padded to the longest: (S, K) vertex ids
+        (``V`` in the padding) and the start and end nodes' weights there (0 where a row has none)."""
+        ptr, idx, val = self.spread.indptr, self.spread.indices, self.spread.data
+        parts = []
+        for end, nodes in enumerate((self.seg_start, self.seg_end)):
+            cnt = ptr[nodes + 1] - ptr[nodes]
+            pos = np.repeat(ptr[nodes], cnt) + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+            parts.append((np.repeat(np.arange(len(nodes)), cnt), idx[pos], val[pos], np.full(len(pos), end)))
+        seg, col, v, end = (np.concatenate(z) for z in zip(*parts, strict=True))
+        order = np.lexsort((col, seg))
+        seg, col, v, end = seg[order], col[order], v[order], end[order]
+        new = np.r_[True, (seg[1:] != seg[:-1]) | (col[1:] != col[:-1])]       # a new (segment, vertex) slot
+        slot = np.cumsum(new) - 1
+        first = np.searchsorted(seg[new], np.arange(len(self.seg_start)))      # each segment's first slot
+        k = slot - first[seg]
+        out_cols = np.full((len(self.seg_start), int(k.max()) + 1 if len(k) else 1), self.spread.shape[1])
+        out_cols[seg, k] = col
+        ws = np.zeros(out_cols.shape), np.zeros(out_cols.shape)
+        for e in (0, 1):
+            ws[e][seg[end == e], k[end == e]] = v[end == e]
+        return out_cols, ws[0], ws[1]
 
     def _nearest_pair(self, d2: np.ndarray) -> np.ndarray:
         """Per point, its pair of least ``d2`` (the first of equals; the first pair where all are NaN)."""
