@@ -1,8 +1,7 @@
 """A vectorised z-buffer rasteriser: triangle id, barycentric and depth buffers of a mesh.
 
-Every triangle is expanded into the pixel centres of its bounding box (in chunks; triangles
-of about the same box size together, on one padded grid), tested with edge functions, and
-the nearest candidate per pixel wins (the smallest key of pixel and depth, ties to the
+Every triangle is expanded into the pixel centres of its bounding box (in blocks small enough
+to stay in the cache), tested with edge functions, and the nearest candidate per pixel wins (the smallest key of pixel and depth, ties to the
 lowest triangle id). The buffers give, per pixel, the scan triangle seen there and the
 barycentric coordinates of the pixel centre in it, which is what lifting a 2D landmark
 onto the surface needs (:mod:`anatoface.detect.lift`).
@@ -59,61 +58,50 @@ class Buffers:
         return self.face >= 0
 
 
-#: bounding-box sides (pixels) of the triangle groups :meth:`_Triangles.inside` tests together: a triangle's
-#: box is padded to the largest of its group, the triangles whose widths and heights lie between the same powers
-#: of two (about 1.6x the candidates on james and DemoFace in about 30 groups; a ladder of 1.5x steps pads less,
-#: in three times as many groups, and was slower)
-_LADDER = 2 ** np.arange(13)
-#: padded (pixel, triangle) candidates tested at once by :meth:`_Triangles.inside` (bounds its working memory)
-_BLOCK = 1 << 18
+#: (pixel, triangle) candidates expanded and tested at once by :meth:`_Triangles.inside`: few enough for the
+#: block's arrays to stay in the cache (32k: 0.12 / 0.19 CPU s for james' / DemoFace's six detection views,
+#: against 0.13 / 0.28 for a whole chunk at once and 0.16 / 0.24 for triangles grouped by box size on padded
+#: grids, at a load of 6; the same buffers)
+_BLOCK = 1 << 15
 
 
 class _Triangles:
     """Projected triangles' bounding boxes (first pixel, width, height), corners and double areas."""
 
     def __init__(self, lo_x, lo_y, w, h, corners, safe):
-        self.lo_x, self.lo_y, self.w, self.h, self.corners, self.safe = lo_x, lo_y, w, h, corners, safe
+        # pixel and triangle indices in int32 (faster to divide and gather); the corners' coordinates in
+        # contiguous columns (ax, ay, bx, by, cx, cy)
+        self.lo_x, self.lo_y, self.w = (a.astype(np.int32) for a in (lo_x, lo_y, w))
+        self.count = w * h
+        self.corners, self.safe = corners, safe
 
     def inside(self, ids: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The pixel centres inside triangles ``ids``: their triangles, pixel indices and barycentric rows.
 
-        Triangles whose boxes fall in the same :data:`_LADDER` steps are tested together on a grid padded to
-        the group's largest box (no per-candidate gathers); the edge functions are computed as
-        :func:`_edge_weights` computes them, operation by operation, so the weights are the same numbers.
+        Each triangle is expanded into the pixel centres of its bounding box and tested with
+        :func:`_edge_weights`, in blocks of about :data:`_BLOCK` candidates.
         """
         if not len(ids):
-            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3))
-        w, h = self.w[ids], self.h[ids]
-        group = np.searchsorted(_LADDER, w) * len(_LADDER) + np.searchsorted(_LADDER, h)
-        order = np.argsort(group, kind="stable")
-        bounds = np.flatnonzero(np.diff(group[order])) + 1
-        parts = []
-        for sel in np.split(order, bounds):
-            gw, gh = int(w[sel].max()), int(h[sel].max())
-            step = max(1, _BLOCK // (gw * gh))
-            for k in range(0, len(sel), step):
-                parts.append(self._block(ids[sel[k:k + step]], gw, gh, size))
+            return np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros((0, 3))
+        cs = np.cumsum(self.count[ids])
+        cuts = np.searchsorted(cs, np.arange(_BLOCK, cs[-1], _BLOCK), side="right")
+        parts = [self._block(part, size) for part in np.split(ids, cuts) if len(part)]
         t, pix, wa, wb, wc = (np.concatenate(c) for c in zip(*parts, strict=True))
         return t, pix, np.column_stack([wa, wb, wc])
 
-    def _block(self, g: np.ndarray, gw: int, gh: int, size: int):
-        # (rows, columns, triangles): the triangles on the innermost axis, the long one numpy's loops run over
-        lx, ly = self.lo_x[g], self.lo_y[g]
-        cols, rows = np.arange(gw)[:, None], np.arange(gh)[:, None]
-        x = (lx + cols) + 0.5                                              # (gw, n) pixel centres
-        y = (ly + rows) + 0.5                                              # (gh, n)
-        ax, ay, bx, by, cx, cy = (c[g] for c in self.corners)
-        sx = [q - x for q in (ax, bx, cx)]                                 # (gw, n) -> (1, gw, n)
-        sy = [(q - y)[:, None, :] for q in (ay, by, cy)]                   # (gh, 1, n)
-        safe = self.safe[g]
-        wa = (sx[1] * sy[2] - sy[1] * sx[2]) / safe                        # as _edge_weights, op by op
-        wb = (sx[2] * sy[0] - sy[2] * sx[0]) / safe
+    def _block(self, ids: np.ndarray, size: int):
+        ids = ids.astype(np.int32)
+        n = self.count[ids].astype(np.int32)
+        t = np.repeat(ids, n)
+        off = np.arange(int(n.sum()), dtype=np.int32) - np.repeat(np.cumsum(n, dtype=np.int32) - n, n)
+        row, col = np.divmod(off, np.take(self.w, t))
+        px = np.take(self.lo_x, t) + col
+        py = np.take(self.lo_y, t) + row
+        wa, wb = _edge_weights(px + 0.5, py + 0.5, *[np.take(c, t) for c in self.corners], np.take(self.safe, t))
         wc = 1.0 - wa - wb
-        box = (cols < self.w[g]) & (rows < self.h[g])[:, None, :]
-        inside = box & (wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9)
-        r, c, i = np.nonzero(inside)
-        t = g[i]
-        return t, (ly[i] + r) * size + (lx[i] + c), wa[inside], wb[inside], wc[inside]
+        inside = np.flatnonzero((wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9))
+        return (np.take(t, inside), np.take(py, inside) * size + np.take(px, inside), np.take(wa, inside),
+                np.take(wb, inside), np.take(wc, inside))
 
 
 def _nearest(pix: np.ndarray, key: np.ndarray, t: np.ndarray, n_pixels: int) -> np.ndarray:
