@@ -1,8 +1,8 @@
 """A vectorised z-buffer rasteriser: triangle id, barycentric and depth buffers of a mesh.
 
-Every triangle is expanded into the pixel centres of its bounding box (in chunks), tested
-with edge functions, and the nearest candidate per pixel wins (a lexicographic sort by
-pixel and depth). The buffers give, per pixel, the scan triangle seen there and the
+Every triangle is expanded into the pixel centres of its bounding box (in blocks small enough
+to stay in the cache), tested with edge functions, and the nearest candidate per pixel wins (the smallest key of pixel and depth, ties to the
+lowest triangle id). The buffers give, per pixel, the scan triangle seen there and the
 barycentric coordinates of the pixel centre in it, which is what lifting a 2D landmark
 onto the surface needs (:mod:`anatoface.detect.lift`).
 
@@ -56,6 +56,62 @@ class Buffers:
     def mask(self) -> np.ndarray:
         """(H, W) bool: pixels that see the mesh."""
         return self.face >= 0
+
+
+#: (pixel, triangle) candidates expanded and tested at once by :meth:`_Triangles.inside`: few enough for the
+#: block's arrays to stay in the cache (32k: 0.12 / 0.19 CPU s for james' / DemoFace's six detection views,
+#: against 0.13 / 0.28 for a whole chunk at once and 0.16 / 0.24 for triangles grouped by box size on padded
+#: grids, at a load of 6; the same buffers)
+_BLOCK = 1 << 15
+
+
+class _Triangles:
+    """Projected triangles' bounding boxes (first pixel, width, height), corners and double areas."""
+
+    def __init__(self, lo_x, lo_y, w, h, corners, safe):
+        # pixel and triangle indices in int32 (faster to divide and gather); the corners' coordinates in
+        # contiguous columns (ax, ay, bx, by, cx, cy)
+        self.lo_x, self.lo_y, self.w = (a.astype(np.int32) for a in (lo_x, lo_y, w))
+        self.count = w * h
+        self.corners, self.safe = corners, safe
+
+    def inside(self, ids: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The pixel centres inside triangles ``ids``: their triangles, pixel indices and barycentric rows.
+
+        Each triangle is expanded into the pixel centres of its bounding box and tested with
+        :func:`_edge_weights`, in blocks of about :data:`_BLOCK` candidates.
+        """
+        if not len(ids):
+            return np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros((0, 3))
+        cs = np.cumsum(self.count[ids])
+        cuts = np.searchsorted(cs, np.arange(_BLOCK, cs[-1], _BLOCK), side="right")
+        parts = [self._block(part, size) for part in np.split(ids, cuts) if len(part)]
+        t, pix, wa, wb, wc = (np.concatenate(c) for c in zip(*parts, strict=True))
+        return t, pix, np.column_stack([wa, wb, wc])
+
+    def _block(self, ids: np.ndarray, size: int):
+        ids = ids.astype(np.int32)
+        n = self.count[ids].astype(np.int32)
+        t = np.repeat(ids, n)
+        off = np.arange(int(n.sum()), dtype=np.int32) - np.repeat(np.cumsum(n, dtype=np.int32) - n, n)
+        row, col = np.divmod(off, np.take(self.w, t))
+        px = np.take(self.lo_x, t) + col
+        py = np.take(self.lo_y, t) + row
+        wa, wb = _edge_weights(px + 0.5, py + 0.5, *[np.take(c, t) for c in self.corners], np.take(self.safe, t))
+        wc = 1.0 - wa - wb
+        inside = np.flatnonzero((wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9))
+        return (np.take(t, inside), np.take(py, inside) * size + np.take(px, inside), np.take(wa, inside),
+                np.take(wb, inside), np.take(wc, inside))
+
+
+def _nearest(pix: np.ndarray, key: np.ndarray, t: np.ndarray, n_pixels: int) -> np.ndarray:
+    """Indices of the candidates that win their pixels: the smallest ``key``, ties to the smallest ``t``."""
+    best = np.full(n_pixels, np.inf)
+    np.minimum.at(best, pix, key)
+    win = np.flatnonzero(key == best[pix])
+    first = np.full(n_pixels, np.iinfo(np.int64).max)
+    np.minimum.at(first, pix[win], t[win])
+    return win[t[win] == first[pix[win]]]
 
 
 def _double_area(ax, ay, bx, by, cx, cy):
@@ -150,38 +206,19 @@ def rasterize(vertices: np.ndarray, faces: np.ndarray, camera: Camera) -> Buffer
     count = w * h
     live = np.nonzero(count > 0)[0]
     csum = np.cumsum(count[live])
-    # pixel and triangle indices of the candidates in int32 (faster to divide and gather; a chunk holds at
-    # most max(_CHUNK, size²) of them), the corners' coordinates gathered from contiguous columns
-    w32, lo_x32, lo_y32 = w.astype(np.int32), lo_x.astype(np.int32), lo_y.astype(np.int32)
-    corners = [np.ascontiguousarray(c[:, k]) for k in range(3) for c in (tx, ty)]   # ax, ay, bx, by, cx, cy
+    tri = _Triangles(lo_x, lo_y, w, h, [np.ascontiguousarray(c[:, k]) for k in range(3) for c in (tx, ty)], safe)
     start = 0
     while start < len(live):
         base = csum[start - 1] if start else 0
         stop = int(np.searchsorted(csum, base + _CHUNK, side="right"))
         stop = max(stop, start + 1)
-        ids = live[start:stop].astype(np.int32)
-        n = count[ids].astype(np.int32)
-        t = np.repeat(ids, n)
-        off = np.arange(int(n.sum()), dtype=np.int32) - np.repeat(np.cumsum(n, dtype=np.int32) - n, n)
-        row, col = np.divmod(off, np.take(w32, t))
-        px = np.take(lo_x32, t) + col
-        py = np.take(lo_y32, t) + row
-        # edge functions at the pixel centres, the barycentric rows built for the pixels inside only
-        wa, wb = _edge_weights(px + 0.5, py + 0.5, *[np.take(c, t) for c in corners], np.take(safe, t))
-        wc = 1.0 - wa - wb
-        inside = np.flatnonzero(np.take(ok, t) & (wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9))
-        t, px, py = np.take(t, inside), np.take(px, inside), np.take(py, inside)
-        bary = np.column_stack([np.take(wa, inside), np.take(wb, inside), np.take(wc, inside)])
+        ids = live[start:stop]
+        t, pix, bary = tri.inside(ids[ok[ids]], size)   # (degenerate triangles have no pixel inside)
         z = np.einsum("ij,ij->i", bary, np.take(fz, t, axis=0))
-        pix = py * size + px
-        # one sort on pixel, then nearest first: the depth, scaled into [0, 0.5), breaks ties within a pixel
-        key = pix + 0.5 * (zmax - z) / zspan
-        order = np.argsort(key, kind="stable")
-        ps = pix[order]
-        first = np.ones(len(ps), dtype=bool)
-        first[1:] = ps[1:] != ps[:-1]
-        sel = order[first]
-        pix = ps[first]
+        # the nearest candidate per pixel: the smallest key, the depth scaled into [0, 0.5) after the pixel
+        # (ties within a key's resolution: the lowest triangle id)
+        sel = _nearest(pix, pix + 0.5 * (zmax - z) / zspan, t, size * size)
+        pix = pix[sel]
         better = z[sel] > best_key[pix]
         pix, sel = pix[better], sel[better]
         best_key[pix] = z[sel]

@@ -22,6 +22,7 @@ Zhang, Sim & Sung (2005), section 3 (the feature force this generalises from poi
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -92,8 +93,8 @@ class Contours:
         across : (P, 3) float64
             Unit vector ``n × tangent`` (in the surface, across the contour).
         """
-        nodes = self.anchor @ x
-        nn = self.anchor @ normals
+        both = self.anchor @ np.hstack([x, normals])
+        nodes, nn = both[:, :3], both[:, 3:]
         a, b = nodes[self.seg_start[self.pair_segment]], nodes[self.seg_end[self.pair_segment]]
         ab = b - a
         p = self.points[self.pair_point]
@@ -101,10 +102,7 @@ class Contours:
         t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(den, 1e-24), 0.0, 1.0)
         q = a + t[:, None] * ab
         d2 = np.einsum("ij,ij->i", p - q, p - q)
-        # per point, the pair of least distance (pairs are sorted by point)
-        order = np.lexsort((d2, self.pair_point))
-        first = np.r_[True, self.pair_point[order][1:] != self.pair_point[order][:-1]]
-        best = order[first]
+        best = self._nearest_pair(d2)
         seg, tb, qb = self.pair_segment[best], t[best], q[best]
         tan = ab[best] / np.sqrt(np.maximum(den[best], 1e-24))[:, None]
         n = (1.0 - tb)[:, None] * nn[self.seg_start[seg]] + tb[:, None] * nn[self.seg_end[seg]]
@@ -132,22 +130,20 @@ class Contours:
         target : (V, 3) float64, mm
         stiffness : (V,) float64, mN/mm
         """
-        nv = x.shape[0]
         seg, t, q, across = self.closest(x, normals)
         r = self.points - q
         d = np.einsum("ij,ij->i", r, across)[:, None] * across
-        # vertex weights of each point: (1 - t) * anchor[start] + t * anchor[end], times confidence
-        # built in CSR form directly: row p holds the segment's two nodes, the start first (seg_start < seg_end:
-        # a segment joins consecutive nodes), as the canonical CSR of those (row, node, weight) triplets has them
-        npnt = len(self.points)
-        pick = sp.csr_matrix((np.column_stack([(1.0 - t) * self.weight, t * self.weight]).ravel(),
-                              np.column_stack([self.seg_start[seg], self.seg_end[seg]]).ravel(),
-                              np.arange(0, 2 * npnt + 1, 2)), shape=(npnt, self.anchor.shape[0]))
-        w = (pick @ self.spread).tocoo()  # (P, V)
-        wsum = np.bincount(w.col, weights=w.data, minlength=nv)
+        # vertex weights of each point: (1 - t) * spread[start] + t * spread[end], times confidence, over the union
+        # of the two rows (:attr:`_segment_spread`); summed per vertex point by point, as the CSR product of the
+        # points' node weights with ``spread`` and a bincount over its entries summed them
+        nv = x.shape[0]
+        cols, w_start, w_end = (a[seg] for a in self._segment_spread)                 # (P, K) each
+        w = ((1.0 - t) * self.weight)[:, None] * w_start + (t * self.weight)[:, None] * w_end
+        cols = cols.ravel()
+        wsum = np.bincount(cols, weights=w.ravel(), minlength=nv + 1)[:nv]
         shift = np.empty((nv, 3))
         for k in range(3):
-            shift[:, k] = np.bincount(w.col, weights=w.data * d[w.row, k], minlength=nv)
+            shift[:, k] = np.bincount(cols, weights=(w * d[:, k, None]).ravel(), minlength=nv + 1)[:nv]
         has = wsum > 0
         shift[has] /= wsum[has, None]
         return x + shift, strength * self.strength * np.minimum(wsum, 1.0)
@@ -157,13 +153,55 @@ class Contours:
         _, _, q, across = self.closest(x, normals)
         return np.einsum("ij,ij->i", self.points - q, across)
 
+    @functools.cached_property
+    def _pair_starts(self) -> np.ndarray:
+        """First pair of each point (pairs are sorted by point; every point has at least one segment)."""
+        pp = self.pair_point
+        return np.flatnonzero(np.r_[True, pp[1:] != pp[:-1]])
 
-def _hop_falloff(adjacency: sp.spmatrix, q_ref: int) -> sp.csr_matrix:
-    """(V, V) weights ``1 − h / (q_ref + 1)`` of vertex pairs ``h ≤ q_ref`` edge hops apart (1 on the diagonal)."""
+    @functools.cached_property
+    def _segment_spread(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per segment, the union of its two nodes' :attr:`spread` rows, padded to the longest: (S, K) vertex ids
+        (``V`` in the padding) and the start and end nodes' weights there (0 where a row has none)."""
+        ptr, idx, val = self.spread.indptr, self.spread.indices, self.spread.data
+        parts = []
+        for end, nodes in enumerate((self.seg_start, self.seg_end)):
+            cnt = ptr[nodes + 1] - ptr[nodes]
+            pos = np.repeat(ptr[nodes], cnt) + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+            parts.append((np.repeat(np.arange(len(nodes)), cnt), idx[pos], val[pos], np.full(len(pos), end)))
+        seg, col, v, end = (np.concatenate(z) for z in zip(*parts, strict=True))
+        order = np.lexsort((col, seg))
+        seg, col, v, end = seg[order], col[order], v[order], end[order]
+        new = np.r_[True, (seg[1:] != seg[:-1]) | (col[1:] != col[:-1])]       # a new (segment, vertex) slot
+        slot = np.cumsum(new) - 1
+        first = np.searchsorted(seg[new], np.arange(len(self.seg_start)))      # each segment's first slot
+        k = slot - first[seg]
+        out_cols = np.full((len(self.seg_start), int(k.max()) + 1 if len(k) else 1), self.spread.shape[1])
+        out_cols[seg, k] = col
+        ws = np.zeros(out_cols.shape), np.zeros(out_cols.shape)
+        for e in (0, 1):
+            ws[e][seg[end == e], k[end == e]] = v[end == e]
+        return out_cols, ws[0], ws[1]
+
+    def _nearest_pair(self, d2: np.ndarray) -> np.ndarray:
+        """Per point, its pair of least ``d2`` (the first of equals; the first pair where all are NaN)."""
+        starts = self._pair_starts
+        low = np.fmin.reduceat(d2, starts)
+        counts = np.diff(np.r_[starts, len(d2)])
+        pos = np.where(d2 == np.repeat(low, counts), np.arange(len(d2)), len(d2))
+        best = np.minimum.reduceat(pos, starts)
+        return np.where(best < len(d2), best, starts)
+
+
+def _hop_falloff(adjacency: sp.spmatrix, q_ref: int, rows: np.ndarray | None = None) -> sp.csr_matrix:
+    """(V, V) weights ``1 − h / (q_ref + 1)`` of vertex pairs ``h ≤ q_ref`` edge hops apart (1 on the diagonal);
+    with ``rows``, only those vertices' rows, (len(rows), V) (the same numbers: the hops are walked from them)."""
     nv = adjacency.shape[0]
     a = ((abs(adjacency) + sp.identity(nv, format="csr")) > 0).astype(np.float64).tocsr()
     out = sp.identity(nv, format="csr")
-    reach = sp.identity(nv, format="csr")
+    if rows is not None:
+        out = out[np.asarray(rows)]
+    reach = out
     for h in range(1, q_ref + 1):
         nxt = ((reach @ a) > 0).astype(np.float64)
         out = out + (1.0 - h / (q_ref + 1.0)) * (nxt - reach)
@@ -259,7 +297,11 @@ def build_contours(n_vertices: int, polylines: Mapping[str, tuple[np.ndarray, np
         raise InputError(f"q_ref should be >= 0 (and > 0 only with an adjacency), got {q_ref}")
     anchor = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                            shape=(node0, n_vertices))
-    spread = anchor if q_ref == 0 else (anchor @ _hop_falloff(adjacency, q_ref)).tocsr()
+    if q_ref == 0:
+        spread = anchor
+    else:  # the falloff's rows of the vertices the nodes lie on only (the product needs no others)
+        used = np.unique(anchor.indices)
+        spread = (anchor[:, used] @ _hop_falloff(adjacency, q_ref, used)).tocsr()
     return Contours(tuple(names), anchor, np.concatenate(s0).astype(np.int64), np.concatenate(s1).astype(np.int64),
                     np.concatenate(pts), np.concatenate(wts), np.concatenate(pc).astype(np.int64),
                     np.concatenate(pp).astype(np.int64),
@@ -317,11 +359,11 @@ def prototype_contours(proto, points: Mapping[str, np.ndarray], *, weights: Mapp
                           strength=strength, q_ref=q_ref, adjacency=skin.adjacency)
     cpoly = {k: (c.faces[c.fine_face[p]], c.fine_bary[p]) for k, p in paths.items()}
 
-    def mean_edge(v, f):
-        e = edges(f)
+    def mean_edge(v, e):
         return float(np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1).mean())
 
-    qc = int(max(0, round(q_ref * mean_edge(skin.vertices, skin.faces) / mean_edge(c.vertices, c.faces))))
+    # (the full level's edges as the skin keeps them: the same array, found once per prototype)
+    qc = int(max(0, round(q_ref * mean_edge(skin.vertices, skin.edges) / mean_edge(c.vertices, edges(c.faces)))))
     coarse = build_contours(len(c.vertices), cpoly, points, weights=weights, strength=strength, q_ref=qc,
                             adjacency=mesh_adjacency(c.faces, len(c.vertices)) if qc > 0 else None)
     return coarse, full
