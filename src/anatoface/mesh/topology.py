@@ -138,7 +138,9 @@ def boundary_vertices(faces: np.ndarray, n_vertices: int | None = None) -> np.nd
     a = f.ravel()
     b = f[:, [1, 2, 0]].ravel()
     key = np.minimum(a, b) * n + np.maximum(a, b)
-    key.sort()
+    # the same sorted keys; a scan's faces come in row order, so its keys come in long sorted runs,
+    # which the stable sort (timsort) merges several times faster than the default quicksort sorts them
+    key.sort(kind="stable")
     start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     single = key[start[np.diff(np.r_[start, len(key)]) == 1]]
     mask[single // n] = True
