@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from anatoface.errors import InputError
-from anatoface.mesh.warp import KERNELS, Warp, fit_warp
+from anatoface.mesh.warp import KERNELS, Warp, fit_warp, warp_system
 
 _coord = st.floats(-100.0, 100.0, allow_nan=False, allow_infinity=False)
 
@@ -176,3 +176,34 @@ def test_smoothing_moves_monotonically_towards_the_affine_fit(kernel):
     a, *_ = np.linalg.lstsq(np.hstack([src, np.ones((23, 1))]), tgt, rcond=None)
     affine_res = float(np.linalg.norm(np.hstack([src, np.ones((23, 1))]) @ a - tgt, axis=1).mean())
     assert res[-1] == pytest.approx(affine_res, rel=0.02)
+
+
+@settings(max_examples=30, deadline=None)
+@given(points, st.sampled_from(KERNELS), st.booleans(), st.integers(0, 2**31 - 1))
+def test_factorised_system_fits_the_warps_fit_warp_fits(src: np.ndarray, kernel: str, affine: bool,
+                                                        seed: int) -> None:
+    # one factorisation, several targets: the solution of fit_warp's own solve for each (the same LAPACK
+    # factors and back-substitution); the affine part's offset to rounding (a 3-term dot product, whose
+    # last bit numpy's SIMD loop may round by the arrays' memory alignment)
+    rng = np.random.default_rng(seed)
+    reg = rng.uniform(0.0, 0.1, size=len(src)) if seed % 2 else 0.05
+    system = warp_system(src, kernel=kernel, regularization=reg, affine=affine)
+    for _ in range(3):
+        tgt = src + rng.normal(scale=5.0, size=src.shape)
+        a, b = system.fit(tgt), fit_warp(src, tgt, kernel=kernel, regularization=reg, affine=affine)
+        assert np.array_equal(a.weights, b.weights) and np.array_equal(a.affine[:3], b.affine[:3])
+        np.testing.assert_allclose(a.affine[3], b.affine[3], rtol=1e-13, atol=1e-12)
+        assert (a.kernel, a.scale, a.width, a.regularization) == (b.kernel, b.scale, b.width, b.regularization)
+        assert np.array_equal(a.centres, b.centres)
+
+
+def test_factorised_system_checks_like_fit_warp() -> None:
+    src = np.random.default_rng(1).normal(size=(10, 3))
+    with pytest.raises(InputError, match="same shape"):
+        warp_system(src).fit(src[:5])
+    with pytest.raises(InputError, match="NaN"):
+        warp_system(src).fit(np.full_like(src, np.nan))
+    with pytest.raises(InputError, match="duplicate"):
+        warp_system(np.vstack([src, src[:1]]))
+    with pytest.raises(InputError, match="non-coplanar"):
+        warp_system(src * [1.0, 1.0, 0.0])

@@ -42,6 +42,7 @@ True
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Literal
 
@@ -219,6 +220,34 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
     t = _as_points(target, "target")
     if s.shape != t.shape:
         raise InputError(f"`source` and `target` should have the same shape, shapes are {s.shape}, {t.shape}")
+    k = len(s)
+    m, centre, scale, width_n, reg = _system(s, kernel, regularization, affine, width)
+    d = t - s
+    rhs = np.vstack([d, np.zeros((4, 3))]) if affine else d
+    try:
+        # LU with partial pivoting (LAPACK gesv): 3x less CPU than the symmetric-indefinite
+        # Bunch-Kaufman solver (sysv) on this system, same solution to 1e-11 mm
+        # (benchmarks/results_kernels.md)
+        sol = scipy.linalg.solve(m, rhs, assume_a="gen", check_finite=False)
+    except (np.linalg.LinAlgError, scipy.linalg.LinAlgError) as exc:
+        raise FitError(f"warp system is singular ({kernel}, {k} points): {exc}", code="DEGENERATE_INPUT") from exc
+    return _solved(sol, s, centre, scale, width_n, kernel, affine, float(reg.max()))
+
+
+def _system(s: np.ndarray, kernel: str, regularization: float | np.ndarray, affine: bool, width: float | None
+            ) -> tuple[np.ndarray, np.ndarray, float, float, np.ndarray]:
+    """:func:`fit_warp`'s arguments checked and its system matrix built for source points ``s`` (K, 3), mm.
+
+    Returns
+    -------
+    m : (K [+ 4], K [+ 4]) float64
+        ``[[Φ ± λI, P], [Pᵀ, 0]]`` in centred, normalised coordinates (``Φ ± λI`` without the affine part).
+    centre : (3,) float64, mm
+    scale : float, mm
+    width : float
+        The Gaussian width in units of ``scale`` (1 for the other kernels).
+    regularization : () or (K,) float64
+    """
     if kernel not in KERNELS:
         raise InputError(f"`kernel` should be one of {KERNELS}, got {kernel!r}")
     k = len(s)
@@ -255,7 +284,6 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
         width_n = 1.0
     # fit in centred, normalised coordinates for conditioning, then map back
     sn = (s - centre) / scale
-    d = t - s
     # squared distances summed over x, y, z in that order (as a sum over the last axis does), without a (K, K, 3) array
     r = np.subtract.outer(sn[:, 0], sn[:, 0])
     r *= r
@@ -277,16 +305,15 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
         m[:k, :k] = phi
         m[:k, k:] = p
         m[k:, :k] = p.T
-        rhs = np.vstack([d, np.zeros((4, 3))])
     else:
-        m, rhs = phi, d
-    try:
-        # LU with partial pivoting (LAPACK gesv): 3x less CPU than the symmetric-indefinite
-        # Bunch-Kaufman solver (sysv) on this system, same solution to 1e-11 mm
-        # (benchmarks/results_kernels.md)
-        sol = scipy.linalg.solve(m, rhs, assume_a="gen", check_finite=False)
-    except (np.linalg.LinAlgError, scipy.linalg.LinAlgError) as exc:
-        raise FitError(f"warp system is singular ({kernel}, {k} points): {exc}", code="DEGENERATE_INPUT") from exc
+        m = phi
+    return m, centre, scale, width_n, reg
+
+
+def _solved(sol: np.ndarray, s: np.ndarray, centre: np.ndarray, scale: float, width_n: float, kernel: str,
+            affine: bool, regularization: float) -> Warp:
+    """The :class:`Warp` of a solution ``sol`` (K [+ 4], 3) of the system of source points ``s``."""
+    k = len(s)
     if not np.isfinite(sol).all():
         raise FitError(f"warp system is singular ({kernel}, {k} points)", code="DEGENERATE_INPUT")
     w = sol[:k]
@@ -297,7 +324,95 @@ def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharm
         a_out[:3] = lin / scale
         a_out[3] = b - centre @ lin / scale
     return Warp(centres=s.copy(), weights=w, affine=a_out, kernel=kernel, scale=scale, width=width_n,
-                regularization=float(reg.max()))
+                regularization=regularization)
 
 
-__all__ = ["KERNELS", "Kernel", "Warp", "fit_warp"]
+@dataclass(frozen=True, eq=False)
+class WarpSystem:
+    """The linear system of :func:`fit_warp` for fixed source points, factorised once (:func:`warp_system`).
+
+    :meth:`fit` takes the source points to any target points at the cost of the back-substitution
+    only, for a warp fitted again and again from the same points to new targets (the skull's, from
+    the prototype's muscle attachments and control points). It gives the warp :func:`fit_warp` gives
+    for the same arguments: the same LU factorisation (LAPACK getrf) and solve (getrs) as its
+    ``scipy.linalg.solve``, so the same solution bit for bit; only the affine part's offset
+    (``b - centre @ lin / scale``, a 3-term dot product) may differ in its last bit, which numpy
+    rounds by the arrays' memory alignment (tests/mesh/test_warp.py).
+
+    Attributes
+    ----------
+    source : (K, 3) float64, mm
+    kernel : {'biharmonic', 'thin_plate', 'gaussian'}
+    affine : bool
+    regularization : float
+        The largest smoothing of the system.
+    centre : (3,) float64, mm
+        Mean of the source points.
+    scale : float, mm
+        RMS spread of the source points.
+    width : float
+        As :attr:`Warp.width`.
+    lu : tuple
+        ``scipy.linalg.lu_factor`` of the system matrix: (K [+ 4], K [+ 4]) float64 factors and their pivots.
+    """
+
+    source: np.ndarray
+    kernel: str
+    affine: bool
+    regularization: float
+    centre: np.ndarray
+    scale: float
+    width: float
+    lu: tuple
+
+    def fit(self, target: np.ndarray) -> Warp:
+        """The warp that takes :attr:`source` to ``target`` (K, 3) mm, as :func:`fit_warp` fits it.
+
+        Raises
+        ------
+        InputError
+            ``target`` not of the source's shape, or not finite.
+        FitError
+            ``DEGENERATE_INPUT`` when the solution is not finite.
+        """
+        t = _as_points(target, "target")
+        if t.shape != self.source.shape:
+            raise InputError(f"`source` and `target` should have the same shape, shapes are {self.source.shape}, "
+                             f"{t.shape}")
+        d = t - self.source
+        rhs = np.vstack([d, np.zeros((4, 3))]) if self.affine else d
+        sol = scipy.linalg.lu_solve(self.lu, rhs, check_finite=False)
+        return _solved(sol, self.source, self.centre, self.scale, self.width, self.kernel, self.affine,
+                       self.regularization)
+
+
+def warp_system(source: np.ndarray, *, kernel: Kernel = "biharmonic", regularization: float | np.ndarray = 0.0,
+                affine: bool = True, width: float | None = None) -> WarpSystem:
+    """:func:`fit_warp`'s system for these source points, factorised (see :class:`WarpSystem`).
+
+    Parameters, and the errors of bad ones, as :func:`fit_warp`'s (without ``target``).
+
+    Raises
+    ------
+    FitError
+        ``DEGENERATE_INPUT`` when the system is singular.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> src = rng.normal(size=(20, 3)); tgt = src + 0.1 * rng.normal(size=(20, 3))
+    >>> w = warp_system(src).fit(tgt)
+    >>> bool(np.array_equal(w.weights, fit_warp(src, tgt).weights)), bool(np.allclose(w(src), tgt))
+    (True, True)
+    """
+    s = _as_points(source, "source")
+    m, centre, scale, width_n, reg = _system(s, kernel, regularization, affine, width)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)  # an exactly zero pivot: the FitError below
+        lu = scipy.linalg.lu_factor(m, check_finite=False)
+    if not (np.isfinite(lu[0]).all() and np.abs(np.diag(lu[0])).min() > 0):
+        raise FitError(f"warp system is singular ({kernel}, {len(s)} points)", code="DEGENERATE_INPUT")
+    return WarpSystem(s.copy(), kernel, bool(affine), float(reg.max()), centre, scale, width_n, lu)
+
+
+__all__ = ["KERNELS", "Kernel", "Warp", "WarpSystem", "fit_warp", "warp_system"]

@@ -53,6 +53,7 @@ two point patterns. IEEE TPAMI 13(4), 376–380. https://doi.org/10.1109/34.8857
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass, field
 from typing import Any
@@ -65,7 +66,7 @@ from ..errors import FitError, InputError
 from ..mesh import adjacency, boundary_vertices, vertex_normals
 from ..mesh.ray import MeshRayCaster
 from ..mesh.threads import query_workers
-from ..mesh.warp import fit_warp
+from ..mesh.warp import WarpSystem, warp_system
 from .clearance import (
     ClearanceParams,
     SkullCheck,
@@ -543,7 +544,8 @@ def _adapt_skull_checked(proto_skull_vertices: np.ndarray, proto_skin_vertices: 
         if keep[i] and keep[j]:
             keep[j] = False
 
-    warp = fit_warp(src[keep], dst[keep], kernel="biharmonic", regularization=params.regularization, affine=True)
+    # the sources are the prototype's (its attachments and skull basis) for every scan: factorised once
+    warp = _skull_warp_system(src[keep], float(params.regularization)).fit(dst[keep])
     cp = ClearanceParams(min_clearance_mm=params.clearance_mm)
     if skip_skin is None:
         skip_skin = failing_rays(k0, kf, s0, f, params=cp)
@@ -551,6 +553,23 @@ def _adapt_skull_checked(proto_skull_vertices: np.ndarray, proto_skin_vertices: 
     # skin point; checked with the stretch against the prototype skull
     return _enforce_clearance(warp(k0), kf, s1, f, reference_vertices=k0, skip_skin=skip_skin,
                               boneless_skin=boneless_skin, report_scale=scale, params=cp)
+
+
+def _skull_warp_system(source: np.ndarray, regularization: float) -> WarpSystem:
+    """The skull warp's factorised system from ``source`` (K, 3) mm (biharmonic, affine), cached by its points.
+
+    :class:`~anatoface.mesh.warp.WarpSystem`: the warp ``fit_warp(source, target, kernel="biharmonic",
+    regularization=regularization)`` fits (the same solution), with the system factorised once per
+    process for the prototype's sources: its LU is most of the warp's fit, the same for every scan.
+    """
+    src = np.ascontiguousarray(source, dtype=np.float64)
+    return _cached_warp_system(src.shape, src.tobytes(), regularization)
+
+
+@functools.lru_cache(maxsize=2)  # one prototype (and a template's) per process: 5.5 MB of LU factors each
+def _cached_warp_system(shape: tuple[int, ...], points: bytes, regularization: float) -> WarpSystem:
+    src = np.frombuffer(points, dtype=np.float64).reshape(shape)
+    return warp_system(src, kernel="biharmonic", regularization=regularization, affine=True)
 
 
 def _vertex_faces(faces: np.ndarray, nv: int) -> np.ndarray:
