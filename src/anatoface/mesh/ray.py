@@ -227,8 +227,9 @@ class MeshRayCaster:
 
     @functools.cached_property
     def tree(self) -> cKDTree:
-        """k-d tree over :attr:`samples`."""
-        return cKDTree(self.samples)
+        """k-d tree over :attr:`samples` (unbalanced, uncompacted: it builds in half the time, and its ball
+        queries, whose answers are sets, run as fast)."""
+        return cKDTree(self.samples, balanced_tree=False, compact_nodes=False)
 
     @functools.cached_property
     def _embree(self) -> _EmbreeScene:

@@ -210,7 +210,9 @@ class _Skin:
         self.v, self.f = vertices, faces
         self.boneless = np.zeros(len(vertices), dtype=bool) if boneless is None else boneless
         self.vn = vertex_normals(vertices, faces)
-        self.tree = cKDTree(vertices)
+        # unbalanced, uncompacted: the skull's nearest skin vertices, 5-40 mm inside the skin, are found
+        # in half the time of the default tree's search (the same nearest vertices), and it builds faster
+        self.tree = cKDTree(vertices, balanced_tree=False, compact_nodes=False)
         bnd = boundary_vertices(faces, len(vertices))
         self.boundary = cKDTree(vertices[bnd]) if bnd.any() else None
 
@@ -242,7 +244,9 @@ class _Skin:
         """(N,) bool: points within :data:`OPENING_MM` of a boundary vertex."""
         if self.boundary is None:
             return np.zeros(len(points), dtype=bool)
-        return self.boundary.query(points, workers=query_workers(len(points)))[0] < OPENING_MM
+        # a search bounded at OPENING_MM: the same answer, without finding the far rims of the points beyond
+        return self.boundary.query(points, distance_upper_bound=OPENING_MM,
+                                   workers=query_workers(len(points)))[0] < OPENING_MM
 
 
 def outward_face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
