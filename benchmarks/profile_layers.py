@@ -1,8 +1,8 @@
 """Where the layer stage's time goes on james: CPU seconds of its parts (issue 31).
 
 Fits james (``-l james.ljson``, in this process, without the layers), runs ``adapt_model`` once to
-load the skull and muscles (and factorise the skull warp's system, cached for the process as a batch
-worker's first scan caches it), then once more with its parts timed (process CPU seconds, all threads;
+load the skull and muscles (and factorise the skull warp's system and evaluate the skull's kernel
+matrix, cached for the process as a batch worker's first scan caches them), then once more with its parts timed (process CPU seconds, all threads;
 a part's time includes the parts it calls): the clearance correction and its measurements
 (``_vertex_clearance``: skull vertices' rays on the skin; ``_skin_rays``: skin vertices' rays on the
 skull), the ray casts (:meth:`anatoface.mesh.MeshRayCaster.cast`) and inside them the exact test of
@@ -71,7 +71,7 @@ def main() -> None:
         return g
 
     for mod, names in ((cl, ("enforce_clearance", "_vertex_clearance", "_skin_rays", "_needs")),
-                       (ad, ("adapt_muscles", "_skull_warp_system", "tissue_depth_stats", "_enforce_clearance",
+                       (ad, ("adapt_muscles", "_skull_warp_points", "tissue_depth_stats", "_enforce_clearance",
                               "_adapt_skull_checked"))):
         for n in names:
             setattr(mod, n, timed(f"{mod.__name__.rsplit('.', 1)[1]}.{n}", getattr(mod, n)))
@@ -83,7 +83,7 @@ def main() -> None:
     ray.MeshRayCaster.tree = functools.cached_property(timed("MeshRayCaster.tree (samples, k-d tree)", tree))
     ray.MeshRayCaster.tree.__set_name__(ray.MeshRayCaster, "tree")
     cl._Smoother.__call__ = timed("_Smoother (factorisation)", cl._Smoother.__call__)
-    warp.Warp.__call__ = timed("Warp.__call__ (the skull warped)", warp.Warp.__call__)
+    warp.WarpPoints.warped = timed("WarpPoints.warped (the skull warped)", warp.WarpPoints.warped)
     warp.WarpSystem.fit = timed("WarpSystem.fit (the skull warp's solve)", warp.WarpSystem.fit)
     for n in ("local_similarities", "_ring_pairs"):
         setattr(ad, n, timed(f"adapt.{n}", getattr(ad, n)))

@@ -207,3 +207,19 @@ def test_factorised_system_checks_like_fit_warp() -> None:
         warp_system(np.vstack([src, src[:1]]))
     with pytest.raises(InputError, match="non-coplanar"):
         warp_system(src * [1.0, 1.0, 0.0])
+
+
+@settings(max_examples=20, deadline=None)
+@given(points, st.sampled_from(KERNELS), st.integers(0, 2**31 - 1))
+def test_fixed_points_warp_as_the_warp_warps_them(src: np.ndarray, kernel: str, seed: int) -> None:
+    # the kernel matrix of fixed points evaluated once: the positions the warp gives, bit for bit, over
+    # more than one of its chunks
+    rng = np.random.default_rng(seed)
+    system = warp_system(src, kernel=kernel, regularization=0.01)
+    q = rng.uniform(-150, 150, size=(30_000, 3))
+    at = system.at(q)
+    for _ in range(2):
+        w = system.fit(src + rng.normal(scale=5.0, size=src.shape))
+        assert np.array_equal(at.warped(w), w(q))
+    with pytest.raises(InputError, match="not fitted by this system"):
+        at.warped(fit_warp(src[:-1], src[:-1], kernel=kernel, regularization=0.01))

@@ -139,30 +139,36 @@ class Warp:
         """
         p = _as_points(points, "points")
         out = p @ self.affine[:3] + self.affine[3]
-        k = len(self.centres)
-        if k == 0 or not np.any(self.weights):
+        if len(self.centres) == 0 or not np.any(self.weights):
             return out
-        step = max(1, _CHUNK_ENTRIES // k)
-        cc = np.einsum("ij,ij->i", self.centres, self.centres)[None]
-        for s in range(0, len(p), step):
-            q = p[s:s + step]
-            # |q|² + |c|² − 2 q·c, then √ and the scale, in two (chunk, K) arrays instead of six; the
-            # same operations in the same order (2 q·c is exactly (2q)·c), so the same bits
-            g = q @ self.centres.T
-            g *= 2.0
-            r = np.einsum("ij,ij->i", q, q)[:, None] + cc
-            r -= g
-            del g
-            np.maximum(r, 0.0, out=r)
-            np.sqrt(r, out=r)
-            r /= self.scale
-            out[s:s + step] += _phi(self.kernel, r, self.width) @ self.weights
+        for s, phi in _kernel_chunks(p, self.centres, self.kernel, self.scale, self.width):
+            out[s:s + len(phi)] += phi @ self.weights
         return out
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Warped positions, (N, 3) float64 mm, of points (N, 3) mm (evaluated in chunks)."""
         p = _as_points(points, "points")
         return p + self.displacement(p)
+
+
+def _kernel_chunks(p: np.ndarray, centres: np.ndarray, kernel: str, scale: float, width: float):
+    """The kernel matrix ``φ(|p − c| / scale)`` of points ``p`` (N, 3) and ``centres`` (K, 3), in row chunks of
+    about :data:`_CHUNK_ENTRIES` entries: yields ``(first row, (rows, K) float64)`` (K > 0)."""
+    step = max(1, _CHUNK_ENTRIES // len(centres))
+    cc = np.einsum("ij,ij->i", centres, centres)[None]
+    for s in range(0, len(p), step):
+        q = p[s:s + step]
+        # |q|² + |c|² − 2 q·c, then √ and the scale, in two (chunk, K) arrays instead of six; the
+        # same operations in the same order (2 q·c is exactly (2q)·c), so the same bits
+        g = q @ centres.T
+        g *= 2.0
+        r = np.einsum("ij,ij->i", q, q)[:, None] + cc
+        r -= g
+        del g
+        np.maximum(r, 0.0, out=r)
+        np.sqrt(r, out=r)
+        r /= scale
+        yield s, _phi(kernel, r, width)
 
 
 def fit_warp(source: np.ndarray, target: np.ndarray, *, kernel: Kernel = "biharmonic",
@@ -385,6 +391,55 @@ class WarpSystem:
         return _solved(sol, self.source, self.centre, self.scale, self.width, self.kernel, self.affine,
                        self.regularization)
 
+    def at(self, points: np.ndarray) -> WarpPoints:
+        """``points`` (N, 3) mm with their kernel matrix against :attr:`source`, to warp many times
+        (:meth:`WarpPoints.warped`)."""
+        p = _as_points(points, "points").copy()
+        chunks = tuple(phi for _, phi in _kernel_chunks(p, self.source, self.kernel, self.scale, self.width))
+        return WarpPoints(p, self, chunks)
+
+
+@dataclass(frozen=True, eq=False)
+class WarpPoints:
+    """Fixed points to warp again and again with the warps of one :class:`WarpSystem` (:meth:`WarpSystem.at`).
+
+    Holds the points' kernel matrix against the system's centres (N × K float64: 34 MB for the skull's
+    5,154 vertices and 827 centres), so that :meth:`warped` costs a matrix product: the positions
+    ``warp(points)`` gives, bit for bit (the same chunks of the same kernel matrix, in the same order).
+
+    Attributes
+    ----------
+    points : (N, 3) float64, mm
+    system : WarpSystem
+    chunks : tuple of (rows, K) float64
+        The kernel matrix in :meth:`Warp.displacement`'s row chunks.
+    """
+
+    points: np.ndarray
+    system: WarpSystem
+    chunks: tuple
+
+    def warped(self, warp: Warp) -> np.ndarray:
+        """``warp(points)``, (N, 3) float64 mm, for a warp fitted by :attr:`system` (:meth:`WarpSystem.fit`).
+
+        Raises
+        ------
+        InputError
+            ``warp`` has other centres or another kernel than the system's.
+        """
+        sy = self.system
+        if (warp.kernel, warp.scale, warp.width) != (sy.kernel, sy.scale, sy.width) or not (
+                warp.centres.shape == sy.source.shape and np.array_equal(warp.centres, sy.source)):
+            raise InputError("the warp was not fitted by this system (other centres, kernel or scale)")
+        p = self.points
+        out = p @ warp.affine[:3] + warp.affine[3]
+        if np.any(warp.weights):
+            s = 0
+            for phi in self.chunks:
+                out[s:s + len(phi)] += phi @ warp.weights
+                s += len(phi)
+        return p + out
+
 
 def warp_system(source: np.ndarray, *, kernel: Kernel = "biharmonic", regularization: float | np.ndarray = 0.0,
                 affine: bool = True, width: float | None = None) -> WarpSystem:
@@ -415,4 +470,4 @@ def warp_system(source: np.ndarray, *, kernel: Kernel = "biharmonic", regulariza
     return WarpSystem(s.copy(), kernel, bool(affine), float(reg.max()), centre, scale, width_n, lu)
 
 
-__all__ = ["KERNELS", "Kernel", "Warp", "WarpSystem", "fit_warp", "warp_system"]
+__all__ = ["KERNELS", "Kernel", "Warp", "WarpPoints", "WarpSystem", "fit_warp", "warp_system"]

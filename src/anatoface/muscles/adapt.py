@@ -54,6 +54,7 @@ two point patterns. IEEE TPAMI 13(4), 376–380. https://doi.org/10.1109/34.8857
 from __future__ import annotations
 
 import functools
+import hashlib
 import logging
 from dataclasses import dataclass, field
 from typing import Any
@@ -66,7 +67,7 @@ from ..errors import FitError, InputError
 from ..mesh import adjacency, boundary_vertices, vertex_normals
 from ..mesh.ray import MeshRayCaster
 from ..mesh.threads import query_workers
-from ..mesh.warp import WarpSystem, warp_system
+from ..mesh.warp import WarpPoints, warp_system
 from .clearance import (
     ClearanceParams,
     SkullCheck,
@@ -204,8 +205,36 @@ def local_similarities(pairs_rows: np.ndarray, pairs_cols: np.ndarray, n: int, s
     return rot, scale, cs, ct
 
 
+#: :func:`_ring_pairs` by the digest of its arguments: the prototype's faces with its fibres' or its skull
+#: controls' triangles are the same for every scan (a few hundred kB each, the last few kept)
+_RING_PAIRS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+_RING_PAIRS_KEPT = 4
+
+
 def _ring_pairs(faces: np.ndarray, nv: int, face_index: np.ndarray, ring: int) -> tuple[np.ndarray, np.ndarray]:
-    """(group, vertex) memberships: vertices within ``ring`` hops of each given triangle."""
+    """(group, vertex) memberships: vertices within ``ring`` hops of each given triangle.
+
+    Returns read-only arrays, computed once per process for the same faces and triangles (a digest of
+    their contents is the key).
+    """
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    fi = np.ascontiguousarray(face_index, dtype=np.int64)
+    digest = hashlib.blake2b(f.tobytes(), digest_size=16)
+    digest.update(fi.tobytes())
+    key = (digest.digest(), f.shape, fi.shape, int(nv), int(ring))
+    pairs = _RING_PAIRS.get(key)
+    if pairs is None:
+        pairs = _ring_pairs_of(f, nv, fi, ring)
+        for a in pairs:
+            a.flags.writeable = False
+        if len(_RING_PAIRS) >= _RING_PAIRS_KEPT:
+            _RING_PAIRS.pop(next(iter(_RING_PAIRS)))
+        _RING_PAIRS[key] = pairs
+    return pairs
+
+
+def _ring_pairs_of(faces: np.ndarray, nv: int, face_index: np.ndarray, ring: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_ring_pairs`, computed."""
     n = len(face_index)
     seed = sp.csr_matrix((np.ones(3 * n), (np.repeat(np.arange(n), 3), faces[face_index].ravel())), shape=(n, nv))
     a = (adjacency(faces, nv) + sp.identity(nv, format="csr")).tocsr()
@@ -544,32 +573,39 @@ def _adapt_skull_checked(proto_skull_vertices: np.ndarray, proto_skin_vertices: 
         if keep[i] and keep[j]:
             keep[j] = False
 
-    # the sources are the prototype's (its attachments and skull basis) for every scan: factorised once
-    warp = _skull_warp_system(src[keep], float(params.regularization)).fit(dst[keep])
+    # the sources are the prototype's (its attachments and skull basis) and so is the skull for every scan:
+    # the system factorised and the skull's kernel matrix evaluated once per process
+    skull = _skull_warp_points(src[keep], float(params.regularization), k0)
+    warped = skull.warped(skull.system.fit(dst[keep]))
     cp = ClearanceParams(min_clearance_mm=params.clearance_mm)
     if skip_skin is None:
         skip_skin = failing_rays(k0, kf, s0, f, params=cp)
     # the smooth correction, then the vertices it leaves outside the skin put under their closest
     # skin point; checked with the stretch against the prototype skull
-    return _enforce_clearance(warp(k0), kf, s1, f, reference_vertices=k0, skip_skin=skip_skin,
+    return _enforce_clearance(warped, kf, s1, f, reference_vertices=k0, skip_skin=skip_skin,
                               boneless_skin=boneless_skin, report_scale=scale, params=cp)
 
 
-def _skull_warp_system(source: np.ndarray, regularization: float) -> WarpSystem:
-    """The skull warp's factorised system from ``source`` (K, 3) mm (biharmonic, affine), cached by its points.
+def _skull_warp_points(source: np.ndarray, regularization: float, skull: np.ndarray) -> WarpPoints:
+    """The skull vertices ``skull`` (S, 3) mm to warp by warps from ``source`` (K, 3) mm, cached by both.
 
-    :class:`~anatoface.mesh.warp.WarpSystem`: the warp ``fit_warp(source, target, kernel="biharmonic",
-    regularization=regularization)`` fits (the same solution), with the system factorised once per
-    process for the prototype's sources: its LU is most of the warp's fit, the same for every scan.
+    :class:`~anatoface.mesh.warp.WarpPoints` of the skull warp's factorised system (biharmonic, affine):
+    ``p.warped(p.system.fit(target))`` is ``fit_warp(source, target, kernel="biharmonic",
+    regularization=regularization)(skull)`` (the same solution and kernel matrix), with the system
+    factorised and the skull's kernel matrix evaluated once per process for the prototype's sources and
+    skull, the same for every scan (the LU and the kernel matrix are most of the warp's cost).
     """
     src = np.ascontiguousarray(source, dtype=np.float64)
-    return _cached_warp_system(src.shape, src.tobytes(), regularization)
+    k = np.ascontiguousarray(skull, dtype=np.float64)
+    return _cached_warp_points(src.shape, src.tobytes(), regularization, k.shape, k.tobytes())
 
 
-@functools.lru_cache(maxsize=2)  # one prototype (and a template's) per process: 5.5 MB of LU factors each
-def _cached_warp_system(shape: tuple[int, ...], points: bytes, regularization: float) -> WarpSystem:
+@functools.lru_cache(maxsize=1)  # one prototype per process: 5.5 MB of LU factors and 34 MB of kernel matrix
+def _cached_warp_points(shape: tuple[int, ...], points: bytes, regularization: float, skull_shape: tuple[int, ...],
+                        skull: bytes) -> WarpPoints:
     src = np.frombuffer(points, dtype=np.float64).reshape(shape)
-    return warp_system(src, kernel="biharmonic", regularization=regularization, affine=True)
+    system = warp_system(src, kernel="biharmonic", regularization=regularization, affine=True)
+    return system.at(np.frombuffer(skull, dtype=np.float64).reshape(skull_shape))
 
 
 def _vertex_faces(faces: np.ndarray, nv: int) -> np.ndarray:
