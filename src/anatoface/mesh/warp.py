@@ -404,7 +404,7 @@ class WarpPoints:
     """Fixed points to warp again and again with the warps of one :class:`WarpSystem` (:meth:`WarpSystem.at`).
 
     Holds the points' kernel matrix against the system's centres (N × K float64: 34 MB for the skull's
-    5,154 vertices and 827 centres), so that :meth:`warped` costs a matrix product: the positions
+    5,154 vertices and 823 centres), so that :meth:`warped` costs a matrix product: the positions
     ``warp(points)`` gives, bit for bit (the same chunks of the same kernel matrix, in the same order).
 
     Attributes
