@@ -236,7 +236,7 @@ def test_lip_suck_labiale_offsets_are_the_prototypes(proto_anim, prototype):
     """``_LIP_SUCK_LABIALE_AHEAD_MM`` is a measurement of the prototype (how far its labiale superius /
     inferius lie in front of the mouth's centre along the jaw's forward direction): it must stay the
     prototype's, or the prototype's own lip-suck axis would move."""
-    from anatoface.animate import _LIP_SUCK_LABIALE_AHEAD_MM
+    from anatoface.animate.params import _LIP_SUCK_LABIALE_AHEAD_MM
 
     lips, fwd, x0 = proto_anim.fissures["lips"], proto_anim._jaw["fwd"], prototype.skin.vertices
     ahead = [float((x0[prototype.landmarks[n]] - lips.centre) @ fwd) for n in ("labiale_superius", "labiale_inferius")]

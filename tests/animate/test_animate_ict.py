@@ -69,7 +69,8 @@ def test_expression_matches_ict_shape(proto_animator, ict_shapes, prototype, aus
 
 
 def test_real_skull_not_penetrated(proto_animator, prototype):
-    from anatoface.animate import _closest_on_mesh, preset
+    from anatoface.animate import preset
+    from anatoface.animate.geometry import _closest_on_mesh
     from anatoface.mesh import face_areas, flipped_faces
 
     a = proto_animator

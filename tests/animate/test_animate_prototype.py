@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from animate_testdata import synthetic_skull
 
-from anatoface.animate import Animator, _closest_on_mesh, mirror_partners
+from anatoface.animate import Animator, mirror_partners
+from anatoface.animate.geometry import _closest_on_mesh
 from anatoface.mesh import face_areas, flipped_faces
 
 SYM = {"zygomaticus_major_R": 0.7, "zygomaticus_major_L": 0.7, "frontalis_R": 0.6, "frontalis_L": 0.6}

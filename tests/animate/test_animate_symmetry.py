@@ -39,7 +39,7 @@ def test_prototype_anchors_are_mirror_consistent(proto_animator, prototype):
     assert np.allclose(a.anchor_dir[mir] * MIRROR, a.anchor_dir, atol=1e-9)
     assert np.allclose(a.depth[mir], a.depth, atol=1e-9)
     # the anchor stays outside the skull: no skull point is closer to the skin vertex than its depth
-    from anatoface.animate import _closest_on_mesh
+    from anatoface.animate.geometry import _closest_on_mesh
 
     _, d = _closest_on_mesh(prototype.skull.vertices, prototype.skull.faces, a.rest)
     assert (a.depth <= d + 1e-9).all()
