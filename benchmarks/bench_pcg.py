@@ -122,7 +122,7 @@ def replay(recs: list[dict], *, rtol: float, max_iter: int) -> dict:
         else:
             u = r["upper"]
             a = (u + sp.triu(u, k=1).T).tocsr()
-            y, k, ok = pcg(a, r["rhs"], prev, lambda z: _columns(f, z), rtol=rtol, max_iter=max_iter)
+            y, k, ok = pcg(a, r["rhs"], prev, lambda z, f=f: _columns(f, z), rtol=rtol, max_iter=max_iter)
             out["iterations"].append(k)
             if not ok:
                 f.update(u, upper=True)
