@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import time
 from collections.abc import Mapping, Sequence
@@ -910,19 +911,19 @@ class Animator:
         ``kc_scale`` scales the contact stiffness (the continuation of ``contact_ramp``).
         """
         m = self._measures(x, target)
-        d, ln = m.edges()                                      # (E, 3) = x[e1] - x[e0]
+        d, ln = m.edges                                      # (E, 3) = x[e1] - x[e0]
         fe = (self._ke * (ln - self.rest_lengths) / np.maximum(ln, 1e-12))[:, None] * d
         out = -(self._inc_t @ fe)                              # +fe on e0, -fe on e1
-        out -= m.tissue()[1]
-        out -= m.bending()[1]
+        out -= m.tissue[1]
+        out -= m.bending[1]
         if self.params.contact_stiffness > 0:
-            i, gap, n = m.penetration()
+            i, gap, n = m.penetration
             out[i] += (kc_scale * self._kc[i] * gap)[:, None] * n
-        rv, short, g, coef = m.rank_one()
+        rv, short, g, coef = m.rank_one
         if len(rv):
             np.add.at(out, rv, (2 * coef * short)[:, None, None] * g)
         if self.params.volume_stiffness > 0:
-            short, gs = m.volume_terms()
+            short, gs = m.volume_terms
             out += (gs.T @ (2 * self._vol_coef * short)).reshape(-1, 3)
         return out
 
@@ -957,7 +958,7 @@ class Animator:
 
         Kept with the iterate's other measures (:meth:`_measures`).
         """
-        return self._measures(x, target).volume_terms()
+        return self._measures(x, target).volume_terms
 
     def _volume_terms_at(self, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
         vol, g = self._volumes(x, target, gradient=True)
@@ -1087,7 +1088,7 @@ class Animator:
         op, precond : callable
         """
         m = self._measures(x, target)
-        d, ln = m.edges()
+        d, ln = m.edges
         ln = np.maximum(ln, 1e-12)
         e = d / ln[:, None]
         c = np.maximum(0.0, 1.0 - self.rest_lengths / ln) * self._ke
@@ -1104,7 +1105,7 @@ class Animator:
             blk_i.append(idx)
             blk.append((mag / rm)[:, None, None] * (np.eye(3) - u[:, :, None] * u[:, None, :]))
         if self.params.contact_stiffness > 0:
-            pi_, _, pn = m.penetration()
+            pi_, _, pn = m.penetration
             blk_i.append(pi_)
             blk.append((kc_scale * self._kc[pi_])[:, None, None] * (pn[:, :, None] * pn[:, None, :]))
         else:
@@ -1117,7 +1118,7 @@ class Animator:
             np.add.at(bsum, inv, bv)
         else:
             ub, bsum = np.zeros(0, dtype=np.int64), np.zeros((0, 3, 3))
-        avf, _, ag, aw = m.rank_one()
+        avf, _, ag, aw = m.rank_one
         aw = 2 * aw
         af = np.arange(len(avf))
 
@@ -1133,7 +1134,7 @@ class Animator:
             return out
 
         if self.params.volume_stiffness > 0 and len(self._vol0):
-            _, gs = m.volume_terms()
+            _, gs = m.volume_terms
             vw = 2 * self._vol_coef
             order, t_ind, t_ptr = self._vol_t
             gst = sp.csr_matrix((gs.data[order], t_ind, t_ptr), shape=gs.shape[::-1])   # gs.T.tocsr()
@@ -1272,12 +1273,12 @@ class Animator:
         m = self._measures(x, target)
         e = m.spring_energy()
         if self.params.contact_stiffness > 0:
-            i, gap, _ = m.penetration()
+            i, gap, _ = m.penetration
             e += 0.5 * float((kc_scale * self._kc[i] * gap ** 2).sum())
-        _, short, _, coef = m.rank_one()
+        _, short, _, coef = m.rank_one
         e += float((coef * short ** 2).sum())
         if self.params.volume_stiffness > 0:
-            short = m.volume_terms()[0]
+            short = m.volume_terms[0]
             e += float((self._vol_coef * short ** 2).sum())
         if terms is not None:
             e += float((terms[1] * m.muscle(terms)[1]).sum())
@@ -1378,73 +1379,59 @@ class _Iterate:
     the same order), so a pose does not depend on which function asked first.
     """
 
-    __slots__ = ("anim", "x", "target", "_got")
-
     def __init__(self, anim: Animator, x: np.ndarray, target: np.ndarray) -> None:
         self.anim, self.x, self.target = anim, x, target
-        self._got: dict = {}
+        self._muscle: tuple | None = None
 
+    @functools.cached_property
     def edges(self) -> tuple[np.ndarray, np.ndarray]:
         """Edge vectors ``x[e1] - x[e0]`` (E, 3) mm and their lengths (E,) mm."""
-        got = self._got.get("edges")
-        if got is None:
-            d = self.anim._inc @ self.x
-            got = self._got["edges"] = (d, np.linalg.norm(d, axis=1))
-        return got
+        d = self.anim._inc @ self.x
+        return d, np.linalg.norm(d, axis=1)
 
+    @functools.cached_property
     def tissue(self) -> tuple[np.ndarray, np.ndarray]:
         """The tissue springs' stretch ``x - rest - target`` and their force magnitude, (V, 3) each."""
-        got = self._got.get("tissue")
-        if got is None:
-            ut = self.x - self.anim.rest - self.target
-            got = self._got["tissue"] = (ut, self.anim._tissue(ut))
-        return got
+        ut = self.x - self.anim.rest - self.target
+        return ut, self.anim._tissue(ut)
 
+    @functools.cached_property
     def bending(self) -> tuple[np.ndarray, np.ndarray]:
         """The displacement ``x - rest`` and the bending and pre-tension force magnitude on it, (V, 3) each."""
-        got = self._got.get("bending")
-        if got is None:
-            u = self.x - self.anim.rest
-            got = self._got["bending"] = (u, self.anim._bend_pre @ u)
-        return got
+        u = self.x - self.anim.rest
+        return u, self.anim._bend_pre @ u
 
     def spring_energy(self) -> float:
         """Energy of the edge, tissue, bending and pre-tension springs, mN·mm."""
         a = self.anim
-        _, ln = self.edges()
+        _, ln = self.edges
         e = 0.5 * float((a._ke * (ln - a.rest_lengths) ** 2).sum())
-        ut, ft = self.tissue()
+        ut, ft = self.tissue
         e += 0.5 * _dot(ut, ft)
-        u, fb = self.bending()
+        u, fb = self.bending
         e += 0.5 * _dot(u, fb)
         return e
 
+    @functools.cached_property
     def penetration(self):
         """:meth:`Animator._penetration` of the iterate."""
-        got = self._got.get("penetration")
-        if got is None:
-            got = self._got["penetration"] = self.anim._penetration(self.x, self.target)
-        return got
+        return self.anim._penetration(self.x, self.target)
 
+    @functools.cached_property
     def rank_one(self):
         """:meth:`Animator._rank_one` of the iterate (the compressed triangles and the margin contact)."""
-        got = self._got.get("rank_one")
-        if got is None:
-            got = self._got["rank_one"] = self.anim._rank_one(self.x)
-        return got
+        return self.anim._rank_one(self.x)
 
+    @functools.cached_property
     def volume_terms(self):
         """:meth:`Animator._volume_terms_at` of the iterate."""
-        got = self._got.get("volume")
-        if got is None:
-            got = self._got["volume"] = self.anim._volume_terms_at(self.x, self.target)
-        return got
+        return self.anim._volume_terms_at(self.x, self.target)
 
     def muscle(self, terms) -> tuple[np.ndarray, np.ndarray]:
         """Vectors from the muscle terms' skin vertices to their pull points (N, 3) mm and their lengths (N,)."""
-        got = self._got.get("muscle")
+        got = self._muscle
         if got is None or got[0] is not terms:
             idx, _, pull = terms
             d = pull - self.x[idx]
-            got = self._got["muscle"] = (terms, d, np.linalg.norm(d, axis=1))
+            got = self._muscle = (terms, d, np.linalg.norm(d, axis=1))
         return got[1], got[2]
